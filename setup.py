@@ -1,0 +1,29 @@
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'psomdp_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=['psomdp_core', 'psomdp_ros'],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config/maps', glob('config/maps/*.yaml')),
+    ],
+    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML'],
+    zip_safe=True,
+    maintainer='psomdp maintainers',
+    maintainer_email='maintainers@psomdp.org',
+    description='Exact planning under periodic observations (PSO-MDP) for ROS 2.',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'psomdp = psomdp_core.cli:main',
+        ],
+    },
+)
