@@ -1,0 +1,192 @@
+"""Branch and bound over action prefixes (Algorithm 1), inside policy iteration.
+
+The paper's Algorithm 1 prunes prefixes with bounds on U* — an extra-check-in relaxation
+above, a restricted-suffix process below — whose gap compounds over the infinite horizon.
+Here the same level-by-level search is the *improvement step of policy iteration*: for
+the current plans π with exactly evaluated values V = V^π, it finds per state
+``max_{a ∈ A^κ} R^{κ,γ}(s, a) + γ^κ Σ T^κ(s', a, s) V(s')`` (the right-hand side of Eq.
+mdp:qvalue with V in place of U*), whose terminal values are known exactly, so the bounds
+only relax one period:
+
+* upper bound of a prefix p at state s, for every τ (not only divisors of κ): an announced
+  extra check-in right after p (Lemma 2), then the open-loop tail bounds of
+  :mod:`psomdp_core.tail_bounds` — ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact
+  for the last ``lookahead`` levels;
+* lower bound: p completed by the rest of s's current plan (Eq. lowerbound:qvalue with
+  that suffix, Theorem lb:ext). s's plan itself is the first *witness*; the witness row,
+  the one with the best lower bound, is never pruned and its lower bound never decreases.
+
+Each level extends every surviving prefix by every action (Algorithm 1, lines 5–6) and
+prunes the rows whose upper bound is at most ``ε`` above the best lower bound of their
+state, except the witness (lines 13–17): at an absorbing goal all sequences tie and one
+is kept. Plans switch where the search finds a sequence better by more than ``ε``;
+when none exists, the search itself certifies ``BV ≤ V + ε``, so
+``‖V − U*‖∞ ≤ ε/(1 − γ^κ)``, the reported error bound.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import List, Tuple
+
+import numpy as np
+
+from .composition import backup_all_sequences, compose_sequences, expand_rows, extend_rows
+from .model import PSOMDP
+from .naive import NaiveSolver
+from .sequence_mdp import ROUNDING, evaluate_policy, group_best, group_starts, value_scale
+from .sequences import decode_sequences
+from .solution import KeptSequences, LevelStatistics, Solution
+from .tail_bounds import tail_upper_bounds
+from .upper_bounds import omniscient_upper_bound
+
+
+@dataclass(frozen=True)
+class BranchAndBoundSolver:
+    """Exact PSO-MDP solver: policy iteration whose improvement step is Algorithm 1.
+
+    ``tolerance``: the certified error bound of the returned values is at most this.
+    ``lookahead``: the longest open-loop chunk of the tail bounds; they cost
+    ``|S|·|A|^lookahead`` per level and are exact for the last ``lookahead`` levels.
+    """
+
+    tolerance: float = 1e-9
+    lookahead: int = 4
+    max_iterations: int = 100
+
+    def __post_init__(self) -> None:
+        if not self.tolerance > 0:
+            raise ValueError(f"tolerance must be positive, got {self.tolerance!r}")
+        for name in ("lookahead", "max_iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+    def solve(self, model: PSOMDP) -> Solution:
+        period_discount = model.discount**model.kappa
+        slack = max(self.tolerance * (1.0 - period_discount) / 2.0, ROUNDING * value_scale(model))
+        chunk = min(self.lookahead, model.kappa)
+        omniscient = omniscient_upper_bound(model, NaiveSolver(self.tolerance))
+        plans = rollout_plans(model, omniscient.values, chunk)
+        for iteration in range(1, self.max_iterations + 1):
+            values = evaluate_plans(model, plans)
+            search = PrefixSearch(model, plans, values, chunk, slack)
+            improving = search.best_values > values + slack
+            if not improving.any():
+                break
+            plans = np.where(improving[:, None], search.best_plans, plans)
+        else:
+            raise RuntimeError(f"branch and bound did not converge in {self.max_iterations} iterations")
+        residual = float(np.max(search.best_values - values)) + slack
+        rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
+        return Solution(
+            values=values,
+            plans=plans,
+            kept=KeptSequences(search.states, search.codes, search.q_values, model.kappa),
+            iterations=iteration,
+            error_bound=(max(residual, 0.0) + rounding) / (1.0 - period_discount),
+            solver="branch and bound",
+            levels=tuple(search.levels),
+        )
+
+
+def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, chunk: int) -> np.ndarray:
+    """A κ-plan per state, built ``chunk`` actions at a time: each chunk is the best
+    open-loop chunk for the current belief under the tail bounds of ``terminal_values``."""
+    kappa = model.kappa
+    tails = tail_upper_bounds(model, terminal_values, kappa, chunk)
+    beliefs = np.eye(model.num_states)
+    rewards = np.zeros(model.num_states)
+    plans = np.empty((model.num_states, kappa), dtype=np.int64)
+    for start in range(0, kappa, chunk):
+        length = min(chunk, kappa - start)
+        backups = backup_all_sequences(model, length, tails[kappa - start - length])
+        actions = decode_sequences(np.argmax(beliefs @ backups, axis=1), length, model.num_actions)
+        plans[:, start : start + length] = actions
+        for offset in range(length):
+            beliefs, rewards = extend_rows(model, beliefs, rewards, start + offset, actions[:, offset])
+    return plans
+
+
+def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
+    """Exact values of playing ``plans[s]`` after every check-in in s (a linear solve)."""
+    beliefs, rewards = compose_sequences(model, np.arange(model.num_states), plans)
+    return evaluate_policy(beliefs, rewards, model.discount**model.kappa)
+
+
+def plan_suffix_values(model: PSOMDP, plans: np.ndarray, terminal_values: np.ndarray) -> np.ndarray:
+    """(κ+1, S, S): entry [m, s, s'] is the value from s' of the last m actions of
+    ``plans[s]`` followed by ``terminal_values`` at the check-in."""
+    kappa = model.kappa
+    values = np.empty((kappa + 1, model.num_states, model.num_states))
+    values[0] = terminal_values
+    for remaining in range(1, kappa + 1):
+        actions = plans[:, kappa - remaining]
+        for action in np.unique(actions):
+            starts = actions == action
+            values[remaining, starts] = model.rewards[:, action] + model.discount * (
+                model.transitions[action] @ values[remaining - 1, starts].T
+            ).T
+    return values
+
+
+class PrefixSearch:
+    """One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
+
+    After construction: ``best_values[s]`` / ``best_plans[s]`` are the best backup of V
+    over all κ-sequences (to within the pruning slack) and a sequence attaining it;
+    ``states``, ``codes``, ``q_values`` are the surviving sequences and their backups;
+    ``levels`` has one LevelStatistics per prefix length.
+    """
+
+    def __init__(
+        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, chunk: int, slack: float
+    ) -> None:
+        self.model = model
+        self.slack = slack
+        self.tails = tail_upper_bounds(model, values, model.kappa, chunk)
+        self.suffix_values = plan_suffix_values(model, plans, values)
+        self.levels: List[LevelStatistics] = []
+        states = np.arange(model.num_states)
+        codes = np.zeros(model.num_states, dtype=np.int64)
+        beliefs = np.eye(model.num_states)
+        rewards = np.zeros(model.num_states)
+        for depth in range(1, model.kappa + 1):
+            started = time.perf_counter()
+            beliefs, rewards = expand_rows(model, beliefs, rewards, depth - 1)
+            states = np.repeat(states, model.num_actions)
+            codes = np.repeat(codes * model.num_actions, model.num_actions) + np.tile(
+                np.arange(model.num_actions), codes.shape[0]
+            )
+            keep, lower_rows = self._prune(depth, states, beliefs, rewards)
+            states, codes, beliefs, rewards = states[keep], codes[keep], beliefs[keep], rewards[keep]
+            self.levels.append(
+                LevelStatistics(
+                    prefix_length=depth,
+                    candidates=int(keep.shape[0]),
+                    survivors=int(states.shape[0]),
+                    survivors_per_state=np.bincount(states, minlength=model.num_states),
+                    seconds=time.perf_counter() - started,
+                    gap=float(np.max(self._best_upper - self._best_lower)),
+                )
+            )
+        self.states, self.codes, self.q_values = states, codes, lower_rows[keep]
+        self.best_values, best_rows = group_best(self.q_values, group_starts(states, model.num_states), states)
+        self.best_plans = decode_sequences(codes[best_rows], model.kappa, model.num_actions)
+
+    def _prune(
+        self, depth: int, states: np.ndarray, beliefs: np.ndarray, rewards: np.ndarray
+    ) -> Tuple[np.ndarray, np.ndarray]:
+        """The mask of rows to keep at prefix length ``depth``, and the rows' lower bounds."""
+        remaining = self.model.kappa - depth
+        prefix_discount = self.model.discount**depth
+        starts = group_starts(states, self.model.num_states)
+        upper_rows = rewards + prefix_discount * (beliefs @ self.tails[remaining])
+        suffix = self.suffix_values[remaining]
+        lower_rows = rewards + prefix_discount * np.einsum("ns,ns->n", beliefs, suffix[states])
+        self._best_upper, _ = group_best(upper_rows, starts, states)
+        self._best_lower, witnesses = group_best(lower_rows, starts, states)
+        keep = upper_rows > self._best_lower[states] + self.slack
+        keep[witnesses] = True
+        return keep, lower_rows

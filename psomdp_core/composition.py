@@ -1,0 +1,124 @@
+"""Composed transitions T^τ and discounted rewards R^{τ,γ} (Definitions 2–3).
+
+Two views of the same recursion:
+
+* forward, for explicit rows (a start state and an action prefix each): a row holds the
+  distribution ``T^τ(·, prefix, s)`` and the reward ``R^{τ,γ}(s, prefix)``, and
+  :func:`extend_rows` / :func:`expand_rows` append one action (Algorithm 1, lines 5–6);
+* backward, for *every* sequence at once: :func:`backup_all_sequences` returns
+  ``R^{L,γ}(s, u) + γ^L Σ_{s'} T^L(s', u, s) V(s')`` for all ``u ∈ A^L`` without ever
+  forming ``T^L`` (the argument of the max in Eq. mdp:qvalue).
+"""
+
+from __future__ import annotations
+
+from typing import Iterator, Tuple
+
+import numpy as np
+
+from .model import PSOMDP
+
+
+def extend_rows(
+    model: PSOMDP, beliefs: np.ndarray, rewards: np.ndarray, depth: int, actions: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Append ``actions[i]`` to row i of a depth-``depth`` composition.
+
+    ``R^{τ+1,γ}(s, p a) = R^{τ,γ}(s, p) + γ^τ Σ_{s'} T^τ(s', p, s) R(s', a)`` and
+    ``T^{τ+1}(·, p a, s) = T^τ(·, p, s) T_a`` (Definitions 2–3, one step).
+    """
+    actions = np.asarray(actions, dtype=np.int64)
+    step_rewards = np.einsum("ns,ns->n", beliefs, model.rewards.T[actions])
+    next_beliefs = np.empty_like(beliefs)
+    for action in np.unique(actions):
+        selected = actions == action
+        next_beliefs[selected] = model.step_beliefs(beliefs[selected], int(action))
+    return next_beliefs, rewards + model.discount**depth * step_rewards
+
+
+def expand_rows(
+    model: PSOMDP, beliefs: np.ndarray, rewards: np.ndarray, depth: int
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Every row extended by every action; row ``i * A + a`` is row i followed by ``a``.
+
+    With rows sorted by (state, prefix code), the result stays sorted by
+    (state, prefix code · A + a), the codes of the extended prefixes.
+    """
+    count, num_states = beliefs.shape
+    num_actions = model.num_actions
+    next_beliefs = np.empty((count * num_actions, num_states))
+    next_rewards = np.empty(count * num_actions)
+    step_rewards = beliefs @ model.rewards
+    for action in range(num_actions):
+        next_beliefs[action::num_actions] = model.step_beliefs(beliefs, action)
+        next_rewards[action::num_actions] = rewards + model.discount**depth * step_rewards[:, action]
+    return next_beliefs, next_rewards
+
+
+def compose_sequences(
+    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
+    """``T^L(·, u_i, s_i)`` as rows (n, S) and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L)."""
+    start_states = np.asarray(start_states, dtype=np.int64)
+    sequences = np.asarray(sequences, dtype=np.int64).reshape(start_states.shape[0], -1)
+    beliefs = np.zeros((start_states.shape[0], model.num_states))
+    beliefs[np.arange(start_states.shape[0]), start_states] = 1.0
+    rewards = np.zeros(start_states.shape[0])
+    for depth in range(sequences.shape[1]):
+        beliefs, rewards = extend_rows(model, beliefs, rewards, depth, sequences[:, depth])
+    return beliefs, rewards
+
+
+def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
+    """From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}): ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``."""
+    return np.concatenate(
+        [
+            model.rewards[:, action, None] + model.discount * (model.transitions[action] @ backups)
+            for action in range(model.num_actions)
+        ],
+        axis=1,
+    )
+
+
+def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray) -> np.ndarray:
+    """(S, A^length): ``R^{L,γ}(s, u) + γ^L Σ_{s'} T^L(s', u, s) V(s')`` for every sequence u.
+
+    Column ``code`` holds the sequence with that code (first action most significant).
+    """
+    backups = np.asarray(terminal_values, dtype=np.float64).reshape(model.num_states, 1)
+    for _ in range(length):
+        backups = prepend_every_action(model, backups)
+    return backups
+
+
+def backups_by_length(model: PSOMDP, max_length: int, terminal_values: np.ndarray) -> Iterator[np.ndarray]:
+    """``G_1, …, G_max_length``: the backups of :func:`backup_all_sequences` for each length."""
+    backups = np.asarray(terminal_values, dtype=np.float64).reshape(model.num_states, 1)
+    for _ in range(max_length):
+        backups = prepend_every_action(model, backups)
+        yield backups
+
+
+def best_sequence_backups(
+    model: PSOMDP, length: int, terminal_values: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Per state, the largest backup over all ``u ∈ A^length`` and the code of the first maximiser.
+
+    Streams over the first action so that peak memory is two (S, A^{length-1}) arrays,
+    never the (S, A^length) table.
+    """
+    if length == 0:
+        return np.asarray(terminal_values, dtype=np.float64).copy(), np.zeros(model.num_states, dtype=np.int64)
+    tails = backup_all_sequences(model, length - 1, terminal_values)
+    block = tails.shape[1]
+    best = np.full(model.num_states, -np.inf)
+    best_codes = np.zeros(model.num_states, dtype=np.int64)
+    states = np.arange(model.num_states)
+    for action in range(model.num_actions):
+        backups = model.rewards[:, action, None] + model.discount * (model.transitions[action] @ tails)
+        columns = np.argmax(backups, axis=1)
+        values = backups[states, columns]
+        better = values > best
+        best[better] = values[better]
+        best_codes[better] = action * block + columns[better]
+    return best, best_codes

@@ -1,0 +1,38 @@
+"""Lower bounds from restricted action sets (Section IV)."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from .model import PSOMDP
+from .naive import NaiveSolver, solve_sequence_family
+from .sequence_mdp import SequenceFamily
+from .solution import Solution
+
+
+def restricted_suffix_lower_bound(
+    model: PSOMDP, suffix: Sequence[int], solver: NaiveSolver = NaiveSolver()
+) -> Solution:
+    """Eq. lowerbound:qvalue: the PSO-MDP restricted to sequences ending in ``suffix``.
+
+    Only the prefix of length τ = κ − |suffix| is free. Its values are feasible, hence
+    ``≤ U*`` (Lemma lb:states), and its Q-values bound the Q-values of every sequence
+    sharing the prefix from below (Theorem lb:ext).
+    """
+    suffix = tuple(suffix)
+    if len(suffix) >= model.kappa:
+        raise ValueError(f"suffix must be shorter than kappa {model.kappa}, got {len(suffix)} actions")
+    bad = [action for action in suffix if not 0 <= int(action) < model.num_actions]
+    if bad:
+        raise ValueError(f"suffix action {bad[0]!r} is not an action index in [0, {model.num_actions})")
+    family = SequenceFamily(model, model.kappa - len(suffix), suffix)
+    return solve_sequence_family(solver, family, f"lower bound suffix={suffix}")
+
+
+def dilatory_lower_bound(model: PSOMDP, tau: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
+    """The dilatory process (Section IV-A): τ planned actions, then no-ops until the check-in."""
+    if model.noop is None:
+        raise ValueError("the dilatory lower bound needs a no-op action (the model has none)")
+    if isinstance(tau, bool) or not isinstance(tau, int) or not 1 <= tau <= model.kappa:
+        raise ValueError(f"tau must be an integer in 1..{model.kappa} for kappa {model.kappa}, got {tau!r}")
+    return restricted_suffix_lower_bound(model, (model.noop,) * (model.kappa - tau), solver)

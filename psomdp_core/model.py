@@ -1,0 +1,184 @@
+"""The periodically state-observed MDP ⟨S, A, T, R, κ⟩ with discount γ (Definition 1)."""
+
+from __future__ import annotations
+
+import hashlib
+import numbers
+from typing import Optional, Sequence, Union
+
+import numpy as np
+import scipy.sparse as sp
+
+ROW_SUM_TOLERANCE = 1e-9
+
+TransitionInput = Union[np.ndarray, Sequence[sp.spmatrix]]
+
+
+class PSOMDP:
+    """A PSO-MDP: states are disclosed only every ``kappa`` steps.
+
+    ``transitions[a]`` is the S×S matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
+    (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``. Transitions are held
+    as CSR matrices, one per action, because grid dynamics have a handful of successors
+    per state. ``noop`` names an action that keeps every state in place (the paper's
+    a_⊥, Section IV-A) when there is one. Its reward is read from ``rewards`` like any
+    other action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
+
+    Construction validates everything and raises ``ValueError`` naming the bad value.
+    """
+
+    def __init__(
+        self,
+        transitions: TransitionInput,
+        rewards: np.ndarray,
+        kappa: int,
+        discount: float,
+        noop: Optional[int] = None,
+        state_names: Optional[Sequence[str]] = None,
+        action_names: Optional[Sequence[str]] = None,
+    ) -> None:
+        self.transitions = _validated_transitions(transitions)
+        self.num_actions = len(self.transitions)
+        self.num_states = self.transitions[0].shape[0]
+        self.rewards = _validated_rewards(rewards, self.num_states, self.num_actions)
+        self.kappa = validated_kappa(kappa)
+        self.discount = validated_discount(discount)
+        self.state_names = _validated_names(state_names, self.num_states, "state", "s")
+        self.action_names = _validated_names(action_names, self.num_actions, "action", "a")
+        self.noop = self._validated_noop(noop)
+        self.transitions_transposed = tuple(matrix.T.tocsr() for matrix in self.transitions)
+
+    def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
+        if noop is None:
+            return None
+        if not isinstance(noop, numbers.Integral) or not 0 <= noop < self.num_actions:
+            raise ValueError(f"noop must be an action index in [0, {self.num_actions}), got {noop!r}")
+        stays = self.transitions[noop] - sp.identity(self.num_states, format="csr")
+        if stays.nnz and abs(stays).max() > ROW_SUM_TOLERANCE:
+            raise ValueError(
+                f"noop action {self.action_names[noop]!r} (index {noop}) must keep every state "
+                "in place with probability 1"
+            )
+        return int(noop)
+
+    def with_kappa(self, kappa: int) -> "PSOMDP":
+        """The same dynamics with another check-in period."""
+        return self._replaced(kappa=kappa)
+
+    def with_discount(self, discount: float) -> "PSOMDP":
+        """The same dynamics with another discount factor."""
+        return self._replaced(discount=discount)
+
+    def _replaced(self, **changes) -> "PSOMDP":
+        arguments = dict(
+            transitions=self.transitions,
+            rewards=self.rewards,
+            kappa=self.kappa,
+            discount=self.discount,
+            noop=self.noop,
+            state_names=self.state_names,
+            action_names=self.action_names,
+        )
+        arguments.update(changes)
+        return PSOMDP(**arguments)
+
+    def dense_transitions(self) -> np.ndarray:
+        """T as an (A, S, S) array, ``T[a, s, s2] = P(s2 | s, a)``."""
+        return np.stack([matrix.toarray() for matrix in self.transitions])
+
+    def step_beliefs(self, beliefs: np.ndarray, action: int) -> np.ndarray:
+        """Distributions over states after one ``action`` from each row of ``beliefs`` (n, S)."""
+        return np.asarray(self.transitions_transposed[action] @ beliefs.T).T
+
+    def fingerprint(self) -> str:
+        """A hash of T, R and γ (not κ): the identity of the planning problem."""
+        digest = hashlib.sha256()
+        digest.update(np.asarray([self.num_states, self.num_actions], dtype=np.int64).tobytes())
+        digest.update(np.ascontiguousarray(self.dense_transitions(), dtype=np.float64).tobytes())
+        digest.update(np.ascontiguousarray(self.rewards, dtype=np.float64).tobytes())
+        digest.update(np.float64(self.discount).tobytes())
+        return digest.hexdigest()
+
+    @property
+    def reward_range(self) -> tuple:
+        """(smallest, largest) one-step reward."""
+        return float(self.rewards.min()), float(self.rewards.max())
+
+    def __repr__(self) -> str:
+        return (
+            f"PSOMDP(states={self.num_states}, actions={self.num_actions}, kappa={self.kappa}, "
+            f"discount={self.discount}, noop={self.noop})"
+        )
+
+
+def validated_kappa(kappa: object) -> int:
+    """κ as an int, or ValueError: it must be a positive integer."""
+    if isinstance(kappa, bool) or not isinstance(kappa, numbers.Integral) or kappa < 1:
+        raise ValueError(f"kappa must be a positive integer, got {kappa!r}")
+    return int(kappa)
+
+
+def validated_discount(discount: object) -> float:
+    """γ as a float, or ValueError: it must lie in [0, 1)."""
+    if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
+        raise ValueError(f"discount must be a number in [0, 1), got {discount!r}")
+    if not (0.0 <= float(discount) < 1.0):
+        raise ValueError(f"discount must lie in [0, 1), got {discount!r}")
+    return float(discount)
+
+
+def _validated_transitions(transitions: TransitionInput) -> tuple:
+    if isinstance(transitions, np.ndarray):
+        if transitions.ndim != 3:
+            raise ValueError(f"transitions must have shape (A, S, S), got shape {transitions.shape}")
+        matrices = [transitions[a] for a in range(transitions.shape[0])]
+    else:
+        matrices = list(transitions)
+    if not matrices:
+        raise ValueError("transitions must contain at least one action")
+    checked = []
+    for action, matrix in enumerate(matrices):
+        matrix = sp.csr_matrix(matrix, dtype=np.float64)
+        if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1]:
+            raise ValueError(f"transitions[{action}] must be square (S, S), got shape {matrix.shape}")
+        if checked and matrix.shape != checked[0].shape:
+            raise ValueError(
+                f"transitions[{action}] has shape {matrix.shape}, but transitions[0] has {checked[0].shape}"
+            )
+        data = matrix.data
+        if not np.all(np.isfinite(data)):
+            raise ValueError(f"transitions[{action}] has a non-finite entry")
+        if np.any(data < 0):
+            row = int(np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))[np.argmax(data < 0)])
+            raise ValueError(f"transitions[{action}] has a negative probability in row {row}")
+        sums = np.asarray(matrix.sum(axis=1)).ravel()
+        bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOLERANCE)
+        if bad.size:
+            raise ValueError(
+                f"transitions[{action}] row {int(bad[0])} sums to {sums[bad[0]]!r}, not 1 "
+                f"(tolerance {ROW_SUM_TOLERANCE})"
+            )
+        matrix.eliminate_zeros()
+        matrix.sort_indices()
+        checked.append(matrix)
+    return tuple(checked)
+
+
+def _validated_rewards(rewards: np.ndarray, num_states: int, num_actions: int) -> np.ndarray:
+    rewards = np.array(rewards, dtype=np.float64)
+    if rewards.shape != (num_states, num_actions):
+        raise ValueError(f"rewards must have shape (S, A) = ({num_states}, {num_actions}), got {rewards.shape}")
+    if not np.all(np.isfinite(rewards)):
+        state, action = np.argwhere(~np.isfinite(rewards))[0]
+        raise ValueError(f"rewards[{state}, {action}] is not finite: {rewards[state, action]!r}")
+    rewards.setflags(write=False)
+    return rewards
+
+
+def _validated_names(names: Optional[Sequence[str]], count: int, kind: str, prefix: str) -> tuple:
+    if names is None:
+        return tuple(f"{prefix}{index}" for index in range(count))
+    names = tuple(str(name) for name in names)
+    if len(names) != count:
+        raise ValueError(f"{kind}_names must have {count} entries, got {len(names)}")
+    return names

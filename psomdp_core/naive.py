@@ -1,0 +1,68 @@
+"""The naive solver: the composite-action MDP of Definition 4, solved directly."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import PSOMDP
+from .sequence_mdp import SequenceFamily, policy_iteration, value_iteration
+from .solution import KeptSequences, Solution
+
+ALGORITHMS = ("policy_iteration", "value_iteration")
+
+
+@dataclass(frozen=True)
+class NaiveSolver:
+    """Solve Eqs. mdp:qvalue and mdp:policy over all |A|^κ sequences.
+
+    ``algorithm`` is Howard's policy iteration (exact; the default) or value iteration.
+    Backups stream over the first action, so memory stays near ``2·|S|·|A|^(κ−1)`` floats
+    and ``T^κ`` is never stored. ``keep_q_values`` returns the final Q-value of every
+    (state, sequence) pair in ``Solution.kept`` (|S|·|A|^κ rows); otherwise only each
+    state's chosen sequence is kept.
+    """
+
+    tolerance: float = 1e-9
+    algorithm: str = "policy_iteration"
+    keep_q_values: bool = False
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+        if not self.tolerance > 0:
+            raise ValueError(f"tolerance must be positive, got {self.tolerance!r}")
+
+    def solve(self, model: PSOMDP) -> Solution:
+        return solve_sequence_family(self, SequenceFamily(model, model.kappa), f"naive {self.algorithm}")
+
+
+def solve_sequence_family(solver: NaiveSolver, family: SequenceFamily, name: str) -> Solution:
+    """Solve every sequence of ``family`` with ``solver``'s algorithm into a Solution."""
+    model = family.model
+    start = np.zeros(model.num_states)
+    if solver.algorithm == "policy_iteration":
+        _, initial_choices = family.improve(start)
+        solved = policy_iteration(family, initial_choices, solver.tolerance)
+    else:
+        solved = value_iteration(family, start, solver.tolerance)
+    states = np.arange(model.num_states)
+    if solver.keep_q_values:
+        table = family.all_backups(solved.values)
+        kept = KeptSequences(
+            states=np.repeat(states, table.shape[1]),
+            codes=np.tile(np.arange(table.shape[1], dtype=np.int64), model.num_states),
+            q_values=table.ravel(),
+            length=family.prefix_length,
+        )
+    else:
+        kept = KeptSequences(states, solved.choices, solved.backups, family.prefix_length)
+    return Solution(
+        values=solved.values,
+        plans=family.sequences(solved.choices),
+        kept=kept,
+        iterations=solved.iterations,
+        error_bound=solved.error_bound,
+        solver=name,
+    )

@@ -1,0 +1,194 @@
+"""MDPs whose actions are action sequences, and exact solvers for them.
+
+Every solve in psomdp is Eq. mdp:qvalue over some set of sequences per state: the full
+composite-action process (Definition 4), the extra-check-in relaxation (Eq.
+bounds:ub:qvalues:BL:S, the same process with period ℓ), the restricted-suffix process
+(Eq. lowerbound:qvalue) and the restriction to the prefixes branch and bound kept
+(Algorithm 1, line 18). Two representations cover them:
+
+* :class:`SequenceFamily` — *all* sequences ``p u`` with a free prefix ``p ∈ A^L`` and a
+  fixed suffix ``u``; backups are streamed (:func:`best_sequence_backups`), so the memory
+  is a small multiple of ``|S|·|A|^(L-1)`` floats and ``T^κ`` is never built;
+* :class:`CandidateRows` — an explicit list of (state, sequence) rows with their composed
+  transitions and rewards.
+
+Both are solved by the same :func:`policy_iteration` (Howard's), which terminates with the
+exact solution and a certified error bound, or by :func:`value_iteration`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Tuple
+
+import numpy as np
+
+from .composition import backup_all_sequences, best_sequence_backups, compose_sequences
+from .model import PSOMDP
+from .sequences import decode_sequences
+
+ROUNDING = 64 * np.finfo(np.float64).eps
+
+
+def value_scale(model: PSOMDP) -> float:
+    """max |R| / (1 − γ): the largest magnitude any value can have."""
+    return float(np.abs(model.rewards).max()) / (1.0 - model.discount) + 1.0
+
+
+@dataclass(frozen=True)
+class SolvedSequenceMDP:
+    """Values, the chosen candidate per state, the best backup per state and certificates."""
+
+    values: np.ndarray
+    choices: np.ndarray
+    backups: np.ndarray
+    iterations: int
+    error_bound: float
+
+
+class SequenceFamily:
+    """All sequences ``p u``: a free prefix ``p ∈ A^prefix_length`` then a fixed ``suffix``.
+
+    A candidate is identified by its prefix code. With an empty suffix this is the
+    composite-action MDP of the model's own κ = ``prefix_length`` (Definition 4).
+    """
+
+    def __init__(self, model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] = ()) -> None:
+        self.model = model
+        self.prefix_length = prefix_length
+        self.suffix = tuple(int(action) for action in suffix)
+        self.step_discount = model.discount ** (prefix_length + len(self.suffix))
+        states = np.arange(model.num_states)
+        self.suffix_beliefs, self.suffix_rewards = compose_sequences(
+            model, states, np.tile(np.asarray(self.suffix, dtype=np.int64), (model.num_states, 1))
+        )
+
+    def sequences(self, prefix_codes: np.ndarray) -> np.ndarray:
+        """The full sequences (n, prefix_length + len(suffix)) of the given prefix codes."""
+        prefixes = decode_sequences(prefix_codes, self.prefix_length, self.model.num_actions)
+        suffixes = np.tile(np.asarray(self.suffix, dtype=np.int64), (prefixes.shape[0], 1))
+        return np.concatenate([prefixes, suffixes], axis=1)
+
+    def suffix_values(self, values: np.ndarray) -> np.ndarray:
+        """``R^{|u|,γ}(s, u) + γ^{|u|} Σ T^{|u|}(s', u, s) V(s')`` for every state s."""
+        return self.suffix_rewards + self.model.discount ** len(self.suffix) * (self.suffix_beliefs @ values)
+
+    def evaluate(self, choices: np.ndarray) -> np.ndarray:
+        """Exact value of the policy playing prefix ``choices[s]`` (then the suffix) in state s."""
+        beliefs, rewards = compose_sequences(self.model, np.arange(self.model.num_states), self.sequences(choices))
+        return evaluate_policy(beliefs, rewards, self.step_discount)
+
+    def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Per state, the best backup of ``values`` over the family and its prefix code."""
+        return best_sequence_backups(self.model, self.prefix_length, self.suffix_values(values))
+
+    def all_backups(self, values: np.ndarray) -> np.ndarray:
+        """(S, A^prefix_length) backups of ``values`` for every candidate."""
+        return backup_all_sequences(self.model, self.prefix_length, self.suffix_values(values))
+
+
+class CandidateRows:
+    """Explicit candidates: row i is sequence ``codes[i]`` from state ``states[i]``.
+
+    ``beliefs[i] = T^L(·, seq_i, s_i)``, ``rewards[i] = R^{L,γ}(s_i, seq_i)``. Rows are
+    sorted by state and every state has at least one row. A choice is a row index.
+    """
+
+    def __init__(
+        self, states: np.ndarray, codes: np.ndarray, beliefs: np.ndarray, rewards: np.ndarray, step_discount: float
+    ) -> None:
+        self.states = np.asarray(states, dtype=np.int64)
+        self.codes = np.asarray(codes, dtype=np.int64)
+        self.beliefs = beliefs
+        self.rewards = rewards
+        self.step_discount = step_discount
+        counts = np.bincount(self.states, minlength=beliefs.shape[1])
+        if np.any(counts == 0):
+            raise ValueError(f"state {int(np.argmin(counts))} has no candidate sequence")
+        if np.any(np.diff(self.states) < 0):
+            raise ValueError("candidate rows must be sorted by state")
+        self.group_starts = group_starts(self.states, beliefs.shape[1])
+
+    def backups(self, values: np.ndarray) -> np.ndarray:
+        """Per row, ``R^{L,γ} + γ^L Σ T^L V``."""
+        return self.rewards + self.step_discount * (self.beliefs @ values)
+
+    def evaluate(self, choices: np.ndarray) -> np.ndarray:
+        """Exact value of the policy playing row ``choices[s]`` in state s."""
+        return evaluate_policy(self.beliefs[choices], self.rewards[choices], self.step_discount)
+
+    def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Per state, the best row backup and the first row attaining it."""
+        return group_best(self.backups(values), self.group_starts, self.states)
+
+
+def group_starts(groups: np.ndarray, num_groups: int) -> np.ndarray:
+    """Index of the first row of each group, for rows sorted by group."""
+    counts = np.bincount(groups, minlength=num_groups)
+    return np.concatenate([[0], np.cumsum(counts)[:-1]])
+
+
+def group_best(values: np.ndarray, group_starts: np.ndarray, groups: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """For rows sorted into contiguous groups: each group's maximum and the first row attaining it."""
+    maxima = np.maximum.reduceat(values, group_starts)
+    attaining = np.flatnonzero(values >= maxima[groups])
+    first = attaining[np.unique(groups[attaining], return_index=True)[1]]
+    return maxima, first
+
+
+def evaluate_policy(beliefs: np.ndarray, rewards: np.ndarray, step_discount: float) -> np.ndarray:
+    """Solve ``V = r + γ^L P V`` exactly for a policy's (S, S) transition matrix ``P``."""
+    system = np.eye(beliefs.shape[0]) - step_discount * beliefs
+    return np.linalg.solve(system, rewards)
+
+
+def policy_iteration(
+    candidates,
+    initial_choices: np.ndarray,
+    tolerance: float,
+    max_iterations: int = 1000,
+) -> SolvedSequenceMDP:
+    """Howard's policy iteration on ``candidates`` (a SequenceFamily or CandidateRows).
+
+    A state switches only when its best backup beats its current value by more than
+    ``tolerance · (1 − γ^L)``, which rules out cycling on ties and round-off. On exit
+    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. mdp:qvalue), and that
+    right-hand side is the reported error bound.
+    """
+    contraction = candidates.step_discount
+    threshold = tolerance * (1.0 - contraction)
+    choices = np.asarray(initial_choices, dtype=np.int64).copy()
+    for iteration in range(1, max_iterations + 1):
+        values = candidates.evaluate(choices)
+        backups, best = candidates.improve(values)
+        improving = backups > values + threshold
+        if not improving.any():
+            break
+        choices[improving] = best[improving]
+    else:
+        raise RuntimeError(f"policy iteration did not converge in {max_iterations} iterations")
+    residual = float(np.max(np.abs(backups - values)))
+    rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
+    return SolvedSequenceMDP(values, choices, backups, iteration, (residual + rounding) / (1.0 - contraction))
+
+
+def value_iteration(
+    candidates,
+    initial_values: np.ndarray,
+    tolerance: float,
+    max_iterations: int = 100000,
+) -> SolvedSequenceMDP:
+    """Value iteration ``V ← BV`` until ``γ^L/(1−γ^L)·‖ΔV‖∞ ≤ tolerance`` (the certified error)."""
+    contraction = candidates.step_discount
+    values = np.asarray(initial_values, dtype=np.float64).copy()
+    for iteration in range(1, max_iterations + 1):
+        backups, best = candidates.improve(values)
+        change = float(np.max(np.abs(backups - values)))
+        values = backups
+        error = contraction / (1.0 - contraction) * change if contraction > 0 else 0.0
+        if error <= tolerance:
+            break
+    else:
+        raise RuntimeError(f"value iteration did not converge in {max_iterations} iterations")
+    rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
+    return SolvedSequenceMDP(values, best, values, iteration, error + rounding / (1.0 - contraction))

@@ -1,0 +1,33 @@
+"""Action sequences as integer codes.
+
+A sequence (a_0, …, a_{L-1}) over A actions is the base-A number with a_0 as its most
+significant digit, so all sequences sharing a prefix form one contiguous block of codes
+and ``code // A**(L - τ)`` is the code of the length-τ prefix.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def encode_sequences(sequences: np.ndarray, num_actions: int) -> np.ndarray:
+    """Codes of the rows of ``sequences`` (n, L)."""
+    sequences = np.asarray(sequences, dtype=np.int64)
+    codes = np.zeros(sequences.shape[0], dtype=np.int64)
+    for column in range(sequences.shape[1]):
+        codes = codes * num_actions + sequences[:, column]
+    return codes
+
+
+def decode_sequences(codes: np.ndarray, length: int, num_actions: int) -> np.ndarray:
+    """Rows (n, length) of actions for the given codes."""
+    remaining = np.asarray(codes, dtype=np.int64).copy()
+    sequences = np.empty((remaining.shape[0], length), dtype=np.int64)
+    for column in range(length - 1, -1, -1):
+        remaining, sequences[:, column] = np.divmod(remaining, num_actions)
+    return sequences
+
+
+def format_sequence(actions: np.ndarray, action_names: tuple) -> str:
+    """A sequence as its action names joined by spaces."""
+    return " ".join(action_names[int(action)] for action in actions)

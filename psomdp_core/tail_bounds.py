@@ -1,0 +1,39 @@
+"""Upper bounds on the value of the rest of a period, valid after any prefix length τ.
+
+Algorithm 1 only refreshes its upper bound at divisors τ of κ. Here a prefix of any
+length τ is bounded by an *announced extra check-in right after it* (Lemma 2): the
+agent then knows its state s' with m = κ − τ steps to go, and
+``W_m(s') = max_{u ∈ A^m} R^{m,γ}(s', u) + γ^m Σ T^m(s'', u, s') U*(s'')`` is the
+unannounced-bonus value of Eq. ub:checkin:unannounced. ``W_m`` is bounded in turn by
+more extra check-ins: with a check-in after the first j ≤ ``chunk`` steps,
+``W_m ≤ OL_j(W_{m−j})``, ``OL_j(V)(s) = max_{u ∈ A^j} R^{j,γ}(s, u) + γ^j Σ T^j V`` (the
+open-loop backup of :func:`~psomdp_core.composition.backups_by_length`). The bound is
+the least of these over j, and exact given ``Ū`` whenever m ≤ ``chunk``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .composition import backups_by_length
+from .model import PSOMDP
+
+
+def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarray) -> list:
+    """``[OL_1(V), …, OL_max_length(V)]``, each (S,)."""
+    return [backups.max(axis=1) for backups in backups_by_length(model, max_length, terminal_values)]
+
+
+def tail_upper_bounds(model: PSOMDP, terminal_upper: np.ndarray, horizon: int, chunk: int) -> np.ndarray:
+    """(horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
+
+    Row 0 is ``terminal_upper`` itself; row m is ``min_{1 ≤ j ≤ min(m, chunk)} OL_j(row m − j)``.
+    """
+    bounds = np.empty((horizon + 1, model.num_states))
+    bounds[0] = terminal_upper
+    pending = {}
+    for remaining in range(1, horizon + 1):
+        pending[remaining - 1] = open_loop_backups(model, min(chunk, horizon - remaining + 1), bounds[remaining - 1])
+        candidates = [pending[remaining - j][j - 1] for j in range(1, min(remaining, chunk) + 1)]
+        bounds[remaining] = np.min(candidates, axis=0)
+    return bounds

@@ -1,0 +1,168 @@
+"""Upper bounds from extra check-ins (Section III).
+
+Every function here solves a relaxation in which the agent learns its state more often
+than every κ steps; the values bound U* from above (Theorem 1, Eq. bounds:ub:qvalues:mod).
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, Tuple
+
+import numpy as np
+
+from .composition import backup_all_sequences, best_sequence_backups, compose_sequences
+from .model import PSOMDP
+from .naive import NaiveSolver, solve_sequence_family
+from .sequence_mdp import ROUNDING, SequenceFamily, value_scale
+from .sequences import decode_sequences
+from .solution import KeptSequences, Solution
+
+
+def extra_checkin_upper_bound(model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
+    """Eq. bounds:ub:qvalues:BL:S: check-ins every ``period`` = ℓ steps, ℓ a divisor of κ (B = {ℓ}).
+
+    The relaxation is the composite-action MDP with |A|^ℓ actions; its values are ≥ U*.
+    ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself.
+    """
+    if isinstance(period, bool) or not isinstance(period, (int, np.integer)) or period < 1:
+        raise ValueError(f"period must be a positive integer, got {period!r}")
+    if model.kappa % period:
+        raise ValueError(f"period {period} does not divide kappa {model.kappa}: B = {{{period}}} is not composable")
+    return solve_sequence_family(solver, SequenceFamily(model, int(period)), f"upper bound B={{{period}}}")
+
+
+def omniscient_upper_bound(model: PSOMDP, solver: NaiveSolver = NaiveSolver()) -> Solution:
+    """B = {1}: the fully observable MDP, the loosest bound of the family (Section III-C)."""
+    return extra_checkin_upper_bound(model, 1, solver)
+
+
+def validated_checkin_times(kappa: int, checkin_times: Iterable[int]) -> Tuple[int, ...]:
+    """B sorted, after checking that ∅ ≠ B ⊆ {1, …, κ−1} and that B is composable.
+
+    Composable: for every ℓ ∈ B, κ − ℓ is a sum of elements of B (repetition allowed), so
+    that extra check-ins can be chained into a stride of κ (Section III-C).
+    """
+    times = tuple(sorted({int(time) for time in checkin_times}))
+    if not times:
+        raise ValueError("the set B of extra check-in times must not be empty")
+    if times[0] < 1 or times[-1] >= kappa:
+        raise ValueError(f"extra check-in times must lie in 1..{kappa - 1} for kappa {kappa}, got B = {set(times)}")
+    reachable = np.zeros(kappa + 1, dtype=bool)
+    reachable[0] = True
+    for total in range(1, kappa + 1):
+        reachable[total] = any(time <= total and reachable[total - time] for time in times)
+    bad = [time for time in times if not reachable[kappa - time]]
+    if bad:
+        raise ValueError(
+            f"B = {set(times)} is not composable for kappa {kappa}: {kappa} - {bad[0]} is no sum of elements of B"
+        )
+    return times
+
+
+def general_upper_bound(
+    model: PSOMDP, checkin_times: Iterable[int], tolerance: float = 1e-9, max_iterations: int = 100000
+) -> Solution:
+    """Eq. bounds:ub:qvalues:mod for any composable set B of extra check-in times.
+
+    ``Ū_m`` is the value with m steps left until the regular check-in (``Ū_κ`` at a regular
+    check-in). An adversary picks, per action sequence, the extra check-in ``ℓ ∈ B`` that
+    gives the smallest value; options that cannot reach the next regular check-in through
+    B are dropped (an empty min is +∞). Value iteration starts from the omniscient values,
+    a super-solution, so every iterate is itself a valid upper bound and the iterates
+    decrease; the reported error bound is the distance to the fixed point.
+    """
+    times = validated_checkin_times(model.kappa, checkin_times)
+    kappa = model.kappa
+    options = _checkin_options(kappa, times)
+    omniscient = omniscient_upper_bound(model)
+    start = omniscient.certified_upper + ROUNDING * value_scale(model)
+    bounds = {remaining: start.copy() for remaining in options}
+    contraction = model.discount ** times[0]
+    for iteration in range(1, max_iterations + 1):
+        updated = {
+            remaining: _adversarial_backup(model, choices, bounds)[0] for remaining, choices in options.items()
+        }
+        lowered = {remaining: np.minimum(bounds[remaining], updated[remaining]) for remaining in options}
+        change = max(float(np.max(bounds[remaining] - lowered[remaining])) for remaining in options)
+        bounds = lowered
+        if contraction / (1.0 - contraction) * change <= tolerance:
+            break
+    else:
+        raise RuntimeError(f"general upper bound did not converge in {max_iterations} iterations")
+    values, codes, length = _adversarial_backup(model, options[kappa], bounds)
+    states = np.arange(model.num_states)
+    return Solution(
+        values=bounds[kappa],
+        plans=decode_sequences(codes, length, model.num_actions),
+        kept=KeptSequences(states, codes, values, length),
+        iterations=iteration,
+        error_bound=contraction / (1.0 - contraction) * change + ROUNDING * value_scale(model),
+        solver=f"upper bound B={set(times)}",
+    )
+
+
+def _checkin_options(kappa: int, times: Tuple[int, ...]) -> dict:
+    """For each live ``remaining`` (steps to the regular check-in), the pairs (ℓ, next remaining)."""
+    options = {}
+    for remaining in range(1, kappa + 1):
+        candidates = [time for time in times if time <= remaining] if remaining < kappa else list(times)
+        pairs = [(time, kappa if time == remaining else remaining - time) for time in candidates]
+        options[remaining] = pairs
+    alive = {kappa} | {remaining for remaining in options if remaining in times}
+    changed = True
+    while changed:
+        changed = False
+        for remaining, pairs in options.items():
+            if remaining not in alive and any(target in alive for _, target in pairs):
+                alive.add(remaining)
+                changed = True
+    return {
+        remaining: [(time, target) for time, target in pairs if target in alive]
+        for remaining, pairs in options.items()
+        if remaining in alive
+    }
+
+
+def _adversarial_backup(model: PSOMDP, choices: list, bounds: dict) -> Tuple[np.ndarray, np.ndarray, int]:
+    """``max_a min_ℓ (R^ℓ + γ^ℓ T^ℓ Ū_next)`` over sequences as long as the longest ℓ, with its argmax."""
+    length = max(time for time, _ in choices)
+    worst = None
+    for time, target in choices:
+        backups = np.repeat(
+            backup_all_sequences(model, time, bounds[target]), model.num_actions ** (length - time), axis=1
+        )
+        worst = backups if worst is None else np.minimum(worst, backups)
+    codes = np.argmax(worst, axis=1)
+    return worst[np.arange(model.num_states), codes], codes, length
+
+
+def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) -> np.ndarray:
+    """Eq. ub:checkin:unannounced: ``U_{U,[τ]}(s)``, the value of learning the state s at offset τ."""
+    _validated_offset(model, tau)
+    return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
+
+
+def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:
+    """Value at a regular check-in of an unannounced bonus check-in τ steps later (Lemma 1).
+
+    The agent plays its optimal plan ``π̂(s)`` for τ steps, is surprised by the bonus
+    check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')`` ≥ U*(s).
+    """
+    bonus = bonus_checkin_values(model, tau, optimal.values)
+    beliefs, rewards = compose_sequences(model, np.arange(model.num_states), optimal.plans[:, :tau])
+    return rewards + model.discount**tau * (beliefs @ bonus)
+
+
+def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:
+    """Eq. upperbound:announced:U: value of an extra check-in announced τ steps ahead (Lemmas 2–3).
+
+    The agent chooses its first τ actions knowing the check-in will come:
+    ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
+    """
+    bonus = bonus_checkin_values(model, tau, optimal.values)
+    return best_sequence_backups(model, tau, bonus)[0]
+
+
+def _validated_offset(model: PSOMDP, tau: int) -> None:
+    if isinstance(tau, bool) or not isinstance(tau, (int, np.integer)) or not 1 <= tau < model.kappa:
+        raise ValueError(f"tau must be an integer in 1..{model.kappa - 1} for kappa {model.kappa}, got {tau!r}")
