@@ -67,7 +67,8 @@ class BranchAndBoundSolver:
         period_discount = model.discount**model.kappa
         slack = max(self.tolerance * (1.0 - period_discount) / 2.0, ROUNDING * value_scale(model))
         chunk = min(self.lookahead, model.kappa)
-        omniscient = omniscient_upper_bound(model, NaiveSolver(self.tolerance))
+        sweeps = int(np.ceil(1.0 / (1.0 - model.discount)))
+        omniscient = omniscient_upper_bound(model, NaiveSolver(self.tolerance, warm_start_sweeps=sweeps))
         plans = rollout_plans(model, omniscient.values, chunk)
         for iteration in range(1, self.max_iterations + 1):
             values = evaluate_plans(model, plans)
@@ -126,7 +127,7 @@ def plan_suffix_values(model: PSOMDP, plans: np.ndarray, terminal_values: np.nda
         for action in np.unique(actions):
             starts = actions == action
             values[remaining, starts] = model.rewards[:, action] + model.discount * (
-                model.transitions[action] @ values[remaining - 1, starts].T
+                model.operators[action] @ values[remaining - 1, starts].T
             ).T
     return values
 

@@ -45,13 +45,8 @@ def expand_rows(
     (state, prefix code · A + a), the codes of the extended prefixes.
     """
     count, num_states = beliefs.shape
-    num_actions = model.num_actions
-    next_beliefs = np.empty((count * num_actions, num_states))
-    next_rewards = np.empty(count * num_actions)
-    step_rewards = beliefs @ model.rewards
-    for action in range(num_actions):
-        next_beliefs[action::num_actions] = model.step_beliefs(beliefs, action)
-        next_rewards[action::num_actions] = rewards + model.discount**depth * step_rewards[:, action]
+    next_beliefs = model.successor_beliefs(beliefs).transpose(1, 0, 2).reshape(count * model.num_actions, num_states)
+    next_rewards = (rewards[:, None] + model.discount**depth * (beliefs @ model.rewards)).ravel()
     return next_beliefs, next_rewards
 
 
@@ -71,13 +66,9 @@ def compose_sequences(
 
 def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
     """From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}): ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``."""
-    return np.concatenate(
-        [
-            model.rewards[:, action, None] + model.discount * (model.transitions[action] @ backups)
-            for action in range(model.num_actions)
-        ],
-        axis=1,
-    )
+    successors = model.expected_successor_values(backups)
+    prepended = model.rewards.T[:, :, None] + model.discount * successors
+    return prepended.transpose(1, 0, 2).reshape(model.num_states, -1)
 
 
 def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray) -> np.ndarray:
@@ -115,7 +106,7 @@ def best_sequence_backups(
     best_codes = np.zeros(model.num_states, dtype=np.int64)
     states = np.arange(model.num_states)
     for action in range(model.num_actions):
-        backups = model.rewards[:, action, None] + model.discount * (model.transitions[action] @ tails)
+        backups = model.rewards[:, action, None] + model.discount * (model.operators[action] @ tails)
         columns = np.argmax(backups, axis=1)
         values = backups[states, columns]
         better = values > best

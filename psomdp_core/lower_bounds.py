@@ -6,7 +6,7 @@ from typing import Sequence
 
 from .model import PSOMDP
 from .naive import NaiveSolver, solve_sequence_family
-from .sequence_mdp import SequenceFamily
+from .sequence_mdp import sequence_family
 from .solution import Solution
 
 
@@ -25,7 +25,7 @@ def restricted_suffix_lower_bound(
     bad = [action for action in suffix if not 0 <= int(action) < model.num_actions]
     if bad:
         raise ValueError(f"suffix action {bad[0]!r} is not an action index in [0, {model.num_actions})")
-    family = SequenceFamily(model, model.kappa - len(suffix), suffix)
+    family = sequence_family(model, model.kappa - len(suffix), suffix)
     return solve_sequence_family(solver, family, f"lower bound suffix={suffix}")
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import scipy.sparse as sp
 
 ROW_SUM_TOLERANCE = 1e-9
+DENSE_OPERATOR_LIMIT = 256
 
 TransitionInput = Union[np.ndarray, Sequence[sp.spmatrix]]
 
@@ -20,7 +21,8 @@ class PSOMDP:
     ``transitions[a]`` is the S×S matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
     (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``. Transitions are held
     as CSR matrices, one per action, because grid dynamics have a handful of successors
-    per state. ``noop`` names an action that keeps every state in place (the paper's
+    per state; ``operators`` holds the same matrices in the form that multiplies fastest
+    (dense up to ``DENSE_OPERATOR_LIMIT`` states, CSR above). ``noop`` names an action that keeps every state in place (the paper's
     a_⊥, Section IV-A) when there is one. Its reward is read from ``rewards`` like any
     other action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
 
@@ -46,7 +48,12 @@ class PSOMDP:
         self.state_names = _validated_names(state_names, self.num_states, "state", "s")
         self.action_names = _validated_names(action_names, self.num_actions, "action", "a")
         self.noop = self._validated_noop(noop)
-        self.transitions_transposed = tuple(matrix.T.tocsr() for matrix in self.transitions)
+        self.dense = self.num_states <= DENSE_OPERATOR_LIMIT
+        self.operators = tuple(matrix.toarray() if self.dense else matrix for matrix in self.transitions)
+        self.operators_transposed = tuple(
+            np.ascontiguousarray(matrix.T) if self.dense else matrix.T.tocsr() for matrix in self.operators
+        )
+        self._stacked = np.stack(self.operators) if self.dense else None
 
     def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
         if noop is None:
@@ -88,7 +95,19 @@ class PSOMDP:
 
     def step_beliefs(self, beliefs: np.ndarray, action: int) -> np.ndarray:
         """Distributions over states after one ``action`` from each row of ``beliefs`` (n, S)."""
-        return np.asarray(self.transitions_transposed[action] @ beliefs.T).T
+        return np.asarray(self.operators_transposed[action] @ beliefs.T).T
+
+    def expected_successor_values(self, values: np.ndarray) -> np.ndarray:
+        """(A, S, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for every action, state and column."""
+        if self.dense:
+            return np.matmul(self._stacked, values)
+        return np.stack([matrix @ values for matrix in self.operators])
+
+    def successor_beliefs(self, beliefs: np.ndarray) -> np.ndarray:
+        """(A, n, S): the distribution after each action from each row of ``beliefs`` (n, S)."""
+        if self.dense:
+            return np.matmul(beliefs, self._stacked)
+        return np.stack([self.step_beliefs(beliefs, action) for action in range(self.num_actions)])
 
     def fingerprint(self) -> str:
         """A hash of T, R and γ (not κ): the identity of the planning problem."""

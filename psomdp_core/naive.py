@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .model import PSOMDP
-from .sequence_mdp import SequenceFamily, policy_iteration, value_iteration
+from .sequence_mdp import policy_iteration, sequence_family, value_iteration
 from .solution import KeptSequences, Solution
 
 ALGORITHMS = ("policy_iteration", "value_iteration")
@@ -21,28 +21,36 @@ class NaiveSolver:
     Backups stream over the first action, so memory stays near ``2·|S|·|A|^(κ−1)`` floats
     and ``T^κ`` is never stored. ``keep_q_values`` returns the final Q-value of every
     (state, sequence) pair in ``Solution.kept`` (|S|·|A|^κ rows); otherwise only each
-    state's chosen sequence is kept.
+    state's chosen sequence is kept. ``warm_start_sweeps`` value-iteration sweeps from 0
+    choose the first policy of policy iteration (cheap where a sweep is, e.g. |A| actions).
     """
 
     tolerance: float = 1e-9
     algorithm: str = "policy_iteration"
     keep_q_values: bool = False
+    warm_start_sweeps: int = 0
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
         if not self.tolerance > 0:
             raise ValueError(f"tolerance must be positive, got {self.tolerance!r}")
+        if isinstance(self.warm_start_sweeps, bool) or not isinstance(self.warm_start_sweeps, int) or (
+            self.warm_start_sweeps < 0
+        ):
+            raise ValueError(f"warm_start_sweeps must be a non-negative integer, got {self.warm_start_sweeps!r}")
 
     def solve(self, model: PSOMDP) -> Solution:
-        return solve_sequence_family(self, SequenceFamily(model, model.kappa), f"naive {self.algorithm}")
+        return solve_sequence_family(self, sequence_family(model, model.kappa), f"naive {self.algorithm}")
 
 
-def solve_sequence_family(solver: NaiveSolver, family: SequenceFamily, name: str) -> Solution:
-    """Solve every sequence of ``family`` with ``solver``'s algorithm into a Solution."""
+def solve_sequence_family(solver: NaiveSolver, family, name: str) -> Solution:
+    """Solve every sequence of ``family`` (from :func:`sequence_family`) with ``solver``'s algorithm."""
     model = family.model
     start = np.zeros(model.num_states)
     if solver.algorithm == "policy_iteration":
+        for _ in range(solver.warm_start_sweeps):
+            start, _ = family.improve(start)
         _, initial_choices = family.improve(start)
         solved = policy_iteration(family, initial_choices, solver.tolerance)
     else:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Tuple
 
 import numpy as np
+import scipy.sparse as sp
 
 from .composition import backup_all_sequences, best_sequence_backups, compose_sequences
 from .model import PSOMDP
@@ -122,6 +123,48 @@ class CandidateRows:
         return group_best(self.backups(values), self.group_starts, self.states)
 
 
+class AtomicActions:
+    """The one-step MDP ⟨S, A, T, R⟩ with γ: sequences of length 1, stored as one
+    (A·S, S) matrix so that evaluation and improvement are a few array operations."""
+
+    def __init__(self, model: PSOMDP) -> None:
+        self.model = model
+        self.step_discount = model.discount
+        self.stacked = np.stack(model.operators) if model.dense else sp.vstack(model.transitions, format="csr")
+
+    def sequences(self, choices: np.ndarray) -> np.ndarray:
+        """The chosen actions as sequences of length 1."""
+        return np.asarray(choices, dtype=np.int64)[:, None]
+
+    def evaluate(self, choices: np.ndarray) -> np.ndarray:
+        """Exact value of the stationary policy ``choices``."""
+        states = np.arange(self.model.num_states)
+        if self.model.dense:
+            transitions = self.stacked[choices, states]
+        else:
+            transitions = self.stacked[choices * self.model.num_states + states].toarray()
+        return evaluate_policy(transitions, self.model.rewards[states, choices], self.step_discount)
+
+    prefix_length = 1
+
+    def all_backups(self, values: np.ndarray) -> np.ndarray:
+        """(S, A): ``R(s, a) + γ Σ T(s2 | s, a) V(s2)``."""
+        return self.model.rewards + self.step_discount * self.model.expected_successor_values(values).T
+
+    def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Per state, the best one-step backup and its action."""
+        backups = self.all_backups(values)
+        best = np.argmax(backups, axis=1)
+        return backups[np.arange(self.model.num_states), best], best
+
+
+def sequence_family(model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] = ()):
+    """All sequences of ``prefix_length`` free actions then ``suffix``, in the fastest form."""
+    if prefix_length == 1 and not suffix:
+        return AtomicActions(model)
+    return SequenceFamily(model, prefix_length, suffix)
+
+
 def group_starts(groups: np.ndarray, num_groups: int) -> np.ndarray:
     """Index of the first row of each group, for rows sorted by group."""
     counts = np.bincount(groups, minlength=num_groups)
@@ -132,8 +175,10 @@ def group_best(values: np.ndarray, group_starts: np.ndarray, groups: np.ndarray)
     """For rows sorted into contiguous groups: each group's maximum and the first row attaining it."""
     maxima = np.maximum.reduceat(values, group_starts)
     attaining = np.flatnonzero(values >= maxima[groups])
-    first = attaining[np.unique(groups[attaining], return_index=True)[1]]
-    return maxima, first
+    attaining_groups = groups[attaining]
+    first = np.ones(attaining.shape[0], dtype=bool)
+    first[1:] = attaining_groups[1:] != attaining_groups[:-1]
+    return maxima, attaining[first]
 
 
 def evaluate_policy(beliefs: np.ndarray, rewards: np.ndarray, step_discount: float) -> np.ndarray:

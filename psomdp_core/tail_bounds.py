@@ -27,13 +27,18 @@ def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarra
 def tail_upper_bounds(model: PSOMDP, terminal_upper: np.ndarray, horizon: int, chunk: int) -> np.ndarray:
     """(horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
 
-    Row 0 is ``terminal_upper`` itself; row m is ``min_{1 ≤ j ≤ min(m, chunk)} OL_j(row m − j)``.
+    Row 0 is ``terminal_upper`` itself. Up to ``chunk``, row m is ``OL_m(row 0)``: the
+    exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
+    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ chunk} OL_j(row m − j)``.
     """
     bounds = np.empty((horizon + 1, model.num_states))
     bounds[0] = terminal_upper
-    pending = {}
-    for remaining in range(1, horizon + 1):
-        pending[remaining - 1] = open_loop_backups(model, min(chunk, horizon - remaining + 1), bounds[remaining - 1])
-        candidates = [pending[remaining - j][j - 1] for j in range(1, min(remaining, chunk) + 1)]
-        bounds[remaining] = np.min(candidates, axis=0)
+    exact = open_loop_backups(model, min(chunk, horizon), terminal_upper)
+    bounds[1 : len(exact) + 1] = exact
+    passes = {}
+    for remaining in range(chunk + 1, horizon + 1):
+        for start in range(remaining - chunk, remaining):
+            if start not in passes:
+                passes[start] = open_loop_backups(model, min(chunk, horizon - start), bounds[start])
+        bounds[remaining] = np.min([passes[remaining - j][j - 1] for j in range(1, chunk + 1)], axis=0)
     return bounds

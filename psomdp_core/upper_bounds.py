@@ -13,7 +13,7 @@ import numpy as np
 from .composition import backup_all_sequences, best_sequence_backups, compose_sequences
 from .model import PSOMDP
 from .naive import NaiveSolver, solve_sequence_family
-from .sequence_mdp import ROUNDING, SequenceFamily, value_scale
+from .sequence_mdp import ROUNDING, sequence_family, value_scale
 from .sequences import decode_sequences
 from .solution import KeptSequences, Solution
 
@@ -28,7 +28,7 @@ def extra_checkin_upper_bound(model: PSOMDP, period: int, solver: NaiveSolver = 
         raise ValueError(f"period must be a positive integer, got {period!r}")
     if model.kappa % period:
         raise ValueError(f"period {period} does not divide kappa {model.kappa}: B = {{{period}}} is not composable")
-    return solve_sequence_family(solver, SequenceFamily(model, int(period)), f"upper bound B={{{period}}}")
+    return solve_sequence_family(solver, sequence_family(model, int(period)), f"upper bound B={{{period}}}")
 
 
 def omniscient_upper_bound(model: PSOMDP, solver: NaiveSolver = NaiveSolver()) -> Solution:
