@@ -35,7 +35,7 @@ import numpy as np
 from .composition import backup_all_sequences, compose_sequences, expand_rows, extend_rows
 from .model import PSOMDP
 from .naive import NaiveSolver
-from .sequence_mdp import ROUNDING, evaluate_policy, group_best, group_starts, value_scale
+from .sequence_mdp import ROUNDING, evaluate_policy, group_best, group_starts
 from .sequences import decode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
@@ -65,13 +65,13 @@ class BranchAndBoundSolver:
 
     def solve(self, model: PSOMDP) -> Solution:
         period_discount = model.discount**model.kappa
-        slack = max(self.tolerance * (1.0 - period_discount) / 2.0, ROUNDING * value_scale(model))
         chunk = min(self.lookahead, model.kappa)
         sweeps = int(np.ceil(1.0 / (1.0 - model.discount)))
         omniscient = omniscient_upper_bound(model, NaiveSolver(self.tolerance, warm_start_sweeps=sweeps))
         plans = rollout_plans(model, omniscient.values, chunk)
         for iteration in range(1, self.max_iterations + 1):
             values = evaluate_plans(model, plans)
+            slack = max(self.tolerance * (1.0 - period_discount) / 2.0, ROUNDING * (float(np.max(np.abs(values))) + 1.0))
             search = PrefixSearch(model, plans, values, chunk, slack)
             improving = search.best_values > values + slack
             if not improving.any():
@@ -80,13 +80,12 @@ class BranchAndBoundSolver:
         else:
             raise RuntimeError(f"branch and bound did not converge in {self.max_iterations} iterations")
         residual = float(np.max(search.best_values - values)) + slack
-        rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
         return Solution(
             values=values,
             plans=plans,
             kept=KeptSequences(search.states, search.codes, search.q_values, model.kappa),
             iterations=iteration,
-            error_bound=(max(residual, 0.0) + rounding) / (1.0 - period_discount),
+            error_bound=(max(residual, 0.0) + slack) / (1.0 - period_discount),
             solver="branch and bound",
             levels=tuple(search.levels),
         )
@@ -169,7 +168,7 @@ class PrefixSearch:
                     survivors=int(states.shape[0]),
                     survivors_per_state=np.bincount(states, minlength=model.num_states),
                     seconds=time.perf_counter() - started,
-                    gap=float(np.max(self._best_upper - self._best_lower)),
+                    gap=max(float(np.max(self._best_upper - self._best_lower)), 0.0),
                 )
             )
         self.states, self.codes, self.q_values = states, codes, lower_rows[keep]

@@ -1,2 +1,240 @@
-def main():
-    print("hi")
+"""The ``psomdp`` command: solve a PSO-MDP file, tabulate its bounds, value check-ins, sweep κ.
+
+Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
+:mod:`psomdp_core.problem`); ``--kappa`` and ``--discount`` override the file's values.
+Bad arguments and bad files end the command with one line ``psomdp: error: …`` on stderr
+and a non-zero exit status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+from typing import List, NoReturn, Optional, Sequence
+
+
+from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
+from psomdp_core.lower_bounds import dilatory_lower_bound
+from psomdp_core.model import PSOMDP
+from psomdp_core.policy_io import policy_from_solution, save_policy
+from psomdp_core.problem import Problem, load_problem
+from psomdp_core.sequences import format_sequence
+from psomdp_core.solution import Solution
+from psomdp_core.upper_bounds import (
+    announced_checkin_value,
+    extra_checkin_upper_bound,
+    general_upper_bound,
+    unannounced_checkin_value,
+)
+
+PROGRAM = "psomdp"
+SOLVERS = {"bnb": BranchAndBoundSolver, "naive": NaiveSolver}
+EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """A command line that does not parse."""
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """An ArgumentParser that raises UsageError instead of printing usage and exiting."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run the ``psomdp`` command line; returns the exit status."""
+    try:
+        arguments = build_parser().parse_args(argv)
+        arguments.run(arguments)
+    except BrokenPipeError:
+        # The reader of stdout went away (e.g. ``| head``): stop quietly, as other tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_ERROR
+    except (UsageError, ValueError, OSError, RuntimeError) as error:
+        print(f"{PROGRAM}: error: {' '.join(describe_error(error).split())}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"{PROGRAM}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def describe_error(error: Exception) -> str:
+    """One line for an error: OSErrors as 'reason: file', others as their message."""
+    if isinstance(error, OSError) and error.strerror and error.filename:
+        return f"{error.strerror}: {error.filename}"
+    return str(error) or type(error).__name__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineArgumentParser(
+        prog=PROGRAM, description="Plan under periodic observations: solve a PSO-MDP, its bounds and check-in values."
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    problem = OneLineArgumentParser(add_help=False)
+    problem.add_argument("problem", metavar="MAP_OR_MODEL", help="grid map (.yaml/.yml) or model archive (.npz)")
+    problem.add_argument("--discount", type=float, help="discount factor γ in [0, 1) (overrides the file)")
+    problem.add_argument("--method", choices=sorted(SOLVERS), default="bnb", help="solver for U* (default: bnb)")
+    kappa = OneLineArgumentParser(add_help=False)
+    kappa.add_argument("--kappa", type=int, help="check-in period κ (overrides the file)")
+
+    solve_command = commands.add_parser("solve", parents=[problem, kappa], help="solve; print the start state's plan")
+    solve_command.add_argument("--out", metavar="POLICY.npz", help="write the solved policy to this file")
+    solve_command.set_defaults(run=run_solve)
+
+    bounds = commands.add_parser("bounds", parents=[problem, kappa], help="U* and its upper and lower bounds per state")
+    bounds.add_argument(
+        "--checkin-times",
+        type=integer_list,
+        metavar="L1,L2,...",
+        help="composable set B of extra check-in times for the general upper bound (default ⌊κ/2⌋,⌈κ/2⌉)",
+    )
+    bounds.set_defaults(run=run_bounds)
+
+    voi = commands.add_parser("voi", parents=[problem, kappa], help="value of a bonus or announced check-in per state")
+    voi.add_argument("--tau", type=int, required=True, help="offset τ of the extra check-in, 1 ≤ τ < κ")
+    voi.set_defaults(run=run_voi)
+
+    sweep = commands.add_parser("sweep", parents=[problem], help="the start state's value for each κ")
+    sweep.add_argument("--kappa", type=kappa_values, required=True, metavar="K|A..B|K1,K2,...", help="periods to solve")
+    sweep.set_defaults(run=run_sweep)
+    return parser
+
+
+def kappa_values(text: str) -> List[int]:
+    """``"K"``, ``"A..B"`` (inclusive) or ``"K1,K2,..."`` as a list of periods."""
+    if ".." not in text:
+        return integer_list(text)
+    try:
+        first, last = (int(part) for part in text.split(".."))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a range A..B of integers, got {text!r}") from None
+    if first > last:
+        raise argparse.ArgumentTypeError(f"the range {text!r} is empty")
+    return list(range(first, last + 1))
+
+
+def integer_list(text: str) -> List[int]:
+    """``"L1,L2,..."`` as a list of integers."""
+    try:
+        return [int(part) for part in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+
+
+def run_solve(arguments: argparse.Namespace) -> None:
+    problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
+    if arguments.out and not Path(arguments.out).parent.is_dir():
+        raise ValueError(f"cannot write {arguments.out}: its directory does not exist")
+    solution, seconds = timed_solve(arguments.method, problem.model)
+    model, start = problem.model, problem.start_state
+    print(describe_problem(problem))
+    print(f"start {model.state_names[start]}: U* = {solution.values[start]:.6f}")
+    print(f"plan: {format_sequence(solution.plans[start], model.action_names)}")
+    print(f"solver: {solution.solver}, {seconds:.3f} s, error bound {solution.error_bound:.2e}")
+    if arguments.out:
+        cells = None if problem.grid is None else problem.grid.cells
+        save_policy(arguments.out, policy_from_solution(model, solution, cells=cells))
+        print(f"policy written to {arguments.out}")
+
+
+def run_bounds(arguments: argparse.Namespace) -> None:
+    problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
+    model = problem.model
+    kappa = model.kappa
+    optimal, _ = timed_solve(arguments.method, model)
+    columns = {"U*": optimal.values}
+    periods = [period for period in range(1, kappa) if kappa % period == 0]
+    for period in periods:
+        columns[f"UB B={{{period}}}"] = extra_checkin_upper_bound(model, period).values
+    times = sorted(set(arguments.checkin_times or [kappa // 2, (kappa + 1) // 2]))
+    if kappa > 1 and not (len(times) == 1 and times[0] in periods):
+        columns[f"UB B={{{','.join(map(str, times))}}}"] = general_upper_bound(model, times).values
+    if model.noop is not None:
+        for tau in range(1, kappa):
+            columns[f"LB dilatory tau={tau}"] = dilatory_lower_bound(model, tau).values
+    print(describe_problem(problem))
+    print("UB B={l}: extra check-ins every l ticks (B={1}: omniscient); LB: tau planned ticks, then no-ops")
+    if model.noop is None:
+        print("no dilatory lower bounds: the model has no no-op action")
+    print_state_table(problem, columns)
+
+
+def run_voi(arguments: argparse.Namespace) -> None:
+    problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
+    optimal, _ = timed_solve(arguments.method, problem.model)
+    tau = arguments.tau
+    columns = {
+        "U*": optimal.values,
+        f"unannounced tau={tau}": unannounced_checkin_value(problem.model, tau, optimal),
+        f"announced tau={tau}": announced_checkin_value(problem.model, tau, optimal),
+    }
+    print(describe_problem(problem))
+    print(f"value at a check-in when the state is also revealed {tau} ticks later, unannounced or announced")
+    print_state_table(problem, columns)
+
+
+def run_sweep(arguments: argparse.Namespace) -> None:
+    base = load_problem(arguments.problem, kappa=arguments.kappa[0], discount=arguments.discount)
+    start = base.start_state
+    print(describe_problem(base, with_kappa=False))
+    print(f"start {base.model.state_names[start]}")
+    rows = []
+    for kappa in arguments.kappa:
+        model = base.model.with_kappa(kappa)
+        solution, seconds = timed_solve(arguments.method, model)
+        plan = format_sequence(solution.plans[start], model.action_names)
+        rows.append([str(kappa), f"{solution.values[start]:.6f}", f"{seconds:.3f}", plan])
+    print_table(["kappa", "U*(start)", "seconds", "plan"], rows)
+
+
+def timed_solve(method: str, model: PSOMDP) -> tuple:
+    """(U* Solution, seconds) from the solver named ``method``."""
+    started = time.perf_counter()
+    solution: Solution = solve(SOLVERS[method](), model)
+    return solution, time.perf_counter() - started
+
+
+def describe_problem(problem: Problem, with_kappa: bool = True) -> str:
+    model = problem.model
+    name = problem.grid.name if problem.grid is not None else problem.source.name
+    period = f"kappa {model.kappa}, " if with_kappa else ""
+    return f"{name}: {model.num_states} states, {model.num_actions} actions, {period}discount {model.discount}"
+
+
+def state_label(problem: Problem, state: int) -> str:
+    """The state's name, marked ``[start]`` / ``[goal]`` where it is one."""
+    marks = []
+    if state == problem.start_state:
+        marks.append("[start]")
+    if problem.grid is not None and state in problem.grid.goal_states:
+        marks.append("[goal]")
+    return " ".join([problem.model.state_names[state], *marks])
+
+
+def print_state_table(problem: Problem, columns: dict) -> None:
+    """One row per state: its label, then each column's value."""
+    rows = [
+        [state_label(problem, state), *(f"{values[state]:.4f}" for values in columns.values())]
+        for state in range(problem.model.num_states)
+    ]
+    print_table(["state", *columns], rows)
+
+
+def print_table(headers: List[str], rows: List[List[str]]) -> None:
+    """Left-aligned first column, right-aligned others, two spaces apart."""
+    widths = [max(len(row[column]) for row in [headers, *rows]) for column in range(len(headers))]
+    for row in [headers, *rows]:
+        cells = [row[0].ljust(widths[0]), *(cell.rjust(width) for cell, width in zip(row[1:], widths[1:]))]
+        print("  ".join(cells).rstrip())
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -59,7 +59,7 @@ class PSOMDP:
         if noop is None:
             return None
         if not isinstance(noop, numbers.Integral) or not 0 <= noop < self.num_actions:
-            raise ValueError(f"noop must be an action index in [0, {self.num_actions}), got {noop!r}")
+            raise ValueError(f"noop must be an action index in [0, {self.num_actions}), got {shown(noop)}")
         stays = self.transitions[noop] - sp.identity(self.num_states, format="csr")
         if stays.nnz and abs(stays).max() > ROW_SUM_TOLERANCE:
             raise ValueError(
@@ -130,19 +130,24 @@ class PSOMDP:
         )
 
 
+def shown(value: object) -> str:
+    """``repr`` of a value for an error message, numpy scalars shown as plain numbers."""
+    return repr(value.item() if isinstance(value, np.generic) else value)
+
+
 def validated_kappa(kappa: object) -> int:
     """κ as an int, or ValueError: it must be a positive integer."""
     if isinstance(kappa, bool) or not isinstance(kappa, numbers.Integral) or kappa < 1:
-        raise ValueError(f"kappa must be a positive integer, got {kappa!r}")
+        raise ValueError(f"kappa must be a positive integer, got {shown(kappa)}")
     return int(kappa)
 
 
 def validated_discount(discount: object) -> float:
     """γ as a float, or ValueError: it must lie in [0, 1)."""
     if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
-        raise ValueError(f"discount must be a number in [0, 1), got {discount!r}")
+        raise ValueError(f"discount must be a number in [0, 1), got {shown(discount)}")
     if not (0.0 <= float(discount) < 1.0):
-        raise ValueError(f"discount must lie in [0, 1), got {discount!r}")
+        raise ValueError(f"discount must lie in [0, 1), got {shown(discount)}")
     return float(discount)
 
 
@@ -174,7 +179,7 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
         bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOLERANCE)
         if bad.size:
             raise ValueError(
-                f"transitions[{action}] row {int(bad[0])} sums to {sums[bad[0]]!r}, not 1 "
+                f"transitions[{action}] row {int(bad[0])} sums to {shown(sums[bad[0]])}, not 1 "
                 f"(tolerance {ROW_SUM_TOLERANCE})"
             )
         matrix.eliminate_zeros()
@@ -189,7 +194,7 @@ def _validated_rewards(rewards: np.ndarray, num_states: int, num_actions: int) -
         raise ValueError(f"rewards must have shape (S, A) = ({num_states}, {num_actions}), got {rewards.shape}")
     if not np.all(np.isfinite(rewards)):
         state, action = np.argwhere(~np.isfinite(rewards))[0]
-        raise ValueError(f"rewards[{state}, {action}] is not finite: {rewards[state, action]!r}")
+        raise ValueError(f"rewards[{state}, {action}] is not finite: {shown(rewards[state, action])}")
     rewards.setflags(write=False)
     return rewards
 

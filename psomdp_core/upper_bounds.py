@@ -96,7 +96,7 @@ def general_upper_bound(
         plans=decode_sequences(codes, length, model.num_actions),
         kept=KeptSequences(states, codes, values, length),
         iterations=iteration,
-        error_bound=contraction / (1.0 - contraction) * change + ROUNDING * value_scale(model),
+        error_bound=contraction / (1.0 - contraction) * change + ROUNDING * float(np.max(np.abs(bounds[kappa]))),
         solver=f"upper bound B={set(times)}",
     )
 

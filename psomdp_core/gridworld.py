@@ -1,0 +1,323 @@
+"""Grid-world navigation PSO-MDPs (the paper's rover maps, Section VI and Fig. 2).
+
+A map is a rectangle of cells: ``.`` free, ``#`` obstacle, ``G`` goal, ``S`` the start
+(a free cell). The states are the non-obstacle cells in row-major order. The actions are
+the headings N, E, S, W and a no-op. A move reaches the intended neighbour with
+probability ``1 − stay − drift_left − drift_right``, stays put with probability ``stay``
+and slips one cell perpendicular to the heading, to its left or right, with
+``drift_left`` / ``drift_right``. An outcome that would enter an obstacle or leave the map
+leaves the rover in place and costs ``collision`` on top of ``step``, so
+``R(s, a) = step + collision · P(blocked | s, a)``. The no-op keeps a non-goal cell in
+place with reward 0. Goal cells are absorbing and pay ``goal`` for every action.
+
+Map frame: origin at the lower-left corner of the grid, x along the columns, y up; text
+row 0 is the top row.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import ClassVar, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+import scipy.sparse as sp
+import yaml
+
+from psomdp_core.file_schema import check_keys
+from psomdp_core.model import PSOMDP, validated_discount, validated_kappa
+
+ACTION_NAMES = ("N", "E", "S", "W", "noop")
+NOOP_ACTION = 4
+HEADING_OFFSETS = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]])  # (Δrow, Δcol) of N, E, S, W
+
+FREE, OBSTACLE, GOAL, START = ".", "#", "G", "S"
+MAP_CHARACTERS = FREE + OBSTACLE + GOAL + START
+
+MAP_KEYS = ("name", "cell_size", "grid", "noise", "rewards", "discount", "kappa")
+NOISE_KEYS = ("stay", "drift_left", "drift_right")
+REWARD_KEYS = ("goal", "step", "collision")
+
+PathLike = Union[str, Path]
+
+
+class MapFileError(ValueError):
+    """A map file that cannot be read as a grid world; the message names the file and the bad value."""
+
+
+@dataclass(frozen=True)
+class MotionNoise:
+    """How a move goes astray: stays put, or slips perpendicular to its heading."""
+
+    stay: float
+    drift_left: float
+    drift_right: float
+
+    def __post_init__(self) -> None:
+        for key in NOISE_KEYS:
+            probability = getattr(self, key)
+            _validated_real(probability, f"noise.{key}")
+            if not 0.0 <= probability <= 1.0:
+                raise ValueError(f"noise.{key} must be a probability in [0, 1], got {probability!r}")
+        total = self.stay + self.drift_left + self.drift_right
+        if total > 1.0:
+            raise ValueError(f"noise.stay + noise.drift_left + noise.drift_right must not exceed 1, got {total!r}")
+
+    @property
+    def intended(self) -> float:
+        """Probability that a move reaches the intended neighbour (if it is free)."""
+        return max(0.0, 1.0 - self.stay - self.drift_left - self.drift_right)
+
+
+@dataclass(frozen=True)
+class GridRewards:
+    """Reward for an action taken at a goal, per move, and per blocked outcome."""
+
+    goal: float
+    step: float
+    collision: float
+
+    def __post_init__(self) -> None:
+        for key in REWARD_KEYS:
+            _validated_real(getattr(self, key), f"rewards.{key}")
+
+
+@dataclass(frozen=True, eq=False)
+class GridWorld:
+    """A grid map together with its PSO-MDP.
+
+    ``cells[s]`` is the (row, col) of state s. The no-op ``GridWorld.noop_action`` is
+    ``model.noop``: it keeps every cell in place, with reward 0 except at a goal.
+    """
+
+    noop_action: ClassVar[int] = NOOP_ACTION
+
+    name: str
+    cell_size: float
+    rows: Tuple[str, ...]
+    cells: np.ndarray
+    start_state: int
+    goal_states: np.ndarray
+    model: PSOMDP
+    _state_grid: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        state_grid = _state_grid((len(self.rows), len(self.rows[0])), self.cells)
+        for array in (self.cells, self.goal_states, state_grid):
+            array.setflags(write=False)
+        object.__setattr__(self, "_state_grid", state_grid)
+
+    @property
+    def num_rows(self) -> int:
+        return self._state_grid.shape[0]
+
+    @property
+    def num_cols(self) -> int:
+        return self._state_grid.shape[1]
+
+    def state_at(self, row: int, col: int) -> int:
+        """The state of cell (row, col); ValueError outside the map or on an obstacle."""
+        if not (0 <= row < self.num_rows and 0 <= col < self.num_cols):
+            raise ValueError(f"cell ({row}, {col}) is outside the {self.num_rows}x{self.num_cols} map {self.name!r}")
+        state = int(self._state_grid[row, col])
+        if state < 0:
+            raise ValueError(f"cell ({row}, {col}) of map {self.name!r} is an obstacle")
+        return state
+
+    def position_of(self, state: int) -> Tuple[float, float]:
+        """(x, y) in metres of the centre of ``state``'s cell in the map frame."""
+        if not 0 <= state < len(self.cells):
+            raise ValueError(f"state must lie in [0, {len(self.cells)}), got {state}")
+        row, col = self.cells[state]
+        return (float((col + 0.5) * self.cell_size), float((self.num_rows - 1 - row + 0.5) * self.cell_size))
+
+    def state_at_position(self, x: float, y: float) -> int:
+        """The state whose cell contains the map-frame point (x, y) in metres."""
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"position ({x}, {y}) m is not finite")
+        col = math.floor(x / self.cell_size)
+        row = self.num_rows - 1 - math.floor(y / self.cell_size)
+        try:
+            return self.state_at(row, col)
+        except ValueError as error:
+            raise ValueError(f"position ({x}, {y}) m: {error}") from None
+
+
+def build_grid_world(
+    rows: Sequence[str],
+    noise: MotionNoise,
+    rewards: GridRewards,
+    kappa: int,
+    discount: float,
+    name: str = "grid",
+    cell_size: float = 1.0,
+) -> GridWorld:
+    """The grid world of the text ``rows`` (one string per map row, top row first)."""
+    rows = _validated_rows(rows)
+    _validated_real(cell_size, "cell_size")
+    if not cell_size > 0.0:
+        raise ValueError(f"cell_size must be positive, got {cell_size!r}")
+    characters = np.array([list(row) for row in rows])
+    cells = np.argwhere(characters != OBSTACLE)
+    state_characters = characters[cells[:, 0], cells[:, 1]]
+    goal_mask = state_characters == GOAL
+    transitions, reward_table = _grid_dynamics(_state_grid(characters.shape, cells), cells, goal_mask, noise, rewards)
+    model = PSOMDP(
+        transitions,
+        reward_table,
+        kappa=kappa,
+        discount=discount,
+        noop=NOOP_ACTION,
+        state_names=[f"({row},{col})" for row, col in cells],
+        action_names=ACTION_NAMES,
+    )
+    return GridWorld(
+        name=str(name),
+        cell_size=float(cell_size),
+        rows=rows,
+        cells=cells,
+        start_state=int(np.flatnonzero(state_characters == START)[0]),
+        goal_states=np.flatnonzero(goal_mask),
+        model=model,
+    )
+
+
+def load_map(path: PathLike, kappa: Optional[int] = None, discount: Optional[float] = None) -> GridWorld:
+    """The grid world of a map YAML file; ``kappa`` / ``discount`` override the file's values.
+
+    Raises MapFileError for a file that is not a valid map, ValueError for a bad override,
+    OSError when the file cannot be read.
+    """
+    path = Path(path)
+    overrides = {}
+    if kappa is not None:
+        overrides["kappa"] = validated_kappa(kappa)
+    if discount is not None:
+        overrides["discount"] = validated_discount(discount)
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as error:
+        raise MapFileError(f"{path}: not valid YAML: {' '.join(str(error).split())}") from None
+    except UnicodeDecodeError as error:
+        raise MapFileError(f"{path}: not UTF-8 text ({error.reason} at byte {error.start})") from None
+    try:
+        return build_grid_world(**{**_map_arguments(document), **overrides})
+    except ValueError as error:
+        raise MapFileError(f"{path}: {error}") from None
+
+
+def _map_arguments(document: object) -> dict:
+    """build_grid_world arguments from a parsed map document, checking its schema."""
+    section = _validated_section(document, "the map", MAP_KEYS)
+    name = section["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"name must be a non-empty string, got {name!r}")
+    grid = section["grid"]
+    if not isinstance(grid, str):
+        raise ValueError(f"grid must be a block of text rows, got {grid!r}")
+    noise = _validated_section(section["noise"], "noise", NOISE_KEYS)
+    rewards = _validated_section(section["rewards"], "rewards", REWARD_KEYS)
+    return dict(
+        rows=grid.splitlines(),
+        noise=MotionNoise(**noise),
+        rewards=GridRewards(**rewards),
+        kappa=validated_kappa(section["kappa"]),
+        discount=validated_discount(section["discount"]),
+        name=name,
+        cell_size=section["cell_size"],
+    )
+
+
+def _validated_section(section: object, what: str, keys: Tuple[str, ...]) -> Mapping:
+    if not isinstance(section, Mapping):
+        raise ValueError(f"{what} must be a mapping with keys {', '.join(keys)}, got {section!r}")
+    check_keys(section, required=keys, optional=(), what=what)
+    return section
+
+
+def _validated_real(value: object, what: str) -> None:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise ValueError(f"{what} must be a finite number, got {value!r}")
+
+
+def _validated_rows(rows: Sequence[str]) -> Tuple[str, ...]:
+    rows = tuple(rows)
+    if not any(rows):
+        raise ValueError("grid must have at least one non-empty row")
+    for index, row in enumerate(rows):
+        if len(row) != len(rows[0]):
+            raise ValueError(
+                f"grid is not rectangular: row {index} {row!r} has {len(row)} cells, row 0 has {len(rows[0])}"
+            )
+        for col, character in enumerate(row):
+            if character not in MAP_CHARACTERS:
+                raise ValueError(
+                    f"unknown character {character!r} at row {index}, column {col} "
+                    f"(allowed: {' '.join(MAP_CHARACTERS)})"
+                )
+    starts = [(index, col) for index, row in enumerate(rows) for col, character in enumerate(row) if character == START]
+    if len(starts) != 1:
+        where = " at " + ", ".join(f"({row}, {col})" for row, col in starts) if starts else ""
+        raise ValueError(f"grid must have exactly one start cell {START!r}, found {len(starts)}{where}")
+    return rows
+
+
+def _grid_dynamics(
+    state_grid: np.ndarray,
+    cells: np.ndarray,
+    goal_mask: np.ndarray,
+    noise: MotionNoise,
+    rewards: GridRewards,
+) -> Tuple[list, np.ndarray]:
+    """Per-action CSR transitions and the (S, A) reward table of the grid world."""
+    num_states = len(cells)
+    states = np.arange(num_states)
+    moving = states[~goal_mask]
+    goals = states[goal_mask]
+    reward_table = np.zeros((num_states, len(ACTION_NAMES)))
+    reward_table[goals, :] = rewards.goal
+    transitions = []
+    for heading in range(len(HEADING_OFFSETS)):
+        outcomes = (
+            (heading, noise.intended),
+            ((heading - 1) % 4, noise.drift_left),
+            ((heading + 1) % 4, noise.drift_right),
+        )
+        sources = [moving, goals]
+        targets = [moving, goals]
+        probabilities = [np.full(moving.size, noise.stay), np.ones(goals.size)]
+        blocked_probability = np.zeros(moving.size)
+        for direction, probability in outcomes:
+            neighbours = _neighbour_states(state_grid, cells[moving], HEADING_OFFSETS[direction])
+            blocked = neighbours < 0
+            blocked_probability += probability * blocked
+            sources.append(moving)
+            targets.append(np.where(blocked, moving, neighbours))
+            probabilities.append(np.full(moving.size, probability))
+        reward_table[moving, heading] = rewards.step + rewards.collision * blocked_probability
+        transitions.append(
+            sp.csr_matrix(
+                (np.concatenate(probabilities), (np.concatenate(sources), np.concatenate(targets))),
+                shape=(num_states, num_states),
+            )
+        )
+    transitions.append(sp.identity(num_states, format="csr"))
+    return transitions, reward_table
+
+
+def _neighbour_states(state_grid: np.ndarray, cells: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """State of the cell at ``offset`` from each of ``cells``, or -1 off the map / on an obstacle."""
+    neighbours = cells + offset
+    inside = np.all((neighbours >= 0) & (neighbours < state_grid.shape), axis=1)
+    states = np.full(len(cells), -1, dtype=np.int64)
+    states[inside] = state_grid[neighbours[inside, 0], neighbours[inside, 1]]
+    return states
+
+
+def _state_grid(shape: Tuple[int, int], cells: np.ndarray) -> np.ndarray:
+    """(rows, cols) array of the state of each cell, -1 on obstacles."""
+    state_grid = np.full(shape, -1, dtype=np.int64)
+    state_grid[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
+    return state_grid

@@ -1,0 +1,294 @@
+"""Grid-world maps: hand-computed dynamics, the shipped maps, the map frame and map-file validation."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from psomdp_core.gridworld import (
+    ACTION_NAMES,
+    GridRewards,
+    GridWorld,
+    MapFileError,
+    MotionNoise,
+    build_grid_world,
+    load_map,
+)
+
+MAPS = Path(__file__).resolve().parent.parent / "config" / "maps"
+N, E, S, W, NOOP = range(5)
+PAPER_NOISE = MotionNoise(stay=0.05, drift_left=0.075, drift_right=0.075)
+PAPER_REWARDS = GridRewards(goal=100.0, step=-1.0, collision=-10.0)
+HEADINGS = {N: (-1, 0), E: (0, 1), S: (1, 0), W: (0, -1)}
+LEFT_OF = {N: W, E: N, S: E, W: S}
+RIGHT_OF = {N: E, E: S, S: W, W: N}
+
+VALID_MAP = {
+    "name": "tiny",
+    "cell_size": 0.5,
+    "grid": "S.#\n..G\n",
+    "noise": {"stay": 0.1, "drift_left": 0.1, "drift_right": 0.1},
+    "rewards": {"goal": 10.0, "step": -1.0, "collision": -5.0},
+    "discount": 0.9,
+    "kappa": 2,
+}
+
+
+@pytest.fixture(scope="module")
+def rover_4x7() -> GridWorld:
+    return load_map(MAPS / "rover_4x7.yaml")
+
+
+@pytest.fixture(scope="module")
+def rover_6x11() -> GridWorld:
+    return load_map(MAPS / "rover_6x11.yaml")
+
+
+def row_of(world: GridWorld, action: int, row: int, col: int) -> dict:
+    """{successor cell: probability} of one action from one cell."""
+    matrix = world.model.transitions[action]
+    state = world.state_at(row, col)
+    start, end = matrix.indptr[state], matrix.indptr[state + 1]
+    return {tuple(world.cells[s]): p for s, p in zip(matrix.indices[start:end], matrix.data[start:end])}
+
+
+def reference_dynamics(world: GridWorld, noise: MotionNoise, rewards: GridRewards):
+    """Dense (A, S, S) transitions and (S, A) rewards, cell by cell, straight from the map semantics."""
+    num_states = len(world.cells)
+    transitions = np.zeros((5, num_states, num_states))
+    table = np.zeros((num_states, 5))
+    for state, (row, col) in enumerate(world.cells):
+        if world.rows[row][col] == "G":
+            transitions[:, state, state] = 1.0
+            table[state, :] = rewards.goal
+            continue
+        transitions[NOOP, state, state] = 1.0
+        for heading in HEADINGS:
+            transitions[heading, state, state] += noise.stay
+            table[state, heading] = rewards.step
+            intended = 1.0 - noise.stay - noise.drift_left - noise.drift_right
+            for direction, probability in (
+                (heading, intended),
+                (LEFT_OF[heading], noise.drift_left),
+                (RIGHT_OF[heading], noise.drift_right),
+            ):
+                target_row, target_col = row + HEADINGS[direction][0], col + HEADINGS[direction][1]
+                inside = 0 <= target_row < world.num_rows and 0 <= target_col < world.num_cols
+                if inside and world.rows[target_row][target_col] != "#":
+                    transitions[heading, state, world.state_at(target_row, target_col)] += probability
+                else:
+                    transitions[heading, state, state] += probability
+                    table[state, heading] += rewards.collision * probability
+    return transitions, table
+
+
+def write_map(directory: Path, document: dict, name: str = "map.yaml") -> Path:
+    path = directory / name
+    path.write_text(yaml.safe_dump(document), encoding="utf-8")
+    return path
+
+
+def changed(**changes) -> dict:
+    """VALID_MAP with top-level keys replaced (a value of None removes the key)."""
+    document = {**VALID_MAP, **changes}
+    return {key: value for key, value in document.items() if value is not None}
+
+
+def test_open_cell_moves_and_slips_by_hand(rover_4x7):
+    # (3, 0) is the bottom-left start: west is off the map, north (2, 0) and east (3, 1) are free.
+    assert row_of(rover_4x7, N, 3, 0) == pytest.approx({(2, 0): 0.8, (3, 0): 0.05 + 0.075, (3, 1): 0.075})
+    assert row_of(rover_4x7, E, 3, 0) == pytest.approx({(3, 1): 0.8, (2, 0): 0.075, (3, 0): 0.05 + 0.075})
+    assert row_of(rover_4x7, S, 3, 0) == pytest.approx({(3, 0): 0.05 + 0.8 + 0.075, (3, 1): 0.075})
+    assert row_of(rover_4x7, W, 3, 0) == pytest.approx({(3, 0): 0.05 + 0.8 + 0.075, (2, 0): 0.075})
+
+
+def test_blocked_outcomes_cost_a_collision_each(rover_4x7):
+    start = rover_4x7.state_at(3, 0)
+    rewards = rover_4x7.model.rewards[start]
+    assert rewards[N] == pytest.approx(-1.0 - 10.0 * 0.075)
+    assert rewards[E] == pytest.approx(-1.0 - 10.0 * 0.075)
+    assert rewards[S] == pytest.approx(-1.0 - 10.0 * (0.8 + 0.075))
+    assert rewards[W] == pytest.approx(-1.0 - 10.0 * (0.8 + 0.075))
+    assert rewards[NOOP] == 0.0
+
+
+def test_obstacle_ahead_blocks_the_intended_move(rover_6x11):
+    # East of (3, 4) is the obstacle (3, 5); its left (2, 4) and right (4, 4) are free.
+    assert row_of(rover_6x11, E, 3, 4) == pytest.approx({(3, 4): 0.05 + 0.8, (2, 4): 0.075, (4, 4): 0.075})
+    assert rover_6x11.model.rewards[rover_6x11.state_at(3, 4), E] == pytest.approx(-1.0 - 10.0 * 0.8)
+
+
+def test_goal_is_absorbing_and_pays_for_every_action(rover_6x11):
+    (goal,) = rover_6x11.goal_states
+    assert tuple(rover_6x11.cells[goal]) == (2, 10)
+    for action in range(5):
+        assert row_of(rover_6x11, action, 2, 10) == {(2, 10): 1.0}
+    np.testing.assert_array_equal(rover_6x11.model.rewards[goal], 100.0)
+
+
+@pytest.mark.parametrize("name", ["rover_6x11", "rover_4x7", "counterexample"])
+def test_dynamics_match_a_cell_by_cell_reference(name):
+    world = load_map(MAPS / f"{name}.yaml")
+    document = yaml.safe_load((MAPS / f"{name}.yaml").read_text())
+    transitions, rewards = reference_dynamics(world, MotionNoise(**document["noise"]), GridRewards(**document["rewards"]))
+    np.testing.assert_allclose(world.model.dense_transitions(), transitions, atol=1e-15)
+    np.testing.assert_allclose(world.model.rewards, rewards, atol=1e-12)
+
+
+def test_every_shipped_map_loads():
+    paths = sorted(MAPS.glob("*.yaml"))
+    assert {path.stem for path in paths} >= {"rover_6x11", "rover_4x7", "counterexample"}
+    for path in paths:
+        world = load_map(path)
+        assert world.name == path.stem
+        assert world.model.action_names == ACTION_NAMES
+        assert world.rows[world.cells[world.start_state][0]][world.cells[world.start_state][1]] == "S"
+
+
+@pytest.mark.parametrize(
+    "name, states, kappa, discount, start, goal",
+    [
+        ("rover_6x11", 56, 6, 0.95, (3, 0), (2, 10)),
+        ("rover_4x7", 24, 6, 0.95, (3, 0), (0, 6)),
+        ("counterexample", 59, 3, 0.99, (2, 0), (2, 12)),
+    ],
+)
+def test_shipped_map_sizes(name, states, kappa, discount, start, goal):
+    world = load_map(MAPS / f"{name}.yaml")
+    assert (world.model.num_states, world.model.num_actions) == (states, 5)
+    assert (world.model.kappa, world.model.discount) == (kappa, discount)
+    assert tuple(world.cells[world.start_state]) == start
+    assert [tuple(world.cells[g]) for g in world.goal_states] == [goal]
+
+
+def test_states_are_free_cells_in_row_major_order(rover_4x7):
+    expected = [(r, c) for r, row in enumerate(rover_4x7.rows) for c, ch in enumerate(row) if ch != "#"]
+    assert [tuple(cell) for cell in rover_4x7.cells] == expected
+    assert rover_4x7.model.state_names[0] == "(0,0)"
+
+
+def test_noop_keeps_every_cell_in_place(rover_4x7):
+    assert rover_4x7.model.noop == GridWorld.noop_action == NOOP
+    np.testing.assert_array_equal(rover_4x7.model.transitions[NOOP].toarray(), np.eye(24))
+    free = np.setdiff1d(np.arange(24), rover_4x7.goal_states)
+    np.testing.assert_array_equal(rover_4x7.model.rewards[free, NOOP], 0.0)
+
+
+def test_map_without_goal():
+    world = build_grid_world(["S..", ".#."], PAPER_NOISE, PAPER_REWARDS, kappa=2, discount=0.9)
+    assert world.goal_states.size == 0
+    assert world.model.num_states == 5
+
+
+def test_map_frame_positions_round_trip(rover_4x7):
+    assert rover_4x7.position_of(rover_4x7.state_at(3, 0)) == (0.5, 0.5)
+    assert rover_4x7.position_of(rover_4x7.state_at(0, 6)) == (6.5, 3.5)
+    for state in range(rover_4x7.model.num_states):
+        assert rover_4x7.state_at_position(*rover_4x7.position_of(state)) == state
+    assert rover_4x7.state_at_position(0.01, 0.99) == rover_4x7.state_at(3, 0)
+
+
+def test_map_frame_scales_with_cell_size(tmp_path):
+    world = load_map(write_map(tmp_path, VALID_MAP))
+    assert (world.num_rows, world.num_cols) == (2, 3)
+    assert world.position_of(world.start_state) == (0.25, 0.75)
+    assert world.state_at_position(1.4, 0.1) == world.state_at(1, 2)
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda w: w.state_at(0, 4), r"cell \(0, 4\) of map .rover_4x7. is an obstacle"),
+        (lambda w: w.state_at(4, 0), r"cell \(4, 0\) is outside the 4x7 map"),
+        (lambda w: w.state_at_position(-0.1, 0.5), r"position \(-0.1, 0.5\) m"),
+        (lambda w: w.state_at_position(4.5, 3.5), r"cell \(0, 4\) .* obstacle"),
+        (lambda w: w.position_of(24), r"state must lie in \[0, 24\), got 24"),
+        (lambda w: w.state_at_position(float("inf"), 0.5), r"position \(inf, 0.5\) m is not finite"),
+    ],
+)
+def test_lookups_outside_the_free_cells_are_refused(rover_4x7, call, message):
+    with pytest.raises(ValueError, match=message):
+        call(rover_4x7)
+
+
+def test_kappa_and_discount_arguments_override_the_file():
+    world = load_map(MAPS / "rover_4x7.yaml", kappa=3, discount=0.5)
+    assert (world.model.kappa, world.model.discount) == (3, 0.5)
+
+
+@pytest.mark.parametrize("arguments, message", [({"kappa": 0}, "kappa"), ({"discount": 1.0}, "discount")])
+def test_bad_overrides_are_argument_errors_not_file_errors(arguments, message):
+    with pytest.raises(ValueError, match=message) as raised:
+        load_map(MAPS / "rover_4x7.yaml", **arguments)
+    assert not isinstance(raised.value, MapFileError)
+
+
+@pytest.mark.parametrize(
+    "document, message",
+    [
+        (changed(colour="red"), r"unknown key\(s\) in the map: colour"),
+        (changed(kappa=None), r"missing key\(s\) in the map: kappa"),
+        (changed(noise=None, rewards=None), r"missing key\(s\) in the map: noise, rewards"),
+        (changed(noise={"stay": 0.1, "drift_left": 0.1}), r"missing key\(s\) in noise: drift_right"),
+        (changed(noise={**VALID_MAP["noise"], "slip": 0.1}), r"unknown key\(s\) in noise: slip"),
+        (changed(rewards={**VALID_MAP["rewards"], "bonus": 1.0}), r"unknown key\(s\) in rewards: bonus"),
+        (changed(noise=[0.1, 0.1, 0.1]), r"noise must be a mapping .*\[0.1, 0.1, 0.1\]"),
+        (changed(grid="S.#\n..\n"), r"not rectangular: row 1 '\.\.' has 2 cells, row 0 has 3"),
+        (changed(grid="S.#\n\n..G\n"), r"not rectangular: row 1 '' has 0 cells"),
+        (changed(grid=""), "at least one non-empty row"),
+        (changed(grid=12), "grid must be a block of text rows, got 12"),
+        (changed(grid="..#\n..G\n"), r"exactly one start cell 'S', found 0"),
+        (changed(grid="S.#\n.SG\n"), r"exactly one start cell 'S', found 2 at \(0, 0\), \(1, 1\)"),
+        (changed(grid="S.#\n.xG\n"), r"unknown character 'x' at row 1, column 1"),
+        (changed(grid="S.# \n..G \n"), r"unknown character ' ' at row 0, column 3"),
+        (changed(noise={**VALID_MAP["noise"], "stay": -0.1}), r"noise.stay must be a probability in \[0, 1\], got -0.1"),
+        (changed(noise={**VALID_MAP["noise"], "drift_left": 1.5}), r"noise.drift_left .* got 1.5"),
+        (changed(noise={"stay": 0.5, "drift_left": 0.3, "drift_right": 0.3}), "must not exceed 1, got 1.1"),
+        (changed(noise={**VALID_MAP["noise"], "drift_right": "high"}), "noise.drift_right must be a finite number, got 'high'"),
+        (changed(rewards={**VALID_MAP["rewards"], "goal": float("nan")}), "rewards.goal must be a finite number, got nan"),
+        (changed(rewards={**VALID_MAP["rewards"], "step": True}), "rewards.step must be a finite number, got True"),
+        (changed(cell_size=0.0), "cell_size must be positive, got 0.0"),
+        (changed(cell_size=-2), "cell_size must be positive, got -2"),
+        (changed(cell_size="1m"), "cell_size must be a finite number, got '1m'"),
+        (changed(discount=1.0), r"discount must lie in \[0, 1\), got 1.0"),
+        (changed(discount="high"), "discount must be a number in"),
+        (changed(kappa=0), "kappa must be a positive integer, got 0"),
+        (changed(kappa=2.5), "kappa must be a positive integer, got 2.5"),
+        (changed(name=""), "name must be a non-empty string, got ''"),
+        (changed(name=7), "name must be a non-empty string, got 7"),
+        (["not", "a", "mapping"], r"the map must be a mapping"),
+    ],
+)
+def test_invalid_map_files_name_the_file_and_the_bad_value(tmp_path, document, message):
+    path = write_map(tmp_path, document)
+    with pytest.raises(MapFileError, match=message) as raised:
+        load_map(path)
+    assert str(raised.value).startswith(f"{path}: ")
+
+
+@pytest.mark.parametrize("content, message", [(b"name: [unclosed\n", "not valid YAML"), (b"name: caf\xe9\n", "not UTF-8 text")])
+def test_unreadable_text_names_the_file(tmp_path, content, message):
+    path = tmp_path / "map.yaml"
+    path.write_bytes(content)
+    with pytest.raises(MapFileError, match=rf"^{path}: {message}"):
+        load_map(path)
+
+
+def test_missing_file_is_an_os_error(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        load_map(tmp_path / "absent.yaml")
+
+
+def test_map_file_errors_are_value_errors():
+    assert issubclass(MapFileError, ValueError)
+
+
+def test_noise_and_rewards_validate_when_built_directly():
+    with pytest.raises(ValueError, match="noise.stay"):
+        MotionNoise(stay=2.0, drift_left=0.0, drift_right=0.0)
+    with pytest.raises(ValueError, match="rewards.collision"):
+        GridRewards(goal=1.0, step=0.0, collision=float("inf"))
+    assert MotionNoise(stay=0.2, drift_left=0.3, drift_right=0.5).intended == 0.0

@@ -1,0 +1,140 @@
+"""Sampling the dynamics and running κ-step plans open loop between check-ins."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import reference as ref
+from psomdp_core.gridworld import load_map
+from psomdp_core.model import PSOMDP
+from psomdp_core.simulation import (
+    EpisodeResult,
+    TransitionSampler,
+    monte_carlo_returns,
+    run_episode,
+    sample_next_state,
+    step_reward,
+    truncation_bound,
+)
+
+MAPS = Path(__file__).resolve().parent.parent / "config" / "maps"
+SEED = 20240611
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_map(MAPS / "rover_4x7.yaml", kappa=2)
+
+
+def corridor(kappa: int) -> PSOMDP:
+    """Three cells in a row: action 0 steps right (deterministically), action 1 stays; R[s, a] = 10s + a + 1."""
+    right = np.array([[0, 1, 0], [0, 0, 1], [0, 0, 1]], dtype=float)
+    rewards = 10.0 * np.arange(3)[:, None] + np.array([1.0, 2.0])
+    return PSOMDP(np.stack([right, np.eye(3)]), rewards, kappa=kappa, discount=0.5)
+
+
+def test_empirical_transition_frequencies_match_T(world):
+    model = world.model
+    draws = 4000
+    states = np.repeat(np.arange(model.num_states), model.num_actions * draws)
+    actions = np.tile(np.repeat(np.arange(model.num_actions), draws), model.num_states)
+    successors = TransitionSampler(model).sample(states, actions, np.random.default_rng(SEED))
+    counts = np.zeros((model.num_actions, model.num_states, model.num_states))
+    np.add.at(counts, (actions, states, successors), 1)
+    probabilities = model.dense_transitions()
+    frequencies = counts / draws
+    # Five binomial standard deviations per entry; impossible successors are never drawn.
+    allowed = 5.0 * np.sqrt(probabilities * (1.0 - probabilities) / draws) + 1e-12
+    assert np.all(np.abs(frequencies - probabilities) <= allowed)
+    assert np.all(counts[probabilities == 0.0] == 0)
+
+
+def test_sample_next_state_draws_possible_successors(world):
+    rng = np.random.default_rng(SEED)
+    start = world.start_state
+    successors = {sample_next_state(world.model, start, 0, rng) for _ in range(200)}
+    possible = set(world.model.transitions[0][start].indices)
+    assert successors == possible
+    assert all(isinstance(state, int) for state in successors)
+
+
+def test_seeded_generators_reproduce_draws(world):
+    plans = np.ones((world.model.num_states, 2), dtype=int)
+    first = monte_carlo_returns(world.model, plans, world.start_state, np.random.default_rng(SEED), 20, 30)
+    second = monte_carlo_returns(world.model, plans, world.start_state, np.random.default_rng(SEED), 20, 30)
+    np.testing.assert_array_equal(first, second)
+    single = run_episode(world.model, plans, world.start_state, np.random.default_rng(SEED), 30)
+    assert single.discounted_return == monte_carlo_returns(
+        world.model, plans, world.start_state, np.random.default_rng(SEED), 1, 30
+    )[0]
+
+
+def test_step_reward_is_R(world):
+    assert step_reward(world.model, world.start_state, 2) == world.model.rewards[world.start_state, 2]
+
+
+def test_plans_run_open_loop_from_the_checkin_state():
+    model = corridor(kappa=2)
+    plans = np.array([[0, 0], [1, 1], [1, 1]])
+    result = run_episode(model, plans, 0, np.random.default_rng(SEED), max_ticks=4)
+    # Ticks 0, 1 follow plans[0] (0 → 1 → 2, not plans[1] at tick 1); ticks 2, 3 follow plans[2].
+    expected = 1.0 + 0.5 * 11.0 + 0.25 * 22.0 + 0.125 * 22.0
+    assert result == EpisodeResult(ticks=4, checkins=2, discounted_return=pytest.approx(expected), reached=False)
+
+
+def test_entering_a_goal_ends_the_episode():
+    model = corridor(kappa=3)
+    plans = np.zeros((3, 3), dtype=int)
+    result = run_episode(model, plans, 0, np.random.default_rng(SEED), max_ticks=10, goal_states=[2])
+    assert result == EpisodeResult(ticks=2, checkins=1, discounted_return=pytest.approx(1.0 + 0.5 * 11.0), reached=True)
+
+
+def test_episode_starting_at_a_goal_takes_no_action():
+    model = corridor(kappa=2)
+    result = run_episode(model, np.zeros((3, 2), dtype=int), 2, np.random.default_rng(SEED), 10, goal_states=[2])
+    assert result == EpisodeResult(ticks=0, checkins=0, discounted_return=0.0, reached=True)
+
+
+def test_zero_ticks_is_an_empty_episode():
+    result = run_episode(corridor(2), np.zeros((3, 2), dtype=int), 0, np.random.default_rng(SEED), 0)
+    assert result == EpisodeResult(ticks=0, checkins=0, discounted_return=0.0, reached=False)
+
+
+def test_monte_carlo_mean_matches_the_exact_value_of_the_plans(world):
+    model = world.model
+    plans = np.tile([1, 0], (model.num_states, 1))  # E then N after every check-in
+    exact = ref.evaluate_plans(model, plans)[world.start_state]
+    max_ticks = 300
+    returns = monte_carlo_returns(model, plans, world.start_state, np.random.default_rng(SEED), 4000, max_ticks)
+    standard_error = returns.std(ddof=1) / np.sqrt(returns.size)
+    assert abs(returns.mean() - exact) <= 4.0 * standard_error + truncation_bound(model, max_ticks)
+
+
+def test_truncation_bound():
+    assert truncation_bound(corridor(2), 3) == pytest.approx(0.5**3 * 22.0 / 0.5)
+
+
+STAY = np.zeros((3, 2), dtype=int)
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda m, rng: run_episode(m, np.zeros((3, 3), dtype=int), 0, rng, 5), r"plans must be .* = \(3, 2\)"),
+        (lambda m, rng: run_episode(m, np.zeros((3, 2)), 0, rng, 5), "plans must be integer actions .* got float64"),
+        (lambda m, rng: run_episode(m, np.full((3, 2), 2), 0, rng, 5), r"plan action must lie in \[0, 2\), got 2"),
+        (lambda m, rng: run_episode(m, STAY, 3, rng, 5), r"start_state must lie in \[0, 3\), got 3"),
+        (lambda m, rng: run_episode(m, STAY, 0, rng, -1), "max_ticks must be a non-negative integer, got -1"),
+        (lambda m, rng: run_episode(m, STAY, 0, rng, 5, goal_states=[7]), r"goal state must lie in \[0, 3\), got 7"),
+        (lambda m, rng: monte_carlo_returns(m, STAY, 0, rng, 0, 5), "episodes must be a positive integer, got 0"),
+        (lambda m, rng: sample_next_state(m, 1.5, 0, rng), "state must be an integer index, got float64"),
+        (lambda m, rng: sample_next_state(m, 0, -1, rng), r"action must lie in \[0, 2\), got -1"),
+        (lambda m, rng: step_reward(m, 4, 0), r"state must lie in \[0, 3\), got 4"),
+    ],
+)
+def test_bad_arguments_are_refused(call, message):
+    with pytest.raises(ValueError, match=message):
+        call(corridor(2), np.random.default_rng(SEED))
