@@ -116,12 +116,12 @@ def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
 
 
 def plan_suffix_values(model: PSOMDP, plans: np.ndarray, terminal_values: np.ndarray) -> np.ndarray:
-    """(κ+1, S, S): entry [m, s, s'] is the value from s' of the last m actions of
+    """(κ, S, S): entry [m, s, s'] is the value from s' of the last m < κ actions of
     ``plans[s]`` followed by ``terminal_values`` at the check-in."""
     kappa = model.kappa
-    values = np.empty((kappa + 1, model.num_states, model.num_states))
+    values = np.empty((kappa, model.num_states, model.num_states))
     values[0] = terminal_values
-    for remaining in range(1, kappa + 1):
+    for remaining in range(1, kappa):
         actions = plans[:, kappa - remaining]
         for action in np.unique(actions):
             starts = actions == action
@@ -145,7 +145,7 @@ class PrefixSearch:
     ) -> None:
         self.model = model
         self.slack = slack
-        self.tails = tail_upper_bounds(model, values, model.kappa, chunk)
+        self.tails = tail_upper_bounds(model, values, model.kappa - 1, chunk)
         self.suffix_values = plan_suffix_values(model, plans, values)
         self.levels: List[LevelStatistics] = []
         states = np.arange(model.num_states)
