@@ -107,7 +107,8 @@ class PSOMDP:
         """(A, n, S): the distribution after each action from each row of ``beliefs`` (n, S)."""
         if self.dense:
             return np.matmul(beliefs, self._stacked)
-        return np.stack([self.step_beliefs(beliefs, action) for action in range(self.num_actions)])
+        columns = np.ascontiguousarray(beliefs.T)
+        return np.stack([matrix @ columns for matrix in self.operators_transposed]).transpose(0, 2, 1)
 
     def fingerprint(self) -> str:
         """A hash of T, R and γ (not κ): the identity of the planning problem."""
