@@ -40,6 +40,7 @@ from .sequences import decode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
 from .upper_bounds import omniscient_upper_bound
+from .validation import validated_count, validated_tolerance
 
 
 @dataclass(frozen=True)
@@ -56,12 +57,9 @@ class BranchAndBoundSolver:
     max_iterations: int = 100
 
     def __post_init__(self) -> None:
-        if not self.tolerance > 0:
-            raise ValueError(f"tolerance must be positive, got {self.tolerance!r}")
-        for name in ("lookahead", "max_iterations"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        validated_tolerance(self.tolerance)
+        validated_count("lookahead", self.lookahead)
+        validated_count("max_iterations", self.max_iterations)
 
     def solve(self, model: PSOMDP) -> Solution:
         period_discount = model.discount**model.kappa

@@ -27,7 +27,8 @@ import scipy.sparse as sp
 import yaml
 
 from psomdp_core.file_schema import check_keys
-from psomdp_core.model import PSOMDP, validated_discount, validated_kappa
+from psomdp_core.model import PSOMDP
+from psomdp_core.validation import validated_discount, validated_kappa
 
 ACTION_NAMES = ("N", "E", "S", "W", "noop")
 NOOP_ACTION = 4

@@ -8,6 +8,7 @@ from .model import PSOMDP
 from .naive import NaiveSolver, solve_sequence_family
 from .sequence_mdp import sequence_family
 from .solution import Solution
+from .validation import validated_count
 
 
 def restricted_suffix_lower_bound(
@@ -33,6 +34,6 @@ def dilatory_lower_bound(model: PSOMDP, tau: int, solver: NaiveSolver = NaiveSol
     """The dilatory process (Section IV-A): τ planned actions, then no-ops until the check-in."""
     if model.noop is None:
         raise ValueError("the dilatory lower bound needs a no-op action (the model has none)")
-    if isinstance(tau, bool) or not isinstance(tau, int) or not 1 <= tau <= model.kappa:
-        raise ValueError(f"tau must be an integer in 1..{model.kappa} for kappa {model.kappa}, got {tau!r}")
+    if validated_count("tau", tau) > model.kappa:
+        raise ValueError(f"tau must be an integer in 1..{model.kappa} for kappa {model.kappa}, got {tau}")
     return restricted_suffix_lower_bound(model, (model.noop,) * (model.kappa - tau), solver)

@@ -9,6 +9,8 @@ from typing import Optional, Sequence, Union
 import numpy as np
 import scipy.sparse as sp
 
+from .validation import shown, validated_discount, validated_kappa
+
 ROW_SUM_TOLERANCE = 1e-9
 DENSE_OPERATOR_LIMIT = 256
 
@@ -129,27 +131,6 @@ class PSOMDP:
             f"PSOMDP(states={self.num_states}, actions={self.num_actions}, kappa={self.kappa}, "
             f"discount={self.discount}, noop={self.noop})"
         )
-
-
-def shown(value: object) -> str:
-    """``repr`` of a value for an error message, numpy scalars shown as plain numbers."""
-    return repr(value.item() if isinstance(value, np.generic) else value)
-
-
-def validated_kappa(kappa: object) -> int:
-    """κ as an int, or ValueError: it must be a positive integer."""
-    if isinstance(kappa, bool) or not isinstance(kappa, numbers.Integral) or kappa < 1:
-        raise ValueError(f"kappa must be a positive integer, got {shown(kappa)}")
-    return int(kappa)
-
-
-def validated_discount(discount: object) -> float:
-    """γ as a float, or ValueError: it must lie in [0, 1)."""
-    if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
-        raise ValueError(f"discount must be a number in [0, 1), got {shown(discount)}")
-    if not (0.0 <= float(discount) < 1.0):
-        raise ValueError(f"discount must lie in [0, 1), got {shown(discount)}")
-    return float(discount)
 
 
 def _validated_transitions(transitions: TransitionInput) -> tuple:

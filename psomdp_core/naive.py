@@ -9,6 +9,7 @@ import numpy as np
 from .model import PSOMDP
 from .sequence_mdp import policy_iteration, sequence_family, value_iteration
 from .solution import KeptSequences, Solution
+from .validation import validated_count, validated_tolerance
 
 ALGORITHMS = ("policy_iteration", "value_iteration")
 
@@ -33,12 +34,8 @@ class NaiveSolver:
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
             raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
-        if not self.tolerance > 0:
-            raise ValueError(f"tolerance must be positive, got {self.tolerance!r}")
-        if isinstance(self.warm_start_sweeps, bool) or not isinstance(self.warm_start_sweeps, int) or (
-            self.warm_start_sweeps < 0
-        ):
-            raise ValueError(f"warm_start_sweeps must be a non-negative integer, got {self.warm_start_sweeps!r}")
+        validated_tolerance(self.tolerance)
+        validated_count("warm_start_sweeps", self.warm_start_sweeps, minimum=0)
 
     def solve(self, model: PSOMDP) -> Solution:
         return solve_sequence_family(self, sequence_family(model, model.kappa), f"naive {self.algorithm}")

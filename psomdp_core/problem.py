@@ -16,7 +16,8 @@ import numpy as np
 
 from psomdp_core.file_schema import check_keys, npz_scalar, read_npz_arrays
 from psomdp_core.gridworld import GridWorld, MapFileError, load_map
-from psomdp_core.model import PSOMDP, validated_discount, validated_kappa
+from psomdp_core.model import PSOMDP
+from psomdp_core.validation import validated_discount, validated_kappa
 
 MAP_SUFFIXES = (".yaml", ".yml")
 MODEL_SUFFIX = ".npz"

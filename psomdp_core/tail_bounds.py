@@ -34,7 +34,7 @@ def tail_upper_bounds(model: PSOMDP, terminal_upper: np.ndarray, horizon: int, c
     bounds = np.empty((horizon + 1, model.num_states))
     bounds[0] = terminal_upper
     exact = open_loop_backups(model, min(chunk, horizon), terminal_upper)
-    bounds[1 : len(exact) + 1] = exact
+    bounds[1 : len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
     passes = {}
     for remaining in range(chunk + 1, horizon + 1):
         for start in range(remaining - chunk, remaining):

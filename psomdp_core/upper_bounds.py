@@ -16,6 +16,7 @@ from .naive import NaiveSolver, solve_sequence_family
 from .sequence_mdp import ROUNDING, sequence_family, value_scale
 from .sequences import decode_sequences
 from .solution import KeptSequences, Solution
+from .validation import validated_count, validated_tolerance
 
 
 def extra_checkin_upper_bound(model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
@@ -24,11 +25,10 @@ def extra_checkin_upper_bound(model: PSOMDP, period: int, solver: NaiveSolver = 
     The relaxation is the composite-action MDP with |A|^ℓ actions; its values are ≥ U*.
     ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself.
     """
-    if isinstance(period, bool) or not isinstance(period, (int, np.integer)) or period < 1:
-        raise ValueError(f"period must be a positive integer, got {period!r}")
+    period = validated_count("period", period)
     if model.kappa % period:
         raise ValueError(f"period {period} does not divide kappa {model.kappa}: B = {{{period}}} is not composable")
-    return solve_sequence_family(solver, sequence_family(model, int(period)), f"upper bound B={{{period}}}")
+    return solve_sequence_family(solver, sequence_family(model, period), f"upper bound B={{{period}}}")
 
 
 def omniscient_upper_bound(model: PSOMDP, solver: NaiveSolver = NaiveSolver()) -> Solution:
@@ -72,6 +72,7 @@ def general_upper_bound(
     decrease; the reported error bound is the distance to the fixed point.
     """
     times = validated_checkin_times(model.kappa, checkin_times)
+    tolerance = validated_tolerance(tolerance)
     kappa = model.kappa
     options = _checkin_options(kappa, times)
     omniscient = omniscient_upper_bound(model)
@@ -164,5 +165,5 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
 
 
 def _validated_offset(model: PSOMDP, tau: int) -> None:
-    if isinstance(tau, bool) or not isinstance(tau, (int, np.integer)) or not 1 <= tau < model.kappa:
-        raise ValueError(f"tau must be an integer in 1..{model.kappa - 1} for kappa {model.kappa}, got {tau!r}")
+    if validated_count("tau", tau) >= model.kappa:
+        raise ValueError(f"tau must be an integer in 1..{model.kappa - 1} for kappa {model.kappa}, got {tau}")
