@@ -16,7 +16,7 @@ $(STAMP): requirements.txt setup.py setup.cfg
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/psomdp solve $(MAP)
+	$(PYTHON) -m psomdp_ros.demo --map $(MAP)
 
 test: $(STAMP)
 	$(PYTHON) -m pytest -q test

@@ -24,6 +24,8 @@ setup(
     entry_points={
         'console_scripts': [
             'psomdp = psomdp_core.cli:main',
+            'rover_planner = psomdp_ros.rover_planner:main',
+            'satellite_checkin = psomdp_ros.satellite_checkin:main',
         ],
     },
 )

@@ -1,0 +1,150 @@
+#!/usr/bin/env python3
+"""One benchmark measurement in a fresh process; prints one JSON line on stdout.
+
+    measure_one.py MAP KAPPA METHOD [--discount G] [--memory-limit-gib N]
+
+METHOD is ``naive`` (policy iteration on the composite-action MDP), ``naive-vi`` (the
+same MDP by value iteration) or ``bnb`` (branch and bound). "formulate" is loading the
+map into a PSOMDP; "solve" is ``solve(solver, model)``, both timed with
+``time.perf_counter``. When one formulate+solve takes under a second it is repeated (up
+to 25 times, about 2 s in all) and the medians are reported, so millisecond timings are
+not noise. ``peak_rss_mib`` is the process's peak resident set (``ru_maxrss``),
+``rss_before_solve_mib`` the resident set after the imports and the first load.
+
+``--memory-limit-gib`` caps the address space (RLIMIT_AS): a run that needs more ends
+with status ``memory`` instead of pushing a shared machine into swap or the OOM killer.
+The record's ``status`` is ``ok``, ``memory`` or ``error`` (with ``message``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import sys
+import time
+import traceback
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+METHODS = ("naive", "naive-vi", "bnb")
+FAST_SECONDS = 1.0
+MAX_REPEATS = 25
+REPEAT_BUDGET_SECONDS = 2.0
+MIB = 1024.0 * 1024.0
+
+
+def make_solver(method: str):
+    from psomdp_core import BranchAndBoundSolver, NaiveSolver
+
+    if method == "naive":
+        return NaiveSolver()
+    if method == "naive-vi":
+        return NaiveSolver(algorithm="value_iteration")
+    return BranchAndBoundSolver()
+
+
+def current_rss_mib() -> float:
+    """The resident set now (VmRSS), in MiB."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def peak_rss_mib() -> float:
+    """The peak resident set so far; ``ru_maxrss`` is in KiB on Linux."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def level_records(levels, start_state: int) -> list:
+    """Per prefix length of the last search: candidates, survivors and where they are."""
+    return [
+        {
+            "prefix_length": int(level.prefix_length),
+            "candidates": int(level.candidates),
+            "survivors": int(level.survivors),
+            "start_state_survivors": int(level.survivors_per_state[start_state]),
+            "max_survivors_per_state": int(level.survivors_per_state.max()),
+            "seconds": float(level.seconds),
+            "gap": float(level.gap),
+        }
+        for level in levels
+    ]
+
+
+def measure(map_path: str, kappa: int, method: str, discount) -> dict:
+    from psomdp_core import solve
+    from psomdp_core.gridworld import load_map
+
+    solver = make_solver(method)
+    formulate_times, solve_times = [], []
+    rss_before = None
+    while True:
+        started = time.perf_counter()
+        grid = load_map(map_path, kappa=kappa, discount=discount)
+        loaded = time.perf_counter()
+        if rss_before is None:
+            rss_before = current_rss_mib()
+        solution = solve(solver, grid.model)
+        finished = time.perf_counter()
+        formulate_times.append(loaded - started)
+        solve_times.append(finished - loaded)
+        first_total = formulate_times[0] + solve_times[0]
+        spent = sum(formulate_times) + sum(solve_times)
+        if first_total >= FAST_SECONDS or len(solve_times) >= MAX_REPEATS:
+            break
+        if len(solve_times) >= 3 and spent >= REPEAT_BUDGET_SECONDS:
+            break
+    model = grid.model
+    formulate, solved = statistics.median(formulate_times), statistics.median(solve_times)
+    return {
+        "num_states": int(model.num_states),
+        "num_actions": int(model.num_actions),
+        "discount": float(model.discount),
+        "start_state": int(grid.start_state),
+        "formulate_seconds": formulate,
+        "solve_seconds": solved,
+        "total_seconds": formulate + solved,
+        "repeats": len(solve_times),
+        "solve_seconds_all": solve_times,
+        "rss_before_solve_mib": rss_before,
+        "peak_rss_mib": peak_rss_mib(),
+        "start_value": float(solution.values[grid.start_state]),
+        "values": [float(value) for value in solution.values],
+        "error_bound": float(solution.error_bound),
+        "iterations": int(solution.iterations),
+        "solver": solution.solver,
+        "levels": level_records(solution.levels or (), grid.start_state),
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("map")
+    parser.add_argument("kappa", type=int)
+    parser.add_argument("method", choices=METHODS)
+    parser.add_argument("--discount", type=float, default=None, help="override the map's discount")
+    parser.add_argument("--memory-limit-gib", type=float, default=None, help="cap the address space (RLIMIT_AS)")
+    args = parser.parse_args(argv)
+    if args.memory_limit_gib:
+        limit = int(args.memory_limit_gib * 1024**3)
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    record = {"map": args.map, "kappa": args.kappa, "method": args.method, "discount_override": args.discount}
+    try:
+        record.update(measure(args.map, args.kappa, args.method, args.discount))
+        record["status"] = "ok"
+    except MemoryError as error:
+        record.update(status="memory", message=f"MemoryError: {error}", peak_rss_mib=peak_rss_mib())
+    except Exception as error:  # reported to the driver, which fails the benchmark
+        record.update(status="error", message=f"{type(error).__name__}: {error}", traceback=traceback.format_exc())
+    print(json.dumps(record), flush=True)
+    return 0 if record["status"] == "ok" else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

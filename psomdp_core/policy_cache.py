@@ -1,0 +1,74 @@
+"""A solved policy cached on disk: reused when it was solved for this model and κ, else re-solved.
+
+The file format and its checks (fingerprint of T, R, γ; κ; discount) are
+:mod:`psomdp_core.policy_io`'s; writing goes through its atomic ``save_policy``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Union
+
+import numpy as np
+
+from psomdp_core import BranchAndBoundSolver, solve
+from psomdp_core.model import PSOMDP
+from psomdp_core.policy_io import Policy, PolicyMismatchError, load_policy, policy_from_solution, save_policy
+
+CACHE = "cache"
+SOLVED = "solved"
+
+
+@dataclass(frozen=True)
+class CachedPolicy:
+    """A policy and where it came from.
+
+    ``source`` is ``"cache"`` or ``"solved"``; ``rejected`` says why an existing file was
+    not used, ``write_error`` why the fresh solve could not be cached (both None when not
+    applicable); ``seconds`` is the solve time (0 for a cache hit).
+    """
+
+    policy: Policy
+    source: str
+    rejected: Optional[str] = None
+    write_error: Optional[str] = None
+    seconds: float = 0.0
+
+
+def load_or_solve(
+    model: PSOMDP,
+    path: Optional[Union[str, Path]],
+    cells: Optional[np.ndarray] = None,
+    resolve_on_mismatch: bool = True,
+    solver=None,
+) -> CachedPolicy:
+    """The policy of ``model``: from ``path`` when it matches, else solved and written there.
+
+    A file solved for another model, κ or discount (or not a policy file at all) is
+    re-solved and overwritten when ``resolve_on_mismatch``, else its PolicyMismatchError
+    propagates. ``path`` None or empty: always solve, write nothing. ``solver`` defaults to
+    branch and bound. OSError when an existing file cannot be read.
+    """
+    path = Path(path) if path else None
+    rejected = None
+    if path is not None and path.exists():
+        try:
+            return CachedPolicy(policy=load_policy(path, model), source=CACHE)
+        except PolicyMismatchError as error:
+            if not resolve_on_mismatch:
+                raise
+            rejected = str(error)
+    started = time.perf_counter()
+    solution = solve(solver if solver is not None else BranchAndBoundSolver(), model)
+    policy = policy_from_solution(model, solution, cells)
+    seconds = time.perf_counter() - started
+    write_error = None
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            save_policy(path, policy)
+        except OSError as error:
+            write_error = f"cannot write {path}: {error.strerror or error}"
+    return CachedPolicy(policy=policy, source=SOLVED, rejected=rejected, write_error=write_error, seconds=seconds)

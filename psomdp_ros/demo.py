@@ -1,0 +1,196 @@
+"""psomdp_demo: one closed-loop episode, rover_planner and satellite_checkin as separate processes.
+
+Starts both nodes, watches satellite/episode_summary and rover/values, stops both with
+SIGINT once the episode is over (goal reached or tick limit) and prints one line:
+ticks, check-ins, goal reached, discounted return, the solver's U*(start) and the rover's
+dilatory ticks. Exit code 0 when the episode finished and both nodes exited cleanly.
+Unless ROS_DOMAIN_ID is set, the demo reserves a free domain (domain_coordinator) so that
+parallel runs do not hear each other; discovery stays on this machine unless
+ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import List, Optional
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, UInt32
+
+from psomdp_ros import topics
+
+NODES = ("rover_planner", "satellite_checkin")
+STOP_SECONDS = 15.0
+PR_SET_PDEATHSIG = 1  # prctl(2) option
+
+
+class DemoObserver(Node):
+    """Collects the first episode summary, the rover's values and its dilatory count."""
+
+    def __init__(self, **kwargs):
+        super().__init__("psomdp_demo", **kwargs)
+        self.summary: Optional[dict] = None
+        self.values: Optional[List[float]] = None
+        self.dilatory_ticks: Optional[int] = None
+        topics.subscription(self, topics.EPISODE_SUMMARY, self._on_summary)
+        topics.subscription(self, topics.VALUES, self._on_values)
+        topics.subscription(self, topics.DILATORY_TICKS, self._on_dilatory)
+
+    def _on_summary(self, message: Float64MultiArray) -> None:
+        if self.summary is None:
+            self.summary = topics.summary_fields(message)
+
+    def _on_values(self, message: Float64MultiArray) -> None:
+        self.values = list(message.data)
+
+    def _on_dilatory(self, message: UInt32) -> None:
+        self.dilatory_ticks = message.data
+
+    @property
+    def done(self) -> bool:
+        return None not in (self.summary, self.values, self.dilatory_ticks)
+
+    def summary_line(self) -> str:
+        summary = self.summary
+        predicted = self.values[int(summary["start_state"])]
+        return (
+            f"ticks={int(summary['ticks'])} check-ins={int(summary['checkins'])} "
+            f"goal_reached={'yes' if summary['goal_reached'] else 'no'} "
+            f"discounted_return={summary['discounted_return']:.3f} predicted_U*(start)={predicted:.3f} "
+            f"dilatory_ticks={self.dilatory_ticks}"
+        )
+
+
+def _arguments(argv):
+    parser = argparse.ArgumentParser(prog="psomdp_demo", description=__doc__.splitlines()[0])
+    parser.add_argument("--map", default="", help="map YAML file (default: the package's rover_6x11.yaml)")
+    parser.add_argument("--kappa", type=int, help="check-in period (default: the map's)")
+    parser.add_argument("--tick-period", type=float, default=0.05, help="seconds per tick (default 0.05)")
+    parser.add_argument("--max-ticks", type=int, default=1000, help="tick limit of the episode (default 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated dynamics (default 0)")
+    parser.add_argument("--policy-file", default="", help="policy cache (default: a temporary file)")
+    parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before giving up (default 120)")
+    return parser.parse_args(argv)
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Linux: the node gets SIGTERM if the demo dies, even by SIGKILL, so no node outlives it."""
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+def _terminated(signum, _frame) -> None:
+    raise SystemExit(128 + signum)
+
+
+def _node_command(node: str, parameters: dict) -> List[str]:
+    command = [sys.executable, "-m", f"psomdp_ros.{node}", "--ros-args"]
+    for name, value in parameters.items():
+        command += ["-p", f"{name}:={value}"]
+    return command
+
+
+def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
+    """SIGINT every process still running, wait (kill after ``timeout`` s); their exit codes by name."""
+    for process in processes.values():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    codes = {}
+    for name, process in processes.items():
+        try:
+            codes[name] = process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            codes[name] = process.wait()
+    return codes
+
+
+def _report_failure(message: str, logs: Path) -> None:
+    print(f"psomdp_demo: {message}", file=sys.stderr)
+    for node in NODES:
+        lines = (logs / f"{node}.log").read_text(errors="replace").splitlines()
+        print(f"--- last lines of {node} ---", *lines[-10:], sep="\n", file=sys.stderr)
+
+
+def run_demo(arguments, domain_id: int, workdir: Path) -> int:
+    shared = {"map_file": arguments.map} if arguments.map else {}
+    if arguments.kappa is not None:
+        shared["kappa"] = arguments.kappa
+    parameters = {
+        "rover_planner": {
+            **shared,
+            "tick_period": arguments.tick_period,
+            "policy_file": arguments.policy_file or workdir / "policy.npz",
+        },
+        "satellite_checkin": {**shared, "seed": arguments.seed, "max_ticks": arguments.max_ticks},
+    }
+    environment = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
+    preexec = _die_with_parent if sys.platform.startswith("linux") else None
+    processes = {}
+    context = Context()
+    observer = executor = None
+    try:
+        # The nodes start before rclpy.init, so no DDS thread exists yet when they fork; the
+        # summaries and values are transient-local, so the observer still receives them.
+        for node in NODES:
+            with (workdir / f"{node}.log").open("w") as log:
+                processes[node] = subprocess.Popen(
+                    _node_command(node, parameters[node]),
+                    env=environment, stdout=log, stderr=subprocess.STDOUT, preexec_fn=preexec,
+                )
+        rclpy.init(context=context, domain_id=domain_id)
+        observer = DemoObserver(context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(observer)
+        deadline = time.monotonic() + arguments.timeout
+        while not observer.done and time.monotonic() < deadline:
+            if any(process.poll() is not None for process in processes.values()):
+                break
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        codes = stop_processes(processes)
+        if executor is not None:
+            executor.shutdown()
+            observer.destroy_node()
+        rclpy.try_shutdown(context=context)
+    if not observer.done:
+        _report_failure("the episode did not finish (a node failed or the timeout passed)", workdir)
+        return 1
+    if any(codes.values()):
+        _report_failure(f"a node did not exit cleanly: exit codes {codes}", workdir)
+        return 1
+    print(observer.summary_line(), flush=True)
+    return 0
+
+
+def main(argv=None) -> int:
+    arguments = _arguments(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    signal.signal(signal.SIGTERM, _terminated)
+    with contextlib.ExitStack() as stack:
+        if os.environ.get("ROS_DOMAIN_ID"):
+            domain_id = int(os.environ["ROS_DOMAIN_ID"])
+        else:
+            import domain_coordinator
+
+            domain_id = stack.enter_context(domain_coordinator.domain_id())
+        workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="psomdp_demo_")))
+        try:
+            return run_demo(arguments, domain_id, workdir)
+        except KeyboardInterrupt:
+            return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

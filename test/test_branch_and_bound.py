@@ -1,0 +1,223 @@
+"""BranchAndBoundSolver (Algorithm 1) against the naive solver and brute force."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+import reference as ref
+from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
+from psomdp_core.solution import LevelStatistics
+from strategies import (
+    FAST,
+    THOROUGH,
+    large_sparse_model,
+    map_model,
+    map_world,
+    psomdps,
+    small_psomdps,
+    tiny_psomdps,
+    trivial_model,
+)
+
+AGREEMENT = 1e-7
+
+
+scale = ref.value_scale
+
+
+def check_solution(model, solution, exact) -> None:
+    """Values certified against ``exact``, plans optimal, per-level statistics consistent."""
+    assert solution.values.shape == (model.num_states,)
+    ref.assert_certified(solution, exact, AGREEMENT)
+    plans = np.asarray(solution.plans)
+    assert plans.shape == (model.num_states, model.kappa)
+    assert plans.min() >= 0 and plans.max() < model.num_actions
+    achieved = ref.evaluate_plans(model, plans)
+    np.testing.assert_allclose(achieved, exact, rtol=0.0, atol=AGREEMENT * scale(exact))
+    check_levels(model, solution.levels)
+    check_kept(model, solution, exact)
+
+
+def check_levels(model, levels) -> None:
+    assert [level.prefix_length for level in levels] == list(range(1, model.kappa + 1))
+    previous_survivors = model.num_states
+    for level in levels:
+        assert isinstance(level, LevelStatistics)
+        per_state = np.asarray(level.survivors_per_state)
+        assert per_state.shape == (model.num_states,)
+        assert np.all(per_state >= 1), level
+        assert per_state.sum() == level.survivors
+        assert level.survivors <= level.candidates == previous_survivors * model.num_actions
+        assert level.seconds >= 0.0 and level.gap >= 0.0
+        previous_survivors = level.survivors
+
+
+def check_kept(model, solution, exact) -> None:
+    """The surviving rows are κ-sequences sorted by state, and each state keeps a sequence
+    worth U*(s) (pruning never discards every optimal sequence)."""
+    kept = solution.kept
+    assert kept.length == model.kappa
+    assert len(kept.states) == solution.levels[-1].survivors
+    assert np.all(np.diff(kept.states) >= 0)
+    assert len(set(zip(kept.states.tolist(), kept.codes.tolist()))) == len(kept.states)
+    assert np.all((kept.codes >= 0) & (kept.codes < model.num_actions**model.kappa))
+    best = np.full(model.num_states, -np.inf)
+    np.maximum.at(best, kept.states, kept.q_values)
+    np.testing.assert_allclose(best, exact, rtol=0.0, atol=AGREEMENT * scale(exact))
+
+
+@FAST
+@given(model=tiny_psomdps())
+def test_values_equal_brute_force_over_policies(model):
+    P, r, g = ref.composite(model)
+    exact = ref.brute_force_optimum(P, r, g)
+    solution = solve(BranchAndBoundSolver(), model)
+    check_solution(model, solution, exact)
+    # Kept rows carry true optimal Q-values (Eq. mdp:qvalue with U*).
+    q = ref.q_from_values(P, r, g, exact)
+    kept = solution.kept
+    np.testing.assert_allclose(kept.q_values, q[kept.states, kept.codes], atol=AGREEMENT * scale(q))
+
+
+@THOROUGH
+@given(model=small_psomdps(max_kappa=5))
+def test_values_equal_the_naive_solver(model):
+    exact = ref.optimal_psomdp_values(model)
+    naive = solve(NaiveSolver(), model)
+    solution = solve(BranchAndBoundSolver(), model)
+    np.testing.assert_allclose(solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(exact))
+    check_solution(model, solution, exact)
+
+
+@FAST
+@given(model=psomdps(max_states=3, max_actions=2, min_kappa=5, max_kappa=7))
+def test_long_periods_including_primes(model):
+    exact = ref.optimal_psomdp_values(model)
+    check_solution(model, solve(BranchAndBoundSolver(), model), exact)
+
+
+@pytest.mark.parametrize("lookahead", [1, 2, 3])
+@FAST
+@given(model=small_psomdps(min_kappa=2, max_kappa=5))
+def test_every_lookahead_is_exact(lookahead, model):
+    exact = ref.optimal_psomdp_values(model)
+    check_solution(model, solve(BranchAndBoundSolver(lookahead=lookahead), model), exact)
+
+
+@FAST
+@given(model=small_psomdps(noop=True, min_kappa=2))
+def test_loose_tolerance_is_still_certified(model):
+    exact = ref.optimal_psomdp_values(model)
+    solution = solve(BranchAndBoundSolver(tolerance=1e-3), model)
+    ref.assert_certified(solution, exact)
+    margin = ref.REFERENCE_ERROR * scale(exact)
+    assert np.all(ref.evaluate_plans(model, solution.plans) >= exact - 2 * solution.error_bound - margin)
+
+
+def absorbing_goal_model(kappa: int, discount: float, goal_reward: float) -> PSOMDP:
+    """A corridor 0 → 1 → 2 with an absorbing goal 2 where every action pays the same."""
+    T = np.zeros((3, 3, 3))
+    T[0] = [[0.1, 0.9, 0.0], [0.0, 0.1, 0.9], [0.0, 0.0, 1.0]]  # forward, slips
+    T[1] = [[1.0, 0.0, 0.0], [0.9, 0.1, 0.0], [0.0, 0.0, 1.0]]  # back
+    T[2] = np.eye(3)  # noop
+    R = np.array([[-1.0, -1.0, 0.0], [-1.0, -1.0, 0.0], [goal_reward, goal_reward, 0.0]])
+    noop = 2 if goal_reward == 0.0 else None
+    return PSOMDP(T, R, kappa=kappa, discount=discount, noop=noop)
+
+
+@pytest.mark.parametrize("kappa", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("goal_reward", [0.0, 1.0, 100.0])
+@pytest.mark.parametrize("discount", [0.0, 0.5, 0.95])
+def test_every_sequence_tying_at_an_absorbing_goal(kappa, goal_reward, discount):
+    model = absorbing_goal_model(kappa, discount, goal_reward)
+    if goal_reward != 0.0:  # the noop pays 0 off the goal, so it is no PSOMDP no-op there
+        model = PSOMDP(model.dense_transitions(), model.rewards * np.array([1, 1, 0]), kappa=kappa, discount=discount)
+    exact = ref.optimal_psomdp_values(model)
+    solution = solve(BranchAndBoundSolver(), model)
+    check_solution(model, solution, exact)
+
+
+@pytest.mark.parametrize("kappa", [2, 3, 4])
+def test_all_sequences_tie_everywhere(kappa):
+    """Every action has the same dynamics and rewards, so nothing can be pruned apart."""
+    T = np.array([[[0.5, 0.5], [0.25, 0.75]]] * 3)
+    R = np.array([[1.0, 1.0, 1.0], [-1.0, -1.0, -1.0]])
+    model = PSOMDP(T, R, kappa=kappa, discount=0.9)
+    check_solution(model, solve(BranchAndBoundSolver(), model), ref.optimal_psomdp_values(model))
+
+
+def test_single_action_model():
+    model = PSOMDP(np.array([[[0.2, 0.8], [0.6, 0.4]]]), np.array([[1.0], [2.0]]), kappa=3, discount=0.8)
+    solution = solve(BranchAndBoundSolver(), model)
+    check_solution(model, solution, ref.optimal_psomdp_values(model))
+    assert all(level.survivors == model.num_states for level in solution.levels)
+
+
+@pytest.mark.parametrize(
+    "arguments",
+    [
+        {"tolerance": -1.0},
+        {"tolerance": 0.0},
+        {"tolerance": float("nan")},
+        {"tolerance": "1e-9"},
+        {"lookahead": 0},
+        {"lookahead": 1.5},
+    ],
+)
+def test_invalid_configuration_raises_value_error(arguments):
+    model = trivial_model(2)
+    with pytest.raises(ValueError):
+        solve(BranchAndBoundSolver(**arguments), model)
+
+
+MAP_CASES = [("rover_4x7", kappa) for kappa in range(2, 7)] + [("rover_6x11", kappa) for kappa in (2, 3, 4)]
+
+
+@pytest.mark.parametrize("name, kappa", MAP_CASES)
+def test_maps_equal_the_naive_solver(name, kappa):
+    model = map_model(name, kappa=kappa)
+    naive = solve(NaiveSolver(), model)
+    assert ref.certified_distance_to_optimum(model, naive.values) <= naive.error_bound + 1e-9
+    solution = solve(BranchAndBoundSolver(), model)
+    check_solution(model, solution, naive.values)
+    np.testing.assert_allclose(solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(naive.values))
+
+
+def test_counterexample_map_rewards_the_longer_period():
+    """Fig. 2: from the starred cell, checking in every 3 ticks beats every 2 ticks."""
+    world = map_world("counterexample")
+    values = {}
+    for kappa in (2, 3):
+        model = world.model.with_kappa(kappa)
+        solution = solve(BranchAndBoundSolver(), model)
+        assert ref.certified_distance_to_optimum(model, solution.values) <= AGREEMENT * scale(solution.values)
+        values[kappa] = solution.values
+    start = world.start_state
+    assert values[3][start] > values[2][start] + 1.0, (values[3][start], values[2][start])
+
+
+@pytest.mark.parametrize("kappa", [2, 3])
+def test_large_sparse_model_equals_the_naive_solver(kappa):
+    model = large_sparse_model(kappa=kappa)
+    naive = solve(NaiveSolver(), model)
+    assert ref.certified_distance_to_optimum(model, naive.values) <= naive.error_bound + 1e-9
+    check_solution(model, solve(BranchAndBoundSolver(), model), naive.values)
+
+
+@FAST
+@given(model=small_psomdps(), data=st.data())
+def test_relabelling_states_and_actions_permutes_the_solution(model, data):
+    """Grouping rows by state and coding sequences by action must not depend on labels."""
+    states = np.array(data.draw(st.permutations(range(model.num_states)), label="state order"))
+    actions = np.array(data.draw(st.permutations(range(model.num_actions)), label="action order"))
+    T = model.dense_transitions()[actions][:, states][:, :, states]
+    R = np.asarray(model.rewards)[states][:, actions]
+    relabelled = PSOMDP(T, R, kappa=model.kappa, discount=model.discount)
+    original = solve(BranchAndBoundSolver(), model)
+    permuted = solve(BranchAndBoundSolver(), relabelled)
+    tolerance = AGREEMENT * scale(original.values)
+    np.testing.assert_allclose(permuted.values, original.values[states], rtol=0.0, atol=tolerance)
+    check_solution(relabelled, permuted, ref.optimal_psomdp_values(relabelled))

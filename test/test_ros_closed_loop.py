@@ -1,0 +1,195 @@
+"""rover_planner and satellite_checkin closing the loop over DDS, spun in this process.
+
+The ``loop`` harness (conftest.py) runs both nodes on simulated time: every tick is one
+/clock step, and a message recorded with label k arrived during tick k (label 0: before
+the first tick). The action of tick t is published during tick t + 1.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+
+from psomdp_core.composition import compose_sequences
+from psomdp_core.gridworld import NOOP_ACTION
+from psomdp_core.policy_io import load_policy
+from psomdp_core.simulation import truncation_bound
+from psomdp_ros import topics
+
+SMALL_MAP = str(Path(__file__).resolve().parent.parent / "config" / "maps" / "rover_4x7.yaml")
+Z_99 = 2.5758293035489004  # two-sided 99% normal quantile
+MONTE_CARLO_EPISODES = 200
+
+
+def by_label(records):
+    grouped = defaultdict(list)
+    for label, message in records:
+        grouped[label].append(message)
+    return grouped
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def checkin_state(grid, message: PoseStamped) -> int:
+    return grid.state_at_position(message.pose.position.x, message.pose.position.y)
+
+
+def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp_path):
+    kappa, ticks = 3, 31
+    policy_file = tmp_path / "policy.npz"
+    checkins = loop.record(topics.CHECKIN)
+    plans = loop.record(topics.PLAN)
+    actions = loop.record(topics.ACTION)
+    rover = loop.make_rover(map_file=SMALL_MAP, kappa=kappa, policy_file=str(policy_file))
+    loop.make_satellite(map_file=SMALL_MAP, kappa=kappa, seed=5)
+    loop.start()
+    loop.step(ticks)
+
+    grid = rover.grid
+    policy = load_policy(policy_file, grid.model)
+    assert [label for label, _ in checkins] == list(range(0, ticks + 1, kappa))
+    assert [label for label, _ in plans] == [label for label, _ in checkins]
+    action_of_tick = {label - 1: message.data for label, message in actions}
+    for (label, checkin), (_, plan) in zip(checkins, plans):
+        assert checkin.header.frame_id == "map"
+        assert (label - 1) * loop.tick_seconds <= stamp_seconds(checkin.header.stamp) <= label * loop.tick_seconds
+        state = checkin_state(grid, checkin)
+        assert (checkin.pose.position.x, checkin.pose.position.y) == grid.position_of(state)  # a cell centre
+        assert [(dim.label, dim.size) for dim in plan.layout.dim] == [(topics.PLAN_LABEL, kappa)]
+        assert list(plan.data) == list(policy.plans[state])
+        executed = [action_of_tick[tick] for tick in range(label, label + kappa) if tick in action_of_tick]
+        assert executed == list(plan.data)[: len(executed)]
+    assert rover.executive.dilatory_ticks == 0
+
+
+def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp_path):
+    kappa, ticks = 4, 24
+    checkins = loop.record(topics.CHECKIN)
+    actions = loop.record(topics.ACTION)
+    beliefs = loop.record(topics.BELIEF_PROBABILITIES)
+    grids = loop.record(topics.BELIEF)
+    rover = loop.make_rover(kappa=kappa, policy_file=str(tmp_path / "policy.npz"))
+    loop.make_satellite(kappa=kappa, seed=2)
+    loop.start()
+    loop.step(ticks)
+
+    grid = rover.grid
+    action_of_tick = {label - 1: message.data for label, message in actions}
+    belief_messages, grid_messages = by_label(beliefs), by_label(grids)
+    checked = 0
+    for (start_label, start), (end_label, _) in zip(checkins, checkins[1:]):
+        assert end_label == start_label + kappa
+        executed = [action_of_tick[tick] for tick in range(start_label, end_label)]
+        expected, _ = compose_sequences(grid.model, np.array([checkin_state(grid, start)]), np.array([executed]))
+        # During a check-in tick the rover publishes the propagated belief, then the check-in's.
+        before = belief_messages[end_label][0]
+        assert [dim.label for dim in before.layout.dim] == [topics.STATE_LABEL]
+        np.testing.assert_allclose(before.data, expected[0], rtol=0, atol=1e-12)
+        assert_grid_shows(grid, grid_messages[end_label][0], expected[0])
+        checked += 1
+    assert checked == ticks // kappa
+
+
+def assert_grid_shows(grid, message: OccupancyGrid, probabilities: np.ndarray) -> None:
+    """An RViz-ready grid of ``probabilities``: percent per cell, -1 on obstacles, map frame."""
+    assert message.header.frame_id == "map"
+    assert (message.info.width, message.info.height) == (grid.num_cols, grid.num_rows)
+    assert message.info.resolution == pytest.approx(grid.cell_size)
+    assert message.info.origin.orientation.w == 1.0
+    cells = np.array(message.data).reshape(grid.num_rows, grid.num_cols)
+    for state, (row, col) in enumerate(grid.cells):
+        x, y = grid.position_of(state)
+        grid_row, grid_col = int(y // grid.cell_size), int(x // grid.cell_size)
+        assert (grid_row, grid_col) == (grid.num_rows - 1 - row, col)
+        assert abs(cells[grid_row, grid_col] - 100.0 * probabilities[state]) <= 0.5 + 1e-9
+    assert (cells == -1).sum() == grid.num_rows * grid.num_cols - grid.model.num_states
+
+
+def test_loop_reaches_the_goal_on_the_default_map(loop, tmp_path):
+    goal_flags = loop.record(topics.GOAL_REACHED)
+    summaries = loop.record(topics.EPISODE_SUMMARY)
+    value_maps = loop.record(topics.VALUE_MAP)
+    rover = loop.make_rover(policy_file=str(tmp_path / "policy.npz"))
+    satellite = loop.make_satellite(seed=1)
+    assert rover.grid.name == "rover_6x11" and rover.grid.model.kappa == 6
+    loop.start()
+    while satellite.world.finished_episodes == 0 and loop.ticks < 300:
+        loop.step()
+    loop.spin_until(lambda: goal_flags and goal_flags[-1][1].data and value_maps, "the goal flag")
+
+    summary = topics.summary_fields(summaries[-1][1])
+    assert summary["goal_reached"] == 1.0 and summary["episode"] == 0
+    assert summary["start_state"] == rover.grid.start_state
+    assert summary["checkins"] == math.ceil(summary["ticks"] / 6)
+    assert satellite.world.state in rover.grid.goal_states
+    assert [flag.data for _, flag in goal_flags] == [False, True]
+    values = rover.cached.policy.values
+    assert_grid_shows(rover.grid, value_maps[0][1], (values - values.min()) / (values.max() - values.min()))
+    assert rover.executive.dilatory_ticks == 0
+
+
+def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
+    max_ticks = 600
+    summaries = loop.record(topics.EPISODE_SUMMARY)
+    rover = loop.make_rover(quiet=True, policy_file=str(tmp_path / "policy.npz"))
+    satellite = loop.make_satellite(quiet=True, seed=2024, episodes=MONTE_CARLO_EPISODES, max_ticks=max_ticks)
+    started = time.monotonic()
+    loop.start()
+    while satellite.world.finished_episodes < MONTE_CARLO_EPISODES:
+        loop.step()
+    seconds = time.monotonic() - started
+
+    fields = [topics.summary_fields(message) for _, message in summaries]
+    assert [field["episode"] for field in fields] == list(range(MONTE_CARLO_EPISODES))
+    assert all(field["goal_reached"] == 1.0 for field in fields)
+    returns = np.array([field["discounted_return"] for field in fields])
+    predicted = rover.cached.policy.values[rover.grid.start_state]
+    half_width = Z_99 * returns.std(ddof=1) / math.sqrt(returns.size)
+    # Goal tails are exact; only an episode that hits max_ticks is truncated, by at most this:
+    assert truncation_bound(rover.grid.model, max_ticks) < 1e-3 * half_width
+    print(f"\n{MONTE_CARLO_EPISODES} episodes, {loop.ticks} ticks in {seconds:.1f} s: mean return "
+          f"{returns.mean():.3f} ± {half_width:.3f} (99%), U*(start) = {predicted:.3f}")
+    assert abs(returns.mean() - predicted) <= half_width
+    assert rover.executive.dilatory_ticks == 0
+
+
+def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
+    kappa, late = 4, 2
+    actions = loop.record(topics.ACTION)
+    plans = loop.record(topics.PLAN)
+    beliefs = loop.record(topics.BELIEF_PROBABILITIES)
+    dilatory = loop.record(topics.DILATORY_TICKS)
+    satellite = loop.publisher(topics.CHECKIN)
+    rover = loop.make_rover(map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / "policy.npz"))
+    grid, plans_of = rover.grid, rover.cached.policy.plans
+
+    def check_in(state: int, count: int) -> None:
+        satellite.publish(topics.checkin_message(grid, state, "map", rover.get_clock().now().to_msg()))
+        loop.spin_until(lambda: rover.executive.checkins == count and rover.ready and loop.settled(), f"check-in {count}")
+
+    check_in(grid.start_state, 1)
+    loop.step(kappa + late)
+    issued = [message.data for _, message in actions]
+    assert issued == list(plans_of[grid.start_state]) + [NOOP_ACTION] * late
+    loop.spin_until(lambda: dilatory and dilatory[-1][1].data == late, "the dilatory count")
+    waited = [message.data for _, message in beliefs][-late - 1:]
+    assert all(np.array_equal(belief, waited[0]) for belief in waited)  # the no-op keeps the belief
+
+    state = int(np.argmax(waited[-1]))
+    check_in(state, 2)
+    assert list(plans[-1][1].data) == list(plans_of[state])
+    np.testing.assert_array_equal(beliefs[-1][1].data, np.eye(grid.model.num_states)[state])
+    loop.step(kappa)
+    issued = [message.data for _, message in actions][kappa + late:]
+    # The late plan runs until the tick the next check-in is due (2κ), then the rover waits again.
+    assert issued == list(plans_of[state][: kappa - late]) + [NOOP_ACTION] * late
+    assert rover.executive.dilatory_ticks == 2 * late

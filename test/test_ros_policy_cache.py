@@ -1,0 +1,47 @@
+"""rover_planner's policy cache: used when it matches the map and κ, else rejected and re-solved."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from psomdp_core.policy_io import load_policy
+from psomdp_ros.node_support import StartupError
+from psomdp_ros.rover_planner import RoverPlanner
+
+SMALL_MAP = str(Path(__file__).resolve().parent.parent / "config" / "maps" / "rover_4x7.yaml")
+
+
+def test_a_matching_cache_is_used_without_resolving(make_node, tmp_path, monkeypatch):
+    policy_file = str(tmp_path / "policy.npz")
+    first = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
+    assert first.cached.source == "solved" and Path(policy_file).exists()
+
+    def no_solve(*_):
+        raise AssertionError("re-solved although the cache matches")
+
+    monkeypatch.setattr("psomdp_core.policy_cache.solve", no_solve)
+    second = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
+    assert second.cached.source == "cache" and second.cached.rejected is None
+    np.testing.assert_array_equal(second.executive.plans, first.executive.plans)
+
+
+@pytest.mark.parametrize("other", [{"kappa": 3}, {"map_file": SMALL_MAP}], ids=["other kappa", "other map"])
+def test_a_cache_for_another_kappa_or_map_is_rejected_and_resolved(make_node, tmp_path, other):
+    policy_file = str(tmp_path / "policy.npz")
+    make_node(RoverPlanner, policy_file=policy_file, **other)
+    rover = make_node(RoverPlanner, policy_file=policy_file)
+    assert rover.cached.source == "solved"
+    assert "was not solved for this problem" in rover.cached.rejected
+    assert load_policy(policy_file, rover.grid.model).kappa == 6  # rewritten for this map and κ
+
+
+def test_a_mismatched_policy_file_is_refused_when_resolving_is_off(make_node, tmp_path):
+    policy_file = tmp_path / "policy.npz"
+    make_node(RoverPlanner, kappa=3, policy_file=str(policy_file))
+    before = policy_file.read_bytes()
+    with pytest.raises(StartupError, match="kappa 3 in the file, 6 in the model"):
+        make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)
+    assert policy_file.read_bytes() == before
