@@ -47,7 +47,9 @@ from .validation import validated_count, validated_tolerance
 class BranchAndBoundSolver:
     """Exact PSO-MDP solver: policy iteration whose improvement step is Algorithm 1.
 
-    ``tolerance``: the certified error bound of the returned values is at most this.
+    ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − γ^κ)/2``, so the
+    certified error bound is about ``tolerance`` — never below the round-off floor of 64
+    ulps of the largest value, divided by ``1 − γ^κ`` (it reaches 1e-8 at γ = 0.99, κ = 2).
     ``lookahead``: the longest open-loop chunk of the tail bounds; they cost
     ``|S|·|A|^lookahead`` per level and are exact for the last ``lookahead`` levels.
     """
@@ -93,7 +95,7 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, chunk: int) -> np.
     """A κ-plan per state, built ``chunk`` actions at a time: each chunk is the best
     open-loop chunk for the current belief under the tail bounds of ``terminal_values``."""
     kappa = model.kappa
-    tails = tail_upper_bounds(model, terminal_values, kappa, chunk)
+    tails = tail_upper_bounds(model, terminal_values, kappa - min(chunk, kappa), chunk)
     beliefs = np.eye(model.num_states)
     rewards = np.zeros(model.num_states)
     plans = np.empty((model.num_states, kappa), dtype=np.int64)
@@ -117,15 +119,13 @@ def plan_suffix_values(model: PSOMDP, plans: np.ndarray, terminal_values: np.nda
     """(κ, S, S): entry [m, s, s'] is the value from s' of the last m < κ actions of
     ``plans[s]`` followed by ``terminal_values`` at the check-in."""
     kappa = model.kappa
+    starts = np.arange(model.num_states)
     values = np.empty((kappa, model.num_states, model.num_states))
     values[0] = terminal_values
     for remaining in range(1, kappa):
         actions = plans[:, kappa - remaining]
-        for action in np.unique(actions):
-            starts = actions == action
-            values[remaining, starts] = model.rewards[:, action] + model.discount * (
-                model.operators[action] @ values[remaining - 1, starts].T
-            ).T
+        successors = model.expected_successor_values(values[remaining - 1].T)
+        values[remaining] = model.rewards.T[actions] + model.discount * successors[actions, :, starts]
     return values
 
 
@@ -134,8 +134,9 @@ class PrefixSearch:
 
     After construction: ``best_values[s]`` / ``best_plans[s]`` are the best backup of V
     over all κ-sequences (to within the pruning slack) and a sequence attaining it;
-    ``states``, ``codes``, ``q_values`` are the surviving sequences and their backups;
-    ``levels`` has one LevelStatistics per prefix length.
+    ``states``, ``codes``, ``q_values`` are the surviving sequences and their backups —
+    they always include every state's current plan; ``levels`` has one LevelStatistics
+    per prefix length.
     """
 
     def __init__(
@@ -146,18 +147,20 @@ class PrefixSearch:
         self.tails = tail_upper_bounds(model, values, model.kappa - 1, chunk)
         self.suffix_values = plan_suffix_values(model, plans, values)
         self.levels: List[LevelStatistics] = []
+        num_actions = model.num_actions
         states = np.arange(model.num_states)
         codes = np.zeros(model.num_states, dtype=np.int64)
+        plan_codes = np.zeros(model.num_states, dtype=np.int64)
         beliefs = np.eye(model.num_states)
         rewards = np.zeros(model.num_states)
         for depth in range(1, model.kappa + 1):
             started = time.perf_counter()
             beliefs, rewards = expand_rows(model, beliefs, rewards, depth - 1)
-            states = np.repeat(states, model.num_actions)
-            codes = np.repeat(codes * model.num_actions, model.num_actions) + np.tile(
-                np.arange(model.num_actions), codes.shape[0]
-            )
-            keep, lower_rows = self._prune(depth, states, beliefs, rewards)
+            states = np.repeat(states, num_actions)
+            codes = (codes[:, None] * num_actions + np.arange(num_actions)).ravel()
+            plan_codes = plan_codes * num_actions + plans[:, depth - 1]
+            keep, lower_rows, gap = self._prune(depth, states, beliefs, rewards)
+            keep |= codes == plan_codes[states]
             states, codes, beliefs, rewards = states[keep], codes[keep], beliefs[keep], rewards[keep]
             self.levels.append(
                 LevelStatistics(
@@ -166,25 +169,25 @@ class PrefixSearch:
                     survivors=int(states.shape[0]),
                     survivors_per_state=np.bincount(states, minlength=model.num_states),
                     seconds=time.perf_counter() - started,
-                    gap=max(float(np.max(self._best_upper - self._best_lower)), 0.0),
+                    gap=gap,
                 )
             )
         self.states, self.codes, self.q_values = states, codes, lower_rows[keep]
         self.best_values, best_rows = group_best(self.q_values, group_starts(states, model.num_states), states)
-        self.best_plans = decode_sequences(codes[best_rows], model.kappa, model.num_actions)
+        self.best_plans = decode_sequences(codes[best_rows], model.kappa, num_actions)
 
     def _prune(
         self, depth: int, states: np.ndarray, beliefs: np.ndarray, rewards: np.ndarray
-    ) -> Tuple[np.ndarray, np.ndarray]:
-        """The mask of rows to keep at prefix length ``depth``, and the rows' lower bounds."""
+    ) -> Tuple[np.ndarray, np.ndarray, float]:
+        """Rows to keep at prefix length ``depth``, their lower bounds, and the largest
+        gap between a state's best upper and best lower bound."""
         remaining = self.model.kappa - depth
         prefix_discount = self.model.discount**depth
-        starts = group_starts(states, self.model.num_states)
         upper_rows = rewards + prefix_discount * (beliefs @ self.tails[remaining])
         suffix = self.suffix_values[remaining]
         lower_rows = rewards + prefix_discount * np.einsum("ns,ns->n", beliefs, suffix[states])
-        self._best_upper, _ = group_best(upper_rows, starts, states)
-        self._best_lower, witnesses = group_best(lower_rows, starts, states)
-        keep = upper_rows > self._best_lower[states] + self.slack
+        best_lower, witnesses = group_best(lower_rows, group_starts(states, self.model.num_states), states)
+        margins = upper_rows - best_lower[states]
+        keep = margins > self.slack
         keep[witnesses] = True
-        return keep, lower_rows
+        return keep, lower_rows, max(float(np.max(margins)), 0.0)

@@ -66,8 +66,9 @@ def compose_sequences(
 
 def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
     """From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}): ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``."""
-    successors = model.expected_successor_values(backups)
-    prepended = model.rewards.T[:, :, None] + model.discount * successors
+    prepended = model.expected_successor_values(backups)
+    prepended *= model.discount
+    prepended += model.rewards.T[:, :, None]
     return prepended.transpose(1, 0, 2).reshape(model.num_states, -1)
 
 
@@ -106,7 +107,9 @@ def best_sequence_backups(
     best_codes = np.zeros(model.num_states, dtype=np.int64)
     states = np.arange(model.num_states)
     for action in range(model.num_actions):
-        backups = model.rewards[:, action, None] + model.discount * (model.operators[action] @ tails)
+        backups = np.asarray(model.operators[action] @ tails)
+        backups *= model.discount
+        backups += model.rewards[:, action, None]
         columns = np.argmax(backups, axis=1)
         values = backups[states, columns]
         better = values > best
