@@ -36,11 +36,13 @@ from .composition import backup_all_sequences, compose_sequences, expand_rows, e
 from .model import PSOMDP
 from .naive import NaiveSolver
 from .sequence_mdp import ROUNDING, evaluate_policy, group_best, group_starts
-from .sequences import decode_sequences
+from .sequences import check_codable, decode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
 from .upper_bounds import omniscient_upper_bound
 from .validation import validated_count, validated_tolerance
+
+DOT_BLOCK_ROWS = 1 << 15
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,7 @@ class BranchAndBoundSolver:
         validated_count("max_iterations", self.max_iterations)
 
     def solve(self, model: PSOMDP) -> Solution:
+        check_codable(model.num_actions, model.kappa)
         period_discount = model.discount**model.kappa
         chunk = min(self.lookahead, model.kappa)
         sweeps = int(np.ceil(1.0 / (1.0 - model.discount)))
@@ -184,10 +187,18 @@ class PrefixSearch:
         remaining = self.model.kappa - depth
         prefix_discount = self.model.discount**depth
         upper_rows = rewards + prefix_discount * (beliefs @ self.tails[remaining])
-        suffix = self.suffix_values[remaining]
-        lower_rows = rewards + prefix_discount * np.einsum("ns,ns->n", beliefs, suffix[states])
+        lower_rows = rewards + prefix_discount * self._suffix_dots(beliefs, states, self.suffix_values[remaining])
         best_lower, witnesses = group_best(lower_rows, group_starts(states, self.model.num_states), states)
         margins = upper_rows - best_lower[states]
         keep = margins > self.slack
         keep[witnesses] = True
         return keep, lower_rows, max(float(np.max(margins)), 0.0)
+
+    @staticmethod
+    def _suffix_dots(beliefs: np.ndarray, states: np.ndarray, suffix: np.ndarray) -> np.ndarray:
+        """Row i: ``beliefs[i] · suffix[states[i]]``, in blocks so that no (n, S) gather is held."""
+        dots = np.empty(states.shape[0])
+        for start in range(0, states.shape[0], DOT_BLOCK_ROWS):
+            block = slice(start, start + DOT_BLOCK_ROWS)
+            dots[block] = np.einsum("ns,ns->n", beliefs[block], suffix[states[block]])
+        return dots

@@ -45,7 +45,10 @@ def expand_rows(
     (state, prefix code · A + a), the codes of the extended prefixes.
     """
     count, num_states = beliefs.shape
-    next_beliefs = model.successor_beliefs(beliefs).transpose(1, 0, 2).reshape(count * model.num_actions, num_states)
+    next_beliefs = np.empty((count, model.num_actions, num_states))
+    for action in range(model.num_actions):
+        model.step_beliefs(beliefs, action, out=next_beliefs[:, action, :])
+    next_beliefs = next_beliefs.reshape(count * model.num_actions, num_states)
     next_rewards = (rewards[:, None] + model.discount**depth * (beliefs @ model.rewards)).ravel()
     return next_beliefs, next_rewards
 

@@ -95,22 +95,22 @@ class PSOMDP:
         """T as an (A, S, S) array, ``T[a, s, s2] = P(s2 | s, a)``."""
         return np.stack([matrix.toarray() for matrix in self.transitions])
 
-    def step_beliefs(self, beliefs: np.ndarray, action: int) -> np.ndarray:
-        """Distributions over states after one ``action`` from each row of ``beliefs`` (n, S)."""
-        return np.asarray(self.operators_transposed[action] @ beliefs.T).T
+    def step_beliefs(self, beliefs: np.ndarray, action: int, out: Optional[np.ndarray] = None) -> np.ndarray:
+        """Distributions over states after one ``action`` from each row of ``beliefs`` (n, S),
+        written into ``out`` when it is given."""
+        if self.dense:
+            return np.matmul(beliefs, self.operators[action], out=out)
+        stepped = np.asarray(self.operators_transposed[action] @ beliefs.T).T
+        if out is None:
+            return stepped
+        out[...] = stepped
+        return out
 
     def expected_successor_values(self, values: np.ndarray) -> np.ndarray:
         """(A, S, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for every action, state and column."""
         if self.dense:
             return np.matmul(self._stacked, values)
         return np.stack([matrix @ values for matrix in self.operators])
-
-    def successor_beliefs(self, beliefs: np.ndarray) -> np.ndarray:
-        """(A, n, S): the distribution after each action from each row of ``beliefs`` (n, S)."""
-        if self.dense:
-            return np.matmul(beliefs, self._stacked)
-        columns = np.ascontiguousarray(beliefs.T)
-        return np.stack([matrix @ columns for matrix in self.operators_transposed]).transpose(0, 2, 1)
 
     def fingerprint(self) -> str:
         """A hash of T, R and γ (not κ): the identity of the planning problem."""

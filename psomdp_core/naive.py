@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from .model import PSOMDP
 from .sequence_mdp import policy_iteration, sequence_family, value_iteration
+from .sequences import check_codable
 from .solution import KeptSequences, Solution
 from .validation import validated_count, validated_tolerance
 
@@ -41,9 +43,29 @@ class NaiveSolver:
         return solve_sequence_family(self, sequence_family(model, model.kappa), f"naive {self.algorithm}")
 
 
+def required_memory_bytes(model: PSOMDP, length: int, keep_q_values: bool) -> int:
+    """Peak memory of backups over all sequences of ``length`` actions: three (S, A^(L−1))
+    float64 blocks, and the (state, code, Q) rows of every sequence when they are kept."""
+    blocks = 3 * 8 * model.num_states * model.num_actions ** max(length - 1, 0)
+    kept = 3 * 8 * model.num_states * model.num_actions**length if keep_q_values else 0
+    return blocks + kept
+
+
+def physical_memory_bytes() -> int:
+    """The machine's physical memory."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
 def solve_sequence_family(solver: NaiveSolver, family, name: str) -> Solution:
     """Solve every sequence of ``family`` (from :func:`sequence_family`) with ``solver``'s algorithm."""
     model = family.model
+    check_codable(model.num_actions, family.prefix_length)
+    needed = required_memory_bytes(model, family.prefix_length, solver.keep_q_values)
+    if needed > physical_memory_bytes():
+        raise ValueError(
+            f"solving all {model.num_actions}^{family.prefix_length} sequences needs about {needed / 2**30:.1f} GiB, "
+            f"more than this machine's {physical_memory_bytes() / 2**30:.1f} GiB; use BranchAndBoundSolver"
+        )
     start = np.zeros(model.num_states)
     if solver.algorithm == "policy_iteration":
         for _ in range(solver.warm_start_sweeps):

@@ -9,6 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 
+LARGEST_CODE = np.iinfo(np.int64).max
+
+
+def check_codable(num_actions: int, length: int) -> None:
+    """ValueError unless every sequence of ``length`` actions has an int64 code."""
+    if num_actions**length - 1 > LARGEST_CODE:
+        raise ValueError(
+            f"sequences of {length} actions over {num_actions} actions do not fit in 64-bit codes "
+            f"({num_actions}^{length} > 2^63); use a shorter kappa"
+        )
+
 
 def encode_sequences(sequences: np.ndarray, num_actions: int) -> np.ndarray:
     """Codes of the rows of ``sequences`` (n, L)."""
