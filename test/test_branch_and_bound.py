@@ -221,3 +221,31 @@ def test_relabelling_states_and_actions_permutes_the_solution(model, data):
     tolerance = AGREEMENT * scale(original.values)
     np.testing.assert_allclose(permuted.values, original.values[states], rtol=0.0, atol=tolerance)
     check_solution(relabelled, permuted, ref.optimal_psomdp_values(relabelled))
+
+
+def two_state_model(kappa: int) -> PSOMDP:
+    """Action 0 moves state 0 to state 1 and pays 1 there; action 1 stays and pays 1 in state 1.
+
+    Whatever κ, U* = 1/(1 − γ) in both states: from state 0, (0, 1, 1, …) earns 1 every tick.
+    """
+    transitions = np.array([[[0.0, 1.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, 1.0]]])
+    return PSOMDP(transitions, np.array([[1.0, 0.0], [0.0, 1.0]]), kappa=kappa, discount=0.9)
+
+
+def test_a_period_of_forty_is_solved_by_pruning():
+    """2^40 sequences per state: only the prefix search can look at them."""
+    solution = solve(BranchAndBoundSolver(), two_state_model(40))
+    np.testing.assert_allclose(solution.values, 10.0, rtol=0.0, atol=1e-9)
+    assert solution.error_bound <= 1e-8
+    assert solution.plans[0, 0] == 0 and np.all(solution.plans[1] == 1)
+    assert max(level.survivors for level in solution.levels) <= 2 * 4
+
+
+def test_periods_beyond_64_bit_sequence_codes_are_rejected():
+    with pytest.raises(ValueError, match="64-bit codes"):
+        solve(BranchAndBoundSolver(), two_state_model(64))
+
+
+def test_the_naive_solver_refuses_what_memory_cannot_hold():
+    with pytest.raises(ValueError, match="GiB"):
+        solve(NaiveSolver(), two_state_model(40))
