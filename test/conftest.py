@@ -13,9 +13,16 @@ import time
 from typing import Callable, Dict, List, Tuple
 
 import pytest
+from hypothesis import settings
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.pop("ROS_STATIC_PEERS", None)
+
+# CI runs the same hypothesis examples every time (a red CI is then reproducible); a local
+# run draws new ones, to keep finding cases.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 TICK_SECONDS = 1.0  # simulated seconds per tick in the loop harness
 SPIN_TIMEOUT = 10.0  # wall seconds to wait for one tick's messages
