@@ -1,16 +1,13 @@
 """MDPs whose actions are action sequences, and exact solvers for them.
 
-Every solve in psomdp is Eq. mdp:qvalue over some set of sequences per state: the full
+Every full solve in psomdp is Eq. mdp:qvalue over some family of sequences: the
 composite-action process (Definition 4), the extra-check-in relaxation (Eq.
-bounds:ub:qvalues:BL:S, the same process with period ℓ), the restricted-suffix process
-(Eq. lowerbound:qvalue) and the restriction to the prefixes branch and bound kept
-(Algorithm 1, line 18). Two representations cover them:
-
-* :class:`SequenceFamily` — *all* sequences ``p u`` with a free prefix ``p ∈ A^L`` and a
-  fixed suffix ``u``; backups are streamed (:func:`best_sequence_backups`), so the memory
-  is a small multiple of ``|S|·|A|^(L-1)`` floats and ``T^κ`` is never built;
-* :class:`CandidateRows` — an explicit list of (state, sequence) rows with their composed
-  transitions and rewards.
+bounds:ub:qvalues:BL:S, the same process with period ℓ) and the restricted-suffix process
+(Eq. lowerbound:qvalue). :class:`SequenceFamily` holds *all* sequences ``p u`` with a free
+prefix ``p ∈ A^L`` and a fixed suffix ``u``; backups are streamed
+(:func:`best_sequence_backups`), so memory is a small multiple of ``|S|·|A|^(L-1)`` floats
+and ``T^κ`` is never built. :class:`AtomicActions` is the one-step special case in a form
+that needs a handful of array operations per iteration.
 
 Both are solved by the same :func:`policy_iteration` (Howard's), which terminates with the
 exact solution and a certified error bound, or by :func:`value_iteration`.
@@ -88,41 +85,6 @@ class SequenceFamily:
         return backup_all_sequences(self.model, self.prefix_length, self.suffix_values(values))
 
 
-class CandidateRows:
-    """Explicit candidates: row i is sequence ``codes[i]`` from state ``states[i]``.
-
-    ``beliefs[i] = T^L(·, seq_i, s_i)``, ``rewards[i] = R^{L,γ}(s_i, seq_i)``. Rows are
-    sorted by state and every state has at least one row. A choice is a row index.
-    """
-
-    def __init__(
-        self, states: np.ndarray, codes: np.ndarray, beliefs: np.ndarray, rewards: np.ndarray, step_discount: float
-    ) -> None:
-        self.states = np.asarray(states, dtype=np.int64)
-        self.codes = np.asarray(codes, dtype=np.int64)
-        self.beliefs = beliefs
-        self.rewards = rewards
-        self.step_discount = step_discount
-        counts = np.bincount(self.states, minlength=beliefs.shape[1])
-        if np.any(counts == 0):
-            raise ValueError(f"state {int(np.argmin(counts))} has no candidate sequence")
-        if np.any(np.diff(self.states) < 0):
-            raise ValueError("candidate rows must be sorted by state")
-        self.group_starts = group_starts(self.states, beliefs.shape[1])
-
-    def backups(self, values: np.ndarray) -> np.ndarray:
-        """Per row, ``R^{L,γ} + γ^L Σ T^L V``."""
-        return self.rewards + self.step_discount * (self.beliefs @ values)
-
-    def evaluate(self, choices: np.ndarray) -> np.ndarray:
-        """Exact value of the policy playing row ``choices[s]`` in state s."""
-        return evaluate_policy(self.beliefs[choices], self.rewards[choices], self.step_discount)
-
-    def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """Per state, the best row backup and the first row attaining it."""
-        return group_best(self.backups(values), self.group_starts, self.states)
-
-
 class AtomicActions:
     """The one-step MDP ⟨S, A, T, R⟩ with γ: sequences of length 1, stored as one
     (A·S, S) matrix so that evaluation and improvement are a few array operations."""
@@ -193,7 +155,7 @@ def policy_iteration(
     tolerance: float,
     max_iterations: int = 1000,
 ) -> SolvedSequenceMDP:
-    """Howard's policy iteration on ``candidates`` (a SequenceFamily or CandidateRows).
+    """Howard's policy iteration on ``candidates`` (a SequenceFamily or AtomicActions).
 
     A state switches only when its best backup beats its current value by more than
     ``tolerance · (1 − γ^L)``, which rules out cycling on ties and round-off. On exit
