@@ -33,6 +33,8 @@ from psomdp_ros import topics
 
 NODES = ("rover_planner", "satellite_checkin")
 STOP_SECONDS = 15.0
+LOG_TAIL_LINES = 40
+STACK_DUMP_SECONDS = 0.5  # for a stuck node to write its stacks before it is killed
 PR_SET_PDEATHSIG = 1  # prctl(2) option
 
 
@@ -102,7 +104,8 @@ def _node_command(node: str, parameters: dict) -> List[str]:
 
 
 def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
-    """SIGINT every process still running, wait (kill after ``timeout`` s); their exit codes by name."""
+    """SIGINT every process still running, wait; after ``timeout`` s a stuck one dumps its
+    stacks and is killed. Their exit codes by name."""
     for process in processes.values():
         if process.poll() is None:
             process.send_signal(signal.SIGINT)
@@ -111,6 +114,8 @@ def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
         try:
             codes[name] = process.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
+            process.send_signal(signal.SIGUSR1)  # its stacks go to its log (node_support.run)
+            time.sleep(STACK_DUMP_SECONDS)
             process.kill()
             codes[name] = process.wait()
     return codes
@@ -120,7 +125,7 @@ def _report_failure(message: str, logs: Path) -> None:
     print(f"psomdp_demo: {message}", file=sys.stderr)
     for node in NODES:
         lines = (logs / f"{node}.log").read_text(errors="replace").splitlines()
-        print(f"--- last lines of {node} ---", *lines[-10:], sep="\n", file=sys.stderr)
+        print(f"--- last lines of {node} ---", *lines[-LOG_TAIL_LINES:], sep="\n", file=sys.stderr)
 
 
 def run_demo(arguments, domain_id: int, workdir: Path) -> int:

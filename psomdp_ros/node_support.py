@@ -6,6 +6,8 @@ logs its message as one error line and returns exit code 1.
 
 from __future__ import annotations
 
+import faulthandler
+import signal
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
@@ -118,7 +120,12 @@ def declare_frame_id(node: Node) -> str:
 
 
 def run(node_class: Callable[[], Node], name: str, args=None) -> int:
-    """Spin one node until shutdown; exit code 0, or 1 with one error line when it cannot start."""
+    """Spin one node until shutdown; exit code 0, or 1 with one error line when it cannot start.
+
+    SIGUSR1 prints every thread's Python stack to stderr (how a supervisor that finds the
+    node stuck, like ``psomdp_ros.demo``, shows where).
+    """
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=args)
     node = None
     try:
