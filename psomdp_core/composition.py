@@ -30,7 +30,7 @@ def extend_rows(
     actions = np.asarray(actions, dtype=np.int64)
     step_rewards = np.einsum("ns,ns->n", beliefs, model.rewards.T[actions])
     next_beliefs = np.empty_like(beliefs)
-    for action in np.unique(actions):
+    for action in np.flatnonzero(np.bincount(actions, minlength=model.num_actions)):
         selected = actions == action
         next_beliefs[selected] = model.step_beliefs(beliefs[selected], int(action))
     return next_beliefs, rewards + model.discount**depth * step_rewards

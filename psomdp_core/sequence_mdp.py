@@ -129,18 +129,15 @@ def sequence_family(model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] =
 
 def group_starts(groups: np.ndarray, num_groups: int) -> np.ndarray:
     """Index of the first row of each group, for rows sorted by group."""
-    counts = np.bincount(groups, minlength=num_groups)
-    return np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return np.searchsorted(groups, np.arange(num_groups))
 
 
 def group_best(values: np.ndarray, group_starts: np.ndarray, groups: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """For rows sorted into contiguous groups: each group's maximum and the first row attaining it."""
+    """For rows sorted into contiguous, non-empty groups: each group's maximum and the
+    first row attaining it."""
     maxima = np.maximum.reduceat(values, group_starts)
     attaining = np.flatnonzero(values >= maxima[groups])
-    attaining_groups = groups[attaining]
-    first = np.ones(attaining.shape[0], dtype=bool)
-    first[1:] = attaining_groups[1:] != attaining_groups[:-1]
-    return maxima, attaining[first]
+    return maxima, attaining[np.searchsorted(attaining, group_starts)]
 
 
 def evaluate_policy(beliefs: np.ndarray, rewards: np.ndarray, step_discount: float) -> np.ndarray:
