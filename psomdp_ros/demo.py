@@ -30,6 +30,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, UInt32
 
 from psomdp_ros import topics
+from psomdp_ros.node_support import remove_stale_shared_memory
 
 NODES = ("rover_planner", "satellite_checkin")
 STOP_SECONDS = 15.0
@@ -104,13 +105,13 @@ def _node_command(node: str, parameters: dict) -> List[str]:
 
 
 def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
-    """SIGINT every process still running, wait; after ``timeout`` s a stuck one dumps its
-    stacks and is killed. Their exit codes by name."""
-    for process in processes.values():
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
+    """SIGINT each process still running and wait for it, one at a time (rover first, so
+    no two DDS participants are torn down at once); after ``timeout`` s a stuck one dumps
+    its stacks and is killed. Their exit codes by name."""
     codes = {}
     for name, process in processes.items():
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
         try:
             codes[name] = process.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -164,11 +165,11 @@ def run_demo(arguments, domain_id: int, workdir: Path) -> int:
                 break
             executor.spin_once(timeout_sec=0.1)
     finally:
-        codes = stop_processes(processes)
         if executor is not None:
             executor.shutdown()
             observer.destroy_node()
         rclpy.try_shutdown(context=context)
+        codes = stop_processes(processes)
     if not observer.done:
         _report_failure("the episode did not finish (a node failed or the timeout passed)", workdir)
         return 1
@@ -183,6 +184,7 @@ def main(argv=None) -> int:
     arguments = _arguments(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     signal.signal(signal.SIGTERM, _terminated)
+    remove_stale_shared_memory()
     with contextlib.ExitStack() as stack:
         if os.environ.get("ROS_DOMAIN_ID"):
             domain_id = int(os.environ["ROS_DOMAIN_ID"])

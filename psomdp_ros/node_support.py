@@ -7,7 +7,11 @@ logs its message as one error line and returns exit code 1.
 from __future__ import annotations
 
 import faulthandler
+import os
+import shutil
 import signal
+import subprocess
+import sys
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
@@ -141,3 +145,19 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def remove_stale_shared_memory() -> None:
+    """Fast DDS's own clean-up of shared-memory segments left by processes that died
+    without closing them (``fastdds shm clean``; segments still in use are kept).
+
+    Stale segments from killed processes can stall a later participant on the same
+    domain; the demo and the test session run this before they start nodes. Without the
+    ``fastdds`` tool (a ROS installation puts it on PATH, the venv next to python) it does
+    nothing.
+    """
+    search_path = os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")])
+    tool = shutil.which("fastdds", path=search_path)
+    if tool is not None:
+        subprocess.run([tool, "shm", "clean"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
+

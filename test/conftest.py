@@ -32,6 +32,16 @@ NODE_OPTIONS = dict(start_parameter_services=False, enable_rosout=False)
 
 
 @pytest.fixture(scope="session", autouse=True)
+def _no_stale_dds_segments():
+    """Start and end the session without Fast DDS segments of dead processes."""
+    from psomdp_ros.node_support import remove_stale_shared_memory
+
+    remove_stale_shared_memory()
+    yield
+    remove_stale_shared_memory()
+
+
+@pytest.fixture(scope="session", autouse=True)
 def _ros_home(tmp_path_factory):
     """Keep ROS log files and default policy caches out of the user's home directory."""
     home = tmp_path_factory.mktemp("ros_home")
