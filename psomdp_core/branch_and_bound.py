@@ -32,10 +32,10 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, compose_sequences, expand_rows, extend_rows
+from .composition import backup_all_sequences, expand_rows, extend_rows
 from .model import PSOMDP
 from .naive import NaiveSolver
-from .sequence_mdp import ROUNDING, evaluate_policy, group_best, group_starts
+from .sequence_mdp import ROUNDING, evaluate_plans, group_best, group_starts
 from .sequences import check_codable, decode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
@@ -110,12 +110,6 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, chunk: int) -> np.
         for offset in range(length):
             beliefs, rewards = extend_rows(model, beliefs, rewards, start + offset, actions[:, offset])
     return plans
-
-
-def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
-    """Exact values of playing ``plans[s]`` after every check-in in s (a linear solve)."""
-    beliefs, rewards = compose_sequences(model, np.arange(model.num_states), plans)
-    return evaluate_policy(beliefs, rewards, model.discount**model.kappa)
 
 
 def plan_suffix_values(model: PSOMDP, plans: np.ndarray, terminal_values: np.ndarray) -> np.ndarray:

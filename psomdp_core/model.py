@@ -24,7 +24,9 @@ class PSOMDP:
     (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``. Transitions are held
     as CSR matrices, one per action, because grid dynamics have a handful of successors
     per state; ``operators`` holds the same matrices in the form that multiplies fastest
-    (dense up to ``DENSE_OPERATOR_LIMIT`` states, CSR above). ``noop`` names an action that keeps every state in place (the paper's
+    (dense up to ``DENSE_OPERATOR_LIMIT`` states, CSR above), ``stacked_operators`` them as
+    one (A, S, S) array when dense, and ``stacked_transitions`` is the (A·S, S) CSR matrix
+    whose row ``a·S + s`` is ``P(· | s, a)``. ``noop`` names an action that keeps every state in place (the paper's
     a_⊥, Section IV-A) when there is one. Its reward is read from ``rewards`` like any
     other action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
 
@@ -55,7 +57,8 @@ class PSOMDP:
         self.operators_transposed = tuple(
             np.ascontiguousarray(matrix.T) if self.dense else matrix.T.tocsr() for matrix in self.operators
         )
-        self._stacked = np.stack(self.operators) if self.dense else None
+        self.stacked_operators = np.stack(self.operators) if self.dense else None
+        self.stacked_transitions = sp.vstack(self.transitions, format="csr")
 
     def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
         if noop is None:
@@ -109,7 +112,7 @@ class PSOMDP:
     def expected_successor_values(self, values: np.ndarray) -> np.ndarray:
         """(A, S, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for every action, state and column."""
         if self.dense:
-            return np.matmul(self._stacked, values)
+            return np.matmul(self.stacked_operators, values)
         return np.stack([matrix @ values for matrix in self.operators])
 
     def fingerprint(self) -> str:

@@ -19,7 +19,6 @@ from dataclasses import dataclass
 from typing import Tuple
 
 import numpy as np
-import scipy.sparse as sp
 
 from .composition import backup_all_sequences, best_sequence_backups, compose_sequences
 from .model import PSOMDP
@@ -73,8 +72,7 @@ class SequenceFamily:
 
     def evaluate(self, choices: np.ndarray) -> np.ndarray:
         """Exact value of the policy playing prefix ``choices[s]`` (then the suffix) in state s."""
-        beliefs, rewards = compose_sequences(self.model, np.arange(self.model.num_states), self.sequences(choices))
-        return evaluate_policy(beliefs, rewards, self.step_discount)
+        return evaluate_plans(self.model, self.sequences(choices))
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Per state, the best backup of ``values`` over the family and its prefix code."""
@@ -92,7 +90,6 @@ class AtomicActions:
     def __init__(self, model: PSOMDP) -> None:
         self.model = model
         self.step_discount = model.discount
-        self.stacked = np.stack(model.operators) if model.dense else sp.vstack(model.transitions, format="csr")
 
     def sequences(self, choices: np.ndarray) -> np.ndarray:
         """The chosen actions as sequences of length 1."""
@@ -102,9 +99,9 @@ class AtomicActions:
         """Exact value of the stationary policy ``choices``."""
         states = np.arange(self.model.num_states)
         if self.model.dense:
-            transitions = self.stacked[choices, states]
+            transitions = self.model.stacked_operators[choices, states]
         else:
-            transitions = self.stacked[choices * self.model.num_states + states].toarray()
+            transitions = self.model.stacked_transitions[choices * self.model.num_states + states].toarray()
         return evaluate_policy(transitions, self.model.rewards[states, choices], self.step_discount)
 
     prefix_length = 1
@@ -138,6 +135,13 @@ def group_best(values: np.ndarray, group_starts: np.ndarray, groups: np.ndarray)
     maxima = np.maximum.reduceat(values, group_starts)
     attaining = np.flatnonzero(values >= maxima[groups])
     return maxima, attaining[np.searchsorted(attaining, group_starts)]
+
+
+def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
+    """Exact values of playing ``plans[s]`` (S, L) after every check-in in s, with check-ins
+    every L steps (a linear solve)."""
+    beliefs, rewards = compose_sequences(model, np.arange(model.num_states), plans)
+    return evaluate_policy(beliefs, rewards, model.discount ** plans.shape[1])
 
 
 def evaluate_policy(beliefs: np.ndarray, rewards: np.ndarray, step_discount: float) -> np.ndarray:

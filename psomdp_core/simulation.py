@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-import scipy.sparse as sp
 
 from psomdp_core.model import PSOMDP
 
@@ -38,7 +37,7 @@ class TransitionSampler:
     """Draws successors of many (state, action) pairs at once by inverse-CDF sampling of T."""
 
     def __init__(self, model: PSOMDP) -> None:
-        stacked = sp.vstack(model.transitions, format="csr")  # row a·S + s holds P(· | s, a)
+        stacked = model.stacked_transitions  # row a·S + s holds P(· | s, a)
         self.num_states = model.num_states
         self.num_actions = model.num_actions
         self._row_starts = stacked.indptr
