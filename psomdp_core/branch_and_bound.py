@@ -74,7 +74,8 @@ class BranchAndBoundSolver:
         plans = rollout_plans(model, omniscient.values, chunk)
         for iteration in range(1, self.max_iterations + 1):
             values = evaluate_plans(model, plans)
-            slack = max(self.tolerance * (1.0 - period_discount) / 2.0, ROUNDING * (float(np.max(np.abs(values))) + 1.0))
+            rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
+            slack = max(self.tolerance * (1.0 - period_discount) / 2.0, rounding)
             search = PrefixSearch(model, plans, values, chunk, slack)
             improving = search.best_values > values + slack
             if not improving.any():
@@ -82,13 +83,15 @@ class BranchAndBoundSolver:
             plans = np.where(improving[:, None], search.best_plans, plans)
         else:
             raise RuntimeError(f"branch and bound did not converge in {self.max_iterations} iterations")
-        residual = float(np.max(search.best_values - values)) + slack
+        # No sequence beats its state's best survivor by more than the slack (pruning rule),
+        # so ‖BV − V‖∞ ≤ bellman_gap, up to the round-off of computing it.
+        bellman_gap = max(float(np.max(search.best_values - values)), 0.0) + slack
         return Solution(
             values=values,
             plans=plans,
             kept=KeptSequences(search.states, search.codes, search.q_values, model.kappa),
             iterations=iteration,
-            error_bound=(max(residual, 0.0) + slack) / (1.0 - period_discount),
+            error_bound=(bellman_gap + rounding) / (1.0 - period_discount),
             solver="branch and bound",
             levels=tuple(search.levels),
         )
@@ -98,7 +101,7 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, chunk: int) -> np.
     """A κ-plan per state, built ``chunk`` actions at a time: each chunk is the best
     open-loop chunk for the current belief under the tail bounds of ``terminal_values``."""
     kappa = model.kappa
-    tails = tail_upper_bounds(model, terminal_values, kappa - min(chunk, kappa), chunk)
+    tails = tail_upper_bounds(model, terminal_values, kappa - chunk, chunk)
     beliefs = np.eye(model.num_states)
     rewards = np.zeros(model.num_states)
     plans = np.empty((model.num_states, kappa), dtype=np.int64)
