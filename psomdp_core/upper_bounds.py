@@ -109,7 +109,7 @@ def _checkin_options(kappa: int, times: Tuple[int, ...]) -> dict:
         candidates = [time for time in times if time <= remaining] if remaining < kappa else list(times)
         pairs = [(time, kappa if time == remaining else remaining - time) for time in candidates]
         options[remaining] = pairs
-    alive = {kappa} | {remaining for remaining in options if remaining in times}
+    alive = {kappa}
     changed = True
     while changed:
         changed = False
