@@ -3,7 +3,9 @@
 
 Every measurement is bench/measure_one.py in its own process (one map, κ, method and
 discount), run one after another with OPENBLAS/OMP/MKL_NUM_THREADS=1 so that timings on a
-small shared machine are stable. Phases:
+small shared machine are stable. Where naive and branch and bound both take under a second,
+they run in alternating rounds (naive, B&B, naive, B&B, …; --rounds) and each method's
+fastest round is kept, so that both see the same state of the machine. Phases:
 
 1. rover_6x11 and rover_4x7, κ = 4..9: naive and branch and bound. Naive is skipped where
    its estimated peak memory exceeds --naive-memory-gib (the estimate is printed).
@@ -47,6 +49,7 @@ PAPER_MAPS = ("rover_6x11", "rover_4x7")
 EXTENSION_MAP = "rover_6x11"
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 AGREEMENT_SLACK = 1e-9
+FAST_ROUND_SECONDS = 1.0
 BEGIN_MARKER = "<!-- bench:begin -->"
 END_MARKER = "<!-- bench:end -->"
 README_HEADING = "## Benchmark"
@@ -58,7 +61,9 @@ with this package's solvers, into `bench/fig4.png`, and writes every measurement
 memory, values, error bounds, surviving prefixes per level, machine) to `bench/results.json`.
 Each run is `bench/measure_one.py MAP KAPPA METHOD [--discount G]` in its own process with
 `OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1`; runs under a second are repeated
-and the median is reported. "naive" is policy iteration on the composite-action MDP over all
+and the median is reported, and where naive and B&B both take under a second they run in five
+alternating rounds (naive, B&B, naive, …, each its own process) and each method's fastest round
+is reported, so that millisecond comparisons see the same state of this shared machine. "naive" is policy iteration on the composite-action MDP over all
 |A|^κ sequences (Definition 4), "naive VI" the same MDP by value iteration, "B&B" the branch and
 bound solver. Each child has a timeout and a 16 GiB address-space cap; naive is skipped where
 its estimated peak (printed, calibrated on the smaller κ) exceeds 16 GiB. Wherever two methods
@@ -176,7 +181,28 @@ class Runner:
             self.shapes[map_name] = (model.num_states, model.num_actions)
         return self.shapes[map_name]
 
+    def run_alternating(self, map_name: str, kappa: int, methods, discount=None) -> list:
+        """Every method once; while every run of a round took under FAST_ROUND_SECONDS, more
+        rounds in the same alternation (up to --rounds), so that methods compared at a few
+        milliseconds see the same state of a shared machine. Keeps each method's fastest round."""
+        rounds = [[self.measure(map_name, kappa, method, discount) for method in methods]]
+        while len(rounds) < self.args.rounds and all(
+            record["status"] == "ok" and record["total_seconds"] < FAST_ROUND_SECONDS for record in rounds[-1]
+        ):
+            rounds.append([self.measure(map_name, kappa, method, discount) for method in methods])
+        kept = []
+        for column in zip(*rounds):
+            finished = [record for record in column if record["status"] == "ok"]
+            best = min(finished, key=lambda record: record["total_seconds"]) if finished else column[0]
+            if finished:
+                best = dict(best, rounds=len(column), round_total_seconds=[r["total_seconds"] for r in finished])
+            kept.append(self.keep(best))
+        return kept
+
     def run(self, map_name: str, kappa: int, method: str, discount=None, timeout=None) -> dict:
+        return self.keep(self.measure(map_name, kappa, method, discount, timeout))
+
+    def measure(self, map_name: str, kappa: int, method: str, discount=None, timeout=None) -> dict:
         timeout = timeout or self.args.timeout
         base = {"map_name": map_name, "map": MAPS[map_name], "kappa": kappa, "method": method,
                 "discount_override": discount, "timeout_seconds": timeout,
@@ -185,10 +211,9 @@ class Runner:
             estimate = self.estimate.peak_mib(*self.shape(map_name), kappa)
             base["naive_estimate_mib"] = estimate
             if estimate > self.args.naive_memory_gib * 1024:
-                record = dict(base, status="skipped",
-                              message=f"estimated peak {estimate / 1024:.1f} GiB > {self.args.naive_memory_gib:g} GiB "
-                                      f"({self.estimate.describe()})")
-                return self.keep(record)
+                return dict(base, status="skipped",
+                            message=f"estimated peak {estimate / 1024:.1f} GiB > {self.args.naive_memory_gib:g} GiB "
+                                    f"({self.estimate.describe()})")
         command = [sys.executable, str(BENCH / "measure_one.py"), MAPS[map_name], str(kappa), method,
                    "--memory-limit-gib", str(self.args.memory_limit_gib)]
         if discount is not None:
@@ -198,8 +223,8 @@ class Runner:
             done = subprocess.run(command, cwd=REPO, env=self.environment, capture_output=True, text=True,
                                   timeout=timeout)
         except subprocess.TimeoutExpired:
-            return self.keep(dict(base, status="timeout", wall_seconds=time.perf_counter() - started,
-                                  message=f"no result within {timeout:g} s"))
+            return dict(base, status="timeout", wall_seconds=time.perf_counter() - started,
+                        message=f"no result within {timeout:g} s")
         lines = done.stdout.strip().splitlines()
         try:
             record = dict(base, **json.loads(lines[-1]))
@@ -209,7 +234,7 @@ class Runner:
         record["wall_seconds"] = time.perf_counter() - started
         if method.startswith("naive"):
             self.estimate.calibrate(record)
-        return self.keep(record)
+        return record
 
     def keep(self, record: dict) -> dict:
         self.records.append(record)
@@ -224,12 +249,13 @@ def progress_line(record: dict) -> str:
     estimate = f"  [naive estimate {record['naive_estimate_mib']:.0f} MiB]" if "naive_estimate_mib" in record else ""
     if record["status"] != "ok":
         return f"  {where}  {record['status'].upper()}: {record.get('message', '')}{estimate}"
+    rounds = f", fastest of {record['rounds']} rounds" if record.get("rounds", 1) > 1 else ""
     survivors = ""
     if record["levels"]:
         survivors = "  survivors/level " + ",".join(str(level["survivors"]) for level in record["levels"])
     return (
         f"  {where}  formulate {record['formulate_seconds']:.4f} s  solve {record['solve_seconds']:.4f} s"
-        f" (median of {record['repeats']})  peak {record['peak_rss_mib']:.0f} MiB"
+        f" (median of {record['repeats']}{rounds})  peak {record['peak_rss_mib']:.0f} MiB"
         f"  U*(start) {record['start_value']:.6f}  ±{record['error_bound']:.1e}  iters {record['iterations']}"
         f"{survivors}{estimate}"
     )
@@ -239,8 +265,7 @@ def run_paper_grid(runner: Runner, kappas) -> None:
     print(f"Phase 1: {', '.join(PAPER_MAPS)}, κ = {kappas[0]}..{kappas[-1]}, naive and branch and bound")
     for map_name in PAPER_MAPS:
         for kappa in kappas:
-            runner.run(map_name, kappa, "naive")
-            runner.run(map_name, kappa, "bnb")
+            runner.run_alternating(map_name, kappa, ("naive", "bnb"))
     print(f"  {runner.estimate.describe()}")
 
 
@@ -262,9 +287,8 @@ def run_slow_discount(runner: Runner, cases) -> None:
     print("Phase 3: slowly discounted models (naive by policy iteration and by value iteration, branch and bound)")
     for map_name, discount, kappas in cases:
         for kappa in kappas:
-            runner.run(map_name, kappa, "naive", discount)
+            runner.run_alternating(map_name, kappa, ("naive", "bnb"), discount)
             runner.run(map_name, kappa, "naive-vi", discount, timeout=runner.args.vi_timeout)
-            runner.run(map_name, kappa, "bnb", discount)
 
 
 # ----------------------------------------------------------------------------- checks
@@ -414,7 +438,7 @@ def slow_table(records) -> str:
 
 
 def survivors_table(records) -> str:
-    rows = ["| κ | B&B iterations | survivors per prefix length 1..κ (last improvement step) | max per state |",
+    rows = ["| κ | B&B iterations | survivors per searched prefix length, the last one κ (last improvement step) | max per state |",
             "| ---: | ---: | --- | ---: |"]
     for record in records:
         if (record["map_name"], record["method"], record["discount_override"], record["status"]) == (
@@ -442,7 +466,7 @@ def readme_block(results: dict) -> str:
         f"{results['duration_seconds'] / 60:.1f} min in all, on {machine_line(results['machine'])} "
         f"(load average {results['machine']['load_average_at_start'][0]:.1f} at the start; shared machine).",
         "",
-        f"Time to formulate and solve (s, median of repeats for runs under 1 s), peak RSS and the start cell's "
+        f"Time to formulate and solve (s; runs under 1 s: median of repeats, fastest of alternating rounds), peak RSS and the start cell's "
         f"value; κ ≥ 10 on rover_6x11 is branch and bound alone (until a run exceeds "
         f"{results['settings']['extension_seconds']:g} s or runs out of memory).",
         "",
@@ -551,6 +575,8 @@ def parse_args(argv):
     parser.add_argument("--no-readme", action="store_true", help="do not touch the README")
     parser.add_argument("--redraw", action="store_true", help="only redo fig4.png and the README from results.json")
     parser.add_argument("--timeout", type=float, default=900.0, help="seconds per child run (default 900)")
+    parser.add_argument("--rounds", type=int, default=5,
+                        help="alternating naive / B&B rounds for pairs under a second (default 5; the fastest is kept)")
     parser.add_argument("--vi-timeout", type=float, default=60.0, help="seconds per naive value-iteration run")
     parser.add_argument("--extension-seconds", type=float, default=120.0, help="stop the κ ≥ 10 runs after one this slow")
     parser.add_argument("--extension-timeout", type=float, default=300.0, help="seconds per κ ≥ 10 run")
@@ -603,6 +629,7 @@ def main(argv=None) -> int:
             "timeout_seconds": args.timeout, "vi_timeout_seconds": args.vi_timeout,
             "extension_seconds": args.extension_seconds, "extension_timeout_seconds": args.extension_timeout,
             "memory_limit_gib": args.memory_limit_gib, "naive_memory_gib": args.naive_memory_gib,
+            "rounds": args.rounds, "fast_round_seconds": FAST_ROUND_SECONDS,
             "naive_memory_estimate": runner.estimate.describe(), "agreement_slack": AGREEMENT_SLACK,
         },
         "targets": evaluate_targets(records, kappas),

@@ -22,6 +22,10 @@ state, except the witness (lines 13–17): at an absorbing goal all sequences ti
 is kept. Plans switch where the search finds a sequence better by more than ``ε``;
 when none exists, the search itself certifies ``BV ≤ V + ε``, so
 ``‖V − U*‖∞ ≤ ε/(1 − γ^κ)``, the reported error bound.
+
+The last levels are not walked one by one: once at most ``lookahead`` steps remain and the
+survivors have at most ``ENUMERATION_LIMIT`` completions in all, every completion is scored
+exactly with the (S, A^m) backup tables the tail bounds are made of (:class:`PrefixSearch`).
 """
 
 from __future__ import annotations
@@ -32,17 +36,17 @@ from typing import List, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, expand_rows, extend_rows
+from .composition import backup_all_sequences, backups_by_length, expand_rows, extend_rows
 from .model import PSOMDP
-from .naive import NaiveSolver
-from .sequence_mdp import ROUNDING, evaluate_plans, group_best, group_starts
-from .sequences import check_codable, decode_sequences
+from .sequence_mdp import ROUNDING, AtomicActions, evaluate_policy, group_best, group_starts
+from .sequences import check_codable, decode_sequences, encode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
-from .upper_bounds import omniscient_upper_bound
 from .validation import validated_count, validated_tolerance
 
 DOT_BLOCK_ROWS = 1 << 15
+ENUMERATION_LIMIT = 1 << 16
+"""Most (row, completion) Q-values a search scores in one product at its last level."""
 
 
 @dataclass(frozen=True)
@@ -69,18 +73,17 @@ class BranchAndBoundSolver:
         check_codable(model.num_actions, model.kappa)
         period_discount = model.discount**model.kappa
         chunk = min(self.lookahead, model.kappa)
-        sweeps = int(np.ceil(1.0 / (1.0 - model.discount)))
-        omniscient = omniscient_upper_bound(model, NaiveSolver(self.tolerance, warm_start_sweeps=sweeps))
-        plans = rollout_plans(model, omniscient.values, chunk)
+        plans, beliefs, rewards = rollout_plans(model, fully_observable_estimate(model), chunk)
         for iteration in range(1, self.max_iterations + 1):
-            values = evaluate_plans(model, plans)
+            values = evaluate_policy(beliefs, rewards, period_discount)
             rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
             slack = max(self.tolerance * (1.0 - period_discount) / 2.0, rounding)
             search = PrefixSearch(model, plans, values, chunk, slack)
             improving = search.best_values > values + slack
             if not improving.any():
                 break
-            plans = np.where(improving[:, None], search.best_plans, plans)
+            plans[improving] = search.best_plans[improving]
+            beliefs[improving], rewards[improving] = search.best_compositions(improving)
         else:
             raise RuntimeError(f"branch and bound did not converge in {self.max_iterations} iterations")
         # No sequence beats its state's best survivor by more than the slack (pruning rule),
@@ -89,7 +92,7 @@ class BranchAndBoundSolver:
         return Solution(
             values=values,
             plans=plans,
-            kept=KeptSequences(search.states, search.codes, search.q_values, model.kappa),
+            kept=search.kept,
             iterations=iteration,
             error_bound=(bellman_gap + rounding) / (1.0 - period_discount),
             solver="branch and bound",
@@ -97,9 +100,27 @@ class BranchAndBoundSolver:
         )
 
 
-def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, chunk: int) -> np.ndarray:
+def fully_observable_estimate(model: PSOMDP) -> np.ndarray:
+    """⌈1/(1 − γ)⌉ value-iteration sweeps of the fully observable MDP from 0.
+
+    Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
+    whatever it returns.
+    """
+    fully_observable = AtomicActions(model)
+    values = np.zeros(model.num_states)
+    for _ in range(int(np.ceil(1.0 / (1.0 - model.discount)))):
+        values = fully_observable.all_backups(values).max(axis=1)
+    return values
+
+
+def rollout_plans(
+    model: PSOMDP, terminal_values: np.ndarray, chunk: int
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A κ-plan per state, built ``chunk`` actions at a time: each chunk is the best
-    open-loop chunk for the current belief under the tail bounds of ``terminal_values``."""
+    open-loop chunk for the current belief under the tail bounds of ``terminal_values``.
+
+    Returns the plans (S, κ) and their compositions ``T^κ`` (S, S) and ``R^{κ,γ}`` (S,).
+    """
     kappa = model.kappa
     tails = tail_upper_bounds(model, terminal_values, kappa - chunk, chunk)
     beliefs = np.eye(model.num_states)
@@ -108,35 +129,49 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, chunk: int) -> np.
     for start in range(0, kappa, chunk):
         length = min(chunk, kappa - start)
         backups = backup_all_sequences(model, length, tails[kappa - start - length])
-        actions = decode_sequences(np.argmax(beliefs @ backups, axis=1), length, model.num_actions)
+        scores = backups if start == 0 else beliefs @ backups  # the first chunk starts from certainty
+        actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
         plans[:, start : start + length] = actions
         for offset in range(length):
             beliefs, rewards = extend_rows(model, beliefs, rewards, start + offset, actions[:, offset])
-    return plans
+    return plans, beliefs, rewards
 
 
-def plan_suffix_values(model: PSOMDP, plans: np.ndarray, terminal_values: np.ndarray) -> np.ndarray:
+def plan_suffix_values(model: PSOMDP, plans: np.ndarray, completions: list) -> np.ndarray:
     """(κ, S, S): entry [m, s, s'] is the value from s' of the last m < κ actions of
-    ``plans[s]`` followed by ``terminal_values`` at the check-in."""
-    kappa = model.kappa
+    ``plans[s]`` followed by the terminal values V at the check-in.
+
+    ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
+    (``completions[0]`` is V as a column), so the first ``len(completions)`` entries are
+    columns of it; the rest add one action at a time.
+    """
+    kappa, num_actions = model.kappa, model.num_actions
     starts = np.arange(model.num_states)
+    codes = encode_sequences(plans, num_actions)
     values = np.empty((kappa, model.num_states, model.num_states))
-    values[0] = terminal_values
-    for remaining in range(1, kappa):
+    tabulated = min(len(completions), kappa)
+    for remaining in range(tabulated):
+        values[remaining] = completions[remaining][:, codes % num_actions**remaining].T
+    for remaining in range(tabulated, kappa):
         actions = plans[:, kappa - remaining]
-        successors = model.expected_successor_values(values[remaining - 1].T)
-        values[remaining] = model.rewards.T[actions] + model.discount * successors[actions, :, starts]
+        successors = model.expected_successor_rows(values[remaining - 1])
+        values[remaining] = model.rewards.T[actions] + model.discount * successors[starts, actions]
     return values
 
 
 class PrefixSearch:
     """One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
+    Levels are searched until the surviving prefixes have at most ``ENUMERATION_LIMIT``
+    completions in all and the rest of the period is no longer than the lookahead; those
+    completions are then scored exactly at once, ``R^τ + γ^τ T^τ G_{κ−τ}`` with ``G_m``
+    the (S, A^m) table of :func:`~psomdp_core.composition.backups_by_length` (the last
+    level, κ, is always scored that way).
+
     After construction: ``best_values[s]`` / ``best_plans[s]`` are the best backup of V
-    over all κ-sequences (to within the pruning slack) and a sequence attaining it;
-    ``states``, ``codes``, ``q_values`` are the surviving sequences and their backups —
-    they always include every state's current plan; ``levels`` has one LevelStatistics
-    per prefix length.
+    over all κ-sequences (to within the pruning slack) and a sequence attaining it,
+    ``best_compositions`` their ``T^κ`` and ``R^{κ,γ}``; ``kept`` holds each state's best sequence and its current plan with their backups;
+    ``levels`` has one LevelStatistics per searched prefix length, ending with κ.
     """
 
     def __init__(
@@ -144,43 +179,40 @@ class PrefixSearch:
     ) -> None:
         self.model = model
         self.slack = slack
-        self.tails = tail_upper_bounds(model, values, model.kappa - 1, chunk)
-        self.suffix_values = plan_suffix_values(model, plans, values)
+        kappa, num_actions = model.kappa, model.num_actions
+        self.completions = [values.reshape(-1, 1), *backups_by_length(model, min(chunk, kappa - 1), values)]
+        exact_tails = [table.max(axis=1) for table in self.completions[1:]]
+        self.tails = tail_upper_bounds(model, values, kappa - 1, chunk, exact_tails)
+        self.suffix_values = plan_suffix_values(model, plans, self.completions)
         self.levels: List[LevelStatistics] = []
-        num_actions = model.num_actions
+        plan_codes = encode_sequences(plans, num_actions)
         states = np.arange(model.num_states)
         codes = np.zeros(model.num_states, dtype=np.int64)
-        plan_codes = np.zeros(model.num_states, dtype=np.int64)
         beliefs = np.eye(model.num_states)
         rewards = np.zeros(model.num_states)
-        for depth in range(1, model.kappa + 1):
+        for depth in range(1, kappa + 1):
             started = time.perf_counter()
             beliefs, rewards = expand_rows(model, beliefs, rewards, depth - 1)
             states = np.repeat(states, num_actions)
             codes = (codes[:, None] * num_actions + np.arange(num_actions)).ravel()
-            plan_codes = plan_codes * num_actions + plans[:, depth - 1]
-            keep, lower_rows, gap = self._prune(depth, states, beliefs, rewards)
-            keep |= codes == plan_codes[states]
+            remaining = kappa - depth
+            if remaining == 0:
+                break
+            keep, gap = self._prune(depth, states, beliefs, rewards)
+            keep |= codes == plan_codes[states] // num_actions**remaining
+            candidates = keep.shape[0]
             states, codes, beliefs, rewards = states[keep], codes[keep], beliefs[keep], rewards[keep]
-            self.levels.append(
-                LevelStatistics(
-                    prefix_length=depth,
-                    candidates=int(keep.shape[0]),
-                    survivors=int(states.shape[0]),
-                    survivors_per_state=np.bincount(states, minlength=model.num_states),
-                    seconds=time.perf_counter() - started,
-                    gap=gap,
-                )
-            )
-        self.states, self.codes, self.q_values = states, codes, lower_rows[keep]
-        self.best_values, best_rows = group_best(self.q_values, group_starts(states, model.num_states), states)
-        self.best_plans = decode_sequences(codes[best_rows], model.kappa, num_actions)
+            self._record(depth, candidates, states, started, gap)
+            started = time.perf_counter()
+            if remaining < len(self.completions) and states.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT:
+                break
+        self._complete(depth, states, codes, beliefs, rewards, plan_codes, started)
 
     def _prune(
         self, depth: int, states: np.ndarray, beliefs: np.ndarray, rewards: np.ndarray
-    ) -> Tuple[np.ndarray, np.ndarray, float]:
-        """Rows to keep at prefix length ``depth``, their lower bounds, and the largest
-        gap between a state's best upper and best lower bound."""
+    ) -> Tuple[np.ndarray, float]:
+        """Rows to keep at prefix length ``depth`` and the largest gap between a state's
+        best upper and best lower bound."""
         remaining = self.model.kappa - depth
         prefix_discount = self.model.discount**depth
         upper_rows = rewards + prefix_discount * (beliefs @ self.tails[remaining])
@@ -189,7 +221,66 @@ class PrefixSearch:
         margins = upper_rows - best_lower[states]
         keep = margins > self.slack
         keep[witnesses] = True
-        return keep, lower_rows, max(float(np.max(margins)), 0.0)
+        return keep, max(float(np.max(margins)), 0.0)
+
+    def _complete(
+        self,
+        depth: int,
+        states: np.ndarray,
+        codes: np.ndarray,
+        beliefs: np.ndarray,
+        rewards: np.ndarray,
+        plan_codes: np.ndarray,
+        started: float,
+    ) -> None:
+        """Score every completion of the rows at prefix length ``depth`` exactly; keep each
+        state's best sequence and its current plan."""
+        model = self.model
+        remaining = model.kappa - depth
+        width = model.num_actions**remaining
+        # A row's reward and discount are the same for all its completions: rank by the tails.
+        tails = beliefs @ self.completions[remaining]
+        columns = np.argmax(tails, axis=1)
+        every_row = np.arange(states.shape[0])
+        row_values = rewards + model.discount**depth * tails[every_row, columns]
+        self.best_values, best_rows = group_best(row_values, group_starts(states, model.num_states), states)
+        best_codes = codes[best_rows] * width + columns[best_rows]
+        self.best_plans = decode_sequences(best_codes, model.kappa, model.num_actions)
+        self._completed_depth = depth
+        self._best_prefix_compositions = beliefs[best_rows], rewards[best_rows]
+        plan_rows = np.flatnonzero(codes == plan_codes[states] // width)
+        plan_q_values = rewards[plan_rows] + model.discount**depth * tails[plan_rows, plan_codes % width]
+        other_plans = np.flatnonzero(plan_codes != best_codes)
+        kept_states = np.concatenate([np.arange(model.num_states), other_plans])
+        order = np.argsort(kept_states, kind="stable")
+        self.kept = KeptSequences(
+            kept_states[order],
+            np.concatenate([best_codes, plan_codes[other_plans]])[order],
+            np.concatenate([self.best_values, plan_q_values[other_plans]])[order],
+            model.kappa,
+        )
+        self._record(model.kappa, tails.size, self.kept.states, started, 0.0)
+
+    def best_compositions(self, selected: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """``T^κ(·, best_plans[s], s)`` (n, S) and ``R^{κ,γ}(s, best_plans[s])`` (n,) for
+        the states ``selected`` (a boolean mask or indices)."""
+        beliefs, rewards = (array[selected] for array in self._best_prefix_compositions)
+        plans = self.best_plans[selected]
+        for depth in range(self._completed_depth, self.model.kappa):
+            beliefs, rewards = extend_rows(self.model, beliefs, rewards, depth, plans[:, depth])
+        return beliefs, rewards
+
+    def _record(self, prefix_length: int, candidates: int, states: np.ndarray, started: float, gap: float) -> None:
+        self.levels.append(
+            LevelStatistics(
+                prefix_length=prefix_length,
+                candidates=int(candidates),
+                survivors=int(states.shape[0]),
+                survivors_per_state=np.bincount(states, minlength=self.model.num_states),
+                seconds=time.perf_counter() - started,
+                gap=gap,
+            )
+        )
 
     @staticmethod
     def _suffix_dots(beliefs: np.ndarray, states: np.ndarray, suffix: np.ndarray) -> np.ndarray:

@@ -18,6 +18,10 @@ import numpy as np
 
 from .model import PSOMDP
 
+EVERY_ACTION_ROWS = 4096
+"""Below this many (row, action) pairs, :func:`extend_rows` steps every row by every action
+in one product and picks its own; above it, one product per action is cheaper."""
+
 
 def extend_rows(
     model: PSOMDP, beliefs: np.ndarray, rewards: np.ndarray, depth: int, actions: np.ndarray
@@ -29,10 +33,13 @@ def extend_rows(
     """
     actions = np.asarray(actions, dtype=np.int64)
     step_rewards = np.einsum("ns,ns->n", beliefs, model.rewards.T[actions])
-    next_beliefs = np.empty_like(beliefs)
-    for action in np.flatnonzero(np.bincount(actions, minlength=model.num_actions)):
-        selected = actions == action
-        next_beliefs[selected] = model.step_beliefs(beliefs[selected], int(action))
+    if model.dense and beliefs.shape[0] * model.num_actions <= EVERY_ACTION_ROWS:
+        next_beliefs = model.step_beliefs_every_action(beliefs)[np.arange(beliefs.shape[0]), actions]
+    else:
+        next_beliefs = np.empty_like(beliefs)
+        for action in np.flatnonzero(np.bincount(actions, minlength=model.num_actions)):
+            selected = actions == action
+            next_beliefs[selected] = model.step_beliefs(beliefs[selected], int(action))
     return next_beliefs, rewards + model.discount**depth * step_rewards
 
 
@@ -45,10 +52,7 @@ def expand_rows(
     (state, prefix code · A + a), the codes of the extended prefixes.
     """
     count, num_states = beliefs.shape
-    next_beliefs = np.empty((count, model.num_actions, num_states))
-    for action in range(model.num_actions):
-        model.step_beliefs(beliefs, action, out=next_beliefs[:, action, :])
-    next_beliefs = next_beliefs.reshape(count * model.num_actions, num_states)
+    next_beliefs = model.step_beliefs_every_action(beliefs).reshape(count * model.num_actions, num_states)
     next_rewards = (rewards[:, None] + model.discount**depth * (beliefs @ model.rewards)).ravel()
     return next_beliefs, next_rewards
 
@@ -71,8 +75,8 @@ def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
     """From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}): ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``."""
     prepended = model.expected_successor_values(backups)
     prepended *= model.discount
-    prepended += model.rewards.T[:, :, None]
-    return prepended.transpose(1, 0, 2).reshape(model.num_states, -1)
+    prepended += model.rewards[:, :, None]
+    return prepended.reshape(model.num_states, -1)
 
 
 def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray) -> np.ndarray:

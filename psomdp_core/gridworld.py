@@ -30,6 +30,7 @@ from psomdp_core.file_schema import check_keys
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import validated_discount, validated_kappa
 
+SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser where PyYAML has it
 ACTION_NAMES = ("N", "E", "S", "W", "noop")
 NOOP_ACTION = 4
 HEADING_OFFSETS = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]])  # (Δrow, Δcol) of N, E, S, W
@@ -198,7 +199,7 @@ def load_map(path: PathLike, kappa: Optional[int] = None, discount: Optional[flo
     if discount is not None:
         overrides["discount"] = validated_discount(discount)
     try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
+        document = yaml.load(path.read_text(encoding="utf-8"), Loader=SAFE_LOADER)
     except yaml.YAMLError as error:
         raise MapFileError(f"{path}: not valid YAML: {' '.join(str(error).split())}") from None
     except UnicodeDecodeError as error:

@@ -59,6 +59,13 @@ class PSOMDP:
         )
         self.stacked_operators = np.stack(self.operators) if self.dense else None
         self.stacked_transitions = sp.vstack(self.transitions, format="csr")
+        self._every_action_step = (
+            np.concatenate(self.operators, axis=1)
+            if self.dense
+            else sp.vstack(self.operators_transposed, format="csr")
+        )
+        by_state = sp.vstack(self.transitions, format="csr")[_state_major_rows(self.num_states, self.num_actions)]
+        self._by_state = by_state.toarray() if self.dense else by_state
 
     def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
         if noop is None:
@@ -109,11 +116,30 @@ class PSOMDP:
         out[...] = stepped
         return out
 
-    def expected_successor_values(self, values: np.ndarray) -> np.ndarray:
-        """(A, S, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for every action, state and column."""
+    def step_beliefs_every_action(self, beliefs: np.ndarray) -> np.ndarray:
+        """(n, A, S): entry [i, a] is row i of ``beliefs`` after one ``a``, in one product."""
+        count = beliefs.shape[0]
         if self.dense:
-            return np.matmul(self.stacked_operators, values)
-        return np.stack([matrix @ values for matrix in self.operators])
+            stepped = beliefs @ self._every_action_step
+        else:
+            stepped = np.ascontiguousarray((self._every_action_step @ beliefs.T).T)
+        return stepped.reshape(count, self.num_actions, self.num_states)
+
+    def expected_successor_rows(self, values: np.ndarray) -> np.ndarray:
+        """(n, A, S): entry [i, a, s] is ``Σ_{s2} P(s2 | s, a) values[i, s2]``, one row of
+        state values per i (``expected_successor_values`` with rows and columns swapped)."""
+        count = values.shape[0]
+        if self.dense:
+            successors = values @ self.stacked_operators.reshape(-1, self.num_states).T
+        else:
+            successors = np.ascontiguousarray((self.stacked_transitions @ values.T).T)
+        return successors.reshape(count, self.num_actions, self.num_states)
+
+    def expected_successor_values(self, values: np.ndarray) -> np.ndarray:
+        """(S, A, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for every state, action and
+        column of ``values`` (S, m), or (S, A) for values (S,) — one product."""
+        successors = np.asarray(self._by_state @ values)
+        return successors.reshape((self.num_states, self.num_actions) + values.shape[1:])
 
     def fingerprint(self) -> str:
         """A hash of T, R and γ (not κ): the identity of the planning problem."""
@@ -134,6 +160,11 @@ class PSOMDP:
             f"PSOMDP(states={self.num_states}, actions={self.num_actions}, kappa={self.kappa}, "
             f"discount={self.discount}, noop={self.noop})"
         )
+
+
+def _state_major_rows(num_states: int, num_actions: int) -> np.ndarray:
+    """Rows of the (A·S, S) action-major stack in state-major order: row s·A + a is a·S + s."""
+    return (np.arange(num_actions)[None, :] * num_states + np.arange(num_states)[:, None]).ravel()
 
 
 def _validated_transitions(transitions: TransitionInput) -> tuple:

@@ -108,7 +108,7 @@ class AtomicActions:
 
     def all_backups(self, values: np.ndarray) -> np.ndarray:
         """(S, A): ``R(s, a) + γ Σ T(s2 | s, a) V(s2)``."""
-        return self.model.rewards + self.step_discount * self.model.expected_successor_values(values).T
+        return self.model.rewards + self.step_discount * self.model.expected_successor_values(values)
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Per state, the best one-step backup and its action."""
@@ -159,24 +159,24 @@ def policy_iteration(
     """Howard's policy iteration on ``candidates`` (a SequenceFamily or AtomicActions).
 
     A state switches only when its best backup beats its current value by more than
-    ``tolerance · (1 − γ^L)``, which rules out cycling on ties and round-off. On exit
+    ``tolerance · (1 − γ^L)``, and never by less than the round-off of the values (64 ulps),
+    which rules out cycling on ties and round-off whatever the tolerance. On exit
     ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. mdp:qvalue), and that
     right-hand side is the reported error bound.
     """
     contraction = candidates.step_discount
-    threshold = tolerance * (1.0 - contraction)
     choices = np.asarray(initial_choices, dtype=np.int64).copy()
     for iteration in range(1, max_iterations + 1):
         values = candidates.evaluate(choices)
         backups, best = candidates.improve(values)
-        improving = backups > values + threshold
+        rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
+        improving = backups > values + max(tolerance * (1.0 - contraction), rounding)
         if not improving.any():
             break
         choices[improving] = best[improving]
     else:
         raise RuntimeError(f"policy iteration did not converge in {max_iterations} iterations")
     residual = float(np.max(np.abs(backups - values)))
-    rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
     return SolvedSequenceMDP(values, choices, backups, iteration, (residual + rounding) / (1.0 - contraction))
 
 
@@ -186,7 +186,8 @@ def value_iteration(
     tolerance: float,
     max_iterations: int = 100000,
 ) -> SolvedSequenceMDP:
-    """Value iteration ``V ← BV`` until ``γ^L/(1−γ^L)·‖ΔV‖∞ ≤ tolerance`` (the certified error)."""
+    """Value iteration ``V ← BV`` until ``γ^L/(1−γ^L)·‖ΔV‖∞ ≤ tolerance`` (the certified error),
+    or until ``‖ΔV‖∞`` is down to the round-off of the values (64 ulps), whichever comes first."""
     contraction = candidates.step_discount
     values = np.asarray(initial_values, dtype=np.float64).copy()
     for iteration in range(1, max_iterations + 1):
@@ -194,9 +195,9 @@ def value_iteration(
         change = float(np.max(np.abs(backups - values)))
         values = backups
         error = contraction / (1.0 - contraction) * change if contraction > 0 else 0.0
-        if error <= tolerance:
+        rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
+        if error <= tolerance or change <= rounding:
             break
     else:
         raise RuntimeError(f"value iteration did not converge in {max_iterations} iterations")
-    rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
     return SolvedSequenceMDP(values, best, values, iteration, error + rounding / (1.0 - contraction))

@@ -21,22 +21,21 @@ def check_codable(num_actions: int, length: int) -> None:
         )
 
 
+def digit_weights(length: int, num_actions: int) -> np.ndarray:
+    """``A^(L−1), …, A, 1``: the weight of each position of a sequence of ``length`` actions."""
+    return np.int64(num_actions) ** np.arange(length - 1, -1, -1, dtype=np.int64)
+
+
 def encode_sequences(sequences: np.ndarray, num_actions: int) -> np.ndarray:
     """Codes of the rows of ``sequences`` (n, L)."""
     sequences = np.asarray(sequences, dtype=np.int64)
-    codes = np.zeros(sequences.shape[0], dtype=np.int64)
-    for column in range(sequences.shape[1]):
-        codes = codes * num_actions + sequences[:, column]
-    return codes
+    return sequences @ digit_weights(sequences.shape[1], num_actions)
 
 
 def decode_sequences(codes: np.ndarray, length: int, num_actions: int) -> np.ndarray:
     """Rows (n, length) of actions for the given codes."""
-    remaining = np.asarray(codes, dtype=np.int64).copy()
-    sequences = np.empty((remaining.shape[0], length), dtype=np.int64)
-    for column in range(length - 1, -1, -1):
-        remaining, sequences[:, column] = np.divmod(remaining, num_actions)
-    return sequences
+    codes = np.asarray(codes, dtype=np.int64)
+    return codes[:, None] // digit_weights(length, num_actions) % num_actions
 
 
 def format_sequence(actions: np.ndarray, action_names: tuple) -> str:

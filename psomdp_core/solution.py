@@ -23,7 +23,12 @@ class KeptSequences:
 
 @dataclass(frozen=True)
 class LevelStatistics:
-    """Branch and bound at one prefix length τ (Algorithm 1, one pass of lines 4–17)."""
+    """Branch and bound at one prefix length τ (Algorithm 1, one pass of lines 4–17).
+
+    The last level of a search is always τ = κ and may follow a shorter one: there every
+    completion of the previous level's survivors is scored at once, so ``candidates`` is
+    those survivors times ``|A|^(κ − previous τ)`` and ``gap`` is 0 (the bounds are exact).
+    """
 
     prefix_length: int
     candidates: int

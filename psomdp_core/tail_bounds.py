@@ -13,6 +13,8 @@ the least of these over j, and exact given ``Ū`` whenever m ≤ ``chunk``.
 
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from .composition import backups_by_length
@@ -24,16 +26,21 @@ def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarra
     return [backups.max(axis=1) for backups in backups_by_length(model, max_length, terminal_values)]
 
 
-def tail_upper_bounds(model: PSOMDP, terminal_upper: np.ndarray, horizon: int, chunk: int) -> np.ndarray:
+def tail_upper_bounds(
+    model: PSOMDP, terminal_upper: np.ndarray, horizon: int, chunk: int, exact: Optional[list] = None
+) -> np.ndarray:
     """(horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
 
     Row 0 is ``terminal_upper`` itself. Up to ``chunk``, row m is ``OL_m(row 0)``: the
     exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
-    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ chunk} OL_j(row m − j)``.
+    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ chunk} OL_j(row m − j)``. ``exact``:
+    the rows 1 … min(chunk, horizon), ``open_loop_backups(model, min(chunk, horizon),
+    terminal_upper)``, when the caller has them already.
     """
     bounds = np.empty((horizon + 1, model.num_states))
     bounds[0] = terminal_upper
-    exact = open_loop_backups(model, min(chunk, horizon), terminal_upper)
+    if exact is None:
+        exact = open_loop_backups(model, min(chunk, horizon), terminal_upper)
     bounds[1 : len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
     passes = {}
     for remaining in range(chunk + 1, horizon + 1):

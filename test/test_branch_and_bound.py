@@ -42,17 +42,24 @@ def check_solution(model, solution, exact) -> None:
 
 
 def check_levels(model, levels) -> None:
-    assert [level.prefix_length for level in levels] == list(range(1, model.kappa + 1))
-    previous_survivors = model.num_states
+    """Levels 1, 2, … are searched one at a time; the last one, κ, scores every completion
+    of the survivors of the level before it at once (no more than the lookahead of 4)."""
+    lengths = [level.prefix_length for level in levels]
+    assert lengths[:-1] == list(range(1, len(levels))) and lengths[-1] == model.kappa
+    assert model.kappa - (len(levels) - 1) <= BranchAndBoundSolver().lookahead or len(levels) == model.kappa
+    previous_survivors, previous_length = model.num_states, 0
     for level in levels:
         assert isinstance(level, LevelStatistics)
         per_state = np.asarray(level.survivors_per_state)
         assert per_state.shape == (model.num_states,)
         assert np.all(per_state >= 1), level
         assert per_state.sum() == level.survivors
-        assert level.survivors <= level.candidates == previous_survivors * model.num_actions
+        completions = model.num_actions ** (level.prefix_length - previous_length)
+        assert level.survivors <= level.candidates == previous_survivors * completions
         assert level.seconds >= 0.0 and level.gap >= 0.0
-        previous_survivors = level.survivors
+        previous_survivors, previous_length = level.survivors, level.prefix_length
+    assert levels[-1].gap == 0.0
+    assert np.all(levels[-1].survivors_per_state <= 2)
 
 
 def check_kept(model, solution, exact) -> None:

@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import reference as ref
-from psomdp_core import NaiveSolver, PSOMDP, solve
+from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from strategies import FAST, coin_flip_model, large_sparse_model, map_model, small_psomdps, tiny_psomdps, trivial_model
 
 ALGORITHMS = ["policy_iteration", "value_iteration"]
@@ -125,6 +125,17 @@ def test_map_values_are_certified_by_the_bellman_residual(algorithm, kappa):
     distance = ref.certified_distance_to_optimum(model, solution.values)
     assert distance <= SMALL_ERROR * scale(solution.values)
     assert_plans_optimal(model, solution.plans, solution.values, SMALL_ERROR)
+
+
+@pytest.mark.parametrize("solver", [NaiveSolver(1e-14), NaiveSolver(1e-14, "value_iteration"), BranchAndBoundSolver(1e-14)])
+def test_a_tolerance_below_round_off_still_terminates_certified(solver):
+    """γ = 0.99 and values near 8000: 1e-14 is far below what float64 can resolve there, so
+    the solvers stop at the round-off floor and say so in the error bound."""
+    model = map_model("counterexample", kappa=2)
+    solution = solve(solver, model)
+    floor = 64 * np.finfo(float).eps * np.max(np.abs(solution.values)) / (1.0 - model.discount**2)
+    assert floor <= solution.error_bound <= 1e-6
+    assert ref.certified_distance_to_optimum(model, solution.values) <= solution.error_bound + 1e-9
 
 
 @pytest.mark.parametrize(
