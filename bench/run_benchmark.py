@@ -62,8 +62,11 @@ memory, values, error bounds, surviving prefixes per level, machine) to `bench/r
 Each run is `bench/measure_one.py MAP KAPPA METHOD [--discount G]` in its own process with
 `OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1`; runs under a second are repeated
 and the median is reported, and where naive and B&B both take under a second they run in five
-alternating rounds (naive, B&B, naive, …, each its own process) and each method's fastest round
-is reported, so that millisecond comparisons see the same state of this shared machine. "naive" is policy iteration on the composite-action MDP over all
+alternating rounds (naive, B&B, naive, …, each its own process) and each method's fastest solve
+is reported, so that millisecond comparisons see the same state of this shared machine. Both
+methods formulate with the same code (loading the map into a `PSOMDP`, the "formulate s"
+column: the fastest of all runs of the pair), so the naive and B&B columns are that shared
+formulate time plus each method's own solve time. "naive" is policy iteration on the composite-action MDP over all
 |A|^κ sequences (Definition 4), "naive VI" the same MDP by value iteration, "B&B" the branch and
 bound solver. Each child has a timeout and a 16 GiB address-space cap; naive is skipped where
 its estimated peak (printed, calibrated on the smaller κ) exceeds 16 GiB. Wherever two methods
@@ -184,19 +187,27 @@ class Runner:
     def run_alternating(self, map_name: str, kappa: int, methods, discount=None) -> list:
         """Every method once; while every run of a round took under FAST_ROUND_SECONDS, more
         rounds in the same alternation (up to --rounds), so that methods compared at a few
-        milliseconds see the same state of a shared machine. Keeps each method's fastest round."""
+        milliseconds see the same state of a shared machine. Keeps each method's fastest
+        solve; ``compared_seconds`` adds the fastest formulate of all these runs (the same
+        code for every method — loading the map — so its noise must not decide a comparison)."""
         rounds = [[self.measure(map_name, kappa, method, discount) for method in methods]]
         while len(rounds) < self.args.rounds and all(
             record["status"] == "ok" and record["total_seconds"] < FAST_ROUND_SECONDS for record in rounds[-1]
         ):
             rounds.append([self.measure(map_name, kappa, method, discount) for method in methods])
+        finished = [record for record in sum(rounds, []) if record["status"] == "ok"]
+        formulate = min((record["formulate_seconds"] for record in finished), default=None)
         kept = []
         for column in zip(*rounds):
-            finished = [record for record in column if record["status"] == "ok"]
-            best = min(finished, key=lambda record: record["total_seconds"]) if finished else column[0]
-            if finished:
-                best = dict(best, rounds=len(column), round_total_seconds=[r["total_seconds"] for r in finished])
-            kept.append(self.keep(best))
+            done = [record for record in column if record["status"] == "ok"]
+            if not done:
+                kept.append(self.keep(column[0]))
+                continue
+            best = min(done, key=lambda record: record["solve_seconds"])
+            kept.append(self.keep(dict(
+                best, rounds=len(column), round_solve_seconds=[record["solve_seconds"] for record in done],
+                shared_formulate_seconds=formulate, compared_seconds=formulate + best["solve_seconds"],
+            )))
         return kept
 
     def run(self, map_name: str, kappa: int, method: str, discount=None, timeout=None) -> dict:
@@ -328,7 +339,10 @@ def find(records, map_name, kappa, method, discount_override=None):
 
 
 def seconds(record):
-    return record["total_seconds"] if record and record["status"] == "ok" else None
+    """Formulate + solve; for methods measured side by side, with their shared formulate time."""
+    if not record or record["status"] != "ok":
+        return None
+    return record.get("compared_seconds", record["total_seconds"])
 
 
 def evaluate_targets(records, kappas) -> list:
@@ -368,7 +382,7 @@ def evaluate_targets(records, kappas) -> list:
     targets.append({
         "target": "naive reaches κ = 9 on 6×11",
         "met": bool(seconds(naive9)),
-        "detail": (f"{naive9['total_seconds']:.2f} s, {naive9['peak_rss_mib']:.0f} MiB peak"
+        "detail": (f"{seconds(naive9):.2f} s, {naive9['peak_rss_mib']:.0f} MiB peak"
                    if seconds(naive9) else (naive9["status"] if naive9 else "not run")),
     })
     return targets
@@ -381,7 +395,7 @@ def cell_seconds(record) -> str:
     if record is None:
         return "—"
     if record["status"] == "ok":
-        return f"{record['total_seconds']:#.3g}"
+        return f"{seconds(record):#.3g}"
     if record["status"] == "skipped":
         return f"skipped (est. {record['naive_estimate_mib'] / 1024:.1f} GiB)"
     if record["status"] == "timeout":
@@ -414,7 +428,8 @@ def main_table(records) -> str:
         kappas = sorted({r["kappa"] for r in records if r["map_name"] == map_name and r["discount_override"] is None})
         for kappa in kappas:
             naive, bnb = (find(records, map_name, kappa, method) for method in ("naive", "bnb"))
-            formulate = min((r["formulate_seconds"] for r in (naive, bnb) if r and r["status"] == "ok"), default=None)
+            formulate = min((r.get("shared_formulate_seconds", r["formulate_seconds"]) for r in (naive, bnb)
+                             if r and r["status"] == "ok"), default=None)
             formulate = "—" if formulate is None else f"{formulate:.4f}"
             rows.append(f"| {map_name} | {kappa} | {formulate} | {cell_seconds(naive)} | {cell_seconds(bnb)} | "
                         f"{cell_ratio(naive, bnb)} | {cell_peak(naive)} | {cell_peak(bnb)} | {cell_value(bnb, naive)} |")
@@ -466,7 +481,8 @@ def readme_block(results: dict) -> str:
         f"{results['duration_seconds'] / 60:.1f} min in all, on {machine_line(results['machine'])} "
         f"(load average {results['machine']['load_average_at_start'][0]:.1f} at the start; shared machine).",
         "",
-        f"Time to formulate and solve (s; runs under 1 s: median of repeats, fastest of alternating rounds), peak RSS and the start cell's "
+        f"Time to formulate and solve (s; formulate shared by both methods, runs under 1 s: median of repeats, "
+        f"fastest of alternating rounds), peak RSS and the start cell's "
         f"value; κ ≥ 10 on rover_6x11 is branch and bound alone (until a run exceeds "
         f"{results['settings']['extension_seconds']:g} s or runs out of memory).",
         "",
@@ -523,7 +539,7 @@ def draw_figure(results: dict, path: Path) -> None:
     figure, axes = plt.subplots(1, 2, figsize=(11, 4.3))
     for axis, map_name, title in zip(axes, PAPER_MAPS, ("6×11 grid", "4×7 grid")):
         def series(method, chosen):
-            points = sorted((r["kappa"], r["total_seconds"]) for r in records
+            points = sorted((r["kappa"], seconds(r)) for r in records
                             if r["map_name"] == map_name and r["method"] == method
                             and r["discount_override"] is None and r["status"] == "ok" and chosen(r["kappa"]))
             return [p[0] for p in points], [p[1] for p in points]

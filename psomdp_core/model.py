@@ -64,16 +64,20 @@ class PSOMDP:
             if self.dense
             else sp.vstack(self.operators_transposed, format="csr")
         )
-        by_state = sp.vstack(self.transitions, format="csr")[_state_major_rows(self.num_states, self.num_actions)]
-        self._by_state = by_state.toarray() if self.dense else by_state
+        self._by_state = (
+            self.stacked_operators.transpose(1, 0, 2).reshape(-1, self.num_states)
+            if self.dense
+            else self.stacked_transitions[_state_major_rows(self.num_states, self.num_actions)]
+        )
 
     def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
         if noop is None:
             return None
         if not isinstance(noop, numbers.Integral) or not 0 <= noop < self.num_actions:
             raise ValueError(f"noop must be an action index in [0, {self.num_actions}), got {shown(noop)}")
-        stays = self.transitions[noop] - sp.identity(self.num_states, format="csr")
-        if stays.nnz and abs(stays).max() > ROW_SUM_TOLERANCE:
+        matrix = self.transitions[noop]  # validated: rows sum to 1, sorted, no explicit zeros
+        diagonal = np.repeat(np.arange(self.num_states), np.diff(matrix.indptr)) == matrix.indices
+        if not np.all(diagonal) or np.any(np.abs(matrix.data - 1.0) > ROW_SUM_TOLERANCE):
             raise ValueError(
                 f"noop action {self.action_names[noop]!r} (index {noop}) must keep every state "
                 "in place with probability 1"
