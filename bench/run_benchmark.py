@@ -10,7 +10,8 @@ fastest round is kept, so that both see the same state of the machine. Phases:
 1. rover_6x11 and rover_4x7, κ = 4..9: naive and branch and bound. Naive is skipped where
    its estimated peak memory exceeds --naive-memory-gib (the estimate is printed).
 2. Branch and bound alone on rover_6x11 from κ = 10 upward until a run takes more than
-   --extension-seconds (but at least up to κ = 12).
+   --extension-seconds (but at least up to κ = 12), or up to the longest period whose
+   sequences have 64-bit codes (κ = 27 with 5 actions; psomdp_core.sequences).
 3. Slowly discounted models (γ ≥ 0.99): the counterexample map, and rover_6x11 with the
    discount overridden to 0.99; naive by policy iteration and by value iteration, and
    branch and bound.
@@ -280,11 +281,22 @@ def run_paper_grid(runner: Runner, kappas) -> None:
     print(f"  {runner.estimate.describe()}")
 
 
+def longest_codable_kappa(num_actions: int, ceiling: int) -> int:
+    """The largest κ ≤ ``ceiling`` whose action sequences have 64-bit codes."""
+    from psomdp_core.sequences import LARGEST_CODE
+
+    kappa = ceiling
+    while num_actions > 1 and num_actions**kappa - 1 > LARGEST_CODE:
+        kappa -= 1
+    return kappa
+
+
 def run_extension(runner: Runner, first: int, at_least: int) -> None:
     limit = runner.args.extension_seconds
+    last = longest_codable_kappa(runner.shape(EXTENSION_MAP)[1], runner.args.max_kappa)
     print(f"Phase 2: branch and bound alone on {EXTENSION_MAP} from κ = {first} until a run exceeds {limit:g} s "
-          f"(at least κ = {at_least}, at most κ = {runner.args.max_kappa})")
-    for kappa in range(first, runner.args.max_kappa + 1):
+          f"(at least κ = {at_least}, at most κ = {last}: --max-kappa or the longest period with 64-bit sequence codes)")
+    for kappa in range(first, last + 1):
         record = runner.run(EXTENSION_MAP, kappa, "bnb", timeout=runner.args.extension_timeout)
         if record["status"] != "ok":
             if kappa >= at_least:
@@ -484,7 +496,8 @@ def readme_block(results: dict) -> str:
         f"Time to formulate and solve (s; formulate shared by both methods, runs under 1 s: median of repeats, "
         f"fastest of alternating rounds), peak RSS and the start cell's "
         f"value; κ ≥ 10 on rover_6x11 is branch and bound alone (until a run exceeds "
-        f"{results['settings']['extension_seconds']:g} s or runs out of memory).",
+        f"{results['settings']['extension_seconds']:g} s, runs out of memory, or reaches κ = 27, the longest period "
+        f"whose 5^κ sequences have 64-bit codes).",
         "",
         main_table(records),
         "",

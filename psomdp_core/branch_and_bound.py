@@ -137,9 +137,9 @@ def rollout_plans(
     return plans, beliefs, rewards
 
 
-def plan_suffix_values(model: PSOMDP, plans: np.ndarray, completions: list) -> np.ndarray:
+def plan_suffix_values(model: PSOMDP, plans: np.ndarray, codes: np.ndarray, completions: list) -> np.ndarray:
     """(κ, S, S): entry [m, s, s'] is the value from s' of the last m < κ actions of
-    ``plans[s]`` followed by the terminal values V at the check-in.
+    ``plans[s]`` (whose codes are ``codes``) followed by the terminal values V at the check-in.
 
     ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
     (``completions[0]`` is V as a column), so the first ``len(completions)`` entries are
@@ -147,7 +147,6 @@ def plan_suffix_values(model: PSOMDP, plans: np.ndarray, completions: list) -> n
     """
     kappa, num_actions = model.kappa, model.num_actions
     starts = np.arange(model.num_states)
-    codes = encode_sequences(plans, num_actions)
     values = np.empty((kappa, model.num_states, model.num_states))
     tabulated = min(len(completions), kappa)
     for remaining in range(tabulated):
@@ -170,8 +169,9 @@ class PrefixSearch:
 
     After construction: ``best_values[s]`` / ``best_plans[s]`` are the best backup of V
     over all κ-sequences (to within the pruning slack) and a sequence attaining it,
-    ``best_compositions`` their ``T^κ`` and ``R^{κ,γ}``; ``kept`` holds each state's best sequence and its current plan with their backups;
-    ``levels`` has one LevelStatistics per searched prefix length, ending with κ.
+    ``best_compositions`` their ``T^κ`` and ``R^{κ,γ}``; ``kept`` holds each state's best
+    sequence and its current plan with their backups; ``levels`` has one LevelStatistics
+    per searched prefix length, ending with κ.
     """
 
     def __init__(
@@ -183,9 +183,9 @@ class PrefixSearch:
         self.completions = [values.reshape(-1, 1), *backups_by_length(model, min(chunk, kappa - 1), values)]
         exact_tails = [table.max(axis=1) for table in self.completions[1:]]
         self.tails = tail_upper_bounds(model, values, kappa - 1, chunk, exact_tails)
-        self.suffix_values = plan_suffix_values(model, plans, self.completions)
-        self.levels: List[LevelStatistics] = []
         plan_codes = encode_sequences(plans, num_actions)
+        self.suffix_values = plan_suffix_values(model, plans, plan_codes, self.completions)
+        self.levels: List[LevelStatistics] = []
         states = np.arange(model.num_states)
         codes = np.zeros(model.num_states, dtype=np.int64)
         beliefs = np.eye(model.num_states)

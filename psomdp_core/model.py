@@ -26,7 +26,10 @@ class PSOMDP:
     per state; ``operators`` holds the same matrices in the form that multiplies fastest
     (dense up to ``DENSE_OPERATOR_LIMIT`` states, CSR above), ``stacked_operators`` them as
     one (A, S, S) array when dense, and ``stacked_transitions`` is the (A·S, S) CSR matrix
-    whose row ``a·S + s`` is ``P(· | s, a)``. ``noop`` names an action that keeps every state in place (the paper's
+    whose row ``a·S + s`` is ``P(· | s, a)``; the products over every action at once
+    (:meth:`step_beliefs_every_action`, :meth:`expected_successor_values`,
+    :meth:`expected_successor_rows`) keep their own side-by-side and state-major forms.
+    ``noop`` names an action that keeps every state in place (the paper's
     a_⊥, Section IV-A) when there is one. Its reward is read from ``rewards`` like any
     other action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
 
