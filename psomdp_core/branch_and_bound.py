@@ -101,15 +101,23 @@ class BranchAndBoundSolver:
 
 
 def fully_observable_estimate(model: PSOMDP) -> np.ndarray:
-    """⌈1/(1 − γ)⌉ value-iteration sweeps of the fully observable MDP from 0.
+    """Value-iteration sweeps of the fully observable MDP from 0: at least ⌈1/(1 − γ)⌉, then
+    until a sweep changes the greedy action of at most 1% of the states (at most ten times
+    as many sweeps) — on a large map the values need that long to carry the goal across it.
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
     """
     fully_observable = AtomicActions(model)
+    horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
     values = np.zeros(model.num_states)
-    for _ in range(int(np.ceil(1.0 / (1.0 - model.discount)))):
-        values = fully_observable.all_backups(values).max(axis=1)
+    greedy = np.zeros(model.num_states, dtype=np.int64)
+    for sweep in range(1, 10 * horizon + 1):
+        backups = fully_observable.all_backups(values)
+        previous, greedy = greedy, np.argmax(backups, axis=1)
+        values = backups[np.arange(model.num_states), greedy]
+        if sweep >= horizon and np.count_nonzero(greedy != previous) <= 0.01 * model.num_states:
+            break
     return values
 
 
