@@ -275,37 +275,38 @@ def _grid_dynamics(
 ) -> Tuple[list, np.ndarray]:
     """Per-action CSR transitions and the (S, A) reward table of the grid world."""
     num_states = len(cells)
+    num_headings = len(HEADING_OFFSETS)
     states = np.arange(num_states)
     moving = states[~goal_mask]
     goals = states[goal_mask]
+    # neighbours[d, i]: the state one step in direction d from moving state i, -1 if blocked.
+    neighbours = np.stack([_neighbour_states(state_grid, cells[moving], offset) for offset in HEADING_OFFSETS])
+    headings = np.arange(num_headings)
+    directions = (headings[:, None] + np.array([0, -1, 1])) % num_headings  # intended, left, right
+    probabilities = np.array([noise.intended, noise.drift_left, noise.drift_right])
+    outcomes = neighbours[directions]  # (heading, outcome, moving state)
+    blocked = outcomes < 0
+    blocked_probability = np.einsum("k,hkm->hm", probabilities, blocked)
+    # Rows of the (headings·S, S) stack: heading h, state s is row h·S + s.
+    sources = [np.repeat(headings * num_states, moving.size) + np.tile(moving, num_headings)] * 4
+    targets = [np.tile(moving, num_headings)] + [
+        np.where(blocked[:, k], moving, outcomes[:, k]).ravel() for k in range(len(probabilities))
+    ]
+    weights = [np.full(num_headings * moving.size, noise.stay)] + [
+        np.full(num_headings * moving.size, probability) for probability in probabilities
+    ]
+    sources.append(np.repeat(headings * num_states, goals.size) + np.tile(goals, num_headings))
+    targets.append(np.tile(goals, num_headings))
+    weights.append(np.ones(num_headings * goals.size))
+    stacked = sp.csr_matrix(
+        (np.concatenate(weights), (np.concatenate(sources), np.concatenate(targets))),
+        shape=(num_headings * num_states, num_states),
+    )
+    transitions = [stacked[heading * num_states : (heading + 1) * num_states] for heading in headings]
+    transitions.append(sp.identity(num_states, format="csr"))
     reward_table = np.zeros((num_states, len(ACTION_NAMES)))
     reward_table[goals, :] = rewards.goal
-    transitions = []
-    for heading in range(len(HEADING_OFFSETS)):
-        outcomes = (
-            (heading, noise.intended),
-            ((heading - 1) % 4, noise.drift_left),
-            ((heading + 1) % 4, noise.drift_right),
-        )
-        sources = [moving, goals]
-        targets = [moving, goals]
-        probabilities = [np.full(moving.size, noise.stay), np.ones(goals.size)]
-        blocked_probability = np.zeros(moving.size)
-        for direction, probability in outcomes:
-            neighbours = _neighbour_states(state_grid, cells[moving], HEADING_OFFSETS[direction])
-            blocked = neighbours < 0
-            blocked_probability += probability * blocked
-            sources.append(moving)
-            targets.append(np.where(blocked, moving, neighbours))
-            probabilities.append(np.full(moving.size, probability))
-        reward_table[moving, heading] = rewards.step + rewards.collision * blocked_probability
-        transitions.append(
-            sp.csr_matrix(
-                (np.concatenate(probabilities), (np.concatenate(sources), np.concatenate(targets))),
-                shape=(num_states, num_states),
-            )
-        )
-    transitions.append(sp.identity(num_states, format="csr"))
+    reward_table[moving, :num_headings] = (rewards.step + rewards.collision * blocked_probability).T
     return transitions, reward_table
 
 
