@@ -62,10 +62,12 @@ class PSOMDP:
         )
         self.stacked_operators = np.stack(self.operators) if self.dense else None
         self.stacked_transitions = sp.vstack(self.transitions, format="csr")
+        # [T_0 | … | T_{A−1}] (S, A·S), and the (S, A·S) transpose of the action-major stack.
         self._every_action_step = (
-            np.concatenate(self.operators, axis=1)
-            if self.dense
-            else sp.vstack(self.operators_transposed, format="csr")
+            np.concatenate(self.operators, axis=1) if self.dense else sp.hstack(self.transitions, format="csr")
+        )
+        self._successor_columns = (
+            self.stacked_operators.reshape(-1, self.num_states).T if self.dense else self.stacked_transitions.T.tocsr()
         )
         self._by_state = (
             self.stacked_operators.transpose(1, 0, 2).reshape(-1, self.num_states)
@@ -112,35 +114,22 @@ class PSOMDP:
         """T as an (A, S, S) array, ``T[a, s, s2] = P(s2 | s, a)``."""
         return np.stack([matrix.toarray() for matrix in self.transitions])
 
-    def step_beliefs(self, beliefs: np.ndarray, action: int, out: Optional[np.ndarray] = None) -> np.ndarray:
-        """Distributions over states after one ``action`` from each row of ``beliefs`` (n, S),
-        written into ``out`` when it is given."""
+    def step_beliefs(self, beliefs: np.ndarray, action: int) -> np.ndarray:
+        """Distributions over states after one ``action`` from each row of ``beliefs`` (n, S)."""
         if self.dense:
-            return np.matmul(beliefs, self.operators[action], out=out)
-        stepped = np.asarray(self.operators_transposed[action] @ beliefs.T).T
-        if out is None:
-            return stepped
-        out[...] = stepped
-        return out
+            return beliefs @ self.operators[action]
+        return np.asarray(self.operators_transposed[action] @ beliefs.T).T
 
     def step_beliefs_every_action(self, beliefs: np.ndarray) -> np.ndarray:
         """(n, A, S): entry [i, a] is row i of ``beliefs`` after one ``a``, in one product."""
-        count = beliefs.shape[0]
-        if self.dense:
-            stepped = beliefs @ self._every_action_step
-        else:
-            stepped = np.ascontiguousarray((self._every_action_step @ beliefs.T).T)
-        return stepped.reshape(count, self.num_actions, self.num_states)
+        stepped = np.asarray(beliefs @ self._every_action_step)
+        return stepped.reshape(beliefs.shape[0], self.num_actions, self.num_states)
 
     def expected_successor_rows(self, values: np.ndarray) -> np.ndarray:
         """(n, A, S): entry [i, a, s] is ``Σ_{s2} P(s2 | s, a) values[i, s2]``, one row of
         state values per i (``expected_successor_values`` with rows and columns swapped)."""
-        count = values.shape[0]
-        if self.dense:
-            successors = values @ self.stacked_operators.reshape(-1, self.num_states).T
-        else:
-            successors = np.ascontiguousarray((self.stacked_transitions @ values.T).T)
-        return successors.reshape(count, self.num_actions, self.num_states)
+        successors = np.asarray(values @ self._successor_columns)
+        return successors.reshape(values.shape[0], self.num_actions, self.num_states)
 
     def expected_successor_values(self, values: np.ndarray) -> np.ndarray:
         """(S, A, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for every state, action and
