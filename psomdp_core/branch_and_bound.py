@@ -111,13 +111,14 @@ def fully_observable_estimate(model: PSOMDP) -> np.ndarray:
     fully_observable = AtomicActions(model)
     horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
     values = np.zeros(model.num_states)
-    greedy = np.zeros(model.num_states, dtype=np.int64)
+    greedy = None
     for sweep in range(1, 10 * horizon + 1):
         backups = fully_observable.all_backups(values)
-        previous, greedy = greedy, np.argmax(backups, axis=1)
-        values = backups[np.arange(model.num_states), greedy]
-        if sweep >= horizon and np.count_nonzero(greedy != previous) <= 0.01 * model.num_states:
-            break
+        values = backups.max(axis=1)
+        if sweep >= horizon - 1:
+            previous, greedy = greedy, np.argmax(backups, axis=1)
+            if previous is not None and np.count_nonzero(greedy != previous) <= 0.01 * model.num_states:
+                break
     return values
 
 
