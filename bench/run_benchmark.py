@@ -62,14 +62,14 @@ with this package's solvers, into `bench/fig4.png`, and writes every measurement
 memory, values, error bounds, surviving prefixes per level, machine) to `bench/results.json`.
 Each run is `bench/measure_one.py MAP KAPPA METHOD [--discount G]` in its own process with
 `OPENBLAS_NUM_THREADS=OMP_NUM_THREADS=MKL_NUM_THREADS=1`; runs under a second are repeated
-and the median is reported, and where naive and B&B both take under a second they run in five
-alternating rounds (naive, B&B, naive, …, each its own process) and each method's fastest solve
-is reported, so that millisecond comparisons see the same state of this shared machine. Both
-methods formulate with the same code (loading the map into a `PSOMDP`, the "formulate s"
-column: the fastest of all runs of the pair), so the naive and B&B columns are that shared
-formulate time plus each method's own solve time. "naive" is policy iteration on the composite-action MDP over all
-|A|^κ sequences (Definition 4), "naive VI" the same MDP by value iteration, "B&B" the branch and
-bound solver. Each child has a timeout and a 16 GiB address-space cap; naive is skipped where
+and the median is reported, and where naive and B&B both take under a second they run in
+alternating rounds (`--rounds`, 5 by default: naive, B&B, naive, …, each its own process) and
+each method's fastest solve is reported, so that millisecond comparisons see the same state
+of this shared machine. Both methods formulate with the same code (loading the map into a
+`PSOMDP`, the "formulate s" column: the fastest of all runs of the pair), so the naive and
+B&B columns are that shared formulate time plus each method's own solve time. "naive" is
+policy iteration on the composite-action MDP over all |A|^κ sequences (Definition 4), "naive
+VI" the same MDP by value iteration, "B&B" the branch and bound solver. Each child has a timeout and a 16 GiB address-space cap; naive is skipped where
 its estimated peak (printed, calibrated on the smaller κ) exceeds 16 GiB. Wherever two methods
 solved the same model their values must agree to within the larger error bound plus 1e-9, or
 the benchmark fails. `.venv/bin/python bench/run_benchmark.py --quick` (κ ≤ 7, no extension)
@@ -244,11 +244,11 @@ class Runner:
             record = dict(base, status="error",
                           message=f"exit {done.returncode}, no result; stderr: {done.stderr.strip()[-2000:]}")
         record["wall_seconds"] = time.perf_counter() - started
-        if method.startswith("naive"):
-            self.estimate.calibrate(record)
         return record
 
     def keep(self, record: dict) -> dict:
+        if record["method"].startswith("naive"):
+            self.estimate.calibrate(record)
         self.records.append(record)
         print(progress_line(record), flush=True)
         return record
@@ -283,19 +283,23 @@ def run_paper_grid(runner: Runner, kappas) -> None:
 
 def longest_codable_kappa(num_actions: int, ceiling: int) -> int:
     """The largest κ ≤ ``ceiling`` whose action sequences have 64-bit codes."""
-    from psomdp_core.sequences import LARGEST_CODE
+    from psomdp_core.sequences import check_codable
 
-    kappa = ceiling
-    while num_actions > 1 and num_actions**kappa - 1 > LARGEST_CODE:
-        kappa -= 1
-    return kappa
+    for kappa in range(ceiling, 0, -1):
+        try:
+            check_codable(num_actions, kappa)
+            return kappa
+        except ValueError:
+            continue
+    return 0
 
 
 def run_extension(runner: Runner, first: int, at_least: int) -> None:
     limit = runner.args.extension_seconds
     last = longest_codable_kappa(runner.shape(EXTENSION_MAP)[1], runner.args.max_kappa)
     print(f"Phase 2: branch and bound alone on {EXTENSION_MAP} from κ = {first} until a run exceeds {limit:g} s "
-          f"(at least κ = {at_least}, at most κ = {last}: --max-kappa or the longest period with 64-bit sequence codes)")
+          f"(at least κ = {at_least}, at most κ = {last}: --max-kappa or the longest period with 64-bit "
+          f"sequence codes)")
     for kappa in range(first, last + 1):
         record = runner.run(EXTENSION_MAP, kappa, "bnb", timeout=runner.args.extension_timeout)
         if record["status"] != "ok":
@@ -483,6 +487,7 @@ def targets_list(targets) -> str:
 
 def readme_block(results: dict) -> str:
     records = results["runs"]
+    codable = results["settings"].get("longest_codable_kappa")
     disagreements = [c for c in results["comparisons"] if not c["agree"]]
     agreement = (f"All {len(results['comparisons'])} pairs of methods that solved the same model agree "
                  f"(largest difference {max((c['max_abs_difference'] for c in results['comparisons']), default=0):.1e})."
@@ -496,8 +501,9 @@ def readme_block(results: dict) -> str:
         f"Time to formulate and solve (s; formulate shared by both methods, runs under 1 s: median of repeats, "
         f"fastest of alternating rounds), peak RSS and the start cell's "
         f"value; κ ≥ 10 on rover_6x11 is branch and bound alone (until a run exceeds "
-        f"{results['settings']['extension_seconds']:g} s, runs out of memory, or reaches κ = 27, the longest period "
-        f"whose 5^κ sequences have 64-bit codes).",
+        f"{results['settings']['extension_seconds']:g} s, runs out of memory"
+        + (f", or reaches κ = {codable}, the longest period whose sequences have 64-bit codes)."
+           if codable else ")."),
         "",
         main_table(records),
         "",
@@ -659,6 +665,7 @@ def main(argv=None) -> int:
             "extension_seconds": args.extension_seconds, "extension_timeout_seconds": args.extension_timeout,
             "memory_limit_gib": args.memory_limit_gib, "naive_memory_gib": args.naive_memory_gib,
             "rounds": args.rounds, "fast_round_seconds": FAST_ROUND_SECONDS,
+            "longest_codable_kappa": longest_codable_kappa(runner.shape(EXTENSION_MAP)[1], args.max_kappa),
             "naive_memory_estimate": runner.estimate.describe(), "agreement_slack": AGREEMENT_SLACK,
         },
         "targets": evaluate_targets(records, kappas),

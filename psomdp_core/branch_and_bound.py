@@ -24,8 +24,9 @@ when none exists, the search itself certifies ``BV ≤ V + ε``, so
 ``‖V − U*‖∞ ≤ ε/(1 − γ^κ)``, the reported error bound.
 
 The last levels are not walked one by one: once at most ``lookahead`` steps remain and the
-survivors have at most ``ENUMERATION_LIMIT`` completions in all, every completion is scored
-exactly with the (S, A^m) backup tables the tail bounds are made of (:class:`PrefixSearch`).
+survivors have at most ``ENUMERATION_LIMIT`` completions in all — and one step before the end
+in any case — every completion is scored exactly with the (S, A^m) backup tables the tail
+bounds are made of (:class:`PrefixSearch`).
 """
 
 from __future__ import annotations
@@ -46,7 +47,8 @@ from .validation import validated_count, validated_tolerance
 
 DOT_BLOCK_ROWS = 1 << 15
 ENUMERATION_LIMIT = 1 << 16
-"""Most (row, completion) Q-values a search scores in one product at its last level."""
+"""Most (row, completion) Q-values a search scores in one product at its last level, unless a
+single step remains (then there are as many as the rows the next level would have had)."""
 
 
 @dataclass(frozen=True)
@@ -146,9 +148,9 @@ def rollout_plans(
     return plans, beliefs, rewards
 
 
-def plan_suffix_values(model: PSOMDP, plans: np.ndarray, codes: np.ndarray, completions: list) -> np.ndarray:
+def plan_suffix_values(model: PSOMDP, plans: np.ndarray, completions: List[np.ndarray]) -> np.ndarray:
     """(κ, S, S): entry [m, s, s'] is the value from s' of the last m < κ actions of
-    ``plans[s]`` (whose codes are ``codes``) followed by the terminal values V at the check-in.
+    ``plans[s]`` followed by the terminal values V at the check-in.
 
     ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
     (``completions[0]`` is V as a column), so the first ``len(completions)`` entries are
@@ -156,6 +158,7 @@ def plan_suffix_values(model: PSOMDP, plans: np.ndarray, codes: np.ndarray, comp
     """
     kappa, num_actions = model.kappa, model.num_actions
     starts = np.arange(model.num_states)
+    codes = encode_sequences(plans, num_actions)
     values = np.empty((kappa, model.num_states, model.num_states))
     tabulated = min(len(completions), kappa)
     for remaining in range(tabulated):
@@ -171,10 +174,11 @@ class PrefixSearch:
     """One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
     Levels are searched until the surviving prefixes have at most ``ENUMERATION_LIMIT``
-    completions in all and the rest of the period is no longer than the lookahead; those
-    completions are then scored exactly at once, ``R^τ + γ^τ T^τ G_{κ−τ}`` with ``G_m``
-    the (S, A^m) table of :func:`~psomdp_core.composition.backups_by_length` (the last
-    level, κ, is always scored that way).
+    completions in all and the rest of the period is no longer than the lookahead, or until
+    one step remains; those completions are then scored exactly at once,
+    ``R^τ + γ^τ T^τ G_{κ−τ}`` with ``G_m`` the (S, A^m) table of
+    :func:`~psomdp_core.composition.backups_by_length` (the last level, κ, is always scored
+    that way).
 
     After construction: ``best_values[s]`` / ``best_plans[s]`` are the best backup of V
     over all κ-sequences (to within the pruning slack) and a sequence attaining it,
@@ -193,7 +197,7 @@ class PrefixSearch:
         exact_tails = [table.max(axis=1) for table in self.completions[1:]]
         self.tails = tail_upper_bounds(model, values, kappa - 1, chunk, exact_tails)
         plan_codes = encode_sequences(plans, num_actions)
-        self.suffix_values = plan_suffix_values(model, plans, plan_codes, self.completions)
+        self.suffix_values = plan_suffix_values(model, plans, self.completions)
         self.levels: List[LevelStatistics] = []
         states = np.arange(model.num_states)
         codes = np.zeros(model.num_states, dtype=np.int64)
@@ -213,7 +217,9 @@ class PrefixSearch:
             states, codes, beliefs, rewards = states[keep], codes[keep], beliefs[keep], rewards[keep]
             self._record(depth, candidates, states, started, gap)
             started = time.perf_counter()
-            if remaining < len(self.completions) and states.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT:
+            if remaining < len(self.completions) and (
+                remaining == 1 or states.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT
+            ):
                 break
         self._complete(depth, states, codes, beliefs, rewards, plan_codes, started)
 

@@ -288,7 +288,7 @@ def _grid_dynamics(
     blocked = outcomes < 0
     blocked_probability = np.einsum("k,hkm->hm", probabilities, blocked)
     # Rows of the (headings·S, S) stack: heading h, state s is row h·S + s.
-    sources = [np.repeat(headings * num_states, moving.size) + np.tile(moving, num_headings)] * 4
+    sources = [np.repeat(headings * num_states, moving.size) + np.tile(moving, num_headings)] * (1 + len(probabilities))
     targets = [np.tile(moving, num_headings)] + [
         np.where(blocked[:, k], moving, outcomes[:, k]).ravel() for k in range(len(probabilities))
     ]

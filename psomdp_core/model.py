@@ -62,7 +62,9 @@ class PSOMDP:
         )
         self.stacked_operators = np.stack(self.operators) if self.dense else None
         self.stacked_transitions = sp.vstack(self.transitions, format="csr")
-        # [T_0 | … | T_{A−1}] (S, A·S), and the (S, A·S) transpose of the action-major stack.
+        # Products over every action at once: [T_0 | … | T_{A−1}] (S, A·S) for beliefs, the
+        # (S, A·S) transpose of the action-major stack for rows of values, and the state-major
+        # (S·A, S) stack (row s·A + a is P(· | s, a)) for columns of values.
         self._every_action_step = (
             np.concatenate(self.operators, axis=1) if self.dense else sp.hstack(self.transitions, format="csr")
         )
@@ -80,9 +82,13 @@ class PSOMDP:
             return None
         if not isinstance(noop, numbers.Integral) or not 0 <= noop < self.num_actions:
             raise ValueError(f"noop must be an action index in [0, {self.num_actions}), got {shown(noop)}")
-        matrix = self.transitions[noop]  # validated: rows sum to 1, sorted, no explicit zeros
-        diagonal = np.repeat(np.arange(self.num_states), np.diff(matrix.indptr)) == matrix.indices
-        if not np.all(diagonal) or np.any(np.abs(matrix.data - 1.0) > ROW_SUM_TOLERANCE):
+        matrix = self.transitions[noop]  # canonical: one entry per stored (row, column)
+        rows = np.repeat(np.arange(self.num_states), np.diff(matrix.indptr))
+        on_diagonal = rows == matrix.indices
+        deviations = np.abs(matrix.data - on_diagonal)
+        has_diagonal = np.zeros(self.num_states, dtype=bool)
+        has_diagonal[rows[on_diagonal]] = True
+        if not np.all(has_diagonal) or np.any(deviations > ROW_SUM_TOLERANCE):
             raise ValueError(
                 f"noop action {self.action_names[noop]!r} (index {noop}) must keep every state "
                 "in place with probability 1"
@@ -194,8 +200,8 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
                 f"transitions[{action}] row {int(bad[0])} sums to {shown(sums[bad[0]])}, not 1 "
                 f"(tolerance {ROW_SUM_TOLERANCE})"
             )
+        matrix.sum_duplicates()
         matrix.eliminate_zeros()
-        matrix.sort_indices()
         checked.append(matrix)
     return tuple(checked)
 

@@ -22,7 +22,8 @@ class NaiveSolver:
 
     ``algorithm`` is Howard's policy iteration (exact; the default) or value iteration.
     Backups stream over the first action, so ``T^κ`` is never stored and peak memory is
-    about ``3·|S|·|A|^(κ−1)`` floats (0.6·|S|·|A|^κ, measured on the 6×11 map at κ = 8, 9). ``keep_q_values`` returns the final Q-value of every
+    about ``3·|S|·|A|^(κ−1)`` floats (0.6·|S|·|A|^κ, measured on the 6×11 map at κ = 8, 9).
+    ``keep_q_values`` returns the final Q-value of every
     (state, sequence) pair in ``Solution.kept`` (|S|·|A|^κ rows); otherwise only each
     state's chosen sequence is kept. ``warm_start_sweeps`` value-iteration sweeps from 0
     choose the first policy of policy iteration (cheap where a sweep is, e.g. |A| actions).

@@ -13,7 +13,7 @@ the least of these over j, and exact given ``Ū`` whenever m ≤ ``chunk``.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import List, Optional
 
 import numpy as np
 
@@ -21,13 +21,13 @@ from .composition import backups_by_length
 from .model import PSOMDP
 
 
-def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarray) -> list:
+def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarray) -> List[np.ndarray]:
     """``[OL_1(V), …, OL_max_length(V)]``, each (S,)."""
     return [backups.max(axis=1) for backups in backups_by_length(model, max_length, terminal_values)]
 
 
 def tail_upper_bounds(
-    model: PSOMDP, terminal_upper: np.ndarray, horizon: int, chunk: int, exact: Optional[list] = None
+    model: PSOMDP, terminal_upper: np.ndarray, horizon: int, chunk: int, exact: Optional[List[np.ndarray]] = None
 ) -> np.ndarray:
     """(horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
 
@@ -41,6 +41,8 @@ def tail_upper_bounds(
     bounds[0] = terminal_upper
     if exact is None:
         exact = open_loop_backups(model, min(chunk, horizon), terminal_upper)
+    if len(exact) != min(chunk, horizon):
+        raise ValueError(f"exact must hold min(chunk, horizon) = {min(chunk, horizon)} rows, got {len(exact)}")
     bounds[1 : len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
     passes = {}
     for remaining in range(chunk + 1, horizon + 1):

@@ -127,7 +127,9 @@ def test_map_values_are_certified_by_the_bellman_residual(algorithm, kappa):
     assert_plans_optimal(model, solution.plans, solution.values, SMALL_ERROR)
 
 
-@pytest.mark.parametrize("solver", [NaiveSolver(1e-14), NaiveSolver(1e-14, "value_iteration"), BranchAndBoundSolver(1e-14)])
+@pytest.mark.parametrize(
+    "solver", [NaiveSolver(1e-14), NaiveSolver(1e-14, "value_iteration"), BranchAndBoundSolver(1e-14)]
+)
 def test_a_tolerance_below_round_off_still_terminates_certified(solver):
     """γ = 0.99 and values near 8000: 1e-14 is far below what float64 can resolve there, so
     the solvers stop at the round-off floor and say so in the error bound."""
