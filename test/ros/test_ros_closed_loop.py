@@ -17,14 +17,14 @@ import pytest
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 
+from common import MAPS_DIRECTORY, Z_99
 from psomdp_core.composition import compose_sequences
 from psomdp_core.gridworld import NOOP_ACTION
 from psomdp_core.policy_io import load_policy
 from psomdp_core.simulation import truncation_bound
 from psomdp_ros import topics
 
-SMALL_MAP = str(Path(__file__).resolve().parent.parent / "config" / "maps" / "rover_4x7.yaml")
-Z_99 = 2.5758293035489004  # two-sided 99% normal quantile
+SMALL_MAP = str(MAPS_DIRECTORY / "rover_4x7.yaml")
 MONTE_CARLO_EPISODES = 200
 
 

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
+from common import REPO_ROOT
 from psomdp_ros import topics
 from psomdp_ros.demo import stop_processes
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 NODES = ("rover_planner", "satellite_checkin")
 COLCON = Path(sys.executable).with_name("colcon")
 

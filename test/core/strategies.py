@@ -8,6 +8,7 @@ import numpy as np
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 
+from common import MAPS_DIRECTORY
 from psomdp_core.model import PSOMDP
 
 # Every property test in these modules: modest example counts keep the suite fast.
@@ -92,7 +93,6 @@ def small_psomdps(**kwargs):
     return psomdps(**{"max_states": 4, "max_actions": 3, "max_kappa": 4, "max_sequences": 81, **kwargs})
 
 
-MAPS_DIRECTORY = Path(__file__).resolve().parent.parent / "config" / "maps"
 
 
 def map_world(name: str, kappa: int = None, discount: float = None):

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import MAPS_DIRECTORY, Z_99
 from psomdp_core import NaiveSolver, solve
 from psomdp_core.closed_loop import RoverExecutive, SimulatedWorld, absorbing_values
 from psomdp_core.composition import compose_sequences
@@ -15,10 +16,7 @@ from psomdp_core.gridworld import NOOP_ACTION, load_map
 from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
 from psomdp_core.policy_io import PolicyMismatchError, load_policy
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-
-MAPS = REPO_ROOT / "config" / "maps"
-Z_99 = 2.5758293035489004  # two-sided 99% normal quantile
+MAPS = MAPS_DIRECTORY
 
 
 @pytest.fixture(scope="module")

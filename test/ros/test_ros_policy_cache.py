@@ -7,11 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import MAPS_DIRECTORY
 from psomdp_core.policy_io import load_policy
 from psomdp_ros.node_support import StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 
-SMALL_MAP = str(Path(__file__).resolve().parent.parent / "config" / "maps" / "rover_4x7.yaml")
+SMALL_MAP = str(MAPS_DIRECTORY / "rover_4x7.yaml")
 
 
 def test_a_matching_cache_is_used_without_resolving(make_node, tmp_path, monkeypatch):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
+from common import MAPS_DIRECTORY
 from psomdp_core.gridworld import (
     ACTION_NAMES,
     GridRewards,
@@ -18,7 +19,7 @@ from psomdp_core.gridworld import (
     load_map,
 )
 
-MAPS = Path(__file__).resolve().parent.parent / "config" / "maps"
+MAPS = MAPS_DIRECTORY
 N, E, S, W, NOOP = range(5)
 PAPER_NOISE = MotionNoise(stay=0.05, drift_left=0.075, drift_right=0.075)
 PAPER_REWARDS = GridRewards(goal=100.0, step=-1.0, collision=-10.0)

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import MAPS_DIRECTORY
 from psomdp_core.problem import ProblemFileError, load_problem
 
-MAPS = Path(__file__).resolve().parent.parent / "config" / "maps"
+MAPS = MAPS_DIRECTORY
 
 # Two states, two actions: action 0 stays (reward 0, a no-op), action 1 swaps with probability 0.9.
 TRANSITIONS = np.array([[[1.0, 0.0], [0.0, 1.0]], [[0.1, 0.9], [0.9, 0.1]]])

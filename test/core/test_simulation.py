@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import reference as ref
+from common import MAPS_DIRECTORY
 from psomdp_core.gridworld import load_map
 from psomdp_core.model import PSOMDP
 from psomdp_core.simulation import (
@@ -20,7 +21,7 @@ from psomdp_core.simulation import (
     truncation_bound,
 )
 
-MAPS = Path(__file__).resolve().parent.parent / "config" / "maps"
+MAPS = MAPS_DIRECTORY
 SEED = 20240611
 
 

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import MAPS_DIRECTORY
 from psomdp_core.gridworld import load_map
 from psomdp_core.policy_io import Policy, PolicyMismatchError, load_policy, policy_from_solution, save_policy
 from psomdp_core.solution import KeptSequences, Solution
 
-MAPS = Path(__file__).resolve().parent.parent / "config" / "maps"
+MAPS = MAPS_DIRECTORY
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,13 @@ import pytest
 import yaml
 from rcl_interfaces.msg import ParameterType
 
+from common import REPO_ROOT
 from psomdp_core.gridworld import load_map
 from psomdp_core.policy_cache import load_or_solve
 from psomdp_ros.node_support import StartupError, default_map_path
 from psomdp_ros.rover_planner import RoverPlanner
 from psomdp_ros.satellite_checkin import SatelliteCheckin
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 CONFIG = REPO_ROOT / "config"
 BUILT_IN = {"use_sim_time", "start_type_description_service"}
 NODES = {"rover_planner": RoverPlanner, "satellite_checkin": SatelliteCheckin}

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common import MAPS_DIRECTORY
 from psomdp_core.cli import main
 from psomdp_core.gridworld import load_map
 from psomdp_core.policy_io import load_policy
 
-MAPS = Path(__file__).resolve().parent.parent / "config" / "maps"
+MAPS = MAPS_DIRECTORY
 ROVER = str(MAPS / "rover_4x7.yaml")
 PSOMDP_SCRIPT = Path(sys.executable).with_name("psomdp")
 
