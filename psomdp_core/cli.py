@@ -1,4 +1,4 @@
-"""The ``psomdp`` command: solve a PSO-MDP file, tabulate its bounds, value check-ins, sweep κ.
+"""The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sweeps, plots.
 
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
 :mod:`psomdp_core.problem`); ``--kappa`` and ``--discount`` override the file's values.
@@ -102,6 +102,14 @@ def build_parser() -> argparse.ArgumentParser:
     voi.add_argument("--tau", type=int, required=True, help="offset τ of the extra check-in, 1 ≤ τ < κ")
     voi.set_defaults(run=run_voi)
 
+    plot = commands.add_parser(
+        "plot", parents=[problem, kappa], help="draw U*, first actions and the path on the map"
+    )
+    plot.add_argument(
+        "--out", metavar="PLAN.png", required=True, help="image to write (type from its suffix)"
+    )
+    plot.set_defaults(run=run_plot)
+
     sweep = commands.add_parser("sweep", parents=[problem], help="the start state's value for each κ")
     sweep.add_argument("--kappa", type=kappa_values, required=True, metavar="K|A..B|K1,K2,...", help="periods to solve")
     sweep.set_defaults(run=run_sweep)
@@ -143,6 +151,22 @@ def run_solve(arguments: argparse.Namespace) -> None:
         cells = None if problem.grid is None else problem.grid.cells
         save_policy(arguments.out, policy_from_solution(model, solution, cells=cells))
         print(f"policy written to {arguments.out}")
+
+
+def run_plot(arguments: argparse.Namespace) -> None:
+    from psomdp_core.plan_plot import plot_plan  # matplotlib loads only for this command
+
+    problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
+    if problem.grid is None:
+        raise ValueError(
+            f'plot needs a map file (.yaml/.yml), got the model archive {arguments.problem}'
+        )
+    if not Path(arguments.out).parent.is_dir():
+        raise ValueError(f'cannot write {arguments.out}: its directory does not exist')
+    solution, seconds = timed_solve(arguments.method, problem.model)
+    plot_plan(problem.grid, solution.values, solution.plans, arguments.out)
+    print(describe_problem(problem))
+    print(f'solver: {solution.solver}, {seconds:.3f} s; plot written to {arguments.out}')
 
 
 def run_bounds(arguments: argparse.Namespace) -> None:

@@ -10,8 +10,11 @@ leaves the rover in place and costs ``collision`` on top of ``step``, so
 ``R(s, a) = step + collision · P(blocked | s, a)``. The no-op keeps a non-goal cell in
 place with reward 0. Goal cells are absorbing and pay ``goal`` for every action.
 
-Map frame: origin at the lower-left corner of the grid, x along the columns, y up; text
-row 0 is the top row.
+A map file gives the cells either as text (``grid``) or as a nav2 map_server occupancy map
+(``occupancy_map``, :mod:`psomdp_core.occupancy`) with the start and goal in metres; both
+build the same kind of world. Map frame: x along the columns, y up, grid row 0 the top row;
+a text map's lower-left corner is the origin, an occupancy map's cells lie where its pixels
+do (:mod:`psomdp_core.cell_geometry`).
 """
 
 from __future__ import annotations
@@ -26,8 +29,10 @@ import numpy as np
 import scipy.sparse as sp
 import yaml
 
+from psomdp_core.cell_geometry import CellGeometry
 from psomdp_core.file_schema import check_keys
 from psomdp_core.model import PSOMDP
+from psomdp_core.occupancy import OccupancyMap, load_occupancy_map
 from psomdp_core.validation import validated_discount, validated_kappa
 
 SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser where PyYAML has it
@@ -39,6 +44,9 @@ FREE, OBSTACLE, GOAL, START = ".", "#", "G", "S"
 MAP_CHARACTERS = FREE + OBSTACLE + GOAL + START
 
 MAP_KEYS = ("name", "cell_size", "grid", "noise", "rewards", "discount", "kappa")
+OCCUPANCY_MAP_KEYS = (
+    "name", "occupancy_map", "cell_size", "start", "goal", "noise", "rewards", "discount", "kappa"
+)
 NOISE_KEYS = ("stay", "drift_left", "drift_right")
 REWARD_KEYS = ("goal", "step", "collision")
 
@@ -92,17 +100,23 @@ class GridWorld:
 
     ``cells[s]`` is the (row, col) of state s. The no-op ``GridWorld.noop_action`` is
     ``model.noop``: it keeps every cell in place, with reward 0 except at a goal.
+    ``geometry`` places the cells in the map frame; ``occupancy`` is the occupancy map the
+    cells were made from (None for a text map). ``noise`` and ``rewards`` are kept so that
+    the same world can be rebuilt with another goal or on another map.
     """
 
     noop_action: ClassVar[int] = NOOP_ACTION
 
     name: str
-    cell_size: float
     rows: Tuple[str, ...]
     cells: np.ndarray
     start_state: int
     goal_states: np.ndarray
     model: PSOMDP
+    noise: MotionNoise
+    rewards: GridRewards
+    geometry: CellGeometry
+    occupancy: Optional[OccupancyMap] = None
     _state_grid: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -110,6 +124,11 @@ class GridWorld:
         for array in (self.cells, self.goal_states, state_grid):
             array.setflags(write=False)
         object.__setattr__(self, "_state_grid", state_grid)
+
+    @property
+    def cell_size(self) -> float:
+        """Side of a cell in metres."""
+        return self.geometry.cell_size
 
     @property
     def num_rows(self) -> int:
@@ -132,19 +151,47 @@ class GridWorld:
         """(x, y) in metres of the centre of ``state``'s cell in the map frame."""
         if not 0 <= state < len(self.cells):
             raise ValueError(f"state must lie in [0, {len(self.cells)}), got {state}")
-        row, col = self.cells[state]
-        return (float((col + 0.5) * self.cell_size), float((self.num_rows - 1 - row + 0.5) * self.cell_size))
+        x, y = self.geometry.centres(self.cells[state])[0]
+        return (float(x), float(y))
 
     def state_at_position(self, x: float, y: float) -> int:
         """The state whose cell contains the map-frame point (x, y) in metres."""
-        if not (math.isfinite(x) and math.isfinite(y)):
-            raise ValueError(f"position ({x}, {y}) m is not finite")
-        col = math.floor(x / self.cell_size)
-        row = self.num_rows - 1 - math.floor(y / self.cell_size)
+        row, col = self.geometry.cell_at(x, y)
         try:
             return self.state_at(row, col)
         except ValueError as error:
             raise ValueError(f"position ({x}, {y}) m: {error}") from None
+
+    def with_goal(self, point: Tuple[float, float]) -> "GridWorld":
+        """The same world with its goal moved to the cell holding the map-frame ``point``.
+
+        ValueError naming the point and the nearest free cell when it is off the map or on
+        an obstacle, and when it is the start cell.
+        """
+        free = self._state_grid >= 0
+        rows = _cells_with_marks(free, self.geometry, self._start_point(), [point])
+        return _text_world(self, rows)
+
+    def on_map(
+        self,
+        occupancy: OccupancyMap,
+        start: Optional[Tuple[float, float]] = None,
+        goals: Optional[Sequence[Tuple[float, float]]] = None,
+    ) -> "GridWorld":
+        """The same world (noise, rewards, κ, γ, cell size) on the occupancy map ``occupancy``.
+
+        The start and goals are the cells holding the map-frame points ``start`` and
+        ``goals``, by default this world's start and goal cell centres; ValueError names a
+        point off the map or on an obstacle and the nearest free cell.
+        """
+        free, geometry = occupancy.planning_cells(self.cell_size)
+        start = self._start_point() if start is None else start
+        goals = [self.position_of(goal) for goal in self.goal_states] if goals is None else goals
+        rows = _cells_with_marks(free, geometry, start, goals)
+        return _text_world(self, rows, geometry=geometry, occupancy=occupancy)
+
+    def _start_point(self) -> Tuple[float, float]:
+        return self.position_of(self.start_state)
 
 
 def build_grid_world(
@@ -155,12 +202,25 @@ def build_grid_world(
     discount: float,
     name: str = "grid",
     cell_size: float = 1.0,
+    geometry: Optional[CellGeometry] = None,
+    occupancy: Optional[OccupancyMap] = None,
 ) -> GridWorld:
-    """The grid world of the text ``rows`` (one string per map row, top row first)."""
+    """The grid world of the text ``rows`` (one string per map row, top row first).
+
+    ``geometry`` places the cells in the map frame (default: squares of ``cell_size`` from
+    the origin; when given, ``cell_size`` is ignored); ``occupancy`` is the occupancy map
+    the rows were made from, if any.
+    """
     rows = _validated_rows(rows)
-    _validated_real(cell_size, "cell_size")
-    if not cell_size > 0.0:
-        raise ValueError(f"cell_size must be positive, got {cell_size!r}")
+    if geometry is None:
+        _validated_real(cell_size, "cell_size")
+        if not cell_size > 0.0:
+            raise ValueError(f"cell_size must be positive, got {cell_size!r}")
+        geometry = CellGeometry.squares(len(rows), len(rows[0]), cell_size)
+    elif geometry.shape != (len(rows), len(rows[0])):
+        raise ValueError(
+            f"geometry of {geometry.shape} cells for a grid of {len(rows)}x{len(rows[0])}"
+        )
     characters = np.array([list(row) for row in rows])
     cells = np.argwhere(characters != OBSTACLE)
     state_characters = characters[cells[:, 0], cells[:, 1]]
@@ -177,12 +237,39 @@ def build_grid_world(
     )
     return GridWorld(
         name=str(name),
-        cell_size=float(cell_size),
         rows=rows,
         cells=cells,
         start_state=int(np.flatnonzero(state_characters == START)[0]),
         goal_states=np.flatnonzero(goal_mask),
         model=model,
+        noise=noise,
+        rewards=rewards,
+        geometry=geometry,
+        occupancy=occupancy,
+    )
+
+
+def occupancy_world(
+    occupancy: OccupancyMap,
+    cell_size: float,
+    start: Tuple[float, float],
+    goal: Tuple[float, float],
+    noise: MotionNoise,
+    rewards: GridRewards,
+    kappa: int,
+    discount: float,
+    name: str = "grid",
+) -> GridWorld:
+    """The grid world of an occupancy map: cells of ``cell_size`` metres, start and goal
+    points in metres.
+
+    ValueError names a cell size that is not a whole number of pixels, and a start or goal
+    off the map or in an obstacle cell (with the nearest free cell).
+    """
+    free, geometry = occupancy.planning_cells(cell_size)
+    rows = _cells_with_marks(free, geometry, start, [goal])
+    return build_grid_world(
+        rows, noise, rewards, kappa, discount, name, geometry=geometry, occupancy=occupancy
     )
 
 
@@ -205,30 +292,95 @@ def load_map(path: PathLike, kappa: Optional[int] = None, discount: Optional[flo
     except UnicodeDecodeError as error:
         raise MapFileError(f"{path}: not UTF-8 text ({error.reason} at byte {error.start})") from None
     try:
+        if isinstance(document, Mapping) and "occupancy_map" in document:
+            arguments = _occupancy_map_arguments(document, path.parent)
+            return occupancy_world(**{**arguments, **overrides})
         return build_grid_world(**{**_map_arguments(document), **overrides})
     except ValueError as error:
         raise MapFileError(f"{path}: {error}") from None
+    except OSError as error:  # the occupancy map or its image
+        reason = error.strerror or error
+        raise MapFileError(f"{path}: cannot read {error.filename}: {reason}") from None
 
 
 def _map_arguments(document: object) -> dict:
     """build_grid_world arguments from a parsed map document, checking its schema."""
     section = _validated_section(document, "the map", MAP_KEYS)
-    name = section["name"]
-    if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"name must be a non-empty string, got {name!r}")
     grid = section["grid"]
     if not isinstance(grid, str):
         raise ValueError(f"grid must be a block of text rows, got {grid!r}")
+    return dict(rows=grid.splitlines(), cell_size=section["cell_size"], **_world_settings(section))
+
+
+def _occupancy_map_arguments(document: Mapping, directory: Path) -> dict:
+    """occupancy_world arguments from a parsed map document with an ``occupancy_map``."""
+    section = _validated_section(document, "the map", OCCUPANCY_MAP_KEYS)
+    reference = section["occupancy_map"]
+    if not isinstance(reference, str) or not reference:
+        raise ValueError(
+            f"occupancy_map must be the path of a map_server YAML file, got {reference!r}"
+        )
+    return dict(
+        occupancy=load_occupancy_map(directory / reference),
+        cell_size=section["cell_size"],
+        start=_validated_point(section["start"], "start"),
+        goal=_validated_point(section["goal"], "goal"),
+        **_world_settings(section),
+    )
+
+
+def _world_settings(section: Mapping) -> dict:
+    """The keys both kinds of map file share: name, noise, rewards, kappa, discount."""
+    name = section["name"]
+    if not isinstance(name, str) or not name.strip():
+        raise ValueError(f"name must be a non-empty string, got {name!r}")
     noise = _validated_section(section["noise"], "noise", NOISE_KEYS)
     rewards = _validated_section(section["rewards"], "rewards", REWARD_KEYS)
     return dict(
-        rows=grid.splitlines(),
         noise=MotionNoise(**noise),
         rewards=GridRewards(**rewards),
         kappa=validated_kappa(section["kappa"]),
         discount=validated_discount(section["discount"]),
         name=name,
-        cell_size=section["cell_size"],
+    )
+
+
+def _validated_point(point: object, what: str) -> Tuple[float, float]:
+    if isinstance(point, (str, bytes)) or not isinstance(point, Sequence) or len(point) != 2:
+        raise ValueError(f"{what} must be [x, y] in metres, got {point!r}")
+    for value in point:
+        _validated_real(value, what)
+    return (float(point[0]), float(point[1]))
+
+
+def _cells_with_marks(
+    free: np.ndarray,
+    geometry: CellGeometry,
+    start: Tuple[float, float],
+    goals: Sequence[Tuple[float, float]],
+) -> list:
+    """Text rows of the free-cell mask, the start S and goals G at the cells holding those
+    points."""
+    characters = np.where(free, FREE, OBSTACLE)
+    start_cell = geometry.free_cell_at(start, free, "start")
+    for goal in goals:
+        goal_cell = geometry.free_cell_at(goal, free, "goal")
+        if goal_cell == start_cell:
+            raise ValueError(
+                f"goal ({goal[0]:g}, {goal[1]:g}) m is in the start cell {start_cell}"
+            )
+        characters[goal_cell] = GOAL
+    characters[start_cell] = START
+    return ["".join(row) for row in characters]
+
+
+def _text_world(world: GridWorld, rows: list, **placement) -> GridWorld:
+    """``world``'s settings on the text ``rows``, placed like ``world`` unless ``placement``
+    says otherwise."""
+    placement = {"geometry": world.geometry, "occupancy": world.occupancy, **placement}
+    model = world.model
+    return build_grid_world(
+        rows, world.noise, world.rewards, model.kappa, model.discount, world.name, **placement
     )
 
 

@@ -115,19 +115,21 @@ def summary_fields(message: Float64MultiArray) -> Dict[str, float]:
 def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp) -> OccupancyGrid:
     """A per-state quantity in [0, 1] as an RViz-ready grid: 0–100 per cell, -1 on obstacles.
 
-    Cell (row, col) of the map text lands at grid index (num_rows − 1 − row, col): the
-    OccupancyGrid origin is the map frame's, the lower-left corner of the map.
+    Cells, origin and resolution are the map's cell geometry
+    (psomdp_core.cell_geometry.CellGeometry.layer): the grid lies exactly over the map's cells,
+    for an occupancy map over its nav2 map.
     """
-    layer = np.full((grid.num_rows, grid.num_cols), -1, dtype=np.int8)
+    geometry = grid.geometry
     percent = np.rint(100.0 * np.clip(fractions, 0.0, 1.0)).astype(np.int8)
-    layer[grid.num_rows - 1 - grid.cells[:, 0], grid.cells[:, 1]] = percent
+    layer = geometry.layer(grid.cells, percent)
     message = OccupancyGrid()
     message.header.frame_id = frame_id
     message.header.stamp = stamp
     message.info.map_load_time = stamp
-    message.info.resolution = float(grid.cell_size)
-    message.info.width = grid.num_cols
-    message.info.height = grid.num_rows
+    message.info.resolution = float(geometry.cell_size)
+    message.info.width = geometry.num_cols
+    message.info.height = geometry.num_rows
+    message.info.origin.position.x, message.info.origin.position.y = geometry.grid_origin
     message.info.origin.orientation.w = 1.0
     message.data = layer.ravel().tolist()
     return message

@@ -187,3 +187,37 @@ def test_model_archive_without_kappa_needs_the_flag(capsys, tmp_path):
     assert status != 0 and "no 'kappa' in the file and none given" in err
     status, out, _ = run(capsys, "solve", str(path), "--kappa", "2")
     assert status == 0 and "plan: a0 a0" in out
+
+
+def test_plot_draws_the_solved_policy(capsys, tmp_path):
+    out = tmp_path / "plan.png"
+    status, output, error = run(capsys, "plot", ROVER, "--kappa", "3", "--out", str(out))
+    assert (status, error) == (0, "")
+    assert output.splitlines()[0] == "rover_4x7: 24 states, 5 actions, kappa 3, discount 0.95"
+    assert output.splitlines()[1].endswith(f"plot written to {out}")
+    assert out.read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (
+            ["--out", "missing/plan.png"],
+            "cannot write missing/plan.png: its directory does not exist",
+        ),
+        ([], "the following arguments are required: --out"),
+    ],
+)
+def test_plot_bad_arguments_give_one_error_line(capsys, arguments, message):
+    status, output, error = run(capsys, "plot", ROVER, *arguments)
+    assert status != 0 and output == ""
+    assert error == f"psomdp: error: {message}\n"
+
+
+def test_plot_needs_a_map(capsys, tmp_path):
+    archive = tmp_path / "model.npz"
+    np.savez(archive, T=np.ones((1, 1, 1)), R=np.zeros((1, 1)), kappa=1, discount=0.5)
+    status, _, error = run(capsys, "plot", str(archive), "--out", str(tmp_path / "plan.png"))
+    assert status != 0
+    expected = f"plot needs a map file (.yaml/.yml), got the model archive {archive}"
+    assert error == f"psomdp: error: {expected}\n"

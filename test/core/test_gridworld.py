@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from PIL import Image
 
 from common import MAPS_DIRECTORY
 from psomdp_core.gridworld import (
@@ -18,6 +19,7 @@ from psomdp_core.gridworld import (
     build_grid_world,
     load_map,
 )
+from psomdp_core.occupancy import occupancy_grid_map
 
 MAPS = MAPS_DIRECTORY
 N, E, S, W, NOOP = range(5)
@@ -293,3 +295,167 @@ def test_noise_and_rewards_validate_when_built_directly():
     with pytest.raises(ValueError, match="rewards.collision"):
         GridRewards(goal=1.0, step=0.0, collision=float("inf"))
     assert MotionNoise(stay=0.2, drift_left=0.3, drift_right=0.5).intended == 0.0
+
+
+# Occupancy maps: a nav2 map_server map drawn by the test, 3 x 3 pixels of 0.1 m per cell.
+OCCUPANCY_ORIGIN = (2.0, -1.0)
+PIXELS_PER_CELL = 3
+
+
+def draw_occupancy_map(directory: Path, rows, start, goal, changes=None) -> Path:
+    """A psomdp map file over a map_server map of the text ``rows`` ('#' cells get one black
+    pixel in a white block), start and goal in metres; ``changes`` replace top-level keys."""
+    k = PIXELS_PER_CELL
+    pixels = np.full((len(rows) * k, len(rows[0]) * k), 254, dtype=np.uint8)
+    for row, text in enumerate(rows):
+        for col, character in enumerate(text):
+            if character == "#":
+                pixels[row * k + 1, col * k + 2] = 0
+    (directory / "maps").mkdir(exist_ok=True)
+    Image.fromarray(pixels, mode="L").save(directory / "maps" / "field.pgm")
+    (directory / "maps" / "field.yaml").write_text(
+        "image: field.pgm\nresolution: 0.1\n"
+        f"origin: [{OCCUPANCY_ORIGIN[0]}, {OCCUPANCY_ORIGIN[1]}, 0.0]\n"
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+        encoding="utf-8",
+    )
+    document = {
+        "name": "field",
+        "occupancy_map": "maps/field.yaml",
+        "cell_size": 0.3,
+        "start": list(start),
+        "goal": list(goal),
+        "noise": {"stay": 0.05, "drift_left": 0.075, "drift_right": 0.075},
+        "rewards": {"goal": 100.0, "step": -1.0, "collision": -10.0},
+        "discount": 0.95,
+        "kappa": 6,
+        **(changes or {}),
+    }
+    kept = {key: value for key, value in document.items() if value is not None}
+    return write_map(directory, kept)
+
+
+def centre_of(row: int, col: int, num_rows: int) -> tuple:
+    """Map-frame centre of cell (row, col) of a drawn occupancy map of ``num_rows`` cell rows."""
+    origin_x, origin_y = OCCUPANCY_ORIGIN
+    return (origin_x + 0.3 * col + 0.15, origin_y + 0.3 * (num_rows - row) - 0.15)
+
+
+@pytest.fixture()
+def drawn_4x7(tmp_path, rover_4x7) -> GridWorld:
+    """rover_4x7 drawn as an occupancy map; the goal point lies off-centre in cell (0, 6)."""
+    rows = [text.replace("S", ".").replace("G", ".") for text in rover_4x7.rows]
+    goal = (OCCUPANCY_ORIGIN[0] + 0.3 * 6 + 0.01, OCCUPANCY_ORIGIN[1] + 1.2 - 0.01)
+    return load_map(draw_occupancy_map(tmp_path, rows, centre_of(3, 0, 4), goal))
+
+
+def test_occupancy_map_gives_the_world_of_the_same_text_map(drawn_4x7, rover_4x7):
+    assert drawn_4x7.rows == rover_4x7.rows
+    np.testing.assert_array_equal(drawn_4x7.cells, rover_4x7.cells)
+    assert drawn_4x7.start_state == rover_4x7.start_state
+    assert list(drawn_4x7.goal_states) == list(rover_4x7.goal_states)
+    for drawn, text in zip(drawn_4x7.model.transitions, rover_4x7.model.transitions):
+        np.testing.assert_array_equal(drawn.toarray(), text.toarray())
+    np.testing.assert_array_equal(drawn_4x7.model.rewards, rover_4x7.model.rewards)
+    assert drawn_4x7.cell_size == pytest.approx(0.3)
+    assert drawn_4x7.occupancy is not None and drawn_4x7.occupancy.values.shape == (12, 21)
+
+
+def test_occupancy_map_cells_lie_on_the_pixels(drawn_4x7):
+    for state, (row, col) in enumerate(drawn_4x7.cells):
+        assert drawn_4x7.position_of(state) == pytest.approx(centre_of(row, col, 4))
+        assert drawn_4x7.state_at_position(*centre_of(row, col, 4)) == state
+    assert drawn_4x7.geometry.grid_origin == OCCUPANCY_ORIGIN
+    with pytest.raises(ValueError, match=r"position \(1.99, -0.5\) m: cell \(2, -1\) is outside"):
+        drawn_4x7.state_at_position(1.99, -0.5)
+
+
+def test_occupancy_map_overrides_and_partial_edges(tmp_path):
+    # 2 x 3 cells, but the image is cut 1 pixel short on the right: the last column is unknown.
+    path = draw_occupancy_map(tmp_path, ["...", "..."], centre_of(1, 0, 2), centre_of(0, 1, 2))
+    image_path = tmp_path / "maps" / "field.pgm"
+    Image.open(image_path).crop((0, 0, 8, 6)).save(image_path)
+    world = load_map(path, kappa=3, discount=0.9)
+    assert world.rows == (".G#", "S.#")
+    assert (world.model.kappa, world.model.discount) == (3, 0.9)
+
+
+@pytest.mark.parametrize(
+    "changes, message",
+    [
+        (
+            {"goal": [2.4, -0.85]},
+            r"goal \(2.4, -0.85\) m is in obstacle cell \(3, 1\); "
+            r"nearest free cell \(3, 0\), centre \(2.15, -0.85\) m",
+        ),
+        (
+            {"start": [1.0, 0.0]},
+            r"start \(1, 0\) m is outside the 4x7 grid \(x in \[2, 4.1\), y in \[-1, 0.2\) m\)",
+        ),
+        ({"goal": [2.15, -0.85]}, r"goal \(2.15, -0.85\) m is in the start cell \(3, 0\)"),
+        ({"cell_size": 0.25}, r"cell_size 0.25 m must be a whole multiple of the map resolution"),
+        ({"start": "here"}, r"start must be \[x, y\] in metres, got 'here'"),
+        ({"goal": [1.0, "b"]}, r"goal must be a finite number, got 'b'"),
+        ({"grid": "S."}, r"unknown key\(s\) in the map: grid"),
+        ({"occupancy_map": 3}, r"occupancy_map must be the path of a map_server YAML file, got 3"),
+        ({"occupancy_map": "absent.yaml"}, r"cannot read .*absent.yaml: No such file"),
+    ],
+)
+def test_bad_occupancy_map_files_name_the_point_or_value(tmp_path, rover_4x7, changes, message):
+    rows = [text.replace("S", ".").replace("G", ".") for text in rover_4x7.rows]
+    rows[3] = ".#....."
+    path = draw_occupancy_map(tmp_path, rows, centre_of(3, 0, 4), centre_of(0, 6, 4), changes)
+    with pytest.raises(MapFileError, match=message) as raised:
+        load_map(path)
+    assert str(raised.value).startswith(f"{path}: ")
+
+
+def test_occupancy_map_round_trips_through_the_published_grid(drawn_4x7):
+    """map file → model → the OccupancyGrid data the rover publishes → the same cells."""
+    geometry = drawn_4x7.geometry
+    layer = geometry.layer(drawn_4x7.cells, np.zeros(len(drawn_4x7.cells), dtype=np.int8))
+    grid_x, grid_y = geometry.grid_origin
+    published = occupancy_grid_map(
+        layer.ravel().tolist(),
+        geometry.num_cols,
+        geometry.num_rows,
+        geometry.cell_size,
+        (grid_x, grid_y, 0.0),
+    )
+    again = drawn_4x7.on_map(published)
+    assert again.rows == drawn_4x7.rows
+    np.testing.assert_array_equal(again.cells, drawn_4x7.cells)
+    for state in range(drawn_4x7.model.num_states):
+        assert again.position_of(state) == pytest.approx(drawn_4x7.position_of(state))
+    np.testing.assert_array_equal(again.model.rewards, drawn_4x7.model.rewards)
+
+
+def test_text_map_round_trips_through_the_published_grid(rover_6x11):
+    zeros = np.zeros(len(rover_6x11.cells), dtype=np.int8)
+    layer = rover_6x11.geometry.layer(rover_6x11.cells, zeros)
+    published = occupancy_grid_map(layer.ravel().tolist(), 11, 6, 1.0, (0.0, 0.0, 0.0))
+    assert rover_6x11.on_map(published).rows == rover_6x11.rows
+
+
+def test_with_goal_moves_the_goal(rover_4x7, drawn_4x7):
+    moved = rover_4x7.with_goal((3.5, 0.5))
+    assert [tuple(moved.cells[goal]) for goal in moved.goal_states] == [(3, 3)]
+    assert moved.rows[0] == "....#.." and moved.rows[3] == "S..G..."
+    assert moved.start_state == rover_4x7.start_state
+    assert moved.model.kappa == rover_4x7.model.kappa
+    drawn = drawn_4x7.with_goal(centre_of(1, 1, 4))
+    assert [tuple(drawn.cells[goal]) for goal in drawn.goal_states] == [(1, 1)]
+    assert drawn.geometry == drawn_4x7.geometry and drawn.occupancy is drawn_4x7.occupancy
+
+
+@pytest.mark.parametrize(
+    "point, message",
+    [
+        ((4.5, 3.5), r"goal \(4.5, 3.5\) m is in obstacle cell \(0, 4\); nearest free cell"),
+        ((7.5, 0.5), r"goal \(7.5, 0.5\) m is outside the 4x7 grid"),
+        ((0.5, 0.5), r"goal \(0.5, 0.5\) m is in the start cell \(3, 0\)"),
+    ],
+)
+def test_with_goal_refuses_bad_points(rover_4x7, point, message):
+    with pytest.raises(ValueError, match=message):
+        rover_4x7.with_goal(point)

@@ -1,0 +1,136 @@
+"""A picture of a solved policy on its map, for people who would rather look than read.
+
+U*(s) (the optimal value at a check-in, Definition 1 and Eq. mdp:qvalue) is drawn as a colour
+map over the free cells, on top of the occupancy image when the map has one; obstacle cells
+are dark. Each free cell shows the first action of its plan π(s) as an arrow (a dot for the
+no-op), the start and goals are marked, and the most likely path from the start
+(:mod:`psomdp_core.plan_path`) is drawn through the cell centres. Everything is placed in the
+map frame by the map's cell geometry, so the axes are metres as in RViz. Drawn with
+matplotlib's Agg canvas: no display needed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Union
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from psomdp_core.gridworld import HEADING_OFFSETS, NOOP_ACTION, GridWorld
+from psomdp_core.occupancy import UNKNOWN
+from psomdp_core.plan_path import most_likely_path
+
+PathLike = Union[str, Path]
+FIGURE_WIDTH = 9.0  # inches
+DPI = 120
+UNKNOWN_GREY = 0.8  # how the occupancy image shows unknown pixels (1 white, 0 black)
+
+
+def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: PathLike) -> None:
+    """Draw U* (``values``, per state) and the plans (``plans``, S × κ) of ``world``
+    into ``out``.
+
+    The file type follows ``out``'s suffix (e.g. ``.png``); OSError when it cannot be written.
+    """
+    model = world.model
+    values, plans = np.asarray(values, dtype=np.float64), np.asarray(plans)
+    if values.shape != (model.num_states,) or plans.shape != (model.num_states, model.kappa):
+        raise ValueError(
+            f'values and plans must have shapes ({model.num_states},) and '
+            f'({model.num_states}, {model.kappa}), got {values.shape} and {plans.shape}'
+        )
+    geometry = world.geometry
+    low_x, low_y = geometry.grid_origin
+    grid_extent = (
+        low_x,
+        low_x + geometry.num_cols * geometry.cell_size,
+        low_y,
+        low_y + geometry.num_rows * geometry.cell_size,
+    )
+    aspect = geometry.num_rows / geometry.num_cols
+    figure = Figure(figsize=(FIGURE_WIDTH, FIGURE_WIDTH * aspect + 1.2), layout='constrained')
+    FigureCanvasAgg(figure)
+    axes = figure.add_subplot()
+    overlay_alpha = 1.0
+    if world.occupancy is not None:
+        _draw_occupancy(axes, world)
+        overlay_alpha = 0.65
+    value_grid = np.full(geometry.shape, np.nan)
+    value_grid[world.cells[:, 0], world.cells[:, 1]] = values
+    image = axes.imshow(
+        value_grid, extent=grid_extent, origin='upper', cmap='viridis', alpha=overlay_alpha,
+        interpolation='nearest',
+    )
+    obstacles = np.ones(geometry.shape)
+    obstacles[world.cells[:, 0], world.cells[:, 1]] = np.nan
+    axes.imshow(
+        obstacles, extent=grid_extent, origin='upper', cmap='gray', vmin=0.0, vmax=4.0,
+        alpha=0.5 if world.occupancy is not None else 1.0, interpolation='nearest',
+    )
+    figure.colorbar(image, ax=axes, label='U* at a check-in', shrink=0.8)
+    _draw_first_actions(axes, world, plans)
+    _draw_path_and_marks(axes, world, plans)
+    axes.set_xlim(grid_extent[0], grid_extent[1])
+    axes.set_ylim(grid_extent[2], grid_extent[3])
+    axes.set_xlabel('x (m, map frame)')
+    axes.set_ylabel('y (m, map frame)')
+    axes.set_title(f'{world.name}: U* and each cell\'s first planned action, κ = {model.kappa}')
+    figure.legend(loc='outside lower center', ncol=4, frameon=False)
+    figure.savefig(out, dpi=DPI)
+
+
+def _draw_occupancy(axes, world: GridWorld) -> None:
+    """The occupancy image in grey (free white, occupied black, unknown light grey)."""
+    occupancy = world.occupancy
+    values = occupancy.values.astype(np.float64)
+    shade = np.where(values == UNKNOWN, UNKNOWN_GREY, 1.0 - values / 100.0)
+    height, width = values.shape
+    left, bottom = occupancy.origin
+    size = occupancy.resolution
+    extent = (left, left + width * size, bottom, bottom + height * size)
+    axes.imshow(
+        shade, extent=extent, origin='upper', cmap='gray', vmin=0.0, vmax=1.0,
+        interpolation='nearest',
+    )
+
+
+def _draw_first_actions(axes, world: GridWorld, plans: np.ndarray) -> None:
+    """An arrow per free non-goal cell for its first action, a dot for the no-op."""
+    moving = np.setdiff1d(np.arange(world.model.num_states), world.goal_states)
+    first = plans[moving, 0]
+    centres = world.geometry.centres(world.cells[moving])
+    heading = first != NOOP_ACTION
+    offsets = HEADING_OFFSETS[first[heading]]
+    length = 0.35 * world.cell_size
+    axes.quiver(
+        centres[heading, 0] - 0.5 * length * offsets[:, 1],
+        centres[heading, 1] + 0.5 * length * offsets[:, 0],
+        length * offsets[:, 1],
+        -length * offsets[:, 0],
+        angles='xy', scale_units='xy', scale=1.0, color='white', edgecolor='black',
+        linewidth=0.4, width=0.004, headwidth=4.0,
+    )
+    axes.plot(centres[~heading, 0], centres[~heading, 1], '.', color='white', markersize=3)
+
+
+def _draw_path_and_marks(axes, world: GridWorld, plans: np.ndarray) -> None:
+    """The most likely path from the start, and the start and goal cells."""
+    model = world.model
+    path = most_likely_path(model, plans, world.start_state, periods=model.num_states)
+    points = world.geometry.centres(world.cells[path])
+    axes.plot(
+        points[:, 0], points[:, 1], '-', color='orangered', linewidth=2.0,
+        label='most likely path',
+    )
+    checkins = points[::model.kappa]
+    axes.plot(checkins[:, 0], checkins[:, 1], 'o', color='orangered', markeredgecolor='black',
+              markersize=7, label='expected check-ins')
+    start = world.geometry.centres(world.cells[world.start_state])
+    axes.plot(start[:, 0], start[:, 1], 's', color='deepskyblue', markeredgecolor='black',
+              markersize=11, label='start')
+    if len(world.goal_states):
+        goals = world.geometry.centres(world.cells[world.goal_states])
+        axes.plot(goals[:, 0], goals[:, 1], '*', color='gold', markeredgecolor='black',
+                  markersize=16, label='goal')

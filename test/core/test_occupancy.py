@@ -1,0 +1,211 @@
+"""nav2 map_server occupancy maps: pixel rules of each mode, planning cells, files, live grids."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from psomdp_core.occupancy import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    load_occupancy_map,
+    occupancy_grid_map,
+    pixels_per_cell,
+)
+
+NAV2_DEFAULTS = {
+    'resolution': 0.1,
+    'origin': [0.0, 0.0, 0.0],
+    'negate': 0,
+    'occupied_thresh': 0.65,
+    'free_thresh': 0.25,
+}
+
+
+def write_map(
+    directory: Path, pixels: np.ndarray, name: str = 'map.pgm', image_mode=None, **keys
+) -> Path:
+    """A map_server YAML beside an image of ``pixels`` (uint8), NAV2_DEFAULTS overridden by
+    ``keys``."""
+    Image.fromarray(np.asarray(pixels, dtype=np.uint8), mode=image_mode).save(directory / name)
+    document = {'image': name, **NAV2_DEFAULTS, **keys}
+    lines = [f'{key}: {value}' for key, value in document.items()]
+    path = directory / 'map.yaml'
+    path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
+    return path
+
+
+def grey_row(levels) -> np.ndarray:
+    return np.array([levels], dtype=np.uint8)
+
+
+def test_trinary_thresholds_at_and_around_the_boundaries(tmp_path):
+    occupied_thresh, free_thresh = (255 - 89) / 255, (255 - 191) / 255  # p of grey 89 and 191
+    levels = [88, 89, 90, 190, 191, 192, 0, 255, 150]
+    occupancy = load_occupancy_map(
+        write_map(
+            tmp_path, grey_row(levels), occupied_thresh=occupied_thresh, free_thresh=free_thresh
+        )
+    )
+    # p > occupied_thresh is occupied, p < free_thresh free, the thresholds themselves unknown.
+    expected = [OCCUPIED, UNKNOWN, UNKNOWN, UNKNOWN, UNKNOWN, FREE, OCCUPIED, FREE, UNKNOWN]
+    np.testing.assert_array_equal(occupancy.values[0], expected)
+    np.testing.assert_array_equal(occupancy.free[0], np.array(expected) == FREE)
+
+
+def test_negate_swaps_black_and_white(tmp_path):
+    occupancy = load_occupancy_map(write_map(tmp_path, grey_row([0, 255, 128]), negate=1))
+    np.testing.assert_array_equal(occupancy.values[0], [FREE, OCCUPIED, UNKNOWN])
+
+
+def test_colour_is_averaged_to_grey(tmp_path):
+    pixels = np.array([[[255, 0, 0], [255, 255, 0], [30, 250, 250], [0, 0, 90]]], dtype=np.uint8)
+    occupancy = load_occupancy_map(write_map(tmp_path, pixels, name='map.png', image_mode='RGB'))
+    # grey 85 (p 0.67), 170 (p 0.33), 176.7 (p 0.31), 30 (p 0.88)
+    np.testing.assert_array_equal(occupancy.values[0], [OCCUPIED, UNKNOWN, UNKNOWN, OCCUPIED])
+    free = load_occupancy_map(
+        write_map(tmp_path, pixels, name='map.png', image_mode='RGB', free_thresh=0.32)
+    )
+    np.testing.assert_array_equal(free.values[0], [OCCUPIED, UNKNOWN, FREE, OCCUPIED])
+
+
+def test_trinary_averages_alpha_in(tmp_path):
+    pixels = np.array([[[255, 255, 255, 255], [255, 255, 255, 0], [0, 0, 0, 255]]], dtype=np.uint8)
+    occupancy = load_occupancy_map(write_map(tmp_path, pixels, name='map.png', image_mode='RGBA'))
+    # transparent white: shade (3·255 + 0)/4/255 = 0.75, p = 0.25, not below free_thresh 0.25
+    np.testing.assert_array_equal(occupancy.values[0], [FREE, UNKNOWN, OCCUPIED])
+
+
+def test_scale_mode_values_and_transparency(tmp_path):
+    levels = [255, 0, 150, 178, 200]  # p = 0, 1, 105/255, 77/255, 55/255
+    pixels = np.zeros((1, len(levels), 4), dtype=np.uint8)
+    pixels[0, :, :3] = np.array(levels)[:, None]
+    pixels[0, :, 3] = [255, 255, 255, 255, 128]
+    occupancy = load_occupancy_map(
+        write_map(tmp_path, pixels, name='map.png', image_mode='RGBA', mode='scale')
+    )
+    # in between: rint(100·(p − 0.25)/(0.65 − 0.25)): 40.4 → 40, 12.99 → 13; not opaque: −1
+    np.testing.assert_array_equal(occupancy.values[0], [FREE, OCCUPIED, 40, 13, UNKNOWN])
+    np.testing.assert_array_equal(occupancy.free[0], [True, False, False, False, False])
+
+
+def test_raw_mode_takes_the_value_itself(tmp_path):
+    levels = grey_row([0, 24, 25, 100, 101, 255])
+    occupancy = load_occupancy_map(write_map(tmp_path, levels, mode='raw'))
+    np.testing.assert_array_equal(occupancy.values[0], [0, 24, 25, 100, UNKNOWN, UNKNOWN])
+    # free below 100·free_thresh = 25; raw ignores negate
+    np.testing.assert_array_equal(occupancy.free[0], [True, True, False, False, False, False])
+    negated = load_occupancy_map(write_map(tmp_path, grey_row([0, 24]), mode='raw', negate=1))
+    np.testing.assert_array_equal(negated.values[0], [0, 24])
+
+
+def test_mode_names_are_case_insensitive(tmp_path):
+    occupancy = load_occupancy_map(write_map(tmp_path, grey_row([0, 255]), mode='Trinary'))
+    np.testing.assert_array_equal(occupancy.values[0], [OCCUPIED, FREE])
+
+
+def test_sixteen_bit_grey(tmp_path):
+    pixels = np.array([[0, 65535, 30000]], dtype=np.uint16)
+    Image.fromarray(pixels).save(tmp_path / 'deep.png')
+    path = tmp_path / 'map.yaml'
+    path.write_text(
+        'image: deep.png\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n'
+        'occupied_thresh: 0.65\nfree_thresh: 0.25\n',
+        encoding='utf-8',
+    )
+    np.testing.assert_array_equal(load_occupancy_map(path).values[0], [OCCUPIED, FREE, UNKNOWN])
+
+
+def test_planning_cells_are_free_only_when_every_pixel_is(tmp_path):
+    pixels = np.full((25, 15), 255, dtype=np.uint8)  # 3 x 2 blocks of 10 x 10, the last partial
+    pixels[3, 4] = 150  # one unknown pixel
+    pixels[12, 13] = 0  # one occupied pixel
+    occupancy = load_occupancy_map(write_map(tmp_path, pixels, resolution=0.05))
+    free, geometry = occupancy.planning_cells(0.5)
+    np.testing.assert_array_equal(free, [[False, False], [True, False], [False, False]])
+    assert (geometry.num_rows, geometry.num_cols, geometry.pixels_per_cell) == (3, 2, 10)
+    white = np.full((20, 20), 255, dtype=np.uint8)
+    full = load_occupancy_map(write_map(tmp_path, white, resolution=0.05))
+    assert full.planning_cells(0.5)[0].all()
+    assert full.planning_cells(0.05)[0].shape == (20, 20)
+
+
+@pytest.mark.parametrize(
+    'cell_size, resolution, message',
+    [
+        (0.33, 0.1, r'cell_size 0.33 m must be a whole multiple of the map resolution 0.1 m'),
+        (0.05, 0.1, r'cell_size / resolution = 0.5'),
+        (0.0, 0.1, r'cell_size must be a positive number, got 0.0'),
+    ],
+)
+def test_cell_size_must_be_whole_pixels(cell_size, resolution, message):
+    with pytest.raises(ValueError, match=message):
+        pixels_per_cell(cell_size, resolution)
+
+
+def test_whole_multiples_within_round_off():
+    assert pixels_per_cell(0.5, 0.05) == 10
+    assert pixels_per_cell(0.3, 0.1) == 3
+
+
+@pytest.mark.parametrize(
+    'keys, message',
+    [
+        ({'mode': 'fancy'}, r"unsupported mode 'fancy' \(map_server modes: trinary, scale, raw\)"),
+        ({'origin': [0.0, 0.0, 0.5]}, r'origin yaw must be 0 .*got 0.5'),
+        ({'origin': [0.0, 0.0]}, r'origin must be \[x, y, yaw\]'),
+        ({'negate': 2}, r'negate must be 0 or 1, got 2'),
+        ({'free_thresh': 0.7}, r'free_thresh 0.7 must be below occupied_thresh 0.65'),
+        ({'occupied_thresh': 1.5}, r'occupied_thresh must be a number in \[0, 1\], got 1.5'),
+        ({'resolution': -0.1}, r'resolution must be a positive number, got -0.1'),
+        ({'image': "''"}, r"image must be a file name, got ''"),
+    ],
+)
+def test_bad_map_server_files_are_refused_by_name(tmp_path, keys, message):
+    path = write_map(tmp_path, grey_row([255]), **keys)
+    with pytest.raises(ValueError, match=message) as raised:
+        load_occupancy_map(path)
+    assert str(path) in str(raised.value)
+
+
+def test_missing_keys_and_unreadable_images(tmp_path):
+    path = tmp_path / 'map.yaml'
+    path.write_text('image: map.pgm\nresolution: 0.1\n', encoding='utf-8')
+    missing = 'missing key.*: origin, negate, occupied_thresh, free_thresh'
+    with pytest.raises(ValueError, match=missing):
+        load_occupancy_map(path)
+    path = write_map(tmp_path, grey_row([255]))
+    (tmp_path / 'map.pgm').write_text('not an image', encoding='utf-8')
+    with pytest.raises(ValueError, match='is not an image Pillow can read'):
+        load_occupancy_map(path)
+    (tmp_path / 'map.pgm').unlink()
+    with pytest.raises(FileNotFoundError):
+        load_occupancy_map(path)
+
+
+def test_occupancy_grid_message_rows_start_at_the_bottom():
+    data = [0, 24, 25, -1, 100, 0]  # bottom row first: (0, 24, 25), top row (-1, 100, 0)
+    occupancy = occupancy_grid_map(data, width=3, height=2, resolution=0.5, origin=(1.0, 2.0, 0.0))
+    np.testing.assert_array_equal(occupancy.values, [[-1, 100, 0], [0, 24, 25]])
+    np.testing.assert_array_equal(occupancy.free, [[False, False, True], [True, True, False]])
+    assert occupancy.origin == (1.0, 2.0)
+    strict = occupancy_grid_map(data, 3, 2, 0.5, (1.0, 2.0, 0.0), free_thresh=0.1)
+    np.testing.assert_array_equal(strict.free, [[False, False, True], [True, False, False]])
+
+
+@pytest.mark.parametrize(
+    'arguments, message',
+    [
+        (([0, 0, 0], 2, 2, 0.5, (0, 0, 0)), r'3 values, expected 2 x 2'),
+        (([0, 101], 2, 1, 0.5, (0, 0, 0)), r'value 101 at index 1 is not in -1..100'),
+        (([0, 0], 2, 1, 0.5, (0, 0, 0.1)), r'origin yaw must be 0'),
+        (([0, 0], 2, 1, 0.0, (0, 0, 0)), r'resolution must be a positive number'),
+    ],
+)
+def test_bad_occupancy_grids_are_refused(arguments, message):
+    with pytest.raises(ValueError, match=message):
+        occupancy_grid_map(*arguments)
