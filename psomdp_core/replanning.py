@@ -1,0 +1,146 @@
+"""Solving new worlds in the background while the rover keeps running (a live map or goal).
+
+A node that receives a new map or goal asks for a solve; one worker thread solves it (the
+policy cache first, else branch and bound: :func:`psomdp_core.policy_cache.load_or_solve`)
+while the node keeps serving check-ins and ticks with the plan it has. The node picks the
+result up at its next check-in (:meth:`BackgroundSolver.take`), so a new plan always starts
+at a check-in, as every plan does (Definition 1). Requests supersede each other: the newest
+one is solved next and is the only one delivered; a solve still running when a newer request
+arrives is finished (numpy cannot be interrupted) and dropped.
+
+The worker is a daemon thread, so a node that shuts down mid-solve exits at once.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional, Union
+
+from psomdp_core.gridworld import GridWorld
+from psomdp_core.policy_cache import CachedPolicy, load_or_solve
+
+PolicyFile = Callable[[GridWorld], Optional[Path]]
+
+
+@dataclass(frozen=True)
+class SolvedWorld:
+    """A world solved in the background: its policy (``cached``: source, solve seconds) and
+    why it was asked for (``reason``)."""
+
+    world: GridWorld
+    cached: CachedPolicy
+    reason: str
+
+
+@dataclass(frozen=True)
+class SolveProgress:
+    """The solve running now: why, and for how many seconds so far."""
+
+    reason: str
+    seconds: float
+
+
+@dataclass(frozen=True)
+class _Request:
+    number: int
+    world: GridWorld
+    reason: str
+
+
+class BackgroundSolver:
+    """One worker thread solving the newest requested world.
+
+    ``policy_file(world)`` names the policy cache of a world (None: no cache).
+    """
+
+    def __init__(self, policy_file: Optional[PolicyFile] = None) -> None:
+        self._policy_file = policy_file or (lambda world: None)
+        self._condition = threading.Condition()
+        self._requested = 0  # number of the newest request
+        self._queued: Optional[_Request] = None
+        self._running: Optional[_Request] = None
+        self._started = 0.0
+        self._finished: Optional[Union[SolvedWorld, Exception]] = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._work, name='psomdp-solver', daemon=True)
+        self._thread.start()
+
+    def request(self, world: GridWorld, reason: str) -> None:
+        """Solve ``world`` next, superseding every earlier request not yet taken."""
+        with self._condition:
+            if self._closed:
+                return
+            self._requested += 1
+            self._queued = _Request(self._requested, world, reason)
+            self._finished = None
+            self._condition.notify_all()
+
+    @property
+    def pending(self) -> bool:
+        """Whether a requested world is not solved yet."""
+        with self._condition:
+            return self._queued is not None or self._running is not None
+
+    def progress(self) -> Optional[SolveProgress]:
+        """The solve running now, or None."""
+        with self._condition:
+            if self._running is None:
+                return None
+            return SolveProgress(self._running.reason, time.monotonic() - self._started)
+
+    def take(self) -> Optional[SolvedWorld]:
+        """The newest request's solved world once it is ready (once), else None.
+
+        A solve that failed raises its exception here (once).
+        """
+        with self._condition:
+            finished, self._finished = self._finished, None
+        if isinstance(finished, Exception):
+            raise finished
+        return finished
+
+    def wait(self, timeout: float) -> bool:
+        """Block until nothing is pending or ``timeout`` seconds pass; whether nothing is."""
+        deadline = time.monotonic() + timeout
+        with self._condition:
+            while self._queued is not None or self._running is not None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self._closed:
+                    return False
+                self._condition.wait(remaining)
+            return True
+
+    def close(self) -> None:
+        """Stop after the running solve (if any), which is then dropped; later requests are
+        ignored."""
+        with self._condition:
+            self._closed = True
+            self._queued = None
+            self._condition.notify_all()
+
+    def _work(self) -> None:
+        while True:
+            with self._condition:
+                while self._queued is None and not self._closed:
+                    self._condition.wait()
+                if self._closed:
+                    return
+                job, self._queued = self._queued, None
+                self._running, self._started = job, time.monotonic()
+            outcome = self._solve(job)
+            with self._condition:
+                self._running = None
+                if job.number == self._requested and not self._closed:
+                    self._finished = outcome
+                self._condition.notify_all()
+
+    def _solve(self, job: _Request) -> Union[SolvedWorld, Exception]:
+        try:
+            world = job.world
+            cached = load_or_solve(world.model, self._policy_file(world), world.cells)
+        except (ValueError, OSError, MemoryError, RuntimeError) as error:
+            return error
+        return SolvedWorld(world=job.world, cached=cached, reason=job.reason)
