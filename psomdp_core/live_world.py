@@ -1,0 +1,69 @@
+"""The world a node plans for while maps and goals arrive live.
+
+A node starts from its map file's world (the *template*: noise, rewards, κ, γ, cell size,
+start and goal). Every ``nav_msgs/OccupancyGrid`` received on its map topic and every
+``goal_pose`` changes the *target* world, in the order they arrive: a map keeps the latest
+goal point, a goal keeps the latest map. Both nodes receive the same messages in the same
+order (reliable topics), so the rover and the satellite derive the same target worlds; the
+rover solves the newest in the background (:mod:`psomdp_core.replanning`) and the satellite
+switches its simulated world to a target when the rover asks for a check-in in it.
+A map or goal that cannot be used (a goal in an obstacle or off the map, a start that the
+map makes an obstacle, a cell size that is not whole pixels) raises ValueError naming it and
+changes nothing.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from typing import Callable, Optional, Sequence, Tuple
+
+from psomdp_core.gridworld import GridWorld
+from psomdp_core.model import PSOMDP
+from psomdp_core.occupancy import DEFAULT_FREE_THRESH, OccupancyMap, occupancy_grid_map
+
+RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
+
+
+class LiveWorld:
+    """The latest target world from the template world and the maps and goals received."""
+
+    def __init__(self, template: GridWorld, free_thresh: float = DEFAULT_FREE_THRESH) -> None:
+        self.template = template
+        self.free_thresh = free_thresh
+        self.target = template
+        self._goal: Optional[Tuple[float, float]] = None  # the latest goal point received
+        self._recent = deque([template], maxlen=RECENT_TARGETS)
+
+    def on_map(
+        self,
+        data: Sequence[int],
+        width: int,
+        height: int,
+        resolution: float,
+        origin: Sequence[float],
+    ) -> GridWorld:
+        """The target world on this OccupancyGrid (fields as in the message); ValueError if
+        it is unusable."""
+        occupancy = occupancy_grid_map(data, width, height, resolution, origin, self.free_thresh)
+        return self._retarget(lambda: self._on_occupancy(occupancy))
+
+    def on_goal(self, x: float, y: float) -> GridWorld:
+        """The target world with its goal at the map-frame point (x, y); ValueError if unusable."""
+        point = (float(x), float(y))
+        world = self._retarget(lambda: self.target.with_goal(point))
+        self._goal = point
+        return world
+
+    def matching(self, same: Callable[[PSOMDP], bool]) -> Optional[GridWorld]:
+        """The most recent target world whose model satisfies ``same`` (e.g. an identity)."""
+        return next((world for world in reversed(self._recent) if same(world.model)), None)
+
+    def _on_occupancy(self, occupancy: OccupancyMap) -> GridWorld:
+        goals = None if self._goal is None else [self._goal]
+        start = self.template.position_of(self.template.start_state)
+        return self.template.on_map(occupancy, start=start, goals=goals)
+
+    def _retarget(self, build: Callable[[], GridWorld]) -> GridWorld:
+        self.target = build()
+        self._recent.append(self.target)
+        return self.target
