@@ -1,258 +1,196 @@
-"""The two ends of the check-in loop, without ROS: what the rover and the satellite compute.
+"""The rover's executive, without ROS: check-ins in, one command per tick out, the belief.
 
-Time is counted in ticks, one action each. The satellite observes the rover at ticks
-0, κ, 2κ, … (Definition 1); the rover commits to ``π(cell)`` at each check-in and issues
-one action per tick.
+The rover commits to ``π(cell)`` at each check-in (Definition 1) and issues one command
+per tick. It is the rover's end of :mod:`psomdp_core.checkin_protocol`: it acts only on
+check-ins that name its own session, tells fresh ones from duplicates and stale ones by
+the satellite's session and check-in number, and knows from ``follows`` which of its
+commands were issued after the observation: the belief is the observed cell propagated
+with T through exactly those (Definitions 2–3).
 
-* :class:`RoverExecutive` — the rover: plan lookup at a check-in, the action of each tick,
-  the belief over states propagated with T through the executed actions. When the next
-  check-in is due but has not arrived (a late or missed pass) it issues the no-op — the
-  dilatory behaviour of Section V — and counts the tick. A late check-in is attributed to
-  the tick it was due, ``κ·⌊ticks/κ⌋``, and the plan it starts runs until the tick after
-  that, so every action the rover issued between the observation and its receipt is a
-  no-op and the observed cell is still the rover's cell.
-* :class:`SimulatedWorld` — the satellite's world: the true state, sampled with T; a
-  check-in every κ applied actions; the discounted return Σ γ^t R(s_t, a_t) of each
-  episode. Entering a goal ends an episode; when the goal is absorbing with the same
-  reward r for every action, the rest of the infinite sum is exactly γ^t·r/(1−γ) and is
-  added, so the expected return equals U*(start) with no truncation bias.
+The next check-in is due after command ``follows + κ``. When the plan has run out and it
+has not arrived (a late or missed pass), the rover issues the no-op — the dilatory
+behaviour of Section V — and counts the tick. A late check-in's plan starts at once and
+runs until the next check-in is due, so every command issued between the observation and
+its receipt is a no-op and the observed cell is still the rover's cell when the plan starts.
 """
 
 from __future__ import annotations
 
-import numbers
-from dataclasses import dataclass, field
-from typing import List, Optional, Sequence
+from collections import Counter
+from dataclasses import dataclass
+from typing import List, Optional
 
 import numpy as np
 
+from psomdp_core.checkin_protocol import (
+    DUPLICATE,
+    INVALID,
+    MISMATCH,
+    NO_ROVER,
+    OTHER_SESSION,
+    CheckinReport,
+    CheckinRequest,
+    Command,
+    ModelIdentity,
+)
 from psomdp_core.model import PSOMDP
-from psomdp_core.simulation import EpisodeResult, TransitionSampler
 
 
 @dataclass(frozen=True)
 class CheckIn:
-    """A check-in the rover accepted: the tick it was due, how late it arrived, the plan it starts."""
+    """A check-in the rover accepted: how many commands it issued after the observation, the plan."""
 
-    tick: int
+    report: CheckinReport
     lateness: int
-    state: int
     plan: np.ndarray
 
 
 @dataclass(frozen=True)
-class TickAction:
-    """The action the rover issues at one tick; ``dilatory`` when it is a no-op waiting for a check-in."""
+class Reception:
+    """What a received check-in did: ``accepted``, or ``dropped`` for a reason.
 
-    tick: int
-    action: int
-    dilatory: bool
-
-
-class RoverExecutive:
-    """Executes κ-step plans between check-ins and tracks the belief over states.
-
-    ``plans[s]`` (S, κ) is the plan to start after a check-in in state s; ``noop`` the action
-    that keeps the rover in place. Ticks are counted from the first check-in.
+    ``request`` says the rover has no check-in of its own (any more) and must ask for one;
+    ``problem`` says why a mismatched check-in was refused.
     """
 
-    def __init__(self, model: PSOMDP, plans: np.ndarray, noop: int) -> None:
-        plans = np.asarray(plans)
-        if plans.ndim != 2 or plans.shape[0] != model.num_states or plans.dtype.kind not in "iu":
-            raise ValueError(f"plans must be integer actions of shape (S, kappa) with S = {model.num_states}")
-        if not 0 <= noop < model.num_actions:
-            raise ValueError(f"noop must be an action in [0, {model.num_actions}), got {noop!r}")
-        self.model = model
-        self.plans = plans.astype(np.int64)
-        self.kappa = int(plans.shape[1])
-        self.noop = int(noop)
-        self.ticks = 0
-        self.checkins = 0
-        self.dilatory_ticks = 0
-        self.checkin_tick: Optional[int] = None
-        self.belief: Optional[np.ndarray] = None
-        self.plan: Optional[np.ndarray] = None
-        self._plan_start = 0
-        self._executed: List[int] = []  # actions issued since checkin_tick
-
-    @property
-    def started(self) -> bool:
-        """Whether a first check-in has arrived."""
-        return self.checkin_tick is not None
-
-    def check_in(self, state: int) -> Optional[CheckIn]:
-        """Accept a check-in in ``state``; None when it repeats the check-in already accepted for this tick."""
-        if not 0 <= state < self.model.num_states:
-            raise ValueError(f"state must lie in [0, {self.model.num_states}), got {state!r}")
-        due = self.kappa * (self.ticks // self.kappa)
-        if self.checkin_tick is not None and due <= self.checkin_tick:
-            return None
-        late_actions = self._executed[due - self.checkin_tick:] if self.checkin_tick is not None else []
-        belief = np.zeros(self.model.num_states)
-        belief[state] = 1.0
-        for action in late_actions:
-            belief = self._step(belief, action)
-        self.belief = belief
-        self.checkin_tick = due
-        self._executed = list(late_actions)
-        self.plan = self.plans[state]
-        self._plan_start = self.ticks
-        self.checkins += 1
-        return CheckIn(tick=due, lateness=self.ticks - due, state=int(state), plan=self.plan)
-
-    def next_action(self) -> Optional[TickAction]:
-        """The action of the current tick (None before the first check-in); advances the belief."""
-        if self.checkin_tick is None:
-            return None
-        dilatory = self.ticks >= self.checkin_tick + self.kappa
-        if dilatory:
-            action = self.noop
-            self.dilatory_ticks += 1
-        else:
-            action = int(self.plan[self.ticks - self._plan_start])
-        self.belief = self._step(self.belief, action)
-        self._executed.append(action)
-        issued = TickAction(tick=self.ticks, action=action, dilatory=dilatory)
-        self.ticks += 1
-        return issued
-
-    def _step(self, belief: np.ndarray, action: int) -> np.ndarray:
-        return self.model.step_beliefs(belief[None, :], action)[0]
-
-
-def absorbing_values(model: PSOMDP) -> np.ndarray:
-    """Per state, r/(1−γ) when every action keeps it in place with reward r, else NaN."""
-    values = np.full(model.num_states, np.nan)
-    rewards = model.rewards
-    absorbing = np.all(rewards == rewards[:, :1], axis=1)
-    for matrix in model.transitions:
-        absorbing &= np.isclose(matrix.diagonal(), 1.0, rtol=0.0, atol=1e-12)
-    values[absorbing] = rewards[absorbing, 0] / (1.0 - model.discount)
-    return values
-
-
-@dataclass
-class _Episode:
-    index: int
-    ticks: int = 0
-    checkins: int = 1
-    discounted_return: float = 0.0
-    reached: bool = False
-    ended: bool = False
-
-    def result(self) -> EpisodeResult:
-        return EpisodeResult(self.ticks, self.checkins, self.discounted_return, self.reached)
+    accepted: Optional[CheckIn] = None
+    dropped: Optional[str] = None
+    request: bool = False
+    problem: Optional[str] = None
 
 
 @dataclass(frozen=True)
-class WorldStep:
-    """What one applied action led to: a check-in (its state) and/or the end of episode ``episode``."""
+class TickAction:
+    """The command of one tick; ``dilatory`` when it is a no-op waiting for a check-in."""
 
-    episode: int
-    checkin_state: Optional[int] = None
-    finished: Optional[EpisodeResult] = None
-    new_episode: bool = False
+    command: Command
+    dilatory: bool
+
+    @property
+    def action(self) -> int:
+        return self.command.action
 
 
-@dataclass
-class SimulatedWorld:
-    """The true state of the rover under the model's stochastic dynamics, checked in every κ ticks.
+class RoverExecutive:
+    """Executes κ-step plans between check-ins of its own and tracks the belief over states.
 
-    An episode starts in ``start_state`` with a check-in and ends when the rover enters one
-    of ``goal_states`` or after ``max_ticks`` ticks. The world keeps running afterwards; with
-    ``episodes`` > 1 (0: no limit) the next episode starts at the next check-in, back in
-    ``start_state``. All randomness comes from ``rng``.
-
-    ``state`` is the true state, ``phase`` the ticks since the last check-in,
-    ``total_ticks`` the actions applied, ``checkins_published`` the check-ins so far (the
-    first one, at tick 0, included).
+    ``plans[s]`` (S, κ) is the plan to start after a check-in in state s; the model's no-op
+    is issued while waiting. ``session`` identifies this run of the rover.
     """
 
-    model: PSOMDP
-    start_state: int
-    goal_states: Sequence[int]
-    rng: np.random.Generator
-    max_ticks: int
-    episodes: int = 1
-    state: int = field(init=False)
-    phase: int = field(init=False, default=0)
-    total_ticks: int = field(init=False, default=0)
-    checkins_published: int = field(init=False, default=1)
-    finished_episodes: int = field(init=False, default=0)
-
-    def __post_init__(self) -> None:
-        for name, value, low in (("max_ticks", self.max_ticks, 1), ("episodes", self.episodes, 0)):
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if not 0 <= self.start_state < self.model.num_states:
-            raise ValueError(f"start_state must lie in [0, {self.model.num_states}), got {self.start_state!r}")
-        self._sampler = TransitionSampler(self.model)
-        self._is_goal = np.zeros(self.model.num_states, dtype=bool)
-        self._is_goal[np.asarray(self.goal_states, dtype=np.int64)] = True
-        self._tails = absorbing_values(self.model)
-        self.state = int(self.start_state)
-        self._episode = _Episode(index=0)
-
-    @property
-    def kappa(self) -> int:
-        return self.model.kappa
-
-    @property
-    def episode_index(self) -> int:
-        return self._episode.index
+    def __init__(self, model: PSOMDP, plans: np.ndarray, session: int) -> None:
+        plans = np.asarray(plans)
+        if plans.shape != (model.num_states, model.kappa) or plans.dtype.kind not in 'iu':
+            raise ValueError(
+                f'plans must be integer actions of shape (S, kappa) = {(model.num_states, model.kappa)}, '
+                f'got {plans.dtype} array of shape {plans.shape}'
+            )
+        if np.any((plans < 0) | (plans >= model.num_actions)):
+            raise ValueError(f'plans must hold actions in [0, {model.num_actions})')
+        if model.noop is None:
+            raise ValueError('the rover needs a model with a no-op action to wait for late check-ins')
+        if session <= NO_ROVER:
+            raise ValueError(f'session must be a positive integer, got {session!r}')
+        self.model = model
+        self.plans = plans.astype(np.int64)
+        self.kappa = model.kappa
+        self.identity = ModelIdentity.of(model)
+        self.session = session
+        self.next_sequence = 0
+        self.checkins = 0
+        self.dilatory_ticks = 0
+        self.lost_checkins = 0
+        self.lost_commands = 0  # of this session, as the satellite last reported
+        self.lateness = 0  # of the last accepted check-in, in commands
+        self.dropped: Counter = Counter()
+        self.anchor: Optional[CheckinReport] = None  # the last accepted check-in, while it holds
+        self.belief: Optional[np.ndarray] = None
+        self.plan: Optional[np.ndarray] = None
+        self._plan_position = 0
+        self._since_anchor: List[int] = []  # actions of commands anchor.follows + 1, …
 
     @property
-    def discounted_return(self) -> float:
-        """The current episode's discounted return so far (final once it has ended)."""
-        return self._episode.discounted_return
+    def started(self) -> bool:
+        """Whether the rover has a check-in of its own to act on."""
+        return self.anchor is not None
 
-    @property
-    def goal_reached(self) -> bool:
-        return self._episode.reached
+    def request(self) -> CheckinRequest:
+        """The request for a check-in of its own (sent while not ``started``)."""
+        return CheckinRequest(rover=self.session, next_sequence=self.next_sequence, identity=self.identity)
 
-    def apply(self, action: int) -> WorldStep:
-        """Apply one commanded action: sample the next state, account reward, check in every κ ticks."""
-        if not 0 <= action < self.model.num_actions:
-            raise ValueError(f"action must lie in [0, {self.model.num_actions}), got {action!r}")
-        episode = self._episode
-        finished = None
-        if not episode.ended:
-            reward = self.model.rewards[self.state, action]
-            episode.discounted_return += self.model.discount**episode.ticks * reward
-        self.state = int(self._sampler.sample(np.array([self.state]), np.array([action]), self.rng)[0])
-        self.total_ticks += 1
-        self.phase += 1
-        if not episode.ended:
-            finished = self._account_tick(episode)
-        if self.phase < self.kappa:
-            return WorldStep(episode.index, finished=finished)
-        self.phase = 0
-        self.checkins_published += 1
-        new_episode = episode.ended and (self.episodes == 0 or self.finished_episodes < self.episodes)
-        if new_episode:
-            self.state = int(self.start_state)
-            self._episode = _Episode(index=episode.index + 1)
-        elif not episode.ended:
-            episode.checkins += 1
-        return WorldStep(episode.index, checkin_state=self.state, finished=finished, new_episode=new_episode)
+    def receive(self, report: CheckinReport) -> Reception:
+        """Accept ``report`` if it is a fresh check-in of this session for this model."""
+        differences = self.identity.differences(report.identity)
+        if differences:
+            self.anchor = None
+            return self._drop(MISMATCH, request=False, problem='; '.join(differences))
+        if report.state is None or not 0 <= report.state < self.model.num_states:
+            return self._drop(INVALID)
+        if report.rover != self.session:
+            if not self._is_old(report):
+                self.anchor = None  # a restarted satellite, or one that now serves another rover
+            return self._drop(OTHER_SESSION)
+        if self._is_old(report):
+            return self._drop(DUPLICATE)
+        late_actions = self._issued_after(report.follows)
+        if late_actions is None:
+            return self._drop(INVALID)
+        return Reception(accepted=self._accept(report, late_actions))
 
-    def reanchor(self) -> int:
-        """Restart the check-in schedule now (the rover left; a new one needs a check-in): the state."""
-        self.phase = 0
-        self.checkins_published += 1
-        if not self._episode.ended:
-            self._episode.checkins += 1
-        return self.state
+    def _drop(self, reason: str, request: Optional[bool] = None, problem: Optional[str] = None) -> Reception:
+        """Count a dropped check-in; by default the rover asks for one while it has none."""
+        self.dropped[reason] += 1
+        request = not self.started if request is None else request
+        return Reception(dropped=reason, request=request, problem=problem)
 
-    def _account_tick(self, episode: _Episode) -> Optional[EpisodeResult]:
-        episode.ticks += 1
-        if self._is_goal[self.state]:
-            episode.reached = True
-            tail = self._tails[self.state]
-            if np.isfinite(tail):
-                episode.discounted_return += self.model.discount**episode.ticks * tail
-        elif episode.ticks < self.max_ticks:
+    def _is_old(self, report: CheckinReport) -> bool:
+        anchor = self.anchor
+        return anchor is not None and report.satellite == anchor.satellite and report.index <= anchor.index
+
+    def _issued_after(self, follows: int) -> Optional[List[int]]:
+        """The actions of commands follows + 1, …, issued so far; None if unknown or never issued."""
+        if follows >= self.next_sequence:
             return None
-        episode.ended = True
-        self.finished_episodes += 1
-        return episode.result()
+        if follows == self.next_sequence - 1:
+            return []
+        if self.anchor is None or follows < self.anchor.follows:
+            return None
+        return self._since_anchor[follows - self.anchor.follows:]
+
+    def _accept(self, report: CheckinReport, late_actions: List[int]) -> CheckIn:
+        anchor = self.anchor
+        if anchor is not None and report.satellite == anchor.satellite:
+            self.lost_checkins += report.index - anchor.index - 1
+        belief = np.zeros(self.model.num_states)
+        belief[report.state] = 1.0
+        for action in late_actions:
+            belief = self._step(belief, action)
+        self.belief = belief
+        self.anchor = report
+        self._since_anchor = list(late_actions)
+        self.plan = self.plans[report.state]
+        self._plan_position = 0
+        self.checkins += 1
+        self.lateness = len(late_actions)
+        self.lost_commands = report.lost_commands
+        return CheckIn(report=report, lateness=self.lateness, plan=self.plan)
+
+    def next_action(self) -> Optional[TickAction]:
+        """The command of the current tick (None without a check-in of its own); advances the belief."""
+        if self.anchor is None:
+            return None
+        dilatory = self.next_sequence > self.anchor.follows + self.kappa
+        if dilatory:
+            action = self.model.noop
+            self.dilatory_ticks += 1
+        else:
+            action = int(self.plan[self._plan_position])
+            self._plan_position += 1
+        self.belief = self._step(self.belief, action)
+        self._since_anchor.append(action)
+        command = Command(rover=self.session, sequence=self.next_sequence, action=action)
+        self.next_sequence += 1
+        return TickAction(command=command, dilatory=dilatory)
+
+    def _step(self, belief: np.ndarray, action: int) -> np.ndarray:
+        return self.model.step_beliefs(belief[None, :], action)[0]

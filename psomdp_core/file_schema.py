@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Collection, Dict, Iterable
+from typing import Collection, Dict, Iterable, Union
 
 import numpy as np
+
+PathLike = Union[str, Path]  # how every file-reading function takes its path
 
 KIND_NAMES = {"f": "float", "i": "integer", "u": "integer", "U": "string"}
 

@@ -20,13 +20,13 @@ import math
 import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Mapping, Optional, Sequence, Tuple, Union
+from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse as sp
 import yaml
 
-from psomdp_core.file_schema import check_keys
+from psomdp_core.file_schema import PathLike, check_keys
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import validated_discount, validated_kappa
 
@@ -42,7 +42,6 @@ MAP_KEYS = ("name", "cell_size", "grid", "noise", "rewards", "discount", "kappa"
 NOISE_KEYS = ("stay", "drift_left", "drift_right")
 REWARD_KEYS = ("goal", "step", "collision")
 
-PathLike = Union[str, Path]
 
 
 class MapFileError(ValueError):
@@ -90,11 +89,9 @@ class GridRewards:
 class GridWorld:
     """A grid map together with its PSO-MDP.
 
-    ``cells[s]`` is the (row, col) of state s. The no-op ``GridWorld.noop_action`` is
-    ``model.noop``: it keeps every cell in place, with reward 0 except at a goal.
+    ``cells[s]`` is the (row, col) of state s. The no-op is ``model.noop``
+    (``NOOP_ACTION``): it keeps every cell in place, with reward 0 except at a goal.
     """
-
-    noop_action: ClassVar[int] = NOOP_ACTION
 
     name: str
     cell_size: float

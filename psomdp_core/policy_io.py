@@ -1,9 +1,12 @@
 """Solved policies on disk: the κ-step plan of every state, its values and certificates.
 
-A policy file is an ``.npz`` archive with the arrays ``values`` (S,), ``policy`` (S, κ)
-action indices, the scalars ``kappa``, ``discount``, ``solver``, ``bound_gap`` and
+A policy file is an ``.npz`` archive with the arrays ``values`` (S,), ``plans`` (S, κ)
+action indices, the scalars ``kappa``, ``discount``, ``solver``, ``error_bound`` and
 ``fingerprint`` (``PSOMDP.fingerprint()`` of the model it was solved for) and, for grid
-maps, ``cells`` (S, 2) with the (row, col) of each state.
+maps, ``cells`` (S, 2) with the (row, col) of each state. Files written before the keys
+were renamed hold ``policy`` for ``plans`` and ``bound_gap`` for ``error_bound``; they are
+read as well (:data:`OLD_KEYS`). Every array is checked on loading: shapes, finite values,
+actions within the model's range.
 """
 
 from __future__ import annotations
@@ -12,19 +15,19 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Union
+from typing import Optional
 
 import numpy as np
 
-from psomdp_core.file_schema import check_keys, npz_scalar, read_npz_arrays
+from psomdp_core.file_schema import PathLike, check_keys, npz_scalar, read_npz_arrays
 from psomdp_core.model import PSOMDP
 from psomdp_core.solution import Solution
+from psomdp_core.validation import validated_discount, validated_kappa
 
-REQUIRED_KEYS = ("values", "policy", "kappa", "discount", "solver", "bound_gap", "fingerprint")
+REQUIRED_KEYS = ("values", "plans", "kappa", "discount", "solver", "error_bound", "fingerprint")
 OPTIONAL_KEYS = ("cells",)
+OLD_KEYS = {"policy": "plans", "bound_gap": "error_bound"}  # key in older files: key now
 POLICY_FILE_MODE = 0o644  # readable by other users (e.g. a planner node), unlike mkstemp's 0o600
-
-PathLike = Union[str, Path]
 
 
 class PolicyMismatchError(ValueError):
@@ -37,7 +40,7 @@ class Policy:
 
     ``plans[s]`` is the κ-step action sequence to run after a check-in in state s and
     ``values[s]`` its value U*(s) (Eq. mdp:qvalue); the exact U* lies within
-    ``values ± bound_gap``. ``fingerprint`` identifies the model (T, R, γ) and ``cells``
+    ``values ± error_bound``. ``fingerprint`` identifies the model (T, R, γ) and ``cells``
     holds the (row, col) of each state for grid maps, else None.
     """
 
@@ -46,7 +49,7 @@ class Policy:
     kappa: int
     discount: float
     solver: str
-    bound_gap: float
+    error_bound: float
     fingerprint: str
     cells: Optional[np.ndarray] = None
 
@@ -64,7 +67,7 @@ def policy_from_solution(model: PSOMDP, solution: Solution, cells: Optional[np.n
         kappa=model.kappa,
         discount=model.discount,
         solver=solution.solver,
-        bound_gap=float(solution.error_bound),
+        error_bound=float(solution.error_bound),
         fingerprint=model.fingerprint(),
         cells=None if cells is None else np.asarray(cells, dtype=np.int64),
     )
@@ -75,11 +78,11 @@ def save_policy(path: PathLike, policy: Policy) -> None:
     path = Path(path)
     arrays = dict(
         values=policy.values,
-        policy=policy.plans,
+        plans=policy.plans,
         kappa=np.int64(policy.kappa),
         discount=np.float64(policy.discount),
         solver=np.str_(policy.solver),
-        bound_gap=np.float64(policy.bound_gap),
+        error_bound=np.float64(policy.error_bound),
         fingerprint=np.str_(policy.fingerprint),
     )
     if policy.cells is not None:
@@ -103,43 +106,63 @@ def save_policy(path: PathLike, policy: Policy) -> None:
 def load_policy(path: PathLike, model: Optional[PSOMDP] = None) -> Policy:
     """The policy in ``path``, checked against ``model`` when given.
 
-    Raises PolicyMismatchError when the file is not a well-formed policy, or when its
-    number of states, κ, discount or model fingerprint differ from ``model``'s; OSError
-    when it cannot be read.
+    Raises PolicyMismatchError when the file is not a well-formed policy (a missing or
+    unknown key, a shape, a non-finite value, an action outside the model's range), or
+    when its number of states, κ, discount or model fingerprint differ from ``model``'s;
+    OSError when it cannot be read.
     """
     path = Path(path)
     try:
-        policy = _policy_from_arrays(read_npz_arrays(path))
+        policy = _policy_from_arrays(_current_keys(read_npz_arrays(path)))
     except ValueError as error:
         raise PolicyMismatchError(f"{path}: not a valid policy file: {error}") from None
     if model is not None:
         differences = _differences(policy, model)
         if differences:
             raise PolicyMismatchError(f"{path} was not solved for this problem: {'; '.join(differences)}")
+        if np.any(policy.plans >= model.num_actions):
+            raise PolicyMismatchError(
+                f"{path}: not a valid policy file: plans must hold actions in [0, {model.num_actions}), "
+                f"got {int(policy.plans.max())}"
+            )
     return policy
+
+
+def _current_keys(arrays: dict) -> dict:
+    """The arrays under today's keys: an older file's ``policy`` and ``bound_gap`` renamed."""
+    renamed = {OLD_KEYS.get(key, key): value for key, value in arrays.items()}
+    if len(renamed) != len(arrays):
+        raise ValueError(f"both old and new keys in the policy archive: {', '.join(sorted(arrays))}")
+    return renamed
 
 
 def _policy_from_arrays(arrays: dict) -> Policy:
     check_keys(arrays, required=REQUIRED_KEYS, optional=OPTIONAL_KEYS, what="the policy archive")
-    values, plans = arrays["values"], arrays["policy"]
+    values, plans = arrays["values"], arrays["plans"]
     if values.ndim != 1 or values.dtype.kind != "f":
         raise ValueError(f"values must be a 1-d float array, got {values.dtype} array of shape {values.shape}")
-    kappa = npz_scalar(arrays["kappa"], "kappa", "iu")
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"values must be finite, got {values[~np.isfinite(values)][0]} at state "
+                         f"{int(np.flatnonzero(~np.isfinite(values))[0])}")
+    kappa = validated_kappa(npz_scalar(arrays["kappa"], "kappa", "iu"))
     if plans.dtype.kind not in "iu" or plans.shape != (values.shape[0], kappa) or np.any(plans < 0):
         raise ValueError(
-            f"policy must be non-negative action indices of shape (S, kappa) = ({values.shape[0]}, {kappa}), "
+            f"plans must be non-negative action indices of shape (S, kappa) = ({values.shape[0]}, {kappa}), "
             f"got {plans.dtype} array of shape {plans.shape}"
         )
     cells = arrays.get("cells")
     if cells is not None and (cells.dtype.kind not in "iu" or cells.shape != (values.shape[0], 2)):
         raise ValueError(f"cells must be integers of shape (S, 2) = ({values.shape[0]}, 2), got shape {cells.shape}")
+    error_bound = npz_scalar(arrays["error_bound"], "error_bound", "f")
+    if not 0.0 <= error_bound < np.inf:
+        raise ValueError(f"error_bound must be a finite number >= 0, got {error_bound}")
     return Policy(
         values=values,
         plans=plans.astype(np.int64),
         kappa=kappa,
-        discount=npz_scalar(arrays["discount"], "discount", "f"),
+        discount=validated_discount(npz_scalar(arrays["discount"], "discount", "f")),
         solver=npz_scalar(arrays["solver"], "solver", "U"),
-        bound_gap=npz_scalar(arrays["bound_gap"], "bound_gap", "f"),
+        error_bound=error_bound,
         fingerprint=npz_scalar(arrays["fingerprint"], "fingerprint", "U"),
         cells=None if cells is None else cells.astype(np.int64),
     )

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Union
+from typing import Optional
 
 import numpy as np
 
-from psomdp_core.file_schema import check_keys, npz_scalar, read_npz_arrays
+from psomdp_core.file_schema import PathLike, check_keys, npz_scalar, read_npz_arrays
 from psomdp_core.gridworld import GridWorld, MapFileError, load_map
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import validated_discount, validated_kappa
@@ -25,7 +25,6 @@ MODEL_ARRAYS = ("T", "R")
 MODEL_SCALAR_KINDS = {"discount": "fiu", "kappa": "iu", "noop": "iu", "start_state": "iu"}  # numpy dtype kinds
 MODEL_NAMES = ("state_names", "action_names")
 
-PathLike = Union[str, Path]
 
 
 class ProblemFileError(ValueError):

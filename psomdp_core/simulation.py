@@ -1,20 +1,32 @@
-"""Sampling the stochastic dynamics of a PSO-MDP and running κ-step plans open loop.
+"""The simulated world: sampling the dynamics of a PSO-MDP, episodes, Monte Carlo returns.
 
 The agent observes its state only at check-ins, ticks t = 0, κ, 2κ, … (Definition 1):
 at a check-in in state s it commits to ``plans[s]`` and issues ``plans[s][t mod κ]`` at
 every tick until the next check-in, whatever the state meanwhile. All randomness comes
 from the ``numpy.random.Generator`` passed in, so a seeded generator reproduces a run.
+
+One return everywhere (:class:`EpisodeResult`): Σ_t γ^t R(s_t, a_t) over the ticks taken
+(Section III, the discounted criterion of Definition 1), plus, when the episode ends by
+entering a goal that is absorbing with the same reward r for every action, the exact rest
+of the infinite sum, γ^t·r/(1 − γ) (:func:`absorbing_values`). Its expectation is then the
+value of the plans with no truncation bias; an episode cut off at ``max_ticks`` is
+truncated, by at most :func:`truncation_bound`.
+
+* :func:`run_episode` / :func:`monte_carlo_returns` run plans open loop, vectorised over
+  episodes;
+* :class:`SimulatedWorld` is the same world one commanded action at a time, as the
+  satellite node runs it: a check-in every κ applied actions, episodes one after another.
 """
 
 from __future__ import annotations
 
-import numbers
-from dataclasses import dataclass
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import Optional, Sequence
 
 import numpy as np
 
 from psomdp_core.model import PSOMDP
+from psomdp_core.validation import validated_count
 
 
 @dataclass(frozen=True)
@@ -23,8 +35,8 @@ class EpisodeResult:
 
     ``ticks`` actions were taken and the state was observed at ``checkins`` check-ins
     (ticks 0, κ, 2κ, … among them); ``discounted_return`` is Σ_t γ^t R(s_t, a_t) over those
-    ticks (Eq. psomdp-discount, truncated) and ``reached`` says whether the episode ended
-    by entering a goal state.
+    ticks plus the exact absorbing-goal tail (see the module docstring) and ``reached``
+    says whether the episode ended by entering a goal state.
     """
 
     ticks: int
@@ -79,9 +91,10 @@ def run_episode(
 ) -> EpisodeResult:
     """Run ``plans`` (S, κ) from ``start_state`` for ``max_ticks`` ticks or until a goal is entered.
 
-    Entering one of ``goal_states`` ends the episode (its later rewards are not counted);
-    with no goal states every episode lasts ``max_ticks`` and its return estimates the value
-    of the plans up to ``truncation_bound(model, max_ticks)``.
+    Entering one of ``goal_states`` ends the episode; its return then includes the exact
+    tail of an absorbing goal (module docstring). With no goal states every episode lasts
+    ``max_ticks`` and its return estimates the value of the plans up to
+    ``truncation_bound(model, max_ticks)``.
     """
     ticks, checkins, returns, reached = _simulate(model, plans, np.array([start_state]), rng, max_ticks, goal_states)
     return EpisodeResult(int(ticks[0]), int(checkins[0]), float(returns[0]), bool(reached[0]))
@@ -97,9 +110,7 @@ def monte_carlo_returns(
     goal_states: Sequence[int] = (),
 ) -> np.ndarray:
     """Discounted returns (episodes,) of independent episodes, simulated side by side (see run_episode)."""
-    if isinstance(episodes, bool) or not isinstance(episodes, numbers.Integral) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
-    start_states = np.full(int(episodes), start_state)
+    start_states = np.full(validated_count("episodes", episodes), start_state)
     return _simulate(model, plans, start_states, rng, max_ticks, goal_states)[2]
 
 
@@ -119,11 +130,11 @@ def _simulate(
     """(ticks, checkins, discounted returns, reached) of one episode per start state."""
     plans = _validated_plans(model, plans)
     states = _validated_indices(start_states, model.num_states, "start_state")
-    if isinstance(max_ticks, bool) or not isinstance(max_ticks, numbers.Integral) or max_ticks < 0:
-        raise ValueError(f"max_ticks must be a non-negative integer, got {max_ticks!r}")
+    max_ticks = validated_count("max_ticks", max_ticks, minimum=0)
     is_goal = np.zeros(model.num_states, dtype=bool)
     is_goal[_validated_indices(np.asarray(goal_states, dtype=np.int64), model.num_states, "goal state")] = True
     sampler = TransitionSampler(model)
+    tails = absorbing_values(model)
     count = states.size
     ticks = np.zeros(count, dtype=np.int64)
     checkins = np.zeros(count, dtype=np.int64)
@@ -143,8 +154,10 @@ def _simulate(
         returns[running] += weight * model.rewards[states[running], actions]
         states[running] = sampler.sample(states[running], actions, rng)
         ticks[running] += 1
-        reached[running] = is_goal[states[running]]
         weight *= model.discount
+        entered = running[is_goal[states[running]]]
+        reached[entered] = True
+        returns[entered] += weight * np.nan_to_num(tails[states[entered]])
     return ticks, checkins, returns, reached
 
 
@@ -167,3 +180,147 @@ def _validated_indices(indices: np.ndarray, count: int, what: str) -> np.ndarray
     if outside.any():
         raise ValueError(f"{what} must lie in [0, {count}), got {int(indices[outside].flat[0])}")
     return indices.astype(np.int64)
+
+
+def absorbing_values(model: PSOMDP) -> np.ndarray:
+    """Per state, r/(1−γ) when every action keeps it in place with reward r, else NaN."""
+    values = np.full(model.num_states, np.nan)
+    rewards = model.rewards
+    absorbing = np.all(rewards == rewards[:, :1], axis=1)
+    for matrix in model.transitions:
+        absorbing &= np.isclose(matrix.diagonal(), 1.0, rtol=0.0, atol=1e-12)
+    values[absorbing] = rewards[absorbing, 0] / (1.0 - model.discount)
+    return values
+
+
+@dataclass
+class _Episode:
+    index: int
+    ticks: int = 0
+    checkins: int = 1
+    discounted_return: float = 0.0
+    reached: bool = False
+    ended: bool = False
+
+    def result(self) -> EpisodeResult:
+        return EpisodeResult(self.ticks, self.checkins, self.discounted_return, self.reached)
+
+
+@dataclass(frozen=True)
+class WorldStep:
+    """What one applied action led to: a check-in (its state) and/or the end of episode ``episode``."""
+
+    episode: int
+    checkin_state: Optional[int] = None
+    finished: Optional[EpisodeResult] = None
+    new_episode: bool = False
+
+
+@dataclass
+class SimulatedWorld:
+    """The true state of the rover under the model's stochastic dynamics, checked in every κ ticks.
+
+    An episode starts in ``start_state`` with a check-in and ends when the rover enters one
+    of ``goal_states`` or after ``max_ticks`` ticks; its return is the module's one return.
+    The world keeps running afterwards; with ``episodes`` > 1 (0: no limit) the next episode
+    starts at the next check-in, back in ``start_state``. All randomness comes from ``rng``.
+
+    ``state`` is the true state, ``phase`` the ticks since the last check-in,
+    ``total_ticks`` the actions applied, ``checkins_published`` the check-ins so far (the
+    first one, at tick 0, included).
+    """
+
+    model: PSOMDP
+    start_state: int
+    goal_states: Sequence[int]
+    rng: np.random.Generator
+    max_ticks: int
+    episodes: int = 1
+    state: int = field(init=False)
+    phase: int = field(init=False, default=0)
+    total_ticks: int = field(init=False, default=0)
+    checkins_published: int = field(init=False, default=1)
+    finished_episodes: int = field(init=False, default=0)
+
+    def __post_init__(self) -> None:
+        validated_count("max_ticks", self.max_ticks)
+        validated_count("episodes", self.episodes, minimum=0)
+        self.start_state = int(_validated_indices(np.array([self.start_state]), self.model.num_states,
+                                                  "start_state")[0])
+        self._sampler = TransitionSampler(self.model)
+        self._is_goal = np.zeros(self.model.num_states, dtype=bool)
+        goals = _validated_indices(np.asarray(self.goal_states, dtype=np.int64), self.model.num_states, "goal state")
+        self._is_goal[goals] = True
+        self._tails = absorbing_values(self.model)
+        self.state = self.start_state
+        self._episode = _Episode(index=0)
+
+    @property
+    def kappa(self) -> int:
+        return self.model.kappa
+
+    @property
+    def episode_index(self) -> int:
+        return self._episode.index
+
+    @property
+    def discounted_return(self) -> float:
+        """The current episode's discounted return so far (final once it has ended)."""
+        return self._episode.discounted_return
+
+    @property
+    def goal_reached(self) -> bool:
+        return self._episode.reached
+
+    def apply(self, action: int) -> WorldStep:
+        """Apply one commanded action: sample the next state, account reward, check in every κ ticks."""
+        if not 0 <= action < self.model.num_actions:
+            raise ValueError(f"action must lie in [0, {self.model.num_actions}), got {action!r}")
+        episode = self._episode
+        finished = None
+        if not episode.ended:
+            reward = self.model.rewards[self.state, action]
+            episode.discounted_return += self.model.discount**episode.ticks * reward
+        self.state = int(self._sampler.sample(np.array([self.state]), np.array([action]), self.rng)[0])
+        self.total_ticks += 1
+        self.phase += 1
+        if not episode.ended:
+            finished = self._account_tick(episode)
+        if self.phase < self.kappa:
+            return WorldStep(episode.index, finished=finished)
+        self.phase = 0
+        self.checkins_published += 1
+        new_episode = episode.ended and (self.episodes == 0 or self.finished_episodes < self.episodes)
+        if new_episode:
+            self.state = int(self.start_state)
+            self._episode = _Episode(index=episode.index + 1)
+        elif not episode.ended:
+            episode.checkins += 1
+        return WorldStep(episode.index, checkin_state=self.state, finished=finished, new_episode=new_episode)
+
+    def reanchor(self) -> int:
+        """Restart the check-in schedule now (an extra check-in for a rover that asks): the state.
+
+        Right after a check-in (no tick since) the observation is that check-in's, and is
+        not counted again.
+        """
+        if self.phase == 0:
+            return self.state
+        self.phase = 0
+        self.checkins_published += 1
+        if not self._episode.ended:
+            self._episode.checkins += 1
+        return self.state
+
+    def _account_tick(self, episode: _Episode) -> Optional[EpisodeResult]:
+        episode.ticks += 1
+        if self._is_goal[self.state]:
+            episode.reached = True
+            tail = self._tails[self.state]
+            if np.isfinite(tail):
+                episode.discounted_return += self.model.discount**episode.ticks * tail
+        elif episode.ticks < self.max_ticks:
+            return None
+        episode.ended = True
+        self.finished_episodes += 1
+        return episode.result()

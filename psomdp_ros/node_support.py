@@ -1,13 +1,16 @@
 """What both nodes share: the map parameters, declared parameters that fail cleanly, and ``main``.
 
 A bad parameter or file raises :class:`StartupError` from the node's constructor; ``run``
-logs its message as one error line and returns exit code 1.
+logs its message as one error line and returns exit code 1. A SIGINT or SIGTERM while the
+node starts (a long solve) stops it at once, with exit code 0.
 """
 
 from __future__ import annotations
 
 import faulthandler
+import numbers
 import os
+import secrets
 import shutil
 import signal
 import subprocess
@@ -20,14 +23,18 @@ from ament_index_python.packages import PackageNotFoundError, get_package_share_
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions, install_signal_handlers
 
 from psomdp_core.gridworld import GridWorld, load_map
-from psomdp_core.model import validated_discount, validated_kappa
+from psomdp_core.sequences import check_codable
+from psomdp_core.validation import validated_discount, validated_kappa
+from psomdp_ros.topics import OFFERED_LEASE_SECONDS
 
 PACKAGE = "psomdp_ros"
 DEFAULT_MAP = "rover_6x11.yaml"
-MAX_KAPPA = 12
+LARGEST_INTEGER = 2**63 - 1  # of an integer parameter
 
 
 class StartupError(Exception):
@@ -55,23 +62,41 @@ def declare(
     float_range: Optional[Sequence[float]] = None,
     constraints: str = "",
 ):
-    """Declare a read-only parameter with its descriptor and return its value (StartupError if rejected)."""
+    """Declare a read-only parameter with its descriptor and return its value (StartupError if rejected).
+
+    A double parameter also takes an integer (``tick_period:=1``), as users type it.
+    """
     descriptor = ParameterDescriptor(description=description, read_only=True, additional_constraints=constraints)
     if integer_range is not None:
         descriptor.integer_range = [IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)]
     if float_range is not None:
         descriptor.floating_point_range = [FloatingPointRange(from_value=float_range[0], to_value=float_range[1])]
+    descriptor.dynamic_typing = isinstance(default, float)
     try:
-        return node.declare_parameter(name, default, descriptor).value
+        value = node.declare_parameter(name, default, descriptor).value
     except ParameterException as error:
         reason = str(error.args[0]).removesuffix(f": {name}")
         raise StartupError(f"parameter {name}: {reason}") from None
+    if isinstance(default, float):
+        return _double_value(name, value, float_range)
+    return value
+
+
+def _double_value(name: str, value, float_range: Optional[Sequence[float]]) -> float:
+    """The value of a double parameter that may have been given as an integer, range-checked."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise StartupError(f"parameter {name}: expected a number, got {value!r}")
+    value = float(value)
+    if float_range is not None and not float_range[0] <= value <= float_range[1]:
+        raise StartupError(f"parameter {name}: {value} is out of range [{float_range[0]}, {float_range[1]}]")
+    return value
 
 
 def declare_map(node: Node) -> GridWorld:
     """Declare map_file, kappa and discount and load the map they describe.
 
-    kappa and discount default to the map file's own values.
+    kappa and discount default to the map file's own values; κ has no ceiling but the
+    solver's own (every κ-sequence must have a code, ``check_codable``).
     """
     default = default_map_path()
     map_file = declare(node, "map_file", str(default), f"Grid map YAML file; empty: the package's {DEFAULT_MAP}")
@@ -82,7 +107,7 @@ def declare_map(node: Node) -> GridWorld:
         "kappa",
         grid.model.kappa,
         "Check-in period κ in ticks (default: the map's kappa)",
-        integer_range=(1, MAX_KAPPA),
+        integer_range=(1, LARGEST_INTEGER),
     )
     discount = declare(
         node,
@@ -92,7 +117,7 @@ def declare_map(node: Node) -> GridWorld:
         float_range=(0.0, 1.0),
         constraints="0 <= discount < 1",
     )
-    for name, value, check in (("kappa", kappa, validated_kappa), ("discount", discount, validated_discount)):
+    for name, value, check in (("kappa", kappa, _solvable_kappa(grid)), ("discount", discount, validated_discount)):
         try:
             check(value)
         except ValueError as error:
@@ -103,6 +128,29 @@ def declare_map(node: Node) -> GridWorld:
         f"map {grid.name!r} from {path}: {grid.model.num_states} states, kappa={kappa}, discount={discount}"
     )
     return grid
+
+
+def _solvable_kappa(grid: GridWorld) -> Callable[[int], int]:
+    def check(kappa: int) -> int:
+        check_codable(grid.model.num_actions, validated_kappa(kappa))
+        return kappa
+
+    return check
+
+
+def declare_peer_timeout(node: Node, peer: str) -> float:
+    """Declare peer_timeout: wall seconds of silence after which the peer counts as dead or stalled."""
+    return declare(
+        node, "peer_timeout", 1.0,
+        f"Wall seconds without a sign of life from the {peer} before it counts as dead or stalled "
+        "(the liveliness lease requested from its publisher)",
+        float_range=(OFFERED_LEASE_SECONDS, 3600.0),
+    )
+
+
+def new_session() -> int:
+    """A random session number for this run of a node (positive, exact as a double)."""
+    return secrets.randbelow(2**31 - 1) + 1
 
 
 def _loaded_map(path: Path, **overrides) -> GridWorld:
@@ -130,21 +178,53 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
     node stuck, like ``psomdp_ros.demo``, shows where).
     """
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_implementation.RCLError as error:
+        print(f"[ERROR] [{name}]: bad command line: {_rcl_reason(error)}", file=sys.stderr)
+        return 1
     node = None
     try:
-        node = node_class()
+        with _interrupted_by_sigterm():
+            node = node_class()
+        install_signal_handlers(SignalHandlerOptions.ALL)
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as error:
         rclpy.logging.get_logger(name).error(str(error))
         return 1
+    except rclpy_implementation.RCLError as error:  # e.g. a parameter override of the wrong form
+        rclpy.logging.get_logger(name).error(f"cannot start: {_rcl_reason(error)}")
+        return 1
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _rcl_reason(error: Exception) -> str:
+    """rcl's message without the source locations it appends (", at /path/file.c:123")."""
+    return " ".join(str(error).split(", at /")[0].split())
+
+
+class _interrupted_by_sigterm:
+    """While the node starts, SIGTERM interrupts like SIGINT (Python's KeyboardInterrupt).
+
+    rclpy's own handlers are installed only afterwards: during a long start-up (a solve)
+    they would only mark the context as shut down and let the solve run on.
+    """
+
+    def __enter__(self):
+        self._previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+    def __exit__(self, *_):
+        signal.signal(signal.SIGTERM, self._previous)
+
+
+def _raise_keyboard_interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
 
 
 def remove_stale_shared_memory() -> None:

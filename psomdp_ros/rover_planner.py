@@ -1,8 +1,8 @@
-"""rover_planner: commits to π(cell) at each satellite check-in and issues one action per tick.
+"""rover_planner: commits to π(cell) at each satellite check-in and issues one command per tick.
 
 The planning itself is psomdp_core's: the policy comes from the cache or a branch-and-bound
-solve (psomdp_core.policy_cache), the plan execution and belief from
-psomdp_core.closed_loop.RoverExecutive. This node converts poses, grids and time.
+solve (psomdp_core.policy_cache), the check-in protocol, plan execution and belief from
+psomdp_core.executive.RoverExecutive. This node converts messages, grids and time.
 """
 
 from __future__ import annotations
@@ -11,88 +11,115 @@ import os
 import sys
 from pathlib import Path
 
-from geometry_msgs.msg import PoseStamped
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
-from std_msgs.msg import Int32, UInt32
+from std_msgs.msg import Float64MultiArray, UInt32
 
-from psomdp_core.closed_loop import RoverExecutive
+from psomdp_core.checkin_protocol import MISMATCH
+from psomdp_core.executive import Reception, RoverExecutive
 from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
 from psomdp_core.policy_io import PolicyMismatchError
 from psomdp_core.sequences import format_sequence
 from psomdp_ros import topics
-from psomdp_ros.node_support import StartupError, declare, declare_frame_id, declare_map, run
+from psomdp_ros.node_support import (
+    StartupError,
+    declare,
+    declare_frame_id,
+    declare_map,
+    declare_peer_timeout,
+    new_session,
+    run,
+)
 
-NODE_NAME = "rover_planner"
-DILATORY_LOG_SECONDS = 5.0  # at most one dilatory warning per this many seconds
+NODE_NAME = 'rover_planner'
+LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
+DIAGNOSTICS_SECONDS = 1.0
 
 
 def default_policy_file(map_name: str, kappa: int) -> Path:
     """$ROS_HOME/psomdp/<map>_kappa<κ>.npz (ROS_HOME defaults to ~/.ros)."""
-    ros_home = Path(os.environ.get("ROS_HOME") or Path.home() / ".ros")
-    return ros_home / "psomdp" / f"{map_name}_kappa{kappa}.npz"
+    ros_home = Path(os.environ.get('ROS_HOME') or Path.home() / '.ros')
+    return ros_home / 'psomdp' / f'{map_name}_kappa{kappa}.npz'
 
 
 class RoverPlanner(Node):
-    """Plan lookup at check-ins, one action per tick, belief and value map for RViz."""
+    """Plan lookup at check-ins, one command per tick, belief and value map for RViz."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.grid = declare_map(self)
-        model = self.grid.model
         self.frame_id = declare_frame_id(self)
         tick_period = declare(
-            self, "tick_period", 0.5, "Seconds per tick: one action is published per tick", float_range=(1e-4, 3600.0)
+            self, 'tick_period', 0.5, 'Seconds per tick: one action is published per tick',
+            float_range=(1e-4, 3600.0),
         )
+        peer_timeout = declare_peer_timeout(self, 'satellite')
+        self.cached = self._policy(*self._declare_policy_file())
+        self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
+        self.satellite_alive = False
+        self._problems_logged = set()
+        self._create_publishers()
+        self._publish_values()
+        self._dilatory_pub.publish(UInt32(data=0))
+        topics.subscription(
+            self, topics.CHECKIN, self._on_checkin, topics.watched(topics.CHECKIN, peer_timeout),
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_satellite_liveliness),
+        )
+        self.create_timer(tick_period, self._on_tick)
+        self._heartbeat = topics.Heartbeat(self, [self._action_pub])
+        topics.steady_timer(self, DIAGNOSTICS_SECONDS, self._publish_diagnostics)
+        self.get_logger().info(
+            f'session {self.executive.session}; ticking every {tick_period} s; '
+            f'waiting for a check-in of its own on {topics.CHECKIN}'
+        )
+
+    def _declare_policy_file(self) -> tuple:
         policy_file = declare(
-            self,
-            "policy_file",
-            "",
-            "Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz",
+            self, 'policy_file', '', 'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
         )
         resolve_on_mismatch = declare(
-            self,
-            "resolve_on_mismatch",
-            True,
-            "A policy_file solved for another map, kappa or discount: re-solve and overwrite it "
-            "(true) or refuse to start (false)",
+            self, 'resolve_on_mismatch', True,
+            'A policy_file solved for another map, kappa or discount, or not a valid policy: '
+            're-solve and overwrite it (true) or refuse to start (false)',
         )
-        path = Path(policy_file).expanduser() if policy_file else default_policy_file(self.grid.name, model.kappa)
-        self.cached = self._policy(path, resolve_on_mismatch)
-        self.executive = RoverExecutive(model, self.cached.policy.plans, noop=self.grid.noop_action)
+        if policy_file:
+            return Path(policy_file).expanduser(), resolve_on_mismatch
+        return default_policy_file(self.grid.name, self.grid.model.kappa), resolve_on_mismatch
 
+    def _create_publishers(self) -> None:
         self._action_pub = topics.publisher(self, topics.ACTION)
+        self._request_pub = topics.publisher(
+            self, topics.CHECKIN_REQUEST, event_callbacks=PublisherEventCallbacks(matched=self._on_request_matched),
+        )
         self._plan_pub = topics.publisher(self, topics.PLAN)
         self._belief_pub = topics.publisher(self, topics.BELIEF)
         self._probabilities_pub = topics.publisher(self, topics.BELIEF_PROBABILITIES)
         self._dilatory_pub = topics.publisher(self, topics.DILATORY_TICKS)
         self._value_map_pub = topics.publisher(self, topics.VALUE_MAP)
         self._values_pub = topics.publisher(self, topics.VALUES)
-        self._publish_values()
-        self._dilatory_pub.publish(UInt32(data=0))
-        topics.subscription(self, topics.CHECKIN, self._on_checkin)
-        self.create_timer(tick_period, self._on_tick)
-        self.get_logger().info(f"ticking every {tick_period} s; waiting for the first check-in on {topics.CHECKIN}")
+        self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
 
     def _policy(self, path: Path, resolve_on_mismatch: bool):
         try:
             cached = load_or_solve(self.grid.model, path, self.grid.cells, resolve_on_mismatch)
         except PolicyMismatchError as error:
-            raise StartupError(f"policy_file: {error} (set resolve_on_mismatch:=true to re-solve)") from None
+            raise StartupError(f'policy_file: {error} (set resolve_on_mismatch:=true to re-solve)') from None
         except OSError as error:
-            raise StartupError(f"policy_file {str(path)!r} cannot be read: {error.strerror or error}") from None
+            raise StartupError(f'policy_file {str(path)!r} cannot be read: {error.strerror or error}') from None
         logger = self.get_logger()
         if cached.rejected:
-            logger.warning(f"policy cache rejected, re-solving: {cached.rejected}")
+            logger.warning(f'policy cache rejected, re-solving: {cached.rejected}')
         if cached.source == CACHE:
-            logger.info(f"policy loaded from cache {path}")
+            logger.info(f'policy loaded from cache {path}')
         else:
-            logger.info(f"policy solved by branch and bound in {cached.seconds:.2f} s")
+            logger.info(f'policy solved by branch and bound in {cached.seconds:.2f} s')
         if cached.write_error:
-            logger.warning(f"policy not cached: {cached.write_error}")
+            logger.warning(f'policy not cached: {cached.write_error}')
         elif cached.source == SOLVED:
-            logger.info(f"policy cached in {path}")
+            logger.info(f'policy cached in {path}')
         start = self.grid.start_state
-        logger.info(f"U*(start) = {cached.policy.values[start]:.6f} at state {start}")
+        logger.info(f'U*(start) = {cached.policy.values[start]:.6f} at state {start}')
         return cached
 
     def _publish_values(self) -> None:
@@ -103,50 +130,96 @@ class RoverPlanner(Node):
         self._value_map_pub.publish(topics.occupancy_grid(self.grid, fractions, self.frame_id, stamp))
         self._values_pub.publish(topics.state_vector_message(values))
 
-    def _on_checkin(self, message: PoseStamped) -> None:
-        if message.header.frame_id != self.frame_id:
-            self.get_logger().warning(
-                f"ignoring check-in in frame {message.header.frame_id!r}, expected {self.frame_id!r}"
-            )
-            return
+    def _request_checkin(self) -> None:
+        self._request_pub.publish(topics.request_message(self.executive.request()))
+
+    def _on_request_matched(self, info) -> None:
+        if info.current_count_change > 0 and not self.executive.started:
+            self._request_checkin()
+
+    def _on_checkin(self, message: Float64MultiArray) -> None:
         try:
-            state = self.grid.state_at_position(message.pose.position.x, message.pose.position.y)
+            report = topics.checkin_of(message, self.grid)
         except ValueError as error:
-            self.get_logger().warning(f"ignoring check-in: {error}")
+            self.get_logger().warning(f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS)
             return
-        checkin = self.executive.check_in(state)
-        if checkin is None:
-            return
+        reception = self.executive.receive(report)
+        if reception.accepted is not None:
+            self._on_accepted(reception)
+        else:
+            self._on_dropped(reception, report)
+        if reception.request:
+            self._request_checkin()
+
+    def _on_accepted(self, reception: Reception) -> None:
+        checkin = reception.accepted
         self._plan_pub.publish(topics.plan_message(checkin.plan))
         self._publish_belief()
-        row, col = self.grid.cells[state]
-        late = f", {checkin.lateness} ticks late" if checkin.lateness else ""
+        row, col = self.grid.cells[checkin.report.state]
+        late = f', {checkin.lateness} commands late' if checkin.lateness else ''
         self.get_logger().info(
-            f"check-in #{self.executive.checkins} at cell ({row}, {col}) for tick {checkin.tick}{late}: "
-            f"plan {format_sequence(checkin.plan, self.grid.model.action_names)}"
+            f'check-in #{self.executive.checkins} at cell ({row}, {col}) after command '
+            f'{checkin.report.follows}{late}: '
+            f'plan {format_sequence(checkin.plan, self.grid.model.action_names)}'
         )
+        if self._problems_logged:
+            self._problems_logged.clear()
+            self._publish_diagnostics()
+
+    def _on_dropped(self, reception: Reception, report) -> None:
+        if reception.dropped == MISMATCH:
+            if reception.problem not in self._problems_logged:
+                self._problems_logged.add(reception.problem)
+                self.get_logger().error(
+                    f'refusing the check-ins of satellite session {report.satellite}: '
+                    f'it runs another model ({reception.problem})'
+                )
+                self._publish_diagnostics()
+            return
+        self.get_logger().warning(
+            f'dropped a check-in ({reception.dropped}): satellite session {report.satellite}, '
+            f'check-in {report.index}, for rover session {report.rover}; dropped so far: '
+            f'{dict(self.executive.dropped)}',
+            throttle_duration_sec=LOG_SECONDS,
+        )
+
+    def _on_satellite_liveliness(self, info) -> None:
+        alive = info.alive_count > 0
+        if alive == self.satellite_alive:
+            return
+        self.satellite_alive = alive
+        if alive:
+            self.get_logger().info('the satellite is alive')
+        else:
+            self.get_logger().warning('the satellite went silent (liveliness lease expired)')
+        self._publish_diagnostics()
 
     @property
     def ready(self) -> bool:
-        """Whether the rover acts: it has a first check-in and its commands have a subscriber.
+        """Whether the rover acts: it has a check-in of its own and its commands have a subscriber.
 
         Commands are volatile, so the first one waits until the satellite's subscription has
-        matched; from then on one action is issued per tick, heard or not.
+        matched; from then on one command is issued per tick, heard or not.
         """
-        return self.executive.started and (self.executive.ticks > 0 or self._action_pub.get_subscription_count() > 0)
+        return self.executive.started and (
+            self.executive.next_sequence > 0 or self._action_pub.get_subscription_count() > 0
+        )
 
     def _on_tick(self) -> None:
+        if not self.executive.started:
+            self._request_checkin()
+            return
         if not self.ready:
             return
         issued = self.executive.next_action()
-        self._action_pub.publish(Int32(data=issued.action))
+        self._action_pub.publish(topics.command_message(issued.command))
         self._publish_belief()
         if issued.dilatory:
             self._dilatory_pub.publish(UInt32(data=self.executive.dilatory_ticks))
             self.get_logger().warning(
-                f"tick {issued.tick}: plan ran out before the check-in, waiting (no-op); "
-                f"dilatory ticks so far: {self.executive.dilatory_ticks}",
-                throttle_duration_sec=DILATORY_LOG_SECONDS,
+                f'command {issued.command.sequence}: plan ran out before the check-in, waiting (no-op); '
+                f'dilatory ticks so far: {self.executive.dilatory_ticks}',
+                throttle_duration_sec=LOG_SECONDS,
             )
 
     def _publish_belief(self) -> None:
@@ -156,10 +229,39 @@ class RoverPlanner(Node):
         )
         self._probabilities_pub.publish(topics.state_vector_message(belief))
 
+    def _publish_diagnostics(self) -> None:
+        executive, policy = self.executive, self.cached.policy
+        if self._problems_logged:
+            level, summary = DiagnosticStatus.ERROR, '; '.join(sorted(self._problems_logged))
+        elif not executive.started:
+            level, summary = DiagnosticStatus.WARN, 'waiting for a check-in of its own'
+        elif not self.satellite_alive:
+            level, summary = DiagnosticStatus.WARN, 'the satellite is silent'
+        else:
+            level, summary = DiagnosticStatus.OK, 'in step with the satellite'
+        values = {
+            'session': executive.session,
+            'satellite session': executive.anchor.satellite if executive.started else 'none',
+            'commands issued': executive.next_sequence,
+            'check-ins accepted': executive.checkins,
+            'check-in lateness (commands)': executive.lateness,
+            'dilatory ticks': executive.dilatory_ticks,
+            'check-ins lost': executive.lost_checkins,
+            'commands lost (reported by the satellite)': executive.lost_commands,
+            **{f'check-ins dropped: {reason}': count for reason, count in sorted(executive.dropped.items())},
+            'policy source': self.cached.source,
+            'error bound': f'{policy.error_bound:.3g}',
+            'map': self.grid.name,
+            'kappa': executive.identity.kappa,
+            'discount': executive.identity.discount,
+            'model fingerprint': f'{executive.identity.fingerprint:013x}',
+        }
+        self._diagnostics_pub.publish(topics.diagnostics_message(self, level, summary, values))
+
 
 def main(args=None) -> int:
     return run(RoverPlanner, NODE_NAME, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -1,10 +1,10 @@
 """satellite_checkin: the simulated world and the satellite that reports the rover's cell every κ ticks.
 
-Each action received on rover/action is one tick of the world
-(psomdp_core.closed_loop.SimulatedWorld): the true state moves with the map's stochastic
-dynamics, and after every κ-th action the satellite publishes the rover's pose. The first
-check-in is published at start-up; it is transient-local, so a rover started later still
-receives it.
+Each command applied from rover/action is one tick of the world
+(psomdp_core.simulation.SimulatedWorld); the check-in protocol — which rover is served,
+which commands are applied, lost or dropped, when to check in — is
+psomdp_core.checkin_protocol.SatelliteLink's. The first check-in is published at
+start-up; a rover asks for one of its own on rover/checkin_request and gets it at once.
 """
 
 from __future__ import annotations
@@ -12,78 +12,149 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from std_msgs.msg import Bool, Float64, Int32
+from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 
-from psomdp_core.closed_loop import SimulatedWorld
+from psomdp_core.checkin_protocol import NO_ROVER, CheckinReport, CommandOutcome, SatelliteLink
+from psomdp_core.simulation import SimulatedWorld
 from psomdp_ros import topics
-from psomdp_ros.node_support import StartupError, declare, declare_frame_id, declare_map, run
+from psomdp_ros.node_support import (
+    StartupError,
+    declare,
+    declare_frame_id,
+    declare_map,
+    declare_peer_timeout,
+    new_session,
+    run,
+)
 
-NODE_NAME = "satellite_checkin"
+NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
 MAX_COUNT = 10**9  # largest max_ticks / episodes accepted
+LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
+DIAGNOSTICS_SECONDS = 1.0
 
 
 class SatelliteCheckin(Node):
-    """Applies the rover's commands to the true state and checks the rover in every κ ticks."""
+    """Applies the served rover's commands to the true state and checks it in every κ ticks."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.grid = declare_map(self)
         self.frame_id = declare_frame_id(self)
-        start_row = declare(
-            self, "start_row", -1, "Row of the true start cell; -1: the map's start S", integer_range=(-1, MAX_INDEX)
-        )
-        start_col = declare(
-            self, "start_col", -1, "Column of the true start cell; -1: the map's start S", integer_range=(-1, MAX_INDEX)
-        )
-        seed = declare(self, "seed", 0, "Seed of the simulated dynamics", integer_range=(0, 2**31 - 1))
-        max_ticks = declare(self, "max_ticks", 1000, "Tick limit of an episode", integer_range=(1, MAX_COUNT))
-        episodes = declare(
-            self,
-            "episodes",
-            1,
-            "Episodes to run; each after the first starts at a check-in back at the start cell. 0: no limit",
-            integer_range=(0, MAX_COUNT),
-        )
-        self.world = SimulatedWorld(
-            self.grid.model,
-            self._start_state(start_row, start_col),
-            self.grid.goal_states,
-            np.random.default_rng(seed),
-            max_ticks=max_ticks,
-            episodes=episodes,
-        )
+        peer_timeout = declare_peer_timeout(self, 'rover')
+        self.link = SatelliteLink(self._declare_world(), new_session())
+        self.rover_alive = False
+        self.checkins_published = 0
+        self._refusals_logged = set()
         self._checkin_pub = topics.publisher(self, topics.CHECKIN)
+        self._pose_pub = topics.publisher(self, topics.CHECKIN_POSE)
         self._return_pub = topics.publisher(self, topics.DISCOUNTED_RETURN)
         self._goal_pub = topics.publisher(self, topics.GOAL_REACHED)
         self._summary_pub = topics.publisher(self, topics.EPISODE_SUMMARY)
-        rover_events = SubscriptionEventCallbacks(matched=self._on_rover_matched)
-        topics.subscription(self, topics.ACTION, self._on_action, event_callbacks=rover_events)
+        self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        rover_events = SubscriptionEventCallbacks(
+            matched=self._on_rover_matched, liveliness=self._on_rover_liveliness
+        )
+        topics.subscription(
+            self, topics.ACTION, self._on_command, topics.watched(topics.ACTION, peer_timeout),
+            event_callbacks=rover_events,
+        )
+        topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request)
         self._goal_pub.publish(Bool(data=False))
-        self._publish_checkin(self.world.state)
-        self.get_logger().info(f"seed {seed}; rover starts at cell {self._cell(self.world.state)}")
+        self._publish_checkin(self.link.checkin)
+        self._heartbeat = topics.Heartbeat(self, [self._checkin_pub])
+        topics.steady_timer(self, DIAGNOSTICS_SECONDS, self._publish_diagnostics)
+        self.get_logger().info(
+            f'session {self.link.session}; rover starts at cell {self._cell(self.world.state)}'
+        )
+
+    @property
+    def world(self) -> SimulatedWorld:
+        return self.link.world
+
+    def _declare_world(self) -> SimulatedWorld:
+        integer = dict(integer_range=(-1, MAX_INDEX))
+        start_row = declare(self, 'start_row', -1, 'Row of the true start cell; -1: the map\'s start S', **integer)
+        start_col = declare(self, 'start_col', -1, 'Column of the true start cell; -1: the map\'s start S', **integer)
+        seed = declare(self, 'seed', 0, 'Seed of the simulated dynamics', integer_range=(0, 2**31 - 1))
+        max_ticks = declare(self, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT))
+        episodes = declare(
+            self, 'episodes', 1,
+            'Episodes to run; each after the first starts at a check-in back at the start cell. 0: no limit',
+            integer_range=(0, MAX_COUNT),
+        )
+        self.get_logger().info(f'seed {seed}')
+        return SimulatedWorld(
+            self.grid.model, self._start_state(start_row, start_col), self.grid.goal_states,
+            np.random.default_rng(seed), max_ticks=max_ticks, episodes=episodes,
+        )
 
     def _start_state(self, row: int, col: int) -> int:
         if (row, col) == (-1, -1):
             return self.grid.start_state
         if -1 in (row, col):
-            raise StartupError("parameters start_row and start_col: set both, or neither for the map's start")
+            raise StartupError('parameters start_row and start_col: set both, or neither for the map\'s start')
         try:
             return self.grid.state_at(row, col)
         except ValueError as error:
-            raise StartupError(f"parameters start_row, start_col: {error}") from None
+            raise StartupError(f'parameters start_row, start_col: {error}') from None
 
     def _cell(self, state: int) -> tuple:
         return tuple(int(index) for index in self.grid.cells[state])
 
-    def _on_action(self, message: Int32) -> None:
+    def _on_request(self, message: Float64MultiArray) -> None:
         try:
-            step = self.world.apply(message.data)
+            request = topics.request_of(message)
         except ValueError as error:
-            self.get_logger().warning(f"ignoring command: {error}")
+            self.get_logger().warning(f'ignoring a malformed check-in request: {error}',
+                                      throttle_duration_sec=LOG_SECONDS)
             return
+        previous = self.link.rover
+        try:
+            report = self.link.request(request)
+        except ValueError as error:
+            self._refuse(request.rover, str(error))
+            return
+        if report.rover != previous:
+            self.get_logger().info(
+                f'serving rover session {report.rover} from its command {report.follows + 1}'
+                + (f' (was session {previous})' if previous != NO_ROVER else '')
+            )
+        self._publish_checkin(report)
+
+    def _refuse(self, rover: int, problem: str) -> None:
+        if (rover, problem) not in self._refusals_logged:
+            self._refusals_logged.add((rover, problem))
+            self.get_logger().error(f'refusing rover session {rover}: it runs another model ({problem})')
+            self._publish_diagnostics()
+
+    def _on_command(self, message: Int64MultiArray) -> None:
+        try:
+            command = topics.command_of(message)
+        except ValueError as error:
+            self.get_logger().warning(f'ignoring a malformed command: {error}', throttle_duration_sec=LOG_SECONDS)
+            return
+        outcome = self.link.command(command)
+        if outcome.dropped is not None:
+            self.get_logger().warning(
+                f'dropped command {command.sequence} of rover session {command.rover} ({outcome.dropped}); '
+                f'dropped so far: {dict(self.link.dropped)}',
+                throttle_duration_sec=LOG_SECONDS,
+            )
+            return
+        if outcome.lost:
+            self.get_logger().warning(
+                f'{outcome.lost} command(s) of rover session {command.rover} never arrived before command '
+                f'{command.sequence}; lost so far: {self.link.lost_commands}',
+                throttle_duration_sec=LOG_SECONDS,
+            )
+        self._publish_step(outcome)
+
+    def _publish_step(self, outcome: CommandOutcome) -> None:
+        step = outcome.step
         self._return_pub.publish(Float64(data=self.world.discounted_return))
         if step.finished is not None:
             result = step.finished
@@ -91,30 +162,65 @@ class SatelliteCheckin(Node):
             self._goal_pub.publish(Bool(data=result.reached))
             self.get_logger().info(
                 f"episode {step.episode} {'reached the goal' if result.reached else 'hit the tick limit'} "
-                f"after {result.ticks} ticks, {result.checkins} check-ins: discounted return "
-                f"{result.discounted_return:.6f}"
+                f'after {result.ticks} ticks, {result.checkins} check-ins: discounted return '
+                f'{result.discounted_return:.6f}'
             )
         if step.new_episode:
             self._goal_pub.publish(Bool(data=False))
-        if step.checkin_state is not None:
-            self._publish_checkin(step.checkin_state)
+        if outcome.checkin is not None:
+            self._publish_checkin(outcome.checkin)
 
     def _on_rover_matched(self, info) -> None:
         if info.current_count > 1:
-            self.get_logger().warning(f"{info.current_count} publishers on {topics.ACTION}: expected one rover")
-        if info.current_count == 0 and info.current_count_change < 0 and self.world.phase:
-            self.get_logger().warning("the rover left mid-interval: checking in now for the next rover")
-            self._publish_checkin(self.world.reanchor())
+            self.get_logger().warning(f'{info.current_count} publishers on {topics.ACTION}: expected one rover')
 
-    def _publish_checkin(self, state: int) -> None:
-        self._checkin_pub.publish(
-            topics.checkin_message(self.grid, state, self.frame_id, self.get_clock().now().to_msg())
-        )
+    def _on_rover_liveliness(self, info) -> None:
+        alive = info.alive_count > 0
+        if alive == self.rover_alive:
+            return
+        self.rover_alive = alive
+        if alive:
+            self.get_logger().info('a rover is alive on the command topic')
+        else:
+            self.get_logger().warning('the rover went silent (liveliness lease expired)')
+        self._publish_diagnostics()
+
+    def _publish_checkin(self, report: CheckinReport) -> None:
+        stamp = self.get_clock().now().to_msg()
+        self._checkin_pub.publish(topics.checkin_message(self.grid, report))
+        self._pose_pub.publish(topics.pose_message(self.grid, report.state, self.frame_id, stamp))
+        self.checkins_published += 1
+
+    def _publish_diagnostics(self) -> None:
+        link = self.link
+        if self._refusals_logged:
+            level = DiagnosticStatus.ERROR
+            summary = '; '.join(sorted(f'rover session {rover}: {problem}' for rover, problem in self._refusals_logged))
+        elif link.rover == NO_ROVER:
+            level, summary = DiagnosticStatus.WARN, 'no rover has asked for a check-in'
+        elif not self.rover_alive:
+            level, summary = DiagnosticStatus.WARN, 'the rover is silent'
+        else:
+            level, summary = DiagnosticStatus.OK, f'serving rover session {link.rover}'
+        values = {
+            'session': link.session,
+            'rover session': link.rover,
+            'last applied command': link.last_applied,
+            'commands applied': self.world.total_ticks,
+            'commands lost': link.lost_commands,
+            **{f'commands dropped: {reason}': count for reason, count in sorted(link.dropped.items())},
+            'check-ins published': self.checkins_published,
+            'map': self.grid.name,
+            'kappa': link.identity.kappa,
+            'discount': link.identity.discount,
+            'model fingerprint': f'{link.identity.fingerprint:013x}',
+        }
+        self._diagnostics_pub.publish(topics.diagnostics_message(self, level, summary, values))
 
 
 def main(args=None) -> int:
     return run(SatelliteCheckin, NODE_NAME, args)
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

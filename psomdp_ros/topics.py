@@ -1,11 +1,16 @@
 """Topic names, QoS profiles and message conversions shared by the psomdp_ros nodes.
 
-Names are relative, so both nodes follow a namespace remap (``--ros-args -r __ns:=/rover1``).
-Commands and check-ins are reliable; map-like state (grids, value and belief vectors, the
-goal flag, the dilatory count) is transient-local so late subscribers such as RViz get the
-latest message, and so are the last 100 episode summaries. The check-in is transient-local
-with depth 1 as well: a rover that starts after the satellite still receives the check-in
-it has to start from.
+Names are relative, so both nodes follow a namespace remap (``--ros-args -r __ns:=/rover1``),
+except ``/diagnostics``, the ROS convention. Commands, check-in requests and check-ins are
+reliable; map-like state (grids, value and belief vectors, the goal flag, the dilatory
+count) is transient-local so late subscribers such as RViz get the latest message, and so
+are the last 100 episode summaries. The check-in is transient-local with depth 1 as well.
+
+The protocol messages (:mod:`psomdp_core.checkin_protocol`) are numeric arrays with one
+layout dimension whose label lists their fields. Commands and check-ins are published
+with liveliness ``MANUAL_BY_TOPIC`` asserted by a steady-clock heartbeat
+(:class:`Heartbeat`): a subscriber that requests a lease (:func:`watched`) hears of a
+dead or stalled peer when the lease runs out.
 """
 
 from __future__ import annotations
@@ -13,16 +18,29 @@ from __future__ import annotations
 from typing import Callable, Dict, Sequence
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Bool, Float64, Float64MultiArray, Int32, Int32MultiArray, MultiArrayDimension, UInt32
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSLivelinessPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import (
+    Bool,
+    Float64,
+    Float64MultiArray,
+    Int32MultiArray,
+    Int64MultiArray,
+    MultiArrayDimension,
+    UInt32,
+)
 
+from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
 from psomdp_core.gridworld import GridWorld
 from psomdp_core.simulation import EpisodeResult
 
 ACTION = "rover/action"
+CHECKIN_REQUEST = "rover/checkin_request"
 PLAN = "rover/plan"
 BELIEF = "rover/belief"
 BELIEF_PROBABILITIES = "rover/belief_probabilities"
@@ -30,6 +48,8 @@ VALUE_MAP = "rover/value_map"
 VALUES = "rover/values"
 DILATORY_TICKS = "rover/dilatory_ticks"
 CHECKIN = "satellite/checkin"
+CHECKIN_POSE = "satellite/checkin_pose"
+DIAGNOSTICS = "/diagnostics"
 DISCOUNTED_RETURN = "satellite/discounted_return"
 GOAL_REACHED = "satellite/goal_reached"
 EPISODE_SUMMARY = "satellite/episode_summary"
@@ -42,37 +62,85 @@ def reliable_qos(depth: int, durability: DurabilityPolicy) -> QoSProfile:
     )
 
 
-COMMAND_QOS = reliable_qos(100, DurabilityPolicy.VOLATILE)
+OFFERED_LEASE_SECONDS = 0.25  # liveliness lease the heartbeat keeps; a watcher may request any longer one
+HEARTBEAT_SECONDS = OFFERED_LEASE_SECONDS / 5
+
+
+def alive_qos(qos: QoSProfile, lease_seconds: float) -> QoSProfile:
+    """``qos`` with liveliness asserted by the publisher (MANUAL_BY_TOPIC) and this lease."""
+    return QoSProfile(
+        history=qos.history, depth=qos.depth, reliability=qos.reliability, durability=qos.durability,
+        liveliness=QoSLivelinessPolicy.MANUAL_BY_TOPIC,
+        liveliness_lease_duration=Duration(seconds=lease_seconds),
+    )
+
+
+COMMAND_QOS = alive_qos(reliable_qos(100, DurabilityPolicy.VOLATILE), OFFERED_LEASE_SECONDS)
+REQUEST_QOS = reliable_qos(10, DurabilityPolicy.VOLATILE)
 STREAM_QOS = reliable_qos(100, DurabilityPolicy.VOLATILE)
-CHECKIN_QOS = reliable_qos(1, DurabilityPolicy.TRANSIENT_LOCAL)
+CHECKIN_QOS = alive_qos(reliable_qos(1, DurabilityPolicy.TRANSIENT_LOCAL), OFFERED_LEASE_SECONDS)
 LATCHED_QOS = reliable_qos(1, DurabilityPolicy.TRANSIENT_LOCAL)
 SUMMARY_QOS = reliable_qos(100, DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = reliable_qos(10, DurabilityPolicy.VOLATILE)
 
 # Message type and QoS of every topic: publishers and subscribers take both from here.
 SPECS = {
-    ACTION: (Int32, COMMAND_QOS),
-    PLAN: (Int32MultiArray, COMMAND_QOS),
+    ACTION: (Int64MultiArray, COMMAND_QOS),
+    CHECKIN_REQUEST: (Float64MultiArray, REQUEST_QOS),
+    PLAN: (Int32MultiArray, STREAM_QOS),
     BELIEF: (OccupancyGrid, LATCHED_QOS),
     BELIEF_PROBABILITIES: (Float64MultiArray, LATCHED_QOS),
     VALUE_MAP: (OccupancyGrid, LATCHED_QOS),
     VALUES: (Float64MultiArray, LATCHED_QOS),
     DILATORY_TICKS: (UInt32, LATCHED_QOS),
-    CHECKIN: (PoseStamped, CHECKIN_QOS),
+    CHECKIN: (Float64MultiArray, CHECKIN_QOS),
+    CHECKIN_POSE: (PoseStamped, LATCHED_QOS),
+    DIAGNOSTICS: (DiagnosticArray, DIAGNOSTICS_QOS),
     DISCOUNTED_RETURN: (Float64, STREAM_QOS),
     GOAL_REACHED: (Bool, LATCHED_QOS),
     EPISODE_SUMMARY: (Float64MultiArray, SUMMARY_QOS),
 }
 
 
-def publisher(node: Node, topic: str):
+def publisher(node: Node, topic: str, **kwargs):
+    """A publisher with the topic's type and QoS."""
     message_type, qos = SPECS[topic]
-    return node.create_publisher(message_type, topic, qos)
+    return node.create_publisher(message_type, topic, qos, **kwargs)
 
 
 def subscription(node: Node, topic: str, callback: Callable, qos: QoSProfile = None, **kwargs):
     """A subscription with the topic's type and QoS (or ``qos``, which must be compatible)."""
     message_type, default_qos = SPECS[topic]
     return node.create_subscription(message_type, topic, callback, qos or default_qos, **kwargs)
+
+
+def watched(topic: str, timeout_seconds: float) -> QoSProfile:
+    """The topic's QoS for a subscriber that hears of a silent publisher after ``timeout_seconds``."""
+    if not timeout_seconds >= OFFERED_LEASE_SECONDS:
+        raise ValueError(f"a liveliness timeout must be at least {OFFERED_LEASE_SECONDS} s, got {timeout_seconds}")
+    return alive_qos(SPECS[topic][1], timeout_seconds)
+
+
+class Heartbeat:
+    """Asserts the liveliness of ``publishers`` every HEARTBEAT_SECONDS of steady (wall) time.
+
+    Liveliness leases are wall-clock in DDS, also under simulated time; a node whose
+    executor stops (a crash, a stall) stops asserting, and its watchers hear of it.
+    """
+
+    def __init__(self, node: Node, publishers: Sequence) -> None:
+        self._publishers = list(publishers)
+        self.timer = node.create_timer(HEARTBEAT_SECONDS, self.beat, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.beat()
+
+    def beat(self) -> None:
+        for publisher in self._publishers:
+            publisher.assert_liveliness()
+
+
+def steady_timer(node: Node, seconds: float, callback: Callable):
+    """A timer on the steady clock (wall time, also under use_sim_time)."""
+    return node.create_timer(seconds, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 PLAN_LABEL = "step"
@@ -112,6 +180,106 @@ def summary_fields(message: Float64MultiArray) -> Dict[str, float]:
     return dict(zip(SUMMARY_FIELDS, message.data))
 
 
+COMMAND_FIELDS = ("rover", "sequence", "action")
+IDENTITY_FIELDS = ("kappa", "discount", "fingerprint")
+REQUEST_FIELDS = ("rover", "next_sequence", *IDENTITY_FIELDS)
+CHECKIN_FIELDS = ("satellite", "checkin", "rover", "follows", "lost_commands", "row", "col", *IDENTITY_FIELDS)
+
+
+def _record_message(message_type, fields: Sequence[str], values: Sequence):
+    message = message_type(data=list(values))
+    message.layout.dim.append(_layout_dimension(",".join(fields), len(fields)))
+    return message
+
+
+def _record_fields(message, fields: Sequence[str]) -> Dict[str, float]:
+    """The fields of a protocol message by name; ValueError unless its layout lists exactly ``fields``."""
+    label = ",".join(fields)
+    labels = [dim.label for dim in message.layout.dim]
+    if labels != [label] or len(message.data) != len(fields):
+        raise ValueError(f"expected {len(fields)} values labelled {label!r}, got {len(message.data)} labelled {labels}")
+    values = dict(zip(fields, message.data))
+    if not all(np.isfinite(value) for value in values.values()):
+        raise ValueError("non-finite field")
+    return values
+
+
+def _integer(value: float, name: str) -> int:
+    if value != int(value):
+        raise ValueError(f"{name} must be an integer, got {value}")
+    return int(value)
+
+
+def command_message(command: Command) -> Int64MultiArray:
+    return _record_message(Int64MultiArray, COMMAND_FIELDS, [command.rover, command.sequence, command.action])
+
+
+def command_of(message: Int64MultiArray) -> Command:
+    """The command a message carries; ValueError for a malformed one."""
+    return Command(**{name: int(value) for name, value in _record_fields(message, COMMAND_FIELDS).items()})
+
+
+def _identity_values(identity: ModelIdentity) -> list:
+    return [float(identity.kappa), identity.discount, float(identity.fingerprint)]
+
+
+def _identity_of(fields: dict) -> ModelIdentity:
+    return ModelIdentity(
+        kappa=_integer(fields["kappa"], "kappa"), discount=fields["discount"],
+        fingerprint=_integer(fields["fingerprint"], "fingerprint"),
+    )
+
+
+def request_message(request: CheckinRequest) -> Float64MultiArray:
+    values = [float(request.rover), float(request.next_sequence), *_identity_values(request.identity)]
+    return _record_message(Float64MultiArray, REQUEST_FIELDS, values)
+
+
+def request_of(message: Float64MultiArray) -> CheckinRequest:
+    """The check-in request a message carries; ValueError for a malformed one."""
+    fields = _record_fields(message, REQUEST_FIELDS)
+    return CheckinRequest(
+        rover=_integer(fields["rover"], "rover"), next_sequence=_integer(fields["next_sequence"], "next_sequence"),
+        identity=_identity_of(fields),
+    )
+
+
+def checkin_message(grid: GridWorld, report: CheckinReport) -> Float64MultiArray:
+    """A check-in: the protocol fields and the observed cell (row, col) of ``report.state``."""
+    row, col = (float(index) for index in grid.cells[report.state])
+    values = [report.satellite, report.index, report.rover, report.follows, report.lost_commands, row, col]
+    return _record_message(Float64MultiArray, CHECKIN_FIELDS, [*map(float, values), *_identity_values(report.identity)])
+
+
+def checkin_of(message: Float64MultiArray, grid: GridWorld) -> CheckinReport:
+    """The check-in a message carries, its cell mapped to a state of ``grid`` (None if it is none).
+
+    ValueError for a malformed message.
+    """
+    fields = _record_fields(message, CHECKIN_FIELDS)
+    integers = {name: _integer(fields[name], name) for name in CHECKIN_FIELDS[:7]}
+    try:
+        state = grid.state_at(integers["row"], integers["col"])
+    except ValueError:
+        state = None
+    return CheckinReport(
+        satellite=integers["satellite"], index=integers["checkin"], rover=integers["rover"],
+        follows=integers["follows"], lost_commands=integers["lost_commands"], identity=_identity_of(fields),
+        state=state,
+    )
+
+
+def diagnostics_message(node: Node, level: bytes, message: str, values: Dict[str, object]) -> DiagnosticArray:
+    """The node's status for /diagnostics (what rqt_robot_monitor shows): one DiagnosticStatus."""
+    status = DiagnosticStatus(
+        level=level, name=f"psomdp: {node.get_name()}", message=message, hardware_id=node.get_fully_qualified_name(),
+        values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
+    )
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array
+
+
 def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp) -> OccupancyGrid:
     """A per-state quantity in [0, 1] as an RViz-ready grid: 0–100 per cell, -1 on obstacles.
 
@@ -133,7 +301,7 @@ def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp)
     return message
 
 
-def checkin_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamped:
+def pose_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamped:
     """The pose of ``state``'s cell centre in metres."""
     message = PoseStamped()
     message.header.frame_id = frame_id

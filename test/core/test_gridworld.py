@@ -172,7 +172,7 @@ def test_states_are_free_cells_in_row_major_order(rover_4x7):
 
 
 def test_noop_keeps_every_cell_in_place(rover_4x7):
-    assert rover_4x7.model.noop == GridWorld.noop_action == NOOP
+    assert rover_4x7.model.noop == NOOP
     np.testing.assert_array_equal(rover_4x7.model.transitions[NOOP].toarray(), np.eye(24))
     free = np.setdiff1d(np.arange(24), rover_4x7.goal_states)
     np.testing.assert_array_equal(rover_4x7.model.rewards[free, NOOP], 0.0)

@@ -39,11 +39,11 @@ def solution_for(model, error_bound: float = 1e-9) -> Solution:
 def assert_same_policy(loaded: Policy, saved: Policy) -> None:
     np.testing.assert_array_equal(loaded.values, saved.values)
     np.testing.assert_array_equal(loaded.plans, saved.plans)
-    assert (loaded.kappa, loaded.discount, loaded.solver, loaded.bound_gap, loaded.fingerprint) == (
+    assert (loaded.kappa, loaded.discount, loaded.solver, loaded.error_bound, loaded.fingerprint) == (
         saved.kappa,
         saved.discount,
         saved.solver,
-        saved.bound_gap,
+        saved.error_bound,
         saved.fingerprint,
     )
     if saved.cells is None:
@@ -54,7 +54,7 @@ def assert_same_policy(loaded: Policy, saved: Policy) -> None:
 
 def test_policy_from_solution_records_the_model(world):
     policy = policy_from_solution(world.model, solution_for(world.model, 2e-7), cells=world.cells)
-    assert (policy.kappa, policy.discount, policy.solver, policy.bound_gap) == (2, 0.95, "test", 2e-7)
+    assert (policy.kappa, policy.discount, policy.solver, policy.error_bound) == (2, 0.95, "test", 2e-7)
     assert policy.fingerprint == world.model.fingerprint()
     assert policy.plans.shape == (24, 2)
 
@@ -78,8 +78,24 @@ def test_file_keys(tmp_path, world):
     path = tmp_path / "policy.npz"
     save_policy(path, policy_from_solution(world.model, solution_for(world.model), cells=world.cells))
     with np.load(path) as archive:
-        assert set(archive.files) == {"values", "policy", "kappa", "discount", "solver", "bound_gap", "fingerprint", "cells"}
-        assert archive["policy"].shape == (24, 2) and archive["policy"].dtype.kind == "i"
+        assert set(archive.files) == {"values", "plans", "kappa", "discount", "solver", "error_bound", "fingerprint",
+                                      "cells"}
+        assert archive["plans"].shape == (24, 2) and archive["plans"].dtype.kind == "i"
+
+
+def test_files_with_the_old_keys_still_load(tmp_path, world):
+    path = tmp_path / "policy.npz"
+    saved = policy_from_solution(world.model, solution_for(world.model, 0.25), cells=world.cells)
+    save_policy(path, saved)
+    with np.load(path) as archive:
+        arrays = dict(archive)
+    arrays["policy"], arrays["bound_gap"] = arrays.pop("plans"), arrays.pop("error_bound")
+    np.savez(path, **arrays)
+    assert_same_policy(load_policy(path, world.model), saved)
+    arrays["plans"] = arrays["policy"]
+    np.savez(path, **arrays)
+    with pytest.raises(PolicyMismatchError, match="both old and new keys"):
+        load_policy(path)
 
 
 def test_save_replaces_atomically_and_leaves_no_temporary_files(tmp_path, world):
@@ -88,7 +104,7 @@ def test_save_replaces_atomically_and_leaves_no_temporary_files(tmp_path, world)
     save_policy(path, first)
     second = policy_from_solution(world.model, solution_for(world.model, 0.5))
     save_policy(path, second)
-    assert load_policy(path).bound_gap == 0.5
+    assert load_policy(path).error_bound == 0.5
     assert os.listdir(tmp_path) == ["policy.npz"]
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
 
@@ -104,7 +120,7 @@ def test_failed_save_keeps_the_old_file_and_cleans_up(tmp_path, world, monkeypat
     with pytest.raises(OSError, match="disk full"):
         save_policy(path, policy_from_solution(world.model, solution_for(world.model, 0.5)))
     assert os.listdir(tmp_path) == ["policy.npz"]
-    assert load_policy(path).bound_gap == 1e-9
+    assert load_policy(path).error_bound == 1e-9
 
 
 @pytest.mark.parametrize(
@@ -150,11 +166,11 @@ def test_plans_must_be_full_kappa_sequences(world):
 def good_arrays(world) -> dict:
     return dict(
         values=np.zeros(24),
-        policy=np.zeros((24, 2), dtype=np.int64),
+        plans=np.zeros((24, 2), dtype=np.int64),
         kappa=np.int64(2),
         discount=np.float64(0.95),
         solver=np.str_("test"),
-        bound_gap=np.float64(0.0),
+        error_bound=np.float64(0.0),
         fingerprint=np.str_(world.model.fingerprint()),
     )
 
@@ -165,9 +181,16 @@ def good_arrays(world) -> dict:
         ({"values": None}, r"missing key\(s\) in the policy archive: values"),
         ({"extra": np.zeros(1)}, r"unknown key\(s\) in the policy archive: extra"),
         ({"values": np.zeros((24, 1))}, r"values must be a 1-d float array, got float64 array of shape \(24, 1\)"),
-        ({"policy": np.zeros((24, 3), dtype=int)}, r"policy must be non-negative action indices of shape \(S, kappa\) = \(24, 2\)"),
-        ({"policy": -np.ones((24, 2), dtype=int)}, "policy must be non-negative action indices"),
-        ({"policy": np.zeros((24, 2))}, r"policy must be .*, got float64 array of shape \(24, 2\)"),
+        ({"plans": np.zeros((24, 3), dtype=int)}, r"plans must be non-negative action indices of shape \(S, kappa\) = \(24, 2\)"),
+        ({"plans": -np.ones((24, 2), dtype=int)}, "plans must be non-negative action indices"),
+        ({"plans": np.zeros((24, 2))}, r"plans must be .*, got float64 array of shape \(24, 2\)"),
+        ({"plans": np.full((24, 2), 9)}, r"plans must hold actions in \[0, 5\), got 9"),
+        ({"values": np.r_[np.zeros(23), np.nan]}, "values must be finite, got nan at state 23"),
+        ({"values": np.r_[np.inf, np.zeros(23)]}, "values must be finite, got inf at state 0"),
+        ({"error_bound": np.float64(np.nan)}, "error_bound must be a finite number >= 0, got nan"),
+        ({"error_bound": np.float64(-1.0)}, "error_bound must be a finite number >= 0"),
+        ({"kappa": np.int64(0)}, "kappa must be a positive integer, got 0"),
+        ({"discount": np.float64(1.5)}, r"discount must lie in \[0, 1\), got 1.5"),
         ({"kappa": np.float64(2.0)}, "kappa must be a single integer"),
         ({"solver": np.int64(1)}, "solver must be a single string"),
         ({"cells": np.zeros((24, 3), dtype=int)}, r"cells must be integers of shape \(S, 2\) = \(24, 2\), got shape \(24, 3\)"),

@@ -1,19 +1,24 @@
-"""Sampling the dynamics and running κ-step plans open loop between check-ins."""
+"""psomdp_core.simulation: sampling the dynamics, episodes open loop and one action at a time."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import math
+
 import numpy as np
 import pytest
 
 import reference as ref
-from common import MAPS_DIRECTORY
-from psomdp_core.gridworld import load_map
+from common import MAPS_DIRECTORY, Z_99
+from psomdp_core import NaiveSolver, solve
+from psomdp_core.gridworld import NOOP_ACTION, load_map
 from psomdp_core.model import PSOMDP
 from psomdp_core.simulation import (
     EpisodeResult,
+    SimulatedWorld,
     TransitionSampler,
+    absorbing_values,
     monte_carlo_returns,
     run_episode,
     sample_next_state,
@@ -128,9 +133,9 @@ STAY = np.zeros((3, 2), dtype=int)
         (lambda m, rng: run_episode(m, np.zeros((3, 2)), 0, rng, 5), "plans must be integer actions .* got float64"),
         (lambda m, rng: run_episode(m, np.full((3, 2), 2), 0, rng, 5), r"plan action must lie in \[0, 2\), got 2"),
         (lambda m, rng: run_episode(m, STAY, 3, rng, 5), r"start_state must lie in \[0, 3\), got 3"),
-        (lambda m, rng: run_episode(m, STAY, 0, rng, -1), "max_ticks must be a non-negative integer, got -1"),
+        (lambda m, rng: run_episode(m, STAY, 0, rng, -1), "max_ticks must be an integer >= 0, got -1"),
         (lambda m, rng: run_episode(m, STAY, 0, rng, 5, goal_states=[7]), r"goal state must lie in \[0, 3\), got 7"),
-        (lambda m, rng: monte_carlo_returns(m, STAY, 0, rng, 0, 5), "episodes must be a positive integer, got 0"),
+        (lambda m, rng: monte_carlo_returns(m, STAY, 0, rng, 0, 5), "episodes must be an integer >= 1, got 0"),
         (lambda m, rng: sample_next_state(m, 1.5, 0, rng), "state must be an integer index, got float64"),
         (lambda m, rng: sample_next_state(m, 0, -1, rng), r"action must lie in \[0, 2\), got -1"),
         (lambda m, rng: step_reward(m, 4, 0), r"state must lie in \[0, 3\), got 4"),
@@ -139,3 +144,82 @@ STAY = np.zeros((3, 2), dtype=int)
 def test_bad_arguments_are_refused(call, message):
     with pytest.raises(ValueError, match=message):
         call(corridor(2), np.random.default_rng(SEED))
+
+
+@pytest.fixture(scope="module")
+def small():
+    """rover_4x7 at κ=4 and its exact policy."""
+    grid = load_map(MAPS / "rover_4x7.yaml", kappa=4)
+    return grid, solve(NaiveSolver(), grid.model)
+
+
+def test_goal_tail_is_the_exact_absorbing_value(small):
+    grid, _ = small
+    values = absorbing_values(grid.model)
+    assert np.allclose(values[grid.goal_states], 100.0 / (1.0 - grid.model.discount))
+    others = np.setdiff1d(np.arange(grid.model.num_states), grid.goal_states)
+    assert np.isnan(values[others]).all()
+
+
+def test_world_checks_in_every_kappa_ticks_and_accounts_the_return(small):
+    grid, solution = small
+    model = grid.model
+    world = SimulatedWorld(model, grid.start_state, grid.goal_states, np.random.default_rng(3), max_ticks=500)
+    plan_state, total, weight, checkin_ticks, result = world.state, 0.0, 1.0, [0], None
+    for tick in range(200):
+        action = int(solution.plans[plan_state][tick % model.kappa])
+        if result is None:
+            total += weight * model.rewards[world.state, action]
+            weight *= model.discount
+        step = world.apply(action)
+        if step.finished is not None:
+            result = step.finished
+            total += weight * 100.0 / (1.0 - model.discount)
+        if step.checkin_state is not None:
+            checkin_ticks.append(tick + 1)
+            plan_state = step.checkin_state
+    assert checkin_ticks == list(range(0, 201, model.kappa))
+    assert result.reached and world.goal_reached
+    assert result.checkins == math.ceil(result.ticks / model.kappa)
+    assert result.discounted_return == pytest.approx(total, rel=1e-12)
+
+
+def test_world_starts_the_next_episode_at_a_check_in_and_truncates_at_max_ticks(small):
+    grid, _ = small
+    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0),
+                           max_ticks=6, episodes=2)
+    steps = [world.apply(NOOP_ACTION) for _ in range(16)]
+    finished = [(tick, step.episode, step.finished) for tick, step in enumerate(steps, 1) if step.finished]
+    assert [(tick, episode) for tick, episode, _ in finished] == [(6, 0), (14, 1)]
+    assert all(result.ticks == 6 and not result.reached and result.discounted_return == 0.0
+               for _, _, result in finished)
+    assert [tick for tick, step in enumerate(steps, 1) if step.new_episode] == [8]
+    assert world.finished_episodes == 2 and world.episode_index == 1
+
+
+def test_reanchor_restarts_the_schedule(small):
+    grid, _ = small
+    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=50)
+    world.apply(NOOP_ACTION)
+    assert world.reanchor() == grid.start_state and world.phase == 0
+    steps = [world.apply(NOOP_ACTION) for _ in range(4)]
+    assert [step.checkin_state is not None for step in steps] == [False, False, False, True]
+    assert world.checkins_published == 3
+
+
+def test_open_loop_episodes_add_the_exact_goal_tail(small):
+    grid, solution = small
+    model = grid.model
+    returns = monte_carlo_returns(model, solution.plans, grid.start_state, np.random.default_rng(SEED), 2000, 600,
+                                  goal_states=grid.goal_states)
+    half_width = Z_99 * returns.std(ddof=1) / math.sqrt(returns.size)
+    assert abs(returns.mean() - solution.values[grid.start_state]) <= half_width  # no truncation bias
+
+
+def test_bad_world_arguments_are_rejected(small):
+    grid, _ = small
+    with pytest.raises(ValueError, match="max_ticks"):
+        SimulatedWorld(grid.model, 0, grid.goal_states, np.random.default_rng(0), max_ticks=0)
+    world = SimulatedWorld(grid.model, 0, grid.goal_states, np.random.default_rng(0), max_ticks=5)
+    with pytest.raises(ValueError, match="action"):
+        world.apply(grid.model.num_actions)

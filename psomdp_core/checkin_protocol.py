@@ -1,0 +1,191 @@
+"""The check-in protocol between rover and satellite, without ROS: records and the satellite's end.
+
+Every node run is a *session*, a random positive integer drawn at start-up, so a restarted
+node is a new session and everything addressed to its predecessor can be told apart.
+
+* The rover numbers its commands 0, 1, 2, … (:class:`Command`) and acts only on a
+  check-in that names its own session. Until it has one it sends a
+  :class:`CheckinRequest` (its session, the sequence number of its next command, the model
+  it runs) and issues nothing.
+* A :class:`CheckinReport` is one observation of the rover's cell: the satellite's
+  session and its check-in number, the rover session whose commands the satellite applies,
+  ``follows`` — the sequence number of the last command applied before the observation —
+  how many of that rover's commands never arrived, and the model the satellite runs
+  (κ, γ and the fingerprint of T, R, γ). With ``follows`` the rover knows exactly which of
+  its commands come after the observation, whatever was lost, duplicated or delayed.
+* :class:`SatelliteLink` is the satellite's end (the rover's is
+  :class:`psomdp_core.executive.RoverExecutive`): it applies the commands of the rover it
+  serves in sequence order to a :class:`psomdp_core.simulation.SimulatedWorld`, counts
+  gaps as lost and drops duplicates, late arrivals and other sessions' commands; it checks
+  the rover in every κ applied commands (Definition 1) and at once for a rover that asks.
+
+The check-in times follow Definition 1 in commands applied: the world advances one tick
+per command it receives.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import List, Optional
+
+from psomdp_core.model import PSOMDP
+from psomdp_core.simulation import SimulatedWorld, WorldStep
+
+NO_ROVER = 0  # the rover session of a check-in that follows no rover's commands
+NO_COMMAND = -1  # ``follows`` before any command of the rover was applied
+FINGERPRINT_DIGITS = 13  # hex digits of the fingerprint carried in messages: 52 bits, exact in a double
+
+# Why a message was not used; the counters of both ends are keyed by these.
+DUPLICATE = 'duplicate'  # a check-in or command already handled (or older than one handled)
+OTHER_SESSION = 'other session'  # addressed to, or sent by, another session than the current one
+MISMATCH = 'model mismatch'  # sent by a node that runs another map, κ or γ
+INVALID = 'invalid'  # a cell outside the map, an action out of range, a command never issued
+
+
+@dataclass(frozen=True)
+class ModelIdentity:
+    """What both nodes must agree on: κ, γ and the model fingerprint (T, R, γ), shortened."""
+
+    kappa: int
+    discount: float
+    fingerprint: int
+
+    @classmethod
+    def of(cls, model: PSOMDP) -> 'ModelIdentity':
+        return cls(model.kappa, model.discount, int(model.fingerprint()[:FINGERPRINT_DIGITS], 16))
+
+    def differences(self, other: 'ModelIdentity') -> List[str]:
+        """What differs between this (here) and ``other`` (the peer), one phrase each."""
+        differences = []
+        if other.kappa != self.kappa:
+            differences.append(f'kappa {other.kappa} there, {self.kappa} here')
+        if other.discount != self.discount:
+            differences.append(f'discount {other.discount} there, {self.discount} here')
+        if other.fingerprint != self.fingerprint:
+            differences.append(
+                f'model fingerprint {other.fingerprint:013x} there, {self.fingerprint:013x} here '
+                '(another map, rewards or discount)'
+            )
+        return differences
+
+
+@dataclass(frozen=True)
+class Command:
+    """Command ``sequence`` of rover session ``rover``: one action, one tick of the world."""
+
+    rover: int
+    sequence: int
+    action: int
+
+
+@dataclass(frozen=True)
+class CheckinRequest:
+    """A rover without a check-in of its own asks for one; ``next_sequence`` is its next command."""
+
+    rover: int
+    next_sequence: int
+    identity: ModelIdentity
+
+
+@dataclass(frozen=True)
+class CheckinReport:
+    """One observation of the rover: ``state`` after command ``follows`` of session ``rover``.
+
+    ``state`` is None when the reported cell is not a state of the receiver's map.
+    """
+
+    satellite: int
+    index: int
+    rover: int
+    follows: int
+    lost_commands: int
+    identity: ModelIdentity
+    state: Optional[int]
+
+
+@dataclass(frozen=True)
+class CommandOutcome:
+    """What the satellite did with a command: applied it (``step``) or dropped it (``dropped``).
+
+    ``lost`` counts the commands of the rover skipped by this one (sequence gaps);
+    ``checkin`` is the check-in to publish after it, if one is due.
+    """
+
+    step: Optional[WorldStep] = None
+    checkin: Optional[CheckinReport] = None
+    dropped: Optional[str] = None
+    lost: int = 0
+
+
+class SatelliteLink:
+    """The satellite's end of the protocol over one simulated world.
+
+    ``rover`` is the session served (NO_ROVER until a rover asks), ``last_applied`` the
+    sequence number of its last handled command (applied, or dropped as invalid), ``lost_commands`` how many of its
+    commands never arrived, ``dropped`` the commands not applied, by reason, and
+    ``checkin`` the latest check-in.
+    """
+
+    def __init__(self, world: SimulatedWorld, session: int) -> None:
+        if session <= NO_ROVER:
+            raise ValueError(f'session must be a positive integer, got {session!r}')
+        self.world = world
+        self.session = session
+        self.identity = ModelIdentity.of(world.model)
+        self.rover = NO_ROVER
+        self.last_applied = NO_COMMAND
+        self.lost_commands = 0
+        self.dropped: Counter = Counter()
+        self.checkin = self._report(index=0)
+
+    def _report(self, index: int) -> CheckinReport:
+        return CheckinReport(
+            satellite=self.session, index=index, rover=self.rover, follows=self.last_applied,
+            lost_commands=self.lost_commands, identity=self.identity, state=self.world.state,
+        )
+
+    def _check_in(self) -> CheckinReport:
+        self.checkin = self._report(self.checkin.index + 1)
+        return self.checkin
+
+    def request(self, request: CheckinRequest) -> CheckinReport:
+        """The check-in that answers ``request``: a new one that serves its rover from now on.
+
+        A repeated request (its rover already served, nothing applied since) gets the same
+        check-in again. ValueError naming the differences when the rover runs another model.
+        """
+        differences = self.identity.differences(request.identity)
+        if differences:
+            raise ValueError('; '.join(differences))
+        if request.next_sequence < 0:
+            raise ValueError(f'next_sequence must be >= 0, got {request.next_sequence}')
+        if request.rover == self.rover and self.checkin.rover == self.rover and (
+            self.checkin.follows == request.next_sequence - 1
+        ):
+            return self.checkin
+        self.rover = request.rover
+        self.last_applied = request.next_sequence - 1
+        self.lost_commands = 0
+        self.world.reanchor()
+        return self._check_in()
+
+    def command(self, command: Command) -> CommandOutcome:
+        """Apply ``command`` if it is the served rover's and newer than the last applied one."""
+        if command.rover != self.rover or self.rover == NO_ROVER:
+            return self._drop(OTHER_SESSION)
+        if command.sequence <= self.last_applied:
+            return self._drop(DUPLICATE)
+        lost = command.sequence - self.last_applied - 1
+        self.lost_commands += lost
+        self.last_applied = command.sequence  # handled: a later copy is a duplicate
+        if not 0 <= command.action < self.world.model.num_actions:
+            return self._drop(INVALID, lost)
+        step = self.world.apply(command.action)
+        checkin = self._check_in() if step.checkin_state is not None else None
+        return CommandOutcome(step=step, checkin=checkin, lost=lost)
+
+    def _drop(self, reason: str, lost: int = 0) -> CommandOutcome:
+        self.dropped[reason] += 1
+        return CommandOutcome(dropped=reason, lost=lost)
+

@@ -1,0 +1,86 @@
+"""psomdp_core.checkin_protocol: the satellite's end — served rover, sequence order, losses, schedule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common import MAPS_DIRECTORY
+from psomdp_core.checkin_protocol import (
+    DUPLICATE,
+    INVALID,
+    NO_COMMAND,
+    NO_ROVER,
+    OTHER_SESSION,
+    CheckinRequest,
+    Command,
+    ModelIdentity,
+    SatelliteLink,
+)
+from psomdp_core.gridworld import NOOP_ACTION, load_map
+from psomdp_core.simulation import SimulatedWorld
+
+ROVER, SATELLITE = 3, 5
+
+
+@pytest.fixture
+def link():
+    grid = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=3)
+    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=100)
+    return SatelliteLink(world, SATELLITE)
+
+
+def request(link, rover=ROVER, next_sequence=0, identity=None):
+    return link.request(CheckinRequest(rover, next_sequence, identity or link.identity))
+
+
+def test_the_first_check_in_follows_no_rover_and_a_request_starts_serving_one(link):
+    assert (link.checkin.index, link.checkin.rover, link.checkin.follows) == (0, NO_ROVER, NO_COMMAND)
+    assert link.command(Command(ROVER, 0, NOOP_ACTION)).dropped == OTHER_SESSION  # nobody asked yet
+    answer = request(link, next_sequence=4)
+    assert (answer.satellite, answer.index, answer.rover, answer.follows) == (SATELLITE, 1, ROVER, 3)
+    assert answer.state == link.world.state
+    assert request(link, next_sequence=4) is answer  # a repeated request: the same check-in again
+    assert link.world.total_ticks == 0
+
+
+def test_commands_apply_in_sequence_order_with_a_check_in_every_kappa(link):
+    request(link)
+    checkins = [link.command(Command(ROVER, sequence, NOOP_ACTION)).checkin for sequence in range(7)]
+    assert [checkin.follows for checkin in checkins if checkin is not None] == [2, 5]
+    assert [checkin.index for checkin in checkins if checkin is not None] == [2, 3]
+    assert link.world.total_ticks == 7 and link.last_applied == 6
+
+
+def test_gaps_are_lost_and_duplicates_late_arrivals_and_strangers_are_dropped(link):
+    request(link)
+    link.command(Command(ROVER, 0, NOOP_ACTION))
+    outcome = link.command(Command(ROVER, 3, NOOP_ACTION))  # 1 and 2 never arrived
+    assert outcome.lost == 2 and outcome.step is not None and link.lost_commands == 2
+    assert link.command(Command(ROVER, 3, NOOP_ACTION)).dropped == DUPLICATE
+    assert link.command(Command(ROVER, 2, NOOP_ACTION)).dropped == DUPLICATE  # arrived after 3
+    assert link.command(Command(ROVER + 1, 4, NOOP_ACTION)).dropped == OTHER_SESSION
+    assert link.command(Command(ROVER, 4, 99)).dropped == INVALID
+    assert link.dropped == {DUPLICATE: 2, OTHER_SESSION: 1, INVALID: 1}
+    checkin = link.command(Command(ROVER, 5, NOOP_ACTION)).checkin  # the third command applied
+    assert checkin.follows == 5 and checkin.lost_commands == 2
+    assert link.world.total_ticks == 3
+
+
+def test_a_new_rover_session_takes_over_and_the_old_ones_commands_are_dropped(link):
+    request(link)
+    link.command(Command(ROVER, 0, NOOP_ACTION))
+    answer = request(link, rover=ROVER + 1)
+    assert (answer.rover, answer.follows, answer.index) == (ROVER + 1, NO_COMMAND, 2)
+    assert link.world.phase == 0  # the schedule restarts at the extra check-in
+    assert link.command(Command(ROVER, 1, NOOP_ACTION)).dropped == OTHER_SESSION
+    assert link.command(Command(ROVER + 1, 0, NOOP_ACTION)).step is not None
+
+
+def test_a_rover_on_another_model_is_refused(link):
+    other = ModelIdentity(kappa=4, discount=link.identity.discount, fingerprint=link.identity.fingerprint)
+    with pytest.raises(ValueError, match="^kappa 4 there, 3 here$"):
+        request(link, identity=other)
+    assert link.rover == NO_ROVER
+    with pytest.raises(ValueError, match="session"):
+        SatelliteLink(link.world, NO_ROVER)

@@ -1,0 +1,174 @@
+"""psomdp_core.executive: the rover's end of the check-in protocol, without ROS."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from common import MAPS_DIRECTORY, Z_99
+from psomdp_core import NaiveSolver, solve
+from psomdp_core.checkin_protocol import (
+    DUPLICATE,
+    INVALID,
+    MISMATCH,
+    NO_COMMAND,
+    NO_ROVER,
+    OTHER_SESSION,
+    CheckinReport,
+    ModelIdentity,
+    SatelliteLink,
+)
+from psomdp_core.composition import compose_sequences
+from psomdp_core.executive import RoverExecutive
+from psomdp_core.gridworld import NOOP_ACTION, load_map
+from psomdp_core.simulation import SimulatedWorld
+
+ROVER, SATELLITE = 7, 11  # session numbers
+
+
+@pytest.fixture(scope="module")
+def small():
+    """rover_4x7 at κ=4 and its exact policy."""
+    grid = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=4)
+    return grid, solve(NaiveSolver(), grid.model)
+
+
+def report(rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=0, identity=None):
+    """A check-in as the satellite would send it (see SatelliteLink), for the rover session ``rover``."""
+    return CheckinReport(satellite=satellite, index=index, rover=rover.session, follows=follows,
+                         lost_commands=lost, identity=identity or rover.identity, state=state)
+
+
+def closed_loop_returns(grid, solution, episodes, seed, max_ticks=600):
+    """Episode returns of a RoverExecutive driving a SatelliteLink directly (no messages)."""
+    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states, np.random.default_rng(seed),
+                           max_ticks=max_ticks, episodes=episodes)
+    link = SatelliteLink(world, SATELLITE)
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    assert rover.receive(link.checkin).request
+    assert rover.receive(link.request(rover.request())).accepted is not None
+    returns = []
+    while world.finished_episodes < episodes:
+        outcome = link.command(rover.next_action().command)
+        if outcome.step.finished is not None:
+            returns.append(outcome.step.finished.discounted_return)
+        if outcome.checkin is not None:
+            assert rover.receive(outcome.checkin).accepted is not None
+    assert rover.dilatory_ticks == 0 and link.lost_commands == 0 and not link.dropped
+    return np.array(returns)
+
+
+def test_rover_waits_for_a_check_in_of_its_own(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    assert not rover.started and rover.next_action() is None and rover.next_sequence == 0
+    foreign = CheckinReport(SATELLITE, 0, NO_ROVER, NO_COMMAND, 0, rover.identity, grid.start_state)
+    reception = rover.receive(foreign)  # e.g. the latched check-in of the satellite, or of a dead rover
+    assert reception.dropped == OTHER_SESSION and reception.request and not rover.started
+    assert rover.request().next_sequence == 0 and rover.request().rover == ROVER
+
+
+def test_rover_runs_the_plan_and_its_belief_is_the_composed_distribution(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    checkin = rover.receive(report(rover, grid.start_state)).accepted
+    assert checkin.lateness == 0
+    actions = [rover.next_action().action for _ in range(4)]
+    assert actions == list(solution.plans[grid.start_state])
+    expected, _ = compose_sequences(grid.model, np.array([grid.start_state]), np.array([actions]))
+    np.testing.assert_allclose(rover.belief, expected[0], rtol=0, atol=1e-12)
+
+
+def test_rover_no_ops_when_the_check_in_is_late_and_truncates_the_late_plan(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover.receive(report(rover, grid.start_state))
+    for _ in range(4):
+        rover.next_action()
+    belief = rover.belief.copy()
+    waiting = [rover.next_action() for _ in range(2)]
+    assert [(issued.action, issued.dilatory) for issued in waiting] == [(NOOP_ACTION, True)] * 2
+    assert rover.dilatory_ticks == 2
+    np.testing.assert_array_equal(rover.belief, belief)
+    state = int(np.argmax(belief))
+    late = rover.receive(report(rover, state, index=2, follows=3)).accepted  # observed after command 3
+    assert late.lateness == 2
+    np.testing.assert_array_equal(rover.belief, np.eye(grid.model.num_states)[state])
+    actions = [rover.next_action() for _ in range(3)]
+    assert [issued.action for issued in actions[:2]] == list(solution.plans[state][:2])
+    assert actions[2].dilatory and rover.dilatory_ticks == 3
+
+
+def test_a_check_in_that_follows_an_earlier_command_propagates_the_belief_through_the_later_ones(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover.receive(report(rover, grid.start_state))
+    issued = [rover.next_action().action for _ in range(3)]
+    accepted = rover.receive(report(rover, grid.start_state, index=2, follows=0)).accepted  # a re-anchor
+    assert accepted.lateness == 2
+    expected, _ = compose_sequences(grid.model, np.array([grid.start_state]), np.array([issued[1:]]))
+    np.testing.assert_allclose(rover.belief, expected[0], rtol=0, atol=1e-12)
+
+
+def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    first = report(rover, grid.start_state, index=3)
+    rover.receive(first)
+    rover.next_action()
+    assert rover.receive(first).dropped == DUPLICATE
+    assert rover.receive(report(rover, grid.start_state, index=2)).dropped == DUPLICATE  # older
+    assert rover.receive(report(rover, grid.start_state, index=4, follows=5)).dropped == INVALID  # never issued
+    assert rover.receive(report(rover, None, index=4)).dropped == INVALID  # not a cell of this map
+    assert rover.checkins == 1 and rover.started
+    assert rover.dropped == {DUPLICATE: 2, INVALID: 2}
+    assert rover.receive(report(rover, grid.start_state, index=6, follows=0)).accepted is not None
+    assert rover.lost_checkins == 2  # numbers 4 and 5 never arrived
+
+
+def test_a_restarted_satellite_or_another_rover_ends_the_hold_and_the_rover_asks_again(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover.receive(report(rover, grid.start_state, index=5))
+    rover.next_action()
+    old = CheckinReport(SATELLITE, 4, ROVER + 1, 9, 0, rover.identity, 0)  # older than the one accepted
+    assert rover.receive(old).dropped == OTHER_SESSION and rover.started
+    restarted = CheckinReport(SATELLITE + 1, 0, NO_ROVER, NO_COMMAND, 0, rover.identity, 0)
+    reception = rover.receive(restarted)
+    assert reception.dropped == OTHER_SESSION and reception.request and not rover.started
+    assert rover.next_action() is None and rover.request().next_sequence == 1
+    answer = rover.receive(report(rover, 0, satellite=SATELLITE + 1, index=1, follows=0))
+    assert answer.accepted is not None and answer.accepted.lateness == 0
+
+
+def test_a_satellite_on_another_model_is_refused_with_the_reason(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover.receive(report(rover, grid.start_state))
+    other = ModelIdentity.of(grid.model.with_kappa(6))
+    reception = rover.receive(report(rover, grid.start_state, index=2, identity=other))
+    assert reception.dropped == MISMATCH and not reception.request and not rover.started
+    assert reception.problem.startswith("kappa 6 there, 4 here")
+    discount = ModelIdentity.of(grid.model.with_discount(0.9))
+    assert "discount 0.9 there, 0.95 here" in rover.receive(report(rover, 0, index=3, identity=discount)).problem
+    other_map = ModelIdentity.of(load_map(MAPS_DIRECTORY / "rover_6x11.yaml", kappa=4).model)
+    assert rover.receive(report(rover, 0, index=4, identity=other_map)).problem.startswith("model fingerprint")
+
+
+def test_bad_executive_arguments_are_rejected(small):
+    grid, solution = small
+    with pytest.raises(ValueError, match="plans"):
+        RoverExecutive(grid.model, solution.plans[:-1], ROVER)
+    with pytest.raises(ValueError, match=r"actions in \[0, 5\)"):
+        RoverExecutive(grid.model, np.full_like(solution.plans, 9), ROVER)
+    with pytest.raises(ValueError, match="session"):
+        RoverExecutive(grid.model, solution.plans, NO_ROVER)
+
+
+def test_monte_carlo_mean_return_matches_the_value_without_ros(small):
+    grid, solution = small
+    returns = closed_loop_returns(grid, solution, episodes=1000, seed=11)
+    half_width = Z_99 * returns.std(ddof=1) / math.sqrt(returns.size)
+    assert abs(returns.mean() - solution.values[grid.start_state]) <= half_width
