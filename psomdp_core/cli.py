@@ -3,7 +3,8 @@
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
 :mod:`psomdp_core.problem`); ``--kappa`` and ``--discount`` override the file's values.
 Bad arguments and bad files end the command with one line ``psomdp: error: …`` on stderr
-and a non-zero exit status.
+and a non-zero exit status; so does a problem too large for memory. ``sweep`` prints each
+row as soon as its κ is solved.
 """
 
 from __future__ import annotations
@@ -13,15 +14,14 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import List, NoReturn, Optional, Sequence
-
+from typing import List, NoReturn, Optional, Sequence, Union
 
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.lower_bounds import dilatory_lower_bound
 from psomdp_core.model import PSOMDP
-from psomdp_core.policy_io import policy_from_solution, save_policy
+from psomdp_core.policy_io import check_policy_target, policy_from_solution, save_policy
 from psomdp_core.problem import Problem, load_problem
-from psomdp_core.sequences import format_sequence
+from psomdp_core.sequences import check_codable, format_sequence
 from psomdp_core.solution import Solution
 from psomdp_core.upper_bounds import (
     announced_checkin_value,
@@ -29,6 +29,7 @@ from psomdp_core.upper_bounds import (
     general_upper_bound,
     unannounced_checkin_value,
 )
+from psomdp_core.validation import validated_kappa
 
 PROGRAM = "psomdp"
 SOLVERS = {"bnb": BranchAndBoundSolver, "naive": NaiveSolver}
@@ -58,6 +59,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return EXIT_ERROR
     except (UsageError, ValueError, OSError, RuntimeError) as error:
         print(f"{PROGRAM}: error: {' '.join(describe_error(error).split())}", file=sys.stderr)
+        return EXIT_ERROR
+    except MemoryError:
+        print(f"{PROGRAM}: error: out of memory: the problem is too large for this machine "
+              "(fewer states or a shorter kappa)", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print(f"{PROGRAM}: interrupted", file=sys.stderr)
@@ -108,17 +113,24 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def kappa_values(text: str) -> List[int]:
-    """``"K"``, ``"A..B"`` (inclusive) or ``"K1,K2,..."`` as a list of periods."""
+def kappa_values(text: str) -> Union[range, List[int]]:
+    """``"K"``, ``"A..B"`` (inclusive, kept as a range however long) or ``"K1,K2,..."``: the periods."""
     if ".." not in text:
-        return integer_list(text)
+        periods = integer_list(text)
+    else:
+        try:
+            first, last = (int(part) for part in text.split(".."))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a range A..B of integers, got {text!r}") from None
+        if first > last:
+            raise argparse.ArgumentTypeError(f"the range {text!r} is empty")
+        periods = range(first, last + 1)
     try:
-        first, last = (int(part) for part in text.split(".."))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a range A..B of integers, got {text!r}") from None
-    if first > last:
-        raise argparse.ArgumentTypeError(f"the range {text!r} is empty")
-    return list(range(first, last + 1))
+        for kappa in periods if isinstance(periods, list) else periods[:1]:
+            validated_kappa(kappa)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+    return periods
 
 
 def integer_list(text: str) -> List[int]:
@@ -130,9 +142,9 @@ def integer_list(text: str) -> List[int]:
 
 
 def run_solve(arguments: argparse.Namespace) -> None:
-    problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
-    if arguments.out and not Path(arguments.out).parent.is_dir():
-        raise ValueError(f"cannot write {arguments.out}: its directory does not exist")
+    if arguments.out:
+        check_policy_target(arguments.out)
+    problem = load(arguments)
     solution, seconds = timed_solve(arguments.method, problem.model)
     model, start = problem.model, problem.start_state
     print(describe_problem(problem))
@@ -145,8 +157,15 @@ def run_solve(arguments: argparse.Namespace) -> None:
         print(f"policy written to {arguments.out}")
 
 
-def run_bounds(arguments: argparse.Namespace) -> None:
+def load(arguments: argparse.Namespace) -> Problem:
+    """The problem the arguments name, with a warning on stderr for a map without a goal."""
     problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
+    warn_if_no_goal(problem)
+    return problem
+
+
+def run_bounds(arguments: argparse.Namespace) -> None:
+    problem = load(arguments)
     model = problem.model
     kappa = model.kappa
     optimal, _ = timed_solve(arguments.method, model)
@@ -168,7 +187,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
 
 
 def run_voi(arguments: argparse.Namespace) -> None:
-    problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
+    problem = load(arguments)
     optimal, _ = timed_solve(arguments.method, problem.model)
     tau = arguments.tau
     columns = {
@@ -181,18 +200,34 @@ def run_voi(arguments: argparse.Namespace) -> None:
     print_state_table(problem, columns)
 
 
+SWEEP_HEADERS = ("kappa", "U*(start)", "seconds", "plan")
+SWEEP_WIDTHS = (5, 14, 9, 0)  # at least; a row is printed as soon as it is solved
+
+
 def run_sweep(arguments: argparse.Namespace) -> None:
-    base = load_problem(arguments.problem, kappa=arguments.kappa[0], discount=arguments.discount)
+    periods = arguments.kappa
+    base = load_problem(arguments.problem, kappa=periods[0], discount=arguments.discount)
+    largest = periods[-1] if isinstance(periods, range) else max(periods)
+    check_codable(base.model.num_actions, largest)
+    warn_if_no_goal(base)
     start = base.start_state
     print(describe_problem(base, with_kappa=False))
     print(f"start {base.model.state_names[start]}")
-    rows = []
-    for kappa in arguments.kappa:
+    widths = [max(SWEEP_WIDTHS[0], len(str(largest))), *SWEEP_WIDTHS[1:]]
+    print_row(SWEEP_HEADERS, widths)
+    for kappa in periods:
         model = base.model.with_kappa(kappa)
         solution, seconds = timed_solve(arguments.method, model)
         plan = format_sequence(solution.plans[start], model.action_names)
-        rows.append([str(kappa), f"{solution.values[start]:.6f}", f"{seconds:.3f}", plan])
-    print_table(["kappa", "U*(start)", "seconds", "plan"], rows)
+        print_row([str(kappa), f"{solution.values[start]:.6f}", f"{seconds:.3f}", plan], widths)
+        sys.stdout.flush()
+
+
+def warn_if_no_goal(problem: Problem) -> None:
+    """A map without a goal cell solves to a value without a goal's reward: say so on stderr."""
+    if problem.grid is not None and len(problem.grid.goal_states) == 0:
+        print(f"{PROGRAM}: warning: map {problem.grid.name!r} has no goal cell 'G': "
+              "nothing rewards reaching anywhere", file=sys.stderr)
 
 
 def timed_solve(method: str, model: PSOMDP) -> tuple:
@@ -232,8 +267,13 @@ def print_table(headers: List[str], rows: List[List[str]]) -> None:
     """Left-aligned first column, right-aligned others, two spaces apart."""
     widths = [max(len(row[column]) for row in [headers, *rows]) for column in range(len(headers))]
     for row in [headers, *rows]:
-        cells = [row[0].ljust(widths[0]), *(cell.rjust(width) for cell, width in zip(row[1:], widths[1:]))]
-        print("  ".join(cells).rstrip())
+        print_row(row, widths)
+
+
+def print_row(row: Sequence[str], widths: Sequence[int]) -> None:
+    """One table row: the first cell left-aligned, the others right-aligned, two spaces apart."""
+    cells = [row[0].ljust(widths[0]), *(cell.rjust(width) for cell, width in zip(row[1:], widths[1:]))]
+    print("  ".join(cells).rstrip())
 
 
 if __name__ == "__main__":

@@ -71,4 +71,6 @@ def load_or_solve(
             save_policy(path, policy)
         except OSError as error:
             write_error = f"cannot write {path}: {error.strerror or error}"
+        except ValueError as error:  # not a regular file: never replaced
+            write_error = str(error)
     return CachedPolicy(policy=policy, source=SOLVED, rejected=rejected, write_error=write_error, seconds=seconds)

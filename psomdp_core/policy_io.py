@@ -73,9 +73,31 @@ def policy_from_solution(model: PSOMDP, solution: Solution, cells: Optional[np.n
     )
 
 
-def save_policy(path: PathLike, policy: Policy) -> None:
-    """Write ``policy`` to ``path`` atomically: readers see the old file or the whole new one."""
+def check_policy_target(path: PathLike) -> None:
+    """ValueError unless ``path`` can take a policy file: a new path or a regular file, in a
+    writable directory (the file is replaced by a rename, so its own mode does not matter).
+    Devices, directories and other special files are never replaced."""
     path = Path(path)
+    _check_not_special(path)
+    directory = path.parent
+    if not directory.is_dir():
+        raise ValueError(f"cannot write {path}: its directory does not exist")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write {path}: its directory {directory} is not writable")
+
+
+def _check_not_special(path: Path) -> None:
+    if path.exists() and not path.is_file():
+        raise ValueError(f"cannot write {path}: not a regular file")
+
+
+def save_policy(path: PathLike, policy: Policy) -> None:
+    """Write ``policy`` to ``path`` atomically: readers see the old file or the whole new one.
+
+    ValueError (see :func:`check_policy_target`) for a path that is not a regular file.
+    """
+    path = Path(path)
+    _check_not_special(path)
     arrays = dict(
         values=policy.values,
         plans=policy.plans,

@@ -14,7 +14,9 @@ LARGEST_CODE = np.iinfo(np.int64).max
 
 def check_codable(num_actions: int, length: int) -> None:
     """ValueError unless every sequence of ``length`` actions has an int64 code."""
-    if num_actions**length - 1 > LARGEST_CODE:
+    # A length beyond the code's bits cannot fit (for two or more actions); testing it first
+    # keeps a huge length from computing num_actions**length.
+    if (num_actions > 1 and length > LARGEST_CODE.bit_length()) or num_actions**length - 1 > LARGEST_CODE:
         raise ValueError(
             f"sequences of {length} actions over {num_actions} actions do not fit in 64-bit codes "
             f"({num_actions}^{length} > 2^63); use a shorter kappa"

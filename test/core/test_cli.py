@@ -154,6 +154,14 @@ def test_sweep_solves_each_kappa(capsys, kappas, expected):
         (["sweep", ROVER, "--kappa", "2,x"], "argument --kappa: expected comma-separated integers, got '2,x'"),
         (["sweep", ROVER, "--kappa", "0..2"], "kappa must be a positive integer, got 0"),
         (["solve", ROVER, "--discount", "high"], "argument --discount: invalid float value: 'high'"),
+        (["solve", ROVER, "--discount", "nan"], "discount must lie in [0, 1), got nan"),
+        (["solve", ROVER, "--kappa", "1000000000"], "sequences of 1000000000 actions over 5 actions do not fit"),
+        (["bounds", ROVER, "--kappa", "100000"], "sequences of 100000 actions over 5 actions do not fit"),
+        (["voi", ROVER, "--kappa", "10000000", "--tau", "2"], "sequences of 10000000 actions"),
+        (["sweep", ROVER, "--kappa", "1..1000000000"], "sequences of 1000000000 actions over 5 actions do not fit"),
+        (["sweep", ROVER, "--kappa", "2,0"], "argument --kappa: kappa must be a positive integer, got 0"),
+        (["solve", ROVER, "--out", "/dev/null"], "cannot write /dev/null: not a regular file"),
+        (["solve", ROVER, "--out", str(MAPS)], f"cannot write {MAPS}: not a regular file"),
     ],
 )
 def test_bad_arguments_give_one_error_line(capsys, argv, message):
@@ -187,3 +195,45 @@ def test_model_archive_without_kappa_needs_the_flag(capsys, tmp_path):
     assert status != 0 and "no 'kappa' in the file and none given" in err
     status, out, _ = run(capsys, "solve", str(path), "--kappa", "2")
     assert status == 0 and "plan: a0 a0" in out
+
+
+def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa_fails(capsys, monkeypatch):
+    import psomdp_core.cli as cli
+
+    solved = []
+    real = cli.timed_solve
+
+    def solve_until_three(method, model):
+        if model.kappa == 3:
+            printed = capsys.readouterr().out  # what the user had seen before the failing solve
+            solved.append(printed)
+            raise MemoryError
+        return real(method, model)
+
+    monkeypatch.setattr(cli, "timed_solve", solve_until_three)
+    status, out, err = run(capsys, "sweep", ROVER, "--kappa", "1..5")
+    rows = [line.split()[0] for line in solved[0].splitlines()[3:]]
+    assert rows == ["1", "2"] and out == ""
+    assert status != 0 and err.count("\n") == 1 and err.startswith("psomdp: error: out of memory")
+
+
+def test_out_is_checked_before_the_solve(capsys, monkeypatch):
+    import psomdp_core.cli as cli
+
+    def no_solve(*_):
+        raise AssertionError("solved before checking --out")
+
+    monkeypatch.setattr(cli, "timed_solve", no_solve)
+    for target in ["/dev/full", "/nonexistent/policy.npz"]:
+        status, out, err = run(capsys, "solve", ROVER, "--out", target)
+        assert status != 0 and out == "" and err.startswith(f"psomdp: error: cannot write {target}")
+    assert Path("/dev/full").is_char_device()
+
+
+def test_a_map_without_a_goal_warns(capsys, tmp_path):
+    text = (MAPS / "rover_4x7.yaml").read_text().replace("G", ".")
+    path = tmp_path / "no_goal.yaml"
+    path.write_text(text)
+    status, out, err = run(capsys, "solve", str(path), "--kappa", "2")
+    assert status == 0 and "U* = " in out
+    assert err == "psomdp: warning: map 'rover_4x7' has no goal cell 'G': nothing rewards reaching anywhere\n"
