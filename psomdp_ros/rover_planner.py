@@ -57,7 +57,9 @@ class RoverPlanner(Node):
         peer_timeout = declare_peer_timeout(self, 'satellite')
         self.cached = self._policy(*self._declare_policy_file())
         self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
+        self.ticks = 0  # timer ticks handled
         self.satellite_alive = False
+        self.satellites_gone_silent = 0
         self._problems_logged = set()
         self._create_publishers()
         self._publish_values()
@@ -66,6 +68,7 @@ class RoverPlanner(Node):
             self, topics.CHECKIN, self._on_checkin, topics.watched(topics.CHECKIN, peer_timeout),
             event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_satellite_liveliness),
         )
+        self.tick_period = tick_period
         self.create_timer(tick_period, self._on_tick)
         self._heartbeat = topics.Heartbeat(self, [self._action_pub])
         topics.steady_timer(self, DIAGNOSTICS_SECONDS, self._publish_diagnostics)
@@ -176,22 +179,26 @@ class RoverPlanner(Node):
                 )
                 self._publish_diagnostics()
             return
-        self.get_logger().warning(
+        text = (
             f'dropped a check-in ({reception.dropped}): satellite session {report.satellite}, '
             f'check-in {report.index}, for rover session {report.rover}; dropped so far: '
-            f'{dict(self.executive.dropped)}',
-            throttle_duration_sec=LOG_SECONDS,
+            f'{dict(self.executive.dropped)}'
         )
+        if reception.request:  # not yet (or no longer) served: expected, the rover asks now
+            self.get_logger().info(f'{text}; asking for a check-in of its own')
+        else:
+            self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
 
     def _on_satellite_liveliness(self, info) -> None:
-        alive = info.alive_count > 0
-        if alive == self.satellite_alive:
-            return
-        self.satellite_alive = alive
-        if alive:
-            self.get_logger().info('the satellite is alive')
-        else:
-            self.get_logger().warning('the satellite went silent (liveliness lease expired)')
+        self.satellite_alive = info.alive_count > 0
+        if info.not_alive_count_change > 0:
+            self.satellites_gone_silent += info.not_alive_count_change
+            self.get_logger().warning(
+                f'a satellite went silent on {topics.CHECKIN} (no liveliness within peer_timeout); '
+                f'{info.alive_count} still alive'
+            )
+        elif info.alive_count_change > 0:
+            self.get_logger().info(f'a satellite is alive on {topics.CHECKIN}')
         self._publish_diagnostics()
 
     @property
@@ -206,6 +213,7 @@ class RoverPlanner(Node):
         )
 
     def _on_tick(self) -> None:
+        self.ticks += 1
         if not self.executive.started:
             self._request_checkin()
             return
@@ -248,6 +256,7 @@ class RoverPlanner(Node):
             'dilatory ticks': executive.dilatory_ticks,
             'check-ins lost': executive.lost_checkins,
             'commands lost (reported by the satellite)': executive.lost_commands,
+            'satellites gone silent': self.satellites_gone_silent,
             **{f'check-ins dropped: {reason}': count for reason, count in sorted(executive.dropped.items())},
             'policy source': self.cached.source,
             'error bound': f'{policy.error_bound:.3g}',

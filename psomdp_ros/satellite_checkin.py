@@ -47,6 +47,7 @@ class SatelliteCheckin(Node):
         peer_timeout = declare_peer_timeout(self, 'rover')
         self.link = SatelliteLink(self._declare_world(), new_session())
         self.rover_alive = False
+        self.rovers_gone_silent = 0
         self.checkins_published = 0
         self._refusals_logged = set()
         self._checkin_pub = topics.publisher(self, topics.CHECKIN)
@@ -175,14 +176,15 @@ class SatelliteCheckin(Node):
             self.get_logger().warning(f'{info.current_count} publishers on {topics.ACTION}: expected one rover')
 
     def _on_rover_liveliness(self, info) -> None:
-        alive = info.alive_count > 0
-        if alive == self.rover_alive:
-            return
-        self.rover_alive = alive
-        if alive:
-            self.get_logger().info('a rover is alive on the command topic')
-        else:
-            self.get_logger().warning('the rover went silent (liveliness lease expired)')
+        self.rover_alive = info.alive_count > 0
+        if info.not_alive_count_change > 0:
+            self.rovers_gone_silent += info.not_alive_count_change
+            self.get_logger().warning(
+                f'a rover went silent on {topics.ACTION} (no liveliness within peer_timeout); '
+                f'{info.alive_count} still alive'
+            )
+        elif info.alive_count_change > 0:
+            self.get_logger().info(f'a rover is alive on {topics.ACTION}')
         self._publish_diagnostics()
 
     def _publish_checkin(self, report: CheckinReport) -> None:
@@ -210,6 +212,7 @@ class SatelliteCheckin(Node):
             'commands lost': link.lost_commands,
             **{f'commands dropped: {reason}': count for reason, count in sorted(link.dropped.items())},
             'check-ins published': self.checkins_published,
+            'rovers gone silent': self.rovers_gone_silent,
             'map': self.grid.name,
             'kappa': link.identity.kappa,
             'discount': link.identity.discount,

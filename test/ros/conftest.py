@@ -9,7 +9,7 @@ test waits until every message of that tick has been handled.
 from __future__ import annotations
 
 import time
-from typing import Callable, Dict, List, Tuple
+from typing import Callable, Dict, List, Sequence, Tuple
 
 import pytest
 
@@ -54,7 +54,9 @@ class LoopHarness:
     """Nodes on one executor, ticked by publishing /clock; records topics labelled by tick.
 
     ``ticks`` is how many times the clock has been advanced; a message recorded with
-    label k arrived after the k-th advance (and before the next).
+    label k arrived after the k-th advance (and before the next). ``rover`` and
+    ``satellite`` are the nodes made last; ``silence(node)`` takes a node off the executor
+    without destroying it — a crashed or stopped process, whose peers must time it out.
     """
 
     def __init__(self, context) -> None:
@@ -91,24 +93,39 @@ class LoopHarness:
     def _overrides(self, parameters: dict) -> list:
         return self.parameter_list({"use_sim_time": True, "start_type_description_service": False, **parameters})
 
-    def make_rover(self, quiet: bool = False, **parameters):
+    def make_rover(self, quiet: bool = False, remaps: Sequence[str] = (), **parameters):
         from psomdp_ros.rover_planner import RoverPlanner
 
-        self.rover = self._make(RoverPlanner, quiet, {"tick_period": self.tick_seconds, **parameters})
+        self.rover = self._make(RoverPlanner, quiet, remaps, {"tick_period": self.tick_seconds, **parameters})
         return self.rover
 
-    def make_satellite(self, quiet: bool = False, **parameters):
+    def make_satellite(self, quiet: bool = False, remaps: Sequence[str] = (), **parameters):
         from psomdp_ros.satellite_checkin import SatelliteCheckin
 
-        self.satellite = self._make(SatelliteCheckin, quiet, parameters)
+        self.satellite = self._make(SatelliteCheckin, quiet, remaps, parameters)
         return self.satellite
 
-    def _make(self, node_class, quiet: bool, parameters: dict):
+    def _make(self, node_class, quiet: bool, remaps: Sequence[str], parameters: dict):
         overrides = self._overrides(parameters)
-        node = self._add(node_class(context=self.context, parameter_overrides=overrides, **NODE_OPTIONS))
+        arguments = ["--ros-args", *(part for rule in remaps for part in ("-r", rule))] if remaps else None
+        node = self._add(node_class(context=self.context, parameter_overrides=overrides, cli_args=arguments,
+                                    **NODE_OPTIONS))
         if quiet:
             self._quiet(node)
         return node
+
+    def silence(self, node) -> None:
+        """Stop spinning ``node`` (no callbacks, no heartbeat) without destroying it."""
+        self.executor.remove_node(node)
+
+    def resume(self, node) -> None:
+        """Spin a silenced node again: its queued messages are handled."""
+        self.executor.add_node(node)
+
+    def link(self) -> "FaultyLink":
+        """A fault-injecting relay for the protocol topics; pass ``FaultyLink.SATELLITE_REMAPS``
+        to make_satellite so that the satellite talks through it."""
+        return FaultyLink(self._harness_node)
 
     @staticmethod
     def _quiet(node) -> None:
@@ -127,17 +144,18 @@ class LoopHarness:
         )
         return records
 
-    def publisher(self, topic: str):
-        from psomdp_ros import topics
-
-        return topics.publisher(self._harness_node, topic)
-
     def spin_until(self, condition: Callable[[], bool], what: str, timeout: float = SPIN_TIMEOUT) -> None:
         deadline = time.monotonic() + timeout
         while not condition():
             if time.monotonic() > deadline:
                 raise AssertionError(f"timed out after {timeout} s waiting for {what} (tick {self.ticks})")
             self.executor.spin_once(timeout_sec=0.05)
+
+    def spin_for(self, seconds: float) -> None:
+        """Spin for ``seconds`` of wall time (liveliness leases run on wall time)."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
 
     def advance(self) -> None:
         """Advance the simulated clock by one tick."""
@@ -158,43 +176,123 @@ class LoopHarness:
             executive = self.rover.executive
             counts.update(
                 {
-                    topics.ACTION: executive.ticks,
+                    topics.ACTION: executive.next_sequence,
                     topics.PLAN: executive.checkins,
-                    topics.BELIEF: executive.ticks + executive.checkins,
-                    topics.BELIEF_PROBABILITIES: executive.ticks + executive.checkins,
+                    topics.BELIEF: executive.next_sequence + executive.checkins,
+                    topics.BELIEF_PROBABILITIES: executive.next_sequence + executive.checkins,
                 }
             )
         if self.satellite is not None:
-            world = self.satellite.world
-            counts.update({topics.CHECKIN: world.checkins_published, topics.EPISODE_SUMMARY: world.finished_episodes})
+            counts.update({topics.CHECKIN: self.satellite.checkins_published,
+                           topics.CHECKIN_POSE: self.satellite.checkins_published,
+                           topics.EPISODE_SUMMARY: self.satellite.world.finished_episodes})
         return counts
 
+    def in_step(self) -> bool:
+        """The satellite serves the rover, has applied every command it issued, and the rover
+        holds the satellite's latest check-in."""
+        executive, link = self.rover.executive, self.satellite.link
+        return (
+            link.rover == executive.session
+            and link.last_applied == executive.next_sequence - 1
+            and executive.anchor == link.checkin
+        )
+
     def settled(self) -> bool:
-        """Every recorded topic has all its messages, and rover and satellite agree on ticks and check-ins."""
+        """Every recorded topic has all its messages, and rover and satellite are in step."""
         expected = self.expected_counts()
         if any(len(records) != expected[topic] for topic, records in self.records.items() if topic in expected):
             return False
-        if self.rover is None or self.satellite is None:
-            return True
-        executive, world = self.rover.executive, self.satellite.world
-        return executive.ticks == world.total_ticks and executive.checkins == world.checkins_published
+        return self.rover is None or self.satellite is None or self.in_step()
 
     def start(self) -> None:
-        """Wait until the rover has its first check-in and its commands are heard."""
+        """Wait until the rover has a check-in of its own and its commands are heard."""
         self.spin_until(lambda: self.rover.ready and self.settled(), "the first check-in")
 
-    def step(self, count: int = 1) -> None:
-        """``count`` closed-loop ticks: advance the clock, wait until the tick's messages are handled."""
+    def step(self, count: int = 1, until: Callable[[], bool] = None) -> None:
+        """``count`` ticks: advance the clock, wait until the rover has handled the tick and
+        ``until`` holds (default: ``settled``, every message of the tick handled)."""
+        condition = until or self.settled
         for _ in range(count):
-            target = self.ticks + 1
+            rover = self.rover
+            target = rover.ticks + 1
             self.advance()
-            self.spin_until(lambda: self.rover.executive.ticks == target and self.settled(), "the tick's messages")
+            self.spin_until(lambda: rover.ticks >= target and condition(), "the tick's messages")
 
     def close(self) -> None:
         for node in self.nodes:
-            self.executor.remove_node(node)
+            if node in self.executor.get_nodes():
+                self.executor.remove_node(node)
             node.destroy_node()
         self.executor.shutdown()
+
+
+class FaultyLink:
+    """A relay between rover and satellite that can drop, hold (delay), duplicate and reorder
+    their protocol messages, counting what it did.
+
+    The satellite is remapped onto ``link/…`` names (``SATELLITE_REMAPS``); the relay forwards
+    commands and check-in requests from the rover to it, and check-ins back. Each direction
+    is a ``Relay``: ``commands``, ``requests``, ``checkins``.
+    """
+
+    INNER = "link/"
+    SATELLITE_REMAPS = tuple(
+        f"{topic}:=link/{topic}" for topic in ("rover/action", "rover/checkin_request", "satellite/checkin")
+    )
+
+    def __init__(self, node) -> None:
+        from psomdp_ros import topics
+
+        self.commands = Relay(node, topics.ACTION, topics.ACTION, self.INNER + topics.ACTION)
+        self.requests = Relay(node, topics.CHECKIN_REQUEST, topics.CHECKIN_REQUEST, self.INNER + topics.CHECKIN_REQUEST)
+        self.checkins = Relay(node, topics.CHECKIN, self.INNER + topics.CHECKIN, topics.CHECKIN)
+
+
+class Relay:
+    """Forwards one topic from ``source`` to ``target`` (the topic's type and QoS), with faults."""
+
+    def __init__(self, node, topic: str, source: str, target: str) -> None:
+        from psomdp_ros import topics
+
+        message_type, qos = topics.SPECS[topic]
+        self._publisher = node.create_publisher(message_type, target, qos)
+        node.create_subscription(message_type, source, self._on_message, topics.reliable_qos(RECORDER_DEPTH,
+                                                                                            qos.durability))
+        self.received: List = []
+        self.held: List = []
+        self.holding = False
+        self.to_drop = 0
+        self.to_duplicate = 0
+        self.forwarded = self.dropped = self.duplicated = 0
+
+    def _on_message(self, message) -> None:
+        self.received.append(message)
+        if self.to_drop:
+            self.to_drop -= 1
+            self.dropped += 1
+        elif self.holding:
+            self.held.append(message)
+        else:
+            self._forward(message)
+            if self.to_duplicate:
+                self.to_duplicate -= 1
+                self.duplicated += 1
+                self._forward(message)
+
+    def _forward(self, message) -> None:
+        self._publisher.publish(message)
+        self.forwarded += 1
+
+    def release(self, reverse: bool = False) -> None:
+        """Stop holding; forward the held messages (in reverse order: reordered)."""
+        held, self.held, self.holding = self.held, [], False
+        for message in reversed(held) if reverse else held:
+            self._forward(message)
+
+    def resend(self, message) -> None:
+        """Forward an old message again (a stale copy arriving late)."""
+        self._forward(message)
 
 
 @pytest.fixture

@@ -43,10 +43,23 @@ def checkin_state(grid, message: PoseStamped) -> int:
     return grid.state_at_position(message.pose.position.x, message.pose.position.y)
 
 
+def own_checkins(records, rover):
+    """The check-ins (label, message) that name ``rover``'s session, each number once (a repeated
+    request is answered with the same check-in again)."""
+    seen, own = set(), []
+    for label, message in records:
+        report = topics.checkin_of(message, rover.grid)
+        if report.rover == rover.executive.session and report.index not in seen:
+            seen.add(report.index)
+            own.append((label, message))
+    return own
+
+
 def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp_path):
     kappa, ticks = 3, 31
     policy_file = tmp_path / "policy.npz"
     checkins = loop.record(topics.CHECKIN)
+    poses = loop.record(topics.CHECKIN_POSE)
     plans = loop.record(topics.PLAN)
     actions = loop.record(topics.ACTION)
     rover = loop.make_rover(map_file=SMALL_MAP, kappa=kappa, policy_file=str(policy_file))
@@ -56,10 +69,13 @@ def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp
 
     grid = rover.grid
     policy = load_policy(policy_file, grid.model)
-    assert [label for label, _ in checkins] == list(range(0, ticks + 1, kappa))
-    assert [label for label, _ in plans] == [label for label, _ in checkins]
-    action_of_tick = {label - 1: message.data for label, message in actions}
-    for (label, checkin), (_, plan) in zip(checkins, plans):
+    # The satellite's start-up check-in follows no rover; the rover's request is answered at once.
+    assert [label for label, _ in own_checkins(checkins, rover)] == list(range(0, ticks + 1, kappa))
+    poses = poses[len(checkins) - len(own_checkins(checkins, rover)):]
+    assert [label for label, _ in plans] == [label for label, _ in poses]
+    action_of_tick = {label - 1: topics.command_of(message).action for label, message in actions}
+    assert [topics.command_of(message).sequence for _, message in actions] == list(range(ticks))
+    for (label, checkin), (_, plan) in zip(poses, plans):
         assert checkin.header.frame_id == "map"
         assert (label - 1) * loop.tick_seconds <= stamp_seconds(checkin.header.stamp) <= label * loop.tick_seconds
         state = checkin_state(grid, checkin)
@@ -73,7 +89,7 @@ def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp
 
 def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp_path):
     kappa, ticks = 4, 24
-    checkins = loop.record(topics.CHECKIN)
+    checkins = loop.record(topics.CHECKIN_POSE)
     actions = loop.record(topics.ACTION)
     beliefs = loop.record(topics.BELIEF_PROBABILITIES)
     grids = loop.record(topics.BELIEF)
@@ -83,9 +99,10 @@ def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp
     loop.step(ticks)
 
     grid = rover.grid
-    action_of_tick = {label - 1: message.data for label, message in actions}
+    action_of_tick = {label - 1: topics.command_of(message).action for label, message in actions}
     belief_messages, grid_messages = by_label(beliefs), by_label(grids)
     checked = 0
+    checkins = checkins[-(ticks // kappa + 1):]  # the rover's own, from the answer to its request on
     for (start_label, start), (end_label, _) in zip(checkins, checkins[1:]):
         assert end_label == start_label + kappa
         executed = [action_of_tick[tick] for tick in range(start_label, end_label)]
@@ -164,32 +181,35 @@ def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
 
 def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
     kappa, late = 4, 2
+    link = loop.link()
     actions = loop.record(topics.ACTION)
     plans = loop.record(topics.PLAN)
     beliefs = loop.record(topics.BELIEF_PROBABILITIES)
     dilatory = loop.record(topics.DILATORY_TICKS)
-    satellite = loop.publisher(topics.CHECKIN)
     rover = loop.make_rover(map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / "policy.npz"))
+    satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=kappa, remaps=link.SATELLITE_REMAPS)
     grid, plans_of = rover.grid, rover.cached.policy.plans
-
-    def check_in(state: int, count: int) -> None:
-        satellite.publish(topics.checkin_message(grid, state, "map", rover.get_clock().now().to_msg()))
-        loop.spin_until(lambda: rover.executive.checkins == count and rover.ready and loop.settled(), f"check-in {count}")
-
-    check_in(grid.start_state, 1)
-    loop.step(kappa + late)
-    issued = [message.data for _, message in actions]
-    assert issued == list(plans_of[grid.start_state]) + [NOOP_ACTION] * late
+    loop.start()
+    start_plan = list(plans[-1][1].data)
+    link.checkins.holding = True  # the next check-in is delayed by `late` ticks
+    loop.step(kappa, until=lambda: len(link.checkins.held) == 1 or satellite.link.last_applied < kappa - 1)
+    loop.step(late, until=lambda: satellite.link.last_applied == rover.executive.next_sequence - 1)
+    issued = [topics.command_of(message).action for _, message in actions]
+    assert issued == start_plan + [NOOP_ACTION] * late
+    assert start_plan == list(plans_of[grid.start_state])
     loop.spin_until(lambda: dilatory and dilatory[-1][1].data == late, "the dilatory count")
     waited = [message.data for _, message in beliefs][-late - 1:]
     assert all(np.array_equal(belief, waited[0]) for belief in waited)  # the no-op keeps the belief
 
-    state = int(np.argmax(waited[-1]))
-    check_in(state, 2)
+    link.checkins.release()
+    loop.spin_until(loop.settled, "the late check-in")
+    state = satellite.link.checkin.state
     assert list(plans[-1][1].data) == list(plans_of[state])
+    assert rover.executive.lateness == late
     np.testing.assert_array_equal(beliefs[-1][1].data, np.eye(grid.model.num_states)[state])
     loop.step(kappa)
-    issued = [message.data for _, message in actions][kappa + late:]
-    # The late plan runs until the tick the next check-in is due (2κ), then the rover waits again.
-    assert issued == list(plans_of[state][: kappa - late]) + [NOOP_ACTION] * late
-    assert rover.executive.dilatory_ticks == 2 * late
+    issued = [topics.command_of(message).action for _, message in actions][kappa + late:]
+    # The late plan runs until the next check-in is due (κ commands after the observed one),
+    # then the rover waits again: the next check-in comes after the satellite applied them.
+    assert issued[: kappa - late] == list(plans_of[state][: kappa - late])
+    assert rover.executive.dilatory_ticks == late

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -21,6 +23,7 @@ from psomdp_ros.satellite_checkin import SatelliteCheckin
 
 CONFIG = REPO_ROOT / "config"
 BUILT_IN = {"use_sim_time", "start_type_description_service"}
+MAP_DEFAULTS = {"kappa", "discount"}  # not in the shipped files: they come from the map
 NODES = {"rover_planner": RoverPlanner, "satellite_checkin": SatelliteCheckin}
 
 
@@ -52,7 +55,41 @@ def test_parameters_are_read_only_described_and_shipped_in_config(make_node, tmp
     assert node.get_parameter("map_file").value == str(default_map_path())
     assert node.get_parameter("frame_id").value == "map"
     shipped = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())[name]["ros__parameters"]
-    assert set(shipped) == declared(node)
+    assert set(shipped) == declared(node) - MAP_DEFAULTS
+
+
+@pytest.mark.parametrize("name", sorted(NODES))
+def test_the_shipped_parameter_file_keeps_the_maps_kappa_and_discount(ros_context, tmp_path, name):
+    counterexample = CONFIG / "maps" / "counterexample.yaml"
+    arguments = ["--ros-args", "--params-file", str(CONFIG / f"{name}.yaml"), "-p", f"map_file:={counterexample}"]
+    if name == "rover_planner":
+        arguments += ["-p", f"policy_file:={tmp_path / 'p.npz'}"]
+    node = NODES[name](context=ros_context, cli_args=arguments)
+    try:
+        assert (node.grid.model.kappa, node.grid.model.discount) == (3, 0.99)
+    finally:
+        node.destroy_node()
+
+
+def test_integers_are_accepted_for_double_parameters(ros_context, tmp_path):
+    arguments = ["--ros-args", "-p", "tick_period:=1", "-p", "discount:=0", "-p", "peer_timeout:=2",
+                 "-p", f"policy_file:={tmp_path / 'p.npz'}"]
+    node = RoverPlanner(context=ros_context, cli_args=arguments)
+    try:
+        assert node.grid.model.discount == 0.0 and isinstance(node.grid.model.discount, float)
+        assert node.tick_period == 1.0 and isinstance(node.tick_period, float)
+    finally:
+        node.destroy_node()
+
+
+def test_kappa_has_no_ceiling_but_the_solvers(make_node, tmp_path):
+    text = (CONFIG / "maps" / "rover_4x7.yaml").read_text()
+    path = tmp_path / "long_period.yaml"
+    path.write_text(re.sub(r"(?m)^kappa: .*$", "kappa: 13", text))
+    node = make_node(SatelliteCheckin, map_file=str(path))  # no kappa parameter: the map's 13
+    assert node.grid.model.kappa == 13
+    with pytest.raises(StartupError, match="parameter kappa: sequences of 28 actions over 5 actions do not fit"):
+        make_node(SatelliteCheckin, kappa=28)
 
 
 @pytest.mark.parametrize("name", sorted(NODES))
@@ -71,9 +108,12 @@ def test_the_shipped_parameter_file_starts_the_node(ros_context, tmp_path, name)
 
 BAD_ROVER = [
     ({"kappa": 0}, "parameter kappa:.*out of range"),
-    ({"kappa": 13}, "parameter kappa:.*out of range"),
+    ({"kappa": 100}, "parameter kappa: sequences of 100 actions over 5 actions do not fit in 64-bit codes"),
+    ({"tick_period": "fast"}, "parameter tick_period: expected a number, got 'fast'"),
     ({"discount": 1.0}, r"parameter discount: discount must lie in \[0, 1\)"),
     ({"tick_period": 0.0}, "parameter tick_period:.*out of range"),
+    ({"tick_period": 0}, "parameter tick_period:.*out of range"),
+    ({"peer_timeout": 0.1}, "parameter peer_timeout:.*out of range"),
     ({"map_file": "missing"}, "map_file '.*nope.yaml' cannot be read: No such file or directory"),
     ({"map_file": "malformed"}, "map_file .*malformed.yaml: "),
     ({"policy_file": "other_policy", "resolve_on_mismatch": False},
@@ -127,3 +167,35 @@ def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files
         assert "Traceback" not in output, output
         assert len(errors) == 1 and f"[{name}]" in errors[0], output
         assert re.search(message, errors[0]), errors[0]
+
+
+def run_node(name: str, arguments, ros_domain_id: int, **popen):
+    environment = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain_id)}
+    return subprocess.Popen([sys.executable, "-m", f"psomdp_ros.{name}", *arguments], env=environment,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen)
+
+
+@pytest.mark.parametrize("arguments", [["--ros-args", "-p", "kappa"], ["--ros-args", "-p", "kappa:=[1,"],
+                                       ["--ros-args", "--params-file", "/nonexistent.yaml"]])
+def test_a_malformed_command_line_is_one_error_line(ros_domain_id, arguments):
+    process = run_node("satellite_checkin", arguments, ros_domain_id)
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode == 1, output
+    assert "Traceback" not in output, output
+    assert "[satellite_checkin]" in output and "[ERROR]" in output, output
+
+
+def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id, tmp_path):
+    """kappa 22 on the default map takes about 10 s to solve: SIGTERM in the middle of it."""
+    process = run_node("rover_planner", ["--ros-args", "-p", "kappa:=22", "-p", f"policy_file:={tmp_path / 'p.npz'}"],
+                       ros_domain_id)
+    line = process.stdout.readline()
+    assert "map 'rover_6x11'" in line, line  # the solve starts right after this line
+    time.sleep(0.5)
+    signalled = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    output, _ = process.communicate(timeout=30)
+    seconds = time.monotonic() - signalled
+    print(f"\nexited {seconds:.2f} s after SIGTERM with code {process.returncode}")
+    assert process.returncode == 0 and "Traceback" not in output and "RCLError" not in output, output
+    assert seconds < 3.0 and not (tmp_path / "p.npz").exists()
