@@ -23,14 +23,14 @@ import math
 import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import ClassVar, Mapping, Optional, Sequence, Tuple, Union
+from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import scipy.sparse as sp
 import yaml
 
 from psomdp_core.cell_geometry import CellGeometry
-from psomdp_core.file_schema import check_keys
+from psomdp_core.file_schema import PathLike, check_keys
 from psomdp_core.model import PSOMDP
 from psomdp_core.occupancy import OccupancyMap, load_occupancy_map
 from psomdp_core.validation import validated_discount, validated_kappa
@@ -50,7 +50,6 @@ OCCUPANCY_MAP_KEYS = (
 NOISE_KEYS = ("stay", "drift_left", "drift_right")
 REWARD_KEYS = ("goal", "step", "collision")
 
-PathLike = Union[str, Path]
 
 
 class MapFileError(ValueError):
@@ -98,14 +97,12 @@ class GridRewards:
 class GridWorld:
     """A grid map together with its PSO-MDP.
 
-    ``cells[s]`` is the (row, col) of state s. The no-op ``GridWorld.noop_action`` is
-    ``model.noop``: it keeps every cell in place, with reward 0 except at a goal.
+    ``cells[s]`` is the (row, col) of state s. The no-op is ``model.noop``
+    (``NOOP_ACTION``): it keeps every cell in place, with reward 0 except at a goal.
     ``geometry`` places the cells in the map frame; ``occupancy`` is the occupancy map the
     cells were made from (None for a text map). ``noise`` and ``rewards`` are kept so that
     the same world can be rebuilt with another goal or on another map.
     """
-
-    noop_action: ClassVar[int] = NOOP_ACTION
 
     name: str
     rows: Tuple[str, ...]
