@@ -5,7 +5,9 @@
 # map, and then on satellite_checkin too: the nodes refuse each other on a mismatch.
 rover_planner:
   ros__parameters:
-    map_file: ""               # grid map YAML; "" = the package's config/maps/rover_6x11.yaml
+    map_file: ""               # map YAML (grid or occupancy_map); "" = config/maps/rover_6x11.yaml
+    map_topic: ""              # OccupancyGrid topic of a live map (e.g. map); "" = map_file only
+    free_thresh: 0.25          # a live map's cell is free below free_thresh * 100
     tick_period: 0.5           # seconds per tick; one action is published per tick
     policy_file: ""            # policy cache (.npz); "" = $ROS_HOME/psomdp/<map>_kappa<kappa>.npz
     resolve_on_mismatch: true  # a policy_file for another map/κ/γ, or invalid: re-solve and overwrite (true) or fail (false)

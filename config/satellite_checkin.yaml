@@ -4,7 +4,9 @@
 # map file; override them only together with rover_planner's.
 satellite_checkin:
   ros__parameters:
-    map_file: ""        # grid map YAML; "" = the package's config/maps/rover_6x11.yaml
+    map_file: ""        # map YAML (grid or occupancy_map); "" = config/maps/rover_6x11.yaml
+    map_topic: ""       # live map topic, as rover_planner's; "" = map_file only
+    free_thresh: 0.25   # a live map's cell is free below free_thresh * 100
     frame_id: map       # frame of the check-in poses
     start_row: -1       # true start cell (row, col); -1, -1 = the map's start S
     start_col: -1

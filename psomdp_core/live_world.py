@@ -20,6 +20,7 @@ from typing import Callable, Optional, Sequence, Tuple
 from psomdp_core.gridworld import GridWorld
 from psomdp_core.model import PSOMDP
 from psomdp_core.occupancy import DEFAULT_FREE_THRESH, OccupancyMap, occupancy_grid_map
+from psomdp_core.simulation import SimulatedWorld
 
 RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
 
@@ -67,3 +68,24 @@ class LiveWorld:
         self.target = build()
         self._recent.append(self.target)
         return self.target
+
+
+def switched_world(
+    simulated: SimulatedWorld, current: GridWorld, target: GridWorld
+) -> Tuple[SimulatedWorld, bool]:
+    """The satellite's simulated world moved onto ``target``, and whether the rover kept its place.
+
+    The rover stays where it is (the ``target`` cell holding its cell centre in ``current``),
+    or, when that is no free cell of ``target``, starts again at ``target``'s start. The switch
+    starts a new episode there; later episodes start at ``target``'s start, with the same
+    random generator, tick limit and episode count.
+    """
+    moved = SimulatedWorld(
+        target.model, target.start_state, target.goal_states, simulated.rng,
+        max_ticks=simulated.max_ticks, episodes=simulated.episodes,
+    )
+    try:
+        moved.state = target.state_at_position(*current.position_of(simulated.state))
+    except ValueError:
+        return moved, False
+    return moved, True

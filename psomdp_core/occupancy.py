@@ -46,7 +46,8 @@ FREE, OCCUPIED, UNKNOWN = 0, 100, -1  # nav2_util/occ_grid_values.hpp
 DEFAULT_FREE_THRESH = 0.25
 SIXTEEN_BIT_GREY = ('I', 'I;16', 'I;16B', 'I;16L')
 YAW_TOLERANCE = 1e-9  # radians
-WHOLE_TOLERANCE = 1e-9  # relative: how far cell_size / resolution may be from a whole number
+WHOLE_TOLERANCE = 1e-6  # relative: how far cell_size / resolution may be from a whole number
+# (an OccupancyGrid carries its resolution as a float32: 0.05 arrives as 0.05000000074505806)
 
 PathLike = Union[str, Path]
 
@@ -83,7 +84,8 @@ class OccupancyMap:
         padded = np.zeros((rows * k, cols * k), dtype=bool)  # past the edge: unknown, not free
         padded[:height, :width] = self.free
         free_cells = padded.reshape(rows, k, cols, k).all(axis=(1, 3))
-        return free_cells, CellGeometry(rows, cols, self.resolution, k, height, self.origin)
+        # cell_size / k is the resolution up to round-off (a float32 one from a message)
+        return free_cells, CellGeometry(rows, cols, cell_size / k, k, height, self.origin)
 
 
 def pixels_per_cell(cell_size: float, resolution: float) -> int:

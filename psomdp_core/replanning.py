@@ -84,6 +84,12 @@ class BackgroundSolver:
         with self._condition:
             return self._queued is not None or self._running is not None
 
+    @property
+    def ready(self) -> bool:
+        """Whether a solved world (or a failure) waits to be taken."""
+        with self._condition:
+            return self._finished is not None
+
     def progress(self) -> Optional[SolveProgress]:
         """The solve running now, or None."""
         with self._condition:

@@ -27,9 +27,15 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions, install_signal_handlers
 
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+
 from psomdp_core.gridworld import GridWorld, load_map
+from psomdp_core.live_world import LiveWorld
+from psomdp_core.occupancy import DEFAULT_FREE_THRESH
 from psomdp_core.sequences import check_codable
 from psomdp_core.validation import validated_discount, validated_kappa
+from psomdp_ros import topics
 from psomdp_ros.topics import OFFERED_LEASE_SECONDS
 
 PACKAGE = "psomdp_ros"
@@ -160,6 +166,63 @@ def _loaded_map(path: Path, **overrides) -> GridWorld:
         raise StartupError(f"map_file {str(path)!r} cannot be read: {error.strerror or error}") from None
     except ValueError as error:  # MapFileError: the message names the file
         raise StartupError(f"map_file {error}") from None
+
+
+class LiveMapInput:
+    """The live map and goal of a node: parameters ``map_topic`` and ``free_thresh``, the
+    subscriptions to the map (if ``map_topic`` is set) and to ``goal_pose``, and the
+    psomdp_core.live_world.LiveWorld they retarget, starting from the map-file world.
+
+    Each usable map or goal calls ``on_target(world, reason)`` with the new target world; an
+    unusable one (another frame, a goal in an obstacle or off the map, a map that makes the
+    start an obstacle) is refused with one warning and changes nothing.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        template: GridWorld,
+        frame_id: str,
+        on_target: Callable[[GridWorld, str], None],
+    ) -> None:
+        self._node, self._frame_id, self._on_target = node, frame_id, on_target
+        self.map_topic = declare(
+            node, "map_topic", "",
+            "nav_msgs/OccupancyGrid topic of a live map (reliable, transient local, as map_server "
+            "publishes it); empty: the map_file map only",
+        )
+        free_thresh = declare(
+            node, "free_thresh", DEFAULT_FREE_THRESH,
+            "A live map's cell is free when its occupancy value is below free_thresh * 100",
+            float_range=(0.0, 1.0),
+        )
+        self.live = LiveWorld(template, free_thresh)
+        if self.map_topic:
+            topics.map_subscription(node, self.map_topic, self._on_map)
+        topics.subscription(node, topics.GOAL_POSE, self._on_goal)
+
+    def _on_map(self, message: OccupancyGrid) -> None:
+        fields = topics.occupancy_fields(message)
+        self._retarget(message.header.frame_id, lambda: self.live.on_map(*fields),
+                       f"map {message.info.width}x{message.info.height} on {self.map_topic}")
+
+    def _on_goal(self, message: PoseStamped) -> None:
+        x, y = message.pose.position.x, message.pose.position.y
+        self._retarget(message.header.frame_id, lambda: self.live.on_goal(x, y),
+                       f"goal ({x:g}, {y:g}) m")
+
+    def _retarget(self, frame_id: str, build: Callable[[], GridWorld], what: str) -> None:
+        if frame_id != self._frame_id:
+            self._node.get_logger().warning(
+                f"refusing the {what}: frame {frame_id!r}, expected {self._frame_id!r}"
+            )
+            return
+        try:
+            world = build()
+        except ValueError as error:
+            self._node.get_logger().warning(f"refusing the {what}: {error}")
+            return
+        self._on_target(world, what)
 
 
 def declare_frame_id(node: Node) -> str:

@@ -2,7 +2,11 @@
 
 The planning itself is psomdp_core's: the policy comes from the cache or a branch-and-bound
 solve (psomdp_core.policy_cache), the check-in protocol, plan execution and belief from
-psomdp_core.executive.RoverExecutive. This node converts messages, grids and time.
+psomdp_core.executive.RoverExecutive. A live map (map_topic) or goal (goal_pose) retargets
+the world (psomdp_core.live_world) and is solved in the background
+(psomdp_core.replanning.BackgroundSolver) while the rover keeps ticking with the plan it
+has; the new plan takes over at the next check-in after the solve, when the rover asks the
+satellite for a check-in in the new world. This node converts messages, grids and time.
 """
 
 from __future__ import annotations
@@ -18,11 +22,15 @@ from std_msgs.msg import Float64MultiArray, UInt32
 
 from psomdp_core.checkin_protocol import MISMATCH
 from psomdp_core.executive import Reception, RoverExecutive
+from psomdp_core.gridworld import GridWorld
+from psomdp_core.plan_path import most_likely_path
 from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
 from psomdp_core.policy_io import PolicyMismatchError
+from psomdp_core.replanning import BackgroundSolver
 from psomdp_core.sequences import format_sequence
 from psomdp_ros import topics
 from psomdp_ros.node_support import (
+    LiveMapInput,
     StartupError,
     declare,
     declare_frame_id,
@@ -35,6 +43,7 @@ from psomdp_ros.node_support import (
 NODE_NAME = 'rover_planner'
 LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
 DIAGNOSTICS_SECONDS = 1.0
+PROGRESS_SECONDS = 5.0  # wall seconds between progress lines of a background solve
 
 
 def default_policy_file(map_name: str, kappa: int) -> Path:
@@ -63,6 +72,10 @@ class RoverPlanner(Node):
         self._problems_logged = set()
         self._create_publishers()
         self._publish_values()
+        self.solver = BackgroundSolver()
+        self._announced_ready = False
+        self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
+        topics.steady_timer(self, PROGRESS_SECONDS, self._log_progress)
         self._dilatory_pub.publish(UInt32(data=0))
         topics.subscription(
             self, topics.CHECKIN, self._on_checkin, topics.watched(topics.CHECKIN, peer_timeout),
@@ -100,6 +113,7 @@ class RoverPlanner(Node):
         self._probabilities_pub = topics.publisher(self, topics.BELIEF_PROBABILITIES)
         self._dilatory_pub = topics.publisher(self, topics.DILATORY_TICKS)
         self._value_map_pub = topics.publisher(self, topics.VALUE_MAP)
+        self._path_pub = topics.publisher(self, topics.PATH)
         self._values_pub = topics.publisher(self, topics.VALUES)
         self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
 
@@ -125,6 +139,10 @@ class RoverPlanner(Node):
         logger.info(f'U*(start) = {cached.policy.values[start]:.6f} at state {start}')
         return cached
 
+    def destroy_node(self) -> None:
+        self.solver.close()
+        super().destroy_node()
+
     def _publish_values(self) -> None:
         values = self.cached.policy.values
         low, high = values.min(), values.max()
@@ -140,7 +158,51 @@ class RoverPlanner(Node):
         if info.current_count_change > 0 and not self.executive.started:
             self._request_checkin()
 
+    def _on_target(self, world: GridWorld, reason: str) -> None:
+        self.solver.request(world, reason)
+        self._announced_ready = False
+        self.get_logger().info(
+            f'{reason}: solving {world.model.num_states} states in the background; '
+            'ticks go on with the current plan'
+        )
+
+    def _log_progress(self) -> None:
+        progress = self.solver.progress()
+        if progress is not None:
+            self.get_logger().info(
+                f'{progress.reason}: still solving, {progress.seconds:.0f} s so far'
+            )
+        elif self.solver.ready and not self._announced_ready:
+            self._announced_ready = True
+            self.get_logger().info(
+                'background solve done: the new plan starts at the next check-in'
+            )
+
+    def _switch_if_solved(self) -> bool:
+        """Take a finished background solve: its world, policy and a new executive, then ask
+        the satellite for a check-in in that world. Whether the rover switched."""
+        try:
+            solved = self.solver.take()
+        except (ValueError, OSError, MemoryError, RuntimeError) as error:
+            self.get_logger().error(f'background solve failed, keeping the current plan: {error}')
+            return False
+        if solved is None:
+            return False
+        self.grid, self.cached = solved.world, solved.cached
+        self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
+        self._publish_values()
+        start = self.grid.start_state
+        self.get_logger().info(
+            f'switched to the plan for the {solved.reason}: {self.grid.model.num_states} states, '
+            f'solved in {solved.cached.seconds:.2f} s ({solved.cached.source}), '
+            f'U*(start) = {self.cached.policy.values[start]:.6f}; session {self.executive.session}'
+        )
+        self._request_checkin()
+        return True
+
     def _on_checkin(self, message: Float64MultiArray) -> None:
+        if self._switch_if_solved():
+            return  # the check-in is of the previous world; the satellite answers the request
         try:
             report = topics.checkin_of(message, self.grid)
         except ValueError as error:
@@ -158,6 +220,9 @@ class RoverPlanner(Node):
         checkin = reception.accepted
         self._plan_pub.publish(topics.plan_message(checkin.plan))
         self._publish_belief()
+        path = most_likely_path(self.grid.model, self.executive.plans, checkin.report.state)
+        stamp = self.get_clock().now().to_msg()
+        self._path_pub.publish(topics.path_message(self.grid, path, self.frame_id, stamp))
         row, col = self.grid.cells[checkin.report.state]
         late = f', {checkin.lateness} commands late' if checkin.lateness else ''
         self.get_logger().info(
@@ -215,7 +280,8 @@ class RoverPlanner(Node):
     def _on_tick(self) -> None:
         self.ticks += 1
         if not self.executive.started:
-            self._request_checkin()
+            if not self._switch_if_solved():
+                self._request_checkin()
             return
         if not self.ready:
             return

@@ -5,6 +5,9 @@ Each command applied from rover/action is one tick of the world
 which commands are applied, lost or dropped, when to check in — is
 psomdp_core.checkin_protocol.SatelliteLink's. The first check-in is published at
 start-up; a rover asks for one of its own on rover/checkin_request and gets it at once.
+Live maps (map_topic) and goals (goal_pose) give the same target worlds as the rover's
+(psomdp_core.live_world); the satellite moves its world onto one when a rover asks for a
+check-in in it, with the rover where it is.
 """
 
 from __future__ import annotations
@@ -17,10 +20,20 @@ from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 
-from psomdp_core.checkin_protocol import NO_ROVER, CheckinReport, CommandOutcome, SatelliteLink
+from psomdp_core.checkin_protocol import (
+    NO_ROVER,
+    CheckinReport,
+    CheckinRequest,
+    CommandOutcome,
+    ModelIdentity,
+    SatelliteLink,
+)
+from psomdp_core.gridworld import GridWorld
+from psomdp_core.live_world import switched_world
 from psomdp_core.simulation import SimulatedWorld
 from psomdp_ros import topics
 from psomdp_ros.node_support import (
+    LiveMapInput,
     StartupError,
     declare,
     declare_frame_id,
@@ -64,6 +77,7 @@ class SatelliteCheckin(Node):
             event_callbacks=rover_events,
         )
         topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request)
+        self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
         self._goal_pub.publish(Bool(data=False))
         self._publish_checkin(self.link.checkin)
         self._heartbeat = topics.Heartbeat(self, [self._checkin_pub])
@@ -114,6 +128,7 @@ class SatelliteCheckin(Node):
                                       throttle_duration_sec=LOG_SECONDS)
             return
         previous = self.link.rover
+        self._switch_to(request)
         try:
             report = self.link.request(request)
         except ValueError as error:
@@ -125,6 +140,30 @@ class SatelliteCheckin(Node):
                 + (f' (was session {previous})' if previous != NO_ROVER else '')
             )
         self._publish_checkin(report)
+
+    def _on_target(self, world: GridWorld, reason: str) -> None:
+        self.get_logger().info(f'{reason}: the world moves onto it when the rover asks for it')
+
+    def _switch_to(self, request: CheckinRequest) -> None:
+        """Move the world onto the recent target world that the requesting rover runs, if any."""
+        if request.identity == self.link.identity:
+            return
+        target = self.live.live.matching(lambda model: ModelIdentity.of(model) == request.identity)
+        if target is None:
+            return
+        world, kept = switched_world(self.world, self.grid, target)
+        if not kept:
+            self.get_logger().warning(
+                f'the rover\'s cell {self._cell(self.world.state)} is no free cell of the new '
+                'world: it starts again at the start cell'
+            )
+        self.grid = target
+        self.link = SatelliteLink(world, self.link.session)
+        self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
+        self.get_logger().info(
+            f'world moved onto {target.model.num_states} states for rover session '
+            f'{request.rover}; the rover is at cell {self._cell(world.state)}'
+        )
 
     def _refuse(self, rover: int, problem: str) -> None:
         if (rover, problem) not in self._refusals_logged:

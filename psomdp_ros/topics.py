@@ -15,12 +15,13 @@ dead or stalled peer when the lease runs out.
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Dict, Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid
+from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -53,6 +54,9 @@ DIAGNOSTICS = "/diagnostics"
 DISCOUNTED_RETURN = "satellite/discounted_return"
 GOAL_REACHED = "satellite/goal_reached"
 EPISODE_SUMMARY = "satellite/episode_summary"
+PATH = "rover/path"
+GOAL_POSE = "goal_pose"  # what RViz's "2D Goal Pose" tool publishes
+MAP = "map"  # a live map's topic is a parameter (map_topic); map_server publishes on map
 
 
 def reliable_qos(depth: int, durability: DurabilityPolicy) -> QoSProfile:
@@ -99,6 +103,9 @@ SPECS = {
     DISCOUNTED_RETURN: (Float64, STREAM_QOS),
     GOAL_REACHED: (Bool, LATCHED_QOS),
     EPISODE_SUMMARY: (Float64MultiArray, SUMMARY_QOS),
+    PATH: (Path, LATCHED_QOS),
+    GOAL_POSE: (PoseStamped, reliable_qos(10, DurabilityPolicy.VOLATILE)),
+    MAP: (OccupancyGrid, LATCHED_QOS),  # as map_server publishes it
 }
 
 
@@ -112,6 +119,12 @@ def subscription(node: Node, topic: str, callback: Callable, qos: QoSProfile = N
     """A subscription with the topic's type and QoS (or ``qos``, which must be compatible)."""
     message_type, default_qos = SPECS[topic]
     return node.create_subscription(message_type, topic, callback, qos or default_qos, **kwargs)
+
+
+def map_subscription(node: Node, name: str, callback: Callable):
+    """A subscription to a live OccupancyGrid on topic ``name`` (reliable, transient local)."""
+    message_type, qos = SPECS[MAP]
+    return node.create_subscription(message_type, name, callback, qos)
 
 
 def watched(topic: str, timeout_seconds: float) -> QoSProfile:
@@ -311,3 +324,31 @@ def pose_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamp
     message.pose.position.x, message.pose.position.y = grid.position_of(state)
     message.pose.orientation.w = 1.0
     return message
+
+
+def path_message(grid: GridWorld, states: Sequence[int], frame_id: str, stamp) -> Path:
+    """The cell centres of ``states`` as a path (a most likely plan path, for RViz)."""
+    message = Path()
+    message.header.frame_id = frame_id
+    message.header.stamp = stamp
+    for x, y in grid.geometry.centres(grid.cells[np.asarray(states, dtype=np.int64)]):
+        pose = PoseStamped()
+        pose.header = message.header
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+        pose.pose.orientation.w = 1.0
+        message.poses.append(pose)
+    return message
+
+
+def occupancy_fields(message: OccupancyGrid) -> tuple:
+    """(data, width, height, resolution, (x, y, yaw)) of a map message, for
+    psomdp_core.live_world.LiveWorld.on_map; yaw from the origin's quaternion."""
+    info = message.info
+    rotation = info.origin.orientation
+    yaw = math.atan2(
+        2.0 * (rotation.w * rotation.z + rotation.x * rotation.y),
+        1.0 - 2.0 * (rotation.y**2 + rotation.z**2),
+    )
+    origin = (info.origin.position.x, info.origin.position.y, yaw)
+    data = np.asarray(message.data, dtype=np.int64)
+    return data, info.width, info.height, info.resolution, origin

@@ -7,7 +7,9 @@ import pytest
 
 from common import MAPS_DIRECTORY
 from psomdp_core.gridworld import load_map
-from psomdp_core.live_world import RECENT_TARGETS, LiveWorld
+from psomdp_core.live_world import RECENT_TARGETS, LiveWorld, switched_world
+from psomdp_core.occupancy import occupancy_grid_map
+from psomdp_core.simulation import SimulatedWorld
 
 
 @pytest.fixture()
@@ -88,3 +90,20 @@ def test_recent_targets_are_found_by_model(template):
     live.on_goal(1.5, 0.5)
     assert live.matching(lambda model: model.fingerprint() == fingerprint) is None
     assert live.matching(lambda model: model is template.model) is None
+
+
+def test_switched_world_keeps_the_rover_in_its_cell(template):
+    simulated = SimulatedWorld(template.model, template.start_state, template.goal_states,
+                               np.random.default_rng(3), max_ticks=50, episodes=2)
+    simulated.state = template.state_at(1, 3)
+    target = template.with_goal((1.5, 0.5))
+    moved, kept = switched_world(simulated, template, target)
+    assert kept and moved.model is target.model and moved.rng is simulated.rng
+    assert tuple(target.cells[moved.state]) == (1, 3) and moved.start_state == target.start_state
+    assert (moved.max_ticks, moved.episodes) == (50, 2)
+    assert list(moved.goal_states) == list(target.goal_states)
+    walled = template.on_map(occupancy_grid_map(
+        [100 if (row, col) == (2, 3) else 0 for row in range(4) for col in range(7)],
+        7, 4, 1.0, (0.0, 0.0, 0.0)))  # grid row 2 from the bottom is map row 1: cell (1, 3) walled
+    moved, kept = switched_world(simulated, template, walled)
+    assert not kept and moved.state == walled.start_state

@@ -209,3 +209,11 @@ def test_occupancy_grid_message_rows_start_at_the_bottom():
 def test_bad_occupancy_grids_are_refused(arguments, message):
     with pytest.raises(ValueError, match=message):
         occupancy_grid_map(*arguments)
+
+
+def test_float32_resolution_of_a_message_is_whole_pixels():
+    resolution = float(np.float32(0.05))  # as an OccupancyGrid carries it
+    occupancy = occupancy_grid_map([0] * 400, 20, 20, resolution, (0.0, 0.0, 0.0))
+    free, geometry = occupancy.planning_cells(0.5)
+    assert free.shape == (2, 2) and geometry.pixels_per_cell == 10
+    assert geometry.cell_size == 0.5 and geometry.resolution == 0.05

@@ -144,6 +144,26 @@ class LoopHarness:
         )
         return records
 
+    def listen(self, topic: str, name: str = None) -> List[Tuple[int, object]]:
+        """Record the messages of ``topic`` (a key of psomdp_ros.topics.SPECS; published on
+        ``name``, by default the same) as (tick label, message), outside the ``settled`` checks."""
+        from psomdp_ros import topics
+
+        message_type, qos = topics.SPECS[topic]
+        records: List[Tuple[int, object]] = []
+        self._harness_node.create_subscription(
+            message_type, name or topic, lambda message: records.append((self.ticks, message)),
+            topics.reliable_qos(RECORDER_DEPTH, qos.durability),
+        )
+        return records
+
+    def publisher(self, topic: str, name: str = None):
+        """A publisher of the harness node on ``topic`` (type and QoS from psomdp_ros.topics)."""
+        from psomdp_ros import topics
+
+        message_type, qos = topics.SPECS[topic]
+        return self._harness_node.create_publisher(message_type, name or topic, qos)
+
     def spin_until(self, condition: Callable[[], bool], what: str, timeout: float = SPIN_TIMEOUT) -> None:
         deadline = time.monotonic() + timeout
         while not condition():

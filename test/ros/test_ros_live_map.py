@@ -1,0 +1,120 @@
+"""A live map and a live goal: solved in the background while the loop keeps ticking, taken
+over at the next check-in, and the new goal reached in the simulated world.
+
+The ``loop`` harness (conftest.py) runs both nodes on simulated time. The test publishes an
+OccupancyGrid on ``map`` (as map_server would) and a goal on ``goal_pose`` (as RViz's
+"2D Goal Pose" does), and counts the commands that arrive while the rover solves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+
+from common import MAPS_DIRECTORY
+from psomdp_core.checkin_protocol import ModelIdentity
+from psomdp_core.occupancy import OCCUPIED
+from psomdp_core.plan_path import most_likely_path
+from psomdp_ros import topics
+
+CRATER_MAP = str(MAPS_DIRECTORY / 'crater_field.yaml')
+KAPPA = 6  # the crater field solves in about half a second at κ = 6: many ticks meanwhile
+TICK_LIMIT = 400
+
+
+def map_server_message(values: np.ndarray, resolution: float, origin) -> OccupancyGrid:
+    """The OccupancyGrid map_server publishes for pixel ``values`` (image row 0 at the top)."""
+    message = OccupancyGrid()
+    message.header.frame_id = 'map'
+    message.info.resolution = resolution
+    message.info.height, message.info.width = values.shape
+    message.info.origin.position.x, message.info.origin.position.y = origin
+    message.info.origin.orientation.w = 1.0
+    message.data = values[::-1].ravel().tolist()
+    return message
+
+
+def goal_message(x: float, y: float, frame_id: str = 'map') -> PoseStamped:
+    message = PoseStamped()
+    message.header.frame_id = frame_id
+    message.pose.position.x, message.pose.position.y = x, y
+    message.pose.orientation.w = 1.0
+    return message
+
+
+def step_until_switched(loop, actions, checkins):
+    """Step until the rover runs another session's plan; the commands that arrived while it
+    was solving, and the ticks from the end of the solve to the switch."""
+    rover = loop.rover
+    old = rover.executive
+    during_solve, solved_at = 0, None
+    while rover.executive is old:
+        assert loop.ticks < TICK_LIMIT, 'the rover never switched'
+        pending = rover.solver.pending
+        before = len(actions)
+        loop.step()
+        if pending and rover.solver.pending:
+            during_solve += len(actions) - before
+        if solved_at is None and not rover.solver.pending:
+            solved_at = loop.ticks
+    switch_tick = loop.ticks
+    assert old.dilatory_ticks == 0  # the old plan ran on while the rover solved
+    assert any(label == switch_tick for label, _ in checkins)  # taken over at a check-in
+    return during_solve, switch_tick - solved_at
+
+
+def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(loop, tmp_path):
+    checkins = loop.record(topics.CHECKIN)
+    actions = loop.listen(topics.ACTION)
+    paths = loop.listen(topics.PATH)
+    summaries = loop.listen(topics.EPISODE_SUMMARY)
+    rover = loop.make_rover(map_file=CRATER_MAP, kappa=KAPPA, map_topic='map',
+                            policy_file=str(tmp_path / 'policy.npz'))
+    satellite = loop.make_satellite(map_file=CRATER_MAP, kappa=KAPPA, map_topic='map', seed=3)
+    map_pub, goal_pub = loop.publisher(topics.MAP), loop.publisher(topics.GOAL_POSE)
+    loop.start()
+    loop.spin_until(lambda: paths, 'the plan path of the first check-in')
+    first = paths[-1][1]
+    assert first.header.frame_id == 'map'
+    assert len(first.poses) == KAPPA + 1  # the check-in cell, then one cell per action
+    start = first.poses[0].pose.position
+    assert (start.x, start.y) == rover.grid.position_of(rover.grid.start_state)
+
+    # A live map: the crater field with one more boulder, east of the start cell.
+    occupancy = rover.grid.occupancy
+    values = occupancy.values.copy()
+    start_row, start_col = rover.grid.cells[rover.grid.start_state]
+    k = rover.grid.geometry.pixels_per_cell
+    values[start_row * k + k // 2, (start_col + 1) * k + k // 2] = OCCUPIED
+    map_pub.publish(map_server_message(values, occupancy.resolution, occupancy.origin))
+    loop.spin_until(lambda: rover.solver.pending, 'the background solve of the map')
+    during_solve, switch_delay = step_until_switched(loop, actions, checkins)
+    assert during_solve > 0 and switch_delay <= KAPPA
+    assert rover.grid.state_at(start_row, start_col) == rover.grid.start_state
+    blocked = (int(start_row), int(start_col) + 1)
+    assert blocked not in {tuple(cell) for cell in rover.grid.cells}
+    loop.step(until=loop.settled)
+    assert ModelIdentity.of(satellite.grid.model) == ModelIdentity.of(rover.grid.model)
+    assert satellite.link.rover == rover.executive.session
+
+    # A goal refused (in the boulder's cell), then a live goal halfway along the current path.
+    goal_pub.publish(goal_message(*rover.grid.geometry.centres([blocked])[0]))
+    goal_pub.publish(goal_message(0.0, 0.0, frame_id='odom'))
+    model, plans = rover.grid.model, rover.cached.policy.plans
+    path = most_likely_path(model, plans, rover.grid.start_state, periods=model.num_states)
+    goal_state = int(path[len(path) // 2])
+    goal_cell = tuple(int(index) for index in rover.grid.cells[goal_state])
+    goal_pub.publish(goal_message(*rover.grid.position_of(goal_state)))
+    loop.spin_until(lambda: rover.solver.pending, 'the background solve of the goal')
+    during_solve, switch_delay = step_until_switched(loop, actions, checkins)
+    assert during_solve > 0 and switch_delay <= KAPPA
+    assert [tuple(rover.grid.cells[goal]) for goal in rover.grid.goal_states] == [goal_cell]
+
+    while not satellite.world.goal_reached:
+        assert loop.ticks < TICK_LIMIT, 'the new goal was never reached'
+        loop.step()
+    satellite_goals = [tuple(satellite.grid.cells[goal]) for goal in satellite.grid.goal_states]
+    assert satellite_goals == [goal_cell]
+    loop.spin_until(lambda: summaries, 'the episode summary')
+    assert topics.summary_fields(summaries[-1][1])['goal_reached'] == 1.0
