@@ -27,7 +27,9 @@ def test_a_requested_world_is_solved_and_delivered_once(solver):
     assert solver.take() is None and not solver.pending
     solver.request(world, "map rover_4x7")
     assert solver.wait(WAIT_SECONDS)
+    assert solver.ready and not solver.pending
     solved = solver.take()
+    assert not solver.ready
     assert solved.world is world and solved.reason == "map rover_4x7"
     expected = solve(BranchAndBoundSolver(), world.model)
     np.testing.assert_allclose(solved.cached.policy.values, expected.values, atol=1e-6)

@@ -98,9 +98,16 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     assert ModelIdentity.of(satellite.grid.model) == ModelIdentity.of(rover.grid.model)
     assert satellite.link.rover == rover.executive.session
 
-    # A goal refused (in the boulder's cell), then a live goal halfway along the current path.
+    # Refused, changing nothing: a goal in the boulder's cell, one in another frame, a rotated map.
+    target = rover.live.live.target
     goal_pub.publish(goal_message(*rover.grid.geometry.centres([blocked])[0]))
     goal_pub.publish(goal_message(0.0, 0.0, frame_id='odom'))
+    rotated = map_server_message(values, occupancy.resolution, occupancy.origin)
+    rotated.info.origin.orientation.z, rotated.info.origin.orientation.w = 0.2474, 0.9689
+    map_pub.publish(rotated)
+    loop.spin_for(0.3)
+    assert rover.live.live.target is target and not rover.solver.pending
+    # A live goal halfway along the current most likely path.
     model, plans = rover.grid.model, rover.cached.policy.plans
     path = most_likely_path(model, plans, rover.grid.start_state, periods=model.num_states)
     goal_state = int(path[len(path) // 2])
