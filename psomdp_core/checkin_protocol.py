@@ -121,7 +121,8 @@ class CommandOutcome:
 class SatelliteLink:
     """The satellite's end of the protocol over one simulated world.
 
-    ``rover`` is the session served (NO_ROVER until a rover asks), ``last_applied`` the
+    ``received`` counts the commands that arrived; ``rover`` is the session served
+    (NO_ROVER until a rover asks), ``last_applied`` the
     sequence number of its last handled command (applied, or dropped as invalid), ``lost_commands`` how many of its
     commands never arrived, ``dropped`` the commands not applied, by reason, and
     ``checkin`` the latest check-in.
@@ -134,6 +135,7 @@ class SatelliteLink:
         self.session = session
         self.identity = ModelIdentity.of(world.model)
         self.rover = NO_ROVER
+        self.received = 0
         self.last_applied = NO_COMMAND
         self.lost_commands = 0
         self.dropped: Counter = Counter()
@@ -172,6 +174,7 @@ class SatelliteLink:
 
     def command(self, command: Command) -> CommandOutcome:
         """Apply ``command`` if it is the served rover's and newer than the last applied one."""
+        self.received += 1
         if command.rover != self.rover or self.rover == NO_ROVER:
             return self._drop(OTHER_SESSION)
         if command.sequence <= self.last_applied:

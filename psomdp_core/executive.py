@@ -97,6 +97,8 @@ class RoverExecutive:
         self.identity = ModelIdentity.of(model)
         self.session = session
         self.next_sequence = 0
+        self.received = 0  # check-ins handled, accepted or not
+        self.last_received: Optional[CheckinReport] = None
         self.checkins = 0
         self.dilatory_ticks = 0
         self.lost_checkins = 0
@@ -120,6 +122,8 @@ class RoverExecutive:
 
     def receive(self, report: CheckinReport) -> Reception:
         """Accept ``report`` if it is a fresh check-in of this session for this model."""
+        self.received += 1
+        self.last_received = report
         differences = self.identity.differences(report.identity)
         if differences:
             self.anchor = None

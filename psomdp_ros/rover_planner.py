@@ -251,6 +251,7 @@ class RoverPlanner(Node):
             'session': executive.session,
             'satellite session': executive.anchor.satellite if executive.started else 'none',
             'commands issued': executive.next_sequence,
+            'check-ins received': executive.received,
             'check-ins accepted': executive.checkins,
             'check-in lateness (commands)': executive.lateness,
             'dilatory ticks': executive.dilatory_ticks,

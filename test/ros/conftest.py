@@ -118,6 +118,12 @@ class LoopHarness:
         """Stop spinning ``node`` (no callbacks, no heartbeat) without destroying it."""
         self.executor.remove_node(node)
 
+    def destroy(self, node) -> None:
+        """Destroy ``node`` (a clean shutdown: DDS tells its peers at once)."""
+        self.executor.remove_node(node)
+        self.nodes.remove(node)
+        node.destroy_node()
+
     def resume(self, node) -> None:
         """Spin a silenced node again: its queued messages are handled."""
         self.executor.add_node(node)
@@ -265,6 +271,7 @@ class Relay:
         self.to_drop = 0
         self.to_duplicate = 0
         self.forwarded = self.dropped = self.duplicated = 0
+        self.last_forwarded = None
 
     def _on_message(self, message) -> None:
         self.received.append(message)
@@ -283,6 +290,7 @@ class Relay:
     def _forward(self, message) -> None:
         self._publisher.publish(message)
         self.forwarded += 1
+        self.last_forwarded = message
 
     def release(self, reverse: bool = False) -> None:
         """Stop holding; forward the held messages (in reverse order: reordered)."""
