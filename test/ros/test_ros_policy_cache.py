@@ -46,3 +46,23 @@ def test_a_mismatched_policy_file_is_refused_when_resolving_is_off(make_node, tm
     with pytest.raises(StartupError, match="kappa 3 in the file, 6 in the model"):
         make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)
     assert policy_file.read_bytes() == before
+
+
+@pytest.mark.parametrize("change", ["action 9 in the plans", "nan values"])
+def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(make_node, tmp_path, change):
+    policy_file = tmp_path / "policy.npz"
+    make_node(RoverPlanner, policy_file=str(policy_file))
+    with np.load(policy_file) as archive:
+        arrays = dict(archive)
+    if change == "nan values":
+        arrays["values"][:] = np.nan
+    else:
+        arrays["plans"][:] = 9
+    np.savez(policy_file, **arrays)
+    rover = make_node(RoverPlanner, policy_file=str(policy_file))
+    assert rover.cached.source == "solved" and "not a valid policy file" in rover.cached.rejected
+    assert np.isfinite(rover.cached.policy.values).all()
+    assert rover.executive.plans.max() < rover.grid.model.num_actions
+    np.savez(policy_file, **arrays)
+    with pytest.raises(StartupError, match="not a valid policy file"):
+        make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)
