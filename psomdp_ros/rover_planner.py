@@ -58,15 +58,14 @@ class RoverPlanner(Node):
         self.cached = self._policy(*self._declare_policy_file())
         self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
         self.ticks = 0  # timer ticks handled
-        self.satellite_alive = False
-        self.satellites_gone_silent = 0
+        self.satellite_watch = topics.PeerWatch(self, 'satellite', topics.CHECKIN, self._publish_diagnostics)
         self._problems_logged = set()
         self._create_publishers()
         self._publish_values()
         self._dilatory_pub.publish(UInt32(data=0))
         topics.subscription(
             self, topics.CHECKIN, self._on_checkin, topics.watched(topics.CHECKIN, peer_timeout),
-            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_satellite_liveliness),
+            event_callbacks=SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness),
         )
         self.tick_period = tick_period
         self.create_timer(tick_period, self._on_tick)
@@ -189,18 +188,6 @@ class RoverPlanner(Node):
         else:
             self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
 
-    def _on_satellite_liveliness(self, info) -> None:
-        self.satellite_alive = info.alive_count > 0
-        if info.not_alive_count_change > 0:
-            self.satellites_gone_silent += info.not_alive_count_change
-            self.get_logger().warning(
-                f'a satellite went silent on {topics.CHECKIN} (no liveliness within peer_timeout); '
-                f'{info.alive_count} still alive'
-            )
-        elif info.alive_count_change > 0:
-            self.get_logger().info(f'a satellite is alive on {topics.CHECKIN}')
-        self._publish_diagnostics()
-
     @property
     def ready(self) -> bool:
         """Whether the rover acts: it has a check-in of its own and its commands have a subscriber.
@@ -243,7 +230,7 @@ class RoverPlanner(Node):
             level, summary = DiagnosticStatus.ERROR, '; '.join(sorted(self._problems_logged))
         elif not executive.started:
             level, summary = DiagnosticStatus.WARN, 'waiting for a check-in of its own'
-        elif not self.satellite_alive:
+        elif not self.satellite_watch.alive:
             level, summary = DiagnosticStatus.WARN, 'the satellite is silent'
         else:
             level, summary = DiagnosticStatus.OK, 'in step with the satellite'
@@ -257,7 +244,7 @@ class RoverPlanner(Node):
             'dilatory ticks': executive.dilatory_ticks,
             'check-ins lost': executive.lost_checkins,
             'commands lost (reported by the satellite)': executive.lost_commands,
-            'satellites gone silent': self.satellites_gone_silent,
+            'satellites gone silent': self.satellite_watch.gone_silent,
             **{f'check-ins dropped: {reason}': count for reason, count in sorted(executive.dropped.items())},
             'policy source': self.cached.source,
             'error bound': f'{policy.error_bound:.3g}',

@@ -46,8 +46,7 @@ class SatelliteCheckin(Node):
         self.frame_id = declare_frame_id(self)
         peer_timeout = declare_peer_timeout(self, 'rover')
         self.link = SatelliteLink(self._declare_world(), new_session())
-        self.rover_alive = False
-        self.rovers_gone_silent = 0
+        self.rover_watch = topics.PeerWatch(self, 'rover', topics.ACTION, self._publish_diagnostics)
         self.checkins_published = 0
         self._refusals_logged = set()
         self._checkin_pub = topics.publisher(self, topics.CHECKIN)
@@ -57,7 +56,7 @@ class SatelliteCheckin(Node):
         self._summary_pub = topics.publisher(self, topics.EPISODE_SUMMARY)
         self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
         rover_events = SubscriptionEventCallbacks(
-            matched=self._on_rover_matched, liveliness=self._on_rover_liveliness
+            matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
         )
         topics.subscription(
             self, topics.ACTION, self._on_command, topics.watched(topics.ACTION, peer_timeout),
@@ -175,18 +174,6 @@ class SatelliteCheckin(Node):
         if info.current_count > 1:
             self.get_logger().warning(f'{info.current_count} publishers on {topics.ACTION}: expected one rover')
 
-    def _on_rover_liveliness(self, info) -> None:
-        self.rover_alive = info.alive_count > 0
-        if info.not_alive_count_change > 0:
-            self.rovers_gone_silent += info.not_alive_count_change
-            self.get_logger().warning(
-                f'a rover went silent on {topics.ACTION} (no liveliness within peer_timeout); '
-                f'{info.alive_count} still alive'
-            )
-        elif info.alive_count_change > 0:
-            self.get_logger().info(f'a rover is alive on {topics.ACTION}')
-        self._publish_diagnostics()
-
     def _publish_checkin(self, report: CheckinReport) -> None:
         stamp = self.get_clock().now().to_msg()
         self._checkin_pub.publish(topics.checkin_message(self.grid, report))
@@ -200,7 +187,7 @@ class SatelliteCheckin(Node):
             summary = '; '.join(sorted(f'rover session {rover}: {problem}' for rover, problem in self._refusals_logged))
         elif link.rover == NO_ROVER:
             level, summary = DiagnosticStatus.WARN, 'no rover has asked for a check-in'
-        elif not self.rover_alive:
+        elif not self.rover_watch.alive:
             level, summary = DiagnosticStatus.WARN, 'the rover is silent'
         else:
             level, summary = DiagnosticStatus.OK, f'serving rover session {link.rover}'
@@ -212,7 +199,7 @@ class SatelliteCheckin(Node):
             'commands lost': link.lost_commands,
             **{f'commands dropped: {reason}': count for reason, count in sorted(link.dropped.items())},
             'check-ins published': self.checkins_published,
-            'rovers gone silent': self.rovers_gone_silent,
+            'rovers gone silent': self.rover_watch.gone_silent,
             'map': self.grid.name,
             'kappa': link.identity.kappa,
             'discount': link.identity.discount,

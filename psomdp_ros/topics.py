@@ -138,6 +138,35 @@ class Heartbeat:
             publisher.assert_liveliness()
 
 
+class PeerWatch:
+    """The liveliness of the ``peer`` publishing ``topic``, from a watched subscription's events.
+
+    ``alive`` says whether a publisher is alive, ``gone_silent`` counts those whose lease ran
+    out; each change is logged and ``on_change`` called.
+    """
+
+    def __init__(self, node: Node, peer: str, topic: str, on_change: Callable[[], None]) -> None:
+        self._logger = node.get_logger()
+        self._peer = peer
+        self._topic = topic
+        self._on_change = on_change
+        self.alive = False
+        self.gone_silent = 0
+
+    def on_liveliness(self, info) -> None:
+        """The ``liveliness`` callback of SubscriptionEventCallbacks."""
+        self.alive = info.alive_count > 0
+        if info.not_alive_count_change > 0:
+            self.gone_silent += info.not_alive_count_change
+            self._logger.warning(
+                f"a {self._peer} went silent on {self._topic} (no liveliness within peer_timeout); "
+                f"{info.alive_count} still alive"
+            )
+        elif info.alive_count_change > 0:
+            self._logger.info(f"a {self._peer} is alive on {self._topic}")
+        self._on_change()
+
+
 def steady_timer(node: Node, seconds: float, callback: Callable):
     """A timer on the steady clock (wall time, also under use_sim_time)."""
     return node.create_timer(seconds, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

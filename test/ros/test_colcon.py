@@ -53,7 +53,7 @@ def test_colcon_installs_the_executables_where_ros2_run_looks(installed):
         executable = prefix / "lib" / "psomdp_ros" / node
         assert executable.is_file() and os.access(executable, os.X_OK), executable
     imported = subprocess.run(
-        [sys.executable, "-c", "import psomdp_core.closed_loop, psomdp_ros.rover_planner as m; print(m.__file__)"],
+        [sys.executable, "-c", "import psomdp_core.executive, psomdp_ros.rover_planner as m; print(m.__file__)"],
         capture_output=True, text=True, check=True, cwd=installed,
     ).stdout.strip()
     assert Path(imported).is_relative_to(installed), imported  # the installed copy, not the source tree

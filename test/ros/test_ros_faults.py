@@ -93,7 +93,7 @@ def test_a_restarted_rover_ignores_the_stale_latched_check_in(loop, tmp_path):
     assert list(new.executive.plan) == list(new.cached.policy.plans[satellite.world.state])
     assert_back_in_step_within_one_period(loop, "rover restart")
     assert new.executive.dilatory_ticks == 0
-    loop.spin_until(lambda: satellite.rovers_gone_silent >= 1, "the satellite noticing the dead rover", timeout=10)
+    loop.spin_until(lambda: satellite.rover_watch.gone_silent >= 1, "the satellite noticing the dead rover", timeout=10)
     print(f"the satellite noticed the dead rover {time.monotonic() - silenced:.2f} s after it stopped "
           f"(peer_timeout {PEER_TIMEOUT} s)")
     assert time.monotonic() - silenced < 4 * PEER_TIMEOUT + 1.0
@@ -110,19 +110,19 @@ def test_a_silent_peer_is_noticed_in_about_its_timeout(loop, tmp_path, peer):
     timeouts = {"peer_timeout": PEER_TIMEOUT}
     rover, satellite = small_loop(loop, tmp_path, rover=timeouts, satellite=timeouts)
     loop.step(2)
-    loop.spin_until(lambda: rover.satellite_alive and satellite.rover_alive, "both peers alive")
+    loop.spin_until(lambda: rover.satellite_watch.alive and satellite.rover_watch.alive, "both peers alive")
     silent, watcher = (satellite, rover) if peer == "satellite" else (rover, satellite)
-    counter = "satellites_gone_silent" if peer == "satellite" else "rovers_gone_silent"
+    watch = rover.satellite_watch if peer == "satellite" else satellite.rover_watch
     silenced = time.monotonic()
     loop.silence(silent)
-    loop.spin_until(lambda: getattr(watcher, counter) == 1, f"the {peer} noticed silent", timeout=10)
+    loop.spin_until(lambda: watch.gone_silent == 1, f"the {peer} noticed silent", timeout=10)
     seconds = time.monotonic() - silenced
     print(f"\nsilent {peer} noticed after {seconds:.2f} s (peer_timeout {PEER_TIMEOUT} s)")
     assert seconds < 4 * PEER_TIMEOUT + 1.0
     loop.spin_until(lambda: last_status(diagnostics, watcher).message.endswith("is silent"), "the status")
     assert last_status(diagnostics, watcher).level == DiagnosticStatus.WARN
     loop.resume(silent)
-    loop.spin_until(lambda: rover.satellite_alive and satellite.rover_alive, "both peers alive again")
+    loop.spin_until(lambda: rover.satellite_watch.alive and satellite.rover_watch.alive, "both peers alive again")
     assert_back_in_step_within_one_period(loop, f"{peer} silent and back")
 
 
