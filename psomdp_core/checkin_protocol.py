@@ -34,7 +34,7 @@ from psomdp_core.simulation import SimulatedWorld, WorldStep
 
 NO_ROVER = 0  # the rover session of a check-in that follows no rover's commands
 NO_COMMAND = -1  # ``follows`` before any command of the rover was applied
-FINGERPRINT_DIGITS = 13  # hex digits of the fingerprint carried in messages: 52 bits, exact in a double
+FINGERPRINT_DIGITS = 13  # fingerprint hex digits in messages: 52 bits, exact in a double
 
 # Why a message was not used; the counters of both ends are keyed by these.
 DUPLICATE = 'duplicate'  # a check-in or command already handled (or older than one handled)
@@ -81,7 +81,7 @@ class Command:
 
 @dataclass(frozen=True)
 class CheckinRequest:
-    """A rover without a check-in of its own asks for one; ``next_sequence`` is its next command."""
+    """A rover without a check-in of its own asks for one; ``next_sequence``: its next command."""
 
     rover: int
     next_sequence: int
@@ -122,10 +122,10 @@ class SatelliteLink:
     """The satellite's end of the protocol over one simulated world.
 
     ``received`` counts the commands that arrived; ``rover`` is the session served
-    (NO_ROVER until a rover asks), ``last_applied`` the
-    sequence number of its last handled command (applied, or dropped as invalid), ``lost_commands`` how many of its
-    commands never arrived, ``dropped`` the commands not applied, by reason, and
-    ``checkin`` the latest check-in.
+    (NO_ROVER until a rover asks), ``last_applied`` the sequence number of its last handled
+    command (applied, or dropped as invalid), ``lost_commands`` how many of its commands
+    never arrived, ``dropped`` the commands not applied, by reason, and ``checkin`` the
+    latest check-in.
     """
 
     def __init__(self, world: SimulatedWorld, session: int) -> None:

@@ -38,7 +38,7 @@ from psomdp_core.model import PSOMDP
 
 @dataclass(frozen=True)
 class CheckIn:
-    """A check-in the rover accepted: how many commands it issued after the observation, the plan."""
+    """An accepted check-in: how many commands the rover issued after the observation, the plan."""
 
     report: CheckinReport
     lateness: int
@@ -81,14 +81,15 @@ class RoverExecutive:
     def __init__(self, model: PSOMDP, plans: np.ndarray, session: int) -> None:
         plans = np.asarray(plans)
         if plans.shape != (model.num_states, model.kappa) or plans.dtype.kind not in 'iu':
+            expected = (model.num_states, model.kappa)
             raise ValueError(
-                f'plans must be integer actions of shape (S, kappa) = {(model.num_states, model.kappa)}, '
+                f'plans must be integer actions of shape (S, kappa) = {expected}, '
                 f'got {plans.dtype} array of shape {plans.shape}'
             )
         if np.any((plans < 0) | (plans >= model.num_actions)):
             raise ValueError(f'plans must hold actions in [0, {model.num_actions})')
         if model.noop is None:
-            raise ValueError('the rover needs a model with a no-op action to wait for late check-ins')
+            raise ValueError('the rover needs a model with a no-op action to wait for check-ins')
         if session <= NO_ROVER:
             raise ValueError(f'session must be a positive integer, got {session!r}')
         self.model = model
@@ -118,7 +119,9 @@ class RoverExecutive:
 
     def request(self) -> CheckinRequest:
         """The request for a check-in of its own (sent while not ``started``)."""
-        return CheckinRequest(rover=self.session, next_sequence=self.next_sequence, identity=self.identity)
+        return CheckinRequest(
+            rover=self.session, next_sequence=self.next_sequence, identity=self.identity
+        )
 
     def receive(self, report: CheckinReport) -> Reception:
         """Accept ``report`` if it is a fresh check-in of this session for this model."""
@@ -141,7 +144,9 @@ class RoverExecutive:
             return self._drop(INVALID)
         return Reception(accepted=self._accept(report, late_actions))
 
-    def _drop(self, reason: str, request: Optional[bool] = None, problem: Optional[str] = None) -> Reception:
+    def _drop(
+        self, reason: str, request: Optional[bool] = None, problem: Optional[str] = None
+    ) -> Reception:
         """Count a dropped check-in; by default the rover asks for one while it has none."""
         self.dropped[reason] += 1
         request = not self.started if request is None else request
@@ -149,10 +154,13 @@ class RoverExecutive:
 
     def _is_old(self, report: CheckinReport) -> bool:
         anchor = self.anchor
-        return anchor is not None and report.satellite == anchor.satellite and report.index <= anchor.index
+        return (
+            anchor is not None and report.satellite == anchor.satellite
+            and report.index <= anchor.index
+        )
 
     def _issued_after(self, follows: int) -> Optional[List[int]]:
-        """The actions of commands follows + 1, …, issued so far; None if unknown or never issued."""
+        """The actions of commands follows + 1, … issued so far; None if unknown or not issued."""
         if follows >= self.next_sequence:
             return None
         if follows == self.next_sequence - 1:
@@ -180,7 +188,7 @@ class RoverExecutive:
         return CheckIn(report=report, lateness=self.lateness, plan=self.plan)
 
     def next_action(self) -> Optional[TickAction]:
-        """The command of the current tick (None without a check-in of its own); advances the belief."""
+        """The command of this tick (None without a check-in of its own); advances the belief."""
         if self.anchor is None:
             return None
         dilatory = self.next_sequence > self.anchor.follows + self.kappa

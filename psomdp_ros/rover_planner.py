@@ -58,14 +58,17 @@ class RoverPlanner(Node):
         self.cached = self._policy(*self._declare_policy_file())
         self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
         self.ticks = 0  # timer ticks handled
-        self.satellite_watch = topics.PeerWatch(self, 'satellite', topics.CHECKIN, self._publish_diagnostics)
+        self.satellite_watch = topics.PeerWatch(
+            self, 'satellite', topics.CHECKIN, self._publish_diagnostics
+        )
         self._problems_logged = set()
         self._create_publishers()
         self._publish_values()
         self._dilatory_pub.publish(UInt32(data=0))
+        satellite_events = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
         topics.subscription(
             self, topics.CHECKIN, self._on_checkin, topics.watched(topics.CHECKIN, peer_timeout),
-            event_callbacks=SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness),
+            event_callbacks=satellite_events,
         )
         self.tick_period = tick_period
         self.create_timer(tick_period, self._on_tick)
@@ -78,7 +81,8 @@ class RoverPlanner(Node):
 
     def _declare_policy_file(self) -> tuple:
         policy_file = declare(
-            self, 'policy_file', '', 'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
+            self, 'policy_file', '',
+            'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
         )
         resolve_on_mismatch = declare(
             self, 'resolve_on_mismatch', True,
@@ -91,8 +95,9 @@ class RoverPlanner(Node):
 
     def _create_publishers(self) -> None:
         self._action_pub = topics.publisher(self, topics.ACTION)
+        request_events = PublisherEventCallbacks(matched=self._on_request_matched)
         self._request_pub = topics.publisher(
-            self, topics.CHECKIN_REQUEST, event_callbacks=PublisherEventCallbacks(matched=self._on_request_matched),
+            self, topics.CHECKIN_REQUEST, event_callbacks=request_events
         )
         self._plan_pub = topics.publisher(self, topics.PLAN)
         self._belief_pub = topics.publisher(self, topics.BELIEF)
@@ -106,9 +111,12 @@ class RoverPlanner(Node):
         try:
             cached = load_or_solve(self.grid.model, path, self.grid.cells, resolve_on_mismatch)
         except PolicyMismatchError as error:
-            raise StartupError(f'policy_file: {error} (set resolve_on_mismatch:=true to re-solve)') from None
+            raise StartupError(
+                f'policy_file: {error} (set resolve_on_mismatch:=true to re-solve)'
+            ) from None
         except OSError as error:
-            raise StartupError(f'policy_file {str(path)!r} cannot be read: {error.strerror or error}') from None
+            reason = error.strerror or error
+            raise StartupError(f'policy_file {str(path)!r} cannot be read: {reason}') from None
         logger = self.get_logger()
         if cached.rejected:
             logger.warning(f'policy cache rejected, re-solving: {cached.rejected}')
@@ -129,7 +137,9 @@ class RoverPlanner(Node):
         low, high = values.min(), values.max()
         fractions = (values - low) / (high - low) if high > low else values * 0.0
         stamp = self.get_clock().now().to_msg()
-        self._value_map_pub.publish(topics.occupancy_grid(self.grid, fractions, self.frame_id, stamp))
+        self._value_map_pub.publish(
+            topics.occupancy_grid(self.grid, fractions, self.frame_id, stamp)
+        )
         self._values_pub.publish(topics.state_vector_message(values))
 
     def _request_checkin(self) -> None:
@@ -143,7 +153,9 @@ class RoverPlanner(Node):
         try:
             report = topics.checkin_of(message, self.grid)
         except ValueError as error:
-            self.get_logger().warning(f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS)
+            self.get_logger().warning(
+                f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS
+            )
             return
         reception = self.executive.receive(report)
         if reception.accepted is not None:
@@ -212,16 +224,15 @@ class RoverPlanner(Node):
         if issued.dilatory:
             self._dilatory_pub.publish(UInt32(data=self.executive.dilatory_ticks))
             self.get_logger().warning(
-                f'command {issued.command.sequence}: plan ran out before the check-in, waiting (no-op); '
-                f'dilatory ticks so far: {self.executive.dilatory_ticks}',
+                f'command {issued.command.sequence}: plan ran out before the check-in, '
+                f'waiting (no-op); dilatory ticks so far: {self.executive.dilatory_ticks}',
                 throttle_duration_sec=LOG_SECONDS,
             )
 
     def _publish_belief(self) -> None:
         belief = self.executive.belief
-        self._belief_pub.publish(
-            topics.occupancy_grid(self.grid, belief, self.frame_id, self.get_clock().now().to_msg())
-        )
+        stamp = self.get_clock().now().to_msg()
+        self._belief_pub.publish(topics.occupancy_grid(self.grid, belief, self.frame_id, stamp))
         self._probabilities_pub.publish(topics.state_vector_message(belief))
 
     def _publish_diagnostics(self) -> None:
@@ -245,7 +256,10 @@ class RoverPlanner(Node):
             'check-ins lost': executive.lost_checkins,
             'commands lost (reported by the satellite)': executive.lost_commands,
             'satellites gone silent': self.satellite_watch.gone_silent,
-            **{f'check-ins dropped: {reason}': count for reason, count in sorted(executive.dropped.items())},
+            **{
+                f'check-ins dropped: {reason}': count
+                for reason, count in sorted(executive.dropped.items())
+            },
             'policy source': self.cached.source,
             'error bound': f'{policy.error_bound:.3g}',
             'map': self.grid.name,

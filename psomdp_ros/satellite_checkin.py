@@ -1,4 +1,4 @@
-"""satellite_checkin: the simulated world and the satellite that reports the rover's cell every κ ticks.
+"""satellite_checkin: the simulated world, and the satellite that checks the rover in every κ ticks.
 
 Each command applied from rover/action is one tick of the world
 (psomdp_core.simulation.SimulatedWorld); the check-in protocol — which rover is served,
@@ -46,7 +46,9 @@ class SatelliteCheckin(Node):
         self.frame_id = declare_frame_id(self)
         peer_timeout = declare_peer_timeout(self, 'rover')
         self.link = SatelliteLink(self._declare_world(), new_session())
-        self.rover_watch = topics.PeerWatch(self, 'rover', topics.ACTION, self._publish_diagnostics)
+        self.rover_watch = topics.PeerWatch(
+            self, 'rover', topics.ACTION, self._publish_diagnostics
+        )
         self.checkins_published = 0
         self._refusals_logged = set()
         self._checkin_pub = topics.publisher(self, topics.CHECKIN)
@@ -76,14 +78,23 @@ class SatelliteCheckin(Node):
         return self.link.world
 
     def _declare_world(self) -> SimulatedWorld:
-        integer = dict(integer_range=(-1, MAX_INDEX))
-        start_row = declare(self, 'start_row', -1, 'Row of the true start cell; -1: the map\'s start S', **integer)
-        start_col = declare(self, 'start_col', -1, 'Column of the true start cell; -1: the map\'s start S', **integer)
-        seed = declare(self, 'seed', 0, 'Seed of the simulated dynamics', integer_range=(0, 2**31 - 1))
-        max_ticks = declare(self, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT))
+        index = dict(integer_range=(-1, MAX_INDEX))
+        start_row = declare(
+            self, 'start_row', -1, "Row of the true start cell; -1: the map's start S", **index
+        )
+        start_col = declare(
+            self, 'start_col', -1, "Column of the true start cell; -1: the map's start S", **index
+        )
+        seed = declare(
+            self, 'seed', 0, 'Seed of the simulated dynamics', integer_range=(0, 2**31 - 1)
+        )
+        max_ticks = declare(
+            self, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT)
+        )
         episodes = declare(
             self, 'episodes', 1,
-            'Episodes to run; each after the first starts at a check-in back at the start cell. 0: no limit',
+            'Episodes to run; each after the first starts at a check-in back at the start '
+            'cell. 0: no limit',
             integer_range=(0, MAX_COUNT),
         )
         self.get_logger().info(f'seed {seed}')
@@ -96,7 +107,9 @@ class SatelliteCheckin(Node):
         if (row, col) == (-1, -1):
             return self.grid.start_state
         if -1 in (row, col):
-            raise StartupError('parameters start_row and start_col: set both, or neither for the map\'s start')
+            raise StartupError(
+                "parameters start_row and start_col: set both, or neither for the map's start"
+            )
         try:
             return self.grid.state_at(row, col)
         except ValueError as error:
@@ -128,27 +141,31 @@ class SatelliteCheckin(Node):
     def _refuse(self, rover: int, problem: str) -> None:
         if (rover, problem) not in self._refusals_logged:
             self._refusals_logged.add((rover, problem))
-            self.get_logger().error(f'refusing rover session {rover}: it runs another model ({problem})')
+            self.get_logger().error(
+                f'refusing rover session {rover}: it runs another model ({problem})'
+            )
             self._publish_diagnostics()
 
     def _on_command(self, message: Int64MultiArray) -> None:
         try:
             command = topics.command_of(message)
         except ValueError as error:
-            self.get_logger().warning(f'ignoring a malformed command: {error}', throttle_duration_sec=LOG_SECONDS)
+            self.get_logger().warning(
+                f'ignoring a malformed command: {error}', throttle_duration_sec=LOG_SECONDS
+            )
             return
         outcome = self.link.command(command)
         if outcome.dropped is not None:
             self.get_logger().warning(
-                f'dropped command {command.sequence} of rover session {command.rover} ({outcome.dropped}); '
-                f'dropped so far: {dict(self.link.dropped)}',
+                f'dropped command {command.sequence} of rover session {command.rover} '
+                f'({outcome.dropped}); dropped so far: {dict(self.link.dropped)}',
                 throttle_duration_sec=LOG_SECONDS,
             )
             return
         if outcome.lost:
             self.get_logger().warning(
-                f'{outcome.lost} command(s) of rover session {command.rover} never arrived before command '
-                f'{command.sequence}; lost so far: {self.link.lost_commands}',
+                f'{outcome.lost} command(s) of rover session {command.rover} never arrived '
+                f'before command {command.sequence}; lost so far: {self.link.lost_commands}',
                 throttle_duration_sec=LOG_SECONDS,
             )
         self._publish_step(outcome)
@@ -158,10 +175,13 @@ class SatelliteCheckin(Node):
         self._return_pub.publish(Float64(data=self.world.discounted_return))
         if step.finished is not None:
             result = step.finished
-            self._summary_pub.publish(topics.summary_message(step.episode, self.world.start_state, result))
+            self._summary_pub.publish(
+                topics.summary_message(step.episode, self.world.start_state, result)
+            )
             self._goal_pub.publish(Bool(data=result.reached))
+            ending = 'reached the goal' if result.reached else 'hit the tick limit'
             self.get_logger().info(
-                f"episode {step.episode} {'reached the goal' if result.reached else 'hit the tick limit'} "
+                f'episode {step.episode} {ending} '
                 f'after {result.ticks} ticks, {result.checkins} check-ins: discounted return '
                 f'{result.discounted_return:.6f}'
             )
@@ -172,7 +192,9 @@ class SatelliteCheckin(Node):
 
     def _on_rover_matched(self, info) -> None:
         if info.current_count > 1:
-            self.get_logger().warning(f'{info.current_count} publishers on {topics.ACTION}: expected one rover')
+            self.get_logger().warning(
+                f'{info.current_count} publishers on {topics.ACTION}: expected one rover'
+            )
 
     def _publish_checkin(self, report: CheckinReport) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -184,7 +206,9 @@ class SatelliteCheckin(Node):
         link = self.link
         if self._refusals_logged:
             level = DiagnosticStatus.ERROR
-            summary = '; '.join(sorted(f'rover session {rover}: {problem}' for rover, problem in self._refusals_logged))
+            summary = '; '.join(sorted(
+                f'rover session {rover}: {problem}' for rover, problem in self._refusals_logged
+            ))
         elif link.rover == NO_ROVER:
             level, summary = DiagnosticStatus.WARN, 'no rover has asked for a check-in'
         elif not self.rover_watch.alive:
@@ -197,7 +221,10 @@ class SatelliteCheckin(Node):
             'last applied command': link.last_applied,
             'commands applied': self.world.total_ticks,
             'commands lost': link.lost_commands,
-            **{f'commands dropped: {reason}': count for reason, count in sorted(link.dropped.items())},
+            **{
+                f'commands dropped: {reason}': count
+                for reason, count in sorted(link.dropped.items())
+            },
             'check-ins published': self.checkins_published,
             'rovers gone silent': self.rover_watch.gone_silent,
             'map': self.grid.name,
