@@ -127,6 +127,8 @@ def declare_map(node: Node) -> GridWorld:
     node.get_logger().info(
         f"map {grid.name!r} from {path}: {grid.model.num_states} states, kappa={kappa}, discount={discount}"
     )
+    if len(grid.goal_states) == 0:
+        node.get_logger().warning(f"map {grid.name!r} has no goal cell 'G': nothing rewards reaching anywhere")
     return grid
 
 

@@ -1,4 +1,4 @@
-"""psomdp_core.checkin_protocol: the satellite's end — served rover, sequence order, losses, schedule."""
+"""psomdp_core.checkin_protocol: the satellite's end (served rover, order, losses, schedule)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,8 @@ ROVER, SATELLITE = 3, 5
 @pytest.fixture
 def link():
     grid = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=3)
-    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=100)
+    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states,
+                           np.random.default_rng(0), max_ticks=100)
     return SatelliteLink(world, SATELLITE)
 
 
@@ -35,8 +36,10 @@ def request(link, rover=ROVER, next_sequence=0, identity=None):
 
 
 def test_the_first_check_in_follows_no_rover_and_a_request_starts_serving_one(link):
-    assert (link.checkin.index, link.checkin.rover, link.checkin.follows) == (0, NO_ROVER, NO_COMMAND)
-    assert link.command(Command(ROVER, 0, NOOP_ACTION)).dropped == OTHER_SESSION  # nobody asked yet
+    first = link.checkin
+    assert (first.index, first.rover, first.follows) == (0, NO_ROVER, NO_COMMAND)
+    nobody_asked = link.command(Command(ROVER, 0, NOOP_ACTION))
+    assert nobody_asked.dropped == OTHER_SESSION
     answer = request(link, next_sequence=4)
     assert (answer.satellite, answer.index, answer.rover, answer.follows) == (SATELLITE, 1, ROVER, 3)
     assert answer.state == link.world.state
@@ -46,7 +49,7 @@ def test_the_first_check_in_follows_no_rover_and_a_request_starts_serving_one(li
 
 def test_commands_apply_in_sequence_order_with_a_check_in_every_kappa(link):
     request(link)
-    checkins = [link.command(Command(ROVER, sequence, NOOP_ACTION)).checkin for sequence in range(7)]
+    checkins = [link.command(Command(ROVER, number, NOOP_ACTION)).checkin for number in range(7)]
     assert [checkin.follows for checkin in checkins if checkin is not None] == [2, 5]
     assert [checkin.index for checkin in checkins if checkin is not None] == [2, 3]
     assert link.world.total_ticks == 7 and link.last_applied == 6
@@ -78,7 +81,8 @@ def test_a_new_rover_session_takes_over_and_the_old_ones_commands_are_dropped(li
 
 
 def test_a_rover_on_another_model_is_refused(link):
-    other = ModelIdentity(kappa=4, discount=link.identity.discount, fingerprint=link.identity.fingerprint)
+    identity = link.identity
+    other = ModelIdentity(kappa=4, discount=identity.discount, fingerprint=identity.fingerprint)
     with pytest.raises(ValueError, match="^kappa 4 there, 3 here$"):
         request(link, identity=other)
     assert link.rover == NO_ROVER

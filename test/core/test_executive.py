@@ -36,15 +36,15 @@ def small():
 
 
 def report(rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=0, identity=None):
-    """A check-in as the satellite would send it (see SatelliteLink), for the rover session ``rover``."""
+    """A check-in as the satellite would send it (see SatelliteLink), for ``rover``'s session."""
     return CheckinReport(satellite=satellite, index=index, rover=rover.session, follows=follows,
                          lost_commands=lost, identity=identity or rover.identity, state=state)
 
 
 def closed_loop_returns(grid, solution, episodes, seed, max_ticks=600):
     """Episode returns of a RoverExecutive driving a SatelliteLink directly (no messages)."""
-    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states, np.random.default_rng(seed),
-                           max_ticks=max_ticks, episodes=episodes)
+    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states,
+                           np.random.default_rng(seed), max_ticks=max_ticks, episodes=episodes)
     link = SatelliteLink(world, SATELLITE)
     rover = RoverExecutive(grid.model, solution.plans, ROVER)
     assert rover.receive(link.checkin).request
@@ -64,8 +64,9 @@ def test_rover_waits_for_a_check_in_of_its_own(small):
     grid, solution = small
     rover = RoverExecutive(grid.model, solution.plans, ROVER)
     assert not rover.started and rover.next_action() is None and rover.next_sequence == 0
-    foreign = CheckinReport(SATELLITE, 0, NO_ROVER, NO_COMMAND, 0, rover.identity, grid.start_state)
-    reception = rover.receive(foreign)  # e.g. the latched check-in of the satellite, or of a dead rover
+    foreign = CheckinReport(SATELLITE, 0, NO_ROVER, NO_COMMAND, 0, rover.identity,
+                            grid.start_state)
+    reception = rover.receive(foreign)  # e.g. the satellite's latched one, or a dead rover's
     assert reception.dropped == OTHER_SESSION and reception.request and not rover.started
     assert rover.request().next_sequence == 0 and rover.request().rover == ROVER
 
@@ -93,7 +94,7 @@ def test_rover_no_ops_when_the_check_in_is_late_and_truncates_the_late_plan(smal
     assert rover.dilatory_ticks == 2
     np.testing.assert_array_equal(rover.belief, belief)
     state = int(np.argmax(belief))
-    late = rover.receive(report(rover, state, index=2, follows=3)).accepted  # observed after command 3
+    late = rover.receive(report(rover, state, index=2, follows=3)).accepted  # after command 3
     assert late.lateness == 2
     np.testing.assert_array_equal(rover.belief, np.eye(grid.model.num_states)[state])
     actions = [rover.next_action() for _ in range(3)]
@@ -101,14 +102,15 @@ def test_rover_no_ops_when_the_check_in_is_late_and_truncates_the_late_plan(smal
     assert actions[2].dilatory and rover.dilatory_ticks == 3
 
 
-def test_a_check_in_that_follows_an_earlier_command_propagates_the_belief_through_the_later_ones(small):
+def test_a_check_in_after_an_earlier_command_propagates_the_belief_through_the_later_ones(small):
     grid, solution = small
     rover = RoverExecutive(grid.model, solution.plans, ROVER)
     rover.receive(report(rover, grid.start_state))
     issued = [rover.next_action().action for _ in range(3)]
-    accepted = rover.receive(report(rover, grid.start_state, index=2, follows=0)).accepted  # a re-anchor
+    accepted = rover.receive(report(rover, grid.start_state, index=2, follows=0)).accepted
     assert accepted.lateness == 2
-    expected, _ = compose_sequences(grid.model, np.array([grid.start_state]), np.array([issued[1:]]))
+    starts = np.array([grid.start_state])
+    expected, _ = compose_sequences(grid.model, starts, np.array([issued[1:]]))
     np.testing.assert_allclose(rover.belief, expected[0], rtol=0, atol=1e-12)
 
 
@@ -120,7 +122,8 @@ def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small)
     rover.next_action()
     assert rover.receive(first).dropped == DUPLICATE
     assert rover.receive(report(rover, grid.start_state, index=2)).dropped == DUPLICATE  # older
-    assert rover.receive(report(rover, grid.start_state, index=4, follows=5)).dropped == INVALID  # never issued
+    never_issued = report(rover, grid.start_state, index=4, follows=5)
+    assert rover.receive(never_issued).dropped == INVALID
     assert rover.receive(report(rover, None, index=4)).dropped == INVALID  # not a cell of this map
     assert rover.checkins == 1 and rover.started
     assert rover.dropped == {DUPLICATE: 2, INVALID: 2}
@@ -133,7 +136,7 @@ def test_a_restarted_satellite_or_another_rover_ends_the_hold_and_the_rover_asks
     rover = RoverExecutive(grid.model, solution.plans, ROVER)
     rover.receive(report(rover, grid.start_state, index=5))
     rover.next_action()
-    old = CheckinReport(SATELLITE, 4, ROVER + 1, 9, 0, rover.identity, 0)  # older than the one accepted
+    old = CheckinReport(SATELLITE, 4, ROVER + 1, 9, 0, rover.identity, 0)  # older than accepted
     assert rover.receive(old).dropped == OTHER_SESSION and rover.started
     restarted = CheckinReport(SATELLITE + 1, 0, NO_ROVER, NO_COMMAND, 0, rover.identity, 0)
     reception = rover.receive(restarted)
@@ -152,9 +155,11 @@ def test_a_satellite_on_another_model_is_refused_with_the_reason(small):
     assert reception.dropped == MISMATCH and not reception.request and not rover.started
     assert reception.problem.startswith("kappa 6 there, 4 here")
     discount = ModelIdentity.of(grid.model.with_discount(0.9))
-    assert "discount 0.9 there, 0.95 here" in rover.receive(report(rover, 0, index=3, identity=discount)).problem
+    problem = rover.receive(report(rover, 0, index=3, identity=discount)).problem
+    assert "discount 0.9 there, 0.95 here" in problem
     other_map = ModelIdentity.of(load_map(MAPS_DIRECTORY / "rover_6x11.yaml", kappa=4).model)
-    assert rover.receive(report(rover, 0, index=4, identity=other_map)).problem.startswith("model fingerprint")
+    problem = rover.receive(report(rover, 0, index=4, identity=other_map)).problem
+    assert problem.startswith("model fingerprint")
 
 
 def test_bad_executive_arguments_are_rejected(small):

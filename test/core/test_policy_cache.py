@@ -53,7 +53,8 @@ def test_policy_cache_without_a_path_or_with_an_unwritable_one(small, tmp_path):
 
 
 @pytest.mark.parametrize("change", ["action out of range", "nan values"])
-def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(small, tmp_path, change):
+def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(small, tmp_path,
+                                                                             change):
     grid, _ = small
     path = tmp_path / "policy.npz"
     load_or_solve(grid.model, path, grid.cells)
@@ -68,5 +69,6 @@ def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(sma
         load_or_solve(grid.model, path, grid.cells, resolve_on_mismatch=False)
     resolved = load_or_solve(grid.model, path, grid.cells)
     assert resolved.source == SOLVED and "not a valid policy file" in resolved.rejected
-    assert np.isfinite(resolved.policy.values).all() and resolved.policy.plans.max() < grid.model.num_actions
+    assert np.isfinite(resolved.policy.values).all()
+    assert resolved.policy.plans.max() < grid.model.num_actions
     assert load_or_solve(grid.model, path, grid.cells).source == CACHE  # rewritten valid

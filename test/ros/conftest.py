@@ -96,7 +96,8 @@ class LoopHarness:
     def make_rover(self, quiet: bool = False, remaps: Sequence[str] = (), **parameters):
         from psomdp_ros.rover_planner import RoverPlanner
 
-        self.rover = self._make(RoverPlanner, quiet, remaps, {"tick_period": self.tick_seconds, **parameters})
+        parameters = {"tick_period": self.tick_seconds, **parameters}
+        self.rover = self._make(RoverPlanner, quiet, remaps, parameters)
         return self.rover
 
     def make_satellite(self, quiet: bool = False, remaps: Sequence[str] = (), **parameters):
@@ -107,9 +108,10 @@ class LoopHarness:
 
     def _make(self, node_class, quiet: bool, remaps: Sequence[str], parameters: dict):
         overrides = self._overrides(parameters)
-        arguments = ["--ros-args", *(part for rule in remaps for part in ("-r", rule))] if remaps else None
-        node = self._add(node_class(context=self.context, parameter_overrides=overrides, cli_args=arguments,
-                                    **NODE_OPTIONS))
+        rules = [part for rule in remaps for part in ("-r", rule)]
+        arguments = ["--ros-args", *rules] if rules else None
+        node = self._add(node_class(context=self.context, parameter_overrides=overrides,
+                                    cli_args=arguments, **NODE_OPTIONS))
         if quiet:
             self._quiet(node)
         return node
@@ -244,14 +246,16 @@ class FaultyLink:
 
     INNER = "link/"
     SATELLITE_REMAPS = tuple(
-        f"{topic}:=link/{topic}" for topic in ("rover/action", "rover/checkin_request", "satellite/checkin")
+        f"{topic}:=link/{topic}"
+        for topic in ("rover/action", "rover/checkin_request", "satellite/checkin")
     )
 
     def __init__(self, node) -> None:
         from psomdp_ros import topics
 
         self.commands = Relay(node, topics.ACTION, topics.ACTION, self.INNER + topics.ACTION)
-        self.requests = Relay(node, topics.CHECKIN_REQUEST, topics.CHECKIN_REQUEST, self.INNER + topics.CHECKIN_REQUEST)
+        self.requests = Relay(node, topics.CHECKIN_REQUEST, topics.CHECKIN_REQUEST,
+                              self.INNER + topics.CHECKIN_REQUEST)
         self.checkins = Relay(node, topics.CHECKIN, self.INNER + topics.CHECKIN, topics.CHECKIN)
 
 
@@ -263,8 +267,8 @@ class Relay:
 
         message_type, qos = topics.SPECS[topic]
         self._publisher = node.create_publisher(message_type, target, qos)
-        node.create_subscription(message_type, source, self._on_message, topics.reliable_qos(RECORDER_DEPTH,
-                                                                                            qos.durability))
+        recorder_qos = topics.reliable_qos(RECORDER_DEPTH, qos.durability)
+        node.create_subscription(message_type, source, self._on_message, recorder_qos)
         self.received: List = []
         self.held: List = []
         self.holding = False

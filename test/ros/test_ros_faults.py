@@ -27,9 +27,11 @@ PEER_TIMEOUT = 0.5  # wall seconds
 
 def small_loop(loop, tmp_path, rover=None, satellite=None, link=None):
     """rover_4x7 at κ = 3, endless episodes; both nodes started and in step."""
-    loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / "policy.npz"), **(rover or {}))
+    loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / "policy.npz"),
+                    **(rover or {}))
     remaps = link.SATELLITE_REMAPS if link is not None else ()
-    loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0, remaps=remaps, **(satellite or {}))
+    loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0, remaps=remaps,
+                        **(satellite or {}))
     loop.start()
     return loop.rover, loop.satellite
 
@@ -56,7 +58,8 @@ def assert_commands_accounted(rover, satellite, first_sequence: int = 0) -> None
     link = satellite.link
     assert link.rover == rover.executive.session
     assert link.last_applied == rover.executive.next_sequence - 1
-    assert satellite.world.total_ticks + link.lost_commands == rover.executive.next_sequence - first_sequence
+    issued = rover.executive.next_sequence - first_sequence
+    assert satellite.world.total_ticks + link.lost_commands == issued
 
 
 @pytest.mark.parametrize("goodbye", [False, True], ids=["killed", "clean shutdown"])
@@ -65,7 +68,8 @@ def test_a_restarted_satellite_is_followed_within_one_period(loop, tmp_path, goo
     loop.step(2 * KAPPA + 1)  # mid-interval
     loop.destroy(old) if goodbye else loop.silence(old)
     new = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0, seed=1)
-    loop.spin_until(lambda: rover.executive.started and rover.executive.anchor.satellite == new.link.session,
+    executive = rover.executive
+    loop.spin_until(lambda: executive.started and executive.anchor.satellite == new.link.session,
                     "a check-in of the new satellite")
     first = rover.executive.anchor
     assert first.follows == rover.executive.next_sequence - 1 and rover.executive.lateness == 0
@@ -81,27 +85,31 @@ def test_a_restarted_rover_ignores_the_stale_latched_check_in(loop, tmp_path):
     stale = satellite.link.checkin
     loop.silence(old)
     silenced = time.monotonic()
-    new = loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / "policy.npz"))
+    new = loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA,
+                          policy_file=str(tmp_path / "policy.npz"))
     assert new.cached.source == "cache"
     loop.spin_until(lambda: new.executive.started, "the new rover's own check-in")
     first = new.executive.anchor
     # The latched check-in of the old session is dropped if it arrives before the answer to
     # the new rover's request (on discovery either may come first).
     assert set(new.executive.dropped) <= {OTHER_SESSION}
-    assert first.rover == new.executive.session and first.follows == NO_COMMAND and first.index > stale.index
+    assert first.rover == new.executive.session and first.follows == NO_COMMAND
+    assert first.index > stale.index
     assert first.state == satellite.world.state  # the cell now, not the stale one
     assert list(new.executive.plan) == list(new.cached.policy.plans[satellite.world.state])
     assert_back_in_step_within_one_period(loop, "rover restart")
     assert new.executive.dilatory_ticks == 0
-    loop.spin_until(lambda: satellite.rover_watch.gone_silent >= 1, "the satellite noticing the dead rover", timeout=10)
-    print(f"the satellite noticed the dead rover {time.monotonic() - silenced:.2f} s after it stopped "
-          f"(peer_timeout {PEER_TIMEOUT} s)")
+    loop.spin_until(lambda: satellite.rover_watch.gone_silent >= 1,
+                    "the satellite noticing the dead rover", timeout=10)
+    print(f"the satellite noticed the dead rover {time.monotonic() - silenced:.2f} s after it "
+          f"stopped (peer_timeout {PEER_TIMEOUT} s)")
     assert time.monotonic() - silenced < 4 * PEER_TIMEOUT + 1.0
 
 
 def last_status(diagnostics, node) -> DiagnosticStatus:
     """The latest status ``node`` published on /diagnostics."""
-    return [status for _, array in diagnostics for status in array.status if node.get_name() in status.name][-1]
+    statuses = [status for _, array in diagnostics for status in array.status]
+    return [status for status in statuses if node.get_name() in status.name][-1]
 
 
 @pytest.mark.parametrize("peer", ["satellite", "rover"])
@@ -110,7 +118,8 @@ def test_a_silent_peer_is_noticed_in_about_its_timeout(loop, tmp_path, peer):
     timeouts = {"peer_timeout": PEER_TIMEOUT}
     rover, satellite = small_loop(loop, tmp_path, rover=timeouts, satellite=timeouts)
     loop.step(2)
-    loop.spin_until(lambda: rover.satellite_watch.alive and satellite.rover_watch.alive, "both peers alive")
+    both_alive = lambda: rover.satellite_watch.alive and satellite.rover_watch.alive  # noqa: E731
+    loop.spin_until(both_alive, "both peers alive")
     silent, watcher = (satellite, rover) if peer == "satellite" else (rover, satellite)
     watch = rover.satellite_watch if peer == "satellite" else satellite.rover_watch
     silenced = time.monotonic()
@@ -119,14 +128,16 @@ def test_a_silent_peer_is_noticed_in_about_its_timeout(loop, tmp_path, peer):
     seconds = time.monotonic() - silenced
     print(f"\nsilent {peer} noticed after {seconds:.2f} s (peer_timeout {PEER_TIMEOUT} s)")
     assert seconds < 4 * PEER_TIMEOUT + 1.0
-    loop.spin_until(lambda: last_status(diagnostics, watcher).message.endswith("is silent"), "the status")
+    loop.spin_until(lambda: last_status(diagnostics, watcher).message.endswith("is silent"),
+                    "the status")
     assert last_status(diagnostics, watcher).level == DiagnosticStatus.WARN
     loop.resume(silent)
-    loop.spin_until(lambda: rover.satellite_watch.alive and satellite.rover_watch.alive, "both peers alive again")
+    loop.spin_until(both_alive, "both peers alive again")
     assert_back_in_step_within_one_period(loop, f"{peer} silent and back")
 
 
-@pytest.mark.parametrize("stall", [2 * KAPPA + 1, 130], ids=["short stall", "stall longer than the queue"])
+@pytest.mark.parametrize("stall", [2 * KAPPA + 1, 130],
+                         ids=["short stall", "stall longer than the queue"])
 def test_a_stalled_satellite_loses_no_step(loop, tmp_path, stall):
     rover, satellite = small_loop(loop, tmp_path)
     loop.step(KAPPA + 1)
@@ -134,12 +145,14 @@ def test_a_stalled_satellite_loses_no_step(loop, tmp_path, stall):
     loop.step(stall, until=lambda: True)
     issued = rover.executive.next_sequence
     loop.resume(satellite)
-    loop.spin_until(lambda: satellite.link.last_applied == issued - 1 and loop.in_step(), "the backlog")
+    loop.spin_until(lambda: satellite.link.last_applied == issued - 1 and loop.in_step(),
+                    "the backlog")
     lost = satellite.link.lost_commands
     assert satellite.world.total_ticks + lost == issued  # every command applied or counted lost
     assert rover.executive.lost_commands == lost  # the rover learns it from the check-in
-    print(f"\nstall of {stall} ticks: {issued} commands issued, {satellite.world.total_ticks} applied, "
-          f"{lost} lost (counted by both ends), {rover.executive.dilatory_ticks} dilatory ticks during the stall")
+    print(f"\nstall of {stall} ticks: {issued} commands issued, {satellite.world.total_ticks} "
+          f"applied, {lost} lost (counted by both ends), {rover.executive.dilatory_ticks} "
+          "dilatory ticks during the stall")
     if stall > topics.COMMAND_QOS.depth:
         assert lost > 0
     assert_back_in_step_within_one_period(loop, f"stall of {stall} ticks")
@@ -150,13 +163,14 @@ def link_quiet(loop, link) -> bool:
     rover, satellite = loop.rover, loop.satellite
     commands, checkins = link.commands, link.checkins
     last = rover.executive.last_received
-    forwarded = None if checkins.last_forwarded is None else topics.checkin_of(checkins.last_forwarded, rover.grid)
+    if checkins.last_forwarded is not None:
+        forwarded = topics.checkin_of(checkins.last_forwarded, rover.grid)
+        if last is None or (last.satellite, last.index) != (forwarded.satellite, forwarded.index):
+            return False
     return (
         len(commands.received) == rover.executive.next_sequence
         and satellite.link.received == commands.forwarded
         and len(checkins.received) == satellite.checkins_published
-        and (forwarded is None or (last is not None and (last.satellite, last.index) == (forwarded.satellite,
-                                                                                          forwarded.index)))
     )
 
 
@@ -186,8 +200,9 @@ def test_lost_duplicated_and_reordered_commands_are_counted_and_the_loop_recover
     issued = rover.executive.next_sequence
     assert satellite.world.total_ticks + satellite.link.lost_commands == issued
     assert satellite.link.received == issued - 2 + 3  # 2 dropped by the link, 3 duplicated
-    print(f"commands: {issued} issued, {satellite.world.total_ticks} applied, {satellite.link.lost_commands} "
-          f"lost, {satellite.link.dropped[DUPLICATE]} dropped as duplicate or late; "
+    print(f"commands: {issued} issued, {satellite.world.total_ticks} applied, "
+          f"{satellite.link.lost_commands} lost, {satellite.link.dropped[DUPLICATE]} dropped as "
+          "duplicate or late; "
           f"dilatory ticks {rover.executive.dilatory_ticks}")
 
 
@@ -202,7 +217,8 @@ def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(l
     link.checkins.resend(link.checkins.last_forwarded)  # a duplicate
     loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 1, "the duplicate")
     link.checkins.resend(link.checkins.received[-2])  # a stale copy arriving late
-    loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 2, "the stale check-in")
+    loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 2,
+                    "the stale check-in")
     assert rover.executive.dilatory_ticks == 0
     assert loop.in_step()
     plans_before = len(plans)
@@ -217,18 +233,20 @@ def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(l
 
 @pytest.mark.parametrize(
     "rover_parameters, problem",
-    [({"kappa": 4}, "kappa 3 there, 4 here"), ({"map_file": str(MAPS_DIRECTORY / "rover_6x11.yaml")},
-                                              "model fingerprint")],
+    [({"kappa": 4}, "kappa 3 there, 4 here"),
+     ({"map_file": str(MAPS_DIRECTORY / "rover_6x11.yaml")}, "model fingerprint")],
     ids=["other kappa", "other map"],
 )
-def test_nodes_on_another_model_refuse_each_other_with_the_reason(loop, tmp_path, rover_parameters, problem):
+def test_nodes_on_another_model_refuse_each_other_with_the_reason(loop, tmp_path, rover_parameters,
+                                                                  problem):
     diagnostics = loop.record(topics.DIAGNOSTICS)
     plans = loop.record(topics.PLAN)
     actions = loop.record(topics.ACTION)
     parameters = {"map_file": SMALL_MAP, "kappa": KAPPA, **rover_parameters}
     rover = loop.make_rover(policy_file=str(tmp_path / "policy.npz"), **parameters)
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA)
-    loop.spin_until(lambda: rover.executive.dropped[MISMATCH] >= 1 and satellite._refusals_logged, "the refusal")
+    loop.spin_until(lambda: rover.executive.dropped[MISMATCH] >= 1 and satellite._refusals_logged,
+                    "the refusal")
     loop.step(2 * KAPPA, until=lambda: True)
     assert not rover.executive.started and rover.executive.next_sequence == 0
     assert plans == [] and actions == [] and satellite.world.total_ticks == 0

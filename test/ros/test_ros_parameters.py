@@ -199,3 +199,19 @@ def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id,
     print(f"\nexited {seconds:.2f} s after SIGTERM with code {process.returncode}")
     assert process.returncode == 0 and "Traceback" not in output and "RCLError" not in output, output
     assert seconds < 3.0 and not (tmp_path / "p.npz").exists()
+
+
+def test_a_map_without_a_goal_starts_with_a_warning(ros_domain_id, tmp_path):
+    path = tmp_path / "no_goal.yaml"
+    path.write_text((CONFIG / "maps" / "rover_4x7.yaml").read_text().replace("G", "."))
+    process = run_node("satellite_checkin", ["--ros-args", "-p", f"map_file:={path}"], ros_domain_id)
+    line = warning = ""
+    while "rover starts at" not in line:
+        line = process.stdout.readline()
+        assert line, "the node ended before it started"
+        if "[WARN]" in line:
+            warning = line
+    process.send_signal(signal.SIGINT)
+    output, _ = process.communicate(timeout=30)
+    assert process.returncode == 0, output
+    assert "map 'rover_4x7' has no goal cell 'G'" in warning
