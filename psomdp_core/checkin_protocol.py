@@ -34,7 +34,7 @@ from psomdp_core.simulation import SimulatedWorld, WorldStep
 
 NO_ROVER = 0  # the rover session of a check-in that follows no rover's commands
 NO_COMMAND = -1  # ``follows`` before any command of the rover was applied
-FINGERPRINT_DIGITS = 13  # hex digits of the fingerprint carried in messages: 52 bits, exact in a double
+FINGERPRINT_DIGITS = 13  # fingerprint hex digits in messages: 52 bits, exact in a double
 
 # Why a message was not used; the counters of both ends are keyed by these.
 DUPLICATE = 'duplicate'  # a check-in or command already handled (or older than one handled)
@@ -81,7 +81,7 @@ class Command:
 
 @dataclass(frozen=True)
 class CheckinRequest:
-    """A rover without a check-in of its own asks for one; ``next_sequence`` is its next command."""
+    """A rover without a check-in of its own asks for one; ``next_sequence``: its next command."""
 
     rover: int
     next_sequence: int
@@ -121,10 +121,11 @@ class CommandOutcome:
 class SatelliteLink:
     """The satellite's end of the protocol over one simulated world.
 
-    ``rover`` is the session served (NO_ROVER until a rover asks), ``last_applied`` the
-    sequence number of its last handled command (applied, or dropped as invalid), ``lost_commands`` how many of its
-    commands never arrived, ``dropped`` the commands not applied, by reason, and
-    ``checkin`` the latest check-in.
+    ``received`` counts the commands that arrived; ``rover`` is the session served
+    (NO_ROVER until a rover asks), ``last_applied`` the sequence number of its last handled
+    command (applied, or dropped as invalid), ``lost_commands`` how many of its commands
+    never arrived, ``dropped`` the commands not applied, by reason, and ``checkin`` the
+    latest check-in.
     """
 
     def __init__(self, world: SimulatedWorld, session: int) -> None:
@@ -134,6 +135,7 @@ class SatelliteLink:
         self.session = session
         self.identity = ModelIdentity.of(world.model)
         self.rover = NO_ROVER
+        self.received = 0
         self.last_applied = NO_COMMAND
         self.lost_commands = 0
         self.dropped: Counter = Counter()
@@ -172,6 +174,7 @@ class SatelliteLink:
 
     def command(self, command: Command) -> CommandOutcome:
         """Apply ``command`` if it is the served rover's and newer than the last applied one."""
+        self.received += 1
         if command.rover != self.rover or self.rover == NO_ROVER:
             return self._drop(OTHER_SESSION)
         if command.sequence <= self.last_applied:

@@ -67,8 +67,9 @@ class RoverPlanner(Node):
         self.cached = self._policy(*self._declare_policy_file())
         self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
         self.ticks = 0  # timer ticks handled
-        self.satellite_alive = False
-        self.satellites_gone_silent = 0
+        self.satellite_watch = topics.PeerWatch(
+            self, 'satellite', topics.CHECKIN, self._publish_diagnostics
+        )
         self._problems_logged = set()
         self._create_publishers()
         self._publish_values()
@@ -77,9 +78,10 @@ class RoverPlanner(Node):
         self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
         topics.steady_timer(self, PROGRESS_SECONDS, self._log_progress)
         self._dilatory_pub.publish(UInt32(data=0))
+        satellite_events = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
         topics.subscription(
             self, topics.CHECKIN, self._on_checkin, topics.watched(topics.CHECKIN, peer_timeout),
-            event_callbacks=SubscriptionEventCallbacks(liveliness=self._on_satellite_liveliness),
+            event_callbacks=satellite_events,
         )
         self.tick_period = tick_period
         self.create_timer(tick_period, self._on_tick)
@@ -92,7 +94,8 @@ class RoverPlanner(Node):
 
     def _declare_policy_file(self) -> tuple:
         policy_file = declare(
-            self, 'policy_file', '', 'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
+            self, 'policy_file', '',
+            'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
         )
         resolve_on_mismatch = declare(
             self, 'resolve_on_mismatch', True,
@@ -105,8 +108,9 @@ class RoverPlanner(Node):
 
     def _create_publishers(self) -> None:
         self._action_pub = topics.publisher(self, topics.ACTION)
+        request_events = PublisherEventCallbacks(matched=self._on_request_matched)
         self._request_pub = topics.publisher(
-            self, topics.CHECKIN_REQUEST, event_callbacks=PublisherEventCallbacks(matched=self._on_request_matched),
+            self, topics.CHECKIN_REQUEST, event_callbacks=request_events
         )
         self._plan_pub = topics.publisher(self, topics.PLAN)
         self._belief_pub = topics.publisher(self, topics.BELIEF)
@@ -121,9 +125,12 @@ class RoverPlanner(Node):
         try:
             cached = load_or_solve(self.grid.model, path, self.grid.cells, resolve_on_mismatch)
         except PolicyMismatchError as error:
-            raise StartupError(f'policy_file: {error} (set resolve_on_mismatch:=true to re-solve)') from None
+            raise StartupError(
+                f'policy_file: {error} (set resolve_on_mismatch:=true to re-solve)'
+            ) from None
         except OSError as error:
-            raise StartupError(f'policy_file {str(path)!r} cannot be read: {error.strerror or error}') from None
+            reason = error.strerror or error
+            raise StartupError(f'policy_file {str(path)!r} cannot be read: {reason}') from None
         logger = self.get_logger()
         if cached.rejected:
             logger.warning(f'policy cache rejected, re-solving: {cached.rejected}')
@@ -148,7 +155,9 @@ class RoverPlanner(Node):
         low, high = values.min(), values.max()
         fractions = (values - low) / (high - low) if high > low else values * 0.0
         stamp = self.get_clock().now().to_msg()
-        self._value_map_pub.publish(topics.occupancy_grid(self.grid, fractions, self.frame_id, stamp))
+        self._value_map_pub.publish(
+            topics.occupancy_grid(self.grid, fractions, self.frame_id, stamp)
+        )
         self._values_pub.publish(topics.state_vector_message(values))
 
     def _request_checkin(self) -> None:
@@ -206,7 +215,9 @@ class RoverPlanner(Node):
         try:
             report = topics.checkin_of(message, self.grid)
         except ValueError as error:
-            self.get_logger().warning(f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS)
+            self.get_logger().warning(
+                f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS
+            )
             return
         reception = self.executive.receive(report)
         if reception.accepted is not None:
@@ -254,18 +265,6 @@ class RoverPlanner(Node):
         else:
             self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
 
-    def _on_satellite_liveliness(self, info) -> None:
-        self.satellite_alive = info.alive_count > 0
-        if info.not_alive_count_change > 0:
-            self.satellites_gone_silent += info.not_alive_count_change
-            self.get_logger().warning(
-                f'a satellite went silent on {topics.CHECKIN} (no liveliness within peer_timeout); '
-                f'{info.alive_count} still alive'
-            )
-        elif info.alive_count_change > 0:
-            self.get_logger().info(f'a satellite is alive on {topics.CHECKIN}')
-        self._publish_diagnostics()
-
     @property
     def ready(self) -> bool:
         """Whether the rover acts: it has a check-in of its own and its commands have a subscriber.
@@ -291,16 +290,15 @@ class RoverPlanner(Node):
         if issued.dilatory:
             self._dilatory_pub.publish(UInt32(data=self.executive.dilatory_ticks))
             self.get_logger().warning(
-                f'command {issued.command.sequence}: plan ran out before the check-in, waiting (no-op); '
-                f'dilatory ticks so far: {self.executive.dilatory_ticks}',
+                f'command {issued.command.sequence}: plan ran out before the check-in, '
+                f'waiting (no-op); dilatory ticks so far: {self.executive.dilatory_ticks}',
                 throttle_duration_sec=LOG_SECONDS,
             )
 
     def _publish_belief(self) -> None:
         belief = self.executive.belief
-        self._belief_pub.publish(
-            topics.occupancy_grid(self.grid, belief, self.frame_id, self.get_clock().now().to_msg())
-        )
+        stamp = self.get_clock().now().to_msg()
+        self._belief_pub.publish(topics.occupancy_grid(self.grid, belief, self.frame_id, stamp))
         self._probabilities_pub.publish(topics.state_vector_message(belief))
 
     def _publish_diagnostics(self) -> None:
@@ -309,7 +307,7 @@ class RoverPlanner(Node):
             level, summary = DiagnosticStatus.ERROR, '; '.join(sorted(self._problems_logged))
         elif not executive.started:
             level, summary = DiagnosticStatus.WARN, 'waiting for a check-in of its own'
-        elif not self.satellite_alive:
+        elif not self.satellite_watch.alive:
             level, summary = DiagnosticStatus.WARN, 'the satellite is silent'
         else:
             level, summary = DiagnosticStatus.OK, 'in step with the satellite'
@@ -317,13 +315,17 @@ class RoverPlanner(Node):
             'session': executive.session,
             'satellite session': executive.anchor.satellite if executive.started else 'none',
             'commands issued': executive.next_sequence,
+            'check-ins received': executive.received,
             'check-ins accepted': executive.checkins,
             'check-in lateness (commands)': executive.lateness,
             'dilatory ticks': executive.dilatory_ticks,
             'check-ins lost': executive.lost_checkins,
             'commands lost (reported by the satellite)': executive.lost_commands,
-            'satellites gone silent': self.satellites_gone_silent,
-            **{f'check-ins dropped: {reason}': count for reason, count in sorted(executive.dropped.items())},
+            'satellites gone silent': self.satellite_watch.gone_silent,
+            **{
+                f'check-ins dropped: {reason}': count
+                for reason, count in sorted(executive.dropped.items())
+            },
             'policy source': self.cached.source,
             'error bound': f'{policy.error_bound:.3g}',
             'map': self.grid.name,
