@@ -14,6 +14,7 @@ from nav_msgs.msg import OccupancyGrid
 
 from common import MAPS_DIRECTORY
 from psomdp_core.checkin_protocol import ModelIdentity
+from psomdp_core.live_world import LiveWorld
 from psomdp_core.occupancy import OCCUPIED
 from psomdp_core.plan_path import most_likely_path
 from psomdp_ros import topics
@@ -125,3 +126,26 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     assert satellite_goals == [goal_cell]
     loop.spin_until(lambda: summaries, 'the episode summary')
     assert topics.summary_fields(summaries[-1][1])['goal_reached'] == 1.0
+
+
+def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
+    """map file → model → the OccupancyGrid the rover publishes → the same cells, in metres."""
+    value_maps = loop.listen(topics.VALUE_MAP)
+    rover = loop.make_rover(map_file=CRATER_MAP, kappa=2, policy_file=str(tmp_path / 'policy.npz'))
+    loop.spin_until(lambda: value_maps, 'the value map')
+    message = value_maps[-1][1]
+    info, grid = message.info, rover.grid
+    assert (info.width, info.height) == (grid.num_cols, grid.num_rows)
+    assert info.resolution == np.float32(grid.cell_size)
+    assert (info.origin.position.x, info.origin.position.y) == grid.occupancy.origin  # no overhang
+    data = np.array(message.data).reshape(info.height, info.width)
+    centres = np.array([grid.position_of(state) for state in range(grid.model.num_states)])
+    columns = np.floor((centres[:, 0] - info.origin.position.x) / info.resolution).astype(int)
+    rows = np.floor((centres[:, 1] - info.origin.position.y) / info.resolution).astype(int)
+    assert np.all(data[rows, columns] >= 0)  # every state's centre falls in a valued cell
+    assert np.count_nonzero(data >= 0) == grid.model.num_states  # and obstacles are −1
+    world = LiveWorld(grid).on_map(
+        [0 if value >= 0 else 100 for value in message.data], info.width, info.height,
+        info.resolution, (info.origin.position.x, info.origin.position.y, 0.0),
+    )
+    assert world.rows == grid.rows
