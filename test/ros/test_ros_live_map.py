@@ -129,7 +129,7 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
 
 
 def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
-    assert (info.origin.position.x, info.origin.position.y) == grid.occupancy.origin  # k divides H
+    """map file → model → the OccupancyGrid the rover publishes → the same cells (metres)."""
     value_maps = loop.listen(topics.VALUE_MAP)
     rover = loop.make_rover(map_file=CRATER_MAP, kappa=2, policy_file=str(tmp_path / 'policy.npz'))
     loop.spin_until(lambda: value_maps, 'the value map')
