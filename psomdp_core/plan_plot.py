@@ -103,14 +103,14 @@ def _draw_first_actions(axes, world: GridWorld, plans: np.ndarray) -> None:
     centres = world.geometry.centres(world.cells[moving])
     heading = first != NOOP_ACTION
     offsets = HEADING_OFFSETS[first[heading]]
-    length = 0.35 * world.cell_size
+    length = 0.6 * world.cell_size
     axes.quiver(
         centres[heading, 0] - 0.5 * length * offsets[:, 1],
         centres[heading, 1] + 0.5 * length * offsets[:, 0],
         length * offsets[:, 1],
         -length * offsets[:, 0],
         angles='xy', scale_units='xy', scale=1.0, color='white', edgecolor='black',
-        linewidth=0.4, width=0.004, headwidth=4.0,
+        linewidth=0.4, width=0.003, headwidth=3.5, headlength=3.5, headaxislength=3.0,
     )
     axes.plot(centres[~heading, 0], centres[~heading, 1], '.', color='white', markersize=3)
 
