@@ -114,14 +114,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def kappa_values(text: str) -> Union[range, List[int]]:
-    """``"K"``, ``"A..B"`` (inclusive, kept as a range however long) or ``"K1,K2,..."``: the periods."""
+    """``"K"``, ``"A..B"`` (inclusive, a range however long) or ``"K1,K2,..."``: the periods."""
     if ".." not in text:
         periods = integer_list(text)
     else:
         try:
             first, last = (int(part) for part in text.split(".."))
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a range A..B of integers, got {text!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"expected a range A..B of integers, got {text!r}"
+            ) from None
         if first > last:
             raise argparse.ArgumentTypeError(f"the range {text!r} is empty")
         periods = range(first, last + 1)
@@ -272,7 +274,8 @@ def print_table(headers: List[str], rows: List[List[str]]) -> None:
 
 def print_row(row: Sequence[str], widths: Sequence[int]) -> None:
     """One table row: the first cell left-aligned, the others right-aligned, two spaces apart."""
-    cells = [row[0].ljust(widths[0]), *(cell.rjust(width) for cell, width in zip(row[1:], widths[1:]))]
+    cells = [row[0].ljust(widths[0])]
+    cells += [cell.rjust(width) for cell, width in zip(row[1:], widths[1:])]
     print("  ".join(cells).rstrip())
 
 

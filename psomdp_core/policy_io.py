@@ -144,8 +144,8 @@ def load_policy(path: PathLike, model: Optional[PSOMDP] = None) -> Policy:
             raise PolicyMismatchError(f"{path} was not solved for this problem: {'; '.join(differences)}")
         if np.any(policy.plans >= model.num_actions):
             raise PolicyMismatchError(
-                f"{path}: not a valid policy file: plans must hold actions in [0, {model.num_actions}), "
-                f"got {int(policy.plans.max())}"
+                f"{path}: not a valid policy file: plans must hold actions in "
+                f"[0, {model.num_actions}), got {int(policy.plans.max())}"
             )
     return policy
 
@@ -154,7 +154,8 @@ def _current_keys(arrays: dict) -> dict:
     """The arrays under today's keys: an older file's ``policy`` and ``bound_gap`` renamed."""
     renamed = {OLD_KEYS.get(key, key): value for key, value in arrays.items()}
     if len(renamed) != len(arrays):
-        raise ValueError(f"both old and new keys in the policy archive: {', '.join(sorted(arrays))}")
+        keys = ", ".join(sorted(arrays))
+        raise ValueError(f"both old and new keys in the policy archive: {keys}")
     return renamed
 
 
@@ -169,8 +170,8 @@ def _policy_from_arrays(arrays: dict) -> Policy:
     kappa = validated_kappa(npz_scalar(arrays["kappa"], "kappa", "iu"))
     if plans.dtype.kind not in "iu" or plans.shape != (values.shape[0], kappa) or np.any(plans < 0):
         raise ValueError(
-            f"plans must be non-negative action indices of shape (S, kappa) = ({values.shape[0]}, {kappa}), "
-            f"got {plans.dtype} array of shape {plans.shape}"
+            "plans must be non-negative action indices of shape (S, kappa) = "
+            f"({values.shape[0]}, {kappa}), got {plans.dtype} array of shape {plans.shape}"
         )
     cells = arrays.get("cells")
     if cells is not None and (cells.dtype.kind not in "iu" or cells.shape != (values.shape[0], 2)):

@@ -16,7 +16,8 @@ def check_codable(num_actions: int, length: int) -> None:
     """ValueError unless every sequence of ``length`` actions has an int64 code."""
     # A length beyond the code's bits cannot fit (for two or more actions); testing it first
     # keeps a huge length from computing num_actions**length.
-    if (num_actions > 1 and length > LARGEST_CODE.bit_length()) or num_actions**length - 1 > LARGEST_CODE:
+    too_long = num_actions > 1 and length > LARGEST_CODE.bit_length()
+    if too_long or num_actions**length - 1 > LARGEST_CODE:
         raise ValueError(
             f"sequences of {length} actions over {num_actions} actions do not fit in 64-bit codes "
             f"({num_actions}^{length} > 2^63); use a shorter kappa"

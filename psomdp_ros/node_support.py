@@ -62,7 +62,7 @@ def declare(
     float_range: Optional[Sequence[float]] = None,
     constraints: str = "",
 ):
-    """Declare a read-only parameter with its descriptor and return its value (StartupError if rejected).
+    """Declare a read-only parameter with its descriptor; its value (StartupError if rejected).
 
     A double parameter also takes an integer (``tick_period:=1``), as users type it.
     """
@@ -88,7 +88,8 @@ def _double_value(name: str, value, float_range: Optional[Sequence[float]]) -> f
         raise StartupError(f"parameter {name}: expected a number, got {value!r}")
     value = float(value)
     if float_range is not None and not float_range[0] <= value <= float_range[1]:
-        raise StartupError(f"parameter {name}: {value} is out of range [{float_range[0]}, {float_range[1]}]")
+        low, high = float_range
+        raise StartupError(f"parameter {name}: {value} is out of range [{low}, {high}]")
     return value
 
 
@@ -117,7 +118,8 @@ def declare_map(node: Node) -> GridWorld:
         float_range=(0.0, 1.0),
         constraints="0 <= discount < 1",
     )
-    for name, value, check in (("kappa", kappa, _solvable_kappa(grid)), ("discount", discount, validated_discount)):
+    checks = (("kappa", kappa, _solvable_kappa(grid)), ("discount", discount, validated_discount))
+    for name, value, check in checks:
         try:
             check(value)
         except ValueError as error:
@@ -128,7 +130,9 @@ def declare_map(node: Node) -> GridWorld:
         f"map {grid.name!r} from {path}: {grid.model.num_states} states, kappa={kappa}, discount={discount}"
     )
     if len(grid.goal_states) == 0:
-        node.get_logger().warning(f"map {grid.name!r} has no goal cell 'G': nothing rewards reaching anywhere")
+        node.get_logger().warning(
+            f"map {grid.name!r} has no goal cell 'G': nothing rewards reaching anywhere"
+        )
     return grid
 
 
@@ -141,7 +145,7 @@ def _solvable_kappa(grid: GridWorld) -> Callable[[int], int]:
 
 
 def declare_peer_timeout(node: Node, peer: str) -> float:
-    """Declare peer_timeout: wall seconds of silence after which the peer counts as dead or stalled."""
+    """Declare peer_timeout: wall seconds of silence after which the peer counts as gone."""
     return declare(
         node, "peer_timeout", 1.0,
         f"Wall seconds without a sign of life from the {peer} before it counts as dead or stalled "

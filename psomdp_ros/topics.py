@@ -24,7 +24,13 @@ from nav_msgs.msg import OccupancyGrid
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSLivelinessPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSLivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from std_msgs.msg import (
     Bool,
     Float64,
@@ -62,14 +68,15 @@ def reliable_qos(depth: int, durability: DurabilityPolicy) -> QoSProfile:
     )
 
 
-OFFERED_LEASE_SECONDS = 0.25  # liveliness lease the heartbeat keeps; a watcher may request any longer one
+OFFERED_LEASE_SECONDS = 0.25  # lease the heartbeat keeps; a watcher may request a longer one
 HEARTBEAT_SECONDS = OFFERED_LEASE_SECONDS / 5
 
 
 def alive_qos(qos: QoSProfile, lease_seconds: float) -> QoSProfile:
     """``qos`` with liveliness asserted by the publisher (MANUAL_BY_TOPIC) and this lease."""
     return QoSProfile(
-        history=qos.history, depth=qos.depth, reliability=qos.reliability, durability=qos.durability,
+        history=qos.history, depth=qos.depth, reliability=qos.reliability,
+        durability=qos.durability,
         liveliness=QoSLivelinessPolicy.MANUAL_BY_TOPIC,
         liveliness_lease_duration=Duration(seconds=lease_seconds),
     )
@@ -115,9 +122,11 @@ def subscription(node: Node, topic: str, callback: Callable, qos: QoSProfile = N
 
 
 def watched(topic: str, timeout_seconds: float) -> QoSProfile:
-    """The topic's QoS for a subscriber that hears of a silent publisher after ``timeout_seconds``."""
+    """The topic's QoS for a subscriber told of a silent publisher after ``timeout_seconds``."""
     if not timeout_seconds >= OFFERED_LEASE_SECONDS:
-        raise ValueError(f"a liveliness timeout must be at least {OFFERED_LEASE_SECONDS} s, got {timeout_seconds}")
+        raise ValueError(
+            f"a liveliness timeout must be at least {OFFERED_LEASE_SECONDS} s, got {timeout_seconds}"
+        )
     return alive_qos(SPECS[topic][1], timeout_seconds)
 
 
@@ -130,7 +139,7 @@ class Heartbeat:
 
     def __init__(self, node: Node, publishers: Sequence) -> None:
         self._publishers = list(publishers)
-        self.timer = node.create_timer(HEARTBEAT_SECONDS, self.beat, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.timer = steady_timer(node, HEARTBEAT_SECONDS, self.beat)
         self.beat()
 
     def beat(self) -> None:
@@ -159,8 +168,8 @@ class PeerWatch:
         if info.not_alive_count_change > 0:
             self.gone_silent += info.not_alive_count_change
             self._logger.warning(
-                f"a {self._peer} went silent on {self._topic} (no liveliness within peer_timeout); "
-                f"{info.alive_count} still alive"
+                f"a {self._peer} went silent on {self._topic} (no liveliness within "
+                f"peer_timeout); {info.alive_count} still alive"
             )
         elif info.alive_count_change > 0:
             self._logger.info(f"a {self._peer} is alive on {self._topic}")
@@ -212,7 +221,9 @@ def summary_fields(message: Float64MultiArray) -> Dict[str, float]:
 COMMAND_FIELDS = ("rover", "sequence", "action")
 IDENTITY_FIELDS = ("kappa", "discount", "fingerprint")
 REQUEST_FIELDS = ("rover", "next_sequence", *IDENTITY_FIELDS)
-CHECKIN_FIELDS = ("satellite", "checkin", "rover", "follows", "lost_commands", "row", "col", *IDENTITY_FIELDS)
+CHECKIN_FIELDS = (
+    "satellite", "checkin", "rover", "follows", "lost_commands", "row", "col", *IDENTITY_FIELDS
+)
 
 
 def _record_message(message_type, fields: Sequence[str], values: Sequence):
@@ -222,11 +233,14 @@ def _record_message(message_type, fields: Sequence[str], values: Sequence):
 
 
 def _record_fields(message, fields: Sequence[str]) -> Dict[str, float]:
-    """The fields of a protocol message by name; ValueError unless its layout lists exactly ``fields``."""
+    """A protocol message's fields by name; ValueError unless its layout lists exactly ``fields``."""
     label = ",".join(fields)
     labels = [dim.label for dim in message.layout.dim]
     if labels != [label] or len(message.data) != len(fields):
-        raise ValueError(f"expected {len(fields)} values labelled {label!r}, got {len(message.data)} labelled {labels}")
+        raise ValueError(
+            f"expected {len(fields)} values labelled {label!r}, "
+            f"got {len(message.data)} labelled {labels}"
+        )
     values = dict(zip(fields, message.data))
     if not all(np.isfinite(value) for value in values.values()):
         raise ValueError("non-finite field")
@@ -240,12 +254,14 @@ def _integer(value: float, name: str) -> int:
 
 
 def command_message(command: Command) -> Int64MultiArray:
-    return _record_message(Int64MultiArray, COMMAND_FIELDS, [command.rover, command.sequence, command.action])
+    values = [command.rover, command.sequence, command.action]
+    return _record_message(Int64MultiArray, COMMAND_FIELDS, values)
 
 
 def command_of(message: Int64MultiArray) -> Command:
     """The command a message carries; ValueError for a malformed one."""
-    return Command(**{name: int(value) for name, value in _record_fields(message, COMMAND_FIELDS).items()})
+    fields = _record_fields(message, COMMAND_FIELDS)
+    return Command(**{name: int(value) for name, value in fields.items()})
 
 
 def _identity_values(identity: ModelIdentity) -> list:
@@ -260,7 +276,8 @@ def _identity_of(fields: dict) -> ModelIdentity:
 
 
 def request_message(request: CheckinRequest) -> Float64MultiArray:
-    values = [float(request.rover), float(request.next_sequence), *_identity_values(request.identity)]
+    values = [float(request.rover), float(request.next_sequence),
+              *_identity_values(request.identity)]
     return _record_message(Float64MultiArray, REQUEST_FIELDS, values)
 
 
@@ -268,7 +285,8 @@ def request_of(message: Float64MultiArray) -> CheckinRequest:
     """The check-in request a message carries; ValueError for a malformed one."""
     fields = _record_fields(message, REQUEST_FIELDS)
     return CheckinRequest(
-        rover=_integer(fields["rover"], "rover"), next_sequence=_integer(fields["next_sequence"], "next_sequence"),
+        rover=_integer(fields["rover"], "rover"),
+        next_sequence=_integer(fields["next_sequence"], "next_sequence"),
         identity=_identity_of(fields),
     )
 
@@ -276,8 +294,10 @@ def request_of(message: Float64MultiArray) -> CheckinRequest:
 def checkin_message(grid: GridWorld, report: CheckinReport) -> Float64MultiArray:
     """A check-in: the protocol fields and the observed cell (row, col) of ``report.state``."""
     row, col = (float(index) for index in grid.cells[report.state])
-    values = [report.satellite, report.index, report.rover, report.follows, report.lost_commands, row, col]
-    return _record_message(Float64MultiArray, CHECKIN_FIELDS, [*map(float, values), *_identity_values(report.identity)])
+    values = [report.satellite, report.index, report.rover, report.follows,
+              report.lost_commands, row, col]
+    values = [*map(float, values), *_identity_values(report.identity)]
+    return _record_message(Float64MultiArray, CHECKIN_FIELDS, values)
 
 
 def checkin_of(message: Float64MultiArray, grid: GridWorld) -> CheckinReport:
@@ -293,15 +313,18 @@ def checkin_of(message: Float64MultiArray, grid: GridWorld) -> CheckinReport:
         state = None
     return CheckinReport(
         satellite=integers["satellite"], index=integers["checkin"], rover=integers["rover"],
-        follows=integers["follows"], lost_commands=integers["lost_commands"], identity=_identity_of(fields),
-        state=state,
+        follows=integers["follows"], lost_commands=integers["lost_commands"],
+        identity=_identity_of(fields), state=state,
     )
 
 
-def diagnostics_message(node: Node, level: bytes, message: str, values: Dict[str, object]) -> DiagnosticArray:
+def diagnostics_message(
+    node: Node, level: bytes, message: str, values: Dict[str, object]
+) -> DiagnosticArray:
     """The node's status for /diagnostics (what rqt_robot_monitor shows): one DiagnosticStatus."""
     status = DiagnosticStatus(
-        level=level, name=f"psomdp: {node.get_name()}", message=message, hardware_id=node.get_fully_qualified_name(),
+        level=level, name=f"psomdp: {node.get_name()}", message=message,
+        hardware_id=node.get_fully_qualified_name(),
         values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
     )
     array = DiagnosticArray(status=[status])
