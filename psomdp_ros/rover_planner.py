@@ -22,15 +22,8 @@ from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
 from psomdp_core.policy_io import PolicyMismatchError
 from psomdp_core.sequences import format_sequence
 from psomdp_ros import topics
-from psomdp_ros.node_support import (
-    StartupError,
-    declare,
-    declare_frame_id,
-    declare_map,
-    declare_peer_timeout,
-    new_session,
-    run,
-)
+from psomdp_ros.node_support import StartupError, declare, declare_frame_id, declare_map
+from psomdp_ros.node_support import declare_peer_timeout, new_session, run
 
 NODE_NAME = 'rover_planner'
 LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
@@ -62,6 +55,7 @@ class RoverPlanner(Node):
             self, 'satellite', topics.CHECKIN, self._publish_diagnostics
         )
         self._problems_logged = set()
+        self.malformed_checkins = 0
         self._create_publishers()
         self._publish_values()
         self._dilatory_pub.publish(UInt32(data=0))
@@ -153,6 +147,7 @@ class RoverPlanner(Node):
         try:
             report = topics.checkin_of(message, self.grid)
         except ValueError as error:
+            self.malformed_checkins += 1
             self.get_logger().warning(
                 f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS
             )
@@ -196,7 +191,9 @@ class RoverPlanner(Node):
             f'{dict(self.executive.dropped)}'
         )
         if reception.request:  # not yet (or no longer) served: expected, the rover asks now
-            self.get_logger().info(f'{text}; asking for a check-in of its own')
+            self.get_logger().info(
+                f'{text}; asking for a check-in of its own', throttle_duration_sec=LOG_SECONDS
+            )
         else:
             self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
 
@@ -254,6 +251,7 @@ class RoverPlanner(Node):
             'check-in lateness (commands)': executive.lateness,
             'dilatory ticks': executive.dilatory_ticks,
             'check-ins lost': executive.lost_checkins,
+            'check-ins malformed': self.malformed_checkins,
             'commands lost (reported by the satellite)': executive.lost_commands,
             'satellites gone silent': self.satellite_watch.gone_silent,
             **{

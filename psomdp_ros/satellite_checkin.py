@@ -20,15 +20,8 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 from psomdp_core.checkin_protocol import NO_ROVER, CheckinReport, CommandOutcome, SatelliteLink
 from psomdp_core.simulation import SimulatedWorld
 from psomdp_ros import topics
-from psomdp_ros.node_support import (
-    StartupError,
-    declare,
-    declare_frame_id,
-    declare_map,
-    declare_peer_timeout,
-    new_session,
-    run,
-)
+from psomdp_ros.node_support import StartupError, declare, declare_frame_id, declare_map
+from psomdp_ros.node_support import declare_peer_timeout, new_session, run
 
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
@@ -51,6 +44,8 @@ class SatelliteCheckin(Node):
         )
         self.checkins_published = 0
         self._refusals_logged = set()
+        self.refused_requests = 0
+        self.malformed_messages = 0
         self._checkin_pub = topics.publisher(self, topics.CHECKIN)
         self._pose_pub = topics.publisher(self, topics.CHECKIN_POSE)
         self._return_pub = topics.publisher(self, topics.DISCOUNTED_RETURN)
@@ -122,6 +117,7 @@ class SatelliteCheckin(Node):
         try:
             request = topics.request_of(message)
         except ValueError as error:
+            self.malformed_messages += 1
             self.get_logger().warning(f'ignoring a malformed check-in request: {error}',
                                       throttle_duration_sec=LOG_SECONDS)
             return
@@ -139,6 +135,7 @@ class SatelliteCheckin(Node):
         self._publish_checkin(report)
 
     def _refuse(self, rover: int, problem: str) -> None:
+        self.refused_requests += 1
         if (rover, problem) not in self._refusals_logged:
             self._refusals_logged.add((rover, problem))
             self.get_logger().error(
@@ -150,6 +147,7 @@ class SatelliteCheckin(Node):
         try:
             command = topics.command_of(message)
         except ValueError as error:
+            self.malformed_messages += 1
             self.get_logger().warning(
                 f'ignoring a malformed command: {error}', throttle_duration_sec=LOG_SECONDS
             )
@@ -226,6 +224,8 @@ class SatelliteCheckin(Node):
                 for reason, count in sorted(link.dropped.items())
             },
             'check-ins published': self.checkins_published,
+            'requests refused': self.refused_requests,
+            'messages malformed': self.malformed_messages,
             'rovers gone silent': self.rover_watch.gone_silent,
             'map': self.grid.name,
             'kappa': link.identity.kappa,

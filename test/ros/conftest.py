@@ -302,8 +302,8 @@ class Relay:
         for message in reversed(held) if reverse else held:
             self._forward(message)
 
-    def resend(self, message) -> None:
-        """Forward an old message again (a stale copy arriving late)."""
+    def inject(self, message) -> None:
+        """Deliver a message of the test's own: an old copy arriving late, or a forged one."""
         self._forward(message)
 
 

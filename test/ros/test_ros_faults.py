@@ -214,9 +214,9 @@ def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(l
     loop.step(KAPPA)
     duplicates = rover.executive.dropped[DUPLICATE]  # a repeated request is answered twice
     loop.step(KAPPA, until=quiet)
-    link.checkins.resend(link.checkins.last_forwarded)  # a duplicate
+    link.checkins.inject(link.checkins.last_forwarded)  # a duplicate
     loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 1, "the duplicate")
-    link.checkins.resend(link.checkins.received[-2])  # a stale copy arriving late
+    link.checkins.inject(link.checkins.received[-2])  # a stale copy arriving late
     loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 2,
                     "the stale check-in")
     assert rover.executive.dilatory_ticks == 0
@@ -255,4 +255,22 @@ def test_nodes_on_another_model_refuse_each_other_with_the_reason(loop, tmp_path
                     "the rover's error on /diagnostics")
     assert last_status(diagnostics, rover).level == DiagnosticStatus.ERROR
     refused = next(iter(satellite._refusals_logged))
-    assert refused[0] == rover.executive.session
+    assert refused[0] == rover.executive.session and satellite.refused_requests >= 1
+
+
+def test_malformed_protocol_messages_are_dropped_and_counted(loop, tmp_path):
+    from std_msgs.msg import Float64MultiArray, Int64MultiArray
+
+    link = loop.link()
+    rover, satellite = small_loop(loop, tmp_path, link=link)
+    loop.step(KAPPA)
+    bad_command = Int64MultiArray(data=[rover.executive.session, 99])  # no layout, a field short
+    link.commands.inject(bad_command)
+    link.requests.inject(Float64MultiArray(data=[1.0]))
+    bad_checkin = topics.checkin_message(rover.grid, satellite.link.checkin)
+    bad_checkin.data[5] = float("nan")  # the row
+    link.checkins.inject(bad_checkin)
+    loop.spin_until(lambda: satellite.malformed_messages == 2 and rover.malformed_checkins == 1,
+                    "the malformed messages")
+    assert_back_in_step_within_one_period(loop, "malformed messages")
+    assert rover.executive.dilatory_ticks == 0
