@@ -71,6 +71,7 @@ class RoverPlanner(Node):
             self, 'satellite', topics.CHECKIN, self._publish_diagnostics
         )
         self._problems_logged = set()
+        self.malformed_checkins = 0
         self._create_publishers()
         self._publish_values()
         self.solver = BackgroundSolver()
@@ -215,6 +216,7 @@ class RoverPlanner(Node):
         try:
             report = topics.checkin_of(message, self.grid)
         except ValueError as error:
+            self.malformed_checkins += 1
             self.get_logger().warning(
                 f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS
             )
@@ -261,7 +263,9 @@ class RoverPlanner(Node):
             f'{dict(self.executive.dropped)}'
         )
         if reception.request:  # not yet (or no longer) served: expected, the rover asks now
-            self.get_logger().info(f'{text}; asking for a check-in of its own')
+            self.get_logger().info(
+                f'{text}; asking for a check-in of its own', throttle_duration_sec=LOG_SECONDS
+            )
         else:
             self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
 
@@ -320,6 +324,7 @@ class RoverPlanner(Node):
             'check-in lateness (commands)': executive.lateness,
             'dilatory ticks': executive.dilatory_ticks,
             'check-ins lost': executive.lost_checkins,
+            'check-ins malformed': self.malformed_checkins,
             'commands lost (reported by the satellite)': executive.lost_commands,
             'satellites gone silent': self.satellite_watch.gone_silent,
             **{

@@ -64,6 +64,8 @@ class SatelliteCheckin(Node):
         )
         self.checkins_published = 0
         self._refusals_logged = set()
+        self.refused_requests = 0
+        self.malformed_messages = 0
         self._checkin_pub = topics.publisher(self, topics.CHECKIN)
         self._pose_pub = topics.publisher(self, topics.CHECKIN_POSE)
         self._return_pub = topics.publisher(self, topics.DISCOUNTED_RETURN)
@@ -136,6 +138,7 @@ class SatelliteCheckin(Node):
         try:
             request = topics.request_of(message)
         except ValueError as error:
+            self.malformed_messages += 1
             self.get_logger().warning(f'ignoring a malformed check-in request: {error}',
                                       throttle_duration_sec=LOG_SECONDS)
             return
@@ -178,6 +181,7 @@ class SatelliteCheckin(Node):
         )
 
     def _refuse(self, rover: int, problem: str) -> None:
+        self.refused_requests += 1
         if (rover, problem) not in self._refusals_logged:
             self._refusals_logged.add((rover, problem))
             self.get_logger().error(
@@ -189,6 +193,7 @@ class SatelliteCheckin(Node):
         try:
             command = topics.command_of(message)
         except ValueError as error:
+            self.malformed_messages += 1
             self.get_logger().warning(
                 f'ignoring a malformed command: {error}', throttle_duration_sec=LOG_SECONDS
             )
@@ -265,6 +270,8 @@ class SatelliteCheckin(Node):
                 for reason, count in sorted(link.dropped.items())
             },
             'check-ins published': self.checkins_published,
+            'requests refused': self.refused_requests,
+            'messages malformed': self.malformed_messages,
             'rovers gone silent': self.rover_watch.gone_silent,
             'map': self.grid.name,
             'kappa': link.identity.kappa,
