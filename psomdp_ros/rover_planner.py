@@ -29,16 +29,8 @@ from psomdp_core.policy_io import PolicyMismatchError
 from psomdp_core.replanning import BackgroundSolver
 from psomdp_core.sequences import format_sequence
 from psomdp_ros import topics
-from psomdp_ros.node_support import (
-    LiveMapInput,
-    StartupError,
-    declare,
-    declare_frame_id,
-    declare_map,
-    declare_peer_timeout,
-    new_session,
-    run,
-)
+from psomdp_ros.node_support import LiveMapInput, StartupError, declare, declare_frame_id
+from psomdp_ros.node_support import declare_map, declare_peer_timeout, new_session, run
 
 NODE_NAME = 'rover_planner'
 LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds

@@ -32,16 +32,8 @@ from psomdp_core.gridworld import GridWorld
 from psomdp_core.live_world import switched_world
 from psomdp_core.simulation import SimulatedWorld
 from psomdp_ros import topics
-from psomdp_ros.node_support import (
-    LiveMapInput,
-    StartupError,
-    declare,
-    declare_frame_id,
-    declare_map,
-    declare_peer_timeout,
-    new_session,
-    run,
-)
+from psomdp_ros.node_support import LiveMapInput, StartupError, declare, declare_frame_id
+from psomdp_ros.node_support import declare_map, declare_peer_timeout, new_session, run
 
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted

@@ -45,9 +45,9 @@ class CraterField:
     radius: Tuple[float, float]  # metres, smallest and largest
     boulders: int
     seed: int
-    kappa: int
-    discount: float
     description: str
+    kappa: int = 6
+    discount: float = 0.95
 
 
 FIELDS = (
@@ -61,8 +61,6 @@ FIELDS = (
         radius=(0.5, 1.1),
         boulders=6,
         seed=7,
-        kappa=6,
-        discount=0.95,
         description='a small crater field (10 x 20 cells of 0.5 m) that solves in about a second',
     ),
     CraterField(
@@ -75,10 +73,9 @@ FIELDS = (
         radius=(0.6, 1.6),
         boulders=30,
         seed=11,
-        kappa=6,
-        discount=0.99,
         description='the rover-sized target: 30 x 60 cells of 0.5 m, about 1500 of them free '
         '(slow discount: the goal is worth the long way round)',
+        discount=0.99,
     ),
 )
 
