@@ -1,0 +1,194 @@
+"""What the benchmark measures: its phases, declared as data in ``FULL_PLAN`` / ``QUICK_PLAN``.
+
+1. ``paper``: the paper's maps (rover_6x11, rover_4x7), κ = 4..9, naive and branch and bound
+   (the paper's Fig. 4).
+2. ``extension``: branch and bound alone on rover_6x11 from the next κ upward until a run
+   takes more than --extension-seconds (but at least up to ``extension_at_least``), or up
+   to the longest period whose sequences have 64-bit codes (psomdp_core.sequences).
+3. ``slow``: slowly discounted models (γ ≥ 0.99); naive by policy iteration and by value
+   iteration, and branch and bound.
+4. ``scaling``: seeded random square grids (bench/random_maps.py) of growing size, κ over
+   ``scaling.kappas``, both methods. The required periods run first on every size; the
+   others while the phase's --scaling-budget lasts. A run is not started where the same
+   method already failed (timeout or memory) on a map no larger at a κ no larger.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence, Tuple
+
+from bench.random_maps import SEED, bench_name, write_random_map
+from bench.records import BUDGET_REASON, FAILED
+from bench.runner import BENCH, Runner
+
+PHASES = ('paper', 'extension', 'slow', 'scaling')
+METHODS = ('naive', 'bnb')
+
+
+@dataclass(frozen=True)
+class ScalingPlan:
+    """Random size × size grids drawn from ``seed``; ``required_kappas`` on every size."""
+
+    sizes: Tuple[int, ...]
+    kappas: Tuple[int, ...]
+    required_kappas: Tuple[int, ...]
+    seed: int = SEED
+
+    @property
+    def map_names(self) -> Tuple[str, ...]:
+        return tuple(bench_name(size, size) for size in self.sizes)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Every phase's maps and periods; ``phases`` are the ones a run does by default."""
+
+    phases: Tuple[str, ...]
+    paper_maps: Tuple[str, ...]
+    paper_kappas: Tuple[int, ...]
+    extension_map: str
+    extension_at_least: int
+    slow_cases: Tuple[Tuple[str, Optional[float], Tuple[int, ...]], ...]
+    scaling: ScalingPlan
+
+
+FULL_PLAN = Plan(
+    phases=PHASES,
+    paper_maps=('rover_6x11', 'rover_4x7'),
+    paper_kappas=tuple(range(4, 10)),
+    extension_map='rover_6x11',
+    extension_at_least=12,
+    slow_cases=(('counterexample', None, (2, 3, 4, 6, 8)), ('rover_6x11', 0.99, (4, 6, 8))),
+    scaling=ScalingPlan(sizes=(20, 30, 50, 100), kappas=tuple(range(4, 10)),
+                        required_kappas=(6, 8)),
+)
+QUICK_PLAN = Plan(
+    phases=('paper', 'slow', 'scaling'),
+    paper_maps=FULL_PLAN.paper_maps,
+    paper_kappas=tuple(range(4, 8)),
+    extension_map=FULL_PLAN.extension_map,
+    extension_at_least=FULL_PLAN.extension_at_least,
+    slow_cases=(('counterexample', None, (2, 3, 4)), ('rover_6x11', 0.99, (4, 6))),
+    scaling=ScalingPlan(sizes=(20, 30), kappas=(4, 5, 6), required_kappas=(6,)),
+)
+
+
+def run_paper_grid(runner: Runner, plan: Plan) -> None:
+    kappas = plan.paper_kappas
+    print(f"Phase paper: {', '.join(plan.paper_maps)}, κ = {kappas[0]}..{kappas[-1]}, "
+          'naive and branch and bound')
+    for map_name in plan.paper_maps:
+        for kappa in kappas:
+            runner.run_alternating(map_name, kappa, METHODS)
+    print(f'  {runner.estimate.describe()}')
+
+
+def longest_codable_kappa(num_actions: int, ceiling: int) -> int:
+    """The largest κ ≤ ``ceiling`` whose action sequences have 64-bit codes."""
+    from psomdp_core.sequences import check_codable
+
+    for kappa in range(ceiling, 0, -1):
+        try:
+            check_codable(num_actions, kappa)
+            return kappa
+        except ValueError:
+            continue
+    return 0
+
+
+def run_extension(runner: Runner, plan: Plan) -> None:
+    limit, at_least = runner.args.extension_seconds, plan.extension_at_least
+    first = plan.paper_kappas[-1] + 1
+    last = longest_codable_kappa(runner.shape(plan.extension_map)[1], runner.args.max_kappa)
+    print(f'Phase extension: branch and bound alone on {plan.extension_map} from κ = {first} '
+          f'until a run exceeds {limit:g} s (at least κ = {at_least}, at most κ = {last}: '
+          '--max-kappa or the longest period with 64-bit sequence codes)')
+    for kappa in range(first, last + 1):
+        record = runner.run(plan.extension_map, kappa, 'bnb',
+                            timeout=runner.args.extension_timeout)
+        if record['status'] != 'ok':
+            if kappa >= at_least:
+                break
+            continue
+        if record['total_seconds'] > limit and kappa >= at_least:
+            break
+
+
+def run_slow_discount(runner: Runner, plan: Plan) -> None:
+    print('Phase slow: slowly discounted models (naive by policy iteration and by value '
+          'iteration, branch and bound)')
+    for map_name, discount, kappas in plan.slow_cases:
+        for kappa in kappas:
+            runner.run_alternating(map_name, kappa, METHODS, discount)
+            runner.run(map_name, kappa, 'naive-vi', discount, timeout=runner.args.vi_timeout)
+
+
+def dominating_failure(runner: Runner, map_name: str, kappa: int, method: str,
+                       timeout: float) -> Optional[dict]:
+    """A failed run of ``method`` on a map with no more states at a κ no larger, with a
+    timeout no shorter (or out of memory): this run would fail too."""
+    num_states = runner.shape(map_name)[0]
+    for record in runner.records:
+        if (record['method'] == method and record['status'] in FAILED
+                and record['discount_override'] is None and record['kappa'] <= kappa
+                and runner.shape(record['map_name'])[0] <= num_states
+                and (record['status'] == 'memory' or record['timeout_seconds'] >= timeout)):
+            return record
+    return None
+
+
+def scaling_order(scaling: ScalingPlan) -> Sequence[Tuple[int, int, bool]]:
+    """(size, κ, required) in run order: required periods on every size first."""
+    every = [(size, kappa) for size in scaling.sizes for kappa in scaling.kappas]
+    return ([(size, kappa, True) for size, kappa in every if kappa in scaling.required_kappas]
+            + [(size, kappa, False) for size, kappa in every
+               if kappa not in scaling.required_kappas])
+
+
+def write_scaling_maps(runner: Runner, scaling: ScalingPlan) -> Path:
+    """Draw the phase's maps into a fresh directory under bench/runs/ (git-ignored)."""
+    (BENCH / 'runs').mkdir(exist_ok=True)
+    directory = Path(tempfile.mkdtemp(prefix='maps-', dir=BENCH / 'runs'))
+    for size, name in zip(scaling.sizes, scaling.map_names):
+        path = write_random_map(directory / f'{name}_seed{scaling.seed}.yaml', size, size,
+                                scaling.seed)
+        runner.add_map(name, path)
+    return directory
+
+
+def run_scaling(runner: Runner, plan: Plan) -> None:
+    scaling = plan.scaling
+    budget, timeout = runner.args.scaling_budget, runner.args.scaling_timeout
+    directory = write_scaling_maps(runner, scaling)
+    sizes = ', '.join(f'{name} ({runner.shape(name)[0]} states)' for name in scaling.map_names)
+    required = [str(kappa) for kappa in scaling.kappas if kappa in scaling.required_kappas]
+    print(f'Phase scaling: {sizes} in {directory}; κ = {scaling.kappas[0]}..{scaling.kappas[-1]}'
+          f" (κ = {', '.join(required) or 'none'} on every size first, the rest within "
+          f'{budget:g} s), {timeout:g} s per run')
+    started = time.perf_counter()
+    for size, kappa, required in scaling_order(scaling):
+        map_name = bench_name(size, size)
+        spent = time.perf_counter() - started
+        methods = []
+        for method in METHODS:
+            failure = dominating_failure(runner, map_name, kappa, method, timeout)
+            if not required and spent > budget:
+                runner.skip(map_name, kappa, method, BUDGET_REASON,
+                            f'the scaling budget of {budget:g} s is spent ({spent:.0f} s)', timeout)
+            elif failure is not None:
+                where = f"{failure['map_name']} κ={failure['kappa']}"
+                runner.skip(map_name, kappa, method, f"{failure['status']} at {where}",
+                            f"{method} failed ({failure['status']}) on {where}, a map no larger "
+                            'at a κ no larger', timeout)
+            else:
+                methods.append(method)
+        if methods:
+            runner.run_alternating(map_name, kappa, methods, timeout=timeout)
+
+
+RUNS = {'paper': run_paper_grid, 'extension': run_extension, 'slow': run_slow_discount,
+        'scaling': run_scaling}

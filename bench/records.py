@@ -1,0 +1,64 @@
+"""Queries over the benchmark's run records, and the check that methods agree on values.
+
+A record is one bench/measure_one.py result as the runner kept it (README "## Benchmark"):
+``map_name``, ``kappa``, ``method``, ``discount_override``, ``status`` (``ok``, ``skipped``,
+``timeout``, ``memory`` or ``error``) and, when ``ok``, times, peak memory and values.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable, List, Optional
+
+AGREEMENT_SLACK = 1e-9
+FAILED = ('timeout', 'memory')
+BUDGET_REASON = 'budget'
+
+
+def find(records: Iterable[dict], map_name: str, kappa: int, method: str,
+         discount_override: Optional[float] = None) -> Optional[dict]:
+    """The record of one (map, κ, method, discount override), or None."""
+    for record in records:
+        if (record['map_name'], record['kappa'], record['method'],
+                record['discount_override']) == (map_name, kappa, method, discount_override):
+            return record
+    return None
+
+
+def seconds(record: Optional[dict]) -> Optional[float]:
+    """Formulate + solve; for methods measured side by side, with their shared formulate time."""
+    if not record or record['status'] != 'ok':
+        return None
+    return record.get('compared_seconds', record['total_seconds'])
+
+
+def solved(record: Optional[dict]) -> bool:
+    return bool(record) and record['status'] == 'ok'
+
+
+def out_of_reach(record: Optional[dict]) -> bool:
+    """A run that failed, or was not started because its estimates or a smaller failed run
+    say it would (not for lack of the phase's time budget)."""
+    return bool(record) and (record['status'] in FAILED or (
+        record['status'] == 'skipped' and record.get('skip_reason') != BUDGET_REASON))
+
+
+def compare_pairs(records: Iterable[dict]) -> List[dict]:
+    """Every pair of methods that solved the same model: max |ΔU*| against the allowed error."""
+    groups = {}
+    for record in records:
+        if record['status'] == 'ok':
+            key = (record['map_name'], record['kappa'], record['discount'])
+            groups.setdefault(key, []).append(record)
+    comparisons = []
+    for (map_name, kappa, discount), group in groups.items():
+        for index, first in enumerate(group):
+            for second in group[index + 1:]:
+                difference = max(abs(a - b) for a, b in zip(first['values'], second['values']))
+                allowed = max(first['error_bound'], second['error_bound']) + AGREEMENT_SLACK
+                comparisons.append({
+                    'map_name': map_name, 'kappa': kappa, 'discount': discount,
+                    'methods': [first['method'], second['method']],
+                    'max_abs_difference': difference, 'allowed': allowed,
+                    'agree': difference <= allowed,
+                })
+    return comparisons

@@ -1,0 +1,217 @@
+"""What the benchmark's measurements must show, declared as data in ``TARGETS``.
+
+Each target belongs to the phase that measures it and evaluates to ``{'target': text, 'met': bool, 'detail': measured numbers}``; a
+target whose runs are missing (a quick run, a phase left out) is not met and says so. The
+first four are the paper-map targets of the solver rewrite, the rest those of the
+rover-sized-maps issue (map-size scaling on bench/random_maps.py grids).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from bench.phases import PHASES
+from bench.random_maps import bench_name
+from bench.records import find, out_of_reach, seconds, solved
+
+METHOD_NAMES = {'naive': 'naive', 'bnb': 'B&B'}
+
+
+def kappa_range(kappas: Sequence[int]) -> str:
+    return f'{kappas[0]}..{kappas[-1]}' if len(kappas) > 2 else ', '.join(map(str, kappas))
+
+
+def gib(mib: float) -> str:
+    return f'{mib / 1024:g} GiB'
+
+
+def unsolved_detail(record: Optional[dict]) -> str:
+    return record['status'] if record else 'not measured'
+
+
+@dataclass(frozen=True)
+class FasterThanNaive:
+    """Branch and bound faster than naive (formulate + solve) at every κ on every map; where
+    branch and bound solved and naive could not (timeout, memory, or not started on its
+    estimates), branch and bound counts as faster."""
+
+    phase: str
+    maps: Tuple[str, ...]
+    kappas: Tuple[int, ...]
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        slower, unmeasured, beyond, ratios = [], [], [], []
+        for map_name in self.maps:
+            for kappa in self.kappas:
+                naive_record = find(records, map_name, kappa, 'naive')
+                naive, bnb = seconds(naive_record), seconds(find(records, map_name, kappa, 'bnb'))
+                if bnb is not None and out_of_reach(naive_record):
+                    beyond.append(f'{map_name} κ={kappa}')
+                    continue
+                if naive is None or bnb is None:
+                    unmeasured.append(f'{map_name} κ={kappa}')
+                    continue
+                ratios.append(naive / bnb)
+                if bnb >= naive:
+                    slower.append(f'{map_name} κ={kappa} ({naive / bnb:.2f}×)')
+        details = [f'smallest naive/B&B ratio {min(ratios):.1f}×' if ratios else 'no pairs']
+        if slower:
+            details.append(f"not faster at {', '.join(slower)}")
+        if beyond:
+            details.append(f"naive out of time or memory at {', '.join(beyond)}")
+        if unmeasured:
+            total = len(self.maps) * len(self.kappas)
+            details.append(f'not both measured at {len(unmeasured)} of {total}: '
+                           + ', '.join(unmeasured))
+        return {
+            'target': (f'B&B faster than naive at every κ = {kappa_range(self.kappas)} on '
+                       f"{', '.join(self.maps)}"),
+            'met': not slower and not unmeasured,
+            'detail': '; '.join(details),
+        }
+
+
+@dataclass(frozen=True)
+class Speedup:
+    """Branch and bound at least ``at_least`` times faster than naive at one (map, κ)."""
+
+    phase: str
+    map_name: str
+    kappa: int
+    at_least: float
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        naive, bnb = (seconds(find(records, self.map_name, self.kappa, method))
+                      for method in ('naive', 'bnb'))
+        return {
+            'target': f'B&B ≥ {self.at_least:g}× faster than naive at κ = {self.kappa} '
+                      f'on {self.map_name}',
+            'met': bool(naive and bnb and naive / bnb >= self.at_least),
+            'detail': (f'{naive:.3f} s / {bnb:.3f} s = {naive / bnb:.0f}×' if naive and bnb
+                       else 'not measured'),
+        }
+
+
+@dataclass(frozen=True)
+class ExactWithin:
+    """Branch and bound solves one (map, κ) within a time (if any) and a peak memory."""
+
+    phase: str
+    map_name: str
+    kappa: int
+    seconds: Optional[float]
+    peak_mib: float
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        record = find(records, self.map_name, self.kappa, 'bnb')
+        limits = ([f'< {self.seconds:g} s'] if self.seconds is not None else [])
+        limits.append(f'< {gib(self.peak_mib)} peak')
+        met = solved(record) and record['peak_rss_mib'] < self.peak_mib and (
+            self.seconds is None or record['total_seconds'] < self.seconds)
+        return {
+            'target': f"κ = {self.kappa} on {self.map_name} exactly in {' and '.join(limits)}",
+            'met': bool(met),
+            'detail': (f"{record['total_seconds']:.3f} s, {record['peak_rss_mib']:.0f} MiB peak, "
+                       f"error bound {record['error_bound']:.1e}" if solved(record)
+                       else unsolved_detail(record)),
+        }
+
+
+@dataclass(frozen=True)
+class NaiveReaches:
+    """Naive solves one (map, κ) at all."""
+
+    phase: str
+    map_name: str
+    kappa: int
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        record = find(records, self.map_name, self.kappa, 'naive')
+        return {
+            'target': f'naive reaches κ = {self.kappa} on {self.map_name}',
+            'met': solved(record),
+            'detail': (f"{seconds(record):.2f} s, {record['peak_rss_mib']:.0f} MiB peak"
+                       if solved(record) else unsolved_detail(record)),
+        }
+
+
+def log_log_slope(sizes: Sequence[float], amounts: Sequence[float]) -> float:
+    """The least-squares slope of log(amount) against log(size): 1 is linear growth."""
+    return float(np.polyfit(np.log(sizes), np.log(amounts), 1)[0])
+
+
+def solve_memory_mib(record: dict) -> float:
+    """What the solve adds to the process's resident set (at least 1 MiB)."""
+    return max(record['peak_rss_mib'] - record['rss_before_solve_mib'], 1.0)
+
+
+def growth_slopes(records: Sequence[dict], maps: Sequence[str], kappa: int,
+                  method: str) -> Optional[Tuple[float, float, int]]:
+    """(time slope, memory slope, sizes) over the maps ``method`` solved at ``kappa``."""
+    runs = [find(records, map_name, kappa, method) for map_name in maps]
+    runs = [record for record in runs if solved(record)]
+    if len(runs) < 2:
+        return None
+    states = [record['num_states'] for record in runs]
+    return (log_log_slope(states, [seconds(record) for record in runs]),
+            log_log_slope(states, [solve_memory_mib(record) for record in runs]), len(runs))
+
+
+@dataclass(frozen=True)
+class LinearGrowth:
+    """Branch and bound's time and solve memory at fixed κ grow at most about linearly in
+    |S| over ``maps`` (log-log slope ≤ ``max_slope`` on all of them); naive's slopes are
+    reported beside."""
+
+    phase: str
+    maps: Tuple[str, ...]
+    kappas: Tuple[int, ...]
+    max_slope: float
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        details, met = [], True
+        for kappa in self.kappas:
+            for method in ('bnb', 'naive'):
+                slopes = growth_slopes(records, self.maps, kappa, method)
+                complete = slopes is not None and slopes[2] == len(self.maps)
+                if method == 'bnb':
+                    met = met and complete and max(slopes[:2]) <= self.max_slope
+                if slopes is None:
+                    details.append(f'κ={kappa} {METHOD_NAMES[method]}: not measured')
+                    continue
+                details.append(f'κ={kappa} {METHOD_NAMES[method]}: time slope {slopes[0]:.2f}, '
+                               f'memory slope {slopes[1]:.2f} ({slopes[2]} of {len(self.maps)} '
+                               'sizes)')
+        return {
+            'target': (f'B&B time and memory at κ = {kappa_range(self.kappas)} grow about '
+                       f'linearly in |S| from {self.maps[0]} to {self.maps[-1]} (log-log slope '
+                       f'≤ {self.max_slope:g}; memory is peak minus the resident set before '
+                       'the solve)'),
+            'met': bool(met),
+            'detail': '; '.join(details),
+        }
+
+
+TARGETS = (
+    FasterThanNaive('paper', maps=('rover_6x11', 'rover_4x7'), kappas=tuple(range(4, 10))),
+    Speedup('paper', 'rover_6x11', kappa=8, at_least=50),
+    ExactWithin('extension', 'rover_6x11', kappa=12, seconds=60, peak_mib=4096),
+    NaiveReaches('paper', 'rover_6x11', kappa=9),
+    FasterThanNaive('scaling', maps=tuple(bench_name(size, size) for size in (20, 30, 50)),
+                    kappas=tuple(range(4, 10))),
+    ExactWithin('scaling', bench_name(50, 50), kappa=8, seconds=10, peak_mib=1024),
+    ExactWithin('scaling', bench_name(100, 100), kappa=8, seconds=60, peak_mib=4096),
+    ExactWithin('extension', 'rover_6x11', kappa=27, seconds=None, peak_mib=2048),
+    LinearGrowth('scaling', maps=tuple(bench_name(size, size) for size in (30, 50, 100)),
+                 kappas=(6, 8), max_slope=1.2),
+)
+
+
+def evaluate_targets(records: Sequence[dict], phases: Iterable[str] = PHASES,
+                     targets: Iterable = TARGETS) -> List[dict]:
+    """The targets of the phases that ran, evaluated on their records."""
+    phases = set(phases)
+    return [target.evaluate(records) for target in targets if target.phase in phases]

@@ -1,0 +1,11 @@
+"""Makes the repository root importable, so the benchmark's pure parts (``bench/``) are
+tested here beside the core (they need numpy, scipy and PyYAML alone)."""
+
+from __future__ import annotations
+
+import sys
+
+from common import REPO_ROOT
+
+if str(REPO_ROOT) not in sys.path:
+    sys.path.insert(0, str(REPO_ROOT))
