@@ -34,7 +34,8 @@ def finish_axis(axis, xlabel: str, ylabel: str) -> None:
     axis.set_xlabel(xlabel)
     axis.set_ylabel(ylabel)
     axis.grid(True, which='both', alpha=0.3)
-    axis.legend(fontsize=8, loc='upper left')
+    if axis.get_legend_handles_labels()[0]:
+        axis.legend(fontsize=8, loc='upper left')
 
 
 def save(figure, title: str, path: Path) -> None:

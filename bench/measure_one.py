@@ -3,6 +3,8 @@
 
     measure_one.py MAP KAPPA METHOD [--discount G] [--memory-limit-gib N]
 
+MAP is any map file (README "Map files"), e.g. one written by bench/random_maps.py.
+
 METHOD is ``naive`` (policy iteration on the composite-action MDP), ``naive-vi`` (the
 same MDP by value iteration) or ``bnb`` (branch and bound). "formulate" is loading the
 map into a PSOMDP; "solve" is ``solve(solver, model)``, both timed with
@@ -31,7 +33,7 @@ REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-METHODS = ("naive", "naive-vi", "bnb")
+METHODS = ('naive', 'naive-vi', 'bnb')
 FAST_SECONDS = 1.0
 MAX_REPEATS = 25
 REPEAT_BUDGET_SECONDS = 2.0
@@ -41,19 +43,19 @@ MIB = 1024.0 * 1024.0
 def make_solver(method: str):
     from psomdp_core import BranchAndBoundSolver, NaiveSolver
 
-    if method == "naive":
+    if method == 'naive':
         return NaiveSolver()
-    if method == "naive-vi":
-        return NaiveSolver(algorithm="value_iteration")
+    if method == 'naive-vi':
+        return NaiveSolver(algorithm='value_iteration')
     return BranchAndBoundSolver()
 
 
 def current_rss_mib() -> float:
     """The resident set now (VmRSS), in MiB."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+    for line in Path('/proc/self/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
             return int(line.split()[1]) / 1024.0
-    return float("nan")
+    return float('nan')
 
 
 def peak_rss_mib() -> float:
@@ -65,13 +67,13 @@ def level_records(levels, start_state: int) -> list:
     """Per prefix length of the last search: candidates, survivors and where they are."""
     return [
         {
-            "prefix_length": int(level.prefix_length),
-            "candidates": int(level.candidates),
-            "survivors": int(level.survivors),
-            "start_state_survivors": int(level.survivors_per_state[start_state]),
-            "max_survivors_per_state": int(level.survivors_per_state.max()),
-            "seconds": float(level.seconds),
-            "gap": float(level.gap),
+            'prefix_length': int(level.prefix_length),
+            'candidates': int(level.candidates),
+            'survivors': int(level.survivors),
+            'start_state_survivors': int(level.survivors_per_state[start_state]),
+            'max_survivors_per_state': int(level.survivors_per_state.max()),
+            'seconds': float(level.seconds),
+            'gap': float(level.gap),
         }
         for level in levels
     ]
@@ -103,48 +105,53 @@ def measure(map_path: str, kappa: int, method: str, discount) -> dict:
     model = grid.model
     formulate, solved = statistics.median(formulate_times), statistics.median(solve_times)
     return {
-        "num_states": int(model.num_states),
-        "num_actions": int(model.num_actions),
-        "discount": float(model.discount),
-        "start_state": int(grid.start_state),
-        "formulate_seconds": formulate,
-        "solve_seconds": solved,
-        "total_seconds": formulate + solved,
-        "repeats": len(solve_times),
-        "solve_seconds_all": solve_times,
-        "rss_before_solve_mib": rss_before,
-        "peak_rss_mib": peak_rss_mib(),
-        "start_value": float(solution.values[grid.start_state]),
-        "values": [float(value) for value in solution.values],
-        "error_bound": float(solution.error_bound),
-        "iterations": int(solution.iterations),
-        "solver": solution.solver,
-        "levels": level_records(solution.levels or (), grid.start_state),
+        'num_states': int(model.num_states),
+        'num_actions': int(model.num_actions),
+        'discount': float(model.discount),
+        'start_state': int(grid.start_state),
+        'formulate_seconds': formulate,
+        'solve_seconds': solved,
+        'total_seconds': formulate + solved,
+        'repeats': len(solve_times),
+        'solve_seconds_all': solve_times,
+        'rss_before_solve_mib': rss_before,
+        'peak_rss_mib': peak_rss_mib(),
+        'start_value': float(solution.values[grid.start_state]),
+        'values': [float(value) for value in solution.values],
+        'error_bound': float(solution.error_bound),
+        'iterations': int(solution.iterations),
+        'solver': solution.solver,
+        'levels': level_records(solution.levels or (), grid.start_state),
     }
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("map")
-    parser.add_argument("kappa", type=int)
-    parser.add_argument("method", choices=METHODS)
-    parser.add_argument("--discount", type=float, default=None, help="override the map's discount")
-    parser.add_argument("--memory-limit-gib", type=float, default=None, help="cap the address space (RLIMIT_AS)")
+    parser.add_argument('map')
+    parser.add_argument('kappa', type=int)
+    parser.add_argument('method', choices=METHODS)
+    parser.add_argument('--discount', type=float, default=None,
+                        help="override the map's discount")
+    parser.add_argument('--memory-limit-gib', type=float, default=None,
+                        help='cap the address space (RLIMIT_AS)')
     args = parser.parse_args(argv)
     if args.memory_limit_gib:
         limit = int(args.memory_limit_gib * 1024**3)
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    record = {"map": args.map, "kappa": args.kappa, "method": args.method, "discount_override": args.discount}
+    record = {'map': args.map, 'kappa': args.kappa, 'method': args.method,
+              'discount_override': args.discount}
     try:
         record.update(measure(args.map, args.kappa, args.method, args.discount))
-        record["status"] = "ok"
+        record['status'] = 'ok'
     except MemoryError as error:
-        record.update(status="memory", message=f"MemoryError: {error}", peak_rss_mib=peak_rss_mib())
+        record.update(status='memory', message=f'MemoryError: {error}',
+                      peak_rss_mib=peak_rss_mib())
     except Exception as error:  # reported to the driver, which fails the benchmark
-        record.update(status="error", message=f"{type(error).__name__}: {error}", traceback=traceback.format_exc())
+        record.update(status='error', message=f'{type(error).__name__}: {error}',
+                      traceback=traceback.format_exc())
     print(json.dumps(record), flush=True)
-    return 0 if record["status"] == "ok" else 1
+    return 0 if record['status'] == 'ok' else 1
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

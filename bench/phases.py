@@ -31,12 +31,14 @@ METHODS = ('naive', 'bnb')
 
 @dataclass(frozen=True)
 class ScalingPlan:
-    """Random size × size grids drawn from ``seed``; ``required_kappas`` on every size."""
+    """Random size × size grids drawn from ``seed``; ``required_kappas`` on every size; at
+    most ``rounds`` alternating rounds for fast pairs (fewer than the paper maps get)."""
 
     sizes: Tuple[int, ...]
     kappas: Tuple[int, ...]
     required_kappas: Tuple[int, ...]
     seed: int = SEED
+    rounds: int = 3
 
     @property
     def map_names(self) -> Tuple[str, ...]:
@@ -178,7 +180,8 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
             failure = dominating_failure(runner, map_name, kappa, method, timeout)
             if not required and spent > budget:
                 runner.skip(map_name, kappa, method, BUDGET_REASON,
-                            f'the scaling budget of {budget:g} s is spent ({spent:.0f} s)', timeout)
+                            f'the scaling budget of {budget:g} s is spent ({spent:.0f} s)',
+                            timeout)
             elif failure is not None:
                 where = f"{failure['map_name']} κ={failure['kappa']}"
                 runner.skip(map_name, kappa, method, f"{failure['status']} at {where}",
@@ -187,7 +190,8 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
             else:
                 methods.append(method)
         if methods:
-            runner.run_alternating(map_name, kappa, methods, timeout=timeout)
+            runner.run_alternating(map_name, kappa, methods, timeout=timeout,
+                                   rounds=scaling.rounds)
 
 
 RUNS = {'paper': run_paper_grid, 'extension': run_extension, 'slow': run_slow_discount,

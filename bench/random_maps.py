@@ -62,7 +62,8 @@ def random_grid(
     candidates = cells[(cells != np.ravel_multi_index(start, (rows, cols)))
                        & (cells != np.ravel_multi_index(goal, (rows, cols)))]
     if count > len(candidates):
-        raise ValueError(f'{count} obstacles do not fit a {rows}x{cols} grid beside start and goal')
+        raise ValueError(
+            f'{count} obstacles do not fit a {rows}x{cols} grid beside start and goal')
     for draw in range(MAX_DRAWS):
         generator = np.random.default_rng([seed, rows, cols, draw])
         free = np.ones(rows * cols, dtype=bool)
@@ -115,8 +116,8 @@ def main(argv=None) -> int:
     cols = args.rows if args.cols is None else args.cols
     try:
         if args.out is None:
-            grid_rows = random_grid(args.rows, cols, args.seed)
-            print(map_document(grid_rows, f'{bench_name(args.rows, cols)}_seed{args.seed}'), end='')
+            name = f'{bench_name(args.rows, cols)}_seed{args.seed}'
+            print(map_document(random_grid(args.rows, cols, args.seed), name), end='')
         else:
             write_random_map(args.out, args.rows, cols, args.seed)
     except ValueError as error:

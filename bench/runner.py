@@ -120,26 +120,28 @@ class Runner:
         return self.shapes[map_name]
 
     def run_alternating(self, map_name: str, kappa: int, methods: Sequence[str],
-                        discount=None, timeout=None) -> list:
+                        discount=None, timeout=None, rounds: Optional[int] = None) -> list:
         """Every method once; while every run of a round took under FAST_ROUND_SECONDS, more
-        rounds in the same alternation (up to --rounds), so that methods compared at a few
-        milliseconds see the same state of a shared machine. Keeps each method's fastest
-        solve; ``compared_seconds`` adds the fastest formulate of all these runs (the same
-        code for every method — loading the map — so its noise must not decide a comparison).
+        rounds in the same alternation (up to ``rounds``, by default --rounds), so that
+        methods compared at a few milliseconds see the same state of a shared machine. Keeps
+        each method's fastest solve; ``compared_seconds`` adds the fastest formulate of all
+        these runs (the same code for every method — loading the map — so its noise must not
+        decide a comparison).
         """
         def one_round():
             return [self.measure(map_name, kappa, method, discount, timeout) for method in methods]
 
-        rounds = [one_round()]
-        while len(rounds) < self.args.rounds and all(
+        most = self.args.rounds if rounds is None else min(rounds, self.args.rounds)
+        played = [one_round()]
+        while len(played) < most and all(
             record['status'] == 'ok' and record['total_seconds'] < FAST_ROUND_SECONDS
-            for record in rounds[-1]
+            for record in played[-1]
         ):
-            rounds.append(one_round())
-        finished = [record for record in sum(rounds, []) if record['status'] == 'ok']
+            played.append(one_round())
+        finished = [record for record in sum(played, []) if record['status'] == 'ok']
         formulate = min((record['formulate_seconds'] for record in finished), default=None)
         kept = []
-        for column in zip(*rounds):
+        for column in zip(*played):
             done = [record for record in column if record['status'] == 'ok']
             if not done:
                 kept.append(self.keep(column[0]))
@@ -183,7 +185,8 @@ class Runner:
             if duration > base['timeout_seconds']:
                 return dict(base, status='skipped', skip_reason=f'est. {duration:.0f} s',
                             message=f"estimated solve {duration:.0f} s > timeout "
-                                    f"{base['timeout_seconds']:g} s ({self.estimate.describe_time()})")
+                                    f"{base['timeout_seconds']:g} s "
+                                    f'({self.estimate.describe_time()})')
         return None
 
     def measure(self, map_name: str, kappa: int, method: str, discount=None,

@@ -1,7 +1,8 @@
 """What the benchmark's measurements must show, declared as data in ``TARGETS``.
 
-Each target belongs to the phase that measures it and evaluates to ``{'target': text, 'met': bool, 'detail': measured numbers}``; a
-target whose runs are missing (a quick run, a phase left out) is not met and says so. The
+Each target belongs to the phase that measures it and evaluates to ``{'target': text,
+'met': bool, 'detail': measured numbers}``; a target of a phase that ran but whose runs are
+missing (a quick run, a smaller plan) is not met and says so. The
 first four are the paper-map targets of the solver rewrite, the rest those of the
 rover-sized-maps issue (map-size scaling on bench/random_maps.py grids).
 """
@@ -57,6 +58,8 @@ class FasterThanNaive:
                 ratios.append(naive / bnb)
                 if bnb >= naive:
                     slower.append(f'{map_name} κ={kappa} ({naive / bnb:.2f}×)')
+        if not (ratios or beyond):
+            return {'target': self.text(), 'met': False, 'detail': 'not measured'}
         details = [f'smallest naive/B&B ratio {min(ratios):.1f}×' if ratios else 'no pairs']
         if slower:
             details.append(f"not faster at {', '.join(slower)}")
@@ -66,12 +69,12 @@ class FasterThanNaive:
             total = len(self.maps) * len(self.kappas)
             details.append(f'not both measured at {len(unmeasured)} of {total}: '
                            + ', '.join(unmeasured))
-        return {
-            'target': (f'B&B faster than naive at every κ = {kappa_range(self.kappas)} on '
-                       f"{', '.join(self.maps)}"),
-            'met': not slower and not unmeasured,
-            'detail': '; '.join(details),
-        }
+        return {'target': self.text(), 'met': not slower and not unmeasured,
+                'detail': '; '.join(details)}
+
+    def text(self) -> str:
+        return (f'B&B faster than naive at every κ = {kappa_range(self.kappas)} on '
+                f"{', '.join(self.maps)}")
 
 
 @dataclass(frozen=True)
