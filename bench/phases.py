@@ -167,9 +167,9 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
     budget, timeout = runner.args.scaling_budget, runner.args.scaling_timeout
     directory = write_scaling_maps(runner, scaling)
     sizes = ', '.join(f'{name} ({runner.shape(name)[0]} states)' for name in scaling.map_names)
-    required = [str(kappa) for kappa in scaling.kappas if kappa in scaling.required_kappas]
+    first = [str(kappa) for kappa in scaling.kappas if kappa in scaling.required_kappas]
     print(f'Phase scaling: {sizes} in {directory}; κ = {scaling.kappas[0]}..{scaling.kappas[-1]}'
-          f" (κ = {', '.join(required) or 'none'} on every size first, the rest within "
+          f" (κ = {', '.join(first) or 'none'} on every size first, the rest within "
           f'{budget:g} s), {timeout:g} s per run')
     started = time.perf_counter()
     for size, kappa, required in scaling_order(scaling):
