@@ -1,20 +1,21 @@
-"""Branch and bound over action prefixes (Algorithm 1), inside policy iteration.
+"""Branch and bound over action prefixes (Section V, Algorithm 1), inside policy iteration.
 
 The paper's Algorithm 1 prunes prefixes with bounds on U* — an extra-check-in relaxation
 above, a restricted-suffix process below — whose gap compounds over the infinite horizon.
 Here the same level-by-level search is the *improvement step of policy iteration*: for
 the current plans π with exactly evaluated values V = V^π, it finds per state
-``max_{a ∈ A^κ} R^{κ,γ}(s, a) + γ^κ Σ T^κ(s', a, s) V(s')`` (the right-hand side of Eq.
-mdp:qvalue with V in place of U*), whose terminal values are known exactly, so the bounds
+``max_{a ∈ A^κ} R^{κ,γ}(s, a) + γ^κ Σ T^κ(s', a, s) V(s')`` (the right-hand side of
+Eq. (4) with V in place of U*), whose terminal values are known exactly, so the bounds
 only relax one period:
 
 * upper bound of a prefix p at state s, for every τ (not only divisors of κ): an announced
-  extra check-in right after p (Lemma 2), then the open-loop tail bounds of
-  :mod:`psomdp_core.tail_bounds` — ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact
-  for the last ``lookahead`` levels;
-* lower bound: p completed by the rest of s's current plan (Eq. lowerbound:qvalue with
-  that suffix, Theorem lb:ext). s's plan itself is the first *witness*; the witness row,
-  the one with the best lower bound, is never pruned and its lower bound never decreases.
+  extra check-in right after p (Section III-A, Lemma 2, Eq. (12)), then the open-loop
+  check-in bounds of :mod:`psomdp_core.tail_bounds` —
+  ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact for the last ``lookahead`` levels;
+* lower bound: p completed by the rest of s's current plan (Section IV, Eq. (21) with that
+  suffix, Theorem 2 [thm:lb:ext]). s's plan itself is the first *witness*; the witness
+  row, the one with the best lower bound, is never pruned and its lower bound never
+  decreases from one level to the next.
 
 Each level extends every surviving prefix by every action (Algorithm 1, lines 5–6) and
 prunes the rows whose upper bound is at most ``ε`` above the best lower bound of their
@@ -23,32 +24,42 @@ is kept. Plans switch where the search finds a sequence better by more than ``ε
 when none exists, the search itself certifies ``BV ≤ V + ε``, so
 ``‖V − U*‖∞ ≤ ε/(1 − γ^κ)``, the reported error bound.
 
+A level is built a block of rows at a time, and a block keeps only the rows that can
+survive the previous level's best lower bounds (which the witnesses carry forward), so a
+level never holds every row times every action at once. Belief rows are kept in the layout
+of :func:`~psomdp_core.operators.belief_operators` (on their support for sparse models).
+
 The last levels are not walked one by one: once at most ``lookahead`` steps remain and the
 survivors have at most ``ENUMERATION_LIMIT`` completions in all — and one step before the end
-in any case — every completion is scored exactly with the (S, A^m) backup tables the tail
-bounds are made of (:class:`PrefixSearch`).
+in any case — every completion is scored exactly with the (S, A^m) backup tables the
+check-in bounds are made of (:class:`PrefixSearch`).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import List, Tuple
+from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, backups_by_length, expand_rows, extend_rows
+from .composition import backup_all_sequences, backups_by_length, expand_rows
+from .memory import check_memory
 from .model import PSOMDP
-from .sequence_mdp import ROUNDING, AtomicActions, evaluate_policy, group_best, group_starts
+from .operators import Beliefs, belief_operators
+from .progress import LEVEL, ROUND_END, ProgressCallback, ProgressReport
+from .sequence_mdp import ROUNDING, AtomicActions, evaluate_plans, group_best, group_starts, policy_iteration
 from .sequences import check_codable, decode_sequences, encode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
 from .validation import validated_count, validated_tolerance
 
-DOT_BLOCK_ROWS = 1 << 15
 ENUMERATION_LIMIT = 1 << 16
 """Most (row, completion) Q-values a search scores in one product at its last level, unless a
 single step remains (then there are as many as the rows the next level would have had)."""
+LEVEL_BLOCK_BYTES = 1 << 26
+"""Belief rows a level expands at once, in bytes of the expanded rows."""
+SOLVER_NAME = "branch and bound"
 
 
 @dataclass(frozen=True)
@@ -58,7 +69,7 @@ class BranchAndBoundSolver:
     ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − γ^κ)/2``, so the
     certified error bound is about ``tolerance`` — never below the round-off floor of 64
     ulps of the largest value, divided by ``1 − γ^κ`` (it reaches 1e-8 at γ = 0.99, κ = 2).
-    ``lookahead``: the longest open-loop chunk of the tail bounds; they cost
+    ``lookahead``: the longest open-loop chunk of the check-in bounds; they cost
     ``|S|·|A|^lookahead`` per level and are exact for the last ``lookahead`` levels.
     """
 
@@ -71,237 +82,299 @@ class BranchAndBoundSolver:
         validated_count("lookahead", self.lookahead)
         validated_count("max_iterations", self.max_iterations)
 
-    def solve(self, model: PSOMDP) -> Solution:
+    def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
+        """Solve ``model``; ``progress`` gets a report after every searched prefix level and
+        at the end of every policy-iteration round.
+
+        ValueError, before any work, when the solve would not fit in the available memory.
+        """
         check_codable(model.num_actions, model.kappa)
+        lookahead = min(self.lookahead, model.kappa)
+        check_memory(
+            estimated_search_bytes(model, lookahead),
+            f"branch and bound on {model.num_states} states with kappa {model.kappa}",
+        )
+        started = time.perf_counter()
         period_discount = model.discount**model.kappa
-        chunk = min(self.lookahead, model.kappa)
-        plans, beliefs, rewards = rollout_plans(model, fully_observable_estimate(model), chunk)
+        plans = rollout_plans(model, fully_observable_values(model), lookahead)
         for iteration in range(1, self.max_iterations + 1):
-            values = evaluate_policy(beliefs, rewards, period_discount)
+            values = evaluate_plans(model, plans)
             rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
             slack = max(self.tolerance * (1.0 - period_discount) / 2.0, rounding)
-            search = PrefixSearch(model, plans, values, chunk, slack)
-            improving = search.best_values > values + slack
+            search = PrefixSearch(model, plans, values, lookahead, slack)
+            result = search.run(_level_reporter(progress, iteration, started))
+            improving = result.best_values > values + slack
+            if progress is not None:
+                seconds = time.perf_counter() - started
+                progress(ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=int(improving.sum())))
             if not improving.any():
                 break
-            plans[improving] = search.best_plans[improving]
-            beliefs[improving], rewards[improving] = search.best_compositions(improving)
+            plans[improving] = result.best_plans[improving]
         else:
             raise RuntimeError(f"branch and bound did not converge in {self.max_iterations} iterations")
         # No sequence beats its state's best survivor by more than the slack (pruning rule),
         # so ‖BV − V‖∞ ≤ bellman_gap, up to the round-off of computing it.
-        bellman_gap = max(float(np.max(search.best_values - values)), 0.0) + slack
+        bellman_gap = max(float(np.max(result.best_values - values)), 0.0) + slack
         return Solution(
             values=values,
             plans=plans,
-            kept=search.kept,
+            kept=result.kept,
             iterations=iteration,
             error_bound=(bellman_gap + rounding) / (1.0 - period_discount),
-            solver="branch and bound",
-            levels=tuple(search.levels),
+            solver=SOLVER_NAME,
+            levels=result.levels,
         )
 
 
-def fully_observable_estimate(model: PSOMDP) -> np.ndarray:
-    """Value-iteration sweeps of the fully observable MDP from 0: at least ⌈1/(1 − γ)⌉, then
-    until a sweep changes the greedy action of at most 1% of the states (at most ten times
-    as many sweeps) — on a large map the values need that long to carry the goal across it.
+def _level_reporter(
+    progress: Optional[ProgressCallback], iteration: int, started: float
+) -> Optional[Callable[[LevelStatistics], None]]:
+    """The per-level callback of a search in round ``iteration``, reporting to ``progress``."""
+    if progress is None:
+        return None
+
+    def report(level: LevelStatistics) -> None:
+        seconds = time.perf_counter() - started
+        progress(ProgressReport(SOLVER_NAME, LEVEL, iteration, seconds, level.prefix_length, level.survivors))
+
+    return report
+
+
+def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
+    """Memory a search needs at least: the (S, A^m) completion tables for m ≤ ``lookahead``
+    (twice, while they are built), the κ − 1 suffix-value tables on the belief supports, and
+    one level of one row per state and action, three copies (expanded, scored, kept)."""
+    operators = belief_operators(model)
+    num_states, num_actions, kappa = model.num_states, model.num_actions, model.kappa
+    row_bytes = operators.row_bytes(kappa)
+    tables = 2 * 8.0 * num_states * sum(num_actions**length for length in range(lookahead + 1))
+    suffix_tables = (kappa - 1) * num_states * row_bytes * 4.0 / 3.0
+    level = 3 * num_states * num_actions * row_bytes
+    return tables + suffix_tables + level
+
+
+def fully_observable_values(model: PSOMDP) -> np.ndarray:
+    """U* of the fully observable MDP (a check-in after every step, Section III-C), solved
+    exactly by policy iteration from the greedy policy of the rewards.
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
     """
     fully_observable = AtomicActions(model)
-    horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
-    values = np.zeros(model.num_states)
-    greedy = None
-    for sweep in range(1, 10 * horizon + 1):
-        backups = fully_observable.all_backups(values)
-        values = backups.max(axis=1)
-        if sweep >= horizon - 1:
-            previous, greedy = greedy, np.argmax(backups, axis=1)
-            if previous is not None and np.count_nonzero(greedy != previous) <= 0.01 * model.num_states:
-                break
-    return values
+    return policy_iteration(fully_observable, np.argmax(model.rewards, axis=1), tolerance=1e-6).values
 
 
-def rollout_plans(
-    model: PSOMDP, terminal_values: np.ndarray, chunk: int
-) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A κ-plan per state, built ``chunk`` actions at a time: each chunk is the best
-    open-loop chunk for the current belief under the tail bounds of ``terminal_values``.
-
-    Returns the plans (S, κ) and their compositions ``T^κ`` (S, S) and ``R^{κ,γ}`` (S,).
-    """
+def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) -> np.ndarray:
+    """A κ-plan per state (S, κ), built ``lookahead`` actions at a time: each chunk is the
+    best open-loop chunk for the current belief under the check-in bounds of
+    ``terminal_values`` (:func:`~psomdp_core.tail_bounds.tail_upper_bounds`)."""
     kappa = model.kappa
-    tails = tail_upper_bounds(model, terminal_values, kappa - chunk, chunk)
-    beliefs = np.eye(model.num_states)
-    rewards = np.zeros(model.num_states)
+    operators = belief_operators(model)
+    checkin_bounds = tail_upper_bounds(model, terminal_values, kappa - lookahead, lookahead)
+    beliefs = operators.point_masses(np.arange(model.num_states))
     plans = np.empty((model.num_states, kappa), dtype=np.int64)
-    for start in range(0, kappa, chunk):
-        length = min(chunk, kappa - start)
-        backups = backup_all_sequences(model, length, tails[kappa - start - length])
-        scores = backups if start == 0 else beliefs @ backups  # the first chunk starts from certainty
+    for start in range(0, kappa, lookahead):
+        length = min(lookahead, kappa - start)
+        backups = backup_all_sequences(model, length, checkin_bounds[kappa - start - length])
+        scores = backups if start == 0 else operators.expected(beliefs, backups)  # the first chunk starts from certainty
         actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
         plans[:, start : start + length] = actions
-        for offset in range(length):
-            beliefs, rewards = extend_rows(model, beliefs, rewards, start + offset, actions[:, offset])
-    return plans, beliefs, rewards
+        if start + length < kappa:
+            for offset in range(length):
+                beliefs = operators.step(beliefs, actions[:, offset])
+    return plans
 
 
-def plan_suffix_values(model: PSOMDP, plans: np.ndarray, completions: List[np.ndarray]) -> np.ndarray:
-    """(κ, S, S): entry [m, s, s'] is the value from s' of the last m < κ actions of
-    ``plans[s]`` followed by the terminal values V at the check-in.
+@dataclass(frozen=True)
+class PrefixRows:
+    """Rows of one search level, sorted by (state, prefix code): the start state, the code
+    of the prefix, its belief ``T^τ(·, prefix, state)`` and its reward ``R^{τ,γ}``."""
 
-    ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
-    (``completions[0]`` is V as a column), so the first ``len(completions)`` entries are
-    columns of it; the rest add one action at a time.
+    states: np.ndarray
+    codes: np.ndarray
+    beliefs: Beliefs
+    rewards: np.ndarray
+
+
+@dataclass(frozen=True)
+class PrefixSearchResult:
+    """What one improvement step found.
+
+    ``best_values[s]`` / ``best_plans[s]``: the best backup of V over all κ-sequences (to
+    within the pruning slack) and a sequence attaining it; ``kept``: each state's best
+    sequence and its current plan with their backups; ``levels``: one LevelStatistics per
+    searched prefix length, ending with κ.
     """
-    kappa, num_actions = model.kappa, model.num_actions
-    starts = np.arange(model.num_states)
-    codes = encode_sequences(plans, num_actions)
-    values = np.empty((kappa, model.num_states, model.num_states))
-    tabulated = min(len(completions), kappa)
-    for remaining in range(tabulated):
-        values[remaining] = completions[remaining][:, codes % num_actions**remaining].T
-    for remaining in range(tabulated, kappa):
-        actions = plans[:, kappa - remaining]
-        successors = model.expected_successor_rows(values[remaining - 1])
-        values[remaining] = model.rewards.T[actions] + model.discount * successors[starts, actions]
-    return values
+
+    best_values: np.ndarray
+    best_plans: np.ndarray
+    kept: KeptSequences
+    levels: Tuple[LevelStatistics, ...]
 
 
 class PrefixSearch:
     """One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
-    Levels are searched until the surviving prefixes have at most ``ENUMERATION_LIMIT``
-    completions in all and the rest of the period is no longer than the lookahead, or until
-    one step remains; those completions are then scored exactly at once,
-    ``R^τ + γ^τ T^τ G_{κ−τ}`` with ``G_m`` the (S, A^m) table of
-    :func:`~psomdp_core.composition.backups_by_length` (the last level, κ, is always scored
-    that way).
-
-    After construction: ``best_values[s]`` / ``best_plans[s]`` are the best backup of V
-    over all κ-sequences (to within the pruning slack) and a sequence attaining it,
-    ``best_compositions`` their ``T^κ`` and ``R^{κ,γ}``; ``kept`` holds each state's best
-    sequence and its current plan with their backups; ``levels`` has one LevelStatistics
-    per searched prefix length, ending with κ.
+    Construction builds the bound tables: ``completions[m]``, the (S, A^m) backups ``G_m``
+    of V over every m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`);
+    ``checkin_bounds[m]``, the upper bound on the value of m remaining steps after an
+    extra check-in; ``suffix_tables[m]``, the value of the last m actions of each state's
+    plan. :meth:`run` searches levels until the surviving prefixes have at most
+    ``ENUMERATION_LIMIT`` completions in all and the rest of the period is no longer than
+    the lookahead, or until one step remains; those completions are then scored exactly at
+    once, ``R^τ + γ^τ T^τ G_{κ−τ}`` (the last level, κ, is always scored that way).
     """
 
     def __init__(
-        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, chunk: int, slack: float
+        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, lookahead: int, slack: float
     ) -> None:
         self.model = model
         self.slack = slack
-        kappa, num_actions = model.kappa, model.num_actions
-        self.completions = [values.reshape(-1, 1), *backups_by_length(model, min(chunk, kappa - 1), values)]
-        exact_tails = [table.max(axis=1) for table in self.completions[1:]]
-        self.tails = tail_upper_bounds(model, values, kappa - 1, chunk, exact_tails)
-        plan_codes = encode_sequences(plans, num_actions)
-        self.suffix_values = plan_suffix_values(model, plans, self.completions)
-        self.levels: List[LevelStatistics] = []
-        states = np.arange(model.num_states)
-        codes = np.zeros(model.num_states, dtype=np.int64)
-        beliefs = np.eye(model.num_states)
-        rewards = np.zeros(model.num_states)
+        self.operators = belief_operators(model)
+        kappa = model.kappa
+        self.plan_codes = encode_sequences(plans, model.num_actions)
+        self.completions = [values.reshape(-1, 1), *backups_by_length(model, min(lookahead, kappa - 1), values)]
+        exact = [table.max(axis=1) for table in self.completions[1:]]
+        self.checkin_bounds = tail_upper_bounds(model, values, kappa - 1, lookahead, exact)
+        self.suffix_tables = self.operators.suffix_value_tables(plans, self.completions)
+        self.rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
+
+    def run(self, on_level: Optional[Callable[[LevelStatistics], None]] = None) -> PrefixSearchResult:
+        """Search; ``on_level`` is called with the statistics of every searched level."""
+        model = self.model
+        kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
+        levels: List[LevelStatistics] = []
+        states = np.arange(num_states)
+        rows = PrefixRows(states, np.zeros(num_states, dtype=np.int64), self.operators.point_masses(states), np.zeros(num_states))
+        threshold = np.full(num_states, -np.inf)
         for depth in range(1, kappa + 1):
             started = time.perf_counter()
-            beliefs, rewards = expand_rows(model, beliefs, rewards, depth - 1)
-            states = np.repeat(states, num_actions)
-            codes = (codes[:, None] * num_actions + np.arange(num_actions)).ravel()
             remaining = kappa - depth
             if remaining == 0:
+                rows = self._expand(rows, depth)
                 break
-            keep, gap = self._prune(depth, states, beliefs, rewards)
-            keep |= codes == plan_codes[states] // num_actions**remaining
-            candidates = keep.shape[0]
-            states, codes, beliefs, rewards = states[keep], codes[keep], beliefs[keep], rewards[keep]
-            self._record(depth, candidates, states, started, gap)
+            candidates, rows, best_lower, gap = self._next_level(rows, depth, threshold)
+            threshold = best_lower - ROUNDING * (np.abs(best_lower) + 1.0)
+            levels.append(self._statistics(depth, candidates, rows.states, started, gap))
+            if on_level is not None:
+                on_level(levels[-1])
             started = time.perf_counter()
             if remaining < len(self.completions) and (
-                remaining == 1 or states.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT
+                remaining == 1 or rows.states.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT
             ):
                 break
-        self._complete(depth, states, codes, beliefs, rewards, plan_codes, started)
+        return self._complete(depth, rows, levels, started)
 
-    def _prune(
-        self, depth: int, states: np.ndarray, beliefs: np.ndarray, rewards: np.ndarray
-    ) -> Tuple[np.ndarray, float]:
-        """Rows to keep at prefix length ``depth`` and the largest gap between a state's
-        best upper and best lower bound."""
-        remaining = self.model.kappa - depth
-        prefix_discount = self.model.discount**depth
-        upper_rows = rewards + prefix_discount * (beliefs @ self.tails[remaining])
-        lower_rows = rewards + prefix_discount * self._suffix_dots(beliefs, states, self.suffix_values[remaining])
-        best_lower, witnesses = group_best(lower_rows, group_starts(states, self.model.num_states), states)
-        margins = upper_rows - best_lower[states]
-        keep = margins > self.slack
+    def _expand(self, rows: PrefixRows, depth: int) -> PrefixRows:
+        """Every row of prefix length ``depth − 1`` extended by every action."""
+        num_actions = self.model.num_actions
+        beliefs, rewards = expand_rows(self.model, rows.beliefs, rows.rewards, depth - 1)
+        codes = (rows.codes[:, None] * num_actions + np.arange(num_actions)).ravel()
+        return PrefixRows(np.repeat(rows.states, num_actions), codes, beliefs, rewards)
+
+    def _next_level(
+        self, rows: PrefixRows, depth: int, threshold: np.ndarray
+    ) -> Tuple[int, PrefixRows, np.ndarray, float]:
+        """The rows of prefix length ``depth`` that survive pruning, with the number of
+        candidates, each state's best lower bound and the largest gap between a state's
+        best upper and best lower bound.
+
+        Blocks of rows are expanded one at a time and keep only the rows whose upper bound
+        beats ``threshold`` (the previous level's best lower bounds, which this level's
+        witnesses match) by more than the slack, or whose lower bound reaches it.
+        """
+        model = self.model
+        remaining = model.kappa - depth
+        prefix_discount = model.discount**depth
+        prefix_codes = self.plan_codes // model.num_actions**remaining
+        block_rows = max(1, int(LEVEL_BLOCK_BYTES // (model.num_actions * self.operators.row_bytes(depth))))
+        most_upper = np.full(model.num_states, -np.inf)
+        parts, uppers, lowers = [], [], []
+        for start in range(0, rows.states.shape[0], block_rows):
+            block = slice(start, start + block_rows)
+            parent = PrefixRows(
+                rows.states[block], rows.codes[block], self.operators.select(rows.beliefs, block), rows.rewards[block]
+            )
+            child = self._expand(parent, depth)
+            upper = child.rewards + prefix_discount * self.operators.expected(child.beliefs, self.checkin_bounds[remaining])
+            lower = child.rewards + prefix_discount * self.operators.row_dots(
+                child.beliefs, child.states, self.suffix_tables[remaining]
+            )
+            firsts = np.flatnonzero(np.r_[True, child.states[1:] != child.states[:-1]])
+            block_states = child.states[firsts]
+            most_upper[block_states] = np.maximum(most_upper[block_states], np.maximum.reduceat(upper, firsts))
+            limit = threshold[child.states]
+            keep = (upper - limit > self.slack) | (lower >= limit) | (child.codes == prefix_codes[child.states])
+            parts.append(self._selected(child, keep))
+            uppers.append(upper[keep])
+            lowers.append(lower[keep])
+        candidates = rows.states.shape[0] * model.num_actions
+        level = self._joined(parts)
+        upper, lower = np.concatenate(uppers), np.concatenate(lowers)
+        best_lower, witnesses = group_best(lower, group_starts(level.states, model.num_states), level.states)
+        keep = upper - best_lower[level.states] > self.slack
         keep[witnesses] = True
-        return keep, max(float(np.max(margins)), 0.0)
+        keep |= level.codes == prefix_codes[level.states]
+        gap = max(float(np.max(most_upper - best_lower)), 0.0)
+        return candidates, self._selected(level, keep), best_lower, gap
+
+    def _selected(self, rows: PrefixRows, keep: np.ndarray) -> PrefixRows:
+        return PrefixRows(rows.states[keep], rows.codes[keep], self.operators.select(rows.beliefs, keep), rows.rewards[keep])
+
+    def _joined(self, parts: List[PrefixRows]) -> PrefixRows:
+        if len(parts) == 1:
+            return parts[0]
+        return PrefixRows(
+            np.concatenate([part.states for part in parts]),
+            np.concatenate([part.codes for part in parts]),
+            self.operators.concatenate([part.beliefs for part in parts]),
+            np.concatenate([part.rewards for part in parts]),
+        )
 
     def _complete(
-        self,
-        depth: int,
-        states: np.ndarray,
-        codes: np.ndarray,
-        beliefs: np.ndarray,
-        rewards: np.ndarray,
-        plan_codes: np.ndarray,
-        started: float,
-    ) -> None:
+        self, depth: int, rows: PrefixRows, levels: List[LevelStatistics], started: float
+    ) -> PrefixSearchResult:
         """Score every completion of the rows at prefix length ``depth`` exactly; keep each
         state's best sequence and its current plan."""
         model = self.model
         remaining = model.kappa - depth
         width = model.num_actions**remaining
-        # A row's reward and discount are the same for all its completions: rank by the tails.
-        tails = beliefs @ self.completions[remaining]
-        columns = np.argmax(tails, axis=1)
-        every_row = np.arange(states.shape[0])
-        row_values = rewards + model.discount**depth * tails[every_row, columns]
-        self.best_values, best_rows = group_best(row_values, group_starts(states, model.num_states), states)
-        best_codes = codes[best_rows] * width + columns[best_rows]
-        self.best_plans = decode_sequences(best_codes, model.kappa, model.num_actions)
-        self._completed_depth = depth
-        self._best_prefix_compositions = beliefs[best_rows], rewards[best_rows]
-        plan_rows = np.flatnonzero(codes == plan_codes[states] // width)
-        plan_q_values = rewards[plan_rows] + model.discount**depth * tails[plan_rows, plan_codes % width]
+        plan_codes = self.plan_codes
+        # A row's reward and discount are the same for all its completions: rank by the
+        # expected completion values.
+        completion_values = self.operators.expected(rows.beliefs, self.completions[remaining])
+        columns = np.argmax(completion_values, axis=1)
+        every_row = np.arange(rows.states.shape[0])
+        row_values = rows.rewards + model.discount**depth * completion_values[every_row, columns]
+        best_values, best_rows = group_best(row_values, group_starts(rows.states, model.num_states), rows.states)
+        best_codes = rows.codes[best_rows] * width + columns[best_rows]
+        plan_rows = np.flatnonzero(rows.codes == plan_codes[rows.states] // width)
+        plan_q_values = rows.rewards[plan_rows] + model.discount**depth * completion_values[plan_rows, plan_codes % width]
         other_plans = np.flatnonzero(plan_codes != best_codes)
         kept_states = np.concatenate([np.arange(model.num_states), other_plans])
         order = np.argsort(kept_states, kind="stable")
-        self.kept = KeptSequences(
+        kept = KeptSequences(
             kept_states[order],
             np.concatenate([best_codes, plan_codes[other_plans]])[order],
-            np.concatenate([self.best_values, plan_q_values[other_plans]])[order],
+            np.concatenate([best_values, plan_q_values[other_plans]])[order],
             model.kappa,
         )
-        self._record(model.kappa, tails.size, self.kept.states, started, 0.0)
-
-    def best_compositions(self, selected: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """``T^κ(·, best_plans[s], s)`` (n, S) and ``R^{κ,γ}(s, best_plans[s])`` (n,) for
-        the states ``selected`` (a boolean mask or indices)."""
-        beliefs, rewards = (array[selected] for array in self._best_prefix_compositions)
-        plans = self.best_plans[selected]
-        for depth in range(self._completed_depth, self.model.kappa):
-            beliefs, rewards = extend_rows(self.model, beliefs, rewards, depth, plans[:, depth])
-        return beliefs, rewards
-
-    def _record(self, prefix_length: int, candidates: int, states: np.ndarray, started: float, gap: float) -> None:
-        self.levels.append(
-            LevelStatistics(
-                prefix_length=prefix_length,
-                candidates=int(candidates),
-                survivors=int(states.shape[0]),
-                survivors_per_state=np.bincount(states, minlength=self.model.num_states),
-                seconds=time.perf_counter() - started,
-                gap=gap,
-            )
+        levels.append(self._statistics(model.kappa, completion_values.size, kept.states, started, 0.0))
+        return PrefixSearchResult(
+            best_values=best_values,
+            best_plans=decode_sequences(best_codes, model.kappa, model.num_actions),
+            kept=kept,
+            levels=tuple(levels),
         )
 
-    @staticmethod
-    def _suffix_dots(beliefs: np.ndarray, states: np.ndarray, suffix: np.ndarray) -> np.ndarray:
-        """Row i: ``beliefs[i] · suffix[states[i]]``, in blocks so that no (n, S) gather is held."""
-        dots = np.empty(states.shape[0])
-        for start in range(0, states.shape[0], DOT_BLOCK_ROWS):
-            block = slice(start, start + DOT_BLOCK_ROWS)
-            dots[block] = np.einsum("ns,ns->n", beliefs[block], suffix[states[block]])
-        return dots
+    def _statistics(
+        self, prefix_length: int, candidates: int, states: np.ndarray, started: float, gap: float
+    ) -> LevelStatistics:
+        return LevelStatistics(
+            prefix_length=prefix_length,
+            candidates=int(candidates),
+            survivors=int(states.shape[0]),
+            survivors_per_state=np.bincount(states, minlength=self.model.num_states),
+            seconds=time.perf_counter() - started,
+            gap=gap,
+        )

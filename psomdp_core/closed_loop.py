@@ -117,7 +117,7 @@ class RoverExecutive:
         return issued
 
     def _step(self, belief: np.ndarray, action: int) -> np.ndarray:
-        return self.model.step_beliefs(belief[None, :], action)[0]
+        return self.model.transitions[action].T @ belief
 
 
 def absorbing_values(model: PSOMDP) -> np.ndarray:

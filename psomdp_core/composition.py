@@ -1,13 +1,15 @@
-"""Composed transitions T^τ and discounted rewards R^{τ,γ} (Definitions 2–3).
+"""Composed transitions T^τ and discounted rewards R^{τ,γ} (Section II, Definitions 2–3).
 
 Two views of the same recursion:
 
 * forward, for explicit rows (a start state and an action prefix each): a row holds the
-  distribution ``T^τ(·, prefix, s)`` and the reward ``R^{τ,γ}(s, prefix)``, and
-  :func:`extend_rows` / :func:`expand_rows` append one action (Algorithm 1, lines 5–6);
+  belief ``T^τ(·, prefix, s)`` of Eq. (2), in the layout of
+  :func:`~psomdp_core.operators.belief_operators`, and the reward ``R^{τ,γ}(s, prefix)``
+  of Eq. (3); :func:`extend_rows` / :func:`expand_rows` append one action (Algorithm 1,
+  lines 5–6);
 * backward, for *every* sequence at once: :func:`backup_all_sequences` returns
   ``R^{L,γ}(s, u) + γ^L Σ_{s'} T^L(s', u, s) V(s')`` for all ``u ∈ A^L`` without ever
-  forming ``T^L`` (the argument of the max in Eq. mdp:qvalue).
+  forming ``T^L`` (the argument of the max in Eq. (4)).
 """
 
 from __future__ import annotations
@@ -17,63 +19,62 @@ from typing import Iterator, Tuple
 import numpy as np
 
 from .model import PSOMDP
-
-EVERY_ACTION_ROWS = 4096
-"""Below this many (row, action) pairs, :func:`extend_rows` steps every row by every action
-in one product and picks its own; above it, one product per action is cheaper."""
+from .operators import Beliefs, belief_operators
 
 
 def extend_rows(
-    model: PSOMDP, beliefs: np.ndarray, rewards: np.ndarray, depth: int, actions: np.ndarray
-) -> Tuple[np.ndarray, np.ndarray]:
+    model: PSOMDP, beliefs: Beliefs, rewards: np.ndarray, depth: int, actions: np.ndarray
+) -> Tuple[Beliefs, np.ndarray]:
     """Append ``actions[i]`` to row i of a depth-``depth`` composition.
 
     ``R^{τ+1,γ}(s, p a) = R^{τ,γ}(s, p) + γ^τ Σ_{s'} T^τ(s', p, s) R(s', a)`` and
-    ``T^{τ+1}(·, p a, s) = T^τ(·, p, s) T_a`` (Definitions 2–3, one step).
+    ``T^{τ+1}(·, p a, s) = T^τ(·, p, s) T_a`` (Eqs. (2)–(3), one step).
     """
+    operators = belief_operators(model)
     actions = np.asarray(actions, dtype=np.int64)
-    step_rewards = np.einsum("ns,ns->n", beliefs, model.rewards.T[actions])
-    if model.dense and beliefs.shape[0] * model.num_actions <= EVERY_ACTION_ROWS:
-        next_beliefs = model.step_beliefs_every_action(beliefs)[np.arange(beliefs.shape[0]), actions]
-    else:
-        next_beliefs = np.empty_like(beliefs)
-        for action in np.flatnonzero(np.bincount(actions, minlength=model.num_actions)):
-            selected = actions == action
-            next_beliefs[selected] = model.step_beliefs(beliefs[selected], int(action))
-    return next_beliefs, rewards + model.discount**depth * step_rewards
+    step_rewards = operators.step_rewards(beliefs, actions)
+    return operators.step(beliefs, actions), rewards + model.discount**depth * step_rewards
 
 
 def expand_rows(
-    model: PSOMDP, beliefs: np.ndarray, rewards: np.ndarray, depth: int
-) -> Tuple[np.ndarray, np.ndarray]:
+    model: PSOMDP, beliefs: Beliefs, rewards: np.ndarray, depth: int
+) -> Tuple[Beliefs, np.ndarray]:
     """Every row extended by every action; row ``i * A + a`` is row i followed by ``a``.
 
     With rows sorted by (state, prefix code), the result stays sorted by
     (state, prefix code · A + a), the codes of the extended prefixes.
     """
-    count, num_states = beliefs.shape
-    next_beliefs = model.step_beliefs_every_action(beliefs).reshape(count * model.num_actions, num_states)
-    next_rewards = (rewards[:, None] + model.discount**depth * (beliefs @ model.rewards)).ravel()
-    return next_beliefs, next_rewards
+    operators = belief_operators(model)
+    next_rewards = rewards[:, None] + model.discount**depth * operators.expected(beliefs, model.rewards)
+    return operators.expand(beliefs), next_rewards.ravel()
 
 
-def compose_sequences(
+def compose_rows(
     model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
-) -> Tuple[np.ndarray, np.ndarray]:
-    """``T^L(·, u_i, s_i)`` as rows (n, S) and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L)."""
+) -> Tuple[Beliefs, np.ndarray]:
+    """``T^L(·, u_i, s_i)`` as belief rows (n, S) in the operators' layout and
+    ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L)."""
     start_states = np.asarray(start_states, dtype=np.int64)
     sequences = np.asarray(sequences, dtype=np.int64).reshape(start_states.shape[0], -1)
-    beliefs = np.zeros((start_states.shape[0], model.num_states))
-    beliefs[np.arange(start_states.shape[0]), start_states] = 1.0
+    beliefs = belief_operators(model).point_masses(start_states)
     rewards = np.zeros(start_states.shape[0])
     for depth in range(sequences.shape[1]):
         beliefs, rewards = extend_rows(model, beliefs, rewards, depth, sequences[:, depth])
     return beliefs, rewards
 
 
+def compose_sequences(
+    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
+    """``T^L(·, u_i, s_i)`` as an (n, S) array and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences
+    (n, L): :func:`compose_rows` for inspection, whatever the model's layout."""
+    beliefs, rewards = compose_rows(model, start_states, sequences)
+    return belief_operators(model).to_array(beliefs), rewards
+
+
 def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
     """From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}): ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``."""
-    prepended = model.expected_successor_values(backups)
+    prepended = belief_operators(model).successor_values(backups)
     prepended *= model.discount
     prepended += model.rewards[:, :, None]
     return prepended.reshape(model.num_states, -1)
@@ -108,13 +109,13 @@ def best_sequence_backups(
     """
     if length == 0:
         return np.asarray(terminal_values, dtype=np.float64).copy(), np.zeros(model.num_states, dtype=np.int64)
-    tails = backup_all_sequences(model, length - 1, terminal_values)
-    block = tails.shape[1]
+    rest_backups = backup_all_sequences(model, length - 1, terminal_values)
+    block = rest_backups.shape[1]
     best = np.full(model.num_states, -np.inf)
     best_codes = np.zeros(model.num_states, dtype=np.int64)
     states = np.arange(model.num_states)
     for action in range(model.num_actions):
-        backups = np.asarray(model.operators[action] @ tails)
+        backups = belief_operators(model).action_successor_values(action, rest_backups)
         backups *= model.discount
         backups += model.rewards[:, action, None]
         columns = np.argmax(backups, axis=1)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from typing import Sequence
 
 from .model import PSOMDP
-from .naive import NaiveSolver, solve_sequence_family
-from .sequence_mdp import sequence_family
+from .naive import NaiveSolver
+from .sequence_mdp import sequence_family, solve_sequence_family
 from .solution import Solution
 from .validation import validated_count
 

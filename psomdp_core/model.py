@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import numbers
+from functools import cached_property
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -12,28 +13,22 @@ import scipy.sparse as sp
 from .validation import shown, validated_discount, validated_kappa
 
 ROW_SUM_TOLERANCE = 1e-9
-DENSE_OPERATOR_LIMIT = 256
+FINGERPRINT_BLOCK_ROWS = 512
 
 TransitionInput = Union[np.ndarray, Sequence[sp.spmatrix]]
 
 
 class PSOMDP:
-    """A PSO-MDP: states are disclosed only every ``kappa`` steps.
+    """A PSO-MDP: states are disclosed only every ``kappa`` steps (Section II, Definition 1).
 
-    ``transitions[a]`` is the S×S matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
-    (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``. Transitions are held
-    as CSR matrices, one per action, because grid dynamics have a handful of successors
-    per state; ``operators`` holds the same matrices in the form that multiplies fastest
-    (dense up to ``DENSE_OPERATOR_LIMIT`` states, CSR above), ``stacked_operators`` them as
-    one (A, S, S) array when dense, and ``stacked_transitions`` is the (A·S, S) CSR matrix
-    whose row ``a·S + s`` is ``P(· | s, a)``; the products over every action at once
-    (:meth:`step_beliefs_every_action`, :meth:`expected_successor_values`,
-    :meth:`expected_successor_rows`) keep their own side-by-side and state-major forms.
-    ``noop`` names an action that keeps every state in place (the paper's
-    a_⊥, Section IV-A) when there is one. Its reward is read from ``rewards`` like any
-    other action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
+    ``transitions[a]`` is the S×S CSR matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
+    (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``; ``discount`` is γ of
+    Eq. (1). ``noop`` names an action that keeps every state in place (the paper's a_⊥,
+    Section IV-A) when there is one. Its reward is read from ``rewards`` like any other
+    action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
 
-    Construction validates everything and raises ``ValueError`` naming the bad value.
+    Construction validates everything and raises ``ValueError`` naming the bad value. The
+    products the solvers need live in :mod:`psomdp_core.operators`.
     """
 
     def __init__(
@@ -55,27 +50,6 @@ class PSOMDP:
         self.state_names = _validated_names(state_names, self.num_states, "state", "s")
         self.action_names = _validated_names(action_names, self.num_actions, "action", "a")
         self.noop = self._validated_noop(noop)
-        self.dense = self.num_states <= DENSE_OPERATOR_LIMIT
-        self.operators = tuple(matrix.toarray() if self.dense else matrix for matrix in self.transitions)
-        self.operators_transposed = tuple(
-            np.ascontiguousarray(matrix.T) if self.dense else matrix.T.tocsr() for matrix in self.operators
-        )
-        self.stacked_operators = np.stack(self.operators) if self.dense else None
-        self.stacked_transitions = sp.vstack(self.transitions, format="csr")
-        # Products over every action at once: [T_0 | … | T_{A−1}] (S, A·S) for beliefs, the
-        # (S, A·S) transpose of the action-major stack for rows of values, and the state-major
-        # (S·A, S) stack (row s·A + a is P(· | s, a)) for columns of values.
-        self._every_action_step = (
-            np.concatenate(self.operators, axis=1) if self.dense else sp.hstack(self.transitions, format="csr")
-        )
-        self._successor_columns = (
-            self.stacked_operators.reshape(-1, self.num_states).T if self.dense else self.stacked_transitions.T.tocsr()
-        )
-        self._by_state = (
-            self.stacked_operators.transpose(1, 0, 2).reshape(-1, self.num_states)
-            if self.dense
-            else self.stacked_transitions[_state_major_rows(self.num_states, self.num_actions)]
-        )
 
     def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
         if noop is None:
@@ -120,53 +94,27 @@ class PSOMDP:
         """T as an (A, S, S) array, ``T[a, s, s2] = P(s2 | s, a)``."""
         return np.stack([matrix.toarray() for matrix in self.transitions])
 
-    def step_beliefs(self, beliefs: np.ndarray, action: int) -> np.ndarray:
-        """Distributions over states after one ``action`` from each row of ``beliefs`` (n, S)."""
-        if self.dense:
-            return beliefs @ self.operators[action]
-        return np.asarray(self.operators_transposed[action] @ beliefs.T).T
-
-    def step_beliefs_every_action(self, beliefs: np.ndarray) -> np.ndarray:
-        """(n, A, S): entry [i, a] is row i of ``beliefs`` after one ``a``, in one product."""
-        stepped = np.asarray(beliefs @ self._every_action_step)
-        return stepped.reshape(beliefs.shape[0], self.num_actions, self.num_states)
-
-    def expected_successor_rows(self, values: np.ndarray) -> np.ndarray:
-        """(n, A, S): entry [i, a, s] is ``Σ_{s2} P(s2 | s, a) values[i, s2]``, one row of
-        state values per i (``expected_successor_values`` with rows and columns swapped)."""
-        successors = np.asarray(values @ self._successor_columns)
-        return successors.reshape(values.shape[0], self.num_actions, self.num_states)
-
-    def expected_successor_values(self, values: np.ndarray) -> np.ndarray:
-        """(S, A, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for every state, action and
-        column of ``values`` (S, m), or (S, A) for values (S,) — one product."""
-        successors = np.asarray(self._by_state @ values)
-        return successors.reshape((self.num_states, self.num_actions) + values.shape[1:])
+    @cached_property
+    def stacked_transitions(self) -> sp.csr_matrix:
+        """T as one (A·S, S) CSR matrix: row ``a·S + s`` is ``P(· | s, a)``."""
+        return sp.vstack(self.transitions, format="csr")
 
     def fingerprint(self) -> str:
         """A hash of T, R and γ (not κ): the identity of the planning problem."""
         digest = hashlib.sha256()
         digest.update(np.asarray([self.num_states, self.num_actions], dtype=np.int64).tobytes())
-        digest.update(np.ascontiguousarray(self.dense_transitions(), dtype=np.float64).tobytes())
+        for matrix in self.transitions:  # the bytes of the dense (A, S, S) array, a block at a time
+            for start in range(0, self.num_states, FINGERPRINT_BLOCK_ROWS):
+                digest.update(matrix[start : start + FINGERPRINT_BLOCK_ROWS].toarray().tobytes())
         digest.update(np.ascontiguousarray(self.rewards, dtype=np.float64).tobytes())
         digest.update(np.float64(self.discount).tobytes())
         return digest.hexdigest()
-
-    @property
-    def reward_range(self) -> tuple:
-        """(smallest, largest) one-step reward."""
-        return float(self.rewards.min()), float(self.rewards.max())
 
     def __repr__(self) -> str:
         return (
             f"PSOMDP(states={self.num_states}, actions={self.num_actions}, kappa={self.kappa}, "
             f"discount={self.discount}, noop={self.noop})"
         )
-
-
-def _state_major_rows(num_states: int, num_actions: int) -> np.ndarray:
-    """Rows of the (A·S, S) action-major stack in state-major order: row s·A + a is a·S + s."""
-    return (np.arange(num_actions)[None, :] * num_states + np.arange(num_states)[:, None]).ravel()
 
 
 def _validated_transitions(transitions: TransitionInput) -> tuple:

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-
-import numpy as np
+from typing import Optional
 
 from .model import PSOMDP
-from .sequence_mdp import policy_iteration, sequence_family, value_iteration
-from .sequences import check_codable
-from .solution import KeptSequences, Solution
+from .progress import ProgressCallback
+from .sequence_mdp import sequence_family, solve_sequence_family
+from .solution import Solution
 from .validation import validated_count, validated_tolerance
 
 ALGORITHMS = ("policy_iteration", "value_iteration")
@@ -18,7 +16,7 @@ ALGORITHMS = ("policy_iteration", "value_iteration")
 
 @dataclass(frozen=True)
 class NaiveSolver:
-    """Solve Eqs. mdp:qvalue and mdp:policy over all |A|^κ sequences.
+    """Solve Eqs. (4) and (5) over all |A|^κ sequences (Section II, Definition 4).
 
     ``algorithm`` is Howard's policy iteration (exact; the default) or value iteration.
     Backups stream over the first action, so ``T^κ`` is never stored and peak memory is
@@ -40,57 +38,7 @@ class NaiveSolver:
         validated_tolerance(self.tolerance)
         validated_count("warm_start_sweeps", self.warm_start_sweeps, minimum=0)
 
-    def solve(self, model: PSOMDP) -> Solution:
-        return solve_sequence_family(self, sequence_family(model, model.kappa), f"naive {self.algorithm}")
-
-
-def required_memory_bytes(model: PSOMDP, length: int, keep_q_values: bool) -> int:
-    """Peak memory of backups over all sequences of ``length`` actions: three (S, A^(L−1))
-    float64 blocks, and the (state, code, Q) rows of every sequence when they are kept."""
-    blocks = 3 * 8 * model.num_states * model.num_actions ** max(length - 1, 0)
-    kept = 3 * 8 * model.num_states * model.num_actions**length if keep_q_values else 0
-    return blocks + kept
-
-
-def physical_memory_bytes() -> int:
-    """The machine's physical memory."""
-    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-
-
-def solve_sequence_family(solver: NaiveSolver, family, name: str) -> Solution:
-    """Solve every sequence of ``family`` (from :func:`sequence_family`) with ``solver``'s algorithm."""
-    model = family.model
-    check_codable(model.num_actions, family.prefix_length)
-    needed = required_memory_bytes(model, family.prefix_length, solver.keep_q_values)
-    if needed > physical_memory_bytes():
-        raise ValueError(
-            f"solving all {model.num_actions}^{family.prefix_length} sequences needs about {needed / 2**30:.1f} GiB, "
-            f"more than this machine's {physical_memory_bytes() / 2**30:.1f} GiB; use BranchAndBoundSolver"
-        )
-    start = np.zeros(model.num_states)
-    if solver.algorithm == "policy_iteration":
-        for _ in range(solver.warm_start_sweeps):
-            start, _ = family.improve(start)
-        _, initial_choices = family.improve(start)
-        solved = policy_iteration(family, initial_choices, solver.tolerance)
-    else:
-        solved = value_iteration(family, start, solver.tolerance)
-    states = np.arange(model.num_states)
-    if solver.keep_q_values:
-        table = family.all_backups(solved.values)
-        kept = KeptSequences(
-            states=np.repeat(states, table.shape[1]),
-            codes=np.tile(np.arange(table.shape[1], dtype=np.int64), model.num_states),
-            q_values=table.ravel(),
-            length=family.prefix_length,
-        )
-    else:
-        kept = KeptSequences(states, solved.choices, solved.backups, family.prefix_length)
-    return Solution(
-        values=solved.values,
-        plans=family.sequences(solved.choices),
-        kept=kept,
-        iterations=solved.iterations,
-        error_bound=solved.error_bound,
-        solver=name,
-    )
+    def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
+        """Solve ``model``; ``progress`` gets a report per policy-iteration round."""
+        family = sequence_family(model, model.kappa)
+        return solve_sequence_family(self, family, f"naive {self.algorithm}", progress)

@@ -1,34 +1,44 @@
 """MDPs whose actions are action sequences, and exact solvers for them.
 
-Every full solve in psomdp is Eq. mdp:qvalue over some family of sequences: the
-composite-action process (Definition 4), the extra-check-in relaxation (Eq.
-bounds:ub:qvalues:BL:S, the same process with period ℓ) and the restricted-suffix process
-(Eq. lowerbound:qvalue). :class:`SequenceFamily` holds *all* sequences ``p u`` with a free
-prefix ``p ∈ A^L`` and a fixed suffix ``u``; backups are streamed
-(:func:`best_sequence_backups`), so memory is a small multiple of ``|S|·|A|^(L-1)`` floats
-and ``T^κ`` is never built. :class:`AtomicActions` is the one-step special case in a form
-that needs a handful of array operations per iteration.
+Every full solve in psomdp is Eq. (4) over some family of sequences: the composite-action
+process (Section II, Definition 4), the extra-check-in relaxation (Section III, Eq. (20),
+the same process with period ℓ) and the restricted-suffix process (Section IV, Eq. (21)).
+:class:`SequenceFamily` holds *all* sequences ``p u`` with a free prefix ``p ∈ A^L`` and a
+fixed suffix ``u``; backups are streamed (:func:`best_sequence_backups`), so memory is a
+small multiple of ``|S|·|A|^(L-1)`` floats and ``T^κ`` is never built. :class:`AtomicActions`
+is the one-step special case in a form that needs a handful of array operations per
+iteration.
 
 Both are solved by the same :func:`policy_iteration` (Howard's), which terminates with the
-exact solution and a certified error bound, or by :func:`value_iteration`.
+exact solution and a certified error bound, or by :func:`value_iteration`;
+:func:`solve_sequence_family` runs either for a solver's settings.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
-from typing import Tuple
+from typing import TYPE_CHECKING, Optional, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, best_sequence_backups, compose_sequences
+from .composition import backup_all_sequences, best_sequence_backups, compose_rows
+from .memory import check_memory
 from .model import PSOMDP
-from .sequences import decode_sequences
+from .operators import belief_operators
+from .progress import ROUND_END, ProgressCallback, ProgressReport
+from .sequences import check_codable, decode_sequences
+from .solution import KeptSequences, Solution
+
+if TYPE_CHECKING:
+    from .naive import NaiveSolver
 
 ROUNDING = 64 * np.finfo(np.float64).eps
 
 
 def value_scale(model: PSOMDP) -> float:
-    """max |R| / (1 − γ): the largest magnitude any value can have."""
+    """max |R| / (1 − γ) + 1: the largest magnitude any value can have, plus one so that
+    scales derived from it are never 0."""
     return float(np.abs(model.rewards).max()) / (1.0 - model.discount) + 1.0
 
 
@@ -48,6 +58,8 @@ class SequenceFamily:
 
     A candidate is identified by its prefix code. With an empty suffix this is the
     composite-action MDP of the model's own κ = ``prefix_length`` (Definition 4).
+    ``suffix_beliefs`` holds ``T^{|u|}(·, u, s)`` per state s in the layout of
+    :func:`~psomdp_core.operators.belief_operators`.
     """
 
     def __init__(self, model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] = ()) -> None:
@@ -56,7 +68,7 @@ class SequenceFamily:
         self.suffix = tuple(int(action) for action in suffix)
         self.step_discount = model.discount ** (prefix_length + len(self.suffix))
         states = np.arange(model.num_states)
-        self.suffix_beliefs, self.suffix_rewards = compose_sequences(
+        self.suffix_beliefs, self.suffix_rewards = compose_rows(
             model, states, np.tile(np.asarray(self.suffix, dtype=np.int64), (model.num_states, 1))
         )
 
@@ -68,7 +80,8 @@ class SequenceFamily:
 
     def suffix_values(self, values: np.ndarray) -> np.ndarray:
         """``R^{|u|,γ}(s, u) + γ^{|u|} Σ T^{|u|}(s', u, s) V(s')`` for every state s."""
-        return self.suffix_rewards + self.model.discount ** len(self.suffix) * (self.suffix_beliefs @ values)
+        expected = belief_operators(self.model).expected(self.suffix_beliefs, values)
+        return self.suffix_rewards + self.model.discount ** len(self.suffix) * expected
 
     def evaluate(self, choices: np.ndarray) -> np.ndarray:
         """Exact value of the policy playing prefix ``choices[s]`` (then the suffix) in state s."""
@@ -84,8 +97,8 @@ class SequenceFamily:
 
 
 class AtomicActions:
-    """The one-step MDP ⟨S, A, T, R⟩ with γ: sequences of length 1, stored as one
-    (A·S, S) matrix so that evaluation and improvement are a few array operations."""
+    """The one-step MDP ⟨S, A, T, R⟩ with γ: sequences of length 1, so that evaluation and
+    improvement are a few array operations."""
 
     def __init__(self, model: PSOMDP) -> None:
         self.model = model
@@ -97,18 +110,15 @@ class AtomicActions:
 
     def evaluate(self, choices: np.ndarray) -> np.ndarray:
         """Exact value of the stationary policy ``choices``."""
-        states = np.arange(self.model.num_states)
-        if self.model.dense:
-            transitions = self.model.stacked_operators[choices, states]
-        else:
-            transitions = self.model.stacked_transitions[choices * self.model.num_states + states].toarray()
-        return evaluate_policy(transitions, self.model.rewards[states, choices], self.step_discount)
+        operators = belief_operators(self.model)
+        rewards = self.model.rewards[np.arange(self.model.num_states), choices]
+        return operators.policy_values(operators.policy_transitions(choices), rewards, self.step_discount)
 
     prefix_length = 1
 
     def all_backups(self, values: np.ndarray) -> np.ndarray:
         """(S, A): ``R(s, a) + γ Σ T(s2 | s, a) V(s2)``."""
-        return self.model.rewards + self.step_discount * self.model.expected_successor_values(values)
+        return self.model.rewards + self.step_discount * belief_operators(self.model).successor_values(values)
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Per state, the best one-step backup and its action."""
@@ -129,25 +139,19 @@ def group_starts(groups: np.ndarray, num_groups: int) -> np.ndarray:
     return np.searchsorted(groups, np.arange(num_groups))
 
 
-def group_best(values: np.ndarray, group_starts: np.ndarray, groups: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-    """For rows sorted into contiguous, non-empty groups: each group's maximum and the
-    first row attaining it."""
-    maxima = np.maximum.reduceat(values, group_starts)
+def group_best(values: np.ndarray, first_rows: np.ndarray, groups: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """For rows sorted into contiguous, non-empty groups starting at ``first_rows``
+    (:func:`group_starts`): each group's maximum and the first row attaining it."""
+    maxima = np.maximum.reduceat(values, first_rows)
     attaining = np.flatnonzero(values >= maxima[groups])
-    return maxima, attaining[np.searchsorted(attaining, group_starts)]
+    return maxima, attaining[np.searchsorted(attaining, first_rows)]
 
 
 def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
     """Exact values of playing ``plans[s]`` (S, L) after every check-in in s, with check-ins
-    every L steps (a linear solve)."""
-    beliefs, rewards = compose_sequences(model, np.arange(model.num_states), plans)
-    return evaluate_policy(beliefs, rewards, model.discount ** plans.shape[1])
-
-
-def evaluate_policy(beliefs: np.ndarray, rewards: np.ndarray, step_discount: float) -> np.ndarray:
-    """Solve ``V = r + γ^L P V`` exactly for a policy's (S, S) transition matrix ``P``."""
-    system = np.eye(beliefs.shape[0]) - step_discount * beliefs
-    return np.linalg.solve(system, rewards)
+    every L steps: the linear solve of ``V = R^{L,γ} + γ^L T^L V`` (Eq. (4) for fixed plans)."""
+    beliefs, rewards = compose_rows(model, np.arange(model.num_states), plans)
+    return belief_operators(model).policy_values(beliefs, rewards, model.discount ** plans.shape[1])
 
 
 def policy_iteration(
@@ -155,15 +159,19 @@ def policy_iteration(
     initial_choices: np.ndarray,
     tolerance: float,
     max_iterations: int = 1000,
+    progress: Optional[ProgressCallback] = None,
+    name: str = "policy iteration",
 ) -> SolvedSequenceMDP:
     """Howard's policy iteration on ``candidates`` (a SequenceFamily or AtomicActions).
 
     A state switches only when its best backup beats its current value by more than
     ``tolerance · (1 − γ^L)``, and never by less than the round-off of the values (64 ulps),
     which rules out cycling on ties and round-off whatever the tolerance. On exit
-    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. mdp:qvalue), and that
-    right-hand side is the reported error bound.
+    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. (4)), and that
+    right-hand side is the reported error bound. ``progress`` gets a report named ``name``
+    at the end of every round.
     """
+    started = time.perf_counter()
     contraction = candidates.step_discount
     choices = np.asarray(initial_choices, dtype=np.int64).copy()
     for iteration in range(1, max_iterations + 1):
@@ -171,6 +179,9 @@ def policy_iteration(
         backups, best = candidates.improve(values)
         rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
         improving = backups > values + max(tolerance * (1.0 - contraction), rounding)
+        if progress is not None:
+            seconds = time.perf_counter() - started
+            progress(ProgressReport(name, ROUND_END, iteration, seconds, improving=int(improving.sum())))
         if not improving.any():
             break
         choices[improving] = best[improving]
@@ -201,3 +212,57 @@ def value_iteration(
     else:
         raise RuntimeError(f"value iteration did not converge in {max_iterations} iterations")
     return SolvedSequenceMDP(values, best, values, iteration, error + rounding / (1.0 - contraction))
+
+
+def required_memory_bytes(model: PSOMDP, length: int, keep_q_values: bool) -> float:
+    """Peak memory of solving every sequence of ``length`` actions: three (S, A^(L−1))
+    float64 blocks of backups, the (state, code, Q) rows of every sequence when they are
+    kept, and three copies of the compositions ``T^L`` of the plans being evaluated."""
+    blocks = 3 * 8 * model.num_states * model.num_actions ** max(length - 1, 0)
+    kept = 3 * 8 * model.num_states * model.num_actions**length if keep_q_values else 0
+    compositions = 3 * model.num_states * belief_operators(model).row_bytes(length)
+    return blocks + kept + compositions
+
+
+def solve_sequence_family(
+    solver: "NaiveSolver", family, name: str, progress: Optional[ProgressCallback] = None
+) -> Solution:
+    """Solve every sequence of ``family`` (from :func:`sequence_family`) with the algorithm
+    and settings of ``solver`` (a :class:`~psomdp_core.naive.NaiveSolver`); ``progress``
+    gets a report per policy-iteration round.
+
+    ValueError, before any work, when the solve would not fit in the available memory.
+    """
+    model = family.model
+    check_codable(model.num_actions, family.prefix_length)
+    check_memory(
+        required_memory_bytes(model, family.prefix_length, solver.keep_q_values),
+        f"solving all {model.num_actions}^{family.prefix_length} sequences on {model.num_states} states",
+    )
+    start = np.zeros(model.num_states)
+    if solver.algorithm == "policy_iteration":
+        for _ in range(solver.warm_start_sweeps):
+            start, _ = family.improve(start)
+        _, initial_choices = family.improve(start)
+        solved = policy_iteration(family, initial_choices, solver.tolerance, progress=progress, name=name)
+    else:
+        solved = value_iteration(family, start, solver.tolerance)
+    states = np.arange(model.num_states)
+    if solver.keep_q_values:
+        table = family.all_backups(solved.values)
+        kept = KeptSequences(
+            states=np.repeat(states, table.shape[1]),
+            codes=np.tile(np.arange(table.shape[1], dtype=np.int64), model.num_states),
+            q_values=table.ravel(),
+            length=family.prefix_length,
+        )
+    else:
+        kept = KeptSequences(states, solved.choices, solved.backups, family.prefix_length)
+    return Solution(
+        values=solved.values,
+        plans=family.sequences(solved.choices),
+        kept=kept,
+        iterations=solved.iterations,
+        error_bound=solved.error_bound,
+        solver=name,
+    )

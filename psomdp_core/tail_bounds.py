@@ -1,14 +1,14 @@
-"""Upper bounds on the value of the rest of a period, valid after any prefix length τ.
+"""Check-in bounds: upper bounds on the value of the rest of a period after any prefix length τ.
 
 Algorithm 1 only refreshes its upper bound at divisors τ of κ. Here a prefix of any
-length τ is bounded by an *announced extra check-in right after it* (Lemma 2): the
+length τ is bounded by an *announced extra check-in right after it* (Section III-A, Lemma 2): the
 agent then knows its state s' with m = κ − τ steps to go, and
 ``W_m(s') = max_{u ∈ A^m} R^{m,γ}(s', u) + γ^m Σ T^m(s'', u, s') U*(s'')`` is the
-unannounced-bonus value of Eq. ub:checkin:unannounced. ``W_m`` is bounded in turn by
-more extra check-ins: with a check-in after the first j ≤ ``chunk`` steps,
+unannounced-bonus value of Section III-A, Eq. (6). ``W_m`` is bounded in turn by
+more extra check-ins: with a check-in after the first j ≤ ``lookahead`` steps,
 ``W_m ≤ OL_j(W_{m−j})``, ``OL_j(V)(s) = max_{u ∈ A^j} R^{j,γ}(s, u) + γ^j Σ T^j V`` (the
 open-loop backup of :func:`~psomdp_core.composition.backups_by_length`). The bound is
-the least of these over j, and exact given ``Ū`` whenever m ≤ ``chunk``.
+the least of these over j, and exact given ``Ū`` whenever m ≤ ``lookahead``.
 """
 
 from __future__ import annotations
@@ -27,27 +27,27 @@ def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarra
 
 
 def tail_upper_bounds(
-    model: PSOMDP, terminal_upper: np.ndarray, horizon: int, chunk: int, exact: Optional[List[np.ndarray]] = None
+    model: PSOMDP, terminal_upper: np.ndarray, horizon: int, lookahead: int, exact: Optional[List[np.ndarray]] = None
 ) -> np.ndarray:
     """(horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
 
-    Row 0 is ``terminal_upper`` itself. Up to ``chunk``, row m is ``OL_m(row 0)``: the
+    Row 0 is ``terminal_upper`` itself. Up to ``lookahead``, row m is ``OL_m(row 0)``: the
     exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
-    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ chunk} OL_j(row m − j)``. ``exact``:
-    the rows 1 … min(chunk, horizon), ``open_loop_backups(model, min(chunk, horizon),
+    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ lookahead} OL_j(row m − j)``. ``exact``:
+    the rows 1 … min(lookahead, horizon), ``open_loop_backups(model, min(lookahead, horizon),
     terminal_upper)``, when the caller has them already.
     """
     bounds = np.empty((horizon + 1, model.num_states))
     bounds[0] = terminal_upper
     if exact is None:
-        exact = open_loop_backups(model, min(chunk, horizon), terminal_upper)
-    if len(exact) != min(chunk, horizon):
-        raise ValueError(f"exact must hold min(chunk, horizon) = {min(chunk, horizon)} rows, got {len(exact)}")
+        exact = open_loop_backups(model, min(lookahead, horizon), terminal_upper)
+    if len(exact) != min(lookahead, horizon):
+        raise ValueError(f"exact must hold min(lookahead, horizon) = {min(lookahead, horizon)} rows, got {len(exact)}")
     bounds[1 : len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
     passes = {}
-    for remaining in range(chunk + 1, horizon + 1):
-        for start in range(remaining - chunk, remaining):
+    for remaining in range(lookahead + 1, horizon + 1):
+        for start in range(remaining - lookahead, remaining):
             if start not in passes:
-                passes[start] = open_loop_backups(model, min(chunk, horizon - start), bounds[start])
-        bounds[remaining] = np.min([passes[remaining - j][j - 1] for j in range(1, chunk + 1)], axis=0)
+                passes[start] = open_loop_backups(model, min(lookahead, horizon - start), bounds[start])
+        bounds[remaining] = np.min([passes[remaining - j][j - 1] for j in range(1, lookahead + 1)], axis=0)
     return bounds

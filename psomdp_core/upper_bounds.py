@@ -10,10 +10,11 @@ from typing import Iterable, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, best_sequence_backups, compose_sequences
+from .composition import backup_all_sequences, best_sequence_backups, compose_rows
 from .model import PSOMDP
-from .naive import NaiveSolver, solve_sequence_family
-from .sequence_mdp import ROUNDING, sequence_family, value_scale
+from .naive import NaiveSolver
+from .operators import belief_operators
+from .sequence_mdp import ROUNDING, sequence_family, solve_sequence_family, value_scale
 from .sequences import decode_sequences
 from .solution import KeptSequences, Solution
 from .validation import validated_count, validated_tolerance
@@ -150,8 +151,8 @@ def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.
     check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')`` ≥ U*(s).
     """
     bonus = bonus_checkin_values(model, tau, optimal.values)
-    beliefs, rewards = compose_sequences(model, np.arange(model.num_states), optimal.plans[:, :tau])
-    return rewards + model.discount**tau * (beliefs @ bonus)
+    beliefs, rewards = compose_rows(model, np.arange(model.num_states), optimal.plans[:, :tau])
+    return rewards + model.discount**tau * belief_operators(model).expected(beliefs, bonus)
 
 
 def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:

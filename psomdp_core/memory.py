@@ -1,0 +1,36 @@
+"""How much memory a solve may use, and the check that refuses one that would not fit."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+MEMINFO = Path('/proc/meminfo')
+
+
+def physical_memory_bytes() -> int:
+    """The machine's physical memory."""
+    return os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
+
+
+def available_memory_bytes() -> int:
+    """Memory a new allocation can get without swapping: ``MemAvailable`` of
+    /proc/meminfo where the kernel reports it, else the physical memory."""
+    try:
+        for line in MEMINFO.read_text().splitlines():
+            if line.startswith('MemAvailable:'):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return physical_memory_bytes()
+
+
+def check_memory(needed_bytes: float, what: str) -> None:
+    """ValueError, one line naming the estimate and the limit, unless ``needed_bytes``
+    fits in the available memory."""
+    available = available_memory_bytes()
+    if needed_bytes > available:
+        raise ValueError(
+            f'{what} needs about {needed_bytes / 2**30:.1f} GiB, more than the '
+            f'{available / 2**30:.1f} GiB of memory available on this machine'
+        )

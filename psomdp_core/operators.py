@@ -1,0 +1,373 @@
+"""Belief and value operators of a PSO-MDP, in the layout that suits the model.
+
+A *belief row* is ``T^τ(·, p, s)``, the distribution over states τ steps after a check-in
+in s under the action prefix p (Definition 2, Eq. (2)); its reward ``R^{τ,γ}(s, p)``
+(Definition 3, Eq. (3)) is kept beside it by the callers. Every product the solvers need
+is a method of :class:`BeliefOperators`, and :func:`belief_operators` picks the layout:
+
+* :class:`DenseOperators`: belief rows as an (n, S) float array — fastest on small models
+  and on models whose beliefs spread over most states;
+* :class:`SparseOperators`: belief rows as an (n, S) CSR matrix holding only their
+  support. From a check-in, a belief after τ steps lives on the states reachable in τ
+  steps (at most (2τ + 1)² cells on a grid, whatever its size), so work and memory per
+  row do not grow with |S|. Value tables indexed by (start state, state) are stored on
+  the same reachability pattern.
+
+Callers never ask which layout they have: they pass belief rows back to the same
+operators. Both layouts are exact; they differ only in speed and memory.
+"""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+from typing import Dict, List, Sequence, Union
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .model import PSOMDP
+from .sequences import encode_sequences
+
+DENSE_STATE_LIMIT = 256
+"""Models with at most this many states use the dense layout."""
+DENSE_SUPPORT_FRACTION = 0.25
+"""Larger models use it too when a belief after κ steps covers more than this fraction of
+the states on average (estimated from :data:`SUPPORT_SAMPLE` start states)."""
+SUPPORT_SAMPLE = 64
+EVERY_ACTION_ROWS = 4096
+"""Below this many (row, action) pairs, the dense :meth:`DenseOperators.step` steps every
+row by every action in one product and picks its own; above it, one product per action is
+cheaper."""
+DOT_BLOCK_ROWS = 1 << 15
+
+Beliefs = Union[np.ndarray, sp.csr_matrix]
+ValueTable = Union[np.ndarray, 'SupportTable']
+
+_CACHE: 'weakref.WeakKeyDictionary[PSOMDP, BeliefOperators]' = weakref.WeakKeyDictionary()
+
+
+def belief_operators(model: PSOMDP) -> 'BeliefOperators':
+    """The operators of ``model`` (built once per model)."""
+    operators = _CACHE.get(model)
+    if operators is None:
+        dense = (
+            model.num_states <= DENSE_STATE_LIMIT
+            or average_support(model, model.kappa) > DENSE_SUPPORT_FRACTION * model.num_states
+        )
+        operators = DenseOperators(model) if dense else SparseOperators(model)
+        _CACHE[model] = operators
+    return operators
+
+
+def average_support(model: PSOMDP, steps: int) -> float:
+    """Mean number of states reachable in ``steps`` steps from a check-in, over up to
+    :data:`SUPPORT_SAMPLE` evenly spaced start states (a bound on a belief row's support)."""
+    starts = np.unique(np.linspace(0, model.num_states - 1, SUPPORT_SAMPLE).astype(np.int64))
+    reach = _point_masses(starts, model.num_states)
+    one_step = _pattern(sum(model.transitions))
+    for _ in range(steps):
+        reach = _pattern(reach @ one_step)
+    return reach.nnz / starts.shape[0]
+
+
+class BeliefOperators:
+    """The interface both layouts implement; ``model`` is the PSO-MDP they act for."""
+
+    model: PSOMDP
+
+    def point_masses(self, states: np.ndarray) -> Beliefs:
+        """Belief rows certain of ``states[i]`` (τ = 0)."""
+        raise NotImplementedError
+
+    def select(self, beliefs: Beliefs, rows: np.ndarray) -> Beliefs:
+        """The rows ``rows`` (indices or a boolean mask) of ``beliefs``."""
+        return beliefs[rows]
+
+    def concatenate(self, parts: Sequence[Beliefs]) -> Beliefs:
+        """The rows of ``parts`` one after another."""
+        raise NotImplementedError
+
+    def to_array(self, beliefs: Beliefs) -> np.ndarray:
+        """``beliefs`` as an (n, S) array (for inspection; not used by the solvers)."""
+        raise NotImplementedError
+
+    def expected(self, beliefs: Beliefs, values: np.ndarray) -> np.ndarray:
+        """``beliefs @ values`` as an array: the expectation of ``values`` (S,) or (S, m)
+        under each row."""
+        return np.asarray(beliefs @ values)
+
+    def step_rewards(self, beliefs: Beliefs, actions: np.ndarray) -> np.ndarray:
+        """Row i: ``Σ_s beliefs[i, s] R(s, actions[i])``."""
+        raise NotImplementedError
+
+    def step(self, beliefs: Beliefs, actions: np.ndarray) -> Beliefs:
+        """Row i after one ``actions[i]``: ``beliefs[i] T_{actions[i]}``."""
+        raise NotImplementedError
+
+    def expand(self, beliefs: Beliefs) -> Beliefs:
+        """Every row after every action: row ``i·A + a`` is ``beliefs[i] T_a``."""
+        raise NotImplementedError
+
+    def successor_values(self, values: np.ndarray) -> np.ndarray:
+        """(S, A, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for values (S, m), or (S, A)
+        for values (S,) — one product."""
+        successors = np.asarray(self._by_state @ values)
+        return successors.reshape((self.model.num_states, self.model.num_actions) + values.shape[1:])
+
+    def action_successor_values(self, action: int, values: np.ndarray) -> np.ndarray:
+        """``T_action @ values``: expected ``values`` (S, m) one ``action`` later."""
+        return np.asarray(self._transitions[action] @ values)
+
+    def policy_transitions(self, choices: np.ndarray) -> Beliefs:
+        """Row s: ``P(· | s, choices[s])``."""
+        states = np.arange(self.model.num_states)
+        return self._by_state[states * self.model.num_actions + np.asarray(choices, dtype=np.int64)]
+
+    def policy_values(self, beliefs: Beliefs, rewards: np.ndarray, step_discount: float) -> np.ndarray:
+        """Solve ``V = r + γ^L P V`` exactly for a policy whose row s of ``P`` is
+        ``beliefs[s]``: one (S, S) linear system."""
+        raise NotImplementedError
+
+    def suffix_value_tables(
+        self, plans: np.ndarray, completions: List[np.ndarray]
+    ) -> Dict[int, 'ValueTable']:
+        """For m = 1 … κ − 1, the table whose entry [s, s'] is the value from s' of the last
+        m actions of ``plans[s]`` followed by the terminal values V at the check-in — only
+        at the s' a belief row from s can reach in κ − m steps (Eq. (21) with that suffix).
+
+        ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
+        (``completions[0]`` is V as a column); longer suffixes add one action at a time.
+        """
+        raise NotImplementedError
+
+    def row_dots(self, beliefs: Beliefs, states: np.ndarray, table: 'ValueTable') -> np.ndarray:
+        """Row i: ``beliefs[i] · table[states[i]]`` (a table of :meth:`suffix_value_tables`)."""
+        raise NotImplementedError
+
+    def row_bytes(self, steps: int) -> float:
+        """Memory of one belief row ``steps`` steps after a check-in, in bytes."""
+        raise NotImplementedError
+
+
+class DenseOperators(BeliefOperators):
+    """Belief rows as (n, S) float arrays; T as (A, S, S) and its every-action stacks."""
+
+    def __init__(self, model: PSOMDP) -> None:
+        self.model = model
+        self._transitions = model.dense_transitions()
+        num_states = model.num_states
+        # [T_0 | … | T_{A−1}] (S, A·S) for beliefs; the state-major (S·A, S) stack (row
+        # s·A + a is P(· | s, a)) for columns of values, the action-major one for rows.
+        self._every_action = np.concatenate(list(self._transitions), axis=1)
+        self._by_state = self._transitions.transpose(1, 0, 2).reshape(-1, num_states)
+        self._by_action = self._transitions.reshape(-1, num_states)
+
+    def point_masses(self, states: np.ndarray) -> np.ndarray:
+        beliefs = np.zeros((np.shape(states)[0], self.model.num_states))
+        beliefs[np.arange(beliefs.shape[0]), states] = 1.0
+        return beliefs
+
+    def concatenate(self, parts: Sequence[np.ndarray]) -> np.ndarray:
+        return np.concatenate(parts)
+
+    def to_array(self, beliefs: np.ndarray) -> np.ndarray:
+        return beliefs
+
+    def step_rewards(self, beliefs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        return np.einsum('ns,ns->n', beliefs, self.model.rewards.T[actions])
+
+    def step(self, beliefs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        count = beliefs.shape[0]
+        if count * self.model.num_actions <= EVERY_ACTION_ROWS:
+            stepped = (beliefs @ self._every_action).reshape(count, self.model.num_actions, -1)
+            return stepped[np.arange(count), actions]
+        next_beliefs = np.empty_like(beliefs)
+        for action in np.flatnonzero(np.bincount(actions, minlength=self.model.num_actions)):
+            selected = actions == action
+            next_beliefs[selected] = beliefs[selected] @ self._transitions[action]
+        return next_beliefs
+
+    def expand(self, beliefs: np.ndarray) -> np.ndarray:
+        return (beliefs @ self._every_action).reshape(-1, self.model.num_states)
+
+    def policy_values(self, beliefs: np.ndarray, rewards: np.ndarray, step_discount: float) -> np.ndarray:
+        system = np.eye(beliefs.shape[0]) - step_discount * beliefs
+        return np.linalg.solve(system, rewards)
+
+    def suffix_value_tables(self, plans: np.ndarray, completions: List[np.ndarray]) -> Dict[int, np.ndarray]:
+        model = self.model
+        kappa, num_actions = model.kappa, model.num_actions
+        starts = np.arange(model.num_states)
+        codes = encode_sequences(plans, num_actions)
+        tables = {0: completions[0][:, np.zeros(model.num_states, dtype=np.int64)].T}
+        for remaining in range(1, kappa):
+            if remaining < len(completions):
+                tables[remaining] = completions[remaining][:, codes % num_actions**remaining].T
+                continue
+            actions = plans[:, kappa - remaining]
+            # successors[i, a, s] = Σ_{s2} P(s2 | s, a) · previous[i, s2]
+            successors = (tables[remaining - 1] @ self._by_action.T).reshape(model.num_states, num_actions, -1)
+            tables[remaining] = model.rewards.T[actions] + model.discount * successors[starts, actions]
+        del tables[0]
+        return tables
+
+    def row_dots(self, beliefs: np.ndarray, states: np.ndarray, table: np.ndarray) -> np.ndarray:
+        dots = np.empty(states.shape[0])
+        for start in range(0, states.shape[0], DOT_BLOCK_ROWS):
+            block = slice(start, start + DOT_BLOCK_ROWS)
+            dots[block] = np.einsum('ns,ns->n', beliefs[block], table[states[block]])
+        return dots
+
+    def row_bytes(self, steps: int) -> float:
+        return 8.0 * self.model.num_states
+
+
+class SparseOperators(BeliefOperators):
+    """Belief rows as canonical (n, S) CSR matrices holding only their support."""
+
+    def __init__(self, model: PSOMDP) -> None:
+        self.model = model
+        num_states, num_actions = model.num_states, model.num_actions
+        self._transitions = model.transitions
+        # [T_0 | … | T_{A−1}] (S, A·S) for beliefs; the action-major (A·S, S) stack (row
+        # a·S + s is P(· | s, a)) for one action per row; its state-major order for values.
+        self._every_action = sp.hstack(model.transitions, format='csr')
+        self._by_action = sp.vstack(model.transitions, format='csr')
+        state_major = (np.arange(num_actions)[None, :] * num_states + np.arange(num_states)[:, None]).ravel()
+        self._by_state = self._by_action[state_major]
+        self._one_step = _pattern(sum(model.transitions))
+        self._support = {}
+
+    def point_masses(self, states: np.ndarray) -> sp.csr_matrix:
+        return _point_masses(np.asarray(states, dtype=np.int64), self.model.num_states)
+
+    def concatenate(self, parts: Sequence[sp.csr_matrix]) -> sp.csr_matrix:
+        return sp.vstack(parts, format='csr')
+
+    def to_array(self, beliefs: sp.csr_matrix) -> np.ndarray:
+        return beliefs.toarray()
+
+    def step_rewards(self, beliefs: sp.csr_matrix, actions: np.ndarray) -> np.ndarray:
+        rows = _entry_rows(beliefs)
+        weights = beliefs.data * self.model.rewards[beliefs.indices, actions[rows]]
+        return np.bincount(rows, weights, minlength=beliefs.shape[0])
+
+    def step(self, beliefs: sp.csr_matrix, actions: np.ndarray) -> sp.csr_matrix:
+        # Column s of row i moves to column actions[i]·S + s: one product with the
+        # action-major stack then applies each row's own action.
+        num_states = self.model.num_states
+        shifted_columns = beliefs.indices + num_states * np.asarray(actions, dtype=np.int64)[_entry_rows(beliefs)]
+        shifted = sp.csr_matrix(
+            (beliefs.data, shifted_columns, beliefs.indptr), shape=(beliefs.shape[0], self.model.num_actions * num_states)
+        )
+        return _canonical(shifted @ self._by_action)
+
+    def expand(self, beliefs: sp.csr_matrix) -> sp.csr_matrix:
+        # (n, A·S) with sorted columns: row i's entries for action a are contiguous, so the
+        # reshape to (n·A, S) is index arithmetic on the CSR arrays.
+        num_states, num_actions = self.model.num_states, self.model.num_actions
+        stepped = _canonical(beliefs @ self._every_action)
+        rows = _entry_rows(stepped) * num_actions + stepped.indices // num_states
+        counts = np.bincount(rows, minlength=beliefs.shape[0] * num_actions)
+        indptr = np.concatenate([[0], np.cumsum(counts)])
+        return sp.csr_matrix(
+            (stepped.data, stepped.indices % num_states, indptr), shape=(counts.shape[0], num_states)
+        )
+
+    def policy_values(self, beliefs: sp.csr_matrix, rewards: np.ndarray, step_discount: float) -> np.ndarray:
+        system = (sp.identity(beliefs.shape[0], format='csc') - step_discount * beliefs).tocsc()
+        return spla.splu(system).solve(np.asarray(rewards, dtype=np.float64))
+
+    def reachable(self, steps: int) -> sp.csr_matrix:
+        """Pattern (S, S) of the states reachable from each state in exactly ``steps`` steps."""
+        if steps not in self._support:
+            self._support[steps] = (
+                _point_masses(np.arange(self.model.num_states), self.model.num_states)
+                if steps == 0
+                else _pattern(self.reachable(steps - 1) @ self._one_step)
+            )
+        return self._support[steps]
+
+    def suffix_value_tables(self, plans: np.ndarray, completions: List[np.ndarray]) -> Dict[int, 'SupportTable']:
+        model = self.model
+        kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
+        codes = encode_sequences(plans, num_actions)
+        stacked = self._by_action
+        tables = {}
+        for remaining in range(1, kappa):
+            pattern = self.reachable(kappa - remaining)
+            starts, columns = _entry_rows(pattern), pattern.indices
+            if remaining < len(completions):
+                values = completions[remaining][columns, codes[starts] % num_actions**remaining]
+            else:
+                # value(s, s') = R(s', a) + γ Σ_{s2} T_a(s', s2) · previous(s, s2), a the
+                # plan's action κ − remaining of s; every s2 lies on the previous pattern.
+                actions = plans[starts, kappa - remaining]
+                stacked_rows = actions * num_states + columns
+                first = stacked.indptr[stacked_rows]
+                counts = stacked.indptr[stacked_rows + 1] - first
+                entries = _concatenated_ranges(first, counts)
+                owners = np.repeat(np.arange(stacked_rows.shape[0]), counts)
+                previous = _gather(tables[remaining - 1], starts[owners], stacked.indices[entries])
+                weights = stacked.data[entries] * previous
+                expected = np.bincount(owners, weights, minlength=stacked_rows.shape[0])
+                values = model.rewards[columns, actions] + model.discount * expected
+            tables[remaining] = SupportTable(starts * np.int64(num_states) + columns, values, num_states)
+        return tables
+
+    def row_dots(self, beliefs: sp.csr_matrix, states: np.ndarray, table: 'SupportTable') -> np.ndarray:
+        rows = _entry_rows(beliefs)
+        weights = beliefs.data * _gather(table, states[rows], beliefs.indices)
+        return np.bincount(rows, weights, minlength=beliefs.shape[0])
+
+    def row_bytes(self, steps: int) -> float:
+        return 12.0 * average_support(self.model, steps) + 8.0
+
+
+def _point_masses(states: np.ndarray, num_states: int) -> sp.csr_matrix:
+    count = states.shape[0]
+    return sp.csr_matrix((np.ones(count), states, np.arange(count + 1)), shape=(count, num_states))
+
+
+def _pattern(matrix: sp.spmatrix) -> sp.csr_matrix:
+    """The nonzero pattern of ``matrix`` as a canonical CSR matrix of ones."""
+    matrix = _canonical(sp.csr_matrix(matrix))
+    return sp.csr_matrix((np.ones(matrix.nnz), matrix.indices, matrix.indptr), shape=matrix.shape)
+
+
+def _canonical(matrix: sp.csr_matrix) -> sp.csr_matrix:
+    """``matrix`` with sorted column indices (in place) and no duplicates."""
+    matrix.sum_duplicates()
+    return matrix
+
+
+def _entry_rows(matrix: sp.csr_matrix) -> np.ndarray:
+    """The row of each stored entry of a CSR matrix."""
+    return np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+
+
+def _concatenated_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """``concatenate([arange(b, b + c) for b, c in zip(starts, counts)])``, vectorised."""
+    offsets = np.cumsum(counts) - counts
+    return np.repeat(starts - offsets, counts) + np.arange(int(counts.sum()))
+
+
+@dataclass(frozen=True)
+class SupportTable:
+    """An (S, S) table stored at the (row, column) pairs of a pattern only: ``keys`` are
+    ``row·S + column``, ascending, and ``values`` the entries there."""
+
+    keys: np.ndarray
+    values: np.ndarray
+    num_columns: int
+
+
+def _gather(table: SupportTable, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """Entries ``table[rows[k], columns[k]]``, 0 where the pattern has none."""
+    wanted = rows.astype(np.int64) * table.num_columns + columns
+    if table.keys.shape[0] == 0:
+        return np.zeros(wanted.shape[0])
+    positions = np.minimum(np.searchsorted(table.keys, wanted), table.keys.shape[0] - 1)
+    return np.where(table.keys[positions] == wanted, table.values[positions], 0.0)

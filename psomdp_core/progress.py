@@ -1,0 +1,70 @@
+"""Progress reports of long solves: policy-iteration rounds and prefix-search levels.
+
+A solver called with ``solve(solver, model, progress=callback)`` calls ``callback`` with a
+:class:`ProgressReport` after every prefix level it searches and at the end of every
+policy-iteration round. :func:`per_round` keeps only the round ends (one log line per round,
+as the rover node logs them); :class:`DelayedLog` prints every report once a solve has run
+for a second (the command line's stderr).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional, TextIO
+
+ROUND_END = 'round'
+LEVEL = 'level'
+DELAY_SECONDS = 1.0
+
+
+@dataclass(frozen=True)
+class ProgressReport:
+    """Where a solve is. ``stage`` is ``'level'`` after prefix length ``prefix_length`` of
+    the round's search left ``survivors`` rows, or ``'round'`` at the end of policy-iteration
+    round ``round``, when ``improving`` states switched their plan (0: converged)."""
+
+    solver: str
+    stage: str
+    round: int
+    seconds: float
+    prefix_length: Optional[int] = None
+    survivors: Optional[int] = None
+    improving: Optional[int] = None
+
+    def describe(self) -> str:
+        """One line for a log."""
+        if self.stage == LEVEL:
+            return (
+                f'{self.solver}: round {self.round}, prefix length {self.prefix_length}: '
+                f'{self.survivors} surviving prefixes ({self.seconds:.1f} s)'
+            )
+        return f'{self.solver}: round {self.round} done, {self.improving} states improved ({self.seconds:.1f} s)'
+
+
+ProgressCallback = Callable[[ProgressReport], None]
+
+
+def per_round(log: Callable[[str], None]) -> ProgressCallback:
+    """A callback that logs one line per policy-iteration round through ``log``."""
+
+    def report(progress: ProgressReport) -> None:
+        if progress.stage == ROUND_END:
+            log(progress.describe())
+
+    return report
+
+
+class DelayedLog:
+    """A callback that writes every report to ``stream`` once ``delay`` seconds have passed
+    since it was made (quick solves print nothing)."""
+
+    def __init__(self, stream: TextIO = sys.stderr, delay: float = DELAY_SECONDS) -> None:
+        self.stream = stream
+        self.started = time.perf_counter()
+        self.delay = delay
+
+    def __call__(self, progress: ProgressReport) -> None:
+        if time.perf_counter() - self.started >= self.delay:
+            print(progress.describe(), file=self.stream, flush=True)

@@ -1,0 +1,104 @@
+"""Belief and value operators, both layouts, against T applied one action at a time."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from hypothesis import given
+
+from psomdp_core.operators import DenseOperators, SparseOperators, belief_operators
+from psomdp_core.model import PSOMDP
+from psomdp_core.sequences import decode_sequences
+from strategies import FAST, large_sparse_model, psomdps
+
+ATOL = 1e-12
+
+
+def check_every_action_products(model: PSOMDP, operators, rng: np.random.Generator) -> None:
+    """Each product against ``T[a]`` applied one action at a time, as dense arrays."""
+    T = model.dense_transitions()
+    rows = rng.random((7, model.num_states))
+    beliefs = rows if isinstance(operators, DenseOperators) else sp.csr_matrix(rows)
+    columns = rng.random((model.num_states, 3))
+    expanded = operators.to_array(operators.expand(beliefs)).reshape(7, model.num_actions, -1)
+    successor_columns = operators.successor_values(columns)
+    successor_vector = operators.successor_values(columns[:, 0])
+    actions = rng.integers(0, model.num_actions, size=7)
+    stepped = operators.to_array(operators.step(beliefs, actions))
+    for action in range(model.num_actions):
+        np.testing.assert_allclose(expanded[:, action], rows @ T[action], atol=ATOL)
+        np.testing.assert_allclose(successor_columns[:, action], T[action] @ columns, atol=ATOL)
+        np.testing.assert_allclose(successor_vector[:, action], T[action] @ columns[:, 0], atol=ATOL)
+        np.testing.assert_allclose(operators.action_successor_values(action, columns), T[action] @ columns, atol=ATOL)
+    np.testing.assert_allclose(stepped, np.einsum('ns,nst->nt', rows, T[actions]), atol=ATOL)
+    np.testing.assert_allclose(
+        operators.step_rewards(beliefs, actions), np.einsum('ns,ns->n', rows, model.rewards.T[actions]), atol=ATOL
+    )
+
+
+def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator) -> None:
+    """Table m at (s, s'): the last m actions of plan[s] from s', then V — on every s' a
+    belief from s reaches in κ − m steps, computed here one state path at a time."""
+    T = model.dense_transitions()
+    kappa, num_actions = model.kappa, model.num_actions
+    plans = rng.integers(0, num_actions, size=(model.num_states, kappa))
+    values = rng.normal(size=model.num_states)
+    completions = [values.reshape(-1, 1)]
+    for length in range(1, min(2, kappa - 1) + 1):
+        suffixes = decode_sequences(np.arange(num_actions**length), length, num_actions)
+        completions.append(np.stack([suffix_value(T, model, suffix, values) for suffix in suffixes], axis=1))
+    tables = operators.suffix_value_tables(plans, completions)
+    assert sorted(tables) == list(range(1, kappa))
+    states = np.arange(model.num_states)
+    for remaining, table in tables.items():
+        reach = np.linalg.matrix_power((T.sum(axis=0) > 0).astype(float), kappa - remaining) > 0
+        for state in rng.choice(model.num_states, size=min(6, model.num_states), replace=False):
+            expected = suffix_value(T, model, plans[state, kappa - remaining :], values)
+            belief = rng.random(model.num_states) * reach[state]
+            beliefs = belief[None] if isinstance(operators, DenseOperators) else sp.csr_matrix(belief[None])
+            dot = operators.row_dots(beliefs, states[[state]], table)
+            np.testing.assert_allclose(dot, [belief @ expected], atol=1e-9)
+
+
+def suffix_value(T: np.ndarray, model: PSOMDP, suffix: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """``R^{m,γ}(s', u) + γ^m T^m(·, u, s') V`` for every s', backwards over ``suffix``."""
+    result = values
+    for action in suffix[::-1]:
+        result = model.rewards[:, action] + model.discount * T[action] @ result
+    return result
+
+
+@FAST
+@given(psomdps(max_states=5, max_actions=3))
+def test_every_action_products_on_dense_models(model):
+    operators = belief_operators(model)
+    assert isinstance(operators, DenseOperators)
+    check_every_action_products(model, operators, np.random.default_rng(0))
+    check_suffix_value_tables(model, operators, np.random.default_rng(1))
+
+
+def test_every_action_products_on_a_large_sparse_model():
+    assert isinstance(belief_operators(large_sparse_model(kappa=2)), SparseOperators)
+    model = large_sparse_model(kappa=4)
+    operators = SparseOperators(model)
+    check_every_action_products(model, operators, np.random.default_rng(1))
+    check_suffix_value_tables(model, operators, np.random.default_rng(2))
+
+
+def test_both_layouts_agree_on_a_small_model():
+    model = large_sparse_model(num_states=40, kappa=4)
+    for operators in (DenseOperators(model), SparseOperators(model)):
+        check_every_action_products(model, operators, np.random.default_rng(3))
+        check_suffix_value_tables(model, operators, np.random.default_rng(4))
+
+
+def test_policy_values_solve_the_linear_system():
+    model = large_sparse_model(kappa=2)
+    rng = np.random.default_rng(5)
+    choices = rng.integers(0, model.num_actions, size=model.num_states)
+    rewards = rng.normal(size=model.num_states)
+    for operators in (DenseOperators(model), SparseOperators(model)):
+        transitions = operators.policy_transitions(choices)
+        values = operators.policy_values(transitions, rewards, 0.9)
+        dense = operators.to_array(transitions)
+        np.testing.assert_allclose(values, rewards + 0.9 * dense @ values, atol=1e-10)
