@@ -43,7 +43,7 @@ from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, backups_by_length, expand_rows
+from .composition import backup_all_sequences, backups_by_length, compose_rows, expand_rows
 from .memory import check_memory
 from .model import PSOMDP
 from .operators import Beliefs, belief_operators
@@ -60,6 +60,7 @@ single step remains (then there are as many as the rows the next level would hav
 LEVEL_BLOCK_BYTES = 1 << 26
 """Belief rows a level expands at once, in bytes of the expanded rows."""
 SOLVER_NAME = "branch and bound"
+SEED_ROUNDS = 10
 
 
 @dataclass(frozen=True)
@@ -96,11 +97,12 @@ class BranchAndBoundSolver:
         )
         started = time.perf_counter()
         period_discount = model.discount**model.kappa
-        plans = rollout_plans(model, fully_observable_values(model), lookahead)
+        plans, values = seed_plans(model, lookahead, self._slack)
         for iteration in range(1, self.max_iterations + 1):
-            values = evaluate_plans(model, plans)
+            if iteration > 1:
+                values = evaluate_plans(model, plans)
             rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
-            slack = max(self.tolerance * (1.0 - period_discount) / 2.0, rounding)
+            slack = self._slack(model, values)
             search = PrefixSearch(model, plans, values, lookahead, slack)
             result = search.run(_level_reporter(progress, iteration, started))
             improving = result.best_values > values + slack
@@ -124,6 +126,11 @@ class BranchAndBoundSolver:
             solver=SOLVER_NAME,
             levels=result.levels,
         )
+
+    def _slack(self, model: PSOMDP, values: np.ndarray) -> float:
+        """The pruning and switching slack ε for values ``values``."""
+        rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
+        return max(self.tolerance * (1.0 - model.discount**model.kappa) / 2.0, rounding)
 
 
 def _level_reporter(
@@ -151,6 +158,33 @@ def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
     suffix_tables = (kappa - 1) * num_states * row_bytes * 4.0 / 3.0
     level = 3 * num_states * num_actions * row_bytes
     return tables + suffix_tables + level
+
+
+def seed_plans(
+    model: PSOMDP, lookahead: int, slack: Callable[[PSOMDP, np.ndarray], float]
+) -> Tuple[np.ndarray, np.ndarray]:
+    """The first plans and their exact values: :func:`rollout_plans` from the fully
+    observable values, then policy iteration whose improvement step is a rollout from the
+    current values — a state switches to its rollout plan where that plan's Q-value beats
+    its value by more than ``slack(model, values)`` — for at most ``SEED_ROUNDS`` rounds.
+
+    A rollout costs about one level of a search, so the searches start from plans that
+    are much closer to optimal and fewer of them are needed (4 instead of 5 on a 50×50
+    map at κ = 8, with a cheaper first one).
+    """
+    plans = rollout_plans(model, fully_observable_values(model), lookahead)
+    values = evaluate_plans(model, plans)
+    operators = belief_operators(model)
+    for _ in range(SEED_ROUNDS):
+        candidates = rollout_plans(model, values, lookahead)
+        beliefs, rewards = compose_rows(model, np.arange(model.num_states), candidates)
+        q_values = rewards + model.discount**model.kappa * operators.expected(beliefs, values)
+        better = q_values > values + slack(model, values)
+        if not better.any():
+            break
+        plans[better] = candidates[better]
+        values = evaluate_plans(model, plans)
+    return plans, values
 
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:

@@ -20,7 +20,6 @@ operators. Both layouts are exact; they differ only in speed and memory.
 from __future__ import annotations
 
 import weakref
-from dataclasses import dataclass
 from typing import Dict, List, Sequence, Union
 
 import numpy as np
@@ -43,7 +42,7 @@ cheaper."""
 DOT_BLOCK_ROWS = 1 << 15
 
 Beliefs = Union[np.ndarray, sp.csr_matrix]
-ValueTable = Union[np.ndarray, 'SupportTable']
+ValueTable = Union[np.ndarray, sp.csr_matrix]
 
 _CACHE: 'weakref.WeakKeyDictionary[PSOMDP, BeliefOperators]' = weakref.WeakKeyDictionary()
 
@@ -225,7 +224,8 @@ class DenseOperators(BeliefOperators):
 
 
 class SparseOperators(BeliefOperators):
-    """Belief rows as canonical (n, S) CSR matrices holding only their support."""
+    """Belief rows as (n, S) CSR matrices holding only their support (columns in any
+    order); value tables as canonical CSR matrices on the reachability patterns."""
 
     def __init__(self, model: PSOMDP) -> None:
         self.model = model
@@ -262,19 +262,15 @@ class SparseOperators(BeliefOperators):
         shifted = sp.csr_matrix(
             (beliefs.data, shifted_columns, beliefs.indptr), shape=(beliefs.shape[0], self.model.num_actions * num_states)
         )
-        return _canonical(shifted @ self._by_action)
+        return shifted @ self._by_action
 
     def expand(self, beliefs: sp.csr_matrix) -> sp.csr_matrix:
-        # (n, A·S) with sorted columns: row i's entries for action a are contiguous, so the
-        # reshape to (n·A, S) is index arithmetic on the CSR arrays.
-        num_states, num_actions = self.model.num_states, self.model.num_actions
-        stepped = _canonical(beliefs @ self._every_action)
-        rows = _entry_rows(stepped) * num_actions + stepped.indices // num_states
-        counts = np.bincount(rows, minlength=beliefs.shape[0] * num_actions)
-        indptr = np.concatenate([[0], np.cumsum(counts)])
-        return sp.csr_matrix(
-            (stepped.data, stepped.indices % num_states, indptr), shape=(counts.shape[0], num_states)
-        )
+        # One product per action, stacked action-major (row a·n + i), then the rows
+        # reordered to i·A + a; column order within a row does not matter to any operator.
+        count, num_actions = beliefs.shape[0], self.model.num_actions
+        stacked = sp.vstack([beliefs @ matrix for matrix in self._transitions], format='csr')
+        order = (np.arange(num_actions)[None, :] * count + np.arange(count)[:, None]).ravel()
+        return stacked[order]
 
     def policy_values(self, beliefs: sp.csr_matrix, rewards: np.ndarray, step_discount: float) -> np.ndarray:
         system = (sp.identity(beliefs.shape[0], format='csc') - step_discount * beliefs).tocsc()
@@ -290,7 +286,7 @@ class SparseOperators(BeliefOperators):
             )
         return self._support[steps]
 
-    def suffix_value_tables(self, plans: np.ndarray, completions: List[np.ndarray]) -> Dict[int, 'SupportTable']:
+    def suffix_value_tables(self, plans: np.ndarray, completions: List[np.ndarray]) -> Dict[int, sp.csr_matrix]:
         model = self.model
         kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
         codes = encode_sequences(plans, num_actions)
@@ -314,13 +310,11 @@ class SparseOperators(BeliefOperators):
                 weights = stacked.data[entries] * previous
                 expected = np.bincount(owners, weights, minlength=stacked_rows.shape[0])
                 values = model.rewards[columns, actions] + model.discount * expected
-            tables[remaining] = SupportTable(starts * np.int64(num_states) + columns, values, num_states)
+            tables[remaining] = sp.csr_matrix((values, pattern.indices, pattern.indptr), shape=pattern.shape)
         return tables
 
-    def row_dots(self, beliefs: sp.csr_matrix, states: np.ndarray, table: 'SupportTable') -> np.ndarray:
-        rows = _entry_rows(beliefs)
-        weights = beliefs.data * _gather(table, states[rows], beliefs.indices)
-        return np.bincount(rows, weights, minlength=beliefs.shape[0])
+    def row_dots(self, beliefs: sp.csr_matrix, states: np.ndarray, table: sp.csr_matrix) -> np.ndarray:
+        return np.asarray(beliefs.multiply(table[states]).sum(axis=1)).ravel()
 
     def row_bytes(self, steps: int) -> float:
         return 12.0 * average_support(self.model, steps) + 8.0
@@ -354,20 +348,11 @@ def _concatenated_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
     return np.repeat(starts - offsets, counts) + np.arange(int(counts.sum()))
 
 
-@dataclass(frozen=True)
-class SupportTable:
-    """An (S, S) table stored at the (row, column) pairs of a pattern only: ``keys`` are
-    ``row·S + column``, ascending, and ``values`` the entries there."""
-
-    keys: np.ndarray
-    values: np.ndarray
-    num_columns: int
-
-
-def _gather(table: SupportTable, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
-    """Entries ``table[rows[k], columns[k]]``, 0 where the pattern has none."""
-    wanted = rows.astype(np.int64) * table.num_columns + columns
-    if table.keys.shape[0] == 0:
+def _gather(table: sp.csr_matrix, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """Entries ``table[rows[k], columns[k]]`` of a canonical CSR matrix, 0 where none is stored."""
+    stored = _entry_rows(table).astype(np.int64) * table.shape[1] + table.indices
+    wanted = rows.astype(np.int64) * table.shape[1] + columns
+    if stored.shape[0] == 0:
         return np.zeros(wanted.shape[0])
-    positions = np.minimum(np.searchsorted(table.keys, wanted), table.keys.shape[0] - 1)
-    return np.where(table.keys[positions] == wanted, table.values[positions], 0.0)
+    positions = np.minimum(np.searchsorted(stored, wanted), stored.shape[0] - 1)
+    return np.where(stored[positions] == wanted, table.data[positions], 0.0)
