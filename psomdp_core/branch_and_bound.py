@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable, List, Optional, Tuple
+from typing import Callable, Iterator, List, Optional, Tuple
 
 import numpy as np
 
@@ -279,25 +279,27 @@ class PrefixSearch:
         kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
         levels: List[LevelStatistics] = []
         states = np.arange(num_states)
-        rows = PrefixRows(states, np.zeros(num_states, dtype=np.int64), self.operators.point_masses(states), np.zeros(num_states))
+        start = PrefixRows(states, np.zeros(num_states, dtype=np.int64), self.operators.point_masses(states), np.zeros(num_states))
+        blocks = [start]  # a level is held as blocks of rows, released one by one when extended
         threshold = np.full(num_states, -np.inf)
         for depth in range(1, kappa + 1):
             started = time.perf_counter()
             remaining = kappa - depth
             if remaining == 0:
-                rows = self._expand(rows, depth)
+                blocks = [self._expand(self._joined(blocks), depth)]
                 break
-            candidates, rows, best_lower, gap = self._next_level(rows, depth, threshold)
+            candidates, blocks, best_lower, gap = self._next_level(blocks, depth, threshold)
             threshold = best_lower - ROUNDING * (np.abs(best_lower) + 1.0)
-            levels.append(self._statistics(depth, candidates, rows.states, started, gap))
+            survivors = np.concatenate([block.states for block in blocks])
+            levels.append(self._statistics(depth, candidates, survivors, started, gap))
             if on_level is not None:
                 on_level(levels[-1])
             started = time.perf_counter()
             if remaining < len(self.completions) and (
-                remaining == 1 or rows.states.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT
+                remaining == 1 or survivors.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT
             ):
                 break
-        return self._complete(depth, rows, levels, started)
+        return self._complete(depth, self._joined(blocks), levels, started)
 
     def _expand(self, rows: PrefixRows, depth: int) -> PrefixRows:
         """Every row of prefix length ``depth − 1`` extended by every action."""
@@ -307,11 +309,12 @@ class PrefixSearch:
         return PrefixRows(np.repeat(rows.states, num_actions), codes, beliefs, rewards)
 
     def _next_level(
-        self, rows: PrefixRows, depth: int, threshold: np.ndarray
-    ) -> Tuple[int, PrefixRows, np.ndarray, float]:
-        """The rows of prefix length ``depth`` that survive pruning, with the number of
-        candidates, each state's best lower bound and the largest gap between a state's
-        best upper and best lower bound.
+        self, blocks: List[PrefixRows], depth: int, threshold: np.ndarray
+    ) -> Tuple[int, List[PrefixRows], np.ndarray, float]:
+        """The rows of prefix length ``depth`` that survive pruning, as blocks, with the
+        number of candidates, each state's best lower bound and the largest gap between a
+        state's best upper and best lower bound. ``blocks`` (the rows of length ``depth − 1``)
+        is emptied on the way.
 
         Blocks of rows are expanded one at a time and keep only the rows whose upper bound
         beats ``threshold`` (the previous level's best lower bounds, which this level's
@@ -324,12 +327,10 @@ class PrefixSearch:
         block_rows = max(1, int(LEVEL_BLOCK_BYTES // (model.num_actions * self.operators.row_bytes(depth))))
         most_upper = np.full(model.num_states, -np.inf)
         parts, uppers, lowers = [], [], []
-        for start in range(0, rows.states.shape[0], block_rows):
-            block = slice(start, start + block_rows)
-            parent = PrefixRows(
-                rows.states[block], rows.codes[block], self.operators.select(rows.beliefs, block), rows.rewards[block]
-            )
+        candidates = 0
+        for parent in self._blocks_of(blocks, block_rows):
             child = self._expand(parent, depth)
+            candidates += child.states.shape[0]
             upper = child.rewards + prefix_discount * self.operators.expected(child.beliefs, self.checkin_bounds[remaining])
             lower = child.rewards + prefix_discount * self.operators.row_dots(
                 child.beliefs, child.states, self.suffix_tables[remaining]
@@ -342,15 +343,38 @@ class PrefixSearch:
             parts.append(self._selected(child, keep))
             uppers.append(upper[keep])
             lowers.append(lower[keep])
-        candidates = rows.states.shape[0] * model.num_actions
-        level = self._joined(parts)
         upper, lower = np.concatenate(uppers), np.concatenate(lowers)
-        best_lower, witnesses = group_best(lower, group_starts(level.states, model.num_states), level.states)
-        keep = upper - best_lower[level.states] > self.slack
+        states, codes = np.concatenate([part.states for part in parts]), np.concatenate([part.codes for part in parts])
+        best_lower, witnesses = group_best(lower, group_starts(states, model.num_states), states)
+        keep = upper - best_lower[states] > self.slack
         keep[witnesses] = True
-        keep |= level.codes == prefix_codes[level.states]
+        keep |= codes == prefix_codes[states]
         gap = max(float(np.max(most_upper - best_lower)), 0.0)
-        return candidates, self._selected(level, keep), best_lower, gap
+        # Select part by part, releasing each part as it is done: a level never holds its
+        # candidates twice.
+        survivors, offset = [], 0
+        while parts:
+            part = parts.pop(0)
+            count = part.states.shape[0]
+            survivors.append(self._selected(part, keep[offset : offset + count]))
+            offset += count
+        return candidates, survivors, best_lower, gap
+
+    def _blocks_of(self, blocks: List[PrefixRows], block_rows: int) -> Iterator[PrefixRows]:
+        """The rows of ``blocks`` in order, at most ``block_rows`` at a time; each block is
+        removed from the list before its rows are handed out."""
+        while blocks:
+            block = blocks.pop(0)
+            count = block.states.shape[0]
+            for start in range(0, count, block_rows):
+                rows = slice(start, start + block_rows)
+                if count <= block_rows:
+                    yield block
+                else:
+                    yield PrefixRows(
+                        block.states[rows], block.codes[rows], self.operators.select(block.beliefs, rows), block.rewards[rows]
+                    )
+            del block
 
     def _selected(self, rows: PrefixRows, keep: np.ndarray) -> PrefixRows:
         return PrefixRows(rows.states[keep], rows.codes[keep], self.operators.select(rows.beliefs, keep), rows.rewards[keep])
