@@ -21,6 +21,7 @@ from psomdp_core.lower_bounds import dilatory_lower_bound
 from psomdp_core.model import PSOMDP
 from psomdp_core.policy_io import policy_from_solution, save_policy
 from psomdp_core.problem import Problem, load_problem
+from psomdp_core.progress import DelayedLog
 from psomdp_core.sequences import format_sequence
 from psomdp_core.solution import Solution
 from psomdp_core.upper_bounds import (
@@ -59,6 +60,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except (UsageError, ValueError, OSError, RuntimeError) as error:
         print(f"{PROGRAM}: error: {' '.join(describe_error(error).split())}", file=sys.stderr)
         return EXIT_ERROR
+    except MemoryError:
+        print(f"{PROGRAM}: error: out of memory while solving; try a smaller map or kappa", file=sys.stderr)
+        return EXIT_ERROR
     except KeyboardInterrupt:
         print(f"{PROGRAM}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -82,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
     problem.add_argument("problem", metavar="MAP_OR_MODEL", help="grid map (.yaml/.yml) or model archive (.npz)")
     problem.add_argument("--discount", type=float, help="discount factor γ in [0, 1) (overrides the file)")
     problem.add_argument("--method", choices=sorted(SOLVERS), default="bnb", help="solver for U* (default: bnb)")
+    problem.add_argument(
+        "--quiet", action="store_true", help="no progress lines on stderr (shown once a solve takes over 1 s)"
+    )
     kappa = OneLineArgumentParser(add_help=False)
     kappa.add_argument("--kappa", type=int, help="check-in period κ (overrides the file)")
 
@@ -133,7 +140,7 @@ def run_solve(arguments: argparse.Namespace) -> None:
     problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
     if arguments.out and not Path(arguments.out).parent.is_dir():
         raise ValueError(f"cannot write {arguments.out}: its directory does not exist")
-    solution, seconds = timed_solve(arguments.method, problem.model)
+    solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     model, start = problem.model, problem.start_state
     print(describe_problem(problem))
     print(f"start {model.state_names[start]}: U* = {solution.values[start]:.6f}")
@@ -149,7 +156,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
     problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
     model = problem.model
     kappa = model.kappa
-    optimal, _ = timed_solve(arguments.method, model)
+    optimal, _ = timed_solve(arguments.method, model, arguments.quiet)
     columns = {"U*": optimal.values}
     periods = [period for period in range(1, kappa) if kappa % period == 0]
     for period in periods:
@@ -169,7 +176,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
 
 def run_voi(arguments: argparse.Namespace) -> None:
     problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
-    optimal, _ = timed_solve(arguments.method, problem.model)
+    optimal, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
     tau = arguments.tau
     columns = {
         "U*": optimal.values,
@@ -189,16 +196,17 @@ def run_sweep(arguments: argparse.Namespace) -> None:
     rows = []
     for kappa in arguments.kappa:
         model = base.model.with_kappa(kappa)
-        solution, seconds = timed_solve(arguments.method, model)
+        solution, seconds = timed_solve(arguments.method, model, arguments.quiet)
         plan = format_sequence(solution.plans[start], model.action_names)
         rows.append([str(kappa), f"{solution.values[start]:.6f}", f"{seconds:.3f}", plan])
     print_table(["kappa", "U*(start)", "seconds", "plan"], rows)
 
 
-def timed_solve(method: str, model: PSOMDP) -> tuple:
-    """(U* Solution, seconds) from the solver named ``method``."""
+def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
+    """(U* Solution, seconds) from the solver named ``method``; progress on stderr once
+    the solve has run for a second, unless ``quiet``."""
     started = time.perf_counter()
-    solution: Solution = solve(SOLVERS[method](), model)
+    solution: Solution = solve(SOLVERS[method](), model, progress=None if quiet else DelayedLog(sys.stderr))
     return solution, time.perf_counter() - started
 
 

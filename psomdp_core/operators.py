@@ -5,8 +5,7 @@ in s under the action prefix p (Definition 2, Eq. (2)); its reward ``R^{τ,γ}(s
 (Definition 3, Eq. (3)) is kept beside it by the callers. Every product the solvers need
 is a method of :class:`BeliefOperators`, and :func:`belief_operators` picks the layout:
 
-* :class:`DenseOperators`: belief rows as an (n, S) float array — fastest on small models
-  and on models whose beliefs spread over most states;
+* :class:`DenseOperators`: belief rows as an (n, S) float array — fastest on small models;
 * :class:`SparseOperators`: belief rows as an (n, S) CSR matrix holding only their
   support. From a check-in, a belief after τ steps lives on the states reachable in τ
   steps (at most (2τ + 1)² cells on a grid, whatever its size), so work and memory per
@@ -29,11 +28,11 @@ import scipy.sparse.linalg as spla
 from .model import PSOMDP
 from .sequences import encode_sequences
 
-DENSE_STATE_LIMIT = 256
-"""Models with at most this many states use the dense layout."""
-DENSE_SUPPORT_FRACTION = 0.25
-"""Larger models use it too when a belief after κ steps covers more than this fraction of
-the states on average (estimated from :data:`SUPPORT_SAMPLE` start states)."""
+DENSE_STATE_LIMIT = 128
+"""Models with at most this many states use the dense layout; larger ones the sparse one.
+Measured with branch and bound: dense is 3× faster on the 56-state rover map at κ = 8 to
+12 and about even at 126 states; sparse is 1.7× faster at 198 grid states (κ = 8) and 3×
+on a random 300-state model even where the beliefs cover every state (κ = 4)."""
 SUPPORT_SAMPLE = 64
 EVERY_ACTION_ROWS = 4096
 """Below this many (row, action) pairs, the dense :meth:`DenseOperators.step` steps every
@@ -51,11 +50,7 @@ def belief_operators(model: PSOMDP) -> 'BeliefOperators':
     """The operators of ``model`` (built once per model)."""
     operators = _CACHE.get(model)
     if operators is None:
-        dense = (
-            model.num_states <= DENSE_STATE_LIMIT
-            or average_support(model, model.kappa) > DENSE_SUPPORT_FRACTION * model.num_states
-        )
-        operators = DenseOperators(model) if dense else SparseOperators(model)
+        operators = DenseOperators(model) if model.num_states <= DENSE_STATE_LIMIT else SparseOperators(model)
         _CACHE[model] = operators
     return operators
 

@@ -16,6 +16,7 @@ import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
 from psomdp_core.model import PSOMDP
 from psomdp_core.policy_io import Policy, PolicyMismatchError, load_policy, policy_from_solution, save_policy
+from psomdp_core.progress import ProgressCallback
 
 CACHE = "cache"
 SOLVED = "solved"
@@ -43,13 +44,15 @@ def load_or_solve(
     cells: Optional[np.ndarray] = None,
     resolve_on_mismatch: bool = True,
     solver=None,
+    progress: Optional[ProgressCallback] = None,
 ) -> CachedPolicy:
     """The policy of ``model``: from ``path`` when it matches, else solved and written there.
 
     A file solved for another model, κ or discount (or not a policy file at all) is
     re-solved and overwritten when ``resolve_on_mismatch``, else its PolicyMismatchError
     propagates. ``path`` None or empty: always solve, write nothing. ``solver`` defaults to
-    branch and bound. OSError when an existing file cannot be read.
+    branch and bound; ``progress`` gets the solver's reports (:mod:`psomdp_core.progress`).
+    OSError when an existing file cannot be read.
     """
     path = Path(path) if path else None
     rejected = None
@@ -61,7 +64,7 @@ def load_or_solve(
                 raise
             rejected = str(error)
     started = time.perf_counter()
-    solution = solve(solver if solver is not None else BranchAndBoundSolver(), model)
+    solution = solve(solver if solver is not None else BranchAndBoundSolver(), model, progress=progress)
     policy = policy_from_solution(model, solution, cells)
     seconds = time.perf_counter() - started
     write_error = None

@@ -18,6 +18,7 @@ from std_msgs.msg import Int32, UInt32
 from psomdp_core.closed_loop import RoverExecutive
 from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
 from psomdp_core.policy_io import PolicyMismatchError
+from psomdp_core.progress import per_round
 from psomdp_core.sequences import format_sequence
 from psomdp_ros import topics
 from psomdp_ros.node_support import StartupError, declare, declare_frame_id, declare_map, run
@@ -75,7 +76,8 @@ class RoverPlanner(Node):
 
     def _policy(self, path: Path, resolve_on_mismatch: bool):
         try:
-            cached = load_or_solve(self.grid.model, path, self.grid.cells, resolve_on_mismatch)
+            progress = per_round(self.get_logger().info)  # one log line per policy-iteration round
+            cached = load_or_solve(self.grid.model, path, self.grid.cells, resolve_on_mismatch, progress=progress)
         except PolicyMismatchError as error:
             raise StartupError(f"policy_file: {error} (set resolve_on_mismatch:=true to re-solve)") from None
         except OSError as error:
