@@ -393,3 +393,21 @@ def assert_certified(solution, exact, max_error: float = None) -> None:
     assert np.all(exact <= solution.certified_upper + margin), (solution.values - exact, solution.error_bound)
     if max_error is not None:
         assert 0.0 <= solution.error_bound <= max_error * value_scale(exact), solution.error_bound
+
+
+# ----------------------------------------------------------------------------------------
+# Exactness of a solution on models too large for brute-force policies
+
+
+def assert_exact_plan_values(model, solution, states: Sequence[int]) -> None:
+    """The values are the exact values of the returned plans (a dense linear solve), and at
+    ``states`` no κ-sequence beats them by more than the certified Bellman gap
+    ``(1 − γ^κ)·error_bound``: a brute-force backup over all |A|^κ sequences, which with
+    the first check certifies ``|values − U*| ≤ error_bound`` there."""
+    T, R, gamma, kappa = model_arrays(model)
+    exact = evaluate_plans(model, solution.plans)
+    margin = REFERENCE_ERROR * value_scale(exact)
+    np.testing.assert_allclose(solution.values, exact, rtol=0.0, atol=margin + solution.error_bound)
+    best = sequence_backups(T, R, gamma, kappa, exact)[np.asarray(states)].max(axis=1)
+    allowed = (1.0 - gamma**kappa) * solution.error_bound + margin
+    assert np.all(best <= exact[states] + allowed), (best - exact[states]).max()

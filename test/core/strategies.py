@@ -146,3 +146,40 @@ def large_sparse_model(num_states: int = 300, num_actions: int = 3, kappa: int =
         matrices.append(sp.diags(1.0 / np.asarray(matrix.sum(axis=1)).ravel()) @ matrix)
     rewards = rng.normal(size=(num_states, num_actions))
     return PSOMDP(matrices, rewards, kappa=kappa, discount=0.9)
+
+
+def random_grid_text(size: int, seed: int, obstacles: float = 0.15) -> str:
+    """A seeded size×size map: ``obstacles`` of the cells blocked, the start in the middle
+    of the left edge, the goal in the middle of the right edge."""
+    rng = np.random.default_rng(seed)
+    cells = np.where(rng.random((size, size)) < obstacles, "#", ".")
+    cells[size // 2, 0], cells[size // 2, size - 1] = "S", "G"
+    return "\n".join("".join(row) for row in cells)
+
+
+def write_random_grid_map(path: Path, size: int, seed: int, kappa: int) -> Path:
+    """A map file of :func:`random_grid_text` with the default noise and rewards, γ = 0.95."""
+    grid = "\n".join("  " + line for line in random_grid_text(size, seed).splitlines())
+    path.write_text(
+        f"name: grid_{size}\ncell_size: 1.0\ngrid: |\n{grid}\n"
+        "noise: {stay: 0.05, drift_left: 0.075, drift_right: 0.075}\n"
+        "rewards: {goal: 100.0, step: -1.0, collision: -10.0}\n"
+        f"discount: 0.95\nkappa: {kappa}\n"
+    )
+    return path
+
+
+def write_local_sparse_archive(path: Path, num_states: int, num_actions: int, kappa: int, seed: int) -> Path:
+    """A random model archive (.npz, dense T): states on a ring, each (state, action) with up
+    to three successors at most two steps around it, so beliefs stay local."""
+    rng = np.random.default_rng(seed)
+    transitions = np.zeros((num_actions, num_states, num_states))
+    for action in range(num_actions):
+        for offset in rng.integers(-2, 3, size=3):
+            transitions[action, np.arange(num_states), (np.arange(num_states) + offset) % num_states] += rng.random(
+                num_states
+            ) + 0.1
+    transitions /= transitions.sum(axis=2, keepdims=True)
+    rewards = rng.normal(size=(num_states, num_actions))
+    np.savez(path, T=transitions, R=rewards, kappa=kappa, discount=0.9)
+    return path

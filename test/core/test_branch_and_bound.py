@@ -9,6 +9,9 @@ from hypothesis import strategies as st
 
 import reference as ref
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
+from psomdp_core.gridworld import load_map
+from psomdp_core.operators import SparseOperators, belief_operators
+from psomdp_core.problem import load_problem
 from psomdp_core.solution import LevelStatistics
 from strategies import (
     FAST,
@@ -20,6 +23,8 @@ from strategies import (
     small_psomdps,
     tiny_psomdps,
     trivial_model,
+    write_local_sparse_archive,
+    write_random_grid_map,
 )
 
 AGREEMENT = 1e-7
@@ -256,3 +261,31 @@ def test_periods_beyond_64_bit_sequence_codes_are_rejected():
 def test_the_naive_solver_refuses_what_memory_cannot_hold():
     with pytest.raises(ValueError, match="GiB"):
         solve(NaiveSolver(), two_state_model(40))
+
+
+# ----------------------------------------------------------------------------------------
+# Models large enough for the sparse layout: exact against brute force
+
+
+@pytest.mark.parametrize("kappa", [3, 6])
+def test_sparse_grid_map_is_exact(tmp_path, kappa):
+    world = load_map(write_random_grid_map(tmp_path / "grid.yaml", 15, seed=1, kappa=kappa))
+    assert isinstance(belief_operators(world.model), SparseOperators)
+    solution = solve(BranchAndBoundSolver(), world.model)
+    sampled = np.random.default_rng(kappa).choice(world.model.num_states, size=40, replace=False)
+    ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
+    check_levels(world.model, solution.levels)
+
+
+def test_sparse_model_archive_is_exact(tmp_path):
+    problem = load_problem(write_local_sparse_archive(tmp_path / "model.npz", 300, 3, kappa=6, seed=2))
+    assert isinstance(belief_operators(problem.model), SparseOperators)
+    solution = solve(BranchAndBoundSolver(), problem.model)
+    sampled = np.random.default_rng(0).choice(problem.model.num_states, size=40, replace=False)
+    ref.assert_exact_plan_values(problem.model, solution, sampled)
+
+
+def test_a_search_that_cannot_fit_in_memory_is_refused_before_it_starts():
+    model = large_sparse_model(num_actions=8, kappa=12)
+    with pytest.raises(ValueError, match=r"branch and bound on 300 states with kappa 12 needs about .* GiB"):
+        solve(BranchAndBoundSolver(lookahead=12), model)

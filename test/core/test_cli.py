@@ -187,3 +187,18 @@ def test_model_archive_without_kappa_needs_the_flag(capsys, tmp_path):
     assert status != 0 and "no 'kappa' in the file and none given" in err
     status, out, _ = run(capsys, "solve", str(path), "--kappa", "2")
     assert status == 0 and "plan: a0 a0" in out
+
+
+def test_quiet_solve_writes_nothing_on_stderr(capsys):
+    status, out, err = run(capsys, "solve", ROVER, "--kappa", "4", "--quiet")
+    assert status == 0 and "U* =" in out and err == ""
+
+
+def test_running_out_of_memory_is_one_error_line(capsys, monkeypatch):
+    def exhausted(*arguments, **keywords):
+        raise MemoryError
+
+    monkeypatch.setattr("psomdp_core.cli.solve", exhausted)
+    status, out, err = run(capsys, "solve", ROVER, "--kappa", "4")
+    assert status != 0 and out == ""
+    assert err == "psomdp: error: out of memory while solving; try a smaller map or kappa\n"
