@@ -22,4 +22,5 @@ def solve(solver, model: PSOMDP, progress: Optional[ProgressCallback] = None) ->
 
 __all__ = [
     "BranchAndBoundSolver",
-    "PSOMDP", "NaiveSolver", "ProgressCallback", "ProgressReport", "KeptSequences", "LevelStatistics", "Solution", "solve"]
+    "PSOMDP", "NaiveSolver", "ProgressCallback", "ProgressReport", "KeptSequences",
+    "LevelStatistics", "Solution", "solve"]

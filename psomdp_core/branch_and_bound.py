@@ -11,9 +11,10 @@ only relax one period:
 * upper bound of a prefix p at state s, for every τ (not only divisors of κ): an announced
   extra check-in right after p (Section III-A, Lemma 2, Eq. (12)), then the open-loop
   check-in bounds of :mod:`psomdp_core.tail_bounds` —
-  ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact for the last ``lookahead`` levels;
+  ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact for the last ``lookahead``
+  levels;
 * lower bound: p completed by the rest of s's current plan (Section IV, Eq. (21) with that
-  suffix, Theorem 2 [thm:lb:ext]). s's plan itself is the first *witness*; the witness
+  suffix, Theorem 6 [thm:lb:ext]). s's plan itself is the first *witness*; the witness
   row, the one with the best lower bound, is never pruned and its lower bound never
   decreases from one level to the next.
 
@@ -48,7 +49,14 @@ from .memory import check_memory
 from .model import PSOMDP
 from .operators import Beliefs, belief_operators
 from .progress import LEVEL, ROUND_END, ProgressCallback, ProgressReport
-from .sequence_mdp import ROUNDING, AtomicActions, evaluate_plans, group_best, group_starts, policy_iteration
+from .sequence_mdp import (
+    ROUNDING,
+    AtomicActions,
+    evaluate_plans,
+    group_best,
+    group_starts,
+    policy_iteration,
+)
 from .sequences import check_codable, decode_sequences, encode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
@@ -108,7 +116,8 @@ class BranchAndBoundSolver:
             improving = result.best_values > values + slack
             if progress is not None:
                 seconds = time.perf_counter() - started
-                progress(ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=int(improving.sum())))
+                improved = int(improving.sum())
+                progress(ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=improved))
             if not improving.any():
                 break
             plans[improving] = result.best_plans[improving]
@@ -142,7 +151,11 @@ def _level_reporter(
 
     def report(level: LevelStatistics) -> None:
         seconds = time.perf_counter() - started
-        progress(ProgressReport(SOLVER_NAME, LEVEL, iteration, seconds, level.prefix_length, level.survivors))
+        progress(
+            ProgressReport(
+                SOLVER_NAME, LEVEL, iteration, seconds, level.prefix_length, level.survivors
+            )
+        )
 
     return report
 
@@ -195,7 +208,8 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
     whatever it returns.
     """
     fully_observable = AtomicActions(model)
-    return policy_iteration(fully_observable, np.argmax(model.rewards, axis=1), tolerance=1e-6).values
+    greedy = np.argmax(model.rewards, axis=1)
+    return policy_iteration(fully_observable, greedy, tolerance=1e-6).values
 
 
 def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) -> np.ndarray:
@@ -210,7 +224,8 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) ->
     for start in range(0, kappa, lookahead):
         length = min(lookahead, kappa - start)
         backups = backup_all_sequences(model, length, checkin_bounds[kappa - start - length])
-        scores = backups if start == 0 else operators.expected(beliefs, backups)  # the first chunk starts from certainty
+        # The first chunk starts from certainty.
+        scores = backups if start == 0 else operators.expected(beliefs, backups)
         actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
         plans[:, start : start + length] = actions
         if start + length < kappa:
@@ -267,19 +282,27 @@ class PrefixSearch:
         self.operators = belief_operators(model)
         kappa = model.kappa
         self.plan_codes = encode_sequences(plans, model.num_actions)
-        self.completions = [values.reshape(-1, 1), *backups_by_length(model, min(lookahead, kappa - 1), values)]
+        tabulated = backups_by_length(model, min(lookahead, kappa - 1), values)
+        self.completions = [values.reshape(-1, 1), *tabulated]
         exact = [table.max(axis=1) for table in self.completions[1:]]
         self.checkin_bounds = tail_upper_bounds(model, values, kappa - 1, lookahead, exact)
         self.suffix_tables = self.operators.suffix_value_tables(plans, self.completions)
         self.rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
 
-    def run(self, on_level: Optional[Callable[[LevelStatistics], None]] = None) -> PrefixSearchResult:
+    def run(
+        self, on_level: Optional[Callable[[LevelStatistics], None]] = None
+    ) -> PrefixSearchResult:
         """Search; ``on_level`` is called with the statistics of every searched level."""
         model = self.model
         kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
         levels: List[LevelStatistics] = []
         states = np.arange(num_states)
-        start = PrefixRows(states, np.zeros(num_states, dtype=np.int64), self.operators.point_masses(states), np.zeros(num_states))
+        start = PrefixRows(
+            states,
+            np.zeros(num_states, dtype=np.int64),
+            self.operators.point_masses(states),
+            np.zeros(num_states),
+        )
         blocks = [start]  # a level is held as blocks of rows, released one by one when extended
         threshold = np.full(num_states, -np.inf)
         for depth in range(1, kappa + 1):
@@ -324,27 +347,33 @@ class PrefixSearch:
         remaining = model.kappa - depth
         prefix_discount = model.discount**depth
         prefix_codes = self.plan_codes // model.num_actions**remaining
-        block_rows = max(1, int(LEVEL_BLOCK_BYTES // (model.num_actions * self.operators.row_bytes(depth))))
+        expanded_row_bytes = model.num_actions * self.operators.row_bytes(depth)
+        block_rows = max(1, int(LEVEL_BLOCK_BYTES // expanded_row_bytes))
         most_upper = np.full(model.num_states, -np.inf)
         parts, uppers, lowers = [], [], []
         candidates = 0
         for parent in self._blocks_of(blocks, block_rows):
             child = self._expand(parent, depth)
             candidates += child.states.shape[0]
-            upper = child.rewards + prefix_discount * self.operators.expected(child.beliefs, self.checkin_bounds[remaining])
+            checkin = self.operators.expected(child.beliefs, self.checkin_bounds[remaining])
+            upper = child.rewards + prefix_discount * checkin
             lower = child.rewards + prefix_discount * self.operators.row_dots(
                 child.beliefs, child.states, self.suffix_tables[remaining]
             )
             firsts = np.flatnonzero(np.r_[True, child.states[1:] != child.states[:-1]])
             block_states = child.states[firsts]
-            most_upper[block_states] = np.maximum(most_upper[block_states], np.maximum.reduceat(upper, firsts))
+            block_most = np.maximum.reduceat(upper, firsts)
+            most_upper[block_states] = np.maximum(most_upper[block_states], block_most)
             limit = threshold[child.states]
-            keep = (upper - limit > self.slack) | (lower >= limit) | (child.codes == prefix_codes[child.states])
+            keep = upper - limit > self.slack
+            keep |= lower >= limit
+            keep |= child.codes == prefix_codes[child.states]
             parts.append(self._selected(child, keep))
             uppers.append(upper[keep])
             lowers.append(lower[keep])
         upper, lower = np.concatenate(uppers), np.concatenate(lowers)
-        states, codes = np.concatenate([part.states for part in parts]), np.concatenate([part.codes for part in parts])
+        states = np.concatenate([part.states for part in parts])
+        codes = np.concatenate([part.codes for part in parts])
         best_lower, witnesses = group_best(lower, group_starts(states, model.num_states), states)
         keep = upper - best_lower[states] > self.slack
         keep[witnesses] = True
@@ -372,12 +401,16 @@ class PrefixSearch:
                     yield block
                 else:
                     yield PrefixRows(
-                        block.states[rows], block.codes[rows], self.operators.select(block.beliefs, rows), block.rewards[rows]
+                        block.states[rows],
+                        block.codes[rows],
+                        self.operators.select(block.beliefs, rows),
+                        block.rewards[rows],
                     )
             del block
 
     def _selected(self, rows: PrefixRows, keep: np.ndarray) -> PrefixRows:
-        return PrefixRows(rows.states[keep], rows.codes[keep], self.operators.select(rows.beliefs, keep), rows.rewards[keep])
+        beliefs = self.operators.select(rows.beliefs, keep)
+        return PrefixRows(rows.states[keep], rows.codes[keep], beliefs, rows.rewards[keep])
 
     def _joined(self, parts: List[PrefixRows]) -> PrefixRows:
         if len(parts) == 1:
@@ -404,10 +437,12 @@ class PrefixSearch:
         columns = np.argmax(completion_values, axis=1)
         every_row = np.arange(rows.states.shape[0])
         row_values = rows.rewards + model.discount**depth * completion_values[every_row, columns]
-        best_values, best_rows = group_best(row_values, group_starts(rows.states, model.num_states), rows.states)
+        first_rows = group_starts(rows.states, model.num_states)
+        best_values, best_rows = group_best(row_values, first_rows, rows.states)
         best_codes = rows.codes[best_rows] * width + columns[best_rows]
         plan_rows = np.flatnonzero(rows.codes == plan_codes[rows.states] // width)
-        plan_q_values = rows.rewards[plan_rows] + model.discount**depth * completion_values[plan_rows, plan_codes % width]
+        plan_completions = completion_values[plan_rows, plan_codes % width]
+        plan_q_values = rows.rewards[plan_rows] + model.discount**depth * plan_completions
         other_plans = np.flatnonzero(plan_codes != best_codes)
         kept_states = np.concatenate([np.arange(model.num_states), other_plans])
         order = np.argsort(kept_states, kind="stable")
@@ -417,7 +452,8 @@ class PrefixSearch:
             np.concatenate([best_values, plan_q_values[other_plans]])[order],
             model.kappa,
         )
-        levels.append(self._statistics(model.kappa, completion_values.size, kept.states, started, 0.0))
+        scored = completion_values.size
+        levels.append(self._statistics(model.kappa, scored, kept.states, started, 0.0))
         return PrefixSearchResult(
             best_values=best_values,
             best_plans=decode_sequences(best_codes, model.kappa, model.num_actions),

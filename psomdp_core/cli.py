@@ -61,7 +61,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f"{PROGRAM}: error: {' '.join(describe_error(error).split())}", file=sys.stderr)
         return EXIT_ERROR
     except MemoryError:
-        print(f"{PROGRAM}: error: out of memory while solving; try a smaller map or kappa", file=sys.stderr)
+        message = "out of memory while solving; try a smaller map or kappa"
+        print(f"{PROGRAM}: error: {message}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print(f"{PROGRAM}: interrupted", file=sys.stderr)
@@ -87,7 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     problem.add_argument("--discount", type=float, help="discount factor γ in [0, 1) (overrides the file)")
     problem.add_argument("--method", choices=sorted(SOLVERS), default="bnb", help="solver for U* (default: bnb)")
     problem.add_argument(
-        "--quiet", action="store_true", help="no progress lines on stderr (shown once a solve takes over 1 s)"
+        "--quiet",
+        action="store_true",
+        help="no progress lines on stderr (shown once a solve takes over 1 s)",
     )
     kappa = OneLineArgumentParser(add_help=False)
     kappa.add_argument("--kappa", type=int, help="check-in period κ (overrides the file)")
@@ -206,7 +209,8 @@ def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
     """(U* Solution, seconds) from the solver named ``method``; progress on stderr once
     the solve has run for a second, unless ``quiet``."""
     started = time.perf_counter()
-    solution: Solution = solve(SOLVERS[method](), model, progress=None if quiet else DelayedLog(sys.stderr))
+    progress = None if quiet else DelayedLog(sys.stderr)
+    solution: Solution = solve(SOLVERS[method](), model, progress=progress)
     return solution, time.perf_counter() - started
 
 

@@ -45,7 +45,8 @@ def expand_rows(
     (state, prefix code · A + a), the codes of the extended prefixes.
     """
     operators = belief_operators(model)
-    next_rewards = rewards[:, None] + model.discount**depth * operators.expected(beliefs, model.rewards)
+    step_rewards = operators.expected(beliefs, model.rewards)
+    next_rewards = rewards[:, None] + model.discount**depth * step_rewards
     return operators.expand(beliefs), next_rewards.ravel()
 
 

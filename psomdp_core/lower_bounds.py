@@ -14,11 +14,11 @@ from .validation import validated_count
 def restricted_suffix_lower_bound(
     model: PSOMDP, suffix: Sequence[int], solver: NaiveSolver = NaiveSolver()
 ) -> Solution:
-    """Eq. lowerbound:qvalue: the PSO-MDP restricted to sequences ending in ``suffix``.
+    """Section IV, Eq. (21) [lowerbound:qvalue]: the PSO-MDP restricted to sequences ending in ``suffix``.
 
     Only the prefix of length τ = κ − |suffix| is free. Its values are feasible, hence
-    ``≤ U*`` (Lemma lb:states), and its Q-values bound the Q-values of every sequence
-    sharing the prefix from below (Theorem lb:ext).
+    ``≤ U*`` (Lemma 7 [lemma:lb:states]), and its Q-values bound the Q-values of every sequence
+    sharing the prefix from below (Theorem 6 [thm:lb:ext]).
     """
     suffix = tuple(suffix)
     if len(suffix) >= model.kappa:

@@ -103,7 +103,8 @@ class PSOMDP:
         """A hash of T, R and γ (not κ): the identity of the planning problem."""
         digest = hashlib.sha256()
         digest.update(np.asarray([self.num_states, self.num_actions], dtype=np.int64).tobytes())
-        for matrix in self.transitions:  # the bytes of the dense (A, S, S) array, a block at a time
+        # The bytes of the dense (A, S, S) array, a block of rows at a time.
+        for matrix in self.transitions:
             for start in range(0, self.num_states, FINGERPRINT_BLOCK_ROWS):
                 digest.update(matrix[start : start + FINGERPRINT_BLOCK_ROWS].toarray().tobytes())
         digest.update(np.ascontiguousarray(self.rewards, dtype=np.float64).tobytes())

@@ -50,7 +50,8 @@ def belief_operators(model: PSOMDP) -> 'BeliefOperators':
     """The operators of ``model`` (built once per model)."""
     operators = _CACHE.get(model)
     if operators is None:
-        operators = DenseOperators(model) if model.num_states <= DENSE_STATE_LIMIT else SparseOperators(model)
+        dense = model.num_states <= DENSE_STATE_LIMIT
+        operators = DenseOperators(model) if dense else SparseOperators(model)
         _CACHE[model] = operators
     return operators
 
@@ -108,7 +109,8 @@ class BeliefOperators:
         """(S, A, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for values (S, m), or (S, A)
         for values (S,) — one product."""
         successors = np.asarray(self._by_state @ values)
-        return successors.reshape((self.model.num_states, self.model.num_actions) + values.shape[1:])
+        shape = (self.model.num_states, self.model.num_actions) + values.shape[1:]
+        return successors.reshape(shape)
 
     def action_successor_values(self, action: int, values: np.ndarray) -> np.ndarray:
         """``T_action @ values``: expected ``values`` (S, m) one ``action`` later."""
@@ -117,9 +119,12 @@ class BeliefOperators:
     def policy_transitions(self, choices: np.ndarray) -> Beliefs:
         """Row s: ``P(· | s, choices[s])``."""
         states = np.arange(self.model.num_states)
-        return self._by_state[states * self.model.num_actions + np.asarray(choices, dtype=np.int64)]
+        choices = np.asarray(choices, dtype=np.int64)
+        return self._by_state[states * self.model.num_actions + choices]
 
-    def policy_values(self, beliefs: Beliefs, rewards: np.ndarray, step_discount: float) -> np.ndarray:
+    def policy_values(
+        self, beliefs: Beliefs, rewards: np.ndarray, step_discount: float
+    ) -> np.ndarray:
         """Solve ``V = r + γ^L P V`` exactly for a policy whose row s of ``P`` is
         ``beliefs[s]``: one (S, S) linear system."""
         raise NotImplementedError
@@ -186,11 +191,15 @@ class DenseOperators(BeliefOperators):
     def expand(self, beliefs: np.ndarray) -> np.ndarray:
         return (beliefs @ self._every_action).reshape(-1, self.model.num_states)
 
-    def policy_values(self, beliefs: np.ndarray, rewards: np.ndarray, step_discount: float) -> np.ndarray:
+    def policy_values(
+        self, beliefs: np.ndarray, rewards: np.ndarray, step_discount: float
+    ) -> np.ndarray:
         system = np.eye(beliefs.shape[0]) - step_discount * beliefs
         return np.linalg.solve(system, rewards)
 
-    def suffix_value_tables(self, plans: np.ndarray, completions: List[np.ndarray]) -> Dict[int, np.ndarray]:
+    def suffix_value_tables(
+        self, plans: np.ndarray, completions: List[np.ndarray]
+    ) -> Dict[int, np.ndarray]:
         model = self.model
         kappa, num_actions = model.kappa, model.num_actions
         starts = np.arange(model.num_states)
@@ -202,8 +211,10 @@ class DenseOperators(BeliefOperators):
                 continue
             actions = plans[:, kappa - remaining]
             # successors[i, a, s] = Σ_{s2} P(s2 | s, a) · previous[i, s2]
-            successors = (tables[remaining - 1] @ self._by_action.T).reshape(model.num_states, num_actions, -1)
-            tables[remaining] = model.rewards.T[actions] + model.discount * successors[starts, actions]
+            successors = tables[remaining - 1] @ self._by_action.T
+            successors = successors.reshape(model.num_states, num_actions, -1)
+            expected = successors[starts, actions]
+            tables[remaining] = model.rewards.T[actions] + model.discount * expected
         del tables[0]
         return tables
 
@@ -230,8 +241,8 @@ class SparseOperators(BeliefOperators):
         # a·S + s is P(· | s, a)) for one action per row; its state-major order for values.
         self._every_action = sp.hstack(model.transitions, format='csr')
         self._by_action = sp.vstack(model.transitions, format='csr')
-        state_major = (np.arange(num_actions)[None, :] * num_states + np.arange(num_states)[:, None]).ravel()
-        self._by_state = self._by_action[state_major]
+        state_major = np.arange(num_actions)[None, :] * num_states + np.arange(num_states)[:, None]
+        self._by_state = self._by_action[state_major.ravel()]
         self._one_step = _pattern(sum(model.transitions))
         self._support = {}
 
@@ -253,9 +264,11 @@ class SparseOperators(BeliefOperators):
         # Column s of row i moves to column actions[i]·S + s: one product with the
         # action-major stack then applies each row's own action.
         num_states = self.model.num_states
-        shifted_columns = beliefs.indices + num_states * np.asarray(actions, dtype=np.int64)[_entry_rows(beliefs)]
+        actions = np.asarray(actions, dtype=np.int64)
+        shifted_columns = beliefs.indices + num_states * actions[_entry_rows(beliefs)]
         shifted = sp.csr_matrix(
-            (beliefs.data, shifted_columns, beliefs.indptr), shape=(beliefs.shape[0], self.model.num_actions * num_states)
+            (beliefs.data, shifted_columns, beliefs.indptr),
+            shape=(beliefs.shape[0], self.model.num_actions * num_states),
         )
         return shifted @ self._by_action
 
@@ -267,7 +280,9 @@ class SparseOperators(BeliefOperators):
         order = (np.arange(num_actions)[None, :] * count + np.arange(count)[:, None]).ravel()
         return stacked[order]
 
-    def policy_values(self, beliefs: sp.csr_matrix, rewards: np.ndarray, step_discount: float) -> np.ndarray:
+    def policy_values(
+        self, beliefs: sp.csr_matrix, rewards: np.ndarray, step_discount: float
+    ) -> np.ndarray:
         system = (sp.identity(beliefs.shape[0], format='csc') - step_discount * beliefs).tocsc()
         return spla.splu(system).solve(np.asarray(rewards, dtype=np.float64))
 
@@ -281,7 +296,9 @@ class SparseOperators(BeliefOperators):
             )
         return self._support[steps]
 
-    def suffix_value_tables(self, plans: np.ndarray, completions: List[np.ndarray]) -> Dict[int, sp.csr_matrix]:
+    def suffix_value_tables(
+        self, plans: np.ndarray, completions: List[np.ndarray]
+    ) -> Dict[int, sp.csr_matrix]:
         model = self.model
         kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
         codes = encode_sequences(plans, num_actions)
@@ -305,10 +322,13 @@ class SparseOperators(BeliefOperators):
                 weights = stacked.data[entries] * previous
                 expected = np.bincount(owners, weights, minlength=stacked_rows.shape[0])
                 values = model.rewards[columns, actions] + model.discount * expected
-            tables[remaining] = sp.csr_matrix((values, pattern.indices, pattern.indptr), shape=pattern.shape)
+            stored = (values, pattern.indices, pattern.indptr)
+            tables[remaining] = sp.csr_matrix(stored, shape=pattern.shape)
         return tables
 
-    def row_dots(self, beliefs: sp.csr_matrix, states: np.ndarray, table: sp.csr_matrix) -> np.ndarray:
+    def row_dots(
+        self, beliefs: sp.csr_matrix, states: np.ndarray, table: sp.csr_matrix
+    ) -> np.ndarray:
         return np.asarray(beliefs.multiply(table[states]).sum(axis=1)).ravel()
 
     def row_bytes(self, steps: int) -> float:

@@ -64,7 +64,8 @@ def load_or_solve(
                 raise
             rejected = str(error)
     started = time.perf_counter()
-    solution = solve(solver if solver is not None else BranchAndBoundSolver(), model, progress=progress)
+    solver = solver if solver is not None else BranchAndBoundSolver()
+    solution = solve(solver, model, progress=progress)
     policy = policy_from_solution(model, solution, cells)
     seconds = time.perf_counter() - started
     write_error = None

@@ -40,7 +40,10 @@ class ProgressReport:
                 f'{self.solver}: round {self.round}, prefix length {self.prefix_length}: '
                 f'{self.survivors} surviving prefixes ({self.seconds:.1f} s)'
             )
-        return f'{self.solver}: round {self.round} done, {self.improving} states improved ({self.seconds:.1f} s)'
+        return (
+            f'{self.solver}: round {self.round} done, {self.improving} states improved '
+            f'({self.seconds:.1f} s)'
+        )
 
 
 ProgressCallback = Callable[[ProgressReport], None]

@@ -112,13 +112,15 @@ class AtomicActions:
         """Exact value of the stationary policy ``choices``."""
         operators = belief_operators(self.model)
         rewards = self.model.rewards[np.arange(self.model.num_states), choices]
-        return operators.policy_values(operators.policy_transitions(choices), rewards, self.step_discount)
+        transitions = operators.policy_transitions(choices)
+        return operators.policy_values(transitions, rewards, self.step_discount)
 
     prefix_length = 1
 
     def all_backups(self, values: np.ndarray) -> np.ndarray:
         """(S, A): ``R(s, a) + γ Σ T(s2 | s, a) V(s2)``."""
-        return self.model.rewards + self.step_discount * belief_operators(self.model).successor_values(values)
+        successors = belief_operators(self.model).successor_values(values)
+        return self.model.rewards + self.step_discount * successors
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Per state, the best one-step backup and its action."""
@@ -139,7 +141,9 @@ def group_starts(groups: np.ndarray, num_groups: int) -> np.ndarray:
     return np.searchsorted(groups, np.arange(num_groups))
 
 
-def group_best(values: np.ndarray, first_rows: np.ndarray, groups: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+def group_best(
+    values: np.ndarray, first_rows: np.ndarray, groups: np.ndarray
+) -> Tuple[np.ndarray, np.ndarray]:
     """For rows sorted into contiguous, non-empty groups starting at ``first_rows``
     (:func:`group_starts`): each group's maximum and the first row attaining it."""
     maxima = np.maximum.reduceat(values, first_rows)
@@ -151,7 +155,8 @@ def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
     """Exact values of playing ``plans[s]`` (S, L) after every check-in in s, with check-ins
     every L steps: the linear solve of ``V = R^{L,γ} + γ^L T^L V`` (Eq. (4) for fixed plans)."""
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), plans)
-    return belief_operators(model).policy_values(beliefs, rewards, model.discount ** plans.shape[1])
+    step_discount = model.discount ** plans.shape[1]
+    return belief_operators(model).policy_values(beliefs, rewards, step_discount)
 
 
 def policy_iteration(
@@ -167,8 +172,8 @@ def policy_iteration(
     A state switches only when its best backup beats its current value by more than
     ``tolerance · (1 − γ^L)``, and never by less than the round-off of the values (64 ulps),
     which rules out cycling on ties and round-off whatever the tolerance. On exit
-    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. (4)), and that
-    right-hand side is the reported error bound. ``progress`` gets a report named ``name``
+    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. (4)), and
+    that right-hand side is the reported error bound. ``progress`` gets a report named ``name``
     at the end of every round.
     """
     started = time.perf_counter()
@@ -181,7 +186,8 @@ def policy_iteration(
         improving = backups > values + max(tolerance * (1.0 - contraction), rounding)
         if progress is not None:
             seconds = time.perf_counter() - started
-            progress(ProgressReport(name, ROUND_END, iteration, seconds, improving=int(improving.sum())))
+            improved = int(improving.sum())
+            progress(ProgressReport(name, ROUND_END, iteration, seconds, improving=improved))
         if not improving.any():
             break
         choices[improving] = best[improving]
@@ -237,14 +243,17 @@ def solve_sequence_family(
     check_codable(model.num_actions, family.prefix_length)
     check_memory(
         required_memory_bytes(model, family.prefix_length, solver.keep_q_values),
-        f"solving all {model.num_actions}^{family.prefix_length} sequences on {model.num_states} states",
+        f"solving all {model.num_actions}^{family.prefix_length} sequences"
+        f" on {model.num_states} states",
     )
     start = np.zeros(model.num_states)
     if solver.algorithm == "policy_iteration":
         for _ in range(solver.warm_start_sweeps):
             start, _ = family.improve(start)
         _, initial_choices = family.improve(start)
-        solved = policy_iteration(family, initial_choices, solver.tolerance, progress=progress, name=name)
+        solved = policy_iteration(
+            family, initial_choices, solver.tolerance, progress=progress, name=name
+        )
     else:
         solved = value_iteration(family, start, solver.tolerance)
     states = np.arange(model.num_states)

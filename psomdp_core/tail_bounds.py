@@ -27,7 +27,11 @@ def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarra
 
 
 def tail_upper_bounds(
-    model: PSOMDP, terminal_upper: np.ndarray, horizon: int, lookahead: int, exact: Optional[List[np.ndarray]] = None
+    model: PSOMDP,
+    terminal_upper: np.ndarray,
+    horizon: int,
+    lookahead: int,
+    exact: Optional[List[np.ndarray]] = None,
 ) -> np.ndarray:
     """(horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
 
@@ -42,12 +46,17 @@ def tail_upper_bounds(
     if exact is None:
         exact = open_loop_backups(model, min(lookahead, horizon), terminal_upper)
     if len(exact) != min(lookahead, horizon):
-        raise ValueError(f"exact must hold min(lookahead, horizon) = {min(lookahead, horizon)} rows, got {len(exact)}")
+        raise ValueError(
+            f"exact must hold min(lookahead, horizon) = {min(lookahead, horizon)} rows, "
+            f"got {len(exact)}"
+        )
     bounds[1 : len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
     passes = {}
     for remaining in range(lookahead + 1, horizon + 1):
         for start in range(remaining - lookahead, remaining):
             if start not in passes:
-                passes[start] = open_loop_backups(model, min(lookahead, horizon - start), bounds[start])
-        bounds[remaining] = np.min([passes[remaining - j][j - 1] for j in range(1, lookahead + 1)], axis=0)
+                length = min(lookahead, horizon - start)
+                passes[start] = open_loop_backups(model, length, bounds[start])
+        options = [passes[remaining - j][j - 1] for j in range(1, lookahead + 1)]
+        bounds[remaining] = np.min(options, axis=0)
     return bounds

@@ -1,7 +1,7 @@
 """Upper bounds from extra check-ins (Section III).
 
 Every function here solves a relaxation in which the agent learns its state more often
-than every κ steps; the values bound U* from above (Theorem 1, Eq. bounds:ub:qvalues:mod).
+than every κ steps; the values bound U* from above (Theorem 4, Eq. (17) [bounds:ub:qvalues:mod]).
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ from .validation import validated_count, validated_tolerance
 
 
 def extra_checkin_upper_bound(model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
-    """Eq. bounds:ub:qvalues:BL:S: check-ins every ``period`` = ℓ steps, ℓ a divisor of κ (B = {ℓ}).
+    """Eq. (20) [bounds:ub:qvalues:BL:S]: check-ins every ``period`` = ℓ steps, ℓ a divisor
+    of κ (B = {ℓ}).
 
     The relaxation is the composite-action MDP with |A|^ℓ actions; its values are ≥ U*.
     ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself.
@@ -63,7 +64,7 @@ def validated_checkin_times(kappa: int, checkin_times: Iterable[int]) -> Tuple[i
 def general_upper_bound(
     model: PSOMDP, checkin_times: Iterable[int], tolerance: float = 1e-9, max_iterations: int = 100000
 ) -> Solution:
-    """Eq. bounds:ub:qvalues:mod for any composable set B of extra check-in times.
+    """Eq. (17) [bounds:ub:qvalues:mod] for any composable set B of extra check-in times.
 
     ``Ū_m`` is the value with m steps left until the regular check-in (``Ū_κ`` at a regular
     check-in). An adversary picks, per action sequence, the extra check-in ``ℓ ∈ B`` that
@@ -139,7 +140,8 @@ def _adversarial_backup(model: PSOMDP, choices: list, bounds: dict) -> Tuple[np.
 
 
 def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) -> np.ndarray:
-    """Eq. ub:checkin:unannounced: ``U_{U,[τ]}(s)``, the value of learning the state s at offset τ."""
+    """Eq. (6) [ub:checkin:unannounced]: ``U_{U,[τ]}(s)``, the value of learning the state s
+    at offset τ."""
     _validated_offset(model, tau)
     return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
 
@@ -156,7 +158,8 @@ def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.
 
 
 def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:
-    """Eq. upperbound:announced:U: value of an extra check-in announced τ steps ahead (Lemmas 2–3).
+    """Eq. (12) [upperbound:announced:U]: value of an extra check-in announced τ steps ahead
+    (Lemmas 2–3).
 
     The agent chooses its first τ actions knowing the check-in will come:
     ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.

@@ -77,7 +77,9 @@ class RoverPlanner(Node):
     def _policy(self, path: Path, resolve_on_mismatch: bool):
         try:
             progress = per_round(self.get_logger().info)  # one log line per policy-iteration round
-            cached = load_or_solve(self.grid.model, path, self.grid.cells, resolve_on_mismatch, progress=progress)
+            cached = load_or_solve(
+                self.grid.model, path, self.grid.cells, resolve_on_mismatch, progress=progress
+            )
         except PolicyMismatchError as error:
             raise StartupError(f"policy_file: {error} (set resolve_on_mismatch:=true to re-solve)") from None
         except OSError as error:

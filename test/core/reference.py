@@ -407,7 +407,8 @@ def assert_exact_plan_values(model, solution, states: Sequence[int]) -> None:
     T, R, gamma, kappa = model_arrays(model)
     exact = evaluate_plans(model, solution.plans)
     margin = REFERENCE_ERROR * value_scale(exact)
-    np.testing.assert_allclose(solution.values, exact, rtol=0.0, atol=margin + solution.error_bound)
+    tolerance = margin + solution.error_bound
+    np.testing.assert_allclose(solution.values, exact, rtol=0.0, atol=tolerance)
     best = sequence_backups(T, R, gamma, kappa, exact)[np.asarray(states)].max(axis=1)
     allowed = (1.0 - gamma**kappa) * solution.error_bound + margin
     assert np.all(best <= exact[states] + allowed), (best - exact[states]).max()

@@ -169,16 +169,17 @@ def write_random_grid_map(path: Path, size: int, seed: int, kappa: int) -> Path:
     return path
 
 
-def write_local_sparse_archive(path: Path, num_states: int, num_actions: int, kappa: int, seed: int) -> Path:
+def write_local_sparse_archive(
+    path: Path, num_states: int, num_actions: int, kappa: int, seed: int
+) -> Path:
     """A random model archive (.npz, dense T): states on a ring, each (state, action) with up
     to three successors at most two steps around it, so beliefs stay local."""
     rng = np.random.default_rng(seed)
     transitions = np.zeros((num_actions, num_states, num_states))
     for action in range(num_actions):
         for offset in rng.integers(-2, 3, size=3):
-            transitions[action, np.arange(num_states), (np.arange(num_states) + offset) % num_states] += rng.random(
-                num_states
-            ) + 0.1
+            successors = (np.arange(num_states) + offset) % num_states
+            transitions[action, np.arange(num_states), successors] += rng.random(num_states) + 0.1
     transitions /= transitions.sum(axis=2, keepdims=True)
     rewards = rng.normal(size=(num_states, num_actions))
     np.savez(path, T=transitions, R=rewards, kappa=kappa, discount=0.9)

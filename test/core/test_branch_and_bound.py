@@ -277,15 +277,19 @@ def test_sparse_grid_map_is_exact(tmp_path, kappa):
     check_levels(world.model, solution.levels)
 
 
-def test_sparse_model_archive_is_exact(tmp_path):
-    problem = load_problem(write_local_sparse_archive(tmp_path / "model.npz", 300, 3, kappa=6, seed=2))
+@pytest.mark.parametrize("solver, kappa", [(BranchAndBoundSolver(), 6), (NaiveSolver(), 4)])
+def test_sparse_model_archive_is_exact(tmp_path, solver, kappa):
+    """Both solvers on a .npz model (the naive one is the baseline of this file too)."""
+    archive = write_local_sparse_archive(tmp_path / "model.npz", 300, 3, kappa=kappa, seed=2)
+    problem = load_problem(archive)
     assert isinstance(belief_operators(problem.model), SparseOperators)
-    solution = solve(BranchAndBoundSolver(), problem.model)
+    solution = solve(solver, problem.model)
     sampled = np.random.default_rng(0).choice(problem.model.num_states, size=40, replace=False)
     ref.assert_exact_plan_values(problem.model, solution, sampled)
 
 
 def test_a_search_that_cannot_fit_in_memory_is_refused_before_it_starts():
     model = large_sparse_model(num_actions=8, kappa=12)
-    with pytest.raises(ValueError, match=r"branch and bound on 300 states with kappa 12 needs about .* GiB"):
+    refusal = r"branch and bound on 300 states with kappa 12 needs about .* GiB"
+    with pytest.raises(ValueError, match=refusal):
         solve(BranchAndBoundSolver(lookahead=12), model)

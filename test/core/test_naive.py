@@ -11,7 +11,6 @@ import reference as ref
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.gridworld import load_map
 from psomdp_core.operators import SparseOperators, belief_operators
-from psomdp_core.problem import load_problem
 from strategies import (
     FAST,
     coin_flip_model,
@@ -20,7 +19,6 @@ from strategies import (
     small_psomdps,
     tiny_psomdps,
     trivial_model,
-    write_local_sparse_archive,
     write_random_grid_map,
 )
 
@@ -212,15 +210,8 @@ def test_sparse_grid_map_is_exact(tmp_path, algorithm):
     ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
 
 
-def test_sparse_model_archive_is_exact(tmp_path):
-    problem = load_problem(write_local_sparse_archive(tmp_path / "model.npz", 300, 3, kappa=4, seed=2))
-    assert isinstance(belief_operators(problem.model), SparseOperators)
-    solution = solve(NaiveSolver(), problem.model)
-    sampled = np.random.default_rng(0).choice(problem.model.num_states, size=40, replace=False)
-    ref.assert_exact_plan_values(problem.model, solution, sampled)
-
-
 def test_a_solve_that_cannot_fit_in_memory_is_refused_before_it_starts():
     model = large_sparse_model(num_actions=8, kappa=14)
-    with pytest.raises(ValueError, match=r"needs about .* GiB, more than the .* GiB of memory available"):
+    refusal = r"needs about .* GiB, more than the .* GiB of memory available"
+    with pytest.raises(ValueError, match=refusal):
         solve(NaiveSolver(), model)

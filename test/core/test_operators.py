@@ -28,12 +28,13 @@ def check_every_action_products(model: PSOMDP, operators, rng: np.random.Generat
     for action in range(model.num_actions):
         np.testing.assert_allclose(expanded[:, action], rows @ T[action], atol=ATOL)
         np.testing.assert_allclose(successor_columns[:, action], T[action] @ columns, atol=ATOL)
-        np.testing.assert_allclose(successor_vector[:, action], T[action] @ columns[:, 0], atol=ATOL)
-        np.testing.assert_allclose(operators.action_successor_values(action, columns), T[action] @ columns, atol=ATOL)
+        vector = T[action] @ columns[:, 0]
+        np.testing.assert_allclose(successor_vector[:, action], vector, atol=ATOL)
+        by_action = operators.action_successor_values(action, columns)
+        np.testing.assert_allclose(by_action, T[action] @ columns, atol=ATOL)
     np.testing.assert_allclose(stepped, np.einsum('ns,nst->nt', rows, T[actions]), atol=ATOL)
-    np.testing.assert_allclose(
-        operators.step_rewards(beliefs, actions), np.einsum('ns,ns->n', rows, model.rewards.T[actions]), atol=ATOL
-    )
+    expected_rewards = np.einsum('ns,ns->n', rows, model.rewards.T[actions])
+    np.testing.assert_allclose(operators.step_rewards(beliefs, actions), expected_rewards, atol=ATOL)
 
 
 def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator) -> None:
@@ -46,7 +47,8 @@ def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator
     completions = [values.reshape(-1, 1)]
     for length in range(1, min(2, kappa - 1) + 1):
         suffixes = decode_sequences(np.arange(num_actions**length), length, num_actions)
-        completions.append(np.stack([suffix_value(T, model, suffix, values) for suffix in suffixes], axis=1))
+        backups = [suffix_value(T, model, suffix, values) for suffix in suffixes]
+        completions.append(np.stack(backups, axis=1))
     tables = operators.suffix_value_tables(plans, completions)
     assert sorted(tables) == list(range(1, kappa))
     states = np.arange(model.num_states)
@@ -55,12 +57,15 @@ def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator
         for state in rng.choice(model.num_states, size=min(6, model.num_states), replace=False):
             expected = suffix_value(T, model, plans[state, kappa - remaining :], values)
             belief = rng.random(model.num_states) * reach[state]
-            beliefs = belief[None] if isinstance(operators, DenseOperators) else sp.csr_matrix(belief[None])
+            dense = isinstance(operators, DenseOperators)
+            beliefs = belief[None] if dense else sp.csr_matrix(belief[None])
             dot = operators.row_dots(beliefs, states[[state]], table)
             np.testing.assert_allclose(dot, [belief @ expected], atol=1e-9)
 
 
-def suffix_value(T: np.ndarray, model: PSOMDP, suffix: np.ndarray, values: np.ndarray) -> np.ndarray:
+def suffix_value(
+    T: np.ndarray, model: PSOMDP, suffix: np.ndarray, values: np.ndarray
+) -> np.ndarray:
     """``R^{m,γ}(s', u) + γ^m T^m(·, u, s') V`` for every s', backwards over ``suffix``."""
     result = values
     for action in suffix[::-1]:

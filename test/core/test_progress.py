@@ -23,9 +23,11 @@ def test_branch_and_bound_reports_every_level_and_every_round():
     rounds = [report for report in reports if report.stage == ROUND_END]
     assert [report.round for report in rounds] == list(range(1, solution.iterations + 1))
     assert rounds[-1].improving == 0 and all(report.improving > 0 for report in rounds[:-1])
-    last_levels = [report for report in reports if report.stage == LEVEL and report.round == solution.iterations]
+    last_round = solution.iterations
+    last_levels = [r for r in reports if r.stage == LEVEL and r.round == last_round]
     searched = solution.levels[:-1]  # the last level, κ, is scored at once and not reported
-    assert [report.prefix_length for report in last_levels] == [level.prefix_length for level in searched]
+    lengths = [level.prefix_length for level in searched]
+    assert [report.prefix_length for report in last_levels] == lengths
     assert [report.survivors for report in last_levels] == [level.survivors for level in searched]
     seconds = [report.seconds for report in reports]
     assert seconds == sorted(seconds)
@@ -40,14 +42,18 @@ def test_naive_policy_iteration_reports_every_round():
 
 def test_per_round_logs_one_line_per_round():
     lines = []
-    solution = solve(BranchAndBoundSolver(), map_model("rover_6x11", kappa=8), progress=per_round(lines.append))
+    model = map_model("rover_6x11", kappa=8)
+    solution = solve(BranchAndBoundSolver(), model, progress=per_round(lines.append))
     assert len(lines) == solution.iterations
-    assert lines[-1].startswith(f"branch and bound: round {solution.iterations} done, 0 states improved")
+    last = f"branch and bound: round {solution.iterations} done, 0 states improved"
+    assert lines[-1].startswith(last)
 
 
 @pytest.mark.parametrize("delay, printed", [(0.0, True), (3600.0, False)])
 def test_delayed_log_prints_only_after_its_delay(delay, printed):
     stream = io.StringIO()
-    solve(BranchAndBoundSolver(), map_model("rover_4x7", kappa=4), progress=DelayedLog(stream, delay))
+    model = map_model("rover_4x7", kappa=4)
+    solve(BranchAndBoundSolver(), model, progress=DelayedLog(stream, delay))
     assert bool(stream.getvalue()) == printed
-    assert all(line.startswith("branch and bound: round ") for line in stream.getvalue().splitlines())
+    lines = stream.getvalue().splitlines()
+    assert all(line.startswith("branch and bound: round ") for line in lines)

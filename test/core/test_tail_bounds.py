@@ -12,6 +12,7 @@ from psomdp_core.tail_bounds import tail_upper_bounds
 
 def test_tail_bounds_refuse_a_wrong_number_of_exact_rows():
     swap = np.array([[0.0, 1.0], [1.0, 0.0]])
-    model = PSOMDP([sp.csr_matrix(swap), sp.identity(2, format='csr')], np.zeros((2, 2)), kappa=2, discount=0.9)
+    transitions = [sp.csr_matrix(swap), sp.identity(2, format='csr')]
+    model = PSOMDP(transitions, np.zeros((2, 2)), kappa=2, discount=0.9)
     with pytest.raises(ValueError, match='exact must hold min'):
         tail_upper_bounds(model, np.zeros(2), horizon=3, lookahead=2, exact=[np.zeros(2)])
