@@ -62,13 +62,15 @@ from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
 from .validation import validated_count, validated_tolerance
 
-ENUMERATION_LIMIT = 1 << 16
-"""Most (row, completion) Q-values a search scores in one product at its last level, unless a
-single step remains (then there are as many as the rows the next level would have had)."""
+ENUMERATION_LIMIT = 1 << 25
+"""Most (row, completion) Q-values a search scores in one product at its last level (256 MiB
+of float64), unless a single step remains (then there are as many as the rows the next level
+would have had). Scoring completions at once is much cheaper than walking the last levels:
+raising the limit from 2^16 to 2^25 took a 50×50 map at κ = 8 from 7.3 s to 1.8 s."""
 LEVEL_BLOCK_BYTES = 1 << 26
 """Belief rows a level expands at once, in bytes of the expanded rows."""
 SOLVER_NAME = "branch and bound"
-SEED_ROUNDS = 10
+SEED_ROUNDS = 1
 
 
 @dataclass(frozen=True)
@@ -163,14 +165,16 @@ def _level_reporter(
 def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
     """Memory a search needs at least: the (S, A^m) completion tables for m ≤ ``lookahead``
     (twice, while they are built), the κ − 1 suffix-value tables on the belief supports, and
-    one level of one row per state and action, three copies (expanded, scored, kept)."""
+    one level of one row per state and action, three copies (expanded, scored, kept), and
+    the Q-values of the completions scored at once."""
     operators = belief_operators(model)
     num_states, num_actions, kappa = model.num_states, model.num_actions, model.kappa
     row_bytes = operators.row_bytes(kappa)
     tables = 2 * 8.0 * num_states * sum(num_actions**length for length in range(lookahead + 1))
     suffix_tables = (kappa - 1) * num_states * row_bytes * 4.0 / 3.0
     level = 3 * num_states * num_actions * row_bytes
-    return tables + suffix_tables + level
+    enumeration = 8.0 * min(ENUMERATION_LIMIT, num_states * num_actions**kappa)
+    return tables + suffix_tables + level + enumeration
 
 
 def seed_plans(
@@ -179,11 +183,11 @@ def seed_plans(
     """The first plans and their exact values: :func:`rollout_plans` from the fully
     observable values, then policy iteration whose improvement step is a rollout from the
     current values — a state switches to its rollout plan where that plan's Q-value beats
-    its value by more than ``slack(model, values)`` — for at most ``SEED_ROUNDS`` rounds.
+    its value by more than ``slack(model, values)`` — for ``SEED_ROUNDS`` rounds.
 
     A rollout costs about one level of a search, so the searches start from plans that
-    are much closer to optimal and fewer of them are needed (4 instead of 5 on a 50×50
-    map at κ = 8, with a cheaper first one).
+    are much closer to optimal and fewer of them are needed (4 instead of 6 on a 50×50 map
+    at κ = 6; more seed rounds found no fewer searches there).
     """
     plans = rollout_plans(model, fully_observable_values(model), lookahead)
     values = evaluate_plans(model, plans)
@@ -202,13 +206,16 @@ def seed_plans(
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:
     """U* of the fully observable MDP (a check-in after every step, Section III-C), solved
-    exactly by policy iteration from the greedy policy of the rewards.
+    exactly by policy iteration from the greedy policy of ⌈1/(1 − γ)⌉ value-iteration
+    sweeps (which saves most of its rounds: 16 → 4 on the 6×11 map).
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
     """
     fully_observable = AtomicActions(model)
-    greedy = np.argmax(model.rewards, axis=1)
+    values = np.zeros(model.num_states)
+    for _ in range(int(np.ceil(1.0 / (1.0 - model.discount)))):
+        values, greedy = fully_observable.improve(values)
     return policy_iteration(fully_observable, greedy, tolerance=1e-6).values
 
 

@@ -6,6 +6,9 @@ import os
 from pathlib import Path
 
 MEMINFO = Path('/proc/meminfo')
+UNCHECKED_BYTES = 256 * 2**20
+"""Estimates up to this size are not checked (reading the kernel's figures costs as much as a
+small solve)."""
 
 
 def physical_memory_bytes() -> int:
@@ -27,7 +30,9 @@ def available_memory_bytes() -> int:
 
 def check_memory(needed_bytes: float, what: str) -> None:
     """ValueError, one line naming the estimate and the limit, unless ``needed_bytes``
-    fits in the available memory."""
+    fits in the available memory (always, up to :data:`UNCHECKED_BYTES`)."""
+    if needed_bytes <= UNCHECKED_BYTES:
+        return
     available = available_memory_bytes()
     if needed_bytes > available:
         raise ValueError(

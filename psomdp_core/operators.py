@@ -244,7 +244,8 @@ class SparseOperators(BeliefOperators):
         state_major = np.arange(num_actions)[None, :] * num_states + np.arange(num_states)[:, None]
         self._by_state = self._by_action[state_major.ravel()]
         self._one_step = _pattern(sum(model.transitions))
-        self._support = {}
+        self._support: Dict[int, sp.csr_matrix] = {}
+        self._row_bytes: Dict[int, float] = {}
 
     def point_masses(self, states: np.ndarray) -> sp.csr_matrix:
         return _point_masses(np.asarray(states, dtype=np.int64), self.model.num_states)
@@ -332,7 +333,9 @@ class SparseOperators(BeliefOperators):
         return np.asarray(beliefs.multiply(table[states]).sum(axis=1)).ravel()
 
     def row_bytes(self, steps: int) -> float:
-        return 12.0 * average_support(self.model, steps) + 8.0
+        if steps not in self._row_bytes:
+            self._row_bytes[steps] = 12.0 * average_support(self.model, steps) + 8.0
+        return self._row_bytes[steps]
 
 
 def _point_masses(states: np.ndarray, num_states: int) -> sp.csr_matrix:
