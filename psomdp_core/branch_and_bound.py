@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Callable, Iterator, List, Optional, Tuple
 
 import numpy as np
@@ -71,6 +72,7 @@ LEVEL_BLOCK_BYTES = 1 << 26
 """Belief rows a level expands at once, in bytes of the expanded rows."""
 SOLVER_NAME = "branch and bound"
 SEED_ROUNDS = 1
+STABLE_SWEEPS = 10
 
 
 @dataclass(frozen=True)
@@ -206,16 +208,23 @@ def seed_plans(
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:
     """U* of the fully observable MDP (a check-in after every step, Section III-C), solved
-    exactly by policy iteration from the greedy policy of ⌈1/(1 − γ)⌉ value-iteration
-    sweeps (which saves most of its rounds: 16 → 4 on the 6×11 map).
+    exactly by policy iteration from the greedy policy of value-iteration sweeps: at least
+    ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
+    (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map,
+    53 → 1 on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
     """
     fully_observable = AtomicActions(model)
-    values = np.zeros(model.num_states)
-    for _ in range(int(np.ceil(1.0 / (1.0 - model.discount)))):
-        values, greedy = fully_observable.improve(values)
+    horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
+    values, greedy, unchanged = np.zeros(model.num_states), None, 0
+    for sweep in range(1, 10 * horizon + 1):
+        values, choices = fully_observable.improve(values)
+        unchanged = unchanged + 1 if greedy is not None and np.array_equal(choices, greedy) else 0
+        greedy = choices
+        if sweep >= horizon and unchanged >= STABLE_SWEEPS:
+            break
     return policy_iteration(fully_observable, greedy, tolerance=1e-6).values
 
 
@@ -271,14 +280,15 @@ class PrefixSearchResult:
 class PrefixSearch:
     """One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
-    Construction builds the bound tables: ``completions[m]``, the (S, A^m) backups ``G_m``
-    of V over every m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`);
-    ``checkin_bounds[m]``, the upper bound on the value of m remaining steps after an
-    extra check-in; ``suffix_tables[m]``, the value of the last m actions of each state's
-    plan. :meth:`run` searches levels until the surviving prefixes have at most
-    ``ENUMERATION_LIMIT`` completions in all and the rest of the period is no longer than
-    the lookahead, or until one step remains; those completions are then scored exactly at
-    once, ``R^τ + γ^τ T^τ G_{κ−τ}`` (the last level, κ, is always scored that way).
+    Construction builds ``completions[m]``, the (S, A^m) backups ``G_m`` of V over every
+    m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`). The bound tables are
+    built when a level is first pruned: ``checkin_bounds[m]``, the upper bound on the value
+    of m remaining steps after an extra check-in, and ``suffix_tables[m]``, the value of the
+    last m actions of each state's plan. :meth:`run` searches levels until the surviving
+    prefixes have at most ``ENUMERATION_LIMIT`` completions in all and the rest of the
+    period is no longer than the lookahead, or until one step remains; those completions
+    are then scored exactly at once, ``R^τ + γ^τ T^τ G_{κ−τ}`` (the last level, κ, is
+    always scored that way; with κ ≤ ``lookahead`` that can be from the check-in itself).
     """
 
     def __init__(
@@ -287,21 +297,28 @@ class PrefixSearch:
         self.model = model
         self.slack = slack
         self.operators = belief_operators(model)
-        kappa = model.kappa
+        self.plans, self.values, self.lookahead = plans, values, lookahead
         self.plan_codes = encode_sequences(plans, model.num_actions)
-        tabulated = backups_by_length(model, min(lookahead, kappa - 1), values)
+        tabulated = backups_by_length(model, min(lookahead, model.kappa), values)
         self.completions = [values.reshape(-1, 1), *tabulated]
-        exact = [table.max(axis=1) for table in self.completions[1:]]
-        self.checkin_bounds = tail_upper_bounds(model, values, kappa - 1, lookahead, exact)
-        self.suffix_tables = self.operators.suffix_value_tables(plans, self.completions)
-        self.rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
+
+    @cached_property
+    def checkin_bounds(self) -> np.ndarray:
+        """(κ, S): row m bounds the value of m remaining steps after an extra check-in."""
+        horizon = self.model.kappa - 1
+        exact = [table.max(axis=1) for table in self.completions[1 : min(self.lookahead, horizon) + 1]]
+        return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
+
+    @cached_property
+    def suffix_tables(self) -> dict:
+        """Per m = 1 … κ − 1: the value of the last m actions of each state's plan."""
+        return self.operators.suffix_value_tables(self.plans, self.completions)
 
     def run(
         self, on_level: Optional[Callable[[LevelStatistics], None]] = None
     ) -> PrefixSearchResult:
         """Search; ``on_level`` is called with the statistics of every searched level."""
-        model = self.model
-        kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
+        num_states = self.model.num_states
         levels: List[LevelStatistics] = []
         states = np.arange(num_states)
         start = PrefixRows(
@@ -312,24 +329,25 @@ class PrefixSearch:
         )
         blocks = [start]  # a level is held as blocks of rows, released one by one when extended
         threshold = np.full(num_states, -np.inf)
-        for depth in range(1, kappa + 1):
-            started = time.perf_counter()
-            remaining = kappa - depth
-            if remaining == 0:
-                blocks = [self._expand(self._joined(blocks), depth)]
-                break
+        depth, survivors, started = 0, num_states, time.perf_counter()
+        while not self._enumerable(depth, survivors):
+            depth += 1
             candidates, blocks, best_lower, gap = self._next_level(blocks, depth, threshold)
             threshold = best_lower - ROUNDING * (np.abs(best_lower) + 1.0)
-            survivors = np.concatenate([block.states for block in blocks])
-            levels.append(self._statistics(depth, candidates, survivors, started, gap))
+            states = np.concatenate([block.states for block in blocks])
+            levels.append(self._statistics(depth, candidates, states, started, gap))
             if on_level is not None:
                 on_level(levels[-1])
-            started = time.perf_counter()
-            if remaining < len(self.completions) and (
-                remaining == 1 or survivors.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT
-            ):
-                break
+            survivors, started = states.shape[0], time.perf_counter()
         return self._complete(depth, self._joined(blocks), levels, started)
+
+    def _enumerable(self, depth: int, survivors: int) -> bool:
+        """Whether the completions of ``survivors`` rows of prefix length ``depth`` are
+        scored at once rather than searched further."""
+        remaining = self.model.kappa - depth
+        return remaining < len(self.completions) and (
+            remaining == 1 or survivors * self.model.num_actions**remaining <= ENUMERATION_LIMIT
+        )
 
     def _expand(self, rows: PrefixRows, depth: int) -> PrefixRows:
         """Every row of prefix length ``depth − 1`` extended by every action."""
