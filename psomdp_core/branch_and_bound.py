@@ -121,12 +121,13 @@ class BranchAndBoundSolver:
             if progress is not None:
                 seconds = time.perf_counter() - started
                 improved = int(improving.sum())
-                progress(ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=improved))
+                progress(ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, None, None, improved))
             if not improving.any():
                 break
             plans[improving] = result.best_plans[improving]
         else:
-            raise RuntimeError(f"branch and bound did not converge in {self.max_iterations} iterations")
+            iterations = self.max_iterations
+            raise RuntimeError(f"branch and bound did not converge in {iterations} iterations")
         # No sequence beats its state's best survivor by more than the slack (pruning rule),
         # so ‖BV − V‖∞ ≤ bellman_gap, up to the round-off of computing it.
         bellman_gap = max(float(np.max(result.best_values - values)), 0.0) + slack
@@ -221,7 +222,8 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
     values, greedy, unchanged = np.zeros(model.num_states), None, 0
     for sweep in range(1, 10 * horizon + 1):
         values, choices = fully_observable.improve(values)
-        unchanged = unchanged + 1 if greedy is not None and np.array_equal(choices, greedy) else 0
+        same = greedy is not None and np.array_equal(choices, greedy)
+        unchanged = unchanged + 1 if same else 0
         greedy = choices
         if sweep >= horizon and unchanged >= STABLE_SWEEPS:
             break
@@ -306,7 +308,8 @@ class PrefixSearch:
     def checkin_bounds(self) -> np.ndarray:
         """(κ, S): row m bounds the value of m remaining steps after an extra check-in."""
         horizon = self.model.kappa - 1
-        exact = [table.max(axis=1) for table in self.completions[1 : min(self.lookahead, horizon) + 1]]
+        tabulated = self.completions[1 : min(self.lookahead, horizon) + 1]
+        exact = [table.max(axis=1) for table in tabulated]
         return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
 
     @cached_property

@@ -14,7 +14,8 @@ from .validation import validated_count
 def restricted_suffix_lower_bound(
     model: PSOMDP, suffix: Sequence[int], solver: NaiveSolver = NaiveSolver()
 ) -> Solution:
-    """Section IV, Eq. (21) [lowerbound:qvalue]: the PSO-MDP restricted to sequences ending in ``suffix``.
+    """Section IV, Eq. (21) [lowerbound:qvalue]: the PSO-MDP restricted to sequences ending
+    in ``suffix``.
 
     Only the prefix of length τ = κ − |suffix| is free. Its values are feasible, hence
     ``≤ U*`` (Lemma 7 [lemma:lb:states]), and its Q-values bound the Q-values of every sequence

@@ -345,14 +345,9 @@ def _point_masses(states: np.ndarray, num_states: int) -> sp.csr_matrix:
 
 def _pattern(matrix: sp.spmatrix) -> sp.csr_matrix:
     """The nonzero pattern of ``matrix`` as a canonical CSR matrix of ones."""
-    matrix = _canonical(sp.csr_matrix(matrix))
+    matrix = sp.csr_matrix(matrix)
+    matrix.sum_duplicates()  # sorted column indices, no duplicates
     return sp.csr_matrix((np.ones(matrix.nnz), matrix.indices, matrix.indptr), shape=matrix.shape)
-
-
-def _canonical(matrix: sp.csr_matrix) -> sp.csr_matrix:
-    """``matrix`` with sorted column indices (in place) and no duplicates."""
-    matrix.sum_duplicates()
-    return matrix
 
 
 def _entry_rows(matrix: sp.csr_matrix) -> np.ndarray:

@@ -172,8 +172,8 @@ def policy_iteration(
     A state switches only when its best backup beats its current value by more than
     ``tolerance · (1 − γ^L)``, and never by less than the round-off of the values (64 ulps),
     which rules out cycling on ties and round-off whatever the tolerance. On exit
-    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. (4)), and
-    that right-hand side is the reported error bound. ``progress`` gets a report named ``name``
+    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. (4)),
+    and that right-hand side is the reported error bound. ``progress`` gets a report named ``name``
     at the end of every round.
     """
     started = time.perf_counter()

@@ -34,7 +34,8 @@ def check_every_action_products(model: PSOMDP, operators, rng: np.random.Generat
         np.testing.assert_allclose(by_action, T[action] @ columns, atol=ATOL)
     np.testing.assert_allclose(stepped, np.einsum('ns,nst->nt', rows, T[actions]), atol=ATOL)
     expected_rewards = np.einsum('ns,ns->n', rows, model.rewards.T[actions])
-    np.testing.assert_allclose(operators.step_rewards(beliefs, actions), expected_rewards, atol=ATOL)
+    step_rewards = operators.step_rewards(beliefs, actions)
+    np.testing.assert_allclose(step_rewards, expected_rewards, atol=ATOL)
 
 
 def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator) -> None:
