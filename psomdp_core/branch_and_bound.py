@@ -39,7 +39,7 @@ check-in bounds are made of (:class:`PrefixSearch`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Callable, Iterator, List, Optional, Tuple
 
@@ -120,8 +120,8 @@ class BranchAndBoundSolver:
             improving = result.best_values > values + slack
             if progress is not None:
                 seconds = time.perf_counter() - started
-                improved = int(improving.sum())
-                progress(ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, None, None, improved))
+                report = ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds)
+                progress(replace(report, improving=int(improving.sum())))
             if not improving.any():
                 break
             plans[improving] = result.best_plans[improving]
