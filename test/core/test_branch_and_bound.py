@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 import reference as ref
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.gridworld import load_map
+from psomdp_core import operators
 from psomdp_core.operators import SparseOperators, belief_operators
 from psomdp_core.problem import load_problem
 from psomdp_core.solution import LevelStatistics
@@ -102,6 +103,17 @@ def test_values_equal_the_naive_solver(model):
     solution = solve(BranchAndBoundSolver(), model)
     np.testing.assert_allclose(solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(exact))
     check_solution(model, solution, exact)
+
+
+@FAST
+@given(model=small_psomdps(max_kappa=7), lookahead=st.integers(1, 3))
+def test_the_sparse_layout_on_small_models(model, lookahead):
+    """Every model in the sparse layout (ties, short lookaheads: every level is pruned)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(operators, "DENSE_STATE_LIMIT", 0)
+        assert isinstance(belief_operators(model), SparseOperators)
+        solution = solve(BranchAndBoundSolver(lookahead=lookahead), model)
+        check_solution(model, solution, ref.optimal_psomdp_values(model))
 
 
 @FAST
