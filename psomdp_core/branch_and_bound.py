@@ -39,7 +39,7 @@ check-in bounds are made of (:class:`PrefixSearch`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, Iterator, List, Optional, Tuple
 
@@ -72,7 +72,11 @@ LEVEL_BLOCK_BYTES = 1 << 26
 """Belief rows a level expands at once, in bytes of the expanded rows."""
 SOLVER_NAME = "branch and bound"
 SEED_ROUNDS = 1
+"""Rollout-improvement rounds of :func:`seed_plans` (1, 3 and 10 measured: 1 is fastest on
+the 20×20 and 50×50 maps and the 6×11 one; more rounds save at most one search)."""
 STABLE_SWEEPS = 10
+"""Sweeps without a change of the greedy policy that end the value iteration of
+:func:`fully_observable_values`."""
 
 
 @dataclass(frozen=True)
@@ -113,15 +117,16 @@ class BranchAndBoundSolver:
         for iteration in range(1, self.max_iterations + 1):
             if iteration > 1:
                 values = evaluate_plans(model, plans)
-            rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
-            slack = self._slack(model, values)
+            rounding, slack = _rounding(values), self._slack(model, values)
             search = PrefixSearch(model, plans, values, lookahead, slack)
             result = search.run(_level_reporter(progress, iteration, started))
             improving = result.best_values > values + slack
             if progress is not None:
                 seconds = time.perf_counter() - started
-                report = ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds)
-                progress(replace(report, improving=int(improving.sum())))
+                improved = int(improving.sum())
+                progress(
+                    ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=improved)
+                )
             if not improving.any():
                 break
             plans[improving] = result.best_plans[improving]
@@ -143,8 +148,12 @@ class BranchAndBoundSolver:
 
     def _slack(self, model: PSOMDP, values: np.ndarray) -> float:
         """The pruning and switching slack ε for values ``values``."""
-        rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
-        return max(self.tolerance * (1.0 - model.discount**model.kappa) / 2.0, rounding)
+        return max(self.tolerance * (1.0 - model.discount**model.kappa) / 2.0, _rounding(values))
+
+
+def _rounding(values: np.ndarray) -> float:
+    """The round-off of computing ``values``: 64 ulps of the largest (plus one)."""
+    return ROUNDING * (float(np.max(np.abs(values))) + 1.0)
 
 
 def _level_reporter(
