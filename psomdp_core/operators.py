@@ -68,7 +68,8 @@ def average_support(model: PSOMDP, steps: int) -> float:
 
 
 class BeliefOperators:
-    """The interface both layouts implement; ``model`` is the PSO-MDP they act for."""
+    """The interface both layouts implement; ``model`` is the PSO-MDP they act for (a weak
+    proxy: the operators live as long as their model)."""
 
     model: PSOMDP
 
@@ -154,7 +155,7 @@ class DenseOperators(BeliefOperators):
     """Belief rows as (n, S) float arrays; T as (A, S, S) and its every-action stacks."""
 
     def __init__(self, model: PSOMDP) -> None:
-        self.model = model
+        self.model = weakref.proxy(model)  # the cache must not keep its key alive
         self._transitions = model.dense_transitions()
         num_states = model.num_states
         # [T_0 | … | T_{A−1}] (S, A·S) for beliefs; the state-major (S·A, S) stack (row
@@ -234,7 +235,7 @@ class SparseOperators(BeliefOperators):
     order); value tables as canonical CSR matrices on the reachability patterns."""
 
     def __init__(self, model: PSOMDP) -> None:
-        self.model = model
+        self.model = weakref.proxy(model)  # the cache must not keep its key alive
         num_states, num_actions = model.num_states, model.num_actions
         self._transitions = model.transitions
         # [T_0 | … | T_{A−1}] (S, A·S) for beliefs; the action-major (A·S, S) stack (row

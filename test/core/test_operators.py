@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import scipy.sparse as sp
 from hypothesis import given
 
-from psomdp_core.operators import DenseOperators, SparseOperators, belief_operators
+from psomdp_core import operators as operators_module
 from psomdp_core.model import PSOMDP
+from psomdp_core.operators import DenseOperators, SparseOperators, belief_operators
 from psomdp_core.sequences import decode_sequences
 from strategies import FAST, large_sparse_model, psomdps
 
@@ -108,3 +111,12 @@ def test_policy_values_solve_the_linear_system():
         values = operators.policy_values(transitions, rewards, 0.9)
         dense = operators.to_array(transitions)
         np.testing.assert_allclose(values, rewards + 0.9 * dense @ values, atol=1e-10)
+
+
+def test_the_operators_live_as_long_as_their_model():
+    model = large_sparse_model(kappa=2)
+    belief_operators(model)
+    assert model in operators_module._CACHE
+    del model
+    gc.collect()
+    assert not any(key.num_states == 300 and key.kappa == 2 for key in operators_module._CACHE)
