@@ -53,7 +53,6 @@ from .progress import LEVEL, ROUND_END, ProgressCallback, ProgressReport
 from .sequence_mdp import (
     ROUNDING,
     AtomicActions,
-    evaluate_plans,
     group_best,
     group_starts,
     policy_iteration,
@@ -113,10 +112,10 @@ class BranchAndBoundSolver:
         )
         started = time.perf_counter()
         period_discount = model.discount**model.kappa
-        plans, values = seed_plans(model, lookahead, self._slack)
+        operators = belief_operators(model)
+        plans, beliefs, rewards = seed_plans(model, lookahead, self._slack)
         for iteration in range(1, self.max_iterations + 1):
-            if iteration > 1:
-                values = evaluate_plans(model, plans)
+            values = operators.policy_values(beliefs, rewards, period_discount)
             rounding, slack = _rounding(values), self._slack(model, values)
             search = PrefixSearch(model, plans, values, lookahead, slack)
             result = search.run(_level_reporter(progress, iteration, started))
@@ -129,7 +128,7 @@ class BranchAndBoundSolver:
                 )
             if not improving.any():
                 break
-            plans[improving] = result.best_plans[improving]
+            beliefs = _switched(model, plans, beliefs, rewards, improving, result.best_plans)
         else:
             iterations = self.max_iterations
             raise RuntimeError(f"branch and bound did not converge in {iterations} iterations")
@@ -191,29 +190,51 @@ def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
 
 def seed_plans(
     model: PSOMDP, lookahead: int, slack: Callable[[PSOMDP, np.ndarray], float]
-) -> Tuple[np.ndarray, np.ndarray]:
-    """The first plans and their exact values: :func:`rollout_plans` from the fully
-    observable values, then policy iteration whose improvement step is a rollout from the
-    current values — a state switches to its rollout plan where that plan's Q-value beats
-    its value by more than ``slack(model, values)`` — for ``SEED_ROUNDS`` rounds.
+) -> Tuple[np.ndarray, Beliefs, np.ndarray]:
+    """The first plans and their compositions ``T^κ`` and ``R^{κ,γ}``:
+    :func:`rollout_plans` from the fully observable values, then policy iteration whose
+    improvement step is a rollout from the current values — a state switches to its
+    rollout plan where that plan's Q-value beats its value by more than
+    ``slack(model, values)`` — for ``SEED_ROUNDS`` rounds.
 
     A rollout costs about one level of a search, so the searches start from plans that
     are much closer to optimal and fewer of them are needed (4 instead of 6 on a 50×50 map
-    at κ = 6; more seed rounds found no fewer searches there).
+    at κ = 6).
     """
-    plans = rollout_plans(model, fully_observable_values(model), lookahead)
-    values = evaluate_plans(model, plans)
     operators = belief_operators(model)
+    states, period_discount = np.arange(model.num_states), model.discount**model.kappa
+    plans = rollout_plans(model, fully_observable_values(model), lookahead)
+    beliefs, rewards = compose_rows(model, states, plans)
     for _ in range(SEED_ROUNDS):
+        values = operators.policy_values(beliefs, rewards, period_discount)
         candidates = rollout_plans(model, values, lookahead)
-        beliefs, rewards = compose_rows(model, np.arange(model.num_states), candidates)
-        q_values = rewards + model.discount**model.kappa * operators.expected(beliefs, values)
-        better = q_values > values + slack(model, values)
+        candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
+        expected = operators.expected(candidate_beliefs, values)
+        better = candidate_rewards + period_discount * expected > values + slack(model, values)
         if not better.any():
             break
         plans[better] = candidates[better]
-        values = evaluate_plans(model, plans)
-    return plans, values
+        rewards[better] = candidate_rewards[better]
+        switched = operators.select(candidate_beliefs, better)
+        beliefs = operators.replaced(beliefs, np.flatnonzero(better), switched)
+    return plans, beliefs, rewards
+
+
+def _switched(
+    model: PSOMDP,
+    plans: np.ndarray,
+    beliefs: Beliefs,
+    rewards: np.ndarray,
+    switching: np.ndarray,
+    new_plans: np.ndarray,
+) -> Beliefs:
+    """Switch ``plans`` to ``new_plans`` where ``switching``, and ``rewards`` to their
+    ``R^{κ,γ}`` (both in place); the beliefs ``T^κ`` of the switched plans replace theirs
+    in the returned rows, the others are kept."""
+    states = np.flatnonzero(switching)
+    plans[states] = new_plans[states]
+    new_beliefs, rewards[states] = compose_rows(model, states, plans[states])
+    return belief_operators(model).replaced(beliefs, states, new_beliefs)
 
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:

@@ -85,6 +85,12 @@ class BeliefOperators:
         """The rows of ``parts`` one after another."""
         raise NotImplementedError
 
+    def replaced(self, beliefs: Beliefs, rows: np.ndarray, new_rows: Beliefs) -> Beliefs:
+        """``beliefs`` with rows ``rows`` (indices) replaced by the rows of ``new_rows``."""
+        order = np.arange(beliefs.shape[0])
+        order[rows] = beliefs.shape[0] + np.arange(len(rows))
+        return self.select(self.concatenate([beliefs, new_rows]), order)
+
     def to_array(self, beliefs: Beliefs) -> np.ndarray:
         """``beliefs`` as an (n, S) array (for inspection; not used by the solvers)."""
         raise NotImplementedError
