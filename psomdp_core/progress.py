@@ -41,7 +41,7 @@ class ProgressReport:
                 f'{self.survivors} surviving prefixes ({self.seconds:.1f} s)'
             )
         return (
-            f'{self.solver}: round {self.round} done, {self.improving} states improved '
+            f'{self.solver}: round {self.round} done, improving states: {self.improving} '
             f'({self.seconds:.1f} s)'
         )
 

@@ -45,7 +45,7 @@ def test_per_round_logs_one_line_per_round():
     model = map_model("rover_6x11", kappa=8)
     solution = solve(BranchAndBoundSolver(), model, progress=per_round(lines.append))
     assert len(lines) == solution.iterations
-    last = f"branch and bound: round {solution.iterations} done, 0 states improved"
+    last = f"branch and bound: round {solution.iterations} done, improving states: 0"
     assert lines[-1].startswith(last)
 
 
