@@ -73,6 +73,10 @@ SOLVER_NAME = "branch and bound"
 SEED_ROUNDS = 1
 """Rollout-improvement rounds of :func:`seed_plans` (1, 3 and 10 measured: 1 is fastest on
 the 20×20 and 50×50 maps and the 6×11 one; more rounds save at most one search)."""
+SEED_ROUND_STATES = 1024
+"""Models with fewer states skip those rounds: measured at κ = 8, a round costs 18% on the
+56-state map and 12% on a 783-state grid (no search saved) and saves 20% on a 2109-state grid
+and 55% on an 8469-state one (one search saved)."""
 STABLE_SWEEPS = 10
 """Sweeps without a change of the greedy policy that end the value iteration of
 :func:`fully_observable_values`."""
@@ -195,7 +199,8 @@ def seed_plans(
     :func:`rollout_plans` from the fully observable values, then policy iteration whose
     improvement step is a rollout from the current values — a state switches to its
     rollout plan where that plan's Q-value beats its value by more than
-    ``slack(model, values)`` — for ``SEED_ROUNDS`` rounds.
+    ``slack(model, values)`` — for ``SEED_ROUNDS`` rounds on models of at least
+    ``SEED_ROUND_STATES`` states.
 
     A rollout costs about one level of a search, so the searches start from plans that
     are much closer to optimal and fewer of them are needed (4 instead of 6 on a 50×50 map
@@ -205,7 +210,7 @@ def seed_plans(
     states, period_discount = np.arange(model.num_states), model.discount**model.kappa
     plans = rollout_plans(model, fully_observable_values(model), lookahead)
     beliefs, rewards = compose_rows(model, states, plans)
-    for _ in range(SEED_ROUNDS):
+    for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
         values = operators.policy_values(beliefs, rewards, period_discount)
         candidates = rollout_plans(model, values, lookahead)
         candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 import reference as ref
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.gridworld import load_map
-from psomdp_core import operators
+from psomdp_core import branch_and_bound, operators
 from psomdp_core.operators import SparseOperators, belief_operators
 from psomdp_core.problem import load_problem
 from psomdp_core.solution import LevelStatistics
@@ -279,11 +279,15 @@ def test_the_naive_solver_refuses_what_memory_cannot_hold():
 # Models large enough for the sparse layout: exact against brute force
 
 
-@pytest.mark.parametrize("kappa", [3, 6])
-def test_sparse_grid_map_is_exact(tmp_path, kappa):
+@pytest.mark.parametrize("kappa, seed_round_states", [(3, None), (6, None), (6, 0)])
+def test_sparse_grid_map_is_exact(tmp_path, kappa, seed_round_states):
+    """Also with the seed's rollout-improvement round, which only larger maps get."""
     world = load_map(write_random_grid_map(tmp_path / "grid.yaml", 15, seed=1, kappa=kappa))
     assert isinstance(belief_operators(world.model), SparseOperators)
-    solution = solve(BranchAndBoundSolver(), world.model)
+    with pytest.MonkeyPatch.context() as patch:
+        if seed_round_states is not None:
+            patch.setattr(branch_and_bound, "SEED_ROUND_STATES", seed_round_states)
+        solution = solve(BranchAndBoundSolver(), world.model)
     sampled = np.random.default_rng(kappa).choice(world.model.num_states, size=40, replace=False)
     ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
     check_levels(world.model, solution.levels)
