@@ -366,12 +366,16 @@ class PrefixSearch:
             np.zeros(num_states),
         )
         blocks = [start]  # a level is held as blocks of rows, released one by one when extended
+        # The previous level's best lower bounds, less the slack, and each state's witness.
         threshold = np.full(num_states, -np.inf)
+        witness_codes = np.zeros(num_states, dtype=np.int64)
         depth, survivors, started = 0, num_states, time.perf_counter()
         while not self._enumerable(depth, survivors):
             depth += 1
-            candidates, blocks, best_lower, gap = self._next_level(blocks, depth, threshold)
-            threshold = best_lower - ROUNDING * (np.abs(best_lower) + 1.0)
+            carried = witness_codes * self.model.num_actions + self.plans[:, depth - 1]
+            level = self._next_level(blocks, depth, threshold, carried)
+            candidates, blocks, best_lower, witness_codes, gap = level
+            threshold = best_lower - self.slack
             states = np.concatenate([block.states for block in blocks])
             levels.append(self._statistics(depth, candidates, states, started, gap))
             if on_level is not None:
@@ -395,16 +399,20 @@ class PrefixSearch:
         return PrefixRows(np.repeat(rows.states, num_actions), codes, beliefs, rewards)
 
     def _next_level(
-        self, blocks: List[PrefixRows], depth: int, threshold: np.ndarray
-    ) -> Tuple[int, List[PrefixRows], np.ndarray, float]:
+        self, blocks: List[PrefixRows], depth: int, threshold: np.ndarray, carried: np.ndarray
+    ) -> Tuple[int, List[PrefixRows], np.ndarray, np.ndarray, float]:
         """The rows of prefix length ``depth`` that survive pruning, as blocks, with the
-        number of candidates, each state's best lower bound and the largest gap between a
-        state's best upper and best lower bound. ``blocks`` (the rows of length ``depth − 1``)
-        is emptied on the way.
+        number of candidates, each state's best lower bound and the code of its witness, and
+        the largest gap between a state's best upper and best lower bound. ``blocks`` (the
+        rows of length ``depth − 1``) is emptied on the way.
 
         Blocks of rows are expanded one at a time and keep only the rows whose upper bound
-        beats ``threshold`` (the previous level's best lower bounds, which this level's
-        witnesses match) by more than the slack, or whose lower bound reaches it.
+        beats ``threshold`` by more than the slack, or whose lower bound reaches it, and the
+        rows ``carried[s]`` (the previous witness followed by the next action of s's plan,
+        whose lower bound is that witness's) and s's plan prefix, which are never pruned.
+        ``threshold`` is the previous level's best lower bound less the slack, so this
+        level's best lower bound is at least it: a row the blocks drop has an upper bound
+        within the slack of it and would be pruned anyway.
         """
         model = self.model
         remaining = model.kappa - depth
@@ -431,6 +439,7 @@ class PrefixSearch:
             keep = upper - limit > self.slack
             keep |= lower >= limit
             keep |= child.codes == prefix_codes[child.states]
+            keep |= child.codes == carried[child.states]
             parts.append(self._selected(child, keep))
             uppers.append(upper[keep])
             lowers.append(lower[keep])
@@ -441,6 +450,7 @@ class PrefixSearch:
         keep = upper - best_lower[states] > self.slack
         keep[witnesses] = True
         keep |= codes == prefix_codes[states]
+        keep |= codes == carried[states]
         gap = max(float(np.max(most_upper - best_lower)), 0.0)
         # Select part by part, releasing each part as it is done: a level never holds its
         # candidates twice.
@@ -450,7 +460,7 @@ class PrefixSearch:
             count = part.states.shape[0]
             survivors.append(self._selected(part, keep[offset : offset + count]))
             offset += count
-        return candidates, survivors, best_lower, gap
+        return candidates, survivors, best_lower, codes[witnesses], gap
 
     def _blocks_of(self, blocks: List[PrefixRows], block_rows: int) -> Iterator[PrefixRows]:
         """The rows of ``blocks`` in order, at most ``block_rows`` at a time; each block is
