@@ -9,6 +9,10 @@ from hypothesis import strategies as st
 
 import reference as ref
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
+from psomdp_core.gridworld import load_map
+from psomdp_core import branch_and_bound, operators
+from psomdp_core.operators import SparseOperators, belief_operators
+from psomdp_core.problem import load_problem
 from psomdp_core.solution import LevelStatistics
 from strategies import (
     FAST,
@@ -20,6 +24,8 @@ from strategies import (
     small_psomdps,
     tiny_psomdps,
     trivial_model,
+    write_local_sparse_archive,
+    write_random_grid_map,
 )
 
 AGREEMENT = 1e-7
@@ -97,6 +103,17 @@ def test_values_equal_the_naive_solver(model):
     solution = solve(BranchAndBoundSolver(), model)
     np.testing.assert_allclose(solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(exact))
     check_solution(model, solution, exact)
+
+
+@FAST
+@given(model=small_psomdps(max_kappa=7), lookahead=st.integers(1, 3))
+def test_the_sparse_layout_on_small_models(model, lookahead):
+    """Every model in the sparse layout (ties, short lookaheads: every level is pruned)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(operators, "DENSE_STATE_LIMIT", 0)
+        assert isinstance(belief_operators(model), SparseOperators)
+        solution = solve(BranchAndBoundSolver(lookahead=lookahead), model)
+        check_solution(model, solution, ref.optimal_psomdp_values(model))
 
 
 @FAST
@@ -256,3 +273,39 @@ def test_periods_beyond_64_bit_sequence_codes_are_rejected():
 def test_the_naive_solver_refuses_what_memory_cannot_hold():
     with pytest.raises(ValueError, match="GiB"):
         solve(NaiveSolver(), two_state_model(40))
+
+
+# ----------------------------------------------------------------------------------------
+# Models large enough for the sparse layout: exact against brute force
+
+
+@pytest.mark.parametrize("kappa, seed_round_states", [(3, None), (6, None), (6, 0)])
+def test_sparse_grid_map_is_exact(tmp_path, kappa, seed_round_states):
+    """Also with the seed's rollout-improvement round, which only larger maps get."""
+    world = load_map(write_random_grid_map(tmp_path / "grid.yaml", 15, seed=1, kappa=kappa))
+    assert isinstance(belief_operators(world.model), SparseOperators)
+    with pytest.MonkeyPatch.context() as patch:
+        if seed_round_states is not None:
+            patch.setattr(branch_and_bound, "SEED_ROUND_STATES", seed_round_states)
+        solution = solve(BranchAndBoundSolver(), world.model)
+    sampled = np.random.default_rng(kappa).choice(world.model.num_states, size=40, replace=False)
+    ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
+    check_levels(world.model, solution.levels)
+
+
+@pytest.mark.parametrize("solver, kappa", [(BranchAndBoundSolver(), 6), (NaiveSolver(), 4)])
+def test_sparse_model_archive_is_exact(tmp_path, solver, kappa):
+    """Both solvers on a .npz model (the naive one is the baseline of this file too)."""
+    archive = write_local_sparse_archive(tmp_path / "model.npz", 300, 3, kappa=kappa, seed=2)
+    problem = load_problem(archive)
+    assert isinstance(belief_operators(problem.model), SparseOperators)
+    solution = solve(solver, problem.model)
+    sampled = np.random.default_rng(0).choice(problem.model.num_states, size=40, replace=False)
+    ref.assert_exact_plan_values(problem.model, solution, sampled)
+
+
+def test_a_search_that_cannot_fit_in_memory_is_refused_before_it_starts():
+    model = large_sparse_model(num_actions=8, kappa=12)
+    refusal = r"branch and bound on 300 states with kappa 12 needs about .* GiB"
+    with pytest.raises(ValueError, match=refusal):
+        solve(BranchAndBoundSolver(lookahead=12), model)

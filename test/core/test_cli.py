@@ -203,12 +203,12 @@ def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa
     solved = []
     real = cli.timed_solve
 
-    def solve_until_three(method, model):
+    def solve_until_three(method, model, quiet=False):
         if model.kappa == 3:
             printed = capsys.readouterr().out  # what the user had seen before the failing solve
             solved.append(printed)
             raise MemoryError
-        return real(method, model)
+        return real(method, model, quiet)
 
     monkeypatch.setattr(cli, "timed_solve", solve_until_three)
     status, out, err = run(capsys, "sweep", ROVER, "--kappa", "1..5")
@@ -237,3 +237,18 @@ def test_a_map_without_a_goal_warns(capsys, tmp_path):
     status, out, err = run(capsys, "solve", str(path), "--kappa", "2")
     assert status == 0 and "U* = " in out
     assert err == "psomdp: warning: map 'rover_4x7' has no goal cell 'G': nothing rewards reaching anywhere\n"
+
+
+def test_quiet_solve_writes_nothing_on_stderr(capsys):
+    status, out, err = run(capsys, "solve", ROVER, "--kappa", "4", "--quiet")
+    assert status == 0 and "U* =" in out and err == ""
+
+
+def test_running_out_of_memory_is_one_error_line(capsys, monkeypatch):
+    def exhausted(*arguments, **keywords):
+        raise MemoryError
+
+    monkeypatch.setattr("psomdp_core.cli.solve", exhausted)
+    status, out, err = run(capsys, "solve", ROVER, "--kappa", "4")
+    assert status != 0 and out == ""
+    assert err.count("\n") == 1 and err.startswith("psomdp: error: out of memory")

@@ -9,7 +9,18 @@ from hypothesis import strategies as st
 
 import reference as ref
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
-from strategies import FAST, coin_flip_model, large_sparse_model, map_model, small_psomdps, tiny_psomdps, trivial_model
+from psomdp_core.gridworld import load_map
+from psomdp_core.operators import SparseOperators, belief_operators
+from strategies import (
+    FAST,
+    coin_flip_model,
+    large_sparse_model,
+    map_model,
+    small_psomdps,
+    tiny_psomdps,
+    trivial_model,
+    write_random_grid_map,
+)
 
 ALGORITHMS = ["policy_iteration", "value_iteration"]
 SMALL_ERROR = 1e-7
@@ -184,3 +195,23 @@ def test_warm_started_policy_iteration(model, sweeps):
     exact = ref.optimal_psomdp_values(model)
     assert_certified(solution, exact, SMALL_ERROR)
     assert_plans_optimal(model, solution.plans, exact, SMALL_ERROR)
+
+
+# ----------------------------------------------------------------------------------------
+# Models large enough for the sparse layout: exact against brute force
+
+
+@pytest.mark.parametrize("algorithm", ["policy_iteration", "value_iteration"])
+def test_sparse_grid_map_is_exact(tmp_path, algorithm):
+    world = load_map(write_random_grid_map(tmp_path / "grid.yaml", 15, seed=1, kappa=4))
+    assert isinstance(belief_operators(world.model), SparseOperators)
+    solution = solve(NaiveSolver(algorithm=algorithm), world.model)
+    sampled = np.random.default_rng(4).choice(world.model.num_states, size=40, replace=False)
+    ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
+
+
+def test_a_solve_that_cannot_fit_in_memory_is_refused_before_it_starts():
+    model = large_sparse_model(num_actions=8, kappa=14)
+    refusal = r"needs about .* GiB, more than the .* GiB of memory available"
+    with pytest.raises(ValueError, match=refusal):
+        solve(NaiveSolver(), model)
