@@ -14,6 +14,7 @@ from .validation import shown, validated_discount, validated_kappa
 
 ROW_SUM_TOLERANCE = 1e-9
 FINGERPRINT_BLOCK_ROWS = 512
+DENSE_FINGERPRINT_STATES = 2048
 
 TransitionInput = Union[np.ndarray, Sequence[sp.spmatrix]]
 
@@ -100,13 +101,23 @@ class PSOMDP:
         return sp.vstack(self.transitions, format="csr")
 
     def fingerprint(self) -> str:
-        """A hash of T, R and γ (not κ): the identity of the planning problem."""
+        """A hash of T, R and γ (not κ): the identity of the planning problem.
+
+        T enters as the bytes of the dense (A, S, S) array up to
+        ``DENSE_FINGERPRINT_STATES`` states (as policy files have always recorded it), and
+        above as its canonical CSR arrays (hashing 2.9 GB of mostly zeros took 3.6 s on a
+        100×100 map).
+        """
         digest = hashlib.sha256()
         digest.update(np.asarray([self.num_states, self.num_actions], dtype=np.int64).tobytes())
-        # The bytes of the dense (A, S, S) array, a block of rows at a time.
         for matrix in self.transitions:
-            for start in range(0, self.num_states, FINGERPRINT_BLOCK_ROWS):
-                digest.update(matrix[start : start + FINGERPRINT_BLOCK_ROWS].toarray().tobytes())
+            if self.num_states <= DENSE_FINGERPRINT_STATES:
+                for start in range(0, self.num_states, FINGERPRINT_BLOCK_ROWS):
+                    digest.update(matrix[start : start + FINGERPRINT_BLOCK_ROWS].toarray().tobytes())
+            else:  # canonical: sorted indices, no duplicates or stored zeros (validation)
+                for array in (matrix.indptr, matrix.indices):
+                    digest.update(np.ascontiguousarray(array, dtype=np.int64).tobytes())
+                digest.update(np.ascontiguousarray(matrix.data, dtype=np.float64).tobytes())
         digest.update(np.ascontiguousarray(self.rewards, dtype=np.float64).tobytes())
         digest.update(np.float64(self.discount).tobytes())
         return digest.hexdigest()

@@ -1,12 +1,16 @@
-"""PSOMDP: how it recognises a no-op."""
+"""PSOMDP: how it recognises a no-op, and its fingerprint."""
 
 from __future__ import annotations
+
+import hashlib
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from psomdp_core import model as model_module
 from psomdp_core.model import PSOMDP
+from strategies import map_model
 
 
 def two_state_model(noop_matrix) -> PSOMDP:
@@ -29,3 +33,37 @@ def test_a_noop_within_the_row_sum_tolerance_is_a_noop():
 def test_an_action_that_moves_is_not_a_noop(matrix):
     with pytest.raises(ValueError, match="must keep every state in place"):
         two_state_model(sp.csr_matrix(np.array(matrix)))
+
+
+def dense_fingerprint(model: PSOMDP) -> str:
+    """The fingerprint policy files have always recorded: the dense T, R and γ."""
+    digest = hashlib.sha256()
+    digest.update(np.asarray([model.num_states, model.num_actions], dtype=np.int64).tobytes())
+    digest.update(np.ascontiguousarray(model.dense_transitions(), dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(model.rewards, dtype=np.float64).tobytes())
+    digest.update(np.float64(model.discount).tobytes())
+    return digest.hexdigest()
+
+
+def test_fingerprints_of_files_already_written_are_unchanged():
+    model = map_model("rover_6x11", kappa=8)
+    assert model.fingerprint() == dense_fingerprint(model)
+
+
+def ring_model(num_states: int, stay: float) -> PSOMDP:
+    """A ring too large for the dense fingerprint: one action, move on or stay."""
+    states = np.arange(num_states)
+    step = sp.csr_matrix(
+        (np.r_[np.full(num_states, 1.0 - stay), np.full(num_states, stay)],
+         (np.r_[states, states], np.r_[(states + 1) % num_states, states])),
+        shape=(num_states, num_states),
+    )
+    return PSOMDP([step], np.zeros((num_states, 1)), kappa=2, discount=0.9)
+
+
+def test_large_models_are_fingerprinted_by_their_sparse_transitions():
+    size = model_module.DENSE_FINGERPRINT_STATES + 1
+    model = ring_model(size, stay=0.25)
+    assert model.fingerprint() == ring_model(size, stay=0.25).fingerprint()
+    assert model.fingerprint() != ring_model(size, stay=0.5).fingerprint()
+    assert model.fingerprint() != model.with_discount(0.8).fingerprint()
