@@ -113,7 +113,8 @@ class PSOMDP:
         for matrix in self.transitions:
             if self.num_states <= DENSE_FINGERPRINT_STATES:
                 for start in range(0, self.num_states, FINGERPRINT_BLOCK_ROWS):
-                    digest.update(matrix[start : start + FINGERPRINT_BLOCK_ROWS].toarray().tobytes())
+                    block = matrix[start : start + FINGERPRINT_BLOCK_ROWS]
+                    digest.update(block.toarray().tobytes())
             else:  # canonical: sorted indices, no duplicates or stored zeros (validation)
                 for array in (matrix.indptr, matrix.indices):
                     digest.update(np.ascontiguousarray(array, dtype=np.int64).tobytes())
