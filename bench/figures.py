@@ -100,7 +100,8 @@ def draw_scaling(results: dict, path: Path) -> None:
             for kappa, line in zip(scaling['required_kappas'], line_styles):
                 points = sorted((r['num_states'], quantity(r)) for r in records
                                 if r['map_name'] in maps and r['method'] == method
-                                and r['kappa'] == kappa and solved(r))
+                                and r['kappa'] == kappa and r['discount_override'] is None
+                                and solved(r))
                 if points:
                     axis.plot(*zip(*points), marker + line, color=color,
                               label=f'{name}, κ = {kappa}')

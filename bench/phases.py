@@ -32,13 +32,21 @@ METHODS = ('naive', 'bnb')
 @dataclass(frozen=True)
 class ScalingPlan:
     """Random size × size grids drawn from ``seed``; ``required_kappas`` on every size; at
-    most ``rounds`` alternating rounds for fast pairs (fewer than the paper maps get)."""
+    most ``rounds`` alternating rounds for fast pairs (fewer than the paper maps get).
+
+    At the maps' γ = 0.95 the far side of a large map is not worth the trip (most of the
+    100×100 map waits with the no-op, U*(start) = 0), so every size is solved again at
+    ``slow_discount`` for each of ``slow_kappas`` by branch and bound (naive meets γ ≥ 0.99
+    in the ``slow`` phase), where every cell is worth driving from.
+    """
 
     sizes: Tuple[int, ...]
     kappas: Tuple[int, ...]
     required_kappas: Tuple[int, ...]
     seed: int = SEED
     rounds: int = 3
+    slow_discount: float = 0.99
+    slow_kappas: Tuple[int, ...] = ()
 
     @property
     def map_names(self) -> Tuple[str, ...]:
@@ -66,7 +74,7 @@ FULL_PLAN = Plan(
     extension_at_least=12,
     slow_cases=(('counterexample', None, (2, 3, 4, 6, 8)), ('rover_6x11', 0.99, (4, 6, 8))),
     scaling=ScalingPlan(sizes=(20, 30, 50, 100), kappas=tuple(range(4, 10)),
-                        required_kappas=(6, 8)),
+                        required_kappas=(6, 8), slow_kappas=(8,)),
 )
 QUICK_PLAN = Plan(
     phases=('paper', 'slow', 'scaling'),
@@ -173,25 +181,40 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
           f'{budget:g} s), {timeout:g} s per run')
     started = time.perf_counter()
     for size, kappa, required in scaling_order(scaling):
-        map_name = bench_name(size, size)
         spent = time.perf_counter() - started
-        methods = []
-        for method in METHODS:
-            failure = dominating_failure(runner, map_name, kappa, method, timeout)
-            if not required and spent > budget:
-                runner.skip(map_name, kappa, method, BUDGET_REASON,
-                            f'the scaling budget of {budget:g} s is spent ({spent:.0f} s)',
-                            timeout)
-            elif failure is not None:
-                where = f"{failure['map_name']} κ={failure['kappa']}"
-                runner.skip(map_name, kappa, method, f"{failure['status']} at {where}",
-                            f"{method} failed ({failure['status']}) on {where}, a map no larger "
-                            'at a κ no larger', timeout)
-            else:
-                methods.append(method)
-        if methods:
-            runner.run_alternating(map_name, kappa, methods, timeout=timeout,
-                                   rounds=scaling.rounds)
+        run_scaling_pair(runner, scaling, bench_name(size, size), kappa,
+                         None if required else spent)
+    for size in scaling.sizes:
+        for kappa in scaling.slow_kappas:
+            run_scaling_pair(runner, scaling, bench_name(size, size), kappa, None,
+                             scaling.slow_discount, ('bnb',))
+
+
+def run_scaling_pair(runner: Runner, scaling: ScalingPlan, map_name: str, kappa: int,
+                     spent: Optional[float], discount: Optional[float] = None,
+                     candidates: Sequence[str] = METHODS) -> None:
+    """The ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's
+    γ), except a method whose failure on a map no larger at a κ no larger (at the map's γ)
+    says it would fail, and, for a pair with the phase's time ``spent`` (None for a
+    required pair), when the budget is spent."""
+    budget, timeout = runner.args.scaling_budget, runner.args.scaling_timeout
+    methods = []
+    for method in candidates:
+        failure = dominating_failure(runner, map_name, kappa, method, timeout)
+        if spent is not None and spent > budget:
+            runner.skip(map_name, kappa, method, BUDGET_REASON,
+                        f'the scaling budget of {budget:g} s is spent ({spent:.0f} s)',
+                        timeout, discount)
+        elif failure is not None:
+            where = f"{failure['map_name']} κ={failure['kappa']}"
+            runner.skip(map_name, kappa, method, f"{failure['status']} at {where}",
+                        f"{method} failed ({failure['status']}) on {where}, a map no larger "
+                        'at a κ no larger', timeout, discount)
+        else:
+            methods.append(method)
+    if methods:
+        runner.run_alternating(map_name, kappa, methods, discount, timeout=timeout,
+                               rounds=scaling.rounds)
 
 
 RUNS = {'paper': run_paper_grid, 'extension': run_extension, 'slow': run_slow_discount,

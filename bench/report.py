@@ -101,17 +101,22 @@ def survivors_table(records: Sequence[dict], map_name: str) -> str:
                   '(last improvement step)', 'max per state'], 'rrlr', rows)
 
 
-def scaling_table(records: Sequence[dict], maps: Sequence[str]) -> str:
+def scaling_table(records: Sequence[dict], maps: Sequence[str],
+                  discount: Optional[float] = None) -> str:
+    """One row per map and κ run at ``discount`` (None: the maps' own γ)."""
     rows = []
     for map_name in maps:
-        for kappa in plain_kappas(records, map_name):
-            naive, bnb = (find(records, map_name, kappa, method) for method in ('naive', 'bnb'))
+        kappas = sorted({r['kappa'] for r in records
+                         if r['map_name'] == map_name and r['discount_override'] == discount})
+        for kappa in kappas:
+            naive, bnb = (find(records, map_name, kappa, method, discount)
+                          for method in ('naive', 'bnb'))
             states = next((r['num_states'] for r in (naive, bnb) if solved(r)), None)
             rows.append([map_name, '—' if states is None else str(states), str(kappa),
                          cell_seconds(naive), cell_seconds(bnb), cell_ratio(naive, bnb),
-                         cell_peak(naive), cell_peak(bnb)])
+                         cell_peak(naive), cell_peak(bnb), cell_value(bnb, naive)])
     return table(['map', 'states', 'κ', 'naive s', 'B&B s', 'naive / B&B', 'naive peak MiB',
-                  'B&B peak MiB'], 'lrrrrrrr', rows)
+                  'B&B peak MiB', 'U*(start)'], 'lrrrrrrrr', rows)
 
 
 def targets_list(targets: Sequence[dict]) -> str:
@@ -175,6 +180,17 @@ def readme_block(results: dict) -> str:
             '',
             '![Time and peak memory vs number of states](bench/scaling.png)',
         ]
+        slow_discount = scaling.get('slow_discount')
+        if slow_discount is not None and any(r['map_name'] in scaling_maps
+                                             and r['discount_override'] == slow_discount
+                                             for r in records):
+            lines += [
+                '',
+                f'The same maps at γ = {slow_discount:g} (at γ = 0.95 the far side of the large '
+                'maps is not worth the trip: there U*(start) = 0, the no-op forever):',
+                '',
+                scaling_table(records, list(scaling_maps), slow_discount),
+            ]
     lines += [
         '',
         'Targets:',

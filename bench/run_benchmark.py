@@ -138,7 +138,8 @@ def settings(args, runner: Runner) -> dict:
         result['scaling'] = {
             'sizes': list(scaling.sizes), 'kappas': list(scaling.kappas),
             'required_kappas': list(scaling.required_kappas), 'seed': scaling.seed,
-            'rounds': scaling.rounds,
+            'rounds': scaling.rounds, 'slow_discount': scaling.slow_discount,
+            'slow_kappas': list(scaling.slow_kappas),
             'timeout_seconds': args.scaling_timeout, 'budget_seconds': args.scaling_budget,
             'maps': {name: runner.maps[name] for name in scaling.map_names},
         }

@@ -159,9 +159,9 @@ class Runner:
         return self.keep(self.measure(map_name, kappa, method, discount, timeout))
 
     def skip(self, map_name: str, kappa: int, method: str, reason: str, message: str,
-             timeout=None) -> dict:
+             timeout=None, discount=None) -> dict:
         """Keep a run that is not started: ``reason`` is short (a table cell), ``message`` full."""
-        return self.keep(dict(self.base_record(map_name, kappa, method, None, timeout),
+        return self.keep(dict(self.base_record(map_name, kappa, method, discount, timeout),
                               status='skipped', skip_reason=reason, message=message))
 
     def base_record(self, map_name, kappa, method, discount, timeout) -> dict:

@@ -27,11 +27,15 @@ def test_cells_and_the_scaling_table():
     records = [run('g', 6, 'naive', 2.0, peak=80.4, states=340),
                run('g', 6, 'bnb', 0.5, peak=111.6, states=340),
                run('g', 8, 'naive', status='timeout'), run('g', 8, 'bnb', 1.25, states=340)]
-    assert scaling_table(records, ['g']) == '\n'.join([
-        '| map | states | κ | naive s | B&B s | naive / B&B | naive peak MiB | B&B peak MiB |',
-        '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
-        '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 80 | 112 |',
-        '| g | 340 | 8 | timeout (> 120 s) | 1.25 | — | — | 100 |',
+    slow = run('g', 8, 'bnb', 2.5, states=340, discount_override=0.99, start_value=7.25)
+    header = ['| map | states | κ | naive s | B&B s | naive / B&B | naive peak MiB | B&B peak MiB '
+              '| U*(start) |', '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
+    assert scaling_table(records + [slow], ['g']) == '\n'.join(header + [
+        '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 80 | 112 | 1.5000 |',
+        '| g | 340 | 8 | timeout (> 120 s) | 1.25 | — | — | 100 | 1.5000 |',
+    ])
+    assert scaling_table(records + [slow], ['g'], 0.99) == '\n'.join(header + [
+        '| g | 340 | 8 | — | 2.50 | — | — | 100 | 7.2500 |',
     ])
 
 
@@ -52,7 +56,8 @@ def test_the_readme_block_holds_the_scaling_table_and_replaces_only_the_marked_b
     records = [run('g', 6, 'naive', 2.0, states=340), run('g', 6, 'bnb', 0.5, states=340)]
     block = readme_block(results_document(records))
     assert block.startswith(BEGIN_MARKER) and block.endswith(END_MARKER)
-    assert '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 100 | 100 |' in block
+    assert '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 100 | 100 | 1.5000 |' in block
+    assert 'The same maps at γ' not in block  # no slowly discounted scaling runs
     assert '![Time and peak memory vs number of states](bench/scaling.png)' in block
     assert 'Fig. 4 redrawn' not in block  # no paper-map runs, no paper table
     assert 'All 1 pairs of methods that solved the same model agree' in block
