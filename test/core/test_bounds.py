@@ -13,6 +13,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 import reference as ref
+from example_models import coin_flip_model, large_sparse_model, map_model, trivial_model
 from psomdp_core import NaiveSolver, PSOMDP, solve
 from psomdp_core.lower_bounds import dilatory_lower_bound, restricted_suffix_lower_bound
 from psomdp_core.upper_bounds import (
@@ -22,17 +23,7 @@ from psomdp_core.upper_bounds import (
     omniscient_upper_bound,
     unannounced_checkin_value,
 )
-from strategies import (
-    FAST,
-    coin_flip_model,
-    large_sparse_model,
-    map_model,
-    psomdps,
-    small_psomdps,
-    suffixes,
-    tiny_psomdps,
-    trivial_model,
-)
+from strategies import FAST, psomdps, small_psomdps, suffixes, tiny_psomdps
 
 TOLERANCE = 1e-7  # agreement with the reference transcriptions, relative to the value scale
 SLACK = 1e-12

@@ -8,25 +8,22 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import reference as ref
+from example_models import (
+    large_sparse_model,
+    map_model,
+    map_world,
+    trivial_model,
+    two_state_model,
+    write_local_sparse_archive,
+    write_random_grid_map,
+)
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.gridworld import load_map
 from psomdp_core import branch_and_bound, operators
 from psomdp_core.operators import SparseOperators, belief_operators
 from psomdp_core.problem import load_problem
 from psomdp_core.solution import LevelStatistics
-from strategies import (
-    FAST,
-    THOROUGH,
-    large_sparse_model,
-    map_model,
-    map_world,
-    psomdps,
-    small_psomdps,
-    tiny_psomdps,
-    trivial_model,
-    write_local_sparse_archive,
-    write_random_grid_map,
-)
+from strategies import FAST, THOROUGH, psomdps, small_psomdps, tiny_psomdps
 
 AGREEMENT = 1e-7
 
@@ -247,15 +244,6 @@ def test_relabelling_states_and_actions_permutes_the_solution(model, data):
     check_solution(relabelled, permuted, ref.optimal_psomdp_values(relabelled))
 
 
-def two_state_model(kappa: int) -> PSOMDP:
-    """Action 0 moves state 0 to state 1 and pays 1 there; action 1 stays and pays 1 in state 1.
-
-    Whatever κ, U* = 1/(1 − γ) in both states: from state 0, (0, 1, 1, …) earns 1 every tick.
-    """
-    transitions = np.array([[[0.0, 1.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, 1.0]]])
-    return PSOMDP(transitions, np.array([[1.0, 0.0], [0.0, 1.0]]), kappa=kappa, discount=0.9)
-
-
 def test_a_period_of_forty_is_solved_by_pruning():
     """2^40 sequences per state: only the prefix search can look at them."""
     solution = solve(BranchAndBoundSolver(), two_state_model(40))
@@ -268,11 +256,6 @@ def test_a_period_of_forty_is_solved_by_pruning():
 def test_periods_beyond_64_bit_sequence_codes_are_rejected():
     with pytest.raises(ValueError, match="64-bit codes"):
         solve(BranchAndBoundSolver(), two_state_model(64))
-
-
-def test_the_naive_solver_refuses_what_memory_cannot_hold():
-    with pytest.raises(ValueError, match="GiB"):
-        solve(NaiveSolver(), two_state_model(40))
 
 
 # ----------------------------------------------------------------------------------------

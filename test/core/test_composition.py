@@ -8,9 +8,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import reference as ref
+from example_models import large_sparse_model, map_model
 from psomdp_core.composition import compose_sequences
 from psomdp_core.model import PSOMDP
-from strategies import FAST, large_sparse_model, map_model, psomdps, tiny_psomdps
+from strategies import FAST, psomdps, tiny_psomdps
 
 ATOL = 1e-12
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from example_models import map_model
 from psomdp_core import model as model_module
 from psomdp_core.model import PSOMDP
-from strategies import map_model
 
 
 def two_state_model(noop_matrix) -> PSOMDP:

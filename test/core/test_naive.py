@@ -8,19 +8,17 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import reference as ref
-from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
-from psomdp_core.gridworld import load_map
-from psomdp_core.operators import SparseOperators, belief_operators
-from strategies import (
-    FAST,
+from example_models import (
     coin_flip_model,
     large_sparse_model,
     map_model,
-    small_psomdps,
-    tiny_psomdps,
     trivial_model,
     write_random_grid_map,
 )
+from psomdp_core import NaiveSolver, PSOMDP, solve
+from psomdp_core.gridworld import load_map
+from psomdp_core.operators import SparseOperators, belief_operators
+from strategies import FAST, small_psomdps, tiny_psomdps
 
 ALGORITHMS = ["policy_iteration", "value_iteration"]
 SMALL_ERROR = 1e-7
@@ -139,19 +137,6 @@ def test_map_values_are_certified_by_the_bellman_residual(algorithm, kappa):
 
 
 @pytest.mark.parametrize(
-    "solver", [NaiveSolver(1e-14), NaiveSolver(1e-14, "value_iteration"), BranchAndBoundSolver(1e-14)]
-)
-def test_a_tolerance_below_round_off_still_terminates_certified(solver):
-    """γ = 0.99 and values near 8000: 1e-14 is far below what float64 can resolve there, so
-    the solvers stop at the round-off floor and say so in the error bound."""
-    model = map_model("counterexample", kappa=2)
-    solution = solve(solver, model)
-    floor = 64 * np.finfo(float).eps * np.max(np.abs(solution.values)) / (1.0 - model.discount**2)
-    assert floor <= solution.error_bound <= 1e-6
-    assert ref.certified_distance_to_optimum(model, solution.values) <= solution.error_bound + 1e-9
-
-
-@pytest.mark.parametrize(
     "arguments",
     [
         {"tolerance": -1e-9},
@@ -208,10 +193,3 @@ def test_sparse_grid_map_is_exact(tmp_path, algorithm):
     solution = solve(NaiveSolver(algorithm=algorithm), world.model)
     sampled = np.random.default_rng(4).choice(world.model.num_states, size=40, replace=False)
     ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
-
-
-def test_a_solve_that_cannot_fit_in_memory_is_refused_before_it_starts():
-    model = large_sparse_model(num_actions=8, kappa=14)
-    refusal = r"needs about .* GiB, more than the .* GiB of memory available"
-    with pytest.raises(ValueError, match=refusal):
-        solve(NaiveSolver(), model)

@@ -8,11 +8,12 @@ import numpy as np
 import scipy.sparse as sp
 from hypothesis import given
 
+from example_models import large_sparse_model
 from psomdp_core import operators as operators_module
 from psomdp_core.model import PSOMDP
 from psomdp_core.operators import DenseOperators, SparseOperators, belief_operators
 from psomdp_core.sequences import decode_sequences
-from strategies import FAST, large_sparse_model, psomdps
+from strategies import FAST, psomdps
 
 ATOL = 1e-12
 

@@ -204,13 +204,6 @@ def test_malformed_files_are_refused(tmp_path, world, changes, message):
         load_policy(path, world.model)
 
 
-def test_non_archive_is_refused(tmp_path):
-    path = tmp_path / "policy.npz"
-    path.write_bytes(b"\x00not a zip")
-    with pytest.raises(PolicyMismatchError, match="not a .npz archive"):
-        load_policy(path)
-
-
 def test_missing_file_is_an_os_error(tmp_path):
     with pytest.raises(FileNotFoundError):
         load_policy(tmp_path / "absent.npz")

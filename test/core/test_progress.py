@@ -6,9 +6,9 @@ import io
 
 import pytest
 
+from example_models import map_model
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.progress import LEVEL, ROUND_END, DelayedLog, per_round
-from strategies import map_model
 
 
 def collected(solver, model) -> tuple:

@@ -1,0 +1,102 @@
+"""The checks every file reader shares: .npz archives, their keys and their scalars."""
+
+from __future__ import annotations
+
+import re
+import zipfile
+
+import numpy as np
+import pytest
+
+from psomdp_core.file_schema import check_keys, npz_scalar, read_npz_arrays
+from psomdp_core.policy_io import load_policy, PolicyMismatchError
+
+
+def test_an_archive_reads_back_every_array(tmp_path):
+    path = tmp_path / 'arrays.npz'
+    np.savez(path, T=np.eye(2), kappa=np.int64(3), name=np.str_('rover'))
+    arrays = read_npz_arrays(path)
+    assert sorted(arrays) == ['T', 'kappa', 'name']
+    np.testing.assert_array_equal(arrays['T'], np.eye(2))
+    assert arrays['kappa'].item() == 3 and arrays['name'].item() == 'rover'
+
+
+def test_a_file_that_is_not_a_zip_is_not_an_archive(tmp_path):
+    path = tmp_path / 'text.npz'
+    path.write_text('T = [[1]]\n', encoding='utf-8')
+    with pytest.raises(ValueError, match=r'^not a \.npz archive \(not a zip file\)$'):
+        read_npz_arrays(path)
+
+
+def test_pickled_objects_are_not_read(tmp_path):
+    path = tmp_path / 'objects.npz'
+    np.savez(path, names=np.array([{'a': 1}, None], dtype=object))
+    with pytest.raises(ValueError, match=r'^not a readable \.npz archive \(.*pickle'):
+        read_npz_arrays(path)
+
+
+def test_a_truncated_array_is_not_a_readable_archive(tmp_path):
+    path = tmp_path / 'truncated.npz'
+    with zipfile.ZipFile(path, 'w') as archive:
+        archive.writestr('T.npy', b'\x93NUMPY\x01\x00garbage')
+    with pytest.raises(ValueError, match=r'^not a readable \.npz archive \(.*header'):
+        read_npz_arrays(path)
+
+
+def test_a_missing_archive_is_an_os_error(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        read_npz_arrays(tmp_path / 'absent.npz')
+
+
+def test_keys_with_every_required_and_some_optional_ones_pass():
+    check_keys(['T', 'R'], required=('T', 'R'), optional=('kappa',), what='the model')
+    check_keys(['kappa', 'R', 'T'], required=('T', 'R'), optional=('kappa',), what='the model')
+
+
+@pytest.mark.parametrize(
+    'keys, message',
+    [
+        (['T', 'R', 'gamma', 'x'],
+         'unknown key(s) in the model: gamma, x (expected T, R, kappa, discount)'),
+        (['R', 'kappa'], 'missing key(s) in the model: T'),
+        ([], 'missing key(s) in the model: T, R'),
+        (['R', 'gamma'], 'unknown key(s) in the model: gamma (expected T, R, kappa, discount)'),
+        ([1, 'T', 'R'], 'unknown key(s) in the model: 1 (expected T, R, kappa, discount)'),
+    ],
+)
+def test_bad_keys_are_named_with_what_was_expected(keys, message):
+    with pytest.raises(ValueError, match=f'^{re.escape(message)}$'):
+        check_keys(keys, required=('T', 'R'), optional=('kappa', 'discount'), what='the model')
+
+
+@pytest.mark.parametrize(
+    'array, kinds, value',
+    [(np.array(3), 'iu', 3), (np.array(np.uint8(7)), 'iu', 7), (np.array(0.5), 'f', 0.5),
+     (np.array(2), 'fiu', 2), (np.array('sparse'), 'U', 'sparse')],
+)
+def test_a_scalar_of_an_accepted_kind_is_its_python_value(array, kinds, value):
+    result = npz_scalar(array, 'key', kinds)
+    assert result == value and type(result) is type(value)
+
+
+@pytest.mark.parametrize(
+    'array, kinds, message',
+    [
+        (np.array(2.0), 'iu', 'kappa must be a single integer, got a float64 array of shape ()'),
+        (np.array([2, 3]), 'iu',
+         'kappa must be a single integer, got a int64 array of shape (2,)'),
+        (np.array('two'), 'fiu',
+         'kappa must be a single float or integer, got a <U3 array of shape ()'),
+        (np.array(1), 'U', 'kappa must be a single string, got a int64 array of shape ()'),
+    ],
+)
+def test_a_wrong_scalar_names_the_key_the_expected_kind_and_what_it_got(array, kinds, message):
+    with pytest.raises(ValueError, match=f'^{re.escape(message)}$'):
+        npz_scalar(array, 'kappa', kinds)
+
+
+def test_non_archive_is_refused(tmp_path):
+    path = tmp_path / 'policy.npz'
+    path.write_bytes(b'\x00not a zip')
+    with pytest.raises(PolicyMismatchError, match='not a .npz archive'):
+        load_policy(path)

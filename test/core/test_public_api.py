@@ -1,0 +1,33 @@
+"""The package's public API (psomdp_core/__init__.py): its names and ``solve``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from example_models import coin_flip_model
+import psomdp_core
+from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
+from psomdp_core.branch_and_bound import BranchAndBoundSolver as SearchSolver
+from psomdp_core.model import PSOMDP
+from psomdp_core.naive import NaiveSolver as CompositeSolver
+from psomdp_core.progress import ProgressCallback, ProgressReport, ROUND_END
+from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
+
+
+def test_every_exported_name_is_the_modules_own_object():
+    exported = {name: getattr(psomdp_core, name) for name in psomdp_core.__all__}
+    assert exported == {
+        'BranchAndBoundSolver': SearchSolver, 'NaiveSolver': CompositeSolver, 'PSOMDP': PSOMDP,
+        'ProgressCallback': ProgressCallback, 'ProgressReport': ProgressReport,
+        'KeptSequences': KeptSequences, 'LevelStatistics': LevelStatistics,
+        'Solution': Solution, 'solve': solve,
+    }
+
+
+def test_solve_runs_the_solver_and_passes_progress_on():
+    model = coin_flip_model(kappa=2)
+    for solver in (NaiveSolver(), BranchAndBoundSolver()):
+        reports = []
+        solution = solve(solver, model, progress=reports.append)
+        np.testing.assert_allclose(solution.values, solver.solve(model).values, atol=1e-12)
+        assert any(report.stage == ROUND_END for report in reports)

@@ -1,0 +1,297 @@
+"""
+psomdp_ros.topics: the topic table, the helpers on real nodes, the message conversions.
+
+Every topic's type and QoS are checked against README's topic table; the publisher and
+subscription helpers and the liveliness heartbeat run on real nodes in a fresh Context.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import re
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
+import numpy as np
+import pytest
+from rclpy.clock import ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    QoSLivelinessPolicy,
+    ReliabilityPolicy,
+)
+from rclpy.task import Future
+from std_msgs.msg import Int64MultiArray, UInt32
+
+from common import REPO_ROOT
+from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
+from psomdp_core.gridworld import build_grid_world, GridRewards, MotionNoise
+from psomdp_core.simulation import EpisodeResult
+from psomdp_ros import topics
+
+SPIN_SECONDS = 10.0  # wall seconds to wait for DDS to deliver
+IDENTITY = ModelIdentity(kappa=3, discount=0.95, fingerprint=0x123456789ABCD)
+# Two rows, three columns, one obstacle: states 0 (0,0), 1 (0,2), 2 (1,0), 3 (1,1), 4 (1,2).
+GRID = build_grid_world(
+    ['S#.', '..G'], MotionNoise(0.1, 0.05, 0.05), GridRewards(100.0, -1.0, -10.0),
+    kappa=3, discount=0.95, cell_size=2.0,
+)
+GRID_STAMP = Time(sec=12, nanosec=5)
+
+
+def readme_topic_table() -> dict:
+    """Return {topic: (type, QoS)} of the table under README's "### Topics"."""
+    text = (REPO_ROOT / 'README.md').read_text(encoding='utf-8')
+    section = text.split('### Topics', 1)[1]
+    rows = re.findall(r'^\| `([^`]+)` \| `([^`]+)` \| ([^|]+) \|', section, re.M)
+    return {topic: (message_type, qos.strip()) for topic, message_type, qos in rows}
+
+
+def readme_lease_and_heartbeat() -> tuple:
+    """Return the lease (s) and heartbeat rate (Hz) of README's definition of "Alive"."""
+    text = (REPO_ROOT / 'README.md').read_text(encoding='utf-8')
+    found = re.search(r'with a ([0-9.]+) s lease, asserted by a ([0-9.]+) Hz', text)
+    return float(found.group(1)), float(found.group(2))
+
+
+def type_name(message_type) -> str:
+    return f"{message_type.__module__.split('.')[0]}/{message_type.__name__}"
+
+
+def assert_qos_reads(qos, description: str, lease_seconds: float) -> None:
+    """
+    Assert that ``qos`` is what the README's QoS column says.
+
+    'latched' is reliable, transient local, keep last 1; 'alive' is MANUAL_BY_TOPIC
+    liveliness with the README's lease.
+    """
+    words = description.replace('latched', 'reliable, transient local, keep last 1')
+    parts = [part.strip() for part in words.split(',')]
+    depth = int(next(part for part in parts if part.startswith('keep last ')).split()[-1])
+    assert (qos.history, qos.depth) == (HistoryPolicy.KEEP_LAST, depth)
+    assert qos.reliability == ReliabilityPolicy.RELIABLE and 'reliable' in parts
+    durability = {'volatile': DurabilityPolicy.VOLATILE,
+                  'transient local': DurabilityPolicy.TRANSIENT_LOCAL}
+    assert [durability[part] for part in parts if part in durability] == [qos.durability]
+    if 'alive' in parts:
+        assert qos.liveliness == QoSLivelinessPolicy.MANUAL_BY_TOPIC
+        assert qos.liveliness_lease_duration.nanoseconds == round(lease_seconds * 1e9)
+    else:
+        assert qos.liveliness != QoSLivelinessPolicy.MANUAL_BY_TOPIC
+
+
+def test_every_topic_has_the_readme_tables_type_and_qos():
+    table = readme_topic_table()
+    lease_seconds, _ = readme_lease_and_heartbeat()
+    assert sorted(table) == sorted(topics.SPECS)
+    for topic, (message_type, qos) in topics.SPECS.items():
+        readme_type, readme_qos = table[topic]
+        assert type_name(message_type) == readme_type, topic
+        assert_qos_reads(qos, readme_qos, lease_seconds)
+
+
+def test_the_lease_and_heartbeat_are_the_readmes():
+    lease_seconds, heartbeat_hz = readme_lease_and_heartbeat()
+    assert topics.OFFERED_LEASE_SECONDS == lease_seconds
+    assert 1.0 / topics.HEARTBEAT_SECONDS == pytest.approx(heartbeat_hz)
+
+
+def test_names_are_relative_except_diagnostics():
+    assert [topic for topic in topics.SPECS if topic.startswith('/')] == ['/diagnostics']
+
+
+@pytest.mark.parametrize('topic', [topics.ACTION, topics.CHECKIN, topics.VALUES])
+def test_a_watched_topic_keeps_its_qos_with_the_requested_lease(topic):
+    qos, watched = topics.SPECS[topic][1], topics.watched(topic, 1.5)
+    assert watched.liveliness == QoSLivelinessPolicy.MANUAL_BY_TOPIC
+    assert watched.liveliness_lease_duration.nanoseconds == 1_500_000_000
+    assert (watched.history, watched.depth, watched.reliability, watched.durability) == (
+        qos.history, qos.depth, qos.reliability, qos.durability)
+
+
+@pytest.mark.parametrize('timeout', [0.1, 0.0, -1.0, math.nan])
+def test_a_lease_shorter_than_the_offered_one_is_refused_naming_both(timeout):
+    message = f'a liveliness timeout must be at least 0.25 s, got {timeout}'
+    with pytest.raises(ValueError, match=f'^{re.escape(message)}$'):
+        topics.watched(topics.CHECKIN, timeout)
+
+
+# ----------------------------------------------------------------------------------------
+# The helpers on real nodes (a fresh Context per test, see conftest.py)
+
+
+def spin_until_done(context, nodes, future: Future) -> None:
+    executor = SingleThreadedExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    executor.spin_until_future_complete(future, timeout_sec=SPIN_SECONDS)
+    executor.shutdown()
+    assert future.done(), f'nothing after {SPIN_SECONDS} s'
+
+
+@pytest.mark.parametrize('topic', list(topics.SPECS))
+def test_publisher_and_subscription_take_the_topics_type_and_qos(make_node, topic):
+    node = make_node(functools.partial(Node, 'topics_test', namespace='/rover1'))
+    publisher = topics.publisher(node, topic)
+    subscription = topics.subscription(node, topic, lambda message: None)
+    message_type, qos = topics.SPECS[topic]
+    expected_name = topic if topic.startswith('/') else f'/rover1/{topic}'
+    assert publisher.topic_name == subscription.topic_name == expected_name
+    assert publisher.msg_type is subscription.msg_type is message_type
+    [offered] = node.get_publishers_info_by_topic(expected_name)
+    [requested] = node.get_subscriptions_info_by_topic(expected_name)
+    for endpoint in (offered, requested):
+        profile = endpoint.qos_profile
+        assert endpoint.topic_type == type_name(message_type).replace('/', '/msg/')
+        assert (profile.reliability, profile.durability) == (qos.reliability, qos.durability)
+        if qos.liveliness == QoSLivelinessPolicy.MANUAL_BY_TOPIC:
+            assert profile.liveliness == QoSLivelinessPolicy.MANUAL_BY_TOPIC
+            assert profile.liveliness_lease_duration == qos.liveliness_lease_duration
+
+
+def test_a_subscription_with_its_own_compatible_qos_hears_a_latched_message(
+    make_node, ros_context
+):
+    publishing = make_node(functools.partial(Node, 'publishing'))
+    publisher = topics.publisher(publishing, topics.DILATORY_TICKS)
+    publisher.publish(UInt32(data=7))
+    heard = Future()
+    listening = make_node(functools.partial(Node, 'listening'))
+    deep = topics.reliable_qos(50, DurabilityPolicy.TRANSIENT_LOCAL)
+    subscription = topics.subscription(
+        listening, topics.DILATORY_TICKS, lambda message: heard.set_result(message.data), deep)
+    assert subscription.qos_profile.depth == 50
+    spin_until_done(ros_context, [publishing, listening], heard)
+    assert heard.result() == 7
+
+
+def test_the_heartbeat_keeps_a_watched_publisher_alive_until_it_stops(make_node, ros_context):
+    satellite = make_node(functools.partial(Node, 'satellite'))
+    heartbeat = topics.Heartbeat(satellite, [topics.publisher(satellite, topics.CHECKIN)])
+    assert heartbeat.timer.clock.clock_type == ClockType.STEADY_TIME
+    assert heartbeat.timer.timer_period_ns == round(topics.HEARTBEAT_SECONDS * 1e9)
+    rover = make_node(functools.partial(Node, 'rover'))
+    changed = [Future()]
+    watch = topics.PeerWatch(rover, 'satellite', topics.CHECKIN,
+                             lambda: changed[-1].done() or changed[-1].set_result(watch.alive))
+    topics.subscription(
+        rover, topics.CHECKIN, lambda message: None, topics.watched(topics.CHECKIN, 0.5),
+        event_callbacks=SubscriptionEventCallbacks(liveliness=watch.on_liveliness))
+    spin_until_done(ros_context, [satellite, rover], changed[-1])
+    assert changed[-1].result() is True and watch.gone_silent == 0
+    changed.append(Future())
+    heartbeat.timer.cancel()
+    spin_until_done(ros_context, [satellite, rover], changed[-1])
+    assert changed[-1].result() is False and watch.gone_silent == 1
+
+
+def test_a_steady_timer_runs_on_wall_time_also_under_sim_time(make_node):
+    node = make_node(functools.partial(Node, 'timed'), use_sim_time=True)
+    timer = topics.steady_timer(node, 0.5, lambda: None)
+    assert timer.clock.clock_type == ClockType.STEADY_TIME
+    assert timer.timer_period_ns == 500_000_000
+    assert node.get_clock().clock_type == ClockType.ROS_TIME
+
+
+def test_diagnostics_name_the_node_and_carry_its_values_as_text(make_node):
+    node = make_node(functools.partial(Node, 'rover_planner', namespace='/rover1'))
+    array = topics.diagnostics_message(node, DiagnosticStatus.WARN, 'waiting',
+                                       {'checkins': 3, 'error_bound': 1e-9})
+    [status] = array.status
+    assert (status.level, status.name, status.message) == (
+        DiagnosticStatus.WARN, 'psomdp: rover_planner', 'waiting')
+    assert status.hardware_id == '/rover1/rover_planner'
+    assert [(value.key, value.value) for value in status.values] == [
+        ('checkins', '3'), ('error_bound', '1e-09')]
+    assert array.header.stamp.sec > 0
+
+
+# ----------------------------------------------------------------------------------------
+# Message conversions
+
+
+def labels(message) -> list:
+    return [(dim.label, dim.size, dim.stride) for dim in message.layout.dim]
+
+
+def test_plans_and_state_vectors_carry_one_labelled_dimension():
+    plan = topics.plan_message(np.array([4, 0, 1]))
+    assert list(plan.data) == [4, 0, 1] and labels(plan) == [('step', 3, 3)]
+    vector = topics.state_vector_message(np.array([0.25, 0.75]))
+    assert list(vector.data) == [0.25, 0.75] and labels(vector) == [('state', 2, 2)]
+
+
+def test_an_episode_summary_reads_back_by_field_name():
+    result = EpisodeResult(ticks=17, checkins=6, discounted_return=-3.5, reached=True)
+    message = topics.summary_message(4, 2, result)
+    assert labels(message) == [(','.join(topics.SUMMARY_FIELDS), 6, 6)]
+    assert topics.summary_fields(message) == {
+        'episode': 4.0, 'start_state': 2.0, 'ticks': 17.0, 'checkins': 6.0,
+        'goal_reached': 1.0, 'discounted_return': -3.5}
+
+
+def test_protocol_messages_read_back_as_they_were_written():
+    command = Command(rover=11, sequence=2**40, action=4)
+    assert topics.command_of(topics.command_message(command)) == command
+    request = CheckinRequest(rover=11, next_sequence=9, identity=IDENTITY)
+    assert topics.request_of(topics.request_message(request)) == request
+    report = CheckinReport(satellite=5, index=3, rover=11, follows=8, lost_commands=1,
+                           identity=IDENTITY, state=3)
+    message = topics.checkin_message(GRID, report)
+    assert labels(message)[0][0] == ','.join(topics.CHECKIN_FIELDS)
+    assert list(message.data)[5:7] == [1.0, 1.0]  # state 3 is cell (1, 1)
+    assert topics.checkin_of(message, GRID) == report
+
+
+def test_a_checkin_of_a_cell_outside_the_receivers_map_has_no_state():
+    report = CheckinReport(5, 3, 11, 8, 0, IDENTITY, state=1)
+    message = topics.checkin_message(GRID, report)
+    message.data[5], message.data[6] = 0.0, 1.0  # the obstacle
+    assert topics.checkin_of(message, GRID).state is None
+    message.data[5], message.data[6] = 7.0, 0.0  # beyond the last row
+    assert topics.checkin_of(message, GRID).state is None
+
+
+def test_malformed_protocol_messages_say_what_is_wrong():
+    command = topics.command_message(Command(1, 2, 3))
+    short = Int64MultiArray(data=[1, 2])
+    with pytest.raises(ValueError, match=re.escape(
+            "expected 3 values labelled 'rover,sequence,action', got 2 labelled []")):
+        topics.command_of(short)
+    command.layout.dim[0].label = 'rover,action,sequence'
+    with pytest.raises(ValueError, match="got 3 labelled \\['rover,action,sequence'\\]"):
+        topics.command_of(command)
+    request = topics.request_message(CheckinRequest(1, 2, IDENTITY))
+    request.data[1] = 2.5
+    with pytest.raises(ValueError, match='^next_sequence must be an integer, got 2.5$'):
+        topics.request_of(request)
+    request.data[1] = math.inf
+    with pytest.raises(ValueError, match='^non-finite field$'):
+        topics.request_of(request)
+    checkin = topics.checkin_message(GRID, CheckinReport(5, 3, 11, 8, 0, IDENTITY, state=0))
+    checkin.data[7] = 3.5
+    with pytest.raises(ValueError, match='^kappa must be an integer, got 3.5$'):
+        topics.checkin_of(checkin, GRID)
+
+
+def test_an_occupancy_grid_shows_percent_per_cell_with_the_map_text_upside_down():
+    fractions = np.array([0.0, 0.5, 1.0, 0.123, 2.0])
+    message = topics.occupancy_grid(GRID, fractions, 'map', GRID_STAMP)
+    assert (message.info.width, message.info.height, message.info.resolution) == (3, 2, 2.0)
+    assert message.header.frame_id == 'map' and message.info.origin.orientation.w == 1.0
+    assert message.header.stamp == message.info.map_load_time == GRID_STAMP
+    # Grid row 0 is the bottom map row '..G' (states 2, 3, 4), row 1 the top one 'S#.'.
+    assert list(message.data) == [100, 12, 100, 0, -1, 50]
+
+
+def test_a_pose_is_the_centre_of_the_states_cell_in_metres():
+    message = topics.pose_message(GRID, 1, 'map', GRID_STAMP)
+    position = message.pose.position
+    assert (position.x, position.y) == (5.0, 3.0)  # cell (0, 2), 2 m cells, top of two rows
+    assert message.pose.orientation.w == 1.0 and message.header.frame_id == 'map'
+    assert message.header.stamp == GRID_STAMP
