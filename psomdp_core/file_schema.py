@@ -25,9 +25,14 @@ def read_npz_arrays(path: Path) -> Dict[str, np.ndarray]:
         stream.seek(0)
         try:
             with np.load(stream, allow_pickle=False) as archive:
-                return {key: archive[key] for key in archive.files}
+                arrays = {key: archive[key] for key in archive.files}
         except (ValueError, EOFError, zipfile.BadZipFile) as error:
             raise ValueError(f"not a readable .npz archive ({error})") from None
+    # np.load hands back the raw bytes of a member that is not a .npy file.
+    not_arrays = sorted(key for key, value in arrays.items() if not isinstance(value, np.ndarray))
+    if not_arrays:
+        raise ValueError(f"not a readable .npz archive ({', '.join(not_arrays)} not .npy arrays)")
+    return arrays
 
 
 def check_keys(keys: Iterable[object], required: Collection[str], optional: Collection[str], what: str) -> None:

@@ -100,3 +100,12 @@ def test_non_archive_is_refused(tmp_path):
     path.write_bytes(b'\x00not a zip')
     with pytest.raises(PolicyMismatchError, match='not a .npz archive'):
         load_policy(path)
+
+
+def test_a_zip_member_that_is_not_an_npy_array_is_refused(tmp_path):
+    path = tmp_path / 'model.npz'
+    with zipfile.ZipFile(path, 'w') as archive:
+        archive.writestr('T.npy', b'x')
+        archive.writestr('R', b'not an array either')
+    with pytest.raises(ValueError, match=r'not a readable \.npz archive \(R, T not \.npy arrays\)'):
+        read_npz_arrays(path)
