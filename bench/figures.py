@@ -112,5 +112,6 @@ def draw_scaling(results: dict, path: Path) -> None:
                       [first_amount, first_amount * last_states / first_states], ':',
                       color='grey', label='∝ |S| (linear growth)')
         axis.set_xscale('log')
+        axis.xaxis.set_minor_formatter(plt.NullFormatter())  # labels of 3·10², 4·10², … overlap
         finish_axis(axis, 'number of states |S|', label)
     save(figure, figure_title(results, 'PSO-MDP on random grids vs |S|'), path)
