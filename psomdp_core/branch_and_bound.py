@@ -1,20 +1,22 @@
-"""Branch and bound over action prefixes (Algorithm 1), inside policy iteration.
+"""Branch and bound over action prefixes (Section V, Algorithm 1), inside policy iteration.
 
 The paper's Algorithm 1 prunes prefixes with bounds on U* — an extra-check-in relaxation
 above, a restricted-suffix process below — whose gap compounds over the infinite horizon.
 Here the same level-by-level search is the *improvement step of policy iteration*: for
 the current plans π with exactly evaluated values V = V^π, it finds per state
-``max_{a ∈ A^κ} R^{κ,γ}(s, a) + γ^κ Σ T^κ(s', a, s) V(s')`` (the right-hand side of Eq.
-mdp:qvalue with V in place of U*), whose terminal values are known exactly, so the bounds
+``max_{a ∈ A^κ} R^{κ,γ}(s, a) + γ^κ Σ T^κ(s', a, s) V(s')`` (the right-hand side of
+Eq. (4) with V in place of U*), whose terminal values are known exactly, so the bounds
 only relax one period:
 
 * upper bound of a prefix p at state s, for every τ (not only divisors of κ): an announced
-  extra check-in right after p (Lemma 2), then the open-loop tail bounds of
-  :mod:`psomdp_core.tail_bounds` — ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact
-  for the last ``lookahead`` levels;
-* lower bound: p completed by the rest of s's current plan (Eq. lowerbound:qvalue with
-  that suffix, Theorem lb:ext). s's plan itself is the first *witness*; the witness row,
-  the one with the best lower bound, is never pruned and its lower bound never decreases.
+  extra check-in right after p (Section III-A, Lemma 2, Eq. (12)), then the open-loop
+  check-in bounds of :mod:`psomdp_core.tail_bounds` —
+  ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact for the last ``lookahead``
+  levels;
+* lower bound: p completed by the rest of s's current plan (Section IV, Eq. (21) with that
+  suffix, Theorem 6 [thm:lb:ext]). s's plan itself is the first *witness*; the witness
+  row, the one with the best lower bound, is never pruned and its lower bound never
+  decreases from one level to the next.
 
 Each level extends every surviving prefix by every action (Algorithm 1, lines 5–6) and
 prunes the rows whose upper bound is at most ``ε`` above the best lower bound of their
@@ -23,32 +25,61 @@ is kept. Plans switch where the search finds a sequence better by more than ``ε
 when none exists, the search itself certifies ``BV ≤ V + ε``, so
 ``‖V − U*‖∞ ≤ ε/(1 − γ^κ)``, the reported error bound.
 
+A level is built a block of rows at a time, and a block keeps only the rows that can
+survive the previous level's best lower bounds (which the witnesses carry forward), so a
+level never holds every row times every action at once. Belief rows are kept in the layout
+of :func:`~psomdp_core.operators.belief_operators` (on their support for sparse models).
+
 The last levels are not walked one by one: once at most ``lookahead`` steps remain and the
 survivors have at most ``ENUMERATION_LIMIT`` completions in all — and one step before the end
-in any case — every completion is scored exactly with the (S, A^m) backup tables the tail
-bounds are made of (:class:`PrefixSearch`).
+in any case — every completion is scored exactly with the (S, A^m) backup tables the
+check-in bounds are made of (:class:`PrefixSearch`).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import List, Tuple
+from functools import cached_property
+from typing import Callable, Iterator, List, Optional, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, backups_by_length, expand_rows, extend_rows
+from .composition import backup_all_sequences, backups_by_length, compose_rows, expand_rows
+from .memory import check_memory
 from .model import PSOMDP
-from .sequence_mdp import ROUNDING, AtomicActions, evaluate_policy, group_best, group_starts
+from .operators import Beliefs, belief_operators
+from .progress import LEVEL, ROUND_END, ProgressCallback, ProgressReport
+from .sequence_mdp import (
+    ROUNDING,
+    AtomicActions,
+    group_best,
+    group_starts,
+    policy_iteration,
+)
 from .sequences import check_codable, decode_sequences, encode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
 from .tail_bounds import tail_upper_bounds
 from .validation import validated_count, validated_tolerance
 
-DOT_BLOCK_ROWS = 1 << 15
-ENUMERATION_LIMIT = 1 << 16
-"""Most (row, completion) Q-values a search scores in one product at its last level, unless a
-single step remains (then there are as many as the rows the next level would have had)."""
+ENUMERATION_LIMIT = 1 << 25
+"""Most (row, completion) Q-values a search scores in one product at its last level (256 MiB
+of float64), unless a single step remains (then there are as many as the rows the next level
+would have had). Scoring completions at once is much cheaper than walking the last levels:
+raising the limit from 2^16 to 2^25 took a 50×50 map at κ = 8 from 7.3 s to 1.8 s."""
+LEVEL_BLOCK_BYTES = 1 << 26
+"""Belief rows a level expands at once, in bytes of the expanded rows."""
+SOLVER_NAME = "branch and bound"
+SEED_ROUNDS = 1
+"""Rollout-improvement rounds of :func:`seed_plans` (1, 3 and 10 measured: 1 is fastest on
+the 20×20 and 50×50 maps and the 6×11 one; more rounds save at most one search)."""
+SEED_ROUND_STATES = 1024
+"""Models with fewer states skip those rounds: measured at κ = 8, a round costs 18% on the
+56-state map and 12% on a 783-state grid (no search saved) and saves 20% on a 2109-state grid
+and 55% on an 8469-state one (one search saved)."""
+STABLE_SWEEPS = 10
+"""Sweeps without a change of the greedy policy that end the value iteration of
+:func:`fully_observable_values`."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +89,7 @@ class BranchAndBoundSolver:
     ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − γ^κ)/2``, so the
     certified error bound is about ``tolerance`` — never below the round-off floor of 64
     ulps of the largest value, divided by ``1 − γ^κ`` (it reaches 1e-8 at γ = 0.99, κ = 2).
-    ``lookahead``: the longest open-loop chunk of the tail bounds; they cost
+    ``lookahead``: the longest open-loop chunk of the check-in bounds; they cost
     ``|S|·|A|^lookahead`` per level and are exact for the last ``lookahead`` levels.
     """
 
@@ -71,237 +102,446 @@ class BranchAndBoundSolver:
         validated_count("lookahead", self.lookahead)
         validated_count("max_iterations", self.max_iterations)
 
-    def solve(self, model: PSOMDP) -> Solution:
+    def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
+        """Solve ``model``; ``progress`` gets a report after every searched prefix level and
+        at the end of every policy-iteration round.
+
+        ValueError, before any work, when the solve would not fit in the available memory.
+        """
         check_codable(model.num_actions, model.kappa)
+        lookahead = min(self.lookahead, model.kappa)
+        check_memory(
+            estimated_search_bytes(model, lookahead),
+            f"branch and bound on {model.num_states} states with kappa {model.kappa}",
+        )
+        started = time.perf_counter()
         period_discount = model.discount**model.kappa
-        chunk = min(self.lookahead, model.kappa)
-        plans, beliefs, rewards = rollout_plans(model, fully_observable_estimate(model), chunk)
+        operators = belief_operators(model)
+        plans, beliefs, rewards = seed_plans(model, lookahead, self._slack)
         for iteration in range(1, self.max_iterations + 1):
-            values = evaluate_policy(beliefs, rewards, period_discount)
-            rounding = ROUNDING * (float(np.max(np.abs(values))) + 1.0)
-            slack = max(self.tolerance * (1.0 - period_discount) / 2.0, rounding)
-            search = PrefixSearch(model, plans, values, chunk, slack)
-            improving = search.best_values > values + slack
+            values = operators.policy_values(beliefs, rewards, period_discount)
+            rounding, slack = _rounding(values), self._slack(model, values)
+            search = PrefixSearch(model, plans, values, lookahead, slack)
+            result = search.run(_level_reporter(progress, iteration, started))
+            improving = result.best_values > values + slack
+            if progress is not None:
+                seconds = time.perf_counter() - started
+                improved = int(improving.sum())
+                progress(
+                    ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=improved)
+                )
             if not improving.any():
                 break
-            plans[improving] = search.best_plans[improving]
-            beliefs[improving], rewards[improving] = search.best_compositions(improving)
+            beliefs = _switched(model, plans, beliefs, rewards, improving, result.best_plans)
         else:
-            raise RuntimeError(f"branch and bound did not converge in {self.max_iterations} iterations")
+            iterations = self.max_iterations
+            raise RuntimeError(f"branch and bound did not converge in {iterations} iterations")
         # No sequence beats its state's best survivor by more than the slack (pruning rule),
         # so ‖BV − V‖∞ ≤ bellman_gap, up to the round-off of computing it.
-        bellman_gap = max(float(np.max(search.best_values - values)), 0.0) + slack
+        bellman_gap = max(float(np.max(result.best_values - values)), 0.0) + slack
         return Solution(
             values=values,
             plans=plans,
-            kept=search.kept,
+            kept=result.kept,
             iterations=iteration,
             error_bound=(bellman_gap + rounding) / (1.0 - period_discount),
-            solver="branch and bound",
-            levels=tuple(search.levels),
+            solver=SOLVER_NAME,
+            levels=result.levels,
         )
 
+    def _slack(self, model: PSOMDP, values: np.ndarray) -> float:
+        """The pruning and switching slack ε for values ``values``."""
+        return max(self.tolerance * (1.0 - model.discount**model.kappa) / 2.0, _rounding(values))
 
-def fully_observable_estimate(model: PSOMDP) -> np.ndarray:
-    """Value-iteration sweeps of the fully observable MDP from 0: at least ⌈1/(1 − γ)⌉, then
-    until a sweep changes the greedy action of at most 1% of the states (at most ten times
-    as many sweeps) — on a large map the values need that long to carry the goal across it.
+
+def _rounding(values: np.ndarray) -> float:
+    """The round-off of computing ``values``: 64 ulps of the largest (plus one)."""
+    return ROUNDING * (float(np.max(np.abs(values))) + 1.0)
+
+
+def _level_reporter(
+    progress: Optional[ProgressCallback], iteration: int, started: float
+) -> Optional[Callable[[LevelStatistics], None]]:
+    """The per-level callback of a search in round ``iteration``, reporting to ``progress``."""
+    if progress is None:
+        return None
+
+    def report(level: LevelStatistics) -> None:
+        seconds = time.perf_counter() - started
+        progress(
+            ProgressReport(
+                SOLVER_NAME, LEVEL, iteration, seconds, level.prefix_length, level.survivors
+            )
+        )
+
+    return report
+
+
+def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
+    """Memory a search needs at least: the (S, A^m) completion tables for m ≤ ``lookahead``
+    (twice, while they are built), the κ − 1 suffix-value tables on the belief supports, and
+    one level of one row per state and action, three copies (expanded, scored, kept), and
+    the Q-values of the completions scored at once."""
+    operators = belief_operators(model)
+    num_states, num_actions, kappa = model.num_states, model.num_actions, model.kappa
+    row_bytes = operators.row_bytes(kappa)
+    tables = 2 * 8.0 * num_states * sum(num_actions**length for length in range(lookahead + 1))
+    suffix_tables = (kappa - 1) * num_states * row_bytes * 4.0 / 3.0
+    level = 3 * num_states * num_actions * row_bytes
+    enumeration = 8.0 * min(ENUMERATION_LIMIT, num_states * num_actions**kappa)
+    return tables + suffix_tables + level + enumeration
+
+
+def seed_plans(
+    model: PSOMDP, lookahead: int, slack: Callable[[PSOMDP, np.ndarray], float]
+) -> Tuple[np.ndarray, Beliefs, np.ndarray]:
+    """The first plans and their compositions ``T^κ`` and ``R^{κ,γ}``:
+    :func:`rollout_plans` from the fully observable values, then policy iteration whose
+    improvement step is a rollout from the current values — a state switches to its
+    rollout plan where that plan's Q-value beats its value by more than
+    ``slack(model, values)`` — for ``SEED_ROUNDS`` rounds on models of at least
+    ``SEED_ROUND_STATES`` states.
+
+    A rollout costs about one level of a search, so the searches start from plans that
+    are much closer to optimal and fewer of them are needed (4 instead of 6 on a 50×50 map
+    at κ = 6).
+    """
+    operators = belief_operators(model)
+    states, period_discount = np.arange(model.num_states), model.discount**model.kappa
+    plans = rollout_plans(model, fully_observable_values(model), lookahead)
+    beliefs, rewards = compose_rows(model, states, plans)
+    for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
+        values = operators.policy_values(beliefs, rewards, period_discount)
+        candidates = rollout_plans(model, values, lookahead)
+        candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
+        expected = operators.expected(candidate_beliefs, values)
+        better = candidate_rewards + period_discount * expected > values + slack(model, values)
+        if not better.any():
+            break
+        plans[better] = candidates[better]
+        rewards[better] = candidate_rewards[better]
+        switched = operators.select(candidate_beliefs, better)
+        beliefs = operators.replaced(beliefs, np.flatnonzero(better), switched)
+    return plans, beliefs, rewards
+
+
+def _switched(
+    model: PSOMDP,
+    plans: np.ndarray,
+    beliefs: Beliefs,
+    rewards: np.ndarray,
+    switching: np.ndarray,
+    new_plans: np.ndarray,
+) -> Beliefs:
+    """Switch ``plans`` to ``new_plans`` where ``switching``, and ``rewards`` to their
+    ``R^{κ,γ}`` (both in place); the beliefs ``T^κ`` of the switched plans replace theirs
+    in the returned rows, the others are kept."""
+    states = np.flatnonzero(switching)
+    plans[states] = new_plans[states]
+    new_beliefs, rewards[states] = compose_rows(model, states, plans[states])
+    return belief_operators(model).replaced(beliefs, states, new_beliefs)
+
+
+def fully_observable_values(model: PSOMDP) -> np.ndarray:
+    """U* of the fully observable MDP (a check-in after every step, Section III-C), solved
+    exactly by policy iteration from the greedy policy of value-iteration sweeps: at least
+    ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
+    (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map,
+    53 → 1 on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
     """
     fully_observable = AtomicActions(model)
     horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
-    values = np.zeros(model.num_states)
-    greedy = None
+    values, greedy, unchanged = np.zeros(model.num_states), None, 0
     for sweep in range(1, 10 * horizon + 1):
-        backups = fully_observable.all_backups(values)
-        values = backups.max(axis=1)
-        if sweep >= horizon - 1:
-            previous, greedy = greedy, np.argmax(backups, axis=1)
-            if previous is not None and np.count_nonzero(greedy != previous) <= 0.01 * model.num_states:
-                break
-    return values
+        values, choices = fully_observable.improve(values)
+        same = greedy is not None and np.array_equal(choices, greedy)
+        unchanged = unchanged + 1 if same else 0
+        greedy = choices
+        if sweep >= horizon and unchanged >= STABLE_SWEEPS:
+            break
+    return policy_iteration(fully_observable, greedy, tolerance=1e-6).values
 
 
-def rollout_plans(
-    model: PSOMDP, terminal_values: np.ndarray, chunk: int
-) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A κ-plan per state, built ``chunk`` actions at a time: each chunk is the best
-    open-loop chunk for the current belief under the tail bounds of ``terminal_values``.
-
-    Returns the plans (S, κ) and their compositions ``T^κ`` (S, S) and ``R^{κ,γ}`` (S,).
-    """
+def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) -> np.ndarray:
+    """A κ-plan per state (S, κ), built ``lookahead`` actions at a time: each chunk is the
+    best open-loop chunk for the current belief under the check-in bounds of
+    ``terminal_values`` (:func:`~psomdp_core.tail_bounds.tail_upper_bounds`)."""
     kappa = model.kappa
-    tails = tail_upper_bounds(model, terminal_values, kappa - chunk, chunk)
-    beliefs = np.eye(model.num_states)
-    rewards = np.zeros(model.num_states)
+    operators = belief_operators(model)
+    checkin_bounds = tail_upper_bounds(model, terminal_values, kappa - lookahead, lookahead)
+    beliefs = operators.point_masses(np.arange(model.num_states))
     plans = np.empty((model.num_states, kappa), dtype=np.int64)
-    for start in range(0, kappa, chunk):
-        length = min(chunk, kappa - start)
-        backups = backup_all_sequences(model, length, tails[kappa - start - length])
-        scores = backups if start == 0 else beliefs @ backups  # the first chunk starts from certainty
+    for start in range(0, kappa, lookahead):
+        length = min(lookahead, kappa - start)
+        backups = backup_all_sequences(model, length, checkin_bounds[kappa - start - length])
+        # The first chunk starts from certainty.
+        scores = backups if start == 0 else operators.expected(beliefs, backups)
         actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
         plans[:, start : start + length] = actions
-        for offset in range(length):
-            beliefs, rewards = extend_rows(model, beliefs, rewards, start + offset, actions[:, offset])
-    return plans, beliefs, rewards
+        if start + length < kappa:
+            for offset in range(length):
+                beliefs = operators.step(beliefs, actions[:, offset])
+    return plans
 
 
-def plan_suffix_values(model: PSOMDP, plans: np.ndarray, completions: List[np.ndarray]) -> np.ndarray:
-    """(κ, S, S): entry [m, s, s'] is the value from s' of the last m < κ actions of
-    ``plans[s]`` followed by the terminal values V at the check-in.
+@dataclass(frozen=True)
+class PrefixRows:
+    """Rows of one search level, sorted by (state, prefix code): the start state, the code
+    of the prefix, its belief ``T^τ(·, prefix, state)`` and its reward ``R^{τ,γ}``."""
 
-    ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
-    (``completions[0]`` is V as a column), so the first ``len(completions)`` entries are
-    columns of it; the rest add one action at a time.
+    states: np.ndarray
+    codes: np.ndarray
+    beliefs: Beliefs
+    rewards: np.ndarray
+
+
+@dataclass(frozen=True)
+class PrefixSearchResult:
+    """What one improvement step found.
+
+    ``best_values[s]`` / ``best_plans[s]``: the best backup of V over all κ-sequences (to
+    within the pruning slack) and a sequence attaining it; ``kept``: each state's best
+    sequence and its current plan with their backups; ``levels``: one LevelStatistics per
+    searched prefix length, ending with κ.
     """
-    kappa, num_actions = model.kappa, model.num_actions
-    starts = np.arange(model.num_states)
-    codes = encode_sequences(plans, num_actions)
-    values = np.empty((kappa, model.num_states, model.num_states))
-    tabulated = min(len(completions), kappa)
-    for remaining in range(tabulated):
-        values[remaining] = completions[remaining][:, codes % num_actions**remaining].T
-    for remaining in range(tabulated, kappa):
-        actions = plans[:, kappa - remaining]
-        successors = model.expected_successor_rows(values[remaining - 1])
-        values[remaining] = model.rewards.T[actions] + model.discount * successors[starts, actions]
-    return values
+
+    best_values: np.ndarray
+    best_plans: np.ndarray
+    kept: KeptSequences
+    levels: Tuple[LevelStatistics, ...]
 
 
 class PrefixSearch:
     """One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
-    Levels are searched until the surviving prefixes have at most ``ENUMERATION_LIMIT``
-    completions in all and the rest of the period is no longer than the lookahead, or until
-    one step remains; those completions are then scored exactly at once,
-    ``R^τ + γ^τ T^τ G_{κ−τ}`` with ``G_m`` the (S, A^m) table of
-    :func:`~psomdp_core.composition.backups_by_length` (the last level, κ, is always scored
-    that way).
-
-    After construction: ``best_values[s]`` / ``best_plans[s]`` are the best backup of V
-    over all κ-sequences (to within the pruning slack) and a sequence attaining it,
-    ``best_compositions`` their ``T^κ`` and ``R^{κ,γ}``; ``kept`` holds each state's best
-    sequence and its current plan with their backups; ``levels`` has one LevelStatistics
-    per searched prefix length, ending with κ.
+    Construction builds ``completions[m]``, the (S, A^m) backups ``G_m`` of V over every
+    m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`). The bound tables are
+    built when a level is first pruned: ``checkin_bounds[m]``, the upper bound on the value
+    of m remaining steps after an extra check-in, and ``suffix_tables[m]``, the value of the
+    last m actions of each state's plan. :meth:`run` searches levels until the surviving
+    prefixes have at most ``ENUMERATION_LIMIT`` completions in all and the rest of the
+    period is no longer than the lookahead, or until one step remains; those completions
+    are then scored exactly at once, ``R^τ + γ^τ T^τ G_{κ−τ}`` (the last level, κ, is
+    always scored that way; with κ ≤ ``lookahead`` that can be from the check-in itself).
     """
 
     def __init__(
-        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, chunk: int, slack: float
+        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, lookahead: int, slack: float
     ) -> None:
         self.model = model
         self.slack = slack
-        kappa, num_actions = model.kappa, model.num_actions
-        self.completions = [values.reshape(-1, 1), *backups_by_length(model, min(chunk, kappa - 1), values)]
-        exact_tails = [table.max(axis=1) for table in self.completions[1:]]
-        self.tails = tail_upper_bounds(model, values, kappa - 1, chunk, exact_tails)
-        plan_codes = encode_sequences(plans, num_actions)
-        self.suffix_values = plan_suffix_values(model, plans, self.completions)
-        self.levels: List[LevelStatistics] = []
-        states = np.arange(model.num_states)
-        codes = np.zeros(model.num_states, dtype=np.int64)
-        beliefs = np.eye(model.num_states)
-        rewards = np.zeros(model.num_states)
-        for depth in range(1, kappa + 1):
-            started = time.perf_counter()
-            beliefs, rewards = expand_rows(model, beliefs, rewards, depth - 1)
-            states = np.repeat(states, num_actions)
-            codes = (codes[:, None] * num_actions + np.arange(num_actions)).ravel()
-            remaining = kappa - depth
-            if remaining == 0:
-                break
-            keep, gap = self._prune(depth, states, beliefs, rewards)
-            keep |= codes == plan_codes[states] // num_actions**remaining
-            candidates = keep.shape[0]
-            states, codes, beliefs, rewards = states[keep], codes[keep], beliefs[keep], rewards[keep]
-            self._record(depth, candidates, states, started, gap)
-            started = time.perf_counter()
-            if remaining < len(self.completions) and (
-                remaining == 1 or states.shape[0] * num_actions**remaining <= ENUMERATION_LIMIT
-            ):
-                break
-        self._complete(depth, states, codes, beliefs, rewards, plan_codes, started)
+        self.operators = belief_operators(model)
+        self.plans, self.values, self.lookahead = plans, values, lookahead
+        self.plan_codes = encode_sequences(plans, model.num_actions)
+        tabulated = backups_by_length(model, min(lookahead, model.kappa), values)
+        self.completions = [values.reshape(-1, 1), *tabulated]
 
-    def _prune(
-        self, depth: int, states: np.ndarray, beliefs: np.ndarray, rewards: np.ndarray
-    ) -> Tuple[np.ndarray, float]:
-        """Rows to keep at prefix length ``depth`` and the largest gap between a state's
-        best upper and best lower bound."""
+    @cached_property
+    def checkin_bounds(self) -> np.ndarray:
+        """(κ, S): row m bounds the value of m remaining steps after an extra check-in."""
+        horizon = self.model.kappa - 1
+        tabulated = self.completions[1 : min(self.lookahead, horizon) + 1]
+        exact = [table.max(axis=1) for table in tabulated]
+        return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
+
+    @cached_property
+    def suffix_tables(self) -> dict:
+        """Per m = 1 … κ − 1: the value of the last m actions of each state's plan."""
+        return self.operators.suffix_value_tables(self.plans, self.completions)
+
+    def run(
+        self, on_level: Optional[Callable[[LevelStatistics], None]] = None
+    ) -> PrefixSearchResult:
+        """Search; ``on_level`` is called with the statistics of every searched level."""
+        num_states = self.model.num_states
+        levels: List[LevelStatistics] = []
+        states = np.arange(num_states)
+        start = PrefixRows(
+            states,
+            np.zeros(num_states, dtype=np.int64),
+            self.operators.point_masses(states),
+            np.zeros(num_states),
+        )
+        blocks = [start]  # a level is held as blocks of rows, released one by one when extended
+        # The previous level's best lower bounds, less the slack, and each state's witness.
+        threshold = np.full(num_states, -np.inf)
+        witness_codes = np.zeros(num_states, dtype=np.int64)
+        depth, survivors, started = 0, num_states, time.perf_counter()
+        while not self._enumerable(depth, survivors):
+            depth += 1
+            carried = witness_codes * self.model.num_actions + self.plans[:, depth - 1]
+            level = self._next_level(blocks, depth, threshold, carried)
+            candidates, blocks, best_lower, witness_codes, gap = level
+            threshold = best_lower - self.slack
+            states = np.concatenate([block.states for block in blocks])
+            levels.append(self._statistics(depth, candidates, states, started, gap))
+            if on_level is not None:
+                on_level(levels[-1])
+            survivors, started = states.shape[0], time.perf_counter()
+        return self._complete(depth, self._joined(blocks), levels, started)
+
+    def _enumerable(self, depth: int, survivors: int) -> bool:
+        """Whether the completions of ``survivors`` rows of prefix length ``depth`` are
+        scored at once rather than searched further."""
         remaining = self.model.kappa - depth
-        prefix_discount = self.model.discount**depth
-        upper_rows = rewards + prefix_discount * (beliefs @ self.tails[remaining])
-        lower_rows = rewards + prefix_discount * self._suffix_dots(beliefs, states, self.suffix_values[remaining])
-        best_lower, witnesses = group_best(lower_rows, group_starts(states, self.model.num_states), states)
-        margins = upper_rows - best_lower[states]
-        keep = margins > self.slack
+        return remaining < len(self.completions) and (
+            remaining == 1 or survivors * self.model.num_actions**remaining <= ENUMERATION_LIMIT
+        )
+
+    def _expand(self, rows: PrefixRows, depth: int) -> PrefixRows:
+        """Every row of prefix length ``depth − 1`` extended by every action."""
+        num_actions = self.model.num_actions
+        beliefs, rewards = expand_rows(self.model, rows.beliefs, rows.rewards, depth - 1)
+        codes = (rows.codes[:, None] * num_actions + np.arange(num_actions)).ravel()
+        return PrefixRows(np.repeat(rows.states, num_actions), codes, beliefs, rewards)
+
+    def _next_level(
+        self, blocks: List[PrefixRows], depth: int, threshold: np.ndarray, carried: np.ndarray
+    ) -> Tuple[int, List[PrefixRows], np.ndarray, np.ndarray, float]:
+        """The rows of prefix length ``depth`` that survive pruning, as blocks, with the
+        number of candidates, each state's best lower bound and the code of its witness, and
+        the largest gap between a state's best upper and best lower bound. ``blocks`` (the
+        rows of length ``depth − 1``) is emptied on the way.
+
+        Blocks of rows are expanded one at a time and keep only the rows whose upper bound
+        beats ``threshold`` by more than the slack, or whose lower bound reaches it, and the
+        rows ``carried[s]`` (the previous witness followed by the next action of s's plan,
+        whose lower bound is that witness's) and s's plan prefix, which are never pruned.
+        ``threshold`` is the previous level's best lower bound less the slack, so this
+        level's best lower bound is at least it: a row the blocks drop has an upper bound
+        within the slack of it and would be pruned anyway.
+        """
+        model = self.model
+        remaining = model.kappa - depth
+        prefix_discount = model.discount**depth
+        prefix_codes = self.plan_codes // model.num_actions**remaining
+        expanded_row_bytes = model.num_actions * self.operators.row_bytes(depth)
+        block_rows = max(1, int(LEVEL_BLOCK_BYTES // expanded_row_bytes))
+        most_upper = np.full(model.num_states, -np.inf)
+        parts, uppers, lowers = [], [], []
+        candidates = 0
+        for parent in self._blocks_of(blocks, block_rows):
+            child = self._expand(parent, depth)
+            candidates += child.states.shape[0]
+            checkin = self.operators.expected(child.beliefs, self.checkin_bounds[remaining])
+            upper = child.rewards + prefix_discount * checkin
+            lower = child.rewards + prefix_discount * self.operators.row_dots(
+                child.beliefs, child.states, self.suffix_tables[remaining]
+            )
+            firsts = np.flatnonzero(np.r_[True, child.states[1:] != child.states[:-1]])
+            block_states = child.states[firsts]
+            block_most = np.maximum.reduceat(upper, firsts)
+            most_upper[block_states] = np.maximum(most_upper[block_states], block_most)
+            limit = threshold[child.states]
+            keep = upper - limit > self.slack
+            keep |= lower >= limit
+            keep |= child.codes == prefix_codes[child.states]
+            keep |= child.codes == carried[child.states]
+            parts.append(self._selected(child, keep))
+            uppers.append(upper[keep])
+            lowers.append(lower[keep])
+        upper, lower = np.concatenate(uppers), np.concatenate(lowers)
+        states = np.concatenate([part.states for part in parts])
+        codes = np.concatenate([part.codes for part in parts])
+        best_lower, witnesses = group_best(lower, group_starts(states, model.num_states), states)
+        keep = upper - best_lower[states] > self.slack
         keep[witnesses] = True
-        return keep, max(float(np.max(margins)), 0.0)
+        keep |= codes == prefix_codes[states]
+        keep |= codes == carried[states]
+        gap = max(float(np.max(most_upper - best_lower)), 0.0)
+        # Select part by part, releasing each part as it is done: a level never holds its
+        # candidates twice.
+        survivors, offset = [], 0
+        while parts:
+            part = parts.pop(0)
+            count = part.states.shape[0]
+            survivors.append(self._selected(part, keep[offset : offset + count]))
+            offset += count
+        return candidates, survivors, best_lower, codes[witnesses], gap
+
+    def _blocks_of(self, blocks: List[PrefixRows], block_rows: int) -> Iterator[PrefixRows]:
+        """The rows of ``blocks`` in order, at most ``block_rows`` at a time; each block is
+        removed from the list before its rows are handed out."""
+        while blocks:
+            block = blocks.pop(0)
+            count = block.states.shape[0]
+            for start in range(0, count, block_rows):
+                rows = slice(start, start + block_rows)
+                if count <= block_rows:
+                    yield block
+                else:
+                    yield PrefixRows(
+                        block.states[rows],
+                        block.codes[rows],
+                        self.operators.select(block.beliefs, rows),
+                        block.rewards[rows],
+                    )
+            del block
+
+    def _selected(self, rows: PrefixRows, keep: np.ndarray) -> PrefixRows:
+        beliefs = self.operators.select(rows.beliefs, keep)
+        return PrefixRows(rows.states[keep], rows.codes[keep], beliefs, rows.rewards[keep])
+
+    def _joined(self, parts: List[PrefixRows]) -> PrefixRows:
+        if len(parts) == 1:
+            return parts[0]
+        return PrefixRows(
+            np.concatenate([part.states for part in parts]),
+            np.concatenate([part.codes for part in parts]),
+            self.operators.concatenate([part.beliefs for part in parts]),
+            np.concatenate([part.rewards for part in parts]),
+        )
 
     def _complete(
-        self,
-        depth: int,
-        states: np.ndarray,
-        codes: np.ndarray,
-        beliefs: np.ndarray,
-        rewards: np.ndarray,
-        plan_codes: np.ndarray,
-        started: float,
-    ) -> None:
+        self, depth: int, rows: PrefixRows, levels: List[LevelStatistics], started: float
+    ) -> PrefixSearchResult:
         """Score every completion of the rows at prefix length ``depth`` exactly; keep each
         state's best sequence and its current plan."""
         model = self.model
         remaining = model.kappa - depth
         width = model.num_actions**remaining
-        # A row's reward and discount are the same for all its completions: rank by the tails.
-        tails = beliefs @ self.completions[remaining]
-        columns = np.argmax(tails, axis=1)
-        every_row = np.arange(states.shape[0])
-        row_values = rewards + model.discount**depth * tails[every_row, columns]
-        self.best_values, best_rows = group_best(row_values, group_starts(states, model.num_states), states)
-        best_codes = codes[best_rows] * width + columns[best_rows]
-        self.best_plans = decode_sequences(best_codes, model.kappa, model.num_actions)
-        self._completed_depth = depth
-        self._best_prefix_compositions = beliefs[best_rows], rewards[best_rows]
-        plan_rows = np.flatnonzero(codes == plan_codes[states] // width)
-        plan_q_values = rewards[plan_rows] + model.discount**depth * tails[plan_rows, plan_codes % width]
+        plan_codes = self.plan_codes
+        # A row's reward and discount are the same for all its completions: rank by the
+        # expected completion values.
+        completion_values = self.operators.expected(rows.beliefs, self.completions[remaining])
+        columns = np.argmax(completion_values, axis=1)
+        every_row = np.arange(rows.states.shape[0])
+        row_values = rows.rewards + model.discount**depth * completion_values[every_row, columns]
+        first_rows = group_starts(rows.states, model.num_states)
+        best_values, best_rows = group_best(row_values, first_rows, rows.states)
+        best_codes = rows.codes[best_rows] * width + columns[best_rows]
+        plan_rows = np.flatnonzero(rows.codes == plan_codes[rows.states] // width)
+        plan_completions = completion_values[plan_rows, plan_codes % width]
+        plan_q_values = rows.rewards[plan_rows] + model.discount**depth * plan_completions
         other_plans = np.flatnonzero(plan_codes != best_codes)
         kept_states = np.concatenate([np.arange(model.num_states), other_plans])
         order = np.argsort(kept_states, kind="stable")
-        self.kept = KeptSequences(
+        kept = KeptSequences(
             kept_states[order],
             np.concatenate([best_codes, plan_codes[other_plans]])[order],
-            np.concatenate([self.best_values, plan_q_values[other_plans]])[order],
+            np.concatenate([best_values, plan_q_values[other_plans]])[order],
             model.kappa,
         )
-        self._record(model.kappa, tails.size, self.kept.states, started, 0.0)
-
-    def best_compositions(self, selected: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """``T^κ(·, best_plans[s], s)`` (n, S) and ``R^{κ,γ}(s, best_plans[s])`` (n,) for
-        the states ``selected`` (a boolean mask or indices)."""
-        beliefs, rewards = (array[selected] for array in self._best_prefix_compositions)
-        plans = self.best_plans[selected]
-        for depth in range(self._completed_depth, self.model.kappa):
-            beliefs, rewards = extend_rows(self.model, beliefs, rewards, depth, plans[:, depth])
-        return beliefs, rewards
-
-    def _record(self, prefix_length: int, candidates: int, states: np.ndarray, started: float, gap: float) -> None:
-        self.levels.append(
-            LevelStatistics(
-                prefix_length=prefix_length,
-                candidates=int(candidates),
-                survivors=int(states.shape[0]),
-                survivors_per_state=np.bincount(states, minlength=self.model.num_states),
-                seconds=time.perf_counter() - started,
-                gap=gap,
-            )
+        scored = completion_values.size
+        levels.append(self._statistics(model.kappa, scored, kept.states, started, 0.0))
+        return PrefixSearchResult(
+            best_values=best_values,
+            best_plans=decode_sequences(best_codes, model.kappa, model.num_actions),
+            kept=kept,
+            levels=tuple(levels),
         )
 
-    @staticmethod
-    def _suffix_dots(beliefs: np.ndarray, states: np.ndarray, suffix: np.ndarray) -> np.ndarray:
-        """Row i: ``beliefs[i] · suffix[states[i]]``, in blocks so that no (n, S) gather is held."""
-        dots = np.empty(states.shape[0])
-        for start in range(0, states.shape[0], DOT_BLOCK_ROWS):
-            block = slice(start, start + DOT_BLOCK_ROWS)
-            dots[block] = np.einsum("ns,ns->n", beliefs[block], suffix[states[block]])
-        return dots
+    def _statistics(
+        self, prefix_length: int, candidates: int, states: np.ndarray, started: float, gap: float
+    ) -> LevelStatistics:
+        return LevelStatistics(
+            prefix_length=prefix_length,
+            candidates=int(candidates),
+            survivors=int(states.shape[0]),
+            survivors_per_state=np.bincount(states, minlength=self.model.num_states),
+            seconds=time.perf_counter() - started,
+            gap=gap,
+        )

@@ -21,6 +21,7 @@ from psomdp_core.lower_bounds import dilatory_lower_bound
 from psomdp_core.model import PSOMDP
 from psomdp_core.policy_io import check_policy_target, policy_from_solution, save_policy
 from psomdp_core.problem import Problem, load_problem
+from psomdp_core.progress import DelayedLog
 from psomdp_core.sequences import check_codable, format_sequence
 from psomdp_core.solution import Solution
 from psomdp_core.upper_bounds import (
@@ -87,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     problem.add_argument("problem", metavar="MAP_OR_MODEL", help="grid map (.yaml/.yml) or model archive (.npz)")
     problem.add_argument("--discount", type=float, help="discount factor γ in [0, 1) (overrides the file)")
     problem.add_argument("--method", choices=sorted(SOLVERS), default="bnb", help="solver for U* (default: bnb)")
+    problem.add_argument(
+        "--quiet",
+        action="store_true",
+        help="no progress lines on stderr (shown once a solve takes over 1 s)",
+    )
     kappa = OneLineArgumentParser(add_help=False)
     kappa.add_argument("--kappa", type=int, help="check-in period κ (overrides the file)")
 
@@ -155,7 +161,7 @@ def run_solve(arguments: argparse.Namespace) -> None:
     if arguments.out:
         check_policy_target(arguments.out)
     problem = load(arguments)
-    solution, seconds = timed_solve(arguments.method, problem.model)
+    solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     model, start = problem.model, problem.start_state
     print(describe_problem(problem))
     print(f"start {model.state_names[start]}: U* = {solution.values[start]:.6f}")
@@ -177,7 +183,7 @@ def run_plot(arguments: argparse.Namespace) -> None:
         raise ValueError(
             f'plot needs a map file (.yaml/.yml), got the model archive {arguments.problem}'
         )
-    solution, seconds = timed_solve(arguments.method, problem.model)
+    solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     plot_plan(problem.grid, solution.values, solution.plans, arguments.out)
     print(describe_problem(problem))
     print(f'solver: {solution.solver}, {seconds:.3f} s; plot written to {arguments.out}')
@@ -194,7 +200,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
     problem = load(arguments)
     model = problem.model
     kappa = model.kappa
-    optimal, _ = timed_solve(arguments.method, model)
+    optimal, _ = timed_solve(arguments.method, model, arguments.quiet)
     columns = {"U*": optimal.values}
     periods = [period for period in range(1, kappa) if kappa % period == 0]
     for period in periods:
@@ -214,7 +220,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
 
 def run_voi(arguments: argparse.Namespace) -> None:
     problem = load(arguments)
-    optimal, _ = timed_solve(arguments.method, problem.model)
+    optimal, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
     tau = arguments.tau
     columns = {
         "U*": optimal.values,
@@ -243,7 +249,7 @@ def run_sweep(arguments: argparse.Namespace) -> None:
     print_row(SWEEP_HEADERS, widths)
     for kappa in periods:
         model = base.model.with_kappa(kappa)
-        solution, seconds = timed_solve(arguments.method, model)
+        solution, seconds = timed_solve(arguments.method, model, arguments.quiet)
         plan = format_sequence(solution.plans[start], model.action_names)
         print_row([str(kappa), f"{solution.values[start]:.6f}", f"{seconds:.3f}", plan], widths)
         sys.stdout.flush()
@@ -256,10 +262,12 @@ def warn_if_no_goal(problem: Problem) -> None:
               "nothing rewards reaching anywhere", file=sys.stderr)
 
 
-def timed_solve(method: str, model: PSOMDP) -> tuple:
-    """(U* Solution, seconds) from the solver named ``method``."""
+def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
+    """(U* Solution, seconds) from the solver named ``method``; progress on stderr once
+    the solve has run for a second, unless ``quiet``."""
     started = time.perf_counter()
-    solution: Solution = solve(SOLVERS[method](), model)
+    progress = None if quiet else DelayedLog(sys.stderr)
+    solution: Solution = solve(SOLVERS[method](), model, progress=progress)
     return solution, time.perf_counter() - started
 
 

@@ -205,4 +205,4 @@ class RoverExecutive:
         return TickAction(command=command, dilatory=dilatory)
 
     def _step(self, belief: np.ndarray, action: int) -> np.ndarray:
-        return self.model.step_beliefs(belief[None, :], action)[0]
+        return self.model.transitions[action].T @ belief

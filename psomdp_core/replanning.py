@@ -21,6 +21,7 @@ from typing import Callable, Optional, Union
 
 from psomdp_core.gridworld import GridWorld
 from psomdp_core.policy_cache import CachedPolicy, load_or_solve
+from psomdp_core.progress import ProgressCallback
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]
 
@@ -53,11 +54,15 @@ class _Request:
 class BackgroundSolver:
     """One worker thread solving the newest requested world.
 
-    ``policy_file(world)`` names the policy cache of a world (None: no cache).
+    ``policy_file(world)`` names the policy cache of a world (None: no cache); ``progress``
+    receives the solver's progress reports (:mod:`psomdp_core.progress`), on the worker thread.
     """
 
-    def __init__(self, policy_file: Optional[PolicyFile] = None) -> None:
+    def __init__(
+        self, policy_file: Optional[PolicyFile] = None, progress: Optional[ProgressCallback] = None
+    ) -> None:
         self._policy_file = policy_file or (lambda world: None)
+        self._progress = progress
         self._condition = threading.Condition()
         self._requested = 0  # number of the newest request
         self._queued: Optional[_Request] = None
@@ -146,7 +151,8 @@ class BackgroundSolver:
     def _solve(self, job: _Request) -> Union[SolvedWorld, Exception]:
         try:
             world = job.world
-            cached = load_or_solve(world.model, self._policy_file(world), world.cells)
+            path = self._policy_file(world)
+            cached = load_or_solve(world.model, path, world.cells, progress=self._progress)
         except (ValueError, OSError, MemoryError, RuntimeError) as error:
             return error
         return SolvedWorld(world=job.world, cached=cached, reason=job.reason)

@@ -26,6 +26,7 @@ from psomdp_core.gridworld import GridWorld
 from psomdp_core.plan_path import most_likely_path
 from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
 from psomdp_core.policy_io import PolicyMismatchError
+from psomdp_core.progress import per_round
 from psomdp_core.replanning import BackgroundSolver
 from psomdp_core.sequences import format_sequence
 from psomdp_ros import topics
@@ -66,7 +67,7 @@ class RoverPlanner(Node):
         self.malformed_checkins = 0
         self._create_publishers()
         self._publish_values()
-        self.solver = BackgroundSolver()
+        self.solver = BackgroundSolver(progress=per_round(self.get_logger().info))
         self._announced_ready = False
         self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
         topics.steady_timer(self, PROGRESS_SECONDS, self._log_progress)
@@ -116,7 +117,10 @@ class RoverPlanner(Node):
 
     def _policy(self, path: Path, resolve_on_mismatch: bool):
         try:
-            cached = load_or_solve(self.grid.model, path, self.grid.cells, resolve_on_mismatch)
+            progress = per_round(self.get_logger().info)  # one log line per policy-iteration round
+            cached = load_or_solve(
+                self.grid.model, path, self.grid.cells, resolve_on_mismatch, progress=progress
+            )
         except PolicyMismatchError as error:
             raise StartupError(
                 f'policy_file: {error} (set resolve_on_mismatch:=true to re-solve)'

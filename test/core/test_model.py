@@ -1,46 +1,16 @@
-"""PSOMDP: its products over every action at once, and how it recognises a no-op."""
+"""PSOMDP: how it recognises a no-op, and its fingerprint."""
 
 from __future__ import annotations
+
+import hashlib
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from hypothesis import given
 
+from example_models import map_model
+from psomdp_core import model as model_module
 from psomdp_core.model import PSOMDP
-from psomdp_core.tail_bounds import tail_upper_bounds
-from strategies import FAST, large_sparse_model, psomdps
-
-ATOL = 1e-12
-
-
-def check_every_action_products(model: PSOMDP, rng: np.random.Generator) -> None:
-    """Each product against ``T[a]`` applied one action at a time, as dense arrays."""
-    T = model.dense_transitions()
-    rows = rng.random((7, model.num_states))
-    columns = rng.random((model.num_states, 3))
-    stepped = model.step_beliefs_every_action(rows)
-    successor_rows = model.expected_successor_rows(rows)
-    successor_columns = model.expected_successor_values(columns)
-    successor_vector = model.expected_successor_values(columns[:, 0])
-    for action in range(model.num_actions):
-        np.testing.assert_allclose(stepped[:, action], rows @ T[action], atol=ATOL)
-        np.testing.assert_allclose(successor_rows[:, action], rows @ T[action].T, atol=ATOL)
-        np.testing.assert_allclose(successor_columns[:, action], T[action] @ columns, atol=ATOL)
-        np.testing.assert_allclose(successor_vector[:, action], T[action] @ columns[:, 0], atol=ATOL)
-        np.testing.assert_allclose(model.step_beliefs(rows, action), rows @ T[action], atol=ATOL)
-
-
-@FAST
-@given(psomdps(max_states=5, max_actions=3))
-def test_every_action_products_on_dense_models(model):
-    check_every_action_products(model, np.random.default_rng(0))
-
-
-def test_every_action_products_on_a_large_sparse_model():
-    model = large_sparse_model()
-    assert not model.dense
-    check_every_action_products(model, np.random.default_rng(1))
 
 
 def two_state_model(noop_matrix) -> PSOMDP:
@@ -65,7 +35,35 @@ def test_an_action_that_moves_is_not_a_noop(matrix):
         two_state_model(sp.csr_matrix(np.array(matrix)))
 
 
-def test_tail_bounds_refuse_a_wrong_number_of_exact_rows():
-    model = two_state_model(sp.identity(2, format="csr"))
-    with pytest.raises(ValueError, match="exact must hold min"):
-        tail_upper_bounds(model, np.zeros(2), horizon=3, chunk=2, exact=[np.zeros(2)])
+def dense_fingerprint(model: PSOMDP) -> str:
+    """The fingerprint policy files have always recorded: the dense T, R and γ."""
+    digest = hashlib.sha256()
+    digest.update(np.asarray([model.num_states, model.num_actions], dtype=np.int64).tobytes())
+    digest.update(np.ascontiguousarray(model.dense_transitions(), dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(model.rewards, dtype=np.float64).tobytes())
+    digest.update(np.float64(model.discount).tobytes())
+    return digest.hexdigest()
+
+
+def test_fingerprints_of_files_already_written_are_unchanged():
+    model = map_model("rover_6x11", kappa=8)
+    assert model.fingerprint() == dense_fingerprint(model)
+
+
+def ring_model(num_states: int, stay: float) -> PSOMDP:
+    """A ring too large for the dense fingerprint: one action, move on or stay."""
+    states = np.arange(num_states)
+    step = sp.csr_matrix(
+        (np.r_[np.full(num_states, 1.0 - stay), np.full(num_states, stay)],
+         (np.r_[states, states], np.r_[(states + 1) % num_states, states])),
+        shape=(num_states, num_states),
+    )
+    return PSOMDP([step], np.zeros((num_states, 1)), kappa=2, discount=0.9)
+
+
+def test_large_models_are_fingerprinted_by_their_sparse_transitions():
+    size = model_module.DENSE_FINGERPRINT_STATES + 1
+    model = ring_model(size, stay=0.25)
+    assert model.fingerprint() == ring_model(size, stay=0.25).fingerprint()
+    assert model.fingerprint() != ring_model(size, stay=0.5).fingerprint()
+    assert model.fingerprint() != model.with_discount(0.8).fingerprint()

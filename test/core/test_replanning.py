@@ -81,6 +81,17 @@ def test_policy_file_caches_the_solve(tmp_path):
         solver.close()
 
 
+def test_progress_reports_come_from_the_solve():
+    reports = []
+    solver = BackgroundSolver(progress=reports.append)
+    try:
+        solver.request(load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=3), "map")
+        assert solver.wait(WAIT_SECONDS) and solver.take() is not None
+    finally:
+        solver.close()
+    assert reports and reports[-1].stage == "round" and reports[-1].improving == 0
+
+
 def test_closed_solver_ignores_requests():
     solver = BackgroundSolver()
     solver.close()
