@@ -61,7 +61,7 @@ FIELDS = (
         radius=(0.5, 1.1),
         boulders=6,
         seed=7,
-        description='a small crater field (10 x 20 cells of 0.5 m) that solves in about a second',
+        description='a small crater field (10 x 20 cells of 0.5 m) for quick runs',
     ),
     CraterField(
         name='crater_field_60x30',

@@ -1,4 +1,4 @@
-# A small crater field (10 x 20 cells of 0.5 m) that solves in about a second.
+# A small crater field (10 x 20 cells of 0.5 m) for quick runs.
 # Drawn by tools/make_crater_field.py; the nav2 map_server map is occupancy/crater_field.yaml.
 name: crater_field
 occupancy_map: occupancy/crater_field.yaml   # nav2 map_server YAML, relative path

@@ -20,8 +20,9 @@ from psomdp_core.plan_path import most_likely_path
 from psomdp_ros import topics
 
 CRATER_MAP = str(MAPS_DIRECTORY / 'crater_field.yaml')
-KAPPA = 6  # the crater field solves in about half a second at κ = 6: many ticks meanwhile
-TICK_LIMIT = 400
+LARGE_MAP = str(MAPS_DIRECTORY / 'crater_field_60x30.yaml')  # 1502 free cells
+KAPPA = 8  # the 60 x 30 map solves in about a second at κ = 8: many ticks meanwhile
+TICK_LIMIT = 20000  # a safety net: the harness ticks as fast as the nodes handle them
 
 
 def map_server_message(values: np.ndarray, resolution: float, origin) -> OccupancyGrid:
@@ -70,9 +71,9 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     actions = loop.listen(topics.ACTION)
     paths = loop.listen(topics.PATH)
     summaries = loop.listen(topics.EPISODE_SUMMARY)
-    rover = loop.make_rover(map_file=CRATER_MAP, kappa=KAPPA, map_topic='map',
+    rover = loop.make_rover(map_file=LARGE_MAP, kappa=KAPPA, map_topic='map',
                             policy_file=str(tmp_path / 'policy.npz'))
-    satellite = loop.make_satellite(map_file=CRATER_MAP, kappa=KAPPA, map_topic='map', seed=3)
+    satellite = loop.make_satellite(map_file=LARGE_MAP, kappa=KAPPA, map_topic='map', seed=3)
     map_pub, goal_pub = loop.publisher(topics.MAP), loop.publisher(topics.GOAL_POSE)
     loop.start()
     loop.spin_until(lambda: paths, 'the plan path of the first check-in')
@@ -82,7 +83,7 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     start = first.poses[0].pose.position
     assert (start.x, start.y) == rover.grid.position_of(rover.grid.start_state)
 
-    # A live map: the crater field with one more boulder, east of the start cell.
+    # A live map: the same crater field with one more boulder, east of the start cell.
     occupancy = rover.grid.occupancy
     values = occupancy.values.copy()
     start_row, start_col = rover.grid.cells[rover.grid.start_state]
