@@ -128,6 +128,12 @@ class RoverPlanner(Node):
         except OSError as error:
             reason = error.strerror or error
             raise StartupError(f'policy_file {str(path)!r} cannot be read: {reason}') from None
+        except ValueError as error:  # the solver's size check refused the solve
+            raise StartupError(f'cannot solve the policy: {error}') from None
+        except MemoryError:
+            raise StartupError(
+                'cannot solve the policy: out of memory (a smaller map or kappa)'
+            ) from None
         logger = self.get_logger()
         if cached.rejected:
             logger.warning(f'policy cache rejected, re-solving: {cached.rejected}')

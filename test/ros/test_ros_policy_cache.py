@@ -66,3 +66,22 @@ def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(mak
     np.savez(policy_file, **arrays)
     with pytest.raises(StartupError, match="not a valid policy file"):
         make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)
+
+
+def test_a_solve_the_memory_check_refuses_is_one_startup_error(make_node, tmp_path, monkeypatch):
+    monkeypatch.setattr('psomdp_core.memory.UNCHECKED_BYTES', 0)
+    monkeypatch.setattr('psomdp_core.memory.available_memory_bytes', lambda: 2**20)
+    with pytest.raises(StartupError, match=r'^cannot solve the policy: branch and bound on 56 '
+                                           r'states with kappa 6 needs about .* GiB, more than '
+                                           r'the 0\.0 GiB of memory available'):
+        make_node(RoverPlanner, policy_file=str(tmp_path / 'policy.npz'))
+
+
+def test_running_out_of_memory_while_solving_is_one_startup_error(make_node, tmp_path,
+                                                                  monkeypatch):
+    def exhausted(*arguments, **keywords):
+        raise MemoryError
+
+    monkeypatch.setattr('psomdp_core.policy_cache.solve', exhausted)
+    with pytest.raises(StartupError, match='^cannot solve the policy: out of memory'):
+        make_node(RoverPlanner, policy_file=str(tmp_path / 'policy.npz'))
