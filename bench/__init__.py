@@ -1,4 +1,5 @@
-"""The benchmark behind `make bench` (entry point: bench/run_benchmark.py).
+"""
+The benchmark behind `make bench` (entry point: bench/run_benchmark.py).
 
 One module per concern: ``machine`` (the probe), ``runner`` (children, estimates, rounds),
 ``phases`` (what is measured, declared as data), ``targets`` (what the measurements must

@@ -1,5 +1,9 @@
-"""The benchmark's figures: fig4.png (the paper's Fig. 4, time vs κ on its maps) and
-scaling.png (time and peak memory vs number of states on random grids, log-log)."""
+"""
+The benchmark's figures.
+
+Fig4.png (the paper's Fig. 4, time vs κ on its maps) and scaling.png (time and peak memory vs
+number of states on random grids, log-log).
+"""
 
 from __future__ import annotations
 
@@ -9,8 +13,10 @@ from bench.phases import FULL_PLAN
 from bench.records import seconds, solved
 from bench.report import cell_seconds
 
-METHOD_STYLES = {'naive': ('tab:red', 'o', 'naive (composite-action MDP)'),
-                 'bnb': ('tab:blue', 's', 'branch and bound')}
+METHOD_STYLES = {
+    'naive': ('tab:red', 'o', 'naive (composite-action MDP)'),
+    'bnb': ('tab:blue', 's', 'branch and bound'),
+}
 
 
 def pyplot():
@@ -24,8 +30,10 @@ def pyplot():
 
 def figure_title(results: dict, what: str) -> str:
     machine = results['machine']
-    return (f"{what} — {machine['nproc']} cores, {machine['memory_total_mib'] / 1024:.0f} GiB, "
-            f"1 BLAS thread, {results['finished'][:10]}")
+    return (
+        f'{what} — {machine["nproc"]} cores, {machine["memory_total_mib"] / 1024:.0f} GiB, '
+        f'1 BLAS thread, {results["finished"][:10]}'
+    )
 
 
 def finish_axis(axis, xlabel: str, ylabel: str) -> None:
@@ -54,11 +62,17 @@ def draw_fig4(results: dict, path: Path) -> None:
     paper_maps = settings.get('paper_maps', FULL_PLAN.paper_maps)
     figure, axes = plt.subplots(1, len(paper_maps), figsize=(5.5 * len(paper_maps), 4.3))
     for axis, map_name in zip(axes, paper_maps):
+
         def series(method, chosen):
-            points = sorted((r['kappa'], seconds(r)) for r in records
-                            if r['map_name'] == map_name and r['method'] == method
-                            and r['discount_override'] is None and solved(r)
-                            and chosen(r['kappa']))
+            points = sorted(
+                (r['kappa'], seconds(r))
+                for r in records
+                if r['map_name'] == map_name
+                and r['method'] == method
+                and r['discount_override'] is None
+                and solved(r)
+                and chosen(r['kappa'])
+            )
             return [p[0] for p in points], [p[1] for p in points]
 
         for method, chosen in (('naive', lambda k: True), ('bnb', lambda k: k in paper)):
@@ -66,19 +80,31 @@ def draw_fig4(results: dict, path: Path) -> None:
             axis.plot(*series(method, chosen), marker + '-', color=color, label=label)
         extension = series('bnb', lambda k: k >= paper[-1])
         if len(extension[0]) > 1:
-            axis.plot(*extension, 's--', color='tab:blue', mfc='none',
-                      label='branch and bound alone')
+            axis.plot(
+                *extension, 's--', color='tab:blue', mfc='none', label='branch and bound alone'
+            )
             limit = settings['extension_seconds']
-            axis.axhline(limit, color='grey', lw=0.8, ls=':',
-                         label=f'{limit:g} s: end of the extension')
-        notes = [f"{record['method']} κ={record['kappa']}: {cell_seconds(record)}"
-                 for record in records
-                 if record['map_name'] == map_name and record['discount_override'] is None
-                 and record['status'] in ('skipped', 'timeout', 'memory')]
+            axis.axhline(
+                limit, color='grey', lw=0.8, ls=':', label=f'{limit:g} s: end of the extension'
+            )
+        notes = [
+            f'{record["method"]} κ={record["kappa"]}: {cell_seconds(record)}'
+            for record in records
+            if record['map_name'] == map_name
+            and record['discount_override'] is None
+            and record['status'] in ('skipped', 'timeout', 'memory')
+        ]
         if notes:
-            axis.text(0.98, 0.03, '\n'.join(notes), transform=axis.transAxes, fontsize=7,
-                      ha='right', va='bottom',
-                      bbox={'boxstyle': 'round', 'facecolor': 'white', 'alpha': 0.8})
+            axis.text(
+                0.98,
+                0.03,
+                '\n'.join(notes),
+                transform=axis.transAxes,
+                fontsize=7,
+                ha='right',
+                va='bottom',
+                bbox={'boxstyle': 'round', 'facecolor': 'white', 'alpha': 0.8},
+            )
         axis.xaxis.set_major_locator(MaxNLocator(integer=True))
         axis.set_title(map_name)
         finish_axis(axis, 'check-in period κ', 'time to formulate and solve (s)')
@@ -91,26 +117,38 @@ def draw_scaling(results: dict, path: Path) -> None:
     records, scaling = results['runs'], results['settings']['scaling']
     maps = set(scaling['maps'])
     figure, axes = plt.subplots(1, 2, figsize=(11, 4.3))
-    quantities = (('time to formulate and solve (s)', seconds),
-                  ('peak resident set (MiB)', lambda record: record['peak_rss_mib']))
+    quantities = (
+        ('time to formulate and solve (s)', seconds),
+        ('peak resident set (MiB)', lambda record: record['peak_rss_mib']),
+    )
     line_styles = ('-', '--', ':', '-.')
     for axis, (label, quantity) in zip(axes, quantities):
         series = []
         for method, (color, marker, name) in METHOD_STYLES.items():
             for kappa, line in zip(scaling['required_kappas'], line_styles):
-                points = sorted((r['num_states'], quantity(r)) for r in records
-                                if r['map_name'] in maps and r['method'] == method
-                                and r['kappa'] == kappa and r['discount_override'] is None
-                                and solved(r))
+                points = sorted(
+                    (r['num_states'], quantity(r))
+                    for r in records
+                    if r['map_name'] in maps
+                    and r['method'] == method
+                    and r['kappa'] == kappa
+                    and r['discount_override'] is None
+                    and solved(r)
+                )
                 if points:
-                    axis.plot(*zip(*points), marker + line, color=color,
-                              label=f'{name}, κ = {kappa}')
+                    axis.plot(
+                        *zip(*points), marker + line, color=color, label=f'{name}, κ = {kappa}'
+                    )
                     series.append(points)
         if series:
             (first_states, first_amount), last_states = series[-1][0], series[-1][-1][0]
-            axis.plot([first_states, last_states],
-                      [first_amount, first_amount * last_states / first_states], ':',
-                      color='grey', label='∝ |S| (linear growth)')
+            axis.plot(
+                [first_states, last_states],
+                [first_amount, first_amount * last_states / first_states],
+                ':',
+                color='grey',
+                label='∝ |S| (linear growth)',
+            )
         axis.set_xscale('log')
         axis.xaxis.set_minor_formatter(plt.NullFormatter())  # labels of 3·10², 4·10², … overlap
         finish_axis(axis, 'number of states |S|', label)

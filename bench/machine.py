@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import os
-import platform
 from pathlib import Path
+import platform
 
 
 def meminfo_mib(field: str) -> float:
@@ -42,7 +42,7 @@ def machine_info() -> dict:
 
 def machine_line(machine: dict) -> str:
     return (
-        f"{machine['nproc']} cores ({machine['cpu']}), "
-        f"{machine['memory_total_mib'] / 1024:.1f} GiB memory, {machine['platform']}, "
-        f"Python {machine['python']}, NumPy {machine['numpy']}, SciPy {machine['scipy']}"
+        f'{machine["nproc"]} cores ({machine["cpu"]}), '
+        f'{machine["memory_total_mib"] / 1024:.1f} GiB memory, {machine["platform"]}, '
+        f'Python {machine["python"]}, NumPy {machine["numpy"]}, SciPy {machine["scipy"]}'
     )

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""One benchmark measurement in a fresh process; prints one JSON line on stdout.
+"""
+One benchmark measurement in a fresh process; prints one JSON line on stdout.
 
     measure_one.py MAP KAPPA METHOD [--discount G] [--memory-limit-gib N]
 
@@ -22,12 +23,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import resource
 import statistics
 import sys
 import time
 import traceback
-from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
@@ -51,7 +52,7 @@ def make_solver(method: str):
 
 
 def current_rss_mib() -> float:
-    """The resident set now (VmRSS), in MiB."""
+    """Return the resident set now (VmRSS), in MiB."""
     for line in Path('/proc/self/status').read_text().splitlines():
         if line.startswith('VmRSS:'):
             return int(line.split()[1]) / 1024.0
@@ -59,7 +60,7 @@ def current_rss_mib() -> float:
 
 
 def peak_rss_mib() -> float:
-    """The peak resident set so far; ``ru_maxrss`` is in KiB on Linux."""
+    """Return the peak resident set so far; ``ru_maxrss`` is in KiB on Linux."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -126,29 +127,37 @@ def measure(map_path: str, kappa: int, method: str, discount) -> dict:
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('map')
     parser.add_argument('kappa', type=int)
     parser.add_argument('method', choices=METHODS)
-    parser.add_argument('--discount', type=float, default=None,
-                        help="override the map's discount")
-    parser.add_argument('--memory-limit-gib', type=float, default=None,
-                        help='cap the address space (RLIMIT_AS)')
+    parser.add_argument('--discount', type=float, default=None, help="override the map's discount")
+    parser.add_argument(
+        '--memory-limit-gib', type=float, default=None, help='cap the address space (RLIMIT_AS)'
+    )
     args = parser.parse_args(argv)
     if args.memory_limit_gib:
         limit = int(args.memory_limit_gib * 1024**3)
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    record = {'map': args.map, 'kappa': args.kappa, 'method': args.method,
-              'discount_override': args.discount}
+    record = {
+        'map': args.map,
+        'kappa': args.kappa,
+        'method': args.method,
+        'discount_override': args.discount,
+    }
     try:
         record.update(measure(args.map, args.kappa, args.method, args.discount))
         record['status'] = 'ok'
     except MemoryError as error:
-        record.update(status='memory', message=f'MemoryError: {error}',
-                      peak_rss_mib=peak_rss_mib())
+        record.update(
+            status='memory', message=f'MemoryError: {error}', peak_rss_mib=peak_rss_mib()
+        )
     except Exception as error:  # reported to the driver, which fails the benchmark
-        record.update(status='error', message=f'{type(error).__name__}: {error}',
-                      traceback=traceback.format_exc())
+        record.update(
+            status='error',
+            message=f'{type(error).__name__}: {error}',
+            traceback=traceback.format_exc(),
+        )
     print(json.dumps(record), flush=True)
     return 0 if record['status'] == 'ok' else 1
 

@@ -1,4 +1,5 @@
-"""What the benchmark measures: its phases, declared as data in ``FULL_PLAN`` / ``QUICK_PLAN``.
+"""
+What the benchmark measures: its phases, declared as data in ``FULL_PLAN`` / ``QUICK_PLAN``.
 
 1. ``paper``: the paper's maps (rover_6x11, rover_4x7), κ = 4..9, naive and branch and bound
    (the paper's Fig. 4).
@@ -15,13 +16,13 @@
 
 from __future__ import annotations
 
-import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
+import tempfile
+import time
 from typing import Optional, Sequence, Tuple
 
-from bench.random_maps import SEED, bench_name, write_random_map
+from bench.random_maps import bench_name, SEED, write_random_map
 from bench.records import BUDGET_REASON, FAILED
 from bench.runner import BENCH, Runner
 
@@ -31,8 +32,10 @@ METHODS = ('naive', 'bnb')
 
 @dataclass(frozen=True)
 class ScalingPlan:
-    """Random size × size grids drawn from ``seed``; ``required_kappas`` on every size; at
-    most ``rounds`` alternating rounds for fast pairs (fewer than the paper maps get).
+    """
+    Random size × size grids drawn from ``seed``; ``required_kappas`` on every size.
+
+    At most ``rounds`` alternating rounds for fast pairs (fewer than the paper maps get).
 
     At the maps' γ = 0.95 the far side of a large map is not worth the trip (most of the
     100×100 map waits with the no-op, U*(start) = 0), so every size is solved again at
@@ -73,8 +76,12 @@ FULL_PLAN = Plan(
     extension_map='rover_6x11',
     extension_at_least=12,
     slow_cases=(('counterexample', None, (2, 3, 4, 6, 8)), ('rover_6x11', 0.99, (4, 6, 8))),
-    scaling=ScalingPlan(sizes=(20, 30, 50, 100), kappas=tuple(range(4, 10)),
-                        required_kappas=(6, 8), slow_kappas=(8,)),
+    scaling=ScalingPlan(
+        sizes=(20, 30, 50, 100),
+        kappas=tuple(range(4, 10)),
+        required_kappas=(6, 8),
+        slow_kappas=(8,),
+    ),
 )
 QUICK_PLAN = Plan(
     phases=('paper', 'slow', 'scaling'),
@@ -89,8 +96,10 @@ QUICK_PLAN = Plan(
 
 def run_paper_grid(runner: Runner, plan: Plan) -> None:
     kappas = plan.paper_kappas
-    print(f"Phase paper: {', '.join(plan.paper_maps)}, κ = {kappas[0]}..{kappas[-1]}, "
-          'naive and branch and bound')
+    print(
+        f'Phase paper: {", ".join(plan.paper_maps)}, κ = {kappas[0]}..{kappas[-1]}, '
+        'naive and branch and bound'
+    )
     for map_name in plan.paper_maps:
         for kappa in kappas:
             runner.run_alternating(map_name, kappa, METHODS)
@@ -98,7 +107,7 @@ def run_paper_grid(runner: Runner, plan: Plan) -> None:
 
 
 def longest_codable_kappa(num_actions: int, ceiling: int) -> int:
-    """The largest κ ≤ ``ceiling`` whose action sequences have 64-bit codes."""
+    """Return the largest κ ≤ ``ceiling`` whose action sequences have 64-bit codes."""
     from psomdp_core.sequences import check_codable
 
     for kappa in range(ceiling, 0, -1):
@@ -114,12 +123,15 @@ def run_extension(runner: Runner, plan: Plan) -> None:
     limit, at_least = runner.args.extension_seconds, plan.extension_at_least
     first = plan.paper_kappas[-1] + 1
     last = longest_codable_kappa(runner.shape(plan.extension_map)[1], runner.args.max_kappa)
-    print(f'Phase extension: branch and bound alone on {plan.extension_map} from κ = {first} '
-          f'until a run exceeds {limit:g} s (at least κ = {at_least}, at most κ = {last}: '
-          '--max-kappa or the longest period with 64-bit sequence codes)')
+    print(
+        f'Phase extension: branch and bound alone on {plan.extension_map} from κ = {first} '
+        f'until a run exceeds {limit:g} s (at least κ = {at_least}, at most κ = {last}: '
+        '--max-kappa or the longest period with 64-bit sequence codes)'
+    )
     for kappa in range(first, last + 1):
-        record = runner.run(plan.extension_map, kappa, 'bnb',
-                            timeout=runner.args.extension_timeout)
+        record = runner.run(
+            plan.extension_map, kappa, 'bnb', timeout=runner.args.extension_timeout
+        )
         if record['status'] != 'ok':
             if kappa >= at_least:
                 break
@@ -129,24 +141,32 @@ def run_extension(runner: Runner, plan: Plan) -> None:
 
 
 def run_slow_discount(runner: Runner, plan: Plan) -> None:
-    print('Phase slow: slowly discounted models (naive by policy iteration and by value '
-          'iteration, branch and bound)')
+    print(
+        'Phase slow: slowly discounted models (naive by policy iteration and by value '
+        'iteration, branch and bound)'
+    )
     for map_name, discount, kappas in plan.slow_cases:
         for kappa in kappas:
             runner.run_alternating(map_name, kappa, METHODS, discount)
             runner.run(map_name, kappa, 'naive-vi', discount, timeout=runner.args.vi_timeout)
 
 
-def dominating_failure(runner: Runner, map_name: str, kappa: int, method: str,
-                       timeout: float) -> Optional[dict]:
-    """A failed run of ``method`` on a map with no more states at a κ no larger, with a
-    timeout no shorter (or out of memory): this run would fail too."""
+def dominating_failure(
+    runner: Runner, map_name: str, kappa: int, method: str, timeout: float
+) -> Optional[dict]:
+    """
+    Return a failed run of ``method`` on a map with no more states at a κ no larger, with a timeout no shorter (or out of memory): this run would fail too.
+    """
     num_states = runner.shape(map_name)[0]
     for record in runner.records:
-        if (record['method'] == method and record['status'] in FAILED
-                and record['discount_override'] is None and record['kappa'] <= kappa
-                and runner.shape(record['map_name'])[0] <= num_states
-                and (record['status'] == 'memory' or record['timeout_seconds'] >= timeout)):
+        if (
+            record['method'] == method
+            and record['status'] in FAILED
+            and record['discount_override'] is None
+            and record['kappa'] <= kappa
+            and runner.shape(record['map_name'])[0] <= num_states
+            and (record['status'] == 'memory' or record['timeout_seconds'] >= timeout)
+        ):
             return record
     return None
 
@@ -154,9 +174,9 @@ def dominating_failure(runner: Runner, map_name: str, kappa: int, method: str,
 def scaling_order(scaling: ScalingPlan) -> Sequence[Tuple[int, int, bool]]:
     """(size, κ, required) in run order: required periods on every size first."""
     every = [(size, kappa) for size in scaling.sizes for kappa in scaling.kappas]
-    return ([(size, kappa, True) for size, kappa in every if kappa in scaling.required_kappas]
-            + [(size, kappa, False) for size, kappa in every
-               if kappa not in scaling.required_kappas])
+    return [(size, kappa, True) for size, kappa in every if kappa in scaling.required_kappas] + [
+        (size, kappa, False) for size, kappa in every if kappa not in scaling.required_kappas
+    ]
 
 
 def write_scaling_maps(runner: Runner, scaling: ScalingPlan) -> Path:
@@ -164,8 +184,9 @@ def write_scaling_maps(runner: Runner, scaling: ScalingPlan) -> Path:
     (BENCH / 'runs').mkdir(exist_ok=True)
     directory = Path(tempfile.mkdtemp(prefix='maps-', dir=BENCH / 'runs'))
     for size, name in zip(scaling.sizes, scaling.map_names):
-        path = write_random_map(directory / f'{name}_seed{scaling.seed}.yaml', size, size,
-                                scaling.seed)
+        path = write_random_map(
+            directory / f'{name}_seed{scaling.seed}.yaml', size, size, scaling.seed
+        )
         runner.add_map(name, path)
     return directory
 
@@ -176,46 +197,79 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
     directory = write_scaling_maps(runner, scaling)
     sizes = ', '.join(f'{name} ({runner.shape(name)[0]} states)' for name in scaling.map_names)
     first = [str(kappa) for kappa in scaling.kappas if kappa in scaling.required_kappas]
-    print(f'Phase scaling: {sizes} in {directory}; κ = {scaling.kappas[0]}..{scaling.kappas[-1]}'
-          f" (κ = {', '.join(first) or 'none'} on every size first, the rest within "
-          f'{budget:g} s), {timeout:g} s per run')
+    print(
+        f'Phase scaling: {sizes} in {directory}; κ = {scaling.kappas[0]}..{scaling.kappas[-1]}'
+        f' (κ = {", ".join(first) or "none"} on every size first, the rest within '
+        f'{budget:g} s), {timeout:g} s per run'
+    )
     started = time.perf_counter()
     for size, kappa, required in scaling_order(scaling):
         spent = time.perf_counter() - started
-        run_scaling_pair(runner, scaling, bench_name(size, size), kappa,
-                         None if required else spent)
+        run_scaling_pair(
+            runner, scaling, bench_name(size, size), kappa, None if required else spent
+        )
     for size in scaling.sizes:
         for kappa in scaling.slow_kappas:
-            run_scaling_pair(runner, scaling, bench_name(size, size), kappa, None,
-                             scaling.slow_discount, ('bnb',))
+            run_scaling_pair(
+                runner,
+                scaling,
+                bench_name(size, size),
+                kappa,
+                None,
+                scaling.slow_discount,
+                ('bnb',),
+            )
 
 
-def run_scaling_pair(runner: Runner, scaling: ScalingPlan, map_name: str, kappa: int,
-                     spent: Optional[float], discount: Optional[float] = None,
-                     candidates: Sequence[str] = METHODS) -> None:
-    """The ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's
-    γ), except a method whose failure on a map no larger at a κ no larger (at the map's γ)
-    says it would fail, and, for a pair with the phase's time ``spent`` (None for a
-    required pair), when the budget is spent."""
+def run_scaling_pair(
+    runner: Runner,
+    scaling: ScalingPlan,
+    map_name: str,
+    kappa: int,
+    spent: Optional[float],
+    discount: Optional[float] = None,
+    candidates: Sequence[str] = METHODS,
+) -> None:
+    """
+    The ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's γ), except a method whose failure on a map no larger at a κ no larger (at the map's γ) says it would fail, and, for a pair with the phase's time ``spent`` (None for a required pair), when the budget is spent.
+    """
     budget, timeout = runner.args.scaling_budget, runner.args.scaling_timeout
     methods = []
     for method in candidates:
         failure = dominating_failure(runner, map_name, kappa, method, timeout)
         if spent is not None and spent > budget:
-            runner.skip(map_name, kappa, method, BUDGET_REASON,
-                        f'the scaling budget of {budget:g} s is spent ({spent:.0f} s)',
-                        timeout, discount)
+            runner.skip(
+                map_name,
+                kappa,
+                method,
+                BUDGET_REASON,
+                f'the scaling budget of {budget:g} s is spent ({spent:.0f} s)',
+                timeout,
+                discount,
+            )
         elif failure is not None:
-            where = f"{failure['map_name']} κ={failure['kappa']}"
-            runner.skip(map_name, kappa, method, f"{failure['status']} at {where}",
-                        f"{method} failed ({failure['status']}) on {where}, a map no larger "
-                        'at a κ no larger', timeout, discount)
+            where = f'{failure["map_name"]} κ={failure["kappa"]}'
+            runner.skip(
+                map_name,
+                kappa,
+                method,
+                f'{failure["status"]} at {where}',
+                f'{method} failed ({failure["status"]}) on {where}, a map no larger '
+                'at a κ no larger',
+                timeout,
+                discount,
+            )
         else:
             methods.append(method)
     if methods:
-        runner.run_alternating(map_name, kappa, methods, discount, timeout=timeout,
-                               rounds=scaling.rounds)
+        runner.run_alternating(
+            map_name, kappa, methods, discount, timeout=timeout, rounds=scaling.rounds
+        )
 
 
-RUNS = {'paper': run_paper_grid, 'extension': run_extension, 'slow': run_slow_discount,
-        'scaling': run_scaling}
+RUNS = {
+    'paper': run_paper_grid,
+    'extension': run_extension,
+    'slow': run_slow_discount,
+    'scaling': run_scaling,
+}

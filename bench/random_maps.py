@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Seeded random grid maps for the map-size scaling phase of the benchmark.
+"""
+Seeded random grid maps for the map-size scaling phase of the benchmark.
 
 A ``rows`` × ``cols`` grid gets exactly round(15% · rows · cols) obstacles drawn uniformly
 (never on the start, the middle of the left edge, nor on the goal, the middle of the right
@@ -13,8 +14,8 @@ shipped maps' noise, rewards and γ = 0.95 (README "Map files").
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 from typing import Sequence, Tuple
 
 import numpy as np
@@ -31,12 +32,12 @@ FOUR_NEIGHBOURS = ndimage.generate_binary_structure(2, 1)
 
 
 def bench_name(rows: int, cols: int) -> str:
-    """The benchmark's name for a random map of this size (the seed is in its file)."""
+    """Return the benchmark's name for a random map of this size (the seed is in its file)."""
     return f'random_{rows}x{cols}'
 
 
 def start_and_goal(rows: int, cols: int) -> Tuple[Tuple[int, int], Tuple[int, int]]:
-    """The start (middle of the left edge) and the goal (middle of the right edge)."""
+    """Return the start (middle of the left edge) and the goal (middle of the right edge)."""
     return (rows // 2, 0), (rows // 2, cols - 1)
 
 
@@ -49,7 +50,7 @@ def connected(free: np.ndarray, first: Tuple[int, int], second: Tuple[int, int])
 def random_grid(
     rows: int, cols: int, seed: int, obstacle_fraction: float = OBSTACLE_FRACTION
 ) -> Tuple[str, ...]:
-    """The map rows ('.' free, '#' obstacle, 'S' start, 'G' goal) of one seeded draw."""
+    """Return the map rows ('.' free, '#' obstacle, 'S' start, 'G' goal) of one seeded draw."""
     if isinstance(rows, bool) or not isinstance(rows, int) or rows < 1:
         raise ValueError(f'rows must be a positive integer, got {rows!r}')
     if isinstance(cols, bool) or not isinstance(cols, int) or cols < 2:
@@ -59,11 +60,14 @@ def random_grid(
     start, goal = start_and_goal(rows, cols)
     count = round(obstacle_fraction * rows * cols)
     cells = np.arange(rows * cols)
-    candidates = cells[(cells != np.ravel_multi_index(start, (rows, cols)))
-                       & (cells != np.ravel_multi_index(goal, (rows, cols)))]
+    candidates = cells[
+        (cells != np.ravel_multi_index(start, (rows, cols)))
+        & (cells != np.ravel_multi_index(goal, (rows, cols)))
+    ]
     if count > len(candidates):
         raise ValueError(
-            f'{count} obstacles do not fit a {rows}x{cols} grid beside start and goal')
+            f'{count} obstacles do not fit a {rows}x{cols} grid beside start and goal'
+        )
     for draw in range(MAX_DRAWS):
         generator = np.random.default_rng([seed, rows, cols, draw])
         free = np.ones(rows * cols, dtype=bool)
@@ -73,26 +77,31 @@ def random_grid(
             characters = np.where(free, '.', '#')
             characters[start], characters[goal] = 'S', 'G'
             return tuple(''.join(row) for row in characters)
-    raise ValueError(f'no draw of {MAX_DRAWS} connects start and goal on a {rows}x{cols} grid '
-                     f'with obstacle fraction {obstacle_fraction}')
+    raise ValueError(
+        f'no draw of {MAX_DRAWS} connects start and goal on a {rows}x{cols} grid '
+        f'with obstacle fraction {obstacle_fraction}'
+    )
 
 
 def map_document(grid_rows: Sequence[str], name: str) -> str:
-    """The map YAML text (README "Map files") of ``grid_rows``."""
+    """Return the map YAML text (README "Map files") of ``grid_rows``."""
+
     def inline(mapping: dict) -> str:
         return '{' + ', '.join(f'{key}: {value}' for key, value in mapping.items()) + '}'
 
-    return '\n'.join([
-        f'name: {name}',
-        'cell_size: 1.0',
-        'grid: |',
-        *(f'  {row}' for row in grid_rows),
-        f'noise: {inline(NOISE)}',
-        f'rewards: {inline(REWARDS)}',
-        f'discount: {DISCOUNT}',
-        f'kappa: {KAPPA}',
-        '',
-    ])
+    return '\n'.join(
+        [
+            f'name: {name}',
+            'cell_size: 1.0',
+            'grid: |',
+            *(f'  {row}' for row in grid_rows),
+            f'noise: {inline(NOISE)}',
+            f'rewards: {inline(REWARDS)}',
+            f'discount: {DISCOUNT}',
+            f'kappa: {KAPPA}',
+            '',
+        ]
+    )
 
 
 def write_random_map(path: Path, rows: int, cols: int, seed: int) -> Path:
@@ -100,17 +109,17 @@ def write_random_map(path: Path, rows: int, cols: int, seed: int) -> Path:
     grid_rows = random_grid(rows, cols, seed)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(map_document(grid_rows, f'{bench_name(rows, cols)}_seed{seed}'),
-                    encoding='utf-8')
+    path.write_text(
+        map_document(grid_rows, f'{bench_name(rows, cols)}_seed{seed}'), encoding='utf-8'
+    )
     return path
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('rows', type=int)
     parser.add_argument('cols', type=int, nargs='?', help='default: as many as rows')
-    parser.add_argument('--seed', type=int, default=SEED,
-                        help=f'default {SEED}, the benchmark\'s')
+    parser.add_argument('--seed', type=int, default=SEED, help=f"default {SEED}, the benchmark's")
     parser.add_argument('--out', type=Path, default=None, help='map file (default: stdout)')
     args = parser.parse_args(argv)
     cols = args.rows if args.cols is None else args.cols

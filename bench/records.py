@@ -1,4 +1,5 @@
-"""Queries over the benchmark's run records, and the check that methods agree on values.
+"""
+Queries over the benchmark's run records, and the check that methods agree on values.
 
 A record is one bench/measure_one.py result as the runner kept it (README "## Benchmark"):
 ``map_name``, ``kappa``, ``method``, ``discount_override``, ``status`` (``ok``, ``skipped``,
@@ -14,12 +15,21 @@ FAILED = ('timeout', 'memory')
 BUDGET_REASON = 'budget'
 
 
-def find(records: Iterable[dict], map_name: str, kappa: int, method: str,
-         discount_override: Optional[float] = None) -> Optional[dict]:
-    """The record of one (map, κ, method, discount override), or None."""
+def find(
+    records: Iterable[dict],
+    map_name: str,
+    kappa: int,
+    method: str,
+    discount_override: Optional[float] = None,
+) -> Optional[dict]:
+    """Return the record of one (map, κ, method, discount override), or None."""
     for record in records:
-        if (record['map_name'], record['kappa'], record['method'],
-                record['discount_override']) == (map_name, kappa, method, discount_override):
+        if (
+            record['map_name'],
+            record['kappa'],
+            record['method'],
+            record['discount_override'],
+        ) == (map_name, kappa, method, discount_override):
             return record
     return None
 
@@ -36,10 +46,13 @@ def solved(record: Optional[dict]) -> bool:
 
 
 def out_of_reach(record: Optional[dict]) -> bool:
-    """A run that failed, or was not started because its estimates or a smaller failed run
-    say it would (not for lack of the phase's time budget)."""
-    return bool(record) and (record['status'] in FAILED or (
-        record['status'] == 'skipped' and record.get('skip_reason') != BUDGET_REASON))
+    """
+    Return a run that failed, or was not started because its estimates or a smaller failed run say it would (not for lack of the phase's time budget).
+    """
+    return bool(record) and (
+        record['status'] in FAILED
+        or (record['status'] == 'skipped' and record.get('skip_reason') != BUDGET_REASON)
+    )
 
 
 def compare_pairs(records: Iterable[dict]) -> List[dict]:
@@ -55,10 +68,15 @@ def compare_pairs(records: Iterable[dict]) -> List[dict]:
             for second in group[index + 1:]:
                 difference = max(abs(a - b) for a, b in zip(first['values'], second['values']))
                 allowed = max(first['error_bound'], second['error_bound']) + AGREEMENT_SLACK
-                comparisons.append({
-                    'map_name': map_name, 'kappa': kappa, 'discount': discount,
-                    'methods': [first['method'], second['method']],
-                    'max_abs_difference': difference, 'allowed': allowed,
-                    'agree': difference <= allowed,
-                })
+                comparisons.append(
+                    {
+                        'map_name': map_name,
+                        'kappa': kappa,
+                        'discount': discount,
+                        'methods': [first['method'], second['method']],
+                        'max_abs_difference': difference,
+                        'allowed': allowed,
+                        'agree': difference <= allowed,
+                    }
+                )
     return comparisons

@@ -1,6 +1,8 @@
-"""The benchmark's markdown: tables, the targets list and the README block between the bench
-markers. README.md holds the section's prose; only the block between ``BEGIN_MARKER`` and
-``END_MARKER`` is rewritten.
+"""
+The benchmark's markdown: tables, the targets list and the README block between the bench markers.
+
+README.md holds the section's prose; only the block between ``BEGIN_MARKER`` and ``END_MARKER`` is
+rewritten.
 """
 
 from __future__ import annotations
@@ -23,23 +25,23 @@ def cell_seconds(record: Optional[dict]) -> str:
     if record['status'] == 'ok':
         return f'{seconds(record):#.3g}'
     if record['status'] == 'skipped':
-        reason = record.get('skip_reason') or f"est. {record['naive_estimate_mib'] / 1024:.1f} GiB"
+        reason = record.get('skip_reason') or f'est. {record["naive_estimate_mib"] / 1024:.1f} GiB'
         return f'skipped ({reason})'
     if record['status'] == 'timeout':
-        return f"timeout (> {record['timeout_seconds']:g} s)"
+        return f'timeout (> {record["timeout_seconds"]:g} s)'
     if record['status'] == 'memory':
-        return f"out of memory ({record['memory_limit_gib']:g} GiB cap)"
+        return f'out of memory ({record["memory_limit_gib"]:g} GiB cap)'
     return record['status']
 
 
 def cell_peak(record: Optional[dict]) -> str:
-    return f"{record['peak_rss_mib']:.0f}" if solved(record) else '—'
+    return f'{record["peak_rss_mib"]:.0f}' if solved(record) else '—'
 
 
 def cell_value(*records: Optional[dict]) -> str:
     for record in records:
         if solved(record):
-            return f"{record['start_value']:.4f}"
+            return f'{record["start_value"]:.4f}'
     return '—'
 
 
@@ -49,14 +51,19 @@ def cell_ratio(numerator: Optional[dict], denominator: Optional[dict]) -> str:
 
 
 def table(header: Sequence[str], alignments: str, rows: Sequence[Sequence[str]]) -> str:
-    """A markdown table; ``alignments`` has one letter per column, l (left) or r (right)."""
+    """Return a markdown table; ``alignments`` has one letter per column, l (left) or r (right)."""
     rule = ['---' if alignment == 'l' else '---:' for alignment in alignments]
     return '\n'.join('| ' + ' | '.join(cells) + ' |' for cells in [header, rule, *rows])
 
 
 def plain_kappas(records: Sequence[dict], map_name: str) -> list:
-    return sorted({record['kappa'] for record in records
-                   if record['map_name'] == map_name and record['discount_override'] is None})
+    return sorted(
+        {
+            record['kappa']
+            for record in records
+            if record['map_name'] == map_name and record['discount_override'] is None
+        }
+    )
 
 
 def main_table(records: Sequence[dict], maps: Sequence[str]) -> str:
@@ -64,64 +71,169 @@ def main_table(records: Sequence[dict], maps: Sequence[str]) -> str:
     for map_name in maps:
         for kappa in plain_kappas(records, map_name):
             naive, bnb = (find(records, map_name, kappa, method) for method in ('naive', 'bnb'))
-            formulate = min((r.get('shared_formulate_seconds', r['formulate_seconds'])
-                             for r in (naive, bnb) if solved(r)), default=None)
-            rows.append([map_name, str(kappa), '—' if formulate is None else f'{formulate:.4f}',
-                         cell_seconds(naive), cell_seconds(bnb), cell_ratio(naive, bnb),
-                         cell_peak(naive), cell_peak(bnb), cell_value(bnb, naive)])
-    return table(['map', 'κ', 'formulate s', 'naive s', 'B&B s', 'naive / B&B',
-                  'naive peak MiB', 'B&B peak MiB', 'U*(start)'], 'lrrrrrrrr', rows)
+            formulate = min(
+                (
+                    r.get('shared_formulate_seconds', r['formulate_seconds'])
+                    for r in (naive, bnb)
+                    if solved(r)
+                ),
+                default=None,
+            )
+            rows.append(
+                [
+                    map_name,
+                    str(kappa),
+                    '—' if formulate is None else f'{formulate:.4f}',
+                    cell_seconds(naive),
+                    cell_seconds(bnb),
+                    cell_ratio(naive, bnb),
+                    cell_peak(naive),
+                    cell_peak(bnb),
+                    cell_value(bnb, naive),
+                ]
+            )
+    return table(
+        [
+            'map',
+            'κ',
+            'formulate s',
+            'naive s',
+            'B&B s',
+            'naive / B&B',
+            'naive peak MiB',
+            'B&B peak MiB',
+            'U*(start)',
+        ],
+        'lrrrrrrrr',
+        rows,
+    )
 
 
 def slow_table(records: Sequence[dict]) -> str:
-    keys = sorted({(r['map_name'], r['discount_override'], r['kappa']) for r in records
-                   if r['method'] == 'naive-vi'}, key=lambda key: (key[0], key[1] or 0, key[2]))
+    keys = sorted(
+        {
+            (r['map_name'], r['discount_override'], r['kappa'])
+            for r in records
+            if r['method'] == 'naive-vi'
+        },
+        key=lambda key: (key[0], key[1] or 0, key[2]),
+    )
     rows = []
     for map_name, discount, kappa in keys:
-        naive, vi, bnb = (find(records, map_name, kappa, method, discount)
-                          for method in ('naive', 'naive-vi', 'bnb'))
+        naive, vi, bnb = (
+            find(records, map_name, kappa, method, discount)
+            for method in ('naive', 'naive-vi', 'bnb')
+        )
         gamma = next((r['discount'] for r in (naive, vi, bnb) if solved(r)), discount)
         iterations = [str(r['iterations']) if solved(r) else '—' for r in (naive, vi, bnb)]
-        rows.append([map_name, '—' if gamma is None else f'{gamma:g}', str(kappa),
-                     cell_seconds(naive), cell_seconds(vi), cell_seconds(bnb),
-                     cell_ratio(naive, bnb), *iterations, cell_value(bnb, naive, vi)])
-    return table(['map', 'γ', 'κ', 'naive (PI) s', 'naive VI s', 'B&B s', 'naive / B&B',
-                  'PI iters', 'VI sweeps', 'B&B iters', 'U*(start)'], 'lrrrrrrrrrr', rows)
+        rows.append(
+            [
+                map_name,
+                '—' if gamma is None else f'{gamma:g}',
+                str(kappa),
+                cell_seconds(naive),
+                cell_seconds(vi),
+                cell_seconds(bnb),
+                cell_ratio(naive, bnb),
+                *iterations,
+                cell_value(bnb, naive, vi),
+            ]
+        )
+    return table(
+        [
+            'map',
+            'γ',
+            'κ',
+            'naive (PI) s',
+            'naive VI s',
+            'B&B s',
+            'naive / B&B',
+            'PI iters',
+            'VI sweeps',
+            'B&B iters',
+            'U*(start)',
+        ],
+        'lrrrrrrrrrr',
+        rows,
+    )
 
 
 def survivors_table(records: Sequence[dict], map_name: str) -> str:
     rows = []
     for record in records:
-        if (record['map_name'], record['method'], record['discount_override'],
-                record['status']) == (map_name, 'bnb', None, 'ok'):
+        if (
+            record['map_name'],
+            record['method'],
+            record['discount_override'],
+            record['status'],
+        ) == (map_name, 'bnb', None, 'ok'):
             survivors = ', '.join(str(level['survivors']) for level in record['levels'])
             widest = max(level['max_survivors_per_state'] for level in record['levels'])
             rows.append([str(record['kappa']), str(record['iterations']), survivors, str(widest)])
-    return table(['κ', 'B&B iterations', 'survivors per searched prefix length, the last one κ '
-                  '(last improvement step)', 'max per state'], 'rrlr', rows)
+    return table(
+        [
+            'κ',
+            'B&B iterations',
+            'survivors per searched prefix length, the last one κ (last improvement step)',
+            'max per state',
+        ],
+        'rrlr',
+        rows,
+    )
 
 
-def scaling_table(records: Sequence[dict], maps: Sequence[str],
-                  discount: Optional[float] = None) -> str:
+def scaling_table(
+    records: Sequence[dict], maps: Sequence[str], discount: Optional[float] = None
+) -> str:
     """One row per map and κ run at ``discount`` (None: the maps' own γ)."""
     rows = []
     for map_name in maps:
-        kappas = sorted({r['kappa'] for r in records
-                         if r['map_name'] == map_name and r['discount_override'] == discount})
+        kappas = sorted(
+            {
+                r['kappa']
+                for r in records
+                if r['map_name'] == map_name and r['discount_override'] == discount
+            }
+        )
         for kappa in kappas:
-            naive, bnb = (find(records, map_name, kappa, method, discount)
-                          for method in ('naive', 'bnb'))
+            naive, bnb = (
+                find(records, map_name, kappa, method, discount) for method in ('naive', 'bnb')
+            )
             states = next((r['num_states'] for r in (naive, bnb) if solved(r)), None)
-            rows.append([map_name, '—' if states is None else str(states), str(kappa),
-                         cell_seconds(naive), cell_seconds(bnb), cell_ratio(naive, bnb),
-                         cell_peak(naive), cell_peak(bnb), cell_value(bnb, naive)])
-    return table(['map', 'states', 'κ', 'naive s', 'B&B s', 'naive / B&B', 'naive peak MiB',
-                  'B&B peak MiB', 'U*(start)'], 'lrrrrrrrr', rows)
+            rows.append(
+                [
+                    map_name,
+                    '—' if states is None else str(states),
+                    str(kappa),
+                    cell_seconds(naive),
+                    cell_seconds(bnb),
+                    cell_ratio(naive, bnb),
+                    cell_peak(naive),
+                    cell_peak(bnb),
+                    cell_value(bnb, naive),
+                ]
+            )
+    return table(
+        [
+            'map',
+            'states',
+            'κ',
+            'naive s',
+            'B&B s',
+            'naive / B&B',
+            'naive peak MiB',
+            'B&B peak MiB',
+            'U*(start)',
+        ],
+        'lrrrrrrrr',
+        rows,
+    )
 
 
 def targets_list(targets: Sequence[dict]) -> str:
-    return '\n'.join(f"- {'met' if t['met'] else '**not met**'}: {t['target']} — {t['detail']}"
-                     for t in targets)
+    return '\n'.join(
+        f'- {"met" if t["met"] else "**not met**"}: {t["target"]} — {t["detail"]}' for t in targets
+    )
 
 
 def agreement_line(comparisons: Sequence[dict]) -> str:
@@ -129,12 +241,14 @@ def agreement_line(comparisons: Sequence[dict]) -> str:
     if disagreements:
         return f'**{len(disagreements)} pairs disagree** — see bench/results.json.'
     largest = max((c['max_abs_difference'] for c in comparisons), default=0)
-    return (f'All {len(comparisons)} pairs of methods that solved the same model agree '
-            f'(largest difference {largest:.1e}).')
+    return (
+        f'All {len(comparisons)} pairs of methods that solved the same model agree '
+        f'(largest difference {largest:.1e}).'
+    )
 
 
 def readme_block(results: dict) -> str:
-    """The lines between the bench markers, markers included."""
+    """Return the lines between the bench markers, markers included."""
     records, settings = results['runs'], results['settings']
     paper_maps = settings.get('paper_maps', FULL_PLAN.paper_maps)
     extension_map = settings.get('extension_map', FULL_PLAN.extension_map)
@@ -142,48 +256,62 @@ def readme_block(results: dict) -> str:
     codable = settings.get('longest_codable_kappa')
     lines = [
         BEGIN_MARKER,
-        f"Latest run: `{results['command']}`, {results['finished'][:16].replace('T', ' ')} UTC, "
-        f"{results['duration_seconds'] / 60:.1f} min in all, on {machine_line(results['machine'])}"
-        f" (load average {results['machine']['load_average_at_start'][0]:.1f} at the start; "
+        f'Latest run: `{results["command"]}`, {results["finished"][:16].replace("T", " ")} UTC, '
+        f'{results["duration_seconds"] / 60:.1f} min in all, on {machine_line(results["machine"])}'
+        f' (load average {results["machine"]["load_average_at_start"][0]:.1f} at the start; '
         'shared machine).',
     ]
     if any(r['map_name'] in paper_maps for r in records):
         lines += [
             '',
             'Time to formulate and solve (s; formulate shared by both methods, runs under 1 s: '
-            'median of repeats, fastest of alternating rounds), peak RSS and the start cell\'s '
+            "median of repeats, fastest of alternating rounds), peak RSS and the start cell's "
             f'value; κ ≥ 10 on {extension_map} is branch and bound alone (until a run exceeds '
-            f"{settings['extension_seconds']:g} s, runs out of memory"
-            + (f', or reaches κ = {codable}, the longest period whose sequences have 64-bit '
-               'codes).' if codable else ').'),
+            f'{settings["extension_seconds"]:g} s, runs out of memory'
+            + (
+                f', or reaches κ = {codable}, the longest period whose sequences have 64-bit '
+                'codes).'
+                if codable
+                else ').'
+            ),
             '',
             main_table(records, paper_maps),
             '',
             '![Fig. 4 redrawn](bench/fig4.png)',
         ]
     if any(r['method'] == 'naive-vi' for r in records):
-        lines += ['', 'Slowly discounted models (rover_6x11 with `--discount 0.99`, and the '
-                  'counterexample map, γ = 0.99):', '', slow_table(records)]
+        lines += [
+            '',
+            'Slowly discounted models (rover_6x11 with `--discount 0.99`, and the '
+            'counterexample map, γ = 0.99):',
+            '',
+            slow_table(records),
+        ]
     if any(r['map_name'] == extension_map and r['method'] == 'bnb' for r in records):
-        lines += ['', f'Branch and bound on {extension_map}: surviving prefixes per level.', '',
-                  survivors_table(records, extension_map)]
+        lines += [
+            '',
+            f'Branch and bound on {extension_map}: surviving prefixes per level.',
+            '',
+            survivors_table(records, extension_map),
+        ]
     if scaling_maps:
         scaling = settings['scaling']
         lines += [
             '',
-            f"Map-size scaling on seeded random grids (bench/random_maps.py, seed "
-            f"{scaling['seed']}, 15% obstacles; {scaling['timeout_seconds']:g} s per run, "
-            f"κ = {', '.join(map(str, scaling['required_kappas']))} on every size, the other "
-            f"periods within a {scaling['budget_seconds']:g} s budget):",
+            f'Map-size scaling on seeded random grids (bench/random_maps.py, seed '
+            f'{scaling["seed"]}, 15% obstacles; {scaling["timeout_seconds"]:g} s per run, '
+            f'κ = {", ".join(map(str, scaling["required_kappas"]))} on every size, the other '
+            f'periods within a {scaling["budget_seconds"]:g} s budget):',
             '',
             scaling_table(records, list(scaling_maps)),
             '',
             '![Time and peak memory vs number of states](bench/scaling.png)',
         ]
         slow_discount = scaling.get('slow_discount')
-        if slow_discount is not None and any(r['map_name'] in scaling_maps
-                                             and r['discount_override'] == slow_discount
-                                             for r in records):
+        if slow_discount is not None and any(
+            r['map_name'] in scaling_maps and r['discount_override'] == slow_discount
+            for r in records
+        ):
             lines += [
                 '',
                 f'The same maps at γ = {slow_discount:g} (at γ = 0.95 the far side of the large '
@@ -198,7 +326,7 @@ def readme_block(results: dict) -> str:
         targets_list(results['targets']),
         '',
         agreement_line(results['comparisons']),
-        f"Naive memory estimate used for skipping: {settings['naive_memory_estimate']}.",
+        f'Naive memory estimate used for skipping: {settings["naive_memory_estimate"]}.',
         END_MARKER,
     ]
     return '\n'.join(lines)

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""`make bench`: the paper's Fig. 4 redrawn with our solvers, and map-size scaling.
+"""
+`make bench`: the paper's Fig. 4 redrawn with our solvers, and map-size scaling.
 
 README.md "## Benchmark" says what is measured and how; bench/phases.py declares the phases
 and bench/targets.py the targets. Every measurement is bench/measure_one.py in its own
@@ -15,33 +16,40 @@ import dataclasses
 import datetime
 import json
 import os
+from pathlib import Path
 import shlex
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.machine import machine_info, machine_line  # noqa: E402
-from bench.phases import FULL_PLAN, PHASES, QUICK_PLAN, RUNS, longest_codable_kappa  # noqa: E402
+from bench.phases import FULL_PLAN, longest_codable_kappa, PHASES, QUICK_PLAN, RUNS  # noqa: E402
 from bench.records import AGREEMENT_SLACK, compare_pairs  # noqa: E402
 from bench.report import readme_block, targets_list, update_readme  # noqa: E402
-from bench.runner import BENCH, FAST_ROUND_SECONDS, REPO, THREAD_VARIABLES, Runner  # noqa: E402
+from bench.runner import BENCH, FAST_ROUND_SECONDS, REPO, Runner, THREAD_VARIABLES  # noqa: E402
 from bench.targets import evaluate_targets  # noqa: E402
-
 
 LIMITS = (
     ('--timeout', float, 900.0, 'seconds per child run'),
-    ('--rounds', int, 5, 'alternating naive / B&B rounds for pairs under a second, the fastest '
-                         'kept'),
+    (
+        '--rounds',
+        int,
+        5,
+        'alternating naive / B&B rounds for pairs under a second, the fastest kept',
+    ),
     ('--vi-timeout', float, 60.0, 'seconds per naive value-iteration run'),
     ('--extension-seconds', float, 120.0, 'stop the κ ≥ 10 runs after one this slow'),
     ('--extension-timeout', float, 300.0, 'seconds per κ ≥ 10 run'),
     ('--max-kappa', int, 40, 'last κ of the extension in any case'),
     ('--scaling-timeout', float, 120.0, 'seconds per scaling run'),
-    ('--scaling-budget', float, 480.0, 'seconds after which the scaling phase runs only its '
-                                       'required periods'),
+    (
+        '--scaling-budget',
+        float,
+        480.0,
+        'seconds after which the scaling phase runs only its required periods',
+    ),
     ('--naive-memory-gib', float, 16.0, 'skip naive above this estimated peak'),
     ('--memory-limit-gib', float, 16.0, 'address-space cap of every child'),
 )
@@ -58,33 +66,63 @@ def phase_list(text: str) -> tuple:
     unknown = [name for name in phases if name not in PHASES]
     if unknown or not phases:
         raise argparse.ArgumentTypeError(
-            f"unknown phase {', '.join(unknown) or repr(text)} (choose from {', '.join(PHASES)})")
+            f'unknown phase {", ".join(unknown) or repr(text)} (choose from {", ".join(PHASES)})'
+        )
     return phases
 
 
 def parse_args(argv):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--quick', action='store_true',
-                        help='κ ≤ 7, no extension, fewer slow models, scaling on 20×20 and 30×30 '
-                             'at κ ≤ 6; temporary output')
-    parser.add_argument('--phases', type=phase_list, default=None,
-                        help=f"comma-separated phases to run ({', '.join(PHASES)}; default all, "
-                             'or all but extension with --quick); a subset writes to a '
-                             'temporary directory')
-    parser.add_argument('--out', type=Path, default=None,
-                        help='where results.json and the figures go (default bench/)')
-    parser.add_argument('--readme', type=Path, default=None,
-                        help='README to update (default README.md on a full run)')
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
+    parser.add_argument(
+        '--quick',
+        action='store_true',
+        help='κ ≤ 7, no extension, fewer slow models, scaling on 20×20 and 30×30 '
+        'at κ ≤ 6; temporary output',
+    )
+    parser.add_argument(
+        '--phases',
+        type=phase_list,
+        default=None,
+        help=f'comma-separated phases to run ({", ".join(PHASES)}; default all, '
+        'or all but extension with --quick); a subset writes to a '
+        'temporary directory',
+    )
+    parser.add_argument(
+        '--out',
+        type=Path,
+        default=None,
+        help='where results.json and the figures go (default bench/)',
+    )
+    parser.add_argument(
+        '--readme',
+        type=Path,
+        default=None,
+        help='README to update (default README.md on a full run)',
+    )
     parser.add_argument('--no-readme', action='store_true', help='do not touch the README')
-    parser.add_argument('--redraw', action='store_true',
-                        help='only redo the targets, figures and README from results.json')
+    parser.add_argument(
+        '--redraw',
+        action='store_true',
+        help='only redo the targets, figures and README from results.json',
+    )
     for option, kind, default, meaning in LIMITS:
-        parser.add_argument(option, type=kind, default=default,
-                            help=f'{meaning} (default {default:g})')
-    parser.add_argument('--scaling-sizes', type=int, nargs='+', default=None,
-                        help='side lengths of the random square maps (default 20 30 50 100)')
-    parser.add_argument('--scaling-kappas', type=int, nargs='+', default=None,
-                        help='periods of the scaling phase (default 4..9)')
+        parser.add_argument(
+            option, type=kind, default=default, help=f'{meaning} (default {default:g})'
+        )
+    parser.add_argument(
+        '--scaling-sizes',
+        type=int,
+        nargs='+',
+        default=None,
+        help='side lengths of the random square maps (default 20 30 50 100)',
+    )
+    parser.add_argument(
+        '--scaling-kappas',
+        type=int,
+        nargs='+',
+        default=None,
+        help='periods of the scaling phase (default 4..9)',
+    )
     parser.add_argument('--seed', type=int, default=None, help='seed of the random maps')
     args = parser.parse_args(argv)
     args.plan = plan_from(args)
@@ -119,16 +157,23 @@ def plan_from(args):
 def settings(args, runner: Runner) -> dict:
     plan = args.plan
     result = {
-        'quick': args.quick, 'phases': list(plan.phases), 'kappas': list(plan.paper_kappas),
-        'paper_maps': list(plan.paper_maps), 'extension_map': plan.extension_map,
-        'thread_environment': {name: '1' for name in THREAD_VARIABLES},
-        'timeout_seconds': args.timeout, 'vi_timeout_seconds': args.vi_timeout,
+        'quick': args.quick,
+        'phases': list(plan.phases),
+        'kappas': list(plan.paper_kappas),
+        'paper_maps': list(plan.paper_maps),
+        'extension_map': plan.extension_map,
+        'thread_environment': dict.fromkeys(THREAD_VARIABLES, '1'),
+        'timeout_seconds': args.timeout,
+        'vi_timeout_seconds': args.vi_timeout,
         'extension_seconds': args.extension_seconds,
         'extension_timeout_seconds': args.extension_timeout,
-        'memory_limit_gib': args.memory_limit_gib, 'naive_memory_gib': args.naive_memory_gib,
-        'rounds': args.rounds, 'fast_round_seconds': FAST_ROUND_SECONDS,
-        'longest_codable_kappa': longest_codable_kappa(runner.shape(plan.extension_map)[1],
-                                                       args.max_kappa),
+        'memory_limit_gib': args.memory_limit_gib,
+        'naive_memory_gib': args.naive_memory_gib,
+        'rounds': args.rounds,
+        'fast_round_seconds': FAST_ROUND_SECONDS,
+        'longest_codable_kappa': longest_codable_kappa(
+            runner.shape(plan.extension_map)[1], args.max_kappa
+        ),
         'naive_memory_estimate': runner.estimate.describe(),
         'naive_time_estimate': runner.estimate.describe_time(),
         'agreement_slack': AGREEMENT_SLACK,
@@ -136,11 +181,15 @@ def settings(args, runner: Runner) -> dict:
     if 'scaling' in plan.phases:
         scaling = plan.scaling
         result['scaling'] = {
-            'sizes': list(scaling.sizes), 'kappas': list(scaling.kappas),
-            'required_kappas': list(scaling.required_kappas), 'seed': scaling.seed,
-            'rounds': scaling.rounds, 'slow_discount': scaling.slow_discount,
+            'sizes': list(scaling.sizes),
+            'kappas': list(scaling.kappas),
+            'required_kappas': list(scaling.required_kappas),
+            'seed': scaling.seed,
+            'rounds': scaling.rounds,
+            'slow_discount': scaling.slow_discount,
             'slow_kappas': list(scaling.slow_kappas),
-            'timeout_seconds': args.scaling_timeout, 'budget_seconds': args.scaling_budget,
+            'timeout_seconds': args.scaling_timeout,
+            'budget_seconds': args.scaling_budget,
             'maps': {name: runner.maps[name] for name in scaling.map_names},
         }
     return result
@@ -155,7 +204,8 @@ def main(argv=None) -> int:
             if not (args.readme_given or is_full_run(results)):
                 args.readme = None
             results['targets'] = evaluate_targets(
-                results['runs'], results['settings'].get('phases', PHASES))
+                results['runs'], results['settings'].get('phases', PHASES)
+            )
             return write_outputs(results, args)
         return write_outputs(measure(args, argv), args)
     except (OSError, ValueError) as error:
@@ -168,12 +218,16 @@ def measure(args, argv) -> dict:
     started_clock, started = time.perf_counter(), datetime.datetime.now(datetime.timezone.utc)
     machine = machine_info()
     print(f'psomdp benchmark: {command_line(argv)}; phases {", ".join(args.plan.phases)}')
-    print(f"  machine: {machine_line(machine)}; load average "
-          f"{machine['load_average_at_start'][0]:.2f}")
-    print(f"  children run one at a time with {'='.join(THREAD_VARIABLES)}=1, a "
-          f'{args.memory_limit_gib:g} GiB address-space cap and a {args.timeout:g} s timeout '
-          f'(value iteration {args.vi_timeout:g} s, extension {args.extension_timeout:g} s, '
-          f'scaling {args.scaling_timeout:g} s)')
+    print(
+        f'  machine: {machine_line(machine)}; load average '
+        f'{machine["load_average_at_start"][0]:.2f}'
+    )
+    print(
+        f'  children run one at a time with {"=".join(THREAD_VARIABLES)}=1, a '
+        f'{args.memory_limit_gib:g} GiB address-space cap and a {args.timeout:g} s timeout '
+        f'(value iteration {args.vi_timeout:g} s, extension {args.extension_timeout:g} s, '
+        f'scaling {args.scaling_timeout:g} s)'
+    )
     runner = Runner(args)
     for phase in PHASES:
         if phase in args.plan.phases:
@@ -194,8 +248,11 @@ def measure(args, argv) -> dict:
 
 
 def write_outputs(results: dict, args) -> int:
-    """results.json, the figures and the README block; the exit status (1 on disagreement or
-    failed runs)."""
+    """
+    results.json, the figures and the README block.
+
+    The exit status (1 on disagreement or failed runs).
+    """
     from bench.figures import draw_fig4, draw_scaling
 
     comparisons, records = results['comparisons'], results['runs']
@@ -218,15 +275,20 @@ def write_outputs(results: dict, args) -> int:
     failures = [c for c in comparisons if not c['agree']]
     errors = [r for r in records if r['status'] == 'error']
     for comparison in failures:
-        print(f"DISAGREEMENT {comparison['map_name']} κ={comparison['kappa']} "
-              f"γ={comparison['discount']}: {' vs '.join(comparison['methods'])} differ by "
-              f"{comparison['max_abs_difference']:.3e} > {comparison['allowed']:.3e}")
+        print(
+            f'DISAGREEMENT {comparison["map_name"]} κ={comparison["kappa"]} '
+            f'γ={comparison["discount"]}: {" vs ".join(comparison["methods"])} differ by '
+            f'{comparison["max_abs_difference"]:.3e} > {comparison["allowed"]:.3e}'
+        )
     for record in errors:
-        print(f"ERROR {record['map_name']} κ={record['kappa']} {record['method']}: "
-              f"{record['message']}")
-    print(f'{len(comparisons)} value comparisons, {len(failures)} disagreements, {len(errors)} '
-          f"failed runs; {results['duration_seconds']:.0f} s. Wrote "
-          + ', '.join(map(str, written)))
+        print(
+            f'ERROR {record["map_name"]} κ={record["kappa"]} {record["method"]}: '
+            f'{record["message"]}'
+        )
+    print(
+        f'{len(comparisons)} value comparisons, {len(failures)} disagreements, {len(errors)} '
+        f'failed runs; {results["duration_seconds"]:.0f} s. Wrote ' + ', '.join(map(str, written))
+    )
     return 1 if failures or errors else 0
 
 

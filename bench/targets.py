@@ -1,4 +1,5 @@
-"""What the benchmark's measurements must show, declared as data in ``TARGETS``.
+"""
+What the benchmark's measurements must show, declared as data in ``TARGETS``.
 
 Each target belongs to the phase that measures it and evaluates to ``{'target': text,
 'met': bool, 'detail': measured numbers}``; a target of a phase that ran but whose runs are
@@ -12,11 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable, List, Optional, Sequence, Tuple
 
-import numpy as np
-
 from bench.phases import PHASES
 from bench.random_maps import bench_name
 from bench.records import find, out_of_reach, seconds, solved
+import numpy as np
 
 METHOD_NAMES = {'naive': 'naive', 'bnb': 'B&B'}
 
@@ -35,9 +35,12 @@ def unsolved_detail(record: Optional[dict]) -> str:
 
 @dataclass(frozen=True)
 class FasterThanNaive:
-    """Branch and bound faster than naive (formulate + solve) at every κ on every map; where
-    branch and bound solved and naive could not (timeout, memory, or not started on its
-    estimates), branch and bound counts as faster."""
+    """
+    Branch and bound faster than naive (formulate + solve) at every κ on every map.
+
+    Where branch and bound solved and naive could not (timeout, memory, or not started on its
+    estimates), branch and bound counts as faster.
+    """
 
     phase: str
     maps: Tuple[str, ...]
@@ -62,19 +65,25 @@ class FasterThanNaive:
             return {'target': self.text(), 'met': False, 'detail': 'not measured'}
         details = [f'smallest naive/B&B ratio {min(ratios):.1f}×' if ratios else 'no pairs']
         if slower:
-            details.append(f"not faster at {', '.join(slower)}")
+            details.append(f'not faster at {", ".join(slower)}')
         if beyond:
-            details.append(f"naive out of time or memory at {', '.join(beyond)}")
+            details.append(f'naive out of time or memory at {", ".join(beyond)}')
         if unmeasured:
             total = len(self.maps) * len(self.kappas)
-            details.append(f'not both measured at {len(unmeasured)} of {total}: '
-                           + ', '.join(unmeasured))
-        return {'target': self.text(), 'met': not slower and not unmeasured,
-                'detail': '; '.join(details)}
+            details.append(
+                f'not both measured at {len(unmeasured)} of {total}: ' + ', '.join(unmeasured)
+            )
+        return {
+            'target': self.text(),
+            'met': not slower and not unmeasured,
+            'detail': '; '.join(details),
+        }
 
     def text(self) -> str:
-        return (f'B&B faster than naive at every κ = {kappa_range(self.kappas)} on '
-                f"{', '.join(self.maps)}")
+        return (
+            f'B&B faster than naive at every κ = {kappa_range(self.kappas)} on '
+            f'{", ".join(self.maps)}'
+        )
 
 
 @dataclass(frozen=True)
@@ -87,14 +96,19 @@ class Speedup:
     at_least: float
 
     def evaluate(self, records: Sequence[dict]) -> dict:
-        naive, bnb = (seconds(find(records, self.map_name, self.kappa, method))
-                      for method in ('naive', 'bnb'))
+        naive, bnb = (
+            seconds(find(records, self.map_name, self.kappa, method))
+            for method in ('naive', 'bnb')
+        )
         return {
             'target': f'B&B ≥ {self.at_least:g}× faster than naive at κ = {self.kappa} '
-                      f'on {self.map_name}',
+            f'on {self.map_name}',
             'met': bool(naive and bnb and naive / bnb >= self.at_least),
-            'detail': (f'{naive:.3f} s / {bnb:.3f} s = {naive / bnb:.0f}×' if naive and bnb
-                       else 'not measured'),
+            'detail': (
+                f'{naive:.3f} s / {bnb:.3f} s = {naive / bnb:.0f}×'
+                if naive and bnb
+                else 'not measured'
+            ),
         }
 
 
@@ -110,16 +124,22 @@ class ExactWithin:
 
     def evaluate(self, records: Sequence[dict]) -> dict:
         record = find(records, self.map_name, self.kappa, 'bnb')
-        limits = ([f'< {self.seconds:g} s'] if self.seconds is not None else [])
+        limits = [f'< {self.seconds:g} s'] if self.seconds is not None else []
         limits.append(f'< {gib(self.peak_mib)} peak')
-        met = solved(record) and record['peak_rss_mib'] < self.peak_mib and (
-            self.seconds is None or record['total_seconds'] < self.seconds)
+        met = (
+            solved(record)
+            and record['peak_rss_mib'] < self.peak_mib
+            and (self.seconds is None or record['total_seconds'] < self.seconds)
+        )
         return {
-            'target': f"κ = {self.kappa} on {self.map_name} exactly in {' and '.join(limits)}",
+            'target': f'κ = {self.kappa} on {self.map_name} exactly in {" and ".join(limits)}',
             'met': bool(met),
-            'detail': (f"{record['total_seconds']:.3f} s, {record['peak_rss_mib']:.0f} MiB peak, "
-                       f"error bound {record['error_bound']:.1e}" if solved(record)
-                       else unsolved_detail(record)),
+            'detail': (
+                f'{record["total_seconds"]:.3f} s, {record["peak_rss_mib"]:.0f} MiB peak, '
+                f'error bound {record["error_bound"]:.1e}'
+                if solved(record)
+                else unsolved_detail(record)
+            ),
         }
 
 
@@ -136,13 +156,16 @@ class NaiveReaches:
         return {
             'target': f'naive reaches κ = {self.kappa} on {self.map_name}',
             'met': solved(record),
-            'detail': (f"{seconds(record):.2f} s, {record['peak_rss_mib']:.0f} MiB peak"
-                       if solved(record) else unsolved_detail(record)),
+            'detail': (
+                f'{seconds(record):.2f} s, {record["peak_rss_mib"]:.0f} MiB peak'
+                if solved(record)
+                else unsolved_detail(record)
+            ),
         }
 
 
 def log_log_slope(sizes: Sequence[float], amounts: Sequence[float]) -> float:
-    """The least-squares slope of log(amount) against log(size): 1 is linear growth."""
+    """Return the least-squares slope of log(amount) against log(size): 1 is linear growth."""
     return float(np.polyfit(np.log(sizes), np.log(amounts), 1)[0])
 
 
@@ -151,23 +174,27 @@ def solve_memory_mib(record: dict) -> float:
     return max(record['peak_rss_mib'] - record['rss_before_solve_mib'], 1.0)
 
 
-def growth_slopes(records: Sequence[dict], maps: Sequence[str], kappa: int,
-                  method: str) -> Optional[Tuple[float, float, int]]:
+def growth_slopes(
+    records: Sequence[dict], maps: Sequence[str], kappa: int, method: str
+) -> Optional[Tuple[float, float, int]]:
     """(time slope, memory slope, sizes) over the maps ``method`` solved at ``kappa``."""
     runs = [find(records, map_name, kappa, method) for map_name in maps]
     runs = [record for record in runs if solved(record)]
     if len(runs) < 2:
         return None
     states = [record['num_states'] for record in runs]
-    return (log_log_slope(states, [seconds(record) for record in runs]),
-            log_log_slope(states, [solve_memory_mib(record) for record in runs]), len(runs))
+    return (
+        log_log_slope(states, [seconds(record) for record in runs]),
+        log_log_slope(states, [solve_memory_mib(record) for record in runs]),
+        len(runs),
+    )
 
 
 @dataclass(frozen=True)
 class LinearGrowth:
-    """Branch and bound's time and solve memory at fixed κ grow at most about linearly in
-    |S| over ``maps`` (log-log slope ≤ ``max_slope`` on all of them); naive's slopes are
-    reported beside."""
+    """
+    Branch and bound's time and solve memory at fixed κ grow at most about linearly in |S| over ``maps`` (log-log slope ≤ ``max_slope`` on all of them); naive's slopes are reported beside.
+    """
 
     phase: str
     maps: Tuple[str, ...]
@@ -185,14 +212,18 @@ class LinearGrowth:
                 if slopes is None:
                     details.append(f'κ={kappa} {METHOD_NAMES[method]}: not measured')
                     continue
-                details.append(f'κ={kappa} {METHOD_NAMES[method]}: time slope {slopes[0]:.2f}, '
-                               f'memory slope {slopes[1]:.2f} ({slopes[2]} of {len(self.maps)} '
-                               'sizes)')
+                details.append(
+                    f'κ={kappa} {METHOD_NAMES[method]}: time slope {slopes[0]:.2f}, '
+                    f'memory slope {slopes[1]:.2f} ({slopes[2]} of {len(self.maps)} '
+                    'sizes)'
+                )
         return {
-            'target': (f'B&B time and memory at κ = {kappa_range(self.kappas)} grow about '
-                       f'linearly in |S| from {self.maps[0]} to {self.maps[-1]} (log-log slope '
-                       f'≤ {self.max_slope:g}; memory is peak minus the resident set before '
-                       'the solve)'),
+            'target': (
+                f'B&B time and memory at κ = {kappa_range(self.kappas)} grow about '
+                f'linearly in |S| from {self.maps[0]} to {self.maps[-1]} (log-log slope '
+                f'≤ {self.max_slope:g}; memory is peak minus the resident set before '
+                'the solve)'
+            ),
             'met': bool(met),
             'detail': '; '.join(details),
         }
@@ -203,18 +234,26 @@ TARGETS = (
     Speedup('paper', 'rover_6x11', kappa=8, at_least=50),
     ExactWithin('extension', 'rover_6x11', kappa=12, seconds=60, peak_mib=4096),
     NaiveReaches('paper', 'rover_6x11', kappa=9),
-    FasterThanNaive('scaling', maps=tuple(bench_name(size, size) for size in (20, 30, 50)),
-                    kappas=tuple(range(4, 10))),
+    FasterThanNaive(
+        'scaling',
+        maps=tuple(bench_name(size, size) for size in (20, 30, 50)),
+        kappas=tuple(range(4, 10)),
+    ),
     ExactWithin('scaling', bench_name(50, 50), kappa=8, seconds=10, peak_mib=1024),
     ExactWithin('scaling', bench_name(100, 100), kappa=8, seconds=60, peak_mib=4096),
     ExactWithin('extension', 'rover_6x11', kappa=27, seconds=None, peak_mib=2048),
-    LinearGrowth('scaling', maps=tuple(bench_name(size, size) for size in (30, 50, 100)),
-                 kappas=(6, 8), max_slope=1.2),
+    LinearGrowth(
+        'scaling',
+        maps=tuple(bench_name(size, size) for size in (30, 50, 100)),
+        kappas=(6, 8),
+        max_slope=1.2,
+    ),
 )
 
 
-def evaluate_targets(records: Sequence[dict], phases: Iterable[str] = PHASES,
-                     targets: Iterable = TARGETS) -> List[dict]:
-    """The targets of the phases that ran, evaluated on their records."""
+def evaluate_targets(
+    records: Sequence[dict], phases: Iterable[str] = PHASES, targets: Iterable = TARGETS
+) -> List[dict]:
+    """Return the targets of the phases that ran, evaluated on their records."""
     phases = set(phases)
     return [target.evaluate(records) for target in targets if target.phase in phases]

@@ -1,4 +1,5 @@
-"""psomdp_core: exact planning for periodically state-observed MDPs (PSO-MDPs).
+"""
+psomdp_core: exact planning for periodically state-observed MDPs (PSO-MDPs).
 
 A solver is a small configuration object; ``solve(solver, model)`` returns a
 :class:`~psomdp_core.solution.Solution`.
@@ -14,13 +15,23 @@ from .solution import KeptSequences, LevelStatistics, Solution
 
 
 def solve(solver, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
-    """Solve ``model`` with ``solver`` (e.g. ``NaiveSolver()`` or ``BranchAndBoundSolver()``);
+    """
+    Solve ``model`` with ``solver`` (e.g. ``NaiveSolver()`` or ``BranchAndBoundSolver()``).
+
     ``progress`` (see :mod:`psomdp_core.progress`) is called with a ProgressReport per
-    policy-iteration round and, for branch and bound, per searched prefix level."""
+    policy-iteration round and, for branch and bound, per searched prefix level.
+    """
     return solver.solve(model, progress=progress)
 
 
 __all__ = [
-    "BranchAndBoundSolver",
-    "PSOMDP", "NaiveSolver", "ProgressCallback", "ProgressReport", "KeptSequences",
-    "LevelStatistics", "Solution", "solve"]
+    'BranchAndBoundSolver',
+    'PSOMDP',
+    'NaiveSolver',
+    'ProgressCallback',
+    'ProgressReport',
+    'KeptSequences',
+    'LevelStatistics',
+    'Solution',
+    'solve',
+]

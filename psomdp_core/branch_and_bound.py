@@ -1,4 +1,5 @@
-"""Branch and bound over action prefixes (Section V, Algorithm 1), inside policy iteration.
+"""
+Branch and bound over action prefixes (Section V, Algorithm 1), inside policy iteration.
 
 The paper's Algorithm 1 prunes prefixes with bounds on U* — an extra-check-in relaxation
 above, a restricted-suffix process below — whose gap compounds over the infinite horizon.
@@ -38,9 +39,9 @@ check-in bounds are made of (:class:`PrefixSearch`).
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from functools import cached_property
+import time
 from typing import Callable, Iterator, List, Optional, Tuple
 
 import numpy as np
@@ -48,14 +49,14 @@ import numpy as np
 from .composition import backup_all_sequences, backups_by_length, compose_rows, expand_rows
 from .memory import check_memory
 from .model import PSOMDP
-from .operators import Beliefs, belief_operators
-from .progress import LEVEL, ROUND_END, ProgressCallback, ProgressReport
+from .operators import belief_operators, Beliefs
+from .progress import LEVEL, ProgressCallback, ProgressReport, ROUND_END
 from .sequence_mdp import (
-    ROUNDING,
     AtomicActions,
     group_best,
     group_starts,
     policy_iteration,
+    ROUNDING,
 )
 from .sequences import check_codable, decode_sequences, encode_sequences
 from .solution import KeptSequences, LevelStatistics, Solution
@@ -69,7 +70,7 @@ would have had). Scoring completions at once is much cheaper than walking the la
 raising the limit from 2^16 to 2^25 took a 50×50 map at κ = 8 from 7.3 s to 1.8 s."""
 LEVEL_BLOCK_BYTES = 1 << 26
 """Belief rows a level expands at once, in bytes of the expanded rows."""
-SOLVER_NAME = "branch and bound"
+SOLVER_NAME = 'branch and bound'
 SEED_ROUNDS = 1
 """Rollout-improvement rounds of :func:`seed_plans` (1, 3 and 10 measured: 1 is fastest on
 the 20×20 and 50×50 maps and the 6×11 one; more rounds save at most one search)."""
@@ -84,7 +85,8 @@ STABLE_SWEEPS = 10
 
 @dataclass(frozen=True)
 class BranchAndBoundSolver:
-    """Exact PSO-MDP solver: policy iteration whose improvement step is Algorithm 1.
+    """
+    Exact PSO-MDP solver: policy iteration whose improvement step is Algorithm 1.
 
     ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − γ^κ)/2``, so the
     certified error bound is about ``tolerance`` — never below the round-off floor of 64
@@ -99,12 +101,15 @@ class BranchAndBoundSolver:
 
     def __post_init__(self) -> None:
         validated_tolerance(self.tolerance)
-        validated_count("lookahead", self.lookahead)
-        validated_count("max_iterations", self.max_iterations)
+        validated_count('lookahead', self.lookahead)
+        validated_count('max_iterations', self.max_iterations)
 
     def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
-        """Solve ``model``; ``progress`` gets a report after every searched prefix level and
-        at the end of every policy-iteration round.
+        """
+        Solve ``model``.
+
+        ``progress`` gets a report after every searched prefix level and at the end of
+        every policy-iteration round.
 
         ValueError, before any work, when the solve would not fit in the available memory.
         """
@@ -112,7 +117,7 @@ class BranchAndBoundSolver:
         lookahead = min(self.lookahead, model.kappa)
         check_memory(
             estimated_search_bytes(model, lookahead),
-            f"branch and bound on {model.num_states} states with kappa {model.kappa}",
+            f'branch and bound on {model.num_states} states with kappa {model.kappa}',
         )
         started = time.perf_counter()
         period_discount = model.discount**model.kappa
@@ -135,7 +140,7 @@ class BranchAndBoundSolver:
             beliefs = _switched(model, plans, beliefs, rewards, improving, result.best_plans)
         else:
             iterations = self.max_iterations
-            raise RuntimeError(f"branch and bound did not converge in {iterations} iterations")
+            raise RuntimeError(f'branch and bound did not converge in {iterations} iterations')
         # No sequence beats its state's best survivor by more than the slack (pruning rule),
         # so ‖BV − V‖∞ ≤ bellman_gap, up to the round-off of computing it.
         bellman_gap = max(float(np.max(result.best_values - values)), 0.0) + slack
@@ -150,19 +155,21 @@ class BranchAndBoundSolver:
         )
 
     def _slack(self, model: PSOMDP, values: np.ndarray) -> float:
-        """The pruning and switching slack ε for values ``values``."""
+        """Return the pruning and switching slack ε for values ``values``."""
         return max(self.tolerance * (1.0 - model.discount**model.kappa) / 2.0, _rounding(values))
 
 
 def _rounding(values: np.ndarray) -> float:
-    """The round-off of computing ``values``: 64 ulps of the largest (plus one)."""
+    """Return the round-off of computing ``values``: 64 ulps of the largest (plus one)."""
     return ROUNDING * (float(np.max(np.abs(values))) + 1.0)
 
 
 def _level_reporter(
     progress: Optional[ProgressCallback], iteration: int, started: float
 ) -> Optional[Callable[[LevelStatistics], None]]:
-    """The per-level callback of a search in round ``iteration``, reporting to ``progress``."""
+    """
+    Return the per-level callback of a search in round ``iteration``, reporting to ``progress``.
+    """
     if progress is None:
         return None
 
@@ -178,10 +185,14 @@ def _level_reporter(
 
 
 def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
-    """Memory a search needs at least: the (S, A^m) completion tables for m ≤ ``lookahead``
-    (twice, while they are built), the κ − 1 suffix-value tables on the belief supports, and
-    one level of one row per state and action, three copies (expanded, scored, kept), and
-    the Q-values of the completions scored at once."""
+    """
+    Memory a search needs at least.
+
+    The (S, A^m) completion tables for m ≤ ``lookahead`` (twice, while they are built), the κ −
+    1 suffix-value tables on the belief supports, and one level of one row per state and
+    action, three copies (expanded, scored, kept), and the Q-values of the completions scored
+    at once.
+    """
     operators = belief_operators(model)
     num_states, num_actions, kappa = model.num_states, model.num_actions, model.kappa
     row_bytes = operators.row_bytes(kappa)
@@ -195,12 +206,13 @@ def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
 def seed_plans(
     model: PSOMDP, lookahead: int, slack: Callable[[PSOMDP, np.ndarray], float]
 ) -> Tuple[np.ndarray, Beliefs, np.ndarray]:
-    """The first plans and their compositions ``T^κ`` and ``R^{κ,γ}``:
+    """
+    Return the first plans and their compositions ``T^κ`` and ``R^{κ,γ}``.
+
     :func:`rollout_plans` from the fully observable values, then policy iteration whose
-    improvement step is a rollout from the current values — a state switches to its
-    rollout plan where that plan's Q-value beats its value by more than
-    ``slack(model, values)`` — for ``SEED_ROUNDS`` rounds on models of at least
-    ``SEED_ROUND_STATES`` states.
+    improvement step is a rollout from the current values — a state switches to its rollout
+    plan where that plan's Q-value beats its value by more than ``slack(model, values)`` — for
+    ``SEED_ROUNDS`` rounds on models of at least ``SEED_ROUND_STATES`` states.
 
     A rollout costs about one level of a search, so the searches start from plans that
     are much closer to optimal and fewer of them are needed (4 instead of 6 on a 50×50 map
@@ -233,9 +245,9 @@ def _switched(
     switching: np.ndarray,
     new_plans: np.ndarray,
 ) -> Beliefs:
-    """Switch ``plans`` to ``new_plans`` where ``switching``, and ``rewards`` to their
-    ``R^{κ,γ}`` (both in place); the beliefs ``T^κ`` of the switched plans replace theirs
-    in the returned rows, the others are kept."""
+    """
+    Switch ``plans`` to ``new_plans`` where ``switching``, and ``rewards`` to their ``R^{κ,γ}`` (both in place); the beliefs ``T^κ`` of the switched plans replace theirs in the returned rows, the others are kept.
+    """
     states = np.flatnonzero(switching)
     plans[states] = new_plans[states]
     new_beliefs, rewards[states] = compose_rows(model, states, plans[states])
@@ -243,11 +255,8 @@ def _switched(
 
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:
-    """U* of the fully observable MDP (a check-in after every step, Section III-C), solved
-    exactly by policy iteration from the greedy policy of value-iteration sweeps: at least
-    ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
-    (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map,
-    53 → 1 on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
+    """
+    U* of the fully observable MDP (a check-in after every step, Section III-C), solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
@@ -266,9 +275,12 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
 
 
 def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) -> np.ndarray:
-    """A κ-plan per state (S, κ), built ``lookahead`` actions at a time: each chunk is the
-    best open-loop chunk for the current belief under the check-in bounds of
-    ``terminal_values`` (:func:`~psomdp_core.tail_bounds.tail_upper_bounds`)."""
+    """
+    Return a κ-plan per state (S, κ), built ``lookahead`` actions at a time.
+
+    Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
+    ``terminal_values`` (:func:`~psomdp_core.tail_bounds.tail_upper_bounds`).
+    """
     kappa = model.kappa
     operators = belief_operators(model)
     checkin_bounds = tail_upper_bounds(model, terminal_values, kappa - lookahead, lookahead)
@@ -280,7 +292,7 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) ->
         # The first chunk starts from certainty.
         scores = backups if start == 0 else operators.expected(beliefs, backups)
         actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
-        plans[:, start : start + length] = actions
+        plans[:, start: start + length] = actions
         if start + length < kappa:
             for offset in range(length):
                 beliefs = operators.step(beliefs, actions[:, offset])
@@ -289,8 +301,12 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) ->
 
 @dataclass(frozen=True)
 class PrefixRows:
-    """Rows of one search level, sorted by (state, prefix code): the start state, the code
-    of the prefix, its belief ``T^τ(·, prefix, state)`` and its reward ``R^{τ,γ}``."""
+    """
+    Rows of one search level, sorted by (state, prefix code).
+
+    The start state, the code of the prefix, its belief ``T^τ(·, prefix, state)`` and its
+    reward ``R^{τ,γ}``.
+    """
 
     states: np.ndarray
     codes: np.ndarray
@@ -300,7 +316,8 @@ class PrefixRows:
 
 @dataclass(frozen=True)
 class PrefixSearchResult:
-    """What one improvement step found.
+    """
+    What one improvement step found.
 
     ``best_values[s]`` / ``best_plans[s]``: the best backup of V over all κ-sequences (to
     within the pruning slack) and a sequence attaining it; ``kept``: each state's best
@@ -315,7 +332,8 @@ class PrefixSearchResult:
 
 
 class PrefixSearch:
-    """One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
+    """
+    One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
     Construction builds ``completions[m]``, the (S, A^m) backups ``G_m`` of V over every
     m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`). The bound tables are
@@ -343,7 +361,7 @@ class PrefixSearch:
     def checkin_bounds(self) -> np.ndarray:
         """(κ, S): row m bounds the value of m remaining steps after an extra check-in."""
         horizon = self.model.kappa - 1
-        tabulated = self.completions[1 : min(self.lookahead, horizon) + 1]
+        tabulated = self.completions[1: min(self.lookahead, horizon) + 1]
         exact = [table.max(axis=1) for table in tabulated]
         return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
 
@@ -384,8 +402,9 @@ class PrefixSearch:
         return self._complete(depth, self._joined(blocks), levels, started)
 
     def _enumerable(self, depth: int, survivors: int) -> bool:
-        """Whether the completions of ``survivors`` rows of prefix length ``depth`` are
-        scored at once rather than searched further."""
+        """
+        Whether the completions of ``survivors`` rows of prefix length ``depth`` are scored at once rather than searched further.
+        """
         remaining = self.model.kappa - depth
         return remaining < len(self.completions) and (
             remaining == 1 or survivors * self.model.num_actions**remaining <= ENUMERATION_LIMIT
@@ -401,10 +420,8 @@ class PrefixSearch:
     def _next_level(
         self, blocks: List[PrefixRows], depth: int, threshold: np.ndarray, carried: np.ndarray
     ) -> Tuple[int, List[PrefixRows], np.ndarray, np.ndarray, float]:
-        """The rows of prefix length ``depth`` that survive pruning, as blocks, with the
-        number of candidates, each state's best lower bound and the code of its witness, and
-        the largest gap between a state's best upper and best lower bound. ``blocks`` (the
-        rows of length ``depth − 1``) is emptied on the way.
+        """
+        Return the rows of prefix length ``depth`` that survive pruning, as blocks, with the number of candidates, each state's best lower bound and the code of its witness, and the largest gap between a state's best upper and best lower bound. ``blocks`` (the rows of length ``depth − 1``) is emptied on the way.
 
         Blocks of rows are expanded one at a time and keep only the rows whose upper bound
         beats ``threshold`` by more than the slack, or whose lower bound reaches it, and the
@@ -458,13 +475,16 @@ class PrefixSearch:
         while parts:
             part = parts.pop(0)
             count = part.states.shape[0]
-            survivors.append(self._selected(part, keep[offset : offset + count]))
+            survivors.append(self._selected(part, keep[offset: offset + count]))
             offset += count
         return candidates, survivors, best_lower, codes[witnesses], gap
 
     def _blocks_of(self, blocks: List[PrefixRows], block_rows: int) -> Iterator[PrefixRows]:
-        """The rows of ``blocks`` in order, at most ``block_rows`` at a time; each block is
-        removed from the list before its rows are handed out."""
+        """
+        Yield the rows of ``blocks`` in order, at most ``block_rows`` at a time.
+
+        Each block is removed from the list before its rows are handed out.
+        """
         while blocks:
             block = blocks.pop(0)
             count = block.states.shape[0]
@@ -498,8 +518,11 @@ class PrefixSearch:
     def _complete(
         self, depth: int, rows: PrefixRows, levels: List[LevelStatistics], started: float
     ) -> PrefixSearchResult:
-        """Score every completion of the rows at prefix length ``depth`` exactly; keep each
-        state's best sequence and its current plan."""
+        """
+        Score every completion of the rows at prefix length ``depth`` exactly.
+
+        Keep each state's best sequence and its current plan.
+        """
         model = self.model
         remaining = model.kappa - depth
         width = model.num_actions**remaining
@@ -518,7 +541,7 @@ class PrefixSearch:
         plan_q_values = rows.rewards[plan_rows] + model.discount**depth * plan_completions
         other_plans = np.flatnonzero(plan_codes != best_codes)
         kept_states = np.concatenate([np.arange(model.num_states), other_plans])
-        order = np.argsort(kept_states, kind="stable")
+        order = np.argsort(kept_states, kind='stable')
         kept = KeptSequences(
             kept_states[order],
             np.concatenate([best_codes, plan_codes[other_plans]])[order],

@@ -1,4 +1,5 @@
-"""Where the planning cells of a map lie in the map frame (metres), in one place.
+"""
+Where the planning cells of a map lie in the map frame (metres), in one place.
 
 A grid map's cells are squares of ``cell_size`` from the map frame's origin. An occupancy
 map's cells are blocks of k × k pixels of a nav2 map_server image (``occupancy_map`` files,
@@ -15,8 +16,8 @@ so RViz overlays the belief and value grids on the nav2 map exactly.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Tuple
 
 import numpy as np
@@ -24,7 +25,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class CellGeometry:
-    """The planning grid of ``num_rows`` × ``num_cols`` cells of k × k pixels.
+    """
+    The planning grid of ``num_rows`` × ``num_cols`` cells of k × k pixels.
 
     ``resolution`` is the pixel size in metres, ``pixels_per_cell`` is k, ``image_rows`` the
     image's height H in pixels and ``origin`` the map-frame (x, y) of the lower-left corner
@@ -60,7 +62,8 @@ class CellGeometry:
 
     @property
     def grid_origin(self) -> Tuple[float, float]:
-        """Map-frame (x, y) of the planning grid's lower-left corner (cell (num_rows − 1, 0)).
+        """
+        Map-frame (x, y) of the planning grid's lower-left corner (cell (num_rows − 1, 0)).
 
         Below the image's origin by the part of the bottom row's blocks that lies past the
         image's edge.
@@ -90,7 +93,8 @@ class CellGeometry:
     def free_cell_at(
         self, point: Tuple[float, float], free: np.ndarray, what: str
     ) -> Tuple[int, int]:
-        """The cell holding ``point``, which must be free in the (rows, cols) mask ``free``.
+        """
+        Return the cell holding ``point``, which must be free in the (rows, cols) mask ``free``.
 
         ValueError naming ``what``, the point and the nearest free cell otherwise.
         """
@@ -109,9 +113,8 @@ class CellGeometry:
         raise ValueError(f'{what} ({x:g}, {y:g}) m is {where}; {self._nearest_free(x, y, free)}')
 
     def layer(self, cells: np.ndarray, values: np.ndarray, fill: int = -1) -> np.ndarray:
-        """(num_rows, num_cols) int8 array of ``values`` at ``cells``, ``fill`` elsewhere,
-        in OccupancyGrid order: array row 0 is the bottom grid row, so ``ravel()`` is the
-        message's data for origin ``grid_origin`` and resolution ``cell_size``.
+        """
+        (num_rows, num_cols) int8 array of ``values`` at ``cells``, ``fill`` elsewhere, in OccupancyGrid order: array row 0 is the bottom grid row, so ``ravel()`` is the message's data for origin ``grid_origin`` and resolution ``cell_size``.
         """
         cells = np.asarray(cells).reshape(-1, 2)
         layer = np.full(self.shape, fill, dtype=np.int8)

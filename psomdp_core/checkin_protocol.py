@@ -1,4 +1,5 @@
-"""The check-in protocol between rover and satellite, without ROS: records and the satellite's end.
+"""
+The check-in protocol between rover and satellite, without ROS: records and the satellite's end.
 
 Every node run is a *session*, a random positive integer drawn at start-up, so a restarted
 node is a new session and everything addressed to its predecessor can be told apart.
@@ -90,7 +91,8 @@ class CheckinRequest:
 
 @dataclass(frozen=True)
 class CheckinReport:
-    """One observation of the rover: ``state`` after command ``follows`` of session ``rover``.
+    """
+    One observation of the rover: ``state`` after command ``follows`` of session ``rover``.
 
     ``state`` is None when the reported cell is not a state of the receiver's map.
     """
@@ -106,7 +108,8 @@ class CheckinReport:
 
 @dataclass(frozen=True)
 class CommandOutcome:
-    """What the satellite did with a command: applied it (``step``) or dropped it (``dropped``).
+    """
+    What the satellite did with a command: applied it (``step``) or dropped it (``dropped``).
 
     ``lost`` counts the commands of the rover skipped by this one (sequence gaps);
     ``checkin`` is the check-in to publish after it, if one is due.
@@ -119,7 +122,8 @@ class CommandOutcome:
 
 
 class SatelliteLink:
-    """The satellite's end of the protocol over one simulated world.
+    """
+    The satellite's end of the protocol over one simulated world.
 
     ``received`` counts the commands that arrived; ``rover`` is the session served
     (NO_ROVER until a rover asks), ``last_applied`` the sequence number of its last handled
@@ -143,8 +147,13 @@ class SatelliteLink:
 
     def _report(self, index: int) -> CheckinReport:
         return CheckinReport(
-            satellite=self.session, index=index, rover=self.rover, follows=self.last_applied,
-            lost_commands=self.lost_commands, identity=self.identity, state=self.world.state,
+            satellite=self.session,
+            index=index,
+            rover=self.rover,
+            follows=self.last_applied,
+            lost_commands=self.lost_commands,
+            identity=self.identity,
+            state=self.world.state,
         )
 
     def _check_in(self) -> CheckinReport:
@@ -152,7 +161,8 @@ class SatelliteLink:
         return self.checkin
 
     def request(self, request: CheckinRequest) -> CheckinReport:
-        """The check-in that answers ``request``: a new one that serves its rover from now on.
+        """
+        Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
         check-in again. ValueError naming the differences when the rover runs another model.
@@ -162,8 +172,10 @@ class SatelliteLink:
             raise ValueError('; '.join(differences))
         if request.next_sequence < 0:
             raise ValueError(f'next_sequence must be >= 0, got {request.next_sequence}')
-        if request.rover == self.rover and self.checkin.rover == self.rover and (
-            self.checkin.follows == request.next_sequence - 1
+        if (
+            request.rover == self.rover
+            and self.checkin.rover == self.rover
+            and (self.checkin.follows == request.next_sequence - 1)
         ):
             return self.checkin
         self.rover = request.rover
@@ -191,4 +203,3 @@ class SatelliteLink:
     def _drop(self, reason: str, lost: int = 0) -> CommandOutcome:
         self.dropped[reason] += 1
         return CommandOutcome(dropped=reason, lost=lost)
-

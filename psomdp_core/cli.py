@@ -1,4 +1,5 @@
-"""The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sweeps, plots.
+"""
+The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sweeps, plots.
 
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
 :mod:`psomdp_core.problem`); ``--kappa`` and ``--discount`` override the file's values.
@@ -11,16 +12,16 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 from typing import List, NoReturn, Optional, Sequence, Union
 
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.lower_bounds import dilatory_lower_bound
 from psomdp_core.model import PSOMDP
 from psomdp_core.policy_io import check_policy_target, policy_from_solution, save_policy
-from psomdp_core.problem import Problem, load_problem
+from psomdp_core.problem import load_problem, Problem
 from psomdp_core.progress import DelayedLog
 from psomdp_core.sequences import check_codable, format_sequence
 from psomdp_core.solution import Solution
@@ -32,8 +33,8 @@ from psomdp_core.upper_bounds import (
 )
 from psomdp_core.validation import validated_kappa
 
-PROGRAM = "psomdp"
-SOLVERS = {"bnb": BranchAndBoundSolver, "naive": NaiveSolver}
+PROGRAM = 'psomdp'
+SOLVERS = {'bnb': BranchAndBoundSolver, 'naive': NaiveSolver}
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
 
@@ -59,14 +60,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_ERROR
     except (UsageError, ValueError, OSError, RuntimeError) as error:
-        print(f"{PROGRAM}: error: {' '.join(describe_error(error).split())}", file=sys.stderr)
+        print(f'{PROGRAM}: error: {" ".join(describe_error(error).split())}', file=sys.stderr)
         return EXIT_ERROR
     except MemoryError:
-        print(f"{PROGRAM}: error: out of memory: the problem is too large for this machine "
-              "(fewer states or a shorter kappa)", file=sys.stderr)
+        print(
+            f'{PROGRAM}: error: out of memory: the problem is too large for this machine '
+            '(fewer states or a shorter kappa)',
+            file=sys.stderr,
+        )
         return EXIT_ERROR
     except KeyboardInterrupt:
-        print(f"{PROGRAM}: interrupted", file=sys.stderr)
+        print(f'{PROGRAM}: interrupted', file=sys.stderr)
         return EXIT_INTERRUPTED
     return 0
 
@@ -74,72 +78,99 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 def describe_error(error: Exception) -> str:
     """One line for an error: OSErrors as 'reason: file', others as their message."""
     if isinstance(error, OSError) and error.strerror and error.filename:
-        return f"{error.strerror}: {error.filename}"
+        return f'{error.strerror}: {error.filename}'
     return str(error) or type(error).__name__
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineArgumentParser(
-        prog=PROGRAM, description="Plan under periodic observations: solve a PSO-MDP, its bounds and check-in values."
+        prog=PROGRAM,
+        description='Plan under periodic observations: solve a '
+        'PSO-MDP, its bounds and check-in values.',
     )
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    commands = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
 
     problem = OneLineArgumentParser(add_help=False)
-    problem.add_argument("problem", metavar="MAP_OR_MODEL", help="grid map (.yaml/.yml) or model archive (.npz)")
-    problem.add_argument("--discount", type=float, help="discount factor γ in [0, 1) (overrides the file)")
-    problem.add_argument("--method", choices=sorted(SOLVERS), default="bnb", help="solver for U* (default: bnb)")
     problem.add_argument(
-        "--quiet",
-        action="store_true",
-        help="no progress lines on stderr (shown once a solve takes over 1 s)",
+        'problem', metavar='MAP_OR_MODEL', help='grid map (.yaml/.yml) or model archive (.npz)'
+    )
+    problem.add_argument(
+        '--discount', type=float, help='discount factor γ in [0, 1) (overrides the file)'
+    )
+    problem.add_argument(
+        '--method', choices=sorted(SOLVERS), default='bnb', help='solver for U* (default: bnb)'
+    )
+    problem.add_argument(
+        '--quiet',
+        action='store_true',
+        help='no progress lines on stderr (shown once a solve takes over 1 s)',
     )
     kappa = OneLineArgumentParser(add_help=False)
-    kappa.add_argument("--kappa", type=int, help="check-in period κ (overrides the file)")
+    kappa.add_argument('--kappa', type=int, help='check-in period κ (overrides the file)')
 
-    solve_command = commands.add_parser("solve", parents=[problem, kappa], help="solve; print the start state's plan")
-    solve_command.add_argument("--out", metavar="POLICY.npz", help="write the solved policy to this file")
+    solve_command = commands.add_parser(
+        'solve', parents=[problem, kappa], help="solve; print the start state's plan"
+    )
+    solve_command.add_argument(
+        '--out', metavar='POLICY.npz', help='write the solved policy to this file'
+    )
     solve_command.set_defaults(run=run_solve)
 
-    bounds = commands.add_parser("bounds", parents=[problem, kappa], help="U* and its upper and lower bounds per state")
+    bounds = commands.add_parser(
+        'bounds', parents=[problem, kappa], help='U* and its upper and lower bounds per state'
+    )
     bounds.add_argument(
-        "--checkin-times",
+        '--checkin-times',
         type=integer_list,
-        metavar="L1,L2,...",
-        help="composable set B of extra check-in times for the general upper bound (default ⌊κ/2⌋,⌈κ/2⌉)",
+        metavar='L1,L2,...',
+        help='composable set B of extra check-in times for the '
+        'general upper bound (default ⌊κ/2⌋,⌈κ/2⌉)',
     )
     bounds.set_defaults(run=run_bounds)
 
-    voi = commands.add_parser("voi", parents=[problem, kappa], help="value of a bonus or announced check-in per state")
-    voi.add_argument("--tau", type=int, required=True, help="offset τ of the extra check-in, 1 ≤ τ < κ")
+    voi = commands.add_parser(
+        'voi', parents=[problem, kappa], help='value of a bonus or announced check-in per state'
+    )
+    voi.add_argument(
+        '--tau', type=int, required=True, help='offset τ of the extra check-in, 1 ≤ τ < κ'
+    )
     voi.set_defaults(run=run_voi)
 
     plot = commands.add_parser(
-        "plot", parents=[problem, kappa], help="draw U*, first actions and the path on the map"
+        'plot', parents=[problem, kappa], help='draw U*, first actions and the path on the map'
     )
     plot.add_argument(
-        "--out", metavar="PLAN.png", required=True, help="image to write (type from its suffix)"
+        '--out', metavar='PLAN.png', required=True, help='image to write (type from its suffix)'
     )
     plot.set_defaults(run=run_plot)
 
-    sweep = commands.add_parser("sweep", parents=[problem], help="the start state's value for each κ")
-    sweep.add_argument("--kappa", type=kappa_values, required=True, metavar="K|A..B|K1,K2,...", help="periods to solve")
+    sweep = commands.add_parser(
+        'sweep', parents=[problem], help="the start state's value for each κ"
+    )
+    sweep.add_argument(
+        '--kappa',
+        type=kappa_values,
+        required=True,
+        metavar='K|A..B|K1,K2,...',
+        help='periods to solve',
+    )
     sweep.set_defaults(run=run_sweep)
     return parser
 
 
 def kappa_values(text: str) -> Union[range, List[int]]:
     """``"K"``, ``"A..B"`` (inclusive, a range however long) or ``"K1,K2,..."``: the periods."""
-    if ".." not in text:
+    if '..' not in text:
         periods = integer_list(text)
     else:
         try:
-            first, last = (int(part) for part in text.split(".."))
+            first, last = (int(part) for part in text.split('..'))
         except ValueError:
             raise argparse.ArgumentTypeError(
-                f"expected a range A..B of integers, got {text!r}"
+                f'expected a range A..B of integers, got {text!r}'
             ) from None
         if first > last:
-            raise argparse.ArgumentTypeError(f"the range {text!r} is empty")
+            raise argparse.ArgumentTypeError(f'the range {text!r} is empty')
         periods = range(first, last + 1)
     try:
         for kappa in periods if isinstance(periods, list) else periods[:1]:
@@ -152,9 +183,11 @@ def kappa_values(text: str) -> Union[range, List[int]]:
 def integer_list(text: str) -> List[int]:
     """``"L1,L2,..."`` as a list of integers."""
     try:
-        return [int(part) for part in text.split(",")]
+        return [int(part) for part in text.split(',')]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f'expected comma-separated integers, got {text!r}'
+        ) from None
 
 
 def run_solve(arguments: argparse.Namespace) -> None:
@@ -164,13 +197,13 @@ def run_solve(arguments: argparse.Namespace) -> None:
     solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     model, start = problem.model, problem.start_state
     print(describe_problem(problem))
-    print(f"start {model.state_names[start]}: U* = {solution.values[start]:.6f}")
-    print(f"plan: {format_sequence(solution.plans[start], model.action_names)}")
-    print(f"solver: {solution.solver}, {seconds:.3f} s, error bound {solution.error_bound:.2e}")
+    print(f'start {model.state_names[start]}: U* = {solution.values[start]:.6f}')
+    print(f'plan: {format_sequence(solution.plans[start], model.action_names)}')
+    print(f'solver: {solution.solver}, {seconds:.3f} s, error bound {solution.error_bound:.2e}')
     if arguments.out:
         cells = None if problem.grid is None else problem.grid.cells
         save_policy(arguments.out, policy_from_solution(model, solution, cells=cells))
-        print(f"policy written to {arguments.out}")
+        print(f'policy written to {arguments.out}')
 
 
 def run_plot(arguments: argparse.Namespace) -> None:
@@ -190,7 +223,7 @@ def run_plot(arguments: argparse.Namespace) -> None:
 
 
 def load(arguments: argparse.Namespace) -> Problem:
-    """The problem the arguments name, with a warning on stderr for a map without a goal."""
+    """Return the problem the arguments name, with a warning on stderr for a map without a goal."""
     problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
     warn_if_no_goal(problem)
     return problem
@@ -201,20 +234,23 @@ def run_bounds(arguments: argparse.Namespace) -> None:
     model = problem.model
     kappa = model.kappa
     optimal, _ = timed_solve(arguments.method, model, arguments.quiet)
-    columns = {"U*": optimal.values}
+    columns = {'U*': optimal.values}
     periods = [period for period in range(1, kappa) if kappa % period == 0]
     for period in periods:
-        columns[f"UB B={{{period}}}"] = extra_checkin_upper_bound(model, period).values
+        columns[f'UB B={{{period}}}'] = extra_checkin_upper_bound(model, period).values
     times = sorted(set(arguments.checkin_times or [kappa // 2, (kappa + 1) // 2]))
     if kappa > 1 and not (len(times) == 1 and times[0] in periods):
-        columns[f"UB B={{{','.join(map(str, times))}}}"] = general_upper_bound(model, times).values
+        columns[f'UB B={{{",".join(map(str, times))}}}'] = general_upper_bound(model, times).values
     if model.noop is not None:
         for tau in range(1, kappa):
-            columns[f"LB dilatory tau={tau}"] = dilatory_lower_bound(model, tau).values
+            columns[f'LB dilatory tau={tau}'] = dilatory_lower_bound(model, tau).values
     print(describe_problem(problem))
-    print("UB B={l}: extra check-ins every l ticks (B={1}: omniscient); LB: tau planned ticks, then no-ops")
+    print(
+        'UB B={l}: extra check-ins every l ticks (B={1}: '
+        'omniscient); LB: tau planned ticks, then no-ops'
+    )
     if model.noop is None:
-        print("no dilatory lower bounds: the model has no no-op action")
+        print('no dilatory lower bounds: the model has no no-op action')
     print_state_table(problem, columns)
 
 
@@ -223,16 +259,19 @@ def run_voi(arguments: argparse.Namespace) -> None:
     optimal, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
     tau = arguments.tau
     columns = {
-        "U*": optimal.values,
-        f"unannounced tau={tau}": unannounced_checkin_value(problem.model, tau, optimal),
-        f"announced tau={tau}": announced_checkin_value(problem.model, tau, optimal),
+        'U*': optimal.values,
+        f'unannounced tau={tau}': unannounced_checkin_value(problem.model, tau, optimal),
+        f'announced tau={tau}': announced_checkin_value(problem.model, tau, optimal),
     }
     print(describe_problem(problem))
-    print(f"value at a check-in when the state is also revealed {tau} ticks later, unannounced or announced")
+    print(
+        'value at a check-in when the state is also revealed '
+        f'{tau} ticks later, unannounced or announced'
+    )
     print_state_table(problem, columns)
 
 
-SWEEP_HEADERS = ("kappa", "U*(start)", "seconds", "plan")
+SWEEP_HEADERS = ('kappa', 'U*(start)', 'seconds', 'plan')
 SWEEP_WIDTHS = (5, 14, 9, 0)  # at least; a row is printed as soon as it is solved
 
 
@@ -244,27 +283,33 @@ def run_sweep(arguments: argparse.Namespace) -> None:
     warn_if_no_goal(base)
     start = base.start_state
     print(describe_problem(base, with_kappa=False))
-    print(f"start {base.model.state_names[start]}")
+    print(f'start {base.model.state_names[start]}')
     widths = [max(SWEEP_WIDTHS[0], len(str(largest))), *SWEEP_WIDTHS[1:]]
     print_row(SWEEP_HEADERS, widths)
     for kappa in periods:
         model = base.model.with_kappa(kappa)
         solution, seconds = timed_solve(arguments.method, model, arguments.quiet)
         plan = format_sequence(solution.plans[start], model.action_names)
-        print_row([str(kappa), f"{solution.values[start]:.6f}", f"{seconds:.3f}", plan], widths)
+        print_row([str(kappa), f'{solution.values[start]:.6f}', f'{seconds:.3f}', plan], widths)
         sys.stdout.flush()
 
 
 def warn_if_no_goal(problem: Problem) -> None:
     """A map without a goal cell solves to a value without a goal's reward: say so on stderr."""
     if problem.grid is not None and len(problem.grid.goal_states) == 0:
-        print(f"{PROGRAM}: warning: map {problem.grid.name!r} has no goal cell 'G': "
-              "nothing rewards reaching anywhere", file=sys.stderr)
+        print(
+            f"{PROGRAM}: warning: map {problem.grid.name!r} has no goal cell 'G': "
+            'nothing rewards reaching anywhere',
+            file=sys.stderr,
+        )
 
 
 def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
-    """(U* Solution, seconds) from the solver named ``method``; progress on stderr once
-    the solve has run for a second, unless ``quiet``."""
+    """
+    (U* Solution, seconds) from the solver named ``method``.
+
+    Progress on stderr once the solve has run for a second, unless ``quiet``.
+    """
     started = time.perf_counter()
     progress = None if quiet else DelayedLog(sys.stderr)
     solution: Solution = solve(SOLVERS[method](), model, progress=progress)
@@ -274,27 +319,30 @@ def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
 def describe_problem(problem: Problem, with_kappa: bool = True) -> str:
     model = problem.model
     name = problem.grid.name if problem.grid is not None else problem.source.name
-    period = f"kappa {model.kappa}, " if with_kappa else ""
-    return f"{name}: {model.num_states} states, {model.num_actions} actions, {period}discount {model.discount}"
+    period = f'kappa {model.kappa}, ' if with_kappa else ''
+    return (
+        f'{name}: {model.num_states} states, {model.num_actions} '
+        f'actions, {period}discount {model.discount}'
+    )
 
 
 def state_label(problem: Problem, state: int) -> str:
-    """The state's name, marked ``[start]`` / ``[goal]`` where it is one."""
+    """Return the state's name, marked ``[start]`` / ``[goal]`` where it is one."""
     marks = []
     if state == problem.start_state:
-        marks.append("[start]")
+        marks.append('[start]')
     if problem.grid is not None and state in problem.grid.goal_states:
-        marks.append("[goal]")
-    return " ".join([problem.model.state_names[state], *marks])
+        marks.append('[goal]')
+    return ' '.join([problem.model.state_names[state], *marks])
 
 
 def print_state_table(problem: Problem, columns: dict) -> None:
     """One row per state: its label, then each column's value."""
     rows = [
-        [state_label(problem, state), *(f"{values[state]:.4f}" for values in columns.values())]
+        [state_label(problem, state), *(f'{values[state]:.4f}' for values in columns.values())]
         for state in range(problem.model.num_states)
     ]
-    print_table(["state", *columns], rows)
+    print_table(['state', *columns], rows)
 
 
 def print_table(headers: List[str], rows: List[List[str]]) -> None:
@@ -308,8 +356,8 @@ def print_row(row: Sequence[str], widths: Sequence[int]) -> None:
     """One table row: the first cell left-aligned, the others right-aligned, two spaces apart."""
     cells = [row[0].ljust(widths[0])]
     cells += [cell.rjust(width) for cell, width in zip(row[1:], widths[1:])]
-    print("  ".join(cells).rstrip())
+    print('  '.join(cells).rstrip())
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

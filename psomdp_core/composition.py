@@ -1,4 +1,5 @@
-"""Composed transitions T^τ and discounted rewards R^{τ,γ} (Section II, Definitions 2–3).
+"""
+Composed transitions T^τ and discounted rewards R^{τ,γ} (Section II, Definitions 2–3).
 
 Two views of the same recursion:
 
@@ -19,13 +20,14 @@ from typing import Iterator, Tuple
 import numpy as np
 
 from .model import PSOMDP
-from .operators import Beliefs, belief_operators
+from .operators import belief_operators, Beliefs
 
 
 def extend_rows(
     model: PSOMDP, beliefs: Beliefs, rewards: np.ndarray, depth: int, actions: np.ndarray
 ) -> Tuple[Beliefs, np.ndarray]:
-    """Append ``actions[i]`` to row i of a depth-``depth`` composition.
+    """
+    Append ``actions[i]`` to row i of a depth-``depth`` composition.
 
     ``R^{τ+1,γ}(s, p a) = R^{τ,γ}(s, p) + γ^τ Σ_{s'} T^τ(s', p, s) R(s', a)`` and
     ``T^{τ+1}(·, p a, s) = T^τ(·, p, s) T_a`` (Eqs. (2)–(3), one step).
@@ -39,7 +41,8 @@ def extend_rows(
 def expand_rows(
     model: PSOMDP, beliefs: Beliefs, rewards: np.ndarray, depth: int
 ) -> Tuple[Beliefs, np.ndarray]:
-    """Every row extended by every action; row ``i * A + a`` is row i followed by ``a``.
+    """
+    Every row extended by every action; row ``i * A + a`` is row i followed by ``a``.
 
     With rows sorted by (state, prefix code), the result stays sorted by
     (state, prefix code · A + a), the codes of the extended prefixes.
@@ -53,8 +56,9 @@ def expand_rows(
 def compose_rows(
     model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
 ) -> Tuple[Beliefs, np.ndarray]:
-    """``T^L(·, u_i, s_i)`` as belief rows (n, S) in the operators' layout and
-    ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L)."""
+    """
+    ``T^L(·, u_i, s_i)`` as belief rows (n, S) in the operators' layout and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L).
+    """
     start_states = np.asarray(start_states, dtype=np.int64)
     sequences = np.asarray(sequences, dtype=np.int64).reshape(start_states.shape[0], -1)
     beliefs = belief_operators(model).point_masses(start_states)
@@ -67,14 +71,21 @@ def compose_rows(
 def compose_sequences(
     model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """``T^L(·, u_i, s_i)`` as an (n, S) array and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences
-    (n, L): :func:`compose_rows` for inspection, whatever the model's layout."""
+    """
+    ``T^L(·, u_i, s_i)`` as an (n, S) array and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L).
+
+    :func:`compose_rows` for inspection, whatever the model's layout.
+    """
     beliefs, rewards = compose_rows(model, start_states, sequences)
     return belief_operators(model).to_array(beliefs), rewards
 
 
 def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
-    """From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}): ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``."""
+    """
+    From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}).
+
+    ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``.
+    """
     prepended = belief_operators(model).successor_values(backups)
     prepended *= model.discount
     prepended += model.rewards[:, :, None]
@@ -82,7 +93,8 @@ def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
 
 
 def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray) -> np.ndarray:
-    """(S, A^length): ``R^{L,γ}(s, u) + γ^L Σ_{s'} T^L(s', u, s) V(s')`` for every sequence u.
+    """
+    (S, A^length): ``R^{L,γ}(s, u) + γ^L Σ_{s'} T^L(s', u, s) V(s')`` for every sequence u.
 
     Column ``code`` holds the sequence with that code (first action most significant).
     """
@@ -92,7 +104,9 @@ def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray
     return backups
 
 
-def backups_by_length(model: PSOMDP, max_length: int, terminal_values: np.ndarray) -> Iterator[np.ndarray]:
+def backups_by_length(
+    model: PSOMDP, max_length: int, terminal_values: np.ndarray
+) -> Iterator[np.ndarray]:
     """``G_1, …, G_max_length``: the backups of :func:`backup_all_sequences` for each length."""
     backups = np.asarray(terminal_values, dtype=np.float64).reshape(model.num_states, 1)
     for _ in range(max_length):
@@ -103,13 +117,16 @@ def backups_by_length(model: PSOMDP, max_length: int, terminal_values: np.ndarra
 def best_sequence_backups(
     model: PSOMDP, length: int, terminal_values: np.ndarray
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """Per state, the largest backup over all ``u ∈ A^length`` and the code of the first maximiser.
+    """
+    Per state, the largest backup over all ``u ∈ A^length`` and the code of the first maximiser.
 
     Streams over the first action so that peak memory is two (S, A^{length-1}) arrays,
     never the (S, A^length) table.
     """
     if length == 0:
-        return np.asarray(terminal_values, dtype=np.float64).copy(), np.zeros(model.num_states, dtype=np.int64)
+        return np.asarray(terminal_values, dtype=np.float64).copy(), np.zeros(
+            model.num_states, dtype=np.int64
+        )
     rest_backups = backup_all_sequences(model, length - 1, terminal_values)
     block = rest_backups.shape[1]
     best = np.full(model.num_states, -np.inf)

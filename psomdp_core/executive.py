@@ -1,4 +1,5 @@
-"""The rover's executive, without ROS: check-ins in, one command per tick out, the belief.
+"""
+The rover's executive, without ROS: check-ins in, one command per tick out, the belief.
 
 The rover commits to ``π(cell)`` at each check-in (Definition 1) and issues one command
 per tick. It is the rover's end of :mod:`psomdp_core.checkin_protocol`: it acts only on
@@ -21,17 +22,16 @@ from dataclasses import dataclass
 from typing import List, Optional
 
 import numpy as np
-
 from psomdp_core.checkin_protocol import (
-    DUPLICATE,
-    INVALID,
-    MISMATCH,
-    NO_ROVER,
-    OTHER_SESSION,
     CheckinReport,
     CheckinRequest,
     Command,
+    DUPLICATE,
+    INVALID,
+    MISMATCH,
     ModelIdentity,
+    NO_ROVER,
+    OTHER_SESSION,
 )
 from psomdp_core.model import PSOMDP
 
@@ -47,7 +47,8 @@ class CheckIn:
 
 @dataclass(frozen=True)
 class Reception:
-    """What a received check-in did: ``accepted``, or ``dropped`` for a reason.
+    """
+    What a received check-in did: ``accepted``, or ``dropped`` for a reason.
 
     ``request`` says the rover has no check-in of its own (any more) and must ask for one;
     ``problem`` says why a mismatched check-in was refused.
@@ -72,7 +73,8 @@ class TickAction:
 
 
 class RoverExecutive:
-    """Executes κ-step plans between check-ins of its own and tracks the belief over states.
+    """
+    Executes κ-step plans between check-ins of its own and tracks the belief over states.
 
     ``plans[s]`` (S, κ) is the plan to start after a check-in in state s; the model's no-op
     is issued while waiting. ``session`` identifies this run of the rover.
@@ -118,7 +120,7 @@ class RoverExecutive:
         return self.anchor is not None
 
     def request(self) -> CheckinRequest:
-        """The request for a check-in of its own (sent while not ``started``)."""
+        """Return the request for a check-in of its own (sent while not ``started``)."""
         return CheckinRequest(
             rover=self.session, next_sequence=self.next_sequence, identity=self.identity
         )
@@ -155,12 +157,17 @@ class RoverExecutive:
     def _is_old(self, report: CheckinReport) -> bool:
         anchor = self.anchor
         return (
-            anchor is not None and report.satellite == anchor.satellite
+            anchor is not None
+            and report.satellite == anchor.satellite
             and report.index <= anchor.index
         )
 
     def _issued_after(self, follows: int) -> Optional[List[int]]:
-        """The actions of commands follows + 1, … issued so far; None if unknown or not issued."""
+        """
+        Return the actions of commands follows + 1, … issued so far.
+
+        None if unknown or not issued.
+        """
         if follows >= self.next_sequence:
             return None
         if follows == self.next_sequence - 1:
@@ -188,7 +195,11 @@ class RoverExecutive:
         return CheckIn(report=report, lateness=self.lateness, plan=self.plan)
 
     def next_action(self) -> Optional[TickAction]:
-        """The command of this tick (None without a check-in of its own); advances the belief."""
+        """
+        Return the command of this tick (None without a check-in of its own).
+
+        Advances the belief.
+        """
         if self.anchor is None:
             return None
         dilatory = self.next_sequence > self.anchor.follows + self.kappa

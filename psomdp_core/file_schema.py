@@ -1,4 +1,5 @@
-"""Checks shared by the readers of map, model and policy files.
+"""
+Checks shared by the readers of map, model and policy files.
 
 Each raises ValueError naming the bad key or value; the readers prefix the file name and
 re-raise their own error type.
@@ -6,50 +7,64 @@ re-raise their own error type.
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 from typing import Collection, Dict, Iterable, Union
+import zipfile
 
 import numpy as np
 
 PathLike = Union[str, Path]  # how every file-reading function takes its path
 
-KIND_NAMES = {"f": "float", "i": "integer", "u": "integer", "U": "string"}
+KIND_NAMES = {'f': 'float', 'i': 'integer', 'u': 'integer', 'U': 'string'}
 
 
 def read_npz_arrays(path: Path) -> Dict[str, np.ndarray]:
-    """Every array of the ``.npz`` archive at ``path`` (no pickled objects); OSError if unreadable."""
-    with path.open("rb") as stream:
+    """
+    Every array of the ``.npz`` archive at ``path`` (no pickled objects).
+
+    OSError if unreadable.
+    """
+    with path.open('rb') as stream:
         if not zipfile.is_zipfile(stream):
-            raise ValueError("not a .npz archive (not a zip file)")
+            raise ValueError('not a .npz archive (not a zip file)')
         stream.seek(0)
         try:
             with np.load(stream, allow_pickle=False) as archive:
                 arrays = {key: archive[key] for key in archive.files}
         except (ValueError, EOFError, zipfile.BadZipFile) as error:
-            raise ValueError(f"not a readable .npz archive ({error})") from None
+            raise ValueError(f'not a readable .npz archive ({error})') from None
     # np.load hands back the raw bytes of a member that is not a .npy file.
     not_arrays = sorted(key for key, value in arrays.items() if not isinstance(value, np.ndarray))
     if not_arrays:
-        raise ValueError(f"not a readable .npz archive ({', '.join(not_arrays)} not .npy arrays)")
+        raise ValueError(f'not a readable .npz archive ({", ".join(not_arrays)} not .npy arrays)')
     return arrays
 
 
-def check_keys(keys: Iterable[object], required: Collection[str], optional: Collection[str], what: str) -> None:
-    """ValueError unless ``keys`` holds every ``required`` key and nothing beyond ``optional`` ones."""
+def check_keys(
+    keys: Iterable[object], required: Collection[str], optional: Collection[str], what: str
+) -> None:
+    """
+    ValueError unless ``keys`` holds every ``required`` key and nothing beyond ``optional`` ones.
+    """
     keys = list(keys)
     unknown = [str(key) for key in keys if key not in required and key not in optional]
     if unknown:
-        expected = ", ".join([*required, *optional])
-        raise ValueError(f"unknown key(s) in {what}: {', '.join(unknown)} (expected {expected})")
+        expected = ', '.join([*required, *optional])
+        raise ValueError(f'unknown key(s) in {what}: {", ".join(unknown)} (expected {expected})')
     missing = [key for key in required if key not in keys]
     if missing:
-        raise ValueError(f"missing key(s) in {what}: {', '.join(missing)}")
+        raise ValueError(f'missing key(s) in {what}: {", ".join(missing)}')
 
 
 def npz_scalar(array: np.ndarray, key: str, kinds: str) -> object:
-    """The Python value of a 0-d array whose dtype kind is one of ``kinds`` (numpy kind codes)."""
+    """
+    Return the Python value of a 0-d array whose dtype kind is one of ``kinds``.
+
+    Numpy kind codes.
+    """
     if array.ndim != 0 or array.dtype.kind not in kinds:
-        expected = " or ".join(sorted({KIND_NAMES[kind] for kind in kinds}))
-        raise ValueError(f"{key} must be a single {expected}, got a {array.dtype} array of shape {array.shape}")
+        expected = ' or '.join(sorted({KIND_NAMES[kind] for kind in kinds}))
+        raise ValueError(
+            f'{key} must be a single {expected}, got a {array.dtype} array of shape {array.shape}'
+        )
     return array.item()

@@ -1,4 +1,5 @@
-"""Grid-world navigation PSO-MDPs (the paper's rover maps, Section VI and Fig. 2).
+"""
+Grid-world navigation PSO-MDPs (the paper's rover maps, Section VI and Fig. 2).
 
 A map is a rectangle of cells: ``.`` free, ``#`` obstacle, ``G`` goal, ``S`` the start
 (a free cell). The states are the non-obstacle cells in row-major order. The actions are
@@ -19,41 +20,51 @@ do (:mod:`psomdp_core.cell_geometry`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import numbers
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
+from psomdp_core.cell_geometry import CellGeometry
+from psomdp_core.file_schema import check_keys, PathLike
+from psomdp_core.model import PSOMDP
+from psomdp_core.occupancy import load_occupancy_map, OccupancyMap
+from psomdp_core.validation import validated_discount, validated_kappa
 import scipy.sparse as sp
 import yaml
 
-from psomdp_core.cell_geometry import CellGeometry
-from psomdp_core.file_schema import PathLike, check_keys
-from psomdp_core.model import PSOMDP
-from psomdp_core.occupancy import OccupancyMap, load_occupancy_map
-from psomdp_core.validation import validated_discount, validated_kappa
-
-SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser where PyYAML has it
-ACTION_NAMES = ("N", "E", "S", "W", "noop")
+SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml's parser where PyYAML has it
+ACTION_NAMES = ('N', 'E', 'S', 'W', 'noop')
 NOOP_ACTION = 4
 HEADING_OFFSETS = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]])  # (Δrow, Δcol) of N, E, S, W
 
-FREE, OBSTACLE, GOAL, START = ".", "#", "G", "S"
+FREE, OBSTACLE, GOAL, START = '.', '#', 'G', 'S'
 MAP_CHARACTERS = FREE + OBSTACLE + GOAL + START
 
-MAP_KEYS = ("name", "cell_size", "grid", "noise", "rewards", "discount", "kappa")
+MAP_KEYS = ('name', 'cell_size', 'grid', 'noise', 'rewards', 'discount', 'kappa')
 OCCUPANCY_MAP_KEYS = (
-    "name", "occupancy_map", "cell_size", "start", "goal", "noise", "rewards", "discount", "kappa"
+    'name',
+    'occupancy_map',
+    'cell_size',
+    'start',
+    'goal',
+    'noise',
+    'rewards',
+    'discount',
+    'kappa',
 )
-NOISE_KEYS = ("stay", "drift_left", "drift_right")
-REWARD_KEYS = ("goal", "step", "collision")
-
+NOISE_KEYS = ('stay', 'drift_left', 'drift_right')
+REWARD_KEYS = ('goal', 'step', 'collision')
 
 
 class MapFileError(ValueError):
-    """A map file that cannot be read as a grid world; the message names the file and the bad value."""
+    """
+    A map file that cannot be read as a grid world.
+
+    The message names the file and the bad value.
+    """
 
 
 @dataclass(frozen=True)
@@ -67,12 +78,17 @@ class MotionNoise:
     def __post_init__(self) -> None:
         for key in NOISE_KEYS:
             probability = getattr(self, key)
-            _validated_real(probability, f"noise.{key}")
+            _validated_real(probability, f'noise.{key}')
             if not 0.0 <= probability <= 1.0:
-                raise ValueError(f"noise.{key} must be a probability in [0, 1], got {probability!r}")
+                raise ValueError(
+                    f'noise.{key} must be a probability in [0, 1], got {probability!r}'
+                )
         total = self.stay + self.drift_left + self.drift_right
         if total > 1.0:
-            raise ValueError(f"noise.stay + noise.drift_left + noise.drift_right must not exceed 1, got {total!r}")
+            raise ValueError(
+                'noise.stay + noise.drift_left + noise.drift_right must not exceed 1, got '
+                f'{total!r}'
+            )
 
     @property
     def intended(self) -> float:
@@ -90,12 +106,13 @@ class GridRewards:
 
     def __post_init__(self) -> None:
         for key in REWARD_KEYS:
-            _validated_real(getattr(self, key), f"rewards.{key}")
+            _validated_real(getattr(self, key), f'rewards.{key}')
 
 
 @dataclass(frozen=True, eq=False)
 class GridWorld:
-    """A grid map together with its PSO-MDP.
+    """
+    A grid map together with its PSO-MDP.
 
     ``cells[s]`` is the (row, col) of state s. The no-op is ``model.noop``
     (``NOOP_ACTION``): it keeps every cell in place, with reward 0 except at a goal.
@@ -120,7 +137,7 @@ class GridWorld:
         state_grid = _state_grid((len(self.rows), len(self.rows[0])), self.cells)
         for array in (self.cells, self.goal_states, state_grid):
             array.setflags(write=False)
-        object.__setattr__(self, "_state_grid", state_grid)
+        object.__setattr__(self, '_state_grid', state_grid)
 
     @property
     def cell_size(self) -> float:
@@ -136,31 +153,35 @@ class GridWorld:
         return self._state_grid.shape[1]
 
     def state_at(self, row: int, col: int) -> int:
-        """The state of cell (row, col); ValueError outside the map or on an obstacle."""
+        """Return the state of cell (row, col); ValueError outside the map or on an obstacle."""
         if not (0 <= row < self.num_rows and 0 <= col < self.num_cols):
-            raise ValueError(f"cell ({row}, {col}) is outside the {self.num_rows}x{self.num_cols} map {self.name!r}")
+            raise ValueError(
+                f'cell ({row}, {col}) is outside the '
+                f'{self.num_rows}x{self.num_cols} map {self.name!r}'
+            )
         state = int(self._state_grid[row, col])
         if state < 0:
-            raise ValueError(f"cell ({row}, {col}) of map {self.name!r} is an obstacle")
+            raise ValueError(f'cell ({row}, {col}) of map {self.name!r} is an obstacle')
         return state
 
     def position_of(self, state: int) -> Tuple[float, float]:
         """(x, y) in metres of the centre of ``state``'s cell in the map frame."""
         if not 0 <= state < len(self.cells):
-            raise ValueError(f"state must lie in [0, {len(self.cells)}), got {state}")
+            raise ValueError(f'state must lie in [0, {len(self.cells)}), got {state}')
         x, y = self.geometry.centres(self.cells[state])[0]
         return (float(x), float(y))
 
     def state_at_position(self, x: float, y: float) -> int:
-        """The state whose cell contains the map-frame point (x, y) in metres."""
+        """Return the state whose cell contains the map-frame point (x, y) in metres."""
         row, col = self.geometry.cell_at(x, y)
         try:
             return self.state_at(row, col)
         except ValueError as error:
-            raise ValueError(f"position ({x}, {y}) m: {error}") from None
+            raise ValueError(f'position ({x}, {y}) m: {error}') from None
 
-    def with_goal(self, point: Tuple[float, float]) -> "GridWorld":
-        """The same world with its goal moved to the cell holding the map-frame ``point``.
+    def with_goal(self, point: Tuple[float, float]) -> 'GridWorld':
+        """
+        Return the same world with its goal moved to the cell holding the map-frame ``point``.
 
         ValueError naming the point and the nearest free cell when it is off the map or on
         an obstacle, and when it is the start cell.
@@ -174,8 +195,9 @@ class GridWorld:
         occupancy: OccupancyMap,
         start: Optional[Tuple[float, float]] = None,
         goals: Optional[Sequence[Tuple[float, float]]] = None,
-    ) -> "GridWorld":
-        """The same world (noise, rewards, κ, γ, cell size) on the occupancy map ``occupancy``.
+    ) -> 'GridWorld':
+        """
+        Return the same world (noise, rewards, κ, γ, cell size) on the occupancy map ``occupancy``.
 
         The start and goals are the cells holding the map-frame points ``start`` and
         ``goals``, by default this world's start and goal cell centres; ValueError names a
@@ -197,12 +219,13 @@ def build_grid_world(
     rewards: GridRewards,
     kappa: int,
     discount: float,
-    name: str = "grid",
+    name: str = 'grid',
     cell_size: float = 1.0,
     geometry: Optional[CellGeometry] = None,
     occupancy: Optional[OccupancyMap] = None,
 ) -> GridWorld:
-    """The grid world of the text ``rows`` (one string per map row, top row first).
+    """
+    Return the grid world of the text ``rows`` (one string per map row, top row first).
 
     ``geometry`` places the cells in the map frame (default: squares of ``cell_size`` from
     the origin; when given, ``cell_size`` is ignored); ``occupancy`` is the occupancy map
@@ -210,26 +233,28 @@ def build_grid_world(
     """
     rows = _validated_rows(rows)
     if geometry is None:
-        _validated_real(cell_size, "cell_size")
+        _validated_real(cell_size, 'cell_size')
         if not cell_size > 0.0:
-            raise ValueError(f"cell_size must be positive, got {cell_size!r}")
+            raise ValueError(f'cell_size must be positive, got {cell_size!r}')
         geometry = CellGeometry.squares(len(rows), len(rows[0]), cell_size)
     elif geometry.shape != (len(rows), len(rows[0])):
         raise ValueError(
-            f"geometry of {geometry.shape} cells for a grid of {len(rows)}x{len(rows[0])}"
+            f'geometry of {geometry.shape} cells for a grid of {len(rows)}x{len(rows[0])}'
         )
     characters = np.array([list(row) for row in rows])
     cells = np.argwhere(characters != OBSTACLE)
     state_characters = characters[cells[:, 0], cells[:, 1]]
     goal_mask = state_characters == GOAL
-    transitions, reward_table = _grid_dynamics(_state_grid(characters.shape, cells), cells, goal_mask, noise, rewards)
+    transitions, reward_table = _grid_dynamics(
+        _state_grid(characters.shape, cells), cells, goal_mask, noise, rewards
+    )
     model = PSOMDP(
         transitions,
         reward_table,
         kappa=kappa,
         discount=discount,
         noop=NOOP_ACTION,
-        state_names=[f"({row},{col})" for row, col in cells],
+        state_names=[f'({row},{col})' for row, col in cells],
         action_names=ACTION_NAMES,
     )
     return GridWorld(
@@ -255,10 +280,12 @@ def occupancy_world(
     rewards: GridRewards,
     kappa: int,
     discount: float,
-    name: str = "grid",
+    name: str = 'grid',
 ) -> GridWorld:
-    """The grid world of an occupancy map: cells of ``cell_size`` metres, start and goal
-    points in metres.
+    """
+    Return the grid world of an occupancy map.
+
+    Cells of ``cell_size`` metres, start and goal points in metres.
 
     ValueError names a cell size that is not a whole number of pixels, and a start or goal
     off the map or in an obstacle cell (with the nearest free cell).
@@ -270,8 +297,11 @@ def occupancy_world(
     )
 
 
-def load_map(path: PathLike, kappa: Optional[int] = None, discount: Optional[float] = None) -> GridWorld:
-    """The grid world of a map YAML file; ``kappa`` / ``discount`` override the file's values.
+def load_map(
+    path: PathLike, kappa: Optional[int] = None, discount: Optional[float] = None
+) -> GridWorld:
+    """
+    Return the grid world of a map YAML file; ``kappa`` / ``discount`` override the file's values.
 
     Raises MapFileError for a file that is not a valid map, ValueError for a bad override,
     OSError when the file cannot be read.
@@ -279,72 +309,74 @@ def load_map(path: PathLike, kappa: Optional[int] = None, discount: Optional[flo
     path = Path(path)
     overrides = {}
     if kappa is not None:
-        overrides["kappa"] = validated_kappa(kappa)
+        overrides['kappa'] = validated_kappa(kappa)
     if discount is not None:
-        overrides["discount"] = validated_discount(discount)
+        overrides['discount'] = validated_discount(discount)
     try:
-        document = yaml.load(path.read_text(encoding="utf-8"), Loader=SAFE_LOADER)
+        document = yaml.load(path.read_text(encoding='utf-8'), Loader=SAFE_LOADER)
     except yaml.YAMLError as error:
-        raise MapFileError(f"{path}: not valid YAML: {' '.join(str(error).split())}") from None
+        raise MapFileError(f'{path}: not valid YAML: {" ".join(str(error).split())}') from None
     except UnicodeDecodeError as error:
-        raise MapFileError(f"{path}: not UTF-8 text ({error.reason} at byte {error.start})") from None
+        raise MapFileError(
+            f'{path}: not UTF-8 text ({error.reason} at byte {error.start})'
+        ) from None
     try:
-        if isinstance(document, Mapping) and "occupancy_map" in document:
+        if isinstance(document, Mapping) and 'occupancy_map' in document:
             arguments = _occupancy_map_arguments(document, path.parent)
             return occupancy_world(**{**arguments, **overrides})
         return build_grid_world(**{**_map_arguments(document), **overrides})
     except ValueError as error:
-        raise MapFileError(f"{path}: {error}") from None
+        raise MapFileError(f'{path}: {error}') from None
     except OSError as error:  # the occupancy map or its image
         reason = error.strerror or error
-        raise MapFileError(f"{path}: cannot read {error.filename}: {reason}") from None
+        raise MapFileError(f'{path}: cannot read {error.filename}: {reason}') from None
 
 
 def _map_arguments(document: object) -> dict:
     """build_grid_world arguments from a parsed map document, checking its schema."""
-    section = _validated_section(document, "the map", MAP_KEYS)
-    grid = section["grid"]
+    section = _validated_section(document, 'the map', MAP_KEYS)
+    grid = section['grid']
     if not isinstance(grid, str):
-        raise ValueError(f"grid must be a block of text rows, got {grid!r}")
-    return dict(rows=grid.splitlines(), cell_size=section["cell_size"], **_world_settings(section))
+        raise ValueError(f'grid must be a block of text rows, got {grid!r}')
+    return dict(rows=grid.splitlines(), cell_size=section['cell_size'], **_world_settings(section))
 
 
 def _occupancy_map_arguments(document: Mapping, directory: Path) -> dict:
     """occupancy_world arguments from a parsed map document with an ``occupancy_map``."""
-    section = _validated_section(document, "the map", OCCUPANCY_MAP_KEYS)
-    reference = section["occupancy_map"]
+    section = _validated_section(document, 'the map', OCCUPANCY_MAP_KEYS)
+    reference = section['occupancy_map']
     if not isinstance(reference, str) or not reference:
         raise ValueError(
-            f"occupancy_map must be the path of a map_server YAML file, got {reference!r}"
+            f'occupancy_map must be the path of a map_server YAML file, got {reference!r}'
         )
     return dict(
         occupancy=load_occupancy_map(directory / reference),
-        cell_size=section["cell_size"],
-        start=_validated_point(section["start"], "start"),
-        goal=_validated_point(section["goal"], "goal"),
+        cell_size=section['cell_size'],
+        start=_validated_point(section['start'], 'start'),
+        goal=_validated_point(section['goal'], 'goal'),
         **_world_settings(section),
     )
 
 
 def _world_settings(section: Mapping) -> dict:
-    """The keys both kinds of map file share: name, noise, rewards, kappa, discount."""
-    name = section["name"]
+    """Return the keys both kinds of map file share: name, noise, rewards, kappa, discount."""
+    name = section['name']
     if not isinstance(name, str) or not name.strip():
-        raise ValueError(f"name must be a non-empty string, got {name!r}")
-    noise = _validated_section(section["noise"], "noise", NOISE_KEYS)
-    rewards = _validated_section(section["rewards"], "rewards", REWARD_KEYS)
-    return dict(
-        noise=MotionNoise(**noise),
-        rewards=GridRewards(**rewards),
-        kappa=validated_kappa(section["kappa"]),
-        discount=validated_discount(section["discount"]),
-        name=name,
-    )
+        raise ValueError(f'name must be a non-empty string, got {name!r}')
+    noise = _validated_section(section['noise'], 'noise', NOISE_KEYS)
+    rewards = _validated_section(section['rewards'], 'rewards', REWARD_KEYS)
+    return {
+        'noise': MotionNoise(**noise),
+        'rewards': GridRewards(**rewards),
+        'kappa': validated_kappa(section['kappa']),
+        'discount': validated_discount(section['discount']),
+        'name': name,
+    }
 
 
 def _validated_point(point: object, what: str) -> Tuple[float, float]:
     if isinstance(point, (str, bytes)) or not isinstance(point, Sequence) or len(point) != 2:
-        raise ValueError(f"{what} must be [x, y] in metres, got {point!r}")
+        raise ValueError(f'{what} must be [x, y] in metres, got {point!r}')
     for value in point:
         _validated_real(value, what)
     return (float(point[0]), float(point[1]))
@@ -356,25 +388,27 @@ def _cells_with_marks(
     start: Tuple[float, float],
     goals: Sequence[Tuple[float, float]],
 ) -> list:
-    """Text rows of the free-cell mask, the start S and goals G at the cells holding those
-    points."""
+    """
+    Text rows of the free-cell mask, the start S and goals G at the cells holding those points.
+    """
     characters = np.where(free, FREE, OBSTACLE)
-    start_cell = geometry.free_cell_at(start, free, "start")
+    start_cell = geometry.free_cell_at(start, free, 'start')
     for goal in goals:
-        goal_cell = geometry.free_cell_at(goal, free, "goal")
+        goal_cell = geometry.free_cell_at(goal, free, 'goal')
         if goal_cell == start_cell:
             raise ValueError(
-                f"goal ({goal[0]:g}, {goal[1]:g}) m is in the start cell {start_cell}"
+                f'goal ({goal[0]:g}, {goal[1]:g}) m is in the start cell {start_cell}'
             )
         characters[goal_cell] = GOAL
     characters[start_cell] = START
-    return ["".join(row) for row in characters]
+    return [''.join(row) for row in characters]
 
 
 def _text_world(world: GridWorld, rows: list, **placement) -> GridWorld:
-    """``world``'s settings on the text ``rows``, placed like ``world`` unless ``placement``
-    says otherwise."""
-    placement = {"geometry": world.geometry, "occupancy": world.occupancy, **placement}
+    """
+    ``world``'s settings on the text ``rows``, placed like ``world`` unless ``placement`` says otherwise.
+    """
+    placement = {'geometry': world.geometry, 'occupancy': world.occupancy, **placement}
     model = world.model
     return build_grid_world(
         rows, world.noise, world.rewards, model.kappa, model.discount, world.name, **placement
@@ -383,35 +417,43 @@ def _text_world(world: GridWorld, rows: list, **placement) -> GridWorld:
 
 def _validated_section(section: object, what: str, keys: Tuple[str, ...]) -> Mapping:
     if not isinstance(section, Mapping):
-        raise ValueError(f"{what} must be a mapping with keys {', '.join(keys)}, got {section!r}")
+        raise ValueError(f'{what} must be a mapping with keys {", ".join(keys)}, got {section!r}')
     check_keys(section, required=keys, optional=(), what=what)
     return section
 
 
 def _validated_real(value: object, what: str) -> None:
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-        raise ValueError(f"{what} must be a finite number, got {value!r}")
+        raise ValueError(f'{what} must be a finite number, got {value!r}')
 
 
 def _validated_rows(rows: Sequence[str]) -> Tuple[str, ...]:
     rows = tuple(rows)
     if not any(rows):
-        raise ValueError("grid must have at least one non-empty row")
+        raise ValueError('grid must have at least one non-empty row')
     for index, row in enumerate(rows):
         if len(row) != len(rows[0]):
             raise ValueError(
-                f"grid is not rectangular: row {index} {row!r} has {len(row)} cells, row 0 has {len(rows[0])}"
+                f'grid is not rectangular: row {index} {row!r} has '
+                f'{len(row)} cells, row 0 has {len(rows[0])}'
             )
         for col, character in enumerate(row):
             if character not in MAP_CHARACTERS:
                 raise ValueError(
-                    f"unknown character {character!r} at row {index}, column {col} "
-                    f"(allowed: {' '.join(MAP_CHARACTERS)})"
+                    f'unknown character {character!r} at row {index}, column {col} '
+                    f'(allowed: {" ".join(MAP_CHARACTERS)})'
                 )
-    starts = [(index, col) for index, row in enumerate(rows) for col, character in enumerate(row) if character == START]
+    starts = [
+        (index, col)
+        for index, row in enumerate(rows)
+        for col, character in enumerate(row)
+        if character == START
+    ]
     if len(starts) != 1:
-        where = " at " + ", ".join(f"({row}, {col})" for row, col in starts) if starts else ""
-        raise ValueError(f"grid must have exactly one start cell {START!r}, found {len(starts)}{where}")
+        where = ' at ' + ', '.join(f'({row}, {col})' for row, col in starts) if starts else ''
+        raise ValueError(
+            f'grid must have exactly one start cell {START!r}, found {len(starts)}{where}'
+        )
     return rows
 
 
@@ -429,15 +471,19 @@ def _grid_dynamics(
     moving = states[~goal_mask]
     goals = states[goal_mask]
     # neighbours[d, i]: the state one step in direction d from moving state i, -1 if blocked.
-    neighbours = np.stack([_neighbour_states(state_grid, cells[moving], offset) for offset in HEADING_OFFSETS])
+    neighbours = np.stack(
+        [_neighbour_states(state_grid, cells[moving], offset) for offset in HEADING_OFFSETS]
+    )
     headings = np.arange(num_headings)
     directions = (headings[:, None] + np.array([0, -1, 1])) % num_headings  # intended, left, right
     probabilities = np.array([noise.intended, noise.drift_left, noise.drift_right])
     outcomes = neighbours[directions]  # (heading, outcome, moving state)
     blocked = outcomes < 0
-    blocked_probability = np.einsum("k,hkm->hm", probabilities, blocked)
+    blocked_probability = np.einsum('k,hkm->hm', probabilities, blocked)
     # Rows of the (headings·S, S) stack: heading h, state s is row h·S + s.
-    sources = [np.repeat(headings * num_states, moving.size) + np.tile(moving, num_headings)] * (1 + len(probabilities))
+    sources = [np.repeat(headings * num_states, moving.size) + np.tile(moving, num_headings)] * (
+        1 + len(probabilities)
+    )
     targets = [np.tile(moving, num_headings)] + [
         np.where(blocked[:, k], moving, outcomes[:, k]).ravel() for k in range(len(probabilities))
     ]
@@ -451,16 +497,22 @@ def _grid_dynamics(
         (np.concatenate(weights), (np.concatenate(sources), np.concatenate(targets))),
         shape=(num_headings * num_states, num_states),
     )
-    transitions = [stacked[heading * num_states : (heading + 1) * num_states] for heading in headings]
-    transitions.append(sp.identity(num_states, format="csr"))
+    transitions = [
+        stacked[heading * num_states: (heading + 1) * num_states] for heading in headings
+    ]
+    transitions.append(sp.identity(num_states, format='csr'))
     reward_table = np.zeros((num_states, len(ACTION_NAMES)))
     reward_table[goals, :] = rewards.goal
-    reward_table[moving, :num_headings] = (rewards.step + rewards.collision * blocked_probability).T
+    reward_table[moving, :num_headings] = (
+        rewards.step + rewards.collision * blocked_probability
+    ).T
     return transitions, reward_table
 
 
 def _neighbour_states(state_grid: np.ndarray, cells: np.ndarray, offset: np.ndarray) -> np.ndarray:
-    """State of the cell at ``offset`` from each of ``cells``, or -1 off the map / on an obstacle."""
+    """
+    State of the cell at ``offset`` from each of ``cells``, or -1 off the map / on an obstacle.
+    """
     neighbours = cells + offset
     inside = np.all((neighbours >= 0) & (neighbours < state_grid.shape), axis=1)
     states = np.full(len(cells), -1, dtype=np.int64)

@@ -1,4 +1,5 @@
-"""The world a node plans for while maps and goals arrive live.
+"""
+The world a node plans for while maps and goals arrive live.
 
 A node starts from its map file's world (the *template*: noise, rewards, κ, γ, cell size,
 start and goal). Every ``nav_msgs/OccupancyGrid`` received on its map topic and every
@@ -19,7 +20,7 @@ from typing import Callable, Optional, Sequence, Tuple
 
 from psomdp_core.gridworld import GridWorld
 from psomdp_core.model import PSOMDP
-from psomdp_core.occupancy import DEFAULT_FREE_THRESH, OccupancyMap, occupancy_grid_map
+from psomdp_core.occupancy import DEFAULT_FREE_THRESH, occupancy_grid_map, OccupancyMap
 from psomdp_core.simulation import SimulatedWorld
 
 RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
@@ -43,20 +44,31 @@ class LiveWorld:
         resolution: float,
         origin: Sequence[float],
     ) -> GridWorld:
-        """The target world on this OccupancyGrid (fields as in the message); ValueError if
-        it is unusable."""
+        """
+        Return the target world on this OccupancyGrid (fields as in the message).
+
+        ValueError if it is unusable.
+        """
         occupancy = occupancy_grid_map(data, width, height, resolution, origin, self.free_thresh)
         return self._retarget(lambda: self._on_occupancy(occupancy))
 
     def on_goal(self, x: float, y: float) -> GridWorld:
-        """The target world with its goal at the map-frame point (x, y); ValueError if unusable."""
+        """
+        Return the target world with its goal at the map-frame point (x, y).
+
+        ValueError if unusable.
+        """
         point = (float(x), float(y))
         world = self._retarget(lambda: self.target.with_goal(point))
         self._goal = point
         return world
 
     def matching(self, same: Callable[[PSOMDP], bool]) -> Optional[GridWorld]:
-        """The most recent target world whose model satisfies ``same`` (e.g. an identity)."""
+        """
+        Return the most recent target world whose model satisfies ``same``.
+
+        E.g. an identity.
+        """
         return next((world for world in reversed(self._recent) if same(world.model)), None)
 
     def _on_occupancy(self, occupancy: OccupancyMap) -> GridWorld:
@@ -73,7 +85,8 @@ class LiveWorld:
 def switched_world(
     simulated: SimulatedWorld, current: GridWorld, target: GridWorld
 ) -> Tuple[SimulatedWorld, bool]:
-    """The satellite's simulated world moved onto ``target``, and whether the rover kept its place.
+    """
+    Return the satellite's simulated world moved onto ``target``, and whether the rover kept its place.
 
     The rover stays where it is (the ``target`` cell holding its cell centre in ``current``),
     or, when that is no free cell of ``target``, starts again at ``target``'s start. The switch
@@ -81,8 +94,12 @@ def switched_world(
     random generator, tick limit and episode count.
     """
     moved = SimulatedWorld(
-        target.model, target.start_state, target.goal_states, simulated.rng,
-        max_ticks=simulated.max_ticks, episodes=simulated.episodes,
+        target.model,
+        target.start_state,
+        target.goal_states,
+        simulated.rng,
+        max_ticks=simulated.max_ticks,
+        episodes=simulated.episodes,
     )
     try:
         moved.state = target.state_at_position(*current.position_of(simulated.state))

@@ -14,8 +14,10 @@ from .validation import validated_count
 def restricted_suffix_lower_bound(
     model: PSOMDP, suffix: Sequence[int], solver: NaiveSolver = NaiveSolver()
 ) -> Solution:
-    """Section IV, Eq. (21) [lowerbound:qvalue]: the PSO-MDP restricted to sequences ending
-    in ``suffix``.
+    """
+    Section IV, Eq. (21) [lowerbound:qvalue].
+
+    The PSO-MDP restricted to sequences ending in ``suffix``.
 
     Only the prefix of length τ = κ − |suffix| is free. Its values are feasible, hence
     ``≤ U*`` (Lemma 7 [lemma:lb:states]), and its Q-values bound the Q-values of every sequence
@@ -23,18 +25,28 @@ def restricted_suffix_lower_bound(
     """
     suffix = tuple(suffix)
     if len(suffix) >= model.kappa:
-        raise ValueError(f"suffix must be shorter than kappa {model.kappa}, got {len(suffix)} actions")
+        raise ValueError(
+            f'suffix must be shorter than kappa {model.kappa}, got {len(suffix)} actions'
+        )
     bad = [action for action in suffix if not 0 <= int(action) < model.num_actions]
     if bad:
-        raise ValueError(f"suffix action {bad[0]!r} is not an action index in [0, {model.num_actions})")
+        raise ValueError(
+            f'suffix action {bad[0]!r} is not an action index in [0, {model.num_actions})'
+        )
     family = sequence_family(model, model.kappa - len(suffix), suffix)
-    return solve_sequence_family(solver, family, f"lower bound suffix={suffix}")
+    return solve_sequence_family(solver, family, f'lower bound suffix={suffix}')
 
 
 def dilatory_lower_bound(model: PSOMDP, tau: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
-    """The dilatory process (Section IV-A): τ planned actions, then no-ops until the check-in."""
+    """
+    Return the dilatory process (Section IV-A).
+
+    τ planned actions, then no-ops until the check-in.
+    """
     if model.noop is None:
-        raise ValueError("the dilatory lower bound needs a no-op action (the model has none)")
-    if validated_count("tau", tau) > model.kappa:
-        raise ValueError(f"tau must be an integer in 1..{model.kappa} for kappa {model.kappa}, got {tau}")
+        raise ValueError('the dilatory lower bound needs a no-op action (the model has none)')
+    if validated_count('tau', tau) > model.kappa:
+        raise ValueError(
+            f'tau must be an integer in 1..{model.kappa} for kappa {model.kappa}, got {tau}'
+        )
     return restricted_suffix_lower_bound(model, (model.noop,) * (model.kappa - tau), solver)

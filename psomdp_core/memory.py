@@ -12,13 +12,16 @@ small solve)."""
 
 
 def physical_memory_bytes() -> int:
-    """The machine's physical memory."""
+    """Return the machine's physical memory."""
     return os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
 
 
 def available_memory_bytes() -> int:
-    """Memory a new allocation can get without swapping: ``MemAvailable`` of
-    /proc/meminfo where the kernel reports it, else the physical memory."""
+    """
+    Memory a new allocation can get without swapping.
+
+    ``MemAvailable`` of /proc/meminfo where the kernel reports it, else the physical memory.
+    """
     try:
         for line in MEMINFO.read_text().splitlines():
             if line.startswith('MemAvailable:'):
@@ -29,8 +32,9 @@ def available_memory_bytes() -> int:
 
 
 def check_memory(needed_bytes: float, what: str) -> None:
-    """ValueError, one line naming the estimate and the limit, unless ``needed_bytes``
-    fits in the available memory (always, up to :data:`UNCHECKED_BYTES`)."""
+    """
+    ValueError, one line naming the estimate and the limit, unless ``needed_bytes`` fits in the available memory (always, up to :data:`UNCHECKED_BYTES`).
+    """
     if needed_bytes <= UNCHECKED_BYTES:
         return
     available = available_memory_bytes()

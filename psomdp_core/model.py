@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from functools import cached_property
 import hashlib
 import numbers
-from functools import cached_property
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -20,7 +20,8 @@ TransitionInput = Union[np.ndarray, Sequence[sp.spmatrix]]
 
 
 class PSOMDP:
-    """A PSO-MDP: states are disclosed only every ``kappa`` steps (Section II, Definition 1).
+    """
+    A PSO-MDP: states are disclosed only every ``kappa`` steps (Section II, Definition 1).
 
     ``transitions[a]`` is the S×S CSR matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
     (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``; ``discount`` is γ of
@@ -48,15 +49,17 @@ class PSOMDP:
         self.rewards = _validated_rewards(rewards, self.num_states, self.num_actions)
         self.kappa = validated_kappa(kappa)
         self.discount = validated_discount(discount)
-        self.state_names = _validated_names(state_names, self.num_states, "state", "s")
-        self.action_names = _validated_names(action_names, self.num_actions, "action", "a")
+        self.state_names = _validated_names(state_names, self.num_states, 'state', 's')
+        self.action_names = _validated_names(action_names, self.num_actions, 'action', 'a')
         self.noop = self._validated_noop(noop)
 
     def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
         if noop is None:
             return None
         if not isinstance(noop, numbers.Integral) or not 0 <= noop < self.num_actions:
-            raise ValueError(f"noop must be an action index in [0, {self.num_actions}), got {shown(noop)}")
+            raise ValueError(
+                f'noop must be an action index in [0, {self.num_actions}), got {shown(noop)}'
+            )
         matrix = self.transitions[noop]  # canonical: one entry per stored (row, column)
         rows = np.repeat(np.arange(self.num_states), np.diff(matrix.indptr))
         on_diagonal = rows == matrix.indices
@@ -65,29 +68,29 @@ class PSOMDP:
         has_diagonal[rows[on_diagonal]] = True
         if not np.all(has_diagonal) or np.any(deviations > ROW_SUM_TOLERANCE):
             raise ValueError(
-                f"noop action {self.action_names[noop]!r} (index {noop}) must keep every state "
-                "in place with probability 1"
+                f'noop action {self.action_names[noop]!r} (index {noop}) must keep every state '
+                'in place with probability 1'
             )
         return int(noop)
 
-    def with_kappa(self, kappa: int) -> "PSOMDP":
-        """The same dynamics with another check-in period."""
+    def with_kappa(self, kappa: int) -> 'PSOMDP':
+        """Return the same dynamics with another check-in period."""
         return self._replaced(kappa=kappa)
 
-    def with_discount(self, discount: float) -> "PSOMDP":
-        """The same dynamics with another discount factor."""
+    def with_discount(self, discount: float) -> 'PSOMDP':
+        """Return the same dynamics with another discount factor."""
         return self._replaced(discount=discount)
 
-    def _replaced(self, **changes) -> "PSOMDP":
-        arguments = dict(
-            transitions=self.transitions,
-            rewards=self.rewards,
-            kappa=self.kappa,
-            discount=self.discount,
-            noop=self.noop,
-            state_names=self.state_names,
-            action_names=self.action_names,
-        )
+    def _replaced(self, **changes) -> 'PSOMDP':
+        arguments = {
+            'transitions': self.transitions,
+            'rewards': self.rewards,
+            'kappa': self.kappa,
+            'discount': self.discount,
+            'noop': self.noop,
+            'state_names': self.state_names,
+            'action_names': self.action_names,
+        }
         arguments.update(changes)
         return PSOMDP(**arguments)
 
@@ -98,10 +101,11 @@ class PSOMDP:
     @cached_property
     def stacked_transitions(self) -> sp.csr_matrix:
         """T as one (A·S, S) CSR matrix: row ``a·S + s`` is ``P(· | s, a)``."""
-        return sp.vstack(self.transitions, format="csr")
+        return sp.vstack(self.transitions, format='csr')
 
     def fingerprint(self) -> str:
-        """A hash of T, R and γ (not κ): the identity of the planning problem.
+        """
+        Return a hash of T, R and γ (not κ): the identity of the planning problem.
 
         T enters as the bytes of the dense (A, S, S) array up to
         ``DENSE_FINGERPRINT_STATES`` states (as policy files have always recorded it), and
@@ -113,7 +117,7 @@ class PSOMDP:
         for matrix in self.transitions:
             if self.num_states <= DENSE_FINGERPRINT_STATES:
                 for start in range(0, self.num_states, FINGERPRINT_BLOCK_ROWS):
-                    block = matrix[start : start + FINGERPRINT_BLOCK_ROWS]
+                    block = matrix[start: start + FINGERPRINT_BLOCK_ROWS]
                     digest.update(block.toarray().tobytes())
             else:  # canonical: sorted indices, no duplicates or stored zeros (validation)
                 for array in (matrix.indptr, matrix.indices):
@@ -125,41 +129,48 @@ class PSOMDP:
 
     def __repr__(self) -> str:
         return (
-            f"PSOMDP(states={self.num_states}, actions={self.num_actions}, kappa={self.kappa}, "
-            f"discount={self.discount}, noop={self.noop})"
+            f'PSOMDP(states={self.num_states}, actions={self.num_actions}, kappa={self.kappa}, '
+            f'discount={self.discount}, noop={self.noop})'
         )
 
 
 def _validated_transitions(transitions: TransitionInput) -> tuple:
     if isinstance(transitions, np.ndarray):
         if transitions.ndim != 3:
-            raise ValueError(f"transitions must have shape (A, S, S), got shape {transitions.shape}")
+            raise ValueError(
+                f'transitions must have shape (A, S, S), got shape {transitions.shape}'
+            )
         matrices = [transitions[a] for a in range(transitions.shape[0])]
     else:
         matrices = list(transitions)
     if not matrices:
-        raise ValueError("transitions must contain at least one action")
+        raise ValueError('transitions must contain at least one action')
     checked = []
     for action, matrix in enumerate(matrices):
         matrix = sp.csr_matrix(matrix, dtype=np.float64)
         if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1]:
-            raise ValueError(f"transitions[{action}] must be square (S, S), got shape {matrix.shape}")
+            raise ValueError(
+                f'transitions[{action}] must be square (S, S), got shape {matrix.shape}'
+            )
         if checked and matrix.shape != checked[0].shape:
             raise ValueError(
-                f"transitions[{action}] has shape {matrix.shape}, but transitions[0] has {checked[0].shape}"
+                f'transitions[{action}] has shape {matrix.shape}, but '
+                f'transitions[0] has {checked[0].shape}'
             )
         data = matrix.data
         if not np.all(np.isfinite(data)):
-            raise ValueError(f"transitions[{action}] has a non-finite entry")
+            raise ValueError(f'transitions[{action}] has a non-finite entry')
         if np.any(data < 0):
-            row = int(np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))[np.argmax(data < 0)])
-            raise ValueError(f"transitions[{action}] has a negative probability in row {row}")
+            row = int(
+                np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))[np.argmax(data < 0)]
+            )
+            raise ValueError(f'transitions[{action}] has a negative probability in row {row}')
         sums = np.asarray(matrix.sum(axis=1)).ravel()
         bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOLERANCE)
         if bad.size:
             raise ValueError(
-                f"transitions[{action}] row {int(bad[0])} sums to {shown(sums[bad[0]])}, not 1 "
-                f"(tolerance {ROW_SUM_TOLERANCE})"
+                f'transitions[{action}] row {int(bad[0])} sums to {shown(sums[bad[0]])}, not 1 '
+                f'(tolerance {ROW_SUM_TOLERANCE})'
             )
         matrix.sum_duplicates()
         matrix.eliminate_zeros()
@@ -170,18 +181,22 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
 def _validated_rewards(rewards: np.ndarray, num_states: int, num_actions: int) -> np.ndarray:
     rewards = np.array(rewards, dtype=np.float64)
     if rewards.shape != (num_states, num_actions):
-        raise ValueError(f"rewards must have shape (S, A) = ({num_states}, {num_actions}), got {rewards.shape}")
+        raise ValueError(
+            f'rewards must have shape (S, A) = ({num_states}, {num_actions}), got {rewards.shape}'
+        )
     if not np.all(np.isfinite(rewards)):
         state, action = np.argwhere(~np.isfinite(rewards))[0]
-        raise ValueError(f"rewards[{state}, {action}] is not finite: {shown(rewards[state, action])}")
+        raise ValueError(
+            f'rewards[{state}, {action}] is not finite: {shown(rewards[state, action])}'
+        )
     rewards.setflags(write=False)
     return rewards
 
 
 def _validated_names(names: Optional[Sequence[str]], count: int, kind: str, prefix: str) -> tuple:
     if names is None:
-        return tuple(f"{prefix}{index}" for index in range(count))
+        return tuple(f'{prefix}{index}' for index in range(count))
     names = tuple(str(name) for name in names)
     if len(names) != count:
-        raise ValueError(f"{kind}_names must have {count} entries, got {len(names)}")
+        raise ValueError(f'{kind}_names must have {count} entries, got {len(names)}')
     return names

@@ -11,12 +11,13 @@ from .sequence_mdp import sequence_family, solve_sequence_family
 from .solution import Solution
 from .validation import validated_count, validated_tolerance
 
-ALGORITHMS = ("policy_iteration", "value_iteration")
+ALGORITHMS = ('policy_iteration', 'value_iteration')
 
 
 @dataclass(frozen=True)
 class NaiveSolver:
-    """Solve Eqs. (4) and (5) over all |A|^κ sequences (Section II, Definition 4).
+    """
+    Solve Eqs. (4) and (5) over all |A|^κ sequences (Section II, Definition 4).
 
     ``algorithm`` is Howard's policy iteration (exact; the default) or value iteration.
     Backups stream over the first action, so ``T^κ`` is never stored and peak memory is
@@ -28,17 +29,17 @@ class NaiveSolver:
     """
 
     tolerance: float = 1e-9
-    algorithm: str = "policy_iteration"
+    algorithm: str = 'policy_iteration'
     keep_q_values: bool = False
     warm_start_sweeps: int = 0
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}")
+            raise ValueError(f'algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}')
         validated_tolerance(self.tolerance)
-        validated_count("warm_start_sweeps", self.warm_start_sweeps, minimum=0)
+        validated_count('warm_start_sweeps', self.warm_start_sweeps, minimum=0)
 
     def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
         """Solve ``model``; ``progress`` gets a report per policy-iteration round."""
         family = sequence_family(model, model.kappa)
-        return solve_sequence_family(self, family, f"naive {self.algorithm}", progress)
+        return solve_sequence_family(self, family, f'naive {self.algorithm}', progress)

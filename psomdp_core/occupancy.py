@@ -1,4 +1,5 @@
-"""Occupancy maps in the ROS standard format, and the planning cells they give.
+"""
+Occupancy maps in the ROS standard format, and the planning cells they give.
 
 A nav2 ``map_server`` map is a YAML file (``image``, ``resolution``, ``origin``, ``negate``,
 ``occupied_thresh``, ``free_thresh``, optional ``mode``; other keys are ignored, as
@@ -27,17 +28,16 @@ image's edge count as unknown, and a cell is free when every pixel in it is free
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import numbers
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence, Tuple, Union
 
 import numpy as np
-import yaml
 from PIL import Image, UnidentifiedImageError
-
 from psomdp_core.cell_geometry import CellGeometry
+import yaml
 
 SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 NAV2_REQUIRED_KEYS = ('image', 'resolution', 'origin', 'negate', 'occupied_thresh', 'free_thresh')
@@ -54,7 +54,8 @@ PathLike = Union[str, Path]
 
 @dataclass(frozen=True, eq=False)
 class OccupancyMap:
-    """The pixels of an occupancy map, image row 0 at the top.
+    """
+    The pixels of an occupancy map, image row 0 at the top.
 
     ``values`` (H, W) int8 are the OccupancyGrid values map_server publishes for them,
     ``free`` (H, W) which pixels are free; ``resolution`` is metres per pixel and ``origin``
@@ -76,8 +77,9 @@ class OccupancyMap:
             array.setflags(write=False)
 
     def planning_cells(self, cell_size: float) -> Tuple[np.ndarray, CellGeometry]:
-        """(rows, cols) mask of the free planning cells of ``cell_size`` metres, and their
-        geometry."""
+        """
+        (rows, cols) mask of the free planning cells of ``cell_size`` metres, and their geometry.
+        """
         k = pixels_per_cell(cell_size, self.resolution)
         height, width = self.free.shape
         rows, cols = -(-height // k), -(-width // k)
@@ -89,7 +91,7 @@ class OccupancyMap:
 
 
 def pixels_per_cell(cell_size: float, resolution: float) -> int:
-    """k = cell_size / resolution, or ValueError when it is not a whole number ≥ 1."""
+    """K = cell_size / resolution, or ValueError when it is not a whole number ≥ 1."""
     _check_positive(cell_size, 'cell_size')
     ratio = cell_size / resolution
     k = round(ratio)
@@ -102,7 +104,8 @@ def pixels_per_cell(cell_size: float, resolution: float) -> int:
 
 
 def load_occupancy_map(path: PathLike) -> OccupancyMap:
-    """The occupancy map of a nav2 map_server YAML file and its image.
+    """
+    Return the occupancy map of a nav2 map_server YAML file and its image.
 
     ValueError naming the file and the bad key or value; OSError when a file cannot be read.
     """
@@ -125,7 +128,8 @@ def occupancy_grid_map(
     origin: Sequence[float],
     free_thresh: float = DEFAULT_FREE_THRESH,
 ) -> OccupancyMap:
-    """The occupancy map of an OccupancyGrid message's fields (data row 0 at the bottom).
+    """
+    Return the occupancy map of an OccupancyGrid message's fields (data row 0 at the bottom).
 
     ``origin`` is (x, y, yaw); a cell is free when its value lies in [0, 100·free_thresh).
     ValueError names a bad size, value, resolution, origin or threshold.
@@ -150,7 +154,8 @@ def occupancy_grid_map(
 def pixel_occupancy(
     image: Image.Image, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """(values, free) of every pixel of ``image`` by map_server's rules for ``mode``.
+    """
+    (values, free) of every pixel of ``image`` by map_server's rules for ``mode``.
 
     As map_server does, the channels are averaged as integers and then scaled to [0, 1], so
     a grey pixel of value v has shade exactly v / 255 (v / 65535 for 16-bit images).

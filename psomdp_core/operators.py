@@ -1,4 +1,5 @@
-"""Belief and value operators of a PSO-MDP, in the layout that suits the model.
+"""
+Belief and value operators of a PSO-MDP, in the layout that suits the model.
 
 A *belief row* is ``T^τ(·, p, s)``, the distribution over states τ steps after a check-in
 in s under the action prefix p (Definition 2, Eq. (2)); its reward ``R^{τ,γ}(s, p)``
@@ -18,8 +19,8 @@ operators. Both layouts are exact; they differ only in speed and memory.
 
 from __future__ import annotations
 
-import weakref
 from typing import Dict, List, Sequence, Union
+import weakref
 
 import numpy as np
 import scipy.sparse as sp
@@ -47,7 +48,7 @@ _CACHE: 'weakref.WeakKeyDictionary[PSOMDP, BeliefOperators]' = weakref.WeakKeyDi
 
 
 def belief_operators(model: PSOMDP) -> 'BeliefOperators':
-    """The operators of ``model`` (built once per model)."""
+    """Return the operators of ``model`` (built once per model)."""
     operators = _CACHE.get(model)
     if operators is None:
         dense = model.num_states <= DENSE_STATE_LIMIT
@@ -57,8 +58,9 @@ def belief_operators(model: PSOMDP) -> 'BeliefOperators':
 
 
 def average_support(model: PSOMDP, steps: int) -> float:
-    """Mean number of states reachable in ``steps`` steps from a check-in, over up to
-    :data:`SUPPORT_SAMPLE` evenly spaced start states (a bound on a belief row's support)."""
+    """
+    Mean number of states reachable in ``steps`` steps from a check-in, over up to :data:`SUPPORT_SAMPLE` evenly spaced start states (a bound on a belief row's support).
+    """
     starts = np.unique(np.linspace(0, model.num_states - 1, SUPPORT_SAMPLE).astype(np.int64))
     reach = _point_masses(starts, model.num_states)
     one_step = _pattern(sum(model.transitions))
@@ -68,8 +70,12 @@ def average_support(model: PSOMDP, steps: int) -> float:
 
 
 class BeliefOperators:
-    """The interface both layouts implement; ``model`` is the PSO-MDP they act for (a weak
-    proxy: the operators live as long as their model)."""
+    """
+    The interface both layouts implement.
+
+    ``model`` is the PSO-MDP they act for (a weak proxy: the operators live as long as their
+    model).
+    """
 
     model: PSOMDP
 
@@ -78,7 +84,7 @@ class BeliefOperators:
         raise NotImplementedError
 
     def select(self, beliefs: Beliefs, rows: np.ndarray) -> Beliefs:
-        """The rows ``rows`` (indices or a boolean mask) of ``beliefs``."""
+        """Return the rows ``rows`` (indices or a boolean mask) of ``beliefs``."""
         return beliefs[rows]
 
     def concatenate(self, parts: Sequence[Beliefs]) -> Beliefs:
@@ -96,8 +102,11 @@ class BeliefOperators:
         raise NotImplementedError
 
     def expected(self, beliefs: Beliefs, values: np.ndarray) -> np.ndarray:
-        """``beliefs @ values`` as an array: the expectation of ``values`` (S,) or (S, m)
-        under each row."""
+        """
+        ``beliefs @ values`` as an array.
+
+        The expectation of ``values`` (S,) or (S, m) under each row.
+        """
         return np.asarray(beliefs @ values)
 
     def step_rewards(self, beliefs: Beliefs, actions: np.ndarray) -> np.ndarray:
@@ -113,8 +122,12 @@ class BeliefOperators:
         raise NotImplementedError
 
     def successor_values(self, values: np.ndarray) -> np.ndarray:
-        """(S, A, m): ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for values (S, m), or (S, A)
-        for values (S,) — one product."""
+        """
+        (S, A, m).
+
+        ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for values (S, m), or (S, A) for values (S,)
+        — one product.
+        """
         successors = np.asarray(self._by_state @ values)
         shape = (self.model.num_states, self.model.num_actions) + values.shape[1:]
         return successors.reshape(shape)
@@ -132,16 +145,18 @@ class BeliefOperators:
     def policy_values(
         self, beliefs: Beliefs, rewards: np.ndarray, step_discount: float
     ) -> np.ndarray:
-        """Solve ``V = r + γ^L P V`` exactly for a policy whose row s of ``P`` is
-        ``beliefs[s]``: one (S, S) linear system."""
+        """
+        Solve ``V = r + γ^L P V`` exactly for a policy whose row s of ``P`` is ``beliefs[s]``.
+
+        One (S, S) linear system.
+        """
         raise NotImplementedError
 
     def suffix_value_tables(
         self, plans: np.ndarray, completions: List[np.ndarray]
     ) -> Dict[int, 'ValueTable']:
-        """For m = 1 … κ − 1, the table whose entry [s, s'] is the value from s' of the last
-        m actions of ``plans[s]`` followed by the terminal values V at the check-in — only
-        at the s' a belief row from s can reach in κ − m steps (Eq. (21) with that suffix).
+        """
+        For m = 1 … κ − 1, the table whose entry [s, s'] is the value from s' of the last m actions of ``plans[s]`` followed by the terminal values V at the check-in — only at the s' a belief row from s can reach in κ − m steps (Eq. (21) with that suffix).
 
         ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
         (``completions[0]`` is V as a column); longer suffixes add one action at a time.
@@ -237,8 +252,11 @@ class DenseOperators(BeliefOperators):
 
 
 class SparseOperators(BeliefOperators):
-    """Belief rows as (n, S) CSR matrices holding only their support (columns in any
-    order); value tables as canonical CSR matrices on the reachability patterns."""
+    """
+    Belief rows as (n, S) CSR matrices holding only their support (columns in any order).
+
+    Value tables as canonical CSR matrices on the reachability patterns.
+    """
 
     def __init__(self, model: PSOMDP) -> None:
         self.model = weakref.proxy(model)  # the cache must not keep its key alive
@@ -351,14 +369,14 @@ def _point_masses(states: np.ndarray, num_states: int) -> sp.csr_matrix:
 
 
 def _pattern(matrix: sp.spmatrix) -> sp.csr_matrix:
-    """The nonzero pattern of ``matrix`` as a canonical CSR matrix of ones."""
+    """Return the nonzero pattern of ``matrix`` as a canonical CSR matrix of ones."""
     matrix = sp.csr_matrix(matrix)
     matrix.sum_duplicates()  # sorted column indices, no duplicates
     return sp.csr_matrix((np.ones(matrix.nnz), matrix.indices, matrix.indptr), shape=matrix.shape)
 
 
 def _entry_rows(matrix: sp.csr_matrix) -> np.ndarray:
-    """The row of each stored entry of a CSR matrix."""
+    """Return the row of each stored entry of a CSR matrix."""
     return np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
 
 

@@ -1,4 +1,5 @@
-"""The most likely path of a plan: where the rover is expected to be after each action.
+"""
+The most likely path of a plan: where the rover is expected to be after each action.
 
 After a check-in in state s the rover runs the κ-sequence π(s) open loop (Definition 1);
 its most likely trajectory takes, after each action, the most likely successor of the
@@ -10,17 +11,17 @@ it at each check-in (``rover/path``) and ``psomdp plot`` draws it from the start
 from __future__ import annotations
 
 import numpy as np
-
 from psomdp_core.model import PSOMDP
 
 
 def most_likely_successors(model: PSOMDP) -> np.ndarray:
-    """(A, S) array: the most likely successor of every state under every action."""
+    """Return (A, S) array: the most likely successor of every state under every action."""
     return np.stack([np.asarray(matrix.argmax(axis=1)).ravel() for matrix in model.transitions])
 
 
 def most_likely_path(model: PSOMDP, plans: np.ndarray, state: int, periods: int = 1) -> np.ndarray:
-    """States of the most likely path from a check-in in ``state``, ``state`` first.
+    """
+    States of the most likely path from a check-in in ``state``, ``state`` first.
 
     ``plans`` (S, κ) holds the plan of each state. The path runs for at most ``periods``
     periods (κ actions each) and stops at a check-in state it has already checked in at

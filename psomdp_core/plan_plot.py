@@ -1,4 +1,5 @@
-"""A picture of a solved policy on its map, for people who would rather look than read.
+"""
+A picture of a solved policy on its map, for people who would rather look than read.
 
 U*(s) (the optimal value at a check-in, Definition 1 and Eq. mdp:qvalue) is drawn as a colour
 map over the free cells, on top of the occupancy image when the map has one; obstacle cells
@@ -14,11 +15,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Union
 
-import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-
-from psomdp_core.gridworld import HEADING_OFFSETS, NOOP_ACTION, GridWorld
+import numpy as np
+from psomdp_core.gridworld import GridWorld, HEADING_OFFSETS, NOOP_ACTION
 from psomdp_core.occupancy import UNKNOWN
 from psomdp_core.plan_path import most_likely_path
 
@@ -29,8 +29,8 @@ UNKNOWN_GREY = 0.8  # how the occupancy image shows unknown pixels (1 white, 0 b
 
 
 def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: PathLike) -> None:
-    """Draw U* (``values``, per state) and the plans (``plans``, S × κ) of ``world``
-    into ``out``.
+    """
+    Draw U* (``values``, per state) and the plans (``plans``, S × κ) of ``world`` into ``out``.
 
     The file type follows ``out``'s suffix (e.g. ``.png``); OSError when it cannot be written.
     """
@@ -60,14 +60,24 @@ def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: Path
     value_grid = np.full(geometry.shape, np.nan)
     value_grid[world.cells[:, 0], world.cells[:, 1]] = values
     image = axes.imshow(
-        value_grid, extent=grid_extent, origin='upper', cmap='viridis', alpha=overlay_alpha,
+        value_grid,
+        extent=grid_extent,
+        origin='upper',
+        cmap='viridis',
+        alpha=overlay_alpha,
         interpolation='nearest',
     )
     obstacles = np.ones(geometry.shape)
     obstacles[world.cells[:, 0], world.cells[:, 1]] = np.nan
     axes.imshow(
-        obstacles, extent=grid_extent, origin='upper', cmap='gray', vmin=0.0, vmax=4.0,
-        alpha=0.5 if world.occupancy is not None else 1.0, interpolation='nearest',
+        obstacles,
+        extent=grid_extent,
+        origin='upper',
+        cmap='gray',
+        vmin=0.0,
+        vmax=4.0,
+        alpha=0.5 if world.occupancy is not None else 1.0,
+        interpolation='nearest',
     )
     figure.colorbar(image, ax=axes, label='U* at a check-in', shrink=0.8)
     _draw_first_actions(axes, world, plans)
@@ -76,7 +86,7 @@ def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: Path
     axes.set_ylim(grid_extent[2], grid_extent[3])
     axes.set_xlabel('x (m, map frame)')
     axes.set_ylabel('y (m, map frame)')
-    axes.set_title(f'{world.name}: U* and each cell\'s first planned action, κ = {model.kappa}')
+    axes.set_title(f"{world.name}: U* and each cell's first planned action, κ = {model.kappa}")
     figure.legend(loc='outside lower center', ncol=4, frameon=False)
     figure.savefig(out, dpi=DPI)
 
@@ -91,7 +101,12 @@ def _draw_occupancy(axes, world: GridWorld) -> None:
     size = occupancy.resolution
     extent = (left, left + width * size, bottom, bottom + height * size)
     axes.imshow(
-        shade, extent=extent, origin='upper', cmap='gray', vmin=0.0, vmax=1.0,
+        shade,
+        extent=extent,
+        origin='upper',
+        cmap='gray',
+        vmin=0.0,
+        vmax=1.0,
         interpolation='nearest',
     )
 
@@ -109,8 +124,16 @@ def _draw_first_actions(axes, world: GridWorld, plans: np.ndarray) -> None:
         centres[heading, 1] + 0.5 * length * offsets[:, 0],
         length * offsets[:, 1],
         -length * offsets[:, 0],
-        angles='xy', scale_units='xy', scale=1.0, color='white', edgecolor='black',
-        linewidth=0.4, width=0.003, headwidth=3.5, headlength=3.5, headaxislength=3.0,
+        angles='xy',
+        scale_units='xy',
+        scale=1.0,
+        color='white',
+        edgecolor='black',
+        linewidth=0.4,
+        width=0.003,
+        headwidth=3.5,
+        headlength=3.5,
+        headaxislength=3.0,
     )
     axes.plot(centres[~heading, 0], centres[~heading, 1], '.', color='white', markersize=3)
 
@@ -121,16 +144,41 @@ def _draw_path_and_marks(axes, world: GridWorld, plans: np.ndarray) -> None:
     path = most_likely_path(model, plans, world.start_state, periods=model.num_states)
     points = world.geometry.centres(world.cells[path])
     axes.plot(
-        points[:, 0], points[:, 1], '-', color='orangered', linewidth=2.0,
+        points[:, 0],
+        points[:, 1],
+        '-',
+        color='orangered',
+        linewidth=2.0,
         label='most likely path',
     )
-    checkins = points[::model.kappa]
-    axes.plot(checkins[:, 0], checkins[:, 1], 'o', color='orangered', markeredgecolor='black',
-              markersize=7, label='expected check-ins')
+    checkins = points[:: model.kappa]
+    axes.plot(
+        checkins[:, 0],
+        checkins[:, 1],
+        'o',
+        color='orangered',
+        markeredgecolor='black',
+        markersize=7,
+        label='expected check-ins',
+    )
     start = world.geometry.centres(world.cells[world.start_state])
-    axes.plot(start[:, 0], start[:, 1], 's', color='deepskyblue', markeredgecolor='black',
-              markersize=11, label='start')
+    axes.plot(
+        start[:, 0],
+        start[:, 1],
+        's',
+        color='deepskyblue',
+        markeredgecolor='black',
+        markersize=11,
+        label='start',
+    )
     if len(world.goal_states):
         goals = world.geometry.centres(world.cells[world.goal_states])
-        axes.plot(goals[:, 0], goals[:, 1], '*', color='gold', markeredgecolor='black',
-                  markersize=16, label='goal')
+        axes.plot(
+            goals[:, 0],
+            goals[:, 1],
+            '*',
+            color='gold',
+            markeredgecolor='black',
+            markersize=16,
+            label='goal',
+        )

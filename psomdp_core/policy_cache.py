@@ -1,4 +1,5 @@
-"""A solved policy cached on disk: reused when it was solved for this model and κ, else re-solved.
+"""
+A solved policy cached on disk: reused when it was solved for this model and κ, else re-solved.
 
 The file format and its checks (fingerprint of T, R, γ; κ; discount) are
 :mod:`psomdp_core.policy_io`'s; writing goes through its atomic ``save_policy``.
@@ -6,25 +7,31 @@ The file format and its checks (fingerprint of T, R, γ; κ; discount) are
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
+import time
 from typing import Optional, Union
 
 import numpy as np
-
 from psomdp_core import BranchAndBoundSolver, solve
 from psomdp_core.model import PSOMDP
-from psomdp_core.policy_io import Policy, PolicyMismatchError, load_policy, policy_from_solution, save_policy
+from psomdp_core.policy_io import (
+    load_policy,
+    Policy,
+    policy_from_solution,
+    PolicyMismatchError,
+    save_policy,
+)
 from psomdp_core.progress import ProgressCallback
 
-CACHE = "cache"
-SOLVED = "solved"
+CACHE = 'cache'
+SOLVED = 'solved'
 
 
 @dataclass(frozen=True)
 class CachedPolicy:
-    """A policy and where it came from.
+    """
+    A policy and where it came from.
 
     ``source`` is ``"cache"`` or ``"solved"``; ``rejected`` says why an existing file was
     not used, ``write_error`` why the fresh solve could not be cached (both None when not
@@ -46,7 +53,8 @@ def load_or_solve(
     solver=None,
     progress: Optional[ProgressCallback] = None,
 ) -> CachedPolicy:
-    """The policy of ``model``: from ``path`` when it matches, else solved and written there.
+    """
+    Return the policy of ``model``: from ``path`` when it matches, else solved and written there.
 
     A file solved for another model, κ or discount (or not a policy file at all) is
     re-solved and overwritten when ``resolve_on_mismatch``, else its PolicyMismatchError
@@ -74,7 +82,9 @@ def load_or_solve(
             path.parent.mkdir(parents=True, exist_ok=True)
             save_policy(path, policy)
         except OSError as error:
-            write_error = f"cannot write {path}: {error.strerror or error}"
+            write_error = f'cannot write {path}: {error.strerror or error}'
         except ValueError as error:  # not a regular file: never replaced
             write_error = str(error)
-    return CachedPolicy(policy=policy, source=SOLVED, rejected=rejected, write_error=write_error, seconds=seconds)
+    return CachedPolicy(
+        policy=policy, source=SOLVED, rejected=rejected, write_error=write_error, seconds=seconds
+    )

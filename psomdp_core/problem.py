@@ -1,4 +1,5 @@
-"""A planning problem read from a file: a grid map (``.yaml``/``.yml``) or a generic model (``.npz``).
+"""
+A planning problem read from a file: a grid map (``.yaml``/``.yml``) or a generic model (``.npz``).
 
 A generic model archive holds ``T`` (A, S, S) with ``T[a, s, s2] = P(s2 | s, a)`` and
 ``R`` (S, A), and optionally the scalars ``discount``, ``kappa``, ``noop`` and
@@ -13,18 +14,21 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-
-from psomdp_core.file_schema import PathLike, check_keys, npz_scalar, read_npz_arrays
-from psomdp_core.gridworld import GridWorld, MapFileError, load_map
+from psomdp_core.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
+from psomdp_core.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import validated_discount, validated_kappa
 
-MAP_SUFFIXES = (".yaml", ".yml")
-MODEL_SUFFIX = ".npz"
-MODEL_ARRAYS = ("T", "R")
-MODEL_SCALAR_KINDS = {"discount": "fiu", "kappa": "iu", "noop": "iu", "start_state": "iu"}  # numpy dtype kinds
-MODEL_NAMES = ("state_names", "action_names")
-
+MAP_SUFFIXES = ('.yaml', '.yml')
+MODEL_SUFFIX = '.npz'
+MODEL_ARRAYS = ('T', 'R')
+MODEL_SCALAR_KINDS = {
+    'discount': 'fiu',
+    'kappa': 'iu',
+    'noop': 'iu',
+    'start_state': 'iu',
+}  # numpy dtype kinds
+MODEL_NAMES = ('state_names', 'action_names')
 
 
 class ProblemFileError(ValueError):
@@ -33,7 +37,8 @@ class ProblemFileError(ValueError):
 
 @dataclass(frozen=True)
 class Problem:
-    """A PSO-MDP, the state planning starts from, and where it came from.
+    """
+    A PSO-MDP, the state planning starts from, and where it came from.
 
     ``grid`` is the map when the problem is a grid world, else None.
     """
@@ -44,8 +49,11 @@ class Problem:
     source: Path
 
 
-def load_problem(path: PathLike, kappa: Optional[int] = None, discount: Optional[float] = None) -> Problem:
-    """The problem in ``path``; ``kappa`` / ``discount`` override the file's values.
+def load_problem(
+    path: PathLike, kappa: Optional[int] = None, discount: Optional[float] = None
+) -> Problem:
+    """
+    Return the problem in ``path``; ``kappa`` / ``discount`` override the file's values.
 
     Raises ProblemFileError for a file that is not a valid problem, ValueError for a bad
     override, OSError when the file cannot be read.
@@ -61,7 +69,8 @@ def load_problem(path: PathLike, kappa: Optional[int] = None, discount: Optional
     if suffix == MODEL_SUFFIX:
         return _load_model_problem(path, kappa, discount)
     raise ProblemFileError(
-        f"{path}: unknown problem file type {path.suffix!r} (expected {', '.join(MAP_SUFFIXES)} or {MODEL_SUFFIX})"
+        f'{path}: unknown problem file type {path.suffix!r} (expected '
+        f'{", ".join(MAP_SUFFIXES)} or {MODEL_SUFFIX})'
     )
 
 
@@ -69,37 +78,57 @@ def _load_model_problem(path: Path, kappa: Optional[int], discount: Optional[flo
     kappa = None if kappa is None else validated_kappa(kappa)
     discount = None if discount is None else validated_discount(discount)
     try:
-        return Problem(source=path, grid=None, **_model_and_start(read_npz_arrays(path), kappa, discount))
+        return Problem(
+            source=path, grid=None, **_model_and_start(read_npz_arrays(path), kappa, discount)
+        )
     except ValueError as error:
-        raise ProblemFileError(f"{path}: {error}") from None
+        raise ProblemFileError(f'{path}: {error}') from None
 
 
 def _model_and_start(arrays: dict, kappa: Optional[int], discount: Optional[float]) -> dict:
-    """PSOMDP and start state from the arrays of a model archive; ValueError names the bad array."""
-    check_keys(arrays, required=MODEL_ARRAYS, optional=(*MODEL_SCALAR_KINDS, *MODEL_NAMES), what="the model archive")
-    scalars = {key: npz_scalar(arrays[key], key, kinds) for key, kinds in MODEL_SCALAR_KINDS.items() if key in arrays}
-    file_kappa = validated_kappa(scalars["kappa"]) if "kappa" in scalars else None
-    file_discount = validated_discount(scalars["discount"]) if "discount" in scalars else None
+    """
+    PSOMDP and start state from the arrays of a model archive.
+
+    ValueError names the bad array.
+    """
+    check_keys(
+        arrays,
+        required=MODEL_ARRAYS,
+        optional=(*MODEL_SCALAR_KINDS, *MODEL_NAMES),
+        what='the model archive',
+    )
+    scalars = {
+        key: npz_scalar(arrays[key], key, kinds)
+        for key, kinds in MODEL_SCALAR_KINDS.items()
+        if key in arrays
+    }
+    file_kappa = validated_kappa(scalars['kappa']) if 'kappa' in scalars else None
+    file_discount = validated_discount(scalars['discount']) if 'discount' in scalars else None
     kappa = kappa if kappa is not None else file_kappa
     discount = discount if discount is not None else file_discount
-    for key, value in (("kappa", kappa), ("discount", discount)):
+    for key, value in (('kappa', kappa), ('discount', discount)):
         if value is None:
-            raise ValueError(f"no {key!r} in the file and none given")
+            raise ValueError(f'no {key!r} in the file and none given')
     model = PSOMDP(
-        arrays["T"],
-        arrays["R"],
+        arrays['T'],
+        arrays['R'],
         kappa=kappa,
         discount=discount,
-        noop=scalars.get("noop"),
+        noop=scalars.get('noop'),
         **{key: _names(arrays[key], key) for key in MODEL_NAMES if key in arrays},
     )
-    start_state = scalars.get("start_state", 0)
+    start_state = scalars.get('start_state', 0)
     if not 0 <= start_state < model.num_states:
-        raise ValueError(f"start_state must be a state index in [0, {model.num_states}), got {start_state!r}")
-    return dict(model=model, start_state=start_state)
+        raise ValueError(
+            f'start_state must be a state index in [0, {model.num_states}), got {start_state!r}'
+        )
+    return {'model': model, 'start_state': start_state}
 
 
 def _names(array: np.ndarray, key: str) -> tuple:
-    if array.ndim != 1 or array.dtype.kind != "U":
-        raise ValueError(f"{key} must be a 1-d array of strings, got a {array.dtype} array of shape {array.shape}")
+    if array.ndim != 1 or array.dtype.kind != 'U':
+        raise ValueError(
+            f'{key} must be a 1-d array of strings, got a '
+            f'{array.dtype} array of shape {array.shape}'
+        )
     return tuple(array.tolist())

@@ -1,4 +1,5 @@
-"""Progress reports of long solves: policy-iteration rounds and prefix-search levels.
+"""
+Progress reports of long solves: policy-iteration rounds and prefix-search levels.
 
 A solver called with ``solve(solver, model, progress=callback)`` calls ``callback`` with a
 :class:`ProgressReport` after every prefix level it searches and at the end of every
@@ -9,9 +10,9 @@ for a second (the command line's stderr).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import sys
 import time
-from dataclasses import dataclass
 from typing import Callable, Optional, TextIO
 
 ROUND_END = 'round'
@@ -21,9 +22,13 @@ DELAY_SECONDS = 1.0
 
 @dataclass(frozen=True)
 class ProgressReport:
-    """Where a solve is. ``stage`` is ``'level'`` after prefix length ``prefix_length`` of
-    the round's search left ``survivors`` rows, or ``'round'`` at the end of policy-iteration
-    round ``round``, when ``improving`` states switched their plan (0: converged)."""
+    """
+    Where a solve is.
+
+    ``stage`` is ``'level'`` after prefix length ``prefix_length`` of the round's search left
+    ``survivors`` rows, or ``'round'`` at the end of policy-iteration round ``round``, when
+    ``improving`` states switched their plan (0: converged).
+    """
 
     solver: str
     stage: str
@@ -50,7 +55,7 @@ ProgressCallback = Callable[[ProgressReport], None]
 
 
 def per_round(log: Callable[[str], None]) -> ProgressCallback:
-    """A callback that logs one line per policy-iteration round through ``log``."""
+    """Return a callback that logs one line per policy-iteration round through ``log``."""
 
     def report(progress: ProgressReport) -> None:
         if progress.stage == ROUND_END:
@@ -60,8 +65,9 @@ def per_round(log: Callable[[str], None]) -> ProgressCallback:
 
 
 class DelayedLog:
-    """A callback that writes every report to ``stream`` once ``delay`` seconds have passed
-    since it was made (quick solves print nothing)."""
+    """
+    A callback that writes every report to ``stream`` once ``delay`` seconds have passed since it was made (quick solves print nothing).
+    """
 
     def __init__(self, stream: TextIO = sys.stderr, delay: float = DELAY_SECONDS) -> None:
         self.stream = stream

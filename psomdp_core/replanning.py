@@ -1,4 +1,5 @@
-"""Solving new worlds in the background while the rover keeps running (a live map or goal).
+"""
+Solving new worlds in the background while the rover keeps running (a live map or goal).
 
 A node that receives a new map or goal asks for a solve; one worker thread solves it (the
 policy cache first, else branch and bound: :func:`psomdp_core.policy_cache.load_or_solve`)
@@ -13,10 +14,10 @@ The worker is a daemon thread, so a node that shuts down mid-solve exits at once
 
 from __future__ import annotations
 
-import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
+import threading
+import time
 from typing import Callable, Optional, Union
 
 from psomdp_core.gridworld import GridWorld
@@ -28,8 +29,11 @@ PolicyFile = Callable[[GridWorld], Optional[Path]]
 
 @dataclass(frozen=True)
 class SolvedWorld:
-    """A world solved in the background: its policy (``cached``: source, solve seconds) and
-    why it was asked for (``reason``)."""
+    """
+    A world solved in the background.
+
+    Its policy (``cached``: source, solve seconds) and why it was asked for (``reason``).
+    """
 
     world: GridWorld
     cached: CachedPolicy
@@ -52,7 +56,8 @@ class _Request:
 
 
 class BackgroundSolver:
-    """One worker thread solving the newest requested world.
+    """
+    One worker thread solving the newest requested world.
 
     ``policy_file(world)`` names the policy cache of a world (None: no cache); ``progress``
     receives the solver's progress reports (:mod:`psomdp_core.progress`), on the worker thread.
@@ -96,14 +101,15 @@ class BackgroundSolver:
             return self._finished is not None
 
     def progress(self) -> Optional[SolveProgress]:
-        """The solve running now, or None."""
+        """Return the solve running now, or None."""
         with self._condition:
             if self._running is None:
                 return None
             return SolveProgress(self._running.reason, time.monotonic() - self._started)
 
     def take(self) -> Optional[SolvedWorld]:
-        """The newest request's solved world once it is ready (once), else None.
+        """
+        Return the newest request's solved world once it is ready (once), else None.
 
         A solve that failed raises its exception here (once).
         """
@@ -125,8 +131,11 @@ class BackgroundSolver:
             return True
 
     def close(self) -> None:
-        """Stop after the running solve (if any), which is then dropped; later requests are
-        ignored."""
+        """
+        Stop after the running solve (if any), which is then dropped.
+
+        Later requests are ignored.
+        """
         with self._condition:
             self._closed = True
             self._queued = None

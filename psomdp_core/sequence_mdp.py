@@ -1,4 +1,5 @@
-"""MDPs whose actions are action sequences, and exact solvers for them.
+"""
+MDPs whose actions are action sequences, and exact solvers for them.
 
 Every full solve in psomdp is Eq. (4) over some family of sequences: the composite-action
 process (Section II, Definition 4), the extra-check-in relaxation (Section III, Eq. (20),
@@ -16,9 +17,9 @@ exact solution and a certified error bound, or by :func:`value_iteration`;
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Optional, Tuple
+import time
+from typing import Optional, Tuple, TYPE_CHECKING
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from .composition import backup_all_sequences, best_sequence_backups, compose_ro
 from .memory import check_memory
 from .model import PSOMDP
 from .operators import belief_operators
-from .progress import ROUND_END, ProgressCallback, ProgressReport
+from .progress import ProgressCallback, ProgressReport, ROUND_END
 from .sequences import check_codable, decode_sequences
 from .solution import KeptSequences, Solution
 
@@ -37,8 +38,12 @@ ROUNDING = 64 * np.finfo(np.float64).eps
 
 
 def value_scale(model: PSOMDP) -> float:
-    """max |R| / (1 − γ) + 1: the largest magnitude any value can have, plus one so that
-    scales derived from it are never 0."""
+    """
+    Max |R| / (1 − γ) + 1.
+
+    The largest magnitude any value can have, plus one so that scales derived from it are never
+    0.
+    """
     return float(np.abs(model.rewards).max()) / (1.0 - model.discount) + 1.0
 
 
@@ -54,7 +59,8 @@ class SolvedSequenceMDP:
 
 
 class SequenceFamily:
-    """All sequences ``p u``: a free prefix ``p ∈ A^prefix_length`` then a fixed ``suffix``.
+    """
+    All sequences ``p u``: a free prefix ``p ∈ A^prefix_length`` then a fixed ``suffix``.
 
     A candidate is identified by its prefix code. With an empty suffix this is the
     composite-action MDP of the model's own κ = ``prefix_length`` (Definition 4).
@@ -73,7 +79,7 @@ class SequenceFamily:
         )
 
     def sequences(self, prefix_codes: np.ndarray) -> np.ndarray:
-        """The full sequences (n, prefix_length + len(suffix)) of the given prefix codes."""
+        """Return the full sequences (n, prefix_length + len(suffix)) of the given prefix codes."""
         prefixes = decode_sequences(prefix_codes, self.prefix_length, self.model.num_actions)
         suffixes = np.tile(np.asarray(self.suffix, dtype=np.int64), (prefixes.shape[0], 1))
         return np.concatenate([prefixes, suffixes], axis=1)
@@ -97,15 +103,18 @@ class SequenceFamily:
 
 
 class AtomicActions:
-    """The one-step MDP ⟨S, A, T, R⟩ with γ: sequences of length 1, so that evaluation and
-    improvement are a few array operations."""
+    """
+    The one-step MDP ⟨S, A, T, R⟩ with γ.
+
+    Sequences of length 1, so that evaluation and improvement are a few array operations.
+    """
 
     def __init__(self, model: PSOMDP) -> None:
         self.model = model
         self.step_discount = model.discount
 
     def sequences(self, choices: np.ndarray) -> np.ndarray:
-        """The chosen actions as sequences of length 1."""
+        """Return the chosen actions as sequences of length 1."""
         return np.asarray(choices, dtype=np.int64)[:, None]
 
     def evaluate(self, choices: np.ndarray) -> np.ndarray:
@@ -144,16 +153,18 @@ def group_starts(groups: np.ndarray, num_groups: int) -> np.ndarray:
 def group_best(
     values: np.ndarray, first_rows: np.ndarray, groups: np.ndarray
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """For rows sorted into contiguous, non-empty groups starting at ``first_rows``
-    (:func:`group_starts`): each group's maximum and the first row attaining it."""
+    """
+    For rows sorted into contiguous, non-empty groups starting at ``first_rows`` (:func:`group_starts`): each group's maximum and the first row attaining it.
+    """
     maxima = np.maximum.reduceat(values, first_rows)
     attaining = np.flatnonzero(values >= maxima[groups])
     return maxima, attaining[np.searchsorted(attaining, first_rows)]
 
 
 def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
-    """Exact values of playing ``plans[s]`` (S, L) after every check-in in s, with check-ins
-    every L steps: the linear solve of ``V = R^{L,γ} + γ^L T^L V`` (Eq. (4) for fixed plans)."""
+    """
+    Exact values of playing ``plans[s]`` (S, L) after every check-in in s, with check-ins every L steps: the linear solve of ``V = R^{L,γ} + γ^L T^L V`` (Eq. (4) for fixed plans).
+    """
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), plans)
     step_discount = model.discount ** plans.shape[1]
     return belief_operators(model).policy_values(beliefs, rewards, step_discount)
@@ -165,9 +176,10 @@ def policy_iteration(
     tolerance: float,
     max_iterations: int = 1000,
     progress: Optional[ProgressCallback] = None,
-    name: str = "policy iteration",
+    name: str = 'policy iteration',
 ) -> SolvedSequenceMDP:
-    """Howard's policy iteration on ``candidates`` (a SequenceFamily or AtomicActions).
+    """
+    Howard's policy iteration on ``candidates`` (a SequenceFamily or AtomicActions).
 
     A state switches only when its best backup beats its current value by more than
     ``tolerance · (1 − γ^L)``, and never by less than the round-off of the values (64 ulps),
@@ -192,9 +204,11 @@ def policy_iteration(
             break
         choices[improving] = best[improving]
     else:
-        raise RuntimeError(f"policy iteration did not converge in {max_iterations} iterations")
+        raise RuntimeError(f'policy iteration did not converge in {max_iterations} iterations')
     residual = float(np.max(np.abs(backups - values)))
-    return SolvedSequenceMDP(values, choices, backups, iteration, (residual + rounding) / (1.0 - contraction))
+    return SolvedSequenceMDP(
+        values, choices, backups, iteration, (residual + rounding) / (1.0 - contraction)
+    )
 
 
 def value_iteration(
@@ -203,8 +217,9 @@ def value_iteration(
     tolerance: float,
     max_iterations: int = 100000,
 ) -> SolvedSequenceMDP:
-    """Value iteration ``V ← BV`` until ``γ^L/(1−γ^L)·‖ΔV‖∞ ≤ tolerance`` (the certified error),
-    or until ``‖ΔV‖∞`` is down to the round-off of the values (64 ulps), whichever comes first."""
+    """
+    Value iteration ``V ← BV`` until ``γ^L/(1−γ^L)·‖ΔV‖∞ ≤ tolerance`` (the certified error), or until ``‖ΔV‖∞`` is down to the round-off of the values (64 ulps), whichever comes first.
+    """
     contraction = candidates.step_discount
     values = np.asarray(initial_values, dtype=np.float64).copy()
     for iteration in range(1, max_iterations + 1):
@@ -216,14 +231,20 @@ def value_iteration(
         if error <= tolerance or change <= rounding:
             break
     else:
-        raise RuntimeError(f"value iteration did not converge in {max_iterations} iterations")
-    return SolvedSequenceMDP(values, best, values, iteration, error + rounding / (1.0 - contraction))
+        raise RuntimeError(f'value iteration did not converge in {max_iterations} iterations')
+    return SolvedSequenceMDP(
+        values, best, values, iteration, error + rounding / (1.0 - contraction)
+    )
 
 
 def required_memory_bytes(model: PSOMDP, length: int, keep_q_values: bool) -> float:
-    """Peak memory of solving every sequence of ``length`` actions: three (S, A^(L−1))
-    float64 blocks of backups, the (state, code, Q) rows of every sequence when they are
-    kept, and three copies of the compositions ``T^L`` of the plans being evaluated."""
+    """
+    Peak memory of solving every sequence of ``length`` actions.
+
+    Three (S, A^(L−1)) float64 blocks of backups, the (state, code, Q) rows of every sequence
+    when they are kept, and three copies of the compositions ``T^L`` of the plans being
+    evaluated.
+    """
     blocks = 3 * 8 * model.num_states * model.num_actions ** max(length - 1, 0)
     kept = 3 * 8 * model.num_states * model.num_actions**length if keep_q_values else 0
     compositions = 3 * model.num_states * belief_operators(model).row_bytes(length)
@@ -231,11 +252,10 @@ def required_memory_bytes(model: PSOMDP, length: int, keep_q_values: bool) -> fl
 
 
 def solve_sequence_family(
-    solver: "NaiveSolver", family, name: str, progress: Optional[ProgressCallback] = None
+    solver: 'NaiveSolver', family, name: str, progress: Optional[ProgressCallback] = None
 ) -> Solution:
-    """Solve every sequence of ``family`` (from :func:`sequence_family`) with the algorithm
-    and settings of ``solver`` (a :class:`~psomdp_core.naive.NaiveSolver`); ``progress``
-    gets a report per policy-iteration round.
+    """
+    Solve every sequence of ``family`` (from :func:`sequence_family`) with the algorithm and settings of ``solver`` (a :class:`~psomdp_core.naive.NaiveSolver`); ``progress`` gets a report per policy-iteration round.
 
     ValueError, before any work, when the solve would not fit in the available memory.
     """
@@ -243,11 +263,11 @@ def solve_sequence_family(
     check_codable(model.num_actions, family.prefix_length)
     check_memory(
         required_memory_bytes(model, family.prefix_length, solver.keep_q_values),
-        f"solving all {model.num_actions}^{family.prefix_length} sequences"
-        f" on {model.num_states} states",
+        f'solving all {model.num_actions}^{family.prefix_length} sequences'
+        f' on {model.num_states} states',
     )
     start = np.zeros(model.num_states)
-    if solver.algorithm == "policy_iteration":
+    if solver.algorithm == 'policy_iteration':
         for _ in range(solver.warm_start_sweeps):
             start, _ = family.improve(start)
         _, initial_choices = family.improve(start)

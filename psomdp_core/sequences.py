@@ -1,4 +1,5 @@
-"""Action sequences as integer codes.
+"""
+Action sequences as integer codes.
 
 A sequence (a_0, …, a_{L-1}) over A actions is the base-A number with a_0 as its most
 significant digit, so all sequences sharing a prefix form one contiguous block of codes
@@ -19,8 +20,8 @@ def check_codable(num_actions: int, length: int) -> None:
     too_long = num_actions > 1 and length > LARGEST_CODE.bit_length()
     if too_long or num_actions**length - 1 > LARGEST_CODE:
         raise ValueError(
-            f"sequences of {length} actions over {num_actions} actions do not fit in 64-bit codes "
-            f"({num_actions}^{length} > 2^63); use a shorter kappa"
+            f'sequences of {length} actions over {num_actions} actions do not fit in 64-bit codes '
+            f'({num_actions}^{length} > 2^63); use a shorter kappa'
         )
 
 
@@ -42,5 +43,5 @@ def decode_sequences(codes: np.ndarray, length: int, num_actions: int) -> np.nda
 
 
 def format_sequence(actions: np.ndarray, action_names: tuple) -> str:
-    """A sequence as its action names joined by spaces."""
-    return " ".join(action_names[int(action)] for action in actions)
+    """Return a sequence as its action names joined by spaces."""
+    return ' '.join(action_names[int(action)] for action in actions)

@@ -1,4 +1,5 @@
-"""The simulated world: sampling the dynamics of a PSO-MDP, episodes, Monte Carlo returns.
+"""
+The simulated world: sampling the dynamics of a PSO-MDP, episodes, Monte Carlo returns.
 
 The agent observes its state only at check-ins, ticks t = 0, κ, 2κ, … (Definition 1):
 at a check-in in state s it commits to ``plans[s]`` and issues ``plans[s][t mod κ]`` at
@@ -24,14 +25,14 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
-
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import validated_count
 
 
 @dataclass(frozen=True)
 class EpisodeResult:
-    """One simulated episode.
+    """
+    One simulated episode.
 
     ``ticks`` actions were taken and the state was observed at ``checkins`` check-ins
     (ticks 0, κ, 2κ, … among them); ``discounted_return`` is Σ_t γ^t R(s_t, a_t) over those
@@ -56,28 +57,40 @@ class TransitionSampler:
         self._successors = stacked.indices
         self._cumulative = np.cumsum(stacked.data)
 
-    def sample(self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """One successor of each (states[i], actions[i]), drawn from T(·, actions[i], states[i])."""
-        states = _validated_indices(states, self.num_states, "state")
-        actions = _validated_indices(actions, self.num_actions, "action")
+    def sample(
+        self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
+    ) -> np.ndarray:
+        """
+        One successor of each.
+
+        States[i], actions[i]), drawn from T(·, actions[i], states[i].
+        """
+        states = _validated_indices(states, self.num_states, 'state')
+        actions = _validated_indices(actions, self.num_actions, 'action')
         rows = actions * self.num_states + states
         first = self._row_starts[rows]
         last = self._row_starts[rows + 1] - 1
         before = np.where(first > 0, self._cumulative[first - 1], 0.0)
         thresholds = before + rng.random(rows.shape) * (self._cumulative[last] - before)
-        positions = np.clip(np.searchsorted(self._cumulative, thresholds, side="right"), first, last)
+        positions = np.clip(
+            np.searchsorted(self._cumulative, thresholds, side='right'), first, last
+        )
         return self._successors[positions].astype(np.int64)
 
 
 def sample_next_state(model: PSOMDP, state: int, action: int, rng: np.random.Generator) -> int:
-    """A successor of ``state`` under ``action`` (build a TransitionSampler for many draws)."""
+    """
+    Return a successor of ``state`` under ``action``.
+
+    Build a TransitionSampler for many draws.
+    """
     return int(TransitionSampler(model).sample(np.array([state]), np.array([action]), rng)[0])
 
 
 def step_reward(model: PSOMDP, state: int, action: int) -> float:
     """R(state, action)."""
-    state = int(_validated_indices(np.array([state]), model.num_states, "state")[0])
-    action = int(_validated_indices(np.array([action]), model.num_actions, "action")[0])
+    state = int(_validated_indices(np.array([state]), model.num_states, 'state')[0])
+    action = int(_validated_indices(np.array([action]), model.num_actions, 'action')[0])
     return float(model.rewards[state, action])
 
 
@@ -89,14 +102,17 @@ def run_episode(
     max_ticks: int,
     goal_states: Sequence[int] = (),
 ) -> EpisodeResult:
-    """Run ``plans`` (S, κ) from ``start_state`` for ``max_ticks`` ticks or until a goal is entered.
+    """
+    Run ``plans`` (S, κ) from ``start_state`` for ``max_ticks`` ticks or until a goal is entered.
 
     Entering one of ``goal_states`` ends the episode; its return then includes the exact
     tail of an absorbing goal (module docstring). With no goal states every episode lasts
     ``max_ticks`` and its return estimates the value of the plans up to
     ``truncation_bound(model, max_ticks)``.
     """
-    ticks, checkins, returns, reached = _simulate(model, plans, np.array([start_state]), rng, max_ticks, goal_states)
+    ticks, checkins, returns, reached = _simulate(
+        model, plans, np.array([start_state]), rng, max_ticks, goal_states
+    )
     return EpisodeResult(int(ticks[0]), int(checkins[0]), float(returns[0]), bool(reached[0]))
 
 
@@ -109,13 +125,21 @@ def monte_carlo_returns(
     max_ticks: int,
     goal_states: Sequence[int] = (),
 ) -> np.ndarray:
-    """Discounted returns (episodes,) of independent episodes, simulated side by side (see run_episode)."""
-    start_states = np.full(validated_count("episodes", episodes), start_state)
+    """
+    Discounted returns (episodes,) of independent episodes, simulated side by side.
+
+    See run_episode.
+    """
+    start_states = np.full(validated_count('episodes', episodes), start_state)
     return _simulate(model, plans, start_states, rng, max_ticks, goal_states)[2]
 
 
 def truncation_bound(model: PSOMDP, max_ticks: int) -> float:
-    """How far a return truncated after ``max_ticks`` ticks can lie from the infinite sum: γ^T·max|R|/(1−γ)."""
+    """
+    How far a return truncated after ``max_ticks`` ticks can lie from the infinite sum.
+
+    γ^T·max|R|/(1−γ).
+    """
     return float(model.discount**max_ticks * np.abs(model.rewards).max() / (1.0 - model.discount))
 
 
@@ -129,10 +153,12 @@ def _simulate(
 ) -> tuple:
     """(ticks, checkins, discounted returns, reached) of one episode per start state."""
     plans = _validated_plans(model, plans)
-    states = _validated_indices(start_states, model.num_states, "start_state")
-    max_ticks = validated_count("max_ticks", max_ticks, minimum=0)
+    states = _validated_indices(start_states, model.num_states, 'start_state')
+    max_ticks = validated_count('max_ticks', max_ticks, minimum=0)
     is_goal = np.zeros(model.num_states, dtype=bool)
-    is_goal[_validated_indices(np.asarray(goal_states, dtype=np.int64), model.num_states, "goal state")] = True
+    is_goal[
+        _validated_indices(np.asarray(goal_states, dtype=np.int64), model.num_states, 'goal state')
+    ] = True
     sampler = TransitionSampler(model)
     tails = absorbing_values(model)
     count = states.size
@@ -164,21 +190,22 @@ def _simulate(
 def _validated_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
     plans = np.asarray(plans)
     expected = (model.num_states, model.kappa)
-    if plans.shape != expected or plans.dtype.kind not in "iu":
+    if plans.shape != expected or plans.dtype.kind not in 'iu':
         raise ValueError(
-            f"plans must be integer actions of shape (S, kappa) = {expected}, got {plans.dtype} array of shape {plans.shape}"
+            'plans must be integer actions of shape (S, kappa) = '
+            f'{expected}, got {plans.dtype} array of shape {plans.shape}'
         )
-    return _validated_indices(plans, model.num_actions, "plan action")
+    return _validated_indices(plans, model.num_actions, 'plan action')
 
 
 def _validated_indices(indices: np.ndarray, count: int, what: str) -> np.ndarray:
     """``indices`` as int64, or ValueError naming the first one outside [0, count)."""
     indices = np.asarray(indices)
-    if indices.dtype.kind not in "iu":
-        raise ValueError(f"{what} must be an integer index, got {indices.dtype} values")
+    if indices.dtype.kind not in 'iu':
+        raise ValueError(f'{what} must be an integer index, got {indices.dtype} values')
     outside = (indices < 0) | (indices >= count)
     if outside.any():
-        raise ValueError(f"{what} must lie in [0, {count}), got {int(indices[outside].flat[0])}")
+        raise ValueError(f'{what} must lie in [0, {count}), got {int(indices[outside].flat[0])}')
     return indices.astype(np.int64)
 
 
@@ -208,7 +235,11 @@ class _Episode:
 
 @dataclass(frozen=True)
 class WorldStep:
-    """What one applied action led to: a check-in (its state) and/or the end of episode ``episode``."""
+    """
+    What one applied action led to.
+
+    A check-in (its state) and/or the end of episode ``episode``.
+    """
 
     episode: int
     checkin_state: Optional[int] = None
@@ -218,7 +249,8 @@ class WorldStep:
 
 @dataclass
 class SimulatedWorld:
-    """The true state of the rover under the model's stochastic dynamics, checked in every κ ticks.
+    """
+    The true state of the rover under the model's stochastic dynamics, checked in every κ ticks.
 
     An episode starts in ``start_state`` with a check-in and ends when the rover enters one
     of ``goal_states`` or after ``max_ticks`` ticks; its return is the module's one return.
@@ -243,13 +275,18 @@ class SimulatedWorld:
     finished_episodes: int = field(init=False, default=0)
 
     def __post_init__(self) -> None:
-        validated_count("max_ticks", self.max_ticks)
-        validated_count("episodes", self.episodes, minimum=0)
-        self.start_state = int(_validated_indices(np.array([self.start_state]), self.model.num_states,
-                                                  "start_state")[0])
+        validated_count('max_ticks', self.max_ticks)
+        validated_count('episodes', self.episodes, minimum=0)
+        self.start_state = int(
+            _validated_indices(np.array([self.start_state]), self.model.num_states, 'start_state')[
+                0
+            ]
+        )
         self._sampler = TransitionSampler(self.model)
         self._is_goal = np.zeros(self.model.num_states, dtype=bool)
-        goals = _validated_indices(np.asarray(self.goal_states, dtype=np.int64), self.model.num_states, "goal state")
+        goals = _validated_indices(
+            np.asarray(self.goal_states, dtype=np.int64), self.model.num_states, 'goal state'
+        )
         self._is_goal[goals] = True
         self._tails = absorbing_values(self.model)
         self.state = self.start_state
@@ -265,7 +302,7 @@ class SimulatedWorld:
 
     @property
     def discounted_return(self) -> float:
-        """The current episode's discounted return so far (final once it has ended)."""
+        """Return the current episode's discounted return so far (final once it has ended)."""
         return self._episode.discounted_return
 
     @property
@@ -273,15 +310,21 @@ class SimulatedWorld:
         return self._episode.reached
 
     def apply(self, action: int) -> WorldStep:
-        """Apply one commanded action: sample the next state, account reward, check in every κ ticks."""
+        """
+        Apply one commanded action.
+
+        Sample the next state, account reward, check in every κ ticks.
+        """
         if not 0 <= action < self.model.num_actions:
-            raise ValueError(f"action must lie in [0, {self.model.num_actions}), got {action!r}")
+            raise ValueError(f'action must lie in [0, {self.model.num_actions}), got {action!r}')
         episode = self._episode
         finished = None
         if not episode.ended:
             reward = self.model.rewards[self.state, action]
             episode.discounted_return += self.model.discount**episode.ticks * reward
-        self.state = int(self._sampler.sample(np.array([self.state]), np.array([action]), self.rng)[0])
+        self.state = int(
+            self._sampler.sample(np.array([self.state]), np.array([action]), self.rng)[0]
+        )
         self.total_ticks += 1
         self.phase += 1
         if not episode.ended:
@@ -290,16 +333,21 @@ class SimulatedWorld:
             return WorldStep(episode.index, finished=finished)
         self.phase = 0
         self.checkins_published += 1
-        new_episode = episode.ended and (self.episodes == 0 or self.finished_episodes < self.episodes)
+        new_episode = episode.ended and (
+            self.episodes == 0 or self.finished_episodes < self.episodes
+        )
         if new_episode:
             self.state = int(self.start_state)
             self._episode = _Episode(index=episode.index + 1)
         elif not episode.ended:
             episode.checkins += 1
-        return WorldStep(episode.index, checkin_state=self.state, finished=finished, new_episode=new_episode)
+        return WorldStep(
+            episode.index, checkin_state=self.state, finished=finished, new_episode=new_episode
+        )
 
     def reanchor(self) -> int:
-        """Restart the check-in schedule now (an extra check-in for a rover that asks): the state.
+        """
+        Restart the check-in schedule now (an extra check-in for a rover that asks): the state.
 
         Right after a check-in (no tick since) the observation is that check-in's, and is
         not counted again.

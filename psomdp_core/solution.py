@@ -10,7 +10,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class KeptSequences:
-    """Q-values of the (state, sequence) pairs a solver kept, one row each.
+    """
+    Q-values of the (state, sequence) pairs a solver kept, one row each.
 
     ``codes`` are sequence codes (``psomdp_core.sequences``) of ``length`` actions.
     """
@@ -23,7 +24,8 @@ class KeptSequences:
 
 @dataclass(frozen=True)
 class LevelStatistics:
-    """Branch and bound at one prefix length τ (Algorithm 1, one pass of lines 4–17).
+    """
+    Branch and bound at one prefix length τ (Algorithm 1, one pass of lines 4–17).
 
     The last level of a search is always τ = κ and may follow a shorter one: there every
     completion of the previous level's survivors is scored at once, so ``candidates`` is
@@ -40,7 +42,8 @@ class LevelStatistics:
 
 @dataclass(frozen=True)
 class Solution:
-    """Values, plans and certificates of one solve.
+    """
+    Values, plans and certificates of one solve.
 
     ``values[s]`` is the computed value of state s and ``plans[s]`` the best sequence (or
     prefix) found there. ``error_bound`` certifies the numerical error: the exact value of
@@ -57,10 +60,10 @@ class Solution:
 
     @property
     def certified_upper(self) -> np.ndarray:
-        """values + error_bound: an upper bound on the exact solution of these equations."""
+        """Values + error_bound: an upper bound on the exact solution of these equations."""
         return self.values + self.error_bound
 
     @property
     def certified_lower(self) -> np.ndarray:
-        """values − error_bound: a lower bound on the exact solution of these equations."""
+        """Values − error_bound: a lower bound on the exact solution of these equations."""
         return self.values - self.error_bound

@@ -1,4 +1,5 @@
-"""Check-in bounds: upper bounds on the value of the rest of a period after any prefix length τ.
+"""
+Check-in bounds: upper bounds on the value of the rest of a period after any prefix length τ.
 
 Algorithm 1 only refreshes its upper bound at divisors τ of κ. Here a prefix of any
 length τ is bounded by an *announced extra check-in right after it* (Section III-A, Lemma 2): the
@@ -21,9 +22,13 @@ from .composition import backups_by_length
 from .model import PSOMDP
 
 
-def open_loop_backups(model: PSOMDP, max_length: int, terminal_values: np.ndarray) -> List[np.ndarray]:
+def open_loop_backups(
+    model: PSOMDP, max_length: int, terminal_values: np.ndarray
+) -> List[np.ndarray]:
     """``[OL_1(V), …, OL_max_length(V)]``, each (S,)."""
-    return [backups.max(axis=1) for backups in backups_by_length(model, max_length, terminal_values)]
+    return [
+        backups.max(axis=1) for backups in backups_by_length(model, max_length, terminal_values)
+    ]
 
 
 def tail_upper_bounds(
@@ -33,7 +38,8 @@ def tail_upper_bounds(
     lookahead: int,
     exact: Optional[List[np.ndarray]] = None,
 ) -> np.ndarray:
-    """(horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
+    """
+    (horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
 
     Row 0 is ``terminal_upper`` itself. Up to ``lookahead``, row m is ``OL_m(row 0)``: the
     exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
@@ -47,10 +53,10 @@ def tail_upper_bounds(
         exact = open_loop_backups(model, min(lookahead, horizon), terminal_upper)
     if len(exact) != min(lookahead, horizon):
         raise ValueError(
-            f"exact must hold min(lookahead, horizon) = {min(lookahead, horizon)} rows, "
-            f"got {len(exact)}"
+            f'exact must hold min(lookahead, horizon) = {min(lookahead, horizon)} rows, '
+            f'got {len(exact)}'
         )
-    bounds[1 : len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
+    bounds[1: len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
     passes = {}
     for remaining in range(lookahead + 1, horizon + 1):
         for start in range(remaining - lookahead, remaining):

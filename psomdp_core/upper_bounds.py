@@ -1,4 +1,5 @@
-"""Upper bounds from extra check-ins (Section III).
+"""
+Upper bounds from extra check-ins (Section III).
 
 Every function here solves a relaxation in which the agent learns its state more often
 than every κ steps; the values bound U* from above (Theorem 4, Eq. (17) [bounds:ub:qvalues:mod]).
@@ -20,17 +21,26 @@ from .solution import KeptSequences, Solution
 from .validation import validated_count, validated_tolerance
 
 
-def extra_checkin_upper_bound(model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
-    """Eq. (20) [bounds:ub:qvalues:BL:S]: check-ins every ``period`` = ℓ steps, ℓ a divisor
-    of κ (B = {ℓ}).
+def extra_checkin_upper_bound(
+    model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()
+) -> Solution:
+    """
+    Eq. (20) [bounds:ub:qvalues:BL:S].
+
+    Check-ins every ``period`` = ℓ steps, ℓ a divisor of κ (B = {ℓ}).
 
     The relaxation is the composite-action MDP with |A|^ℓ actions; its values are ≥ U*.
     ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself.
     """
-    period = validated_count("period", period)
+    period = validated_count('period', period)
     if model.kappa % period:
-        raise ValueError(f"period {period} does not divide kappa {model.kappa}: B = {{{period}}} is not composable")
-    return solve_sequence_family(solver, sequence_family(model, period), f"upper bound B={{{period}}}")
+        raise ValueError(
+            f'period {period} does not divide kappa '
+            f'{model.kappa}: B = {{{period}}} is not composable'
+        )
+    return solve_sequence_family(
+        solver, sequence_family(model, period), f'upper bound B={{{period}}}'
+    )
 
 
 def omniscient_upper_bound(model: PSOMDP, solver: NaiveSolver = NaiveSolver()) -> Solution:
@@ -39,16 +49,20 @@ def omniscient_upper_bound(model: PSOMDP, solver: NaiveSolver = NaiveSolver()) -
 
 
 def validated_checkin_times(kappa: int, checkin_times: Iterable[int]) -> Tuple[int, ...]:
-    """B sorted, after checking that ∅ ≠ B ⊆ {1, …, κ−1} and that B is composable.
+    """
+    B sorted, after checking that ∅ ≠ B ⊆ {1, …, κ−1} and that B is composable.
 
     Composable: for every ℓ ∈ B, κ − ℓ is a sum of elements of B (repetition allowed), so
     that extra check-ins can be chained into a stride of κ (Section III-C).
     """
     times = tuple(sorted({int(time) for time in checkin_times}))
     if not times:
-        raise ValueError("the set B of extra check-in times must not be empty")
+        raise ValueError('the set B of extra check-in times must not be empty')
     if times[0] < 1 or times[-1] >= kappa:
-        raise ValueError(f"extra check-in times must lie in 1..{kappa - 1} for kappa {kappa}, got B = {set(times)}")
+        raise ValueError(
+            f'extra check-in times must lie in 1..{kappa - 1} for '
+            f'kappa {kappa}, got B = {set(times)}'
+        )
     reachable = np.zeros(kappa + 1, dtype=bool)
     reachable[0] = True
     for total in range(1, kappa + 1):
@@ -56,15 +70,20 @@ def validated_checkin_times(kappa: int, checkin_times: Iterable[int]) -> Tuple[i
     bad = [time for time in times if not reachable[kappa - time]]
     if bad:
         raise ValueError(
-            f"B = {set(times)} is not composable for kappa {kappa}: {kappa} - {bad[0]} is no sum of elements of B"
+            f'B = {set(times)} is not composable for kappa {kappa}: '
+            f'{kappa} - {bad[0]} is no sum of elements of B'
         )
     return times
 
 
 def general_upper_bound(
-    model: PSOMDP, checkin_times: Iterable[int], tolerance: float = 1e-9, max_iterations: int = 100000
+    model: PSOMDP,
+    checkin_times: Iterable[int],
+    tolerance: float = 1e-9,
+    max_iterations: int = 100000,
 ) -> Solution:
-    """Eq. (17) [bounds:ub:qvalues:mod] for any composable set B of extra check-in times.
+    """
+    Eq. (17) [bounds:ub:qvalues:mod] for any composable set B of extra check-in times.
 
     ``Ū_m`` is the value with m steps left until the regular check-in (``Ū_κ`` at a regular
     check-in). An adversary picks, per action sequence, the extra check-in ``ℓ ∈ B`` that
@@ -83,15 +102,20 @@ def general_upper_bound(
     contraction = model.discount ** times[0]
     for iteration in range(1, max_iterations + 1):
         updated = {
-            remaining: _adversarial_backup(model, choices, bounds)[0] for remaining, choices in options.items()
+            remaining: _adversarial_backup(model, choices, bounds)[0]
+            for remaining, choices in options.items()
         }
-        lowered = {remaining: np.minimum(bounds[remaining], updated[remaining]) for remaining in options}
-        change = max(float(np.max(bounds[remaining] - lowered[remaining])) for remaining in options)
+        lowered = {
+            remaining: np.minimum(bounds[remaining], updated[remaining]) for remaining in options
+        }
+        change = max(
+            float(np.max(bounds[remaining] - lowered[remaining])) for remaining in options
+        )
         bounds = lowered
         if contraction / (1.0 - contraction) * change <= tolerance:
             break
     else:
-        raise RuntimeError(f"general upper bound did not converge in {max_iterations} iterations")
+        raise RuntimeError(f'general upper bound did not converge in {max_iterations} iterations')
     values, codes, length = _adversarial_backup(model, options[kappa], bounds)
     states = np.arange(model.num_states)
     return Solution(
@@ -99,16 +123,23 @@ def general_upper_bound(
         plans=decode_sequences(codes, length, model.num_actions),
         kept=KeptSequences(states, codes, values, length),
         iterations=iteration,
-        error_bound=contraction / (1.0 - contraction) * change + ROUNDING * float(np.max(np.abs(bounds[kappa]))),
-        solver=f"upper bound B={set(times)}",
+        error_bound=contraction / (1.0 - contraction) * change
+        + ROUNDING * float(np.max(np.abs(bounds[kappa]))),
+        solver=f'upper bound B={set(times)}',
     )
 
 
 def _checkin_options(kappa: int, times: Tuple[int, ...]) -> dict:
-    """For each live ``remaining`` (steps to the regular check-in), the pairs (ℓ, next remaining)."""
+    """
+    For each live ``remaining`` (steps to the regular check-in), the pairs.
+
+    ℓ, next remaining.
+    """
     options = {}
     for remaining in range(1, kappa + 1):
-        candidates = [time for time in times if time <= remaining] if remaining < kappa else list(times)
+        candidates = (
+            [time for time in times if time <= remaining] if remaining < kappa else list(times)
+        )
         pairs = [(time, kappa if time == remaining else remaining - time) for time in candidates]
         options[remaining] = pairs
     alive = {kappa}
@@ -126,13 +157,19 @@ def _checkin_options(kappa: int, times: Tuple[int, ...]) -> dict:
     }
 
 
-def _adversarial_backup(model: PSOMDP, choices: list, bounds: dict) -> Tuple[np.ndarray, np.ndarray, int]:
-    """``max_a min_ℓ (R^ℓ + γ^ℓ T^ℓ Ū_next)`` over sequences as long as the longest ℓ, with its argmax."""
+def _adversarial_backup(
+    model: PSOMDP, choices: list, bounds: dict
+) -> Tuple[np.ndarray, np.ndarray, int]:
+    """
+    ``max_a min_ℓ (R^ℓ + γ^ℓ T^ℓ Ū_next)`` over sequences as long as the longest ℓ, with its argmax.
+    """
     length = max(time for time, _ in choices)
     worst = None
     for time, target in choices:
         backups = np.repeat(
-            backup_all_sequences(model, time, bounds[target]), model.num_actions ** (length - time), axis=1
+            backup_all_sequences(model, time, bounds[target]),
+            model.num_actions ** (length - time),
+            axis=1,
         )
         worst = backups if worst is None else np.minimum(worst, backups)
     codes = np.argmax(worst, axis=1)
@@ -140,14 +177,18 @@ def _adversarial_backup(model: PSOMDP, choices: list, bounds: dict) -> Tuple[np.
 
 
 def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) -> np.ndarray:
-    """Eq. (6) [ub:checkin:unannounced]: ``U_{U,[τ]}(s)``, the value of learning the state s
-    at offset τ."""
+    """
+    Eq. (6) [ub:checkin:unannounced].
+
+    ``U_{U,[τ]}(s)``, the value of learning the state s at offset τ.
+    """
     _validated_offset(model, tau)
     return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
 
 
 def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:
-    """Value at a regular check-in of an unannounced bonus check-in τ steps later (Lemma 1).
+    """
+    Value at a regular check-in of an unannounced bonus check-in τ steps later (Lemma 1).
 
     The agent plays its optimal plan ``π̂(s)`` for τ steps, is surprised by the bonus
     check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')`` ≥ U*(s).
@@ -158,8 +199,10 @@ def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.
 
 
 def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:
-    """Eq. (12) [upperbound:announced:U]: value of an extra check-in announced τ steps ahead
-    (Lemmas 2–3).
+    """
+    Eq. (12) [upperbound:announced:U].
+
+    Value of an extra check-in announced τ steps ahead (Lemmas 2–3).
 
     The agent chooses its first τ actions knowing the check-in will come:
     ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
@@ -169,5 +212,7 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
 
 
 def _validated_offset(model: PSOMDP, tau: int) -> None:
-    if validated_count("tau", tau) >= model.kappa:
-        raise ValueError(f"tau must be an integer in 1..{model.kappa - 1} for kappa {model.kappa}, got {tau}")
+    if validated_count('tau', tau) >= model.kappa:
+        raise ValueError(
+            f'tau must be an integer in 1..{model.kappa - 1} for kappa {model.kappa}, got {tau}'
+        )

@@ -1,4 +1,5 @@
-"""psomdp_demo: one closed-loop episode, rover_planner and satellite_checkin as separate processes.
+"""
+psomdp_demo: one closed-loop episode, rover_planner and satellite_checkin as separate processes.
 
 Starts both nodes, watches satellite/episode_summary and rover/values, stops both with
 SIGINT once the episode is over (goal reached or tick limit) and prints one line:
@@ -15,24 +16,23 @@ import argparse
 import contextlib
 import ctypes
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 from typing import List, Optional
 
+from psomdp_ros import topics
+from psomdp_ros.node_support import remove_stale_shared_memory
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, UInt32
 
-from psomdp_ros import topics
-from psomdp_ros.node_support import remove_stale_shared_memory
-
-NODES = ("rover_planner", "satellite_checkin")
+NODES = ('rover_planner', 'satellite_checkin')
 STOP_SECONDS = 15.0
 LOG_TAIL_LINES = 40
 STACK_DUMP_SECONDS = 0.5  # for a stuck node to write its stacks before it is killed
@@ -43,7 +43,7 @@ class DemoObserver(Node):
     """Collects the first episode summary, the rover's values and its dilatory count."""
 
     def __init__(self, **kwargs):
-        super().__init__("psomdp_demo", **kwargs)
+        super().__init__('psomdp_demo', **kwargs)
         self.summary: Optional[dict] = None
         self.values: Optional[List[float]] = None
         self.dilatory_ticks: Optional[int] = None
@@ -67,24 +67,39 @@ class DemoObserver(Node):
 
     def summary_line(self) -> str:
         summary = self.summary
-        predicted = self.values[int(summary["start_state"])]
+        predicted = self.values[int(summary['start_state'])]
         return (
-            f"ticks={int(summary['ticks'])} check-ins={int(summary['checkins'])} "
-            f"goal_reached={'yes' if summary['goal_reached'] else 'no'} "
-            f"discounted_return={summary['discounted_return']:.3f} predicted_U*(start)={predicted:.3f} "
-            f"dilatory_ticks={self.dilatory_ticks}"
+            f'ticks={int(summary["ticks"])} check-ins={int(summary["checkins"])} '
+            f'goal_reached={"yes" if summary["goal_reached"] else "no"} '
+            f'discounted_return={summary["discounted_return"]:.3f} '
+            f'predicted_U*(start)={predicted:.3f} '
+            f'dilatory_ticks={self.dilatory_ticks}'
         )
 
 
 def _arguments(argv):
-    parser = argparse.ArgumentParser(prog="psomdp_demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--map", default="", help="map YAML file (default: the package's rover_6x11.yaml)")
-    parser.add_argument("--kappa", type=int, help="check-in period (default: the map's)")
-    parser.add_argument("--tick-period", type=float, default=0.05, help="seconds per tick (default 0.05)")
-    parser.add_argument("--max-ticks", type=int, default=1000, help="tick limit of the episode (default 1000)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated dynamics (default 0)")
-    parser.add_argument("--policy-file", default="", help="policy cache (default: a temporary file)")
-    parser.add_argument("--timeout", type=float, default=120.0, help="wall seconds before giving up (default 120)")
+    parser = argparse.ArgumentParser(
+        prog='psomdp_demo', description=__doc__.strip().splitlines()[0]
+    )
+    parser.add_argument(
+        '--map', default='', help="map YAML file (default: the package's rover_6x11.yaml)"
+    )
+    parser.add_argument('--kappa', type=int, help="check-in period (default: the map's)")
+    parser.add_argument(
+        '--tick-period', type=float, default=0.05, help='seconds per tick (default 0.05)'
+    )
+    parser.add_argument(
+        '--max-ticks', type=int, default=1000, help='tick limit of the episode (default 1000)'
+    )
+    parser.add_argument(
+        '--seed', type=int, default=0, help='seed of the simulated dynamics (default 0)'
+    )
+    parser.add_argument(
+        '--policy-file', default='', help='policy cache (default: a temporary file)'
+    )
+    parser.add_argument(
+        '--timeout', type=float, default=120.0, help='wall seconds before giving up (default 120)'
+    )
     return parser.parse_args(argv)
 
 
@@ -98,16 +113,16 @@ def _terminated(signum, _frame) -> None:
 
 
 def _node_command(node: str, parameters: dict) -> List[str]:
-    command = [sys.executable, "-m", f"psomdp_ros.{node}", "--ros-args"]
+    command = [sys.executable, '-m', f'psomdp_ros.{node}', '--ros-args']
     for name, value in parameters.items():
-        command += ["-p", f"{name}:={value}"]
+        command += ['-p', f'{name}:={value}']
     return command
 
 
 def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
-    """SIGINT each process still running and wait for it, one at a time (rover first, so
-    no two DDS participants are torn down at once); after ``timeout`` s a stuck one dumps
-    its stacks and is killed. Their exit codes by name."""
+    """
+    SIGINT each process still running and wait for it, one at a time (rover first, so no two DDS participants are torn down at once); after ``timeout`` s a stuck one dumps its stacks and is killed. Their exit codes by name.
+    """
     codes = {}
     for name, process in processes.items():
         if process.poll() is None:
@@ -123,26 +138,26 @@ def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
 
 
 def _report_failure(message: str, logs: Path) -> None:
-    print(f"psomdp_demo: {message}", file=sys.stderr)
+    print(f'psomdp_demo: {message}', file=sys.stderr)
     for node in NODES:
-        lines = (logs / f"{node}.log").read_text(errors="replace").splitlines()
-        print(f"--- last lines of {node} ---", *lines[-LOG_TAIL_LINES:], sep="\n", file=sys.stderr)
+        lines = (logs / f'{node}.log').read_text(errors='replace').splitlines()
+        print(f'--- last lines of {node} ---', *lines[-LOG_TAIL_LINES:], sep='\n', file=sys.stderr)
 
 
 def run_demo(arguments, domain_id: int, workdir: Path) -> int:
-    shared = {"map_file": arguments.map} if arguments.map else {}
+    shared = {'map_file': arguments.map} if arguments.map else {}
     if arguments.kappa is not None:
-        shared["kappa"] = arguments.kappa
+        shared['kappa'] = arguments.kappa
     parameters = {
-        "rover_planner": {
+        'rover_planner': {
             **shared,
-            "tick_period": arguments.tick_period,
-            "policy_file": arguments.policy_file or workdir / "policy.npz",
+            'tick_period': arguments.tick_period,
+            'policy_file': arguments.policy_file or workdir / 'policy.npz',
         },
-        "satellite_checkin": {**shared, "seed": arguments.seed, "max_ticks": arguments.max_ticks},
+        'satellite_checkin': {**shared, 'seed': arguments.seed, 'max_ticks': arguments.max_ticks},
     }
-    environment = {**os.environ, "ROS_DOMAIN_ID": str(domain_id)}
-    preexec = _die_with_parent if sys.platform.startswith("linux") else None
+    environment = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id)}
+    preexec = _die_with_parent if sys.platform.startswith('linux') else None
     processes = {}
     context = Context()
     observer = executor = None
@@ -150,10 +165,13 @@ def run_demo(arguments, domain_id: int, workdir: Path) -> int:
         # The nodes start before rclpy.init, so no DDS thread exists yet when they fork; the
         # summaries and values are transient-local, so the observer still receives them.
         for node in NODES:
-            with (workdir / f"{node}.log").open("w") as log:
+            with (workdir / f'{node}.log').open('w') as log:
                 processes[node] = subprocess.Popen(
                     _node_command(node, parameters[node]),
-                    env=environment, stdout=log, stderr=subprocess.STDOUT, preexec_fn=preexec,
+                    env=environment,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    preexec_fn=preexec,
                 )
         rclpy.init(context=context, domain_id=domain_id)
         observer = DemoObserver(context=context)
@@ -171,10 +189,12 @@ def run_demo(arguments, domain_id: int, workdir: Path) -> int:
         rclpy.try_shutdown(context=context)
         codes = stop_processes(processes)
     if not observer.done:
-        _report_failure("the episode did not finish (a node failed or the timeout passed)", workdir)
+        _report_failure(
+            'the episode did not finish (a node failed or the timeout passed)', workdir
+        )
         return 1
     if any(codes.values()):
-        _report_failure(f"a node did not exit cleanly: exit codes {codes}", workdir)
+        _report_failure(f'a node did not exit cleanly: exit codes {codes}', workdir)
         return 1
     print(observer.summary_line(), flush=True)
     return 0
@@ -182,22 +202,22 @@ def run_demo(arguments, domain_id: int, workdir: Path) -> int:
 
 def main(argv=None) -> int:
     arguments = _arguments(argv)
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     signal.signal(signal.SIGTERM, _terminated)
     remove_stale_shared_memory()
     with contextlib.ExitStack() as stack:
-        if os.environ.get("ROS_DOMAIN_ID"):
-            domain_id = int(os.environ["ROS_DOMAIN_ID"])
+        if os.environ.get('ROS_DOMAIN_ID'):
+            domain_id = int(os.environ['ROS_DOMAIN_ID'])
         else:
             import domain_coordinator
 
             domain_id = stack.enter_context(domain_coordinator.domain_id())
-        workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="psomdp_demo_")))
+        workdir = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix='psomdp_demo_')))
         try:
             return run_demo(arguments, domain_id, workdir)
         except KeyboardInterrupt:
             return 130
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

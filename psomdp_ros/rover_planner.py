@@ -1,4 +1,5 @@
-"""rover_planner: commits to π(cell) at each satellite check-in and issues one command per tick.
+"""
+rover_planner: commits to π(cell) at each satellite check-in and issues one command per tick.
 
 The planning itself is psomdp_core's: the policy comes from the cache or a branch-and-bound
 solve (psomdp_core.policy_cache), the check-in protocol, plan execution and belief from
@@ -12,26 +13,33 @@ satellite for a check-in in the new world. This node converts messages, grids an
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
+import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray, UInt32
-
 from psomdp_core.checkin_protocol import MISMATCH
 from psomdp_core.executive import Reception, RoverExecutive
 from psomdp_core.gridworld import GridWorld
 from psomdp_core.plan_path import most_likely_path
-from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
+from psomdp_core.policy_cache import CACHE, load_or_solve, SOLVED
 from psomdp_core.policy_io import PolicyMismatchError
 from psomdp_core.progress import per_round
 from psomdp_core.replanning import BackgroundSolver
 from psomdp_core.sequences import format_sequence
 from psomdp_ros import topics
-from psomdp_ros.node_support import LiveMapInput, StartupError, declare, declare_frame_id
-from psomdp_ros.node_support import declare_map, declare_peer_timeout, new_session, run
+from psomdp_ros.node_support import (
+    declare,
+    declare_frame_id,
+    declare_map,
+    declare_peer_timeout,
+    LiveMapInput,
+    new_session,
+    run,
+    StartupError,
+)
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray, UInt32
 
 NODE_NAME = 'rover_planner'
 LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
@@ -53,7 +61,10 @@ class RoverPlanner(Node):
         self.grid = declare_map(self)
         self.frame_id = declare_frame_id(self)
         tick_period = declare(
-            self, 'tick_period', 0.5, 'Seconds per tick: one action is published per tick',
+            self,
+            'tick_period',
+            0.5,
+            'Seconds per tick: one action is published per tick',
             float_range=(1e-4, 3600.0),
         )
         peer_timeout = declare_peer_timeout(self, 'satellite')
@@ -72,9 +83,14 @@ class RoverPlanner(Node):
         self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
         topics.steady_timer(self, PROGRESS_SECONDS, self._log_progress)
         self._dilatory_pub.publish(UInt32(data=0))
-        satellite_events = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
+        satellite_events = SubscriptionEventCallbacks(
+            liveliness=self.satellite_watch.on_liveliness
+        )
         topics.subscription(
-            self, topics.CHECKIN, self._on_checkin, topics.watched(topics.CHECKIN, peer_timeout),
+            self,
+            topics.CHECKIN,
+            self._on_checkin,
+            topics.watched(topics.CHECKIN, peer_timeout),
             event_callbacks=satellite_events,
         )
         self.tick_period = tick_period
@@ -88,11 +104,15 @@ class RoverPlanner(Node):
 
     def _declare_policy_file(self) -> tuple:
         policy_file = declare(
-            self, 'policy_file', '',
+            self,
+            'policy_file',
+            '',
             'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
         )
         resolve_on_mismatch = declare(
-            self, 'resolve_on_mismatch', True,
+            self,
+            'resolve_on_mismatch',
+            True,
             'A policy_file solved for another map, kappa or discount, or not a valid policy: '
             're-solve and overwrite it (true) or refuse to start (false)',
         )
@@ -191,8 +211,12 @@ class RoverPlanner(Node):
             )
 
     def _switch_if_solved(self) -> bool:
-        """Take a finished background solve: its world, policy and a new executive, then ask
-        the satellite for a check-in in that world. Whether the rover switched."""
+        """
+        Take a finished background solve.
+
+        Its world, policy and a new executive, then ask the satellite for a check-in in
+        that world. Whether the rover switched.
+        """
         try:
             solved = self.solver.take()
         except (ValueError, OSError, MemoryError, RuntimeError) as error:
@@ -273,7 +297,8 @@ class RoverPlanner(Node):
 
     @property
     def ready(self) -> bool:
-        """Whether the rover acts: it has a check-in of its own and its commands have a subscriber.
+        """
+        Whether the rover acts: it has a check-in of its own and its commands have a subscriber.
 
         Commands are volatile, so the first one waits until the satellite's subscription has
         matched; from then on one command is issued per tick, heard or not.

@@ -1,4 +1,5 @@
-"""satellite_checkin: the simulated world, and the satellite that checks the rover in every κ ticks.
+"""
+satellite_checkin: the simulated world, and the satellite that checks the rover in every κ ticks.
 
 Each command applied from rover/action is one tick of the world
 (psomdp_core.simulation.SimulatedWorld); the check-in protocol — which rover is served,
@@ -14,26 +15,33 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
-from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.node import Node
-from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
-
+import numpy as np
 from psomdp_core.checkin_protocol import (
-    NO_ROVER,
     CheckinReport,
     CheckinRequest,
     CommandOutcome,
     ModelIdentity,
+    NO_ROVER,
     SatelliteLink,
 )
 from psomdp_core.gridworld import GridWorld
 from psomdp_core.live_world import switched_world
 from psomdp_core.simulation import SimulatedWorld
 from psomdp_ros import topics
-from psomdp_ros.node_support import LiveMapInput, StartupError, declare, declare_frame_id
-from psomdp_ros.node_support import declare_map, declare_peer_timeout, new_session, run
+from psomdp_ros.node_support import (
+    declare,
+    declare_frame_id,
+    declare_map,
+    declare_peer_timeout,
+    LiveMapInput,
+    new_session,
+    run,
+    StartupError,
+)
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
@@ -68,7 +76,10 @@ class SatelliteCheckin(Node):
             matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
         )
         topics.subscription(
-            self, topics.ACTION, self._on_command, topics.watched(topics.ACTION, peer_timeout),
+            self,
+            topics.ACTION,
+            self._on_command,
+            topics.watched(topics.ACTION, peer_timeout),
             event_callbacks=rover_events,
         )
         topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request)
@@ -86,7 +97,7 @@ class SatelliteCheckin(Node):
         return self.link.world
 
     def _declare_world(self) -> SimulatedWorld:
-        index = dict(integer_range=(-1, MAX_INDEX))
+        index = {'integer_range': (-1, MAX_INDEX)}
         start_row = declare(
             self, 'start_row', -1, "Row of the true start cell; -1: the map's start S", **index
         )
@@ -100,15 +111,21 @@ class SatelliteCheckin(Node):
             self, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT)
         )
         episodes = declare(
-            self, 'episodes', 1,
+            self,
+            'episodes',
+            1,
             'Episodes to run; each after the first starts at a check-in back at the start '
             'cell. 0: no limit',
             integer_range=(0, MAX_COUNT),
         )
         self.get_logger().info(f'seed {seed}')
         return SimulatedWorld(
-            self.grid.model, self._start_state(start_row, start_col), self.grid.goal_states,
-            np.random.default_rng(seed), max_ticks=max_ticks, episodes=episodes,
+            self.grid.model,
+            self._start_state(start_row, start_col),
+            self.grid.goal_states,
+            np.random.default_rng(seed),
+            max_ticks=max_ticks,
+            episodes=episodes,
         )
 
     def _start_state(self, row: int, col: int) -> int:
@@ -131,8 +148,10 @@ class SatelliteCheckin(Node):
             request = topics.request_of(message)
         except ValueError as error:
             self.malformed_messages += 1
-            self.get_logger().warning(f'ignoring a malformed check-in request: {error}',
-                                      throttle_duration_sec=LOG_SECONDS)
+            self.get_logger().warning(
+                f'ignoring a malformed check-in request: {error}',
+                throttle_duration_sec=LOG_SECONDS,
+            )
             return
         previous = self.link.rover
         self._switch_to(request)
@@ -161,7 +180,7 @@ class SatelliteCheckin(Node):
         world, kept = switched_world(self.world, self.grid, target)
         if not kept:
             self.get_logger().warning(
-                f'the rover\'s cell {self._cell(self.world.state)} is no free cell of the new '
+                f"the rover's cell {self._cell(self.world.state)} is no free cell of the new "
                 'world: it starts again at the start cell'
             )
         self.grid = target
@@ -242,9 +261,11 @@ class SatelliteCheckin(Node):
         link = self.link
         if self._refusals_logged:
             level = DiagnosticStatus.ERROR
-            summary = '; '.join(sorted(
-                f'rover session {rover}: {problem}' for rover, problem in self._refusals_logged
-            ))
+            summary = '; '.join(
+                sorted(
+                    f'rover session {rover}: {problem}' for rover, problem in self._refusals_logged
+                )
+            )
         elif link.rover == NO_ROVER:
             level, summary = DiagnosticStatus.WARN, 'no rover has asked for a check-in'
         elif not self.rover_watch.alive:

@@ -1,4 +1,5 @@
-"""Topic names, QoS profiles and message conversions shared by the psomdp_ros nodes.
+"""
+Topic names, QoS profiles and message conversions shared by the psomdp_ros nodes.
 
 Names are relative, so both nodes follow a namespace remap (``--ros-args -r __ns:=/rover1``),
 except ``/diagnostics``, the ROS convention. Commands, check-in requests and check-ins are
@@ -18,10 +19,13 @@ from __future__ import annotations
 import math
 from typing import Callable, Dict, Sequence
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
+import numpy as np
+from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
+from psomdp_core.gridworld import GridWorld
+from psomdp_core.simulation import EpisodeResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -42,33 +46,32 @@ from std_msgs.msg import (
     UInt32,
 )
 
-from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
-from psomdp_core.gridworld import GridWorld
-from psomdp_core.simulation import EpisodeResult
-
-ACTION = "rover/action"
-CHECKIN_REQUEST = "rover/checkin_request"
-PLAN = "rover/plan"
-BELIEF = "rover/belief"
-BELIEF_PROBABILITIES = "rover/belief_probabilities"
-VALUE_MAP = "rover/value_map"
-VALUES = "rover/values"
-DILATORY_TICKS = "rover/dilatory_ticks"
-CHECKIN = "satellite/checkin"
-CHECKIN_POSE = "satellite/checkin_pose"
-DIAGNOSTICS = "/diagnostics"
-DISCOUNTED_RETURN = "satellite/discounted_return"
-GOAL_REACHED = "satellite/goal_reached"
-EPISODE_SUMMARY = "satellite/episode_summary"
-PATH = "rover/path"
-GOAL_POSE = "goal_pose"  # what RViz's "2D Goal Pose" tool publishes
-MAP = "map"  # a live map's topic is a parameter (map_topic); map_server publishes on map
+ACTION = 'rover/action'
+CHECKIN_REQUEST = 'rover/checkin_request'
+PLAN = 'rover/plan'
+BELIEF = 'rover/belief'
+BELIEF_PROBABILITIES = 'rover/belief_probabilities'
+VALUE_MAP = 'rover/value_map'
+VALUES = 'rover/values'
+DILATORY_TICKS = 'rover/dilatory_ticks'
+CHECKIN = 'satellite/checkin'
+CHECKIN_POSE = 'satellite/checkin_pose'
+DIAGNOSTICS = '/diagnostics'
+DISCOUNTED_RETURN = 'satellite/discounted_return'
+GOAL_REACHED = 'satellite/goal_reached'
+EPISODE_SUMMARY = 'satellite/episode_summary'
+PATH = 'rover/path'
+GOAL_POSE = 'goal_pose'  # what RViz's "2D Goal Pose" tool publishes
+MAP = 'map'  # a live map's topic is a parameter (map_topic); map_server publishes on map
 
 
 def reliable_qos(depth: int, durability: DurabilityPolicy) -> QoSProfile:
     """Reliable, keep last ``depth``, with the given durability."""
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE, durability=durability
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=durability,
     )
 
 
@@ -79,7 +82,9 @@ HEARTBEAT_SECONDS = OFFERED_LEASE_SECONDS / 5
 def alive_qos(qos: QoSProfile, lease_seconds: float) -> QoSProfile:
     """``qos`` with liveliness asserted by the publisher (MANUAL_BY_TOPIC) and this lease."""
     return QoSProfile(
-        history=qos.history, depth=qos.depth, reliability=qos.reliability,
+        history=qos.history,
+        depth=qos.depth,
+        reliability=qos.reliability,
         durability=qos.durability,
         liveliness=QoSLivelinessPolicy.MANUAL_BY_TOPIC,
         liveliness_lease_duration=Duration(seconds=lease_seconds),
@@ -117,34 +122,46 @@ SPECS = {
 
 
 def publisher(node: Node, topic: str, **kwargs):
-    """A publisher with the topic's type and QoS."""
+    """Return a publisher with the topic's type and QoS."""
     message_type, qos = SPECS[topic]
     return node.create_publisher(message_type, topic, qos, **kwargs)
 
 
 def subscription(node: Node, topic: str, callback: Callable, qos: QoSProfile = None, **kwargs):
-    """A subscription with the topic's type and QoS (or ``qos``, which must be compatible)."""
+    """
+    Return a subscription with the topic's type and QoS.
+
+    Or ``qos``, which must be compatible.
+    """
     message_type, default_qos = SPECS[topic]
     return node.create_subscription(message_type, topic, callback, qos or default_qos, **kwargs)
 
 
 def map_subscription(node: Node, name: str, callback: Callable):
-    """A subscription to a live OccupancyGrid on topic ``name`` (reliable, transient local)."""
+    """
+    Return a subscription to a live OccupancyGrid on topic ``name``.
+
+    Reliable, transient local.
+    """
     message_type, qos = SPECS[MAP]
     return node.create_subscription(message_type, name, callback, qos)
 
 
 def watched(topic: str, timeout_seconds: float) -> QoSProfile:
-    """The topic's QoS for a subscriber told of a silent publisher after ``timeout_seconds``."""
+    """
+    Return the topic's QoS for a subscriber told of a silent publisher after ``timeout_seconds``.
+    """
     if not timeout_seconds >= OFFERED_LEASE_SECONDS:
         raise ValueError(
-            f"a liveliness timeout must be at least {OFFERED_LEASE_SECONDS} s, got {timeout_seconds}"
+            'a liveliness timeout must be at least '
+            f'{OFFERED_LEASE_SECONDS} s, got {timeout_seconds}'
         )
     return alive_qos(SPECS[topic][1], timeout_seconds)
 
 
 class Heartbeat:
-    """Asserts the liveliness of ``publishers`` every HEARTBEAT_SECONDS of steady (wall) time.
+    """
+    Asserts the liveliness of ``publishers`` every HEARTBEAT_SECONDS of steady (wall) time.
 
     Liveliness leases are wall-clock in DDS, also under simulated time; a node whose
     executor stops (a crash, a stall) stops asserting, and its watchers hear of it.
@@ -161,7 +178,8 @@ class Heartbeat:
 
 
 class PeerWatch:
-    """The liveliness of the ``peer`` publishing ``topic``, from a watched subscription's events.
+    """
+    The liveliness of the ``peer`` publishing ``topic``, from a watched subscription's events.
 
     ``alive`` says whether a publisher is alive, ``gone_silent`` counts those whose lease ran
     out; each change is logged and ``on_change`` called.
@@ -181,23 +199,30 @@ class PeerWatch:
         if info.not_alive_count_change > 0:
             self.gone_silent += info.not_alive_count_change
             self._logger.warning(
-                f"a {self._peer} went silent on {self._topic} (no liveliness within "
-                f"peer_timeout); {info.alive_count} still alive"
+                f'a {self._peer} went silent on {self._topic} (no liveliness within '
+                f'peer_timeout); {info.alive_count} still alive'
             )
         elif info.alive_count_change > 0:
-            self._logger.info(f"a {self._peer} is alive on {self._topic}")
+            self._logger.info(f'a {self._peer} is alive on {self._topic}')
         self._on_change()
 
 
 def steady_timer(node: Node, seconds: float, callback: Callable):
-    """A timer on the steady clock (wall time, also under use_sim_time)."""
+    """Return a timer on the steady clock (wall time, also under use_sim_time)."""
     return node.create_timer(seconds, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-PLAN_LABEL = "step"
-STATE_LABEL = "state"
-SUMMARY_FIELDS = ("episode", "start_state", "ticks", "checkins", "goal_reached", "discounted_return")
-SUMMARY_LABEL = ",".join(SUMMARY_FIELDS)
+PLAN_LABEL = 'step'
+STATE_LABEL = 'state'
+SUMMARY_FIELDS = (
+    'episode',
+    'start_state',
+    'ticks',
+    'checkins',
+    'goal_reached',
+    'discounted_return',
+)
+SUMMARY_LABEL = ','.join(SUMMARY_FIELDS)
 
 
 def _layout_dimension(label: str, size: int) -> MultiArrayDimension:
@@ -205,7 +230,7 @@ def _layout_dimension(label: str, size: int) -> MultiArrayDimension:
 
 
 def plan_message(plan: Sequence[int]) -> Int32MultiArray:
-    """A κ-step plan: one dimension labelled ``step``, action indices as data."""
+    """Return a κ-step plan: one dimension labelled ``step``, action indices as data."""
     message = Int32MultiArray(data=[int(action) for action in plan])
     message.layout.dim.append(_layout_dimension(PLAN_LABEL, len(message.data)))
     return message
@@ -219,50 +244,68 @@ def state_vector_message(values: np.ndarray) -> Float64MultiArray:
 
 
 def summary_message(episode: int, start_state: int, result: EpisodeResult) -> Float64MultiArray:
-    """An episode's outcome as the fields of SUMMARY_FIELDS, in that order."""
-    data = [episode, start_state, result.ticks, result.checkins, float(result.reached), result.discounted_return]
+    """Return an episode's outcome as the fields of SUMMARY_FIELDS, in that order."""
+    data = [
+        episode,
+        start_state,
+        result.ticks,
+        result.checkins,
+        float(result.reached),
+        result.discounted_return,
+    ]
     message = Float64MultiArray(data=[float(value) for value in data])
     message.layout.dim.append(_layout_dimension(SUMMARY_LABEL, len(data)))
     return message
 
 
 def summary_fields(message: Float64MultiArray) -> Dict[str, float]:
-    """The fields of an episode summary by name."""
+    """Return the fields of an episode summary by name."""
     return dict(zip(SUMMARY_FIELDS, message.data))
 
 
-COMMAND_FIELDS = ("rover", "sequence", "action")
-IDENTITY_FIELDS = ("kappa", "discount", "fingerprint")
-REQUEST_FIELDS = ("rover", "next_sequence", *IDENTITY_FIELDS)
+COMMAND_FIELDS = ('rover', 'sequence', 'action')
+IDENTITY_FIELDS = ('kappa', 'discount', 'fingerprint')
+REQUEST_FIELDS = ('rover', 'next_sequence', *IDENTITY_FIELDS)
 CHECKIN_FIELDS = (
-    "satellite", "checkin", "rover", "follows", "lost_commands", "row", "col", *IDENTITY_FIELDS
+    'satellite',
+    'checkin',
+    'rover',
+    'follows',
+    'lost_commands',
+    'row',
+    'col',
+    *IDENTITY_FIELDS,
 )
 
 
 def _record_message(message_type, fields: Sequence[str], values: Sequence):
     message = message_type(data=list(values))
-    message.layout.dim.append(_layout_dimension(",".join(fields), len(fields)))
+    message.layout.dim.append(_layout_dimension(','.join(fields), len(fields)))
     return message
 
 
 def _record_fields(message, fields: Sequence[str]) -> Dict[str, float]:
-    """A protocol message's fields by name; ValueError unless its layout lists exactly ``fields``."""
-    label = ",".join(fields)
+    """
+    Return a protocol message's fields by name.
+
+    ValueError unless its layout lists exactly ``fields``.
+    """
+    label = ','.join(fields)
     labels = [dim.label for dim in message.layout.dim]
     if labels != [label] or len(message.data) != len(fields):
         raise ValueError(
-            f"expected {len(fields)} values labelled {label!r}, "
-            f"got {len(message.data)} labelled {labels}"
+            f'expected {len(fields)} values labelled {label!r}, '
+            f'got {len(message.data)} labelled {labels}'
         )
     values = dict(zip(fields, message.data))
     if not all(np.isfinite(value) for value in values.values()):
-        raise ValueError("non-finite field")
+        raise ValueError('non-finite field')
     return values
 
 
 def _integer(value: float, name: str) -> int:
     if value != int(value):
-        raise ValueError(f"{name} must be an integer, got {value}")
+        raise ValueError(f'{name} must be an integer, got {value}')
     return int(value)
 
 
@@ -272,7 +315,7 @@ def command_message(command: Command) -> Int64MultiArray:
 
 
 def command_of(message: Int64MultiArray) -> Command:
-    """The command a message carries; ValueError for a malformed one."""
+    """Return the command a message carries; ValueError for a malformed one."""
     fields = _record_fields(message, COMMAND_FIELDS)
     return Command(**{name: int(value) for name, value in fields.items()})
 
@@ -283,60 +326,88 @@ def _identity_values(identity: ModelIdentity) -> list:
 
 def _identity_of(fields: dict) -> ModelIdentity:
     return ModelIdentity(
-        kappa=_integer(fields["kappa"], "kappa"), discount=fields["discount"],
-        fingerprint=_integer(fields["fingerprint"], "fingerprint"),
+        kappa=_integer(fields['kappa'], 'kappa'),
+        discount=fields['discount'],
+        fingerprint=_integer(fields['fingerprint'], 'fingerprint'),
     )
 
 
 def request_message(request: CheckinRequest) -> Float64MultiArray:
-    values = [float(request.rover), float(request.next_sequence),
-              *_identity_values(request.identity)]
+    values = [
+        float(request.rover),
+        float(request.next_sequence),
+        *_identity_values(request.identity),
+    ]
     return _record_message(Float64MultiArray, REQUEST_FIELDS, values)
 
 
 def request_of(message: Float64MultiArray) -> CheckinRequest:
-    """The check-in request a message carries; ValueError for a malformed one."""
+    """Return the check-in request a message carries; ValueError for a malformed one."""
     fields = _record_fields(message, REQUEST_FIELDS)
     return CheckinRequest(
-        rover=_integer(fields["rover"], "rover"),
-        next_sequence=_integer(fields["next_sequence"], "next_sequence"),
+        rover=_integer(fields['rover'], 'rover'),
+        next_sequence=_integer(fields['next_sequence'], 'next_sequence'),
         identity=_identity_of(fields),
     )
 
 
 def checkin_message(grid: GridWorld, report: CheckinReport) -> Float64MultiArray:
-    """A check-in: the protocol fields and the observed cell (row, col) of ``report.state``."""
+    """
+    Return a check-in.
+
+    The protocol fields and the observed cell (row, col) of ``report.state``.
+    """
     row, col = (float(index) for index in grid.cells[report.state])
-    values = [report.satellite, report.index, report.rover, report.follows,
-              report.lost_commands, row, col]
+    values = [
+        report.satellite,
+        report.index,
+        report.rover,
+        report.follows,
+        report.lost_commands,
+        row,
+        col,
+    ]
     values = [*map(float, values), *_identity_values(report.identity)]
     return _record_message(Float64MultiArray, CHECKIN_FIELDS, values)
 
 
 def checkin_of(message: Float64MultiArray, grid: GridWorld) -> CheckinReport:
-    """The check-in a message carries, its cell mapped to a state of ``grid`` (None if it is none).
+    """
+    Return the check-in a message carries, its cell mapped to a state of ``grid``.
+
+    None if it is none.
 
     ValueError for a malformed message.
     """
     fields = _record_fields(message, CHECKIN_FIELDS)
     integers = {name: _integer(fields[name], name) for name in CHECKIN_FIELDS[:7]}
     try:
-        state = grid.state_at(integers["row"], integers["col"])
+        state = grid.state_at(integers['row'], integers['col'])
     except ValueError:
         state = None
     return CheckinReport(
-        satellite=integers["satellite"], index=integers["checkin"], rover=integers["rover"],
-        follows=integers["follows"], lost_commands=integers["lost_commands"],
-        identity=_identity_of(fields), state=state,
+        satellite=integers['satellite'],
+        index=integers['checkin'],
+        rover=integers['rover'],
+        follows=integers['follows'],
+        lost_commands=integers['lost_commands'],
+        identity=_identity_of(fields),
+        state=state,
     )
 
 
 def diagnostics_message(
     node: Node, level: bytes, message: str, values: Dict[str, object]
 ) -> DiagnosticArray:
-    """The node's status for /diagnostics (what rqt_robot_monitor shows): one DiagnosticStatus."""
+    """
+    Return the node's status for /diagnostics (what rqt_robot_monitor shows).
+
+    One DiagnosticStatus.
+    """
     status = DiagnosticStatus(
-        level=level, name=f"psomdp: {node.get_name()}", message=message,
+        level=level,
+        name=f'psomdp: {node.get_name()}',
+        message=message,
         hardware_id=node.get_fully_qualified_name(),
         values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
     )
@@ -346,7 +417,8 @@ def diagnostics_message(
 
 
 def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp) -> OccupancyGrid:
-    """A per-state quantity in [0, 1] as an RViz-ready grid: 0–100 per cell, -1 on obstacles.
+    """
+    Return a per-state quantity in [0, 1] as an RViz-ready grid: 0–100 per cell, -1 on obstacles.
 
     Cells, origin and resolution are the map's cell geometry
     (psomdp_core.cell_geometry.CellGeometry.layer): the grid lies exactly over the map's cells,
@@ -369,7 +441,7 @@ def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp)
 
 
 def pose_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamped:
-    """The pose of ``state``'s cell centre in metres."""
+    """Return the pose of ``state``'s cell centre in metres."""
     message = PoseStamped()
     message.header.frame_id = frame_id
     message.header.stamp = stamp
@@ -379,7 +451,7 @@ def pose_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamp
 
 
 def path_message(grid: GridWorld, states: Sequence[int], frame_id: str, stamp) -> Path:
-    """The cell centres of ``states`` as a path (a most likely plan path, for RViz)."""
+    """Return the cell centres of ``states`` as a path (a most likely plan path, for RViz)."""
     message = Path()
     message.header.frame_id = frame_id
     message.header.stamp = stamp
@@ -393,8 +465,9 @@ def path_message(grid: GridWorld, states: Sequence[int], frame_id: str, stamp) -
 
 
 def occupancy_fields(message: OccupancyGrid) -> tuple:
-    """(data, width, height, resolution, (x, y, yaw)) of a map message, for
-    psomdp_core.live_world.LiveWorld.on_map; yaw from the origin's quaternion."""
+    """
+    (data, width, height, resolution, (x, y, yaw)) of a map message, for psomdp_core.live_world.LiveWorld.on_map; yaw from the origin's quaternion.
+    """
     info = message.info
     rotation = info.origin.orientation
     yaw = math.atan2(

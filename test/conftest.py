@@ -1,4 +1,5 @@
-"""Test set-up shared by both trees: ROS 2 traffic stays on loopback, CI draws fixed examples.
+"""
+Test set-up shared by both trees: ROS 2 traffic stays on loopback, CI draws fixed examples.
 
 ``test/core`` needs numpy and scipy alone (``pytest test/core`` runs without ROS);
 ``test/ros`` holds the launch-free node tests and their harness (``test/ros/conftest.py``).
@@ -8,22 +9,22 @@ from __future__ import annotations
 
 import os
 
-import pytest
 from hypothesis import settings
+import pytest
 
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.pop("ROS_STATIC_PEERS", None)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_STATIC_PEERS', None)
 
 # CI runs the same hypothesis examples every time (a red CI is then reproducible); a local
 # run draws new ones, to keep finding cases.
-settings.register_profile("ci", derandomize=True, print_blob=True)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+settings.register_profile('ci', derandomize=True, print_blob=True)
+if os.environ.get('CI'):
+    settings.load_profile('ci')
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(scope='session', autouse=True)
 def _ros_home(tmp_path_factory):
     """Keep ROS log files and default policy caches out of the user's home directory."""
-    home = tmp_path_factory.mktemp("ros_home")
-    os.environ["ROS_HOME"] = str(home)
-    os.environ["ROS_LOG_DIR"] = str(home / "log")
+    home = tmp_path_factory.mktemp('ros_home')
+    os.environ['ROS_HOME'] = str(home)
+    os.environ['ROS_LOG_DIR'] = str(home / 'log')

@@ -1,4 +1,5 @@
-"""Draw the crater-field occupancy maps shipped in config/maps/ (seeded: reruns write the same).
+"""
+Draw the crater-field occupancy maps shipped in config/maps/ (seeded: reruns write the same).
 
 Each map is a nav2 map_server map, a trinary PGM as map_saver writes them (254 free, 205
 unknown, 0 occupied) with its YAML under ``config/maps/occupancy/``, and a psomdp map file
@@ -18,9 +19,8 @@ from typing import Tuple
 
 import numpy as np
 from PIL import Image
-from scipy import ndimage
-
 from psomdp_core.occupancy import load_occupancy_map
+from scipy import ndimage
 
 MAPS = Path(__file__).resolve().parent.parent / 'config' / 'maps'
 RESOLUTION = 0.05  # metres per pixel
@@ -81,7 +81,7 @@ FIELDS = (
 
 
 def draw(field: CraterField) -> np.ndarray:
-    """The field's grey image, row 0 at the top."""
+    """Return the field's grey image, row 0 at the top."""
     rng = np.random.default_rng(field.seed)
     height, width = (count * round(CELL_SIZE / RESOLUTION) for count in field.cells)
     columns, rows = np.meshgrid(np.arange(width), np.arange(height))

@@ -1,5 +1,6 @@
-"""Makes the repository root importable, so the benchmark's pure parts (``bench/``) are
-tested here beside the core (they need numpy, scipy and PyYAML alone)."""
+"""
+Makes the repository root importable, so the benchmark's pure parts (``bench/``) are tested here beside the core (they need numpy, scipy and PyYAML alone).
+"""
 
 from __future__ import annotations
 

@@ -1,32 +1,38 @@
-"""Example models and map files for the core tests: shipped maps, hand-built models with
-known values, and seeded random models large enough for the sparse code paths."""
+"""
+Example models and map files for the core tests.
+
+Shipped maps, hand-built models with known values, and seeded random models large enough for the
+sparse code paths.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core.model import PSOMDP
 
 
 def map_world(name: str, kappa: int = None, discount: float = None):
-    """The shipped map ``config/maps/<name>.yaml`` as a GridWorld (Helper A's loader)."""
+    """Return the shipped map ``config/maps/<name>.yaml`` as a GridWorld (Helper A's loader)."""
     from psomdp_core.gridworld import load_map
 
     return load_map(MAPS_DIRECTORY / f'{name}.yaml', kappa=kappa, discount=discount)
 
 
 def map_model(name: str, kappa: int = None, discount: float = None) -> PSOMDP:
-    """The shipped map's PSOMDP."""
+    """Return the shipped map's PSOMDP."""
     return map_world(name, kappa, discount).model
 
 
 def coin_flip_model(kappa: int, discount: float = 0.9) -> PSOMDP:
-    """Information with a price: state 0 moves to 1 or 2 with probability 1/2 each (any
-    action); in state 1 action 0 pays 1, in state 2 action 1 pays 1, all else 0; states 1
-    and 2 return to 0. An agent that sees state 1 or 2 earns 1; a blind one earns 1/2."""
+    """
+    Information with a price: state 0 moves to 1 or 2 with probability 1/2 each (any action).
+
+    In state 1 action 0 pays 1, in state 2 action 1 pays 1, all else 0; states 1 and 2 return
+    to 0. An agent that sees state 1 or 2 earns 1; a blind one earns 1/2.
+    """
     T = np.zeros((2, 3, 3))
     T[:, 0, 1] = T[:, 0, 2] = 0.5
     T[:, 1, 0] = T[:, 2, 0] = 1.0
@@ -35,7 +41,8 @@ def coin_flip_model(kappa: int, discount: float = 0.9) -> PSOMDP:
 
 
 def two_state_model(kappa: int) -> PSOMDP:
-    """Action 0 moves state 0 to state 1 and pays 1 there; action 1 stays and pays 1 in state 1.
+    """
+    Action 0 moves state 0 to state 1 and pays 1 there; action 1 stays and pays 1 in state 1.
 
     Whatever κ, U* = 1/(1 − γ) in both states: from state 0, (0, 1, 1, …) earns 1 every tick.
     """
@@ -51,8 +58,9 @@ def trivial_model(kappa: int) -> PSOMDP:
 def large_sparse_model(
     num_states: int = 300, num_actions: int = 3, kappa: int = 2, seed: int = 0
 ) -> PSOMDP:
-    """A random model with three successors per (state, action), given as scipy sparse
-    matrices and large enough that the solvers take their sparse code paths."""
+    """
+    Return a random model with three successors per (state, action), given as scipy sparse matrices and large enough that the solvers take their sparse code paths.
+    """
     import scipy.sparse as sp
 
     rng = np.random.default_rng(seed)
@@ -68,8 +76,12 @@ def large_sparse_model(
 
 
 def random_grid_text(size: int, seed: int, obstacles: float = 0.15) -> str:
-    """A seeded size×size map: ``obstacles`` of the cells blocked, the start in the middle
-    of the left edge, the goal in the middle of the right edge."""
+    """
+    Return a seeded size×size map.
+
+    ``obstacles`` of the cells blocked, the start in the middle of the left edge, the goal in
+    the middle of the right edge.
+    """
     rng = np.random.default_rng(seed)
     cells = np.where(rng.random((size, size)) < obstacles, '#', '.')
     cells[size // 2, 0], cells[size // 2, size - 1] = 'S', 'G'
@@ -77,7 +89,9 @@ def random_grid_text(size: int, seed: int, obstacles: float = 0.15) -> str:
 
 
 def write_random_grid_map(path: Path, size: int, seed: int, kappa: int) -> Path:
-    """A map file of :func:`random_grid_text` with the default noise and rewards, γ = 0.95."""
+    """
+    Return a map file of :func:`random_grid_text` with the default noise and rewards, γ = 0.95.
+    """
     grid = '\n'.join('  ' + line for line in random_grid_text(size, seed).splitlines())
     path.write_text(
         f'name: grid_{size}\ncell_size: 1.0\ngrid: |\n{grid}\n'
@@ -91,8 +105,12 @@ def write_random_grid_map(path: Path, size: int, seed: int, kappa: int) -> Path:
 def write_local_sparse_archive(
     path: Path, num_states: int, num_actions: int, kappa: int, seed: int
 ) -> Path:
-    """A random model archive (.npz, dense T): states on a ring, each (state, action) with up
-    to three successors at most two steps around it, so beliefs stay local."""
+    """
+    Return a random model archive (.npz, dense T).
+
+    States on a ring, each (state, action) with up to three successors at most two steps around
+    it, so beliefs stay local.
+    """
     rng = np.random.default_rng(seed)
     transitions = np.zeros((num_actions, num_states, num_states))
     for action in range(num_actions):

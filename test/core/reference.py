@@ -1,4 +1,5 @@
-"""Brute-force reference implementations of the paper's equations, for tests only.
+"""
+Brute-force reference implementations of the paper's equations, for tests only.
 
 Nothing here imports psomdp_core: a model enters only through the attributes of a
 ``PSOMDP`` (``dense_transitions()``, ``rewards``, ``kappa``, ``discount``, ``noop``), so a
@@ -61,7 +62,9 @@ def sequence_index(sequence: Sequence[int], num_actions: int) -> int:
 # Composition (Definitions 2 and 3)
 
 
-def path_probability(T: np.ndarray, start: int, actions: Sequence[int], path: Sequence[int]) -> float:
+def path_probability(
+    T: np.ndarray, start: int, actions: Sequence[int], path: Sequence[int]
+) -> float:
     """∏_i T(s_{i+1}, a_i, s_i) along s_0 = start, s_1.. = path."""
     probability = 1.0
     previous = start
@@ -71,7 +74,9 @@ def path_probability(T: np.ndarray, start: int, actions: Sequence[int], path: Se
     return probability
 
 
-def composition_by_paths(T: np.ndarray, R: np.ndarray, gamma: float, start: int, sequence: Sequence[int]):
+def composition_by_paths(
+    T: np.ndarray, R: np.ndarray, gamma: float, start: int, sequence: Sequence[int]
+):
     """T^L(·, seq, s) and R^{L,γ}(s, seq) by summing over every state path (Eqs. 2–3)."""
     num_states = T.shape[1]
     length = len(sequence)
@@ -90,7 +95,8 @@ def composition_by_paths(T: np.ndarray, R: np.ndarray, gamma: float, start: int,
 
 
 def composite_by_propagation(T: np.ndarray, R: np.ndarray, gamma: float, length: int):
-    """The composite action process for sequences of ``length``: P (S, n, S), r (S, n).
+    """
+    Return the composite action process for sequences of ``length``: P (S, n, S), r (S, n).
 
     ``P[s, i]`` = T^L(·, seq_i, s) and ``r[s, i]`` = R^{L,γ}(s, seq_i) for n = A^L.
     """
@@ -98,9 +104,9 @@ def composite_by_propagation(T: np.ndarray, R: np.ndarray, gamma: float, length:
     beliefs = np.eye(num_states)[:, None, :]
     rewards = np.zeros((num_states, 1))
     for d in range(length):
-        expected = np.einsum("spk,ka->spa", beliefs, R)
+        expected = np.einsum('spk,ka->spa', beliefs, R)
         rewards = (rewards[:, :, None] + gamma**d * expected).reshape(num_states, -1)
-        beliefs = np.einsum("spk,akj->spaj", beliefs, T).reshape(num_states, -1, num_states)
+        beliefs = np.einsum('spk,akj->spaj', beliefs, T).reshape(num_states, -1, num_states)
     return beliefs, rewards
 
 
@@ -116,7 +122,9 @@ def composite_by_paths(T: np.ndarray, R: np.ndarray, gamma: float, length: int):
     return P, r
 
 
-def sequence_outcome(T: np.ndarray, R: np.ndarray, gamma: float, start: int, sequence: Sequence[int]):
+def sequence_outcome(
+    T: np.ndarray, R: np.ndarray, gamma: float, start: int, sequence: Sequence[int]
+):
     """T^L(·, seq, s) and R^{L,γ}(s, seq) for one sequence, one action at a time."""
     belief = np.zeros(T.shape[1])
     belief[start] = 1.0
@@ -139,15 +147,15 @@ def evaluate_choice(P: np.ndarray, r: np.ndarray, g: float, choice: Sequence[int
 
 
 def q_from_values(P: np.ndarray, r: np.ndarray, g: float, values: np.ndarray) -> np.ndarray:
-    """r + g P V (S, n)."""
-    return r + g * np.einsum("snk,k->sn", P, values)
+    """R + g P V (S, n)."""
+    return r + g * np.einsum('snk,k->sn', P, values)
 
 
 def brute_force_optimum(P: np.ndarray, r: np.ndarray, g: float) -> np.ndarray:
     """U* as the elementwise max over the exact values of every deterministic policy."""
     num_states, n = r.shape
     if n**num_states > BRUTE_FORCE_POLICY_LIMIT:
-        raise ValueError(f"{n}^{num_states} policies is too many to enumerate")
+        raise ValueError(f'{n}^{num_states} policies is too many to enumerate')
     best = np.full(num_states, -np.inf)
     for choice in itertools.product(range(n), repeat=num_states):
         best = np.maximum(best, evaluate_choice(P, r, g, choice))
@@ -165,7 +173,7 @@ def policy_iteration(P: np.ndarray, r: np.ndarray, g: float) -> np.ndarray:
         if not improvable.any():
             return values
         choice = np.where(improvable, np.argmax(q, axis=1), choice)
-    raise RuntimeError("policy iteration did not converge")
+    raise RuntimeError('policy iteration did not converge')
 
 
 def value_iteration(P: np.ndarray, r: np.ndarray, g: float, target: float = 1e-14) -> np.ndarray:
@@ -175,7 +183,7 @@ def value_iteration(P: np.ndarray, r: np.ndarray, g: float, target: float = 1e-1
     g = np.longdouble(g)
     values = np.zeros(r.shape[0], dtype=np.longdouble)
     while True:
-        updated = (r + g * np.einsum("snk,k->sn", P, values)).max(axis=1)
+        updated = (r + g * np.einsum('snk,k->sn', P, values)).max(axis=1)
         change = np.max(np.abs(updated - values))
         values = updated
         if g == 0 or change * g / (1 - g) <= target:
@@ -189,20 +197,25 @@ def optimal_values(P: np.ndarray, r: np.ndarray, g: float) -> np.ndarray:
     return policy_iteration(P, r, g)
 
 
-def sequence_backups(T: np.ndarray, R: np.ndarray, gamma: float, length: int, values: np.ndarray) -> np.ndarray:
-    """(S, A^L): R^{L,γ}(s, u) + γ^L Σ T^L(s'|s, u) V(s') for every u, by backward recursion.
+def sequence_backups(
+    T: np.ndarray, R: np.ndarray, gamma: float, length: int, values: np.ndarray
+) -> np.ndarray:
+    """
+    (S, A^L): R^{L,γ}(s, u) + γ^L Σ T^L(s'|s, u) V(s') for every u, by backward recursion.
 
     Builds G_{k+1}(s, a u) = R(s, a) + γ Σ_{s'} T(s'|s, a) G_k(s', u) from G_0 = V; cheap
     enough for the maps, where the forward composite of every sequence is not.
     """
     backups = np.asarray(values, dtype=np.float64)[:, None]
     for _ in range(length):
-        backups = np.concatenate([R[:, [a]] + gamma * T[a] @ backups for a in range(T.shape[0])], axis=1)
+        backups = np.concatenate(
+            [R[:, [a]] + gamma * T[a] @ backups for a in range(T.shape[0])], axis=1
+        )
     return backups
 
 
 def certified_distance_to_optimum(model, values: np.ndarray) -> float:
-    """An upper bound on ‖values − U*‖∞ from the Bellman residual of Eq. mdp:qvalue."""
+    """Return an upper bound on ‖values − U*‖∞ from the Bellman residual of Eq. mdp:qvalue."""
     T, R, gamma, kappa = model_arrays(model)
     backups = sequence_backups(T, R, gamma, kappa, values)
     return float(np.max(np.abs(backups.max(axis=1) - values))) / (1.0 - gamma**kappa)
@@ -258,13 +271,13 @@ def extra_checkin_values(model, period: int) -> np.ndarray:
 
 
 def extra_checkin_q_values(model, period: int) -> np.ndarray:
-    """\\bar Q(s, a_{0:ℓ}) (S, A^ℓ) of Eq. (bounds:ub:qvalues:BL:S)."""
+    r"""\bar Q(s, a_{0:ℓ}) (S, A^ℓ) of Eq. (bounds:ub:qvalues:BL:S)."""
     P, r, g = composite(model, period)
     return q_from_values(P, r, g, optimal_values(P, r, g))
 
 
 def composable_levels(kappa: int, checkin_times: Iterable[int]) -> list:
-    """The m ∈ {1..κ} reachable as sums of elements of B (with repetition), in order."""
+    """Return the m ∈ {1..κ} reachable as sums of elements of B (with repetition), in order."""
     times = sorted(set(checkin_times))
     reachable = {0}
     for m in range(1, kappa + 1):
@@ -274,17 +287,18 @@ def composable_levels(kappa: int, checkin_times: Iterable[int]) -> list:
 
 
 def is_composable(kappa: int, checkin_times: Iterable[int]) -> bool:
-    """The paper's condition: every ℓ ∈ B extends, by elements of B, to a stride of κ."""
+    """Return the paper's condition: every ℓ ∈ B extends, by elements of B, to a stride of κ."""
     times = set(checkin_times)
     levels = set(composable_levels(kappa, times)) | {0}
     return bool(times) and all(1 <= ell <= kappa and (kappa - ell) in levels for ell in times)
 
 
 def general_upper_values(model, checkin_times: Iterable[int], target: float = 1e-13) -> np.ndarray:
-    """max_a \\bar Q_{[0]}(s, a) of Eq. (bounds:ub:qvalues:mod) by value iteration.
+    r"""
+    max_a \bar Q_{[0]}(s, a) of Eq. (bounds:ub:qvalues:mod) by value iteration.
 
     ``V[m]`` is the value with m steps left to the regular check-in (m = κ is the paper's
-    [0]); \\bar Q_m(s, a_{0:m}) is the min over ℓ ∈ B, ℓ ≤ m, of
+    [0]); \bar Q_m(s, a_{0:m}) is the min over ℓ ∈ B, ℓ ≤ m, of
     R^ℓ(s, a_{0:ℓ}) + γ^ℓ Σ T^ℓ(s'|s, a_{0:ℓ}) V[m − ℓ] with V[0] ≡ V[κ]. A level m that no
     sum of elements of B reaches has value +∞, so the ℓ leading there never attains the min.
     """
@@ -293,7 +307,7 @@ def general_upper_values(model, checkin_times: Iterable[int], target: float = 1e
     num_actions, num_states = T.shape[0], T.shape[1]
     levels = composable_levels(kappa, times)
     if kappa not in levels:
-        raise ValueError(f"B = {times} cannot compose κ = {kappa}")
+        raise ValueError(f'B = {times} cannot compose κ = {kappa}')
     steps = {ell: composite_by_propagation(T, R, gamma, ell) for ell in times}
     values: Dict[int, np.ndarray] = {m: np.zeros(num_states) for m in levels}
     while True:
@@ -306,7 +320,7 @@ def general_upper_values(model, checkin_times: Iterable[int], target: float = 1e
                     continue
                 P, r = steps[ell]
                 following = values[kappa if rest == 0 else rest]
-                term = r + gamma**ell * np.einsum("snk,k->sn", P, following)
+                term = r + gamma**ell * np.einsum('snk,k->sn', P, following)
                 candidates.append(np.repeat(term, num_actions ** (m - ell), axis=1))
             updated[m] = np.min(candidates, axis=0).max(axis=1)
         change = max(np.max(np.abs(updated[m] - values[m])) for m in levels)
@@ -334,7 +348,9 @@ def announced_start_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
     return announced_q_values(model, tau, optimal).max(axis=1)
 
 
-def unannounced_start_values(model, tau: int, optimal: np.ndarray, plans: np.ndarray) -> np.ndarray:
+def unannounced_start_values(
+    model, tau: int, optimal: np.ndarray, plans: np.ndarray
+) -> np.ndarray:
     """Q*_1(s, â_{0:τ}) for â = plans[s]: the value from s of a surprise check-in at τ."""
     num_actions = model.num_actions
     q = announced_q_values(model, tau, optimal)
@@ -347,25 +363,27 @@ def unannounced_start_values(model, tau: int, optimal: np.ndarray, plans: np.nda
 
 
 def restricted_suffix_q_values(model, suffix: Sequence[int]) -> np.ndarray:
-    """\\underline Q(s, (a suffix)) (S, A^τ) of Eq. (lowerbound:qvalue), τ = κ − len(suffix)."""
+    r"""\underline Q(s, (a suffix)) (S, A^τ) of Eq. (lowerbound:qvalue), τ = κ − len(suffix)."""
     P, r, g = composite(model)
     suffix = tuple(int(a) for a in suffix)
     num_actions = model.num_actions
     prefix_length = model.kappa - len(suffix)
     columns = [
-        sequence_index(prefix + suffix, num_actions) for prefix in all_sequences(num_actions, prefix_length)
+        sequence_index(prefix + suffix, num_actions)
+        for prefix in all_sequences(num_actions, prefix_length)
     ]
     P, r = P[:, columns], r[:, columns]
     return q_from_values(P, r, g, optimal_values(P, r, g))
 
 
 def restricted_suffix_values(model, suffix: Sequence[int]) -> np.ndarray:
-    """\\underline U(s) of Eq. (lb:prefix:Uvalues)."""
+    r"""\underline U(s) of Eq. (lb:prefix:Uvalues)."""
     return restricted_suffix_q_values(model, suffix).max(axis=1)
 
 
 def dilatory_values(model, tau: int) -> np.ndarray:
-    """The dilatory process: τ free actions, then no-ops until the check-in.
+    """
+    Return the dilatory process: τ free actions, then no-ops until the check-in.
 
     Uses the paper's shortcut T^κ = T^τ, R^{κ,γ} = R^{τ,γ} (discounting by γ^κ), so it is
     an independent computation from ``restricted_suffix_values(model, (noop,)*(κ−τ))``.
@@ -385,12 +403,19 @@ def value_scale(values) -> float:
 
 
 def assert_certified(solution, exact, max_error: float = None) -> None:
-    """``exact`` lies within ``solution.values ± error_bound`` (up to REFERENCE_ERROR), and
-    the error bound is at most ``max_error`` (relative to the value scale) when given."""
+    """
+    ``exact`` lies within ``solution.values ± error_bound`` (up to REFERENCE_ERROR), and the error bound is at most ``max_error`` (relative to the value scale) when given.
+    """
     exact = np.asarray(exact)
     margin = REFERENCE_ERROR * value_scale(exact)
-    assert np.all(solution.certified_lower <= exact + margin), (solution.values - exact, solution.error_bound)
-    assert np.all(exact <= solution.certified_upper + margin), (solution.values - exact, solution.error_bound)
+    assert np.all(solution.certified_lower <= exact + margin), (
+        solution.values - exact,
+        solution.error_bound,
+    )
+    assert np.all(exact <= solution.certified_upper + margin), (
+        solution.values - exact,
+        solution.error_bound,
+    )
     if max_error is not None:
         assert 0.0 <= solution.error_bound <= max_error * value_scale(exact), solution.error_bound
 
@@ -400,10 +425,9 @@ def assert_certified(solution, exact, max_error: float = None) -> None:
 
 
 def assert_exact_plan_values(model, solution, states: Sequence[int]) -> None:
-    """The values are the exact values of the returned plans (a dense linear solve), and at
-    ``states`` no κ-sequence beats them by more than the certified Bellman gap
-    ``(1 − γ^κ)·error_bound``: a brute-force backup over all |A|^κ sequences, which with
-    the first check certifies ``|values − U*| ≤ error_bound`` there."""
+    """
+    The values are the exact values of the returned plans (a dense linear solve), and at ``states`` no κ-sequence beats them by more than the certified Bellman gap ``(1 − γ^κ)·error_bound``: a brute-force backup over all |A|^κ sequences, which with the first check certifies ``|values − U*| ≤ error_bound`` there.
+    """
     T, R, gamma, kappa = model_arrays(model)
     exact = evaluate_plans(model, solution.plans)
     margin = REFERENCE_ERROR * value_scale(exact)

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
+from hypothesis import HealthCheck, settings, strategies as st
 import numpy as np
-from hypothesis import HealthCheck, settings
-from hypothesis import strategies as st
-
 from psomdp_core.model import PSOMDP
 
 # Every property test in these modules: modest example counts keep the suite fast.
@@ -29,7 +27,13 @@ DISCOUNTS = st.one_of(
 def transition_arrays(draw, num_actions: int, num_states: int) -> np.ndarray:
     """Row-stochastic (A, S, S) with many exact zeros (integer weights 0..3)."""
     weights = np.array(
-        draw(st.lists(st.integers(0, 3), min_size=num_actions * num_states**2, max_size=num_actions * num_states**2)),
+        draw(
+            st.lists(
+                st.integers(0, 3),
+                min_size=num_actions * num_states**2,
+                max_size=num_actions * num_states**2,
+            )
+        ),
         dtype=np.float64,
     ).reshape(num_actions, num_states, num_states)
     for a in range(num_actions):
@@ -50,7 +54,8 @@ def psomdps(
     kappa=None,
     max_sequences: int = None,
 ) -> PSOMDP:
-    """A random PSO-MDP; ``max_actions`` counts the no-op, ``noop`` None means maybe one.
+    """
+    Return a random PSO-MDP; ``max_actions`` counts the no-op, ``noop`` None means maybe one.
 
     ``max_sequences`` caps A^κ (for a drawn κ) so that brute force over sequences stays cheap.
     """
@@ -59,7 +64,9 @@ def psomdps(
     num_actions = draw(st.integers(2 if with_noop else 1, max_actions))
     if kappa is None:
         kappa = draw(st.integers(min_kappa, max_kappa))
-        while max_sequences is not None and kappa > min_kappa and num_actions**kappa > max_sequences:
+        while (
+            max_sequences is not None and kappa > min_kappa and num_actions**kappa > max_sequences
+        ):
             kappa -= 1
     moving = num_actions - 1 if with_noop else num_actions
     T = draw(transition_arrays(moving, num_states))
@@ -82,17 +89,20 @@ def psomdps(
 
 def tiny_psomdps(**kwargs):
     """Small enough for brute force over all policies: S ≤ 3, A ≤ 2, κ ≤ 3."""
-    return psomdps(**{"max_states": 3, "max_actions": 2, "max_kappa": 3, **kwargs})
+    return psomdps(**{'max_states': 3, 'max_actions': 2, 'max_kappa': 3, **kwargs})
 
 
 def small_psomdps(**kwargs):
     """Up to 4 states, 3 actions, κ ≤ 4 with at most 81 sequences."""
-    return psomdps(**{"max_states": 4, "max_actions": 3, "max_kappa": 4, "max_sequences": 81, **kwargs})
+    return psomdps(
+        **{'max_states': 4, 'max_actions': 3, 'max_kappa': 4, 'max_sequences': 81, **kwargs}
+    )
 
 
 def suffixes(data, model, min_length: int = 1) -> list:
     """Draw an action suffix of length min_length..κ−1 for ``model``."""
-    length = data.draw(st.integers(min_length, model.kappa - 1), label="suffix length")
+    length = data.draw(st.integers(min_length, model.kappa - 1), label='suffix length')
     return data.draw(
-        st.lists(st.integers(0, model.num_actions - 1), min_size=length, max_size=length), label="suffix"
+        st.lists(st.integers(0, model.num_actions - 1), min_size=length, max_size=length),
+        label='suffix',
     )

@@ -4,15 +4,21 @@ from __future__ import annotations
 
 import argparse
 
-from bench.phases import ScalingPlan, dominating_failure, scaling_order
+from bench.phases import dominating_failure, scaling_order, ScalingPlan
 from bench.runner import Runner
 from bench_records import run
 
 
 def test_scaling_order_runs_required_periods_on_every_size_first():
     plan = ScalingPlan(sizes=(20, 30), kappas=(4, 6, 8), required_kappas=(6, 8))
-    assert scaling_order(plan) == [(20, 6, True), (20, 8, True), (30, 6, True), (30, 8, True),
-                                   (20, 4, False), (30, 4, False)]
+    assert scaling_order(plan) == [
+        (20, 6, True),
+        (20, 8, True),
+        (30, 6, True),
+        (30, 8, True),
+        (20, 4, False),
+        (30, 4, False),
+    ]
 
 
 def test_a_failure_rules_out_larger_maps_and_periods_only():

@@ -1,21 +1,24 @@
-"""bench/random_maps.py: seeded, start and goal where promised, goal reachable, 15% obstacles,
-and files that load as map files."""
+"""
+bench/random_maps.py.
+
+Seeded, start and goal where promised, goal reachable, 15% obstacles, and files that load as map
+files.
+"""
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from bench.random_maps import (
-    OBSTACLE_FRACTION,
     connected,
     main,
     map_document,
+    OBSTACLE_FRACTION,
     random_grid,
     start_and_goal,
     write_random_map,
 )
+import numpy as np
 from psomdp_core.gridworld import load_map
+import pytest
 
 
 def free_mask(rows):
@@ -54,8 +57,12 @@ def reachable_by_search(rows, start, goal):
         row, col = frontier.pop()
         for step_row, step_col in ((0, 1), (1, 0), (0, -1), (-1, 0)):
             cell = (row + step_row, col + step_col)
-            if (0 <= cell[0] < len(rows) and 0 <= cell[1] < len(rows[0])
-                    and rows[cell[0]][cell[1]] != '#' and cell not in seen):
+            if (
+                0 <= cell[0] < len(rows)
+                and 0 <= cell[1] < len(rows[0])
+                and rows[cell[0]][cell[1]] != '#'
+                and cell not in seen
+            ):
                 seen.add(cell)
                 frontier.append(cell)
     return goal in seen
@@ -69,10 +76,15 @@ def test_dense_obstacles_still_give_a_reachable_goal(seed):
     assert ''.join(grid_rows).count('#') == round(0.4 * 36)
 
 
-@pytest.mark.parametrize('arguments, message', [
-    ((0, 5, 1), 'rows'), ((5, 1, 1), 'cols'), ((5, 5, 1, 1.0), 'obstacle_fraction'),
-    ((2, 2, 1, 0.9), 'do not fit'),
-])
+@pytest.mark.parametrize(
+    'arguments, message',
+    [
+        ((0, 5, 1), 'rows'),
+        ((5, 1, 1), 'cols'),
+        ((5, 5, 1, 1.0), 'obstacle_fraction'),
+        ((2, 2, 1, 0.9), 'do not fit'),
+    ],
+)
 def test_bad_arguments_name_the_value(arguments, message):
     with pytest.raises(ValueError, match=message):
         random_grid(*arguments)
@@ -88,7 +100,8 @@ def test_the_written_file_loads_with_the_promised_model(tmp_path):
     assert tuple(grid.cells[grid.start_state]) == start_and_goal(20, 20)[0]
     assert [tuple(grid.cells[state]) for state in grid.goal_states] == [start_and_goal(20, 20)[1]]
     assert map_document(rows, 'x') == path.read_text(encoding='utf-8').replace(
-        'random_20x20_seed1', 'x')
+        'random_20x20_seed1', 'x'
+    )
 
 
 def test_command_line_writes_stdout_or_a_file_and_reports_bad_sizes(tmp_path, capsys):

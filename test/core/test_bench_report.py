@@ -2,54 +2,92 @@
 
 from __future__ import annotations
 
-import pytest
-
 from bench.records import compare_pairs
 from bench.report import (
     BEGIN_MARKER,
-    END_MARKER,
     cell_seconds,
+    END_MARKER,
     readme_block,
     scaling_table,
     update_readme,
 )
 from bench.targets import evaluate_targets
 from bench_records import run
+import pytest
 
 
 def test_cells_and_the_scaling_table():
-    assert cell_seconds(run('a', 4, 'naive', status='skipped', skip_reason='est. 23.0 GiB')) == \
-        'skipped (est. 23.0 GiB)'
-    assert cell_seconds(run('a', 4, 'naive', status='skipped', naive_estimate_mib=2048.0)) == \
-        'skipped (est. 2.0 GiB)'
+    assert (
+        cell_seconds(run('a', 4, 'naive', status='skipped', skip_reason='est. 23.0 GiB'))
+        == 'skipped (est. 23.0 GiB)'
+    )
+    assert (
+        cell_seconds(run('a', 4, 'naive', status='skipped', naive_estimate_mib=2048.0))
+        == 'skipped (est. 2.0 GiB)'
+    )
     assert cell_seconds(run('a', 4, 'bnb', status='timeout')) == 'timeout (> 120 s)'
     assert cell_seconds(run('a', 4, 'bnb', status='memory')) == 'out of memory (16 GiB cap)'
-    records = [run('g', 6, 'naive', 2.0, peak=80.4, states=340),
-               run('g', 6, 'bnb', 0.5, peak=111.6, states=340),
-               run('g', 8, 'naive', status='timeout'), run('g', 8, 'bnb', 1.25, states=340)]
+    records = [
+        run('g', 6, 'naive', 2.0, peak=80.4, states=340),
+        run('g', 6, 'bnb', 0.5, peak=111.6, states=340),
+        run('g', 8, 'naive', status='timeout'),
+        run('g', 8, 'bnb', 1.25, states=340),
+    ]
     slow = run('g', 8, 'bnb', 2.5, states=340, discount_override=0.99, start_value=7.25)
-    header = ['| map | states | κ | naive s | B&B s | naive / B&B | naive peak MiB | B&B peak MiB '
-              '| U*(start) |', '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
-    assert scaling_table(records + [slow], ['g']) == '\n'.join(header + [
-        '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 80 | 112 | 1.5000 |',
-        '| g | 340 | 8 | timeout (> 120 s) | 1.25 | — | — | 100 | 1.5000 |',
-    ])
-    assert scaling_table(records + [slow], ['g'], 0.99) == '\n'.join(header + [
-        '| g | 340 | 8 | — | 2.50 | — | — | 100 | 7.2500 |',
-    ])
+    header = [
+        '| map | states | κ | naive s | B&B s | naive / B&B | naive peak MiB | B&B peak MiB '
+        '| U*(start) |',
+        '| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
+    ]
+    assert scaling_table(records + [slow], ['g']) == '\n'.join(
+        header
+        + [
+            '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 80 | 112 | 1.5000 |',
+            '| g | 340 | 8 | timeout (> 120 s) | 1.25 | — | — | 100 | 1.5000 |',
+        ]
+    )
+    assert scaling_table(records + [slow], ['g'], 0.99) == '\n'.join(
+        header
+        + [
+            '| g | 340 | 8 | — | 2.50 | — | — | 100 | 7.2500 |',
+        ]
+    )
 
 
 def results_document(records):
-    machine = {'nproc': 2, 'cpu': 'cpu', 'memory_total_mib': 2048.0, 'platform': 'linux',
-               'python': '3.11', 'numpy': '2', 'scipy': '1', 'load_average_at_start': [0.5]}
-    settings = {'extension_seconds': 120.0, 'naive_memory_estimate': 'estimate',
-                'paper_maps': ['rover_6x11'], 'extension_map': 'rover_6x11',
-                'scaling': {'seed': 1, 'timeout_seconds': 120.0, 'budget_seconds': 480.0,
-                            'required_kappas': [6, 8], 'maps': {'g': 'bench/runs/g.yaml'}}}
-    return {'command': 'make bench', 'finished': '2026-12-15T01:00:00+00:00',
-            'duration_seconds': 600.0, 'machine': machine, 'settings': settings,
-            'targets': evaluate_targets(records), 'comparisons': compare_pairs(records),
-            'runs': records}
+    machine = {
+        'nproc': 2,
+        'cpu': 'cpu',
+        'memory_total_mib': 2048.0,
+        'platform': 'linux',
+        'python': '3.11',
+        'numpy': '2',
+        'scipy': '1',
+        'load_average_at_start': [0.5],
+    }
+    settings = {
+        'extension_seconds': 120.0,
+        'naive_memory_estimate': 'estimate',
+        'paper_maps': ['rover_6x11'],
+        'extension_map': 'rover_6x11',
+        'scaling': {
+            'seed': 1,
+            'timeout_seconds': 120.0,
+            'budget_seconds': 480.0,
+            'required_kappas': [6, 8],
+            'maps': {'g': 'bench/runs/g.yaml'},
+        },
+    }
+    return {
+        'command': 'make bench',
+        'finished': '2026-12-15T01:00:00+00:00',
+        'duration_seconds': 600.0,
+        'machine': machine,
+        'settings': settings,
+        'targets': evaluate_targets(records),
+        'comparisons': compare_pairs(records),
+        'runs': records,
+    }
 
 
 def test_the_readme_block_holds_the_scaling_table_and_replaces_only_the_marked_block(tmp_path):
@@ -62,8 +100,9 @@ def test_the_readme_block_holds_the_scaling_table_and_replaces_only_the_marked_b
     assert 'Fig. 4 redrawn' not in block  # no paper-map runs, no paper table
     assert 'All 1 pairs of methods that solved the same model agree' in block
     readme = tmp_path / 'README.md'
-    readme.write_text(f'# t\n\nintro prose\n\n{BEGIN_MARKER}\nold\n{END_MARKER}\n\n## Next\n',
-                      encoding='utf-8')
+    readme.write_text(
+        f'# t\n\nintro prose\n\n{BEGIN_MARKER}\nold\n{END_MARKER}\n\n## Next\n', encoding='utf-8'
+    )
     update_readme(readme, block)
     assert readme.read_text(encoding='utf-8') == f'# t\n\nintro prose\n\n{block}\n\n## Next\n'
     readme.write_text('# no markers\n', encoding='utf-8')

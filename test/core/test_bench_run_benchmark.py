@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import pytest
-
 from bench.phases import FULL_PLAN, PHASES, QUICK_PLAN
 from bench.run_benchmark import is_full_run, parse_args
 from bench.runner import BENCH, REPO
+import pytest
 
 
 def test_a_full_run_writes_to_bench_and_the_readme():
@@ -17,8 +16,20 @@ def test_a_full_run_writes_to_bench_and_the_readme():
 def test_quick_and_phase_subsets_leave_the_readme_alone(tmp_path):
     quick = parse_args(['--quick'])
     assert quick.plan == QUICK_PLAN and quick.readme is None and quick.out != BENCH
-    scaling = parse_args(['--phases', 'scaling', '--scaling-sizes', '30', '20',
-                          '--scaling-kappas', '5', '4', '--seed', '7'])
+    scaling = parse_args(
+        [
+            '--phases',
+            'scaling',
+            '--scaling-sizes',
+            '30',
+            '20',
+            '--scaling-kappas',
+            '5',
+            '4',
+            '--seed',
+            '7',
+        ]
+    )
     assert scaling.plan.phases == ('scaling',) and scaling.readme is None
     assert (scaling.plan.scaling.sizes, scaling.plan.scaling.kappas) == ((20, 30), (4, 5))
     assert scaling.plan.scaling.seed == 7
@@ -32,7 +43,8 @@ def test_an_unknown_phase_is_a_usage_error(capsys):
     with pytest.raises(SystemExit):
         parse_args(['--phases', 'paper,figures'])
     assert 'unknown phase figures (choose from paper, extension, slow, scaling)' in (
-        capsys.readouterr().err)
+        capsys.readouterr().err
+    )
 
 
 def test_only_results_of_every_phase_count_as_a_full_run():

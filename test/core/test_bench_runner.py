@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import pytest
-
 from bench.runner import NaiveCostEstimate
 from bench_records import run
+import pytest
 
 
 def test_the_naive_estimates_calibrate_on_large_enough_runs():
-    estimate = NaiveCostEstimate(default_factor=3.0, calibration_mib=4.0,
-                                 calibration_seconds=1.0)
+    estimate = NaiveCostEstimate(default_factor=3.0, calibration_mib=4.0, calibration_seconds=1.0)
     assert estimate.solve_seconds('naive', 100, 5, 8) is None
     small = run('a', 4, 'naive', total=0.5, peak=60.0, states=100)
     estimate.calibrate(small)

@@ -2,41 +2,50 @@
 
 from __future__ import annotations
 
-import pytest
-
 from bench.targets import (
-    TARGETS,
+    evaluate_targets,
     ExactWithin,
     FasterThanNaive,
     LinearGrowth,
+    log_log_slope,
     NaiveReaches,
     Speedup,
-    evaluate_targets,
-    log_log_slope,
+    TARGETS,
 )
 from bench_records import run
+import pytest
 
 
 def test_faster_than_naive_counts_out_of_reach_naive_and_lists_the_rest():
     target = FasterThanNaive('paper', maps=('a', 'b'), kappas=(4, 5))
-    records = [run('a', 4, 'naive', 2.0), run('a', 4, 'bnb', 1.0),
-               run('a', 5, 'naive', status='timeout'), run('a', 5, 'bnb', 50.0),
-               run('b', 4, 'naive', 1.0), run('b', 4, 'bnb', 4.0),
-               run('b', 5, 'naive', status='skipped', skip_reason='budget'),
-               run('b', 5, 'bnb', 1.0)]
+    records = [
+        run('a', 4, 'naive', 2.0),
+        run('a', 4, 'bnb', 1.0),
+        run('a', 5, 'naive', status='timeout'),
+        run('a', 5, 'bnb', 50.0),
+        run('b', 4, 'naive', 1.0),
+        run('b', 4, 'bnb', 4.0),
+        run('b', 5, 'naive', status='skipped', skip_reason='budget'),
+        run('b', 5, 'bnb', 1.0),
+    ]
     result = target.evaluate(records)
     assert not result['met']
     assert result['target'] == 'B&B faster than naive at every κ = 4, 5 on a, b'
-    assert result['detail'] == ('smallest naive/B&B ratio 0.2×; not faster at b κ=4 (0.25×); '
-                                'naive out of time or memory at a κ=5; '
-                                'not both measured at 1 of 4: b κ=5')
+    assert result['detail'] == (
+        'smallest naive/B&B ratio 0.2×; not faster at b κ=4 (0.25×); '
+        'naive out of time or memory at a κ=5; '
+        'not both measured at 1 of 4: b κ=5'
+    )
     assert target.evaluate(records[:4])['met'] is False  # b is not measured at all
     assert FasterThanNaive('paper', maps=('a',), kappas=(4, 5)).evaluate(records[:4])['met']
 
 
 def test_speedup_exact_within_and_naive_reaches():
-    records = [run('m', 8, 'naive', 0.5), run('m', 8, 'bnb', 0.01, peak=3000.0),
-               run('m', 9, 'naive', status='memory')]
+    records = [
+        run('m', 8, 'naive', 0.5),
+        run('m', 8, 'bnb', 0.01, peak=3000.0),
+        run('m', 9, 'naive', status='memory'),
+    ]
     assert Speedup('paper', 'm', 8, at_least=50).evaluate(records)['met']
     assert not Speedup('paper', 'm', 8, at_least=51).evaluate(records)['met']
     assert Speedup('paper', 'm', 9, at_least=2).evaluate(records)['detail'] == 'not measured'
@@ -47,7 +56,10 @@ def test_speedup_exact_within_and_naive_reaches():
     assert not ExactWithin('paper', 'm', 8, seconds=0.01, peak_mib=4096).evaluate(records)['met']
     assert NaiveReaches('paper', 'm', 8).evaluate(records)['met']
     assert NaiveReaches('paper', 'm', 9).evaluate(records) == {
-        'target': 'naive reaches κ = 9 on m', 'met': False, 'detail': 'memory'}
+        'target': 'naive reaches κ = 9 on m',
+        'met': False,
+        'detail': 'memory',
+    }
 
 
 def test_log_log_slope_recovers_powers():
@@ -60,9 +72,18 @@ def test_linear_growth_needs_every_size_and_small_slopes():
     states = {'s': 800, 'm': 2000, 'l': 8000}
 
     def records(power):
-        return [run(name, kappa, 'bnb', total=(states[name] / 800) ** power,
-                    peak=50 + 10 * states[name] / 800, states=states[name])
-                for name in maps for kappa in (6, 8)]
+        return [
+            run(
+                name,
+                kappa,
+                'bnb',
+                total=(states[name] / 800) ** power,
+                peak=50 + 10 * states[name] / 800,
+                states=states[name],
+            )
+            for name in maps
+            for kappa in (6, 8)
+        ]
 
     target = LinearGrowth('scaling', maps=maps, kappas=(6, 8), max_slope=1.2)
     linear = target.evaluate(records(1.0))

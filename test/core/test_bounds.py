@@ -1,4 +1,5 @@
-"""Upper and lower bounds (Sections III–IV) against U* and against the paper's equations.
+"""
+Upper and lower bounds (Sections III–IV) against U* and against the paper's equations.
 
 Orderings are checked on certified values: if the exact bound B and the exact U* satisfy
 B ≥ U*, then B.certified_upper ≥ exact B ≥ exact U* ≥ U*.certified_lower, so a failure
@@ -7,13 +8,9 @@ proves a wrong bound or a wrong certificate (``SLACK`` only absorbs float roundi
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from hypothesis import assume, given
-from hypothesis import strategies as st
-
-import reference as ref
 from example_models import coin_flip_model, large_sparse_model, map_model, trivial_model
+from hypothesis import assume, given, strategies as st
+import numpy as np
 from psomdp_core import NaiveSolver, PSOMDP, solve
 from psomdp_core.lower_bounds import dilatory_lower_bound, restricted_suffix_lower_bound
 from psomdp_core.upper_bounds import (
@@ -23,6 +20,8 @@ from psomdp_core.upper_bounds import (
     omniscient_upper_bound,
     unannounced_checkin_value,
 )
+import pytest
+import reference as ref
 from strategies import FAST, psomdps, small_psomdps, suffixes, tiny_psomdps
 
 TOLERANCE = 1e-7  # agreement with the reference transcriptions, relative to the value scale
@@ -37,7 +36,7 @@ def assert_at_least(upper, lower) -> None:
     upper, lower = np.asarray(upper), np.asarray(lower)
     margin = SLACK * scale(np.concatenate([upper, lower]))
     worst = int(np.argmin(upper - lower))
-    assert np.all(upper >= lower - margin), f"state {worst}: {upper[worst]!r} < {lower[worst]!r}"
+    assert np.all(upper >= lower - margin), f'state {worst}: {upper[worst]!r} < {lower[worst]!r}'
 
 
 def assert_upper_bound(bound, optimal) -> None:
@@ -53,8 +52,11 @@ def assert_matches(values, expected) -> None:
 
 
 def assert_solves(bound, expected) -> None:
-    """``bound`` solves the equations whose exact solution is ``expected``: within its own
-    certificate (values ± error_bound), and that certificate is small."""
+    """
+    ``bound`` solves the equations whose exact solution is ``expected``.
+
+    Within its own certificate (values ± error_bound), and that certificate is small.
+    """
     ref.assert_certified(bound, expected, TOLERANCE)
 
 
@@ -118,7 +120,9 @@ def test_omniscient_is_the_fully_observed_mdp(model):
     assert_upper_bound(omniscient, solve(NaiveSolver(), model))
 
 
-@pytest.mark.parametrize("kappa, period", [(4, 3), (6, 4), (5, 2), (3, 2), (2, 3), (3, 0), (3, -1)])
+@pytest.mark.parametrize(
+    'kappa, period', [(4, 3), (6, 4), (5, 2), (3, 2), (2, 3), (3, 0), (3, -1)]
+)
 def test_extra_checkin_rejects_a_period_not_dividing_kappa(kappa, period):
     model = trivial_model(kappa)
     with pytest.raises(ValueError):
@@ -132,7 +136,7 @@ def test_extra_checkin_rejects_a_period_not_dividing_kappa(kappa, period):
 @FAST
 @given(model=small_psomdps(min_kappa=2), data=st.data())
 def test_general_bound_for_random_composable_sets(model, data):
-    times = data.draw(st.sampled_from(composable_sets(model.kappa)), label="B")
+    times = data.draw(st.sampled_from(composable_sets(model.kappa)), label='B')
     optimal = solve(NaiveSolver(), model)
     bound = general_upper_bound(model, times)
     expected = ref.general_upper_values(model, times)
@@ -145,20 +149,29 @@ def test_general_bound_for_random_composable_sets(model, data):
 @FAST
 @given(model=small_psomdps(min_kappa=2), data=st.data(), tolerance=st.sampled_from([1e-1, 1e-3]))
 def test_general_bound_certificate_with_a_loose_tolerance(model, data, tolerance):
-    times = data.draw(st.sampled_from(composable_sets(model.kappa)), label="B")
+    times = data.draw(st.sampled_from(composable_sets(model.kappa)), label='B')
     bound = general_upper_bound(model, times, tolerance=tolerance)
     ref.assert_certified(bound, ref.general_upper_values(model, times))
     assert_upper_bound(bound, solve(NaiveSolver(), model))
 
 
 @pytest.mark.parametrize(
-    "kappa, times",
-    [(5, [2, 3]), (5, [1, 4]), (5, [1, 2, 3]), (7, [3, 4]), (7, [2, 5]), (5, [1]), (6, [2, 4]), (6, [3])],
+    'kappa, times',
+    [
+        (5, [2, 3]),
+        (5, [1, 4]),
+        (5, [1, 2, 3]),
+        (7, [3, 4]),
+        (7, [2, 5]),
+        (5, [1]),
+        (6, [2, 4]),
+        (6, [3]),
+    ],
 )
 @FAST
 @given(data=st.data())
 def test_general_bound_for_prime_and_composite_kappa(kappa, times, data):
-    model = data.draw(psomdps(max_states=3, max_actions=2, kappa=kappa), label="model")
+    model = data.draw(psomdps(max_states=3, max_actions=2, kappa=kappa), label='model')
     optimal = solve(NaiveSolver(), model)
     bound = general_upper_bound(model, times)
     assert_solves(bound, ref.general_upper_values(model, times))
@@ -178,7 +191,7 @@ def test_general_bound_with_one_period_is_the_extra_checkin_bound(model):
 def test_more_checkin_times_tighten_the_bound(model, data):
     """B ⊆ B' ⇒ the min in Eq. bounds:ub:qvalues:mod runs over more options for B'."""
     sets = composable_sets(model.kappa)
-    smaller = data.draw(st.sampled_from(sets), label="B")
+    smaller = data.draw(st.sampled_from(sets), label='B')
     supersets = [times for times in sets if set(smaller) < set(times)]
     assume(supersets)
     larger = data.draw(st.sampled_from(supersets), label="B'")
@@ -187,8 +200,18 @@ def test_more_checkin_times_tighten_the_bound(model, data):
 
 
 @pytest.mark.parametrize(
-    "kappa, times",
-    [(5, [2]), (5, [3, 4]), (7, [2, 4]), (4, [3]), (4, [2, 3]), (6, [4]), (6, [4, 5]), (3, []), (4, [0, 2])],
+    'kappa, times',
+    [
+        (5, [2]),
+        (5, [3, 4]),
+        (7, [2, 4]),
+        (4, [3]),
+        (4, [2, 3]),
+        (6, [4]),
+        (6, [4, 5]),
+        (3, []),
+        (4, [0, 2]),
+    ],
 )
 def test_general_bound_rejects_non_composable_sets(kappa, times):
     model = trivial_model(kappa)
@@ -197,8 +220,14 @@ def test_general_bound_rejects_non_composable_sets(kappa, times):
 
 
 def test_composability_reference_reads_the_paper():
-    assert ref.is_composable(5, [2, 3]) and ref.is_composable(7, [3, 4]) and ref.is_composable(6, [2])
-    assert not ref.is_composable(5, [2]) and not ref.is_composable(4, [2, 3]) and not ref.is_composable(7, [2, 4])
+    assert (
+        ref.is_composable(5, [2, 3]) and ref.is_composable(7, [3, 4]) and ref.is_composable(6, [2])
+    )
+    assert (
+        not ref.is_composable(5, [2])
+        and not ref.is_composable(4, [2, 3])
+        and not ref.is_composable(7, [2, 4])
+    )
 
 
 # ----------------------------------------------------------------------------------------
@@ -222,8 +251,12 @@ def test_announced_beats_unannounced_beats_optimal(model):
 
 
 def test_announced_checkin_has_strict_value_by_hand():
-    """A coin flip resolved at step 1 and paid for at step 2: the extra check-in at τ = 1 is
-    worth the full reward, the regular κ = 2 plan only half of it."""
+    """
+    A coin flip resolved at step 1 and paid for at step 2.
+
+    The extra check-in at τ = 1 is worth the full reward, the regular κ = 2 plan only half of
+    it.
+    """
     model = coin_flip_model(kappa=2, discount=0.9)
     optimal = solve(NaiveSolver(), model)
     unannounced = unannounced_checkin_value(model, 1, optimal)
@@ -235,7 +268,7 @@ def test_announced_checkin_has_strict_value_by_hand():
     assert unannounced[0] > optimal.values[0] + 0.1
 
 
-@pytest.mark.parametrize("tau", [0, 3, 4, -1])
+@pytest.mark.parametrize('tau', [0, 3, 4, -1])
 def test_checkin_offsets_outside_the_period_are_rejected(tau):
     model = trivial_model(3)
     optimal = solve(NaiveSolver(), model)
@@ -259,7 +292,9 @@ def test_restricted_suffix_lower_bounds(model, data):
     assert_lower_bound(bound, optimal)
     # The bound is achieved by a real plan that ends in the suffix.
     assert bound.plans.shape == (model.num_states, model.kappa)
-    np.testing.assert_array_equal(bound.plans[:, model.kappa - len(suffix) :], np.tile(suffix, (model.num_states, 1)))
+    np.testing.assert_array_equal(
+        bound.plans[:, model.kappa - len(suffix):], np.tile(suffix, (model.num_states, 1))
+    )
     assert_matches(ref.evaluate_plans(model, bound.plans), bound.values)
 
 
@@ -273,8 +308,12 @@ def test_restricted_suffix_q_values_bound_every_sequence_with_the_prefix(model, 
     kept = bound.kept
     assert_matches(kept.q_values, q_restricted[kept.states, kept.codes])
     q_full = ref.optimal_q_values(model)
-    prefix_best = q_full.reshape(model.num_states, -1, model.num_actions ** len(suffix)).max(axis=2)
-    assert np.all(kept.q_values <= prefix_best[kept.states, kept.codes] + TOLERANCE * scale(q_full))
+    prefix_best = q_full.reshape(model.num_states, -1, model.num_actions ** len(suffix)).max(
+        axis=2
+    )
+    assert np.all(
+        kept.q_values <= prefix_best[kept.states, kept.codes] + TOLERANCE * scale(q_full)
+    )
 
 
 @FAST
@@ -285,7 +324,10 @@ def test_dilatory_lower_bound_for_every_tau(model):
     for tau in range(1, model.kappa):
         bound = dilatory_lower_bound(model, tau)
         assert_solves(bound, ref.dilatory_values(model, tau))
-        assert_matches(bound.values, restricted_suffix_lower_bound(model, [model.noop] * (model.kappa - tau)).values)
+        assert_matches(
+            bound.values,
+            restricted_suffix_lower_bound(model, [model.noop] * (model.kappa - tau)).values,
+        )
         assert_lower_bound(bound, optimal)
         assert np.all(bound.plans[:, tau:] == model.noop)
         assert_matches(ref.evaluate_plans(model, bound.plans), bound.values)
@@ -297,7 +339,10 @@ def test_dilatory_lower_bound_for_every_tau(model):
 @FAST
 @given(model=small_psomdps(min_kappa=2, noop=True))
 def test_lower_bounds_never_exceed_the_upper_bounds(model):
-    upper = min((extra_checkin_upper_bound(model, ell) for ell in divisors(model.kappa)), key=lambda b: b.values.sum())
+    upper = min(
+        (extra_checkin_upper_bound(model, ell) for ell in divisors(model.kappa)),
+        key=lambda b: b.values.sum(),
+    )
     for tau in range(1, model.kappa):
         assert_at_least(upper.certified_upper, dilatory_lower_bound(model, tau).certified_lower)
 
@@ -309,7 +354,13 @@ def test_dilatory_lower_bound_needs_a_noop():
 
 
 def test_lower_bounds_reject_bad_arguments():
-    model = PSOMDP(np.array([np.eye(2), np.eye(2)]), np.array([[0.0, 1.0], [0.0, 1.0]]), kappa=3, discount=0.5, noop=0)
+    model = PSOMDP(
+        np.array([np.eye(2), np.eye(2)]),
+        np.array([[0.0, 1.0], [0.0, 1.0]]),
+        kappa=3,
+        discount=0.5,
+        noop=0,
+    )
     for tau in (0, 4, -1):
         with pytest.raises(ValueError):
             dilatory_lower_bound(model, tau)
@@ -322,24 +373,28 @@ def test_lower_bounds_reject_bad_arguments():
 # The shipped maps
 
 
-@pytest.mark.parametrize("name, kappa", [("rover_4x7", 4), ("rover_4x7", 3), ("counterexample", 2), ("rover_6x11", 2)])
+@pytest.mark.parametrize(
+    'name, kappa', [('rover_4x7', 4), ('rover_4x7', 3), ('counterexample', 2), ('rover_6x11', 2)]
+)
 def test_bounds_on_maps(name, kappa):
     model = map_model(name, kappa=kappa)
     optimal = solve(NaiveSolver(), model)
     assert ref.certified_distance_to_optimum(model, optimal.values) <= optimal.error_bound + 1e-9
     for ell in divisors(kappa):
         assert_upper_bound(extra_checkin_upper_bound(model, ell), optimal)
-    noop = model.action_names.index("noop")
+    noop = model.action_names.index('noop')
     for tau in range(1, kappa):
         assert_lower_bound(restricted_suffix_lower_bound(model, [noop] * (kappa - tau)), optimal)
         announced = announced_checkin_value(model, tau, optimal)
         unannounced = unannounced_checkin_value(model, tau, optimal)
         margin = TOLERANCE * scale(optimal.values)
-        assert np.all(announced >= unannounced - margin) and np.all(unannounced >= optimal.values - margin)
+        assert np.all(announced >= unannounced - margin) and np.all(
+            unannounced >= optimal.values - margin
+        )
 
 
 def test_general_bound_on_a_map_with_prime_kappa():
-    model = map_model("rover_4x7", kappa=5)
+    model = map_model('rover_4x7', kappa=5)
     optimal = solve(NaiveSolver(), model)
     bound = general_upper_bound(model, [2, 3])
     assert_upper_bound(bound, optimal)
@@ -358,4 +413,6 @@ def test_bounds_on_a_large_sparse_model():
     announced = announced_checkin_value(model, 1, optimal)
     unannounced = unannounced_checkin_value(model, 1, optimal)
     margin = TOLERANCE * scale(optimal.values)
-    assert np.all(announced >= unannounced - margin) and np.all(unannounced >= optimal.values - margin)
+    assert np.all(announced >= unannounced - margin) and np.all(
+        unannounced >= optimal.values - margin
+    )

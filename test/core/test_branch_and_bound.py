@@ -2,12 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from hypothesis import given
-from hypothesis import strategies as st
-
-import reference as ref
 from example_models import (
     large_sparse_model,
     map_model,
@@ -17,13 +11,23 @@ from example_models import (
     write_local_sparse_archive,
     write_random_grid_map,
 )
-from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
+from hypothesis import given, strategies as st
+import numpy as np
+from psomdp_core import (
+    branch_and_bound,
+    BranchAndBoundSolver,
+    NaiveSolver,
+    operators,
+    PSOMDP,
+    solve,
+)
 from psomdp_core.gridworld import load_map
-from psomdp_core import branch_and_bound, operators
-from psomdp_core.operators import SparseOperators, belief_operators
+from psomdp_core.operators import belief_operators, SparseOperators
 from psomdp_core.problem import load_problem
 from psomdp_core.solution import LevelStatistics
-from strategies import FAST, THOROUGH, psomdps, small_psomdps, tiny_psomdps
+import pytest
+import reference as ref
+from strategies import FAST, psomdps, small_psomdps, THOROUGH, tiny_psomdps
 
 AGREEMENT = 1e-7
 
@@ -45,11 +49,18 @@ def check_solution(model, solution, exact) -> None:
 
 
 def check_levels(model, levels) -> None:
-    """Levels 1, 2, … are searched one at a time; the last one, κ, scores every completion
-    of the survivors of the level before it at once (no more than the lookahead of 4)."""
+    """
+    Levels 1, 2, … are searched one at a time.
+
+    The last one, κ, scores every completion of the survivors of the level before it at once
+    (no more than the lookahead of 4).
+    """
     lengths = [level.prefix_length for level in levels]
     assert lengths[:-1] == list(range(1, len(levels))) and lengths[-1] == model.kappa
-    assert model.kappa - (len(levels) - 1) <= BranchAndBoundSolver().lookahead or len(levels) == model.kappa
+    assert (
+        model.kappa - (len(levels) - 1) <= BranchAndBoundSolver().lookahead
+        or len(levels) == model.kappa
+    )
     previous_survivors, previous_length = model.num_states, 0
     for level in levels:
         assert isinstance(level, LevelStatistics)
@@ -66,8 +77,9 @@ def check_levels(model, levels) -> None:
 
 
 def check_kept(model, solution, exact) -> None:
-    """The surviving rows are κ-sequences sorted by state, and each state keeps a sequence
-    worth U*(s) (pruning never discards every optimal sequence)."""
+    """
+    The surviving rows are κ-sequences sorted by state, and each state keeps a sequence worth U*(s) (pruning never discards every optimal sequence).
+    """
     kept = solution.kept
     assert kept.length == model.kappa
     assert len(kept.states) == solution.levels[-1].survivors
@@ -89,7 +101,9 @@ def test_values_equal_brute_force_over_policies(model):
     # Kept rows carry true optimal Q-values (Eq. mdp:qvalue with U*).
     q = ref.q_from_values(P, r, g, exact)
     kept = solution.kept
-    np.testing.assert_allclose(kept.q_values, q[kept.states, kept.codes], atol=AGREEMENT * scale(q))
+    np.testing.assert_allclose(
+        kept.q_values, q[kept.states, kept.codes], atol=AGREEMENT * scale(q)
+    )
 
 
 @THOROUGH
@@ -98,7 +112,9 @@ def test_values_equal_the_naive_solver(model):
     exact = ref.optimal_psomdp_values(model)
     naive = solve(NaiveSolver(), model)
     solution = solve(BranchAndBoundSolver(), model)
-    np.testing.assert_allclose(solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(exact))
+    np.testing.assert_allclose(
+        solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(exact)
+    )
     check_solution(model, solution, exact)
 
 
@@ -107,7 +123,7 @@ def test_values_equal_the_naive_solver(model):
 def test_the_sparse_layout_on_small_models(model, lookahead):
     """Every model in the sparse layout (ties, short lookaheads: every level is pruned)."""
     with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(operators, "DENSE_STATE_LIMIT", 0)
+        patch.setattr(operators, 'DENSE_STATE_LIMIT', 0)
         assert isinstance(belief_operators(model), SparseOperators)
         solution = solve(BranchAndBoundSolver(lookahead=lookahead), model)
         check_solution(model, solution, ref.optimal_psomdp_values(model))
@@ -120,7 +136,7 @@ def test_long_periods_including_primes(model):
     check_solution(model, solve(BranchAndBoundSolver(), model), exact)
 
 
-@pytest.mark.parametrize("lookahead", [1, 2, 3])
+@pytest.mark.parametrize('lookahead', [1, 2, 3])
 @FAST
 @given(model=small_psomdps(min_kappa=2, max_kappa=5))
 def test_every_lookahead_is_exact(lookahead, model):
@@ -135,11 +151,13 @@ def test_loose_tolerance_is_still_certified(model):
     solution = solve(BranchAndBoundSolver(tolerance=1e-3), model)
     ref.assert_certified(solution, exact)
     margin = ref.REFERENCE_ERROR * scale(exact)
-    assert np.all(ref.evaluate_plans(model, solution.plans) >= exact - 2 * solution.error_bound - margin)
+    assert np.all(
+        ref.evaluate_plans(model, solution.plans) >= exact - 2 * solution.error_bound - margin
+    )
 
 
 def absorbing_goal_model(kappa: int, discount: float, goal_reward: float) -> PSOMDP:
-    """A corridor 0 → 1 → 2 with an absorbing goal 2 where every action pays the same."""
+    """Return a corridor 0 → 1 → 2 with an absorbing goal 2 where every action pays the same."""
     T = np.zeros((3, 3, 3))
     T[0] = [[0.1, 0.9, 0.0], [0.0, 0.1, 0.9], [0.0, 0.0, 1.0]]  # forward, slips
     T[1] = [[1.0, 0.0, 0.0], [0.9, 0.1, 0.0], [0.0, 0.0, 1.0]]  # back
@@ -149,19 +167,24 @@ def absorbing_goal_model(kappa: int, discount: float, goal_reward: float) -> PSO
     return PSOMDP(T, R, kappa=kappa, discount=discount, noop=noop)
 
 
-@pytest.mark.parametrize("kappa", [1, 2, 3, 4, 5])
-@pytest.mark.parametrize("goal_reward", [0.0, 1.0, 100.0])
-@pytest.mark.parametrize("discount", [0.0, 0.5, 0.95])
+@pytest.mark.parametrize('kappa', [1, 2, 3, 4, 5])
+@pytest.mark.parametrize('goal_reward', [0.0, 1.0, 100.0])
+@pytest.mark.parametrize('discount', [0.0, 0.5, 0.95])
 def test_every_sequence_tying_at_an_absorbing_goal(kappa, goal_reward, discount):
     model = absorbing_goal_model(kappa, discount, goal_reward)
     if goal_reward != 0.0:  # the noop pays 0 off the goal, so it is no PSOMDP no-op there
-        model = PSOMDP(model.dense_transitions(), model.rewards * np.array([1, 1, 0]), kappa=kappa, discount=discount)
+        model = PSOMDP(
+            model.dense_transitions(),
+            model.rewards * np.array([1, 1, 0]),
+            kappa=kappa,
+            discount=discount,
+        )
     exact = ref.optimal_psomdp_values(model)
     solution = solve(BranchAndBoundSolver(), model)
     check_solution(model, solution, exact)
 
 
-@pytest.mark.parametrize("kappa", [2, 3, 4])
+@pytest.mark.parametrize('kappa', [2, 3, 4])
 def test_all_sequences_tie_everywhere(kappa):
     """Every action has the same dynamics and rewards, so nothing can be pruned apart."""
     T = np.array([[[0.5, 0.5], [0.25, 0.75]]] * 3)
@@ -171,21 +194,23 @@ def test_all_sequences_tie_everywhere(kappa):
 
 
 def test_single_action_model():
-    model = PSOMDP(np.array([[[0.2, 0.8], [0.6, 0.4]]]), np.array([[1.0], [2.0]]), kappa=3, discount=0.8)
+    model = PSOMDP(
+        np.array([[[0.2, 0.8], [0.6, 0.4]]]), np.array([[1.0], [2.0]]), kappa=3, discount=0.8
+    )
     solution = solve(BranchAndBoundSolver(), model)
     check_solution(model, solution, ref.optimal_psomdp_values(model))
     assert all(level.survivors == model.num_states for level in solution.levels)
 
 
 @pytest.mark.parametrize(
-    "arguments",
+    'arguments',
     [
-        {"tolerance": -1.0},
-        {"tolerance": 0.0},
-        {"tolerance": float("nan")},
-        {"tolerance": "1e-9"},
-        {"lookahead": 0},
-        {"lookahead": 1.5},
+        {'tolerance': -1.0},
+        {'tolerance': 0.0},
+        {'tolerance': float('nan')},
+        {'tolerance': '1e-9'},
+        {'lookahead': 0},
+        {'lookahead': 1.5},
     ],
 )
 def test_invalid_configuration_raises_value_error(arguments):
@@ -194,33 +219,39 @@ def test_invalid_configuration_raises_value_error(arguments):
         solve(BranchAndBoundSolver(**arguments), model)
 
 
-MAP_CASES = [("rover_4x7", kappa) for kappa in range(2, 7)] + [("rover_6x11", kappa) for kappa in (2, 3, 4)]
+MAP_CASES = [('rover_4x7', kappa) for kappa in range(2, 7)] + [
+    ('rover_6x11', kappa) for kappa in (2, 3, 4)
+]
 
 
-@pytest.mark.parametrize("name, kappa", MAP_CASES)
+@pytest.mark.parametrize('name, kappa', MAP_CASES)
 def test_maps_equal_the_naive_solver(name, kappa):
     model = map_model(name, kappa=kappa)
     naive = solve(NaiveSolver(), model)
     assert ref.certified_distance_to_optimum(model, naive.values) <= naive.error_bound + 1e-9
     solution = solve(BranchAndBoundSolver(), model)
     check_solution(model, solution, naive.values)
-    np.testing.assert_allclose(solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(naive.values))
+    np.testing.assert_allclose(
+        solution.values, naive.values, rtol=0.0, atol=AGREEMENT * scale(naive.values)
+    )
 
 
 def test_counterexample_map_rewards_the_longer_period():
     """Fig. 2: from the starred cell, checking in every 3 ticks beats every 2 ticks."""
-    world = map_world("counterexample")
+    world = map_world('counterexample')
     values = {}
     for kappa in (2, 3):
         model = world.model.with_kappa(kappa)
         solution = solve(BranchAndBoundSolver(), model)
-        assert ref.certified_distance_to_optimum(model, solution.values) <= AGREEMENT * scale(solution.values)
+        assert ref.certified_distance_to_optimum(model, solution.values) <= AGREEMENT * scale(
+            solution.values
+        )
         values[kappa] = solution.values
     start = world.start_state
     assert values[3][start] > values[2][start] + 1.0, (values[3][start], values[2][start])
 
 
-@pytest.mark.parametrize("kappa", [2, 3])
+@pytest.mark.parametrize('kappa', [2, 3])
 def test_large_sparse_model_equals_the_naive_solver(kappa):
     model = large_sparse_model(kappa=kappa)
     naive = solve(NaiveSolver(), model)
@@ -232,8 +263,8 @@ def test_large_sparse_model_equals_the_naive_solver(kappa):
 @given(model=small_psomdps(), data=st.data())
 def test_relabelling_states_and_actions_permutes_the_solution(model, data):
     """Grouping rows by state and coding sequences by action must not depend on labels."""
-    states = np.array(data.draw(st.permutations(range(model.num_states)), label="state order"))
-    actions = np.array(data.draw(st.permutations(range(model.num_actions)), label="action order"))
+    states = np.array(data.draw(st.permutations(range(model.num_states)), label='state order'))
+    actions = np.array(data.draw(st.permutations(range(model.num_actions)), label='action order'))
     T = model.dense_transitions()[actions][:, states][:, :, states]
     R = np.asarray(model.rewards)[states][:, actions]
     relabelled = PSOMDP(T, R, kappa=model.kappa, discount=model.discount)
@@ -254,7 +285,7 @@ def test_a_period_of_forty_is_solved_by_pruning():
 
 
 def test_periods_beyond_64_bit_sequence_codes_are_rejected():
-    with pytest.raises(ValueError, match="64-bit codes"):
+    with pytest.raises(ValueError, match='64-bit codes'):
         solve(BranchAndBoundSolver(), two_state_model(64))
 
 
@@ -262,24 +293,24 @@ def test_periods_beyond_64_bit_sequence_codes_are_rejected():
 # Models large enough for the sparse layout: exact against brute force
 
 
-@pytest.mark.parametrize("kappa, seed_round_states", [(3, None), (6, None), (6, 0)])
+@pytest.mark.parametrize('kappa, seed_round_states', [(3, None), (6, None), (6, 0)])
 def test_sparse_grid_map_is_exact(tmp_path, kappa, seed_round_states):
     """Also with the seed's rollout-improvement round, which only larger maps get."""
-    world = load_map(write_random_grid_map(tmp_path / "grid.yaml", 15, seed=1, kappa=kappa))
+    world = load_map(write_random_grid_map(tmp_path / 'grid.yaml', 15, seed=1, kappa=kappa))
     assert isinstance(belief_operators(world.model), SparseOperators)
     with pytest.MonkeyPatch.context() as patch:
         if seed_round_states is not None:
-            patch.setattr(branch_and_bound, "SEED_ROUND_STATES", seed_round_states)
+            patch.setattr(branch_and_bound, 'SEED_ROUND_STATES', seed_round_states)
         solution = solve(BranchAndBoundSolver(), world.model)
     sampled = np.random.default_rng(kappa).choice(world.model.num_states, size=40, replace=False)
     ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
     check_levels(world.model, solution.levels)
 
 
-@pytest.mark.parametrize("solver, kappa", [(BranchAndBoundSolver(), 6), (NaiveSolver(), 4)])
+@pytest.mark.parametrize('solver, kappa', [(BranchAndBoundSolver(), 6), (NaiveSolver(), 4)])
 def test_sparse_model_archive_is_exact(tmp_path, solver, kappa):
     """Both solvers on a .npz model (the naive one is the baseline of this file too)."""
-    archive = write_local_sparse_archive(tmp_path / "model.npz", 300, 3, kappa=kappa, seed=2)
+    archive = write_local_sparse_archive(tmp_path / 'model.npz', 300, 3, kappa=kappa, seed=2)
     problem = load_problem(archive)
     assert isinstance(belief_operators(problem.model), SparseOperators)
     solution = solve(solver, problem.model)
@@ -289,6 +320,6 @@ def test_sparse_model_archive_is_exact(tmp_path, solver, kappa):
 
 def test_a_search_that_cannot_fit_in_memory_is_refused_before_it_starts():
     model = large_sparse_model(num_actions=8, kappa=12)
-    refusal = r"branch and bound on 300 states with kappa 12 needs about .* GiB"
+    refusal = r'branch and bound on 300 states with kappa 12 needs about .* GiB'
     with pytest.raises(ValueError, match=refusal):
         solve(BranchAndBoundSolver(lookahead=12), model)

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
-
 from psomdp_core.cell_geometry import CellGeometry
+import pytest
 
 # 3 x 2 cells of 4 x 4 pixels of 0.25 m over an image of 10 rows, origin (-1, 2): the bottom
 # row of blocks hangs 2 pixels (0.5 m) below the image.
@@ -46,11 +45,17 @@ def test_layer_is_in_occupancy_grid_order():
 def test_free_cell_at_names_the_point_and_the_nearest_free_cell():
     free = np.array([[True, False], [False, False], [False, True]])
     assert BLOCKS.free_cell_at((-0.5, 4.0), free, 'goal') == (0, 0)
-    with pytest.raises(ValueError, match=r'^goal \(0.5, 4\) m is in obstacle cell \(0, 1\); '
-                       r'nearest free cell \(0, 0\), centre \(-0.5, 4\) m$'):
+    with pytest.raises(
+        ValueError,
+        match=r'^goal \(0.5, 4\) m is in obstacle cell \(0, 1\); '
+        r'nearest free cell \(0, 0\), centre \(-0.5, 4\) m$',
+    ):
         BLOCKS.free_cell_at((0.5, 4.0), free, 'goal')
-    with pytest.raises(ValueError, match=r'^start \(5, 1\) m is outside the 3x2 grid '
-                       r'\(x in \[-1, 1\), y in \[1.5, 4.5\) m\); nearest free cell \(2, 1\)'):
+    with pytest.raises(
+        ValueError,
+        match=r'^start \(5, 1\) m is outside the 3x2 grid '
+        r'\(x in \[-1, 1\), y in \[1.5, 4.5\) m\); nearest free cell \(2, 1\)',
+    ):
         BLOCKS.free_cell_at((5.0, 1.0), free, 'start')
     with pytest.raises(ValueError, match='the map has no free cell'):
         BLOCKS.free_cell_at((5.0, 1.0), np.zeros((3, 2), dtype=bool), 'start')

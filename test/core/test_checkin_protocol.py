@@ -2,32 +2,32 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core.checkin_protocol import (
+    CheckinRequest,
+    Command,
     DUPLICATE,
     INVALID,
+    ModelIdentity,
     NO_COMMAND,
     NO_ROVER,
     OTHER_SESSION,
-    CheckinRequest,
-    Command,
-    ModelIdentity,
     SatelliteLink,
 )
-from psomdp_core.gridworld import NOOP_ACTION, load_map
+from psomdp_core.gridworld import load_map, NOOP_ACTION
 from psomdp_core.simulation import SimulatedWorld
+import pytest
 
 ROVER, SATELLITE = 3, 5
 
 
 @pytest.fixture
 def link():
-    grid = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=3)
-    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states,
-                           np.random.default_rng(0), max_ticks=100)
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3)
+    world = SimulatedWorld(
+        grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=100
+    )
     return SatelliteLink(world, SATELLITE)
 
 
@@ -41,7 +41,12 @@ def test_the_first_check_in_follows_no_rover_and_a_request_starts_serving_one(li
     nobody_asked = link.command(Command(ROVER, 0, NOOP_ACTION))
     assert nobody_asked.dropped == OTHER_SESSION
     answer = request(link, next_sequence=4)
-    assert (answer.satellite, answer.index, answer.rover, answer.follows) == (SATELLITE, 1, ROVER, 3)
+    assert (answer.satellite, answer.index, answer.rover, answer.follows) == (
+        SATELLITE,
+        1,
+        ROVER,
+        3,
+    )
     assert answer.state == link.world.state
     assert request(link, next_sequence=4) is answer  # a repeated request: the same check-in again
     assert link.world.total_ticks == 0
@@ -83,8 +88,8 @@ def test_a_new_rover_session_takes_over_and_the_old_ones_commands_are_dropped(li
 def test_a_rover_on_another_model_is_refused(link):
     identity = link.identity
     other = ModelIdentity(kappa=4, discount=identity.discount, fingerprint=identity.fingerprint)
-    with pytest.raises(ValueError, match="^kappa 4 there, 3 here$"):
+    with pytest.raises(ValueError, match='^kappa 4 there, 3 here$'):
         request(link, identity=other)
     assert link.rover == NO_ROVER
-    with pytest.raises(ValueError, match="session"):
+    with pytest.raises(ValueError, match='session'):
         SatelliteLink(link.world, NO_ROVER)

@@ -2,21 +2,20 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
-
-import numpy as np
-import pytest
 
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core.cli import main
 from psomdp_core.gridworld import load_map
 from psomdp_core.policy_io import load_policy
+import pytest
 
 MAPS = MAPS_DIRECTORY
-ROVER = str(MAPS / "rover_4x7.yaml")
-PSOMDP_SCRIPT = Path(sys.executable).with_name("psomdp")
+ROVER = str(MAPS / 'rover_4x7.yaml')
+PSOMDP_SCRIPT = Path(sys.executable).with_name('psomdp')
 
 
 def run(capsys, *argv: str):
@@ -29,175 +28,226 @@ def run(capsys, *argv: str):
 def table(output: str) -> dict:
     """{header: column of floats} of the state table that ends ``output``."""
     lines = output.splitlines()
-    start = next(index for index, line in enumerate(lines) if line.startswith("state "))
-    headers = [header for header in lines[start].split("  ")[1:] if header.strip()]
+    start = next(index for index, line in enumerate(lines) if line.startswith('state '))
+    headers = [header for header in lines[start].split('  ')[1:] if header.strip()]
     rows = [line.split()[-len(headers):] for line in lines[start + 1:]]
-    return {header.strip(): np.array([float(row[column]) for row in rows]) for column, header in enumerate(headers)}
+    return {
+        header.strip(): np.array([float(row[column]) for row in rows])
+        for column, header in enumerate(headers)
+    }
 
 
 def test_console_script_solves_and_writes_the_policy(tmp_path):
-    out = tmp_path / "policy.npz"
+    out = tmp_path / 'policy.npz'
     result = subprocess.run(
-        [str(PSOMDP_SCRIPT), "solve", ROVER, "--kappa", "2", "--out", str(out)],
+        [str(PSOMDP_SCRIPT), 'solve', ROVER, '--kappa', '2', '--out', str(out)],
         capture_output=True,
         text=True,
         check=False,
     )
     assert result.returncode == 0, result.stderr
-    assert result.stderr == ""
+    assert result.stderr == ''
     lines = result.stdout.splitlines()
-    assert lines[0] == "rover_4x7: 24 states, 5 actions, kappa 2, discount 0.95"
-    assert lines[1].startswith("start (3,0): U* = ")
-    assert lines[2] == "plan: E E"
-    assert lines[3].startswith("solver: branch and bound, ") and "error bound" in lines[3]
-    assert lines[4] == f"policy written to {out}"
+    assert lines[0] == 'rover_4x7: 24 states, 5 actions, kappa 2, discount 0.95'
+    assert lines[1].startswith('start (3,0): U* = ')
+    assert lines[2] == 'plan: E E'
+    assert lines[3].startswith('solver: branch and bound, ') and 'error bound' in lines[3]
+    assert lines[4] == f'policy written to {out}'
     world = load_map(ROVER, kappa=2)
     policy = load_policy(out, world.model)
     np.testing.assert_array_equal(policy.cells, world.cells)
-    assert float(lines[1].split("= ")[1]) == pytest.approx(policy.values[world.start_state], abs=1e-6)
+    assert float(lines[1].split('= ')[1]) == pytest.approx(
+        policy.values[world.start_state], abs=1e-6
+    )
 
 
 def test_console_script_reports_a_bad_file_in_one_line(tmp_path):
-    missing = tmp_path / "absent.yaml"
-    result = subprocess.run([str(PSOMDP_SCRIPT), "solve", str(missing)], capture_output=True, text=True, check=False)
+    missing = tmp_path / 'absent.yaml'
+    result = subprocess.run(
+        [str(PSOMDP_SCRIPT), 'solve', str(missing)], capture_output=True, text=True, check=False
+    )
     assert result.returncode != 0
-    assert result.stderr == f"psomdp: error: No such file or directory: {missing}\n"
-    assert result.stdout == ""
+    assert result.stderr == f'psomdp: error: No such file or directory: {missing}\n'
+    assert result.stdout == ''
 
 
 def test_naive_and_branch_and_bound_agree(capsys):
-    outputs = [run(capsys, "solve", ROVER, "--kappa", "3", "--method", method)[1] for method in ("naive", "bnb")]
-    values = [float(output.splitlines()[1].split("= ")[1]) for output in outputs]
+    outputs = [
+        run(capsys, 'solve', ROVER, '--kappa', '3', '--method', method)[1]
+        for method in ('naive', 'bnb')
+    ]
+    values = [float(output.splitlines()[1].split('= ')[1]) for output in outputs]
     assert values[0] == pytest.approx(values[1], abs=1e-6)
-    assert "solver: naive policy_iteration" in outputs[0]
+    assert 'solver: naive policy_iteration' in outputs[0]
 
 
 def test_discount_flag_overrides_the_file(capsys):
-    status, out, _ = run(capsys, "solve", ROVER, "--kappa", "2", "--discount", "0.5")
+    status, out, _ = run(capsys, 'solve', ROVER, '--kappa', '2', '--discount', '0.5')
     assert status == 0
-    assert out.splitlines()[0].endswith("kappa 2, discount 0.5")
+    assert out.splitlines()[0].endswith('kappa 2, discount 0.5')
 
 
 def test_bounds_table_brackets_the_optimum(capsys):
-    status, out, err = run(capsys, "bounds", ROVER, "--kappa", "3")
-    assert (status, err) == (0, "")
+    status, out, err = run(capsys, 'bounds', ROVER, '--kappa', '3')
+    assert (status, err) == (0, '')
     columns = table(out)
-    assert list(columns) == ["U*", "UB B={1}", "UB B={1,2}", "LB dilatory tau=1", "LB dilatory tau=2"]
-    optimum = columns["U*"]
+    assert list(columns) == [
+        'U*',
+        'UB B={1}',
+        'UB B={1,2}',
+        'LB dilatory tau=1',
+        'LB dilatory tau=2',
+    ]
+    optimum = columns['U*']
     for header, values in columns.items():
-        if header.startswith("UB"):
+        if header.startswith('UB'):
             assert np.all(values >= optimum - 1e-3), header
-        if header.startswith("LB"):
+        if header.startswith('LB'):
             assert np.all(values <= optimum + 1e-3), header
-    assert "(3,0) [start]" in out and "(0,6) [goal]" in out
+    assert '(3,0) [start]' in out and '(0,6) [goal]' in out
     assert len(optimum) == 24
 
 
 def test_bounds_with_divisors_and_chosen_checkin_times(capsys):
-    status, out, _ = run(capsys, "bounds", ROVER, "--kappa", "4", "--checkin-times", "1,3")
+    status, out, _ = run(capsys, 'bounds', ROVER, '--kappa', '4', '--checkin-times', '1,3')
     assert status == 0
-    assert list(table(out))[:4] == ["U*", "UB B={1}", "UB B={2}", "UB B={1,3}"]
+    assert list(table(out))[:4] == ['U*', 'UB B={1}', 'UB B={2}', 'UB B={1,3}']
 
 
 def test_bounds_of_a_model_without_noop(capsys, tmp_path):
-    path = tmp_path / "chain.npz"
+    path = tmp_path / 'chain.npz'
     transitions = np.array([[[0.5, 0.5], [0.0, 1.0]], [[0.0, 1.0], [1.0, 0.0]]])
     np.savez(path, T=transitions, R=np.array([[1.0, 0.0], [0.0, 2.0]]), kappa=2, discount=0.9)
-    status, out, _ = run(capsys, "bounds", str(path))
+    status, out, _ = run(capsys, 'bounds', str(path))
     assert status == 0
-    assert "no dilatory lower bounds: the model has no no-op action" in out
-    assert list(table(out)) == ["U*", "UB B={1}"]
-    assert out.splitlines()[0] == "chain.npz: 2 states, 2 actions, kappa 2, discount 0.9"
+    assert 'no dilatory lower bounds: the model has no no-op action' in out
+    assert list(table(out)) == ['U*', 'UB B={1}']
+    assert out.splitlines()[0] == 'chain.npz: 2 states, 2 actions, kappa 2, discount 0.9'
 
 
 def test_voi_values_order(capsys):
-    status, out, _ = run(capsys, "voi", ROVER, "--kappa", "3", "--tau", "2")
+    status, out, _ = run(capsys, 'voi', ROVER, '--kappa', '3', '--tau', '2')
     assert status == 0
     columns = table(out)
-    assert list(columns) == ["U*", "unannounced tau=2", "announced tau=2"]
+    assert list(columns) == ['U*', 'unannounced tau=2', 'announced tau=2']
     # Lemmas 1 and 3: U* ≤ unannounced bonus ≤ announced extra check-in (to the printed precision).
-    assert np.all(columns["unannounced tau=2"] >= columns["U*"] - 1e-3)
-    assert np.all(columns["announced tau=2"] >= columns["unannounced tau=2"] - 1e-3)
+    assert np.all(columns['unannounced tau=2'] >= columns['U*'] - 1e-3)
+    assert np.all(columns['announced tau=2'] >= columns['unannounced tau=2'] - 1e-3)
 
 
-@pytest.mark.parametrize("kappas, expected", [("1..3", [1, 2, 3]), ("2,3", [2, 3]), ("2", [2])])
+@pytest.mark.parametrize('kappas, expected', [('1..3', [1, 2, 3]), ('2,3', [2, 3]), ('2', [2])])
 def test_sweep_solves_each_kappa(capsys, kappas, expected):
-    status, out, _ = run(capsys, "sweep", ROVER, "--kappa", kappas)
+    status, out, _ = run(capsys, 'sweep', ROVER, '--kappa', kappas)
     assert status == 0
     lines = out.splitlines()
-    assert lines[0] == "rover_4x7: 24 states, 5 actions, discount 0.95"
-    assert lines[2].split() == ["kappa", "U*(start)", "seconds", "plan"]
+    assert lines[0] == 'rover_4x7: 24 states, 5 actions, discount 0.95'
+    assert lines[2].split() == ['kappa', 'U*(start)', 'seconds', 'plan']
     rows = [line.split() for line in lines[3:]]
     assert [int(row[0]) for row in rows] == expected
     assert [len(row) - 3 for row in rows] == expected  # each plan has κ actions
 
 
 @pytest.mark.parametrize(
-    "argv, message",
+    'argv, message',
     [
-        ([], "the following arguments are required: COMMAND"),
-        (["launch"], "argument COMMAND: invalid choice: 'launch'"),
-        (["solve"], "the following arguments are required: MAP_OR_MODEL"),
-        (["solve", ROVER, "--kappa", "0"], "kappa must be a positive integer, got 0"),
-        (["solve", ROVER, "--kappa", "two"], "argument --kappa: invalid int value: 'two'"),
-        (["solve", ROVER, "--discount", "1.5"], r"discount must lie in [0, 1), got 1.5"),
-        (["solve", ROVER, "--method", "magic"], "argument --method: invalid choice: 'magic'"),
-        (["solve", ROVER, "--out", "/nonexistent/policy.npz"], "cannot write /nonexistent/policy.npz: its directory"),
-        (["solve", "README.md"], "README.md: unknown problem file type '.md'"),
-        (["voi", ROVER, "--kappa", "3"], "the following arguments are required: --tau"),
-        (["voi", ROVER, "--kappa", "3", "--tau", "3"], "tau must be an integer in 1..2 for kappa 3, got 3"),
-        (["bounds", ROVER, "--kappa", "4", "--checkin-times", "3"], "B = {3} is not composable for kappa 4"),
-        (["bounds", ROVER, "--checkin-times", "a,b"], "argument --checkin-times: expected comma-separated integers"),
-        (["sweep", ROVER], "the following arguments are required: --kappa"),
-        (["sweep", ROVER, "--kappa", "3..1"], "argument --kappa: the range '3..1' is empty"),
-        (["sweep", ROVER, "--kappa", "1..x"], "argument --kappa: expected a range A..B of integers, got '1..x'"),
-        (["sweep", ROVER, "--kappa", "2,x"], "argument --kappa: expected comma-separated integers, got '2,x'"),
-        (["sweep", ROVER, "--kappa", "0..2"], "kappa must be a positive integer, got 0"),
-        (["solve", ROVER, "--discount", "high"], "argument --discount: invalid float value: 'high'"),
-        (["solve", ROVER, "--discount", "nan"], "discount must lie in [0, 1), got nan"),
-        (["solve", ROVER, "--kappa", "1000000000"], "sequences of 1000000000 actions over 5 actions do not fit"),
-        (["bounds", ROVER, "--kappa", "100000"], "sequences of 100000 actions over 5 actions do not fit"),
-        (["voi", ROVER, "--kappa", "10000000", "--tau", "2"], "sequences of 10000000 actions"),
-        (["sweep", ROVER, "--kappa", "1..1000000000"], "sequences of 1000000000 actions over 5 actions do not fit"),
-        (["sweep", ROVER, "--kappa", "2,0"], "argument --kappa: kappa must be a positive integer, got 0"),
-        (["solve", ROVER, "--out", "/dev/null"], "cannot write /dev/null: not a regular file"),
-        (["solve", ROVER, "--out", str(MAPS)], f"cannot write {MAPS}: not a regular file"),
+        ([], 'the following arguments are required: COMMAND'),
+        (['launch'], "argument COMMAND: invalid choice: 'launch'"),
+        (['solve'], 'the following arguments are required: MAP_OR_MODEL'),
+        (['solve', ROVER, '--kappa', '0'], 'kappa must be a positive integer, got 0'),
+        (['solve', ROVER, '--kappa', 'two'], "argument --kappa: invalid int value: 'two'"),
+        (['solve', ROVER, '--discount', '1.5'], r'discount must lie in [0, 1), got 1.5'),
+        (['solve', ROVER, '--method', 'magic'], "argument --method: invalid choice: 'magic'"),
+        (
+            ['solve', ROVER, '--out', '/nonexistent/policy.npz'],
+            'cannot write /nonexistent/policy.npz: its directory',
+        ),
+        (['solve', 'README.md'], "README.md: unknown problem file type '.md'"),
+        (['voi', ROVER, '--kappa', '3'], 'the following arguments are required: --tau'),
+        (
+            ['voi', ROVER, '--kappa', '3', '--tau', '3'],
+            'tau must be an integer in 1..2 for kappa 3, got 3',
+        ),
+        (
+            ['bounds', ROVER, '--kappa', '4', '--checkin-times', '3'],
+            'B = {3} is not composable for kappa 4',
+        ),
+        (
+            ['bounds', ROVER, '--checkin-times', 'a,b'],
+            'argument --checkin-times: expected comma-separated integers',
+        ),
+        (['sweep', ROVER], 'the following arguments are required: --kappa'),
+        (['sweep', ROVER, '--kappa', '3..1'], "argument --kappa: the range '3..1' is empty"),
+        (
+            ['sweep', ROVER, '--kappa', '1..x'],
+            "argument --kappa: expected a range A..B of integers, got '1..x'",
+        ),
+        (
+            ['sweep', ROVER, '--kappa', '2,x'],
+            "argument --kappa: expected comma-separated integers, got '2,x'",
+        ),
+        (['sweep', ROVER, '--kappa', '0..2'], 'kappa must be a positive integer, got 0'),
+        (
+            ['solve', ROVER, '--discount', 'high'],
+            "argument --discount: invalid float value: 'high'",
+        ),
+        (['solve', ROVER, '--discount', 'nan'], 'discount must lie in [0, 1), got nan'),
+        (
+            ['solve', ROVER, '--kappa', '1000000000'],
+            'sequences of 1000000000 actions over 5 actions do not fit',
+        ),
+        (
+            ['bounds', ROVER, '--kappa', '100000'],
+            'sequences of 100000 actions over 5 actions do not fit',
+        ),
+        (['voi', ROVER, '--kappa', '10000000', '--tau', '2'], 'sequences of 10000000 actions'),
+        (
+            ['sweep', ROVER, '--kappa', '1..1000000000'],
+            'sequences of 1000000000 actions over 5 actions do not fit',
+        ),
+        (
+            ['sweep', ROVER, '--kappa', '2,0'],
+            'argument --kappa: kappa must be a positive integer, got 0',
+        ),
+        (['solve', ROVER, '--out', '/dev/null'], 'cannot write /dev/null: not a regular file'),
+        (['solve', ROVER, '--out', str(MAPS)], f'cannot write {MAPS}: not a regular file'),
     ],
 )
 def test_bad_arguments_give_one_error_line(capsys, argv, message):
     status, out, err = run(capsys, *argv)
     assert status != 0
-    assert out == ""
-    assert err.count("\n") == 1 and err.startswith("psomdp: error: ")
+    assert out == ''
+    assert err.count('\n') == 1 and err.startswith('psomdp: error: ')
     assert message in err
 
 
 @pytest.mark.parametrize(
-    "name, content, message",
+    'name, content, message',
     [
-        ("broken.yaml", "name: [unclosed\n", "broken.yaml: not valid YAML"),
-        ("short.yaml", "name: short\n", "short.yaml: missing key(s) in the map: cell_size"),
-        ("model.npz", "not a zip", "model.npz: not a .npz archive"),
+        ('broken.yaml', 'name: [unclosed\n', 'broken.yaml: not valid YAML'),
+        ('short.yaml', 'name: short\n', 'short.yaml: missing key(s) in the map: cell_size'),
+        ('model.npz', 'not a zip', 'model.npz: not a .npz archive'),
     ],
 )
 def test_bad_files_give_one_error_line(capsys, tmp_path, name, content, message):
     path = tmp_path / name
-    path.write_text(content, encoding="utf-8")
-    status, out, err = run(capsys, "solve", str(path))
-    assert status != 0 and out == ""
-    assert err.count("\n") == 1 and err.startswith("psomdp: error: ") and message in err
+    path.write_text(content, encoding='utf-8')
+    status, out, err = run(capsys, 'solve', str(path))
+    assert status != 0 and out == ''
+    assert err.count('\n') == 1 and err.startswith('psomdp: error: ') and message in err
 
 
 def test_model_archive_without_kappa_needs_the_flag(capsys, tmp_path):
-    path = tmp_path / "bare.npz"
+    path = tmp_path / 'bare.npz'
     np.savez(path, T=np.array([np.eye(2)]), R=np.zeros((2, 1)), discount=0.9)
-    status, _, err = run(capsys, "solve", str(path))
+    status, _, err = run(capsys, 'solve', str(path))
     assert status != 0 and "no 'kappa' in the file and none given" in err
-    status, out, _ = run(capsys, "solve", str(path), "--kappa", "2")
-    assert status == 0 and "plan: a0 a0" in out
+    status, out, _ = run(capsys, 'solve', str(path), '--kappa', '2')
+    assert status == 0 and 'plan: a0 a0' in out
 
 
-def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa_fails(capsys, monkeypatch):
+def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa_fails(
+    capsys, monkeypatch
+):
     import psomdp_core.cli as cli
 
     solved = []
@@ -210,79 +260,84 @@ def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa
             raise MemoryError
         return real(method, model, quiet)
 
-    monkeypatch.setattr(cli, "timed_solve", solve_until_three)
-    status, out, err = run(capsys, "sweep", ROVER, "--kappa", "1..5")
+    monkeypatch.setattr(cli, 'timed_solve', solve_until_three)
+    status, out, err = run(capsys, 'sweep', ROVER, '--kappa', '1..5')
     rows = [line.split()[0] for line in solved[0].splitlines()[3:]]
-    assert rows == ["1", "2"] and out == ""
-    assert status != 0 and err.count("\n") == 1 and err.startswith("psomdp: error: out of memory")
+    assert rows == ['1', '2'] and out == ''
+    assert status != 0 and err.count('\n') == 1 and err.startswith('psomdp: error: out of memory')
 
 
 def test_out_is_checked_before_the_solve(capsys, monkeypatch):
     import psomdp_core.cli as cli
 
     def no_solve(*_):
-        raise AssertionError("solved before checking --out")
+        raise AssertionError('solved before checking --out')
 
-    monkeypatch.setattr(cli, "timed_solve", no_solve)
-    for target in ["/dev/full", "/nonexistent/policy.npz"]:
-        status, out, err = run(capsys, "solve", ROVER, "--out", target)
-        assert status != 0 and out == "" and err.startswith(f"psomdp: error: cannot write {target}")
-    assert Path("/dev/full").is_char_device()
+    monkeypatch.setattr(cli, 'timed_solve', no_solve)
+    for target in ['/dev/full', '/nonexistent/policy.npz']:
+        status, out, err = run(capsys, 'solve', ROVER, '--out', target)
+        assert (
+            status != 0 and out == '' and err.startswith(f'psomdp: error: cannot write {target}')
+        )
+    assert Path('/dev/full').is_char_device()
 
 
 def test_a_map_without_a_goal_warns(capsys, tmp_path):
-    text = (MAPS / "rover_4x7.yaml").read_text().replace("G", ".")
-    path = tmp_path / "no_goal.yaml"
+    text = (MAPS / 'rover_4x7.yaml').read_text().replace('G', '.')
+    path = tmp_path / 'no_goal.yaml'
     path.write_text(text)
-    status, out, err = run(capsys, "solve", str(path), "--kappa", "2")
-    assert status == 0 and "U* = " in out
-    assert err == "psomdp: warning: map 'rover_4x7' has no goal cell 'G': nothing rewards reaching anywhere\n"
+    status, out, err = run(capsys, 'solve', str(path), '--kappa', '2')
+    assert status == 0 and 'U* = ' in out
+    assert (
+        err == "psomdp: warning: map 'rover_4x7' has no goal cell "
+        "'G': nothing rewards reaching anywhere\n"
+    )
 
 
 def test_quiet_solve_writes_nothing_on_stderr(capsys):
-    status, out, err = run(capsys, "solve", ROVER, "--kappa", "4", "--quiet")
-    assert status == 0 and "U* =" in out and err == ""
+    status, out, err = run(capsys, 'solve', ROVER, '--kappa', '4', '--quiet')
+    assert status == 0 and 'U* =' in out and err == ''
 
 
 def test_running_out_of_memory_is_one_error_line(capsys, monkeypatch):
     def exhausted(*arguments, **keywords):
         raise MemoryError
 
-    monkeypatch.setattr("psomdp_core.cli.solve", exhausted)
-    status, out, err = run(capsys, "solve", ROVER, "--kappa", "4")
-    assert status != 0 and out == ""
-    assert err.count("\n") == 1 and err.startswith("psomdp: error: out of memory")
+    monkeypatch.setattr('psomdp_core.cli.solve', exhausted)
+    status, out, err = run(capsys, 'solve', ROVER, '--kappa', '4')
+    assert status != 0 and out == ''
+    assert err.count('\n') == 1 and err.startswith('psomdp: error: out of memory')
 
 
 def test_plot_draws_the_solved_policy(capsys, tmp_path):
-    out = tmp_path / "plan.png"
-    status, output, error = run(capsys, "plot", ROVER, "--kappa", "3", "--out", str(out))
-    assert (status, error) == (0, "")
-    assert output.splitlines()[0] == "rover_4x7: 24 states, 5 actions, kappa 3, discount 0.95"
-    assert output.splitlines()[1].endswith(f"plot written to {out}")
-    assert out.read_bytes().startswith(b"\x89PNG")
+    out = tmp_path / 'plan.png'
+    status, output, error = run(capsys, 'plot', ROVER, '--kappa', '3', '--out', str(out))
+    assert (status, error) == (0, '')
+    assert output.splitlines()[0] == 'rover_4x7: 24 states, 5 actions, kappa 3, discount 0.95'
+    assert output.splitlines()[1].endswith(f'plot written to {out}')
+    assert out.read_bytes().startswith(b'\x89PNG')
 
 
 @pytest.mark.parametrize(
-    "arguments, message",
+    'arguments, message',
     [
         (
-            ["--out", "missing/plan.png"],
-            "cannot write missing/plan.png: its directory does not exist",
+            ['--out', 'missing/plan.png'],
+            'cannot write missing/plan.png: its directory does not exist',
         ),
-        ([], "the following arguments are required: --out"),
+        ([], 'the following arguments are required: --out'),
     ],
 )
 def test_plot_bad_arguments_give_one_error_line(capsys, arguments, message):
-    status, output, error = run(capsys, "plot", ROVER, *arguments)
-    assert status != 0 and output == ""
-    assert error == f"psomdp: error: {message}\n"
+    status, output, error = run(capsys, 'plot', ROVER, *arguments)
+    assert status != 0 and output == ''
+    assert error == f'psomdp: error: {message}\n'
 
 
 def test_plot_needs_a_map(capsys, tmp_path):
-    archive = tmp_path / "model.npz"
+    archive = tmp_path / 'model.npz'
     np.savez(archive, T=np.ones((1, 1, 1)), R=np.zeros((1, 1)), kappa=1, discount=0.5)
-    status, _, error = run(capsys, "plot", str(archive), "--out", str(tmp_path / "plan.png"))
+    status, _, error = run(capsys, 'plot', str(archive), '--out', str(tmp_path / 'plan.png'))
     assert status != 0
-    expected = f"plot needs a map file (.yaml/.yml), got the model archive {archive}"
-    assert error == f"psomdp: error: {expected}\n"
+    expected = f'plot needs a map file (.yaml/.yml), got the model archive {archive}'
+    assert error == f'psomdp: error: {expected}\n'

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from hypothesis import given
-from hypothesis import strategies as st
-
-import reference as ref
 from example_models import large_sparse_model, map_model
+from hypothesis import given, strategies as st
+import numpy as np
 from psomdp_core.composition import compose_sequences
 from psomdp_core.model import PSOMDP
+import pytest
+import reference as ref
 from strategies import FAST, psomdps, tiny_psomdps
 
 ATOL = 1e-12
@@ -77,7 +75,9 @@ def test_compose_matches_path_enumeration(model, length):
     assert beliefs.shape == (len(states), model.num_states)
     assert rewards.shape == (len(states),)
     for i, (s, row) in enumerate(zip(states, rows)):
-        expected_belief, expected_reward = ref.composition_by_paths(T, R, gamma, int(s), tuple(row))
+        expected_belief, expected_reward = ref.composition_by_paths(
+            T, R, gamma, int(s), tuple(row)
+        )
         np.testing.assert_allclose(beliefs[i], expected_belief, atol=ATOL)
         assert rewards[i] == pytest.approx(expected_reward, abs=ATOL)
 
@@ -87,9 +87,11 @@ def test_compose_matches_path_enumeration(model, length):
 def test_compose_arbitrary_rows(model, data):
     """Rows in any order, repeated, with mixed start states and lengths beyond κ."""
     T, R, gamma, _ = ref.model_arrays(model)
-    length = data.draw(st.integers(1, 5), label="length")
-    count = data.draw(st.integers(1, 12), label="count")
-    states = np.array(data.draw(st.lists(st.integers(0, model.num_states - 1), min_size=count, max_size=count)))
+    length = data.draw(st.integers(1, 5), label='length')
+    count = data.draw(st.integers(1, 12), label='count')
+    states = np.array(
+        data.draw(st.lists(st.integers(0, model.num_states - 1), min_size=count, max_size=count))
+    )
     rows = np.array(
         data.draw(
             st.lists(
@@ -104,7 +106,9 @@ def test_compose_arbitrary_rows(model, data):
     np.testing.assert_array_equal(states, states_before)
     np.testing.assert_array_equal(rows, rows_before)
     for i in range(count):
-        expected_belief, expected_reward = ref.sequence_outcome(T, R, gamma, int(states[i]), rows[i])
+        expected_belief, expected_reward = ref.sequence_outcome(
+            T, R, gamma, int(states[i]), rows[i]
+        )
         np.testing.assert_allclose(beliefs[i], expected_belief, atol=ATOL)
         assert rewards[i] == pytest.approx(expected_reward, abs=ATOL)
     assert np.all(beliefs >= 0.0)
@@ -115,40 +119,50 @@ def test_compose_arbitrary_rows(model, data):
 @given(psomdps(max_states=4, max_actions=3), st.integers(1, 3), st.integers(1, 3), st.data())
 def test_compose_splits_at_any_point(model, first, second, data):
     """Eq. (upperbound:reward) and T^{τ+m} = T^τ T^m, checked on compose_sequences alone."""
-    s = data.draw(st.integers(0, model.num_states - 1), label="state")
-    head = data.draw(st.lists(st.integers(0, model.num_actions - 1), min_size=first, max_size=first))
-    tail = data.draw(st.lists(st.integers(0, model.num_actions - 1), min_size=second, max_size=second))
+    s = data.draw(st.integers(0, model.num_states - 1), label='state')
+    head = data.draw(
+        st.lists(st.integers(0, model.num_actions - 1), min_size=first, max_size=first)
+    )
+    tail = data.draw(
+        st.lists(st.integers(0, model.num_actions - 1), min_size=second, max_size=second)
+    )
     whole_belief, whole_reward = compose_sequences(model, np.array([s]), np.array([head + tail]))
     head_belief, head_reward = compose_sequences(model, np.array([s]), np.array([head]))
     states = np.arange(model.num_states)
-    tail_beliefs, tail_rewards = compose_sequences(model, states, np.array([tail] * model.num_states))
+    tail_beliefs, tail_rewards = compose_sequences(
+        model, states, np.array([tail] * model.num_states)
+    )
     np.testing.assert_allclose(whole_belief[0], head_belief[0] @ tail_beliefs, atol=ATOL)
     expected = head_reward[0] + model.discount**first * head_belief[0] @ tail_rewards
     assert whole_reward[0] == pytest.approx(expected, abs=1e-12)
 
 
 def test_compose_zero_length_is_identity():
-    model = PSOMDP(np.array([[[0.5, 0.5], [0.0, 1.0]]]), np.array([[1.0], [2.0]]), kappa=2, discount=0.9)
+    model = PSOMDP(
+        np.array([[[0.5, 0.5], [0.0, 1.0]]]), np.array([[1.0], [2.0]]), kappa=2, discount=0.9
+    )
     beliefs, rewards = compose_sequences(model, np.array([1, 0]), np.zeros((2, 0), dtype=np.int64))
     np.testing.assert_array_equal(beliefs, [[0.0, 1.0], [1.0, 0.0]])
     np.testing.assert_array_equal(rewards, [0.0, 0.0])
 
 
 def test_compose_discount_zero_keeps_first_reward_only():
-    model = PSOMDP(np.array([[[0.0, 1.0], [1.0, 0.0]]]), np.array([[1.0], [5.0]]), kappa=3, discount=0.0)
+    model = PSOMDP(
+        np.array([[[0.0, 1.0], [1.0, 0.0]]]), np.array([[1.0], [5.0]]), kappa=3, discount=0.0
+    )
     beliefs, rewards = compose_sequences(model, np.array([0, 1]), np.zeros((2, 3), dtype=np.int64))
     np.testing.assert_array_equal(rewards, [1.0, 5.0])
     np.testing.assert_array_equal(beliefs, [[0.0, 1.0], [1.0, 0.0]])
 
 
 MODEL_FACTORIES = {
-    "rover_4x7": lambda: map_model("rover_4x7"),
-    "counterexample": lambda: map_model("counterexample"),
-    "large_sparse": lambda: large_sparse_model(kappa=3),
+    'rover_4x7': lambda: map_model('rover_4x7'),
+    'counterexample': lambda: map_model('counterexample'),
+    'large_sparse': lambda: large_sparse_model(kappa=3),
 }
 
 
-@pytest.mark.parametrize("name", sorted(MODEL_FACTORIES))
+@pytest.mark.parametrize('name', sorted(MODEL_FACTORIES))
 def test_compose_on_maps_and_a_large_sparse_model(name):
     model = MODEL_FACTORIES[name]()
     T, R, gamma, _ = ref.model_arrays(model)
@@ -157,7 +171,9 @@ def test_compose_on_maps_and_a_large_sparse_model(name):
     rows = rng.integers(0, model.num_actions, size=(40, 5))
     beliefs, rewards = compose_sequences(model, states, rows)
     for i in range(len(states)):
-        expected_belief, expected_reward = ref.sequence_outcome(T, R, gamma, int(states[i]), rows[i])
+        expected_belief, expected_reward = ref.sequence_outcome(
+            T, R, gamma, int(states[i]), rows[i]
+        )
         np.testing.assert_allclose(beliefs[i], expected_belief, atol=1e-12)
         assert rewards[i] == pytest.approx(expected_reward, abs=1e-9)
 
@@ -173,4 +189,3 @@ def test_reference_inputs_round_trip():
     np.testing.assert_array_equal(arrays[0], T)
     np.testing.assert_array_equal(arrays[1], R)
     assert arrays[2:] == (0.7, 2)
-

@@ -4,47 +4,61 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-
 from common import MAPS_DIRECTORY, Z_99
+import numpy as np
 from psomdp_core import NaiveSolver, solve
 from psomdp_core.checkin_protocol import (
+    CheckinReport,
     DUPLICATE,
     INVALID,
     MISMATCH,
+    ModelIdentity,
     NO_COMMAND,
     NO_ROVER,
     OTHER_SESSION,
-    CheckinReport,
-    ModelIdentity,
     SatelliteLink,
 )
 from psomdp_core.composition import compose_sequences
 from psomdp_core.executive import RoverExecutive
-from psomdp_core.gridworld import NOOP_ACTION, load_map
+from psomdp_core.gridworld import load_map, NOOP_ACTION
 from psomdp_core.simulation import SimulatedWorld
+import pytest
 
 ROVER, SATELLITE = 7, 11  # session numbers
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def small():
     """rover_4x7 at κ=4 and its exact policy."""
-    grid = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=4)
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=4)
     return grid, solve(NaiveSolver(), grid.model)
 
 
 def report(rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=0, identity=None):
-    """A check-in as the satellite would send it (see SatelliteLink), for ``rover``'s session."""
-    return CheckinReport(satellite=satellite, index=index, rover=rover.session, follows=follows,
-                         lost_commands=lost, identity=identity or rover.identity, state=state)
+    """
+    Return a check-in as the satellite would send it (see SatelliteLink), for ``rover``'s session.
+    """
+    return CheckinReport(
+        satellite=satellite,
+        index=index,
+        rover=rover.session,
+        follows=follows,
+        lost_commands=lost,
+        identity=identity or rover.identity,
+        state=state,
+    )
 
 
 def closed_loop_returns(grid, solution, episodes, seed, max_ticks=600):
     """Episode returns of a RoverExecutive driving a SatelliteLink directly (no messages)."""
-    world = SimulatedWorld(grid.model, grid.start_state, grid.goal_states,
-                           np.random.default_rng(seed), max_ticks=max_ticks, episodes=episodes)
+    world = SimulatedWorld(
+        grid.model,
+        grid.start_state,
+        grid.goal_states,
+        np.random.default_rng(seed),
+        max_ticks=max_ticks,
+        episodes=episodes,
+    )
     link = SatelliteLink(world, SATELLITE)
     rover = RoverExecutive(grid.model, solution.plans, ROVER)
     assert rover.receive(link.checkin).request
@@ -64,8 +78,9 @@ def test_rover_waits_for_a_check_in_of_its_own(small):
     grid, solution = small
     rover = RoverExecutive(grid.model, solution.plans, ROVER)
     assert not rover.started and rover.next_action() is None and rover.next_sequence == 0
-    foreign = CheckinReport(SATELLITE, 0, NO_ROVER, NO_COMMAND, 0, rover.identity,
-                            grid.start_state)
+    foreign = CheckinReport(
+        SATELLITE, 0, NO_ROVER, NO_COMMAND, 0, rover.identity, grid.start_state
+    )
     reception = rover.receive(foreign)  # e.g. the satellite's latched one, or a dead rover's
     assert reception.dropped == OTHER_SESSION and reception.request and not rover.started
     assert rover.request().next_sequence == 0 and rover.request().rover == ROVER
@@ -153,22 +168,22 @@ def test_a_satellite_on_another_model_is_refused_with_the_reason(small):
     other = ModelIdentity.of(grid.model.with_kappa(6))
     reception = rover.receive(report(rover, grid.start_state, index=2, identity=other))
     assert reception.dropped == MISMATCH and not reception.request and not rover.started
-    assert reception.problem.startswith("kappa 6 there, 4 here")
+    assert reception.problem.startswith('kappa 6 there, 4 here')
     discount = ModelIdentity.of(grid.model.with_discount(0.9))
     problem = rover.receive(report(rover, 0, index=3, identity=discount)).problem
-    assert "discount 0.9 there, 0.95 here" in problem
-    other_map = ModelIdentity.of(load_map(MAPS_DIRECTORY / "rover_6x11.yaml", kappa=4).model)
+    assert 'discount 0.9 there, 0.95 here' in problem
+    other_map = ModelIdentity.of(load_map(MAPS_DIRECTORY / 'rover_6x11.yaml', kappa=4).model)
     problem = rover.receive(report(rover, 0, index=4, identity=other_map)).problem
-    assert problem.startswith("model fingerprint")
+    assert problem.startswith('model fingerprint')
 
 
 def test_bad_executive_arguments_are_rejected(small):
     grid, solution = small
-    with pytest.raises(ValueError, match="plans"):
+    with pytest.raises(ValueError, match='plans'):
         RoverExecutive(grid.model, solution.plans[:-1], ROVER)
-    with pytest.raises(ValueError, match=r"actions in \[0, 5\)"):
+    with pytest.raises(ValueError, match=r'actions in \[0, 5\)'):
         RoverExecutive(grid.model, np.full_like(solution.plans, 9), ROVER)
-    with pytest.raises(ValueError, match="session"):
+    with pytest.raises(ValueError, match='session'):
         RoverExecutive(grid.model, solution.plans, NO_ROVER)
 
 

@@ -6,10 +6,9 @@ import re
 import zipfile
 
 import numpy as np
-import pytest
-
 from psomdp_core.file_schema import check_keys, npz_scalar, read_npz_arrays
 from psomdp_core.policy_io import load_policy, PolicyMismatchError
+import pytest
 
 
 def test_an_archive_reads_back_every_array(tmp_path):
@@ -56,8 +55,10 @@ def test_keys_with_every_required_and_some_optional_ones_pass():
 @pytest.mark.parametrize(
     'keys, message',
     [
-        (['T', 'R', 'gamma', 'x'],
-         'unknown key(s) in the model: gamma, x (expected T, R, kappa, discount)'),
+        (
+            ['T', 'R', 'gamma', 'x'],
+            'unknown key(s) in the model: gamma, x (expected T, R, kappa, discount)',
+        ),
         (['R', 'kappa'], 'missing key(s) in the model: T'),
         ([], 'missing key(s) in the model: T, R'),
         (['R', 'gamma'], 'unknown key(s) in the model: gamma (expected T, R, kappa, discount)'),
@@ -71,8 +72,13 @@ def test_bad_keys_are_named_with_what_was_expected(keys, message):
 
 @pytest.mark.parametrize(
     'array, kinds, value',
-    [(np.array(3), 'iu', 3), (np.array(np.uint8(7)), 'iu', 7), (np.array(0.5), 'f', 0.5),
-     (np.array(2), 'fiu', 2), (np.array('sparse'), 'U', 'sparse')],
+    [
+        (np.array(3), 'iu', 3),
+        (np.array(np.uint8(7)), 'iu', 7),
+        (np.array(0.5), 'f', 0.5),
+        (np.array(2), 'fiu', 2),
+        (np.array('sparse'), 'U', 'sparse'),
+    ],
 )
 def test_a_scalar_of_an_accepted_kind_is_its_python_value(array, kinds, value):
     result = npz_scalar(array, 'key', kinds)
@@ -83,10 +89,16 @@ def test_a_scalar_of_an_accepted_kind_is_its_python_value(array, kinds, value):
     'array, kinds, message',
     [
         (np.array(2.0), 'iu', 'kappa must be a single integer, got a float64 array of shape ()'),
-        (np.array([2, 3]), 'iu',
-         'kappa must be a single integer, got a int64 array of shape (2,)'),
-        (np.array('two'), 'fiu',
-         'kappa must be a single float or integer, got a <U3 array of shape ()'),
+        (
+            np.array([2, 3]),
+            'iu',
+            'kappa must be a single integer, got a int64 array of shape (2,)',
+        ),
+        (
+            np.array('two'),
+            'fiu',
+            'kappa must be a single float or integer, got a <U3 array of shape ()',
+        ),
         (np.array(1), 'U', 'kappa must be a single string, got a int64 array of shape ()'),
     ],
 )
@@ -107,5 +119,7 @@ def test_a_zip_member_that_is_not_an_npy_array_is_refused(tmp_path):
     with zipfile.ZipFile(path, 'w') as archive:
         archive.writestr('T.npy', b'x')
         archive.writestr('R', b'not an array either')
-    with pytest.raises(ValueError, match=r'not a readable \.npz archive \(R, T not \.npy arrays\)'):
+    with pytest.raises(
+        ValueError, match=r'not a readable \.npz archive \(R, T not \.npy arrays\)'
+    ):
         read_npz_arrays(path)

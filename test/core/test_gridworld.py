@@ -1,25 +1,28 @@
-"""Grid-world maps: hand-computed dynamics, the shipped maps, the map frame and map-file validation."""
+"""
+Grid-world maps.
+
+Hand-computed dynamics, the shipped maps, the map frame and map-file validation.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-import pytest
-import yaml
-from PIL import Image
-
 from common import MAPS_DIRECTORY
+import numpy as np
+from PIL import Image
 from psomdp_core.gridworld import (
     ACTION_NAMES,
+    build_grid_world,
     GridRewards,
     GridWorld,
+    load_map,
     MapFileError,
     MotionNoise,
-    build_grid_world,
-    load_map,
 )
 from psomdp_core.occupancy import occupancy_grid_map
+import pytest
+import yaml
 
 MAPS = MAPS_DIRECTORY
 N, E, S, W, NOOP = range(5)
@@ -30,24 +33,24 @@ LEFT_OF = {N: W, E: N, S: E, W: S}
 RIGHT_OF = {N: E, E: S, S: W, W: N}
 
 VALID_MAP = {
-    "name": "tiny",
-    "cell_size": 0.5,
-    "grid": "S.#\n..G\n",
-    "noise": {"stay": 0.1, "drift_left": 0.1, "drift_right": 0.1},
-    "rewards": {"goal": 10.0, "step": -1.0, "collision": -5.0},
-    "discount": 0.9,
-    "kappa": 2,
+    'name': 'tiny',
+    'cell_size': 0.5,
+    'grid': 'S.#\n..G\n',
+    'noise': {'stay': 0.1, 'drift_left': 0.1, 'drift_right': 0.1},
+    'rewards': {'goal': 10.0, 'step': -1.0, 'collision': -5.0},
+    'discount': 0.9,
+    'kappa': 2,
 }
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def rover_4x7() -> GridWorld:
-    return load_map(MAPS / "rover_4x7.yaml")
+    return load_map(MAPS / 'rover_4x7.yaml')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def rover_6x11() -> GridWorld:
-    return load_map(MAPS / "rover_6x11.yaml")
+    return load_map(MAPS / 'rover_6x11.yaml')
 
 
 def row_of(world: GridWorld, action: int, row: int, col: int) -> dict:
@@ -55,16 +58,20 @@ def row_of(world: GridWorld, action: int, row: int, col: int) -> dict:
     matrix = world.model.transitions[action]
     state = world.state_at(row, col)
     start, end = matrix.indptr[state], matrix.indptr[state + 1]
-    return {tuple(world.cells[s]): p for s, p in zip(matrix.indices[start:end], matrix.data[start:end])}
+    return {
+        tuple(world.cells[s]): p for s, p in zip(matrix.indices[start:end], matrix.data[start:end])
+    }
 
 
 def reference_dynamics(world: GridWorld, noise: MotionNoise, rewards: GridRewards):
-    """Dense (A, S, S) transitions and (S, A) rewards, cell by cell, straight from the map semantics."""
+    """
+    Dense (A, S, S) transitions and (S, A) rewards, cell by cell, straight from the map semantics.
+    """
     num_states = len(world.cells)
     transitions = np.zeros((5, num_states, num_states))
     table = np.zeros((num_states, 5))
     for state, (row, col) in enumerate(world.cells):
-        if world.rows[row][col] == "G":
+        if world.rows[row][col] == 'G':
             transitions[:, state, state] = 1.0
             table[state, :] = rewards.goal
             continue
@@ -80,17 +87,19 @@ def reference_dynamics(world: GridWorld, noise: MotionNoise, rewards: GridReward
             ):
                 target_row, target_col = row + HEADINGS[direction][0], col + HEADINGS[direction][1]
                 inside = 0 <= target_row < world.num_rows and 0 <= target_col < world.num_cols
-                if inside and world.rows[target_row][target_col] != "#":
-                    transitions[heading, state, world.state_at(target_row, target_col)] += probability
+                if inside and world.rows[target_row][target_col] != '#':
+                    transitions[heading, state, world.state_at(target_row, target_col)] += (
+                        probability
+                    )
                 else:
                     transitions[heading, state, state] += probability
                     table[state, heading] += rewards.collision * probability
     return transitions, table
 
 
-def write_map(directory: Path, document: dict, name: str = "map.yaml") -> Path:
+def write_map(directory: Path, document: dict, name: str = 'map.yaml') -> Path:
     path = directory / name
-    path.write_text(yaml.safe_dump(document), encoding="utf-8")
+    path.write_text(yaml.safe_dump(document), encoding='utf-8')
     return path
 
 
@@ -102,8 +111,12 @@ def changed(**changes) -> dict:
 
 def test_open_cell_moves_and_slips_by_hand(rover_4x7):
     # (3, 0) is the bottom-left start: west is off the map, north (2, 0) and east (3, 1) are free.
-    assert row_of(rover_4x7, N, 3, 0) == pytest.approx({(2, 0): 0.8, (3, 0): 0.05 + 0.075, (3, 1): 0.075})
-    assert row_of(rover_4x7, E, 3, 0) == pytest.approx({(3, 1): 0.8, (2, 0): 0.075, (3, 0): 0.05 + 0.075})
+    assert row_of(rover_4x7, N, 3, 0) == pytest.approx(
+        {(2, 0): 0.8, (3, 0): 0.05 + 0.075, (3, 1): 0.075}
+    )
+    assert row_of(rover_4x7, E, 3, 0) == pytest.approx(
+        {(3, 1): 0.8, (2, 0): 0.075, (3, 0): 0.05 + 0.075}
+    )
     assert row_of(rover_4x7, S, 3, 0) == pytest.approx({(3, 0): 0.05 + 0.8 + 0.075, (3, 1): 0.075})
     assert row_of(rover_4x7, W, 3, 0) == pytest.approx({(3, 0): 0.05 + 0.8 + 0.075, (2, 0): 0.075})
 
@@ -120,8 +133,12 @@ def test_blocked_outcomes_cost_a_collision_each(rover_4x7):
 
 def test_obstacle_ahead_blocks_the_intended_move(rover_6x11):
     # East of (3, 4) is the obstacle (3, 5); its left (2, 4) and right (4, 4) are free.
-    assert row_of(rover_6x11, E, 3, 4) == pytest.approx({(3, 4): 0.05 + 0.8, (2, 4): 0.075, (4, 4): 0.075})
-    assert rover_6x11.model.rewards[rover_6x11.state_at(3, 4), E] == pytest.approx(-1.0 - 10.0 * 0.8)
+    assert row_of(rover_6x11, E, 3, 4) == pytest.approx(
+        {(3, 4): 0.05 + 0.8, (2, 4): 0.075, (4, 4): 0.075}
+    )
+    assert rover_6x11.model.rewards[rover_6x11.state_at(3, 4), E] == pytest.approx(
+        -1.0 - 10.0 * 0.8
+    )
 
 
 def test_goal_is_absorbing_and_pays_for_every_action(rover_6x11):
@@ -132,35 +149,39 @@ def test_goal_is_absorbing_and_pays_for_every_action(rover_6x11):
     np.testing.assert_array_equal(rover_6x11.model.rewards[goal], 100.0)
 
 
-@pytest.mark.parametrize("name", ["rover_6x11", "rover_4x7", "counterexample"])
+@pytest.mark.parametrize('name', ['rover_6x11', 'rover_4x7', 'counterexample'])
 def test_dynamics_match_a_cell_by_cell_reference(name):
-    world = load_map(MAPS / f"{name}.yaml")
-    document = yaml.safe_load((MAPS / f"{name}.yaml").read_text())
-    transitions, rewards = reference_dynamics(world, MotionNoise(**document["noise"]), GridRewards(**document["rewards"]))
+    world = load_map(MAPS / f'{name}.yaml')
+    document = yaml.safe_load((MAPS / f'{name}.yaml').read_text())
+    transitions, rewards = reference_dynamics(
+        world, MotionNoise(**document['noise']), GridRewards(**document['rewards'])
+    )
     np.testing.assert_allclose(world.model.dense_transitions(), transitions, atol=1e-15)
     np.testing.assert_allclose(world.model.rewards, rewards, atol=1e-12)
 
 
 def test_every_shipped_map_loads():
-    paths = sorted(MAPS.glob("*.yaml"))
-    assert {path.stem for path in paths} >= {"rover_6x11", "rover_4x7", "counterexample"}
+    paths = sorted(MAPS.glob('*.yaml'))
+    assert {path.stem for path in paths} >= {'rover_6x11', 'rover_4x7', 'counterexample'}
     for path in paths:
         world = load_map(path)
         assert world.name == path.stem
         assert world.model.action_names == ACTION_NAMES
-        assert world.rows[world.cells[world.start_state][0]][world.cells[world.start_state][1]] == "S"
+        assert (
+            world.rows[world.cells[world.start_state][0]][world.cells[world.start_state][1]] == 'S'
+        )
 
 
 @pytest.mark.parametrize(
-    "name, states, kappa, discount, start, goal",
+    'name, states, kappa, discount, start, goal',
     [
-        ("rover_6x11", 56, 6, 0.95, (3, 0), (2, 10)),
-        ("rover_4x7", 24, 6, 0.95, (3, 0), (0, 6)),
-        ("counterexample", 59, 3, 0.99, (2, 0), (2, 12)),
+        ('rover_6x11', 56, 6, 0.95, (3, 0), (2, 10)),
+        ('rover_4x7', 24, 6, 0.95, (3, 0), (0, 6)),
+        ('counterexample', 59, 3, 0.99, (2, 0), (2, 12)),
     ],
 )
 def test_shipped_map_sizes(name, states, kappa, discount, start, goal):
-    world = load_map(MAPS / f"{name}.yaml")
+    world = load_map(MAPS / f'{name}.yaml')
     assert (world.model.num_states, world.model.num_actions) == (states, 5)
     assert (world.model.kappa, world.model.discount) == (kappa, discount)
     assert tuple(world.cells[world.start_state]) == start
@@ -168,9 +189,11 @@ def test_shipped_map_sizes(name, states, kappa, discount, start, goal):
 
 
 def test_states_are_free_cells_in_row_major_order(rover_4x7):
-    expected = [(r, c) for r, row in enumerate(rover_4x7.rows) for c, ch in enumerate(row) if ch != "#"]
+    expected = [
+        (r, c) for r, row in enumerate(rover_4x7.rows) for c, ch in enumerate(row) if ch != '#'
+    ]
     assert [tuple(cell) for cell in rover_4x7.cells] == expected
-    assert rover_4x7.model.state_names[0] == "(0,0)"
+    assert rover_4x7.model.state_names[0] == '(0,0)'
 
 
 def test_noop_keeps_every_cell_in_place(rover_4x7):
@@ -181,7 +204,7 @@ def test_noop_keeps_every_cell_in_place(rover_4x7):
 
 
 def test_map_without_goal():
-    world = build_grid_world(["S..", ".#."], PAPER_NOISE, PAPER_REWARDS, kappa=2, discount=0.9)
+    world = build_grid_world(['S..', '.#.'], PAPER_NOISE, PAPER_REWARDS, kappa=2, discount=0.9)
     assert world.goal_states.size == 0
     assert world.model.num_states == 5
 
@@ -202,14 +225,17 @@ def test_map_frame_scales_with_cell_size(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "call, message",
+    'call, message',
     [
-        (lambda w: w.state_at(0, 4), r"cell \(0, 4\) of map .rover_4x7. is an obstacle"),
-        (lambda w: w.state_at(4, 0), r"cell \(4, 0\) is outside the 4x7 map"),
-        (lambda w: w.state_at_position(-0.1, 0.5), r"position \(-0.1, 0.5\) m"),
-        (lambda w: w.state_at_position(4.5, 3.5), r"cell \(0, 4\) .* obstacle"),
-        (lambda w: w.position_of(24), r"state must lie in \[0, 24\), got 24"),
-        (lambda w: w.state_at_position(float("inf"), 0.5), r"position \(inf, 0.5\) m is not finite"),
+        (lambda w: w.state_at(0, 4), r'cell \(0, 4\) of map .rover_4x7. is an obstacle'),
+        (lambda w: w.state_at(4, 0), r'cell \(4, 0\) is outside the 4x7 map'),
+        (lambda w: w.state_at_position(-0.1, 0.5), r'position \(-0.1, 0.5\) m'),
+        (lambda w: w.state_at_position(4.5, 3.5), r'cell \(0, 4\) .* obstacle'),
+        (lambda w: w.position_of(24), r'state must lie in \[0, 24\), got 24'),
+        (
+            lambda w: w.state_at_position(float('inf'), 0.5),
+            r'position \(inf, 0.5\) m is not finite',
+        ),
     ],
 )
 def test_lookups_outside_the_free_cells_are_refused(rover_4x7, call, message):
@@ -218,71 +244,97 @@ def test_lookups_outside_the_free_cells_are_refused(rover_4x7, call, message):
 
 
 def test_kappa_and_discount_arguments_override_the_file():
-    world = load_map(MAPS / "rover_4x7.yaml", kappa=3, discount=0.5)
+    world = load_map(MAPS / 'rover_4x7.yaml', kappa=3, discount=0.5)
     assert (world.model.kappa, world.model.discount) == (3, 0.5)
 
 
-@pytest.mark.parametrize("arguments, message", [({"kappa": 0}, "kappa"), ({"discount": 1.0}, "discount")])
+@pytest.mark.parametrize(
+    'arguments, message', [({'kappa': 0}, 'kappa'), ({'discount': 1.0}, 'discount')]
+)
 def test_bad_overrides_are_argument_errors_not_file_errors(arguments, message):
     with pytest.raises(ValueError, match=message) as raised:
-        load_map(MAPS / "rover_4x7.yaml", **arguments)
+        load_map(MAPS / 'rover_4x7.yaml', **arguments)
     assert not isinstance(raised.value, MapFileError)
 
 
 @pytest.mark.parametrize(
-    "document, message",
+    'document, message',
     [
-        (changed(colour="red"), r"unknown key\(s\) in the map: colour"),
-        (changed(kappa=None), r"missing key\(s\) in the map: kappa"),
-        (changed(noise=None, rewards=None), r"missing key\(s\) in the map: noise, rewards"),
-        (changed(noise={"stay": 0.1, "drift_left": 0.1}), r"missing key\(s\) in noise: drift_right"),
-        (changed(noise={**VALID_MAP["noise"], "slip": 0.1}), r"unknown key\(s\) in noise: slip"),
-        (changed(rewards={**VALID_MAP["rewards"], "bonus": 1.0}), r"unknown key\(s\) in rewards: bonus"),
-        (changed(noise=[0.1, 0.1, 0.1]), r"noise must be a mapping .*\[0.1, 0.1, 0.1\]"),
-        (changed(grid="S.#\n..\n"), r"not rectangular: row 1 '\.\.' has 2 cells, row 0 has 3"),
-        (changed(grid="S.#\n\n..G\n"), r"not rectangular: row 1 '' has 0 cells"),
-        (changed(grid=""), "at least one non-empty row"),
-        (changed(grid=12), "grid must be a block of text rows, got 12"),
-        (changed(grid="..#\n..G\n"), r"exactly one start cell 'S', found 0"),
-        (changed(grid="S.#\n.SG\n"), r"exactly one start cell 'S', found 2 at \(0, 0\), \(1, 1\)"),
-        (changed(grid="S.#\n.xG\n"), r"unknown character 'x' at row 1, column 1"),
-        (changed(grid="S.# \n..G \n"), r"unknown character ' ' at row 0, column 3"),
-        (changed(noise={**VALID_MAP["noise"], "stay": -0.1}), r"noise.stay must be a probability in \[0, 1\], got -0.1"),
-        (changed(noise={**VALID_MAP["noise"], "drift_left": 1.5}), r"noise.drift_left .* got 1.5"),
-        (changed(noise={"stay": 0.5, "drift_left": 0.3, "drift_right": 0.3}), "must not exceed 1, got 1.1"),
-        (changed(noise={**VALID_MAP["noise"], "drift_right": "high"}), "noise.drift_right must be a finite number, got 'high'"),
-        (changed(rewards={**VALID_MAP["rewards"], "goal": float("nan")}), "rewards.goal must be a finite number, got nan"),
-        (changed(rewards={**VALID_MAP["rewards"], "step": True}), "rewards.step must be a finite number, got True"),
-        (changed(cell_size=0.0), "cell_size must be positive, got 0.0"),
-        (changed(cell_size=-2), "cell_size must be positive, got -2"),
-        (changed(cell_size="1m"), "cell_size must be a finite number, got '1m'"),
-        (changed(discount=1.0), r"discount must lie in \[0, 1\), got 1.0"),
-        (changed(discount="high"), "discount must be a number in"),
-        (changed(kappa=0), "kappa must be a positive integer, got 0"),
-        (changed(kappa=2.5), "kappa must be a positive integer, got 2.5"),
-        (changed(name=""), "name must be a non-empty string, got ''"),
-        (changed(name=7), "name must be a non-empty string, got 7"),
-        (["not", "a", "mapping"], r"the map must be a mapping"),
+        (changed(colour='red'), r'unknown key\(s\) in the map: colour'),
+        (changed(kappa=None), r'missing key\(s\) in the map: kappa'),
+        (changed(noise=None, rewards=None), r'missing key\(s\) in the map: noise, rewards'),
+        (
+            changed(noise={'stay': 0.1, 'drift_left': 0.1}),
+            r'missing key\(s\) in noise: drift_right',
+        ),
+        (changed(noise={**VALID_MAP['noise'], 'slip': 0.1}), r'unknown key\(s\) in noise: slip'),
+        (
+            changed(rewards={**VALID_MAP['rewards'], 'bonus': 1.0}),
+            r'unknown key\(s\) in rewards: bonus',
+        ),
+        (changed(noise=[0.1, 0.1, 0.1]), r'noise must be a mapping .*\[0.1, 0.1, 0.1\]'),
+        (changed(grid='S.#\n..\n'), r"not rectangular: row 1 '\.\.' has 2 cells, row 0 has 3"),
+        (changed(grid='S.#\n\n..G\n'), r"not rectangular: row 1 '' has 0 cells"),
+        (changed(grid=''), 'at least one non-empty row'),
+        (changed(grid=12), 'grid must be a block of text rows, got 12'),
+        (changed(grid='..#\n..G\n'), r"exactly one start cell 'S', found 0"),
+        (changed(grid='S.#\n.SG\n'), r"exactly one start cell 'S', found 2 at \(0, 0\), \(1, 1\)"),
+        (changed(grid='S.#\n.xG\n'), r"unknown character 'x' at row 1, column 1"),
+        (changed(grid='S.# \n..G \n'), r"unknown character ' ' at row 0, column 3"),
+        (
+            changed(noise={**VALID_MAP['noise'], 'stay': -0.1}),
+            r'noise.stay must be a probability in \[0, 1\], got -0.1',
+        ),
+        (changed(noise={**VALID_MAP['noise'], 'drift_left': 1.5}), r'noise.drift_left .* got 1.5'),
+        (
+            changed(noise={'stay': 0.5, 'drift_left': 0.3, 'drift_right': 0.3}),
+            'must not exceed 1, got 1.1',
+        ),
+        (
+            changed(noise={**VALID_MAP['noise'], 'drift_right': 'high'}),
+            "noise.drift_right must be a finite number, got 'high'",
+        ),
+        (
+            changed(rewards={**VALID_MAP['rewards'], 'goal': float('nan')}),
+            'rewards.goal must be a finite number, got nan',
+        ),
+        (
+            changed(rewards={**VALID_MAP['rewards'], 'step': True}),
+            'rewards.step must be a finite number, got True',
+        ),
+        (changed(cell_size=0.0), 'cell_size must be positive, got 0.0'),
+        (changed(cell_size=-2), 'cell_size must be positive, got -2'),
+        (changed(cell_size='1m'), "cell_size must be a finite number, got '1m'"),
+        (changed(discount=1.0), r'discount must lie in \[0, 1\), got 1.0'),
+        (changed(discount='high'), 'discount must be a number in'),
+        (changed(kappa=0), 'kappa must be a positive integer, got 0'),
+        (changed(kappa=2.5), 'kappa must be a positive integer, got 2.5'),
+        (changed(name=''), "name must be a non-empty string, got ''"),
+        (changed(name=7), 'name must be a non-empty string, got 7'),
+        (['not', 'a', 'mapping'], r'the map must be a mapping'),
     ],
 )
 def test_invalid_map_files_name_the_file_and_the_bad_value(tmp_path, document, message):
     path = write_map(tmp_path, document)
     with pytest.raises(MapFileError, match=message) as raised:
         load_map(path)
-    assert str(raised.value).startswith(f"{path}: ")
+    assert str(raised.value).startswith(f'{path}: ')
 
 
-@pytest.mark.parametrize("content, message", [(b"name: [unclosed\n", "not valid YAML"), (b"name: caf\xe9\n", "not UTF-8 text")])
+@pytest.mark.parametrize(
+    'content, message',
+    [(b'name: [unclosed\n', 'not valid YAML'), (b'name: caf\xe9\n', 'not UTF-8 text')],
+)
 def test_unreadable_text_names_the_file(tmp_path, content, message):
-    path = tmp_path / "map.yaml"
+    path = tmp_path / 'map.yaml'
     path.write_bytes(content)
-    with pytest.raises(MapFileError, match=rf"^{path}: {message}"):
+    with pytest.raises(MapFileError, match=rf'^{path}: {message}'):
         load_map(path)
 
 
 def test_missing_file_is_an_os_error(tmp_path):
     with pytest.raises(FileNotFoundError):
-        load_map(tmp_path / "absent.yaml")
+        load_map(tmp_path / 'absent.yaml')
 
 
 def test_map_file_errors_are_value_errors():
@@ -290,10 +342,10 @@ def test_map_file_errors_are_value_errors():
 
 
 def test_noise_and_rewards_validate_when_built_directly():
-    with pytest.raises(ValueError, match="noise.stay"):
+    with pytest.raises(ValueError, match='noise.stay'):
         MotionNoise(stay=2.0, drift_left=0.0, drift_right=0.0)
-    with pytest.raises(ValueError, match="rewards.collision"):
-        GridRewards(goal=1.0, step=0.0, collision=float("inf"))
+    with pytest.raises(ValueError, match='rewards.collision'):
+        GridRewards(goal=1.0, step=0.0, collision=float('inf'))
     assert MotionNoise(stay=0.2, drift_left=0.3, drift_right=0.5).intended == 0.0
 
 
@@ -303,32 +355,33 @@ PIXELS_PER_CELL = 3
 
 
 def draw_occupancy_map(directory: Path, rows, start, goal, changes=None) -> Path:
-    """A psomdp map file over a map_server map of the text ``rows`` ('#' cells get one black
-    pixel in a white block), start and goal in metres; ``changes`` replace top-level keys."""
+    """
+    Return a psomdp map file over a map_server map of the text ``rows`` ('#' cells get one black pixel in a white block), start and goal in metres; ``changes`` replace top-level keys.
+    """
     k = PIXELS_PER_CELL
     pixels = np.full((len(rows) * k, len(rows[0]) * k), 254, dtype=np.uint8)
     for row, text in enumerate(rows):
         for col, character in enumerate(text):
-            if character == "#":
+            if character == '#':
                 pixels[row * k + 1, col * k + 2] = 0
-    (directory / "maps").mkdir(exist_ok=True)
-    Image.fromarray(pixels, mode="L").save(directory / "maps" / "field.pgm")
-    (directory / "maps" / "field.yaml").write_text(
-        "image: field.pgm\nresolution: 0.1\n"
-        f"origin: [{OCCUPANCY_ORIGIN[0]}, {OCCUPANCY_ORIGIN[1]}, 0.0]\n"
-        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
-        encoding="utf-8",
+    (directory / 'maps').mkdir(exist_ok=True)
+    Image.fromarray(pixels, mode='L').save(directory / 'maps' / 'field.pgm')
+    (directory / 'maps' / 'field.yaml').write_text(
+        'image: field.pgm\nresolution: 0.1\n'
+        f'origin: [{OCCUPANCY_ORIGIN[0]}, {OCCUPANCY_ORIGIN[1]}, 0.0]\n'
+        'negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n',
+        encoding='utf-8',
     )
     document = {
-        "name": "field",
-        "occupancy_map": "maps/field.yaml",
-        "cell_size": 0.3,
-        "start": list(start),
-        "goal": list(goal),
-        "noise": {"stay": 0.05, "drift_left": 0.075, "drift_right": 0.075},
-        "rewards": {"goal": 100.0, "step": -1.0, "collision": -10.0},
-        "discount": 0.95,
-        "kappa": 6,
+        'name': 'field',
+        'occupancy_map': 'maps/field.yaml',
+        'cell_size': 0.3,
+        'start': list(start),
+        'goal': list(goal),
+        'noise': {'stay': 0.05, 'drift_left': 0.075, 'drift_right': 0.075},
+        'rewards': {'goal': 100.0, 'step': -1.0, 'collision': -10.0},
+        'discount': 0.95,
+        'kappa': 6,
         **(changes or {}),
     }
     kept = {key: value for key, value in document.items() if value is not None}
@@ -344,7 +397,7 @@ def centre_of(row: int, col: int, num_rows: int) -> tuple:
 @pytest.fixture()
 def drawn_4x7(tmp_path, rover_4x7) -> GridWorld:
     """rover_4x7 drawn as an occupancy map; the goal point lies off-centre in cell (0, 6)."""
-    rows = [text.replace("S", ".").replace("G", ".") for text in rover_4x7.rows]
+    rows = [text.replace('S', '.').replace('G', '.') for text in rover_4x7.rows]
     goal = (OCCUPANCY_ORIGIN[0] + 0.3 * 6 + 0.01, OCCUPANCY_ORIGIN[1] + 1.2 - 0.01)
     return load_map(draw_occupancy_map(tmp_path, rows, centre_of(3, 0, 4), goal))
 
@@ -366,52 +419,52 @@ def test_occupancy_map_cells_lie_on_the_pixels(drawn_4x7):
         assert drawn_4x7.position_of(state) == pytest.approx(centre_of(row, col, 4))
         assert drawn_4x7.state_at_position(*centre_of(row, col, 4)) == state
     assert drawn_4x7.geometry.grid_origin == OCCUPANCY_ORIGIN
-    with pytest.raises(ValueError, match=r"position \(1.99, -0.5\) m: cell \(2, -1\) is outside"):
+    with pytest.raises(ValueError, match=r'position \(1.99, -0.5\) m: cell \(2, -1\) is outside'):
         drawn_4x7.state_at_position(1.99, -0.5)
 
 
 def test_occupancy_map_overrides_and_partial_edges(tmp_path):
     # 2 x 3 cells, but the image is cut 1 pixel short on the right: the last column is unknown.
-    path = draw_occupancy_map(tmp_path, ["...", "..."], centre_of(1, 0, 2), centre_of(0, 1, 2))
-    image_path = tmp_path / "maps" / "field.pgm"
+    path = draw_occupancy_map(tmp_path, ['...', '...'], centre_of(1, 0, 2), centre_of(0, 1, 2))
+    image_path = tmp_path / 'maps' / 'field.pgm'
     Image.open(image_path).crop((0, 0, 8, 6)).save(image_path)
     world = load_map(path, kappa=3, discount=0.9)
-    assert world.rows == (".G#", "S.#")
+    assert world.rows == ('.G#', 'S.#')
     assert (world.model.kappa, world.model.discount) == (3, 0.9)
 
 
 @pytest.mark.parametrize(
-    "changes, message",
+    'changes, message',
     [
         (
-            {"goal": [2.4, -0.85]},
-            r"goal \(2.4, -0.85\) m is in obstacle cell \(3, 1\); "
-            r"nearest free cell \(3, 0\), centre \(2.15, -0.85\) m",
+            {'goal': [2.4, -0.85]},
+            r'goal \(2.4, -0.85\) m is in obstacle cell \(3, 1\); '
+            r'nearest free cell \(3, 0\), centre \(2.15, -0.85\) m',
         ),
         (
-            {"start": [1.0, 0.0]},
-            r"start \(1, 0\) m is outside the 4x7 grid \(x in \[2, 4.1\), y in \[-1, 0.2\) m\)",
+            {'start': [1.0, 0.0]},
+            r'start \(1, 0\) m is outside the 4x7 grid \(x in \[2, 4.1\), y in \[-1, 0.2\) m\)',
         ),
-        ({"goal": [2.15, -0.85]}, r"goal \(2.15, -0.85\) m is in the start cell \(3, 0\)"),
-        ({"cell_size": 0.25}, r"cell_size 0.25 m must be a whole multiple of the map resolution"),
-        ({"start": "here"}, r"start must be \[x, y\] in metres, got 'here'"),
-        ({"goal": [1.0, "b"]}, r"goal must be a finite number, got 'b'"),
-        ({"grid": "S."}, r"unknown key\(s\) in the map: grid"),
-        ({"occupancy_map": 3}, r"occupancy_map must be the path of a map_server YAML file, got 3"),
-        ({"occupancy_map": "absent.yaml"}, r"cannot read .*absent.yaml: No such file"),
+        ({'goal': [2.15, -0.85]}, r'goal \(2.15, -0.85\) m is in the start cell \(3, 0\)'),
+        ({'cell_size': 0.25}, r'cell_size 0.25 m must be a whole multiple of the map resolution'),
+        ({'start': 'here'}, r"start must be \[x, y\] in metres, got 'here'"),
+        ({'goal': [1.0, 'b']}, r"goal must be a finite number, got 'b'"),
+        ({'grid': 'S.'}, r'unknown key\(s\) in the map: grid'),
+        ({'occupancy_map': 3}, r'occupancy_map must be the path of a map_server YAML file, got 3'),
+        ({'occupancy_map': 'absent.yaml'}, r'cannot read .*absent.yaml: No such file'),
     ],
 )
 def test_bad_occupancy_map_files_name_the_point_or_value(tmp_path, rover_4x7, changes, message):
-    rows = [text.replace("S", ".").replace("G", ".") for text in rover_4x7.rows]
-    rows[3] = ".#....."
+    rows = [text.replace('S', '.').replace('G', '.') for text in rover_4x7.rows]
+    rows[3] = '.#.....'
     path = draw_occupancy_map(tmp_path, rows, centre_of(3, 0, 4), centre_of(0, 6, 4), changes)
     with pytest.raises(MapFileError, match=message) as raised:
         load_map(path)
-    assert str(raised.value).startswith(f"{path}: ")
+    assert str(raised.value).startswith(f'{path}: ')
 
 
 def test_occupancy_map_round_trips_through_the_published_grid(drawn_4x7):
-    """map file → model → the OccupancyGrid data the rover publishes → the same cells."""
+    """Map file → model → the OccupancyGrid data the rover publishes → the same cells."""
     geometry = drawn_4x7.geometry
     layer = geometry.layer(drawn_4x7.cells, np.zeros(len(drawn_4x7.cells), dtype=np.int8))
     grid_x, grid_y = geometry.grid_origin
@@ -440,7 +493,7 @@ def test_text_map_round_trips_through_the_published_grid(rover_6x11):
 def test_with_goal_moves_the_goal(rover_4x7, drawn_4x7):
     moved = rover_4x7.with_goal((3.5, 0.5))
     assert [tuple(moved.cells[goal]) for goal in moved.goal_states] == [(3, 3)]
-    assert moved.rows[0] == "....#.." and moved.rows[3] == "S..G..."
+    assert moved.rows[0] == '....#..' and moved.rows[3] == 'S..G...'
     assert moved.start_state == rover_4x7.start_state
     assert moved.model.kappa == rover_4x7.model.kappa
     drawn = drawn_4x7.with_goal(centre_of(1, 1, 4))
@@ -449,11 +502,11 @@ def test_with_goal_moves_the_goal(rover_4x7, drawn_4x7):
 
 
 @pytest.mark.parametrize(
-    "point, message",
+    'point, message',
     [
-        ((4.5, 3.5), r"goal \(4.5, 3.5\) m is in obstacle cell \(0, 4\); nearest free cell"),
-        ((7.5, 0.5), r"goal \(7.5, 0.5\) m is outside the 4x7 grid"),
-        ((0.5, 0.5), r"goal \(0.5, 0.5\) m is in the start cell \(3, 0\)"),
+        ((4.5, 3.5), r'goal \(4.5, 3.5\) m is in obstacle cell \(0, 4\); nearest free cell'),
+        ((7.5, 0.5), r'goal \(7.5, 0.5\) m is outside the 4x7 grid'),
+        ((0.5, 0.5), r'goal \(0.5, 0.5\) m is in the start cell \(3, 0\)'),
     ],
 )
 def test_with_goal_refuses_bad_points(rover_4x7, point, message):

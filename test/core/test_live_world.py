@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core.gridworld import load_map
-from psomdp_core.live_world import RECENT_TARGETS, LiveWorld, switched_world
+from psomdp_core.live_world import LiveWorld, RECENT_TARGETS, switched_world
 from psomdp_core.occupancy import occupancy_grid_map
 from psomdp_core.simulation import SimulatedWorld
+import pytest
 
 
 @pytest.fixture()
 def template():
-    return load_map(MAPS_DIRECTORY / "rover_4x7.yaml")
+    return load_map(MAPS_DIRECTORY / 'rover_4x7.yaml')
 
 
 def published(world):
@@ -37,11 +36,11 @@ def test_goals_and_maps_retarget_in_order(template):
     fine = np.repeat(np.repeat(np.array(data).reshape(height, width), 2, axis=0), 2, axis=1)
     wider = np.hstack([fine, np.zeros((2 * height, 2), dtype=int)])
     world = live.on_map(wider.ravel().tolist(), 2 * width + 2, 2 * height, 0.5, (0.0, 0.0, 0.0))
-    assert world.rows == tuple(row + "." for row in moved.rows)  # the goal received stays
+    assert world.rows == tuple(row + '.' for row in moved.rows)  # the goal received stays
     assert world.geometry.pixels_per_cell == 2 and world.num_cols == 8
     again = live.on_goal(7.5, 3.5)
     assert goal_cells(again) == [(0, 7)] and again.geometry == world.geometry
-    outside = r"start \(0.5, 0.5\) m is outside the 4x8 grid \(x in \[1, 9\)"
+    outside = r'start \(0.5, 0.5\) m is outside the 4x8 grid \(x in \[1, 9\)'
     with pytest.raises(ValueError, match=outside):
         live.on_map(wider.ravel().tolist(), 2 * width + 2, 2 * height, 0.5, (1.0, 0.0, 0.0))
 
@@ -54,13 +53,13 @@ def test_a_map_keeps_the_template_goal_until_one_arrives(template):
 
 
 @pytest.mark.parametrize(
-    "receive, message",
+    'receive, message',
     [
-        (lambda live: live.on_goal(4.5, 3.5), r"goal \(4.5, 3.5\) m is in obstacle cell \(0, 4\)"),
-        (lambda live: live.on_goal(-1.0, 0.5), r"goal \(-1, 0.5\) m is outside the 4x7 grid"),
-        (lambda live: live.on_map([0] * 28, 7, 4, 0.3, (0.0, 0.0, 0.0)), r"whole multiple"),
-        (lambda live: live.on_map([100] * 28, 7, 4, 1.0, (0, 0, 0)), r"start \(0.5, 0.5\) m"),
-        (lambda live: live.on_map([0] * 28, 7, 4, 1.0, (0.0, 0.0, 1.0)), r"origin yaw must be 0"),
+        (lambda live: live.on_goal(4.5, 3.5), r'goal \(4.5, 3.5\) m is in obstacle cell \(0, 4\)'),
+        (lambda live: live.on_goal(-1.0, 0.5), r'goal \(-1, 0.5\) m is outside the 4x7 grid'),
+        (lambda live: live.on_map([0] * 28, 7, 4, 0.3, (0.0, 0.0, 0.0)), r'whole multiple'),
+        (lambda live: live.on_map([100] * 28, 7, 4, 1.0, (0, 0, 0)), r'start \(0.5, 0.5\) m'),
+        (lambda live: live.on_map([0] * 28, 7, 4, 1.0, (0.0, 0.0, 1.0)), r'origin yaw must be 0'),
     ],
 )
 def test_unusable_maps_and_goals_change_nothing(template, receive, message):
@@ -76,7 +75,7 @@ def test_free_thresh_decides_the_free_cells(template):
     data, width, height, resolution, origin = published(template)
     data = [30 if value == 0 else value for value in data]
     assert LiveWorld(template, free_thresh=0.31).on_map(data, width, height, resolution, origin)
-    with pytest.raises(ValueError, match="the map has no free cell"):
+    with pytest.raises(ValueError, match='the map has no free cell'):
         LiveWorld(template).on_map(data, width, height, resolution, origin)
 
 
@@ -93,8 +92,14 @@ def test_recent_targets_are_found_by_model(template):
 
 
 def test_switched_world_keeps_the_rover_in_its_cell(template):
-    simulated = SimulatedWorld(template.model, template.start_state, template.goal_states,
-                               np.random.default_rng(3), max_ticks=50, episodes=2)
+    simulated = SimulatedWorld(
+        template.model,
+        template.start_state,
+        template.goal_states,
+        np.random.default_rng(3),
+        max_ticks=50,
+        episodes=2,
+    )
     simulated.state = template.state_at(1, 3)
     target = template.with_goal((1.5, 0.5))
     moved, kept = switched_world(simulated, template, target)
@@ -102,8 +107,14 @@ def test_switched_world_keeps_the_rover_in_its_cell(template):
     assert tuple(target.cells[moved.state]) == (1, 3) and moved.start_state == target.start_state
     assert (moved.max_ticks, moved.episodes) == (50, 2)
     assert list(moved.goal_states) == list(target.goal_states)
-    walled = template.on_map(occupancy_grid_map(
-        [100 if (row, col) == (2, 3) else 0 for row in range(4) for col in range(7)],
-        7, 4, 1.0, (0.0, 0.0, 0.0)))  # grid row 2 from the bottom is map row 1: cell (1, 3) walled
+    walled = template.on_map(
+        occupancy_grid_map(
+            [100 if (row, col) == (2, 3) else 0 for row in range(4) for col in range(7)],
+            7,
+            4,
+            1.0,
+            (0.0, 0.0, 0.0),
+        )
+    )  # grid row 2 from the bottom is map row 1: cell (1, 3) walled
     moved, kept = switched_world(simulated, template, walled)
     assert not kept and moved.state == walled.start_state

@@ -4,22 +4,25 @@ from __future__ import annotations
 
 import hashlib
 
-import numpy as np
-import pytest
-import scipy.sparse as sp
-
 from example_models import map_model
+import numpy as np
 from psomdp_core import model as model_module
 from psomdp_core.model import PSOMDP
+import pytest
+import scipy.sparse as sp
 
 
 def two_state_model(noop_matrix) -> PSOMDP:
     swap = np.array([[0.0, 1.0], [1.0, 0.0]])
-    return PSOMDP([sp.csr_matrix(swap), noop_matrix], np.zeros((2, 2)), kappa=2, discount=0.9, noop=1)
+    return PSOMDP(
+        [sp.csr_matrix(swap), noop_matrix], np.zeros((2, 2)), kappa=2, discount=0.9, noop=1
+    )
 
 
 def test_a_noop_stored_with_duplicate_entries_is_a_noop():
-    halves = sp.csr_matrix((np.full(4, 0.5), np.array([0, 0, 1, 1]), np.array([0, 2, 4])), shape=(2, 2))
+    halves = sp.csr_matrix(
+        (np.full(4, 0.5), np.array([0, 0, 1, 1]), np.array([0, 2, 4])), shape=(2, 2)
+    )
     assert not halves.has_canonical_format
     assert two_state_model(halves).noop == 1
 
@@ -29,14 +32,14 @@ def test_a_noop_within_the_row_sum_tolerance_is_a_noop():
     assert two_state_model(sp.csr_matrix(leaking)).noop == 1
 
 
-@pytest.mark.parametrize("matrix", [[[0.0, 1.0], [1.0, 0.0]], [[0.5, 0.5], [0.0, 1.0]]])
+@pytest.mark.parametrize('matrix', [[[0.0, 1.0], [1.0, 0.0]], [[0.5, 0.5], [0.0, 1.0]]])
 def test_an_action_that_moves_is_not_a_noop(matrix):
-    with pytest.raises(ValueError, match="must keep every state in place"):
+    with pytest.raises(ValueError, match='must keep every state in place'):
         two_state_model(sp.csr_matrix(np.array(matrix)))
 
 
 def dense_fingerprint(model: PSOMDP) -> str:
-    """The fingerprint policy files have always recorded: the dense T, R and γ."""
+    """Return the fingerprint policy files have always recorded: the dense T, R and γ."""
     digest = hashlib.sha256()
     digest.update(np.asarray([model.num_states, model.num_actions], dtype=np.int64).tobytes())
     digest.update(np.ascontiguousarray(model.dense_transitions(), dtype=np.float64).tobytes())
@@ -46,16 +49,18 @@ def dense_fingerprint(model: PSOMDP) -> str:
 
 
 def test_fingerprints_of_files_already_written_are_unchanged():
-    model = map_model("rover_6x11", kappa=8)
+    model = map_model('rover_6x11', kappa=8)
     assert model.fingerprint() == dense_fingerprint(model)
 
 
 def ring_model(num_states: int, stay: float) -> PSOMDP:
-    """A ring too large for the dense fingerprint: one action, move on or stay."""
+    """Return a ring too large for the dense fingerprint: one action, move on or stay."""
     states = np.arange(num_states)
     step = sp.csr_matrix(
-        (np.r_[np.full(num_states, 1.0 - stay), np.full(num_states, stay)],
-         (np.r_[states, states], np.r_[(states + 1) % num_states, states])),
+        (
+            np.r_[np.full(num_states, 1.0 - stay), np.full(num_states, stay)],
+            (np.r_[states, states], np.r_[(states + 1) % num_states, states]),
+        ),
         shape=(num_states, num_states),
     )
     return PSOMDP([step], np.zeros((num_states, 1)), kappa=2, discount=0.9)

@@ -2,12 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from hypothesis import given
-from hypothesis import strategies as st
-
-import reference as ref
 from example_models import (
     coin_flip_model,
     large_sparse_model,
@@ -15,12 +9,16 @@ from example_models import (
     trivial_model,
     write_random_grid_map,
 )
+from hypothesis import given, strategies as st
+import numpy as np
 from psomdp_core import NaiveSolver, PSOMDP, solve
 from psomdp_core.gridworld import load_map
-from psomdp_core.operators import SparseOperators, belief_operators
+from psomdp_core.operators import belief_operators, SparseOperators
+import pytest
+import reference as ref
 from strategies import FAST, small_psomdps, tiny_psomdps
 
-ALGORITHMS = ["policy_iteration", "value_iteration"]
+ALGORITHMS = ['policy_iteration', 'value_iteration']
 SMALL_ERROR = 1e-7
 
 
@@ -41,7 +39,7 @@ def assert_plans_optimal(model, plans: np.ndarray, optimum: np.ndarray, toleranc
     np.testing.assert_allclose(achieved, optimum, rtol=0.0, atol=tolerance * scale(optimum))
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize('algorithm', ALGORITHMS)
 @FAST
 @given(model=tiny_psomdps())
 def test_values_equal_brute_force_over_policies(algorithm, model):
@@ -55,7 +53,7 @@ def test_values_equal_brute_force_over_policies(algorithm, model):
     np.testing.assert_allclose(achieved, solution.values, atol=SMALL_ERROR * scale(exact))
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize('algorithm', ALGORITHMS)
 @FAST
 @given(model=small_psomdps())
 def test_values_equal_policy_and_value_iteration(algorithm, model):
@@ -67,7 +65,7 @@ def test_values_equal_policy_and_value_iteration(algorithm, model):
     assert_plans_optimal(model, solution.plans, exact, SMALL_ERROR)
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize('algorithm', ALGORITHMS)
 @FAST
 @given(model=small_psomdps(), tolerance=st.sampled_from([1e-1, 1e-2, 1e-4]))
 def test_error_bound_certifies_a_loose_solve(algorithm, model, tolerance):
@@ -88,9 +86,13 @@ def test_kept_q_values_are_the_optimal_q_values(model):
     assert len(kept.states) == model.num_states * model.num_actions**model.kappa
     pairs = set(zip(kept.states.tolist(), kept.codes.tolist()))
     assert len(pairs) == len(kept.states)
-    np.testing.assert_allclose(kept.q_values, q[kept.states, kept.codes], atol=SMALL_ERROR * scale(q))
+    np.testing.assert_allclose(
+        kept.q_values, q[kept.states, kept.codes], atol=SMALL_ERROR * scale(q)
+    )
     columns = [ref.sequence_index(plan, model.num_actions) for plan in solution.plans]
-    np.testing.assert_allclose(q[np.arange(model.num_states), columns], q.max(axis=1), atol=SMALL_ERROR * scale(q))
+    np.testing.assert_allclose(
+        q[np.arange(model.num_states), columns], q.max(axis=1), atol=SMALL_ERROR * scale(q)
+    )
 
 
 @FAST
@@ -100,21 +102,30 @@ def test_default_kept_rows_are_the_plans(model):
     solution = solve(NaiveSolver(), model)
     kept = solution.kept
     assert set(kept.states.tolist()) == set(range(model.num_states))
-    np.testing.assert_allclose(kept.q_values, q[kept.states, kept.codes], atol=SMALL_ERROR * scale(q))
+    np.testing.assert_allclose(
+        kept.q_values, q[kept.states, kept.codes], atol=SMALL_ERROR * scale(q)
+    )
     for state, code in zip(kept.states, kept.codes):
         assert code == ref.sequence_index(solution.plans[state], model.num_actions)
 
 
 def test_information_has_value_by_hand():
-    """The coin flip, worked out by hand: with κ = 1 the agent always guesses right; with
-    κ = 2 it must commit blind to the second action and earns 1/2 per visit instead of 1."""
+    """
+    The coin flip, worked out by hand: with κ = 1 the agent always guesses right.
+
+    With κ = 2 it must commit blind to the second action and earns 1/2 per visit instead of 1.
+    """
     gamma = 0.9
     informed = coin_flip_model(kappa=1, discount=gamma)
     blind = informed.with_kappa(2)
     # κ = 1: V0 = γ V1, V1 = 1 + γ V0  →  V0 = γ / (1 − γ²).
-    np.testing.assert_allclose(solve(NaiveSolver(), informed).values[0], gamma / (1 - gamma**2), atol=1e-9)
+    np.testing.assert_allclose(
+        solve(NaiveSolver(), informed).values[0], gamma / (1 - gamma**2), atol=1e-9
+    )
     # κ = 2 from state 0: reward γ·1/2 over two steps, back in state 0 after two steps.
-    np.testing.assert_allclose(solve(NaiveSolver(), blind).values[0], gamma * 0.5 / (1 - gamma**2), atol=1e-9)
+    np.testing.assert_allclose(
+        solve(NaiveSolver(), blind).values[0], gamma * 0.5 / (1 - gamma**2), atol=1e-9
+    )
 
 
 def test_discount_zero_is_the_best_first_reward():
@@ -126,10 +137,10 @@ def test_discount_zero_is_the_best_first_reward():
         assert solution.plans[0, 0] == 1 and solution.plans[1, 0] == 0
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-@pytest.mark.parametrize("kappa", [1, 2, 3])
+@pytest.mark.parametrize('algorithm', ALGORITHMS)
+@pytest.mark.parametrize('kappa', [1, 2, 3])
 def test_map_values_are_certified_by_the_bellman_residual(algorithm, kappa):
-    model = map_model("rover_4x7", kappa=kappa)
+    model = map_model('rover_4x7', kappa=kappa)
     solution = solve(NaiveSolver(algorithm=algorithm), model)
     distance = ref.certified_distance_to_optimum(model, solution.values)
     assert distance <= SMALL_ERROR * scale(solution.values)
@@ -137,16 +148,16 @@ def test_map_values_are_certified_by_the_bellman_residual(algorithm, kappa):
 
 
 @pytest.mark.parametrize(
-    "arguments",
+    'arguments',
     [
-        {"tolerance": -1e-9},
-        {"tolerance": 0.0},
-        {"tolerance": float("nan")},
-        {"tolerance": float("-inf")},
-        {"tolerance": "1e-9"},
-        {"tolerance": None},
-        {"algorithm": "simplex"},
-        {"algorithm": ""},
+        {'tolerance': -1e-9},
+        {'tolerance': 0.0},
+        {'tolerance': float('nan')},
+        {'tolerance': float('-inf')},
+        {'tolerance': '1e-9'},
+        {'tolerance': None},
+        {'algorithm': 'simplex'},
+        {'algorithm': ''},
     ],
 )
 def test_invalid_configuration_raises_value_error(arguments):
@@ -164,12 +175,14 @@ def test_invalid_models_raise_value_error():
         PSOMDP(np.array([np.eye(2)]), np.zeros((2, 1)), kappa=2, discount=1.0)
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-@pytest.mark.parametrize("kappa", [1, 2])
+@pytest.mark.parametrize('algorithm', ALGORITHMS)
+@pytest.mark.parametrize('kappa', [1, 2])
 def test_large_sparse_model_is_certified_by_the_bellman_residual(algorithm, kappa):
     model = large_sparse_model(kappa=kappa)
     solution = solve(NaiveSolver(algorithm=algorithm), model)
-    assert ref.certified_distance_to_optimum(model, solution.values) <= SMALL_ERROR * scale(solution.values)
+    assert ref.certified_distance_to_optimum(model, solution.values) <= SMALL_ERROR * scale(
+        solution.values
+    )
     assert_plans_optimal(model, solution.plans, solution.values, SMALL_ERROR)
 
 
@@ -186,9 +199,9 @@ def test_warm_started_policy_iteration(model, sweeps):
 # Models large enough for the sparse layout: exact against brute force
 
 
-@pytest.mark.parametrize("algorithm", ["policy_iteration", "value_iteration"])
+@pytest.mark.parametrize('algorithm', ['policy_iteration', 'value_iteration'])
 def test_sparse_grid_map_is_exact(tmp_path, algorithm):
-    world = load_map(write_random_grid_map(tmp_path / "grid.yaml", 15, seed=1, kappa=4))
+    world = load_map(write_random_grid_map(tmp_path / 'grid.yaml', 15, seed=1, kappa=4))
     assert isinstance(belief_operators(world.model), SparseOperators)
     solution = solve(NaiveSolver(algorithm=algorithm), world.model)
     sampled = np.random.default_rng(4).choice(world.model.num_states, size=40, replace=False)

@@ -5,17 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 from PIL import Image
-
 from psomdp_core.occupancy import (
     FREE,
-    OCCUPIED,
-    UNKNOWN,
     load_occupancy_map,
     occupancy_grid_map,
+    OCCUPIED,
     pixels_per_cell,
+    UNKNOWN,
 )
+import pytest
 
 NAV2_DEFAULTS = {
     'resolution': 0.1,
@@ -29,8 +28,9 @@ NAV2_DEFAULTS = {
 def write_map(
     directory: Path, pixels: np.ndarray, name: str = 'map.pgm', image_mode=None, **keys
 ) -> Path:
-    """A map_server YAML beside an image of ``pixels`` (uint8), NAV2_DEFAULTS overridden by
-    ``keys``."""
+    """
+    Return a map_server YAML beside an image of ``pixels`` (uint8), NAV2_DEFAULTS overridden by ``keys``.
+    """
     Image.fromarray(np.asarray(pixels, dtype=np.uint8), mode=image_mode).save(directory / name)
     document = {'image': name, **NAV2_DEFAULTS, **keys}
     lines = [f'{key}: {value}' for key, value in document.items()]

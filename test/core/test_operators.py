@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import gc
 
-import numpy as np
-import scipy.sparse as sp
-from hypothesis import given
-
 from example_models import large_sparse_model
+from hypothesis import given
+import numpy as np
 from psomdp_core import operators as operators_module
 from psomdp_core.model import PSOMDP
-from psomdp_core.operators import DenseOperators, SparseOperators, belief_operators
+from psomdp_core.operators import belief_operators, DenseOperators, SparseOperators
 from psomdp_core.sequences import decode_sequences
+import scipy.sparse as sp
 from strategies import FAST, psomdps
 
 ATOL = 1e-12
@@ -43,8 +42,12 @@ def check_every_action_products(model: PSOMDP, operators, rng: np.random.Generat
 
 
 def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator) -> None:
-    """Table m at (s, s'): the last m actions of plan[s] from s', then V — on every s' a
-    belief from s reaches in κ − m steps, computed here one state path at a time."""
+    """
+    Table m at (s, s').
+
+    The last m actions of plan[s] from s', then V — on every s' a belief from s reaches in κ −
+    m steps, computed here one state path at a time.
+    """
     T = model.dense_transitions()
     kappa, num_actions = model.kappa, model.num_actions
     plans = rng.integers(0, num_actions, size=(model.num_states, kappa))
@@ -60,7 +63,7 @@ def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator
     for remaining, table in tables.items():
         reach = np.linalg.matrix_power((T.sum(axis=0) > 0).astype(float), kappa - remaining) > 0
         for state in rng.choice(model.num_states, size=min(6, model.num_states), replace=False):
-            expected = suffix_value(T, model, plans[state, kappa - remaining :], values)
+            expected = suffix_value(T, model, plans[state, kappa - remaining:], values)
             belief = rng.random(model.num_states) * reach[state]
             dense = isinstance(operators, DenseOperators)
             beliefs = belief[None] if dense else sp.csr_matrix(belief[None])

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
-from psomdp_core.gridworld import GridRewards, MotionNoise, build_grid_world, load_map
+from psomdp_core.gridworld import build_grid_world, GridRewards, load_map, MotionNoise
 from psomdp_core.plan_path import most_likely_path, most_likely_successors
+import pytest
 
 N, E, S, W, NOOP = range(5)
 REWARDS = GridRewards(goal=10.0, step=-1.0, collision=-5.0)
@@ -17,7 +16,7 @@ NOISE = MotionNoise(stay=0.1, drift_left=0.05, drift_right=0.05)
 
 def corridor(noise: MotionNoise = NOISE, kappa: int = 2):
     """Two rows: 'S...G' over '.....'; states 0..4 the top row, 5..9 the bottom."""
-    return build_grid_world(["S...G", "....."], noise, REWARDS, kappa=kappa, discount=0.9)
+    return build_grid_world(['S...G', '.....'], noise, REWARDS, kappa=kappa, discount=0.9)
 
 
 def test_successors_are_the_intended_cells_unless_staying_is_likelier():
@@ -54,7 +53,7 @@ def test_path_follows_each_checkin_plan_and_stops_at_a_repeat():
 
 
 def test_solved_path_reaches_the_goal_of_the_default_map():
-    world = load_map(MAPS_DIRECTORY / "rover_6x11.yaml")
+    world = load_map(MAPS_DIRECTORY / 'rover_6x11.yaml')
     solution = solve(BranchAndBoundSolver(), world.model)
     periods = world.model.num_states
     path = most_likely_path(world.model, solution.plans, world.start_state, periods=periods)
@@ -63,11 +62,11 @@ def test_solved_path_reaches_the_goal_of_the_default_map():
 
 
 @pytest.mark.parametrize(
-    "plans, state, periods, message",
+    'plans, state, periods, message',
     [
-        (np.zeros((3, 2), dtype=int), 0, 1, r"plans must have shape \(S, kappa\) with S = 10"),
-        (np.zeros((10, 2), dtype=int), 10, 1, r"state must lie in \[0, 10\), got 10"),
-        (np.zeros((10, 2), dtype=int), 0, 0, r"periods must be at least 1, got 0"),
+        (np.zeros((3, 2), dtype=int), 0, 1, r'plans must have shape \(S, kappa\) with S = 10'),
+        (np.zeros((10, 2), dtype=int), 10, 1, r'state must lie in \[0, 10\), got 10'),
+        (np.zeros((10, 2), dtype=int), 0, 0, r'periods must be at least 1, got 0'),
     ],
 )
 def test_bad_arguments_are_refused(plans, state, periods, message):

@@ -2,31 +2,30 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from PIL import Image
-
 from common import MAPS_DIRECTORY
+import numpy as np
+from PIL import Image
 from psomdp_core import BranchAndBoundSolver, solve
 from psomdp_core.gridworld import load_map
 from psomdp_core.plan_plot import DPI, FIGURE_WIDTH, plot_plan
+import pytest
 
 
-@pytest.mark.parametrize("name, kappa", [("rover_4x7", 3), ("crater_field", 2)])
+@pytest.mark.parametrize('name, kappa', [('rover_4x7', 3), ('crater_field', 2)])
 def test_plot_writes_a_png_of_the_map(tmp_path, name, kappa):
-    world = load_map(MAPS_DIRECTORY / f"{name}.yaml", kappa=kappa)
+    world = load_map(MAPS_DIRECTORY / f'{name}.yaml', kappa=kappa)
     solution = solve(BranchAndBoundSolver(), world.model)
-    out = tmp_path / "plan.png"
+    out = tmp_path / 'plan.png'
     plot_plan(world, solution.values, solution.plans, out)
     with Image.open(out) as image:
-        assert image.format == "PNG"
+        assert image.format == 'PNG'
         assert image.width == round(FIGURE_WIDTH * DPI)
-        colours = np.unique(np.asarray(image.convert("RGB")).reshape(-1, 3), axis=0)
+        colours = np.unique(np.asarray(image.convert('RGB')).reshape(-1, 3), axis=0)
     assert len(colours) > 100  # a colour map, not a blank canvas
 
 
 def test_plot_refuses_values_of_another_model(tmp_path):
-    world = load_map(MAPS_DIRECTORY / "rover_4x7.yaml")
-    shapes = r"values and plans must have shapes \(24,\) and \(24, 6\)"
+    world = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml')
+    shapes = r'values and plans must have shapes \(24,\) and \(24, 6\)'
     with pytest.raises(ValueError, match=shapes):
-        plot_plan(world, np.zeros(5), np.zeros((24, 6), dtype=int), tmp_path / "plan.png")
+        plot_plan(world, np.zeros(5), np.zeros((24, 6), dtype=int), tmp_path / 'plan.png')

@@ -2,73 +2,73 @@
 
 from __future__ import annotations
 
+from common import MAPS_DIRECTORY
 import numpy as np
+from psomdp_core.gridworld import load_map
+from psomdp_core.policy_cache import CACHE, load_or_solve, SOLVED
+from psomdp_core.policy_io import load_policy, PolicyMismatchError
 import pytest
 
-from common import MAPS_DIRECTORY
-from psomdp_core.gridworld import load_map
-from psomdp_core.policy_cache import CACHE, SOLVED, load_or_solve
-from psomdp_core.policy_io import PolicyMismatchError, load_policy
 
-
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def small():
     """rover_4x7 at κ=4."""
-    return load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=4), None
+    return load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=4), None
 
 
 def test_policy_cache_hit_mismatch_and_refusal(small, tmp_path, monkeypatch):
     grid, _ = small
-    path = tmp_path / "cache" / "policy.npz"
+    path = tmp_path / 'cache' / 'policy.npz'
     first = load_or_solve(grid.model, path, grid.cells)
     assert first.source == SOLVED and first.rejected is None and path.exists()
-    assert list(tmp_path.joinpath("cache").iterdir()) == [path]  # no temporary file left behind
+    assert list(tmp_path.joinpath('cache').iterdir()) == [path]  # no temporary file left behind
 
     def no_solve(*_):
-        raise AssertionError("solved although the cache matches")
+        raise AssertionError('solved although the cache matches')
 
     with monkeypatch.context() as patch:
-        patch.setattr("psomdp_core.policy_cache.solve", no_solve)
+        patch.setattr('psomdp_core.policy_cache.solve', no_solve)
         hit = load_or_solve(grid.model, path, grid.cells)
     assert hit.source == CACHE
     np.testing.assert_array_equal(hit.policy.plans, first.policy.plans)
 
     other = grid.model.with_kappa(3)
     before = path.read_bytes()
-    with pytest.raises(PolicyMismatchError, match="kappa 4 in the file, 3 in the model"):
+    with pytest.raises(PolicyMismatchError, match='kappa 4 in the file, 3 in the model'):
         load_or_solve(other, path, grid.cells, resolve_on_mismatch=False)
     assert path.read_bytes() == before
     resolved = load_or_solve(other, path, grid.cells)
-    assert resolved.source == SOLVED and "kappa" in resolved.rejected
+    assert resolved.source == SOLVED and 'kappa' in resolved.rejected
     assert load_policy(path, other).kappa == 3
 
 
 def test_policy_cache_without_a_path_or_with_an_unwritable_one(small, tmp_path):
     grid, _ = small
-    assert load_or_solve(grid.model, "").source == SOLVED
-    blocker = tmp_path / "file"
-    blocker.write_text("not a directory")
-    cached = load_or_solve(grid.model, blocker / "policy.npz")
-    assert cached.source == SOLVED and "cannot write" in cached.write_error
+    assert load_or_solve(grid.model, '').source == SOLVED
+    blocker = tmp_path / 'file'
+    blocker.write_text('not a directory')
+    cached = load_or_solve(grid.model, blocker / 'policy.npz')
+    assert cached.source == SOLVED and 'cannot write' in cached.write_error
 
 
-@pytest.mark.parametrize("change", ["action out of range", "nan values"])
-def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(small, tmp_path,
-                                                                             change):
+@pytest.mark.parametrize('change', ['action out of range', 'nan values'])
+def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(
+    small, tmp_path, change
+):
     grid, _ = small
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     load_or_solve(grid.model, path, grid.cells)
     with np.load(path) as archive:
         arrays = dict(archive)
-    if change == "nan values":
-        arrays["values"][3] = np.nan
+    if change == 'nan values':
+        arrays['values'][3] = np.nan
     else:
-        arrays["plans"][2, 1] = 9
+        arrays['plans'][2, 1] = 9
     np.savez(path, **arrays)
-    with pytest.raises(PolicyMismatchError, match="not a valid policy file"):
+    with pytest.raises(PolicyMismatchError, match='not a valid policy file'):
         load_or_solve(grid.model, path, grid.cells, resolve_on_mismatch=False)
     resolved = load_or_solve(grid.model, path, grid.cells)
-    assert resolved.source == SOLVED and "not a valid policy file" in resolved.rejected
+    assert resolved.source == SOLVED and 'not a valid policy file' in resolved.rejected
     assert np.isfinite(resolved.policy.values).all()
     assert resolved.policy.plans.max() < grid.model.num_actions
     assert load_or_solve(grid.model, path, grid.cells).source == CACHE  # rewritten valid

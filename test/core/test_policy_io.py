@@ -3,43 +3,59 @@
 from __future__ import annotations
 
 import os
-import stat
 from pathlib import Path
-
-import numpy as np
-import pytest
+import stat
 
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core.gridworld import load_map
-from psomdp_core.policy_io import Policy, PolicyMismatchError, load_policy, policy_from_solution, save_policy
+from psomdp_core.policy_io import (
+    load_policy,
+    Policy,
+    policy_from_solution,
+    PolicyMismatchError,
+    save_policy,
+)
 from psomdp_core.solution import KeptSequences, Solution
+import pytest
 
 MAPS = MAPS_DIRECTORY
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def world():
-    return load_map(MAPS / "rover_4x7.yaml", kappa=2)
+    return load_map(MAPS / 'rover_4x7.yaml', kappa=2)
 
 
 def solution_for(model, error_bound: float = 1e-9) -> Solution:
-    """A Solution with arbitrary but well-formed values and κ-step plans."""
-    plans = np.arange(model.num_states * model.kappa).reshape(model.num_states, model.kappa) % model.num_actions
-    empty = KeptSequences(states=np.zeros(0, int), codes=np.zeros(0, int), q_values=np.zeros(0), length=model.kappa)
+    """Return a Solution with arbitrary but well-formed values and κ-step plans."""
+    plans = (
+        np.arange(model.num_states * model.kappa).reshape(model.num_states, model.kappa)
+        % model.num_actions
+    )
+    empty = KeptSequences(
+        states=np.zeros(0, int), codes=np.zeros(0, int), q_values=np.zeros(0), length=model.kappa
+    )
     return Solution(
         values=np.linspace(-5.0, 5.0, model.num_states),
         plans=plans,
         kept=empty,
         iterations=3,
         error_bound=error_bound,
-        solver="test",
+        solver='test',
     )
 
 
 def assert_same_policy(loaded: Policy, saved: Policy) -> None:
     np.testing.assert_array_equal(loaded.values, saved.values)
     np.testing.assert_array_equal(loaded.plans, saved.plans)
-    assert (loaded.kappa, loaded.discount, loaded.solver, loaded.error_bound, loaded.fingerprint) == (
+    assert (
+        loaded.kappa,
+        loaded.discount,
+        loaded.solver,
+        loaded.error_bound,
+        loaded.fingerprint,
+    ) == (
         saved.kappa,
         saved.discount,
         saved.solver,
@@ -54,163 +70,201 @@ def assert_same_policy(loaded: Policy, saved: Policy) -> None:
 
 def test_policy_from_solution_records_the_model(world):
     policy = policy_from_solution(world.model, solution_for(world.model, 2e-7), cells=world.cells)
-    assert (policy.kappa, policy.discount, policy.solver, policy.error_bound) == (2, 0.95, "test", 2e-7)
+    assert (policy.kappa, policy.discount, policy.solver, policy.error_bound) == (
+        2,
+        0.95,
+        'test',
+        2e-7,
+    )
     assert policy.fingerprint == world.model.fingerprint()
     assert policy.plans.shape == (24, 2)
 
 
 def test_round_trip_with_cells(tmp_path, world):
     policy = policy_from_solution(world.model, solution_for(world.model), cells=world.cells)
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     save_policy(path, policy)
     assert_same_policy(load_policy(path, world.model), policy)
 
 
 def test_round_trip_without_cells_and_without_a_model_check(tmp_path, world):
     policy = policy_from_solution(world.model, solution_for(world.model))
-    path = tmp_path / "plain"
+    path = tmp_path / 'plain'
     save_policy(path, policy)
-    assert path.exists() and not Path(f"{path}.npz").exists()
+    assert path.exists() and not Path(f'{path}.npz').exists()
     assert_same_policy(load_policy(path), policy)
 
 
 def test_file_keys(tmp_path, world):
-    path = tmp_path / "policy.npz"
-    save_policy(path, policy_from_solution(world.model, solution_for(world.model), cells=world.cells))
+    path = tmp_path / 'policy.npz'
+    save_policy(
+        path, policy_from_solution(world.model, solution_for(world.model), cells=world.cells)
+    )
     with np.load(path) as archive:
-        assert set(archive.files) == {"values", "plans", "kappa", "discount", "solver", "error_bound", "fingerprint",
-                                      "cells"}
-        assert archive["plans"].shape == (24, 2) and archive["plans"].dtype.kind == "i"
+        assert set(archive.files) == {
+            'values',
+            'plans',
+            'kappa',
+            'discount',
+            'solver',
+            'error_bound',
+            'fingerprint',
+            'cells',
+        }
+        assert archive['plans'].shape == (24, 2) and archive['plans'].dtype.kind == 'i'
 
 
 def test_files_with_the_old_keys_still_load(tmp_path, world):
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     saved = policy_from_solution(world.model, solution_for(world.model, 0.25), cells=world.cells)
     save_policy(path, saved)
     with np.load(path) as archive:
         arrays = dict(archive)
-    arrays["policy"], arrays["bound_gap"] = arrays.pop("plans"), arrays.pop("error_bound")
+    arrays['policy'], arrays['bound_gap'] = arrays.pop('plans'), arrays.pop('error_bound')
     np.savez(path, **arrays)
     assert_same_policy(load_policy(path, world.model), saved)
-    arrays["plans"] = arrays["policy"]
+    arrays['plans'] = arrays['policy']
     np.savez(path, **arrays)
-    with pytest.raises(PolicyMismatchError, match="both old and new keys"):
+    with pytest.raises(PolicyMismatchError, match='both old and new keys'):
         load_policy(path)
 
 
 def test_save_replaces_atomically_and_leaves_no_temporary_files(tmp_path, world):
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     first = policy_from_solution(world.model, solution_for(world.model))
     save_policy(path, first)
     second = policy_from_solution(world.model, solution_for(world.model, 0.5))
     save_policy(path, second)
     assert load_policy(path).error_bound == 0.5
-    assert os.listdir(tmp_path) == ["policy.npz"]
+    assert os.listdir(tmp_path) == ['policy.npz']
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
 
 
 def test_failed_save_keeps_the_old_file_and_cleans_up(tmp_path, world, monkeypatch):
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     save_policy(path, policy_from_solution(world.model, solution_for(world.model)))
 
     def fail(*args, **kwargs):
-        raise OSError("disk full")
+        raise OSError('disk full')
 
-    monkeypatch.setattr(np, "savez", fail)
-    with pytest.raises(OSError, match="disk full"):
+    monkeypatch.setattr(np, 'savez', fail)
+    with pytest.raises(OSError, match='disk full'):
         save_policy(path, policy_from_solution(world.model, solution_for(world.model, 0.5)))
-    assert os.listdir(tmp_path) == ["policy.npz"]
+    assert os.listdir(tmp_path) == ['policy.npz']
     assert load_policy(path).error_bound == 1e-9
 
 
 @pytest.mark.parametrize(
-    "other, message",
+    'other, message',
     [
-        (lambda model: model.with_kappa(3), r"kappa 2 in the file, 3 in the model"),
-        (lambda model: model.with_discount(0.9), r"discount 0.95 in the file, 0.9 in the model; model fingerprint"),
+        (lambda model: model.with_kappa(3), r'kappa 2 in the file, 3 in the model'),
+        (
+            lambda model: model.with_discount(0.9),
+            r'discount 0.95 in the file, 0.9 in the model; model fingerprint',
+        ),
     ],
 )
 def test_loading_for_another_kappa_or_discount_is_refused(tmp_path, world, other, message):
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     save_policy(path, policy_from_solution(world.model, solution_for(world.model)))
-    with pytest.raises(PolicyMismatchError, match=rf"^{path} was not solved for this problem: {message}"):
+    with pytest.raises(
+        PolicyMismatchError, match=rf'^{path} was not solved for this problem: {message}'
+    ):
         load_policy(path, other(world.model))
 
 
 def test_loading_for_another_map_is_refused(tmp_path, world):
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     save_policy(path, policy_from_solution(world.model, solution_for(world.model)))
-    other = load_map(MAPS / "rover_6x11.yaml", kappa=2)
-    with pytest.raises(PolicyMismatchError, match=r"24 states in the file, 56 in the model; model fingerprint"):
+    other = load_map(MAPS / 'rover_6x11.yaml', kappa=2)
+    with pytest.raises(
+        PolicyMismatchError, match=r'24 states in the file, 56 in the model; model fingerprint'
+    ):
         load_policy(path, other.model)
 
 
 def test_same_shape_different_rewards_is_caught_by_the_fingerprint(tmp_path, world):
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     save_policy(path, policy_from_solution(world.model, solution_for(world.model)))
-    text = (MAPS / "rover_4x7.yaml").read_text().replace("collision: -10.0", "collision: -20.0")
-    (tmp_path / "harsh.yaml").write_text(text)
-    harsh = load_map(tmp_path / "harsh.yaml", kappa=2)
-    with pytest.raises(PolicyMismatchError, match=r"solved for this problem: model fingerprint \w{12}… in the file"):
+    text = (MAPS / 'rover_4x7.yaml').read_text().replace('collision: -10.0', 'collision: -20.0')
+    (tmp_path / 'harsh.yaml').write_text(text)
+    harsh = load_map(tmp_path / 'harsh.yaml', kappa=2)
+    with pytest.raises(
+        PolicyMismatchError,
+        match=r'solved for this problem: model fingerprint \w{12}… in the file',
+    ):
         load_policy(path, harsh.model)
 
 
 def test_plans_must_be_full_kappa_sequences(world):
     short = solution_for(world.model.with_kappa(1))
-    with pytest.raises(ValueError, match=r"plans must have shape \(S, kappa\) = \(24, 2\), got \(24, 1\)"):
+    with pytest.raises(
+        ValueError, match=r'plans must have shape \(S, kappa\) = \(24, 2\), got \(24, 1\)'
+    ):
         policy_from_solution(world.model, short)
-    with pytest.raises(ValueError, match=r"cells must have shape \(S, 2\) = \(24, 2\), got \(3, 2\)"):
+    with pytest.raises(
+        ValueError, match=r'cells must have shape \(S, 2\) = \(24, 2\), got \(3, 2\)'
+    ):
         policy_from_solution(world.model, solution_for(world.model), cells=np.zeros((3, 2), int))
 
 
 def good_arrays(world) -> dict:
-    return dict(
-        values=np.zeros(24),
-        plans=np.zeros((24, 2), dtype=np.int64),
-        kappa=np.int64(2),
-        discount=np.float64(0.95),
-        solver=np.str_("test"),
-        error_bound=np.float64(0.0),
-        fingerprint=np.str_(world.model.fingerprint()),
-    )
+    return {
+        'values': np.zeros(24),
+        'plans': np.zeros((24, 2), dtype=np.int64),
+        'kappa': np.int64(2),
+        'discount': np.float64(0.95),
+        'solver': np.str_('test'),
+        'error_bound': np.float64(0.0),
+        'fingerprint': np.str_(world.model.fingerprint()),
+    }
 
 
 @pytest.mark.parametrize(
-    "changes, message",
+    'changes, message',
     [
-        ({"values": None}, r"missing key\(s\) in the policy archive: values"),
-        ({"extra": np.zeros(1)}, r"unknown key\(s\) in the policy archive: extra"),
-        ({"values": np.zeros((24, 1))}, r"values must be a 1-d float array, got float64 array of shape \(24, 1\)"),
-        ({"plans": np.zeros((24, 3), dtype=int)}, r"plans must be non-negative action indices of shape \(S, kappa\) = \(24, 2\)"),
-        ({"plans": -np.ones((24, 2), dtype=int)}, "plans must be non-negative action indices"),
-        ({"plans": np.zeros((24, 2))}, r"plans must be .*, got float64 array of shape \(24, 2\)"),
-        ({"plans": np.full((24, 2), 9)}, r"plans must hold actions in \[0, 5\), got 9"),
-        ({"values": np.r_[np.zeros(23), np.nan]}, "values must be finite, got nan at state 23"),
-        ({"values": np.r_[np.inf, np.zeros(23)]}, "values must be finite, got inf at state 0"),
-        ({"error_bound": np.float64(np.nan)}, "error_bound must be a finite number >= 0, got nan"),
-        ({"error_bound": np.float64(-1.0)}, "error_bound must be a finite number >= 0"),
-        ({"kappa": np.int64(0)}, "kappa must be a positive integer, got 0"),
-        ({"discount": np.float64(1.5)}, r"discount must lie in \[0, 1\), got 1.5"),
-        ({"kappa": np.float64(2.0)}, "kappa must be a single integer"),
-        ({"solver": np.int64(1)}, "solver must be a single string"),
-        ({"cells": np.zeros((24, 3), dtype=int)}, r"cells must be integers of shape \(S, 2\) = \(24, 2\), got shape \(24, 3\)"),
+        ({'values': None}, r'missing key\(s\) in the policy archive: values'),
+        ({'extra': np.zeros(1)}, r'unknown key\(s\) in the policy archive: extra'),
+        (
+            {'values': np.zeros((24, 1))},
+            r'values must be a 1-d float array, got float64 array of shape \(24, 1\)',
+        ),
+        (
+            {'plans': np.zeros((24, 3), dtype=int)},
+            r'plans must be non-negative action indices of shape \(S, kappa\) = \(24, 2\)',
+        ),
+        ({'plans': -np.ones((24, 2), dtype=int)}, 'plans must be non-negative action indices'),
+        ({'plans': np.zeros((24, 2))}, r'plans must be .*, got float64 array of shape \(24, 2\)'),
+        ({'plans': np.full((24, 2), 9)}, r'plans must hold actions in \[0, 5\), got 9'),
+        ({'values': np.r_[np.zeros(23), np.nan]}, 'values must be finite, got nan at state 23'),
+        ({'values': np.r_[np.inf, np.zeros(23)]}, 'values must be finite, got inf at state 0'),
+        ({'error_bound': np.float64(np.nan)}, 'error_bound must be a finite number >= 0, got nan'),
+        ({'error_bound': np.float64(-1.0)}, 'error_bound must be a finite number >= 0'),
+        ({'kappa': np.int64(0)}, 'kappa must be a positive integer, got 0'),
+        ({'discount': np.float64(1.5)}, r'discount must lie in \[0, 1\), got 1.5'),
+        ({'kappa': np.float64(2.0)}, 'kappa must be a single integer'),
+        ({'solver': np.int64(1)}, 'solver must be a single string'),
+        (
+            {'cells': np.zeros((24, 3), dtype=int)},
+            r'cells must be integers of shape \(S, 2\) = \(24, 2\), got shape \(24, 3\)',
+        ),
     ],
 )
 def test_malformed_files_are_refused(tmp_path, world, changes, message):
     arrays = {**good_arrays(world), **changes}
-    path = tmp_path / "policy.npz"
+    path = tmp_path / 'policy.npz'
     np.savez(path, **{key: value for key, value in arrays.items() if value is not None})
-    with pytest.raises(PolicyMismatchError, match=rf"^{path}: not a valid policy file: {message}"):
+    with pytest.raises(PolicyMismatchError, match=rf'^{path}: not a valid policy file: {message}'):
         load_policy(path, world.model)
 
 
 def test_missing_file_is_an_os_error(tmp_path):
     with pytest.raises(FileNotFoundError):
-        load_policy(tmp_path / "absent.npz")
+        load_policy(tmp_path / 'absent.npz')
 
 
 def test_save_into_a_missing_directory_names_the_target(tmp_path, world):
-    target = tmp_path / "missing" / "policy.npz"
+    target = tmp_path / 'missing' / 'policy.npz'
     with pytest.raises(FileNotFoundError) as raised:
         save_policy(target, policy_from_solution(world.model, solution_for(world.model)))
     assert raised.value.filename == str(target)

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from example_models import coin_flip_model
+import numpy as np
 import psomdp_core
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.branch_and_bound import BranchAndBoundSolver as SearchSolver
@@ -17,10 +16,15 @@ from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
 def test_every_exported_name_is_the_modules_own_object():
     exported = {name: getattr(psomdp_core, name) for name in psomdp_core.__all__}
     assert exported == {
-        'BranchAndBoundSolver': SearchSolver, 'NaiveSolver': CompositeSolver, 'PSOMDP': PSOMDP,
-        'ProgressCallback': ProgressCallback, 'ProgressReport': ProgressReport,
-        'KeptSequences': KeptSequences, 'LevelStatistics': LevelStatistics,
-        'Solution': Solution, 'solve': solve,
+        'BranchAndBoundSolver': SearchSolver,
+        'NaiveSolver': CompositeSolver,
+        'PSOMDP': PSOMDP,
+        'ProgressCallback': ProgressCallback,
+        'ProgressReport': ProgressReport,
+        'KeptSequences': KeptSequences,
+        'LevelStatistics': LevelStatistics,
+        'Solution': Solution,
+        'solve': solve,
     }
 
 

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import time
 
-import numpy as np
-import pytest
-
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
 from psomdp_core.gridworld import load_map
 from psomdp_core.replanning import BackgroundSolver
+import pytest
 
 WAIT_SECONDS = 120.0
 
@@ -23,14 +22,14 @@ def solver():
 
 
 def test_a_requested_world_is_solved_and_delivered_once(solver):
-    world = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=3)
+    world = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3)
     assert solver.take() is None and not solver.pending
-    solver.request(world, "map rover_4x7")
+    solver.request(world, 'map rover_4x7')
     assert solver.wait(WAIT_SECONDS)
     assert solver.ready and not solver.pending
     solved = solver.take()
     assert not solver.ready
-    assert solved.world is world and solved.reason == "map rover_4x7"
+    assert solved.world is world and solved.reason == 'map rover_4x7'
     expected = solve(BranchAndBoundSolver(), world.model)
     np.testing.assert_allclose(solved.cached.policy.values, expected.values, atol=1e-6)
     assert solved.cached.seconds > 0.0
@@ -38,28 +37,28 @@ def test_a_requested_world_is_solved_and_delivered_once(solver):
 
 
 def test_the_newest_request_supersedes_the_others(solver):
-    slow = load_map(MAPS_DIRECTORY / "crater_field.yaml")
-    world = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=3)
-    solver.request(slow, "first")
+    slow = load_map(MAPS_DIRECTORY / 'crater_field.yaml')
+    world = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3)
+    solver.request(slow, 'first')
     deadline = time.monotonic() + WAIT_SECONDS
     while solver.progress() is None and solver.pending and time.monotonic() < deadline:
         time.sleep(0.001)
     running = solver.progress()
-    solver.request(world.with_goal((3.5, 0.5)), "second")
-    solver.request(world, "third")
+    solver.request(world.with_goal((3.5, 0.5)), 'second')
+    solver.request(world, 'third')
     assert solver.pending
     assert solver.wait(WAIT_SECONDS)
     solved = solver.take()
-    assert solved.reason == "third" and solved.world is world
+    assert solved.reason == 'third' and solved.world is world
     assert solver.take() is None
     if running is not None:  # the first solve was seen running
-        assert running.reason == "first" and running.seconds >= 0.0
+        assert running.reason == 'first' and running.seconds >= 0.0
 
 
 def test_a_failed_solve_raises_at_take(tmp_path):
     solver = BackgroundSolver(policy_file=lambda world: tmp_path)  # a directory: unreadable
     try:
-        solver.request(load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=2), "goal")
+        solver.request(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=2), 'goal')
         assert solver.wait(WAIT_SECONDS)
         with pytest.raises(IsADirectoryError):
             solver.take()
@@ -69,12 +68,12 @@ def test_a_failed_solve_raises_at_take(tmp_path):
 
 
 def test_policy_file_caches_the_solve(tmp_path):
-    cache = tmp_path / "policy.npz"
+    cache = tmp_path / 'policy.npz'
     solver = BackgroundSolver(policy_file=lambda world: cache)
-    world = load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=2)
+    world = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=2)
     try:
-        for source in ("solved", "cache"):
-            solver.request(world, "map")
+        for source in ('solved', 'cache'):
+            solver.request(world, 'map')
             assert solver.wait(WAIT_SECONDS)
             assert solver.take().cached.source == source
     finally:
@@ -85,16 +84,16 @@ def test_progress_reports_come_from_the_solve():
     reports = []
     solver = BackgroundSolver(progress=reports.append)
     try:
-        solver.request(load_map(MAPS_DIRECTORY / "rover_4x7.yaml", kappa=3), "map")
+        solver.request(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3), 'map')
         assert solver.wait(WAIT_SECONDS) and solver.take() is not None
     finally:
         solver.close()
-    assert reports and reports[-1].stage == "round" and reports[-1].improving == 0
+    assert reports and reports[-1].stage == 'round' and reports[-1].improving == 0
 
 
 def test_closed_solver_ignores_requests():
     solver = BackgroundSolver()
     solver.close()
-    solver.request(load_map(MAPS_DIRECTORY / "rover_4x7.yaml"), "late")
+    solver.request(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml'), 'late')
     assert not solver.pending and solver.wait(0.05)
     assert solver.take() is None

@@ -6,12 +6,9 @@ Checked against the reference transcriptions of reference.py.
 
 from __future__ import annotations
 
-from hypothesis import given
-from hypothesis import strategies as st
-import numpy as np
-import pytest
-
 from example_models import coin_flip_model, large_sparse_model, map_model, two_state_model
+from hypothesis import given, strategies as st
+import numpy as np
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.progress import ROUND_END
 from psomdp_core.sequence_mdp import (
@@ -29,6 +26,7 @@ from psomdp_core.sequence_mdp import (
     value_scale,
 )
 from psomdp_core.sequences import encode_sequences
+import pytest
 import reference as ref
 from strategies import FAST, psomdps, suffixes, tiny_psomdps
 
@@ -71,15 +69,23 @@ def test_backups_of_a_family_are_the_backups_of_its_sequences(model, data):
 def test_a_family_evaluates_its_candidates_exactly(model, data):
     suffix = tuple(suffixes(data, model, min_length=0))
     family = SequenceFamily(model, model.kappa - len(suffix), suffix)
-    choices = np.array(data.draw(st.lists(
-        st.integers(0, model.num_actions**family.prefix_length - 1),
-        min_size=model.num_states, max_size=model.num_states), label='choices'))
+    choices = np.array(
+        data.draw(
+            st.lists(
+                st.integers(0, model.num_actions**family.prefix_length - 1),
+                min_size=model.num_states,
+                max_size=model.num_states,
+            ),
+            label='choices',
+        )
+    )
     plans = family.sequences(choices)
     assert plans.shape == (model.num_states, model.kappa)
     assert all(tuple(plan[family.prefix_length:]) == suffix for plan in plans)
     expected = ref.evaluate_plans(model, plans)
     np.testing.assert_allclose(
-        family.evaluate(choices), expected, rtol=0, atol=ATOL * ref.value_scale(expected))
+        family.evaluate(choices), expected, rtol=0, atol=ATOL * ref.value_scale(expected)
+    )
 
 
 @FAST
@@ -119,20 +125,34 @@ def test_group_starts_and_group_best_by_hand():
 @given(model=tiny_psomdps(), data=st.data())
 def test_evaluate_plans_is_the_exact_value_of_repeating_them(model, data):
     length = data.draw(st.integers(1, 3), label='length')
-    plans = np.array(data.draw(st.lists(
-        st.lists(st.integers(0, model.num_actions - 1), min_size=length, max_size=length),
-        min_size=model.num_states, max_size=model.num_states), label='plans'))
+    plans = np.array(
+        data.draw(
+            st.lists(
+                st.lists(st.integers(0, model.num_actions - 1), min_size=length, max_size=length),
+                min_size=model.num_states,
+                max_size=model.num_states,
+            ),
+            label='plans',
+        )
+    )
     expected = ref.evaluate_plans(model, plans)
     np.testing.assert_allclose(
-        evaluate_plans(model, plans), expected, rtol=0, atol=ATOL * ref.value_scale(expected))
+        evaluate_plans(model, plans), expected, rtol=0, atol=ATOL * ref.value_scale(expected)
+    )
 
 
-@pytest.mark.parametrize('solve_family', [
-    lambda family, tolerance: policy_iteration(
-        family, np.zeros(family.model.num_states, dtype=np.int64), tolerance),
-    lambda family, tolerance: value_iteration(
-        family, np.zeros(family.model.num_states), tolerance),
-], ids=['policy_iteration', 'value_iteration'])
+@pytest.mark.parametrize(
+    'solve_family',
+    [
+        lambda family, tolerance: policy_iteration(
+            family, np.zeros(family.model.num_states, dtype=np.int64), tolerance
+        ),
+        lambda family, tolerance: value_iteration(
+            family, np.zeros(family.model.num_states), tolerance
+        ),
+    ],
+    ids=['policy_iteration', 'value_iteration'],
+)
 @pytest.mark.parametrize('tolerance', [1e-9, 1e-2])
 @FAST
 @given(model=tiny_psomdps())
@@ -151,8 +171,13 @@ def test_both_iterations_end_within_their_error_bound_of_the_optimum(
 def test_policy_iteration_reports_every_round_and_ends_with_none_improving():
     family = sequence_family(map_model('rover_4x7', kappa=2), 2)
     reports = []
-    solved = policy_iteration(family, np.zeros(family.model.num_states, dtype=np.int64), 1e-9,
-                              progress=reports.append, name='a test solve')
+    solved = policy_iteration(
+        family,
+        np.zeros(family.model.num_states, dtype=np.int64),
+        1e-9,
+        progress=reports.append,
+        name='a test solve',
+    )
     assert [report.round for report in reports] == list(range(1, solved.iterations + 1))
     assert {(report.solver, report.stage) for report in reports} == {('a test solve', ROUND_END)}
     assert reports[0].improving > 0 and reports[-1].improving == 0
@@ -204,15 +229,17 @@ def test_the_refusal_names_the_sequences_and_states_it_would_solve():
     [NaiveSolver(1e-14), NaiveSolver(1e-14, 'value_iteration'), BranchAndBoundSolver(1e-14)],
 )
 def test_a_tolerance_below_round_off_still_terminates_certified(solver):
-    """γ = 0.99 and values near 8000: 1e-14 is far below what float64 can resolve there, so
-    the solvers stop at the round-off floor and say so in the error bound."""
+    """
+    γ = 0.99 and values near 8000.
+
+    1e-14 is far below what float64 can resolve there, so the solvers stop at the round-off
+    floor and say so in the error bound.
+    """
     model = map_model('counterexample', kappa=2)
     solution = solve(solver, model)
-    floor = (64 * np.finfo(float).eps * np.max(np.abs(solution.values))
-             / (1.0 - model.discount**2))
+    floor = 64 * np.finfo(float).eps * np.max(np.abs(solution.values)) / (1.0 - model.discount**2)
     assert floor <= solution.error_bound <= 1e-6
-    assert (ref.certified_distance_to_optimum(model, solution.values)
-            <= solution.error_bound + 1e-9)
+    assert ref.certified_distance_to_optimum(model, solution.values) <= solution.error_bound + 1e-9
 
 
 def test_a_solve_that_cannot_fit_in_memory_is_refused_before_it_starts():

@@ -5,16 +5,22 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pytest
-
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
+import pytest
 
 
 def a_solution(**changes) -> Solution:
-    kept = KeptSequences(states=np.array([0, 1]), codes=np.array([3, 0]),
-                         q_values=np.array([2.0, -1.0]), length=2)
-    fields = dict(values=np.array([2.0, -1.0]), plans=np.array([[1, 1], [0, 0]]), kept=kept,
-                  iterations=4, error_bound=0.25, solver='test')
+    kept = KeptSequences(
+        states=np.array([0, 1]), codes=np.array([3, 0]), q_values=np.array([2.0, -1.0]), length=2
+    )
+    fields = {
+        'values': np.array([2.0, -1.0]),
+        'plans': np.array([[1, 1], [0, 0]]),
+        'kept': kept,
+        'iterations': 4,
+        'error_bound': 0.25,
+        'solver': 'test',
+    }
     return Solution(**{**fields, **changes})
 
 
@@ -33,17 +39,27 @@ def test_an_exact_solution_has_a_point_interval_and_no_levels_by_default():
 
 def test_levels_are_kept_in_order():
     levels = tuple(
-        LevelStatistics(prefix_length=length, candidates=2 * 4**length, survivors=2,
-                        survivors_per_state=np.array([1, 1]), seconds=0.0, gap=1.0 / length)
-        for length in (1, 2))
+        LevelStatistics(
+            prefix_length=length,
+            candidates=2 * 4**length,
+            survivors=2,
+            survivors_per_state=np.array([1, 1]),
+            seconds=0.0,
+            gap=1.0 / length,
+        )
+        for length in (1, 2)
+    )
     assert [level.prefix_length for level in a_solution(levels=levels).levels] == [1, 2]
 
 
-@pytest.mark.parametrize('part, field', [
-    (lambda: a_solution(), 'error_bound'),
-    (lambda: a_solution().kept, 'length'),
-    (lambda: LevelStatistics(1, 4, 2, np.array([2]), 0.0, 0.0), 'survivors'),
-])
+@pytest.mark.parametrize(
+    'part, field',
+    [
+        (lambda: a_solution(), 'error_bound'),
+        (lambda: a_solution().kept, 'length'),
+        (lambda: LevelStatistics(1, 4, 2, np.array([2]), 0.0, 0.0), 'survivors'),
+    ],
+)
 def test_results_are_frozen(part, field):
     with pytest.raises(dataclasses.FrozenInstanceError):
         setattr(part(), field, 0)

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
-import scipy.sparse as sp
-
 from psomdp_core.model import PSOMDP
 from psomdp_core.tail_bounds import tail_upper_bounds
+import pytest
+import scipy.sparse as sp
 
 
 def test_tail_bounds_refuse_a_wrong_number_of_exact_rows():

@@ -5,8 +5,6 @@ from __future__ import annotations
 import re
 
 import numpy as np
-import pytest
-
 from psomdp_core.validation import (
     shown,
     validated_count,
@@ -14,6 +12,7 @@ from psomdp_core.validation import (
     validated_kappa,
     validated_tolerance,
 )
+import pytest
 
 
 def test_shown_prints_numpy_scalars_as_plain_numbers():
@@ -31,8 +30,16 @@ def test_kappa_accepts_positive_integers_of_any_integer_type(kappa):
 
 @pytest.mark.parametrize(
     'kappa, shown_as',
-    [(0, '0'), (-2, '-2'), (2.5, '2.5'), (2.0, '2.0'), (True, 'True'), ('3', "'3'"),
-     (None, 'None'), (np.int64(0), '0')],
+    [
+        (0, '0'),
+        (-2, '-2'),
+        (2.5, '2.5'),
+        (2.0, '2.0'),
+        (True, 'True'),
+        ('3', "'3'"),
+        (None, 'None'),
+        (np.int64(0), '0'),
+    ],
 )
 def test_kappa_refusals_name_the_value(kappa, shown_as):
     message = f'kappa must be a positive integer, got {shown_as}'
@@ -72,8 +79,15 @@ def test_tolerance_accepts_positive_finite_numbers(tolerance):
 
 @pytest.mark.parametrize(
     'tolerance, shown_as',
-    [(0.0, '0.0'), (-1e-9, '-1e-09'), (float('inf'), 'inf'), (float('nan'), 'nan'),
-     ('1e-9', "'1e-9'"), (True, 'True'), (None, 'None')],
+    [
+        (0.0, '0.0'),
+        (-1e-9, '-1e-09'),
+        (float('inf'), 'inf'),
+        (float('nan'), 'nan'),
+        ('1e-9', "'1e-9'"),
+        (True, 'True'),
+        (None, 'None'),
+    ],
 )
 def test_tolerance_refusals_name_the_value(tolerance, shown_as):
     message = f'tolerance must be a positive number, got {shown_as}'
@@ -90,8 +104,14 @@ def test_count_accepts_integers_from_its_minimum_on():
 
 @pytest.mark.parametrize(
     'value, minimum, shown_as',
-    [(0, 1, '0'), (-1, 0, '-1'), (3, 4, '3'), (1.0, 1, '1.0'), (False, 0, 'False'),
-     ('2', 1, "'2'")],
+    [
+        (0, 1, '0'),
+        (-1, 0, '-1'),
+        (3, 4, '3'),
+        (1.0, 1, '1.0'),
+        (False, 0, 'False'),
+        ('2', 1, "'2'"),
+    ],
 )
 def test_count_refusals_name_the_option_its_minimum_and_the_value(value, minimum, shown_as):
     message = f'lookahead must be an integer >= {minimum}, got {shown_as}'

@@ -1,4 +1,5 @@
-"""Launch-free ROS 2 fixtures: every test gets its own domain, Context and executor.
+"""
+Launch-free ROS 2 fixtures: every test gets its own domain, Context and executor.
 
 Nodes are constructed in the test process on a fresh Context and spun by one
 SingleThreadedExecutor. ``loop`` drives the nodes on simulated time (use_sim_time, /clock
@@ -17,10 +18,10 @@ TICK_SECONDS = 1.0  # simulated seconds per tick in the loop harness
 SPIN_TIMEOUT = 10.0  # wall seconds to wait for one tick's messages
 RECORDER_DEPTH = 10000  # the harness's subscriptions queue this many samples: it never misses one
 # Fewer entities per node make every executor wait set smaller, and ticks faster.
-NODE_OPTIONS = dict(start_parameter_services=False, enable_rosout=False)
+NODE_OPTIONS = {'start_parameter_services': False, 'enable_rosout': False}
 
 
-@pytest.fixture(scope="session", autouse=True)
+@pytest.fixture(scope='session', autouse=True)
 def _no_stale_dds_segments():
     """Start and end the session without Fast DDS segments of dead processes."""
     from psomdp_ros.node_support import remove_stale_shared_memory
@@ -32,7 +33,7 @@ def _no_stale_dds_segments():
 
 @pytest.fixture
 def ros_domain_id():
-    """A ROS_DOMAIN_ID that no other test process uses while the test runs."""
+    """Yield a ROS_DOMAIN_ID that no other test process uses while the test runs."""
     import domain_coordinator
 
     with domain_coordinator.domain_id() as domain:
@@ -51,7 +52,8 @@ def ros_context(ros_domain_id):
 
 
 class LoopHarness:
-    """Nodes on one executor, ticked by publishing /clock; records topics labelled by tick.
+    """
+    Nodes on one executor, ticked by publishing /clock; records topics labelled by tick.
 
     ``ticks`` is how many times the clock has been advanced; a message recorded with
     label k arrived after the k-th advance (and before the next). ``rover`` and
@@ -71,8 +73,8 @@ class LoopHarness:
         self.records: Dict[str, List[Tuple[int, object]]] = {}
         self.rover = None
         self.satellite = None
-        self._harness_node = self._add(self._node("harness"))
-        self._clock_pub = self._harness_node.create_publisher(Clock, "/clock", 10)
+        self._harness_node = self._add(self._node('harness'))
+        self._clock_pub = self._harness_node.create_publisher(Clock, '/clock', 10)
 
     def _node(self, name):
         import rclpy
@@ -91,12 +93,14 @@ class LoopHarness:
         return [Parameter(name, value=value) for name, value in parameters.items()]
 
     def _overrides(self, parameters: dict) -> list:
-        return self.parameter_list({"use_sim_time": True, "start_type_description_service": False, **parameters})
+        return self.parameter_list(
+            {'use_sim_time': True, 'start_type_description_service': False, **parameters}
+        )
 
     def make_rover(self, quiet: bool = False, remaps: Sequence[str] = (), **parameters):
         from psomdp_ros.rover_planner import RoverPlanner
 
-        parameters = {"tick_period": self.tick_seconds, **parameters}
+        parameters = {'tick_period': self.tick_seconds, **parameters}
         self.rover = self._make(RoverPlanner, quiet, remaps, parameters)
         return self.rover
 
@@ -108,10 +112,16 @@ class LoopHarness:
 
     def _make(self, node_class, quiet: bool, remaps: Sequence[str], parameters: dict):
         overrides = self._overrides(parameters)
-        rules = [part for rule in remaps for part in ("-r", rule)]
-        arguments = ["--ros-args", *rules] if rules else None
-        node = self._add(node_class(context=self.context, parameter_overrides=overrides,
-                                    cli_args=arguments, **NODE_OPTIONS))
+        rules = [part for rule in remaps for part in ('-r', rule)]
+        arguments = ['--ros-args', *rules] if rules else None
+        node = self._add(
+            node_class(
+                context=self.context,
+                parameter_overrides=overrides,
+                cli_args=arguments,
+                **NODE_OPTIONS,
+            )
+        )
         if quiet:
             self._quiet(node)
         return node
@@ -130,9 +140,13 @@ class LoopHarness:
         """Spin a silenced node again: its queued messages are handled."""
         self.executor.add_node(node)
 
-    def link(self) -> "FaultyLink":
-        """A fault-injecting relay for the protocol topics; pass ``FaultyLink.SATELLITE_REMAPS``
-        to make_satellite so that the satellite talks through it."""
+    def link(self) -> 'FaultyLink':
+        """
+        Return a fault-injecting relay for the protocol topics.
+
+        Pass ``FaultyLink.SATELLITE_REMAPS`` to make_satellite so that the satellite talks
+        through it.
+        """
         return FaultyLink(self._harness_node)
 
     @staticmethod
@@ -147,36 +161,49 @@ class LoopHarness:
 
         records = self.records.setdefault(topic, [])
         topics.subscription(
-            self._harness_node, topic, lambda message: records.append((self.ticks, message)),
+            self._harness_node,
+            topic,
+            lambda message: records.append((self.ticks, message)),
             topics.reliable_qos(RECORDER_DEPTH, topics.SPECS[topic][1].durability),
         )
         return records
 
     def listen(self, topic: str, name: str = None) -> List[Tuple[int, object]]:
-        """Record the messages of ``topic`` (a key of psomdp_ros.topics.SPECS; published on
-        ``name``, by default the same) as (tick label, message), outside the ``settled`` checks."""
+        """
+        Record the messages of ``topic`` (a key of psomdp_ros.topics.SPECS; published on ``name``, by default the same) as (tick label, message), outside the ``settled`` checks.
+        """
         from psomdp_ros import topics
 
         message_type, qos = topics.SPECS[topic]
         records: List[Tuple[int, object]] = []
         self._harness_node.create_subscription(
-            message_type, name or topic, lambda message: records.append((self.ticks, message)),
+            message_type,
+            name or topic,
+            lambda message: records.append((self.ticks, message)),
             topics.reliable_qos(RECORDER_DEPTH, qos.durability),
         )
         return records
 
     def publisher(self, topic: str, name: str = None):
-        """A publisher of the harness node on ``topic`` (type and QoS from psomdp_ros.topics)."""
+        """
+        Return a publisher of the harness node on ``topic``.
+
+        Type and QoS from psomdp_ros.topics.
+        """
         from psomdp_ros import topics
 
         message_type, qos = topics.SPECS[topic]
         return self._harness_node.create_publisher(message_type, name or topic, qos)
 
-    def spin_until(self, condition: Callable[[], bool], what: str, timeout: float = SPIN_TIMEOUT) -> None:
+    def spin_until(
+        self, condition: Callable[[], bool], what: str, timeout: float = SPIN_TIMEOUT
+    ) -> None:
         deadline = time.monotonic() + timeout
         while not condition():
             if time.monotonic() > deadline:
-                raise AssertionError(f"timed out after {timeout} s waiting for {what} (tick {self.ticks})")
+                raise AssertionError(
+                    f'timed out after {timeout} s waiting for {what} (tick {self.ticks})'
+                )
             self.executor.spin_once(timeout_sec=0.05)
 
     def spin_for(self, seconds: float) -> None:
@@ -211,14 +238,19 @@ class LoopHarness:
                 }
             )
         if self.satellite is not None:
-            counts.update({topics.CHECKIN: self.satellite.checkins_published,
-                           topics.CHECKIN_POSE: self.satellite.checkins_published,
-                           topics.EPISODE_SUMMARY: self.satellite.world.finished_episodes})
+            counts.update(
+                {
+                    topics.CHECKIN: self.satellite.checkins_published,
+                    topics.CHECKIN_POSE: self.satellite.checkins_published,
+                    topics.EPISODE_SUMMARY: self.satellite.world.finished_episodes,
+                }
+            )
         return counts
 
     def in_step(self) -> bool:
-        """The satellite serves the rover, has applied every command it issued, and the rover
-        holds the satellite's latest check-in."""
+        """
+        Return the satellite serves the rover, has applied every command it issued, and the rover holds the satellite's latest check-in.
+        """
         executive, link = self.rover.executive, self.satellite.link
         return (
             link.rover == executive.session
@@ -229,17 +261,25 @@ class LoopHarness:
     def settled(self) -> bool:
         """Every recorded topic has all its messages, and rover and satellite are in step."""
         expected = self.expected_counts()
-        if any(len(records) != expected[topic] for topic, records in self.records.items() if topic in expected):
+        if any(
+            len(records) != expected[topic]
+            for topic, records in self.records.items()
+            if topic in expected
+        ):
             return False
         return self.rover is None or self.satellite is None or self.in_step()
 
     def start(self) -> None:
         """Wait until the rover has a check-in of its own and its commands are heard."""
-        self.spin_until(lambda: self.rover.ready and self.settled(), "the first check-in")
+        self.spin_until(lambda: self.rover.ready and self.settled(), 'the first check-in')
 
     def step(self, count: int = 1, until: Callable[[], bool] = None) -> None:
-        """``count`` ticks: advance the clock, wait until the rover has handled the tick and
-        ``until`` holds (default: ``settled``, every message of the tick handled)."""
+        """
+        ``count`` ticks.
+
+        Advance the clock, wait until the rover has handled the tick and ``until`` holds
+        (default: ``settled``, every message of the tick handled).
+        """
         condition = until or self.settled
         for _ in range(count):
             rover = self.rover
@@ -256,26 +296,30 @@ class LoopHarness:
 
 
 class FaultyLink:
-    """A relay between rover and satellite that can drop, hold (delay), duplicate and reorder
-    their protocol messages, counting what it did.
+    """
+    A relay between rover and satellite that can drop, hold (delay), duplicate and reorder their protocol messages, counting what it did.
 
     The satellite is remapped onto ``link/…`` names (``SATELLITE_REMAPS``); the relay forwards
     commands and check-in requests from the rover to it, and check-ins back. Each direction
     is a ``Relay``: ``commands``, ``requests``, ``checkins``.
     """
 
-    INNER = "link/"
+    INNER = 'link/'
     SATELLITE_REMAPS = tuple(
-        f"{topic}:=link/{topic}"
-        for topic in ("rover/action", "rover/checkin_request", "satellite/checkin")
+        f'{topic}:=link/{topic}'
+        for topic in ('rover/action', 'rover/checkin_request', 'satellite/checkin')
     )
 
     def __init__(self, node) -> None:
         from psomdp_ros import topics
 
         self.commands = Relay(node, topics.ACTION, topics.ACTION, self.INNER + topics.ACTION)
-        self.requests = Relay(node, topics.CHECKIN_REQUEST, topics.CHECKIN_REQUEST,
-                              self.INNER + topics.CHECKIN_REQUEST)
+        self.requests = Relay(
+            node,
+            topics.CHECKIN_REQUEST,
+            topics.CHECKIN_REQUEST,
+            self.INNER + topics.CHECKIN_REQUEST,
+        )
         self.checkins = Relay(node, topics.CHECKIN, self.INNER + topics.CHECKIN, topics.CHECKIN)
 
 
@@ -329,12 +373,18 @@ class Relay:
 
 @pytest.fixture
 def make_node(ros_context):
-    """Construct a node class with parameter overrides on the test's context; destroyed afterwards."""
+    """
+    Construct a node class with parameter overrides on the test's context.
+
+    Destroyed afterwards.
+    """
     nodes = []
 
     def make(node_class, **parameters):
         node = node_class(
-            context=ros_context, parameter_overrides=LoopHarness.parameter_list(parameters), **NODE_OPTIONS
+            context=ros_context,
+            parameter_overrides=LoopHarness.parameter_list(parameters),
+            **NODE_OPTIONS,
         )
         nodes.append(node)
         return node

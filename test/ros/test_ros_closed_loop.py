@@ -1,4 +1,5 @@
-"""rover_planner and satellite_checkin closing the loop over DDS, spun in this process.
+"""
+rover_planner and satellite_checkin closing the loop over DDS, spun in this process.
 
 The ``loop`` harness (conftest.py) runs both nodes on simulated time: every tick is one
 /clock step, and a message recorded with label k arrived during tick k (label 0: before
@@ -7,24 +8,22 @@ the first tick). The action of tick t is published during tick t + 1.
 
 from __future__ import annotations
 
+from collections import defaultdict
 import math
 import time
-from collections import defaultdict
-from pathlib import Path
-
-import numpy as np
-import pytest
-from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import OccupancyGrid
 
 from common import MAPS_DIRECTORY, Z_99
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
+import numpy as np
 from psomdp_core.composition import compose_sequences
 from psomdp_core.gridworld import NOOP_ACTION
 from psomdp_core.policy_io import load_policy
 from psomdp_core.simulation import truncation_bound
 from psomdp_ros import topics
+import pytest
 
-SMALL_MAP = str(MAPS_DIRECTORY / "rover_4x7.yaml")
+SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
 MONTE_CARLO_EPISODES = 200
 
 
@@ -44,8 +43,11 @@ def checkin_state(grid, message: PoseStamped) -> int:
 
 
 def own_checkins(records, rover):
-    """The check-ins (label, message) that name ``rover``'s session, each number once (a repeated
-    request is answered with the same check-in again)."""
+    """
+    Return the check-ins (label, message) that name ``rover``'s session, each number once.
+
+    A repeated request is answered with the same check-in again.
+    """
     seen, own = set(), []
     for label, message in records:
         report = topics.checkin_of(message, rover.grid)
@@ -57,7 +59,7 @@ def own_checkins(records, rover):
 
 def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp_path):
     kappa, ticks = 3, 31
-    policy_file = tmp_path / "policy.npz"
+    policy_file = tmp_path / 'policy.npz'
     checkins = loop.record(topics.CHECKIN)
     poses = loop.record(topics.CHECKIN_POSE)
     plans = loop.record(topics.PLAN)
@@ -70,19 +72,29 @@ def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp
     grid = rover.grid
     policy = load_policy(policy_file, grid.model)
     # The satellite's start-up check-in follows no rover; the rover's request is answered at once.
-    assert [label for label, _ in own_checkins(checkins, rover)] == list(range(0, ticks + 1, kappa))
+    assert [label for label, _ in own_checkins(checkins, rover)] == list(
+        range(0, ticks + 1, kappa)
+    )
     poses = poses[len(checkins) - len(own_checkins(checkins, rover)):]
     assert [label for label, _ in plans] == [label for label, _ in poses]
     action_of_tick = {label - 1: topics.command_of(message).action for label, message in actions}
     assert [topics.command_of(message).sequence for _, message in actions] == list(range(ticks))
     for (label, checkin), (_, plan) in zip(poses, plans):
-        assert checkin.header.frame_id == "map"
-        assert (label - 1) * loop.tick_seconds <= stamp_seconds(checkin.header.stamp) <= label * loop.tick_seconds
+        assert checkin.header.frame_id == 'map'
+        assert (
+            (label - 1) * loop.tick_seconds
+            <= stamp_seconds(checkin.header.stamp)
+            <= label * loop.tick_seconds
+        )
         state = checkin_state(grid, checkin)
-        assert (checkin.pose.position.x, checkin.pose.position.y) == grid.position_of(state)  # a cell centre
+        assert (checkin.pose.position.x, checkin.pose.position.y) == grid.position_of(
+            state
+        )  # a cell centre
         assert [(dim.label, dim.size) for dim in plan.layout.dim] == [(topics.PLAN_LABEL, kappa)]
         assert list(plan.data) == list(policy.plans[state])
-        executed = [action_of_tick[tick] for tick in range(label, label + kappa) if tick in action_of_tick]
+        executed = [
+            action_of_tick[tick] for tick in range(label, label + kappa) if tick in action_of_tick
+        ]
         assert executed == list(plan.data)[: len(executed)]
     assert rover.executive.dilatory_ticks == 0
 
@@ -93,7 +105,7 @@ def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp
     actions = loop.record(topics.ACTION)
     beliefs = loop.record(topics.BELIEF_PROBABILITIES)
     grids = loop.record(topics.BELIEF)
-    rover = loop.make_rover(kappa=kappa, policy_file=str(tmp_path / "policy.npz"))
+    rover = loop.make_rover(kappa=kappa, policy_file=str(tmp_path / 'policy.npz'))
     loop.make_satellite(kappa=kappa, seed=2)
     loop.start()
     loop.step(ticks)
@@ -102,11 +114,15 @@ def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp
     action_of_tick = {label - 1: topics.command_of(message).action for label, message in actions}
     belief_messages, grid_messages = by_label(beliefs), by_label(grids)
     checked = 0
-    checkins = checkins[-(ticks // kappa + 1):]  # the rover's own, from the answer to its request on
+    checkins = checkins[
+        -(ticks // kappa + 1):
+    ]  # the rover's own, from the answer to its request on
     for (start_label, start), (end_label, _) in zip(checkins, checkins[1:]):
         assert end_label == start_label + kappa
         executed = [action_of_tick[tick] for tick in range(start_label, end_label)]
-        expected, _ = compose_sequences(grid.model, np.array([checkin_state(grid, start)]), np.array([executed]))
+        expected, _ = compose_sequences(
+            grid.model, np.array([checkin_state(grid, start)]), np.array([executed])
+        )
         # During a check-in tick the rover publishes the propagated belief, then the check-in's.
         before = belief_messages[end_label][0]
         assert [dim.label for dim in before.layout.dim] == [topics.STATE_LABEL]
@@ -118,7 +134,7 @@ def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp
 
 def assert_grid_shows(grid, message: OccupancyGrid, probabilities: np.ndarray) -> None:
     """An RViz-ready grid of ``probabilities``: percent per cell, -1 on obstacles, map frame."""
-    assert message.header.frame_id == "map"
+    assert message.header.frame_id == 'map'
     assert (message.info.width, message.info.height) == (grid.num_cols, grid.num_rows)
     assert message.info.resolution == pytest.approx(grid.cell_size)
     assert message.info.origin.orientation.w == 1.0
@@ -135,30 +151,34 @@ def test_loop_reaches_the_goal_on_the_default_map(loop, tmp_path):
     goal_flags = loop.record(topics.GOAL_REACHED)
     summaries = loop.record(topics.EPISODE_SUMMARY)
     value_maps = loop.record(topics.VALUE_MAP)
-    rover = loop.make_rover(policy_file=str(tmp_path / "policy.npz"))
+    rover = loop.make_rover(policy_file=str(tmp_path / 'policy.npz'))
     satellite = loop.make_satellite(seed=1)
-    assert rover.grid.name == "rover_6x11" and rover.grid.model.kappa == 6
+    assert rover.grid.name == 'rover_6x11' and rover.grid.model.kappa == 6
     loop.start()
     while satellite.world.finished_episodes == 0 and loop.ticks < 300:
         loop.step()
-    loop.spin_until(lambda: goal_flags and goal_flags[-1][1].data and value_maps, "the goal flag")
+    loop.spin_until(lambda: goal_flags and goal_flags[-1][1].data and value_maps, 'the goal flag')
 
     summary = topics.summary_fields(summaries[-1][1])
-    assert summary["goal_reached"] == 1.0 and summary["episode"] == 0
-    assert summary["start_state"] == rover.grid.start_state
-    assert summary["checkins"] == math.ceil(summary["ticks"] / 6)
+    assert summary['goal_reached'] == 1.0 and summary['episode'] == 0
+    assert summary['start_state'] == rover.grid.start_state
+    assert summary['checkins'] == math.ceil(summary['ticks'] / 6)
     assert satellite.world.state in rover.grid.goal_states
     assert [flag.data for _, flag in goal_flags] == [False, True]
     values = rover.cached.policy.values
-    assert_grid_shows(rover.grid, value_maps[0][1], (values - values.min()) / (values.max() - values.min()))
+    assert_grid_shows(
+        rover.grid, value_maps[0][1], (values - values.min()) / (values.max() - values.min())
+    )
     assert rover.executive.dilatory_ticks == 0
 
 
 def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
     max_ticks = 600
     summaries = loop.record(topics.EPISODE_SUMMARY)
-    rover = loop.make_rover(quiet=True, policy_file=str(tmp_path / "policy.npz"))
-    satellite = loop.make_satellite(quiet=True, seed=2024, episodes=MONTE_CARLO_EPISODES, max_ticks=max_ticks)
+    rover = loop.make_rover(quiet=True, policy_file=str(tmp_path / 'policy.npz'))
+    satellite = loop.make_satellite(
+        quiet=True, seed=2024, episodes=MONTE_CARLO_EPISODES, max_ticks=max_ticks
+    )
     started = time.monotonic()
     loop.start()
     while satellite.world.finished_episodes < MONTE_CARLO_EPISODES:
@@ -166,15 +186,17 @@ def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
     seconds = time.monotonic() - started
 
     fields = [topics.summary_fields(message) for _, message in summaries]
-    assert [field["episode"] for field in fields] == list(range(MONTE_CARLO_EPISODES))
-    assert all(field["goal_reached"] == 1.0 for field in fields)
-    returns = np.array([field["discounted_return"] for field in fields])
+    assert [field['episode'] for field in fields] == list(range(MONTE_CARLO_EPISODES))
+    assert all(field['goal_reached'] == 1.0 for field in fields)
+    returns = np.array([field['discounted_return'] for field in fields])
     predicted = rover.cached.policy.values[rover.grid.start_state]
     half_width = Z_99 * returns.std(ddof=1) / math.sqrt(returns.size)
     # Goal tails are exact; only an episode that hits max_ticks is truncated, by at most this:
     assert truncation_bound(rover.grid.model, max_ticks) < 1e-3 * half_width
-    print(f"\n{MONTE_CARLO_EPISODES} episodes, {loop.ticks} ticks in {seconds:.1f} s: mean return "
-          f"{returns.mean():.3f} ± {half_width:.3f} (99%), U*(start) = {predicted:.3f}")
+    print(
+        f'\n{MONTE_CARLO_EPISODES} episodes, {loop.ticks} ticks in {seconds:.1f} s: mean return '
+        f'{returns.mean():.3f} ± {half_width:.3f} (99%), U*(start) = {predicted:.3f}'
+    )
     assert abs(returns.mean() - predicted) <= half_width
     assert rover.executive.dilatory_ticks == 0
 
@@ -186,23 +208,30 @@ def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
     plans = loop.record(topics.PLAN)
     beliefs = loop.record(topics.BELIEF_PROBABILITIES)
     dilatory = loop.record(topics.DILATORY_TICKS)
-    rover = loop.make_rover(map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / "policy.npz"))
+    rover = loop.make_rover(
+        map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / 'policy.npz')
+    )
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=kappa, remaps=link.SATELLITE_REMAPS)
     grid, plans_of = rover.grid, rover.cached.policy.plans
     loop.start()
     start_plan = list(plans[-1][1].data)
     link.checkins.holding = True  # the next check-in is delayed by `late` ticks
-    loop.step(kappa, until=lambda: len(link.checkins.held) == 1 or satellite.link.last_applied < kappa - 1)
+    loop.step(
+        kappa,
+        until=lambda: len(link.checkins.held) == 1 or satellite.link.last_applied < kappa - 1,
+    )
     loop.step(late, until=lambda: satellite.link.last_applied == rover.executive.next_sequence - 1)
     issued = [topics.command_of(message).action for _, message in actions]
     assert issued == start_plan + [NOOP_ACTION] * late
     assert start_plan == list(plans_of[grid.start_state])
-    loop.spin_until(lambda: dilatory and dilatory[-1][1].data == late, "the dilatory count")
+    loop.spin_until(lambda: dilatory and dilatory[-1][1].data == late, 'the dilatory count')
     waited = [message.data for _, message in beliefs][-late - 1:]
-    assert all(np.array_equal(belief, waited[0]) for belief in waited)  # the no-op keeps the belief
+    assert all(
+        np.array_equal(belief, waited[0]) for belief in waited
+    )  # the no-op keeps the belief
 
     link.checkins.release()
-    loop.spin_until(loop.settled, "the late check-in")
+    loop.spin_until(loop.settled, 'the late check-in')
     state = satellite.link.checkin.state
     assert list(plans[-1][1].data) == list(plans_of[state])
     assert rover.executive.lateness == late

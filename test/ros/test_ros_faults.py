@@ -1,5 +1,7 @@
-"""The faults of a real link, injected between the nodes on one executor (issue: restarts,
-stalls, lost / duplicated / reordered / stale messages, mismatched nodes).
+"""
+The faults of a real link, injected between the nodes on one executor.
+
+Issue: restarts, stalls, lost / duplicated / reordered / stale messages, mismatched nodes.
 
 A crash is ``loop.silence(node)`` (the node stops spinning and is destroyed only at the end,
 without a goodbye, so its peers must time it out) followed by a fresh node; a stall is a
@@ -13,48 +15,56 @@ from __future__ import annotations
 
 import time
 
-import pytest
-from diagnostic_msgs.msg import DiagnosticStatus
-
 from common import MAPS_DIRECTORY
+from diagnostic_msgs.msg import DiagnosticStatus
 from psomdp_core.checkin_protocol import DUPLICATE, MISMATCH, NO_COMMAND, OTHER_SESSION
 from psomdp_ros import topics
+import pytest
 
-SMALL_MAP = str(MAPS_DIRECTORY / "rover_4x7.yaml")
+SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
 KAPPA = 3
 PEER_TIMEOUT = 0.5  # wall seconds
 
 
 def small_loop(loop, tmp_path, rover=None, satellite=None, link=None):
     """rover_4x7 at κ = 3, endless episodes; both nodes started and in step."""
-    loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / "policy.npz"),
-                    **(rover or {}))
+    loop.make_rover(
+        map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / 'policy.npz'), **(rover or {})
+    )
     remaps = link.SATELLITE_REMAPS if link is not None else ()
-    loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0, remaps=remaps,
-                        **(satellite or {}))
+    loop.make_satellite(
+        map_file=SMALL_MAP, kappa=KAPPA, episodes=0, remaps=remaps, **(satellite or {})
+    )
     loop.start()
     return loop.rover, loop.satellite
 
 
 def assert_back_in_step_within_one_period(loop, what: str, until=None) -> int:
-    """After a fault: one period κ to recover (dilatory ticks allowed), then 2κ ticks without
-    a dilatory tick, in step at the end — the rover holds the satellite's latest check-in and
-    every command was handled. Each tick waits for ``until`` (default: in step). The dilatory
-    ticks of the recovery period, printed and returned."""
+    """
+    After a fault.
+
+    One period κ to recover (dilatory ticks allowed), then 2κ ticks without a dilatory tick, in
+    step at the end — the rover holds the satellite's latest check-in and every command was
+    handled. Each tick waits for ``until`` (default: in step). The dilatory ticks of the
+    recovery period, printed and returned.
+    """
     rover = loop.rover
     before = rover.executive.dilatory_ticks
     loop.step(KAPPA, until=until)
     recovery = rover.executive.dilatory_ticks - before
     loop.step(2 * KAPPA, until=until)
     assert rover.executive.dilatory_ticks == before + recovery and loop.in_step(), what
-    print(f"\n{what}: {recovery} dilatory ticks in the period after the fault, none after; "
-          f"{rover.executive.dilatory_ticks} in all")
+    print(
+        f'\n{what}: {recovery} dilatory ticks in the period after the fault, none after; '
+        f'{rover.executive.dilatory_ticks} in all'
+    )
     return recovery
 
 
 def assert_commands_accounted(rover, satellite, first_sequence: int = 0) -> None:
-    """Every command the rover issued to this satellite (from ``first_sequence`` on) was applied
-    or counted lost, and none is in flight."""
+    """
+    Every command the rover issued to this satellite (from ``first_sequence`` on) was applied or counted lost, and none is in flight.
+    """
     link = satellite.link
     assert link.rover == rover.executive.session
     assert link.last_applied == rover.executive.next_sequence - 1
@@ -62,32 +72,35 @@ def assert_commands_accounted(rover, satellite, first_sequence: int = 0) -> None
     assert satellite.world.total_ticks + link.lost_commands == issued
 
 
-@pytest.mark.parametrize("goodbye", [False, True], ids=["killed", "clean shutdown"])
+@pytest.mark.parametrize('goodbye', [False, True], ids=['killed', 'clean shutdown'])
 def test_a_restarted_satellite_is_followed_within_one_period(loop, tmp_path, goodbye):
     rover, old = small_loop(loop, tmp_path)
     loop.step(2 * KAPPA + 1)  # mid-interval
     loop.destroy(old) if goodbye else loop.silence(old)
     new = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0, seed=1)
     executive = rover.executive
-    loop.spin_until(lambda: executive.started and executive.anchor.satellite == new.link.session,
-                    "a check-in of the new satellite")
+    loop.spin_until(
+        lambda: executive.started and executive.anchor.satellite == new.link.session,
+        'a check-in of the new satellite',
+    )
     first = rover.executive.anchor
     assert first.follows == rover.executive.next_sequence - 1 and rover.executive.lateness == 0
-    assert_back_in_step_within_one_period(loop, "satellite restart")
+    assert_back_in_step_within_one_period(loop, 'satellite restart')
     assert (new.link.checkin.follows - first.follows) % KAPPA == 0  # a check-in every κ commands
     assert rover.executive.dilatory_ticks == 0
     assert_commands_accounted(rover, new, first.follows + 1)
 
 
 def test_a_restarted_rover_ignores_the_stale_latched_check_in(loop, tmp_path):
-    old, satellite = small_loop(loop, tmp_path, satellite={"peer_timeout": PEER_TIMEOUT})
+    old, satellite = small_loop(loop, tmp_path, satellite={'peer_timeout': PEER_TIMEOUT})
     loop.step(2 * KAPPA + 2)  # the satellite moved the rover twice since the last check-in
     stale = satellite.link.checkin
     loop.silence(old)
     silenced = time.monotonic()
-    new = loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA,
-                          policy_file=str(tmp_path / "policy.npz"))
-    assert new.cached.source == "cache"
+    new = loop.make_rover(
+        map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / 'policy.npz')
+    )
+    assert new.cached.source == 'cache'
     loop.spin_until(lambda: new.executive.started, "the new rover's own check-in")
     first = new.executive.anchor
     # The latched check-in of the old session is dropped if it arrives before the answer to
@@ -97,47 +110,54 @@ def test_a_restarted_rover_ignores_the_stale_latched_check_in(loop, tmp_path):
     assert first.index > stale.index
     assert first.state == satellite.world.state  # the cell now, not the stale one
     assert list(new.executive.plan) == list(new.cached.policy.plans[satellite.world.state])
-    assert_back_in_step_within_one_period(loop, "rover restart")
+    assert_back_in_step_within_one_period(loop, 'rover restart')
     assert new.executive.dilatory_ticks == 0
-    loop.spin_until(lambda: satellite.rover_watch.gone_silent >= 1,
-                    "the satellite noticing the dead rover", timeout=10)
-    print(f"the satellite noticed the dead rover {time.monotonic() - silenced:.2f} s after it "
-          f"stopped (peer_timeout {PEER_TIMEOUT} s)")
+    loop.spin_until(
+        lambda: satellite.rover_watch.gone_silent >= 1,
+        'the satellite noticing the dead rover',
+        timeout=10,
+    )
+    print(
+        f'the satellite noticed the dead rover {time.monotonic() - silenced:.2f} s after it '
+        f'stopped (peer_timeout {PEER_TIMEOUT} s)'
+    )
     assert time.monotonic() - silenced < 4 * PEER_TIMEOUT + 1.0
 
 
 def last_status(diagnostics, node) -> DiagnosticStatus:
-    """The latest status ``node`` published on /diagnostics."""
+    """Return the latest status ``node`` published on /diagnostics."""
     statuses = [status for _, array in diagnostics for status in array.status]
     return [status for status in statuses if node.get_name() in status.name][-1]
 
 
-@pytest.mark.parametrize("peer", ["satellite", "rover"])
+@pytest.mark.parametrize('peer', ['satellite', 'rover'])
 def test_a_silent_peer_is_noticed_in_about_its_timeout(loop, tmp_path, peer):
     diagnostics = loop.record(topics.DIAGNOSTICS)
-    timeouts = {"peer_timeout": PEER_TIMEOUT}
+    timeouts = {'peer_timeout': PEER_TIMEOUT}
     rover, satellite = small_loop(loop, tmp_path, rover=timeouts, satellite=timeouts)
     loop.step(2)
     both_alive = lambda: rover.satellite_watch.alive and satellite.rover_watch.alive  # noqa: E731
-    loop.spin_until(both_alive, "both peers alive")
-    silent, watcher = (satellite, rover) if peer == "satellite" else (rover, satellite)
-    watch = rover.satellite_watch if peer == "satellite" else satellite.rover_watch
+    loop.spin_until(both_alive, 'both peers alive')
+    silent, watcher = (satellite, rover) if peer == 'satellite' else (rover, satellite)
+    watch = rover.satellite_watch if peer == 'satellite' else satellite.rover_watch
     silenced = time.monotonic()
     loop.silence(silent)
-    loop.spin_until(lambda: watch.gone_silent == 1, f"the {peer} noticed silent", timeout=10)
+    loop.spin_until(lambda: watch.gone_silent == 1, f'the {peer} noticed silent', timeout=10)
     seconds = time.monotonic() - silenced
-    print(f"\nsilent {peer} noticed after {seconds:.2f} s (peer_timeout {PEER_TIMEOUT} s)")
+    print(f'\nsilent {peer} noticed after {seconds:.2f} s (peer_timeout {PEER_TIMEOUT} s)')
     assert seconds < 4 * PEER_TIMEOUT + 1.0
-    loop.spin_until(lambda: last_status(diagnostics, watcher).message.endswith("is silent"),
-                    "the status")
+    loop.spin_until(
+        lambda: last_status(diagnostics, watcher).message.endswith('is silent'), 'the status'
+    )
     assert last_status(diagnostics, watcher).level == DiagnosticStatus.WARN
     loop.resume(silent)
-    loop.spin_until(both_alive, "both peers alive again")
-    assert_back_in_step_within_one_period(loop, f"{peer} silent and back")
+    loop.spin_until(both_alive, 'both peers alive again')
+    assert_back_in_step_within_one_period(loop, f'{peer} silent and back')
 
 
-@pytest.mark.parametrize("stall", [2 * KAPPA + 1, 130],
-                         ids=["short stall", "stall longer than the queue"])
+@pytest.mark.parametrize(
+    'stall', [2 * KAPPA + 1, 130], ids=['short stall', 'stall longer than the queue']
+)
 def test_a_stalled_satellite_loses_no_step(loop, tmp_path, stall):
     rover, satellite = small_loop(loop, tmp_path)
     loop.step(KAPPA + 1)
@@ -145,17 +165,20 @@ def test_a_stalled_satellite_loses_no_step(loop, tmp_path, stall):
     loop.step(stall, until=lambda: True)
     issued = rover.executive.next_sequence
     loop.resume(satellite)
-    loop.spin_until(lambda: satellite.link.last_applied == issued - 1 and loop.in_step(),
-                    "the backlog")
+    loop.spin_until(
+        lambda: satellite.link.last_applied == issued - 1 and loop.in_step(), 'the backlog'
+    )
     lost = satellite.link.lost_commands
     assert satellite.world.total_ticks + lost == issued  # every command applied or counted lost
     assert rover.executive.lost_commands == lost  # the rover learns it from the check-in
-    print(f"\nstall of {stall} ticks: {issued} commands issued, {satellite.world.total_ticks} "
-          f"applied, {lost} lost (counted by both ends), {rover.executive.dilatory_ticks} "
-          "dilatory ticks during the stall")
+    print(
+        f'\nstall of {stall} ticks: {issued} commands issued, {satellite.world.total_ticks} '
+        f'applied, {lost} lost (counted by both ends), {rover.executive.dilatory_ticks} '
+        'dilatory ticks during the stall'
+    )
     if stall > topics.COMMAND_QOS.depth:
         assert lost > 0
-    assert_back_in_step_within_one_period(loop, f"stall of {stall} ticks")
+    assert_back_in_step_within_one_period(loop, f'stall of {stall} ticks')
 
 
 def link_quiet(loop, link) -> bool:
@@ -184,7 +207,7 @@ def test_lost_duplicated_and_reordered_commands_are_counted_and_the_loop_recover
     assert satellite.link.lost_commands == 0  # not yet known: the gap shows at the next command
     loop.step(1, until=quiet)
     assert satellite.link.lost_commands == 2
-    assert_back_in_step_within_one_period(loop, "2 lost commands", quiet)
+    assert_back_in_step_within_one_period(loop, '2 lost commands', quiet)
     assert rover.executive.lost_commands == 2 and rover.executive.dilatory_ticks == 2
 
     link.commands.to_duplicate = 3
@@ -194,16 +217,18 @@ def test_lost_duplicated_and_reordered_commands_are_counted_and_the_loop_recover
     link.commands.holding = True
     loop.step(2, until=quiet)
     link.commands.release(reverse=True)  # the later command arrives first
-    loop.spin_until(quiet, "the reordered commands")
+    loop.spin_until(quiet, 'the reordered commands')
     assert satellite.link.dropped[DUPLICATE] == 4 and satellite.link.lost_commands == 3
-    assert_back_in_step_within_one_period(loop, "duplicated and reordered commands", quiet)
+    assert_back_in_step_within_one_period(loop, 'duplicated and reordered commands', quiet)
     issued = rover.executive.next_sequence
     assert satellite.world.total_ticks + satellite.link.lost_commands == issued
     assert satellite.link.received == issued - 2 + 3  # 2 dropped by the link, 3 duplicated
-    print(f"commands: {issued} issued, {satellite.world.total_ticks} applied, "
-          f"{satellite.link.lost_commands} lost, {satellite.link.dropped[DUPLICATE]} dropped as "
-          "duplicate or late; "
-          f"dilatory ticks {rover.executive.dilatory_ticks}")
+    print(
+        f'commands: {issued} issued, {satellite.world.total_ticks} applied, '
+        f'{satellite.link.lost_commands} lost, {satellite.link.dropped[DUPLICATE]} dropped as '
+        'duplicate or late; '
+        f'dilatory ticks {rover.executive.dilatory_ticks}'
+    )
 
 
 def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(loop, tmp_path):
@@ -215,44 +240,54 @@ def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(l
     duplicates = rover.executive.dropped[DUPLICATE]  # a repeated request is answered twice
     loop.step(KAPPA, until=quiet)
     link.checkins.inject(link.checkins.last_forwarded)  # a duplicate
-    loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 1, "the duplicate")
+    loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 1, 'the duplicate')
     link.checkins.inject(link.checkins.received[-2])  # a stale copy arriving late
-    loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 2,
-                    "the stale check-in")
+    loop.spin_until(
+        lambda: rover.executive.dropped[DUPLICATE] == duplicates + 2, 'the stale check-in'
+    )
     assert rover.executive.dilatory_ticks == 0
     assert loop.in_step()
     plans_before = len(plans)
     link.checkins.to_drop = 1
     loop.step(KAPPA, until=quiet)
     assert len(plans) == plans_before  # nothing acted on
-    assert_back_in_step_within_one_period(loop, "a lost check-in", quiet)
+    assert_back_in_step_within_one_period(loop, 'a lost check-in', quiet)
     assert rover.executive.lost_checkins == 1 and rover.executive.dilatory_ticks == KAPPA
-    print(f"check-ins: {rover.executive.received} received, {rover.executive.checkins} accepted, "
-          f"dropped {dict(rover.executive.dropped)}, lost {rover.executive.lost_checkins}")
+    print(
+        f'check-ins: {rover.executive.received} received, {rover.executive.checkins} accepted, '
+        f'dropped {dict(rover.executive.dropped)}, lost {rover.executive.lost_checkins}'
+    )
 
 
 @pytest.mark.parametrize(
-    "rover_parameters, problem",
-    [({"kappa": 4}, "kappa 3 there, 4 here"),
-     ({"map_file": str(MAPS_DIRECTORY / "rover_6x11.yaml")}, "model fingerprint")],
-    ids=["other kappa", "other map"],
+    'rover_parameters, problem',
+    [
+        ({'kappa': 4}, 'kappa 3 there, 4 here'),
+        ({'map_file': str(MAPS_DIRECTORY / 'rover_6x11.yaml')}, 'model fingerprint'),
+    ],
+    ids=['other kappa', 'other map'],
 )
-def test_nodes_on_another_model_refuse_each_other_with_the_reason(loop, tmp_path, rover_parameters,
-                                                                  problem):
+def test_nodes_on_another_model_refuse_each_other_with_the_reason(
+    loop, tmp_path, rover_parameters, problem
+):
     diagnostics = loop.record(topics.DIAGNOSTICS)
     plans = loop.record(topics.PLAN)
     actions = loop.record(topics.ACTION)
-    parameters = {"map_file": SMALL_MAP, "kappa": KAPPA, **rover_parameters}
-    rover = loop.make_rover(policy_file=str(tmp_path / "policy.npz"), **parameters)
+    parameters = {'map_file': SMALL_MAP, 'kappa': KAPPA, **rover_parameters}
+    rover = loop.make_rover(policy_file=str(tmp_path / 'policy.npz'), **parameters)
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA)
-    loop.spin_until(lambda: rover.executive.dropped[MISMATCH] >= 1 and satellite._refusals_logged,
-                    "the refusal")
+    loop.spin_until(
+        lambda: rover.executive.dropped[MISMATCH] >= 1 and satellite._refusals_logged,
+        'the refusal',
+    )
     loop.step(2 * KAPPA, until=lambda: True)
     assert not rover.executive.started and rover.executive.next_sequence == 0
     assert plans == [] and actions == [] and satellite.world.total_ticks == 0
     assert len(rover._problems_logged) == 1 and problem in next(iter(rover._problems_logged))
-    loop.spin_until(lambda: diagnostics and problem in last_status(diagnostics, rover).message,
-                    "the rover's error on /diagnostics")
+    loop.spin_until(
+        lambda: diagnostics and problem in last_status(diagnostics, rover).message,
+        "the rover's error on /diagnostics",
+    )
     assert last_status(diagnostics, rover).level == DiagnosticStatus.ERROR
     refused = next(iter(satellite._refusals_logged))
     assert refused[0] == rover.executive.session and satellite.refused_requests >= 1
@@ -268,9 +303,11 @@ def test_malformed_protocol_messages_are_dropped_and_counted(loop, tmp_path):
     link.commands.inject(bad_command)
     link.requests.inject(Float64MultiArray(data=[1.0]))
     bad_checkin = topics.checkin_message(rover.grid, satellite.link.checkin)
-    bad_checkin.data[5] = float("nan")  # the row
+    bad_checkin.data[5] = float('nan')  # the row
     link.checkins.inject(bad_checkin)
-    loop.spin_until(lambda: satellite.malformed_messages == 2 and rover.malformed_checkins == 1,
-                    "the malformed messages")
-    assert_back_in_step_within_one_period(loop, "malformed messages")
+    loop.spin_until(
+        lambda: satellite.malformed_messages == 2 and rover.malformed_checkins == 1,
+        'the malformed messages',
+    )
+    assert_back_in_step_within_one_period(loop, 'malformed messages')
     assert rover.executive.dilatory_ticks == 0

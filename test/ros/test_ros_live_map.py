@@ -1,5 +1,8 @@
-"""A live map and a live goal: solved in the background while the loop keeps ticking, taken
-over at the next check-in, and the new goal reached in the simulated world.
+"""
+A live map and a live goal.
+
+Solved in the background while the loop keeps ticking, taken over at the next check-in, and the new
+goal reached in the simulated world.
 
 The ``loop`` harness (conftest.py) runs both nodes on simulated time. The test publishes an
 OccupancyGrid on ``map`` (as map_server would) and a goal on ``goal_pose`` (as RViz's
@@ -8,11 +11,10 @@ OccupancyGrid on ``map`` (as map_server would) and a goal on ``goal_pose`` (as R
 
 from __future__ import annotations
 
-import numpy as np
+from common import MAPS_DIRECTORY
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
-
-from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core.checkin_protocol import ModelIdentity
 from psomdp_core.live_world import LiveWorld
 from psomdp_core.occupancy import OCCUPIED
@@ -26,7 +28,11 @@ TICK_LIMIT = 20000  # a safety net: the harness ticks as fast as the nodes handl
 
 
 def map_server_message(values: np.ndarray, resolution: float, origin) -> OccupancyGrid:
-    """The OccupancyGrid map_server publishes for pixel ``values`` (image row 0 at the top)."""
+    """
+    Return the OccupancyGrid map_server publishes for pixel ``values``.
+
+    Image row 0 at the top.
+    """
     message = OccupancyGrid()
     message.header.frame_id = 'map'
     message.info.resolution = resolution
@@ -46,8 +52,12 @@ def goal_message(x: float, y: float, frame_id: str = 'map') -> PoseStamped:
 
 
 def step_until_switched(loop, actions, checkins):
-    """Step until the rover runs another session's plan; the commands that arrived while it
-    was solving, and the ticks from the end of the solve to the switch."""
+    """
+    Step until the rover runs another session's plan.
+
+    The commands that arrived while it was solving, and the ticks from the end of the solve to
+    the switch.
+    """
     rover = loop.rover
     old = rover.executive
     during_solve, solved_at = 0, None
@@ -71,8 +81,9 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     actions = loop.listen(topics.ACTION)
     paths = loop.listen(topics.PATH)
     summaries = loop.listen(topics.EPISODE_SUMMARY)
-    rover = loop.make_rover(map_file=LARGE_MAP, kappa=KAPPA, map_topic='map',
-                            policy_file=str(tmp_path / 'policy.npz'))
+    rover = loop.make_rover(
+        map_file=LARGE_MAP, kappa=KAPPA, map_topic='map', policy_file=str(tmp_path / 'policy.npz')
+    )
     satellite = loop.make_satellite(map_file=LARGE_MAP, kappa=KAPPA, map_topic='map', seed=3)
     map_pub, goal_pub = loop.publisher(topics.MAP), loop.publisher(topics.GOAL_POSE)
     loop.start()
@@ -130,7 +141,7 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
 
 
 def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
-    """map file → model → the OccupancyGrid the rover publishes → the same cells (metres)."""
+    """Map file → model → the OccupancyGrid the rover publishes → the same cells (metres)."""
     value_maps = loop.listen(topics.VALUE_MAP)
     rover = loop.make_rover(map_file=CRATER_MAP, kappa=2, policy_file=str(tmp_path / 'policy.npz'))
     loop.spin_until(lambda: value_maps, 'the value map')
@@ -146,7 +157,10 @@ def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
     assert np.all(data[rows, columns] >= 0)  # every state's centre falls in a valued cell
     assert np.count_nonzero(data >= 0) == grid.model.num_states  # and obstacles are −1
     world = LiveWorld(grid).on_map(
-        [0 if value >= 0 else 100 for value in message.data], info.width, info.height,
-        info.resolution, (info.origin.position.x, info.origin.position.y, 0.0),
+        [0 if value >= 0 else 100 for value in message.data],
+        info.width,
+        info.height,
+        info.resolution,
+        (info.origin.position.x, info.origin.position.y, 0.0),
     )
     assert world.rows == grid.rows

@@ -8,62 +8,77 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
-
-import pytest
-import yaml
-from rcl_interfaces.msg import ParameterType
 
 from common import REPO_ROOT
 from psomdp_core.gridworld import load_map
 from psomdp_core.policy_cache import load_or_solve
-from psomdp_ros.node_support import StartupError, default_map_path
+from psomdp_ros.node_support import default_map_path, StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 from psomdp_ros.satellite_checkin import SatelliteCheckin
+import pytest
+from rcl_interfaces.msg import ParameterType
+import yaml
 
-CONFIG = REPO_ROOT / "config"
-BUILT_IN = {"use_sim_time", "start_type_description_service"}
-MAP_DEFAULTS = {"kappa", "discount"}  # not in the shipped files: they come from the map
-NODES = {"rover_planner": RoverPlanner, "satellite_checkin": SatelliteCheckin}
+CONFIG = REPO_ROOT / 'config'
+BUILT_IN = {'use_sim_time', 'start_type_description_service'}
+MAP_DEFAULTS = {'kappa', 'discount'}  # not in the shipped files: they come from the map
+NODES = {'rover_planner': RoverPlanner, 'satellite_checkin': SatelliteCheckin}
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def files(tmp_path_factory):
-    """A malformed map and a policy solved for rover_4x7 (another model than the default map)."""
-    directory = tmp_path_factory.mktemp("bad_files")
-    malformed = directory / "malformed.yaml"
-    malformed.write_text("name: broken\ngrid: |\n  S.#\n  ..\n")
-    other_policy = directory / "other_model.npz"
-    load_or_solve(load_map(CONFIG / "maps" / "rover_4x7.yaml", kappa=6).model, other_policy)
-    return {"malformed": str(malformed), "other_policy": str(other_policy), "missing": str(directory / "nope.yaml")}
+    """
+    Return a malformed map and a policy solved for rover_4x7.
+
+    Another model than the default map.
+    """
+    directory = tmp_path_factory.mktemp('bad_files')
+    malformed = directory / 'malformed.yaml'
+    malformed.write_text('name: broken\ngrid: |\n  S.#\n  ..\n')
+    other_policy = directory / 'other_model.npz'
+    load_or_solve(load_map(CONFIG / 'maps' / 'rover_4x7.yaml', kappa=6).model, other_policy)
+    return {
+        'malformed': str(malformed),
+        'other_policy': str(other_policy),
+        'missing': str(directory / 'nope.yaml'),
+    }
 
 
 def declared(node) -> set:
     return set(node._parameters) - BUILT_IN
 
 
-@pytest.mark.parametrize("name", sorted(NODES))
+@pytest.mark.parametrize('name', sorted(NODES))
 def test_parameters_are_read_only_described_and_shipped_in_config(make_node, tmp_path, name):
-    node = make_node(NODES[name], **({"policy_file": str(tmp_path / "p.npz")} if name == "rover_planner" else {}))
+    node = make_node(
+        NODES[name],
+        **({'policy_file': str(tmp_path / 'p.npz')} if name == 'rover_planner' else {}),
+    )
     for parameter in declared(node):
         descriptor = node.describe_parameter(parameter)
         assert descriptor.read_only and descriptor.description, parameter
-    kappa = node.describe_parameter("kappa")
+    kappa = node.describe_parameter('kappa')
     assert kappa.type == ParameterType.PARAMETER_INTEGER and kappa.integer_range[0].from_value == 1
-    discount = node.describe_parameter("discount").floating_point_range[0]
+    discount = node.describe_parameter('discount').floating_point_range[0]
     assert (discount.from_value, discount.to_value) == (0.0, 1.0)
-    assert node.get_parameter("map_file").value == str(default_map_path())
-    assert node.get_parameter("frame_id").value == "map"
-    shipped = yaml.safe_load((CONFIG / f"{name}.yaml").read_text())[name]["ros__parameters"]
+    assert node.get_parameter('map_file').value == str(default_map_path())
+    assert node.get_parameter('frame_id').value == 'map'
+    shipped = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())[name]['ros__parameters']
     assert set(shipped) == declared(node) - MAP_DEFAULTS
 
 
-@pytest.mark.parametrize("name", sorted(NODES))
+@pytest.mark.parametrize('name', sorted(NODES))
 def test_the_shipped_parameter_file_keeps_the_maps_kappa_and_discount(ros_context, tmp_path, name):
-    counterexample = CONFIG / "maps" / "counterexample.yaml"
-    arguments = ["--ros-args", "--params-file", str(CONFIG / f"{name}.yaml"), "-p", f"map_file:={counterexample}"]
-    if name == "rover_planner":
-        arguments += ["-p", f"policy_file:={tmp_path / 'p.npz'}"]
+    counterexample = CONFIG / 'maps' / 'counterexample.yaml'
+    arguments = [
+        '--ros-args',
+        '--params-file',
+        str(CONFIG / f'{name}.yaml'),
+        '-p',
+        f'map_file:={counterexample}',
+    ]
+    if name == 'rover_planner':
+        arguments += ['-p', f'policy_file:={tmp_path / "p.npz"}']
     node = NODES[name](context=ros_context, cli_args=arguments)
     try:
         assert (node.grid.model.kappa, node.grid.model.discount) == (3, 0.99)
@@ -72,8 +87,17 @@ def test_the_shipped_parameter_file_keeps_the_maps_kappa_and_discount(ros_contex
 
 
 def test_integers_are_accepted_for_double_parameters(ros_context, tmp_path):
-    arguments = ["--ros-args", "-p", "tick_period:=1", "-p", "discount:=0", "-p", "peer_timeout:=2",
-                 "-p", f"policy_file:={tmp_path / 'p.npz'}"]
+    arguments = [
+        '--ros-args',
+        '-p',
+        'tick_period:=1',
+        '-p',
+        'discount:=0',
+        '-p',
+        'peer_timeout:=2',
+        '-p',
+        f'policy_file:={tmp_path / "p.npz"}',
+    ]
     node = RoverPlanner(context=ros_context, cli_args=arguments)
     try:
         assert node.grid.model.discount == 0.0 and isinstance(node.grid.model.discount, float)
@@ -83,61 +107,79 @@ def test_integers_are_accepted_for_double_parameters(ros_context, tmp_path):
 
 
 def test_kappa_has_no_ceiling_but_the_solvers(make_node, tmp_path):
-    text = (CONFIG / "maps" / "rover_4x7.yaml").read_text()
-    path = tmp_path / "long_period.yaml"
-    path.write_text(re.sub(r"(?m)^kappa: .*$", "kappa: 13", text))
+    text = (CONFIG / 'maps' / 'rover_4x7.yaml').read_text()
+    path = tmp_path / 'long_period.yaml'
+    path.write_text(re.sub(r'(?m)^kappa: .*$', 'kappa: 13', text))
     node = make_node(SatelliteCheckin, map_file=str(path))  # no kappa parameter: the map's 13
     assert node.grid.model.kappa == 13
-    with pytest.raises(StartupError, match="parameter kappa: sequences of 28 actions over 5 actions do not fit"):
+    with pytest.raises(
+        StartupError, match='parameter kappa: sequences of 28 actions over 5 actions do not fit'
+    ):
         make_node(SatelliteCheckin, kappa=28)
 
 
-@pytest.mark.parametrize("name", sorted(NODES))
+@pytest.mark.parametrize('name', sorted(NODES))
 def test_the_shipped_parameter_file_starts_the_node(ros_context, tmp_path, name):
-    arguments = ["--ros-args", "--params-file", str(CONFIG / f"{name}.yaml")]
-    if name == "rover_planner":
-        arguments += ["-p", f"policy_file:={tmp_path / 'p.npz'}"]
+    arguments = ['--ros-args', '--params-file', str(CONFIG / f'{name}.yaml')]
+    if name == 'rover_planner':
+        arguments += ['-p', f'policy_file:={tmp_path / "p.npz"}']
     node = NODES[name](context=ros_context, cli_args=arguments)
     try:
-        assert node.grid.name == "rover_6x11" and node.grid.model.kappa == 6
-        if name == "rover_planner":
-            assert node.get_parameter("tick_period").value == 0.5
+        assert node.grid.name == 'rover_6x11' and node.grid.model.kappa == 6
+        if name == 'rover_planner':
+            assert node.get_parameter('tick_period').value == 0.5
     finally:
         node.destroy_node()
 
 
 BAD_ROVER = [
-    ({"kappa": 0}, "parameter kappa:.*out of range"),
-    ({"kappa": 100}, "parameter kappa: sequences of 100 actions over 5 actions do not fit in 64-bit codes"),
-    ({"tick_period": "fast"}, "parameter tick_period: expected a number, got 'fast'"),
-    ({"discount": 1.0}, r"parameter discount: discount must lie in \[0, 1\)"),
-    ({"tick_period": 0.0}, "parameter tick_period:.*out of range"),
-    ({"tick_period": 0}, "parameter tick_period:.*out of range"),
-    ({"peer_timeout": 0.1}, "parameter peer_timeout:.*out of range"),
-    ({"map_file": "missing"}, "map_file '.*nope.yaml' cannot be read: No such file or directory"),
-    ({"map_file": "malformed"}, "map_file .*malformed.yaml: "),
-    ({"policy_file": "other_policy", "resolve_on_mismatch": False},
-     "policy_file: .*other_model.npz was not solved for this problem: 24 states in the file, 56 in the model"),
+    ({'kappa': 0}, 'parameter kappa:.*out of range'),
+    (
+        {'kappa': 100},
+        'parameter kappa: sequences of 100 actions over 5 actions do not fit in 64-bit codes',
+    ),
+    ({'tick_period': 'fast'}, "parameter tick_period: expected a number, got 'fast'"),
+    ({'discount': 1.0}, r'parameter discount: discount must lie in \[0, 1\)'),
+    ({'tick_period': 0.0}, 'parameter tick_period:.*out of range'),
+    ({'tick_period': 0}, 'parameter tick_period:.*out of range'),
+    ({'peer_timeout': 0.1}, 'parameter peer_timeout:.*out of range'),
+    ({'map_file': 'missing'}, "map_file '.*nope.yaml' cannot be read: No such file or directory"),
+    ({'map_file': 'malformed'}, 'map_file .*malformed.yaml: '),
+    (
+        {'policy_file': 'other_policy', 'resolve_on_mismatch': False},
+        'policy_file: .*other_model.npz was not solved for this '
+        'problem: 24 states in the file, 56 in the model',
+    ),
 ]
 BAD_SATELLITE = [
-    ({"kappa": 0}, "parameter kappa:.*out of range"),
-    ({"map_file": "missing"}, "map_file '.*nope.yaml' cannot be read"),
-    ({"start_row": 1, "start_col": 2}, r"start_row, start_col: cell \(1, 2\) of map 'rover_6x11' is an obstacle"),
-    ({"start_row": 1}, "set both, or neither"),
-    ({"max_ticks": 0}, "parameter max_ticks:.*out of range"),
+    ({'kappa': 0}, 'parameter kappa:.*out of range'),
+    ({'map_file': 'missing'}, "map_file '.*nope.yaml' cannot be read"),
+    (
+        {'start_row': 1, 'start_col': 2},
+        r"start_row, start_col: cell \(1, 2\) of map 'rover_6x11' is an obstacle",
+    ),
+    ({'start_row': 1}, 'set both, or neither'),
+    ({'max_ticks': 0}, 'parameter max_ticks:.*out of range'),
 ]
-BAD = [("rover_planner", *case) for case in BAD_ROVER] + [("satellite_checkin", *case) for case in BAD_SATELLITE]
+BAD = [('rover_planner', *case) for case in BAD_ROVER] + [
+    ('satellite_checkin', *case) for case in BAD_SATELLITE
+]
 
 
 def resolved(parameters: dict, files: dict) -> dict:
-    return {name: files.get(value, value) if isinstance(value, str) else value for name, value in parameters.items()}
+    return {
+        name: files.get(value, value) if isinstance(value, str) else value
+        for name, value in parameters.items()
+    }
 
 
-@pytest.mark.parametrize("name, parameters, message", BAD, ids=[f"{case[0]} {case[1]}" for case in BAD])
+@pytest.mark.parametrize(
+    'name, parameters, message', BAD, ids=[f'{case[0]} {case[1]}' for case in BAD]
+)
 def test_bad_parameters_raise_one_clear_startup_error(make_node, files, name, parameters, message):
     with pytest.raises(StartupError, match=message) as error:
         make_node(NODES[name], **resolved(parameters, files))
-    assert "\n" not in str(error.value)
+    assert '\n' not in str(error.value)
 
 
 def ros_argument(value) -> str:
@@ -146,49 +188,66 @@ def ros_argument(value) -> str:
 
 def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files, ros_domain_id):
     """Each bad case as its own process (`python -m psomdp_ros.<node>`), all started at once."""
-    environment = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain_id)}
+    environment = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)}
     processes = []
-    rover_cases = [BAD_ROVER[index] for index in (0, 4, 5, 6)]  # kappa 0, missing/malformed map, other model
+    rover_cases = [
+        BAD_ROVER[index] for index in (0, 4, 5, 6)
+    ]  # kappa 0, missing/malformed map, other model
     satellite_cases = [BAD_SATELLITE[index] for index in (0, 2)]
-    cases = [("rover_planner", *case) for case in rover_cases]
-    cases += [("satellite_checkin", *case) for case in satellite_cases]
+    cases = [('rover_planner', *case) for case in rover_cases]
+    cases += [('satellite_checkin', *case) for case in satellite_cases]
     for name, parameters, message in cases:
-        command = [sys.executable, "-m", f"psomdp_ros.{name}", "--ros-args"]
+        command = [sys.executable, '-m', f'psomdp_ros.{name}', '--ros-args']
         for parameter, value in resolved(parameters, files).items():
-            command += ["-p", f"{parameter}:={ros_argument(value)}"]
+            command += ['-p', f'{parameter}:={ros_argument(value)}']
         process = subprocess.Popen(
             command, env=environment, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
         )
         processes.append((name, parameters, message, process))
     for name, parameters, message, process in processes:
         output, _ = process.communicate(timeout=60)
-        errors = [line for line in output.splitlines() if "[ERROR]" in line]
+        errors = [line for line in output.splitlines() if '[ERROR]' in line]
         assert process.returncode == 1, (name, parameters, output)
-        assert "Traceback" not in output, output
-        assert len(errors) == 1 and f"[{name}]" in errors[0], output
+        assert 'Traceback' not in output, output
+        assert len(errors) == 1 and f'[{name}]' in errors[0], output
         assert re.search(message, errors[0]), errors[0]
 
 
 def run_node(name: str, arguments, ros_domain_id: int, **popen):
-    environment = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain_id)}
-    return subprocess.Popen([sys.executable, "-m", f"psomdp_ros.{name}", *arguments], env=environment,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen)
+    environment = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)}
+    return subprocess.Popen(
+        [sys.executable, '-m', f'psomdp_ros.{name}', *arguments],
+        env=environment,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        **popen,
+    )
 
 
-@pytest.mark.parametrize("arguments", [["--ros-args", "-p", "kappa"], ["--ros-args", "-p", "kappa:=[1,"],
-                                       ["--ros-args", "--params-file", "/nonexistent.yaml"]])
+@pytest.mark.parametrize(
+    'arguments',
+    [
+        ['--ros-args', '-p', 'kappa'],
+        ['--ros-args', '-p', 'kappa:=[1,'],
+        ['--ros-args', '--params-file', '/nonexistent.yaml'],
+    ],
+)
 def test_a_malformed_command_line_is_one_error_line(ros_domain_id, arguments):
-    process = run_node("satellite_checkin", arguments, ros_domain_id)
+    process = run_node('satellite_checkin', arguments, ros_domain_id)
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 1, output
-    assert "Traceback" not in output, output
-    assert "[satellite_checkin]" in output and "[ERROR]" in output, output
+    assert 'Traceback' not in output, output
+    assert '[satellite_checkin]' in output and '[ERROR]' in output, output
 
 
 def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id, tmp_path):
-    """kappa 22 on the default map takes about 10 s to solve: SIGTERM in the middle of it."""
-    process = run_node("rover_planner", ["--ros-args", "-p", "kappa:=22", "-p", f"policy_file:={tmp_path / 'p.npz'}"],
-                       ros_domain_id)
+    """Kappa 22 on the default map takes about 10 s to solve: SIGTERM in the middle of it."""
+    process = run_node(
+        'rover_planner',
+        ['--ros-args', '-p', 'kappa:=22', '-p', f'policy_file:={tmp_path / "p.npz"}'],
+        ros_domain_id,
+    )
     line = process.stdout.readline()
     assert "map 'rover_6x11'" in line, line  # the solve starts right after this line
     time.sleep(0.5)
@@ -196,20 +255,24 @@ def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id,
     process.send_signal(signal.SIGTERM)
     output, _ = process.communicate(timeout=30)
     seconds = time.monotonic() - signalled
-    print(f"\nexited {seconds:.2f} s after SIGTERM with code {process.returncode}")
-    assert process.returncode == 0 and "Traceback" not in output and "RCLError" not in output, output
-    assert seconds < 3.0 and not (tmp_path / "p.npz").exists()
+    print(f'\nexited {seconds:.2f} s after SIGTERM with code {process.returncode}')
+    assert process.returncode == 0 and 'Traceback' not in output and 'RCLError' not in output, (
+        output
+    )
+    assert seconds < 3.0 and not (tmp_path / 'p.npz').exists()
 
 
 def test_a_map_without_a_goal_starts_with_a_warning(ros_domain_id, tmp_path):
-    path = tmp_path / "no_goal.yaml"
-    path.write_text((CONFIG / "maps" / "rover_4x7.yaml").read_text().replace("G", "."))
-    process = run_node("satellite_checkin", ["--ros-args", "-p", f"map_file:={path}"], ros_domain_id)
-    line = warning = ""
-    while "rover starts at" not in line:
+    path = tmp_path / 'no_goal.yaml'
+    path.write_text((CONFIG / 'maps' / 'rover_4x7.yaml').read_text().replace('G', '.'))
+    process = run_node(
+        'satellite_checkin', ['--ros-args', '-p', f'map_file:={path}'], ros_domain_id
+    )
+    line = warning = ''
+    while 'rover starts at' not in line:
         line = process.stdout.readline()
-        assert line, "the node ended before it started"
-        if "[WARN]" in line:
+        assert line, 'the node ended before it started'
+        if '[WARN]' in line:
             warning = line
     process.send_signal(signal.SIGINT)
     output, _ = process.communicate(timeout=30)

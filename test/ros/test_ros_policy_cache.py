@@ -1,84 +1,95 @@
-"""rover_planner's policy cache: used when it matches the map and κ, else rejected and re-solved."""
+"""
+rover_planner's policy cache.
+
+Used when it matches the map and κ, else rejected and re-solved.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-import pytest
-
 from common import MAPS_DIRECTORY
+import numpy as np
 from psomdp_core.policy_io import load_policy
 from psomdp_ros.node_support import StartupError
 from psomdp_ros.rover_planner import RoverPlanner
+import pytest
 
-SMALL_MAP = str(MAPS_DIRECTORY / "rover_4x7.yaml")
+SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
 
 
 def test_a_matching_cache_is_used_without_resolving(make_node, tmp_path, monkeypatch):
-    policy_file = str(tmp_path / "policy.npz")
+    policy_file = str(tmp_path / 'policy.npz')
     first = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
-    assert first.cached.source == "solved" and Path(policy_file).exists()
+    assert first.cached.source == 'solved' and Path(policy_file).exists()
 
     def no_solve(*_):
-        raise AssertionError("re-solved although the cache matches")
+        raise AssertionError('re-solved although the cache matches')
 
-    monkeypatch.setattr("psomdp_core.policy_cache.solve", no_solve)
+    monkeypatch.setattr('psomdp_core.policy_cache.solve', no_solve)
     second = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
-    assert second.cached.source == "cache" and second.cached.rejected is None
+    assert second.cached.source == 'cache' and second.cached.rejected is None
     np.testing.assert_array_equal(second.executive.plans, first.executive.plans)
 
 
-@pytest.mark.parametrize("other", [{"kappa": 3}, {"map_file": SMALL_MAP}], ids=["other kappa", "other map"])
+@pytest.mark.parametrize(
+    'other', [{'kappa': 3}, {'map_file': SMALL_MAP}], ids=['other kappa', 'other map']
+)
 def test_a_cache_for_another_kappa_or_map_is_rejected_and_resolved(make_node, tmp_path, other):
-    policy_file = str(tmp_path / "policy.npz")
+    policy_file = str(tmp_path / 'policy.npz')
     make_node(RoverPlanner, policy_file=policy_file, **other)
     rover = make_node(RoverPlanner, policy_file=policy_file)
-    assert rover.cached.source == "solved"
-    assert "was not solved for this problem" in rover.cached.rejected
+    assert rover.cached.source == 'solved'
+    assert 'was not solved for this problem' in rover.cached.rejected
     assert load_policy(policy_file, rover.grid.model).kappa == 6  # rewritten for this map and κ
 
 
 def test_a_mismatched_policy_file_is_refused_when_resolving_is_off(make_node, tmp_path):
-    policy_file = tmp_path / "policy.npz"
+    policy_file = tmp_path / 'policy.npz'
     make_node(RoverPlanner, kappa=3, policy_file=str(policy_file))
     before = policy_file.read_bytes()
-    with pytest.raises(StartupError, match="kappa 3 in the file, 6 in the model"):
+    with pytest.raises(StartupError, match='kappa 3 in the file, 6 in the model'):
         make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)
     assert policy_file.read_bytes() == before
 
 
-@pytest.mark.parametrize("change", ["action 9 in the plans", "nan values"])
-def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(make_node, tmp_path, change):
-    policy_file = tmp_path / "policy.npz"
+@pytest.mark.parametrize('change', ['action 9 in the plans', 'nan values'])
+def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(
+    make_node, tmp_path, change
+):
+    policy_file = tmp_path / 'policy.npz'
     make_node(RoverPlanner, policy_file=str(policy_file))
     with np.load(policy_file) as archive:
         arrays = dict(archive)
-    if change == "nan values":
-        arrays["values"][:] = np.nan
+    if change == 'nan values':
+        arrays['values'][:] = np.nan
     else:
-        arrays["plans"][:] = 9
+        arrays['plans'][:] = 9
     np.savez(policy_file, **arrays)
     rover = make_node(RoverPlanner, policy_file=str(policy_file))
-    assert rover.cached.source == "solved" and "not a valid policy file" in rover.cached.rejected
+    assert rover.cached.source == 'solved' and 'not a valid policy file' in rover.cached.rejected
     assert np.isfinite(rover.cached.policy.values).all()
     assert rover.executive.plans.max() < rover.grid.model.num_actions
     np.savez(policy_file, **arrays)
-    with pytest.raises(StartupError, match="not a valid policy file"):
+    with pytest.raises(StartupError, match='not a valid policy file'):
         make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)
 
 
 def test_a_solve_the_memory_check_refuses_is_one_startup_error(make_node, tmp_path, monkeypatch):
     monkeypatch.setattr('psomdp_core.memory.UNCHECKED_BYTES', 0)
     monkeypatch.setattr('psomdp_core.memory.available_memory_bytes', lambda: 2**20)
-    with pytest.raises(StartupError, match=r'^cannot solve the policy: branch and bound on 56 '
-                                           r'states with kappa 6 needs about .* GiB, more than '
-                                           r'the 0\.0 GiB of memory available'):
+    with pytest.raises(
+        StartupError,
+        match=r'^cannot solve the policy: branch and bound on 56 '
+        r'states with kappa 6 needs about .* GiB, more than '
+        r'the 0\.0 GiB of memory available',
+    ):
         make_node(RoverPlanner, policy_file=str(tmp_path / 'policy.npz'))
 
 
-def test_running_out_of_memory_while_solving_is_one_startup_error(make_node, tmp_path,
-                                                                  monkeypatch):
+def test_running_out_of_memory_while_solving_is_one_startup_error(
+    make_node, tmp_path, monkeypatch
+):
     def exhausted(*arguments, **keywords):
         raise MemoryError
 

@@ -12,8 +12,13 @@ import math
 import re
 
 from builtin_interfaces.msg import Time
+from common import REPO_ROOT
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
+from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
+from psomdp_core.gridworld import build_grid_world, GridRewards, MotionNoise
+from psomdp_core.simulation import EpisodeResult
+from psomdp_ros import topics
 import pytest
 from rclpy.clock import ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -28,18 +33,16 @@ from rclpy.qos import (
 from rclpy.task import Future
 from std_msgs.msg import Int64MultiArray, UInt32
 
-from common import REPO_ROOT
-from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
-from psomdp_core.gridworld import build_grid_world, GridRewards, MotionNoise
-from psomdp_core.simulation import EpisodeResult
-from psomdp_ros import topics
-
 SPIN_SECONDS = 10.0  # wall seconds to wait for DDS to deliver
 IDENTITY = ModelIdentity(kappa=3, discount=0.95, fingerprint=0x123456789ABCD)
 # Two rows, three columns, one obstacle: states 0 (0,0), 1 (0,2), 2 (1,0), 3 (1,1), 4 (1,2).
 GRID = build_grid_world(
-    ['S#.', '..G'], MotionNoise(0.1, 0.05, 0.05), GridRewards(100.0, -1.0, -10.0),
-    kappa=3, discount=0.95, cell_size=2.0,
+    ['S#.', '..G'],
+    MotionNoise(0.1, 0.05, 0.05),
+    GridRewards(100.0, -1.0, -10.0),
+    kappa=3,
+    discount=0.95,
+    cell_size=2.0,
 )
 GRID_STAMP = Time(sec=12, nanosec=5)
 
@@ -60,7 +63,7 @@ def readme_lease_and_heartbeat() -> tuple:
 
 
 def type_name(message_type) -> str:
-    return f"{message_type.__module__.split('.')[0]}/{message_type.__name__}"
+    return f'{message_type.__module__.split(".")[0]}/{message_type.__name__}'
 
 
 def assert_qos_reads(qos, description: str, lease_seconds: float) -> None:
@@ -75,8 +78,10 @@ def assert_qos_reads(qos, description: str, lease_seconds: float) -> None:
     depth = int(next(part for part in parts if part.startswith('keep last ')).split()[-1])
     assert (qos.history, qos.depth) == (HistoryPolicy.KEEP_LAST, depth)
     assert qos.reliability == ReliabilityPolicy.RELIABLE and 'reliable' in parts
-    durability = {'volatile': DurabilityPolicy.VOLATILE,
-                  'transient local': DurabilityPolicy.TRANSIENT_LOCAL}
+    durability = {
+        'volatile': DurabilityPolicy.VOLATILE,
+        'transient local': DurabilityPolicy.TRANSIENT_LOCAL,
+    }
     assert [durability[part] for part in parts if part in durability] == [qos.durability]
     if 'alive' in parts:
         assert qos.liveliness == QoSLivelinessPolicy.MANUAL_BY_TOPIC
@@ -111,7 +116,11 @@ def test_a_watched_topic_keeps_its_qos_with_the_requested_lease(topic):
     assert watched.liveliness == QoSLivelinessPolicy.MANUAL_BY_TOPIC
     assert watched.liveliness_lease_duration.nanoseconds == 1_500_000_000
     assert (watched.history, watched.depth, watched.reliability, watched.durability) == (
-        qos.history, qos.depth, qos.reliability, qos.durability)
+        qos.history,
+        qos.depth,
+        qos.reliability,
+        qos.durability,
+    )
 
 
 @pytest.mark.parametrize('timeout', [0.1, 0.0, -1.0, math.nan])
@@ -164,7 +173,8 @@ def test_a_subscription_with_its_own_compatible_qos_hears_a_latched_message(
     listening = make_node(functools.partial(Node, 'listening'))
     deep = topics.reliable_qos(50, DurabilityPolicy.TRANSIENT_LOCAL)
     subscription = topics.subscription(
-        listening, topics.DILATORY_TICKS, lambda message: heard.set_result(message.data), deep)
+        listening, topics.DILATORY_TICKS, lambda message: heard.set_result(message.data), deep
+    )
     assert subscription.qos_profile.depth == 50
     spin_until_done(ros_context, [publishing, listening], heard)
     assert heard.result() == 7
@@ -177,11 +187,19 @@ def test_the_heartbeat_keeps_a_watched_publisher_alive_until_it_stops(make_node,
     assert heartbeat.timer.timer_period_ns == round(topics.HEARTBEAT_SECONDS * 1e9)
     rover = make_node(functools.partial(Node, 'rover'))
     changed = [Future()]
-    watch = topics.PeerWatch(rover, 'satellite', topics.CHECKIN,
-                             lambda: changed[-1].done() or changed[-1].set_result(watch.alive))
+    watch = topics.PeerWatch(
+        rover,
+        'satellite',
+        topics.CHECKIN,
+        lambda: changed[-1].done() or changed[-1].set_result(watch.alive),
+    )
     topics.subscription(
-        rover, topics.CHECKIN, lambda message: None, topics.watched(topics.CHECKIN, 0.5),
-        event_callbacks=SubscriptionEventCallbacks(liveliness=watch.on_liveliness))
+        rover,
+        topics.CHECKIN,
+        lambda message: None,
+        topics.watched(topics.CHECKIN, 0.5),
+        event_callbacks=SubscriptionEventCallbacks(liveliness=watch.on_liveliness),
+    )
     spin_until_done(ros_context, [satellite, rover], changed[-1])
     assert changed[-1].result() is True and watch.gone_silent == 0
     changed.append(Future())
@@ -200,14 +218,20 @@ def test_a_steady_timer_runs_on_wall_time_also_under_sim_time(make_node):
 
 def test_diagnostics_name_the_node_and_carry_its_values_as_text(make_node):
     node = make_node(functools.partial(Node, 'rover_planner', namespace='/rover1'))
-    array = topics.diagnostics_message(node, DiagnosticStatus.WARN, 'waiting',
-                                       {'checkins': 3, 'error_bound': 1e-9})
+    array = topics.diagnostics_message(
+        node, DiagnosticStatus.WARN, 'waiting', {'checkins': 3, 'error_bound': 1e-9}
+    )
     [status] = array.status
     assert (status.level, status.name, status.message) == (
-        DiagnosticStatus.WARN, 'psomdp: rover_planner', 'waiting')
+        DiagnosticStatus.WARN,
+        'psomdp: rover_planner',
+        'waiting',
+    )
     assert status.hardware_id == '/rover1/rover_planner'
     assert [(value.key, value.value) for value in status.values] == [
-        ('checkins', '3'), ('error_bound', '1e-09')]
+        ('checkins', '3'),
+        ('error_bound', '1e-09'),
+    ]
     assert array.header.stamp.sec > 0
 
 
@@ -231,8 +255,13 @@ def test_an_episode_summary_reads_back_by_field_name():
     message = topics.summary_message(4, 2, result)
     assert labels(message) == [(','.join(topics.SUMMARY_FIELDS), 6, 6)]
     assert topics.summary_fields(message) == {
-        'episode': 4.0, 'start_state': 2.0, 'ticks': 17.0, 'checkins': 6.0,
-        'goal_reached': 1.0, 'discounted_return': -3.5}
+        'episode': 4.0,
+        'start_state': 2.0,
+        'ticks': 17.0,
+        'checkins': 6.0,
+        'goal_reached': 1.0,
+        'discounted_return': -3.5,
+    }
 
 
 def test_protocol_messages_read_back_as_they_were_written():
@@ -240,8 +269,9 @@ def test_protocol_messages_read_back_as_they_were_written():
     assert topics.command_of(topics.command_message(command)) == command
     request = CheckinRequest(rover=11, next_sequence=9, identity=IDENTITY)
     assert topics.request_of(topics.request_message(request)) == request
-    report = CheckinReport(satellite=5, index=3, rover=11, follows=8, lost_commands=1,
-                           identity=IDENTITY, state=3)
+    report = CheckinReport(
+        satellite=5, index=3, rover=11, follows=8, lost_commands=1, identity=IDENTITY, state=3
+    )
     message = topics.checkin_message(GRID, report)
     assert labels(message)[0][0] == ','.join(topics.CHECKIN_FIELDS)
     assert list(message.data)[5:7] == [1.0, 1.0]  # state 3 is cell (1, 1)
@@ -260,8 +290,10 @@ def test_a_checkin_of_a_cell_outside_the_receivers_map_has_no_state():
 def test_malformed_protocol_messages_say_what_is_wrong():
     command = topics.command_message(Command(1, 2, 3))
     short = Int64MultiArray(data=[1, 2])
-    with pytest.raises(ValueError, match=re.escape(
-            "expected 3 values labelled 'rover,sequence,action', got 2 labelled []")):
+    with pytest.raises(
+        ValueError,
+        match=re.escape("expected 3 values labelled 'rover,sequence,action', got 2 labelled []"),
+    ):
         topics.command_of(short)
     command.layout.dim[0].label = 'rover,action,sequence'
     with pytest.raises(ValueError, match="got 3 labelled \\['rover,action,sequence'\\]"):
