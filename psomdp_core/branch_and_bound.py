@@ -14,7 +14,7 @@ only relax one period:
   check-in bounds of :mod:`psomdp_core.tail_bounds` —
   ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact for the last ``lookahead``
   levels;
-* lower bound: p completed by the rest of s's current plan (Section IV, Eq. (21) with that
+* lower bound: p completed by the rest of s's current plan (Section IV, Eq. (20) with that
   suffix, Theorem 6 [thm:lb:ext]). s's plan itself is the first *witness*; the witness
   row, the one with the best lower bound, is never pruned and its lower bound never
   decreases from one level to the next.

@@ -15,7 +15,7 @@ def restricted_suffix_lower_bound(
     model: PSOMDP, suffix: Sequence[int], solver: NaiveSolver = NaiveSolver()
 ) -> Solution:
     """
-    Section IV, Eq. (21) [lowerbound:qvalue].
+    Section IV, Eq. (20) [lowerbound:qvalue].
 
     The PSO-MDP restricted to sequences ending in ``suffix``.
 

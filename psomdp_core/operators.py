@@ -156,7 +156,7 @@ class BeliefOperators:
         self, plans: np.ndarray, completions: List[np.ndarray]
     ) -> Dict[int, 'ValueTable']:
         """
-        For m = 1 … κ − 1, the table whose entry [s, s'] is the value from s' of the last m actions of ``plans[s]`` followed by the terminal values V at the check-in — only at the s' a belief row from s can reach in κ − m steps (Eq. (21) with that suffix).
+        For m = 1 … κ − 1, the table whose entry [s, s'] is the value from s' of the last m actions of ``plans[s]`` followed by the terminal values V at the check-in — only at the s' a belief row from s can reach in κ − m steps (Eq. (20) with that suffix).
 
         ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
         (``completions[0]`` is V as a column); longer suffixes add one action at a time.

@@ -1,7 +1,7 @@
 """
 A picture of a solved policy on its map, for people who would rather look than read.
 
-U*(s) (the optimal value at a check-in, Definition 1 and Eq. mdp:qvalue) is drawn as a colour
+U*(s) (the optimal value at a check-in, Definition 1 and Eq. (4)) is drawn as a colour
 map over the free cells, on top of the occupancy image when the map has one; obstacle cells
 are dark. Each free cell shows the first action of its plan π(s) as an arrow (a dot for the
 no-op), the start and goals are marked, and the most likely path from the start

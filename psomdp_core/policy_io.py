@@ -40,7 +40,7 @@ class Policy:
     The solved plan of a PSO-MDP.
 
     ``plans[s]`` is the κ-step action sequence to run after a check-in in state s and
-    ``values[s]`` its value U*(s) (Eq. mdp:qvalue); the exact U* lies within
+    ``values[s]`` its value U*(s) (Eq. (4)); the exact U* lies within
     ``values ± error_bound``. ``fingerprint`` identifies the model (T, R, γ) and ``cells``
     holds the (row, col) of each state for grid maps, else None.
     """

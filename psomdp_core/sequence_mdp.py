@@ -2,8 +2,8 @@
 MDPs whose actions are action sequences, and exact solvers for them.
 
 Every full solve in psomdp is Eq. (4) over some family of sequences: the composite-action
-process (Section II, Definition 4), the extra-check-in relaxation (Section III, Eq. (20),
-the same process with period ℓ) and the restricted-suffix process (Section IV, Eq. (21)).
+process (Section II, Definition 4), the extra-check-in relaxation (Section III, Eq. (19),
+the same process with period ℓ) and the restricted-suffix process (Section IV, Eq. (20)).
 :class:`SequenceFamily` holds *all* sequences ``p u`` with a free prefix ``p ∈ A^L`` and a
 fixed suffix ``u``; backups are streamed (:func:`best_sequence_backups`), so memory is a
 small multiple of ``|S|·|A|^(L-1)`` floats and ``T^κ`` is never built. :class:`AtomicActions`

@@ -25,7 +25,7 @@ def extra_checkin_upper_bound(
     model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()
 ) -> Solution:
     """
-    Eq. (20) [bounds:ub:qvalues:BL:S].
+    Eq. (19) [bounds:ub:qvalues:BL:S].
 
     Check-ins every ``period`` = ℓ steps, ℓ a divisor of κ (B = {ℓ}).
 

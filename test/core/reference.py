@@ -215,7 +215,7 @@ def sequence_backups(
 
 
 def certified_distance_to_optimum(model, values: np.ndarray) -> float:
-    """Return an upper bound on ‖values − U*‖∞ from the Bellman residual of Eq. mdp:qvalue."""
+    """Return an upper bound on ‖values − U*‖∞ from the Bellman residual of Eq. (4)."""
     T, R, gamma, kappa = model_arrays(model)
     backups = sequence_backups(T, R, gamma, kappa, values)
     return float(np.max(np.abs(backups.max(axis=1) - values))) / (1.0 - gamma**kappa)
@@ -239,12 +239,12 @@ def composite(model, length: int = None):
 
 
 def optimal_psomdp_values(model) -> np.ndarray:
-    """U* of the PSO-MDP (Eq. mdp:qvalue)."""
+    """U* of the PSO-MDP (Eq. (4))."""
     return optimal_values(*composite(model))
 
 
 def optimal_q_values(model) -> np.ndarray:
-    """Q*(s, a) (S, A^κ) of Eq. mdp:qvalue."""
+    """Q*(s, a) (S, A^κ) of Eq. (4)."""
     P, r, g = composite(model)
     return q_from_values(P, r, g, optimal_values(P, r, g))
 

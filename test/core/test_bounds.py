@@ -76,7 +76,7 @@ def composable_sets(kappa: int) -> list:
 
 
 # ----------------------------------------------------------------------------------------
-# Extra check-ins every ℓ steps, ℓ | κ (Eq. bounds:ub:qvalues:BL:S)
+# Extra check-ins every ℓ steps, ℓ | κ (Eq. (19))
 
 
 @FAST
@@ -130,7 +130,7 @@ def test_extra_checkin_rejects_a_period_not_dividing_kappa(kappa, period):
 
 
 # ----------------------------------------------------------------------------------------
-# Composable sets B (Eq. bounds:ub:qvalues:mod)
+# Composable sets B (Eq. (17))
 
 
 @FAST
@@ -189,7 +189,7 @@ def test_general_bound_with_one_period_is_the_extra_checkin_bound(model):
 @FAST
 @given(model=psomdps(max_states=3, max_actions=2, min_kappa=3, max_kappa=6), data=st.data())
 def test_more_checkin_times_tighten_the_bound(model, data):
-    """B ⊆ B' ⇒ the min in Eq. bounds:ub:qvalues:mod runs over more options for B'."""
+    """B ⊆ B' ⇒ the min in Eq. (17) runs over more options for B'."""
     sets = composable_sets(model.kappa)
     smaller = data.draw(st.sampled_from(sets), label='B')
     supersets = [times for times in sets if set(smaller) < set(times)]
@@ -279,7 +279,7 @@ def test_checkin_offsets_outside_the_period_are_rejected(tau):
 
 
 # ----------------------------------------------------------------------------------------
-# Lower bounds (Eq. lowerbound:qvalue, Lemma lb:states, the dilatory process)
+# Lower bounds (Eq. (20), Lemma 7, the dilatory process)
 
 
 @FAST
@@ -301,7 +301,7 @@ def test_restricted_suffix_lower_bounds(model, data):
 @FAST
 @given(model=tiny_psomdps(min_kappa=2), data=st.data())
 def test_restricted_suffix_q_values_bound_every_sequence_with_the_prefix(model, data):
-    """Theorem lb:ext: Q(s, (p suffix)) ≤ max over sequences with prefix p of Q*(s, ·)."""
+    """Theorem 6: Q(s, (p suffix)) ≤ max over sequences with prefix p of Q*(s, ·)."""
     suffix = suffixes(data, model)
     bound = restricted_suffix_lower_bound(model, suffix, NaiveSolver(keep_q_values=True))
     q_restricted = ref.restricted_suffix_q_values(model, suffix)

@@ -98,7 +98,7 @@ def test_values_equal_brute_force_over_policies(model):
     exact = ref.brute_force_optimum(P, r, g)
     solution = solve(BranchAndBoundSolver(), model)
     check_solution(model, solution, exact)
-    # Kept rows carry true optimal Q-values (Eq. mdp:qvalue with U*).
+    # Kept rows carry true optimal Q-values (Eq. (4) with U*).
     q = ref.q_from_values(P, r, g, exact)
     kept = solution.kept
     np.testing.assert_allclose(
