@@ -155,7 +155,10 @@ def dominating_failure(
     runner: Runner, map_name: str, kappa: int, method: str, timeout: float
 ) -> Optional[dict]:
     """
-    Return a failed run of ``method`` on a map with no more states at a κ no larger, with a timeout no shorter (or out of memory): this run would fail too.
+    Return a failed run of ``method`` that says this run would fail too.
+
+    Its map has no more states, its κ is no larger, and its timeout is no shorter (or it ran out of
+    memory).
     """
     num_states = runner.shape(map_name)[0]
     for record in runner.records:
@@ -231,7 +234,11 @@ def run_scaling_pair(
     candidates: Sequence[str] = METHODS,
 ) -> None:
     """
-    The ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's γ), except a method whose failure on a map no larger at a κ no larger (at the map's γ) says it would fail, and, for a pair with the phase's time ``spent`` (None for a required pair), when the budget is spent.
+    Run the ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's γ).
+
+    A method is skipped when its failure on a map no larger at a κ no larger (at the map's γ) says
+    it would fail, and, for a pair with the phase's time ``spent`` (None for a required pair), when
+    the budget is spent.
     """
     budget, timeout = runner.args.scaling_budget, runner.args.scaling_timeout
     methods = []

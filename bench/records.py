@@ -47,7 +47,10 @@ def solved(record: Optional[dict]) -> bool:
 
 def out_of_reach(record: Optional[dict]) -> bool:
     """
-    Return a run that failed, or was not started because its estimates or a smaller failed run say it would (not for lack of the phase's time budget).
+    Return whether ``record`` is a run that failed, or one not started as bound to fail.
+
+    A run is bound to fail when its estimates or a smaller failed run say it would; a run not
+    started for lack of the phase's time budget does not count.
     """
     return bool(record) and (
         record['status'] in FAILED

@@ -32,7 +32,10 @@ SHIPPED_MAPS = {
 
 class NaiveCostEstimate:
     """
-    Naive's peak ≈ baseline + factor · |S|·|A|^(κ−1) · 8 bytes (its streamed backup arrays), and its solve time ≈ rate · |S|·|A|^κ.
+    Estimates of naive's peak memory and solve time from |S|, |A| and κ.
+
+    Naive's peak ≈ baseline + factor · |S|·|A|^(κ−1) · 8 bytes (its streamed backup arrays), and
+    its solve time ≈ rate · |S|·|A|^κ.
 
     The memory factor starts at ``default_factor`` and is replaced by the largest ratio
     measured on naive runs whose arrays are at least ``calibration_mib``; the rate (one per
@@ -216,7 +219,10 @@ class Runner:
 
     def naive_skip(self, base: dict) -> Optional[dict]:
         """
-        Return the skipped record of a naive run whose estimated peak or time exceeds the limits.
+        Return the skipped record of a naive run that is estimated to exceed the limits.
+
+        A run exceeds them when its estimated peak memory or its estimated solve time is over its
+        limit; otherwise there is no record (None).
         """
         shape = (*self.shape(base['map_name']), base['kappa'])
         estimate = self.estimate.peak_mib(*shape)

@@ -170,7 +170,7 @@ def log_log_slope(sizes: Sequence[float], amounts: Sequence[float]) -> float:
 
 
 def solve_memory_mib(record: dict) -> float:
-    """What the solve adds to the process's resident set (at least 1 MiB)."""
+    """Return what the solve adds to the process's resident set (at least 1 MiB)."""
     return max(record['peak_rss_mib'] - record['rss_before_solve_mib'], 1.0)
 
 
@@ -193,7 +193,10 @@ def growth_slopes(
 @dataclass(frozen=True)
 class LinearGrowth:
     """
-    Branch and bound's time and solve memory at fixed κ grow at most about linearly in |S| over ``maps`` (log-log slope ≤ ``max_slope`` on all of them); naive's slopes are reported beside.
+    Branch and bound's time and solve memory at fixed κ grow at most about linearly in |S|.
+
+    The growth is measured over ``maps``: the log-log slope is at most ``max_slope`` on all of
+    them. Naive's slopes are reported beside.
     """
 
     phase: str

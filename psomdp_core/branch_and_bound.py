@@ -167,9 +167,7 @@ def _rounding(values: np.ndarray) -> float:
 def _level_reporter(
     progress: Optional[ProgressCallback], iteration: int, started: float
 ) -> Optional[Callable[[LevelStatistics], None]]:
-    """
-    Return the per-level callback of a search in round ``iteration``, reporting to ``progress``.
-    """
+    """Return the per-level callback of search round ``iteration``, reporting to ``progress``."""
     if progress is None:
         return None
 
@@ -246,7 +244,11 @@ def _switched(
     new_plans: np.ndarray,
 ) -> Beliefs:
     """
-    Switch ``plans`` to ``new_plans`` where ``switching``, and ``rewards`` to their ``R^{κ,γ}`` (both in place); the beliefs ``T^κ`` of the switched plans replace theirs in the returned rows, the others are kept.
+    Switch ``plans`` to ``new_plans`` where ``switching``, and return the updated beliefs.
+
+    ``rewards`` become the switched plans' ``R^{κ,γ}`` (``plans`` and ``rewards`` change in place).
+    In the returned rows, the beliefs ``T^κ`` of the switched plans replace theirs, and the others
+    are kept.
     """
     states = np.flatnonzero(switching)
     plans[states] = new_plans[states]
@@ -256,7 +258,12 @@ def _switched(
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:
     """
-    U* of the fully observable MDP (a check-in after every step, Section III-C), solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
+    Return U* of the fully observable MDP (a check-in after every step, Section III-C).
+
+    It is solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at
+    least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
+    (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1
+    on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
@@ -403,7 +410,10 @@ class PrefixSearch:
 
     def _enumerable(self, depth: int, survivors: int) -> bool:
         """
-        Whether the completions of ``survivors`` rows of prefix length ``depth`` are scored at once rather than searched further.
+        Return whether the completions of ``survivors`` rows are scored at once.
+
+        The rows have prefix length ``depth``; when their completions are not scored at once, they
+        are searched further.
         """
         remaining = self.model.kappa - depth
         return remaining < len(self.completions) and (
@@ -421,7 +431,11 @@ class PrefixSearch:
         self, blocks: List[PrefixRows], depth: int, threshold: np.ndarray, carried: np.ndarray
     ) -> Tuple[int, List[PrefixRows], np.ndarray, np.ndarray, float]:
         """
-        Return the rows of prefix length ``depth`` that survive pruning, as blocks, with the number of candidates, each state's best lower bound and the code of its witness, and the largest gap between a state's best upper and best lower bound. ``blocks`` (the rows of length ``depth − 1``) is emptied on the way.
+        Return the rows of prefix length ``depth`` that survive pruning, and the largest bound gap.
+
+        The rows come as blocks, with the number of candidates, each state's best lower bound and
+        the code of its witness; the gap is the largest one between a state's best upper and best
+        lower bound. ``blocks`` (the rows of length ``depth − 1``) is emptied on the way.
 
         Blocks of rows are expanded one at a time and keep only the rows whose upper bound
         beats ``threshold`` by more than the slack, or whose lower bound reaches it, and the

@@ -114,7 +114,10 @@ class CellGeometry:
 
     def layer(self, cells: np.ndarray, values: np.ndarray, fill: int = -1) -> np.ndarray:
         """
-        (num_rows, num_cols) int8 array of ``values`` at ``cells``, ``fill`` elsewhere, in OccupancyGrid order: array row 0 is the bottom grid row, so ``ravel()`` is the message's data for origin ``grid_origin`` and resolution ``cell_size``.
+        Return a (num_rows, num_cols) int8 array of ``values`` at ``cells``, ``fill`` elsewhere.
+
+        The array is in OccupancyGrid order: array row 0 is the bottom grid row, so ``ravel()`` is
+        the message's data for origin ``grid_origin`` and resolution ``cell_size``.
         """
         cells = np.asarray(cells).reshape(-1, 2)
         layer = np.full(self.shape, fill, dtype=np.int8)

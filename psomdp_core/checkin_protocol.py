@@ -57,7 +57,7 @@ class ModelIdentity:
         return cls(model.kappa, model.discount, int(model.fingerprint()[:FINGERPRINT_DIGITS], 16))
 
     def differences(self, other: 'ModelIdentity') -> List[str]:
-        """What differs between this (here) and ``other`` (the peer), one phrase each."""
+        """List what differs between this (here) and ``other`` (the peer), one phrase each."""
         differences = []
         if other.kappa != self.kappa:
             differences.append(f'kappa {other.kappa} there, {self.kappa} here')

@@ -295,7 +295,7 @@ def run_sweep(arguments: argparse.Namespace) -> None:
 
 
 def warn_if_no_goal(problem: Problem) -> None:
-    """A map without a goal cell solves to a value without a goal's reward: say so on stderr."""
+    """Warn on stderr if the map has no goal cell: its value then has no goal's reward."""
     if problem.grid is not None and len(problem.grid.goal_states) == 0:
         print(
             f"{PROGRAM}: warning: map {problem.grid.name!r} has no goal cell 'G': "

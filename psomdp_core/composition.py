@@ -57,7 +57,9 @@ def compose_rows(
     model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
 ) -> Tuple[Beliefs, np.ndarray]:
     """
-    ``T^L(·, u_i, s_i)`` as belief rows (n, S) in the operators' layout and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L).
+    Return ``T^L(·, u_i, s_i)`` and ``R^{L,γ}(s_i, u_i)`` for sequences (n, L).
+
+    ``T^L`` comes as belief rows (n, S) in the operators' layout, ``R^{L,γ}`` as an (n,) array.
     """
     start_states = np.asarray(start_states, dtype=np.int64)
     sequences = np.asarray(sequences, dtype=np.int64).reshape(start_states.shape[0], -1)

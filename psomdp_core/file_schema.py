@@ -44,7 +44,9 @@ def check_keys(
     keys: Iterable[object], required: Collection[str], optional: Collection[str], what: str
 ) -> None:
     """
-    ValueError unless ``keys`` holds every ``required`` key and nothing beyond ``optional`` ones.
+    Raise ValueError unless ``keys`` is an allowed set of keys.
+
+    ``keys`` must hold every ``required`` key and nothing beyond ``optional`` ones.
     """
     keys = list(keys)
     unknown = [str(key) for key in keys if key not in required and key not in optional]

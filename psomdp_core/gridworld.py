@@ -388,9 +388,7 @@ def _cells_with_marks(
     start: Tuple[float, float],
     goals: Sequence[Tuple[float, float]],
 ) -> list:
-    """
-    Text rows of the free-cell mask, the start S and goals G at the cells holding those points.
-    """
+    """Return text rows of the free-cell mask, with S and G at the start and goal cells."""
     characters = np.where(free, FREE, OBSTACLE)
     start_cell = geometry.free_cell_at(start, free, 'start')
     for goal in goals:
@@ -406,7 +404,9 @@ def _cells_with_marks(
 
 def _text_world(world: GridWorld, rows: list, **placement) -> GridWorld:
     """
-    ``world``'s settings on the text ``rows``, placed like ``world`` unless ``placement`` says otherwise.
+    Return a world with ``world``'s settings on the text ``rows``.
+
+    It is placed like ``world`` unless ``placement`` says otherwise.
     """
     placement = {'geometry': world.geometry, 'occupancy': world.occupancy, **placement}
     model = world.model
@@ -511,7 +511,9 @@ def _grid_dynamics(
 
 def _neighbour_states(state_grid: np.ndarray, cells: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """
-    State of the cell at ``offset`` from each of ``cells``, or -1 off the map / on an obstacle.
+    Return the state of the cell at ``offset`` from each of ``cells``.
+
+    The state is -1 where that cell is off the map or on an obstacle.
     """
     neighbours = cells + offset
     inside = np.all((neighbours >= 0) & (neighbours < state_grid.shape), axis=1)

@@ -86,7 +86,7 @@ def switched_world(
     simulated: SimulatedWorld, current: GridWorld, target: GridWorld
 ) -> Tuple[SimulatedWorld, bool]:
     """
-    Return the satellite's simulated world moved onto ``target``, and whether the rover kept its place.
+    Return the satellite's simulated world moved onto ``target``, and whether the rover stayed.
 
     The rover stays where it is (the ``target`` cell holding its cell centre in ``current``),
     or, when that is no free cell of ``target``, starts again at ``target``'s start. The switch

@@ -33,7 +33,10 @@ def available_memory_bytes() -> int:
 
 def check_memory(needed_bytes: float, what: str) -> None:
     """
-    ValueError, one line naming the estimate and the limit, unless ``needed_bytes`` fits in the available memory (always, up to :data:`UNCHECKED_BYTES`).
+    Raise ValueError unless ``needed_bytes`` fits in the available memory.
+
+    The error is one line naming the estimate and the limit. Up to :data:`UNCHECKED_BYTES`, the
+    check always passes.
     """
     if needed_bytes <= UNCHECKED_BYTES:
         return

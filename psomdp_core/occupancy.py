@@ -78,7 +78,9 @@ class OccupancyMap:
 
     def planning_cells(self, cell_size: float) -> Tuple[np.ndarray, CellGeometry]:
         """
-        (rows, cols) mask of the free planning cells of ``cell_size`` metres, and their geometry.
+        Return the mask of the free planning cells of ``cell_size`` metres, and their geometry.
+
+        The mask has shape (rows, cols).
         """
         k = pixels_per_cell(cell_size, self.resolution)
         height, width = self.free.shape

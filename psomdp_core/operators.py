@@ -59,7 +59,10 @@ def belief_operators(model: PSOMDP) -> 'BeliefOperators':
 
 def average_support(model: PSOMDP, steps: int) -> float:
     """
-    Mean number of states reachable in ``steps`` steps from a check-in, over up to :data:`SUPPORT_SAMPLE` evenly spaced start states (a bound on a belief row's support).
+    Return the mean number of states reachable in ``steps`` steps from a check-in.
+
+    The mean is over up to :data:`SUPPORT_SAMPLE` evenly spaced start states; it bounds a belief
+    row's support.
     """
     starts = np.unique(np.linspace(0, model.num_states - 1, SUPPORT_SAMPLE).astype(np.int64))
     reach = _point_masses(starts, model.num_states)
@@ -88,7 +91,7 @@ class BeliefOperators:
         return beliefs[rows]
 
     def concatenate(self, parts: Sequence[Beliefs]) -> Beliefs:
-        """The rows of ``parts`` one after another."""
+        """Return the rows of ``parts`` one after another."""
         raise NotImplementedError
 
     def replaced(self, beliefs: Beliefs, rows: np.ndarray, new_rows: Beliefs) -> Beliefs:
@@ -156,7 +159,11 @@ class BeliefOperators:
         self, plans: np.ndarray, completions: List[np.ndarray]
     ) -> Dict[int, 'ValueTable']:
         """
-        For m = 1 … κ − 1, the table whose entry [s, s'] is the value from s' of the last m actions of ``plans[s]`` followed by the terminal values V at the check-in — only at the s' a belief row from s can reach in κ − m steps (Eq. (20) with that suffix).
+        Return, for m = 1 … κ − 1, the table of values of each plan's last m actions.
+
+        Entry [s, s'] of table m is the value from s' of the last m actions of ``plans[s]``
+        followed by the terminal values V at the check-in, only at the s' a belief row from s can
+        reach in κ − m steps (Eq. (20) with that suffix).
 
         ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
         (``completions[0]`` is V as a column); longer suffixes add one action at a time.

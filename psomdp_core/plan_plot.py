@@ -92,7 +92,7 @@ def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: Path
 
 
 def _draw_occupancy(axes, world: GridWorld) -> None:
-    """The occupancy image in grey (free white, occupied black, unknown light grey)."""
+    """Draw the occupancy image in grey (free white, occupied black, unknown light grey)."""
     occupancy = world.occupancy
     values = occupancy.values.astype(np.float64)
     shade = np.where(values == UNKNOWN, UNKNOWN_GREY, 1.0 - values / 100.0)
@@ -112,7 +112,7 @@ def _draw_occupancy(axes, world: GridWorld) -> None:
 
 
 def _draw_first_actions(axes, world: GridWorld, plans: np.ndarray) -> None:
-    """An arrow per free non-goal cell for its first action, a dot for the no-op."""
+    """Draw an arrow per free non-goal cell for its first action, a dot for the no-op."""
     moving = np.setdiff1d(np.arange(world.model.num_states), world.goal_states)
     first = plans[moving, 0]
     centres = world.geometry.centres(world.cells[moving])
@@ -139,7 +139,7 @@ def _draw_first_actions(axes, world: GridWorld, plans: np.ndarray) -> None:
 
 
 def _draw_path_and_marks(axes, world: GridWorld, plans: np.ndarray) -> None:
-    """The most likely path from the start, and the start and goal cells."""
+    """Draw the most likely path from the start, and the start and goal cells."""
     model = world.model
     path = most_likely_path(model, plans, world.start_state, periods=model.num_states)
     points = world.geometry.centres(world.cells[path])

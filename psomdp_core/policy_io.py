@@ -82,7 +82,7 @@ def policy_from_solution(
 
 def check_policy_target(path: PathLike) -> None:
     """
-    ValueError unless ``path`` can take a policy file.
+    Raise ValueError unless ``path`` can take a policy file.
 
     A new path or a regular file, in a writable directory (the file is replaced by a rename, so
     its own mode does not matter). Devices, directories and other special files are never
@@ -224,7 +224,7 @@ def _policy_from_arrays(arrays: dict) -> Policy:
 
 
 def _differences(policy: Policy, model: PSOMDP) -> list:
-    """What differs between ``policy`` and ``model``, one phrase each."""
+    """List what differs between ``policy`` and ``model``, one phrase each."""
     differences = []
     if policy.values.shape[0] != model.num_states:
         differences.append(

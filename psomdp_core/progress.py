@@ -32,7 +32,7 @@ class ProgressReport:
 
     solver: str
     stage: str
-    round: int
+    round: int  # noqa: A003 (a public field: renaming it would break callers)
     seconds: float
     prefix_length: Optional[int] = None
     survivors: Optional[int] = None
@@ -66,7 +66,9 @@ def per_round(log: Callable[[str], None]) -> ProgressCallback:
 
 class DelayedLog:
     """
-    A callback that writes every report to ``stream`` once ``delay`` seconds have passed since it was made (quick solves print nothing).
+    A callback that writes every report to ``stream`` once ``delay`` seconds have passed.
+
+    The delay counts from when the callback was made, so quick solves print nothing.
     """
 
     def __init__(self, stream: TextIO = sys.stderr, delay: float = DELAY_SECONDS) -> None:

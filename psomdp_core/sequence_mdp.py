@@ -79,7 +79,7 @@ class SequenceFamily:
         )
 
     def sequences(self, prefix_codes: np.ndarray) -> np.ndarray:
-        """Return the full sequences (n, prefix_length + len(suffix)) of the given prefix codes."""
+        """Return the (n, prefix_length + len(suffix)) full sequences of the given prefix codes."""
         prefixes = decode_sequences(prefix_codes, self.prefix_length, self.model.num_actions)
         suffixes = np.tile(np.asarray(self.suffix, dtype=np.int64), (prefixes.shape[0], 1))
         return np.concatenate([prefixes, suffixes], axis=1)
@@ -154,7 +154,10 @@ def group_best(
     values: np.ndarray, first_rows: np.ndarray, groups: np.ndarray
 ) -> Tuple[np.ndarray, np.ndarray]:
     """
-    For rows sorted into contiguous, non-empty groups starting at ``first_rows`` (:func:`group_starts`): each group's maximum and the first row attaining it.
+    Return each group's maximum and the first row attaining it.
+
+    The rows are sorted into contiguous, non-empty groups starting at ``first_rows``
+    (:func:`group_starts`).
     """
     maxima = np.maximum.reduceat(values, first_rows)
     attaining = np.flatnonzero(values >= maxima[groups])
@@ -163,7 +166,10 @@ def group_best(
 
 def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
     """
-    Exact values of playing ``plans[s]`` (S, L) after every check-in in s, with check-ins every L steps: the linear solve of ``V = R^{L,γ} + γ^L T^L V`` (Eq. (4) for fixed plans).
+    Return the exact values of playing ``plans[s]`` (S, L) after every check-in in s.
+
+    Check-ins come every L steps; the values are the linear solve of ``V = R^{L,γ} + γ^L T^L V``
+    (Eq. (4) for fixed plans).
     """
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), plans)
     step_discount = model.discount ** plans.shape[1]
@@ -218,7 +224,10 @@ def value_iteration(
     max_iterations: int = 100000,
 ) -> SolvedSequenceMDP:
     """
-    Value iteration ``V ← BV`` until ``γ^L/(1−γ^L)·‖ΔV‖∞ ≤ tolerance`` (the certified error), or until ``‖ΔV‖∞`` is down to the round-off of the values (64 ulps), whichever comes first.
+    Solve by value iteration ``V ← BV`` until the certified error is within ``tolerance``.
+
+    The certified error is ``γ^L/(1−γ^L)·‖ΔV‖∞``; the iteration also stops when ``‖ΔV‖∞`` is down
+    to the round-off of the values (64 ulps), whichever comes first.
     """
     contraction = candidates.step_discount
     values = np.asarray(initial_values, dtype=np.float64).copy()
@@ -255,7 +264,10 @@ def solve_sequence_family(
     solver: 'NaiveSolver', family, name: str, progress: Optional[ProgressCallback] = None
 ) -> Solution:
     """
-    Solve every sequence of ``family`` (from :func:`sequence_family`) with the algorithm and settings of ``solver`` (a :class:`~psomdp_core.naive.NaiveSolver`); ``progress`` gets a report per policy-iteration round.
+    Solve every sequence of ``family`` (from :func:`sequence_family`) with ``solver``.
+
+    ``solver`` (a :class:`~psomdp_core.naive.NaiveSolver`) gives the algorithm and its settings;
+    ``progress`` gets a report per policy-iteration round.
 
     ValueError, before any work, when the solve would not fit in the available memory.
     """

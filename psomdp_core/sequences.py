@@ -14,7 +14,7 @@ LARGEST_CODE = np.iinfo(np.int64).max
 
 
 def check_codable(num_actions: int, length: int) -> None:
-    """ValueError unless every sequence of ``length`` actions has an int64 code."""
+    """Raise ValueError unless every sequence of ``length`` actions has an int64 code."""
     # A length beyond the code's bits cannot fit (for two or more actions); testing it first
     # keeps a huge length from computing num_actions**length.
     too_long = num_actions > 1 and length > LARGEST_CODE.bit_length()

@@ -199,7 +199,7 @@ def _validated_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
 
 
 def _validated_indices(indices: np.ndarray, count: int, what: str) -> np.ndarray:
-    """``indices`` as int64, or ValueError naming the first one outside [0, count)."""
+    """Return ``indices`` as int64, or raise ValueError naming the first one outside [0, count)."""
     indices = np.asarray(indices)
     if indices.dtype.kind not in 'iu':
         raise ValueError(f'{what} must be an integer index, got {indices.dtype} values')

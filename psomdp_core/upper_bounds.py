@@ -161,7 +161,9 @@ def _adversarial_backup(
     model: PSOMDP, choices: list, bounds: dict
 ) -> Tuple[np.ndarray, np.ndarray, int]:
     """
-    ``max_a min_ℓ (R^ℓ + γ^ℓ T^ℓ Ū_next)`` over sequences as long as the longest ℓ, with its argmax.
+    Return ``max_a min_ℓ (R^ℓ + γ^ℓ T^ℓ Ū_next)`` with its argmax.
+
+    The maximum is over sequences as long as the longest ℓ; that length is returned third.
     """
     length = max(time for time, _ in choices)
     worst = None

@@ -121,7 +121,11 @@ def _node_command(node: str, parameters: dict) -> List[str]:
 
 def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
     """
-    SIGINT each process still running and wait for it, one at a time (rover first, so no two DDS participants are torn down at once); after ``timeout`` s a stuck one dumps its stacks and is killed. Their exit codes by name.
+    Send SIGINT to each process still running, wait for each, and return their exit codes.
+
+    The exit codes are keyed by name. The processes go one at a time (rover first, so no two DDS
+    participants are torn down at once); after ``timeout`` s a stuck one dumps its stacks and is
+    killed.
     """
     codes = {}
     for name, process in processes.items():

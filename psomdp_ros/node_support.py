@@ -47,9 +47,7 @@ class StartupError(Exception):
 
 
 def package_share() -> Path:
-    """
-    Return the installed share directory of psomdp_ros, or the source tree when it is not installed.
-    """
+    """Return psomdp_ros's installed share directory, or the source tree if not installed."""
     try:
         return Path(get_package_share_directory(PACKAGE))
     except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH unset (a plain venv)
@@ -97,9 +95,7 @@ def declare(
 
 
 def _double_value(name: str, value, float_range: Optional[Sequence[float]]) -> float:
-    """
-    Return the value of a double parameter that may have been given as an integer, range-checked.
-    """
+    """Return a double parameter's value, range-checked; it may have been given as an integer."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise StartupError(f'parameter {name}: expected a number, got {value!r}')
     value = float(value)
@@ -332,7 +328,10 @@ def _raise_keyboard_interrupt(_signum, _frame) -> None:
 
 def remove_stale_shared_memory() -> None:
     """
-    Fast DDS's own clean-up of shared-memory segments left by processes that died without closing them (``fastdds shm clean``; segments still in use are kept).
+    Run Fast DDS's own clean-up of stale shared-memory segments (``fastdds shm clean``).
+
+    It removes the segments left by processes that died without closing them; segments still in use
+    are kept.
 
     Stale segments from killed processes can stall a later participant on the same
     domain; the demo and the test session run this before they start nodes. Without the

@@ -149,7 +149,9 @@ def map_subscription(node: Node, name: str, callback: Callable):
 
 def watched(topic: str, timeout_seconds: float) -> QoSProfile:
     """
-    Return the topic's QoS for a subscriber told of a silent publisher after ``timeout_seconds``.
+    Return the topic's QoS for a subscriber that is told of a silent publisher.
+
+    The subscriber is told once the publisher has been silent for ``timeout_seconds``.
     """
     if not timeout_seconds >= OFFERED_LEASE_SECONDS:
         raise ValueError(
@@ -194,7 +196,7 @@ class PeerWatch:
         self.gone_silent = 0
 
     def on_liveliness(self, info) -> None:
-        """The ``liveliness`` callback of SubscriptionEventCallbacks."""
+        """Serve as the ``liveliness`` callback of SubscriptionEventCallbacks."""
         self.alive = info.alive_count > 0
         if info.not_alive_count_change > 0:
             self.gone_silent += info.not_alive_count_change
@@ -466,7 +468,10 @@ def path_message(grid: GridWorld, states: Sequence[int], frame_id: str, stamp) -
 
 def occupancy_fields(message: OccupancyGrid) -> tuple:
     """
-    (data, width, height, resolution, (x, y, yaw)) of a map message, for psomdp_core.live_world.LiveWorld.on_map; yaw from the origin's quaternion.
+    Return (data, width, height, resolution, (x, y, yaw)) of a map message.
+
+    These are the arguments of psomdp_core.live_world.LiveWorld.on_map; yaw comes from the origin's
+    quaternion.
     """
     info = message.info
     rotation = info.origin.orientation

@@ -1,5 +1,7 @@
 """
-Makes the repository root importable, so the benchmark's pure parts (``bench/``) are tested here beside the core (they need numpy, scipy and PyYAML alone).
+Make the repository root importable, so ``bench/`` is tested here beside the core.
+
+The benchmark's pure parts (``bench/``) need numpy, scipy and PyYAML alone.
 """
 
 from __future__ import annotations

@@ -42,6 +42,8 @@ def coin_flip_model(kappa: int, discount: float = 0.9) -> PSOMDP:
 
 def two_state_model(kappa: int) -> PSOMDP:
     """
+    Return a two-state, two-action model with check-ins every ``kappa`` steps.
+
     Action 0 moves state 0 to state 1 and pays 1 there; action 1 stays and pays 1 in state 1.
 
     Whatever κ, U* = 1/(1 − γ) in both states: from state 0, (0, 1, 1, …) earns 1 every tick.
@@ -59,7 +61,9 @@ def large_sparse_model(
     num_states: int = 300, num_actions: int = 3, kappa: int = 2, seed: int = 0
 ) -> PSOMDP:
     """
-    Return a random model with three successors per (state, action), given as scipy sparse matrices and large enough that the solvers take their sparse code paths.
+    Return a random model with three successors per (state, action), as scipy sparse matrices.
+
+    It is large enough that the solvers take their sparse code paths.
     """
     import scipy.sparse as sp
 
@@ -90,7 +94,9 @@ def random_grid_text(size: int, seed: int, obstacles: float = 0.15) -> str:
 
 def write_random_grid_map(path: Path, size: int, seed: int, kappa: int) -> Path:
     """
-    Return a map file of :func:`random_grid_text` with the default noise and rewards, γ = 0.95.
+    Return a map file of :func:`random_grid_text`, written at ``path``.
+
+    The map has the default noise and rewards, and γ = 0.95.
     """
     grid = '\n'.join('  ' + line for line in random_grid_text(size, seed).splitlines())
     path.write_text(

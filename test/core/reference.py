@@ -404,7 +404,10 @@ def value_scale(values) -> float:
 
 def assert_certified(solution, exact, max_error: float = None) -> None:
     """
-    ``exact`` lies within ``solution.values ± error_bound`` (up to REFERENCE_ERROR), and the error bound is at most ``max_error`` (relative to the value scale) when given.
+    Assert ``exact`` lies within ``solution.values ± error_bound`` (up to REFERENCE_ERROR).
+
+    When ``max_error`` is given, also assert the error bound is at most ``max_error`` (relative to
+    the value scale).
     """
     exact = np.asarray(exact)
     margin = REFERENCE_ERROR * value_scale(exact)
@@ -426,7 +429,12 @@ def assert_certified(solution, exact, max_error: float = None) -> None:
 
 def assert_exact_plan_values(model, solution, states: Sequence[int]) -> None:
     """
-    The values are the exact values of the returned plans (a dense linear solve), and at ``states`` no κ-sequence beats them by more than the certified Bellman gap ``(1 − γ^κ)·error_bound``: a brute-force backup over all |A|^κ sequences, which with the first check certifies ``|values − U*| ≤ error_bound`` there.
+    Assert the values are those of the returned plans, and no sequence beats them at ``states``.
+
+    The first check is a dense linear solve of the plans' exact values. The second is a brute-force
+    backup over all |A|^κ sequences: at ``states`` no κ-sequence beats the values by more than the
+    certified Bellman gap ``(1 − γ^κ)·error_bound``, which with the first check certifies
+    ``|values − U*| ≤ error_bound`` there.
     """
     T, R, gamma, kappa = model_arrays(model)
     exact = evaluate_plans(model, solution.plans)

@@ -78,7 +78,9 @@ def check_levels(model, levels) -> None:
 
 def check_kept(model, solution, exact) -> None:
     """
-    The surviving rows are κ-sequences sorted by state, and each state keeps a sequence worth U*(s) (pruning never discards every optimal sequence).
+    Check that the surviving rows are κ-sequences sorted by state, with an optimal one each.
+
+    Each state keeps a sequence worth U*(s): pruning never discards every optimal sequence.
     """
     kept = solution.kept
     assert kept.length == model.kappa

@@ -35,9 +35,7 @@ def small():
 
 
 def report(rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=0, identity=None):
-    """
-    Return a check-in as the satellite would send it (see SatelliteLink), for ``rover``'s session.
-    """
+    """Return a check-in as the satellite sends it (see SatelliteLink), for ``rover``'s session."""
     return CheckinReport(
         satellite=satellite,
         index=index,

@@ -65,7 +65,9 @@ def row_of(world: GridWorld, action: int, row: int, col: int) -> dict:
 
 def reference_dynamics(world: GridWorld, noise: MotionNoise, rewards: GridRewards):
     """
-    Dense (A, S, S) transitions and (S, A) rewards, cell by cell, straight from the map semantics.
+    Return dense (A, S, S) transitions and (S, A) rewards, straight from the map semantics.
+
+    They are built cell by cell.
     """
     num_states = len(world.cells)
     transitions = np.zeros((5, num_states, num_states))
@@ -356,7 +358,10 @@ PIXELS_PER_CELL = 3
 
 def draw_occupancy_map(directory: Path, rows, start, goal, changes=None) -> Path:
     """
-    Return a psomdp map file over a map_server map of the text ``rows`` ('#' cells get one black pixel in a white block), start and goal in metres; ``changes`` replace top-level keys.
+    Return a psomdp map file over a map_server map of the text ``rows``.
+
+    In the image, '#' cells get one black pixel in a white block. Start and goal are in metres;
+    ``changes`` replace top-level keys.
     """
     k = PIXELS_PER_CELL
     pixels = np.full((len(rows) * k, len(rows[0]) * k), 254, dtype=np.uint8)

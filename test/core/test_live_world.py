@@ -17,7 +17,7 @@ def template():
 
 
 def published(world):
-    """(data, width, height, resolution, origin) of ``world``'s cells as a map_server grid."""
+    """Return ``world``'s cells as a map_server grid: (data, width, height, resolution, origin)."""
     layer = world.geometry.layer(world.cells, np.zeros(len(world.cells), dtype=np.int8))
     return layer.ravel().tolist(), world.num_cols, world.num_rows, world.cell_size, (0.0, 0.0, 0.0)
 

@@ -29,7 +29,9 @@ def write_map(
     directory: Path, pixels: np.ndarray, name: str = 'map.pgm', image_mode=None, **keys
 ) -> Path:
     """
-    Return a map_server YAML beside an image of ``pixels`` (uint8), NAV2_DEFAULTS overridden by ``keys``.
+    Return a map_server YAML beside an image of ``pixels`` (uint8).
+
+    The YAML holds NAV2_DEFAULTS, overridden by ``keys``.
     """
     Image.fromarray(np.asarray(pixels, dtype=np.uint8), mode=image_mode).save(directory / name)
     document = {'image': name, **NAV2_DEFAULTS, **keys}

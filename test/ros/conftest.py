@@ -170,7 +170,10 @@ class LoopHarness:
 
     def listen(self, topic: str, name: str = None) -> List[Tuple[int, object]]:
         """
-        Record the messages of ``topic`` (a key of psomdp_ros.topics.SPECS; published on ``name``, by default the same) as (tick label, message), outside the ``settled`` checks.
+        Record the messages of ``topic`` as (tick label, message), outside the ``settled`` checks.
+
+        ``topic`` is a key of psomdp_ros.topics.SPECS; the messages are published on ``name``, by
+        default the same.
         """
         from psomdp_ros import topics
 
@@ -249,7 +252,10 @@ class LoopHarness:
 
     def in_step(self) -> bool:
         """
-        Return the satellite serves the rover, has applied every command it issued, and the rover holds the satellite's latest check-in.
+        Return whether rover and satellite are in step.
+
+        They are when the satellite serves the rover, has applied every command it issued, and the
+        rover holds the satellite's latest check-in.
         """
         executive, link = self.rover.executive, self.satellite.link
         return (
@@ -297,7 +303,9 @@ class LoopHarness:
 
 class FaultyLink:
     """
-    A relay between rover and satellite that can drop, hold (delay), duplicate and reorder their protocol messages, counting what it did.
+    A relay between rover and satellite that can drop, hold, duplicate and reorder messages.
+
+    It acts on their protocol messages (holding one delays it) and counts what it did.
 
     The satellite is remapped onto ``link/…`` names (``SATELLITE_REMAPS``); the relay forwards
     commands and check-in requests from the rover to it, and check-ins back. Each direction

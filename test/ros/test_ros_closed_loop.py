@@ -133,7 +133,11 @@ def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp
 
 
 def assert_grid_shows(grid, message: OccupancyGrid, probabilities: np.ndarray) -> None:
-    """An RViz-ready grid of ``probabilities``: percent per cell, -1 on obstacles, map frame."""
+    """
+    Assert ``message`` is an RViz-ready grid of ``probabilities``.
+
+    It holds percent per cell, -1 on obstacles, in the map frame.
+    """
     assert message.header.frame_id == 'map'
     assert (message.info.width, message.info.height) == (grid.num_cols, grid.num_rows)
     assert message.info.resolution == pytest.approx(grid.cell_size)

@@ -63,7 +63,9 @@ def assert_back_in_step_within_one_period(loop, what: str, until=None) -> int:
 
 def assert_commands_accounted(rover, satellite, first_sequence: int = 0) -> None:
     """
-    Every command the rover issued to this satellite (from ``first_sequence`` on) was applied or counted lost, and none is in flight.
+    Assert every command the rover issued to this satellite is accounted for.
+
+    Every command from ``first_sequence`` on was applied or counted lost, and none is in flight.
     """
     link = satellite.link
     assert link.rover == rover.executive.session
