@@ -32,11 +32,12 @@ from dataclasses import dataclass
 import math
 import numbers
 from pathlib import Path
-from typing import Mapping, Sequence, Tuple, Union
+from typing import Mapping, Sequence, Tuple
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 from psomdp_core.cell_geometry import CellGeometry
+from psomdp_core.file_schema import PathLike
 import yaml
 
 SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
@@ -48,8 +49,6 @@ SIXTEEN_BIT_GREY = ('I', 'I;16', 'I;16B', 'I;16L')
 YAW_TOLERANCE = 1e-9  # radians
 WHOLE_TOLERANCE = 1e-6  # relative: how far cell_size / resolution may be from a whole number
 # (an OccupancyGrid carries its resolution as a float32: 0.05 arrives as 0.05000000074505806)
-
-PathLike = Union[str, Path]
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,17 +12,14 @@ matplotlib's Agg canvas: no display needed.
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Union
-
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 import numpy as np
+from psomdp_core.file_schema import PathLike
 from psomdp_core.gridworld import GridWorld, HEADING_OFFSETS, NOOP_ACTION
 from psomdp_core.occupancy import UNKNOWN
 from psomdp_core.plan_path import most_likely_path
 
-PathLike = Union[str, Path]
 FIGURE_WIDTH = 9.0  # inches
 DPI = 120
 UNKNOWN_GREY = 0.8  # how the occupancy image shows unknown pixels (1 white, 0 black)
