@@ -1,0 +1,243 @@
+"""
+psomdp_core.upper_bounds (Section III) against U* and against the paper's equations.
+
+Orderings are checked on certified values (see bound_checks).
+"""
+
+from __future__ import annotations
+
+from bound_checks import (
+    assert_at_least,
+    assert_matches,
+    assert_solves,
+    assert_upper_bound,
+    composable_sets,
+    divisors,
+    scale,
+    TOLERANCE,
+)
+from example_models import coin_flip_model, map_model, trivial_model
+from hypothesis import assume, given, strategies as st
+import numpy as np
+from psomdp_core import NaiveSolver, solve
+from psomdp_core.upper_bounds import (
+    announced_checkin_value,
+    extra_checkin_upper_bound,
+    general_upper_bound,
+    omniscient_upper_bound,
+    unannounced_checkin_value,
+)
+import pytest
+import reference as ref
+from strategies import FAST, psomdps, small_psomdps, tiny_psomdps
+
+# ----------------------------------------------------------------------------------------
+# Extra check-ins every ℓ steps, ℓ | κ (Eq. (19))
+
+
+@FAST
+@given(model=small_psomdps(min_kappa=2))
+def test_extra_checkin_bounds_for_every_divisor(model):
+    optimal = solve(NaiveSolver(), model)
+    assert_matches(optimal.values, ref.optimal_psomdp_values(model))
+    bounds = {}
+    for ell in divisors(model.kappa):
+        bound = extra_checkin_upper_bound(model, ell)
+        assert bound.plans.shape == (model.num_states, ell)
+        assert_solves(bound, ref.extra_checkin_values(model, ell))
+        assert_upper_bound(bound, optimal)
+        bounds[ell] = bound
+    # Check-ins at the multiples of ℓ include those at the multiples of ℓ' when ℓ | ℓ'.
+    for ell, finer in bounds.items():
+        for coarser_period, coarser in bounds.items():
+            if coarser_period % ell == 0:
+                assert_at_least(finer.certified_upper, coarser.certified_lower)
+    assert_matches(bounds[model.kappa].values, optimal.values)
+
+
+@FAST
+@given(model=tiny_psomdps(min_kappa=2))
+def test_extra_checkin_q_values_transcribe_the_equation(model):
+    for ell in divisors(model.kappa):
+        bound = extra_checkin_upper_bound(model, ell, NaiveSolver(keep_q_values=True))
+        q = ref.extra_checkin_q_values(model, ell)
+        kept = bound.kept
+        assert kept.length == ell
+        assert_matches(kept.q_values, q[kept.states, kept.codes])
+        assert len(kept.states) == q.size
+
+
+@FAST
+@given(model=small_psomdps())
+def test_omniscient_is_the_fully_observed_mdp(model):
+    omniscient = omniscient_upper_bound(model)
+    assert_solves(omniscient, ref.extra_checkin_values(model, 1))
+    assert_solves(omniscient, ref.optimal_psomdp_values(model.with_kappa(1)))
+    assert_upper_bound(omniscient, solve(NaiveSolver(), model))
+
+
+@pytest.mark.parametrize(
+    'kappa, period', [(4, 3), (6, 4), (5, 2), (3, 2), (2, 3), (3, 0), (3, -1)]
+)
+def test_extra_checkin_rejects_a_period_not_dividing_kappa(kappa, period):
+    model = trivial_model(kappa)
+    with pytest.raises(ValueError):
+        extra_checkin_upper_bound(model, period)
+
+
+# ----------------------------------------------------------------------------------------
+# Composable sets B (Eq. (17))
+
+
+@FAST
+@given(model=small_psomdps(min_kappa=2), data=st.data())
+def test_general_bound_for_random_composable_sets(model, data):
+    times = data.draw(st.sampled_from(composable_sets(model.kappa)), label='B')
+    optimal = solve(NaiveSolver(), model)
+    bound = general_upper_bound(model, times)
+    expected = ref.general_upper_values(model, times)
+    assert_solves(bound, expected)
+    assert_upper_bound(bound, optimal)
+    assert bound.plans.shape == (model.num_states, max(times))
+    assert_matches(bound.kept.q_values, expected)
+
+
+@FAST
+@given(model=small_psomdps(min_kappa=2), data=st.data(), tolerance=st.sampled_from([1e-1, 1e-3]))
+def test_general_bound_certificate_with_a_loose_tolerance(model, data, tolerance):
+    times = data.draw(st.sampled_from(composable_sets(model.kappa)), label='B')
+    bound = general_upper_bound(model, times, tolerance=tolerance)
+    ref.assert_certified(bound, ref.general_upper_values(model, times))
+    assert_upper_bound(bound, solve(NaiveSolver(), model))
+
+
+@pytest.mark.parametrize(
+    'kappa, times',
+    [
+        (5, [2, 3]),
+        (5, [1, 4]),
+        (5, [1, 2, 3]),
+        (7, [3, 4]),
+        (7, [2, 5]),
+        (5, [1]),
+        (6, [2, 4]),
+        (6, [3]),
+    ],
+)
+@FAST
+@given(data=st.data())
+def test_general_bound_for_prime_and_composite_kappa(kappa, times, data):
+    model = data.draw(psomdps(max_states=3, max_actions=2, kappa=kappa), label='model')
+    optimal = solve(NaiveSolver(), model)
+    bound = general_upper_bound(model, times)
+    assert_solves(bound, ref.general_upper_values(model, times))
+    assert_upper_bound(bound, optimal)
+
+
+@FAST
+@given(model=small_psomdps(min_kappa=2))
+def test_general_bound_with_one_period_is_the_extra_checkin_bound(model):
+    for ell in divisors(model.kappa)[:-1]:
+        general = general_upper_bound(model, [ell])
+        assert_matches(general.values, extra_checkin_upper_bound(model, ell).values)
+
+
+@FAST
+@given(model=psomdps(max_states=3, max_actions=2, min_kappa=3, max_kappa=6), data=st.data())
+def test_more_checkin_times_tighten_the_bound(model, data):
+    """B ⊆ B' ⇒ the min in Eq. (17) runs over more options for B'."""
+    sets = composable_sets(model.kappa)
+    smaller = data.draw(st.sampled_from(sets), label='B')
+    supersets = [times for times in sets if set(smaller) < set(times)]
+    assume(supersets)
+    larger = data.draw(st.sampled_from(supersets), label="B'")
+    looser, tighter = general_upper_bound(model, smaller), general_upper_bound(model, larger)
+    assert_at_least(looser.certified_upper, tighter.certified_lower)
+
+
+@pytest.mark.parametrize(
+    'kappa, times',
+    [
+        (5, [2]),
+        (5, [3, 4]),
+        (7, [2, 4]),
+        (4, [3]),
+        (4, [2, 3]),
+        (6, [4]),
+        (6, [4, 5]),
+        (3, []),
+        (4, [0, 2]),
+    ],
+)
+def test_general_bound_rejects_non_composable_sets(kappa, times):
+    model = trivial_model(kappa)
+    with pytest.raises(ValueError):
+        general_upper_bound(model, times)
+
+
+def test_composability_reference_reads_the_paper():
+    assert (
+        ref.is_composable(5, [2, 3]) and ref.is_composable(7, [3, 4]) and ref.is_composable(6, [2])
+    )
+    assert (
+        not ref.is_composable(5, [2])
+        and not ref.is_composable(4, [2, 3])
+        and not ref.is_composable(7, [2, 4])
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# Bonus and extra check-ins at one offset τ (Lemmas 1–3)
+
+
+@FAST
+@given(model=small_psomdps(min_kappa=2))
+def test_announced_beats_unannounced_beats_optimal(model):
+    optimal = solve(NaiveSolver(), model)
+    exact = ref.optimal_psomdp_values(model)
+    margin = TOLERANCE * scale(exact)
+    for tau in range(1, model.kappa):
+        unannounced = unannounced_checkin_value(model, tau, optimal)
+        announced = announced_checkin_value(model, tau, optimal)
+        assert unannounced.shape == announced.shape == (model.num_states,)
+        assert_matches(unannounced, ref.unannounced_start_values(model, tau, exact, optimal.plans))
+        assert_matches(announced, ref.announced_start_values(model, tau, exact))
+        assert np.all(announced >= unannounced - margin), tau
+        assert np.all(unannounced >= exact - margin), tau
+
+
+def test_announced_checkin_has_strict_value_by_hand():
+    """
+    A coin flip resolved at step 1 and paid for at step 2.
+
+    The extra check-in at τ = 1 is worth the full reward, the regular κ = 2 plan only half of
+    it.
+    """
+    model = coin_flip_model(kappa=2, discount=0.9)
+    optimal = solve(NaiveSolver(), model)
+    unannounced = unannounced_checkin_value(model, 1, optimal)
+    announced = announced_checkin_value(model, 1, optimal)
+    # From 0: one blind step, then the bonus check-in reveals 1 or 2 and the agent earns 1.
+    expected = 0.9 * (1.0 + 0.9 * optimal.values[0])
+    assert unannounced[0] == pytest.approx(expected, abs=1e-9)
+    assert announced[0] == pytest.approx(expected, abs=1e-9)
+    assert unannounced[0] > optimal.values[0] + 0.1
+
+
+@pytest.mark.parametrize('tau', [0, 3, 4, -1])
+def test_checkin_offsets_outside_the_period_are_rejected(tau):
+    model = trivial_model(3)
+    optimal = solve(NaiveSolver(), model)
+    with pytest.raises(ValueError):
+        unannounced_checkin_value(model, tau, optimal)
+    with pytest.raises(ValueError):
+        announced_checkin_value(model, tau, optimal)
+
+
+def test_general_bound_on_a_map_with_prime_kappa():
+    model = map_model('rover_4x7', kappa=5)
+    optimal = solve(NaiveSolver(), model)
+    bound = general_upper_bound(model, [2, 3])
+    assert_upper_bound(bound, optimal)
+    assert_at_least(omniscient_upper_bound(model).certified_upper, bound.certified_lower)
+    assert_solves(bound, ref.general_upper_values(model, [2, 3]))
