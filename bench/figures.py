@@ -1,8 +1,8 @@
 """
-The benchmark's figures.
+The benchmark's figures: fig4.png and scaling.png.
 
-Fig4.png (the paper's Fig. 4, time vs κ on its maps) and scaling.png (time and peak memory vs
-number of states on random grids, log-log).
+fig4.png is the paper's Fig. 4 (time vs κ on its maps); scaling.png is time and peak memory
+vs the number of states on random grids, log-log.
 """
 
 from __future__ import annotations

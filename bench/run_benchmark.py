@@ -249,9 +249,9 @@ def measure(args, argv) -> dict:
 
 def write_outputs(results: dict, args) -> int:
     """
-    results.json, the figures and the README block.
+    Write results.json, the figures and the README block; return the exit status.
 
-    The exit status (1 on disagreement or failed runs).
+    The status is 1 when two methods disagree or a run failed, else 0.
     """
     from bench.figures import draw_fig4, draw_scaling
 

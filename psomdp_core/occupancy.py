@@ -92,7 +92,7 @@ class OccupancyMap:
 
 
 def pixels_per_cell(cell_size: float, resolution: float) -> int:
-    """K = cell_size / resolution, or ValueError when it is not a whole number ≥ 1."""
+    """Return k = cell_size / resolution, or raise ValueError unless it is a whole number ≥ 1."""
     _check_positive(cell_size, 'cell_size')
     ratio = cell_size / resolution
     k = round(ratio)

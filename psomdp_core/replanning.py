@@ -30,9 +30,10 @@ PolicyFile = Callable[[GridWorld], Optional[Path]]
 @dataclass(frozen=True)
 class SolvedWorld:
     """
-    A world solved in the background.
+    A world solved in the background, with its policy and why it was asked for.
 
-    Its policy (``cached``: source, solve seconds) and why it was asked for (``reason``).
+    ``cached`` is the policy with its source and solve seconds; ``reason`` says what asked
+    for the solve (a new map or goal).
     """
 
     world: GridWorld

@@ -60,11 +60,7 @@ class TransitionSampler:
     def sample(
         self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray:
-        """
-        One successor of each.
-
-        States[i], actions[i]), drawn from T(·, actions[i], states[i].
-        """
+        """Draw one successor of each (states[i], actions[i]) from T(·, actions[i], states[i])."""
         states = _validated_indices(states, self.num_states, 'state')
         actions = _validated_indices(actions, self.num_actions, 'action')
         rows = actions * self.num_states + states

@@ -303,7 +303,7 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
 
 
 def _rcl_reason(error: Exception) -> str:
-    """Rcl's message without the source locations it appends (", at /path/file.c:123")."""
+    """Return rcl's message without the source locations it appends (", at /file.c:123")."""
     return ' '.join(str(error).split(', at /')[0].split())
 
 

@@ -212,10 +212,10 @@ class RoverPlanner(Node):
 
     def _switch_if_solved(self) -> bool:
         """
-        Take a finished background solve.
+        Take a finished background solve, if there is one; return whether the rover switched.
 
-        Its world, policy and a new executive, then ask the satellite for a check-in in
-        that world. Whether the rover switched.
+        The rover takes the solve's world and policy and a new executive, then asks the
+        satellite for a check-in in that world.
         """
         try:
             solved = self.solver.take()

@@ -13,9 +13,9 @@ tiny models, not for speed:
 * U* comes from exact policy evaluation of *every* deterministic policy
   (``brute_force_optimum``), from policy iteration with linear solves, and from value
   iteration in extended precision;
-* the bounds transcribe Eqs. (ub:checkin:unannounced), (upperbound:qvalue:ub),
-  (upperbound:announced:U), (bounds:ub:qvalues:mod), (bounds:ub:qvalues:BL:S) and
-  (lowerbound:qvalue).
+* the bounds transcribe Eqs. (6), (8), (12), (17), (19) and (20) of the paper (labels
+  ub:checkin:unannounced, upperbound:qvalue:ub, upperbound:announced:U,
+  bounds:ub:qvalues:mod, bounds:ub:qvalues:BL:S and lowerbound:qvalue).
 
 Sequences of length L are indexed in ``itertools.product(range(A), repeat=L)`` order,
 i.e. as base-A numbers with the first action most significant.
@@ -266,12 +266,12 @@ def evaluate_plans(model, plans: np.ndarray) -> np.ndarray:
 
 
 def extra_checkin_values(model, period: int) -> np.ndarray:
-    """Eq. (bounds:ub:qvalues:BL:S): an MDP over sequences of length ℓ = ``period``."""
+    """Eq. (19): an MDP over sequences of length ℓ = ``period``."""
     return optimal_values(*composite(model, period))
 
 
 def extra_checkin_q_values(model, period: int) -> np.ndarray:
-    r"""\bar Q(s, a_{0:ℓ}) (S, A^ℓ) of Eq. (bounds:ub:qvalues:BL:S)."""
+    r"""\bar Q(s, a_{0:ℓ}) (S, A^ℓ) of Eq. (19)."""
     P, r, g = composite(model, period)
     return q_from_values(P, r, g, optimal_values(P, r, g))
 
@@ -295,7 +295,7 @@ def is_composable(kappa: int, checkin_times: Iterable[int]) -> bool:
 
 def general_upper_values(model, checkin_times: Iterable[int], target: float = 1e-13) -> np.ndarray:
     r"""
-    max_a \bar Q_{[0]}(s, a) of Eq. (bounds:ub:qvalues:mod) by value iteration.
+    max_a \bar Q_{[0]}(s, a) of Eq. (17) by value iteration.
 
     ``V[m]`` is the value with m steps left to the regular check-in (m = κ is the paper's
     [0]); \bar Q_m(s, a_{0:m}) is the min over ℓ ∈ B, ℓ ≤ m, of
@@ -330,21 +330,21 @@ def general_upper_values(model, checkin_times: Iterable[int], target: float = 1e
 
 
 def bonus_checkin_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
-    """U*_{U,[τ]}(s) of Eq. (ub:checkin:unannounced): the value at the bonus check-in."""
+    """U*_{U,[τ]}(s) of Eq. (6): the value at the bonus check-in."""
     T, R, gamma, kappa = model_arrays(model)
     P, r = composite_by_propagation(T, R, gamma, kappa - tau)
     return q_from_values(P, r, gamma ** (kappa - tau), optimal).max(axis=1)
 
 
 def announced_q_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
-    """Q*_1(s, a_{0:τ}) (S, A^τ) of Eq. (upperbound:qvalue:ub)."""
+    """Q*_1(s, a_{0:τ}) (S, A^τ) of Eq. (8)."""
     T, R, gamma, kappa = model_arrays(model)
     P, r = composite_by_propagation(T, R, gamma, tau)
     return q_from_values(P, r, gamma**tau, bonus_checkin_values(model, tau, optimal))
 
 
 def announced_start_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
-    """U*_{[τ]}(s) of Eq. (upperbound:announced:U), from the regular check-in in s."""
+    """U*_{[τ]}(s) of Eq. (12), from the regular check-in in s."""
     return announced_q_values(model, tau, optimal).max(axis=1)
 
 
@@ -363,7 +363,7 @@ def unannounced_start_values(
 
 
 def restricted_suffix_q_values(model, suffix: Sequence[int]) -> np.ndarray:
-    r"""\underline Q(s, (a suffix)) (S, A^τ) of Eq. (lowerbound:qvalue), τ = κ − len(suffix)."""
+    r"""\underline Q(s, (a suffix)) (S, A^τ) of Eq. (20), τ = κ − len(suffix)."""
     P, r, g = composite(model)
     suffix = tuple(int(a) for a in suffix)
     num_actions = model.num_actions
@@ -377,7 +377,7 @@ def restricted_suffix_q_values(model, suffix: Sequence[int]) -> np.ndarray:
 
 
 def restricted_suffix_values(model, suffix: Sequence[int]) -> np.ndarray:
-    r"""\underline U(s) of Eq. (lb:prefix:Uvalues)."""
+    r"""\underline U(s) of Eq. (22)."""
     return restricted_suffix_q_values(model, suffix).max(axis=1)
 
 

@@ -118,7 +118,7 @@ def test_compose_arbitrary_rows(model, data):
 @FAST
 @given(psomdps(max_states=4, max_actions=3), st.integers(1, 3), st.integers(1, 3), st.data())
 def test_compose_splits_at_any_point(model, first, second, data):
-    """Eq. (upperbound:reward) and T^{τ+m} = T^τ T^m, checked on compose_sequences alone."""
+    """Eq. (9) and T^{τ+m} = T^τ T^m, checked on compose_sequences alone."""
     s = data.draw(st.integers(0, model.num_states - 1), label='state')
     head = data.draw(
         st.lists(st.integers(0, model.num_actions - 1), min_size=first, max_size=first)
