@@ -12,15 +12,15 @@ from __future__ import annotations
 
 import argparse
 import os
-from pathlib import Path
 import sys
 import time
 from typing import List, NoReturn, Optional, Sequence, Union
 
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
+from psomdp_core.file_schema import check_output_target
 from psomdp_core.lower_bounds import dilatory_lower_bound
 from psomdp_core.model import PSOMDP
-from psomdp_core.policy_io import check_policy_target, policy_from_solution, save_policy
+from psomdp_core.policy_io import policy_from_solution, save_policy
 from psomdp_core.problem import load_problem, Problem
 from psomdp_core.progress import DelayedLog
 from psomdp_core.sequences import check_codable, format_sequence
@@ -192,7 +192,7 @@ def integer_list(text: str) -> List[int]:
 
 def run_solve(arguments: argparse.Namespace) -> None:
     if arguments.out:
-        check_policy_target(arguments.out)
+        check_output_target(arguments.out)
     problem = load(arguments)
     solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     model, start = problem.model, problem.start_state
@@ -207,10 +207,10 @@ def run_solve(arguments: argparse.Namespace) -> None:
 
 
 def run_plot(arguments: argparse.Namespace) -> None:
-    from psomdp_core.plan_plot import plot_plan  # matplotlib loads only for this command
+    from psomdp_core.plan_plot import plot_format, plot_plan  # matplotlib only for this command
 
-    if not Path(arguments.out).parent.is_dir():
-        raise ValueError(f'cannot write {arguments.out}: its directory does not exist')
+    check_output_target(arguments.out)
+    plot_format(arguments.out)
     problem = load(arguments)
     if problem.grid is None:
         raise ValueError(

@@ -7,6 +7,7 @@ re-raise their own error type.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Collection, Dict, Iterable, Union
 import zipfile
@@ -70,3 +71,26 @@ def npz_scalar(array: np.ndarray, key: str, kinds: str) -> object:
             f'{key} must be a single {expected}, got a {array.dtype} array of shape {array.shape}'
         )
     return array.item()
+
+
+def check_output_target(path: PathLike) -> None:
+    """
+    Raise ValueError unless ``path`` can take an output file of ours.
+
+    A new path or a regular file, in a writable directory (a file is replaced by a rename or
+    rewritten, so its own mode does not matter). Devices, directories and other special files
+    are never replaced.
+    """
+    path = Path(path)
+    check_not_special_file(path)
+    directory = path.parent
+    if not directory.is_dir():
+        raise ValueError(f'cannot write {path}: its directory does not exist')
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f'cannot write {path}: its directory {directory} is not writable')
+
+
+def check_not_special_file(path: Path) -> None:
+    """Raise ValueError when ``path`` exists and is not a regular file (a device, a directory)."""
+    if path.exists() and not path.is_file():
+        raise ValueError(f'cannot write {path}: not a regular file')

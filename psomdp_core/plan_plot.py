@@ -12,6 +12,8 @@ matplotlib's Agg canvas: no display needed.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 import numpy as np
@@ -29,7 +31,8 @@ def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: Path
     """
     Draw U* (``values``, per state) and the plans (``plans``, S × κ) of ``world`` into ``out``.
 
-    The file type follows ``out``'s suffix (e.g. ``.png``); OSError when it cannot be written.
+    The file type follows ``out``'s suffix (e.g. ``.png``; ValueError for one that names no
+    image format, see :func:`plot_format`); OSError when it cannot be written.
     """
     model = world.model
     values, plans = np.asarray(values, dtype=np.float64), np.asarray(plans)
@@ -85,7 +88,7 @@ def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: Path
     axes.set_ylabel('y (m, map frame)')
     axes.set_title(f"{world.name}: U* and each cell's first planned action, κ = {model.kappa}")
     figure.legend(loc='outside lower center', ncol=4, frameon=False)
-    figure.savefig(out, dpi=DPI)
+    figure.savefig(out, dpi=DPI, format=plot_format(out))
 
 
 def _draw_occupancy(axes, world: GridWorld) -> None:
@@ -179,3 +182,15 @@ def _draw_path_and_marks(axes, world: GridWorld, plans: np.ndarray) -> None:
             markersize=16,
             label='goal',
         )
+
+
+def plot_format(out: PathLike) -> str:
+    """Return the image format that ``out``'s suffix names, or raise ValueError naming it."""
+    formats = FigureCanvasAgg(Figure()).get_supported_filetypes()
+    suffix = Path(out).suffix.lower().lstrip('.')
+    if suffix not in formats:
+        raise ValueError(
+            f'cannot write {out}: the suffix must name an image format '
+            f"({', '.join('.' + name for name in sorted(formats))}), got {suffix or 'none'!r}"
+        )
+    return suffix

@@ -19,7 +19,13 @@ import tempfile
 from typing import Optional
 
 import numpy as np
-from psomdp_core.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
+from psomdp_core.file_schema import (
+    check_keys,
+    check_not_special_file,
+    npz_scalar,
+    PathLike,
+    read_npz_arrays,
+)
 from psomdp_core.model import PSOMDP
 from psomdp_core.solution import Solution
 from psomdp_core.validation import validated_discount, validated_kappa
@@ -80,36 +86,15 @@ def policy_from_solution(
     )
 
 
-def check_policy_target(path: PathLike) -> None:
-    """
-    Raise ValueError unless ``path`` can take a policy file.
-
-    A new path or a regular file, in a writable directory (the file is replaced by a rename, so
-    its own mode does not matter). Devices, directories and other special files are never
-    replaced.
-    """
-    path = Path(path)
-    _check_not_special(path)
-    directory = path.parent
-    if not directory.is_dir():
-        raise ValueError(f'cannot write {path}: its directory does not exist')
-    if not os.access(directory, os.W_OK | os.X_OK):
-        raise ValueError(f'cannot write {path}: its directory {directory} is not writable')
-
-
-def _check_not_special(path: Path) -> None:
-    if path.exists() and not path.is_file():
-        raise ValueError(f'cannot write {path}: not a regular file')
-
-
 def save_policy(path: PathLike, policy: Policy) -> None:
     """
     Write ``policy`` to ``path`` atomically: readers see the old file or the whole new one.
 
-    ValueError (see :func:`check_policy_target`) for a path that is not a regular file.
+    ValueError (see :func:`~psomdp_core.file_schema.check_output_target`) for a path that is
+    not a regular file.
     """
     path = Path(path)
-    _check_not_special(path)
+    check_not_special_file(path)
     arrays = {
         'values': policy.values,
         'plans': policy.plans,

@@ -326,6 +326,8 @@ def test_plot_draws_the_solved_policy(capsys, tmp_path):
             'cannot write missing/plan.png: its directory does not exist',
         ),
         ([], 'the following arguments are required: --out'),
+        (['--out', '/dev/full'], 'cannot write /dev/full: not a regular file'),
+        (['--out', str(MAPS)], f'cannot write {MAPS}: not a regular file'),
     ],
 )
 def test_plot_bad_arguments_give_one_error_line(capsys, arguments, message):
@@ -341,3 +343,18 @@ def test_plot_needs_a_map(capsys, tmp_path):
     assert status != 0
     expected = f'plot needs a map file (.yaml/.yml), got the model archive {archive}'
     assert error == f'psomdp: error: {expected}\n'
+
+
+def test_plot_checks_its_output_before_the_solve(capsys, monkeypatch, tmp_path):
+    import psomdp_core.cli as cli
+
+    def no_solve(*_):
+        raise AssertionError('solved before checking --out')
+
+    monkeypatch.setattr(cli, 'timed_solve', no_solve)
+    for target, suffix in ((tmp_path / 'plan.txt', 'txt'), (tmp_path / 'plan', 'none')):
+        status, output, error = run(capsys, 'plot', ROVER, '--out', str(target))
+        assert status != 0 and output == '' and error.count('\n') == 1
+        assert error.startswith(f'psomdp: error: cannot write {target}: the suffix must name an')
+        assert '.png' in error and error.endswith(f", got '{suffix}'\n")
+        assert not any(tmp_path.iterdir())  # nothing written, not even plan.png
