@@ -42,6 +42,7 @@ DUPLICATE = 'duplicate'  # a check-in or command already handled (or older than 
 OTHER_SESSION = 'other session'  # addressed to, or sent by, another session than the current one
 MISMATCH = 'model mismatch'  # sent by a node that runs another map, κ or γ
 INVALID = 'invalid'  # a cell outside the map, an action out of range, a command never issued
+PREVIOUS_WORLD = 'previous world'  # a check-in of the world the rover has just switched from
 
 
 @dataclass(frozen=True)

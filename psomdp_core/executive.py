@@ -146,11 +146,15 @@ class RoverExecutive:
             return self._drop(INVALID)
         return Reception(accepted=self._accept(report, late_actions))
 
+    def drop(self, reason: str) -> None:
+        """Count a check-in that was not received for ``reason`` (e.g. PREVIOUS_WORLD)."""
+        self.dropped[reason] += 1
+
     def _drop(
         self, reason: str, request: Optional[bool] = None, problem: Optional[str] = None
     ) -> Reception:
         """Count a dropped check-in; by default the rover asks for one while it has none."""
-        self.dropped[reason] += 1
+        self.drop(reason)
         request = not self.started if request is None else request
         return Reception(dropped=reason, request=request, problem=problem)
 

@@ -101,6 +101,12 @@ class BackgroundSolver:
         with self._condition:
             return self._finished is not None
 
+    @property
+    def failed(self) -> bool:
+        """Whether what waits to be taken is a failure (then :meth:`take` raises it)."""
+        with self._condition:
+            return isinstance(self._finished, Exception)
+
     def progress(self) -> Optional[SolveProgress]:
         """Return the solve running now, or None."""
         with self._condition:

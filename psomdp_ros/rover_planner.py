@@ -17,7 +17,7 @@ from pathlib import Path
 import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from psomdp_core.checkin_protocol import MISMATCH
+from psomdp_core.checkin_protocol import MISMATCH, PREVIOUS_WORLD
 from psomdp_core.executive import Reception, RoverExecutive
 from psomdp_core.gridworld import GridWorld
 from psomdp_core.plan_path import most_likely_path
@@ -68,6 +68,8 @@ class RoverPlanner(Node):
             float_range=(1e-4, 3600.0),
         )
         peer_timeout = declare_peer_timeout(self, 'satellite')
+        # Every parameter is checked before the start-up solve, which may take long.
+        self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
         self.cached = self._policy(*self._declare_policy_file())
         self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
         self.ticks = 0  # timer ticks handled
@@ -80,7 +82,6 @@ class RoverPlanner(Node):
         self._publish_values()
         self.solver = BackgroundSolver(progress=per_round(self.get_logger().info))
         self._announced_ready = False
-        self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
         topics.steady_timer(self, PROGRESS_SECONDS, self._log_progress)
         self._dilatory_pub.publish(UInt32(data=0))
         satellite_events = SubscriptionEventCallbacks(
@@ -206,9 +207,12 @@ class RoverPlanner(Node):
             )
         elif self.solver.ready and not self._announced_ready:
             self._announced_ready = True
-            self.get_logger().info(
-                'background solve done: the new plan starts at the next check-in'
-            )
+            if self.solver.failed:
+                self._switch_if_solved()  # takes the failure now: logged, the current plan kept
+            else:
+                self.get_logger().info(
+                    'background solve done: the new plan starts at the next check-in'
+                )
 
     def _switch_if_solved(self) -> bool:
         """
@@ -238,7 +242,9 @@ class RoverPlanner(Node):
 
     def _on_checkin(self, message: Float64MultiArray) -> None:
         if self._switch_if_solved():
-            return  # the check-in is of the previous world; the satellite answers the request
+            # The check-in is of the previous world; the satellite answers the new request.
+            self.executive.drop(PREVIOUS_WORLD)
+            return
         try:
             report = topics.checkin_of(message, self.grid)
         except ValueError as error:

@@ -166,6 +166,9 @@ class SatelliteCheckin(Node):
                 + (f' (was session {previous})' if previous != NO_ROVER else '')
             )
         self._publish_checkin(report)
+        if self._refusals_logged:  # a rover on this model is served: the error is over
+            self._refusals_logged.clear()
+            self._publish_diagnostics()
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
         self.get_logger().info(f'{reason}: the world moves onto it when the rover asks for it')

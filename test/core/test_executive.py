@@ -16,6 +16,7 @@ from psomdp_core.checkin_protocol import (
     NO_COMMAND,
     NO_ROVER,
     OTHER_SESSION,
+    PREVIOUS_WORLD,
     SatelliteLink,
 )
 from psomdp_core.composition import compose_sequences
@@ -142,6 +143,13 @@ def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small)
     assert rover.dropped == {DUPLICATE: 2, INVALID: 2}
     assert rover.receive(report(rover, grid.start_state, index=6, follows=0)).accepted is not None
     assert rover.lost_checkins == 2  # numbers 4 and 5 never arrived
+
+
+def test_a_check_in_not_handed_to_receive_is_still_counted(small):
+    grid, solution = small
+    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover.drop(PREVIOUS_WORLD)
+    assert rover.dropped == {PREVIOUS_WORLD: 1} and rover.received == 0 and not rover.started
 
 
 def test_a_restarted_satellite_or_another_rover_ends_the_hold_and_the_rover_asks_again(small):

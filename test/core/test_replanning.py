@@ -26,7 +26,7 @@ def test_a_requested_world_is_solved_and_delivered_once(solver):
     assert solver.take() is None and not solver.pending
     solver.request(world, 'map rover_4x7')
     assert solver.wait(WAIT_SECONDS)
-    assert solver.ready and not solver.pending
+    assert solver.ready and not solver.pending and not solver.failed
     solved = solver.take()
     assert not solver.ready
     assert solved.world is world and solved.reason == 'map rover_4x7'
@@ -60,9 +60,10 @@ def test_a_failed_solve_raises_at_take(tmp_path):
     try:
         solver.request(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=2), 'goal')
         assert solver.wait(WAIT_SECONDS)
+        assert solver.ready and solver.failed
         with pytest.raises(IsADirectoryError):
             solver.take()
-        assert solver.take() is None
+        assert solver.take() is None and not solver.ready and not solver.failed
     finally:
         solver.close()
 

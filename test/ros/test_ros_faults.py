@@ -295,6 +295,27 @@ def test_nodes_on_another_model_refuse_each_other_with_the_reason(
     assert refused[0] == rover.executive.session and satellite.refused_requests >= 1
 
 
+def test_the_satellite_error_clears_once_a_rover_on_its_model_is_served(loop, tmp_path):
+    diagnostics = loop.record(topics.DIAGNOSTICS)
+    wrong = loop.make_rover(policy_file=str(tmp_path / 'wrong.npz'), map_file=SMALL_MAP, kappa=4)
+    satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA)
+    loop.spin_until(lambda: satellite._refusals_logged, 'the refusal')
+
+    def satellite_level():
+        published = any(satellite.get_name() in status.name
+                        for _, array in diagnostics for status in array.status)
+        return last_status(diagnostics, satellite).level if published else None
+
+    loop.spin_until(lambda: satellite_level() == DiagnosticStatus.ERROR,
+                    "the satellite's error on /diagnostics")
+    loop.destroy(wrong)
+    loop.make_rover(policy_file=str(tmp_path / 'right.npz'), map_file=SMALL_MAP, kappa=KAPPA)
+    loop.start()
+    assert not satellite._refusals_logged
+    loop.spin_until(lambda: satellite_level() == DiagnosticStatus.OK,
+                    "the satellite's OK on /diagnostics")
+
+
 def test_malformed_protocol_messages_are_dropped_and_counted(loop, tmp_path):
     from std_msgs.msg import Float64MultiArray, Int64MultiArray
 

@@ -15,7 +15,7 @@ from common import MAPS_DIRECTORY
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
-from psomdp_core.checkin_protocol import ModelIdentity
+from psomdp_core.checkin_protocol import ModelIdentity, PREVIOUS_WORLD
 from psomdp_core.live_world import LiveWorld
 from psomdp_core.occupancy import OCCUPIED
 from psomdp_core.plan_path import most_likely_path
@@ -104,6 +104,7 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     loop.spin_until(lambda: rover.solver.pending, 'the background solve of the map')
     during_solve, switch_delay = step_until_switched(loop, actions, checkins)
     assert during_solve > 0 and switch_delay <= KAPPA
+    assert rover.executive.dropped[PREVIOUS_WORLD] == 1  # the check-in the switch took
     assert rover.grid.state_at(start_row, start_col) == rover.grid.start_state
     blocked = (int(start_row), int(start_col) + 1)
     assert blocked not in {tuple(cell) for cell in rover.grid.cells}

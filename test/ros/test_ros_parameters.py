@@ -278,3 +278,15 @@ def test_a_map_without_a_goal_starts_with_a_warning(ros_domain_id, tmp_path):
     output, _ = process.communicate(timeout=30)
     assert process.returncode == 0, output
     assert "map 'rover_4x7' has no goal cell 'G'" in warning
+
+
+def test_a_bad_live_map_parameter_is_refused_before_the_start_up_solve(
+    make_node, tmp_path, monkeypatch
+):
+    def no_solve(*arguments, **keywords):
+        raise AssertionError('solved before every parameter was checked')
+
+    monkeypatch.setattr('psomdp_core.policy_cache.solve', no_solve)
+    with pytest.raises(StartupError, match='parameter free_thresh:.*out of range'):
+        make_node(RoverPlanner, free_thresh=2.0, policy_file=str(tmp_path / 'policy.npz'))
+    assert not (tmp_path / 'policy.npz').exists()
