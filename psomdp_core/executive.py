@@ -34,6 +34,7 @@ from psomdp_core.checkin_protocol import (
     OTHER_SESSION,
 )
 from psomdp_core.model import PSOMDP
+from psomdp_core.validation import validated_plans
 
 
 @dataclass(frozen=True)
@@ -81,15 +82,7 @@ class RoverExecutive:
     """
 
     def __init__(self, model: PSOMDP, plans: np.ndarray, session: int) -> None:
-        plans = np.asarray(plans)
-        if plans.shape != (model.num_states, model.kappa) or plans.dtype.kind not in 'iu':
-            expected = (model.num_states, model.kappa)
-            raise ValueError(
-                f'plans must be integer actions of shape (S, kappa) = {expected}, '
-                f'got {plans.dtype} array of shape {plans.shape}'
-            )
-        if np.any((plans < 0) | (plans >= model.num_actions)):
-            raise ValueError(f'plans must hold actions in [0, {model.num_actions})')
+        plans = validated_plans(plans, model.num_states, model.kappa, model.num_actions)
         if model.noop is None:
             raise ValueError('the rover needs a model with a no-op action to wait for check-ins')
         if session <= NO_ROVER:

@@ -26,7 +26,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 from psomdp_core.model import PSOMDP
-from psomdp_core.validation import validated_count
+from psomdp_core.validation import validated_count, validated_indices, validated_plans
 
 
 @dataclass(frozen=True)
@@ -61,8 +61,8 @@ class TransitionSampler:
         self, states: np.ndarray, actions: np.ndarray, rng: np.random.Generator
     ) -> np.ndarray:
         """Draw one successor of each (states[i], actions[i]) from T(·, actions[i], states[i])."""
-        states = _validated_indices(states, self.num_states, 'state')
-        actions = _validated_indices(actions, self.num_actions, 'action')
+        states = validated_indices(states, self.num_states, 'state')
+        actions = validated_indices(actions, self.num_actions, 'action')
         rows = actions * self.num_states + states
         first = self._row_starts[rows]
         last = self._row_starts[rows + 1] - 1
@@ -85,8 +85,8 @@ def sample_next_state(model: PSOMDP, state: int, action: int, rng: np.random.Gen
 
 def step_reward(model: PSOMDP, state: int, action: int) -> float:
     """R(state, action)."""
-    state = int(_validated_indices(np.array([state]), model.num_states, 'state')[0])
-    action = int(_validated_indices(np.array([action]), model.num_actions, 'action')[0])
+    state = int(validated_indices(np.array([state]), model.num_states, 'state')[0])
+    action = int(validated_indices(np.array([action]), model.num_actions, 'action')[0])
     return float(model.rewards[state, action])
 
 
@@ -148,12 +148,12 @@ def _simulate(
     goal_states: Sequence[int],
 ) -> tuple:
     """(ticks, checkins, discounted returns, reached) of one episode per start state."""
-    plans = _validated_plans(model, plans)
-    states = _validated_indices(start_states, model.num_states, 'start_state')
+    plans = validated_plans(plans, model.num_states, model.kappa, model.num_actions)
+    states = validated_indices(start_states, model.num_states, 'start_state')
     max_ticks = validated_count('max_ticks', max_ticks, minimum=0)
     is_goal = np.zeros(model.num_states, dtype=bool)
     is_goal[
-        _validated_indices(np.asarray(goal_states, dtype=np.int64), model.num_states, 'goal state')
+        validated_indices(np.asarray(goal_states, dtype=np.int64), model.num_states, 'goal state')
     ] = True
     sampler = TransitionSampler(model)
     tails = absorbing_values(model)
@@ -181,28 +181,6 @@ def _simulate(
         reached[entered] = True
         returns[entered] += weight * np.nan_to_num(tails[states[entered]])
     return ticks, checkins, returns, reached
-
-
-def _validated_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
-    plans = np.asarray(plans)
-    expected = (model.num_states, model.kappa)
-    if plans.shape != expected or plans.dtype.kind not in 'iu':
-        raise ValueError(
-            'plans must be integer actions of shape (S, kappa) = '
-            f'{expected}, got {plans.dtype} array of shape {plans.shape}'
-        )
-    return _validated_indices(plans, model.num_actions, 'plan action')
-
-
-def _validated_indices(indices: np.ndarray, count: int, what: str) -> np.ndarray:
-    """Return ``indices`` as int64, or raise ValueError naming the first one outside [0, count)."""
-    indices = np.asarray(indices)
-    if indices.dtype.kind not in 'iu':
-        raise ValueError(f'{what} must be an integer index, got {indices.dtype} values')
-    outside = (indices < 0) | (indices >= count)
-    if outside.any():
-        raise ValueError(f'{what} must lie in [0, {count}), got {int(indices[outside].flat[0])}')
-    return indices.astype(np.int64)
 
 
 def absorbing_values(model: PSOMDP) -> np.ndarray:
@@ -274,13 +252,13 @@ class SimulatedWorld:
         validated_count('max_ticks', self.max_ticks)
         validated_count('episodes', self.episodes, minimum=0)
         self.start_state = int(
-            _validated_indices(np.array([self.start_state]), self.model.num_states, 'start_state')[
+            validated_indices(np.array([self.start_state]), self.model.num_states, 'start_state')[
                 0
             ]
         )
         self._sampler = TransitionSampler(self.model)
         self._is_goal = np.zeros(self.model.num_states, dtype=bool)
-        goals = _validated_indices(
+        goals = validated_indices(
             np.asarray(self.goal_states, dtype=np.int64), self.model.num_states, 'goal state'
         )
         self._is_goal[goals] = True

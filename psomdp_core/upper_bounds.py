@@ -214,6 +214,11 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
 
 
 def _validated_offset(model: PSOMDP, tau: int) -> None:
+    if model.kappa < 2:
+        raise ValueError(
+            f'an extra check-in needs kappa >= 2: a period of {model.kappa} step has no offset '
+            'strictly inside it'
+        )
     if validated_count('tau', tau) >= model.kappa:
         raise ValueError(
             f'tau must be an integer in 1..{model.kappa - 1} for kappa {model.kappa}, got {tau}'

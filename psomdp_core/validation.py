@@ -44,3 +44,32 @@ def validated_count(name: str, value: object, minimum: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise ValueError(f'{name} must be an integer >= {minimum}, got {shown(value)}')
     return int(value)
+
+
+def validated_indices(indices: object, count: int, what: str) -> np.ndarray:
+    """Return ``indices`` as int64, or raise ValueError naming the first one outside [0, count)."""
+    indices = np.asarray(indices)
+    if indices.dtype.kind not in 'iu':
+        raise ValueError(f'{what} must be an integer index, got {indices.dtype} values')
+    outside = (indices < 0) | (indices >= count)
+    if outside.any():
+        raise ValueError(f'{what} must lie in [0, {count}), got {int(indices[outside].flat[0])}')
+    return indices.astype(np.int64)
+
+
+def validated_plans(plans: object, num_states: int, kappa: int, num_actions: int) -> np.ndarray:
+    """Return plans (S, κ) of actions as int64, or raise ValueError naming what is wrong."""
+    plans = np.asarray(plans)
+    expected = (num_states, kappa)
+    if plans.shape != expected or plans.dtype.kind not in 'iu':
+        raise ValueError(
+            'plans must be integer actions of shape (S, kappa) = '
+            f'{expected}, got {plans.dtype} array of shape {plans.shape}'
+        )
+    outside = (plans < 0) | (plans >= num_actions)
+    if outside.any():
+        raise ValueError(
+            f'plan action must lie in [0, {num_actions}), got {int(plans[outside].flat[0])}: '
+            f'plans hold the indices of actions in [0, {num_actions})'
+        )
+    return plans.astype(np.int64)

@@ -240,7 +240,7 @@ def plan_message(plan: Sequence[int]) -> Int32MultiArray:
 
 def state_vector_message(values: np.ndarray) -> Float64MultiArray:
     """One float per state (belief probabilities or values), dimension labelled ``state``."""
-    message = Float64MultiArray(data=[float(value) for value in values])
+    message = Float64MultiArray(data=np.asarray(values, dtype=np.float64).tolist())
     message.layout.dim.append(_layout_dimension(STATE_LABEL, len(message.data)))
     return message
 

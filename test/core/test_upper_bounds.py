@@ -241,3 +241,11 @@ def test_general_bound_on_a_map_with_prime_kappa():
     assert_upper_bound(bound, optimal)
     assert_at_least(omniscient_upper_bound(model).certified_upper, bound.certified_lower)
     assert_solves(bound, ref.general_upper_values(model, [2, 3]))
+
+
+def test_an_extra_checkin_needs_a_period_of_two_steps_or_more():
+    model = trivial_model(1)
+    optimal = solve(NaiveSolver(), model)
+    for value in (unannounced_checkin_value, announced_checkin_value):
+        with pytest.raises(ValueError, match='an extra check-in needs kappa >= 2'):
+            value(model, 1, optimal)
