@@ -56,20 +56,36 @@ def table(header: Sequence[str], alignments: str, rows: Sequence[Sequence[str]])
     return '\n'.join('| ' + ' | '.join(cells) + ' |' for cells in [header, rule, *rows])
 
 
-def plain_kappas(records: Sequence[dict], map_name: str) -> list:
+def run_kappas(records: Sequence[dict], map_name: str, discount: Optional[float] = None) -> list:
+    """Return the periods run on ``map_name`` at ``discount`` (None: the map's own γ), sorted."""
     return sorted(
         {
             record['kappa']
             for record in records
-            if record['map_name'] == map_name and record['discount_override'] is None
+            if record['map_name'] == map_name and record['discount_override'] == discount
         }
     )
+
+
+PAIR_HEADERS = ['naive s', 'B&B s', 'naive / B&B', 'naive peak MiB', 'B&B peak MiB', 'U*(start)']
+
+
+def pair_cells(naive: Optional[dict], bnb: Optional[dict]) -> list:
+    """Return the cells of PAIR_HEADERS: both methods' times and peaks, and the start value."""
+    return [
+        cell_seconds(naive),
+        cell_seconds(bnb),
+        cell_ratio(naive, bnb),
+        cell_peak(naive),
+        cell_peak(bnb),
+        cell_value(bnb, naive),
+    ]
 
 
 def main_table(records: Sequence[dict], maps: Sequence[str]) -> str:
     rows = []
     for map_name in maps:
-        for kappa in plain_kappas(records, map_name):
+        for kappa in run_kappas(records, map_name):
             naive, bnb = (find(records, map_name, kappa, method) for method in ('naive', 'bnb'))
             formulate = min(
                 (
@@ -79,34 +95,9 @@ def main_table(records: Sequence[dict], maps: Sequence[str]) -> str:
                 ),
                 default=None,
             )
-            rows.append(
-                [
-                    map_name,
-                    str(kappa),
-                    '—' if formulate is None else f'{formulate:.4f}',
-                    cell_seconds(naive),
-                    cell_seconds(bnb),
-                    cell_ratio(naive, bnb),
-                    cell_peak(naive),
-                    cell_peak(bnb),
-                    cell_value(bnb, naive),
-                ]
-            )
-    return table(
-        [
-            'map',
-            'κ',
-            'formulate s',
-            'naive s',
-            'B&B s',
-            'naive / B&B',
-            'naive peak MiB',
-            'B&B peak MiB',
-            'U*(start)',
-        ],
-        'lrrrrrrrr',
-        rows,
-    )
+            formulated = '—' if formulate is None else f'{formulate:.4f}'
+            rows.append([map_name, str(kappa), formulated, *pair_cells(naive, bnb)])
+    return table(['map', 'κ', 'formulate s', *PAIR_HEADERS], 'lrrrrrrrr', rows)
 
 
 def slow_table(records: Sequence[dict]) -> str:
@@ -188,46 +179,14 @@ def scaling_table(
     """One row per map and κ run at ``discount`` (None: the maps' own γ)."""
     rows = []
     for map_name in maps:
-        kappas = sorted(
-            {
-                r['kappa']
-                for r in records
-                if r['map_name'] == map_name and r['discount_override'] == discount
-            }
-        )
-        for kappa in kappas:
+        for kappa in run_kappas(records, map_name, discount):
             naive, bnb = (
                 find(records, map_name, kappa, method, discount) for method in ('naive', 'bnb')
             )
             states = next((r['num_states'] for r in (naive, bnb) if solved(r)), None)
-            rows.append(
-                [
-                    map_name,
-                    '—' if states is None else str(states),
-                    str(kappa),
-                    cell_seconds(naive),
-                    cell_seconds(bnb),
-                    cell_ratio(naive, bnb),
-                    cell_peak(naive),
-                    cell_peak(bnb),
-                    cell_value(bnb, naive),
-                ]
-            )
-    return table(
-        [
-            'map',
-            'states',
-            'κ',
-            'naive s',
-            'B&B s',
-            'naive / B&B',
-            'naive peak MiB',
-            'B&B peak MiB',
-            'U*(start)',
-        ],
-        'lrrrrrrrr',
-        rows,
-    )
+            counted = '—' if states is None else str(states)
+            rows.append([map_name, counted, str(kappa), *pair_cells(naive, bnb)])
+    return table(['map', 'states', 'κ', *PAIR_HEADERS], 'lrrrrrrrr', rows)
 
 
 def targets_list(targets: Sequence[dict]) -> str:
