@@ -1,13 +1,13 @@
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = 'psomdp_ros'
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=['psomdp_core', 'psomdp_ros'],
+    packages=find_packages(include=['psomdp_core', 'psomdp_core.*', 'psomdp_ros']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -24,7 +24,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'psomdp = psomdp_core.cli:main',
+            'psomdp = psomdp_core.tools.cli:main',
             'rover_planner = psomdp_ros.rover_planner:main',
             'satellite_checkin = psomdp_ros.satellite_checkin:main',
         ],

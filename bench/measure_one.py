@@ -82,7 +82,7 @@ def level_records(levels, start_state: int) -> list:
 
 def measure(map_path: str, kappa: int, method: str, discount) -> dict:
     from psomdp_core import solve
-    from psomdp_core.gridworld import load_map
+    from psomdp_core.maps.gridworld import load_map
 
     solver = make_solver(method)
     formulate_times, solve_times = [], []

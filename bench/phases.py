@@ -5,7 +5,7 @@ What the benchmark measures: its phases, declared as data in ``FULL_PLAN`` / ``Q
    (the paper's Fig. 4).
 2. ``extension``: branch and bound alone on rover_6x11 from the next κ upward until a run
    takes more than --extension-seconds (but at least up to ``extension_at_least``), or up
-   to the longest period whose sequences have 64-bit codes (psomdp_core.sequences).
+   to the longest period whose sequences have 64-bit codes (psomdp_core.solvers.sequences).
 3. ``slow``: slowly discounted models (γ ≥ 0.99); naive by policy iteration and by value
    iteration, and branch and bound.
 4. ``scaling``: seeded random square grids (bench/random_maps.py) of growing size, κ over
@@ -108,7 +108,7 @@ def run_paper_grid(runner: Runner, plan: Plan) -> None:
 
 def longest_codable_kappa(num_actions: int, ceiling: int) -> int:
     """Return the largest κ ≤ ``ceiling`` whose action sequences have 64-bit codes."""
-    from psomdp_core.sequences import check_codable
+    from psomdp_core.solvers.sequences import check_codable
 
     for kappa in range(ceiling, 0, -1):
         try:

@@ -125,7 +125,7 @@ class Runner:
     def shape(self, map_name: str):
         """(|S|, |A|) of a map."""
         if map_name not in self.shapes:
-            from psomdp_core.gridworld import load_map
+            from psomdp_core.maps.gridworld import load_map
 
             model = load_map(REPO / self.maps[map_name]).model
             self.shapes[map_name] = (model.num_states, model.num_actions)

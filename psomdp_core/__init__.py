@@ -7,11 +7,11 @@ A solver is a small configuration object; ``solve(solver, model)`` returns a
 
 from typing import Optional
 
-from .branch_and_bound import BranchAndBoundSolver
-from .model import PSOMDP
-from .naive import NaiveSolver
-from .progress import ProgressCallback, ProgressReport
-from .solution import KeptSequences, LevelStatistics, Solution
+from psomdp_core.model import PSOMDP
+from psomdp_core.progress import ProgressCallback, ProgressReport
+from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
+from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
+from psomdp_core.solvers.naive import NaiveSolver
 
 
 def solve(solver, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:

@@ -8,9 +8,8 @@ import numbers
 from typing import Optional, Sequence, Union
 
 import numpy as np
+from psomdp_core.validation import shown, validated_discount, validated_kappa
 import scipy.sparse as sp
-
-from .validation import shown, validated_discount, validated_kappa
 
 ROW_SUM_TOLERANCE = 1e-9
 FINGERPRINT_BLOCK_ROWS = 512
@@ -30,7 +29,7 @@ class PSOMDP:
     action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
 
     Construction validates everything and raises ``ValueError`` naming the bad value. The
-    products the solvers need live in :mod:`psomdp_core.operators`.
+    products the solvers need live in :mod:`psomdp_core.solvers.operators`.
     """
 
     def __init__(

@@ -13,7 +13,7 @@ class KeptSequences:
     """
     Q-values of the (state, sequence) pairs a solver kept, one row each.
 
-    ``codes`` are sequence codes (``psomdp_core.sequences``) of ``length`` actions.
+    ``codes`` are sequence codes (``psomdp_core.solvers.sequences``) of ``length`` actions.
     """
 
     states: np.ndarray

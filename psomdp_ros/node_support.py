@@ -22,10 +22,10 @@ from typing import Callable, Optional, Sequence
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
-from psomdp_core.gridworld import GridWorld, load_map
-from psomdp_core.live_world import LiveWorld
-from psomdp_core.occupancy import DEFAULT_FREE_THRESH
-from psomdp_core.sequences import check_codable
+from psomdp_core.maps.gridworld import GridWorld, load_map
+from psomdp_core.maps.live_world import LiveWorld
+from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH
+from psomdp_core.solvers.sequences import check_codable
 from psomdp_core.validation import validated_discount, validated_kappa
 from psomdp_ros import topics
 from psomdp_ros.topics import OFFERED_LEASE_SECONDS
@@ -193,7 +193,7 @@ class LiveMapInput:
     The live map and goal of a node.
 
     Parameters ``map_topic`` and ``free_thresh``, the subscriptions to the map (if
-    ``map_topic`` is set) and to ``goal_pose``, and the psomdp_core.live_world.LiveWorld they
+    ``map_topic`` is set) and to ``goal_pose``, and the psomdp_core.maps.live_world.LiveWorld they
     retarget, starting from the map-file world.
 
     Each usable map or goal calls ``on_target(world, reason)`` with the new target world; an

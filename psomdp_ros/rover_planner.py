@@ -2,10 +2,11 @@
 rover_planner: commits to π(cell) at each satellite check-in and issues one command per tick.
 
 The planning itself is psomdp_core's: the policy comes from the cache or a branch-and-bound
-solve (psomdp_core.policy_cache), the check-in protocol, plan execution and belief from
-psomdp_core.executive.RoverExecutive. A live map (map_topic) or goal (goal_pose) retargets
-the world (psomdp_core.live_world) and is solved in the background
-(psomdp_core.replanning.BackgroundSolver) while the rover keeps ticking with the plan it
+solve (psomdp_core.files.policy_cache), the check-in protocol, plan execution and belief from
+psomdp_core.execution.executive.RoverExecutive.
+A live map (map_topic) or goal (goal_pose) retargets
+the world (psomdp_core.maps.live_world) and is solved in the background
+(psomdp_core.execution.replanning.BackgroundSolver) while the rover keeps ticking with the plan it
 has; the new plan takes over at the next check-in after the solve, when the rover asks the
 satellite for a check-in in the new world. This node converts messages, grids and time.
 """
@@ -17,15 +18,15 @@ from pathlib import Path
 import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
-from psomdp_core.checkin_protocol import MISMATCH, PREVIOUS_WORLD
-from psomdp_core.executive import Reception, RoverExecutive
-from psomdp_core.gridworld import GridWorld
-from psomdp_core.plan_path import most_likely_path
-from psomdp_core.policy_cache import CACHE, load_or_solve, SOLVED
-from psomdp_core.policy_io import PolicyMismatchError
+from psomdp_core.execution.checkin_protocol import MISMATCH, PREVIOUS_WORLD
+from psomdp_core.execution.executive import Reception, RoverExecutive
+from psomdp_core.execution.replanning import BackgroundSolver
+from psomdp_core.files.policy_cache import CACHE, load_or_solve, SOLVED
+from psomdp_core.files.policy_io import PolicyMismatchError
+from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import per_round
-from psomdp_core.replanning import BackgroundSolver
-from psomdp_core.sequences import format_sequence
+from psomdp_core.solvers.sequences import format_sequence
+from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import topics
 from psomdp_ros.node_support import (
     declare,

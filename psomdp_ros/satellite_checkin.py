@@ -2,12 +2,12 @@
 satellite_checkin: the simulated world, and the satellite that checks the rover in every κ ticks.
 
 Each command applied from rover/action is one tick of the world
-(psomdp_core.simulation.SimulatedWorld); the check-in protocol — which rover is served,
+(psomdp_core.execution.simulation.SimulatedWorld); the check-in protocol — which rover is served,
 which commands are applied, lost or dropped, when to check in — is
-psomdp_core.checkin_protocol.SatelliteLink's. The first check-in is published at
+psomdp_core.execution.checkin_protocol.SatelliteLink's. The first check-in is published at
 start-up; a rover asks for one of its own on rover/checkin_request and gets it at once.
 Live maps (map_topic) and goals (goal_pose) give the same target worlds as the rover's
-(psomdp_core.live_world); the satellite moves its world onto one when a rover asks for a
+(psomdp_core.maps.live_world); the satellite moves its world onto one when a rover asks for a
 check-in in it, with the rover where it is.
 """
 
@@ -17,7 +17,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
-from psomdp_core.checkin_protocol import (
+from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     CheckinRequest,
     CommandOutcome,
@@ -25,9 +25,9 @@ from psomdp_core.checkin_protocol import (
     NO_ROVER,
     SatelliteLink,
 )
-from psomdp_core.gridworld import GridWorld
-from psomdp_core.live_world import switched_world
-from psomdp_core.simulation import SimulatedWorld
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.maps.live_world import switched_world
 from psomdp_ros import topics
 from psomdp_ros.node_support import (
     declare,

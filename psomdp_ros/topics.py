@@ -7,7 +7,7 @@ reliable; map-like state (grids, value and belief vectors, the goal flag, the di
 count) is transient-local so late subscribers such as RViz get the latest message, and so
 are the last 100 episode summaries. The check-in is transient-local with depth 1 as well.
 
-The protocol messages (:mod:`psomdp_core.checkin_protocol`) are numeric arrays with one
+The protocol messages (:mod:`psomdp_core.execution.checkin_protocol`) are numeric arrays with one
 layout dimension whose label lists their fields. Commands and check-ins are published
 with liveliness ``MANUAL_BY_TOPIC`` asserted by a steady-clock heartbeat
 (:class:`Heartbeat`): a subscriber that requests a lease (:func:`watched`) hears of a
@@ -23,9 +23,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 import numpy as np
-from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
-from psomdp_core.gridworld import GridWorld
-from psomdp_core.simulation import EpisodeResult
+from psomdp_core.execution.checkin_protocol import (
+    CheckinReport,
+    CheckinRequest,
+    Command,
+    ModelIdentity,
+)
+from psomdp_core.execution.simulation import EpisodeResult
+from psomdp_core.maps.gridworld import GridWorld
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -423,7 +428,8 @@ def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp)
     Return a per-state quantity in [0, 1] as an RViz-ready grid: 0–100 per cell, -1 on obstacles.
 
     Cells, origin and resolution are the map's cell geometry
-    (psomdp_core.cell_geometry.CellGeometry.layer): the grid lies exactly over the map's cells,
+    (psomdp_core.maps.cell_geometry.CellGeometry.layer):
+    the grid lies exactly over the map's cells,
     for an occupancy map over its nav2 map.
     """
     geometry = grid.geometry
@@ -470,7 +476,8 @@ def occupancy_fields(message: OccupancyGrid) -> tuple:
     """
     Return (data, width, height, resolution, (x, y, yaw)) of a map message.
 
-    These are the arguments of psomdp_core.live_world.LiveWorld.on_map; yaw comes from the origin's
+    These are the arguments of psomdp_core.maps.live_world.LiveWorld.on_map;
+    yaw comes from the origin's
     quaternion.
     """
     info = message.info

@@ -19,7 +19,7 @@ from typing import Tuple
 
 import numpy as np
 from PIL import Image
-from psomdp_core.occupancy import load_occupancy_map
+from psomdp_core.maps.occupancy import load_occupancy_map
 from scipy import ndimage
 
 MAPS = Path(__file__).resolve().parent.parent / 'config' / 'maps'

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Sequence
 
-from .model import PSOMDP
-from .naive import NaiveSolver
-from .sequence_mdp import sequence_family, solve_sequence_family
-from .solution import Solution
-from .validation import validated_count
+from psomdp_core.model import PSOMDP
+from psomdp_core.solution import Solution
+from psomdp_core.solvers.naive import NaiveSolver
+from psomdp_core.solvers.sequence_mdp import sequence_family, solve_sequence_family
+from psomdp_core.validation import validated_count
 
 
 def restricted_suffix_lower_bound(

@@ -11,14 +11,23 @@ from typing import Iterable, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, best_sequence_backups, compose_rows
-from .model import PSOMDP
-from .naive import NaiveSolver
-from .operators import belief_operators
-from .sequence_mdp import ROUNDING, sequence_family, solve_sequence_family, value_scale
-from .sequences import decode_sequences
-from .solution import KeptSequences, Solution
-from .validation import validated_count, validated_tolerance
+from psomdp_core.model import PSOMDP
+from psomdp_core.solution import KeptSequences, Solution
+from psomdp_core.solvers.composition import (
+    backup_all_sequences,
+    best_sequence_backups,
+    compose_rows,
+)
+from psomdp_core.solvers.naive import NaiveSolver
+from psomdp_core.solvers.operators import belief_operators
+from psomdp_core.solvers.sequence_mdp import (
+    ROUNDING,
+    sequence_family,
+    solve_sequence_family,
+    value_scale,
+)
+from psomdp_core.solvers.sequences import decode_sequences
+from psomdp_core.validation import validated_count, validated_tolerance
 
 
 def extra_checkin_upper_bound(

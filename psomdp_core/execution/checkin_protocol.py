@@ -15,8 +15,8 @@ node is a new session and everything addressed to its predecessor can be told ap
   (κ, γ and the fingerprint of T, R, γ). With ``follows`` the rover knows exactly which of
   its commands come after the observation, whatever was lost, duplicated or delayed.
 * :class:`SatelliteLink` is the satellite's end (the rover's is
-  :class:`psomdp_core.executive.RoverExecutive`): it applies the commands of the rover it
-  serves in sequence order to a :class:`psomdp_core.simulation.SimulatedWorld`, counts
+  :class:`psomdp_core.execution.executive.RoverExecutive`): it applies the commands of the rover it
+  serves in sequence order to a :class:`psomdp_core.execution.simulation.SimulatedWorld`, counts
   gaps as lost and drops duplicates, late arrivals and other sessions' commands; it checks
   the rover in every κ applied commands (Definition 1) and at once for a rover that asks.
 
@@ -30,8 +30,8 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import List, Optional
 
+from psomdp_core.execution.simulation import SimulatedWorld, WorldStep
 from psomdp_core.model import PSOMDP
-from psomdp_core.simulation import SimulatedWorld, WorldStep
 
 NO_ROVER = 0  # the rover session of a check-in that follows no rover's commands
 NO_COMMAND = -1  # ``follows`` before any command of the rover was applied

@@ -2,7 +2,7 @@
 The rover's executive, without ROS: check-ins in, one command per tick out, the belief.
 
 The rover commits to ``π(cell)`` at each check-in (Definition 1) and issues one command
-per tick. It is the rover's end of :mod:`psomdp_core.checkin_protocol`: it acts only on
+per tick. It is the rover's end of :mod:`psomdp_core.execution.checkin_protocol`: it acts only on
 check-ins that name its own session, tells fresh ones from duplicates and stale ones by
 the satellite's session and check-in number, and knows from ``follows`` which of its
 commands were issued after the observation: the belief is the observed cell propagated
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from typing import List, Optional
 
 import numpy as np
-from psomdp_core.checkin_protocol import (
+from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     CheckinRequest,
     Command,

@@ -2,7 +2,7 @@
 Solving new worlds in the background while the rover keeps running (a live map or goal).
 
 A node that receives a new map or goal asks for a solve; one worker thread solves it (the
-policy cache first, else branch and bound: :func:`psomdp_core.policy_cache.load_or_solve`)
+policy cache first, else branch and bound: :func:`psomdp_core.files.policy_cache.load_or_solve`)
 while the node keeps serving check-ins and ticks with the plan it has. The node picks the
 result up at its next check-in (:meth:`BackgroundSolver.take`), so a new plan always starts
 at a check-in, as every plan does (Definition 1). Requests supersede each other: the newest
@@ -20,8 +20,8 @@ import threading
 import time
 from typing import Callable, Optional, Union
 
-from psomdp_core.gridworld import GridWorld
-from psomdp_core.policy_cache import CachedPolicy, load_or_solve
+from psomdp_core.files.policy_cache import CachedPolicy, load_or_solve
+from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import ProgressCallback
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]

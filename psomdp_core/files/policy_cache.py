@@ -2,7 +2,7 @@
 A solved policy cached on disk: reused when it was solved for this model and κ, else re-solved.
 
 The file format and its checks (fingerprint of T, R, γ; κ; discount) are
-:mod:`psomdp_core.policy_io`'s; writing goes through its atomic ``save_policy``.
+:mod:`psomdp_core.files.policy_io`'s; writing goes through its atomic ``save_policy``.
 """
 
 from __future__ import annotations
@@ -14,14 +14,14 @@ from typing import Optional, Union
 
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
-from psomdp_core.model import PSOMDP
-from psomdp_core.policy_io import (
+from psomdp_core.files.policy_io import (
     load_policy,
     Policy,
     policy_from_solution,
     PolicyMismatchError,
     save_policy,
 )
+from psomdp_core.model import PSOMDP
 from psomdp_core.progress import ProgressCallback
 
 CACHE = 'cache'

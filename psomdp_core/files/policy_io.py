@@ -19,7 +19,7 @@ import tempfile
 from typing import Optional
 
 import numpy as np
-from psomdp_core.file_schema import (
+from psomdp_core.files.file_schema import (
     check_keys,
     check_not_special_file,
     npz_scalar,
@@ -90,7 +90,7 @@ def save_policy(path: PathLike, policy: Policy) -> None:
     """
     Write ``policy`` to ``path`` atomically: readers see the old file or the whole new one.
 
-    ValueError (see :func:`~psomdp_core.file_schema.check_output_target`) for a path that is
+    ValueError (see :func:`~psomdp_core.files.file_schema.check_output_target`) for a path that is
     not a regular file.
     """
     path = Path(path)

@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from psomdp_core.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
-from psomdp_core.gridworld import GridWorld, load_map, MapFileError
+from psomdp_core.files.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
+from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import validated_discount, validated_kappa
 

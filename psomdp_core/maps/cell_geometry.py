@@ -3,7 +3,7 @@ Where the planning cells of a map lie in the map frame (metres), in one place.
 
 A grid map's cells are squares of ``cell_size`` from the map frame's origin. An occupancy
 map's cells are blocks of k × k pixels of a nav2 map_server image (``occupancy_map`` files,
-:mod:`psomdp_core.occupancy`): pixel (i, j) of an image of H rows covers
+:mod:`psomdp_core.maps.occupancy`): pixel (i, j) of an image of H rows covers
 x ∈ [origin_x + j·res, origin_x + (j+1)·res), y ∈ [origin_y + (H−1−i)·res,
 origin_y + (H−i)·res), and planning cell (r, c) is the block of pixels starting at image
 row r·k, column c·k. A grid map is the special case k = 1, res = cell_size, H = rows,

@@ -12,10 +12,10 @@ leaves the rover in place and costs ``collision`` on top of ``step``, so
 place with reward 0. Goal cells are absorbing and pay ``goal`` for every action.
 
 A map file gives the cells either as text (``grid``) or as a nav2 map_server occupancy map
-(``occupancy_map``, :mod:`psomdp_core.occupancy`) with the start and goal in metres; both
+(``occupancy_map``, :mod:`psomdp_core.maps.occupancy`) with the start and goal in metres; both
 build the same kind of world. Map frame: x along the columns, y up, grid row 0 the top row;
 a text map's lower-left corner is the origin, an occupancy map's cells lie where its pixels
-do (:mod:`psomdp_core.cell_geometry`).
+do (:mod:`psomdp_core.maps.cell_geometry`).
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
-from psomdp_core.cell_geometry import CellGeometry
-from psomdp_core.file_schema import check_keys, PathLike
+from psomdp_core.files.file_schema import check_keys, PathLike
+from psomdp_core.maps.cell_geometry import CellGeometry
+from psomdp_core.maps.occupancy import load_occupancy_map, OccupancyMap
 from psomdp_core.model import PSOMDP
-from psomdp_core.occupancy import load_occupancy_map, OccupancyMap
 from psomdp_core.validation import validated_discount, validated_kappa
 import scipy.sparse as sp
 import yaml

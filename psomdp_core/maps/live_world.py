@@ -6,7 +6,8 @@ start and goal). Every ``nav_msgs/OccupancyGrid`` received on its map topic and 
 ``goal_pose`` changes the *target* world, in the order they arrive: a map keeps the latest
 goal point, a goal keeps the latest map. Both nodes receive the same messages in the same
 order (reliable topics), so the rover and the satellite derive the same target worlds; the
-rover solves the newest in the background (:mod:`psomdp_core.replanning`) and the satellite
+rover solves the newest in the background
+(:mod:`psomdp_core.execution.replanning`) and the satellite
 switches its simulated world to a target when the rover asks for a check-in in it.
 A map or goal that cannot be used (a goal in an obstacle or off the map, a start that the
 map makes an obstacle, a cell size that is not whole pixels) raises ValueError naming it and
@@ -18,10 +19,10 @@ from __future__ import annotations
 from collections import deque
 from typing import Callable, Optional, Sequence, Tuple
 
-from psomdp_core.gridworld import GridWorld
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH, occupancy_grid_map, OccupancyMap
 from psomdp_core.model import PSOMDP
-from psomdp_core.occupancy import DEFAULT_FREE_THRESH, occupancy_grid_map, OccupancyMap
-from psomdp_core.simulation import SimulatedWorld
 
 RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
 

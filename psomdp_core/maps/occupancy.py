@@ -23,7 +23,7 @@ A pixel is *free* when its p < free_thresh (trinary, scale), or its raw value is
 Planning cells are blocks of k × k pixels, k = cell_size / resolution a whole number,
 starting at the image's top-left pixel; the grid has ⌈H/k⌉ × ⌈W/k⌉ cells, pixels past the
 image's edge count as unknown, and a cell is free when every pixel in it is free
-(:mod:`psomdp_core.cell_geometry` places them in the map frame).
+(:mod:`psomdp_core.maps.cell_geometry` places them in the map frame).
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ from typing import Mapping, Sequence, Tuple
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
-from psomdp_core.cell_geometry import CellGeometry
-from psomdp_core.file_schema import PathLike
+from psomdp_core.files.file_schema import PathLike
+from psomdp_core.maps.cell_geometry import CellGeometry
 import yaml
 
 SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)

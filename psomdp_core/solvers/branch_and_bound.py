@@ -11,7 +11,7 @@ only relax one period:
 
 * upper bound of a prefix p at state s, for every τ (not only divisors of κ): an announced
   extra check-in right after p (Section III-A, Lemma 2, Eq. (12)), then the open-loop
-  check-in bounds of :mod:`psomdp_core.tail_bounds` —
+  check-in bounds of :mod:`psomdp_core.solvers.tail_bounds` —
   ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact for the last ``lookahead``
   levels;
 * lower bound: p completed by the rest of s's current plan (Section IV, Eq. (20) with that
@@ -29,7 +29,7 @@ when none exists, the search itself certifies ``BV ≤ V + ε``, so
 A level is built a block of rows at a time, and a block keeps only the rows that can
 survive the previous level's best lower bounds (which the witnesses carry forward), so a
 level never holds every row times every action at once. Belief rows are kept in the layout
-of :func:`~psomdp_core.operators.belief_operators` (on their support for sparse models).
+of :func:`~psomdp_core.solvers.operators.belief_operators` (on their support for sparse models).
 
 The last levels are not walked one by one: once at most ``lookahead`` steps remain and the
 survivors have at most ``ENUMERATION_LIMIT`` completions in all — and one step before the end
@@ -46,22 +46,27 @@ from typing import Callable, Iterator, List, Optional, Tuple
 
 import numpy as np
 
-from .composition import backup_all_sequences, backups_by_length, compose_rows, expand_rows
-from .memory import check_memory
-from .model import PSOMDP
-from .operators import belief_operators, Beliefs
-from .progress import LEVEL, ProgressCallback, ProgressReport, ROUND_END
-from .sequence_mdp import (
+from psomdp_core.model import PSOMDP
+from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport, ROUND_END
+from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
+from psomdp_core.solvers.composition import (
+    backup_all_sequences,
+    backups_by_length,
+    compose_rows,
+    expand_rows,
+)
+from psomdp_core.solvers.memory import check_memory
+from psomdp_core.solvers.operators import belief_operators, Beliefs
+from psomdp_core.solvers.sequence_mdp import (
     AtomicActions,
     group_best,
     group_starts,
     policy_iteration,
     ROUNDING,
 )
-from .sequences import check_codable, decode_sequences, encode_sequences
-from .solution import KeptSequences, LevelStatistics, Solution
-from .tail_bounds import tail_upper_bounds
-from .validation import validated_count, validated_tolerance
+from psomdp_core.solvers.sequences import check_codable, decode_sequences, encode_sequences
+from psomdp_core.solvers.tail_bounds import tail_upper_bounds
+from psomdp_core.validation import validated_count, validated_tolerance
 
 ENUMERATION_LIMIT = 1 << 25
 """Most (row, completion) Q-values a search scores in one product at its last level (256 MiB
@@ -286,7 +291,7 @@ def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) ->
     Return a κ-plan per state (S, κ), built ``lookahead`` actions at a time.
 
     Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
-    ``terminal_values`` (:func:`~psomdp_core.tail_bounds.tail_upper_bounds`).
+    ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`).
     """
     kappa = model.kappa
     operators = belief_operators(model)

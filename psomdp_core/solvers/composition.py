@@ -5,7 +5,7 @@ Two views of the same recursion:
 
 * forward, for explicit rows (a start state and an action prefix each): a row holds the
   belief ``T^τ(·, prefix, s)`` of Eq. (2), in the layout of
-  :func:`~psomdp_core.operators.belief_operators`, and the reward ``R^{τ,γ}(s, prefix)``
+  :func:`~psomdp_core.solvers.operators.belief_operators`, and the reward ``R^{τ,γ}(s, prefix)``
   of Eq. (3); :func:`extend_rows` / :func:`expand_rows` append one action (Algorithm 1,
   lines 5–6);
 * backward, for *every* sequence at once: :func:`backup_all_sequences` returns
@@ -19,8 +19,8 @@ from typing import Iterator, Tuple
 
 import numpy as np
 
-from .model import PSOMDP
-from .operators import belief_operators, Beliefs
+from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.operators import belief_operators, Beliefs
 
 
 def extend_rows(

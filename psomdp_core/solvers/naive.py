@@ -5,11 +5,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from .model import PSOMDP
-from .progress import ProgressCallback
-from .sequence_mdp import sequence_family, solve_sequence_family
-from .solution import Solution
-from .validation import validated_count, validated_tolerance
+from psomdp_core.model import PSOMDP
+from psomdp_core.progress import ProgressCallback
+from psomdp_core.solution import Solution
+from psomdp_core.solvers.sequence_mdp import sequence_family, solve_sequence_family
+from psomdp_core.validation import validated_count, validated_tolerance
 
 ALGORITHMS = ('policy_iteration', 'value_iteration')
 

@@ -23,11 +23,10 @@ from typing import Dict, List, Sequence, Union
 import weakref
 
 import numpy as np
+from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.sequences import encode_sequences
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-
-from .model import PSOMDP
-from .sequences import encode_sequences
 
 DENSE_STATE_LIMIT = 128
 """Models with at most this many states use the dense layout; larger ones the sparse one.

@@ -23,16 +23,20 @@ from typing import Optional, Tuple, TYPE_CHECKING
 
 import numpy as np
 
-from .composition import backup_all_sequences, best_sequence_backups, compose_rows
-from .memory import check_memory
-from .model import PSOMDP
-from .operators import belief_operators
-from .progress import ProgressCallback, ProgressReport, ROUND_END
-from .sequences import check_codable, decode_sequences
-from .solution import KeptSequences, Solution
+from psomdp_core.model import PSOMDP
+from psomdp_core.progress import ProgressCallback, ProgressReport, ROUND_END
+from psomdp_core.solution import KeptSequences, Solution
+from psomdp_core.solvers.composition import (
+    backup_all_sequences,
+    best_sequence_backups,
+    compose_rows,
+)
+from psomdp_core.solvers.memory import check_memory
+from psomdp_core.solvers.operators import belief_operators
+from psomdp_core.solvers.sequences import check_codable, decode_sequences
 
 if TYPE_CHECKING:
-    from .naive import NaiveSolver
+    from psomdp_core.solvers.naive import NaiveSolver
 
 ROUNDING = 64 * np.finfo(np.float64).eps
 
@@ -65,7 +69,7 @@ class SequenceFamily:
     A candidate is identified by its prefix code. With an empty suffix this is the
     composite-action MDP of the model's own κ = ``prefix_length`` (Definition 4).
     ``suffix_beliefs`` holds ``T^{|u|}(·, u, s)`` per state s in the layout of
-    :func:`~psomdp_core.operators.belief_operators`.
+    :func:`~psomdp_core.solvers.operators.belief_operators`.
     """
 
     def __init__(self, model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] = ()) -> None:
@@ -266,7 +270,8 @@ def solve_sequence_family(
     """
     Solve every sequence of ``family`` (from :func:`sequence_family`) with ``solver``.
 
-    ``solver`` (a :class:`~psomdp_core.naive.NaiveSolver`) gives the algorithm and its settings;
+    ``solver`` (a :class:`~psomdp_core.solvers.naive.NaiveSolver`) gives the algorithm and its
+    settings;
     ``progress`` gets a report per policy-iteration round.
 
     ValueError, before any work, when the solve would not fit in the available memory.

@@ -8,7 +8,7 @@ agent then knows its state s' with m = κ − τ steps to go, and
 unannounced-bonus value of Section III-A, Eq. (6). ``W_m`` is bounded in turn by
 more extra check-ins: with a check-in after the first j ≤ ``lookahead`` steps,
 ``W_m ≤ OL_j(W_{m−j})``, ``OL_j(V)(s) = max_{u ∈ A^j} R^{j,γ}(s, u) + γ^j Σ T^j V`` (the
-open-loop backup of :func:`~psomdp_core.composition.backups_by_length`). The bound is
+open-loop backup of :func:`~psomdp_core.solvers.composition.backups_by_length`). The bound is
 the least of these over j, and exact given ``Ū`` whenever m ≤ ``lookahead``.
 """
 
@@ -18,8 +18,8 @@ from typing import List, Optional
 
 import numpy as np
 
-from .composition import backups_by_length
-from .model import PSOMDP
+from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.composition import backups_by_length
 
 
 def open_loop_backups(

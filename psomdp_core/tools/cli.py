@@ -2,7 +2,7 @@
 The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sweeps, plots.
 
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
-:mod:`psomdp_core.problem`); ``--kappa`` and ``--discount`` override the file's values.
+:mod:`psomdp_core.files.problem`); ``--kappa`` and ``--discount`` override the file's values.
 Bad arguments and bad files end the command with one line ``psomdp: error: …`` on stderr
 and a non-zero exit status; so does a problem too large for memory. ``sweep`` prints each
 row as soon as its κ is solved.
@@ -17,20 +17,20 @@ import time
 from typing import List, NoReturn, Optional, Sequence, Union
 
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
-from psomdp_core.file_schema import check_output_target
-from psomdp_core.lower_bounds import dilatory_lower_bound
-from psomdp_core.model import PSOMDP
-from psomdp_core.policy_io import policy_from_solution, save_policy
-from psomdp_core.problem import load_problem, Problem
-from psomdp_core.progress import DelayedLog
-from psomdp_core.sequences import check_codable, format_sequence
-from psomdp_core.solution import Solution
-from psomdp_core.upper_bounds import (
+from psomdp_core.bounds.lower_bounds import dilatory_lower_bound
+from psomdp_core.bounds.upper_bounds import (
     announced_checkin_value,
     extra_checkin_upper_bound,
     general_upper_bound,
     unannounced_checkin_value,
 )
+from psomdp_core.files.file_schema import check_output_target
+from psomdp_core.files.policy_io import policy_from_solution, save_policy
+from psomdp_core.files.problem import load_problem, Problem
+from psomdp_core.model import PSOMDP
+from psomdp_core.progress import DelayedLog
+from psomdp_core.solution import Solution
+from psomdp_core.solvers.sequences import check_codable, format_sequence
 from psomdp_core.validation import validated_kappa
 
 PROGRAM = 'psomdp'
@@ -207,7 +207,8 @@ def run_solve(arguments: argparse.Namespace) -> None:
 
 
 def run_plot(arguments: argparse.Namespace) -> None:
-    from psomdp_core.plan_plot import plot_format, plot_plan  # matplotlib only for this command
+    # matplotlib only for this command
+    from psomdp_core.tools.plan_plot import plot_format, plot_plan
 
     check_output_target(arguments.out)
     plot_format(arguments.out)

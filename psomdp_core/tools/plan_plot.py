@@ -5,7 +5,7 @@ U*(s) (the optimal value at a check-in, Definition 1 and Eq. (4)) is drawn as a 
 map over the free cells, on top of the occupancy image when the map has one; obstacle cells
 are dark. Each free cell shows the first action of its plan π(s) as an arrow (a dot for the
 no-op), the start and goals are marked, and the most likely path from the start
-(:mod:`psomdp_core.plan_path`) is drawn through the cell centres. Everything is placed in the
+(:mod:`psomdp_core.tools.plan_path`) is drawn through the cell centres. Everything is placed in the
 map frame by the map's cell geometry, so the axes are metres as in RViz. Drawn with
 matplotlib's Agg canvas: no display needed.
 """
@@ -17,10 +17,10 @@ from pathlib import Path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 import numpy as np
-from psomdp_core.file_schema import PathLike
-from psomdp_core.gridworld import GridWorld, HEADING_OFFSETS, NOOP_ACTION
-from psomdp_core.occupancy import UNKNOWN
-from psomdp_core.plan_path import most_likely_path
+from psomdp_core.files.file_schema import PathLike
+from psomdp_core.maps.gridworld import GridWorld, HEADING_OFFSETS, NOOP_ACTION
+from psomdp_core.maps.occupancy import UNKNOWN
+from psomdp_core.tools.plan_path import most_likely_path
 
 FIGURE_WIDTH = 9.0  # inches
 DPI = 120

@@ -17,7 +17,7 @@ from bench.random_maps import (
     write_random_map,
 )
 import numpy as np
-from psomdp_core.gridworld import load_map
+from psomdp_core.maps.gridworld import load_map
 import pytest
 
 

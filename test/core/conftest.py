@@ -1,14 +1,17 @@
 """
-Make the repository root importable, so ``bench/`` is tested here beside the core.
+Make the shared helpers of ``test/core`` importable.
 
-The benchmark's pure parts (``bench/``) need numpy, scipy and PyYAML alone.
+The reference solvers, example models and strategies.
+
+The test files mirror ``psomdp_core``'s sub-packages (``test/core/solvers/`` for
+``psomdp_core/solvers/``, …); the helpers beside this file serve them all.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 import sys
 
-from common import REPO_ROOT
-
-if str(REPO_ROOT) not in sys.path:
-    sys.path.insert(0, str(REPO_ROOT))
+CORE_TESTS = str(Path(__file__).resolve().parent)
+if CORE_TESTS not in sys.path:
+    sys.path.insert(0, CORE_TESTS)

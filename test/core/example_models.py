@@ -16,7 +16,7 @@ from psomdp_core.model import PSOMDP
 
 def map_world(name: str, kappa: int = None, discount: float = None):
     """Return the shipped map ``config/maps/<name>.yaml`` as a GridWorld (Helper A's loader)."""
-    from psomdp_core.gridworld import load_map
+    from psomdp_core.maps.gridworld import load_map
 
     return load_map(MAPS_DIRECTORY / f'{name}.yaml', kappa=kappa, discount=discount)
 

@@ -18,8 +18,8 @@ from example_models import large_sparse_model, map_model
 from hypothesis import given
 import numpy as np
 from psomdp_core import NaiveSolver, solve
-from psomdp_core.lower_bounds import dilatory_lower_bound, restricted_suffix_lower_bound
-from psomdp_core.upper_bounds import (
+from psomdp_core.bounds.lower_bounds import dilatory_lower_bound, restricted_suffix_lower_bound
+from psomdp_core.bounds.upper_bounds import (
     announced_checkin_value,
     extra_checkin_upper_bound,
     omniscient_upper_bound,

@@ -6,11 +6,11 @@ from example_models import coin_flip_model
 import numpy as np
 import psomdp_core
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
-from psomdp_core.branch_and_bound import BranchAndBoundSolver as SearchSolver
 from psomdp_core.model import PSOMDP
-from psomdp_core.naive import NaiveSolver as CompositeSolver
 from psomdp_core.progress import ProgressCallback, ProgressReport, ROUND_END
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
+from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver as SearchSolver
+from psomdp_core.solvers.naive import NaiveSolver as CompositeSolver
 
 
 def test_every_exported_name_is_the_modules_own_object():

@@ -70,7 +70,8 @@ def test_colcon_installs_the_executables_where_ros2_run_looks(installed):
         [
             sys.executable,
             '-c',
-            'import psomdp_core.executive, psomdp_ros.rover_planner as m; print(m.__file__)',
+            'import psomdp_core.execution.executive, psomdp_ros.rover_planner as m;'
+            ' print(m.__file__)',
         ],
         capture_output=True,
         text=True,

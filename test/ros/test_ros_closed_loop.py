@@ -16,10 +16,10 @@ from common import MAPS_DIRECTORY, Z_99
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
-from psomdp_core.composition import compose_sequences
-from psomdp_core.gridworld import NOOP_ACTION
-from psomdp_core.policy_io import load_policy
-from psomdp_core.simulation import truncation_bound
+from psomdp_core.execution.simulation import truncation_bound
+from psomdp_core.files.policy_io import load_policy
+from psomdp_core.maps.gridworld import NOOP_ACTION
+from psomdp_core.solvers.composition import compose_sequences
 from psomdp_ros import topics
 import pytest
 

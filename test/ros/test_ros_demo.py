@@ -7,8 +7,8 @@ import re
 import subprocess
 import sys
 
-from psomdp_core.gridworld import load_map
-from psomdp_core.policy_cache import load_or_solve
+from psomdp_core.files.policy_cache import load_or_solve
+from psomdp_core.maps.gridworld import load_map
 from psomdp_ros.node_support import default_map_path
 
 SUMMARY = re.compile(

@@ -17,7 +17,7 @@ import time
 
 from common import MAPS_DIRECTORY
 from diagnostic_msgs.msg import DiagnosticStatus
-from psomdp_core.checkin_protocol import DUPLICATE, MISMATCH, NO_COMMAND, OTHER_SESSION
+from psomdp_core.execution.checkin_protocol import DUPLICATE, MISMATCH, NO_COMMAND, OTHER_SESSION
 from psomdp_ros import topics
 import pytest
 

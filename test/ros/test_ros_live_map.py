@@ -15,10 +15,10 @@ from common import MAPS_DIRECTORY
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
-from psomdp_core.checkin_protocol import ModelIdentity, PREVIOUS_WORLD
-from psomdp_core.live_world import LiveWorld
-from psomdp_core.occupancy import OCCUPIED
-from psomdp_core.plan_path import most_likely_path
+from psomdp_core.execution.checkin_protocol import ModelIdentity, PREVIOUS_WORLD
+from psomdp_core.maps.live_world import LiveWorld
+from psomdp_core.maps.occupancy import OCCUPIED
+from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import topics
 
 CRATER_MAP = str(MAPS_DIRECTORY / 'crater_field.yaml')

@@ -10,8 +10,8 @@ import sys
 import time
 
 from common import REPO_ROOT
-from psomdp_core.gridworld import load_map
-from psomdp_core.policy_cache import load_or_solve
+from psomdp_core.files.policy_cache import load_or_solve
+from psomdp_core.maps.gridworld import load_map
 from psomdp_ros.node_support import default_map_path, StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 from psomdp_ros.satellite_checkin import SatelliteCheckin
@@ -286,7 +286,7 @@ def test_a_bad_live_map_parameter_is_refused_before_the_start_up_solve(
     def no_solve(*arguments, **keywords):
         raise AssertionError('solved before every parameter was checked')
 
-    monkeypatch.setattr('psomdp_core.policy_cache.solve', no_solve)
+    monkeypatch.setattr('psomdp_core.files.policy_cache.solve', no_solve)
     with pytest.raises(StartupError, match='parameter free_thresh:.*out of range'):
         make_node(RoverPlanner, free_thresh=2.0, policy_file=str(tmp_path / 'policy.npz'))
     assert not (tmp_path / 'policy.npz').exists()

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.policy_io import load_policy
+from psomdp_core.files.policy_io import load_policy
 from psomdp_ros.node_support import StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 import pytest
@@ -26,7 +26,7 @@ def test_a_matching_cache_is_used_without_resolving(make_node, tmp_path, monkeyp
     def no_solve(*_):
         raise AssertionError('re-solved although the cache matches')
 
-    monkeypatch.setattr('psomdp_core.policy_cache.solve', no_solve)
+    monkeypatch.setattr('psomdp_core.files.policy_cache.solve', no_solve)
     second = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
     assert second.cached.source == 'cache' and second.cached.rejected is None
     np.testing.assert_array_equal(second.executive.plans, first.executive.plans)
@@ -76,8 +76,8 @@ def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(
 
 
 def test_a_solve_the_memory_check_refuses_is_one_startup_error(make_node, tmp_path, monkeypatch):
-    monkeypatch.setattr('psomdp_core.memory.UNCHECKED_BYTES', 0)
-    monkeypatch.setattr('psomdp_core.memory.available_memory_bytes', lambda: 2**20)
+    monkeypatch.setattr('psomdp_core.solvers.memory.UNCHECKED_BYTES', 0)
+    monkeypatch.setattr('psomdp_core.solvers.memory.available_memory_bytes', lambda: 2**20)
     with pytest.raises(
         StartupError,
         match=r'^cannot solve the policy: branch and bound on 56 '
@@ -93,6 +93,6 @@ def test_running_out_of_memory_while_solving_is_one_startup_error(
     def exhausted(*arguments, **keywords):
         raise MemoryError
 
-    monkeypatch.setattr('psomdp_core.policy_cache.solve', exhausted)
+    monkeypatch.setattr('psomdp_core.files.policy_cache.solve', exhausted)
     with pytest.raises(StartupError, match='^cannot solve the policy: out of memory'):
         make_node(RoverPlanner, policy_file=str(tmp_path / 'policy.npz'))

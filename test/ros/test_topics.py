@@ -15,9 +15,14 @@ from builtin_interfaces.msg import Time
 from common import REPO_ROOT
 from diagnostic_msgs.msg import DiagnosticStatus
 import numpy as np
-from psomdp_core.checkin_protocol import CheckinReport, CheckinRequest, Command, ModelIdentity
-from psomdp_core.gridworld import build_grid_world, GridRewards, MotionNoise
-from psomdp_core.simulation import EpisodeResult
+from psomdp_core.execution.checkin_protocol import (
+    CheckinReport,
+    CheckinRequest,
+    Command,
+    ModelIdentity,
+)
+from psomdp_core.execution.simulation import EpisodeResult
+from psomdp_core.maps.gridworld import build_grid_world, GridRewards, MotionNoise
 from psomdp_ros import topics
 import pytest
 from rclpy.clock import ClockType

@@ -1,5 +1,5 @@
 """
-psomdp_core.lower_bounds (Section IV) against U* and against the paper's equations.
+psomdp_core.bounds.lower_bounds (Section IV) against U* and against the paper's equations.
 
 Orderings are checked on certified values (see bound_checks).
 """
@@ -17,7 +17,7 @@ from bound_checks import (
 from hypothesis import given, strategies as st
 import numpy as np
 from psomdp_core import NaiveSolver, PSOMDP, solve
-from psomdp_core.lower_bounds import dilatory_lower_bound, restricted_suffix_lower_bound
+from psomdp_core.bounds.lower_bounds import dilatory_lower_bound, restricted_suffix_lower_bound
 import pytest
 import reference as ref
 from strategies import FAST, small_psomdps, suffixes, tiny_psomdps

@@ -1,5 +1,5 @@
 """
-psomdp_core.upper_bounds (Section III) against U* and against the paper's equations.
+psomdp_core.bounds.upper_bounds (Section III) against U* and against the paper's equations.
 
 Orderings are checked on certified values (see bound_checks).
 """
@@ -20,7 +20,7 @@ from example_models import coin_flip_model, map_model, trivial_model
 from hypothesis import assume, given, strategies as st
 import numpy as np
 from psomdp_core import NaiveSolver, solve
-from psomdp_core.upper_bounds import (
+from psomdp_core.bounds.upper_bounds import (
     announced_checkin_value,
     extra_checkin_upper_bound,
     general_upper_bound,

@@ -1,10 +1,14 @@
-"""psomdp_core.checkin_protocol: the satellite's end (served rover, order, losses, schedule)."""
+"""
+psomdp_core.execution.checkin_protocol: the satellite's end.
+
+Served rover, order, losses, schedule.
+"""
 
 from __future__ import annotations
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.checkin_protocol import (
+from psomdp_core.execution.checkin_protocol import (
     CheckinRequest,
     Command,
     DUPLICATE,
@@ -15,8 +19,8 @@ from psomdp_core.checkin_protocol import (
     OTHER_SESSION,
     SatelliteLink,
 )
-from psomdp_core.gridworld import load_map, NOOP_ACTION
-from psomdp_core.simulation import SimulatedWorld
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.maps.gridworld import load_map, NOOP_ACTION
 import pytest
 
 ROVER, SATELLITE = 3, 5

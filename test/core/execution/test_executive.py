@@ -1,4 +1,4 @@
-"""psomdp_core.executive: the rover's end of the check-in protocol, without ROS."""
+"""psomdp_core.execution.executive: the rover's end of the check-in protocol, without ROS."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 from common import MAPS_DIRECTORY, Z_99
 import numpy as np
 from psomdp_core import NaiveSolver, solve
-from psomdp_core.checkin_protocol import (
+from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     DUPLICATE,
     INVALID,
@@ -19,10 +19,10 @@ from psomdp_core.checkin_protocol import (
     PREVIOUS_WORLD,
     SatelliteLink,
 )
-from psomdp_core.composition import compose_sequences
-from psomdp_core.executive import RoverExecutive
-from psomdp_core.gridworld import load_map, NOOP_ACTION
-from psomdp_core.simulation import SimulatedWorld
+from psomdp_core.execution.executive import RoverExecutive
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.maps.gridworld import load_map, NOOP_ACTION
+from psomdp_core.solvers.composition import compose_sequences
 import pytest
 
 ROVER, SATELLITE = 7, 11  # session numbers

@@ -7,8 +7,8 @@ import time
 from common import MAPS_DIRECTORY
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
-from psomdp_core.gridworld import load_map
-from psomdp_core.replanning import BackgroundSolver
+from psomdp_core.execution.replanning import BackgroundSolver
+from psomdp_core.maps.gridworld import load_map
 import pytest
 
 WAIT_SECONDS = 120.0

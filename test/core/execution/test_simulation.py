@@ -1,4 +1,8 @@
-"""psomdp_core.simulation: sampling the dynamics, episodes open loop and one action at a time."""
+"""
+psomdp_core.execution.simulation: sampling the dynamics.
+
+Episodes open loop and one action at a time.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +11,7 @@ import math
 from common import MAPS_DIRECTORY, Z_99
 import numpy as np
 from psomdp_core import NaiveSolver, solve
-from psomdp_core.gridworld import load_map, NOOP_ACTION
-from psomdp_core.model import PSOMDP
-from psomdp_core.simulation import (
+from psomdp_core.execution.simulation import (
     absorbing_values,
     EpisodeResult,
     monte_carlo_returns,
@@ -20,6 +22,8 @@ from psomdp_core.simulation import (
     TransitionSampler,
     truncation_bound,
 )
+from psomdp_core.maps.gridworld import load_map, NOOP_ACTION
+from psomdp_core.model import PSOMDP
 import pytest
 import reference as ref
 

@@ -6,8 +6,8 @@ import re
 import zipfile
 
 import numpy as np
-from psomdp_core.file_schema import check_keys, npz_scalar, read_npz_arrays
-from psomdp_core.policy_io import load_policy, PolicyMismatchError
+from psomdp_core.files.file_schema import check_keys, npz_scalar, read_npz_arrays
+from psomdp_core.files.policy_io import load_policy, PolicyMismatchError
 import pytest
 
 

@@ -1,12 +1,12 @@
-"""psomdp_core.policy_cache: a cached policy is reused when it matches, else re-solved."""
+"""psomdp_core.files.policy_cache: a cached policy is reused when it matches, else re-solved."""
 
 from __future__ import annotations
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.gridworld import load_map
-from psomdp_core.policy_cache import CACHE, load_or_solve, SOLVED
-from psomdp_core.policy_io import load_policy, PolicyMismatchError
+from psomdp_core.files.policy_cache import CACHE, load_or_solve, SOLVED
+from psomdp_core.files.policy_io import load_policy, PolicyMismatchError
+from psomdp_core.maps.gridworld import load_map
 import pytest
 
 
@@ -27,7 +27,7 @@ def test_policy_cache_hit_mismatch_and_refusal(small, tmp_path, monkeypatch):
         raise AssertionError('solved although the cache matches')
 
     with monkeypatch.context() as patch:
-        patch.setattr('psomdp_core.policy_cache.solve', no_solve)
+        patch.setattr('psomdp_core.files.policy_cache.solve', no_solve)
         hit = load_or_solve(grid.model, path, grid.cells)
     assert hit.source == CACHE
     np.testing.assert_array_equal(hit.policy.plans, first.policy.plans)

@@ -8,14 +8,14 @@ import stat
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.gridworld import load_map
-from psomdp_core.policy_io import (
+from psomdp_core.files.policy_io import (
     load_policy,
     Policy,
     policy_from_solution,
     PolicyMismatchError,
     save_policy,
 )
+from psomdp_core.maps.gridworld import load_map
 from psomdp_core.solution import KeptSequences, Solution
 import pytest
 

@@ -7,7 +7,7 @@ import shutil
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.problem import load_problem, ProblemFileError
+from psomdp_core.files.problem import load_problem, ProblemFileError
 import pytest
 
 MAPS = MAPS_DIRECTORY

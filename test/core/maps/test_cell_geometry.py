@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from psomdp_core.cell_geometry import CellGeometry
+from psomdp_core.maps.cell_geometry import CellGeometry
 import pytest
 
 # 3 x 2 cells of 4 x 4 pixels of 0.25 m over an image of 10 rows, origin (-1, 2): the bottom

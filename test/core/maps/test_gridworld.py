@@ -11,7 +11,7 @@ from pathlib import Path
 from common import MAPS_DIRECTORY
 import numpy as np
 from PIL import Image
-from psomdp_core.gridworld import (
+from psomdp_core.maps.gridworld import (
     ACTION_NAMES,
     build_grid_world,
     GridRewards,
@@ -20,7 +20,7 @@ from psomdp_core.gridworld import (
     MapFileError,
     MotionNoise,
 )
-from psomdp_core.occupancy import occupancy_grid_map
+from psomdp_core.maps.occupancy import occupancy_grid_map
 import pytest
 import yaml
 

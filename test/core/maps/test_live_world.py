@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.gridworld import load_map
-from psomdp_core.live_world import LiveWorld, RECENT_TARGETS, switched_world
-from psomdp_core.occupancy import occupancy_grid_map
-from psomdp_core.simulation import SimulatedWorld
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.maps.gridworld import load_map
+from psomdp_core.maps.live_world import LiveWorld, RECENT_TARGETS, switched_world
+from psomdp_core.maps.occupancy import occupancy_grid_map
 import pytest
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 from PIL import Image
-from psomdp_core.occupancy import (
+from psomdp_core.maps.occupancy import (
     FREE,
     load_occupancy_map,
     occupancy_grid_map,

@@ -13,18 +13,12 @@ from example_models import (
 )
 from hypothesis import given, strategies as st
 import numpy as np
-from psomdp_core import (
-    branch_and_bound,
-    BranchAndBoundSolver,
-    NaiveSolver,
-    operators,
-    PSOMDP,
-    solve,
-)
-from psomdp_core.gridworld import load_map
-from psomdp_core.operators import belief_operators, SparseOperators
-from psomdp_core.problem import load_problem
+from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
+from psomdp_core.files.problem import load_problem
+from psomdp_core.maps.gridworld import load_map
 from psomdp_core.solution import LevelStatistics
+from psomdp_core.solvers import branch_and_bound, operators
+from psomdp_core.solvers.operators import belief_operators, SparseOperators
 import pytest
 import reference as ref
 from strategies import FAST, psomdps, small_psomdps, THOROUGH, tiny_psomdps

@@ -5,8 +5,8 @@ from __future__ import annotations
 from example_models import large_sparse_model, map_model
 from hypothesis import given, strategies as st
 import numpy as np
-from psomdp_core.composition import compose_sequences
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.composition import compose_sequences
 import pytest
 import reference as ref
 from strategies import FAST, psomdps, tiny_psomdps

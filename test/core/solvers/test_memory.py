@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from psomdp_core.memory import (
+from psomdp_core.solvers.memory import (
     available_memory_bytes,
     check_memory,
     physical_memory_bytes,

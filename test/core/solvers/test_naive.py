@@ -12,8 +12,8 @@ from example_models import (
 from hypothesis import given, strategies as st
 import numpy as np
 from psomdp_core import NaiveSolver, PSOMDP, solve
-from psomdp_core.gridworld import load_map
-from psomdp_core.operators import belief_operators, SparseOperators
+from psomdp_core.maps.gridworld import load_map
+from psomdp_core.solvers.operators import belief_operators, SparseOperators
 import pytest
 import reference as ref
 from strategies import FAST, small_psomdps, tiny_psomdps

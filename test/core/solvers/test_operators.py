@@ -7,10 +7,10 @@ import gc
 from example_models import large_sparse_model
 from hypothesis import given
 import numpy as np
-from psomdp_core import operators as operators_module
 from psomdp_core.model import PSOMDP
-from psomdp_core.operators import belief_operators, DenseOperators, SparseOperators
-from psomdp_core.sequences import decode_sequences
+from psomdp_core.solvers import operators as operators_module
+from psomdp_core.solvers.operators import belief_operators, DenseOperators, SparseOperators
+from psomdp_core.solvers.sequences import decode_sequences
 import scipy.sparse as sp
 from strategies import FAST, psomdps
 

@@ -11,7 +11,7 @@ from hypothesis import given, strategies as st
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.progress import ROUND_END
-from psomdp_core.sequence_mdp import (
+from psomdp_core.solvers.sequence_mdp import (
     AtomicActions,
     evaluate_plans,
     group_best,
@@ -25,7 +25,7 @@ from psomdp_core.sequence_mdp import (
     value_iteration,
     value_scale,
 )
-from psomdp_core.sequences import encode_sequences
+from psomdp_core.solvers.sequences import encode_sequences
 import pytest
 import reference as ref
 from strategies import FAST, psomdps, suffixes, tiny_psomdps

@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
-from psomdp_core.sequences import (
+from psomdp_core.solvers.sequences import (
     check_codable,
     decode_sequences,
     encode_sequences,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from psomdp_core.model import PSOMDP
-from psomdp_core.tail_bounds import tail_upper_bounds
+from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 import pytest
 import scipy.sparse as sp
 

@@ -8,9 +8,9 @@ import sys
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.cli import main
-from psomdp_core.gridworld import load_map
-from psomdp_core.policy_io import load_policy
+from psomdp_core.files.policy_io import load_policy
+from psomdp_core.maps.gridworld import load_map
+from psomdp_core.tools.cli import main
 import pytest
 
 MAPS = MAPS_DIRECTORY
@@ -248,7 +248,7 @@ def test_model_archive_without_kappa_needs_the_flag(capsys, tmp_path):
 def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa_fails(
     capsys, monkeypatch
 ):
-    import psomdp_core.cli as cli
+    import psomdp_core.tools.cli as cli
 
     solved = []
     real = cli.timed_solve
@@ -268,7 +268,7 @@ def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa
 
 
 def test_out_is_checked_before_the_solve(capsys, monkeypatch):
-    import psomdp_core.cli as cli
+    import psomdp_core.tools.cli as cli
 
     def no_solve(*_):
         raise AssertionError('solved before checking --out')
@@ -303,7 +303,7 @@ def test_running_out_of_memory_is_one_error_line(capsys, monkeypatch):
     def exhausted(*arguments, **keywords):
         raise MemoryError
 
-    monkeypatch.setattr('psomdp_core.cli.solve', exhausted)
+    monkeypatch.setattr('psomdp_core.tools.cli.solve', exhausted)
     status, out, err = run(capsys, 'solve', ROVER, '--kappa', '4')
     assert status != 0 and out == ''
     assert err.count('\n') == 1 and err.startswith('psomdp: error: out of memory')
@@ -346,7 +346,7 @@ def test_plot_needs_a_map(capsys, tmp_path):
 
 
 def test_plot_checks_its_output_before_the_solve(capsys, monkeypatch, tmp_path):
-    import psomdp_core.cli as cli
+    import psomdp_core.tools.cli as cli
 
     def no_solve(*_):
         raise AssertionError('solved before checking --out')

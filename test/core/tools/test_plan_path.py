@@ -5,8 +5,8 @@ from __future__ import annotations
 from common import MAPS_DIRECTORY
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
-from psomdp_core.gridworld import build_grid_world, GridRewards, load_map, MotionNoise
-from psomdp_core.plan_path import most_likely_path, most_likely_successors
+from psomdp_core.maps.gridworld import build_grid_world, GridRewards, load_map, MotionNoise
+from psomdp_core.tools.plan_path import most_likely_path, most_likely_successors
 import pytest
 
 N, E, S, W, NOOP = range(5)

@@ -6,8 +6,8 @@ from common import MAPS_DIRECTORY
 import numpy as np
 from PIL import Image
 from psomdp_core import BranchAndBoundSolver, solve
-from psomdp_core.gridworld import load_map
-from psomdp_core.plan_plot import DPI, FIGURE_WIDTH, plot_plan
+from psomdp_core.maps.gridworld import load_map
+from psomdp_core.tools.plan_plot import DPI, FIGURE_WIDTH, plot_plan
 import pytest
 
 

@@ -1,0 +1,5 @@
+"""
+Running a policy.
+
+The executive, the check-in protocol, the simulated world and background solves.
+"""

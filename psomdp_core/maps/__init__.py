@@ -1,0 +1,5 @@
+"""
+Grid worlds.
+
+Map files, occupancy images, cell geometry and maps that change at run time.
+"""

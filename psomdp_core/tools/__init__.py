@@ -1,0 +1,1 @@
+"""The ``psomdp`` command, plan plots and most-likely paths."""
