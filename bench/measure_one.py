@@ -4,7 +4,7 @@ One benchmark measurement in a fresh process; prints one JSON line on stdout.
 
     measure_one.py MAP KAPPA METHOD [--discount G] [--memory-limit-gib N]
 
-MAP is any map file (README "Map files"), e.g. one written by bench/random_maps.py.
+MAP is any map file (docs/maps.md), e.g. one written by bench/random_maps.py.
 
 METHOD is ``naive`` (policy iteration on the composite-action MDP), ``naive-vi`` (the
 same MDP by value iteration) or ``bnb`` (branch and bound). "formulate" is loading the

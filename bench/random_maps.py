@@ -6,7 +6,7 @@ A ``rows`` × ``cols`` grid gets exactly round(15% · rows · cols) obstacles dr
 (never on the start, the middle of the left edge, nor on the goal, the middle of the right
 edge); a draw whose goal is not 4-connected to its start is drawn again from the next
 sub-seed, so the same (rows, cols, seed) always gives the same map. The map file uses the
-shipped maps' noise, rewards and γ = 0.95 (README "Map files").
+shipped maps' noise, rewards and γ = 0.95 (docs/maps.md).
 
     random_maps.py ROWS [COLS] [--seed N] [--out FILE]    (prints the map without --out)
 """
@@ -84,7 +84,7 @@ def random_grid(
 
 
 def map_document(grid_rows: Sequence[str], name: str) -> str:
-    """Return the map YAML text (README "Map files") of ``grid_rows``."""
+    """Return the map YAML text (docs/maps.md) of ``grid_rows``."""
 
     def inline(mapping: dict) -> str:
         return '{' + ', '.join(f'{key}: {value}' for key, value in mapping.items()) + '}'

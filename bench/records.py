@@ -1,7 +1,7 @@
 """
 Queries over the benchmark's run records, and the check that methods agree on values.
 
-A record is one bench/measure_one.py result as the runner kept it (README "## Benchmark"):
+A record is one bench/measure_one.py result as the runner kept it (docs/benchmark.md):
 ``map_name``, ``kappa``, ``method``, ``discount_override``, ``status`` (``ok``, ``skipped``,
 ``timeout``, ``memory`` or ``error``) and, when ``ok``, times, peak memory and values.
 """

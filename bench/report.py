@@ -1,8 +1,8 @@
 """
-The benchmark's markdown: tables, the targets list and the README block between the bench markers.
+The benchmark's markdown: tables, the targets list and the generated section of its page.
 
-README.md holds the section's prose; only the block between ``BEGIN_MARKER`` and ``END_MARKER`` is
-rewritten.
+docs/benchmark.md (``BENCHMARK_PAGE``) holds the prose; only the section between
+``BEGIN_MARKER`` and ``END_MARKER`` is rewritten, so no measured figure is kept by hand.
 """
 
 from __future__ import annotations
@@ -14,9 +14,11 @@ from typing import Optional, Sequence
 from bench.machine import machine_line
 from bench.phases import FULL_PLAN
 from bench.records import find, seconds, solved
+from bench.runner import REPO
 
 BEGIN_MARKER = '<!-- bench:begin -->'
 END_MARKER = '<!-- bench:end -->'
+BENCHMARK_PAGE = REPO / 'docs' / 'benchmark.md'
 
 
 def cell_seconds(record: Optional[dict]) -> str:
@@ -206,8 +208,12 @@ def agreement_line(comparisons: Sequence[dict]) -> str:
     )
 
 
-def readme_block(results: dict) -> str:
-    """Return the lines between the bench markers, markers included."""
+def generated_section(results: dict, figures: str) -> str:
+    """
+    Return the page's lines between the bench markers, markers included.
+
+    ``figures`` is the directory of fig4.png and scaling.png, relative to the page.
+    """
     records, settings = results['runs'], results['settings']
     paper_maps = settings.get('paper_maps', FULL_PLAN.paper_maps)
     extension_map = settings.get('extension_map', FULL_PLAN.extension_map)
@@ -236,7 +242,7 @@ def readme_block(results: dict) -> str:
             '',
             main_table(records, paper_maps),
             '',
-            '![Fig. 4 redrawn](bench/fig4.png)',
+            f'![Fig. 4 redrawn]({figures}/fig4.png)',
         ]
     if any(r['method'] == 'naive-vi' for r in records):
         lines += [
@@ -264,7 +270,7 @@ def readme_block(results: dict) -> str:
             '',
             scaling_table(records, list(scaling_maps)),
             '',
-            '![Time and peak memory vs number of states](bench/scaling.png)',
+            f'![Time and peak memory vs number of states]({figures}/scaling.png)',
         ]
         slow_discount = scaling.get('slow_discount')
         if slow_discount is not None and any(
@@ -291,13 +297,30 @@ def readme_block(results: dict) -> str:
     return '\n'.join(lines)
 
 
-def update_readme(path: Path, block: str) -> None:
-    """Replace the block between the bench markers (ValueError when they are missing)."""
-    text = path.read_text(encoding='utf-8')
+def figure_directory(page: Path, out: Path) -> str:
+    """Return the directory ``out`` of the figures as a link relative to ``page``."""
+    return Path(os.path.relpath(out.resolve(), page.resolve().parent)).as_posix()
+
+
+def marked_span(text: str, path: Path) -> tuple:
+    """Return where the bench markers' section of ``text`` (read from ``path``) begins and ends."""
     begin, end = text.find(BEGIN_MARKER), text.find(END_MARKER)
     if begin < 0 or end < begin:
-        raise ValueError(f'{path} has no {BEGIN_MARKER} … {END_MARKER} block to rewrite')
-    text = text[:begin] + block + text[end + len(END_MARKER):]
+        raise ValueError(f'{path} has no {BEGIN_MARKER} … {END_MARKER} section to rewrite')
+    return begin, end + len(END_MARKER)
+
+
+def page_section(path: Path) -> str:
+    """Return the section between the bench markers of ``path``, markers included."""
+    text = path.read_text(encoding='utf-8')
+    begin, end = marked_span(text, path)
+    return text[begin:end]
+
+
+def update_page(path: Path, section: str) -> None:
+    """Replace the section between the bench markers (ValueError when they are missing)."""
+    text = path.read_text(encoding='utf-8')
+    begin, end = marked_span(text, path)
     temporary = path.with_name(path.name + '.bench-tmp')
-    temporary.write_text(text, encoding='utf-8')
+    temporary.write_text(text[:begin] + section + text[end:], encoding='utf-8')
     os.replace(temporary, path)

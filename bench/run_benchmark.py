@@ -2,10 +2,10 @@
 """
 `make bench`: the paper's Fig. 4 redrawn with our solvers, and map-size scaling.
 
-README.md "## Benchmark" says what is measured and how; bench/phases.py declares the phases
-and bench/targets.py the targets. Every measurement is bench/measure_one.py in its own
-process. Writes results.json, fig4.png and scaling.png (to bench/, or a temporary directory
-for --quick and --phases) and the README block between its bench markers. The exit status
+docs/benchmark.md says what is measured and how; bench/phases.py declares the phases and
+bench/targets.py the targets. Every measurement is bench/measure_one.py in its own process.
+Writes results.json, fig4.png and scaling.png (to bench/, or a temporary directory for
+--quick and --phases) and the generated section of docs/benchmark.md. The exit status
 is 1 when two methods disagree on a model's values or a run fails, 2 on a usage error.
 """
 
@@ -27,8 +27,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.machine import machine_info, machine_line  # noqa: E402
 from bench.phases import FULL_PLAN, longest_codable_kappa, PHASES, QUICK_PLAN, RUNS  # noqa: E402
 from bench.records import AGREEMENT_SLACK, compare_pairs  # noqa: E402
-from bench.report import readme_block, targets_list, update_readme  # noqa: E402
-from bench.runner import BENCH, FAST_ROUND_SECONDS, REPO, Runner, THREAD_VARIABLES  # noqa: E402
+from bench.report import (  # noqa: E402
+    BENCHMARK_PAGE,
+    figure_directory,
+    generated_section,
+    targets_list,
+    update_page,
+)
+from bench.runner import BENCH, FAST_ROUND_SECONDS, Runner, THREAD_VARIABLES  # noqa: E402
 from bench.targets import evaluate_targets  # noqa: E402
 
 LIMITS = (
@@ -94,16 +100,16 @@ def parse_args(argv):
         help='where results.json and the figures go (default bench/)',
     )
     parser.add_argument(
-        '--readme',
+        '--page',
         type=Path,
         default=None,
-        help='README to update (default README.md on a full run)',
+        help='page whose generated section to rewrite (default docs/benchmark.md on a full run)',
     )
-    parser.add_argument('--no-readme', action='store_true', help='do not touch the README')
+    parser.add_argument('--no-page', action='store_true', help='do not touch the page')
     parser.add_argument(
         '--redraw',
         action='store_true',
-        help='only redo the targets, figures and README from results.json',
+        help='only redo the targets, figures and page from results.json',
     )
     for option, kind, default, meaning in LIMITS:
         parser.add_argument(
@@ -129,11 +135,11 @@ def parse_args(argv):
     partial = args.quick or args.phases is not None
     if args.out is None:
         args.out = Path(tempfile.gettempdir()) / 'psomdp-bench-quick' if partial else BENCH
-    args.readme_given = args.readme is not None
-    if args.readme is None and not partial:
-        args.readme = REPO / 'README.md'
-    if args.no_readme:
-        args.readme = None
+    args.page_given = args.page is not None
+    if args.page is None and not partial:
+        args.page = BENCHMARK_PAGE
+    if args.no_page:
+        args.page = None
     return args
 
 
@@ -201,8 +207,8 @@ def main(argv=None) -> int:
     try:
         if args.redraw:
             results = json.loads((args.out / 'results.json').read_text(encoding='utf-8'))
-            if not (args.readme_given or is_full_run(results)):
-                args.readme = None
+            if not (args.page_given or is_full_run(results)):
+                args.page = None
             results['targets'] = evaluate_targets(
                 results['runs'], results['settings'].get('phases', PHASES)
             )
@@ -214,7 +220,7 @@ def main(argv=None) -> int:
 
 
 def measure(args, argv) -> dict:
-    """Run the plan's phases; the results document (README "## Benchmark")."""
+    """Run the plan's phases; the results document (docs/benchmark.md)."""
     started_clock, started = time.perf_counter(), datetime.datetime.now(datetime.timezone.utc)
     machine = machine_info()
     print(f'psomdp benchmark: {command_line(argv)}; phases {", ".join(args.plan.phases)}')
@@ -249,7 +255,7 @@ def measure(args, argv) -> dict:
 
 def write_outputs(results: dict, args) -> int:
     """
-    Write results.json, the figures and the README block; return the exit status.
+    Write results.json, the figures and the page's generated section; return the exit status.
 
     The status is 1 when two methods disagree or a run failed, else 0.
     """
@@ -266,9 +272,9 @@ def write_outputs(results: dict, args) -> int:
     if results['settings'].get('scaling'):
         written.append(args.out / 'scaling.png')
         draw_scaling(results, written[-1])
-    if args.readme is not None:
-        update_readme(args.readme, readme_block(results))
-        written.append(args.readme)
+    if args.page is not None:
+        update_page(args.page, generated_section(results, figure_directory(args.page, args.out)))
+        written.append(args.page)
 
     print('Targets:')
     print(targets_list(results['targets']))

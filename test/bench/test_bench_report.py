@@ -1,16 +1,22 @@
-"""bench/report.py on synthetic records: cells, the scaling table, the README block."""
+"""bench/report.py: cells, the scaling table, and the generated section of docs/benchmark.md."""
 
 from __future__ import annotations
+
+import json
 
 from bench.records import compare_pairs
 from bench.report import (
     BEGIN_MARKER,
+    BENCHMARK_PAGE,
     cell_seconds,
     END_MARKER,
-    readme_block,
+    figure_directory,
+    generated_section,
+    page_section,
     scaling_table,
-    update_readme,
+    update_page,
 )
+from bench.runner import BENCH
 from bench.targets import evaluate_targets
 from bench_records import run
 import pytest
@@ -90,21 +96,35 @@ def results_document(records):
     }
 
 
-def test_the_readme_block_holds_the_scaling_table_and_replaces_only_the_marked_block(tmp_path):
+def test_the_section_holds_the_scaling_table_and_replaces_only_the_marked_section(tmp_path):
     records = [run('g', 6, 'naive', 2.0, states=340), run('g', 6, 'bnb', 0.5, states=340)]
-    block = readme_block(results_document(records))
-    assert block.startswith(BEGIN_MARKER) and block.endswith(END_MARKER)
-    assert '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 100 | 100 | 1.5000 |' in block
-    assert 'The same maps at γ' not in block  # no slowly discounted scaling runs
-    assert '![Time and peak memory vs number of states](bench/scaling.png)' in block
-    assert 'Fig. 4 redrawn' not in block  # no paper-map runs, no paper table
-    assert 'All 1 pairs of methods that solved the same model agree' in block
-    readme = tmp_path / 'README.md'
-    readme.write_text(
+    section = generated_section(results_document(records), '../bench')
+    assert section.startswith(BEGIN_MARKER) and section.endswith(END_MARKER)
+    assert '| g | 340 | 6 | 2.00 | 0.500 | 4.0× | 100 | 100 | 1.5000 |' in section
+    assert 'The same maps at γ' not in section  # no slowly discounted scaling runs
+    assert '![Time and peak memory vs number of states](../bench/scaling.png)' in section
+    assert 'Fig. 4 redrawn' not in section  # no paper-map runs, no paper table
+    assert 'All 1 pairs of methods that solved the same model agree' in section
+    page = tmp_path / 'benchmark.md'
+    page.write_text(
         f'# t\n\nintro prose\n\n{BEGIN_MARKER}\nold\n{END_MARKER}\n\n## Next\n', encoding='utf-8'
     )
-    update_readme(readme, block)
-    assert readme.read_text(encoding='utf-8') == f'# t\n\nintro prose\n\n{block}\n\n## Next\n'
-    readme.write_text('# no markers\n', encoding='utf-8')
+    update_page(page, section)
+    assert page.read_text(encoding='utf-8') == f'# t\n\nintro prose\n\n{section}\n\n## Next\n'
+    assert page_section(page) == section
+    page.write_text('# no markers\n', encoding='utf-8')
     with pytest.raises(ValueError, match='has no <!-- bench:begin -->'):
-        update_readme(readme, block)
+        update_page(page, section)
+
+
+def test_figures_are_linked_relative_to_the_page(tmp_path):
+    assert figure_directory(BENCHMARK_PAGE, BENCH) == '../bench'
+    assert figure_directory(tmp_path / 'page.md', tmp_path / 'out') == 'out'
+
+
+def test_the_benchmark_page_shows_the_committed_results():
+    """docs/benchmark.md's generated section is exactly what bench/results.json gives."""
+    results = json.loads((BENCH / 'results.json').read_text(encoding='utf-8'))
+    assert page_section(BENCHMARK_PAGE) == generated_section(
+        results, figure_directory(BENCHMARK_PAGE, BENCH)
+    )

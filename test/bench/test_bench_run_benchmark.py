@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 from bench.phases import FULL_PLAN, PHASES, QUICK_PLAN
+from bench.report import BENCHMARK_PAGE
 from bench.run_benchmark import is_full_run, parse_args
 from bench.runner import BENCH, REPO
 import pytest
 
 
-def test_a_full_run_writes_to_bench_and_the_readme():
+def test_a_full_run_writes_to_bench_and_the_benchmark_page():
     args = parse_args([])
-    assert args.plan == FULL_PLAN and args.out == BENCH and args.readme == REPO / 'README.md'
+    assert args.plan == FULL_PLAN and args.out == BENCH and args.page == BENCHMARK_PAGE
+    assert BENCHMARK_PAGE == REPO / 'docs' / 'benchmark.md'
 
 
-def test_quick_and_phase_subsets_leave_the_readme_alone(tmp_path):
+def test_quick_and_phase_subsets_leave_the_page_alone(tmp_path):
     quick = parse_args(['--quick'])
-    assert quick.plan == QUICK_PLAN and quick.readme is None and quick.out != BENCH
+    assert quick.plan == QUICK_PLAN and quick.page is None and quick.out != BENCH
     scaling = parse_args(
         [
             '--phases',
@@ -30,13 +32,13 @@ def test_quick_and_phase_subsets_leave_the_readme_alone(tmp_path):
             '7',
         ]
     )
-    assert scaling.plan.phases == ('scaling',) and scaling.readme is None
+    assert scaling.plan.phases == ('scaling',) and scaling.page is None
     assert (scaling.plan.scaling.sizes, scaling.plan.scaling.kappas) == ((20, 30), (4, 5))
     assert scaling.plan.scaling.seed == 7
     assert scaling.plan.scaling.required_kappas == FULL_PLAN.scaling.required_kappas
-    chosen = parse_args(['--phases', 'paper,slow', '--readme', str(tmp_path / 'R.md')])
-    assert chosen.plan.phases == ('paper', 'slow') and chosen.readme == tmp_path / 'R.md'
-    assert parse_args(['--no-readme']).readme is None
+    chosen = parse_args(['--phases', 'paper,slow', '--page', str(tmp_path / 'b.md')])
+    assert chosen.plan.phases == ('paper', 'slow') and chosen.page == tmp_path / 'b.md'
+    assert parse_args(['--no-page']).page is None
 
 
 def test_an_unknown_phase_is_a_usage_error(capsys):

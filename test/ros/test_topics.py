@@ -1,7 +1,7 @@
 """
 psomdp_ros.topics: the topic table, the helpers on real nodes, the message conversions.
 
-Every topic's type and QoS are checked against README's topic table; the publisher and
+Every topic's type and QoS are checked against the topic table of docs/ros.md; the publisher and
 subscription helpers and the liveliness heartbeat run on real nodes in a fresh Context.
 """
 
@@ -50,19 +50,20 @@ GRID = build_grid_world(
     cell_size=2.0,
 )
 GRID_STAMP = Time(sec=12, nanosec=5)
+ROS_PAGE = REPO_ROOT / 'docs' / 'ros.md'
 
 
-def readme_topic_table() -> dict:
-    """Return {topic: (type, QoS)} of the table under README's "### Topics"."""
-    text = (REPO_ROOT / 'README.md').read_text(encoding='utf-8')
-    section = text.split('### Topics', 1)[1]
+def documented_topic_table() -> dict:
+    """Return {topic: (type, QoS)} of the table under docs/ros.md's "## Topics"."""
+    text = ROS_PAGE.read_text(encoding='utf-8')
+    section = text.split('## Topics', 1)[1]
     rows = re.findall(r'^\| `([^`]+)` \| `([^`]+)` \| ([^|]+) \|', section, re.M)
     return {topic: (message_type, qos.strip()) for topic, message_type, qos in rows}
 
 
-def readme_lease_and_heartbeat() -> tuple:
-    """Return the lease (s) and heartbeat rate (Hz) of README's definition of "Alive"."""
-    text = (REPO_ROOT / 'README.md').read_text(encoding='utf-8')
+def documented_lease_and_heartbeat() -> tuple:
+    """Return the lease (s) and heartbeat rate (Hz) of docs/ros.md's definition of "Alive"."""
+    text = ROS_PAGE.read_text(encoding='utf-8')
     found = re.search(r'with a ([0-9.]+) s lease, asserted by a ([0-9.]+) Hz', text)
     return float(found.group(1)), float(found.group(2))
 
@@ -73,10 +74,10 @@ def type_name(message_type) -> str:
 
 def assert_qos_reads(qos, description: str, lease_seconds: float) -> None:
     """
-    Assert that ``qos`` is what the README's QoS column says.
+    Assert that ``qos`` is what the documented QoS column says.
 
     'latched' is reliable, transient local, keep last 1; 'alive' is MANUAL_BY_TOPIC
-    liveliness with the README's lease.
+    liveliness with the documented lease.
     """
     words = description.replace('latched', 'reliable, transient local, keep last 1')
     parts = [part.strip() for part in words.split(',')]
@@ -95,18 +96,18 @@ def assert_qos_reads(qos, description: str, lease_seconds: float) -> None:
         assert qos.liveliness != QoSLivelinessPolicy.MANUAL_BY_TOPIC
 
 
-def test_every_topic_has_the_readme_tables_type_and_qos():
-    table = readme_topic_table()
-    lease_seconds, _ = readme_lease_and_heartbeat()
+def test_every_topic_has_the_documented_type_and_qos():
+    table = documented_topic_table()
+    lease_seconds, _ = documented_lease_and_heartbeat()
     assert sorted(table) == sorted(topics.SPECS)
     for topic, (message_type, qos) in topics.SPECS.items():
-        readme_type, readme_qos = table[topic]
-        assert type_name(message_type) == readme_type, topic
-        assert_qos_reads(qos, readme_qos, lease_seconds)
+        documented_type, documented_qos = table[topic]
+        assert type_name(message_type) == documented_type, topic
+        assert_qos_reads(qos, documented_qos, lease_seconds)
 
 
-def test_the_lease_and_heartbeat_are_the_readmes():
-    lease_seconds, heartbeat_hz = readme_lease_and_heartbeat()
+def test_the_lease_and_heartbeat_are_the_documented_ones():
+    lease_seconds, heartbeat_hz = documented_lease_and_heartbeat()
     assert topics.OFFERED_LEASE_SECONDS == lease_seconds
     assert 1.0 / topics.HEARTBEAT_SECONDS == pytest.approx(heartbeat_hz)
 
