@@ -17,7 +17,7 @@ from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.files.problem import load_problem
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.solution import LevelStatistics
-from psomdp_core.solvers import branch_and_bound, operators
+from psomdp_core.solvers import operators, seeding
 from psomdp_core.solvers.operators import belief_operators, SparseOperators
 import pytest
 import reference as ref
@@ -296,7 +296,7 @@ def test_sparse_grid_map_is_exact(tmp_path, kappa, seed_round_states):
     assert isinstance(belief_operators(world.model), SparseOperators)
     with pytest.MonkeyPatch.context() as patch:
         if seed_round_states is not None:
-            patch.setattr(branch_and_bound, 'SEED_ROUND_STATES', seed_round_states)
+            patch.setattr(seeding, 'SEED_ROUND_STATES', seed_round_states)
         solution = solve(BranchAndBoundSolver(), world.model)
     sampled = np.random.default_rng(kappa).choice(world.model.num_states, size=40, replace=False)
     ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))

@@ -1,0 +1,114 @@
+"""
+The first plans of branch and bound: a rollout from the fully observable values (Section III-C).
+
+Only a heuristic: the solve is exact whatever the first plans are; they decide how many
+policy-iteration rounds (searches) are needed.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Tuple
+
+import numpy as np
+
+from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.composition import backup_all_sequences, compose_rows
+from psomdp_core.solvers.operators import belief_operators, Beliefs
+from psomdp_core.solvers.sequence_mdp import AtomicActions, policy_iteration
+from psomdp_core.solvers.sequences import decode_sequences
+from psomdp_core.solvers.tail_bounds import tail_upper_bounds
+
+SEED_ROUNDS = 1
+"""Rollout-improvement rounds of :func:`seed_plans` (1, 3 and 10 measured: 1 is fastest on
+the 20×20 and 50×50 maps and the 6×11 one; more rounds save at most one search)."""
+SEED_ROUND_STATES = 1024
+"""Models with fewer states skip those rounds: measured at κ = 8, a round costs 18% on the
+56-state map and 12% on a 783-state grid (no search saved) and saves 20% on a 2109-state grid
+and 55% on an 8469-state one (one search saved)."""
+STABLE_SWEEPS = 10
+"""Sweeps without a change of the greedy policy that end the value iteration of
+:func:`fully_observable_values`."""
+
+
+def seed_plans(
+    model: PSOMDP, lookahead: int, slack: Callable[[PSOMDP, np.ndarray], float]
+) -> Tuple[np.ndarray, Beliefs, np.ndarray]:
+    """
+    Return the first plans and their compositions ``T^κ`` and ``R^{κ,γ}``.
+
+    :func:`rollout_plans` from the fully observable values, then policy iteration whose
+    improvement step is a rollout from the current values — a state switches to its rollout
+    plan where that plan's Q-value beats its value by more than ``slack(model, values)`` — for
+    ``SEED_ROUNDS`` rounds on models of at least ``SEED_ROUND_STATES`` states.
+
+    A rollout costs about one level of a search, so the searches start from plans that
+    are much closer to optimal and fewer of them are needed (4 instead of 6 on a 50×50 map
+    at κ = 6).
+    """
+    operators = belief_operators(model)
+    states, period_discount = np.arange(model.num_states), model.discount**model.kappa
+    plans = rollout_plans(model, fully_observable_values(model), lookahead)
+    beliefs, rewards = compose_rows(model, states, plans)
+    for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
+        values = operators.policy_values(beliefs, rewards, period_discount)
+        candidates = rollout_plans(model, values, lookahead)
+        candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
+        expected = operators.expected(candidate_beliefs, values)
+        better = candidate_rewards + period_discount * expected > values + slack(model, values)
+        if not better.any():
+            break
+        plans[better] = candidates[better]
+        rewards[better] = candidate_rewards[better]
+        switched = operators.select(candidate_beliefs, better)
+        beliefs = operators.replaced(beliefs, np.flatnonzero(better), switched)
+    return plans, beliefs, rewards
+
+
+def fully_observable_values(model: PSOMDP) -> np.ndarray:
+    """
+    Return U* of the fully observable MDP (a check-in after every step, Section III-C).
+
+    It is solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at
+    least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
+    (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1
+    on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
+
+    Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
+    whatever it returns.
+    """
+    fully_observable = AtomicActions(model)
+    horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
+    values, greedy, unchanged = np.zeros(model.num_states), None, 0
+    for sweep in range(1, 10 * horizon + 1):
+        values, choices = fully_observable.improve(values)
+        same = greedy is not None and np.array_equal(choices, greedy)
+        unchanged = unchanged + 1 if same else 0
+        greedy = choices
+        if sweep >= horizon and unchanged >= STABLE_SWEEPS:
+            break
+    return policy_iteration(fully_observable, greedy, tolerance=1e-6).values
+
+
+def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) -> np.ndarray:
+    """
+    Return a κ-plan per state (S, κ), built ``lookahead`` actions at a time.
+
+    Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
+    ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`).
+    """
+    kappa = model.kappa
+    operators = belief_operators(model)
+    checkin_bounds = tail_upper_bounds(model, terminal_values, kappa - lookahead, lookahead)
+    beliefs = operators.point_masses(np.arange(model.num_states))
+    plans = np.empty((model.num_states, kappa), dtype=np.int64)
+    for start in range(0, kappa, lookahead):
+        length = min(lookahead, kappa - start)
+        backups = backup_all_sequences(model, length, checkin_bounds[kappa - start - length])
+        # The first chunk starts from certainty.
+        scores = backups if start == 0 else operators.expected(beliefs, backups)
+        actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
+        plans[:, start: start + length] = actions
+        if start + length < kappa:
+            for offset in range(length):
+                beliefs = operators.step(beliefs, actions[:, offset])
+    return plans
