@@ -336,6 +336,54 @@ def bonus_checkin_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
     return q_from_values(P, r, gamma ** (kappa - tau), optimal).max(axis=1)
 
 
+def open_loop_backup(
+    T: np.ndarray, R: np.ndarray, gamma: float, length: int, values: np.ndarray
+) -> np.ndarray:
+    """
+    Return max_u R^{L,γ}(s, u) + γ^L Σ T^L(s'|s, u) V(s') over every u ∈ A^L (S,).
+
+    Eq. (15) with ``values`` for U*: the value of L blind steps, each sequence's belief pushed
+    forward on its own (``composite_by_propagation``).
+    """
+    P, r = composite_by_propagation(T, R, gamma, length)
+    return q_from_values(P, r, gamma**length, values).max(axis=1)
+
+
+def observed_backup(
+    T: np.ndarray, R: np.ndarray, gamma: float, length: int, values: np.ndarray
+) -> np.ndarray:
+    """Return the value of the same L steps with a check-in after every one: L Bellman backups."""
+    for _ in range(length):
+        values = np.max([R[:, a] + gamma * T[a] @ values for a in range(T.shape[0])], axis=0)
+    return np.asarray(values, dtype=np.float64)
+
+
+def checkin_bound_rows(
+    T: np.ndarray, R: np.ndarray, gamma: float, horizon: int, lookahead: int, values: np.ndarray
+) -> np.ndarray:
+    """
+    Return W̄_0 … W̄_horizon (horizon + 1, S): Eq. (17)'s recursion over the tail of a period.
+
+    W̄_0 = V; W̄_m is the open-loop backup of V up to m = ``lookahead``, beyond it the least,
+    over an extra check-in after j ≤ ``lookahead`` steps, of the open-loop backup of W̄_{m−j}.
+    """
+    rows = [np.asarray(values, dtype=np.float64)]
+    for m in range(1, horizon + 1):
+        if m <= lookahead:
+            rows.append(open_loop_backup(T, R, gamma, m, values))
+        else:
+            rows.append(
+                np.min(
+                    [
+                        open_loop_backup(T, R, gamma, j, rows[m - j])
+                        for j in range(1, lookahead + 1)
+                    ],
+                    axis=0,
+                )
+            )
+    return np.array(rows)
+
+
 def announced_q_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
     """Q*_1(s, a_{0:τ}) (S, A^τ) of Eq. (8)."""
     T, R, gamma, kappa = model_arrays(model)
