@@ -15,9 +15,7 @@ def restricted_suffix_lower_bound(
     model: PSOMDP, suffix: Sequence[int], solver: NaiveSolver = NaiveSolver()
 ) -> Solution:
     """
-    Section IV, Eq. (20) [lowerbound:qvalue].
-
-    The PSO-MDP restricted to sequences ending in ``suffix``.
+    Solve the PSO-MDP restricted to sequences ending in ``suffix`` (Eq. (20) [lowerbound:qvalue]).
 
     Only the prefix of length τ = κ − |suffix| is free. Its values are feasible, hence
     ``≤ U*`` (Lemma 7 [lemma:lb:states]), and its Q-values bound the Q-values of every sequence
@@ -39,9 +37,9 @@ def restricted_suffix_lower_bound(
 
 def dilatory_lower_bound(model: PSOMDP, tau: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
     """
-    Return the dilatory process (Section IV-A).
+    Solve the dilatory process (Section IV-A): τ planned actions, then no-ops until the check-in.
 
-    τ planned actions, then no-ops until the check-in.
+    The restricted-suffix bound with the suffix of κ − τ no-ops.
     """
     if model.noop is None:
         raise ValueError('the dilatory lower bound needs a no-op action (the model has none)')

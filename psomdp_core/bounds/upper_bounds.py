@@ -34,10 +34,9 @@ def extra_checkin_upper_bound(
     model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()
 ) -> Solution:
     """
-    Eq. (19) [bounds:ub:qvalues:BL:S].
+    Return the bound of check-ins every ``period`` = ℓ steps, ℓ a divisor of κ.
 
-    Check-ins every ``period`` = ℓ steps, ℓ a divisor of κ (B = {ℓ}).
-
+    Eq. (19) [bounds:ub:qvalues:BL:S] with B = {ℓ}.
     The relaxation is the composite-action MDP with |A|^ℓ actions; its values are ≥ U*.
     ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself.
     """
@@ -140,9 +139,11 @@ def general_upper_bound(
 
 def _checkin_options(kappa: int, times: Tuple[int, ...]) -> dict:
     """
-    For each live ``remaining`` (steps to the regular check-in), the pairs.
+    Return the extra check-ins open at each number of steps left to the regular check-in.
 
-    ℓ, next remaining.
+    ``{remaining: [(ℓ, next remaining), …]}``: from ``remaining`` steps left, an extra check-in
+    after ℓ ∈ B steps leaves ``next remaining`` (κ when it is the regular check-in). Only
+    levels from which a chain of check-ins reaches the regular check-in are kept.
     """
     options = {}
     for remaining in range(1, kappa + 1):
@@ -189,9 +190,10 @@ def _adversarial_backup(
 
 def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) -> np.ndarray:
     """
-    Eq. (6) [ub:checkin:unannounced].
+    Return ``U_{U,[τ]}(s)``, the value of learning the state s at offset τ (Eq. (6)).
 
-    ``U_{U,[τ]}(s)``, the value of learning the state s at offset τ.
+    Eq. (6) [ub:checkin:unannounced]: the best κ − τ remaining actions from s, then
+    ``optimal_values`` at the regular check-in.
     """
     _validated_offset(model, tau)
     return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
@@ -211,12 +213,10 @@ def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.
 
 def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:
     """
-    Eq. (12) [upperbound:announced:U].
+    Return the value of an extra check-in announced τ steps ahead (Lemmas 2–3, Eq. (12)).
 
-    Value of an extra check-in announced τ steps ahead (Lemmas 2–3).
-
-    The agent chooses its first τ actions knowing the check-in will come:
-    ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
+    Eq. (12) [upperbound:announced:U]. The agent chooses its first τ actions knowing the
+    check-in will come: ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
     """
     bonus = bonus_checkin_values(model, tau, optimal.values)
     return best_sequence_backups(model, tau, bonus)[0]

@@ -9,7 +9,8 @@ unannounced-bonus value of Section III-A, Eq. (6). ``W_m`` is bounded in turn by
 more extra check-ins: with a check-in after the first j ≤ ``lookahead`` steps,
 ``W_m ≤ OL_j(W_{m−j})``, ``OL_j(V)(s) = max_{u ∈ A^j} R^{j,γ}(s, u) + γ^j Σ T^j V`` (the
 open-loop backup of :func:`~psomdp_core.solvers.composition.backups_by_length`). The bound is
-the least of these over j, and exact given ``Ū`` whenever m ≤ ``lookahead``.
+the least of these over j — Eq. (17) over the tail of a period, with B = {1, …,
+``lookahead``} — and exact (given the terminal values) whenever m ≤ ``lookahead``.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from psomdp_core.solvers.composition import backups_by_length
 def open_loop_backups(
     model: PSOMDP, max_length: int, terminal_values: np.ndarray
 ) -> List[np.ndarray]:
-    """``[OL_1(V), …, OL_max_length(V)]``, each (S,)."""
+    """Return the open-loop backups ``[OL_1(V), …, OL_max_length(V)]`` of V, each (S,)."""
     return [
         backups.max(axis=1) for backups in backups_by_length(model, max_length, terminal_values)
     ]
@@ -39,7 +40,7 @@ def tail_upper_bounds(
     exact: Optional[List[np.ndarray]] = None,
 ) -> np.ndarray:
     """
-    (horizon + 1, S): row m bounds ``W_m`` from above, given ``terminal_upper ≥ U*``.
+    Return the (horizon + 1, S) bounds: row m bounds ``W_m`` given ``terminal_upper ≥ U*``.
 
     Row 0 is ``terminal_upper`` itself. Up to ``lookahead``, row m is ``OL_m(row 0)``: the
     exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
