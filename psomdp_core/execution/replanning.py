@@ -127,7 +127,7 @@ class BackgroundSolver:
         return finished
 
     def wait(self, timeout: float) -> bool:
-        """Block until nothing is pending or ``timeout`` seconds pass; whether nothing is."""
+        """Wait until nothing is pending or ``timeout`` seconds pass; return whether nothing is."""
         deadline = time.monotonic() + timeout
         with self._condition:
             while self._queued is not None or self._running is not None:

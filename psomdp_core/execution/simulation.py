@@ -122,9 +122,9 @@ def monte_carlo_returns(
     goal_states: Sequence[int] = (),
 ) -> np.ndarray:
     """
-    Discounted returns (episodes,) of independent episodes, simulated side by side.
+    Return the discounted returns (episodes,) of independent episodes, simulated side by side.
 
-    See run_episode.
+    Each episode is one :func:`run_episode` of ``plans`` from ``start_state``.
     """
     start_states = np.full(validated_count('episodes', episodes), start_state)
     return _simulate(model, plans, start_states, rng, max_ticks, goal_states)[2]
@@ -132,9 +132,9 @@ def monte_carlo_returns(
 
 def truncation_bound(model: PSOMDP, max_ticks: int) -> float:
     """
-    How far a return truncated after ``max_ticks`` ticks can lie from the infinite sum.
+    Return how far a return truncated after ``max_ticks`` ticks can lie from the infinite sum.
 
-    γ^T·max|R|/(1−γ).
+    That is ``γ^T·max|R|/(1−γ)`` for T = ``max_ticks``.
     """
     return float(model.discount**max_ticks * np.abs(model.rewards).max() / (1.0 - model.discount))
 

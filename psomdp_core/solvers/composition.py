@@ -74,9 +74,10 @@ def compose_sequences(
     model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
 ) -> Tuple[np.ndarray, np.ndarray]:
     """
-    ``T^L(·, u_i, s_i)`` as an (n, S) array and ``R^{L,γ}(s_i, u_i)`` (n,) for sequences (n, L).
+    Return ``T^L(·, u_i, s_i)`` as an (n, S) array and ``R^{L,γ}(s_i, u_i)`` (n,).
 
-    :func:`compose_rows` for inspection, whatever the model's layout.
+    The sequences ``u_i`` are the rows (n, L) of ``sequences``: :func:`compose_rows` with dense
+    belief rows, for inspection, whatever the model's layout.
     """
     beliefs, rewards = compose_rows(model, start_states, sequences)
     return belief_operators(model).to_array(beliefs), rewards
@@ -84,9 +85,9 @@ def compose_sequences(
 
 def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
     """
-    From ``G_k`` (S, A^k) to ``G_{k+1}`` (S, A^{k+1}).
+    Return ``G_{k+1}`` (S, A^{k+1}), the backups one action longer, from ``G_k`` (S, A^k).
 
-    ``G_{k+1}(s, a u) = R(s,a) + γ Σ T_a G_k``.
+    ``G_{k+1}(s, a u) = R(s, a) + γ Σ_{s'} T(s', a, s) G_k(s', u)``.
     """
     prepended = belief_operators(model).successor_values(backups)
     prepended *= model.discount
@@ -96,7 +97,7 @@ def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
 
 def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray) -> np.ndarray:
     """
-    (S, A^length): ``R^{L,γ}(s, u) + γ^L Σ_{s'} T^L(s', u, s) V(s')`` for every sequence u.
+    Return the (S, A^L) backups ``R^{L,γ}(s, u) + γ^L Σ_{s'} T^L(s', u, s) V(s')``, L = ``length``.
 
     Column ``code`` holds the sequence with that code (first action most significant).
     """
@@ -109,7 +110,7 @@ def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray
 def backups_by_length(
     model: PSOMDP, max_length: int, terminal_values: np.ndarray
 ) -> Iterator[np.ndarray]:
-    """``G_1, …, G_max_length``: the backups of :func:`backup_all_sequences` for each length."""
+    """Yield ``G_1, …, G_max_length``, the backups of :func:`backup_all_sequences` by length."""
     backups = np.asarray(terminal_values, dtype=np.float64).reshape(model.num_states, 1)
     for _ in range(max_length):
         backups = prepend_every_action(model, backups)

@@ -104,11 +104,7 @@ class BeliefOperators:
         raise NotImplementedError
 
     def expected(self, beliefs: Beliefs, values: np.ndarray) -> np.ndarray:
-        """
-        ``beliefs @ values`` as an array.
-
-        The expectation of ``values`` (S,) or (S, m) under each row.
-        """
+        """Return ``beliefs @ values``: the expectation of ``values`` (S,) or (S, m) per row."""
         return np.asarray(beliefs @ values)
 
     def step_rewards(self, beliefs: Beliefs, actions: np.ndarray) -> np.ndarray:
@@ -125,10 +121,10 @@ class BeliefOperators:
 
     def successor_values(self, values: np.ndarray) -> np.ndarray:
         """
-        (S, A, m).
+        Return the expected ``values`` one step later from every state under every action.
 
-        ``Σ_{s2} P(s2 | s, a) values[s2, j]`` for values (S, m), or (S, A) for values (S,)
-        — one product.
+        ``Σ_{s2} P(s2 | s, a) values[s2, j]`` as an (S, A, m) array for values (S, m), (S, A)
+        for values (S,); one product.
         """
         successors = np.asarray(self._by_state @ values)
         shape = (self.model.num_states, self.model.num_actions) + values.shape[1:]
