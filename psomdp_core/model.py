@@ -1,14 +1,24 @@
-"""The periodically state-observed MDP ⟨S, A, T, R, κ⟩ with discount γ (Definition 1)."""
+"""
+The periodically state-observed MDP ⟨S, A, T, R, κ⟩ with discount γ (Definition 1).
+
+The period may also be a pass schedule: gaps g_0, …, g_{m−1} between consecutive check-ins,
+repeating cyclically (κ is the schedule [κ]).
+"""
 
 from __future__ import annotations
 
 from functools import cached_property
 import hashlib
 import numbers
-from typing import Optional, Sequence, Union
+from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
-from psomdp_core.validation import shown, validated_discount, validated_kappa
+from psomdp_core.validation import (
+    shown,
+    validated_discount,
+    validated_kappa,
+    validated_schedule,
+)
 import scipy.sparse as sp
 
 ROW_SUM_TOLERANCE = 1e-9
@@ -21,6 +31,11 @@ TransitionInput = Union[np.ndarray, Sequence[sp.spmatrix]]
 class PSOMDP:
     """
     A PSO-MDP: states are disclosed only every ``kappa`` steps (Section II, Definition 1).
+
+    Or by a pass schedule: ``schedule`` = (g_0, …, g_{m−1}) are the ticks between
+    consecutive check-ins, repeating cyclically, check-in i of a cycle being *phase* i and
+    the start phase 0. Exactly one of ``kappa`` and ``schedule`` is given; ``kappa=K`` is
+    the schedule (K,). ``kappa`` reads the period back, and only for one gap.
 
     ``transitions[a]`` is the S×S CSR matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
     (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``; ``discount`` is γ of
@@ -36,17 +51,18 @@ class PSOMDP:
         self,
         transitions: TransitionInput,
         rewards: np.ndarray,
-        kappa: int,
-        discount: float,
+        kappa: Optional[int] = None,
+        discount: Optional[float] = None,
         noop: Optional[int] = None,
         state_names: Optional[Sequence[str]] = None,
         action_names: Optional[Sequence[str]] = None,
+        schedule: Optional[Sequence[int]] = None,
     ) -> None:
         self.transitions = _validated_transitions(transitions)
         self.num_actions = len(self.transitions)
         self.num_states = self.transitions[0].shape[0]
         self.rewards = _validated_rewards(rewards, self.num_states, self.num_actions)
-        self.kappa = validated_kappa(kappa)
+        self.schedule = _validated_period(kappa, schedule)
         self.discount = validated_discount(discount)
         self.state_names = _validated_names(state_names, self.num_states, 'state', 's')
         self.action_names = _validated_names(action_names, self.num_actions, 'action', 'a')
@@ -72,9 +88,39 @@ class PSOMDP:
             )
         return int(noop)
 
+    @property
+    def kappa(self) -> int:
+        """The check-in period κ; ValueError when the model has a schedule of several gaps."""
+        if len(self.schedule) > 1:
+            raise ValueError(
+                f'the model has the pass schedule {list(self.schedule)}, not one check-in '
+                'period kappa (use model.schedule)'
+            )
+        return self.schedule[0]
+
+    @property
+    def num_phases(self) -> int:
+        """The number m of gaps in the schedule (1 for a period κ)."""
+        return len(self.schedule)
+
+    @property
+    def max_gap(self) -> int:
+        """The longest gap of the schedule: the longest plan a check-in starts."""
+        return max(self.schedule)
+
+    def period_label(self) -> str:
+        """Return ``'kappa K'`` for a period, ``'checkin_schedule [g_0, …]'`` for a schedule."""
+        if self.num_phases == 1:
+            return f'kappa {self.kappa}'
+        return f'checkin_schedule {list(self.schedule)}'
+
     def with_kappa(self, kappa: int) -> 'PSOMDP':
         """Return the same dynamics with another check-in period."""
-        return self._replaced(kappa=kappa)
+        return self._replaced(kappa=kappa, schedule=None)
+
+    def with_schedule(self, schedule: Sequence[int]) -> 'PSOMDP':
+        """Return the same dynamics with another pass schedule."""
+        return self._replaced(schedule=schedule)
 
     def with_discount(self, discount: float) -> 'PSOMDP':
         """Return the same dynamics with another discount factor."""
@@ -84,7 +130,7 @@ class PSOMDP:
         arguments = {
             'transitions': self.transitions,
             'rewards': self.rewards,
-            'kappa': self.kappa,
+            'schedule': self.schedule,
             'discount': self.discount,
             'noop': self.noop,
             'state_names': self.state_names,
@@ -104,9 +150,10 @@ class PSOMDP:
 
     def fingerprint(self) -> str:
         """
-        Return a hash of T, R and γ (not κ): the identity of the planning problem.
+        Return a hash of T, R and γ, and of a schedule of several gaps: the problem's identity.
 
-        T enters as the bytes of the dense (A, S, S) array up to
+        κ does not enter (a schedule of one gap hashes as it always has, so that policy files
+        keep their fingerprints; they record κ beside it); a schedule of m > 1 gaps does. T enters as the bytes of the dense (A, S, S) array up to
         ``DENSE_FINGERPRINT_STATES`` states (as policy files have always recorded it), and
         above as its canonical CSR arrays (hashing 2.9 GB of mostly zeros took 3.6 s on a
         100×100 map).
@@ -124,13 +171,33 @@ class PSOMDP:
                 digest.update(np.ascontiguousarray(matrix.data, dtype=np.float64).tobytes())
         digest.update(np.ascontiguousarray(self.rewards, dtype=np.float64).tobytes())
         digest.update(np.float64(self.discount).tobytes())
+        if self.num_phases > 1:
+            digest.update(b'checkin_schedule')
+            digest.update(np.asarray(self.schedule, dtype=np.int64).tobytes())
         return digest.hexdigest()
 
     def __repr__(self) -> str:
+        period = (
+            f'kappa={self.kappa}' if self.num_phases == 1 else f'schedule={list(self.schedule)}'
+        )
         return (
-            f'PSOMDP(states={self.num_states}, actions={self.num_actions}, kappa={self.kappa}, '
+            f'PSOMDP(states={self.num_states}, actions={self.num_actions}, {period}, '
             f'discount={self.discount}, noop={self.noop})'
         )
+
+
+def _validated_period(kappa: object, schedule: object) -> Tuple[int, ...]:
+    """Return the schedule of the ``kappa`` or ``schedule`` argument, exactly one given."""
+    if kappa is not None and schedule is not None:
+        raise ValueError(
+            f'give kappa or checkin_schedule, not both: got kappa {shown(kappa)} and '
+            f'checkin_schedule {shown(schedule)}'
+        )
+    if schedule is not None:
+        return validated_schedule(schedule)
+    if kappa is None:
+        raise ValueError('a check-in period is needed: give kappa or checkin_schedule')
+    return (validated_kappa(kappa),)
 
 
 def _validated_transitions(transitions: TransitionInput) -> tuple:

@@ -27,7 +27,8 @@ class ProgressReport:
 
     ``stage`` is ``'level'`` after prefix length ``prefix_length`` of the round's search left
     ``survivors`` rows, or ``'round'`` at the end of policy-iteration round ``round``, when
-    ``improving`` states switched their plan (0: converged).
+    ``improving`` states switched their plan (0: converged). ``phase`` is the phase of a pass
+    schedule a level was searched for (None for a periodic model).
     """
 
     solver: str
@@ -37,13 +38,15 @@ class ProgressReport:
     prefix_length: Optional[int] = None
     survivors: Optional[int] = None
     improving: Optional[int] = None
+    phase: Optional[int] = None
 
     def describe(self) -> str:
         """One line for a log."""
         if self.stage == LEVEL:
+            phase = '' if self.phase is None else f', phase {self.phase}'
             return (
-                f'{self.solver}: round {self.round}, prefix length {self.prefix_length}: '
-                f'{self.survivors} surviving prefixes ({self.seconds:.1f} s)'
+                f'{self.solver}: round {self.round}{phase}, prefix length '
+                f'{self.prefix_length}: {self.survivors} surviving prefixes ({self.seconds:.1f} s)'
             )
         return (
             f'{self.solver}: round {self.round} done, improving states: {self.improving} '

@@ -43,27 +43,67 @@ class LevelStatistics:
 @dataclass(frozen=True)
 class Solution:
     """
-    Values, plans and certificates of one solve.
+    Values, plans and certificates of one solve, per phase of the pass schedule.
 
-    ``values[s]`` is the computed value of state s and ``plans[s]`` the best sequence (or
-    prefix) found there. ``error_bound`` certifies the numerical error: the exact value of
-    the equations this solver solves lies within ``values ± error_bound`` in every state.
+    ``phase_values[i, s]`` is the computed value of a check-in of phase i in state s and
+    ``phase_plans[i][s]`` the best sequence (or prefix) found there, of the phase's gap
+    g_i; a periodic model has the one phase 0. ``phase_kept[i]`` are the sequences kept
+    for phase i; ``levels``, for branch and bound, the prefix levels of the last
+    improvement step, phase after phase. ``error_bound`` certifies the numerical error: the
+    exact value of the equations this solver solves lies within ``values ± error_bound``
+    in every phase and state.
     """
 
-    values: np.ndarray
-    plans: np.ndarray
-    kept: KeptSequences
+    phase_values: np.ndarray
+    phase_plans: Tuple[np.ndarray, ...]
+    phase_kept: Tuple[KeptSequences, ...]
     iterations: int
     error_bound: float
     solver: str
     levels: Tuple[LevelStatistics, ...] = field(default=())
 
+    @classmethod
+    def periodic(
+        cls, values: np.ndarray, plans: np.ndarray, kept: KeptSequences, **fields
+    ) -> 'Solution':
+        """Return the solution of one phase: ``values`` (S,), ``plans`` (S, L), ``kept``."""
+        return cls(np.asarray(values)[None, :], (plans,), (kept,), **fields)
+
+    @property
+    def schedule(self) -> Tuple[int, ...]:
+        """The gaps the plans are for: the length of each phase's plans."""
+        return tuple(plans.shape[1] for plans in self.phase_plans)
+
+    @property
+    def values(self) -> np.ndarray:
+        """Phase 0's values (S,): at every check-in of a periodic model."""
+        return self.phase_values[0]
+
+    @property
+    def plans(self) -> np.ndarray:
+        """Phase 0's plans (S, g_0)."""
+        return self.phase_plans[0]
+
+    @property
+    def kept(self) -> KeptSequences:
+        """Phase 0's kept sequences."""
+        return self.phase_kept[0]
+
     @property
     def certified_upper(self) -> np.ndarray:
-        """Values + error_bound: an upper bound on the exact solution of these equations."""
+        """Phase 0's values + error_bound: an upper bound on the exact solution there."""
         return self.values + self.error_bound
 
     @property
     def certified_lower(self) -> np.ndarray:
-        """Values − error_bound: a lower bound on the exact solution of these equations."""
+        """Phase 0's values − error_bound: a lower bound on the exact solution there."""
         return self.values - self.error_bound
+
+
+def padded_plans(phase_plans: Tuple[np.ndarray, ...]) -> np.ndarray:
+    """Return per-phase plans (S, g_i) as one (m, S, max gap) array, padded with −1."""
+    num_states = phase_plans[0].shape[0]
+    padded = np.full((len(phase_plans), num_states, max(p.shape[1] for p in phase_plans)), -1)
+    for phase, plans in enumerate(phase_plans):
+        padded[phase, :, : plans.shape[1]] = plans
+    return padded

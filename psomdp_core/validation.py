@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numbers
+from typing import Tuple
 
 import numpy as np
+from psomdp_core.solvers.sequences import LARGEST_CODE
 
 
 def shown(value: object) -> str:
@@ -17,6 +19,34 @@ def validated_kappa(kappa: object) -> int:
     if isinstance(kappa, bool) or not isinstance(kappa, numbers.Integral) or kappa < 1:
         raise ValueError(f'kappa must be a positive integer, got {shown(kappa)}')
     return int(kappa)
+
+
+def validated_schedule(schedule: object, what: str = 'checkin_schedule') -> Tuple[int, ...]:
+    """
+    A pass schedule as a tuple of gaps, or ValueError naming ``what`` and the value.
+
+    The schedule is a non-empty list, tuple or 1-d integer array of gaps in ticks between
+    consecutive check-ins, each an integer >= 1 (no bools or floats), whose total fits in a
+    64-bit integer like sequence codes and tick counts.
+    """
+    message = f'{what} must be a non-empty list of integers >= 1 (ticks between passes)'
+    if isinstance(schedule, np.ndarray):
+        if schedule.ndim != 1:
+            raise ValueError(f'{message}, got an array of shape {schedule.shape}')
+        schedule = schedule.tolist()
+    if not isinstance(schedule, (list, tuple)) or not schedule:
+        raise ValueError(f'{message}, got {shown(schedule)}')
+    listed = f"[{', '.join(shown(gap) for gap in schedule)}]"
+    for gap in schedule:
+        if isinstance(gap, bool) or not isinstance(gap, numbers.Integral) or gap < 1:
+            raise ValueError(f'{message}, got {listed}: {shown(gap)} is not one')
+    gaps = tuple(int(gap) for gap in schedule)
+    if sum(gaps) > LARGEST_CODE:
+        raise ValueError(
+            f'{what} must total at most 2^63 - 1 ticks (what 64-bit sequence codes hold), '
+            f'got {listed}'
+        )
+    return gaps
 
 
 def validated_discount(discount: object) -> float:

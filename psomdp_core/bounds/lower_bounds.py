@@ -6,13 +6,16 @@ from typing import Sequence
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.solution import Solution
-from psomdp_core.solvers.naive import NaiveSolver
-from psomdp_core.solvers.sequence_mdp import sequence_family, solve_sequence_family
+from psomdp_core.solvers.sequence_mdp import (
+    sequence_family,
+    SequenceMDPSettings,
+    solve_sequence_families,
+)
 from psomdp_core.validation import validated_count
 
 
 def restricted_suffix_lower_bound(
-    model: PSOMDP, suffix: Sequence[int], solver: NaiveSolver = NaiveSolver()
+    model: PSOMDP, suffix: Sequence[int], settings: SequenceMDPSettings = SequenceMDPSettings()
 ) -> Solution:
     """
     Section IV, Eq. (20) [lowerbound:qvalue].
@@ -21,7 +24,8 @@ def restricted_suffix_lower_bound(
 
     Only the prefix of length τ = κ − |suffix| is free. Its values are feasible, hence
     ``≤ U*`` (Lemma 7 [lemma:lb:states]), and its Q-values bound the Q-values of every sequence
-    sharing the prefix from below (Theorem 6 [thm:lb:ext]).
+    sharing the prefix from below (Theorem 6 [thm:lb:ext]). ``settings``: how the
+    restricted process is solved.
     """
     suffix = tuple(suffix)
     if len(suffix) >= model.kappa:
@@ -34,10 +38,12 @@ def restricted_suffix_lower_bound(
             f'suffix action {bad[0]!r} is not an action index in [0, {model.num_actions})'
         )
     family = sequence_family(model, model.kappa - len(suffix), suffix)
-    return solve_sequence_family(solver, family, f'lower bound suffix={suffix}')
+    return solve_sequence_families(settings, [family], f'lower bound suffix={suffix}')
 
 
-def dilatory_lower_bound(model: PSOMDP, tau: int, solver: NaiveSolver = NaiveSolver()) -> Solution:
+def dilatory_lower_bound(
+    model: PSOMDP, tau: int, settings: SequenceMDPSettings = SequenceMDPSettings()
+) -> Solution:
     """
     Return the dilatory process (Section IV-A).
 
@@ -49,4 +55,4 @@ def dilatory_lower_bound(model: PSOMDP, tau: int, solver: NaiveSolver = NaiveSol
         raise ValueError(
             f'tau must be an integer in 1..{model.kappa} for kappa {model.kappa}, got {tau}'
         )
-    return restricted_suffix_lower_bound(model, (model.noop,) * (model.kappa - tau), solver)
+    return restricted_suffix_lower_bound(model, (model.noop,) * (model.kappa - tau), settings)

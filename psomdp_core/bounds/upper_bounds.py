@@ -18,20 +18,19 @@ from psomdp_core.solvers.composition import (
     best_sequence_backups,
     compose_rows,
 )
-from psomdp_core.solvers.naive import NaiveSolver
+from psomdp_core.solvers.iteration import round_off
 from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.sequence_mdp import (
-    ROUNDING,
     sequence_family,
-    solve_sequence_family,
-    value_scale,
+    SequenceMDPSettings,
+    solve_sequence_families,
 )
 from psomdp_core.solvers.sequences import decode_sequences
 from psomdp_core.validation import validated_count, validated_tolerance
 
 
 def extra_checkin_upper_bound(
-    model: PSOMDP, period: int, solver: NaiveSolver = NaiveSolver()
+    model: PSOMDP, period: int, settings: SequenceMDPSettings = SequenceMDPSettings()
 ) -> Solution:
     """
     Eq. (19) [bounds:ub:qvalues:BL:S].
@@ -39,7 +38,8 @@ def extra_checkin_upper_bound(
     Check-ins every ``period`` = ℓ steps, ℓ a divisor of κ (B = {ℓ}).
 
     The relaxation is the composite-action MDP with |A|^ℓ actions; its values are ≥ U*.
-    ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself.
+    ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself. ``settings``:
+    how the relaxation is solved.
     """
     period = validated_count('period', period)
     if model.kappa % period:
@@ -47,14 +47,16 @@ def extra_checkin_upper_bound(
             f'period {period} does not divide kappa '
             f'{model.kappa}: B = {{{period}}} is not composable'
         )
-    return solve_sequence_family(
-        solver, sequence_family(model, period), f'upper bound B={{{period}}}'
+    return solve_sequence_families(
+        settings, [sequence_family(model, period)], f'upper bound B={{{period}}}'
     )
 
 
-def omniscient_upper_bound(model: PSOMDP, solver: NaiveSolver = NaiveSolver()) -> Solution:
+def omniscient_upper_bound(
+    model: PSOMDP, settings: SequenceMDPSettings = SequenceMDPSettings()
+) -> Solution:
     """B = {1}: the fully observable MDP, the loosest bound of the family (Section III-C)."""
-    return extra_checkin_upper_bound(model, 1, solver)
+    return extra_checkin_upper_bound(model, 1, settings)
 
 
 def validated_checkin_times(kappa: int, checkin_times: Iterable[int]) -> Tuple[int, ...]:
@@ -106,7 +108,7 @@ def general_upper_bound(
     kappa = model.kappa
     options = _checkin_options(kappa, times)
     omniscient = omniscient_upper_bound(model)
-    start = omniscient.certified_upper + ROUNDING * value_scale(model)
+    start = omniscient.certified_upper + round_off(omniscient.certified_upper)
     bounds = {remaining: start.copy() for remaining in options}
     contraction = model.discount ** times[0]
     for iteration in range(1, max_iterations + 1):
@@ -127,13 +129,12 @@ def general_upper_bound(
         raise RuntimeError(f'general upper bound did not converge in {max_iterations} iterations')
     values, codes, length = _adversarial_backup(model, options[kappa], bounds)
     states = np.arange(model.num_states)
-    return Solution(
-        values=bounds[kappa],
-        plans=decode_sequences(codes, length, model.num_actions),
-        kept=KeptSequences(states, codes, values, length),
+    return Solution.periodic(
+        bounds[kappa],
+        decode_sequences(codes, length, model.num_actions),
+        KeptSequences(states, codes, values, length),
         iterations=iteration,
-        error_bound=contraction / (1.0 - contraction) * change
-        + ROUNDING * float(np.max(np.abs(bounds[kappa]))),
+        error_bound=contraction / (1.0 - contraction) * change + round_off(bounds[kappa]),
         solver=f'upper bound B={set(times)}',
     )
 

@@ -47,7 +47,7 @@ from typing import Callable, Iterator, List, Optional, Tuple
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport, ROUND_END
+from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
 from psomdp_core.solvers.composition import (
     backup_all_sequences,
@@ -57,12 +57,13 @@ from psomdp_core.solvers.composition import (
 )
 from psomdp_core.solvers.memory import check_memory
 from psomdp_core.solvers.operators import belief_operators, Beliefs
+from psomdp_core.solvers.iteration import Improvement, policy_iteration, switching_slack
 from psomdp_core.solvers.sequence_mdp import (
     AtomicActions,
+    ChosenCandidates,
     group_best,
     group_starts,
-    policy_iteration,
-    ROUNDING,
+    PhaseFamilies,
 )
 from psomdp_core.solvers.sequences import check_codable, decode_sequences, encode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
@@ -93,11 +94,15 @@ class BranchAndBoundSolver:
     """
     Exact PSO-MDP solver: policy iteration whose improvement step is Algorithm 1.
 
-    ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − γ^κ)/2``, so the
-    certified error bound is about ``tolerance`` — never below the round-off floor of 64
-    ulps of the largest value, divided by ``1 − γ^κ`` (it reaches 1e-8 at γ = 0.99, κ = 2).
-    ``lookahead``: the longest open-loop chunk of the check-in bounds; they cost
-    ``|S|·|A|^lookahead`` per level and are exact for the last ``lookahead`` levels.
+    With a pass schedule, the step is one search per phase i, over the g_i-sequences against
+    the values of phase i + 1 (:mod:`psomdp_core.solvers.iteration`).
+
+    ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − c)/2`` (c = γ^κ, or
+    γ^{min gap} for a schedule), so the certified error bound is about ``tolerance`` — never
+    below the round-off floor of 64 ulps of the largest value, divided by ``1 − c`` (it
+    reaches 1e-8 at γ = 0.99, κ = 2). ``lookahead``: the longest open-loop chunk of the
+    check-in bounds; they cost ``|S|·|A|^lookahead`` per level and are exact for the last
+    ``lookahead`` levels.
     """
 
     tolerance: float = 1e-9
@@ -118,61 +123,47 @@ class BranchAndBoundSolver:
 
         ValueError, before any work, when the solve would not fit in the available memory.
         """
-        check_codable(model.num_actions, model.kappa)
-        lookahead = min(self.lookahead, model.kappa)
+        check_codable(model.num_actions, model.max_gap)
         check_memory(
-            estimated_search_bytes(model, lookahead),
-            f'branch and bound on {model.num_states} states with kappa {model.kappa}',
+            max(
+                estimated_search_bytes(model, min(self.lookahead, gap), gap)
+                for gap in set(model.schedule)
+            ),
+            f'branch and bound on {model.num_states} states with {model.period_label()}',
         )
-        started = time.perf_counter()
-        period_discount = model.discount**model.kappa
-        operators = belief_operators(model)
-        plans, beliefs, rewards = seed_plans(model, lookahead, self._slack)
-        for iteration in range(1, self.max_iterations + 1):
-            values = operators.policy_values(beliefs, rewards, period_discount)
-            rounding, slack = _rounding(values), self._slack(model, values)
-            search = PrefixSearch(model, plans, values, lookahead, slack)
-            result = search.run(_level_reporter(progress, iteration, started))
-            improving = result.best_values > values + slack
-            if progress is not None:
-                seconds = time.perf_counter() - started
-                improved = int(improving.sum())
-                progress(
-                    ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=improved)
-                )
-            if not improving.any():
-                break
-            beliefs = _switched(model, plans, beliefs, rewards, improving, result.best_plans)
-        else:
-            iterations = self.max_iterations
-            raise RuntimeError(f'branch and bound did not converge in {iterations} iterations')
-        # No sequence beats its state's best survivor by more than the slack (pruning rule),
-        # so ‖BV − V‖∞ ≤ bellman_gap, up to the round-off of computing it.
-        bellman_gap = max(float(np.max(result.best_values - values)), 0.0) + slack
+        contraction = model.discount ** min(model.schedule)
+        margin = self.tolerance * (1.0 - contraction) / 2.0
+        plans = seed_plans(model, self.lookahead, margin)
+        searches = PhaseSearches(plans, self.lookahead, progress)
+        solved = policy_iteration(
+            plans,
+            searches.improve,
+            contraction,
+            margin,
+            self.max_iterations,
+            progress,
+            SOLVER_NAME,
+        )
+        found = solved.improvement
         return Solution(
-            values=values,
-            plans=plans,
-            kept=result.kept,
-            iterations=iteration,
-            error_bound=(bellman_gap + rounding) / (1.0 - period_discount),
+            phase_values=solved.values,
+            phase_plans=tuple(plans.plans),
+            phase_kept=tuple(result.kept for result in found.results),
+            iterations=solved.iterations,
+            error_bound=solved.error_bound,
             solver=SOLVER_NAME,
-            levels=result.levels,
+            levels=tuple(level for result in found.results for level in result.levels),
         )
-
-    def _slack(self, model: PSOMDP, values: np.ndarray) -> float:
-        """Return the pruning and switching slack ε for values ``values``."""
-        return max(self.tolerance * (1.0 - model.discount**model.kappa) / 2.0, _rounding(values))
-
-
-def _rounding(values: np.ndarray) -> float:
-    """Return the round-off of computing ``values``: 64 ulps of the largest (plus one)."""
-    return ROUNDING * (float(np.max(np.abs(values))) + 1.0)
 
 
 def _level_reporter(
-    progress: Optional[ProgressCallback], iteration: int, started: float
+    progress: Optional[ProgressCallback], iteration: int, started: float, phase: Optional[int]
 ) -> Optional[Callable[[LevelStatistics], None]]:
-    """Return the per-level callback of search round ``iteration``, reporting to ``progress``."""
+    """
+    Return the per-level callback of search round ``iteration``, reporting to ``progress``.
+
+    ``phase`` is the schedule phase searched, None for a periodic model.
+    """
     if progress is None:
         return None
 
@@ -180,41 +171,127 @@ def _level_reporter(
         seconds = time.perf_counter() - started
         progress(
             ProgressReport(
-                SOLVER_NAME, LEVEL, iteration, seconds, level.prefix_length, level.survivors
+                SOLVER_NAME,
+                LEVEL,
+                iteration,
+                seconds,
+                level.prefix_length,
+                level.survivors,
+                phase=phase,
             )
         )
 
     return report
 
 
-def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
+def estimated_search_bytes(model: PSOMDP, lookahead: int, length: int) -> float:
     """
-    Memory a search needs at least.
+    Memory a search over sequences of ``length`` actions needs at least.
 
-    The (S, A^m) completion tables for m ≤ ``lookahead`` (twice, while they are built), the κ −
-    1 suffix-value tables on the belief supports, and one level of one row per state and
-    action, three copies (expanded, scored, kept), and the Q-values of the completions scored
-    at once.
+    The (S, A^m) completion tables for m ≤ ``lookahead`` (twice, while they are built), the
+    ``length − 1`` suffix-value tables on the belief supports, and one level of one row per
+    state and action, three copies (expanded, scored, kept), and the Q-values of the
+    completions scored at once.
     """
     operators = belief_operators(model)
-    num_states, num_actions, kappa = model.num_states, model.num_actions, model.kappa
-    row_bytes = operators.row_bytes(kappa)
-    tables = 2 * 8.0 * num_states * sum(num_actions**length for length in range(lookahead + 1))
-    suffix_tables = (kappa - 1) * num_states * row_bytes * 4.0 / 3.0
+    num_states, num_actions = model.num_states, model.num_actions
+    row_bytes = operators.row_bytes(length)
+    tables = 2 * 8.0 * num_states * sum(num_actions**steps for steps in range(lookahead + 1))
+    suffix_tables = (length - 1) * num_states * row_bytes * 4.0 / 3.0
     level = 3 * num_states * num_actions * row_bytes
-    enumeration = 8.0 * min(ENUMERATION_LIMIT, num_states * num_actions**kappa)
+    enumeration = 8.0 * min(ENUMERATION_LIMIT, num_states * num_actions**length)
     return tables + suffix_tables + level + enumeration
 
 
-def seed_plans(
-    model: PSOMDP, lookahead: int, slack: Callable[[PSOMDP, np.ndarray], float]
-) -> Tuple[np.ndarray, Beliefs, np.ndarray]:
+class SearchedPlans:
     """
-    Return the first plans and their compositions ``T^κ`` and ``R^{κ,γ}``.
+    Each phase's current plans (S, g_i) with their compositions ``T^{g_i}`` and ``R^{g_i,γ}``.
+
+    What branch and bound's policy iteration evaluates (the cyclic chain over (phase,
+    state)) and switches in place.
+    """
+
+    def __init__(self, model: PSOMDP, plans: List[np.ndarray]) -> None:
+        self.model = model
+        self.plans = plans
+        states = np.arange(model.num_states)
+        compositions = [compose_rows(model, states, phase_plans) for phase_plans in plans]
+        self.beliefs = [beliefs for beliefs, _ in compositions]
+        self.rewards = [rewards for _, rewards in compositions]
+        self.step_discounts = [model.discount**gap for gap in model.schedule]
+
+    def evaluate(self) -> np.ndarray:
+        """Return the exact values (m, S) of the current plans."""
+        return belief_operators(self.model).cyclic_policy_values(
+            self.beliefs, self.rewards, self.step_discounts
+        )
+
+    def switch(self, improving: np.ndarray, improvement: Improvement) -> None:
+        """Switch to ``improvement``'s plans where ``improving`` (m, S) is True."""
+        for phase, switching in enumerate(improving):
+            if switching.any():
+                self.beliefs[phase] = _switched(
+                    self.model,
+                    self.plans[phase],
+                    self.beliefs[phase],
+                    self.rewards[phase],
+                    switching,
+                    improvement.best_choices[phase],
+                )
+
+
+@dataclass(frozen=True)
+class SearchImprovement(Improvement):
+    """An improvement step of branch and bound: one :class:`PrefixSearchResult` per phase."""
+
+    results: Tuple['PrefixSearchResult', ...] = ()
+
+
+class PhaseSearches:
+    """
+    Branch and bound's improvement step: one prefix search per phase of the schedule.
+
+    Phase i searches the g_i-sequences from the current plans of phase i against the values
+    of phase i + 1; its best backups are within the pruning slack of the best over every
+    sequence (the ``shortfall`` of the step).
+    """
+
+    def __init__(
+        self, plans: SearchedPlans, lookahead: int, progress: Optional[ProgressCallback]
+    ) -> None:
+        self.plans = plans
+        self.lookahead = lookahead
+        self.progress = progress
+        self.started = time.perf_counter()
+
+    def improve(self, values: np.ndarray, slack: float, iteration: int) -> SearchImprovement:
+        """Search every phase for the values (m, S) of the current plans with ``slack``."""
+        model = self.plans.model
+        num_phases = model.num_phases
+        results = []
+        for phase, plans in enumerate(self.plans.plans):
+            lookahead = min(self.lookahead, plans.shape[1])
+            terminal_values = values[(phase + 1) % num_phases]
+            search = PrefixSearch(model, plans, terminal_values, lookahead, slack)
+            shown_phase = phase if num_phases > 1 else None
+            reporter = _level_reporter(self.progress, iteration, self.started, shown_phase)
+            results.append(search.run(reporter))
+        return SearchImprovement(
+            best_values=np.stack([result.best_values for result in results]),
+            best_choices=tuple(result.best_plans for result in results),
+            shortfall=slack,
+            results=tuple(results),
+        )
+
+
+def seed_plans(model: PSOMDP, lookahead: int, margin: float) -> SearchedPlans:
+    """
+    Return the first plans of every phase, with their compositions.
 
     :func:`rollout_plans` from the fully observable values, then policy iteration whose
-    improvement step is a rollout from the current values — a state switches to its rollout
-    plan where that plan's Q-value beats its value by more than ``slack(model, values)`` — for
+    improvement step is a rollout from the current values — a (phase, state) switches to
+    its rollout plan where that plan's Q-value beats its value by more than the
+    :func:`~psomdp_core.solvers.iteration.switching_slack` of ``margin`` — for
     ``SEED_ROUNDS`` rounds on models of at least ``SEED_ROUND_STATES`` states.
 
     A rollout costs about one level of a search, so the searches start from plans that
@@ -222,22 +299,37 @@ def seed_plans(
     at κ = 6).
     """
     operators = belief_operators(model)
-    states, period_discount = np.arange(model.num_states), model.discount**model.kappa
-    plans = rollout_plans(model, fully_observable_values(model), lookahead)
-    beliefs, rewards = compose_rows(model, states, plans)
+    states, schedule = np.arange(model.num_states), model.schedule
+    fully_observable = fully_observable_values(model)
+    seeded = SearchedPlans(
+        model,
+        [rollout_plans(model, fully_observable, min(lookahead, gap), gap) for gap in schedule],
+    )
     for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
-        values = operators.policy_values(beliefs, rewards, period_discount)
-        candidates = rollout_plans(model, values, lookahead)
-        candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
-        expected = operators.expected(candidate_beliefs, values)
-        better = candidate_rewards + period_discount * expected > values + slack(model, values)
-        if not better.any():
+        values = seeded.evaluate()
+        slack = switching_slack(margin, values)
+        switched = False
+        for phase, gap in enumerate(schedule):
+            terminal_values = values[(phase + 1) % len(schedule)]
+            candidates = rollout_plans(model, terminal_values, min(lookahead, gap), gap)
+            candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
+            expected = operators.expected(candidate_beliefs, terminal_values)
+            period_discount = seeded.step_discounts[phase]
+            q_values = candidate_rewards + period_discount * expected
+            better = q_values > values[phase] + slack
+            if not better.any():
+                continue
+            switched = True
+            seeded.plans[phase][better] = candidates[better]
+            seeded.rewards[phase][better] = candidate_rewards[better]
+            seeded.beliefs[phase] = operators.replaced(
+                seeded.beliefs[phase],
+                np.flatnonzero(better),
+                operators.select(candidate_beliefs, better),
+            )
+        if not switched:
             break
-        plans[better] = candidates[better]
-        rewards[better] = candidate_rewards[better]
-        switched = operators.select(candidate_beliefs, better)
-        beliefs = operators.replaced(beliefs, np.flatnonzero(better), switched)
-    return plans, beliefs, rewards
+    return seeded
 
 
 def _switched(
@@ -251,9 +343,9 @@ def _switched(
     """
     Switch ``plans`` to ``new_plans`` where ``switching``, and return the updated beliefs.
 
-    ``rewards`` become the switched plans' ``R^{κ,γ}`` (``plans`` and ``rewards`` change in place).
-    In the returned rows, the beliefs ``T^κ`` of the switched plans replace theirs, and the others
-    are kept.
+    ``rewards`` become the switched plans' ``R^{L,γ}`` (``plans`` and ``rewards`` change in
+    place). In the returned rows, the beliefs ``T^L`` of the switched plans replace theirs,
+    and the others are kept.
     """
     states = np.flatnonzero(switching)
     plans[states] = new_plans[states]
@@ -283,30 +375,32 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
         greedy = choices
         if sweep >= horizon and unchanged >= STABLE_SWEEPS:
             break
-    return policy_iteration(fully_observable, greedy, tolerance=1e-6).values
+    current = ChosenCandidates(PhaseFamilies([fully_observable]), [greedy])
+    return current.policy_iteration(tolerance=1e-6).values[0]
 
 
-def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) -> np.ndarray:
+def rollout_plans(
+    model: PSOMDP, terminal_values: np.ndarray, lookahead: int, length: int
+) -> np.ndarray:
     """
-    Return a κ-plan per state (S, κ), built ``lookahead`` actions at a time.
+    Return a plan of ``length`` actions per state (S, length), built ``lookahead`` at a time.
 
     Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
     ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`).
     """
-    kappa = model.kappa
     operators = belief_operators(model)
-    checkin_bounds = tail_upper_bounds(model, terminal_values, kappa - lookahead, lookahead)
+    checkin_bounds = tail_upper_bounds(model, terminal_values, length - lookahead, lookahead)
     beliefs = operators.point_masses(np.arange(model.num_states))
-    plans = np.empty((model.num_states, kappa), dtype=np.int64)
-    for start in range(0, kappa, lookahead):
-        length = min(lookahead, kappa - start)
-        backups = backup_all_sequences(model, length, checkin_bounds[kappa - start - length])
+    plans = np.empty((model.num_states, length), dtype=np.int64)
+    for start in range(0, length, lookahead):
+        chunk = min(lookahead, length - start)
+        backups = backup_all_sequences(model, chunk, checkin_bounds[length - start - chunk])
         # The first chunk starts from certainty.
         scores = backups if start == 0 else operators.expected(beliefs, backups)
-        actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
-        plans[:, start: start + length] = actions
-        if start + length < kappa:
-            for offset in range(length):
+        actions = decode_sequences(np.argmax(scores, axis=1), chunk, model.num_actions)
+        plans[:, start: start + chunk] = actions
+        if start + chunk < length:
+            for offset in range(chunk):
                 beliefs = operators.step(beliefs, actions[:, offset])
     return plans
 
@@ -347,6 +441,9 @@ class PrefixSearch:
     """
     One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
+    The sequences have the length κ of ``plans`` (S, κ), the current plans (a phase's gap
+    for a pass schedule); ``values`` are the terminal values V at the check-in after them.
+
     Construction builds ``completions[m]``, the (S, A^m) backups ``G_m`` of V over every
     m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`). The bound tables are
     built when a level is first pruned: ``checkin_bounds[m]``, the upper bound on the value
@@ -365,14 +462,15 @@ class PrefixSearch:
         self.slack = slack
         self.operators = belief_operators(model)
         self.plans, self.values, self.lookahead = plans, values, lookahead
+        self.length = plans.shape[1]
         self.plan_codes = encode_sequences(plans, model.num_actions)
-        tabulated = backups_by_length(model, min(lookahead, model.kappa), values)
+        tabulated = backups_by_length(model, min(lookahead, self.length), values)
         self.completions = [values.reshape(-1, 1), *tabulated]
 
     @cached_property
     def checkin_bounds(self) -> np.ndarray:
         """(κ, S): row m bounds the value of m remaining steps after an extra check-in."""
-        horizon = self.model.kappa - 1
+        horizon = self.length - 1
         tabulated = self.completions[1: min(self.lookahead, horizon) + 1]
         exact = [table.max(axis=1) for table in tabulated]
         return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
@@ -420,7 +518,7 @@ class PrefixSearch:
         The rows have prefix length ``depth``; when their completions are not scored at once, they
         are searched further.
         """
-        remaining = self.model.kappa - depth
+        remaining = self.length - depth
         return remaining < len(self.completions) and (
             remaining == 1 or survivors * self.model.num_actions**remaining <= ENUMERATION_LIMIT
         )
@@ -451,7 +549,7 @@ class PrefixSearch:
         within the slack of it and would be pruned anyway.
         """
         model = self.model
-        remaining = model.kappa - depth
+        remaining = self.length - depth
         prefix_discount = model.discount**depth
         prefix_codes = self.plan_codes // model.num_actions**remaining
         expanded_row_bytes = model.num_actions * self.operators.row_bytes(depth)
@@ -543,7 +641,7 @@ class PrefixSearch:
         Keep each state's best sequence and its current plan.
         """
         model = self.model
-        remaining = model.kappa - depth
+        remaining = self.length - depth
         width = model.num_actions**remaining
         plan_codes = self.plan_codes
         # A row's reward and discount are the same for all its completions: rank by the
@@ -565,13 +663,13 @@ class PrefixSearch:
             kept_states[order],
             np.concatenate([best_codes, plan_codes[other_plans]])[order],
             np.concatenate([best_values, plan_q_values[other_plans]])[order],
-            model.kappa,
+            self.length,
         )
         scored = completion_values.size
-        levels.append(self._statistics(model.kappa, scored, kept.states, started, 0.0))
+        levels.append(self._statistics(self.length, scored, kept.states, started, 0.0))
         return PrefixSearchResult(
             best_values=best_values,
-            best_plans=decode_sequences(best_codes, model.kappa, model.num_actions),
+            best_plans=decode_sequences(best_codes, self.length, model.num_actions),
             kept=kept,
             levels=tuple(levels),
         )

@@ -154,15 +154,39 @@ class BeliefOperators:
         """
         raise NotImplementedError
 
+    def cyclic_policy_values(
+        self,
+        beliefs: Sequence[Beliefs],
+        rewards: Sequence[np.ndarray],
+        step_discounts: Sequence[float],
+    ) -> np.ndarray:
+        """
+        Return the values (m, S) of the cyclic chain over (phase, state) of a pass schedule.
+
+        ``V_i = r_i + γ_i P_i V_{i+1 mod m}``, row s of ``P_i`` being ``beliefs[i][s]``: one
+        sparse LU solve of the (m·S, m·S) system. One phase is :meth:`policy_values`.
+        """
+        if len(beliefs) == 1:
+            return self.policy_values(beliefs[0], rewards[0], step_discounts[0])[None, :]
+        num_phases, num_states = len(beliefs), self.model.num_states
+        blocks = [[None] * num_phases for _ in range(num_phases)]
+        for phase, (rows, discount) in enumerate(zip(beliefs, step_discounts)):
+            blocks[phase][phase] = sp.identity(num_states, format='csr')
+            following = (phase + 1) % num_phases
+            blocks[phase][following] = -discount * sp.csr_matrix(rows)
+        system = sp.bmat(blocks, format='csc')
+        values = spla.splu(system).solve(np.concatenate(rewards).astype(np.float64))
+        return values.reshape(num_phases, num_states)
+
     def suffix_value_tables(
         self, plans: np.ndarray, completions: List[np.ndarray]
     ) -> Dict[int, 'ValueTable']:
         """
-        Return, for m = 1 … κ − 1, the table of values of each plan's last m actions.
+        Return, for m = 1 … L − 1, the table of values of each plan's last m actions.
 
-        Entry [s, s'] of table m is the value from s' of the last m actions of ``plans[s]``
-        followed by the terminal values V at the check-in, only at the s' a belief row from s can
-        reach in κ − m steps (Eq. (20) with that suffix).
+        ``plans`` are (S, L). Entry [s, s'] of table m is the value from s' of the last m
+        actions of ``plans[s]`` followed by the terminal values V at the check-in, only at the
+        s' a belief row from s can reach in L − m steps (Eq. (20) with that suffix).
 
         ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
         (``completions[0]`` is V as a column); longer suffixes add one action at a time.
@@ -229,15 +253,15 @@ class DenseOperators(BeliefOperators):
         self, plans: np.ndarray, completions: List[np.ndarray]
     ) -> Dict[int, np.ndarray]:
         model = self.model
-        kappa, num_actions = model.kappa, model.num_actions
+        length, num_actions = plans.shape[1], model.num_actions
         starts = np.arange(model.num_states)
         codes = encode_sequences(plans, num_actions)
         tables = {0: completions[0][:, np.zeros(model.num_states, dtype=np.int64)].T}
-        for remaining in range(1, kappa):
+        for remaining in range(1, length):
             if remaining < len(completions):
                 tables[remaining] = completions[remaining][:, codes % num_actions**remaining].T
                 continue
-            actions = plans[:, kappa - remaining]
+            actions = plans[:, length - remaining]
             # successors[i, a, s] = Σ_{s2} P(s2 | s, a) · previous[i, s2]
             successors = tables[remaining - 1] @ self._by_action.T
             successors = successors.reshape(model.num_states, num_actions, -1)
@@ -332,19 +356,19 @@ class SparseOperators(BeliefOperators):
         self, plans: np.ndarray, completions: List[np.ndarray]
     ) -> Dict[int, sp.csr_matrix]:
         model = self.model
-        kappa, num_states, num_actions = model.kappa, model.num_states, model.num_actions
+        length, num_states, num_actions = plans.shape[1], model.num_states, model.num_actions
         codes = encode_sequences(plans, num_actions)
         stacked = self._by_action
         tables = {}
-        for remaining in range(1, kappa):
-            pattern = self.reachable(kappa - remaining)
+        for remaining in range(1, length):
+            pattern = self.reachable(length - remaining)
             starts, columns = _entry_rows(pattern), pattern.indices
             if remaining < len(completions):
                 values = completions[remaining][columns, codes[starts] % num_actions**remaining]
             else:
                 # value(s, s') = R(s', a) + γ Σ_{s2} T_a(s', s2) · previous(s, s2), a the
                 # plan's action κ − remaining of s; every s2 lies on the previous pattern.
-                actions = plans[starts, kappa - remaining]
+                actions = plans[starts, length - remaining]
                 stacked_rows = actions * num_states + columns
                 first = stacked.indptr[stacked_rows]
                 counts = stacked.indptr[stacked_rows + 1] - first

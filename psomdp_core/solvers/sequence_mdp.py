@@ -5,61 +5,70 @@ Every full solve in psomdp is Eq. (4) over some family of sequences: the composi
 process (Section II, Definition 4), the extra-check-in relaxation (Section III, Eq. (19),
 the same process with period ℓ) and the restricted-suffix process (Section IV, Eq. (20)).
 :class:`SequenceFamily` holds *all* sequences ``p u`` with a free prefix ``p ∈ A^L`` and a
-fixed suffix ``u``; backups are streamed (:func:`best_sequence_backups`), so memory is a
-small multiple of ``|S|·|A|^(L-1)`` floats and ``T^κ`` is never built. :class:`AtomicActions`
-is the one-step special case in a form that needs a handful of array operations per
-iteration.
+fixed suffix ``u``; backups are streamed
+(:func:`~psomdp_core.solvers.composition.best_sequence_backups`), so memory is a small
+multiple of ``|S|·|A|^(L-1)`` floats and ``T^κ`` is never built. :class:`AtomicActions` is
+the one-step special case in a form that needs a handful of array operations per iteration.
 
-Both are solved by the same :func:`policy_iteration` (Howard's), which terminates with the
-exact solution and a certified error bound, or by :func:`value_iteration`;
-:func:`solve_sequence_family` runs either for a solver's settings.
+A pass schedule has one family per phase (:class:`PhaseFamilies`, the (phase, state) MDP of
+:mod:`psomdp_core.solvers.iteration`); :func:`solve_sequence_families` solves it by policy or
+value iteration for :class:`SequenceMDPSettings`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-import time
-from typing import Optional, Tuple, TYPE_CHECKING
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.progress import ProgressCallback, ProgressReport, ROUND_END
+from psomdp_core.progress import ProgressCallback
 from psomdp_core.solution import KeptSequences, Solution
 from psomdp_core.solvers.composition import (
     backup_all_sequences,
     best_sequence_backups,
     compose_rows,
 )
+from psomdp_core.solvers.iteration import (
+    Converged,
+    Improvement,
+    policy_iteration,
+    value_iteration,
+)
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.operators import belief_operators
+from psomdp_core.solvers.operators import belief_operators, Beliefs
 from psomdp_core.solvers.sequences import check_codable, decode_sequences
+from psomdp_core.validation import validated_count, validated_tolerance
 
-if TYPE_CHECKING:
-    from psomdp_core.solvers.naive import NaiveSolver
-
-ROUNDING = 64 * np.finfo(np.float64).eps
-
-
-def value_scale(model: PSOMDP) -> float:
-    """
-    Max |R| / (1 − γ) + 1.
-
-    The largest magnitude any value can have, plus one so that scales derived from it are never
-    0.
-    """
-    return float(np.abs(model.rewards).max()) / (1.0 - model.discount) + 1.0
+ALGORITHMS = ('policy_iteration', 'value_iteration')
+POLICY_ITERATION_ROUNDS = 1000
+"""Rounds after which policy iteration over every sequence gives up (it never needed 100)."""
 
 
 @dataclass(frozen=True)
-class SolvedSequenceMDP:
-    """Values, the chosen candidate per state, the best backup per state and certificates."""
+class SequenceMDPSettings:
+    """
+    How :func:`solve_sequence_families` solves: the algorithm and its settings.
 
-    values: np.ndarray
-    choices: np.ndarray
-    backups: np.ndarray
-    iterations: int
-    error_bound: float
+    ``algorithm`` is Howard's policy iteration (exact; the default) or value iteration;
+    ``tolerance`` the certified error it aims at. ``keep_q_values`` returns the final
+    Q-value of every (state, sequence) pair in ``Solution.phase_kept`` (|S|·|A|^L rows per
+    phase); otherwise only each state's chosen sequence is kept. ``warm_start_sweeps``
+    value-iteration sweeps from 0 choose the first policy of policy iteration (cheap where
+    a sweep is, e.g. |A| actions).
+    """
+
+    tolerance: float = 1e-9
+    algorithm: str = 'policy_iteration'
+    keep_q_values: bool = False
+    warm_start_sweeps: int = 0
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f'algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}')
+        validated_tolerance(self.tolerance)
+        validated_count('warm_start_sweeps', self.warm_start_sweeps, minimum=0)
 
 
 class SequenceFamily:
@@ -93,9 +102,9 @@ class SequenceFamily:
         expected = belief_operators(self.model).expected(self.suffix_beliefs, values)
         return self.suffix_rewards + self.model.discount ** len(self.suffix) * expected
 
-    def evaluate(self, choices: np.ndarray) -> np.ndarray:
-        """Exact value of the policy playing prefix ``choices[s]`` (then the suffix) in state s."""
-        return evaluate_plans(self.model, self.sequences(choices))
+    def compose(self, choices: np.ndarray) -> Tuple[Beliefs, np.ndarray]:
+        """Return ``T^L`` and ``R^{L,γ}`` of playing prefix ``choices[s]`` (then the suffix) in s."""
+        return compose_rows(self.model, np.arange(self.model.num_states), self.sequences(choices))
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Per state, the best backup of ``values`` over the family and its prefix code."""
@@ -121,12 +130,10 @@ class AtomicActions:
         """Return the chosen actions as sequences of length 1."""
         return np.asarray(choices, dtype=np.int64)[:, None]
 
-    def evaluate(self, choices: np.ndarray) -> np.ndarray:
-        """Exact value of the stationary policy ``choices``."""
-        operators = belief_operators(self.model)
+    def compose(self, choices: np.ndarray) -> Tuple[Beliefs, np.ndarray]:
+        """Return ``T`` and ``R`` of the stationary policy ``choices``, one row per state."""
         rewards = self.model.rewards[np.arange(self.model.num_states), choices]
-        transitions = operators.policy_transitions(choices)
-        return operators.policy_values(transitions, rewards, self.step_discount)
+        return belief_operators(self.model).policy_transitions(choices), rewards
 
     prefix_length = 1
 
@@ -180,134 +187,156 @@ def evaluate_plans(model: PSOMDP, plans: np.ndarray) -> np.ndarray:
     return belief_operators(model).policy_values(beliefs, rewards, step_discount)
 
 
-def policy_iteration(
-    candidates,
-    initial_choices: np.ndarray,
-    tolerance: float,
-    max_iterations: int = 1000,
+class PhaseFamilies:
+    """
+    The (phase, state) MDP of a schedule: phase i's actions are the sequences of ``families[i]``.
+
+    Its values are (m, S); a policy is one candidate code per state and phase, evaluated
+    exactly on the cyclic chain over (phase, state) and improved phase by phase against the
+    values of the next phase (:mod:`psomdp_core.solvers.iteration`). One family is the
+    periodic process of that family.
+    """
+
+    def __init__(self, families: Sequence) -> None:
+        self.families = tuple(families)
+        self.model = self.families[0].model
+        self.contraction = max(family.step_discount for family in self.families)
+
+    def evaluate(self, choices: Sequence[np.ndarray]) -> np.ndarray:
+        """Return the exact values (m, S) of playing candidate ``choices[i][s]`` in phase i."""
+        compositions = [family.compose(chosen) for family, chosen in zip(self.families, choices)]
+        return belief_operators(self.model).cyclic_policy_values(
+            [beliefs for beliefs, _ in compositions],
+            [rewards for _, rewards in compositions],
+            [family.step_discount for family in self.families],
+        )
+
+    def improve(self, values: np.ndarray) -> Improvement:
+        """Per phase and state, the best backup of the next phase's ``values`` and its code."""
+        improved = [
+            family.improve(values[(phase + 1) % len(self.families)])
+            for phase, family in enumerate(self.families)
+        ]
+        return Improvement(
+            np.stack([backups for backups, _ in improved]), tuple(best for _, best in improved)
+        )
+
+    def all_backups(self, values: np.ndarray, phase: int) -> np.ndarray:
+        """(S, candidates): phase ``phase``'s backups of the next phase's ``values``."""
+        return self.families[phase].all_backups(values[(phase + 1) % len(self.families)])
+
+
+class ChosenCandidates:
+    """The current candidate of every (phase, state), for :func:`policy_iteration`."""
+
+    def __init__(self, phases: PhaseFamilies, choices: Sequence[np.ndarray]) -> None:
+        self.phases = phases
+        self.choices = [np.asarray(chosen, dtype=np.int64).copy() for chosen in choices]
+
+    def evaluate(self) -> np.ndarray:
+        """Return the exact values (m, S) of the current choices."""
+        return self.phases.evaluate(self.choices)
+
+    def switch(self, improving: np.ndarray, improvement: Improvement) -> None:
+        """Switch to the improvement's best candidates where ``improving``."""
+        for chosen, switching, best in zip(self.choices, improving, improvement.best_choices):
+            chosen[switching] = best[switching]
+
+    def policy_iteration(
+        self,
+        tolerance: float,
+        progress: Optional[ProgressCallback] = None,
+        name: str = 'policy iteration',
+    ) -> Converged:
+        """
+        Run policy iteration from these choices, improving over every candidate.
+
+        A plan switches where a backup beats its value by more than ``tolerance·(1 − c)``, so
+        the error bound is about ``tolerance`` (:func:`~psomdp_core.solvers.iteration.policy_iteration`).
+        """
+        phases = self.phases
+        return policy_iteration(
+            self,
+            lambda values, slack, iteration: phases.improve(values),
+            phases.contraction,
+            tolerance * (1.0 - phases.contraction),
+            POLICY_ITERATION_ROUNDS,
+            progress,
+            name,
+        )
+
+
+def required_memory_bytes(model: PSOMDP, lengths: Sequence[int], keep_q_values: bool) -> float:
+    """
+    Peak memory of solving every sequence of each of ``lengths`` actions (one per phase).
+
+    Three (S, A^(L−1)) float64 blocks of backups for the longest L, the (state, code, Q) rows
+    of every sequence when they are kept, and three copies of the compositions ``T^L`` of the
+    plans being evaluated.
+    """
+    num_states, num_actions = model.num_states, model.num_actions
+    blocks = 3 * 8 * num_states * num_actions ** max(max(lengths) - 1, 0)
+    kept = sum(3 * 8 * num_states * num_actions**length for length in lengths)
+    operators = belief_operators(model)
+    compositions = sum(3 * num_states * operators.row_bytes(length) for length in lengths)
+    return blocks + (kept if keep_q_values else 0) + compositions
+
+
+def solve_sequence_families(
+    settings: SequenceMDPSettings,
+    families: Sequence,
+    name: str,
     progress: Optional[ProgressCallback] = None,
-    name: str = 'policy iteration',
-) -> SolvedSequenceMDP:
-    """
-    Howard's policy iteration on ``candidates`` (a SequenceFamily or AtomicActions).
-
-    A state switches only when its best backup beats its current value by more than
-    ``tolerance · (1 − γ^L)``, and never by less than the round-off of the values (64 ulps),
-    which rules out cycling on ties and round-off whatever the tolerance. On exit
-    ``‖V − V*‖∞ ≤ ‖BV − V‖∞ / (1 − γ^L)`` (B the Bellman operator of Eq. (4)),
-    and that right-hand side is the reported error bound. ``progress`` gets a report named ``name``
-    at the end of every round.
-    """
-    started = time.perf_counter()
-    contraction = candidates.step_discount
-    choices = np.asarray(initial_choices, dtype=np.int64).copy()
-    for iteration in range(1, max_iterations + 1):
-        values = candidates.evaluate(choices)
-        backups, best = candidates.improve(values)
-        rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
-        improving = backups > values + max(tolerance * (1.0 - contraction), rounding)
-        if progress is not None:
-            seconds = time.perf_counter() - started
-            improved = int(improving.sum())
-            progress(ProgressReport(name, ROUND_END, iteration, seconds, improving=improved))
-        if not improving.any():
-            break
-        choices[improving] = best[improving]
-    else:
-        raise RuntimeError(f'policy iteration did not converge in {max_iterations} iterations')
-    residual = float(np.max(np.abs(backups - values)))
-    return SolvedSequenceMDP(
-        values, choices, backups, iteration, (residual + rounding) / (1.0 - contraction)
-    )
-
-
-def value_iteration(
-    candidates,
-    initial_values: np.ndarray,
-    tolerance: float,
-    max_iterations: int = 100000,
-) -> SolvedSequenceMDP:
-    """
-    Solve by value iteration ``V ← BV`` until the certified error is within ``tolerance``.
-
-    The certified error is ``γ^L/(1−γ^L)·‖ΔV‖∞``; the iteration also stops when ``‖ΔV‖∞`` is down
-    to the round-off of the values (64 ulps), whichever comes first.
-    """
-    contraction = candidates.step_discount
-    values = np.asarray(initial_values, dtype=np.float64).copy()
-    for iteration in range(1, max_iterations + 1):
-        backups, best = candidates.improve(values)
-        change = float(np.max(np.abs(backups - values)))
-        values = backups
-        error = contraction / (1.0 - contraction) * change if contraction > 0 else 0.0
-        rounding = ROUNDING * float(np.max(np.abs(values)) + 1.0)
-        if error <= tolerance or change <= rounding:
-            break
-    else:
-        raise RuntimeError(f'value iteration did not converge in {max_iterations} iterations')
-    return SolvedSequenceMDP(
-        values, best, values, iteration, error + rounding / (1.0 - contraction)
-    )
-
-
-def required_memory_bytes(model: PSOMDP, length: int, keep_q_values: bool) -> float:
-    """
-    Peak memory of solving every sequence of ``length`` actions.
-
-    Three (S, A^(L−1)) float64 blocks of backups, the (state, code, Q) rows of every sequence
-    when they are kept, and three copies of the compositions ``T^L`` of the plans being
-    evaluated.
-    """
-    blocks = 3 * 8 * model.num_states * model.num_actions ** max(length - 1, 0)
-    kept = 3 * 8 * model.num_states * model.num_actions**length if keep_q_values else 0
-    compositions = 3 * model.num_states * belief_operators(model).row_bytes(length)
-    return blocks + kept + compositions
-
-
-def solve_sequence_family(
-    solver: 'NaiveSolver', family, name: str, progress: Optional[ProgressCallback] = None
 ) -> Solution:
     """
-    Solve every sequence of ``family`` (from :func:`sequence_family`) with ``solver``.
+    Solve every sequence of ``families`` (one per phase, from :func:`sequence_family`).
 
-    ``solver`` (a :class:`~psomdp_core.solvers.naive.NaiveSolver`) gives the algorithm and its
-    settings;
-    ``progress`` gets a report per policy-iteration round.
+    ``settings`` give the algorithm and its settings; ``progress`` gets a report per
+    policy-iteration round.
 
     ValueError, before any work, when the solve would not fit in the available memory.
     """
-    model = family.model
-    check_codable(model.num_actions, family.prefix_length)
+    phases = PhaseFamilies(families)
+    model = phases.model
+    lengths = [family.prefix_length for family in phases.families]
+    check_codable(model.num_actions, max(lengths))
+    counts = ' + '.join(f'{model.num_actions}^{length}' for length in lengths)
     check_memory(
-        required_memory_bytes(model, family.prefix_length, solver.keep_q_values),
-        f'solving all {model.num_actions}^{family.prefix_length} sequences'
-        f' on {model.num_states} states',
+        required_memory_bytes(model, lengths, settings.keep_q_values),
+        f'solving all {counts} sequences on {model.num_states} states',
     )
-    start = np.zeros(model.num_states)
-    if solver.algorithm == 'policy_iteration':
-        for _ in range(solver.warm_start_sweeps):
-            start, _ = family.improve(start)
-        _, initial_choices = family.improve(start)
-        solved = policy_iteration(
-            family, initial_choices, solver.tolerance, progress=progress, name=name
-        )
+    start = np.zeros((len(lengths), model.num_states))
+    if settings.algorithm == 'policy_iteration':
+        for _ in range(settings.warm_start_sweeps):
+            start = phases.improve(start).best_values
+        current = ChosenCandidates(phases, phases.improve(start).best_choices)
+        solved = current.policy_iteration(settings.tolerance, progress, name)
+        choices = current.choices
     else:
-        solved = value_iteration(family, start, solver.tolerance)
+        solved = value_iteration(phases.improve, start, phases.contraction, settings.tolerance)
+        choices = solved.improvement.best_choices
     states = np.arange(model.num_states)
-    if solver.keep_q_values:
-        table = family.all_backups(solved.values)
-        kept = KeptSequences(
-            states=np.repeat(states, table.shape[1]),
-            codes=np.tile(np.arange(table.shape[1], dtype=np.int64), model.num_states),
-            q_values=table.ravel(),
-            length=family.prefix_length,
-        )
-    else:
-        kept = KeptSequences(states, solved.choices, solved.backups, family.prefix_length)
+    kept = []
+    for phase, family in enumerate(phases.families):
+        if settings.keep_q_values:
+            table = phases.all_backups(solved.values, phase)
+            kept.append(
+                KeptSequences(
+                    states=np.repeat(states, table.shape[1]),
+                    codes=np.tile(np.arange(table.shape[1], dtype=np.int64), model.num_states),
+                    q_values=table.ravel(),
+                    length=family.prefix_length,
+                )
+            )
+        else:
+            backups = solved.improvement.best_values[phase]
+            kept.append(KeptSequences(states, choices[phase], backups, family.prefix_length))
     return Solution(
-        values=solved.values,
-        plans=family.sequences(solved.choices),
-        kept=kept,
+        phase_values=solved.values,
+        phase_plans=tuple(
+            family.sequences(chosen) for family, chosen in zip(phases.families, choices)
+        ),
+        phase_kept=tuple(kept),
         iterations=solved.iterations,
         error_bound=solved.error_bound,
         solver=name,

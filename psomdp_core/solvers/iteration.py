@@ -1,0 +1,152 @@
+"""
+Policy and value iteration on the (phase, state) MDP of a pass schedule, with certificates.
+
+With check-ins after gaps g_0, …, g_{m−1} (cyclic), the values are one function per phase,
+``U_i(s) = max_σ R^{g_i,γ}(s, σ) + γ^{g_i} Σ_{s'} T^{g_i}(s' | s, σ) U_{i+1 mod m}(s')``
+over sequences σ of g_i actions: Eq. (4) with the period depending on the phase (a single
+gap κ is Eq. (4) itself). It is the MDP over (phase, state) pairs whose action in phase i
+is a g_i-sequence; its Bellman operator B contracts by ``c = max_i γ^{g_i} = γ^{min gap}``.
+
+:func:`policy_iteration` is Howard's algorithm for any improvement step: the naive solver's
+steps maximise over every sequence, branch and bound's search prefixes (Section V). Both
+share the loop, the switching rule, the round-off floor (:func:`round_off`) and the error
+bound ``‖V − U*‖∞ ≤ ‖BV − V‖∞ / (1 − c)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import time
+from typing import Callable, Optional, Protocol, Tuple
+
+import numpy as np
+
+from psomdp_core.progress import ProgressCallback, ProgressReport, ROUND_END
+
+ROUNDING = 64 * np.finfo(np.float64).eps
+"""The round-off of computed values, relative to the largest of them plus one: 64 ulps."""
+
+
+def round_off(values: np.ndarray) -> float:
+    """Return the round-off of computing ``values``: 64 ulps of the largest (plus one)."""
+    return ROUNDING * (float(np.max(np.abs(values))) + 1.0)
+
+
+def switching_slack(margin: float, values: np.ndarray) -> float:
+    """
+    Return by how much a backup must beat ``values`` to switch a plan: ``margin`` or more.
+
+    Never below the round-off of the values, which rules out cycling on ties and round-off
+    whatever the margin.
+    """
+    return max(margin, round_off(values))
+
+
+@dataclass(frozen=True)
+class Improvement:
+    """
+    What an improvement step found for the values V (m, S) of the current plans.
+
+    ``best_values[i, s]``: the best backup of ``V[i + 1 mod m]`` over the g_i-sequences of
+    phase i it looked at, and ``best_choices[i][s]`` one attaining it (in whatever form the
+    plans' ``switch`` takes); the best backup over *every* sequence is at most
+    ``shortfall`` above ``best_values`` (0 for a step that looks at all of them).
+    """
+
+    best_values: np.ndarray
+    best_choices: Tuple[np.ndarray, ...]
+    shortfall: float = 0.0
+
+
+ImprovementStep = Callable[[np.ndarray, float, int], Improvement]
+"""``step(values, slack, round)``: the improvement of values (m, S) with switching slack
+``slack`` (which a step may use to prune), in policy-iteration round ``round``."""
+
+
+class CurrentPlans(Protocol):
+    """The plans of every (phase, state) that policy iteration evaluates and switches."""
+
+    def evaluate(self) -> np.ndarray:
+        """Return the exact values (m, S) of the current plans."""
+
+    def switch(self, improving: np.ndarray, improvement: Improvement) -> None:
+        """Switch to ``improvement``'s choices where ``improving`` (m, S) is True."""
+
+
+@dataclass(frozen=True)
+class Converged:
+    """The values (m, S) policy iteration ended with, the last improvement, the certificates."""
+
+    values: np.ndarray
+    improvement: Improvement
+    iterations: int
+    error_bound: float
+
+
+def policy_iteration(
+    plans: CurrentPlans,
+    improve: ImprovementStep,
+    contraction: float,
+    margin: float,
+    max_iterations: int,
+    progress: Optional[ProgressCallback] = None,
+    name: str = 'policy iteration',
+) -> Converged:
+    """
+    Howard's policy iteration: evaluate ``plans``, ``improve``, report, switch, until stable.
+
+    A (phase, state) switches only when its best backup beats its value by more than
+    :func:`switching_slack` of ``margin``. On exit no backup the step found beats the values
+    by more than the slack, and ``BV`` lies between the best backups found and ``shortfall``
+    above them, which bounds ``‖BV − V‖∞``; the reported error bound is that plus the
+    round-off of the values, over ``1 − contraction`` (the modulus ``γ^{min gap}`` of B). ``progress`` gets a report named ``name`` at the end of
+    every round. RuntimeError after ``max_iterations`` rounds without convergence.
+    """
+    started = time.perf_counter()
+    for iteration in range(1, max_iterations + 1):
+        values = plans.evaluate()
+        slack = switching_slack(margin, values)
+        improvement = improve(values, slack, iteration)
+        improving = improvement.best_values > values + slack
+        if progress is not None:
+            seconds = time.perf_counter() - started
+            improved = int(improving.sum())
+            progress(ProgressReport(name, ROUND_END, iteration, seconds, improving=improved))
+        if not improving.any():
+            break
+        plans.switch(improving, improvement)
+    else:
+        raise RuntimeError(f'{name} did not converge in {max_iterations} iterations')
+    # The best backup over every sequence lies in [best, best + shortfall].
+    above = float(np.max(improvement.best_values - values)) + improvement.shortfall
+    below = float(np.max(values - improvement.best_values))
+    error_bound = (max(above, below) + round_off(values)) / (1.0 - contraction)
+    return Converged(values, improvement, iteration, error_bound)
+
+
+def value_iteration(
+    improve: Callable[[np.ndarray], Improvement],
+    initial_values: np.ndarray,
+    contraction: float,
+    tolerance: float,
+    max_iterations: int = 100000,
+    name: str = 'value iteration',
+) -> Converged:
+    """
+    Solve by value iteration ``V ← BV`` (``improve``, exact) until the error is within ``tolerance``.
+
+    The certified error is ``c/(1−c)·‖ΔV‖∞`` for the contraction c; the iteration also stops
+    when ``‖ΔV‖∞`` is down to the round-off of the values, whichever comes first.
+    """
+    values = np.asarray(initial_values, dtype=np.float64).copy()
+    for iteration in range(1, max_iterations + 1):
+        improvement = improve(values)
+        change = float(np.max(np.abs(improvement.best_values - values)))
+        values = improvement.best_values
+        error = contraction / (1.0 - contraction) * change if contraction > 0 else 0.0
+        rounding = round_off(values)
+        if error <= tolerance or change <= rounding:
+            break
+    else:
+        raise RuntimeError(f'{name} did not converge in {max_iterations} iterations')
+    return Converged(values, improvement, iteration, error + rounding / (1.0 - contraction))
