@@ -16,8 +16,7 @@ import numpy as np
 from psomdp_core.validation import (
     shown,
     validated_discount,
-    validated_kappa,
-    validated_schedule,
+    validated_period,
 )
 import scipy.sparse as sp
 
@@ -62,7 +61,7 @@ class PSOMDP:
         self.num_actions = len(self.transitions)
         self.num_states = self.transitions[0].shape[0]
         self.rewards = _validated_rewards(rewards, self.num_states, self.num_actions)
-        self.schedule = _validated_period(kappa, schedule)
+        self.schedule = validated_period(kappa, schedule)
         self.discount = validated_discount(discount)
         self.state_names = _validated_names(state_names, self.num_states, 'state', 's')
         self.action_names = _validated_names(action_names, self.num_actions, 'action', 'a')
@@ -184,20 +183,6 @@ class PSOMDP:
             f'PSOMDP(states={self.num_states}, actions={self.num_actions}, {period}, '
             f'discount={self.discount}, noop={self.noop})'
         )
-
-
-def _validated_period(kappa: object, schedule: object) -> Tuple[int, ...]:
-    """Return the schedule of the ``kappa`` or ``schedule`` argument, exactly one given."""
-    if kappa is not None and schedule is not None:
-        raise ValueError(
-            f'give kappa or checkin_schedule, not both: got kappa {shown(kappa)} and '
-            f'checkin_schedule {shown(schedule)}'
-        )
-    if schedule is not None:
-        return validated_schedule(schedule)
-    if kappa is None:
-        raise ValueError('a check-in period is needed: give kappa or checkin_schedule')
-    return (validated_kappa(kappa),)
 
 
 def _validated_transitions(transitions: TransitionInput) -> tuple:

@@ -49,6 +49,24 @@ def validated_schedule(schedule: object, what: str = 'checkin_schedule') -> Tupl
     return gaps
 
 
+def validated_period(kappa: object, schedule: object) -> Tuple[int, ...]:
+    """
+    Return the schedule that ``kappa`` (K: the schedule (K,)) or ``schedule`` gives.
+
+    ValueError unless exactly one is given (not None), and names a bad one.
+    """
+    if kappa is not None and schedule is not None:
+        raise ValueError(
+            f'give kappa or checkin_schedule, not both: got kappa {shown(kappa)} and '
+            f'checkin_schedule {shown(schedule)}'
+        )
+    if schedule is not None:
+        return validated_schedule(schedule)
+    if kappa is None:
+        raise ValueError('a check-in period is needed: give kappa or checkin_schedule')
+    return (validated_kappa(kappa),)
+
+
 def validated_discount(discount: object) -> float:
     """γ as a float, or ValueError: it must lie in [0, 1)."""
     if isinstance(discount, bool) or not isinstance(discount, numbers.Real):

@@ -3,7 +3,8 @@ A planning problem read from a file: a grid map (``.yaml``/``.yml``) or a generi
 
 A generic model archive holds ``T`` (A, S, S) with ``T[a, s, s2] = P(s2 | s, a)`` and
 ``R`` (S, A), and optionally the scalars ``discount``, ``kappa``, ``noop`` and
-``start_state`` (default 0) and the string arrays ``state_names`` (S,) and
+``start_state`` (default 0), the integer array ``checkin_schedule`` (m,) of the gaps between
+passes (instead of ``kappa``) and the string arrays ``state_names`` (S,) and
 ``action_names`` (A,).
 """
 
@@ -11,13 +12,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 from psomdp_core.files.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
 from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.model import PSOMDP
-from psomdp_core.validation import validated_discount, validated_kappa
+from psomdp_core.validation import validated_discount, validated_period
 
 MAP_SUFFIXES = ('.yaml', '.yml')
 MODEL_SUFFIX = '.npz'
@@ -29,6 +30,8 @@ MODEL_SCALAR_KINDS = {
     'start_state': 'iu',
 }  # numpy dtype kinds
 MODEL_NAMES = ('state_names', 'action_names')
+MODEL_SCHEDULE = 'checkin_schedule'
+
 
 
 class ProblemFileError(ValueError):
@@ -50,51 +53,63 @@ class Problem:
 
 
 def load_problem(
-    path: PathLike, kappa: Optional[int] = None, discount: Optional[float] = None
+    path: PathLike,
+    kappa: Optional[int] = None,
+    discount: Optional[float] = None,
+    schedule: Optional[Sequence[int]] = None,
 ) -> Problem:
     """
-    Return the problem in ``path``; ``kappa`` / ``discount`` override the file's values.
+    Return the problem in ``path``; the arguments given override the file's values.
 
-    Raises ProblemFileError for a file that is not a valid problem, ValueError for a bad
-    override, OSError when the file cannot be read.
+    ``kappa`` or ``schedule`` (not both) replaces the file's ``kappa`` or
+    ``checkin_schedule``. Raises ProblemFileError for a file that is not a valid problem,
+    ValueError for a bad override, OSError when the file cannot be read.
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix in MAP_SUFFIXES:
         try:
-            grid = load_map(path, kappa=kappa, discount=discount)
+            grid = load_map(path, kappa=kappa, discount=discount, schedule=schedule)
         except MapFileError as error:
             raise ProblemFileError(str(error)) from error
         return Problem(model=grid.model, grid=grid, start_state=grid.start_state, source=path)
     if suffix == MODEL_SUFFIX:
-        return _load_model_problem(path, kappa, discount)
+        return _load_model_problem(path, kappa, discount, schedule)
     raise ProblemFileError(
         f'{path}: unknown problem file type {path.suffix!r} (expected '
         f'{", ".join(MAP_SUFFIXES)} or {MODEL_SUFFIX})'
     )
 
 
-def _load_model_problem(path: Path, kappa: Optional[int], discount: Optional[float]) -> Problem:
-    kappa = None if kappa is None else validated_kappa(kappa)
+def _load_model_problem(
+    path: Path,
+    kappa: Optional[int],
+    discount: Optional[float],
+    schedule: Optional[Sequence[int]],
+) -> Problem:
+    given = None if kappa is None and schedule is None else validated_period(kappa, schedule)
     discount = None if discount is None else validated_discount(discount)
     try:
         return Problem(
-            source=path, grid=None, **_model_and_start(read_npz_arrays(path), kappa, discount)
+            source=path, grid=None, **_model_and_start(read_npz_arrays(path), given, discount)
         )
     except ValueError as error:
         raise ProblemFileError(f'{path}: {error}') from None
 
 
-def _model_and_start(arrays: dict, kappa: Optional[int], discount: Optional[float]) -> dict:
+def _model_and_start(
+    arrays: dict, schedule: Optional[Tuple[int, ...]], discount: Optional[float]
+) -> dict:
     """
     PSOMDP and start state from the arrays of a model archive.
 
-    ValueError names the bad array.
+    ``schedule`` and ``discount``, when not None, replace the file's. ValueError names the
+    bad array.
     """
     check_keys(
         arrays,
         required=MODEL_ARRAYS,
-        optional=(*MODEL_SCALAR_KINDS, *MODEL_NAMES),
+        optional=(*MODEL_SCALAR_KINDS, MODEL_SCHEDULE, *MODEL_NAMES),
         what='the model archive',
     )
     scalars = {
@@ -102,17 +117,20 @@ def _model_and_start(arrays: dict, kappa: Optional[int], discount: Optional[floa
         for key, kinds in MODEL_SCALAR_KINDS.items()
         if key in arrays
     }
-    file_kappa = validated_kappa(scalars['kappa']) if 'kappa' in scalars else None
+    file_schedule = None
+    if 'kappa' in scalars or MODEL_SCHEDULE in arrays:
+        file_schedule = validated_period(scalars.get('kappa'), _schedule(arrays))
     file_discount = validated_discount(scalars['discount']) if 'discount' in scalars else None
-    kappa = kappa if kappa is not None else file_kappa
+    schedule = schedule if schedule is not None else file_schedule
     discount = discount if discount is not None else file_discount
-    for key, value in (('kappa', kappa), ('discount', discount)):
-        if value is None:
-            raise ValueError(f'no {key!r} in the file and none given')
+    if schedule is None:
+        raise ValueError(f"no 'kappa' or {MODEL_SCHEDULE!r} in the file and none given")
+    if discount is None:
+        raise ValueError("no 'discount' in the file and none given")
     model = PSOMDP(
         arrays['T'],
         arrays['R'],
-        kappa=kappa,
+        schedule=schedule,
         discount=discount,
         noop=scalars.get('noop'),
         **{key: _names(arrays[key], key) for key in MODEL_NAMES if key in arrays},
@@ -123,6 +141,19 @@ def _model_and_start(arrays: dict, kappa: Optional[int], discount: Optional[floa
             f'start_state must be a state index in [0, {model.num_states}), got {start_state!r}'
         )
     return {'model': model, 'start_state': start_state}
+
+
+def _schedule(arrays: dict) -> Optional[list]:
+    """Return the archive's ``checkin_schedule`` as a list of integers, None when it has none."""
+    if MODEL_SCHEDULE not in arrays:
+        return None
+    array = arrays[MODEL_SCHEDULE]
+    if array.ndim != 1 or array.dtype.kind not in 'iu':
+        raise ValueError(
+            f'{MODEL_SCHEDULE} must be a 1-d integer array, got a {array.dtype} array of '
+            f'shape {array.shape}'
+        )
+    return array.tolist()
 
 
 def _names(array: np.ndarray, key: str) -> tuple:

@@ -31,7 +31,7 @@ from psomdp_core.files.file_schema import check_keys, PathLike
 from psomdp_core.maps.cell_geometry import CellGeometry
 from psomdp_core.maps.occupancy import load_occupancy_map, OccupancyMap
 from psomdp_core.model import PSOMDP
-from psomdp_core.validation import validated_discount, validated_kappa
+from psomdp_core.validation import validated_discount, validated_period
 import scipy.sparse as sp
 import yaml
 
@@ -43,7 +43,7 @@ HEADING_OFFSETS = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]])  # (Δrow, Δcol)
 FREE, OBSTACLE, GOAL, START = '.', '#', 'G', 'S'
 MAP_CHARACTERS = FREE + OBSTACLE + GOAL + START
 
-MAP_KEYS = ('name', 'cell_size', 'grid', 'noise', 'rewards', 'discount', 'kappa')
+MAP_KEYS = ('name', 'cell_size', 'grid', 'noise', 'rewards', 'discount')
 OCCUPANCY_MAP_KEYS = (
     'name',
     'occupancy_map',
@@ -53,8 +53,9 @@ OCCUPANCY_MAP_KEYS = (
     'noise',
     'rewards',
     'discount',
-    'kappa',
 )
+PERIOD_KEYS = ('kappa', 'checkin_schedule')
+"""One of them: the check-in period, or the pass schedule (gaps between passes, cyclic)."""
 NOISE_KEYS = ('stay', 'drift_left', 'drift_right')
 REWARD_KEYS = ('goal', 'step', 'collision')
 
@@ -217,19 +218,21 @@ def build_grid_world(
     rows: Sequence[str],
     noise: MotionNoise,
     rewards: GridRewards,
-    kappa: int,
+    kappa: Optional[int],
     discount: float,
     name: str = 'grid',
     cell_size: float = 1.0,
     geometry: Optional[CellGeometry] = None,
     occupancy: Optional[OccupancyMap] = None,
+    schedule: Optional[Sequence[int]] = None,
 ) -> GridWorld:
     """
     Return the grid world of the text ``rows`` (one string per map row, top row first).
 
     ``geometry`` places the cells in the map frame (default: squares of ``cell_size`` from
     the origin; when given, ``cell_size`` is ignored); ``occupancy`` is the occupancy map
-    the rows were made from, if any.
+    the rows were made from, if any. Check-ins come every ``kappa`` ticks, or after the
+    gaps of ``schedule`` (then ``kappa`` is None).
     """
     rows = _validated_rows(rows)
     if geometry is None:
@@ -256,6 +259,7 @@ def build_grid_world(
         noop=NOOP_ACTION,
         state_names=[f'({row},{col})' for row, col in cells],
         action_names=ACTION_NAMES,
+        schedule=schedule,
     )
     return GridWorld(
         name=str(name),
@@ -278,14 +282,16 @@ def occupancy_world(
     goal: Tuple[float, float],
     noise: MotionNoise,
     rewards: GridRewards,
-    kappa: int,
+    kappa: Optional[int],
     discount: float,
     name: str = 'grid',
+    schedule: Optional[Sequence[int]] = None,
 ) -> GridWorld:
     """
     Return the grid world of an occupancy map.
 
-    Cells of ``cell_size`` metres, start and goal points in metres.
+    Cells of ``cell_size`` metres, start and goal points in metres; check-ins every
+    ``kappa`` ticks or after the gaps of ``schedule``.
 
     ValueError names a cell size that is not a whole number of pixels, and a start or goal
     off the map or in an obstacle cell (with the nearest free cell).
@@ -293,23 +299,35 @@ def occupancy_world(
     free, geometry = occupancy.planning_cells(cell_size)
     rows = _cells_with_marks(free, geometry, start, [goal])
     return build_grid_world(
-        rows, noise, rewards, kappa, discount, name, geometry=geometry, occupancy=occupancy
+        rows,
+        noise,
+        rewards,
+        kappa,
+        discount,
+        name,
+        geometry=geometry,
+        occupancy=occupancy,
+        schedule=schedule,
     )
 
 
 def load_map(
-    path: PathLike, kappa: Optional[int] = None, discount: Optional[float] = None
+    path: PathLike,
+    kappa: Optional[int] = None,
+    discount: Optional[float] = None,
+    schedule: Optional[Sequence[int]] = None,
 ) -> GridWorld:
     """
-    Return the grid world of a map YAML file; ``kappa`` / ``discount`` override the file's values.
+    Return the grid world of a map YAML file; the arguments given override the file's values.
 
-    Raises MapFileError for a file that is not a valid map, ValueError for a bad override,
-    OSError when the file cannot be read.
+    ``kappa`` or ``schedule`` (not both) replaces the file's ``kappa`` or
+    ``checkin_schedule``. Raises MapFileError for a file that is not a valid map,
+    ValueError for a bad override, OSError when the file cannot be read.
     """
     path = Path(path)
     overrides = {}
-    if kappa is not None:
-        overrides['kappa'] = validated_kappa(kappa)
+    if kappa is not None or schedule is not None:
+        overrides.update(_period_arguments(validated_period(kappa, schedule)))
     if discount is not None:
         overrides['discount'] = validated_discount(discount)
     try:
@@ -334,7 +352,7 @@ def load_map(
 
 def _map_arguments(document: object) -> dict:
     """build_grid_world arguments from a parsed map document, checking its schema."""
-    section = _validated_section(document, 'the map', MAP_KEYS)
+    section = _validated_section(document, 'the map', MAP_KEYS, PERIOD_KEYS)
     grid = section['grid']
     if not isinstance(grid, str):
         raise ValueError(f'grid must be a block of text rows, got {grid!r}')
@@ -343,7 +361,7 @@ def _map_arguments(document: object) -> dict:
 
 def _occupancy_map_arguments(document: Mapping, directory: Path) -> dict:
     """occupancy_world arguments from a parsed map document with an ``occupancy_map``."""
-    section = _validated_section(document, 'the map', OCCUPANCY_MAP_KEYS)
+    section = _validated_section(document, 'the map', OCCUPANCY_MAP_KEYS, PERIOD_KEYS)
     reference = section['occupancy_map']
     if not isinstance(reference, str) or not reference:
         raise ValueError(
@@ -359,19 +377,33 @@ def _occupancy_map_arguments(document: Mapping, directory: Path) -> dict:
 
 
 def _world_settings(section: Mapping) -> dict:
-    """Return the keys both kinds of map file share: name, noise, rewards, kappa, discount."""
+    """
+    Return the keys both kinds of map file share.
+
+    Name, noise, rewards, discount, and kappa or checkin_schedule (the schedule's gaps).
+    """
     name = section['name']
     if not isinstance(name, str) or not name.strip():
         raise ValueError(f'name must be a non-empty string, got {name!r}')
     noise = _validated_section(section['noise'], 'noise', NOISE_KEYS)
     rewards = _validated_section(section['rewards'], 'rewards', REWARD_KEYS)
+    if not any(key in section for key in PERIOD_KEYS):
+        raise ValueError(f'missing key(s) in the map: {" or ".join(PERIOD_KEYS)}')
+    schedule = validated_period(section.get('kappa'), section.get('checkin_schedule'))
     return {
         'noise': MotionNoise(**noise),
         'rewards': GridRewards(**rewards),
-        'kappa': validated_kappa(section['kappa']),
         'discount': validated_discount(section['discount']),
         'name': name,
+        **_period_arguments(schedule),
     }
+
+
+def _period_arguments(schedule: Tuple[int, ...]) -> dict:
+    """Return a schedule as the ``kappa`` and ``schedule`` arguments of the world builders."""
+    if len(schedule) == 1:
+        return {'kappa': schedule[0], 'schedule': None}
+    return {'kappa': None, 'schedule': schedule}
 
 
 def _validated_point(point: object, what: str) -> Tuple[float, float]:
@@ -411,14 +443,22 @@ def _text_world(world: GridWorld, rows: list, **placement) -> GridWorld:
     placement = {'geometry': world.geometry, 'occupancy': world.occupancy, **placement}
     model = world.model
     return build_grid_world(
-        rows, world.noise, world.rewards, model.kappa, model.discount, world.name, **placement
+        rows,
+        world.noise,
+        world.rewards,
+        discount=model.discount,
+        name=world.name,
+        **_period_arguments(model.schedule),
+        **placement,
     )
 
 
-def _validated_section(section: object, what: str, keys: Tuple[str, ...]) -> Mapping:
+def _validated_section(
+    section: object, what: str, keys: Tuple[str, ...], optional: Tuple[str, ...] = ()
+) -> Mapping:
     if not isinstance(section, Mapping):
         raise ValueError(f'{what} must be a mapping with keys {", ".join(keys)}, got {section!r}')
-    check_keys(section, required=keys, optional=(), what=what)
+    check_keys(section, required=keys, optional=optional, what=what)
     return section
 
 

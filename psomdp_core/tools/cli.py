@@ -2,7 +2,8 @@
 The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sweeps, plots.
 
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
-:mod:`psomdp_core.files.problem`); ``--kappa`` and ``--discount`` override the file's values.
+:mod:`psomdp_core.files.problem`); ``--kappa`` or ``--schedule`` (the gaps of a pass
+schedule) and ``--discount`` override the file's values.
 Bad arguments and bad files end the command with one line ``psomdp: error: …`` on stderr
 and a non-zero exit status; so does a problem too large for memory. ``sweep`` prints each
 row as soon as its κ is solved.
@@ -14,7 +15,7 @@ import argparse
 import os
 import sys
 import time
-from typing import List, NoReturn, Optional, Sequence, Union
+from typing import List, NoReturn, Optional, Sequence, Tuple, Union
 
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.bounds.lower_bounds import dilatory_lower_bound
@@ -31,7 +32,7 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.progress import DelayedLog
 from psomdp_core.solution import Solution
 from psomdp_core.solvers.sequences import check_codable, format_sequence
-from psomdp_core.validation import validated_kappa
+from psomdp_core.validation import validated_kappa, validated_schedule
 
 PROGRAM = 'psomdp'
 SOLVERS = {'bnb': BranchAndBoundSolver, 'naive': NaiveSolver}
@@ -106,7 +107,14 @@ def build_parser() -> argparse.ArgumentParser:
         help='no progress lines on stderr (shown once a solve takes over 1 s)',
     )
     kappa = OneLineArgumentParser(add_help=False)
-    kappa.add_argument('--kappa', type=int, help='check-in period κ (overrides the file)')
+    period = kappa.add_mutually_exclusive_group()
+    period.add_argument('--kappa', type=int, help='check-in period κ (overrides the file)')
+    period.add_argument(
+        '--schedule',
+        type=schedule_gaps,
+        metavar='G0,G1,...',
+        help='pass schedule: ticks between consecutive check-ins, repeating (overrides the file)',
+    )
 
     solve_command = commands.add_parser(
         'solve', parents=[problem, kappa], help="solve; print the start state's plan"
@@ -141,6 +149,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plot.add_argument(
         '--out', metavar='PLAN.png', required=True, help='image to write (type from its suffix)'
+    )
+    plot.add_argument(
+        '--phase',
+        type=int,
+        default=0,
+        help='phase of the pass schedule to draw, its check-in first (default: 0, the start)',
     )
     plot.set_defaults(run=run_plot)
 
@@ -180,6 +194,14 @@ def kappa_values(text: str) -> Union[range, List[int]]:
     return periods
 
 
+def schedule_gaps(text: str) -> Tuple[int, ...]:
+    """``"G0,G1,..."``: the gaps of a pass schedule, each an integer >= 1."""
+    try:
+        return validated_schedule(integer_list(text), '--schedule')
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def integer_list(text: str) -> List[int]:
     """``"L1,L2,..."`` as a list of integers."""
     try:
@@ -196,8 +218,9 @@ def run_solve(arguments: argparse.Namespace) -> None:
     problem = load(arguments)
     solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     model, start = problem.model, problem.start_state
+    at_start = f'start {model.state_names[start]}' + (', phase 0' if model.num_phases > 1 else '')
     print(describe_problem(problem))
-    print(f'start {model.state_names[start]}: U* = {solution.values[start]:.6f}')
+    print(f'{at_start}: U* = {solution.values[start]:.6f}')
     print(f'plan: {format_sequence(solution.plans[start], model.action_names)}')
     print(f'solver: {solution.solver}, {seconds:.3f} s, error bound {solution.error_bound:.2e}')
     if arguments.out:
@@ -217,21 +240,45 @@ def run_plot(arguments: argparse.Namespace) -> None:
         raise ValueError(
             f'plot needs a map file (.yaml/.yml), got the model archive {arguments.problem}'
         )
+    num_phases = problem.model.num_phases
+    if not 0 <= arguments.phase < num_phases:
+        raise ValueError(
+            f'--phase must lie in [0, {num_phases}) for the {num_phases} phase(s) of '
+            f'{problem.model.period_label()}, got {arguments.phase}'
+        )
     solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
-    plot_plan(problem.grid, solution.values, solution.plans, arguments.out)
+    plot_plan(
+        problem.grid, solution.phase_values, solution.phase_plans, arguments.out, arguments.phase
+    )
     print(describe_problem(problem))
     print(f'solver: {solution.solver}, {seconds:.3f} s; plot written to {arguments.out}')
 
 
 def load(arguments: argparse.Namespace) -> Problem:
     """Return the problem the arguments name, with a warning on stderr for a map without a goal."""
-    problem = load_problem(arguments.problem, kappa=arguments.kappa, discount=arguments.discount)
+    problem = load_problem(
+        arguments.problem,
+        kappa=arguments.kappa,
+        discount=arguments.discount,
+        schedule=arguments.schedule,
+    )
     warn_if_no_goal(problem)
     return problem
 
 
-def run_bounds(arguments: argparse.Namespace) -> None:
+def load_periodic(arguments: argparse.Namespace) -> Problem:
+    """Return the problem the arguments name; ValueError unless it has one check-in period."""
     problem = load(arguments)
+    if problem.model.num_phases > 1:
+        raise ValueError(
+            f'{arguments.command} needs one check-in period (--kappa): the bounds and '
+            f'check-in values are for a period, got {problem.model.period_label()}'
+        )
+    return problem
+
+
+def run_bounds(arguments: argparse.Namespace) -> None:
+    problem = load_periodic(arguments)
     model = problem.model
     kappa = model.kappa
     optimal, _ = timed_solve(arguments.method, model, arguments.quiet)
@@ -256,7 +303,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
 
 
 def run_voi(arguments: argparse.Namespace) -> None:
-    problem = load(arguments)
+    problem = load_periodic(arguments)
     optimal, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
     tau = arguments.tau
     columns = {
@@ -320,7 +367,7 @@ def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
 def describe_problem(problem: Problem, with_kappa: bool = True) -> str:
     model = problem.model
     name = problem.grid.name if problem.grid is not None else problem.source.name
-    period = f'kappa {model.kappa}, ' if with_kappa else ''
+    period = f'{model.period_label()}, ' if with_kappa else ''
     return (
         f'{name}: {model.num_states} states, {model.num_actions} '
         f'actions, {period}discount {model.discount}'

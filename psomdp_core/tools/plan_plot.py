@@ -1,8 +1,8 @@
 """
 A picture of a solved policy on its map, for people who would rather look than read.
 
-U*(s) (the optimal value at a check-in, Definition 1 and Eq. (4)) is drawn as a colour
-map over the free cells, on top of the occupancy image when the map has one; obstacle cells
+U*(s) (the optimal value at a check-in, Definition 1 and Eq. (4); for a pass schedule U_i(s)
+at a check-in of the phase drawn) is drawn as a colour map over the free cells, on top of the occupancy image when the map has one; obstacle cells
 are dark. Each free cell shows the first action of its plan π(s) as an arrow (a dot for the
 no-op), the start and goals are marked, and the most likely path from the start
 (:mod:`psomdp_core.tools.plan_path`) is drawn through the cell centres. Everything is placed in the
@@ -13,6 +13,7 @@ matplotlib's Agg canvas: no display needed.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import List, Sequence
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -27,20 +28,35 @@ DPI = 120
 UNKNOWN_GREY = 0.8  # how the occupancy image shows unknown pixels (1 white, 0 black)
 
 
-def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: PathLike) -> None:
+def plot_plan(
+    world: GridWorld,
+    phase_values: np.ndarray,
+    phase_plans: Sequence[np.ndarray],
+    out: PathLike,
+    phase: int = 0,
+) -> None:
     """
-    Draw U* (``values``, per state) and the plans (``plans``, S × κ) of ``world`` into ``out``.
+    Draw the values and plans of schedule phase ``phase`` of ``world`` into ``out``.
 
-    The file type follows ``out``'s suffix (e.g. ``.png``; ValueError for one that names no
-    image format, see :func:`plot_format`); OSError when it cannot be written.
+    ``phase_values`` (m, S) are U_i per phase and state, ``phase_plans`` the plans (S, g_i)
+    of each phase (m = 1 for a periodic model). The path starts at a check-in of ``phase``
+    and follows the phases after it. The file type follows ``out``'s suffix (e.g. ``.png``;
+    ValueError for one that names no image format, see :func:`plot_format`); OSError when it
+    cannot be written.
     """
     model = world.model
-    values, plans = np.asarray(values, dtype=np.float64), np.asarray(plans)
-    if values.shape != (model.num_states,) or plans.shape != (model.num_states, model.kappa):
+    phase_values = np.asarray(phase_values, dtype=np.float64)
+    shapes = [np.shape(plans) for plans in phase_plans]
+    expected = [(model.num_states, gap) for gap in model.schedule]
+    if phase_values.shape != (model.num_phases, model.num_states) or shapes != expected:
         raise ValueError(
-            f'values and plans must have shapes ({model.num_states},) and '
-            f'({model.num_states}, {model.kappa}), got {values.shape} and {plans.shape}'
+            f'values and plans must have shapes (m, S) = {(model.num_phases, model.num_states)} '
+            f'and (S, g_i) = {expected}, got {phase_values.shape} and {shapes}'
         )
+    if not 0 <= phase < model.num_phases:
+        raise ValueError(f'phase must lie in [0, {model.num_phases}), got {phase!r}')
+    values = phase_values[phase]
+    following = [np.asarray(plans) for plans in [*phase_plans[phase:], *phase_plans[:phase]]]
     geometry = world.geometry
     low_x, low_y = geometry.grid_origin
     grid_extent = (
@@ -80,13 +96,17 @@ def plot_plan(world: GridWorld, values: np.ndarray, plans: np.ndarray, out: Path
         interpolation='nearest',
     )
     figure.colorbar(image, ax=axes, label='U* at a check-in', shrink=0.8)
-    _draw_first_actions(axes, world, plans)
-    _draw_path_and_marks(axes, world, plans)
+    _draw_first_actions(axes, world, following[0])
+    _draw_path_and_marks(axes, world, following)
     axes.set_xlim(grid_extent[0], grid_extent[1])
     axes.set_ylim(grid_extent[2], grid_extent[3])
     axes.set_xlabel('x (m, map frame)')
     axes.set_ylabel('y (m, map frame)')
-    axes.set_title(f"{world.name}: U* and each cell's first planned action, κ = {model.kappa}")
+    if model.num_phases == 1:
+        period = f'κ = {model.kappa}'
+    else:
+        period = f'phase {phase} (gap {model.schedule[phase]}) of schedule {list(model.schedule)}'
+    axes.set_title(f"{world.name}: U* and each cell's first planned action, {period}")
     figure.legend(loc='outside lower center', ncol=4, frameon=False)
     figure.savefig(out, dpi=DPI, format=plot_format(out))
 
@@ -138,11 +158,18 @@ def _draw_first_actions(axes, world: GridWorld, plans: np.ndarray) -> None:
     axes.plot(centres[~heading, 0], centres[~heading, 1], '.', color='white', markersize=3)
 
 
-def _draw_path_and_marks(axes, world: GridWorld, plans: np.ndarray) -> None:
-    """Draw the most likely path from the start, and the start and goal cells."""
+def _draw_path_and_marks(axes, world: GridWorld, phase_plans: List[np.ndarray]) -> None:
+    """
+    Draw the most likely path from the start, and the start and goal cells.
+
+    ``phase_plans`` are the plans of consecutive phases, the first at the start's check-in.
+    """
     model = world.model
-    path = most_likely_path(model, plans, world.start_state, periods=model.num_states)
+    path = most_likely_path(model, phase_plans, world.start_state, periods=model.num_states)
     points = world.geometry.centres(world.cells[path])
+    gaps = [phase_plans[period % len(phase_plans)].shape[1] for period in range(len(path))]
+    checkin_steps = np.cumsum([0, *gaps])
+    checkin_steps = checkin_steps[checkin_steps < len(path)]
     axes.plot(
         points[:, 0],
         points[:, 1],
@@ -151,7 +178,7 @@ def _draw_path_and_marks(axes, world: GridWorld, plans: np.ndarray) -> None:
         linewidth=2.0,
         label='most likely path',
     )
-    checkins = points[:: model.kappa]
+    checkins = points[checkin_steps]
     axes.plot(
         checkins[:, 0],
         checkins[:, 1],

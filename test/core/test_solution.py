@@ -14,9 +14,9 @@ def a_solution(**changes) -> Solution:
         states=np.array([0, 1]), codes=np.array([3, 0]), q_values=np.array([2.0, -1.0]), length=2
     )
     fields = {
-        'values': np.array([2.0, -1.0]),
-        'plans': np.array([[1, 1], [0, 0]]),
-        'kept': kept,
+        'phase_values': np.array([[2.0, -1.0]]),
+        'phase_plans': (np.array([[1, 1], [0, 0]]),),
+        'phase_kept': (kept,),
         'iterations': 4,
         'error_bound': 0.25,
         'solver': 'test',

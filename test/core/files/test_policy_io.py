@@ -28,18 +28,24 @@ def world():
 
 
 def solution_for(model, error_bound: float = 1e-9) -> Solution:
-    """Return a Solution with arbitrary but well-formed values and κ-step plans."""
-    plans = (
-        np.arange(model.num_states * model.kappa).reshape(model.num_states, model.kappa)
-        % model.num_actions
+    """Return a Solution with arbitrary but well-formed values and plans of each phase's gap."""
+    num_states = model.num_states
+    phase_plans = tuple(
+        (np.arange(num_states * gap).reshape(num_states, gap) + phase) % model.num_actions
+        for phase, gap in enumerate(model.schedule)
     )
-    empty = KeptSequences(
-        states=np.zeros(0, int), codes=np.zeros(0, int), q_values=np.zeros(0), length=model.kappa
+    phase_kept = tuple(
+        KeptSequences(
+            states=np.zeros(0, int), codes=np.zeros(0, int), q_values=np.zeros(0), length=gap
+        )
+        for gap in model.schedule
     )
     return Solution(
-        values=np.linspace(-5.0, 5.0, model.num_states),
-        plans=plans,
-        kept=empty,
+        phase_values=np.linspace(-5.0, 5.0, model.num_phases * num_states).reshape(
+            model.num_phases, num_states
+        ),
+        phase_plans=phase_plans,
+        phase_kept=phase_kept,
         iterations=3,
         error_bound=error_bound,
         solver='test',
@@ -47,16 +53,18 @@ def solution_for(model, error_bound: float = 1e-9) -> Solution:
 
 
 def assert_same_policy(loaded: Policy, saved: Policy) -> None:
-    np.testing.assert_array_equal(loaded.values, saved.values)
-    np.testing.assert_array_equal(loaded.plans, saved.plans)
+    np.testing.assert_array_equal(loaded.phase_values, saved.phase_values)
+    assert len(loaded.phase_plans) == len(saved.phase_plans)
+    for loaded_plans, saved_plans in zip(loaded.phase_plans, saved.phase_plans):
+        np.testing.assert_array_equal(loaded_plans, saved_plans)
     assert (
-        loaded.kappa,
+        loaded.schedule,
         loaded.discount,
         loaded.solver,
         loaded.error_bound,
         loaded.fingerprint,
     ) == (
-        saved.kappa,
+        saved.schedule,
         saved.discount,
         saved.solver,
         saved.error_bound,

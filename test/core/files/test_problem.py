@@ -93,7 +93,7 @@ def test_arguments_supply_and_override_kappa_and_discount(tmp_path):
 @pytest.mark.parametrize(
     'arrays, message',
     [
-        ({'discount': 0.5}, "no 'kappa' in the file and none given"),
+        ({'discount': 0.5}, "no 'kappa' or 'checkin_schedule' in the file and none given"),
         ({'kappa': 2}, "no 'discount' in the file and none given"),
         (
             {'kappa': 2, 'discount': 0.5, 'gamma': 0.5},

@@ -11,19 +11,19 @@ from hypothesis import given, strategies as st
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, PSOMDP, solve
 from psomdp_core.progress import ROUND_END
+from psomdp_core.solvers.iteration import policy_iteration, ROUNDING, value_iteration
 from psomdp_core.solvers.sequence_mdp import (
     AtomicActions,
+    ChosenCandidates,
     evaluate_plans,
     group_best,
     group_starts,
-    policy_iteration,
+    PhaseFamilies,
     required_memory_bytes,
-    ROUNDING,
     sequence_family,
     SequenceFamily,
-    solve_sequence_family,
-    value_iteration,
-    value_scale,
+    SequenceMDPSettings,
+    solve_sequence_families,
 )
 from psomdp_core.solvers.sequences import encode_sequences
 import pytest
@@ -33,13 +33,18 @@ from strategies import FAST, psomdps, suffixes, tiny_psomdps
 ATOL = 1e-10  # agreement with the reference, relative to the value scale
 
 
+def value_scale(model: PSOMDP) -> float:
+    """The largest magnitude a value of ``model`` can have, plus one."""
+    return float(np.abs(model.rewards).max()) / (1.0 - model.discount) + 1.0
+
+
 def random_values(model: PSOMDP, seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).normal(size=model.num_states) * value_scale(model)
 
 
-def test_value_scale_is_the_largest_value_magnitude_plus_one():
-    model = PSOMDP(np.array([np.eye(2)]), np.array([[-4.0], [3.0]]), kappa=1, discount=0.5)
-    assert value_scale(model) == 4.0 / 0.5 + 1.0
+def evaluated(family, choices: np.ndarray) -> np.ndarray:
+    """The exact values of playing candidate ``choices[s]`` of ``family`` after every check-in."""
+    return PhaseFamilies([family]).evaluate([choices])[0]
 
 
 @FAST
@@ -84,7 +89,7 @@ def test_a_family_evaluates_its_candidates_exactly(model, data):
     assert all(tuple(plan[family.prefix_length:]) == suffix for plan in plans)
     expected = ref.evaluate_plans(model, plans)
     np.testing.assert_allclose(
-        family.evaluate(choices), expected, rtol=0, atol=ATOL * ref.value_scale(expected)
+        evaluated(family, choices), expected, rtol=0, atol=ATOL * ref.value_scale(expected)
     )
 
 
@@ -97,7 +102,9 @@ def test_atomic_actions_are_the_family_of_one_free_action(model):
     scale = ATOL * value_scale(model)
     np.testing.assert_allclose(atomic.all_backups(values), family.all_backups(values), atol=scale)
     np.testing.assert_allclose(atomic.improve(values)[0], family.improve(values)[0], atol=scale)
-    np.testing.assert_allclose(atomic.evaluate(choices), family.evaluate(choices), atol=scale)
+    np.testing.assert_allclose(
+        evaluated(atomic, choices), evaluated(family, choices), atol=scale
+    )
     np.testing.assert_array_equal(atomic.sequences(choices), family.sequences(choices))
     assert (atomic.prefix_length, atomic.step_discount) == (1, model.discount)
 
@@ -141,16 +148,24 @@ def test_evaluate_plans_is_the_exact_value_of_repeating_them(model, data):
     )
 
 
+def policy_iteration_from_zero(family, tolerance: float):
+    current = ChosenCandidates(
+        PhaseFamilies([family]), [np.zeros(family.model.num_states, dtype=np.int64)]
+    )
+    solved = current.policy_iteration(tolerance)
+    return solved, current.choices[0]
+
+
+def value_iteration_from_zero(family, tolerance: float):
+    phases = PhaseFamilies([family])
+    start = np.zeros((1, family.model.num_states))
+    solved = value_iteration(phases.improve, start, phases.contraction, tolerance)
+    return solved, solved.improvement.best_choices[0]
+
+
 @pytest.mark.parametrize(
     'solve_family',
-    [
-        lambda family, tolerance: policy_iteration(
-            family, np.zeros(family.model.num_states, dtype=np.int64), tolerance
-        ),
-        lambda family, tolerance: value_iteration(
-            family, np.zeros(family.model.num_states), tolerance
-        ),
-    ],
+    [policy_iteration_from_zero, value_iteration_from_zero],
     ids=['policy_iteration', 'value_iteration'],
 )
 @pytest.mark.parametrize('tolerance', [1e-9, 1e-2])
@@ -160,52 +175,60 @@ def test_both_iterations_end_within_their_error_bound_of_the_optimum(
     solve_family, tolerance, model
 ):
     family = sequence_family(model, model.kappa)
-    solved = solve_family(family, tolerance)
+    solved, choices = solve_family(family, tolerance)
     exact = ref.optimal_psomdp_values(model)
     margin = ref.REFERENCE_ERROR * ref.value_scale(exact)
-    assert np.all(np.abs(solved.values - exact) <= solved.error_bound + margin)
+    assert solved.values.shape == (1, model.num_states)
+    assert np.all(np.abs(solved.values[0] - exact) <= solved.error_bound + margin)
     assert solved.error_bound <= 2 * tolerance + ROUNDING * ref.value_scale(exact) * 1e3
-    assert solved.choices.shape == (model.num_states,) and solved.iterations >= 1
+    assert choices.shape == (model.num_states,) and solved.iterations >= 1
 
 
 def test_policy_iteration_reports_every_round_and_ends_with_none_improving():
     family = sequence_family(map_model('rover_4x7', kappa=2), 2)
     reports = []
-    solved = policy_iteration(
-        family,
-        np.zeros(family.model.num_states, dtype=np.int64),
-        1e-9,
-        progress=reports.append,
-        name='a test solve',
+    current = ChosenCandidates(
+        PhaseFamilies([family]), [np.zeros(family.model.num_states, dtype=np.int64)]
     )
+    solved = current.policy_iteration(1e-9, progress=reports.append, name='a test solve')
     assert [report.round for report in reports] == list(range(1, solved.iterations + 1))
     assert {(report.solver, report.stage) for report in reports} == {('a test solve', ROUND_END)}
     assert reports[0].improving > 0 and reports[-1].improving == 0
 
 
 def test_iterations_out_of_rounds_say_how_many_they_had():
-    family = sequence_family(map_model('rover_4x7', kappa=2), 2)
-    start = np.zeros(family.model.num_states, dtype=np.int64)
+    phases = PhaseFamilies([sequence_family(map_model('rover_4x7', kappa=2), 2)])
+    start = np.zeros((1, phases.model.num_states), dtype=np.int64)
+    current = ChosenCandidates(phases, start)
     with pytest.raises(RuntimeError, match='^policy iteration did not converge in 1 iterations$'):
-        policy_iteration(family, start, 1e-9, max_iterations=1)
+        policy_iteration(
+            current,
+            lambda values, slack, iteration: phases.improve(values),
+            phases.contraction,
+            1e-9,
+            max_iterations=1,
+        )
     with pytest.raises(RuntimeError, match='^value iteration did not converge in 3 iterations$'):
-        value_iteration(family, start.astype(float), 1e-9, max_iterations=3)
+        value_iteration(
+            phases.improve, start.astype(float), phases.contraction, 1e-9, max_iterations=3
+        )
 
 
 def test_memory_of_kept_q_values_is_three_floats_per_state_and_sequence():
     model = map_model('rover_4x7', kappa=3)
     for length in (1, 2, 3):
-        without = required_memory_bytes(model, length, keep_q_values=False)
-        kept = required_memory_bytes(model, length, keep_q_values=True)
+        without = required_memory_bytes(model, [length], keep_q_values=False)
+        kept = required_memory_bytes(model, [length], keep_q_values=True)
         assert kept - without == 3 * 8 * model.num_states * model.num_actions**length
-    assert required_memory_bytes(model, 3, False) > required_memory_bytes(model, 2, False)
+    assert required_memory_bytes(model, [3], False) > required_memory_bytes(model, [2], False)
+    assert required_memory_bytes(model, [3, 2], False) > required_memory_bytes(model, [3], False)
 
 
 def test_solving_a_family_keeps_each_states_choice_or_every_q_value():
     model = coin_flip_model(kappa=2)
     family = sequence_family(model, 2)
-    chosen = solve_sequence_family(NaiveSolver(), family, 'chosen')
-    every = solve_sequence_family(NaiveSolver(keep_q_values=True), family, 'every')
+    chosen = solve_sequence_families(SequenceMDPSettings(), [family], 'chosen')
+    every = solve_sequence_families(SequenceMDPSettings(keep_q_values=True), [family], 'every')
     assert (chosen.solver, every.solver) == ('chosen', 'every')
     np.testing.assert_array_equal(chosen.kept.states, np.arange(3))
     np.testing.assert_array_equal(chosen.kept.codes, encode_sequences(chosen.plans, 2))
@@ -215,13 +238,15 @@ def test_solving_a_family_keeps_each_states_choice_or_every_q_value():
 
 def test_a_family_beyond_64_bit_codes_is_refused_before_the_memory_check():
     with pytest.raises(ValueError, match='64-bit codes'):
-        solve_sequence_family(NaiveSolver(), sequence_family(two_state_model(64), 64), 'naive')
+        solve_sequence_families(
+            SequenceMDPSettings(), [sequence_family(two_state_model(64), 64)], 'naive'
+        )
 
 
 def test_the_refusal_names_the_sequences_and_states_it_would_solve():
     family = sequence_family(two_state_model(40), 40)
     with pytest.raises(ValueError, match=r'^solving all 2\^40 sequences on 2 states needs about'):
-        solve_sequence_family(NaiveSolver(), family, 'naive')
+        solve_sequence_families(SequenceMDPSettings(), [family], 'naive')
 
 
 @pytest.mark.parametrize(

@@ -240,9 +240,11 @@ def test_model_archive_without_kappa_needs_the_flag(capsys, tmp_path):
     path = tmp_path / 'bare.npz'
     np.savez(path, T=np.array([np.eye(2)]), R=np.zeros((2, 1)), discount=0.9)
     status, _, err = run(capsys, 'solve', str(path))
-    assert status != 0 and "no 'kappa' in the file and none given" in err
+    assert status != 0 and "no 'kappa' or 'checkin_schedule' in the file and none given" in err
     status, out, _ = run(capsys, 'solve', str(path), '--kappa', '2')
     assert status == 0 and 'plan: a0 a0' in out
+    status, out, _ = run(capsys, 'solve', str(path), '--schedule', '3,1')
+    assert status == 0 and 'phase 0: U* = 0.000000' in out and 'plan: a0 a0 a0' in out
 
 
 def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa_fails(
