@@ -10,7 +10,7 @@ from __future__ import annotations
 from functools import cached_property
 import hashlib
 import numbers
-from typing import Optional, Sequence, Tuple, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 from psomdp_core.validation import (
@@ -89,7 +89,7 @@ class PSOMDP:
 
     @property
     def kappa(self) -> int:
-        """The check-in period κ; ValueError when the model has a schedule of several gaps."""
+        """Return the check-in period κ; ValueError for a schedule of several gaps."""
         if len(self.schedule) > 1:
             raise ValueError(
                 f'the model has the pass schedule {list(self.schedule)}, not one check-in '
@@ -99,12 +99,12 @@ class PSOMDP:
 
     @property
     def num_phases(self) -> int:
-        """The number m of gaps in the schedule (1 for a period κ)."""
+        """Return the number m of gaps in the schedule (1 for a period κ)."""
         return len(self.schedule)
 
     @property
     def max_gap(self) -> int:
-        """The longest gap of the schedule: the longest plan a check-in starts."""
+        """Return the longest gap of the schedule: the longest plan a check-in starts."""
         return max(self.schedule)
 
     def period_label(self) -> str:
@@ -152,10 +152,10 @@ class PSOMDP:
         Return a hash of T, R and γ, and of a schedule of several gaps: the problem's identity.
 
         κ does not enter (a schedule of one gap hashes as it always has, so that policy files
-        keep their fingerprints; they record κ beside it); a schedule of m > 1 gaps does. T enters as the bytes of the dense (A, S, S) array up to
-        ``DENSE_FINGERPRINT_STATES`` states (as policy files have always recorded it), and
-        above as its canonical CSR arrays (hashing 2.9 GB of mostly zeros took 3.6 s on a
-        100×100 map).
+        keep their fingerprints; they record κ beside it); a schedule of m > 1 gaps does. T
+        enters as the bytes of the dense (A, S, S) array up to ``DENSE_FINGERPRINT_STATES``
+        states (as policy files have always recorded it), and above as its canonical CSR
+        arrays (hashing 2.9 GB of mostly zeros took 3.6 s on a 100×100 map).
         """
         digest = hashlib.sha256()
         digest.update(np.asarray([self.num_states, self.num_actions], dtype=np.int64).tobytes())

@@ -71,22 +71,22 @@ class Solution:
 
     @property
     def schedule(self) -> Tuple[int, ...]:
-        """The gaps the plans are for: the length of each phase's plans."""
+        """Return the gaps the plans are for: the length of each phase's plans."""
         return tuple(plans.shape[1] for plans in self.phase_plans)
 
     @property
     def values(self) -> np.ndarray:
-        """Phase 0's values (S,): at every check-in of a periodic model."""
+        """Return phase 0's value of every state, shape (S,): all of them when periodic."""
         return self.phase_values[0]
 
     @property
     def plans(self) -> np.ndarray:
-        """Phase 0's plans (S, g_0)."""
+        """Return phase 0's plan of every state, shape (S, g_0)."""
         return self.phase_plans[0]
 
     @property
     def kept(self) -> KeptSequences:
-        """Phase 0's kept sequences."""
+        """Return phase 0's kept sequences."""
         return self.phase_kept[0]
 
     @property

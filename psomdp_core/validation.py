@@ -23,7 +23,7 @@ def validated_kappa(kappa: object) -> int:
 
 def validated_schedule(schedule: object, what: str = 'checkin_schedule') -> Tuple[int, ...]:
     """
-    A pass schedule as a tuple of gaps, or ValueError naming ``what`` and the value.
+    Return a pass schedule as a tuple of gaps, or raise ValueError naming ``what`` and the value.
 
     The schedule is a non-empty list, tuple or 1-d integer array of gaps in ticks between
     consecutive check-ins, each an integer >= 1 (no bools or floats), whose total fits in a

@@ -66,12 +66,12 @@ class Policy:
 
     @property
     def schedule(self) -> Tuple[int, ...]:
-        """The gaps of the schedule the plans are for (``(κ,)`` when periodic)."""
+        """Return the gaps of the schedule the plans are for (``(κ,)`` when periodic)."""
         return tuple(plans.shape[1] for plans in self.phase_plans)
 
     @property
     def kappa(self) -> int:
-        """The check-in period κ; ValueError for a schedule of several gaps."""
+        """Return the check-in period κ; ValueError for a schedule of several gaps."""
         if len(self.phase_plans) > 1:
             raise ValueError(
                 f'the policy is for the pass schedule {list(self.schedule)}, not one check-in '
@@ -81,12 +81,12 @@ class Policy:
 
     @property
     def values(self) -> np.ndarray:
-        """Phase 0's values (S,): at every check-in of a periodic model."""
+        """Return phase 0's value of every state, shape (S,): all of them when periodic."""
         return self.phase_values[0]
 
     @property
     def plans(self) -> np.ndarray:
-        """Phase 0's plans (S, g_0)."""
+        """Return phase 0's plan of every state, shape (S, g_0)."""
         return self.phase_plans[0]
 
 
@@ -291,7 +291,8 @@ def _schedule_arrays(arrays: dict) -> Tuple[np.ndarray, Tuple[np.ndarray, ...]]:
                 f'plans of phase {phase} must be non-negative action indices for its gap of '
                 f'{gap} ticks, then -1'
             )
-    return values, tuple(plans[phase, :, :gap].astype(np.int64) for phase, gap in enumerate(schedule))
+    unpadded = (plans[phase, :, :gap].astype(np.int64) for phase, gap in enumerate(schedule))
+    return values, tuple(unpadded)
 
 
 def _check_finite(values: np.ndarray) -> None:

@@ -33,7 +33,6 @@ MODEL_NAMES = ('state_names', 'action_names')
 MODEL_SCHEDULE = 'checkin_schedule'
 
 
-
 class ProblemFileError(ValueError):
     """A problem file that cannot be read; the message names the file and what is wrong."""
 

@@ -11,8 +11,8 @@ exists, the search itself certifies ``BV ≤ V + ε``, so ``‖V − U*‖∞ �
 reported error bound. The first plans come from :mod:`psomdp_core.solvers.seeding`.
 
 With a pass schedule the improvement step is one search per phase i, for the g_i-sequences
-against the values of phase i + 1; the loop is :func:`~psomdp_core.solvers.iteration.policy_iteration`,
-shared with the naive solver.
+against the values of phase i + 1. The loop is
+:func:`~psomdp_core.solvers.iteration.policy_iteration`, shared with the naive solver.
 """
 
 from __future__ import annotations

@@ -99,8 +99,9 @@ def policy_iteration(
     :func:`switching_slack` of ``margin``. On exit no backup the step found beats the values
     by more than the slack, and ``BV`` lies between the best backups found and ``shortfall``
     above them, which bounds ``‖BV − V‖∞``; the reported error bound is that plus the
-    round-off of the values, over ``1 − contraction`` (the modulus ``γ^{min gap}`` of B). ``progress`` gets a report named ``name`` at the end of
-    every round. RuntimeError after ``max_iterations`` rounds without convergence.
+    round-off of the values, over ``1 − contraction`` (the modulus ``γ^{min gap}`` of B).
+    ``progress`` gets a report named ``name`` at the end of every round. RuntimeError after
+    ``max_iterations`` rounds without convergence.
     """
     started = time.perf_counter()
     for iteration in range(1, max_iterations + 1):
@@ -133,8 +134,9 @@ def value_iteration(
     name: str = 'value iteration',
 ) -> Converged:
     """
-    Solve by value iteration ``V ← BV`` (``improve``, exact) until the error is within ``tolerance``.
+    Solve by value iteration ``V ← BV`` until the certified error is within ``tolerance``.
 
+    ``improve`` is an exact improvement step (its best backups are BV).
     The certified error is ``c/(1−c)·‖ΔV‖∞`` for the contraction c; the iteration also stops
     when ``‖ΔV‖∞`` is down to the round-off of the values, whichever comes first.
     """

@@ -103,7 +103,7 @@ class SequenceFamily:
         return self.suffix_rewards + self.model.discount ** len(self.suffix) * expected
 
     def compose(self, choices: np.ndarray) -> Tuple[Beliefs, np.ndarray]:
-        """Return ``T^L`` and ``R^{L,γ}`` of playing prefix ``choices[s]`` (then the suffix) in s."""
+        """Return ``T^L`` and ``R^{L,γ}`` of prefix ``choices[s]`` (then the suffix) from s."""
         return compose_rows(self.model, np.arange(self.model.num_states), self.sequences(choices))
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -252,7 +252,8 @@ class ChosenCandidates:
         Run policy iteration from these choices, improving over every candidate.
 
         A plan switches where a backup beats its value by more than ``tolerance·(1 − c)``, so
-        the error bound is about ``tolerance`` (:func:`~psomdp_core.solvers.iteration.policy_iteration`).
+        the error bound is about ``tolerance``
+        (:func:`~psomdp_core.solvers.iteration.policy_iteration`).
         """
         phases = self.phases
         return policy_iteration(

@@ -2,12 +2,12 @@
 A picture of a solved policy on its map, for people who would rather look than read.
 
 U*(s) (the optimal value at a check-in, Definition 1 and Eq. (4); for a pass schedule U_i(s)
-at a check-in of the phase drawn) is drawn as a colour map over the free cells, on top of the occupancy image when the map has one; obstacle cells
-are dark. Each free cell shows the first action of its plan π(s) as an arrow (a dot for the
-no-op), the start and goals are marked, and the most likely path from the start
-(:mod:`psomdp_core.tools.plan_path`) is drawn through the cell centres. Everything is placed in the
-map frame by the map's cell geometry, so the axes are metres as in RViz. Drawn with
-matplotlib's Agg canvas: no display needed.
+at a check-in of the phase drawn) is drawn as a colour map over the free cells, on top of the
+occupancy image when the map has one; obstacle cells are dark. Each free cell shows the first
+action of its plan π(s) as an arrow (a dot for the no-op), the start and goals are marked,
+and the most likely path from the start (:mod:`psomdp_core.tools.plan_path`) is drawn
+through the cell centres. Everything is placed in the map frame by the map's cell geometry,
+so the axes are metres as in RViz. Drawn with matplotlib's Agg canvas: no display needed.
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ ATOL = 1e-10  # agreement with the reference, relative to the value scale
 
 
 def value_scale(model: PSOMDP) -> float:
-    """The largest magnitude a value of ``model`` can have, plus one."""
+    """Return the largest magnitude a value of ``model`` can have, plus one."""
     return float(np.abs(model.rewards).max()) / (1.0 - model.discount) + 1.0
 
 
@@ -43,7 +43,7 @@ def random_values(model: PSOMDP, seed: int = 0) -> np.ndarray:
 
 
 def evaluated(family, choices: np.ndarray) -> np.ndarray:
-    """The exact values of playing candidate ``choices[s]`` of ``family`` after every check-in."""
+    """Return the values of playing candidate ``choices[s]`` of ``family`` at every check-in."""
     return PhaseFamilies([family]).evaluate([choices])[0]
 
 

@@ -26,6 +26,6 @@ def test_plot_writes_a_png_of_the_map(tmp_path, name, kappa):
 
 def test_plot_refuses_values_of_another_model(tmp_path):
     world = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml')
-    shapes = r'values and plans must have shapes \(m, S\) = \(1, 24\) and \(S, g_i\) = \[\(24, 6\)\]'
+    shapes = r'must have shapes \(m, S\) = \(1, 24\) and \(S, g_i\) = \[\(24, 6\)\]'
     with pytest.raises(ValueError, match=shapes):
         plot_plan(world, np.zeros((1, 5)), [np.zeros((24, 6), dtype=int)], tmp_path / 'plan.png')
