@@ -15,6 +15,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 from psomdp_core.validation import (
     shown,
+    single_period,
     validated_discount,
     validated_period,
 )
@@ -90,12 +91,7 @@ class PSOMDP:
     @property
     def kappa(self) -> int:
         """Return the check-in period κ; ValueError for a schedule of several gaps."""
-        if len(self.schedule) > 1:
-            raise ValueError(
-                f'the model has the pass schedule {list(self.schedule)}, not one check-in '
-                'period kappa (use model.schedule)'
-            )
-        return self.schedule[0]
+        return single_period(self.schedule, 'model')
 
     @property
     def num_phases(self) -> int:

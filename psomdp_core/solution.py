@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Tuple
 
 import numpy as np
+from psomdp_core.validation import single_period
 
 
 @dataclass(frozen=True)
@@ -40,8 +41,40 @@ class LevelStatistics:
     gap: float
 
 
+class PhasePlans:
+    """
+    Values and plans per phase of a pass schedule, for the results that hold them.
+
+    ``phase_values`` (m, S) and ``phase_plans``, m arrays (S, g_i); the properties read the
+    schedule back and phase 0 (all there is of a periodic model).
+    """
+
+    phase_values: np.ndarray
+    phase_plans: Tuple[np.ndarray, ...]
+
+    @property
+    def schedule(self) -> Tuple[int, ...]:
+        """Return the gaps the plans are for: the length of each phase's plans."""
+        return tuple(plans.shape[1] for plans in self.phase_plans)
+
+    @property
+    def kappa(self) -> int:
+        """Return the check-in period κ; ValueError for a schedule of several gaps."""
+        return single_period(self.schedule, type(self).__name__.lower())
+
+    @property
+    def values(self) -> np.ndarray:
+        """Return phase 0's value of every state, shape (S,): all of them when periodic."""
+        return self.phase_values[0]
+
+    @property
+    def plans(self) -> np.ndarray:
+        """Return phase 0's plan of every state, shape (S, g_0)."""
+        return self.phase_plans[0]
+
+
 @dataclass(frozen=True)
-class Solution:
+class Solution(PhasePlans):
     """
     Values, plans and certificates of one solve, per phase of the pass schedule.
 
@@ -68,21 +101,6 @@ class Solution:
     ) -> 'Solution':
         """Return the solution of one phase: ``values`` (S,), ``plans`` (S, L), ``kept``."""
         return cls(np.asarray(values)[None, :], (plans,), (kept,), **fields)
-
-    @property
-    def schedule(self) -> Tuple[int, ...]:
-        """Return the gaps the plans are for: the length of each phase's plans."""
-        return tuple(plans.shape[1] for plans in self.phase_plans)
-
-    @property
-    def values(self) -> np.ndarray:
-        """Return phase 0's value of every state, shape (S,): all of them when periodic."""
-        return self.phase_values[0]
-
-    @property
-    def plans(self) -> np.ndarray:
-        """Return phase 0's plan of every state, shape (S, g_0)."""
-        return self.phase_plans[0]
 
     @property
     def kept(self) -> KeptSequences:

@@ -67,6 +67,16 @@ def validated_period(kappa: object, schedule: object) -> Tuple[int, ...]:
     return (validated_kappa(kappa),)
 
 
+def single_period(schedule: Tuple[int, ...], owner: str) -> int:
+    """Return the one gap of ``schedule``; ValueError naming ``owner`` for several gaps."""
+    if len(schedule) > 1:
+        raise ValueError(
+            f'the {owner} has the pass schedule {list(schedule)}, not one check-in period '
+            f'kappa (use {owner}.schedule)'
+        )
+    return schedule[0]
+
+
 def validated_discount(discount: object) -> float:
     """γ as a float, or ValueError: it must lie in [0, 1)."""
     if isinstance(discount, bool) or not isinstance(discount, numbers.Real):

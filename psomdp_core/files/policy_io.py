@@ -29,7 +29,7 @@ from psomdp_core.files.file_schema import (
     read_npz_arrays,
 )
 from psomdp_core.model import PSOMDP
-from psomdp_core.solution import padded_plans, Solution
+from psomdp_core.solution import padded_plans, PhasePlans, Solution
 from psomdp_core.validation import validated_discount, validated_kappa, validated_schedule
 
 REQUIRED_KEYS = ('values', 'plans', 'discount', 'solver', 'error_bound', 'fingerprint')
@@ -45,7 +45,7 @@ class PolicyMismatchError(ValueError):
 
 
 @dataclass(frozen=True, eq=False)
-class Policy:
+class Policy(PhasePlans):
     """
     The solved plan of a PSO-MDP, per phase of its pass schedule.
 
@@ -63,31 +63,6 @@ class Policy:
     error_bound: float
     fingerprint: str
     cells: Optional[np.ndarray] = None
-
-    @property
-    def schedule(self) -> Tuple[int, ...]:
-        """Return the gaps of the schedule the plans are for (``(κ,)`` when periodic)."""
-        return tuple(plans.shape[1] for plans in self.phase_plans)
-
-    @property
-    def kappa(self) -> int:
-        """Return the check-in period κ; ValueError for a schedule of several gaps."""
-        if len(self.phase_plans) > 1:
-            raise ValueError(
-                f'the policy is for the pass schedule {list(self.schedule)}, not one check-in '
-                'period kappa (use policy.schedule)'
-            )
-        return self.schedule[0]
-
-    @property
-    def values(self) -> np.ndarray:
-        """Return phase 0's value of every state, shape (S,): all of them when periodic."""
-        return self.phase_values[0]
-
-    @property
-    def plans(self) -> np.ndarray:
-        """Return phase 0's plan of every state, shape (S, g_0)."""
-        return self.phase_plans[0]
 
 
 def policy_from_solution(

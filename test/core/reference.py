@@ -15,7 +15,11 @@ tiny models, not for speed:
   iteration in extended precision;
 * the bounds transcribe Eqs. (6), (8), (12), (17), (19) and (20) of the paper (labels
   ub:checkin:unannounced, upperbound:qvalue:ub, upperbound:announced:U,
-  bounds:ub:qvalues:mod, bounds:ub:qvalues:BL:S and lowerbound:qvalue).
+  bounds:ub:qvalues:mod, bounds:ub:qvalues:BL:S and lowerbound:qvalue);
+* a pass schedule (``model.schedule``) is the MDP over (phase, state) pairs whose actions in
+  phase i are the g_i-sequences: its values come from extended-precision value iteration
+  over every sequence of every phase, and the plans' values from one dense linear solve of
+  the cyclic chain.
 
 Sequences of length L are indexed in ``itertools.product(range(A), repeat=L)`` order,
 i.e. as base-A numbers with the first action most significant.
@@ -259,6 +263,55 @@ def evaluate_plans(model, plans: np.ndarray) -> np.ndarray:
     for s in range(num_states):
         P[s], r[s] = sequence_outcome(T, R, gamma, s, plans[s])
     return np.linalg.solve(np.eye(num_states) - gamma ** plans.shape[1] * P, r)
+
+
+# ----------------------------------------------------------------------------------------
+# Pass schedules: U_i(s) = max_σ R^{g_i,γ}(s, σ) + γ^{g_i} Σ T^{g_i}(s'|s, σ) U_{i+1 mod m}(s')
+
+
+def schedule_values(model, target: float = 1e-13) -> np.ndarray:
+    """(m, S) U_i of the schedule by value iteration in extended precision over every sequence."""
+    T = np.array(model.dense_transitions(), dtype=np.float64)
+    R = np.array(model.rewards, dtype=np.float64)
+    gamma = float(model.discount)
+    schedule = tuple(int(gap) for gap in model.schedule)
+    phases = []
+    for gap in schedule:
+        P, r = composite_by_propagation(T, R, gamma, gap)
+        phases.append((np.asarray(P, np.longdouble), np.asarray(r, np.longdouble), gamma**gap))
+    contraction = gamma ** min(schedule)
+    values = np.zeros((len(schedule), T.shape[1]), dtype=np.longdouble)
+    while True:
+        following = [values[(phase + 1) % len(schedule)] for phase in range(len(schedule))]
+        updated = np.stack(
+            [
+                (r + g * np.einsum('snk,k->sn', P, after)).max(axis=1)
+                for (P, r, g), after in zip(phases, following)
+            ]
+        )
+        change = np.max(np.abs(updated - values))
+        values = updated
+        if change * contraction / (1 - contraction) <= target:
+            return values.astype(np.float64)
+
+
+def evaluate_schedule_plans(model, phase_plans: Sequence[np.ndarray]) -> np.ndarray:
+    """(m, S) exact values of playing ``phase_plans[i][s]`` after a check-in of phase i in s."""
+    T = np.array(model.dense_transitions(), dtype=np.float64)
+    R = np.array(model.rewards, dtype=np.float64)
+    gamma = float(model.discount)
+    num_phases, num_states = len(phase_plans), T.shape[1]
+    system = np.eye(num_phases * num_states)
+    rewards = np.zeros(num_phases * num_states)
+    for phase, plans in enumerate(phase_plans):
+        following = (phase + 1) % num_phases
+        for s in range(num_states):
+            belief, reward = sequence_outcome(T, R, gamma, s, plans[s])
+            row = phase * num_states + s
+            columns = slice(following * num_states, (following + 1) * num_states)
+            system[row, columns] -= gamma ** len(plans[s]) * belief
+            rewards[row] = reward
+    return np.linalg.solve(system, rewards).reshape(num_phases, num_states)
 
 
 # ----------------------------------------------------------------------------------------

@@ -72,3 +72,39 @@ def test_large_models_are_fingerprinted_by_their_sparse_transitions():
     assert model.fingerprint() == ring_model(size, stay=0.25).fingerprint()
     assert model.fingerprint() != ring_model(size, stay=0.5).fingerprint()
     assert model.fingerprint() != model.with_discount(0.8).fingerprint()
+
+
+def test_a_schedule_model_has_phases_but_no_single_kappa():
+    periodic = map_model('rover_4x7', kappa=6)
+    scheduled = periodic.with_schedule([4, 8, 6])
+    assert (scheduled.schedule, scheduled.num_phases, scheduled.max_gap) == ((4, 8, 6), 3, 8)
+    assert scheduled.period_label() == 'checkin_schedule [4, 8, 6]'
+    assert periodic.period_label() == 'kappa 6' and periodic.schedule == (6,)
+    assert 'schedule=[4, 8, 6]' in repr(scheduled)
+    with pytest.raises(ValueError, match=r'pass schedule \[4, 8, 6\], not one check-in period'):
+        scheduled.kappa
+    assert scheduled.with_kappa(3).schedule == (3,)
+
+
+def test_the_fingerprint_includes_a_schedule_of_several_gaps_only():
+    periodic = map_model('rover_4x7', kappa=6)
+    assert periodic.with_schedule([6]).fingerprint() == periodic.fingerprint()
+    assert periodic.with_kappa(4).fingerprint() == periodic.fingerprint()
+    fingerprints = {
+        periodic.with_schedule(schedule).fingerprint()
+        for schedule in ([4, 8, 6], [8, 6, 4], [4, 8], [6, 6])
+    }
+    assert len(fingerprints) == 4 and periodic.fingerprint() not in fingerprints
+
+
+@pytest.mark.parametrize(
+    'arguments, message',
+    [
+        ({'kappa': 2, 'schedule': [2, 3]}, 'give kappa or checkin_schedule, not both'),
+        ({}, 'a check-in period is needed'),
+        ({'schedule': [2, 0]}, r'checkin_schedule must .* got \[2, 0\]: 0 is not one'),
+    ],
+)
+def test_a_model_takes_exactly_one_good_period(arguments, message):
+    with pytest.raises(ValueError, match=message):
+        PSOMDP(np.array([np.eye(2)]), np.zeros((2, 1)), discount=0.5, **arguments)

@@ -10,6 +10,8 @@ from psomdp_core.validation import (
     validated_count,
     validated_discount,
     validated_kappa,
+    validated_period,
+    validated_schedule,
     validated_tolerance,
 )
 import pytest
@@ -117,3 +119,39 @@ def test_count_refusals_name_the_option_its_minimum_and_the_value(value, minimum
     message = f'lookahead must be an integer >= {minimum}, got {shown_as}'
     with pytest.raises(ValueError, match=f'^{re.escape(message)}$'):
         validated_count('lookahead', value, minimum=minimum)
+
+
+@pytest.mark.parametrize(
+    'schedule, expected',
+    [([4, 8, 6], (4, 8, 6)), ((3,), (3,)), (np.array([2, 5]), (2, 5)), ([np.int64(7)], (7,))],
+)
+def test_a_schedule_is_a_tuple_of_its_gaps(schedule, expected):
+    assert validated_schedule(schedule) == expected
+
+
+@pytest.mark.parametrize(
+    'schedule, message',
+    [
+        ([], r'got \[\]$'),
+        ([4, 0, 6], r'got \[4, 0, 6\]: 0 is not one'),
+        ([4, -2], r'got \[4, -2\]: -2 is not one'),
+        ([4.0, 8], r'got \[4.0, 8\]: 4.0 is not one'),
+        ([True], 'True is not one'),
+        ('4,8', "got '4,8'"),
+        (6, 'got 6'),
+        (np.array([[4, 8]]), r'got an array of shape \(1, 2\)'),
+        ([2**62, 2**62], r'total at most 2\^63 - 1 ticks'),
+    ],
+)
+def test_schedule_refusals_name_the_value(schedule, message):
+    with pytest.raises(ValueError, match=f'^checkin_schedule must.*{message}'):
+        validated_schedule(schedule)
+
+
+def test_a_period_is_kappa_or_a_schedule_never_both_nor_neither():
+    assert validated_period(5, None) == (5,)
+    assert validated_period(None, [2, 3]) == (2, 3)
+    with pytest.raises(ValueError, match=r'not both: got kappa 5 and checkin_schedule \[2, 3\]'):
+        validated_period(5, [2, 3])
+    with pytest.raises(ValueError, match='give kappa or checkin_schedule'):
+        validated_period(None, None)

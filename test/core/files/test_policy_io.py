@@ -276,3 +276,77 @@ def test_save_into_a_missing_directory_names_the_target(tmp_path, world):
     with pytest.raises(FileNotFoundError) as raised:
         save_policy(target, policy_from_solution(world.model, solution_for(world.model)))
     assert raised.value.filename == str(target)
+
+
+@pytest.fixture(scope='module')
+def scheduled(world):
+    return world.model.with_schedule((3, 1, 2))
+
+
+def test_a_schedule_policy_round_trips_with_padded_plans(tmp_path, world, scheduled):
+    saved = policy_from_solution(scheduled, solution_for(scheduled), cells=world.cells)
+    assert saved.schedule == (3, 1, 2) and saved.fingerprint == scheduled.fingerprint()
+    path = tmp_path / 'policy.npz'
+    save_policy(path, saved)
+    with np.load(path) as archive:
+        assert 'kappa' not in archive.files
+        np.testing.assert_array_equal(archive['schedule'], [3, 1, 2])
+        assert archive['values'].shape == (3, 24) and archive['plans'].shape == (3, 24, 3)
+        for phase, gap in enumerate((3, 1, 2)):
+            padded = archive['plans'][phase]
+            np.testing.assert_array_equal(padded[:, :gap], saved.phase_plans[phase])
+            assert np.all(padded[:, gap:] == -1)
+    loaded = load_policy(path, scheduled)
+    assert_same_policy(loaded, saved)
+    np.testing.assert_array_equal(loaded.values, saved.phase_values[0])
+    with pytest.raises(ValueError, match=r'pass schedule \[3, 1, 2\], not one check-in period'):
+        loaded.kappa
+
+
+@pytest.mark.parametrize(
+    'other, message',
+    [
+        (lambda model: model.with_schedule((3, 2)), r'schedule \[3, 1, 2\] in the file, \[3, 2\]'),
+        (lambda model: model.with_kappa(3), r'schedule \[3, 1, 2\] in the file, \[3\] in the'),
+    ],
+)
+def test_a_schedule_policy_is_refused_for_another_schedule(tmp_path, scheduled, other, message):
+    path = tmp_path / 'policy.npz'
+    save_policy(path, policy_from_solution(scheduled, solution_for(scheduled)))
+    with pytest.raises(PolicyMismatchError, match=f'not solved for this problem: {message}'):
+        load_policy(path, other(scheduled))
+
+
+def test_a_solution_for_another_schedule_is_refused(world, scheduled):
+    with pytest.raises(ValueError, match=r'the shapes \(S, g_i\) = \[\(24, 3\), \(24, 1\)'):
+        policy_from_solution(scheduled, solution_for(world.model))
+
+
+def schedule_arrays(world) -> dict:
+    plans = np.full((2, 24, 3), -1)
+    plans[0], plans[1, :, :1] = 0, 1
+    arrays = {**good_arrays(world), 'values': np.zeros((2, 24)), 'plans': plans}
+    del arrays['kappa']
+    return {**arrays, 'schedule': np.array([3, 1])}
+
+
+@pytest.mark.parametrize(
+    'changes, message',
+    [
+        ({'kappa': np.int64(3)}, 'the policy archive must hold one of kappa or schedule'),
+        ({'schedule': None}, 'the policy archive must hold one of kappa or schedule'),
+        ({'schedule': np.array([3, 0])}, r'schedule must .* got \[3, 0\]: 0 is not one'),
+        ({'schedule': np.array([3.0, 1.0])}, 'schedule must be a 1-d integer array'),
+        ({'values': np.zeros(24)}, r'values must be a float array of shape \(m, S\) with m = 2'),
+        ({'values': np.full((2, 24), np.nan)}, 'values must be finite, got nan at state 0'),
+        ({'plans': np.zeros((2, 24, 4), dtype=int)}, r'plans .* \(m, S, max gap\) = \(2, 24, 3\)'),
+        ({'plans': np.zeros((2, 24, 3), dtype=int)}, 'plans of phase 1 must be .* then -1'),
+        ({'plans': -np.ones((2, 24, 3), dtype=int)}, 'plans of phase 0 must be non-negative'),
+    ],
+)
+def test_malformed_schedule_files_are_refused(tmp_path, world, changes, message):
+    arrays = {**schedule_arrays(world), **changes}
+    path = tmp_path / 'policy.npz'
+    np.savez(path, **{key: value for key, value in arrays.items() if value is not None})
+    with pytest.raises(PolicyMismatchError, match=rf'^{path}: not a valid policy file: {message}'):
+        load_policy(path)

@@ -517,3 +517,45 @@ def test_with_goal_moves_the_goal(rover_4x7, drawn_4x7):
 def test_with_goal_refuses_bad_points(rover_4x7, point, message):
     with pytest.raises(ValueError, match=message):
         rover_4x7.with_goal(point)
+
+
+def test_a_map_file_takes_a_pass_schedule_instead_of_kappa(tmp_path):
+    world = load_map(write_map(tmp_path, changed(kappa=None, checkin_schedule=[4, 8, 6])))
+    assert world.model.schedule == (4, 8, 6)
+    one_gap = load_map(write_map(tmp_path, changed(kappa=None, checkin_schedule=[2]), 'one.yaml'))
+    assert one_gap.model.schedule == (2,) and one_gap.model.kappa == 2
+
+
+def test_schedule_overrides_replace_the_files_period(tmp_path):
+    path = write_map(tmp_path, changed(kappa=None, checkin_schedule=[4, 8, 6]))
+    assert load_map(path, kappa=3).model.schedule == (3,)
+    assert load_map(MAPS / 'rover_4x7.yaml', schedule=[2, 5]).model.schedule == (2, 5)
+    with pytest.raises(ValueError, match='not both') as raised:
+        load_map(MAPS / 'rover_4x7.yaml', kappa=2, schedule=[2, 5])
+    assert not isinstance(raised.value, MapFileError)
+
+
+def test_a_schedule_world_keeps_its_schedule_with_another_goal(rover_6x11):
+    scheduled = load_map(MAPS / 'rover_6x11.yaml', schedule=[3, 5])
+    moved = scheduled.with_goal(rover_6x11.position_of(int(rover_6x11.goal_states[0]) - 1))
+    assert moved.model.schedule == (3, 5)
+
+
+@pytest.mark.parametrize(
+    'document, message',
+    [
+        (changed(checkin_schedule=[4, 8]), r'not both: got kappa 2 and checkin_schedule \[4, 8\]'),
+        (changed(kappa=None), r'missing key\(s\) in the map: kappa or checkin_schedule'),
+        (changed(kappa=None, checkin_schedule=[]), r'checkin_schedule must .*, got \[\]'),
+        (changed(kappa=None, checkin_schedule=[4, 0]), r'got \[4, 0\]: 0 is not one'),
+        (changed(kappa=None, checkin_schedule=[4, -1]), r'got \[4, -1\]: -1 is not one'),
+        (changed(kappa=None, checkin_schedule=[4, 2.5]), r'got \[4, 2.5\]: 2.5 is not one'),
+        (changed(kappa=None, checkin_schedule='4,8'), r"checkin_schedule must .*, got '4,8'"),
+        (changed(kappa=None, checkin_schedule=[2**62, 2**62]), r'must total at most 2\^63 - 1'),
+    ],
+)
+def test_bad_schedules_in_map_files_name_the_file_and_the_value(tmp_path, document, message):
+    path = write_map(tmp_path, document)
+    with pytest.raises(MapFileError, match=message) as raised:
+        load_map(path)
+    assert str(raised.value).startswith(f'{path}: ')

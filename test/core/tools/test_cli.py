@@ -360,3 +360,71 @@ def test_plot_checks_its_output_before_the_solve(capsys, monkeypatch, tmp_path):
         assert error.startswith(f'psomdp: error: cannot write {target}: the suffix must name an')
         assert '.png' in error and error.endswith(f", got '{suffix}'\n")
         assert not any(tmp_path.iterdir())  # nothing written, not even plan.png
+
+
+def test_solve_with_a_schedule_prints_phase_0_and_writes_every_phase(capsys, tmp_path):
+    out = tmp_path / 'policy.npz'
+    status, output, error = run(
+        capsys, 'solve', ROVER, '--schedule', '2,3', '--method', 'naive', '--out', str(out)
+    )
+    assert (status, error) == (0, '')
+    lines = output.splitlines()
+    assert lines[0] == 'rover_4x7: 24 states, 5 actions, checkin_schedule [2, 3], discount 0.95'
+    assert lines[1].startswith('start (3,0), phase 0: U* = ')
+    assert len(lines[2].split()) == 1 + 2  # 'plan:' and the two actions of phase 0
+    world = load_map(MAPS / 'rover_4x7.yaml', schedule=[2, 3])
+    policy = load_policy(out, world.model)
+    assert policy.schedule == (2, 3)
+    start_value = policy.phase_values[0, world.start_state]
+    assert float(lines[1].split()[-1]) == pytest.approx(start_value, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    'arguments, message',
+    [
+        (
+            ['--schedule', '4,0,6'],
+            'argument --schedule: --schedule must be a non-empty list of integers >= 1 (ticks '
+            'between passes), got [4, 0, 6]: 0 is not one',
+        ),
+        (['--schedule', '4,-1'], 'got [4, -1]: -1 is not one'),
+        (['--schedule', '4,x'], "--schedule: expected comma-separated integers, got '4,x'"),
+        (['--schedule', '4.5'], "expected comma-separated integers, got '4.5'"),
+        (['--schedule', ''], "expected comma-separated integers, got ''"),
+        (['--schedule', '2,3', '--kappa', '3'], 'argument --kappa: not allowed with argument'),
+    ],
+)
+@pytest.mark.parametrize('command', ['solve', 'plot', 'bounds', 'voi'])
+def test_bad_schedules_are_one_error_line(capsys, tmp_path, command, arguments, message):
+    extra = {'plot': ['--out', str(tmp_path / 'plan.png')], 'voi': ['--tau', '1']}
+    status, output, error = run(capsys, command, ROVER, *arguments, *extra.get(command, []))
+    assert status != 0 and output == '' and error.count('\n') == 1
+    assert error.startswith('psomdp: error: ') and message in error
+
+
+@pytest.mark.parametrize('command, extra', [('bounds', []), ('voi', ['--tau', '1'])])
+def test_bounds_and_check_in_values_need_one_period(capsys, command, extra):
+    status, _, error = run(capsys, command, ROVER, '--schedule', '2,3', *extra)
+    assert status != 0
+    assert f'{command} needs one check-in period (--kappa)' in error
+    assert 'checkin_schedule [2, 3]' in error
+
+
+def test_plot_draws_the_phase_it_is_asked_for(capsys, tmp_path):
+    images = []
+    for phase in ('0', '1'):
+        out = tmp_path / f'phase{phase}.png'
+        status, output, error = run(
+            capsys, 'plot', ROVER, '--schedule', '1,3', '--phase', phase, '--out', str(out)
+        )
+        assert (status, error) == (0, '') and output.splitlines()[1].endswith(str(out))
+        images.append(out.read_bytes())
+    assert all(image.startswith(b'\x89PNG') for image in images) and images[0] != images[1]
+    status, _, error = run(
+        capsys, 'plot', ROVER, '--schedule', '1,3', '--phase', '2', '--out', str(out)
+    )
+    assert status != 0
+    assert error == (
+        'psomdp: error: --phase must lie in [0, 2) for the 2 phase(s) of checkin_schedule '
+        '[1, 3], got 2\n'
+    )
