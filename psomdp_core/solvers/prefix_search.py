@@ -140,6 +140,8 @@ class PrefixSearch:
     """
     One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
 
+    The sequences have the length κ of ``plans`` (S, κ), the current plans (a phase's gap
+    for a pass schedule); ``values`` are the terminal values V at the check-in after them.
     Construction builds ``completions[m]``, the (S, A^m) backups ``G_m`` of V over every
     m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`). The bound tables are
     built when a level is first pruned: ``checkin_bounds[m]``, the upper bound on the value
@@ -159,13 +161,14 @@ class PrefixSearch:
         self.operators = belief_operators(model)
         self.plans, self.values, self.lookahead = plans, values, lookahead
         self.plan_codes = encode_sequences(plans, model.num_actions)
-        tabulated = backups_by_length(model, min(lookahead, model.kappa), values)
+        self.length = plans.shape[1]
+        tabulated = backups_by_length(model, min(lookahead, self.length), values)
         self.completions = [values.reshape(-1, 1), *tabulated]
 
     @cached_property
     def checkin_bounds(self) -> np.ndarray:
         """(κ, S): row m bounds the value of m remaining steps after an extra check-in."""
-        horizon = self.model.kappa - 1
+        horizon = self.length - 1
         tabulated = self.completions[1: min(self.lookahead, horizon) + 1]
         exact = [table.max(axis=1) for table in tabulated]
         return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
@@ -216,7 +219,7 @@ class PrefixSearch:
         The rows have prefix length ``depth``; when their completions are not scored at once, they
         are searched further.
         """
-        remaining = self.model.kappa - depth
+        remaining = self.length - depth
         return remaining < len(self.completions) and (
             remaining == 1 or survivors * self.model.num_actions**remaining <= ENUMERATION_LIMIT
         )
@@ -242,7 +245,7 @@ class PrefixSearch:
         """
         model = self.model
         depth = previous.depth + 1
-        remaining = model.kappa - depth
+        remaining = self.length - depth
         threshold = previous.best_lower - self.slack
         carried = previous.witness_codes * model.num_actions + self.plans[:, depth - 1]
         prefix_discount = model.discount**depth
@@ -315,7 +318,7 @@ class PrefixSearch:
         Keep each state's best sequence and its current plan.
         """
         model = self.model
-        remaining = model.kappa - depth
+        remaining = self.length - depth
         width = model.num_actions**remaining
         plan_codes = self.plan_codes
         # A row's reward and discount are the same for all its completions: rank by the
@@ -337,13 +340,13 @@ class PrefixSearch:
             kept_states[order],
             np.concatenate([best_codes, plan_codes[other_plans]])[order],
             np.concatenate([best_values, plan_q_values[other_plans]])[order],
-            model.kappa,
+            self.length,
         )
         scored = completion_values.size
-        levels.append(self._statistics(model.kappa, scored, kept.states, started, 0.0))
+        levels.append(self._statistics(self.length, scored, kept.states, started, 0.0))
         return PrefixSearchResult(
             best_values=best_values,
-            best_plans=decode_sequences(best_codes, model.kappa, model.num_actions),
+            best_plans=decode_sequences(best_codes, self.length, model.num_actions),
             kept=kept,
             levels=tuple(levels),
         )

@@ -7,14 +7,14 @@ policy-iteration rounds (searches) are needed.
 
 from __future__ import annotations
 
-from typing import Callable, Tuple
-
 import numpy as np
 
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.composition import backup_all_sequences, compose_rows
-from psomdp_core.solvers.operators import belief_operators, Beliefs
-from psomdp_core.solvers.sequence_mdp import AtomicActions, policy_iteration
+from psomdp_core.solvers.iteration import switching_slack
+from psomdp_core.solvers.operators import belief_operators
+from psomdp_core.solvers.sequence_mdp import AtomicActions, ChosenCandidates, PhaseFamilies
 from psomdp_core.solvers.sequences import decode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 
@@ -30,15 +30,14 @@ STABLE_SWEEPS = 10
 :func:`fully_observable_values`."""
 
 
-def seed_plans(
-    model: PSOMDP, lookahead: int, slack: Callable[[PSOMDP, np.ndarray], float]
-) -> Tuple[np.ndarray, Beliefs, np.ndarray]:
+def seed_plans(model: PSOMDP, lookahead: int, margin: float) -> ComposedPlans:
     """
-    Return the first plans and their compositions ``T^κ`` and ``R^{κ,γ}``.
+    Return the first plans of every phase, with their compositions.
 
     :func:`rollout_plans` from the fully observable values, then policy iteration whose
-    improvement step is a rollout from the current values — a state switches to its rollout
-    plan where that plan's Q-value beats its value by more than ``slack(model, values)`` — for
+    improvement step is a rollout from the current values — a (phase, state) switches to
+    its rollout plan where that plan's Q-value beats its value by more than the
+    :func:`~psomdp_core.solvers.iteration.switching_slack` of ``margin`` — for
     ``SEED_ROUNDS`` rounds on models of at least ``SEED_ROUND_STATES`` states.
 
     A rollout costs about one level of a search, so the searches start from plans that
@@ -46,22 +45,37 @@ def seed_plans(
     at κ = 6).
     """
     operators = belief_operators(model)
-    states, period_discount = np.arange(model.num_states), model.discount**model.kappa
-    plans = rollout_plans(model, fully_observable_values(model), lookahead)
-    beliefs, rewards = compose_rows(model, states, plans)
+    states, schedule = np.arange(model.num_states), model.schedule
+    fully_observable = fully_observable_values(model)
+    seeded = ComposedPlans(
+        model,
+        [rollout_plans(model, fully_observable, min(lookahead, gap), gap) for gap in schedule],
+    )
     for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
-        values = operators.policy_values(beliefs, rewards, period_discount)
-        candidates = rollout_plans(model, values, lookahead)
-        candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
-        expected = operators.expected(candidate_beliefs, values)
-        better = candidate_rewards + period_discount * expected > values + slack(model, values)
-        if not better.any():
+        values = seeded.evaluate()
+        slack = switching_slack(margin, values)
+        switched = False
+        for phase, gap in enumerate(schedule):
+            terminal_values = values[(phase + 1) % len(schedule)]
+            candidates = rollout_plans(model, terminal_values, min(lookahead, gap), gap)
+            candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
+            expected = operators.expected(candidate_beliefs, terminal_values)
+            period_discount = seeded.step_discounts[phase]
+            q_values = candidate_rewards + period_discount * expected
+            better = q_values > values[phase] + slack
+            if not better.any():
+                continue
+            switched = True
+            seeded.plans[phase][better] = candidates[better]
+            seeded.rewards[phase][better] = candidate_rewards[better]
+            seeded.beliefs[phase] = operators.replaced(
+                seeded.beliefs[phase],
+                np.flatnonzero(better),
+                operators.select(candidate_beliefs, better),
+            )
+        if not switched:
             break
-        plans[better] = candidates[better]
-        rewards[better] = candidate_rewards[better]
-        switched = operators.select(candidate_beliefs, better)
-        beliefs = operators.replaced(beliefs, np.flatnonzero(better), switched)
-    return plans, beliefs, rewards
+    return seeded
 
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:
@@ -86,29 +100,31 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
         greedy = choices
         if sweep >= horizon and unchanged >= STABLE_SWEEPS:
             break
-    return policy_iteration(fully_observable, greedy, tolerance=1e-6).values
+    current = ChosenCandidates(PhaseFamilies([fully_observable]), [greedy])
+    return current.policy_iteration(tolerance=1e-6).values[0]
 
 
-def rollout_plans(model: PSOMDP, terminal_values: np.ndarray, lookahead: int) -> np.ndarray:
+def rollout_plans(
+    model: PSOMDP, terminal_values: np.ndarray, lookahead: int, length: int
+) -> np.ndarray:
     """
-    Return a κ-plan per state (S, κ), built ``lookahead`` actions at a time.
+    Return a plan of ``length`` actions per state (S, length), built ``lookahead`` at a time.
 
     Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
     ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`).
     """
-    kappa = model.kappa
     operators = belief_operators(model)
-    checkin_bounds = tail_upper_bounds(model, terminal_values, kappa - lookahead, lookahead)
+    checkin_bounds = tail_upper_bounds(model, terminal_values, length - lookahead, lookahead)
     beliefs = operators.point_masses(np.arange(model.num_states))
-    plans = np.empty((model.num_states, kappa), dtype=np.int64)
-    for start in range(0, kappa, lookahead):
-        length = min(lookahead, kappa - start)
-        backups = backup_all_sequences(model, length, checkin_bounds[kappa - start - length])
+    plans = np.empty((model.num_states, length), dtype=np.int64)
+    for start in range(0, length, lookahead):
+        chunk = min(lookahead, length - start)
+        backups = backup_all_sequences(model, chunk, checkin_bounds[length - start - chunk])
         # The first chunk starts from certainty.
         scores = backups if start == 0 else operators.expected(beliefs, backups)
-        actions = decode_sequences(np.argmax(scores, axis=1), length, model.num_actions)
-        plans[:, start: start + length] = actions
-        if start + length < kappa:
-            for offset in range(length):
+        actions = decode_sequences(np.argmax(scores, axis=1), chunk, model.num_actions)
+        plans[:, start: start + chunk] = actions
+        if start + chunk < length:
+            for offset in range(chunk):
                 beliefs = operators.step(beliefs, actions[:, offset])
     return plans
