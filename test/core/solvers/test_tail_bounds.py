@@ -65,6 +65,7 @@ def brute_force_rows(model: PSOMDP, values: np.ndarray, horizon: int) -> np.ndar
 def test_each_row_is_at_least_the_best_backup_over_every_sequence_and_equal_within_lookahead(
     tail,
 ):
+    """W_m ≤ W̄_m (equal up to the lookahead) ≤ the value of a check-in after every step."""
     model, values, horizon, lookahead = tail
     bounds = tail_upper_bounds(model, values, horizon, lookahead)
     exact = brute_force_rows(model, values, horizon)
@@ -73,6 +74,9 @@ def test_each_row_is_at_least_the_best_backup_over_every_sequence_and_equal_with
     within = min(lookahead, horizon) + 1
     np.testing.assert_allclose(bounds[:within], exact[:within], rtol=0, atol=slack)
     assert np.all(bounds >= exact - slack)
+    T, R, gamma, _ = ref.model_arrays(model)
+    observed = [ref.observed_backup(T, R, gamma, m, values) for m in range(horizon + 1)]
+    assert np.all(bounds <= np.array(observed) + slack)  # never looser than a check-in per step
 
 
 @FAST
@@ -86,16 +90,6 @@ def test_beyond_the_lookahead_a_row_is_the_least_bound_over_one_extra_check_in(t
         rtol=0,
         atol=tolerance(model, values, horizon),
     )
-
-
-@FAST
-@given(tails())
-def test_no_row_is_looser_than_a_check_in_after_every_step(tail):
-    model, values, horizon, lookahead = tail
-    T, R, gamma, _ = ref.model_arrays(model)
-    bounds = tail_upper_bounds(model, values, horizon, lookahead)
-    observed = [ref.observed_backup(T, R, gamma, m, values) for m in range(horizon + 1)]
-    assert np.all(bounds <= np.array(observed) + tolerance(model, values, horizon))
 
 
 @FAST
