@@ -29,7 +29,7 @@ from psomdp_core.solution import LevelStatistics, Solution
 from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult
+from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 from psomdp_core.solvers.search_memory import estimated_search_bytes
 from psomdp_core.solvers.seeding import seed_plans
 from psomdp_core.solvers.sequences import check_codable
@@ -163,12 +163,11 @@ class PhaseSearches:
         num_phases = model.num_phases
         results = []
         for phase, plans in enumerate(self.plans.plans):
-            lookahead = min(self.lookahead, plans.shape[1])
             terminal_values = values[(phase + 1) % num_phases]
-            search = PrefixSearch(model, plans, terminal_values, lookahead, slack)
+            tables = SearchTables(model, plans, terminal_values, self.lookahead)
             shown_phase = phase if num_phases > 1 else None
             reporter = _level_reporter(self.progress, iteration, self.started, shown_phase)
-            results.append(search.run(reporter))
+            results.append(PrefixSearch(tables, slack).run(on_level=reporter))
         return SearchImprovement(
             best_values=np.stack([result.best_values for result in results]),
             best_choices=tuple(result.best_plans for result in results),

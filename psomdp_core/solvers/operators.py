@@ -39,6 +39,9 @@ EVERY_ACTION_ROWS = 4096
 row by every action in one product and picks its own; above it, one product per action is
 cheaper."""
 DOT_BLOCK_ROWS = 1 << 15
+COLUMN_BLOCK_ENTRIES = 1 << 22
+"""Entries of the (S, rows, k) table slices the dense :meth:`DenseOperators.column_dots`
+gathers at once (32 MiB)."""
 
 Beliefs = Union[np.ndarray, sp.csr_matrix]
 ValueTable = Union[np.ndarray, sp.csr_matrix]
@@ -193,6 +196,16 @@ class BeliefOperators:
         """Row i: ``beliefs[i] · table[states[i]]`` (a table of :meth:`suffix_value_tables`)."""
         raise NotImplementedError
 
+    def column_dots(
+        self, beliefs: Beliefs, table: np.ndarray, columns: np.ndarray
+    ) -> np.ndarray:
+        """
+        Return (n, k): entry [i, j] is ``Σ_x beliefs[i, x] · table[x, columns[i, j]]``.
+
+        ``table`` is (S, K) and ``columns`` (n, k): each row's expectation of its own columns.
+        """
+        raise NotImplementedError
+
     def row_bytes(self, steps: int) -> float:
         """Memory of one belief row ``steps`` steps after a check-in, in bytes."""
         raise NotImplementedError
@@ -271,6 +284,16 @@ class DenseOperators(BeliefOperators):
         for start in range(0, states.shape[0], DOT_BLOCK_ROWS):
             block = slice(start, start + DOT_BLOCK_ROWS)
             dots[block] = np.einsum('ns,ns->n', beliefs[block], table[states[block]])
+        return dots
+
+    def column_dots(
+        self, beliefs: np.ndarray, table: np.ndarray, columns: np.ndarray
+    ) -> np.ndarray:
+        dots = np.empty(columns.shape)
+        block_rows = max(1, COLUMN_BLOCK_ENTRIES // (self.model.num_states * columns.shape[1]))
+        for start in range(0, columns.shape[0], block_rows):
+            block = slice(start, start + block_rows)
+            dots[block] = np.einsum('ns,snk->nk', beliefs[block], table[:, columns[block]])
         return dots
 
     def row_bytes(self, steps: int) -> float:
@@ -382,6 +405,17 @@ class SparseOperators(BeliefOperators):
         self, beliefs: sp.csr_matrix, states: np.ndarray, table: sp.csr_matrix
     ) -> np.ndarray:
         return np.asarray(beliefs.multiply(table[states]).sum(axis=1)).ravel()
+
+    def column_dots(
+        self, beliefs: sp.csr_matrix, table: np.ndarray, columns: np.ndarray
+    ) -> np.ndarray:
+        rows = _entry_rows(beliefs)
+        gathered = table[beliefs.indices[:, None], columns[rows]]
+        gathered *= beliefs.data[:, None]
+        dots = np.empty(columns.shape)
+        for column in range(columns.shape[1]):
+            dots[:, column] = np.bincount(rows, gathered[:, column], minlength=columns.shape[0])
+        return dots
 
     def row_bytes(self, steps: int) -> float:
         if steps not in self._row_bytes:

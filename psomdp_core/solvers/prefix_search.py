@@ -2,14 +2,14 @@
 The prefix search of Algorithm 1 (Section V): the improvement step of branch and bound.
 
 For terminal values V (the current plans' exact values in policy iteration), it finds per
-state ``max_{a ∈ A^κ} R^{κ,γ}(s, a) + γ^κ Σ T^κ(s', a, s) V(s')`` (the right-hand side of
-Eq. (4) with V in place of U*). The terminal values are known exactly, so the bounds only
-relax one period:
+start state ``max_{a ∈ A^L} R^{L,γ}(s, a) + γ^L Σ T^L(s', a, s) V(s')`` (the right-hand side
+of Eq. (4) with V in place of U*, L the plans' length: κ, or a phase's gap of a pass
+schedule). The terminal values are known exactly, so the bounds only relax one period:
 
-* upper bound of a prefix p at state s, for every τ (not only divisors of κ): an announced
+* upper bound of a prefix p at state s, for every τ (not only divisors of L): an announced
   extra check-in right after p (Section III-A, Lemma 2, Eq. (12)), then the open-loop
   check-in bounds of :mod:`psomdp_core.solvers.tail_bounds` —
-  ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{κ−τ}(s')``, exact for the last ``lookahead``
+  ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{L−τ}(s')``, exact for the last ``lookahead``
   levels;
 * lower bound: p completed by the rest of s's current plan (Section IV, Eq. (20) with that
   suffix, Theorem 6 [thm:lb:ext]). s's plan itself is the first *witness*; the witness
@@ -19,43 +19,106 @@ relax one period:
 Each level extends every surviving prefix by every action (Algorithm 1, lines 5–6) and
 prunes the rows whose upper bound is at most ``ε`` above the best lower bound of their
 state, except the witness (lines 13–17): at an absorbing goal all sequences tie and one
-is kept.
+is kept. Both bounds of a child ``p a`` are linear in its parent's belief, so they are
+computed from the parent — ``R^{τ−1}(s, p) + γ^{τ−1} Σ_x T^{τ−1}(x, p, s) F(x, a)`` with F
+one step of W̄ (upper) or of the plan's suffix values (lower) — and only the children that
+survive are composed. A level is built a block of parents at a time, and a block keeps only
+the children that can survive the previous level's best lower bounds (which the witnesses
+carry forward), so a level never holds every row times every action at once. Belief rows
+are kept in the layout of :func:`~psomdp_core.solvers.operators.belief_operators`.
 
-A level is built a block of rows at a time, and a block keeps only the rows that can
-survive the previous level's best lower bounds (which the witnesses carry forward), so a
-level never holds every row times every action at once. Belief rows are kept in the layout
-of :func:`~psomdp_core.solvers.operators.belief_operators` (on their support for sparse models).
-
-The last levels are not walked one by one: once at most ``lookahead`` steps remain and the
-survivors have at most ``ENUMERATION_LIMIT`` completions in all — and one step before the end
-in any case — every completion is scored exactly with the (S, A^m) backup tables the
-check-in bounds are made of (:class:`PrefixSearch`).
+The last levels of a state are not walked one by one: once at most ``lookahead`` steps
+remain and its surviving prefixes have few enough completions (its share
+``ENUMERATION_LIMIT / |S|``) — and one step before the end in any case — every completion is
+scored exactly with the (S, A^m) backup tables the check-in bounds are made of. Every rule
+is per start state, so a search over any subset of the states finds, for each of them, what
+the search over all of them finds, bit for bit: the improvement step can be split into blocks
+of states run anywhere (:class:`SearchTables` is what they share).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 import time
-from typing import Callable, Iterator, List, Optional, Tuple
+from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.solution import KeptSequences, LevelStatistics
-from psomdp_core.solvers.composition import backups_by_length, expand_rows
+from psomdp_core.solvers.composition import backups_by_length
 from psomdp_core.solvers.operators import belief_operators, BeliefOperators, Beliefs
-from psomdp_core.solvers.sequence_mdp import group_best, group_starts
+from psomdp_core.solvers.sequence_mdp import group_best
 from psomdp_core.solvers.sequences import decode_sequences, encode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 
 ENUMERATION_LIMIT = 1 << 25
-"""Most (row, completion) Q-values a search scores in one product at its last level (256 MiB
-of float64), unless a single step remains (then there are as many as the rows the next level
-would have had). Scoring completions at once is much cheaper than walking the last levels:
-raising the limit from 2^16 to 2^25 took a 50×50 map at κ = 8 from 7.3 s to 1.8 s."""
+"""Most (row, completion) Q-values a search over every state scores at once (256 MiB of
+float64; a state's share is this over |S|), unless a single step remains (then there are as
+many as the rows the next level would have had). Scoring completions at once is much cheaper
+than walking the last levels: raising the limit from 2^16 to 2^25 took a 50×50 map at κ = 8
+from 7.3 s to 1.8 s."""
 LEVEL_BLOCK_BYTES = 1 << 26
-"""Belief rows a level expands at once, in bytes of the expanded rows."""
+"""Belief rows a level extends at once, in bytes of the rows they would expand to."""
+
+
+class SearchTables:
+    """
+    What every search of one improvement step shares, built from the plans and V.
+
+    ``plans`` (S, L) are the current plans, ``values`` the terminal values V at the check-in
+    after them. ``completions[m]`` is the (S, A^m) table ``G_m`` of backups of V over every
+    m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`; ``completions[0]`` is V as
+    a column). Built on first use: ``checkin_bounds[m]``, the upper bound on the value of m
+    remaining steps after an extra check-in; ``stepped_checkin_bounds[m]`` (S, A), their
+    expectation one action later; ``suffix_tables[m]``, the value of the last m actions of
+    each state's plan (only the longer suffixes than the completion tables cover are used).
+    """
+
+    def __init__(
+        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, lookahead: int
+    ) -> None:
+        self.model = model
+        self.plans = np.asarray(plans, dtype=np.int64)
+        self.values = np.asarray(values, dtype=np.float64)
+        self.length = self.plans.shape[1]
+        self.lookahead = min(lookahead, self.length)
+        self.plan_codes = encode_sequences(self.plans, model.num_actions)
+        tabulated = backups_by_length(model, self.lookahead, self.values)
+        self.completions = [self.values.reshape(-1, 1), *tabulated]
+
+    @cached_property
+    def operators(self) -> BeliefOperators:
+        """Return the belief operators of the model."""
+        return belief_operators(self.model)
+
+    @cached_property
+    def checkin_bounds(self) -> np.ndarray:
+        """(L, S): row m bounds the value of m remaining steps after an extra check-in."""
+        horizon = self.length - 1
+        tabulated = self.completions[1: min(self.lookahead, horizon) + 1]
+        exact = [table.max(axis=1) for table in tabulated]
+        return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
+
+    @cached_property
+    def stepped_checkin_bounds(self) -> Dict[int, np.ndarray]:
+        """Per m = 1 … L − 1: (S, A), ``Σ_y T_a(x, y) W̄_m(y)``, row x and column a."""
+        operators = self.operators
+        return {
+            remaining: operators.successor_values(self.checkin_bounds[remaining])
+            for remaining in range(1, self.length)
+        }
+
+    @cached_property
+    def suffix_tables(self) -> dict:
+        """Per m = 1 … L − 1: the value of the last m actions of each state's plan."""
+        return self.operators.suffix_value_tables(self.plans, self.completions)
+
+    @property
+    def state_enumeration_limit(self) -> float:
+        """Return the completions a state's surviving prefixes may have to be scored at once."""
+        return ENUMERATION_LIMIT / self.model.num_states
 
 
 @dataclass(frozen=True)
@@ -110,86 +173,78 @@ class Level:
                 if count <= block_rows:
                     yield block
                 else:
-                    yield PrefixRows(
-                        block.states[rows],
-                        block.codes[rows],
-                        operators.select(block.beliefs, rows),
-                        block.rewards[rows],
-                    )
+                    yield _selected(operators, block, rows)
             del block
 
 
 @dataclass(frozen=True)
 class PrefixSearchResult:
     """
-    What one improvement step found.
+    What one search found for its start states ``states`` (sorted).
 
-    ``best_values[s]`` / ``best_plans[s]``: the best backup of V over all κ-sequences (to
-    within the pruning slack) and a sequence attaining it; ``kept``: each state's best
-    sequence and its current plan with their backups; ``levels``: one LevelStatistics per
-    searched prefix length, ending with κ.
+    Per searched state s (indexed like ``states``): ``best_values`` / ``best_plans``, the best
+    backup of V over all L-sequences (to within the pruning slack) and a sequence attaining
+    it; ``plan_q_values``, the backup of s's current plan; ``best_rivals`` / ``plan_rivals``,
+    upper bounds on the backup of every sequence but the best one / but the plan (−inf when
+    there is none). ``kept``: each state's best sequence and its current plan with their
+    backups; ``levels``: one LevelStatistics per searched prefix length, ending with L (their
+    ``survivors_per_state`` cover every state of the model, 0 for states not searched there).
     """
 
+    states: np.ndarray
     best_values: np.ndarray
     best_plans: np.ndarray
+    plan_q_values: np.ndarray
+    best_rivals: np.ndarray
+    plan_rivals: np.ndarray
     kept: KeptSequences
     levels: Tuple[LevelStatistics, ...]
 
 
+@dataclass
+class _Scores:
+    """Each searched state's findings, filled in as its completions are scored."""
+
+    best_values: np.ndarray
+    best_codes: np.ndarray
+    plan_q_values: np.ndarray
+    best_rivals: np.ndarray
+    scored: int = 0
+
+
 class PrefixSearch:
     """
-    One improvement step: the level-by-level search of Algorithm 1 for terminal values V.
+    The level-by-level search of Algorithm 1 for the terminal values of ``tables``.
 
-    The sequences have the length κ of ``plans`` (S, κ), the current plans (a phase's gap
-    for a pass schedule); ``values`` are the terminal values V at the check-in after them.
-    Construction builds ``completions[m]``, the (S, A^m) backups ``G_m`` of V over every
-    m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`). The bound tables are
-    built when a level is first pruned: ``checkin_bounds[m]``, the upper bound on the value
-    of m remaining steps after an extra check-in, and ``suffix_tables[m]``, the value of the
-    last m actions of each state's plan. :meth:`run` searches levels until the surviving
-    prefixes have at most ``ENUMERATION_LIMIT`` completions in all and the rest of the
-    period is no longer than the lookahead, or until one step remains; those completions
-    are then scored exactly at once, ``R^τ + γ^τ T^τ G_{κ−τ}`` (the last level, κ, is
-    always scored that way; with κ ≤ ``lookahead`` that can be from the check-in itself).
+    :meth:`run` searches the start states it is given: a level is pruned per state, and
+    each state's completions are scored exactly at once as soon as it is ready (at most the
+    lookahead left and its share of ``ENUMERATION_LIMIT``, or one step left), so what a
+    state finds does not depend on the other states searched with it.
     """
 
-    def __init__(
-        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, lookahead: int, slack: float
-    ) -> None:
-        self.model = model
+    def __init__(self, tables: SearchTables, slack: float) -> None:
+        self.tables = tables
+        self.model = tables.model
+        self.operators = tables.operators
         self.slack = slack
-        self.operators = belief_operators(model)
-        self.plans, self.values, self.lookahead = plans, values, lookahead
-        self.plan_codes = encode_sequences(plans, model.num_actions)
-        self.length = plans.shape[1]
-        tabulated = backups_by_length(model, min(lookahead, self.length), values)
-        self.completions = [values.reshape(-1, 1), *tabulated]
-
-    @cached_property
-    def checkin_bounds(self) -> np.ndarray:
-        """(κ, S): row m bounds the value of m remaining steps after an extra check-in."""
-        horizon = self.length - 1
-        tabulated = self.completions[1: min(self.lookahead, horizon) + 1]
-        exact = [table.max(axis=1) for table in tabulated]
-        return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
-
-    @cached_property
-    def suffix_tables(self) -> dict:
-        """Per m = 1 … κ − 1: the value of the last m actions of each state's plan."""
-        return self.operators.suffix_value_tables(self.plans, self.completions)
 
     def run(
-        self, on_level: Optional[Callable[[LevelStatistics], None]] = None
+        self,
+        states: Optional[np.ndarray] = None,
+        on_level: Optional[Callable[[LevelStatistics], None]] = None,
     ) -> PrefixSearchResult:
-        """Search; ``on_level`` is called with the statistics of every searched level."""
+        """
+        Search from the check-in in each of ``states`` (default: every state, sorted).
+
+        ``on_level`` is called with the statistics of every searched level.
+        """
         num_states = self.model.num_states
-        levels: List[LevelStatistics] = []
-        states = np.arange(num_states)
+        states = np.arange(num_states) if states is None else np.asarray(states, np.int64)
         start = PrefixRows(
             states,
-            np.zeros(num_states, dtype=np.int64),
+            np.zeros(states.shape[0], dtype=np.int64),
             self.operators.point_masses(states),
-            np.zeros(num_states),
+            np.zeros(states.shape[0]),
         )
         # Nothing is pruned at the first level: no lower bound yet, each plan its own witness.
         level = Level(
@@ -197,168 +252,287 @@ class PrefixSearch:
             blocks=[start],
             best_lower=np.full(num_states, -np.inf),
             witness_codes=np.zeros(num_states, dtype=np.int64),
-            candidates=num_states,
+            candidates=states.shape[0],
             gap=0.0,
         )
-        survivors, started = num_states, time.perf_counter()
-        while not self._enumerable(level.depth, survivors):
-            level = self._next_level(level)
-            states = level.states
-            levels.append(
-                self._statistics(level.depth, level.candidates, states, started, level.gap)
-            )
+        scores = _Scores(
+            np.full(num_states, -np.inf),
+            np.zeros(num_states, dtype=np.int64),
+            np.full(num_states, -np.inf),
+            np.full(num_states, -np.inf),
+        )
+        levels: List[LevelStatistics] = []
+        started = time.perf_counter()
+        while True:
+            level = self._score_ready(level, scores)
+            if not level.blocks:
+                break
+            level = self._next_level(level, scores)
+            levels.append(self._statistics(level, started))
             if on_level is not None:
                 on_level(levels[-1])
-            survivors, started = states.shape[0], time.perf_counter()
-        return self._complete(level.depth, self._joined(level.blocks), levels, started)
+            started = time.perf_counter()
+        return self._result(states, scores, levels, started)
 
-    def _enumerable(self, depth: int, survivors: int) -> bool:
+    def _score_ready(self, level: Level, scores: _Scores) -> Level:
         """
-        Return whether the completions of ``survivors`` rows are scored at once.
+        Score the completions of the states that are ready; return the level of the others.
 
-        The rows have prefix length ``depth``; when their completions are not scored at once, they
-        are searched further.
+        A state is ready when at most the lookahead remains and its rows have at most its share
+        of ``ENUMERATION_LIMIT`` completions, or when one step remains.
         """
-        remaining = self.length - depth
-        return remaining < len(self.completions) and (
-            remaining == 1 or survivors * self.model.num_actions**remaining <= ENUMERATION_LIMIT
-        )
+        remaining = self.tables.length - level.depth
+        if remaining > self.tables.lookahead or not level.blocks:
+            return level
+        states = level.states
+        counts = np.bincount(states, minlength=self.model.num_states)
+        width = self.model.num_actions**remaining
+        ready = counts * width <= self.tables.state_enumeration_limit
+        if remaining == 1:
+            ready[:] = True
+        if not ready[states].any():
+            return level
+        scored, continuing = [], []
+        for block in level.blocks:
+            chosen = ready[block.states]
+            if chosen.all():
+                scored.append(block)
+            elif chosen.any():
+                scored.append(_selected(self.operators, block, chosen))
+                continuing.append(_selected(self.operators, block, ~chosen))
+            else:
+                continuing.append(block)
+        self._score(_joined(self.operators, scored), level.depth, scores)
+        return replace(level, blocks=continuing)
 
-    def _expand(self, rows: PrefixRows, depth: int) -> PrefixRows:
-        """Every row of prefix length ``depth − 1`` extended by every action."""
-        num_actions = self.model.num_actions
-        beliefs, rewards = expand_rows(self.model, rows.beliefs, rows.rewards, depth - 1)
-        codes = (rows.codes[:, None] * num_actions + np.arange(num_actions)).ravel()
-        return PrefixRows(np.repeat(rows.states, num_actions), codes, beliefs, rewards)
-
-    def _next_level(self, previous: Level) -> Level:
+    def _next_level(self, previous: Level, scores: _Scores) -> Level:
         """
         Return the level after ``previous``: its rows that survive pruning, as blocks.
 
-        ``previous`` is released on the way (:meth:`Level.release`). Its blocks are expanded one
-        at a time and keep only the rows whose upper bound beats ``threshold`` by more than the
-        slack, or whose lower bound reaches it, and the never-pruned rows: ``carried[s]`` (the
-        previous witness followed by the next action of s's plan, whose lower bound is that
-        witness's) and s's plan prefix. ``threshold`` is the previous level's best lower bound
-        less the slack, so this level's best lower bound is at least it: a row the blocks drop
-        has an upper bound within the slack of it and would be pruned anyway.
+        ``previous`` is released on the way (:meth:`Level.release`). Its blocks are extended one
+        at a time and keep only the children whose upper bound beats ``threshold`` by more than
+        the slack, or whose lower bound reaches it, and the never-pruned children:
+        ``carried[s]`` (the previous witness followed by the next action of s's plan, whose
+        lower bound is that witness's) and s's plan prefix. ``threshold`` is the previous
+        level's best lower bound less the slack, so this level's best lower bound is at least
+        it: a child the blocks drop has an upper bound within the slack of it and would be
+        pruned anyway. The upper bound of every pruned child goes to its state's rival bound
+        (``scores.best_rivals``).
         """
-        model = self.model
+        model, operators = self.model, self.operators
+        num_actions = model.num_actions
         depth = previous.depth + 1
-        remaining = self.length - depth
+        remaining = self.tables.length - depth
         threshold = previous.best_lower - self.slack
-        carried = previous.witness_codes * model.num_actions + self.plans[:, depth - 1]
-        prefix_discount = model.discount**depth
-        prefix_codes = self.plan_codes // model.num_actions**remaining
-        expanded_row_bytes = model.num_actions * self.operators.row_bytes(depth)
+        carried = previous.witness_codes * num_actions + self.tables.plans[:, depth - 1]
+        prefix_codes = self.tables.plan_codes // num_actions**remaining
+        expanded_row_bytes = num_actions * operators.row_bytes(depth)
         block_rows = max(1, int(LEVEL_BLOCK_BYTES // expanded_row_bytes))
         most_upper = np.full(model.num_states, -np.inf)
         parts, uppers, lowers, pins = [], [], [], []
         candidates = 0
-        for parent in previous.release(block_rows, self.operators):
-            child = self._expand(parent, depth)
-            candidates += child.states.shape[0]
-            checkin = self.operators.expected(child.beliefs, self.checkin_bounds[remaining])
-            upper = child.rewards + prefix_discount * checkin
-            lower = child.rewards + prefix_discount * self.operators.row_dots(
-                child.beliefs, child.states, self.suffix_tables[remaining]
-            )
-            firsts = np.flatnonzero(np.r_[True, child.states[1:] != child.states[:-1]])
-            block_states = child.states[firsts]
-            block_most = np.maximum.reduceat(upper, firsts)
-            most_upper[block_states] = np.maximum(most_upper[block_states], block_most)
-            limit = threshold[child.states]
-            pinned = child.codes == prefix_codes[child.states]
-            pinned |= child.codes == carried[child.states]
+        for parent in previous.release(block_rows, operators):
+            rows, upper, lower = self._children(parent, depth)
+            candidates += rows.states.shape[0]
+            _group_maximum(most_upper, rows.states, upper)
+            limit = threshold[rows.states]
+            pinned = rows.codes == prefix_codes[rows.states]
+            pinned |= rows.codes == carried[rows.states]
             keep = upper - limit > self.slack
             keep |= lower >= limit
             keep |= pinned
-            parts.append(self._selected(child, keep))
+            _group_maximum(scores.best_rivals, rows.states[~keep], upper[~keep])
+            parts.append(self._composed(parent, rows, keep))
             uppers.append(upper[keep])
             lowers.append(lower[keep])
             pins.append(pinned[keep])
         upper, lower = np.concatenate(uppers), np.concatenate(lowers)
         states = np.concatenate([part.states for part in parts])
         codes = np.concatenate([part.codes for part in parts])
-        best_lower, witnesses = group_best(lower, group_starts(states, model.num_states), states)
+        searched = np.unique(states)
+        best_lower = np.full(model.num_states, -np.inf)
+        witness_codes = np.zeros(model.num_states, dtype=np.int64)
+        first_rows = np.searchsorted(states, searched)
+        maxima, witnesses = group_best(lower, first_rows, np.searchsorted(searched, states))
+        best_lower[searched], witness_codes[searched] = maxima, codes[witnesses]
         keep = upper - best_lower[states] > self.slack
         keep[witnesses] = True
         keep |= np.concatenate(pins)
-        gap = max(float(np.max(most_upper - best_lower)), 0.0)
+        _group_maximum(scores.best_rivals, states[~keep], upper[~keep])
+        gap = max(float(np.max(most_upper[searched] - best_lower[searched])), 0.0)
         # Select part by part, releasing each part as it is done: a level never holds its
         # candidates twice.
         survivors, offset = [], 0
         while parts:
             part = parts.pop(0)
             count = part.states.shape[0]
-            survivors.append(self._selected(part, keep[offset: offset + count]))
+            survivors.append(_selected(operators, part, keep[offset: offset + count]))
             offset += count
-        return Level(depth, survivors, best_lower, codes[witnesses], candidates, gap)
+        return Level(depth, survivors, best_lower, witness_codes, candidates, gap)
 
-    def _selected(self, rows: PrefixRows, keep: np.ndarray) -> PrefixRows:
-        beliefs = self.operators.select(rows.beliefs, keep)
-        return PrefixRows(rows.states[keep], rows.codes[keep], beliefs, rows.rewards[keep])
+    def _children(
+        self, parent: PrefixRows, depth: int
+    ) -> Tuple[PrefixRows, np.ndarray, np.ndarray]:
+        """
+        Return every child of ``parent`` and its upper and lower bounds.
 
-    def _joined(self, parts: List[PrefixRows]) -> PrefixRows:
-        if len(parts) == 1:
-            return parts[0]
+        Child ``i·A + a`` is parent row i followed by action a, at prefix length ``depth``,
+        with the reward ``R^{τ−1} + γ^{τ−1} Σ_x T^{τ−1}(x) R(x, a)``. The upper bound is the
+        parent's belief against one step of the check-in bounds. While the completion table
+        ``G_{m+1}`` exists (m the steps left after the child), so is the lower bound: column
+        ``a·A^m + (plan code mod A^m)`` of it, and the children get no beliefs (those that
+        survive are composed later). Before, the children's beliefs are composed and dotted
+        with the plan's suffix-value table m (Eq. (20)).
+        """
+        model, operators, tables = self.model, self.operators, self.tables
+        num_actions, remaining = model.num_actions, tables.length - depth
+        parent_discount, discount = model.discount ** (depth - 1), model.discount**depth
+        step_rewards = operators.expected(parent.beliefs, model.rewards)
+        rewards = parent.rewards[:, None] + parent_discount * step_rewards
+        checkin = operators.expected(parent.beliefs, tables.stepped_checkin_bounds[remaining])
+        upper = rewards + discount * checkin
+        states = np.repeat(parent.states, num_actions)
+        codes = (parent.codes[:, None] * num_actions + np.arange(num_actions)).ravel()
+        if remaining + 1 <= tables.lookahead:
+            width = num_actions**remaining
+            suffixes = tables.plan_codes[parent.states] % width
+            columns = np.arange(num_actions) * width + suffixes[:, None]
+            completions = tables.completions[remaining + 1]
+            lower = parent.rewards[:, None] + parent_discount * operators.column_dots(
+                parent.beliefs, completions, columns
+            )
+            beliefs = None
+        else:
+            beliefs = operators.expand(parent.beliefs)
+            suffix_values = operators.row_dots(beliefs, states, tables.suffix_tables[remaining])
+            lower = rewards + discount * suffix_values.reshape(-1, num_actions)
+        children = PrefixRows(states, codes, beliefs, rewards.ravel())
+        return children, upper.ravel(), lower.ravel()
+
+    def _composed(
+        self, parent: PrefixRows, children: PrefixRows, keep: np.ndarray
+    ) -> PrefixRows:
+        """Return the ``keep`` children of ``parent`` with their beliefs."""
+        rows = np.flatnonzero(keep)
+        if children.beliefs is not None:
+            return _selected(self.operators, children, rows)
+        num_actions = self.model.num_actions
+        parents = self.operators.select(parent.beliefs, rows // num_actions)
+        beliefs = self.operators.step(parents, rows % num_actions)
         return PrefixRows(
-            np.concatenate([part.states for part in parts]),
-            np.concatenate([part.codes for part in parts]),
-            self.operators.concatenate([part.beliefs for part in parts]),
-            np.concatenate([part.rewards for part in parts]),
+            children.states[rows], children.codes[rows], beliefs, children.rewards[rows]
         )
 
-    def _complete(
-        self, depth: int, rows: PrefixRows, levels: List[LevelStatistics], started: float
-    ) -> PrefixSearchResult:
+    def _score(self, rows: PrefixRows, depth: int, scores: _Scores) -> None:
         """
-        Score every completion of the rows at prefix length ``depth`` exactly.
+        Score every completion of ``rows`` (prefix length ``depth``) exactly, into ``scores``.
 
-        Keep each state's best sequence and its current plan.
+        A row's reward and discount are the same for all its completions, so rows are ranked by
+        their expected completion values.
         """
-        model = self.model
-        remaining = self.length - depth
+        model, tables = self.model, self.tables
+        remaining = tables.length - depth
         width = model.num_actions**remaining
-        plan_codes = self.plan_codes
-        # A row's reward and discount are the same for all its completions: rank by the
-        # expected completion values.
-        completion_values = self.operators.expected(rows.beliefs, self.completions[remaining])
+        plan_codes = tables.plan_codes
+        completion_values = self.operators.expected(rows.beliefs, tables.completions[remaining])
         columns = np.argmax(completion_values, axis=1)
         every_row = np.arange(rows.states.shape[0])
-        row_values = rows.rewards + model.discount**depth * completion_values[every_row, columns]
-        first_rows = group_starts(rows.states, model.num_states)
-        best_values, best_rows = group_best(row_values, first_rows, rows.states)
-        best_codes = rows.codes[best_rows] * width + columns[best_rows]
+        discount = model.discount**depth
+        row_values = rows.rewards + discount * completion_values[every_row, columns]
+        states = np.unique(rows.states)
+        groups = np.searchsorted(states, rows.states)
+        first_rows = np.searchsorted(rows.states, states)
+        best_values, best_rows = group_best(row_values, first_rows, groups)
+        scores.best_values[states] = best_values
+        scores.best_codes[states] = rows.codes[best_rows] * width + columns[best_rows]
         plan_rows = np.flatnonzero(rows.codes == plan_codes[rows.states] // width)
-        plan_completions = completion_values[plan_rows, plan_codes % width]
-        plan_q_values = rows.rewards[plan_rows] + model.discount**depth * plan_completions
+        plan_completions = completion_values[plan_rows, plan_codes[rows.states[plan_rows]] % width]
+        scores.plan_q_values[rows.states[plan_rows]] = (
+            rows.rewards[plan_rows] + discount * plan_completions
+        )
+        # The best rival of each state's best: its other rows' best, or its best row's second.
+        others = row_values.copy()
+        others[best_rows] = -np.inf
+        _group_maximum(scores.best_rivals, rows.states, others)
+        if width > 1:
+            second = np.partition(completion_values[best_rows], width - 2, axis=1)[:, width - 2]
+            _group_maximum(scores.best_rivals, states, rows.rewards[best_rows] + discount * second)
+        scores.scored += completion_values.size
+
+    def _result(
+        self, states: np.ndarray, scores: _Scores, levels: List[LevelStatistics], started: float
+    ) -> PrefixSearchResult:
+        """Return what the search found for ``states``: best and plan per state, and levels."""
+        model, tables = self.model, self.tables
+        best_codes = scores.best_codes[states]
+        plan_codes = tables.plan_codes[states]
         other_plans = np.flatnonzero(plan_codes != best_codes)
-        kept_states = np.concatenate([np.arange(model.num_states), other_plans])
+        kept_states = np.concatenate([states, states[other_plans]])
         order = np.argsort(kept_states, kind='stable')
+        plan_q_values = scores.plan_q_values[states]
+        best_values = scores.best_values[states]
         kept = KeptSequences(
             kept_states[order],
             np.concatenate([best_codes, plan_codes[other_plans]])[order],
             np.concatenate([best_values, plan_q_values[other_plans]])[order],
-            self.length,
+            tables.length,
         )
-        scored = completion_values.size
-        levels.append(self._statistics(self.length, scored, kept.states, started, 0.0))
+        best_rivals = scores.best_rivals[states]
+        levels.append(
+            LevelStatistics(
+                prefix_length=tables.length,
+                candidates=int(scores.scored),
+                survivors=int(kept.states.shape[0]),
+                survivors_per_state=np.bincount(kept.states, minlength=model.num_states),
+                seconds=time.perf_counter() - started,
+                gap=0.0,
+            )
+        )
         return PrefixSearchResult(
+            states=states,
             best_values=best_values,
-            best_plans=decode_sequences(best_codes, self.length, model.num_actions),
+            best_plans=decode_sequences(best_codes, tables.length, model.num_actions),
+            plan_q_values=plan_q_values,
+            best_rivals=best_rivals,
+            plan_rivals=np.where(plan_codes == best_codes, best_rivals, best_values),
             kept=kept,
             levels=tuple(levels),
         )
 
-    def _statistics(
-        self, prefix_length: int, candidates: int, states: np.ndarray, started: float, gap: float
-    ) -> LevelStatistics:
+    def _statistics(self, level: Level, started: float) -> LevelStatistics:
+        states = level.states
         return LevelStatistics(
-            prefix_length=prefix_length,
-            candidates=int(candidates),
+            prefix_length=level.depth,
+            candidates=int(level.candidates),
             survivors=int(states.shape[0]),
             survivors_per_state=np.bincount(states, minlength=self.model.num_states),
             seconds=time.perf_counter() - started,
-            gap=gap,
+            gap=level.gap,
         )
+
+
+def _group_maximum(maxima: np.ndarray, groups: np.ndarray, values: np.ndarray) -> None:
+    """Raise ``maxima[g]`` to the largest of ``values`` in group g, for rows sorted by group."""
+    if groups.shape[0] == 0:
+        return
+    firsts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
+    owners = groups[firsts]
+    maxima[owners] = np.maximum(maxima[owners], np.maximum.reduceat(values, firsts))
+
+
+def _selected(operators: BeliefOperators, rows: PrefixRows, keep) -> PrefixRows:
+    """Return the rows ``keep`` (a mask, indices or a slice) of ``rows``."""
+    beliefs = operators.select(rows.beliefs, keep)
+    return PrefixRows(rows.states[keep], rows.codes[keep], beliefs, rows.rewards[keep])
+
+
+def _joined(operators: BeliefOperators, parts: Sequence[PrefixRows]) -> PrefixRows:
+    """Return the rows of ``parts`` one after another."""
+    if len(parts) == 1:
+        return parts[0]
+    return PrefixRows(
+        np.concatenate([part.states for part in parts]),
+        np.concatenate([part.codes for part in parts]),
+        operators.concatenate([part.beliefs for part in parts]),
+        np.concatenate([part.rewards for part in parts]),
+    )
