@@ -134,6 +134,20 @@ def test_arguments_supply_and_override_kappa_and_discount(tmp_path):
             {'kappa': 2, 'discount': 0.5, 'T': np.zeros((2, 2))},
             r'transitions must have shape \(A, S, S\)',
         ),
+        (
+            {'kappa': 2, 'checkin_schedule': np.array([2, 3]), 'discount': 0.5},
+            r'not both: got kappa 2 and checkin_schedule \[2, 3\]',
+        ),
+        ({'checkin_schedule': np.array([2, 0]), 'discount': 0.5}, r'\[2, 0\]: 0 is not one'),
+        ({'checkin_schedule': np.array([], dtype=int), 'discount': 0.5}, r'got \[\]'),
+        (
+            {'checkin_schedule': np.array([2.0, 3.0]), 'discount': 0.5},
+            'checkin_schedule must be a 1-d integer array, got a float64 array',
+        ),
+        (
+            {'checkin_schedule': np.array([[2, 3]]), 'discount': 0.5},
+            r'checkin_schedule must be a 1-d integer array, got a int64 array of shape \(1, 2\)',
+        ),
     ],
 )
 def test_invalid_model_archives_name_the_file_and_the_bad_value(tmp_path, arrays, message):
@@ -186,30 +200,5 @@ def test_a_model_archive_takes_a_pass_schedule(tmp_path):
     path = write_model(tmp_path, checkin_schedule=np.array([3, 1, 2]), discount=0.5)
     assert load_problem(path).model.schedule == (3, 1, 2)
     assert load_problem(path, kappa=4).model.schedule == (4,)
-    assert load_problem(write_model(tmp_path, 'k.npz', kappa=2, discount=0.5), schedule=[1, 2])
-
-
-@pytest.mark.parametrize(
-    'arrays, message',
-    [
-        (
-            {'kappa': 2, 'checkin_schedule': np.array([2, 3]), 'discount': 0.5},
-            r'not both: got kappa 2 and checkin_schedule \[2, 3\]',
-        ),
-        ({'checkin_schedule': np.array([2, 0]), 'discount': 0.5}, r'\[2, 0\]: 0 is not one'),
-        ({'checkin_schedule': np.array([], dtype=int), 'discount': 0.5}, r'got \[\]'),
-        (
-            {'checkin_schedule': np.array([2.0, 3.0]), 'discount': 0.5},
-            'checkin_schedule must be a 1-d integer array, got a float64 array',
-        ),
-        (
-            {'checkin_schedule': np.array([[2, 3]]), 'discount': 0.5},
-            r'checkin_schedule must be a 1-d integer array, got a int64 array of shape \(1, 2\)',
-        ),
-    ],
-)
-def test_bad_schedules_in_model_archives_name_the_file_and_the_value(tmp_path, arrays, message):
-    path = write_model(tmp_path, **arrays)
-    with pytest.raises(ProblemFileError, match=message) as raised:
-        load_problem(path)
-    assert str(raised.value).startswith(f'{path}: ')
+    periodic = write_model(tmp_path, 'periodic.npz', kappa=2, discount=0.5)
+    assert load_problem(periodic, schedule=[1, 2]).model.schedule == (1, 2)
