@@ -2,9 +2,10 @@
 """
 One benchmark measurement in a fresh process; prints one JSON line on stdout.
 
-    measure_one.py MAP KAPPA METHOD [--discount G] [--memory-limit-gib N]
+    measure_one.py MAP PERIOD METHOD [--discount G] [--memory-limit-gib N]
 
-MAP is any map file (docs/maps.md), e.g. one written by bench/random_maps.py.
+MAP is any map file (docs/maps.md), e.g. one written by bench/random_maps.py. PERIOD is a
+check-in period κ, or the gaps ``G0,G1,...`` of a pass schedule (recorded as that text).
 
 METHOD is ``naive`` (policy iteration on the composite-action MDP), ``naive-vi`` (the
 same MDP by value iteration) or ``bnb`` (branch and bound). "formulate" is loading the
@@ -80,16 +81,25 @@ def level_records(levels, start_state: int) -> list:
     ]
 
 
-def measure(map_path: str, kappa: int, method: str, discount) -> dict:
+def period(text: str):
+    """``"K"`` as the period K, ``"G0,G1,..."`` (a pass schedule) as the text itself."""
+    return int(text) if ',' not in text else text
+
+
+def measure(map_path: str, kappa, method: str, discount) -> dict:
     from psomdp_core import solve
     from psomdp_core.maps.gridworld import load_map
 
     solver = make_solver(method)
+    if isinstance(kappa, str):
+        period_arguments = {'schedule': [int(gap) for gap in kappa.split(',')]}
+    else:
+        period_arguments = {'kappa': kappa}
     formulate_times, solve_times = [], []
     rss_before = None
     while True:
         started = time.perf_counter()
-        grid = load_map(map_path, kappa=kappa, discount=discount)
+        grid = load_map(map_path, discount=discount, **period_arguments)
         loaded = time.perf_counter()
         if rss_before is None:
             rss_before = current_rss_mib()
@@ -129,7 +139,7 @@ def measure(map_path: str, kappa: int, method: str, discount) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('map')
-    parser.add_argument('kappa', type=int)
+    parser.add_argument('kappa', type=period, metavar='PERIOD')
     parser.add_argument('method', choices=METHODS)
     parser.add_argument('--discount', type=float, default=None, help="override the map's discount")
     parser.add_argument(

@@ -12,6 +12,9 @@ What the benchmark measures: its phases, declared as data in ``FULL_PLAN`` / ``Q
    ``scaling.kappas``, both methods. The required periods run first on every size; the
    others while the phase's --scaling-budget lasts. A run is not started where the same
    method already failed (timeout or memory) on a map no larger at a κ no larger.
+5. ``schedule``: branch and bound on a pass schedule (``schedule.gaps``, one search per
+   phase in every improvement step) and on each of its gaps as a period, on a seeded random
+   grid: the schedule should cost about the sum of its one-gap solves.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from bench.random_maps import bench_name, SEED, write_random_map
 from bench.records import BUDGET_REASON, FAILED
 from bench.runner import BENCH, Runner
 
-PHASES = ('paper', 'extension', 'slow', 'scaling')
+PHASES = ('paper', 'extension', 'slow', 'scaling', 'schedule')
 METHODS = ('naive', 'bnb')
 
 
@@ -57,6 +60,30 @@ class ScalingPlan:
 
 
 @dataclass(frozen=True)
+class SchedulePlan:
+    """
+    A size × size random grid from ``seed``, solved for ``gaps`` and for each gap alone.
+
+    ``rounds`` alternating rounds of all of them, each run's fastest kept (a shared machine).
+    """
+
+    size: int
+    gaps: Tuple[int, ...]
+    seed: int = SEED
+    rounds: int = 3
+
+    @property
+    def map_name(self) -> str:
+        """The map's name in the records: not a scaling map's, whose periods are integers."""
+        return f'{bench_name(self.size, self.size)}_schedule'
+
+    @property
+    def period(self) -> str:
+        """The schedule as the records' ``kappa`` (and measure_one.py's period): 'g0,g1,...'."""
+        return ','.join(map(str, self.gaps))
+
+
+@dataclass(frozen=True)
 class Plan:
     """Every phase's maps and periods; ``phases`` are the ones a run does by default."""
 
@@ -67,6 +94,7 @@ class Plan:
     extension_at_least: int
     slow_cases: Tuple[Tuple[str, Optional[float], Tuple[int, ...]], ...]
     scaling: ScalingPlan
+    schedule: SchedulePlan
 
 
 FULL_PLAN = Plan(
@@ -82,15 +110,17 @@ FULL_PLAN = Plan(
         required_kappas=(6, 8),
         slow_kappas=(8,),
     ),
+    schedule=SchedulePlan(size=50, gaps=(4, 8, 6)),
 )
 QUICK_PLAN = Plan(
-    phases=('paper', 'slow', 'scaling'),
+    phases=('paper', 'slow', 'scaling', 'schedule'),
     paper_maps=FULL_PLAN.paper_maps,
     paper_kappas=tuple(range(4, 8)),
     extension_map=FULL_PLAN.extension_map,
     extension_at_least=FULL_PLAN.extension_at_least,
     slow_cases=(('counterexample', None, (2, 3, 4)), ('rover_6x11', 0.99, (4, 6))),
     scaling=ScalingPlan(sizes=(20, 30), kappas=(4, 5, 6), required_kappas=(6,)),
+    schedule=SchedulePlan(size=20, gaps=(4, 8, 6)),
 )
 
 
@@ -274,9 +304,31 @@ def run_scaling_pair(
         )
 
 
+def run_schedule(runner: Runner, plan: Plan) -> None:
+    schedule = plan.schedule
+    (BENCH / 'runs').mkdir(exist_ok=True)
+    directory = Path(tempfile.mkdtemp(prefix='schedule-', dir=BENCH / 'runs'))
+    path = write_random_map(
+        directory / f'{schedule.map_name}_seed{schedule.seed}.yaml',
+        schedule.size,
+        schedule.size,
+        schedule.seed,
+    )
+    runner.add_map(schedule.map_name, path)
+    print(
+        f'Phase schedule: branch and bound on {schedule.map_name} ({path}) for the pass '
+        f'schedule [{schedule.period}] and for each of its gaps as a period, '
+        f'{schedule.rounds} alternating rounds'
+    )
+    periods = [schedule.period, *sorted(set(schedule.gaps))]
+    runs = [(period, 'bnb') for period in periods]
+    runner.run_rounds(schedule.map_name, runs, rounds=schedule.rounds, every_round=True)
+
+
 RUNS = {
     'paper': run_paper_grid,
     'extension': run_extension,
     'slow': run_slow_discount,
     'scaling': run_scaling,
+    'schedule': run_schedule,
 }

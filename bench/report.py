@@ -191,6 +191,30 @@ def scaling_table(
     return table(['map', 'states', 'κ', *PAIR_HEADERS], 'lrrrrrrrr', rows)
 
 
+def schedule_table(records: Sequence[dict], map_name: str, gaps: Sequence[int]) -> str:
+    """The schedule's branch and bound solve, and each of its gaps solved as a period."""
+    period = ','.join(map(str, gaps))
+    rows = []
+    for kappa, label in [(period, f'schedule [{period}]'), *((gap, f'κ = {gap}') for gap in gaps)]:
+        record = find(records, map_name, kappa, 'bnb')
+        done = solved(record)
+        rows.append(
+            [
+                label,
+                f'{record["solve_seconds"]:.3f}' if done else cell_seconds(record),
+                str(record['iterations']) if done else '—',
+                cell_peak(record),
+                cell_value(record),
+                f'{record["error_bound"]:.1e}' if done else '—',
+            ]
+        )
+    return table(
+        ['period', 'B&B solve s', 'B&B iters', 'peak MiB', 'U*(start), phase 0', 'error bound'],
+        'lrrrrr',
+        rows,
+    )
+
+
 def targets_list(targets: Sequence[dict]) -> str:
     return '\n'.join(
         f'- {"met" if t["met"] else "**not met**"}: {t["target"]} — {t["detail"]}' for t in targets
@@ -284,6 +308,16 @@ def generated_section(results: dict, figures: str) -> str:
                 '',
                 scaling_table(records, list(scaling_maps), slow_discount),
             ]
+    schedule = settings.get('schedule')
+    if schedule:
+        lines += [
+            '',
+            f'A pass schedule on {schedule["map_name"]} (bench/random_maps.py, seed '
+            f'{schedule["seed"]}): branch and bound for the schedule (one search per phase in '
+            'each improvement step) and for each gap as a period; solve times only.',
+            '',
+            schedule_table(records, schedule['map_name'], schedule['gaps']),
+        ]
     lines += [
         '',
         'Targets:',

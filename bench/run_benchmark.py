@@ -198,6 +198,14 @@ def settings(args, runner: Runner) -> dict:
             'budget_seconds': args.scaling_budget,
             'maps': {name: runner.maps[name] for name in scaling.map_names},
         }
+    if 'schedule' in plan.phases:
+        schedule = plan.schedule
+        result['schedule'] = {
+            'map_name': schedule.map_name,
+            'map': runner.maps[schedule.map_name],
+            'gaps': list(schedule.gaps),
+            'seed': schedule.seed,
+        }
     return result
 
 

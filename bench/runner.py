@@ -17,7 +17,7 @@ from pathlib import Path
 import subprocess
 import sys
 import time
-from typing import Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence, Tuple
 
 BENCH = Path(__file__).resolve().parent
 REPO = BENCH.parent
@@ -150,15 +150,38 @@ class Runner:
         (the same code for every method — loading the map — so its noise must not decide a
         comparison).
         """
+        runs = [(kappa, method) for method in methods]
+        return self.run_rounds(map_name, runs, discount, timeout, rounds)
+
+    def run_rounds(
+        self,
+        map_name: str,
+        runs: Sequence[Tuple[object, str]],
+        discount=None,
+        timeout=None,
+        rounds: Optional[int] = None,
+        every_round: bool = False,
+    ) -> list:
+        """
+        Every (period, method) of ``runs`` once per round, as :meth:`run_alternating` does.
+
+        With ``every_round``, all the ``rounds`` are played however long the runs take (for
+        runs compared with each other on a loaded machine).
+        """
 
         def one_round():
-            return [self.measure(map_name, kappa, method, discount, timeout) for method in methods]
+            return [
+                self.measure(map_name, kappa, method, discount, timeout) for kappa, method in runs
+            ]
 
         most = self.args.rounds if rounds is None else min(rounds, self.args.rounds)
         played = [one_round()]
-        while len(played) < most and all(
-            record['status'] == 'ok' and record['total_seconds'] < FAST_ROUND_SECONDS
-            for record in played[-1]
+        while len(played) < most and (
+            every_round
+            or all(
+                record['status'] == 'ok' and record['total_seconds'] < FAST_ROUND_SECONDS
+                for record in played[-1]
+            )
         ):
             played.append(one_round())
         finished = [record for record in sum(played, []) if record['status'] == 'ok']

@@ -4,8 +4,9 @@ What the benchmark's measurements must show, declared as data in ``TARGETS``.
 Each target belongs to the phase that measures it and evaluates to ``{'target': text,
 'met': bool, 'detail': measured numbers}``; a target of a phase that ran but whose runs are
 missing (a quick run, a smaller plan) is not met and says so. The
-first four are the paper-map targets of the solver rewrite, the rest those of the
-rover-sized-maps issue (map-size scaling on bench/random_maps.py grids).
+first four are the paper-map targets of the solver rewrite, then those of the
+rover-sized-maps issue (map-size scaling on bench/random_maps.py grids), then the pass
+schedules' (issue #14).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable, List, Optional, Sequence, Tuple
 
-from bench.phases import PHASES
+from bench.phases import FULL_PLAN, PHASES
 from bench.random_maps import bench_name
 from bench.records import find, out_of_reach, seconds, solved
 import numpy as np
@@ -232,6 +233,43 @@ class LinearGrowth:
         }
 
 
+@dataclass(frozen=True)
+class ScheduleCost:
+    """
+    A pass schedule costs about the sum of its one-gap solves: at most ``at_most`` times it.
+
+    The schedule's record has the gaps as its ``kappa`` text ('4,8,6'); the periods' records
+    the gaps. Solve times only (the map is formulated the same way for all).
+    """
+
+    phase: str
+    map_name: str
+    gaps: Tuple[int, ...]
+    at_most: float
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        period = ','.join(map(str, self.gaps))
+        text = (
+            f'B&B on the schedule [{period}] of {self.map_name} costs at most '
+            f'{self.at_most:g}× the sum of its one-gap solves'
+        )
+        scheduled = find(records, self.map_name, period, 'bnb')
+        one_gap = [find(records, self.map_name, gap, 'bnb') for gap in self.gaps]
+        if not solved(scheduled) or not all(solved(record) for record in one_gap):
+            return {'target': text, 'met': False, 'detail': 'not measured'}
+        total = sum(record['solve_seconds'] for record in one_gap)
+        ratio = scheduled['solve_seconds'] / total
+        parts = ' + '.join(f'{record["solve_seconds"]:.2f}' for record in one_gap)
+        return {
+            'target': text,
+            'met': ratio <= self.at_most,
+            'detail': (
+                f'{scheduled["solve_seconds"]:.2f} s ({scheduled["iterations"]} rounds) against '
+                f'{parts} = {total:.2f} s: {ratio:.2f}×'
+            ),
+        }
+
+
 TARGETS = (
     FasterThanNaive('paper', maps=('rover_6x11', 'rover_4x7'), kappas=tuple(range(4, 10))),
     Speedup('paper', 'rover_6x11', kappa=8, at_least=50),
@@ -250,6 +288,9 @@ TARGETS = (
         maps=tuple(bench_name(size, size) for size in (30, 50, 100)),
         kappas=(6, 8),
         max_slope=1.2,
+    ),
+    ScheduleCost(
+        'schedule', FULL_PLAN.schedule.map_name, gaps=FULL_PLAN.schedule.gaps, at_most=1.25
     ),
 )
 

@@ -165,6 +165,11 @@ class BeliefOperators:
 
         ``V_i = r_i + γ_i P_i V_{i+1 mod m}``, row s of ``P_i`` being ``beliefs[i][s]``: one
         sparse LU solve of the (m·S, m·S) system. One phase is :meth:`policy_values`.
+
+        The unknowns keep their natural (phase, state) order: elimination then runs around the
+        cycle, its fill the composed beliefs of a whole cycle, which is less than the column
+        orderings give (on a 50×50 grid with the gaps 4, 8, 6: 2.3 M entries in L and U and
+        0.65 s, against 3.9 M and 1.5 s with SuperLU's default COLAMD).
         """
         if len(beliefs) == 1:
             return self.policy_values(beliefs[0], rewards[0], step_discounts[0])[None, :]
@@ -175,7 +180,8 @@ class BeliefOperators:
             following = (phase + 1) % num_phases
             blocks[phase][following] = -discount * sp.csr_matrix(rows)
         system = sp.bmat(blocks, format='csc')
-        values = spla.splu(system).solve(np.concatenate(rewards).astype(np.float64))
+        factors = spla.splu(system, permc_spec='NATURAL')
+        values = factors.solve(np.concatenate(rewards).astype(np.float64))
         return values.reshape(num_phases, num_states)
 
     def suffix_value_tables(

@@ -128,3 +128,19 @@ def test_the_benchmark_page_shows_the_committed_results():
     assert page_section(BENCHMARK_PAGE) == generated_section(
         results, figure_directory(BENCHMARK_PAGE, BENCH)
     )
+
+
+def test_the_section_holds_the_schedule_table_when_the_phase_ran():
+    records = [
+        run('s', '4,8', 'bnb', 3.01, iterations=4),
+        run('s', 4, 'bnb', 1.01),
+        run('s', 8, 'bnb', status='timeout'),
+    ]
+    document = results_document(records)
+    assert 'pass schedule' not in generated_section(document, '../bench')
+    document['settings']['schedule'] = {'map_name': 's', 'map': 's.yaml', 'gaps': [4, 8], 'seed': 1}
+    section = generated_section(document, '../bench')
+    assert 'A pass schedule on s (bench/random_maps.py, seed 1)' in section
+    assert '| schedule [4,8] | 3.000 | 4 | 100 | 1.5000 | 1.0e-10 |' in section
+    assert '| κ = 4 | 1.000 | 3 | 100 | 1.5000 | 1.0e-10 |' in section
+    assert '| κ = 8 | timeout (> 120 s) | — | — | — | — |' in section

@@ -9,6 +9,7 @@ from bench.targets import (
     LinearGrowth,
     log_log_slope,
     NaiveReaches,
+    ScheduleCost,
     Speedup,
     TARGETS,
 )
@@ -99,3 +100,16 @@ def test_targets_are_declared_once_and_all_evaluate():
     assert len(results) == len(TARGETS)
     assert all(set(result) == {'target', 'met', 'detail'} for result in results)
     assert not any(result['met'] for result in results)
+
+
+def test_a_schedule_costs_about_the_sum_of_its_one_gap_solves():
+    target = ScheduleCost('schedule', 'grid', gaps=(4, 8, 6), at_most=1.25)
+    one_gap = [run('grid', gap, 'bnb', total + 0.01) for gap, total in ((4, 1), (8, 2), (6, 1))]
+    cheap = target.evaluate([run('grid', '4,8,6', 'bnb', 4.51), *one_gap])
+    assert cheap['met'] and cheap['detail'].endswith('= 4.00 s: 1.12×')
+    assert cheap['target'] == (
+        'B&B on the schedule [4,8,6] of grid costs at most 1.25× the sum of its one-gap solves'
+    )
+    assert not target.evaluate([run('grid', '4,8,6', 'bnb', 5.21), *one_gap])['met']
+    missing = target.evaluate([run('grid', '4,8,6', 'bnb', 1.0), *one_gap[:2]])
+    assert (missing['met'], missing['detail']) == (False, 'not measured')
