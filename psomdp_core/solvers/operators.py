@@ -19,11 +19,12 @@ operators. Both layouts are exact; they differ only in speed and memory.
 
 from __future__ import annotations
 
-from typing import Dict, List, Sequence, Union
+from typing import Dict, List, Optional, Sequence, Union
 import weakref
 
 import numpy as np
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.iteration import round_off, ROUNDING
 from psomdp_core.solvers.sequences import encode_sequences
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -39,6 +40,9 @@ EVERY_ACTION_ROWS = 4096
 row by every action in one product and picks its own; above it, one product per action is
 cheaper."""
 DOT_BLOCK_ROWS = 1 << 15
+CYCLE_SWEEP_LIMIT = 200
+"""Most sweeps around a pass schedule's chain that evaluate its plans; past them (slow
+discounting over a short cycle) one sparse LU solve does (:meth:`BeliefOperators.cyclic_policy_values`)."""
 
 Beliefs = Union[np.ndarray, sp.csr_matrix]
 ValueTable = Union[np.ndarray, sp.csr_matrix]
@@ -54,6 +58,19 @@ def belief_operators(model: PSOMDP) -> 'BeliefOperators':
         operators = DenseOperators(model) if dense else SparseOperators(model)
         _CACHE[model] = operators
     return operators
+
+
+def cycle_sweeps_needed(step_discounts: Sequence[float]) -> float:
+    """
+    Return the sweeps around a cycle discounted by ``Π step_discounts`` = ρ that reach round-off.
+
+    From zero, k sweeps leave an error of about ``ρ^k / (1 − ρ)`` of the values' scale; it is
+    within 64 ulps (``ROUNDING``) when k ≥ log(ROUNDING·(1 − ρ)) / log ρ.
+    """
+    cycle = float(np.prod(step_discounts))
+    if cycle == 0.0:
+        return 1.0
+    return float(np.log(ROUNDING * (1.0 - cycle)) / np.log(cycle))
 
 
 def average_support(model: PSOMDP, steps: int) -> float:
@@ -163,16 +180,25 @@ class BeliefOperators:
         """
         Return the values (m, S) of the cyclic chain over (phase, state) of a pass schedule.
 
-        ``V_i = r_i + γ_i P_i V_{i+1 mod m}``, row s of ``P_i`` being ``beliefs[i][s]``: one
-        sparse LU solve of the (m·S, m·S) system. One phase is :meth:`policy_values`.
+        ``V_i = r_i + γ_i P_i V_{i+1 mod m}``, row s of ``P_i`` being ``beliefs[i][s]``, solved
+        exactly; one phase is :meth:`policy_values`. A cycle of the chain contracts by
+        ``ρ = Π γ_i``: where at most ``CYCLE_SWEEP_LIMIT`` sweeps around it bring the values
+        to within their round-off (:func:`cycle_sweeps_needed`), they are swept
+        (:meth:`swept_cycle_values`, a few sparse products each); otherwise, or if the
+        sweeps fall short, one sparse LU solve of the (m·S, m·S) system. Both are exact to the
+        round-off of the values, which the solvers' slack and error bounds already allow for.
 
-        The unknowns keep their natural (phase, state) order: elimination then runs around the
-        cycle, its fill the composed beliefs of a whole cycle, which is less than the column
+        The LU keeps the unknowns in their natural (phase, state) order: elimination then runs
+        around the cycle, its fill the composed beliefs of a whole cycle, less than the column
         orderings give (on a 50×50 grid with the gaps 4, 8, 6: 2.3 M entries in L and U and
-        0.65 s, against 3.9 M and 1.5 s with SuperLU's default COLAMD).
+        0.65 s, against 3.9 M and 1.5 s with SuperLU's default COLAMD; the sweeps take 0.02 s).
         """
         if len(beliefs) == 1:
             return self.policy_values(beliefs[0], rewards[0], step_discounts[0])[None, :]
+        if cycle_sweeps_needed(step_discounts) <= CYCLE_SWEEP_LIMIT:
+            swept = self.swept_cycle_values(beliefs, rewards, step_discounts)
+            if swept is not None:
+                return swept
         num_phases, num_states = len(beliefs), self.model.num_states
         blocks = [[None] * num_phases for _ in range(num_phases)]
         for phase, (rows, discount) in enumerate(zip(beliefs, step_discounts)):
@@ -183,6 +209,34 @@ class BeliefOperators:
         factors = spla.splu(system, permc_spec='NATURAL')
         values = factors.solve(np.concatenate(rewards).astype(np.float64))
         return values.reshape(num_phases, num_states)
+
+    def swept_cycle_values(
+        self,
+        beliefs: Sequence[Beliefs],
+        rewards: Sequence[np.ndarray],
+        step_discounts: Sequence[float],
+    ) -> Optional[np.ndarray]:
+        """
+        Return the chain's values by sweeps around the cycle, None if the limit is reached first.
+
+        A sweep computes phase m − 1 from phase 0, then each phase from the next, down to
+        phase 0: the map on phase 0 contracts by ρ, so once a sweep changes the values by
+        ``δ``, every phase is within ``δ/(1 − ρ)`` of the exact values; the sweeps stop when
+        that is within the round-off of the values.
+        """
+        num_phases = len(beliefs)
+        cycle = float(np.prod(step_discounts))
+        values = np.zeros((num_phases, self.model.num_states))
+        for _ in range(CYCLE_SWEEP_LIMIT):
+            previous = values[0].copy()
+            for phase in reversed(range(num_phases)):
+                following = values[(phase + 1) % num_phases]
+                expected = self.expected(beliefs[phase], following)
+                values[phase] = rewards[phase] + step_discounts[phase] * expected
+            change = float(np.max(np.abs(values[0] - previous)))
+            if change / (1.0 - cycle) <= round_off(values):
+                return values
+        return None
 
     def suffix_value_tables(
         self, plans: np.ndarray, completions: List[np.ndarray]

@@ -11,6 +11,13 @@ from example_models import coin_flip_model, large_sparse_model, map_model
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.progress import LEVEL
+from psomdp_core.solvers import operators
+from psomdp_core.solvers.composed_plans import ComposedPlans
+from psomdp_core.solvers.operators import (
+    belief_operators,
+    CYCLE_SWEEP_LIMIT,
+    cycle_sweeps_needed,
+)
 import pytest
 import reference as ref
 
@@ -93,3 +100,32 @@ def test_equal_gaps_give_the_periodic_values_in_every_phase(solver):
     expected = solve(solver, periodic).values
     got = solve(solver, twice).phase_values
     np.testing.assert_allclose(got, np.stack([expected, expected]), rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize(
+    'build, schedule',
+    [(lambda: map_model('rover_4x7', kappa=1), (2, 3)), (lambda: large_sparse_model(), (2, 1))],
+    ids=['dense', 'sparse'],
+)
+def test_the_cycle_sweeps_and_the_lu_solve_give_the_same_values(monkeypatch, build, schedule):
+    model = build().with_schedule(schedule)
+    assert cycle_sweeps_needed([model.discount**gap for gap in schedule]) <= CYCLE_SWEEP_LIMIT
+    plans = solve(NaiveSolver(), model).phase_plans
+    composed = ComposedPlans(model, [plans_of_phase.copy() for plans_of_phase in plans])
+    swept = belief_operators(model).swept_cycle_values(
+        composed.beliefs, composed.rewards, composed.step_discounts
+    )
+    assert swept is not None
+    np.testing.assert_array_equal(composed.evaluate(), swept)
+    monkeypatch.setattr(operators, 'CYCLE_SWEEP_LIMIT', 0)
+    solved = ComposedPlans(model, [plans_of_phase.copy() for plans_of_phase in plans]).evaluate()
+    exact = ref.evaluate_schedule_plans(model, plans)
+    margin = 64 * np.finfo(float).eps * ref.value_scale(exact) * 10
+    np.testing.assert_allclose(swept, exact, rtol=0, atol=margin)
+    np.testing.assert_allclose(solved, exact, rtol=0, atol=margin)
+
+
+def test_slow_discounting_over_a_short_cycle_is_solved_by_lu():
+    assert cycle_sweeps_needed([0.99**2, 0.99**3]) > CYCLE_SWEEP_LIMIT
+    assert cycle_sweeps_needed([0.95**4, 0.95**8, 0.95**6]) < 40
+    assert cycle_sweeps_needed([0.0, 0.5]) == 1.0
