@@ -74,12 +74,12 @@ class SchedulePlan:
 
     @property
     def map_name(self) -> str:
-        """The map's name in the records: not a scaling map's, whose periods are integers."""
+        """Return the map's name in the records: not a scaling map's (whose κ are integers)."""
         return f'{bench_name(self.size, self.size)}_schedule'
 
     @property
     def period(self) -> str:
-        """The schedule as the records' ``kappa`` (and measure_one.py's period): 'g0,g1,...'."""
+        """Return the schedule as the records' ``kappa`` and measure_one.py's PERIOD, 'g0,g1'."""
         return ','.join(map(str, self.gaps))
 
 

@@ -192,7 +192,7 @@ def scaling_table(
 
 
 def schedule_table(records: Sequence[dict], map_name: str, gaps: Sequence[int]) -> str:
-    """The schedule's branch and bound solve, and each of its gaps solved as a period."""
+    """Return the table of the schedule's branch and bound solve and of each gap as a period."""
     period = ','.join(map(str, gaps))
     rows = []
     for kappa, label in [(period, f'schedule [{period}]'), *((gap, f'κ = {gap}') for gap in gaps)]:

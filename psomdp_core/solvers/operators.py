@@ -42,7 +42,8 @@ cheaper."""
 DOT_BLOCK_ROWS = 1 << 15
 CYCLE_SWEEP_LIMIT = 200
 """Most sweeps around a pass schedule's chain that evaluate its plans; past them (slow
-discounting over a short cycle) one sparse LU solve does (:meth:`BeliefOperators.cyclic_policy_values`)."""
+discounting over a short cycle) one sparse LU solve does
+(:meth:`BeliefOperators.cyclic_policy_values`)."""
 
 Beliefs = Union[np.ndarray, sp.csr_matrix]
 ValueTable = Union[np.ndarray, sp.csr_matrix]

@@ -138,7 +138,8 @@ def test_the_section_holds_the_schedule_table_when_the_phase_ran():
     ]
     document = results_document(records)
     assert 'pass schedule' not in generated_section(document, '../bench')
-    document['settings']['schedule'] = {'map_name': 's', 'map': 's.yaml', 'gaps': [4, 8], 'seed': 1}
+    schedule = {'map_name': 's', 'map': 's.yaml', 'gaps': [4, 8], 'seed': 1}
+    document['settings']['schedule'] = schedule
     section = generated_section(document, '../bench')
     assert 'A pass schedule on s (bench/random_maps.py, seed 1)' in section
     assert '| schedule [4,8] | 3.000 | 4 | 100 | 1.5000 | 1.0e-10 |' in section
