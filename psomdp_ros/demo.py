@@ -24,8 +24,8 @@ import tempfile
 import time
 from typing import List, Optional
 
-from psomdp_ros import topics
-from psomdp_ros.node_support import remove_stale_shared_memory
+from psomdp_ros import conversions, topics
+from psomdp_ros.shared_memory import remove_stale_shared_memory
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -53,7 +53,7 @@ class DemoObserver(Node):
 
     def _on_summary(self, message: Float64MultiArray) -> None:
         if self.summary is None:
-            self.summary = topics.summary_fields(message)
+            self.summary = conversions.summary_fields(message)
 
     def _on_values(self, message: Float64MultiArray) -> None:
         self.values = list(message.data)
@@ -134,7 +134,7 @@ def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
         try:
             codes[name] = process.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
-            process.send_signal(signal.SIGUSR1)  # its stacks go to its log (node_support.run)
+            process.send_signal(signal.SIGUSR1)  # its stacks go to its log (node_runner.run)
             time.sleep(STACK_DUMP_SECONDS)
             process.kill()
             codes[name] = process.wait()

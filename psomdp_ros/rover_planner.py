@@ -1,43 +1,36 @@
 """
 rover_planner: commits to π(cell) at each satellite check-in and issues one command per tick.
 
-The planning itself is psomdp_core's: the policy comes from the cache or a branch-and-bound
-solve (psomdp_core.files.policy_cache), the check-in protocol, plan execution and belief from
-psomdp_core.execution.executive.RoverExecutive.
-A live map (map_topic) or goal (goal_pose) retargets
-the world (psomdp_core.maps.live_world) and is solved in the background
-(psomdp_core.execution.replanning.BackgroundSolver) while the rover keeps ticking with the plan it
-has; the new plan takes over at the next check-in after the solve, when the rover asks the
-satellite for a check-in in the new world. This node converts messages, grids and time.
+The planning is psomdp_core's: the policy comes from the cache or a branch-and-bound solve
+(psomdp_ros.policy_loading), check-ins, ticks, background solves of a live map or goal and
+the switch onto them from psomdp_core.execution.rover_runtime.RoverRuntime. This node converts
+messages, grids and time.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 import sys
+from typing import Optional
 
-from diagnostic_msgs.msg import DiagnosticStatus
-from psomdp_core.execution.checkin_protocol import MISMATCH, PREVIOUS_WORLD
-from psomdp_core.execution.executive import Reception, RoverExecutive
+from psomdp_core.execution.checkin_protocol import (
+    CheckinReport,
+    MalformedMessageError,
+    MISMATCH,
+)
+from psomdp_core.execution.executive import AcceptedCheckin, Reception, TickAction
 from psomdp_core.execution.replanning import BackgroundSolver
-from psomdp_core.files.policy_cache import CACHE, load_or_solve, SOLVED
-from psomdp_core.files.policy_io import PolicyMismatchError
+from psomdp_core.execution.rover_runtime import CheckinEvent, RoverRuntime, WorldSwitch
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import per_round
 from psomdp_core.solvers.sequences import format_sequence
 from psomdp_core.tools.plan_path import most_likely_path
-from psomdp_ros import topics
-from psomdp_ros.node_support import (
-    declare,
-    declare_frame_id,
-    declare_map,
-    declare_peer_timeout,
-    LiveMapInput,
-    new_session,
-    run,
-    StartupError,
-)
+from psomdp_ros import conversions, topics
+from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
+from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
+from psomdp_ros.map_loading import declare_map
+from psomdp_ros.node_runner import run
+from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout
+from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray, UInt32
@@ -48,10 +41,18 @@ DIAGNOSTICS_SECONDS = 1.0
 PROGRESS_SECONDS = 5.0  # wall seconds between progress lines of a background solve
 
 
-def default_policy_file(map_name: str, kappa: int) -> Path:
-    """$ROS_HOME/psomdp/<map>_kappa<κ>.npz (ROS_HOME defaults to ~/.ros)."""
-    ros_home = Path(os.environ.get('ROS_HOME') or Path.home() / '.ros')
-    return ros_home / 'psomdp' / f'{map_name}_kappa{kappa}.npz'
+# Published by the rover: every topic but the check-in request (which has an event callback).
+PUBLISHED = (
+    topics.ACTION,
+    topics.PLAN,
+    topics.BELIEF,
+    topics.BELIEF_PROBABILITIES,
+    topics.DILATORY_TICKS,
+    topics.VALUE_MAP,
+    topics.PATH,
+    topics.VALUES,
+    topics.DIAGNOSTICS,
+)
 
 
 class RoverPlanner(Node):
@@ -59,241 +60,144 @@ class RoverPlanner(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self.grid = declare_map(self)
+        grid = declare_map(self)
         self.frame_id = declare_frame_id(self)
-        tick_period = declare(
-            self,
-            'tick_period',
-            0.5,
-            'Seconds per tick: one action is published per tick',
+        self.tick_period = declare(
+            self, 'tick_period', 0.5, 'Seconds per tick: one action is published per tick',
             float_range=(1e-4, 3600.0),
         )
         peer_timeout = declare_peer_timeout(self, 'satellite')
+        map_topic, targets = declare_live_map(self, grid)
+        policy_file = declare_policy_file(self, grid)
         # Every parameter is checked before the start-up solve, which may take long.
-        self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
-        self.cached = self._policy(*self._declare_policy_file())
-        self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
-        self.ticks = 0  # timer ticks handled
-        self.satellite_watch = topics.PeerWatch(
-            self, 'satellite', topics.CHECKIN, self._publish_diagnostics
-        )
-        self._problems_logged = set()
+        cached = load_policy_logged(self, grid, *policy_file)
+        solver = BackgroundSolver(progress=per_round(self.get_logger().info))
+        self.runtime = RoverRuntime(grid, cached, solver)
         self.malformed_checkins = 0
-        self._create_publishers()
+        self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self._diagnose)
+        self._out = topics.publishers(self, PUBLISHED)
+        self._request_pub = topics.publisher(
+            self, topics.CHECKIN_REQUEST,
+            event_callbacks=PublisherEventCallbacks(matched=self._on_request_matched),
+        )
         self._publish_values()
-        self.solver = BackgroundSolver(progress=per_round(self.get_logger().info))
-        self._announced_ready = False
-        topics.steady_timer(self, PROGRESS_SECONDS, self._log_progress)
-        self._dilatory_pub.publish(UInt32(data=0))
-        satellite_events = SubscriptionEventCallbacks(
-            liveliness=self.satellite_watch.on_liveliness
-        )
+        self._out[topics.DILATORY_TICKS].publish(UInt32(data=0))
+        self.live_map = LiveMapInput(self, targets, map_topic, self.frame_id, self._on_target)
+        watch = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
+        checkin_qos = watched(topics.CHECKIN, peer_timeout)
         topics.subscription(
-            self,
-            topics.CHECKIN,
-            self._on_checkin,
-            topics.watched(topics.CHECKIN, peer_timeout),
-            event_callbacks=satellite_events,
+            self, topics.CHECKIN, self._on_checkin, checkin_qos, event_callbacks=watch
         )
-        self.tick_period = tick_period
-        self.create_timer(tick_period, self._on_tick)
-        self._heartbeat = topics.Heartbeat(self, [self._action_pub])
-        topics.steady_timer(self, DIAGNOSTICS_SECONDS, self._publish_diagnostics)
+        self.create_timer(self.tick_period, self._on_tick)
+        steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer)
+        self._heartbeat = Heartbeat(self, [self._out[topics.ACTION]])
+        steady_timer(self, DIAGNOSTICS_SECONDS, self._diagnose)
         self.get_logger().info(
-            f'session {self.executive.session}; ticking every {tick_period} s; '
+            f'session {self.runtime.executive.session}; ticking every {self.tick_period} s; '
             f'waiting for a check-in of its own on {topics.CHECKIN}'
         )
 
-    def _declare_policy_file(self) -> tuple:
-        policy_file = declare(
-            self,
-            'policy_file',
-            '',
-            'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
-        )
-        resolve_on_mismatch = declare(
-            self,
-            'resolve_on_mismatch',
-            True,
-            'A policy_file solved for another map, kappa or discount, or not a valid policy: '
-            're-solve and overwrite it (true) or refuse to start (false)',
-        )
-        if policy_file:
-            return Path(policy_file).expanduser(), resolve_on_mismatch
-        return default_policy_file(self.grid.name, self.grid.model.kappa), resolve_on_mismatch
-
-    def _create_publishers(self) -> None:
-        self._action_pub = topics.publisher(self, topics.ACTION)
-        request_events = PublisherEventCallbacks(matched=self._on_request_matched)
-        self._request_pub = topics.publisher(
-            self, topics.CHECKIN_REQUEST, event_callbacks=request_events
-        )
-        self._plan_pub = topics.publisher(self, topics.PLAN)
-        self._belief_pub = topics.publisher(self, topics.BELIEF)
-        self._probabilities_pub = topics.publisher(self, topics.BELIEF_PROBABILITIES)
-        self._dilatory_pub = topics.publisher(self, topics.DILATORY_TICKS)
-        self._value_map_pub = topics.publisher(self, topics.VALUE_MAP)
-        self._path_pub = topics.publisher(self, topics.PATH)
-        self._values_pub = topics.publisher(self, topics.VALUES)
-        self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
-
-    def _policy(self, path: Path, resolve_on_mismatch: bool):
-        try:
-            progress = per_round(self.get_logger().info)  # one log line per policy-iteration round
-            cached = load_or_solve(
-                self.grid.model, path, self.grid.cells, resolve_on_mismatch, progress=progress
-            )
-        except PolicyMismatchError as error:
-            raise StartupError(
-                f'policy_file: {error} (set resolve_on_mismatch:=true to re-solve)'
-            ) from None
-        except OSError as error:
-            reason = error.strerror or error
-            raise StartupError(f'policy_file {str(path)!r} cannot be read: {reason}') from None
-        except ValueError as error:  # the solver's size check refused the solve
-            raise StartupError(f'cannot solve the policy: {error}') from None
-        except MemoryError:
-            raise StartupError(
-                'cannot solve the policy: out of memory (a smaller map or kappa)'
-            ) from None
-        logger = self.get_logger()
-        if cached.rejected:
-            logger.warning(f'policy cache rejected, re-solving: {cached.rejected}')
-        if cached.source == CACHE:
-            logger.info(f'policy loaded from cache {path}')
-        else:
-            logger.info(f'policy solved by branch and bound in {cached.seconds:.2f} s')
-        if cached.write_error:
-            logger.warning(f'policy not cached: {cached.write_error}')
-        elif cached.source == SOLVED:
-            logger.info(f'policy cached in {path}')
-        start = self.grid.start_state
-        logger.info(f'U*(start) = {cached.policy.values[start]:.6f} at state {start}')
-        return cached
-
     def destroy_node(self) -> None:
-        self.solver.close()
+        self.runtime.solver.close()
         super().destroy_node()
 
-    def _publish_values(self) -> None:
-        values = self.cached.policy.values
-        low, high = values.min(), values.max()
-        fractions = (values - low) / (high - low) if high > low else values * 0.0
-        stamp = self.get_clock().now().to_msg()
-        self._value_map_pub.publish(
-            topics.occupancy_grid(self.grid, fractions, self.frame_id, stamp)
-        )
-        self._values_pub.publish(topics.state_vector_message(values))
+    @property
+    def ready(self) -> bool:
+        """Whether the rover acts (psomdp_core.execution.rover_runtime.RoverRuntime.ready)."""
+        return self.runtime.ready(self._commands_heard())
 
-    def _request_checkin(self) -> None:
-        self._request_pub.publish(topics.request_message(self.executive.request()))
+    def _commands_heard(self) -> bool:
+        return self._out[topics.ACTION].get_subscription_count() > 0
 
     def _on_request_matched(self, info) -> None:
-        if info.current_count_change > 0 and not self.executive.started:
+        if info.current_count_change > 0 and not self.runtime.executive.started:
             self._request_checkin()
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
-        self.solver.request(world, reason)
-        self._announced_ready = False
+        self.runtime.retarget(world, reason)
         self.get_logger().info(
             f'{reason}: solving {world.model.num_states} states in the background; '
             'ticks go on with the current plan'
         )
 
-    def _log_progress(self) -> None:
-        progress = self.solver.progress()
-        if progress is not None:
-            self.get_logger().info(
-                f'{progress.reason}: still solving, {progress.seconds:.0f} s so far'
-            )
-        elif self.solver.ready and not self._announced_ready:
-            self._announced_ready = True
-            if self.solver.failed:
-                self._switch_if_solved()  # takes the failure now: logged, the current plan kept
-            else:
-                self.get_logger().info(
-                    'background solve done: the new plan starts at the next check-in'
-                )
-
-    def _switch_if_solved(self) -> bool:
-        """
-        Take a finished background solve, if there is one; return whether the rover switched.
-
-        The rover takes the solve's world and policy and a new executive, then asks the
-        satellite for a check-in in that world.
-        """
-        try:
-            solved = self.solver.take()
-        except (ValueError, OSError, MemoryError, RuntimeError) as error:
-            self.get_logger().error(f'background solve failed, keeping the current plan: {error}')
-            return False
-        if solved is None:
-            return False
-        self.grid, self.cached = solved.world, solved.cached
-        self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
-        self._publish_values()
-        start = self.grid.start_state
-        self.get_logger().info(
-            f'switched to the plan for the {solved.reason}: {self.grid.model.num_states} states, '
-            f'solved in {solved.cached.seconds:.2f} s ({solved.cached.source}), '
-            f'U*(start) = {self.cached.policy.values[start]:.6f}; session {self.executive.session}'
-        )
-        self._request_checkin()
-        return True
+    def _on_progress_timer(self) -> None:
+        news, log = self.runtime.solve_news(), self.get_logger()
+        if news.running is not None:
+            log.info(f'{news.running.reason}: still solving, {news.running.seconds:.0f} s so far')
+        elif news.finished:
+            log.info('background solve done: the new plan starts at the next check-in')
+        self._report_switch(news.switch)
 
     def _on_checkin(self, message: Float64MultiArray) -> None:
-        if self._switch_if_solved():
-            # The check-in is of the previous world; the satellite answers the new request.
-            self.executive.drop(PREVIOUS_WORLD)
-            return
         try:
-            report = topics.checkin_of(message, self.grid)
-        except ValueError as error:
+            report = conversions.checkin_of(message, self.runtime.grid)
+        except MalformedMessageError as error:
             self.malformed_checkins += 1
             self.get_logger().warning(
                 f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS
             )
             return
-        reception = self.executive.receive(report)
-        if reception.accepted is not None:
-            self._on_accepted(reception)
-        else:
-            self._on_dropped(reception, report)
-        if reception.request:
+        event = self.runtime.on_checkin(report)
+        self._report_switch(event.switch)
+        if event.reception is not None:
+            self._report_reception(event)
+        if event.request:
             self._request_checkin()
 
-    def _on_accepted(self, reception: Reception) -> None:
-        checkin = reception.accepted
-        self._plan_pub.publish(topics.plan_message(checkin.plan))
-        self._publish_belief()
-        path = most_likely_path(self.grid.model, self.executive.plans, checkin.report.state)
-        stamp = self.get_clock().now().to_msg()
-        self._path_pub.publish(topics.path_message(self.grid, path, self.frame_id, stamp))
-        row, col = self.grid.cells[checkin.report.state]
-        late = f', {checkin.lateness} commands late' if checkin.lateness else ''
-        self.get_logger().info(
-            f'check-in #{self.executive.checkins} at cell ({row}, {col}) after command '
-            f'{checkin.report.follows}{late}: '
-            f'plan {format_sequence(checkin.plan, self.grid.model.action_names)}'
-        )
-        if self._problems_logged:
-            self._problems_logged.clear()
-            self._publish_diagnostics()
+    def _on_tick(self) -> None:
+        event = self.runtime.on_tick(self._commands_heard())
+        self._report_switch(event.switch)
+        if event.request:
+            self._request_checkin()
+        if event.issued is not None:
+            self._publish_command(event.issued)
 
-    def _on_dropped(self, reception: Reception, report) -> None:
-        if reception.dropped == MISMATCH:
-            if reception.problem not in self._problems_logged:
-                self._problems_logged.add(reception.problem)
-                self.get_logger().error(
-                    f'refusing the check-ins of satellite session {report.satellite}: '
-                    f'it runs another model ({reception.problem})'
-                )
-                self._publish_diagnostics()
-            return
+    def _publish_command(self, issued: TickAction) -> None:
+        self._out[topics.ACTION].publish(conversions.command_message(issued.command))
+        self._publish_belief()
+        if issued.dilatory:
+            dilatory_ticks = self.runtime.executive.dilatory_ticks
+            self._out[topics.DILATORY_TICKS].publish(UInt32(data=dilatory_ticks))
+            self.get_logger().warning(
+                f'command {issued.command.sequence}: plan ran out before the check-in, '
+                f'waiting (no-op); dilatory ticks so far: {dilatory_ticks}',
+                throttle_duration_sec=LOG_SECONDS,
+            )
+
+    def _report_switch(self, switch: Optional[WorldSwitch]) -> None:
+        if switch is not None and switch.failure is not None:
+            self.get_logger().error(
+                f'background solve failed, keeping the current plan: {switch.failure}'
+            )
+        elif switch is not None:
+            solved, grid = switch.solved, self.runtime.grid
+            self._publish_values()
+            self.get_logger().info(
+                f'switched to the plan for the {solved.reason}: {grid.model.num_states} states, '
+                f'solved in {solved.cached.seconds:.2f} s ({solved.cached.source}), U*(start) = '
+                f'{solved.cached.policy.values[grid.start_state]:.6f}; '
+                f'session {self.runtime.executive.session}'
+            )
+
+    def _report_reception(self, event: CheckinEvent) -> None:
+        reception, report = event.reception, self.runtime.executive.last_received
+        if reception.accepted is not None:
+            self._publish_accepted(reception.accepted)
+        elif event.problem_reported:
+            self.get_logger().error(
+                f'refusing the check-ins of satellite session {report.satellite}: '
+                f'it runs another model ({reception.problem})'
+            )
+        elif reception.dropped != MISMATCH:
+            self._report_drop(reception, report)
+        if event.problem_reported or event.problems_cleared:
+            self._diagnose()
+
+    def _report_drop(self, reception: Reception, report: CheckinReport) -> None:
         text = (
             f'dropped a check-in ({reception.dropped}): satellite session {report.satellite}, '
             f'check-in {report.index}, for rover session {report.rover}; dropped so far: '
-            f'{dict(self.executive.dropped)}'
+            f'{dict(self.runtime.executive.dropped)}'
         )
         if reception.request:  # not yet (or no longer) served: expected, the rover asks now
             self.get_logger().info(
@@ -302,77 +206,51 @@ class RoverPlanner(Node):
         else:
             self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
 
-    @property
-    def ready(self) -> bool:
-        """
-        Whether the rover acts: it has a check-in of its own and its commands have a subscriber.
-
-        Commands are volatile, so the first one waits until the satellite's subscription has
-        matched; from then on one command is issued per tick, heard or not.
-        """
-        return self.executive.started and (
-            self.executive.next_sequence > 0 or self._action_pub.get_subscription_count() > 0
+    def _publish_accepted(self, checkin: AcceptedCheckin) -> None:
+        grid, executive = self.runtime.grid, self.runtime.executive
+        self._out[topics.PLAN].publish(conversions.plan_message(checkin.plan))
+        self._publish_belief()
+        path = most_likely_path(grid.model, executive.plans, checkin.report.state)
+        stamp = self.get_clock().now().to_msg()
+        self._out[topics.PATH].publish(
+            conversions.path_message(grid, path, self.frame_id, stamp)
+        )
+        row, col = grid.cells[checkin.report.state]
+        late = f', {checkin.lateness} commands late' if checkin.lateness else ''
+        self.get_logger().info(
+            f'check-in #{executive.checkins} at cell ({row}, {col}) after command '
+            f'{checkin.report.follows}{late}: '
+            f'plan {format_sequence(checkin.plan, grid.model.action_names)}'
         )
 
-    def _on_tick(self) -> None:
-        self.ticks += 1
-        if not self.executive.started:
-            if not self._switch_if_solved():
-                self._request_checkin()
-            return
-        if not self.ready:
-            return
-        issued = self.executive.next_action()
-        self._action_pub.publish(topics.command_message(issued.command))
-        self._publish_belief()
-        if issued.dilatory:
-            self._dilatory_pub.publish(UInt32(data=self.executive.dilatory_ticks))
-            self.get_logger().warning(
-                f'command {issued.command.sequence}: plan ran out before the check-in, '
-                f'waiting (no-op); dilatory ticks so far: {self.executive.dilatory_ticks}',
-                throttle_duration_sec=LOG_SECONDS,
-            )
+    def _request_checkin(self) -> None:
+        request = self.runtime.executive.request()
+        self._request_pub.publish(conversions.request_message(request))
+
+    def _publish_values(self) -> None:
+        values, stamp = self.runtime.cached.policy.values, self.get_clock().now().to_msg()
+        self._out[topics.VALUE_MAP].publish(
+            conversions.value_map(self.runtime.grid, values, self.frame_id, stamp)
+        )
+        self._out[topics.VALUES].publish(conversions.state_vector_message(values))
 
     def _publish_belief(self) -> None:
-        belief = self.executive.belief
+        belief, grid = self.runtime.executive.belief, self.runtime.grid
         stamp = self.get_clock().now().to_msg()
-        self._belief_pub.publish(topics.occupancy_grid(self.grid, belief, self.frame_id, stamp))
-        self._probabilities_pub.publish(topics.state_vector_message(belief))
+        grid_message = conversions.occupancy_grid(grid, belief, self.frame_id, stamp)
+        self._out[topics.BELIEF].publish(grid_message)
+        self._out[topics.BELIEF_PROBABILITIES].publish(conversions.state_vector_message(belief))
 
-    def _publish_diagnostics(self) -> None:
-        executive, policy = self.executive, self.cached.policy
-        if self._problems_logged:
-            level, summary = DiagnosticStatus.ERROR, '; '.join(sorted(self._problems_logged))
-        elif not executive.started:
-            level, summary = DiagnosticStatus.WARN, 'waiting for a check-in of its own'
-        elif not self.satellite_watch.alive:
-            level, summary = DiagnosticStatus.WARN, 'the satellite is silent'
-        else:
-            level, summary = DiagnosticStatus.OK, 'in step with the satellite'
+    def _diagnose(self) -> None:
         values = {
-            'session': executive.session,
-            'satellite session': executive.anchor.satellite if executive.started else 'none',
-            'commands issued': executive.next_sequence,
-            'check-ins received': executive.received,
-            'check-ins accepted': executive.checkins,
-            'check-in lateness (commands)': executive.lateness,
-            'dilatory ticks': executive.dilatory_ticks,
-            'check-ins lost': executive.lost_checkins,
+            **self.runtime.diagnostic_values(),
             'check-ins malformed': self.malformed_checkins,
-            'commands lost (reported by the satellite)': executive.lost_commands,
             'satellites gone silent': self.satellite_watch.gone_silent,
-            **{
-                f'check-ins dropped: {reason}': count
-                for reason, count in sorted(executive.dropped.items())
-            },
-            'policy source': self.cached.source,
-            'error bound': f'{policy.error_bound:.3g}',
-            'map': self.grid.name,
-            'kappa': executive.identity.kappa,
-            'discount': executive.identity.discount,
-            'model fingerprint': f'{executive.identity.fingerprint:013x}',
         }
-        self._diagnostics_pub.publish(topics.diagnostics_message(self, level, summary, values))
+        status = self.runtime.status(self.satellite_watch.alive)
+        self._out[topics.DIAGNOSTICS].publish(
+            conversions.diagnostics_message(self, status, values)
+        )
 
 
 def main(args=None) -> int:

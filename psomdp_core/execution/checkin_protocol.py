@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+import secrets
 from typing import List, Optional
 
 from psomdp_core.execution.simulation import SimulatedWorld, WorldStep
@@ -43,6 +44,27 @@ OTHER_SESSION = 'other session'  # addressed to, or sent by, another session tha
 MISMATCH = 'model mismatch'  # sent by a node that runs another map, κ or γ
 INVALID = 'invalid'  # a cell outside the map, an action out of range, a command never issued
 PREVIOUS_WORLD = 'previous world'  # a check-in of the world the rover has just switched from
+
+
+class ModelMismatchError(ValueError):
+    """
+    A peer runs another model; ``differences`` lists what differs, one phrase each.
+
+    The message is the differences joined by '; '.
+    """
+
+    def __init__(self, differences: List[str]) -> None:
+        super().__init__('; '.join(differences))
+        self.differences = list(differences)
+
+
+class MalformedMessageError(ValueError):
+    """A protocol message that cannot be read: a field missing, not finite, not an integer."""
+
+
+def new_session() -> int:
+    """Return a random session number for a run of a node (positive, exact as a double)."""
+    return secrets.randbelow(2**31 - 1) + 1
 
 
 @dataclass(frozen=True)
@@ -166,13 +188,14 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again. ValueError naming the differences when the rover runs another model.
+        check-in again. ModelMismatchError naming the differences when the rover runs another
+        model; MalformedMessageError for a negative ``next_sequence``.
         """
         differences = self.identity.differences(request.identity)
         if differences:
-            raise ValueError('; '.join(differences))
+            raise ModelMismatchError(differences)
         if request.next_sequence < 0:
-            raise ValueError(f'next_sequence must be >= 0, got {request.next_sequence}')
+            raise MalformedMessageError(f'next_sequence must be >= 0, got {request.next_sequence}')
         if (
             request.rover == self.rover
             and self.checkin.rover == self.rover

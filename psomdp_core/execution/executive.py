@@ -38,7 +38,7 @@ from psomdp_core.validation import validated_plans
 
 
 @dataclass(frozen=True)
-class CheckIn:
+class AcceptedCheckin:
     """An accepted check-in: how many commands the rover issued after the observation, the plan."""
 
     report: CheckinReport
@@ -55,7 +55,7 @@ class Reception:
     ``problem`` says why a mismatched check-in was refused.
     """
 
-    accepted: Optional[CheckIn] = None
+    accepted: Optional[AcceptedCheckin] = None
     dropped: Optional[str] = None
     request: bool = False
     problem: Optional[str] = None
@@ -173,7 +173,7 @@ class RoverExecutive:
             return None
         return self._since_anchor[follows - self.anchor.follows:]
 
-    def _accept(self, report: CheckinReport, late_actions: List[int]) -> CheckIn:
+    def _accept(self, report: CheckinReport, late_actions: List[int]) -> AcceptedCheckin:
         anchor = self.anchor
         if anchor is not None and report.satellite == anchor.satellite:
             self.lost_checkins += report.index - anchor.index - 1
@@ -189,7 +189,7 @@ class RoverExecutive:
         self.checkins += 1
         self.lateness = len(late_actions)
         self.lost_commands = report.lost_commands
-        return CheckIn(report=report, lateness=self.lateness, plan=self.plan)
+        return AcceptedCheckin(report=report, lateness=self.lateness, plan=self.plan)
 
     def next_action(self) -> Optional[TickAction]:
         """

@@ -25,6 +25,8 @@ from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import ProgressCallback
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]
+SOLVE_ERRORS = (ValueError, OSError, MemoryError, RuntimeError)
+"""What a background solve can fail with; :meth:`BackgroundSolver.take` raises it."""
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,6 @@ class BackgroundSolver:
             world = job.world
             path = self._policy_file(world)
             cached = load_or_solve(world.model, path, world.cells, progress=self._progress)
-        except (ValueError, OSError, MemoryError, RuntimeError) as error:
+        except SOLVE_ERRORS as error:
             return error
         return SolvedWorld(world=job.world, cached=cached, reason=job.reason)

@@ -67,6 +67,10 @@ class MapFileError(ValueError):
     """
 
 
+class NoFreeCellError(ValueError):
+    """A cell or point that is no state of the map: outside it, or on an obstacle."""
+
+
 @dataclass(frozen=True)
 class MotionNoise:
     """How a move goes astray: stays put, or slips perpendicular to its heading."""
@@ -153,15 +157,15 @@ class GridWorld:
         return self._state_grid.shape[1]
 
     def state_at(self, row: int, col: int) -> int:
-        """Return the state of cell (row, col); ValueError outside the map or on an obstacle."""
+        """Return the state of cell (row, col); NoFreeCellError outside the map, on an obstacle."""
         if not (0 <= row < self.num_rows and 0 <= col < self.num_cols):
-            raise ValueError(
+            raise NoFreeCellError(
                 f'cell ({row}, {col}) is outside the '
                 f'{self.num_rows}x{self.num_cols} map {self.name!r}'
             )
         state = int(self._state_grid[row, col])
         if state < 0:
-            raise ValueError(f'cell ({row}, {col}) of map {self.name!r} is an obstacle')
+            raise NoFreeCellError(f'cell ({row}, {col}) of map {self.name!r} is an obstacle')
         return state
 
     def position_of(self, state: int) -> Tuple[float, float]:
@@ -172,12 +176,16 @@ class GridWorld:
         return (float(x), float(y))
 
     def state_at_position(self, x: float, y: float) -> int:
-        """Return the state whose cell contains the map-frame point (x, y) in metres."""
+        """
+        Return the state whose cell contains the map-frame point (x, y) in metres.
+
+        NoFreeCellError when that cell is outside the map or an obstacle.
+        """
         row, col = self.geometry.cell_at(x, y)
         try:
             return self.state_at(row, col)
-        except ValueError as error:
-            raise ValueError(f'position ({x}, {y}) m: {error}') from None
+        except NoFreeCellError as error:
+            raise NoFreeCellError(f'position ({x}, {y}) m: {error}') from None
 
     def with_goal(self, point: Tuple[float, float]) -> 'GridWorld':
         """
@@ -190,7 +198,7 @@ class GridWorld:
         rows = _cells_with_marks(free, self.geometry, self._start_point(), [point])
         return _text_world(self, rows)
 
-    def on_map(
+    def with_map(
         self,
         occupancy: OccupancyMap,
         start: Optional[Tuple[float, float]] = None,

@@ -10,8 +10,8 @@ rover solves the newest in the background
 (:mod:`psomdp_core.execution.replanning`) and the satellite
 switches its simulated world to a target when the rover asks for a check-in in it.
 A map or goal that cannot be used (a goal in an obstacle or off the map, a start that the
-map makes an obstacle, a cell size that is not whole pixels) raises ValueError naming it and
-changes nothing.
+map makes an obstacle, a cell size that is not whole pixels) raises UnusableTargetError naming
+it and changes nothing.
 """
 
 from __future__ import annotations
@@ -20,11 +20,15 @@ from collections import deque
 from typing import Callable, Optional, Sequence, Tuple
 
 from psomdp_core.execution.simulation import SimulatedWorld
-from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
 from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH, occupancy_grid_map, OccupancyMap
 from psomdp_core.model import PSOMDP
 
 RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
+
+
+class UnusableTargetError(ValueError):
+    """A live map or goal that gives no world to plan for; the message says why."""
 
 
 class LiveWorld:
@@ -37,7 +41,7 @@ class LiveWorld:
         self._goal: Optional[Tuple[float, float]] = None  # the latest goal point received
         self._recent = deque([template], maxlen=RECENT_TARGETS)
 
-    def on_map(
+    def receive_map(
         self,
         data: Sequence[int],
         width: int,
@@ -48,16 +52,19 @@ class LiveWorld:
         """
         Return the target world on this OccupancyGrid (fields as in the message).
 
-        ValueError if it is unusable.
+        UnusableTargetError if it is unusable.
         """
-        occupancy = occupancy_grid_map(data, width, height, resolution, origin, self.free_thresh)
-        return self._retarget(lambda: self._on_occupancy(occupancy))
+        return self._retarget(
+            lambda: self._on_occupancy(
+                occupancy_grid_map(data, width, height, resolution, origin, self.free_thresh)
+            )
+        )
 
-    def on_goal(self, x: float, y: float) -> GridWorld:
+    def receive_goal(self, x: float, y: float) -> GridWorld:
         """
         Return the target world with its goal at the map-frame point (x, y).
 
-        ValueError if unusable.
+        UnusableTargetError if unusable.
         """
         point = (float(x), float(y))
         world = self._retarget(lambda: self.target.with_goal(point))
@@ -75,10 +82,13 @@ class LiveWorld:
     def _on_occupancy(self, occupancy: OccupancyMap) -> GridWorld:
         goals = None if self._goal is None else [self._goal]
         start = self.template.position_of(self.template.start_state)
-        return self.template.on_map(occupancy, start=start, goals=goals)
+        return self.template.with_map(occupancy, start=start, goals=goals)
 
     def _retarget(self, build: Callable[[], GridWorld]) -> GridWorld:
-        self.target = build()
+        try:
+            self.target = build()
+        except ValueError as error:  # the map and goal checks name the unusable value
+            raise UnusableTargetError(str(error)) from None
         self._recent.append(self.target)
         return self.target
 
@@ -104,6 +114,6 @@ def switched_world(
     )
     try:
         moved.state = target.state_at_position(*current.position_of(simulated.state))
-    except ValueError:
+    except NoFreeCellError:
         return moved, False
     return moved, True

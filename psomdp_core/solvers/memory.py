@@ -31,9 +31,13 @@ def available_memory_bytes() -> int:
     return physical_memory_bytes()
 
 
+class MemoryRefusalError(ValueError):
+    """A solve refused before any work: its estimate does not fit in the available memory."""
+
+
 def check_memory(needed_bytes: float, what: str) -> None:
     """
-    Raise ValueError unless ``needed_bytes`` fits in the available memory.
+    Raise MemoryRefusalError unless ``needed_bytes`` fits in the available memory.
 
     The error is one line naming the estimate and the limit. Up to :data:`UNCHECKED_BYTES`, the
     check always passes.
@@ -42,7 +46,7 @@ def check_memory(needed_bytes: float, what: str) -> None:
         return
     available = available_memory_bytes()
     if needed_bytes > available:
-        raise ValueError(
+        raise MemoryRefusalError(
             f'{what} needs about {needed_bytes / 2**30:.1f} GiB, more than the '
             f'{available / 2**30:.1f} GiB of memory available on this machine'
         )

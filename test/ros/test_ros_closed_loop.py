@@ -20,7 +20,7 @@ from psomdp_core.execution.simulation import truncation_bound
 from psomdp_core.files.policy_io import load_policy
 from psomdp_core.maps.gridworld import NOOP_ACTION
 from psomdp_core.solvers.composition import compose_sequences
-from psomdp_ros import topics
+from psomdp_ros import conversions, topics
 import pytest
 
 SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
@@ -50,8 +50,8 @@ def own_checkins(records, rover):
     """
     seen, own = set(), []
     for label, message in records:
-        report = topics.checkin_of(message, rover.grid)
-        if report.rover == rover.executive.session and report.index not in seen:
+        report = conversions.checkin_of(message, rover.runtime.grid)
+        if report.rover == rover.runtime.executive.session and report.index not in seen:
             seen.add(report.index)
             own.append((label, message))
     return own
@@ -69,7 +69,7 @@ def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp
     loop.start()
     loop.step(ticks)
 
-    grid = rover.grid
+    grid = rover.runtime.grid
     policy = load_policy(policy_file, grid.model)
     # The satellite's start-up check-in follows no rover; the rover's request is answered at once.
     assert [label for label, _ in own_checkins(checkins, rover)] == list(
@@ -77,8 +77,12 @@ def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp
     )
     poses = poses[len(checkins) - len(own_checkins(checkins, rover)):]
     assert [label for label, _ in plans] == [label for label, _ in poses]
-    action_of_tick = {label - 1: topics.command_of(message).action for label, message in actions}
-    assert [topics.command_of(message).sequence for _, message in actions] == list(range(ticks))
+    action_of_tick = {
+        label - 1: conversions.command_of(message).action for label, message in actions
+    }
+    assert [conversions.command_of(message).sequence for _, message in actions] == list(
+        range(ticks)
+    )
     for (label, checkin), (_, plan) in zip(poses, plans):
         assert checkin.header.frame_id == 'map'
         assert (
@@ -90,13 +94,15 @@ def test_checkins_arrive_every_kappa_ticks_and_each_plan_is_the_policy(loop, tmp
         assert (checkin.pose.position.x, checkin.pose.position.y) == grid.position_of(
             state
         )  # a cell centre
-        assert [(dim.label, dim.size) for dim in plan.layout.dim] == [(topics.PLAN_LABEL, kappa)]
+        assert [(dim.label, dim.size) for dim in plan.layout.dim] == [
+            (conversions.PLAN_LABEL, kappa)
+        ]
         assert list(plan.data) == list(policy.plans[state])
         executed = [
             action_of_tick[tick] for tick in range(label, label + kappa) if tick in action_of_tick
         ]
         assert executed == list(plan.data)[: len(executed)]
-    assert rover.executive.dilatory_ticks == 0
+    assert rover.runtime.executive.dilatory_ticks == 0
 
 
 def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp_path):
@@ -110,8 +116,10 @@ def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp
     loop.start()
     loop.step(ticks)
 
-    grid = rover.grid
-    action_of_tick = {label - 1: topics.command_of(message).action for label, message in actions}
+    grid = rover.runtime.grid
+    action_of_tick = {
+        label - 1: conversions.command_of(message).action for label, message in actions
+    }
     belief_messages, grid_messages = by_label(beliefs), by_label(grids)
     checked = 0
     checkins = checkins[
@@ -125,7 +133,7 @@ def test_belief_before_each_checkin_is_the_composed_state_distribution(loop, tmp
         )
         # During a check-in tick the rover publishes the propagated belief, then the check-in's.
         before = belief_messages[end_label][0]
-        assert [dim.label for dim in before.layout.dim] == [topics.STATE_LABEL]
+        assert [dim.label for dim in before.layout.dim] == [conversions.STATE_LABEL]
         np.testing.assert_allclose(before.data, expected[0], rtol=0, atol=1e-12)
         assert_grid_shows(grid, grid_messages[end_label][0], expected[0])
         checked += 1
@@ -157,23 +165,25 @@ def test_loop_reaches_the_goal_on_the_default_map(loop, tmp_path):
     value_maps = loop.record(topics.VALUE_MAP)
     rover = loop.make_rover(policy_file=str(tmp_path / 'policy.npz'))
     satellite = loop.make_satellite(seed=1)
-    assert rover.grid.name == 'rover_6x11' and rover.grid.model.kappa == 6
+    assert rover.runtime.grid.name == 'rover_6x11' and rover.runtime.grid.model.kappa == 6
     loop.start()
     while satellite.world.finished_episodes == 0 and loop.ticks < 300:
         loop.step()
     loop.spin_until(lambda: goal_flags and goal_flags[-1][1].data and value_maps, 'the goal flag')
 
-    summary = topics.summary_fields(summaries[-1][1])
+    summary = conversions.summary_fields(summaries[-1][1])
     assert summary['goal_reached'] == 1.0 and summary['episode'] == 0
-    assert summary['start_state'] == rover.grid.start_state
+    assert summary['start_state'] == rover.runtime.grid.start_state
     assert summary['checkins'] == math.ceil(summary['ticks'] / 6)
-    assert satellite.world.state in rover.grid.goal_states
+    assert satellite.world.state in rover.runtime.grid.goal_states
     assert [flag.data for _, flag in goal_flags] == [False, True]
-    values = rover.cached.policy.values
+    values = rover.runtime.cached.policy.values
     assert_grid_shows(
-        rover.grid, value_maps[0][1], (values - values.min()) / (values.max() - values.min())
+        rover.runtime.grid,
+        value_maps[0][1],
+        (values - values.min()) / (values.max() - values.min()),
     )
-    assert rover.executive.dilatory_ticks == 0
+    assert rover.runtime.executive.dilatory_ticks == 0
 
 
 def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
@@ -189,20 +199,20 @@ def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
         loop.step()
     seconds = time.monotonic() - started
 
-    fields = [topics.summary_fields(message) for _, message in summaries]
+    fields = [conversions.summary_fields(message) for _, message in summaries]
     assert [field['episode'] for field in fields] == list(range(MONTE_CARLO_EPISODES))
     assert all(field['goal_reached'] == 1.0 for field in fields)
     returns = np.array([field['discounted_return'] for field in fields])
-    predicted = rover.cached.policy.values[rover.grid.start_state]
+    predicted = rover.runtime.cached.policy.values[rover.runtime.grid.start_state]
     half_width = Z_99 * returns.std(ddof=1) / math.sqrt(returns.size)
     # Goal tails are exact; only an episode that hits max_ticks is truncated, by at most this:
-    assert truncation_bound(rover.grid.model, max_ticks) < 1e-3 * half_width
+    assert truncation_bound(rover.runtime.grid.model, max_ticks) < 1e-3 * half_width
     print(
         f'\n{MONTE_CARLO_EPISODES} episodes, {loop.ticks} ticks in {seconds:.1f} s: mean return '
         f'{returns.mean():.3f} ± {half_width:.3f} (99%), U*(start) = {predicted:.3f}'
     )
     assert abs(returns.mean() - predicted) <= half_width
-    assert rover.executive.dilatory_ticks == 0
+    assert rover.runtime.executive.dilatory_ticks == 0
 
 
 def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
@@ -216,16 +226,23 @@ def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
         map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / 'policy.npz')
     )
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=kappa, remaps=link.SATELLITE_REMAPS)
-    grid, plans_of = rover.grid, rover.cached.policy.plans
+    grid, plans_of = rover.runtime.grid, rover.runtime.cached.policy.plans
     loop.start()
     start_plan = list(plans[-1][1].data)
     link.checkins.holding = True  # the next check-in is delayed by `late` ticks
     loop.step(
         kappa,
-        until=lambda: len(link.checkins.held) == 1 or satellite.link.last_applied < kappa - 1,
+        until=lambda: (
+            len(link.checkins.held) == 1 or satellite.runtime.link.last_applied < kappa - 1
+        ),
     )
-    loop.step(late, until=lambda: satellite.link.last_applied == rover.executive.next_sequence - 1)
-    issued = [topics.command_of(message).action for _, message in actions]
+    loop.step(
+        late,
+        until=lambda: (
+            satellite.runtime.link.last_applied == rover.runtime.executive.next_sequence - 1
+        ),
+    )
+    issued = [conversions.command_of(message).action for _, message in actions]
     assert issued == start_plan + [NOOP_ACTION] * late
     assert start_plan == list(plans_of[grid.start_state])
     loop.spin_until(lambda: dilatory and dilatory[-1][1].data == late, 'the dilatory count')
@@ -236,13 +253,13 @@ def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
 
     link.checkins.release()
     loop.spin_until(loop.settled, 'the late check-in')
-    state = satellite.link.checkin.state
+    state = satellite.runtime.link.checkin.state
     assert list(plans[-1][1].data) == list(plans_of[state])
-    assert rover.executive.lateness == late
+    assert rover.runtime.executive.lateness == late
     np.testing.assert_array_equal(beliefs[-1][1].data, np.eye(grid.model.num_states)[state])
     loop.step(kappa)
-    issued = [topics.command_of(message).action for _, message in actions][kappa + late:]
+    issued = [conversions.command_of(message).action for _, message in actions][kappa + late:]
     # The late plan runs until the next check-in is due (κ commands after the observed one),
     # then the rover waits again: the next check-in comes after the satellite applied them.
     assert issued[: kappa - late] == list(plans_of[state][: kappa - late])
-    assert rover.executive.dilatory_ticks == late
+    assert rover.runtime.executive.dilatory_ticks == late

@@ -9,7 +9,7 @@ import sys
 
 from psomdp_core.files.policy_cache import load_or_solve
 from psomdp_core.maps.gridworld import load_map
-from psomdp_ros.node_support import default_map_path
+from psomdp_ros.map_loading import default_map_path
 
 SUMMARY = re.compile(
     r'^ticks=(\d+) check-ins=(\d+) goal_reached=(yes|no) discounted_return=(-?[\d.]+) '

@@ -18,7 +18,7 @@ import time
 from common import MAPS_DIRECTORY
 from diagnostic_msgs.msg import DiagnosticStatus
 from psomdp_core.execution.checkin_protocol import DUPLICATE, MISMATCH, NO_COMMAND, OTHER_SESSION
-from psomdp_ros import topics
+from psomdp_ros import conversions, topics
 import pytest
 
 SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
@@ -49,14 +49,14 @@ def assert_back_in_step_within_one_period(loop, what: str, until=None) -> int:
     recovery period, printed and returned.
     """
     rover = loop.rover
-    before = rover.executive.dilatory_ticks
+    before = rover.runtime.executive.dilatory_ticks
     loop.step(KAPPA, until=until)
-    recovery = rover.executive.dilatory_ticks - before
+    recovery = rover.runtime.executive.dilatory_ticks - before
     loop.step(2 * KAPPA, until=until)
-    assert rover.executive.dilatory_ticks == before + recovery and loop.in_step(), what
+    assert rover.runtime.executive.dilatory_ticks == before + recovery and loop.in_step(), what
     print(
         f'\n{what}: {recovery} dilatory ticks in the period after the fault, none after; '
-        f'{rover.executive.dilatory_ticks} in all'
+        f'{rover.runtime.executive.dilatory_ticks} in all'
     )
     return recovery
 
@@ -67,10 +67,10 @@ def assert_commands_accounted(rover, satellite, first_sequence: int = 0) -> None
 
     Every command from ``first_sequence`` on was applied or counted lost, and none is in flight.
     """
-    link = satellite.link
-    assert link.rover == rover.executive.session
-    assert link.last_applied == rover.executive.next_sequence - 1
-    issued = rover.executive.next_sequence - first_sequence
+    link = satellite.runtime.link
+    assert link.rover == rover.runtime.executive.session
+    assert link.last_applied == rover.runtime.executive.next_sequence - 1
+    issued = rover.runtime.executive.next_sequence - first_sequence
     assert satellite.world.total_ticks + link.lost_commands == issued
 
 
@@ -80,40 +80,47 @@ def test_a_restarted_satellite_is_followed_within_one_period(loop, tmp_path, goo
     loop.step(2 * KAPPA + 1)  # mid-interval
     loop.destroy(old) if goodbye else loop.silence(old)
     new = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0, seed=1)
-    executive = rover.executive
+    executive = rover.runtime.executive
     loop.spin_until(
-        lambda: executive.started and executive.anchor.satellite == new.link.session,
+        lambda: executive.started and executive.anchor.satellite == new.runtime.link.session,
         'a check-in of the new satellite',
     )
-    first = rover.executive.anchor
-    assert first.follows == rover.executive.next_sequence - 1 and rover.executive.lateness == 0
+    first = rover.runtime.executive.anchor
+    assert (
+        first.follows == rover.runtime.executive.next_sequence - 1
+        and rover.runtime.executive.lateness == 0
+    )
     assert_back_in_step_within_one_period(loop, 'satellite restart')
-    assert (new.link.checkin.follows - first.follows) % KAPPA == 0  # a check-in every κ commands
-    assert rover.executive.dilatory_ticks == 0
+    assert (
+        new.runtime.link.checkin.follows - first.follows
+    ) % KAPPA == 0  # a check-in every κ commands
+    assert rover.runtime.executive.dilatory_ticks == 0
     assert_commands_accounted(rover, new, first.follows + 1)
 
 
 def test_a_restarted_rover_ignores_the_stale_latched_check_in(loop, tmp_path):
     old, satellite = small_loop(loop, tmp_path, satellite={'peer_timeout': PEER_TIMEOUT})
     loop.step(2 * KAPPA + 2)  # the satellite moved the rover twice since the last check-in
-    stale = satellite.link.checkin
+    stale = satellite.runtime.link.checkin
     loop.silence(old)
     silenced = time.monotonic()
     new = loop.make_rover(
         map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / 'policy.npz')
     )
-    assert new.cached.source == 'cache'
-    loop.spin_until(lambda: new.executive.started, "the new rover's own check-in")
-    first = new.executive.anchor
+    assert new.runtime.cached.source == 'cache'
+    loop.spin_until(lambda: new.runtime.executive.started, "the new rover's own check-in")
+    first = new.runtime.executive.anchor
     # The latched check-in of the old session is dropped if it arrives before the answer to
     # the new rover's request (on discovery either may come first).
-    assert set(new.executive.dropped) <= {OTHER_SESSION}
-    assert first.rover == new.executive.session and first.follows == NO_COMMAND
+    assert set(new.runtime.executive.dropped) <= {OTHER_SESSION}
+    assert first.rover == new.runtime.executive.session and first.follows == NO_COMMAND
     assert first.index > stale.index
     assert first.state == satellite.world.state  # the cell now, not the stale one
-    assert list(new.executive.plan) == list(new.cached.policy.plans[satellite.world.state])
+    assert list(new.runtime.executive.plan) == list(
+        new.runtime.cached.policy.plans[satellite.world.state]
+    )
     assert_back_in_step_within_one_period(loop, 'rover restart')
-    assert new.executive.dilatory_ticks == 0
+    assert new.runtime.executive.dilatory_ticks == 0
     # The deadline is no timing target, only half of DDS's default 20 s lease; the seconds
     # measured (about peer_timeout) are printed.
     loop.spin_until(
@@ -166,17 +173,17 @@ def test_a_stalled_satellite_loses_no_step(loop, tmp_path, stall):
     loop.step(KAPPA + 1)
     loop.silence(satellite)  # SIGSTOP: its callbacks are withheld
     loop.step(stall, until=lambda: True)
-    issued = rover.executive.next_sequence
+    issued = rover.runtime.executive.next_sequence
     loop.resume(satellite)
     loop.spin_until(
-        lambda: satellite.link.last_applied == issued - 1 and loop.in_step(), 'the backlog'
+        lambda: satellite.runtime.link.last_applied == issued - 1 and loop.in_step(), 'the backlog'
     )
-    lost = satellite.link.lost_commands
+    lost = satellite.runtime.link.lost_commands
     assert satellite.world.total_ticks + lost == issued  # every command applied or counted lost
-    assert rover.executive.lost_commands == lost  # the rover learns it from the check-in
+    assert rover.runtime.executive.lost_commands == lost  # the rover learns it from the check-in
     print(
         f'\nstall of {stall} ticks: {issued} commands issued, {satellite.world.total_ticks} '
-        f'applied, {lost} lost (counted by both ends), {rover.executive.dilatory_ticks} '
+        f'applied, {lost} lost (counted by both ends), {rover.runtime.executive.dilatory_ticks} '
         'dilatory ticks during the stall'
     )
     if stall > topics.COMMAND_QOS.depth:
@@ -188,14 +195,14 @@ def link_quiet(loop, link) -> bool:
     """Everything the relays forwarded has been handled, and nothing is in flight."""
     rover, satellite = loop.rover, loop.satellite
     commands, checkins = link.commands, link.checkins
-    last = rover.executive.last_received
+    last = rover.runtime.executive.last_received
     if checkins.last_forwarded is not None:
-        forwarded = topics.checkin_of(checkins.last_forwarded, rover.grid)
+        forwarded = conversions.checkin_of(checkins.last_forwarded, rover.runtime.grid)
         if last is None or (last.satellite, last.index) != (forwarded.satellite, forwarded.index):
             return False
     return (
-        len(commands.received) == rover.executive.next_sequence
-        and satellite.link.received == commands.forwarded
+        len(commands.received) == rover.runtime.executive.next_sequence
+        and satellite.runtime.link.received == commands.forwarded
         and len(checkins.received) == satellite.checkins_published
     )
 
@@ -207,30 +214,37 @@ def test_lost_duplicated_and_reordered_commands_are_counted_and_the_loop_recover
     loop.step(KAPPA + 1)
     link.commands.to_drop = 2
     loop.step(2, until=quiet)
-    assert satellite.link.lost_commands == 0  # not yet known: the gap shows at the next command
+    assert (
+        satellite.runtime.link.lost_commands == 0
+    )  # not yet known: the gap shows at the next command
     loop.step(1, until=quiet)
-    assert satellite.link.lost_commands == 2
+    assert satellite.runtime.link.lost_commands == 2
     assert_back_in_step_within_one_period(loop, '2 lost commands', quiet)
-    assert rover.executive.lost_commands == 2 and rover.executive.dilatory_ticks == 2
+    assert (
+        rover.runtime.executive.lost_commands == 2 and rover.runtime.executive.dilatory_ticks == 2
+    )
 
     link.commands.to_duplicate = 3
     loop.step(3, until=quiet)
-    assert satellite.link.dropped[DUPLICATE] == 3 and link.commands.duplicated == 3
+    assert satellite.runtime.link.dropped[DUPLICATE] == 3 and link.commands.duplicated == 3
 
     link.commands.holding = True
     loop.step(2, until=quiet)
     link.commands.release(reverse=True)  # the later command arrives first
     loop.spin_until(quiet, 'the reordered commands')
-    assert satellite.link.dropped[DUPLICATE] == 4 and satellite.link.lost_commands == 3
+    assert (
+        satellite.runtime.link.dropped[DUPLICATE] == 4
+        and satellite.runtime.link.lost_commands == 3
+    )
     assert_back_in_step_within_one_period(loop, 'duplicated and reordered commands', quiet)
-    issued = rover.executive.next_sequence
-    assert satellite.world.total_ticks + satellite.link.lost_commands == issued
-    assert satellite.link.received == issued - 2 + 3  # 2 dropped by the link, 3 duplicated
+    issued = rover.runtime.executive.next_sequence
+    assert satellite.world.total_ticks + satellite.runtime.link.lost_commands == issued
+    assert satellite.runtime.link.received == issued - 2 + 3  # 2 dropped by the link, 3 duplicated
     print(
         f'commands: {issued} issued, {satellite.world.total_ticks} applied, '
-        f'{satellite.link.lost_commands} lost, {satellite.link.dropped[DUPLICATE]} dropped as '
-        'duplicate or late; '
-        f'dilatory ticks {rover.executive.dilatory_ticks}'
+        f'{satellite.runtime.link.lost_commands} lost, '
+        f'{satellite.runtime.link.dropped[DUPLICATE]} dropped as duplicate or late; '
+        f'dilatory ticks {rover.runtime.executive.dilatory_ticks}'
     )
 
 
@@ -240,25 +254,31 @@ def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(l
     rover, satellite = small_loop(loop, tmp_path, link=link)
     quiet = lambda: link_quiet(loop, link)  # noqa: E731
     loop.step(KAPPA)
-    duplicates = rover.executive.dropped[DUPLICATE]  # a repeated request is answered twice
+    duplicates = rover.runtime.executive.dropped[DUPLICATE]  # a repeated request is answered twice
     loop.step(KAPPA, until=quiet)
     link.checkins.inject(link.checkins.last_forwarded)  # a duplicate
-    loop.spin_until(lambda: rover.executive.dropped[DUPLICATE] == duplicates + 1, 'the duplicate')
+    loop.spin_until(
+        lambda: rover.runtime.executive.dropped[DUPLICATE] == duplicates + 1, 'the duplicate'
+    )
     link.checkins.inject(link.checkins.received[-2])  # a stale copy arriving late
     loop.spin_until(
-        lambda: rover.executive.dropped[DUPLICATE] == duplicates + 2, 'the stale check-in'
+        lambda: rover.runtime.executive.dropped[DUPLICATE] == duplicates + 2, 'the stale check-in'
     )
-    assert rover.executive.dilatory_ticks == 0
+    assert rover.runtime.executive.dilatory_ticks == 0
     assert loop.in_step()
     plans_before = len(plans)
     link.checkins.to_drop = 1
     loop.step(KAPPA, until=quiet)
     assert len(plans) == plans_before  # nothing acted on
     assert_back_in_step_within_one_period(loop, 'a lost check-in', quiet)
-    assert rover.executive.lost_checkins == 1 and rover.executive.dilatory_ticks == KAPPA
+    assert (
+        rover.runtime.executive.lost_checkins == 1
+        and rover.runtime.executive.dilatory_ticks == KAPPA
+    )
+    executive = rover.runtime.executive
     print(
-        f'check-ins: {rover.executive.received} received, {rover.executive.checkins} accepted, '
-        f'dropped {dict(rover.executive.dropped)}, lost {rover.executive.lost_checkins}'
+        f'check-ins: {executive.received} received, {executive.checkins} accepted, '
+        f'dropped {dict(executive.dropped)}, lost {executive.lost_checkins}'
     )
 
 
@@ -280,41 +300,50 @@ def test_nodes_on_another_model_refuse_each_other_with_the_reason(
     rover = loop.make_rover(policy_file=str(tmp_path / 'policy.npz'), **parameters)
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA)
     loop.spin_until(
-        lambda: rover.executive.dropped[MISMATCH] >= 1 and satellite._refusals_logged,
+        lambda: rover.runtime.executive.dropped[MISMATCH] >= 1 and satellite.runtime.refusals,
         'the refusal',
     )
     loop.step(2 * KAPPA, until=lambda: True)
-    assert not rover.executive.started and rover.executive.next_sequence == 0
+    assert not rover.runtime.executive.started and rover.runtime.executive.next_sequence == 0
     assert plans == [] and actions == [] and satellite.world.total_ticks == 0
-    assert len(rover._problems_logged) == 1 and problem in next(iter(rover._problems_logged))
+    assert len(rover.runtime.problems) == 1 and problem in next(iter(rover.runtime.problems))
     loop.spin_until(
         lambda: diagnostics and problem in last_status(diagnostics, rover).message,
         "the rover's error on /diagnostics",
     )
     assert last_status(diagnostics, rover).level == DiagnosticStatus.ERROR
-    refused = next(iter(satellite._refusals_logged))
-    assert refused[0] == rover.executive.session and satellite.refused_requests >= 1
+    refused = next(iter(satellite.runtime.refusals))
+    assert (
+        refused.rover == rover.runtime.executive.session
+        and satellite.runtime.refused_requests >= 1
+    )
 
 
 def test_the_satellite_error_clears_once_a_rover_on_its_model_is_served(loop, tmp_path):
     diagnostics = loop.record(topics.DIAGNOSTICS)
     wrong = loop.make_rover(policy_file=str(tmp_path / 'wrong.npz'), map_file=SMALL_MAP, kappa=4)
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA)
-    loop.spin_until(lambda: satellite._refusals_logged, 'the refusal')
+    loop.spin_until(lambda: satellite.runtime.refusals, 'the refusal')
 
     def satellite_level():
-        published = any(satellite.get_name() in status.name
-                        for _, array in diagnostics for status in array.status)
+        published = any(
+            satellite.get_name() in status.name
+            for _, array in diagnostics
+            for status in array.status
+        )
         return last_status(diagnostics, satellite).level if published else None
 
-    loop.spin_until(lambda: satellite_level() == DiagnosticStatus.ERROR,
-                    "the satellite's error on /diagnostics")
+    loop.spin_until(
+        lambda: satellite_level() == DiagnosticStatus.ERROR,
+        "the satellite's error on /diagnostics",
+    )
     loop.destroy(wrong)
     loop.make_rover(policy_file=str(tmp_path / 'right.npz'), map_file=SMALL_MAP, kappa=KAPPA)
     loop.start()
-    assert not satellite._refusals_logged
-    loop.spin_until(lambda: satellite_level() == DiagnosticStatus.OK,
-                    "the satellite's OK on /diagnostics")
+    assert not satellite.runtime.refusals
+    loop.spin_until(
+        lambda: satellite_level() == DiagnosticStatus.OK, "the satellite's OK on /diagnostics"
+    )
 
 
 def test_malformed_protocol_messages_are_dropped_and_counted(loop, tmp_path):
@@ -323,10 +352,12 @@ def test_malformed_protocol_messages_are_dropped_and_counted(loop, tmp_path):
     link = loop.link()
     rover, satellite = small_loop(loop, tmp_path, link=link)
     loop.step(KAPPA)
-    bad_command = Int64MultiArray(data=[rover.executive.session, 99])  # no layout, a field short
+    bad_command = Int64MultiArray(
+        data=[rover.runtime.executive.session, 99]
+    )  # no layout, a field short
     link.commands.inject(bad_command)
     link.requests.inject(Float64MultiArray(data=[1.0]))
-    bad_checkin = topics.checkin_message(rover.grid, satellite.link.checkin)
+    bad_checkin = conversions.checkin_message(rover.runtime.grid, satellite.runtime.link.checkin)
     bad_checkin.data[5] = float('nan')  # the row
     link.checkins.inject(bad_checkin)
     loop.spin_until(
@@ -334,4 +365,4 @@ def test_malformed_protocol_messages_are_dropped_and_counted(loop, tmp_path):
         'the malformed messages',
     )
     assert_back_in_step_within_one_period(loop, 'malformed messages')
-    assert rover.executive.dilatory_ticks == 0
+    assert rover.runtime.executive.dilatory_ticks == 0

@@ -19,7 +19,7 @@ from psomdp_core.execution.checkin_protocol import ModelIdentity, PREVIOUS_WORLD
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.maps.occupancy import OCCUPIED
 from psomdp_core.tools.plan_path import most_likely_path
-from psomdp_ros import topics
+from psomdp_ros import conversions, topics
 
 CRATER_MAP = str(MAPS_DIRECTORY / 'crater_field.yaml')
 LARGE_MAP = str(MAPS_DIRECTORY / 'crater_field_60x30.yaml')  # 1502 free cells
@@ -59,16 +59,16 @@ def step_until_switched(loop, actions, checkins):
     the switch.
     """
     rover = loop.rover
-    old = rover.executive
+    old = rover.runtime.executive
     during_solve, solved_at = 0, None
-    while rover.executive is old:
+    while rover.runtime.executive is old:
         assert loop.ticks < TICK_LIMIT, 'the rover never switched'
-        pending = rover.solver.pending
+        pending = rover.runtime.solver.pending
         before = len(actions)
         loop.step()
-        if pending and rover.solver.pending:
+        if pending and rover.runtime.solver.pending:
             during_solve += len(actions) - before
-        if solved_at is None and not rover.solver.pending:
+        if solved_at is None and not rover.runtime.solver.pending:
             solved_at = loop.ticks
     switch_tick = loop.ticks
     assert old.dilatory_ticks == 0  # the old plan ran on while the rover solved
@@ -92,53 +92,59 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     assert first.header.frame_id == 'map'
     assert len(first.poses) == KAPPA + 1  # the check-in cell, then one cell per action
     start = first.poses[0].pose.position
-    assert (start.x, start.y) == rover.grid.position_of(rover.grid.start_state)
+    assert (start.x, start.y) == rover.runtime.grid.position_of(rover.runtime.grid.start_state)
 
     # A live map: the same crater field with one more boulder, east of the start cell.
-    occupancy = rover.grid.occupancy
+    occupancy = rover.runtime.grid.occupancy
     values = occupancy.values.copy()
-    start_row, start_col = rover.grid.cells[rover.grid.start_state]
-    k = rover.grid.geometry.pixels_per_cell
+    start_row, start_col = rover.runtime.grid.cells[rover.runtime.grid.start_state]
+    k = rover.runtime.grid.geometry.pixels_per_cell
     values[start_row * k + k // 2, (start_col + 1) * k + k // 2] = OCCUPIED
     map_pub.publish(map_server_message(values, occupancy.resolution, occupancy.origin))
-    loop.spin_until(lambda: rover.solver.pending, 'the background solve of the map')
+    loop.spin_until(lambda: rover.runtime.solver.pending, 'the background solve of the map')
     during_solve, switch_delay = step_until_switched(loop, actions, checkins)
     assert during_solve > 0 and switch_delay <= KAPPA
-    assert rover.executive.dropped[PREVIOUS_WORLD] == 1  # the check-in the switch took
-    assert rover.grid.state_at(start_row, start_col) == rover.grid.start_state
+    assert rover.runtime.executive.dropped[PREVIOUS_WORLD] == 1  # the check-in the switch took
+    assert rover.runtime.grid.state_at(start_row, start_col) == rover.runtime.grid.start_state
     blocked = (int(start_row), int(start_col) + 1)
-    assert blocked not in {tuple(cell) for cell in rover.grid.cells}
+    assert blocked not in {tuple(cell) for cell in rover.runtime.grid.cells}
     loop.step(until=loop.settled)
-    assert ModelIdentity.of(satellite.grid.model) == ModelIdentity.of(rover.grid.model)
-    assert satellite.link.rover == rover.executive.session
+    assert ModelIdentity.of(satellite.runtime.grid.model) == ModelIdentity.of(
+        rover.runtime.grid.model
+    )
+    assert satellite.runtime.link.rover == rover.runtime.executive.session
 
     # Refused, changing nothing: a goal in the boulder's cell, one in another frame, a rotated map.
-    target = rover.live.live.target
-    goal_pub.publish(goal_message(*rover.grid.geometry.centres([blocked])[0]))
+    target = rover.live_map.targets.target
+    goal_pub.publish(goal_message(*rover.runtime.grid.geometry.centres([blocked])[0]))
     goal_pub.publish(goal_message(0.0, 0.0, frame_id='odom'))
     rotated = map_server_message(values, occupancy.resolution, occupancy.origin)
     rotated.info.origin.orientation.z, rotated.info.origin.orientation.w = 0.2474, 0.9689
     map_pub.publish(rotated)
     loop.spin_for(0.3)
-    assert rover.live.live.target is target and not rover.solver.pending
+    assert rover.live_map.targets.target is target and not rover.runtime.solver.pending
     # A live goal halfway along the current most likely path.
-    model, plans = rover.grid.model, rover.cached.policy.plans
-    path = most_likely_path(model, plans, rover.grid.start_state, periods=model.num_states)
+    model, plans = rover.runtime.grid.model, rover.runtime.cached.policy.plans
+    path = most_likely_path(model, plans, rover.runtime.grid.start_state, periods=model.num_states)
     goal_state = int(path[len(path) // 2])
-    goal_cell = tuple(int(index) for index in rover.grid.cells[goal_state])
-    goal_pub.publish(goal_message(*rover.grid.position_of(goal_state)))
-    loop.spin_until(lambda: rover.solver.pending, 'the background solve of the goal')
+    goal_cell = tuple(int(index) for index in rover.runtime.grid.cells[goal_state])
+    goal_pub.publish(goal_message(*rover.runtime.grid.position_of(goal_state)))
+    loop.spin_until(lambda: rover.runtime.solver.pending, 'the background solve of the goal')
     during_solve, switch_delay = step_until_switched(loop, actions, checkins)
     assert during_solve > 0 and switch_delay <= KAPPA
-    assert [tuple(rover.grid.cells[goal]) for goal in rover.grid.goal_states] == [goal_cell]
+    assert [tuple(rover.runtime.grid.cells[goal]) for goal in rover.runtime.grid.goal_states] == [
+        goal_cell
+    ]
 
     while not satellite.world.goal_reached:
         assert loop.ticks < TICK_LIMIT, 'the new goal was never reached'
         loop.step()
-    satellite_goals = [tuple(satellite.grid.cells[goal]) for goal in satellite.grid.goal_states]
+    satellite_goals = [
+        tuple(satellite.runtime.grid.cells[goal]) for goal in satellite.runtime.grid.goal_states
+    ]
     assert satellite_goals == [goal_cell]
     loop.spin_until(lambda: summaries, 'the episode summary')
-    assert topics.summary_fields(summaries[-1][1])['goal_reached'] == 1.0
+    assert conversions.summary_fields(summaries[-1][1])['goal_reached'] == 1.0
 
 
 def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
@@ -147,7 +153,7 @@ def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
     rover = loop.make_rover(map_file=CRATER_MAP, kappa=2, policy_file=str(tmp_path / 'policy.npz'))
     loop.spin_until(lambda: value_maps, 'the value map')
     message = value_maps[-1][1]
-    info, grid = message.info, rover.grid
+    info, grid = message.info, rover.runtime.grid
     assert (info.width, info.height) == (grid.num_cols, grid.num_rows)
     assert info.resolution == np.float32(grid.cell_size)
     assert (info.origin.position.x, info.origin.position.y) == grid.occupancy.origin  # no overhang
@@ -157,7 +163,7 @@ def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
     rows = np.floor((centres[:, 1] - info.origin.position.y) / info.resolution).astype(int)
     assert np.all(data[rows, columns] >= 0)  # every state's centre falls in a valued cell
     assert np.count_nonzero(data >= 0) == grid.model.num_states  # and obstacles are −1
-    world = LiveWorld(grid).on_map(
+    world = LiveWorld(grid).receive_map(
         [0 if value >= 0 else 100 for value in message.data],
         info.width,
         info.height,

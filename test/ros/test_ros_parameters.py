@@ -12,7 +12,8 @@ import time
 from common import REPO_ROOT
 from psomdp_core.files.policy_cache import load_or_solve
 from psomdp_core.maps.gridworld import load_map
-from psomdp_ros.node_support import default_map_path, StartupError
+from psomdp_ros.map_loading import default_map_path
+from psomdp_ros.parameters import StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 from psomdp_ros.satellite_checkin import SatelliteCheckin
 import pytest
@@ -81,7 +82,7 @@ def test_the_shipped_parameter_file_keeps_the_maps_kappa_and_discount(ros_contex
         arguments += ['-p', f'policy_file:={tmp_path / "p.npz"}']
     node = NODES[name](context=ros_context, cli_args=arguments)
     try:
-        assert (node.grid.model.kappa, node.grid.model.discount) == (3, 0.99)
+        assert (node.runtime.grid.model.kappa, node.runtime.grid.model.discount) == (3, 0.99)
     finally:
         node.destroy_node()
 
@@ -100,7 +101,9 @@ def test_integers_are_accepted_for_double_parameters(ros_context, tmp_path):
     ]
     node = RoverPlanner(context=ros_context, cli_args=arguments)
     try:
-        assert node.grid.model.discount == 0.0 and isinstance(node.grid.model.discount, float)
+        assert node.runtime.grid.model.discount == 0.0 and isinstance(
+            node.runtime.grid.model.discount, float
+        )
         assert node.tick_period == 1.0 and isinstance(node.tick_period, float)
     finally:
         node.destroy_node()
@@ -111,7 +114,7 @@ def test_kappa_has_no_ceiling_but_the_solvers(make_node, tmp_path):
     path = tmp_path / 'long_period.yaml'
     path.write_text(re.sub(r'(?m)^kappa: .*$', 'kappa: 13', text))
     node = make_node(SatelliteCheckin, map_file=str(path))  # no kappa parameter: the map's 13
-    assert node.grid.model.kappa == 13
+    assert node.runtime.grid.model.kappa == 13
     with pytest.raises(
         StartupError, match='parameter kappa: sequences of 28 actions over 5 actions do not fit'
     ):
@@ -125,7 +128,7 @@ def test_the_shipped_parameter_file_starts_the_node(ros_context, tmp_path, name)
         arguments += ['-p', f'policy_file:={tmp_path / "p.npz"}']
     node = NODES[name](context=ros_context, cli_args=arguments)
     try:
-        assert node.grid.name == 'rover_6x11' and node.grid.model.kappa == 6
+        assert node.runtime.grid.name == 'rover_6x11' and node.runtime.grid.model.kappa == 6
         if name == 'rover_planner':
             assert node.get_parameter('tick_period').value == 0.5
     finally:

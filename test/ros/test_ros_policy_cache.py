@@ -11,7 +11,7 @@ from pathlib import Path
 from common import MAPS_DIRECTORY
 import numpy as np
 from psomdp_core.files.policy_io import load_policy
-from psomdp_ros.node_support import StartupError
+from psomdp_ros.parameters import StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 import pytest
 
@@ -21,15 +21,15 @@ SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
 def test_a_matching_cache_is_used_without_resolving(make_node, tmp_path, monkeypatch):
     policy_file = str(tmp_path / 'policy.npz')
     first = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
-    assert first.cached.source == 'solved' and Path(policy_file).exists()
+    assert first.runtime.cached.source == 'solved' and Path(policy_file).exists()
 
     def no_solve(*_):
         raise AssertionError('re-solved although the cache matches')
 
     monkeypatch.setattr('psomdp_core.files.policy_cache.solve', no_solve)
     second = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
-    assert second.cached.source == 'cache' and second.cached.rejected is None
-    np.testing.assert_array_equal(second.executive.plans, first.executive.plans)
+    assert second.runtime.cached.source == 'cache' and second.runtime.cached.rejected is None
+    np.testing.assert_array_equal(second.runtime.executive.plans, first.runtime.executive.plans)
 
 
 @pytest.mark.parametrize(
@@ -39,9 +39,11 @@ def test_a_cache_for_another_kappa_or_map_is_rejected_and_resolved(make_node, tm
     policy_file = str(tmp_path / 'policy.npz')
     make_node(RoverPlanner, policy_file=policy_file, **other)
     rover = make_node(RoverPlanner, policy_file=policy_file)
-    assert rover.cached.source == 'solved'
-    assert 'was not solved for this problem' in rover.cached.rejected
-    assert load_policy(policy_file, rover.grid.model).kappa == 6  # rewritten for this map and κ
+    assert rover.runtime.cached.source == 'solved'
+    assert 'was not solved for this problem' in rover.runtime.cached.rejected
+    assert (
+        load_policy(policy_file, rover.runtime.grid.model).kappa == 6
+    )  # rewritten for this map and κ
 
 
 def test_a_mismatched_policy_file_is_refused_when_resolving_is_off(make_node, tmp_path):
@@ -67,9 +69,12 @@ def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(
         arrays['plans'][:] = 9
     np.savez(policy_file, **arrays)
     rover = make_node(RoverPlanner, policy_file=str(policy_file))
-    assert rover.cached.source == 'solved' and 'not a valid policy file' in rover.cached.rejected
-    assert np.isfinite(rover.cached.policy.values).all()
-    assert rover.executive.plans.max() < rover.grid.model.num_actions
+    assert (
+        rover.runtime.cached.source == 'solved'
+        and 'not a valid policy file' in rover.runtime.cached.rejected
+    )
+    assert np.isfinite(rover.runtime.cached.policy.values).all()
+    assert rover.runtime.executive.plans.max() < rover.runtime.grid.model.num_actions
     np.savez(policy_file, **arrays)
     with pytest.raises(StartupError, match='not a valid policy file'):
         make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)

@@ -19,11 +19,13 @@ from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     CheckinRequest,
     Command,
+    MalformedMessageError,
     ModelIdentity,
 )
 from psomdp_core.execution.simulation import EpisodeResult
+from psomdp_core.execution.status import Level, Status
 from psomdp_core.maps.gridworld import build_grid_world, GridRewards, MotionNoise
-from psomdp_ros import topics
+from psomdp_ros import conversions, liveliness, topics
 import pytest
 from rclpy.clock import ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -117,7 +119,7 @@ def test_names_are_relative_except_diagnostics():
 
 @pytest.mark.parametrize('topic', [topics.ACTION, topics.CHECKIN, topics.VALUES])
 def test_a_watched_topic_keeps_its_qos_with_the_requested_lease(topic):
-    qos, watched = topics.SPECS[topic][1], topics.watched(topic, 1.5)
+    qos, watched = topics.SPECS[topic][1], liveliness.watched(topic, 1.5)
     assert watched.liveliness == QoSLivelinessPolicy.MANUAL_BY_TOPIC
     assert watched.liveliness_lease_duration.nanoseconds == 1_500_000_000
     assert (watched.history, watched.depth, watched.reliability, watched.durability) == (
@@ -132,7 +134,7 @@ def test_a_watched_topic_keeps_its_qos_with_the_requested_lease(topic):
 def test_a_lease_shorter_than_the_offered_one_is_refused_naming_both(timeout):
     message = f'a liveliness timeout must be at least 0.25 s, got {timeout}'
     with pytest.raises(ValueError, match=f'^{re.escape(message)}$'):
-        topics.watched(topics.CHECKIN, timeout)
+        liveliness.watched(topics.CHECKIN, timeout)
 
 
 # ----------------------------------------------------------------------------------------
@@ -187,12 +189,12 @@ def test_a_subscription_with_its_own_compatible_qos_hears_a_latched_message(
 
 def test_the_heartbeat_keeps_a_watched_publisher_alive_until_it_stops(make_node, ros_context):
     satellite = make_node(functools.partial(Node, 'satellite'))
-    heartbeat = topics.Heartbeat(satellite, [topics.publisher(satellite, topics.CHECKIN)])
+    heartbeat = liveliness.Heartbeat(satellite, [topics.publisher(satellite, topics.CHECKIN)])
     assert heartbeat.timer.clock.clock_type == ClockType.STEADY_TIME
     assert heartbeat.timer.timer_period_ns == round(topics.HEARTBEAT_SECONDS * 1e9)
     rover = make_node(functools.partial(Node, 'rover'))
     changed = [Future()]
-    watch = topics.PeerWatch(
+    watch = liveliness.PeerWatch(
         rover,
         'satellite',
         topics.CHECKIN,
@@ -202,7 +204,7 @@ def test_the_heartbeat_keeps_a_watched_publisher_alive_until_it_stops(make_node,
         rover,
         topics.CHECKIN,
         lambda message: None,
-        topics.watched(topics.CHECKIN, 0.5),
+        liveliness.watched(topics.CHECKIN, 0.5),
         event_callbacks=SubscriptionEventCallbacks(liveliness=watch.on_liveliness),
     )
     spin_until_done(ros_context, [satellite, rover], changed[-1])
@@ -215,7 +217,7 @@ def test_the_heartbeat_keeps_a_watched_publisher_alive_until_it_stops(make_node,
 
 def test_a_steady_timer_runs_on_wall_time_also_under_sim_time(make_node):
     node = make_node(functools.partial(Node, 'timed'), use_sim_time=True)
-    timer = topics.steady_timer(node, 0.5, lambda: None)
+    timer = liveliness.steady_timer(node, 0.5, lambda: None)
     assert timer.clock.clock_type == ClockType.STEADY_TIME
     assert timer.timer_period_ns == 500_000_000
     assert node.get_clock().clock_type == ClockType.ROS_TIME
@@ -223,8 +225,8 @@ def test_a_steady_timer_runs_on_wall_time_also_under_sim_time(make_node):
 
 def test_diagnostics_name_the_node_and_carry_its_values_as_text(make_node):
     node = make_node(functools.partial(Node, 'rover_planner', namespace='/rover1'))
-    array = topics.diagnostics_message(
-        node, DiagnosticStatus.WARN, 'waiting', {'checkins': 3, 'error_bound': 1e-9}
+    array = conversions.diagnostics_message(
+        node, Status(Level.WARN, 'waiting'), {'checkins': 3, 'error_bound': 1e-9}
     )
     [status] = array.status
     assert (status.level, status.name, status.message) == (
@@ -249,17 +251,17 @@ def labels(message) -> list:
 
 
 def test_plans_and_state_vectors_carry_one_labelled_dimension():
-    plan = topics.plan_message(np.array([4, 0, 1]))
+    plan = conversions.plan_message(np.array([4, 0, 1]))
     assert list(plan.data) == [4, 0, 1] and labels(plan) == [('step', 3, 3)]
-    vector = topics.state_vector_message(np.array([0.25, 0.75]))
+    vector = conversions.state_vector_message(np.array([0.25, 0.75]))
     assert list(vector.data) == [0.25, 0.75] and labels(vector) == [('state', 2, 2)]
 
 
 def test_an_episode_summary_reads_back_by_field_name():
     result = EpisodeResult(ticks=17, checkins=6, discounted_return=-3.5, reached=True)
-    message = topics.summary_message(4, 2, result)
-    assert labels(message) == [(','.join(topics.SUMMARY_FIELDS), 6, 6)]
-    assert topics.summary_fields(message) == {
+    message = conversions.summary_message(4, 2, result)
+    assert labels(message) == [(','.join(conversions.SUMMARY_FIELDS), 6, 6)]
+    assert conversions.summary_fields(message) == {
         'episode': 4.0,
         'start_state': 2.0,
         'ticks': 17.0,
@@ -271,54 +273,59 @@ def test_an_episode_summary_reads_back_by_field_name():
 
 def test_protocol_messages_read_back_as_they_were_written():
     command = Command(rover=11, sequence=2**40, action=4)
-    assert topics.command_of(topics.command_message(command)) == command
+    assert conversions.command_of(conversions.command_message(command)) == command
     request = CheckinRequest(rover=11, next_sequence=9, identity=IDENTITY)
-    assert topics.request_of(topics.request_message(request)) == request
+    assert conversions.request_of(conversions.request_message(request)) == request
     report = CheckinReport(
         satellite=5, index=3, rover=11, follows=8, lost_commands=1, identity=IDENTITY, state=3
     )
-    message = topics.checkin_message(GRID, report)
-    assert labels(message)[0][0] == ','.join(topics.CHECKIN_FIELDS)
+    message = conversions.checkin_message(GRID, report)
+    assert labels(message)[0][0] == ','.join(conversions.CHECKIN_FIELDS)
     assert list(message.data)[5:7] == [1.0, 1.0]  # state 3 is cell (1, 1)
-    assert topics.checkin_of(message, GRID) == report
+    assert conversions.checkin_of(message, GRID) == report
 
 
 def test_a_checkin_of_a_cell_outside_the_receivers_map_has_no_state():
     report = CheckinReport(5, 3, 11, 8, 0, IDENTITY, state=1)
-    message = topics.checkin_message(GRID, report)
+    message = conversions.checkin_message(GRID, report)
     message.data[5], message.data[6] = 0.0, 1.0  # the obstacle
-    assert topics.checkin_of(message, GRID).state is None
+    assert conversions.checkin_of(message, GRID).state is None
     message.data[5], message.data[6] = 7.0, 0.0  # beyond the last row
-    assert topics.checkin_of(message, GRID).state is None
+    assert conversions.checkin_of(message, GRID).state is None
 
 
 def test_malformed_protocol_messages_say_what_is_wrong():
-    command = topics.command_message(Command(1, 2, 3))
+    command = conversions.command_message(Command(1, 2, 3))
     short = Int64MultiArray(data=[1, 2])
     with pytest.raises(
-        ValueError,
+        MalformedMessageError,
         match=re.escape("expected 3 values labelled 'rover,sequence,action', got 2 labelled []"),
     ):
-        topics.command_of(short)
+        conversions.command_of(short)
     command.layout.dim[0].label = 'rover,action,sequence'
-    with pytest.raises(ValueError, match="got 3 labelled \\['rover,action,sequence'\\]"):
-        topics.command_of(command)
-    request = topics.request_message(CheckinRequest(1, 2, IDENTITY))
+    with pytest.raises(
+        MalformedMessageError, match="got 3 labelled \\['rover,action,sequence'\\]"
+    ):
+        conversions.command_of(command)
+    request = conversions.request_message(CheckinRequest(1, 2, IDENTITY))
     request.data[1] = 2.5
-    with pytest.raises(ValueError, match='^next_sequence must be an integer, got 2.5$'):
-        topics.request_of(request)
+    with pytest.raises(MalformedMessageError, match='^next_sequence must be an integer, got 2.5$'):
+        conversions.request_of(request)
     request.data[1] = math.inf
-    with pytest.raises(ValueError, match='^non-finite field$'):
-        topics.request_of(request)
-    checkin = topics.checkin_message(GRID, CheckinReport(5, 3, 11, 8, 0, IDENTITY, state=0))
+    with pytest.raises(MalformedMessageError, match='^non-finite field$'):
+        conversions.request_of(request)
+    checkin = conversions.checkin_message(GRID, CheckinReport(5, 3, 11, 8, 0, IDENTITY, state=0))
     checkin.data[7] = 3.5
-    with pytest.raises(ValueError, match='^kappa must be an integer, got 3.5$'):
-        topics.checkin_of(checkin, GRID)
+    with pytest.raises(MalformedMessageError, match='^kappa must be an integer, got 3.5$'):
+        conversions.checkin_of(checkin, GRID)
+    request = conversions.request_message(CheckinRequest(1, -1, IDENTITY))
+    with pytest.raises(MalformedMessageError, match='^next_sequence must be >= 0, got -1$'):
+        conversions.request_of(request)
 
 
 def test_an_occupancy_grid_shows_percent_per_cell_with_the_map_text_upside_down():
     fractions = np.array([0.0, 0.5, 1.0, 0.123, 2.0])
-    message = topics.occupancy_grid(GRID, fractions, 'map', GRID_STAMP)
+    message = conversions.occupancy_grid(GRID, fractions, 'map', GRID_STAMP)
     assert (message.info.width, message.info.height, message.info.resolution) == (3, 2, 2.0)
     assert message.header.frame_id == 'map' and message.info.origin.orientation.w == 1.0
     assert message.header.stamp == message.info.map_load_time == GRID_STAMP
@@ -327,7 +334,7 @@ def test_an_occupancy_grid_shows_percent_per_cell_with_the_map_text_upside_down(
 
 
 def test_a_pose_is_the_centre_of_the_states_cell_in_metres():
-    message = topics.pose_message(GRID, 1, 'map', GRID_STAMP)
+    message = conversions.pose_message(GRID, 1, 'map', GRID_STAMP)
     position = message.pose.position
     assert (position.x, position.y) == (5.0, 3.0)  # cell (0, 2), 2 m cells, top of two rows
     assert message.pose.orientation.w == 1.0 and message.header.frame_id == 'map'

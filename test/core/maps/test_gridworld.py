@@ -19,6 +19,7 @@ from psomdp_core.maps.gridworld import (
     load_map,
     MapFileError,
     MotionNoise,
+    NoFreeCellError,
 )
 from psomdp_core.maps.occupancy import occupancy_grid_map
 import pytest
@@ -424,7 +425,7 @@ def test_occupancy_map_cells_lie_on_the_pixels(drawn_4x7):
         assert drawn_4x7.position_of(state) == pytest.approx(centre_of(row, col, 4))
         assert drawn_4x7.state_at_position(*centre_of(row, col, 4)) == state
     assert drawn_4x7.geometry.grid_origin == OCCUPANCY_ORIGIN
-    with pytest.raises(ValueError, match=r'position \(1.99, -0.5\) m: cell \(2, -1\) is outside'):
+    with pytest.raises(NoFreeCellError, match=r'position \(1.99, -0.5\) m: cell \(2, -1\) is outside'):
         drawn_4x7.state_at_position(1.99, -0.5)
 
 
@@ -480,7 +481,7 @@ def test_occupancy_map_round_trips_through_the_published_grid(drawn_4x7):
         geometry.cell_size,
         (grid_x, grid_y, 0.0),
     )
-    again = drawn_4x7.on_map(published)
+    again = drawn_4x7.with_map(published)
     assert again.rows == drawn_4x7.rows
     np.testing.assert_array_equal(again.cells, drawn_4x7.cells)
     for state in range(drawn_4x7.model.num_states):
@@ -492,7 +493,7 @@ def test_text_map_round_trips_through_the_published_grid(rover_6x11):
     zeros = np.zeros(len(rover_6x11.cells), dtype=np.int8)
     layer = rover_6x11.geometry.layer(rover_6x11.cells, zeros)
     published = occupancy_grid_map(layer.ravel().tolist(), 11, 6, 1.0, (0.0, 0.0, 0.0))
-    assert rover_6x11.on_map(published).rows == rover_6x11.rows
+    assert rover_6x11.with_map(published).rows == rover_6x11.rows
 
 
 def test_with_goal_moves_the_goal(rover_4x7, drawn_4x7):

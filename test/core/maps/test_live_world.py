@@ -6,7 +6,12 @@ from common import MAPS_DIRECTORY
 import numpy as np
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.maps.gridworld import load_map
-from psomdp_core.maps.live_world import LiveWorld, RECENT_TARGETS, switched_world
+from psomdp_core.maps.live_world import (
+    LiveWorld,
+    RECENT_TARGETS,
+    switched_world,
+    UnusableTargetError,
+)
 from psomdp_core.maps.occupancy import occupancy_grid_map
 import pytest
 
@@ -29,25 +34,27 @@ def goal_cells(world):
 def test_goals_and_maps_retarget_in_order(template):
     live = LiveWorld(template)
     assert live.target is template
-    moved = live.on_goal(3.5, 0.5)
+    moved = live.receive_goal(3.5, 0.5)
     assert goal_cells(moved) == [(3, 3)] and live.target is moved
     # the same cells at 0.5 m per pixel (2 x 2 pixels per cell), one more column of free pixels
     data, width, height, _, _ = published(template)
     fine = np.repeat(np.repeat(np.array(data).reshape(height, width), 2, axis=0), 2, axis=1)
     wider = np.hstack([fine, np.zeros((2 * height, 2), dtype=int)])
-    world = live.on_map(wider.ravel().tolist(), 2 * width + 2, 2 * height, 0.5, (0.0, 0.0, 0.0))
+    world = live.receive_map(
+        wider.ravel().tolist(), 2 * width + 2, 2 * height, 0.5, (0.0, 0.0, 0.0)
+    )
     assert world.rows == tuple(row + '.' for row in moved.rows)  # the goal received stays
     assert world.geometry.pixels_per_cell == 2 and world.num_cols == 8
-    again = live.on_goal(7.5, 3.5)
+    again = live.receive_goal(7.5, 3.5)
     assert goal_cells(again) == [(0, 7)] and again.geometry == world.geometry
     outside = r'start \(0.5, 0.5\) m is outside the 4x8 grid \(x in \[1, 9\)'
-    with pytest.raises(ValueError, match=outside):
-        live.on_map(wider.ravel().tolist(), 2 * width + 2, 2 * height, 0.5, (1.0, 0.0, 0.0))
+    with pytest.raises(UnusableTargetError, match=outside):
+        live.receive_map(wider.ravel().tolist(), 2 * width + 2, 2 * height, 0.5, (1.0, 0.0, 0.0))
 
 
 def test_a_map_keeps_the_template_goal_until_one_arrives(template):
     live = LiveWorld(template)
-    world = live.on_map(*published(template))
+    world = live.receive_map(*published(template))
     assert world.rows == template.rows
     assert world.model.fingerprint() == template.model.fingerprint()
 
@@ -55,38 +62,46 @@ def test_a_map_keeps_the_template_goal_until_one_arrives(template):
 @pytest.mark.parametrize(
     'receive, message',
     [
-        (lambda live: live.on_goal(4.5, 3.5), r'goal \(4.5, 3.5\) m is in obstacle cell \(0, 4\)'),
-        (lambda live: live.on_goal(-1.0, 0.5), r'goal \(-1, 0.5\) m is outside the 4x7 grid'),
-        (lambda live: live.on_map([0] * 28, 7, 4, 0.3, (0.0, 0.0, 0.0)), r'whole multiple'),
-        (lambda live: live.on_map([100] * 28, 7, 4, 1.0, (0, 0, 0)), r'start \(0.5, 0.5\) m'),
-        (lambda live: live.on_map([0] * 28, 7, 4, 1.0, (0.0, 0.0, 1.0)), r'origin yaw must be 0'),
+        (
+            lambda live: live.receive_goal(4.5, 3.5),
+            r'goal \(4.5, 3.5\) m is in obstacle cell \(0, 4\)',
+        ),
+        (lambda live: live.receive_goal(-1.0, 0.5), r'goal \(-1, 0.5\) m is outside the 4x7 grid'),
+        (lambda live: live.receive_map([0] * 28, 7, 4, 0.3, (0.0, 0.0, 0.0)), r'whole multiple'),
+        (lambda live: live.receive_map([100] * 28, 7, 4, 1.0, (0, 0, 0)), r'start \(0.5, 0.5\) m'),
+        (
+            lambda live: live.receive_map([0] * 28, 7, 4, 1.0, (0.0, 0.0, 1.0)),
+            r'origin yaw must be 0',
+        ),
     ],
 )
 def test_unusable_maps_and_goals_change_nothing(template, receive, message):
     live = LiveWorld(template)
-    moved = live.on_goal(3.5, 0.5)
-    with pytest.raises(ValueError, match=message):
+    moved = live.receive_goal(3.5, 0.5)
+    with pytest.raises(UnusableTargetError, match=message):
         receive(live)
     assert live.target is moved
-    assert goal_cells(live.on_map(*published(template))) == [(3, 3)]
+    assert goal_cells(live.receive_map(*published(template))) == [(3, 3)]
 
 
 def test_free_thresh_decides_the_free_cells(template):
     data, width, height, resolution, origin = published(template)
     data = [30 if value == 0 else value for value in data]
-    assert LiveWorld(template, free_thresh=0.31).on_map(data, width, height, resolution, origin)
-    with pytest.raises(ValueError, match='the map has no free cell'):
-        LiveWorld(template).on_map(data, width, height, resolution, origin)
+    assert LiveWorld(template, free_thresh=0.31).receive_map(
+        data, width, height, resolution, origin
+    )
+    with pytest.raises(UnusableTargetError, match='the map has no free cell'):
+        LiveWorld(template).receive_map(data, width, height, resolution, origin)
 
 
 def test_recent_targets_are_found_by_model(template):
     live = LiveWorld(template)
-    first = live.on_goal(3.5, 0.5)
+    first = live.receive_goal(3.5, 0.5)
     fingerprint = first.model.fingerprint()
     for _ in range(RECENT_TARGETS - 1):  # the template drops out, the first target is the oldest
-        live.on_goal(1.5, 0.5)
+        live.receive_goal(1.5, 0.5)
     assert live.matching(lambda model: model.fingerprint() == fingerprint) is first
-    live.on_goal(1.5, 0.5)
+    live.receive_goal(1.5, 0.5)
     assert live.matching(lambda model: model.fingerprint() == fingerprint) is None
     assert live.matching(lambda model: model is template.model) is None
 
@@ -107,7 +122,7 @@ def test_switched_world_keeps_the_rover_in_its_cell(template):
     assert tuple(target.cells[moved.state]) == (1, 3) and moved.start_state == target.start_state
     assert (moved.max_ticks, moved.episodes) == (50, 2)
     assert list(moved.goal_states) == list(target.goal_states)
-    walled = template.on_map(
+    walled = template.with_map(
         occupancy_grid_map(
             [100 if (row, col) == (2, 3) else 0 for row in range(4) for col in range(7)],
             7,

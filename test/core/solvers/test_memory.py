@@ -5,6 +5,7 @@ from __future__ import annotations
 from psomdp_core.solvers.memory import (
     available_memory_bytes,
     check_memory,
+    MemoryRefusalError,
     physical_memory_bytes,
     UNCHECKED_BYTES,
 )
@@ -22,7 +23,7 @@ def test_a_solve_that_fits_passes():
 
 def test_a_solve_beyond_the_available_memory_is_one_line_naming_estimate_and_limit():
     needed = 4 * physical_memory_bytes()
-    with pytest.raises(ValueError) as refused:
+    with pytest.raises(MemoryRefusalError) as refused:
         check_memory(needed, 'this solve')
     message = str(refused.value)
     assert '\n' not in message

@@ -1,0 +1,220 @@
+"""
+The rover between messages, without ROS: world, policy and executive, new worlds, its status.
+
+A node hands it what arrives — a check-in, a tick, a new target world — and publishes what the
+returned event says. A new world (a live map or goal) is solved in the background
+(:class:`psomdp_core.execution.replanning.BackgroundSolver`) while the rover acts on the plan it
+has. The switch takes the solved world, its policy and a new executive (a new session)
+together, at the next check-in — so a new plan starts at a check-in, as every plan does
+(Definition 1) — or at the next tick while the rover has no check-in of its own; then the
+rover asks for a check-in in the new world. A check-in that arrives as the rover switches is
+of the previous world and is dropped unread.
+
+A satellite on another model is a problem (:class:`psomdp_core.execution.status.ProblemLog`):
+reported once, ERROR until a check-in is accepted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Dict, Optional
+
+from psomdp_core.execution.checkin_protocol import (
+    CheckinReport,
+    MISMATCH,
+    new_session,
+    PREVIOUS_WORLD,
+)
+from psomdp_core.execution.executive import Reception, RoverExecutive, TickAction
+from psomdp_core.execution.replanning import (
+    BackgroundSolver,
+    SOLVE_ERRORS,
+    SolvedWorld,
+    SolveProgress,
+)
+from psomdp_core.execution.status import ProblemLog, ranked_status, Status
+from psomdp_core.files.policy_cache import CachedPolicy
+from psomdp_core.maps.gridworld import GridWorld
+
+
+@dataclass(frozen=True)
+class WorldSwitch:
+    """A finished background solve, taken: the world switched onto, or why the solve failed."""
+
+    solved: Optional[SolvedWorld] = None
+    failure: Optional[str] = None
+
+
+@dataclass(frozen=True)
+class CheckinEvent:
+    """
+    What a check-in did.
+
+    ``switch`` is a background solve taken first; when the rover switched, the check-in was
+    of the previous world and ``reception`` is None. ``problem_reported``: a satellite on
+    another model, not reported before (log it); ``problems_cleared``: that error is over.
+    ``request``: the rover must ask for a check-in of its own.
+    """
+
+    switch: Optional[WorldSwitch] = None
+    reception: Optional[Reception] = None
+    problem_reported: bool = False
+    problems_cleared: bool = False
+    request: bool = False
+
+
+@dataclass(frozen=True)
+class TickEvent:
+    """What a tick did: a background solve taken, a check-in to ask for, a command issued."""
+
+    switch: Optional[WorldSwitch] = None
+    request: bool = False
+    issued: Optional[TickAction] = None
+
+
+@dataclass(frozen=True)
+class SolveNews:
+    """
+    What to say about the background solve now.
+
+    ``running``: the solve still running; ``finished``: one finished and its plan starts at the
+    next check-in (said once per solve); ``switch``: a failed solve, taken now.
+    """
+
+    running: Optional[SolveProgress] = None
+    finished: bool = False
+    switch: Optional[WorldSwitch] = None
+
+
+class RoverRuntime:
+    """
+    The rover's world (``grid``), policy (``cached``) and executive, and its background solves.
+
+    ``sessions`` draws the session of each executive (the first one's, then one per switch).
+    """
+
+    def __init__(
+        self,
+        grid: GridWorld,
+        cached: CachedPolicy,
+        solver: BackgroundSolver,
+        sessions: Callable[[], int] = new_session,
+    ) -> None:
+        self.grid = grid
+        self.cached = cached
+        self.solver = solver
+        self._sessions = sessions
+        self.executive = RoverExecutive(grid.model, cached.policy.plans, sessions())
+        self.problems = ProblemLog()
+        self.ticks = 0  # ticks handled
+        self._announced = True  # the finished solve, if any, has been announced
+
+    def retarget(self, world: GridWorld, reason: str) -> None:
+        """Solve ``world`` in the background (superseding any earlier one); switch when done."""
+        self.solver.request(world, reason)
+        self._announced = False
+
+    def on_checkin(self, report: CheckinReport) -> CheckinEvent:
+        """Take a finished solve, else receive ``report`` (read in the current ``grid``)."""
+        switch = self._take_solved()
+        if switch is not None and switch.solved is not None:
+            self.executive.drop(PREVIOUS_WORLD)
+            return CheckinEvent(switch=switch, request=True)
+        reception = self.executive.receive(report)
+        reported = cleared = False
+        if reception.accepted is not None:
+            cleared = self.problems.clear()
+        elif reception.dropped == MISMATCH:
+            reported = self.problems.add(reception.problem)
+        return CheckinEvent(
+            switch=switch,
+            reception=reception,
+            problem_reported=reported,
+            problems_cleared=cleared,
+            request=reception.request,
+        )
+
+    def ready(self, commands_heard: bool) -> bool:
+        """
+        Whether the rover acts: it has a check-in of its own and its commands are heard.
+
+        Commands are volatile, so the first one waits until ``commands_heard`` (a subscriber
+        has matched); from then on one command is issued per tick, heard or not.
+        """
+        executive = self.executive
+        return executive.started and (executive.next_sequence > 0 or commands_heard)
+
+    def on_tick(self, commands_heard: bool) -> TickEvent:
+        """
+        Issue this tick's command, or ask for a check-in while the rover has none.
+
+        Without a check-in of its own the rover takes a finished solve first, so that it asks
+        in the newest world.
+        """
+        self.ticks += 1
+        if not self.executive.started:
+            return TickEvent(switch=self._take_solved(), request=True)
+        if not self.ready(commands_heard):
+            return TickEvent()
+        return TickEvent(issued=self.executive.next_action())
+
+    def solve_news(self) -> SolveNews:
+        """Return what to say about the background solve now (a failed one is taken here)."""
+        progress = self.solver.progress()
+        if progress is not None:
+            return SolveNews(running=progress)
+        if not self.solver.ready or self._announced:
+            return SolveNews()
+        self._announced = True
+        if self.solver.failed:
+            return SolveNews(switch=self._take_solved())
+        return SolveNews(finished=True)
+
+    def _take_solved(self) -> Optional[WorldSwitch]:
+        try:
+            solved = self.solver.take()
+        except SOLVE_ERRORS as error:
+            return WorldSwitch(failure=str(error))
+        if solved is None:
+            return None
+        self.grid, self.cached = solved.world, solved.cached
+        self.executive = RoverExecutive(
+            self.grid.model, self.cached.policy.plans, self._sessions()
+        )
+        return WorldSwitch(solved=solved)
+
+    def status(self, satellite_alive: bool) -> Status:
+        """ERROR for a satellite on another model, WARN without a check-in or satellite, OK."""
+        return ranked_status(
+            self.problems,
+            [
+                (not self.executive.started, 'waiting for a check-in of its own'),
+                (not satellite_alive, 'the satellite is silent'),
+            ],
+            'in step with the satellite',
+        )
+
+    def diagnostic_values(self) -> Dict[str, object]:
+        """Return the counters and the model, by name, as /diagnostics lists them."""
+        executive, policy = self.executive, self.cached.policy
+        return {
+            'session': executive.session,
+            'satellite session': executive.anchor.satellite if executive.started else 'none',
+            'commands issued': executive.next_sequence,
+            'check-ins received': executive.received,
+            'check-ins accepted': executive.checkins,
+            'check-in lateness (commands)': executive.lateness,
+            'dilatory ticks': executive.dilatory_ticks,
+            'check-ins lost': executive.lost_checkins,
+            'commands lost (reported by the satellite)': executive.lost_commands,
+            **{
+                f'check-ins dropped: {reason}': count
+                for reason, count in sorted(executive.dropped.items())
+            },
+            'policy source': self.cached.source,
+            'error bound': f'{policy.error_bound:.3g}',
+            'map': self.grid.name,
+            'kappa': executive.identity.kappa,
+            'discount': executive.identity.discount,
+            'model fingerprint': f'{executive.identity.fingerprint:013x}',
+        }

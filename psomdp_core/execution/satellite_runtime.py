@@ -1,0 +1,168 @@
+"""
+The satellite between messages, without ROS: its world and link, world switches, its status.
+
+A node hands it check-in requests and commands and publishes what comes back. The check-in
+protocol itself is :class:`psomdp_core.execution.checkin_protocol.SatelliteLink`'s. A rover
+that asks for a check-in in one of the recent target worlds (:class:`LiveWorld`: the same
+live maps and goals reach both nodes) moves the simulated world onto it first, with the rover
+where it is (:func:`psomdp_core.maps.live_world.switched_world`). A rover on another model is
+refused: a problem (:class:`psomdp_core.execution.status.ProblemLog`) reported once per rover
+session and reason, ERROR until a rover on this model is served.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, Optional, Tuple
+
+from psomdp_core.execution.checkin_protocol import (
+    CheckinReport,
+    CheckinRequest,
+    Command,
+    CommandOutcome,
+    ModelIdentity,
+    ModelMismatchError,
+    NO_ROVER,
+    SatelliteLink,
+)
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.execution.status import ProblemLog, ranked_status, Status
+from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.maps.live_world import LiveWorld, switched_world
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """A rover session refused because it runs another model; ``problem`` says how."""
+
+    rover: int
+    problem: str
+
+    def __str__(self) -> str:
+        return f'rover session {self.rover}: {self.problem}'
+
+
+@dataclass(frozen=True)
+class SatelliteSwitch:
+    """
+    The simulated world moved onto ``grid``.
+
+    The rover was at ``cell`` (row, col) of the previous world and stayed there (``kept``),
+    or starts again at the new world's start cell.
+    """
+
+    grid: GridWorld
+    cell: Tuple[int, int]
+    kept: bool
+
+
+@dataclass(frozen=True)
+class RequestEvent:
+    """
+    What a check-in request did.
+
+    ``switch``: the world moved onto the rover's first. ``report``: the check-in answering
+    it, serving its rover from now on (``previous`` was served before). ``refusal``: the
+    rover runs another model; ``refusal_reported`` when not reported before (log it).
+    ``refusals_cleared``: a rover on this model is served, the error is over.
+    """
+
+    switch: Optional[SatelliteSwitch] = None
+    report: Optional[CheckinReport] = None
+    previous: int = NO_ROVER
+    refusal: Optional[Refusal] = None
+    refusal_reported: bool = False
+    refusals_cleared: bool = False
+
+
+class SatelliteRuntime:
+    """
+    The satellite's map (``grid``), its link over the simulated world, and the target worlds.
+
+    ``targets`` is the live world that the node's maps and goals retarget.
+    """
+
+    def __init__(
+        self, grid: GridWorld, world: SimulatedWorld, targets: LiveWorld, session: int
+    ) -> None:
+        self.grid = grid
+        self.link = SatelliteLink(world, session)
+        self.targets = targets
+        self.refusals = ProblemLog()
+        self.refused_requests = 0
+
+    @property
+    def world(self) -> SimulatedWorld:
+        return self.link.world
+
+    def cell(self, state: int) -> Tuple[int, int]:
+        """Return (row, col) of ``state`` in the current map."""
+        return tuple(int(index) for index in self.grid.cells[state])
+
+    def on_request(self, request: CheckinRequest) -> RequestEvent:
+        """Move onto the rover's target world if it runs one, then answer or refuse it."""
+        previous = self.link.rover
+        switch = self._switch_for(request)
+        try:
+            report = self.link.request(request)
+        except ModelMismatchError as error:
+            self.refused_requests += 1
+            refusal = Refusal(request.rover, str(error))
+            return RequestEvent(
+                switch=switch, refusal=refusal, refusal_reported=self.refusals.add(refusal)
+            )
+        return RequestEvent(
+            switch=switch,
+            report=report,
+            previous=previous,
+            refusals_cleared=self.refusals.clear(),
+        )
+
+    def on_command(self, command: Command) -> CommandOutcome:
+        """Apply ``command`` if it is the served rover's (see SatelliteLink.command)."""
+        return self.link.command(command)
+
+    def _switch_for(self, request: CheckinRequest) -> Optional[SatelliteSwitch]:
+        if request.identity == self.link.identity:
+            return None
+        target = self.targets.matching(lambda model: ModelIdentity.of(model) == request.identity)
+        return None if target is None else self.switch_to(target)
+
+    def switch_to(self, target: GridWorld) -> SatelliteSwitch:
+        """Move the simulated world onto ``target`` (a new episode), keeping the session."""
+        cell = self.cell(self.world.state)
+        world, kept = switched_world(self.world, self.grid, target)
+        self.grid = target
+        self.link = SatelliteLink(world, self.link.session)
+        return SatelliteSwitch(grid=target, cell=cell, kept=kept)
+
+    def status(self, rover_alive: bool) -> Status:
+        """ERROR for a refused rover, WARN without a rover or while it is silent, else OK."""
+        return ranked_status(
+            self.refusals,
+            [
+                (self.link.rover == NO_ROVER, 'no rover has asked for a check-in'),
+                (not rover_alive, 'the rover is silent'),
+            ],
+            f'serving rover session {self.link.rover}',
+        )
+
+    def diagnostic_values(self) -> Dict[str, object]:
+        """Return the counters and the model, by name, as /diagnostics lists them."""
+        link = self.link
+        return {
+            'session': link.session,
+            'rover session': link.rover,
+            'last applied command': link.last_applied,
+            'commands applied': self.world.total_ticks,
+            'commands lost': link.lost_commands,
+            **{
+                f'commands dropped: {reason}': count
+                for reason, count in sorted(link.dropped.items())
+            },
+            'requests refused': self.refused_requests,
+            'map': self.grid.name,
+            'kappa': link.identity.kappa,
+            'discount': link.identity.discount,
+            'model fingerprint': f'{link.identity.fingerprint:013x}',
+        }

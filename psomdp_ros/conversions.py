@@ -1,0 +1,315 @@
+"""
+Message conversions of the psomdp_ros nodes: protocol records, grids, poses, paths, diagnostics.
+
+The protocol messages (:mod:`psomdp_core.execution.checkin_protocol`) are numeric arrays with one
+layout dimension whose label lists their fields; a message that does not read as its record
+raises MalformedMessageError naming what is wrong.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Dict, Sequence
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid, Path
+import numpy as np
+from psomdp_core.execution.checkin_protocol import (
+    CheckinReport,
+    CheckinRequest,
+    Command,
+    MalformedMessageError,
+    ModelIdentity,
+)
+from psomdp_core.execution.simulation import EpisodeResult
+from psomdp_core.execution.status import Status
+from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
+from rclpy.node import Node
+from std_msgs.msg import (
+    Float64MultiArray,
+    Int32MultiArray,
+    Int64MultiArray,
+    MultiArrayDimension,
+)
+
+PLAN_LABEL = 'step'
+STATE_LABEL = 'state'
+SUMMARY_FIELDS = (
+    'episode',
+    'start_state',
+    'ticks',
+    'checkins',
+    'goal_reached',
+    'discounted_return',
+)
+SUMMARY_LABEL = ','.join(SUMMARY_FIELDS)
+
+
+def _layout_dimension(label: str, size: int) -> MultiArrayDimension:
+    return MultiArrayDimension(label=label, size=size, stride=size)
+
+
+def plan_message(plan: Sequence[int]) -> Int32MultiArray:
+    """Return a κ-step plan: one dimension labelled ``step``, action indices as data."""
+    message = Int32MultiArray(data=[int(action) for action in plan])
+    message.layout.dim.append(_layout_dimension(PLAN_LABEL, len(message.data)))
+    return message
+
+
+def state_vector_message(values: np.ndarray) -> Float64MultiArray:
+    """One float per state (belief probabilities or values), dimension labelled ``state``."""
+    message = Float64MultiArray(data=np.asarray(values, dtype=np.float64).tolist())
+    message.layout.dim.append(_layout_dimension(STATE_LABEL, len(message.data)))
+    return message
+
+
+def summary_message(episode: int, start_state: int, result: EpisodeResult) -> Float64MultiArray:
+    """Return an episode's outcome as the fields of SUMMARY_FIELDS, in that order."""
+    data = [
+        episode,
+        start_state,
+        result.ticks,
+        result.checkins,
+        float(result.reached),
+        result.discounted_return,
+    ]
+    message = Float64MultiArray(data=[float(value) for value in data])
+    message.layout.dim.append(_layout_dimension(SUMMARY_LABEL, len(data)))
+    return message
+
+
+def summary_fields(message: Float64MultiArray) -> Dict[str, float]:
+    """Return the fields of an episode summary by name."""
+    return dict(zip(SUMMARY_FIELDS, message.data))
+
+
+COMMAND_FIELDS = ('rover', 'sequence', 'action')
+IDENTITY_FIELDS = ('kappa', 'discount', 'fingerprint')
+REQUEST_FIELDS = ('rover', 'next_sequence', *IDENTITY_FIELDS)
+CHECKIN_FIELDS = (
+    'satellite',
+    'checkin',
+    'rover',
+    'follows',
+    'lost_commands',
+    'row',
+    'col',
+    *IDENTITY_FIELDS,
+)
+
+
+def _record_message(message_type, fields: Sequence[str], values: Sequence):
+    message = message_type(data=list(values))
+    message.layout.dim.append(_layout_dimension(','.join(fields), len(fields)))
+    return message
+
+
+def _record_fields(message, fields: Sequence[str]) -> Dict[str, float]:
+    """
+    Return a protocol message's fields by name.
+
+    MalformedMessageError unless its layout lists exactly ``fields``, all finite.
+    """
+    label = ','.join(fields)
+    labels = [dim.label for dim in message.layout.dim]
+    if labels != [label] or len(message.data) != len(fields):
+        raise MalformedMessageError(
+            f'expected {len(fields)} values labelled {label!r}, '
+            f'got {len(message.data)} labelled {labels}'
+        )
+    values = dict(zip(fields, message.data))
+    if not all(np.isfinite(value) for value in values.values()):
+        raise MalformedMessageError('non-finite field')
+    return values
+
+
+def _integer(value: float, name: str) -> int:
+    if value != int(value):
+        raise MalformedMessageError(f'{name} must be an integer, got {value}')
+    return int(value)
+
+
+def command_message(command: Command) -> Int64MultiArray:
+    values = [command.rover, command.sequence, command.action]
+    return _record_message(Int64MultiArray, COMMAND_FIELDS, values)
+
+
+def command_of(message: Int64MultiArray) -> Command:
+    """Return the command a message carries; MalformedMessageError for a malformed one."""
+    fields = _record_fields(message, COMMAND_FIELDS)
+    return Command(**{name: int(value) for name, value in fields.items()})
+
+
+def _identity_values(identity: ModelIdentity) -> list:
+    return [float(identity.kappa), identity.discount, float(identity.fingerprint)]
+
+
+def _identity_of(fields: dict) -> ModelIdentity:
+    return ModelIdentity(
+        kappa=_integer(fields['kappa'], 'kappa'),
+        discount=fields['discount'],
+        fingerprint=_integer(fields['fingerprint'], 'fingerprint'),
+    )
+
+
+def request_message(request: CheckinRequest) -> Float64MultiArray:
+    values = [
+        float(request.rover),
+        float(request.next_sequence),
+        *_identity_values(request.identity),
+    ]
+    return _record_message(Float64MultiArray, REQUEST_FIELDS, values)
+
+
+def request_of(message: Float64MultiArray) -> CheckinRequest:
+    """
+    Return the check-in request a message carries.
+
+    MalformedMessageError for a malformed one, and for a negative ``next_sequence``.
+    """
+    fields = _record_fields(message, REQUEST_FIELDS)
+    next_sequence = _integer(fields['next_sequence'], 'next_sequence')
+    if next_sequence < 0:
+        raise MalformedMessageError(f'next_sequence must be >= 0, got {next_sequence}')
+    return CheckinRequest(
+        rover=_integer(fields['rover'], 'rover'),
+        next_sequence=next_sequence,
+        identity=_identity_of(fields),
+    )
+
+
+def checkin_message(grid: GridWorld, report: CheckinReport) -> Float64MultiArray:
+    """
+    Return a check-in.
+
+    The protocol fields and the observed cell (row, col) of ``report.state``.
+    """
+    row, col = (float(index) for index in grid.cells[report.state])
+    values = [
+        report.satellite,
+        report.index,
+        report.rover,
+        report.follows,
+        report.lost_commands,
+        row,
+        col,
+    ]
+    values = [*map(float, values), *_identity_values(report.identity)]
+    return _record_message(Float64MultiArray, CHECKIN_FIELDS, values)
+
+
+def checkin_of(message: Float64MultiArray, grid: GridWorld) -> CheckinReport:
+    """
+    Return the check-in a message carries, its cell mapped to a state of ``grid``.
+
+    Its ``state`` is None when the cell is no free cell of ``grid``;
+    MalformedMessageError for a malformed message.
+    """
+    fields = _record_fields(message, CHECKIN_FIELDS)
+    integers = {name: _integer(fields[name], name) for name in CHECKIN_FIELDS[:7]}
+    try:
+        state = grid.state_at(integers['row'], integers['col'])
+    except NoFreeCellError:
+        state = None
+    return CheckinReport(
+        satellite=integers['satellite'],
+        index=integers['checkin'],
+        rover=integers['rover'],
+        follows=integers['follows'],
+        lost_commands=integers['lost_commands'],
+        identity=_identity_of(fields),
+        state=state,
+    )
+
+
+def diagnostics_message(node: Node, status: Status, values: Dict[str, object]) -> DiagnosticArray:
+    """
+    Return the node's status for /diagnostics (what rqt_robot_monitor shows).
+
+    One DiagnosticStatus: the level and summary of ``status``, ``values`` as text.
+    """
+    message = DiagnosticStatus(
+        level=bytes([status.level]),
+        name=f'psomdp: {node.get_name()}',
+        message=status.summary,
+        hardware_id=node.get_fully_qualified_name(),
+        values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],
+    )
+    array = DiagnosticArray(status=[message])
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array
+
+
+def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp) -> OccupancyGrid:
+    """
+    Return a per-state quantity in [0, 1] as an RViz-ready grid: 0–100 per cell, -1 on obstacles.
+
+    Cells, origin and resolution are the map's cell geometry
+    (psomdp_core.maps.cell_geometry.CellGeometry.layer):
+    the grid lies exactly over the map's cells,
+    for an occupancy map over its nav2 map.
+    """
+    geometry = grid.geometry
+    percent = np.rint(100.0 * np.clip(fractions, 0.0, 1.0)).astype(np.int8)
+    layer = geometry.layer(grid.cells, percent)
+    message = OccupancyGrid()
+    message.header.frame_id = frame_id
+    message.header.stamp = stamp
+    message.info.map_load_time = stamp
+    message.info.resolution = float(geometry.cell_size)
+    message.info.width = geometry.num_cols
+    message.info.height = geometry.num_rows
+    message.info.origin.position.x, message.info.origin.position.y = geometry.grid_origin
+    message.info.origin.orientation.w = 1.0
+    message.data = layer.ravel().tolist()
+    return message
+
+
+def value_map(grid: GridWorld, values: np.ndarray, frame_id: str, stamp) -> OccupancyGrid:
+    """Return state values as an RViz-ready grid: lowest 0, highest 100 (all 0 when equal)."""
+    low, high = values.min(), values.max()
+    fractions = (values - low) / (high - low) if high > low else values * 0.0
+    return occupancy_grid(grid, fractions, frame_id, stamp)
+
+
+def pose_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamped:
+    """Return the pose of ``state``'s cell centre in metres."""
+    message = PoseStamped()
+    message.header.frame_id = frame_id
+    message.header.stamp = stamp
+    message.pose.position.x, message.pose.position.y = grid.position_of(state)
+    message.pose.orientation.w = 1.0
+    return message
+
+
+def path_message(grid: GridWorld, states: Sequence[int], frame_id: str, stamp) -> Path:
+    """Return the cell centres of ``states`` as a path (a most likely plan path, for RViz)."""
+    message = Path()
+    message.header.frame_id = frame_id
+    message.header.stamp = stamp
+    for x, y in grid.geometry.centres(grid.cells[np.asarray(states, dtype=np.int64)]):
+        pose = PoseStamped()
+        pose.header = message.header
+        pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+        pose.pose.orientation.w = 1.0
+        message.poses.append(pose)
+    return message
+
+
+def occupancy_fields(message: OccupancyGrid) -> tuple:
+    """
+    Return (data, width, height, resolution, (x, y, yaw)) of a map message.
+
+    These are the arguments of psomdp_core.maps.live_world.LiveWorld.receive_map; yaw comes
+    from the origin's quaternion.
+    """
+    info = message.info
+    rotation = info.origin.orientation
+    yaw = math.atan2(
+        2.0 * (rotation.w * rotation.z + rotation.x * rotation.y),
+        1.0 - 2.0 * (rotation.y**2 + rotation.z**2),
+    )
+    origin = (info.origin.position.x, info.origin.position.y, yaw)
+    data = np.asarray(message.data, dtype=np.int64)
+    return data, info.width, info.height, info.resolution, origin

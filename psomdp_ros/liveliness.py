@@ -1,0 +1,83 @@
+"""
+Liveliness of the protocol topics: the heartbeat that asserts it and the watch that hears it.
+
+Commands and check-ins are published with liveliness ``MANUAL_BY_TOPIC``, asserted by a
+steady-clock heartbeat (:class:`Heartbeat`): a subscriber that requests a lease
+(:func:`watched`) hears of a dead or stalled peer when the lease runs out (:class:`PeerWatch`).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+from psomdp_ros.topics import alive_qos, HEARTBEAT_SECONDS, OFFERED_LEASE_SECONDS, SPECS
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+
+def watched(topic: str, timeout_seconds: float) -> QoSProfile:
+    """
+    Return the topic's QoS for a subscriber that is told of a silent publisher.
+
+    The subscriber is told once the publisher has been silent for ``timeout_seconds``.
+    """
+    if not timeout_seconds >= OFFERED_LEASE_SECONDS:
+        raise ValueError(
+            'a liveliness timeout must be at least '
+            f'{OFFERED_LEASE_SECONDS} s, got {timeout_seconds}'
+        )
+    return alive_qos(SPECS[topic][1], timeout_seconds)
+
+
+class Heartbeat:
+    """
+    Asserts the liveliness of ``publishers`` every HEARTBEAT_SECONDS of steady (wall) time.
+
+    Liveliness leases are wall-clock in DDS, also under simulated time; a node whose
+    executor stops (a crash, a stall) stops asserting, and its watchers hear of it.
+    """
+
+    def __init__(self, node: Node, publishers: Sequence) -> None:
+        self._publishers = list(publishers)
+        self.timer = steady_timer(node, HEARTBEAT_SECONDS, self.beat)
+        self.beat()
+
+    def beat(self) -> None:
+        for publisher in self._publishers:
+            publisher.assert_liveliness()
+
+
+class PeerWatch:
+    """
+    The liveliness of the ``peer`` publishing ``topic``, from a watched subscription's events.
+
+    ``alive`` says whether a publisher is alive, ``gone_silent`` counts those whose lease ran
+    out; each change is logged and ``on_change`` called.
+    """
+
+    def __init__(self, node: Node, peer: str, topic: str, on_change: Callable[[], None]) -> None:
+        self._logger = node.get_logger()
+        self._peer = peer
+        self._topic = topic
+        self._on_change = on_change
+        self.alive = False
+        self.gone_silent = 0
+
+    def on_liveliness(self, info) -> None:
+        """Serve as the ``liveliness`` callback of SubscriptionEventCallbacks."""
+        self.alive = info.alive_count > 0
+        if info.not_alive_count_change > 0:
+            self.gone_silent += info.not_alive_count_change
+            self._logger.warning(
+                f'a {self._peer} went silent on {self._topic} (no liveliness within '
+                f'peer_timeout); {info.alive_count} still alive'
+            )
+        elif info.alive_count_change > 0:
+            self._logger.info(f'a {self._peer} is alive on {self._topic}')
+        self._on_change()
+
+
+def steady_timer(node: Node, seconds: float, callback: Callable):
+    """Return a timer on the steady clock (wall time, also under use_sim_time)."""
+    return node.create_timer(seconds, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

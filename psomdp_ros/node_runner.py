@@ -1,0 +1,77 @@
+"""
+``main`` of both nodes: spin one node, one error line and exit code 1 when it cannot start.
+
+A SIGINT or SIGTERM while the node starts (a long solve) stops it at once, with exit code 0.
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import signal
+import sys
+from typing import Callable
+
+from psomdp_ros.parameters import StartupError
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
+from rclpy.node import Node
+from rclpy.signals import install_signal_handlers, SignalHandlerOptions
+
+
+def run(node_class: Callable[[], Node], name: str, args=None) -> int:
+    """
+    Spin one node until shutdown; exit code 0, or 1 with one error line when it cannot start.
+
+    SIGUSR1 prints every thread's Python stack to stderr (how a supervisor that finds the
+    node stuck, like ``psomdp_ros.demo``, shows where).
+    """
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except rclpy_implementation.RCLError as error:
+        print(f'[ERROR] [{name}]: bad command line: {_rcl_reason(error)}', file=sys.stderr)
+        return 1
+    node = None
+    try:
+        with _interrupted_by_sigterm():
+            node = node_class()
+        install_signal_handlers(SignalHandlerOptions.ALL)
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except StartupError as error:
+        rclpy.logging.get_logger(name).error(str(error))
+        return 1
+    except rclpy_implementation.RCLError as error:  # e.g. a parameter override of the wrong form
+        rclpy.logging.get_logger(name).error(f'cannot start: {_rcl_reason(error)}')
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _rcl_reason(error: Exception) -> str:
+    """Return rcl's message without the source locations it appends (", at /file.c:123")."""
+    return ' '.join(str(error).split(', at /')[0].split())
+
+
+class _interrupted_by_sigterm:
+    """
+    While the node starts, SIGTERM interrupts like SIGINT (Python's KeyboardInterrupt).
+
+    rclpy's own handlers are installed only afterwards: during a long start-up (a solve)
+    they would only mark the context as shut down and let the solve run on.
+    """
+
+    def __enter__(self):
+        self._previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+
+    def __exit__(self, *_):
+        signal.signal(signal.SIGTERM, self._previous)
+
+
+def _raise_keyboard_interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt

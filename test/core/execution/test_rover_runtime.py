@@ -1,0 +1,124 @@
+"""psomdp_core.execution.rover_runtime: check-ins, ticks, background solves and the switch."""
+
+from __future__ import annotations
+
+from common import MAPS_DIRECTORY
+import numpy as np
+from psomdp_core.execution.checkin_protocol import (
+    MISMATCH,
+    ModelIdentity,
+    OTHER_SESSION,
+    PREVIOUS_WORLD,
+    SatelliteLink,
+)
+from psomdp_core.execution.replanning import BackgroundSolver
+from psomdp_core.execution.rover_runtime import RoverRuntime
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.execution.status import Level
+from psomdp_core.files.policy_cache import load_or_solve
+from psomdp_core.maps.gridworld import load_map
+import pytest
+
+WAIT_SECONDS = 120.0
+KAPPA = 3
+
+
+@pytest.fixture(scope='module')
+def small():
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA)
+    return grid, load_or_solve(grid.model, None, grid.cells)
+
+
+@pytest.fixture
+def runtime(small):
+    grid, cached = small
+    sessions = iter(range(1, 100))
+    solver = BackgroundSolver()
+    yield RoverRuntime(grid, cached, solver, sessions=lambda: next(sessions))
+    solver.close()
+
+
+def satellite_of(grid, session=50):
+    world = SimulatedWorld(
+        grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=1000
+    )
+    return SatelliteLink(world, session)
+
+
+def test_the_rover_asks_until_served_and_acts_once_its_commands_are_heard(runtime, small):
+    grid, _ = small
+    link = satellite_of(grid)
+    event = runtime.on_tick(commands_heard=True)
+    assert event.request and event.issued is None and runtime.ticks == 1
+    latched = runtime.on_checkin(link.checkin)  # the satellite's first, for no rover
+    assert latched.reception.dropped == OTHER_SESSION and latched.request
+    answer = runtime.on_checkin(link.request(runtime.executive.request()))
+    assert answer.reception.accepted is not None and not answer.request
+    assert runtime.on_tick(commands_heard=False).issued is None  # the first waits to be heard
+    issued = runtime.on_tick(commands_heard=True).issued
+    assert issued.command.sequence == 0 and not issued.dilatory
+    assert runtime.on_tick(commands_heard=False).issued.command.sequence == 1
+
+
+def test_a_satellite_on_another_model_is_an_error_reported_once_until_a_check_in_is_accepted(
+    runtime, small
+):
+    grid, _ = small
+    other = satellite_of(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA + 1))
+    first = runtime.on_checkin(other.checkin)
+    assert first.reception.dropped == MISMATCH and first.problem_reported and not first.request
+    again = runtime.on_checkin(other.checkin)
+    assert not again.problem_reported
+    assert runtime.status(satellite_alive=True).level == Level.ERROR
+    assert f'kappa {KAPPA + 1} there, {KAPPA} here' in runtime.status(True).summary
+    link = satellite_of(grid)
+    accepted = runtime.on_checkin(link.request(runtime.executive.request()))
+    assert accepted.problems_cleared and not runtime.problems
+    assert runtime.status(satellite_alive=True).level == Level.OK
+    assert runtime.status(satellite_alive=False).summary == 'the satellite is silent'
+
+
+def test_a_solved_world_is_switched_onto_at_the_next_check_in_with_a_new_session(runtime, small):
+    grid, _ = small
+    link = satellite_of(grid)
+    runtime.on_checkin(link.request(runtime.executive.request()))
+    old_session = runtime.executive.session
+    target = grid.with_goal((3.5, 0.5))
+    runtime.retarget(target, 'goal (3.5, 0.5) m')
+    assert runtime.solver.wait(WAIT_SECONDS)
+    news = runtime.solve_news()
+    assert news.finished and runtime.solve_news() == type(news)()  # said once
+    assert runtime.grid is grid  # no switch before a check-in
+    event = runtime.on_checkin(link.checkin)
+    assert event.switch.solved.world is target and event.reception is None and event.request
+    assert runtime.grid is target and runtime.executive.session != old_session
+    assert runtime.executive.dropped == {PREVIOUS_WORLD: 1} and not runtime.executive.started
+    assert runtime.executive.identity == ModelIdentity.of(target.model)
+
+
+def test_without_a_check_in_the_rover_switches_at_its_tick_and_asks_in_the_new_world(
+    runtime, small
+):
+    grid, _ = small
+    target = grid.with_goal((3.5, 0.5))
+    runtime.retarget(target, 'goal')
+    assert runtime.solver.wait(WAIT_SECONDS)
+    event = runtime.on_tick(commands_heard=True)
+    assert event.switch.solved.world is target and event.request
+    assert runtime.executive.request().identity == ModelIdentity.of(target.model)
+
+
+def test_a_failed_solve_is_said_once_and_the_current_plan_is_kept(small, tmp_path):
+    grid, cached = small
+    solver = BackgroundSolver(policy_file=lambda world: tmp_path)  # a directory: unreadable
+    try:
+        runtime = RoverRuntime(grid, cached, solver)
+        session = runtime.executive.session
+        runtime.retarget(grid.with_goal((3.5, 0.5)), 'goal')
+        assert solver.wait(WAIT_SECONDS)
+        news = runtime.solve_news()
+        assert news.switch.failure and news.switch.solved is None
+        assert runtime.grid is grid and runtime.executive.session == session
+        assert runtime.solve_news().switch is None
+    finally:
+        solver.close()

@@ -1,0 +1,79 @@
+"""psomdp_core.execution.satellite_runtime: requests answered, refused, and world switches."""
+
+from __future__ import annotations
+
+from common import MAPS_DIRECTORY
+import numpy as np
+from psomdp_core.execution.checkin_protocol import (
+    CheckinRequest,
+    Command,
+    MalformedMessageError,
+    ModelIdentity,
+    ModelMismatchError,
+    NO_ROVER,
+)
+from psomdp_core.execution.satellite_runtime import SatelliteRuntime
+from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.execution.status import Level
+from psomdp_core.maps.gridworld import load_map
+from psomdp_core.maps.live_world import LiveWorld
+import pytest
+
+KAPPA = 3
+ROVER = 7
+
+
+@pytest.fixture
+def grid():
+    return load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA)
+
+
+@pytest.fixture
+def runtime(grid):
+    world = SimulatedWorld(
+        grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=1000
+    )
+    return SatelliteRuntime(grid, world, LiveWorld(grid), session=11)
+
+
+def request_in(grid, rover=ROVER, next_sequence=0):
+    return CheckinRequest(rover, next_sequence, ModelIdentity.of(grid.model))
+
+
+def test_a_request_on_this_model_is_served_and_its_commands_applied(runtime, grid):
+    assert runtime.status(rover_alive=True).summary == 'no rover has asked for a check-in'
+    event = runtime.on_request(request_in(grid))
+    assert event.report.rover == ROVER and event.previous == NO_ROVER and event.switch is None
+    assert runtime.on_command(Command(ROVER, 0, 0)).step is not None
+    assert runtime.status(rover_alive=True).level == Level.OK
+    assert runtime.status(rover_alive=False).summary == 'the rover is silent'
+
+
+def test_a_rover_on_another_model_is_refused_once_per_reason_until_one_is_served(runtime, grid):
+    other = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA + 1)
+    first = runtime.on_request(request_in(other))
+    assert first.report is None and first.refusal_reported and first.refusal.rover == ROVER
+    assert f'kappa {KAPPA + 1} there, {KAPPA} here' in first.refusal.problem
+    assert not runtime.on_request(request_in(other)).refusal_reported
+    assert runtime.refused_requests == 2
+    status = runtime.status(rover_alive=True)
+    assert status.level == Level.ERROR and status.summary.startswith(f'rover session {ROVER}: ')
+    served = runtime.on_request(request_in(grid, rover=ROVER + 1))
+    assert served.refusals_cleared and runtime.status(True).level == Level.OK
+
+
+def test_a_request_in_a_recent_target_world_moves_the_world_onto_it_first(runtime, grid):
+    target = runtime.targets.receive_goal(3.5, 0.5)
+    event = runtime.on_request(request_in(target))
+    assert event.switch.grid is target and event.switch.kept and runtime.grid is target
+    assert event.report.identity == ModelIdentity.of(target.model)
+    assert runtime.link.session == 11
+
+
+def test_the_link_tells_a_mismatch_from_a_malformed_request(runtime, grid):
+    other = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA + 1)
+    with pytest.raises(ModelMismatchError) as mismatch:
+        runtime.link.request(request_in(other))
+    assert mismatch.value.differences == [f'kappa {KAPPA + 1} there, {KAPPA} here']
+    with pytest.raises(MalformedMessageError, match='next_sequence must be >= 0, got -1'):
+        runtime.link.request(request_in(grid, next_sequence=-1))
