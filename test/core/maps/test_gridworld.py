@@ -425,7 +425,8 @@ def test_occupancy_map_cells_lie_on_the_pixels(drawn_4x7):
         assert drawn_4x7.position_of(state) == pytest.approx(centre_of(row, col, 4))
         assert drawn_4x7.state_at_position(*centre_of(row, col, 4)) == state
     assert drawn_4x7.geometry.grid_origin == OCCUPANCY_ORIGIN
-    with pytest.raises(NoFreeCellError, match=r'position \(1.99, -0.5\) m: cell \(2, -1\) is outside'):
+    outside = r'position \(1.99, -0.5\) m: cell \(2, -1\) is outside'
+    with pytest.raises(NoFreeCellError, match=outside):
         drawn_4x7.state_at_position(1.99, -0.5)
 
 
