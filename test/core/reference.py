@@ -15,7 +15,11 @@ tiny models, not for speed:
   iteration in extended precision;
 * the bounds transcribe Eqs. (6), (8), (12), (17), (19) and (20) of the paper (labels
   ub:checkin:unannounced, upperbound:qvalue:ub, upperbound:announced:U,
-  bounds:ub:qvalues:mod, bounds:ub:qvalues:BL:S and lowerbound:qvalue).
+  bounds:ub:qvalues:mod, bounds:ub:qvalues:BL:S and lowerbound:qvalue);
+* a pass schedule (``model.schedule``) is the MDP over (phase, state) pairs whose actions in
+  phase i are the g_i-sequences: its values come from extended-precision value iteration
+  over every sequence of every phase, and the plans' values from one dense linear solve of
+  the cyclic chain.
 
 Sequences of length L are indexed in ``itertools.product(range(A), repeat=L)`` order,
 i.e. as base-A numbers with the first action most significant.
@@ -262,6 +266,55 @@ def evaluate_plans(model, plans: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------
+# Pass schedules: U_i(s) = max_σ R^{g_i,γ}(s, σ) + γ^{g_i} Σ T^{g_i}(s'|s, σ) U_{i+1 mod m}(s')
+
+
+def schedule_values(model, target: float = 1e-13) -> np.ndarray:
+    """(m, S) U_i of the schedule by value iteration in extended precision over every sequence."""
+    T = np.array(model.dense_transitions(), dtype=np.float64)
+    R = np.array(model.rewards, dtype=np.float64)
+    gamma = float(model.discount)
+    schedule = tuple(int(gap) for gap in model.schedule)
+    phases = []
+    for gap in schedule:
+        P, r = composite_by_propagation(T, R, gamma, gap)
+        phases.append((np.asarray(P, np.longdouble), np.asarray(r, np.longdouble), gamma**gap))
+    contraction = gamma ** min(schedule)
+    values = np.zeros((len(schedule), T.shape[1]), dtype=np.longdouble)
+    while True:
+        following = [values[(phase + 1) % len(schedule)] for phase in range(len(schedule))]
+        updated = np.stack(
+            [
+                (r + g * np.einsum('snk,k->sn', P, after)).max(axis=1)
+                for (P, r, g), after in zip(phases, following)
+            ]
+        )
+        change = np.max(np.abs(updated - values))
+        values = updated
+        if change * contraction / (1 - contraction) <= target:
+            return values.astype(np.float64)
+
+
+def evaluate_schedule_plans(model, phase_plans: Sequence[np.ndarray]) -> np.ndarray:
+    """(m, S) exact values of playing ``phase_plans[i][s]`` after a check-in of phase i in s."""
+    T = np.array(model.dense_transitions(), dtype=np.float64)
+    R = np.array(model.rewards, dtype=np.float64)
+    gamma = float(model.discount)
+    num_phases, num_states = len(phase_plans), T.shape[1]
+    system = np.eye(num_phases * num_states)
+    rewards = np.zeros(num_phases * num_states)
+    for phase, plans in enumerate(phase_plans):
+        following = (phase + 1) % num_phases
+        for s in range(num_states):
+            belief, reward = sequence_outcome(T, R, gamma, s, plans[s])
+            row = phase * num_states + s
+            columns = slice(following * num_states, (following + 1) * num_states)
+            system[row, columns] -= gamma ** len(plans[s]) * belief
+            rewards[row] = reward
+    return np.linalg.solve(system, rewards).reshape(num_phases, num_states)
+
+
+# ----------------------------------------------------------------------------------------
 # Upper bounds (Section III)
 
 
@@ -334,6 +387,54 @@ def bonus_checkin_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
     T, R, gamma, kappa = model_arrays(model)
     P, r = composite_by_propagation(T, R, gamma, kappa - tau)
     return q_from_values(P, r, gamma ** (kappa - tau), optimal).max(axis=1)
+
+
+def open_loop_backup(
+    T: np.ndarray, R: np.ndarray, gamma: float, length: int, values: np.ndarray
+) -> np.ndarray:
+    """
+    Return max_u R^{L,γ}(s, u) + γ^L Σ T^L(s'|s, u) V(s') over every u ∈ A^L (S,).
+
+    Eq. (15) with ``values`` for U*: the value of L blind steps, each sequence's belief pushed
+    forward on its own (``composite_by_propagation``).
+    """
+    P, r = composite_by_propagation(T, R, gamma, length)
+    return q_from_values(P, r, gamma**length, values).max(axis=1)
+
+
+def observed_backup(
+    T: np.ndarray, R: np.ndarray, gamma: float, length: int, values: np.ndarray
+) -> np.ndarray:
+    """Return the value of the same L steps with a check-in after every one: L Bellman backups."""
+    for _ in range(length):
+        values = np.max([R[:, a] + gamma * T[a] @ values for a in range(T.shape[0])], axis=0)
+    return np.asarray(values, dtype=np.float64)
+
+
+def checkin_bound_rows(
+    T: np.ndarray, R: np.ndarray, gamma: float, horizon: int, lookahead: int, values: np.ndarray
+) -> np.ndarray:
+    """
+    Return W̄_0 … W̄_horizon (horizon + 1, S): Eq. (17)'s recursion over the tail of a period.
+
+    W̄_0 = V; W̄_m is the open-loop backup of V up to m = ``lookahead``, beyond it the least,
+    over an extra check-in after j ≤ ``lookahead`` steps, of the open-loop backup of W̄_{m−j}.
+    """
+    rows = [np.asarray(values, dtype=np.float64)]
+    for m in range(1, horizon + 1):
+        if m <= lookahead:
+            rows.append(open_loop_backup(T, R, gamma, m, values))
+        else:
+            rows.append(
+                np.min(
+                    [
+                        open_loop_backup(T, R, gamma, j, rows[m - j])
+                        for j in range(1, lookahead + 1)
+                    ],
+                    axis=0,
+                )
+            )
+    return np.array(rows)
 
 
 def announced_q_values(model, tau: int, optimal: np.ndarray) -> np.ndarray:
