@@ -17,7 +17,7 @@ against the values of phase i + 1. The loop is
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import time
 from typing import Callable, Optional, Tuple
 
@@ -25,14 +25,16 @@ import numpy as np
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport
-from psomdp_core.solution import LevelStatistics, Solution
+from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
 from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
+from psomdp_core.solvers.parallel_search import available_cores, search_states
+from psomdp_core.solvers.prefix_search import PrefixSearchResult, SearchTables
+from psomdp_core.solvers.rival_bounds import RivalBounds
 from psomdp_core.solvers.search_memory import estimated_search_bytes
 from psomdp_core.solvers.seeding import seed_plans
-from psomdp_core.solvers.sequences import check_codable
+from psomdp_core.solvers.sequences import check_codable, encode_sequences
 from psomdp_core.validation import validated_count, validated_tolerance
 
 SOLVER_NAME = 'branch and bound'
@@ -51,17 +53,26 @@ class BranchAndBoundSolver:
     below the round-off floor of 64 ulps of the largest value, divided by ``1 − c`` (it
     reaches 1e-8 at γ = 0.99, κ = 2). ``lookahead``: the longest open-loop chunk of the
     check-in bounds; they cost ``|S|·|A|^lookahead`` per level and are exact for the last
-    ``lookahead`` levels.
+    ``lookahead`` levels. ``workers``: the processes that search blocks of start states
+    (default: every core of the machine); ``cluster``: the address of a Dask scheduler
+    (``tcp://host:8786``, ``pip install psomdp_ros[cluster]``) whose workers search them
+    instead. The results are the same bit for bit whatever ``workers`` and ``cluster``.
     """
 
     tolerance: float = 1e-9
     lookahead: int = 4
     max_iterations: int = 100
+    workers: Optional[int] = None
+    cluster: Optional[str] = None
 
     def __post_init__(self) -> None:
         validated_tolerance(self.tolerance)
         validated_count('lookahead', self.lookahead)
         validated_count('max_iterations', self.max_iterations)
+        if self.workers is not None:
+            validated_count('workers', self.workers)
+        if self.cluster is not None and not isinstance(self.cluster, str):
+            raise ValueError(f'cluster must be a Dask scheduler address, got {self.cluster!r}')
 
     def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
         """
@@ -83,7 +94,8 @@ class BranchAndBoundSolver:
         contraction = model.discount ** min(model.schedule)
         margin = self.tolerance * (1.0 - contraction) / 2.0
         plans = seed_plans(model, self.lookahead, margin)
-        searches = PhaseSearches(plans, self.lookahead, progress)
+        workers = available_cores() if self.workers is None else self.workers
+        searches = PhaseSearches(plans, self.lookahead, progress, workers, self.cluster)
         solved = policy_iteration(
             plans,
             searches.improve,
@@ -146,31 +158,76 @@ class PhaseSearches:
 
     Phase i searches the g_i-sequences from the current plans of phase i against the values
     of phase i + 1; its best backups are within the pruning slack of the best over every
-    sequence (the ``shortfall`` of the step).
+    sequence (the ``shortfall`` of the step). After the first round, a phase searches only
+    the states whose best sequence can have changed (:mod:`psomdp_core.solvers.rival_bounds`);
+    the others keep their plan, their backup their value. The states are searched in blocks
+    by ``workers`` processes or on the Dask ``cluster`` (:mod:`psomdp_core.solvers.parallel_search`).
     """
 
     def __init__(
-        self, plans: ComposedPlans, lookahead: int, progress: Optional[ProgressCallback]
+        self,
+        plans: ComposedPlans,
+        lookahead: int,
+        progress: Optional[ProgressCallback],
+        workers: int = 1,
+        cluster: Optional[str] = None,
     ) -> None:
         self.plans = plans
         self.lookahead = lookahead
         self.progress = progress
+        self.workers = workers
+        self.cluster = cluster
         self.started = time.perf_counter()
+        model = plans.model
+        self.rivals = [RivalBounds(model, gap) for gap in model.schedule]
 
     def improve(self, values: np.ndarray, slack: float, iteration: int) -> SearchImprovement:
         """Search every phase for the values (m, S) of the current plans with ``slack``."""
         model = self.plans.model
         num_phases = model.num_phases
-        results = []
+        results, best_values, best_choices = [], values.copy(), []
         for phase, plans in enumerate(self.plans.plans):
             terminal_values = values[(phase + 1) % num_phases]
-            tables = SearchTables(model, plans, terminal_values, self.lookahead)
+            plan_codes = encode_sequences(plans, model.num_actions)
+            states, rivals = self.rivals[phase].states_to_search(
+                plan_codes, values[phase], terminal_values, slack
+            )
+            tables = SearchTables(model, plans, terminal_values, self.lookahead).built()
+            found = search_states(tables, slack, states, self.workers, self.cluster)
+            self.rivals[phase].record(terminal_values, plan_codes, rivals, found)
             shown_phase = phase if num_phases > 1 else None
             reporter = _level_reporter(self.progress, iteration, self.started, shown_phase)
-            results.append(PrefixSearch(tables, slack).run(on_level=reporter))
+            for level in found.levels if reporter is not None else ():
+                reporter(level)
+            best_values[phase, found.states] = found.best_values
+            choices = plans.copy()
+            choices[found.states] = found.best_plans
+            best_choices.append(choices)
+            results.append(_with_unsearched_plans(found, plan_codes, values[phase]))
         return SearchImprovement(
-            best_values=np.stack([result.best_values for result in results]),
-            best_choices=tuple(result.best_plans for result in results),
+            best_values=best_values,
+            best_choices=tuple(best_choices),
             shortfall=slack,
             results=tuple(results),
         )
+
+
+def _with_unsearched_plans(
+    found: PrefixSearchResult, plan_codes: np.ndarray, values: np.ndarray
+) -> PrefixSearchResult:
+    """Return ``found`` with the plans of the states it did not search kept at their values."""
+    unsearched = np.setdiff1d(np.arange(values.shape[0]), found.states)
+    if unsearched.shape[0] == 0:
+        return found
+    kept = found.kept
+    states = np.concatenate([kept.states, unsearched])
+    order = np.argsort(states, kind='stable')
+    return replace(
+        found,
+        kept=KeptSequences(
+            states[order],
+            np.concatenate([kept.codes, plan_codes[unsearched]])[order],
+            np.concatenate([kept.q_values, values[unsearched]])[order],
+            kept.length,
+        ),
+    )

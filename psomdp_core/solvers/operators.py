@@ -267,6 +267,16 @@ class BeliefOperators:
         """
         raise NotImplementedError
 
+    def reachable(self, steps: int) -> sp.csr_matrix:
+        """Pattern (S, S) of the states reachable from each state in exactly ``steps`` steps."""
+        if steps not in self._support:
+            self._support[steps] = (
+                _point_masses(np.arange(self.model.num_states), self.model.num_states)
+                if steps == 0
+                else _pattern(self.reachable(steps - 1) @ self._one_step)
+            )
+        return self._support[steps]
+
     def row_bytes(self, steps: int) -> float:
         """Memory of one belief row ``steps`` steps after a check-in, in bytes."""
         raise NotImplementedError
@@ -284,6 +294,8 @@ class DenseOperators(BeliefOperators):
         self._every_action = np.concatenate(list(self._transitions), axis=1)
         self._by_state = self._transitions.transpose(1, 0, 2).reshape(-1, num_states)
         self._by_action = self._transitions.reshape(-1, num_states)
+        self._one_step = _pattern(sum(model.transitions))
+        self._support: Dict[int, sp.csr_matrix] = {}
 
     def point_masses(self, states: np.ndarray) -> np.ndarray:
         beliefs = np.zeros((np.shape(states)[0], self.model.num_states))
@@ -421,16 +433,6 @@ class SparseOperators(BeliefOperators):
     ) -> np.ndarray:
         system = (sp.identity(beliefs.shape[0], format='csc') - step_discount * beliefs).tocsc()
         return spla.splu(system).solve(np.asarray(rewards, dtype=np.float64))
-
-    def reachable(self, steps: int) -> sp.csr_matrix:
-        """Pattern (S, S) of the states reachable from each state in exactly ``steps`` steps."""
-        if steps not in self._support:
-            self._support[steps] = (
-                _point_masses(np.arange(self.model.num_states), self.model.num_states)
-                if steps == 0
-                else _pattern(self.reachable(steps - 1) @ self._one_step)
-            )
-        return self._support[steps]
 
     def suffix_value_tables(
         self, plans: np.ndarray, completions: List[np.ndarray]

@@ -115,6 +115,23 @@ class SearchTables:
         """Per m = 1 … L − 1: the value of the last m actions of each state's plan."""
         return self.operators.suffix_value_tables(self.plans, self.completions)
 
+    def built(self) -> 'SearchTables':
+        """
+        Build every table a search will use, and return the tables.
+
+        Searches in other processes then share them instead of each building its own.
+        """
+        needed = ['stepped_checkin_bounds'] if self.length > 1 else []
+        if self.length - 1 >= self.lookahead:
+            needed.append('suffix_tables')
+        for name in needed:
+            getattr(self, name)
+        return self
+
+    def __getstate__(self) -> dict:
+        """Return the tables without the operators, which the receiving process rebuilds."""
+        return {name: value for name, value in self.__dict__.items() if name != 'operators'}
+
     @property
     def state_enumeration_limit(self) -> float:
         """Return the completions a state's surviving prefixes may have to be scored at once."""
@@ -263,7 +280,7 @@ class PrefixSearch:
         )
         levels: List[LevelStatistics] = []
         started = time.perf_counter()
-        while True:
+        while states.shape[0]:
             level = self._score_ready(level, scores)
             if not level.blocks:
                 break

@@ -102,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
         '--method', choices=sorted(SOLVERS), default='bnb', help='solver for U* (default: bnb)'
     )
     problem.add_argument(
+        '--workers',
+        type=int,
+        default=None,
+        help='processes searching blocks of states (bnb; default: every core)',
+    )
+    problem.add_argument(
         '--quiet',
         action='store_true',
         help='no progress lines on stderr (shown once a solve takes over 1 s)',
@@ -216,7 +222,7 @@ def run_solve(arguments: argparse.Namespace) -> None:
     if arguments.out:
         check_output_target(arguments.out)
     problem = load(arguments)
-    solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
+    solution, seconds = timed_solve(arguments, problem.model)
     model, start = problem.model, problem.start_state
     at_start = f'start {model.state_names[start]}' + (', phase 0' if model.num_phases > 1 else '')
     print(describe_problem(problem))
@@ -246,7 +252,7 @@ def run_plot(arguments: argparse.Namespace) -> None:
             f'--phase must lie in [0, {num_phases}) for the {num_phases} phase(s) of '
             f'{problem.model.period_label()}, got {arguments.phase}'
         )
-    solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
+    solution, seconds = timed_solve(arguments, problem.model)
     plot_plan(
         problem.grid, solution.phase_values, solution.phase_plans, arguments.out, arguments.phase
     )
@@ -281,7 +287,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
     problem = load_periodic(arguments)
     model = problem.model
     kappa = model.kappa
-    optimal, _ = timed_solve(arguments.method, model, arguments.quiet)
+    optimal, _ = timed_solve(arguments, model)
     columns = {'U*': optimal.values}
     periods = [period for period in range(1, kappa) if kappa % period == 0]
     for period in periods:
@@ -304,7 +310,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
 
 def run_voi(arguments: argparse.Namespace) -> None:
     problem = load_periodic(arguments)
-    optimal, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
+    optimal, _ = timed_solve(arguments, problem.model)
     tau = arguments.tau
     columns = {
         'U*': optimal.values,
@@ -336,7 +342,7 @@ def run_sweep(arguments: argparse.Namespace) -> None:
     print_row(SWEEP_HEADERS, widths)
     for kappa in periods:
         model = base.model.with_kappa(kappa)
-        solution, seconds = timed_solve(arguments.method, model, arguments.quiet)
+        solution, seconds = timed_solve(arguments, model)
         plan = format_sequence(solution.plans[start], model.action_names)
         print_row([str(kappa), f'{solution.values[start]:.6f}', f'{seconds:.3f}', plan], widths)
         sys.stdout.flush()
@@ -352,15 +358,22 @@ def warn_if_no_goal(problem: Problem) -> None:
         )
 
 
-def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
+def timed_solve(arguments: argparse.Namespace, model: PSOMDP) -> tuple:
     """
-    (U* Solution, seconds) from the solver named ``method``.
+    (U* Solution, seconds) from the solver ``arguments.method`` names.
 
-    Progress on stderr once the solve has run for a second, unless ``quiet``.
+    Branch and bound with ``arguments.workers`` processes; progress on stderr once the solve
+    has run for a second, unless ``arguments.quiet``.
     """
     started = time.perf_counter()
-    progress = None if quiet else DelayedLog(sys.stderr)
-    solution: Solution = solve(SOLVERS[method](), model, progress=progress)
+    progress = None if arguments.quiet else DelayedLog(sys.stderr)
+    if arguments.method == 'bnb':
+        solver = BranchAndBoundSolver(workers=arguments.workers)
+    elif arguments.workers is not None:
+        raise ValueError(f'--workers is for --method bnb, not {arguments.method}')
+    else:
+        solver = SOLVERS[arguments.method]()
+    solution: Solution = solve(solver, model, progress=progress)
     return solution, time.perf_counter() - started
 
 

@@ -44,28 +44,30 @@ def check_solution(model, solution, exact) -> None:
 
 def check_levels(model, levels) -> None:
     """
-    Levels 1, 2, … are searched one at a time.
+    Levels 1, 2, … are searched one at a time; the last one, κ, scores completions.
 
-    The last one, κ, scores every completion of the survivors of the level before it at once
-    (no more than the lookahead of 4).
+    A state leaves the levels when its completions are scored (no more than the lookahead of
+    4 before κ), and the last round searches only the states whose plan can still change.
     """
     lengths = [level.prefix_length for level in levels]
     assert lengths[:-1] == list(range(1, len(levels))) and lengths[-1] == model.kappa
+    nothing_searched = len(levels) == 1 and levels[0].survivors == 0
     assert (
         model.kappa - (len(levels) - 1) <= BranchAndBoundSolver().lookahead
         or len(levels) == model.kappa
+        or nothing_searched
     )
-    previous_survivors, previous_length = model.num_states, 0
+    previous = None
     for level in levels:
         assert isinstance(level, LevelStatistics)
         per_state = np.asarray(level.survivors_per_state)
-        assert per_state.shape == (model.num_states,)
-        assert np.all(per_state >= 1), level
-        assert per_state.sum() == level.survivors
-        completions = model.num_actions ** (level.prefix_length - previous_length)
-        assert level.survivors <= level.candidates == previous_survivors * completions
+        assert per_state.shape == (model.num_states,) and np.all(per_state >= 0), level
+        assert per_state.sum() == level.survivors <= level.candidates
         assert level.seconds >= 0.0 and level.gap >= 0.0
-        previous_survivors, previous_length = level.survivors, level.prefix_length
+        if previous is not None and level.prefix_length < model.kappa:
+            assert np.all(per_state[previous == 0] == 0)
+            assert level.candidates <= previous.sum() * model.num_actions
+        previous = per_state
     assert levels[-1].gap == 0.0
     assert np.all(levels[-1].survivors_per_state <= 2)
 
@@ -78,7 +80,8 @@ def check_kept(model, solution, exact) -> None:
     """
     kept = solution.kept
     assert kept.length == model.kappa
-    assert len(kept.states) == solution.levels[-1].survivors
+    assert len(kept.states) >= solution.levels[-1].survivors
+    assert np.array_equal(np.unique(kept.states), np.arange(model.num_states))
     assert np.all(np.diff(kept.states) >= 0)
     assert len(set(zip(kept.states.tolist(), kept.codes.tolist()))) == len(kept.states)
     assert np.all((kept.codes >= 0) & (kept.codes < model.num_actions**model.kappa))
@@ -195,7 +198,7 @@ def test_single_action_model():
     )
     solution = solve(BranchAndBoundSolver(), model)
     check_solution(model, solution, ref.optimal_psomdp_values(model))
-    assert all(level.survivors == model.num_states for level in solution.levels)
+    assert all(level.survivors <= model.num_states for level in solution.levels)
 
 
 @pytest.mark.parametrize(

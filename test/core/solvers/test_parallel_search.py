@@ -1,0 +1,63 @@
+"""Branch and bound's search split over worker processes and a Dask cluster: bit for bit."""
+
+from __future__ import annotations
+
+from distributed import LocalCluster
+from example_models import write_random_grid_map
+import numpy as np
+from psomdp_core import BranchAndBoundSolver, solve
+from psomdp_core.maps.gridworld import load_map
+from psomdp_core.solvers import parallel_search
+import pytest
+
+
+@pytest.fixture(scope='module')
+def grid_model(tmp_path_factory):
+    path = tmp_path_factory.mktemp('grid') / 'grid.yaml'
+    return load_map(write_random_grid_map(path, 15, seed=4, kappa=5)).model
+
+
+def assert_same_solution(first, second) -> None:
+    """Values, plans, kept rows and certificates equal bit for bit."""
+    np.testing.assert_array_equal(first.values, second.values)
+    np.testing.assert_array_equal(first.plans, second.plans)
+    for name in ('states', 'codes', 'q_values'):
+        np.testing.assert_array_equal(getattr(first.kept, name), getattr(second.kept, name))
+    assert first.error_bound == second.error_bound
+    assert first.iterations == second.iterations
+
+
+def test_blocks_are_cut_evenly_and_cover_the_states():
+    states = np.arange(5000)
+    blocks = parallel_search.state_blocks(states, 2)
+    assert len(blocks) == 2 * parallel_search.BLOCKS_PER_WORKER
+    np.testing.assert_array_equal(np.concatenate(blocks), states)
+    assert len(parallel_search.state_blocks(states[:100], 4)) == 1
+
+
+@pytest.mark.parametrize('workers', [2, 3])
+def test_worker_processes_give_the_single_process_solution(grid_model, workers):
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
+        assert len(parallel_search.state_blocks(np.arange(grid_model.num_states), workers)) > 1
+        single = solve(BranchAndBoundSolver(workers=1), grid_model)
+        split = solve(BranchAndBoundSolver(workers=workers), grid_model)
+    assert_same_solution(single, split)
+
+
+def test_a_local_dask_cluster_gives_the_single_process_solution(grid_model):
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
+            on_cluster = solve(
+                BranchAndBoundSolver(cluster=cluster.scheduler_address), grid_model
+            )
+    assert_same_solution(solve(BranchAndBoundSolver(workers=1), grid_model), on_cluster)
+
+
+@pytest.mark.parametrize('arguments', [{'workers': 0}, {'workers': 1.5}, {'cluster': 8786}])
+def test_invalid_parallel_settings_raise_value_error(arguments):
+    with pytest.raises(ValueError, match=next(iter(arguments))):
+        BranchAndBoundSolver(**arguments)
