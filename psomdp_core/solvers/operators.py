@@ -85,6 +85,10 @@ class BeliefOperators:
         """Belief rows certain of ``states[i]`` (τ = 0)."""
         raise NotImplementedError
 
+    def belief_rows(self, distributions: np.ndarray) -> Beliefs:
+        """Rows (n, S) of distributions over states, in this layout."""
+        raise NotImplementedError
+
     def select(self, beliefs: Beliefs, rows: np.ndarray) -> Beliefs:
         """Return the rows ``rows`` (indices or a boolean mask) of ``beliefs``."""
         return beliefs[rows]
@@ -196,6 +200,9 @@ class DenseOperators(BeliefOperators):
         beliefs[np.arange(beliefs.shape[0]), states] = 1.0
         return beliefs
 
+    def belief_rows(self, distributions: np.ndarray) -> np.ndarray:
+        return np.array(distributions, dtype=np.float64, ndmin=2)
+
     def concatenate(self, parts: Sequence[np.ndarray]) -> np.ndarray:
         return np.concatenate(parts)
 
@@ -280,6 +287,9 @@ class SparseOperators(BeliefOperators):
 
     def point_masses(self, states: np.ndarray) -> sp.csr_matrix:
         return _point_masses(np.asarray(states, dtype=np.int64), self.model.num_states)
+
+    def belief_rows(self, distributions: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix(np.array(distributions, dtype=np.float64, ndmin=2))
 
     def concatenate(self, parts: Sequence[sp.csr_matrix]) -> sp.csr_matrix:
         return sp.vstack(parts, format='csr')

@@ -9,6 +9,10 @@ from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.model import PSOMDP
 from psomdp_core.progress import ProgressCallback, ProgressReport, ROUND_END
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
+from psomdp_core.solvers.belief_planning import (
+    best_sequence_for_belief as belief_search,
+    BeliefSequence as BeliefResult,
+)
 from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver as SearchSolver
 from psomdp_core.solvers.naive import NaiveSolver as CompositeSolver
 
@@ -16,6 +20,8 @@ from psomdp_core.solvers.naive import NaiveSolver as CompositeSolver
 def test_every_exported_name_is_the_modules_own_object():
     exported = {name: getattr(psomdp_core, name) for name in psomdp_core.__all__}
     assert exported == {
+        'BeliefSequence': BeliefResult,
+        'best_sequence_for_belief': belief_search,
         'BranchAndBoundSolver': SearchSolver,
         'NaiveSolver': CompositeSolver,
         'PSOMDP': PSOMDP,
