@@ -46,6 +46,17 @@ def validated_count(name: str, value: object, minimum: int = 1) -> int:
     return int(value)
 
 
+def validated_probability(name: str, value: object) -> float:
+    """Return a probability as a float, or ValueError naming the option: a number in [0, 1]."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Real)
+        or not 0.0 <= float(value) <= 1.0
+    ):
+        raise ValueError(f'{name} must be a probability in [0, 1], got {shown(value)}')
+    return float(value)
+
+
 def validated_indices(indices: object, count: int, what: str) -> np.ndarray:
     """Return ``indices`` as int64, or raise ValueError naming the first one outside [0, count)."""
     indices = np.asarray(indices)

@@ -18,7 +18,12 @@ node is a new session and everything addressed to its predecessor can be told ap
   :class:`psomdp_core.execution.executive.RoverExecutive`): it applies the commands of the rover it
   serves in sequence order to a :class:`psomdp_core.execution.simulation.SimulatedWorld`, counts
   gaps as lost and drops duplicates, late arrivals and other sessions' commands; it checks
-  the rover in every κ applied commands (Definition 1) and at once for a rover that asks.
+  the rover in at every pass of the schedule (every κ applied commands for a periodic model,
+  Definition 1) and at once for a rover that asks. Each check-in says the phase of its pass.
+* Passes can be simulated lost or slow: each pass is missed with ``miss_probability``
+  (drawn from its own generator, so the dynamics draw the same numbers whatever is missed),
+  and a check-in is published ``pass_delay`` applied commands after its observation. The pass
+  that starts a new episode (the rover back at the start) is never missed.
 
 The check-in times follow Definition 1 in commands applied: the world advances one tick
 per command it receives.
@@ -26,12 +31,14 @@ per command it receives.
 
 from __future__ import annotations
 
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import Deque, List, Optional, Tuple
 
+import numpy as np
 from psomdp_core.execution.simulation import SimulatedWorld, WorldStep
 from psomdp_core.model import PSOMDP
+from psomdp_core.validation import validated_count, validated_probability
 
 NO_ROVER = 0  # the rover session of a check-in that follows no rover's commands
 NO_COMMAND = -1  # ``follows`` before any command of the rover was applied
@@ -43,6 +50,12 @@ OTHER_SESSION = 'other session'  # addressed to, or sent by, another session tha
 MISMATCH = 'model mismatch'  # sent by a node that runs another map, κ or γ
 INVALID = 'invalid'  # a cell outside the map, an action out of range, a command never issued
 PREVIOUS_WORLD = 'previous world'  # a check-in of the world the rover has just switched from
+MISS_STREAM = 1  # the misses draw from seed sequence (seed, MISS_STREAM), the dynamics from seed
+
+
+def miss_generator(seed: int) -> np.random.Generator:
+    """Return the generator of the missed passes for a simulation seeded with ``seed``."""
+    return np.random.default_rng([seed, MISS_STREAM])
 
 
 @dataclass(frozen=True)
@@ -95,7 +108,9 @@ class CheckinReport:
     """
     One observation of the rover: ``state`` after command ``follows`` of session ``rover``.
 
-    ``state`` is None when the reported cell is not a state of the receiver's map.
+    ``state`` is None when the reported cell is not a state of the receiver's map; ``phase``
+    is the phase of the schedule of the pass (0 for a check-in that answers a request: the
+    schedule restarts there).
     """
 
     satellite: int
@@ -105,6 +120,7 @@ class CheckinReport:
     lost_commands: int
     identity: ModelIdentity
     state: Optional[int]
+    phase: int = 0
 
 
 @dataclass(frozen=True)
@@ -130,12 +146,25 @@ class SatelliteLink:
     (NO_ROVER until a rover asks), ``last_applied`` the sequence number of its last handled
     command (applied, or dropped as invalid), ``lost_commands`` how many of its commands
     never arrived, ``dropped`` the commands not applied, by reason, and ``checkin`` the
-    latest check-in.
+    latest check-in published. ``missed_passes`` counts the passes it did not publish,
+    ``late_passes`` the ones published ``pass_delay`` > 0 commands after their observation.
+    ``miss_rng`` draws the misses (required when ``miss_probability`` > 0).
     """
 
-    def __init__(self, world: SimulatedWorld, session: int) -> None:
+    def __init__(
+        self,
+        world: SimulatedWorld,
+        session: int,
+        miss_probability: float = 0.0,
+        pass_delay: int = 0,
+        miss_rng: Optional[np.random.Generator] = None,
+    ) -> None:
         if session <= NO_ROVER:
             raise ValueError(f'session must be a positive integer, got {session!r}')
+        self.miss_probability = validated_probability('miss_probability', miss_probability)
+        self.pass_delay = validated_count('pass_delay', pass_delay, minimum=0)
+        if self.miss_probability > 0 and miss_rng is None:
+            raise ValueError('a miss_probability above 0 needs a miss_rng to draw the misses')
         self.world = world
         self.session = session
         self.identity = ModelIdentity.of(world.model)
@@ -143,23 +172,29 @@ class SatelliteLink:
         self.received = 0
         self.last_applied = NO_COMMAND
         self.lost_commands = 0
+        self.missed_passes = 0
+        self.late_passes = 0
         self.dropped: Counter = Counter()
-        self.checkin = self._report(index=0)
+        self._miss_rng = miss_rng
+        self._observations = 0
+        # Observed check-ins not yet published: (world tick to publish at, report).
+        self._pending: Deque[Tuple[int, CheckinReport]] = deque()
+        self.checkin = self._observe(phase=0)
 
-    def _report(self, index: int) -> CheckinReport:
-        return CheckinReport(
+    def _observe(self, phase: int) -> CheckinReport:
+        """Return the next check-in: the rover's cell now, after the last applied command."""
+        report = CheckinReport(
             satellite=self.session,
-            index=index,
+            index=self._observations,
             rover=self.rover,
             follows=self.last_applied,
             lost_commands=self.lost_commands,
             identity=self.identity,
             state=self.world.state,
+            phase=phase,
         )
-
-    def _check_in(self) -> CheckinReport:
-        self.checkin = self._report(self.checkin.index + 1)
-        return self.checkin
+        self._observations += 1
+        return report
 
     def request(self, request: CheckinRequest) -> CheckinReport:
         """
@@ -167,6 +202,8 @@ class SatelliteLink:
 
         A repeated request (its rover already served, nothing applied since) gets the same
         check-in again. ValueError naming the differences when the rover runs another model.
+        The answer is never missed or delayed, and check-ins still held back for the previous
+        rover are dropped.
         """
         differences = self.identity.differences(request.identity)
         if differences:
@@ -182,8 +219,10 @@ class SatelliteLink:
         self.rover = request.rover
         self.last_applied = request.next_sequence - 1
         self.lost_commands = 0
+        self._pending.clear()
         self.world.reanchor()
-        return self._check_in()
+        self.checkin = self._observe(phase=0)
+        return self.checkin
 
     def command(self, command: Command) -> CommandOutcome:
         """Apply ``command`` if it is the served rover's and newer than the last applied one."""
@@ -198,8 +237,22 @@ class SatelliteLink:
         if not 0 <= command.action < self.world.model.num_actions:
             return self._drop(INVALID, lost)
         step = self.world.apply(command.action)
-        checkin = self._check_in() if step.checkin_state is not None else None
+        if step.checkin_state is not None:
+            self._pass(step)
+        checkin = None
+        if self._pending and self._pending[0][0] <= self.world.total_ticks:
+            checkin = self.checkin = self._pending.popleft()[1]
         return CommandOutcome(step=step, checkin=checkin, lost=lost)
+
+    def _pass(self, step: WorldStep) -> None:
+        """A pass: observe, unless it is missed; hold the check-in back ``pass_delay`` ticks."""
+        missed = not step.new_episode and self.miss_probability > 0
+        if missed and self._miss_rng.random() < self.miss_probability:
+            self.missed_passes += 1
+            return
+        self.late_passes += self.pass_delay > 0
+        publish_at = self.world.total_ticks + self.pass_delay
+        self._pending.append((publish_at, self._observe(step.checkin_phase)))
 
     def _drop(self, reason: str, lost: int = 0) -> CommandOutcome:
         self.dropped[reason] += 1

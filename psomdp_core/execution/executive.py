@@ -1,25 +1,37 @@
 """
 The rover's executive, without ROS: check-ins in, one command per tick out, the belief.
 
-The rover commits to ``π(cell)`` at each check-in (Definition 1) and issues one command
-per tick. It is the rover's end of :mod:`psomdp_core.execution.checkin_protocol`: it acts only on
-check-ins that name its own session, tells fresh ones from duplicates and stale ones by
-the satellite's session and check-in number, and knows from ``follows`` which of its
-commands were issued after the observation: the belief is the observed cell propagated
-with T through exactly those (Definitions 2–3).
+The rover commits to its plan for the cell of each check-in (Definition 1) and issues one
+command per tick. It is the rover's end of :mod:`psomdp_core.execution.checkin_protocol`: it
+acts only on check-ins that name its own session, tells fresh ones from duplicates and
+stale ones by the satellite's session and check-in number, and knows from ``follows``
+which of its commands were issued after the observation: the belief is the observed cell
+propagated with T through exactly those (Definitions 2–3).
 
-The next check-in is due after command ``follows + κ``. When the plan has run out and it
-has not arrived (a late or missed pass), the rover issues the no-op — the dilatory
-behaviour of Section V — and counts the tick. A late check-in's plan starts at once and
-runs until the next check-in is due, so every command issued between the observation and
-its receipt is a no-op and the observed cell is still the rover's cell when the plan starts.
+The rover knows the pass schedule, the gaps g_0, …, g_{m−1} between passes (one gap κ for a
+periodic model): after a check-in of phase i the next pass is due after command
+``follows + g_i``. When its check-in has not arrived ``checkin_grace`` ticks later (waiting
+with the no-op meanwhile), the rover counts a *missed pass* and, with ``on_missed_pass``
+``continue`` (the default), plans the gap that starts there from the belief it tracks:
+for the missed pass of phase j, the best sequence of the g_j − grace ticks left for that
+belief and the values U_{j+1 mod m} of the pass after
+(:func:`~psomdp_core.solvers.belief_planning.best_sequence_for_belief`) — exactly as if it
+had been checked in with that belief. With ``wait`` it issues the no-op until a check-in
+arrives: the dilatory behaviour of Section IV-A, whose value is the lower bound of the
+dilatory process, not U*.
+
+A check-in that arrives late (after its pass's deadline) is still used: its cell propagated
+through the commands issued since is the belief, and the rover plans the ticks left until
+the next pass from it (``continue``) or starts that cell's plan at once, truncated at the
+next pass (``wait``: every command since the pass was a no-op, so the cell is still the
+rover's).
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
-from typing import List, Optional
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
@@ -34,16 +46,55 @@ from psomdp_core.execution.checkin_protocol import (
     OTHER_SESSION,
 )
 from psomdp_core.model import PSOMDP
-from psomdp_core.validation import validated_plans
+from psomdp_core.solvers.belief_planning import best_sequence_for_belief
+from psomdp_core.validation import shown, validated_count, validated_plans
+
+BELIEF_PLAN_MEMORY = 4096
+"""Plans from beliefs the executive remembers: a belief at a missed pass is a function of the
+cell last seen and the commands since, and recurs (rover_6x11, κ = 6, 20 % of the passes missed,
+10 000 episodes: 6322 plans from the belief, 106 distinct beliefs)."""
+CONTINUE = 'continue'  # a missed pass: plan the gap from the belief
+WAIT = 'wait'  # a missed pass: the no-op until a check-in arrives (Section IV-A)
+ON_MISSED_PASS = (CONTINUE, WAIT)
+
+
+def validated_on_missed_pass(value: object) -> str:
+    """Return ``value`` if it is one of ON_MISSED_PASS, or ValueError naming it."""
+    if value not in ON_MISSED_PASS:
+        raise ValueError(
+            f'on_missed_pass must be one of {", ".join(ON_MISSED_PASS)}, got {shown(value)}'
+        )
+    return str(value)
+
+
+def validated_grace(grace: object, schedule: Sequence[int]) -> int:
+    """
+    Return ``checkin_grace`` as an int, or ValueError: an integer in [0, shortest gap).
+
+    A grace of a whole gap would wait until the next pass is due: that is ``wait``.
+    """
+    grace = validated_count('checkin_grace', grace, minimum=0)
+    if grace >= min(schedule):
+        raise ValueError(
+            f'checkin_grace must be shorter than the shortest gap of the schedule '
+            f'({min(schedule)} ticks), got {grace}'
+        )
+    return grace
 
 
 @dataclass(frozen=True)
 class CheckIn:
-    """An accepted check-in: how many commands the rover issued after the observation, the plan."""
+    """
+    An accepted check-in: how many commands the rover issued after the observation, the plan.
+
+    ``plan`` holds the commands the rover issues from now until the next pass; ``late`` says the
+    check-in arrived after its pass's deadline (and was still used).
+    """
 
     report: CheckinReport
     lateness: int
     plan: np.ndarray
+    late: bool
 
 
 @dataclass(frozen=True)
@@ -63,10 +114,17 @@ class Reception:
 
 @dataclass(frozen=True)
 class TickAction:
-    """The command of one tick; ``dilatory`` when it is a no-op waiting for a check-in."""
+    """
+    The command of one tick; ``dilatory`` when it is a no-op waiting for a check-in.
+
+    ``missed_phase`` is the phase of the pass this tick counted as missed (None if none), and
+    ``plan`` the sequence the rover then planned from its belief (None when it waits).
+    """
 
     command: Command
     dilatory: bool
+    missed_phase: Optional[int] = None
+    plan: Optional[np.ndarray] = None
 
     @property
     def action(self) -> int:
@@ -75,21 +133,49 @@ class TickAction:
 
 class RoverExecutive:
     """
-    Executes κ-step plans between check-ins of its own and tracks the belief over states.
+    Executes the plans between check-ins of its own, tracks the belief, plans through misses.
 
-    ``plans[s]`` (S, κ) is the plan to start after a check-in in state s; the model's no-op
-    is issued while waiting. ``session`` identifies this run of the rover.
+    ``phase_plans[i]`` (S, g_i) is the plan to start after a check-in of phase i in state s,
+    ``phase_values`` (m, S) the values U_i at a check-in of phase i (the terminal values of
+    the gap before it); the gaps g_i are the plans' widths. ``session`` identifies this run
+    of the rover; ``on_missed_pass`` and ``checkin_grace`` are described in the module
+    docstring. The model's no-op is issued while waiting.
     """
 
-    def __init__(self, model: PSOMDP, plans: np.ndarray, session: int) -> None:
-        plans = validated_plans(plans, model.num_states, model.kappa, model.num_actions)
+    def __init__(
+        self,
+        model: PSOMDP,
+        phase_plans: Sequence[np.ndarray],
+        phase_values: np.ndarray,
+        session: int,
+        on_missed_pass: str = CONTINUE,
+        checkin_grace: int = 0,
+    ) -> None:
         if model.noop is None:
             raise ValueError('the rover needs a model with a no-op action to wait for check-ins')
         if session <= NO_ROVER:
             raise ValueError(f'session must be a positive integer, got {session!r}')
         self.model = model
-        self.plans = plans.astype(np.int64)
-        self.kappa = model.kappa
+        self._pushed = [matrix.T.tocsr() for matrix in model.transitions]  # belief · T_a
+        self.schedule = (model.kappa,)
+        if len(phase_plans) != len(self.schedule):
+            raise ValueError(
+                f'phase_plans must hold one plan table per gap of the schedule '
+                f'{self.schedule}, got {len(phase_plans)}'
+            )
+        self.phase_plans = tuple(
+            validated_plans(plans, model.num_states, gap, model.num_actions)
+            for plans, gap in zip(phase_plans, self.schedule)
+        )
+        self.phase_values = np.asarray(phase_values, dtype=np.float64)
+        expected = (len(self.schedule), model.num_states)
+        if self.phase_values.shape != expected or not np.all(np.isfinite(self.phase_values)):
+            raise ValueError(
+                f'phase_values must be finite values of shape (phases, S) = {expected}, got '
+                f'shape {self.phase_values.shape}'
+            )
+        self.on_missed_pass = validated_on_missed_pass(on_missed_pass)
+        self.checkin_grace = validated_grace(checkin_grace, self.schedule)
         self.identity = ModelIdentity.of(model)
         self.session = session
         self.next_sequence = 0
@@ -97,20 +183,33 @@ class RoverExecutive:
         self.last_received: Optional[CheckinReport] = None
         self.checkins = 0
         self.dilatory_ticks = 0
+        self.missed_passes = 0  # passes whose check-in had not arrived by their deadline
+        self.late_passes = 0  # check-ins accepted after their pass's deadline
+        self.belief_plans = 0  # sequences planned from the belief
         self.lost_checkins = 0
         self.lost_commands = 0  # of this session, as the satellite last reported
         self.lateness = 0  # of the last accepted check-in, in commands
         self.dropped: Counter = Counter()
         self.anchor: Optional[CheckinReport] = None  # the last accepted check-in, while it holds
         self.belief: Optional[np.ndarray] = None
-        self.plan: Optional[np.ndarray] = None
-        self._plan_position = 0
+        self.plan: Optional[np.ndarray] = None  # None: waiting with the no-op
+        # The pass that opened the gap being run (a check-in's or a missed one's): the command
+        # it followed and its phase; the command number of plan[0].
+        self._pass_follows = 0
+        self._pass_phase = 0
+        self._plan_first = 0
         self._since_anchor: List[int] = []  # actions of commands anchor.follows + 1, …
+        self._belief_plans: Dict[Tuple[int, int, bytes], np.ndarray] = {}
 
     @property
     def started(self) -> bool:
         """Whether the rover has a check-in of its own to act on."""
         return self.anchor is not None
+
+    @property
+    def phase(self) -> int:
+        """Return the phase of the pass that opened the gap being run."""
+        return self._pass_phase
 
     def request(self) -> CheckinRequest:
         """Return the request for a check-in of its own (sent while not ``started``)."""
@@ -127,6 +226,8 @@ class RoverExecutive:
             self.anchor = None
             return self._drop(MISMATCH, request=False, problem='; '.join(differences))
         if report.state is None or not 0 <= report.state < self.model.num_states:
+            return self._drop(INVALID)
+        if not 0 <= report.phase < len(self.schedule):
             return self._drop(INVALID)
         if report.rover != self.session:
             if not self._is_old(report):
@@ -184,33 +285,86 @@ class RoverExecutive:
         self.belief = belief
         self.anchor = report
         self._since_anchor = list(late_actions)
-        self.plan = self.plans[report.state]
-        self._plan_position = 0
         self.checkins += 1
         self.lateness = len(late_actions)
         self.lost_commands = report.lost_commands
-        return CheckIn(report=report, lateness=self.lateness, plan=self.plan)
+        late = self.lateness > self.checkin_grace
+        self.late_passes += late
+        follows, phase = self._current_gap(report)
+        self._pass_follows, self._pass_phase = follows, phase
+        self._plan_first = self.next_sequence
+        if self.lateness == 0 or self.on_missed_pass == WAIT:
+            self.plan = self.phase_plans[phase][report.state]
+        else:
+            gap_end = follows + self.schedule[phase]
+            self.plan = self._plan_from_belief(gap_end - self.next_sequence + 1)
+        return CheckIn(report=report, lateness=self.lateness, plan=self.plan, late=late)
+
+    def _current_gap(self, report: CheckinReport) -> Tuple[int, int]:
+        """
+        Return the pass that opens the gap the rover is in after ``report``: its command, phase.
+
+        That is the reported pass, or a later one whose deadline has already passed (the rover
+        counted it missed when it came): a check-in can be later than a whole gap.
+        """
+        follows, phase = report.follows, report.phase
+        while self.next_sequence > follows + self.schedule[phase] + self.checkin_grace + 1:
+            follows += self.schedule[phase]
+            phase = (phase + 1) % len(self.schedule)
+        return follows, phase
+
+    def _plan_from_belief(self, ticks: int) -> np.ndarray:
+        """Return the best sequence of ``ticks`` actions (none if 0) for the current belief."""
+        if ticks <= 0:
+            return np.zeros(0, dtype=np.int64)
+        self.belief_plans += 1
+        following = (self._pass_phase + 1) % len(self.schedule)
+        key = (following, ticks, self.belief.tobytes())
+        if key not in self._belief_plans:
+            if len(self._belief_plans) >= BELIEF_PLAN_MEMORY:
+                self._belief_plans.clear()
+            planned = best_sequence_for_belief(
+                self.model, self.belief, ticks, self.phase_values[following]
+            )
+            self._belief_plans[key] = planned.actions
+        return self._belief_plans[key]
 
     def next_action(self) -> Optional[TickAction]:
         """
         Return the command of this tick (None without a check-in of its own).
 
-        Advances the belief.
+        Counts a missed pass at its deadline (and plans from the belief in ``continue`` mode),
+        and advances the belief.
         """
         if self.anchor is None:
             return None
-        dilatory = self.next_sequence > self.anchor.follows + self.kappa
+        sequence = self.next_sequence
+        gap_end = self._pass_follows + self.schedule[self._pass_phase]
+        missed_phase, planned = None, None
+        if sequence > gap_end + self.checkin_grace:
+            self.missed_passes += 1
+            self._pass_follows = gap_end
+            self._pass_phase = missed_phase = (self._pass_phase + 1) % len(self.schedule)
+            self._plan_first = sequence
+            gap_end += self.schedule[missed_phase]
+            if self.on_missed_pass == CONTINUE:
+                self.plan = planned = self._plan_from_belief(gap_end - sequence + 1)
+            else:
+                self.plan = None
+        offset = sequence - self._plan_first
+        dilatory = sequence > gap_end or self.plan is None or offset >= self.plan.shape[0]
         if dilatory:
             action = self.model.noop
             self.dilatory_ticks += 1
         else:
-            action = int(self.plan[self._plan_position])
-            self._plan_position += 1
+            action = int(self.plan[offset])
         self.belief = self._step(self.belief, action)
         self._since_anchor.append(action)
-        command = Command(rover=self.session, sequence=self.next_sequence, action=action)
+        command = Command(rover=self.session, sequence=sequence, action=action)
         self.next_sequence += 1
-        return TickAction(command=command, dilatory=dilatory)
+        return TickAction(
+            command=command, dilatory=dilatory, missed_phase=missed_phase, plan=planned
+        )
 
     def _step(self, belief: np.ndarray, action: int) -> np.ndarray:
-        return self.model.transitions[action].T @ belief
+        return self._pushed[action] @ belief

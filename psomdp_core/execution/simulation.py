@@ -73,6 +73,21 @@ class TransitionSampler:
         )
         return self._successors[positions].astype(np.int64)
 
+    def sample_one(self, state: int, action: int, rng: np.random.Generator) -> int:
+        """
+        Return what :meth:`sample` draws for one pair (the same number from ``rng``), faster.
+
+        ``state`` and ``action`` must be valid indices (the caller has checked them).
+        """
+        row = action * self.num_states + state
+        first, last = int(self._row_starts[row]), int(self._row_starts[row + 1]) - 1
+        before = float(self._cumulative[first - 1]) if first > 0 else 0.0
+        threshold = before + rng.random() * (float(self._cumulative[last]) - before)
+        position = first + int(
+            np.searchsorted(self._cumulative[first: last + 1], threshold, side='right')
+        )
+        return int(self._successors[min(position, last)])
+
 
 def sample_next_state(model: PSOMDP, state: int, action: int, rng: np.random.Generator) -> int:
     """
@@ -212,11 +227,13 @@ class WorldStep:
     """
     What one applied action led to.
 
-    A check-in (its state) and/or the end of episode ``episode``.
+    A pass (the state checked in, ``checkin_state``, and the phase of the pass,
+    ``checkin_phase``) and/or the end of episode ``episode``.
     """
 
     episode: int
     checkin_state: Optional[int] = None
+    checkin_phase: Optional[int] = None
     finished: Optional[EpisodeResult] = None
     new_episode: bool = False
 
@@ -224,16 +241,18 @@ class WorldStep:
 @dataclass
 class SimulatedWorld:
     """
-    The true state of the rover under the model's stochastic dynamics, checked in every κ ticks.
+    The true state of the rover under the model's stochastic dynamics, with passes on schedule.
 
-    An episode starts in ``start_state`` with a check-in and ends when the rover enters one
-    of ``goal_states`` or after ``max_ticks`` ticks; its return is the module's one return.
-    The world keeps running afterwards; with ``episodes`` > 1 (0: no limit) the next episode
-    starts at the next check-in, back in ``start_state``. All randomness comes from ``rng``.
+    A pass checks the rover in: g_i ticks after a pass of phase i comes one of phase i + 1
+    mod m (every κ ticks for a periodic model). An episode starts in ``start_state`` with a
+    check-in and ends when the rover enters one of ``goal_states`` or after ``max_ticks``
+    ticks; its return is the module's one return. The world keeps running afterwards; with
+    ``episodes`` > 1 (0: no limit) the next episode starts at the next pass, back in
+    ``start_state``. All randomness comes from ``rng``.
 
-    ``state`` is the true state, ``phase`` the ticks since the last check-in,
-    ``total_ticks`` the actions applied, ``checkins_published`` the check-ins so far (the
-    first one, at tick 0, included).
+    ``state`` is the true state, ``ticks_since_pass`` the ticks since the last pass,
+    ``pass_phase`` its phase, ``total_ticks`` the actions applied, ``checkins_published`` the
+    passes so far (the first one, at tick 0, included).
     """
 
     model: PSOMDP
@@ -243,7 +262,8 @@ class SimulatedWorld:
     max_ticks: int
     episodes: int = 1
     state: int = field(init=False)
-    phase: int = field(init=False, default=0)
+    ticks_since_pass: int = field(init=False, default=0)
+    pass_phase: int = field(init=False, default=0)
     total_ticks: int = field(init=False, default=0)
     checkins_published: int = field(init=False, default=1)
     finished_episodes: int = field(init=False, default=0)
@@ -267,8 +287,9 @@ class SimulatedWorld:
         self._episode = _Episode(index=0)
 
     @property
-    def kappa(self) -> int:
-        return self.model.kappa
+    def schedule(self) -> tuple:
+        """The gaps between passes, in ticks."""
+        return (self.model.kappa,)
 
     @property
     def episode_index(self) -> int:
@@ -287,7 +308,7 @@ class SimulatedWorld:
         """
         Apply one commanded action.
 
-        Sample the next state, account reward, check in every κ ticks.
+        Sample the next state, account reward, check in at the passes of the schedule.
         """
         if not 0 <= action < self.model.num_actions:
             raise ValueError(f'action must lie in [0, {self.model.num_actions}), got {action!r}')
@@ -296,16 +317,15 @@ class SimulatedWorld:
         if not episode.ended:
             reward = self.model.rewards[self.state, action]
             episode.discounted_return += self.model.discount**episode.ticks * reward
-        self.state = int(
-            self._sampler.sample(np.array([self.state]), np.array([action]), self.rng)[0]
-        )
+        self.state = self._sampler.sample_one(self.state, int(action), self.rng)
         self.total_ticks += 1
-        self.phase += 1
+        self.ticks_since_pass += 1
         if not episode.ended:
             finished = self._account_tick(episode)
-        if self.phase < self.kappa:
+        if self.ticks_since_pass < self.schedule[self.pass_phase]:
             return WorldStep(episode.index, finished=finished)
-        self.phase = 0
+        self.ticks_since_pass = 0
+        self.pass_phase = (self.pass_phase + 1) % len(self.schedule)
         self.checkins_published += 1
         new_episode = episode.ended and (
             self.episodes == 0 or self.finished_episodes < self.episodes
@@ -316,19 +336,25 @@ class SimulatedWorld:
         elif not episode.ended:
             episode.checkins += 1
         return WorldStep(
-            episode.index, checkin_state=self.state, finished=finished, new_episode=new_episode
+            episode.index,
+            checkin_state=self.state,
+            checkin_phase=self.pass_phase,
+            finished=finished,
+            new_episode=new_episode,
         )
 
     def reanchor(self) -> int:
         """
-        Restart the check-in schedule now (an extra check-in for a rover that asks): the state.
+        Restart the schedule now, at phase 0 (an extra check-in for a rover that asks): the state.
 
-        Right after a check-in (no tick since) the observation is that check-in's, and is
-        not counted again.
+        Right after a pass (no tick since) the observation is that pass's, and is not counted
+        again.
         """
-        if self.phase == 0:
+        counted = self.ticks_since_pass == 0
+        self.ticks_since_pass = 0
+        self.pass_phase = 0
+        if counted:
             return self.state
-        self.phase = 0
         self.checkins_published += 1
         if not self._episode.ended:
             self._episode.checkins += 1

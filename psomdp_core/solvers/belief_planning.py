@@ -52,8 +52,12 @@ import scipy.sparse as sp
 BELIEF_TOLERANCE = 1e-6
 """How far a belief's total may lie from 1 (beliefs propagated over many ticks drift by
 round-off, far less than this)."""
-LOOKAHEAD = 4
-"""The longest open-loop chunk of the check-in bounds, as in branch and bound."""
+LOOKAHEAD = 3
+"""The longest open-loop chunk of the check-in bounds. A single start row makes the bound tables
+the main cost, so the best value is shorter than branch and bound's: measured at L = 6 and 8
+from a belief after one period, 2 and 3 take 6–10 ms on rover_6x11 and 4 takes 40–67 ms; on a
+100 × 100 grid at L = 8 from beliefs over the cells reachable in 8 steps, 3 takes 23–41 ms,
+2 takes 55–84 ms and 4 27–42 ms."""
 
 
 @dataclass(frozen=True)

@@ -84,7 +84,7 @@ def test_a_new_rover_session_takes_over_and_the_old_ones_commands_are_dropped(li
     link.command(Command(ROVER, 0, NOOP_ACTION))
     answer = request(link, rover=ROVER + 1)
     assert (answer.rover, answer.follows, answer.index) == (ROVER + 1, NO_COMMAND, 2)
-    assert link.world.phase == 0  # the schedule restarts at the extra check-in
+    assert link.world.ticks_since_pass == 0  # the schedule restarts at the extra check-in
     assert link.command(Command(ROVER, 1, NOOP_ACTION)).dropped == OTHER_SESSION
     assert link.command(Command(ROVER + 1, 0, NOOP_ACTION)).step is not None
 

@@ -19,7 +19,8 @@ from psomdp_core.execution.checkin_protocol import (
     PREVIOUS_WORLD,
     SatelliteLink,
 )
-from psomdp_core.execution.executive import RoverExecutive
+from psomdp_core.execution.closed_loop import run_closed_loop
+from psomdp_core.execution.executive import RoverExecutive, WAIT
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.maps.gridworld import load_map, NOOP_ACTION
 from psomdp_core.solvers.composition import compose_sequences
@@ -48,34 +49,14 @@ def report(rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=
     )
 
 
-def closed_loop_returns(grid, solution, episodes, seed, max_ticks=600):
-    """Episode returns of a RoverExecutive driving a SatelliteLink directly (no messages)."""
-    world = SimulatedWorld(
-        grid.model,
-        grid.start_state,
-        grid.goal_states,
-        np.random.default_rng(seed),
-        max_ticks=max_ticks,
-        episodes=episodes,
-    )
-    link = SatelliteLink(world, SATELLITE)
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
-    assert rover.receive(link.checkin).request
-    assert rover.receive(link.request(rover.request())).accepted is not None
-    returns = []
-    while world.finished_episodes < episodes:
-        outcome = link.command(rover.next_action().command)
-        if outcome.step.finished is not None:
-            returns.append(outcome.step.finished.discounted_return)
-        if outcome.checkin is not None:
-            assert rover.receive(outcome.checkin).accepted is not None
-    assert rover.dilatory_ticks == 0 and link.lost_commands == 0 and not link.dropped
-    return np.array(returns)
+def executive(grid, solution, session=ROVER, **options):
+    """Return a RoverExecutive with the solved plans and values."""
+    return RoverExecutive(grid.model, (solution.plans,), solution.values[None], session, **options)
 
 
 def test_rover_waits_for_a_check_in_of_its_own(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution)
     assert not rover.started and rover.next_action() is None and rover.next_sequence == 0
     foreign = CheckinReport(
         SATELLITE, 0, NO_ROVER, NO_COMMAND, 0, rover.identity, grid.start_state
@@ -87,7 +68,7 @@ def test_rover_waits_for_a_check_in_of_its_own(small):
 
 def test_rover_runs_the_plan_and_its_belief_is_the_composed_distribution(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution)
     checkin = rover.receive(report(rover, grid.start_state)).accepted
     assert checkin.lateness == 0
     actions = [rover.next_action().action for _ in range(4)]
@@ -96,9 +77,9 @@ def test_rover_runs_the_plan_and_its_belief_is_the_composed_distribution(small):
     np.testing.assert_allclose(rover.belief, expected[0], rtol=0, atol=1e-12)
 
 
-def test_rover_no_ops_when_the_check_in_is_late_and_truncates_the_late_plan(small):
+def test_waiting_rover_no_ops_when_the_check_in_is_late_and_truncates_the_late_plan(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution, on_missed_pass=WAIT)
     rover.receive(report(rover, grid.start_state))
     for _ in range(4):
         rover.next_action()
@@ -118,7 +99,7 @@ def test_rover_no_ops_when_the_check_in_is_late_and_truncates_the_late_plan(smal
 
 def test_a_check_in_after_an_earlier_command_propagates_the_belief_through_the_later_ones(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution)
     rover.receive(report(rover, grid.start_state))
     issued = [rover.next_action().action for _ in range(3)]
     accepted = rover.receive(report(rover, grid.start_state, index=2, follows=0)).accepted
@@ -130,7 +111,7 @@ def test_a_check_in_after_an_earlier_command_propagates_the_belief_through_the_l
 
 def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution)
     first = report(rover, grid.start_state, index=3)
     rover.receive(first)
     rover.next_action()
@@ -147,14 +128,14 @@ def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small)
 
 def test_a_check_in_not_handed_to_receive_is_still_counted(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution)
     rover.drop(PREVIOUS_WORLD)
     assert rover.dropped == {PREVIOUS_WORLD: 1} and rover.received == 0 and not rover.started
 
 
 def test_a_restarted_satellite_or_another_rover_ends_the_hold_and_the_rover_asks_again(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution)
     rover.receive(report(rover, grid.start_state, index=5))
     rover.next_action()
     old = CheckinReport(SATELLITE, 4, ROVER + 1, 9, 0, rover.identity, 0)  # older than accepted
@@ -169,7 +150,7 @@ def test_a_restarted_satellite_or_another_rover_ends_the_hold_and_the_rover_asks
 
 def test_a_satellite_on_another_model_is_refused_with_the_reason(small):
     grid, solution = small
-    rover = RoverExecutive(grid.model, solution.plans, ROVER)
+    rover = executive(grid, solution)
     rover.receive(report(rover, grid.start_state))
     other = ModelIdentity.of(grid.model.with_kappa(6))
     reception = rover.receive(report(rover, grid.start_state, index=2, identity=other))
@@ -185,16 +166,38 @@ def test_a_satellite_on_another_model_is_refused_with_the_reason(small):
 
 def test_bad_executive_arguments_are_rejected(small):
     grid, solution = small
+    values = solution.values[None]
     with pytest.raises(ValueError, match='plans'):
-        RoverExecutive(grid.model, solution.plans[:-1], ROVER)
+        RoverExecutive(grid.model, (solution.plans[:-1],), values, ROVER)
     with pytest.raises(ValueError, match=r'actions in \[0, 5\)'):
-        RoverExecutive(grid.model, np.full_like(solution.plans, 9), ROVER)
+        RoverExecutive(grid.model, (np.full_like(solution.plans, 9),), values, ROVER)
+    with pytest.raises(ValueError, match='one plan table per gap'):
+        RoverExecutive(grid.model, (solution.plans, solution.plans), values, ROVER)
+    with pytest.raises(ValueError, match=r'phase_values must be finite values of shape'):
+        RoverExecutive(grid.model, (solution.plans,), solution.values, ROVER)
     with pytest.raises(ValueError, match='session'):
-        RoverExecutive(grid.model, solution.plans, NO_ROVER)
+        executive(grid, solution, session=NO_ROVER)
+    with pytest.raises(ValueError, match='on_missed_pass must be one of continue, wait'):
+        executive(grid, solution, on_missed_pass='hope')
+    with pytest.raises(ValueError, match=r'checkin_grace must be shorter .* \(4 ticks\), got 4'):
+        executive(grid, solution, checkin_grace=4)
+    with pytest.raises(ValueError, match='checkin_grace must be an integer >= 0'):
+        executive(grid, solution, checkin_grace=-1)
 
 
 def test_monte_carlo_mean_return_matches_the_value_without_ros(small):
     grid, solution = small
-    returns = closed_loop_returns(grid, solution, episodes=1000, seed=11)
+    run = run_closed_loop(
+        grid.model,
+        (solution.plans,),
+        solution.values[None],
+        grid.start_state,
+        grid.goal_states,
+        episodes=1000,
+        seed=11,
+        max_ticks=600,
+    )
+    assert run.dilatory_ticks == 0 and run.missed_passes == run.rover_missed_passes == 0
+    returns = run.returns
     half_width = Z_99 * returns.std(ddof=1) / math.sqrt(returns.size)
     assert abs(returns.mean() - solution.values[grid.start_state]) <= half_width

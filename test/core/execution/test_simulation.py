@@ -265,7 +265,7 @@ def test_reanchor_restarts_the_schedule(small):
         grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=50
     )
     world.apply(NOOP_ACTION)
-    assert world.reanchor() == grid.start_state and world.phase == 0
+    assert world.reanchor() == grid.start_state and world.ticks_since_pass == 0
     steps = [world.apply(NOOP_ACTION) for _ in range(4)]
     assert [step.checkin_state is not None for step in steps] == [False, False, False, True]
     assert world.checkins_published == 3
