@@ -10,7 +10,7 @@ from typing import Optional
 from psomdp_core.model import PSOMDP
 from psomdp_core.progress import ProgressCallback, ProgressReport
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
-from psomdp_core.solvers.belief_planning import best_sequence_for_belief, BeliefSequence
+from psomdp_core.solvers.belief_planning import BeliefSequence, best_sequence_for_belief
 from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
 from psomdp_core.solvers.naive import NaiveSolver
 

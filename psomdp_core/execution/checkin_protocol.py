@@ -245,7 +245,7 @@ class SatelliteLink:
         return CommandOutcome(step=step, checkin=checkin, lost=lost)
 
     def _pass(self, step: WorldStep) -> None:
-        """A pass: observe, unless it is missed; hold the check-in back ``pass_delay`` ticks."""
+        """Observe at a pass unless it is missed; hold the check-in back ``pass_delay`` ticks."""
         missed = not step.new_episode and self.miss_probability > 0
         if missed and self._miss_rng.random() < self.miss_probability:
             self.missed_passes += 1

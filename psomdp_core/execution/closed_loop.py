@@ -52,7 +52,7 @@ class ClosedLoopRun:
 
     @property
     def half_width(self) -> float:
-        """The 95 % confidence half-width of the mean return (normal approximation)."""
+        """Return the 95 % confidence half-width of the mean return (normal approximation)."""
         if self.returns.size < 2:
             return math.inf
         return Z_95 * float(self.returns.std(ddof=1)) / math.sqrt(self.returns.size)

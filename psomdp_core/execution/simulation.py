@@ -288,7 +288,7 @@ class SimulatedWorld:
 
     @property
     def schedule(self) -> tuple:
-        """The gaps between passes, in ticks."""
+        """Return the gaps between passes, in ticks."""
         return (self.model.kappa,)
 
     @property

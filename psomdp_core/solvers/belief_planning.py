@@ -220,7 +220,7 @@ class _BeliefSearch:
         return rewards + self.model.discount**depth * self.operators.expected(beliefs, bounds)
 
     def _enumerable(self, depth: int, rows: int) -> bool:
-        """Return whether every completion of ``rows`` rows of prefix length ``depth`` is scored."""
+        """Return whether the completions of ``rows`` rows of length ``depth`` are all scored."""
         remaining = self.length - depth
         return remaining < len(self.completions) and (
             remaining == 1 or rows * self.model.num_actions**remaining <= ENUMERATION_LIMIT

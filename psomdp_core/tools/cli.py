@@ -1,6 +1,10 @@
 """
 The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sweeps, plots.
 
+``simulate`` runs the solved plans in the closed loop of the nodes
+(:mod:`psomdp_core.execution.closed_loop`), passes missed with a probability, and prints the
+mean return on one line: ``return=MEAN ci95=HALF_WIDTH loss=PERCENT%``.
+
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
 :mod:`psomdp_core.files.problem`); ``--kappa`` and ``--discount`` override the file's values.
 Bad arguments and bad files end the command with one line ``psomdp: error: …`` on stderr
@@ -24,6 +28,8 @@ from psomdp_core.bounds.upper_bounds import (
     general_upper_bound,
     unannounced_checkin_value,
 )
+from psomdp_core.execution.closed_loop import run_closed_loop
+from psomdp_core.execution.executive import CONTINUE, ON_MISSED_PASS
 from psomdp_core.files.file_schema import check_output_target
 from psomdp_core.files.policy_io import policy_from_solution, save_policy
 from psomdp_core.files.problem import load_problem, Problem
@@ -31,7 +37,7 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.progress import DelayedLog
 from psomdp_core.solution import Solution
 from psomdp_core.solvers.sequences import check_codable, format_sequence
-from psomdp_core.validation import validated_kappa
+from psomdp_core.validation import validated_count, validated_kappa, validated_probability
 
 PROGRAM = 'psomdp'
 SOLVERS = {'bnb': BranchAndBoundSolver, 'naive': NaiveSolver}
@@ -144,6 +150,49 @@ def build_parser() -> argparse.ArgumentParser:
     )
     plot.set_defaults(run=run_plot)
 
+    simulate = commands.add_parser(
+        'simulate',
+        parents=[problem, kappa],
+        help='run the solved plans in the closed loop with missed passes; mean return',
+    )
+    simulate.add_argument(
+        '--miss-probability',
+        type=float,
+        default=0.0,
+        metavar='P',
+        help='probability that a pass is missed, in [0, 1] (default 0)',
+    )
+    simulate.add_argument(
+        '--episodes', type=int, default=1000, help='episodes to run (default 1000)'
+    )
+    simulate.add_argument(
+        '--seed', type=int, default=0, help='seed of the dynamics and the misses (default 0)'
+    )
+    simulate.add_argument(
+        '--on-missed-pass',
+        choices=ON_MISSED_PASS,
+        default=CONTINUE,
+        help='plan the gap from the belief (continue, the default) or wait with the no-op',
+    )
+    simulate.add_argument(
+        '--pass-delay',
+        type=int,
+        default=0,
+        metavar='TICKS',
+        help='ticks between a pass and its check-in message (default 0)',
+    )
+    simulate.add_argument(
+        '--checkin-grace',
+        type=int,
+        default=0,
+        metavar='TICKS',
+        help='ticks the rover waits for a due check-in before it counts the pass missed',
+    )
+    simulate.add_argument(
+        '--max-ticks', type=int, default=1000, help='tick limit of an episode (default 1000)'
+    )
+    simulate.set_defaults(run=run_simulate)
+
     sweep = commands.add_parser(
         'sweep', parents=[problem], help="the start state's value for each κ"
     )
@@ -221,6 +270,38 @@ def run_plot(arguments: argparse.Namespace) -> None:
     plot_plan(problem.grid, solution.values, solution.plans, arguments.out)
     print(describe_problem(problem))
     print(f'solver: {solution.solver}, {seconds:.3f} s; plot written to {arguments.out}')
+
+
+def run_simulate(arguments: argparse.Namespace) -> None:
+    probability = validated_probability('--miss-probability', arguments.miss_probability)
+    episodes = validated_count('--episodes', arguments.episodes)
+    pass_delay = validated_count('--pass-delay', arguments.pass_delay, minimum=0)
+    max_ticks = validated_count('--max-ticks', arguments.max_ticks)
+    problem = load(arguments)
+    solution, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
+    goals = () if problem.grid is None else problem.grid.goal_states
+    run = run_closed_loop(
+        problem.model,
+        (solution.plans,),
+        solution.values[None],
+        problem.start_state,
+        goals,
+        episodes,
+        arguments.seed,
+        max_ticks,
+        probability,
+        pass_delay,
+        arguments.on_missed_pass,
+        arguments.checkin_grace,
+    )
+    optimum = solution.values[problem.start_state]
+    loss = (optimum - run.mean) / abs(optimum) * 100.0 if optimum != 0 else float('nan')
+    print(f'return={run.mean:.4f} ci95={run.half_width:.4f} loss={loss:.2f}%')
+    print(
+        f'U*(start)={optimum:.4f} episodes={episodes} goal_reached={int(run.reached.sum())} '
+        f'passes_missed={run.missed_passes} passes_late={run.late_passes} '
+        f'dilatory_ticks={run.dilatory_ticks} belief_plans={run.belief_plans}'
+    )
 
 
 def load(arguments: argparse.Namespace) -> Problem:

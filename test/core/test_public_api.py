@@ -10,8 +10,8 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.progress import ProgressCallback, ProgressReport, ROUND_END
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
 from psomdp_core.solvers.belief_planning import (
-    best_sequence_for_belief as belief_search,
     BeliefSequence as BeliefResult,
+    best_sequence_for_belief as belief_search,
 )
 from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver as SearchSolver
 from psomdp_core.solvers.naive import NaiveSolver as CompositeSolver

@@ -13,6 +13,7 @@ from psomdp_core.execution.checkin_protocol import (
     Command,
     DUPLICATE,
     INVALID,
+    miss_generator,
     ModelIdentity,
     NO_COMMAND,
     NO_ROVER,
@@ -97,3 +98,68 @@ def test_a_rover_on_another_model_is_refused(link):
     assert link.rover == NO_ROVER
     with pytest.raises(ValueError, match='session'):
         SatelliteLink(link.world, NO_ROVER)
+
+
+def faulty_link(miss_probability=0.0, pass_delay=0, seed=0, episodes=1):
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3)
+    world = SimulatedWorld(
+        grid.model,
+        grid.start_state,
+        grid.goal_states,
+        np.random.default_rng(seed),
+        max_ticks=100,
+        episodes=episodes,
+    )
+    return SatelliteLink(world, SATELLITE, miss_probability, pass_delay, miss_generator(seed))
+
+
+def test_a_missed_pass_publishes_nothing_and_is_counted():
+    link = faulty_link(miss_probability=1.0)
+    request(link)
+    outcomes = [link.command(Command(ROVER, sequence, NOOP_ACTION)) for sequence in range(9)]
+    assert all(outcome.checkin is None for outcome in outcomes)
+    assert link.missed_passes == 3 and link.late_passes == 0
+    assert link.world.checkins_published == 4  # the passes happened: the start and three
+
+
+def test_a_delayed_check_in_is_the_observation_at_the_pass_published_later():
+    link = faulty_link(pass_delay=2)
+    request(link)
+    checkins = {}
+    for sequence in range(8):
+        outcome = link.command(Command(ROVER, sequence, NOOP_ACTION))
+        if outcome.checkin is not None:
+            checkins[sequence] = outcome.checkin
+    # Passes after commands 2 and 5, published two commands later; phase 0 of one gap.
+    assert sorted(checkins) == [4, 7]
+    assert [checkins[4].follows, checkins[7].follows] == [2, 5]
+    assert [checkins[4].index, checkins[7].index] == [2, 3]
+    assert {report.phase for report in checkins.values()} == {0}
+    assert link.late_passes == 2 and link.missed_passes == 0 and link.checkin is checkins[7]
+
+
+def test_misses_are_drawn_per_pass_from_their_own_seeded_generator():
+    counts = []
+    for _ in range(2):
+        link = faulty_link(miss_probability=0.5, seed=4)
+        request(link)
+        for sequence in range(300):
+            link.command(Command(ROVER, sequence, NOOP_ACTION))
+        counts.append((link.missed_passes, link.world.state))
+    assert counts[0] == counts[1] and 30 < counts[0][0] < 70  # 100 passes, p = 1/2
+    still = faulty_link(seed=4)  # no misses: the dynamics draw the same numbers
+    request(still)
+    for sequence in range(300):
+        still.command(Command(ROVER, sequence, NOOP_ACTION))
+    assert still.world.state == counts[0][1]
+
+
+def test_bad_pass_faults_are_refused_naming_them(link):
+    world = link.world
+    for probability in (-0.1, 1.5, float('nan'), True):
+        with pytest.raises(ValueError, match='miss_probability must be a probability in'):
+            SatelliteLink(world, SATELLITE, probability, 0, miss_generator(0))
+    with pytest.raises(ValueError, match='pass_delay must be an integer >= 0'):
+        SatelliteLink(world, SATELLITE, 0.0, -1)
+    with pytest.raises(ValueError, match='needs a miss_rng'):
+        SatelliteLink(world, SATELLITE, 0.5, 0)

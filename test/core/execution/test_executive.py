@@ -6,7 +6,7 @@ import math
 
 from common import MAPS_DIRECTORY, Z_99
 import numpy as np
-from psomdp_core import NaiveSolver, solve
+from psomdp_core import best_sequence_for_belief, NaiveSolver, solve
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     DUPLICATE,
@@ -17,11 +17,9 @@ from psomdp_core.execution.checkin_protocol import (
     NO_ROVER,
     OTHER_SESSION,
     PREVIOUS_WORLD,
-    SatelliteLink,
 )
 from psomdp_core.execution.closed_loop import run_closed_loop
 from psomdp_core.execution.executive import RoverExecutive, WAIT
-from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.maps.gridworld import load_map, NOOP_ACTION
 from psomdp_core.solvers.composition import compose_sequences
 import pytest
@@ -201,3 +199,127 @@ def test_monte_carlo_mean_return_matches_the_value_without_ros(small):
     returns = run.returns
     half_width = Z_99 * returns.std(ddof=1) / math.sqrt(returns.size)
     assert abs(returns.mean() - solution.values[grid.start_state]) <= half_width
+
+
+def belief_after(grid, state, actions):
+    """Return the belief of a rover seen in ``state`` that then issued ``actions``."""
+    belief, _ = compose_sequences(grid.model, np.array([state]), np.array([actions]))
+    return belief[0]
+
+
+def test_at_a_missed_pass_the_rover_plans_the_gap_from_its_belief(small):
+    grid, solution = small
+    rover = executive(grid, solution)
+    rover.receive(report(rover, grid.start_state))
+    issued = [rover.next_action().action for _ in range(4)]
+    missed = rover.next_action()  # the pass after command 3 did not come
+    belief = belief_after(grid, grid.start_state, issued)
+    best = best_sequence_for_belief(grid.model, belief, 4, solution.values)
+    assert missed.missed_phase == 0 and not missed.dilatory
+    np.testing.assert_array_equal(missed.plan, best.actions)
+    rest = [rover.next_action() for _ in range(3)]
+    assert [missed.action] + [issued.action for issued in rest] == list(best.actions)
+    assert all(issued.missed_phase is None for issued in rest)
+    assert (rover.missed_passes, rover.dilatory_ticks, rover.belief_plans) == (1, 0, 1)
+    expected = belief_after(grid, grid.start_state, issued + list(best.actions))
+    np.testing.assert_allclose(rover.belief, expected, rtol=0, atol=1e-12)
+
+
+def test_after_several_misses_in_a_row_the_rover_keeps_planning_from_its_belief(small):
+    grid, solution = small
+    rover = executive(grid, solution)
+    rover.receive(report(rover, grid.start_state))
+    issued = [rover.next_action() for _ in range(4 * 4)]  # three passes missed
+    assert [tick.missed_phase is not None for tick in issued] == [False, False, False, False] + [
+        True,
+        False,
+        False,
+        False,
+    ] * 3
+    assert rover.missed_passes == 3 and rover.dilatory_ticks == 0
+    actions = [tick.action for tick in issued]
+    for start in (4, 8, 12):
+        belief = belief_after(grid, grid.start_state, actions[:start])
+        best = best_sequence_for_belief(grid.model, belief, 4, solution.values)
+        np.testing.assert_array_equal(issued[start].plan, best.actions)
+        assert actions[start: start + 4] == list(best.actions)
+
+
+def test_a_late_check_in_replans_the_ticks_left_from_the_observed_cell(small):
+    grid, solution = small
+    rover = executive(grid, solution)
+    rover.receive(report(rover, grid.start_state))
+    actions = [rover.next_action().action for _ in range(6)]  # a miss after command 3
+    observed = 9
+    late = rover.receive(report(rover, observed, index=2, follows=3)).accepted
+    assert late.late and late.lateness == 2
+    assert (rover.missed_passes, rover.late_passes) == (1, 1)
+    belief = belief_after(grid, observed, actions[4:])
+    np.testing.assert_allclose(rover.belief, belief, rtol=0, atol=1e-12)
+    best = best_sequence_for_belief(grid.model, belief, 2, solution.values)  # commands 6, 7
+    np.testing.assert_array_equal(late.plan, best.actions)
+    assert [rover.next_action().action for _ in range(2)] == list(best.actions)
+    assert rover.next_action().missed_phase == 0  # the pass after command 7 did not come
+    assert rover.dilatory_ticks == 0
+
+
+def test_a_check_in_within_the_grace_is_on_time_and_the_rover_waited_for_it(small):
+    grid, solution = small
+    rover = executive(grid, solution, checkin_grace=1)
+    rover.receive(report(rover, grid.start_state))
+    for _ in range(4):
+        rover.next_action()
+    waiting = rover.next_action()
+    assert waiting.dilatory and waiting.action == NOOP_ACTION and waiting.missed_phase is None
+    accepted = rover.receive(report(rover, 9, index=2, follows=3)).accepted
+    assert not accepted.late and accepted.lateness == 1 and rover.missed_passes == 0
+    # Planned from cell 9 (the no-op kept it there) for the three ticks left.
+    certain = np.eye(grid.model.num_states)[9]
+    best = best_sequence_for_belief(grid.model, certain, 3, solution.values)
+    np.testing.assert_array_equal(accepted.plan, best.actions)
+
+
+def test_a_check_in_later_than_a_whole_gap_plans_the_gap_the_rover_is_in(small):
+    grid, solution = small
+    rover = executive(grid, solution)
+    rover.receive(report(rover, grid.start_state))
+    actions = [rover.next_action().action for _ in range(10)]  # misses after commands 3, 7
+    accepted = rover.receive(report(rover, 9, index=2, follows=3)).accepted
+    assert accepted.late and accepted.lateness == 6
+    belief = belief_after(grid, 9, actions[4:])
+    best = best_sequence_for_belief(grid.model, belief, 2, solution.values)  # commands 10, 11
+    np.testing.assert_array_equal(accepted.plan, best.actions)
+
+
+def test_without_misses_continue_and_wait_run_the_same_loop_and_every_miss_is_counted(small):
+    grid, solution = small
+    runs = {}
+    for mode, probability, delay in [
+        ('continue', 0.0, 0),
+        ('wait', 0.0, 0),
+        ('continue', 0.3, 0),
+        ('wait', 0.3, 0),
+        ('continue', 0.3, 1),
+    ]:
+        runs[mode, probability, delay] = run = run_closed_loop(
+            grid.model,
+            (solution.plans,),
+            solution.values[None],
+            grid.start_state,
+            grid.goal_states,
+            episodes=60,
+            seed=3,
+            miss_probability=probability,
+            pass_delay=delay,
+            on_missed_pass=mode,
+        )
+        assert run.rover_missed_passes == run.missed_passes + run.late_passes
+        assert run.rover_late_passes == run.late_passes
+        assert run.reached.all()
+    np.testing.assert_array_equal(
+        runs['continue', 0.0, 0].returns, runs['wait', 0.0, 0].returns
+    )
+    assert runs['continue', 0.3, 0].missed_passes > 0 and runs['continue', 0.3, 1].late_passes > 0
+    for key in [('continue', 0.3, 0), ('continue', 0.3, 1)]:
+        assert runs[key].dilatory_ticks == 0 and runs[key].belief_plans > 0
+    assert runs['wait', 0.3, 0].dilatory_ticks > 0 and runs['wait', 0.3, 0].belief_plans == 0

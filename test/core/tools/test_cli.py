@@ -358,3 +358,56 @@ def test_plot_checks_its_output_before_the_solve(capsys, monkeypatch, tmp_path):
         assert error.startswith(f'psomdp: error: cannot write {target}: the suffix must name an')
         assert '.png' in error and error.endswith(f", got '{suffix}'\n")
         assert not any(tmp_path.iterdir())  # nothing written, not even plan.png
+
+
+def simulate_result(output: str) -> dict:
+    """{key: float} of simulate's first line, ``return=… ci95=… loss=…%``."""
+    first = output.splitlines()[0]
+    fields = dict(field.split('=') for field in first.split())
+    assert list(fields) == ['return', 'ci95', 'loss'] and fields['loss'].endswith('%')
+    return {key: float(value.rstrip('%')) for key, value in fields.items()}
+
+
+def test_simulate_prints_the_mean_return_its_half_width_and_the_loss(capsys):
+    argv = ['simulate', ROVER, '--kappa', '4', '--episodes', '300', '--seed', '2']
+    results = {}
+    for mode in ('continue', 'wait'):
+        for probability in ('0', '0.3'):
+            status, out, err = run(
+                capsys, *argv, '--miss-probability', probability, '--on-missed-pass', mode
+            )
+            assert status == 0 and err == ''
+            results[mode, probability] = result = simulate_result(out)
+            details = dict(field.split('=') for field in out.splitlines()[1].split())
+            optimum = float(details['U*(start)'])
+            assert result['loss'] == pytest.approx(
+                (optimum - result['return']) / optimum * 100, abs=0.01
+            )
+            assert abs(result['return'] - optimum) < 4 * result['ci95'] or probability != '0'
+            assert int(details['goal_reached']) == 300
+            assert (int(details['passes_missed']) > 0) == (probability != '0')
+            assert (int(details['dilatory_ticks']) > 0) == (mode == 'wait' and probability != '0')
+    assert results['continue', '0'] == results['wait', '0']
+    assert results['continue', '0.3']['return'] > results['wait', '0.3']['return']
+
+
+@pytest.mark.parametrize(
+    'arguments, message',
+    [
+        (['--miss-probability', '1.5'], 'must be a probability in [0, 1], got 1.5'),
+        (['--miss-probability', '-0.1'], '--miss-probability must be a probability in [0, 1]'),
+        (['--miss-probability', 'nan'], 'must be a probability in [0, 1], got nan'),
+        (['--miss-probability', 'often'], 'argument --miss-probability: invalid float value'),
+        (['--episodes', '0'], '--episodes must be an integer >= 1, got 0'),
+        (['--pass-delay', '-1'], '--pass-delay must be an integer >= 0, got -1'),
+        (['--max-ticks', '0'], '--max-ticks must be an integer >= 1, got 0'),
+        (['--checkin-grace', '4'], 'checkin_grace must be shorter than the shortest gap'),
+        (['--on-missed-pass', 'hope'], "argument --on-missed-pass: invalid choice: 'hope'"),
+        (['--kappa', '0'], 'kappa must be a positive integer, got 0'),
+    ],
+)
+def test_simulate_bad_arguments_give_one_error_line(capsys, arguments, message):
+    status, out, err = run(capsys, 'simulate', ROVER, '--kappa', '4', *arguments)
+    assert status != 0 and out == ''
+    assert err.count('\n') == 1 and err.startswith('psomdp: error: ')
+    assert message in err
