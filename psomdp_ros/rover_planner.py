@@ -72,7 +72,7 @@ class RoverPlanner(Node):
         # Every parameter is checked before the start-up solve, which may take long.
         self.live = LiveMapInput(self, self.grid, self.frame_id, self._on_target)
         self.cached = self._policy(*self._declare_policy_file())
-        self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
+        self.executive = self._executive()
         self.ticks = 0  # timer ticks handled
         self.satellite_watch = topics.PeerWatch(
             self, 'satellite', topics.CHECKIN, self._publish_diagnostics
@@ -103,6 +103,11 @@ class RoverPlanner(Node):
             f'session {self.executive.session}; ticking every {tick_period} s; '
             f'waiting for a check-in of its own on {topics.CHECKIN}'
         )
+
+    def _executive(self) -> RoverExecutive:
+        """Return a new executive (a new session) for the current world and policy."""
+        policy = self.cached.policy
+        return RoverExecutive(self.grid.model, (policy.plans,), policy.values[None], new_session())
 
     def _declare_policy_file(self) -> tuple:
         policy_file = declare(
@@ -230,7 +235,7 @@ class RoverPlanner(Node):
         if solved is None:
             return False
         self.grid, self.cached = solved.world, solved.cached
-        self.executive = RoverExecutive(self.grid.model, self.cached.policy.plans, new_session())
+        self.executive = self._executive()
         self._publish_values()
         start = self.grid.start_state
         self.get_logger().info(
@@ -266,7 +271,8 @@ class RoverPlanner(Node):
         checkin = reception.accepted
         self._plan_pub.publish(topics.plan_message(checkin.plan))
         self._publish_belief()
-        path = most_likely_path(self.grid.model, self.executive.plans, checkin.report.state)
+        plans = self.executive.phase_plans[self.executive.phase]
+        path = most_likely_path(self.grid.model, plans, checkin.report.state)
         stamp = self.get_clock().now().to_msg()
         self._path_pub.publish(topics.path_message(self.grid, path, self.frame_id, stamp))
         row, col = self.grid.cells[checkin.report.state]

@@ -25,7 +25,7 @@ the single start row b, level by level, with a bound at every prefix length:
 Rows whose upper bound is not above the best lower bound by more than the round-off are
 pruned; once at most ``lookahead`` steps remain and the survivors have few enough
 completions, every completion is scored exactly with the backup tables ``G_m`` the bounds
-are made of (as :class:`~psomdp_core.solvers.branch_and_bound.PrefixSearch` does).
+are made of (as :class:`~psomdp_core.solvers.prefix_search.PrefixSearch` does).
 
 The search runs on the states the belief can reach in L steps only
 (:func:`reachable_region`): a belief τ steps on lives on the states reachable in τ steps, so
@@ -40,9 +40,9 @@ from typing import List, Tuple
 
 import numpy as np
 from psomdp_core.model import PSOMDP
-from psomdp_core.solvers.branch_and_bound import ENUMERATION_LIMIT
 from psomdp_core.solvers.composition import backups_by_length, expand_rows
 from psomdp_core.solvers.operators import belief_operators, Beliefs
+from psomdp_core.solvers.prefix_search import ENUMERATION_LIMIT
 from psomdp_core.solvers.sequence_mdp import ROUNDING
 from psomdp_core.solvers.sequences import check_codable, decode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds

@@ -29,7 +29,7 @@ def test_a_matching_cache_is_used_without_resolving(make_node, tmp_path, monkeyp
     monkeypatch.setattr('psomdp_core.files.policy_cache.solve', no_solve)
     second = make_node(RoverPlanner, kappa=4, policy_file=policy_file)
     assert second.cached.source == 'cache' and second.cached.rejected is None
-    np.testing.assert_array_equal(second.executive.plans, first.executive.plans)
+    np.testing.assert_array_equal(second.executive.phase_plans, first.executive.phase_plans)
 
 
 @pytest.mark.parametrize(
@@ -69,7 +69,7 @@ def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(
     rover = make_node(RoverPlanner, policy_file=str(policy_file))
     assert rover.cached.source == 'solved' and 'not a valid policy file' in rover.cached.rejected
     assert np.isfinite(rover.cached.policy.values).all()
-    assert rover.executive.plans.max() < rover.grid.model.num_actions
+    assert rover.executive.phase_plans[0].max() < rover.grid.model.num_actions
     np.savez(policy_file, **arrays)
     with pytest.raises(StartupError, match='not a valid policy file'):
         make_node(RoverPlanner, policy_file=str(policy_file), resolve_on_mismatch=False)
