@@ -1,8 +1,9 @@
 """
-The benchmark's figures: fig4.png and scaling.png.
+The benchmark's figures: fig4.png, scaling.png and missed_passes.png.
 
 fig4.png is the paper's Fig. 4 (time vs κ on its maps); scaling.png is time and peak memory
-vs the number of states on random grids, log-log.
+vs the number of states on random grids, log-log; missed_passes.png the mean return of the
+closed loop, relative to U*(start), vs the probability of a missed pass, both strategies.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bench.phases import FULL_PLAN
-from bench.records import seconds, solved
+from bench.records import MEASURED, seconds, solved
 from bench.report import cell_seconds
 
 METHOD_STYLES = {
@@ -153,3 +154,34 @@ def draw_scaling(results: dict, path: Path) -> None:
         axis.xaxis.set_minor_formatter(plt.NullFormatter())  # labels of 3·10², 4·10², … overlap
         finish_axis(axis, 'number of states |S|', label)
     save(figure, figure_title(results, 'PSO-MDP on random grids vs |S|'), path)
+
+
+def draw_missed_passes(results: dict, path: Path) -> None:
+    """Mean return / U*(start) vs p per map: continue solid, wait dashed, 95 % intervals."""
+    plt = pyplot()
+    figure, axis = plt.subplots(figsize=(6.5, 4.3))
+    loops = [r for r in results['runs'] if r['method'] == 'loop' and r['status'] == MEASURED]
+    colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
+    for record, color in zip(loops, colors):
+        optimum = abs(record['start_value'])
+        for strategy, line in (('continue', 'o-'), ('wait', 's--')):
+            points = sorted(
+                (r['miss_probability'], r['mean'] / optimum * 100, r['ci95'] / optimum * 100)
+                for r in record['results']
+                if r['strategy'] == strategy
+            )
+            probabilities, means, widths = zip(*points)
+            axis.errorbar(
+                probabilities,
+                means,
+                yerr=widths,
+                fmt=line,
+                color=color,
+                capsize=3,
+                label=f'{record["map_name"]} κ={record["kappa"]}, {strategy}',
+            )
+    axis.set_xlabel('probability p that a pass is missed')
+    axis.set_ylabel('mean return, % of U*(start)')
+    axis.grid(True, alpha=0.3)
+    axis.legend(fontsize=7, loc='lower left')
+    save(figure, figure_title(results, 'Missed passes: keep driving vs wait'), path)

@@ -12,12 +12,18 @@ What the benchmark measures: its phases, declared as data in ``FULL_PLAN`` / ``Q
    ``scaling.kappas``, both methods. The required periods run first on every size; the
    others while the phase's --scaling-budget lasts. A run is not started where the same
    method already failed (timeout or memory) on a map no larger at a κ no larger.
+5. ``missed``: passes missed independently with probability p = 0, 0.1, 0.2, 0.3 in the
+   closed loop of the nodes (psomdp_core.execution.closed_loop), both strategies — continue
+   (plan the gap from the belief) and wait (the no-op until the next check-in) — on the
+   shipped maps and a random 30×30 map; and the time of best_sequence_for_belief on the
+   scaling phase's random maps (bench/measure_missed.py).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+import sys
 import tempfile
 import time
 from typing import Optional, Sequence, Tuple
@@ -26,7 +32,7 @@ from bench.random_maps import bench_name, SEED, write_random_map
 from bench.records import BUDGET_REASON, FAILED
 from bench.runner import BENCH, Runner
 
-PHASES = ('paper', 'extension', 'slow', 'scaling')
+PHASES = ('paper', 'extension', 'slow', 'scaling', 'missed')
 METHODS = ('naive', 'bnb')
 
 
@@ -57,6 +63,25 @@ class ScalingPlan:
 
 
 @dataclass(frozen=True)
+class MissedPassPlan:
+    """
+    The missed-pass phase: ``cases`` (map name, κ, episodes), each at every p of ``probabilities``.
+
+    A map name of the form random_NxN is the scaling phase's random map of that size; belief
+    planning is timed on the random maps of ``belief_sizes`` at each of ``belief_lengths``, with
+    the values of a solve at γ = ``belief_discount`` (where every cell is worth driving from).
+    """
+
+    cases: Tuple[Tuple[str, int, int], ...]
+    probabilities: Tuple[float, ...] = (0.0, 0.1, 0.2, 0.3)
+    belief_sizes: Tuple[int, ...] = (20, 30, 50, 100)
+    belief_lengths: Tuple[int, ...] = (6, 8)
+    belief_discount: float = 0.99
+    seed: int = 1
+    timeout_seconds: float = 900.0
+
+
+@dataclass(frozen=True)
 class Plan:
     """Every phase's maps and periods; ``phases`` are the ones a run does by default."""
 
@@ -67,6 +92,7 @@ class Plan:
     extension_at_least: int
     slow_cases: Tuple[Tuple[str, Optional[float], Tuple[int, ...]], ...]
     scaling: ScalingPlan
+    missed: MissedPassPlan
 
 
 FULL_PLAN = Plan(
@@ -82,6 +108,13 @@ FULL_PLAN = Plan(
         required_kappas=(6, 8),
         slow_kappas=(8,),
     ),
+    missed=MissedPassPlan(
+        cases=(
+            ('rover_6x11', 6, 10000),
+            ('rover_4x7', 6, 5000),
+            ('random_30x30', 6, 2000),
+        ),
+    ),
 )
 QUICK_PLAN = Plan(
     phases=('paper', 'slow', 'scaling'),
@@ -91,6 +124,9 @@ QUICK_PLAN = Plan(
     extension_at_least=FULL_PLAN.extension_at_least,
     slow_cases=(('counterexample', None, (2, 3, 4)), ('rover_6x11', 0.99, (4, 6))),
     scaling=ScalingPlan(sizes=(20, 30), kappas=(4, 5, 6), required_kappas=(6,)),
+    missed=MissedPassPlan(
+        cases=(('rover_6x11', 6, 500),), belief_sizes=(20,), belief_lengths=(6,)
+    ),
 )
 
 
@@ -274,9 +310,42 @@ def run_scaling_pair(
         )
 
 
+def run_missed_passes(runner: Runner, plan: Plan) -> None:
+    missed = plan.missed
+    names = {bench_name(size, size): size for size in missed.belief_sizes}
+    names.update(
+        (name, int(name.split('x')[-1]))
+        for name, _, _ in missed.cases
+        if name.startswith('random_')
+    )
+    sizes = tuple(sorted(set(names.values())))
+    directory = write_scaling_maps(runner, replace(plan.scaling, sizes=sizes))
+    probabilities = ','.join(f'{p:g}' for p in missed.probabilities)
+    print(
+        f'Phase missed: passes missed with p = {probabilities}, continue and wait, on '
+        f'{", ".join(name for name, _, _ in missed.cases)} (maps in {directory}); '
+        f'best_sequence_for_belief on {", ".join(bench_name(n, n) for n in missed.belief_sizes)}'
+    )
+    script = str(BENCH / 'measure_missed.py')
+    for map_name, kappa, episodes in missed.cases:
+        base = runner.base_record(map_name, kappa, 'loop', None, missed.timeout_seconds)
+        command = [sys.executable, script, 'loop', runner.maps[map_name], str(kappa)]
+        command += ['--probabilities', probabilities, '--episodes', str(episodes)]
+        runner.keep(runner.child([*command, '--seed', str(missed.seed)], base))
+    for size in missed.belief_sizes:
+        for length in missed.belief_lengths:
+            map_name = bench_name(size, size)
+            base = runner.base_record(map_name, length, 'belief', None, missed.timeout_seconds)
+            command = [sys.executable, script, 'belief', runner.maps[map_name], str(length)]
+            runner.keep(
+                runner.child([*command, '--discount', str(missed.belief_discount)], base)
+            )
+
+
 RUNS = {
     'paper': run_paper_grid,
     'extension': run_extension,
     'slow': run_slow_discount,
     'scaling': run_scaling,
+    'missed': run_missed_passes,
 }

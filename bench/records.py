@@ -13,6 +13,7 @@ from typing import Iterable, List, Optional
 AGREEMENT_SLACK = 1e-9
 FAILED = ('timeout', 'memory')
 BUDGET_REASON = 'budget'
+MEASURED = 'measured'
 
 
 def find(

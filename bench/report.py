@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import statistics
 from typing import Optional, Sequence
 
 from bench.machine import machine_line
 from bench.phases import FULL_PLAN
-from bench.records import find, seconds, solved
+from bench.records import find, MEASURED, seconds, solved
 from bench.runner import REPO
 
 BEGIN_MARKER = '<!-- bench:begin -->'
@@ -191,6 +192,67 @@ def scaling_table(
     return table(['map', 'states', 'κ', *PAIR_HEADERS], 'lrrrrrrrr', rows)
 
 
+def measured(records: Sequence[dict], method: str) -> list:
+    """Return the missed-pass phase's records of ``method`` (``loop`` or ``belief``)."""
+    return [r for r in records if r['method'] == method and r['status'] == MEASURED]
+
+
+def missed_pass_table(records: Sequence[dict]) -> str:
+    """Mean return (± 95 % half-width) and loss against U*(start) per map, κ and p; both strategies."""
+    rows = []
+    for record in measured(records, 'loop'):
+        results = {(r['strategy'], r['miss_probability']): r for r in record['results']}
+        for probability in sorted({p for _, p in results}):
+            going, waiting = results['continue', probability], results['wait', probability]
+            rows.append(
+                [
+                    record['map_name'],
+                    str(record['kappa']),
+                    f'{record["episodes"]}',
+                    f'{probability:g}',
+                    f'{going["mean"]:.1f} ± {going["ci95"]:.1f}',
+                    f'{going["loss_percent"]:.1f} %',
+                    f'{waiting["mean"]:.1f} ± {waiting["ci95"]:.1f}',
+                    f'{waiting["loss_percent"]:.1f} %',
+                    f'{going["mean"] - waiting["mean"]:+.1f}',
+                    f'{record["start_value"]:.1f}',
+                ]
+            )
+    header = [
+        'map',
+        'κ',
+        'episodes',
+        'p (missed)',
+        'continue',
+        'loss',
+        'wait',
+        'loss',
+        'continue − wait',
+        'U*(start)',
+    ]
+    return table(header, 'lrrrrrrrrr', rows)
+
+
+def belief_timing_table(records: Sequence[dict]) -> str:
+    """Seconds of best_sequence_for_belief per map and length, and the prefixes it scored."""
+    rows = []
+    for record in measured(records, 'belief'):
+        every = record['num_actions'] ** record['kappa']
+        rows.append(
+            [
+                record['map_name'],
+                str(record['states']),
+                str(record['kappa']),
+                f'{min(record["supports"])}–{max(record["supports"])}',
+                f'{statistics.median(record["seconds"]):.4f}',
+                f'{max(record["seconds"]):.4f}',
+                f'{max(record["scored"]) / every:.1%}',
+            ]
+        )
+    header = ['map', 'states', 'L', 'belief cells', 'median s', 'slowest s', 'scored / |A|^L']
+    return table(header, 'lrrrrrr', rows)
+
+
 def targets_list(targets: Sequence[dict]) -> str:
     return '\n'.join(
         f'- {"met" if t["met"] else "**not met**"}: {t["target"]} — {t["detail"]}' for t in targets
@@ -226,7 +288,7 @@ def generated_section(results: dict, figures: str) -> str:
         f' (load average {results["machine"]["load_average_at_start"][0]:.1f} at the start; '
         'shared machine).',
     ]
-    if any(r['map_name'] in paper_maps for r in records):
+    if any(r['map_name'] in paper_maps and r['status'] != MEASURED for r in records):
         lines += [
             '',
             'Time to formulate and solve (s; formulate shared by both methods, runs under 1 s: '
@@ -284,6 +346,25 @@ def generated_section(results: dict, figures: str) -> str:
                 '',
                 scaling_table(records, list(scaling_maps), slow_discount),
             ]
+    if measured(records, 'loop'):
+        lines += [
+            '',
+            'Passes missed independently with probability p, in the closed loop of the nodes '
+            '(`psomdp simulate`; the same seed for both strategies): continue plans the gap from '
+            'the belief, wait issues the no-op until the next check-in.',
+            '',
+            missed_pass_table(records),
+            '',
+            f'![Return vs missed passes]({figures}/missed_passes.png)',
+        ]
+    if measured(records, 'belief'):
+        lines += [
+            '',
+            '`best_sequence_for_belief` from beliefs spread over the cells reachable in L steps '
+            'of evenly spaced cells (values of a solve at γ = 0.99; median of 5 calls each):',
+            '',
+            belief_timing_table(records),
+        ]
     lines += [
         '',
         'Targets:',

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.machine import machine_info, machine_line  # noqa: E402
 from bench.phases import FULL_PLAN, longest_codable_kappa, PHASES, QUICK_PLAN, RUNS  # noqa: E402
-from bench.records import AGREEMENT_SLACK, compare_pairs  # noqa: E402
+from bench.records import AGREEMENT_SLACK, compare_pairs, MEASURED  # noqa: E402
 from bench.report import (  # noqa: E402
     BENCHMARK_PAGE,
     figure_directory,
@@ -184,6 +184,8 @@ def settings(args, runner: Runner) -> dict:
         'naive_time_estimate': runner.estimate.describe_time(),
         'agreement_slack': AGREEMENT_SLACK,
     }
+    if 'missed' in plan.phases:
+        result['missed'] = dataclasses.asdict(plan.missed)
     if 'scaling' in plan.phases:
         scaling = plan.scaling
         result['scaling'] = {
@@ -259,16 +261,19 @@ def write_outputs(results: dict, args) -> int:
 
     The status is 1 when two methods disagree or a run failed, else 0.
     """
-    from bench.figures import draw_fig4, draw_scaling
+    from bench.figures import draw_fig4, draw_missed_passes, draw_scaling
 
     comparisons, records = results['comparisons'], results['runs']
     args.out.mkdir(parents=True, exist_ok=True)
     written = [args.out / 'results.json']
     written[0].write_text(json.dumps(results, indent=1) + '\n', encoding='utf-8')
     paper_maps = results['settings'].get('paper_maps', ['rover_6x11', 'rover_4x7'])
-    if any(record['map_name'] in paper_maps for record in records):
+    if any(record['map_name'] in paper_maps and record['status'] != MEASURED for record in records):
         written.append(args.out / 'fig4.png')
         draw_fig4(results, written[-1])
+    if any(record['method'] == 'loop' and record['status'] == MEASURED for record in records):
+        written.append(args.out / 'missed_passes.png')
+        draw_missed_passes(results, written[-1])
     if results['settings'].get('scaling'):
         written.append(args.out / 'scaling.png')
         draw_scaling(results, written[-1])

@@ -251,7 +251,6 @@ class Runner:
 
     def measure(self, map_name: str, kappa: int, method: str, discount=None, timeout=None) -> dict:
         base = self.base_record(map_name, kappa, method, discount, timeout)
-        timeout = base['timeout_seconds']
         if method.startswith('naive'):
             skipped = self.naive_skip(base)
             if skipped is not None:
@@ -267,6 +266,15 @@ class Runner:
         ]
         if discount is not None:
             command += ['--discount', str(discount)]
+        return self.child(command, base)
+
+    def child(self, command: Sequence[str], base: dict) -> dict:
+        """
+        Run one measuring child (``command``); ``base`` with its JSON line, or the failure.
+
+        The child's last line on stdout is its record; it gets ``base['timeout_seconds']``.
+        """
+        timeout = base['timeout_seconds']
         started = time.perf_counter()
         try:
             done = subprocess.run(

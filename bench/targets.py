@@ -4,8 +4,9 @@ What the benchmark's measurements must show, declared as data in ``TARGETS``.
 Each target belongs to the phase that measures it and evaluates to ``{'target': text,
 'met': bool, 'detail': measured numbers}``; a target of a phase that ran but whose runs are
 missing (a quick run, a smaller plan) is not met and says so. The
-first four are the paper-map targets of the solver rewrite, the rest those of the
-rover-sized-maps issue (map-size scaling on bench/random_maps.py grids).
+first four are the paper-map targets of the solver rewrite, then those of the
+rover-sized-maps issue (map-size scaling on bench/random_maps.py grids), and the last three
+those of the missed-pass phase.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Iterable, List, Optional, Sequence, Tuple
 
 from bench.phases import PHASES
 from bench.random_maps import bench_name
-from bench.records import find, out_of_reach, seconds, solved
+from bench.records import find, MEASURED, out_of_reach, seconds, solved
 import numpy as np
 
 METHOD_NAMES = {'naive': 'naive', 'bnb': 'B&B'}
@@ -232,6 +233,108 @@ class LinearGrowth:
         }
 
 
+def loop_result(
+    records: Sequence[dict], map_name: str, kappa: int, strategy: str, probability: float
+) -> Optional[dict]:
+    """Return one (strategy, p) result of the missed-pass phase's loop record, or None."""
+    record = find(records, map_name, kappa, 'loop')
+    if not record or record['status'] != MEASURED:
+        return None
+    for result in record['results']:
+        if (result['strategy'], result['miss_probability']) == (strategy, probability):
+            return result
+    return None
+
+
+@dataclass(frozen=True)
+class ContinueBeatsWaiting:
+    """
+    With passes missed at ``probability``, continue loses at most ``max_loss_percent`` of U*(start).
+
+    And its mean return is at least ``margin`` above wait's, at (map, κ).
+    """
+
+    phase: str
+    map_name: str
+    kappa: int
+    probability: float
+    max_loss_percent: float
+    margin: float
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        text = (
+            f'{self.map_name} κ = {self.kappa}, {self.probability:.0%} of the passes missed: '
+            f'continue within {self.max_loss_percent:g} % of U*(start) and ≥ {self.margin:g} '
+            'above wait'
+        )
+        going, waiting = (
+            loop_result(records, self.map_name, self.kappa, strategy, self.probability)
+            for strategy in ('continue', 'wait')
+        )
+        if going is None or waiting is None:
+            return {'target': text, 'met': False, 'detail': 'not measured'}
+        lead = going['mean'] - waiting['mean']
+        return {
+            'target': text,
+            'met': going['loss_percent'] <= self.max_loss_percent and lead >= self.margin,
+            'detail': f'continue {going["mean"]:.1f} ± {going["ci95"]:.1f} '
+            f'({going["loss_percent"]:.2f} % below), wait {waiting["mean"]:.1f} ± '
+            f'{waiting["ci95"]:.1f}: {lead:.1f} above',
+        }
+
+
+@dataclass(frozen=True)
+class SameWithoutMisses:
+    """With no pass missed, continue and wait run the same loop: equal returns on every case."""
+
+    phase: str
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        text = 'no pass missed: continue and wait return the same'
+        loops = [r for r in records if r['method'] == 'loop' and r['status'] == MEASURED]
+        unequal = []
+        for record in loops:
+            going, waiting = (
+                loop_result(records, record['map_name'], record['kappa'], strategy, 0.0)
+                for strategy in ('continue', 'wait')
+            )
+            if going is None or waiting is None or going['mean'] != waiting['mean']:
+                unequal.append(f'{record["map_name"]} κ={record["kappa"]}')
+        return {
+            'target': text,
+            'met': bool(loops) and not unequal,
+            'detail': f'{len(loops)} maps'
+            + (f'; not equal at {", ".join(unequal)}' if unequal else ', equal on all'),
+        }
+
+
+@dataclass(frozen=True)
+class BeliefPlanningWithin:
+    """best_sequence_for_belief within ``seconds`` from every belief timed at (map, length)."""
+
+    phase: str
+    map_name: str
+    length: int
+    seconds: float
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        record = find(records, self.map_name, self.length, 'belief')
+        text = (
+            f'best_sequence_for_belief < {self.seconds:g} s on {self.map_name} at L = '
+            f'{self.length}'
+        )
+        if not record or record['status'] != MEASURED:
+            return {'target': text, 'met': False, 'detail': unsolved_detail(record)}
+        slowest = max(record['seconds'])
+        return {
+            'target': text,
+            'met': slowest < self.seconds,
+            'detail': f'slowest {slowest:.4f} s, median {float(np.median(record["seconds"])):.4f} s '
+            f'over {len(record["seconds"])} beliefs of {min(record["supports"])}–'
+            f'{max(record["supports"])} cells',
+        }
+
+
 TARGETS = (
     FasterThanNaive('paper', maps=('rover_6x11', 'rover_4x7'), kappas=tuple(range(4, 10))),
     Speedup('paper', 'rover_6x11', kappa=8, at_least=50),
@@ -251,6 +354,11 @@ TARGETS = (
         kappas=(6, 8),
         max_slope=1.2,
     ),
+    ContinueBeatsWaiting(
+        'missed', 'rover_6x11', kappa=6, probability=0.2, max_loss_percent=4, margin=80
+    ),
+    SameWithoutMisses('missed'),
+    BeliefPlanningWithin('missed', bench_name(100, 100), length=8, seconds=0.1),
 )
 
 

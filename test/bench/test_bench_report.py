@@ -18,7 +18,7 @@ from bench.report import (
 )
 from bench.runner import BENCH
 from bench.targets import evaluate_targets
-from bench_records import run
+from bench_records import belief_run, loop_run, run
 import pytest
 
 
@@ -128,3 +128,27 @@ def test_the_benchmark_page_shows_the_committed_results():
     assert page_section(BENCHMARK_PAGE) == generated_section(
         results, figure_directory(BENCHMARK_PAGE, BENCH)
     )
+
+
+def test_the_section_holds_the_missed_pass_tables():
+    records = [
+        loop_run(
+            'm',
+            6,
+            {
+                ('continue', 0.0): 99.0,
+                ('wait', 0.0): 99.0,
+                ('continue', 0.2): 97.0,
+                ('wait', 0.2): 80.0,
+            },
+        ),
+        belief_run('big', 8, [0.02, 0.04, 0.09]),
+    ]
+    section = generated_section(results_document(records), '../bench')
+    assert '| m | 6 | 1000 | 0 | 99.0 ± 1.0 | 1.0 % | 99.0 ± 1.0 | 1.0 % | +0.0 | 100.0 |' in section
+    assert '| m | 6 | 1000 | 0.2 | 97.0 ± 1.0 | 3.0 % | 80.0 ± 1.0 | 20.0 % | +17.0 | 100.0 |' in (
+        section
+    )
+    assert '![Return vs missed passes](../bench/missed_passes.png)' in section
+    assert '| big | 8500 | 8 | 40–145 | 0.0400 | 0.0900 | 0.1% |' in section
+    assert 'Fig. 4 redrawn' not in section  # measurements of the loop are not solves

@@ -44,7 +44,7 @@ def test_quick_and_phase_subsets_leave_the_page_alone(tmp_path):
 def test_an_unknown_phase_is_a_usage_error(capsys):
     with pytest.raises(SystemExit):
         parse_args(['--phases', 'paper,figures'])
-    assert 'unknown phase figures (choose from paper, extension, slow, scaling)' in (
+    assert 'unknown phase figures (choose from paper, extension, slow, scaling, missed)' in (
         capsys.readouterr().err
     )
 

@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 from bench.targets import (
+    BeliefPlanningWithin,
+    ContinueBeatsWaiting,
     evaluate_targets,
     ExactWithin,
     FasterThanNaive,
     LinearGrowth,
     log_log_slope,
     NaiveReaches,
+    SameWithoutMisses,
     Speedup,
     TARGETS,
 )
-from bench_records import run
+from bench_records import belief_run, loop_run, run
 import pytest
 
 
@@ -99,3 +102,33 @@ def test_targets_are_declared_once_and_all_evaluate():
     assert len(results) == len(TARGETS)
     assert all(set(result) == {'target', 'met', 'detail'} for result in results)
     assert not any(result['met'] for result in results)
+
+
+def test_continue_beats_waiting_needs_the_loss_and_the_margin():
+    target = ContinueBeatsWaiting('missed', 'm', 6, 0.2, max_loss_percent=4, margin=80)
+    good = loop_run('m', 6, {('continue', 0.2): 97.0, ('wait', 0.2): 10.0})
+    result = target.evaluate([good])
+    assert result['met'] and result['detail'] == (
+        'continue 97.0 ± 1.0 (3.00 % below), wait 10.0 ± 1.0: 87.0 above'
+    )
+    lossy = loop_run('m', 6, {('continue', 0.2): 95.0, ('wait', 0.2): 10.0})
+    close = loop_run('m', 6, {('continue', 0.2): 97.0, ('wait', 0.2): 20.0})
+    assert not target.evaluate([lossy])['met'] and not target.evaluate([close])['met']
+    assert target.evaluate([])['detail'] == 'not measured'
+
+
+def test_same_without_misses_compares_every_loop_at_p_0():
+    same = loop_run('a', 6, {('continue', 0.0): 50.0, ('wait', 0.0): 50.0})
+    other = loop_run('b', 4, {('continue', 0.0): 50.0, ('wait', 0.0): 49.0})
+    assert SameWithoutMisses('missed').evaluate([same])['met']
+    result = SameWithoutMisses('missed').evaluate([same, other])
+    assert not result['met'] and result['detail'] == '2 maps; not equal at b κ=4'
+    assert not SameWithoutMisses('missed').evaluate([])['met']
+
+
+def test_belief_planning_within_looks_at_the_slowest_belief():
+    target = BeliefPlanningWithin('missed', 'big', 8, seconds=0.1)
+    assert target.evaluate([belief_run('big', 8, [0.02, 0.09])])['met']
+    result = target.evaluate([belief_run('big', 8, [0.02, 0.12])])
+    assert not result['met'] and result['detail'].startswith('slowest 0.1200 s, median 0.0700 s')
+    assert target.evaluate([belief_run('big', 6, [0.01])])['detail'] == 'not measured'
