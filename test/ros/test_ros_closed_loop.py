@@ -16,6 +16,7 @@ from common import MAPS_DIRECTORY, Z_99
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
+from psomdp_core import best_sequence_for_belief
 from psomdp_core.execution.simulation import truncation_bound
 from psomdp_core.files.policy_io import load_policy
 from psomdp_core.maps.gridworld import NOOP_ACTION
@@ -205,44 +206,44 @@ def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
     assert rover.executive.dilatory_ticks == 0
 
 
-def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
+def test_rover_keeps_driving_from_its_belief_when_a_checkin_is_late(loop, tmp_path):
     kappa, late = 4, 2
     link = loop.link()
     actions = loop.record(topics.ACTION)
     plans = loop.record(topics.PLAN)
     beliefs = loop.record(topics.BELIEF_PROBABILITIES)
-    dilatory = loop.record(topics.DILATORY_TICKS)
     rover = loop.make_rover(
         map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / 'policy.npz')
     )
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=kappa, remaps=link.SATELLITE_REMAPS)
-    grid, plans_of = rover.grid, rover.cached.policy.plans
+    grid, policy = rover.grid, rover.cached.policy
     loop.start()
     start_plan = list(plans[-1][1].data)
+    assert start_plan == list(policy.plans[grid.start_state])
     link.checkins.holding = True  # the next check-in is delayed by `late` ticks
     loop.step(
         kappa,
         until=lambda: len(link.checkins.held) == 1 or satellite.link.last_applied < kappa - 1,
     )
+    at_the_pass, _ = compose_sequences(
+        grid.model, np.array([grid.start_state]), np.array([start_plan])
+    )
     loop.step(late, until=lambda: satellite.link.last_applied == rover.executive.next_sequence - 1)
     issued = [topics.command_of(message).action for _, message in actions]
-    assert issued == start_plan + [NOOP_ACTION] * late
-    assert start_plan == list(plans_of[grid.start_state])
-    loop.spin_until(lambda: dilatory and dilatory[-1][1].data == late, 'the dilatory count')
-    waited = [message.data for _, message in beliefs][-late - 1:]
-    assert all(
-        np.array_equal(belief, waited[0]) for belief in waited
-    )  # the no-op keeps the belief
+    from_belief = best_sequence_for_belief(grid.model, at_the_pass[0], kappa, policy.values)
+    assert issued == start_plan + list(from_belief.actions[:late])  # no no-op: it drove on
+    assert rover.executive.missed_passes == 1 and rover.executive.dilatory_ticks == 0
 
     link.checkins.release()
     loop.spin_until(loop.settled, 'the late check-in')
     state = satellite.link.checkin.state
-    assert list(plans[-1][1].data) == list(plans_of[state])
-    assert rover.executive.lateness == late
-    np.testing.assert_array_equal(beliefs[-1][1].data, np.eye(grid.model.num_states)[state])
-    loop.step(kappa)
+    assert rover.executive.lateness == late and rover.executive.late_passes == 1
+    # The belief: the observed cell through the commands issued since; the plan: the ticks left.
+    belief, _ = compose_sequences(grid.model, np.array([state]), np.array([issued[kappa:]]))
+    np.testing.assert_allclose(beliefs[-1][1].data, belief[0], rtol=0, atol=1e-12)
+    replanned = best_sequence_for_belief(grid.model, belief[0], kappa - late, policy.values)
+    loop.step(kappa - late)
     issued = [topics.command_of(message).action for _, message in actions][kappa + late:]
-    # The late plan runs until the next check-in is due (κ commands after the observed one),
-    # then the rover waits again: the next check-in comes after the satellite applied them.
-    assert issued[: kappa - late] == list(plans_of[state][: kappa - late])
-    assert rover.executive.dilatory_ticks == late
+    assert issued == list(replanned.actions)
+    loop.step(kappa)
+    assert rover.executive.dilatory_ticks == 0

@@ -211,7 +211,11 @@ def test_lost_duplicated_and_reordered_commands_are_counted_and_the_loop_recover
     loop.step(1, until=quiet)
     assert satellite.link.lost_commands == 2
     assert_back_in_step_within_one_period(loop, '2 lost commands', quiet)
-    assert rover.executive.lost_commands == 2 and rover.executive.dilatory_ticks == 2
+    # The pass came two commands after the rover expected it (the world ticks per applied
+    # command): counted missed at its deadline, the rover drove on from its belief, and the
+    # check-in, prompt after its own observation, re-anchored it.
+    assert rover.executive.lost_commands == 2 and rover.executive.dilatory_ticks == 0
+    assert (rover.executive.missed_passes, rover.executive.late_passes) == (1, 0)
 
     link.commands.to_duplicate = 3
     loop.step(3, until=quiet)
@@ -255,7 +259,9 @@ def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(l
     loop.step(KAPPA, until=quiet)
     assert len(plans) == plans_before  # nothing acted on
     assert_back_in_step_within_one_period(loop, 'a lost check-in', quiet)
-    assert rover.executive.lost_checkins == 1 and rover.executive.dilatory_ticks == KAPPA
+    # The rover counted the pass missed and drove on from its belief (no dilatory tick).
+    assert rover.executive.lost_checkins == 1 and rover.executive.dilatory_ticks == 0
+    assert rover.executive.missed_passes == 1 and rover.executive.belief_plans == 1
     print(
         f'check-ins: {rover.executive.received} received, {rover.executive.checkins} accepted, '
         f'dropped {dict(rover.executive.dropped)}, lost {rover.executive.lost_checkins}'
