@@ -9,26 +9,29 @@ values V = V^π it finds each state's best κ-sequence against V, so its bounds 
 period. Plans switch where the search finds a sequence better by more than ``ε``; when none
 exists, the search itself certifies ``BV ≤ V + ε``, so ``‖V − U*‖∞ ≤ ε/(1 − γ^κ)``, the
 reported error bound. The first plans come from :mod:`psomdp_core.solvers.seeding`.
+
+With a pass schedule the improvement step is one search per phase i, for the g_i-sequences
+against the values of phase i + 1. The loop is
+:func:`~psomdp_core.solvers.iteration.policy_iteration`, shared with the naive solver.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 import time
-from typing import Callable, Optional
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport, ROUND_END
+from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport
 from psomdp_core.solution import LevelStatistics, Solution
-from psomdp_core.solvers.composition import compose_rows
+from psomdp_core.solvers.composed_plans import ComposedPlans
+from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.operators import belief_operators, Beliefs
-from psomdp_core.solvers.prefix_search import PrefixSearch
+from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult
 from psomdp_core.solvers.search_memory import estimated_search_bytes
 from psomdp_core.solvers.seeding import seed_plans
-from psomdp_core.solvers.sequence_mdp import ROUNDING
 from psomdp_core.solvers.sequences import check_codable
 from psomdp_core.validation import validated_count, validated_tolerance
 
@@ -40,11 +43,15 @@ class BranchAndBoundSolver:
     """
     Exact PSO-MDP solver: policy iteration whose improvement step is Algorithm 1.
 
-    ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − γ^κ)/2``, so the
-    certified error bound is about ``tolerance`` — never below the round-off floor of 64
-    ulps of the largest value, divided by ``1 − γ^κ`` (it reaches 1e-8 at γ = 0.99, κ = 2).
-    ``lookahead``: the longest open-loop chunk of the check-in bounds; they cost
-    ``|S|·|A|^lookahead`` per level and are exact for the last ``lookahead`` levels.
+    With a pass schedule, the step is one search per phase i, over the g_i-sequences against
+    the values of phase i + 1 (:mod:`psomdp_core.solvers.iteration`).
+
+    ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − c)/2`` (c = γ^κ, or
+    γ^{min gap} for a schedule), so the certified error bound is about ``tolerance`` — never
+    below the round-off floor of 64 ulps of the largest value, divided by ``1 − c`` (it
+    reaches 1e-8 at γ = 0.99, κ = 2). ``lookahead``: the longest open-loop chunk of the
+    check-in bounds; they cost ``|S|·|A|^lookahead`` per level and are exact for the last
+    ``lookahead`` levels.
     """
 
     tolerance: float = 1e-9
@@ -65,61 +72,47 @@ class BranchAndBoundSolver:
 
         ValueError, before any work, when the solve would not fit in the available memory.
         """
-        check_codable(model.num_actions, model.kappa)
-        lookahead = min(self.lookahead, model.kappa)
+        check_codable(model.num_actions, model.max_gap)
         check_memory(
-            estimated_search_bytes(model, lookahead),
-            f'branch and bound on {model.num_states} states with kappa {model.kappa}',
+            max(
+                estimated_search_bytes(model, min(self.lookahead, gap), gap)
+                for gap in set(model.schedule)
+            ),
+            f'branch and bound on {model.num_states} states with {model.period_label()}',
         )
-        started = time.perf_counter()
-        period_discount = model.discount**model.kappa
-        operators = belief_operators(model)
-        plans, beliefs, rewards = seed_plans(model, lookahead, self._slack)
-        for iteration in range(1, self.max_iterations + 1):
-            values = operators.policy_values(beliefs, rewards, period_discount)
-            rounding, slack = _rounding(values), self._slack(model, values)
-            search = PrefixSearch(model, plans, values, lookahead, slack)
-            result = search.run(_level_reporter(progress, iteration, started))
-            improving = result.best_values > values + slack
-            if progress is not None:
-                seconds = time.perf_counter() - started
-                improved = int(improving.sum())
-                progress(
-                    ProgressReport(SOLVER_NAME, ROUND_END, iteration, seconds, improving=improved)
-                )
-            if not improving.any():
-                break
-            beliefs = _switched(model, plans, beliefs, rewards, improving, result.best_plans)
-        else:
-            iterations = self.max_iterations
-            raise RuntimeError(f'branch and bound did not converge in {iterations} iterations')
-        # No sequence beats its state's best survivor by more than the slack (pruning rule),
-        # so ‖BV − V‖∞ ≤ bellman_gap, up to the round-off of computing it.
-        bellman_gap = max(float(np.max(result.best_values - values)), 0.0) + slack
+        contraction = model.discount ** min(model.schedule)
+        margin = self.tolerance * (1.0 - contraction) / 2.0
+        plans = seed_plans(model, self.lookahead, margin)
+        searches = PhaseSearches(plans, self.lookahead, progress)
+        solved = policy_iteration(
+            plans,
+            searches.improve,
+            contraction,
+            margin,
+            self.max_iterations,
+            progress,
+            SOLVER_NAME,
+        )
+        found = solved.improvement
         return Solution(
-            values=values,
-            plans=plans,
-            kept=result.kept,
-            iterations=iteration,
-            error_bound=(bellman_gap + rounding) / (1.0 - period_discount),
+            phase_values=solved.values,
+            phase_plans=tuple(plans.plans),
+            phase_kept=tuple(result.kept for result in found.results),
+            iterations=solved.iterations,
+            error_bound=solved.error_bound,
             solver=SOLVER_NAME,
-            levels=result.levels,
+            levels=tuple(level for result in found.results for level in result.levels),
         )
-
-    def _slack(self, model: PSOMDP, values: np.ndarray) -> float:
-        """Return the pruning and switching slack ε for values ``values``."""
-        return max(self.tolerance * (1.0 - model.discount**model.kappa) / 2.0, _rounding(values))
-
-
-def _rounding(values: np.ndarray) -> float:
-    """Return the round-off of computing ``values``: 64 ulps of the largest (plus one)."""
-    return ROUNDING * (float(np.max(np.abs(values))) + 1.0)
 
 
 def _level_reporter(
-    progress: Optional[ProgressCallback], iteration: int, started: float
+    progress: Optional[ProgressCallback], iteration: int, started: float, phase: Optional[int]
 ) -> Optional[Callable[[LevelStatistics], None]]:
-    """Return the per-level callback of search round ``iteration``, reporting to ``progress``."""
+    """
+    Return the per-level callback of search round ``iteration``, reporting to ``progress``.
+
+    ``phase`` is the schedule phase searched, None for a periodic model.
+    """
     if progress is None:
         return None
 
@@ -127,29 +120,58 @@ def _level_reporter(
         seconds = time.perf_counter() - started
         progress(
             ProgressReport(
-                SOLVER_NAME, LEVEL, iteration, seconds, level.prefix_length, level.survivors
+                SOLVER_NAME,
+                LEVEL,
+                iteration,
+                seconds,
+                level.prefix_length,
+                level.survivors,
+                phase=phase,
             )
         )
 
     return report
 
 
-def _switched(
-    model: PSOMDP,
-    plans: np.ndarray,
-    beliefs: Beliefs,
-    rewards: np.ndarray,
-    switching: np.ndarray,
-    new_plans: np.ndarray,
-) -> Beliefs:
-    """
-    Switch ``plans`` to ``new_plans`` where ``switching``, and return the updated beliefs.
+@dataclass(frozen=True)
+class SearchImprovement(Improvement):
+    """An improvement step of branch and bound: one :class:`PrefixSearchResult` per phase."""
 
-    ``rewards`` become the switched plans' ``R^{κ,γ}`` (``plans`` and ``rewards`` change in place).
-    In the returned rows, the beliefs ``T^κ`` of the switched plans replace theirs, and the others
-    are kept.
+    results: Tuple[PrefixSearchResult, ...] = ()
+
+
+class PhaseSearches:
     """
-    states = np.flatnonzero(switching)
-    plans[states] = new_plans[states]
-    new_beliefs, rewards[states] = compose_rows(model, states, plans[states])
-    return belief_operators(model).replaced(beliefs, states, new_beliefs)
+    Branch and bound's improvement step: one prefix search per phase of the schedule.
+
+    Phase i searches the g_i-sequences from the current plans of phase i against the values
+    of phase i + 1; its best backups are within the pruning slack of the best over every
+    sequence (the ``shortfall`` of the step).
+    """
+
+    def __init__(
+        self, plans: ComposedPlans, lookahead: int, progress: Optional[ProgressCallback]
+    ) -> None:
+        self.plans = plans
+        self.lookahead = lookahead
+        self.progress = progress
+        self.started = time.perf_counter()
+
+    def improve(self, values: np.ndarray, slack: float, iteration: int) -> SearchImprovement:
+        """Search every phase for the values (m, S) of the current plans with ``slack``."""
+        model = self.plans.model
+        num_phases = model.num_phases
+        results = []
+        for phase, plans in enumerate(self.plans.plans):
+            lookahead = min(self.lookahead, plans.shape[1])
+            terminal_values = values[(phase + 1) % num_phases]
+            search = PrefixSearch(model, plans, terminal_values, lookahead, slack)
+            shown_phase = phase if num_phases > 1 else None
+            reporter = _level_reporter(self.progress, iteration, self.started, shown_phase)
+            results.append(search.run(reporter))
+        return SearchImprovement(
+            best_values=np.stack([result.best_values for result in results]),
+            best_choices=tuple(result.best_plans for result in results),
+            shortfall=slack,
+            results=tuple(results),
+        )
