@@ -2,10 +2,11 @@
 """
 One measurement of the missed-pass phase in a fresh process; prints one JSON line on stdout.
 
-    measure_missed.py loop MAP KAPPA --probabilities P1,P2,… --episodes N --seed S
+    measure_missed.py loop MAP SCHEDULE --probabilities P1,P2,… --episodes N --seed S
     measure_missed.py belief MAP LENGTH --discount G --centres C
 
-``loop``: solves MAP at KAPPA by branch and bound and runs the closed loop of the nodes
+``loop``: solves MAP with the pass schedule SCHEDULE (``6`` for κ = 6, ``4,8,6`` for gaps of 4,
+8 and 6 ticks) by branch and bound and runs the closed loop of the nodes
 (psomdp_core.execution.closed_loop, as ``psomdp simulate`` does) for each miss probability
 with both strategies, continue and wait, from the same seed: ``results`` holds per
 (strategy, probability) the mean return, its 95 % half-width, the loss against U*(start)
@@ -37,12 +38,12 @@ STRATEGIES = ('continue', 'wait')
 TIMING_REPEATS = 5
 
 
-def measure_loop(map_file: str, kappa: int, probabilities, episodes: int, seed: int) -> dict:
+def measure_loop(map_file: str, schedule, probabilities, episodes: int, seed: int) -> dict:
     from psomdp_core import BranchAndBoundSolver, solve
     from psomdp_core.execution.closed_loop import run_closed_loop
     from psomdp_core.maps.gridworld import load_map
 
-    grid = load_map(map_file, kappa=kappa)
+    grid = load_map(map_file, schedule=schedule)
     solution = solve(BranchAndBoundSolver(), grid.model)
     optimum = float(solution.values[grid.start_state])
     results = []
@@ -51,8 +52,8 @@ def measure_loop(map_file: str, kappa: int, probabilities, episodes: int, seed: 
             started = time.perf_counter()
             run = run_closed_loop(
                 grid.model,
-                (solution.plans,),
-                solution.values[None],
+                solution.phase_plans,
+                solution.phase_values,
                 grid.start_state,
                 grid.goal_states,
                 episodes,
@@ -135,7 +136,7 @@ def main(argv=None) -> int:
     kinds = parser.add_subparsers(dest='kind', required=True)
     loop = kinds.add_parser('loop')
     loop.add_argument('map')
-    loop.add_argument('kappa', type=int)
+    loop.add_argument('schedule')
     loop.add_argument('--probabilities', required=True)
     loop.add_argument('--episodes', type=int, required=True)
     loop.add_argument('--seed', type=int, default=0)
@@ -149,8 +150,9 @@ def main(argv=None) -> int:
     try:
         if args.kind == 'loop':
             probabilities = [float(value) for value in args.probabilities.split(',')]
+            schedule = [int(gap) for gap in args.schedule.split(',')]
             record.update(
-                measure_loop(args.map, args.kappa, probabilities, args.episodes, args.seed)
+                measure_loop(args.map, schedule, probabilities, args.episodes, args.seed)
             )
         else:
             record.update(measure_belief(args.map, args.length, args.discount, args.centres))

@@ -65,14 +65,17 @@ class ScalingPlan:
 @dataclass(frozen=True)
 class MissedPassPlan:
     """
-    The missed-pass phase: ``cases`` (map name, κ, episodes), each at every p of ``probabilities``.
+    The missed-pass phase: ``cases`` (map name, pass schedule, episodes), each at every p.
+
+    Every case runs at each miss probability of ``probabilities``; a schedule of one gap is a
+    period κ (its records' ``kappa``), one of several is recorded as its gaps, e.g. '4,8,6'.
 
     A map name of the form random_NxN is the scaling phase's random map of that size; belief
     planning is timed on the random maps of ``belief_sizes`` at each of ``belief_lengths``, with
     the values of a solve at γ = ``belief_discount`` (where every cell is worth driving from).
     """
 
-    cases: Tuple[Tuple[str, int, int], ...]
+    cases: Tuple[Tuple[str, Tuple[int, ...], int], ...]
     probabilities: Tuple[float, ...] = (0.0, 0.1, 0.2, 0.3)
     belief_sizes: Tuple[int, ...] = (20, 30, 50, 100)
     belief_lengths: Tuple[int, ...] = (6, 8)
@@ -110,9 +113,10 @@ FULL_PLAN = Plan(
     ),
     missed=MissedPassPlan(
         cases=(
-            ('rover_6x11', 6, 10000),
-            ('rover_4x7', 6, 5000),
-            ('random_30x30', 6, 2000),
+            ('rover_6x11', (6,), 10000),
+            ('rover_6x11', (4, 8, 6), 10000),
+            ('rover_4x7', (6,), 5000),
+            ('random_30x30', (6,), 2000),
         ),
     ),
 )
@@ -125,7 +129,7 @@ QUICK_PLAN = Plan(
     slow_cases=(('counterexample', None, (2, 3, 4)), ('rover_6x11', 0.99, (4, 6))),
     scaling=ScalingPlan(sizes=(20, 30), kappas=(4, 5, 6), required_kappas=(6,)),
     missed=MissedPassPlan(
-        cases=(('rover_6x11', 6, 500),), belief_sizes=(20,), belief_lengths=(6,)
+        cases=(('rover_6x11', (6,), 500),), belief_sizes=(20,), belief_lengths=(6,)
     ),
 )
 
@@ -327,9 +331,11 @@ def run_missed_passes(runner: Runner, plan: Plan) -> None:
         f'best_sequence_for_belief on {", ".join(bench_name(n, n) for n in missed.belief_sizes)}'
     )
     script = str(BENCH / 'measure_missed.py')
-    for map_name, kappa, episodes in missed.cases:
+    for map_name, schedule, episodes in missed.cases:
+        gaps = ','.join(map(str, schedule))
+        kappa = schedule[0] if len(schedule) == 1 else gaps
         base = runner.base_record(map_name, kappa, 'loop', None, missed.timeout_seconds)
-        command = [sys.executable, script, 'loop', runner.maps[map_name], str(kappa)]
+        command = [sys.executable, script, 'loop', runner.maps[map_name], gaps]
         command += ['--probabilities', probabilities, '--episodes', str(episodes)]
         runner.keep(runner.child([*command, '--seed', str(missed.seed)], base))
     for size in missed.belief_sizes:

@@ -220,7 +220,7 @@ def missed_pass_table(records: Sequence[dict]) -> str:
             )
     header = [
         'map',
-        'κ',
+        'κ or gaps',
         'episodes',
         'p (missed)',
         'continue',

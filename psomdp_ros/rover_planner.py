@@ -107,7 +107,9 @@ class RoverPlanner(Node):
     def _executive(self) -> RoverExecutive:
         """Return a new executive (a new session) for the current world and policy."""
         policy = self.cached.policy
-        return RoverExecutive(self.grid.model, (policy.plans,), policy.values[None], new_session())
+        return RoverExecutive(
+            self.grid.model, policy.phase_plans, policy.phase_values, new_session()
+        )
 
     def _declare_policy_file(self) -> tuple:
         policy_file = declare(
@@ -271,8 +273,9 @@ class RoverPlanner(Node):
         checkin = reception.accepted
         self._plan_pub.publish(topics.plan_message(checkin.plan))
         self._publish_belief()
-        plans = self.executive.phase_plans[self.executive.phase]
-        path = most_likely_path(self.grid.model, plans, checkin.report.state)
+        phase, plans = self.executive.phase, self.executive.phase_plans
+        following = plans[phase:] + plans[:phase]  # this check-in's phase first
+        path = most_likely_path(self.grid.model, following, checkin.report.state)
         stamp = self.get_clock().now().to_msg()
         self._path_pub.publish(topics.path_message(self.grid, path, self.frame_id, stamp))
         row, col = self.grid.cells[checkin.report.state]

@@ -60,7 +60,12 @@ def miss_generator(seed: int) -> np.random.Generator:
 
 @dataclass(frozen=True)
 class ModelIdentity:
-    """What both nodes must agree on: κ, γ and the model fingerprint (T, R, γ), shortened."""
+    """
+    What both nodes must agree on: κ, γ and the model fingerprint (T, R, γ), shortened.
+
+    ``kappa`` is the length of the check-in cycle: κ, or the sum of the gaps of a schedule of
+    several (whose fingerprint covers the gaps themselves).
+    """
 
     kappa: int
     discount: float
@@ -68,7 +73,8 @@ class ModelIdentity:
 
     @classmethod
     def of(cls, model: PSOMDP) -> 'ModelIdentity':
-        return cls(model.kappa, model.discount, int(model.fingerprint()[:FINGERPRINT_DIGITS], 16))
+        fingerprint = int(model.fingerprint()[:FINGERPRINT_DIGITS], 16)
+        return cls(sum(model.schedule), model.discount, fingerprint)
 
     def differences(self, other: 'ModelIdentity') -> List[str]:
         """List what differs between this (here) and ``other`` (the peer), one phrase each."""
@@ -80,7 +86,7 @@ class ModelIdentity:
         if other.fingerprint != self.fingerprint:
             differences.append(
                 f'model fingerprint {other.fingerprint:013x} there, {self.fingerprint:013x} here '
-                '(another map, rewards or discount)'
+                '(another map, rewards, discount or checkin_schedule)'
             )
         return differences
 

@@ -157,7 +157,7 @@ class RoverExecutive:
             raise ValueError(f'session must be a positive integer, got {session!r}')
         self.model = model
         self._pushed = [matrix.T.tocsr() for matrix in model.transitions]  # belief · T_a
-        self.schedule = (model.kappa,)
+        self.schedule = model.schedule
         if len(phase_plans) != len(self.schedule):
             raise ValueError(
                 f'phase_plans must hold one plan table per gap of the schedule '

@@ -289,7 +289,7 @@ class SimulatedWorld:
     @property
     def schedule(self) -> tuple:
         """Return the gaps between passes, in ticks."""
-        return (self.model.kappa,)
+        return self.model.schedule
 
     @property
     def episode_index(self) -> int:

@@ -41,9 +41,9 @@ from typing import List, Tuple
 import numpy as np
 from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.composition import backups_by_length, expand_rows
+from psomdp_core.solvers.iteration import ROUNDING
 from psomdp_core.solvers.operators import belief_operators, Beliefs
 from psomdp_core.solvers.prefix_search import ENUMERATION_LIMIT
-from psomdp_core.solvers.sequence_mdp import ROUNDING
 from psomdp_core.solvers.sequences import check_codable, decode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 from psomdp_core.validation import shown, validated_count
@@ -155,8 +155,8 @@ def reachable_region(model: PSOMDP, support: np.ndarray, steps: int) -> Tuple[np
     region = PSOMDP(
         transitions,
         model.rewards[states],
-        kappa=model.kappa,
         discount=model.discount,
+        schedule=model.schedule,
         noop=model.noop,
     )
     return states, region

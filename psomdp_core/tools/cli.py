@@ -318,8 +318,8 @@ def run_simulate(arguments: argparse.Namespace) -> None:
     goals = () if problem.grid is None else problem.grid.goal_states
     run = run_closed_loop(
         problem.model,
-        (solution.plans,),
-        solution.values[None],
+        solution.phase_plans,
+        solution.phase_values,
         problem.start_state,
         goals,
         episodes,

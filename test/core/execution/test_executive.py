@@ -34,7 +34,9 @@ def small():
     return grid, solve(NaiveSolver(), grid.model)
 
 
-def report(rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=0, identity=None):
+def report(
+    rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=0, identity=None, phase=0
+):
     """Return a check-in as the satellite sends it (see SatelliteLink), for ``rover``'s session."""
     return CheckinReport(
         satellite=satellite,
@@ -44,12 +46,13 @@ def report(rover, state, index=1, follows=NO_COMMAND, satellite=SATELLITE, lost=
         lost_commands=lost,
         identity=identity or rover.identity,
         state=state,
+        phase=phase,
     )
 
 
 def executive(grid, solution, session=ROVER, **options):
     """Return a RoverExecutive with the solved plans and values."""
-    return RoverExecutive(grid.model, (solution.plans,), solution.values[None], session, **options)
+    return RoverExecutive(grid.model, solution.phase_plans, solution.phase_values, session, **options)
 
 
 def test_rover_waits_for_a_check_in_of_its_own(small):
@@ -187,8 +190,8 @@ def test_monte_carlo_mean_return_matches_the_value_without_ros(small):
     grid, solution = small
     run = run_closed_loop(
         grid.model,
-        (solution.plans,),
-        solution.values[None],
+        solution.phase_plans,
+        solution.phase_values,
         grid.start_state,
         grid.goal_states,
         episodes=1000,
@@ -303,8 +306,8 @@ def test_without_misses_continue_and_wait_run_the_same_loop_and_every_miss_is_co
     ]:
         runs[mode, probability, delay] = run = run_closed_loop(
             grid.model,
-            (solution.plans,),
-            solution.values[None],
+            solution.phase_plans,
+            solution.phase_values,
             grid.start_state,
             grid.goal_states,
             episodes=60,
@@ -323,3 +326,31 @@ def test_without_misses_continue_and_wait_run_the_same_loop_and_every_miss_is_co
     for key in [('continue', 0.3, 0), ('continue', 0.3, 1)]:
         assert runs[key].dilatory_ticks == 0 and runs[key].belief_plans > 0
     assert runs['wait', 0.3, 0].dilatory_ticks > 0 and runs['wait', 0.3, 0].belief_plans == 0
+
+
+def test_with_a_schedule_a_missed_pass_plans_its_own_gap_towards_the_next_phase():
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', schedule=[2, 3])
+    solution = solve(NaiveSolver(), grid.model)
+    rover = executive(grid, solution)
+    rover.receive(report(rover, grid.start_state))  # phase 0: a gap of 2
+    issued = [rover.next_action() for _ in range(2 + 3 + 2)]
+    actions = [tick.action for tick in issued]
+    assert actions[:2] == list(solution.phase_plans[0][grid.start_state])
+    # The pass of phase 1 is missed: 3 ticks towards U_0; then the one of phase 0: 2 towards U_1.
+    for start, phase, gap in [(2, 1, 3), (5, 0, 2)]:
+        assert issued[start].missed_phase == phase and rover.schedule[phase] == gap
+        belief = belief_after(grid, grid.start_state, actions[:start])
+        following = solution.phase_values[(phase + 1) % 2]
+        best = best_sequence_for_belief(grid.model, belief, gap, following)
+        np.testing.assert_array_equal(issued[start].plan, best.actions)
+        assert actions[start: start + gap] == list(best.actions)
+    # A check-in of the pass of phase 1 after command 1, arriving after command 6: the rover is
+    # at the end of phase 0's gap, and at the next tick plans phase 1's gap from cell 4.
+    late = rover.receive(report(rover, 4, index=2, follows=1, phase=1)).accepted
+    assert late.late and late.lateness == 5 and rover.phase == 0 and late.plan.size == 0
+    belief = belief_after(grid, 4, actions[2:])
+    best = best_sequence_for_belief(grid.model, belief, 3, solution.phase_values[0])
+    missed = rover.next_action()
+    assert missed.missed_phase == 1
+    np.testing.assert_array_equal(missed.plan, best.actions)
+    assert (rover.missed_passes, rover.late_passes, rover.dilatory_ticks) == (3, 1, 0)
