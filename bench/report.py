@@ -198,7 +198,7 @@ def measured(records: Sequence[dict], method: str) -> list:
 
 
 def missed_pass_table(records: Sequence[dict]) -> str:
-    """Mean return (± 95 % half-width) and loss against U*(start) per map, κ and p; both strategies."""
+    """Return the table of mean returns (± 95 % half-width) and losses per map and p, both ways."""
     rows = []
     for record in measured(records, 'loop'):
         results = {(r['strategy'], r['miss_probability']): r for r in record['results']}

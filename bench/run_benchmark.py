@@ -268,7 +268,8 @@ def write_outputs(results: dict, args) -> int:
     written = [args.out / 'results.json']
     written[0].write_text(json.dumps(results, indent=1) + '\n', encoding='utf-8')
     paper_maps = results['settings'].get('paper_maps', ['rover_6x11', 'rover_4x7'])
-    if any(record['map_name'] in paper_maps and record['status'] != MEASURED for record in records):
+    solves = [record for record in records if record['status'] != MEASURED]
+    if any(record['map_name'] in paper_maps for record in solves):
         written.append(args.out / 'fig4.png')
         draw_fig4(results, written[-1])
     if any(record['method'] == 'loop' and record['status'] == MEASURED for record in records):

@@ -270,7 +270,7 @@ class Runner:
 
     def child(self, command: Sequence[str], base: dict) -> dict:
         """
-        Run one measuring child (``command``); ``base`` with its JSON line, or the failure.
+        Return ``base`` with the JSON line that ``command`` prints, or the command's failure.
 
         The child's last line on stdout is its record; it gets ``base['timeout_seconds']``.
         """

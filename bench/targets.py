@@ -249,7 +249,7 @@ def loop_result(
 @dataclass(frozen=True)
 class ContinueBeatsWaiting:
     """
-    With passes missed at ``probability``, continue loses at most ``max_loss_percent`` of U*(start).
+    Passes missed at ``probability``: continue loses at most ``max_loss_percent`` of U*(start).
 
     And its mean return is at least ``margin`` above wait's, at (map, κ).
     """
@@ -325,12 +325,12 @@ class BeliefPlanningWithin:
         )
         if not record or record['status'] != MEASURED:
             return {'target': text, 'met': False, 'detail': unsolved_detail(record)}
-        slowest = max(record['seconds'])
+        slowest, median = max(record['seconds']), float(np.median(record['seconds']))
         return {
             'target': text,
             'met': slowest < self.seconds,
-            'detail': f'slowest {slowest:.4f} s, median {float(np.median(record["seconds"])):.4f} s '
-            f'over {len(record["seconds"])} beliefs of {min(record["supports"])}–'
+            'detail': f'slowest {slowest:.4f} s, median {median:.4f} s over '
+            f'{len(record["seconds"])} beliefs of {min(record["supports"])}–'
             f'{max(record["supports"])} cells',
         }
 

@@ -34,7 +34,7 @@ def run(map_name, kappa, method, total=1.0, peak=100.0, states=100, status='ok',
 
 
 def loop_run(map_name, kappa, returns, start_value=100.0, episodes=1000):
-    """A missed-pass loop record; ``returns`` maps (strategy, p) to the mean return."""
+    """Return a missed-pass loop record; ``returns`` maps (strategy, p) to the mean return."""
     results = [
         {
             'strategy': strategy,
@@ -64,7 +64,7 @@ def loop_run(map_name, kappa, returns, start_value=100.0, episodes=1000):
 
 
 def belief_run(map_name, length, seconds, supports=(40, 145), scored=(100, 200)):
-    """A missed-pass belief-timing record."""
+    """Return a missed-pass belief-timing record."""
     record = run(
         map_name,
         length,

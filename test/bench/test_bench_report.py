@@ -145,7 +145,8 @@ def test_the_section_holds_the_missed_pass_tables():
         belief_run('big', 8, [0.02, 0.04, 0.09]),
     ]
     section = generated_section(results_document(records), '../bench')
-    assert '| m | 6 | 1000 | 0 | 99.0 ± 1.0 | 1.0 % | 99.0 ± 1.0 | 1.0 % | +0.0 | 100.0 |' in section
+    periodic = '| m | 6 | 1000 | 0 | 99.0 ± 1.0 | 1.0 % | 99.0 ± 1.0 | 1.0 % | +0.0 | 100.0 |'
+    assert periodic in section
     assert '| m | 6 | 1000 | 0.2 | 97.0 ± 1.0 | 3.0 % | 80.0 ± 1.0 | 20.0 % | +17.0 | 100.0 |' in (
         section
     )

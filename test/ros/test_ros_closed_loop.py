@@ -19,7 +19,6 @@ import numpy as np
 from psomdp_core import best_sequence_for_belief
 from psomdp_core.execution.simulation import truncation_bound
 from psomdp_core.files.policy_io import load_policy
-from psomdp_core.maps.gridworld import NOOP_ACTION
 from psomdp_core.solvers.composition import compose_sequences
 from psomdp_ros import topics
 import pytest

@@ -52,7 +52,8 @@ def report(
 
 def executive(grid, solution, session=ROVER, **options):
     """Return a RoverExecutive with the solved plans and values."""
-    return RoverExecutive(grid.model, solution.phase_plans, solution.phase_values, session, **options)
+    plans, values = solution.phase_plans, solution.phase_values
+    return RoverExecutive(grid.model, plans, values, session, **options)
 
 
 def test_rover_waits_for_a_check_in_of_its_own(small):

@@ -410,8 +410,6 @@ def test_simulate_prints_the_mean_return_its_half_width_and_the_loss(capsys):
     assert results['continue', '0.3']['return'] > results['wait', '0.3']['return']
 
 
-
-
 @pytest.mark.parametrize(
     'arguments, message',
     [
@@ -432,8 +430,6 @@ def test_simulate_bad_arguments_give_one_error_line(capsys, arguments, message):
     assert status != 0 and out == ''
     assert err.count('\n') == 1 and err.startswith('psomdp: error: ')
     assert message in err
-
-
 
 
 @pytest.mark.parametrize(
