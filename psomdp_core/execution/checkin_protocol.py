@@ -33,6 +33,7 @@ from __future__ import annotations
 
 from collections import Counter, deque
 from dataclasses import dataclass
+import secrets
 from typing import Deque, List, Optional, Tuple
 
 import numpy as np
@@ -56,6 +57,27 @@ MISS_STREAM = 1  # the misses draw from seed sequence (seed, MISS_STREAM), the d
 def miss_generator(seed: int) -> np.random.Generator:
     """Return the generator of the missed passes for a simulation seeded with ``seed``."""
     return np.random.default_rng([seed, MISS_STREAM])
+
+
+class ModelMismatchError(ValueError):
+    """
+    A peer runs another model; ``differences`` lists what differs, one phrase each.
+
+    The message is the differences joined by '; '.
+    """
+
+    def __init__(self, differences: List[str]) -> None:
+        super().__init__('; '.join(differences))
+        self.differences = list(differences)
+
+
+class MalformedMessageError(ValueError):
+    """A protocol message that cannot be read: a field missing, not finite, not an integer."""
+
+
+def new_session() -> int:
+    """Return a random session number for a run of a node (positive, exact as a double)."""
+    return secrets.randbelow(2**31 - 1) + 1
 
 
 @dataclass(frozen=True)
@@ -135,13 +157,15 @@ class CommandOutcome:
     What the satellite did with a command: applied it (``step``) or dropped it (``dropped``).
 
     ``lost`` counts the commands of the rover skipped by this one (sequence gaps);
-    ``checkin`` is the check-in to publish after it, if one is due.
+    ``checkin`` is the check-in to publish after it, if one is due; ``missed_pass`` says a
+    pass came after it and was missed (nothing observed).
     """
 
     step: Optional[WorldStep] = None
     checkin: Optional[CheckinReport] = None
     dropped: Optional[str] = None
     lost: int = 0
+    missed_pass: bool = False
 
 
 class SatelliteLink:
@@ -207,15 +231,15 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again. ValueError naming the differences when the rover runs another model.
-        The answer is never missed or delayed, and check-ins still held back for the previous
-        rover are dropped.
+        check-in again. ModelMismatchError naming the differences when the rover runs another
+        model; MalformedMessageError for a negative ``next_sequence``. The answer is never
+        missed or delayed, and check-ins still held back for the previous rover are dropped.
         """
         differences = self.identity.differences(request.identity)
         if differences:
-            raise ValueError('; '.join(differences))
+            raise ModelMismatchError(differences)
         if request.next_sequence < 0:
-            raise ValueError(f'next_sequence must be >= 0, got {request.next_sequence}')
+            raise MalformedMessageError(f'next_sequence must be >= 0, got {request.next_sequence}')
         if (
             request.rover == self.rover
             and self.checkin.rover == self.rover
@@ -243,22 +267,26 @@ class SatelliteLink:
         if not 0 <= command.action < self.world.model.num_actions:
             return self._drop(INVALID, lost)
         step = self.world.apply(command.action)
-        if step.checkin_state is not None:
-            self._pass(step)
+        missed = step.checkin_state is not None and not self._pass(step)
         checkin = None
         if self._pending and self._pending[0][0] <= self.world.total_ticks:
             checkin = self.checkin = self._pending.popleft()[1]
-        return CommandOutcome(step=step, checkin=checkin, lost=lost)
+        return CommandOutcome(step=step, checkin=checkin, lost=lost, missed_pass=missed)
 
-    def _pass(self, step: WorldStep) -> None:
-        """Observe at a pass unless it is missed; hold the check-in back ``pass_delay`` ticks."""
-        missed = not step.new_episode and self.miss_probability > 0
-        if missed and self._miss_rng.random() < self.miss_probability:
+    def _pass(self, step: WorldStep) -> bool:
+        """
+        Observe at a pass unless it is missed; hold the check-in back ``pass_delay`` ticks.
+
+        Return whether the rover was observed.
+        """
+        may_miss = not step.new_episode and self.miss_probability > 0
+        if may_miss and self._miss_rng.random() < self.miss_probability:
             self.missed_passes += 1
-            return
+            return False
         self.late_passes += self.pass_delay > 0
         publish_at = self.world.total_ticks + self.pass_delay
         self._pending.append((publish_at, self._observe(step.checkin_phase)))
+        return True
 
     def _drop(self, reason: str, lost: int = 0) -> CommandOutcome:
         self.dropped[reason] += 1

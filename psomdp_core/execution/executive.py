@@ -83,7 +83,7 @@ def validated_grace(grace: object, schedule: Sequence[int]) -> int:
 
 
 @dataclass(frozen=True)
-class CheckIn:
+class AcceptedCheckin:
     """
     An accepted check-in: how many commands the rover issued after the observation, the plan.
 
@@ -106,7 +106,7 @@ class Reception:
     ``problem`` says why a mismatched check-in was refused.
     """
 
-    accepted: Optional[CheckIn] = None
+    accepted: Optional[AcceptedCheckin] = None
     dropped: Optional[str] = None
     request: bool = False
     problem: Optional[str] = None
@@ -274,7 +274,7 @@ class RoverExecutive:
             return None
         return self._since_anchor[follows - self.anchor.follows:]
 
-    def _accept(self, report: CheckinReport, late_actions: List[int]) -> CheckIn:
+    def _accept(self, report: CheckinReport, late_actions: List[int]) -> AcceptedCheckin:
         anchor = self.anchor
         if anchor is not None and report.satellite == anchor.satellite:
             self.lost_checkins += report.index - anchor.index - 1
@@ -298,7 +298,9 @@ class RoverExecutive:
         else:
             gap_end = follows + self.schedule[phase]
             self.plan = self._plan_from_belief(gap_end - self.next_sequence + 1)
-        return CheckIn(report=report, lateness=self.lateness, plan=self.plan, late=late)
+        return AcceptedCheckin(
+            report=report, lateness=self.lateness, plan=self.plan, late=late
+        )
 
     def _current_gap(self, report: CheckinReport) -> Tuple[int, int]:
         """

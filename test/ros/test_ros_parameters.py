@@ -12,7 +12,8 @@ import time
 from common import REPO_ROOT
 from psomdp_core.files.policy_cache import load_or_solve
 from psomdp_core.maps.gridworld import load_map
-from psomdp_ros.node_support import default_map_path, StartupError
+from psomdp_ros.map_loading import default_map_path
+from psomdp_ros.parameters import StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 from psomdp_ros.satellite_checkin import SatelliteCheckin
 import pytest
@@ -21,7 +22,7 @@ import yaml
 
 CONFIG = REPO_ROOT / 'config'
 BUILT_IN = {'use_sim_time', 'start_type_description_service'}
-MAP_DEFAULTS = {'kappa', 'discount'}  # not in the shipped files: they come from the map
+MAP_DEFAULTS = {'kappa', 'checkin_schedule', 'discount'}  # not shipped: they come from the map
 NODES = {'rover_planner': RoverPlanner, 'satellite_checkin': SatelliteCheckin}
 
 
@@ -81,7 +82,7 @@ def test_the_shipped_parameter_file_keeps_the_maps_kappa_and_discount(ros_contex
         arguments += ['-p', f'policy_file:={tmp_path / "p.npz"}']
     node = NODES[name](context=ros_context, cli_args=arguments)
     try:
-        assert (node.grid.model.kappa, node.grid.model.discount) == (3, 0.99)
+        assert (node.runtime.grid.model.kappa, node.runtime.grid.model.discount) == (3, 0.99)
     finally:
         node.destroy_node()
 
@@ -100,7 +101,9 @@ def test_integers_are_accepted_for_double_parameters(ros_context, tmp_path):
     ]
     node = RoverPlanner(context=ros_context, cli_args=arguments)
     try:
-        assert node.grid.model.discount == 0.0 and isinstance(node.grid.model.discount, float)
+        assert node.runtime.grid.model.discount == 0.0 and isinstance(
+            node.runtime.grid.model.discount, float
+        )
         assert node.tick_period == 1.0 and isinstance(node.tick_period, float)
     finally:
         node.destroy_node()
@@ -111,7 +114,7 @@ def test_kappa_has_no_ceiling_but_the_solvers(make_node, tmp_path):
     path = tmp_path / 'long_period.yaml'
     path.write_text(re.sub(r'(?m)^kappa: .*$', 'kappa: 13', text))
     node = make_node(SatelliteCheckin, map_file=str(path))  # no kappa parameter: the map's 13
-    assert node.grid.model.kappa == 13
+    assert node.runtime.grid.model.kappa == 13
     with pytest.raises(
         StartupError, match='parameter kappa: sequences of 28 actions over 5 actions do not fit'
     ):
@@ -125,7 +128,7 @@ def test_the_shipped_parameter_file_starts_the_node(ros_context, tmp_path, name)
         arguments += ['-p', f'policy_file:={tmp_path / "p.npz"}']
     node = NODES[name](context=ros_context, cli_args=arguments)
     try:
-        assert node.grid.name == 'rover_6x11' and node.grid.model.kappa == 6
+        assert node.runtime.grid.name == 'rover_6x11' and node.runtime.grid.model.kappa == 6
         if name == 'rover_planner':
             assert node.get_parameter('tick_period').value == 0.5
     finally:
@@ -150,6 +153,29 @@ BAD_ROVER = [
         'policy_file: .*other_model.npz was not solved for this '
         'problem: 24 states in the file, 56 in the model',
     ),
+    (
+        {'on_missed_pass': 'hope'},
+        "parameter on_missed_pass: on_missed_pass must be one of continue, wait, got 'hope'",
+    ),
+    (
+        {'checkin_grace': 6},
+        r'parameter checkin_grace: checkin_grace must be shorter than the shortest gap of '
+        r'the schedule \(6 ticks\), got 6',
+    ),
+    (
+        {'checkin_schedule': [4, 3], 'checkin_grace': 3},
+        r'parameter checkin_grace: .*shortest gap of the schedule \(3 ticks\), got 3',
+    ),
+    ({'checkin_grace': -1}, 'parameter checkin_grace:.*out of range'),
+    (
+        {'kappa': 6, 'checkin_schedule': [4, 8]},
+        'parameters kappa and checkin_schedule: give kappa or checkin_schedule, not both',
+    ),
+    ({'checkin_schedule': [4, 0]}, r'parameter checkin_schedule: .*got \[4, 0\]'),
+    (
+        {'checkin_schedule': [4, 30]},
+        'parameter checkin_schedule: sequences of 30 actions over 5 actions do not fit',
+    ),
 ]
 BAD_SATELLITE = [
     ({'kappa': 0}, 'parameter kappa:.*out of range'),
@@ -160,6 +186,12 @@ BAD_SATELLITE = [
     ),
     ({'start_row': 1}, 'set both, or neither'),
     ({'max_ticks': 0}, 'parameter max_ticks:.*out of range'),
+    ({'miss_probability': 1.5}, 'parameter miss_probability:.*out of range'),
+    ({'pass_delay': -1}, 'parameter pass_delay:.*out of range'),
+    (
+        {'kappa': 6, 'checkin_schedule': [4, 8]},
+        'parameters kappa and checkin_schedule: give kappa or checkin_schedule, not both',
+    ),
 ]
 BAD = [('rover_planner', *case) for case in BAD_ROVER] + [
     ('satellite_checkin', *case) for case in BAD_SATELLITE
@@ -290,3 +322,20 @@ def test_a_bad_live_map_parameter_is_refused_before_the_start_up_solve(
     with pytest.raises(StartupError, match='parameter free_thresh:.*out of range'):
         make_node(RoverPlanner, free_thresh=2.0, policy_file=str(tmp_path / 'policy.npz'))
     assert not (tmp_path / 'policy.npz').exists()
+
+
+def test_a_checkin_schedule_replaces_the_maps_period_on_both_nodes(make_node, tmp_path):
+    rover = make_node(
+        NODES['rover_planner'], checkin_schedule=[4, 8, 6], policy_file=str(tmp_path / 'p.npz')
+    )
+    satellite = make_node(NODES['satellite_checkin'], checkin_schedule=[4, 8, 6])
+    assert rover.runtime.grid.model.schedule == satellite.runtime.grid.model.schedule == (4, 8, 6)
+    assert rover.runtime.executive.identity == satellite.runtime.link.identity
+    assert rover.runtime.cached.policy.schedule == (4, 8, 6)
+    periodic = make_node(NODES['satellite_checkin'], kappa=18)
+    assert periodic.runtime.link.identity.differences(satellite.runtime.link.identity) == [
+        'model fingerprint '
+        f'{satellite.runtime.link.identity.fingerprint:013x} there, '
+        f'{periodic.runtime.link.identity.fingerprint:013x} here (another map, rewards, discount '
+        'or checkin_schedule)'
+    ]
