@@ -12,7 +12,10 @@ What the benchmark measures: its phases, declared as data in ``FULL_PLAN`` / ``Q
    ``scaling.kappas``, both methods. The required periods run first on every size; the
    others while the phase's --scaling-budget lasts. A run is not started where the same
    method already failed (timeout or memory) on a map no larger at a κ no larger.
-5. ``missed``: passes missed independently with probability p = 0, 0.1, 0.2, 0.3 in the
+5. ``schedule``: branch and bound on a pass schedule (``schedule.gaps``, one search per
+   phase in every improvement step) and on each of its gaps as a period, on a seeded random
+   grid: the schedule should cost about the sum of its one-gap solves.
+6. ``missed``: passes missed independently with probability p = 0, 0.1, 0.2, 0.3 in the
    closed loop of the nodes (psomdp_core.execution.closed_loop), both strategies — continue
    (plan the gap from the belief) and wait (the no-op until the next check-in) — on the
    shipped maps and a random 30×30 map; and the time of best_sequence_for_belief on the
@@ -32,7 +35,7 @@ from bench.random_maps import bench_name, SEED, write_random_map
 from bench.records import BUDGET_REASON, FAILED
 from bench.runner import BENCH, Runner
 
-PHASES = ('paper', 'extension', 'slow', 'scaling', 'missed')
+PHASES = ('paper', 'extension', 'slow', 'scaling', 'schedule', 'missed')
 METHODS = ('naive', 'bnb')
 
 
@@ -60,6 +63,30 @@ class ScalingPlan:
     @property
     def map_names(self) -> Tuple[str, ...]:
         return tuple(bench_name(size, size) for size in self.sizes)
+
+
+@dataclass(frozen=True)
+class SchedulePlan:
+    """
+    A size × size random grid from ``seed``, solved for ``gaps`` and for each gap alone.
+
+    ``rounds`` alternating rounds of all of them, each run's fastest kept (a shared machine).
+    """
+
+    size: int
+    gaps: Tuple[int, ...]
+    seed: int = SEED
+    rounds: int = 3
+
+    @property
+    def map_name(self) -> str:
+        """Return the map's name in the records: not a scaling map's (whose κ are integers)."""
+        return f'{bench_name(self.size, self.size)}_schedule'
+
+    @property
+    def period(self) -> str:
+        """Return the schedule as the records' ``kappa`` and measure_one.py's PERIOD, 'g0,g1'."""
+        return ','.join(map(str, self.gaps))
 
 
 @dataclass(frozen=True)
@@ -95,6 +122,7 @@ class Plan:
     extension_at_least: int
     slow_cases: Tuple[Tuple[str, Optional[float], Tuple[int, ...]], ...]
     scaling: ScalingPlan
+    schedule: SchedulePlan
     missed: MissedPassPlan
 
 
@@ -111,6 +139,7 @@ FULL_PLAN = Plan(
         required_kappas=(6, 8),
         slow_kappas=(8,),
     ),
+    schedule=SchedulePlan(size=50, gaps=(4, 8, 6)),
     missed=MissedPassPlan(
         cases=(
             ('rover_6x11', (6,), 10000),
@@ -121,13 +150,14 @@ FULL_PLAN = Plan(
     ),
 )
 QUICK_PLAN = Plan(
-    phases=('paper', 'slow', 'scaling'),
+    phases=('paper', 'slow', 'scaling', 'schedule'),
     paper_maps=FULL_PLAN.paper_maps,
     paper_kappas=tuple(range(4, 8)),
     extension_map=FULL_PLAN.extension_map,
     extension_at_least=FULL_PLAN.extension_at_least,
     slow_cases=(('counterexample', None, (2, 3, 4)), ('rover_6x11', 0.99, (4, 6))),
     scaling=ScalingPlan(sizes=(20, 30), kappas=(4, 5, 6), required_kappas=(6,)),
+    schedule=SchedulePlan(size=20, gaps=(4, 8, 6)),
     missed=MissedPassPlan(
         cases=(('rover_6x11', (6,), 500),), belief_sizes=(20,), belief_lengths=(6,)
     ),
@@ -314,6 +344,27 @@ def run_scaling_pair(
         )
 
 
+def run_schedule(runner: Runner, plan: Plan) -> None:
+    schedule = plan.schedule
+    (BENCH / 'runs').mkdir(exist_ok=True)
+    directory = Path(tempfile.mkdtemp(prefix='schedule-', dir=BENCH / 'runs'))
+    path = write_random_map(
+        directory / f'{schedule.map_name}_seed{schedule.seed}.yaml',
+        schedule.size,
+        schedule.size,
+        schedule.seed,
+    )
+    runner.add_map(schedule.map_name, path)
+    print(
+        f'Phase schedule: branch and bound on {schedule.map_name} ({path}) for the pass '
+        f'schedule [{schedule.period}] and for each of its gaps as a period, '
+        f'{schedule.rounds} alternating rounds'
+    )
+    periods = [schedule.period, *sorted(set(schedule.gaps))]
+    runs = [(period, 'bnb') for period in periods]
+    runner.run_rounds(schedule.map_name, runs, rounds=schedule.rounds, every_round=True)
+
+
 def run_missed_passes(runner: Runner, plan: Plan) -> None:
     missed = plan.missed
     names = {bench_name(size, size): size for size in missed.belief_sizes}
@@ -353,5 +404,6 @@ RUNS = {
     'extension': run_extension,
     'slow': run_slow_discount,
     'scaling': run_scaling,
+    'schedule': run_schedule,
     'missed': run_missed_passes,
 }

@@ -192,6 +192,30 @@ def scaling_table(
     return table(['map', 'states', 'κ', *PAIR_HEADERS], 'lrrrrrrrr', rows)
 
 
+def schedule_table(records: Sequence[dict], map_name: str, gaps: Sequence[int]) -> str:
+    """Return the table of the schedule's branch and bound solve and of each gap as a period."""
+    period = ','.join(map(str, gaps))
+    rows = []
+    for kappa, label in [(period, f'schedule [{period}]'), *((gap, f'κ = {gap}') for gap in gaps)]:
+        record = find(records, map_name, kappa, 'bnb')
+        done = solved(record)
+        rows.append(
+            [
+                label,
+                f'{record["solve_seconds"]:.3f}' if done else cell_seconds(record),
+                str(record['iterations']) if done else '—',
+                cell_peak(record),
+                cell_value(record),
+                f'{record["error_bound"]:.1e}' if done else '—',
+            ]
+        )
+    return table(
+        ['period', 'B&B solve s', 'B&B iters', 'peak MiB', 'U*(start), phase 0', 'error bound'],
+        'lrrrrr',
+        rows,
+    )
+
+
 def measured(records: Sequence[dict], method: str) -> list:
     """Return the missed-pass phase's records of ``method`` (``loop`` or ``belief``)."""
     return [r for r in records if r['method'] == method and r['status'] == MEASURED]
@@ -346,6 +370,16 @@ def generated_section(results: dict, figures: str) -> str:
                 '',
                 scaling_table(records, list(scaling_maps), slow_discount),
             ]
+    schedule = settings.get('schedule')
+    if schedule:
+        lines += [
+            '',
+            f'A pass schedule on {schedule["map_name"]} (bench/random_maps.py, seed '
+            f'{schedule["seed"]}): branch and bound for the schedule (one search per phase in '
+            'each improvement step) and for each gap as a period; solve times only.',
+            '',
+            schedule_table(records, schedule['map_name'], schedule['gaps']),
+        ]
     if measured(records, 'loop'):
         lines += [
             '',
