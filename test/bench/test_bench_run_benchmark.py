@@ -44,7 +44,8 @@ def test_quick_and_phase_subsets_leave_the_page_alone(tmp_path):
 def test_an_unknown_phase_is_a_usage_error(capsys):
     with pytest.raises(SystemExit):
         parse_args(['--phases', 'paper,figures'])
-    message = 'unknown phase figures (choose from paper, extension, slow, scaling, schedule, missed)'
+    phases = 'paper, extension, slow, scaling, schedule, missed'
+    message = f'unknown phase figures (choose from {phases})'
     assert message in (
         capsys.readouterr().err
     )
