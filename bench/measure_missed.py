@@ -26,13 +26,12 @@ from pathlib import Path
 import statistics
 import sys
 import time
-import traceback
 
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from bench.records import MEASURED  # noqa: E402
+from bench.records import error_fields, MEASURED  # noqa: E402
 
 STRATEGIES = ('continue', 'wait')
 TIMING_REPEATS = 5
@@ -158,11 +157,7 @@ def main(argv=None) -> int:
             record.update(measure_belief(args.map, args.length, args.discount, args.centres))
         record.update(status=MEASURED, message=summary(record))
     except Exception as error:  # reported to the driver, which fails the benchmark
-        record.update(
-            status='error',
-            message=f'{type(error).__name__}: {error}',
-            traceback=traceback.format_exc(),
-        )
+        record.update(error_fields(error))
     print(json.dumps(record), flush=True)
     return 0 if record['status'] == MEASURED else 1
 

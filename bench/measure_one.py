@@ -29,11 +29,12 @@ import resource
 import statistics
 import sys
 import time
-import traceback
 
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
+
+from bench.records import error_fields  # noqa: E402
 
 METHODS = ('naive', 'naive-vi', 'bnb')
 FAST_SECONDS = 1.0
@@ -163,11 +164,7 @@ def main(argv=None) -> int:
             status='memory', message=f'MemoryError: {error}', peak_rss_mib=peak_rss_mib()
         )
     except Exception as error:  # reported to the driver, which fails the benchmark
-        record.update(
-            status='error',
-            message=f'{type(error).__name__}: {error}',
-            traceback=traceback.format_exc(),
-        )
+        record.update(error_fields(error))
     print(json.dumps(record), flush=True)
     return 0 if record['status'] == 'ok' else 1
 

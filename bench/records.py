@@ -8,12 +8,22 @@ A record is one bench/measure_one.py result as the runner kept it (docs/benchmar
 
 from __future__ import annotations
 
+import traceback
 from typing import Iterable, List, Optional
 
 AGREEMENT_SLACK = 1e-9
 FAILED = ('timeout', 'memory')
 BUDGET_REASON = 'budget'
 MEASURED = 'measured'
+
+
+def error_fields(error: Exception) -> dict:
+    """Return the fields of a child's record that failed with ``error`` (status ``error``)."""
+    return {
+        'status': 'error',
+        'message': f'{type(error).__name__}: {error}',
+        'traceback': traceback.format_exc(),
+    }
 
 
 def find(
