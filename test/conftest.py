@@ -14,6 +14,11 @@ import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
+# Fast DDS over UDP loopback only, without its shared-memory transport: the tests kill node
+# processes on purpose, and a killed participant's shared-memory port stays full, so a later
+# participant's first write (its rosout line) waits on it without end. UDP keeps no such
+# state between processes. The nodes themselves keep Fast DDS's default transports.
+os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = 'UDPv4'
 
 # CI runs the same hypothesis examples every time (a red CI is then reproducible); a local
 # run draws new ones, to keep finding cases.
