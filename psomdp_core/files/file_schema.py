@@ -1,44 +1,174 @@
 """
-Checks shared by the readers of map, model and policy files.
+Checks shared by the readers and writers of map, model and policy files.
 
 Each raises ValueError naming the bad key or value; the readers prefix the file name and
-re-raise their own error type.
+re-raise their own error type. Files are read only when they are regular files (never a
+device, a pipe or a directory, also behind a symlink), and every read is bounded: text files
+by :data:`MAX_TEXT_BYTES`, the arrays of an archive by the sizes its members really have.
+An output never replaces a file the same command reads (:func:`check_output_not_input`).
 """
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
-from typing import Collection, Dict, Iterable, Union
+import re
+import stat
+from typing import Collection, Dict, Iterable, Optional, Union
 import zipfile
+import zlib
 
 import numpy as np
+from psomdp_core.solvers.memory import check_memory
+import yaml
 
 PathLike = Union[str, Path]  # how every file-reading function takes its path
 
 KIND_NAMES = {'f': 'float', 'i': 'integer', 'u': 'integer', 'U': 'string'}
+MAX_TEXT_BYTES = 16 * 2**20
+"""Largest YAML file read (a text grid of 4000 × 4000 cells)."""
+NPY_MAGIC = b'\x93NUMPY'
+NPY_SUFFIX = '.npy'
+FILE_KINDS = (
+    (stat.S_ISDIR, 'a directory'),
+    (stat.S_ISCHR, 'a character device'),
+    (stat.S_ISBLK, 'a block device'),
+    (stat.S_ISFIFO, 'a pipe'),
+    (stat.S_ISSOCK, 'a socket'),
+)
+
+
+class YamlLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # libyaml's parser if present
+    """
+    PyYAML's safe loader, reading every number map_server (yaml-cpp) reads as one.
+
+    YAML 1.1 needs a dot in a float, so PyYAML reads ``5e-2`` and ``1e-12`` as strings;
+    YAML 1.2 and yaml-cpp read them as numbers, and so does this loader.
+    """
+
+
+YamlLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
+    list('-+0123456789.'),
+)
+
+
+def check_regular_file(path: Path) -> None:
+    """
+    Raise ValueError unless ``path`` (symlinks followed) is a regular file.
+
+    OSError (e.g. FileNotFoundError) when it cannot be examined.
+    """
+    mode = path.stat().st_mode
+    if stat.S_ISREG(mode):
+        return
+    kind = next((name for test, name in FILE_KINDS if test(mode)), 'not a file')
+    target = os.path.realpath(path)
+    behind = f', {target} behind a symlink' if Path(target) != path.absolute() else ''
+    raise ValueError(f'not a regular file ({kind}{behind})')
+
+
+def read_text(path: Path, limit: int = MAX_TEXT_BYTES) -> str:
+    """
+    Return the UTF-8 text of the regular file ``path``, refusing one longer than ``limit`` bytes.
+
+    ValueError names what is wrong (not a regular file, too long, not UTF-8); OSError when the
+    file cannot be read.
+    """
+    check_regular_file(path)
+    with path.open('rb') as stream:
+        data = stream.read(limit + 1)
+    if len(data) > limit:
+        raise ValueError(f'longer than the {limit} bytes a text file may have')
+    try:
+        return data.decode('utf-8')
+    except UnicodeDecodeError as error:
+        raise ValueError(f'not UTF-8 text ({error.reason} at byte {error.start})') from None
+
+
+def read_yaml(path: Path) -> object:
+    """
+    Return the YAML document of the file ``path`` (read by :func:`read_text`, :class:`YamlLoader`).
+
+    ValueError names what is wrong; OSError when the file cannot be read.
+    """
+    try:
+        return yaml.load(read_text(path), Loader=YamlLoader)
+    except yaml.YAMLError as error:
+        raise ValueError(f'not valid YAML: {" ".join(str(error).split())}') from None
 
 
 def read_npz_arrays(path: Path) -> Dict[str, np.ndarray]:
     """
     Every array of the ``.npz`` archive at ``path`` (no pickled objects).
 
-    OSError if unreadable.
+    ValueError for a file that is not a regular file or not a readable archive, and for a
+    member whose ``.npy`` header claims more data than the member holds (checked before
+    anything is read) or more than the available memory; OSError if unreadable.
     """
+    check_regular_file(path)
     with path.open('rb') as stream:
         if not zipfile.is_zipfile(stream):
             raise ValueError('not a .npz archive (not a zip file)')
         stream.seek(0)
         try:
-            with np.load(stream, allow_pickle=False) as archive:
-                arrays = {key: archive[key] for key in archive.files}
-        except (ValueError, EOFError, zipfile.BadZipFile) as error:
+            with zipfile.ZipFile(stream) as archive:
+                return _archive_arrays(archive)
+        except (
+            ValueError,
+            EOFError,
+            zipfile.BadZipFile,
+            zlib.error,
+            NotImplementedError,  # a compression method zipfile lacks
+            RuntimeError,  # an encrypted member
+        ) as error:
             raise ValueError(f'not a readable .npz archive ({error})') from None
-    # np.load hands back the raw bytes of a member that is not a .npy file.
-    not_arrays = sorted(key for key, value in arrays.items() if not isinstance(value, np.ndarray))
+
+
+def _archive_arrays(archive: zipfile.ZipFile) -> Dict[str, np.ndarray]:
+    """The arrays of an open archive, each member's header checked before its data is read."""
+    members = {info.filename.removesuffix(NPY_SUFFIX): info for info in archive.infolist()}
+    sizes = {key: _npy_data_bytes(archive, info) for key, info in members.items()}
+    not_arrays = sorted(key for key, size in sizes.items() if size is None)
     if not_arrays:
-        raise ValueError(f'not a readable .npz archive ({", ".join(not_arrays)} not .npy arrays)')
+        raise ValueError(f'{", ".join(not_arrays)} not .npy arrays')
+    check_memory(sum(sizes.values()), f'reading {len(members)} arrays')
+    arrays = {}
+    for key, info in members.items():
+        with archive.open(info) as member:
+            arrays[key] = np.lib.format.read_array(member, allow_pickle=False)
     return arrays
+
+
+def _npy_data_bytes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> Optional[int]:
+    """
+    Bytes of data the member's ``.npy`` header declares; None when it is no ``.npy`` array.
+
+    ValueError when the header is unreadable or declares more than the member holds.
+    """
+    if not info.filename.endswith(NPY_SUFFIX):
+        return None
+    with archive.open(info) as member:
+        if member.read(len(NPY_MAGIC)) != NPY_MAGIC:
+            return None
+        member.seek(0)
+        version = np.lib.format.read_magic(member)
+        if version not in ((1, 0), (2, 0)):
+            raise ValueError(f'{info.filename}: unsupported .npy format version {version}')
+        read_header = getattr(np.lib.format, f'read_array_header_{version[0]}_0')
+        shape, _, dtype = read_header(member)
+        header_bytes = member.tell()
+    if dtype.hasobject:
+        return 0  # read_array refuses pickled objects before reading them
+    declared = math.prod(shape) * dtype.itemsize
+    if declared > info.file_size - header_bytes:
+        raise ValueError(
+            f'{info.filename} declares {shape} {dtype} ({declared} bytes), but holds '
+            f'{info.file_size - header_bytes} bytes of data'
+        )
+    return declared
 
 
 def check_keys(
@@ -88,6 +218,25 @@ def check_output_target(path: PathLike) -> None:
         raise ValueError(f'cannot write {path}: its directory does not exist')
     if not os.access(directory, os.W_OK | os.X_OK):
         raise ValueError(f'cannot write {path}: its directory {directory} is not writable')
+
+
+def check_output_not_input(path: PathLike, inputs: Iterable[PathLike]) -> None:
+    """
+    Raise ValueError when ``path`` is the same file as one of ``inputs``.
+
+    Symlinks and hard links are followed (``os.path.samefile``): an output never replaces a
+    file the command reads.
+    """
+    path = Path(path)
+    if not path.exists():
+        return
+    for source in inputs:
+        try:
+            same = os.path.samefile(path, source)
+        except OSError:  # an input that no longer exists
+            continue
+        if same:
+            raise ValueError(f'cannot write {path}: it is the input file {source}')
 
 
 def check_not_special_file(path: Path) -> None:

@@ -2,13 +2,19 @@
 A solved policy cached on disk: reused when it was solved for this model and κ, else re-solved.
 
 The file format and its checks (fingerprint of T, R, γ; κ; discount) are
-:mod:`psomdp_core.files.policy_io`'s; writing goes through its atomic ``save_policy``.
+:mod:`psomdp_core.files.policy_io`'s; writing goes through its atomic ``save_policy``. A file
+that is not a valid policy, however it is corrupt (a device, a truncated archive, an array
+header that claims more data than the file holds), is re-solved like a mismatched one. The
+default cache file of a map is named after the map, sanitised so that it stays in the cache
+directory whatever the map's name (:func:`default_policy_path`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import hashlib
 from pathlib import Path
+import re
 import time
 from typing import Optional, Union
 
@@ -26,6 +32,25 @@ from psomdp_core.progress import ProgressCallback
 
 CACHE = 'cache'
 SOLVED = 'solved'
+CACHE_DIRECTORY = 'psomdp'
+MAX_NAME_CHARACTERS = 64
+UNSAFE_CHARACTERS = re.compile(r'[^A-Za-z0-9_-]+')
+NAME_HASH_DIGITS = 8
+
+
+def default_policy_path(home: Path, map_name: str, kappa: int) -> Path:
+    """
+    Return ``home``/psomdp/<name>_kappa<κ>.npz, the default cache file of a map, always in that folder.
+
+    <name> is the map's name with every run of characters other than letters, digits, ``-``
+    and ``_`` made one ``_`` (no separator, no ``..``), at most
+    :data:`MAX_NAME_CHARACTERS` long; when that changed the name, the first hex digits of its
+    SHA-256 follow, so that two names never share a file.
+    """
+    name = UNSAFE_CHARACTERS.sub('_', map_name).strip('_')[:MAX_NAME_CHARACTERS] or 'map'
+    if name != map_name:
+        name += '-' + hashlib.sha256(map_name.encode('utf-8')).hexdigest()[:NAME_HASH_DIGITS]
+    return Path(home) / CACHE_DIRECTORY / f'{name}_kappa{kappa}.npz'
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from psomdp_core.files.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
@@ -47,6 +47,12 @@ class Problem:
     grid: Optional[GridWorld]
     start_state: int
     source: Path
+
+    @property
+    def inputs(self) -> Tuple[Path, ...]:
+        """Every file the problem was read from: the file, and an occupancy map's YAML and image."""
+        occupancy = None if self.grid is None else self.grid.occupancy
+        return (self.source, *(() if occupancy is None else occupancy.sources))
 
 
 def load_problem(

@@ -12,6 +12,10 @@ origin (0, 0). Grid row 0 is the top row.
 The satellite's check-in poses (cell centres), the rover's reading of them, every published
 grid (origin, resolution, cell order) and the plan path all come from :class:`CellGeometry`,
 so RViz overlays the belief and value grids on the nav2 map exactly.
+
+A map lies within ±:data:`COORDINATE_LIMIT` metres of the map frame's origin (checked when the
+geometry is made, so no position computed from it overflows). A point may lie anywhere: one
+off the grid, however far (1e308 m), is a cell off the grid.
 """
 
 from __future__ import annotations
@@ -21,6 +25,10 @@ import math
 from typing import Tuple
 
 import numpy as np
+
+COORDINATE_LIMIT = 1e9
+"""Metres from the map frame's origin that a map may reach: a million kilometres, where a
+double still resolves a tenth of a micrometre."""
 
 
 @dataclass(frozen=True)
@@ -45,6 +53,14 @@ class CellGeometry:
             raise ValueError(f'resolution must be a positive number, got {self.resolution!r}')
         if not all(math.isfinite(value) for value in self.origin):
             raise ValueError(f'origin must be finite, got {self.origin!r}')
+        low_x, low_y = self.grid_origin
+        high_x = low_x + self.num_cols * self.cell_size
+        high_y = low_y + self.num_rows * self.cell_size
+        if max(abs(low_x), abs(low_y), abs(high_x), abs(high_y)) > COORDINATE_LIMIT:
+            raise ValueError(
+                f'the map spans x in [{low_x:g}, {high_x:g}), y in [{low_y:g}, {high_y:g}) m, '
+                f'beyond the ±{COORDINATE_LIMIT:g} m a map may reach'
+            )
 
     @classmethod
     def squares(cls, num_rows: int, num_cols: int, cell_size: float) -> 'CellGeometry':
@@ -80,11 +96,19 @@ class CellGeometry:
         return np.stack([x, y], axis=1)
 
     def cell_at(self, x: float, y: float) -> Tuple[int, int]:
-        """(row, col) of the cell whose square holds (x, y); may lie outside the grid."""
+        """
+        (row, col) of the cell whose square holds (x, y); may lie outside the grid.
+
+        A point far off the grid (up to the largest double) gives a cell just off it.
+        """
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f'position ({x}, {y}) m is not finite')
-        pixel_col = math.floor((x - self.origin[0]) / self.resolution)
-        pixel_row = self.image_rows - 1 - math.floor((y - self.origin[1]) / self.resolution)
+        # Pixel coordinates, clamped to a pixel or two past the grid: floor stays finite.
+        reach = float(max(self.num_rows, self.num_cols) * self.pixels_per_cell + 2)
+        along_x = min(max((x - self.origin[0]) / self.resolution, -reach), reach)
+        along_y = min(max((y - self.origin[1]) / self.resolution, -reach), reach)
+        pixel_col = math.floor(along_x)
+        pixel_row = self.image_rows - 1 - math.floor(along_y)
         return (pixel_row // self.pixels_per_cell, pixel_col // self.pixels_per_cell)
 
     def contains(self, row: int, col: int) -> bool:

@@ -16,6 +16,11 @@ A map file gives the cells either as text (``grid``) or as a nav2 map_server occ
 build the same kind of world. Map frame: x along the columns, y up, grid row 0 the top row;
 a text map's lower-left corner is the origin, an occupancy map's cells lie where its pixels
 do (:mod:`psomdp_core.maps.cell_geometry`).
+
+A world's size is checked before it is built: its number of states against the memory that
+building it (:data:`WORLD_BYTES_PER_STATE`) and the least solve of it
+(:mod:`psomdp_core.solvers.problem_size`) need, so an unsolvable map is refused in a moment
+with one line naming the states and the memory, not after minutes of building.
 """
 
 from __future__ import annotations
@@ -27,15 +32,14 @@ from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
-from psomdp_core.files.file_schema import check_keys, PathLike
+from psomdp_core.files.file_schema import check_keys, PathLike, read_yaml
 from psomdp_core.maps.cell_geometry import CellGeometry
 from psomdp_core.maps.occupancy import load_occupancy_map, OccupancyMap
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.problem_size import check_problem_size
 from psomdp_core.validation import validated_discount, validated_kappa
 import scipy.sparse as sp
-import yaml
 
-SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml's parser where PyYAML has it
 ACTION_NAMES = ('N', 'E', 'S', 'W', 'noop')
 NOOP_ACTION = 4
 HEADING_OFFSETS = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]])  # (Δrow, Δcol) of N, E, S, W
@@ -56,6 +60,7 @@ OCCUPANCY_MAP_KEYS = (
     'kappa',
 )
 NOISE_KEYS = ('stay', 'drift_left', 'drift_right')
+WORLD_BYTES_PER_STATE = 1500  # peak memory of building a grid world, per state (measured: 1300)
 REWARD_KEYS = ('goal', 'step', 'collision')
 
 
@@ -204,6 +209,7 @@ class GridWorld:
         point off the map or on an obstacle and the nearest free cell.
         """
         free, geometry = occupancy.planning_cells(self.cell_size)
+        check_world_size(int(np.count_nonzero(free)), self.model.kappa, self.name)
         start = self._start_point() if start is None else start
         goals = [self.position_of(goal) for goal in self.goal_states] if goals is None else goals
         rows = _cells_with_marks(free, geometry, start, goals)
@@ -232,6 +238,7 @@ def build_grid_world(
     the rows were made from, if any.
     """
     rows = _validated_rows(rows)
+    check_world_size(sum(len(row) - row.count(OBSTACLE) for row in rows), kappa, name)
     if geometry is None:
         _validated_real(cell_size, 'cell_size')
         if not cell_size > 0.0:
@@ -291,9 +298,26 @@ def occupancy_world(
     off the map or in an obstacle cell (with the nearest free cell).
     """
     free, geometry = occupancy.planning_cells(cell_size)
+    check_world_size(int(np.count_nonzero(free)), kappa, name)
     rows = _cells_with_marks(free, geometry, start, [goal])
     return build_grid_world(
         rows, noise, rewards, kappa, discount, name, geometry=geometry, occupancy=occupancy
+    )
+
+
+def check_world_size(num_states: int, kappa: int, name: str) -> None:
+    """
+    Raise ValueError unless a grid world of ``num_states`` states can be built and solved.
+
+    Checked against the available memory before anything is built; the error names the map,
+    the states, the estimate and the limit.
+    """
+    check_problem_size(
+        num_states,
+        len(ACTION_NAMES),
+        validated_kappa(kappa),
+        f'map {name!r}: a grid world of {num_states} states at kappa {kappa} (built and solved)',
+        extra_bytes=WORLD_BYTES_PER_STATE * num_states,
     )
 
 
@@ -313,13 +337,9 @@ def load_map(
     if discount is not None:
         overrides['discount'] = validated_discount(discount)
     try:
-        document = yaml.load(path.read_text(encoding='utf-8'), Loader=SAFE_LOADER)
-    except yaml.YAMLError as error:
-        raise MapFileError(f'{path}: not valid YAML: {" ".join(str(error).split())}') from None
-    except UnicodeDecodeError as error:
-        raise MapFileError(
-            f'{path}: not UTF-8 text ({error.reason} at byte {error.start})'
-        ) from None
+        document = read_yaml(path)
+    except ValueError as error:
+        raise MapFileError(f'{path}: {error}') from None
     try:
         if isinstance(document, Mapping) and 'occupancy_map' in document:
             arguments = _occupancy_map_arguments(document, path.parent)

@@ -24,6 +24,13 @@ Planning cells are blocks of k × k pixels, k = cell_size / resolution a whole n
 starting at the image's top-left pixel; the grid has ⌈H/k⌉ × ⌈W/k⌉ cells, pixels past the
 image's edge count as unknown, and a cell is free when every pixel in it is free
 (:mod:`psomdp_core.maps.cell_geometry` places them in the map frame).
+
+Sizes are checked before work: an image's pixel count (from its header, before it is
+decoded; also Pillow's decompression-bomb limit) and a live grid's against the available
+memory (:func:`psomdp_core.solvers.memory.check_memory`, :data:`PIXEL_BYTES` per pixel), a
+block of k × k pixels against the map's size. Images are decoded a strip of rows at a time,
+so the memory a map takes is a few bytes per pixel. Pixels of 32-bit grey images beyond
+the 16-bit range map_server reads are refused.
 """
 
 from __future__ import annotations
@@ -36,16 +43,20 @@ from typing import Mapping, Sequence, Tuple
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
-from psomdp_core.files.file_schema import PathLike
-from psomdp_core.maps.cell_geometry import CellGeometry
-import yaml
+from psomdp_core.files.file_schema import check_regular_file, PathLike, read_yaml
+from psomdp_core.maps.cell_geometry import CellGeometry, COORDINATE_LIMIT
+from psomdp_core.solvers.memory import check_memory
 
-SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
 NAV2_REQUIRED_KEYS = ('image', 'resolution', 'origin', 'negate', 'occupied_thresh', 'free_thresh')
 MODES = ('trinary', 'scale', 'raw')
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1  # nav2_util/occ_grid_values.hpp
 DEFAULT_FREE_THRESH = 0.25
-SIXTEEN_BIT_GREY = ('I', 'I;16', 'I;16B', 'I;16L')
+SIXTEEN_BIT_GREY = ('I', 'I;16', 'I;16B', 'I;16L')  # 'I' holds 32 bits: checked to fit 16
+SIXTEEN_BIT_FULL_SCALE = 65535
+PIXEL_BYTES = 8
+"""Memory per pixel of reading a map: the decoded image (up to 4 bytes), its values and free
+mask (2) and a margin; a strip of rows is converted at a time (:data:`STRIP_PIXELS`)."""
+STRIP_PIXELS = 1 << 18
 YAW_TOLERANCE = 1e-9  # radians
 WHOLE_TOLERANCE = 1e-6  # relative: how far cell_size / resolution may be from a whole number
 # (an OccupancyGrid carries its resolution as a float32: 0.05 arrives as 0.05000000074505806)
@@ -58,13 +69,15 @@ class OccupancyMap:
 
     ``values`` (H, W) int8 are the OccupancyGrid values map_server publishes for them,
     ``free`` (H, W) which pixels are free; ``resolution`` is metres per pixel and ``origin``
-    the map-frame (x, y) of the image's lower-left corner.
+    the map-frame (x, y) of the image's lower-left corner. ``sources`` are the files it was
+    read from (the map_server YAML and its image; none for a live grid).
     """
 
     values: np.ndarray
     free: np.ndarray
     resolution: float
     origin: Tuple[float, float]
+    sources: Tuple[Path, ...] = ()
 
     def __post_init__(self) -> None:
         if self.values.ndim != 2 or self.values.shape != self.free.shape or not self.values.size:
@@ -79,22 +92,37 @@ class OccupancyMap:
         """
         Return the mask of the free planning cells of ``cell_size`` metres, and their geometry.
 
-        The mask has shape (rows, cols).
+        The mask has shape (rows, cols). ValueError when a cell is not a whole number of
+        pixels, or is larger than the whole map.
         """
-        k = pixels_per_cell(cell_size, self.resolution)
         height, width = self.free.shape
+        k = pixels_per_cell(cell_size, self.resolution, max(height, width))
         rows, cols = -(-height // k), -(-width // k)
-        padded = np.zeros((rows * k, cols * k), dtype=bool)  # past the edge: unknown, not free
-        padded[:height, :width] = self.free
-        free_cells = padded.reshape(rows, k, cols, k).all(axis=(1, 3))
+        # A block reaching past the image's edge holds unknown pixels: never free.
+        free_cells = np.zeros((rows, cols), dtype=bool)
+        whole_rows, whole_cols = height // k, width // k
+        blocks = self.free[: whole_rows * k, : whole_cols * k]
+        free_cells[:whole_rows, :whole_cols] = blocks.reshape(whole_rows, k, whole_cols, k).all(
+            axis=(1, 3)
+        )
         # cell_size / k is the resolution up to round-off (a float32 one from a message)
         return free_cells, CellGeometry(rows, cols, cell_size / k, k, height, self.origin)
 
 
-def pixels_per_cell(cell_size: float, resolution: float) -> int:
-    """Return k = cell_size / resolution, or raise ValueError unless it is a whole number ≥ 1."""
+def pixels_per_cell(cell_size: float, resolution: float, largest: int) -> int:
+    """
+    Return k = cell_size / resolution.
+
+    ValueError unless it is a whole number ≥ 1 and at most ``largest`` (the map's longer side
+    in pixels: a cell is never larger than the whole map).
+    """
     _check_positive(cell_size, 'cell_size')
     ratio = cell_size / resolution
+    if ratio > largest:
+        raise ValueError(
+            f'cell_size {cell_size!r} m is {ratio:.6g} pixels of the map resolution '
+            f'{resolution!r} m, more than the {largest} pixels of the map\'s longer side'
+        )
     k = round(ratio)
     if k < 1 or abs(ratio - k) > WHOLE_TOLERANCE * ratio:
         raise ValueError(
@@ -108,15 +136,13 @@ def load_occupancy_map(path: PathLike) -> OccupancyMap:
     """
     Return the occupancy map of a nav2 map_server YAML file and its image.
 
-    ValueError naming the file and the bad key or value; OSError when a file cannot be read.
+    ValueError naming the file and the bad key or value (also a file that is not a regular
+    file, an image too large for the available memory or for Pillow's decompression-bomb
+    limit, an image that cannot be decoded); OSError when a file cannot be read.
     """
     path = Path(path)
     try:
-        document = yaml.load(path.read_text(encoding='utf-8'), Loader=SAFE_LOADER)
-    except yaml.YAMLError as error:
-        raise ValueError(f'{path}: not valid YAML: {" ".join(str(error).split())}') from None
-    try:
-        return _map_from_document(document, path.parent)
+        return _map_from_document(read_yaml(path), path)
     except ValueError as error:
         raise ValueError(f'{path}: {error}') from None
 
@@ -133,14 +159,17 @@ def occupancy_grid_map(
     Return the occupancy map of an OccupancyGrid message's fields (data row 0 at the bottom).
 
     ``origin`` is (x, y, yaw); a cell is free when its value lies in [0, 100·free_thresh).
-    ValueError names a bad size, value, resolution, origin or threshold.
+    ValueError names a bad size, value, resolution, origin or threshold, and a grid too large
+    for the available memory (checked before it is converted).
     """
     _check_fraction(free_thresh, 'free_thresh')
-    values = np.asarray(data, dtype=np.int64)
-    if values.shape != (width * height,) or not values.size:
+    resolution, origin = _validated_resolution(resolution), _validated_origin(origin)
+    if len(data) != width * height or not len(data):
         raise ValueError(
-            f'occupancy grid data has {values.size} values, expected {width} x {height}'
+            f'occupancy grid data has {len(data)} values, expected {width} x {height}'
         )
+    check_memory(PIXEL_BYTES * len(data), f'an occupancy grid of {width} x {height} cells')
+    values = np.asarray(data, dtype=np.int16)
     bad = (values < UNKNOWN) | (values > OCCUPIED)
     if bad.any():
         index = int(np.argmax(bad))
@@ -149,7 +178,7 @@ def occupancy_grid_map(
         )
     image = values.reshape(height, width)[::-1].astype(np.int8)
     free = (image >= 0) & (image < 100.0 * free_thresh)
-    return OccupancyMap(image, free, _validated_resolution(resolution), _validated_origin(origin))
+    return OccupancyMap(image, free, resolution, origin)
 
 
 def pixel_occupancy(
@@ -159,10 +188,32 @@ def pixel_occupancy(
     (values, free) of every pixel of ``image`` by map_server's rules for ``mode``.
 
     As map_server does, the channels are averaged as integers and then scaled to [0, 1], so
-    a grey pixel of value v has shade exactly v / 255 (v / 65535 for 16-bit images).
+    a grey pixel of value v has shade exactly v / 255 (v / 65535 for 16-bit images). The image
+    is converted a strip of rows at a time; ValueError for a 32-bit grey pixel beyond 16 bits.
     """
+    width, height = image.size
+    values, free = np.empty((height, width), dtype=np.int8), np.empty((height, width), dtype=bool)
+    strip_rows = max(1, STRIP_PIXELS // max(width, 1))
+    for top in range(0, height, strip_rows):
+        bottom = min(top + strip_rows, height)
+        strip = image.crop((0, top, width, bottom))
+        values[top:bottom], free[top:bottom] = _strip_occupancy(
+            strip, mode, negate, occupied_thresh, free_thresh
+        )
+    return values, free
+
+
+def _strip_occupancy(
+    image: Image.Image, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
+) -> Tuple[np.ndarray, np.ndarray]:
+    """(values, free) of the pixels of a strip of an image, as :func:`pixel_occupancy` says."""
     if image.mode in SIXTEEN_BIT_GREY:
         grey = np.asarray(image, dtype=np.float64)
+        if grey.size and not 0 <= grey.min() <= grey.max() <= SIXTEEN_BIT_FULL_SCALE:
+            raise ValueError(
+                f'a 32-bit grey pixel value {int(grey.min() if grey.min() < 0 else grey.max())} '
+                f'is beyond the 16-bit range 0..{SIXTEEN_BIT_FULL_SCALE} map_server reads'
+            )
         channels, alpha, full_scale = np.stack([grey] * 3, axis=-1), None, 65535.0
     else:
         has_alpha = 'A' in image.getbands() or 'transparency' in image.info
@@ -193,7 +244,7 @@ def pixel_occupancy(
     return values.astype(np.int8), free
 
 
-def _map_from_document(document: object, directory: Path) -> OccupancyMap:
+def _map_from_document(document: object, path: Path) -> OccupancyMap:
     if not isinstance(document, Mapping):
         keys = ', '.join(NAV2_REQUIRED_KEYS)
         raise ValueError(f'a map_server map must be a mapping with keys {keys}')
@@ -220,15 +271,41 @@ def _map_from_document(document: object, directory: Path) -> OccupancyMap:
     image_name = document['image']
     if not isinstance(image_name, str) or not image_name:
         raise ValueError(f'image must be a file name, got {image_name!r}')
-    image_path = directory / image_name
+    image_path = path.parent / image_name
+    values, free = _read_image(image_path, mode.lower(), negate, occupied_thresh, free_thresh)
+    return OccupancyMap(values, free, resolution, origin, sources=(path, image_path))
+
+
+def _read_image(
+    path: Path, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
+) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    (values, free) of the image file ``path``, its size checked before it is decoded.
+
+    ValueError names the image and what is wrong; OSError when it cannot be read.
+    """
     try:
-        with Image.open(image_path) as image:
-            values, free = pixel_occupancy(
-                image, mode.lower(), negate, occupied_thresh, free_thresh
+        check_regular_file(path)
+    except ValueError as error:
+        raise ValueError(f'image {str(path)!r}: {error}') from None
+    try:
+        with Image.open(path) as image:  # reads the header only
+            width, height = image.size
+            check_memory(
+                PIXEL_BYTES * width * height, f'image {str(path)!r} of {width} x {height} pixels'
             )
+            return pixel_occupancy(image, mode, negate, occupied_thresh, free_thresh)
     except UnidentifiedImageError:
-        raise ValueError(f'image {str(image_path)!r} is not an image Pillow can read') from None
-    return OccupancyMap(values, free, resolution, origin)
+        raise ValueError(f'image {str(path)!r} is not an image Pillow can read') from None
+    except Image.DecompressionBombError as error:
+        raise ValueError(f'image {str(path)!r} is too large: {error}') from None
+    except ValueError as error:
+        raise ValueError(f'image {str(path)!r}: {error}') from None
+    except OSError as error:
+        if error.filename is not None:
+            raise
+        # Pillow's decoding errors name no file: e.g. "image file is truncated"
+        raise ValueError(f'image {str(path)!r} cannot be decoded: {error}') from None
 
 
 def _validated_resolution(resolution: object) -> float:
@@ -245,6 +322,11 @@ def _validated_origin(origin: object) -> Tuple[float, float]:
         or not all(_is_finite_number(value) for value in origin)
     ):
         raise ValueError(f'origin must be [x, y, yaw] of three finite numbers, got {origin!r}')
+    far = [value for value in origin[:2] if abs(value) > COORDINATE_LIMIT]
+    if far:
+        raise ValueError(
+            f'origin {far[0]!r} m is beyond the ±{COORDINATE_LIMIT:g} m a map may reach'
+        )
     if abs(origin[2]) > YAW_TOLERANCE:
         raise ValueError(
             f'origin yaw must be 0 (rotated maps are not supported), got {origin[2]!r}'

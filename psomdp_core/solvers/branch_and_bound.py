@@ -196,9 +196,18 @@ def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
     action, three copies (expanded, scored, kept), and the Q-values of the completions scored
     at once.
     """
-    operators = belief_operators(model)
-    num_states, num_actions, kappa = model.num_states, model.num_actions, model.kappa
-    row_bytes = operators.row_bytes(kappa)
+    row_bytes = belief_operators(model).row_bytes(model.kappa)
+    return search_bytes(model.num_states, model.num_actions, model.kappa, lookahead, row_bytes)
+
+
+def search_bytes(
+    num_states: int, num_actions: int, kappa: int, lookahead: int, row_bytes: float
+) -> float:
+    """
+    :func:`estimated_search_bytes` of a model of these sizes whose belief rows take ``row_bytes``.
+
+    With ``row_bytes`` 0, the least any model of these sizes needs.
+    """
     tables = 2 * 8.0 * num_states * sum(num_actions**length for length in range(lookahead + 1))
     suffix_tables = (kappa - 1) * num_states * row_bytes * 4.0 / 3.0
     level = 3 * num_states * num_actions * row_bytes

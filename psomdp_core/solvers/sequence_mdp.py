@@ -258,10 +258,21 @@ def required_memory_bytes(model: PSOMDP, length: int, keep_q_values: bool) -> fl
     when they are kept, and three copies of the compositions ``T^L`` of the plans being
     evaluated.
     """
-    blocks = 3 * 8 * model.num_states * model.num_actions ** max(length - 1, 0)
-    kept = 3 * 8 * model.num_states * model.num_actions**length if keep_q_values else 0
-    compositions = 3 * model.num_states * belief_operators(model).row_bytes(length)
-    return blocks + kept + compositions
+    row_bytes = belief_operators(model).row_bytes(length)
+    return family_bytes(model.num_states, model.num_actions, length, keep_q_values, row_bytes)
+
+
+def family_bytes(
+    num_states: int, num_actions: int, length: int, keep_q_values: bool, row_bytes: float
+) -> float:
+    """
+    :func:`required_memory_bytes` of a model of these sizes whose belief rows take ``row_bytes``.
+
+    With ``row_bytes`` 0, the least any model of these sizes needs.
+    """
+    blocks = 3 * 8 * num_states * num_actions ** max(length - 1, 0)
+    kept = 3 * 8 * num_states * num_actions**length if keep_q_values else 0
+    return blocks + kept + 3 * num_states * row_bytes
 
 
 def solve_sequence_family(

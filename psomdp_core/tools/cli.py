@@ -24,7 +24,7 @@ from psomdp_core.bounds.upper_bounds import (
     general_upper_bound,
     unannounced_checkin_value,
 )
-from psomdp_core.files.file_schema import check_output_target
+from psomdp_core.files.file_schema import check_output_not_input, check_output_target
 from psomdp_core.files.policy_io import policy_from_solution, save_policy
 from psomdp_core.files.problem import load_problem, Problem
 from psomdp_core.model import PSOMDP
@@ -194,6 +194,8 @@ def run_solve(arguments: argparse.Namespace) -> None:
     if arguments.out:
         check_output_target(arguments.out)
     problem = load(arguments)
+    if arguments.out:
+        check_output_not_input(arguments.out, problem.inputs)
     solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     model, start = problem.model, problem.start_state
     print(describe_problem(problem))
@@ -217,6 +219,7 @@ def run_plot(arguments: argparse.Namespace) -> None:
         raise ValueError(
             f'plot needs a map file (.yaml/.yml), got the model archive {arguments.problem}'
         )
+    check_output_not_input(arguments.out, problem.inputs)
     solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     plot_plan(problem.grid, solution.values, solution.plans, arguments.out)
     print(describe_problem(problem))

@@ -146,12 +146,12 @@ def test_planning_cells_are_free_only_when_every_pixel_is(tmp_path):
 )
 def test_cell_size_must_be_whole_pixels(cell_size, resolution, message):
     with pytest.raises(ValueError, match=message):
-        pixels_per_cell(cell_size, resolution)
+        pixels_per_cell(cell_size, resolution, largest=100)
 
 
 def test_whole_multiples_within_round_off():
-    assert pixels_per_cell(0.5, 0.05) == 10
-    assert pixels_per_cell(0.3, 0.1) == 3
+    assert pixels_per_cell(0.5, 0.05, largest=100) == 10
+    assert pixels_per_cell(0.3, 0.1, largest=100) == 3
 
 
 @pytest.mark.parametrize(
