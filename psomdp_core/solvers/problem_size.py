@@ -5,7 +5,7 @@ A map can make a model far too large to solve (a 2000 × 2000 image of free pixe
 million states). Building such a model takes minutes and gigabytes before the solvers' own
 memory checks (which need the model) refuse it; :func:`check_problem_size` refuses it at
 once. Its bound is each default solver's own estimate
-(:func:`~psomdp_core.solvers.branch_and_bound.search_bytes`,
+(:func:`~psomdp_core.solvers.search_memory.search_bytes`,
 :func:`~psomdp_core.solvers.sequence_mdp.family_bytes`) with belief rows of no size — what a
 model of these sizes needs whatever its transitions — and the smaller of the two: a problem
 refused here fits neither solver.
@@ -13,9 +13,10 @@ refused here fits neither solver.
 
 from __future__ import annotations
 
-from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver, search_bytes
+from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
 from psomdp_core.solvers.memory import check_memory
 from psomdp_core.solvers.naive import NaiveSolver
+from psomdp_core.solvers.search_memory import search_bytes
 from psomdp_core.solvers.sequence_mdp import family_bytes
 from psomdp_core.solvers.sequences import check_codable
 
