@@ -169,6 +169,6 @@ class BackgroundSolver:
             world = job.world
             path = self._policy_file(world)
             cached = load_or_solve(world.model, path, world.cells, progress=self._progress)
-        except (ValueError, OSError, MemoryError, RuntimeError) as error:
+        except Exception as error:  # whatever a world made the solve raise is its failure
             return error
         return SolvedWorld(world=job.world, cached=cached, reason=job.reason)

@@ -70,14 +70,15 @@ def check_regular_file(path: Path) -> None:
     raise ValueError(f'not a regular file ({kind}{behind})')
 
 
-def read_text(path: Path, limit: int = MAX_TEXT_BYTES) -> str:
+def read_text(path: Path) -> str:
     """
-    Return the UTF-8 text of the regular file ``path``, refusing one longer than ``limit`` bytes.
+    Return the UTF-8 text of the regular file ``path``, refusing one over :data:`MAX_TEXT_BYTES`.
 
     ValueError names what is wrong (not a regular file, too long, not UTF-8); OSError when the
     file cannot be read.
     """
     check_regular_file(path)
+    limit = MAX_TEXT_BYTES
     with path.open('rb') as stream:
         data = stream.read(limit + 1)
     if len(data) > limit:
@@ -128,7 +129,7 @@ def read_npz_arrays(path: Path) -> Dict[str, np.ndarray]:
 
 
 def _archive_arrays(archive: zipfile.ZipFile) -> Dict[str, np.ndarray]:
-    """The arrays of an open archive, each member's header checked before its data is read."""
+    """Return the arrays of an open archive, checking each member's header before its data."""
     members = {info.filename.removesuffix(NPY_SUFFIX): info for info in archive.infolist()}
     sizes = {key: _npy_data_bytes(archive, info) for key, info in members.items()}
     not_arrays = sorted(key for key, size in sizes.items() if size is None)

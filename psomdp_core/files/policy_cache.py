@@ -40,7 +40,7 @@ NAME_HASH_DIGITS = 8
 
 def default_policy_path(home: Path, map_name: str, kappa: int) -> Path:
     """
-    Return ``home``/psomdp/<name>_kappa<κ>.npz, the default cache file of a map, always in that folder.
+    Return ``home``/psomdp/<name>_kappa<κ>.npz: a map's default cache file, always in that folder.
 
     <name> is the map's name with every run of characters other than letters, digits, ``-``
     and ``_`` made one ``_`` (no separator, no ``..``), at most

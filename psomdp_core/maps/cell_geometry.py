@@ -152,6 +152,10 @@ class CellGeometry:
         cells = np.argwhere(free)
         if not len(cells):
             return 'the map has no free cell'
+        # A point far off the grid is measured from the grid's edge (distances stay finite).
+        low_x, low_y = self.grid_origin
+        x = min(max(x, low_x), low_x + self.num_cols * self.cell_size)
+        y = min(max(y, low_y), low_y + self.num_rows * self.cell_size)
         centres = self.centres(cells)
         nearest = int(np.argmin(np.hypot(centres[:, 0] - x, centres[:, 1] - y)))
         (row, col), (centre_x, centre_y) = cells[nearest], centres[nearest]

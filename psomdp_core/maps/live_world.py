@@ -12,12 +12,18 @@ switches its simulated world to a target when the rover asks for a check-in in i
 A map or goal that cannot be used (a goal in an obstacle or off the map, a start that the
 map makes an obstacle, a cell size that is not whole pixels) raises ValueError naming it and
 changes nothing.
+
+A node applies them off its executor thread (:class:`LiveInputs`): its subscription
+callback only hands a message over, and a worker thread converts it and builds the world,
+in arrival order, so a large grid (a million pixels takes seconds to build into a world)
+never holds up the node's ticks.
 """
 
 from __future__ import annotations
 
-from collections import deque
-from typing import Callable, Optional, Sequence, Tuple
+from collections import Counter, deque
+import threading
+from typing import Callable, Deque, Optional, Sequence, Tuple
 
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.maps.gridworld import GridWorld
@@ -25,6 +31,7 @@ from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH, occupancy_grid_map, 
 from psomdp_core.model import PSOMDP
 
 RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
+MAX_PENDING_INPUTS = 16  # maps and goals waiting for the worker; one more is refused
 
 
 class LiveWorld:
@@ -36,6 +43,7 @@ class LiveWorld:
         self.target = template
         self._goal: Optional[Tuple[float, float]] = None  # the latest goal point received
         self._recent = deque([template], maxlen=RECENT_TARGETS)
+        self._lock = threading.Lock()  # matching() may run beside a worker that retargets
 
     def on_map(
         self,
@@ -70,7 +78,9 @@ class LiveWorld:
 
         E.g. an identity.
         """
-        return next((world for world in reversed(self._recent) if same(world.model)), None)
+        with self._lock:
+            recent = list(self._recent)
+        return next((world for world in reversed(recent) if same(world.model)), None)
 
     def _on_occupancy(self, occupancy: OccupancyMap) -> GridWorld:
         goals = None if self._goal is None else [self._goal]
@@ -78,9 +88,98 @@ class LiveWorld:
         return self.template.on_map(occupancy, start=start, goals=goals)
 
     def _retarget(self, build: Callable[[], GridWorld]) -> GridWorld:
-        self.target = build()
-        self._recent.append(self.target)
-        return self.target
+        target = build()
+        with self._lock:
+            self.target = target
+            self._recent.append(target)
+        return target
+
+
+Change = Callable[[LiveWorld], GridWorld]
+
+
+class LiveInputs:
+    """
+    Maps and goals applied to a :class:`LiveWorld` in arrival order, on a worker thread.
+
+    :meth:`submit` only queues a change (e.g. ``lambda live: live.on_goal(x, y)``) and returns
+    at once. The worker runs each change: the world it returns goes to
+    ``on_target(world, what)``; anything it raises — a ValueError naming the bad value, or
+    whatever else a hostile message makes the conversion raise — goes to
+    ``on_refused(what, error)`` and changes nothing. Both run on the worker thread.
+    ``refused`` counts the refusals per kind (as :meth:`submit` names it). At most
+    :data:`MAX_PENDING_INPUTS` changes wait; one more is refused at once. The worker is a
+    daemon thread.
+    """
+
+    def __init__(
+        self,
+        live: LiveWorld,
+        on_target: Callable[[GridWorld, str], None],
+        on_refused: Callable[[str, Exception], None],
+    ) -> None:
+        self.live = live
+        self.refused: Counter = Counter()
+        self._on_target, self._on_refused = on_target, on_refused
+        self._condition = threading.Condition()
+        self._queue: Deque[Tuple[str, Change, str]] = deque()
+        self._running = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._work, name='psomdp-live-world', daemon=True)
+        self._thread.start()
+
+    def submit(self, kind: str, change: Change, what: str) -> None:
+        """Queue ``change`` of ``kind`` (e.g. ``'map'``), described by ``what`` in messages."""
+        with self._condition:
+            if self._closed:
+                return
+            if len(self._queue) < MAX_PENDING_INPUTS:
+                self._queue.append((kind, change, what))
+                self._condition.notify_all()
+                return
+        self._refuse(kind, what, ValueError(f'{MAX_PENDING_INPUTS} maps and goals wait already'))
+
+    @property
+    def pending(self) -> bool:
+        """Whether a submitted change has not been applied (or refused) yet."""
+        with self._condition:
+            return bool(self._queue) or self._running
+
+    def wait(self, timeout: float) -> bool:
+        """Block until nothing is pending or ``timeout`` seconds pass; whether nothing is."""
+        with self._condition:
+            return self._condition.wait_for(
+                lambda: not (self._queue or self._running) or self._closed, timeout
+            ) and not (self._queue or self._running)
+
+    def close(self) -> None:
+        """Drop the waiting changes and stop after the running one."""
+        with self._condition:
+            self._closed = True
+            self._queue.clear()
+            self._condition.notify_all()
+
+    def _work(self) -> None:
+        while True:
+            with self._condition:
+                self._condition.wait_for(lambda: self._queue or self._closed)
+                if self._closed:
+                    return
+                kind, change, what = self._queue.popleft()
+                self._running = True
+            try:
+                world = change(self.live)
+            except Exception as error:  # a bad message never ends the worker
+                self._refuse(kind, what, error)
+            else:
+                self._on_target(world, what)
+            with self._condition:
+                self._running = False
+                self._condition.notify_all()
+
+    def _refuse(self, kind: str, what: str, error: Exception) -> None:
+        self.refused[kind] += 1
+        self._on_refused(what, error)
 
 
 def switched_world(

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import math
 import numbers
 from pathlib import Path
-from typing import Mapping, Sequence, Tuple
+from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -121,7 +121,7 @@ def pixels_per_cell(cell_size: float, resolution: float, largest: int) -> int:
     if ratio > largest:
         raise ValueError(
             f'cell_size {cell_size!r} m is {ratio:.6g} pixels of the map resolution '
-            f'{resolution!r} m, more than the {largest} pixels of the map\'s longer side'
+            f"{resolution!r} m, more than the {largest} pixels of the map's longer side"
         )
     k = round(ratio)
     if k < 1 or abs(ratio - k) > WHOLE_TOLERANCE * ratio:
@@ -189,40 +189,69 @@ def pixel_occupancy(
 
     As map_server does, the channels are averaged as integers and then scaled to [0, 1], so
     a grey pixel of value v has shade exactly v / 255 (v / 65535 for 16-bit images). The image
-    is converted a strip of rows at a time; ValueError for a 32-bit grey pixel beyond 16 bits.
+    is converted a strip of rows at a time, a grey one through a table of its levels;
+    ValueError for a 32-bit grey pixel beyond 16 bits.
     """
+    thresholds = (mode, negate, occupied_thresh, free_thresh)
+    full_scale = _grey_full_scale(image)
+    if full_scale is not None:  # every level once: the table holds each level's result
+        levels = np.arange(full_scale + 1, dtype=np.float64)[:, None]
+        level_values, level_free = _occupancy(levels, None, float(full_scale), *thresholds)
     width, height = image.size
     values, free = np.empty((height, width), dtype=np.int8), np.empty((height, width), dtype=bool)
     strip_rows = max(1, STRIP_PIXELS // max(width, 1))
     for top in range(0, height, strip_rows):
         bottom = min(top + strip_rows, height)
         strip = image.crop((0, top, width, bottom))
-        values[top:bottom], free[top:bottom] = _strip_occupancy(
-            strip, mode, negate, occupied_thresh, free_thresh
-        )
+        if full_scale is None:
+            channels = _colour_channels(strip)
+            values[top:bottom], free[top:bottom] = _occupancy(*channels, *thresholds)
+        else:
+            grey = _grey_levels(strip, full_scale)
+            values[top:bottom], free[top:bottom] = level_values[grey], level_free[grey]
     return values, free
 
 
-def _strip_occupancy(
-    image: Image.Image, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
-) -> Tuple[np.ndarray, np.ndarray]:
-    """(values, free) of the pixels of a strip of an image, as :func:`pixel_occupancy` says."""
+def _grey_full_scale(image: Image.Image) -> Optional[int]:
+    """Return the largest level of a grey image without alpha (255 or 65535), else None."""
     if image.mode in SIXTEEN_BIT_GREY:
-        grey = np.asarray(image, dtype=np.float64)
-        if grey.size and not 0 <= grey.min() <= grey.max() <= SIXTEEN_BIT_FULL_SCALE:
-            raise ValueError(
-                f'a 32-bit grey pixel value {int(grey.min() if grey.min() < 0 else grey.max())} '
-                f'is beyond the 16-bit range 0..{SIXTEEN_BIT_FULL_SCALE} map_server reads'
-            )
-        channels, alpha, full_scale = np.stack([grey] * 3, axis=-1), None, 65535.0
-    else:
-        has_alpha = 'A' in image.getbands() or 'transparency' in image.info
-        channels = np.asarray(image.convert('RGBA' if has_alpha else 'RGB'), dtype=np.float64)
-        if has_alpha:
-            channels, alpha = channels[..., :3], channels[..., 3]
-        else:
-            alpha = None
-        full_scale = 255.0
+        return SIXTEEN_BIT_FULL_SCALE
+    if image.mode == 'L' and 'transparency' not in image.info:
+        return 255
+    return None
+
+
+def _grey_levels(strip: Image.Image, full_scale: int) -> np.ndarray:
+    """Return the levels of a strip of a grey image; ValueError for one beyond ``full_scale``."""
+    grey = np.asarray(strip)
+    if grey.size and not 0 <= grey.min() <= grey.max() <= full_scale:
+        beyond = int(grey.min() if grey.min() < 0 else grey.max())
+        raise ValueError(
+            f'a 32-bit grey pixel value {beyond} is beyond the 16-bit range '
+            f'0..{full_scale} map_server reads'
+        )
+    return grey
+
+
+def _colour_channels(strip: Image.Image) -> Tuple[np.ndarray, Optional[np.ndarray], float]:
+    """(red, green, blue channels, alpha or None, full scale) of a strip of a colour image."""
+    has_alpha = 'A' in strip.getbands() or 'transparency' in strip.info
+    channels = np.asarray(strip.convert('RGBA' if has_alpha else 'RGB'), dtype=np.float64)
+    if has_alpha:
+        return channels[..., :3], channels[..., 3], 255.0
+    return channels, None, 255.0
+
+
+def _occupancy(
+    channels: np.ndarray,
+    alpha: Optional[np.ndarray],
+    full_scale: float,
+    mode: str,
+    negate: bool,
+    occupied_thresh: float,
+    free_thresh: float,
+) -> Tuple[np.ndarray, np.ndarray]:
+    """(values, free) of pixels given as (..., channels) levels of ``full_scale``, and alpha."""
     if mode == 'trinary' and alpha is not None:
         channels = np.concatenate([channels, alpha[..., None]], axis=-1)
     shade = channels.sum(axis=-1) / channels.shape[-1] / full_scale

@@ -56,12 +56,15 @@ def test_the_newest_request_supersedes_the_others(solver):
 
 
 def test_a_failed_solve_raises_at_take(tmp_path):
-    solver = BackgroundSolver(policy_file=lambda world: tmp_path)  # a directory: unreadable
+    def no_policy_file(world):  # whatever goes wrong on the worker is the solve's failure
+        return (tmp_path / 'absent' / world.name).resolve(strict=True)
+
+    solver = BackgroundSolver(policy_file=no_policy_file)
     try:
         solver.request(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=2), 'goal')
         assert solver.wait(WAIT_SECONDS)
         assert solver.ready and solver.failed
-        with pytest.raises(IsADirectoryError):
+        with pytest.raises(FileNotFoundError):
             solver.take()
         assert solver.take() is None and not solver.ready and not solver.failed
     finally:

@@ -2,11 +2,21 @@
 
 from __future__ import annotations
 
+import io
+import os
+from pathlib import Path
 import re
 import zipfile
 
 import numpy as np
-from psomdp_core.files.file_schema import check_keys, npz_scalar, read_npz_arrays
+from psomdp_core.files.file_schema import (
+    check_keys,
+    check_output_not_input,
+    npz_scalar,
+    read_npz_arrays,
+    read_text,
+    read_yaml,
+)
 from psomdp_core.files.policy_io import load_policy, PolicyMismatchError
 import pytest
 
@@ -123,3 +133,57 @@ def test_a_zip_member_that_is_not_an_npy_array_is_refused(tmp_path):
         ValueError, match=r'not a readable \.npz archive \(R, T not \.npy arrays\)'
     ):
         read_npz_arrays(path)
+
+
+def lying_archive(path, shape=(4_000_000_000,)):
+    """Write an archive whose values.npy header claims ``shape`` doubles but holds 450."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {'descr': '<f8', 'fortran_order': False, 'shape': shape}
+    )
+    with zipfile.ZipFile(path, 'w') as archive:
+        archive.writestr('values.npy', header.getvalue() + bytes(3600))
+    return path
+
+
+def test_a_header_that_claims_more_than_its_member_holds_is_refused_unread(tmp_path):
+    with pytest.raises(
+        ValueError, match=r'values\.npy declares \(4000000000,\) float64 \(32000000000 bytes\), '
+        r'but holds 3600 bytes of data'
+    ):
+        read_npz_arrays(lying_archive(tmp_path / 'policy.npz'))
+
+
+@pytest.mark.parametrize('target', ['/dev/zero', '/dev/full'])
+def test_a_device_behind_a_symlink_is_never_read(tmp_path, target):
+    link = tmp_path / 'policy.npz'
+    link.symlink_to(target)
+    with pytest.raises(ValueError, match=rf'^not a regular file \(a character device, {target}'):
+        read_npz_arrays(link)
+    with pytest.raises(ValueError, match=r'^not a regular file \(a character device\)$'):
+        read_npz_arrays(Path(target))
+
+
+def test_a_directory_is_not_read_as_text(tmp_path):
+    with pytest.raises(ValueError, match=r'^not a regular file \(a directory\)$'):
+        read_text(tmp_path)
+
+
+def test_yaml_numbers_as_map_server_reads_them(tmp_path):
+    path = tmp_path / 'numbers.yaml'
+    path.write_text('a: 5e-2\nb: 1e-12\nc: 1.0e+308\nd: 12\ne: x1e5\nf: -2E3\n', encoding='utf-8')
+    assert read_yaml(path) == {'a': 0.05, 'b': 1e-12, 'c': 1e308, 'd': 12, 'e': 'x1e5', 'f': -2e3}
+
+
+def test_an_output_is_never_an_input(tmp_path):
+    source = tmp_path / 'model.npz'
+    source.write_bytes(b'model')
+    link, hard = tmp_path / 'link.npz', tmp_path / 'hard.npz'
+    link.symlink_to(source)
+    os.link(source, hard)
+    for output in (source, link, hard):
+        with pytest.raises(ValueError, match=rf'^cannot write {output}: it is the input file '):
+            check_output_not_input(output, [tmp_path / 'absent.yaml', source])
+    check_output_not_input(tmp_path / 'new.npz', [source])
+    (tmp_path / 'other.npz').write_bytes(b'model')
+    check_output_not_input(tmp_path / 'other.npz', [source])

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import re
+
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core.files.policy_cache import CACHE, load_or_solve, SOLVED
+from psomdp_core.files.policy_cache import CACHE, default_policy_path, load_or_solve, SOLVED
 from psomdp_core.files.policy_io import load_policy, PolicyMismatchError
 from psomdp_core.maps.gridworld import load_map
 import pytest
+from test_file_schema import lying_archive
 
 
 @pytest.fixture(scope='module')
@@ -72,3 +75,44 @@ def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(
     assert np.isfinite(resolved.policy.values).all()
     assert resolved.policy.plans.max() < grid.model.num_actions
     assert load_or_solve(grid.model, path, grid.cells).source == CACHE  # rewritten valid
+
+
+def test_a_cache_whose_array_header_lies_about_its_size_is_resolved(small, tmp_path):
+    """A small .npz whose values.npy header claims 4·10⁹ doubles: re-solved, never allocated."""
+    grid, _ = small
+    path = lying_archive(tmp_path / 'policy.npz')
+    resolved = load_or_solve(grid.model, path, grid.cells)
+    assert resolved.source == SOLVED and 'declares (4000000000,) float64' in resolved.rejected
+    assert load_or_solve(grid.model, path, grid.cells).source == CACHE  # rewritten valid
+
+
+def test_a_device_as_the_policy_file_is_solved_never_read_nor_replaced(small):
+    """/dev/full as policy_file: zipfile.is_zipfile would read it forever."""
+    grid, _ = small
+    cached = load_or_solve(grid.model, '/dev/full', grid.cells)
+    assert cached.source == SOLVED and 'not a regular file' in cached.rejected
+    assert cached.write_error == 'cannot write /dev/full: not a regular file'
+
+
+@pytest.mark.parametrize(
+    'name, file_name',
+    [
+        ('rover_6x11', 'rover_6x11_kappa6.npz'),
+        ('/some/dir/escaped', r'some_dir_escaped-[0-9a-f]{8}_kappa6\.npz'),
+        ('../../dotdot', r'dotdot-[0-9a-f]{8}_kappa6\.npz'),
+        ('..', r'map-[0-9a-f]{8}_kappa6\.npz'),
+        ('crater field', r'crater_field-[0-9a-f]{8}_kappa6\.npz'),
+        ('x' * 300, r'x{64}-[0-9a-f]{8}_kappa6\.npz'),
+    ],
+)
+def test_the_default_cache_file_stays_in_the_cache_whatever_the_map_name(
+    tmp_path, name, file_name
+):
+    path = default_policy_path(tmp_path, name, 6)
+    assert path.parent == tmp_path / 'psomdp'
+    assert re.fullmatch(file_name, path.name)
+
+
+def test_names_that_sanitise_alike_get_different_cache_files(tmp_path):
+    assert default_policy_path(tmp_path, 'a/b', 3) != default_policy_path(tmp_path, 'a_b', 3)
+    assert default_policy_path(tmp_path, 'a/b', 3) != default_policy_path(tmp_path, 'a:b', 3)

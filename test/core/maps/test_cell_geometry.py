@@ -68,3 +68,37 @@ def test_bad_geometry_is_refused():
         CellGeometry(1, 1, 0.0, 1, 1, (0.0, 0.0))
     with pytest.raises(ValueError, match='origin must be finite'):
         CellGeometry(1, 1, 1.0, 1, 1, (float('inf'), 0.0))
+
+
+@pytest.mark.parametrize(
+    'point, cell',
+    [
+        ((1e308, 4.0), (0, 3)),
+        ((-1e308, 4.0), (0, -4)),
+        ((-0.5, 1e308), (-2, 0)),
+        ((-0.5, -1.7e308), (5, 0)),
+    ],
+)
+def test_a_point_however_far_is_a_cell_just_off_the_grid(point, cell):
+    """No OverflowError from math.floor(inf): x = 1e308 is a column a little past the last."""
+    assert BLOCKS.cell_at(*point) == cell and not BLOCKS.contains(*cell)
+
+
+def test_a_far_point_is_refused_with_the_grid_it_missed():
+    free = np.ones(BLOCKS.shape, dtype=bool)
+    with pytest.raises(ValueError, match=r'goal \(1e\+308, 4\) m is outside the 3x2 grid '
+                       r'\(x in \[-1, 1\), y in \[1.5, 4.5\) m\); nearest free cell \(0, 1\)'):
+        BLOCKS.free_cell_at((1e308, 4.0), free, 'goal')
+
+
+@pytest.mark.parametrize(
+    'geometry',
+    [
+        {'resolution': 1e300, 'origin': (0.0, 0.0)},
+        {'resolution': 0.25, 'origin': (0.0, 2e9)},
+    ],
+)
+def test_a_map_beyond_the_coordinate_limit_is_refused(geometry):
+    arguments = dict(num_rows=3, num_cols=2, pixels_per_cell=4, image_rows=10, **geometry)
+    with pytest.raises(ValueError, match=r'the map spans .* beyond the ±1e\+09 m a map may reach'):
+        CellGeometry(**arguments)

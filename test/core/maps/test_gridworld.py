@@ -14,6 +14,7 @@ from PIL import Image
 from psomdp_core.maps.gridworld import (
     ACTION_NAMES,
     build_grid_world,
+    check_world_size,
     GridRewards,
     GridWorld,
     load_map,
@@ -457,6 +458,16 @@ def test_occupancy_map_overrides_and_partial_edges(tmp_path):
         ({'grid': 'S.'}, r'unknown key\(s\) in the map: grid'),
         ({'occupancy_map': 3}, r'occupancy_map must be the path of a map_server YAML file, got 3'),
         ({'occupancy_map': 'absent.yaml'}, r'cannot read .*absent.yaml: No such file'),
+        (
+            {'goal': [1.0e308, 0.0]},
+            r'goal \(1e\+308, 0\) m is outside the 4x7 grid '
+            r'\(x in \[2, 4.1\), y in \[-1, 0.2\) m\)',
+        ),
+        (
+            {'cell_size': 50000.0},
+            r'cell_size 50000.0 m is 500000 pixels of the map resolution 0.1 m, more than the '
+            r"21 pixels of the map's longer side",
+        ),
     ],
 )
 def test_bad_occupancy_map_files_name_the_point_or_value(tmp_path, rover_4x7, changes, message):
@@ -517,3 +528,72 @@ def test_with_goal_moves_the_goal(rover_4x7, drawn_4x7):
 def test_with_goal_refuses_bad_points(rover_4x7, point, message):
     with pytest.raises(ValueError, match=message):
         rover_4x7.with_goal(point)
+
+
+def test_a_map_file_that_is_a_device_is_never_read(tmp_path):
+    link = tmp_path / 'map.yaml'
+    link.symlink_to('/dev/zero')
+    with pytest.raises(MapFileError, match=rf'^{link}: not a regular file \(a character device'):
+        load_map(link)
+
+
+def test_an_occupancy_map_file_that_is_a_device_is_never_read(tmp_path, rover_4x7):
+    rows = [text.replace('S', '.').replace('G', '.') for text in rover_4x7.rows]
+    path = draw_occupancy_map(tmp_path, rows, centre_of(3, 0, 4), centre_of(0, 6, 4))
+    (tmp_path / 'maps' / 'field.yaml').unlink()
+    (tmp_path / 'maps' / 'field.yaml').symlink_to('/dev/zero')
+    with pytest.raises(MapFileError, match=r'field.yaml: not a regular file'):
+        load_map(path)
+
+
+def test_a_text_map_longer_than_the_limit_is_refused_unread(tmp_path, monkeypatch):
+    path = write_map(tmp_path, VALID_MAP)
+    size = path.stat().st_size
+    monkeypatch.setattr('psomdp_core.files.file_schema.MAX_TEXT_BYTES', size - 1)
+    with pytest.raises(MapFileError, match=rf'longer than the {size - 1} bytes'):
+        load_map(path)
+
+
+def test_map_server_numbers_in_a_map_file(tmp_path, rover_4x7):
+    rows = [text.replace('S', '.').replace('G', '.') for text in rover_4x7.rows]
+    path = draw_occupancy_map(tmp_path, rows, centre_of(3, 0, 4), centre_of(0, 6, 4))
+    path.write_text(path.read_text().replace('cell_size: 0.3', 'cell_size: 3e-1'))
+    assert load_map(path).rows == rover_4x7.rows
+
+
+def test_a_world_too_large_to_solve_is_refused_before_it_is_built(tmp_path):
+    """
+    A 6000 × 6000 image of free pixels (a sparse PGM of zeros, negated) at one pixel per cell.
+
+    36 million states need hundreds of GiB at least: refused from the free-cell count, before
+    any model is built (assumes a machine with less than 400 GiB of memory).
+    """
+    directory = tmp_path / 'maps'
+    directory.mkdir()
+    header = b'P5\n6000 6000\n255\n'
+    with open(directory / 'field.pgm', 'wb') as image:
+        image.write(header)
+        image.truncate(len(header) + 6000 * 6000)
+    (directory / 'field.yaml').write_text(
+        'image: field.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\n'
+        'negate: 1\noccupied_thresh: 0.65\nfree_thresh: 0.196\n',
+        encoding='utf-8',
+    )
+    document = {
+        **{key: VALID_MAP[key] for key in ('noise', 'rewards', 'discount', 'kappa')},
+        'name': 'vast',
+        'occupancy_map': 'maps/field.yaml',
+        'cell_size': 0.1,
+        'start': [0.05, 0.05],
+        'goal': [1.05, 0.05],
+    }
+    with pytest.raises(MapFileError, match=r"map 'vast': a grid world of 36000000 states at "
+                       r'kappa \d+ \(built and solved\) needs about .* GiB, more than the'):
+        load_map(write_map(tmp_path, document))
+
+
+def test_the_size_check_names_the_states_and_the_memory():
+    with pytest.raises(ValueError, match=r"^map 'huge': a grid world of 1000000000000 states at "
+                       r'kappa 6 \(built and solved\) needs about .* GiB, more than the .* GiB'):
+        check_world_size(10**12, 6, 'huge')
+    check_world_size(10**4, 6, 'small')

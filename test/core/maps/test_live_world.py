@@ -2,13 +2,23 @@
 
 from __future__ import annotations
 
+import threading
+
 from common import MAPS_DIRECTORY
 import numpy as np
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.maps.gridworld import load_map
-from psomdp_core.maps.live_world import LiveWorld, RECENT_TARGETS, switched_world
+from psomdp_core.maps.live_world import (
+    LiveInputs,
+    LiveWorld,
+    MAX_PENDING_INPUTS,
+    RECENT_TARGETS,
+    switched_world,
+)
 from psomdp_core.maps.occupancy import occupancy_grid_map
 import pytest
+
+WAIT_SECONDS = 60.0
 
 
 @pytest.fixture()
@@ -118,3 +128,60 @@ def test_switched_world_keeps_the_rover_in_its_cell(template):
     )  # grid row 2 from the bottom is map row 1: cell (1, 3) walled
     moved, kept = switched_world(simulated, template, walled)
     assert not kept and moved.state == walled.start_state
+
+
+class Recorder:
+    """The targets and refusals a LiveInputs reports, and the threads it reports them on."""
+
+    def __init__(self):
+        self.targets, self.refusals, self.threads = [], [], set()
+
+    def on_target(self, world, what):
+        self.targets.append((what, world))
+        self.threads.add(threading.current_thread())
+
+    def on_refused(self, what, error):
+        self.refusals.append((what, error))
+        self.threads.add(threading.current_thread())
+
+
+def test_live_inputs_apply_in_order_on_a_worker_and_refuse_whatever_a_change_raises(template):
+    recorder = Recorder()
+    inputs = LiveInputs(LiveWorld(template), recorder.on_target, recorder.on_refused)
+    try:
+        inputs.submit('goal', lambda live: live.on_goal(3.5, 0.5), 'first goal')
+        inputs.submit('goal', lambda live: live.on_goal(1e308, 0.5), 'far goal')
+        inputs.submit('goal', lambda live: live.on_goal(float('nan'), 0.5), 'nan goal')
+        inputs.submit('map', lambda live: live.on_map([0] * 4, 2, 2, 5e-7, (0, 0, 0)), 'tiny')
+        inputs.submit('map', lambda live: 1.0e200**2, 'overflowing map')  # OverflowError
+        inputs.submit('goal', lambda live: live.on_goal(5.5, 0.5), 'last goal')
+        assert inputs.wait(WAIT_SECONDS) and not inputs.pending
+    finally:
+        inputs.close()
+    assert [what for what, _ in recorder.targets] == ['first goal', 'last goal']
+    assert goal_cells(recorder.targets[-1][1]) == [(3, 5)]
+    refused = dict(recorder.refusals)
+    assert 'goal (1e+308, 0.5) m is outside the 4x7 grid' in str(refused['far goal'])
+    assert 'not finite' in str(refused['nan goal'])
+    assert 'more than the 2 pixels' in str(refused['tiny'])
+    assert isinstance(refused['overflowing map'], OverflowError)
+    assert inputs.refused == {'goal': 2, 'map': 2}
+    assert threading.current_thread() not in recorder.threads
+
+
+def test_live_inputs_refuse_beyond_the_pending_limit(template):
+    recorder, release = Recorder(), threading.Event()
+    inputs = LiveInputs(LiveWorld(template), recorder.on_target, recorder.on_refused)
+    try:
+        inputs.submit('goal', lambda live: release.wait(WAIT_SECONDS) and live.target, 'held')
+        for index in range(MAX_PENDING_INPUTS + 2):
+            inputs.submit('goal', lambda live: live.on_goal(3.5, 0.5), f'goal {index}')
+        assert inputs.pending
+        release.set()
+        assert inputs.wait(WAIT_SECONDS)
+    finally:
+        inputs.close()
+    # The held one may not have started when the rest came: one or two more are refused.
+    assert len(recorder.targets) in (MAX_PENDING_INPUTS, MAX_PENDING_INPUTS + 1)
+    assert len(recorder.targets) + inputs.refused['goal'] == MAX_PENDING_INPUTS + 3
+    assert all('wait already' in str(error) for _, error in recorder.refusals)

@@ -219,3 +219,87 @@ def test_float32_resolution_of_a_message_is_whole_pixels():
     free, geometry = occupancy.planning_cells(0.5)
     assert free.shape == (2, 2) and geometry.pixels_per_cell == 10
     assert geometry.cell_size == 0.5 and geometry.resolution == 0.05
+
+
+def test_map_server_numbers_without_a_dot_are_numbers(tmp_path):
+    """yaml-cpp reads 5e-2 and 1e-12 as numbers; PyYAML's YAML 1.1 would read strings."""
+    path = write_map(tmp_path, grey_row([255, 0]), resolution='5e-2', origin='[0.0, 0.0, 1e-12]')
+    occupancy = load_occupancy_map(path)
+    assert occupancy.resolution == 0.05
+    np.testing.assert_array_equal(occupancy.values[0], [FREE, OCCUPIED])
+
+
+def test_the_image_and_yaml_are_the_maps_sources(tmp_path):
+    path = write_map(tmp_path, grey_row([255]))
+    assert load_occupancy_map(path).sources == (path, tmp_path / 'map.pgm')
+
+
+def test_a_32_bit_pixel_beyond_16_bits_is_refused(tmp_path):
+    pixels = np.array([[0, 65535, 70000]], dtype=np.int32)
+    Image.fromarray(pixels, mode='I').save(tmp_path / 'map.tif')
+    path = write_map(tmp_path, grey_row([255]))
+    path.write_text(path.read_text().replace('map.pgm', 'map.tif'), encoding='utf-8')
+    with pytest.raises(ValueError, match=r'map\.tif.*32-bit grey pixel value 70000 is beyond the '
+                       r'16-bit range 0\.\.65535'):
+        load_occupancy_map(path)
+
+
+def test_a_truncated_image_names_the_image(tmp_path):
+    path = write_map(tmp_path, np.full((20, 20), 255))
+    image = tmp_path / 'map.pgm'
+    image.write_bytes(image.read_bytes()[:-100])
+    with pytest.raises(ValueError, match=r"image '.*map\.pgm' cannot be decoded: .*truncated"):
+        load_occupancy_map(path)
+
+
+def test_a_non_utf8_map_server_file_is_named(tmp_path):
+    path = write_map(tmp_path, grey_row([255]))
+    path.write_bytes(b'image: m\xe4p.pgm\n' + path.read_bytes())
+    with pytest.raises(ValueError, match=rf'^{path}: not UTF-8 text'):
+        load_occupancy_map(path)
+
+
+def test_an_image_that_is_a_device_is_never_read(tmp_path):
+    path = write_map(tmp_path, grey_row([255]))
+    (tmp_path / 'map.pgm').unlink()
+    (tmp_path / 'map.pgm').symlink_to('/dev/zero')
+    with pytest.raises(ValueError, match=r'not a regular file \(a character device, /dev/zero'):
+        load_occupancy_map(path)
+
+
+def test_a_decompression_bomb_is_refused_from_its_header(tmp_path):
+    """A 20000 × 20000 PGM as its header only: refused before any pixel is read."""
+    path = write_map(tmp_path, grey_row([255]))
+    (tmp_path / 'map.pgm').write_bytes(b'P5\n20000 20000\n255\n')
+    with pytest.raises(ValueError, match=r'too large: .*400000000 pixels.*exceeds limit'):
+        load_occupancy_map(path)
+
+
+@pytest.mark.parametrize('resolution', [5e-7, 1e-300])
+def test_a_cell_larger_than_the_map_is_refused_without_allocating(resolution):
+    """Cells of 10^6 (or 5·10^299) pixels on a 1000 × 1000 grid: no padded copy is made."""
+    occupancy = occupancy_grid_map(
+        np.zeros(10**6, dtype=np.int8), 1000, 1000, resolution, (0.0, 0.0, 0.0)
+    )
+    with pytest.raises(ValueError, match=r'cell_size 0.5 m is .* pixels of the map resolution '
+                       rf"{resolution!r} m, more than the 1000 pixels of the map's longer side"):
+        occupancy.planning_cells(0.5)
+
+
+def test_cells_past_the_edge_are_obstacles_without_a_padded_copy():
+    occupancy = occupancy_grid_map([0] * 15, 5, 3, 1.0, (0.0, 0.0, 0.0))
+    free, geometry = occupancy.planning_cells(2.0)
+    np.testing.assert_array_equal(free, [[True, True, False], [False, False, False]])
+    assert geometry.shape == (2, 3)
+
+
+@pytest.mark.parametrize(
+    'origin, message',
+    [
+        ((1e308, 0.0, 0.0), r'origin 1e\+308 m is beyond the ±1e\+09 m a map may reach'),
+        ((0.0, float('nan'), 0.0), r'origin must be \[x, y, yaw\] of three finite numbers'),
+    ],
+)
+def test_an_origin_out_of_range_is_refused(origin, message):
+    with pytest.raises(ValueError, match=message):
+        occupancy_grid_map([0, 0], 2, 1, 0.5, origin)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+import re
 import subprocess
 import sys
 
 from common import MAPS_DIRECTORY
 import numpy as np
+from PIL import Image
 from psomdp_core.files.policy_io import load_policy
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.tools.cli import main
@@ -358,3 +360,105 @@ def test_plot_checks_its_output_before_the_solve(capsys, monkeypatch, tmp_path):
         assert error.startswith(f'psomdp: error: cannot write {target}: the suffix must name an')
         assert '.png' in error and error.endswith(f", got '{suffix}'\n")
         assert not any(tmp_path.iterdir())  # nothing written, not even plan.png
+
+
+@pytest.fixture()
+def crater_copy(tmp_path):
+    """Copy crater_field with a PNG occupancy image; return (map file, nav2 YAML, image)."""
+    (tmp_path / 'occupancy').mkdir()
+    image = tmp_path / 'occupancy' / 'crater_field.png'
+    Image.open(MAPS / 'occupancy' / 'crater_field.pgm').save(image)
+    nav2 = tmp_path / 'occupancy' / 'crater_field.yaml'
+    text = (MAPS / 'occupancy' / 'crater_field.yaml').read_text(encoding='utf-8')
+    nav2.write_text(text.replace('crater_field.pgm', 'crater_field.png'), encoding='utf-8')
+    path = tmp_path / 'crater_field.yaml'
+    path.write_text((MAPS / 'crater_field.yaml').read_text(encoding='utf-8'), encoding='utf-8')
+    return path, nav2, image
+
+
+@pytest.mark.parametrize('which', ['map', 'map_server YAML', 'image', 'symlink to the image'])
+def test_plot_never_writes_over_its_own_map(capsys, tmp_path, crater_copy, which):
+    path, nav2, image = crater_copy
+    link = tmp_path / 'plan.png'
+    link.symlink_to(image)
+    out = {'map': path, 'map_server YAML': nav2, 'image': image, 'symlink to the image': link}
+    before = {source: source.read_bytes() for source in crater_copy}
+    status, output, error = run(
+        capsys, 'plot', str(path), '--kappa', '2', '--out', str(out[which]), '--quiet'
+    )
+    assert status != 0 and output == '' and error.count('\n') == 1
+    if which in ('map', 'map_server YAML'):  # refused by their suffix already
+        assert 'the suffix must name an' in error
+    else:
+        assert error == (
+            f'psomdp: error: cannot write {out[which]}: it is the input file {image}\n'
+        )
+    assert {source: source.read_bytes() for source in crater_copy} == before
+
+
+@pytest.mark.parametrize('suffix', ['.npz', '.yaml'])
+def test_solve_never_writes_over_its_own_problem(capsys, tmp_path, suffix):
+    path = tmp_path / f'problem{suffix}'
+    if suffix == '.npz':
+        np.savez(path, T=np.ones((1, 1, 1)), R=np.zeros((1, 1)), kappa=1, discount=0.5)
+    else:
+        path.write_bytes((MAPS / 'rover_4x7.yaml').read_bytes())
+    before = path.read_bytes()
+    status, output, error = run(capsys, 'solve', str(path), '--out', str(path))
+    assert status != 0 and output == ''
+    assert error == f'psomdp: error: cannot write {path}: it is the input file {path}\n'
+    assert path.read_bytes() == before
+
+
+@pytest.mark.parametrize(
+    'change, message',
+    [
+        (
+            ('goal: [4.25, 1.25]', 'goal: [1.0e+308, 0.0]'),
+            r'goal \(1e\+308, 0\) m is outside the 10x20 grid '
+            r'\(x in \[-5, 5\), y in \[-2.5, 2.5\) m\)',
+        ),
+        (
+            ('cell_size: 0.5 ', 'cell_size: 50000.0 '),
+            r'cell_size 50000.0 m is 1e\+06 pixels of the map resolution 0.05 m, more than the '
+            r"200 pixels of the map's longer side",
+        ),
+        (
+            ('resolution: 0.05', 'resolution: 1.0e-300'),
+            r'cell_size 0.5 m is 5e\+299 pixels of the map resolution 1e-300 m',
+        ),
+        (
+            ('origin: [-5.0, -2.5, 0.0]', 'origin: [1.0e+308, -2.5, 0.0]'),
+            r'origin 1e\+308 m is beyond the ±1e\+09 m a map may reach',
+        ),
+    ],
+)
+def test_hostile_map_values_give_one_line_naming_the_value_and_the_limit(
+    capsys, crater_copy, change, message
+):
+    path, nav2, _ = crater_copy
+    for source in (path, nav2):
+        source.write_text(source.read_text(encoding='utf-8').replace(*change), encoding='utf-8')
+    status, output, error = run(capsys, 'solve', str(path))
+    assert status != 0 and output == '' and error.count('\n') == 1
+    assert re.search(message, error), error
+
+
+def test_map_server_numbers_without_a_dot_are_read_as_map_server_reads_them(capsys, crater_copy):
+    path, nav2, _ = crater_copy
+    text = nav2.read_text(encoding='utf-8').replace('resolution: 0.05', 'resolution: 5e-2')
+    nav2.write_text(text.replace('[-5.0, -2.5, 0.0]', '[-5.0, -2.5, 1e-12]'), encoding='utf-8')
+    status, output, error = run(capsys, 'solve', str(path), '--kappa', '2', '--quiet')
+    assert (status, error) == (0, '') and output.startswith('crater_field: 135 states')
+
+
+@pytest.mark.parametrize('which', ['map', 'model'])
+def test_a_problem_file_that_is_a_device_is_one_line(capsys, tmp_path, which):
+    link = tmp_path / ('map.yaml' if which == 'map' else 'model.npz')
+    link.symlink_to('/dev/zero')
+    status, output, error = run(capsys, 'solve', str(link))
+    assert status != 0 and output == ''
+    assert error == (
+        f'psomdp: error: {link}: not a regular file (a character device, /dev/zero behind a '
+        'symlink)\n'
+    )
