@@ -13,6 +13,8 @@ refused here fits neither solver.
 
 from __future__ import annotations
 
+from typing import Sequence
+
 from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
 from psomdp_core.solvers.memory import check_memory
 from psomdp_core.solvers.naive import NaiveSolver
@@ -21,27 +23,35 @@ from psomdp_core.solvers.sequence_mdp import family_bytes
 from psomdp_core.solvers.sequences import check_codable
 
 
-def least_solve_bytes(num_states: int, num_actions: int, kappa: int) -> float:
+def least_solve_bytes(num_states: int, num_actions: int, schedule: Sequence[int]) -> float:
     """
     Return the least memory the default branch and bound or naive solver needs.
 
-    ValueError, as the solvers say it, when κ-sequences have no codes.
+    ``schedule`` holds the gaps between check-ins ((κ,) for a period κ). ValueError, as the
+    solvers say it, when the longest gap's sequences have no codes.
     """
-    check_codable(num_actions, kappa)
-    lookahead = min(BranchAndBoundSolver().lookahead, kappa)
-    search = search_bytes(num_states, num_actions, kappa, lookahead, row_bytes=0.0)
+    check_codable(num_actions, max(schedule))
+    lookahead = BranchAndBoundSolver().lookahead
+    search = max(
+        search_bytes(num_states, num_actions, min(lookahead, gap), gap, row_bytes=0.0)
+        for gap in set(schedule)
+    )
     naive = family_bytes(
-        num_states, num_actions, kappa, NaiveSolver().keep_q_values, row_bytes=0.0
+        num_states, num_actions, schedule, NaiveSolver().keep_q_values, [0.0] * len(schedule)
     )
     return min(search, naive)
 
 
 def check_problem_size(
-    num_states: int, num_actions: int, kappa: int, what: str, extra_bytes: float = 0.0
+    num_states: int,
+    num_actions: int,
+    schedule: Sequence[int],
+    what: str,
+    extra_bytes: float = 0.0,
 ) -> None:
     """
     Raise ValueError unless a solve of these sizes, plus ``extra_bytes``, fits in memory.
 
     The error is one line naming ``what``, the estimate and the available memory.
     """
-    check_memory(least_solve_bytes(num_states, num_actions, kappa) + extra_bytes, what)
+    check_memory(least_solve_bytes(num_states, num_actions, schedule) + extra_bytes, what)

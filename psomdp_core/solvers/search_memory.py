@@ -11,29 +11,29 @@ from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.prefix_search import ENUMERATION_LIMIT
 
 
-def estimated_search_bytes(model: PSOMDP, lookahead: int) -> float:
+def estimated_search_bytes(model: PSOMDP, lookahead: int, length: int) -> float:
     """
-    Memory a search needs at least.
+    Memory a search over sequences of ``length`` actions (κ, or a schedule's gap) needs at least.
 
-    The (S, A^m) completion tables for m ≤ ``lookahead`` (twice, while they are built), the κ −
-    1 suffix-value tables on the belief supports, and one level of one row per state and
-    action, three copies (expanded, scored, kept), and the Q-values of the completions scored
-    at once.
+    The (S, A^m) completion tables for m ≤ ``lookahead`` (twice, while they are built), the
+    ``length − 1`` suffix-value tables on the belief supports, and one level of one row per
+    state and action, three copies (expanded, scored, kept), and the Q-values of the
+    completions scored at once.
     """
-    row_bytes = belief_operators(model).row_bytes(model.kappa)
-    return search_bytes(model.num_states, model.num_actions, model.kappa, lookahead, row_bytes)
+    row_bytes = belief_operators(model).row_bytes(length)
+    return search_bytes(model.num_states, model.num_actions, lookahead, length, row_bytes)
 
 
 def search_bytes(
-    num_states: int, num_actions: int, kappa: int, lookahead: int, row_bytes: float
+    num_states: int, num_actions: int, lookahead: int, length: int, row_bytes: float
 ) -> float:
     """
     :func:`estimated_search_bytes` of a model of these sizes whose belief rows take ``row_bytes``.
 
     With ``row_bytes`` 0, the least any model of these sizes needs.
     """
-    tables = 2 * 8.0 * num_states * sum(num_actions**length for length in range(lookahead + 1))
-    suffix_tables = (kappa - 1) * num_states * row_bytes * 4.0 / 3.0
+    tables = 2 * 8.0 * num_states * sum(num_actions**steps for steps in range(lookahead + 1))
+    suffix_tables = (length - 1) * num_states * row_bytes * 4.0 / 3.0
     level = 3 * num_states * num_actions * row_bytes
-    enumeration = 8.0 * min(ENUMERATION_LIMIT, num_states * num_actions**kappa)
+    enumeration = 8.0 * min(ENUMERATION_LIMIT, num_states * num_actions**length)
     return tables + suffix_tables + level + enumeration
