@@ -11,6 +11,8 @@ from pathlib import Path
 from common import MAPS_DIRECTORY
 import numpy as np
 from psomdp_core.files.policy_io import load_policy
+from psomdp_core.maps.gridworld import WORLD_BYTES_PER_STATE
+from psomdp_core.solvers.problem_size import least_solve_bytes
 from psomdp_ros.node_support import StartupError
 from psomdp_ros.rover_planner import RoverPlanner
 import pytest
@@ -76,8 +78,10 @@ def test_a_cache_with_the_right_fingerprint_but_invalid_contents_is_resolved(
 
 
 def test_a_solve_the_memory_check_refuses_is_one_startup_error(make_node, tmp_path, monkeypatch):
+    # Memory for the map's size check (the least any solve of 56 states needs), not the solve.
+    least = WORLD_BYTES_PER_STATE * 56 + least_solve_bytes(56, 5, (6,))
     monkeypatch.setattr('psomdp_core.solvers.memory.UNCHECKED_BYTES', 0)
-    monkeypatch.setattr('psomdp_core.solvers.memory.available_memory_bytes', lambda: 2**20)
+    monkeypatch.setattr('psomdp_core.solvers.memory.available_memory_bytes', lambda: least)
     with pytest.raises(
         StartupError,
         match=r'^cannot solve the policy: branch and bound on 56 '
