@@ -25,6 +25,9 @@ from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import ProgressCallback
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]
+SOLVE_ERRORS = (Exception,)
+"""What a background solve can fail with (whatever a world makes it raise: the worker never
+dies of it); :meth:`BackgroundSolver.take` raises it."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +130,7 @@ class BackgroundSolver:
         return finished
 
     def wait(self, timeout: float) -> bool:
-        """Block until nothing is pending or ``timeout`` seconds pass; whether nothing is."""
+        """Wait until nothing is pending or ``timeout`` seconds pass; return whether nothing is."""
         deadline = time.monotonic() + timeout
         with self._condition:
             while self._queued is not None or self._running is not None:
@@ -169,6 +172,6 @@ class BackgroundSolver:
             world = job.world
             path = self._policy_file(world)
             cached = load_or_solve(world.model, path, world.cells, progress=self._progress)
-        except Exception as error:  # whatever a world made the solve raise is its failure
+        except SOLVE_ERRORS as error:
             return error
         return SolvedWorld(world=job.world, cached=cached, reason=job.reason)
