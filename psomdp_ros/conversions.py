@@ -302,14 +302,14 @@ def occupancy_fields(message: OccupancyGrid) -> tuple:
     Return (data, width, height, resolution, (x, y, yaw)) of a map message.
 
     These are the arguments of psomdp_core.maps.live_world.LiveWorld.receive_map; yaw comes
-    from the origin's quaternion.
+    from the origin's quaternion (NaN when it is not finite, which the map's checks refuse).
+    ``data`` is the message's own array (not copied: its size is checked before conversion).
     """
     info = message.info
     rotation = info.origin.orientation
-    yaw = math.atan2(
-        2.0 * (rotation.w * rotation.z + rotation.x * rotation.y),
-        1.0 - 2.0 * (rotation.y**2 + rotation.z**2),
-    )
+    x, y, z, w = rotation.x, rotation.y, rotation.z, rotation.w
+    # Products, not powers: a huge component makes inf (refused as a yaw), never OverflowError.
+    finite = all(math.isfinite(value) for value in (x, y, z, w))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)) if finite else math.nan
     origin = (info.origin.position.x, info.origin.position.y, yaw)
-    data = np.asarray(message.data, dtype=np.int64)
-    return data, info.width, info.height, info.resolution, origin
+    return message.data, info.width, info.height, info.resolution, origin

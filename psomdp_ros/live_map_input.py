@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Dict
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 from psomdp_core.maps.gridworld import GridWorld
-from psomdp_core.maps.live_world import LiveWorld, UnusableTargetError
+from psomdp_core.maps.live_world import Change, LiveInputs, LiveWorld
 from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH
 from psomdp_ros import conversions, topics
+from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.parameters import declare
 from rclpy.node import Node
+
+MAP, GOAL = 'map', 'goal'  # the kinds of live input, as refusals count them
 
 
 def declare_live_map(node: Node, template: GridWorld) -> tuple:
@@ -41,9 +44,14 @@ class LiveMapInput:
     """
     The subscriptions to a node's live map (on ``map_topic``, if set) and to ``goal_pose``.
 
-    Each usable map or goal retargets ``targets`` and calls ``on_target(world, what)`` with the
-    new target world; an unusable one (another frame, a goal in an obstacle or off the map, a
-    map that makes the start an obstacle) is refused with one warning and changes nothing.
+    A callback only hands its message to ``inputs`` (a
+    :class:`psomdp_core.maps.live_world.LiveInputs` on ``targets``), which converts it and builds
+    the world on its own thread, in arrival order: the executor never waits for a large map.
+    Each usable map or goal calls ``on_target(world, what)`` with the new target world (on that
+    thread); an unusable one (another frame, a goal in an obstacle or off the map, a map that
+    makes the start an obstacle, a value out of range, a grid too large) is refused with one
+    warning, counted in ``refused_counts`` and changes nothing. The callbacks run under
+    ``guard`` (:class:`psomdp_ros.message_guard.MessageGuard`).
     """
 
     def __init__(
@@ -53,39 +61,52 @@ class LiveMapInput:
         map_topic: str,
         frame_id: str,
         on_target: Callable[[GridWorld, str], None],
+        guard: MessageGuard,
     ) -> None:
-        self._node, self._frame_id, self._on_target = node, frame_id, on_target
+        self._node, self._frame_id = node, frame_id
         self.targets = targets
         self.map_topic = map_topic
+        self.inputs = LiveInputs(targets, on_target, self._on_refused)
         if map_topic:
-            topics.map_subscription(node, map_topic, self._on_map_message)
-        topics.subscription(node, topics.GOAL_POSE, self._on_goal_message)
+            topics.map_subscription(node, map_topic, guard.wrap(map_topic, self._on_map_message))
+        topics.subscription(
+            node, topics.GOAL_POSE, guard.wrap(topics.GOAL_POSE, self._on_goal_message)
+        )
+
+    def close(self) -> None:
+        """Stop converting: the waiting maps and goals are dropped."""
+        self.inputs.close()
+
+    def refused_counts(self) -> Dict[str, int]:
+        """Return ``maps refused`` and ``goals refused`` for /diagnostics."""
+        return {f'{kind}s refused': self.inputs.refused[kind] for kind in (MAP, GOAL)}
 
     def _on_map_message(self, message: OccupancyGrid) -> None:
-        fields = conversions.occupancy_fields(message)
-        self._retarget(
+        info = message.info
+        self._submit(
+            MAP,
             message.header.frame_id,
-            lambda: self.targets.receive_map(*fields),
-            f'map {message.info.width}x{message.info.height} on {self.map_topic}',
+            lambda live: live.receive_map(*conversions.occupancy_fields(message)),
+            f'map {info.width}x{info.height} on {self.map_topic}',
         )
 
     def _on_goal_message(self, message: PoseStamped) -> None:
-        x, y = message.pose.position.x, message.pose.position.y
-        self._retarget(
+        position = message.pose.position
+        self._submit(
+            GOAL,
             message.header.frame_id,
-            lambda: self.targets.receive_goal(x, y),
-            f'goal ({x:g}, {y:g}) m',
+            lambda live: live.receive_goal(position.x, position.y),
+            f'goal ({position.x:g}, {position.y:g}) m',
         )
 
-    def _retarget(self, frame_id: str, build: Callable[[], GridWorld], what: str) -> None:
+    def _submit(self, kind: str, frame_id: str, change: Change, what: str) -> None:
         if frame_id != self._frame_id:
-            self._node.get_logger().warning(
-                f'refusing the {what}: frame {frame_id!r}, expected {self._frame_id!r}'
-            )
+            error = ValueError(f'frame {frame_id!r}, expected {self._frame_id!r}')
+            self.inputs.refuse(kind, what, error)
             return
-        try:
-            world = build()
-        except UnusableTargetError as error:
-            self._node.get_logger().warning(f'refusing the {what}: {error}')
-            return
-        self._on_target(world, what)
+        self.inputs.submit(kind, change, what)
+
+    def _on_refused(self, what: str, error: Exception) -> None:
+        named = isinstance(error, ValueError)  # the checks' errors name the bad value
+        reason = str(error) if named else f'{type(error).__name__}: {error}'
+        self._node.get_logger().warning(f'refusing the {what}: {reason}')

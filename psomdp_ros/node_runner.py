@@ -2,11 +2,14 @@
 ``main`` of both nodes: spin one node, one error line and exit code 1 when it cannot start.
 
 A SIGINT or SIGTERM while the node starts (a long solve) stops it at once, with exit code 0.
+A ROS_HOME (or ROS_LOG_DIR) where ROS cannot make its log directory is named in that line.
 """
 
 from __future__ import annotations
 
+import errno
 import faulthandler
+import os
 import signal
 import sys
 from typing import Callable
@@ -30,7 +33,7 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except rclpy_implementation.RCLError as error:
-        print(f'[ERROR] [{name}]: bad command line: {_rcl_reason(error)}', file=sys.stderr)
+        print(f'[ERROR] [{name}]: {_init_failure(_rcl_reason(error))}', file=sys.stderr)
         return 1
     node = None
     try:
@@ -51,6 +54,26 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _init_failure(reason: str) -> str:
+    """
+    Return why rclpy.init failed: a bad command line, or a log directory it cannot make.
+
+    rcl names the directory and ends with a bare errno (": 20"); that becomes its text, with
+    the variables that choose the directory.
+    """
+    if not reason.startswith('failed to initialize logging'):
+        return f'bad command line: {reason}'
+    text, _, code = reason.rpartition(': ')
+    if code.isdigit() and int(code) in errno.errorcode:
+        reason = f'{text}: {os.strerror(int(code))}'
+    where = ', '.join(
+        f'{variable}={os.environ[variable]!r}'
+        for variable in ('ROS_LOG_DIR', 'ROS_HOME')
+        if variable in os.environ
+    )
+    return f'cannot start: {reason}' + (f' ({where})' if where else '')
 
 
 def _rcl_reason(error: Exception) -> str:

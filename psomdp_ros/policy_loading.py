@@ -2,7 +2,9 @@
 The rover's start-up policy: policy_file and resolve_on_mismatch, the cache or a solve, its log.
 
 The policy comes from psomdp_core.files.policy_cache.load_or_solve; each reason it cannot be
-had is one StartupError line.
+had is one StartupError line. The default cache file stays in $ROS_HOME/psomdp whatever the
+map's name (psomdp_core.files.policy_cache.default_policy_path); a policy_file that is one of
+the map's own files is refused, never overwritten.
 """
 
 from __future__ import annotations
@@ -11,7 +13,14 @@ import os
 from pathlib import Path
 from typing import Tuple
 
-from psomdp_core.files.policy_cache import CACHE, CachedPolicy, load_or_solve, SOLVED
+from psomdp_core.files.file_schema import check_output_not_input
+from psomdp_core.files.policy_cache import (
+    CACHE,
+    CachedPolicy,
+    default_policy_path,
+    load_or_solve,
+    SOLVED,
+)
 from psomdp_core.files.policy_io import PolicyMismatchError
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import per_round
@@ -21,13 +30,17 @@ from rclpy.node import Node
 
 
 def default_policy_file(map_name: str, kappa: int) -> Path:
-    """$ROS_HOME/psomdp/<map>_kappa<κ>.npz (ROS_HOME defaults to ~/.ros)."""
+    """$ROS_HOME/psomdp/<map>_kappa<κ>.npz, <map> sanitised (ROS_HOME defaults to ~/.ros)."""
     ros_home = Path(os.environ.get('ROS_HOME') or Path.home() / '.ros')
-    return ros_home / 'psomdp' / f'{map_name}_kappa{kappa}.npz'
+    return default_policy_path(ros_home, map_name, kappa)
 
 
 def declare_policy_file(node: Node, grid: GridWorld) -> Tuple[Path, bool]:
-    """Declare policy_file and resolve_on_mismatch; return the cache path and the flag."""
+    """
+    Declare policy_file and resolve_on_mismatch; return the cache path and the flag.
+
+    StartupError when the cache path is one of the files ``grid`` was read from.
+    """
     policy_file = declare(
         node,
         'policy_file',
@@ -42,8 +55,14 @@ def declare_policy_file(node: Node, grid: GridWorld) -> Tuple[Path, bool]:
         're-solve and overwrite it (true) or refuse to start (false)',
     )
     if policy_file:
-        return Path(policy_file).expanduser(), resolve_on_mismatch
-    return default_policy_file(grid.name, grid.model.kappa), resolve_on_mismatch
+        path = Path(policy_file).expanduser()
+    else:
+        path = default_policy_file(grid.name, grid.model.kappa)
+    try:
+        check_output_not_input(path, grid.sources)
+    except ValueError as error:
+        raise StartupError(f'policy_file: {error}') from None
+    return path, resolve_on_mismatch
 
 
 def load_policy_logged(

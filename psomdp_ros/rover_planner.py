@@ -28,6 +28,7 @@ from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
 from psomdp_ros.map_loading import declare_map
+from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.node_runner import run
 from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout
 from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged
@@ -82,11 +83,18 @@ class RoverPlanner(Node):
         )
         self._publish_values()
         self._out[topics.DILATORY_TICKS].publish(UInt32(data=0))
-        self.live_map = LiveMapInput(self, targets, map_topic, self.frame_id, self._on_target)
+        self.guard = MessageGuard(self.get_logger().warning)
+        self.live_map = LiveMapInput(
+            self, targets, map_topic, self.frame_id, self._on_target, self.guard
+        )
         watch = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
         checkin_qos = watched(topics.CHECKIN, peer_timeout)
         topics.subscription(
-            self, topics.CHECKIN, self._on_checkin, checkin_qos, event_callbacks=watch
+            self,
+            topics.CHECKIN,
+            self.guard.wrap(topics.CHECKIN, self._on_checkin),
+            checkin_qos,
+            event_callbacks=watch,
         )
         self.create_timer(self.tick_period, self._on_tick)
         steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer)
@@ -98,6 +106,7 @@ class RoverPlanner(Node):
         )
 
     def destroy_node(self) -> None:
+        self.live_map.close()
         self.runtime.solver.close()
         super().destroy_node()
 
@@ -245,6 +254,8 @@ class RoverPlanner(Node):
         values = {
             **self.runtime.diagnostic_values(),
             'check-ins malformed': self.malformed_checkins,
+            **self.live_map.refused_counts(),
+            **self.guard.diagnostic_values(),
             'satellites gone silent': self.satellite_watch.gone_silent,
         }
         status = self.runtime.status(self.satellite_watch.alive)

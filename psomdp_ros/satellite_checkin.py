@@ -31,6 +31,7 @@ from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
 from psomdp_ros.map_loading import declare_map
+from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.node_runner import run
 from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout, StartupError
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -110,17 +111,22 @@ class SatelliteCheckin(Node):
         self._goal_pub = topics.publisher(self, topics.GOAL_REACHED)
         self._summary_pub = topics.publisher(self, topics.EPISODE_SUMMARY)
         self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        self.guard = MessageGuard(self.get_logger().warning)
         topics.subscription(
             self,
             topics.ACTION,
-            self._on_command,
+            self.guard.wrap(topics.ACTION, self._on_command),
             watched(topics.ACTION, peer_timeout),
             event_callbacks=SubscriptionEventCallbacks(
                 matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
             ),
         )
-        topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request)
-        self.live_map = LiveMapInput(self, targets, map_topic, self.frame_id, self._on_target)
+        topics.subscription(
+            self, topics.CHECKIN_REQUEST, self.guard.wrap(topics.CHECKIN_REQUEST, self._on_request)
+        )
+        self.live_map = LiveMapInput(
+            self, targets, map_topic, self.frame_id, self._on_target, self.guard
+        )
         self._goal_pub.publish(Bool(data=False))
         self._publish_checkin(self.runtime.link.checkin)
         self._heartbeat = Heartbeat(self, [self._checkin_pub])
@@ -129,6 +135,10 @@ class SatelliteCheckin(Node):
             f'session {self.runtime.link.session}; '
             f'rover starts at cell {self.runtime.cell(self.world.state)}'
         )
+
+    def destroy_node(self) -> None:
+        self.live_map.close()
+        super().destroy_node()
 
     @property
     def world(self) -> SimulatedWorld:
@@ -255,6 +265,8 @@ class SatelliteCheckin(Node):
             **self.runtime.diagnostic_values(),
             'check-ins published': self.checkins_published,
             'messages malformed': self.malformed_messages,
+            **self.live_map.refused_counts(),
+            **self.guard.diagnostic_values(),
             'rovers gone silent': self.rover_watch.gone_silent,
         }
         status = self.runtime.status(self.rover_watch.alive)

@@ -1,9 +1,24 @@
-"""Paths and constants shared by the core and ROS test trees (importable from both)."""
+"""Paths, constants and file makers shared by the core and ROS test trees (both import it)."""
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
+import zipfile
+
+import numpy as np
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 MAPS_DIRECTORY = REPO_ROOT / 'config' / 'maps'
 Z_99 = 2.5758293035489004  # two-sided 99% normal quantile
+
+
+def lying_archive(path, shape=(4_000_000_000,)):
+    """Write an archive whose values.npy header claims ``shape`` doubles but holds 450."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {'descr': '<f8', 'fortran_order': False, 'shape': shape}
+    )
+    with zipfile.ZipFile(path, 'w') as archive:
+        archive.writestr('values.npy', header.getvalue() + bytes(3600))
+    return path

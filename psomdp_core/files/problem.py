@@ -53,8 +53,7 @@ class Problem:
     @property
     def inputs(self) -> Tuple[Path, ...]:
         """Every file the problem was read from: the file, an occupancy map's YAML and image."""
-        occupancy = None if self.grid is None else self.grid.occupancy
-        return (self.source, *(() if occupancy is None else occupancy.sources))
+        return (self.source,) if self.grid is None else self.grid.sources
 
 
 def load_problem(

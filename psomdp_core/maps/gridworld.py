@@ -25,7 +25,7 @@ with one line naming the states and the memory, not after minutes of building.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import numbers
 from pathlib import Path
@@ -128,7 +128,9 @@ class GridWorld:
     (``NOOP_ACTION``): it keeps every cell in place, with reward 0 except at a goal.
     ``geometry`` places the cells in the map frame; ``occupancy`` is the occupancy map the
     cells were made from (None for a text map). ``noise`` and ``rewards`` are kept so that
-    the same world can be rebuilt with another goal or on another map.
+    the same world can be rebuilt with another goal or on another map. ``sources`` are the
+    files a world read by :func:`load_map` came from: its map file, and an occupancy map's
+    YAML and image (none for a world built otherwise).
     """
 
     name: str
@@ -141,6 +143,7 @@ class GridWorld:
     rewards: GridRewards
     geometry: CellGeometry
     occupancy: Optional[OccupancyMap] = None
+    sources: Tuple[Path, ...] = ()
     _state_grid: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -372,13 +375,16 @@ def load_map(
     try:
         if isinstance(document, Mapping) and 'occupancy_map' in document:
             arguments = _occupancy_map_arguments(document, path.parent)
-            return occupancy_world(**{**arguments, **overrides})
-        return build_grid_world(**{**_map_arguments(document), **overrides})
+            world = occupancy_world(**{**arguments, **overrides})
+        else:
+            world = build_grid_world(**{**_map_arguments(document), **overrides})
     except ValueError as error:
         raise MapFileError(f'{path}: {error}') from None
     except OSError as error:  # the occupancy map or its image
         reason = error.strerror or error
         raise MapFileError(f'{path}: cannot read {error.filename}: {reason}') from None
+    occupancy_files = () if world.occupancy is None else world.occupancy.sources
+    return replace(world, sources=(path, *occupancy_files))
 
 
 def _map_arguments(document: object) -> dict:

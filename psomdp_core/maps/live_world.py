@@ -116,7 +116,8 @@ class LiveInputs:
     at once. The worker runs each change: the world it returns goes to
     ``on_target(world, what)``; anything it raises — a ValueError naming the bad value, or
     whatever else a hostile message makes the conversion raise — goes to
-    ``on_refused(what, error)`` and changes nothing. Both run on the worker thread.
+    ``on_refused(what, error)`` and changes nothing. Both run on the worker thread (a refusal
+    made before a change runs, by :meth:`refuse` or a full queue, on the caller's).
     ``refused`` counts the refusals per kind (as :meth:`submit` names it). At most
     :data:`MAX_PENDING_INPUTS` changes wait; one more is refused at once. The worker is a
     daemon thread.
@@ -147,7 +148,13 @@ class LiveInputs:
                 self._queue.append((kind, change, what))
                 self._condition.notify_all()
                 return
-        self._refuse(kind, what, ValueError(f'{MAX_PENDING_INPUTS} maps and goals wait already'))
+        self.refuse(kind, what, ValueError(f'{MAX_PENDING_INPUTS} maps and goals wait already'))
+
+    @property
+    def waiting(self) -> int:
+        """Return how many submitted changes wait for the worker (the running one not counted)."""
+        with self._condition:
+            return len(self._queue)
 
     @property
     def pending(self) -> bool:
@@ -180,14 +187,15 @@ class LiveInputs:
             try:
                 world = change(self.live)
             except Exception as error:  # a bad message never ends the worker
-                self._refuse(kind, what, error)
+                self.refuse(kind, what, error)
             else:
                 self._on_target(world, what)
             with self._condition:
                 self._running = False
                 self._condition.notify_all()
 
-    def _refuse(self, kind: str, what: str, error: Exception) -> None:
+    def refuse(self, kind: str, what: str, error: Exception) -> None:
+        """Count a change of ``kind`` refused for ``error`` and report it (also one never run)."""
         self.refused[kind] += 1
         self._on_refused(what, error)
 

@@ -121,7 +121,11 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     rotated = map_server_message(values, occupancy.resolution, occupancy.origin)
     rotated.info.origin.orientation.z, rotated.info.origin.orientation.w = 0.2474, 0.9689
     map_pub.publish(rotated)
-    loop.spin_for(0.3)
+    refusals = [node.live_map.inputs.refused for node in (rover, satellite)]
+    loop.spin_until(
+        lambda: all((refused['goal'], refused['map']) == (2, 1) for refused in refusals),
+        'the refusals of both nodes',
+    )
     assert rover.live_map.targets.target is target and not rover.runtime.solver.pending
     # A live goal halfway along the current most likely path.
     model, plans = rover.runtime.grid.model, rover.runtime.cached.policy.plans

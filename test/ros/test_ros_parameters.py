@@ -216,8 +216,10 @@ def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files
         assert re.search(message, errors[0]), errors[0]
 
 
-def run_node(name: str, arguments, ros_domain_id: int, **popen):
-    environment = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)}
+def run_node(name: str, arguments, ros_domain_id: int, environment=None, **popen):
+    """Start ``python -m psomdp_ros.<name>`` in ``environment`` (default: this one's)."""
+    environment = {**(os.environ if environment is None else environment)}
+    environment['ROS_DOMAIN_ID'] = str(ros_domain_id)
     return subprocess.Popen(
         [sys.executable, '-m', f'psomdp_ros.{name}', *arguments],
         env=environment,
@@ -293,3 +295,17 @@ def test_a_bad_live_map_parameter_is_refused_before_the_start_up_solve(
     with pytest.raises(StartupError, match='parameter free_thresh:.*out of range'):
         make_node(RoverPlanner, free_thresh=2.0, policy_file=str(tmp_path / 'policy.npz'))
     assert not (tmp_path / 'policy.npz').exists()
+
+
+def test_a_ros_home_that_is_a_file_is_named_in_one_error_line(ros_domain_id, tmp_path):
+    ros_home = tmp_path / 'ros_home'
+    ros_home.write_text('not a directory', encoding='utf-8')
+    environment = {key: value for key, value in os.environ.items() if key != 'ROS_LOG_DIR'}
+    environment['ROS_HOME'] = str(ros_home)
+    process = run_node('rover_planner', [], ros_domain_id, environment)
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode == 1, output
+    assert output == (
+        '[ERROR] [rover_planner]: cannot start: failed to initialize logging: Failed to create '
+        f"log directory '{ros_home}/log': Not a directory (ROS_HOME='{ros_home}')\n"
+    )

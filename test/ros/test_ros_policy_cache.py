@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from common import MAPS_DIRECTORY
+from common import lying_archive, MAPS_DIRECTORY
 import numpy as np
 from psomdp_core.files.policy_io import load_policy
 from psomdp_core.maps.gridworld import WORLD_BYTES_PER_STATE
@@ -105,3 +105,54 @@ def test_running_out_of_memory_while_solving_is_one_startup_error(
     monkeypatch.setattr('psomdp_core.files.policy_cache.solve', exhausted)
     with pytest.raises(StartupError, match='^cannot solve the policy: out of memory'):
         make_node(RoverPlanner, policy_file=str(tmp_path / 'policy.npz'))
+
+
+def test_a_device_as_policy_file_is_solved_never_read_nor_written(make_node):
+    """policy_file:=/dev/full: zipfile.is_zipfile read it until the kernel killed the node."""
+    rover = make_node(RoverPlanner, kappa=3, policy_file='/dev/full')
+    assert rover.runtime.cached.source == 'solved'
+    assert 'not a regular file (a character device)' in rover.runtime.cached.rejected
+    assert rover.runtime.cached.write_error == 'cannot write /dev/full: not a regular file'
+
+
+def test_a_cache_whose_header_lies_about_its_size_is_resolved(make_node, tmp_path):
+    """A 3.7 KB policy file claiming 4·10⁹ doubles: re-solved, never allocated."""
+    policy_file = lying_archive(tmp_path / 'policy.npz')
+    rover = make_node(RoverPlanner, kappa=3, policy_file=str(policy_file))
+    assert rover.runtime.cached.source == 'solved'
+    assert 'declares (4000000000,) float64' in rover.runtime.cached.rejected
+    assert load_policy(policy_file, rover.runtime.grid.model).kappa == 3
+
+
+@pytest.mark.parametrize('name', ['/some/dir/escaped', '../../dotdot'])
+def test_the_default_cache_stays_in_ros_home_whatever_the_map_name(
+    make_node, tmp_path, monkeypatch, name
+):
+    text = Path(SMALL_MAP).read_text(encoding='utf-8')
+    text = text.replace('name: rover_4x7', f"name: '{name}'")
+    map_file = tmp_path / 'maps' / 'escaping.yaml'
+    map_file.parent.mkdir()
+    map_file.write_text(text, encoding='utf-8')
+    home = tmp_path / 'deep' / 'ros_home'
+    monkeypatch.setenv('ROS_HOME', str(home))
+    rover = make_node(RoverPlanner, map_file=str(map_file), kappa=2)
+    assert rover.runtime.grid.name == name
+    written = list(tmp_path.rglob('*.npz'))
+    assert len(written) == 1 and written[0].parent == home / 'psomdp'
+    assert written[0].name.startswith(name.strip('./').replace('/', '_') + '-')
+
+
+@pytest.mark.parametrize('which', ['map file', 'occupancy image', 'map_server YAML'])
+def test_a_policy_file_that_is_an_input_of_the_map_is_refused(make_node, tmp_path, which):
+    crater = MAPS_DIRECTORY / 'crater_field.yaml'
+    inputs = {
+        'map file': crater,
+        'occupancy image': MAPS_DIRECTORY / 'occupancy' / 'crater_field.pgm',
+        'map_server YAML': MAPS_DIRECTORY / 'occupancy' / 'crater_field.yaml',
+    }
+    link = tmp_path / 'policy.npz'
+    link.symlink_to(inputs[which])
+    before = inputs[which].read_bytes()
+    with pytest.raises(StartupError, match=rf'^policy_file: cannot write {link}: it is the input'):
+        make_node(RoverPlanner, map_file=str(crater), kappa=2, policy_file=str(link))
+    assert inputs[which].read_bytes() == before

@@ -110,7 +110,8 @@ def test_without_a_check_in_the_rover_switches_at_its_tick_and_asks_in_the_new_w
 
 def test_a_failed_solve_is_said_once_and_the_current_plan_is_kept(small, tmp_path):
     grid, cached = small
-    solver = BackgroundSolver(policy_file=lambda world: tmp_path)  # a directory: unreadable
+    # the policy file cannot be named: whatever fails on the worker is the solve's failure
+    solver = BackgroundSolver(policy_file=lambda world: (tmp_path / 'x').resolve(strict=True))
     try:
         runtime = RoverRuntime(grid, cached, solver)
         session = runtime.executive.session

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import io
 import os
 from pathlib import Path
 import re
 import zipfile
 
+from common import lying_archive
 import numpy as np
 from psomdp_core.files.file_schema import (
     check_keys,
@@ -133,17 +133,6 @@ def test_a_zip_member_that_is_not_an_npy_array_is_refused(tmp_path):
         ValueError, match=r'not a readable \.npz archive \(R, T not \.npy arrays\)'
     ):
         read_npz_arrays(path)
-
-
-def lying_archive(path, shape=(4_000_000_000,)):
-    """Write an archive whose values.npy header claims ``shape`` doubles but holds 450."""
-    header = io.BytesIO()
-    np.lib.format.write_array_header_1_0(
-        header, {'descr': '<f8', 'fortran_order': False, 'shape': shape}
-    )
-    with zipfile.ZipFile(path, 'w') as archive:
-        archive.writestr('values.npy', header.getvalue() + bytes(3600))
-    return path
 
 
 def test_a_header_that_claims_more_than_its_member_holds_is_refused_unread(tmp_path):

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import re
 
-from common import MAPS_DIRECTORY
+from common import lying_archive, MAPS_DIRECTORY
 import numpy as np
 from psomdp_core.files.policy_cache import CACHE, default_policy_path, load_or_solve, SOLVED
 from psomdp_core.files.policy_io import load_policy, PolicyMismatchError
 from psomdp_core.maps.gridworld import load_map
 import pytest
-from test_file_schema import lying_archive
 
 
 @pytest.fixture(scope='module')
