@@ -19,11 +19,12 @@ operators. Both layouts are exact; they differ only in speed and memory.
 
 from __future__ import annotations
 
-from typing import Dict, List, Sequence, Union
+from typing import Dict, List, Optional, Sequence, Union
 import weakref
 
 import numpy as np
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.iteration import round_off, ROUNDING
 from psomdp_core.solvers.sequences import encode_sequences
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -39,6 +40,13 @@ EVERY_ACTION_ROWS = 4096
 row by every action in one product and picks its own; above it, one product per action is
 cheaper."""
 DOT_BLOCK_ROWS = 1 << 15
+COLUMN_BLOCK_ENTRIES = 1 << 22
+"""Entries of the (S, rows, k) table slices the dense :meth:`DenseOperators.column_dots`
+gathers at once (32 MiB)."""
+CYCLE_SWEEP_LIMIT = 200
+"""Most sweeps around a pass schedule's chain that evaluate its plans; past them (slow
+discounting over a short cycle) one sparse LU solve does
+(:meth:`BeliefOperators.cyclic_policy_values`)."""
 
 Beliefs = Union[np.ndarray, sp.csr_matrix]
 ValueTable = Union[np.ndarray, sp.csr_matrix]
@@ -54,6 +62,19 @@ def belief_operators(model: PSOMDP) -> 'BeliefOperators':
         operators = DenseOperators(model) if dense else SparseOperators(model)
         _CACHE[model] = operators
     return operators
+
+
+def cycle_sweeps_needed(step_discounts: Sequence[float]) -> float:
+    """
+    Return the sweeps around a cycle discounted by ``Π step_discounts`` = ρ that reach round-off.
+
+    From zero, k sweeps leave an error of about ``ρ^k / (1 − ρ)`` of the values' scale; it is
+    within 64 ulps (``ROUNDING``) when k ≥ log(ROUNDING·(1 − ρ)) / log ρ.
+    """
+    cycle = float(np.prod(step_discounts))
+    if cycle == 0.0:
+        return 1.0
+    return float(np.log(ROUNDING * (1.0 - cycle)) / np.log(cycle))
 
 
 def average_support(model: PSOMDP, steps: int) -> float:
@@ -159,11 +180,25 @@ class BeliefOperators:
         """
         Return the values (m, S) of the cyclic chain over (phase, state) of a pass schedule.
 
-        ``V_i = r_i + γ_i P_i V_{i+1 mod m}``, row s of ``P_i`` being ``beliefs[i][s]``: one
-        sparse LU solve of the (m·S, m·S) system. One phase is :meth:`policy_values`.
+        ``V_i = r_i + γ_i P_i V_{i+1 mod m}``, row s of ``P_i`` being ``beliefs[i][s]``, solved
+        exactly; one phase is :meth:`policy_values`. A cycle of the chain contracts by
+        ``ρ = Π γ_i``: where at most ``CYCLE_SWEEP_LIMIT`` sweeps around it bring the values
+        to within their round-off (:func:`cycle_sweeps_needed`), they are swept
+        (:meth:`swept_cycle_values`, a few sparse products each); otherwise, or if the
+        sweeps fall short, one sparse LU solve of the (m·S, m·S) system. Both are exact to the
+        round-off of the values, which the solvers' slack and error bounds already allow for.
+
+        The LU keeps the unknowns in their natural (phase, state) order: elimination then runs
+        around the cycle, its fill the composed beliefs of a whole cycle, less than the column
+        orderings give (on a 50×50 grid with the gaps 4, 8, 6: 2.3 M entries in L and U and
+        0.65 s, against 3.9 M and 1.5 s with SuperLU's default COLAMD; the sweeps take 0.02 s).
         """
         if len(beliefs) == 1:
             return self.policy_values(beliefs[0], rewards[0], step_discounts[0])[None, :]
+        if cycle_sweeps_needed(step_discounts) <= CYCLE_SWEEP_LIMIT:
+            swept = self.swept_cycle_values(beliefs, rewards, step_discounts)
+            if swept is not None:
+                return swept
         num_phases, num_states = len(beliefs), self.model.num_states
         blocks = [[None] * num_phases for _ in range(num_phases)]
         for phase, (rows, discount) in enumerate(zip(beliefs, step_discounts)):
@@ -171,8 +206,37 @@ class BeliefOperators:
             following = (phase + 1) % num_phases
             blocks[phase][following] = -discount * sp.csr_matrix(rows)
         system = sp.bmat(blocks, format='csc')
-        values = spla.splu(system).solve(np.concatenate(rewards).astype(np.float64))
+        factors = spla.splu(system, permc_spec='NATURAL')
+        values = factors.solve(np.concatenate(rewards).astype(np.float64))
         return values.reshape(num_phases, num_states)
+
+    def swept_cycle_values(
+        self,
+        beliefs: Sequence[Beliefs],
+        rewards: Sequence[np.ndarray],
+        step_discounts: Sequence[float],
+    ) -> Optional[np.ndarray]:
+        """
+        Return the chain's values by sweeps around the cycle, None if the limit is reached first.
+
+        A sweep computes phase m − 1 from phase 0, then each phase from the next, down to
+        phase 0: the map on phase 0 contracts by ρ, so once a sweep changes the values by
+        ``δ``, every phase is within ``δ/(1 − ρ)`` of the exact values; the sweeps stop when
+        that is within the round-off of the values.
+        """
+        num_phases = len(beliefs)
+        cycle = float(np.prod(step_discounts))
+        values = np.zeros((num_phases, self.model.num_states))
+        for _ in range(CYCLE_SWEEP_LIMIT):
+            previous = values[0].copy()
+            for phase in reversed(range(num_phases)):
+                following = values[(phase + 1) % num_phases]
+                expected = self.expected(beliefs[phase], following)
+                values[phase] = rewards[phase] + step_discounts[phase] * expected
+            change = float(np.max(np.abs(values[0] - previous)))
+            if change / (1.0 - cycle) <= round_off(values):
+                return values
+        return None
 
     def suffix_value_tables(
         self, plans: np.ndarray, completions: List[np.ndarray]
@@ -191,6 +255,16 @@ class BeliefOperators:
 
     def row_dots(self, beliefs: Beliefs, states: np.ndarray, table: 'ValueTable') -> np.ndarray:
         """Row i: ``beliefs[i] · table[states[i]]`` (a table of :meth:`suffix_value_tables`)."""
+        raise NotImplementedError
+
+    def column_dots(
+        self, beliefs: Beliefs, table: np.ndarray, columns: np.ndarray
+    ) -> np.ndarray:
+        """
+        Return (n, k): entry [i, j] is ``Σ_x beliefs[i, x] · table[x, columns[i, j]]``.
+
+        ``table`` is (S, K) and ``columns`` (n, k): each row's expectation of its own columns.
+        """
         raise NotImplementedError
 
     def row_bytes(self, steps: int) -> float:
@@ -271,6 +345,16 @@ class DenseOperators(BeliefOperators):
         for start in range(0, states.shape[0], DOT_BLOCK_ROWS):
             block = slice(start, start + DOT_BLOCK_ROWS)
             dots[block] = np.einsum('ns,ns->n', beliefs[block], table[states[block]])
+        return dots
+
+    def column_dots(
+        self, beliefs: np.ndarray, table: np.ndarray, columns: np.ndarray
+    ) -> np.ndarray:
+        dots = np.empty(columns.shape)
+        block_rows = max(1, COLUMN_BLOCK_ENTRIES // (self.model.num_states * columns.shape[1]))
+        for start in range(0, columns.shape[0], block_rows):
+            block = slice(start, start + block_rows)
+            dots[block] = np.einsum('ns,snk->nk', beliefs[block], table[:, columns[block]])
         return dots
 
     def row_bytes(self, steps: int) -> float:
@@ -382,6 +466,17 @@ class SparseOperators(BeliefOperators):
         self, beliefs: sp.csr_matrix, states: np.ndarray, table: sp.csr_matrix
     ) -> np.ndarray:
         return np.asarray(beliefs.multiply(table[states]).sum(axis=1)).ravel()
+
+    def column_dots(
+        self, beliefs: sp.csr_matrix, table: np.ndarray, columns: np.ndarray
+    ) -> np.ndarray:
+        rows = _entry_rows(beliefs)
+        gathered = table[beliefs.indices[:, None], columns[rows]]
+        gathered *= beliefs.data[:, None]
+        dots = np.empty(columns.shape)
+        for column in range(columns.shape[1]):
+            dots[:, column] = np.bincount(rows, gathered[:, column], minlength=columns.shape[0])
+        return dots
 
     def row_bytes(self, steps: int) -> float:
         if steps not in self._row_bytes:
