@@ -275,11 +275,27 @@ def required_memory_bytes(model: PSOMDP, lengths: Sequence[int], keep_q_values: 
     of every sequence when they are kept, and three copies of the compositions ``T^L`` of the
     plans being evaluated.
     """
-    num_states, num_actions = model.num_states, model.num_actions
+    operators = belief_operators(model)
+    row_bytes = [operators.row_bytes(length) for length in lengths]
+    return family_bytes(model.num_states, model.num_actions, lengths, keep_q_values, row_bytes)
+
+
+def family_bytes(
+    num_states: int,
+    num_actions: int,
+    lengths: Sequence[int],
+    keep_q_values: bool,
+    row_bytes: Sequence[float],
+) -> float:
+    """
+    :func:`required_memory_bytes` of a model of these sizes whose rows take ``row_bytes``.
+
+    ``row_bytes[i]`` is the size of a belief row after ``lengths[i]`` steps; with zeros, the
+    least any model of these sizes needs.
+    """
     blocks = 3 * 8 * num_states * num_actions ** max(max(lengths) - 1, 0)
     kept = sum(3 * 8 * num_states * num_actions**length for length in lengths)
-    operators = belief_operators(model)
-    compositions = sum(3 * num_states * operators.row_bytes(length) for length in lengths)
+    compositions = sum(3 * num_states * row for row in row_bytes)
     return blocks + (kept if keep_q_values else 0) + compositions
 
 

@@ -31,7 +31,7 @@ from psomdp_core.bounds.upper_bounds import (
 )
 from psomdp_core.execution.closed_loop import run_closed_loop
 from psomdp_core.execution.executive import CONTINUE, ON_MISSED_PASS
-from psomdp_core.files.file_schema import check_output_target
+from psomdp_core.files.file_schema import check_output_not_input, check_output_target
 from psomdp_core.files.policy_io import policy_from_solution, save_policy
 from psomdp_core.files.problem import load_problem, Problem
 from psomdp_core.model import PSOMDP
@@ -270,6 +270,8 @@ def run_solve(arguments: argparse.Namespace) -> None:
     if arguments.out:
         check_output_target(arguments.out)
     problem = load(arguments)
+    if arguments.out:
+        check_output_not_input(arguments.out, problem.inputs)
     solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
     model, start = problem.model, problem.start_state
     at_start = f'start {model.state_names[start]}' + (', phase 0' if model.num_phases > 1 else '')
@@ -294,6 +296,7 @@ def run_plot(arguments: argparse.Namespace) -> None:
         raise ValueError(
             f'plot needs a map file (.yaml/.yml), got the model archive {arguments.problem}'
         )
+    check_output_not_input(arguments.out, problem.inputs)
     num_phases = problem.model.num_phases
     if not 0 <= arguments.phase < num_phases:
         raise ValueError(
