@@ -1,5 +1,5 @@
 """
-The map a node plans on: map_file, kappa and discount, checked, and the map they describe.
+The map a node plans on: map_file, kappa or checkin_schedule, discount, and the map they describe.
 
 The default map is the package's installed copy (psomdp_ros's share directory), or the
 source tree's when the package is not installed.
@@ -8,14 +8,14 @@ source tree's when the package is not installed.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.solvers.sequences import check_codable
-from psomdp_core.validation import validated_discount, validated_kappa
+from psomdp_core.validation import validated_discount, validated_period
 from psomdp_ros.parameters import declare, LARGEST_INTEGER, StartupError
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 PACKAGE = 'psomdp_ros'
 DEFAULT_MAP = 'rover_6x11.yaml'
@@ -35,10 +35,12 @@ def default_map_path() -> Path:
 
 def declare_map(node: Node) -> GridWorld:
     """
-    Declare map_file, kappa and discount and load the map they describe.
+    Declare map_file, kappa, checkin_schedule and discount and load the map they describe.
 
-    kappa and discount default to the map file's own values; κ has no ceiling but the
-    solver's own (every κ-sequence must have a code, ``check_codable``).
+    kappa (a period K, the schedule [K]) or checkin_schedule (the gaps between passes) replaces
+    the map file's period, not both; unset, and for discount, the map file's own values hold.
+    The longest gap has no ceiling but the solver's own (every sequence of it must have a
+    code, ``check_codable``).
     """
     default = default_map_path()
     map_file = declare(
@@ -49,9 +51,16 @@ def declare_map(node: Node) -> GridWorld:
     kappa = declare(
         node,
         'kappa',
-        grid.model.kappa,
-        "Check-in period κ in ticks (default: the map's kappa)",
+        Parameter.Type.INTEGER,
+        "Check-in period κ in ticks (default: the map's period); not with checkin_schedule",
         integer_range=(1, LARGEST_INTEGER),
+    )
+    schedule = declare(
+        node,
+        'checkin_schedule',
+        Parameter.Type.INTEGER_ARRAY,
+        'Ticks between consecutive passes, repeating cyclically, phase 0 at the start '
+        "(default: the map's period); not with kappa",
     )
     discount = declare(
         node,
@@ -61,17 +70,18 @@ def declare_map(node: Node) -> GridWorld:
         float_range=(0.0, 1.0),
         constraints='0 <= discount < 1',
     )
-    checks = (('kappa', kappa, _solvable_kappa(grid)), ('discount', discount, validated_discount))
-    for name, value, check in checks:
-        try:
-            check(value)
-        except ValueError as error:
-            raise StartupError(f'parameter {name}: {error}') from None
-    if (kappa, discount) != (grid.model.kappa, grid.model.discount):
-        grid = _loaded_map(path, kappa=kappa, discount=discount)
+    period = grid.model.schedule
+    if kappa is not None or schedule is not None:
+        period = _checked_period(grid, kappa, None if schedule is None else list(schedule))
+    try:
+        validated_discount(discount)
+    except ValueError as error:
+        raise StartupError(f'parameter discount: {error}') from None
+    if (period, discount) != (grid.model.schedule, grid.model.discount):
+        grid = _loaded_map(path, schedule=period, discount=discount)
     node.get_logger().info(
         f'map {grid.name!r} from {path}: {grid.model.num_states} '
-        f'states, kappa={kappa}, discount={discount}'
+        f'states, {grid.model.period_label()}, discount={discount}'
     )
     if len(grid.goal_states) == 0:
         node.get_logger().warning(
@@ -80,12 +90,19 @@ def declare_map(node: Node) -> GridWorld:
     return grid
 
 
-def _solvable_kappa(grid: GridWorld) -> Callable[[int], int]:
-    def check(kappa: int) -> int:
-        check_codable(grid.model.num_actions, validated_kappa(kappa))
-        return kappa
-
-    return check
+def _checked_period(grid: GridWorld, kappa, schedule) -> tuple:
+    """Return the schedule the kappa or checkin_schedule parameter gives, or StartupError."""
+    names = ' and '.join(
+        name for name, value in (('kappa', kappa), ('checkin_schedule', schedule)) if value
+    )
+    names = names or 'checkin_schedule'
+    try:
+        period = validated_period(kappa, schedule)
+        check_codable(grid.model.num_actions, max(period))
+    except ValueError as error:
+        label = 'parameters' if ' and ' in names else 'parameter'
+        raise StartupError(f'{label} {names}: {error}') from None
+    return period
 
 
 def _loaded_map(path: Path, **overrides) -> GridWorld:

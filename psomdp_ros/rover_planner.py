@@ -17,7 +17,15 @@ from psomdp_core.execution.checkin_protocol import (
     MalformedMessageError,
     MISMATCH,
 )
-from psomdp_core.execution.executive import AcceptedCheckin, Reception, TickAction
+from psomdp_core.execution.executive import (
+    AcceptedCheckin,
+    CONTINUE,
+    ON_MISSED_PASS,
+    Reception,
+    TickAction,
+    validated_grace,
+    validated_on_missed_pass,
+)
 from psomdp_core.execution.replanning import BackgroundSolver
 from psomdp_core.execution.rover_runtime import CheckinEvent, RoverRuntime, WorldSwitch
 from psomdp_core.maps.gridworld import GridWorld
@@ -28,8 +36,15 @@ from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
 from psomdp_ros.map_loading import declare_map
+from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.node_runner import run
-from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout
+from psomdp_ros.parameters import (
+    declare,
+    declare_frame_id,
+    declare_peer_timeout,
+    LARGEST_INTEGER,
+    StartupError,
+)
 from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -55,6 +70,35 @@ PUBLISHED = (
 )
 
 
+def declare_missed_pass(node: Node, grid: GridWorld) -> dict:
+    """Declare on_missed_pass and checkin_grace; return them as RoverRuntime's arguments."""
+    on_missed_pass = declare(
+        node,
+        'on_missed_pass',
+        CONTINUE,
+        'At a missed pass: plan the gap from the belief (continue) or wait with the no-op '
+        'for a check-in (wait)',
+        constraints=' or '.join(ON_MISSED_PASS),
+    )
+    grace = declare(
+        node,
+        'checkin_grace',
+        0,
+        'Ticks to wait (no-op) for a due check-in before the pass counts as missed',
+        integer_range=(0, LARGEST_INTEGER),
+    )
+    checks = (
+        ('on_missed_pass', lambda: validated_on_missed_pass(on_missed_pass)),
+        ('checkin_grace', lambda: validated_grace(grace, grid.model.schedule)),
+    )
+    for name, check in checks:
+        try:
+            check()
+        except ValueError as error:
+            raise StartupError(f'parameter {name}: {error}') from None
+    return {'on_missed_pass': on_missed_pass, 'checkin_grace': grace}
+
+
 class RoverPlanner(Node):
     """Plan lookup at check-ins, one command per tick, belief and value map for RViz."""
 
@@ -67,12 +111,13 @@ class RoverPlanner(Node):
             float_range=(1e-4, 3600.0),
         )
         peer_timeout = declare_peer_timeout(self, 'satellite')
+        missed_pass = declare_missed_pass(self, grid)
         map_topic, targets = declare_live_map(self, grid)
         policy_file = declare_policy_file(self, grid)
         # Every parameter is checked before the start-up solve, which may take long.
         cached = load_policy_logged(self, grid, *policy_file)
         solver = BackgroundSolver(progress=per_round(self.get_logger().info))
-        self.runtime = RoverRuntime(grid, cached, solver)
+        self.runtime = RoverRuntime(grid, cached, solver, **missed_pass)
         self.malformed_checkins = 0
         self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self._diagnose)
         self._out = topics.publishers(self, PUBLISHED)
@@ -82,11 +127,18 @@ class RoverPlanner(Node):
         )
         self._publish_values()
         self._out[topics.DILATORY_TICKS].publish(UInt32(data=0))
-        self.live_map = LiveMapInput(self, targets, map_topic, self.frame_id, self._on_target)
+        self.guard = MessageGuard(self.get_logger().warning)
+        self.live_map = LiveMapInput(
+            self, targets, map_topic, self.frame_id, self._on_target, self.guard
+        )
         watch = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
         checkin_qos = watched(topics.CHECKIN, peer_timeout)
         topics.subscription(
-            self, topics.CHECKIN, self._on_checkin, checkin_qos, event_callbacks=watch
+            self,
+            topics.CHECKIN,
+            self.guard.wrap(topics.CHECKIN, self._on_checkin),
+            checkin_qos,
+            event_callbacks=watch,
         )
         self.create_timer(self.tick_period, self._on_tick)
         steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer)
@@ -98,6 +150,7 @@ class RoverPlanner(Node):
         )
 
     def destroy_node(self) -> None:
+        self.live_map.close()
         self.runtime.solver.close()
         super().destroy_node()
 
@@ -153,6 +206,8 @@ class RoverPlanner(Node):
             self._publish_command(event.issued)
 
     def _publish_command(self, issued: TickAction) -> None:
+        if issued.missed_phase is not None:
+            self._report_missed_pass(issued)
         self._out[topics.ACTION].publish(conversions.command_message(issued.command))
         self._publish_belief()
         if issued.dilatory:
@@ -163,6 +218,21 @@ class RoverPlanner(Node):
                 f'waiting (no-op); dilatory ticks so far: {dilatory_ticks}',
                 throttle_duration_sec=LOG_SECONDS,
             )
+
+    def _report_missed_pass(self, issued: TickAction) -> None:
+        """Log a missed pass, and publish the plan from the belief that replaces the check-in's."""
+        executive = self.runtime.executive
+        if issued.plan is None:
+            what = 'waiting (no-op) for a check-in'
+        else:
+            self._out[topics.PLAN].publish(conversions.plan_message(issued.plan))
+            actions = format_sequence(issued.plan, self.runtime.grid.model.action_names)
+            what = f'plan from the belief {actions}'
+        self.get_logger().warning(
+            f'pass of phase {issued.missed_phase} missed before command '
+            f'{issued.command.sequence} ({executive.missed_passes} so far): {what}',
+            throttle_duration_sec=LOG_SECONDS,
+        )
 
     def _report_switch(self, switch: Optional[WorldSwitch]) -> None:
         if switch is not None and switch.failure is not None:
@@ -210,13 +280,16 @@ class RoverPlanner(Node):
         grid, executive = self.runtime.grid, self.runtime.executive
         self._out[topics.PLAN].publish(conversions.plan_message(checkin.plan))
         self._publish_belief()
-        path = most_likely_path(grid.model, executive.plans, checkin.report.state)
+        phase, plans = executive.phase, executive.phase_plans
+        following = plans[phase:] + plans[:phase]  # this check-in's phase first
+        path = most_likely_path(grid.model, following, checkin.report.state)
         stamp = self.get_clock().now().to_msg()
         self._out[topics.PATH].publish(
             conversions.path_message(grid, path, self.frame_id, stamp)
         )
         row, col = grid.cells[checkin.report.state]
         late = f', {checkin.lateness} commands late' if checkin.lateness else ''
+        late += ' (after its deadline)' if checkin.late else ''
         self.get_logger().info(
             f'check-in #{executive.checkins} at cell ({row}, {col}) after command '
             f'{checkin.report.follows}{late}: '
@@ -245,6 +318,8 @@ class RoverPlanner(Node):
         values = {
             **self.runtime.diagnostic_values(),
             'check-ins malformed': self.malformed_checkins,
+            **self.live_map.refused_counts(),
+            **self.guard.diagnostic_values(),
             'satellites gone silent': self.satellite_watch.gone_silent,
         }
         status = self.runtime.status(self.satellite_watch.alive)

@@ -1,5 +1,5 @@
 """
-satellite_checkin: the simulated world, and the satellite that checks the rover in every κ ticks.
+satellite_checkin: the simulated world, and the satellite that checks the rover in at its passes.
 
 Each command applied from rover/action is one tick of the world
 (psomdp_core.execution.simulation.SimulatedWorld); the check-in protocol — which rover is served,
@@ -8,12 +8,15 @@ psomdp_core.execution.checkin_protocol.SatelliteLink's, and the world switches, 
 status are psomdp_core.execution.satellite_runtime.SatelliteRuntime's. The first check-in is
 published at start-up; a rover asks for one of its own on rover/checkin_request and gets it at
 once. Live maps (map_topic) and goals (goal_pose) give the same target worlds as the rover's;
-the satellite moves its world onto one when a rover asks for a check-in in it.
+the satellite moves its world onto one when a rover asks for a check-in in it. Passes follow
+the map's schedule (every κ ticks, or checkin_schedule); miss_probability and pass_delay
+simulate lost and slow passes.
 """
 
 from __future__ import annotations
 
 import sys
+from typing import Tuple
 
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
@@ -21,16 +24,18 @@ from psomdp_core.execution.checkin_protocol import (
     Command,
     CommandOutcome,
     MalformedMessageError,
+    miss_generator,
     new_session,
     NO_ROVER,
 )
-from psomdp_core.execution.satellite_runtime import RequestEvent, SatelliteRuntime
+from psomdp_core.execution.satellite_runtime import PassFaults, RequestEvent, SatelliteRuntime
 from psomdp_core.execution.simulation import EpisodeResult, SimulatedWorld
 from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
 from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
 from psomdp_ros.map_loading import declare_map
+from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.node_runner import run
 from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout, StartupError
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -44,8 +49,12 @@ LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
 DIAGNOSTICS_SECONDS = 1.0
 
 
-def declare_simulated_world(node: Node, grid: GridWorld) -> SimulatedWorld:
-    """Declare start_row, start_col, seed, max_ticks and episodes; return the world on ``grid``."""
+def declare_simulated_world(node: Node, grid: GridWorld) -> Tuple[SimulatedWorld, PassFaults]:
+    """
+    Declare start_row, start_col, seed, max_ticks, episodes, miss_probability and pass_delay.
+
+    Return the world on ``grid`` and the simulated pass faults.
+    """
     index = {'integer_range': (-1, MAX_INDEX)}
     start_row = declare(
         node, 'start_row', -1, "Row of the true start cell; -1: the map's start S", **index
@@ -65,8 +74,25 @@ def declare_simulated_world(node: Node, grid: GridWorld) -> SimulatedWorld:
         '0: no limit',
         integer_range=(0, MAX_COUNT),
     )
-    node.get_logger().info(f'seed {seed}')
-    return SimulatedWorld(
+    miss_probability = declare(
+        node,
+        'miss_probability',
+        0.0,
+        'Probability that a pass is missed (no check-in published), per pass, seeded by seed',
+        float_range=(0.0, 1.0),
+    )
+    pass_delay = declare(
+        node,
+        'pass_delay',
+        0,
+        "Applied commands between a pass's observation and its check-in message",
+        integer_range=(0, MAX_COUNT),
+    )
+    node.get_logger().info(
+        f'seed {seed}; passes missed with probability {miss_probability:g}, '
+        f'check-ins {pass_delay} ticks after their pass'
+    )
+    world = SimulatedWorld(
         grid.model,
         start_state(grid, start_row, start_col),
         grid.goal_states,
@@ -74,6 +100,7 @@ def declare_simulated_world(node: Node, grid: GridWorld) -> SimulatedWorld:
         max_ticks=max_ticks,
         episodes=episodes,
     )
+    return world, PassFaults(miss_probability, pass_delay, miss_generator(seed))
 
 
 def start_state(grid: GridWorld, row: int, col: int) -> int:
@@ -99,8 +126,8 @@ class SatelliteCheckin(Node):
         self.frame_id = declare_frame_id(self)
         peer_timeout = declare_peer_timeout(self, 'rover')
         map_topic, targets = declare_live_map(self, grid)
-        world = declare_simulated_world(self, grid)
-        self.runtime = SatelliteRuntime(grid, world, targets, new_session())
+        world, pass_faults = declare_simulated_world(self, grid)
+        self.runtime = SatelliteRuntime(grid, world, targets, new_session(), pass_faults)
         self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self._diagnose)
         self.checkins_published = 0
         self.malformed_messages = 0
@@ -110,17 +137,22 @@ class SatelliteCheckin(Node):
         self._goal_pub = topics.publisher(self, topics.GOAL_REACHED)
         self._summary_pub = topics.publisher(self, topics.EPISODE_SUMMARY)
         self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
+        self.guard = MessageGuard(self.get_logger().warning)
         topics.subscription(
             self,
             topics.ACTION,
-            self._on_command,
+            self.guard.wrap(topics.ACTION, self._on_command),
             watched(topics.ACTION, peer_timeout),
             event_callbacks=SubscriptionEventCallbacks(
                 matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
             ),
         )
-        topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request)
-        self.live_map = LiveMapInput(self, targets, map_topic, self.frame_id, self._on_target)
+        topics.subscription(
+            self, topics.CHECKIN_REQUEST, self.guard.wrap(topics.CHECKIN_REQUEST, self._on_request)
+        )
+        self.live_map = LiveMapInput(
+            self, targets, map_topic, self.frame_id, self._on_target, self.guard
+        )
         self._goal_pub.publish(Bool(data=False))
         self._publish_checkin(self.runtime.link.checkin)
         self._heartbeat = Heartbeat(self, [self._checkin_pub])
@@ -129,6 +161,10 @@ class SatelliteCheckin(Node):
             f'session {self.runtime.link.session}; '
             f'rover starts at cell {self.runtime.cell(self.world.state)}'
         )
+
+    def destroy_node(self) -> None:
+        self.live_map.close()
+        super().destroy_node()
 
     @property
     def world(self) -> SimulatedWorld:
@@ -225,6 +261,12 @@ class SatelliteCheckin(Node):
             self._report_episode(step.episode, step.finished)
         if step.new_episode:
             self._goal_pub.publish(Bool(data=False))
+        if outcome.missed_pass:
+            self.get_logger().info(
+                f'pass after command {self.runtime.link.last_applied} missed (simulated; '
+                f'{self.runtime.link.missed_passes} so far)',
+                throttle_duration_sec=LOG_SECONDS,
+            )
         if outcome.checkin is not None:
             self._publish_checkin(outcome.checkin)
 
@@ -255,6 +297,8 @@ class SatelliteCheckin(Node):
             **self.runtime.diagnostic_values(),
             'check-ins published': self.checkins_published,
             'messages malformed': self.malformed_messages,
+            **self.live_map.refused_counts(),
+            **self.guard.diagnostic_values(),
             'rovers gone silent': self.rover_watch.gone_silent,
         }
         status = self.runtime.status(self.rover_watch.alive)

@@ -25,8 +25,9 @@ from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import ProgressCallback
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]
-SOLVE_ERRORS = (ValueError, OSError, MemoryError, RuntimeError)
-"""What a background solve can fail with; :meth:`BackgroundSolver.take` raises it."""
+SOLVE_ERRORS = (Exception,)
+"""What a background solve can fail with (whatever a world makes it raise: the worker never
+dies of it); :meth:`BackgroundSolver.take` raises it."""
 
 
 @dataclass(frozen=True)

@@ -50,6 +50,11 @@ class Problem:
     start_state: int
     source: Path
 
+    @property
+    def inputs(self) -> Tuple[Path, ...]:
+        """Every file the problem was read from: the file, an occupancy map's YAML and image."""
+        return (self.source,) if self.grid is None else self.grid.sources
+
 
 def load_problem(
     path: PathLike,

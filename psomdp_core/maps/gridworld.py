@@ -16,26 +16,30 @@ A map file gives the cells either as text (``grid``) or as a nav2 map_server occ
 build the same kind of world. Map frame: x along the columns, y up, grid row 0 the top row;
 a text map's lower-left corner is the origin, an occupancy map's cells lie where its pixels
 do (:mod:`psomdp_core.maps.cell_geometry`).
+
+A world's size is checked before it is built: its number of states against the memory that
+building it (:data:`WORLD_BYTES_PER_STATE`) and the least solve of it
+(:mod:`psomdp_core.solvers.problem_size`) need, so an unsolvable map is refused in a moment
+with one line naming the states and the memory, not after minutes of building.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import numbers
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
 import numpy as np
-from psomdp_core.files.file_schema import check_keys, PathLike
+from psomdp_core.files.file_schema import check_keys, PathLike, read_yaml
 from psomdp_core.maps.cell_geometry import CellGeometry
 from psomdp_core.maps.occupancy import load_occupancy_map, OccupancyMap
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.problem_size import check_problem_size
 from psomdp_core.validation import validated_discount, validated_period
 import scipy.sparse as sp
-import yaml
 
-SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)  # libyaml's parser where PyYAML has it
 ACTION_NAMES = ('N', 'E', 'S', 'W', 'noop')
 NOOP_ACTION = 4
 HEADING_OFFSETS = np.array([[-1, 0], [0, 1], [1, 0], [0, -1]])  # (Δrow, Δcol) of N, E, S, W
@@ -57,6 +61,7 @@ OCCUPANCY_MAP_KEYS = (
 PERIOD_KEYS = ('kappa', 'checkin_schedule')
 """One of them: the check-in period, or the pass schedule (gaps between passes, cyclic)."""
 NOISE_KEYS = ('stay', 'drift_left', 'drift_right')
+WORLD_BYTES_PER_STATE = 1500  # peak memory of building a grid world, per state (measured: 1300)
 REWARD_KEYS = ('goal', 'step', 'collision')
 
 
@@ -123,7 +128,9 @@ class GridWorld:
     (``NOOP_ACTION``): it keeps every cell in place, with reward 0 except at a goal.
     ``geometry`` places the cells in the map frame; ``occupancy`` is the occupancy map the
     cells were made from (None for a text map). ``noise`` and ``rewards`` are kept so that
-    the same world can be rebuilt with another goal or on another map.
+    the same world can be rebuilt with another goal or on another map. ``sources`` are the
+    files a world read by :func:`load_map` came from: its map file, and an occupancy map's
+    YAML and image (none for a world built otherwise).
     """
 
     name: str
@@ -136,6 +143,7 @@ class GridWorld:
     rewards: GridRewards
     geometry: CellGeometry
     occupancy: Optional[OccupancyMap] = None
+    sources: Tuple[Path, ...] = ()
     _state_grid: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -213,6 +221,7 @@ class GridWorld:
         point off the map or on an obstacle and the nearest free cell.
         """
         free, geometry = occupancy.planning_cells(self.cell_size)
+        check_world_size(int(np.count_nonzero(free)), self.model.schedule, self.name)
         start = self._start_point() if start is None else start
         goals = [self.position_of(goal) for goal in self.goal_states] if goals is None else goals
         rows = _cells_with_marks(free, geometry, start, goals)
@@ -243,6 +252,8 @@ def build_grid_world(
     gaps of ``schedule`` (then ``kappa`` is None).
     """
     rows = _validated_rows(rows)
+    states = sum(len(row) - row.count(OBSTACLE) for row in rows)
+    check_world_size(states, validated_period(kappa, schedule), name)
     if geometry is None:
         _validated_real(cell_size, 'cell_size')
         if not cell_size > 0.0:
@@ -305,6 +316,7 @@ def occupancy_world(
     off the map or in an obstacle cell (with the nearest free cell).
     """
     free, geometry = occupancy.planning_cells(cell_size)
+    check_world_size(int(np.count_nonzero(free)), validated_period(kappa, schedule), name)
     rows = _cells_with_marks(free, geometry, start, [goal])
     return build_grid_world(
         rows,
@@ -316,6 +328,24 @@ def occupancy_world(
         geometry=geometry,
         occupancy=occupancy,
         schedule=schedule,
+    )
+
+
+def check_world_size(num_states: int, schedule: Sequence[int], name: str) -> None:
+    """
+    Raise ValueError unless a grid world of ``num_states`` states can be built and solved.
+
+    ``schedule`` holds the gaps between check-ins ((κ,) for a period). Checked against the
+    available memory before anything is built; the error names the map, the states, the
+    estimate and the limit.
+    """
+    period = f'kappa {schedule[0]}' if len(schedule) == 1 else f'checkin_schedule {list(schedule)}'
+    check_problem_size(
+        num_states,
+        len(ACTION_NAMES),
+        schedule,
+        f'map {name!r}: a grid world of {num_states} states at {period} (built and solved)',
+        extra_bytes=WORLD_BYTES_PER_STATE * num_states,
     )
 
 
@@ -339,23 +369,22 @@ def load_map(
     if discount is not None:
         overrides['discount'] = validated_discount(discount)
     try:
-        document = yaml.load(path.read_text(encoding='utf-8'), Loader=SAFE_LOADER)
-    except yaml.YAMLError as error:
-        raise MapFileError(f'{path}: not valid YAML: {" ".join(str(error).split())}') from None
-    except UnicodeDecodeError as error:
-        raise MapFileError(
-            f'{path}: not UTF-8 text ({error.reason} at byte {error.start})'
-        ) from None
+        document = read_yaml(path)
+    except ValueError as error:
+        raise MapFileError(f'{path}: {error}') from None
     try:
         if isinstance(document, Mapping) and 'occupancy_map' in document:
             arguments = _occupancy_map_arguments(document, path.parent)
-            return occupancy_world(**{**arguments, **overrides})
-        return build_grid_world(**{**_map_arguments(document), **overrides})
+            world = occupancy_world(**{**arguments, **overrides})
+        else:
+            world = build_grid_world(**{**_map_arguments(document), **overrides})
     except ValueError as error:
         raise MapFileError(f'{path}: {error}') from None
     except OSError as error:  # the occupancy map or its image
         reason = error.strerror or error
         raise MapFileError(f'{path}: cannot read {error.filename}: {reason}') from None
+    occupancy_files = () if world.occupancy is None else world.occupancy.sources
+    return replace(world, sources=(path, *occupancy_files))
 
 
 def _map_arguments(document: object) -> dict:

@@ -18,7 +18,7 @@ from bench.report import (
 )
 from bench.runner import BENCH
 from bench.targets import evaluate_targets
-from bench_records import run
+from bench_records import belief_run, loop_run, run
 import pytest
 
 
@@ -145,3 +145,28 @@ def test_the_section_holds_the_schedule_table_when_the_phase_ran():
     assert '| schedule [4,8] | 3.000 | 4 | 100 | 1.5000 | 1.0e-10 |' in section
     assert '| κ = 4 | 1.000 | 3 | 100 | 1.5000 | 1.0e-10 |' in section
     assert '| κ = 8 | timeout (> 120 s) | — | — | — | — |' in section
+
+
+def test_the_section_holds_the_missed_pass_tables():
+    records = [
+        loop_run(
+            'm',
+            6,
+            {
+                ('continue', 0.0): 99.0,
+                ('wait', 0.0): 99.0,
+                ('continue', 0.2): 97.0,
+                ('wait', 0.2): 80.0,
+            },
+        ),
+        belief_run('big', 8, [0.02, 0.04, 0.09]),
+    ]
+    section = generated_section(results_document(records), '../bench')
+    periodic = '| m | 6 | 1000 | 0 | 99.0 ± 1.0 | 1.0 % | 99.0 ± 1.0 | 1.0 % | +0.0 | 100.0 |'
+    assert periodic in section
+    assert '| m | 6 | 1000 | 0.2 | 97.0 ± 1.0 | 3.0 % | 80.0 ± 1.0 | 20.0 % | +17.0 | 100.0 |' in (
+        section
+    )
+    assert '![Return vs missed passes](../bench/missed_passes.png)' in section
+    assert '| big | 8500 | 8 | 40–145 | 0.0400 | 0.0900 | 0.1% |' in section
+    assert 'Fig. 4 redrawn' not in section  # measurements of the loop are not solves

@@ -195,15 +195,18 @@ class LoopHarness:
 
     def expected_counts(self) -> Dict[str, int]:
         """How many messages each recorded topic should have carried by now."""
+        from psomdp_core.execution.executive import CONTINUE
         from psomdp_ros import topics
 
         counts = {}
         if self.rover is not None:
             executive = self.rover.runtime.executive
+            # A plan per accepted check-in, and per missed pass when the rover plans through it.
+            planned = executive.missed_passes if executive.on_missed_pass == CONTINUE else 0
             counts.update(
                 {
                     topics.ACTION: executive.next_sequence,
-                    topics.PLAN: executive.checkins,
+                    topics.PLAN: executive.checkins + planned,
                     topics.BELIEF: executive.next_sequence + executive.checkins,
                     topics.BELIEF_PROBABILITIES: executive.next_sequence + executive.checkins,
                 }

@@ -16,6 +16,7 @@ from common import MAPS_DIRECTORY, Z_99
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
+from psomdp_core import best_sequence_for_belief
 from psomdp_core.execution.simulation import truncation_bound
 from psomdp_core.files.policy_io import load_policy
 from psomdp_core.maps.gridworld import NOOP_ACTION
@@ -215,7 +216,7 @@ def test_monte_carlo_mean_return_matches_the_solver_value(loop, tmp_path):
     assert rover.runtime.executive.dilatory_ticks == 0
 
 
-def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
+def test_a_waiting_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
     kappa, late = 4, 2
     link = loop.link()
     actions = loop.record(topics.ACTION)
@@ -223,7 +224,10 @@ def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
     beliefs = loop.record(topics.BELIEF_PROBABILITIES)
     dilatory = loop.record(topics.DILATORY_TICKS)
     rover = loop.make_rover(
-        map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / 'policy.npz')
+        map_file=SMALL_MAP,
+        kappa=kappa,
+        policy_file=str(tmp_path / 'policy.npz'),
+        on_missed_pass='wait',
     )
     satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=kappa, remaps=link.SATELLITE_REMAPS)
     grid, plans_of = rover.runtime.grid, rover.runtime.cached.policy.plans
@@ -263,3 +267,57 @@ def test_rover_no_ops_and_counts_when_a_checkin_is_late(loop, tmp_path):
     # then the rover waits again: the next check-in comes after the satellite applied them.
     assert issued[: kappa - late] == list(plans_of[state][: kappa - late])
     assert rover.runtime.executive.dilatory_ticks == late
+    assert (rover.runtime.executive.missed_passes, rover.runtime.executive.late_passes) == (1, 1)
+
+
+def test_rover_keeps_driving_from_its_belief_when_a_checkin_is_late(loop, tmp_path):
+    kappa, late = 4, 2
+    link = loop.link()
+    actions = loop.record(topics.ACTION)
+    plans = loop.record(topics.PLAN)
+    beliefs = loop.record(topics.BELIEF_PROBABILITIES)
+    rover = loop.make_rover(
+        map_file=SMALL_MAP, kappa=kappa, policy_file=str(tmp_path / 'policy.npz')
+    )
+    satellite = loop.make_satellite(map_file=SMALL_MAP, kappa=kappa, remaps=link.SATELLITE_REMAPS)
+    grid, policy = rover.runtime.grid, rover.runtime.cached.policy
+    loop.start()
+    start_plan = list(plans[-1][1].data)
+    assert start_plan == list(policy.plans[grid.start_state])
+    link.checkins.holding = True  # the next check-in is delayed by `late` ticks
+    loop.step(
+        kappa,
+        until=lambda: (
+            len(link.checkins.held) == 1 or satellite.runtime.link.last_applied < kappa - 1
+        ),
+    )
+    at_the_pass, _ = compose_sequences(
+        grid.model, np.array([grid.start_state]), np.array([start_plan])
+    )
+    loop.step(
+        late,
+        until=lambda: (
+            satellite.runtime.link.last_applied == rover.runtime.executive.next_sequence - 1
+        ),
+    )
+    issued = [conversions.command_of(message).action for _, message in actions]
+    from_belief = best_sequence_for_belief(grid.model, at_the_pass[0], kappa, policy.values)
+    assert issued == start_plan + list(from_belief.actions[:late])  # no no-op: it drove on
+    assert list(plans[-1][1].data) == list(from_belief.actions)  # published when planned
+    executive = rover.runtime.executive
+    assert executive.missed_passes == 1 and executive.dilatory_ticks == 0
+
+    link.checkins.release()
+    loop.spin_until(loop.settled, 'the late check-in')
+    state = satellite.runtime.link.checkin.state
+    assert executive.lateness == late and executive.late_passes == 1
+    # The belief: the observed cell through the commands issued since; the plan: the ticks left.
+    belief, _ = compose_sequences(grid.model, np.array([state]), np.array([issued[kappa:]]))
+    np.testing.assert_allclose(beliefs[-1][1].data, belief[0], rtol=0, atol=1e-12)
+    replanned = best_sequence_for_belief(grid.model, belief[0], kappa - late, policy.values)
+    assert list(plans[-1][1].data) == list(replanned.actions)
+    loop.step(kappa - late)
+    issued = [conversions.command_of(message).action for _, message in actions][kappa + late:]
+    assert issued == list(replanned.actions)
+    loop.step(kappa)
+    assert executive.dilatory_ticks == 0 and executive.missed_passes == 1

@@ -220,9 +220,12 @@ def test_lost_duplicated_and_reordered_commands_are_counted_and_the_loop_recover
     loop.step(1, until=quiet)
     assert satellite.runtime.link.lost_commands == 2
     assert_back_in_step_within_one_period(loop, '2 lost commands', quiet)
-    assert (
-        rover.runtime.executive.lost_commands == 2 and rover.runtime.executive.dilatory_ticks == 2
-    )
+    # The pass came two commands after the rover expected it (the world ticks per applied
+    # command): counted missed at its deadline, the rover drove on from its belief, and the
+    # check-in, prompt after its own observation, re-anchored it.
+    executive = rover.runtime.executive
+    assert executive.lost_commands == 2 and executive.dilatory_ticks == 0
+    assert (executive.missed_passes, executive.late_passes) == (1, 0)
 
     link.commands.to_duplicate = 3
     loop.step(3, until=quiet)
@@ -250,7 +253,6 @@ def test_lost_duplicated_and_reordered_commands_are_counted_and_the_loop_recover
 
 def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(loop, tmp_path):
     link = loop.link()
-    plans = loop.record(topics.PLAN)
     rover, satellite = small_loop(loop, tmp_path, link=link)
     quiet = lambda: link_quiet(loop, link)  # noqa: E731
     loop.step(KAPPA)
@@ -266,15 +268,14 @@ def test_duplicated_stale_and_lost_check_ins_are_counted_and_the_loop_recovers(l
     )
     assert rover.runtime.executive.dilatory_ticks == 0
     assert loop.in_step()
-    plans_before = len(plans)
+    checkins_before = rover.runtime.executive.checkins
     link.checkins.to_drop = 1
     loop.step(KAPPA, until=quiet)
-    assert len(plans) == plans_before  # nothing acted on
+    assert rover.runtime.executive.checkins == checkins_before  # nothing acted on
     assert_back_in_step_within_one_period(loop, 'a lost check-in', quiet)
-    assert (
-        rover.runtime.executive.lost_checkins == 1
-        and rover.runtime.executive.dilatory_ticks == KAPPA
-    )
+    executive = rover.runtime.executive
+    assert executive.lost_checkins == 1 and executive.dilatory_ticks == 0
+    assert executive.missed_passes == 1 and executive.belief_plans == 1
     executive = rover.runtime.executive
     print(
         f'check-ins: {executive.received} received, {executive.checkins} accepted, '

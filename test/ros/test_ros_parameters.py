@@ -22,7 +22,7 @@ import yaml
 
 CONFIG = REPO_ROOT / 'config'
 BUILT_IN = {'use_sim_time', 'start_type_description_service'}
-MAP_DEFAULTS = {'kappa', 'discount'}  # not in the shipped files: they come from the map
+MAP_DEFAULTS = {'kappa', 'checkin_schedule', 'discount'}  # not shipped: they come from the map
 NODES = {'rover_planner': RoverPlanner, 'satellite_checkin': SatelliteCheckin}
 
 
@@ -153,6 +153,29 @@ BAD_ROVER = [
         'policy_file: .*other_model.npz was not solved for this '
         'problem: 24 states in the file, 56 in the model',
     ),
+    (
+        {'on_missed_pass': 'hope'},
+        "parameter on_missed_pass: on_missed_pass must be one of continue, wait, got 'hope'",
+    ),
+    (
+        {'checkin_grace': 6},
+        r'parameter checkin_grace: checkin_grace must be shorter than the shortest gap of '
+        r'the schedule \(6 ticks\), got 6',
+    ),
+    (
+        {'checkin_schedule': [4, 3], 'checkin_grace': 3},
+        r'parameter checkin_grace: .*shortest gap of the schedule \(3 ticks\), got 3',
+    ),
+    ({'checkin_grace': -1}, 'parameter checkin_grace:.*out of range'),
+    (
+        {'kappa': 6, 'checkin_schedule': [4, 8]},
+        'parameters kappa and checkin_schedule: give kappa or checkin_schedule, not both',
+    ),
+    ({'checkin_schedule': [4, 0]}, r'parameter checkin_schedule: .*got \[4, 0\]'),
+    (
+        {'checkin_schedule': [4, 30]},
+        'parameter checkin_schedule: sequences of 30 actions over 5 actions do not fit',
+    ),
 ]
 BAD_SATELLITE = [
     ({'kappa': 0}, 'parameter kappa:.*out of range'),
@@ -163,6 +186,12 @@ BAD_SATELLITE = [
     ),
     ({'start_row': 1}, 'set both, or neither'),
     ({'max_ticks': 0}, 'parameter max_ticks:.*out of range'),
+    ({'miss_probability': 1.5}, 'parameter miss_probability:.*out of range'),
+    ({'pass_delay': -1}, 'parameter pass_delay:.*out of range'),
+    (
+        {'kappa': 6, 'checkin_schedule': [4, 8]},
+        'parameters kappa and checkin_schedule: give kappa or checkin_schedule, not both',
+    ),
 ]
 BAD = [('rover_planner', *case) for case in BAD_ROVER] + [
     ('satellite_checkin', *case) for case in BAD_SATELLITE
@@ -216,8 +245,10 @@ def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files
         assert re.search(message, errors[0]), errors[0]
 
 
-def run_node(name: str, arguments, ros_domain_id: int, **popen):
-    environment = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)}
+def run_node(name: str, arguments, ros_domain_id: int, environment=None, **popen):
+    """Start ``python -m psomdp_ros.<name>`` in ``environment`` (default: this one's)."""
+    environment = {**(os.environ if environment is None else environment)}
+    environment['ROS_DOMAIN_ID'] = str(ros_domain_id)
     return subprocess.Popen(
         [sys.executable, '-m', f'psomdp_ros.{name}', *arguments],
         env=environment,
@@ -293,3 +324,34 @@ def test_a_bad_live_map_parameter_is_refused_before_the_start_up_solve(
     with pytest.raises(StartupError, match='parameter free_thresh:.*out of range'):
         make_node(RoverPlanner, free_thresh=2.0, policy_file=str(tmp_path / 'policy.npz'))
     assert not (tmp_path / 'policy.npz').exists()
+
+
+def test_a_ros_home_that_is_a_file_is_named_in_one_error_line(ros_domain_id, tmp_path):
+    ros_home = tmp_path / 'ros_home'
+    ros_home.write_text('not a directory', encoding='utf-8')
+    environment = {key: value for key, value in os.environ.items() if key != 'ROS_LOG_DIR'}
+    environment['ROS_HOME'] = str(ros_home)
+    process = run_node('rover_planner', [], ros_domain_id, environment)
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode == 1, output
+    assert output == (
+        '[ERROR] [rover_planner]: cannot start: failed to initialize logging: Failed to create '
+        f"log directory '{ros_home}/log': Not a directory (ROS_HOME='{ros_home}')\n"
+    )
+
+
+def test_a_checkin_schedule_replaces_the_maps_period_on_both_nodes(make_node, tmp_path):
+    rover = make_node(
+        NODES['rover_planner'], checkin_schedule=[4, 8, 6], policy_file=str(tmp_path / 'p.npz')
+    )
+    satellite = make_node(NODES['satellite_checkin'], checkin_schedule=[4, 8, 6])
+    assert rover.runtime.grid.model.schedule == satellite.runtime.grid.model.schedule == (4, 8, 6)
+    assert rover.runtime.executive.identity == satellite.runtime.link.identity
+    assert rover.runtime.cached.policy.schedule == (4, 8, 6)
+    periodic = make_node(NODES['satellite_checkin'], kappa=18)
+    assert periodic.runtime.link.identity.differences(satellite.runtime.link.identity) == [
+        'model fingerprint '
+        f'{satellite.runtime.link.identity.fingerprint:013x} there, '
+        f'{periodic.runtime.link.identity.fingerprint:013x} here (another map, rewards, discount '
+        'or checkin_schedule)'
+    ]

@@ -317,6 +317,9 @@ def test_malformed_protocol_messages_say_what_is_wrong():
         conversions.request_of(request)
     checkin = conversions.checkin_message(GRID, CheckinReport(5, 3, 11, 8, 0, IDENTITY, state=0))
     checkin.data[7] = 3.5
+    with pytest.raises(MalformedMessageError, match='^phase must be an integer, got 3.5$'):
+        conversions.checkin_of(checkin, GRID)
+    checkin.data[7], checkin.data[8] = 0.0, 3.5
     with pytest.raises(MalformedMessageError, match='^kappa must be an integer, got 3.5$'):
         conversions.checkin_of(checkin, GRID)
     request = conversions.request_message(CheckinRequest(1, -1, IDENTITY))
