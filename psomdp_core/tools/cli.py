@@ -323,7 +323,7 @@ def run_simulate(arguments: argparse.Namespace) -> None:
     pass_delay = validated_count('--pass-delay', arguments.pass_delay, minimum=0)
     max_ticks = validated_count('--max-ticks', arguments.max_ticks)
     problem = load(arguments)
-    solution, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
+    solution, _ = timed_solve(arguments, problem.model)
     goals = () if problem.grid is None else problem.grid.goal_states
     run = run_closed_loop(
         problem.model,

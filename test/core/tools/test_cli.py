@@ -257,18 +257,29 @@ def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa
     solved = []
     real = cli.timed_solve
 
-    def solve_until_three(method, model, quiet=False):
+    def solve_until_three(arguments, model):
         if model.kappa == 3:
             printed = capsys.readouterr().out  # what the user had seen before the failing solve
             solved.append(printed)
             raise MemoryError
-        return real(method, model, quiet)
+        return real(arguments, model)
 
     monkeypatch.setattr(cli, 'timed_solve', solve_until_three)
     status, out, err = run(capsys, 'sweep', ROVER, '--kappa', '1..5')
     rows = [line.split()[0] for line in solved[0].splitlines()[3:]]
     assert rows == ['1', '2'] and out == ''
     assert status != 0 and err.count('\n') == 1 and err.startswith('psomdp: error: out of memory')
+
+
+def test_workers_choose_the_search_processes_and_are_checked(capsys):
+    status, out, _ = run(capsys, 'solve', ROVER, '--workers', '2')
+    assert status == 0 and 'U* = ' in out
+    for arguments, message in (
+        (['--workers', '0'], 'workers must be an integer >= 1, got 0'),
+        (['--method', 'naive', '--workers', '2'], '--workers is for --method bnb, not naive'),
+    ):
+        status, out, err = run(capsys, 'solve', ROVER, *arguments)
+        assert status != 0 and out == '' and err == f'psomdp: error: {message}\n'
 
 
 def test_out_is_checked_before_the_solve(capsys, monkeypatch):
