@@ -15,7 +15,9 @@ setup(
         ('share/' + package_name + '/config/maps', glob('config/maps/*.yaml')),
         ('share/' + package_name + '/config/maps/occupancy', glob('config/maps/occupancy/*')),
     ],
-    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML', 'matplotlib', 'pillow', 'threadpoolctl'],
+    install_requires=[
+        'setuptools', 'numpy', 'scipy', 'PyYAML', 'matplotlib', 'pillow', 'threadpoolctl'
+    ],
     extras_require={'cluster': ['dask', 'distributed']},
     zip_safe=True,
     maintainer='psomdp maintainers',

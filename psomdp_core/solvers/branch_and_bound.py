@@ -161,7 +161,8 @@ class PhaseSearches:
     sequence (the ``shortfall`` of the step). After the first round, a phase searches only
     the states whose best sequence can have changed (:mod:`psomdp_core.solvers.rival_bounds`);
     the others keep their plan, their backup their value. The states are searched in blocks
-    by ``workers`` processes or on the Dask ``cluster`` (:mod:`psomdp_core.solvers.parallel_search`).
+    by ``workers`` processes or on the Dask ``cluster``
+    (:mod:`psomdp_core.solvers.parallel_search`).
     """
 
     def __init__(
@@ -197,7 +198,8 @@ class PhaseSearches:
             self.rivals[phase].record(terminal_values, plan_codes, rivals, found)
             shown_phase = phase if num_phases > 1 else None
             reporter = _level_reporter(self.progress, iteration, self.started, shown_phase)
-            for level in found.levels if reporter is not None else ():
+            # The last level, L, is scored at once and not reported.
+            for level in found.levels[:-1] if reporter is not None else ():
                 reporter(level)
             best_values[phase, found.states] = found.best_values
             choices = plans.copy()

@@ -69,7 +69,8 @@ class RivalBounds:
         """Keep a search's findings; the states it did not visit keep ``rivals``."""
         self.terminal_values = np.array(terminal_values, dtype=np.float64)
         self.best_codes = plan_codes.copy()
-        self.best_codes[result.states] = encode_sequences(result.best_plans, self.model.num_actions)
+        best_codes = encode_sequences(result.best_plans, self.model.num_actions)
+        self.best_codes[result.states] = best_codes
         self.best_rivals, self.plan_rivals = rivals.copy(), rivals.copy()
         self.best_rivals[result.states] = result.best_rivals
         self.plan_rivals[result.states] = result.plan_rivals
