@@ -8,11 +8,14 @@ MAP is any map file (docs/maps.md), e.g. one written by bench/random_maps.py. PE
 check-in period κ, or the gaps ``G0,G1,...`` of a pass schedule (recorded as that text).
 
 METHOD is ``naive`` (policy iteration on the composite-action MDP), ``naive-vi`` (the
-same MDP by value iteration) or ``bnb`` (branch and bound). "formulate" is loading the
+same MDP by value iteration), ``bnb`` (branch and bound, one worker) or ``bnb-2workers``
+(branch and bound searching on two worker processes). "formulate" is loading the
 map into a PSOMDP; "solve" is ``solve(solver, model)``, both timed with
 ``time.perf_counter``. When one formulate+solve takes under a second it is repeated (up
 to 25 times, about 2 s in all) and the medians are reported, so millisecond timings are
 not noise. ``peak_rss_mib`` is the process's peak resident set (``ru_maxrss``),
+``children_peak_rss_mib`` the largest of its worker processes' (they share the parent's
+tables copy-on-write, which each one's resident set counts again),
 ``rss_before_solve_mib`` the resident set after the imports and the first load.
 
 ``--memory-limit-gib`` caps the address space (RLIMIT_AS): a run that needs more ends
@@ -36,7 +39,7 @@ if str(REPO) not in sys.path:
 
 from bench.records import error_fields  # noqa: E402
 
-METHODS = ('naive', 'naive-vi', 'bnb')
+METHODS = ('naive', 'naive-vi', 'bnb', 'bnb-2workers')
 FAST_SECONDS = 1.0
 MAX_REPEATS = 25
 REPEAT_BUDGET_SECONDS = 2.0
@@ -50,7 +53,7 @@ def make_solver(method: str):
         return NaiveSolver()
     if method == 'naive-vi':
         return NaiveSolver(algorithm='value_iteration')
-    return BranchAndBoundSolver()
+    return BranchAndBoundSolver(workers=2 if method == 'bnb-2workers' else 1)
 
 
 def current_rss_mib() -> float:
@@ -59,6 +62,11 @@ def current_rss_mib() -> float:
         if line.startswith('VmRSS:'):
             return int(line.split()[1]) / 1024.0
     return float('nan')
+
+
+def children_peak_rss_mib() -> float:
+    """Return the largest peak resident set of the worker processes so far (0 without any)."""
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
 
 
 def peak_rss_mib() -> float:
@@ -128,6 +136,7 @@ def measure(map_path: str, kappa, method: str, discount) -> dict:
         'solve_seconds_all': solve_times,
         'rss_before_solve_mib': rss_before,
         'peak_rss_mib': peak_rss_mib(),
+        'children_peak_rss_mib': children_peak_rss_mib(),
         'start_value': float(solution.values[grid.start_state]),
         'values': [float(value) for value in solution.values],
         'error_bound': float(solution.error_bound),

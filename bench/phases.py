@@ -48,8 +48,10 @@ class ScalingPlan:
 
     At the maps' γ = 0.95 the far side of a large map is not worth the trip (most of the
     100×100 map waits with the no-op, U*(start) = 0), so every size is solved again at
-    ``slow_discount`` for each of ``slow_kappas`` by branch and bound (naive meets γ ≥ 0.99
-    in the ``slow`` phase), where every cell is worth driving from.
+    ``slow_discount`` for each of ``slow_kappas`` by ``slow_methods`` (branch and bound on one
+    and on two worker processes; naive meets γ ≥ 0.99 in the ``slow`` phase), where every cell
+    is worth driving from, and so are the larger ``slow_sizes`` (200×200 and 300×300: the
+    real-scale maps of issue #17), each run with the benchmark's --timeout.
     """
 
     sizes: Tuple[int, ...]
@@ -59,10 +61,17 @@ class ScalingPlan:
     rounds: int = 3
     slow_discount: float = 0.99
     slow_kappas: Tuple[int, ...] = ()
+    slow_sizes: Tuple[int, ...] = ()
+    slow_methods: Tuple[str, ...] = ('bnb',)
+
+    @property
+    def slow_map_sizes(self) -> Tuple[int, ...]:
+        """Return every size solved at ``slow_discount``: the phase's and ``slow_sizes``."""
+        return tuple(sorted(set(self.sizes) | set(self.slow_sizes)))
 
     @property
     def map_names(self) -> Tuple[str, ...]:
-        return tuple(bench_name(size, size) for size in self.sizes)
+        return tuple(bench_name(size, size) for size in self.slow_map_sizes)
 
 
 @dataclass(frozen=True)
@@ -137,7 +146,9 @@ FULL_PLAN = Plan(
         sizes=(20, 30, 50, 100),
         kappas=tuple(range(4, 10)),
         required_kappas=(6, 8),
-        slow_kappas=(8,),
+        slow_kappas=(6, 8),
+        slow_sizes=(200, 300),
+        slow_methods=('bnb', 'bnb-2workers'),
     ),
     schedule=SchedulePlan(size=50, gaps=(4, 8, 6)),
     missed=MissedPassPlan(
@@ -256,7 +267,7 @@ def write_scaling_maps(runner: Runner, scaling: ScalingPlan) -> Path:
     """Draw the phase's maps into a fresh directory under bench/runs/ (git-ignored)."""
     (BENCH / 'runs').mkdir(exist_ok=True)
     directory = Path(tempfile.mkdtemp(prefix='maps-', dir=BENCH / 'runs'))
-    for size, name in zip(scaling.sizes, scaling.map_names):
+    for size, name in zip(scaling.slow_map_sizes, scaling.map_names):
         path = write_random_map(
             directory / f'{name}_seed{scaling.seed}.yaml', size, size, scaling.seed
         )
@@ -281,7 +292,7 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
         run_scaling_pair(
             runner, scaling, bench_name(size, size), kappa, None if required else spent
         )
-    for size in scaling.sizes:
+    for size in scaling.slow_map_sizes:
         for kappa in scaling.slow_kappas:
             run_scaling_pair(
                 runner,
@@ -290,7 +301,8 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
                 kappa,
                 None,
                 scaling.slow_discount,
-                ('bnb',),
+                scaling.slow_methods,
+                runner.args.timeout,
             )
 
 
@@ -302,15 +314,19 @@ def run_scaling_pair(
     spent: Optional[float],
     discount: Optional[float] = None,
     candidates: Sequence[str] = METHODS,
+    timeout: Optional[float] = None,
 ) -> None:
     """
     Run the ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's γ).
+
+    Each run gets ``timeout`` seconds (default: the phase's --scaling-timeout).
 
     A method is skipped when its failure on a map no larger at a κ no larger (at the map's γ) says
     it would fail, and, for a pair with the phase's time ``spent`` (None for a required pair), when
     the budget is spent.
     """
-    budget, timeout = runner.args.scaling_budget, runner.args.scaling_timeout
+    budget = runner.args.scaling_budget
+    timeout = runner.args.scaling_timeout if timeout is None else timeout
     methods = []
     for method in candidates:
         failure = dominating_failure(runner, map_name, kappa, method, timeout)

@@ -122,18 +122,21 @@ class ExactWithin:
     kappa: int
     seconds: Optional[float]
     peak_mib: float
+    discount: Optional[float] = None
 
     def evaluate(self, records: Sequence[dict]) -> dict:
-        record = find(records, self.map_name, self.kappa, 'bnb')
+        record = find(records, self.map_name, self.kappa, 'bnb', self.discount)
         limits = [f'< {self.seconds:g} s'] if self.seconds is not None else []
         limits.append(f'< {gib(self.peak_mib)} peak')
+        at = '' if self.discount is None else f' at γ = {self.discount:g}'
+
         met = (
             solved(record)
             and record['peak_rss_mib'] < self.peak_mib
             and (self.seconds is None or record['total_seconds'] < self.seconds)
         )
         return {
-            'target': f'κ = {self.kappa} on {self.map_name} exactly in {" and ".join(limits)}',
+            'target': f'κ = {self.kappa} on {self.map_name}{at} exactly in {" and ".join(limits)}',
             'met': bool(met),
             'detail': (
                 f'{record["total_seconds"]:.3f} s, {record["peak_rss_mib"]:.0f} MiB peak, '
@@ -141,6 +144,30 @@ class ExactWithin:
                 if solved(record)
                 else unsolved_detail(record)
             ),
+        }
+
+
+@dataclass(frozen=True)
+class WorkerSpeedup:
+    """Branch and bound on two worker processes at least ``at_least`` times faster than on one."""
+
+    phase: str
+    map_name: str
+    kappa: int
+    discount: Optional[float]
+    at_least: float
+
+    def evaluate(self, records: Sequence[dict]) -> dict:
+        one, two = (
+            seconds(find(records, self.map_name, self.kappa, method, self.discount))
+            for method in ('bnb', 'bnb-2workers')
+        )
+        return {
+            'target': f'B&B on two workers ≥ {self.at_least:g}× faster than on one at '
+            f'κ = {self.kappa} on {self.map_name} (γ = {self.discount:g}), the same values',
+            'met': bool(one and two and one / two >= self.at_least),
+            'detail': f'{one:.1f} s / {two:.1f} s = {one / two:.2f}×' if one and two else
+            'not measured',
         }
 
 
@@ -385,6 +412,9 @@ TARGETS = (
     ExactWithin('scaling', bench_name(50, 50), kappa=8, seconds=10, peak_mib=1024),
     ExactWithin('scaling', bench_name(100, 100), kappa=8, seconds=60, peak_mib=4096),
     ExactWithin('extension', 'rover_6x11', kappa=27, seconds=None, peak_mib=2048),
+    ExactWithin('scaling', bench_name(200, 200), 8, seconds=60, peak_mib=2048, discount=0.99),
+    ExactWithin('scaling', bench_name(300, 300), 8, seconds=180, peak_mib=4096, discount=0.99),
+    WorkerSpeedup('scaling', bench_name(200, 200), 8, discount=0.99, at_least=1.7),
     LinearGrowth(
         'scaling',
         maps=tuple(bench_name(size, size) for size in (30, 50, 100)),

@@ -43,6 +43,13 @@ DOT_BLOCK_ROWS = 1 << 15
 COLUMN_BLOCK_ENTRIES = 1 << 22
 """Entries of the (S, rows, k) table slices the dense :meth:`DenseOperators.column_dots`
 gathers at once (32 MiB)."""
+KRYLOV_TOLERANCE = 1e-14
+KRYLOV_ITERATIONS = 1000
+REFINEMENT_SWEEPS = 4
+RESIDUAL_ULPS = 16
+"""The sparse policy evaluation's iterative solve: BiCGSTAB's relative tolerance and most
+iterations, the fixed-point sweeps that refine it, and the residual it must reach (in ulps
+of the largest value) not to fall back to the LU."""
 CYCLE_SWEEP_LIMIT = 200
 """Most sweeps around a pass schedule's chain that evaluate its plans; past them (slow
 discounting over a short cycle) one sparse LU solve does
@@ -441,8 +448,30 @@ class SparseOperators(BeliefOperators):
     def policy_values(
         self, beliefs: sp.csr_matrix, rewards: np.ndarray, step_discount: float
     ) -> np.ndarray:
-        system = (sp.identity(beliefs.shape[0], format='csc') - step_discount * beliefs).tocsc()
-        return spla.splu(system).solve(np.asarray(rewards, dtype=np.float64))
+        """
+        Solve ``V = r + γ^L P V`` by BiCGSTAB, refined by fixed-point sweeps; else sparse LU.
+
+        The solution is accepted when its residual ``‖r + γ^L P V − V‖∞`` is at most
+        ``RESIDUAL_ULPS`` ulps of the largest value (the LU's own residual is about that; both
+        are within the round-off the solvers' slack and error bounds allow for). The LU's fill
+        grows fast with the composed beliefs' reach: 18 s against 0.6 s for BiCGSTAB on a
+        200×200 grid at κ = 8.
+        """
+        rewards = np.asarray(rewards, dtype=np.float64)
+        beliefs = sp.csr_matrix(beliefs)
+        system = (sp.identity(beliefs.shape[0], format='csr') - step_discount * beliefs).tocsr()
+        values, _ = spla.bicgstab(
+            system, rewards, rtol=KRYLOV_TOLERANCE, atol=0.0, maxiter=KRYLOV_ITERATIONS
+        )
+        for _ in range(REFINEMENT_SWEEPS):
+            values = rewards + step_discount * (beliefs @ values)
+        residual = rewards + step_discount * (beliefs @ values) - values
+        scale = float(np.max(np.abs(values), initial=0.0)) + 1.0
+        if np.all(np.isfinite(values)) and np.max(np.abs(residual), initial=0.0) <= (
+            RESIDUAL_ULPS * np.finfo(np.float64).eps * scale
+        ):
+            return values
+        return spla.splu(system.tocsc()).solve(rewards)
 
     def suffix_value_tables(
         self, plans: np.ndarray, completions: List[np.ndarray]
