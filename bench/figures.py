@@ -164,6 +164,8 @@ def draw_missed_passes(results: dict, path: Path) -> None:
     colors = plt.rcParams['axes.prop_cycle'].by_key()['color']
     for record, color in zip(loops, colors):
         optimum = abs(record['start_value'])
+        kappa = record['kappa']
+        period = f'κ={kappa}' if isinstance(kappa, int) else f'gaps {kappa}'
         for strategy, line in (('continue', 'o-'), ('wait', 's--')):
             points = sorted(
                 (r['miss_probability'], r['mean'] / optimum * 100, r['ci95'] / optimum * 100)
@@ -178,7 +180,7 @@ def draw_missed_passes(results: dict, path: Path) -> None:
                 fmt=line,
                 color=color,
                 capsize=3,
-                label=f'{record["map_name"]} κ={record["kappa"]}, {strategy}',
+                label=f'{record["map_name"]} {period}, {strategy}',
             )
     axis.set_xlabel('probability p that a pass is missed')
     axis.set_ylabel('mean return, % of U*(start)')

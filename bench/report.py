@@ -273,7 +273,7 @@ def belief_timing_table(records: Sequence[dict]) -> str:
                 f'{max(record["scored"]) / every:.1%}',
             ]
         )
-    header = ['map', 'states', 'L', 'belief cells', 'median s', 'slowest s', 'scored / |A|^L']
+    header = ['map', 'states', 'L', 'belief cells', 'median s', 'slowest s', 'scored, of A^L']
     return table(header, 'lrrrrrr', rows)
 
 

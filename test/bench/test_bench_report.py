@@ -169,4 +169,5 @@ def test_the_section_holds_the_missed_pass_tables():
     )
     assert '![Return vs missed passes](../bench/missed_passes.png)' in section
     assert '| big | 8500 | 8 | 40–145 | 0.0400 | 0.0900 | 0.1% |' in section
+    assert 'scored, of A^L |' in section
     assert 'Fig. 4 redrawn' not in section  # measurements of the loop are not solves
