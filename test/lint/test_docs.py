@@ -1,5 +1,6 @@
 """
-The documentation's links: README reaches every docs/ page in one click, and no link is broken.
+The documentation's links and rooms: README reaches every docs/ page in one click, no link is
+broken, and docs/layout.md names every module.
 
 A link is a markdown ``[text](target)`` or ``![alt](target)`` with a relative target; its file
 must exist and its ``#anchor``, if any, must be a heading of that file (GitHub's slugs).
@@ -60,6 +61,18 @@ def test_every_relative_link_and_anchor_resolves():
             elif anchor and anchor not in {slug(h) for h in HEADING.findall(prose(linked))}:
                 broken.append(f'{page.name}: {target} (no such heading)')
     assert not broken, 'broken links:\n' + '\n'.join(broken)
+
+
+def test_the_layout_page_names_every_module():
+    layout = (DOCS / 'layout.md').read_text(encoding='utf-8')
+    unnamed = [
+        str(module.relative_to(REPO_ROOT))
+        for package in ('psomdp_core', 'psomdp_ros')
+        for module in sorted((REPO_ROOT / package).rglob('*.py'))
+        if module.name != '__init__.py'
+        and f'`{module.relative_to(REPO_ROOT / package).as_posix()}`' not in layout
+    ]
+    assert not unnamed, f'modules docs/layout.md does not name: {unnamed}'
 
 
 def test_the_checks_see_links_and_headings():
