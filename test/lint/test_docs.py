@@ -1,6 +1,8 @@
 """
-The documentation's links and rooms: README reaches every docs/ page in one click, no link is
-broken, and docs/layout.md names every module.
+The documentation's links and rooms.
+
+README reaches every docs/ page in one click, no link is broken, and docs/layout.md names
+every module.
 
 A link is a markdown ``[text](target)`` or ``![alt](target)`` with a relative target; its file
 must exist and its ``#anchor``, if any, must be a heading of that file (GitHub's slugs).
