@@ -30,6 +30,7 @@ rover's).
 from __future__ import annotations
 
 from collections import Counter
+import hashlib
 from dataclasses import dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -52,7 +53,8 @@ from psomdp_core.validation import shown, validated_count, validated_plans
 BELIEF_PLAN_MEMORY = 4096
 """Plans from beliefs the executive remembers: a belief at a missed pass is a function of the
 cell last seen and the commands since, and recurs (rover_6x11, κ = 6, 20 % of the passes missed,
-10 000 episodes: 6322 plans from the belief, 106 distinct beliefs)."""
+10 000 episodes: 6322 plans from the belief, 106 distinct beliefs). A belief is remembered by
+its SHA-256 digest, so the memory does not grow with the map."""
 CONTINUE = 'continue'  # a missed pass: plan the gap from the belief
 WAIT = 'wait'  # a missed pass: the no-op until a check-in arrives (Section IV-A)
 ON_MISSED_PASS = (CONTINUE, WAIT)
@@ -321,7 +323,7 @@ class RoverExecutive:
             return np.zeros(0, dtype=np.int64)
         self.belief_plans += 1
         following = (self._pass_phase + 1) % len(self.schedule)
-        key = (following, ticks, self.belief.tobytes())
+        key = (following, ticks, hashlib.sha256(self.belief.tobytes()).digest())
         if key not in self._belief_plans:
             if len(self._belief_plans) >= BELIEF_PLAN_MEMORY:
                 self._belief_plans.clear()

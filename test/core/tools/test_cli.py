@@ -562,7 +562,7 @@ def test_simulate_bad_arguments_give_one_error_line(capsys, arguments, message):
         (['--schedule', '2,3', '--kappa', '3'], 'argument --kappa: not allowed with argument'),
     ],
 )
-@pytest.mark.parametrize('command', ['solve', 'plot', 'bounds', 'voi'])
+@pytest.mark.parametrize('command', ['solve', 'plot', 'bounds', 'voi', 'simulate'])
 def test_bad_schedules_are_one_error_line(capsys, tmp_path, command, arguments, message):
     extra = {'plot': ['--out', str(tmp_path / 'plan.png')], 'voi': ['--tau', '1']}
     status, output, error = run(capsys, command, ROVER, *arguments, *extra.get(command, []))
