@@ -4,7 +4,8 @@ psomdp_demo: one closed-loop episode, rover_planner and satellite_checkin as sep
 Starts both nodes, watches satellite/episode_summary and rover/values, stops both with
 SIGINT once the episode is over (goal reached or tick limit) and prints one line:
 ticks, check-ins, goal reached, discounted return, the solver's U*(start) and the rover's
-dilatory ticks. Exit code 0 when the episode finished and both nodes exited cleanly.
+dilatory ticks. ``--miss-probability`` loses passes, ``--on-missed-pass`` says what the rover
+does then, ``--schedule`` gives a pass schedule. Exit code 0 when the episode finished and both nodes exited cleanly.
 Unless ROS_DOMAIN_ID is set, the demo reserves a free domain (domain_coordinator) so that
 parallel runs do not hear each other; discovery stays on this machine unless
 ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.
@@ -24,6 +25,7 @@ import tempfile
 import time
 from typing import List, Optional
 
+from psomdp_core.execution.executive import CONTINUE, ON_MISSED_PASS
 from psomdp_ros import conversions, topics
 from psomdp_ros.shared_memory import remove_stale_shared_memory
 import rclpy
@@ -85,6 +87,21 @@ def _arguments(argv):
         '--map', default='', help="map YAML file (default: the package's rover_6x11.yaml)"
     )
     parser.add_argument('--kappa', type=int, help="check-in period (default: the map's)")
+    parser.add_argument(
+        '--schedule', help="pass schedule G0,G1,... instead of --kappa (default: the map's)"
+    )
+    parser.add_argument(
+        '--miss-probability',
+        type=float,
+        default=0.0,
+        help='probability that a pass is missed (default 0)',
+    )
+    parser.add_argument(
+        '--on-missed-pass',
+        choices=ON_MISSED_PASS,
+        default=CONTINUE,
+        help='the rover at a missed pass: plan from its belief (continue, the default) or wait',
+    )
     parser.add_argument(
         '--tick-period', type=float, default=0.05, help='seconds per tick (default 0.05)'
     )
@@ -152,13 +169,21 @@ def run_demo(arguments, domain_id: int, workdir: Path) -> int:
     shared = {'map_file': arguments.map} if arguments.map else {}
     if arguments.kappa is not None:
         shared['kappa'] = arguments.kappa
+    if arguments.schedule is not None:
+        shared['checkin_schedule'] = f'[{arguments.schedule}]'
     parameters = {
         'rover_planner': {
             **shared,
             'tick_period': arguments.tick_period,
             'policy_file': arguments.policy_file or workdir / 'policy.npz',
+            'on_missed_pass': arguments.on_missed_pass,
         },
-        'satellite_checkin': {**shared, 'seed': arguments.seed, 'max_ticks': arguments.max_ticks},
+        'satellite_checkin': {
+            **shared,
+            'seed': arguments.seed,
+            'max_ticks': arguments.max_ticks,
+            'miss_probability': arguments.miss_probability,
+        },
     }
     environment = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id)}
     preexec = _die_with_parent if sys.platform.startswith('linux') else None
