@@ -4,8 +4,9 @@ psomdp_demo: one closed-loop episode, rover_planner and satellite_checkin as sep
 Starts both nodes, watches satellite/episode_summary and rover/values, stops both with
 SIGINT once the episode is over (goal reached or tick limit) and prints one line:
 ticks, check-ins, goal reached, discounted return, the solver's U*(start) and the rover's
-dilatory ticks. ``--miss-probability`` loses passes, ``--on-missed-pass`` says what the rover
-does then, ``--schedule`` gives a pass schedule. Exit code 0 when the episode finished and both nodes exited cleanly.
+dilatory ticks. ``--miss-probability`` loses passes, ``--on-missed-pass`` says what the
+rover does then, ``--schedule`` gives a pass schedule. Exit code 0 when the episode
+finished and both nodes exited cleanly.
 Unless ROS_DOMAIN_ID is set, the demo reserves a free domain (domain_coordinator) so that
 parallel runs do not hear each other; discovery stays on this machine unless
 ROS_AUTOMATIC_DISCOVERY_RANGE says otherwise.

@@ -30,8 +30,8 @@ rover's).
 from __future__ import annotations
 
 from collections import Counter
-import hashlib
 from dataclasses import dataclass
+import hashlib
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
