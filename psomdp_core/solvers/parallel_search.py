@@ -20,7 +20,6 @@ number of workers by at most one level block each.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import threading
 from typing import List, Optional, Sequence
@@ -72,6 +71,8 @@ def search_states(
     if workers == 1 or len(blocks) <= 1 or threading.active_count() > 1:
         return PrefixSearch(tables, slack).run(states)
     # Each worker holds numpy's BLAS to one thread (threadpool_limits(1)): they share the cores.
+    import multiprocessing  # only where used: `psomdp --help` need not import it
+
     from threadpoolctl import threadpool_limits
 
     global _SHARED
