@@ -1,15 +1,20 @@
 # rover_planner parameters:
 #   ros2 run psomdp_ros rover_planner --ros-args --params-file $(ros2 pkg prefix psomdp_ros)/share/psomdp_ros/config/rover_planner.yaml
-# Every parameter is read-only: it is read once at start-up. kappa and discount are not set
-# here, so they come from the map file; set them (e.g. -p kappa:=8) only to override the
-# map, and then on satellite_checkin too: the nodes refuse each other on a mismatch.
+# Parameters marked (live) may change at run time (ros2 param set): tick_period, peer_timeout,
+# log_throttle and diagnostics_period at once; map_file, kappa and discount are solved in the
+# background and switched to at the next check-in. The others are read-only. kappa and discount
+# are not set here, so they come from the map file; set them (e.g. -p kappa:=8) only to
+# override the map, and then on satellite_checkin too: the nodes refuse each other on a mismatch.
 rover_planner:
   ros__parameters:
-    map_file: ""               # map YAML (grid or occupancy_map); "" = config/maps/rover_6x11.yaml
+    autostart: true            # configure and activate at start-up; false: wait for a lifecycle manager
+    map_file: ""               # (live) map YAML (grid or occupancy_map); "" = config/maps/rover_6x11.yaml
     map_topic: ""              # OccupancyGrid topic of a live map (e.g. map); "" = map_file only
     free_thresh: 0.25          # a live map's cell is free below free_thresh * 100
-    tick_period: 0.5           # seconds per tick; one action is published per tick
+    tick_period: 0.5           # (live) seconds per tick; one action is published per tick
     policy_file: ""            # policy cache (.npz); "" = $ROS_HOME/psomdp/<map>_kappa<kappa>.npz
     resolve_on_mismatch: true  # a policy_file for another map/κ/γ, or invalid: re-solve and overwrite (true) or fail (false)
-    peer_timeout: 1.0          # wall seconds without a sign of life from the satellite before it counts as silent
+    peer_timeout: 1.0          # (live) wall seconds without a sign of life from the satellite before it counts as silent
+    log_throttle: 5.0          # (live) wall seconds between two warnings of one kind
+    diagnostics_period: 1.0    # (live) wall seconds between two statuses on /diagnostics
     frame_id: map              # frame of the check-in poses and the grids

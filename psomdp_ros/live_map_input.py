@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Tuple
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
@@ -14,12 +14,8 @@ from psomdp_ros.parameters import declare
 from rclpy.node import Node
 
 
-def declare_live_map(node: Node, template: GridWorld) -> tuple:
-    """
-    Declare map_topic and free_thresh; return the map topic and the LiveWorld they retarget.
-
-    The live world starts from the map-file world ``template``.
-    """
+def declare_live_map(node: Node) -> Tuple[str, float]:
+    """Declare map_topic and free_thresh; return their values."""
     map_topic = declare(
         node,
         'map_topic',
@@ -34,7 +30,7 @@ def declare_live_map(node: Node, template: GridWorld) -> tuple:
         "A live map's cell is free when its occupancy value is below free_thresh * 100",
         float_range=(0.0, 1.0),
     )
-    return map_topic, LiveWorld(template, free_thresh)
+    return map_topic, free_thresh
 
 
 class LiveMapInput:
@@ -44,6 +40,7 @@ class LiveMapInput:
     Each usable map or goal retargets ``targets`` and calls ``on_target(world, what)`` with the
     new target world; an unusable one (another frame, a goal in an obstacle or off the map, a
     map that makes the start an obstacle) is refused with one warning and changes nothing.
+    ``subscriptions`` lists what it subscribed to; ``targets`` may be replaced (a new map file).
     """
 
     def __init__(
@@ -57,9 +54,11 @@ class LiveMapInput:
         self._node, self._frame_id, self._on_target = node, frame_id, on_target
         self.targets = targets
         self.map_topic = map_topic
+        self.subscriptions = [topics.subscription(node, topics.GOAL_POSE, self._on_goal_message)]
         if map_topic:
-            topics.map_subscription(node, map_topic, self._on_map_message)
-        topics.subscription(node, topics.GOAL_POSE, self._on_goal_message)
+            self.subscriptions.append(
+                topics.map_subscription(node, map_topic, self._on_map_message)
+            )
 
     def _on_map_message(self, message: OccupancyGrid) -> None:
         fields = conversions.occupancy_fields(message)

@@ -1,71 +1,99 @@
 """
 The map a node plans on: map_file, kappa and discount, checked, and the map they describe.
 
-The default map is the package's installed copy (psomdp_ros's share directory), or the
-source tree's when the package is not installed.
+The default map is the package's installed copy (psomdp_ros's share directory, see
+:func:`package_share`), or the source tree's when the package is not installed.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
+import sys
+from typing import Callable, Optional, Sequence
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.solvers.sequences import check_codable
 from psomdp_core.validation import validated_discount, validated_kappa
-from psomdp_ros.parameters import declare, LARGEST_INTEGER, StartupError
+from psomdp_ros.parameters import checked_value, declare, LARGEST_INTEGER, StartupError
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 PACKAGE = 'psomdp_ros'
 DEFAULT_MAP = 'rover_6x11.yaml'
 
 
 def package_share() -> Path:
-    """Return psomdp_ros's installed share directory, or the source tree if not installed."""
+    """
+    Return psomdp_ros's share directory: where its maps, parameter files and RViz config are.
+
+    The ament index's (a colcon or ROS install), else ``<sys.prefix>/share/psomdp_ros`` (a
+    plain ``pip install .``, whose data files land there), else the source tree.
+    """
     try:
         return Path(get_package_share_directory(PACKAGE))
     except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH unset (a plain venv)
-        return Path(__file__).resolve().parent.parent
+        pass
+    installed = Path(sys.prefix) / 'share' / PACKAGE
+    if (installed / 'package.xml').is_file():
+        return installed
+    return Path(__file__).resolve().parent.parent
 
 
 def default_map_path() -> Path:
     return package_share() / 'config' / 'maps' / DEFAULT_MAP
 
 
-def declare_map(node: Node) -> GridWorld:
-    """
-    Declare map_file, kappa and discount and load the map they describe.
+MAP_PARAMETERS = ('map_file', 'kappa', 'discount')
 
-    kappa and discount default to the map file's own values; κ has no ceiling but the
-    solver's own (every κ-sequence must have a code, ``check_codable``).
+
+def declare_map_parameters(node: Node) -> None:
+    """
+    Declare map_file, kappa and discount; all three may change at run time.
+
+    kappa and discount are unset by default: the map file's own values. κ has no ceiling but
+    the solver's own (every κ-sequence must have a code, ``check_codable``).
     """
     default = default_map_path()
-    map_file = declare(
-        node, 'map_file', str(default), f"Grid map YAML file; empty: the package's {DEFAULT_MAP}"
-    )
-    path = Path(map_file).expanduser() if map_file else default
-    grid = _loaded_map(path)
-    kappa = declare(
+    description = f"Grid map YAML file; empty: the package's {DEFAULT_MAP}"
+    declare(node, 'map_file', str(default), description, dynamic=True)
+    declare(
         node,
         'kappa',
-        grid.model.kappa,
-        "Check-in period κ in ticks (default: the map's kappa)",
+        None,
+        "Check-in period κ in ticks (unset: the map's kappa)",
         integer_range=(1, LARGEST_INTEGER),
+        dynamic=True,
     )
-    discount = declare(
+    declare(
         node,
         'discount',
-        grid.model.discount,
-        "Discount factor γ per tick (default: the map's discount)",
+        None,
+        "Discount factor γ per tick (unset: the map's discount)",
         float_range=(0.0, 1.0),
         constraints='0 <= discount < 1',
+        dynamic=True,
     )
+
+
+def map_from_parameters(node: Node, changed: Sequence[Parameter] = ()) -> GridWorld:
+    """
+    Load the map that map_file, kappa and discount describe, with ``changed`` values instead.
+
+    StartupError naming the parameter or file when it cannot be loaded.
+    """
+    values = {name: node.get_parameter_or(name) for name in MAP_PARAMETERS}  # kappa may be unset
+    values.update((parameter.name, parameter) for parameter in changed)
+    map_file, kappa, discount = (checked_value(node, values[name]) for name in MAP_PARAMETERS)
+    path = Path(map_file).expanduser() if map_file else default_map_path()
+    grid = _loaded_map(path)
+    kappa = grid.model.kappa if kappa is None else kappa
+    discount = grid.model.discount if discount is None else discount
     checks = (('kappa', kappa, _solvable_kappa(grid)), ('discount', discount, validated_discount))
     for name, value, check in checks:
         try:
             check(value)
-        except ValueError as error:
+        except ValueError as error:  # the core's validators refuse a value with ValueError
             raise StartupError(f'parameter {name}: {error}') from None
     if (kappa, discount) != (grid.model.kappa, grid.model.discount):
         grid = _loaded_map(path, kappa=kappa, discount=discount)
@@ -78,6 +106,12 @@ def declare_map(node: Node) -> GridWorld:
             f"map {grid.name!r} has no goal cell 'G': nothing rewards reaching anywhere"
         )
     return grid
+
+
+def changed_map(node: Node, parameters: Sequence[Parameter]) -> Optional[GridWorld]:
+    """Return the map after a change of ``parameters``; None if no map parameter changes."""
+    changed = [parameter for parameter in parameters if parameter.name in MAP_PARAMETERS]
+    return map_from_parameters(node, changed) if changed else None
 
 
 def _solvable_kappa(grid: GridWorld) -> Callable[[int], int]:

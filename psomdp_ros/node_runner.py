@@ -1,7 +1,7 @@
 """
 ``main`` of both nodes: spin one node, one error line and exit code 1 when it cannot start.
 
-A SIGINT or SIGTERM while the node starts (a long solve) stops it at once, with exit code 0.
+A SIGINT or SIGTERM stops it at once, also in the middle of a long solve, with exit code 0.
 """
 
 from __future__ import annotations
@@ -11,20 +11,24 @@ import signal
 import sys
 from typing import Callable
 
+from psomdp_ros.managed_node import ConfigureFailed
 from psomdp_ros.parameters import StartupError
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
-from rclpy.signals import install_signal_handlers, SignalHandlerOptions
+from rclpy.signals import SignalHandlerOptions
 
 
 def run(node_class: Callable[[], Node], name: str, args=None) -> int:
     """
     Spin one node until shutdown; exit code 0, or 1 with one error line when it cannot start.
 
-    SIGUSR1 prints every thread's Python stack to stderr (how a supervisor that finds the
-    node stuck, like ``psomdp_ros.demo``, shows where).
+    SIGINT and SIGTERM raise KeyboardInterrupt in the main thread for the whole run, so they
+    stop a long solve (a start-up configure, or one a lifecycle manager asked for) at once,
+    and no signal is lost between the start-up and the spin. SIGUSR1 prints every thread's
+    Python stack to stderr (how a supervisor that finds the node stuck, like
+    ``psomdp_ros.demo``, shows where).
     """
     faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
@@ -32,14 +36,16 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
     except rclpy_implementation.RCLError as error:
         print(f'[ERROR] [{name}]: bad command line: {_rcl_reason(error)}', file=sys.stderr)
         return 1
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     node = None
     try:
-        with _interrupted_by_sigterm():
-            node = node_class()
-        install_signal_handlers(SignalHandlerOptions.ALL)
+        node = node_class()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except ConfigureFailed:  # its error line is logged
+        return 1
     except StartupError as error:
         rclpy.logging.get_logger(name).error(str(error))
         return 1
@@ -56,22 +62,3 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
 def _rcl_reason(error: Exception) -> str:
     """Return rcl's message without the source locations it appends (", at /file.c:123")."""
     return ' '.join(str(error).split(', at /')[0].split())
-
-
-class _interrupted_by_sigterm:
-    """
-    While the node starts, SIGTERM interrupts like SIGINT (Python's KeyboardInterrupt).
-
-    rclpy's own handlers are installed only afterwards: during a long start-up (a solve)
-    they would only mark the context as shut down and let the solve run on.
-    """
-
-    def __enter__(self):
-        self._previous = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-
-    def __exit__(self, *_):
-        signal.signal(signal.SIGTERM, self._previous)
-
-
-def _raise_keyboard_interrupt(_signum, _frame) -> None:
-    raise KeyboardInterrupt

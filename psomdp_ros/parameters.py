@@ -8,18 +8,50 @@ A bad parameter or file raises :class:`StartupError`, whose message is one line 
 from __future__ import annotations
 
 import numbers
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Tuple
 
 from psomdp_ros.topics import OFFERED_LEASE_SECONDS
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 LARGEST_INTEGER = 2**63 - 1  # of an integer parameter
 
 
 class StartupError(Exception):
     """A node cannot start: a bad parameter or file. The message is one line for the log."""
+
+
+def descriptor(
+    description: str,
+    integer_range: Optional[Sequence[int]] = None,
+    float_range: Optional[Sequence[float]] = None,
+    constraints: str = '',
+    dynamic: bool = False,
+    double: bool = False,
+) -> ParameterDescriptor:
+    """
+    Return a parameter's descriptor: read-only unless ``dynamic`` (it may change at run time).
+
+    A ``double`` parameter is dynamically typed, so that it also takes an integer
+    (``tick_period:=1``) as users type it; :func:`checked_value` checks it is a number.
+    """
+    described = ParameterDescriptor(
+        description=description,
+        read_only=not dynamic,
+        additional_constraints=constraints,
+        dynamic_typing=double,
+    )
+    if integer_range is not None:
+        described.integer_range = [
+            IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)
+        ]
+    if float_range is not None:
+        described.floating_point_range = [
+            FloatingPointRange(from_value=float_range[0], to_value=float_range[1])
+        ]
+    return described
 
 
 def declare(
@@ -30,32 +62,40 @@ def declare(
     integer_range: Optional[Sequence[int]] = None,
     float_range: Optional[Sequence[float]] = None,
     constraints: str = '',
+    dynamic: bool = False,
 ):
     """
-    Declare a read-only parameter with its descriptor; its value (StartupError if rejected).
+    Declare a parameter with its descriptor; return its value (StartupError if rejected).
 
-    A double parameter also takes an integer (``tick_period:=1``), as users type it.
+    ``default`` None declares it unset (its descriptor's type from ``integer_range``, else
+    dynamically typed). See :func:`descriptor` for ``dynamic`` and double parameters.
     """
-    descriptor = ParameterDescriptor(
-        description=description, read_only=True, additional_constraints=constraints
-    )
-    if integer_range is not None:
-        descriptor.integer_range = [
-            IntegerRange(from_value=integer_range[0], to_value=integer_range[1], step=1)
-        ]
-    if float_range is not None:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=float_range[0], to_value=float_range[1])
-        ]
-    descriptor.dynamic_typing = isinstance(default, float)
+    double = isinstance(default, float) or (default is None and integer_range is None)
+    described = descriptor(description, integer_range, float_range, constraints, dynamic, double)
+    if default is None and integer_range is not None:
+        default = Parameter.Type.INTEGER
     try:
-        value = node.declare_parameter(name, default, descriptor).value
+        parameter = node.declare_parameter(name, default, described)
     except ParameterException as error:
         reason = str(error.args[0]).removesuffix(f': {name}')
         raise StartupError(f'parameter {name}: {reason}') from None
-    if isinstance(default, float):
-        return _double_value(name, value, float_range)
-    return value
+    return checked_value(node, parameter)
+
+
+def checked_value(node: Node, parameter: Parameter):
+    """
+    Return the value of ``parameter`` (declared), a double one checked as a number in range.
+
+    None for an unset parameter; StartupError naming it for a bad double.
+    """
+    described = node.describe_parameter(parameter.name)
+    if parameter.value is None or not described.dynamic_typing:
+        return parameter.value
+    float_range = None
+    if described.floating_point_range:
+        bounds = described.floating_point_range[0]
+        float_range = (bounds.from_value, bounds.to_value)
+    return _double_value(parameter.name, parameter.value, float_range)
 
 
 def _double_value(name: str, value, float_range: Optional[Sequence[float]]) -> float:
@@ -70,7 +110,11 @@ def _double_value(name: str, value, float_range: Optional[Sequence[float]]) -> f
 
 
 def declare_peer_timeout(node: Node, peer: str) -> float:
-    """Declare peer_timeout: wall seconds of silence after which the peer counts as gone."""
+    """
+    Declare peer_timeout: wall seconds of silence after which the peer counts as gone.
+
+    It may change at run time (the watched subscription is made again with the new lease).
+    """
     return declare(
         node,
         'peer_timeout',
@@ -78,7 +122,29 @@ def declare_peer_timeout(node: Node, peer: str) -> float:
         f'Wall seconds without a sign of life from the {peer} before it counts as dead or stalled '
         '(the liveliness lease requested from its publisher)',
         float_range=(OFFERED_LEASE_SECONDS, 3600.0),
+        dynamic=True,
     )
+
+
+def declare_reporting(node: Node) -> Tuple[float, float]:
+    """Declare log_throttle and diagnostics_period (both may change at run time); their values."""
+    log_throttle = declare(
+        node,
+        'log_throttle',
+        5.0,
+        'Wall seconds between two warnings of one kind (repeats in between are dropped)',
+        float_range=(0.0, 3600.0),
+        dynamic=True,
+    )
+    diagnostics_period = declare(
+        node,
+        'diagnostics_period',
+        1.0,
+        'Wall seconds between two statuses on /diagnostics',
+        float_range=(0.01, 3600.0),
+        dynamic=True,
+    )
+    return log_throttle, diagnostics_period
 
 
 def declare_frame_id(node: Node) -> str:

@@ -26,8 +26,8 @@ def default_policy_file(map_name: str, kappa: int) -> Path:
     return ros_home / 'psomdp' / f'{map_name}_kappa{kappa}.npz'
 
 
-def declare_policy_file(node: Node, grid: GridWorld) -> Tuple[Path, bool]:
-    """Declare policy_file and resolve_on_mismatch; return the cache path and the flag."""
+def declare_policy_file(node: Node) -> Tuple[str, bool]:
+    """Declare policy_file and resolve_on_mismatch; return their values."""
     policy_file = declare(
         node,
         'policy_file',
@@ -41,9 +41,14 @@ def declare_policy_file(node: Node, grid: GridWorld) -> Tuple[Path, bool]:
         'A policy_file solved for another map, kappa or discount, or not a valid policy: '
         're-solve and overwrite it (true) or refuse to start (false)',
     )
+    return policy_file, resolve_on_mismatch
+
+
+def policy_path(policy_file: str, grid: GridWorld) -> Path:
+    """Return the policy cache: ``policy_file``, or by default the map's and κ's."""
     if policy_file:
-        return Path(policy_file).expanduser(), resolve_on_mismatch
-    return default_policy_file(grid.name, grid.model.kappa), resolve_on_mismatch
+        return Path(policy_file).expanduser()
+    return default_policy_file(grid.name, grid.model.kappa)
 
 
 def load_policy_logged(

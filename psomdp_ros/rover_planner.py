@@ -10,7 +10,7 @@ messages, grids and time.
 from __future__ import annotations
 
 import sys
-from typing import Optional
+from typing import Dict, List, Optional
 
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
@@ -20,28 +20,40 @@ from psomdp_core.execution.checkin_protocol import (
 from psomdp_core.execution.executive import AcceptedCheckin, Reception, TickAction
 from psomdp_core.execution.replanning import BackgroundSolver
 from psomdp_core.execution.rover_runtime import CheckinEvent, RoverRuntime, WorldSwitch
+from psomdp_core.execution.status import Level, Status
 from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.progress import per_round
 from psomdp_core.solvers.sequences import format_sequence
 from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
-from psomdp_ros.map_loading import declare_map
+from psomdp_ros.managed_node import ManagedNode
+from psomdp_ros.map_loading import (
+    changed_map,
+    declare_map_parameters,
+    map_from_parameters,
+    MAP_PARAMETERS,
+)
 from psomdp_ros.node_runner import run
-from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout
-from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged
+from psomdp_ros.parameters import (
+    declare,
+    declare_frame_id,
+    declare_peer_timeout,
+    declare_reporting,
+)
+from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged, policy_path
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, UInt32
 
 NODE_NAME = 'rover_planner'
-LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
-DIAGNOSTICS_SECONDS = 1.0
 PROGRESS_SECONDS = 5.0  # wall seconds between progress lines of a background solve
 
 
-# Published by the rover: every topic but the check-in request (which has an event callback).
+# Published by the rover while active: every topic but the check-in request (which has an
+# event callback) and /diagnostics (which says the lifecycle state in every state).
 PUBLISHED = (
     topics.ACTION,
     topics.PLAN,
@@ -51,66 +63,134 @@ PUBLISHED = (
     topics.VALUE_MAP,
     topics.PATH,
     topics.VALUES,
-    topics.DIAGNOSTICS,
 )
 
 
-class RoverPlanner(Node):
+class RoverPlanner(ManagedNode):
     """Plan lookup at check-ins, one command per tick, belief and value map for RViz."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        grid = declare_map(self)
+        declare_map_parameters(self)
         self.frame_id = declare_frame_id(self)
         self.tick_period = declare(
             self, 'tick_period', 0.5, 'Seconds per tick: one action is published per tick',
-            float_range=(1e-4, 3600.0),
+            float_range=(1e-4, 3600.0), dynamic=True,
         )
-        peer_timeout = declare_peer_timeout(self, 'satellite')
-        map_topic, targets = declare_live_map(self, grid)
-        policy_file = declare_policy_file(self, grid)
-        # Every parameter is checked before the start-up solve, which may take long.
-        cached = load_policy_logged(self, grid, *policy_file)
+        self.peer_timeout = declare_peer_timeout(self, 'satellite')
+        self.log_throttle, self.diagnostics_period = declare_reporting(self)
+        self.map_topic, self.free_thresh = declare_live_map(self)
+        self.policy_file, self.resolve_on_mismatch = declare_policy_file(self)
+        self.runtime: Optional[RoverRuntime] = None
+        self.malformed_checkins = 0
+        self._tick_timer = self._checkin_subscription = self._diagnostics_timer = None
+        self._changed_grid: Optional[GridWorld] = None
+        self.accept_changes()
+        self.start()
+
+    def configure(self) -> None:
+        """Load the map and the policy (every parameter is checked first), make the entities."""
+        grid = map_from_parameters(self)
+        path = policy_path(self.policy_file, grid)
+        cached = load_policy_logged(self, grid, path, self.resolve_on_mismatch)
         solver = BackgroundSolver(progress=per_round(self.get_logger().info))
         self.runtime = RoverRuntime(grid, cached, solver)
-        self.malformed_checkins = 0
         self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self._diagnose)
-        self._out = topics.publishers(self, PUBLISHED)
-        self._request_pub = topics.publisher(
-            self, topics.CHECKIN_REQUEST,
-            event_callbacks=PublisherEventCallbacks(matched=self._on_request_matched),
+        self._out = {
+            topic: self.made(publisher)
+            for topic, publisher in topics.lifecycle_publishers(self, PUBLISHED).items()
+        }
+        self._request_pub = self.made(
+            topics.lifecycle_publisher(
+                self, topics.CHECKIN_REQUEST,
+                event_callbacks=PublisherEventCallbacks(matched=self._on_request_matched),
+            )
         )
+        self._diagnostics_pub = self.made(topics.publisher(self, topics.DIAGNOSTICS))
+        targets = LiveWorld(grid, self.free_thresh)
+        self.live_map = LiveMapInput(self, targets, self.map_topic, self.frame_id, self._on_target)
+        for subscription in self.live_map.subscriptions:
+            self.made(subscription)
+        self._subscribe_checkins()
+        self.made(steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer))
+        self.made(Heartbeat(self, [self._out[topics.ACTION]]).timer)
+        self._restart_diagnostics()
+        self.get_logger().info(f'session {self.runtime.executive.session}; configured')
+
+    def activate(self) -> None:
+        """Publish the value map, forget any earlier check-in and start ticking."""
         self._publish_values()
-        self._out[topics.DILATORY_TICKS].publish(UInt32(data=0))
-        self.live_map = LiveMapInput(self, targets, map_topic, self.frame_id, self._on_target)
-        watch = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
-        checkin_qos = watched(topics.CHECKIN, peer_timeout)
-        topics.subscription(
-            self, topics.CHECKIN, self._on_checkin, checkin_qos, event_callbacks=watch
-        )
-        self.create_timer(self.tick_period, self._on_tick)
-        steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer)
-        self._heartbeat = Heartbeat(self, [self._out[topics.ACTION]])
-        steady_timer(self, DIAGNOSTICS_SECONDS, self._diagnose)
+        dilatory_ticks = UInt32(data=self.runtime.executive.dilatory_ticks)
+        self._out[topics.DILATORY_TICKS].publish(dilatory_ticks)
+        self.runtime.executive.await_checkin()  # a plan from before a pause may be stale
+        self._request_checkin()  # heard now if the satellite has matched, else once it does
+        self._restart_ticks()
         self.get_logger().info(
-            f'session {self.runtime.executive.session}; ticking every {self.tick_period} s; '
+            f'ticking every {self.tick_period} s; '
             f'waiting for a check-in of its own on {topics.CHECKIN}'
         )
+        self._diagnose()
 
-    def destroy_node(self) -> None:
-        self.runtime.solver.close()
-        super().destroy_node()
+    def deactivate(self) -> None:
+        """Stop ticking: no command and no request until activated again."""
+        self._tick_timer = self.replaced(self._tick_timer, None)
+        self._diagnose()
+
+    def release(self) -> None:
+        if self.runtime is not None:
+            self.runtime.solver.close()
+        self.runtime = self._tick_timer = self._checkin_subscription = None
+        self._diagnostics_timer = None
+
+    def check_changes(self, parameters: List[Parameter]) -> None:
+        """Refuse a new map, κ or γ that does not load; keep it to be solved."""
+        if self.runtime is not None:
+            self._changed_grid = changed_map(self, parameters)
+
+    def apply_changes(self, values: Dict[str, object]) -> None:
+        """Ticks, lease and reporting at once; a new map, κ or γ solved in the background."""
+        for name in ('tick_period', 'peer_timeout', 'log_throttle', 'diagnostics_period'):
+            setattr(self, name, values.get(name, getattr(self, name)))
+        if self.runtime is None:
+            return
+        if 'tick_period' in values and self._tick_timer is not None:
+            self._restart_ticks()
+        if 'peer_timeout' in values:
+            self._subscribe_checkins()
+        if 'diagnostics_period' in values:
+            self._restart_diagnostics()
+        if self._changed_grid is not None:
+            grid, self._changed_grid = self._changed_grid, None
+            self.live_map.targets = LiveWorld(grid, self.free_thresh)
+            changed = ', '.join(sorted(set(values) & set(MAP_PARAMETERS)))
+            self._on_target(grid, f'parameters {changed}')
+
+    def _restart_ticks(self) -> None:
+        timer = self.create_timer(self.tick_period, self._on_tick)
+        self._tick_timer = self.replaced(self._tick_timer, timer)
+
+    def _restart_diagnostics(self) -> None:
+        timer = steady_timer(self, self.diagnostics_period, self._diagnose)
+        self._diagnostics_timer = self.replaced(self._diagnostics_timer, timer)
+
+    def _subscribe_checkins(self) -> None:
+        watch = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
+        subscription = topics.subscription(
+            self, topics.CHECKIN, self._on_checkin, watched(topics.CHECKIN, self.peer_timeout),
+            event_callbacks=watch,
+        )
+        self._checkin_subscription = self.replaced(self._checkin_subscription, subscription)
 
     @property
     def ready(self) -> bool:
         """Whether the rover acts (psomdp_core.execution.rover_runtime.RoverRuntime.ready)."""
-        return self.runtime.ready(self._commands_heard())
+        return self.active and self.runtime.ready(self._commands_heard())
 
     def _commands_heard(self) -> bool:
         return self._out[topics.ACTION].get_subscription_count() > 0
 
     def _on_request_matched(self, info) -> None:
-        if info.current_count_change > 0 and not self.runtime.executive.started:
+        if self.active and info.current_count_change > 0 and not self.runtime.executive.started:
             self._request_checkin()
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
@@ -129,12 +209,14 @@ class RoverPlanner(Node):
         self._report_switch(news.switch)
 
     def _on_checkin(self, message: Float64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             report = conversions.checkin_of(message, self.runtime.grid)
         except MalformedMessageError as error:
             self.malformed_checkins += 1
             self.get_logger().warning(
-                f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS
+                f'ignoring a malformed check-in: {error}', throttle_duration_sec=self.log_throttle
             )
             return
         event = self.runtime.on_checkin(report)
@@ -161,7 +243,7 @@ class RoverPlanner(Node):
             self.get_logger().warning(
                 f'command {issued.command.sequence}: plan ran out before the check-in, '
                 f'waiting (no-op); dilatory ticks so far: {dilatory_ticks}',
-                throttle_duration_sec=LOG_SECONDS,
+                throttle_duration_sec=self.log_throttle,
             )
 
     def _report_switch(self, switch: Optional[WorldSwitch]) -> None:
@@ -201,10 +283,11 @@ class RoverPlanner(Node):
         )
         if reception.request:  # not yet (or no longer) served: expected, the rover asks now
             self.get_logger().info(
-                f'{text}; asking for a check-in of its own', throttle_duration_sec=LOG_SECONDS
+                f'{text}; asking for a check-in of its own',
+                throttle_duration_sec=self.log_throttle,
             )
         else:
-            self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
+            self.get_logger().warning(text, throttle_duration_sec=self.log_throttle)
 
     def _publish_accepted(self, checkin: AcceptedCheckin) -> None:
         grid, executive = self.runtime.grid, self.runtime.executive
@@ -246,11 +329,13 @@ class RoverPlanner(Node):
             **self.runtime.diagnostic_values(),
             'check-ins malformed': self.malformed_checkins,
             'satellites gone silent': self.satellite_watch.gone_silent,
+            'lifecycle state': self.lifecycle_state,
         }
         status = self.runtime.status(self.satellite_watch.alive)
-        self._out[topics.DIAGNOSTICS].publish(
-            conversions.diagnostics_message(self, status, values)
-        )
+        if not self.active and status.level != Level.ERROR:
+            status = Status(Level.WARN, f'{self.lifecycle_state}: not ticking')
+        message = conversions.diagnostics_message(self, status, values)
+        self._diagnostics_pub.publish(message)
 
 
 def main(args=None) -> int:

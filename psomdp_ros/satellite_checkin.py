@@ -13,7 +13,9 @@ the satellite moves its world onto one when a rover asks for a check-in in it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import sys
+from typing import Dict, List, Optional
 
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
@@ -24,55 +26,97 @@ from psomdp_core.execution.checkin_protocol import (
     new_session,
     NO_ROVER,
 )
-from psomdp_core.execution.satellite_runtime import RequestEvent, SatelliteRuntime
+from psomdp_core.execution.satellite_runtime import (
+    RequestEvent,
+    SatelliteRuntime,
+    SatelliteSwitch,
+)
 from psomdp_core.execution.simulation import EpisodeResult, SimulatedWorld
+from psomdp_core.execution.status import Level, Status
 from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
+from psomdp_core.maps.live_world import LiveWorld
 from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
-from psomdp_ros.map_loading import declare_map
+from psomdp_ros.managed_node import ManagedNode
+from psomdp_ros.map_loading import (
+    changed_map,
+    declare_map_parameters,
+    map_from_parameters,
+    MAP_PARAMETERS,
+)
 from psomdp_ros.node_runner import run
-from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout, StartupError
+from psomdp_ros.parameters import (
+    declare,
+    declare_frame_id,
+    declare_peer_timeout,
+    declare_reporting,
+    StartupError,
+)
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
 MAX_COUNT = 10**9  # largest max_ticks / episodes accepted
-LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
-DIAGNOSTICS_SECONDS = 1.0
+# Published while active (/diagnostics, which says the lifecycle state, in every state).
+PUBLISHED = (
+    topics.CHECKIN,
+    topics.CHECKIN_POSE,
+    topics.DISCOUNTED_RETURN,
+    topics.GOAL_REACHED,
+    topics.EPISODE_SUMMARY,
+)
 
 
-def declare_simulated_world(node: Node, grid: GridWorld) -> SimulatedWorld:
-    """Declare start_row, start_col, seed, max_ticks and episodes; return the world on ``grid``."""
+@dataclass(frozen=True)
+class Simulation:
+    """The simulated world's parameters: true start cell, seed, tick limit, episodes."""
+
+    start_row: int
+    start_col: int
+    seed: int
+    max_ticks: int
+    episodes: int
+
+    def world(self, grid: GridWorld) -> SimulatedWorld:
+        """Return the simulated world on ``grid`` (StartupError for a bad start cell)."""
+        return SimulatedWorld(
+            grid.model,
+            start_state(grid, self.start_row, self.start_col),
+            grid.goal_states,
+            np.random.default_rng(self.seed),
+            max_ticks=self.max_ticks,
+            episodes=self.episodes,
+        )
+
+
+def declare_simulation(node: Node) -> Simulation:
+    """Declare start_row, start_col, seed, max_ticks and episodes (all read-only)."""
     index = {'integer_range': (-1, MAX_INDEX)}
-    start_row = declare(
-        node, 'start_row', -1, "Row of the true start cell; -1: the map's start S", **index
-    )
-    start_col = declare(
-        node, 'start_col', -1, "Column of the true start cell; -1: the map's start S", **index
-    )
-    seed = declare(node, 'seed', 0, 'Seed of the simulated dynamics', integer_range=(0, 2**31 - 1))
-    max_ticks = declare(
-        node, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT)
-    )
-    episodes = declare(
-        node,
-        'episodes',
-        1,
-        'Episodes to run; each after the first starts at a check-in back at the start cell. '
-        '0: no limit',
-        integer_range=(0, MAX_COUNT),
-    )
-    node.get_logger().info(f'seed {seed}')
-    return SimulatedWorld(
-        grid.model,
-        start_state(grid, start_row, start_col),
-        grid.goal_states,
-        np.random.default_rng(seed),
-        max_ticks=max_ticks,
-        episodes=episodes,
+    return Simulation(
+        start_row=declare(
+            node, 'start_row', -1, "Row of the true start cell; -1: the map's start S", **index
+        ),
+        start_col=declare(
+            node, 'start_col', -1, "Column of the true start cell; -1: the map's start S", **index
+        ),
+        seed=declare(
+            node, 'seed', 0, 'Seed of the simulated dynamics', integer_range=(0, 2**31 - 1)
+        ),
+        max_ticks=declare(
+            node, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT)
+        ),
+        episodes=declare(
+            node,
+            'episodes',
+            1,
+            'Episodes to run; each after the first starts at a check-in back at the start cell. '
+            '0: no limit',
+            integer_range=(0, MAX_COUNT),
+        ),
     )
 
 
@@ -90,58 +134,120 @@ def start_state(grid: GridWorld, row: int, col: int) -> int:
         raise StartupError(f'parameters start_row, start_col: {error}') from None
 
 
-class SatelliteCheckin(Node):
+class SatelliteCheckin(ManagedNode):
     """Applies the served rover's commands to the true state and checks it in every κ ticks."""
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        grid = declare_map(self)
+        declare_map_parameters(self)
         self.frame_id = declare_frame_id(self)
-        peer_timeout = declare_peer_timeout(self, 'rover')
-        map_topic, targets = declare_live_map(self, grid)
-        world = declare_simulated_world(self, grid)
-        self.runtime = SatelliteRuntime(grid, world, targets, new_session())
-        self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self._diagnose)
+        self.peer_timeout = declare_peer_timeout(self, 'rover')
+        self.log_throttle, self.diagnostics_period = declare_reporting(self)
+        self.map_topic, self.free_thresh = declare_live_map(self)
+        self.simulation = declare_simulation(self)
+        self.runtime: Optional[SatelliteRuntime] = None
         self.checkins_published = 0
         self.malformed_messages = 0
-        self._checkin_pub = topics.publisher(self, topics.CHECKIN)
-        self._pose_pub = topics.publisher(self, topics.CHECKIN_POSE)
-        self._return_pub = topics.publisher(self, topics.DISCOUNTED_RETURN)
-        self._goal_pub = topics.publisher(self, topics.GOAL_REACHED)
-        self._summary_pub = topics.publisher(self, topics.EPISODE_SUMMARY)
-        self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
-        topics.subscription(
-            self,
-            topics.ACTION,
-            self._on_command,
-            watched(topics.ACTION, peer_timeout),
-            event_callbacks=SubscriptionEventCallbacks(
-                matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
-            ),
+        self._command_subscription = self._diagnostics_timer = None
+        self._changed_grid: Optional[GridWorld] = None
+        self.accept_changes()
+        self.start()
+
+    def configure(self) -> None:
+        """Load the map and the simulated world, make the entities."""
+        grid = map_from_parameters(self)
+        world = self.simulation.world(grid)
+        self.get_logger().info(f'seed {self.simulation.seed}')
+        targets = LiveWorld(grid, self.free_thresh)
+        self.runtime = SatelliteRuntime(grid, world, targets, new_session())
+        self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self._diagnose)
+        out = topics.lifecycle_publishers(self, PUBLISHED)
+        self._checkin_pub, self._pose_pub, self._return_pub = (
+            self.made(out[topic])
+            for topic in (topics.CHECKIN, topics.CHECKIN_POSE, topics.DISCOUNTED_RETURN)
         )
-        topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request)
-        self.live_map = LiveMapInput(self, targets, map_topic, self.frame_id, self._on_target)
-        self._goal_pub.publish(Bool(data=False))
-        self._publish_checkin(self.runtime.link.checkin)
-        self._heartbeat = Heartbeat(self, [self._checkin_pub])
-        steady_timer(self, DIAGNOSTICS_SECONDS, self._diagnose)
+        self._goal_pub, self._summary_pub = (
+            self.made(out[topic]) for topic in (topics.GOAL_REACHED, topics.EPISODE_SUMMARY)
+        )
+        self._diagnostics_pub = self.made(topics.publisher(self, topics.DIAGNOSTICS))
+        self._subscribe_commands()
+        self.made(topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request))
+        self.live_map = LiveMapInput(self, targets, self.map_topic, self.frame_id, self._on_target)
+        for subscription in self.live_map.subscriptions:
+            self.made(subscription)
+        self.made(Heartbeat(self, [self._checkin_pub]).timer)
+        self._restart_diagnostics()
         self.get_logger().info(
             f'session {self.runtime.link.session}; '
             f'rover starts at cell {self.runtime.cell(self.world.state)}'
         )
+
+    def activate(self) -> None:
+        """Serve: publish the goal flag and the latest check-in (the first one at start-up)."""
+        if self.checkins_published == 0:  # the flag is latched: set once, kept through pauses
+            self._goal_pub.publish(Bool(data=False))
+        self._publish_checkin(self.runtime.link.checkin)
+        self._diagnose()
+
+    def deactivate(self) -> None:
+        """Stop serving: commands and requests are ignored until activated again."""
+        self._diagnose()
+
+    def release(self) -> None:
+        self.runtime = self._command_subscription = self._diagnostics_timer = None
+
+    def check_changes(self, parameters: List[Parameter]) -> None:
+        """Refuse a new map, κ or γ that does not load; keep it to be switched onto."""
+        if self.runtime is not None:
+            self._changed_grid = changed_map(self, parameters)
+
+    def apply_changes(self, values: Dict[str, object]) -> None:
+        """Lease and reporting at once; a new map, κ or γ switched onto at once."""
+        for name in ('peer_timeout', 'log_throttle', 'diagnostics_period'):
+            setattr(self, name, values.get(name, getattr(self, name)))
+        if self.runtime is None:
+            return
+        if 'peer_timeout' in values:
+            self._subscribe_commands()
+        if 'diagnostics_period' in values:
+            self._restart_diagnostics()
+        if self._changed_grid is not None:
+            grid, self._changed_grid = self._changed_grid, None
+            self.runtime.targets = self.live_map.targets = LiveWorld(grid, self.free_thresh)
+            self._report_switch(self.runtime.switch_to(grid), 'parameters ' + ', '.join(
+                sorted(set(values) & set(MAP_PARAMETERS))
+            ))
+            self._publish_checkin(self.runtime.link.checkin)  # the rover hears of the new model
+
+    def _restart_diagnostics(self) -> None:
+        timer = steady_timer(self, self.diagnostics_period, self._diagnose)
+        self._diagnostics_timer = self.replaced(self._diagnostics_timer, timer)
+
+    def _subscribe_commands(self) -> None:
+        watch = SubscriptionEventCallbacks(
+            matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
+        )
+        subscription = topics.subscription(
+            self, topics.ACTION, self._on_command, watched(topics.ACTION, self.peer_timeout),
+            event_callbacks=watch,
+        )
+        self._command_subscription = self.replaced(self._command_subscription, subscription)
 
     @property
     def world(self) -> SimulatedWorld:
         return self.runtime.world
 
     def _on_request(self, message: Float64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             request = conversions.request_of(message)
         except MalformedMessageError as error:
             self._ignore_malformed('check-in request', error)
             return
         event = self.runtime.on_request(request)
-        self._report_switch(event)
+        if event.switch is not None:
+            self._report_switch(event.switch, f'rover session {request.rover}')
         if event.refusal is not None:
             self._report_refusal(event)
         else:
@@ -161,10 +267,7 @@ class SatelliteCheckin(Node):
     def _on_target(self, world: GridWorld, reason: str) -> None:
         self.get_logger().info(f'{reason}: the world moves onto it when the rover asks for it')
 
-    def _report_switch(self, event: RequestEvent) -> None:
-        switch = event.switch
-        if switch is None:
-            return
+    def _report_switch(self, switch: SatelliteSwitch, why: str) -> None:
         if not switch.kept:
             self.get_logger().warning(
                 f"the rover's cell {switch.cell} is no free cell of the new world: "
@@ -172,8 +275,7 @@ class SatelliteCheckin(Node):
             )
         self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
         self.get_logger().info(
-            f'world moved onto {switch.grid.model.num_states} states for rover session '
-            f'{event.report.rover}; '
+            f'world moved onto {switch.grid.model.num_states} states for {why}; '
             f'the rover is at cell {self.runtime.cell(self.world.state)}'
         )
 
@@ -189,10 +291,12 @@ class SatelliteCheckin(Node):
     def _ignore_malformed(self, what: str, error: MalformedMessageError) -> None:
         self.malformed_messages += 1
         self.get_logger().warning(
-            f'ignoring a malformed {what}: {error}', throttle_duration_sec=LOG_SECONDS
+            f'ignoring a malformed {what}: {error}', throttle_duration_sec=self.log_throttle
         )
 
     def _on_command(self, message: Int64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             command = conversions.command_of(message)
         except MalformedMessageError as error:
@@ -209,13 +313,13 @@ class SatelliteCheckin(Node):
             self.get_logger().warning(
                 f'dropped command {command.sequence} of rover session {command.rover} '
                 f'({outcome.dropped}); dropped so far: {dict(link.dropped)}',
-                throttle_duration_sec=LOG_SECONDS,
+                throttle_duration_sec=self.log_throttle,
             )
         elif outcome.lost:
             self.get_logger().warning(
                 f'{outcome.lost} command(s) of rover session {command.rover} never arrived '
                 f'before command {command.sequence}; lost so far: {link.lost_commands}',
-                throttle_duration_sec=LOG_SECONDS,
+                throttle_duration_sec=self.log_throttle,
             )
 
     def _publish_step(self, outcome: CommandOutcome) -> None:
@@ -256,8 +360,11 @@ class SatelliteCheckin(Node):
             'check-ins published': self.checkins_published,
             'messages malformed': self.malformed_messages,
             'rovers gone silent': self.rover_watch.gone_silent,
+            'lifecycle state': self.lifecycle_state,
         }
         status = self.runtime.status(self.rover_watch.alive)
+        if not self.active and status.level != Level.ERROR:
+            status = Status(Level.WARN, f'{self.lifecycle_state}: not serving')
         self._diagnostics_pub.publish(conversions.diagnostics_message(self, status, values))
 
 

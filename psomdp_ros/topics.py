@@ -19,6 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.duration import Duration
+from rclpy.lifecycle import LifecycleNode
 from rclpy.node import Node
 from rclpy.qos import (
     DurabilityPolicy,
@@ -117,9 +118,19 @@ def publisher(node: Node, topic: str, **kwargs):
     return node.create_publisher(message_type, topic, qos, **kwargs)
 
 
-def publishers(node: Node, names: Sequence[str]) -> Dict[str, object]:
-    """Return a publisher of each topic in ``names``, by topic name."""
-    return {name: publisher(node, name) for name in names}
+def lifecycle_publishers(node: LifecycleNode, names: Sequence[str]) -> Dict[str, object]:
+    """
+    Return a lifecycle publisher of each topic in ``names``, by topic name.
+
+    A lifecycle publisher publishes only while its node is active.
+    """
+    return {name: lifecycle_publisher(node, name) for name in names}
+
+
+def lifecycle_publisher(node: LifecycleNode, topic: str, **kwargs):
+    """Return a lifecycle publisher with the topic's type and QoS."""
+    message_type, qos = SPECS[topic]
+    return node.create_lifecycle_publisher(message_type, topic, qos, **kwargs)
 
 
 def subscription(node: Node, topic: str, callback: Callable, qos: QoSProfile = None, **kwargs):

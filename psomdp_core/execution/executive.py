@@ -139,6 +139,15 @@ class RoverExecutive:
             return self._drop(INVALID)
         return Reception(accepted=self._accept(report, late_actions))
 
+    def await_checkin(self) -> None:
+        """
+        Let go of the current check-in: the rover acts again after a fresh one of its own.
+
+        What a rover does after a pause: its plan may be stale, so it asks (see ``request``).
+        Counters and belief stay.
+        """
+        self.anchor = None
+
     def drop(self, reason: str) -> None:
         """Count a check-in that was not received for ``reason`` (e.g. PREVIOUS_WORLD)."""
         self.dropped[reason] += 1

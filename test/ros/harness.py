@@ -108,6 +108,10 @@ class LoopHarness:
         """Spin a silenced node again: its queued messages are handled."""
         self.executor.add_node(node)
 
+    def lifecycle_manager(self) -> 'LifecycleManager':
+        """Return clients of the nodes' lifecycle services, as nav2_lifecycle_manager uses them."""
+        return LifecycleManager(self)
+
     def link(self) -> 'FaultyLink':
         """
         Return a fault-injecting relay for the protocol topics.
@@ -269,6 +273,44 @@ class LoopHarness:
                 self.executor.remove_node(node)
             node.destroy_node()
         self.executor.shutdown()
+
+
+class LifecycleManager:
+    """
+    Calls ``change_state`` and ``get_state`` of managed nodes by name, as nav2's manager does.
+
+    Each call waits (spinning the harness's executor) for the answer.
+    """
+
+    def __init__(self, loop: LoopHarness) -> None:
+        self._loop = loop
+        self._clients: Dict[Tuple[str, str], object] = {}
+
+    def _call(self, node_name: str, service: str, service_type, request):
+        key = (node_name, service)
+        if key not in self._clients:
+            name = f'/{node_name}/{service}'
+            self._clients[key] = self._loop._harness_node.create_client(service_type, name)
+        client = self._clients[key]
+        self._loop.spin_until(client.service_is_ready, f'the service {node_name}/{service}')
+        future = client.call_async(request)
+        self._loop.spin_until(future.done, f'the answer of {node_name}/{service}')
+        return future.result()
+
+    def change(self, node_name: str, transition: int) -> bool:
+        """Request lifecycle ``transition`` (a lifecycle_msgs/Transition id); return success."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        request = ChangeState.Request(transition=Transition(id=transition))
+        return self._call(node_name, 'change_state', ChangeState, request).success
+
+    def state(self, node_name: str) -> str:
+        """Return the label of the node's lifecycle state: unconfigured, inactive, active ..."""
+        from lifecycle_msgs.srv import GetState
+
+        answer = self._call(node_name, 'get_state', GetState, GetState.Request())
+        return answer.current_state.label
 
 
 class FaultyLink:

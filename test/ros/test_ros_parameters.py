@@ -24,6 +24,15 @@ CONFIG = REPO_ROOT / 'config'
 BUILT_IN = {'use_sim_time', 'start_type_description_service'}
 MAP_DEFAULTS = {'kappa', 'discount'}  # not in the shipped files: they come from the map
 NODES = {'rover_planner': RoverPlanner, 'satellite_checkin': SatelliteCheckin}
+SHARED_LIVE = {
+    'map_file',
+    'kappa',
+    'discount',
+    'peer_timeout',
+    'log_throttle',
+    'diagnostics_period',
+}
+LIVE = {'rover_planner': SHARED_LIVE | {'tick_period'}, 'satellite_checkin': SHARED_LIVE}
 
 
 @pytest.fixture(scope='module')
@@ -50,14 +59,17 @@ def declared(node) -> set:
 
 
 @pytest.mark.parametrize('name', sorted(NODES))
-def test_parameters_are_read_only_described_and_shipped_in_config(make_node, tmp_path, name):
+def test_parameters_are_described_read_only_unless_live_and_shipped_in_config(
+    make_node, tmp_path, name
+):
     node = make_node(
         NODES[name],
         **({'policy_file': str(tmp_path / 'p.npz')} if name == 'rover_planner' else {}),
     )
     for parameter in declared(node):
         descriptor = node.describe_parameter(parameter)
-        assert descriptor.read_only and descriptor.description, parameter
+        assert descriptor.read_only == (parameter not in LIVE[name]), parameter
+        assert descriptor.description, parameter
     kappa = node.describe_parameter('kappa')
     assert kappa.type == ParameterType.PARAMETER_INTEGER and kappa.integer_range[0].from_value == 1
     discount = node.describe_parameter('discount').floating_point_range[0]

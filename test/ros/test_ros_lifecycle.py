@@ -1,0 +1,111 @@
+"""
+Both nodes as managed nodes, driven exactly as nav2_lifecycle_manager drives them.
+
+Started with ``autostart:=false``, each node waits unconfigured until the test (the manager)
+calls its ``change_state`` service; ``get_state`` says where it is. No launch file, no manager
+process: the harness's node is the manager's client.
+"""
+
+from __future__ import annotations
+
+from common import MAPS_DIRECTORY
+from lifecycle_msgs.msg import Transition
+from psomdp_ros import topics
+import pytest
+
+SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
+KAPPA = 3
+ROVER, SATELLITE = 'rover_planner', 'satellite_checkin'
+NODES = (SATELLITE, ROVER)  # nav2's node_names order: brought up in order, down in reverse
+QUIET_SECONDS = 0.5  # wall seconds of spinning in which a paused node must stay silent
+
+
+def managed_pair(loop, tmp_path, **rover):
+    parameters = {'map_file': SMALL_MAP, 'kappa': KAPPA, 'autostart': False}
+    loop.make_rover(policy_file=str(tmp_path / 'policy.npz'), **{**parameters, **rover})
+    loop.make_satellite(episodes=0, **parameters)
+    return loop.rover, loop.satellite, loop.lifecycle_manager()
+
+
+def diagnostic_values(diagnostics, node) -> dict:
+    statuses = [status for _, array in diagnostics for status in array.status]
+    last = [status for status in statuses if node.get_name() in status.name][-1]
+    return {value.key: value.value for value in last.values}
+
+
+def test_the_manager_brings_the_pair_up_pauses_the_rover_and_takes_both_down(loop, tmp_path):
+    commands = loop.record(topics.ACTION)
+    diagnostics = loop.record(topics.DIAGNOSTICS)
+    rover, satellite, manager = managed_pair(loop, tmp_path)
+    assert [manager.state(name) for name in NODES] == ['unconfigured'] * 2
+    assert rover.runtime is None and satellite.runtime is None
+    assert all(manager.change(name, Transition.TRANSITION_CONFIGURE) for name in NODES)
+    assert [manager.state(name) for name in NODES] == ['inactive'] * 2
+    assert (tmp_path / 'policy.npz').exists()  # configure solved and cached the policy
+    loop.advance()
+    loop.spin_for(QUIET_SECONDS)
+    assert commands == [] and satellite.checkins_published == 0  # configured, not active
+    assert all(manager.change(name, Transition.TRANSITION_ACTIVATE) for name in NODES)
+    loop.start()
+    loop.step(2 * KAPPA)  # the loop closes
+    assert loop.in_step() and rover.runtime.executive.checkins >= 2
+
+    assert manager.change(ROVER, Transition.TRANSITION_DEACTIVATE)
+    assert manager.state(ROVER) == 'inactive'
+    issued, executive = rover.runtime.executive.next_sequence, rover.runtime.executive
+    for _ in range(KAPPA):
+        loop.advance()
+    loop.spin_for(QUIET_SECONDS)
+    assert executive.next_sequence == issued and len(commands) == issued  # no command
+    assert rover.runtime.executive is executive and executive.checkins >= 2  # state kept
+    loop.spin_until(
+        lambda: diagnostic_values(diagnostics, rover).get('lifecycle state') == 'inactive',
+        "the rover's lifecycle state on /diagnostics",
+    )
+
+    assert manager.change(ROVER, Transition.TRANSITION_ACTIVATE)
+    loop.step(KAPPA, until=lambda: True)  # within one period
+    loop.spin_until(loop.in_step, 'rover and satellite in step again')
+    fresh = rover.runtime.executive.anchor
+    assert fresh.follows >= issued - 1 and rover.runtime.executive.checkins >= 3
+    assert rover.runtime.executive.dilatory_ticks == 0
+    loop.step(2 * KAPPA)
+    assert loop.in_step()
+
+    for name in reversed(NODES):
+        assert manager.change(name, Transition.TRANSITION_DEACTIVATE)
+    for name in reversed(NODES):
+        assert manager.change(name, Transition.TRANSITION_CLEANUP)
+    assert [manager.state(name) for name in NODES] == ['unconfigured'] * 2
+    assert rover.runtime is None and satellite.runtime is None
+    for name in reversed(NODES):
+        assert manager.change(name, Transition.TRANSITION_UNCONFIGURED_SHUTDOWN)
+    assert [manager.state(name) for name in NODES] == ['finalized'] * 2
+
+
+def test_a_failed_configure_leaves_the_node_unconfigured_until_the_parameter_is_fixed(
+    loop, tmp_path
+):
+    from rclpy.parameter import Parameter
+
+    rover, _, manager = managed_pair(loop, tmp_path, map_file=str(tmp_path / 'missing.yaml'))
+    assert not manager.change(ROVER, Transition.TRANSITION_CONFIGURE)
+    assert manager.state(ROVER) == 'unconfigured' and rover.runtime is None
+    [result] = rover.set_parameters([Parameter('map_file', value=SMALL_MAP)])
+    assert result.successful, result.reason
+    assert manager.change(ROVER, Transition.TRANSITION_CONFIGURE)
+    assert manager.state(ROVER) == 'inactive' and rover.runtime.grid.name == 'rover_4x7'
+
+
+@pytest.mark.parametrize('node', [ROVER, SATELLITE])
+def test_a_node_configured_again_after_cleanup_starts_afresh(loop, tmp_path, node):
+    managed_pair(loop, tmp_path)
+    manager = loop.lifecycle_manager()
+    target = loop.rover if node == ROVER else loop.satellite
+    assert manager.change(node, Transition.TRANSITION_CONFIGURE)
+    first = target.runtime
+    assert manager.change(node, Transition.TRANSITION_CLEANUP)
+    assert manager.change(node, Transition.TRANSITION_CONFIGURE)
+    assert target.runtime is not None and target.runtime is not first
+    assert manager.change(node, Transition.TRANSITION_ACTIVATE)
+    assert manager.state(node) == 'active'
