@@ -201,7 +201,9 @@ def ros_argument(value) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
-def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files, ros_domain_id):
+def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(
+    files, ros_domain_id, started
+):
     """Each bad case as its own process (`python -m psomdp_ros.<node>`), all started at once."""
     environment = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)}
     processes = []
@@ -218,6 +220,7 @@ def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files
         process = subprocess.Popen(
             command, env=environment, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
         )
+        started.append(process)
         processes.append((name, parameters, message, process))
     for name, parameters, message, process in processes:
         output, _ = process.communicate(timeout=60)
@@ -228,9 +231,20 @@ def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files
         assert re.search(message, errors[0]), errors[0]
 
 
-def run_node(name: str, arguments, ros_domain_id: int, **popen):
+@pytest.fixture
+def started():
+    """Yield a list for the node processes a test starts; any still running at its end dies."""
+    processes = []
+    yield processes
+    for process in processes:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def run_node(name: str, arguments, ros_domain_id: int, started: list, **popen):
     environment = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)}
-    return subprocess.Popen(
+    process = subprocess.Popen(
         [sys.executable, '-m', f'psomdp_ros.{name}', *arguments],
         env=environment,
         stdout=subprocess.PIPE,
@@ -238,6 +252,8 @@ def run_node(name: str, arguments, ros_domain_id: int, **popen):
         text=True,
         **popen,
     )
+    started.append(process)
+    return process
 
 
 @pytest.mark.parametrize(
@@ -248,20 +264,23 @@ def run_node(name: str, arguments, ros_domain_id: int, **popen):
         ['--ros-args', '--params-file', '/nonexistent.yaml'],
     ],
 )
-def test_a_malformed_command_line_is_one_error_line(ros_domain_id, arguments):
-    process = run_node('satellite_checkin', arguments, ros_domain_id)
+def test_a_malformed_command_line_is_one_error_line(ros_domain_id, started, arguments):
+    process = run_node('satellite_checkin', arguments, ros_domain_id, started)
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 1, output
     assert 'Traceback' not in output, output
     assert '[satellite_checkin]' in output and '[ERROR]' in output, output
 
 
-def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id, tmp_path):
+def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(
+    ros_domain_id, started, tmp_path
+):
     """Kappa 22 on the default map takes about 10 s to solve: SIGTERM in the middle of it."""
     process = run_node(
         'rover_planner',
         ['--ros-args', '-p', 'kappa:=22', '-p', f'policy_file:={tmp_path / "p.npz"}'],
         ros_domain_id,
+        started,
     )
     line = process.stdout.readline()
     assert "map 'rover_6x11'" in line, line  # the solve starts right after this line
@@ -277,11 +296,11 @@ def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id,
     assert not (tmp_path / 'p.npz').exists()  # stopped before the solve could finish
 
 
-def test_a_map_without_a_goal_starts_with_a_warning(ros_domain_id, tmp_path):
+def test_a_map_without_a_goal_starts_with_a_warning(ros_domain_id, started, tmp_path):
     path = tmp_path / 'no_goal.yaml'
     path.write_text((CONFIG / 'maps' / 'rover_4x7.yaml').read_text().replace('G', '.'))
     process = run_node(
-        'satellite_checkin', ['--ros-args', '-p', f'map_file:={path}'], ros_domain_id
+        'satellite_checkin', ['--ros-args', '-p', f'map_file:={path}'], ros_domain_id, started
     )
     line = warning = ''
     while 'rover starts at' not in line:
