@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import sys
-from typing import Dict, List, Optional
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
@@ -32,30 +32,16 @@ from psomdp_core.execution.satellite_runtime import (
     SatelliteSwitch,
 )
 from psomdp_core.execution.simulation import EpisodeResult, SimulatedWorld
-from psomdp_core.execution.status import Level, Status
+from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_ros import conversions, topics
-from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
-from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
+from psomdp_ros.liveliness import Heartbeat, PeerWatch
 from psomdp_ros.managed_node import ManagedNode
-from psomdp_ros.map_loading import (
-    changed_map,
-    declare_map_parameters,
-    map_from_parameters,
-    MAP_PARAMETERS,
-)
+from psomdp_ros.map_loading import map_from_parameters
 from psomdp_ros.node_runner import run
-from psomdp_ros.parameters import (
-    declare,
-    declare_frame_id,
-    declare_peer_timeout,
-    declare_reporting,
-    StartupError,
-)
-from rclpy.event_handler import SubscriptionEventCallbacks
+from psomdp_ros.parameters import declare, StartupError
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 
 NODE_NAME = 'satellite_checkin'
@@ -137,20 +123,13 @@ def start_state(grid: GridWorld, row: int, col: int) -> int:
 class SatelliteCheckin(ManagedNode):
     """Applies the served rover's commands to the true state and checks it in every κ ticks."""
 
+    IDLE = 'not serving'
+
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
-        declare_map_parameters(self)
-        self.frame_id = declare_frame_id(self)
-        self.peer_timeout = declare_peer_timeout(self, 'rover')
-        self.log_throttle, self.diagnostics_period = declare_reporting(self)
-        self.map_topic, self.free_thresh = declare_live_map(self)
+        super().__init__(NODE_NAME, 'rover', **kwargs)
         self.simulation = declare_simulation(self)
         self.runtime: Optional[SatelliteRuntime] = None
         self.checkins_published = 0
-        self.malformed_messages = 0
-        self._command_subscription = self._diagnostics_timer = None
-        self._changed_grid: Optional[GridWorld] = None
-        self.accept_changes()
         self.start()
 
     def configure(self) -> None:
@@ -158,25 +137,19 @@ class SatelliteCheckin(ManagedNode):
         grid = map_from_parameters(self)
         world = self.simulation.world(grid)
         self.get_logger().info(f'seed {self.simulation.seed}')
-        targets = LiveWorld(grid, self.free_thresh)
-        self.runtime = SatelliteRuntime(grid, world, targets, new_session())
-        self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self._diagnose)
-        out = topics.lifecycle_publishers(self, PUBLISHED)
-        self._checkin_pub, self._pose_pub, self._return_pub = (
-            self.made(out[topic])
-            for topic in (topics.CHECKIN, topics.CHECKIN_POSE, topics.DISCOUNTED_RETURN)
+        self.live_map = self.make_live_map(grid, self._on_target)
+        self.runtime = SatelliteRuntime(grid, world, self.live_map.targets, new_session())
+        self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self.diagnose)
+        out = {t: self.made(p) for t, p in topics.lifecycle_publishers(self, PUBLISHED).items()}
+        self._checkin_pub, self._pose_pub = out[topics.CHECKIN], out[topics.CHECKIN_POSE]
+        self._return_pub, self._goal_pub = out[topics.DISCOUNTED_RETURN], out[topics.GOAL_REACHED]
+        self._summary_pub = out[topics.EPISODE_SUMMARY]
+        self.subscribe_peer(
+            topics.ACTION, self._on_command,
+            matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness,
         )
-        self._goal_pub, self._summary_pub = (
-            self.made(out[topic]) for topic in (topics.GOAL_REACHED, topics.EPISODE_SUMMARY)
-        )
-        self._diagnostics_pub = self.made(topics.publisher(self, topics.DIAGNOSTICS))
-        self._subscribe_commands()
         self.made(topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request))
-        self.live_map = LiveMapInput(self, targets, self.map_topic, self.frame_id, self._on_target)
-        for subscription in self.live_map.subscriptions:
-            self.made(subscription)
         self.made(Heartbeat(self, [self._checkin_pub]).timer)
-        self._restart_diagnostics()
         self.get_logger().info(
             f'session {self.runtime.link.session}; '
             f'rover starts at cell {self.runtime.cell(self.world.state)}'
@@ -187,51 +160,18 @@ class SatelliteCheckin(ManagedNode):
         if self.checkins_published == 0:  # the flag is latched: set once, kept through pauses
             self._goal_pub.publish(Bool(data=False))
         self._publish_checkin(self.runtime.link.checkin)
-        self._diagnose()
 
     def deactivate(self) -> None:
         """Stop serving: commands and requests are ignored until activated again."""
-        self._diagnose()
 
     def release(self) -> None:
-        self.runtime = self._command_subscription = self._diagnostics_timer = None
+        self.runtime = None
 
-    def check_changes(self, parameters: List[Parameter]) -> None:
-        """Refuse a new map, κ or γ that does not load; keep it to be switched onto."""
-        if self.runtime is not None:
-            self._changed_grid = changed_map(self, parameters)
-
-    def apply_changes(self, values: Dict[str, object]) -> None:
-        """Lease and reporting at once; a new map, κ or γ switched onto at once."""
-        for name in ('peer_timeout', 'log_throttle', 'diagnostics_period'):
-            setattr(self, name, values.get(name, getattr(self, name)))
-        if self.runtime is None:
-            return
-        if 'peer_timeout' in values:
-            self._subscribe_commands()
-        if 'diagnostics_period' in values:
-            self._restart_diagnostics()
-        if self._changed_grid is not None:
-            grid, self._changed_grid = self._changed_grid, None
-            self.runtime.targets = self.live_map.targets = LiveWorld(grid, self.free_thresh)
-            self._report_switch(self.runtime.switch_to(grid), 'parameters ' + ', '.join(
-                sorted(set(values) & set(MAP_PARAMETERS))
-            ))
-            self._publish_checkin(self.runtime.link.checkin)  # the rover hears of the new model
-
-    def _restart_diagnostics(self) -> None:
-        timer = steady_timer(self, self.diagnostics_period, self._diagnose)
-        self._diagnostics_timer = self.replaced(self._diagnostics_timer, timer)
-
-    def _subscribe_commands(self) -> None:
-        watch = SubscriptionEventCallbacks(
-            matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
-        )
-        subscription = topics.subscription(
-            self, topics.ACTION, self._on_command, watched(topics.ACTION, self.peer_timeout),
-            event_callbacks=watch,
-        )
-        self._command_subscription = self.replaced(self._command_subscription, subscription)
+    def switch_map(self, grid: GridWorld, reason: str) -> None:
+        """Move onto the new map, κ or γ at once; the next check-in tells the rover."""
+        self.runtime.targets = self.live_map.targets = LiveWorld(grid, self.free_thresh)
+        self._report_switch(self.runtime.switch_to(grid), reason)
+        self._publish_checkin(self.runtime.link.checkin)
 
     @property
     def world(self) -> SimulatedWorld:
@@ -243,7 +183,7 @@ class SatelliteCheckin(ManagedNode):
         try:
             request = conversions.request_of(message)
         except MalformedMessageError as error:
-            self._ignore_malformed('check-in request', error)
+            self.ignore_malformed('check-in request', error)
             return
         event = self.runtime.on_request(request)
         if event.switch is not None:
@@ -262,7 +202,7 @@ class SatelliteCheckin(ManagedNode):
             )
         self._publish_checkin(report)
         if event.refusals_cleared:  # a rover on this model is served: the error is over
-            self._diagnose()
+            self.diagnose()
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
         self.get_logger().info(f'{reason}: the world moves onto it when the rover asks for it')
@@ -286,13 +226,7 @@ class SatelliteCheckin(ManagedNode):
                 f'refusing rover session {refusal.rover}: it runs another model '
                 f'({refusal.problem})'
             )
-            self._diagnose()
-
-    def _ignore_malformed(self, what: str, error: MalformedMessageError) -> None:
-        self.malformed_messages += 1
-        self.get_logger().warning(
-            f'ignoring a malformed {what}: {error}', throttle_duration_sec=self.log_throttle
-        )
+            self.diagnose()
 
     def _on_command(self, message: Int64MultiArray) -> None:
         if not self.active:
@@ -300,7 +234,7 @@ class SatelliteCheckin(ManagedNode):
         try:
             command = conversions.command_of(message)
         except MalformedMessageError as error:
-            self._ignore_malformed('command', error)
+            self.ignore_malformed('command', error)
             return
         outcome = self.runtime.on_command(command)
         self._report_losses(command, outcome)
@@ -354,18 +288,14 @@ class SatelliteCheckin(ManagedNode):
         self._pose_pub.publish(conversions.pose_message(grid, report.state, self.frame_id, stamp))
         self.checkins_published += 1
 
-    def _diagnose(self) -> None:
+    def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         values = {
             **self.runtime.diagnostic_values(),
             'check-ins published': self.checkins_published,
             'messages malformed': self.malformed_messages,
             'rovers gone silent': self.rover_watch.gone_silent,
-            'lifecycle state': self.lifecycle_state,
         }
-        status = self.runtime.status(self.rover_watch.alive)
-        if not self.active and status.level != Level.ERROR:
-            status = Status(Level.WARN, f'{self.lifecycle_state}: not serving')
-        self._diagnostics_pub.publish(conversions.diagnostics_message(self, status, values))
+        return self.runtime.status(self.rover_watch.alive), values
 
 
 def main(args=None) -> int:

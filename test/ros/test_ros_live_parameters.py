@@ -38,7 +38,7 @@ def test_ticks_lease_and_reporting_take_effect_at_once(loop, tmp_path):
     assert set_parameter(rover, 'diagnostics_period', 0.25).successful
     assert rover._diagnostics_timer.timer_period_ns == 250_000_000
     assert set_parameter(satellite, 'peer_timeout', 2.5).successful
-    lease = satellite._command_subscription.qos_profile.liveliness_lease_duration
+    lease = satellite._peer_subscription.qos_profile.liveliness_lease_duration
     assert lease.nanoseconds == 2_500_000_000
     assert set_parameter(rover, 'log_throttle', 0.0).successful and rover.log_throttle == 0.0
     loop.tick_seconds = 2.0
