@@ -41,8 +41,10 @@ def built_wheel(directory: Path) -> Path:
         else:
             shutil.copy2(REPO_ROOT / name, source / name)
     wheels = directory / 'dist'
+    # As `pip install .` builds it: in an isolated environment with the build requirements
+    # (setuptools, wheel) from pip's cache; the project venv keeps its editable install as is.
     command = [
-        *(sys.executable, '-m', 'pip', 'wheel', '--quiet', '--no-deps', '--no-build-isolation'),
+        *(sys.executable, '-m', 'pip', 'wheel', '--quiet', '--no-deps'),
         *('--wheel-dir', str(wheels), str(source)),
     ]
     subprocess.run(command, check=True, capture_output=True, timeout=300)

@@ -8,6 +8,14 @@ process: the harness's node is the manager's client.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+
 from common import MAPS_DIRECTORY
 from lifecycle_msgs.msg import Transition
 from psomdp_ros import topics
@@ -109,3 +117,54 @@ def test_a_node_configured_again_after_cleanup_starts_afresh(loop, tmp_path, nod
     assert target.runtime is not None and target.runtime is not first
     assert manager.change(node, Transition.TRANSITION_ACTIVATE)
     assert manager.state(node) == 'active'
+
+
+def wait_for(client, executor) -> bool:
+    """Spin until ``client``'s service is ready (a minute at most); whether it is."""
+    for _ in range(600):
+        if client.service_is_ready():
+            return True
+        executor.spin_once(timeout_sec=0.1)
+    return client.service_is_ready()
+
+
+def test_sigterm_during_a_managed_configure_stops_the_solve_at_once(
+    ros_context, ros_domain_id, tmp_path
+):
+    """A manager's configure of kappa 22 on the default map (about 10 s of solve): SIGTERM."""
+    from lifecycle_msgs.srv import ChangeState
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    policy = tmp_path / 'p.npz'
+    parameters = ['autostart:=false', 'kappa:=22', f'policy_file:={policy}']
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'psomdp_ros.rover_planner', '--ros-args',
+         *(part for parameter in parameters for part in ('-p', parameter))],
+        env={**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)},
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    manager = rclpy.create_node('manager', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(manager)
+    try:
+        lines = queue.Queue()
+        threading.Thread(target=lambda: lines.put(process.stdout.readline()), daemon=True).start()
+        client = manager.create_client(ChangeState, f'/{ROVER}/change_state')
+        configure = ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))
+        line = None
+        for _ in range(12):  # a request sent as the service matches can be lost: send again
+            assert wait_for(client, executor), 'no change_state service'
+            client.call_async(configure)
+            with contextlib.suppress(queue.Empty):
+                line = lines.get(timeout=5.0)
+                break
+        assert line is not None and "map 'rover_6x11'" in line, line  # the solve starts now
+        process.send_signal(signal.SIGTERM)
+        output, _ = process.communicate(timeout=30)
+    finally:
+        process.kill()
+        executor.shutdown()
+        manager.destroy_node()
+    assert process.returncode == 0 and 'Traceback' not in output, line + output
+    assert not policy.exists()  # stopped before the solve could finish
