@@ -25,7 +25,9 @@ Parameters that may change at run time (not read-only) are checked as at declara
 refusal's reason is what ``ros2 param set`` prints — and then take effect: the peer lease and
 the reporting settings here, a new map, κ or γ through ``switch_map`` (after it loaded), the
 node's own ones through ``apply_changes``. /diagnostics is published in every configured
-state, with the lifecycle state among its values.
+state, with the lifecycle state among its values. Every subscription callback runs under the
+node's :class:`psomdp_ros.message_guard.MessageGuard` (a message that makes it raise is one
+throttled warning and a count, never a crash).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import steady_timer, watched
 from psomdp_ros.map_loading import changed_map, declare_map_parameters, MAP_PARAMETERS
+from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.parameters import (
     checked_value,
     declare,
@@ -87,9 +90,11 @@ class ManagedNode(LifecycleNode):
         self.peer_timeout = declare_peer_timeout(self, peer)
         self.log_throttle, self.diagnostics_period = declare_reporting(self)
         self.map_topic, self.free_thresh = declare_live_map(self)
+        self.guard = MessageGuard(self.get_logger().warning)
         self.active = False
         self.configured = False
         self.malformed_messages = 0
+        self._live_map: Optional[LiveMapInput] = None
         self._made: List[object] = []
         self._configure_error = ''
         self._changed_grid: Optional[GridWorld] = None
@@ -123,13 +128,21 @@ class ManagedNode(LifecycleNode):
             self._destroy(old)
         return None if new is None else self.made(new)
 
-    def make_live_map(self, grid: GridWorld, on_target: Callable[[GridWorld, str], None]):
-        """Return the live map input over ``grid``'s target worlds (subscriptions made here)."""
+    def make_live_map(
+        self, grid: GridWorld, on_target: Callable[[GridWorld, str], None]
+    ) -> LiveMapInput:
+        """Return the live map input over ``grid``'s target worlds (closed by cleanup)."""
         targets = LiveWorld(grid, self.free_thresh)
-        live_map = LiveMapInput(self, targets, self.map_topic, self.frame_id, on_target)
-        for subscription in live_map.subscriptions:
+        self._live_map = LiveMapInput(
+            self, targets, self.map_topic, self.frame_id, on_target, self.guard
+        )
+        for subscription in self._live_map.subscriptions:
             self.made(subscription)
-        return live_map
+        return self._live_map
+
+    def subscribe(self, topic: str, callback: Callable) -> None:
+        """Subscribe to ``topic`` (its type and QoS) under the guard; destroyed by cleanup."""
+        self.made(topics.subscription(self, topic, self.guard.wrap(topic, callback)))
 
     def subscribe_peer(self, topic: str, callback: Callable, **event_callbacks) -> None:
         """Subscribe to the peer's ``topic``, its lease ``peer_timeout`` (renewed on a change)."""
@@ -141,7 +154,7 @@ class ManagedNode(LifecycleNode):
         subscription = topics.subscription(
             self,
             topic,
-            callback,
+            self.guard.wrap(topic, callback),
             watched(topic, self.peer_timeout),
             event_callbacks=SubscriptionEventCallbacks(**event_callbacks),
         )
@@ -157,6 +170,8 @@ class ManagedNode(LifecycleNode):
     def diagnose(self) -> None:
         """Publish the node's status on /diagnostics (WARN while inactive, unless ERROR)."""
         status, values = self.diagnostics()
+        values.update(self._live_map.refused_counts() if self._live_map is not None else {})
+        values.update(self.guard.diagnostic_values())
         if not self.active and status.level != Level.ERROR:
             status = Status(Level.WARN, f'{self.lifecycle_state}: {self.IDLE}')
         values['lifecycle state'] = self.lifecycle_state
@@ -213,6 +228,9 @@ class ManagedNode(LifecycleNode):
 
     def _release_all(self) -> None:
         self.release()
+        if self._live_map is not None:
+            self._live_map.close()
+            self._live_map = None
         self.configured = False
         for entity in reversed(self._made):
             self._destroy(entity)

@@ -1,5 +1,5 @@
 """
-The map a node plans on: map_file, kappa and discount, checked, and the map they describe.
+The map a node plans on: map_file, kappa or checkin_schedule, discount, and the map they describe.
 
 The default map is the package's installed copy (psomdp_ros's share directory, see
 :func:`package_share`), or the source tree's when the package is not installed.
@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 import sys
-from typing import Callable, Optional, Sequence
+from typing import Optional, Sequence
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.solvers.sequences import check_codable
-from psomdp_core.validation import validated_discount, validated_kappa
+from psomdp_core.validation import validated_discount, validated_period
 from psomdp_ros.parameters import checked_value, declare, LARGEST_INTEGER, StartupError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,15 +44,17 @@ def default_map_path() -> Path:
     return package_share() / 'config' / 'maps' / DEFAULT_MAP
 
 
-MAP_PARAMETERS = ('map_file', 'kappa', 'discount')
+MAP_PARAMETERS = ('map_file', 'kappa', 'checkin_schedule', 'discount')
 
 
 def declare_map_parameters(node: Node) -> None:
     """
-    Declare map_file, kappa and discount; all three may change at run time.
+    Declare map_file, kappa, checkin_schedule and discount; all may change at run time.
 
-    kappa and discount are unset by default: the map file's own values. κ has no ceiling but
-    the solver's own (every κ-sequence must have a code, ``check_codable``).
+    kappa (a period K, the schedule [K]) or checkin_schedule (the gaps between passes) replaces
+    the map file's period, not both; unset, and for discount, the map file's own values hold.
+    The longest gap has no ceiling but the solver's own (every sequence of it must have a
+    code, ``check_codable``).
     """
     default = default_map_path()
     description = f"Grid map YAML file; empty: the package's {DEFAULT_MAP}"
@@ -61,8 +63,16 @@ def declare_map_parameters(node: Node) -> None:
         node,
         'kappa',
         None,
-        "Check-in period κ in ticks (unset: the map's kappa)",
+        "Check-in period κ in ticks (unset: the map's period); not with checkin_schedule",
         integer_range=(1, LARGEST_INTEGER),
+        dynamic=True,
+    )
+    declare(
+        node,
+        'checkin_schedule',
+        Parameter.Type.INTEGER_ARRAY,
+        'Ticks between consecutive passes, repeating cyclically, phase 0 at the start '
+        "(unset: the map's period); not with kappa",
         dynamic=True,
     )
     declare(
@@ -78,28 +88,31 @@ def declare_map_parameters(node: Node) -> None:
 
 def map_from_parameters(node: Node, changed: Sequence[Parameter] = ()) -> GridWorld:
     """
-    Load the map that map_file, kappa and discount describe, with ``changed`` values instead.
+    Load the map that map_file, kappa, checkin_schedule and discount describe.
 
-    StartupError naming the parameter or file when it cannot be loaded.
+    ``changed`` values replace the node's (a change being checked). StartupError naming the
+    parameter or file when it cannot be loaded.
     """
-    values = {name: node.get_parameter_or(name) for name in MAP_PARAMETERS}  # kappa may be unset
+    values = {name: node.get_parameter_or(name) for name in MAP_PARAMETERS}  # may be unset
     values.update((parameter.name, parameter) for parameter in changed)
-    map_file, kappa, discount = (checked_value(node, values[name]) for name in MAP_PARAMETERS)
+    map_file, kappa, schedule, discount = (
+        checked_value(node, values[name]) for name in MAP_PARAMETERS
+    )
     path = Path(map_file).expanduser() if map_file else default_map_path()
     grid = _loaded_map(path)
-    kappa = grid.model.kappa if kappa is None else kappa
+    period = grid.model.schedule
+    if kappa is not None or schedule is not None:
+        period = _checked_period(grid, kappa, None if schedule is None else list(schedule))
     discount = grid.model.discount if discount is None else discount
-    checks = (('kappa', kappa, _solvable_kappa(grid)), ('discount', discount, validated_discount))
-    for name, value, check in checks:
-        try:
-            check(value)
-        except ValueError as error:  # the core's validators refuse a value with ValueError
-            raise StartupError(f'parameter {name}: {error}') from None
-    if (kappa, discount) != (grid.model.kappa, grid.model.discount):
-        grid = _loaded_map(path, kappa=kappa, discount=discount)
+    try:
+        validated_discount(discount)
+    except ValueError as error:  # the core's validators refuse a value with ValueError
+        raise StartupError(f'parameter discount: {error}') from None
+    if (period, discount) != (grid.model.schedule, grid.model.discount):
+        grid = _loaded_map(path, schedule=period, discount=discount)
     node.get_logger().info(
         f'map {grid.name!r} from {path}: {grid.model.num_states} '
-        f'states, kappa={kappa}, discount={discount}'
+        f'states, {grid.model.period_label()}, discount={discount}'
     )
     if len(grid.goal_states) == 0:
         node.get_logger().warning(
@@ -114,12 +127,19 @@ def changed_map(node: Node, parameters: Sequence[Parameter]) -> Optional[GridWor
     return map_from_parameters(node, changed) if changed else None
 
 
-def _solvable_kappa(grid: GridWorld) -> Callable[[int], int]:
-    def check(kappa: int) -> int:
-        check_codable(grid.model.num_actions, validated_kappa(kappa))
-        return kappa
-
-    return check
+def _checked_period(grid: GridWorld, kappa, schedule) -> tuple:
+    """Return the schedule the kappa or checkin_schedule parameter gives, or StartupError."""
+    names = ' and '.join(
+        name for name, value in (('kappa', kappa), ('checkin_schedule', schedule)) if value
+    )
+    names = names or 'checkin_schedule'
+    try:
+        period = validated_period(kappa, schedule)
+        check_codable(grid.model.num_actions, max(period))
+    except ValueError as error:
+        label = 'parameters' if ' and ' in names else 'parameter'
+        raise StartupError(f'{label} {names}: {error}') from None
+    return period
 
 
 def _loaded_map(path: Path, **overrides) -> GridWorld:

@@ -67,13 +67,14 @@ def declare(
     """
     Declare a parameter with its descriptor; return its value (StartupError if rejected).
 
-    ``default`` None declares it unset (its descriptor's type from ``integer_range``, else
-    dynamically typed). See :func:`descriptor` for ``dynamic`` and double parameters.
+    ``default`` None declares it unset (an integer with ``integer_range``, else dynamically
+    typed); a ``Parameter.Type`` declares it unset with that type. See :func:`descriptor` for
+    ``dynamic`` and double parameters.
     """
     double = isinstance(default, float) or (default is None and integer_range is None)
     described = descriptor(description, integer_range, float_range, constraints, dynamic, double)
     if default is None and integer_range is not None:
-        default = Parameter.Type.INTEGER
+        default = Parameter.Type.INTEGER  # unset, statically typed, as a Parameter.Type gives
     try:
         parameter = node.declare_parameter(name, default, described)
     except ParameterException as error:

@@ -2,7 +2,9 @@
 The rover's start-up policy: policy_file and resolve_on_mismatch, the cache or a solve, its log.
 
 The policy comes from psomdp_core.files.policy_cache.load_or_solve; each reason it cannot be
-had is one StartupError line.
+had is one StartupError line. The default cache file stays in $ROS_HOME/psomdp whatever the
+map's name (psomdp_core.files.policy_cache.default_policy_path); a policy_file that is one of
+the map's own files is refused, never overwritten.
 """
 
 from __future__ import annotations
@@ -11,7 +13,14 @@ import os
 from pathlib import Path
 from typing import Tuple
 
-from psomdp_core.files.policy_cache import CACHE, CachedPolicy, load_or_solve, SOLVED
+from psomdp_core.files.file_schema import check_output_not_input
+from psomdp_core.files.policy_cache import (
+    CACHE,
+    CachedPolicy,
+    default_policy_path,
+    load_or_solve,
+    SOLVED,
+)
 from psomdp_core.files.policy_io import PolicyMismatchError
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import per_round
@@ -20,10 +29,14 @@ from psomdp_ros.parameters import declare, StartupError
 from rclpy.node import Node
 
 
-def default_policy_file(map_name: str, kappa: int) -> Path:
-    """$ROS_HOME/psomdp/<map>_kappa<κ>.npz (ROS_HOME defaults to ~/.ros)."""
+def default_policy_file(map_name: str, schedule: Tuple[int, ...]) -> Path:
+    """
+    Return $ROS_HOME/psomdp/<map>_kappa<κ>.npz, <map> sanitised (ROS_HOME defaults to ~/.ros).
+
+    For a pass schedule of several gaps, <map>_schedule<g0>-<g1>-….npz.
+    """
     ros_home = Path(os.environ.get('ROS_HOME') or Path.home() / '.ros')
-    return ros_home / 'psomdp' / f'{map_name}_kappa{kappa}.npz'
+    return default_policy_path(ros_home, map_name, schedule)
 
 
 def declare_policy_file(node: Node) -> Tuple[str, bool]:
@@ -45,10 +58,18 @@ def declare_policy_file(node: Node) -> Tuple[str, bool]:
 
 
 def policy_path(policy_file: str, grid: GridWorld) -> Path:
-    """Return the policy cache: ``policy_file``, or by default the map's and κ's."""
-    if policy_file:
-        return Path(policy_file).expanduser()
-    return default_policy_file(grid.name, grid.model.kappa)
+    """
+    Return the policy cache: ``policy_file``, or by default the map's and schedule's.
+
+    StartupError when it is one of the files ``grid`` was read from (never overwritten).
+    """
+    path = Path(policy_file).expanduser() if policy_file else None
+    path = path or default_policy_file(grid.name, grid.model.schedule)
+    try:
+        check_output_not_input(path, grid.sources)
+    except ValueError as error:
+        raise StartupError(f'policy_file: {error}') from None
+    return path
 
 
 def load_policy_logged(

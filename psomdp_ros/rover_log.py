@@ -24,6 +24,7 @@ def accepted(checkin: AcceptedCheckin, runtime: RoverRuntime) -> str:
     grid = runtime.grid
     row, col = grid.cells[checkin.report.state]
     late = f', {checkin.lateness} commands late' if checkin.lateness else ''
+    late += ' (after its deadline)' if checkin.late else ''
     return (
         f'check-in #{runtime.executive.checkins} at cell ({row}, {col}) after command '
         f'{checkin.report.follows}{late}: '

@@ -17,20 +17,29 @@ from psomdp_core.execution.checkin_protocol import (
     MalformedMessageError,
     MISMATCH,
 )
-from psomdp_core.execution.executive import AcceptedCheckin, Reception, TickAction
+from psomdp_core.execution.executive import (
+    AcceptedCheckin,
+    CONTINUE,
+    ON_MISSED_PASS,
+    Reception,
+    TickAction,
+    validated_grace,
+    validated_on_missed_pass,
+)
 from psomdp_core.execution.replanning import BackgroundSolver
 from psomdp_core.execution.rover_runtime import CheckinEvent, RoverRuntime, WorldSwitch
 from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.progress import per_round
+from psomdp_core.solvers.sequences import format_sequence
 from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import conversions, rover_log, topics
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer
 from psomdp_ros.managed_node import ManagedNode
 from psomdp_ros.map_loading import map_from_parameters
 from psomdp_ros.node_runner import run
-from psomdp_ros.parameters import declare
+from psomdp_ros.parameters import declare, LARGEST_INTEGER, StartupError
 from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged, policy_path
 from rclpy.event_handler import PublisherEventCallbacks
 from std_msgs.msg import Float64MultiArray, UInt32
@@ -53,6 +62,41 @@ PUBLISHED = (
 )
 
 
+def declare_missed_pass(node: ManagedNode) -> dict:
+    """Declare on_missed_pass and checkin_grace; return them as RoverRuntime's arguments."""
+    on_missed_pass = declare(
+        node,
+        'on_missed_pass',
+        CONTINUE,
+        'At a missed pass: plan the gap from the belief (continue) or wait with the no-op '
+        'for a check-in (wait)',
+        constraints=' or '.join(ON_MISSED_PASS),
+    )
+    grace = declare(
+        node,
+        'checkin_grace',
+        0,
+        'Ticks to wait (no-op) for a due check-in before the pass counts as missed',
+        integer_range=(0, LARGEST_INTEGER),
+    )
+    return {'on_missed_pass': on_missed_pass, 'checkin_grace': grace}
+
+
+def checked_missed_pass(missed_pass: dict, grid: GridWorld) -> dict:
+    """Return ``missed_pass`` checked against ``grid``'s schedule, or StartupError."""
+    on_missed_pass, grace = missed_pass['on_missed_pass'], missed_pass['checkin_grace']
+    checks = (
+        ('on_missed_pass', lambda: validated_on_missed_pass(on_missed_pass)),
+        ('checkin_grace', lambda: validated_grace(grace, grid.model.schedule)),
+    )
+    for name, check in checks:
+        try:
+            check()
+        except ValueError as error:  # the core's validators refuse a value with ValueError
+            raise StartupError(f'parameter {name}: {error}') from None
+    return missed_pass
+
+
 class RoverPlanner(ManagedNode):
     """Plan lookup at check-ins, one command per tick, belief and value map for RViz."""
 
@@ -64,6 +108,7 @@ class RoverPlanner(ManagedNode):
             self, 'tick_period', 0.5, 'Seconds per tick: one action is published per tick',
             float_range=(1e-4, 3600.0), dynamic=True,
         )
+        self.missed_pass = declare_missed_pass(self)
         self.policy_file, self.resolve_on_mismatch = declare_policy_file(self)
         self.runtime: Optional[RoverRuntime] = None
         self._tick_timer = None
@@ -72,10 +117,11 @@ class RoverPlanner(ManagedNode):
     def configure(self) -> None:
         """Load the map and the policy (every parameter is checked first), make the entities."""
         grid = map_from_parameters(self)
+        missed_pass = checked_missed_pass(self.missed_pass, grid)
         path = policy_path(self.policy_file, grid)
         cached = load_policy_logged(self, grid, path, self.resolve_on_mismatch)
         solver = BackgroundSolver(progress=per_round(self.get_logger().info))
-        self.runtime = RoverRuntime(grid, cached, solver)
+        self.runtime = RoverRuntime(grid, cached, solver, **missed_pass)
         self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self.diagnose)
         published = topics.lifecycle_publishers(self, PUBLISHED)
         self._out = {topic: self.made(publisher) for topic, publisher in published.items()}
@@ -114,7 +160,7 @@ class RoverPlanner(ManagedNode):
 
     def switch_map(self, grid: GridWorld, reason: str) -> None:
         """Solve the new map, κ or γ in the background, like a live map."""
-        self.live_map.targets = LiveWorld(grid, self.free_thresh)
+        self.live_map.replace_targets(LiveWorld(grid, self.free_thresh))
         self._on_target(grid, reason)
 
     def apply_changes(self, values: Dict[str, object]) -> None:
@@ -178,6 +224,8 @@ class RoverPlanner(ManagedNode):
             self._publish_command(event.issued)
 
     def _publish_command(self, issued: TickAction) -> None:
+        if issued.missed_phase is not None:
+            self._report_missed_pass(issued)
         self._out[topics.ACTION].publish(conversions.command_message(issued.command))
         self._publish_belief()
         if issued.dilatory:
@@ -188,6 +236,21 @@ class RoverPlanner(ManagedNode):
                 f'waiting (no-op); dilatory ticks so far: {dilatory_ticks}',
                 throttle_duration_sec=self.log_throttle,
             )
+
+    def _report_missed_pass(self, issued: TickAction) -> None:
+        """Log a missed pass, and publish the plan from the belief that replaces the check-in's."""
+        executive = self.runtime.executive
+        if issued.plan is None:
+            what = 'waiting (no-op) for a check-in'
+        else:
+            self._out[topics.PLAN].publish(conversions.plan_message(issued.plan))
+            actions = format_sequence(issued.plan, self.runtime.grid.model.action_names)
+            what = f'plan from the belief {actions}'
+        self.get_logger().warning(
+            f'pass of phase {issued.missed_phase} missed before command '
+            f'{issued.command.sequence} ({executive.missed_passes} so far): {what}',
+            throttle_duration_sec=self.log_throttle,
+        )
 
     def _report_switch(self, switch: Optional[WorldSwitch]) -> None:
         if switch is not None and switch.failure is not None:
@@ -226,7 +289,9 @@ class RoverPlanner(ManagedNode):
         grid, executive = self.runtime.grid, self.runtime.executive
         self._out[topics.PLAN].publish(conversions.plan_message(checkin.plan))
         self._publish_belief()
-        path = most_likely_path(grid.model, executive.plans, checkin.report.state)
+        phase, plans = executive.phase, executive.phase_plans
+        following = plans[phase:] + plans[:phase]  # this check-in's phase first
+        path = most_likely_path(grid.model, following, checkin.report.state)
         stamp = self.get_clock().now().to_msg()
         self._out[topics.PATH].publish(conversions.path_message(grid, path, self.frame_id, stamp))
         self.get_logger().info(rover_log.accepted(checkin, self.runtime))

@@ -1,5 +1,5 @@
 """
-satellite_checkin: the simulated world, and the satellite that checks the rover in every κ ticks.
+satellite_checkin: the simulated world, and the satellite that checks the rover in at its passes.
 
 Each command applied from rover/action is one tick of the world
 (psomdp_core.execution.simulation.SimulatedWorld); the check-in protocol — which rover is served,
@@ -8,7 +8,9 @@ psomdp_core.execution.checkin_protocol.SatelliteLink's, and the world switches, 
 status are psomdp_core.execution.satellite_runtime.SatelliteRuntime's. The first check-in is
 published at start-up; a rover asks for one of its own on rover/checkin_request and gets it at
 once. Live maps (map_topic) and goals (goal_pose) give the same target worlds as the rover's;
-the satellite moves its world onto one when a rover asks for a check-in in it.
+the satellite moves its world onto one when a rover asks for a check-in in it. Passes follow
+the map's schedule (every κ ticks, or checkin_schedule); miss_probability and pass_delay
+simulate lost and slow passes.
 """
 
 from __future__ import annotations
@@ -23,10 +25,12 @@ from psomdp_core.execution.checkin_protocol import (
     Command,
     CommandOutcome,
     MalformedMessageError,
+    miss_generator,
     new_session,
     NO_ROVER,
 )
 from psomdp_core.execution.satellite_runtime import (
+    PassFaults,
     RequestEvent,
     SatelliteRuntime,
     SatelliteSwitch,
@@ -59,13 +63,19 @@ PUBLISHED = (
 
 @dataclass(frozen=True)
 class Simulation:
-    """The simulated world's parameters: true start cell, seed, tick limit, episodes."""
+    """The simulated world's parameters: start cell, seed, tick limit, episodes, pass faults."""
 
     start_row: int
     start_col: int
     seed: int
     max_ticks: int
     episodes: int
+    miss_probability: float
+    pass_delay: int
+
+    def faults(self) -> PassFaults:
+        """Return the simulated pass faults: missed passes (seeded by ``seed``), late check-ins."""
+        return PassFaults(self.miss_probability, self.pass_delay, miss_generator(self.seed))
 
     def world(self, grid: GridWorld) -> SimulatedWorld:
         """Return the simulated world on ``grid`` (StartupError for a bad start cell)."""
@@ -80,7 +90,7 @@ class Simulation:
 
 
 def declare_simulation(node: Node) -> Simulation:
-    """Declare start_row, start_col, seed, max_ticks and episodes (all read-only)."""
+    """Declare start_row, start_col, seed, max_ticks, episodes, miss_probability, pass_delay."""
     index = {'integer_range': (-1, MAX_INDEX)}
     return Simulation(
         start_row=declare(
@@ -101,6 +111,20 @@ def declare_simulation(node: Node) -> Simulation:
             1,
             'Episodes to run; each after the first starts at a check-in back at the start cell. '
             '0: no limit',
+            integer_range=(0, MAX_COUNT),
+        ),
+        miss_probability=declare(
+            node,
+            'miss_probability',
+            0.0,
+            'Probability that a pass is missed (no check-in published), per pass, seeded by seed',
+            float_range=(0.0, 1.0),
+        ),
+        pass_delay=declare(
+            node,
+            'pass_delay',
+            0,
+            "Applied commands between a pass's observation and its check-in message",
             integer_range=(0, MAX_COUNT),
         ),
     )
@@ -136,9 +160,16 @@ class SatelliteCheckin(ManagedNode):
         """Load the map and the simulated world, make the entities."""
         grid = map_from_parameters(self)
         world = self.simulation.world(grid)
-        self.get_logger().info(f'seed {self.simulation.seed}')
+        simulation = self.simulation
+        self.get_logger().info(
+            f'seed {simulation.seed}; passes missed with probability '
+            f'{simulation.miss_probability:g}, check-ins {simulation.pass_delay} ticks after '
+            'their pass'
+        )
         self.live_map = self.make_live_map(grid, self._on_target)
-        self.runtime = SatelliteRuntime(grid, world, self.live_map.targets, new_session())
+        self.runtime = SatelliteRuntime(
+            grid, world, self.live_map.targets, new_session(), simulation.faults()
+        )
         self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self.diagnose)
         out = {t: self.made(p) for t, p in topics.lifecycle_publishers(self, PUBLISHED).items()}
         self._checkin_pub, self._pose_pub = out[topics.CHECKIN], out[topics.CHECKIN_POSE]
@@ -148,7 +179,7 @@ class SatelliteCheckin(ManagedNode):
             topics.ACTION, self._on_command,
             matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness,
         )
-        self.made(topics.subscription(self, topics.CHECKIN_REQUEST, self._on_request))
+        self.subscribe(topics.CHECKIN_REQUEST, self._on_request)
         self.made(Heartbeat(self, [self._checkin_pub]).timer)
         self.get_logger().info(
             f'session {self.runtime.link.session}; '
@@ -169,7 +200,8 @@ class SatelliteCheckin(ManagedNode):
 
     def switch_map(self, grid: GridWorld, reason: str) -> None:
         """Move onto the new map, κ or γ at once; the next check-in tells the rover."""
-        self.runtime.targets = self.live_map.targets = LiveWorld(grid, self.free_thresh)
+        self.runtime.targets = LiveWorld(grid, self.free_thresh)
+        self.live_map.replace_targets(self.runtime.targets)
         self._report_switch(self.runtime.switch_to(grid), reason)
         self._publish_checkin(self.runtime.link.checkin)
 
@@ -263,6 +295,12 @@ class SatelliteCheckin(ManagedNode):
             self._report_episode(step.episode, step.finished)
         if step.new_episode:
             self._goal_pub.publish(Bool(data=False))
+        if outcome.missed_pass:
+            self.get_logger().info(
+                f'pass after command {self.runtime.link.last_applied} missed (simulated; '
+                f'{self.runtime.link.missed_passes} so far)',
+                throttle_duration_sec=self.log_throttle,
+            )
         if outcome.checkin is not None:
             self._publish_checkin(outcome.checkin)
 

@@ -25,7 +25,7 @@ from psomdp_core.execution.checkin_protocol import (
     new_session,
     PREVIOUS_WORLD,
 )
-from psomdp_core.execution.executive import Reception, RoverExecutive, TickAction
+from psomdp_core.execution.executive import CONTINUE, Reception, RoverExecutive, TickAction
 from psomdp_core.execution.replanning import (
     BackgroundSolver,
     SOLVE_ERRORS,
@@ -90,7 +90,9 @@ class RoverRuntime:
     """
     The rover's world (``grid``), policy (``cached``) and executive, and its background solves.
 
-    ``sessions`` draws the session of each executive (the first one's, then one per switch).
+    ``sessions`` draws the session of each executive (the first one's, then one per switch);
+    ``on_missed_pass`` and ``checkin_grace`` are the executive's
+    (:mod:`psomdp_core.execution.executive`).
     """
 
     def __init__(
@@ -99,12 +101,15 @@ class RoverRuntime:
         cached: CachedPolicy,
         solver: BackgroundSolver,
         sessions: Callable[[], int] = new_session,
+        on_missed_pass: str = CONTINUE,
+        checkin_grace: int = 0,
     ) -> None:
         self.grid = grid
         self.cached = cached
         self.solver = solver
         self._sessions = sessions
-        self.executive = RoverExecutive(grid.model, cached.policy.plans, sessions())
+        self._missed_pass = (on_missed_pass, checkin_grace)
+        self.executive = self._new_executive()
         self.problems = ProblemLog()
         self.ticks = 0  # ticks handled
         self._announced = True  # the finished solve, if any, has been announced
@@ -178,10 +183,19 @@ class RoverRuntime:
         if solved is None:
             return None
         self.grid, self.cached = solved.world, solved.cached
-        self.executive = RoverExecutive(
-            self.grid.model, self.cached.policy.plans, self._sessions()
-        )
+        self.executive = self._new_executive()
         return WorldSwitch(solved=solved)
+
+    def _new_executive(self) -> RoverExecutive:
+        """Return an executive of a new session for the current world and policy."""
+        policy = self.cached.policy
+        return RoverExecutive(
+            self.grid.model,
+            policy.phase_plans,
+            policy.phase_values,
+            self._sessions(),
+            *self._missed_pass,
+        )
 
     def status(self, satellite_alive: bool) -> Status:
         """ERROR for a satellite on another model, WARN without a check-in or satellite, OK."""
@@ -205,6 +219,9 @@ class RoverRuntime:
             'check-ins accepted': executive.checkins,
             'check-in lateness (commands)': executive.lateness,
             'dilatory ticks': executive.dilatory_ticks,
+            'passes missed': executive.missed_passes,
+            'passes late': executive.late_passes,
+            'plans from the belief': executive.belief_plans,
             'check-ins lost': executive.lost_checkins,
             'commands lost (reported by the satellite)': executive.lost_commands,
             **{
@@ -215,6 +232,8 @@ class RoverRuntime:
             'error bound': f'{policy.error_bound:.3g}',
             'map': self.grid.name,
             'kappa': executive.identity.kappa,
+            'pass schedule (ticks)': ', '.join(map(str, executive.schedule)),
+            'on missed pass': executive.on_missed_pass,
             'discount': executive.identity.discount,
             'model fingerprint': f'{executive.identity.fingerprint:013x}',
         }

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
+import numpy as np
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     CheckinRequest,
@@ -29,6 +30,15 @@ from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.execution.status import ProblemLog, ranked_status, Status
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.maps.live_world import LiveWorld, switched_world
+
+
+@dataclass(frozen=True)
+class PassFaults:
+    """Simulated pass faults: each pass missed with ``miss_probability``, ``pass_delay`` late."""
+
+    miss_probability: float = 0.0
+    pass_delay: int = 0
+    miss_rng: Optional[np.random.Generator] = None
 
 
 @dataclass(frozen=True)
@@ -79,14 +89,22 @@ class SatelliteRuntime:
     """
     The satellite's map (``grid``), its link over the simulated world, and the target worlds.
 
-    ``targets`` is the live world that the node's maps and goals retarget.
+    ``targets`` is the live world that the node's maps and goals retarget; ``pass_faults``
+    are the link's ``miss_probability``, ``pass_delay`` and ``miss_rng``
+    (:class:`~psomdp_core.execution.checkin_protocol.SatelliteLink`), kept across switches.
     """
 
     def __init__(
-        self, grid: GridWorld, world: SimulatedWorld, targets: LiveWorld, session: int
+        self,
+        grid: GridWorld,
+        world: SimulatedWorld,
+        targets: LiveWorld,
+        session: int,
+        pass_faults: PassFaults = PassFaults(),
     ) -> None:
         self.grid = grid
-        self.link = SatelliteLink(world, session)
+        self.pass_faults = pass_faults
+        self.link = self._link(world, session)
         self.targets = targets
         self.refusals = ProblemLog()
         self.refused_requests = 0
@@ -133,8 +151,14 @@ class SatelliteRuntime:
         cell = self.cell(self.world.state)
         world, kept = switched_world(self.world, self.grid, target)
         self.grid = target
-        self.link = SatelliteLink(world, self.link.session)
+        self.link = self._link(world, self.link.session)
         return SatelliteSwitch(grid=target, cell=cell, kept=kept)
+
+    def _link(self, world: SimulatedWorld, session: int) -> SatelliteLink:
+        faults = self.pass_faults
+        return SatelliteLink(
+            world, session, faults.miss_probability, faults.pass_delay, faults.miss_rng
+        )
 
     def status(self, rover_alive: bool) -> Status:
         """ERROR for a refused rover, WARN without a rover or while it is silent, else OK."""
@@ -156,6 +180,9 @@ class SatelliteRuntime:
             'last applied command': link.last_applied,
             'commands applied': self.world.total_ticks,
             'commands lost': link.lost_commands,
+            'passes missed': link.missed_passes,
+            'passes late': link.late_passes,
+            'pass schedule (ticks)': ', '.join(map(str, self.world.schedule)),
             **{
                 f'commands dropped: {reason}': count
                 for reason, count in sorted(link.dropped.items())

@@ -106,6 +106,10 @@ class BeliefOperators:
         """Belief rows certain of ``states[i]`` (τ = 0)."""
         raise NotImplementedError
 
+    def belief_rows(self, distributions: np.ndarray) -> Beliefs:
+        """Rows (n, S) of distributions over states, in this layout."""
+        raise NotImplementedError
+
     def select(self, beliefs: Beliefs, rows: np.ndarray) -> Beliefs:
         """Return the rows ``rows`` (indices or a boolean mask) of ``beliefs``."""
         return beliefs[rows]
@@ -267,6 +271,16 @@ class BeliefOperators:
         """
         raise NotImplementedError
 
+    def reachable(self, steps: int) -> sp.csr_matrix:
+        """Pattern (S, S) of the states reachable from each state in exactly ``steps`` steps."""
+        if steps not in self._support:
+            self._support[steps] = (
+                _point_masses(np.arange(self.model.num_states), self.model.num_states)
+                if steps == 0
+                else _pattern(self.reachable(steps - 1) @ self._one_step)
+            )
+        return self._support[steps]
+
     def row_bytes(self, steps: int) -> float:
         """Memory of one belief row ``steps`` steps after a check-in, in bytes."""
         raise NotImplementedError
@@ -284,11 +298,16 @@ class DenseOperators(BeliefOperators):
         self._every_action = np.concatenate(list(self._transitions), axis=1)
         self._by_state = self._transitions.transpose(1, 0, 2).reshape(-1, num_states)
         self._by_action = self._transitions.reshape(-1, num_states)
+        self._one_step = _pattern(sum(model.transitions))
+        self._support: Dict[int, sp.csr_matrix] = {}
 
     def point_masses(self, states: np.ndarray) -> np.ndarray:
         beliefs = np.zeros((np.shape(states)[0], self.model.num_states))
         beliefs[np.arange(beliefs.shape[0]), states] = 1.0
         return beliefs
+
+    def belief_rows(self, distributions: np.ndarray) -> np.ndarray:
+        return np.array(distributions, dtype=np.float64, ndmin=2)
 
     def concatenate(self, parts: Sequence[np.ndarray]) -> np.ndarray:
         return np.concatenate(parts)
@@ -385,6 +404,9 @@ class SparseOperators(BeliefOperators):
     def point_masses(self, states: np.ndarray) -> sp.csr_matrix:
         return _point_masses(np.asarray(states, dtype=np.int64), self.model.num_states)
 
+    def belief_rows(self, distributions: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix(np.array(distributions, dtype=np.float64, ndmin=2))
+
     def concatenate(self, parts: Sequence[sp.csr_matrix]) -> sp.csr_matrix:
         return sp.vstack(parts, format='csr')
 
@@ -421,16 +443,6 @@ class SparseOperators(BeliefOperators):
     ) -> np.ndarray:
         system = (sp.identity(beliefs.shape[0], format='csc') - step_discount * beliefs).tocsc()
         return spla.splu(system).solve(np.asarray(rewards, dtype=np.float64))
-
-    def reachable(self, steps: int) -> sp.csr_matrix:
-        """Pattern (S, S) of the states reachable from each state in exactly ``steps`` steps."""
-        if steps not in self._support:
-            self._support[steps] = (
-                _point_masses(np.arange(self.model.num_states), self.model.num_states)
-                if steps == 0
-                else _pattern(self.reachable(steps - 1) @ self._one_step)
-            )
-        return self._support[steps]
 
     def suffix_value_tables(
         self, plans: np.ndarray, completions: List[np.ndarray]

@@ -1,6 +1,10 @@
 """
 The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sweeps, plots.
 
+``simulate`` runs the solved plans in the closed loop of the nodes
+(:mod:`psomdp_core.execution.closed_loop`), passes missed with a probability, and prints the
+mean return on one line: ``return=MEAN ci95=HALF_WIDTH loss=PERCENT%``.
+
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
 :mod:`psomdp_core.files.problem`); ``--kappa`` or ``--schedule`` (the gaps of a pass
 schedule) and ``--discount`` override the file's values.
@@ -25,14 +29,21 @@ from psomdp_core.bounds.upper_bounds import (
     general_upper_bound,
     unannounced_checkin_value,
 )
-from psomdp_core.files.file_schema import check_output_target
+from psomdp_core.execution.closed_loop import run_closed_loop
+from psomdp_core.execution.executive import CONTINUE, ON_MISSED_PASS
+from psomdp_core.files.file_schema import check_output_not_input, check_output_target
 from psomdp_core.files.policy_io import policy_from_solution, save_policy
 from psomdp_core.files.problem import load_problem, Problem
 from psomdp_core.model import PSOMDP
 from psomdp_core.progress import DelayedLog
 from psomdp_core.solution import Solution
 from psomdp_core.solvers.sequences import check_codable, format_sequence
-from psomdp_core.validation import validated_kappa, validated_schedule
+from psomdp_core.validation import (
+    validated_count,
+    validated_kappa,
+    validated_probability,
+    validated_schedule,
+)
 
 PROGRAM = 'psomdp'
 SOLVERS = {'bnb': BranchAndBoundSolver, 'naive': NaiveSolver}
@@ -102,6 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
         '--method', choices=sorted(SOLVERS), default='bnb', help='solver for U* (default: bnb)'
     )
     problem.add_argument(
+        '--workers',
+        type=int,
+        default=None,
+        help='processes searching blocks of states (bnb; default: every core)',
+    )
+    problem.add_argument(
         '--quiet',
         action='store_true',
         help='no progress lines on stderr (shown once a solve takes over 1 s)',
@@ -157,6 +174,49 @@ def build_parser() -> argparse.ArgumentParser:
         help='phase of the pass schedule to draw, its check-in first (default: 0, the start)',
     )
     plot.set_defaults(run=run_plot)
+
+    simulate = commands.add_parser(
+        'simulate',
+        parents=[problem, kappa],
+        help='run the solved plans in the closed loop with missed passes; mean return',
+    )
+    simulate.add_argument(
+        '--miss-probability',
+        type=float,
+        default=0.0,
+        metavar='P',
+        help='probability that a pass is missed, in [0, 1] (default 0)',
+    )
+    simulate.add_argument(
+        '--episodes', type=int, default=1000, help='episodes to run (default 1000)'
+    )
+    simulate.add_argument(
+        '--seed', type=int, default=0, help='seed of the dynamics and the misses (default 0)'
+    )
+    simulate.add_argument(
+        '--on-missed-pass',
+        choices=ON_MISSED_PASS,
+        default=CONTINUE,
+        help='plan the gap from the belief (continue, the default) or wait with the no-op',
+    )
+    simulate.add_argument(
+        '--pass-delay',
+        type=int,
+        default=0,
+        metavar='TICKS',
+        help='ticks between a pass and its check-in message (default 0)',
+    )
+    simulate.add_argument(
+        '--checkin-grace',
+        type=int,
+        default=0,
+        metavar='TICKS',
+        help='ticks the rover waits for a due check-in before it counts the pass missed',
+    )
+    simulate.add_argument(
+        '--max-ticks', type=int, default=1000, help='tick limit of an episode (default 1000)'
+    )
+    simulate.set_defaults(run=run_simulate)
 
     sweep = commands.add_parser(
         'sweep', parents=[problem], help="the start state's value for each κ"
@@ -216,7 +276,9 @@ def run_solve(arguments: argparse.Namespace) -> None:
     if arguments.out:
         check_output_target(arguments.out)
     problem = load(arguments)
-    solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
+    if arguments.out:
+        check_output_not_input(arguments.out, problem.inputs)
+    solution, seconds = timed_solve(arguments, problem.model)
     model, start = problem.model, problem.start_state
     at_start = f'start {model.state_names[start]}' + (', phase 0' if model.num_phases > 1 else '')
     print(describe_problem(problem))
@@ -240,18 +302,51 @@ def run_plot(arguments: argparse.Namespace) -> None:
         raise ValueError(
             f'plot needs a map file (.yaml/.yml), got the model archive {arguments.problem}'
         )
+    check_output_not_input(arguments.out, problem.inputs)
     num_phases = problem.model.num_phases
     if not 0 <= arguments.phase < num_phases:
         raise ValueError(
             f'--phase must lie in [0, {num_phases}) for the {num_phases} phase(s) of '
             f'{problem.model.period_label()}, got {arguments.phase}'
         )
-    solution, seconds = timed_solve(arguments.method, problem.model, arguments.quiet)
+    solution, seconds = timed_solve(arguments, problem.model)
     plot_plan(
         problem.grid, solution.phase_values, solution.phase_plans, arguments.out, arguments.phase
     )
     print(describe_problem(problem))
     print(f'solver: {solution.solver}, {seconds:.3f} s; plot written to {arguments.out}')
+
+
+def run_simulate(arguments: argparse.Namespace) -> None:
+    probability = validated_probability('--miss-probability', arguments.miss_probability)
+    episodes = validated_count('--episodes', arguments.episodes)
+    pass_delay = validated_count('--pass-delay', arguments.pass_delay, minimum=0)
+    max_ticks = validated_count('--max-ticks', arguments.max_ticks)
+    problem = load(arguments)
+    solution, _ = timed_solve(arguments, problem.model)
+    goals = () if problem.grid is None else problem.grid.goal_states
+    run = run_closed_loop(
+        problem.model,
+        solution.phase_plans,
+        solution.phase_values,
+        problem.start_state,
+        goals,
+        episodes,
+        arguments.seed,
+        max_ticks,
+        probability,
+        pass_delay,
+        arguments.on_missed_pass,
+        arguments.checkin_grace,
+    )
+    optimum = solution.values[problem.start_state]
+    loss = (optimum - run.mean) / abs(optimum) * 100.0 if optimum != 0 else float('nan')
+    print(f'return={run.mean:.4f} ci95={run.half_width:.4f} loss={loss:.2f}%')
+    print(
+        f'U*(start)={optimum:.4f} episodes={episodes} goal_reached={int(run.reached.sum())} '
+        f'passes_missed={run.missed_passes} passes_late={run.late_passes} '
+        f'dilatory_ticks={run.dilatory_ticks} belief_plans={run.belief_plans}'
+    )
 
 
 def load(arguments: argparse.Namespace) -> Problem:
@@ -281,7 +376,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
     problem = load_periodic(arguments)
     model = problem.model
     kappa = model.kappa
-    optimal, _ = timed_solve(arguments.method, model, arguments.quiet)
+    optimal, _ = timed_solve(arguments, model)
     columns = {'U*': optimal.values}
     periods = [period for period in range(1, kappa) if kappa % period == 0]
     for period in periods:
@@ -304,7 +399,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
 
 def run_voi(arguments: argparse.Namespace) -> None:
     problem = load_periodic(arguments)
-    optimal, _ = timed_solve(arguments.method, problem.model, arguments.quiet)
+    optimal, _ = timed_solve(arguments, problem.model)
     tau = arguments.tau
     columns = {
         'U*': optimal.values,
@@ -336,7 +431,7 @@ def run_sweep(arguments: argparse.Namespace) -> None:
     print_row(SWEEP_HEADERS, widths)
     for kappa in periods:
         model = base.model.with_kappa(kappa)
-        solution, seconds = timed_solve(arguments.method, model, arguments.quiet)
+        solution, seconds = timed_solve(arguments, model)
         plan = format_sequence(solution.plans[start], model.action_names)
         print_row([str(kappa), f'{solution.values[start]:.6f}', f'{seconds:.3f}', plan], widths)
         sys.stdout.flush()
@@ -352,15 +447,22 @@ def warn_if_no_goal(problem: Problem) -> None:
         )
 
 
-def timed_solve(method: str, model: PSOMDP, quiet: bool = False) -> tuple:
+def timed_solve(arguments: argparse.Namespace, model: PSOMDP) -> tuple:
     """
-    (U* Solution, seconds) from the solver named ``method``.
+    (U* Solution, seconds) from the solver ``arguments.method`` names.
 
-    Progress on stderr once the solve has run for a second, unless ``quiet``.
+    Branch and bound with ``arguments.workers`` processes; progress on stderr once the solve
+    has run for a second, unless ``arguments.quiet``.
     """
     started = time.perf_counter()
-    progress = None if quiet else DelayedLog(sys.stderr)
-    solution: Solution = solve(SOLVERS[method](), model, progress=progress)
+    progress = None if arguments.quiet else DelayedLog(sys.stderr)
+    if arguments.method == 'bnb':
+        solver = BranchAndBoundSolver(workers=arguments.workers)
+    elif arguments.workers is not None:
+        raise ValueError(f'--workers is for --method bnb, not {arguments.method}')
+    else:
+        solver = SOLVERS[arguments.method]()
+    solution: Solution = solve(solver, model, progress=progress)
     return solution, time.perf_counter() - started
 
 
