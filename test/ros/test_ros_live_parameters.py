@@ -55,15 +55,16 @@ def test_ticks_lease_and_reporting_take_effect_at_once(loop, tmp_path):
         ('rover', 'discount', 1.0, r'parameter discount: discount must lie in [0, 1)'),
         ('satellite', 'map_file', '/nonexistent.yaml', "map_file '/nonexistent.yaml' cannot"),
         ('satellite', 'seed', 3, 'read-only'),
+        ('satellite', 'checkin_schedule', [3, 4], 'parameters kappa and checkin_schedule'),
     ],
 )
 def test_a_refused_value_says_why_and_keeps_the_old_one(loop, tmp_path, node, name, value, reason):
     rover, satellite = small_loop(loop, tmp_path)
     target = rover if node == 'rover' else satellite
-    before = target.get_parameter(name).value
+    before = target.get_parameter_or(name).value
     result = set_parameter(target, name, value)
     assert not result.successful and reason in result.reason, result.reason
-    assert target.get_parameter(name).value == before
+    assert target.get_parameter_or(name).value == before
     assert target.runtime.grid.model.kappa == KAPPA and target.runtime.grid.name == 'rover_4x7'
 
 
@@ -111,3 +112,12 @@ def test_a_new_map_file_is_switched_to_on_both(loop, tmp_path):
     loop.spin_until(loop.in_step, 'rover and satellite in step on the new map')
     assert rover.runtime.grid.name == 'counterexample'
     assert rover.live_map.targets.template is rover.runtime.grid
+
+
+def test_a_checkin_schedule_switches_the_satellite_at_once(make_node):
+    from psomdp_ros.satellite_checkin import SatelliteCheckin
+
+    satellite = make_node(SatelliteCheckin, map_file=SMALL_MAP)  # the map's own period
+    assert set_parameter(satellite, 'checkin_schedule', [3, 4]).successful
+    assert satellite.runtime.grid.model.schedule == (3, 4)
+    assert satellite.runtime.link.identity == ModelIdentity.of(satellite.runtime.grid.model)
