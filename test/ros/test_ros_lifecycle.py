@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 from common import MAPS_DIRECTORY
 from lifecycle_msgs.msg import Transition
@@ -119,11 +120,12 @@ def test_a_node_configured_again_after_cleanup_starts_afresh(loop, tmp_path, nod
     assert manager.state(node) == 'active'
 
 
-def wait_for(client, executor) -> bool:
-    """Spin until ``client``'s service is ready (a minute at most); whether it is."""
-    for _ in range(600):
-        if client.service_is_ready():
-            return True
+def wait_for(client, executor, process) -> bool:
+    """Spin until ``client``'s service is ready (a minute at most, while ``process`` runs)."""
+    deadline = time.monotonic() + 60.0
+    while not client.service_is_ready() and process.poll() is None:
+        if time.monotonic() > deadline:
+            return False
         executor.spin_once(timeout_sec=0.1)
     return client.service_is_ready()
 
@@ -154,12 +156,13 @@ def test_sigterm_during_a_managed_configure_stops_the_solve_at_once(
         configure = ChangeState.Request(transition=Transition(id=Transition.TRANSITION_CONFIGURE))
         line = None
         for _ in range(12):  # a request sent as the service matches can be lost: send again
-            assert wait_for(client, executor), 'no change_state service'
+            ready = wait_for(client, executor, process)
+            assert ready, f'no change_state service (node exit code {process.poll()})'
             client.call_async(configure)
             with contextlib.suppress(queue.Empty):
                 line = lines.get(timeout=5.0)
                 break
-        assert line is not None and "map 'rover_6x11'" in line, line  # the solve starts now
+        assert line is not None and "map 'rover_6x11'" in line, line or process.poll()
         process.send_signal(signal.SIGTERM)
         output, _ = process.communicate(timeout=30)
     finally:
