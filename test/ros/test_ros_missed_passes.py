@@ -92,3 +92,29 @@ def test_with_a_fifth_of_the_passes_missed_and_late_the_rover_reaches_the_goal(l
         f'missed, used {executive.late_passes} late, planned {executive.belief_plans} times '
         'from its belief, 0 dilatory ticks'
     )
+
+
+def test_passes_follow_the_schedule_and_each_plan_is_its_phase(loop, tmp_path):
+    schedule, ticks = [2, 3], 17
+    checkins = loop.record(topics.CHECKIN)
+    plans = loop.record(topics.PLAN)
+    parameters = {'map_file': SMALL_MAP, 'checkin_schedule': schedule}
+    rover = loop.make_rover(policy_file=str(tmp_path / 'policy.npz'), **parameters)
+    loop.make_satellite(seed=2, **parameters)
+    loop.start()
+    loop.step(ticks)
+    grid, policy = rover.runtime.grid, rover.runtime.cached.policy
+    session = rover.runtime.executive.session
+    reports = {}
+    for _, message in checkins:
+        report = conversions.checkin_of(message, grid)
+        if report.rover == session:
+            reports[report.index] = report
+    own = [reports[index] for index in sorted(reports)]
+    # Phase 0 at the rover's request, then a pass after 2, 3, 2, 3, … applied commands.
+    assert [report.follows for report in own] == [-1, 1, 4, 6, 9, 11, 14, 16]
+    assert [report.phase for report in own] == [0, 1, 0, 1, 0, 1, 0, 1]
+    assert [list(message.data) for _, message in plans] == [
+        list(policy.phase_plans[report.phase][report.state]) for report in own
+    ]
+    assert rover.runtime.executive.missed_passes == 0
