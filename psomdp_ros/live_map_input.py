@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable, Dict
+from typing import Callable, Dict, Tuple
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
@@ -17,12 +17,8 @@ from rclpy.node import Node
 MAP, GOAL = 'map', 'goal'  # the kinds of live input, as refusals count them
 
 
-def declare_live_map(node: Node, template: GridWorld) -> tuple:
-    """
-    Declare map_topic and free_thresh; return the map topic and the LiveWorld they retarget.
-
-    The live world starts from the map-file world ``template``.
-    """
+def declare_live_map(node: Node) -> Tuple[str, float]:
+    """Declare map_topic and free_thresh; return their values."""
     map_topic = declare(
         node,
         'map_topic',
@@ -37,7 +33,7 @@ def declare_live_map(node: Node, template: GridWorld) -> tuple:
         "A live map's cell is free when its occupancy value is below free_thresh * 100",
         float_range=(0.0, 1.0),
     )
-    return map_topic, LiveWorld(template, free_thresh)
+    return map_topic, free_thresh
 
 
 class LiveMapInput:
@@ -51,7 +47,8 @@ class LiveMapInput:
     thread); an unusable one (another frame, a goal in an obstacle or off the map, a map that
     makes the start an obstacle, a value out of range, a grid too large) is refused with one
     warning, counted in ``refused_counts`` and changes nothing. The callbacks run under
-    ``guard`` (:class:`psomdp_ros.message_guard.MessageGuard`).
+    ``guard`` (:class:`psomdp_ros.message_guard.MessageGuard`). ``subscriptions`` lists what it
+    subscribed to; :meth:`replace_targets` starts over from a new map file's world.
     """
 
     def __init__(
@@ -67,11 +64,15 @@ class LiveMapInput:
         self.targets = targets
         self.map_topic = map_topic
         self.inputs = LiveInputs(targets, on_target, self._on_refused)
+        goal = guard.wrap(topics.GOAL_POSE, self._on_goal_message)
+        self.subscriptions = [topics.subscription(node, topics.GOAL_POSE, goal)]
         if map_topic:
-            topics.map_subscription(node, map_topic, guard.wrap(map_topic, self._on_map_message))
-        topics.subscription(
-            node, topics.GOAL_POSE, guard.wrap(topics.GOAL_POSE, self._on_goal_message)
-        )
+            live_map = guard.wrap(map_topic, self._on_map_message)
+            self.subscriptions.append(topics.map_subscription(node, map_topic, live_map))
+
+    def replace_targets(self, targets: LiveWorld) -> None:
+        """Derive the next maps and goals from ``targets`` (a new map, κ or γ)."""
+        self.targets = self.inputs.live = targets
 
     def close(self) -> None:
         """Stop converting: the waiting maps and goals are dropped."""

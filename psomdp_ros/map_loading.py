@@ -1,19 +1,21 @@
 """
 The map a node plans on: map_file, kappa or checkin_schedule, discount, and the map they describe.
 
-The default map is the package's installed copy (psomdp_ros's share directory), or the
-source tree's when the package is not installed.
+The default map is the package's installed copy (psomdp_ros's share directory, see
+:func:`package_share`), or the source tree's when the package is not installed.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+import sys
+from typing import Optional, Sequence
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.solvers.sequences import check_codable
 from psomdp_core.validation import validated_discount, validated_period
-from psomdp_ros.parameters import declare, LARGEST_INTEGER, StartupError
+from psomdp_ros.parameters import checked_value, declare, LARGEST_INTEGER, StartupError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -22,20 +24,32 @@ DEFAULT_MAP = 'rover_6x11.yaml'
 
 
 def package_share() -> Path:
-    """Return psomdp_ros's installed share directory, or the source tree if not installed."""
+    """
+    Return psomdp_ros's share directory: where its maps, parameter files and RViz config are.
+
+    The ament index's (a colcon or ROS install), else ``<sys.prefix>/share/psomdp_ros`` (a
+    plain ``pip install .``, whose data files land there), else the source tree.
+    """
     try:
         return Path(get_package_share_directory(PACKAGE))
     except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH unset (a plain venv)
-        return Path(__file__).resolve().parent.parent
+        pass
+    installed = Path(sys.prefix) / 'share' / PACKAGE
+    if (installed / 'package.xml').is_file():
+        return installed
+    return Path(__file__).resolve().parent.parent
 
 
 def default_map_path() -> Path:
     return package_share() / 'config' / 'maps' / DEFAULT_MAP
 
 
-def declare_map(node: Node) -> GridWorld:
+MAP_PARAMETERS = ('map_file', 'kappa', 'checkin_schedule', 'discount')
+
+
+def declare_map_parameters(node: Node) -> None:
     """
-    Declare map_file, kappa, checkin_schedule and discount and load the map they describe.
+    Declare map_file, kappa, checkin_schedule and discount; all may change at run time.
 
     kappa (a period K, the schedule [K]) or checkin_schedule (the gaps between passes) replaces
     the map file's period, not both; unset, and for discount, the map file's own values hold.
@@ -43,39 +57,56 @@ def declare_map(node: Node) -> GridWorld:
     code, ``check_codable``).
     """
     default = default_map_path()
-    map_file = declare(
-        node, 'map_file', str(default), f"Grid map YAML file; empty: the package's {DEFAULT_MAP}"
-    )
-    path = Path(map_file).expanduser() if map_file else default
-    grid = _loaded_map(path)
-    kappa = declare(
+    description = f"Grid map YAML file; empty: the package's {DEFAULT_MAP}"
+    declare(node, 'map_file', str(default), description, dynamic=True)
+    declare(
         node,
         'kappa',
-        Parameter.Type.INTEGER,
-        "Check-in period κ in ticks (default: the map's period); not with checkin_schedule",
+        None,
+        "Check-in period κ in ticks (unset: the map's period); not with checkin_schedule",
         integer_range=(1, LARGEST_INTEGER),
+        dynamic=True,
     )
-    schedule = declare(
+    declare(
         node,
         'checkin_schedule',
         Parameter.Type.INTEGER_ARRAY,
         'Ticks between consecutive passes, repeating cyclically, phase 0 at the start '
-        "(default: the map's period); not with kappa",
+        "(unset: the map's period); not with kappa",
+        dynamic=True,
     )
-    discount = declare(
+    declare(
         node,
         'discount',
-        grid.model.discount,
-        "Discount factor γ per tick (default: the map's discount)",
+        None,
+        "Discount factor γ per tick (unset: the map's discount)",
         float_range=(0.0, 1.0),
         constraints='0 <= discount < 1',
+        dynamic=True,
     )
+
+
+def map_from_parameters(node: Node, changed: Sequence[Parameter] = ()) -> GridWorld:
+    """
+    Load the map that map_file, kappa, checkin_schedule and discount describe.
+
+    ``changed`` values replace the node's (a change being checked). StartupError naming the
+    parameter or file when it cannot be loaded.
+    """
+    values = {name: node.get_parameter_or(name) for name in MAP_PARAMETERS}  # may be unset
+    values.update((parameter.name, parameter) for parameter in changed)
+    map_file, kappa, schedule, discount = (
+        checked_value(node, values[name]) for name in MAP_PARAMETERS
+    )
+    path = Path(map_file).expanduser() if map_file else default_map_path()
+    grid = _loaded_map(path)
     period = grid.model.schedule
     if kappa is not None or schedule is not None:
         period = _checked_period(grid, kappa, None if schedule is None else list(schedule))
+    discount = grid.model.discount if discount is None else discount
     try:
         validated_discount(discount)
-    except ValueError as error:
+    except ValueError as error:  # the core's validators refuse a value with ValueError
         raise StartupError(f'parameter discount: {error}') from None
     if (period, discount) != (grid.model.schedule, grid.model.discount):
         grid = _loaded_map(path, schedule=period, discount=discount)
@@ -88,6 +119,12 @@ def declare_map(node: Node) -> GridWorld:
             f"map {grid.name!r} has no goal cell 'G': nothing rewards reaching anywhere"
         )
     return grid
+
+
+def changed_map(node: Node, parameters: Sequence[Parameter]) -> Optional[GridWorld]:
+    """Return the map after a change of ``parameters``; None if no map parameter changes."""
+    changed = [parameter for parameter in parameters if parameter.name in MAP_PARAMETERS]
+    return map_from_parameters(node, changed) if changed else None
 
 
 def _checked_period(grid: GridWorld, kappa, schedule) -> tuple:

@@ -39,12 +39,8 @@ def default_policy_file(map_name: str, schedule: Tuple[int, ...]) -> Path:
     return default_policy_path(ros_home, map_name, schedule)
 
 
-def declare_policy_file(node: Node, grid: GridWorld) -> Tuple[Path, bool]:
-    """
-    Declare policy_file and resolve_on_mismatch; return the cache path and the flag.
-
-    StartupError when the cache path is one of the files ``grid`` was read from.
-    """
+def declare_policy_file(node: Node) -> Tuple[str, bool]:
+    """Declare policy_file and resolve_on_mismatch; return their values."""
     policy_file = declare(
         node,
         'policy_file',
@@ -58,15 +54,22 @@ def declare_policy_file(node: Node, grid: GridWorld) -> Tuple[Path, bool]:
         'A policy_file solved for another map, kappa or discount, or not a valid policy: '
         're-solve and overwrite it (true) or refuse to start (false)',
     )
-    if policy_file:
-        path = Path(policy_file).expanduser()
-    else:
-        path = default_policy_file(grid.name, grid.model.schedule)
+    return policy_file, resolve_on_mismatch
+
+
+def policy_path(policy_file: str, grid: GridWorld) -> Path:
+    """
+    Return the policy cache: ``policy_file``, or by default the map's and schedule's.
+
+    StartupError when it is one of the files ``grid`` was read from (never overwritten).
+    """
+    path = Path(policy_file).expanduser() if policy_file else None
+    path = path or default_policy_file(grid.name, grid.model.schedule)
     try:
         check_output_not_input(path, grid.sources)
     except ValueError as error:
         raise StartupError(f'policy_file: {error}') from None
-    return path, resolve_on_mismatch
+    return path
 
 
 def load_policy_logged(

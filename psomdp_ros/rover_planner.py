@@ -10,7 +10,7 @@ messages, grids and time.
 from __future__ import annotations
 
 import sys
-from typing import Optional
+from typing import Dict, Optional, Tuple
 
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
@@ -28,35 +28,28 @@ from psomdp_core.execution.executive import (
 )
 from psomdp_core.execution.replanning import BackgroundSolver
 from psomdp_core.execution.rover_runtime import CheckinEvent, RoverRuntime, WorldSwitch
+from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.progress import per_round
 from psomdp_core.solvers.sequences import format_sequence
 from psomdp_core.tools.plan_path import most_likely_path
-from psomdp_ros import conversions, topics
-from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
-from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
-from psomdp_ros.map_loading import declare_map
-from psomdp_ros.message_guard import MessageGuard
+from psomdp_ros import conversions, rover_log, topics
+from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer
+from psomdp_ros.managed_node import ManagedNode
+from psomdp_ros.map_loading import map_from_parameters
 from psomdp_ros.node_runner import run
-from psomdp_ros.parameters import (
-    declare,
-    declare_frame_id,
-    declare_peer_timeout,
-    LARGEST_INTEGER,
-    StartupError,
-)
-from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.node import Node
+from psomdp_ros.parameters import declare, LARGEST_INTEGER, StartupError
+from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged, policy_path
+from rclpy.event_handler import PublisherEventCallbacks
 from std_msgs.msg import Float64MultiArray, UInt32
 
 NODE_NAME = 'rover_planner'
-LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
-DIAGNOSTICS_SECONDS = 1.0
 PROGRESS_SECONDS = 5.0  # wall seconds between progress lines of a background solve
 
 
-# Published by the rover: every topic but the check-in request (which has an event callback).
+# Published by the rover while active: every topic but the check-in request (which has an
+# event callback) and /diagnostics (which says the lifecycle state in every state).
 PUBLISHED = (
     topics.ACTION,
     topics.PLAN,
@@ -66,11 +59,10 @@ PUBLISHED = (
     topics.VALUE_MAP,
     topics.PATH,
     topics.VALUES,
-    topics.DIAGNOSTICS,
 )
 
 
-def declare_missed_pass(node: Node, grid: GridWorld) -> dict:
+def declare_missed_pass(node: ManagedNode) -> dict:
     """Declare on_missed_pass and checkin_grace; return them as RoverRuntime's arguments."""
     on_missed_pass = declare(
         node,
@@ -87,6 +79,12 @@ def declare_missed_pass(node: Node, grid: GridWorld) -> dict:
         'Ticks to wait (no-op) for a due check-in before the pass counts as missed',
         integer_range=(0, LARGEST_INTEGER),
     )
+    return {'on_missed_pass': on_missed_pass, 'checkin_grace': grace}
+
+
+def checked_missed_pass(missed_pass: dict, grid: GridWorld) -> dict:
+    """Return ``missed_pass`` checked against ``grid``'s schedule, or StartupError."""
+    on_missed_pass, grace = missed_pass['on_missed_pass'], missed_pass['checkin_grace']
     checks = (
         ('on_missed_pass', lambda: validated_on_missed_pass(on_missed_pass)),
         ('checkin_grace', lambda: validated_grace(grace, grid.model.schedule)),
@@ -94,76 +92,97 @@ def declare_missed_pass(node: Node, grid: GridWorld) -> dict:
     for name, check in checks:
         try:
             check()
-        except ValueError as error:
+        except ValueError as error:  # the core's validators refuse a value with ValueError
             raise StartupError(f'parameter {name}: {error}') from None
-    return {'on_missed_pass': on_missed_pass, 'checkin_grace': grace}
+    return missed_pass
 
 
-class RoverPlanner(Node):
+class RoverPlanner(ManagedNode):
     """Plan lookup at check-ins, one command per tick, belief and value map for RViz."""
 
+    IDLE = 'not ticking'
+
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
-        grid = declare_map(self)
-        self.frame_id = declare_frame_id(self)
+        super().__init__(NODE_NAME, 'satellite', **kwargs)
         self.tick_period = declare(
             self, 'tick_period', 0.5, 'Seconds per tick: one action is published per tick',
-            float_range=(1e-4, 3600.0),
+            float_range=(1e-4, 3600.0), dynamic=True,
         )
-        peer_timeout = declare_peer_timeout(self, 'satellite')
-        missed_pass = declare_missed_pass(self, grid)
-        map_topic, targets = declare_live_map(self, grid)
-        policy_file = declare_policy_file(self, grid)
-        # Every parameter is checked before the start-up solve, which may take long.
-        cached = load_policy_logged(self, grid, *policy_file)
+        self.missed_pass = declare_missed_pass(self)
+        self.policy_file, self.resolve_on_mismatch = declare_policy_file(self)
+        self.runtime: Optional[RoverRuntime] = None
+        self._tick_timer = None
+        self.start()
+
+    def configure(self) -> None:
+        """Load the map and the policy (every parameter is checked first), make the entities."""
+        grid = map_from_parameters(self)
+        missed_pass = checked_missed_pass(self.missed_pass, grid)
+        path = policy_path(self.policy_file, grid)
+        cached = load_policy_logged(self, grid, path, self.resolve_on_mismatch)
         solver = BackgroundSolver(progress=per_round(self.get_logger().info))
         self.runtime = RoverRuntime(grid, cached, solver, **missed_pass)
-        self.malformed_checkins = 0
-        self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self._diagnose)
-        self._out = topics.publishers(self, PUBLISHED)
-        self._request_pub = topics.publisher(
-            self, topics.CHECKIN_REQUEST,
-            event_callbacks=PublisherEventCallbacks(matched=self._on_request_matched),
+        self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self.diagnose)
+        published = topics.lifecycle_publishers(self, PUBLISHED)
+        self._out = {topic: self.made(publisher) for topic, publisher in published.items()}
+        matched = PublisherEventCallbacks(matched=self._on_request_matched)
+        self._request_pub = self.made(
+            topics.lifecycle_publisher(self, topics.CHECKIN_REQUEST, event_callbacks=matched)
         )
+        self.live_map = self.make_live_map(grid, self._on_target)
+        watch = self.satellite_watch.on_liveliness
+        self.subscribe_peer(topics.CHECKIN, self._on_checkin, liveliness=watch)
+        self.made(steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer))
+        self.made(Heartbeat(self, [self._out[topics.ACTION]]).timer)
+        self.get_logger().info(f'session {self.runtime.executive.session}; configured')
+
+    def activate(self) -> None:
+        """Publish the value map, forget any earlier check-in and start ticking."""
         self._publish_values()
-        self._out[topics.DILATORY_TICKS].publish(UInt32(data=0))
-        self.guard = MessageGuard(self.get_logger().warning)
-        self.live_map = LiveMapInput(
-            self, targets, map_topic, self.frame_id, self._on_target, self.guard
-        )
-        watch = SubscriptionEventCallbacks(liveliness=self.satellite_watch.on_liveliness)
-        checkin_qos = watched(topics.CHECKIN, peer_timeout)
-        topics.subscription(
-            self,
-            topics.CHECKIN,
-            self.guard.wrap(topics.CHECKIN, self._on_checkin),
-            checkin_qos,
-            event_callbacks=watch,
-        )
-        self.create_timer(self.tick_period, self._on_tick)
-        steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer)
-        self._heartbeat = Heartbeat(self, [self._out[topics.ACTION]])
-        steady_timer(self, DIAGNOSTICS_SECONDS, self._diagnose)
+        dilatory_ticks = UInt32(data=self.runtime.executive.dilatory_ticks)
+        self._out[topics.DILATORY_TICKS].publish(dilatory_ticks)
+        self.runtime.executive.await_checkin()  # a plan from before a pause may be stale
+        self._request_checkin()  # heard now if the satellite has matched, else once it does
+        self._restart_ticks()
         self.get_logger().info(
-            f'session {self.runtime.executive.session}; ticking every {self.tick_period} s; '
+            f'ticking every {self.tick_period} s; '
             f'waiting for a check-in of its own on {topics.CHECKIN}'
         )
 
-    def destroy_node(self) -> None:
-        self.live_map.close()
-        self.runtime.solver.close()
-        super().destroy_node()
+    def deactivate(self) -> None:
+        """Stop ticking: no command and no request until activated again."""
+        self._tick_timer = self.replaced(self._tick_timer, None)
+
+    def release(self) -> None:
+        if self.runtime is not None:
+            self.runtime.solver.close()
+        self.runtime = self._tick_timer = None
+
+    def switch_map(self, grid: GridWorld, reason: str) -> None:
+        """Solve the new map, κ or γ in the background, like a live map."""
+        self.live_map.replace_targets(LiveWorld(grid, self.free_thresh))
+        self._on_target(grid, reason)
+
+    def apply_changes(self, values: Dict[str, object]) -> None:
+        """Rebuild the tick timer at once for a new tick_period."""
+        self.tick_period = values.get('tick_period', self.tick_period)
+        if 'tick_period' in values and self._tick_timer is not None:
+            self._restart_ticks()
+
+    def _restart_ticks(self) -> None:
+        timer = self.create_timer(self.tick_period, self._on_tick)
+        self._tick_timer = self.replaced(self._tick_timer, timer)
 
     @property
     def ready(self) -> bool:
         """Whether the rover acts (psomdp_core.execution.rover_runtime.RoverRuntime.ready)."""
-        return self.runtime.ready(self._commands_heard())
+        return self.active and self.runtime.ready(self._commands_heard())
 
     def _commands_heard(self) -> bool:
         return self._out[topics.ACTION].get_subscription_count() > 0
 
     def _on_request_matched(self, info) -> None:
-        if info.current_count_change > 0 and not self.runtime.executive.started:
+        if self.active and info.current_count_change > 0 and not self.runtime.executive.started:
             self._request_checkin()
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
@@ -182,13 +201,12 @@ class RoverPlanner(Node):
         self._report_switch(news.switch)
 
     def _on_checkin(self, message: Float64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             report = conversions.checkin_of(message, self.runtime.grid)
         except MalformedMessageError as error:
-            self.malformed_checkins += 1
-            self.get_logger().warning(
-                f'ignoring a malformed check-in: {error}', throttle_duration_sec=LOG_SECONDS
-            )
+            self.ignore_malformed('check-in', error)
             return
         event = self.runtime.on_checkin(report)
         self._report_switch(event.switch)
@@ -216,7 +234,7 @@ class RoverPlanner(Node):
             self.get_logger().warning(
                 f'command {issued.command.sequence}: plan ran out before the check-in, '
                 f'waiting (no-op); dilatory ticks so far: {dilatory_ticks}',
-                throttle_duration_sec=LOG_SECONDS,
+                throttle_duration_sec=self.log_throttle,
             )
 
     def _report_missed_pass(self, issued: TickAction) -> None:
@@ -231,7 +249,7 @@ class RoverPlanner(Node):
         self.get_logger().warning(
             f'pass of phase {issued.missed_phase} missed before command '
             f'{issued.command.sequence} ({executive.missed_passes} so far): {what}',
-            throttle_duration_sec=LOG_SECONDS,
+            throttle_duration_sec=self.log_throttle,
         )
 
     def _report_switch(self, switch: Optional[WorldSwitch]) -> None:
@@ -240,14 +258,8 @@ class RoverPlanner(Node):
                 f'background solve failed, keeping the current plan: {switch.failure}'
             )
         elif switch is not None:
-            solved, grid = switch.solved, self.runtime.grid
             self._publish_values()
-            self.get_logger().info(
-                f'switched to the plan for the {solved.reason}: {grid.model.num_states} states, '
-                f'solved in {solved.cached.seconds:.2f} s ({solved.cached.source}), U*(start) = '
-                f'{solved.cached.policy.values[grid.start_state]:.6f}; '
-                f'session {self.runtime.executive.session}'
-            )
+            self.get_logger().info(rover_log.switched(switch.solved, self.runtime))
 
     def _report_reception(self, event: CheckinEvent) -> None:
         reception, report = event.reception, self.runtime.executive.last_received
@@ -261,20 +273,17 @@ class RoverPlanner(Node):
         elif reception.dropped != MISMATCH:
             self._report_drop(reception, report)
         if event.problem_reported or event.problems_cleared:
-            self._diagnose()
+            self.diagnose()
 
     def _report_drop(self, reception: Reception, report: CheckinReport) -> None:
-        text = (
-            f'dropped a check-in ({reception.dropped}): satellite session {report.satellite}, '
-            f'check-in {report.index}, for rover session {report.rover}; dropped so far: '
-            f'{dict(self.runtime.executive.dropped)}'
-        )
+        text = rover_log.dropped(reception, report, self.runtime)
         if reception.request:  # not yet (or no longer) served: expected, the rover asks now
             self.get_logger().info(
-                f'{text}; asking for a check-in of its own', throttle_duration_sec=LOG_SECONDS
+                f'{text}; asking for a check-in of its own',
+                throttle_duration_sec=self.log_throttle,
             )
         else:
-            self.get_logger().warning(text, throttle_duration_sec=LOG_SECONDS)
+            self.get_logger().warning(text, throttle_duration_sec=self.log_throttle)
 
     def _publish_accepted(self, checkin: AcceptedCheckin) -> None:
         grid, executive = self.runtime.grid, self.runtime.executive
@@ -284,17 +293,8 @@ class RoverPlanner(Node):
         following = plans[phase:] + plans[:phase]  # this check-in's phase first
         path = most_likely_path(grid.model, following, checkin.report.state)
         stamp = self.get_clock().now().to_msg()
-        self._out[topics.PATH].publish(
-            conversions.path_message(grid, path, self.frame_id, stamp)
-        )
-        row, col = grid.cells[checkin.report.state]
-        late = f', {checkin.lateness} commands late' if checkin.lateness else ''
-        late += ' (after its deadline)' if checkin.late else ''
-        self.get_logger().info(
-            f'check-in #{executive.checkins} at cell ({row}, {col}) after command '
-            f'{checkin.report.follows}{late}: '
-            f'plan {format_sequence(checkin.plan, grid.model.action_names)}'
-        )
+        self._out[topics.PATH].publish(conversions.path_message(grid, path, self.frame_id, stamp))
+        self.get_logger().info(rover_log.accepted(checkin, self.runtime))
 
     def _request_checkin(self) -> None:
         request = self.runtime.executive.request()
@@ -314,18 +314,13 @@ class RoverPlanner(Node):
         self._out[topics.BELIEF].publish(grid_message)
         self._out[topics.BELIEF_PROBABILITIES].publish(conversions.state_vector_message(belief))
 
-    def _diagnose(self) -> None:
+    def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         values = {
             **self.runtime.diagnostic_values(),
-            'check-ins malformed': self.malformed_checkins,
-            **self.live_map.refused_counts(),
-            **self.guard.diagnostic_values(),
+            'check-ins malformed': self.malformed_messages,
             'satellites gone silent': self.satellite_watch.gone_silent,
         }
-        status = self.runtime.status(self.satellite_watch.alive)
-        self._out[topics.DIAGNOSTICS].publish(
-            conversions.diagnostics_message(self, status, values)
-        )
+        return self.runtime.status(self.satellite_watch.alive), values
 
 
 def main(args=None) -> int:

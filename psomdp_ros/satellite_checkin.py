@@ -15,8 +15,9 @@ simulate lost and slow passes.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import sys
-from typing import Tuple
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
@@ -28,79 +29,105 @@ from psomdp_core.execution.checkin_protocol import (
     new_session,
     NO_ROVER,
 )
-from psomdp_core.execution.satellite_runtime import PassFaults, RequestEvent, SatelliteRuntime
+from psomdp_core.execution.satellite_runtime import (
+    PassFaults,
+    RequestEvent,
+    SatelliteRuntime,
+    SatelliteSwitch,
+)
 from psomdp_core.execution.simulation import EpisodeResult, SimulatedWorld
+from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
+from psomdp_core.maps.live_world import LiveWorld
 from psomdp_ros import conversions, topics
-from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
-from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer, watched
-from psomdp_ros.map_loading import declare_map
-from psomdp_ros.message_guard import MessageGuard
+from psomdp_ros.liveliness import Heartbeat, PeerWatch
+from psomdp_ros.managed_node import ManagedNode
+from psomdp_ros.map_loading import map_from_parameters
 from psomdp_ros.node_runner import run
-from psomdp_ros.parameters import declare, declare_frame_id, declare_peer_timeout, StartupError
-from rclpy.event_handler import SubscriptionEventCallbacks
+from psomdp_ros.parameters import declare, StartupError
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
 MAX_COUNT = 10**9  # largest max_ticks / episodes accepted
-LOG_SECONDS = 5.0  # at most one warning of a kind per this many seconds
-DIAGNOSTICS_SECONDS = 1.0
+# Published while active (/diagnostics, which says the lifecycle state, in every state).
+PUBLISHED = (
+    topics.CHECKIN,
+    topics.CHECKIN_POSE,
+    topics.DISCOUNTED_RETURN,
+    topics.GOAL_REACHED,
+    topics.EPISODE_SUMMARY,
+)
 
 
-def declare_simulated_world(node: Node, grid: GridWorld) -> Tuple[SimulatedWorld, PassFaults]:
-    """
-    Declare start_row, start_col, seed, max_ticks, episodes, miss_probability and pass_delay.
+@dataclass(frozen=True)
+class Simulation:
+    """The simulated world's parameters: start cell, seed, tick limit, episodes, pass faults."""
 
-    Return the world on ``grid`` and the simulated pass faults.
-    """
+    start_row: int
+    start_col: int
+    seed: int
+    max_ticks: int
+    episodes: int
+    miss_probability: float
+    pass_delay: int
+
+    def faults(self) -> PassFaults:
+        """Return the simulated pass faults: missed passes (seeded by ``seed``), late check-ins."""
+        return PassFaults(self.miss_probability, self.pass_delay, miss_generator(self.seed))
+
+    def world(self, grid: GridWorld) -> SimulatedWorld:
+        """Return the simulated world on ``grid`` (StartupError for a bad start cell)."""
+        return SimulatedWorld(
+            grid.model,
+            start_state(grid, self.start_row, self.start_col),
+            grid.goal_states,
+            np.random.default_rng(self.seed),
+            max_ticks=self.max_ticks,
+            episodes=self.episodes,
+        )
+
+
+def declare_simulation(node: Node) -> Simulation:
+    """Declare start_row, start_col, seed, max_ticks, episodes, miss_probability, pass_delay."""
     index = {'integer_range': (-1, MAX_INDEX)}
-    start_row = declare(
-        node, 'start_row', -1, "Row of the true start cell; -1: the map's start S", **index
+    return Simulation(
+        start_row=declare(
+            node, 'start_row', -1, "Row of the true start cell; -1: the map's start S", **index
+        ),
+        start_col=declare(
+            node, 'start_col', -1, "Column of the true start cell; -1: the map's start S", **index
+        ),
+        seed=declare(
+            node, 'seed', 0, 'Seed of the simulated dynamics', integer_range=(0, 2**31 - 1)
+        ),
+        max_ticks=declare(
+            node, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT)
+        ),
+        episodes=declare(
+            node,
+            'episodes',
+            1,
+            'Episodes to run; each after the first starts at a check-in back at the start cell. '
+            '0: no limit',
+            integer_range=(0, MAX_COUNT),
+        ),
+        miss_probability=declare(
+            node,
+            'miss_probability',
+            0.0,
+            'Probability that a pass is missed (no check-in published), per pass, seeded by seed',
+            float_range=(0.0, 1.0),
+        ),
+        pass_delay=declare(
+            node,
+            'pass_delay',
+            0,
+            "Applied commands between a pass's observation and its check-in message",
+            integer_range=(0, MAX_COUNT),
+        ),
     )
-    start_col = declare(
-        node, 'start_col', -1, "Column of the true start cell; -1: the map's start S", **index
-    )
-    seed = declare(node, 'seed', 0, 'Seed of the simulated dynamics', integer_range=(0, 2**31 - 1))
-    max_ticks = declare(
-        node, 'max_ticks', 1000, 'Tick limit of an episode', integer_range=(1, MAX_COUNT)
-    )
-    episodes = declare(
-        node,
-        'episodes',
-        1,
-        'Episodes to run; each after the first starts at a check-in back at the start cell. '
-        '0: no limit',
-        integer_range=(0, MAX_COUNT),
-    )
-    miss_probability = declare(
-        node,
-        'miss_probability',
-        0.0,
-        'Probability that a pass is missed (no check-in published), per pass, seeded by seed',
-        float_range=(0.0, 1.0),
-    )
-    pass_delay = declare(
-        node,
-        'pass_delay',
-        0,
-        "Applied commands between a pass's observation and its check-in message",
-        integer_range=(0, MAX_COUNT),
-    )
-    node.get_logger().info(
-        f'seed {seed}; passes missed with probability {miss_probability:g}, '
-        f'check-ins {pass_delay} ticks after their pass'
-    )
-    world = SimulatedWorld(
-        grid.model,
-        start_state(grid, start_row, start_col),
-        grid.goal_states,
-        np.random.default_rng(seed),
-        max_ticks=max_ticks,
-        episodes=episodes,
-    )
-    return world, PassFaults(miss_probability, pass_delay, miss_generator(seed))
 
 
 def start_state(grid: GridWorld, row: int, col: int) -> int:
@@ -117,67 +144,82 @@ def start_state(grid: GridWorld, row: int, col: int) -> int:
         raise StartupError(f'parameters start_row, start_col: {error}') from None
 
 
-class SatelliteCheckin(Node):
+class SatelliteCheckin(ManagedNode):
     """Applies the served rover's commands to the true state and checks it in every κ ticks."""
 
+    IDLE = 'not serving'
+
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
-        grid = declare_map(self)
-        self.frame_id = declare_frame_id(self)
-        peer_timeout = declare_peer_timeout(self, 'rover')
-        map_topic, targets = declare_live_map(self, grid)
-        world, pass_faults = declare_simulated_world(self, grid)
-        self.runtime = SatelliteRuntime(grid, world, targets, new_session(), pass_faults)
-        self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self._diagnose)
+        super().__init__(NODE_NAME, 'rover', **kwargs)
+        self.simulation = declare_simulation(self)
+        self.runtime: Optional[SatelliteRuntime] = None
         self.checkins_published = 0
-        self.malformed_messages = 0
-        self._checkin_pub = topics.publisher(self, topics.CHECKIN)
-        self._pose_pub = topics.publisher(self, topics.CHECKIN_POSE)
-        self._return_pub = topics.publisher(self, topics.DISCOUNTED_RETURN)
-        self._goal_pub = topics.publisher(self, topics.GOAL_REACHED)
-        self._summary_pub = topics.publisher(self, topics.EPISODE_SUMMARY)
-        self._diagnostics_pub = topics.publisher(self, topics.DIAGNOSTICS)
-        self.guard = MessageGuard(self.get_logger().warning)
-        topics.subscription(
-            self,
-            topics.ACTION,
-            self.guard.wrap(topics.ACTION, self._on_command),
-            watched(topics.ACTION, peer_timeout),
-            event_callbacks=SubscriptionEventCallbacks(
-                matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness
-            ),
+        self.start()
+
+    def configure(self) -> None:
+        """Load the map and the simulated world, make the entities."""
+        grid = map_from_parameters(self)
+        world = self.simulation.world(grid)
+        simulation = self.simulation
+        self.get_logger().info(
+            f'seed {simulation.seed}; passes missed with probability '
+            f'{simulation.miss_probability:g}, check-ins {simulation.pass_delay} ticks after '
+            'their pass'
         )
-        topics.subscription(
-            self, topics.CHECKIN_REQUEST, self.guard.wrap(topics.CHECKIN_REQUEST, self._on_request)
+        self.live_map = self.make_live_map(grid, self._on_target)
+        self.runtime = SatelliteRuntime(
+            grid, world, self.live_map.targets, new_session(), simulation.faults()
         )
-        self.live_map = LiveMapInput(
-            self, targets, map_topic, self.frame_id, self._on_target, self.guard
+        self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self.diagnose)
+        out = {t: self.made(p) for t, p in topics.lifecycle_publishers(self, PUBLISHED).items()}
+        self._checkin_pub, self._pose_pub = out[topics.CHECKIN], out[topics.CHECKIN_POSE]
+        self._return_pub, self._goal_pub = out[topics.DISCOUNTED_RETURN], out[topics.GOAL_REACHED]
+        self._summary_pub = out[topics.EPISODE_SUMMARY]
+        self.subscribe_peer(
+            topics.ACTION, self._on_command,
+            matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness,
         )
-        self._goal_pub.publish(Bool(data=False))
-        self._publish_checkin(self.runtime.link.checkin)
-        self._heartbeat = Heartbeat(self, [self._checkin_pub])
-        steady_timer(self, DIAGNOSTICS_SECONDS, self._diagnose)
+        self.subscribe(topics.CHECKIN_REQUEST, self._on_request)
+        self.made(Heartbeat(self, [self._checkin_pub]).timer)
         self.get_logger().info(
             f'session {self.runtime.link.session}; '
             f'rover starts at cell {self.runtime.cell(self.world.state)}'
         )
 
-    def destroy_node(self) -> None:
-        self.live_map.close()
-        super().destroy_node()
+    def activate(self) -> None:
+        """Serve: publish the goal flag and the latest check-in (the first one at start-up)."""
+        if self.checkins_published == 0:  # the flag is latched: set once, kept through pauses
+            self._goal_pub.publish(Bool(data=False))
+        self._publish_checkin(self.runtime.link.checkin)
+
+    def deactivate(self) -> None:
+        """Stop serving: commands and requests are ignored until activated again."""
+
+    def release(self) -> None:
+        self.runtime = None
+
+    def switch_map(self, grid: GridWorld, reason: str) -> None:
+        """Move onto the new map, κ or γ at once; the next check-in tells the rover."""
+        self.runtime.targets = LiveWorld(grid, self.free_thresh)
+        self.live_map.replace_targets(self.runtime.targets)
+        self._report_switch(self.runtime.switch_to(grid), reason)
+        self._publish_checkin(self.runtime.link.checkin)
 
     @property
     def world(self) -> SimulatedWorld:
         return self.runtime.world
 
     def _on_request(self, message: Float64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             request = conversions.request_of(message)
         except MalformedMessageError as error:
-            self._ignore_malformed('check-in request', error)
+            self.ignore_malformed('check-in request', error)
             return
         event = self.runtime.on_request(request)
-        self._report_switch(event)
+        if event.switch is not None:
+            self._report_switch(event.switch, f'rover session {request.rover}')
         if event.refusal is not None:
             self._report_refusal(event)
         else:
@@ -192,15 +234,12 @@ class SatelliteCheckin(Node):
             )
         self._publish_checkin(report)
         if event.refusals_cleared:  # a rover on this model is served: the error is over
-            self._diagnose()
+            self.diagnose()
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
         self.get_logger().info(f'{reason}: the world moves onto it when the rover asks for it')
 
-    def _report_switch(self, event: RequestEvent) -> None:
-        switch = event.switch
-        if switch is None:
-            return
+    def _report_switch(self, switch: SatelliteSwitch, why: str) -> None:
         if not switch.kept:
             self.get_logger().warning(
                 f"the rover's cell {switch.cell} is no free cell of the new world: "
@@ -208,8 +247,7 @@ class SatelliteCheckin(Node):
             )
         self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
         self.get_logger().info(
-            f'world moved onto {switch.grid.model.num_states} states for rover session '
-            f'{event.report.rover}; '
+            f'world moved onto {switch.grid.model.num_states} states for {why}; '
             f'the rover is at cell {self.runtime.cell(self.world.state)}'
         )
 
@@ -220,19 +258,15 @@ class SatelliteCheckin(Node):
                 f'refusing rover session {refusal.rover}: it runs another model '
                 f'({refusal.problem})'
             )
-            self._diagnose()
-
-    def _ignore_malformed(self, what: str, error: MalformedMessageError) -> None:
-        self.malformed_messages += 1
-        self.get_logger().warning(
-            f'ignoring a malformed {what}: {error}', throttle_duration_sec=LOG_SECONDS
-        )
+            self.diagnose()
 
     def _on_command(self, message: Int64MultiArray) -> None:
+        if not self.active:
+            return
         try:
             command = conversions.command_of(message)
         except MalformedMessageError as error:
-            self._ignore_malformed('command', error)
+            self.ignore_malformed('command', error)
             return
         outcome = self.runtime.on_command(command)
         self._report_losses(command, outcome)
@@ -245,13 +279,13 @@ class SatelliteCheckin(Node):
             self.get_logger().warning(
                 f'dropped command {command.sequence} of rover session {command.rover} '
                 f'({outcome.dropped}); dropped so far: {dict(link.dropped)}',
-                throttle_duration_sec=LOG_SECONDS,
+                throttle_duration_sec=self.log_throttle,
             )
         elif outcome.lost:
             self.get_logger().warning(
                 f'{outcome.lost} command(s) of rover session {command.rover} never arrived '
                 f'before command {command.sequence}; lost so far: {link.lost_commands}',
-                throttle_duration_sec=LOG_SECONDS,
+                throttle_duration_sec=self.log_throttle,
             )
 
     def _publish_step(self, outcome: CommandOutcome) -> None:
@@ -265,7 +299,7 @@ class SatelliteCheckin(Node):
             self.get_logger().info(
                 f'pass after command {self.runtime.link.last_applied} missed (simulated; '
                 f'{self.runtime.link.missed_passes} so far)',
-                throttle_duration_sec=LOG_SECONDS,
+                throttle_duration_sec=self.log_throttle,
             )
         if outcome.checkin is not None:
             self._publish_checkin(outcome.checkin)
@@ -292,17 +326,14 @@ class SatelliteCheckin(Node):
         self._pose_pub.publish(conversions.pose_message(grid, report.state, self.frame_id, stamp))
         self.checkins_published += 1
 
-    def _diagnose(self) -> None:
+    def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         values = {
             **self.runtime.diagnostic_values(),
             'check-ins published': self.checkins_published,
             'messages malformed': self.malformed_messages,
-            **self.live_map.refused_counts(),
-            **self.guard.diagnostic_values(),
             'rovers gone silent': self.rover_watch.gone_silent,
         }
-        status = self.runtime.status(self.rover_watch.alive)
-        self._diagnostics_pub.publish(conversions.diagnostics_message(self, status, values))
+        return self.runtime.status(self.rover_watch.alive), values
 
 
 def main(args=None) -> int:

@@ -24,6 +24,16 @@ CONFIG = REPO_ROOT / 'config'
 BUILT_IN = {'use_sim_time', 'start_type_description_service'}
 MAP_DEFAULTS = {'kappa', 'checkin_schedule', 'discount'}  # not shipped: they come from the map
 NODES = {'rover_planner': RoverPlanner, 'satellite_checkin': SatelliteCheckin}
+SHARED_LIVE = {
+    'map_file',
+    'kappa',
+    'checkin_schedule',
+    'discount',
+    'peer_timeout',
+    'log_throttle',
+    'diagnostics_period',
+}
+LIVE = {'rover_planner': SHARED_LIVE | {'tick_period'}, 'satellite_checkin': SHARED_LIVE}
 
 
 @pytest.fixture(scope='module')
@@ -50,14 +60,17 @@ def declared(node) -> set:
 
 
 @pytest.mark.parametrize('name', sorted(NODES))
-def test_parameters_are_read_only_described_and_shipped_in_config(make_node, tmp_path, name):
+def test_parameters_are_described_read_only_unless_live_and_shipped_in_config(
+    make_node, tmp_path, name
+):
     node = make_node(
         NODES[name],
         **({'policy_file': str(tmp_path / 'p.npz')} if name == 'rover_planner' else {}),
     )
     for parameter in declared(node):
         descriptor = node.describe_parameter(parameter)
-        assert descriptor.read_only and descriptor.description, parameter
+        assert descriptor.read_only == (parameter not in LIVE[name]), parameter
+        assert descriptor.description, parameter
     kappa = node.describe_parameter('kappa')
     assert kappa.type == ParameterType.PARAMETER_INTEGER and kappa.integer_range[0].from_value == 1
     discount = node.describe_parameter('discount').floating_point_range[0]
@@ -218,7 +231,9 @@ def ros_argument(value) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
 
-def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files, ros_domain_id):
+def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(
+    files, ros_domain_id, started
+):
     """Each bad case as its own process (`python -m psomdp_ros.<node>`), all started at once."""
     environment = {**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)}
     processes = []
@@ -235,6 +250,7 @@ def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files
         process = subprocess.Popen(
             command, env=environment, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
         )
+        started.append(process)
         processes.append((name, parameters, message, process))
     for name, parameters, message, process in processes:
         output, _ = process.communicate(timeout=60)
@@ -245,11 +261,22 @@ def test_bad_parameters_exit_non_zero_with_one_error_line_and_no_traceback(files
         assert re.search(message, errors[0]), errors[0]
 
 
-def run_node(name: str, arguments, ros_domain_id: int, environment=None, **popen):
+@pytest.fixture
+def started():
+    """Yield a list for the node processes a test starts; any still running at its end dies."""
+    processes = []
+    yield processes
+    for process in processes:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+
+
+def run_node(name: str, arguments, ros_domain_id: int, started: list, environment=None, **popen):
     """Start ``python -m psomdp_ros.<name>`` in ``environment`` (default: this one's)."""
     environment = {**(os.environ if environment is None else environment)}
     environment['ROS_DOMAIN_ID'] = str(ros_domain_id)
-    return subprocess.Popen(
+    process = subprocess.Popen(
         [sys.executable, '-m', f'psomdp_ros.{name}', *arguments],
         env=environment,
         stdout=subprocess.PIPE,
@@ -257,6 +284,8 @@ def run_node(name: str, arguments, ros_domain_id: int, environment=None, **popen
         text=True,
         **popen,
     )
+    started.append(process)
+    return process
 
 
 @pytest.mark.parametrize(
@@ -267,20 +296,23 @@ def run_node(name: str, arguments, ros_domain_id: int, environment=None, **popen
         ['--ros-args', '--params-file', '/nonexistent.yaml'],
     ],
 )
-def test_a_malformed_command_line_is_one_error_line(ros_domain_id, arguments):
-    process = run_node('satellite_checkin', arguments, ros_domain_id)
+def test_a_malformed_command_line_is_one_error_line(ros_domain_id, started, arguments):
+    process = run_node('satellite_checkin', arguments, ros_domain_id, started)
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 1, output
     assert 'Traceback' not in output, output
     assert '[satellite_checkin]' in output and '[ERROR]' in output, output
 
 
-def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id, tmp_path):
+def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(
+    ros_domain_id, started, tmp_path
+):
     """Kappa 22 on the default map takes about 10 s to solve: SIGTERM in the middle of it."""
     process = run_node(
         'rover_planner',
         ['--ros-args', '-p', 'kappa:=22', '-p', f'policy_file:={tmp_path / "p.npz"}'],
         ros_domain_id,
+        started,
     )
     line = process.stdout.readline()
     assert "map 'rover_6x11'" in line, line  # the solve starts right after this line
@@ -296,11 +328,11 @@ def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(ros_domain_id,
     assert not (tmp_path / 'p.npz').exists()  # stopped before the solve could finish
 
 
-def test_a_map_without_a_goal_starts_with_a_warning(ros_domain_id, tmp_path):
+def test_a_map_without_a_goal_starts_with_a_warning(ros_domain_id, started, tmp_path):
     path = tmp_path / 'no_goal.yaml'
     path.write_text((CONFIG / 'maps' / 'rover_4x7.yaml').read_text().replace('G', '.'))
     process = run_node(
-        'satellite_checkin', ['--ros-args', '-p', f'map_file:={path}'], ros_domain_id
+        'satellite_checkin', ['--ros-args', '-p', f'map_file:={path}'], ros_domain_id, started
     )
     line = warning = ''
     while 'rover starts at' not in line:
@@ -326,12 +358,12 @@ def test_a_bad_live_map_parameter_is_refused_before_the_start_up_solve(
     assert not (tmp_path / 'policy.npz').exists()
 
 
-def test_a_ros_home_that_is_a_file_is_named_in_one_error_line(ros_domain_id, tmp_path):
+def test_a_ros_home_that_is_a_file_is_named_in_one_error_line(ros_domain_id, started, tmp_path):
     ros_home = tmp_path / 'ros_home'
     ros_home.write_text('not a directory', encoding='utf-8')
     environment = {key: value for key, value in os.environ.items() if key != 'ROS_LOG_DIR'}
     environment['ROS_HOME'] = str(ros_home)
-    process = run_node('rover_planner', [], ros_domain_id, environment)
+    process = run_node('rover_planner', [], ros_domain_id, started, environment)
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 1, output
     assert output == (
