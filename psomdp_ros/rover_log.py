@@ -1,9 +1,9 @@
-"""What rover_planner logs of a world switch, an accepted and a dropped check-in: one line each."""
+"""What rover_planner logs of a switch, a check-in accepted or dropped, a missed pass."""
 
 from __future__ import annotations
 
 from psomdp_core.execution.checkin_protocol import CheckinReport
-from psomdp_core.execution.executive import AcceptedCheckin, Reception
+from psomdp_core.execution.executive import AcceptedCheckin, Reception, TickAction
 from psomdp_core.execution.replanning import SolvedWorld
 from psomdp_core.execution.rover_runtime import RoverRuntime
 from psomdp_core.solvers.sequences import format_sequence
@@ -38,4 +38,17 @@ def dropped(reception: Reception, report: CheckinReport, runtime: RoverRuntime) 
         f'dropped a check-in ({reception.dropped}): satellite session {report.satellite}, '
         f'check-in {report.index}, for rover session {report.rover}; dropped so far: '
         f'{dict(runtime.executive.dropped)}'
+    )
+
+
+def missed_pass(issued: TickAction, runtime: RoverRuntime) -> str:
+    """Return the line of a missed pass: what replaces its check-in (a plan from the belief)."""
+    if issued.plan is None:
+        what = 'waiting (no-op) for a check-in'
+    else:
+        actions = format_sequence(issued.plan, runtime.grid.model.action_names)
+        what = f'plan from the belief {actions}'
+    return (
+        f'pass of phase {issued.missed_phase} missed before command '
+        f'{issued.command.sequence} ({runtime.executive.missed_passes} so far): {what}'
     )

@@ -32,7 +32,6 @@ from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.progress import per_round
-from psomdp_core.solvers.sequences import format_sequence
 from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import conversions, rover_log, topics
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer
@@ -239,18 +238,10 @@ class RoverPlanner(ManagedNode):
 
     def _report_missed_pass(self, issued: TickAction) -> None:
         """Log a missed pass, and publish the plan from the belief that replaces the check-in's."""
-        executive = self.runtime.executive
-        if issued.plan is None:
-            what = 'waiting (no-op) for a check-in'
-        else:
+        if issued.plan is not None:
             self._out[topics.PLAN].publish(conversions.plan_message(issued.plan))
-            actions = format_sequence(issued.plan, self.runtime.grid.model.action_names)
-            what = f'plan from the belief {actions}'
-        self.get_logger().warning(
-            f'pass of phase {issued.missed_phase} missed before command '
-            f'{issued.command.sequence} ({executive.missed_passes} so far): {what}',
-            throttle_duration_sec=self.log_throttle,
-        )
+        line = rover_log.missed_pass(issued, self.runtime)
+        self.get_logger().warning(line, throttle_duration_sec=self.log_throttle)
 
     def _report_switch(self, switch: Optional[WorldSwitch]) -> None:
         if switch is not None and switch.failure is not None:
@@ -301,18 +292,18 @@ class RoverPlanner(ManagedNode):
         self._request_pub.publish(conversions.request_message(request))
 
     def _publish_values(self) -> None:
-        values, stamp = self.runtime.cached.policy.values, self.get_clock().now().to_msg()
-        self._out[topics.VALUE_MAP].publish(
-            conversions.value_map(self.runtime.grid, values, self.frame_id, stamp)
-        )
-        self._out[topics.VALUES].publish(conversions.state_vector_message(values))
+        self._publish_grid(topics.VALUE_MAP, topics.VALUES, self.runtime.cached.policy.values)
 
     def _publish_belief(self) -> None:
-        belief, grid = self.runtime.executive.belief, self.runtime.grid
-        stamp = self.get_clock().now().to_msg()
-        grid_message = conversions.occupancy_grid(grid, belief, self.frame_id, stamp)
-        self._out[topics.BELIEF].publish(grid_message)
-        self._out[topics.BELIEF_PROBABILITIES].publish(conversions.state_vector_message(belief))
+        belief = self.runtime.executive.belief
+        self._publish_grid(topics.BELIEF, topics.BELIEF_PROBABILITIES, belief, scaled=False)
+
+    def _publish_grid(self, grid_topic: str, vector_topic: str, values, scaled=True) -> None:
+        """Publish per-state ``values`` as a grid (``scaled`` to 0–100) and as a vector."""
+        grid, stamp = self.runtime.grid, self.get_clock().now().to_msg()
+        to_grid = conversions.value_map if scaled else conversions.occupancy_grid
+        self._out[grid_topic].publish(to_grid(grid, values, self.frame_id, stamp))
+        self._out[vector_topic].publish(conversions.state_vector_message(values))
 
     def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         values = {
