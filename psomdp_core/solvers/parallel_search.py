@@ -6,7 +6,8 @@ A state's search does not depend on which other states are searched with it
 searched on its own, and the results are merged: bit for bit what one search over every state
 finds, whatever the number of workers or the engine.
 
-* One worker: the search runs in this process.
+* One worker: the blocks are searched one after the other in this process (a search's
+  levels hold rows of the states it searches, so blocks also bound the memory).
 * Several workers on this machine: forked processes share the step's tables by copy-on-write
   (nothing is copied or pickled but each block's result), with numpy's BLAS held to one thread
   inside each. A process with other threads running (the ROS nodes' background solves) is not
@@ -67,9 +68,10 @@ def search_states(
     """
     if cluster is not None:
         return cluster_search(tables, slack, states, cluster)
-    blocks = state_blocks(states, workers)
+    blocks = state_blocks(states, workers) or [states]
     if workers == 1 or len(blocks) <= 1 or threading.active_count() > 1:
-        return PrefixSearch(tables, slack).run(states)
+        # One block after the other: a search's levels grow with the states it holds.
+        return merged_results([PrefixSearch(tables, slack).run(block) for block in blocks])
     # Each worker holds numpy's BLAS to one thread (threadpool_limits(1)): they share the cores.
     import multiprocessing  # only where used: `psomdp --help` need not import it
 
