@@ -32,7 +32,6 @@ from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.progress import per_round
-from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import conversions, rover_log, topics
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer
 from psomdp_ros.managed_node import ManagedNode
@@ -277,14 +276,12 @@ class RoverPlanner(ManagedNode):
             self.get_logger().warning(text, throttle_duration_sec=self.log_throttle)
 
     def _publish_accepted(self, checkin: AcceptedCheckin) -> None:
-        grid, executive = self.runtime.grid, self.runtime.executive
         self._out[topics.PLAN].publish(conversions.plan_message(checkin.plan))
         self._publish_belief()
-        phase, plans = executive.phase, executive.phase_plans
-        following = plans[phase:] + plans[:phase]  # this check-in's phase first
-        path = most_likely_path(grid.model, following, checkin.report.state)
+        path = self.runtime.expected_path(checkin.report.state)
         stamp = self.get_clock().now().to_msg()
-        self._out[topics.PATH].publish(conversions.path_message(grid, path, self.frame_id, stamp))
+        message = conversions.path_message(self.runtime.grid, path, self.frame_id, stamp)
+        self._out[topics.PATH].publish(message)
         self.get_logger().info(rover_log.accepted(checkin, self.runtime))
 
     def _request_checkin(self) -> None:

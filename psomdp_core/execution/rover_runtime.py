@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Dict, Optional
 
+import numpy as np
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     MISMATCH,
@@ -35,6 +36,7 @@ from psomdp_core.execution.replanning import (
 from psomdp_core.execution.status import ProblemLog, ranked_status, Status
 from psomdp_core.files.policy_cache import CachedPolicy
 from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.tools.plan_path import most_likely_path
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,16 @@ class RoverRuntime:
         if not self.ready(commands_heard):
             return TickEvent()
         return TickEvent(issued=self.executive.next_action())
+
+    def expected_path(self, state: int) -> np.ndarray:
+        """
+        Return the most likely states from a check-in in ``state``, ``state`` first.
+
+        One period of the current phase's plan (what ``rover/path`` shows); for a pass
+        schedule the plans of the phases that follow come after it, cyclically.
+        """
+        phase, plans = self.executive.phase, self.executive.phase_plans
+        return most_likely_path(self.grid.model, plans[phase:] + plans[:phase], state)
 
     def solve_news(self) -> SolveNews:
         """Return what to say about the background solve now (a failed one is taken here)."""

@@ -17,6 +17,7 @@ from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.execution.status import Level
 from psomdp_core.files.policy_cache import load_or_solve
 from psomdp_core.maps.gridworld import load_map
+from psomdp_core.tools.plan_path import most_likely_path
 import pytest
 
 WAIT_SECONDS = 120.0
@@ -121,5 +122,27 @@ def test_a_failed_solve_is_said_once_and_the_current_plan_is_kept(small, tmp_pat
         assert news.switch.failure and news.switch.solved is None
         assert runtime.grid is grid and runtime.executive.session == session
         assert runtime.solve_news().switch is None
+    finally:
+        solver.close()
+
+
+def test_the_expected_path_follows_the_plans_from_the_check_ins_phase_on():
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', schedule=(2, 3))
+    cached = load_or_solve(grid.model, None, grid.cells)
+    first, second = cached.policy.phase_plans
+    solver = BackgroundSolver()
+    try:
+        runtime = RoverRuntime(grid, cached, solver)
+        link = satellite_of(grid)
+        checkin = link.request(runtime.executive.request())
+        for phase, plans in ((0, [first, second]), (1, [second, first])):
+            assert runtime.on_checkin(checkin).reception.accepted is not None
+            assert runtime.executive.phase == phase
+            expected = most_likely_path(grid.model, plans, checkin.state)
+            assert len(expected) == 1 + grid.model.schedule[phase]  # one period of this gap
+            assert np.array_equal(runtime.expected_path(checkin.state), expected)
+            for _ in range(grid.model.schedule[phase]):
+                outcome = link.command(runtime.on_tick(commands_heard=True).issued.command)
+            checkin = outcome.checkin
     finally:
         solver.close()
