@@ -205,7 +205,7 @@ def checkin_of(message: Float64MultiArray, grid: GridWorld) -> CheckinReport:
     """
     Return the check-in a message carries, its cell mapped to a state of ``grid``.
 
-    Its ``state`` is None when the cell is no free cell of ``grid``;
+    Its ``state`` is None when the cell is no free cell of ``grid``. Raises
     MalformedMessageError for a malformed message.
     """
     fields = _record_fields(message, CHECKIN_FIELDS)

@@ -275,7 +275,7 @@ class RoverExecutive:
         """
         Return the actions of commands follows + 1, … issued so far.
 
-        None if unknown or not issued.
+        Return None when one of them is unknown or not yet issued.
         """
         if follows >= self.next_sequence:
             return None

@@ -89,7 +89,7 @@ def load_or_solve(
     re-solved and overwritten when ``resolve_on_mismatch``, else its PolicyMismatchError
     propagates. ``path`` None or empty: always solve, write nothing. ``solver`` defaults to
     branch and bound; ``progress`` gets the solver's reports (:mod:`psomdp_core.progress`).
-    OSError when an existing file cannot be read.
+    Raises OSError when an existing file cannot be read.
     """
     path = Path(path) if path else None
     rejected = None

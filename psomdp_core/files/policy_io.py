@@ -146,8 +146,7 @@ def load_policy(path: PathLike, model: Optional[PSOMDP] = None) -> Policy:
     Raises PolicyMismatchError when the file is not a well-formed policy (a missing or
     unknown key, a shape, a non-finite value, an action outside the model's range), or
     when its number of states, κ or schedule, discount or model fingerprint differ from
-    ``model``'s;
-    OSError when it cannot be read.
+    ``model``'s, and OSError when it cannot be read.
     """
     path = Path(path)
     try:

@@ -60,7 +60,7 @@ class LiveWorld:
         """
         Return the target world on this OccupancyGrid (fields as in the message).
 
-        UnusableTargetError if it is unusable.
+        Raise UnusableTargetError when the map gives no usable world.
         """
         return self._retarget(
             lambda: self._on_occupancy(
@@ -72,7 +72,7 @@ class LiveWorld:
         """
         Return the target world with its goal at the map-frame point (x, y).
 
-        UnusableTargetError if unusable.
+        Raise UnusableTargetError when the point gives no usable world.
         """
         point = (float(x), float(y))
         world = self._retarget(lambda: self.target.with_goal(point))
@@ -81,9 +81,9 @@ class LiveWorld:
 
     def matching(self, same: Callable[[PSOMDP], bool]) -> Optional[GridWorld]:
         """
-        Return the most recent target world whose model satisfies ``same``.
+        Return the most recent target world whose model satisfies ``same``, or None.
 
-        E.g. an identity.
+        ``same`` is, e.g., a check of the model against the identity a peer announced.
         """
         with self._lock:
             recent = list(self._recent)

@@ -189,8 +189,8 @@ def pixel_occupancy(
 
     As map_server does, the channels are averaged as integers and then scaled to [0, 1], so
     a grey pixel of value v has shade exactly v / 255 (v / 65535 for 16-bit images). The image
-    is converted a strip of rows at a time, a grey one through a table of its levels;
-    ValueError for a 32-bit grey pixel beyond 16 bits.
+    is converted a strip of rows at a time, a grey one through a table of its levels.
+    Raises ValueError for a 32-bit grey pixel beyond 16 bits.
     """
     thresholds = (mode, negate, occupied_thresh, free_thresh)
     full_scale = _grey_full_scale(image)
