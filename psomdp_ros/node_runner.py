@@ -53,6 +53,8 @@ def run(node_class: Callable[[], Node], name: str, args=None) -> int:
         rclpy.logging.get_logger(name).error(str(error))
         return 1
     except rclpy_implementation.RCLError as error:  # e.g. a parameter override of the wrong form
+        if node is not None and not node.context.ok():
+            return 0  # the spin's wait set found the context already shut down: a shutdown
         rclpy.logging.get_logger(name).error(f'cannot start: {_rcl_reason(error)}')
         return 1
     finally:

@@ -146,7 +146,8 @@ def test_installed_nodes_come_up_talk_and_exit_cleanly_on_sigint(
         log.seek(0)
         output[node] = log.read()
         log.close()
-    assert codes == dict.fromkeys(NODES, 0), output
+    logs_text = '\n'.join(f'--- {node}:\n{text}' for node, text in output.items())
+    assert codes == dict.fromkeys(NODES, 0), f'exit codes {codes}\n{logs_text}'
     for node in NODES:
         assert 'Traceback' not in output[node] and '[ERROR]' not in output[node], output[node]
         # The default map came from the installed share directory, found through the ament index.
