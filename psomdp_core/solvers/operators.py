@@ -250,22 +250,31 @@ class BeliefOperators:
         return None
 
     def suffix_value_tables(
-        self, plans: np.ndarray, completions: List[np.ndarray]
+        self,
+        plans: np.ndarray,
+        completions: List[np.ndarray],
+        start_states: Optional[np.ndarray] = None,
+        shortest: int = 1,
     ) -> Dict[int, 'ValueTable']:
         """
-        Return, for m = 1 … L − 1, the table of values of each plan's last m actions.
+        Return, for m = ``shortest`` … L − 1, the table of values of each plan's last m actions.
 
-        ``plans`` are (S, L). Entry [s, s'] of table m is the value from s' of the last m
-        actions of ``plans[s]`` followed by the terminal values V at the check-in, only at the
-        s' a belief row from s can reach in L − m steps (Eq. (20) with that suffix).
+        ``plans`` (n, L) are the plans of ``start_states`` (default: every state, n = S). Entry
+        [i, s'] of table m is the value from s' of the last m actions of ``plans[i]`` followed
+        by the terminal values V at the check-in, only at the s' a belief row from
+        ``start_states[i]`` can reach in L − m steps (Eq. (20) with that suffix). A row depends
+        on its own plan only, so the tables of a block of start states are rows of the tables
+        of every state.
 
         ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
         (``completions[0]`` is V as a column); longer suffixes add one action at a time.
         """
         raise NotImplementedError
 
-    def row_dots(self, beliefs: Beliefs, states: np.ndarray, table: 'ValueTable') -> np.ndarray:
-        """Row i: ``beliefs[i] · table[states[i]]`` (a table of :meth:`suffix_value_tables`)."""
+    def row_dots(
+        self, beliefs: Beliefs, table_rows: np.ndarray, table: 'ValueTable'
+    ) -> np.ndarray:
+        """Row i: ``beliefs[i] · table[table_rows[i]]`` (a table of :meth:`suffix_value_tables`)."""
         raise NotImplementedError
 
     def column_dots(
@@ -346,31 +355,37 @@ class DenseOperators(BeliefOperators):
         return np.linalg.solve(system, rewards)
 
     def suffix_value_tables(
-        self, plans: np.ndarray, completions: List[np.ndarray]
+        self,
+        plans: np.ndarray,
+        completions: List[np.ndarray],
+        start_states: Optional[np.ndarray] = None,
+        shortest: int = 1,
     ) -> Dict[int, np.ndarray]:
         model = self.model
         length, num_actions = plans.shape[1], model.num_actions
-        starts = np.arange(model.num_states)
+        rows = np.arange(plans.shape[0])
         codes = encode_sequences(plans, num_actions)
-        tables = {0: completions[0][:, np.zeros(model.num_states, dtype=np.int64)].T}
+        tables = {0: completions[0][:, np.zeros(rows.shape[0], dtype=np.int64)].T}
         for remaining in range(1, length):
             if remaining < len(completions):
                 tables[remaining] = completions[remaining][:, codes % num_actions**remaining].T
                 continue
             actions = plans[:, length - remaining]
-            # successors[i, a, s] = Σ_{s2} P(s2 | s, a) · previous[i, s2]
-            successors = tables[remaining - 1] @ self._by_action.T
-            successors = successors.reshape(model.num_states, num_actions, -1)
-            expected = successors[starts, actions]
+            # successors[i, a, s] = Σ_{s2} P(s2 | s, a) · previous[i, s2], row by row (a
+            # matrix product's rounding could depend on how many rows it is given)
+            successors = np.einsum('ix,kx->ik', tables[remaining - 1], self._by_action)
+            successors = successors.reshape(rows.shape[0], num_actions, model.num_states)
+            expected = successors[rows, actions]
             tables[remaining] = model.rewards.T[actions] + model.discount * expected
-        del tables[0]
-        return tables
+        return {remaining: tables[remaining] for remaining in range(shortest, length)}
 
-    def row_dots(self, beliefs: np.ndarray, states: np.ndarray, table: np.ndarray) -> np.ndarray:
-        dots = np.empty(states.shape[0])
-        for start in range(0, states.shape[0], DOT_BLOCK_ROWS):
+    def row_dots(
+        self, beliefs: np.ndarray, table_rows: np.ndarray, table: np.ndarray
+    ) -> np.ndarray:
+        dots = np.empty(table_rows.shape[0])
+        for start in range(0, table_rows.shape[0], DOT_BLOCK_ROWS):
             block = slice(start, start + DOT_BLOCK_ROWS)
-            dots[block] = np.einsum('ns,ns->n', beliefs[block], table[states[block]])
+            dots[block] = np.einsum('ns,ns->n', beliefs[block], table[table_rows[block]])
         return dots
 
     def column_dots(
@@ -474,15 +489,24 @@ class SparseOperators(BeliefOperators):
         return spla.splu(system.tocsc()).solve(rewards)
 
     def suffix_value_tables(
-        self, plans: np.ndarray, completions: List[np.ndarray]
+        self,
+        plans: np.ndarray,
+        completions: List[np.ndarray],
+        start_states: Optional[np.ndarray] = None,
+        shortest: int = 1,
     ) -> Dict[int, sp.csr_matrix]:
         model = self.model
         length, num_states, num_actions = plans.shape[1], model.num_states, model.num_actions
         codes = encode_sequences(plans, num_actions)
         stacked = self._by_action
         tables = {}
-        for remaining in range(1, length):
+        # Tables shorter than the completions are gathered from them; a longer one needs the
+        # one before it.
+        gathered_first = max(1, min(shortest, len(completions) - 1))
+        for remaining in range(gathered_first, length):
             pattern = self.reachable(length - remaining)
+            if start_states is not None:
+                pattern = pattern[start_states]
             starts, columns = _entry_rows(pattern), pattern.indices
             if remaining < len(completions):
                 values = completions[remaining][columns, codes[starts] % num_actions**remaining]
@@ -501,12 +525,12 @@ class SparseOperators(BeliefOperators):
                 values = model.rewards[columns, actions] + model.discount * expected
             stored = (values, pattern.indices, pattern.indptr)
             tables[remaining] = sp.csr_matrix(stored, shape=pattern.shape)
-        return tables
+        return {remaining: tables[remaining] for remaining in range(shortest, length)}
 
     def row_dots(
-        self, beliefs: sp.csr_matrix, states: np.ndarray, table: sp.csr_matrix
+        self, beliefs: sp.csr_matrix, table_rows: np.ndarray, table: sp.csr_matrix
     ) -> np.ndarray:
-        return np.asarray(beliefs.multiply(table[states]).sum(axis=1)).ravel()
+        return np.asarray(beliefs.multiply(table[table_rows]).sum(axis=1)).ravel()
 
     def column_dots(
         self, beliefs: sp.csr_matrix, table: np.ndarray, columns: np.ndarray

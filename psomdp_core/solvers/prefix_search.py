@@ -48,7 +48,12 @@ import numpy as np
 from psomdp_core.model import PSOMDP
 from psomdp_core.solution import KeptSequences, LevelStatistics
 from psomdp_core.solvers.composition import backups_by_length
-from psomdp_core.solvers.operators import belief_operators, BeliefOperators, Beliefs
+from psomdp_core.solvers.operators import (
+    belief_operators,
+    BeliefOperators,
+    Beliefs,
+    ValueTable,
+)
 from psomdp_core.solvers.sequence_mdp import group_best
 from psomdp_core.solvers.sequences import decode_sequences, encode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
@@ -72,8 +77,9 @@ class SearchTables:
     m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`; ``completions[0]`` is V as
     a column). Built on first use: ``checkin_bounds[m]``, the upper bound on the value of m
     remaining steps after an extra check-in; ``stepped_checkin_bounds[m]`` (S, A), their
-    expectation one action later; ``suffix_tables[m]``, the value of the last m actions of
-    each state's plan (only the longer suffixes than the completion tables cover are used).
+    expectation one action later. The values of the plans' suffixes longer than the
+    completion tables cover are built by each search for its own states
+    (:meth:`suffix_tables`).
     """
 
     def __init__(
@@ -110,23 +116,27 @@ class SearchTables:
             for remaining in range(1, self.length)
         }
 
-    @cached_property
-    def suffix_tables(self) -> dict:
-        """Per m = 1 … L − 1: the value of the last m actions of each state's plan."""
-        return self.operators.suffix_value_tables(self.plans, self.completions)
-
     def built(self) -> 'SearchTables':
         """
         Build every table a search will use, and return the tables.
 
         Searches in other processes then share them instead of each building its own.
         """
-        needed = ['stepped_checkin_bounds'] if self.length > 1 else []
-        if self.length - 1 >= self.lookahead:
-            needed.append('suffix_tables')
-        for name in needed:
-            getattr(self, name)
+        if self.length > 1:
+            self.stepped_checkin_bounds
         return self
+
+    def suffix_tables(self, states: np.ndarray) -> Dict[int, ValueTable]:
+        """
+        Return, per m = lookahead … L − 1, the values of the last m actions of each plan.
+
+        Row i of table m belongs to ``states[i]``: a search builds the rows of the states it
+        searches (:meth:`~psomdp_core.solvers.operators.BeliefOperators.suffix_value_tables`).
+        Shorter suffixes are scored with the completion tables.
+        """
+        return self.operators.suffix_value_tables(
+            self.plans[states], self.completions, states, shortest=self.lookahead
+        )
 
     def __getstate__(self) -> dict:
         """Return the tables without the operators, which the receiving process rebuilds."""
@@ -236,7 +246,9 @@ class PrefixSearch:
     :meth:`run` searches the start states it is given: a level is pruned per state, and
     each state's completions are scored exactly at once as soon as it is ready (at most the
     lookahead left and its share of ``ENUMERATION_LIMIT``, or one step left), so what a
-    state finds does not depend on the other states searched with it.
+    state finds does not depend on the other states searched with it. The values of the
+    plans' long suffixes are built for the searched states only (``suffixes``, rows in the
+    order of ``searched``): split among workers, that work is split too.
     """
 
     def __init__(self, tables: SearchTables, slack: float) -> None:
@@ -244,6 +256,8 @@ class PrefixSearch:
         self.model = tables.model
         self.operators = tables.operators
         self.slack = slack
+        self.searched = np.arange(0)
+        self.suffixes: Dict[int, ValueTable] = {}
 
     def run(
         self,
@@ -257,6 +271,9 @@ class PrefixSearch:
         """
         num_states = self.model.num_states
         states = np.arange(num_states) if states is None else np.asarray(states, np.int64)
+        self.searched = states
+        if self.tables.length - 1 >= self.tables.lookahead:
+            self.suffixes = self.tables.suffix_tables(states)
         start = PrefixRows(
             states,
             np.zeros(states.shape[0], dtype=np.int64),
@@ -421,7 +438,8 @@ class PrefixSearch:
             beliefs = None
         else:
             beliefs = operators.expand(parent.beliefs)
-            suffix_values = operators.row_dots(beliefs, states, tables.suffix_tables[remaining])
+            table_rows = np.searchsorted(self.searched, states)
+            suffix_values = operators.row_dots(beliefs, table_rows, self.suffixes[remaining])
             lower = rewards + discount * suffix_values.reshape(-1, num_actions)
         children = PrefixRows(states, codes, beliefs, rewards.ravel())
         return children, upper.ravel(), lower.ravel()

@@ -69,6 +69,16 @@ def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator
             beliefs = belief[None] if dense else sp.csr_matrix(belief[None])
             dot = operators.row_dots(beliefs, states[[state]], table)
             np.testing.assert_allclose(dot, [belief @ expected], atol=1e-9)
+    # A block of start states gets the rows of those states, and only the tables asked for.
+    block = np.sort(rng.choice(model.num_states, size=min(3, model.num_states), replace=False))
+    shortest = max(1, kappa - 2)
+    rows = operators.suffix_value_tables(plans[block], completions, block, shortest)
+    assert sorted(rows) == list(range(shortest, kappa))
+    for remaining, table in rows.items():
+        full, part = tables[remaining][block], table
+        if not isinstance(operators, DenseOperators):
+            full, part = full.toarray(), part.toarray()
+        np.testing.assert_array_equal(part, full)
 
 
 def suffix_value(
