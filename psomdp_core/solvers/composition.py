@@ -130,17 +130,27 @@ def best_sequence_backups(
         return np.asarray(terminal_values, dtype=np.float64).copy(), np.zeros(
             model.num_states, dtype=np.int64
         )
-    rest_backups = backup_all_sequences(model, length - 1, terminal_values)
-    block = rest_backups.shape[1]
+    return best_prepended_backups(model, backup_all_sequences(model, length - 1, terminal_values))
+
+
+def best_prepended_backups(model: PSOMDP, backups: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """
+    Per state, the largest entry of ``G_{k+1}`` and the code of the first maximiser, from ``G_k``.
+
+    ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k), computed one first
+    action at a time: never the (S, A^{k+1}) table.
+    """
+    block = backups.shape[1]
     best = np.full(model.num_states, -np.inf)
     best_codes = np.zeros(model.num_states, dtype=np.int64)
     states = np.arange(model.num_states)
+    operators = belief_operators(model)
     for action in range(model.num_actions):
-        backups = belief_operators(model).action_successor_values(action, rest_backups)
-        backups *= model.discount
-        backups += model.rewards[:, action, None]
-        columns = np.argmax(backups, axis=1)
-        values = backups[states, columns]
+        prepended = operators.action_successor_values(action, backups)
+        prepended *= model.discount
+        prepended += model.rewards[:, action, None]
+        columns = np.argmax(prepended, axis=1)
+        values = prepended[states, columns]
         better = values > best
         best[better] = values[better]
         best_codes[better] = action * block + columns[better]

@@ -11,8 +11,12 @@ import numpy as np
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.composed_plans import ComposedPlans
-from psomdp_core.solvers.composition import backup_all_sequences, compose_rows
-from psomdp_core.solvers.iteration import switching_slack
+from psomdp_core.solvers.composition import (
+    backup_all_sequences,
+    best_sequence_backups,
+    compose_rows,
+)
+from psomdp_core.solvers.iteration import round_off, switching_slack
 from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.sequence_mdp import AtomicActions, ChosenCandidates, PhaseFamilies
 from psomdp_core.solvers.sequences import decode_sequences
@@ -84,20 +88,28 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
 
     It is solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at
     least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
-    (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1
-    on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
+    (at most ten times as many). A state's greedy action changes only where another beats it by
+    more than the round-off of the values (:func:`~psomdp_core.solvers.iteration.round_off`):
+    ties flipping on round-off kept a 200×200 grid sweeping to the cap (1000 sweeps, 1.6 s;
+    453 now, 0.7 s). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a
+    50×50 one.
 
     Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
     whatever it returns.
     """
     fully_observable = AtomicActions(model)
+    states = np.arange(model.num_states)
     horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
-    values, greedy, unchanged = np.zeros(model.num_states), None, 0
+    values = np.zeros(model.num_states)
+    greedy = np.zeros(model.num_states, dtype=np.int64)
+    unchanged = 0
     for sweep in range(1, 10 * horizon + 1):
-        values, choices = fully_observable.improve(values)
-        same = greedy is not None and np.array_equal(choices, greedy)
-        unchanged = unchanged + 1 if same else 0
-        greedy = choices
+        backups = fully_observable.all_backups(values)
+        best = np.argmax(backups, axis=1)
+        improved = backups[states, best] > backups[states, greedy] + round_off(values)
+        greedy = np.where(improved, best, greedy)
+        values = backups[states, greedy]
+        unchanged = 0 if improved.any() else unchanged + 1
         if sweep >= horizon and unchanged >= STABLE_SWEEPS:
             break
     current = ChosenCandidates(PhaseFamilies([fully_observable]), [greedy])
@@ -119,10 +131,13 @@ def rollout_plans(
     plans = np.empty((model.num_states, length), dtype=np.int64)
     for start in range(0, length, lookahead):
         chunk = min(lookahead, length - start)
-        backups = backup_all_sequences(model, chunk, checkin_bounds[length - start - chunk])
-        # The first chunk starts from certainty.
-        scores = backups if start == 0 else operators.expected(beliefs, backups)
-        actions = decode_sequences(np.argmax(scores, axis=1), chunk, model.num_actions)
+        chunk_values = checkin_bounds[length - start - chunk]
+        if start == 0:  # from certainty
+            codes = best_sequence_backups(model, chunk, chunk_values)[1]
+        else:
+            backups = backup_all_sequences(model, chunk, chunk_values)
+            codes = operators.best_expected_columns(beliefs, backups)
+        actions = decode_sequences(codes, chunk, model.num_actions)
         plans[:, start: start + chunk] = actions
         if start + chunk < length:
             for offset in range(chunk):

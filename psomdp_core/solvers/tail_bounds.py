@@ -20,16 +20,25 @@ from typing import List, Optional
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.solvers.composition import backups_by_length
+from psomdp_core.solvers.composition import backups_by_length, best_prepended_backups
 
 
 def open_loop_backups(
     model: PSOMDP, max_length: int, terminal_values: np.ndarray
 ) -> List[np.ndarray]:
-    """Return the open-loop backups ``[OL_1(V), …, OL_max_length(V)]`` of V, each (S,)."""
-    return [
-        backups.max(axis=1) for backups in backups_by_length(model, max_length, terminal_values)
-    ]
+    """
+    Return the open-loop backups ``[OL_1(V), …, OL_max_length(V)]`` of V, each (S,).
+
+    The longest is streamed over its first action
+    (:func:`~psomdp_core.solvers.composition.best_prepended_backups`): the (S, A^max_length)
+    table is never held.
+    """
+    if max_length == 0:
+        return []
+    values = np.asarray(terminal_values, dtype=np.float64).reshape(model.num_states, 1)
+    shorter = list(backups_by_length(model, max_length - 1, values))
+    longest, _ = best_prepended_backups(model, shorter[-1] if shorter else values)
+    return [backups.max(axis=1) for backups in shorter] + [longest]
 
 
 def tail_upper_bounds(
