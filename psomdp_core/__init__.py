@@ -5,7 +5,7 @@ A solver is a small configuration object; ``solve(solver, model)`` returns a
 :class:`~psomdp_core.solution.Solution`.
 """
 
-from typing import Optional
+from typing import Optional, Union
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.progress import ProgressCallback, ProgressReport
@@ -15,12 +15,17 @@ from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
 from psomdp_core.solvers.naive import NaiveSolver
 
 
-def solve(solver, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
+def solve(
+    solver: Union[NaiveSolver, BranchAndBoundSolver],
+    model: PSOMDP,
+    progress: Optional[ProgressCallback] = None,
+) -> Solution:
     """
     Solve ``model`` with ``solver`` (e.g. ``NaiveSolver()`` or ``BranchAndBoundSolver()``).
 
-    ``progress`` (see :mod:`psomdp_core.progress`) is called with a ProgressReport per
-    policy-iteration round and, for branch and bound, per searched prefix level.
+    ``progress`` (see :mod:`psomdp_core.progress`), if given, is called with a ProgressReport
+    at the end of every policy-iteration round and, for branch and bound, after every
+    searched prefix level.
     """
     return solver.solve(model, progress=progress)
 

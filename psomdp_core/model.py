@@ -35,7 +35,8 @@ class PSOMDP:
     Or by a pass schedule: ``schedule`` = (g_0, …, g_{m−1}) are the ticks between
     consecutive check-ins, repeating cyclically, check-in i of a cycle being *phase* i and
     the start phase 0. Exactly one of ``kappa`` and ``schedule`` is given; ``kappa=K`` is
-    the schedule (K,). ``kappa`` reads the period back, and only for one gap.
+    the schedule (K,). The ``kappa`` property reads the period back; it exists only for a
+    schedule of one gap.
 
     ``transitions[a]`` is the S×S CSR matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
     (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``; ``discount`` is γ of
@@ -90,7 +91,7 @@ class PSOMDP:
 
     @property
     def kappa(self) -> int:
-        """Return the check-in period κ; ValueError for a schedule of several gaps."""
+        """Return the check-in period κ; raise ValueError if the schedule has several gaps."""
         return single_period(self.schedule, 'model')
 
     @property
@@ -135,12 +136,12 @@ class PSOMDP:
         return PSOMDP(**arguments)
 
     def dense_transitions(self) -> np.ndarray:
-        """T as an (A, S, S) array, ``T[a, s, s2] = P(s2 | s, a)``."""
+        """Return T as a dense (A, S, S) array, ``T[a, s, s2] = P(s2 | s, a)``."""
         return np.stack([matrix.toarray() for matrix in self.transitions])
 
     @cached_property
     def stacked_transitions(self) -> sp.csr_matrix:
-        """T as one (A·S, S) CSR matrix: row ``a·S + s`` is ``P(· | s, a)``."""
+        """T stacked as one (A·S, S) CSR matrix: row ``a·S + s`` is ``P(· | s, a)``."""
         return sp.vstack(self.transitions, format='csr')
 
     def fingerprint(self) -> str:

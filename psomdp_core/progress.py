@@ -23,12 +23,12 @@ DELAY_SECONDS = 1.0
 @dataclass(frozen=True)
 class ProgressReport:
     """
-    Where a solve is.
+    A report of where a solve is, ``seconds`` after it started.
 
     ``stage`` is ``'level'`` after prefix length ``prefix_length`` of the round's search left
     ``survivors`` rows, or ``'round'`` at the end of policy-iteration round ``round``, when
-    ``improving`` states switched their plan (0: converged). ``phase`` is the phase of a pass
-    schedule a level was searched for (None for a periodic model).
+    ``improving`` states switched their plan (0 means it converged). ``phase`` is the phase of
+    a pass schedule a level was searched for, or None for a periodic model.
     """
 
     solver: str
@@ -41,7 +41,7 @@ class ProgressReport:
     phase: Optional[int] = None
 
     def describe(self) -> str:
-        """One line for a log."""
+        """Return the report as one line for a log."""
         if self.stage == LEVEL:
             phase = '' if self.phase is None else f', phase {self.phase}'
             return (

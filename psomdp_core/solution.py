@@ -12,9 +12,10 @@ from psomdp_core.validation import single_period
 @dataclass(frozen=True)
 class KeptSequences:
     """
-    Q-values of the (state, sequence) pairs a solver kept, one row each.
+    The Q-values of the (state, sequence) pairs a solver kept, one row each.
 
-    ``codes`` are sequence codes (``psomdp_core.solvers.sequences``) of ``length`` actions.
+    Row k is the pair (``states[k]``, ``codes[k]``) with Q-value ``q_values[k]``; the codes
+    are sequence codes (:mod:`psomdp_core.solvers.sequences`) of ``length`` actions.
     """
 
     states: np.ndarray
@@ -26,7 +27,11 @@ class KeptSequences:
 @dataclass(frozen=True)
 class LevelStatistics:
     """
-    Branch and bound at one prefix length τ (Algorithm 1, one pass of lines 4–17).
+    What branch and bound did at one prefix length τ (Algorithm 1, one pass of lines 5–17).
+
+    ``candidates`` prefixes of length τ were scored and ``survivors`` kept,
+    ``survivors_per_state[s]`` of them in state s, in ``seconds``; ``gap`` is the largest
+    difference between a state's best upper and best lower bound after the level.
 
     The last level of a search is always τ = κ and may follow a shorter one: there every
     completion of the previous level's survivors is scored at once, so ``candidates`` is
@@ -45,8 +50,9 @@ class PhasePlans:
     """
     Values and plans per phase of a pass schedule, for the results that hold them.
 
-    ``phase_values`` (m, S) and ``phase_plans``, m arrays (S, g_i); the properties read the
-    schedule back and phase 0 (all there is of a periodic model).
+    ``phase_values`` has shape (m, S) and ``phase_plans`` holds m arrays, one (S, g_i) array
+    per phase. The properties read the schedule back from the plans' lengths and give
+    phase 0's values and plans, which are all there is for a periodic model.
     """
 
     phase_values: np.ndarray
@@ -59,12 +65,12 @@ class PhasePlans:
 
     @property
     def kappa(self) -> int:
-        """Return the check-in period κ; ValueError for a schedule of several gaps."""
+        """Return the check-in period κ; raise ValueError if the schedule has several gaps."""
         return single_period(self.schedule, type(self).__name__.lower())
 
     @property
     def values(self) -> np.ndarray:
-        """Return phase 0's value of every state, shape (S,): all of them when periodic."""
+        """Return phase 0's value of every state, shape (S,): all the values when periodic."""
         return self.phase_values[0]
 
     @property
@@ -109,12 +115,12 @@ class Solution(PhasePlans):
 
     @property
     def certified_upper(self) -> np.ndarray:
-        """Phase 0's values + error_bound: an upper bound on the exact solution there."""
+        """Return phase 0's values plus ``error_bound``: an upper bound on the exact values."""
         return self.values + self.error_bound
 
     @property
     def certified_lower(self) -> np.ndarray:
-        """Phase 0's values − error_bound: a lower bound on the exact solution there."""
+        """Return phase 0's values minus ``error_bound``: a lower bound on the exact values."""
         return self.values - self.error_bound
 
 

@@ -10,12 +10,12 @@ from psomdp_core.solvers.sequences import LARGEST_CODE
 
 
 def shown(value: object) -> str:
-    """``repr`` of a value for an error message, numpy scalars shown as plain numbers."""
+    """Return the ``repr`` of a value for an error message, showing numpy scalars as numbers."""
     return repr(value.item() if isinstance(value, np.generic) else value)
 
 
 def validated_kappa(kappa: object) -> int:
-    """κ as an int, or ValueError: it must be a positive integer."""
+    """Return κ as an int; raise ValueError unless it is a positive integer."""
     if isinstance(kappa, bool) or not isinstance(kappa, numbers.Integral) or kappa < 1:
         raise ValueError(f'kappa must be a positive integer, got {shown(kappa)}')
     return int(kappa)
@@ -51,9 +51,10 @@ def validated_schedule(schedule: object, what: str = 'checkin_schedule') -> Tupl
 
 def validated_period(kappa: object, schedule: object) -> Tuple[int, ...]:
     """
-    Return the schedule that ``kappa`` (K: the schedule (K,)) or ``schedule`` gives.
+    Return the schedule that ``kappa`` or ``schedule`` gives (``kappa=K`` is the schedule (K,)).
 
-    ValueError unless exactly one is given (not None), and names a bad one.
+    Raise ValueError unless exactly one of the two is given (not None), and ValueError naming
+    the value when the given one is not a valid period or schedule.
     """
     if kappa is not None and schedule is not None:
         raise ValueError(
@@ -68,7 +69,7 @@ def validated_period(kappa: object, schedule: object) -> Tuple[int, ...]:
 
 
 def single_period(schedule: Tuple[int, ...], owner: str) -> int:
-    """Return the one gap of ``schedule``; ValueError naming ``owner`` for several gaps."""
+    """Return the one gap of ``schedule``; raise ValueError naming ``owner`` if it has several."""
     if len(schedule) > 1:
         raise ValueError(
             f'the {owner} has the pass schedule {list(schedule)}, not one check-in period '
@@ -78,7 +79,7 @@ def single_period(schedule: Tuple[int, ...], owner: str) -> int:
 
 
 def validated_discount(discount: object) -> float:
-    """γ as a float, or ValueError: it must lie in [0, 1)."""
+    """Return γ as a float; raise ValueError unless it is a number in [0, 1)."""
     if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
         raise ValueError(f'discount must be a number in [0, 1), got {shown(discount)}')
     if not (0.0 <= float(discount) < 1.0):
@@ -87,7 +88,7 @@ def validated_discount(discount: object) -> float:
 
 
 def validated_tolerance(tolerance: object) -> float:
-    """Return a solver tolerance as a float, or ValueError: it must be a positive finite number."""
+    """Return a solver tolerance as a float; raise ValueError unless it is positive and finite."""
     if (
         isinstance(tolerance, bool)
         or not isinstance(tolerance, numbers.Real)
@@ -98,14 +99,14 @@ def validated_tolerance(tolerance: object) -> float:
 
 
 def validated_count(name: str, value: object, minimum: int = 1) -> int:
-    """Return an integer option of at least ``minimum``, or ValueError naming the option."""
+    """Return an integer option as an int; raise ValueError naming it if below ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
         raise ValueError(f'{name} must be an integer >= {minimum}, got {shown(value)}')
     return int(value)
 
 
 def validated_probability(name: str, value: object) -> float:
-    """Return a probability as a float, or ValueError naming the option: a number in [0, 1]."""
+    """Return a probability as a float; raise ValueError naming the option unless in [0, 1]."""
     if (
         isinstance(value, bool)
         or not isinstance(value, numbers.Real)
