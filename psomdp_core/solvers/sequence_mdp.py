@@ -18,7 +18,7 @@ value iteration for :class:`SequenceMDPSettings`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple
+from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
@@ -51,12 +51,13 @@ class SequenceMDPSettings:
     """
     How :func:`solve_sequence_families` solves: the algorithm and its settings.
 
-    ``algorithm`` is Howard's policy iteration (exact; the default) or value iteration;
-    ``tolerance`` the certified error it aims at. ``keep_q_values`` returns the final
-    Q-value of every (state, sequence) pair in ``Solution.phase_kept`` (|S|·|A|^L rows per
-    phase); otherwise only each state's chosen sequence is kept. ``warm_start_sweeps``
-    value-iteration sweeps from 0 choose the first policy of policy iteration (cheap where
-    a sweep is, e.g. |A| actions).
+    ``algorithm`` is ``'policy_iteration'`` (Howard's, exact; the default) or
+    ``'value_iteration'``, and ``tolerance`` is the certified error it aims at. With
+    ``keep_q_values`` the solution keeps the final Q-value of every (state, sequence) pair in
+    ``Solution.phase_kept`` (|S|·|A|^L rows per phase); otherwise it keeps only each state's
+    chosen sequence. Policy iteration starts from the greedy policy of ``warm_start_sweeps``
+    value-iteration sweeps from 0 (worth it where a sweep is cheap, e.g. over |A| actions).
+    Construction raises ValueError naming a bad setting.
     """
 
     tolerance: float = 1e-9
@@ -78,7 +79,8 @@ class SequenceFamily:
     A candidate is identified by its prefix code. With an empty suffix this is the
     composite-action MDP of the model's own κ = ``prefix_length`` (Definition 4).
     ``suffix_beliefs`` holds ``T^{|u|}(·, u, s)`` per state s in the layout of
-    :func:`~psomdp_core.solvers.operators.belief_operators`.
+    :func:`~psomdp_core.solvers.operators.belief_operators`, and ``suffix_rewards`` holds
+    ``R^{|u|,γ}(s, u)``.
     """
 
     def __init__(self, model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] = ()) -> None:
@@ -98,7 +100,7 @@ class SequenceFamily:
         return np.concatenate([prefixes, suffixes], axis=1)
 
     def suffix_values(self, values: np.ndarray) -> np.ndarray:
-        """``R^{|u|,γ}(s, u) + γ^{|u|} Σ T^{|u|}(s', u, s) V(s')`` for every state s."""
+        """Return ``R^{|u|,γ}(s, u) + γ^{|u|} Σ T^{|u|}(s', u, s) V(s')`` for every state s."""
         expected = belief_operators(self.model).expected(self.suffix_beliefs, values)
         return self.suffix_rewards + self.model.discount ** len(self.suffix) * expected
 
@@ -107,11 +109,11 @@ class SequenceFamily:
         return compose_rows(self.model, np.arange(self.model.num_states), self.sequences(choices))
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """Per state, the best backup of ``values`` over the family and its prefix code."""
+        """Return each state's best backup of ``values`` over the family and its prefix code."""
         return best_sequence_backups(self.model, self.prefix_length, self.suffix_values(values))
 
     def all_backups(self, values: np.ndarray) -> np.ndarray:
-        """(S, A^prefix_length) backups of ``values`` for every candidate."""
+        """Return the (S, A^prefix_length) backups of ``values``, one column per candidate."""
         return backup_all_sequences(self.model, self.prefix_length, self.suffix_values(values))
 
 
@@ -119,7 +121,8 @@ class AtomicActions:
     """
     The one-step MDP ⟨S, A, T, R⟩ with γ.
 
-    Sequences of length 1, so that evaluation and improvement are a few array operations.
+    Its sequences are single actions, so evaluation and improvement take a few array
+    operations.
     """
 
     def __init__(self, model: PSOMDP) -> None:
@@ -138,26 +141,34 @@ class AtomicActions:
     prefix_length = 1
 
     def all_backups(self, values: np.ndarray) -> np.ndarray:
-        """(S, A): ``R(s, a) + γ Σ T(s2 | s, a) V(s2)``."""
+        """Return the (S, A) one-step backups ``R(s, a) + γ Σ T(s2 | s, a) V(s2)``."""
         successors = belief_operators(self.model).successor_values(values)
         return self.model.rewards + self.step_discount * successors
 
     def improve(self, values: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """Per state, the best one-step backup and its action."""
+        """Return each state's best one-step backup of ``values`` and its action."""
         backups = self.all_backups(values)
         best = np.argmax(backups, axis=1)
         return backups[np.arange(self.model.num_states), best], best
 
 
-def sequence_family(model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] = ()):
-    """All sequences of ``prefix_length`` free actions then ``suffix``, in the fastest form."""
+Family = Union[SequenceFamily, AtomicActions]
+"""A family of sequences a sequence MDP chooses from, in either form."""
+
+
+def sequence_family(model: PSOMDP, prefix_length: int, suffix: Tuple[int, ...] = ()) -> Family:
+    """
+    Return all sequences of ``prefix_length`` free actions then ``suffix``, in the fastest form.
+
+    That is :class:`AtomicActions` for single actions, else a :class:`SequenceFamily`.
+    """
     if prefix_length == 1 and not suffix:
         return AtomicActions(model)
     return SequenceFamily(model, prefix_length, suffix)
 
 
 def group_starts(groups: np.ndarray, num_groups: int) -> np.ndarray:
-    """Index of the first row of each group, for rows sorted by group."""
+    """Return the index of the first row of each group, for rows sorted by group."""
     return np.searchsorted(groups, np.arange(num_groups))
 
 
@@ -197,7 +208,7 @@ class PhaseFamilies:
     periodic process of that family.
     """
 
-    def __init__(self, families: Sequence) -> None:
+    def __init__(self, families: Sequence[Family]) -> None:
         self.families = tuple(families)
         self.model = self.families[0].model
         self.contraction = max(family.step_discount for family in self.families)
@@ -212,7 +223,7 @@ class PhaseFamilies:
         )
 
     def improve(self, values: np.ndarray) -> Improvement:
-        """Per phase and state, the best backup of the next phase's ``values`` and its code."""
+        """Return, per phase and state, the best backup of the next phase's ``values``."""
         improved = [
             family.improve(values[(phase + 1) % len(self.families)])
             for phase, family in enumerate(self.families)
@@ -222,7 +233,7 @@ class PhaseFamilies:
         )
 
     def all_backups(self, values: np.ndarray, phase: int) -> np.ndarray:
-        """(S, candidates): phase ``phase``'s backups of the next phase's ``values``."""
+        """Return phase ``phase``'s (S, candidates) backups of the next phase's ``values``."""
         return self.families[phase].all_backups(values[(phase + 1) % len(self.families)])
 
 
@@ -238,7 +249,7 @@ class ChosenCandidates:
         return self.phases.evaluate(self.choices)
 
     def switch(self, improving: np.ndarray, improvement: Improvement) -> None:
-        """Switch to the improvement's best candidates where ``improving``."""
+        """Switch to the improvement's best candidates where ``improving`` (m, S) is true."""
         for chosen, switching, best in zip(self.choices, improving, improvement.best_choices):
             chosen[switching] = best[switching]
 
@@ -251,8 +262,8 @@ class ChosenCandidates:
         """
         Run policy iteration from these choices, improving over every candidate.
 
-        A plan switches where a backup beats its value by more than ``tolerance·(1 − c)``, so
-        the error bound is about ``tolerance``
+        A plan switches where a backup beats its value by more than ``tolerance·(1 − c)``, c
+        the contraction modulus of the phases, so the error bound is about ``tolerance``
         (:func:`~psomdp_core.solvers.iteration.policy_iteration`).
         """
         phases = self.phases
@@ -269,11 +280,11 @@ class ChosenCandidates:
 
 def required_memory_bytes(model: PSOMDP, lengths: Sequence[int], keep_q_values: bool) -> float:
     """
-    Peak memory of solving every sequence of each of ``lengths`` actions (one per phase).
+    Return the peak bytes of solving every sequence of each of ``lengths`` actions (one per phase).
 
-    Three (S, A^(L−1)) float64 blocks of backups for the longest L, the (state, code, Q) rows
-    of every sequence when they are kept, and three copies of the compositions ``T^L`` of the
-    plans being evaluated.
+    The estimate counts three (S, A^(L−1)) float64 blocks of backups for the longest L, the
+    (state, code, Q) rows of every sequence when they are kept, and three copies of the
+    compositions ``T^L`` of the plans being evaluated.
     """
     operators = belief_operators(model)
     row_bytes = [operators.row_bytes(length) for length in lengths]
@@ -288,10 +299,10 @@ def family_bytes(
     row_bytes: Sequence[float],
 ) -> float:
     """
-    :func:`required_memory_bytes` of a model of these sizes whose rows take ``row_bytes``.
+    Return :func:`required_memory_bytes` for a model of these sizes and belief row sizes.
 
-    ``row_bytes[i]`` is the size of a belief row after ``lengths[i]`` steps; with zeros, the
-    least any model of these sizes needs.
+    ``row_bytes[i]`` is the size in bytes of a belief row after ``lengths[i]`` steps; with
+    zeros it is the least any model of these sizes needs.
     """
     blocks = 3 * 8 * num_states * num_actions ** max(max(lengths) - 1, 0)
     kept = sum(3 * 8 * num_states * num_actions**length for length in lengths)
@@ -301,7 +312,7 @@ def family_bytes(
 
 def solve_sequence_families(
     settings: SequenceMDPSettings,
-    families: Sequence,
+    families: Sequence[Family],
     name: str,
     progress: Optional[ProgressCallback] = None,
 ) -> Solution:
@@ -309,9 +320,10 @@ def solve_sequence_families(
     Solve every sequence of ``families`` (one per phase, from :func:`sequence_family`).
 
     ``settings`` give the algorithm and its settings; ``progress`` gets a report per
-    policy-iteration round.
+    policy-iteration round, named ``name`` like the returned solution's ``solver``.
 
-    ValueError, before any work, when the solve would not fit in the available memory.
+    Before any work it raises ValueError if the sequences do not fit in 64-bit codes and
+    MemoryRefusalError (a ValueError) if the solve would not fit in the available memory.
     """
     phases = PhaseFamilies(families)
     model = phases.model
