@@ -52,7 +52,7 @@ EXIT_INTERRUPTED = 130
 
 
 class UsageError(Exception):
-    """A command line that does not parse."""
+    """Raised for a command line that does not parse."""
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -63,7 +63,7 @@ class OneLineArgumentParser(argparse.ArgumentParser):
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run the ``psomdp`` command line; returns the exit status."""
+    """Run the ``psomdp`` command line and return its exit status."""
     try:
         arguments = build_parser().parse_args(argv)
         arguments.run(arguments)
@@ -88,13 +88,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 def describe_error(error: Exception) -> str:
-    """One line for an error: OSErrors as 'reason: file', others as their message."""
+    """Return one line for ``error``: an OSError as 'reason: file', others as their message."""
     if isinstance(error, OSError) and error.strerror and error.filename:
         return f'{error.strerror}: {error.filename}'
     return str(error) or type(error).__name__
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Return the parser of the ``psomdp`` command line and its subcommands."""
     parser = OneLineArgumentParser(
         prog=PROGRAM,
         description='Plan under periodic observations: solve a '
@@ -233,7 +234,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def kappa_values(text: str) -> Union[range, List[int]]:
-    """``"K"``, ``"A..B"`` (inclusive, a range however long) or ``"K1,K2,..."``: the periods."""
+    """
+    Return the periods ``sweep --kappa`` names: ``"K"``, ``"A..B"`` or ``"K1,K2,..."``.
+
+    ``A..B`` is inclusive and may be a range however long. A text that names no valid
+    periods raises argparse.ArgumentTypeError.
+    """
     if '..' not in text:
         periods = integer_list(text)
     else:
@@ -255,7 +261,7 @@ def kappa_values(text: str) -> Union[range, List[int]]:
 
 
 def schedule_gaps(text: str) -> Tuple[int, ...]:
-    """``"G0,G1,..."``: the gaps of a pass schedule, each an integer >= 1."""
+    """Return the gaps of a pass schedule ``"G0,G1,..."``, each an integer >= 1."""
     try:
         return validated_schedule(integer_list(text), '--schedule')
     except ValueError as error:
@@ -263,7 +269,7 @@ def schedule_gaps(text: str) -> Tuple[int, ...]:
 
 
 def integer_list(text: str) -> List[int]:
-    """``"L1,L2,..."`` as a list of integers."""
+    """Return ``"L1,L2,..."`` as a list of integers."""
     try:
         return [int(part) for part in text.split(',')]
     except ValueError:
@@ -273,6 +279,7 @@ def integer_list(text: str) -> List[int]:
 
 
 def run_solve(arguments: argparse.Namespace) -> None:
+    """Run ``solve``: print the start state's value and plan, and write the policy to ``--out``."""
     if arguments.out:
         check_output_target(arguments.out)
     problem = load(arguments)
@@ -292,6 +299,7 @@ def run_solve(arguments: argparse.Namespace) -> None:
 
 
 def run_plot(arguments: argparse.Namespace) -> None:
+    """Run ``plot``: draw one phase's values, first actions and path on the map to ``--out``."""
     # matplotlib only for this command
     from psomdp_core.tools.plan_plot import plot_format, plot_plan
 
@@ -318,6 +326,7 @@ def run_plot(arguments: argparse.Namespace) -> None:
 
 
 def run_simulate(arguments: argparse.Namespace) -> None:
+    """Run ``simulate``: the solved plans in the closed loop, and print the mean return."""
     probability = validated_probability('--miss-probability', arguments.miss_probability)
     episodes = validated_count('--episodes', arguments.episodes)
     pass_delay = validated_count('--pass-delay', arguments.pass_delay, minimum=0)
@@ -362,7 +371,7 @@ def load(arguments: argparse.Namespace) -> Problem:
 
 
 def load_periodic(arguments: argparse.Namespace) -> Problem:
-    """Return the problem the arguments name; ValueError unless it has one check-in period."""
+    """Return the problem the arguments name; raise ValueError unless it has one period κ."""
     problem = load(arguments)
     if problem.model.num_phases > 1:
         raise ValueError(
@@ -373,6 +382,7 @@ def load_periodic(arguments: argparse.Namespace) -> Problem:
 
 
 def run_bounds(arguments: argparse.Namespace) -> None:
+    """Run ``bounds``: print U* and its upper and lower bounds for every state."""
     problem = load_periodic(arguments)
     model = problem.model
     kappa = model.kappa
@@ -398,6 +408,7 @@ def run_bounds(arguments: argparse.Namespace) -> None:
 
 
 def run_voi(arguments: argparse.Namespace) -> None:
+    """Run ``voi``: print the value of a bonus and of an announced check-in for every state."""
     problem = load_periodic(arguments)
     optimal, _ = timed_solve(arguments, problem.model)
     tau = arguments.tau
@@ -419,6 +430,7 @@ SWEEP_WIDTHS = (5, 14, 9, 0)  # at least; a row is printed as soon as it is solv
 
 
 def run_sweep(arguments: argparse.Namespace) -> None:
+    """Run ``sweep``: solve each κ, printing the start state's value as soon as it is solved."""
     periods = arguments.kappa
     base = load_problem(arguments.problem, kappa=periods[0], discount=arguments.discount)
     largest = periods[-1] if isinstance(periods, range) else max(periods)
@@ -447,12 +459,13 @@ def warn_if_no_goal(problem: Problem) -> None:
         )
 
 
-def timed_solve(arguments: argparse.Namespace, model: PSOMDP) -> tuple:
+def timed_solve(arguments: argparse.Namespace, model: PSOMDP) -> Tuple[Solution, float]:
     """
-    (U* Solution, seconds) from the solver ``arguments.method`` names.
+    Return the solution of ``model`` by the solver ``arguments.method`` names, and its seconds.
 
-    Branch and bound with ``arguments.workers`` processes; progress on stderr once the solve
-    has run for a second, unless ``arguments.quiet``.
+    Branch and bound runs with ``arguments.workers`` processes (ValueError if they are given
+    for another method). Progress goes to stderr once the solve has run for a second, unless
+    ``arguments.quiet``.
     """
     started = time.perf_counter()
     progress = None if arguments.quiet else DelayedLog(sys.stderr)
@@ -467,6 +480,7 @@ def timed_solve(arguments: argparse.Namespace, model: PSOMDP) -> tuple:
 
 
 def describe_problem(problem: Problem, with_kappa: bool = True) -> str:
+    """Return one line naming the problem, its sizes and (if ``with_kappa``) its period."""
     model = problem.model
     name = problem.grid.name if problem.grid is not None else problem.source.name
     period = f'{model.period_label()}, ' if with_kappa else ''
@@ -487,7 +501,7 @@ def state_label(problem: Problem, state: int) -> str:
 
 
 def print_state_table(problem: Problem, columns: dict) -> None:
-    """One row per state: its label, then each column's value."""
+    """Print a table of one row per state: its label, then each column's value."""
     rows = [
         [state_label(problem, state), *(f'{values[state]:.4f}' for values in columns.values())]
         for state in range(problem.model.num_states)
@@ -496,14 +510,14 @@ def print_state_table(problem: Problem, columns: dict) -> None:
 
 
 def print_table(headers: List[str], rows: List[List[str]]) -> None:
-    """Left-aligned first column, right-aligned others, two spaces apart."""
+    """Print a table with a header row, columns just wide enough (see :func:`print_row`)."""
     widths = [max(len(row[column]) for row in [headers, *rows]) for column in range(len(headers))]
     for row in [headers, *rows]:
         print_row(row, widths)
 
 
 def print_row(row: Sequence[str], widths: Sequence[int]) -> None:
-    """One table row: the first cell left-aligned, the others right-aligned, two spaces apart."""
+    """Print one table row: the first cell left-aligned, the others right-aligned, two apart."""
     cells = [row[0].ljust(widths[0])]
     cells += [cell.rjust(width) for cell, width in zip(row[1:], widths[1:])]
     print('  '.join(cells).rstrip())
