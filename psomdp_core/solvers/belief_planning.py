@@ -15,7 +15,7 @@ and after a late check-in.
 the single start row b, level by level, with a bound at every prefix length:
 
 * upper bound of a prefix p of length τ: an announced extra check-in right after it
-  (Lemma 2, Eq. (12)) and the open-loop check-in bounds of
+  (Lemma 2, Eq. (8)) and the open-loop check-in bounds of
   :mod:`psomdp_core.solvers.tail_bounds`, ``R^τ(b, p) + γ^τ Σ T^τ(s', p, b) W̄_{L−τ}(s')``,
   exact for the last ``lookahead`` levels;
 * lower bound: p followed by the rest of a *dive* sequence, the sequence that picks at
@@ -65,8 +65,8 @@ class BeliefSequence:
     """
     The best sequence for a belief.
 
-    ``actions`` (L,) action indices, ``value`` its expected value under the belief (the
-    objective of :func:`best_sequence_for_belief`), ``scored`` how many prefixes and
+    ``actions`` (L,) are its action indices and ``value`` its expected value under the belief
+    (the objective of :func:`best_sequence_for_belief`); ``scored`` counts the prefixes and
     completions the search bounded or scored (at most about ``|A|^L``; far fewer where it
     prunes).
     """
@@ -87,9 +87,9 @@ def best_sequence_for_belief(
     Return the sequence σ of ``length`` actions that maximises the value of belief ``belief``.
 
     The value is ``Σ_s b(s) [R^{L,γ}(s, σ) + γ^L Σ_{s'} T^L(s', σ, s) V(s')]`` with V =
-    ``terminal_values`` (S,) (module docstring); exact up to the round-off of computing it
-    (64 ulps of the largest magnitude involved). ``belief`` is a distribution over the
-    model's states (S,). ValueError naming the bad argument otherwise.
+    ``terminal_values`` (S,) (module docstring); the result is exact up to the round-off of
+    computing it (64 ulps of the largest magnitude involved). ``belief`` is a distribution
+    over the model's states (S,); a bad argument raises ValueError naming it.
     """
     belief = validated_belief(belief, model.num_states)
     length = validated_count('length', length)
@@ -107,7 +107,7 @@ def best_sequence_for_belief(
 
 
 def validated_belief(belief: object, num_states: int) -> np.ndarray:
-    """Return ``belief`` as (S,) floats, or ValueError: it must be a distribution over states."""
+    """Return ``belief`` as (S,) floats; raise ValueError unless it is a distribution."""
     belief = np.asarray(belief, dtype=np.float64)
     if belief.shape != (num_states,):
         raise ValueError(
@@ -132,7 +132,7 @@ def reachable_region(model: PSOMDP, support: np.ndarray, steps: int) -> Tuple[np
     action (their own successors lie outside). Nothing else changes, so for every τ ≤ ``steps``
     and every sequence the belief τ steps on, and every value of the last ``steps − τ`` steps at
     the states it covers, are the full model's: a search from a belief on ``support`` is exact on
-    it. When every state is reachable, the model itself.
+    it. When every state is reachable, the model returned is the model itself.
     """
     stacked = model.stacked_transitions  # row a·S + s holds P(· | s, a)
     num_states, num_actions = model.num_states, model.num_actions
@@ -205,7 +205,7 @@ class _BeliefSearch:
         return actions
 
     def _suffix_values(self, sequence: np.ndarray, values: np.ndarray) -> List[np.ndarray]:
-        """Per m = 0 … L − 1: the value from each state of the last m actions of ``sequence``."""
+        """Return, per m = 0 … L − 1, each state's value of the last m actions of ``sequence``."""
         model = self.model
         suffixes = [values]
         for remaining in range(1, self.length):
@@ -215,7 +215,7 @@ class _BeliefSearch:
         return suffixes
 
     def _upper(self, beliefs: Beliefs, rewards: np.ndarray, depth: int) -> np.ndarray:
-        """Upper bounds of rows of prefix length ``depth``: an extra check-in right after them."""
+        """Return the upper bounds of rows of prefix length ``depth``: a check-in right after."""
         bounds = self.checkin_bounds[self.length - depth]
         return rewards + self.model.discount**depth * self.operators.expected(beliefs, bounds)
 
@@ -227,7 +227,7 @@ class _BeliefSearch:
         )
 
     def run(self) -> BeliefSequence:
-        """Search level by level, then score the completions of the survivors."""
+        """Search level by level, score the completions of the survivors, return the best."""
         model, operators = self.model, self.operators
         codes, beliefs, rewards = np.zeros(1, dtype=np.int64), self.root, np.zeros(1)
         depth, scored = 0, 0

@@ -51,7 +51,8 @@ class BranchAndBoundSolver:
     ``tolerance``: the pruning and switching slack ε is ``tolerance·(1 − c)/2`` (c = γ^κ, or
     γ^{min gap} for a schedule), so the certified error bound is about ``tolerance`` — never
     below the round-off floor of 64 ulps of the largest value, divided by ``1 − c`` (it
-    reaches 1e-8 at γ = 0.99, κ = 2). ``lookahead``: the longest open-loop chunk of the
+    reaches 1e-8 at γ = 0.99, κ = 2). ``max_iterations``: the policy-iteration rounds after
+    which the solve gives up with RuntimeError. ``lookahead``: the longest open-loop chunk of the
     check-in bounds; they cost ``|S|·|A|^lookahead`` per level and are exact for the last
     ``lookahead`` levels. ``workers``: the processes that search blocks of start states
     (default: every core of the machine); ``cluster``: the address of a Dask scheduler
@@ -81,7 +82,10 @@ class BranchAndBoundSolver:
         ``progress`` gets a report after every searched prefix level and at the end of
         every policy-iteration round.
 
-        ValueError, before any work, when the solve would not fit in the available memory.
+        Before any work it raises MemoryRefusalError (a ValueError) if the search would not
+        fit in the available memory, and ValueError if the sequences do not fit in 64-bit
+        codes; RuntimeError if policy iteration has not converged after ``max_iterations``
+        rounds.
         """
         check_codable(model.num_actions, model.max_gap)
         check_memory(
@@ -183,7 +187,13 @@ class PhaseSearches:
         self.rivals = [RivalBounds(model, gap) for gap in model.schedule]
 
     def improve(self, values: np.ndarray, slack: float, iteration: int) -> SearchImprovement:
-        """Search every phase for the values (m, S) of the current plans with ``slack``."""
+        """
+        Search every phase against the values (m, S) of the current plans; return what it found.
+
+        Phase i is searched for its best backups of the values of phase i + 1, with the
+        pruning slack ``slack``; its levels are reported to ``progress`` as those of
+        policy-iteration round ``iteration``.
+        """
         model = self.plans.model
         num_phases = model.num_phases
         results, best_values, best_choices = [], values.copy(), []

@@ -22,8 +22,8 @@ class ComposedPlans:
     """
     Each phase's current plans (S, g_i) with their compositions ``T^{g_i}`` and ``R^{g_i,γ}``.
 
-    What branch and bound's policy iteration evaluates (the cyclic chain over (phase,
-    state)) and switches in place; the seeding builds the first ones.
+    Branch and bound's policy iteration evaluates them (the cyclic chain over (phase,
+    state)) and switches them in place; the seeding builds the first ones.
     """
 
     def __init__(self, model: PSOMDP, plans: List[np.ndarray]) -> None:

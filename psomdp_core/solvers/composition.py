@@ -30,7 +30,8 @@ def extend_rows(
     Append ``actions[i]`` to row i of a depth-``depth`` composition.
 
     ``R^{τ+1,γ}(s, p a) = R^{τ,γ}(s, p) + γ^τ Σ_{s'} T^τ(s', p, s) R(s', a)`` and
-    ``T^{τ+1}(·, p a, s) = T^τ(·, p, s) T_a`` (Eqs. (2)–(3), one step).
+    ``T^{τ+1}(·, p a, s) = T^τ(·, p, s) T_a`` (Eqs. (2)–(3) one step further; Eq. (9) with
+    one action after the prefix). Return the extended beliefs and rewards.
     """
     operators = belief_operators(model)
     actions = np.asarray(actions, dtype=np.int64)
@@ -42,7 +43,7 @@ def expand_rows(
     model: PSOMDP, beliefs: Beliefs, rewards: np.ndarray, depth: int
 ) -> Tuple[Beliefs, np.ndarray]:
     """
-    Every row extended by every action; row ``i * A + a`` is row i followed by ``a``.
+    Return every row extended by every action; row ``i * A + a`` is row i followed by ``a``.
 
     With rows sorted by (state, prefix code), the result stays sorted by
     (state, prefix code · A + a), the codes of the extended prefixes.
@@ -76,8 +77,8 @@ def compose_sequences(
     """
     Return ``T^L(·, u_i, s_i)`` as an (n, S) array and ``R^{L,γ}(s_i, u_i)`` (n,).
 
-    The sequences ``u_i`` are the rows (n, L) of ``sequences``: :func:`compose_rows` with dense
-    belief rows, for inspection, whatever the model's layout.
+    The sequences ``u_i`` are the rows (n, L) of ``sequences``. It is :func:`compose_rows` with
+    dense belief rows whatever the model's layout, for inspection.
     """
     beliefs, rewards = compose_rows(model, start_states, sequences)
     return belief_operators(model).to_array(beliefs), rewards
@@ -121,9 +122,9 @@ def best_sequence_backups(
     model: PSOMDP, length: int, terminal_values: np.ndarray
 ) -> Tuple[np.ndarray, np.ndarray]:
     """
-    Per state, the largest backup over all ``u ∈ A^length`` and the code of the first maximiser.
+    Return, per state, the largest backup over all ``u ∈ A^length`` and its first maximiser's code.
 
-    Streams over the first action so that peak memory is two (S, A^{length-1}) arrays,
+    It streams over the first action so that peak memory is two (S, A^{length-1}) arrays,
     never the (S, A^length) table.
     """
     if length == 0:

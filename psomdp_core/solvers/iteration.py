@@ -59,8 +59,8 @@ class Improvement:
 
 
 ImprovementStep = Callable[[np.ndarray, float, int], Improvement]
-"""``step(values, slack, round)``: the improvement of values (m, S) with switching slack
-``slack`` (which a step may use to prune), in policy-iteration round ``round``."""
+"""``step(values, slack, round)`` returns the improvement of the values (m, S), with switching
+slack ``slack`` (which a step may use to prune), in policy-iteration round ``round``."""
 
 
 class CurrentPlans(Protocol):
@@ -75,7 +75,13 @@ class CurrentPlans(Protocol):
 
 @dataclass(frozen=True)
 class Converged:
-    """The values (m, S) policy iteration ended with, the last improvement, the certificates."""
+    """
+    The result of policy or value iteration.
+
+    ``values`` (m, S) are the values it ended with, ``improvement`` its last improvement step,
+    ``iterations`` the rounds it ran and ``error_bound`` the certified bound on ``‖V − U*‖∞``,
+    U* being the fixed point of the Bellman operator B it iterated.
+    """
 
     values: np.ndarray
     improvement: Improvement
@@ -100,8 +106,8 @@ def policy_iteration(
     by more than the slack, and ``BV`` lies between the best backups found and ``shortfall``
     above them, which bounds ``‖BV − V‖∞``; the reported error bound is that plus the
     round-off of the values, over ``1 − contraction`` (the modulus ``γ^{min gap}`` of B).
-    ``progress`` gets a report named ``name`` at the end of every round. RuntimeError after
-    ``max_iterations`` rounds without convergence.
+    ``progress`` gets a report named ``name`` at the end of every round. It raises
+    RuntimeError after ``max_iterations`` rounds without convergence.
     """
     started = time.perf_counter()
     for iteration in range(1, max_iterations + 1):
@@ -138,7 +144,8 @@ def value_iteration(
 
     ``improve`` is an exact improvement step (its best backups are BV).
     The certified error is ``c/(1−c)·‖ΔV‖∞`` for the contraction c; the iteration also stops
-    when ``‖ΔV‖∞`` is down to the round-off of the values, whichever comes first.
+    when ``‖ΔV‖∞`` is down to the round-off of the values, whichever comes first. It raises
+    RuntimeError after ``max_iterations`` sweeps without either.
     """
     values = np.asarray(initial_values, dtype=np.float64).copy()
     for iteration in range(1, max_iterations + 1):

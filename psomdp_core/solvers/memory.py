@@ -12,15 +12,16 @@ small solve)."""
 
 
 def physical_memory_bytes() -> int:
-    """Return the machine's physical memory."""
+    """Return the machine's physical memory in bytes."""
     return os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
 
 
 def available_memory_bytes() -> int:
     """
-    Memory a new allocation can get without swapping.
+    Return the bytes a new allocation can get without swapping.
 
-    ``MemAvailable`` of /proc/meminfo where the kernel reports it, else the physical memory.
+    That is ``MemAvailable`` of /proc/meminfo where the kernel reports it, else the physical
+    memory.
     """
     try:
         for line in MEMINFO.read_text().splitlines():
@@ -32,7 +33,7 @@ def available_memory_bytes() -> int:
 
 
 class MemoryRefusalError(ValueError):
-    """A solve refused before any work: its estimate does not fit in the available memory."""
+    """Raised before any work when a solve's memory estimate exceeds the available memory."""
 
 
 def check_memory(needed_bytes: float, what: str) -> None:

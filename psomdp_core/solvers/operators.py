@@ -41,17 +41,17 @@ row by every action in one product and picks its own; above it, one product per 
 cheaper."""
 DOT_BLOCK_ROWS = 1 << 15
 COLUMN_BLOCK_ENTRIES = 1 << 22
-"""Entries of the (S, rows, k) table slices the dense :meth:`DenseOperators.column_dots`
-gathers at once (32 MiB)."""
+"""The number of entries of the (S, rows, k) table slices the dense
+:meth:`DenseOperators.column_dots` gathers at once (32 MiB)."""
 KRYLOV_TOLERANCE = 1e-14
 KRYLOV_ITERATIONS = 1000
 REFINEMENT_SWEEPS = 4
 RESIDUAL_ULPS = 16
-"""The sparse policy evaluation's iterative solve: BiCGSTAB's relative tolerance and most
-iterations, the fixed-point sweeps that refine it, and the residual it must reach (in ulps
-of the largest value) not to fall back to the LU."""
+"""The settings of the sparse policy evaluation's iterative solve: BiCGSTAB's relative
+tolerance and most iterations, the fixed-point sweeps that refine it, and the residual it must
+reach (in ulps of the largest value) not to fall back to the LU."""
 CYCLE_SWEEP_LIMIT = 200
-"""Most sweeps around a pass schedule's chain that evaluate its plans; past them (slow
+"""The most sweeps around a pass schedule's chain that evaluate its plans; past them (slow
 discounting over a short cycle) one sparse LU solve does
 (:meth:`BeliefOperators.cyclic_policy_values`)."""
 
@@ -110,11 +110,11 @@ class BeliefOperators:
     model: PSOMDP
 
     def point_masses(self, states: np.ndarray) -> Beliefs:
-        """Belief rows certain of ``states[i]`` (τ = 0)."""
+        """Return belief rows, row i certain of ``states[i]`` (τ = 0)."""
         raise NotImplementedError
 
     def belief_rows(self, distributions: np.ndarray) -> Beliefs:
-        """Rows (n, S) of distributions over states, in this layout."""
+        """Return the rows (n, S) of distributions over states in this layout."""
         raise NotImplementedError
 
     def select(self, beliefs: Beliefs, rows: np.ndarray) -> Beliefs:
@@ -126,13 +126,13 @@ class BeliefOperators:
         raise NotImplementedError
 
     def replaced(self, beliefs: Beliefs, rows: np.ndarray, new_rows: Beliefs) -> Beliefs:
-        """``beliefs`` with rows ``rows`` (indices) replaced by the rows of ``new_rows``."""
+        """Return ``beliefs`` with rows ``rows`` (indices) replaced by the rows of ``new_rows``."""
         order = np.arange(beliefs.shape[0])
         order[rows] = beliefs.shape[0] + np.arange(len(rows))
         return self.select(self.concatenate([beliefs, new_rows]), order)
 
     def to_array(self, beliefs: Beliefs) -> np.ndarray:
-        """``beliefs`` as an (n, S) array (for inspection; not used by the solvers)."""
+        """Return ``beliefs`` as an (n, S) array (for inspection; the solvers do not use it)."""
         raise NotImplementedError
 
     def expected(self, beliefs: Beliefs, values: np.ndarray) -> np.ndarray:
@@ -140,34 +140,34 @@ class BeliefOperators:
         return np.asarray(beliefs @ values)
 
     def step_rewards(self, beliefs: Beliefs, actions: np.ndarray) -> np.ndarray:
-        """Row i: ``Σ_s beliefs[i, s] R(s, actions[i])``."""
+        """Return ``Σ_s beliefs[i, s] R(s, actions[i])``, row i's expected reward of its action."""
         raise NotImplementedError
 
     def step(self, beliefs: Beliefs, actions: np.ndarray) -> Beliefs:
-        """Row i after one ``actions[i]``: ``beliefs[i] T_{actions[i]}``."""
+        """Return every row one step later, row i being ``beliefs[i] T_{actions[i]}``."""
         raise NotImplementedError
 
     def expand(self, beliefs: Beliefs) -> Beliefs:
-        """Every row after every action: row ``i·A + a`` is ``beliefs[i] T_a``."""
+        """Return every row after every action: row ``i·A + a`` is ``beliefs[i] T_a``."""
         raise NotImplementedError
 
     def successor_values(self, values: np.ndarray) -> np.ndarray:
         """
         Return the expected ``values`` one step later from every state under every action.
 
-        ``Σ_{s2} P(s2 | s, a) values[s2, j]`` as an (S, A, m) array for values (S, m), (S, A)
-        for values (S,); one product.
+        The result is ``Σ_{s2} P(s2 | s, a) values[s2, j]`` as an (S, A, m) array for values
+        (S, m), or (S, A) for values (S,), computed in one product.
         """
         successors = np.asarray(self._by_state @ values)
         shape = (self.model.num_states, self.model.num_actions) + values.shape[1:]
         return successors.reshape(shape)
 
     def action_successor_values(self, action: int, values: np.ndarray) -> np.ndarray:
-        """``T_action @ values``: expected ``values`` (S, m) one ``action`` later."""
+        """Return ``T_action @ values``: the expected ``values`` (S, m) one ``action`` later."""
         return np.asarray(self._transitions[action] @ values)
 
     def policy_transitions(self, choices: np.ndarray) -> Beliefs:
-        """Row s: ``P(· | s, choices[s])``."""
+        """Return the belief rows of one step of a policy, row s ``P(· | s, choices[s])``."""
         states = np.arange(self.model.num_states)
         choices = np.asarray(choices, dtype=np.int64)
         return self._by_state[states * self.model.num_actions + choices]
@@ -178,7 +178,7 @@ class BeliefOperators:
         """
         Solve ``V = r + γ^L P V`` exactly for a policy whose row s of ``P`` is ``beliefs[s]``.
 
-        One (S, S) linear system.
+        It is one (S, S) linear system; return V.
         """
         raise NotImplementedError
 
@@ -265,7 +265,7 @@ class BeliefOperators:
         raise NotImplementedError
 
     def row_dots(self, beliefs: Beliefs, states: np.ndarray, table: 'ValueTable') -> np.ndarray:
-        """Row i: ``beliefs[i] · table[states[i]]`` (a table of :meth:`suffix_value_tables`)."""
+        """Return ``beliefs[i] · table[states[i]]`` for every row i (a suffix value table)."""
         raise NotImplementedError
 
     def column_dots(
@@ -279,7 +279,7 @@ class BeliefOperators:
         raise NotImplementedError
 
     def reachable(self, steps: int) -> sp.csr_matrix:
-        """Pattern (S, S) of the states reachable from each state in exactly ``steps`` steps."""
+        """Return the (S, S) pattern of where each state can be after exactly ``steps`` steps."""
         if steps not in self._support:
             self._support[steps] = (
                 _point_masses(np.arange(self.model.num_states), self.model.num_states)
@@ -289,7 +289,7 @@ class BeliefOperators:
         return self._support[steps]
 
     def row_bytes(self, steps: int) -> float:
-        """Memory of one belief row ``steps`` steps after a check-in, in bytes."""
+        """Return the memory of one belief row ``steps`` steps after a check-in, in bytes."""
         raise NotImplementedError
 
 
@@ -543,13 +543,13 @@ def _entry_rows(matrix: sp.csr_matrix) -> np.ndarray:
 
 
 def _concatenated_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """``concatenate([arange(b, b + c) for b, c in zip(starts, counts)])``, vectorised."""
+    """Return ``concatenate([arange(b, b + c) for b, c in zip(starts, counts)])``, vectorised."""
     offsets = np.cumsum(counts) - counts
     return np.repeat(starts - offsets, counts) + np.arange(int(counts.sum()))
 
 
 def _gather(table: sp.csr_matrix, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
-    """Entries ``table[rows[k], columns[k]]`` of a canonical CSR matrix, 0 where none is stored."""
+    """Return ``table[rows[k], columns[k]]`` of a canonical CSR matrix, 0 where none is stored."""
     stored = _entry_rows(table).astype(np.int64) * table.shape[1] + table.indices
     wanted = rows.astype(np.int64) * table.shape[1] + columns
     if stored.shape[0] == 0:

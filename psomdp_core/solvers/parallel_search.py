@@ -31,9 +31,9 @@ from psomdp_core.solution import KeptSequences, LevelStatistics
 from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 
 BLOCKS_PER_WORKER = 4
-"""Blocks of states per worker: more than one evens out blocks of unequal cost."""
+"""The number of blocks of states per worker: more than one evens out blocks of unequal cost."""
 MIN_BLOCK_STATES = 512
-"""Fewest start states a block gets: below, a process costs more than it saves."""
+"""The fewest start states a block gets: with fewer, a process costs more than it saves."""
 
 _SHARED: Optional[tuple] = None
 """The tables and slack of the step being searched, for forked workers to inherit."""
@@ -105,7 +105,7 @@ def cluster_search(
     """
     Search the blocks of ``states`` as tasks of the Dask cluster whose scheduler is ``address``.
 
-    The tables go to every worker once; a block per worker thread, at least.
+    The tables go to every worker once, and there is at least one block per worker thread.
     """
     from distributed import Client
 

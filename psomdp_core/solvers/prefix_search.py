@@ -7,7 +7,7 @@ of Eq. (4) with V in place of U*, L the plans' length: κ, or a phase's gap of a
 schedule). The terminal values are known exactly, so the bounds only relax one period:
 
 * upper bound of a prefix p at state s, for every τ (not only divisors of L): an announced
-  extra check-in right after p (Section III-A, Lemma 2, Eq. (12)), then the open-loop
+  extra check-in right after p (Section III-A, Lemma 2, Eq. (8)), then the open-loop
   check-in bounds of :mod:`psomdp_core.solvers.tail_bounds` —
   ``R^τ(s, p) + γ^τ Σ T^τ(s', p, s) W̄_{L−τ}(s')``, exact for the last ``lookahead``
   levels;
@@ -54,13 +54,13 @@ from psomdp_core.solvers.sequences import decode_sequences, encode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 
 ENUMERATION_LIMIT = 1 << 25
-"""Most (row, completion) Q-values a search over every state scores at once (256 MiB of
+"""The most (row, completion) Q-values a search over every state scores at once (256 MiB of
 float64; a state's share is this over |S|), unless a single step remains (then there are as
 many as the rows the next level would have had). Scoring completions at once is much cheaper
 than walking the last levels: raising the limit from 2^16 to 2^25 took a 50×50 map at κ = 8
 from 7.3 s to 1.8 s."""
 LEVEL_BLOCK_BYTES = 1 << 26
-"""Belief rows a level extends at once, in bytes of the rows they would expand to."""
+"""How many belief rows a level extends at once, in bytes of the rows they would expand to."""
 
 
 class SearchTables:
@@ -70,8 +70,8 @@ class SearchTables:
     ``plans`` (S, L) are the current plans, ``values`` the terminal values V at the check-in
     after them. ``completions[m]`` is the (S, A^m) table ``G_m`` of backups of V over every
     m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`; ``completions[0]`` is V as
-    a column). Built on first use: ``checkin_bounds[m]``, the upper bound on the value of m
-    remaining steps after an extra check-in; ``stepped_checkin_bounds[m]`` (S, A), their
+    a column). These are built on first use: ``checkin_bounds[m]``, the upper bound on the
+    value of m remaining steps after an extra check-in; ``stepped_checkin_bounds[m]`` (S, A), their
     expectation one action later; ``suffix_tables[m]``, the value of the last m actions of
     each state's plan (only the longer suffixes than the completion tables cover are used).
     """
@@ -95,7 +95,7 @@ class SearchTables:
 
     @cached_property
     def checkin_bounds(self) -> np.ndarray:
-        """(L, S): row m bounds the value of m remaining steps after an extra check-in."""
+        """Return the (L, S) bounds: row m bounds the value of m steps left after a check-in."""
         horizon = self.length - 1
         tabulated = self.completions[1: min(self.lookahead, horizon) + 1]
         exact = [table.max(axis=1) for table in tabulated]
@@ -103,7 +103,7 @@ class SearchTables:
 
     @cached_property
     def stepped_checkin_bounds(self) -> Dict[int, np.ndarray]:
-        """Per m = 1 … L − 1: (S, A), ``Σ_y T_a(x, y) W̄_m(y)``, row x and column a."""
+        """Return, per m = 1 … L − 1, the (S, A) table ``Σ_y T_a(x, y) W̄_m(y)``, x by a."""
         operators = self.operators
         return {
             remaining: operators.successor_values(self.checkin_bounds[remaining])
@@ -112,7 +112,7 @@ class SearchTables:
 
     @cached_property
     def suffix_tables(self) -> dict:
-        """Per m = 1 … L − 1: the value of the last m actions of each state's plan."""
+        """Return, per m = 1 … L − 1, the values of the last m actions of each state's plan."""
         return self.operators.suffix_value_tables(self.plans, self.completions)
 
     def built(self) -> 'SearchTables':
@@ -134,7 +134,7 @@ class SearchTables:
 
     @property
     def state_enumeration_limit(self) -> float:
-        """Return the completions a state's surviving prefixes may have to be scored at once."""
+        """Return how many completions of a state's surviving prefixes are scored at once."""
         return ENUMERATION_LIMIT / self.model.num_states
 
 
@@ -143,8 +143,8 @@ class PrefixRows:
     """
     Rows of one search level, sorted by (state, prefix code).
 
-    The start state, the code of the prefix, its belief ``T^τ(·, prefix, state)`` and its
-    reward ``R^{τ,γ}``.
+    Row i holds the start state ``states[i]``, the code ``codes[i]`` of the prefix, its belief
+    ``T^τ(·, prefix, state)`` and its reward ``R^{τ,γ}(state, prefix)``.
     """
 
     states: np.ndarray
@@ -178,7 +178,7 @@ class Level:
 
     def release(self, block_rows: int, operators: BeliefOperators) -> Iterator[PrefixRows]:
         """
-        Hand the rows over in order, at most ``block_rows`` at a time, releasing each block.
+        Yield the rows in order, at most ``block_rows`` at a time, releasing each block.
 
         The level holds no rows afterwards: the next level is built while this one is freed.
         """
@@ -199,13 +199,14 @@ class PrefixSearchResult:
     """
     What one search found for its start states ``states`` (sorted).
 
-    Per searched state s (indexed like ``states``): ``best_values`` / ``best_plans``, the best
-    backup of V over all L-sequences (to within the pruning slack) and a sequence attaining
-    it; ``plan_q_values``, the backup of s's current plan; ``best_rivals`` / ``plan_rivals``,
-    upper bounds on the backup of every sequence but the best one / but the plan (−inf when
-    there is none). ``kept``: each state's best sequence and its current plan with their
-    backups; ``levels``: one LevelStatistics per searched prefix length, ending with L (their
-    ``survivors_per_state`` cover every state of the model, 0 for states not searched there).
+    The arrays are indexed like ``states``. For a searched state s, ``best_values`` and
+    ``best_plans`` are the best backup of V over all L-sequences (to within the pruning slack)
+    and a sequence attaining it; ``plan_q_values`` is the backup of s's current plan;
+    ``best_rivals`` and ``plan_rivals`` are upper bounds on the backup of every sequence but
+    the best one, and but the plan (−inf when there is none). ``kept`` holds each state's best
+    sequence and its current plan with their backups, and ``levels`` one LevelStatistics per
+    searched prefix length, ending with L (their ``survivors_per_state`` cover every state of
+    the model, 0 for states not searched there).
     """
 
     states: np.ndarray
@@ -396,8 +397,8 @@ class PrefixSearch:
         Child ``i·A + a`` is parent row i followed by action a, at prefix length ``depth``,
         with the reward ``R^{τ−1} + γ^{τ−1} Σ_x T^{τ−1}(x) R(x, a)``. The upper bound is the
         parent's belief against one step of the check-in bounds. While the completion table
-        ``G_{m+1}`` exists (m the steps left after the child), so is the lower bound: column
-        ``a·A^m + (plan code mod A^m)`` of it, and the children get no beliefs (those that
+        ``G_{m+1}`` exists (m the steps left after the child), the lower bound is its column
+        ``a·A^m + (plan code mod A^m)``, and the children get no beliefs (those that
         survive are composed later). Before, the children's beliefs are composed and dotted
         with the plan's suffix-value table m (Eq. (20)).
         """

@@ -27,8 +27,8 @@ def least_solve_bytes(num_states: int, num_actions: int, schedule: Sequence[int]
     """
     Return the least memory the default branch and bound or naive solver needs.
 
-    ``schedule`` holds the gaps between check-ins ((κ,) for a period κ). ValueError, as the
-    solvers say it, when the longest gap's sequences have no codes.
+    ``schedule`` holds the gaps between check-ins ((κ,) for a period κ). It raises the
+    solvers' ValueError when the longest gap's sequences do not fit in 64-bit codes.
     """
     check_codable(num_actions, max(schedule))
     lookahead = BranchAndBoundSolver().lookahead
@@ -50,8 +50,9 @@ def check_problem_size(
     extra_bytes: float = 0.0,
 ) -> None:
     """
-    Raise ValueError unless a solve of these sizes, plus ``extra_bytes``, fits in memory.
+    Raise MemoryRefusalError unless a solve of these sizes, plus ``extra_bytes``, fits in memory.
 
-    The error is one line naming ``what``, the estimate and the available memory.
+    The error is one line naming ``what``, the estimate and the available memory. It raises
+    ValueError instead if the longest gap's sequences do not fit in 64-bit codes.
     """
     check_memory(least_solve_bytes(num_states, num_actions, schedule) + extra_bytes, what)

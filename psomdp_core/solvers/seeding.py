@@ -1,8 +1,9 @@
 """
-The first plans of branch and bound: a rollout from the fully observable values (Section III-C).
+The first plans of branch and bound: a rollout from the fully observable values.
 
-Only a heuristic: the solve is exact whatever the first plans are; they decide how many
-policy-iteration rounds (searches) are needed.
+The fully observable MDP is the loosest check-in relaxation, Eq. (19) with ℓ = 1
+(Section III-D). The seeding is only a heuristic: the solve is exact whatever the first plans
+are; they decide how many policy-iteration rounds (searches) are needed.
 """
 
 from __future__ import annotations
@@ -19,14 +20,14 @@ from psomdp_core.solvers.sequences import decode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 
 SEED_ROUNDS = 1
-"""Rollout-improvement rounds of :func:`seed_plans` (1, 3 and 10 measured: 1 is fastest on
+"""The rollout-improvement rounds of :func:`seed_plans` (of 1, 3 and 10 measured, 1 is fastest on
 the 20×20 and 50×50 maps and the 6×11 one; more rounds save at most one search)."""
 SEED_ROUND_STATES = 1024
 """Models with fewer states skip those rounds: measured at κ = 8, a round costs 18% on the
 56-state map and 12% on a 783-state grid (no search saved) and saves 20% on a 2109-state grid
 and 55% on an 8469-state one (one search saved)."""
 STABLE_SWEEPS = 10
-"""Sweeps without a change of the greedy policy that end the value iteration of
+"""The number of sweeps without a change of the greedy policy that ends the value iteration of
 :func:`fully_observable_values`."""
 
 
@@ -34,9 +35,9 @@ def seed_plans(model: PSOMDP, lookahead: int, margin: float) -> ComposedPlans:
     """
     Return the first plans of every phase, with their compositions.
 
-    :func:`rollout_plans` from the fully observable values, then policy iteration whose
-    improvement step is a rollout from the current values — a (phase, state) switches to
-    its rollout plan where that plan's Q-value beats its value by more than the
+    They start as the :func:`rollout_plans` from the fully observable values, then run policy
+    iteration whose improvement step is a rollout from the current values — a (phase, state)
+    switches to its rollout plan where that plan's Q-value beats its value by more than the
     :func:`~psomdp_core.solvers.iteration.switching_slack` of ``margin`` — for
     ``SEED_ROUNDS`` rounds on models of at least ``SEED_ROUND_STATES`` states.
 
@@ -80,15 +81,15 @@ def seed_plans(model: PSOMDP, lookahead: int, margin: float) -> ComposedPlans:
 
 def fully_observable_values(model: PSOMDP) -> np.ndarray:
     """
-    Return U* of the fully observable MDP (a check-in after every step, Section III-C).
+    Return U* of the fully observable MDP (a check-in after every step, Eq. (19) with ℓ = 1).
 
     It is solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at
     least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
     (at most ten times as many). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1
     on a 50×50 one (10 ms → 1.7 ms and 130 ms → 16 ms).
 
-    Only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is exact
-    whatever it returns.
+    It is only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is
+    exact whatever it returns.
     """
     fully_observable = AtomicActions(model)
     horizon = int(np.ceil(1.0 / (1.0 - model.discount)))

@@ -26,18 +26,18 @@ def check_codable(num_actions: int, length: int) -> None:
 
 
 def digit_weights(length: int, num_actions: int) -> np.ndarray:
-    """``A^(L−1), …, A, 1``: the weight of each position of a sequence of ``length`` actions."""
+    """Return ``A^(L−1), …, A, 1``, the weights of the positions of a sequence of L actions."""
     return np.int64(num_actions) ** np.arange(length - 1, -1, -1, dtype=np.int64)
 
 
 def encode_sequences(sequences: np.ndarray, num_actions: int) -> np.ndarray:
-    """Codes of the rows of ``sequences`` (n, L)."""
+    """Return the codes of the rows of ``sequences`` (n, L)."""
     sequences = np.asarray(sequences, dtype=np.int64)
     return sequences @ digit_weights(sequences.shape[1], num_actions)
 
 
 def decode_sequences(codes: np.ndarray, length: int, num_actions: int) -> np.ndarray:
-    """Rows (n, length) of actions for the given codes."""
+    """Return the sequences (n, length) of actions the given codes stand for."""
     codes = np.asarray(codes, dtype=np.int64)
     return codes[:, None] // digit_weights(length, num_actions) % num_actions
 

@@ -44,9 +44,10 @@ def tail_upper_bounds(
 
     Row 0 is ``terminal_upper`` itself. Up to ``lookahead``, row m is ``OL_m(row 0)``: the
     exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
-    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ lookahead} OL_j(row m − j)``. ``exact``:
-    the rows 1 … min(lookahead, horizon), ``open_loop_backups(model, min(lookahead, horizon),
-    terminal_upper)``, when the caller has them already.
+    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ lookahead} OL_j(row m − j)``. A caller
+    that has rows 1 … min(lookahead, horizon) already, ``open_loop_backups(model,
+    min(lookahead, horizon), terminal_upper)``, passes them as ``exact``; ValueError if they
+    are not that many rows.
     """
     bounds = np.empty((horizon + 1, model.num_states))
     bounds[0] = terminal_upper
