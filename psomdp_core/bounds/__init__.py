@@ -1,6 +1,6 @@
 """
 Bounds on PSO-MDP values.
 
-Upper bounds from extra check-ins (Section IV) and lower bounds from restricted suffixes
-(Section V).
+Upper bounds from extra check-ins (Section III) and lower bounds from restricted suffixes
+(Section IV).
 """

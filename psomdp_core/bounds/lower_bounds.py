@@ -21,9 +21,10 @@ def restricted_suffix_lower_bound(
     Solve the PSO-MDP restricted to sequences ending in ``suffix`` (Eq. (20) [lowerbound:qvalue]).
 
     Only the prefix of length τ = κ − |suffix| is free. Its values are feasible, hence
-    ``≤ U*`` (Lemma 7 [lemma:lb:states]), and its Q-values bound the Q-values of every sequence
-    sharing the prefix from below (Theorem 6 [thm:lb:ext]). ``settings``: how the
-    restricted process is solved.
+    ``≤ U*`` (Lemma 7 [lemma:lb:states], Eq. (22)), and its Q-values bound the Q-values of
+    every sequence sharing the prefix from below (Theorem 6 [thm:lb:ext]). ``settings`` say
+    how the restricted process is solved. A suffix of κ or more actions, or with an action
+    outside [0, A), raises ValueError.
     """
     suffix = tuple(suffix)
     if len(suffix) >= model.kappa:
@@ -45,7 +46,8 @@ def dilatory_lower_bound(
     """
     Solve the dilatory process (Section IV-A): τ planned actions, then no-ops until the check-in.
 
-    The restricted-suffix bound with the suffix of κ − τ no-ops.
+    It is the restricted-suffix bound with the suffix of κ − τ no-ops. ValueError is raised if
+    the model has no no-op action or τ is not an integer in 1..κ.
     """
     if model.noop is None:
         raise ValueError('the dilatory lower bound needs a no-op action (the model has none)')

@@ -33,12 +33,12 @@ def extra_checkin_upper_bound(
     model: PSOMDP, period: int, settings: SequenceMDPSettings = SequenceMDPSettings()
 ) -> Solution:
     """
-    Return the bound of check-ins every ``period`` = ℓ steps, ℓ a divisor of κ.
+    Return the upper bound of extra check-ins every ``period`` = ℓ steps, ℓ a divisor of κ.
 
-    Eq. (19) [bounds:ub:qvalues:BL:S] with B = {ℓ}.
-    The relaxation is the composite-action MDP with |A|^ℓ actions; its values are ≥ U*.
-    ``period`` = 1 is the omniscient relaxation, ``period`` = κ is U* itself. ``settings``:
-    how the relaxation is solved.
+    It solves Eq. (19) [bounds:ub:qvalues:BL:S], B = {ℓ}: the composite-action MDP with
+    |A|^ℓ actions, whose values are ≥ U*. ``period`` = 1 is the omniscient relaxation,
+    ``period`` = κ is U* itself. ``settings`` say how the relaxation is solved. A period
+    that does not divide κ raises ValueError.
     """
     period = validated_count('period', period)
     if model.kappa % period:
@@ -54,16 +54,18 @@ def extra_checkin_upper_bound(
 def omniscient_upper_bound(
     model: PSOMDP, settings: SequenceMDPSettings = SequenceMDPSettings()
 ) -> Solution:
-    """B = {1}: the fully observable MDP, the loosest bound of the family (Section III-C)."""
+    """Return the bound of B = {1}, the fully observable MDP: the loosest one (Eq. (19), ℓ = 1)."""
     return extra_checkin_upper_bound(model, 1, settings)
 
 
 def validated_checkin_times(kappa: int, checkin_times: Iterable[int]) -> Tuple[int, ...]:
     """
-    B sorted, after checking that ∅ ≠ B ⊆ {1, …, κ−1} and that B is composable.
+    Return B sorted, after checking that ∅ ≠ B ⊆ {1, …, κ−1} and that B is composable.
 
-    Composable: for every ℓ ∈ B, κ − ℓ is a sum of elements of B (repetition allowed), so
-    that extra check-ins can be chained into a stride of κ (Section III-C).
+    B is composable when, for every ℓ ∈ B, κ − ℓ is a sum of elements of B, so that extra
+    check-ins can be chained into a stride of κ (Section III-C). Repetition is allowed, as
+    the paper's own example B = {ℓ} for a divisor ℓ of κ needs (its formula writes a subset of
+    B). Any other B raises ValueError.
     """
     times = tuple(sorted({int(time) for time in checkin_times}))
     if not times:
@@ -93,14 +95,16 @@ def general_upper_bound(
     max_iterations: int = 100000,
 ) -> Solution:
     """
-    Eq. (17) [bounds:ub:qvalues:mod] for any composable set B of extra check-in times.
+    Return the upper bound of Eq. (17) [bounds:ub:qvalues:mod] for a composable set B.
 
     ``Ū_m`` is the value with m steps left until the regular check-in (``Ū_κ`` at a regular
     check-in). An adversary picks, per action sequence, the extra check-in ``ℓ ∈ B`` that
     gives the smallest value; options that cannot reach the next regular check-in through
     B are dropped (an empty min is +∞). Value iteration starts from the omniscient values,
     a super-solution, so every iterate is itself a valid upper bound and the iterates
-    decrease; the reported error bound is the distance to the fixed point.
+    decrease; the reported error bound is the distance to the fixed point. It raises
+    ValueError for a set B that is not composable and RuntimeError if value iteration has
+    not converged after ``max_iterations`` sweeps.
     """
     times = validated_checkin_times(model.kappa, checkin_times)
     tolerance = validated_tolerance(tolerance)
@@ -142,9 +146,10 @@ def _checkin_options(kappa: int, times: Tuple[int, ...]) -> dict:
     """
     Return the extra check-ins open at each number of steps left to the regular check-in.
 
-    ``{remaining: [(ℓ, next remaining), …]}``: from ``remaining`` steps left, an extra check-in
-    after ℓ ∈ B steps leaves ``next remaining`` (κ when it is the regular check-in). Only
-    levels from which a chain of check-ins reaches the regular check-in are kept.
+    The result maps ``remaining`` to pairs ``(ℓ, next_remaining)``: from ``remaining`` steps
+    left, an extra check-in after ℓ ∈ B steps leaves ``next_remaining`` steps (κ when it is
+    the regular check-in). Only the numbers of steps left from which a chain of check-ins
+    reaches the regular check-in are kept.
     """
     options = {}
     for remaining in range(1, kappa + 1):
@@ -193,8 +198,9 @@ def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) ->
     """
     Return ``U_{U,[τ]}(s)``, the value of learning the state s at offset τ (Eq. (6)).
 
-    Eq. (6) [ub:checkin:unannounced]: the best κ − τ remaining actions from s, then
-    ``optimal_values`` at the regular check-in.
+    Eq. (6) [ub:checkin:unannounced] is the value of the best κ − τ remaining actions from s,
+    followed by ``optimal_values`` at the regular check-in. It raises ValueError unless
+    1 ≤ τ < κ.
     """
     _validated_offset(model, tau)
     return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
@@ -202,10 +208,11 @@ def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) ->
 
 def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.ndarray:
     """
-    Value at a regular check-in of an unannounced bonus check-in τ steps later (Lemma 1).
+    Return the value at a regular check-in of an unannounced bonus check-in τ steps later.
 
     The agent plays its optimal plan ``π̂(s)`` for τ steps, is surprised by the bonus
-    check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')`` ≥ U*(s).
+    check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')``, which
+    is ≥ U*(s) (Lemma 1).
     """
     bonus = bonus_checkin_values(model, tau, optimal.values)
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), optimal.plans[:, :tau])
@@ -216,8 +223,9 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
     """
     Return the value of an extra check-in announced τ steps ahead (Lemmas 2–3, Eq. (12)).
 
-    Eq. (12) [upperbound:announced:U]. The agent chooses its first τ actions knowing the
-    check-in will come: ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
+    The agent chooses its first τ actions knowing the check-in will come (Eq. (12)
+    [upperbound:announced:U], the best of Eq. (8)'s Q-values):
+    ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
     """
     bonus = bonus_checkin_values(model, tau, optimal.values)
     return best_sequence_backups(model, tau, bonus)[0]
