@@ -1,5 +1,5 @@
 """
-Grid worlds.
+Grid worlds: the navigation PSO-MDPs and the maps they are built from.
 
-Map files, occupancy images, cell geometry and maps that change at run time.
+The package holds map files, occupancy images, cell geometry and maps that change at run time.
 """

@@ -27,7 +27,7 @@ from typing import Tuple
 import numpy as np
 
 COORDINATE_LIMIT = 1e9
-"""Metres from the map frame's origin that a map may reach: a million kilometres, where a
+"""How far from the map frame's origin, in metres, a map may reach: a million kilometres, where a
 double still resolves a tenth of a micrometre."""
 
 
@@ -64,31 +64,32 @@ class CellGeometry:
 
     @classmethod
     def squares(cls, num_rows: int, num_cols: int, cell_size: float) -> 'CellGeometry':
-        """Cells of ``cell_size`` metres with the grid's lower-left corner at the origin."""
+        """Return the geometry of cells of ``cell_size`` metres from the origin (lower left)."""
         return cls(num_rows, num_cols, float(cell_size), 1, num_rows, (0.0, 0.0))
 
     @property
     def shape(self) -> Tuple[int, int]:
+        """Return the grid's (num_rows, num_cols)."""
         return (self.num_rows, self.num_cols)
 
     @property
     def cell_size(self) -> float:
-        """Side of a planning cell in metres: k · resolution."""
+        """Return the side of a planning cell in metres: k · resolution."""
         return self.pixels_per_cell * self.resolution
 
     @property
     def grid_origin(self) -> Tuple[float, float]:
         """
-        Map-frame (x, y) of the planning grid's lower-left corner (cell (num_rows − 1, 0)).
+        Return the map-frame (x, y) of the grid's lower-left corner (of cell (num_rows − 1, 0)).
 
-        Below the image's origin by the part of the bottom row's blocks that lies past the
-        image's edge.
+        It lies below the image's origin by the part of the bottom row's blocks that lies past
+        the image's edge.
         """
         overhang = self.num_rows * self.pixels_per_cell - self.image_rows
         return (self.origin[0], self.origin[1] - overhang * self.resolution)
 
     def centres(self, cells: np.ndarray) -> np.ndarray:
-        """(N, 2) map-frame (x, y) of the centres of the (row, col) ``cells``."""
+        """Return the (N, 2) map-frame (x, y) of the centres of the (row, col) ``cells``."""
         cells = np.asarray(cells, dtype=np.float64).reshape(-1, 2)
         k = self.pixels_per_cell
         x = self.origin[0] + (cells[:, 1] * k + k / 2) * self.resolution
@@ -97,9 +98,10 @@ class CellGeometry:
 
     def cell_at(self, x: float, y: float) -> Tuple[int, int]:
         """
-        (row, col) of the cell whose square holds (x, y); may lie outside the grid.
+        Return the (row, col) of the cell whose square holds (x, y), which may be off the grid.
 
-        A point far off the grid (up to the largest double) gives a cell just off it.
+        A point far off the grid (up to the largest double) gives a cell just off it; a
+        coordinate that is not finite raises ValueError.
         """
         if not (math.isfinite(x) and math.isfinite(y)):
             raise ValueError(f'position ({x}, {y}) m is not finite')
@@ -112,6 +114,7 @@ class CellGeometry:
         return (pixel_row // self.pixels_per_cell, pixel_col // self.pixels_per_cell)
 
     def contains(self, row: int, col: int) -> bool:
+        """Return whether (row, col) is a cell of the grid."""
         return 0 <= row < self.num_rows and 0 <= col < self.num_cols
 
     def free_cell_at(
@@ -120,7 +123,7 @@ class CellGeometry:
         """
         Return the cell holding ``point``, which must be free in the (rows, cols) mask ``free``.
 
-        ValueError naming ``what``, the point and the nearest free cell otherwise.
+        Otherwise raise ValueError naming ``what``, the point and the nearest free cell.
         """
         x, y = (float(value) for value in point)
         row, col = self.cell_at(x, y)

@@ -1,5 +1,5 @@
 """
-Grid-world navigation PSO-MDPs (the paper's rover maps, Section VI and Fig. 2).
+Grid-world navigation PSO-MDPs (the paper's rover maps of Section VI, Fig. 3, and Fig. 2).
 
 A map is a rectangle of cells: ``.`` free, ``#`` obstacle, ``G`` goal, ``S`` the start
 (a free cell). The states are the non-obstacle cells in row-major order. The actions are
@@ -59,7 +59,7 @@ OCCUPANCY_MAP_KEYS = (
     'discount',
 )
 PERIOD_KEYS = ('kappa', 'checkin_schedule')
-"""One of them: the check-in period, or the pass schedule (gaps between passes, cyclic)."""
+"""A map gives one of these: the check-in period, or the pass schedule (cyclic gaps)."""
 NOISE_KEYS = ('stay', 'drift_left', 'drift_right')
 WORLD_BYTES_PER_STATE = 1500  # peak memory of building a grid world, per state (measured: 1300)
 REWARD_KEYS = ('goal', 'step', 'collision')
@@ -67,14 +67,14 @@ REWARD_KEYS = ('goal', 'step', 'collision')
 
 class MapFileError(ValueError):
     """
-    A map file that cannot be read as a grid world.
+    Raised for a map file that cannot be read as a grid world.
 
     The message names the file and the bad value.
     """
 
 
 class NoFreeCellError(ValueError):
-    """A cell or point that is no state of the map: outside it, or on an obstacle."""
+    """Raised for a cell or point that is no state of the map: outside it, or on an obstacle."""
 
 
 @dataclass(frozen=True)
@@ -102,13 +102,13 @@ class MotionNoise:
 
     @property
     def intended(self) -> float:
-        """Probability that a move reaches the intended neighbour (if it is free)."""
+        """Return the probability that a move reaches the intended neighbour (if it is free)."""
         return max(0.0, 1.0 - self.stay - self.drift_left - self.drift_right)
 
 
 @dataclass(frozen=True)
 class GridRewards:
-    """Reward for an action taken at a goal, per move, and per blocked outcome."""
+    """Rewards: ``goal`` for an action at a goal, ``step`` per move, ``collision`` per block."""
 
     goal: float
     step: float
@@ -154,19 +154,25 @@ class GridWorld:
 
     @property
     def cell_size(self) -> float:
-        """Side of a cell in metres."""
+        """Return the side of a cell in metres."""
         return self.geometry.cell_size
 
     @property
     def num_rows(self) -> int:
+        """Return the number of rows of the map."""
         return self._state_grid.shape[0]
 
     @property
     def num_cols(self) -> int:
+        """Return the number of columns of the map."""
         return self._state_grid.shape[1]
 
     def state_at(self, row: int, col: int) -> int:
-        """Return the state of cell (row, col); NoFreeCellError outside the map, on an obstacle."""
+        """
+        Return the state of cell (row, col).
+
+        Raise NoFreeCellError if the cell is off the map or an obstacle.
+        """
         if not (0 <= row < self.num_rows and 0 <= col < self.num_cols):
             raise NoFreeCellError(
                 f'cell ({row}, {col}) is outside the '
@@ -178,7 +184,7 @@ class GridWorld:
         return state
 
     def position_of(self, state: int) -> Tuple[float, float]:
-        """(x, y) in metres of the centre of ``state``'s cell in the map frame."""
+        """Return the map-frame (x, y) in metres of the centre of ``state``'s cell."""
         if not 0 <= state < len(self.cells):
             raise ValueError(f'state must lie in [0, {len(self.cells)}), got {state}')
         x, y = self.geometry.centres(self.cells[state])[0]
@@ -188,7 +194,7 @@ class GridWorld:
         """
         Return the state whose cell contains the map-frame point (x, y) in metres.
 
-        NoFreeCellError when that cell is outside the map or an obstacle.
+        Raise NoFreeCellError when that cell is outside the map or an obstacle.
         """
         row, col = self.geometry.cell_at(x, y)
         try:
@@ -200,8 +206,8 @@ class GridWorld:
         """
         Return the same world with its goal moved to the cell holding the map-frame ``point``.
 
-        ValueError naming the point and the nearest free cell when it is off the map or on
-        an obstacle, and when it is the start cell.
+        Raise ValueError naming the point and the nearest free cell when it is off the map or
+        on an obstacle, and when it is the start cell.
         """
         free = self._state_grid >= 0
         rows = _cells_with_marks(free, self.geometry, self._start_point(), [point])
@@ -217,8 +223,9 @@ class GridWorld:
         Return the same world (noise, rewards, κ, γ, cell size) on the occupancy map ``occupancy``.
 
         The start and goals are the cells holding the map-frame points ``start`` and
-        ``goals``, by default this world's start and goal cell centres; ValueError names a
-        point off the map or on an obstacle and the nearest free cell.
+        ``goals``, by default this world's start and goal cell centres. ValueError names a
+        point off the map or on an obstacle and the nearest free cell; MemoryRefusalError (a
+        ValueError) a map whose world could not be built and solved in the available memory.
         """
         free, geometry = occupancy.planning_cells(self.cell_size)
         check_world_size(int(np.count_nonzero(free)), self.model.schedule, self.name)
@@ -309,11 +316,12 @@ def occupancy_world(
     """
     Return the grid world of an occupancy map.
 
-    Cells of ``cell_size`` metres, start and goal points in metres; check-ins every
-    ``kappa`` ticks or after the gaps of ``schedule``.
+    The cells are ``cell_size`` metres wide, ``start`` and ``goal`` are map-frame points in
+    metres, and check-ins come every ``kappa`` ticks or after the gaps of ``schedule``.
 
     ValueError names a cell size that is not a whole number of pixels, and a start or goal
-    off the map or in an obstacle cell (with the nearest free cell).
+    off the map or in an obstacle cell (with the nearest free cell); MemoryRefusalError (a
+    ValueError) names a world too large to build and solve in the available memory.
     """
     free, geometry = occupancy.planning_cells(cell_size)
     check_world_size(int(np.count_nonzero(free)), validated_period(kappa, schedule), name)
@@ -333,11 +341,11 @@ def occupancy_world(
 
 def check_world_size(num_states: int, schedule: Sequence[int], name: str) -> None:
     """
-    Raise ValueError unless a grid world of ``num_states`` states can be built and solved.
+    Raise MemoryRefusalError unless a grid world of ``num_states`` states can be built and solved.
 
-    ``schedule`` holds the gaps between check-ins ((κ,) for a period). Checked against the
-    available memory before anything is built; the error names the map, the states, the
-    estimate and the limit.
+    ``schedule`` holds the gaps between check-ins ((κ,) for a period). The size is checked
+    against the available memory before anything is built; the error names the map, the
+    states, the estimate and the limit.
     """
     period = f'kappa {schedule[0]}' if len(schedule) == 1 else f'checkin_schedule {list(schedule)}'
     check_problem_size(
@@ -359,8 +367,9 @@ def load_map(
     Return the grid world of a map YAML file; the arguments given override the file's values.
 
     ``kappa`` or ``schedule`` (not both) replaces the file's ``kappa`` or
-    ``checkin_schedule``. Raises MapFileError for a file that is not a valid map,
-    ValueError for a bad override, OSError when the file cannot be read.
+    ``checkin_schedule``. Raises MapFileError for a file that is not a valid map (also when
+    its occupancy map cannot be read or its world would not fit in memory), ValueError for a
+    bad override, OSError when the map file itself cannot be read.
     """
     path = Path(path)
     overrides = {}
@@ -388,7 +397,7 @@ def load_map(
 
 
 def _map_arguments(document: object) -> dict:
-    """build_grid_world arguments from a parsed map document, checking its schema."""
+    """Return the build_grid_world arguments of a parsed map document, checking its schema."""
     section = _validated_section(document, 'the map', MAP_KEYS, PERIOD_KEYS)
     grid = section['grid']
     if not isinstance(grid, str):
@@ -397,7 +406,7 @@ def _map_arguments(document: object) -> dict:
 
 
 def _occupancy_map_arguments(document: Mapping, directory: Path) -> dict:
-    """occupancy_world arguments from a parsed map document with an ``occupancy_map``."""
+    """Return the occupancy_world arguments of a parsed map document with an ``occupancy_map``."""
     section = _validated_section(document, 'the map', OCCUPANCY_MAP_KEYS, PERIOD_KEYS)
     reference = section['occupancy_map']
     if not isinstance(reference, str) or not reference:
@@ -417,7 +426,7 @@ def _world_settings(section: Mapping) -> dict:
     """
     Return the keys both kinds of map file share.
 
-    Name, noise, rewards, discount, and kappa or checkin_schedule (the schedule's gaps).
+    They are the name, noise, rewards, discount, and kappa or checkin_schedule (the gaps).
     """
     name = section['name']
     if not isinstance(name, str) or not name.strip():
@@ -541,7 +550,7 @@ def _grid_dynamics(
     noise: MotionNoise,
     rewards: GridRewards,
 ) -> Tuple[list, np.ndarray]:
-    """Per-action CSR transitions and the (S, A) reward table of the grid world."""
+    """Return the per-action CSR transitions and the (S, A) reward table of the grid world."""
     num_states = len(cells)
     num_headings = len(HEADING_OFFSETS)
     states = np.arange(num_states)
@@ -600,7 +609,7 @@ def _neighbour_states(state_grid: np.ndarray, cells: np.ndarray, offset: np.ndar
 
 
 def _state_grid(shape: Tuple[int, int], cells: np.ndarray) -> np.ndarray:
-    """(rows, cols) array of the state of each cell, -1 on obstacles."""
+    """Return the (rows, cols) array of the state of each cell, -1 on obstacles."""
     state_grid = np.full(shape, -1, dtype=np.int64)
     state_grid[cells[:, 0], cells[:, 1]] = np.arange(len(cells))
     return state_grid

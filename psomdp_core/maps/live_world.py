@@ -35,7 +35,7 @@ MAX_PENDING_INPUTS = 16  # maps and goals waiting for the worker; one more is re
 
 
 class UnusableTargetError(ValueError):
-    """A live map or goal that gives no world to plan for; the message says why."""
+    """Raised for a live map or goal that gives no world to plan for; the message says why."""
 
 
 class LiveWorld:
@@ -158,12 +158,12 @@ class LiveInputs:
 
     @property
     def pending(self) -> bool:
-        """Whether a submitted change has not been applied (or refused) yet."""
+        """Return whether a submitted change has not been applied (or refused) yet."""
         with self._condition:
             return bool(self._queue) or self._running
 
     def wait(self, timeout: float) -> bool:
-        """Block until nothing is pending or ``timeout`` seconds pass; whether nothing is."""
+        """Wait until nothing is pending or ``timeout`` seconds pass; return whether nothing is."""
         with self._condition:
             return self._condition.wait_for(
                 lambda: not (self._queue or self._running) or self._closed, timeout

@@ -54,7 +54,7 @@ DEFAULT_FREE_THRESH = 0.25
 SIXTEEN_BIT_GREY = ('I', 'I;16', 'I;16B', 'I;16L')  # 'I' holds 32 bits: checked to fit 16
 SIXTEEN_BIT_FULL_SCALE = 65535
 PIXEL_BYTES = 8
-"""Memory per pixel of reading a map: the decoded image (up to 4 bytes), its values and free
+"""The bytes per pixel of reading a map: the decoded image (up to 4), its values and free
 mask (2) and a margin; a strip of rows is converted at a time (:data:`STRIP_PIXELS`)."""
 STRIP_PIXELS = 1 << 18
 YAW_TOLERANCE = 1e-9  # radians
@@ -92,8 +92,8 @@ class OccupancyMap:
         """
         Return the mask of the free planning cells of ``cell_size`` metres, and their geometry.
 
-        The mask has shape (rows, cols). ValueError when a cell is not a whole number of
-        pixels, or is larger than the whole map.
+        The mask has shape (rows, cols). It raises ValueError when a cell is not a whole
+        number of pixels, or is larger than the whole map.
         """
         height, width = self.free.shape
         k = pixels_per_cell(cell_size, self.resolution, max(height, width))
@@ -113,8 +113,8 @@ def pixels_per_cell(cell_size: float, resolution: float, largest: int) -> int:
     """
     Return k = cell_size / resolution.
 
-    ValueError unless it is a whole number ≥ 1 and at most ``largest`` (the map's longer side
-    in pixels: a cell is never larger than the whole map).
+    Raise ValueError unless it is a whole number ≥ 1 and at most ``largest`` (the map's longer
+    side in pixels: a cell is never larger than the whole map).
     """
     _check_positive(cell_size, 'cell_size')
     ratio = cell_size / resolution
@@ -136,9 +136,10 @@ def load_occupancy_map(path: PathLike) -> OccupancyMap:
     """
     Return the occupancy map of a nav2 map_server YAML file and its image.
 
-    ValueError naming the file and the bad key or value (also a file that is not a regular
-    file, an image too large for the available memory or for Pillow's decompression-bomb
-    limit, an image that cannot be decoded); OSError when a file cannot be read.
+    It raises ValueError naming the file and the bad key or value (also for a file that is
+    not a regular file, an image too large for Pillow's decompression-bomb limit or one that
+    cannot be decoded), MemoryRefusalError (a ValueError) for an image too large for the
+    available memory, and OSError when a file cannot be read.
     """
     path = Path(path)
     try:
@@ -159,8 +160,9 @@ def occupancy_grid_map(
     Return the occupancy map of an OccupancyGrid message's fields (data row 0 at the bottom).
 
     ``origin`` is (x, y, yaw); a cell is free when its value lies in [0, 100·free_thresh).
-    ValueError names a bad size, value, resolution, origin or threshold, and a grid too large
-    for the available memory (checked before it is converted).
+    ValueError names a bad size, value, resolution, origin or threshold, and
+    MemoryRefusalError (a ValueError) a grid too large for the available memory (checked
+    before it is converted).
     """
     _check_fraction(free_thresh, 'free_thresh')
     resolution, origin = _validated_resolution(resolution), _validated_origin(origin)
@@ -185,7 +187,7 @@ def pixel_occupancy(
     image: Image.Image, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
 ) -> Tuple[np.ndarray, np.ndarray]:
     """
-    (values, free) of every pixel of ``image`` by map_server's rules for ``mode``.
+    Return (values, free) of every pixel of ``image`` by map_server's rules for ``mode``.
 
     As map_server does, the channels are averaged as integers and then scaled to [0, 1], so
     a grey pixel of value v has shade exactly v / 255 (v / 65535 for 16-bit images). The image
@@ -234,7 +236,7 @@ def _grey_levels(strip: Image.Image, full_scale: int) -> np.ndarray:
 
 
 def _colour_channels(strip: Image.Image) -> Tuple[np.ndarray, Optional[np.ndarray], float]:
-    """(red, green, blue channels, alpha or None, full scale) of a strip of a colour image."""
+    """Return (red, green, blue channels, alpha or None, full scale) of a colour image's strip."""
     has_alpha = 'A' in strip.getbands() or 'transparency' in strip.info
     channels = np.asarray(strip.convert('RGBA' if has_alpha else 'RGB'), dtype=np.float64)
     if has_alpha:
@@ -251,7 +253,7 @@ def _occupancy(
     occupied_thresh: float,
     free_thresh: float,
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """(values, free) of pixels given as (..., channels) levels of ``full_scale``, and alpha."""
+    """Return (values, free) of pixels given as (..., channels) levels of ``full_scale``."""
     if mode == 'trinary' and alpha is not None:
         channels = np.concatenate([channels, alpha[..., None]], axis=-1)
     shade = channels.sum(axis=-1) / channels.shape[-1] / full_scale
@@ -309,9 +311,9 @@ def _read_image(
     path: Path, mode: str, negate: bool, occupied_thresh: float, free_thresh: float
 ) -> Tuple[np.ndarray, np.ndarray]:
     """
-    (values, free) of the image file ``path``, its size checked before it is decoded.
+    Return (values, free) of the image file ``path``, its size checked before it is decoded.
 
-    ValueError names the image and what is wrong; OSError when it cannot be read.
+    ValueError names the image and what is wrong; OSError is raised when it cannot be read.
     """
     try:
         check_regular_file(path)
@@ -343,7 +345,7 @@ def _validated_resolution(resolution: object) -> float:
 
 
 def _validated_origin(origin: object) -> Tuple[float, float]:
-    """(x, y) of an origin [x, y, yaw]; ValueError unless it has three finite numbers and yaw 0."""
+    """Return (x, y) of an origin [x, y, yaw]; raise ValueError unless it is finite with yaw 0."""
     if (
         isinstance(origin, (str, bytes))
         or not isinstance(origin, Sequence)
