@@ -1,5 +1,6 @@
 """
 Files read and written.
 
-Problem files (maps and ``.npz`` models), policy files, the policy cache and file checks.
+The package holds problem files (maps and ``.npz`` models), policy files, the policy cache and
+the checks every reader and writer shares.
 """

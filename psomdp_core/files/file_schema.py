@@ -27,7 +27,7 @@ PathLike = Union[str, Path]  # how every file-reading function takes its path
 
 KIND_NAMES = {'f': 'float', 'i': 'integer', 'u': 'integer', 'U': 'string'}
 MAX_TEXT_BYTES = 16 * 2**20
-"""Largest YAML file read (a text grid of 4000 × 4000 cells)."""
+"""The largest YAML file read, in bytes (a text grid of 4000 × 4000 cells)."""
 NPY_MAGIC = b'\x93NUMPY'
 NPY_SUFFIX = '.npy'
 FILE_KINDS = (
@@ -59,7 +59,7 @@ def check_regular_file(path: Path) -> None:
     """
     Raise ValueError unless ``path`` (symlinks followed) is a regular file.
 
-    OSError (e.g. FileNotFoundError) when it cannot be examined.
+    OSError (e.g. FileNotFoundError) is raised when it cannot be examined.
     """
     mode = path.stat().st_mode
     if stat.S_ISREG(mode):
@@ -74,8 +74,8 @@ def read_text(path: Path) -> str:
     """
     Return the UTF-8 text of the regular file ``path``, refusing one over :data:`MAX_TEXT_BYTES`.
 
-    ValueError names what is wrong (not a regular file, too long, not UTF-8); OSError when the
-    file cannot be read.
+    ValueError names what is wrong (not a regular file, too long, not UTF-8); OSError is
+    raised when the file cannot be read.
     """
     check_regular_file(path)
     limit = MAX_TEXT_BYTES
@@ -93,7 +93,7 @@ def read_yaml(path: Path) -> object:
     """
     Return the YAML document of the file ``path`` (read by :func:`read_text`, :class:`YamlLoader`).
 
-    ValueError names what is wrong; OSError when the file cannot be read.
+    ValueError names what is wrong; OSError is raised when the file cannot be read.
     """
     try:
         return yaml.load(read_text(path), Loader=YamlLoader)
@@ -103,11 +103,11 @@ def read_yaml(path: Path) -> object:
 
 def read_npz_arrays(path: Path) -> Dict[str, np.ndarray]:
     """
-    Every array of the ``.npz`` archive at ``path`` (no pickled objects).
+    Return every array of the ``.npz`` archive at ``path`` (no pickled objects).
 
-    ValueError for a file that is not a regular file or not a readable archive, and for a
-    member whose ``.npy`` header claims more data than the member holds (checked before
-    anything is read) or more than the available memory; OSError if unreadable.
+    It raises ValueError for a file that is not a regular file or not a readable archive, and
+    for a member whose ``.npy`` header claims more data than the member holds (checked before
+    anything is read) or more than the available memory; OSError if the file is unreadable.
     """
     check_regular_file(path)
     with path.open('rb') as stream:
@@ -145,9 +145,9 @@ def _archive_arrays(archive: zipfile.ZipFile) -> Dict[str, np.ndarray]:
 
 def _npy_data_bytes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> Optional[int]:
     """
-    Bytes of data the member's ``.npy`` header declares; None when it is no ``.npy`` array.
+    Return the bytes of data the member's ``.npy`` header declares, None if it is no array.
 
-    ValueError when the header is unreadable or declares more than the member holds.
+    Raise ValueError when the header is unreadable or declares more than the member holds.
     """
     if not info.filename.endswith(NPY_SUFFIX):
         return None
@@ -194,7 +194,8 @@ def npz_scalar(array: np.ndarray, key: str, kinds: str) -> object:
     """
     Return the Python value of a 0-d array whose dtype kind is one of ``kinds``.
 
-    Numpy kind codes.
+    ``kinds`` holds numpy dtype kind codes (e.g. ``'iu'`` for integers); any other array
+    raises ValueError naming ``key``.
     """
     if array.ndim != 0 or array.dtype.kind not in kinds:
         expected = ' or '.join(sorted({KIND_NAMES[kind] for kind in kinds}))
@@ -208,9 +209,9 @@ def check_output_target(path: PathLike) -> None:
     """
     Raise ValueError unless ``path`` can take an output file of ours.
 
-    A new path or a regular file, in a writable directory (a file is replaced by a rename or
-    rewritten, so its own mode does not matter). Devices, directories and other special files
-    are never replaced.
+    It can when it is a new path or a regular file, in a writable directory (a file is
+    replaced by a rename or rewritten, so its own mode does not matter). Devices,
+    directories and other special files are never replaced.
     """
     path = Path(path)
     check_not_special_file(path)

@@ -19,7 +19,7 @@ import time
 from typing import Optional, Sequence, Union
 
 import numpy as np
-from psomdp_core import BranchAndBoundSolver, solve
+from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.files.policy_io import (
     load_policy,
     Policy,
@@ -79,7 +79,7 @@ def load_or_solve(
     path: Optional[Union[str, Path]],
     cells: Optional[np.ndarray] = None,
     resolve_on_mismatch: bool = True,
-    solver=None,
+    solver: Optional[Union[NaiveSolver, BranchAndBoundSolver]] = None,
     progress: Optional[ProgressCallback] = None,
 ) -> CachedPolicy:
     """
@@ -87,9 +87,10 @@ def load_or_solve(
 
     A file solved for another model, κ or discount (or not a policy file at all) is
     re-solved and overwritten when ``resolve_on_mismatch``, else its PolicyMismatchError
-    propagates. ``path`` None or empty: always solve, write nothing. ``solver`` defaults to
-    branch and bound; ``progress`` gets the solver's reports (:mod:`psomdp_core.progress`).
-    Raises OSError when an existing file cannot be read.
+    propagates. With ``path`` None or empty it always solves and writes nothing. ``solver``
+    defaults to branch and bound; ``progress`` gets the solver's reports
+    (:mod:`psomdp_core.progress`). A file that cannot be written is reported in
+    ``write_error``, not raised; OSError is raised when an existing file cannot be read.
     """
     path = Path(path) if path else None
     rejected = None

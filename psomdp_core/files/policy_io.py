@@ -34,14 +34,14 @@ from psomdp_core.validation import validated_discount, validated_kappa, validate
 
 REQUIRED_KEYS = ('values', 'plans', 'discount', 'solver', 'error_bound', 'fingerprint')
 PERIOD_KEYS = ('kappa', 'schedule')
-"""Exactly one: ``kappa`` in a periodic file, ``schedule`` in the file of a pass schedule."""
+"""A file holds exactly one: ``kappa`` if it is periodic, ``schedule`` for a pass schedule."""
 OPTIONAL_KEYS = ('cells',)
 OLD_KEYS = {'policy': 'plans', 'bound_gap': 'error_bound'}  # key in older files: key now
 POLICY_FILE_MODE = 0o644  # readable by other users (e.g. a planner node), unlike mkstemp's 0o600
 
 
 class PolicyMismatchError(ValueError):
-    """A policy file that is malformed, or was solved for another model, κ or discount."""
+    """Raised for a policy file that is malformed or was solved for another model, κ or γ."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -68,7 +68,12 @@ class Policy(PhasePlans):
 def policy_from_solution(
     model: PSOMDP, solution: Solution, cells: Optional[np.ndarray] = None
 ) -> Policy:
-    """Return the policy of a full solve of ``model`` (plans of each phase's gap, every state)."""
+    """
+    Return the policy of a full solve of ``model`` (plans of each phase's gap, every state).
+
+    ``cells`` (S, 2) are the (row, col) of the states of a grid map. ValueError names plans or
+    cells of the wrong shape.
+    """
     expected = [(model.num_states, gap) for gap in model.schedule]
     shapes = [plans.shape for plans in solution.phase_plans]
     if shapes != expected and len(shapes) == 1 == len(expected):
@@ -99,8 +104,8 @@ def save_policy(path: PathLike, policy: Policy) -> None:
     """
     Write ``policy`` to ``path`` atomically: readers see the old file or the whole new one.
 
-    ValueError (see :func:`~psomdp_core.files.file_schema.check_output_target`) for a path that is
-    not a regular file.
+    It raises ValueError (:func:`~psomdp_core.files.file_schema.check_not_special_file`) for an
+    existing path that is not a regular file, and OSError when the file cannot be written.
     """
     path = Path(path)
     check_not_special_file(path)
@@ -172,7 +177,8 @@ def _current_keys(arrays: dict) -> dict:
     """
     Return the arrays under today's keys.
 
-    An older file's ``policy`` and ``bound_gap`` renamed.
+    An older file's ``policy`` and ``bound_gap`` are renamed; a file that holds both an old and
+    a new key raises ValueError.
     """
     renamed = {OLD_KEYS.get(key, key): value for key, value in arrays.items()}
     if len(renamed) != len(arrays):
@@ -279,7 +285,7 @@ def _check_finite(values: np.ndarray) -> None:
 
 
 def _differences(policy: Policy, model: PSOMDP) -> list:
-    """List what differs between ``policy`` and ``model``, one phrase each."""
+    """Return what differs between ``policy`` and ``model``, one phrase each."""
     differences = []
     num_states = policy.phase_values.shape[1]
     if num_states != model.num_states:

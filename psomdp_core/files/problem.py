@@ -34,7 +34,7 @@ MODEL_SCHEDULE = 'checkin_schedule'
 
 
 class ProblemFileError(ValueError):
-    """A problem file that cannot be read; the message names the file and what is wrong."""
+    """Raised for a problem file that cannot be read; the message names the file and the fault."""
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class Problem:
 
     @property
     def inputs(self) -> Tuple[Path, ...]:
-        """Every file the problem was read from: the file, an occupancy map's YAML and image."""
+        """Return every file the problem was read from (with an occupancy map's YAML and image)."""
         return (self.source,) if self.grid is None else self.grid.sources
 
 
@@ -105,7 +105,7 @@ def _model_and_start(
     arrays: dict, schedule: Optional[Tuple[int, ...]], discount: Optional[float]
 ) -> dict:
     """
-    PSOMDP and start state from the arrays of a model archive.
+    Return the PSOMDP and start state of the arrays of a model archive.
 
     ``schedule`` and ``discount``, when not None, replace the file's. ValueError names the
     bad array.
