@@ -1,5 +1,6 @@
 """
 Running a policy.
 
-The executive, the check-in protocol, the simulated world and background solves.
+The package holds the rover's executive, the check-in protocol, the simulated world, the
+nodes' runtimes and background solves.
 """

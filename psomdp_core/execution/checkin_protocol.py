@@ -61,7 +61,7 @@ def miss_generator(seed: int) -> np.random.Generator:
 
 class ModelMismatchError(ValueError):
     """
-    A peer runs another model; ``differences`` lists what differs, one phrase each.
+    Raised when a peer runs another model; ``differences`` lists what differs, one phrase each.
 
     The message is the differences joined by '; '.
     """
@@ -72,7 +72,11 @@ class ModelMismatchError(ValueError):
 
 
 class MalformedMessageError(ValueError):
-    """A protocol message that cannot be read: a field missing, not finite, not an integer."""
+    """
+    Raised for a protocol message that cannot be read.
+
+    A field is missing, not finite or not an integer, or out of its range.
+    """
 
 
 def new_session() -> int:
@@ -95,11 +99,12 @@ class ModelIdentity:
 
     @classmethod
     def of(cls, model: PSOMDP) -> 'ModelIdentity':
+        """Return the identity of ``model``."""
         fingerprint = int(model.fingerprint()[:FINGERPRINT_DIGITS], 16)
         return cls(sum(model.schedule), model.discount, fingerprint)
 
     def differences(self, other: 'ModelIdentity') -> List[str]:
-        """List what differs between this (here) and ``other`` (the peer), one phrase each."""
+        """Return what differs between this (here) and ``other`` (the peer), one phrase each."""
         differences = []
         if other.kappa != self.kappa:
             differences.append(f'kappa {other.kappa} there, {self.kappa} here')
@@ -115,7 +120,7 @@ class ModelIdentity:
 
 @dataclass(frozen=True)
 class Command:
-    """Command ``sequence`` of rover session ``rover``: one action, one tick of the world."""
+    """Command number ``sequence`` of rover session ``rover``: one ``action``, one world tick."""
 
     rover: int
     sequence: int
@@ -124,7 +129,12 @@ class Command:
 
 @dataclass(frozen=True)
 class CheckinRequest:
-    """A rover without a check-in of its own asks for one; ``next_sequence``: its next command."""
+    """
+    The request of a rover without a check-in of its own for one.
+
+    ``rover`` is its session, ``next_sequence`` the number of its next command and
+    ``identity`` the model it runs.
+    """
 
     rover: int
     next_sequence: int
@@ -231,9 +241,10 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again. ModelMismatchError naming the differences when the rover runs another
-        model; MalformedMessageError for a negative ``next_sequence``. The answer is never
-        missed or delayed, and check-ins still held back for the previous rover are dropped.
+        check-in again. It raises ModelMismatchError naming the differences when the rover runs
+        another model, and MalformedMessageError for a negative ``next_sequence``. The answer
+        is never missed or delayed, and check-ins still held back for the previous rover are
+        dropped.
         """
         differences = self.identity.differences(request.identity)
         if differences:

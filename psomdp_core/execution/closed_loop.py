@@ -30,11 +30,11 @@ class ClosedLoopRun:
     """
     Episodes of the loop and what both ends counted.
 
-    ``returns`` per episode (the one return of :mod:`~psomdp_core.execution.simulation`),
-    ``reached`` whether each reached a goal; the satellite's ``missed_passes`` and
-    ``late_passes``; the rover's ``rover_missed_passes`` (passes whose check-in had not come by
-    the deadline), ``rover_late_passes`` (check-ins used after it), ``dilatory_ticks`` (no-ops
-    while waiting) and ``belief_plans`` (sequences planned from the belief).
+    ``returns`` holds each episode's return (the one of :mod:`~psomdp_core.execution.simulation`)
+    and ``reached`` whether it reached a goal. The satellite counted ``missed_passes`` and
+    ``late_passes``; the rover counted ``rover_missed_passes`` (passes whose check-in had not
+    come by the deadline), ``rover_late_passes`` (check-ins used after it), ``dilatory_ticks``
+    (no-ops while waiting) and ``belief_plans`` (sequences planned from the belief).
     """
 
     returns: np.ndarray
@@ -48,6 +48,7 @@ class ClosedLoopRun:
 
     @property
     def mean(self) -> float:
+        """Return the mean return over the episodes."""
         return float(self.returns.mean())
 
     @property
@@ -77,7 +78,7 @@ def run_closed_loop(
 
     The dynamics draw from ``numpy.random.default_rng(seed)``, the misses from
     :func:`~psomdp_core.execution.checkin_protocol.miss_generator` of the same seed, as in
-    the satellite node. ValueError naming a bad argument.
+    the satellite node. A bad argument raises ValueError naming it.
     """
     episodes = validated_count('episodes', episodes)
     world = SimulatedWorld(

@@ -51,8 +51,8 @@ from psomdp_core.solvers.belief_planning import best_sequence_for_belief
 from psomdp_core.validation import shown, validated_count, validated_plans
 
 BELIEF_PLAN_MEMORY = 4096
-"""Plans from beliefs the executive remembers: a belief at a missed pass is a function of the
-cell last seen and the commands since, and recurs (rover_6x11, κ = 6, 20 % of the passes missed,
+"""How many plans from beliefs the executive remembers: a belief at a missed pass is a function of
+the cell last seen and the commands since, and recurs (rover_6x11, κ = 6, 20 % of passes missed,
 10 000 episodes: 6322 plans from the belief, 106 distinct beliefs). A belief is remembered by
 its SHA-256 digest, so the memory does not grow with the map."""
 CONTINUE = 'continue'  # a missed pass: plan the gap from the belief
@@ -61,7 +61,7 @@ ON_MISSED_PASS = (CONTINUE, WAIT)
 
 
 def validated_on_missed_pass(value: object) -> str:
-    """Return ``value`` if it is one of ON_MISSED_PASS, or ValueError naming it."""
+    """Return ``value`` if it is one of ON_MISSED_PASS; raise ValueError naming it otherwise."""
     if value not in ON_MISSED_PASS:
         raise ValueError(
             f'on_missed_pass must be one of {", ".join(ON_MISSED_PASS)}, got {shown(value)}'
@@ -71,7 +71,7 @@ def validated_on_missed_pass(value: object) -> str:
 
 def validated_grace(grace: object, schedule: Sequence[int]) -> int:
     """
-    Return ``checkin_grace`` as an int, or ValueError: an integer in [0, shortest gap).
+    Return ``checkin_grace`` as an int; raise ValueError unless it is in [0, shortest gap).
 
     A grace of a whole gap would wait until the next pass is due: that is ``wait``.
     """
@@ -117,10 +117,11 @@ class Reception:
 @dataclass(frozen=True)
 class TickAction:
     """
-    The command of one tick; ``dilatory`` when it is a no-op waiting for a check-in.
+    The command of one tick; ``dilatory`` is true when it is a no-op waiting for a check-in.
 
-    ``missed_phase`` is the phase of the pass this tick counted as missed (None if none), and
-    ``plan`` the sequence the rover then planned from its belief (None when it waits).
+    ``missed_phase`` is the phase of the pass this tick counted as missed (None if it counted
+    no missed pass), and ``plan`` the sequence the rover then planned from its belief (None
+    when it waits).
     """
 
     command: Command
@@ -130,6 +131,7 @@ class TickAction:
 
     @property
     def action(self) -> int:
+        """Return the action of the tick's command."""
         return self.command.action
 
 
@@ -205,7 +207,7 @@ class RoverExecutive:
 
     @property
     def started(self) -> bool:
-        """Whether the rover has a check-in of its own to act on."""
+        """Return whether the rover has a check-in of its own to act on."""
         return self.anchor is not None
 
     @property
@@ -246,7 +248,7 @@ class RoverExecutive:
         """
         Let go of the current check-in: the rover acts again after a fresh one of its own.
 
-        What a rover does after a pause: its plan may be stale, so it asks (see ``request``).
+        A rover does this after a pause: its plan may be stale, so it asks (see ``request``).
         Counters and belief stay.
         """
         self.anchor = None
@@ -346,8 +348,8 @@ class RoverExecutive:
         """
         Return the command of this tick (None without a check-in of its own).
 
-        Counts a missed pass at its deadline (and plans from the belief in ``continue`` mode),
-        and advances the belief.
+        It counts a missed pass at its deadline (and plans from the belief in ``continue``
+        mode), and advances the belief.
         """
         if self.anchor is None:
             return None

@@ -26,8 +26,8 @@ from psomdp_core.progress import ProgressCallback
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]
 SOLVE_ERRORS = (Exception,)
-"""What a background solve can fail with (whatever a world makes it raise: the worker never
-dies of it); :meth:`BackgroundSolver.take` raises it."""
+"""The errors a background solve is caught failing with: any a world makes it raise, so the
+worker never dies of one; :meth:`BackgroundSolver.take` raises it instead."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +63,7 @@ class BackgroundSolver:
     """
     One worker thread solving the newest requested world.
 
-    ``policy_file(world)`` names the policy cache of a world (None: no cache); ``progress``
+    ``policy_file(world)`` names the policy cache of a world (None for no cache); ``progress``
     receives the solver's progress reports (:mod:`psomdp_core.progress`), on the worker thread.
     """
 
@@ -94,19 +94,19 @@ class BackgroundSolver:
 
     @property
     def pending(self) -> bool:
-        """Whether a requested world is not solved yet."""
+        """Return whether a requested world is not solved yet."""
         with self._condition:
             return self._queued is not None or self._running is not None
 
     @property
     def ready(self) -> bool:
-        """Whether a solved world (or a failure) waits to be taken."""
+        """Return whether a solved world (or a failure) waits to be taken."""
         with self._condition:
             return self._finished is not None
 
     @property
     def failed(self) -> bool:
-        """Whether what waits to be taken is a failure (then :meth:`take` raises it)."""
+        """Return whether what waits to be taken is a failure (then :meth:`take` raises it)."""
         with self._condition:
             return isinstance(self._finished, Exception)
 

@@ -53,9 +53,10 @@ class CheckinEvent:
     What a check-in did.
 
     ``switch`` is a background solve taken first; when the rover switched, the check-in was
-    of the previous world and ``reception`` is None. ``problem_reported``: a satellite on
-    another model, not reported before (log it); ``problems_cleared``: that error is over.
-    ``request``: the rover must ask for a check-in of its own.
+    of the previous world and ``reception`` is None. ``problem_reported`` is true when the
+    check-in came from a satellite on another model and that was not reported before (log it
+    now); ``problems_cleared`` is true when that error is over. ``request`` is true when the
+    rover must ask for a check-in of its own.
     """
 
     switch: Optional[WorldSwitch] = None
@@ -79,8 +80,9 @@ class SolveNews:
     """
     What to say about the background solve now.
 
-    ``running``: the solve still running; ``finished``: one finished and its plan starts at the
-    next check-in (said once per solve); ``switch``: a failed solve, taken now.
+    ``running`` is the solve still running, if any; ``finished`` is true when one finished and
+    its plan starts at the next check-in (said once per solve); ``switch`` is a failed solve,
+    taken now.
     """
 
     running: Optional[SolveProgress] = None
@@ -143,7 +145,7 @@ class RoverRuntime:
 
     def ready(self, commands_heard: bool) -> bool:
         """
-        Whether the rover acts: it has a check-in of its own and its commands are heard.
+        Return whether the rover acts: it has a check-in of its own and its commands are heard.
 
         Commands are volatile, so the first one waits until ``commands_heard`` (a subscriber
         has matched); from then on one command is issued per tick, heard or not.
@@ -169,8 +171,8 @@ class RoverRuntime:
         """
         Return the most likely states from a check-in in ``state``, ``state`` first.
 
-        One period of the current phase's plan (what ``rover/path`` shows); for a pass
-        schedule the plans of the phases that follow come after it, cyclically.
+        The path follows one period of the current phase's plan (what ``rover/path`` shows);
+        for a pass schedule the plans of the phases that follow come after it, cyclically.
         """
         phase, plans = self.executive.phase, self.executive.phase_plans
         return most_likely_path(self.grid.model, plans[phase:] + plans[:phase], state)
@@ -210,7 +212,7 @@ class RoverRuntime:
         )
 
     def status(self, satellite_alive: bool) -> Status:
-        """ERROR for a satellite on another model, WARN without a check-in or satellite, OK."""
+        """Return ERROR for a satellite on another model, WARN without check-in or peer, or OK."""
         return ranked_status(
             self.problems,
             [

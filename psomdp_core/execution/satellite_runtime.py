@@ -34,7 +34,12 @@ from psomdp_core.maps.live_world import LiveWorld, switched_world
 
 @dataclass(frozen=True)
 class PassFaults:
-    """Simulated pass faults: each pass missed with ``miss_probability``, ``pass_delay`` late."""
+    """
+    Simulated pass faults, as the link takes them.
+
+    Each pass is missed with probability ``miss_probability``, drawn from ``miss_rng``, and a
+    check-in is published ``pass_delay`` applied commands after its observation.
+    """
 
     miss_probability: float = 0.0
     pass_delay: int = 0
@@ -71,10 +76,11 @@ class RequestEvent:
     """
     What a check-in request did.
 
-    ``switch``: the world moved onto the rover's first. ``report``: the check-in answering
-    it, serving its rover from now on (``previous`` was served before). ``refusal``: the
-    rover runs another model; ``refusal_reported`` when not reported before (log it).
-    ``refusals_cleared``: a rover on this model is served, the error is over.
+    ``switch`` is set when the world moved onto the rover's target world first. ``report`` is
+    the check-in answering the request, serving its rover from now on (``previous`` is the
+    rover served before). ``refusal`` is set when the rover runs another model, and
+    ``refusal_reported`` is true when that refusal was not reported before (log it now).
+    ``refusals_cleared`` is true when a rover on this model is served and the error is over.
     """
 
     switch: Optional[SatelliteSwitch] = None
@@ -161,7 +167,7 @@ class SatelliteRuntime:
         )
 
     def status(self, rover_alive: bool) -> Status:
-        """ERROR for a refused rover, WARN without a rover or while it is silent, else OK."""
+        """Return ERROR for a refused rover, WARN without a rover or while it is silent, or OK."""
         return ranked_status(
             self.refusals,
             [

@@ -7,7 +7,7 @@ every tick until the next check-in, whatever the state meanwhile. All randomness
 from the ``numpy.random.Generator`` passed in, so a seeded generator reproduces a run.
 
 One return everywhere (:class:`EpisodeResult`): Σ_t γ^t R(s_t, a_t) over the ticks taken
-(Section III, the discounted criterion of Definition 1), plus, when the episode ends by
+(the discounted criterion of Section II, Eq. (1)), plus, when the episode ends by
 entering a goal that is absorbing with the same reward r for every action, the exact rest
 of the infinite sum, γ^t·r/(1 − γ) (:func:`absorbing_values`). Its expectation is then the
 value of the plans with no truncation bias; an episode cut off at ``max_ticks`` is
@@ -93,13 +93,13 @@ def sample_next_state(model: PSOMDP, state: int, action: int, rng: np.random.Gen
     """
     Return a successor of ``state`` under ``action``.
 
-    Build a TransitionSampler for many draws.
+    For many draws, build a TransitionSampler instead.
     """
     return int(TransitionSampler(model).sample(np.array([state]), np.array([action]), rng)[0])
 
 
 def step_reward(model: PSOMDP, state: int, action: int) -> float:
-    """R(state, action)."""
+    """Return R(state, action)."""
     state = int(validated_indices(np.array([state]), model.num_states, 'state')[0])
     action = int(validated_indices(np.array([action]), model.num_actions, 'action')[0])
     return float(model.rewards[state, action])
@@ -162,7 +162,7 @@ def _simulate(
     max_ticks: int,
     goal_states: Sequence[int],
 ) -> tuple:
-    """(ticks, checkins, discounted returns, reached) of one episode per start state."""
+    """Return (ticks, checkins, discounted returns, reached) of one episode per start state."""
     plans = validated_plans(plans, model.num_states, model.kappa, model.num_actions)
     states = validated_indices(start_states, model.num_states, 'start_state')
     max_ticks = validated_count('max_ticks', max_ticks, minimum=0)
@@ -199,7 +199,7 @@ def _simulate(
 
 
 def absorbing_values(model: PSOMDP) -> np.ndarray:
-    """Per state, r/(1−γ) when every action keeps it in place with reward r, else NaN."""
+    """Return, per state, r/(1−γ) if every action keeps it in place with reward r, else NaN."""
     values = np.full(model.num_states, np.nan)
     rewards = model.rewards
     absorbing = np.all(rewards == rewards[:, :1], axis=1)
@@ -227,8 +227,10 @@ class WorldStep:
     """
     What one applied action led to.
 
-    A pass (the state checked in, ``checkin_state``, and the phase of the pass,
-    ``checkin_phase``) and/or the end of episode ``episode``.
+    ``episode`` is the index of the episode the action was applied in. At a pass,
+    ``checkin_state`` is the state checked in and ``checkin_phase`` the phase of the pass
+    (both None between passes); ``finished`` is the episode's result when the action ended
+    it, and ``new_episode`` is true when the pass started the next episode.
     """
 
     episode: int
@@ -308,7 +310,8 @@ class SimulatedWorld:
         """
         Apply one commanded action.
 
-        Sample the next state, account reward, check in at the passes of the schedule.
+        Sample the next state, account the reward, check in at the passes of the schedule, and
+        return what the action led to. An action outside [0, A) raises ValueError.
         """
         if not 0 <= action < self.model.num_actions:
             raise ValueError(f'action must lie in [0, {self.model.num_actions}), got {action!r}')
@@ -345,10 +348,10 @@ class SimulatedWorld:
 
     def reanchor(self) -> int:
         """
-        Restart the schedule now, at phase 0 (an extra check-in for a rover that asks): the state.
+        Restart the schedule now, at phase 0 (an extra check-in for a rover that asks).
 
-        Right after a pass (no tick since) the observation is that pass's, and is not counted
-        again.
+        Return the state observed. Right after a pass (no tick since) the observation is that
+        pass's, and is not counted again.
         """
         counted = self.ticks_since_pass == 0
         self.ticks_since_pass = 0
