@@ -18,7 +18,7 @@ from psomdp_core.model import PSOMDP
 
 
 def most_likely_successors(model: PSOMDP) -> np.ndarray:
-    """Return (A, S) array: the most likely successor of every state under every action."""
+    """Return the (A, S) array of the most likely successor of every state under every action."""
     return np.stack([np.asarray(matrix.argmax(axis=1)).ravel() for matrix in model.transitions])
 
 
@@ -26,13 +26,14 @@ def most_likely_path(
     model: PSOMDP, plans: Union[np.ndarray, Sequence[np.ndarray]], state: int, periods: int = 1
 ) -> np.ndarray:
     """
-    States of the most likely path from a check-in in ``state``, ``state`` first.
+    Return the states of the most likely path from a check-in in ``state``, ``state`` first.
 
     ``plans`` (S, L) holds the plan of each state; for a pass schedule it is the sequence of
     the consecutive phases' plans (S, g_i), the first at this check-in, followed cyclically.
     The path runs for at most ``periods`` periods (one plan each) and stops at a check-in it
-    has already made in the same state and phase (a goal it stays in, or a loop):
-    1 + the lengths of the plans run.
+    has already made in the same state and phase (a goal it stays in, or a loop), so it
+    holds 1 + the lengths of the plans run. ValueError names bad plans, a state outside the
+    model or fewer than one period.
     """
     phases = [np.asarray(plans)] if isinstance(plans, np.ndarray) else [
         np.asarray(phase_plans) for phase_plans in plans
