@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import Dict, Sequence
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
@@ -51,14 +52,14 @@ def _layout_dimension(label: str, size: int) -> MultiArrayDimension:
 
 
 def plan_message(plan: Sequence[int]) -> Int32MultiArray:
-    """Return a κ-step plan: one dimension labelled ``step``, action indices as data."""
+    """Return a κ-step plan as a message: one dimension labelled ``step``, actions as data."""
     message = Int32MultiArray(data=[int(action) for action in plan])
     message.layout.dim.append(_layout_dimension(PLAN_LABEL, len(message.data)))
     return message
 
 
 def state_vector_message(values: np.ndarray) -> Float64MultiArray:
-    """One float per state (belief probabilities or values), dimension labelled ``state``."""
+    """Return one float per state (belief probabilities or values), dimension ``state``."""
     message = Float64MultiArray(data=np.asarray(values, dtype=np.float64).tolist())
     message.layout.dim.append(_layout_dimension(STATE_LABEL, len(message.data)))
     return message
@@ -110,7 +111,7 @@ def _record_fields(message, fields: Sequence[str]) -> Dict[str, float]:
     """
     Return a protocol message's fields by name.
 
-    MalformedMessageError unless its layout lists exactly ``fields``, all finite.
+    Raise MalformedMessageError unless its layout lists exactly ``fields``, all finite.
     """
     label = ','.join(fields)
     labels = [dim.label for dim in message.layout.dim]
@@ -137,7 +138,7 @@ def command_message(command: Command) -> Int64MultiArray:
 
 
 def command_of(message: Int64MultiArray) -> Command:
-    """Return the command a message carries; MalformedMessageError for a malformed one."""
+    """Return the command a message carries; raise MalformedMessageError if it is malformed."""
     fields = _record_fields(message, COMMAND_FIELDS)
     return Command(**{name: int(value) for name, value in fields.items()})
 
@@ -167,7 +168,7 @@ def request_of(message: Float64MultiArray) -> CheckinRequest:
     """
     Return the check-in request a message carries.
 
-    MalformedMessageError for a malformed one, and for a negative ``next_sequence``.
+    Raise MalformedMessageError for a malformed one, and for a negative ``next_sequence``.
     """
     fields = _record_fields(message, REQUEST_FIELDS)
     next_sequence = _integer(fields['next_sequence'], 'next_sequence')
@@ -182,9 +183,9 @@ def request_of(message: Float64MultiArray) -> CheckinRequest:
 
 def checkin_message(grid: GridWorld, report: CheckinReport) -> Float64MultiArray:
     """
-    Return a check-in.
+    Return a check-in message.
 
-    The protocol fields and the observed cell (row, col) of ``report.state``.
+    It holds the protocol fields and the observed cell (row, col) of ``report.state``.
     """
     row, col = (float(index) for index in grid.cells[report.state])
     values = [
@@ -230,7 +231,7 @@ def diagnostics_message(node: Node, status: Status, values: Dict[str, object]) -
     """
     Return the node's status for /diagnostics (what rqt_robot_monitor shows).
 
-    One DiagnosticStatus: the level and summary of ``status``, ``values`` as text.
+    It holds one DiagnosticStatus: the level and summary of ``status``, ``values`` as text.
     """
     message = DiagnosticStatus(
         level=bytes([status.level]),
@@ -244,14 +245,15 @@ def diagnostics_message(node: Node, status: Status, values: Dict[str, object]) -
     return array
 
 
-def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp) -> OccupancyGrid:
+def occupancy_grid(
+    grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp: Time
+) -> OccupancyGrid:
     """
     Return a per-state quantity in [0, 1] as an RViz-ready grid: 0–100 per cell, -1 on obstacles.
 
     Cells, origin and resolution are the map's cell geometry
-    (psomdp_core.maps.cell_geometry.CellGeometry.layer):
-    the grid lies exactly over the map's cells,
-    for an occupancy map over its nav2 map.
+    (:meth:`psomdp_core.maps.cell_geometry.CellGeometry.layer`), so the grid lies exactly
+    over the map's cells, and for an occupancy map over its nav2 map.
     """
     geometry = grid.geometry
     percent = np.rint(100.0 * np.clip(fractions, 0.0, 1.0)).astype(np.int8)
@@ -269,14 +271,14 @@ def occupancy_grid(grid: GridWorld, fractions: np.ndarray, frame_id: str, stamp)
     return message
 
 
-def value_map(grid: GridWorld, values: np.ndarray, frame_id: str, stamp) -> OccupancyGrid:
+def value_map(grid: GridWorld, values: np.ndarray, frame_id: str, stamp: Time) -> OccupancyGrid:
     """Return state values as an RViz-ready grid: lowest 0, highest 100 (all 0 when equal)."""
     low, high = values.min(), values.max()
     fractions = (values - low) / (high - low) if high > low else values * 0.0
     return occupancy_grid(grid, fractions, frame_id, stamp)
 
 
-def pose_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamped:
+def pose_message(grid: GridWorld, state: int, frame_id: str, stamp: Time) -> PoseStamped:
     """Return the pose of ``state``'s cell centre in metres."""
     message = PoseStamped()
     message.header.frame_id = frame_id
@@ -286,7 +288,7 @@ def pose_message(grid: GridWorld, state: int, frame_id: str, stamp) -> PoseStamp
     return message
 
 
-def path_message(grid: GridWorld, states: Sequence[int], frame_id: str, stamp) -> Path:
+def path_message(grid: GridWorld, states: Sequence[int], frame_id: str, stamp: Time) -> Path:
     """Return the cell centres of ``states`` as a path (a most likely plan path, for RViz)."""
     message = Path()
     message.header.frame_id = frame_id

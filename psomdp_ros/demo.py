@@ -24,7 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from typing import List, Optional
+from typing import Dict, List, Optional, Sequence
 
 from psomdp_core.execution.executive import CONTINUE, ON_MISSED_PASS
 from psomdp_ros import conversions, topics
@@ -45,7 +45,7 @@ PR_SET_PDEATHSIG = 1  # prctl(2) option
 class DemoObserver(Node):
     """Collects the first episode summary, the rover's values and its dilatory count."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: object) -> None:
         super().__init__('psomdp_demo', **kwargs)
         self.summary: Optional[dict] = None
         self.values: Optional[List[float]] = None
@@ -66,9 +66,11 @@ class DemoObserver(Node):
 
     @property
     def done(self) -> bool:
+        """Return whether the summary, the values and the dilatory count have all arrived."""
         return None not in (self.summary, self.values, self.dilatory_ticks)
 
     def summary_line(self) -> str:
+        """Return the demo's one result line (call it once :attr:`done`)."""
         summary = self.summary
         predicted = self.values[int(summary['start_state'])]
         return (
@@ -122,7 +124,7 @@ def _arguments(argv):
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
-    """Linux: the node gets SIGTERM if the demo dies, even by SIGKILL, so no node outlives it."""
+    """Have the node get SIGTERM when the demo dies, even by SIGKILL (Linux's prctl)."""
     ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
@@ -137,7 +139,9 @@ def _node_command(node: str, parameters: dict) -> List[str]:
     return command
 
 
-def stop_processes(processes: dict, timeout: float = STOP_SECONDS) -> dict:
+def stop_processes(
+    processes: Dict[str, subprocess.Popen], timeout: float = STOP_SECONDS
+) -> Dict[str, int]:
     """
     Send SIGINT to each process still running, wait for each, and return their exit codes.
 
@@ -166,7 +170,12 @@ def _report_failure(message: str, logs: Path) -> None:
         print(f'--- last lines of {node} ---', *lines[-LOG_TAIL_LINES:], sep='\n', file=sys.stderr)
 
 
-def run_demo(arguments, domain_id: int, workdir: Path) -> int:
+def run_demo(arguments: argparse.Namespace, domain_id: int, workdir: Path) -> int:
+    """
+    Run one episode with both nodes on ``domain_id``, their logs in ``workdir``.
+
+    Print the result line and return 0, or print why and the logs' last lines and return 1.
+    """
     shared = {'map_file': arguments.map} if arguments.map else {}
     if arguments.kappa is not None:
         shared['kappa'] = arguments.kappa
@@ -230,7 +239,8 @@ def run_demo(arguments, domain_id: int, workdir: Path) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run ``psomdp_demo`` with the command line ``argv`` and return its exit code."""
     arguments = _arguments(argv)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     signal.signal(signal.SIGTERM, _terminated)

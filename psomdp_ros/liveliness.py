@@ -12,8 +12,11 @@ from typing import Callable, Sequence
 
 from psomdp_ros.topics import alive_qos, HEARTBEAT_SECONDS, OFFERED_LEASE_SECONDS, SPECS
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import QoSLivelinessChangedInfo
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
+from rclpy.timer import Timer
 
 
 def watched(topic: str, timeout_seconds: float) -> QoSProfile:
@@ -38,12 +41,13 @@ class Heartbeat:
     executor stops (a crash, a stall) stops asserting, and its watchers hear of it.
     """
 
-    def __init__(self, node: Node, publishers: Sequence) -> None:
+    def __init__(self, node: Node, publishers: Sequence[Publisher]) -> None:
         self._publishers = list(publishers)
         self.timer = steady_timer(node, HEARTBEAT_SECONDS, self.beat)
         self.beat()
 
     def beat(self) -> None:
+        """Assert the liveliness of every publisher now."""
         for publisher in self._publishers:
             publisher.assert_liveliness()
 
@@ -64,7 +68,7 @@ class PeerWatch:
         self.alive = False
         self.gone_silent = 0
 
-    def on_liveliness(self, info) -> None:
+    def on_liveliness(self, info: QoSLivelinessChangedInfo) -> None:
         """Serve as the ``liveliness`` callback of SubscriptionEventCallbacks."""
         self.alive = info.alive_count > 0
         if info.not_alive_count_change > 0:
@@ -78,6 +82,6 @@ class PeerWatch:
         self._on_change()
 
 
-def steady_timer(node: Node, seconds: float, callback: Callable):
+def steady_timer(node: Node, seconds: float, callback: Callable[[], None]) -> Timer:
     """Return a timer on the steady clock (wall time, also under use_sim_time)."""
     return node.create_timer(seconds, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

@@ -41,6 +41,7 @@ def package_share() -> Path:
 
 
 def default_map_path() -> Path:
+    """Return the path of the package's default map file."""
     return package_share() / 'config' / 'maps' / DEFAULT_MAP
 
 
@@ -52,7 +53,8 @@ def declare_map_parameters(node: Node) -> None:
     Declare map_file, kappa, checkin_schedule and discount; all may change at run time.
 
     kappa (a period K, the schedule [K]) or checkin_schedule (the gaps between passes) replaces
-    the map file's period, not both; unset, and for discount, the map file's own values hold.
+    the map file's period, not both; while they are unset, and discount is, the map file's own
+    values hold.
     The longest gap has no ceiling but the solver's own (every sequence of it must have a
     code, ``check_codable``).
     """
@@ -88,10 +90,10 @@ def declare_map_parameters(node: Node) -> None:
 
 def map_from_parameters(node: Node, changed: Sequence[Parameter] = ()) -> GridWorld:
     """
-    Load the map that map_file, kappa, checkin_schedule and discount describe.
+    Return the map that map_file, kappa, checkin_schedule and discount describe.
 
-    ``changed`` values replace the node's (a change being checked). StartupError naming the
-    parameter or file when it cannot be loaded.
+    ``changed`` values replace the node's (a change being checked). It raises StartupError
+    naming the parameter or file when the map cannot be loaded.
     """
     values = {name: node.get_parameter_or(name) for name in MAP_PARAMETERS}  # may be unset
     values.update((parameter.name, parameter) for parameter in changed)
@@ -122,13 +124,17 @@ def map_from_parameters(node: Node, changed: Sequence[Parameter] = ()) -> GridWo
 
 
 def changed_map(node: Node, parameters: Sequence[Parameter]) -> Optional[GridWorld]:
-    """Return the map after a change of ``parameters``; None if no map parameter changes."""
+    """Return the map after a change of ``parameters``, or None if none of them is a map's."""
     changed = [parameter for parameter in parameters if parameter.name in MAP_PARAMETERS]
     return map_from_parameters(node, changed) if changed else None
 
 
 def _checked_period(grid: GridWorld, kappa, schedule) -> tuple:
-    """Return the schedule the kappa or checkin_schedule parameter gives, or StartupError."""
+    """
+    Return the schedule the kappa or checkin_schedule parameter gives.
+
+    Raise StartupError naming the parameter when the value is bad.
+    """
     names = ' and '.join(
         name for name, value in (('kappa', kappa), ('checkin_schedule', schedule)) if value
     )

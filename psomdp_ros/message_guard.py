@@ -23,7 +23,8 @@ class GuardedCallback:
     def __init__(self, guard: 'MessageGuard', topic: str, callback: Callable) -> None:
         self.guard, self.topic, self.callback = guard, topic, callback
 
-    def __call__(self, message) -> None:
+    def __call__(self, message: object) -> None:
+        """Run the callback on ``message``; a failure is refused by the guard, not raised."""
         try:
             self.callback(message)
         except Exception as error:  # whatever a message makes the callback raise

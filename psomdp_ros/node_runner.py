@@ -12,7 +12,7 @@ import faulthandler
 import os
 import signal
 import sys
-from typing import Callable
+from typing import Callable, List, Optional
 
 from psomdp_ros.managed_node import ConfigureFailed
 from psomdp_ros.parameters import StartupError
@@ -23,9 +23,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 
-def run(node_class: Callable[[], Node], name: str, args=None) -> int:
+def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = None) -> int:
     """
-    Spin one node until shutdown; exit code 0, or 1 with one error line when it cannot start.
+    Spin one node until shutdown; return exit code 0, or 1 with one error line if it cannot start.
 
     SIGINT and SIGTERM raise KeyboardInterrupt in the main thread for the whole run, so they
     stop a long solve (a start-up configure, or one a lifecycle manager asked for) at once,

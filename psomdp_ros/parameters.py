@@ -8,7 +8,7 @@ A bad parameter or file raises :class:`StartupError`, whose message is one line 
 from __future__ import annotations
 
 import numbers
-from typing import Optional, Sequence, Tuple
+from typing import Any, Optional, Sequence, Tuple
 
 from psomdp_ros.topics import OFFERED_LEASE_SECONDS
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -20,7 +20,7 @@ LARGEST_INTEGER = 2**63 - 1  # of an integer parameter
 
 
 class StartupError(Exception):
-    """A node cannot start: a bad parameter or file. The message is one line for the log."""
+    """Raised when a node cannot start for a bad parameter or file; the message is one line."""
 
 
 def descriptor(
@@ -57,13 +57,13 @@ def descriptor(
 def declare(
     node: Node,
     name: str,
-    default,
+    default: Any,
     description: str,
     integer_range: Optional[Sequence[int]] = None,
     float_range: Optional[Sequence[float]] = None,
     constraints: str = '',
     dynamic: bool = False,
-):
+) -> Any:
     """
     Declare a parameter with its descriptor; return its value (StartupError if rejected).
 
@@ -83,11 +83,11 @@ def declare(
     return checked_value(node, parameter)
 
 
-def checked_value(node: Node, parameter: Parameter):
+def checked_value(node: Node, parameter: Parameter) -> Any:
     """
     Return the value of ``parameter`` (declared), a double one checked as a number in range.
 
-    None for an unset parameter; StartupError naming it for a bad double.
+    The value of an unset parameter is None; a bad double raises StartupError naming it.
     """
     described = node.describe_parameter(parameter.name)
     if parameter.value is None or not described.dynamic_typing:
@@ -128,7 +128,7 @@ def declare_peer_timeout(node: Node, peer: str) -> float:
 
 
 def declare_reporting(node: Node) -> Tuple[float, float]:
-    """Declare log_throttle and diagnostics_period (both may change at run time); their values."""
+    """Declare log_throttle and diagnostics_period (both may change at run time); return them."""
     log_throttle = declare(
         node,
         'log_throttle',
@@ -149,6 +149,7 @@ def declare_reporting(node: Node) -> Tuple[float, float]:
 
 
 def declare_frame_id(node: Node) -> str:
+    """Declare frame_id, the map frame of poses and grids; return it (never empty)."""
     frame_id = declare(
         node,
         'frame_id',

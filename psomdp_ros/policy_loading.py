@@ -61,7 +61,7 @@ def policy_path(policy_file: str, grid: GridWorld) -> Path:
     """
     Return the policy cache: ``policy_file``, or by default the map's and schedule's.
 
-    StartupError when it is one of the files ``grid`` was read from (never overwritten).
+    Raise StartupError when it is one of the files ``grid`` was read from (never overwritten).
     """
     path = Path(policy_file).expanduser() if policy_file else None
     path = path or default_policy_file(grid.name, grid.model.schedule)
@@ -78,9 +78,9 @@ def load_policy_logged(
     """
     Return ``grid``'s policy from the cache at ``path`` or solved, logging where it came from.
 
-    One progress line per policy-iteration round while it solves; StartupError when the file
-    cannot be read or is for another model (unless ``resolve_on_mismatch``) and when the solve
-    does not fit in memory.
+    It logs one progress line per policy-iteration round while it solves. It raises
+    StartupError when the file cannot be read or is for another model (unless
+    ``resolve_on_mismatch``) and when the solve does not fit in memory.
     """
     logger = node.get_logger()
     try:

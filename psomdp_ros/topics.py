@@ -13,14 +13,15 @@ OFFERED_LEASE_SECONDS (:mod:`psomdp_ros.liveliness` asserts it); the messages th
 
 from __future__ import annotations
 
-from typing import Callable, Dict, Sequence
+from typing import Callable, Dict, Optional, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.duration import Duration
-from rclpy.lifecycle import LifecycleNode
+from rclpy.lifecycle import LifecycleNode, LifecyclePublisher
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -28,6 +29,7 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.subscription import Subscription
 from std_msgs.msg import (
     Bool,
     Float64,
@@ -57,7 +59,7 @@ MAP = 'map'  # a live map's topic is a parameter (map_topic); map_server publish
 
 
 def reliable_qos(depth: int, durability: DurabilityPolicy) -> QoSProfile:
-    """Reliable, keep last ``depth``, with the given durability."""
+    """Return a reliable QoS profile keeping the last ``depth`` messages, with ``durability``."""
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=depth,
@@ -71,7 +73,7 @@ HEARTBEAT_SECONDS = OFFERED_LEASE_SECONDS / 5
 
 
 def alive_qos(qos: QoSProfile, lease_seconds: float) -> QoSProfile:
-    """``qos`` with liveliness asserted by the publisher (MANUAL_BY_TOPIC) and this lease."""
+    """Return ``qos`` with liveliness asserted by the publisher (MANUAL_BY_TOPIC), this lease."""
     return QoSProfile(
         history=qos.history,
         depth=qos.depth,
@@ -112,13 +114,15 @@ SPECS = {
 }
 
 
-def publisher(node: Node, topic: str, **kwargs):
+def publisher(node: Node, topic: str, **kwargs: object) -> Publisher:
     """Return a publisher with the topic's type and QoS."""
     message_type, qos = SPECS[topic]
     return node.create_publisher(message_type, topic, qos, **kwargs)
 
 
-def lifecycle_publishers(node: LifecycleNode, names: Sequence[str]) -> Dict[str, object]:
+def lifecycle_publishers(
+    node: LifecycleNode, names: Sequence[str]
+) -> Dict[str, LifecyclePublisher]:
     """
     Return a lifecycle publisher of each topic in ``names``, by topic name.
 
@@ -127,27 +131,33 @@ def lifecycle_publishers(node: LifecycleNode, names: Sequence[str]) -> Dict[str,
     return {name: lifecycle_publisher(node, name) for name in names}
 
 
-def lifecycle_publisher(node: LifecycleNode, topic: str, **kwargs):
+def lifecycle_publisher(node: LifecycleNode, topic: str, **kwargs: object) -> LifecyclePublisher:
     """Return a lifecycle publisher with the topic's type and QoS."""
     message_type, qos = SPECS[topic]
     return node.create_lifecycle_publisher(message_type, topic, qos, **kwargs)
 
 
-def subscription(node: Node, topic: str, callback: Callable, qos: QoSProfile = None, **kwargs):
+def subscription(
+    node: Node,
+    topic: str,
+    callback: Callable,
+    qos: Optional[QoSProfile] = None,
+    **kwargs: object,
+) -> Subscription:
     """
     Return a subscription with the topic's type and QoS.
 
-    Or ``qos``, which must be compatible.
+    A given ``qos`` replaces the topic's; it must be compatible with the topic's publishers.
     """
     message_type, default_qos = SPECS[topic]
     return node.create_subscription(message_type, topic, callback, qos or default_qos, **kwargs)
 
 
-def map_subscription(node: Node, name: str, callback: Callable):
+def map_subscription(node: Node, name: str, callback: Callable) -> Subscription:
     """
     Return a subscription to a live OccupancyGrid on topic ``name``.
 
-    Reliable, transient local.
+    Its QoS is reliable and transient local, as map_server publishes the map.
     """
     message_type, qos = SPECS[MAP]
     return node.create_subscription(message_type, name, callback, qos)
