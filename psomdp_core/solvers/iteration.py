@@ -99,7 +99,7 @@ def policy_iteration(
     name: str = 'policy iteration',
 ) -> Converged:
     """
-    Howard's policy iteration: evaluate ``plans``, ``improve``, report, switch, until stable.
+    Run Howard's policy iteration: evaluate ``plans``, ``improve``, report, switch, until stable.
 
     A (phase, state) switches only when its best backup beats its value by more than
     :func:`switching_slack` of ``margin``. On exit no backup the step found beats the values

@@ -63,8 +63,8 @@ def search_states(
     """
     Search from each of ``states`` (sorted) with ``workers`` processes or on ``cluster``.
 
-    ``cluster`` is the address of a Dask scheduler (``tcp://host:8786``); None searches on
-    this machine.
+    ``cluster`` is the address of a Dask scheduler (``tcp://host:8786``); with None the
+    states are searched on this machine.
     """
     if cluster is not None:
         return cluster_search(tables, slack, states, cluster)

@@ -46,8 +46,8 @@ def tail_upper_bounds(
     exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
     only raise it). Beyond, row m is ``min_{1 ≤ j ≤ lookahead} OL_j(row m − j)``. A caller
     that has rows 1 … min(lookahead, horizon) already, ``open_loop_backups(model,
-    min(lookahead, horizon), terminal_upper)``, passes them as ``exact``; ValueError if they
-    are not that many rows.
+    min(lookahead, horizon), terminal_upper)``, passes them as ``exact``; it raises ValueError
+    if they are not that many rows.
     """
     bounds = np.empty((horizon + 1, model.num_states))
     bounds[0] = terminal_upper

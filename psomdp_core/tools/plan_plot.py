@@ -40,9 +40,9 @@ def plot_plan(
 
     ``phase_values`` (m, S) are U_i per phase and state, ``phase_plans`` the plans (S, g_i)
     of each phase (m = 1 for a periodic model). The path starts at a check-in of ``phase``
-    and follows the phases after it. The file type follows ``out``'s suffix (e.g. ``.png``;
-    ValueError for one that names no image format, see :func:`plot_format`); OSError when it
-    cannot be written.
+    and follows the phases after it. The file type follows ``out``'s suffix (e.g. ``.png``).
+    A suffix that names no image format raises ValueError (see :func:`plot_format`), and a
+    file that cannot be written OSError.
     """
     model = world.model
     phase_values = np.asarray(phase_values, dtype=np.float64)
