@@ -1,5 +1,5 @@
 """
-Grid-world navigation PSO-MDPs (the paper's rover maps of Section VI, Fig. 3, and Fig. 2).
+Grid-world navigation PSO-MDPs (the paper's rover maps, Fig. 3, and its counterexample, Fig. 2).
 
 A map is a rectangle of cells: ``.`` free, ``#`` obstacle, ``G`` goal, ``S`` the start
 (a free cell). The states are the non-obstacle cells in row-major order. The actions are

@@ -215,7 +215,11 @@ class _BeliefSearch:
         return suffixes
 
     def _upper(self, beliefs: Beliefs, rewards: np.ndarray, depth: int) -> np.ndarray:
-        """Return the upper bounds of rows of prefix length ``depth``: a check-in right after."""
+        """
+        Return the upper bounds of rows of prefix length ``depth``.
+
+        Each is the value of an extra check-in right after the row's prefix.
+        """
         bounds = self.checkin_bounds[self.length - depth]
         return rewards + self.model.discount**depth * self.operators.expected(beliefs, bounds)
 

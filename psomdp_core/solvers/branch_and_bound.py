@@ -84,8 +84,8 @@ class BranchAndBoundSolver:
 
         Before any work it raises MemoryRefusalError (a ValueError) if the search would not
         fit in the available memory, and ValueError if the sequences do not fit in 64-bit
-        codes; RuntimeError if policy iteration has not converged after ``max_iterations``
-        rounds.
+        codes; it raises RuntimeError if policy iteration has not converged after
+        ``max_iterations`` rounds.
         """
         check_codable(model.num_actions, model.max_gap)
         check_memory(
