@@ -53,8 +53,8 @@ def declare_map_parameters(node: Node) -> None:
     Declare map_file, kappa, checkin_schedule and discount; all may change at run time.
 
     kappa (a period K, the schedule [K]) or checkin_schedule (the gaps between passes) replaces
-    the map file's period, not both; while they are unset, and discount is, the map file's own
-    values hold.
+    the map file's period, not both. While both are unset the map file's period holds, and
+    while discount is unset the map file's discount.
     The longest gap has no ceiling but the solver's own (every sequence of it must have a
     code, ``check_codable``).
     """

@@ -73,7 +73,11 @@ HEARTBEAT_SECONDS = OFFERED_LEASE_SECONDS / 5
 
 
 def alive_qos(qos: QoSProfile, lease_seconds: float) -> QoSProfile:
-    """Return ``qos`` with liveliness asserted by the publisher (MANUAL_BY_TOPIC), this lease."""
+    """
+    Return ``qos`` with liveliness asserted by the publisher (MANUAL_BY_TOPIC).
+
+    The lease is ``lease_seconds``.
+    """
     return QoSProfile(
         history=qos.history,
         depth=qos.depth,
