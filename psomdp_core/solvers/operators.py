@@ -49,10 +49,12 @@ COLUMN_BLOCK_ENTRIES = 1 << 22
 KRYLOV_TOLERANCE = 1e-14
 KRYLOV_ITERATIONS = 1000
 REFINEMENT_SWEEPS = 4
+KRYLOV_CORRECTIONS = 2
 RESIDUAL_ULPS = 16
 """The settings of the sparse policy evaluation's iterative solve: BiCGSTAB's relative
-tolerance and most iterations, the fixed-point sweeps that refine it, and the residual it must
-reach (in ulps of the largest value) not to fall back to the LU."""
+tolerance and most iterations, the fixed-point sweeps that refine it, the corrections solved
+from its residual, and the residual it must reach (in ulps of the largest value) not to fall
+back to the LU."""
 CYCLE_SWEEP_LIMIT = 200
 """The most sweeps around a pass schedule's chain that evaluate its plans; past them (slow
 discounting over a short cycle) one sparse LU solve does
@@ -487,24 +489,33 @@ class SparseOperators(BeliefOperators):
 
         The solution is accepted when its residual ``‖r + γ^L P V − V‖∞`` is at most
         ``RESIDUAL_ULPS`` ulps of the largest value (the LU's own residual is about that; both
-        are within the round-off the solvers' slack and error bounds allow for). The LU's fill
-        grows fast with the composed beliefs' reach: 18 s against 0.6 s for BiCGSTAB on a
-        200×200 grid at κ = 8.
+        are within the round-off the solvers' slack and error bounds allow for). Short of it,
+        up to ``KRYLOV_CORRECTIONS`` times, the error is solved for from the residual (iterative
+        refinement, ``(I − γ^L P) δ = residual``): one BiCGSTAB stopping at about 5e-14 of
+        the values' scale leaves residuals of about 5e-10 on a 200×200 grid at γ = 0.99, κ = 8,
+        a few times the bar. The LU's fill grows fast with the composed beliefs' reach: 6 to 18 s
+        against 0.3 s for BiCGSTAB there.
         """
         rewards = np.asarray(rewards, dtype=np.float64)
         beliefs = sp.csr_matrix(beliefs)
         system = (sp.identity(beliefs.shape[0], format='csr') - step_discount * beliefs).tocsr()
-        values, _ = spla.bicgstab(
-            system, rewards, rtol=KRYLOV_TOLERANCE, atol=0.0, maxiter=KRYLOV_ITERATIONS
-        )
-        for _ in range(REFINEMENT_SWEEPS):
-            values = rewards + step_discount * (beliefs @ values)
-        residual = rewards + step_discount * (beliefs @ values) - values
-        scale = float(np.max(np.abs(values), initial=0.0)) + 1.0
-        if np.all(np.isfinite(values)) and np.max(np.abs(residual), initial=0.0) <= (
-            RESIDUAL_ULPS * np.finfo(np.float64).eps * scale
-        ):
-            return values
+        values = np.zeros(rewards.shape[0])
+        residual = rewards
+        for _ in range(1 + KRYLOV_CORRECTIONS):
+            correction, _ = spla.bicgstab(
+                system, residual, rtol=KRYLOV_TOLERANCE, atol=0.0, maxiter=KRYLOV_ITERATIONS
+            )
+            values = values + correction
+            for _ in range(REFINEMENT_SWEEPS):
+                values = rewards + step_discount * (beliefs @ values)
+            residual = rewards + step_discount * (beliefs @ values) - values
+            if not np.all(np.isfinite(values)):
+                break
+            scale = float(np.max(np.abs(values), initial=0.0)) + 1.0
+            if np.max(np.abs(residual), initial=0.0) <= (
+                RESIDUAL_ULPS * np.finfo(np.float64).eps * scale
+            ):
+                return values
         return spla.splu(system.tocsc()).solve(rewards)
 
     def suffix_value_tables(
