@@ -280,12 +280,12 @@ class BeliefOperators:
         """
         Return, for m = ``shortest`` … L − 1, the table of values of each plan's last m actions.
 
-        ``plans`` (n, L) are the plans of ``start_states`` (default: every state, n = S). Entry
-        [i, s'] of table m is the value from s' of the last m actions of ``plans[i]`` followed
-        by the terminal values V at the check-in, only at the s' a belief row from
-        ``start_states[i]`` can reach in L − m steps (Eq. (20) with that suffix). A row depends
-        on its own plan only, so the tables of a block of start states are rows of the tables
-        of every state.
+        ``plans`` (S, L) are every state's plans; the tables hold the rows of ``start_states``
+        (default: every state), in that order. Entry [i, s'] of table m is the value from s' of
+        the last m actions of the plan of ``start_states[i]`` followed by the terminal values V
+        at the check-in, only at the s' a belief row from that state can reach in L − m steps
+        (Eq. (20) with that suffix). A row depends on its own plan only, so the tables of a
+        block of start states are rows of the tables of every state, bit for bit.
 
         ``completions[m]`` is the (S, A^m) table of backups of V over every m-sequence
         (``completions[0]`` is V as a column); longer suffixes add one action at a time.
@@ -384,21 +384,22 @@ class DenseOperators(BeliefOperators):
     ) -> Dict[int, np.ndarray]:
         model = self.model
         length, num_actions = plans.shape[1], model.num_actions
-        rows = np.arange(plans.shape[0])
+        starts = np.arange(model.num_states)
         codes = encode_sequences(plans, num_actions)
-        tables = {0: completions[0][:, np.zeros(rows.shape[0], dtype=np.int64)].T}
+        tables = {0: completions[0][:, np.zeros(model.num_states, dtype=np.int64)].T}
         for remaining in range(1, length):
             if remaining < len(completions):
                 tables[remaining] = completions[remaining][:, codes % num_actions**remaining].T
                 continue
             actions = plans[:, length - remaining]
-            # successors[i, a, s] = Σ_{s2} P(s2 | s, a) · previous[i, s2], row by row (a
-            # matrix product's rounding could depend on how many rows it is given)
-            successors = np.einsum('ix,kx->ik', tables[remaining - 1], self._by_action)
-            successors = successors.reshape(rows.shape[0], num_actions, model.num_states)
-            expected = successors[rows, actions]
+            # successors[i, a, s] = Σ_{s2} P(s2 | s, a) · previous[i, s2], for every state i
+            # (small models: one product, whose rows do not depend on which are asked for)
+            successors = tables[remaining - 1] @ self._by_action.T
+            successors = successors.reshape(model.num_states, num_actions, -1)
+            expected = successors[starts, actions]
             tables[remaining] = model.rewards.T[actions] + model.discount * expected
-        return {remaining: tables[remaining] for remaining in range(shortest, length)}
+        rows = starts if start_states is None else np.asarray(start_states, dtype=np.int64)
+        return {remaining: tables[remaining][rows] for remaining in range(shortest, length)}
 
     def row_dots(
         self, beliefs: np.ndarray, table_rows: np.ndarray, table: np.ndarray
@@ -526,6 +527,8 @@ class SparseOperators(BeliefOperators):
         shortest: int = 1,
     ) -> Dict[int, sp.csr_matrix]:
         model = self.model
+        if start_states is not None:
+            plans = plans[start_states]
         length, num_states, num_actions = plans.shape[1], model.num_states, model.num_actions
         codes = encode_sequences(plans, num_actions)
         stacked = self._by_action

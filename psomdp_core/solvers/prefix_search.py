@@ -135,7 +135,7 @@ class SearchTables:
         Shorter suffixes are scored with the completion tables.
         """
         return self.operators.suffix_value_tables(
-            self.plans[states], self.completions, states, shortest=self.lookahead
+            self.plans, self.completions, states, shortest=self.lookahead
         )
 
     def __getstate__(self) -> dict:

@@ -72,7 +72,7 @@ def check_suffix_value_tables(model: PSOMDP, operators, rng: np.random.Generator
     # A block of start states gets the rows of those states, and only the tables asked for.
     block = np.sort(rng.choice(model.num_states, size=min(3, model.num_states), replace=False))
     shortest = max(1, kappa - 2)
-    rows = operators.suffix_value_tables(plans[block], completions, block, shortest)
+    rows = operators.suffix_value_tables(plans, completions, block, shortest)
     assert sorted(rows) == list(range(shortest, kappa))
     for remaining, table in rows.items():
         full, part = tables[remaining][block], table
