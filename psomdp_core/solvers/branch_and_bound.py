@@ -27,9 +27,10 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
 from psomdp_core.solvers.composed_plans import ComposedPlans
+from psomdp_core.solvers.forked_workers import available_cores
 from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.parallel_search import available_cores, search_states
+from psomdp_core.solvers.parallel_search import search_states
 from psomdp_core.solvers.prefix_search import PrefixSearchResult, SearchTables
 from psomdp_core.solvers.rival_bounds import RivalBounds
 from psomdp_core.solvers.search_memory import estimated_search_bytes
@@ -97,8 +98,8 @@ class BranchAndBoundSolver:
         )
         contraction = model.discount ** min(model.schedule)
         margin = self.tolerance * (1.0 - contraction) / 2.0
-        plans = seed_plans(model, self.lookahead, margin)
         workers = available_cores() if self.workers is None else self.workers
+        plans = seed_plans(model, self.lookahead, margin, workers)
         searches = PhaseSearches(plans, self.lookahead, progress, workers, self.cluster)
         solved = policy_iteration(
             plans,
@@ -203,7 +204,9 @@ class PhaseSearches:
             states, rivals = self.rivals[phase].states_to_search(
                 plan_codes, values[phase], terminal_values, slack
             )
-            tables = SearchTables(model, plans, terminal_values, self.lookahead).built()
+            tables = SearchTables(
+                model, plans, terminal_values, self.lookahead, self.workers
+            ).built()
             found = search_states(tables, slack, states, self.workers, self.cluster)
             self.rivals[phase].record(terminal_values, plan_codes, rivals, found)
             shown_phase = phase if num_phases > 1 else None

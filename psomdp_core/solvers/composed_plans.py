@@ -8,7 +8,7 @@ the plans that switched.
 
 from __future__ import annotations
 
-from typing import List
+from typing import List, Optional
 
 import numpy as np
 
@@ -34,12 +34,19 @@ class ComposedPlans:
         self.beliefs = [beliefs for beliefs, _ in compositions]
         self.rewards = [rewards for _, rewards in compositions]
         self.step_discounts = [model.discount**gap for gap in model.schedule]
+        self.values: Optional[np.ndarray] = None
 
     def evaluate(self) -> np.ndarray:
-        """Return the exact values (m, S) of the current plans."""
-        return belief_operators(self.model).cyclic_policy_values(
-            self.beliefs, self.rewards, self.step_discounts
+        """
+        Return the exact values (m, S) of the current plans.
+
+        The solve starts from the values of the last evaluation (plans switch in few states
+        from one round to the next).
+        """
+        self.values = belief_operators(self.model).cyclic_policy_values(
+            self.beliefs, self.rewards, self.step_discounts, self.values
         )
+        return self.values
 
     def switch(self, improving: np.ndarray, improvement: Improvement) -> None:
         """Switch to ``improvement``'s plans where ``improving`` (m, S) is True."""

@@ -194,12 +194,17 @@ class BeliefOperators:
         return self._by_state[states * self.model.num_actions + choices]
 
     def policy_values(
-        self, beliefs: Beliefs, rewards: np.ndarray, step_discount: float
+        self,
+        beliefs: Beliefs,
+        rewards: np.ndarray,
+        step_discount: float,
+        initial: Optional[np.ndarray] = None,
     ) -> np.ndarray:
         """
         Solve ``V = r + γ^L P V`` exactly for a policy whose row s of ``P`` is ``beliefs[s]``.
 
-        It is one (S, S) linear system; return V.
+        It is one (S, S) linear system; return V. ``initial``, the values of plans close to
+        these (the previous round's), is where an iterative solve starts.
         """
         raise NotImplementedError
 
@@ -208,6 +213,7 @@ class BeliefOperators:
         beliefs: Sequence[Beliefs],
         rewards: Sequence[np.ndarray],
         step_discounts: Sequence[float],
+        initial: Optional[np.ndarray] = None,
     ) -> np.ndarray:
         """
         Return the values (m, S) of the cyclic chain over (phase, state) of a pass schedule.
@@ -224,9 +230,12 @@ class BeliefOperators:
         around the cycle, its fill the composed beliefs of a whole cycle, less than the column
         orderings give (on a 50×50 grid with the gaps 4, 8, 6: 2.3 M entries in L and U and
         0.65 s, against 3.9 M and 1.5 s with SuperLU's default COLAMD; the sweeps take 0.02 s).
+        ``initial`` (m, S), values of plans close to these, is where one phase's iterative
+        solve starts.
         """
         if len(beliefs) == 1:
-            return self.policy_values(beliefs[0], rewards[0], step_discounts[0])[None, :]
+            start = None if initial is None else initial[0]
+            return self.policy_values(beliefs[0], rewards[0], step_discounts[0], start)[None, :]
         if cycle_sweeps_needed(step_discounts) <= CYCLE_SWEEP_LIMIT:
             swept = self.swept_cycle_values(beliefs, rewards, step_discounts)
             if swept is not None:
@@ -370,7 +379,11 @@ class DenseOperators(BeliefOperators):
         return (beliefs @ self._every_action).reshape(-1, self.model.num_states)
 
     def policy_values(
-        self, beliefs: np.ndarray, rewards: np.ndarray, step_discount: float
+        self,
+        beliefs: np.ndarray,
+        rewards: np.ndarray,
+        step_discount: float,
+        initial: Optional[np.ndarray] = None,
     ) -> np.ndarray:
         system = np.eye(beliefs.shape[0]) - step_discount * beliefs
         return np.linalg.solve(system, rewards)
@@ -483,7 +496,11 @@ class SparseOperators(BeliefOperators):
         return stacked[order]
 
     def policy_values(
-        self, beliefs: sp.csr_matrix, rewards: np.ndarray, step_discount: float
+        self,
+        beliefs: sp.csr_matrix,
+        rewards: np.ndarray,
+        step_discount: float,
+        initial: Optional[np.ndarray] = None,
     ) -> np.ndarray:
         """
         Solve ``V = r + γ^L P V`` by BiCGSTAB, refined by fixed-point sweeps; else sparse LU.
@@ -495,18 +512,23 @@ class SparseOperators(BeliefOperators):
         refinement, ``(I − γ^L P) δ = residual``): one BiCGSTAB stopping at about 5e-14 of
         the values' scale leaves residuals of about 5e-10 on a 200×200 grid at γ = 0.99, κ = 8,
         a few times the bar. The LU's fill grows fast with the composed beliefs' reach: 6 to 18 s
-        against 0.3 s for BiCGSTAB there.
+        against 0.3 s for BiCGSTAB there. The first BiCGSTAB starts from ``initial``.
         """
         rewards = np.asarray(rewards, dtype=np.float64)
         beliefs = sp.csr_matrix(beliefs)
         system = (sp.identity(beliefs.shape[0], format='csr') - step_discount * beliefs).tocsr()
         values = np.zeros(rewards.shape[0])
-        residual = rewards
+        residual, start = rewards, initial
         for _ in range(1 + KRYLOV_CORRECTIONS):
             correction, _ = spla.bicgstab(
-                system, residual, rtol=KRYLOV_TOLERANCE, atol=0.0, maxiter=KRYLOV_ITERATIONS
+                system,
+                residual,
+                x0=start,
+                rtol=KRYLOV_TOLERANCE,
+                atol=0.0,
+                maxiter=KRYLOV_ITERATIONS,
             )
-            values = values + correction
+            values, start = values + correction, None
             for _ in range(REFINEMENT_SWEEPS):
                 values = rewards + step_discount * (beliefs @ values)
             residual = rewards + step_discount * (beliefs @ values) - values

@@ -6,12 +6,10 @@ A state's search does not depend on which other states are searched with it
 searched on its own, and the results are merged: bit for bit what one search over every state
 finds, whatever the number of workers or the engine.
 
-* One worker: the blocks are searched one after the other in this process (a search's
-  levels hold rows of the states it searches, so blocks also bound the memory).
-* Several workers on this machine: forked processes share the step's tables by copy-on-write
-  (nothing is copied or pickled but each block's result), with numpy's BLAS held to one thread
-  inside each. A process with other threads running (the ROS nodes' background solves) is not
-  forked — fork is unsafe there — and searches in-process.
+* On this machine the blocks are searched by forked worker processes that share the step's
+  tables copy-on-write (:func:`~psomdp_core.solvers.forked_workers.forked_map`); one worker
+  searches them one after the other in this process (a search's levels hold rows of the
+  states it searches, so blocks also bound the memory).
 * A Dask cluster (``pip install psomdp_ros[cluster]``): the tables are scattered to its
   workers once per step and the blocks are its tasks (:func:`cluster_search`).
 
@@ -21,30 +19,19 @@ number of workers by at most one level block each.
 
 from __future__ import annotations
 
-import os
-import threading
 from typing import List, Optional, Sequence
 
 import numpy as np
 
 from psomdp_core.solution import KeptSequences, LevelStatistics
+from psomdp_core.solvers.forked_workers import forked_map
 from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 
-BLOCKS_PER_WORKER = 4
-"""The number of blocks of states per worker: more than one evens out blocks of unequal cost."""
+BLOCKS_PER_WORKER = 8
+"""The number of blocks of states per worker: more than one evens out blocks of unequal cost
+(200×200 at κ = 8 on two workers: 8 blocks each search 7% faster than 4)."""
 MIN_BLOCK_STATES = 512
 """The fewest start states a block gets: with fewer, a process costs more than it saves."""
-
-_SHARED: Optional[tuple] = None
-"""The tables and slack of the step being searched, for forked workers to inherit."""
-
-
-def available_cores() -> int:
-    """Return the cores this process may run on."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
 
 
 def state_blocks(states: np.ndarray, workers: int) -> List[np.ndarray]:
@@ -69,29 +56,7 @@ def search_states(
     if cluster is not None:
         return cluster_search(tables, slack, states, cluster)
     blocks = state_blocks(states, workers) or [states]
-    if workers == 1 or len(blocks) <= 1 or threading.active_count() > 1:
-        # One block after the other: a search's levels grow with the states it holds.
-        return merged_results([PrefixSearch(tables, slack).run(block) for block in blocks])
-    # Each worker holds numpy's BLAS to one thread (threadpool_limits(1)): they share the cores.
-    import multiprocessing  # only where used: `psomdp --help` need not import it
-
-    from threadpoolctl import threadpool_limits
-
-    global _SHARED
-    _SHARED = (tables, slack)
-    try:
-        context = multiprocessing.get_context('fork')
-        processes = min(workers, len(blocks))
-        with context.Pool(processes, threadpool_limits, (1,)) as pool:
-            return merged_results(pool.map(_search_block, blocks, chunksize=1))
-    finally:
-        _SHARED = None
-
-
-def _search_block(states: np.ndarray) -> PrefixSearchResult:
-    """Search one block of states with the tables the worker inherited."""
-    tables, slack = _SHARED
-    return PrefixSearch(tables, slack).run(states)
+    return merged_results(forked_map(PrefixSearch(tables, slack).run, blocks, workers))
 
 
 def search_block(tables: SearchTables, slack: float, states: np.ndarray) -> PrefixSearchResult:

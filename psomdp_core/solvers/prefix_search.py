@@ -76,16 +76,24 @@ class SearchTables:
     after them. ``completions[m]`` is the (S, A^m) table ``G_m`` of backups of V over every
     m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`; ``completions[0]`` is V as
     a column). These are built on first use: ``checkin_bounds[m]``, the upper bound on the
-    value of m remaining steps after an extra check-in; ``stepped_checkin_bounds[m]`` (S, A),
-    their expectation one action later. The values of the plans' suffixes longer than the
-    completion tables cover are built by each search for its own states
+    value of m remaining steps after an extra check-in, whose open-loop passes run on up to
+    ``workers`` forked processes (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`);
+    ``stepped_checkin_bounds[m]`` (S, A), their expectation one action later. The values of
+    the plans' suffixes longer than the completion tables cover are built by each search for
+    its own states
     (:meth:`suffix_tables`).
     """
 
     def __init__(
-        self, model: PSOMDP, plans: np.ndarray, values: np.ndarray, lookahead: int
+        self,
+        model: PSOMDP,
+        plans: np.ndarray,
+        values: np.ndarray,
+        lookahead: int,
+        workers: int = 1,
     ) -> None:
         self.model = model
+        self.workers = workers
         self.plans = np.asarray(plans, dtype=np.int64)
         self.values = np.asarray(values, dtype=np.float64)
         self.length = self.plans.shape[1]
@@ -105,7 +113,9 @@ class SearchTables:
         horizon = self.length - 1
         tabulated = self.completions[1: min(self.lookahead, horizon) + 1]
         exact = [table.max(axis=1) for table in tabulated]
-        return tail_upper_bounds(self.model, self.values, horizon, self.lookahead, exact)
+        return tail_upper_bounds(
+            self.model, self.values, horizon, self.lookahead, exact, self.workers
+        )
 
     @cached_property
     def stepped_checkin_bounds(self) -> Dict[int, np.ndarray]:

@@ -14,9 +14,11 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.composition import (
     backup_all_sequences,
+    backups_by_length,
     best_sequence_backups,
     compose_rows,
 )
+from psomdp_core.solvers.forked_workers import forked_map
 from psomdp_core.solvers.iteration import round_off, switching_slack
 from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.sequence_mdp import AtomicActions, ChosenCandidates, PhaseFamilies
@@ -35,7 +37,9 @@ STABLE_SWEEPS = 10
 :func:`fully_observable_values`."""
 
 
-def seed_plans(model: PSOMDP, lookahead: int, margin: float) -> ComposedPlans:
+def seed_plans(
+    model: PSOMDP, lookahead: int, margin: float, workers: int = 1
+) -> ComposedPlans:
     """
     Return the first plans of every phase, with their compositions.
 
@@ -54,7 +58,10 @@ def seed_plans(model: PSOMDP, lookahead: int, margin: float) -> ComposedPlans:
     fully_observable = fully_observable_values(model)
     seeded = ComposedPlans(
         model,
-        [rollout_plans(model, fully_observable, min(lookahead, gap), gap) for gap in schedule],
+        [
+            rollout_plans(model, fully_observable, min(lookahead, gap), gap, workers)
+            for gap in schedule
+        ],
     )
     for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
         values = seeded.evaluate()
@@ -62,7 +69,9 @@ def seed_plans(model: PSOMDP, lookahead: int, margin: float) -> ComposedPlans:
         switched = False
         for phase, gap in enumerate(schedule):
             terminal_values = values[(phase + 1) % len(schedule)]
-            candidates = rollout_plans(model, terminal_values, min(lookahead, gap), gap)
+            candidates = rollout_plans(
+                model, terminal_values, min(lookahead, gap), gap, workers
+            )
             candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
             expected = operators.expected(candidate_beliefs, terminal_values)
             period_discount = seeded.step_discounts[phase]
@@ -118,29 +127,54 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
 
 
 def rollout_plans(
-    model: PSOMDP, terminal_values: np.ndarray, lookahead: int, length: int
+    model: PSOMDP, terminal_values: np.ndarray, lookahead: int, length: int, workers: int = 1
 ) -> np.ndarray:
     """
     Return a plan of ``length`` actions per state (S, length), built ``lookahead`` at a time.
 
     Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
-    ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`).
+    ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`). The
+    first chunk starts from certainty; the later ones, a state's own belief, are chosen for
+    blocks of states on up to ``workers`` forked processes (the plans do not depend on it).
     """
-    operators = belief_operators(model)
-    checkin_bounds = tail_upper_bounds(model, terminal_values, length - lookahead, lookahead)
-    beliefs = operators.point_masses(np.arange(model.num_states))
+    # The backups of V over every sequence up to the lookahead: their maxima are the exact
+    # check-in bounds, and the last chunk is scored against the longest.
+    values_backups = list(backups_by_length(model, lookahead, terminal_values))
+    horizon = length - lookahead
+    exact = [backups.max(axis=1) for backups in values_backups[: min(lookahead, horizon)]]
+    checkin_bounds = tail_upper_bounds(
+        model, terminal_values, horizon, lookahead, exact, workers
+    )
+    first = min(lookahead, length)
+    first_codes = best_sequence_backups(model, first, checkin_bounds[length - first])[1]
     plans = np.empty((model.num_states, length), dtype=np.int64)
-    for start in range(0, length, lookahead):
-        chunk = min(lookahead, length - start)
-        chunk_values = checkin_bounds[length - start - chunk]
-        if start == 0:  # from certainty
-            codes = best_sequence_backups(model, chunk, chunk_values)[1]
-        else:
-            backups = backup_all_sequences(model, chunk, chunk_values)
-            codes = operators.best_expected_columns(beliefs, backups)
-        actions = decode_sequences(codes, chunk, model.num_actions)
-        plans[:, start: start + chunk] = actions
-        if start + chunk < length:
-            for offset in range(chunk):
-                beliefs = operators.step(beliefs, actions[:, offset])
+    plans[:, :first] = decode_sequences(first_codes, first, model.num_actions)
+    chunks = [
+        (start, min(lookahead, length - start)) for start in range(first, length, lookahead)
+    ]
+    if not chunks:
+        return plans
+    tables = [
+        values_backups[chunk - 1]
+        if start + chunk == length
+        else backup_all_sequences(model, chunk, checkin_bounds[length - start - chunk])
+        for start, chunk in chunks
+    ]
+    operators = belief_operators(model)
+
+    def later_chunks(states: np.ndarray) -> np.ndarray:
+        block_plans = plans[states]
+        beliefs = operators.point_masses(states)
+        for (start, chunk), table in zip(chunks, tables):
+            for offset in range(start - lookahead, start):
+                beliefs = operators.step(beliefs, block_plans[:, offset])
+            codes = operators.best_expected_columns(beliefs, table)
+            block_plans[:, start: start + chunk] = decode_sequences(
+                codes, chunk, model.num_actions
+            )
+        return block_plans[:, first:]
+
+    blocks = np.array_split(np.arange(model.num_states), workers)
+    blocks = [block for block in blocks if block.size]
+    plans[:, first:] = np.concatenate(forked_map(later_chunks, blocks, workers))
     return plans

@@ -21,6 +21,7 @@ import numpy as np
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.composition import backups_by_length, best_prepended_backups
+from psomdp_core.solvers.forked_workers import forked_map
 
 
 def open_loop_backups(
@@ -47,16 +48,19 @@ def tail_upper_bounds(
     horizon: int,
     lookahead: int,
     exact: Optional[List[np.ndarray]] = None,
+    workers: int = 1,
 ) -> np.ndarray:
     """
     Return the (horizon + 1, S) bounds: row m bounds ``W_m`` given ``terminal_upper ≥ U*``.
 
     Row 0 is ``terminal_upper`` itself. Up to ``lookahead``, row m is ``OL_m(row 0)``: the
     exact ``W_m`` given ``terminal_upper`` (an extra check-in inside those m steps could
-    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ lookahead} OL_j(row m − j)``. A caller
-    that has rows 1 … min(lookahead, horizon) already, ``open_loop_backups(model,
+    only raise it). Beyond, row m is ``min_{1 ≤ j ≤ lookahead} OL_j(row m − j)`` (Eq. (17)).
+    A caller that has rows 1 … min(lookahead, horizon) already, ``open_loop_backups(model,
     min(lookahead, horizon), terminal_upper)``, passes them as ``exact``; it raises ValueError
-    if they are not that many rows.
+    if they are not that many rows. The open-loop passes from rows already known run at once,
+    on up to ``workers`` forked processes
+    (:func:`~psomdp_core.solvers.forked_workers.forked_map`); the bounds do not depend on it.
     """
     bounds = np.empty((horizon + 1, model.num_states))
     bounds[0] = terminal_upper
@@ -68,12 +72,15 @@ def tail_upper_bounds(
             f'got {len(exact)}'
         )
     bounds[1: len(exact) + 1] = np.reshape(exact, (len(exact), model.num_states))
+
+    def open_loop_pass(start: int) -> List[np.ndarray]:
+        return open_loop_backups(model, min(lookahead, horizon - start), bounds[start])
+
     passes = {}
     for remaining in range(lookahead + 1, horizon + 1):
-        for start in range(remaining - lookahead, remaining):
-            if start not in passes:
-                length = min(lookahead, horizon - start)
-                passes[start] = open_loop_backups(model, length, bounds[start])
+        # Every row before this one is known: run the passes from them not yet run.
+        starts = [start for start in range(1, remaining) if start not in passes]
+        passes.update(zip(starts, forked_map(open_loop_pass, starts, workers)))
         options = [passes[remaining - j][j - 1] for j in range(1, lookahead + 1)]
         bounds[remaining] = np.min(options, axis=0)
     return bounds

@@ -28,9 +28,10 @@ def assert_same_solution(first, second) -> None:
 
 
 def test_blocks_are_cut_evenly_and_cover_the_states():
-    states = np.arange(5000)
+    count = 2 * parallel_search.BLOCKS_PER_WORKER
+    states = np.arange(count * parallel_search.MIN_BLOCK_STATES + 7)
     blocks = parallel_search.state_blocks(states, 2)
-    assert len(blocks) == 2 * parallel_search.BLOCKS_PER_WORKER
+    assert len(blocks) == count
     np.testing.assert_array_equal(np.concatenate(blocks), states)
     assert len(parallel_search.state_blocks(states[:100], 4)) == 1
 

@@ -1,0 +1,65 @@
+"""
+Independent pieces of one solve's work, run on forked worker processes of this machine.
+
+A forked worker starts with the parent's memory, shared copy-on-write: the work function and
+every table it reads are inherited, and only the items and the results are pickled. numpy's
+BLAS is held to one thread inside each worker, so the workers share the cores. A process
+with other threads running (the ROS nodes' background solves) is not forked — fork is unsafe
+there — and runs the items itself, one after another, as one worker does and as a worker
+does with work of its own.
+
+Branch and bound runs on them the blocks of start states of its prefix searches
+(:mod:`psomdp_core.solvers.parallel_search`), the rollouts of its first plans and the
+open-loop passes of its check-in bounds (:mod:`psomdp_core.solvers.seeding`,
+:mod:`psomdp_core.solvers.tail_bounds`).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from typing import Callable, List, Optional, Sequence, TypeVar
+
+Item = TypeVar('Item')
+Result = TypeVar('Result')
+
+_WORK: Optional[Callable] = None
+"""The work function of the map being run, for forked workers to inherit."""
+
+
+def available_cores() -> int:
+    """Return the cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def forked_map(
+    work: Callable[[Item], Result], items: Sequence[Item], workers: int
+) -> List[Result]:
+    """
+    Return ``[work(item) for item in items]``, computed by up to ``workers`` forked processes.
+
+    The results are those of calling ``work`` in this process, in the order of ``items``.
+    """
+    import multiprocessing  # only where used: `psomdp --help` need not import it
+
+    in_worker = multiprocessing.current_process().daemon  # a worker forks no workers
+    if workers <= 1 or len(items) <= 1 or threading.active_count() > 1 or in_worker:
+        return [work(item) for item in items]
+    from threadpoolctl import threadpool_limits
+
+    global _WORK
+    _WORK = work
+    try:
+        context = multiprocessing.get_context('fork')
+        with context.Pool(min(workers, len(items)), threadpool_limits, (1,)) as pool:
+            return pool.map(_run_item, items, chunksize=1)
+    finally:
+        _WORK = None
+
+
+def _run_item(item):
+    """Run the inherited work function on one item (in a worker)."""
+    return _WORK(item)
