@@ -42,6 +42,7 @@ from psomdp_core.maps.live_world import LiveWorld
 from psomdp_ros import conversions, topics
 from psomdp_ros.live_map_input import declare_live_map, LiveMapInput
 from psomdp_ros.liveliness import steady_timer, watched
+from psomdp_ros.log_lines import NodeLog
 from psomdp_ros.map_loading import changed_map, declare_map_parameters, MAP_PARAMETERS
 from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.parameters import (
@@ -91,6 +92,7 @@ class ManagedNode(LifecycleNode):
         self.log_throttle, self.diagnostics_period = declare_reporting(self)
         self.map_topic, self.free_thresh = declare_live_map(self)
         self.guard = MessageGuard(self.get_logger().warning)
+        self.node_log = NodeLog(self.get_logger(), lambda: self.log_throttle)
         self.active = False
         self.configured = False
         self.malformed_messages = 0

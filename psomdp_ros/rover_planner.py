@@ -12,33 +12,30 @@ from __future__ import annotations
 import sys
 from typing import Dict, Optional, Tuple
 
-from psomdp_core.execution.checkin_protocol import (
-    CheckinReport,
-    MalformedMessageError,
-    MISMATCH,
-)
+from psomdp_core.execution.checkin_protocol import MalformedMessageError
 from psomdp_core.execution.executive import (
     AcceptedCheckin,
     CONTINUE,
     ON_MISSED_PASS,
-    Reception,
     TickAction,
     validated_grace,
     validated_on_missed_pass,
 )
 from psomdp_core.execution.replanning import BackgroundSolver
-from psomdp_core.execution.rover_runtime import CheckinEvent, RoverRuntime, WorldSwitch
+from psomdp_core.execution.rover_runtime import RoverRuntime, WorldSwitch
 from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.progress import per_round
-from psomdp_ros import conversions, rover_log, topics
+from psomdp_ros import conversions, topics
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer
 from psomdp_ros.managed_node import ManagedNode
 from psomdp_ros.map_loading import map_from_parameters
 from psomdp_ros.node_runner import run
 from psomdp_ros.parameters import declare, LARGEST_INTEGER, StartupError
 from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged, policy_path
+from psomdp_ros.rover_log import RoverLog
+from psomdp_ros.state_grids import belief_publisher, value_map_publisher
 from rclpy.event_handler import PublisherEventCallbacks
 from std_msgs.msg import Float64MultiArray, UInt32
 
@@ -120,13 +117,9 @@ class RoverPlanner(ManagedNode):
         cached = load_policy_logged(self, grid, path, self.resolve_on_mismatch)
         solver = BackgroundSolver(progress=per_round(self.get_logger().info))
         self.runtime = RoverRuntime(grid, cached, solver, **missed_pass)
+        self.rover_log = RoverLog(self.runtime)
         self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self.diagnose)
-        published = topics.lifecycle_publishers(self, PUBLISHED)
-        self._out = {topic: self.made(publisher) for topic, publisher in published.items()}
-        matched = PublisherEventCallbacks(matched=self._on_request_matched)
-        self._request_pub = self.made(
-            topics.lifecycle_publisher(self, topics.CHECKIN_REQUEST, event_callbacks=matched)
-        )
+        self._make_publishers()
         self.live_map = self.make_live_map(grid, self._on_target)
         watch = self.satellite_watch.on_liveliness
         self.subscribe_peer(topics.CHECKIN, self._on_checkin, liveliness=watch)
@@ -134,11 +127,20 @@ class RoverPlanner(ManagedNode):
         self.made(Heartbeat(self, [self._out[topics.ACTION]]).timer)
         self.get_logger().info(f'session {self.runtime.executive.session}; configured')
 
+    def _make_publishers(self) -> None:
+        published = topics.lifecycle_publishers(self, PUBLISHED)
+        self._out = {topic: self.made(publisher) for topic, publisher in published.items()}
+        matched = PublisherEventCallbacks(matched=self._on_request_matched)
+        self._request_pub = self.made(
+            topics.lifecycle_publisher(self, topics.CHECKIN_REQUEST, event_callbacks=matched)
+        )
+        self._values = value_map_publisher(self, self._out, self.frame_id)
+        self._belief = belief_publisher(self, self._out, self.frame_id)
+
     def activate(self) -> None:
         """Publish the value map, forget any earlier check-in and start ticking."""
         self._publish_values()
-        dilatory_ticks = UInt32(data=self.runtime.executive.dilatory_ticks)
-        self._out[topics.DILATORY_TICKS].publish(dilatory_ticks)
+        self._publish_dilatory_ticks()
         self.runtime.executive.await_checkin()  # a plan from before a pause may be stale
         self._request_checkin()  # heard now if the satellite has matched, else once it does
         self._restart_ticks()
@@ -185,18 +187,12 @@ class RoverPlanner(ManagedNode):
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
         self.runtime.retarget(world, reason)
-        self.get_logger().info(
-            f'{reason}: solving {world.model.num_states} states in the background; '
-            'ticks go on with the current plan'
-        )
+        self.node_log.emit(*self.rover_log.target(world, reason))
 
     def _on_progress_timer(self) -> None:
-        news, log = self.runtime.solve_news(), self.get_logger()
-        if news.running is not None:
-            log.info(f'{news.running.reason}: still solving, {news.running.seconds:.0f} s so far')
-        elif news.finished:
-            log.info('background solve done: the new plan starts at the next check-in')
-        self._report_switch(news.switch)
+        news = self.runtime.solve_news()
+        self._publish_switch(news.switch)
+        self.node_log.emit(*self.rover_log.solve_news(news))
 
     def _on_checkin(self, message: Float64MultiArray) -> None:
         if not self.active:
@@ -207,100 +203,54 @@ class RoverPlanner(ManagedNode):
             self.ignore_malformed('check-in', error)
             return
         event = self.runtime.on_checkin(report)
-        self._report_switch(event.switch)
-        if event.reception is not None:
-            self._report_reception(event)
+        self._publish_switch(event.switch)
+        if event.reception is not None and event.reception.accepted is not None:
+            self._publish_accepted(event.reception.accepted)
+        self.node_log.emit(*self.rover_log.checkin(event))
+        if event.problem_reported or event.problems_cleared:
+            self.diagnose()
         if event.request:
             self._request_checkin()
 
     def _on_tick(self) -> None:
         event = self.runtime.on_tick(self._commands_heard())
-        self._report_switch(event.switch)
+        self._publish_switch(event.switch)
         if event.request:
             self._request_checkin()
         if event.issued is not None:
             self._publish_command(event.issued)
+        self.node_log.emit(*self.rover_log.tick(event))
 
     def _publish_command(self, issued: TickAction) -> None:
-        if issued.missed_phase is not None:
-            self._report_missed_pass(issued)
-        self._out[topics.ACTION].publish(conversions.command_message(issued.command))
-        self._publish_belief()
-        if issued.dilatory:
-            dilatory_ticks = self.runtime.executive.dilatory_ticks
-            self._out[topics.DILATORY_TICKS].publish(UInt32(data=dilatory_ticks))
-            self.get_logger().warning(
-                f'command {issued.command.sequence}: plan ran out before the check-in, '
-                f'waiting (no-op); dilatory ticks so far: {dilatory_ticks}',
-                throttle_duration_sec=self.log_throttle,
-            )
-
-    def _report_missed_pass(self, issued: TickAction) -> None:
-        """Log a missed pass, and publish the plan from the belief that replaces the check-in's."""
-        if issued.plan is not None:
+        if issued.plan is not None:  # planned from the belief at a missed pass
             self._out[topics.PLAN].publish(conversions.plan_message(issued.plan))
-        line = rover_log.missed_pass(issued, self.runtime)
-        self.get_logger().warning(line, throttle_duration_sec=self.log_throttle)
+        self._out[topics.ACTION].publish(conversions.command_message(issued.command))
+        self._belief.publish(self.runtime.grid, self.runtime.executive.belief)
+        if issued.dilatory:
+            self._publish_dilatory_ticks()
 
-    def _report_switch(self, switch: Optional[WorldSwitch]) -> None:
-        if switch is not None and switch.failure is not None:
-            self.get_logger().error(
-                f'background solve failed, keeping the current plan: {switch.failure}'
-            )
-        elif switch is not None:
+    def _publish_switch(self, switch: Optional[WorldSwitch]) -> None:
+        if switch is not None and switch.solved is not None:
             self._publish_values()
-            self.get_logger().info(rover_log.switched(switch.solved, self.runtime))
-
-    def _report_reception(self, event: CheckinEvent) -> None:
-        reception, report = event.reception, self.runtime.executive.last_received
-        if reception.accepted is not None:
-            self._publish_accepted(reception.accepted)
-        elif event.problem_reported:
-            self.get_logger().error(
-                f'refusing the check-ins of satellite session {report.satellite}: '
-                f'it runs another model ({reception.problem})'
-            )
-        elif reception.dropped != MISMATCH:
-            self._report_drop(reception, report)
-        if event.problem_reported or event.problems_cleared:
-            self.diagnose()
-
-    def _report_drop(self, reception: Reception, report: CheckinReport) -> None:
-        text = rover_log.dropped(reception, report, self.runtime)
-        if reception.request:  # not yet (or no longer) served: expected, the rover asks now
-            self.get_logger().info(
-                f'{text}; asking for a check-in of its own',
-                throttle_duration_sec=self.log_throttle,
-            )
-        else:
-            self.get_logger().warning(text, throttle_duration_sec=self.log_throttle)
 
     def _publish_accepted(self, checkin: AcceptedCheckin) -> None:
         self._out[topics.PLAN].publish(conversions.plan_message(checkin.plan))
-        self._publish_belief()
+        self._belief.publish(self.runtime.grid, self.runtime.executive.belief)
         path = self.runtime.expected_path(checkin.report.state)
         stamp = self.get_clock().now().to_msg()
         message = conversions.path_message(self.runtime.grid, path, self.frame_id, stamp)
         self._out[topics.PATH].publish(message)
-        self.get_logger().info(rover_log.accepted(checkin, self.runtime))
+
+    def _publish_values(self) -> None:
+        self._values.publish(self.runtime.grid, self.runtime.cached.policy.values)
+
+    def _publish_dilatory_ticks(self) -> None:
+        dilatory_ticks = UInt32(data=self.runtime.executive.dilatory_ticks)
+        self._out[topics.DILATORY_TICKS].publish(dilatory_ticks)
 
     def _request_checkin(self) -> None:
         request = self.runtime.executive.request()
         self._request_pub.publish(conversions.request_message(request))
-
-    def _publish_values(self) -> None:
-        self._publish_grid(topics.VALUE_MAP, topics.VALUES, self.runtime.cached.policy.values)
-
-    def _publish_belief(self) -> None:
-        belief = self.runtime.executive.belief
-        self._publish_grid(topics.BELIEF, topics.BELIEF_PROBABILITIES, belief, scaled=False)
-
-    def _publish_grid(self, grid_topic: str, vector_topic: str, values, scaled=True) -> None:
-        """Publish per-state ``values`` as a grid (``scaled`` to 0–100) and as a vector."""
-        grid, stamp = self.runtime.grid, self.get_clock().now().to_msg()
-        to_grid = conversions.value_map if scaled else conversions.occupancy_grid
-        self._out[grid_topic].publish(to_grid(grid, values, self.frame_id, stamp))
-        self._out[vector_topic].publish(conversions.state_vector_message(values))
 
     def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         values = {

@@ -22,20 +22,13 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
-    Command,
     CommandOutcome,
     MalformedMessageError,
     miss_generator,
     new_session,
-    NO_ROVER,
 )
-from psomdp_core.execution.satellite_runtime import (
-    PassFaults,
-    RequestEvent,
-    SatelliteRuntime,
-    SatelliteSwitch,
-)
-from psomdp_core.execution.simulation import EpisodeResult, SimulatedWorld
+from psomdp_core.execution.satellite_runtime import PassFaults, SatelliteRuntime
+from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
 from psomdp_core.maps.live_world import LiveWorld
@@ -45,6 +38,7 @@ from psomdp_ros.managed_node import ManagedNode
 from psomdp_ros.map_loading import map_from_parameters
 from psomdp_ros.node_runner import run
 from psomdp_ros.parameters import declare, StartupError
+from psomdp_ros.satellite_log import SatelliteLog
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
 
@@ -160,16 +154,10 @@ class SatelliteCheckin(ManagedNode):
         """Load the map and the simulated world, make the entities."""
         grid = map_from_parameters(self)
         world = self.simulation.world(grid)
-        simulation = self.simulation
-        self.get_logger().info(
-            f'seed {simulation.seed}; passes missed with probability '
-            f'{simulation.miss_probability:g}, check-ins {simulation.pass_delay} ticks after '
-            'their pass'
-        )
         self.live_map = self.make_live_map(grid, self._on_target)
-        self.runtime = SatelliteRuntime(
-            grid, world, self.live_map.targets, new_session(), simulation.faults()
-        )
+        faults = self.simulation.faults()
+        self.runtime = SatelliteRuntime(grid, world, self.live_map.targets, new_session(), faults)
+        self.satellite_log = SatelliteLog(self.runtime)
         self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self.diagnose)
         out = {t: self.made(p) for t, p in topics.lifecycle_publishers(self, PUBLISHED).items()}
         self._checkin_pub, self._pose_pub = out[topics.CHECKIN], out[topics.CHECKIN_POSE]
@@ -181,10 +169,7 @@ class SatelliteCheckin(ManagedNode):
         )
         self.subscribe(topics.CHECKIN_REQUEST, self._on_request)
         self.made(Heartbeat(self, [self._checkin_pub]).timer)
-        self.get_logger().info(
-            f'session {self.runtime.link.session}; '
-            f'rover starts at cell {self.runtime.cell(self.world.state)}'
-        )
+        self.node_log.emit(*self.satellite_log.configured(self.simulation.seed, faults))
 
     def activate(self) -> None:
         """Serve: publish the goal flag and the latest check-in (the first one at start-up)."""
@@ -202,7 +187,9 @@ class SatelliteCheckin(ManagedNode):
         """Move onto the new map, κ or γ at once; the next check-in tells the rover."""
         self.runtime.targets = LiveWorld(grid, self.free_thresh)
         self.live_map.replace_targets(self.runtime.targets)
-        self._report_switch(self.runtime.switch_to(grid), reason)
+        switch = self.runtime.switch_to(grid)
+        self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
+        self.node_log.emit(*self.satellite_log.switch(switch, reason))
         self._publish_checkin(self.runtime.link.checkin)
 
     @property
@@ -219,46 +206,15 @@ class SatelliteCheckin(ManagedNode):
             return
         event = self.runtime.on_request(request)
         if event.switch is not None:
-            self._report_switch(event.switch, f'rover session {request.rover}')
-        if event.refusal is not None:
-            self._report_refusal(event)
-        else:
-            self._serve(event)
-
-    def _serve(self, event: RequestEvent) -> None:
-        report, previous = event.report, event.previous
-        if report.rover != previous:
-            was = f' (was session {previous})' if previous != NO_ROVER else ''
-            self.get_logger().info(
-                f'serving rover session {report.rover} from its command {report.follows + 1}{was}'
-            )
-        self._publish_checkin(report)
-        if event.refusals_cleared:  # a rover on this model is served: the error is over
+            self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
+        self.node_log.emit(*self.satellite_log.request(event, request))
+        if event.report is not None:
+            self._publish_checkin(event.report)
+        if event.refusal_reported or event.refusals_cleared:  # an error begins or is over
             self.diagnose()
 
     def _on_target(self, world: GridWorld, reason: str) -> None:
-        self.get_logger().info(f'{reason}: the world moves onto it when the rover asks for it')
-
-    def _report_switch(self, switch: SatelliteSwitch, why: str) -> None:
-        if not switch.kept:
-            self.get_logger().warning(
-                f"the rover's cell {switch.cell} is no free cell of the new world: "
-                'it starts again at the start cell'
-            )
-        self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
-        self.get_logger().info(
-            f'world moved onto {switch.grid.model.num_states} states for {why}; '
-            f'the rover is at cell {self.runtime.cell(self.world.state)}'
-        )
-
-    def _report_refusal(self, event: RequestEvent) -> None:
-        if event.refusal_reported:
-            refusal = event.refusal
-            self.get_logger().error(
-                f'refusing rover session {refusal.rover}: it runs another model '
-                f'({refusal.problem})'
-            )
-            self.diagnose()
+        self.node_log.emit(*self.satellite_log.target(reason))
 
     def _on_command(self, message: Int64MultiArray) -> None:
         if not self.active:
@@ -269,56 +225,24 @@ class SatelliteCheckin(ManagedNode):
             self.ignore_malformed('command', error)
             return
         outcome = self.runtime.on_command(command)
-        self._report_losses(command, outcome)
         if outcome.step is not None:
             self._publish_step(outcome)
-
-    def _report_losses(self, command: Command, outcome: CommandOutcome) -> None:
-        link = self.runtime.link
-        if outcome.dropped is not None:
-            self.get_logger().warning(
-                f'dropped command {command.sequence} of rover session {command.rover} '
-                f'({outcome.dropped}); dropped so far: {dict(link.dropped)}',
-                throttle_duration_sec=self.log_throttle,
-            )
-        elif outcome.lost:
-            self.get_logger().warning(
-                f'{outcome.lost} command(s) of rover session {command.rover} never arrived '
-                f'before command {command.sequence}; lost so far: {link.lost_commands}',
-                throttle_duration_sec=self.log_throttle,
-            )
-
-    def _publish_step(self, outcome: CommandOutcome) -> None:
-        step = outcome.step
-        self._return_pub.publish(Float64(data=self.world.discounted_return))
-        if step.finished is not None:
-            self._report_episode(step.episode, step.finished)
-        if step.new_episode:
-            self._goal_pub.publish(Bool(data=False))
-        if outcome.missed_pass:
-            self.get_logger().info(
-                f'pass after command {self.runtime.link.last_applied} missed (simulated; '
-                f'{self.runtime.link.missed_passes} so far)',
-                throttle_duration_sec=self.log_throttle,
-            )
-        if outcome.checkin is not None:
+        self.node_log.emit(*self.satellite_log.command(command, outcome))
+        if outcome.step is not None and outcome.checkin is not None:
             self._publish_checkin(outcome.checkin)
 
-    def _report_episode(self, episode: int, result: EpisodeResult) -> None:
-        summary = conversions.summary_message(episode, self.world.start_state, result)
-        self._summary_pub.publish(summary)
-        self._goal_pub.publish(Bool(data=result.reached))
-        ending = 'reached the goal' if result.reached else 'hit the tick limit'
-        self.get_logger().info(
-            f'episode {episode} {ending} after {result.ticks} ticks, {result.checkins} '
-            f'check-ins: discounted return {result.discounted_return:.6f}'
-        )
+    def _publish_step(self, outcome: CommandOutcome) -> None:
+        step, world = outcome.step, self.world
+        self._return_pub.publish(Float64(data=world.discounted_return))
+        if step.finished is not None:
+            summary = conversions.summary_message(step.episode, world.start_state, step.finished)
+            self._summary_pub.publish(summary)
+            self._goal_pub.publish(Bool(data=step.finished.reached))
+        if step.new_episode:
+            self._goal_pub.publish(Bool(data=False))
 
     def _on_rover_matched(self, info) -> None:
-        if info.current_count > 1:
-            self.get_logger().warning(
-                f'{info.current_count} publishers on {topics.ACTION}: expected one rover'
-            )
+        self.node_log.emit(*self.satellite_log.rover_publishers(info.current_count, topics.ACTION))
 
     def _publish_checkin(self, report: CheckinReport) -> None:
         grid, stamp = self.runtime.grid, self.get_clock().now().to_msg()
