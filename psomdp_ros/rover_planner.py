@@ -27,7 +27,7 @@ from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.progress import per_round
-from psomdp_ros import conversions, topics
+from psomdp_ros import conversions, state_grids, topics
 from psomdp_ros.liveliness import Heartbeat, PeerWatch, steady_timer
 from psomdp_ros.managed_node import ManagedNode
 from psomdp_ros.map_loading import map_from_parameters
@@ -35,7 +35,7 @@ from psomdp_ros.node_runner import run
 from psomdp_ros.parameters import declare, LARGEST_INTEGER, StartupError
 from psomdp_ros.policy_loading import declare_policy_file, load_policy_logged, policy_path
 from psomdp_ros.rover_log import RoverLog
-from psomdp_ros.state_grids import belief_publisher, value_map_publisher
+from psomdp_ros.state_grids import StateGridPublisher
 from rclpy.event_handler import PublisherEventCallbacks
 from std_msgs.msg import Float64MultiArray, UInt32
 
@@ -134,8 +134,8 @@ class RoverPlanner(ManagedNode):
         self._request_pub = self.made(
             topics.lifecycle_publisher(self, topics.CHECKIN_REQUEST, event_callbacks=matched)
         )
-        self._values = value_map_publisher(self, self._out, self.frame_id)
-        self._belief = belief_publisher(self, self._out, self.frame_id)
+        self._values = StateGridPublisher(self, self._out, state_grids.VALUE_MAP, self.frame_id)
+        self._belief = StateGridPublisher(self, self._out, state_grids.BELIEF, self.frame_id)
 
     def activate(self) -> None:
         """Publish the value map, forget any earlier check-in and start ticking."""

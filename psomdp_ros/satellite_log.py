@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import List
 
 from psomdp_core.execution.checkin_protocol import (
+    CheckinReport,
     CheckinRequest,
     Command,
     CommandOutcome,
@@ -57,22 +58,18 @@ class SatelliteLog:
 
     def switch(self, switch: SatelliteSwitch, why: str) -> List[LogLine]:
         """Return the lines of the world moved onto ``switch.grid`` for ``why``."""
-        lines = []
-        if not switch.kept:
-            lines.append(
-                warning(
-                    f"the rover's cell {switch.cell} is no free cell of the new world: "
-                    'it starts again at the start cell'
-                )
-            )
         runtime = self.runtime
-        lines.append(
-            info(
-                f'world moved onto {switch.grid.model.num_states} states for {why}; '
-                f'the rover is at cell {runtime.cell(runtime.world.state)}'
-            )
+        moved = info(
+            f'world moved onto {switch.grid.model.num_states} states for {why}; '
+            f'the rover is at cell {runtime.cell(runtime.world.state)}'
         )
-        return lines
+        if switch.kept:
+            return [moved]
+        restarted = warning(
+            f"the rover's cell {switch.cell} is no free cell of the new world: "
+            'it starts again at the start cell'
+        )
+        return [restarted, moved]
 
     def request(self, event: RequestEvent, request: CheckinRequest) -> List[LogLine]:
         """Return the lines of a check-in request: a switch, then the rover served or refused."""
@@ -81,22 +78,18 @@ class SatelliteLog:
         )
         if event.refusal_reported:
             refusal = event.refusal
-            lines.append(
-                error(
-                    f'refusing rover session {refusal.rover}: it runs another model '
-                    f'({refusal.problem})'
-                )
-            )
+            text = f'refusing rover session {refusal.rover}: it runs another model'
+            lines.append(error(f'{text} ({refusal.problem})'))
         elif event.report is not None and event.report.rover != event.previous:
-            report, previous = event.report, event.previous
-            was = f' (was session {previous})' if previous != NO_ROVER else ''
-            lines.append(
-                info(
-                    f'serving rover session {report.rover} from its command '
-                    f'{report.follows + 1}{was}'
-                )
-            )
+            lines.append(self._served(event.report, event.previous))
         return lines
+
+    @staticmethod
+    def _served(report: CheckinReport, previous: int) -> LogLine:
+        was = f' (was session {previous})' if previous != NO_ROVER else ''
+        return info(
+            f'serving rover session {report.rover} from its command {report.follows + 1}{was}'
+        )
 
     def command(self, command: Command, outcome: CommandOutcome) -> List[LogLine]:
         """Return the lines of a command: dropped or after lost ones, a missed pass, an end."""

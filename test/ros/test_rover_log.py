@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from common import MAPS_DIRECTORY
+from common import MAPS_DIRECTORY, solved_small_map
 import numpy as np
 from psomdp_core.execution.checkin_protocol import SatelliteLink
 from psomdp_core.execution.executive import CONTINUE, WAIT
 from psomdp_core.execution.replanning import BackgroundSolver
 from psomdp_core.execution.rover_runtime import RoverRuntime
 from psomdp_core.execution.simulation import SimulatedWorld
-from psomdp_core.files.policy_cache import load_or_solve
 from psomdp_core.maps.gridworld import load_map
 from psomdp_ros import rover_log
 from psomdp_ros.log_lines import error, info, Severity, warning
@@ -23,8 +22,7 @@ SATELLITE = 50
 
 @pytest.fixture(scope='module')
 def small():
-    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA)
-    return grid, load_or_solve(grid.model, None, grid.cells)
+    return solved_small_map(KAPPA)
 
 
 def runtime_of(small, on_missed_pass=WAIT):

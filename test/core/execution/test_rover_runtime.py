@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from common import MAPS_DIRECTORY
+from common import MAPS_DIRECTORY, solved_small_map
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
     MISMATCH,
@@ -26,8 +26,7 @@ KAPPA = 3
 
 @pytest.fixture(scope='module')
 def small():
-    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA)
-    return grid, load_or_solve(grid.model, None, grid.cells)
+    return solved_small_map(KAPPA)
 
 
 @pytest.fixture
