@@ -68,11 +68,21 @@ class NodeLog:
         self._last_emitted: Dict[str, float] = {}
 
     def emit(self, *lines: LogLine) -> None:
-        """Log each of ``lines`` at its level, unless its kind was logged too recently."""
+        """
+        Log each of ``lines`` at its level, unless its kind was logged too recently.
+
+        Each level is logged from a call site of its own: rclpy refuses a call site whose
+        severity changes between calls.
+        """
         for line in lines:
             if line.kind is not None and self._throttled(line.kind):
                 continue
-            getattr(self._logger, line.severity.value)(line.text)
+            if line.severity is Severity.INFO:
+                self._logger.info(line.text)
+            elif line.severity is Severity.WARNING:
+                self._logger.warning(line.text)
+            else:
+                self._logger.error(line.text)
 
     def _throttled(self, kind: str) -> bool:
         now, last = self._clock(), self._last_emitted.get(kind)

@@ -51,3 +51,11 @@ def test_a_new_throttle_takes_effect_at_once():
     throttle[0] = 0.0
     log.emit(warning('second', 'kind'))
     assert [text for _, text in logger.logged] == ['first', 'second']
+
+
+def test_lines_of_every_level_go_through_one_rclpy_logger():
+    from rclpy.logging import get_logger
+
+    log = NodeLog(get_logger('node_log_test'), lambda: 5.0)
+    for _ in range(2):  # rclpy refuses a call site whose severity changes between calls
+        log.emit(info('a'), warning('b'), error('c'), info('d'))
