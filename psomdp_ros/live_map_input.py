@@ -48,7 +48,8 @@ class LiveMapInput:
     makes the start an obstacle, a value out of range, a grid too large) is refused with one
     warning, counted in ``refused_counts`` and changes nothing. The callbacks run under
     ``guard`` (:class:`psomdp_ros.message_guard.MessageGuard`). ``subscriptions`` lists what it
-    subscribed to; :meth:`replace_targets` starts over from a new map file's world.
+    subscribed to, destroyed by :meth:`close`; :meth:`replace_targets` starts over from a new
+    map file's world.
     """
 
     def __init__(
@@ -75,8 +76,11 @@ class LiveMapInput:
         self.targets = self.inputs.live = targets
 
     def close(self) -> None:
-        """Stop converting: the waiting maps and goals are dropped."""
+        """Stop converting (the waiting maps and goals are dropped) and unsubscribe."""
         self.inputs.close()
+        for subscription in self.subscriptions:
+            self._node.destroy_subscription(subscription)
+        self.subscriptions.clear()
 
     def refused_counts(self) -> Dict[str, int]:
         """Return ``maps refused`` and ``goals refused`` for /diagnostics."""

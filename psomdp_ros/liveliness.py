@@ -3,19 +3,28 @@ Liveliness of the protocol topics: the heartbeat that asserts it and the watch t
 
 Commands and check-ins are published with liveliness ``MANUAL_BY_TOPIC``, asserted by a
 steady-clock heartbeat (:class:`Heartbeat`): a subscriber that requests a lease
-(:func:`watched`) hears of a dead or stalled peer when the lease runs out (:class:`PeerWatch`).
+(:func:`watched`, :class:`LeasedSubscription`) hears of a dead or stalled peer when the lease
+runs out (:class:`PeerWatch`).
 """
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Dict, Optional, Sequence
 
-from psomdp_ros.topics import alive_qos, HEARTBEAT_SECONDS, OFFERED_LEASE_SECONDS, SPECS
+from psomdp_ros.node_entities import NodeEntities
+from psomdp_ros.topics import (
+    alive_qos,
+    HEARTBEAT_SECONDS,
+    OFFERED_LEASE_SECONDS,
+    SPECS,
+    subscription as subscription_to,
+)
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import QoSLivelinessChangedInfo
+from rclpy.event_handler import QoSLivelinessChangedInfo, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
 
@@ -80,6 +89,44 @@ class PeerWatch:
         elif info.alive_count_change > 0:
             self._logger.info(f'a {self._peer} is alive on {self._topic}')
         self._on_change()
+
+
+class LeasedSubscription:
+    """
+    A subscription to a peer's ``topic`` that requests a lease (:func:`watched`).
+
+    :meth:`renew` subscribes again with a new lease (the ``peer_timeout`` parameter changed),
+    through ``entities`` (:class:`psomdp_ros.node_entities.NodeEntities`), which let go of the
+    previous subscription. ``event_callbacks`` are SubscriptionEventCallbacks' arguments.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        entities: NodeEntities,
+        topic: str,
+        callback: Callable,
+        event_callbacks: Dict[str, Callable],
+    ) -> None:
+        self._node, self._entities = node, entities
+        self._topic, self._callback, self._event_callbacks = topic, callback, event_callbacks
+        self._subscription = None
+
+    def renew(self, timeout_seconds: float) -> None:
+        """Subscribe with a lease of ``timeout_seconds``, in place of any earlier subscription."""
+        subscription = subscription_to(
+            self._node,
+            self._topic,
+            self._callback,
+            watched(self._topic, timeout_seconds),
+            event_callbacks=SubscriptionEventCallbacks(**self._event_callbacks),
+        )
+        self._subscription = self._entities.replaced(self._subscription, subscription)
+
+    @property
+    def subscription(self) -> Optional[Subscription]:
+        """Return the subscription with the current lease, None before the first renew."""
+        return self._subscription
 
 
 def steady_timer(node: Node, seconds: float, callback: Callable[[], None]) -> Timer:

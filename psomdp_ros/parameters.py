@@ -110,6 +110,16 @@ def _double_value(name: str, value, float_range: Optional[Sequence[float]]) -> f
     return value
 
 
+def declare_autostart(node: Node) -> bool:
+    """Declare autostart: configure and activate at start-up; return its value."""
+    return declare(
+        node,
+        'autostart',
+        True,
+        'Configure and activate at start-up (false: wait for a lifecycle manager)',
+    )
+
+
 def declare_peer_timeout(node: Node, peer: str) -> float:
     """
     Declare peer_timeout: wall seconds of silence after which the peer counts as gone.

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from typing import Dict, Optional, Tuple
 
-from psomdp_core.execution.checkin_protocol import MalformedMessageError
+from psomdp_core.execution.checkin_protocol import CheckinReport
 from psomdp_core.execution.executive import (
     AcceptedCheckin,
     CONTINUE,
@@ -121,21 +121,22 @@ class RoverPlanner(ManagedNode):
         self.satellite_watch = PeerWatch(self, 'satellite', topics.CHECKIN, self.diagnose)
         self._make_publishers()
         self.live_map = self.make_live_map(grid, self._on_target)
+        checkins = self.reader.reading('check-in', self._checkin_of, self._on_checkin)
         watch = self.satellite_watch.on_liveliness
-        self.subscribe_peer(topics.CHECKIN, self._on_checkin, liveliness=watch)
-        self.made(steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer))
-        self.made(Heartbeat(self, [self._out[topics.ACTION]]).timer)
+        self.subscribe_peer(topics.CHECKIN, checkins, liveliness=watch)
+        self.entities.made(steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer))
         self.get_logger().info(f'session {self.runtime.executive.session}; configured')
 
     def _make_publishers(self) -> None:
         published = topics.lifecycle_publishers(self, PUBLISHED)
-        self._out = {topic: self.made(publisher) for topic, publisher in published.items()}
+        self._out = {topic: self.entities.made(pub) for topic, pub in published.items()}
         matched = PublisherEventCallbacks(matched=self._on_request_matched)
-        self._request_pub = self.made(
+        self._request_pub = self.entities.made(
             topics.lifecycle_publisher(self, topics.CHECKIN_REQUEST, event_callbacks=matched)
         )
         self._values = StateGridPublisher(self, self._out, state_grids.VALUE_MAP, self.frame_id)
         self._belief = StateGridPublisher(self, self._out, state_grids.BELIEF, self.frame_id)
+        self.entities.made(Heartbeat(self, [self._out[topics.ACTION]]).timer)
 
     def activate(self) -> None:
         """Publish the value map, forget any earlier check-in and start ticking."""
@@ -151,7 +152,7 @@ class RoverPlanner(ManagedNode):
 
     def deactivate(self) -> None:
         """Stop ticking: no command and no request until activated again."""
-        self._tick_timer = self.replaced(self._tick_timer, None)
+        self._tick_timer = self.entities.replaced(self._tick_timer, None)
 
     def release(self) -> None:
         if self.runtime is not None:
@@ -171,7 +172,7 @@ class RoverPlanner(ManagedNode):
 
     def _restart_ticks(self) -> None:
         timer = self.create_timer(self.tick_period, self._on_tick)
-        self._tick_timer = self.replaced(self._tick_timer, timer)
+        self._tick_timer = self.entities.replaced(self._tick_timer, timer)
 
     @property
     def ready(self) -> bool:
@@ -194,14 +195,10 @@ class RoverPlanner(ManagedNode):
         self._publish_switch(news.switch)
         self.node_log.emit(*self.rover_log.solve_news(news))
 
-    def _on_checkin(self, message: Float64MultiArray) -> None:
-        if not self.active:
-            return
-        try:
-            report = conversions.checkin_of(message, self.runtime.grid)
-        except MalformedMessageError as error:
-            self.ignore_malformed('check-in', error)
-            return
+    def _checkin_of(self, message: Float64MultiArray) -> CheckinReport:
+        return conversions.checkin_of(message, self.runtime.grid)
+
+    def _on_checkin(self, report: CheckinReport) -> None:
         event = self.runtime.on_checkin(report)
         self._publish_switch(event.switch)
         if event.reception is not None and event.reception.accepted is not None:
@@ -255,7 +252,7 @@ class RoverPlanner(ManagedNode):
     def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         values = {
             **self.runtime.diagnostic_values(),
-            'check-ins malformed': self.malformed_messages,
+            'check-ins malformed': self.reader.malformed,
             'satellites gone silent': self.satellite_watch.gone_silent,
         }
         return self.runtime.status(self.satellite_watch.alive), values

@@ -22,8 +22,9 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
+    CheckinRequest,
+    Command,
     CommandOutcome,
-    MalformedMessageError,
     miss_generator,
     new_session,
 )
@@ -40,7 +41,7 @@ from psomdp_ros.node_runner import run
 from psomdp_ros.parameters import declare, StartupError
 from psomdp_ros.satellite_log import SatelliteLog
 from rclpy.node import Node
-from std_msgs.msg import Bool, Float64, Float64MultiArray, Int64MultiArray
+from std_msgs.msg import Bool, Float64
 
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
@@ -159,17 +160,26 @@ class SatelliteCheckin(ManagedNode):
         self.runtime = SatelliteRuntime(grid, world, self.live_map.targets, new_session(), faults)
         self.satellite_log = SatelliteLog(self.runtime)
         self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self.diagnose)
-        out = {t: self.made(p) for t, p in topics.lifecycle_publishers(self, PUBLISHED).items()}
+        self._make_publishers()
+        self._subscribe()
+        self.node_log.emit(*self.satellite_log.configured(self.simulation.seed, faults))
+
+    def _make_publishers(self) -> None:
+        published = topics.lifecycle_publishers(self, PUBLISHED)
+        out = {topic: self.entities.made(pub) for topic, pub in published.items()}
         self._checkin_pub, self._pose_pub = out[topics.CHECKIN], out[topics.CHECKIN_POSE]
         self._return_pub, self._goal_pub = out[topics.DISCOUNTED_RETURN], out[topics.GOAL_REACHED]
         self._summary_pub = out[topics.EPISODE_SUMMARY]
+        self.entities.made(Heartbeat(self, [self._checkin_pub]).timer)
+
+    def _subscribe(self) -> None:
+        read = self.reader.reading
         self.subscribe_peer(
-            topics.ACTION, self._on_command,
+            topics.ACTION, read('command', conversions.command_of, self._on_command),
             matched=self._on_rover_matched, liveliness=self.rover_watch.on_liveliness,
         )
-        self.subscribe(topics.CHECKIN_REQUEST, self._on_request)
-        self.made(Heartbeat(self, [self._checkin_pub]).timer)
-        self.node_log.emit(*self.satellite_log.configured(self.simulation.seed, faults))
+        requests = read('check-in request', conversions.request_of, self._on_request)
+        self.subscribe(topics.CHECKIN_REQUEST, requests)
 
     def activate(self) -> None:
         """Serve: publish the goal flag and the latest check-in (the first one at start-up)."""
@@ -196,14 +206,7 @@ class SatelliteCheckin(ManagedNode):
     def world(self) -> SimulatedWorld:
         return self.runtime.world
 
-    def _on_request(self, message: Float64MultiArray) -> None:
-        if not self.active:
-            return
-        try:
-            request = conversions.request_of(message)
-        except MalformedMessageError as error:
-            self.ignore_malformed('check-in request', error)
-            return
+    def _on_request(self, request: CheckinRequest) -> None:
         event = self.runtime.on_request(request)
         if event.switch is not None:
             self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
@@ -216,14 +219,7 @@ class SatelliteCheckin(ManagedNode):
     def _on_target(self, world: GridWorld, reason: str) -> None:
         self.node_log.emit(*self.satellite_log.target(reason))
 
-    def _on_command(self, message: Int64MultiArray) -> None:
-        if not self.active:
-            return
-        try:
-            command = conversions.command_of(message)
-        except MalformedMessageError as error:
-            self.ignore_malformed('command', error)
-            return
+    def _on_command(self, command: Command) -> None:
         outcome = self.runtime.on_command(command)
         if outcome.step is not None:
             self._publish_step(outcome)
@@ -254,7 +250,7 @@ class SatelliteCheckin(ManagedNode):
         values = {
             **self.runtime.diagnostic_values(),
             'check-ins published': self.checkins_published,
-            'messages malformed': self.malformed_messages,
+            'messages malformed': self.reader.malformed,
             'rovers gone silent': self.rover_watch.gone_silent,
         }
         return self.runtime.status(self.rover_watch.alive), values

@@ -75,3 +75,15 @@ def ranked_status(problems: ProblemLog, warnings: Sequence[Tuple[bool, str]], ok
         if holds:
             return Status(Level.WARN, summary)
     return Status(Level.OK, ok)
+
+
+def lifecycle_status(status: Status, active: bool, state: str, idle: str) -> Status:
+    """
+    Return a node's ``status``, or WARN '``state``: ``idle``' while the node is not active.
+
+    An ERROR stays an ERROR in every lifecycle state: a problem lasts while the node pauses.
+    ``idle`` says what an inactive node does not do (e.g. 'not ticking').
+    """
+    if active or status.level == Level.ERROR:
+        return status
+    return Status(Level.WARN, f'{state}: {idle}')

@@ -362,7 +362,7 @@ def test_malformed_protocol_messages_are_dropped_and_counted(loop, tmp_path):
     bad_checkin.data[5] = float('nan')  # the row
     link.checkins.inject(bad_checkin)
     loop.spin_until(
-        lambda: satellite.malformed_messages == 2 and rover.malformed_messages == 1,
+        lambda: satellite.reader.malformed == 2 and rover.reader.malformed == 1,
         'the malformed messages',
     )
     assert_back_in_step_within_one_period(loop, 'malformed messages')

@@ -36,9 +36,9 @@ def test_ticks_lease_and_reporting_take_effect_at_once(loop, tmp_path):
     assert set_parameter(rover, 'tick_period', 2).successful  # an integer for a double
     assert rover.tick_period == 2.0 and rover._tick_timer.timer_period_ns == 2_000_000_000
     assert set_parameter(rover, 'diagnostics_period', 0.25).successful
-    assert rover._diagnostics_timer.timer_period_ns == 250_000_000
+    assert rover._diagnostics.timer.timer_period_ns == 250_000_000
     assert set_parameter(satellite, 'peer_timeout', 2.5).successful
-    lease = satellite._peer_subscription.qos_profile.liveliness_lease_duration
+    lease = satellite._peer.subscription.qos_profile.liveliness_lease_duration
     assert lease.nanoseconds == 2_500_000_000
     assert set_parameter(rover, 'log_throttle', 0.0).successful and rover.log_throttle == 0.0
     loop.tick_seconds = 2.0

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from psomdp_core.execution.status import Level, ProblemLog, ranked_status, Status
+from psomdp_core.execution.status import (
+    Level,
+    lifecycle_status,
+    ProblemLog,
+    ranked_status,
+    Status,
+)
 
 
 def test_a_problem_is_new_once_and_the_error_is_over_once():
@@ -25,3 +31,12 @@ def test_problems_rank_above_warnings_and_the_first_warning_that_holds_wins():
 
 def test_levels_are_those_of_diagnostic_status():
     assert [int(level) for level in (Level.OK, Level.WARN, Level.ERROR)] == [0, 1, 2]
+
+
+def test_an_inactive_node_warns_what_it_does_not_do_unless_it_is_in_error():
+    ok, error = Status(Level.OK, 'serving'), Status(Level.ERROR, 'another model')
+    assert lifecycle_status(ok, True, 'active', 'not serving') == ok
+    assert lifecycle_status(ok, False, 'inactive', 'not serving') == Status(
+        Level.WARN, 'inactive: not serving'
+    )
+    assert lifecycle_status(error, False, 'inactive', 'not serving') == error
