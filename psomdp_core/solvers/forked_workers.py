@@ -23,6 +23,10 @@ from typing import Callable, List, Optional, Sequence, TypeVar
 Item = TypeVar('Item')
 Result = TypeVar('Result')
 
+MIN_FORKED_STATES = 10_000
+"""Models with fewer states run their per-state work without forking (:func:`worth_forking`):
+a fork costs 10–40 ms, an open-loop pass of a 100×100 grid about 30 ms."""
+
 _WORK: Optional[Callable] = None
 """The work function of the map being run, for forked workers to inherit."""
 
@@ -33,6 +37,11 @@ def available_cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         return os.cpu_count() or 1
+
+
+def worth_forking(num_states: int, workers: int) -> int:
+    """Return ``workers`` for a model of ``num_states`` states; 1 below ``MIN_FORKED_STATES``."""
+    return workers if num_states >= MIN_FORKED_STATES else 1
 
 
 def forked_map(
@@ -54,10 +63,25 @@ def forked_map(
     _WORK = work
     try:
         context = multiprocessing.get_context('fork')
-        with context.Pool(min(workers, len(items)), threadpool_limits, (1,)) as pool:
+        with context.Pool(min(workers, len(items)), _start_worker, (threadpool_limits,)) as pool:
             return pool.map(_run_item, items, chunksize=1)
     finally:
         _WORK = None
+
+
+def _start_worker(threadpool_limits: Callable) -> None:
+    """
+    Start a worker: numpy's BLAS on one thread, and the signals of a worker.
+
+    The parent's handlers (a node turns SIGINT and SIGTERM into KeyboardInterrupt) are not
+    inherited: a worker ignores SIGINT, which the parent handles, and ends quietly on the
+    SIGTERM the parent's pool sends it when it is done or interrupted.
+    """
+    import signal
+
+    threadpool_limits(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _run_item(item):

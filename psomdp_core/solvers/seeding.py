@@ -18,7 +18,7 @@ from psomdp_core.solvers.composition import (
     best_sequence_backups,
     compose_rows,
 )
-from psomdp_core.solvers.forked_workers import forked_map
+from psomdp_core.solvers.forked_workers import forked_map, worth_forking
 from psomdp_core.solvers.iteration import round_off, switching_slack
 from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.sequence_mdp import AtomicActions, ChosenCandidates, PhaseFamilies
@@ -174,6 +174,7 @@ def rollout_plans(
             )
         return block_plans[:, first:]
 
+    workers = worth_forking(model.num_states, workers)
     blocks = np.array_split(np.arange(model.num_states), workers)
     blocks = [block for block in blocks if block.size]
     plans[:, first:] = np.concatenate(forked_map(later_chunks, blocks, workers))

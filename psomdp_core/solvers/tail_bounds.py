@@ -21,7 +21,7 @@ import numpy as np
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.composition import backups_by_length, best_prepended_backups
-from psomdp_core.solvers.forked_workers import forked_map
+from psomdp_core.solvers.forked_workers import forked_map, worth_forking
 
 
 def open_loop_backups(
@@ -80,7 +80,8 @@ def tail_upper_bounds(
     for remaining in range(lookahead + 1, horizon + 1):
         # Every row before this one is known: run the passes from them not yet run.
         starts = [start for start in range(1, remaining) if start not in passes]
-        passes.update(zip(starts, forked_map(open_loop_pass, starts, workers)))
+        forked = forked_map(open_loop_pass, starts, worth_forking(model.num_states, workers))
+        passes.update(zip(starts, forked))
         options = [passes[remaining - j][j - 1] for j in range(1, lookahead + 1)]
         bounds[remaining] = np.min(options, axis=0)
     return bounds

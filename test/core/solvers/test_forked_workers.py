@@ -1,0 +1,80 @@
+"""Work on forked worker processes: the in-process results, workers with signals of their own."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+from example_models import write_random_grid_map
+import numpy as np
+from psomdp_core.maps.gridworld import load_map
+from psomdp_core.solvers import forked_workers
+from psomdp_core.solvers.forked_workers import forked_map, worth_forking
+from psomdp_core.solvers.seeding import fully_observable_values, rollout_plans
+from psomdp_core.solvers.tail_bounds import tail_upper_bounds
+import pytest
+
+
+@pytest.fixture(scope='module')
+def grid_model(tmp_path_factory):
+    path = tmp_path_factory.mktemp('grid') / 'grid.yaml'
+    return load_map(write_random_grid_map(path, 15, seed=4, kappa=8)).model
+
+
+def square_and_process(value: int) -> tuple:
+    return value * value, os.getpid()
+
+
+def worker_signals(_: int) -> tuple:
+    return signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+
+
+def nested_map(value: int) -> list:
+    return forked_map(square_and_process, [value, value + 1], 2)
+
+
+def test_results_are_those_of_the_loop_in_order_and_computed_elsewhere():
+    results = forked_map(square_and_process, list(range(6)), 2)
+    assert [square for square, _ in results] == [value * value for value in range(6)]
+    assert os.getpid() not in {process for _, process in results}
+    one_worker = forked_map(square_and_process, list(range(6)), 1)
+    assert {process for _, process in one_worker} == {os.getpid()}
+
+
+def test_a_worker_ignores_sigint_and_ends_on_sigterm_whatever_the_parent_installed():
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt), signal.signal(signal.SIGINT, interrupt)
+    try:
+        handlers = forked_map(worker_signals, [0, 1], 2)
+    finally:
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
+    assert handlers == [(signal.SIG_IGN, signal.SIG_DFL)] * 2
+
+
+def test_a_worker_runs_its_own_map_in_process():
+    for value, inner in zip((3, 5), forked_map(nested_map, [3, 5], 2)):
+        assert [square for square, _ in inner] == [value * value, (value + 1) ** 2]
+        assert len({process for _, process in inner}) == 1
+
+
+def test_small_models_are_not_forked():
+    assert worth_forking(forked_workers.MIN_FORKED_STATES - 1, 8) == 1
+    assert worth_forking(forked_workers.MIN_FORKED_STATES, 8) == 8
+
+
+def test_check_in_bounds_and_rollouts_do_not_depend_on_the_workers(grid_model):
+    values = fully_observable_values(grid_model)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(forked_workers, 'MIN_FORKED_STATES', 16)
+        for workers in (2, 3):
+            np.testing.assert_array_equal(
+                tail_upper_bounds(grid_model, values, 7, 2, workers=workers),
+                tail_upper_bounds(grid_model, values, 7, 2),
+            )
+            np.testing.assert_array_equal(
+                rollout_plans(grid_model, values, 3, 8, workers),
+                rollout_plans(grid_model, values, 3, 8),
+            )
