@@ -23,6 +23,11 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.operators import belief_operators, Beliefs
 
 
+STREAMED_ENTRIES = 1 << 22
+"""Backup tables with more entries (32 MiB of float64) are maximised one first action at a
+time (:func:`best_prepended_backups`)."""
+
+
 def extend_rows(
     model: PSOMDP, beliefs: Beliefs, rewards: np.ndarray, depth: int, actions: np.ndarray
 ) -> Tuple[Beliefs, np.ndarray]:
@@ -138,13 +143,18 @@ def best_prepended_backups(model: PSOMDP, backups: np.ndarray) -> Tuple[np.ndarr
     """
     Per state, the largest entry of ``G_{k+1}`` and the code of the first maximiser, from ``G_k``.
 
-    ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k), computed one first
-    action at a time: never the (S, A^{k+1}) table.
+    ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k). Beyond
+    ``STREAMED_ENTRIES`` entries it is computed one first action at a time, never the whole
+    (S, A^{k+1}) table; below, at once (streaming costs small models more than it saves).
     """
     block = backups.shape[1]
+    states = np.arange(model.num_states)
+    if model.num_states * model.num_actions * block <= STREAMED_ENTRIES:
+        prepended = prepend_every_action(model, backups)
+        codes = np.argmax(prepended, axis=1)
+        return prepended[states, codes], codes
     best = np.full(model.num_states, -np.inf)
     best_codes = np.zeros(model.num_states, dtype=np.int64)
-    states = np.arange(model.num_states)
     operators = belief_operators(model)
     for action in range(model.num_actions):
         prepended = operators.action_successor_values(action, backups)

@@ -411,8 +411,11 @@ class DenseOperators(BeliefOperators):
             successors = successors.reshape(model.num_states, num_actions, -1)
             expected = successors[starts, actions]
             tables[remaining] = model.rewards.T[actions] + model.discount * expected
-        rows = starts if start_states is None else np.asarray(start_states, dtype=np.int64)
-        return {remaining: tables[remaining][rows] for remaining in range(shortest, length)}
+        every_row = start_states is None or len(start_states) == model.num_states
+        return {
+            remaining: tables[remaining] if every_row else tables[remaining][start_states]
+            for remaining in range(shortest, length)
+        }
 
     def row_dots(
         self, beliefs: np.ndarray, table_rows: np.ndarray, table: np.ndarray

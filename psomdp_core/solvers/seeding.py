@@ -98,28 +98,30 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
 
     It is solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at
     least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
-    (at most ten times as many). A state's greedy action changes only where another beats it by
-    more than the round-off of the values (:func:`~psomdp_core.solvers.iteration.round_off`):
-    ties flipping on round-off kept a 200×200 grid sweeping to the cap (1000 sweeps, 1.6 s;
-    453 now, 0.7 s). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a
-    50×50 one.
+    (at most ten times as many). A greedy action that changes only to another within the
+    round-off of the values (:func:`~psomdp_core.solvers.iteration.round_off`) does not count
+    as a change: ties flipping on round-off kept a 200×200 grid sweeping to the cap (1000
+    sweeps, 1.6 s; 453 now, 0.7 s). The sweeps save most of the rounds: 12 → 1 on a 20×20
+    map, 53 → 1 on a 50×50 one.
 
     It is only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is
     exact whatever it returns.
     """
     fully_observable = AtomicActions(model)
-    states = np.arange(model.num_states)
+    rows = np.arange(model.num_states) * model.num_actions  # of the flattened (S, A) backups
     horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
-    values = np.zeros(model.num_states)
-    greedy = np.zeros(model.num_states, dtype=np.int64)
-    unchanged = 0
+    values, greedy, unchanged = np.zeros(model.num_states), None, 0
     for sweep in range(1, 10 * horizon + 1):
         backups = fully_observable.all_backups(values)
-        best = np.argmax(backups, axis=1)
-        improved = backups[states, best] > backups[states, greedy] + round_off(values)
-        greedy = np.where(improved, best, greedy)
-        values = backups[states, greedy]
-        unchanged = 0 if improved.any() else unchanged + 1
+        choices = np.argmax(backups, axis=1)
+        flat = backups.ravel()
+        values = flat[rows + choices]
+        same = greedy is not None and (
+            np.array_equal(choices, greedy)
+            or not np.any(values > flat[rows + greedy] + round_off(values))
+        )
+        unchanged = unchanged + 1 if same else 0
+        greedy = choices
         if sweep >= horizon and unchanged >= STABLE_SWEEPS:
             break
     current = ChosenCandidates(PhaseFamilies([fully_observable]), [greedy])
@@ -137,21 +139,22 @@ def rollout_plans(
     first chunk starts from certainty; the later ones, a state's own belief, are chosen for
     blocks of states on up to ``workers`` forked processes (the plans do not depend on it).
     """
+    horizon = length - lookahead
+    first = min(lookahead, length)
+    chunks = [
+        (start, min(lookahead, length - start)) for start in range(first, length, lookahead)
+    ]
     # The backups of V over every sequence up to the lookahead: their maxima are the exact
     # check-in bounds, and the last chunk is scored against the longest.
-    values_backups = list(backups_by_length(model, lookahead, terminal_values))
-    horizon = length - lookahead
+    longest = max(min(lookahead, horizon), chunks[-1][1] if chunks else 0)
+    values_backups = list(backups_by_length(model, longest, terminal_values))
     exact = [backups.max(axis=1) for backups in values_backups[: min(lookahead, horizon)]]
     checkin_bounds = tail_upper_bounds(
         model, terminal_values, horizon, lookahead, exact, workers
     )
-    first = min(lookahead, length)
     first_codes = best_sequence_backups(model, first, checkin_bounds[length - first])[1]
     plans = np.empty((model.num_states, length), dtype=np.int64)
     plans[:, :first] = decode_sequences(first_codes, first, model.num_actions)
-    chunks = [
-        (start, min(lookahead, length - start)) for start in range(first, length, lookahead)
-    ]
     if not chunks:
         return plans
     tables = [
