@@ -2,18 +2,22 @@
 """
 One benchmark measurement in a fresh process; prints one JSON line on stdout.
 
-    measure_one.py MAP PERIOD METHOD [--discount G] [--memory-limit-gib N]
+    measure_one.py MAP PERIOD METHOD [--discount G] [--memory-limit-gib N] [--solves N]
+                   [--source DIR]
 
 MAP is any map file (docs/maps.md), e.g. one written by bench/random_maps.py. PERIOD is a
 check-in period κ, or the gaps ``G0,G1,...`` of a pass schedule (recorded as that text).
 
 METHOD is ``naive`` (policy iteration on the composite-action MDP), ``naive-vi`` (the
-same MDP by value iteration), ``bnb`` (branch and bound, one worker) or ``bnb-2workers``
-(branch and bound searching on two worker processes). "formulate" is loading the
+same MDP by value iteration), ``bnb`` (branch and bound, one worker), ``bnb-2workers``
+(branch and bound searching on two worker processes) or ``bnb-default`` (branch and bound
+as configured by default, which every release accepts). "formulate" is loading the
 map into a PSOMDP; "solve" is ``solve(solver, model)``, both timed with
 ``time.perf_counter``. When one formulate+solve takes under a second it is repeated (up
 to 25 times, about 2 s in all) and the medians are reported, so millisecond timings are
-not noise. ``peak_rss_mib`` is the process's peak resident set (``ru_maxrss``),
+not noise; ``--solves N`` repeats it exactly N times instead (``solve_seconds_all`` has every
+time). ``--source DIR`` solves with the psomdp_core of another checkout (an extracted
+release: bench/compare_release.py). ``peak_rss_mib`` is the process's peak resident set (``ru_maxrss``),
 ``children_peak_rss_mib`` the largest of its worker processes' (they share the parent's
 tables copy-on-write, which each one's resident set counts again),
 ``rss_before_solve_mib`` the resident set after the imports and the first load.
@@ -32,6 +36,7 @@ import resource
 import statistics
 import sys
 import time
+from typing import Optional
 
 REPO = Path(__file__).resolve().parent.parent
 if str(REPO) not in sys.path:
@@ -39,7 +44,7 @@ if str(REPO) not in sys.path:
 
 from bench.records import error_fields  # noqa: E402
 
-METHODS = ('naive', 'naive-vi', 'bnb', 'bnb-2workers')
+METHODS = ('naive', 'naive-vi', 'bnb', 'bnb-2workers', 'bnb-default')
 FAST_SECONDS = 1.0
 MAX_REPEATS = 25
 REPEAT_BUDGET_SECONDS = 2.0
@@ -53,6 +58,8 @@ def make_solver(method: str):
         return NaiveSolver()
     if method == 'naive-vi':
         return NaiveSolver(algorithm='value_iteration')
+    if method == 'bnb-default':
+        return BranchAndBoundSolver()
     return BranchAndBoundSolver(workers=2 if method == 'bnb-2workers' else 1)
 
 
@@ -90,12 +97,20 @@ def level_records(levels, start_state: int) -> list:
     ]
 
 
+def positive(text: str) -> int:
+    """``"N"`` as the count N, which must be at least 1."""
+    count = int(text)
+    if count < 1:
+        raise argparse.ArgumentTypeError(f'must be at least 1, got {text}')
+    return count
+
+
 def period(text: str):
     """``"K"`` as the period K, ``"G0,G1,..."`` (a pass schedule) as the text itself."""
     return int(text) if ',' not in text else text
 
 
-def measure(map_path: str, kappa, method: str, discount) -> dict:
+def measure(map_path: str, kappa, method: str, discount, solves: Optional[int] = None) -> dict:
     from psomdp_core import solve
     from psomdp_core.maps.gridworld import load_map
 
@@ -118,7 +133,10 @@ def measure(map_path: str, kappa, method: str, discount) -> dict:
         solve_times.append(finished - loaded)
         first_total = formulate_times[0] + solve_times[0]
         spent = sum(formulate_times) + sum(solve_times)
-        if first_total >= FAST_SECONDS or len(solve_times) >= MAX_REPEATS:
+        if solves is not None:
+            if len(solve_times) >= solves:
+                break
+        elif first_total >= FAST_SECONDS or len(solve_times) >= MAX_REPEATS:
             break
         if len(solve_times) >= 3 and spent >= REPEAT_BUDGET_SECONDS:
             break
@@ -155,7 +173,15 @@ def main(argv=None) -> int:
     parser.add_argument(
         '--memory-limit-gib', type=float, default=None, help='cap the address space (RLIMIT_AS)'
     )
+    parser.add_argument(
+        '--solves', type=positive, default=None, help='formulate and solve exactly N times'
+    )
+    parser.add_argument(
+        '--source', type=Path, default=None, help='import psomdp_core from this checkout'
+    )
     args = parser.parse_args(argv)
+    if args.source is not None:
+        sys.path.insert(0, str(args.source.resolve()))
     if args.memory_limit_gib:
         limit = int(args.memory_limit_gib * 1024**3)
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
@@ -166,7 +192,7 @@ def main(argv=None) -> int:
         'discount_override': args.discount,
     }
     try:
-        record.update(measure(args.map, args.kappa, args.method, args.discount))
+        record.update(measure(args.map, args.kappa, args.method, args.discount, args.solves))
         record['status'] = 'ok'
     except MemoryError as error:
         record.update(

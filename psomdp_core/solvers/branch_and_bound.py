@@ -204,9 +204,7 @@ class PhaseSearches:
             states, rivals = self.rivals[phase].states_to_search(
                 plan_codes, values[phase], terminal_values, slack
             )
-            tables = SearchTables(
-                model, plans, terminal_values, self.lookahead, self.workers
-            ).built()
+            tables = SearchTables(model, plans, terminal_values, self.lookahead, self.workers)
             found = search_states(tables, slack, states, self.workers, self.cluster)
             self.rivals[phase].record(terminal_values, plan_codes, rivals, found)
             shown_phase = phase if num_phases > 1 else None
@@ -230,10 +228,17 @@ class PhaseSearches:
 def _with_unsearched_plans(
     found: PrefixSearchResult, plan_codes: np.ndarray, values: np.ndarray
 ) -> PrefixSearchResult:
-    """Return ``found`` with the plans of the states it did not search kept at their values."""
-    unsearched = np.setdiff1d(np.arange(values.shape[0]), found.states)
-    if unsearched.shape[0] == 0:
+    """
+    Return ``found`` with the plans of the states it did not search kept at their values.
+
+    ``found.states`` are sorted and distinct: as many as the model's states are all of them
+    (every first round), and ``found`` is returned as it is.
+    """
+    if found.states.shape[0] == values.shape[0]:
         return found
+    unsearched = np.ones(values.shape[0], dtype=bool)
+    unsearched[found.states] = False
+    unsearched = np.flatnonzero(unsearched)
     kept = found.kept
     states = np.concatenate([kept.states, unsearched])
     order = np.argsort(states, kind='stable')

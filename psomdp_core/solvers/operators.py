@@ -19,6 +19,7 @@ operators. Both layouts are exact; they differ only in speed and memory.
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import Dict, List, Optional, Sequence, Union
 import weakref
 
@@ -27,7 +28,6 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.iteration import round_off, ROUNDING
 from psomdp_core.solvers.sequences import encode_sequences
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 DENSE_STATE_LIMIT = 128
 """Models with at most this many states use the dense layout; larger ones the sparse one.
@@ -246,8 +246,11 @@ class BeliefOperators:
             blocks[phase][phase] = sp.identity(num_states, format='csr')
             following = (phase + 1) % num_phases
             blocks[phase][following] = -discount * sp.csr_matrix(rows)
+        # Imported only where used: `psomdp --help` need not import scipy.sparse.linalg.
+        from scipy.sparse.linalg import splu
+
         system = sp.bmat(blocks, format='csc')
-        factors = spla.splu(system, permc_spec='NATURAL')
+        factors = splu(system, permc_spec='NATURAL')
         values = factors.solve(np.concatenate(rewards).astype(np.float64))
         return values.reshape(num_phases, num_states)
 
@@ -317,6 +320,11 @@ class BeliefOperators:
         """
         raise NotImplementedError
 
+    @cached_property
+    def _one_step(self) -> sp.csr_matrix:
+        """Return the (S, S) pattern of one step under any action (built on first use)."""
+        return _pattern(sum(self.model.transitions))
+
     def reachable(self, steps: int) -> sp.csr_matrix:
         """Return the (S, S) pattern of where each state can be after exactly ``steps`` steps."""
         if steps not in self._support:
@@ -344,7 +352,6 @@ class DenseOperators(BeliefOperators):
         self._every_action = np.concatenate(list(self._transitions), axis=1)
         self._by_state = self._transitions.transpose(1, 0, 2).reshape(-1, num_states)
         self._by_action = self._transitions.reshape(-1, num_states)
-        self._one_step = _pattern(sum(model.transitions))
         self._support: Dict[int, sp.csr_matrix] = {}
 
     def point_masses(self, states: np.ndarray) -> np.ndarray:
@@ -377,6 +384,26 @@ class DenseOperators(BeliefOperators):
 
     def expand(self, beliefs: np.ndarray) -> np.ndarray:
         return (beliefs @ self._every_action).reshape(-1, self.model.num_states)
+
+    def reachable(self, steps: int) -> sp.csr_matrix:
+        """
+        Return the pattern of :meth:`BeliefOperators.reachable`, from dense 0/1 products.
+
+        The same pattern (T has no stored zeros): scipy's sparse products and canonical forms
+        took 0.5 ms for 8 steps on the 24-state rover map, a sixth of its solve.
+        """
+        if steps not in self._support:
+            # float32 counts of at most S ≤ DENSE_STATE_LIMIT paths are exact.
+            one_step = np.any(self._transitions > 0, axis=0).astype(np.float32)
+            reach = np.eye(self.model.num_states, dtype=np.float32)
+            for _ in range(steps):
+                reach = (reach @ one_step > 0).astype(np.float32)
+            rows, columns = np.nonzero(reach)
+            starts = np.searchsorted(rows, np.arange(reach.shape[0] + 1))
+            self._support[steps] = sp.csr_matrix(
+                (np.ones(rows.shape[0]), columns, starts), shape=reach.shape
+            )
+        return self._support[steps]
 
     def policy_values(
         self,
@@ -457,7 +484,6 @@ class SparseOperators(BeliefOperators):
         self._by_action = sp.vstack(model.transitions, format='csr')
         state_major = np.arange(num_actions)[None, :] * num_states + np.arange(num_states)[:, None]
         self._by_state = self._by_action[state_major.ravel()]
-        self._one_step = _pattern(sum(model.transitions))
         self._support: Dict[int, sp.csr_matrix] = {}
         self._row_bytes: Dict[int, float] = {}
 
@@ -517,13 +543,16 @@ class SparseOperators(BeliefOperators):
         a few times the bar. The LU's fill grows fast with the composed beliefs' reach: 6 to 18 s
         against 0.3 s for BiCGSTAB there. The first BiCGSTAB starts from ``initial``.
         """
+        # Imported only where used: `psomdp --help` need not import scipy.sparse.linalg.
+        from scipy.sparse.linalg import bicgstab, splu
+
         rewards = np.asarray(rewards, dtype=np.float64)
         beliefs = sp.csr_matrix(beliefs)
         system = (sp.identity(beliefs.shape[0], format='csr') - step_discount * beliefs).tocsr()
         values = np.zeros(rewards.shape[0])
         residual, start = rewards, initial
         for _ in range(1 + KRYLOV_CORRECTIONS):
-            correction, _ = spla.bicgstab(
+            correction, _ = bicgstab(
                 system,
                 residual,
                 x0=start,
@@ -542,7 +571,7 @@ class SparseOperators(BeliefOperators):
                 RESIDUAL_ULPS * np.finfo(np.float64).eps * scale
             ):
                 return values
-        return spla.splu(system.tocsc()).solve(rewards)
+        return splu(system.tocsc()).solve(rewards)
 
     def suffix_value_tables(
         self,

@@ -51,11 +51,16 @@ def search_states(
     Search from each of ``states`` (sorted) with ``workers`` processes or on ``cluster``.
 
     ``cluster`` is the address of a Dask scheduler (``tcp://host:8786``); with None the
-    states are searched on this machine.
+    states are searched on this machine. Where the blocks go to other processes, every table
+    they can read is built here first (:meth:`SearchTables.built`), once for all of them;
+    searched in this process, the tables are built as the search reads them (a small model's
+    search never reads some: building them all cost rover_4x7 at κ = 6 a tenth of its solve).
     """
     if cluster is not None:
-        return cluster_search(tables, slack, states, cluster)
+        return cluster_search(tables.built(), slack, states, cluster)
     blocks = state_blocks(states, workers) or [states]
+    if workers > 1 and len(blocks) > 1:
+        tables.built()
     return merged_results(forked_map(PrefixSearch(tables, slack).run, blocks, workers))
 
 

@@ -78,8 +78,9 @@ class SearchTables:
     a column). These are built on first use: ``checkin_bounds[m]``, the upper bound on the
     value of m remaining steps after an extra check-in, whose open-loop passes run on up to
     ``workers`` forked processes (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`);
-    ``stepped_checkin_bounds[m]`` (S, A), their expectation one action later. The values of
-    the plans' suffixes longer than the completion tables cover are built by each search for
+    ``stepped_checkin_bound(m)`` (S, A), their expectation one action later, for the m a
+    search reaches (:meth:`built` builds every one for searches in other processes). The values
+    of the plans' suffixes longer than the completion tables cover are built by each search for
     its own states
     (:meth:`suffix_tables`).
     """
@@ -101,6 +102,7 @@ class SearchTables:
         self.plan_codes = encode_sequences(self.plans, model.num_actions)
         tabulated = backups_by_length(model, self.lookahead, self.values)
         self.completions = [self.values.reshape(-1, 1), *tabulated]
+        self.stepped_checkin_bounds: Dict[int, np.ndarray] = {}
 
     @cached_property
     def operators(self) -> BeliefOperators:
@@ -117,23 +119,27 @@ class SearchTables:
             self.model, self.values, horizon, self.lookahead, exact, self.workers
         )
 
-    @cached_property
-    def stepped_checkin_bounds(self) -> Dict[int, np.ndarray]:
-        """Return, per m = 1 … L − 1, the (S, A) table ``Σ_y T_a(x, y) W̄_m(y)``, x by a."""
-        operators = self.operators
-        return {
-            remaining: operators.successor_values(self.checkin_bounds[remaining])
-            for remaining in range(1, self.length)
-        }
+    def stepped_checkin_bound(self, remaining: int) -> np.ndarray:
+        """
+        Return the (S, A) table ``Σ_y T_a(x, y) W̄_m(y)``, x by a, for m = ``remaining``.
+
+        Built on first use: a search whose states are all scored exactly ``lookahead`` steps
+        before the end (every state of a small model) never reads the shorter m.
+        """
+        stepped = self.stepped_checkin_bounds.get(remaining)
+        if stepped is None:
+            stepped = self.operators.successor_values(self.checkin_bounds[remaining])
+            self.stepped_checkin_bounds[remaining] = stepped
+        return stepped
 
     def built(self) -> 'SearchTables':
         """
-        Build every table a search will use, and return the tables.
+        Build every table a search can use (m = 1 … L − 1), and return the tables.
 
         Searches in other processes then share them instead of each building its own.
         """
-        if self.length > 1:
-            self.stepped_checkin_bounds
+        for remaining in range(1, self.length):
+            self.stepped_checkin_bound(remaining)
         return self
 
     def suffix_tables(self, states: np.ndarray) -> Dict[int, ValueTable]:
@@ -434,7 +440,7 @@ class PrefixSearch:
         parent_discount, discount = model.discount ** (depth - 1), model.discount**depth
         step_rewards = operators.expected(parent.beliefs, model.rewards)
         rewards = parent.rewards[:, None] + parent_discount * step_rewards
-        checkin = operators.expected(parent.beliefs, tables.stepped_checkin_bounds[remaining])
+        checkin = operators.expected(parent.beliefs, tables.stepped_checkin_bound(remaining))
         upper = rewards + discount * checkin
         states = np.repeat(parent.states, num_actions)
         codes = (parent.codes[:, None] * num_actions + np.arange(num_actions)).ravel()
@@ -561,7 +567,7 @@ def _group_maximum(maxima: np.ndarray, groups: np.ndarray, values: np.ndarray) -
     """Raise ``maxima[g]`` to the largest of ``values`` in group g, for rows sorted by group."""
     if groups.shape[0] == 0:
         return
-    firsts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
+    firsts = np.flatnonzero(np.concatenate(([True], groups[1:] != groups[:-1])))
     owners = groups[firsts]
     maxima[owners] = np.maximum(maxima[owners], np.maximum.reduceat(values, firsts))
 

@@ -101,8 +101,10 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
     (at most ten times as many). A greedy action that changes only to another within the
     round-off of the values (:func:`~psomdp_core.solvers.iteration.round_off`) does not count
     as a change: ties flipping on round-off kept a 200×200 grid sweeping to the cap (1000
-    sweeps, 1.6 s; 453 now, 0.7 s). The sweeps save most of the rounds: 12 → 1 on a 20×20
-    map, 53 → 1 on a 50×50 one.
+    sweeps, 1.6 s; 453 now, 0.7 s). Only the last ``STABLE_SWEEPS`` sweeps decide when to
+    stop, so the sweeps before the last ``STABLE_SWEEPS`` of the first ⌈1/(1 − γ)⌉ are not
+    compared (comparing them cost the 24-state rover map a fifth of this function). The sweeps
+    save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a 50×50 one.
 
     It is only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is
     exact whatever it returns.
@@ -116,7 +118,7 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
         choices = np.argmax(backups, axis=1)
         flat = backups.ravel()
         values = flat[rows + choices]
-        same = greedy is not None and (
+        same = greedy is not None and sweep > horizon - STABLE_SWEEPS and (
             np.array_equal(choices, greedy)
             or not np.any(values > flat[rows + greedy] + round_off(values))
         )
