@@ -124,7 +124,7 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
         greedy = choices
         if sweep >= horizon and unchanged >= STABLE_SWEEPS:
             break
-    current = ChosenCandidates(PhaseFamilies([fully_observable]), [greedy])
+    current = ChosenCandidates(PhaseFamilies([fully_observable]), [greedy], values[None, :])
     return current.policy_iteration(tolerance=1e-6).values[0]
 
 

@@ -213,13 +213,21 @@ class PhaseFamilies:
         self.model = self.families[0].model
         self.contraction = max(family.step_discount for family in self.families)
 
-    def evaluate(self, choices: Sequence[np.ndarray]) -> np.ndarray:
-        """Return the exact values (m, S) of playing candidate ``choices[i][s]`` in phase i."""
+    def evaluate(
+        self, choices: Sequence[np.ndarray], initial: Optional[np.ndarray] = None
+    ) -> np.ndarray:
+        """
+        Return the exact values (m, S) of playing candidate ``choices[i][s]`` in phase i.
+
+        ``initial`` (m, S), values of choices close to these, is where an iterative solve
+        starts (:meth:`~psomdp_core.solvers.operators.BeliefOperators.cyclic_policy_values`).
+        """
         compositions = [family.compose(chosen) for family, chosen in zip(self.families, choices)]
         return belief_operators(self.model).cyclic_policy_values(
             [beliefs for beliefs, _ in compositions],
             [rewards for _, rewards in compositions],
             [family.step_discount for family in self.families],
+            initial,
         )
 
     def improve(self, values: np.ndarray) -> Improvement:
@@ -238,15 +246,28 @@ class PhaseFamilies:
 
 
 class ChosenCandidates:
-    """The current candidate of every (phase, state), for :func:`policy_iteration`."""
+    """
+    The current candidate of every (phase, state), for :func:`policy_iteration`.
 
-    def __init__(self, phases: PhaseFamilies, choices: Sequence[np.ndarray]) -> None:
+    ``values`` (m, S), values of choices close to ``choices`` (None if unknown), is where the
+    first evaluation's iterative solve starts; each later one starts from the values of the
+    evaluation before it.
+    """
+
+    def __init__(
+        self,
+        phases: PhaseFamilies,
+        choices: Sequence[np.ndarray],
+        values: Optional[np.ndarray] = None,
+    ) -> None:
         self.phases = phases
         self.choices = [np.asarray(chosen, dtype=np.int64).copy() for chosen in choices]
+        self.values = values
 
     def evaluate(self) -> np.ndarray:
         """Return the exact values (m, S) of the current choices."""
-        return self.phases.evaluate(self.choices)
+        self.values = self.phases.evaluate(self.choices, self.values)
+        return self.values
 
     def switch(self, improving: np.ndarray, improvement: Improvement) -> None:
         """Switch to the improvement's best candidates where ``improving`` (m, S) is true."""
@@ -338,7 +359,8 @@ def solve_sequence_families(
     if settings.algorithm == 'policy_iteration':
         for _ in range(settings.warm_start_sweeps):
             start = phases.improve(start).best_values
-        current = ChosenCandidates(phases, phases.improve(start).best_choices)
+        greedy = phases.improve(start)
+        current = ChosenCandidates(phases, greedy.best_choices, greedy.best_values)
         solved = current.policy_iteration(settings.tolerance, progress, name)
         choices = current.choices
     else:
