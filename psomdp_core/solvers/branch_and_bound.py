@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import time
 from typing import Callable, Optional, Tuple
+import warnings
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.progress import LEVEL, ProgressCallback, ProgressReport
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
 from psomdp_core.solvers.composed_plans import ComposedPlans
-from psomdp_core.solvers.forked_workers import available_cores
+from psomdp_core.solvers.forked_workers import available_cores, can_fork
 from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
 from psomdp_core.solvers.parallel_search import search_states
@@ -56,7 +57,9 @@ class BranchAndBoundSolver:
     which the solve gives up with RuntimeError. ``lookahead``: the longest open-loop chunk of the
     check-in bounds; they cost ``|S|·|A|^lookahead`` per level and are exact for the last
     ``lookahead`` levels. ``workers``: the processes that search blocks of start states
-    (default: every core of the machine); ``cluster``: the address of a Dask scheduler
+    (default: every core this process may use, ``forked_workers.available_cores``; a process
+    running other threads cannot fork them and searches itself, with a RuntimeWarning if
+    ``workers`` > 1 was asked for); ``cluster``: the address of a Dask scheduler
     (``tcp://host:8786``, ``pip install psomdp_ros[cluster]``) whose workers search them
     instead. The results are the same bit for bit whatever ``workers`` and ``cluster``.
     """
@@ -99,6 +102,13 @@ class BranchAndBoundSolver:
         contraction = model.discount ** min(model.schedule)
         margin = self.tolerance * (1.0 - contraction) / 2.0
         workers = available_cores() if self.workers is None else self.workers
+        if self.workers is not None and self.workers > 1 and not can_fork():
+            warnings.warn(
+                f'workers={self.workers}: this process runs other threads (or is a worker), '
+                'where forking is unsafe, so the states are searched in this process',
+                RuntimeWarning,
+                stacklevel=2,
+            )
         plans = seed_plans(model, self.lookahead, margin, workers)
         searches = PhaseSearches(plans, self.lookahead, progress, workers, self.cluster)
         solved = policy_iteration(

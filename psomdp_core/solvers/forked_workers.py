@@ -16,7 +16,9 @@ open-loop passes of its check-in bounds (:mod:`psomdp_core.solvers.seeding`,
 
 from __future__ import annotations
 
+import math
 import os
+from pathlib import Path
 import threading
 from typing import Callable, List, Optional, Sequence, TypeVar
 
@@ -31,17 +33,61 @@ _WORK: Optional[Callable] = None
 """The work function of the map being run, for forked workers to inherit."""
 
 
-def available_cores() -> int:
-    """Return the cores this process may run on."""
+CPU_QUOTA_FILES = (
+    ('/sys/fs/cgroup/cpu.max',),
+    ('/sys/fs/cgroup/cpu/cpu.cfs_quota_us', '/sys/fs/cgroup/cpu/cpu.cfs_period_us'),
+)
+"""Where a container's CPU quota is read: cgroup v2's ``cpu.max`` ("quota period" or "max
+period"), then cgroup v1's quota and period files (a quota of -1 is none)."""
+
+
+def available_cores(quota_files: Sequence[Sequence[str]] = CPU_QUOTA_FILES) -> int:
+    """
+    Return the cores this process may run on: its CPU affinity, capped by a cgroup CPU quota.
+
+    A container started with ``--cpus=4`` on a 64-core host may use 4 cores' worth of time
+    although all 64 are in its affinity; forking 64 workers there would only slow it down.
+    """
     try:
-        return len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+        cores = os.cpu_count() or 1
+    quota = cpu_quota(quota_files)
+    return cores if quota is None else max(1, min(cores, math.ceil(quota)))
+
+
+def cpu_quota(quota_files: Sequence[Sequence[str]] = CPU_QUOTA_FILES) -> Optional[float]:
+    """Return the cgroup CPU quota in cores from the first of ``quota_files`` present, or None."""
+    for paths in quota_files:
+        try:
+            fields = ' '.join(Path(path).read_text() for path in paths).split()
+        except OSError:
+            continue
+        if len(fields) != 2 or fields[0] in ('max', '-1'):
+            return None
+        try:
+            quota, period = float(fields[0]), float(fields[1])
+        except ValueError:
+            return None
+        return quota / period if quota > 0 and period > 0 else None
+    return None
 
 
 def worth_forking(num_states: int, workers: int) -> int:
     """Return ``workers`` for a model of ``num_states`` states; 1 below ``MIN_FORKED_STATES``."""
     return workers if num_states >= MIN_FORKED_STATES else 1
+
+
+def can_fork() -> bool:
+    """
+    Return whether this process may fork workers: not inside a worker, and no other thread.
+
+    Forking a process whose other threads may hold a lock (a ROS node's executor, a Jupyter
+    kernel's heartbeat) can deadlock the child, so such a process runs its items itself.
+    """
+    import multiprocessing  # only where used: `psomdp --help` need not import it
+
+    return threading.active_count() == 1 and not multiprocessing.current_process().daemon
 
 
 def forked_map(
@@ -52,11 +98,9 @@ def forked_map(
 
     The results are those of calling ``work`` in this process, in the order of ``items``.
     """
-    import multiprocessing  # only where used: `psomdp --help` need not import it
-
-    in_worker = multiprocessing.current_process().daemon  # a worker forks no workers
-    if workers <= 1 or len(items) <= 1 or threading.active_count() > 1 or in_worker:
+    if workers <= 1 or len(items) <= 1 or not can_fork():
         return [work(item) for item in items]
+    import multiprocessing
     from threadpoolctl import threadpool_limits
 
     global _WORK

@@ -4,12 +4,20 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
+import warnings
 
 from example_models import write_random_grid_map
 import numpy as np
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.solvers import forked_workers
-from psomdp_core.solvers.forked_workers import forked_map, worth_forking
+from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
+from psomdp_core.solvers.forked_workers import (
+    available_cores,
+    cpu_quota,
+    forked_map,
+    worth_forking,
+)
 from psomdp_core.solvers.seeding import fully_observable_values, rollout_plans
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 import pytest
@@ -78,3 +86,56 @@ def test_check_in_bounds_and_rollouts_do_not_depend_on_the_workers(grid_model):
                 rollout_plans(grid_model, values, 3, 8, workers),
                 rollout_plans(grid_model, values, 3, 8),
             )
+
+
+@pytest.fixture
+def other_thread():
+    stop = threading.Event()
+    thread = threading.Thread(target=stop.wait)
+    thread.start()
+    yield thread
+    stop.set()
+    thread.join()
+
+
+def test_a_process_with_other_threads_runs_its_items_itself_and_says_so(other_thread, grid_model):
+    results = forked_map(square_and_process, list(range(4)), 2)
+    assert {process for _, process in results} == {os.getpid()}
+    with pytest.warns(RuntimeWarning, match='workers=2'):
+        BranchAndBoundSolver(workers=2).solve(grid_model)
+
+
+def test_the_default_workers_say_nothing_in_a_threaded_process(other_thread, grid_model):
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        BranchAndBoundSolver().solve(grid_model)
+
+
+@pytest.mark.parametrize(
+    'contents, cores',
+    [
+        (['max 100000'], None),
+        (['400000 100000'], 4.0),
+        (['150000 100000'], 1.5),
+        (['-1', '100000'], None),
+        (['200000', '100000'], 2.0),
+        (['garbage'], None),
+    ],
+)
+def test_a_cgroup_quota_is_read_in_cores(tmp_path, contents, cores):
+    paths = []
+    for index, text in enumerate(contents):
+        path = tmp_path / f'quota{index}'
+        path.write_text(text + '\n')
+        paths.append(str(path))
+    assert cpu_quota([[str(tmp_path / 'absent')], paths]) == cores
+
+
+def test_the_cores_are_the_affinity_capped_by_the_quota(tmp_path):
+    affinity = len(os.sched_getaffinity(0))
+    quota = tmp_path / 'cpu.max'
+    quota.write_text('150000 100000\n')
+    assert available_cores([[str(quota)]]) == min(affinity, 2)
+    quota.write_text('max 100000\n')
+    assert available_cores([[str(quota)]]) == affinity
+    assert available_cores([[str(tmp_path / 'absent')]]) == affinity
