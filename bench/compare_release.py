@@ -160,7 +160,7 @@ def table(old: List[dict], new: List[dict], startup: Tuple[float, float], label:
         )
         lines.append(f'| {name} | {before["kappa"]} | {cells[0]} | {cells[1]} | {ratio} |')
     lines.append(
-        f'| `psomdp --help` | | {startup[0] * 1e3:.0f} | {startup[1] * 1e3:.0f} | '
+        f'| `psomdp --help` | — | {startup[0] * 1e3:.0f} | {startup[1] * 1e3:.0f} | '
         f'{startup[1] / startup[0]:.2f} |'
     )
     return '\n'.join(lines)

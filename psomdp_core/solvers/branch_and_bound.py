@@ -119,6 +119,7 @@ class BranchAndBoundSolver:
             self.max_iterations,
             progress,
             SOLVER_NAME,
+            searches.started,
         )
         found = solved.improvement
         return Solution(

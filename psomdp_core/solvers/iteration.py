@@ -97,6 +97,7 @@ def policy_iteration(
     max_iterations: int,
     progress: Optional[ProgressCallback] = None,
     name: str = 'policy iteration',
+    started: Optional[float] = None,
 ) -> Converged:
     """
     Run Howard's policy iteration: evaluate ``plans``, ``improve``, report, switch, until stable.
@@ -106,10 +107,13 @@ def policy_iteration(
     by more than the slack, and ``BV`` lies between the best backups found and ``shortfall``
     above them, which bounds ``‖BV − V‖∞``; the reported error bound is that plus the
     round-off of the values, over ``1 − contraction`` (the modulus ``γ^{min gap}`` of B).
-    ``progress`` gets a report named ``name`` at the end of every round. It raises
-    RuntimeError after ``max_iterations`` rounds without convergence.
+    ``progress`` gets a report named ``name`` at the end of every round, its seconds counted
+    from ``started`` (a ``time.perf_counter()`` reading, by default the call's): an
+    improvement step that reports too passes its own origin, so that the seconds of all the
+    reports never decrease. It raises RuntimeError after ``max_iterations`` rounds without
+    convergence.
     """
-    started = time.perf_counter()
+    started = time.perf_counter() if started is None else started
     for iteration in range(1, max_iterations + 1):
         values = plans.evaluate()
         slack = switching_slack(margin, values)

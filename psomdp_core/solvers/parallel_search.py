@@ -24,7 +24,7 @@ from typing import List, Optional, Sequence
 import numpy as np
 
 from psomdp_core.solution import KeptSequences, LevelStatistics
-from psomdp_core.solvers.forked_workers import forked_map
+from psomdp_core.solvers.forked_workers import can_fork, forked_map
 from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 
 BLOCKS_PER_WORKER = 8
@@ -54,12 +54,12 @@ def search_states(
     states are searched on this machine. Where the blocks go to other processes, every table
     they can read is built here first (:meth:`SearchTables.built`), once for all of them;
     searched in this process, the tables are built as the search reads them (a small model's
-    search never reads some: building them all cost rover_4x7 at κ = 6 a tenth of its solve).
+    search never reads the shorter check-in bounds).
     """
     if cluster is not None:
         return cluster_search(tables.built(), slack, states, cluster)
     blocks = state_blocks(states, workers) or [states]
-    if workers > 1 and len(blocks) > 1:
+    if workers > 1 and len(blocks) > 1 and can_fork():
         tables.built()
     return merged_results(forked_map(PrefixSearch(tables, slack).run, blocks, workers))
 
