@@ -18,8 +18,8 @@ to 25 times, about 2 s in all) and the medians are reported, so millisecond timi
 not noise; ``--solves N`` repeats it exactly N times instead (``solve_seconds_all`` has every
 time). ``--source DIR`` solves with the psomdp_core of another checkout (an extracted
 release: bench/compare_release.py). ``peak_rss_mib`` is the process's peak resident set
-(``ru_maxrss``), ``children_peak_rss_mib`` the largest of its worker processes' (they share the parent's
-tables copy-on-write, which each one's resident set counts again),
+(``ru_maxrss``), ``children_peak_rss_mib`` the largest of its worker processes' (they share
+the parent's tables copy-on-write, which each one's resident set counts again),
 ``rss_before_solve_mib`` the resident set after the imports and the first load.
 
 ``--memory-limit-gib`` caps the address space (RLIMIT_AS): a run that needs more ends
