@@ -2,10 +2,10 @@
 """
 Time this checkout against an earlier release side by side, in one run: small maps and start-up.
 
-    compare_release.py OLD_COMMIT [--solves N] [--rounds R] [--quick]
+    compare_release.py OLD_COMMIT [--new NEW_COMMIT] [--solves N] [--rounds R] [--quick]
 
 OLD_COMMIT (any commit, tag or branch) is extracted with ``git archive`` into a temporary
-directory. Both trees solve the benchmark's small models with branch and bound as configured
+directory, and so is NEW_COMMIT when it is given instead of this checkout. Both trees solve the benchmark's small models with branch and bound as configured
 by default: the paper's maps (rover_6x11, rover_4x7) at κ = 4, 6, 8, 9 and the reference
 models of its slow phase (bench/phases.py). Every measurement is one bench/measure_one.py
 child (of this checkout, importing the tree's psomdp_core with ``--source``) doing N
@@ -39,7 +39,7 @@ from bench.records import compare_pairs  # noqa: E402
 from bench.runner import BENCH, REPO, Runner  # noqa: E402
 
 PAPER_KAPPAS = (4, 6, 8, 9)
-NEW_LABEL = 'this checkout'
+CHECKOUT_LABEL = 'this checkout'
 Case = Tuple[str, int, Optional[float]]
 """A model: (map name, κ, discount override or None)."""
 
@@ -57,19 +57,19 @@ def cases(quick: bool) -> List[Case]:
     return paper + reference
 
 
-def extracted(commit: str, directory: Path) -> Path:
-    """Extract ``commit`` of this repository into ``directory``; return it."""
+def extract(commit: str, directory: Path) -> None:
+    """Extract ``commit`` of this repository into ``directory`` (ValueError if it cannot)."""
     archive = subprocess.run(
         ['git', 'archive', '--format=tar', commit], cwd=REPO, capture_output=True, check=False
     )
     if archive.returncode != 0:
         raise ValueError(f'git archive {commit}: {archive.stderr.decode().strip()}')
+    directory.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryFile() as stream:
         stream.write(archive.stdout)
         stream.seek(0)
         with tarfile.open(fileobj=stream) as tar:
             tar.extractall(directory, filter='data')
-    return directory
 
 
 def solve_record(runner: Runner, label: str, source: Path, case: Case, solves: int) -> dict:
@@ -115,15 +115,15 @@ def fastest(records: Sequence[dict]) -> dict:
 
 
 def compare(
-    old: Path, new: Path, old_label: str, models: Sequence[Case], solves: int, rounds: int
+    trees: Sequence[Tuple[str, Path]], models: Sequence[Case], solves: int, rounds: int
 ) -> Tuple[List[dict], List[dict], Tuple[float, float]]:
     """
     Measure ``models`` and the start-up in both trees, alternating, for ``rounds`` rounds.
 
-    Returns each tree's fastest record per model (old, new) and the fastest start-ups.
+    ``trees`` are (label, directory), old then new. Returns each tree's fastest record per
+    model (old, new) and the fastest start-ups.
     """
     runner = Runner(argparse.Namespace(timeout=600.0, memory_limit_gib=16.0))
-    trees = ((old_label, old), (NEW_LABEL, new))
     played = {(label, case): [] for label, _ in trees for case in models}
     starts = {label: [] for label, _ in trees}
     for _ in range(rounds):
@@ -134,13 +134,15 @@ def compare(
             for label, source in trees:
                 played[label, case].append(solve_record(runner, label, source, case, solves))
     kept = [[fastest(played[label, case]) for case in models] for label, _ in trees]
-    return kept[0], kept[1], (min(starts[old_label]), min(starts[NEW_LABEL]))
+    return kept[0], kept[1], tuple(min(starts[label]) for label, _ in trees)
 
 
-def table(old: List[dict], new: List[dict], startup: Tuple[float, float], label: str) -> str:
+def table(
+    old: List[dict], new: List[dict], startup: Tuple[float, float], labels: Sequence[str]
+) -> str:
     """Return the comparison as a Markdown table, milliseconds."""
     lines = [
-        f'| model | κ | {label} ms | {NEW_LABEL} ms | new / old |',
+        f'| model | κ | {labels[0]} ms | {labels[1]} ms | new / old |',
         '| --- | ---: | ---: | ---: | ---: |',
     ]
     for before, after in zip(old, new):
@@ -169,25 +171,32 @@ def table(old: List[dict], new: List[dict], startup: Tuple[float, float], label:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('old_commit', metavar='OLD_COMMIT')
+    parser.add_argument(
+        '--new', metavar='NEW_COMMIT', default=None, help='instead of this checkout'
+    )
     parser.add_argument('--solves', type=positive, default=30, help='solves per child (30)')
     parser.add_argument('--rounds', type=positive, default=3, help='alternating rounds (3)')
     parser.add_argument('--quick', action='store_true', help='one map and one model')
     args = parser.parse_args(argv)
     models = cases(args.quick)
     with tempfile.TemporaryDirectory(prefix='psomdp-release-') as directory:
+        trees = [(args.old_commit, Path(directory) / 'old'), (CHECKOUT_LABEL, REPO)]
+        if args.new is not None:
+            trees[1] = (args.new, Path(directory) / 'new')
         try:
-            old = extracted(args.old_commit, Path(directory))
+            for commit, tree in trees:
+                if tree != REPO:
+                    extract(commit, tree)
         except ValueError as error:
             print(f'compare_release.py: error: {error}', file=sys.stderr)
             return 2
+        labels = [label for label, _ in trees]
         print(
-            f'{args.old_commit} vs {NEW_LABEL}: branch and bound as configured by default, '
+            f'{labels[0]} vs {labels[1]}: branch and bound as configured by default, '
             f'fastest of {args.rounds} alternating rounds of {args.solves} solves each'
         )
-        before, after, startup = compare(
-            old, REPO, args.old_commit, models, args.solves, args.rounds
-        )
-    print(table(before, after, startup, args.old_commit))
+        before, after, startup = compare(trees, models, args.solves, args.rounds)
+    print(table(before, after, startup, labels))
     failed = [record for record in before + after if record['status'] != 'ok']
     for record in failed:
         print(
