@@ -2,10 +2,13 @@
 Progress reports of long solves: policy-iteration rounds and prefix-search levels.
 
 A solver called with ``solve(solver, model, progress=callback)`` calls ``callback`` with a
-:class:`ProgressReport` after every prefix level it searches and at the end of every
-policy-iteration round. :func:`per_round` keeps only the round ends (one log line per round,
-as the rover node logs them); :class:`DelayedLog` prints every report once a solve has run
-for a second (the command line's stderr).
+:class:`ProgressReport` at the end of every policy-iteration round and, for branch and bound,
+for the prefix levels it searches: as each level is done when the search runs in this
+process, after the search for searches run by forked workers or a cluster (see
+:meth:`~psomdp_core.solvers.branch_and_bound.BranchAndBoundSolver.solve`). :func:`per_round`
+keeps only the round ends (one log line per round, as the rover node logs them);
+:class:`DelayedLog` prints every report once a solve has run for a second (the command line's
+stderr).
 """
 
 from __future__ import annotations
@@ -29,6 +32,15 @@ class ProgressReport:
     ``survivors`` rows, or ``'round'`` at the end of policy-iteration round ``round``, when
     ``improving`` states switched their plan (0 means it converged). ``phase`` is the phase of
     a pass schedule a level was searched for, or None for a periodic model.
+
+    A level's search is cut into ``blocks`` blocks of start states and took ``level_seconds``.
+    ``block`` (1 … ``blocks``) names the block of a level reported as soon as this process
+    searched it; None means the level of every block added up, reported once forked workers
+    or a cluster searched them all (its ``level_seconds`` are the longest block's).
+
+    At a round's end, ``searched`` of the ``searchable`` states (the (phase, state) pairs of a
+    pass schedule) were searched by its improvement step, which took ``step_seconds``; a
+    solver that looks at every sequence of every state leaves ``searched`` None.
     """
 
     solver: str
@@ -39,17 +51,39 @@ class ProgressReport:
     survivors: Optional[int] = None
     improving: Optional[int] = None
     phase: Optional[int] = None
+    block: Optional[int] = None
+    blocks: Optional[int] = None
+    level_seconds: Optional[float] = None
+    searched: Optional[int] = None
+    searchable: Optional[int] = None
+    step_seconds: Optional[float] = None
 
     def describe(self) -> str:
         """Return the report as one line for a log."""
         if self.stage == LEVEL:
-            phase = '' if self.phase is None else f', phase {self.phase}'
-            return (
-                f'{self.solver}: round {self.round}{phase}, prefix length '
-                f'{self.prefix_length}: {self.survivors} surviving prefixes ({self.seconds:.1f} s)'
-            )
+            return self._describe_level()
+        searched = '' if self.searched is None else (
+            f', searched {self.searched} of {self.searchable} states'
+        )
+        step = '' if self.step_seconds is None else f', step {self.step_seconds:.1f} s'
         return (
-            f'{self.solver}: round {self.round} done, improving states: {self.improving} '
+            f'{self.solver}: round {self.round} done, improving states: {self.improving}'
+            f'{searched}{step} ({self.seconds:.1f} s)'
+        )
+
+    def _describe_level(self) -> str:
+        phase = '' if self.phase is None else f', phase {self.phase}'
+        block = ''
+        if self.block is not None and self.blocks is not None and self.blocks > 1:
+            block = f', block {self.block} of {self.blocks}'
+        took = ''
+        if self.level_seconds is not None:
+            took = f', {self.level_seconds:.1f} s'
+            if self.block is None and self.blocks is not None:
+                took = f' in {self.blocks} blocks on workers, the longest {self.level_seconds:.1f} s'
+        return (
+            f'{self.solver}: round {self.round}{phase}{block}, prefix length '
+            f'{self.prefix_length}: {self.survivors} surviving prefixes{took} '
             f'({self.seconds:.1f} s)'
         )
 

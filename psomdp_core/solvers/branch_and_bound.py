@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 import time
-from typing import Callable, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.forked_workers import available_cores
 from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.parallel_search import search_states
+from psomdp_core.solvers.parallel_search import LevelCallback, search_states
 from psomdp_core.solvers.prefix_search import PrefixSearchResult, SearchTables
 from psomdp_core.solvers.rival_bounds import RivalBounds
 from psomdp_core.solvers.search_memory import estimated_search_bytes
@@ -80,8 +80,12 @@ class BranchAndBoundSolver:
         """
         Solve ``model``.
 
-        ``progress`` gets a report after every searched prefix level and at the end of
-        every policy-iteration round.
+        ``progress`` gets a report at the end of every policy-iteration round (with the
+        states its search visited) and one per searched prefix level (not the last, scored
+        at once). Where the search runs in this process (one worker, a model of one block of
+        states, or a process with other threads), each block's levels are reported as they
+        are done; the blocks searched by forked workers or a cluster finish on their own, and
+        their levels are reported added up once the round's search is done.
 
         Before any work it raises MemoryRefusalError (a ValueError) if the search would not
         fit in the available memory, and ValueError if the sequences do not fit in 64-bit
@@ -124,7 +128,7 @@ class BranchAndBoundSolver:
 
 def _level_reporter(
     progress: Optional[ProgressCallback], iteration: int, started: float, phase: Optional[int]
-) -> Optional[Callable[[LevelStatistics], None]]:
+) -> Optional[LevelCallback]:
     """
     Return the per-level callback of search round ``iteration``, reporting to ``progress``.
 
@@ -133,7 +137,7 @@ def _level_reporter(
     if progress is None:
         return None
 
-    def report(level: LevelStatistics) -> None:
+    def report(level: LevelStatistics, block: Optional[int], blocks: int) -> None:
         seconds = time.perf_counter() - started
         progress(
             ProgressReport(
@@ -144,6 +148,9 @@ def _level_reporter(
                 level.prefix_length,
                 level.survivors,
                 phase=phase,
+                block=None if block is None else block + 1,
+                blocks=blocks,
+                level_seconds=level.seconds,
             )
         )
 
@@ -197,7 +204,7 @@ class PhaseSearches:
         """
         model = self.plans.model
         num_phases = model.num_phases
-        results, best_values, best_choices = [], values.copy(), []
+        results, best_values, best_choices, searched = [], values.copy(), [], 0
         for phase, plans in enumerate(self.plans.plans):
             terminal_values = values[(phase + 1) % num_phases]
             plan_codes = encode_sequences(plans, model.num_actions)
@@ -207,13 +214,11 @@ class PhaseSearches:
             tables = SearchTables(
                 model, plans, terminal_values, self.lookahead, self.workers
             ).built()
-            found = search_states(tables, slack, states, self.workers, self.cluster)
-            self.rivals[phase].record(terminal_values, plan_codes, rivals, found)
             shown_phase = phase if num_phases > 1 else None
             reporter = _level_reporter(self.progress, iteration, self.started, shown_phase)
-            # The last level, L, is scored at once and not reported.
-            for level in found.levels[:-1] if reporter is not None else ():
-                reporter(level)
+            found = search_states(tables, slack, states, self.workers, self.cluster, reporter)
+            self.rivals[phase].record(terminal_values, plan_codes, rivals, found)
+            searched += states.shape[0]
             best_values[phase, found.states] = found.best_values
             choices = plans.copy()
             choices[found.states] = found.best_plans
@@ -223,6 +228,7 @@ class PhaseSearches:
             best_values=best_values,
             best_choices=tuple(best_choices),
             shortfall=slack,
+            searched=searched,
             results=tuple(results),
         )
 

@@ -51,11 +51,14 @@ class Improvement:
     phase i it looked at, and ``best_choices[i][s]`` one attaining it (in whatever form the
     plans' ``switch`` takes); the best backup over *every* sequence is at most
     ``shortfall`` above ``best_values`` (0 for a step that looks at all of them).
+    ``searched`` is how many (phase, state) pairs the step searched, None for a step that
+    looks at every sequence of every pair.
     """
 
     best_values: np.ndarray
     best_choices: Tuple[np.ndarray, ...]
     shortfall: float = 0.0
+    searched: Optional[int] = None
 
 
 ImprovementStep = Callable[[np.ndarray, float, int], Improvement]
@@ -106,19 +109,31 @@ def policy_iteration(
     by more than the slack, and ``BV`` lies between the best backups found and ``shortfall``
     above them, which bounds ``‖BV − V‖∞``; the reported error bound is that plus the
     round-off of the values, over ``1 − contraction`` (the modulus ``γ^{min gap}`` of B).
-    ``progress`` gets a report named ``name`` at the end of every round. It raises
-    RuntimeError after ``max_iterations`` rounds without convergence.
+    ``progress`` gets a report named ``name`` at the end of every round: the pairs improving,
+    those the step searched and the step's seconds. It raises RuntimeError after
+    ``max_iterations`` rounds without convergence.
     """
     started = time.perf_counter()
     for iteration in range(1, max_iterations + 1):
         values = plans.evaluate()
         slack = switching_slack(margin, values)
+        step_started = time.perf_counter()
         improvement = improve(values, slack, iteration)
         improving = improvement.best_values > values + slack
         if progress is not None:
-            seconds = time.perf_counter() - started
-            improved = int(improving.sum())
-            progress(ProgressReport(name, ROUND_END, iteration, seconds, improving=improved))
+            now = time.perf_counter()
+            progress(
+                ProgressReport(
+                    name,
+                    ROUND_END,
+                    iteration,
+                    now - started,
+                    improving=int(improving.sum()),
+                    searched=improvement.searched,
+                    searchable=values.size,
+                    step_seconds=now - step_started,
+                )
+            )
         if not improving.any():
             break
         plans.switch(improving, improvement)

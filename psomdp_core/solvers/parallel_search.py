@@ -15,11 +15,17 @@ finds, whatever the number of workers or the engine.
 
 Each process holds the level blocks of the states it searches, so memory grows with the
 number of workers by at most one level block each.
+
+A search's levels are reported as they are done when its blocks are searched in this process
+(one worker, one block, or a process that does not fork), each as the level of its block;
+blocks searched by forked workers or a cluster finish on their own, and their levels are
+reported added up once every block is back (:data:`LevelCallback`).
 """
 
 from __future__ import annotations
 
-from typing import List, Optional, Sequence
+import os
+from typing import Callable, List, Optional, Sequence
 
 import numpy as np
 
@@ -33,11 +39,20 @@ BLOCKS_PER_WORKER = 8
 MIN_BLOCK_STATES = 512
 """The fewest start states a block gets: with fewer, a process costs more than it saves."""
 
+LevelCallback = Callable[[LevelStatistics, Optional[int], int], None]
+"""``on_level(level, block, blocks)``: a searched prefix level (not the last, L, which is
+scored at once) of block ``block`` (0 … ``blocks`` − 1) as this process searched it, or, with
+``block`` None, the level of every block added up after workers searched them."""
+
 
 def state_blocks(states: np.ndarray, workers: int) -> List[np.ndarray]:
-    """Cut ``states`` into at most ``BLOCKS_PER_WORKER·workers`` blocks of nearly equal size."""
+    """
+    Cut ``states`` into at most ``BLOCKS_PER_WORKER·workers`` blocks of nearly equal size.
+
+    No states are one empty block (a search of none).
+    """
     count = max(1, min(BLOCKS_PER_WORKER * workers, states.shape[0] // MIN_BLOCK_STATES))
-    return [block for block in np.array_split(states, count) if block.shape[0]]
+    return [block for block in np.array_split(states, count) if block.shape[0]] or [states]
 
 
 def search_states(
@@ -46,17 +61,62 @@ def search_states(
     states: np.ndarray,
     workers: int,
     cluster: Optional[str] = None,
+    on_level: Optional[LevelCallback] = None,
 ) -> PrefixSearchResult:
     """
     Search from each of ``states`` (sorted) with ``workers`` processes or on ``cluster``.
 
     ``cluster`` is the address of a Dask scheduler (``tcp://host:8786``); with None the
-    states are searched on this machine.
+    states are searched on this machine. ``on_level`` gets the searched levels: live, block
+    by block, from the blocks searched in this process, else once the search is done.
     """
     if cluster is not None:
-        return cluster_search(tables, slack, states, cluster)
-    blocks = state_blocks(states, workers) or [states]
-    return merged_results(forked_map(PrefixSearch(tables, slack).run, blocks, workers))
+        return cluster_search(tables, slack, states, cluster, on_level)
+    search = _BlockSearch(tables, slack, state_blocks(states, workers), on_level)
+    found = merged_results(forked_map(search, range(len(search.blocks)), workers))
+    return found if search.reported else _reported_after(found, on_level, len(search.blocks))
+
+
+class _BlockSearch:
+    """
+    The search of block i of ``blocks``, reporting its levels live in the process that made it.
+
+    ``reported`` tells whether it did: forked workers' reports stay in the workers.
+    """
+
+    def __init__(
+        self,
+        tables: SearchTables,
+        slack: float,
+        blocks: List[np.ndarray],
+        on_level: Optional[LevelCallback],
+    ) -> None:
+        self.search = PrefixSearch(tables, slack)
+        self.blocks = blocks
+        self.on_level = on_level
+        self.owner = os.getpid()
+        self.reported = False
+
+    def __call__(self, block: int) -> PrefixSearchResult:
+        """Search block ``block``."""
+        live = self.on_level is not None and os.getpid() == self.owner
+        return self.search.run(self.blocks[block], self._reporter(block) if live else None)
+
+    def _reporter(self, block: int) -> Callable[[LevelStatistics], None]:
+        def report(level: LevelStatistics) -> None:
+            self.reported = True
+            self.on_level(level, block, len(self.blocks))
+
+        return report
+
+
+def _reported_after(
+    found: PrefixSearchResult, on_level: Optional[LevelCallback], blocks: int
+) -> PrefixSearchResult:
+    """Report the searched levels of ``found`` (all but the last) to ``on_level``; return it."""
+    for level in found.levels[:-1] if on_level is not None else ():
+        on_level(level, None, blocks)
+    return found
 
 
 def search_block(tables: SearchTables, slack: float, states: np.ndarray) -> PrefixSearchResult:
@@ -65,23 +125,29 @@ def search_block(tables: SearchTables, slack: float, states: np.ndarray) -> Pref
 
 
 def cluster_search(
-    tables: SearchTables, slack: float, states: np.ndarray, address: str
+    tables: SearchTables,
+    slack: float,
+    states: np.ndarray,
+    address: str,
+    on_level: Optional[LevelCallback] = None,
 ) -> PrefixSearchResult:
     """
     Search the blocks of ``states`` as tasks of the Dask cluster whose scheduler is ``address``.
 
     The tables go to every worker once, and there is at least one block per worker thread.
+    ``on_level`` gets the levels of every block added up once they are all back.
     """
     from distributed import Client
 
     with Client(address) as client:
         threads = sum(client.nthreads().values())
         shared = client.scatter(tables, broadcast=True)
+        blocks = state_blocks(states, threads)
         futures = [
-            client.submit(search_block, shared, slack, block, pure=False)
-            for block in state_blocks(states, threads)
+            client.submit(search_block, shared, slack, block, pure=False) for block in blocks
         ]
-        return merged_results(client.gather(futures))
+        found = merged_results(client.gather(futures))
+    return _reported_after(found, on_level, len(blocks))
 
 
 def merged_results(parts: Sequence[PrefixSearchResult]) -> PrefixSearchResult:

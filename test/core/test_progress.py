@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import io
+import threading
 
-from example_models import map_model
+from example_models import map_model, write_random_grid_map
+import numpy as np
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
+from psomdp_core.maps.gridworld import load_map
 from psomdp_core.progress import DelayedLog, LEVEL, per_round, ROUND_END
+from psomdp_core.solvers import parallel_search, prefix_search
 import pytest
 
 
@@ -30,6 +34,85 @@ def test_branch_and_bound_reports_every_level_and_every_round():
     assert [report.survivors for report in last_levels] == [level.survivors for level in searched]
     seconds = [report.seconds for report in reports]
     assert seconds == sorted(seconds)
+
+
+@pytest.fixture(scope='module')
+def grid_model(tmp_path_factory):
+    path = tmp_path_factory.mktemp('grid') / 'grid.yaml'
+    return load_map(write_random_grid_map(path, 15, seed=4, kappa=5)).model.with_discount(0.99)
+
+
+def last_round_levels(reports, solution) -> list:
+    """Return the level reports of the last round; check they add up to its levels."""
+    last = [r for r in reports if r.stage == LEVEL and r.round == solution.iterations]
+    for level in solution.levels[:-1]:
+        same = [report for report in last if report.prefix_length == level.prefix_length]
+        assert sum(report.survivors for report in same) == level.survivors
+    return last
+
+
+def test_round_reports_count_the_states_searched(grid_model):
+    solution, reports = collected(BranchAndBoundSolver(workers=1), grid_model)
+    rounds = [report for report in reports if report.stage == ROUND_END]
+    assert rounds[0].searched == rounds[0].searchable == grid_model.num_states
+    assert all(0 <= report.searched <= grid_model.num_states for report in rounds)
+    assert min(report.searched for report in rounds) < grid_model.num_states
+    assert all(report.step_seconds <= report.seconds for report in rounds)
+    line = rounds[-1].describe()
+    assert f'searched {rounds[-1].searched} of {grid_model.num_states} states' in line
+
+
+def test_one_worker_reports_each_blocks_levels_while_it_searches(grid_model):
+    """Every level is reported while its block is searched, blocks in order within a round."""
+    run = prefix_search.PrefixSearch.run
+    running, started, reports = [], [0], []
+
+    def counted_run(search, states=None, on_level=None):
+        started[0] += 1
+        running.append(states)
+        try:
+            return run(search, states, on_level)
+        finally:
+            running.pop()
+
+    def live(report) -> None:
+        if report.stage == LEVEL:
+            assert running and report.block == started[0]
+        else:
+            started[0] = 0
+        reports.append(report)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
+        patch.setattr(prefix_search.PrefixSearch, 'run', counted_run)
+        solution = solve(BranchAndBoundSolver(workers=1), grid_model, progress=live)
+    levels = [report for report in reports if report.stage == LEVEL]
+    assert max(report.blocks for report in levels) > 1
+    assert all(report.level_seconds >= 0 for report in levels)
+    assert [report.seconds for report in reports] == sorted(r.seconds for r in reports)
+    last_round_levels(reports, solution)
+    assert 'block 1 of ' in levels[0].describe()
+
+
+def test_forked_workers_report_every_blocks_levels_added_up(grid_model):
+    """Blocks searched elsewhere: each level once per search, after it, as the blocks' sum."""
+    assert threading.active_count() == 1, 'a process with threads does not fork'
+    reports = []
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
+        solution = solve(BranchAndBoundSolver(workers=2), grid_model, progress=reports.append)
+    split = [report for report in reports if report.stage == LEVEL and report.blocks > 1]
+    assert split and all(report.block is None for report in split)
+    # A search of one block (few states to search again) runs in this process, live.
+    whole = [report for report in reports if report.stage == LEVEL and report.blocks == 1]
+    assert all(report.block == 1 for report in whole)
+    last = last_round_levels(reports, solution)
+    assert [report.prefix_length for report in last] == [
+        level.prefix_length for level in solution.levels[:-1]
+    ]
+    assert 'blocks on workers, the longest' in split[0].describe()
+    single = solve(BranchAndBoundSolver(workers=1), grid_model)
+    np.testing.assert_array_equal(single.values, solution.values)
 
 
 def test_naive_policy_iteration_reports_every_round():
