@@ -62,9 +62,9 @@ class ProgressReport:
         """Return the report as one line for a log."""
         if self.stage == LEVEL:
             return self._describe_level()
-        searched = '' if self.searched is None else (
-            f', searched {self.searched} of {self.searchable} states'
-        )
+        searched = ''
+        if self.searched is not None:
+            searched = f', searched {self.searched} of {self.searchable} states'
         step = '' if self.step_seconds is None else f', step {self.step_seconds:.1f} s'
         return (
             f'{self.solver}: round {self.round} done, improving states: {self.improving}'
@@ -72,15 +72,15 @@ class ProgressReport:
         )
 
     def _describe_level(self) -> str:
+        """Return a level report as one line: where it was searched and how long it took."""
         phase = '' if self.phase is None else f', phase {self.phase}'
-        block = ''
+        block, took = '', ''
         if self.block is not None and self.blocks is not None and self.blocks > 1:
             block = f', block {self.block} of {self.blocks}'
-        took = ''
         if self.level_seconds is not None:
             took = f', {self.level_seconds:.1f} s'
             if self.block is None and self.blocks is not None:
-                took = f' in {self.blocks} blocks on workers, the longest {self.level_seconds:.1f} s'
+                took = f' in {self.blocks} blocks on workers, the longest{took[1:]}'
         return (
             f'{self.solver}: round {self.round}{phase}{block}, prefix length '
             f'{self.prefix_length}: {self.survivors} surviving prefixes{took} '
