@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import io
-import threading
 
 from example_models import map_model, write_random_grid_map
 import numpy as np
@@ -11,6 +10,7 @@ from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.progress import DelayedLog, LEVEL, per_round, ROUND_END
 from psomdp_core.solvers import parallel_search, prefix_search
+from psomdp_core.solvers.forked_workers import can_fork
 import pytest
 
 
@@ -96,7 +96,7 @@ def test_one_worker_reports_each_blocks_levels_while_it_searches(grid_model):
 
 def test_forked_workers_report_every_blocks_levels_added_up(grid_model):
     """Blocks searched elsewhere: each level once per search, after it, as the blocks' sum."""
-    assert threading.active_count() == 1, 'a process with threads does not fork'
+    assert can_fork(), 'a process with other threads searches in-process'
     reports = []
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
