@@ -5,12 +5,10 @@ from __future__ import annotations
 import io
 
 from example_models import map_model, write_random_grid_map
-import numpy as np
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.progress import DelayedLog, LEVEL, per_round, ROUND_END
 from psomdp_core.solvers import parallel_search, prefix_search
-from psomdp_core.solvers.forked_workers import can_fork
 import pytest
 
 
@@ -40,15 +38,6 @@ def test_branch_and_bound_reports_every_level_and_every_round():
 def grid_model(tmp_path_factory):
     path = tmp_path_factory.mktemp('grid') / 'grid.yaml'
     return load_map(write_random_grid_map(path, 15, seed=4, kappa=5)).model.with_discount(0.99)
-
-
-def last_round_levels(reports, solution) -> list:
-    """Return the level reports of the last round; check they add up to its levels."""
-    last = [r for r in reports if r.stage == LEVEL and r.round == solution.iterations]
-    for level in solution.levels[:-1]:
-        same = [report for report in last if report.prefix_length == level.prefix_length]
-        assert sum(report.survivors for report in same) == level.survivors
-    return last
 
 
 def test_round_reports_count_the_states_searched(grid_model):
@@ -90,29 +79,11 @@ def test_one_worker_reports_each_blocks_levels_while_it_searches(grid_model):
     assert max(report.blocks for report in levels) > 1
     assert all(report.level_seconds >= 0 for report in levels)
     assert [report.seconds for report in reports] == sorted(r.seconds for r in reports)
-    last_round_levels(reports, solution)
+    last = [r for r in levels if r.round == solution.iterations]
+    for level in solution.levels[:-1]:
+        same = [report for report in last if report.prefix_length == level.prefix_length]
+        assert sum(report.survivors for report in same) == level.survivors
     assert 'block 1 of ' in levels[0].describe()
-
-
-def test_forked_workers_report_every_blocks_levels_added_up(grid_model):
-    """Blocks searched elsewhere: each level once per search, after it, as the blocks' sum."""
-    assert can_fork(), 'a process with other threads searches in-process'
-    reports = []
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
-        solution = solve(BranchAndBoundSolver(workers=2), grid_model, progress=reports.append)
-    split = [report for report in reports if report.stage == LEVEL and report.blocks > 1]
-    assert split and all(report.block is None for report in split)
-    # A search of one block (few states to search again) runs in this process, live.
-    whole = [report for report in reports if report.stage == LEVEL and report.blocks == 1]
-    assert all(report.block == 1 for report in whole)
-    last = last_round_levels(reports, solution)
-    assert [report.prefix_length for report in last] == [
-        level.prefix_length for level in solution.levels[:-1]
-    ]
-    assert 'blocks on workers, the longest' in split[0].describe()
-    single = solve(BranchAndBoundSolver(workers=1), grid_model)
-    np.testing.assert_array_equal(single.values, solution.values)
 
 
 def test_naive_policy_iteration_reports_every_round():

@@ -7,7 +7,9 @@ from example_models import write_random_grid_map
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
 from psomdp_core.maps.gridworld import load_map
+from psomdp_core.progress import LEVEL
 from psomdp_core.solvers import parallel_search
+from psomdp_core.solvers.forked_workers import can_fork
 import pytest
 
 
@@ -34,6 +36,7 @@ def test_blocks_are_cut_evenly_and_cover_the_states():
     assert len(blocks) == count
     np.testing.assert_array_equal(np.concatenate(blocks), states)
     assert len(parallel_search.state_blocks(states[:100], 4)) == 1
+    assert [block.shape[0] for block in parallel_search.state_blocks(states[:0], 4)] == [0]
 
 
 @pytest.mark.parametrize('workers', [2, 3])
@@ -46,16 +49,40 @@ def test_worker_processes_give_the_single_process_solution(grid_model, workers):
     assert_same_solution(single, split)
 
 
+def test_forked_workers_report_every_blocks_levels_added_up(grid_model):
+    """Blocks searched elsewhere: each level once per search, after it, as the blocks' sum."""
+    assert can_fork(), 'a process with other threads searches in-process'
+    reports = []
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
+        solution = solve(BranchAndBoundSolver(workers=2), grid_model, progress=reports.append)
+    levels = [report for report in reports if report.stage == LEVEL]
+    split = [report for report in levels if report.blocks > 1]
+    assert split and all(report.block is None for report in split)
+    # A search of one block (few states to search again) runs in this process, live.
+    assert all(report.block == 1 for report in levels if report.blocks == 1)
+    last = [report for report in levels if report.round == solution.iterations]
+    assert [(report.prefix_length, report.survivors) for report in last] == [
+        (level.prefix_length, level.survivors) for level in solution.levels[:-1]
+    ]
+    assert 'blocks on workers, the longest' in split[0].describe()
+
+
 def test_a_local_dask_cluster_gives_the_single_process_solution(grid_model):
     with LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
+        reports = []
         with pytest.MonkeyPatch.context() as patch:
             patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
             on_cluster = solve(
-                BranchAndBoundSolver(cluster=cluster.scheduler_address), grid_model
+                BranchAndBoundSolver(cluster=cluster.scheduler_address),
+                grid_model,
+                progress=reports.append,
             )
     assert_same_solution(solve(BranchAndBoundSolver(workers=1), grid_model), on_cluster)
+    levels = [report for report in reports if report.stage == LEVEL]
+    assert levels and all(report.block is None for report in levels)
 
 
 @pytest.mark.parametrize('arguments', [{'workers': 0}, {'workers': 1.5}, {'cluster': 8786}])
