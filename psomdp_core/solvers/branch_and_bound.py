@@ -85,10 +85,11 @@ class BranchAndBoundSolver:
 
         ``progress`` gets a report at the end of every policy-iteration round (with the
         states its search visited) and one per searched prefix level (not the last, scored
-        at once). Where the search runs in this process (one worker, a model of one block of
-        states, or a process with other threads), each block's levels are reported as they
-        are done; the blocks searched by forked workers or a cluster finish on their own, and
-        their levels are reported added up once the round's search is done.
+        at once). Where the search runs in this process (one worker, a search of a single
+        block of states, or a process with other threads), each block's levels are reported
+        as they are done; the blocks searched by forked workers or a cluster finish on their
+        own, and their levels are reported added up once the round's search is done
+        (:mod:`psomdp_core.solvers.parallel_search`).
 
         Before any work it raises MemoryRefusalError (a ValueError) if the search would not
         fit in the available memory, and ValueError if the sequences do not fit in 64-bit
