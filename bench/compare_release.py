@@ -5,9 +5,10 @@ Time this checkout against an earlier release side by side, in one run: small ma
     compare_release.py OLD_COMMIT [--new NEW_COMMIT] [--solves N] [--rounds R] [--quick]
 
 OLD_COMMIT (any commit, tag or branch) is extracted with ``git archive`` into a temporary
-directory, and so is NEW_COMMIT when it is given instead of this checkout. Both trees solve the benchmark's small models with branch and bound as configured
-by default: the paper's maps (rover_6x11, rover_4x7) at κ = 4, 6, 8, 9 and the reference
-models of its slow phase (bench/phases.py). Every measurement is one bench/measure_one.py
+directory, and so is NEW_COMMIT when it is given instead of this checkout. Both trees solve
+the benchmark's small models with branch and bound as configured by default: the paper's
+maps (rover_6x11, rover_4x7) at κ = 4, 6, 8, 9 and the reference models of its slow phase
+(bench/phases.py). Every measurement is one bench/measure_one.py
 child (of this checkout, importing the tree's psomdp_core with ``--source``) doing N
 formulate+solve repetitions, with BLAS on one thread (bench/runner.py); old and new
 alternate, model by model, for R rounds, and each keeps the fastest solve of all its rounds,
