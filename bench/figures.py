@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from bench.phases import FULL_PLAN
-from bench.records import MEASURED, seconds, solved
+from bench.records import find, MEASURED, seconds, solved
 from bench.report import cell_seconds
 
 METHOD_STYLES = {
@@ -112,48 +112,105 @@ def draw_fig4(results: dict, path: Path) -> None:
     save(figure, figure_title(results, 'PSO-MDP solve time vs κ'), path)
 
 
+WORKER_STYLES = {
+    'bnb': ('tab:blue', 's', 'branch and bound, 1 worker'),
+    'bnb-2workers': ('tab:green', '^', 'branch and bound, 2 workers'),
+}
+SCALING_QUANTITIES = (
+    ('time to formulate and solve (s)', seconds),
+    ('peak resident set (MiB)', lambda record: record['peak_rss_mib']),
+)
+
+
 def draw_scaling(results: dict, path: Path) -> None:
-    """Time and peak memory vs |S| at the scaling phase's required periods, both methods."""
+    """
+    Time and peak memory vs |S|: both methods at the maps' γ, then B&B on 1 and 2 workers.
+
+    The second row, at the scaling phase's slow discount, is drawn when it was run.
+    """
     plt = pyplot()
     records, scaling = results['runs'], results['settings']['scaling']
     maps = set(scaling['maps'])
-    figure, axes = plt.subplots(1, 2, figsize=(11, 4.3))
-    quantities = (
-        ('time to formulate and solve (s)', seconds),
-        ('peak resident set (MiB)', lambda record: record['peak_rss_mib']),
-    )
-    line_styles = ('-', '--', ':', '-.')
-    for axis, (label, quantity) in zip(axes, quantities):
-        series = []
-        for method, (color, marker, name) in METHOD_STYLES.items():
-            for kappa, line in zip(scaling['required_kappas'], line_styles):
-                points = sorted(
-                    (r['num_states'], quantity(r))
-                    for r in records
-                    if r['map_name'] in maps
-                    and r['method'] == method
-                    and r['kappa'] == kappa
-                    and r['discount_override'] is None
-                    and solved(r)
-                )
-                if points:
-                    axis.plot(
-                        *zip(*points), marker + line, color=color, label=f'{name}, κ = {kappa}'
-                    )
-                    series.append(points)
-        if series:
-            (first_states, first_amount), last_states = series[-1][0], series[-1][-1][0]
-            axis.plot(
-                [first_states, last_states],
-                [first_amount, first_amount * last_states / first_states],
-                ':',
-                color='grey',
-                label='∝ |S| (linear growth)',
-            )
-        axis.set_xscale('log')
-        axis.xaxis.set_minor_formatter(plt.NullFormatter())  # labels of 3·10², 4·10², … overlap
-        finish_axis(axis, 'number of states |S|', label)
+    slow = scaling.get('slow_discount')
+    rows = [(None, METHOD_STYLES, scaling['required_kappas'])]
+    if any(r['map_name'] in maps and r['discount_override'] == slow for r in records):
+        rows.append((slow, WORKER_STYLES, scaling.get('slow_kappas') or [6, 8]))
+    figure, axes = plt.subplots(len(rows), 2, figsize=(11, 4.3 * len(rows)), squeeze=False)
+    for row_axes, (discount, styles, kappas) in zip(axes, rows):
+        for axis, (label, quantity) in zip(row_axes, SCALING_QUANTITIES):
+            series = _scaling_series(records, maps, discount, styles, kappas, quantity)
+            for (color, marker, name, kappa, line), points in series:
+                axis.plot(*zip(*points), marker + line, color=color, label=f'{name}, κ = {kappa}')
+            if series:
+                _draw_linear_growth(axis, series[-1][1])
+            axis.set_xscale('log')
+            axis.xaxis.set_minor_formatter(plt.NullFormatter())  # 3·10², 4·10², … overlap
+            if discount is not None:
+                axis.set_title(f'γ = {discount:g}', fontsize=9)
+            finish_axis(axis, 'number of states |S|', label)
+        if discount is not None:
+            _note_worker_speedups(row_axes[0], records, maps, discount, kappas)
     save(figure, figure_title(results, 'PSO-MDP on random grids vs |S|'), path)
+
+
+def _scaling_series(records, maps, discount, styles, kappas, quantity) -> list:
+    """Return ``[((color, marker, name, κ, line style), sorted (|S|, quantity) points), …]``."""
+    line_styles = ('-', '--', ':', '-.')
+    series = []
+    for method, (color, marker, name) in styles.items():
+        for kappa, line in zip(kappas, line_styles):
+            points = sorted(
+                (r['num_states'], quantity(r))
+                for r in records
+                if r['map_name'] in maps
+                and r['method'] == method
+                and r['kappa'] == kappa
+                and r['discount_override'] == discount
+                and solved(r)
+            )
+            if points:
+                series.append(((color, marker, name, kappa, line), points))
+    return series
+
+
+def _draw_linear_growth(axis, points: list) -> None:
+    """Draw the line through the first of ``points`` growing in proportion to |S|."""
+    (first_states, first_amount), last_states = points[0], points[-1][0]
+    axis.plot(
+        [first_states, last_states],
+        [first_amount, first_amount * last_states / first_states],
+        ':',
+        color='grey',
+        label='∝ |S| (linear growth)',
+    )
+
+
+def _note_worker_speedups(axis, records, maps, discount, kappas) -> None:
+    """Write on ``axis`` the two-worker speed-up on the largest map, and what more cores need."""
+    notes = []
+    for kappa in kappas:
+        speedups = []
+        for one in records:
+            if one['map_name'] in maps and one['method'] == 'bnb' and one['kappa'] == kappa:
+                two = find(records, one['map_name'], kappa, 'bnb-2workers', discount)
+                if one['discount_override'] == discount and solved(one) and solved(two):
+                    speedups.append((one['num_states'], seconds(one) / seconds(two)))
+        if speedups:
+            states, speedup = max(speedups)
+            notes.append(f'κ = {kappa}, |S| = {states}: 2 workers {speedup:.2f}× faster')
+    if notes:
+        notes.append('more cores: the search time ÷ workers,')
+        notes.append('down to the serial part (docs/benchmark.md)')
+        axis.text(
+            0.98,
+            0.03,
+            '\n'.join(notes),
+            transform=axis.transAxes,
+            fontsize=7,
+            ha='right',
+            va='bottom',
+            bbox={'boxstyle': 'round', 'facecolor': 'white', 'alpha': 0.8},
+        )
 
 
 def draw_missed_passes(results: dict, path: Path) -> None:

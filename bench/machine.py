@@ -1,10 +1,11 @@
-"""The machine a benchmark ran on: cores, CPU, memory, load and library versions."""
+"""The machine a benchmark ran on: cores, CPU, memory, load, library versions, and the source."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 import platform
+import subprocess
 
 
 def meminfo_mib(field: str) -> float:
@@ -38,6 +39,34 @@ def machine_info() -> dict:
         'numpy': numpy.__version__,
         'scipy': scipy.__version__,
     }
+
+
+def source_revision(checkout: Path = Path(__file__).resolve().parent.parent) -> dict:
+    """
+    Return the commit of ``checkout`` and whether its tracked files differ from it.
+
+    Outside a git checkout (or without git) the commit is 'unknown'.
+    """
+    def git(*arguments: str) -> str:
+        return subprocess.run(
+            ['git', '-C', str(checkout), *arguments],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+
+    try:
+        commit = git('rev-parse', 'HEAD')
+        modified = bool(git('status', '--porcelain', '--untracked-files=no'))
+    except (OSError, subprocess.CalledProcessError):
+        return {'commit': 'unknown', 'modified': False}
+    return {'commit': commit, 'modified': modified}
+
+
+def source_line(source: dict) -> str:
+    """Return the commit a run measured, for the page: ``abc1234`` (+ local changes)."""
+    changed = ' with local changes' if source['modified'] else ''
+    return f'commit {source["commit"][:10]}{changed}'
 
 
 def machine_line(machine: dict) -> str:

@@ -12,7 +12,7 @@ from pathlib import Path
 import statistics
 from typing import Optional, Sequence
 
-from bench.machine import machine_line
+from bench.machine import machine_line, source_line
 from bench.phases import FULL_PLAN
 from bench.records import find, MEASURED, seconds, solved
 from bench.runner import REPO
@@ -192,6 +192,51 @@ def scaling_table(
     return table(['map', 'states', 'κ', *PAIR_HEADERS], 'lrrrrrrrr', rows)
 
 
+def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float) -> str:
+    """
+    One row per map and κ run at ``discount``: branch and bound on one worker and on two.
+
+    The two-worker peak is the parent's and the largest worker's resident sets; they share
+    the parent's tables copy-on-write, so their sum overstates the memory used.
+    """
+    rows = []
+    for map_name in maps:
+        for kappa in run_kappas(records, map_name, discount):
+            one, two = (
+                find(records, map_name, kappa, method, discount)
+                for method in ('bnb', 'bnb-2workers')
+            )
+            states = next((r['num_states'] for r in (one, two) if solved(r)), None)
+            worker_peak = f'{two["children_peak_rss_mib"]:.0f}' if solved(two) else '—'
+            rows.append(
+                [
+                    map_name,
+                    '—' if states is None else str(states),
+                    str(kappa),
+                    cell_seconds(one),
+                    cell_seconds(two),
+                    cell_ratio(one, two),
+                    cell_peak(one),
+                    f'{cell_peak(two)} + {worker_peak}',
+                    f'{one["error_bound"]:.1e}' if solved(one) else '—',
+                    cell_value(one, two),
+                ]
+            )
+    header = [
+        'map',
+        'states',
+        'κ',
+        'B&B 1 worker s',
+        'B&B 2 workers s',
+        'speed-up',
+        '1 worker peak MiB',
+        '2 workers peak MiB (parent + worker)',
+        'error bound',
+        'U*(start)',
+    ]
+    return table(header, 'lrrrrrrrrr', rows)
+
+
 def schedule_table(records: Sequence[dict], map_name: str, gaps: Sequence[int]) -> str:
     """Return the table of the schedule's branch and bound solve and of each gap as a period."""
     period = ','.join(map(str, gaps))
@@ -305,9 +350,11 @@ def generated_section(results: dict, figures: str) -> str:
     extension_map = settings.get('extension_map', FULL_PLAN.extension_map)
     scaling_maps = settings.get('scaling', {}).get('maps', {})
     codable = settings.get('longest_codable_kappa')
+    revision = f' at {source_line(results["source"])}' if 'source' in results else ''
     lines = [
         BEGIN_MARKER,
-        f'Latest run: `{results["command"]}`, {results["finished"][:16].replace("T", " ")} UTC, '
+        f'Latest run: `{results["command"]}`{revision}, '
+        f'{results["finished"][:16].replace("T", " ")} UTC, '
         f'{results["duration_seconds"] / 60:.1f} min in all, on {machine_line(results["machine"])}'
         f' (load average {results["machine"]["load_average_at_start"][0]:.1f} at the start; '
         'shared machine).',
@@ -365,10 +412,11 @@ def generated_section(results: dict, figures: str) -> str:
         ):
             lines += [
                 '',
-                f'The same maps at γ = {slow_discount:g} (at γ = 0.95 the far side of the large '
-                'maps is not worth the trip: there U*(start) = 0, the no-op forever):',
+                f'The same maps and the real-scale ones at γ = {slow_discount:g} (at γ = 0.95 the '
+                'far side of the large maps is not worth the trip: there U*(start) = 0, the '
+                'no-op forever), branch and bound on one worker process and on two:',
                 '',
-                scaling_table(records, list(scaling_maps), slow_discount),
+                workers_table(records, list(scaling_maps), slow_discount),
             ]
     schedule = settings.get('schedule')
     if schedule:

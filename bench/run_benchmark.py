@@ -24,7 +24,7 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.machine import machine_info, machine_line  # noqa: E402
+from bench.machine import machine_info, machine_line, source_line, source_revision  # noqa: E402
 from bench.phases import FULL_PLAN, longest_codable_kappa, PHASES, QUICK_PLAN, RUNS  # noqa: E402
 from bench.records import AGREEMENT_SLACK, compare_pairs, MEASURED  # noqa: E402
 from bench.report import (  # noqa: E402
@@ -232,8 +232,11 @@ def main(argv=None) -> int:
 def measure(args, argv) -> dict:
     """Run the plan's phases; the results document (docs/benchmark.md)."""
     started_clock, started = time.perf_counter(), datetime.datetime.now(datetime.timezone.utc)
-    machine = machine_info()
-    print(f'psomdp benchmark: {command_line(argv)}; phases {", ".join(args.plan.phases)}')
+    machine, source = machine_info(), source_revision()
+    print(
+        f'psomdp benchmark: {command_line(argv)} at {source_line(source)}; phases '
+        f'{", ".join(args.plan.phases)}'
+    )
     print(
         f'  machine: {machine_line(machine)}; load average '
         f'{machine["load_average_at_start"][0]:.2f}'
@@ -255,6 +258,7 @@ def measure(args, argv) -> dict:
         'started': started.isoformat(timespec='seconds'),
         'finished': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
         'duration_seconds': time.perf_counter() - started_clock,
+        'source': source,
         'machine': machine,
         'settings': settings(args, runner),
         'targets': evaluate_targets(records, args.plan.phases),

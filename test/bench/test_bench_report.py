@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from bench.machine import source_line, source_revision
 from bench.records import compare_pairs
 from bench.report import (
     BEGIN_MARKER,
@@ -15,6 +16,7 @@ from bench.report import (
     page_section,
     scaling_table,
     update_page,
+    workers_table,
 )
 from bench.runner import BENCH
 from bench.targets import evaluate_targets
@@ -120,6 +122,40 @@ def test_the_section_holds_the_scaling_table_and_replaces_only_the_marked_sectio
 def test_figures_are_linked_relative_to_the_page(tmp_path):
     assert figure_directory(BENCHMARK_PAGE, BENCH) == '../bench'
     assert figure_directory(tmp_path / 'page.md', tmp_path / 'out') == 'out'
+
+
+def test_the_workers_table_sets_one_worker_beside_two():
+    records = [
+        run('g', 8, 'bnb', 3.0, peak=700.0, states=340, discount_override=0.99),
+        run('g', 8, 'bnb-2workers', 2.0, peak=500.0, states=340, discount_override=0.99,
+            children_peak_rss_mib=400.0),
+        run('g', 6, 'bnb', 1.0, states=340, discount_override=0.99),
+        run('g', 6, 'bnb-2workers', status='timeout', discount_override=0.99),
+        run('g', 8, 'bnb', 9.0, states=340),
+    ]
+    assert workers_table(records, ['g'], 0.99).splitlines()[2:] == [
+        '| g | 340 | 6 | 1.00 | timeout (> 120 s) | — | 100 | — + — | 1.0e-10 | 1.5000 |',
+        '| g | 340 | 8 | 3.00 | 2.00 | 1.5× | 700 | 500 + 400 | 1.0e-10 | 1.5000 |',
+    ]
+
+
+def test_a_run_records_the_commit_it_measured(tmp_path):
+    source = source_revision()
+    assert len(source['commit']) == 40 and isinstance(source['modified'], bool)
+    assert source_line(source).startswith(f'commit {source["commit"][:10]}')
+    assert source_revision(tmp_path) == {'commit': 'unknown', 'modified': False}
+    assert source_line({'commit': 'f' * 40, 'modified': True}) == (
+        'commit ffffffffff with local changes'
+    )
+
+
+def test_the_large_maps_page_shows_its_committed_results():
+    """docs/large_maps.md: its generated section is what bench/large_maps/results.json gives."""
+    page = BENCHMARK_PAGE.parent / 'large_maps.md'
+    results = json.loads((BENCH / 'large_maps' / 'results.json').read_text(encoding='utf-8'))
+    assert page_section(page) == generated_section(
+        results, figure_directory(page, BENCH / 'large_maps')
+    )
 
 
 def test_the_benchmark_page_shows_the_committed_results():
