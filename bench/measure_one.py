@@ -2,7 +2,7 @@
 """
 One benchmark measurement in a fresh process; prints one JSON line on stdout.
 
-    measure_one.py MAP PERIOD METHOD [--discount G] [--memory-limit-gib N]
+    measure_one.py MAP PERIOD METHOD [--discount G] [--memory-limit-gib N] [--check-exactness]
 
 MAP is any map file (docs/maps.md), e.g. one written by bench/random_maps.py. PERIOD is a
 check-in period κ, or the gaps ``G0,G1,...`` of a pass schedule (recorded as that text).
@@ -17,6 +17,9 @@ not noise. ``peak_rss_mib`` is the process's peak resident set (``ru_maxrss``),
 ``children_peak_rss_mib`` the largest of its worker processes' (they share the parent's
 tables copy-on-write, which each one's resident set counts again),
 ``rss_before_solve_mib`` the resident set after the imports and the first load.
+
+``--check-exactness`` adds ``exactness``, the checks of :mod:`bench.exactness` (code shared
+with no solver) on the solution of a period, after the timed solves.
 
 ``--memory-limit-gib`` caps the address space (RLIMIT_AS): a run that needs more ends
 with status ``memory`` instead of pushing a shared machine into swap or the OOM killer.
@@ -95,7 +98,7 @@ def period(text: str):
     return int(text) if ',' not in text else text
 
 
-def measure(map_path: str, kappa, method: str, discount) -> dict:
+def measure(map_path: str, kappa, method: str, discount, check_exactness: bool = False) -> dict:
     from psomdp_core import solve
     from psomdp_core.maps.gridworld import load_map
 
@@ -124,6 +127,11 @@ def measure(map_path: str, kappa, method: str, discount) -> dict:
             break
     model = grid.model
     formulate, solved = statistics.median(formulate_times), statistics.median(solve_times)
+    checked = {}
+    if check_exactness:
+        from bench.exactness import exactness_record
+
+        checked['exactness'] = exactness_record(model, solution, grid.start_state)
     return {
         'num_states': int(model.num_states),
         'num_actions': int(model.num_actions),
@@ -143,6 +151,7 @@ def measure(map_path: str, kappa, method: str, discount) -> dict:
         'iterations': int(solution.iterations),
         'solver': solution.solver,
         'levels': level_records(solution.levels or (), grid.start_state),
+        **checked,
     }
 
 
@@ -155,6 +164,11 @@ def main(argv=None) -> int:
     parser.add_argument(
         '--memory-limit-gib', type=float, default=None, help='cap the address space (RLIMIT_AS)'
     )
+    parser.add_argument(
+        '--check-exactness',
+        action='store_true',
+        help='check the values and sampled states with bench/exactness.py (a period only)',
+    )
     args = parser.parse_args(argv)
     if args.memory_limit_gib:
         limit = int(args.memory_limit_gib * 1024**3)
@@ -166,7 +180,9 @@ def main(argv=None) -> int:
         'discount_override': args.discount,
     }
     try:
-        record.update(measure(args.map, args.kappa, args.method, args.discount))
+        record.update(
+            measure(args.map, args.kappa, args.method, args.discount, args.check_exactness)
+        )
         record['status'] = 'ok'
     except MemoryError as error:
         record.update(

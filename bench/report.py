@@ -48,6 +48,18 @@ def cell_value(*records: Optional[dict]) -> str:
     return '—'
 
 
+def cell_checked(record: Optional[dict]) -> str:
+    """Return how bench/exactness.py's checks of ``record`` went: the largest gain found."""
+    check = (record or {}).get('exactness')
+    if check is None:
+        return '—'
+    verdict = 'ok' if check['holds'] else 'FAILED'
+    return (
+        f'{verdict}: gain ≤ {max(check["largest_sequence_gain"], 0.0):.0e} at '
+        f'{check["sampled_states"]} states'
+    )
+
+
 def cell_ratio(numerator: Optional[dict], denominator: Optional[dict]) -> str:
     top, bottom = seconds(numerator), seconds(denominator)
     return f'{top / bottom:.1f}×' if top and bottom else '—'
@@ -219,6 +231,7 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
                     cell_peak(one),
                     f'{cell_peak(two)} + {worker_peak}',
                     f'{one["error_bound"]:.1e}' if solved(one) else '—',
+                    cell_checked(one),
                     cell_value(one, two),
                 ]
             )
@@ -232,9 +245,10 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
         '1 worker peak MiB',
         '2 workers peak MiB (parent + worker)',
         'error bound',
+        'checked',
         'U*(start)',
     ]
-    return table(header, 'lrrrrrrrrr', rows)
+    return table(header, 'lrrrrrrrrrr', rows)
 
 
 def schedule_table(records: Sequence[dict], map_name: str, gaps: Sequence[int]) -> str:

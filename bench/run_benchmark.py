@@ -271,7 +271,8 @@ def write_outputs(results: dict, args) -> int:
     """
     Write results.json, the figures and the page's generated section; return the exit status.
 
-    The status is 1 when two methods disagree or a run failed, else 0.
+    The status is 1 when two methods disagree, a run failed or an exactness check failed
+    (:mod:`bench.exactness`), else 0.
     """
     from bench.figures import draw_fig4, draw_missed_passes, draw_scaling
 
@@ -298,6 +299,7 @@ def write_outputs(results: dict, args) -> int:
     print(targets_list(results['targets']))
     failures = [c for c in comparisons if not c['agree']]
     errors = [r for r in records if r['status'] == 'error']
+    inexact = [r for r in records if not r.get('exactness', {}).get('holds', True)]
     for comparison in failures:
         print(
             f'DISAGREEMENT {comparison["map_name"]} κ={comparison["kappa"]} '
@@ -309,11 +311,21 @@ def write_outputs(results: dict, args) -> int:
             f'ERROR {record["map_name"]} κ={record["kappa"]} {record["method"]}: '
             f'{record["message"]}'
         )
+    for record in inexact:
+        check = record['exactness']
+        print(
+            f'NOT EXACT {record["map_name"]} κ={record["kappa"]} {record["method"]}: a sequence '
+            f'gains {check["largest_sequence_gain"]:.3e} (allowed {check["allowed_gain"]:.3e}), '
+            f'the values are {check["plan_value_error"]:.3e} from the plans\' '
+            f'(error bound {record["error_bound"]:.3e})'
+        )
+    checked = sum('exactness' in record for record in records)
     print(
         f'{len(comparisons)} value comparisons, {len(failures)} disagreements, {len(errors)} '
-        f'failed runs; {results["duration_seconds"]:.0f} s. Wrote ' + ', '.join(map(str, written))
+        f'failed runs, {checked} exactness checks ({len(inexact)} failed); '
+        f'{results["duration_seconds"]:.0f} s. Wrote ' + ', '.join(map(str, written))
     )
-    return 1 if failures or errors else 0
+    return 1 if failures or errors or inexact else 0
 
 
 if __name__ == '__main__':

@@ -273,6 +273,12 @@ class Runner:
         return None
 
     def measure(self, map_name: str, kappa: int, method: str, discount=None, timeout=None) -> dict:
+        """
+        Run one measure_one.py child (or skip a naive run bound to fail); return its record.
+
+        Branch and bound at an overridden discount (the slowly discounted runs) is also checked
+        for exactness (``--check-exactness``, :mod:`bench.exactness`).
+        """
         base = self.base_record(map_name, kappa, method, discount, timeout)
         if method.startswith('naive'):
             skipped = self.naive_skip(base)
@@ -289,6 +295,8 @@ class Runner:
         ]
         if discount is not None:
             command += ['--discount', str(discount)]
+            if method.startswith('bnb') and isinstance(kappa, int):
+                command.append('--check-exactness')
         return self.child(command, base)
 
     def child(self, command: Sequence[str], base: dict) -> dict:
