@@ -48,6 +48,16 @@ def cell_value(*records: Optional[dict]) -> str:
     return '—'
 
 
+def cell_tree_memory(record: Optional[dict]) -> str:
+    """Return the peak memory of a run's processes together, else the parent's + a worker's."""
+    if not solved(record):
+        return '—'
+    if 'peak_tree_pss_mib' in record:
+        return f'{record["peak_tree_pss_mib"]:.0f}'
+    workers = record.get('children_peak_rss_mib', 0.0)
+    return f'{record["peak_rss_mib"]:.0f} + {workers:.0f}' if workers else cell_peak(record)
+
+
 def cell_checked(record: Optional[dict]) -> str:
     """Return how bench/exactness.py's checks of ``record`` went: the largest gain found."""
     check = (record or {}).get('exactness')
@@ -208,8 +218,9 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
     """
     One row per map and κ run at ``discount``: branch and bound on one worker and on two.
 
-    The two-worker peak is the parent's and the largest worker's resident sets; they share
-    the parent's tables copy-on-write, so their sum overstates the memory used.
+    The memory is the peak of all the run's processes together (their summed proportional set
+    size, :mod:`bench.tree_memory`); records without it show the peak resident sets of the
+    parent and its largest worker, which both count the tables they share copy-on-write.
     """
     rows = []
     for map_name in maps:
@@ -219,7 +230,6 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
                 for method in ('bnb', 'bnb-2workers')
             )
             states = next((r['num_states'] for r in (one, two) if solved(r)), None)
-            worker_peak = f'{two["children_peak_rss_mib"]:.0f}' if solved(two) else '—'
             rows.append(
                 [
                     map_name,
@@ -228,8 +238,8 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
                     cell_seconds(one),
                     cell_seconds(two),
                     cell_ratio(one, two),
-                    cell_peak(one),
-                    f'{cell_peak(two)} + {worker_peak}',
+                    cell_tree_memory(one),
+                    cell_tree_memory(two),
                     f'{one["error_bound"]:.1e}' if solved(one) else '—',
                     cell_checked(one),
                     cell_value(one, two),
@@ -243,7 +253,7 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
         'B&B 2 workers s',
         'speed-up',
         '1 worker peak MiB',
-        '2 workers peak MiB (parent + worker)',
+        '2 workers peak MiB',
         'error bound',
         'checked',
         'U*(start)',

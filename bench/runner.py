@@ -19,6 +19,8 @@ import sys
 import time
 from typing import Dict, Optional, Sequence, Tuple
 
+from bench.tree_memory import run_sampled
+
 BENCH = Path(__file__).resolve().parent
 REPO = BENCH.parent
 THREAD_VARIABLES = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
@@ -304,18 +306,13 @@ class Runner:
         Return ``base`` with the JSON line that ``command`` prints, or the command's failure.
 
         The child's last line on stdout is its record; it gets ``base['timeout_seconds']``.
+        ``peak_tree_pss_mib`` is the peak memory of the child and its workers together
+        (:mod:`bench.tree_memory`).
         """
         timeout = base['timeout_seconds']
         started = time.perf_counter()
         try:
-            done = subprocess.run(
-                command,
-                cwd=REPO,
-                env=self.environment,
-                capture_output=True,
-                text=True,
-                timeout=timeout,
-            )
+            done, tree_pss = run_sampled(command, timeout, cwd=REPO, env=self.environment)
         except subprocess.TimeoutExpired:
             return dict(
                 base,
@@ -334,6 +331,7 @@ class Runner:
                 f'stderr: {done.stderr.strip()[-2000:]}',
             )
         record['wall_seconds'] = time.perf_counter() - started
+        record['peak_tree_pss_mib'] = tree_pss
         return record
 
     def keep(self, record: dict) -> dict:

@@ -130,14 +130,19 @@ def test_the_workers_table_sets_one_worker_beside_two():
             'holds': True, 'largest_sequence_gain': -2e-13, 'sampled_states': 32}),
         run('g', 8, 'bnb-2workers', 2.0, peak=500.0, states=340, discount_override=0.99,
             children_peak_rss_mib=400.0),
+        run('h', 8, 'bnb', 3.0, peak=700.0, states=340, discount_override=0.99,
+            peak_tree_pss_mib=650.4),
+        run('h', 8, 'bnb-2workers', 2.0, peak=500.0, states=340, discount_override=0.99,
+            children_peak_rss_mib=400.0, peak_tree_pss_mib=720.0),
         run('g', 6, 'bnb', 1.0, states=340, discount_override=0.99),
         run('g', 6, 'bnb-2workers', status='timeout', discount_override=0.99),
         run('g', 8, 'bnb', 9.0, states=340),
     ]
-    assert workers_table(records, ['g'], 0.99).splitlines()[2:] == [
-        '| g | 340 | 6 | 1.00 | timeout (> 120 s) | — | 100 | — + — | 1.0e-10 | — | 1.5000 |',
+    assert workers_table(records, ['g', 'h'], 0.99).splitlines()[2:] == [
+        '| g | 340 | 6 | 1.00 | timeout (> 120 s) | — | 100 | — | 1.0e-10 | — | 1.5000 |',
         '| g | 340 | 8 | 3.00 | 2.00 | 1.5× | 700 | 500 + 400 | 1.0e-10 '
         '| ok: gain ≤ 0e+00 at 32 states | 1.5000 |',
+        '| h | 340 | 8 | 3.00 | 2.00 | 1.5× | 650 | 720 | 1.0e-10 | — | 1.5000 |',
     ]
 
 
