@@ -20,6 +20,20 @@ METHOD_STYLES = {
 }
 
 
+def note_box(axis, notes: list) -> None:
+    """Write ``notes``, one per line, in a box at the lower right of ``axis``."""
+    axis.text(
+        0.98,
+        0.03,
+        '\n'.join(notes),
+        transform=axis.transAxes,
+        fontsize=7,
+        ha='right',
+        va='bottom',
+        bbox={'boxstyle': 'round', 'facecolor': 'white', 'alpha': 0.8},
+    )
+
+
 def pyplot():
     import matplotlib
 
@@ -96,16 +110,7 @@ def draw_fig4(results: dict, path: Path) -> None:
             and record['status'] in ('skipped', 'timeout', 'memory')
         ]
         if notes:
-            axis.text(
-                0.98,
-                0.03,
-                '\n'.join(notes),
-                transform=axis.transAxes,
-                fontsize=7,
-                ha='right',
-                va='bottom',
-                bbox={'boxstyle': 'round', 'facecolor': 'white', 'alpha': 0.8},
-            )
+            note_box(axis, notes)
         axis.xaxis.set_major_locator(MaxNLocator(integer=True))
         axis.set_title(map_name)
         finish_axis(axis, 'check-in period κ', 'time to formulate and solve (s)')
@@ -200,17 +205,8 @@ def _note_worker_speedups(axis, records, maps, discount, kappas) -> None:
             notes.append(f'κ = {kappa}, |S| = {states}: 2 workers {speedup:.2f}× faster')
     if notes:
         notes.append('more cores: the search time ÷ workers,')
-        notes.append('down to the serial part (docs/benchmark.md)')
-        axis.text(
-            0.98,
-            0.03,
-            '\n'.join(notes),
-            transform=axis.transAxes,
-            fontsize=7,
-            ha='right',
-            va='bottom',
-            bbox={'boxstyle': 'round', 'facecolor': 'white', 'alpha': 0.8},
-        )
+        notes.append('down to the serial part (docs/large_maps.md)')
+        note_box(axis, notes)
 
 
 def draw_missed_passes(results: dict, path: Path) -> None:
