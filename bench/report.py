@@ -12,7 +12,7 @@ from pathlib import Path
 import statistics
 from typing import Optional, Sequence
 
-from bench.machine import machine_line
+from bench.machine import machine_line, source_line
 from bench.phases import FULL_PLAN
 from bench.records import find, MEASURED, seconds, solved
 from bench.runner import REPO
@@ -46,6 +46,28 @@ def cell_value(*records: Optional[dict]) -> str:
         if solved(record):
             return f'{record["start_value"]:.4f}'
     return '—'
+
+
+def cell_tree_memory(record: Optional[dict]) -> str:
+    """Return the peak memory of a run's processes together, else the parent's + a worker's."""
+    if not solved(record):
+        return '—'
+    if 'peak_tree_pss_mib' in record:
+        return f'{record["peak_tree_pss_mib"]:.0f}'
+    workers = record.get('children_peak_rss_mib', 0.0)
+    return f'{record["peak_rss_mib"]:.0f} + {workers:.0f}' if workers else cell_peak(record)
+
+
+def cell_checked(record: Optional[dict]) -> str:
+    """Return how bench/exactness.py's checks of ``record`` went: the largest gain found."""
+    check = (record or {}).get('exactness')
+    if check is None:
+        return '—'
+    verdict = 'ok' if check['holds'] else 'FAILED'
+    return (
+        f'{verdict}: gain ≤ {max(check["largest_sequence_gain"], 0.0):.0e} at '
+        f'{check["sampled_states"]} states'
+    )
 
 
 def cell_ratio(numerator: Optional[dict], denominator: Optional[dict]) -> str:
@@ -192,6 +214,53 @@ def scaling_table(
     return table(['map', 'states', 'κ', *PAIR_HEADERS], 'lrrrrrrrr', rows)
 
 
+def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float) -> str:
+    """
+    One row per map and κ run at ``discount``: branch and bound on one worker and on two.
+
+    The memory is the peak of all the run's processes together (their summed proportional set
+    size, :mod:`bench.tree_memory`); records without it show the peak resident sets of the
+    parent and its largest worker, which both count the tables they share copy-on-write.
+    """
+    rows = []
+    for map_name in maps:
+        for kappa in run_kappas(records, map_name, discount):
+            one, two = (
+                find(records, map_name, kappa, method, discount)
+                for method in ('bnb', 'bnb-2workers')
+            )
+            states = next((r['num_states'] for r in (one, two) if solved(r)), None)
+            rows.append(
+                [
+                    map_name,
+                    '—' if states is None else str(states),
+                    str(kappa),
+                    cell_seconds(one),
+                    cell_seconds(two),
+                    cell_ratio(one, two),
+                    cell_tree_memory(one),
+                    cell_tree_memory(two),
+                    f'{one["error_bound"]:.1e}' if solved(one) else '—',
+                    cell_checked(one),
+                    cell_value(one, two),
+                ]
+            )
+    header = [
+        'map',
+        'states',
+        'κ',
+        'B&B 1 worker s',
+        'B&B 2 workers s',
+        'speed-up',
+        '1 worker peak MiB',
+        '2 workers peak MiB',
+        'error bound',
+        'checked',
+        'U*(start)',
+    ]
+    return table(header, 'lrrrrrrrrrr', rows)
+
+
 def schedule_table(records: Sequence[dict], map_name: str, gaps: Sequence[int]) -> str:
     """Return the table of the schedule's branch and bound solve and of each gap as a period."""
     period = ','.join(map(str, gaps))
@@ -305,9 +374,11 @@ def generated_section(results: dict, figures: str) -> str:
     extension_map = settings.get('extension_map', FULL_PLAN.extension_map)
     scaling_maps = settings.get('scaling', {}).get('maps', {})
     codable = settings.get('longest_codable_kappa')
+    revision = f' at {source_line(results["source"])}' if 'source' in results else ''
     lines = [
         BEGIN_MARKER,
-        f'Latest run: `{results["command"]}`, {results["finished"][:16].replace("T", " ")} UTC, '
+        f'Latest run: `{results["command"]}`{revision}, '
+        f'{results["finished"][:16].replace("T", " ")} UTC, '
         f'{results["duration_seconds"] / 60:.1f} min in all, on {machine_line(results["machine"])}'
         f' (load average {results["machine"]["load_average_at_start"][0]:.1f} at the start; '
         'shared machine).',
@@ -365,10 +436,11 @@ def generated_section(results: dict, figures: str) -> str:
         ):
             lines += [
                 '',
-                f'The same maps at γ = {slow_discount:g} (at γ = 0.95 the far side of the large '
-                'maps is not worth the trip: there U*(start) = 0, the no-op forever):',
+                f'The same maps and the real-scale ones at γ = {slow_discount:g} (at γ = 0.95 the '
+                'far side of the large maps is not worth the trip: there U*(start) = 0, the '
+                'no-op forever), branch and bound on one worker process and on two:',
                 '',
-                scaling_table(records, list(scaling_maps), slow_discount),
+                workers_table(records, list(scaling_maps), slow_discount),
             ]
     schedule = settings.get('schedule')
     if schedule:

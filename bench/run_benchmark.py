@@ -24,7 +24,7 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.machine import machine_info, machine_line  # noqa: E402
+from bench.machine import machine_info, machine_line, source_line, source_revision  # noqa: E402
 from bench.phases import FULL_PLAN, longest_codable_kappa, PHASES, QUICK_PLAN, RUNS  # noqa: E402
 from bench.records import AGREEMENT_SLACK, compare_pairs, MEASURED  # noqa: E402
 from bench.report import (  # noqa: E402
@@ -232,8 +232,11 @@ def main(argv=None) -> int:
 def measure(args, argv) -> dict:
     """Run the plan's phases; the results document (docs/benchmark.md)."""
     started_clock, started = time.perf_counter(), datetime.datetime.now(datetime.timezone.utc)
-    machine = machine_info()
-    print(f'psomdp benchmark: {command_line(argv)}; phases {", ".join(args.plan.phases)}')
+    machine, source = machine_info(), source_revision()
+    print(
+        f'psomdp benchmark: {command_line(argv)} at {source_line(source)}; phases '
+        f'{", ".join(args.plan.phases)}'
+    )
     print(
         f'  machine: {machine_line(machine)}; load average '
         f'{machine["load_average_at_start"][0]:.2f}'
@@ -255,6 +258,7 @@ def measure(args, argv) -> dict:
         'started': started.isoformat(timespec='seconds'),
         'finished': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
         'duration_seconds': time.perf_counter() - started_clock,
+        'source': source,
         'machine': machine,
         'settings': settings(args, runner),
         'targets': evaluate_targets(records, args.plan.phases),
@@ -267,7 +271,8 @@ def write_outputs(results: dict, args) -> int:
     """
     Write results.json, the figures and the page's generated section; return the exit status.
 
-    The status is 1 when two methods disagree or a run failed, else 0.
+    The status is 1 when two methods disagree, a run failed or an exactness check failed
+    (:mod:`bench.exactness`), else 0.
     """
     from bench.figures import draw_fig4, draw_missed_passes, draw_scaling
 
@@ -294,6 +299,7 @@ def write_outputs(results: dict, args) -> int:
     print(targets_list(results['targets']))
     failures = [c for c in comparisons if not c['agree']]
     errors = [r for r in records if r['status'] == 'error']
+    inexact = [r for r in records if not r.get('exactness', {}).get('holds', True)]
     for comparison in failures:
         print(
             f'DISAGREEMENT {comparison["map_name"]} κ={comparison["kappa"]} '
@@ -305,11 +311,21 @@ def write_outputs(results: dict, args) -> int:
             f'ERROR {record["map_name"]} κ={record["kappa"]} {record["method"]}: '
             f'{record["message"]}'
         )
+    for record in inexact:
+        check = record['exactness']
+        print(
+            f'NOT EXACT {record["map_name"]} κ={record["kappa"]} {record["method"]}: a sequence '
+            f'gains {check["largest_sequence_gain"]:.3e} (allowed {check["allowed_gain"]:.3e}), '
+            f'the values are {check["plan_value_error"]:.3e} from the plans\' '
+            f'(error bound {record["error_bound"]:.3e})'
+        )
+    checked = sum('exactness' in record for record in records)
     print(
         f'{len(comparisons)} value comparisons, {len(failures)} disagreements, {len(errors)} '
-        f'failed runs; {results["duration_seconds"]:.0f} s. Wrote ' + ', '.join(map(str, written))
+        f'failed runs, {checked} exactness checks ({len(inexact)} failed); '
+        f'{results["duration_seconds"]:.0f} s. Wrote ' + ', '.join(map(str, written))
     )
-    return 1 if failures or errors else 0
+    return 1 if failures or errors or inexact else 0
 
 
 if __name__ == '__main__':

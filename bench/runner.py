@@ -19,6 +19,8 @@ import sys
 import time
 from typing import Dict, Optional, Sequence, Tuple
 
+from bench.tree_memory import run_sampled
+
 BENCH = Path(__file__).resolve().parent
 REPO = BENCH.parent
 THREAD_VARIABLES = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
@@ -273,6 +275,12 @@ class Runner:
         return None
 
     def measure(self, map_name: str, kappa: int, method: str, discount=None, timeout=None) -> dict:
+        """
+        Run one measure_one.py child (or skip a naive run bound to fail); return its record.
+
+        Branch and bound at an overridden discount (the slowly discounted runs) is also checked
+        for exactness (``--check-exactness``, :mod:`bench.exactness`).
+        """
         base = self.base_record(map_name, kappa, method, discount, timeout)
         if method.startswith('naive'):
             skipped = self.naive_skip(base)
@@ -289,6 +297,8 @@ class Runner:
         ]
         if discount is not None:
             command += ['--discount', str(discount)]
+            if method.startswith('bnb') and isinstance(kappa, int):
+                command.append('--check-exactness')
         return self.child(command, base)
 
     def child(self, command: Sequence[str], base: dict) -> dict:
@@ -296,18 +306,13 @@ class Runner:
         Return ``base`` with the JSON line that ``command`` prints, or the command's failure.
 
         The child's last line on stdout is its record; it gets ``base['timeout_seconds']``.
+        ``peak_tree_pss_mib`` is the peak memory of the child and its workers together
+        (:mod:`bench.tree_memory`).
         """
         timeout = base['timeout_seconds']
         started = time.perf_counter()
         try:
-            done = subprocess.run(
-                command,
-                cwd=REPO,
-                env=self.environment,
-                capture_output=True,
-                text=True,
-                timeout=timeout,
-            )
+            done, tree_pss = run_sampled(command, timeout, cwd=REPO, env=self.environment)
         except subprocess.TimeoutExpired:
             return dict(
                 base,
@@ -326,6 +331,7 @@ class Runner:
                 f'stderr: {done.stderr.strip()[-2000:]}',
             )
         record['wall_seconds'] = time.perf_counter() - started
+        record['peak_tree_pss_mib'] = tree_pss
         return record
 
     def keep(self, record: dict) -> dict:
