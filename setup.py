@@ -18,7 +18,7 @@ setup(
     install_requires=[
         'setuptools', 'numpy', 'scipy', 'PyYAML', 'matplotlib', 'pillow', 'threadpoolctl'
     ],
-    extras_require={'cluster': ['dask', 'distributed']},
+    extras_require={'cluster': ['dask~=2026.11.0', 'distributed~=2026.11.0']},
     zip_safe=True,
     maintainer='psomdp maintainers',
     maintainer_email='maintainers@psomdp.org',

@@ -30,7 +30,7 @@ from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.forked_workers import available_cores
 from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.parallel_search import search_states
+from psomdp_core.solvers.parallel_search import search_states, validated_scheduler_address
 from psomdp_core.solvers.prefix_search import PrefixSearchResult, SearchTables
 from psomdp_core.solvers.rival_bounds import RivalBounds
 from psomdp_core.solvers.search_memory import estimated_search_bytes
@@ -57,8 +57,9 @@ class BranchAndBoundSolver:
     check-in bounds; they cost ``|S|·|A|^lookahead`` per level and are exact for the last
     ``lookahead`` levels. ``workers``: the processes that search blocks of start states
     (default: every core of the machine); ``cluster``: the address of a Dask scheduler
-    (``tcp://host:8786``, ``pip install psomdp_ros[cluster]``) whose workers search them
-    instead. The results are the same bit for bit whatever ``workers`` and ``cluster``.
+    (``tcp://host:8786``, ``pip install psomdp_ros[cluster]``; ValueError for another value,
+    ImportError without Dask) whose workers search them instead. The results are the same bit
+    for bit whatever ``workers`` and ``cluster``.
     """
 
     tolerance: float = 1e-9
@@ -73,8 +74,8 @@ class BranchAndBoundSolver:
         validated_count('max_iterations', self.max_iterations)
         if self.workers is not None:
             validated_count('workers', self.workers)
-        if self.cluster is not None and not isinstance(self.cluster, str):
-            raise ValueError(f'cluster must be a Dask scheduler address, got {self.cluster!r}')
+        if self.cluster is not None:
+            validated_scheduler_address(self.cluster)
 
     def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
         """

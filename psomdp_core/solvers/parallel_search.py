@@ -9,12 +9,16 @@ finds, whatever the number of workers or the engine.
 * On this machine the blocks are searched by forked worker processes that share the step's
   tables copy-on-write (:func:`~psomdp_core.solvers.forked_workers.forked_map`); one worker
   searches them one after the other in this process (a search's levels hold rows of the
-  states it searches, so blocks also bound the memory).
-* A Dask cluster (``pip install psomdp_ros[cluster]``): the tables are scattered to its
-  workers once per step and the blocks are its tasks (:func:`cluster_search`).
-
-Each process holds the level blocks of the states it searches, so memory grows with the
-number of workers by at most one level block each.
+  states it searches, so blocks also bound the memory). Each process holds the level blocks
+  of the states it searches, so memory grows with the number of workers by at most one level
+  block each.
+* A Dask cluster (``pip install psomdp_ros[cluster]``): the blocks are its tasks
+  (:func:`cluster_search`). Nothing is shared there: the step's whole
+  :class:`~psomdp_core.solvers.prefix_search.SearchTables` (the model, the completion tables
+  of about 8·|S|·(1 + |A| + … + |A|^lookahead) bytes, the check-in bounds) are sent to every
+  worker process for every phase of every round, so each worker process holds one copy of
+  them beside its level blocks, and a round moves that many bytes per worker process over the
+  network.
 """
 
 from __future__ import annotations
@@ -59,6 +63,30 @@ def search_states(
     return merged_results(forked_map(PrefixSearch(tables, slack).run, blocks, workers))
 
 
+def validated_scheduler_address(address: object, name: str = 'cluster') -> str:
+    """
+    Return ``address`` if it is the address of a Dask scheduler, ``[SCHEME://]HOST:PORT``.
+
+    Raise ValueError naming ``name`` and the value otherwise, and ImportError if Dask (the
+    cluster extra) is not installed.
+    """
+    try:
+        from distributed.comm.addressing import get_address_host_port
+    except ImportError:
+        raise ImportError(
+            f"{name} {address!r} needs Dask: install psomdp with its cluster extra, "
+            "pip install '/path/to/psomdp[cluster]'"
+        ) from None
+    message = f'{name} must be a Dask scheduler address such as tcp://HOST:8786, got {address!r}'
+    if not isinstance(address, str):
+        raise ValueError(message)
+    try:
+        get_address_host_port(address, strict=False)
+    except ValueError as error:
+        raise ValueError(f'{message}: {error}') from None
+    return address
+
+
 def search_block(tables: SearchTables, slack: float, states: np.ndarray) -> PrefixSearchResult:
     """Search one block of states (a cluster task)."""
     return PrefixSearch(tables, slack).run(states)
@@ -70,7 +98,11 @@ def cluster_search(
     """
     Search the blocks of ``states`` as tasks of the Dask cluster whose scheduler is ``address``.
 
-    The tables go to every worker once, and there is at least one block per worker thread.
+    The tables go to every worker process once (scattered through the scheduler, then copied
+    between the workers), and there is at least one block per worker thread. The client lives
+    for this search only: the solving process forks its own workers for the next tables
+    (:mod:`~psomdp_core.solvers.forked_workers`), which it does not do while a client's
+    thread runs; connecting costs milliseconds beside sending the tables.
     """
     from distributed import Client
 

@@ -37,6 +37,7 @@ from psomdp_core.files.problem import load_problem, Problem
 from psomdp_core.model import PSOMDP
 from psomdp_core.progress import DelayedLog
 from psomdp_core.solution import Solution
+from psomdp_core.solvers.parallel_search import validated_scheduler_address
 from psomdp_core.solvers.sequences import check_codable, format_sequence
 from psomdp_core.validation import (
     validated_count,
@@ -71,7 +72,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         # The reader of stdout went away (e.g. ``| head``): stop quietly, as other tools do.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_ERROR
-    except (UsageError, ValueError, OSError, RuntimeError) as error:
+    except (UsageError, ValueError, OSError, RuntimeError, ImportError) as error:
         print(f'{PROGRAM}: error: {" ".join(describe_error(error).split())}', file=sys.stderr)
         return EXIT_ERROR
     except MemoryError:
@@ -118,6 +119,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help='processes searching blocks of states (bnb; default: every core)',
+    )
+    problem.add_argument(
+        '--cluster',
+        type=scheduler_address,
+        metavar='tcp://HOST:PORT',
+        help='search the blocks of states on the workers of this Dask scheduler (bnb; needs '
+        'the cluster extra)',
     )
     problem.add_argument(
         '--quiet',
@@ -264,6 +272,14 @@ def schedule_gaps(text: str) -> Tuple[int, ...]:
     """Return the gaps of a pass schedule ``"G0,G1,..."``, each an integer >= 1."""
     try:
         return validated_schedule(integer_list(text), '--schedule')
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def scheduler_address(text: str) -> str:
+    """Return ``--cluster``'s Dask scheduler address ``[SCHEME://]HOST:PORT``."""
+    try:
+        return validated_scheduler_address(text, '--cluster')
     except ValueError as error:
         raise argparse.ArgumentTypeError(str(error)) from None
 
@@ -463,17 +479,18 @@ def timed_solve(arguments: argparse.Namespace, model: PSOMDP) -> Tuple[Solution,
     """
     Return the solution of ``model`` by the solver ``arguments.method`` names, and its seconds.
 
-    Branch and bound runs with ``arguments.workers`` processes (ValueError if they are given
-    for another method). Progress goes to stderr once the solve has run for a second, unless
-    ``arguments.quiet``.
+    Branch and bound runs with ``arguments.workers`` processes or on the Dask scheduler
+    ``arguments.cluster`` (ValueError if either is given for another method). Progress goes to
+    stderr once the solve has run for a second, unless ``arguments.quiet``.
     """
     started = time.perf_counter()
     progress = None if arguments.quiet else DelayedLog(sys.stderr)
     if arguments.method == 'bnb':
-        solver = BranchAndBoundSolver(workers=arguments.workers)
-    elif arguments.workers is not None:
-        raise ValueError(f'--workers is for --method bnb, not {arguments.method}')
+        solver = BranchAndBoundSolver(workers=arguments.workers, cluster=arguments.cluster)
     else:
+        for option in ('workers', 'cluster'):
+            if getattr(arguments, option) is not None:
+                raise ValueError(f'--{option} is for --method bnb, not {arguments.method}')
         solver = SOLVERS[arguments.method]()
     solution: Solution = solve(solver, model, progress=progress)
     return solution, time.perf_counter() - started

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from distributed import LocalCluster
+from importlib import metadata
+import sys
+
+from common import REPO_ROOT
 from example_models import write_random_grid_map
 import numpy as np
 from psomdp_core import BranchAndBoundSolver, solve
@@ -46,19 +49,58 @@ def test_worker_processes_give_the_single_process_solution(grid_model, workers):
     assert_same_solution(single, split)
 
 
-def test_a_local_dask_cluster_gives_the_single_process_solution(grid_model):
-    with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster:
-        with pytest.MonkeyPatch.context() as patch:
-            patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
-            on_cluster = solve(
-                BranchAndBoundSolver(cluster=cluster.scheduler_address), grid_model
-            )
+def test_a_local_dask_cluster_gives_the_single_process_solution(grid_model, local_dask_cluster):
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
+        on_cluster = solve(BranchAndBoundSolver(cluster=local_dask_cluster.address), grid_model)
+    assert local_dask_cluster.finished_tasks('search_block') > 2
     assert_same_solution(solve(BranchAndBoundSolver(workers=1), grid_model), on_cluster)
 
 
-@pytest.mark.parametrize('arguments', [{'workers': 0}, {'workers': 1.5}, {'cluster': 8786}])
-def test_invalid_parallel_settings_raise_value_error(arguments):
-    with pytest.raises(ValueError, match=next(iter(arguments))):
-        BranchAndBoundSolver(**arguments)
+@pytest.mark.parametrize('workers', [0, 1.5])
+def test_invalid_workers_raise_value_error(workers):
+    with pytest.raises(ValueError, match=f'workers must be an integer >= 1, got {workers}'):
+        BranchAndBoundSolver(workers=workers)
+
+
+@pytest.mark.parametrize(
+    'address, reason',
+    [
+        (8786, ''),
+        ('HOST', ": missing port number in address 'HOST'"),
+        ('http://HOST:8786', ": unknown address scheme 'http'"),
+        ('tcp://HOST:port', ''),
+    ],
+)
+def test_invalid_cluster_addresses_raise_value_error_naming_them(address, reason):
+    pytest.importorskip('distributed')
+    message = f'cluster must be a Dask scheduler address such as tcp://HOST:8786, got {address!r}'
+    with pytest.raises(ValueError) as raised:
+        BranchAndBoundSolver(cluster=address)
+    assert str(raised.value).startswith(message + reason)
+
+
+@pytest.mark.parametrize('address', ['tcp://HOST:8786', 'HOST:8786', 'tls://[::1]:8786'])
+def test_scheduler_addresses_are_accepted(address):
+    pytest.importorskip('distributed')
+    assert BranchAndBoundSolver(cluster=address).cluster == address
+
+
+def test_the_cluster_extra_takes_the_tested_versions():
+    """The extra's ``~=`` pins admit the versions requirements.txt installs for these tests."""
+    extra = [
+        requirement.split(';')[0]
+        for requirement in metadata.requires('psomdp_ros')
+        if requirement.endswith('extra == "cluster"')
+    ]
+    tested = (REPO_ROOT / 'requirements.txt').read_text().splitlines()
+    assert sorted(extra) == sorted(
+        line.replace('==', '~=') for line in tested if line.startswith(('dask==', 'distributed=='))
+    )
+
+
+def test_a_cluster_without_dask_names_the_extra(monkeypatch):
+    for module in ('distributed', 'distributed.comm.addressing'):
+        monkeypatch.setitem(sys.modules, module, None)  # as if it were not installed
+    with pytest.raises(ImportError, match=r"cluster 'tcp://HOST:8786' needs Dask: .*\[cluster\]"):
+        BranchAndBoundSolver(cluster='tcp://HOST:8786')

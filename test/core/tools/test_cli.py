@@ -282,6 +282,51 @@ def test_workers_choose_the_search_processes_and_are_checked(capsys):
         assert status != 0 and out == '' and err == f'psomdp: error: {message}\n'
 
 
+def test_cluster_solves_on_a_dask_scheduler_as_on_one_process(
+    capsys, tmp_path, local_dask_cluster
+):
+    policies = {}
+    for name, arguments in (
+        ('cluster', ['--cluster', local_dask_cluster.address]),
+        ('single', ['--workers', '1']),
+    ):
+        policies[name] = tmp_path / f'{name}.npz'
+        status, out, _ = run(capsys, 'solve', ROVER, *arguments, '--out', str(policies[name]))
+        assert status == 0 and 'U* = ' in out
+    assert local_dask_cluster.finished_tasks('search_block') >= 1
+    on_cluster, single = (load_policy(policies[name]) for name in ('cluster', 'single'))
+    np.testing.assert_array_equal(on_cluster.values, single.values)
+    np.testing.assert_array_equal(on_cluster.plans, single.plans)
+
+
+@pytest.mark.parametrize(
+    'arguments, message',
+    [
+        (
+            ['--cluster', 'HOST'],
+            "argument --cluster: --cluster must be a Dask scheduler address such as "
+            "tcp://HOST:8786, got 'HOST': missing port number in address 'HOST'",
+        ),
+        (
+            ['--method', 'naive', '--cluster', 'tcp://HOST:8786'],
+            '--cluster is for --method bnb, not naive',
+        ),
+    ],
+)
+def test_cluster_is_checked_before_any_work(capsys, arguments, message):
+    pytest.importorskip('distributed')
+    status, out, err = run(capsys, 'solve', ROVER, *arguments)
+    assert status != 0 and out == '' and err == f'psomdp: error: {message}\n'
+
+
+def test_cluster_without_dask_is_one_error_line(capsys, monkeypatch):
+    for module in ('distributed', 'distributed.comm.addressing'):
+        monkeypatch.setitem(sys.modules, module, None)  # as if it were not installed
+    status, out, err = run(capsys, 'solve', ROVER, '--cluster', 'tcp://HOST:8786')
+    assert status != 0 and out == '' and err.count('\n') == 1
+    assert err.startswith("psomdp: error: --cluster 'tcp://HOST:8786' needs Dask: install")
+
+
 def test_out_is_checked_before_the_solve(capsys, monkeypatch):
     import psomdp_core.tools.cli as cli
 
