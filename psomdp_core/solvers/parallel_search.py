@@ -74,7 +74,7 @@ def validated_scheduler_address(address: object, name: str = 'cluster') -> str:
         from distributed.comm.addressing import get_address_host_port
     except ImportError:
         raise ImportError(
-            f"{name} {address!r} needs Dask: install psomdp with its cluster extra, "
+            f'{name} {address!r} needs Dask: install psomdp with its cluster extra, '
             "pip install '/path/to/psomdp[cluster]'"
         ) from None
     message = f'{name} must be a Dask scheduler address such as tcp://HOST:8786, got {address!r}'

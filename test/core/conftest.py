@@ -19,7 +19,6 @@ if CORE_TESTS not in sys.path:
     sys.path.insert(0, CORE_TESTS)
 
 
-
 class LocalDaskCluster:
     """A Dask cluster of two single-threaded worker processes on this machine."""
 

@@ -304,7 +304,7 @@ def test_cluster_solves_on_a_dask_scheduler_as_on_one_process(
     [
         (
             ['--cluster', 'HOST'],
-            "argument --cluster: --cluster must be a Dask scheduler address such as "
+            'argument --cluster: --cluster must be a Dask scheduler address such as '
             "tcp://HOST:8786, got 'HOST': missing port number in address 'HOST'",
         ),
         (
