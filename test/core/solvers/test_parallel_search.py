@@ -50,10 +50,11 @@ def test_worker_processes_give_the_single_process_solution(grid_model, workers):
 
 
 def test_a_local_dask_cluster_gives_the_single_process_solution(grid_model, local_dask_cluster):
+    searched = local_dask_cluster.finished_tasks('search_block')
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(parallel_search, 'MIN_BLOCK_STATES', 16)
         on_cluster = solve(BranchAndBoundSolver(cluster=local_dask_cluster.address), grid_model)
-    assert local_dask_cluster.finished_tasks('search_block') > 2
+    assert local_dask_cluster.finished_tasks('search_block') > searched + 2
     assert_same_solution(solve(BranchAndBoundSolver(workers=1), grid_model), on_cluster)
 
 

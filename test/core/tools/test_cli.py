@@ -285,6 +285,7 @@ def test_workers_choose_the_search_processes_and_are_checked(capsys):
 def test_cluster_solves_on_a_dask_scheduler_as_on_one_process(
     capsys, tmp_path, local_dask_cluster
 ):
+    searched = local_dask_cluster.finished_tasks('search_block')
     policies = {}
     for name, arguments in (
         ('cluster', ['--cluster', local_dask_cluster.address]),
@@ -293,7 +294,7 @@ def test_cluster_solves_on_a_dask_scheduler_as_on_one_process(
         policies[name] = tmp_path / f'{name}.npz'
         status, out, _ = run(capsys, 'solve', ROVER, *arguments, '--out', str(policies[name]))
         assert status == 0 and 'U* = ' in out
-    assert local_dask_cluster.finished_tasks('search_block') >= 1
+    assert local_dask_cluster.finished_tasks('search_block') > searched
     on_cluster, single = (load_policy(policies[name]) for name in ('cluster', 'single'))
     np.testing.assert_array_equal(on_cluster.values, single.values)
     np.testing.assert_array_equal(on_cluster.plans, single.plans)
