@@ -20,7 +20,6 @@ if CORE_TESTS not in sys.path:
     sys.path.insert(0, CORE_TESTS)
 
 
-
 class LocalDaskCluster:
     """
     A Dask cluster on this machine, started as a real one is: ``dask scheduler``, ``dask worker``.
