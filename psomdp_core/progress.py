@@ -7,13 +7,14 @@ for the prefix levels it searches: as each level is done when the search runs in
 process, after the search for searches run by forked workers or a cluster (see
 :meth:`~psomdp_core.solvers.branch_and_bound.BranchAndBoundSolver.solve`). :func:`per_round`
 keeps only the round ends (one log line per round, as the rover node logs them);
-:class:`DelayedLog` prints every report once a solve has run for a second (the command line's
-stderr).
+:class:`DelayedLog` prints the reports once a solve has run for a second, levels at most one a
+second (the command line's stderr).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 import sys
 import time
 from typing import Callable, Optional, TextIO
@@ -21,6 +22,8 @@ from typing import Callable, Optional, TextIO
 ROUND_END = 'round'
 LEVEL = 'level'
 DELAY_SECONDS = 1.0
+LEVEL_INTERVAL_SECONDS = 1.0
+"""The shortest time between two lines of :class:`DelayedLog` of which the second is a level."""
 
 
 @dataclass(frozen=True)
@@ -103,16 +106,31 @@ def per_round(log: Callable[[str], None]) -> ProgressCallback:
 
 class DelayedLog:
     """
-    A callback that writes every report to ``stream`` once ``delay`` seconds have passed.
+    A callback that writes reports to ``stream`` once ``delay`` seconds have passed.
 
-    The delay counts from when the callback was made, so quick solves print nothing.
+    The delay counts from when the callback was made, so quick solves print nothing. Every
+    round's end is written; a level report only ``interval`` seconds or more after the last
+    line written (a search on one worker reports every level of each of its blocks: dozens of
+    lines a second on a 100×100 map).
     """
 
-    def __init__(self, stream: TextIO = sys.stderr, delay: float = DELAY_SECONDS) -> None:
+    def __init__(
+        self,
+        stream: TextIO = sys.stderr,
+        delay: float = DELAY_SECONDS,
+        interval: float = LEVEL_INTERVAL_SECONDS,
+    ) -> None:
         self.stream = stream
         self.started = time.perf_counter()
         self.delay = delay
+        self.interval = interval
+        self.written = -math.inf
 
     def __call__(self, progress: ProgressReport) -> None:
-        if time.perf_counter() - self.started >= self.delay:
-            print(progress.describe(), file=self.stream, flush=True)
+        now = time.perf_counter()
+        if now - self.started < self.delay:
+            return
+        if progress.stage == LEVEL and now - self.written < self.interval:
+            return
+        self.written = now
+        print(progress.describe(), file=self.stream, flush=True)

@@ -110,3 +110,26 @@ def test_delayed_log_prints_only_after_its_delay(delay, printed):
     assert bool(stream.getvalue()) == printed
     lines = stream.getvalue().splitlines()
     assert all(line.startswith('branch and bound: round ') for line in lines)
+
+
+def test_delayed_log_writes_every_round_end_and_levels_at_most_once_an_interval():
+    stream = io.StringIO()
+    reports = []
+    model = map_model('rover_6x11', kappa=8)
+    solve(BranchAndBoundSolver(), model, progress=reports.append)
+    levels = [report for report in reports if report.stage == LEVEL]
+    rounds = [report for report in reports if report.stage == ROUND_END]
+    assert len(levels) > len(rounds) > 0
+    throttled = DelayedLog(stream, delay=0.0, interval=3600.0)
+    for report in reports:
+        throttled(report)
+    lines = stream.getvalue().splitlines()
+    # The first report is written; after it, only the round ends (the interval never passes).
+    assert lines == [reports[0].describe()] + [
+        report.describe() for report in reports[1:] if report.stage == ROUND_END
+    ]
+    every = io.StringIO()
+    unthrottled = DelayedLog(every, delay=0.0, interval=0.0)
+    for report in reports:
+        unthrottled(report)
+    assert every.getvalue().splitlines() == [report.describe() for report in reports]
