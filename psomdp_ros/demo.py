@@ -224,8 +224,10 @@ def run_demo(arguments: argparse.Namespace, domain_id: int, workdir: Path) -> in
     finally:
         if executor is not None:
             executor.shutdown()
+        if observer is not None:
             observer.destroy_node()
         rclpy.try_shutdown(context=context)
+        context.destroy()
         codes = stop_processes(processes)
     if not observer.done:
         _report_failure(

@@ -18,8 +18,10 @@ cleanup, shutdown         ``release()``: let go of what configure made.
 
 With the parameter ``autostart`` (default true) the constructor configures and activates the
 node, as ``ros2 run`` and ``make demo`` expect; a configure that fails there raises
-:class:`ConfigureFailed` (already logged). Every entity made while configuring is handed to
-the node's :class:`psomdp_ros.node_entities.NodeEntities`, so that cleanup destroys it.
+:class:`ConfigureFailed` (already logged). A constructor that raises (that, a bad parameter,
+a signal during the start-up solve) destroys the node first, so nothing it made is left to the
+garbage collector. Every entity made while configuring is handed to the node's
+:class:`psomdp_ros.node_entities.NodeEntities`, so that cleanup destroys it.
 
 Parameters that may change at run time (not read-only) are checked as at declaration — a
 refusal's reason is what ``ros2 param set`` prints
@@ -33,6 +35,7 @@ throttled warning and a count, never a crash).
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 import traceback
 from typing import Callable, Dict, List, Optional, Tuple
 
@@ -71,34 +74,40 @@ class ManagedNode(LifecycleNode):
     """
     A LifecycleNode with the parameters, diagnostics and peer watch both psomdp nodes have.
 
-    Its subclass implements configure, activate, deactivate, release, ``diagnostics`` and
-    ``switch_map``; ``peer`` names the other node (in parameter descriptions). What configure
-    makes goes to ``entities`` (:class:`psomdp_ros.node_entities.NodeEntities`); what the node
-    logs of its events goes through ``node_log`` (:class:`psomdp_ros.log_lines.NodeLog`).
+    Its subclass implements declare_own, configure, activate, deactivate, release,
+    ``diagnostics`` and ``switch_map``; ``peer`` names the other node (in parameter
+    descriptions). What configure makes goes to ``entities``
+    (:class:`psomdp_ros.node_entities.NodeEntities`); what the node logs of its events goes
+    through ``node_log`` (:class:`psomdp_ros.log_lines.NodeLog`).
     """
 
     IDLE = 'inactive'  # what an inactive node does not do, in its WARN status
 
     def __init__(self, node_name: str, peer: str, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
-        self.autostart = declare_autostart(self)
-        declare_map_parameters(self)
-        self.frame_id = declare_frame_id(self)
-        self.peer_timeout = declare_peer_timeout(self, peer)
-        self.log_throttle, self.diagnostics_period = declare_reporting(self)
-        self.map_topic, self.free_thresh = declare_live_map(self)
-        self.guard = MessageGuard(self.get_logger().warning)
-        self.node_log = NodeLog(self.get_logger(), lambda: self.log_throttle)
         self.entities = NodeEntities(self)
-        self.active = self.configured = False
-        self.reader = ProtocolReader(self.node_log, lambda: self.active)
-        self._live_map: Optional[LiveMapInput] = None
-        self._peer: Optional[LeasedSubscription] = None
-        self._changes = ParameterChanges(self, lambda: self.configured)
-        self._configure_error = ''
-        self._diagnostics: Optional[DiagnosticsPublisher] = None
+        with ExitStack() as on_failure:  # a constructor that raises destroys the node
+            on_failure.callback(self.destroy_node)
+            self.autostart = declare_autostart(self)
+            declare_map_parameters(self)
+            self.frame_id = declare_frame_id(self)
+            self.peer_timeout = declare_peer_timeout(self, peer)
+            self.log_throttle, self.diagnostics_period = declare_reporting(self)
+            self.map_topic, self.free_thresh = declare_live_map(self)
+            self.guard = MessageGuard(self.get_logger().warning)
+            self.node_log = NodeLog(self.get_logger(), lambda: self.log_throttle)
+            self.active = self.configured = False
+            self.reader = ProtocolReader(self.node_log, lambda: self.active)
+            self._live_map: Optional[LiveMapInput] = None
+            self._peer: Optional[LeasedSubscription] = None
+            self._changes = ParameterChanges(self, lambda: self.configured)
+            self._configure_error = ''
+            self._diagnostics: Optional[DiagnosticsPublisher] = None
+            self.declare_own()
+            self._start()
+            on_failure.pop_all()
 
-    def start(self) -> None:
+    def _start(self) -> None:
         """Accept parameter changes, then configure and activate if ``autostart``."""
         self.add_on_set_parameters_callback(self._changes.check)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -183,8 +192,15 @@ class ManagedNode(LifecycleNode):
         return super().on_shutdown(state)
 
     def destroy_node(self) -> None:
+        """
+        Let go of what configure made, destroy the node, then its lifecycle state machine.
+
+        rclpy's LifecycleNode leaves the state machine, which holds the rcl node (and, for the
+        context's last node, the DDS participant), to the garbage collector.
+        """
         self._release_all()
         super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
 
     def _release_all(self) -> None:
         self.active = self.configured = False
@@ -205,6 +221,10 @@ class ManagedNode(LifecycleNode):
             self._diagnostics.every(self.diagnostics_period, self.diagnose)
         if change.grid is not None:
             self.switch_map(change.grid, change.reason)
+
+    def declare_own(self) -> None:
+        """Declare the node's own parameters (after the shared ones, before the start-up)."""
+        raise NotImplementedError
 
     def configure(self) -> None:
         """Check the parameters and make everything; StartupError with one line if it cannot."""

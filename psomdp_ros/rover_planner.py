@@ -96,18 +96,20 @@ class RoverPlanner(ManagedNode):
     """Plan lookup at check-ins, one command per tick, belief and value map for RViz."""
 
     IDLE = 'not ticking'
+    runtime: Optional[RoverRuntime] = None  # what configure made; None while unconfigured
+    _tick_timer = None
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, 'satellite', **kwargs)
+
+    def declare_own(self) -> None:
+        """Declare tick_period, the missed-pass and the policy-file parameters."""
         self.tick_period = declare(
             self, 'tick_period', 0.5, 'Seconds per tick: one action is published per tick',
             float_range=(1e-4, 3600.0), dynamic=True,
         )
         self.missed_pass = declare_missed_pass(self)
         self.policy_file, self.resolve_on_mismatch = declare_policy_file(self)
-        self.runtime: Optional[RoverRuntime] = None
-        self._tick_timer = None
-        self.start()
 
     def configure(self) -> None:
         """Load the map and the policy (every parameter is checked first), make the entities."""

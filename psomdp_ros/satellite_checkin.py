@@ -143,13 +143,15 @@ class SatelliteCheckin(ManagedNode):
     """Applies the served rover's commands to the true state and checks it in every κ ticks."""
 
     IDLE = 'not serving'
+    runtime: Optional[SatelliteRuntime] = None  # what configure made; None while unconfigured
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, 'rover', **kwargs)
-        self.simulation = declare_simulation(self)
-        self.runtime: Optional[SatelliteRuntime] = None
+
+    def declare_own(self) -> None:
+        """Declare the simulation's parameters."""
         self.checkins_published = 0
-        self.start()
+        self.simulation = declare_simulation(self)
 
     def configure(self) -> None:
         """Load the map and the simulated world, make the entities."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from psomdp_ros import topics
 from psomdp_ros.node_entities import NodeEntities
+from rclpy_leaks import destroy_all
 
 
 class Input:
@@ -34,4 +35,4 @@ def test_entities_are_destroyed_or_closed_and_a_replaced_one_at_once(ros_context
         entities.release_all()  # nothing is let go of twice
         assert closed == [late, early]
     finally:
-        node.destroy_node()
+        destroy_all([node])  # with its lifecycle state machine

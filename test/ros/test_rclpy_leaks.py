@@ -1,0 +1,50 @@
+"""The leak check names the nodes, state machines, executors and contexts not destroyed."""
+
+from __future__ import annotations
+
+from harness import LoopHarness, NODE_OPTIONS
+from psomdp_ros.satellite_checkin import SatelliteCheckin
+from rclpy_leaks import destroy_all, undestroyed
+
+
+def named(objects) -> list:
+    return [what for _, what in undestroyed(objects)]
+
+
+def test_a_node_executor_and_context_nobody_destroyed_are_named_then_destroyed(ros_domain_id):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    context = Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    node = rclpy.create_node('forgotten', context=context, **NODE_OPTIONS)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    assert named([node, 'not rclpy', executor, context]) == [
+        "node 'forgotten' (Node)",
+        'executor (SingleThreadedExecutor), not shut down',
+        'context, not destroyed',
+    ]
+    destroy_all([context, node, executor])  # in any order: the executor first, the context last
+    assert named([node, executor, context]) == []
+
+
+def test_rclpys_lifecycle_node_leaves_its_state_machine_and_a_managed_node_does_not(ros_context):
+    from rclpy.lifecycle import LifecycleNode
+
+    plain = LifecycleNode('plain', context=ros_context, **NODE_OPTIONS)
+    plain.destroy_node()
+    assert named([plain]) == [
+        "lifecycle state machine (with its rcl node) of node 'plain' (LifecycleNode)"
+    ]
+    destroy_all([plain])
+    assert named([plain]) == []
+    managed = SatelliteCheckin(
+        context=ros_context,
+        parameter_overrides=LoopHarness.parameter_list({'autostart': False}),
+        **NODE_OPTIONS,
+    )
+    assert named([managed]) == ["node 'satellite_checkin' (SatelliteCheckin)"]
+    managed.destroy_node()
+    assert named([managed]) == []
