@@ -31,7 +31,11 @@ from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.forked_workers import available_cores, can_fork
 from psomdp_core.solvers.iteration import Improvement, policy_iteration
 from psomdp_core.solvers.memory import check_memory
-from psomdp_core.solvers.parallel_search import LevelCallback, search_states
+from psomdp_core.solvers.parallel_search import (
+    LevelCallback,
+    search_states,
+    validated_scheduler_address,
+)
 from psomdp_core.solvers.prefix_search import PrefixSearchResult, SearchTables
 from psomdp_core.solvers.rival_bounds import RivalBounds
 from psomdp_core.solvers.search_memory import estimated_search_bytes
@@ -60,8 +64,9 @@ class BranchAndBoundSolver:
     (default: every core this process may use, ``forked_workers.available_cores``; a process
     running other threads cannot fork them and searches itself, with a RuntimeWarning if
     ``workers`` > 1 was asked for); ``cluster``: the address of a Dask scheduler
-    (``tcp://host:8786``, ``pip install psomdp_ros[cluster]``) whose workers search them
-    instead. The results are the same bit for bit whatever ``workers`` and ``cluster``.
+    (``tcp://host:8786``, ``pip install psomdp_ros[cluster]``; ValueError for another value,
+    ImportError without Dask) whose workers search them instead. The results are the same bit
+    for bit whatever ``workers`` and ``cluster``.
     """
 
     tolerance: float = 1e-9
@@ -76,8 +81,8 @@ class BranchAndBoundSolver:
         validated_count('max_iterations', self.max_iterations)
         if self.workers is not None:
             validated_count('workers', self.workers)
-        if self.cluster is not None and not isinstance(self.cluster, str):
-            raise ValueError(f'cluster must be a Dask scheduler address, got {self.cluster!r}')
+        if self.cluster is not None:
+            validated_scheduler_address(self.cluster)
 
     def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:
         """
@@ -85,10 +90,11 @@ class BranchAndBoundSolver:
 
         ``progress`` gets a report at the end of every policy-iteration round (with the
         states its search visited) and one per searched prefix level (not the last, scored
-        at once). Where the search runs in this process (one worker, a model of one block of
-        states, or a process with other threads), each block's levels are reported as they
-        are done; the blocks searched by forked workers or a cluster finish on their own, and
-        their levels are reported added up once the round's search is done.
+        at once). Where the search runs in this process (one worker, a search of a single
+        block of states, or a process with other threads), each block's levels are reported
+        as they are done; the blocks searched by forked workers or a cluster finish on their
+        own, and their levels are reported added up once the round's search is done
+        (:mod:`psomdp_core.solvers.parallel_search`).
 
         Before any work it raises MemoryRefusalError (a ValueError) if the search would not
         fit in the available memory, and ValueError if the sequences do not fit in 64-bit
