@@ -20,7 +20,7 @@ import math
 import os
 from pathlib import Path
 import threading
-from typing import Callable, List, Optional, Sequence, TypeVar
+from typing import Callable, List, Optional, Sequence, Tuple, TypeVar
 
 Item = TypeVar('Item')
 Result = TypeVar('Result')
@@ -33,15 +33,13 @@ _WORK: Optional[Callable] = None
 """The work function of the map being run, for forked workers to inherit."""
 
 
-CPU_QUOTA_FILES = (
-    ('/sys/fs/cgroup/cpu.max',),
-    ('/sys/fs/cgroup/cpu/cpu.cfs_quota_us', '/sys/fs/cgroup/cpu/cpu.cfs_period_us'),
-)
-"""Where a container's CPU quota is read: cgroup v2's ``cpu.max`` ("quota period" or "max
-period"), then cgroup v1's quota and period files (a quota of -1 is none)."""
+CGROUP_ROOT = Path('/sys/fs/cgroup')
+"""Where the cgroup file systems are mounted: cgroup v2 itself, v1's cpu controller in ``cpu``."""
+PROC_CGROUP = Path('/proc/self/cgroup')
+"""This process's cgroups: ``0::PATH`` (v2), ``N:cpu,cpuacct:PATH`` (v1)."""
 
 
-def available_cores(quota_files: Sequence[Sequence[str]] = CPU_QUOTA_FILES) -> int:
+def available_cores(cgroup_root: Path = CGROUP_ROOT, proc_cgroup: Path = PROC_CGROUP) -> int:
     """
     Return the cores this process may run on: its CPU affinity, capped by a cgroup CPU quota.
 
@@ -52,25 +50,60 @@ def available_cores(quota_files: Sequence[Sequence[str]] = CPU_QUOTA_FILES) -> i
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
         cores = os.cpu_count() or 1
-    quota = cpu_quota(quota_files)
+    quota = cpu_quota(cgroup_root, proc_cgroup)
     return cores if quota is None else max(1, min(cores, math.ceil(quota)))
 
 
-def cpu_quota(quota_files: Sequence[Sequence[str]] = CPU_QUOTA_FILES) -> Optional[float]:
-    """Return the cgroup CPU quota in cores from the first of ``quota_files`` present, or None."""
-    for paths in quota_files:
-        try:
-            fields = ' '.join(Path(path).read_text() for path in paths).split()
-        except OSError:
+def cpu_quota(cgroup_root: Path = CGROUP_ROOT, proc_cgroup: Path = PROC_CGROUP) -> Optional[float]:
+    """
+    Return the smallest CPU quota, in cores, of this process's cgroup and its ancestors.
+
+    cgroup v2's ``cpu.max`` holds "QUOTA PERIOD" or "max PERIOD"; v1's ``cpu.cfs_quota_us``
+    (-1 for none) and ``cpu.cfs_period_us``. None where no quota is set or readable.
+    """
+    quotas = [_quota(files) for files in _quota_files(cgroup_root, proc_cgroup)]
+    return min((quota for quota in quotas if quota is not None), default=None)
+
+
+def _quota_files(cgroup_root: Path, proc_cgroup: Path) -> List[Tuple[Path, ...]]:
+    """Return the quota files of this process's cgroups, from its own up to the root's."""
+    try:
+        lines = proc_cgroup.read_text().splitlines()
+    except OSError:
+        lines = []
+    files = []
+    for line in lines:
+        fields = line.split(':', 2)
+        if len(fields) != 3:
             continue
-        if len(fields) != 2 or fields[0] in ('max', '-1'):
-            return None
-        try:
-            quota, period = float(fields[0]), float(fields[1])
-        except ValueError:
-            return None
-        return quota / period if quota > 0 and period > 0 else None
-    return None
+        _, controllers, path = fields
+        if controllers == '':
+            directory, names = cgroup_root, ('cpu.max',)
+        elif 'cpu' in controllers.split(','):
+            directory, names = cgroup_root / 'cpu', ('cpu.cfs_quota_us', 'cpu.cfs_period_us')
+        else:
+            continue
+        own = directory / path.lstrip('/')
+        for level in [own, *own.parents]:
+            files.append(tuple(level / name for name in names))
+            if level == directory:
+                break
+    return files
+
+
+def _quota(files: Tuple[Path, ...]) -> Optional[float]:
+    """Return the quota in cores that ``files`` (cpu.max, or v1's quota and period) set."""
+    try:
+        fields = ' '.join(path.read_text() for path in files).split()
+    except OSError:
+        return None
+    if len(fields) != 2 or fields[0] in ('max', '-1'):
+        return None
+    try:
+        quota, period = float(fields[0]), float(fields[1])
+    except ValueError:
+        return None
+    return quota / period if quota > 0 and period > 0 else None
 
 
 def worth_forking(num_states: int, workers: int) -> int:

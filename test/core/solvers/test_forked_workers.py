@@ -111,31 +111,39 @@ def test_the_default_workers_say_nothing_in_a_threaded_process(other_thread, gri
         BranchAndBoundSolver().solve(grid_model)
 
 
+def cgroup_tree(root, lines, quotas):
+    """Write a fake /proc/self/cgroup of ``lines`` and the quota files ``{path: text}``."""
+    for relative, text in quotas.items():
+        (root / relative).parent.mkdir(parents=True, exist_ok=True)
+        (root / relative).write_text(text + '\n')
+    proc = root / 'proc_cgroup'
+    proc.write_text(''.join(line + '\n' for line in lines))
+    return root, proc
+
+
 @pytest.mark.parametrize(
-    'contents, cores',
+    'lines, quotas, cores',
     [
-        (['max 100000'], None),
-        (['400000 100000'], 4.0),
-        (['150000 100000'], 1.5),
-        (['-1', '100000'], None),
-        (['200000', '100000'], 2.0),
-        (['garbage'], None),
+        (['0::/'], {'cpu.max': 'max 100000'}, None),
+        (['0::/'], {'cpu.max': '400000 100000'}, 4.0),
+        (['0::/a/b'], {'a/cpu.max': 'max 100000', 'a/b/cpu.max': '150000 100000'}, 1.5),
+        (['0::/a/b'], {'a/cpu.max': '100000 100000', 'a/b/cpu.max': '300000 100000'}, 1.0),
+        (['0::/a/b'], {}, None),
+        (['0::/'], {'cpu.max': 'garbage'}, None),
+        (['3:cpu,cpuacct:/docker/x'], {'cpu/docker/x/cpu.cfs_quota_us': '-1',
+                                       'cpu/docker/x/cpu.cfs_period_us': '100000'}, None),
+        (['3:cpu,cpuacct:/docker/x'], {'cpu/docker/x/cpu.cfs_quota_us': '200000',
+                                       'cpu/docker/x/cpu.cfs_period_us': '100000'}, 2.0),
+        (['2:memory:/m', 'not a cgroup line'], {'cpu.max': '100000 100000'}, None),
     ],
 )
-def test_a_cgroup_quota_is_read_in_cores(tmp_path, contents, cores):
-    paths = []
-    for index, text in enumerate(contents):
-        path = tmp_path / f'quota{index}'
-        path.write_text(text + '\n')
-        paths.append(str(path))
-    assert cpu_quota([[str(tmp_path / 'absent')], paths]) == cores
+def test_the_cgroup_quota_is_the_smallest_on_the_way_to_the_root(tmp_path, lines, quotas, cores):
+    assert cpu_quota(*cgroup_tree(tmp_path, lines, quotas)) == cores
 
 
-def test_the_cores_are_the_affinity_capped_by_the_quota(tmp_path):
-    affinity = len(os.sched_getaffinity(0))
-    quota = tmp_path / 'cpu.max'
-    quota.write_text('150000 100000\n')
-    assert available_cores([[str(quota)]]) == min(affinity, 2)
-    quota.write_text('max 100000\n')
-    assert available_cores([[str(quota)]]) == affinity
-    assert available_cores([[str(tmp_path / 'absent')]]) == affinity
+def test_the_cores_are_the_affinity_capped_by_the_quota(tmp_path, monkeypatch):
+    monkeypatch.setattr(os, 'sched_getaffinity', lambda pid: set(range(64)))
+    for quota, cores in (('150000 100000', 2), ('50000 100000', 1), ('max 100000', 64)):
+        root = tmp_path / quota.replace(' ', '_')
+        assert available_cores(*cgroup_tree(root, ['0::/'], {'cpu.max': quota})) == cores
+    assert available_cores(tmp_path / 'none', tmp_path / 'absent') == 64
