@@ -390,7 +390,8 @@ class DenseOperators(BeliefOperators):
         Return the pattern of :meth:`BeliefOperators.reachable`, from dense 0/1 products.
 
         The same pattern (T has no stored zeros): scipy's sparse products and canonical forms
-        took 0.5 ms for 8 steps on the 24-state rover map, a sixth of its solve.
+        took 0.3–0.4 ms for 8 steps on the 24-state rover map, these products 0.05 ms (its
+        whole solve at κ = 8 takes about 4 ms).
         """
         if steps not in self._support:
             # float32 counts of at most S ≤ DENSE_STATE_LIMIT paths are exact.

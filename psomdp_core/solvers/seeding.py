@@ -103,8 +103,9 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
     as a change: ties flipping on round-off kept a 200×200 grid sweeping to the cap (1000
     sweeps, 1.6 s; 453 now, 0.7 s). Only the last ``STABLE_SWEEPS`` sweeps decide when to
     stop, so the sweeps before the last ``STABLE_SWEEPS`` of the first ⌈1/(1 − γ)⌉ are not
-    compared (comparing them cost the 24-state rover map a fifth of this function). The sweeps
-    save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a 50×50 one.
+    compared (comparing them cost the 24-state rover map a quarter of this function: 275 µs →
+    204 µs). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a 50×50
+    one.
 
     It is only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is
     exact whatever it returns.
