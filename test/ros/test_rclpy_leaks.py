@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import gc
+
 from harness import LoopHarness, NODE_OPTIONS
+from psomdp_ros.parameters import StartupError
 from psomdp_ros.satellite_checkin import SatelliteCheckin
+import pytest
 from rclpy_leaks import destroy_all, undestroyed
 
 
@@ -48,3 +52,22 @@ def test_rclpys_lifecycle_node_leaves_its_state_machine_and_a_managed_node_does_
     assert named([managed]) == ["node 'satellite_checkin' (SatelliteCheckin)"]
     managed.destroy_node()
     assert named([managed]) == []
+
+
+@pytest.mark.parametrize(
+    'parameters, message',
+    [
+        ({'kappa': 0}, 'parameter kappa:.*out of range'),  # refused where it is declared
+        ({'max_ticks': 0}, 'parameter max_ticks:.*out of range'),  # a satellite's own one
+        ({'map_file': '/nonexistent.yaml'}, "map_file '/nonexistent.yaml' cannot be read"),
+    ],
+)
+def test_a_node_whose_constructor_raises_has_destroyed_itself(ros_context, parameters, message):
+    with pytest.raises(StartupError, match=message) as error:
+        SatelliteCheckin(
+            context=ros_context,
+            parameter_overrides=LoopHarness.parameter_list(parameters),
+            **NODE_OPTIONS,
+        )
+    made = [thing for thing in gc.get_objects() if isinstance(thing, SatelliteCheckin)]
+    assert made and named(made) == [], error.value  # the traceback still holds the node
