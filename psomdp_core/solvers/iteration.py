@@ -100,6 +100,7 @@ def policy_iteration(
     max_iterations: int,
     progress: Optional[ProgressCallback] = None,
     name: str = 'policy iteration',
+    started: Optional[float] = None,
 ) -> Converged:
     """
     Run Howard's policy iteration: evaluate ``plans``, ``improve``, report, switch, until stable.
@@ -110,10 +111,12 @@ def policy_iteration(
     above them, which bounds ``‖BV − V‖∞``; the reported error bound is that plus the
     round-off of the values, over ``1 − contraction`` (the modulus ``γ^{min gap}`` of B).
     ``progress`` gets a report named ``name`` at the end of every round: the pairs improving,
-    those the step searched and the step's seconds. It raises RuntimeError after
-    ``max_iterations`` rounds without convergence.
+    those the step searched and the step's seconds. Its seconds are counted from ``started``
+    (a ``time.perf_counter()`` reading, by default the call's): an improvement step that
+    reports too passes its own origin, so that the seconds of all the reports never decrease.
+    It raises RuntimeError after ``max_iterations`` rounds without convergence.
     """
-    started = time.perf_counter()
+    started = time.perf_counter() if started is None else started
     for iteration in range(1, max_iterations + 1):
         values = plans.evaluate()
         slack = switching_slack(margin, values)

@@ -34,7 +34,7 @@ from typing import Callable, List, Optional, Sequence
 import numpy as np
 
 from psomdp_core.solution import KeptSequences, LevelStatistics
-from psomdp_core.solvers.forked_workers import forked_map
+from psomdp_core.solvers.forked_workers import can_fork, forked_map
 from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 
 BLOCKS_PER_WORKER = 8
@@ -72,11 +72,18 @@ def search_states(
 
     ``cluster`` is the address of a Dask scheduler (``tcp://host:8786``); with None the
     states are searched on this machine. ``on_level`` gets the searched levels: live, block
-    by block, from the blocks searched in this process, else once the search is done.
+    by block, from the blocks searched in this process, else once the search is done. Where
+    the blocks go to other processes, every table they can read is built here first
+    (:meth:`SearchTables.built`), once for all of them; searched in this process, the tables
+    are built as the search reads them (a small model's search never reads the shorter
+    check-in bounds).
     """
     if cluster is not None:
-        return cluster_search(tables, slack, states, cluster, on_level)
-    search = _BlockSearch(tables, slack, state_blocks(states, workers), on_level)
+        return cluster_search(tables.built(), slack, states, cluster, on_level)
+    blocks = state_blocks(states, workers)
+    if workers > 1 and len(blocks) > 1 and can_fork():
+        tables.built()
+    search = _BlockSearch(tables, slack, blocks, on_level)
     found = merged_results(forked_map(search, range(len(search.blocks)), workers))
     return found if search.reported else _reported_after(found, on_level, len(search.blocks))
 
