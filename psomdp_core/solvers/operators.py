@@ -335,6 +335,11 @@ class BeliefOperators:
             )
         return self._support[steps]
 
+    def reachable_maxima(self, values: np.ndarray, steps: int) -> np.ndarray:
+        """Return, per state s, the largest of ``values`` (S,) where s can be after ``steps``."""
+        pattern = self.reachable(steps)
+        return np.maximum.reduceat(values[pattern.indices], pattern.indptr[:-1])
+
     def row_bytes(self, steps: int) -> float:
         """Return the memory of one belief row ``steps`` steps after a check-in, in bytes."""
         raise NotImplementedError
@@ -353,6 +358,7 @@ class DenseOperators(BeliefOperators):
         self._by_state = self._transitions.transpose(1, 0, 2).reshape(-1, num_states)
         self._by_action = self._transitions.reshape(-1, num_states)
         self._support: Dict[int, sp.csr_matrix] = {}
+        self._reach_masks: Dict[int, np.ndarray] = {}
 
     def point_masses(self, states: np.ndarray) -> np.ndarray:
         beliefs = np.zeros((np.shape(states)[0], self.model.num_states))
@@ -385,26 +391,22 @@ class DenseOperators(BeliefOperators):
     def expand(self, beliefs: np.ndarray) -> np.ndarray:
         return (beliefs @ self._every_action).reshape(-1, self.model.num_states)
 
-    def reachable(self, steps: int) -> sp.csr_matrix:
+    def reachable_maxima(self, values: np.ndarray, steps: int) -> np.ndarray:
         """
-        Return the pattern of :meth:`BeliefOperators.reachable`, from dense 0/1 products.
+        Return the maxima of :meth:`BeliefOperators.reachable_maxima`, from a dense 0/1 mask.
 
-        The same pattern (T has no stored zeros): scipy's sparse products and canonical forms
-        took 0.3–0.4 ms for 8 steps on the 24-state rover map, these products 0.05 ms (its
-        whole solve at κ = 8 takes about 4 ms).
+        The same states (T has no stored zeros) and maxima: scipy's sparse products and
+        canonical forms of the pattern took 0.3–0.4 ms for 8 steps on the 24-state rover map,
+        these products 0.05 ms (its whole solve at κ = 8 takes about 4 ms).
         """
-        if steps not in self._support:
+        if steps not in self._reach_masks:
             # float32 counts of at most S ≤ DENSE_STATE_LIMIT paths are exact.
             one_step = np.any(self._transitions > 0, axis=0).astype(np.float32)
             reach = np.eye(self.model.num_states, dtype=np.float32)
             for _ in range(steps):
                 reach = (reach @ one_step > 0).astype(np.float32)
-            rows, columns = np.nonzero(reach)
-            starts = np.searchsorted(rows, np.arange(reach.shape[0] + 1))
-            self._support[steps] = sp.csr_matrix(
-                (np.ones(rows.shape[0]), columns, starts), shape=reach.shape
-            )
-        return self._support[steps]
+            self._reach_masks[steps] = reach > 0
+        return np.where(self._reach_masks[steps], values, -np.inf).max(axis=1)
 
     def policy_values(
         self,

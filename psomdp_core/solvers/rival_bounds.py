@@ -53,8 +53,7 @@ class RivalBounds:
         if self.terminal_values is None:
             return np.arange(self.model.num_states), self.best_rivals.copy()
         change = terminal_values - self.terminal_values
-        pattern = belief_operators(self.model).reachable(self.length)
-        largest = np.maximum.reduceat(change[pattern.indices], pattern.indptr[:-1])
+        largest = belief_operators(self.model).reachable_maxima(change, self.length)
         rivals = np.where(plan_codes == self.best_codes, self.best_rivals, self.plan_rivals)
         rivals = rivals + self.model.discount**self.length * largest + round_off(terminal_values)
         return np.flatnonzero(rivals > values + slack), rivals
