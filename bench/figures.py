@@ -123,8 +123,11 @@ WORKER_STYLES = {
 }
 SCALING_QUANTITIES = (
     ('time to formulate and solve (s)', seconds),
-    ('peak resident set (MiB)', lambda record: record['peak_rss_mib']),
+    ('peak memory of all its processes (MiB)', lambda record: record.get(
+        'peak_tree_pss_mib', record['peak_rss_mib'])),
 )
+"""What the scaling figure draws against |S|: the memory is the processes' summed PSS
+(bench/tree_memory.py), or the peak resident set in records without it."""
 
 
 def draw_scaling(results: dict, path: Path) -> None:

@@ -70,6 +70,12 @@ def cell_checked(record: Optional[dict]) -> str:
     )
 
 
+def cell_speedup(one: Optional[dict], two: Optional[dict]) -> str:
+    """Return how many times faster ``two`` ran than ``one``, to the 0.01 its target needs."""
+    top, bottom = seconds(one), seconds(two)
+    return f'{top / bottom:.2f}×' if top and bottom else '—'
+
+
 def cell_ratio(numerator: Optional[dict], denominator: Optional[dict]) -> str:
     top, bottom = seconds(numerator), seconds(denominator)
     return f'{top / bottom:.1f}×' if top and bottom else '—'
@@ -237,7 +243,7 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
                     str(kappa),
                     cell_seconds(one),
                     cell_seconds(two),
-                    cell_ratio(one, two),
+                    cell_speedup(one, two),
                     cell_tree_memory(one),
                     cell_tree_memory(two),
                     f'{one["error_bound"]:.1e}' if solved(one) else '—',
