@@ -353,9 +353,16 @@ def belief_timing_table(records: Sequence[dict]) -> str:
 
 
 def targets_list(targets: Sequence[dict]) -> str:
-    return '\n'.join(
-        f'- {"met" if t["met"] else "**not met**"}: {t["target"]} — {t["detail"]}' for t in targets
-    )
+    """Return the targets as a list: met, **not met**, or not run (nothing of it was measured)."""
+    return '\n'.join(f'- {target_verdict(t)}: {t["target"]} — {t["detail"]}' for t in targets)
+
+
+def target_verdict(target: dict) -> str:
+    """Return 'met', '**not met**', or 'not run' for a target whose every part is unmeasured."""
+    if target['met']:
+        return 'met'
+    parts = [part.strip() for part in target['detail'].split(';')]
+    return 'not run' if all(part.endswith('not measured') for part in parts) else '**not met**'
 
 
 def agreement_line(comparisons: Sequence[dict]) -> str:

@@ -15,6 +15,7 @@ from bench.report import (
     generated_section,
     page_section,
     scaling_table,
+    targets_list,
     update_page,
     workers_table,
 )
@@ -214,3 +215,20 @@ def test_the_section_holds_the_missed_pass_tables():
     assert '| big | 8500 | 8 | 40–145 | 0.0400 | 0.0900 | 0.1% |' in section
     assert 'scored, of A^L |' in section
     assert 'Fig. 4 redrawn' not in section  # measurements of the loop are not solves
+
+
+def test_a_target_nothing_of_which_was_measured_is_not_run_rather_than_not_met():
+    targets = [
+        {'target': 'a', 'met': True, 'detail': '1.0 s'},
+        {'target': 'b', 'met': False, 'detail': '61.0 s'},
+        {'target': 'c', 'met': False, 'detail': 'not measured'},
+        {'target': 'd', 'met': False, 'detail': 'κ=6 B&B: not measured; κ=8 B&B: not measured'},
+        {'target': 'e', 'met': False, 'detail': 'κ=6 B&B: slope 1.5; κ=8 B&B: not measured'},
+    ]
+    assert targets_list(targets).splitlines() == [
+        '- met: a — 1.0 s',
+        '- **not met**: b — 61.0 s',
+        '- not run: c — not measured',
+        '- not run: d — κ=6 B&B: not measured; κ=8 B&B: not measured',
+        '- **not met**: e — κ=6 B&B: slope 1.5; κ=8 B&B: not measured',
+    ]
