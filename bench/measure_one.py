@@ -148,7 +148,7 @@ def measure(
                 break
         elif first_total >= FAST_SECONDS or len(solve_times) >= MAX_REPEATS:
             break
-        if len(solve_times) >= 3 and spent >= REPEAT_BUDGET_SECONDS:
+        elif len(solve_times) >= 3 and spent >= REPEAT_BUDGET_SECONDS:
             break
     model = grid.model
     formulate, solved = statistics.median(formulate_times), statistics.median(solve_times)
@@ -201,6 +201,8 @@ def main(argv=None) -> int:
         '--source', type=Path, default=None, help='import psomdp_core from this checkout'
     )
     args = parser.parse_args(argv)
+    if args.check_exactness and not isinstance(args.kappa, int):
+        parser.error(f'--check-exactness checks a period, not the schedule {args.kappa}')
     if args.source is not None:
         sys.path.insert(0, str(args.source.resolve()))
     if args.memory_limit_gib:

@@ -70,15 +70,10 @@ def cell_checked(record: Optional[dict]) -> str:
     )
 
 
-def cell_speedup(one: Optional[dict], two: Optional[dict]) -> str:
-    """Return how many times faster ``two`` ran than ``one``, to the 0.01 its target needs."""
-    top, bottom = seconds(one), seconds(two)
-    return f'{top / bottom:.2f}×' if top and bottom else '—'
-
-
-def cell_ratio(numerator: Optional[dict], denominator: Optional[dict]) -> str:
+def cell_ratio(numerator: Optional[dict], denominator: Optional[dict], digits: int = 1) -> str:
+    """Return how many times longer ``numerator`` ran than ``denominator``, to ``digits``."""
     top, bottom = seconds(numerator), seconds(denominator)
-    return f'{top / bottom:.1f}×' if top and bottom else '—'
+    return f'{top / bottom:.{digits}f}×' if top and bottom else '—'
 
 
 def table(header: Sequence[str], alignments: str, rows: Sequence[Sequence[str]]) -> str:
@@ -243,7 +238,7 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
                     str(kappa),
                     cell_seconds(one),
                     cell_seconds(two),
-                    cell_speedup(one, two),
+                    cell_ratio(one, two, digits=2),  # to the 0.01 of its target
                     cell_tree_memory(one),
                     cell_tree_memory(two),
                     f'{one["error_bound"]:.1e}' if solved(one) else '—',

@@ -331,7 +331,8 @@ class Runner:
                 f'stderr: {done.stderr.strip()[-2000:]}',
             )
         record['wall_seconds'] = time.perf_counter() - started
-        record['peak_tree_pss_mib'] = tree_pss
+        if tree_pss is not None:
+            record['peak_tree_pss_mib'] = tree_pss
         return record
 
     def keep(self, record: dict) -> dict:

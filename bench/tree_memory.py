@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 import subprocess
 import time
-from typing import List, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 SAMPLE_SECONDS = 0.25
 """How often the tree's PSS is read while a child runs."""
@@ -48,14 +48,16 @@ def tree_pss_mib(pid: int) -> float:
 
 def run_sampled(
     command: Sequence[str], timeout: float, **popen_arguments
-) -> Tuple[subprocess.CompletedProcess, float]:
+) -> Tuple[subprocess.CompletedProcess, Optional[float]]:
     """
     Run ``command`` like ``subprocess.run(capture_output=True, text=True, timeout=timeout)``.
 
     Return its completed process and the peak of :func:`tree_pss_mib` sampled every
-    ``SAMPLE_SECONDS`` while it ran. On timeout the tree is killed and TimeoutExpired raised.
+    ``SAMPLE_SECONDS`` while it ran (None if it ended before the first sample; a sampled peak
+    is a lower bound of the true one). On timeout the child is killed (its own worker
+    processes end when they find it gone) and TimeoutExpired raised.
     """
-    peak, deadline = 0.0, time.perf_counter() + timeout
+    peak, deadline = None, time.perf_counter() + timeout
     with subprocess.Popen(
         command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen_arguments
     ) as process:
@@ -64,7 +66,7 @@ def run_sampled(
                 stdout, stderr = process.communicate(timeout=SAMPLE_SECONDS)
                 break
             except subprocess.TimeoutExpired:
-                peak = max(peak, tree_pss_mib(process.pid))
+                peak = max(peak or 0.0, tree_pss_mib(process.pid))
                 if time.perf_counter() >= deadline:
                     process.kill()
                     process.communicate()

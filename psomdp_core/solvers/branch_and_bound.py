@@ -112,7 +112,8 @@ class BranchAndBoundSolver:
         contraction = model.discount ** min(model.schedule)
         margin = self.tolerance * (1.0 - contraction) / 2.0
         workers = available_cores() if self.workers is None else self.workers
-        if self.workers is not None and self.workers > 1 and not can_fork():
+        asked = self.workers is not None and self.workers > 1
+        if asked and self.cluster is None and not can_fork():
             warnings.warn(
                 f'workers={self.workers}: this process runs other threads (or is a worker), '
                 'where forking is unsafe, so the states are searched in this process',

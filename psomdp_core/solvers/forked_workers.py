@@ -127,6 +127,11 @@ def can_fork() -> bool:
     return threading.active_count() == 1 and not multiprocessing.current_process().daemon
 
 
+def will_fork(workers: int, count: int) -> bool:
+    """Return whether :func:`forked_map` of ``count`` items on ``workers`` forks workers."""
+    return workers > 1 and count > 1 and can_fork()
+
+
 def forked_map(
     work: Callable[[Item], Result], items: Sequence[Item], workers: int
 ) -> List[Result]:
@@ -135,7 +140,7 @@ def forked_map(
 
     The results are those of calling ``work`` in this process, in the order of ``items``.
     """
-    if workers <= 1 or len(items) <= 1 or not can_fork():
+    if not will_fork(workers, len(items)):
         return [work(item) for item in items]
     import multiprocessing
     from threadpoolctl import threadpool_limits

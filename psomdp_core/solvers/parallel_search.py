@@ -34,7 +34,7 @@ from typing import Callable, List, Optional, Sequence
 import numpy as np
 
 from psomdp_core.solution import KeptSequences, LevelStatistics
-from psomdp_core.solvers.forked_workers import can_fork, forked_map
+from psomdp_core.solvers.forked_workers import forked_map, will_fork
 from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 
 BLOCKS_PER_WORKER = 8
@@ -81,7 +81,7 @@ def search_states(
     if cluster is not None:
         return cluster_search(tables.built(), slack, states, cluster, on_level)
     blocks = state_blocks(states, workers)
-    if workers > 1 and len(blocks) > 1 and can_fork():
+    if will_fork(workers, len(blocks)):
         tables.built()
     search = _BlockSearch(tables, slack, blocks, on_level)
     found = merged_results(forked_map(search, range(len(search.blocks)), workers))
@@ -130,23 +130,27 @@ def _reported_after(
     return found
 
 
+class MissingClusterExtraError(ImportError):
+    """Raised when a cluster is asked for without Dask, the ``cluster`` extra, installed."""
+
+
 def validated_scheduler_address(address: object, name: str = 'cluster') -> str:
     """
     Return ``address`` if it is the address of a Dask scheduler, ``[SCHEME://]HOST:PORT``.
 
-    Raise ValueError naming ``name`` and the value otherwise, and ImportError if Dask (the
-    cluster extra) is not installed.
+    Raise ValueError naming ``name`` and the value otherwise, and MissingClusterExtraError
+    (an ImportError) if Dask (the cluster extra) is not installed.
     """
-    try:
-        from distributed.comm.addressing import get_address_host_port
-    except ImportError:
-        raise ImportError(
-            f'{name} {address!r} needs Dask: install psomdp with its cluster extra, '
-            "pip install '/path/to/psomdp[cluster]'"
-        ) from None
     message = f'{name} must be a Dask scheduler address such as tcp://HOST:8786, got {address!r}'
     if not isinstance(address, str):
         raise ValueError(message)
+    try:
+        from distributed.comm.addressing import get_address_host_port
+    except ImportError:
+        raise MissingClusterExtraError(
+            f'{name} {address!r} needs Dask: install psomdp with its cluster extra, '
+            "pip install '/path/to/psomdp[cluster]'"
+        ) from None
     try:
         get_address_host_port(address, strict=False)
     except ValueError as error:

@@ -102,7 +102,7 @@ class SearchTables:
         self.plan_codes = encode_sequences(self.plans, model.num_actions)
         tabulated = backups_by_length(model, self.lookahead, self.values)
         self.completions = [self.values.reshape(-1, 1), *tabulated]
-        self.stepped_checkin_bounds: Dict[int, np.ndarray] = {}
+        self._stepped_checkin_bounds: Dict[int, np.ndarray] = {}
 
     @cached_property
     def operators(self) -> BeliefOperators:
@@ -123,13 +123,14 @@ class SearchTables:
         """
         Return the (S, A) table ``Σ_y T_a(x, y) W̄_m(y)``, x by a, for m = ``remaining``.
 
-        Built on first use: a search whose states are all scored exactly ``lookahead`` steps
-        before the end (every state of a small model) never reads the shorter m.
+        Built on first use (all the check-in bounds are built with the first): a search whose
+        states are all scored exactly ``lookahead`` steps before the end (every state of a small
+        model) steps none of the shorter m.
         """
-        stepped = self.stepped_checkin_bounds.get(remaining)
+        stepped = self._stepped_checkin_bounds.get(remaining)
         if stepped is None:
             stepped = self.operators.successor_values(self.checkin_bounds[remaining])
-            self.stepped_checkin_bounds[remaining] = stepped
+            self._stepped_checkin_bounds[remaining] = stepped
         return stepped
 
     def built(self) -> 'SearchTables':

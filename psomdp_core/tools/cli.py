@@ -37,7 +37,10 @@ from psomdp_core.files.problem import load_problem, Problem
 from psomdp_core.model import PSOMDP
 from psomdp_core.progress import DelayedLog
 from psomdp_core.solution import Solution
-from psomdp_core.solvers.parallel_search import validated_scheduler_address
+from psomdp_core.solvers.parallel_search import (
+    MissingClusterExtraError,
+    validated_scheduler_address,
+)
 from psomdp_core.solvers.sequences import check_codable, format_sequence
 from psomdp_core.validation import (
     validated_count,
@@ -72,7 +75,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         # The reader of stdout went away (e.g. ``| head``): stop quietly, as other tools do.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_ERROR
-    except (UsageError, ValueError, OSError, RuntimeError, ImportError) as error:
+    except (UsageError, ValueError, OSError, RuntimeError, MissingClusterExtraError) as error:
         print(f'{PROGRAM}: error: {" ".join(describe_error(error).split())}', file=sys.stderr)
         return EXIT_ERROR
     except MemoryError:

@@ -44,3 +44,8 @@ def test_the_tree_of_a_process_holds_its_children():
 def test_a_child_past_its_timeout_is_killed():
     with pytest.raises(subprocess.TimeoutExpired):
         run_sampled([sys.executable, '-c', 'import time; time.sleep(30)'], timeout=0.5)
+
+
+def test_a_child_ending_before_the_first_sample_has_no_peak():
+    done, peak = run_sampled([sys.executable, '-c', 'pass'], timeout=30)
+    assert done.returncode == 0 and peak is None

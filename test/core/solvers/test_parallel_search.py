@@ -13,6 +13,7 @@ from psomdp_core.maps.gridworld import load_map
 from psomdp_core.progress import LEVEL
 from psomdp_core.solvers import parallel_search
 from psomdp_core.solvers.forked_workers import can_fork
+from psomdp_core.solvers.parallel_search import MissingClusterExtraError
 import pytest
 
 
@@ -132,5 +133,9 @@ def test_the_cluster_extra_takes_the_tested_versions():
 def test_a_cluster_without_dask_names_the_extra(monkeypatch):
     for module in ('distributed', 'distributed.comm.addressing'):
         monkeypatch.setitem(sys.modules, module, None)  # as if it were not installed
-    with pytest.raises(ImportError, match=r"cluster 'tcp://HOST:8786' needs Dask: .*\[cluster\]"):
+    with pytest.raises(
+        MissingClusterExtraError, match=r"cluster 'tcp://HOST:8786' needs Dask: .*\[cluster\]"
+    ):
         BranchAndBoundSolver(cluster='tcp://HOST:8786')
+    with pytest.raises(ValueError, match='cluster must be a Dask scheduler address'):
+        BranchAndBoundSolver(cluster=123)
