@@ -400,11 +400,17 @@ class DenseOperators(BeliefOperators):
         these products 0.05 ms (its whole solve at κ = 8 takes about 4 ms).
         """
         if steps not in self._reach_masks:
-            # float32 counts of at most S ≤ DENSE_STATE_LIMIT paths are exact.
-            one_step = np.any(self._transitions > 0, axis=0).astype(np.float32)
+            # By squaring: the reach of 2j steps is that of j steps twice. float32 counts of at
+            # most S ≤ DENSE_STATE_LIMIT paths are exact.
+            power = np.any(self._transitions > 0, axis=0).astype(np.float32)
             reach = np.eye(self.model.num_states, dtype=np.float32)
-            for _ in range(steps):
-                reach = (reach @ one_step > 0).astype(np.float32)
+            remaining = steps
+            while remaining:
+                if remaining & 1:
+                    reach = (reach @ power > 0).astype(np.float32)
+                remaining >>= 1
+                if remaining:
+                    power = (power @ power > 0).astype(np.float32)
             self._reach_masks[steps] = reach > 0
         return np.where(self._reach_masks[steps], values, -np.inf).max(axis=1)
 

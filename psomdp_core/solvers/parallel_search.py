@@ -56,7 +56,9 @@ def state_blocks(states: np.ndarray, workers: int) -> List[np.ndarray]:
     No states are one empty block (a search of none).
     """
     count = max(1, min(BLOCKS_PER_WORKER * workers, states.shape[0] // MIN_BLOCK_STATES))
-    return [block for block in np.array_split(states, count) if block.shape[0]] or [states]
+    if count == 1:
+        return [states]
+    return [block for block in np.array_split(states, count) if block.shape[0]]
 
 
 def search_states(

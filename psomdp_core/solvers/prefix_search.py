@@ -386,14 +386,16 @@ class PrefixSearch:
         for parent in previous.release(block_rows, operators):
             rows, upper, lower = self._children(parent, depth)
             candidates += rows.states.shape[0]
-            _group_maximum(most_upper, rows.states, upper)
+            firsts = _group_firsts(rows.states)
+            _group_maximum(most_upper, rows.states, firsts, upper)
             limit = threshold[rows.states]
             pinned = rows.codes == prefix_codes[rows.states]
             pinned |= rows.codes == carried[rows.states]
             keep = upper - limit > self.slack
             keep |= lower >= limit
             keep |= pinned
-            _group_maximum(scores.best_rivals, rows.states[~keep], upper[~keep])
+            pruned = np.where(keep, -np.inf, upper)
+            _group_maximum(scores.best_rivals, rows.states, firsts, pruned)
             parts.append(self._composed(parent, rows, keep))
             uppers.append(upper[keep])
             lowers.append(lower[keep])
@@ -401,16 +403,16 @@ class PrefixSearch:
         upper, lower = np.concatenate(uppers), np.concatenate(lowers)
         states = np.concatenate([part.states for part in parts])
         codes = np.concatenate([part.codes for part in parts])
-        searched = np.unique(states)
+        first_rows = _group_firsts(states)
+        searched = states[first_rows]
         best_lower = np.full(model.num_states, -np.inf)
         witness_codes = np.zeros(model.num_states, dtype=np.int64)
-        first_rows = np.searchsorted(states, searched)
-        maxima, witnesses = group_best(lower, first_rows, np.searchsorted(searched, states))
+        maxima, witnesses = group_best(lower, first_rows, _row_groups(first_rows, states.shape[0]))
         best_lower[searched], witness_codes[searched] = maxima, codes[witnesses]
         keep = upper - best_lower[states] > self.slack
         keep[witnesses] = True
         keep |= np.concatenate(pins)
-        _group_maximum(scores.best_rivals, states[~keep], upper[~keep])
+        _group_maximum(scores.best_rivals, states, first_rows, np.where(keep, -np.inf, upper))
         gap = max(float(np.max(most_upper[searched] - best_lower[searched])), 0.0)
         # Select part by part, releasing each part as it is done: a level never holds its
         # candidates twice.
@@ -481,21 +483,37 @@ class PrefixSearch:
         Score every completion of ``rows`` (prefix length ``depth``) exactly, into ``scores``.
 
         A row's reward and discount are the same for all its completions, so rows are ranked by
-        their expected completion values.
+        their expected completion values. At the check-in (``depth`` 0, a period no longer than
+        the lookahead) each row is certain of its state, so its expected completions are the
+        state's row of the completion table, gathered rather than multiplied; where each state
+        has one row, it is its state's best and there is no other row to rival it.
         """
         model, tables = self.model, self.tables
         remaining = tables.length - depth
         width = model.num_actions**remaining
         plan_codes = tables.plan_codes
-        completion_values = self.operators.expected(rows.beliefs, tables.completions[remaining])
+        completions = tables.completions[remaining]
+        if depth == 0:
+            completion_values = completions[rows.states]
+        else:
+            completion_values = self.operators.expected(rows.beliefs, completions)
         columns = np.argmax(completion_values, axis=1)
         every_row = np.arange(rows.states.shape[0])
         discount = model.discount**depth
         row_values = rows.rewards + discount * completion_values[every_row, columns]
-        states = np.unique(rows.states)
-        groups = np.searchsorted(states, rows.states)
-        first_rows = np.searchsorted(rows.states, states)
-        best_values, best_rows = group_best(row_values, first_rows, groups)
+        one_row_each = bool(np.all(rows.states[1:] > rows.states[:-1]))
+        if one_row_each:
+            states, best_values, best_rows = rows.states, row_values, every_row
+        else:
+            first_rows = _group_firsts(rows.states)
+            states = rows.states[first_rows]
+            groups = _row_groups(first_rows, rows.states.shape[0])
+            best_values, best_rows = group_best(row_values, first_rows, groups)
+            # The best rival of each state's best: its other rows' best, or its best row's
+            # second (below).
+            others = row_values.copy()
+            others[best_rows] = -np.inf
+            _group_maximum(scores.best_rivals, rows.states, first_rows, others)
         scores.best_values[states] = best_values
         scores.best_codes[states] = rows.codes[best_rows] * width + columns[best_rows]
         plan_rows = np.flatnonzero(rows.codes == plan_codes[rows.states] // width)
@@ -503,18 +521,16 @@ class PrefixSearch:
         scores.plan_q_values[rows.states[plan_rows]] = (
             rows.rewards[plan_rows] + discount * plan_completions
         )
-        # The best rival of each state's best: its other rows' best, or its best row's second.
-        others = row_values.copy()
-        others[best_rows] = -np.inf
-        _group_maximum(scores.best_rivals, rows.states, others)
+        scores.scored += completion_values.size
         if width > 1:
             # The best row's second largest: its largest but at the column chosen (12× faster
-            # than np.partition on 56 rows of 625 completions, the same value).
-            chosen = completion_values[best_rows]
+            # than np.partition on 56 rows of 625 completions, the same value). The expected
+            # completions are this method's own array, no longer needed.
+            chosen = completion_values if one_row_each else completion_values[best_rows]
             chosen[np.arange(best_rows.shape[0]), columns[best_rows]] = -np.inf
             second = chosen.max(axis=1)
-            _group_maximum(scores.best_rivals, states, rows.rewards[best_rows] + discount * second)
-        scores.scored += completion_values.size
+            seconds = rows.rewards[best_rows] + discount * second
+            scores.best_rivals[states] = np.maximum(scores.best_rivals[states], seconds)
 
     def _result(
         self, states: np.ndarray, scores: _Scores, levels: List[LevelStatistics], started: float
@@ -568,13 +584,33 @@ class PrefixSearch:
         )
 
 
-def _group_maximum(maxima: np.ndarray, groups: np.ndarray, values: np.ndarray) -> None:
-    """Raise ``maxima[g]`` to the largest of ``values`` in group g, for rows sorted by group."""
-    if groups.shape[0] == 0:
+def _group_firsts(groups: np.ndarray) -> np.ndarray:
+    """Return the first row of each group, for rows sorted by group (cheaper than np.unique)."""
+    starts = np.empty(groups.shape[0], dtype=bool)
+    starts[:1] = True
+    np.not_equal(groups[1:], groups[:-1], out=starts[1:])
+    return np.flatnonzero(starts)
+
+
+def _row_groups(first_rows: np.ndarray, num_rows: int) -> np.ndarray:
+    """Return each row's group, 0 … n − 1, from the first rows of the n groups."""
+    groups = np.zeros(num_rows, dtype=np.int64)
+    groups[first_rows[1:]] = 1
+    return np.cumsum(groups, out=groups)
+
+
+def _group_maximum(
+    maxima: np.ndarray, groups: np.ndarray, first_rows: np.ndarray, values: np.ndarray
+) -> None:
+    """
+    Raise ``maxima[g]`` to the largest of ``values`` in group g, for rows sorted by group.
+
+    ``first_rows`` are the groups' first rows (:func:`_group_firsts`).
+    """
+    if first_rows.shape[0] == 0:
         return
-    firsts = np.flatnonzero(np.concatenate(([True], groups[1:] != groups[:-1])))
-    owners = groups[firsts]
-    maxima[owners] = np.maximum(maxima[owners], np.maximum.reduceat(values, firsts))
+    owners = groups[first_rows]
+    maxima[owners] = np.maximum(maxima[owners], np.maximum.reduceat(values, first_rows))
 
 
 def _selected(operators: BeliefOperators, rows: PrefixRows, keep) -> PrefixRows:

@@ -134,3 +134,15 @@ def test_the_operators_live_as_long_as_their_model():
     del model
     gc.collect()
     assert not any(key.num_states == 300 and key.kappa == 2 for key in operators_module._CACHE)
+
+
+def test_reachable_maxima_in_both_layouts_are_the_maxima_over_the_reach():
+    """The largest value where each state can be after exactly m steps, for m = 0 … 9."""
+    model = large_sparse_model(num_states=40, kappa=4)
+    one_step = (model.dense_transitions().sum(axis=0) > 0).astype(float)
+    values = np.random.default_rng(6).normal(size=model.num_states)
+    for steps in range(10):
+        reach = np.linalg.matrix_power(one_step, steps) > 0
+        expected = np.where(reach, values, -np.inf).max(axis=1)
+        for operators in (DenseOperators(model), SparseOperators(model)):
+            np.testing.assert_array_equal(operators.reachable_maxima(values, steps), expected)
