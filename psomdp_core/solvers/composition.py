@@ -20,6 +20,7 @@ from typing import Iterator, Tuple
 import numpy as np
 
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.forked_workers import forked_map, will_fork, worth_forking
 from psomdp_core.solvers.operators import belief_operators, Beliefs
 
 
@@ -60,15 +61,33 @@ def expand_rows(
 
 
 def compose_rows(
-    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
+    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray, workers: int = 1
 ) -> Tuple[Beliefs, np.ndarray]:
     """
     Return ``T^L(·, u_i, s_i)`` and ``R^{L,γ}(s_i, u_i)`` for sequences (n, L).
 
     ``T^L`` comes as belief rows (n, S) in the operators' layout, ``R^{L,γ}`` as an (n,) array.
+    From ``MIN_FORKED_STATES`` rows on, blocks of them are composed on up to ``workers``
+    forked processes (:mod:`~psomdp_core.solvers.forked_workers`); each row is composed on
+    its own, so the rows are the same whatever ``workers``.
     """
     start_states = np.asarray(start_states, dtype=np.int64)
     sequences = np.asarray(sequences, dtype=np.int64).reshape(start_states.shape[0], -1)
+    workers = worth_forking(start_states.shape[0], workers)
+    if not will_fork(workers, workers):
+        return _composed_rows(model, start_states, sequences)
+    blocks = np.array_split(np.arange(start_states.shape[0]), workers)
+    parts = forked_map(
+        lambda rows: _composed_rows(model, start_states[rows], sequences[rows]), blocks, workers
+    )
+    beliefs = belief_operators(model).concatenate([beliefs for beliefs, _ in parts])
+    return beliefs, np.concatenate([rewards for _, rewards in parts])
+
+
+def _composed_rows(
+    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
+) -> Tuple[Beliefs, np.ndarray]:
+    """Return the compositions of :func:`compose_rows`, composed in this process."""
     beliefs = belief_operators(model).point_masses(start_states)
     rewards = np.zeros(start_states.shape[0])
     for depth in range(sequences.shape[1]):
@@ -89,16 +108,19 @@ def compose_sequences(
     return belief_operators(model).to_array(beliefs), rewards
 
 
-def prepend_every_action(model: PSOMDP, backups: np.ndarray) -> np.ndarray:
+def prepend_every_action(
+    model: PSOMDP, backups: np.ndarray, states: slice = slice(None)
+) -> np.ndarray:
     """
     Return ``G_{k+1}`` (S, A^{k+1}), the backups one action longer, from ``G_k`` (S, A^k).
 
-    ``G_{k+1}(s, a u) = R(s, a) + γ Σ_{s'} T(s', a, s) G_k(s', u)``.
+    ``G_{k+1}(s, a u) = R(s, a) + γ Σ_{s'} T(s', a, s) G_k(s', u)``; only its rows ``states``
+    (a slice) if given.
     """
-    prepended = belief_operators(model).successor_values(backups)
+    prepended = belief_operators(model).successor_values(backups, states)
     prepended *= model.discount
-    prepended += model.rewards[:, :, None]
-    return prepended.reshape(model.num_states, -1)
+    prepended += model.rewards[states, :, None]
+    return prepended.reshape(prepended.shape[0], -1)
 
 
 def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray) -> np.ndarray:
@@ -139,29 +161,33 @@ def best_sequence_backups(
     return best_prepended_backups(model, backup_all_sequences(model, length - 1, terminal_values))
 
 
-def best_prepended_backups(model: PSOMDP, backups: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+def best_prepended_backups(
+    model: PSOMDP, backups: np.ndarray, states: slice = slice(None)
+) -> Tuple[np.ndarray, np.ndarray]:
     """
     Per state, the largest entry of ``G_{k+1}`` and the code of the first maximiser, from ``G_k``.
 
-    ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k). Beyond
-    ``STREAMED_ENTRIES`` entries it is computed one first action at a time, never the whole
-    (S, A^{k+1}) table; below, at once (streaming costs small models more than it saves).
+    ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k), at the states
+    ``states`` (a slice of n states; every state by default). Beyond ``STREAMED_ENTRIES``
+    entries it is computed one first action at a time, never the whole (n, A^{k+1}) table;
+    below, at once (streaming costs small models more than it saves).
     """
     block = backups.shape[1]
-    states = np.arange(model.num_states)
-    if model.num_states * model.num_actions * block <= STREAMED_ENTRIES:
-        prepended = prepend_every_action(model, backups)
+    start, stop, _ = states.indices(model.num_states)
+    rows = np.arange(stop - start)
+    if rows.shape[0] * model.num_actions * block <= STREAMED_ENTRIES:
+        prepended = prepend_every_action(model, backups, states)
         codes = np.argmax(prepended, axis=1)
-        return prepended[states, codes], codes
-    best = np.full(model.num_states, -np.inf)
-    best_codes = np.zeros(model.num_states, dtype=np.int64)
+        return prepended[rows, codes], codes
+    best = np.full(rows.shape[0], -np.inf)
+    best_codes = np.zeros(rows.shape[0], dtype=np.int64)
     operators = belief_operators(model)
     for action in range(model.num_actions):
-        prepended = operators.action_successor_values(action, backups)
+        prepended = operators.action_successor_values(action, backups, states)
         prepended *= model.discount
-        prepended += model.rewards[:, action, None]
+        prepended += model.rewards[states, action, None]
         columns = np.argmax(prepended, axis=1)
-        values = prepended[states, columns]
+        values = prepended[rows, columns]
         better = values > best
         best[better] = values[better]
         best_codes[better] = action * block + columns[better]

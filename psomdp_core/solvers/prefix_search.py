@@ -137,10 +137,15 @@ class SearchTables:
         """
         Build every table a search can use (m = 1 … L − 1), and return the tables.
 
-        Searches in other processes then share them instead of each building its own.
+        Searches in other processes then share them instead of each building its own; so
+        they do the patterns of where the states can be that the suffix tables' rows hold
+        (:meth:`~psomdp_core.solvers.operators.BeliefOperators.reachable`), which the
+        operators keep for every later round (0.07 s on a 200×200 grid at κ = 8).
         """
         for remaining in range(1, self.length):
             self.stepped_checkin_bound(remaining)
+        if self.length - 1 >= self.lookahead:
+            self.operators.reachable(self.length - self.lookahead)
         return self
 
     def suffix_tables(self, states: np.ndarray) -> Dict[int, ValueTable]:

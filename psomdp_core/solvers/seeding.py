@@ -15,7 +15,7 @@ from psomdp_core.solvers.composed_plans import ComposedPlans
 from psomdp_core.solvers.composition import (
     backup_all_sequences,
     backups_by_length,
-    best_sequence_backups,
+    best_prepended_backups,
     compose_rows,
 )
 from psomdp_core.solvers.forked_workers import forked_map, worth_forking
@@ -62,6 +62,7 @@ def seed_plans(
             rollout_plans(model, fully_observable, min(lookahead, gap), gap, workers)
             for gap in schedule
         ],
+        workers,
     )
     for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
         values = seeded.evaluate()
@@ -72,7 +73,9 @@ def seed_plans(
             candidates = rollout_plans(
                 model, terminal_values, min(lookahead, gap), gap, workers
             )
-            candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
+            candidate_beliefs, candidate_rewards = compose_rows(
+                model, states, candidates, workers
+            )
             expected = operators.expected(candidate_beliefs, terminal_values)
             period_discount = seeded.step_discounts[phase]
             q_values = candidate_rewards + period_discount * expected
@@ -139,8 +142,10 @@ def rollout_plans(
 
     Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
     ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`). The
-    first chunk starts from certainty; the later ones, a state's own belief, are chosen for
-    blocks of states on up to ``workers`` forked processes (the plans do not depend on it).
+    first chunk starts from certainty; the later ones, a state's own belief. Every chunk is
+    chosen for blocks of states on up to ``workers`` forked processes (the plans do not
+    depend on it): of the first, the longest backups are streamed one first action at a time
+    for the block's states only, from the shorter ones built here for every state.
     """
     horizon = length - lookahead
     first = min(lookahead, length)
@@ -155,11 +160,8 @@ def rollout_plans(
     checkin_bounds = tail_upper_bounds(
         model, terminal_values, horizon, lookahead, exact, workers
     )
-    first_codes = best_sequence_backups(model, first, checkin_bounds[length - first])[1]
-    plans = np.empty((model.num_states, length), dtype=np.int64)
-    plans[:, :first] = decode_sequences(first_codes, first, model.num_actions)
-    if not chunks:
-        return plans
+    # The first chunk's shorter backups, whose best prepended action each block finds.
+    first_shorter = backup_all_sequences(model, first - 1, checkin_bounds[length - first])
     tables = [
         values_backups[chunk - 1]
         if start + chunk == length
@@ -168,20 +170,21 @@ def rollout_plans(
     ]
     operators = belief_operators(model)
 
-    def later_chunks(states: np.ndarray) -> np.ndarray:
-        block_plans = plans[states]
-        beliefs = operators.point_masses(states)
+    def block_plans(states: slice) -> np.ndarray:
+        first_codes = best_prepended_backups(model, first_shorter, states)[1]
+        plans = np.empty((first_codes.shape[0], length), dtype=np.int64)
+        plans[:, :first] = decode_sequences(first_codes, first, model.num_actions)
+        beliefs = operators.point_masses(np.arange(model.num_states)[states])
         for (start, chunk), table in zip(chunks, tables):
             for offset in range(start - lookahead, start):
-                beliefs = operators.step(beliefs, block_plans[:, offset])
+                beliefs = operators.step(beliefs, plans[:, offset])
             codes = operators.best_expected_columns(beliefs, table)
-            block_plans[:, start: start + chunk] = decode_sequences(
-                codes, chunk, model.num_actions
-            )
-        return block_plans[:, first:]
+            plans[:, start: start + chunk] = decode_sequences(codes, chunk, model.num_actions)
+        return plans
 
     workers = worth_forking(model.num_states, workers)
-    blocks = np.array_split(np.arange(model.num_states), workers)
-    blocks = [block for block in blocks if block.size]
-    plans[:, first:] = np.concatenate(forked_map(later_chunks, blocks, workers))
-    return plans
+    bounds = np.linspace(0, model.num_states, workers + 1).astype(np.int64)
+    blocks = [
+        slice(int(low), int(high)) for low, high in zip(bounds[:-1], bounds[1:]) if high > low
+    ]
+    return np.concatenate(forked_map(block_plans, blocks, workers))
