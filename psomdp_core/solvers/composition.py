@@ -15,7 +15,7 @@ Two views of the same recursion:
 
 from __future__ import annotations
 
-from typing import Iterator, Tuple
+from typing import Iterator, Optional, Tuple
 
 import numpy as np
 
@@ -109,7 +109,7 @@ def compose_sequences(
 
 
 def prepend_every_action(
-    model: PSOMDP, backups: np.ndarray, states: slice = slice(None)
+    model: PSOMDP, backups: np.ndarray, states: Optional[slice] = None
 ) -> np.ndarray:
     """
     Return ``G_{k+1}`` (S, A^{k+1}), the backups one action longer, from ``G_k`` (S, A^k).
@@ -119,7 +119,7 @@ def prepend_every_action(
     """
     prepended = belief_operators(model).successor_values(backups, states)
     prepended *= model.discount
-    prepended += model.rewards[states, :, None]
+    prepended += model.rewards[slice(None) if states is None else states, :, None]
     return prepended.reshape(prepended.shape[0], -1)
 
 
@@ -162,19 +162,19 @@ def best_sequence_backups(
 
 
 def best_prepended_backups(
-    model: PSOMDP, backups: np.ndarray, states: slice = slice(None)
+    model: PSOMDP, backups: np.ndarray, states: Optional[slice] = None
 ) -> Tuple[np.ndarray, np.ndarray]:
     """
     Per state, the largest entry of ``G_{k+1}`` and the code of the first maximiser, from ``G_k``.
 
     ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k), at the states
-    ``states`` (a slice of n states; every state by default). Beyond ``STREAMED_ENTRIES``
+    ``states`` (a slice of n states; None for every state). Beyond ``STREAMED_ENTRIES``
     entries it is computed one first action at a time, never the whole (n, A^{k+1}) table;
     below, at once (streaming costs small models more than it saves).
     """
     block = backups.shape[1]
-    start, stop, _ = states.indices(model.num_states)
-    rows = np.arange(stop - start)
+    chosen = slice(None) if states is None else states
+    rows = np.arange(len(range(model.num_states)[chosen]))
     if rows.shape[0] * model.num_actions * block <= STREAMED_ENTRIES:
         prepended = prepend_every_action(model, backups, states)
         codes = np.argmax(prepended, axis=1)
@@ -185,7 +185,7 @@ def best_prepended_backups(
     for action in range(model.num_actions):
         prepended = operators.action_successor_values(action, backups, states)
         prepended *= model.discount
-        prepended += model.rewards[states, action, None]
+        prepended += model.rewards[chosen, action, None]
         columns = np.argmax(prepended, axis=1)
         values = prepended[rows, columns]
         better = values > best

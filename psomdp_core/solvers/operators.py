@@ -20,7 +20,7 @@ operators. Both layouts are exact; they differ only in speed and memory.
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from typing import Dict, List, Optional, Sequence, Union
 import weakref
 
 import numpy as np
@@ -172,34 +172,28 @@ class BeliefOperators:
         """Return every row after every action: row ``i·A + a`` is ``beliefs[i] T_a``."""
         raise NotImplementedError
 
-    def successor_values(self, values: np.ndarray, states: slice = slice(None)) -> np.ndarray:
+    def successor_values(self, values: np.ndarray, states: Optional[slice] = None) -> np.ndarray:
         """
         Return the expected ``values`` one step later from ``states`` under every action.
 
         The result is ``Σ_{s2} P(s2 | s, a) values[s2, j]`` as an (n, A, m) array for values
         (S, m), or (n, A) for values (S,), computed in one product; ``states`` is a slice of
-        n states, every state by default.
+        n states, None for every state.
         """
         num_actions = self.model.num_actions
-        by_state, count = self._state_rows(self._by_state, states, num_actions)
+        by_state, count = self._by_state, self.model.num_states
+        if states is not None:
+            start, stop, _ = states.indices(count)
+            by_state, count = by_state[start * num_actions: stop * num_actions], stop - start
         successors = np.asarray(by_state @ values)
         return successors.reshape((count, num_actions) + values.shape[1:])
 
     def action_successor_values(
-        self, action: int, values: np.ndarray, states: slice = slice(None)
+        self, action: int, values: np.ndarray, states: Optional[slice] = None
     ) -> np.ndarray:
-        """Return ``T_action @ values`` at ``states`` (a slice): ``values`` an ``action`` later."""
-        transitions, _ = self._state_rows(self._transitions[action], states, 1)
-        return np.asarray(transitions @ values)
-
-    def _state_rows(
-        self, matrix: Beliefs, states: slice, rows_per_state: int
-    ) -> Tuple[Beliefs, int]:
-        """Return the rows of ``matrix`` (``rows_per_state`` per state) of ``states``, and n."""
-        start, stop, _ = states.indices(self.model.num_states)
-        if stop - start == self.model.num_states:
-            return matrix, stop - start
-        return matrix[start * rows_per_state: stop * rows_per_state], stop - start
+        """Return ``T_action @ values`` at ``states`` (a slice; None for every state)."""
+        transitions = self._transitions[action]
+        return np.asarray((transitions if states is None else transitions[states]) @ values)
 
     def policy_transitions(self, choices: np.ndarray) -> Beliefs:
         """Return the belief rows of one step of a policy, row s ``P(· | s, choices[s])``."""

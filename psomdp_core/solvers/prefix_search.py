@@ -38,7 +38,7 @@ of states run anywhere (:class:`SearchTables` is what they share).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from functools import cached_property
 import time
 from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
@@ -333,7 +333,7 @@ class PrefixSearch:
 
     def _score_ready(self, level: Level, scores: _Scores) -> Level:
         """
-        Score the completions of the states that are ready; return the level of the others.
+        Score the completions of the states that are ready; return ``level``, left the others'.
 
         A state is ready when at most the lookahead remains and its rows have at most its share
         of ``ENUMERATION_LIMIT`` completions, or when one step remains.
@@ -360,7 +360,8 @@ class PrefixSearch:
             else:
                 continuing.append(block)
         self._score(_joined(self.operators, scored), level.depth, scores)
-        return replace(level, blocks=continuing)
+        level.blocks = continuing
+        return level
 
     def _next_level(self, previous: Level, scores: _Scores) -> Level:
         """
@@ -506,11 +507,11 @@ class PrefixSearch:
         every_row = np.arange(rows.states.shape[0])
         discount = model.discount**depth
         row_values = rows.rewards + discount * completion_values[every_row, columns]
-        one_row_each = bool(np.all(rows.states[1:] > rows.states[:-1]))
+        first_rows = every_row if depth == 0 else _group_firsts(rows.states)
+        one_row_each = first_rows.shape[0] == rows.states.shape[0]
         if one_row_each:
             states, best_values, best_rows = rows.states, row_values, every_row
         else:
-            first_rows = _group_firsts(rows.states)
             states = rows.states[first_rows]
             groups = _row_groups(first_rows, rows.states.shape[0])
             best_values, best_rows = group_best(row_values, first_rows, groups)
