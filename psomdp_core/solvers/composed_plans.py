@@ -23,17 +23,14 @@ class ComposedPlans:
     Each phase's current plans (S, g_i) with their compositions ``T^{g_i}`` and ``R^{g_i,γ}``.
 
     Branch and bound's policy iteration evaluates them (the cyclic chain over (phase,
-    state)) and switches them in place; the seeding builds the first ones, composed on up to
-    ``workers`` forked processes (:func:`~psomdp_core.solvers.composition.compose_rows`).
+    state)) and switches them in place; the seeding builds the first ones.
     """
 
-    def __init__(self, model: PSOMDP, plans: List[np.ndarray], workers: int = 1) -> None:
+    def __init__(self, model: PSOMDP, plans: List[np.ndarray]) -> None:
         self.model = model
         self.plans = plans
         states = np.arange(model.num_states)
-        compositions = [
-            compose_rows(model, states, phase_plans, workers) for phase_plans in plans
-        ]
+        compositions = [compose_rows(model, states, phase_plans) for phase_plans in plans]
         self.beliefs = [beliefs for beliefs, _ in compositions]
         self.rewards = [rewards for _, rewards in compositions]
         self.step_discounts = [model.discount**gap for gap in model.schedule]

@@ -20,7 +20,6 @@ from typing import Iterator, Optional, Tuple
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.solvers.forked_workers import forked_map, will_fork, worth_forking
 from psomdp_core.solvers.operators import belief_operators, Beliefs
 
 
@@ -61,33 +60,15 @@ def expand_rows(
 
 
 def compose_rows(
-    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray, workers: int = 1
+    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
 ) -> Tuple[Beliefs, np.ndarray]:
     """
     Return ``T^L(·, u_i, s_i)`` and ``R^{L,γ}(s_i, u_i)`` for sequences (n, L).
 
     ``T^L`` comes as belief rows (n, S) in the operators' layout, ``R^{L,γ}`` as an (n,) array.
-    From ``MIN_FORKED_STATES`` rows on, blocks of them are composed on up to ``workers``
-    forked processes (:mod:`~psomdp_core.solvers.forked_workers`); each row is composed on
-    its own, so the rows are the same whatever ``workers``.
     """
     start_states = np.asarray(start_states, dtype=np.int64)
     sequences = np.asarray(sequences, dtype=np.int64).reshape(start_states.shape[0], -1)
-    workers = worth_forking(start_states.shape[0], workers)
-    if not will_fork(workers, workers):
-        return _composed_rows(model, start_states, sequences)
-    blocks = np.array_split(np.arange(start_states.shape[0]), workers)
-    parts = forked_map(
-        lambda rows: _composed_rows(model, start_states[rows], sequences[rows]), blocks, workers
-    )
-    beliefs = belief_operators(model).concatenate([beliefs for beliefs, _ in parts])
-    return beliefs, np.concatenate([rewards for _, rewards in parts])
-
-
-def _composed_rows(
-    model: PSOMDP, start_states: np.ndarray, sequences: np.ndarray
-) -> Tuple[Beliefs, np.ndarray]:
-    """Return the compositions of :func:`compose_rows`, composed in this process."""
     beliefs = belief_operators(model).point_masses(start_states)
     rewards = np.zeros(start_states.shape[0])
     for depth in range(sequences.shape[1]):

@@ -62,7 +62,6 @@ def seed_plans(
             rollout_plans(model, fully_observable, min(lookahead, gap), gap, workers)
             for gap in schedule
         ],
-        workers,
     )
     for _ in range(SEED_ROUNDS if model.num_states >= SEED_ROUND_STATES else 0):
         values = seeded.evaluate()
@@ -73,9 +72,7 @@ def seed_plans(
             candidates = rollout_plans(
                 model, terminal_values, min(lookahead, gap), gap, workers
             )
-            candidate_beliefs, candidate_rewards = compose_rows(
-                model, states, candidates, workers
-            )
+            candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
             expected = operators.expected(candidate_beliefs, terminal_values)
             period_discount = seeded.step_discounts[phase]
             q_values = candidate_rewards + period_discount * expected

@@ -12,14 +12,12 @@ import numpy as np
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.solvers import forked_workers
 from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
-from psomdp_core.solvers.composition import compose_rows
 from psomdp_core.solvers.forked_workers import (
     available_cores,
     cpu_quota,
     forked_map,
     worth_forking,
 )
-from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.seeding import fully_observable_values, rollout_plans
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
 import pytest
@@ -75,9 +73,8 @@ def test_small_models_are_not_forked():
     assert worth_forking(forked_workers.MIN_FORKED_STATES, 8) == 8
 
 
-def test_check_in_bounds_rollouts_and_compositions_do_not_depend_on_the_workers(grid_model):
+def test_check_in_bounds_and_rollouts_do_not_depend_on_the_workers(grid_model):
     values = fully_observable_values(grid_model)
-    states = np.arange(grid_model.num_states)
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(forked_workers, 'MIN_FORKED_STATES', 16)
         for workers in (2, 3):
@@ -90,14 +87,6 @@ def test_check_in_bounds_rollouts_and_compositions_do_not_depend_on_the_workers(
                     rollout_plans(grid_model, values, lookahead, length, workers),
                     rollout_plans(grid_model, values, lookahead, length),
                 )
-            plans = rollout_plans(grid_model, values, 3, 8)
-            forked_beliefs, forked_rewards = compose_rows(grid_model, states, plans, workers)
-            beliefs, rewards = compose_rows(grid_model, states, plans)
-            np.testing.assert_array_equal(forked_rewards, rewards)
-            np.testing.assert_array_equal(
-                belief_operators(grid_model).to_array(forked_beliefs),
-                belief_operators(grid_model).to_array(beliefs),
-            )
 
 
 @pytest.fixture
