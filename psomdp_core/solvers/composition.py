@@ -95,13 +95,13 @@ def prepend_every_action(
     """
     Return ``G_{k+1}`` (S, A^{k+1}), the backups one action longer, from ``G_k`` (S, A^k).
 
-    ``G_{k+1}(s, a u) = R(s, a) + γ Σ_{s'} T(s', a, s) G_k(s', u)``; only its rows ``states``
-    (a slice) if given.
+    ``G_{k+1}(s, a u) = R(s, a) + γ Σ_{s'} T(s', a, s) G_k(s', u)``; only its n rows
+    ``states`` (a slice of consecutive states), (n, A^{k+1}), if given.
     """
     prepended = belief_operators(model).successor_values(backups, states)
     prepended *= model.discount
-    prepended += model.rewards[slice(None) if states is None else states, :, None]
-    return prepended.reshape(prepended.shape[0], -1)
+    prepended += model.rewards[_rows(states), :, None]
+    return prepended.reshape(prepended.shape[0], model.num_actions * backups.shape[1])
 
 
 def backup_all_sequences(model: PSOMDP, length: int, terminal_values: np.ndarray) -> np.ndarray:
@@ -154,8 +154,8 @@ def best_prepended_backups(
     below, at once (streaming costs small models more than it saves).
     """
     block = backups.shape[1]
-    chosen = slice(None) if states is None else states
-    rows = np.arange(len(range(model.num_states)[chosen]))
+    chosen = _rows(states)
+    rows = np.arange(model.rewards[chosen].shape[0])
     if rows.shape[0] * model.num_actions * block <= STREAMED_ENTRIES:
         prepended = prepend_every_action(model, backups, states)
         codes = np.argmax(prepended, axis=1)
@@ -173,3 +173,8 @@ def best_prepended_backups(
         best[better] = values[better]
         best_codes[better] = action * block + columns[better]
     return best, best_codes
+
+
+def _rows(states: Optional[slice]) -> slice:
+    """Return the slice of the rows of ``states``: every row for None."""
+    return slice(None) if states is None else states

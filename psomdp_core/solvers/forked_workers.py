@@ -115,6 +115,12 @@ def worth_forking(num_states: int, workers: int) -> int:
     return workers if num_states >= MIN_FORKED_STATES else 1
 
 
+def consecutive_blocks(count: int, parts: int) -> List[slice]:
+    """Return at most ``parts`` slices of nearly equal length, none empty, covering 0 … count−1."""
+    bounds = [count * part // parts for part in range(parts + 1)]
+    return [slice(low, high) for low, high in zip(bounds[:-1], bounds[1:]) if high > low]
+
+
 def can_fork() -> bool:
     """
     Return whether this process may fork workers: not inside a worker, and no other thread.

@@ -20,7 +20,7 @@ operators. Both layouts are exact; they differ only in speed and memory.
 from __future__ import annotations
 
 from functools import cached_property
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Dict, List, Optional, Sequence, Tuple, Union
 import weakref
 
 import numpy as np
@@ -183,7 +183,7 @@ class BeliefOperators:
         num_actions = self.model.num_actions
         by_state, count = self._by_state, self.model.num_states
         if states is not None:
-            start, stop, _ = states.indices(count)
+            start, stop = _contiguous(states, count)
             by_state, count = by_state[start * num_actions: stop * num_actions], stop - start
         successors = np.asarray(by_state @ values)
         return successors.reshape((count, num_actions) + values.shape[1:])
@@ -193,7 +193,10 @@ class BeliefOperators:
     ) -> np.ndarray:
         """Return ``T_action @ values`` at ``states`` (a slice; None for every state)."""
         transitions = self._transitions[action]
-        return np.asarray((transitions if states is None else transitions[states]) @ values)
+        if states is not None:
+            start, stop = _contiguous(states, self.model.num_states)
+            transitions = transitions[start:stop]
+        return np.asarray(transitions @ values)
 
     def policy_transitions(self, choices: np.ndarray) -> Beliefs:
         """Return the belief rows of one step of a policy, row s ``P(· | s, choices[s])``."""
@@ -290,6 +293,15 @@ class BeliefOperators:
                 return values
         return None
 
+    def prepare_suffix_value_tables(self, length: int, shortest: int) -> None:
+        """
+        Build what :meth:`suffix_value_tables` of plans of ``length`` reads of the model once.
+
+        Processes forked afterwards inherit it instead of each building its own; the sparse
+        layout keeps the patterns of where the states can be (:meth:`reachable`), the dense
+        layout reads nothing.
+        """
+
     def suffix_value_tables(
         self,
         plans: np.ndarray,
@@ -350,11 +362,11 @@ class BeliefOperators:
         One step at a time: where s can be after m steps is where its successors can be after
         m − 1, so the maxima after m steps are the largest of the successors' after m − 1
         (every state has a successor). That is ``steps`` gathers of the one-step pattern,
-        never the pattern of ``steps`` steps (on a 200×200 grid at 8 steps, 0.01 s against
-        0.4 s).
+        never the pattern of ``steps`` steps (on a 200×200 grid at 8 steps, 0.015 s against
+        0.74 s).
         """
         pattern = self._one_step
-        maxima = np.asarray(values, dtype=np.float64)
+        maxima = np.array(values, dtype=np.float64)
         for _ in range(steps):
             maxima = np.maximum.reduceat(maxima[pattern.indices], pattern.indptr[:-1])
         return maxima
@@ -414,9 +426,10 @@ class DenseOperators(BeliefOperators):
         """
         Return the maxima of :meth:`BeliefOperators.reachable_maxima`, from a dense 0/1 mask.
 
-        The same states (T has no stored zeros) and maxima: scipy's sparse products and
-        canonical forms of the pattern took 0.3–0.4 ms for 8 steps on the 24-state rover map,
-        these products 0.05 ms (its whole solve at κ = 8 takes about 4 ms).
+        The same states (T has no stored zeros) and maxima as the one-step iteration of the
+        sparse layout, which on the 24-state rover map at 8 steps takes 0.16 ms (most of it
+        the sparse one-step pattern) against these products' 0.02 ms (its whole solve at κ = 8
+        takes about 4 ms).
         """
         if steps not in self._reach_masks:
             # By squaring: the reach of 2j steps is that of j steps twice. float32 counts of at
@@ -601,6 +614,10 @@ class SparseOperators(BeliefOperators):
                 return values
         return splu(system.tocsc()).solve(rewards)
 
+    def prepare_suffix_value_tables(self, length: int, shortest: int) -> None:
+        if length > shortest:
+            self.reachable(length - max(1, shortest))
+
     def suffix_value_tables(
         self,
         plans: np.ndarray,
@@ -662,6 +679,14 @@ class SparseOperators(BeliefOperators):
         if steps not in self._row_bytes:
             self._row_bytes[steps] = 12.0 * average_support(self.model, steps) + 8.0
         return self._row_bytes[steps]
+
+
+def _contiguous(states: slice, num_states: int) -> Tuple[int, int]:
+    """Return the first and past-the-last state of ``states``; ValueError for a stepped slice."""
+    if states.step not in (None, 1):
+        raise ValueError(f'states must be a slice of consecutive states, got {states!r}')
+    start, stop, _ = states.indices(num_states)
+    return start, max(start, stop)
 
 
 def _point_masses(states: np.ndarray, num_states: int) -> sp.csr_matrix:

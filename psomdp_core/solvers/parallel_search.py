@@ -76,7 +76,8 @@ def search_states(
     states are searched on this machine. ``on_level`` gets the searched levels: live, block
     by block, from the blocks searched in this process, else once the search is done. Where
     the blocks go to other processes, every table they can read is built here first
-    (:meth:`SearchTables.built`), once for all of them; searched in this process, the tables
+    (:meth:`SearchTables.shared_with_forked_workers`, :meth:`SearchTables.built` for a
+    cluster), once for all of them; searched in this process, the tables
     are built as the search reads them (a small model's search never reads the shorter
     check-in bounds).
     """
@@ -84,7 +85,7 @@ def search_states(
         return cluster_search(tables.built(), slack, states, cluster, on_level)
     blocks = state_blocks(states, workers)
     if will_fork(workers, len(blocks)):
-        tables.built()
+        tables.shared_with_forked_workers()
     search = _BlockSearch(tables, slack, blocks, on_level)
     found = merged_results(forked_map(search, range(len(search.blocks)), workers))
     return found if search.reported else _reported_after(found, on_level, len(search.blocks))

@@ -137,16 +137,23 @@ class SearchTables:
         """
         Build every table a search can use (m = 1 … L − 1), and return the tables.
 
-        Searches in other processes then share them instead of each building its own; so
-        they do the patterns of where the states can be that the suffix tables' rows hold
-        (:meth:`~psomdp_core.solvers.operators.BeliefOperators.reachable`), which the
-        operators keep for every later round (0.07 s on a 200×200 grid at κ = 8).
+        Searches in other processes then share them instead of each building its own.
         """
         for remaining in range(1, self.length):
             self.stepped_checkin_bound(remaining)
-        if self.length - 1 >= self.lookahead:
-            self.operators.reachable(self.length - self.lookahead)
         return self
+
+    def shared_with_forked_workers(self) -> 'SearchTables':
+        """
+        Return the tables :meth:`built`, with what the suffix tables read of the model built too.
+
+        Workers forked afterwards inherit both; the model's part (the sparse layout's patterns
+        of where the states can be, 0.07 s on a 200×200 grid at κ = 8) is kept by its
+        operators for every later round
+        (:meth:`~psomdp_core.solvers.operators.BeliefOperators.prepare_suffix_value_tables`).
+        """
+        self.operators.prepare_suffix_value_tables(self.length, self.lookahead)
+        return self.built()
 
     def suffix_tables(self, states: np.ndarray) -> Dict[int, ValueTable]:
         """
@@ -288,12 +295,15 @@ class PrefixSearch:
         on_level: Optional[Callable[[LevelStatistics], None]] = None,
     ) -> PrefixSearchResult:
         """
-        Search from the check-in in each of ``states`` (default: every state, sorted).
+        Search from the check-in in each of ``states`` (default: every state).
 
-        ``on_level`` is called with the statistics of every searched level.
+        ``states`` must be sorted and distinct (ValueError otherwise). ``on_level`` is called
+        with the statistics of every searched level.
         """
         num_states = self.model.num_states
         states = np.arange(num_states) if states is None else np.asarray(states, np.int64)
+        if np.any(states[1:] <= states[:-1]):
+            raise ValueError(f'states must be sorted and distinct, got {states!r}')
         self.searched = states
         if self.tables.length - 1 >= self.tables.lookahead:
             self.suffixes = self.tables.suffix_tables(states)
@@ -333,10 +343,11 @@ class PrefixSearch:
 
     def _score_ready(self, level: Level, scores: _Scores) -> Level:
         """
-        Score the completions of the states that are ready; return ``level``, left the others'.
+        Score the completions of the states that are ready; remove their rows from ``level``.
 
-        A state is ready when at most the lookahead remains and its rows have at most its share
-        of ``ENUMERATION_LIMIT`` completions, or when one step remains.
+        ``level`` is changed in place and returned. A state is ready when at most the lookahead
+        remains and its rows have at most its share of ``ENUMERATION_LIMIT`` completions, or
+        when one step remains.
         """
         remaining = self.tables.length - level.depth
         if remaining > self.tables.lookahead or not level.blocks:
@@ -392,8 +403,8 @@ class PrefixSearch:
         for parent in previous.release(block_rows, operators):
             rows, upper, lower = self._children(parent, depth)
             candidates += rows.states.shape[0]
-            firsts = _group_firsts(rows.states)
-            _group_maximum(most_upper, rows.states, firsts, upper)
+            block_first_rows = _group_firsts(rows.states)
+            _group_maximum(most_upper, rows.states, block_first_rows, upper)
             limit = threshold[rows.states]
             pinned = rows.codes == prefix_codes[rows.states]
             pinned |= rows.codes == carried[rows.states]
@@ -401,7 +412,7 @@ class PrefixSearch:
             keep |= lower >= limit
             keep |= pinned
             pruned = np.where(keep, -np.inf, upper)
-            _group_maximum(scores.best_rivals, rows.states, firsts, pruned)
+            _group_maximum(scores.best_rivals, rows.states, block_first_rows, pruned)
             parts.append(self._composed(parent, rows, keep))
             uppers.append(upper[keep])
             lowers.append(lower[keep])

@@ -18,7 +18,7 @@ from psomdp_core.solvers.composition import (
     best_prepended_backups,
     compose_rows,
 )
-from psomdp_core.solvers.forked_workers import forked_map, worth_forking
+from psomdp_core.solvers.forked_workers import consecutive_blocks, forked_map, worth_forking
 from psomdp_core.solvers.iteration import round_off, switching_slack
 from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.sequence_mdp import AtomicActions, ChosenCandidates, PhaseFamilies
@@ -140,9 +140,10 @@ def rollout_plans(
     Each chunk is the best open-loop chunk for the current belief under the check-in bounds of
     ``terminal_values`` (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`). The
     first chunk starts from certainty; the later ones, a state's own belief. Every chunk is
-    chosen for blocks of states on up to ``workers`` forked processes (the plans do not
-    depend on it): of the first, the longest backups are streamed one first action at a time
-    for the block's states only, from the shorter ones built here for every state.
+    chosen for blocks of consecutive states on up to ``workers`` forked processes (the plans
+    do not depend on it): the first chunk's longest backups for the block's states only
+    (:func:`~psomdp_core.solvers.composition.best_prepended_backups`), from the shorter ones
+    built here for every state.
     """
     horizon = length - lookahead
     first = min(lookahead, length)
@@ -181,8 +182,5 @@ def rollout_plans(
         return plans
 
     workers = worth_forking(model.num_states, workers)
-    bounds = np.linspace(0, model.num_states, workers + 1).astype(np.int64)
-    blocks = [
-        slice(int(low), int(high)) for low, high in zip(bounds[:-1], bounds[1:]) if high > low
-    ]
+    blocks = consecutive_blocks(model.num_states, workers)
     return np.concatenate(forked_map(block_plans, blocks, workers))

@@ -14,6 +14,7 @@ from psomdp_core.solvers import forked_workers
 from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver
 from psomdp_core.solvers.forked_workers import (
     available_cores,
+    consecutive_blocks,
     cpu_quota,
     forked_map,
     worth_forking,
@@ -148,3 +149,11 @@ def test_the_cores_are_the_affinity_capped_by_the_quota(tmp_path, monkeypatch):
         root = tmp_path / quota.replace(' ', '_')
         assert available_cores(*cgroup_tree(root, ['0::/'], {'cpu.max': quota})) == cores
     assert available_cores(tmp_path / 'none', tmp_path / 'absent') == 64
+
+
+def test_consecutive_blocks_cover_every_item_once_in_nearly_equal_runs():
+    for count, parts in ((0, 2), (1, 3), (5, 2), (34022, 8)):
+        blocks = consecutive_blocks(count, parts)
+        assert [item for block in blocks for item in range(count)[block]] == list(range(count))
+        sizes = [block.stop - block.start for block in blocks]
+        assert len(blocks) <= parts and (not sizes or max(sizes) - min(sizes) <= 1)

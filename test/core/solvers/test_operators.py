@@ -8,9 +8,16 @@ from example_models import large_sparse_model
 from hypothesis import given
 import numpy as np
 from psomdp_core.model import PSOMDP
-from psomdp_core.solvers import operators as operators_module
+from psomdp_core.solvers import composition, operators as operators_module
+from psomdp_core.solvers.composition import (
+    backup_all_sequences,
+    best_prepended_backups,
+    prepend_every_action,
+    STREAMED_ENTRIES,
+)
 from psomdp_core.solvers.operators import belief_operators, DenseOperators, SparseOperators
 from psomdp_core.solvers.sequences import decode_sequences
+import pytest
 import scipy.sparse as sp
 from strategies import FAST, psomdps
 
@@ -146,3 +153,50 @@ def test_reachable_maxima_in_both_layouts_are_the_maxima_over_the_reach():
         expected = np.where(reach, values, -np.inf).max(axis=1)
         for operators in (DenseOperators(model), SparseOperators(model)):
             np.testing.assert_array_equal(operators.reachable_maxima(values, steps), expected)
+
+
+@pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
+def test_a_slice_of_states_gets_the_rows_of_every_state(layout):
+    """Successor values, prepended backups and their best, bit for bit, on any run of states."""
+    model = large_sparse_model(num_states=40, kappa=4)
+    operators = layout(model)
+    values = np.random.default_rng(7).normal(size=(model.num_states, 4))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(composition, 'belief_operators', lambda _: operators)
+        shorter = backup_all_sequences(model, 2, values[:, 0])
+        every_successor = operators.successor_values(values)
+        every_prepended = prepend_every_action(model, shorter)
+        every_best = best_prepended_backups(model, shorter)
+        for states in (slice(0, 13), slice(13, 40), slice(0, 40), slice(20, 20)):
+            rows = np.arange(model.num_states)[states]
+            np.testing.assert_array_equal(
+                operators.successor_values(values, states), every_successor[rows]
+            )
+            for action in range(model.num_actions):
+                np.testing.assert_array_equal(
+                    operators.action_successor_values(action, values, states),
+                    operators.action_successor_values(action, values)[rows],
+                )
+            np.testing.assert_array_equal(
+                prepend_every_action(model, shorter, states), every_prepended[rows]
+            )
+            for streamed in (composition.STREAMED_ENTRIES, 0):
+                patch.setattr(composition, 'STREAMED_ENTRIES', streamed)
+                best, codes = best_prepended_backups(model, shorter, states)
+                np.testing.assert_array_equal(best, every_best[0][rows])
+                np.testing.assert_array_equal(codes, every_best[1][rows])
+            patch.setattr(composition, 'STREAMED_ENTRIES', STREAMED_ENTRIES)
+    with pytest.raises(ValueError, match='consecutive states'):
+        operators.successor_values(values, slice(0, 40, 2))
+
+
+@pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
+def test_the_expectation_under_certainty_is_the_states_row_bit_for_bit(layout):
+    """What a search scored at the check-in gathers instead of multiplying point masses."""
+    model = large_sparse_model(num_states=40, kappa=4)
+    operators = layout(model)
+    table = np.random.default_rng(8).normal(size=(model.num_states, 25))
+    table[3, 4] = -0.0
+    states = np.array([0, 3, 17, 39])
+    expected = operators.expected(operators.point_masses(states), table)
+    np.testing.assert_array_equal(expected, table[states])

@@ -109,3 +109,25 @@ def test_states_finish_at_their_own_prefix_length(tmp_path):
     depths = np.array([sum(1 for level in walked if level[state]) for state in searched])
     assert depths.min() < depths.max() and depths.min() >= model.kappa - 4
     assert result.levels[-1].survivors == result.kept.states.shape[0]
+
+
+def test_groups_of_sorted_rows_come_from_their_boundaries():
+    for groups, first_rows, row_groups in (
+        ([], [], []),
+        ([4], [0], [0]),
+        ([1, 1, 3, 7, 7, 7], [0, 2, 3], [0, 0, 1, 2, 2, 2]),
+    ):
+        groups = np.array(groups, dtype=np.int64)
+        found = prefix_search._group_firsts(groups)
+        np.testing.assert_array_equal(found, first_rows)
+        rows = prefix_search._row_groups(found, groups.shape[0])
+        np.testing.assert_array_equal(rows, row_groups)
+
+
+def test_a_search_refuses_states_that_are_not_sorted_and_distinct():
+    model = map_model('rover_4x7', kappa=3)
+    plans = np.zeros((model.num_states, 3), dtype=np.int64)
+    tables = SearchTables(model, plans, evaluate_plans(model, plans), 2)
+    for states in ([3, 1], [2, 2, 5]):
+        with pytest.raises(ValueError, match='sorted and distinct'):
+            PrefixSearch(tables, 1e-9).run(np.array(states))
