@@ -83,7 +83,10 @@ class ProgressReport:
         if self.level_seconds is not None:
             took = f', {self.level_seconds:.1f} s'
             if self.block is None and self.blocks is not None:
-                took = f' in {self.blocks} blocks on workers, the longest{took[1:]}'
+                blocks = f'{self.blocks} blocks on workers'
+                if self.blocks == 1:
+                    blocks = '1 block on a worker'
+                took = f' in {blocks}, the longest{took[1:]}'
         return (
             f'{self.solver}: round {self.round}{phase}{block}, prefix length '
             f'{self.prefix_length}: {self.survivors} surviving prefixes{took} '

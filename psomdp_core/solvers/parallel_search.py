@@ -81,6 +81,8 @@ def search_states(
     are built as the search reads them (a small model's search never reads the shorter
     check-in bounds).
     """
+    if states.shape[0] == 0:
+        return PrefixSearch(tables, slack).run(states)
     if cluster is not None:
         return cluster_search(tables.built(), slack, states, cluster, on_level)
     blocks = state_blocks(states, workers)

@@ -75,7 +75,8 @@ class SearchTables:
     ``plans`` (S, L) are the current plans, ``values`` the terminal values V at the check-in
     after them. ``completions[m]`` is the (S, A^m) table ``G_m`` of backups of V over every
     m-sequence for m ≤ ``lookahead`` (:func:`backups_by_length`; ``completions[0]`` is V as
-    a column). These are built on first use: ``checkin_bounds[m]``, the upper bound on the
+    a column: a search of no states never builds them). These are built on first use too:
+    ``checkin_bounds[m]``, the upper bound on the
     value of m remaining steps after an extra check-in, whose open-loop passes run on up to
     ``workers`` forked processes (:func:`~psomdp_core.solvers.tail_bounds.tail_upper_bounds`);
     ``stepped_checkin_bound(m)`` (S, A), their expectation one action later, for the m a
@@ -100,14 +101,18 @@ class SearchTables:
         self.length = self.plans.shape[1]
         self.lookahead = min(lookahead, self.length)
         self.plan_codes = encode_sequences(self.plans, model.num_actions)
-        tabulated = backups_by_length(model, self.lookahead, self.values)
-        self.completions = [self.values.reshape(-1, 1), *tabulated]
         self._stepped_checkin_bounds: Dict[int, np.ndarray] = {}
 
     @cached_property
     def operators(self) -> BeliefOperators:
         """Return the belief operators of the model."""
         return belief_operators(self.model)
+
+    @cached_property
+    def completions(self) -> List[np.ndarray]:
+        """Return ``[V as a column, G_1, …, G_lookahead]``, built on first use."""
+        tabulated = backups_by_length(self.model, self.lookahead, self.values)
+        return [self.values.reshape(-1, 1), *tabulated]
 
     @cached_property
     def checkin_bounds(self) -> np.ndarray:
@@ -141,6 +146,7 @@ class SearchTables:
         """
         for remaining in range(1, self.length):
             self.stepped_checkin_bound(remaining)
+        self.completions  # built too where no check-in bound needs them (L = 1)
         return self
 
     def shared_with_forked_workers(self) -> 'SearchTables':
@@ -305,7 +311,7 @@ class PrefixSearch:
         if np.any(states[1:] <= states[:-1]):
             raise ValueError(f'states must be sorted and distinct, got {states!r}')
         self.searched = states
-        if self.tables.length - 1 >= self.tables.lookahead:
+        if states.shape[0] and self.tables.length - 1 >= self.tables.lookahead:
             self.suffixes = self.tables.suffix_tables(states)
         start = PrefixRows(
             states,

@@ -7,7 +7,7 @@ import io
 from example_models import map_model, write_random_grid_map
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.maps.gridworld import load_map
-from psomdp_core.progress import DelayedLog, LEVEL, per_round, ROUND_END
+from psomdp_core.progress import DelayedLog, LEVEL, per_round, ProgressReport, ROUND_END
 from psomdp_core.solvers import parallel_search, prefix_search
 import pytest
 
@@ -133,3 +133,13 @@ def test_delayed_log_writes_every_round_end_and_levels_at_most_once_an_interval(
     for report in reports:
         unthrottled(report)
     assert every.getvalue().splitlines() == [report.describe() for report in reports]
+
+
+def test_levels_added_up_over_workers_name_their_blocks():
+    def level(blocks):
+        return ProgressReport(
+            'branch and bound', LEVEL, 2, 9.0, 3, 40, blocks=blocks, level_seconds=1.5
+        )
+
+    assert ' in 1 block on a worker, the longest 1.5 s ' in level(1).describe()
+    assert ' in 4 blocks on workers, the longest 1.5 s ' in level(4).describe()

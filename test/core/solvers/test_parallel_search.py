@@ -14,6 +14,7 @@ from psomdp_core.progress import LEVEL
 from psomdp_core.solvers import parallel_search
 from psomdp_core.solvers.forked_workers import can_fork
 from psomdp_core.solvers.parallel_search import MissingClusterExtraError
+from psomdp_core.solvers.prefix_search import SearchTables
 import pytest
 
 
@@ -139,3 +140,13 @@ def test_a_cluster_without_dask_names_the_extra(monkeypatch):
         BranchAndBoundSolver(cluster='tcp://HOST:8786')
     with pytest.raises(ValueError, match='cluster must be a Dask scheduler address'):
         BranchAndBoundSolver(cluster=123)
+
+
+def test_a_search_of_no_states_builds_no_tables_and_asks_no_cluster(grid_model):
+    plans = np.zeros((grid_model.num_states, grid_model.kappa), dtype=np.int64)
+    tables = SearchTables(grid_model, plans, np.zeros(grid_model.num_states), 4, 2)
+    nowhere = 'tcp://127.0.0.1:9'
+    found = parallel_search.search_states(tables, 1e-9, np.arange(0), 2, nowhere)
+    assert found.states.shape == found.best_values.shape == (0,)
+    assert found.kept.states.shape == (0,)
+    assert 'completions' not in vars(tables) and 'checkin_bounds' not in vars(tables)
