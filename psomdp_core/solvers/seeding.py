@@ -173,6 +173,8 @@ def rollout_plans(
         first_codes = best_prepended_backups(model, first_shorter, rows)[1]
         plans = np.empty((first_codes.shape[0], length), dtype=np.int64)
         plans[:, :first] = decode_sequences(first_codes, first, model.num_actions)
+        if not chunks:
+            return plans
         beliefs = operators.point_masses(np.arange(model.num_states)[states])
         for (start, chunk), table in zip(chunks, tables):
             for offset in range(start - lookahead, start):
