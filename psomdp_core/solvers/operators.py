@@ -298,8 +298,8 @@ class BeliefOperators:
         Build what :meth:`suffix_value_tables` of plans of ``length`` reads of the model once.
 
         Processes forked afterwards inherit it instead of each building its own; the sparse
-        layout keeps the patterns of where the states can be (:meth:`reachable`), the dense
-        layout reads nothing.
+        layout keeps the patterns of where the states can be
+        (:meth:`SparseOperators.reachable`), the dense layout reads nothing.
         """
 
     def suffix_value_tables(
@@ -340,36 +340,9 @@ class BeliefOperators:
         """
         raise NotImplementedError
 
-    @cached_property
-    def _one_step(self) -> sp.csr_matrix:
-        """Return the (S, S) pattern of one step under any action (built on first use)."""
-        return _pattern(sum(self.model.transitions))
-
-    def reachable(self, steps: int) -> sp.csr_matrix:
-        """Return the (S, S) pattern of where each state can be after exactly ``steps`` steps."""
-        if steps not in self._support:
-            self._support[steps] = (
-                _point_masses(np.arange(self.model.num_states), self.model.num_states)
-                if steps == 0
-                else _pattern(self.reachable(steps - 1) @ self._one_step)
-            )
-        return self._support[steps]
-
     def reachable_maxima(self, values: np.ndarray, steps: int) -> np.ndarray:
-        """
-        Return, per state s, the largest of ``values`` (S,) where s can be after ``steps``.
-
-        One step at a time: where s can be after m steps is where its successors can be after
-        m − 1, so the maxima after m steps are the largest of the successors' after m − 1
-        (every state has a successor). That is ``steps`` gathers of the one-step pattern,
-        never the pattern of ``steps`` steps (on a 200×200 grid at 8 steps, 0.015 s against
-        0.74 s).
-        """
-        pattern = self._one_step
-        maxima = np.array(values, dtype=np.float64)
-        for _ in range(steps):
-            maxima = np.maximum.reduceat(maxima[pattern.indices], pattern.indptr[:-1])
-        return maxima
+        """Return, per state s, the largest of ``values`` (S,) where s can be after ``steps``."""
+        raise NotImplementedError
 
     def row_bytes(self, steps: int) -> float:
         """Return the memory of one belief row ``steps`` steps after a check-in, in bytes."""
@@ -388,7 +361,6 @@ class DenseOperators(BeliefOperators):
         self._every_action = np.concatenate(list(self._transitions), axis=1)
         self._by_state = self._transitions.transpose(1, 0, 2).reshape(-1, num_states)
         self._by_action = self._transitions.reshape(-1, num_states)
-        self._support: Dict[int, sp.csr_matrix] = {}
         self._reach_masks: Dict[int, np.ndarray] = {}
 
     def point_masses(self, states: np.ndarray) -> np.ndarray:
@@ -426,10 +398,10 @@ class DenseOperators(BeliefOperators):
         """
         Return the maxima of :meth:`BeliefOperators.reachable_maxima`, from a dense 0/1 mask.
 
-        The same states (T has no stored zeros) and maxima as the one-step iteration of the
-        sparse layout, which on the 24-state rover map at 8 steps takes 0.16 ms (most of it
-        the sparse one-step pattern) against these products' 0.02 ms (its whole solve at κ = 8
-        takes about 4 ms).
+        The same states (T has no stored zeros) and maxima as the one-step iteration of
+        :meth:`SparseOperators.reachable_maxima`, which on the 24-state rover map at 8 steps
+        takes 0.16 ms (most of it the sparse one-step pattern) against these products' 0.02 ms
+        (its whole solve at κ = 8 takes about 4 ms).
         """
         if steps not in self._reach_masks:
             # By squaring: the reach of 2j steps is that of j steps twice. float32 counts of at
@@ -613,6 +585,37 @@ class SparseOperators(BeliefOperators):
             ):
                 return values
         return splu(system.tocsc()).solve(rewards)
+
+    @cached_property
+    def _one_step(self) -> sp.csr_matrix:
+        """Return the (S, S) pattern of one step under any action (built on first use)."""
+        return _pattern(sum(self.model.transitions))
+
+    def reachable(self, steps: int) -> sp.csr_matrix:
+        """Return the (S, S) pattern of where each state can be after exactly ``steps`` steps."""
+        if steps not in self._support:
+            self._support[steps] = (
+                _point_masses(np.arange(self.model.num_states), self.model.num_states)
+                if steps == 0
+                else _pattern(self.reachable(steps - 1) @ self._one_step)
+            )
+        return self._support[steps]
+
+    def reachable_maxima(self, values: np.ndarray, steps: int) -> np.ndarray:
+        """
+        Return the maxima of :meth:`BeliefOperators.reachable_maxima`, one step at a time.
+
+        One step at a time: where s can be after m steps is where its successors can be after
+        m − 1, so the maxima after m steps are the largest of the successors' after m − 1
+        (every state has a successor). That is ``steps`` gathers of the one-step pattern,
+        never the pattern of ``steps`` steps (on a 200×200 grid at 8 steps, 0.015 s against
+        0.74 s).
+        """
+        pattern = self._one_step
+        maxima = np.array(values, dtype=np.float64)
+        for _ in range(steps):
+            maxima = np.maximum.reduceat(maxima[pattern.indices], pattern.indptr[:-1])
+        return maxima
 
     def prepare_suffix_value_tables(self, length: int, shortest: int) -> None:
         if length > shortest:
