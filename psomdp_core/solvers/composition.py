@@ -20,12 +20,15 @@ from typing import Iterator, Optional, Tuple
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.solvers.operators import belief_operators, Beliefs
+from psomdp_core.solvers.operators import belief_operators, Beliefs, consecutive_bounds
 
 
-STREAMED_ENTRIES = 1 << 22
-"""Backup tables with more entries (32 MiB of float64) are maximised one first action at a
-time (:func:`best_prepended_backups`)."""
+CHUNK_ENTRIES = 1 << 18
+"""The entries of a backup table :func:`best_prepended_backups` computes at once (2 MiB of
+float64), a chunk of its rows: a chunk stays in cache and reuses memory this process has
+mapped already, where a whole table is fresh pages each time. On a 200×200 grid (|A| = 5), the
+best of the 625-sequence backups took 0.07 s in chunks against 0.12 s one first action at a
+time, and 0.09 s against 0.34 s where the pages were new to the process."""
 
 
 def extend_rows(
@@ -132,8 +135,8 @@ def best_sequence_backups(
     """
     Return, per state, the largest backup over all ``u ∈ A^length`` and its first maximiser's code.
 
-    It streams over the first action so that peak memory is two (S, A^{length-1}) arrays,
-    never the (S, A^length) table.
+    Its peak memory is the (S, A^{length-1}) table and a chunk: never the (S, A^length) table
+    (:func:`best_prepended_backups`).
     """
     if length == 0:
         return np.asarray(terminal_values, dtype=np.float64).copy(), np.zeros(
@@ -149,30 +152,54 @@ def best_prepended_backups(
     Per state, the largest entry of ``G_{k+1}`` and the code of the first maximiser, from ``G_k``.
 
     ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k), at the states
-    ``states`` (a slice of n states; None for every state). Beyond ``STREAMED_ENTRIES``
-    entries it is computed one first action at a time, never the whole (n, A^{k+1}) table;
-    below, at once (streaming costs small models more than it saves).
+    ``states`` (a slice of n states; None for every state). It is computed about
+    ``CHUNK_ENTRIES`` entries at a time, in chunks of states or one first action at a time
+    (:meth:`~psomdp_core.solvers.operators.BeliefOperators.successor_chunk`), never the whole
+    (n, A^{k+1}) table; every entry is that of the whole table, bit for bit.
     """
+    first, stop = (0, model.num_states) if states is None else consecutive_bounds(
+        states, model.num_states
+    )
+    operators = belief_operators(model)
+    chunk_rows, every_action = operators.successor_chunk(
+        stop - first, backups.shape[1], CHUNK_ENTRIES
+    )
+    if not every_action:
+        return _best_by_first_action(model, backups, states)
+    if chunk_rows >= stop - first:
+        return _row_maxima(prepend_every_action(model, backups, states))
+    starts = range(first, stop, chunk_rows)
+    chunks = [slice(start, min(stop, start + chunk_rows)) for start in starts]
+    parts = [_row_maxima(prepend_every_action(model, backups, chunk)) for chunk in chunks]
+    best, codes = zip(*parts)
+    return np.concatenate(best), np.concatenate(codes)
+
+
+def _best_by_first_action(
+    model: PSOMDP, backups: np.ndarray, states: Optional[slice]
+) -> Tuple[np.ndarray, np.ndarray]:
+    """Return :func:`best_prepended_backups`, computed one first action at a time."""
     block = backups.shape[1]
     chosen = _rows(states)
-    rows = np.arange(model.rewards[chosen].shape[0])
-    if rows.shape[0] * model.num_actions * block <= STREAMED_ENTRIES:
-        prepended = prepend_every_action(model, backups, states)
-        codes = np.argmax(prepended, axis=1)
-        return prepended[rows, codes], codes
-    best = np.full(rows.shape[0], -np.inf)
-    best_codes = np.zeros(rows.shape[0], dtype=np.int64)
+    count = model.rewards[chosen].shape[0]
+    best = np.full(count, -np.inf)
+    best_codes = np.zeros(count, dtype=np.int64)
     operators = belief_operators(model)
     for action in range(model.num_actions):
         prepended = operators.action_successor_values(action, backups, states)
         prepended *= model.discount
         prepended += model.rewards[chosen, action, None]
-        columns = np.argmax(prepended, axis=1)
-        values = prepended[rows, columns]
+        values, columns = _row_maxima(prepended)
         better = values > best
         best[better] = values[better]
         best_codes[better] = action * block + columns[better]
     return best, best_codes
+
+
+def _row_maxima(table: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Return each row's largest entry and the column of its first occurrence."""
+    columns = np.argmax(table, axis=1)
+    return table[np.arange(columns.shape[0]), columns], columns
 
 
 def _rows(states: Optional[slice]) -> slice:

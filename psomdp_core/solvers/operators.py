@@ -183,10 +183,20 @@ class BeliefOperators:
         num_actions = self.model.num_actions
         by_state, count = self._by_state, self.model.num_states
         if states is not None:
-            start, stop = _contiguous(states, count)
+            start, stop = consecutive_bounds(states, count)
             by_state, count = by_state[start * num_actions: stop * num_actions], stop - start
         successors = np.asarray(by_state @ values)
         return successors.reshape((count, num_actions) + values.shape[1:])
+
+    def successor_chunk(self, rows: int, width: int, entries: int) -> Tuple[int, bool]:
+        """
+        Return how to step ``rows`` states of a (S, ``width``) table, about ``entries`` at a time.
+
+        The answer is the states of a chunk, and whether a chunk steps every action at once
+        (else one action at a time). A chunk's entries are those of one product, bit for bit
+        (:func:`~psomdp_core.solvers.composition.best_prepended_backups` steps in chunks).
+        """
+        raise NotImplementedError
 
     def action_successor_values(
         self, action: int, values: np.ndarray, states: Optional[slice] = None
@@ -194,7 +204,7 @@ class BeliefOperators:
         """Return ``T_action @ values`` at ``states`` (a slice; None for every state)."""
         transitions = self._transitions[action]
         if states is not None:
-            start, stop = _contiguous(states, self.model.num_states)
+            start, stop = consecutive_bounds(states, self.model.num_states)
             transitions = transitions[start:stop]
         return np.asarray(transitions @ values)
 
@@ -391,6 +401,11 @@ class DenseOperators(BeliefOperators):
             next_beliefs[selected] = beliefs[selected] @ self._transitions[action]
         return next_beliefs
 
+    def successor_chunk(self, rows: int, width: int, entries: int) -> Tuple[int, bool]:
+        # A dense product reads every row of the table whatever rows it steps: all rows, one
+        # action at a time where every action would not fit.
+        return rows, rows * self.model.num_actions * width <= entries
+
     def expand(self, beliefs: np.ndarray) -> np.ndarray:
         return (beliefs @ self._every_action).reshape(-1, self.model.num_states)
 
@@ -528,6 +543,10 @@ class SparseOperators(BeliefOperators):
             shape=(beliefs.shape[0], self.model.num_actions * num_states),
         )
         return shifted @ self._by_action
+
+    def successor_chunk(self, rows: int, width: int, entries: int) -> Tuple[int, bool]:
+        # A sparse product reads only the rows of the successors: chunks of rows.
+        return max(1, entries // (self.model.num_actions * max(1, width))), True
 
     def expand(self, beliefs: sp.csr_matrix) -> sp.csr_matrix:
         # One product per action, stacked action-major (row a·n + i), then the rows
@@ -684,8 +703,12 @@ class SparseOperators(BeliefOperators):
         return self._row_bytes[steps]
 
 
-def _contiguous(states: slice, num_states: int) -> Tuple[int, int]:
-    """Return the first and past-the-last state of ``states``; ValueError for a stepped slice."""
+def consecutive_bounds(states: slice, num_states: int) -> Tuple[int, int]:
+    """
+    Return the first and past-the-last state of ``states``, a slice of consecutive states.
+
+    ValueError for a stepped slice.
+    """
     if states.step not in (None, 1):
         raise ValueError(f'states must be a slice of consecutive states, got {states!r}')
     start, stop, _ = states.indices(num_states)

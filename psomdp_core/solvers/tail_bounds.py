@@ -20,11 +20,7 @@ from typing import List, Optional
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.solvers.composition import (
-    backups_by_length,
-    best_prepended_backups,
-    STREAMED_ENTRIES,
-)
+from psomdp_core.solvers.composition import backups_by_length, best_prepended_backups
 from psomdp_core.solvers.forked_workers import forked_map, worth_forking
 
 
@@ -34,15 +30,13 @@ def open_loop_backups(
     """
     Return the open-loop backups ``[OL_1(V), …, OL_max_length(V)]`` of V, each (S,).
 
-    Beyond ``STREAMED_ENTRIES``, the longest is streamed over its first action
+    The longest is maximised in chunks
     (:func:`~psomdp_core.solvers.composition.best_prepended_backups`): the (S, A^max_length)
     table is never held.
     """
     if max_length == 0:
         return []
     values = np.asarray(terminal_values, dtype=np.float64).reshape(model.num_states, 1)
-    if model.num_states * model.num_actions**max_length <= STREAMED_ENTRIES:
-        return [backups.max(axis=1) for backups in backups_by_length(model, max_length, values)]
     shorter = list(backups_by_length(model, max_length - 1, values))
     longest, _ = best_prepended_backups(model, shorter[-1] if shorter else values)
     return [backups.max(axis=1) for backups in shorter] + [longest]

@@ -12,8 +12,8 @@ from psomdp_core.solvers import composition, operators as operators_module
 from psomdp_core.solvers.composition import (
     backup_all_sequences,
     best_prepended_backups,
+    CHUNK_ENTRIES,
     prepend_every_action,
-    STREAMED_ENTRIES,
 )
 from psomdp_core.solvers.operators import belief_operators, DenseOperators, SparseOperators
 from psomdp_core.solvers.sequences import decode_sequences
@@ -166,7 +166,7 @@ def test_a_slice_of_states_gets_the_rows_of_every_state(layout):
         shorter = backup_all_sequences(model, 2, values[:, 0])
         every_successor = operators.successor_values(values)
         every_prepended = prepend_every_action(model, shorter)
-        every_best = best_prepended_backups(model, shorter)
+        every_best = (every_prepended.max(axis=1), every_prepended.argmax(axis=1))
         for states in (slice(0, 13), slice(13, 40), slice(0, 40), slice(20, 20)):
             rows = np.arange(model.num_states)[states]
             np.testing.assert_array_equal(
@@ -180,14 +180,36 @@ def test_a_slice_of_states_gets_the_rows_of_every_state(layout):
             np.testing.assert_array_equal(
                 prepend_every_action(model, shorter, states), every_prepended[rows]
             )
-            for streamed in (composition.STREAMED_ENTRIES, 0):
-                patch.setattr(composition, 'STREAMED_ENTRIES', streamed)
+            for entries in (1, 60, 700, CHUNK_ENTRIES):
+                patch.setattr(composition, 'CHUNK_ENTRIES', entries)
                 best, codes = best_prepended_backups(model, shorter, states)
                 np.testing.assert_array_equal(best, every_best[0][rows])
                 np.testing.assert_array_equal(codes, every_best[1][rows])
-            patch.setattr(composition, 'STREAMED_ENTRIES', STREAMED_ENTRIES)
+            patch.setattr(composition, 'CHUNK_ENTRIES', CHUNK_ENTRIES)
     with pytest.raises(ValueError, match='consecutive states'):
         operators.successor_values(values, slice(0, 40, 2))
+    with pytest.raises(ValueError, match='consecutive states'):
+        best_prepended_backups(model, shorter, slice(0, 40, 2))
+
+
+@pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
+def test_the_best_prepended_backup_in_chunks_is_the_first_maximiser_among_ties(layout):
+    """Chunks of rows or columns, merged, pick the code argmax picks in the whole table."""
+    # Actions 0 and 2 alike, no rewards and rounded values: many sequences tie for the best
+    # backup, within a first action and across first actions.
+    transitions = large_sparse_model(num_states=40, kappa=4).transitions
+    same = [transitions[0], transitions[1], transitions[0]]
+    model = PSOMDP(same, np.zeros((40, 3)), kappa=4, discount=0.9)
+    operators = layout(model)
+    shorter = np.round(np.random.default_rng(9).normal(size=(model.num_states, 25)))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(composition, 'belief_operators', lambda _: operators)
+        whole = prepend_every_action(model, shorter)
+        for entries in (1, 60, 700):
+            patch.setattr(composition, 'CHUNK_ENTRIES', entries)
+            best, codes = best_prepended_backups(model, shorter)
+            np.testing.assert_array_equal(codes, whole.argmax(axis=1))
+            np.testing.assert_array_equal(best, whole.max(axis=1))
 
 
 @pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
