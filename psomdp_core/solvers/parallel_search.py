@@ -38,10 +38,16 @@ from psomdp_core.solvers.forked_workers import forked_map, will_fork
 from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 
 BLOCKS_PER_WORKER = 8
-"""The number of blocks of states per worker: more than one evens out blocks of unequal cost
-(200×200 at κ = 8 on two workers: 8 blocks each search 7% faster than 4)."""
+"""The number of blocks of states per worker, two half blocks counting as one: more than one
+evens out blocks of unequal cost (200×200 at κ = 8 on two workers: 8 blocks each search 7%
+faster than 4)."""
+HALF_BLOCKS_PER_WORKER = 4
+"""The blocks per worker at the end of the order that are half as big as the others: the
+workers then finish nearly together. On a 200×200 map at κ = 8, two workers' busy times in a
+round differed by 0.1 s or less, instead of 0.2–0.6 s with whole blocks only."""
 MIN_BLOCK_STATES = 512
-"""The fewest start states a block gets: with fewer, a process costs more than it saves."""
+"""The fewest start states a block gets (half blocks too): with fewer, a process costs more
+than it saves."""
 
 LevelCallback = Callable[[LevelStatistics, Optional[int], int], None]
 """``on_level(level, block, blocks)``: a searched prefix level (not the last, L, which is
@@ -51,14 +57,21 @@ scored at once) of block ``block`` (0 … ``blocks`` − 1) as this process sear
 
 def state_blocks(states: np.ndarray, workers: int) -> List[np.ndarray]:
     """
-    Cut ``states`` into at most ``BLOCKS_PER_WORKER·workers`` blocks of nearly equal size.
+    Cut ``states`` into blocks of consecutive states, the last ones half as big.
 
-    No states are one empty block (a search of none).
+    ``states`` is cut into at most ``2·BLOCKS_PER_WORKER·workers`` runs of nearly equal size,
+    none under ``MIN_BLOCK_STATES``; the last ``HALF_BLOCKS_PER_WORKER·workers`` runs are
+    blocks of their own and the ones before them are joined in pairs. No states are one empty
+    block (a search of none).
     """
-    count = max(1, min(BLOCKS_PER_WORKER * workers, states.shape[0] // MIN_BLOCK_STATES))
-    if count == 1:
+    runs = max(1, min(2 * BLOCKS_PER_WORKER * workers, states.shape[0] // MIN_BLOCK_STATES))
+    if runs == 1:
         return [states]
-    return [block for block in np.array_split(states, count) if block.shape[0]]
+    parts = np.array_split(states, runs)
+    paired = max(0, runs - HALF_BLOCKS_PER_WORKER * workers)
+    paired -= paired % 2
+    joined = [np.concatenate(parts[run: run + 2]) for run in range(0, paired, 2)]
+    return joined + parts[paired:]
 
 
 def search_states(

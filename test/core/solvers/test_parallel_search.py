@@ -13,7 +13,7 @@ from psomdp_core.maps.gridworld import load_map
 from psomdp_core.progress import LEVEL
 from psomdp_core.solvers import parallel_search
 from psomdp_core.solvers.forked_workers import can_fork
-from psomdp_core.solvers.parallel_search import MissingClusterExtraError
+from psomdp_core.solvers.parallel_search import MIN_BLOCK_STATES, MissingClusterExtraError
 from psomdp_core.solvers.prefix_search import SearchTables
 import pytest
 
@@ -34,12 +34,20 @@ def assert_same_solution(first, second) -> None:
     assert first.iterations == second.iterations
 
 
-def test_blocks_are_cut_evenly_and_cover_the_states():
-    count = 2 * parallel_search.BLOCKS_PER_WORKER
-    states = np.arange(count * parallel_search.MIN_BLOCK_STATES + 7)
+def test_blocks_are_cut_evenly_the_last_ones_in_halves_and_cover_the_states():
+    least = MIN_BLOCK_STATES
+    halves = parallel_search.HALF_BLOCKS_PER_WORKER * 2
+    whole = parallel_search.BLOCKS_PER_WORKER * 2 - halves // 2
+    states = np.arange(2 * parallel_search.BLOCKS_PER_WORKER * 2 * least + 7)
     blocks = parallel_search.state_blocks(states, 2)
-    assert len(blocks) == count
+    sizes = [block.shape[0] for block in blocks]
+    assert len(blocks) == whole + halves
+    assert all(2 * least <= size <= 2 * least + 2 for size in sizes[:whole])
+    assert all(least <= size <= least + 1 for size in sizes[whole:])
     np.testing.assert_array_equal(np.concatenate(blocks), states)
+    # Fewer states: fewer runs, the last ones blocks of their own, none under the minimum.
+    few = [block.shape[0] for block in parallel_search.state_blocks(states[: 11 * least], 2)]
+    assert len(few) == 1 + 9 and min(few) >= least and sum(few) == 11 * least
     assert len(parallel_search.state_blocks(states[:100], 4)) == 1
     assert [block.shape[0] for block in parallel_search.state_blocks(states[:0], 4)] == [0]
 
