@@ -25,10 +25,11 @@ from psomdp_core.solvers.operators import belief_operators, Beliefs, consecutive
 
 CHUNK_ENTRIES = 1 << 18
 """The entries of a backup table :func:`best_prepended_backups` computes at once (2 MiB of
-float64), a chunk of its rows: a chunk stays in cache and reuses memory this process has
-mapped already, where a whole table is fresh pages each time. On a 200×200 grid (|A| = 5), the
-best of the 625-sequence backups took 0.07 s in chunks against 0.12 s one first action at a
-time, and 0.09 s against 0.34 s where the pages were new to the process."""
+float64): in the sparse layout a chunk of its rows, which stays in cache and reuses memory
+this process has mapped already, where a whole table is fresh pages each time (on a 200×200
+grid, |A| = 5, the best of the 625-sequence backups took 0.07 s in chunks against 0.12 s one
+first action at a time, and 0.09 s against 0.34 s where the pages were new to the process);
+beyond it, the dense layout computes one first action at a time."""
 
 
 def extend_rows(

@@ -60,15 +60,15 @@ def state_blocks(states: np.ndarray, workers: int) -> List[np.ndarray]:
     Cut ``states`` into blocks of consecutive states, the last ones half as big.
 
     ``states`` is cut into at most ``2·BLOCKS_PER_WORKER·workers`` runs of nearly equal size,
-    none under ``MIN_BLOCK_STATES``; the last ``HALF_BLOCKS_PER_WORKER·workers`` runs are
-    blocks of their own and the ones before them are joined in pairs. No states are one empty
-    block (a search of none).
+    none under ``MIN_BLOCK_STATES``; with several workers, the last
+    ``HALF_BLOCKS_PER_WORKER·workers`` runs are blocks of their own, and the other runs are
+    joined in pairs. No states are one empty block (a search of none).
     """
     runs = max(1, min(2 * BLOCKS_PER_WORKER * workers, states.shape[0] // MIN_BLOCK_STATES))
     if runs == 1:
         return [states]
     parts = np.array_split(states, runs)
-    paired = max(0, runs - HALF_BLOCKS_PER_WORKER * workers)
+    paired = runs if workers == 1 else max(0, runs - HALF_BLOCKS_PER_WORKER * workers)
     paired -= paired % 2
     joined = [np.concatenate(parts[run: run + 2]) for run in range(0, paired, 2)]
     return joined + parts[paired:]

@@ -48,6 +48,9 @@ def test_blocks_are_cut_evenly_the_last_ones_in_halves_and_cover_the_states():
     # Fewer states: fewer runs, the last ones blocks of their own, none under the minimum.
     few = [block.shape[0] for block in parallel_search.state_blocks(states[: 11 * least], 2)]
     assert len(few) == 1 + 9 and min(few) >= least and sum(few) == 11 * least
+    # One worker searches whole blocks one after the other.
+    alone = [block.shape[0] for block in parallel_search.state_blocks(states, 1)]
+    assert len(alone) == parallel_search.BLOCKS_PER_WORKER and min(alone) >= 2 * least
     assert len(parallel_search.state_blocks(states[:100], 4)) == 1
     assert [block.shape[0] for block in parallel_search.state_blocks(states[:0], 4)] == [0]
 
