@@ -34,7 +34,7 @@ from typing import Callable, List, Optional, Sequence
 import numpy as np
 
 from psomdp_core.solution import KeptSequences, LevelStatistics
-from psomdp_core.solvers.forked_workers import forked_map, will_fork
+from psomdp_core.solvers.forked_workers import consecutive_blocks, forked_map, will_fork
 from psomdp_core.solvers.prefix_search import PrefixSearch, PrefixSearchResult, SearchTables
 
 BLOCKS_PER_WORKER = 8
@@ -57,21 +57,29 @@ scored at once) of block ``block`` (0 … ``blocks`` − 1) as this process sear
 
 def state_blocks(states: np.ndarray, workers: int) -> List[np.ndarray]:
     """
-    Cut ``states`` into blocks of consecutive states, the last ones half as big.
+    Cut ``states`` into blocks of consecutive states; with several workers, the last ones halves.
 
-    ``states`` is cut into at most ``2·BLOCKS_PER_WORKER·workers`` runs of nearly equal size,
-    none under ``MIN_BLOCK_STATES``; with several workers, the last
-    ``HALF_BLOCKS_PER_WORKER·workers`` runs are blocks of their own, and the other runs are
-    joined in pairs. No states are one empty block (a search of none).
+    One worker: at most ``BLOCKS_PER_WORKER`` blocks of nearly equal size, none under
+    ``MIN_BLOCK_STATES``. Several: at most ``2·BLOCKS_PER_WORKER·workers`` runs of nearly
+    equal size, none under ``MIN_BLOCK_STATES``, of which the last
+    ``HALF_BLOCKS_PER_WORKER·workers`` are blocks of their own and the ones before them are
+    joined in pairs (the first alone if they are odd in number). The runs are
+    :func:`~psomdp_core.solvers.forked_workers.consecutive_blocks`. No states are one empty
+    block (a search of none).
     """
-    runs = max(1, min(2 * BLOCKS_PER_WORKER * workers, states.shape[0] // MIN_BLOCK_STATES))
-    if runs == 1:
+    count = states.shape[0]
+    most = count // MIN_BLOCK_STATES
+    if workers == 1:
+        runs = consecutive_blocks(count, max(1, min(BLOCKS_PER_WORKER, most)))
+        alone = len(runs)
+    else:
+        runs = consecutive_blocks(count, max(1, min(2 * BLOCKS_PER_WORKER * workers, most)))
+        alone = min(len(runs), HALF_BLOCKS_PER_WORKER * workers)
+    if len(runs) <= 1:
         return [states]
-    parts = np.array_split(states, runs)
-    paired = runs if workers == 1 else max(0, runs - HALF_BLOCKS_PER_WORKER * workers)
-    paired -= paired % 2
-    joined = [np.concatenate(parts[run: run + 2]) for run in range(0, paired, 2)]
-    return joined + parts[paired:]
+    joined = len(runs) - alone
+    pairs = [slice(runs[run].start, runs[run + 1].stop) for run in range(joined % 2, joined, 2)]
+    return [states[block] for block in runs[: joined % 2] + pairs + runs[joined:]]
 
 
 def search_states(

@@ -45,12 +45,17 @@ def test_blocks_are_cut_evenly_the_last_ones_in_halves_and_cover_the_states():
     assert all(2 * least <= size <= 2 * least + 2 for size in sizes[:whole])
     assert all(least <= size <= least + 1 for size in sizes[whole:])
     np.testing.assert_array_equal(np.concatenate(blocks), states)
-    # Fewer states: fewer runs, the last ones blocks of their own, none under the minimum.
-    few = [block.shape[0] for block in parallel_search.state_blocks(states[: 11 * least], 2)]
-    assert len(few) == 1 + 9 and min(few) >= least and sum(few) == 11 * least
+    # Fewer states: fewer runs, the last ones blocks of their own, the first alone when the
+    # runs before the halves are odd in number; none under the minimum.
+    for runs in (11, 12):
+        few = [block.shape[0] for block in parallel_search.state_blocks(states[: runs * least], 2)]
+        joined = runs - halves
+        assert few == [least] * (joined % 2) + [2 * least] * (joined // 2) + [least] * halves
     # One worker searches whole blocks one after the other.
-    alone = [block.shape[0] for block in parallel_search.state_blocks(states, 1)]
-    assert len(alone) == parallel_search.BLOCKS_PER_WORKER and min(alone) >= 2 * least
+    for count in (3 * least, 5 * least + 3, states.shape[0]):
+        alone = [block.shape[0] for block in parallel_search.state_blocks(states[:count], 1)]
+        expected = min(parallel_search.BLOCKS_PER_WORKER, count // least)
+        assert len(alone) == expected and max(alone) - min(alone) <= 1 and sum(alone) == count
     assert len(parallel_search.state_blocks(states[:100], 4)) == 1
     assert [block.shape[0] for block in parallel_search.state_blocks(states[:0], 4)] == [0]
 
