@@ -36,7 +36,7 @@ class NaiveCostEstimate:
     """
     Estimates of naive's peak memory and solve time from |S|, |A| and κ.
 
-    Naive's peak ≈ baseline + factor · |S|·|A|^(κ−1) · 8 bytes (its streamed backup arrays), and
+    Naive's peak ≈ baseline + factor · |S|·|A|^(κ−1) · 8 bytes (its backup arrays), and
     its solve time ≈ rate · |S|·|A|^κ.
 
     The memory factor starts at ``default_factor`` and is replaced by the largest ratio

@@ -23,15 +23,6 @@ from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.operators import belief_operators, Beliefs, consecutive_bounds
 
 
-CHUNK_ENTRIES = 1 << 18
-"""The entries of a backup table :func:`best_prepended_backups` computes at once (2 MiB of
-float64): in the sparse layout a chunk of its rows, which stays in cache and reuses memory
-this process has mapped already, where a whole table is fresh pages each time (on a 200×200
-grid, |A| = 5, the best of the 625-sequence backups took 0.07 s in chunks against 0.12 s one
-first action at a time, and 0.09 s against 0.34 s where the pages were new to the process);
-beyond it, the dense layout computes one first action at a time."""
-
-
 def extend_rows(
     model: PSOMDP, beliefs: Beliefs, rewards: np.ndarray, depth: int, actions: np.ndarray
 ) -> Tuple[Beliefs, np.ndarray]:
@@ -136,7 +127,7 @@ def best_sequence_backups(
     """
     Return, per state, the largest backup over all ``u ∈ A^length`` and its first maximiser's code.
 
-    Its peak memory is the (S, A^{length-1}) table and a chunk: never the (S, A^length) table
+    Beyond a small table, the (S, A^length) table is never held
     (:func:`best_prepended_backups`).
     """
     if length == 0:
@@ -153,20 +144,20 @@ def best_prepended_backups(
     Per state, the largest entry of ``G_{k+1}`` and the code of the first maximiser, from ``G_k``.
 
     ``G_{k+1}`` is :func:`prepend_every_action` of ``backups`` (S, A^k), at the states
-    ``states`` (a slice of n states; None for every state). It is computed about
-    ``CHUNK_ENTRIES`` entries at a time, in chunks of states or one first action at a time
-    (:meth:`~psomdp_core.solvers.operators.BeliefOperators.successor_chunk`), never the whole
-    (n, A^{k+1}) table; every entry is that of the whole table, bit for bit.
+    ``states`` (a slice of n states; None for every state). Beyond a small table it is computed
+    in chunks of states (the sparse layout, ``operators.CHUNK_ENTRIES`` entries or one state
+    at a time) or one first action at a time (the dense layout, beyond
+    ``operators.DENSE_PRODUCT_ENTRIES``), as
+    :meth:`~psomdp_core.solvers.operators.BeliefOperators.successor_chunk_rows` says; every
+    entry is that of the whole table, bit for bit.
     """
     first, stop = (0, model.num_states) if states is None else consecutive_bounds(
         states, model.num_states
     )
     operators = belief_operators(model)
-    chunk_rows, every_action = operators.successor_chunk(
-        stop - first, backups.shape[1], CHUNK_ENTRIES
-    )
-    if not every_action:
-        return _best_by_first_action(model, backups, states)
+    chunk_rows = operators.successor_chunk_rows(stop - first, backups.shape[1])
+    if chunk_rows is None:
+        return _best_by_first_action(model, backups, states, stop - first)
     if chunk_rows >= stop - first:
         return _row_maxima(prepend_every_action(model, backups, states))
     starts = range(first, stop, chunk_rows)
@@ -177,12 +168,11 @@ def best_prepended_backups(
 
 
 def _best_by_first_action(
-    model: PSOMDP, backups: np.ndarray, states: Optional[slice]
+    model: PSOMDP, backups: np.ndarray, states: Optional[slice], count: int
 ) -> Tuple[np.ndarray, np.ndarray]:
-    """Return :func:`best_prepended_backups`, computed one first action at a time."""
+    """Return :func:`best_prepended_backups` at ``count`` states, one first action at a time."""
     block = backups.shape[1]
     chosen = _rows(states)
-    count = model.rewards[chosen].shape[0]
     best = np.full(count, -np.inf)
     best_codes = np.zeros(count, dtype=np.int64)
     operators = belief_operators(model)

@@ -25,8 +25,9 @@ class NaiveSolver(SequenceMDPSettings):
     :class:`~psomdp_core.solvers.sequence_mdp.SequenceMDPSettings`: policy iteration (exact;
     the default) or value iteration, the tolerance, whether to keep every Q-value, and the
     warm-start sweeps. Backups are maximised in chunks (of states, or of first actions), so
-    ``T^κ`` is never stored and peak memory is about ``3·|S|·|A|^(κ−1)`` floats
-    (0.6·|S|·|A|^κ, measured on the 6×11 map at κ = 8, 9).
+    ``T^κ`` is never stored and peak memory is at most about ``3·|S|·|A|^(κ−1)`` floats
+    (0.6·|S|·|A|^κ, measured on the 6×11 map at κ = 8, 9; 1.3·|S|·|A|^(κ−1) on a 100×100 grid
+    at κ = 6).
     """
 
     def solve(self, model: PSOMDP, progress: Optional[ProgressCallback] = None) -> Solution:

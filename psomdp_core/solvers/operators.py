@@ -40,6 +40,18 @@ EVERY_ACTION_ROWS = 4096
 row by every action in one product and picks its own; above it, one product per action is
 cheaper."""
 DOT_BLOCK_ROWS = 1 << 15
+CHUNK_ENTRIES = 1 << 18
+"""The entries of the sparse layout's chunks of rows of a backup table that
+:func:`~psomdp_core.solvers.composition.best_prepended_backups` maximises (2 MiB of float64):
+a chunk stays in cache and reuses memory the process has mapped already, where a whole table
+is fresh pages each time. On a 200×200 grid (|A| = 5) the best of the 625-sequence backups
+took 0.07 s in chunks against 0.12 s one first action at a time, and 0.09 s against 0.34 s
+where the pages were new to the process."""
+DENSE_PRODUCT_ENTRIES = 1 << 22
+"""The entries up to which the dense layout steps a backup table in one product (32 MiB);
+beyond, one first action at a time. Chunks of rows would not help there: a dense product
+reads every row of the table whatever rows it steps (naive at κ = 9 on the 6×11 map took 18%
+longer in chunks of rows)."""
 EXPECTATION_BLOCK_ENTRIES = 1 << 20
 """Expectations :meth:`BeliefOperators.best_expected_columns` computes at once (8 MiB): a
 block that stays in cache is 3× faster than the (n, K) product at once on a 200×200 grid."""
@@ -188,13 +200,12 @@ class BeliefOperators:
         successors = np.asarray(by_state @ values)
         return successors.reshape((count, num_actions) + values.shape[1:])
 
-    def successor_chunk(self, rows: int, width: int, entries: int) -> Tuple[int, bool]:
+    def successor_chunk_rows(self, rows: int, width: int) -> Optional[int]:
         """
-        Return how to step ``rows`` states of a (S, ``width``) table, about ``entries`` at a time.
+        Return how many of ``rows`` states to step at once, a (S, ``width``) table's backups.
 
-        The answer is the states of a chunk, and whether a chunk steps every action at once
-        (else one action at a time). A chunk's entries are those of one product, bit for bit
-        (:func:`~psomdp_core.solvers.composition.best_prepended_backups` steps in chunks).
+        None: step every state one action at a time. A chunk's entries are those of one
+        product, bit for bit (:func:`~psomdp_core.solvers.composition.best_prepended_backups`).
         """
         raise NotImplementedError
 
@@ -401,10 +412,11 @@ class DenseOperators(BeliefOperators):
             next_beliefs[selected] = beliefs[selected] @ self._transitions[action]
         return next_beliefs
 
-    def successor_chunk(self, rows: int, width: int, entries: int) -> Tuple[int, bool]:
-        # A dense product reads every row of the table whatever rows it steps: all rows, one
-        # action at a time where every action would not fit.
-        return rows, rows * self.model.num_actions * width <= entries
+    def successor_chunk_rows(self, rows: int, width: int) -> Optional[int]:
+        # A dense product reads every row of the table whatever rows it steps: every row in
+        # one product, or one action at a time.
+        fits = rows * self.model.num_actions * width <= DENSE_PRODUCT_ENTRIES
+        return rows if fits else None
 
     def expand(self, beliefs: np.ndarray) -> np.ndarray:
         return (beliefs @ self._every_action).reshape(-1, self.model.num_states)
@@ -544,9 +556,9 @@ class SparseOperators(BeliefOperators):
         )
         return shifted @ self._by_action
 
-    def successor_chunk(self, rows: int, width: int, entries: int) -> Tuple[int, bool]:
+    def successor_chunk_rows(self, rows: int, width: int) -> Optional[int]:
         # A sparse product reads only the rows of the successors: chunks of rows.
-        return max(1, entries // (self.model.num_actions * max(1, width))), True
+        return max(1, CHUNK_ENTRIES // (self.model.num_actions * max(1, width)))
 
     def expand(self, beliefs: sp.csr_matrix) -> sp.csr_matrix:
         # One product per action, stacked action-major (row a·n + i), then the rows

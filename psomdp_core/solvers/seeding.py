@@ -144,9 +144,13 @@ def rollout_plans(
     do not depend on it): the first chunk's longest backups for the block's states only
     (:func:`~psomdp_core.solvers.composition.best_prepended_backups`), from the shorter ones
     built here for every state.
+
+    It raises ValueError unless 1 ≤ ``lookahead`` ≤ ``length``.
     """
+    if not 1 <= lookahead <= length:
+        raise ValueError(f'lookahead must be 1 … length = {length}, got {lookahead}')
     horizon = length - lookahead
-    first = min(lookahead, length)
+    first = lookahead  # the first chunk's length
     chunks = [
         (start, min(lookahead, length - start)) for start in range(first, length, lookahead)
     ]

@@ -5,7 +5,7 @@ Every full solve in psomdp is Eq. (4) over some family of sequences: the composi
 process (Section II, Definition 4), the extra-check-in relaxation (Section III, Eq. (19),
 the same process with period ℓ) and the restricted-suffix process (Section IV, Eq. (20)).
 :class:`SequenceFamily` holds *all* sequences ``p u`` with a free prefix ``p ∈ A^L`` and a
-fixed suffix ``u``; backups are streamed
+fixed suffix ``u``; backups are maximised in chunks
 (:func:`~psomdp_core.solvers.composition.best_sequence_backups`), so memory is a small
 multiple of ``|S|·|A|^(L-1)`` floats and ``T^κ`` is never built. :class:`AtomicActions` is
 the one-step special case in a form that needs a handful of array operations per iteration.

@@ -30,9 +30,9 @@ def open_loop_backups(
     """
     Return the open-loop backups ``[OL_1(V), …, OL_max_length(V)]`` of V, each (S,).
 
-    The longest is maximised in chunks
-    (:func:`~psomdp_core.solvers.composition.best_prepended_backups`): the (S, A^max_length)
-    table is never held.
+    The longest is maximised by
+    :func:`~psomdp_core.solvers.composition.best_prepended_backups`: beyond a small table, the
+    (S, A^max_length) table is never held whole.
     """
     if max_length == 0:
         return []

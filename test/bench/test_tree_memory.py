@@ -46,6 +46,8 @@ def test_a_child_past_its_timeout_is_killed():
         run_sampled([sys.executable, '-c', 'import time; time.sleep(30)'], timeout=0.5)
 
 
-def test_a_child_ending_before_the_first_sample_has_no_peak():
+def test_a_child_ending_before_the_first_sample_has_no_peak(monkeypatch):
+    # A first sample later than any start-up of Python, however loaded the machine.
+    monkeypatch.setattr(tree_memory, 'SAMPLE_SECONDS', 25.0)
     done, peak = run_sampled([sys.executable, '-c', 'pass'], timeout=30)
     assert done.returncode == 0 and peak is None

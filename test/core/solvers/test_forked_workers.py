@@ -90,6 +90,13 @@ def test_check_in_bounds_and_rollouts_do_not_depend_on_the_workers(grid_model):
                 )
 
 
+@pytest.mark.parametrize('lookahead, length', [(5, 4), (0, 4)])
+def test_a_rollout_refuses_a_lookahead_outside_its_plans(grid_model, lookahead, length):
+    values = fully_observable_values(grid_model)
+    with pytest.raises(ValueError, match=f'lookahead must be 1 … length = 4, got {lookahead}'):
+        rollout_plans(grid_model, values, lookahead, length)
+
+
 @pytest.fixture
 def other_thread():
     stop = threading.Event()

@@ -12,7 +12,6 @@ from psomdp_core.solvers import composition, operators as operators_module
 from psomdp_core.solvers.composition import (
     backup_all_sequences,
     best_prepended_backups,
-    CHUNK_ENTRIES,
     prepend_every_action,
 )
 from psomdp_core.solvers.operators import belief_operators, DenseOperators, SparseOperators
@@ -22,6 +21,9 @@ import scipy.sparse as sp
 from strategies import FAST, psomdps
 
 ATOL = 1e-12
+CHUNK_SIZES = (1, 300, 1000, operators_module.CHUNK_ENTRIES)
+"""Chunk sizes of the best prepended backups of 40 states and 3 actions: one state (sparse) or
+one first action (dense) at a time, chunks of a few states (sparse), everything at once."""
 
 
 def check_every_action_products(model: PSOMDP, operators, rng: np.random.Generator) -> None:
@@ -180,12 +182,12 @@ def test_a_slice_of_states_gets_the_rows_of_every_state(layout):
             np.testing.assert_array_equal(
                 prepend_every_action(model, shorter, states), every_prepended[rows]
             )
-            for entries in (1, 60, 700, CHUNK_ENTRIES):
-                patch.setattr(composition, 'CHUNK_ENTRIES', entries)
+            for entries in CHUNK_SIZES:
+                patch.setattr(operators_module, 'CHUNK_ENTRIES', entries)
+                patch.setattr(operators_module, 'DENSE_PRODUCT_ENTRIES', entries)
                 best, codes = best_prepended_backups(model, shorter, states)
                 np.testing.assert_array_equal(best, every_best[0][rows])
                 np.testing.assert_array_equal(codes, every_best[1][rows])
-            patch.setattr(composition, 'CHUNK_ENTRIES', CHUNK_ENTRIES)
     with pytest.raises(ValueError, match='consecutive states'):
         operators.successor_values(values, slice(0, 40, 2))
     with pytest.raises(ValueError, match='consecutive states'):
@@ -205,16 +207,22 @@ def test_the_best_prepended_backup_in_chunks_is_the_first_maximiser_among_ties(l
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(composition, 'belief_operators', lambda _: operators)
         whole = prepend_every_action(model, shorter)
-        for entries in (1, 60, 700):
-            patch.setattr(composition, 'CHUNK_ENTRIES', entries)
+        for entries in CHUNK_SIZES:
+            patch.setattr(operators_module, 'CHUNK_ENTRIES', entries)
+            patch.setattr(operators_module, 'DENSE_PRODUCT_ENTRIES', entries)
             best, codes = best_prepended_backups(model, shorter)
             np.testing.assert_array_equal(codes, whole.argmax(axis=1))
             np.testing.assert_array_equal(best, whole.max(axis=1))
 
 
 @pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
-def test_the_expectation_under_certainty_is_the_states_row_bit_for_bit(layout):
-    """What a search scored at the check-in gathers instead of multiplying point masses."""
+def test_the_expectation_under_certainty_is_the_states_row(layout):
+    """
+    What a search scored at the check-in gathers instead of multiplying point masses.
+
+    Bit for bit but for the sign of zero: the product adds +0.0 to a −0.0 entry, the gather
+    keeps it; the two compare equal.
+    """
     model = large_sparse_model(num_states=40, kappa=4)
     operators = layout(model)
     table = np.random.default_rng(8).normal(size=(model.num_states, 25))
@@ -222,3 +230,5 @@ def test_the_expectation_under_certainty_is_the_states_row_bit_for_bit(layout):
     states = np.array([0, 3, 17, 39])
     expected = operators.expected(operators.point_masses(states), table)
     np.testing.assert_array_equal(expected, table[states])
+    same_bits = expected.view(np.uint64) == table[states].view(np.uint64)
+    assert np.all(same_bits | (expected == 0.0))
