@@ -54,7 +54,7 @@ def seed_plans(
     at κ = 6).
     """
     operators = belief_operators(model)
-    states, schedule = np.arange(model.num_states), model.schedule
+    schedule = model.schedule
     fully_observable = fully_observable_values(model)
     seeded = ComposedPlans(
         model,
@@ -72,20 +72,24 @@ def seed_plans(
             candidates = rollout_plans(
                 model, terminal_values, min(lookahead, gap), gap, workers
             )
-            candidate_beliefs, candidate_rewards = compose_rows(model, states, candidates)
+            # Only a state whose rollout plan differs from its plan can switch: only those
+            # are composed (on a 200×200 map at κ = 8, 2709 of 34 000).
+            changed = np.flatnonzero(np.any(candidates != seeded.plans[phase], axis=1))
+            candidate_beliefs, candidate_rewards = compose_rows(
+                model, changed, candidates[changed]
+            )
             expected = operators.expected(candidate_beliefs, terminal_values)
             period_discount = seeded.step_discounts[phase]
             q_values = candidate_rewards + period_discount * expected
-            better = q_values > values[phase] + slack
+            better = q_values > values[phase][changed] + slack
             if not better.any():
                 continue
             switched = True
-            seeded.plans[phase][better] = candidates[better]
-            seeded.rewards[phase][better] = candidate_rewards[better]
+            switching = changed[better]
+            seeded.plans[phase][switching] = candidates[switching]
+            seeded.rewards[phase][switching] = candidate_rewards[better]
             seeded.beliefs[phase] = operators.replaced(
-                seeded.beliefs[phase],
-                np.flatnonzero(better),
-                operators.select(candidate_beliefs, better),
+                seeded.beliefs[phase], switching, operators.select(candidate_beliefs, better)
             )
         if not switched:
             break

@@ -18,6 +18,7 @@ from psomdp_core.files.problem import load_problem
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.solution import LevelStatistics
 from psomdp_core.solvers import operators, seeding
+from psomdp_core.solvers.composition import compose_rows
 from psomdp_core.solvers.operators import belief_operators, SparseOperators
 import pytest
 import reference as ref
@@ -304,6 +305,23 @@ def test_sparse_grid_map_is_exact(tmp_path, kappa, seed_round_states):
     sampled = np.random.default_rng(kappa).choice(world.model.num_states, size=40, replace=False)
     ref.assert_exact_plan_values(world.model, solution, np.append(sampled, world.start_state))
     check_levels(world.model, solution.levels)
+
+
+def test_the_seed_round_keeps_every_plans_composition_bit_for_bit(tmp_path):
+    """It composes only the rollout plans that differ; the switched states get theirs."""
+    world = load_map(write_random_grid_map(tmp_path / 'grid.yaml', 15, seed=1, kappa=6))
+    model = world.model
+    first = seeding.rollout_plans(model, seeding.fully_observable_values(model), 4, 6)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(seeding, 'SEED_ROUND_STATES', 0)
+        seeded = seeding.seed_plans(model, 4, 1e-10)
+    assert np.any(seeded.plans[0] != first)  # the seed round switched some states
+    beliefs, rewards = compose_rows(model, np.arange(model.num_states), seeded.plans[0])
+    np.testing.assert_array_equal(seeded.rewards[0], rewards)
+    operators = belief_operators(model)
+    np.testing.assert_array_equal(
+        operators.to_array(seeded.beliefs[0]), operators.to_array(beliefs)
+    )
 
 
 @pytest.mark.parametrize('solver, kappa', [(BranchAndBoundSolver(), 6), (NaiveSolver(), 4)])
