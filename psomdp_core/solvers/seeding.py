@@ -75,6 +75,8 @@ def seed_plans(
             # Only a state whose rollout plan differs from its plan can switch: only those
             # are composed (on a 200×200 map at κ = 8, 2709 of 34 000).
             changed = np.flatnonzero(np.any(candidates != seeded.plans[phase], axis=1))
+            if changed.shape[0] == 0:
+                continue
             candidate_beliefs, candidate_rewards = compose_rows(
                 model, changed, candidates[changed]
             )

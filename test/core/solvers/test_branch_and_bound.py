@@ -324,6 +324,17 @@ def test_the_seed_round_keeps_every_plans_composition_bit_for_bit(tmp_path):
     )
 
 
+def test_a_seed_round_whose_rollout_repeats_every_plan_switches_none(tmp_path):
+    world = load_map(write_random_grid_map(tmp_path / 'grid.yaml', 15, seed=1, kappa=6))
+    model = world.model
+    first = seeding.rollout_plans(model, seeding.fully_observable_values(model), 4, 6)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(seeding, 'SEED_ROUND_STATES', 0)
+        patch.setattr(seeding, 'rollout_plans', lambda *arguments: first.copy())
+        seeded = seeding.seed_plans(model, 4, 1e-10)
+    np.testing.assert_array_equal(seeded.plans[0], first)
+
+
 @pytest.mark.parametrize('solver, kappa', [(BranchAndBoundSolver(), 6), (NaiveSolver(), 4)])
 def test_sparse_model_archive_is_exact(tmp_path, solver, kappa):
     """Both solvers on a .npz model (the naive one is the baseline of this file too)."""
