@@ -307,14 +307,21 @@ def test_sparse_grid_map_is_exact(tmp_path, kappa, seed_round_states):
     check_levels(world.model, solution.levels)
 
 
-def test_the_seed_round_keeps_every_plans_composition_bit_for_bit(tmp_path):
-    """It composes only the rollout plans that differ; the switched states get theirs."""
+@pytest.fixture
+def seeded_grid(tmp_path):
+    """Yield a grid map at κ = 6, its first rollout plans, a patch, a seeding with a round."""
     world = load_map(write_random_grid_map(tmp_path / 'grid.yaml', 15, seed=1, kappa=6))
     model = world.model
     first = seeding.rollout_plans(model, seeding.fully_observable_values(model), 4, 6)
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(seeding, 'SEED_ROUND_STATES', 0)
-        seeded = seeding.seed_plans(model, 4, 1e-10)
+        yield model, first, patch, lambda: seeding.seed_plans(model, 4, 1e-10)
+
+
+def test_the_seed_round_keeps_every_plans_composition_bit_for_bit(seeded_grid):
+    """It composes only the rollout plans that differ; the switched states get theirs."""
+    model, first, _, seed = seeded_grid
+    seeded = seed()
     assert np.any(seeded.plans[0] != first)  # the seed round switched some states
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), seeded.plans[0])
     np.testing.assert_array_equal(seeded.rewards[0], rewards)
@@ -324,15 +331,10 @@ def test_the_seed_round_keeps_every_plans_composition_bit_for_bit(tmp_path):
     )
 
 
-def test_a_seed_round_whose_rollout_repeats_every_plan_switches_none(tmp_path):
-    world = load_map(write_random_grid_map(tmp_path / 'grid.yaml', 15, seed=1, kappa=6))
-    model = world.model
-    first = seeding.rollout_plans(model, seeding.fully_observable_values(model), 4, 6)
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(seeding, 'SEED_ROUND_STATES', 0)
-        patch.setattr(seeding, 'rollout_plans', lambda *arguments: first.copy())
-        seeded = seeding.seed_plans(model, 4, 1e-10)
-    np.testing.assert_array_equal(seeded.plans[0], first)
+def test_a_seed_round_whose_rollout_repeats_every_plan_switches_none(seeded_grid):
+    _, first, patch, seed = seeded_grid
+    patch.setattr(seeding, 'rollout_plans', lambda *arguments: first.copy())
+    np.testing.assert_array_equal(seed().plans[0], first)
 
 
 @pytest.mark.parametrize('solver, kappa', [(BranchAndBoundSolver(), 6), (NaiveSolver(), 4)])
