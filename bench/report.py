@@ -16,6 +16,7 @@ from bench.machine import machine_line, source_line
 from bench.phases import FULL_PLAN
 from bench.records import find, MEASURED, seconds, solved
 from bench.runner import REPO
+from bench.targets import NOT_MEASURED
 
 BEGIN_MARKER = '<!-- bench:begin -->'
 END_MARKER = '<!-- bench:end -->'
@@ -357,7 +358,7 @@ def target_verdict(target: dict) -> str:
     if target['met']:
         return 'met'
     parts = [part.strip() for part in target['detail'].split(';')]
-    return 'not run' if all(part.endswith('not measured') for part in parts) else '**not met**'
+    return 'not run' if all(part.endswith(NOT_MEASURED) for part in parts) else '**not met**'
 
 
 def agreement_line(comparisons: Sequence[dict]) -> str:

@@ -20,6 +20,9 @@ from bench.records import find, MEASURED, out_of_reach, seconds, solved
 import numpy as np
 
 METHOD_NAMES = {'naive': 'naive', 'bnb': 'B&B'}
+NOT_MEASURED = 'not measured'
+"""The detail of a target, or the end of each ``;``-separated part of it, that nothing measured
+(bench/report.py's ``target_verdict`` reads it)."""
 
 
 def kappa_range(kappas: Sequence[int]) -> str:
@@ -31,7 +34,7 @@ def gib(mib: float) -> str:
 
 
 def unsolved_detail(record: Optional[dict]) -> str:
-    return record['status'] if record else 'not measured'
+    return record['status'] if record else NOT_MEASURED
 
 
 @dataclass(frozen=True)
@@ -63,7 +66,7 @@ class FasterThanNaive:
                 if bnb >= naive:
                     slower.append(f'{map_name} κ={kappa} ({naive / bnb:.2f}×)')
         if not (ratios or beyond):
-            return {'target': self.text(), 'met': False, 'detail': 'not measured'}
+            return {'target': self.text(), 'met': False, 'detail': NOT_MEASURED}
         details = [f'smallest naive/B&B ratio {min(ratios):.1f}×' if ratios else 'no pairs']
         if slower:
             details.append(f'not faster at {", ".join(slower)}')
@@ -108,7 +111,7 @@ class Speedup:
             'detail': (
                 f'{naive:.3f} s / {bnb:.3f} s = {naive / bnb:.0f}×'
                 if naive and bnb
-                else 'not measured'
+                else NOT_MEASURED
             ),
         }
 
@@ -167,7 +170,7 @@ class WorkerSpeedup:
             f'κ = {self.kappa} on {self.map_name} (γ = {self.discount:g}), the same values',
             'met': bool(one and two and one / two >= self.at_least),
             'detail': f'{one:.1f} s / {two:.1f} s = {one / two:.2f}×' if one and two else
-            'not measured',
+            NOT_MEASURED,
         }
 
 
@@ -241,7 +244,7 @@ class LinearGrowth:
                 if method == 'bnb':
                     met = met and complete and max(slopes[:2]) <= self.max_slope
                 if slopes is None:
-                    details.append(f'κ={kappa} {METHOD_NAMES[method]}: not measured')
+                    details.append(f'κ={kappa} {METHOD_NAMES[method]}: {NOT_MEASURED}')
                     continue
                 details.append(
                     f'κ={kappa} {METHOD_NAMES[method]}: time slope {slopes[0]:.2f}, '
@@ -283,7 +286,7 @@ class ScheduleCost:
         scheduled = find(records, self.map_name, period, 'bnb')
         one_gap = [find(records, self.map_name, gap, 'bnb') for gap in self.gaps]
         if not solved(scheduled) or not all(solved(record) for record in one_gap):
-            return {'target': text, 'met': False, 'detail': 'not measured'}
+            return {'target': text, 'met': False, 'detail': NOT_MEASURED}
         total = sum(record['solve_seconds'] for record in one_gap)
         ratio = scheduled['solve_seconds'] / total
         parts = ' + '.join(f'{record["solve_seconds"]:.2f}' for record in one_gap)
@@ -336,7 +339,7 @@ class ContinueBeatsWaiting:
             for strategy in ('continue', 'wait')
         )
         if going is None or waiting is None:
-            return {'target': text, 'met': False, 'detail': 'not measured'}
+            return {'target': text, 'met': False, 'detail': NOT_MEASURED}
         lead = going['mean'] - waiting['mean']
         return {
             'target': text,
