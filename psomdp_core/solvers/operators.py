@@ -35,6 +35,7 @@ Measured with branch and bound: dense is 3× faster on the 56-state rover map at
 12 and about even at 126 states; sparse is 1.7× faster at 198 grid states (κ = 8) and 3×
 on a random 300-state model even where the beliefs cover every state (κ = 4)."""
 SUPPORT_SAMPLE = 64
+"""The start states whose reach :meth:`SparseOperators.average_support` averages."""
 EVERY_ACTION_ROWS = 4096
 """Below this many (row, action) pairs, the dense :meth:`DenseOperators.step` steps every
 row by every action in one product and picks its own; above it, one product per action is
@@ -99,21 +100,6 @@ def cycle_sweeps_needed(step_discounts: Sequence[float]) -> float:
     if cycle == 0.0:
         return 1.0
     return float(np.log(ROUNDING * (1.0 - cycle)) / np.log(cycle))
-
-
-def average_support(model: PSOMDP, steps: int) -> float:
-    """
-    Return the mean number of states reachable in ``steps`` steps from a check-in.
-
-    The mean is over up to :data:`SUPPORT_SAMPLE` evenly spaced start states; it bounds a belief
-    row's support.
-    """
-    starts = np.unique(np.linspace(0, model.num_states - 1, SUPPORT_SAMPLE).astype(np.int64))
-    reach = _point_masses(starts, model.num_states)
-    one_step = _pattern(sum(model.transitions))
-    for _ in range(steps):
-        reach = _pattern(reach @ one_step)
-    return reach.nnz / starts.shape[0]
 
 
 class BeliefOperators:
@@ -196,7 +182,8 @@ class BeliefOperators:
         by_state, count = self._by_state, self.model.num_states
         if states is not None:
             start, stop = consecutive_bounds(states, count)
-            by_state, count = by_state[start * num_actions: stop * num_actions], stop - start
+            if stop - start < count:  # a copy of those rows; every state steps them all
+                by_state, count = by_state[start * num_actions: stop * num_actions], stop - start
         successors = np.asarray(by_state @ values)
         return successors.reshape((count, num_actions) + values.shape[1:])
 
@@ -213,10 +200,11 @@ class BeliefOperators:
         self, action: int, values: np.ndarray, states: Optional[slice] = None
     ) -> np.ndarray:
         """Return ``T_action @ values`` at ``states`` (a slice; None for every state)."""
-        transitions = self._transitions[action]
+        transitions, count = self._transitions[action], self.model.num_states
         if states is not None:
-            start, stop = consecutive_bounds(states, self.model.num_states)
-            transitions = transitions[start:stop]
+            start, stop = consecutive_bounds(states, count)
+            if stop - start < count:
+                transitions = transitions[start:stop]
         return np.asarray(transitions @ values)
 
     def policy_transitions(self, choices: np.ndarray) -> Beliefs:
@@ -314,9 +302,12 @@ class BeliefOperators:
                 return values
         return None
 
-    def prepare_suffix_value_tables(self, length: int, shortest: int) -> None:
+    def prepare_suffix_value_tables(self, length: int, shortest: int, tabulated: int) -> None:
         """
         Build what :meth:`suffix_value_tables` of plans of ``length`` reads of the model once.
+
+        ``shortest`` is its argument of that name, ``tabulated`` the number of completion
+        tables it gets besides V (``len(completions) − 1``).
 
         Processes forked afterwards inherit it instead of each building its own; the sparse
         layout keeps the patterns of where the states can be
@@ -648,9 +639,10 @@ class SparseOperators(BeliefOperators):
             maxima = np.maximum.reduceat(maxima[pattern.indices], pattern.indptr[:-1])
         return maxima
 
-    def prepare_suffix_value_tables(self, length: int, shortest: int) -> None:
-        if length > shortest:
-            self.reachable(length - max(1, shortest))
+    def prepare_suffix_value_tables(self, length: int, shortest: int, tabulated: int) -> None:
+        first = _first_suffix_table(shortest, tabulated)
+        if length > first:
+            self.reachable(length - first)
 
     def suffix_value_tables(
         self,
@@ -668,8 +660,7 @@ class SparseOperators(BeliefOperators):
         tables = {}
         # Tables shorter than the completions are gathered from them; a longer one needs the
         # one before it.
-        gathered_first = max(1, min(shortest, len(completions) - 1))
-        for remaining in range(gathered_first, length):
+        for remaining in range(_first_suffix_table(shortest, len(completions) - 1), length):
             pattern = self.reachable(length - remaining)
             if start_states is not None:
                 pattern = pattern[start_states]
@@ -711,8 +702,22 @@ class SparseOperators(BeliefOperators):
 
     def row_bytes(self, steps: int) -> float:
         if steps not in self._row_bytes:
-            self._row_bytes[steps] = 12.0 * average_support(self.model, steps) + 8.0
+            self._row_bytes[steps] = 12.0 * self.average_support(steps) + 8.0
         return self._row_bytes[steps]
+
+    def average_support(self, steps: int) -> float:
+        """
+        Return the mean number of states reachable in ``steps`` steps from a check-in.
+
+        The mean is over up to :data:`SUPPORT_SAMPLE` evenly spaced start states; it bounds a
+        belief row's support.
+        """
+        num_states = self.model.num_states
+        starts = np.unique(np.linspace(0, num_states - 1, SUPPORT_SAMPLE).astype(np.int64))
+        reach = _point_masses(starts, num_states)
+        for _ in range(steps):
+            reach = _pattern(reach @ self._one_step)
+        return reach.nnz / starts.shape[0]
 
 
 def consecutive_bounds(states: slice, num_states: int) -> Tuple[int, int]:
@@ -725,6 +730,16 @@ def consecutive_bounds(states: slice, num_states: int) -> Tuple[int, int]:
         raise ValueError(f'states must be a slice of consecutive states, got {states!r}')
     start, stop, _ = states.indices(num_states)
     return start, max(start, stop)
+
+
+def _first_suffix_table(shortest: int, tabulated: int) -> int:
+    """
+    Return the shortest suffix whose table :meth:`SparseOperators.suffix_value_tables` builds.
+
+    Tables from ``shortest`` up are returned; one longer than the ``tabulated`` completion
+    tables is built from the one before it, so the first built is at most the longest of them.
+    """
+    return max(1, min(shortest, tabulated))
 
 
 def _point_masses(states: np.ndarray, num_states: int) -> sp.csr_matrix:

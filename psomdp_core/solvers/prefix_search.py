@@ -158,7 +158,9 @@ class SearchTables:
         operators for every later round
         (:meth:`~psomdp_core.solvers.operators.BeliefOperators.prepare_suffix_value_tables`).
         """
-        self.operators.prepare_suffix_value_tables(self.length, self.lookahead)
+        self.operators.prepare_suffix_value_tables(
+            self.length, self.lookahead, len(self.completions) - 1
+        )
         return self.built()
 
     def suffix_tables(self, states: np.ndarray) -> Dict[int, ValueTable]:

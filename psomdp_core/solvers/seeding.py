@@ -179,8 +179,7 @@ def rollout_plans(
     operators = belief_operators(model)
 
     def block_plans(states: slice) -> np.ndarray:
-        rows = None if states == slice(0, model.num_states) else states
-        first_codes = best_prepended_backups(model, first_shorter, rows)[1]
+        first_codes = best_prepended_backups(model, first_shorter, states)[1]
         plans = np.empty((first_codes.shape[0], length), dtype=np.int64)
         plans[:, :first] = decode_sequences(first_codes, first, model.num_actions)
         if not chunks:

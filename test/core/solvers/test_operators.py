@@ -117,6 +117,23 @@ def test_every_action_products_on_a_large_sparse_model():
     check_suffix_value_tables(model, operators, np.random.default_rng(2))
 
 
+@pytest.mark.parametrize('shortest, tabulated', [(1, 1), (2, 2), (3, 2), (1, 3), (4, 3)])
+def test_prepared_suffix_value_tables_build_no_reach_pattern(shortest, tabulated, monkeypatch):
+    """What the preparation builds is all the tables read of the model, whatever the lengths."""
+    model = large_sparse_model(kappa=5)
+    operators = SparseOperators(model)
+    rng = np.random.default_rng(6)
+    plans = rng.integers(0, model.num_actions, size=(model.num_states, model.kappa))
+    completions = list(
+        composition.backups_by_length(model, tabulated, rng.normal(size=model.num_states))
+    )
+    completions.insert(0, np.zeros((model.num_states, 1)))
+    operators.prepare_suffix_value_tables(model.kappa, shortest, tabulated)
+    monkeypatch.setattr(operators_module, '_pattern', None)  # building one would fail
+    tables = operators.suffix_value_tables(plans, completions, np.arange(3), shortest)
+    assert sorted(tables) == list(range(shortest, model.kappa))
+
+
 def test_both_layouts_agree_on_a_small_model():
     model = large_sparse_model(num_states=40, kappa=4)
     for operators in (DenseOperators(model), SparseOperators(model)):
