@@ -40,6 +40,10 @@ from bench.records import compare_pairs  # noqa: E402
 from bench.runner import BENCH, REPO, Runner  # noqa: E402
 
 PAPER_KAPPAS = (4, 6, 8, 9)
+ROUNDS = 10
+"""The default alternating rounds: with 4, the same code paths ran 0.79–1.57× the release's time
+from one run to the next on this machine; with 10 (about 9.5 minutes), two runs agreed within
+0.10 on every ratio (both measured on 2026-12-17)."""
 CHECKOUT_LABEL = 'this checkout'
 Case = Tuple[str, int, Optional[float]]
 """A model: (map name, κ, discount override or None)."""
@@ -176,7 +180,9 @@ def main(argv=None) -> int:
         '--new', metavar='NEW_COMMIT', default=None, help='instead of this checkout'
     )
     parser.add_argument('--solves', type=positive, default=30, help='solves per child (30)')
-    parser.add_argument('--rounds', type=positive, default=3, help='alternating rounds (3)')
+    parser.add_argument(
+        '--rounds', type=positive, default=ROUNDS, help=f'alternating rounds ({ROUNDS})'
+    )
     parser.add_argument('--quick', action='store_true', help='one map and one model')
     args = parser.parse_args(argv)
     models = cases(args.quick)
