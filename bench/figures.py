@@ -9,6 +9,7 @@ closed loop, relative to U*(start), vs the probability of a missed pass, both st
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Sequence
 
 from bench.phases import FULL_PLAN
 from bench.records import find, MEASURED, seconds, solved
@@ -139,10 +140,7 @@ def draw_scaling(results: dict, path: Path) -> None:
     plt = pyplot()
     records, scaling = results['runs'], results['settings']['scaling']
     maps = set(scaling['maps'])
-    slow = scaling.get('slow_discount')
-    rows = [(None, METHOD_STYLES, scaling['required_kappas'])]
-    if any(r['map_name'] in maps and r['discount_override'] == slow for r in records):
-        rows.append((slow, WORKER_STYLES, scaling.get('slow_kappas') or [6, 8]))
+    rows = scaling_rows(records, scaling)
     figure, axes = plt.subplots(len(rows), 2, figsize=(11, 4.3 * len(rows)), squeeze=False)
     for row_axes, (discount, styles, kappas) in zip(axes, rows):
         for axis, (label, quantity) in zip(row_axes, SCALING_QUANTITIES):
@@ -159,6 +157,24 @@ def draw_scaling(results: dict, path: Path) -> None:
         if discount is not None:
             _note_worker_speedups(row_axes[0], records, maps, discount, kappas)
     save(figure, figure_title(results, 'PSO-MDP on random grids vs |S|'), path)
+
+
+def scaling_rows(records: Sequence[dict], scaling: dict) -> list:
+    """
+    Return the scaling figure's rows: ``(discount override or None, styles, κs)`` each.
+
+    The first is both methods at the maps' own γ; the second, B&B on 1 and 2 workers at the
+    phase's slow discount, only where such runs are in ``records`` (results from before the
+    slow discount have none, and no second row).
+    """
+    maps = set(scaling['maps'])
+    slow = scaling.get('slow_discount')
+    rows = [(None, METHOD_STYLES, scaling['required_kappas'])]
+    if slow is not None and any(
+        r['map_name'] in maps and r['discount_override'] == slow for r in records
+    ):
+        rows.append((slow, WORKER_STYLES, scaling.get('slow_kappas') or [6, 8]))
+    return rows
 
 
 def _scaling_series(records, maps, discount, styles, kappas, quantity) -> list:
