@@ -35,7 +35,8 @@ Measured with branch and bound: dense is 3× faster on the 56-state rover map at
 12 and about even at 126 states; sparse is 1.7× faster at 198 grid states (κ = 8) and 3×
 on a random 300-state model even where the beliefs cover every state (κ = 4)."""
 SUPPORT_SAMPLE = 64
-"""The start states whose reach :meth:`SparseOperators.average_support` averages."""
+"""How many evenly spaced start states (at most) the sparse layout's row sizes average over
+(:meth:`SparseOperators.row_bytes`)."""
 EVERY_ACTION_ROWS = 4096
 """Below this many (row, action) pairs, the dense :meth:`DenseOperators.step` steps every
 row by every action in one product and picks its own; above it, one product per action is
@@ -182,7 +183,7 @@ class BeliefOperators:
         by_state, count = self._by_state, self.model.num_states
         if states is not None:
             start, stop = consecutive_bounds(states, count)
-            if stop - start < count:  # a copy of those rows; every state steps them all
+            if stop - start < count:  # a sparse slice copies; every state: the whole matrix
                 by_state, count = by_state[start * num_actions: stop * num_actions], stop - start
         successors = np.asarray(by_state @ values)
         return successors.reshape((count, num_actions) + values.shape[1:])
@@ -203,7 +204,7 @@ class BeliefOperators:
         transitions, count = self._transitions[action], self.model.num_states
         if states is not None:
             start, stop = consecutive_bounds(states, count)
-            if stop - start < count:
+            if stop - start < count:  # a sparse slice copies; every state: the whole matrix
                 transitions = transitions[start:stop]
         return np.asarray(transitions @ values)
 
@@ -306,8 +307,9 @@ class BeliefOperators:
         """
         Build what :meth:`suffix_value_tables` of plans of ``length`` reads of the model once.
 
-        ``shortest`` is its argument of that name, ``tabulated`` the number of completion
-        tables it gets besides V (``len(completions) − 1``).
+        ``shortest`` is as passed to :meth:`suffix_value_tables`, ``tabulated`` is
+        ``len(completions) − 1`` there (at least 1; the solver's searches pass their lookahead
+        for both).
 
         Processes forked afterwards inherit it instead of each building its own; the sparse
         layout keeps the patterns of where the states can be
@@ -640,7 +642,7 @@ class SparseOperators(BeliefOperators):
         return maxima
 
     def prepare_suffix_value_tables(self, length: int, shortest: int, tabulated: int) -> None:
-        first = _first_suffix_table(shortest, tabulated)
+        first = _first_built_suffix_length(shortest, tabulated)
         if length > first:
             self.reachable(length - first)
 
@@ -660,7 +662,8 @@ class SparseOperators(BeliefOperators):
         tables = {}
         # Tables shorter than the completions are gathered from them; a longer one needs the
         # one before it.
-        for remaining in range(_first_suffix_table(shortest, len(completions) - 1), length):
+        first_built = _first_built_suffix_length(shortest, len(completions) - 1)
+        for remaining in range(first_built, length):
             pattern = self.reachable(length - remaining)
             if start_states is not None:
                 pattern = pattern[start_states]
@@ -702,15 +705,15 @@ class SparseOperators(BeliefOperators):
 
     def row_bytes(self, steps: int) -> float:
         if steps not in self._row_bytes:
-            self._row_bytes[steps] = 12.0 * self.average_support(steps) + 8.0
+            self._row_bytes[steps] = 12.0 * self._average_support(steps) + 8.0
         return self._row_bytes[steps]
 
-    def average_support(self, steps: int) -> float:
+    def _average_support(self, steps: int) -> float:
         """
         Return the mean number of states reachable in ``steps`` steps from a check-in.
 
-        The mean is over up to :data:`SUPPORT_SAMPLE` evenly spaced start states; it bounds a
-        belief row's support.
+        The mean is over up to :data:`SUPPORT_SAMPLE` evenly spaced start states; it estimates
+        a belief row's support (:meth:`row_bytes`).
         """
         num_states = self.model.num_states
         starts = np.unique(np.linspace(0, num_states - 1, SUPPORT_SAMPLE).astype(np.int64))
@@ -732,12 +735,12 @@ def consecutive_bounds(states: slice, num_states: int) -> Tuple[int, int]:
     return start, max(start, stop)
 
 
-def _first_suffix_table(shortest: int, tabulated: int) -> int:
+def _first_built_suffix_length(shortest: int, tabulated: int) -> int:
     """
     Return the shortest suffix whose table :meth:`SparseOperators.suffix_value_tables` builds.
 
-    Tables from ``shortest`` up are returned; one longer than the ``tabulated`` completion
-    tables is built from the one before it, so the first built is at most the longest of them.
+    Tables from ``shortest`` up are returned; one longer than the ``tabulated`` ≥ 1 completion
+    tables is built from the one before it, so the first built is at most ``tabulated`` long.
     """
     return max(1, min(shortest, tabulated))
 

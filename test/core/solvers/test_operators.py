@@ -186,7 +186,8 @@ def test_a_slice_of_states_gets_the_rows_of_every_state(layout):
         every_successor = operators.successor_values(values)
         every_prepended = prepend_every_action(model, shorter)
         every_best = (every_prepended.max(axis=1), every_prepended.argmax(axis=1))
-        for states in (slice(0, 13), slice(13, 40), slice(0, 40), slice(20, 20)):
+        every_state = (slice(0, 40), slice(0, None), slice(None, 99))
+        for states in (slice(0, 13), slice(13, 40), slice(20, 20), *every_state):
             rows = np.arange(model.num_states)[states]
             np.testing.assert_array_equal(
                 operators.successor_values(values, states), every_successor[rows]
