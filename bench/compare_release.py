@@ -41,9 +41,9 @@ from bench.runner import BENCH, REPO, Runner  # noqa: E402
 
 PAPER_KAPPAS = (4, 6, 8, 9)
 ROUNDS = 10
-"""The default alternating rounds: with 4, the same code paths ran 0.79–1.57× the release's time
-from one run to the next on this machine; with 10 (about 9.5 minutes), two runs agreed within
-0.10 on every ratio (both measured on 2026-12-17)."""
+"""The default alternating rounds (3 before): with 4, two runs whose trees differed in nothing
+these solves compute ran 0.79–1.57× the release's time on this machine; with 10 (about 9.5
+minutes), two such runs agreed within 0.10 on every ratio (all four on 2026-12-17)."""
 CHECKOUT_LABEL = 'this checkout'
 Case = Tuple[str, int, Optional[float]]
 """A model: (map name, κ, discount override or None)."""

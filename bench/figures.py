@@ -9,10 +9,10 @@ closed loop, relative to U*(start), vs the probability of a missed pass, both st
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import List, Optional, Sequence, Tuple
 
 from bench.phases import FULL_PLAN
-from bench.records import find, MEASURED, seconds, solved
+from bench.records import find, MEASURED, ran_at_discount, seconds, solved
 from bench.report import cell_seconds
 
 METHOD_STYLES = {
@@ -159,7 +159,9 @@ def draw_scaling(results: dict, path: Path) -> None:
     save(figure, figure_title(results, 'PSO-MDP on random grids vs |S|'), path)
 
 
-def scaling_rows(records: Sequence[dict], scaling: dict) -> list:
+def scaling_rows(
+    records: Sequence[dict], scaling: dict
+) -> List[Tuple[Optional[float], dict, Sequence[int]]]:
     """
     Return the scaling figure's rows: ``(discount override or None, styles, κs)`` each.
 
@@ -167,12 +169,9 @@ def scaling_rows(records: Sequence[dict], scaling: dict) -> list:
     phase's slow discount, only where such runs are in ``records`` (results from before the
     slow discount have none, and no second row).
     """
-    maps = set(scaling['maps'])
     slow = scaling.get('slow_discount')
     rows = [(None, METHOD_STYLES, scaling['required_kappas'])]
-    if slow is not None and any(
-        r['map_name'] in maps and r['discount_override'] == slow for r in records
-    ):
+    if ran_at_discount(records, scaling['maps'], slow):
         rows.append((slow, WORKER_STYLES, scaling.get('slow_kappas') or [6, 8]))
     return rows
 

@@ -69,6 +69,22 @@ def out_of_reach(record: Optional[dict]) -> bool:
     )
 
 
+def ran_at_discount(
+    records: Iterable[dict], map_names: Iterable[str], discount: Optional[float]
+) -> bool:
+    """
+    Return whether ``records`` hold a run of one of ``map_names`` at the override ``discount``.
+
+    Never for None: every run without a discount override would match it (results from before
+    the scaling phase had a slow discount).
+    """
+    names = set(map_names)
+    return discount is not None and any(
+        record['map_name'] in names and record['discount_override'] == discount
+        for record in records
+    )
+
+
 def compare_pairs(records: Iterable[dict]) -> List[dict]:
     """Every pair of methods that solved the same model: max |ΔU*| against the allowed error."""
     groups = {}

@@ -14,7 +14,7 @@ from typing import Optional, Sequence
 
 from bench.machine import machine_line, source_line
 from bench.phases import FULL_PLAN
-from bench.records import find, MEASURED, seconds, solved
+from bench.records import find, MEASURED, ran_at_discount, seconds, solved
 from bench.runner import REPO
 from bench.targets import NOT_MEASURED
 
@@ -439,10 +439,7 @@ def generated_section(results: dict, figures: str) -> str:
             f'![Time and peak memory vs number of states]({figures}/scaling.png)',
         ]
         slow_discount = scaling.get('slow_discount')
-        if slow_discount is not None and any(
-            r['map_name'] in scaling_maps and r['discount_override'] == slow_discount
-            for r in records
-        ):
+        if ran_at_discount(records, scaling_maps, slow_discount):
             lines += [
                 '',
                 f'The same maps and the real-scale ones at γ = {slow_discount:g} (at γ = 0.95 the '
