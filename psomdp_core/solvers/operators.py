@@ -642,9 +642,9 @@ class SparseOperators(BeliefOperators):
         return maxima
 
     def prepare_suffix_value_tables(self, length: int, shortest: int, tabulated: int) -> None:
-        first = _first_built_suffix_length(shortest, tabulated)
-        if length > first:
-            self.reachable(length - first)
+        first_built = _first_built_suffix_length(shortest, tabulated)
+        if length > first_built:
+            self.reachable(length - first_built)
 
     def suffix_value_tables(
         self,
