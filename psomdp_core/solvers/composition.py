@@ -151,9 +151,7 @@ def best_prepended_backups(
     :meth:`~psomdp_core.solvers.operators.BeliefOperators.successor_chunk_rows` says; every
     entry is that of the whole table, bit for bit.
     """
-    first, stop = (0, model.num_states) if states is None else consecutive_bounds(
-        states, model.num_states
-    )
+    first, stop = consecutive_bounds(_rows(states), model.num_states)
     operators = belief_operators(model)
     chunk_rows = operators.successor_chunk_rows(stop - first, backups.shape[1])
     if chunk_rows is None:
