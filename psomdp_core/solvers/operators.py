@@ -397,7 +397,9 @@ class DenseOperators(BeliefOperators):
     def step(self, beliefs: np.ndarray, actions: np.ndarray) -> np.ndarray:
         count = beliefs.shape[0]
         if count * self.model.num_actions <= EVERY_ACTION_ROWS:
-            stepped = (beliefs @ self._every_action).reshape(count, self.model.num_actions, -1)
+            stepped = (beliefs @ self._every_action).reshape(
+                count, self.model.num_actions, self.model.num_states
+            )
             return stepped[np.arange(count), actions]
         next_beliefs = np.empty_like(beliefs)
         for action in np.flatnonzero(np.bincount(actions, minlength=self.model.num_actions)):

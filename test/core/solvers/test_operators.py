@@ -234,6 +234,22 @@ def test_the_best_prepended_backup_in_chunks_is_the_first_maximiser_among_ties(l
 
 
 @pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
+def test_no_belief_rows_step_expand_and_score_to_no_rows(layout):
+    """A level block whose children are all pruned leaves no rows: every operator takes them."""
+    model = large_sparse_model(num_states=40, kappa=4)
+    operators = layout(model)
+    none = operators.point_masses(np.arange(0))
+    no_actions = np.arange(0)
+    table = np.ones((model.num_states, 7))
+    assert operators.to_array(operators.step(none, no_actions)).shape == (0, model.num_states)
+    assert operators.to_array(operators.expand(none)).shape == (0, model.num_states)
+    assert operators.to_array(operators.select(none, no_actions)).shape == (0, model.num_states)
+    assert operators.step_rewards(none, no_actions).shape == (0,)
+    assert operators.expected(none, table).shape == (0, 7)
+    assert operators.column_dots(none, table, np.zeros((0, 2), dtype=np.int64)).shape == (0, 2)
+
+
+@pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
 def test_the_expectation_under_certainty_is_the_states_row(layout):
     """
     What a search scored at the check-in gathers instead of multiplying point masses.

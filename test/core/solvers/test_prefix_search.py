@@ -88,6 +88,24 @@ def test_blocks_of_states_are_searched_bit_for_bit_on_dense_and_sparse_models():
         split_results_equal_the_whole(model, plans, values, 2, halves)
 
 
+def test_a_level_extended_one_parent_row_at_a_time_finds_the_best_backups():
+    """
+    Blocks of one parent row, walked to the last level: many blocks keep none of their children.
+
+    Such a block once crashed the dense layout's step of its (no) survivors (counterexample at
+    κ = 13 and rover_6x11 at κ = 22 with the default limits).
+    """
+    for model in (map_model('rover_4x7', kappa=5), large_sparse_model(kappa=4)):
+        plans = random_plans(model, 4)
+        values = evaluate_plans(model, plans)
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(prefix_search, 'LEVEL_BLOCK_BYTES', 1)
+            patch.setattr(prefix_search, 'ENUMERATION_LIMIT', 1)
+            result = PrefixSearch(SearchTables(model, plans, values, 3), SLACK).run()
+        assert [level.prefix_length for level in result.levels] == [*range(1, model.kappa + 1)]
+        check_against_brute_force(model, plans, values, result)
+
+
 def test_states_finish_at_their_own_prefix_length(tmp_path):
     """Each state leaves the levels when its completions are scored; the last level is L."""
     world = load_map(write_random_grid_map(tmp_path / 'grid.yaml', 15, seed=3, kappa=7))
