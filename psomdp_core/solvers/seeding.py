@@ -35,6 +35,11 @@ and 55% on an 8469-state one (one search saved)."""
 STABLE_SWEEPS = 10
 """The number of sweeps without a change of the greedy policy that ends the value iteration of
 :func:`fully_observable_values`."""
+SWEEP_HORIZON_LIMIT = 100
+"""The most sweeps :func:`fully_observable_values` must run before it may stop, ⌈1/(1 − γ)⌉
+up to γ = 0.99; it runs at most ten times as many. Without the limit, their number grew as
+1/(1 − γ): a rover_4x7 solve at γ = 1 − 1e-10 did not end (10^10 sweeps), where the naive
+solver takes 0.02 s."""
 
 
 def seed_plans(
@@ -103,22 +108,22 @@ def fully_observable_values(model: PSOMDP) -> np.ndarray:
     Return U* of the fully observable MDP (a check-in after every step, Eq. (19) with ℓ = 1).
 
     It is solved exactly by policy iteration from the greedy policy of value-iteration sweeps: at
-    least ⌈1/(1 − γ)⌉, then until the greedy policy has not changed for ``STABLE_SWEEPS`` sweeps
-    (at most ten times as many). A greedy action that changes only to another within the
-    round-off of the values (:func:`~psomdp_core.solvers.iteration.round_off`) does not count
-    as a change: ties flipping on round-off kept a 200×200 grid sweeping to the cap (1000
-    sweeps, 1.6 s; 453 now, 0.7 s). Only the last ``STABLE_SWEEPS`` sweeps decide when to
-    stop, so the sweeps before the last ``STABLE_SWEEPS`` of the first ⌈1/(1 − γ)⌉ are not
-    compared (comparing them cost the 24-state rover map a quarter of this function: 275 µs →
-    204 µs). The sweeps save most of the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a 50×50
-    one.
+    least the horizon ⌈1/(1 − γ)⌉ (at most ``SWEEP_HORIZON_LIMIT``), then until the greedy
+    policy has not changed for ``STABLE_SWEEPS`` sweeps (at most ten times the horizon). A
+    greedy action that changes only to another within the round-off of the values
+    (:func:`~psomdp_core.solvers.iteration.round_off`) does not count as a change: ties
+    flipping on round-off kept a 200×200 grid sweeping to the cap (1000 sweeps, 1.6 s; 453
+    now, 0.7 s). Only the last ``STABLE_SWEEPS`` sweeps decide when to stop, so the sweeps
+    before the last ``STABLE_SWEEPS`` of the horizon are not compared (comparing them cost the
+    24-state rover map a quarter of this function: 275 µs → 204 µs). The sweeps save most of
+    the rounds: 12 → 1 on a 20×20 map, 53 → 1 on a 50×50 one.
 
     It is only a heuristic: it seeds the first plans (:func:`rollout_plans`); the solve is
     exact whatever it returns.
     """
     fully_observable = AtomicActions(model)
     rows = np.arange(model.num_states) * model.num_actions  # of the flattened (S, A) backups
-    horizon = int(np.ceil(1.0 / (1.0 - model.discount)))
+    horizon = min(int(np.ceil(1.0 / (1.0 - model.discount))), SWEEP_HORIZON_LIMIT)
     values, greedy, unchanged = np.zeros(model.num_states), None, 0
     for sweep in range(1, 10 * horizon + 1):
         backups = fully_observable.all_backups(values)

@@ -236,6 +236,34 @@ def test_maps_equal_the_naive_solver(name, kappa):
     )
 
 
+def test_a_discount_close_to_one_seeds_in_a_bounded_number_of_sweeps(monkeypatch):
+    """
+    At γ = 1 − 1e-10 the fully observable values need not 10^10 sweeps: both solvers agree.
+
+    Their sweeps are counted, and stopped well past the bound (10 × ``SWEEP_HORIZON_LIMIT``
+    sweeps, then a few policy-iteration rounds) rather than left to run.
+    """
+    model = map_model('rover_4x7', kappa=6, discount=1.0 - 1e-10)
+    fully_observable = map_model('rover_4x7', kappa=1, discount=1.0 - 1e-10)
+    sweeps = []
+    all_backups = seeding.AtomicActions.all_backups
+
+    def counted(self, values):
+        sweeps.append(None)
+        assert len(sweeps) <= 10 * seeding.SWEEP_HORIZON_LIMIT + 100, 'unbounded sweeps'
+        return all_backups(self, values)
+
+    monkeypatch.setattr(seeding.AtomicActions, 'all_backups', counted)
+    exact_fully_observable = solve(NaiveSolver(), fully_observable)
+    seeded = seeding.fully_observable_values(model)
+    margin = exact_fully_observable.error_bound + AGREEMENT * scale(seeded)
+    np.testing.assert_allclose(seeded, exact_fully_observable.values, rtol=0.0, atol=margin)
+    naive = solve(NaiveSolver(), model)
+    solution = solve(BranchAndBoundSolver(), model)
+    difference = np.max(np.abs(solution.values - naive.values))
+    assert difference <= solution.error_bound + naive.error_bound
+
+
 def test_counterexample_map_rewards_the_longer_period():
     """Fig. 2: from the starred cell, checking in every 3 ticks beats every 2 ticks."""
     world = map_world('counterexample')
