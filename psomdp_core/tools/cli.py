@@ -3,7 +3,8 @@ The ``psomdp`` command: solve a PSO-MDP file, its bounds, check-in values, κ sw
 
 ``simulate`` runs the solved plans in the closed loop of the nodes
 (:mod:`psomdp_core.execution.closed_loop`), passes missed with a probability, and prints the
-mean return on one line: ``return=MEAN ci95=HALF_WIDTH loss=PERCENT%``.
+mean return on one line: ``return=MEAN ci95=HALF_WIDTH loss=PERCENT%`` (``loss=n/a`` where
+U*(start) is 0, ``ci95=inf`` for one episode).
 
 Every subcommand reads a grid map (``.yaml``/``.yml``) or a generic model (``.npz``, see
 :mod:`psomdp_core.files.problem`); ``--kappa`` or ``--schedule`` (the gaps of a pass
@@ -350,6 +351,7 @@ def run_simulate(arguments: argparse.Namespace) -> None:
     episodes = validated_count('--episodes', arguments.episodes)
     pass_delay = validated_count('--pass-delay', arguments.pass_delay, minimum=0)
     max_ticks = validated_count('--max-ticks', arguments.max_ticks)
+    seed = validated_count('--seed', arguments.seed, minimum=0)
     problem = load(arguments)
     solution, _ = timed_solve(arguments, problem.model)
     goals = () if problem.grid is None else problem.grid.goal_states
@@ -360,7 +362,7 @@ def run_simulate(arguments: argparse.Namespace) -> None:
         problem.start_state,
         goals,
         episodes,
-        arguments.seed,
+        seed,
         max_ticks,
         probability,
         pass_delay,
@@ -368,8 +370,8 @@ def run_simulate(arguments: argparse.Namespace) -> None:
         arguments.checkin_grace,
     )
     optimum = solution.values[problem.start_state]
-    loss = (optimum - run.mean) / abs(optimum) * 100.0 if optimum != 0 else float('nan')
-    print(f'return={run.mean:.4f} ci95={run.half_width:.4f} loss={loss:.2f}%')
+    loss = f'{(optimum - run.mean) / abs(optimum) * 100.0:.2f}%' if optimum != 0 else 'n/a'
+    print(f'return={run.mean:.4f} ci95={run.half_width:.4f} loss={loss}')
     print(
         f'U*(start)={optimum:.4f} episodes={episodes} goal_reached={int(run.reached.sum())} '
         f'passes_missed={run.missed_passes} passes_late={run.late_passes} '

@@ -571,6 +571,14 @@ def test_simulate_prints_the_mean_return_its_half_width_and_the_loss(capsys):
     assert results['continue', '0.3']['return'] > results['wait', '0.3']['return']
 
 
+def test_simulate_of_a_start_worth_nothing_has_no_relative_loss(capsys):
+    """At γ = 0 the rover map's start is worth 0: the loss is n/a, not nan%."""
+    argv = ['simulate', ROVER, '--kappa', '4', '--discount', '0', '--episodes', '1']
+    status, out, err = run(capsys, *argv)
+    assert status == 0 and err == ''
+    assert out.splitlines()[0] == 'return=0.0000 ci95=inf loss=n/a'
+
+
 @pytest.mark.parametrize(
     'arguments, message',
     [
@@ -581,6 +589,7 @@ def test_simulate_prints_the_mean_return_its_half_width_and_the_loss(capsys):
         (['--episodes', '0'], '--episodes must be an integer >= 1, got 0'),
         (['--pass-delay', '-1'], '--pass-delay must be an integer >= 0, got -1'),
         (['--max-ticks', '0'], '--max-ticks must be an integer >= 1, got 0'),
+        (['--seed', '-1'], '--seed must be an integer >= 0, got -1'),
         (['--checkin-grace', '4'], 'checkin_grace must be shorter than the shortest gap'),
         (['--on-missed-pass', 'hope'], "argument --on-missed-pass: invalid choice: 'hope'"),
         (['--kappa', '0'], 'kappa must be a positive integer, got 0'),
