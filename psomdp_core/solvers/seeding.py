@@ -39,7 +39,7 @@ SWEEP_HORIZON_LIMIT = 100
 """The most sweeps :func:`fully_observable_values` must run before it may stop, ⌈1/(1 − γ)⌉
 up to γ = 0.99; it runs at most ten times as many. Without the limit, their number grew as
 1/(1 − γ): a rover_4x7 solve at γ = 1 − 1e-10 did not end (10^10 sweeps), where the naive
-solver takes 0.02 s."""
+solver takes 0.01 s."""
 
 
 def seed_plans(
