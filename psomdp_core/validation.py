@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 from typing import Tuple
 
@@ -12,6 +13,27 @@ from psomdp_core.solvers.sequences import LARGEST_CODE
 def shown(value: object) -> str:
     """Return the ``repr`` of a value for an error message, showing numpy scalars as numbers."""
     return repr(value.item() if isinstance(value, np.generic) else value)
+
+
+def as_float(value: numbers.Real) -> float:
+    """
+    Return a real number as a float; an integer too large for one is ±inf.
+
+    A YAML integer of 400 digits is a Python int that ``float()`` refuses with OverflowError.
+    """
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf if value > 0 else -math.inf
+
+
+def is_finite_real(value: object) -> bool:
+    """Return whether ``value`` is a real number (not a bool) whose float is finite."""
+    return (
+        not isinstance(value, bool)
+        and isinstance(value, numbers.Real)
+        and math.isfinite(as_float(value))
+    )
 
 
 def validated_kappa(kappa: object) -> int:
@@ -82,7 +104,7 @@ def validated_discount(discount: object) -> float:
     """Return γ as a float; raise ValueError unless it is a number in [0, 1)."""
     if isinstance(discount, bool) or not isinstance(discount, numbers.Real):
         raise ValueError(f'discount must be a number in [0, 1), got {shown(discount)}')
-    if not (0.0 <= float(discount) < 1.0):
+    if not (0.0 <= as_float(discount) < 1.0):
         raise ValueError(f'discount must lie in [0, 1), got {shown(discount)}')
     return float(discount)
 
@@ -92,7 +114,7 @@ def validated_tolerance(tolerance: object) -> float:
     if (
         isinstance(tolerance, bool)
         or not isinstance(tolerance, numbers.Real)
-        or not 0 < float(tolerance) < np.inf
+        or not 0 < as_float(tolerance) < np.inf
     ):
         raise ValueError(f'tolerance must be a positive number, got {shown(tolerance)}')
     return float(tolerance)
@@ -110,7 +132,7 @@ def validated_probability(name: str, value: object) -> float:
     if (
         isinstance(value, bool)
         or not isinstance(value, numbers.Real)
-        or not 0.0 <= float(value) <= 1.0
+        or not 0.0 <= as_float(value) <= 1.0
     ):
         raise ValueError(f'{name} must be a probability in [0, 1], got {shown(value)}')
     return float(value)

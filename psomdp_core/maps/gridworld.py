@@ -26,8 +26,6 @@ with one line naming the states and the memory, not after minutes of building.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-import math
-import numbers
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
@@ -37,7 +35,7 @@ from psomdp_core.maps.cell_geometry import CellGeometry
 from psomdp_core.maps.occupancy import load_occupancy_map, OccupancyMap
 from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.problem_size import check_problem_size
-from psomdp_core.validation import validated_discount, validated_period
+from psomdp_core.validation import is_finite_real, validated_discount, validated_period
 import scipy.sparse as sp
 
 ACTION_NAMES = ('N', 'E', 'S', 'W', 'noop')
@@ -509,7 +507,7 @@ def _validated_section(
 
 
 def _validated_real(value: object, what: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+    if not is_finite_real(value):
         raise ValueError(f'{what} must be a finite number, got {value!r}')
 
 

@@ -36,8 +36,6 @@ the 16-bit range map_server reads are refused.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
-import numbers
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
@@ -46,6 +44,7 @@ from PIL import Image, UnidentifiedImageError
 from psomdp_core.files.file_schema import check_regular_file, PathLike, read_yaml
 from psomdp_core.maps.cell_geometry import CellGeometry, COORDINATE_LIMIT
 from psomdp_core.solvers.memory import check_memory
+from psomdp_core.validation import is_finite_real
 
 NAV2_REQUIRED_KEYS = ('image', 'resolution', 'origin', 'negate', 'occupied_thresh', 'free_thresh')
 MODES = ('trinary', 'scale', 'raw')
@@ -332,6 +331,8 @@ def _read_image(
         raise ValueError(f'image {str(path)!r} is too large: {error}') from None
     except ValueError as error:
         raise ValueError(f'image {str(path)!r}: {error}') from None
+    except SyntaxError as error:  # Pillow's error for a broken PNG chunk
+        raise ValueError(f'image {str(path)!r} cannot be decoded: {error}') from None
     except OSError as error:
         if error.filename is not None:
             raise
@@ -350,7 +351,7 @@ def _validated_origin(origin: object) -> Tuple[float, float]:
         isinstance(origin, (str, bytes))
         or not isinstance(origin, Sequence)
         or len(origin) != 3
-        or not all(_is_finite_number(value) for value in origin)
+        or not all(is_finite_real(value) for value in origin)
     ):
         raise ValueError(f'origin must be [x, y, yaw] of three finite numbers, got {origin!r}')
     far = [value for value in origin[:2] if abs(value) > COORDINATE_LIMIT]
@@ -366,14 +367,10 @@ def _validated_origin(origin: object) -> Tuple[float, float]:
 
 
 def _check_positive(value: object, what: str) -> None:
-    if not (_is_finite_number(value) and value > 0):
+    if not (is_finite_real(value) and value > 0):
         raise ValueError(f'{what} must be a positive number, got {value!r}')
 
 
 def _check_fraction(value: object, what: str) -> None:
-    if not (_is_finite_number(value) and 0.0 <= value <= 1.0):
+    if not (is_finite_real(value) and 0.0 <= value <= 1.0):
         raise ValueError(f'{what} must be a number in [0, 1], got {value!r}')
-
-
-def _is_finite_number(value: object) -> bool:
-    return not isinstance(value, bool) and isinstance(value, numbers.Real) and math.isfinite(value)

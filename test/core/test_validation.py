@@ -63,6 +63,7 @@ def test_discount_accepts_numbers_in_zero_to_one(discount):
         (-0.1, 'discount must lie in [0, 1), got -0.1'),
         (float('nan'), 'discount must lie in [0, 1), got nan'),
         (np.float64(1.5), 'discount must lie in [0, 1), got 1.5'),
+        (10**400, f'discount must lie in [0, 1), got {10**400}'),  # too large for a float
         ('0.9', "discount must be a number in [0, 1), got '0.9'"),
         (False, 'discount must be a number in [0, 1), got False'),
         (None, 'discount must be a number in [0, 1), got None'),
@@ -86,6 +87,7 @@ def test_tolerance_accepts_positive_finite_numbers(tolerance):
         (-1e-9, '-1e-09'),
         (float('inf'), 'inf'),
         (float('nan'), 'nan'),
+        (10**400, str(10**400)),
         ('1e-9', "'1e-9'"),
         (True, 'True'),
         (None, 'None'),

@@ -306,6 +306,10 @@ def test_bad_overrides_are_argument_errors_not_file_errors(arguments, message):
             changed(rewards={**VALID_MAP['rewards'], 'step': True}),
             'rewards.step must be a finite number, got True',
         ),
+        (
+            changed(rewards={**VALID_MAP['rewards'], 'goal': 10**400}),
+            'rewards.goal must be a finite number, got 10000000000',
+        ),
         (changed(cell_size=0.0), 'cell_size must be positive, got 0.0'),
         (changed(cell_size=-2), 'cell_size must be positive, got -2'),
         (changed(cell_size='1m'), "cell_size must be a finite number, got '1m'"),

@@ -164,6 +164,8 @@ def test_whole_multiples_within_round_off():
         ({'free_thresh': 0.7}, r'free_thresh 0.7 must be below occupied_thresh 0.65'),
         ({'occupied_thresh': 1.5}, r'occupied_thresh must be a number in \[0, 1\], got 1.5'),
         ({'resolution': -0.1}, r'resolution must be a positive number, got -0.1'),
+        ({'resolution': 10**400}, r'resolution must be a positive number, got 1000'),
+        ({'free_thresh': 10**400}, r'free_thresh must be a number in \[0, 1\], got 1000'),
         ({'image': "''"}, r"image must be a file name, got ''"),
     ],
 )
@@ -249,6 +251,18 @@ def test_a_truncated_image_names_the_image(tmp_path):
     image = tmp_path / 'map.pgm'
     image.write_bytes(image.read_bytes()[:-100])
     with pytest.raises(ValueError, match=r"image '.*map\.pgm' cannot be decoded: .*truncated"):
+        load_occupancy_map(path)
+
+
+def test_a_png_with_a_broken_chunk_names_the_image(tmp_path):
+    """Pillow raises SyntaxError for a chunk it cannot parse (here: IDAT's length zeroed)."""
+    path = write_map(tmp_path, np.full((8, 10), 255), name='map.png')
+    image = tmp_path / 'map.png'
+    data = bytearray(image.read_bytes())
+    length = data.index(b'IDAT') - 4
+    data[length: length + 4] = bytes(4)
+    image.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"image '.*map\.png' cannot be decoded: broken PNG"):
         load_occupancy_map(path)
 
 
