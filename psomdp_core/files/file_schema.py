@@ -163,6 +163,9 @@ def _npy_data_bytes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> Optional
         header_bytes = member.tell()
     if dtype.hasobject:
         return 0  # read_array refuses pickled objects before reading them
+    if dtype.itemsize == 0 and math.prod(shape) > 0:
+        # Elements of no bytes (|V0, <U0) would pass the size check at any shape.
+        raise ValueError(f'{info.filename} declares {shape} elements of 0 bytes ({dtype})')
     declared = math.prod(shape) * dtype.itemsize
     if declared > info.file_size - header_bytes:
         raise ValueError(

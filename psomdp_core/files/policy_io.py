@@ -203,7 +203,9 @@ def _policy_from_arrays(arrays: dict) -> Policy:
         phase_values, phase_plans = _schedule_arrays(arrays)
     num_states = phase_values.shape[1]
     cells = arrays.get('cells')
-    if cells is not None and (cells.dtype.kind not in 'iu' or cells.shape != (num_states, 2)):
+    if cells is not None and (
+        cells.dtype.kind not in 'iu' or cells.shape != (num_states, 2) or not _fits_int64(cells)
+    ):
         raise ValueError(
             'cells must be integers of shape (S, 2) = '
             f'({num_states}, 2), got shape {cells.shape}'
@@ -235,6 +237,7 @@ def _periodic_arrays(
         plans.dtype.kind not in 'iu'
         or plans.shape != (values.shape[0], kappa)
         or np.any(plans < 0)
+        or not _fits_int64(plans)
     ):
         raise ValueError(
             'plans must be non-negative action indices of shape (S, kappa) = '
@@ -273,6 +276,11 @@ def _schedule_arrays(arrays: dict) -> Tuple[np.ndarray, Tuple[np.ndarray, ...]]:
             )
     unpadded = (plans[phase, :, :gap].astype(np.int64) for phase, gap in enumerate(schedule))
     return values, tuple(unpadded)
+
+
+def _fits_int64(indices: np.ndarray) -> bool:
+    """Return whether integer ``indices`` survive a cast to int64 (uint64 ones above 2^63 wrap)."""
+    return indices.size == 0 or int(indices.max()) <= np.iinfo(np.int64).max
 
 
 def _check_finite(values: np.ndarray) -> None:

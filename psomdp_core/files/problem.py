@@ -23,6 +23,7 @@ from psomdp_core.validation import validated_discount, validated_period
 MAP_SUFFIXES = ('.yaml', '.yml')
 MODEL_SUFFIX = '.npz'
 MODEL_ARRAYS = ('T', 'R')
+MODEL_ARRAY_KINDS = 'buif'  # numpy dtype kinds of real numbers
 MODEL_SCALAR_KINDS = {
     'discount': 'fiu',
     'kappa': 'iu',
@@ -116,6 +117,12 @@ def _model_and_start(
         optional=(*MODEL_SCALAR_KINDS, MODEL_SCHEDULE, *MODEL_NAMES),
         what='the model archive',
     )
+    for key in MODEL_ARRAYS:
+        if arrays[key].dtype.kind not in MODEL_ARRAY_KINDS:
+            raise ValueError(
+                f'{key} must be an array of real numbers, got a {arrays[key].dtype} array of '
+                f'shape {arrays[key].shape}'
+            )
     scalars = {
         key: npz_scalar(arrays[key], key, kinds)
         for key, kinds in MODEL_SCALAR_KINDS.items()

@@ -143,6 +143,14 @@ def test_a_header_that_claims_more_than_its_member_holds_is_refused_unread(tmp_p
         read_npz_arrays(lying_archive(tmp_path / 'policy.npz'))
 
 
+def test_elements_of_no_bytes_are_refused_before_the_size_check(tmp_path):
+    """A |V0 header passes the size check at any shape: (1, 10^5, 10^5) took a minute."""
+    path = tmp_path / 'model.npz'
+    np.savez(path, T=np.zeros((1, 2000, 2000), dtype='V0'))
+    with pytest.raises(ValueError, match=r'T\.npy declares \(1, 2000, 2000\) elements of 0 bytes'):
+        read_npz_arrays(path)
+
+
 @pytest.mark.parametrize('target', ['/dev/zero', '/dev/full'])
 def test_a_device_behind_a_symlink_is_never_read(tmp_path, target):
     link = tmp_path / 'policy.npz'

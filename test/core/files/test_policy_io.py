@@ -242,6 +242,14 @@ def good_arrays(world) -> dict:
             r'plans must be non-negative action indices of shape \(S, kappa\) = \(24, 2\)',
         ),
         ({'plans': -np.ones((24, 2), dtype=int)}, 'plans must be non-negative action indices'),
+        (
+            {'plans': np.full((24, 2), 2**64 - 1, dtype=np.uint64)},  # -1 once cast to int64
+            'plans must be non-negative action indices',
+        ),
+        (
+            {'cells': np.full((24, 2), 2**64 - 1, dtype=np.uint64)},
+            r'cells must be integers of shape \(S, 2\)',
+        ),
         ({'plans': np.zeros((24, 2))}, r'plans must be .*, got float64 array of shape \(24, 2\)'),
         ({'plans': np.full((24, 2), 9)}, r'plans must hold actions in \[0, 5\), got 9'),
         ({'values': np.r_[np.zeros(23), np.nan]}, 'values must be finite, got nan at state 23'),

@@ -99,6 +99,10 @@ def test_arguments_supply_and_override_kappa_and_discount(tmp_path):
             {'kappa': 2, 'discount': 0.5, 'gamma': 0.5},
             r'unknown key\(s\) in the model archive: gamma',
         ),
+        (
+            {'kappa': 2, 'discount': 0.5, 'R': REWARDS.astype(str)},
+            r'R must be an array of real numbers, got a <U\d+ array of shape',
+        ),
         ({'kappa': 0, 'discount': 0.5}, 'kappa must be a positive integer, got 0'),
         ({'kappa': 2.0, 'discount': 0.5}, 'kappa must be a single integer, got a float64 array'),
         (
