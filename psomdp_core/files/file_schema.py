@@ -93,10 +93,21 @@ def read_yaml(path: Path) -> object:
     """
     Return the YAML document of the file ``path`` (read by :func:`read_text`, :class:`YamlLoader`).
 
-    ValueError names what is wrong; OSError is raised when the file cannot be read.
+    ValueError names what is wrong; OSError is raised when the file cannot be read. A document
+    with an alias (``*name``) is refused before it is built: half a kilobyte of nested aliases
+    is a billion values to every check and error message that walks them (a map's ``name``
+    took 2.5 GB and 40 s to refuse, a ``checkin_schedule`` more than a minute).
     """
+    text = read_text(path)
     try:
-        return yaml.load(read_text(path), Loader=YamlLoader)
+        for event in yaml.parse(text, Loader=YamlLoader):
+            if isinstance(event, yaml.AliasEvent):
+                mark = event.start_mark
+                raise ValueError(
+                    f'YAML aliases are not accepted, got *{event.anchor} at line '
+                    f'{mark.line + 1}, column {mark.column + 1}'
+                )
+        return yaml.load(text, Loader=YamlLoader)
     except yaml.YAMLError as error:
         raise ValueError(f'not valid YAML: {" ".join(str(error).split())}') from None
 

@@ -166,6 +166,17 @@ def test_a_directory_is_not_read_as_text(tmp_path):
         read_text(tmp_path)
 
 
+def test_a_yaml_alias_is_refused_where_it_is_and_an_anchor_alone_is_not(tmp_path):
+    path = tmp_path / 'map.yaml'
+    path.write_text('name: [&a [1, 2], *a]\n', encoding='utf-8')
+    with pytest.raises(
+        ValueError, match=r'^YAML aliases are not accepted, got \*a at line 1, column 19$'
+    ):
+        read_yaml(path)
+    path.write_text('name: &a [1, 2]\n', encoding='utf-8')
+    assert read_yaml(path) == {'name': [1, 2]}
+
+
 def test_yaml_numbers_as_map_server_reads_them(tmp_path):
     path = tmp_path / 'numbers.yaml'
     path.write_text('a: 5e-2\nb: 1e-12\nc: 1.0e+308\nd: 12\ne: x1e5\nf: -2E3\n', encoding='utf-8')
