@@ -94,9 +94,12 @@ def read_yaml(path: Path) -> object:
     Return the YAML document of the file ``path`` (read by :func:`read_text`, :class:`YamlLoader`).
 
     ValueError names what is wrong; OSError is raised when the file cannot be read. A document
-    with an alias (``*name``) is refused before it is built: half a kilobyte of nested aliases
-    is a billion values to every check and error message that walks them (a map's ``name``
-    took 2.5 GB and 40 s to refuse, a ``checkin_schedule`` more than a minute).
+    with an alias (``*name``, merge keys ``<<: *name`` too) is refused before it is built: half
+    a kilobyte of nested aliases is a billion values to every check and error message that
+    walks them (a map's ``name`` took 2.5 GB and 40 s to refuse, a ``checkin_schedule`` more
+    than a minute). The parser's events are read first and the document built afterwards, so
+    the text is parsed twice (the composer of libyaml's loader cannot be hooked): about
+    doubling the read of a large file of numbers, nothing a map file notices.
     """
     text = read_text(path)
     try:
@@ -117,8 +120,9 @@ def read_npz_arrays(path: Path) -> Dict[str, np.ndarray]:
     Return every array of the ``.npz`` archive at ``path`` (no pickled objects).
 
     It raises ValueError for a file that is not a regular file or not a readable archive, and
-    for a member whose ``.npy`` header claims more data than the member holds (checked before
-    anything is read) or more than the available memory; OSError if the file is unreadable.
+    for a member whose ``.npy`` header claims more data than the member holds or elements of
+    no bytes (checked before anything is read), or more than the available memory; OSError if
+    the file is unreadable.
     """
     check_regular_file(path)
     with path.open('rb') as stream:
@@ -158,7 +162,8 @@ def _npy_data_bytes(archive: zipfile.ZipFile, info: zipfile.ZipInfo) -> Optional
     """
     Return the bytes of data the member's ``.npy`` header declares, None if it is no array.
 
-    Raise ValueError when the header is unreadable or declares more than the member holds.
+    Raise ValueError when the header is unreadable, declares more than the member holds, or
+    declares elements of no bytes (``|V0``), which would pass that check at any shape.
     """
     if not info.filename.endswith(NPY_SUFFIX):
         return None

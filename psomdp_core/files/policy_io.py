@@ -203,13 +203,13 @@ def _policy_from_arrays(arrays: dict) -> Policy:
         phase_values, phase_plans = _schedule_arrays(arrays)
     num_states = phase_values.shape[1]
     cells = arrays.get('cells')
-    if cells is not None and (
-        cells.dtype.kind not in 'iu' or cells.shape != (num_states, 2) or not _fits_int64(cells)
-    ):
+    if cells is not None and (cells.dtype.kind not in 'iu' or cells.shape != (num_states, 2)):
         raise ValueError(
             'cells must be integers of shape (S, 2) = '
             f'({num_states}, 2), got shape {cells.shape}'
         )
+    if cells is not None:
+        _check_fits_int64(cells, 'cells')
     error_bound = npz_scalar(arrays['error_bound'], 'error_bound', 'f')
     if not 0.0 <= error_bound < np.inf:
         raise ValueError(f'error_bound must be a finite number >= 0, got {error_bound}')
@@ -237,12 +237,12 @@ def _periodic_arrays(
         plans.dtype.kind not in 'iu'
         or plans.shape != (values.shape[0], kappa)
         or np.any(plans < 0)
-        or not _fits_int64(plans)
     ):
         raise ValueError(
             'plans must be non-negative action indices of shape (S, kappa) = '
             f'({values.shape[0]}, {kappa}), got {plans.dtype} array of shape {plans.shape}'
         )
+    _check_fits_int64(plans, 'plans')
     return values[None, :], (plans.astype(np.int64),)
 
 
@@ -268,6 +268,7 @@ def _schedule_arrays(arrays: dict) -> Tuple[np.ndarray, Tuple[np.ndarray, ...]]:
             f'plans must be action indices of shape (m, S, max gap) = {expected}, '
             f'got {plans.dtype} array of shape {plans.shape}'
         )
+    _check_fits_int64(plans, 'plans')
     for phase, gap in enumerate(schedule):
         if np.any(plans[phase, :, :gap] < 0) or np.any(plans[phase, :, gap:] != -1):
             raise ValueError(
@@ -278,9 +279,15 @@ def _schedule_arrays(arrays: dict) -> Tuple[np.ndarray, Tuple[np.ndarray, ...]]:
     return values, tuple(unpadded)
 
 
-def _fits_int64(indices: np.ndarray) -> bool:
-    """Return whether integer ``indices`` survive a cast to int64 (uint64 ones above 2^63 wrap)."""
-    return indices.size == 0 or int(indices.max()) <= np.iinfo(np.int64).max
+def _check_fits_int64(indices: np.ndarray, key: str) -> None:
+    """
+    Raise ValueError naming ``key`` and the value if integer ``indices`` do not fit in int64.
+
+    uint64 values of 2^63 or more would wrap to negative numbers when cast (2^64 − 1 to −1).
+    """
+    largest = int(indices.max(initial=0))
+    if largest > np.iinfo(np.int64).max:
+        raise ValueError(f'{key} must be indices below 2^63, got {largest}')
 
 
 def _check_finite(values: np.ndarray) -> None:

@@ -331,10 +331,8 @@ def _read_image(
         raise ValueError(f'image {str(path)!r} is too large: {error}') from None
     except ValueError as error:
         raise ValueError(f'image {str(path)!r}: {error}') from None
-    except SyntaxError as error:  # Pillow's error for a broken PNG chunk
-        raise ValueError(f'image {str(path)!r} cannot be decoded: {error}') from None
-    except OSError as error:
-        if error.filename is not None:
+    except (SyntaxError, OSError) as error:  # SyntaxError: Pillow's broken PNG chunk
+        if isinstance(error, OSError) and error.filename is not None:
             raise
         # Pillow's decoding errors name no file: e.g. "image file is truncated"
         raise ValueError(f'image {str(path)!r} cannot be decoded: {error}') from None

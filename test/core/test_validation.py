@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+import math
 import re
 
 import numpy as np
 from psomdp_core.validation import (
+    as_float,
+    is_finite_real,
     shown,
     validated_count,
     validated_discount,
@@ -63,7 +67,9 @@ def test_discount_accepts_numbers_in_zero_to_one(discount):
         (-0.1, 'discount must lie in [0, 1), got -0.1'),
         (float('nan'), 'discount must lie in [0, 1), got nan'),
         (np.float64(1.5), 'discount must lie in [0, 1), got 1.5'),
-        (10**400, f'discount must lie in [0, 1), got {10**400}'),  # too large for a float
+        pytest.param(
+            10**400, f'discount must lie in [0, 1), got {10**400}', id='int-too-large-for-float'
+        ),
         ('0.9', "discount must be a number in [0, 1), got '0.9'"),
         (False, 'discount must be a number in [0, 1), got False'),
         (None, 'discount must be a number in [0, 1), got None'),
@@ -87,7 +93,7 @@ def test_tolerance_accepts_positive_finite_numbers(tolerance):
         (-1e-9, '-1e-09'),
         (float('inf'), 'inf'),
         (float('nan'), 'nan'),
-        (10**400, str(10**400)),
+        pytest.param(10**400, str(10**400), id='int-too-large-for-float'),
         ('1e-9', "'1e-9'"),
         (True, 'True'),
         (None, 'None'),
@@ -157,3 +163,24 @@ def test_a_period_is_kappa_or_a_schedule_never_both_nor_neither():
         validated_period(5, [2, 3])
     with pytest.raises(ValueError, match='give kappa or checkin_schedule'):
         validated_period(None, None)
+
+
+@pytest.mark.parametrize(
+    'value, expected',
+    [
+        (10**400, math.inf),
+        (-(10**400), -math.inf),
+        (np.uint64(2**64 - 1), float(2**64 - 1)),
+        (Fraction(1, 3), 1 / 3),
+        (Fraction(10**400, 3), math.inf),
+        (-2, -2.0),
+    ],
+)
+def test_a_real_number_is_a_float_and_one_too_large_is_infinite(value, expected):
+    assert as_float(value) == expected
+    assert is_finite_real(value) == math.isfinite(expected)
+
+
+def test_only_real_numbers_other_than_bools_can_be_finite():
+    for value in (True, '1.0', None, 1j, float('nan'), np.float64(np.inf)):
+        assert not is_finite_real(value)

@@ -149,6 +149,8 @@ def test_elements_of_no_bytes_are_refused_before_the_size_check(tmp_path):
     np.savez(path, T=np.zeros((1, 2000, 2000), dtype='V0'))
     with pytest.raises(ValueError, match=r'T\.npy declares \(1, 2000, 2000\) elements of 0 bytes'):
         read_npz_arrays(path)
+    np.savez(path, T=np.zeros((0, 2000), dtype='V0'))  # no elements: nothing to refuse
+    assert read_npz_arrays(path)['T'].shape == (0, 2000)
 
 
 @pytest.mark.parametrize('target', ['/dev/zero', '/dev/full'])

@@ -244,11 +244,11 @@ def good_arrays(world) -> dict:
         ({'plans': -np.ones((24, 2), dtype=int)}, 'plans must be non-negative action indices'),
         (
             {'plans': np.full((24, 2), 2**64 - 1, dtype=np.uint64)},  # -1 once cast to int64
-            'plans must be non-negative action indices',
+            'plans must be indices below 2\\^63, got 18446744073709551615',
         ),
         (
-            {'cells': np.full((24, 2), 2**64 - 1, dtype=np.uint64)},
-            r'cells must be integers of shape \(S, 2\)',
+            {'cells': np.full((24, 2), 2**63, dtype=np.uint64)},
+            'cells must be indices below 2\\^63, got 9223372036854775808',
         ),
         ({'plans': np.zeros((24, 2))}, r'plans must be .*, got float64 array of shape \(24, 2\)'),
         ({'plans': np.full((24, 2), 9)}, r'plans must hold actions in \[0, 5\), got 9'),
@@ -350,6 +350,10 @@ def schedule_arrays(world) -> dict:
         ({'plans': np.zeros((2, 24, 4), dtype=int)}, r'plans .* \(m, S, max gap\) = \(2, 24, 3\)'),
         ({'plans': np.zeros((2, 24, 3), dtype=int)}, 'plans of phase 1 must be .* then -1'),
         ({'plans': -np.ones((2, 24, 3), dtype=int)}, 'plans of phase 0 must be non-negative'),
+        (
+            {'schedule': np.array([3, 3]), 'plans': np.full((2, 24, 3), 2**64 - 1, np.uint64)},
+            'plans must be indices below 2\\^63, got 18446744073709551615',
+        ),
     ],
 )
 def test_malformed_schedule_files_are_refused(tmp_path, world, changes, message):

@@ -238,10 +238,11 @@ def test_maps_equal_the_naive_solver(name, kappa):
 
 def test_a_discount_close_to_one_seeds_in_a_bounded_number_of_sweeps(monkeypatch):
     """
-    At γ = 1 − 1e-10 the fully observable values need not 10^10 sweeps: both solvers agree.
+    At γ = 1 − 1e-10 the fully observable values take a bounded number of sweeps, not 10^10.
 
-    Their sweeps are counted, and stopped well past the bound (10 × ``SWEEP_HORIZON_LIMIT``
-    sweeps, then a few policy-iteration rounds) rather than left to run.
+    The seeding's sweeps are counted, and stopped well past the bound (10 ×
+    ``SWEEP_HORIZON_LIMIT`` sweeps, then a few policy-iteration rounds) rather than left to
+    run; both solvers then agree within their error bounds.
     """
     model = map_model('rover_4x7', kappa=6, discount=1.0 - 1e-10)
     fully_observable = map_model('rover_4x7', kappa=1, discount=1.0 - 1e-10)
@@ -253,9 +254,10 @@ def test_a_discount_close_to_one_seeds_in_a_bounded_number_of_sweeps(monkeypatch
         assert len(sweeps) <= 10 * seeding.SWEEP_HORIZON_LIMIT + 100, 'unbounded sweeps'
         return all_backups(self, values)
 
-    monkeypatch.setattr(seeding.AtomicActions, 'all_backups', counted)
     exact_fully_observable = solve(NaiveSolver(), fully_observable)
+    monkeypatch.setattr(seeding.AtomicActions, 'all_backups', counted)
     seeded = seeding.fully_observable_values(model)
+    sweeps.clear()
     margin = exact_fully_observable.error_bound + AGREEMENT * scale(seeded)
     np.testing.assert_allclose(seeded, exact_fully_observable.values, rtol=0.0, atol=margin)
     naive = solve(NaiveSolver(), model)

@@ -235,7 +235,7 @@ def test_the_best_prepended_backup_in_chunks_is_the_first_maximiser_among_ties(l
 
 @pytest.mark.parametrize('layout', [DenseOperators, SparseOperators])
 def test_no_belief_rows_step_expand_and_score_to_no_rows(layout):
-    """A level block whose children are all pruned leaves no rows: every operator takes them."""
+    """A level block whose children all get pruned has no rows: step and score them to none."""
     model = large_sparse_model(num_states=40, kappa=4)
     operators = layout(model)
     none = operators.point_masses(np.arange(0))
