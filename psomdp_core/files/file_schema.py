@@ -10,6 +10,7 @@ An output never replaces a file the same command reads (:func:`check_output_not_
 
 from __future__ import annotations
 
+from collections.abc import Hashable
 import math
 import os
 from pathlib import Path
@@ -39,13 +40,34 @@ FILE_KINDS = (
 )
 
 
+MERGE_TAG = 'tag:yaml.org,2002:merge'
+
+
 class YamlLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # libyaml's parser if present
     """
     PyYAML's safe loader, reading every number map_server (yaml-cpp) reads as one.
 
     YAML 1.1 needs a dot in a float, so PyYAML reads ``5e-2`` and ``1e-12`` as strings;
-    YAML 1.2 and yaml-cpp read them as numbers, and so does this loader.
+    YAML 1.2 and yaml-cpp read them as numbers, and so does this loader. A mapping that holds
+    a key twice is refused (PyYAML keeps the last silently; YAML forbids it).
     """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        """Return the mapping of ``node``; raise ConstructorError for a key given twice."""
+        seen = set()
+        for key_node, _ in node.value:
+            if key_node.tag == MERGE_TAG:  # ``<<: {…}``: its keys may be given again
+                continue
+            key = self.construct_object(key_node, deep=True)
+            if not isinstance(key, Hashable):  # refused by PyYAML itself
+                continue
+            if key in seen:
+                mark = key_node.start_mark
+                raise yaml.constructor.ConstructorError(
+                    None, None, f'key {key!r} given twice (again at line {mark.line + 1})'
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep)
 
 
 YamlLoader.add_implicit_resolver(

@@ -179,6 +179,20 @@ def test_a_yaml_alias_is_refused_where_it_is_and_an_anchor_alone_is_not(tmp_path
     assert read_yaml(path) == {'name': [1, 2]}
 
 
+def test_a_key_given_twice_is_refused_with_its_line(tmp_path):
+    path = tmp_path / 'map.yaml'
+    for text, key, line in (
+        ('kappa: 4\nrewards: {goal: 1, goal: 2}\n', 'goal', 2),
+        ('kappa: 4\nrewards: {}\nkappa: 5\n', 'kappa', 3),
+    ):
+        path.write_text(text, encoding='utf-8')
+        message = rf"^not valid YAML: key '{key}' given twice \(again at line {line}\)$"
+        with pytest.raises(ValueError, match=message):
+            read_yaml(path)
+    path.write_text('<<: {kappa: 4}\nkappa: 5\n', encoding='utf-8')  # a merge's key is not
+    assert read_yaml(path) == {'kappa': 5}
+
+
 def test_yaml_numbers_as_map_server_reads_them(tmp_path):
     path = tmp_path / 'numbers.yaml'
     path.write_text('a: 5e-2\nb: 1e-12\nc: 1.0e+308\nd: 12\ne: x1e5\nf: -2E3\n', encoding='utf-8')
