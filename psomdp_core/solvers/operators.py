@@ -180,11 +180,7 @@ class BeliefOperators:
         n states, None for every state.
         """
         num_actions = self.model.num_actions
-        by_state, count = self._by_state, self.model.num_states
-        if states is not None:
-            start, stop = consecutive_bounds(states, count)
-            if stop - start < count:  # a sparse slice copies; every state: the whole matrix
-                by_state, count = by_state[start * num_actions: stop * num_actions], stop - start
+        by_state, count = _state_rows(self._by_state, states, self.model.num_states, num_actions)
         successors = np.asarray(by_state @ values)
         return successors.reshape((count, num_actions) + values.shape[1:])
 
@@ -201,11 +197,7 @@ class BeliefOperators:
         self, action: int, values: np.ndarray, states: Optional[slice] = None
     ) -> np.ndarray:
         """Return ``T_action @ values`` at ``states`` (a slice; None for every state)."""
-        transitions, count = self._transitions[action], self.model.num_states
-        if states is not None:
-            start, stop = consecutive_bounds(states, count)
-            if stop - start < count:  # a sparse slice copies; every state: the whole matrix
-                transitions = transitions[start:stop]
+        transitions, _ = _state_rows(self._transitions[action], states, self.model.num_states)
         return np.asarray(transitions @ values)
 
     def policy_transitions(self, choices: np.ndarray) -> Beliefs:
@@ -735,6 +727,21 @@ def consecutive_bounds(states: slice, num_states: int) -> Tuple[int, int]:
         raise ValueError(f'states must be a slice of consecutive states, got {states!r}')
     start, stop, _ = states.indices(num_states)
     return start, max(start, stop)
+
+
+def _state_rows(
+    matrix: ValueTable, states: Optional[slice], num_states: int, rows_per_state: int = 1
+) -> Tuple[ValueTable, int]:
+    """
+    Return the rows of ``matrix`` (``rows_per_state`` per state) of ``states``, and their count.
+
+    A slice of every state (or None) is the whole matrix, not a copy of all its rows (a sparse
+    slice copies).
+    """
+    start, stop = consecutive_bounds(states or slice(None), num_states)
+    if stop - start == num_states:
+        return matrix, num_states
+    return matrix[start * rows_per_state: stop * rows_per_state], stop - start
 
 
 def _first_built_suffix_length(shortest: int, tabulated: int) -> int:
