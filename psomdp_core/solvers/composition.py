@@ -61,9 +61,15 @@ def compose_rows(
     Return ``T^L(·, u_i, s_i)`` and ``R^{L,γ}(s_i, u_i)`` for sequences (n, L).
 
     ``T^L`` comes as belief rows (n, S) in the operators' layout, ``R^{L,γ}`` as an (n,) array.
+    ValueError unless ``sequences`` is (n, L) for the n ``start_states``.
     """
     start_states = np.asarray(start_states, dtype=np.int64)
-    sequences = np.asarray(sequences, dtype=np.int64).reshape(start_states.shape[0], -1)
+    sequences = np.asarray(sequences, dtype=np.int64)
+    if sequences.ndim != 2 or sequences.shape[0] != start_states.shape[0]:
+        raise ValueError(
+            f'sequences must be (n, L) for the n = {start_states.shape[0]} start states, '
+            f'got shape {sequences.shape}'
+        )
     beliefs = belief_operators(model).point_masses(start_states)
     rewards = np.zeros(start_states.shape[0])
     for depth in range(sequences.shape[1]):

@@ -146,6 +146,20 @@ def test_compose_zero_length_is_identity():
     np.testing.assert_array_equal(rewards, [0.0, 0.0])
 
 
+@pytest.mark.parametrize('layout', ['dense', 'sparse'])
+def test_compose_no_rows_gives_no_beliefs(layout):
+    model = map_model('rover_4x7') if layout == 'dense' else large_sparse_model()
+    beliefs, rewards = compose_sequences(model, np.array([], dtype=np.int64), np.zeros((0, 3)))
+    assert beliefs.shape == (0, model.num_states)
+    assert rewards.shape == (0,)
+
+
+@pytest.mark.parametrize('sequences', [np.zeros(3), np.zeros((2, 3)), np.zeros((1, 3, 1))])
+def test_compose_refuses_sequences_that_are_not_one_row_per_start_state(sequences):
+    with pytest.raises(ValueError, match=r'sequences must be \(n, L\) for the n = 1 start'):
+        compose_sequences(map_model('rover_4x7'), np.array([0]), sequences)
+
+
 def test_compose_discount_zero_keeps_first_reward_only():
     model = PSOMDP(
         np.array([[[0.0, 1.0], [1.0, 0.0]]]), np.array([[1.0], [5.0]]), kappa=3, discount=0.0
