@@ -22,6 +22,10 @@ from psomdp_core.validation import (
 import scipy.sparse as sp
 
 ROW_SUM_TOLERANCE = 1e-9
+VALUE_LIMIT = 1e300
+"""The largest ``max |R| / (1 − γ)``, the bound on every value |V|, a model may have: the solvers
+add and subtract values, and values near the float64 maximum 1.8e308 overflowed to inf and
+came back as U* = nan with an error bound of nan (a goal reward of 1e306 at γ = 0.9999)."""
 FINGERPRINT_BLOCK_ROWS = 512
 DENSE_FINGERPRINT_STATES = 2048
 
@@ -44,8 +48,9 @@ class PSOMDP:
     Section IV-A) when there is one. Its reward is read from ``rewards`` like any other
     action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
 
-    Construction validates everything and raises ``ValueError`` naming the bad value. The
-    products the solvers need live in :mod:`psomdp_core.solvers.operators`.
+    Construction validates everything and raises ``ValueError`` naming the bad value (the
+    rewards too large for their discount among them: ``max |R| / (1 − γ)`` must not exceed
+    ``VALUE_LIMIT``). The products the solvers need live in :mod:`psomdp_core.solvers.operators`.
     """
 
     def __init__(
@@ -65,6 +70,7 @@ class PSOMDP:
         self.rewards = _validated_rewards(rewards, self.num_states, self.num_actions)
         self.schedule = validated_period(kappa, schedule)
         self.discount = validated_discount(discount)
+        _check_value_range(self.rewards, self.discount)
         self.state_names = _validated_names(state_names, self.num_states, 'state', 's')
         self.action_names = _validated_names(action_names, self.num_actions, 'action', 'a')
         self.noop = self._validated_noop(noop)
@@ -224,6 +230,28 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
         matrix.eliminate_zeros()
         checked.append(matrix)
     return tuple(checked)
+
+
+def _check_value_range(rewards: np.ndarray, discount: float) -> None:
+    """Raise ValueError if the values of ``rewards`` at ``discount`` may exceed ``VALUE_LIMIT``."""
+    if rewards.size:
+        state, action = np.unravel_index(np.argmax(np.abs(rewards)), rewards.shape)
+        check_reward_range(rewards[state, action], discount, f'rewards[{state}, {action}]')
+
+
+def check_reward_range(reward: float, discount: float, name: str) -> None:
+    """
+    Raise ValueError naming ``name`` if a reward of ``reward`` is too large for ``discount``.
+
+    Too large: values may reach ``|reward| / (1 − γ)`` > ``VALUE_LIMIT``.
+    """
+    largest = abs(float(reward))
+    if largest > VALUE_LIMIT * (1.0 - discount):
+        raise ValueError(
+            f'{name} = {shown(reward)} is too large for discount {shown(discount)}: values '
+            f'reach |R| / (1 − γ) = {largest / (1.0 - discount):.3g}, beyond the '
+            f'{VALUE_LIMIT:.0e} the solvers allow (scale the rewards down)'
+        )
 
 
 def _validated_rewards(rewards: np.ndarray, num_states: int, num_actions: int) -> np.ndarray:

@@ -33,7 +33,7 @@ import numpy as np
 from psomdp_core.files.file_schema import check_keys, PathLike, read_yaml
 from psomdp_core.maps.cell_geometry import CellGeometry
 from psomdp_core.maps.occupancy import load_occupancy_map, OccupancyMap
-from psomdp_core.model import PSOMDP
+from psomdp_core.model import check_reward_range, PSOMDP
 from psomdp_core.solvers.problem_size import check_problem_size
 from psomdp_core.validation import is_finite_real, validated_discount, validated_period
 import scipy.sparse as sp
@@ -115,6 +115,18 @@ class GridRewards:
     def __post_init__(self) -> None:
         for key in REWARD_KEYS:
             _validated_real(getattr(self, key), f'rewards.{key}')
+
+    def check_range(self, discount: float) -> None:
+        """
+        Raise ValueError if a cell's reward may be too large for ``discount``.
+
+        A move's reward is at most ``|step| + |collision|`` in size, a goal's ``|goal|``
+        (:func:`~psomdp_core.model.check_reward_range`).
+        """
+        check_reward_range(self.goal, discount, 'rewards.goal')
+        check_reward_range(
+            abs(self.step) + abs(self.collision), discount, '|rewards.step| + |rewards.collision|'
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,6 +269,7 @@ def build_grid_world(
     gaps of ``schedule`` (then ``kappa`` is None).
     """
     rows = _validated_rows(rows)
+    rewards.check_range(validated_discount(discount))
     states = sum(len(row) - row.count(OBSTACLE) for row in rows)
     check_world_size(states, validated_period(kappa, schedule), name)
     if geometry is None:

@@ -6,7 +6,7 @@ import hashlib
 
 from example_models import map_model
 import numpy as np
-from psomdp_core import model as model_module
+from psomdp_core import BranchAndBoundSolver, model as model_module, NaiveSolver, solve
 from psomdp_core.model import PSOMDP
 import pytest
 import scipy.sparse as sp
@@ -108,3 +108,27 @@ def test_the_fingerprint_includes_a_schedule_of_several_gaps_only():
 def test_a_model_takes_exactly_one_good_period(arguments, message):
     with pytest.raises(ValueError, match=message):
         PSOMDP(np.array([np.eye(2)]), np.zeros((2, 1)), discount=0.5, **arguments)
+
+
+@pytest.mark.parametrize('discount', [0.0, 0.95, 1.0 - 1e-10])
+def test_rewards_whose_values_could_overflow_are_refused_by_index(discount):
+    largest = model_module.VALUE_LIMIT * (1.0 - discount)
+    rewards = np.array([[1.0], [-np.nextafter(largest, np.inf)]])
+    with pytest.raises(ValueError, match=r'rewards\[1, 0\] = .* is too large for discount'):
+        PSOMDP(np.array([np.eye(2)]), rewards, kappa=2, discount=discount)
+
+
+@pytest.mark.parametrize('solver', [BranchAndBoundSolver(), NaiveSolver()])
+def test_the_largest_rewards_allowed_give_finite_values_and_bounds(solver):
+    model = map_model('rover_4x7').with_discount(0.999)
+    limit = model_module.VALUE_LIMIT * (1.0 - model.discount)
+    scaled = PSOMDP(
+        model.transitions,
+        model.rewards * (limit / np.abs(model.rewards).max()),
+        kappa=3,
+        discount=model.discount,
+        noop=model.noop,
+    )
+    solution = solve(solver, scaled)
+    assert np.all(np.isfinite(solution.values))
+    assert np.isfinite(solution.error_bound)

@@ -647,3 +647,20 @@ def test_bad_schedules_in_map_files_name_the_file_and_the_value(tmp_path, docume
     with pytest.raises(MapFileError, match=message) as raised:
         load_map(path)
     assert str(raised.value).startswith(f'{path}: ')
+
+
+@pytest.mark.parametrize(
+    'rewards, named',
+    [
+        ({'goal': 1e299, 'step': -1.0, 'collision': -10.0}, r'rewards\.goal = 1e\+299'),
+        (
+            {'goal': 1.0, 'step': -1.7e308, 'collision': -1.7e308},
+            r'\|rewards\.step\| \+ \|rewards\.collision\| = inf',
+        ),
+    ],
+)
+def test_rewards_too_large_for_the_discount_are_refused_by_key(rewards, named):
+    with pytest.raises(ValueError, match=named + ' is too large for discount 0.95'):
+        build_grid_world(
+            ['S.G'], MotionNoise(0.0, 0.0, 0.0), GridRewards(**rewards), kappa=2, discount=0.95
+        )
