@@ -16,6 +16,7 @@ import os
 from pathlib import Path
 import re
 import stat
+import sys
 from typing import Collection, Dict, Iterable, Optional, Union
 import zipfile
 import zlib
@@ -49,7 +50,9 @@ class YamlLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # libyaml's pa
 
     YAML 1.1 needs a dot in a float, so PyYAML reads ``5e-2`` and ``1e-12`` as strings;
     YAML 1.2 and yaml-cpp read them as numbers, and so does this loader. A mapping that holds
-    a key twice is refused (PyYAML keeps the last silently; YAML forbids it).
+    a key twice is refused (PyYAML keeps the last silently; YAML forbids it), and so is a decimal
+    integer longer than Python reads (``sys.get_int_max_str_digits()``, 4300 digits), with its
+    line (Python's own message named neither the key nor the line).
     """
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
@@ -68,6 +71,23 @@ class YamlLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # libyaml's pa
                 )
             seen.add(key)
         return super().construct_mapping(node, deep)
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        """Return the integer of ``node``; raise ConstructorError for one too long to read."""
+        try:
+            return super().construct_yaml_int(node)
+        except ValueError:
+            mark = node.start_mark
+            raise yaml.constructor.ConstructorError(
+                None,
+                None,
+                f'an integer of {len(node.value)} characters at line {mark.line + 1}, column '
+                f'{mark.column + 1} is longer than the {sys.get_int_max_str_digits()} digits '
+                'Python reads',
+            ) from None
+
+
+YamlLoader.add_constructor('tag:yaml.org,2002:int', YamlLoader.construct_yaml_int)
 
 
 YamlLoader.add_implicit_resolver(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 import re
+import sys
 import zipfile
 
 from common import lying_archive
@@ -191,6 +192,20 @@ def test_a_key_given_twice_is_refused_with_its_line(tmp_path):
             read_yaml(path)
     path.write_text('<<: {kappa: 4}\nkappa: 5\n', encoding='utf-8')  # a merge's key is not
     assert read_yaml(path) == {'kappa': 5}
+
+
+def test_an_integer_longer_than_python_reads_is_refused_with_its_line(tmp_path):
+    path = tmp_path / 'map.yaml'
+    digits = sys.get_int_max_str_digits()
+    path.write_text(f'name: x\nkappa: {"9" * (digits + 1)}\n', encoding='utf-8')
+    message = (
+        rf'^not valid YAML: an integer of {digits + 1} characters at line 2, column 8 is '
+        rf'longer than the {digits} digits Python reads$'
+    )
+    with pytest.raises(ValueError, match=message):
+        read_yaml(path)
+    path.write_text(f'kappa: {"9" * digits}\nhex: 0x{"f" * (digits + 1)}\n', encoding='utf-8')
+    assert read_yaml(path) == {'kappa': int('9' * digits), 'hex': 16 ** (digits + 1) - 1}
 
 
 def test_yaml_numbers_as_map_server_reads_them(tmp_path):
