@@ -52,6 +52,9 @@ FREE, OCCUPIED, UNKNOWN = 0, 100, -1  # nav2_util/occ_grid_values.hpp
 DEFAULT_FREE_THRESH = 0.25
 SIXTEEN_BIT_GREY = ('I', 'I;16', 'I;16B', 'I;16L')  # 'I' holds 32 bits: checked to fit 16
 SIXTEEN_BIT_FULL_SCALE = 65535
+FLOATING_POINT_MODE = 'F'
+"""Pillow's mode of 32-bit floating-point images (TIFF), refused from the header: converted as
+colour, every shade in 0..1 was black, and the whole map occupied."""
 PIXEL_BYTES = 8
 """The bytes per pixel of reading a map: the decoded image (up to 4), its values and free
 mask (2) and a margin; a strip of rows is converted at a time (:data:`STRIP_PIXELS`)."""
@@ -320,6 +323,11 @@ def _read_image(
         raise ValueError(f'image {str(path)!r}: {error}') from None
     try:
         with Image.open(path) as image:  # reads the header only
+            if image.mode == FLOATING_POINT_MODE:
+                raise ValueError(
+                    'a 32-bit floating-point image (Pillow mode F) is not read: save the map '
+                    'as an 8- or 16-bit grey image'
+                )
             width, height = image.size
             check_memory(
                 PIXEL_BYTES * width * height, f'image {str(path)!r} of {width} x {height} pixels'

@@ -246,6 +246,15 @@ def test_a_32_bit_pixel_beyond_16_bits_is_refused(tmp_path):
         load_occupancy_map(path)
 
 
+def test_a_floating_point_image_is_refused_from_its_header(tmp_path):
+    Image.fromarray(np.array([[0.0, 1.0]], dtype=np.float32), mode='F').save(tmp_path / 'map.tif')
+    path = write_map(tmp_path, grey_row([255]))
+    path.write_text(path.read_text().replace('map.pgm', 'map.tif'), encoding='utf-8')
+    with pytest.raises(ValueError, match=r"image '.*map\.tif': a 32-bit floating-point image "
+                       r'\(Pillow mode F\) is not read'):
+        load_occupancy_map(path)
+
+
 def test_a_truncated_image_names_the_image(tmp_path):
     path = write_map(tmp_path, np.full((20, 20), 255))
     image = tmp_path / 'map.pgm'
