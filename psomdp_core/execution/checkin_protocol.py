@@ -188,7 +188,10 @@ class SatelliteLink:
     never arrived, ``dropped`` the commands not applied, by reason, and ``checkin`` the
     latest check-in published. ``missed_passes`` counts the passes it did not publish,
     ``late_passes`` the ones published ``pass_delay`` > 0 commands after their observation.
-    ``miss_rng`` draws the misses (required when ``miss_probability`` > 0).
+    ``miss_rng`` draws the misses (required when ``miss_probability`` > 0). ``first_checkin``
+    is the number of its first check-in: a link that takes over from another of the same
+    session (a world switch) continues its numbering, ``next_checkin``, since a rover takes a
+    check-in numbered like one it has as a copy of that one.
     """
 
     def __init__(
@@ -198,6 +201,7 @@ class SatelliteLink:
         miss_probability: float = 0.0,
         pass_delay: int = 0,
         miss_rng: Optional[np.random.Generator] = None,
+        first_checkin: int = 0,
     ) -> None:
         if session <= NO_ROVER:
             raise ValueError(f'session must be a positive integer, got {session!r}')
@@ -216,7 +220,7 @@ class SatelliteLink:
         self.late_passes = 0
         self.dropped: Counter = Counter()
         self._miss_rng = miss_rng
-        self._observations = 0
+        self.next_checkin = validated_count('first_checkin', first_checkin, minimum=0)
         # Observed check-ins not yet published: (world tick to publish at, report).
         self._pending: Deque[Tuple[int, CheckinReport]] = deque()
         self.checkin = self._observe(phase=0)
@@ -225,7 +229,7 @@ class SatelliteLink:
         """Return the next check-in: the rover's cell now, after the last applied command."""
         report = CheckinReport(
             satellite=self.session,
-            index=self._observations,
+            index=self.next_checkin,
             rover=self.rover,
             follows=self.last_applied,
             lost_commands=self.lost_commands,
@@ -233,7 +237,7 @@ class SatelliteLink:
             state=self.world.state,
             phase=phase,
         )
-        self._observations += 1
+        self.next_checkin += 1
         return report
 
     def request(self, request: CheckinRequest) -> CheckinReport:

@@ -153,17 +153,32 @@ class SatelliteRuntime:
         return None if target is None else self.switch_to(target)
 
     def switch_to(self, target: GridWorld) -> SatelliteSwitch:
-        """Move the simulated world onto ``target`` (a new episode), keeping the session."""
+        """
+        Move the simulated world onto ``target`` (a new episode), keeping the session.
+
+        The new link serves no rover yet and numbers its check-ins on from the old one's: the
+        rover takes its next check-in as news, lets go of its own and asks again. (When the
+        numbers restarted, a switch onto the same model — a parameter set to its own value —
+        left the rover taking every check-in for a stale copy and the satellite dropping
+        every command, for good.)
+        """
         cell = self.cell(self.world.state)
         world, kept = switched_world(self.world, self.grid, target)
         self.grid = target
-        self.link = self._link(world, self.link.session)
+        self.link = self._link(world, self.link.session, self.link.next_checkin)
         return SatelliteSwitch(grid=target, cell=cell, kept=kept)
 
-    def _link(self, world: SimulatedWorld, session: int) -> SatelliteLink:
+    def _link(
+        self, world: SimulatedWorld, session: int, first_checkin: int = 0
+    ) -> SatelliteLink:
         faults = self.pass_faults
         return SatelliteLink(
-            world, session, faults.miss_probability, faults.pass_delay, faults.miss_rng
+            world,
+            session,
+            faults.miss_probability,
+            faults.pass_delay,
+            faults.miss_rng,
+            first_checkin,
         )
 
     def status(self, rover_alive: bool) -> Status:

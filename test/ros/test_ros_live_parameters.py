@@ -89,6 +89,21 @@ def test_kappa_switches_the_satellite_at_once_and_the_rover_after_its_background
     assert loop.in_step() and not satellite.runtime.refusals
 
 
+@pytest.mark.parametrize('name, value', [('kappa', KAPPA), ('map_file', SMALL_MAP)])
+def test_a_change_to_the_same_model_keeps_the_loop_in_step(loop, tmp_path, name, value):
+    """The satellite starts a new episode; its check-ins number on, so the rover asks again."""
+    rover, satellite = small_loop(loop, tmp_path)
+    loop.step(KAPPA)
+    before = satellite.runtime.link.checkin.index
+    assert set_parameter(satellite, name, value).successful
+    assert satellite.runtime.link.checkin.index > before
+    loop.step(2 * KAPPA, until=lambda: True)
+    loop.spin_until(loop.in_step, 'rover and satellite in step again')
+    applied = satellite.runtime.world.total_ticks
+    loop.step(2 * KAPPA)
+    assert loop.in_step() and satellite.runtime.world.total_ticks == applied + 2 * KAPPA
+
+
 def test_the_newest_change_wins_while_a_solve_is_running(loop, tmp_path):
     rover, satellite = small_loop(loop, tmp_path)
     assert set_parameter(rover, 'discount', 0.9).successful

@@ -77,3 +77,11 @@ def test_the_link_tells_a_mismatch_from_a_malformed_request(runtime, grid):
     assert mismatch.value.differences == [f'kappa {KAPPA + 1} there, {KAPPA} here']
     with pytest.raises(MalformedMessageError, match='next_sequence must be >= 0, got -1'):
         runtime.link.request(request_in(grid, next_sequence=-1))
+
+
+def test_a_switch_onto_the_same_model_numbers_its_check_ins_on_and_serves_no_rover(runtime, grid):
+    served = runtime.on_request(request_in(grid)).report
+    runtime.switch_to(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA))
+    report = runtime.link.checkin
+    assert report.satellite == served.satellite and report.index == served.index + 1
+    assert report.rover == NO_ROVER and report.identity == served.identity
