@@ -10,7 +10,8 @@ transition                what the node does
 configure                 ``configure()``: load the map, load or solve the policy, create
                           publishers and subscriptions. A StartupError is logged as one
                           error line and returns FAILURE: the node stays unconfigured, with
-                          nothing made.
+                          nothing made (any other exception is logged with its traceback
+                          and lets go of what was made too).
 activate                  ``activate()``: start ticking or serving; publish latched topics.
 deactivate                ``deactivate()``: stop ticking or serving, keep every state.
 cleanup, shutdown         ``release()``: let go of what configure made.
@@ -85,6 +86,7 @@ class ManagedNode(LifecycleNode):
 
     def __init__(self, node_name: str, peer: str, **kwargs) -> None:
         super().__init__(node_name, **kwargs)
+        self._refuse_unavailable_transitions()
         self.entities = NodeEntities(self)
         with ExitStack() as on_failure:  # a constructor that raises destroys the node
             on_failure.callback(self.destroy_node)
@@ -116,6 +118,34 @@ class ManagedNode(LifecycleNode):
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             raise ConfigureFailed(self._configure_error)
         self.trigger_activate()
+
+    def _refuse_unavailable_transitions(self) -> None:
+        """
+        Answer ``change_state`` for a transition by id not available now with success false.
+
+        Jazzy's rclpy lets such a request raise RCLError out of the executor's spin, which
+        ended the node (``ros2 lifecycle set`` of activate while unconfigured;
+        ros2/rclpy#1209, mended upstream by ros2/rclpy#1319): it is refused here with one
+        error line, as rclcpp's nodes refuse it, and the node stays where it is. A request
+        by label is checked by rclpy itself.
+        """
+        service = self._service_change_state
+        change_state = service.callback
+
+        def guarded(request, response):
+            transition = request.transition
+            available = {entry[0]: entry[1] for entry in self._state_machine.available_transitions}
+            if not transition.label and transition.id not in available:
+                offered = ', '.join(f'{label} ({key})' for key, label in available.items())
+                self.get_logger().error(
+                    f'refused transition {transition.id}: not available from state '
+                    f'{self.lifecycle_state} (available: {offered or "none"})'
+                )
+                response.success = False
+                return response
+            return change_state(request, response)
+
+        service.callback = guarded
 
     @property
     def lifecycle_state(self) -> str:
@@ -164,6 +194,7 @@ class ManagedNode(LifecycleNode):
         except Exception:  # noqa: B902 rclpy makes it an ERROR transition without a word
             self._configure_error = f'configure failed:\n{traceback.format_exc()}'
             self.get_logger().error(self._configure_error)
+            self._release_all()
             raise
         self.configured = True
         self._diagnostics.every(self.diagnostics_period, self.diagnose)

@@ -171,3 +171,44 @@ def test_sigterm_during_a_managed_configure_stops_the_solve_at_once(
         manager.destroy_node()
     assert process.returncode == 0 and 'Traceback' not in output, line + output
     assert not policy.exists()  # stopped before the solve could finish
+
+
+@pytest.mark.parametrize('node', [ROVER, SATELLITE])
+def test_a_transition_not_available_now_is_refused_and_the_node_stays(loop, tmp_path, node):
+    """Jazzy's rclpy ended the node instead (RCLError out of spin; ros2/rclpy#1209)."""
+    managed_pair(loop, tmp_path)
+    manager = loop.lifecycle_manager()
+    assert not manager.change(node, Transition.TRANSITION_ACTIVATE)
+    assert manager.state(node) == 'unconfigured'
+    assert manager.change(node, Transition.TRANSITION_CONFIGURE)
+    for unavailable in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_DEACTIVATE, 99):
+        assert not manager.change(node, unavailable)
+    assert manager.state(node) == 'inactive'
+    assert manager.change(node, Transition.TRANSITION_ACTIVATE)
+    assert manager.state(node) == 'active'
+
+
+@pytest.mark.parametrize('node', [ROVER, SATELLITE])
+def test_a_configure_that_raises_lets_go_of_what_it_made(loop, tmp_path, node, monkeypatch):
+    managed_pair(loop, tmp_path)
+    manager = loop.lifecycle_manager()
+    target = loop.rover if node == ROVER else loop.satellite
+    configure = type(target).configure
+
+    def entity_counts():
+        return len(list(target.publishers)), len(list(target.timers))
+
+    def configure_then_fail(self):
+        configure(self)
+        raise RuntimeError('broken after making everything')
+
+    unconfigured, threads = entity_counts(), threading.active_count()
+    monkeypatch.setattr(type(target), 'configure', configure_then_fail)
+    for _ in range(2):
+        assert not manager.change(node, Transition.TRANSITION_CONFIGURE)
+        assert manager.state(node) == 'unconfigured' and target.runtime is None
+        assert entity_counts() == unconfigured
+        loop.spin_until(lambda: threading.active_count() == threads, 'its threads to end')
+    monkeypatch.undo()
+    assert manager.change(node, Transition.TRANSITION_CONFIGURE)
+    assert manager.state(node) == 'inactive'
