@@ -11,14 +11,19 @@ from psomdp_core.maps.live_world import Change, LiveInputs, LiveWorld
 from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH
 from psomdp_ros import conversions, topics
 from psomdp_ros.message_guard import MessageGuard
-from psomdp_ros.parameters import declare
+from psomdp_ros.parameters import declare, rcl_reason, StartupError
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
 MAP, GOAL = 'map', 'goal'  # the kinds of live input, as refusals count them
 
 
 def declare_live_map(node: Node) -> Tuple[str, float]:
-    """Declare map_topic and free_thresh; return their values."""
+    """
+    Declare map_topic and free_thresh; return their values.
+
+    StartupError names a map_topic that is not a topic name this node can resolve.
+    """
     map_topic = declare(
         node,
         'map_topic',
@@ -26,6 +31,14 @@ def declare_live_map(node: Node) -> Tuple[str, float]:
         'nav_msgs/OccupancyGrid topic of a live map (reliable, transient local, as map_server '
         'publishes it); empty: the map_file map only',
     )
+    if map_topic:
+        try:
+            node.resolve_topic_name(map_topic)
+        except rclpy_implementation.RCLError as error:
+            reason = rcl_reason(error).removeprefix('failed to resolve name: ')
+            raise StartupError(
+                f'parameter map_topic: {map_topic!r} is not a topic name ({reason})'
+            ) from None
     free_thresh = declare(
         node,
         'free_thresh',

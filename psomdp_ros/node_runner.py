@@ -15,7 +15,7 @@ import sys
 from typing import Callable, List, Optional
 
 from psomdp_ros.managed_node import ConfigureFailed
-from psomdp_ros.parameters import StartupError
+from psomdp_ros.parameters import rcl_reason, StartupError
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
@@ -37,7 +37,11 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except rclpy_implementation.RCLError as error:
-        print(f'[ERROR] [{name}]: {_init_failure(_rcl_reason(error))}', file=sys.stderr)
+        print(f'[ERROR] [{name}]: {_init_failure(rcl_reason(error))}', file=sys.stderr)
+        return 1
+    except rclpy_implementation.UnknownROSArgsError as error:  # not an RCLError
+        reason = f'bad command line: unknown ROS arguments {error}'
+        print(f'[ERROR] [{name}]: {reason}', file=sys.stderr)
         return 1
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, signal.default_int_handler)
@@ -55,7 +59,7 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
     except rclpy_implementation.RCLError as error:  # e.g. a parameter override of the wrong form
         if node is not None and not node.context.ok():
             return 0  # the spin's wait set found the context already shut down: a shutdown
-        rclpy.logging.get_logger(name).error(f'cannot start: {_rcl_reason(error)}')
+        rclpy.logging.get_logger(name).error(f'cannot start: {rcl_reason(error)}')
         return 1
     finally:
         if node is not None:
@@ -82,8 +86,3 @@ def _init_failure(reason: str) -> str:
         if variable in os.environ
     )
     return f'cannot start: {reason}' + (f' ({where})' if where else '')
-
-
-def _rcl_reason(error: Exception) -> str:
-    """Return rcl's message without the source locations it appends (", at /file.c:123")."""
-    return ' '.join(str(error).split(', at /')[0].split())

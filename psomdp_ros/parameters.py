@@ -23,6 +23,11 @@ class StartupError(Exception):
     """Raised when a node cannot start for a bad parameter or file; the message is one line."""
 
 
+def rcl_reason(error: Exception) -> str:
+    """Return rcl's message without the source locations it appends (", at /file.c:123")."""
+    return ' '.join(str(error).split(', at /')[0].split())
+
+
 def descriptor(
     description: str,
     integer_range: Optional[Sequence[int]] = None,

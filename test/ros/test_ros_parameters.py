@@ -181,6 +181,11 @@ BAD_ROVER = [
     ),
     ({'checkin_grace': -1}, 'parameter checkin_grace:.*out of range'),
     (
+        {'map_topic': 'bad//name'},
+        r"parameter map_topic: 'bad//name' is not a topic name \(topic name must not contain "
+        r"repeated '/'\)",
+    ),
+    (
         {'kappa': 6, 'checkin_schedule': [4, 8]},
         'parameters kappa and checkin_schedule: give kappa or checkin_schedule, not both',
     ),
@@ -201,6 +206,8 @@ BAD_SATELLITE = [
     ({'max_ticks': 0}, 'parameter max_ticks:.*out of range'),
     ({'miss_probability': 1.5}, 'parameter miss_probability:.*out of range'),
     ({'pass_delay': -1}, 'parameter pass_delay:.*out of range'),
+    ({'map_topic': 'map with space'}, r"parameter map_topic: 'map with space' is not a topic"),
+    ({'map_topic': '/'}, "parameter map_topic: '/' is not a topic name .*forward slash"),
     (
         {'kappa': 6, 'checkin_schedule': [4, 8]},
         'parameters kappa and checkin_schedule: give kappa or checkin_schedule, not both',
@@ -294,6 +301,7 @@ def run_node(name: str, arguments, ros_domain_id: int, started: list, environmen
         ['--ros-args', '-p', 'kappa'],
         ['--ros-args', '-p', 'kappa:=[1,'],
         ['--ros-args', '--params-file', '/nonexistent.yaml'],
+        ['--ros-args', '--bogus'],
     ],
 )
 def test_a_malformed_command_line_is_one_error_line(ros_domain_id, started, arguments):
