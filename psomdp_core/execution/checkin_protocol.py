@@ -51,6 +51,13 @@ OTHER_SESSION = 'other session'  # addressed to, or sent by, another session tha
 MISMATCH = 'model mismatch'  # sent by a node that runs another map, κ or γ
 INVALID = 'invalid'  # a cell outside the map, an action out of range, a command never issued
 PREVIOUS_WORLD = 'previous world'  # a check-in of the world the rover has just switched from
+TOO_FAR_AHEAD = 'too far ahead'  # a command numbered more than MAX_COMMAND_GAP past the last one
+MAX_COMMAND_GAP = 1000
+"""The most commands of the served rover that may be lost between two the satellite applies. A
+command numbered further ahead is dropped (``TOO_FAR_AHEAD``): one forged command numbered 2^62
+made every real command look old, for good. A real outage longer than that is caught up by the
+rover's request after its missed passes, which sets the count right
+(:data:`psomdp_core.execution.rover_runtime.RESYNC_MISSED_PASSES`)."""
 MISS_STREAM = 1  # the misses draw from seed sequence (seed, MISS_STREAM), the dynamics from seed
 
 
@@ -215,6 +222,7 @@ class SatelliteLink:
         self.rover = NO_ROVER
         self.received = 0
         self.last_applied = NO_COMMAND
+        self._applied_since_request = False
         self.lost_commands = 0
         self.missed_passes = 0
         self.late_passes = 0
@@ -245,10 +253,13 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again. It raises ModelMismatchError naming the differences when the rover runs
-        another model, and MalformedMessageError for a negative ``next_sequence``. The answer
-        is never missed or delayed, and check-ins still held back for the previous rover are
-        dropped.
+        check-in again. A request of the rover served goes on counting its lost commands (those
+        before ``next_sequence`` not applied) and never sets the count of applied commands
+        back once one was applied after the last request: a request that arrives after
+        commands issued later (both in a queue) is answered with a check-in after them. It
+        raises ModelMismatchError naming the differences when the rover runs another model,
+        and MalformedMessageError for a negative ``next_sequence``. The answer is never missed
+        or delayed, and check-ins still held back for the previous rover are dropped.
         """
         differences = self.identity.differences(request.identity)
         if differences:
@@ -261,9 +272,16 @@ class SatelliteLink:
             and (self.checkin.follows == request.next_sequence - 1)
         ):
             return self.checkin
-        self.rover = request.rover
-        self.last_applied = request.next_sequence - 1
-        self.lost_commands = 0
+        follows = request.next_sequence - 1
+        if request.rover == self.rover:
+            if follows < self.last_applied and self._applied_since_request:
+                follows = self.last_applied  # a request older than commands applied
+            self.lost_commands += max(0, follows - self.last_applied)
+        else:
+            self.rover = request.rover
+            self.lost_commands = 0
+        self.last_applied = follows
+        self._applied_since_request = False
         self._pending.clear()
         self.world.reanchor()
         self.checkin = self._observe(phase=0)
@@ -277,6 +295,9 @@ class SatelliteLink:
         if command.sequence <= self.last_applied:
             return self._drop(DUPLICATE)
         lost = command.sequence - self.last_applied - 1
+        if lost > MAX_COMMAND_GAP:
+            return self._drop(TOO_FAR_AHEAD)
+        self._applied_since_request = True
         self.lost_commands += lost
         self.last_applied = command.sequence  # handled: a later copy is a duplicate
         if not 0 <= command.action < self.world.model.num_actions:

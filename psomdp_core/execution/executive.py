@@ -4,7 +4,8 @@ The rover's executive, without ROS: check-ins in, one command per tick out, the 
 The rover commits to its plan for the cell of each check-in (Definition 1) and issues one
 command per tick. It is the rover's end of :mod:`psomdp_core.execution.checkin_protocol`: it
 acts only on check-ins that name its own session, tells fresh ones from duplicates and
-stale ones by the satellite's session and check-in number, and knows from ``follows``
+stale ones by the satellite's session, the command they follow and their check-in number
+(:meth:`RoverExecutive._is_old`), and knows from ``follows``
 which of its commands were issued after the observation: the belief is the observed cell
 propagated with T through exactly those (Definitions 2–3).
 
@@ -188,6 +189,7 @@ class RoverExecutive:
         self.checkins = 0
         self.dilatory_ticks = 0
         self.missed_passes = 0  # passes whose check-in had not arrived by their deadline
+        self.passes_missed_in_a_row = 0  # since the last accepted check-in
         self.late_passes = 0  # check-ins accepted after their pass's deadline
         self.belief_plans = 0  # sequences planned from the belief
         self.lost_checkins = 0
@@ -266,12 +268,21 @@ class RoverExecutive:
         return Reception(dropped=reason, request=request, problem=problem)
 
     def _is_old(self, report: CheckinReport) -> bool:
+        """
+        Return whether ``report`` is no newer than the check-in held: a copy, or a stale one.
+
+        Of the held check-in's satellite session, a check-in for this rover is newer when it
+        follows a later command, or the same command with a higher number; one for another
+        rover (whose ``follows`` count another rover's commands), when its number is higher.
+        A copy of a check-in with its number forged high is thus overtaken by the next pass
+        (numbers alone: the rover took every later check-in for a stale one, for good).
+        """
         anchor = self.anchor
-        return (
-            anchor is not None
-            and report.satellite == anchor.satellite
-            and report.index <= anchor.index
-        )
+        if anchor is None or report.satellite != anchor.satellite:
+            return False
+        if report.rover != self.session:
+            return report.index <= anchor.index
+        return (report.follows, report.index) <= (anchor.follows, anchor.index)
 
     def _issued_after(self, follows: int) -> Optional[List[int]]:
         """
@@ -290,7 +301,9 @@ class RoverExecutive:
     def _accept(self, report: CheckinReport, late_actions: List[int]) -> AcceptedCheckin:
         anchor = self.anchor
         if anchor is not None and report.satellite == anchor.satellite:
-            self.lost_checkins += report.index - anchor.index - 1
+            # At most one check-in per command applied in between can have been lost.
+            numbered = min(report.index - anchor.index, report.follows - anchor.follows)
+            self.lost_checkins += max(0, numbered - 1)
         belief = np.zeros(self.model.num_states)
         belief[report.state] = 1.0
         for action in late_actions:
@@ -299,6 +312,7 @@ class RoverExecutive:
         self.anchor = report
         self._since_anchor = list(late_actions)
         self.checkins += 1
+        self.passes_missed_in_a_row = 0
         self.lateness = len(late_actions)
         self.lost_commands = report.lost_commands
         late = self.lateness > self.checkin_grace
@@ -358,6 +372,7 @@ class RoverExecutive:
         missed_phase, planned = None, None
         if sequence > gap_end + self.checkin_grace:
             self.missed_passes += 1
+            self.passes_missed_in_a_row += 1
             self._pass_follows = gap_end
             self._pass_phase = missed_phase = (self._pass_phase + 1) % len(self.schedule)
             self._plan_first = sequence

@@ -10,6 +10,10 @@ together, at the next check-in — so a new plan starts at a check-in, as every 
 rover asks for a check-in in the new world. A check-in that arrives as the rover switches is
 of the previous world and is dropped unread.
 
+After ``RESYNC_MISSED_PASSES`` passes in a row without a check-in, the rover asks for one at
+each further missed pass, going on with its plan meanwhile: a satellite that serves no rover or
+another one, or that lost count of the rover's commands, answers at once and serves it again.
+
 A satellite on another model is a problem (:class:`psomdp_core.execution.status.ProblemLog`):
 reported once, ERROR until a check-in is accepted.
 """
@@ -37,6 +41,14 @@ from psomdp_core.execution.status import ProblemLog, ranked_status, Status
 from psomdp_core.files.policy_cache import CachedPolicy
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.tools.plan_path import most_likely_path
+
+
+RESYNC_MISSED_PASSES = 4
+"""The passes missed in a row after which the rover asks for a check-in (at each one from then
+on). Without it, a satellite that had stopped applying the rover's commands — it switched
+worlds while the rover missed the check-in that said so, or a forged command numbered 2^62
+made every real one look old — left the rover planning blind for good; three misses in a row
+still plan from the belief, as a relay that loses passes needs."""
 
 
 @dataclass(frozen=True)
@@ -158,14 +170,23 @@ class RoverRuntime:
         Issue this tick's command, or ask for a check-in while the rover has none.
 
         Without a check-in of its own the rover takes a finished solve first, so that it asks
-        in the newest world.
+        in the newest world. A tick that counts the ``RESYNC_MISSED_PASSES``-th missed pass in
+        a row (or a later one) asks as well as issues: the request names the command after
+        this tick's, so the satellite's answer follows this tick's command whichever of the two
+        it gets first (if the request comes first, the command is a duplicate there and the
+        answer's cell is where the rover still is).
         """
         self.ticks += 1
         if not self.executive.started:
             return TickEvent(switch=self._take_solved(), request=True)
         if not self.ready(commands_heard):
             return TickEvent()
-        return TickEvent(issued=self.executive.next_action())
+        issued = self.executive.next_action()
+        resync = (
+            issued.missed_phase is not None
+            and self.executive.passes_missed_in_a_row >= RESYNC_MISSED_PASSES
+        )
+        return TickEvent(issued=issued, request=resync)
 
     def expected_path(self, state: int) -> np.ndarray:
         """

@@ -16,13 +16,17 @@ import threading
 
 from common import MAPS_DIRECTORY
 import numpy as np
+from psomdp_core.execution.checkin_protocol import CheckinRequest, Command
+from psomdp_core.execution.rover_runtime import RESYNC_MISSED_PASSES
 from psomdp_core.maps.occupancy import OCCUPIED
-from psomdp_ros import topics
+from psomdp_ros import conversions, topics
 from psomdp_ros.message_guard import GuardedCallback
+import pytest
 from test_ros_faults import last_status
 from test_ros_live_map import goal_message, map_server_message
 
 CRATER_MAP = str(MAPS_DIRECTORY / 'crater_field.yaml')
+SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
 KAPPA = 3
 WAIT_SECONDS = 60.0  # a safety net for the held conversions, never reached
 
@@ -127,3 +131,44 @@ def test_every_subscription_of_both_nodes_runs_guarded(loop, tmp_path):
             if not isinstance(callback, GuardedCallback)
         ]
         assert unguarded == []
+
+
+def forged_message(forgery, rover, satellite):
+    """Return (topic, message) of one forged protocol message with a huge number in it."""
+    executive = rover.runtime.executive
+    if forgery == 'check-in number':  # a copy of the latest check-in, numbered 1e15
+        latest = satellite.runtime.link.checkin
+        message = conversions.checkin_message(satellite.runtime.grid, latest)
+        message.data[conversions.CHECKIN_FIELDS.index('checkin')] = 1e15
+        return topics.CHECKIN, message
+    if forgery == 'command number':  # a command of the rover's session, numbered 2^62
+        command = Command(executive.session, 2**62, rover.runtime.grid.model.noop)
+        return topics.ACTION, conversions.command_message(command)
+    request = CheckinRequest(executive.session, 10**15, executive.identity)
+    return topics.CHECKIN_REQUEST, conversions.request_message(request)
+
+
+@pytest.mark.parametrize('forgery', ['check-in number', 'command number', 'request number'])
+def test_one_forged_protocol_message_puts_the_pair_out_of_step_for_a_few_passes_at_most(
+    loop, tmp_path, forgery
+):
+    """
+    Before: the rover took every later check-in for a stale one, or the satellite every command.
+
+    A forged check-in is overtaken by the next pass (it follows no later command), a command
+    too far ahead is dropped; after a forged request the satellite applies nothing, and the
+    rover's request after RESYNC_MISSED_PASSES missed passes sets it right.
+    """
+    loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / 'p.npz'))
+    loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0)
+    loop.start()
+    rover, satellite = loop.rover, loop.satellite
+    loop.step(KAPPA + 1)
+    topic, message = forged_message(forgery, rover, satellite)
+    loop.publisher(topic).publish(message)
+    loop.spin_for(0.3)
+    loop.step((RESYNC_MISSED_PASSES + 2) * KAPPA, until=lambda: True)
+    loop.spin_until(loop.in_step, 'rover and satellite in step again')
+    applied = satellite.runtime.world.total_ticks
+    loop.step(2 * KAPPA)
+    assert loop.in_step() and satellite.runtime.world.total_ticks == applied + 2 * KAPPA

@@ -13,12 +13,14 @@ from psomdp_core.execution.checkin_protocol import (
     Command,
     DUPLICATE,
     INVALID,
+    MAX_COMMAND_GAP,
     miss_generator,
     ModelIdentity,
     NO_COMMAND,
     NO_ROVER,
     OTHER_SESSION,
     SatelliteLink,
+    TOO_FAR_AHEAD,
 )
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.maps.gridworld import load_map, NOOP_ACTION
@@ -78,6 +80,38 @@ def test_gaps_are_lost_and_duplicates_late_arrivals_and_strangers_are_dropped(li
     checkin = link.command(Command(ROVER, 5, NOOP_ACTION)).checkin  # the third command applied
     assert checkin.follows == 5 and checkin.lost_commands == 2
     assert link.world.total_ticks == 3
+
+
+def test_a_command_too_far_ahead_is_dropped_and_a_request_catches_up_a_long_outage(link):
+    request(link)
+    link.command(Command(ROVER, 0, NOOP_ACTION))
+    forged = link.command(Command(ROVER, 2**62, NOOP_ACTION))
+    assert forged.dropped == TOO_FAR_AHEAD and link.last_applied == 0 and link.lost_commands == 0
+    assert link.command(Command(ROVER, 1 + MAX_COMMAND_GAP, NOOP_ACTION)).lost == MAX_COMMAND_GAP
+    beyond = 2 + 3 * MAX_COMMAND_GAP  # an outage longer than the gap: the rover asks
+    assert link.command(Command(ROVER, beyond, NOOP_ACTION)).dropped == TOO_FAR_AHEAD
+    answer = request(link, next_sequence=beyond)
+    assert answer.follows == beyond - 1 and link.lost_commands == beyond - 2  # all but two
+    assert link.command(Command(ROVER, beyond, NOOP_ACTION)).step is not None
+
+
+def test_a_request_of_the_rover_served_sets_no_applied_command_back(link):
+    request(link)
+    for number in range(5):
+        link.command(Command(ROVER, number, NOOP_ACTION))
+    stale = request(link, next_sequence=2)  # sent before commands 2 to 4, handled after them
+    assert stale.follows == 4 and link.last_applied == 4 and link.lost_commands == 0
+    assert link.command(Command(ROVER, 5, NOOP_ACTION)).lost == 0
+
+
+def test_a_request_numbered_far_ahead_is_set_right_by_the_next_real_one(link):
+    request(link)
+    link.command(Command(ROVER, 0, NOOP_ACTION))
+    request(link, next_sequence=10**15)  # forged: the real commands now look old
+    assert link.command(Command(ROVER, 1, NOOP_ACTION)).dropped == DUPLICATE
+    answer = request(link, next_sequence=2)  # the rover's, after its missed passes
+    assert answer.follows == 1 and link.last_applied == 1
+    assert link.command(Command(ROVER, 2, NOOP_ACTION)).step is not None
 
 
 def test_a_new_rover_session_takes_over_and_the_old_ones_commands_are_dropped(link):

@@ -124,8 +124,25 @@ def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small)
     assert rover.receive(report(rover, None, index=4)).dropped == INVALID  # not a cell of this map
     assert rover.checkins == 1 and rover.started
     assert rover.dropped == {DUPLICATE: 2, INVALID: 2}
-    assert rover.receive(report(rover, grid.start_state, index=6, follows=0)).accepted is not None
+    rover.next_action()
+    rover.next_action()
+    assert rover.receive(report(rover, grid.start_state, index=6, follows=2)).accepted is not None
     assert rover.lost_checkins == 2  # numbers 4 and 5 never arrived
+
+
+def test_a_copy_numbered_high_is_taken_and_the_next_pass_overtakes_it(small):
+    """A forged number does not make the later check-ins look stale, nor count as lost."""
+    grid, solution = small
+    rover = executive(grid, solution)
+    rover.receive(report(rover, grid.start_state, index=3))
+    forged = report(rover, grid.start_state, index=10**15)  # the same observation
+    assert rover.receive(forged).accepted is not None and rover.lost_checkins == 0
+    for _ in range(4):
+        rover.next_action()
+    state = int(np.argmax(rover.belief))
+    assert rover.receive(report(rover, state, index=4, follows=3)).accepted is not None
+    assert rover.receive(report(rover, state, index=3, follows=3)).dropped == DUPLICATE
+    assert rover.lost_checkins == 0 and rover.passes_missed_in_a_row == 0
 
 
 def test_a_check_in_not_handed_to_receive_is_still_counted(small):

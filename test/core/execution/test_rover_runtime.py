@@ -12,7 +12,7 @@ from psomdp_core.execution.checkin_protocol import (
     SatelliteLink,
 )
 from psomdp_core.execution.replanning import BackgroundSolver
-from psomdp_core.execution.rover_runtime import RoverRuntime
+from psomdp_core.execution.rover_runtime import RESYNC_MISSED_PASSES, RoverRuntime
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.execution.status import Level
 from psomdp_core.files.policy_cache import load_or_solve
@@ -145,3 +145,25 @@ def test_the_expected_path_follows_the_plans_from_the_check_ins_phase_on():
             checkin = outcome.checkin
     finally:
         solver.close()
+
+
+def test_after_passes_missed_in_a_row_the_rover_asks_again_at_each_and_keeps_acting(
+    runtime, small
+):
+    grid, _ = small
+    link = satellite_of(grid)
+    runtime.on_checkin(link.request(runtime.executive.request()))
+    asked = []
+    while len(asked) < RESYNC_MISSED_PASSES + 1:  # the satellite has stopped: no check-in
+        event = runtime.on_tick(commands_heard=True)
+        assert event.issued is not None
+        if event.issued.missed_phase is not None:
+            asked.append(event.request)
+    assert asked == [False] * (RESYNC_MISSED_PASSES - 1) + [True, True]
+    executive = runtime.executive
+    answer = link.request(executive.request())
+    assert answer.follows == executive.next_sequence - 1  # after every command issued
+    assert runtime.on_checkin(answer).reception.accepted is not None
+    assert executive.passes_missed_in_a_row == 0
+    for _ in range(KAPPA):
+        assert not runtime.on_tick(commands_heard=True).request
