@@ -318,7 +318,11 @@ def _differences(policy: Policy, model: PSOMDP) -> list:
             f'discount {policy.discount} in the file, {model.discount} in the model'
         )
     fingerprint = model.fingerprint()
-    if policy.fingerprint != fingerprint:
+    schedule_only = (
+        policy.schedule != model.schedule
+        and model.with_schedule(policy.schedule).fingerprint() == policy.fingerprint
+    )
+    if policy.fingerprint != fingerprint and not schedule_only:  # it covers the schedule
         differences.append(
             f'model fingerprint {policy.fingerprint[:12]}… in the '
             f'file, {fingerprint[:12]}… for the model '

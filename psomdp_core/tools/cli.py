@@ -99,6 +99,15 @@ def describe_error(error: Exception) -> str:
     return str(error) or type(error).__name__
 
 
+def problem_file(
+    parser: argparse.ArgumentParser,
+    metavar: str = 'MAP_OR_MODEL',
+    description: str = 'grid map (.yaml/.yml) or model archive (.npz)',
+) -> None:
+    """Add the positional ``problem`` to a subcommand's ``parser``: the file it reads."""
+    parser.add_argument('problem', metavar=metavar, help=description)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Return the parser of the ``psomdp`` command line and its subcommands."""
     parser = OneLineArgumentParser(
@@ -109,9 +118,6 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
 
     problem = OneLineArgumentParser(add_help=False)
-    problem.add_argument(
-        'problem', metavar='MAP_OR_MODEL', help='grid map (.yaml/.yml) or model archive (.npz)'
-    )
     problem.add_argument(
         '--discount', type=float, help='discount factor γ in [0, 1) (overrides the file)'
     )
@@ -149,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     solve_command = commands.add_parser(
         'solve', parents=[problem, kappa], help="solve; print the start state's plan"
     )
+    problem_file(solve_command)
     solve_command.add_argument(
         '--out', metavar='POLICY.npz', help='write the solved policy to this file'
     )
@@ -157,6 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     bounds = commands.add_parser(
         'bounds', parents=[problem, kappa], help='U* and its upper and lower bounds per state'
     )
+    problem_file(bounds)
     bounds.add_argument(
         '--checkin-times',
         type=integer_list,
@@ -169,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     voi = commands.add_parser(
         'voi', parents=[problem, kappa], help='value of a bonus or announced check-in per state'
     )
+    problem_file(voi)
     voi.add_argument(
         '--tau', type=int, required=True, help='offset τ of the extra check-in, 1 ≤ τ < κ'
     )
@@ -177,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot = commands.add_parser(
         'plot', parents=[problem, kappa], help='draw U*, first actions and the path on the map'
     )
+    problem_file(plot, 'MAP', 'grid map (.yaml/.yml); a model archive has no map to draw on')
     plot.add_argument(
         '--out', metavar='PLAN.png', required=True, help='image to write (type from its suffix)'
     )
@@ -193,6 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         parents=[problem, kappa],
         help='run the solved plans in the closed loop with missed passes; mean return',
     )
+    problem_file(simulate)
     simulate.add_argument(
         '--miss-probability',
         type=float,
@@ -224,7 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=0,
         metavar='TICKS',
-        help='ticks the rover waits for a due check-in before it counts the pass missed',
+        help='ticks the rover waits for a due check-in before it counts the pass missed '
+        '(default 0)',
     )
     simulate.add_argument(
         '--max-ticks', type=int, default=1000, help='tick limit of an episode (default 1000)'
@@ -234,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep = commands.add_parser(
         'sweep', parents=[problem], help="the start state's value for each κ"
     )
+    problem_file(sweep)
     sweep.add_argument(
         '--kappa',
         type=kappa_values,
@@ -420,8 +433,9 @@ def run_bounds(arguments: argparse.Namespace) -> None:
             columns[f'LB dilatory tau={tau}'] = dilatory_lower_bound(model, tau).values
     print(describe_problem(problem))
     print(
-        'UB B={l}: extra check-ins every l ticks (B={1}: '
-        'omniscient); LB: tau planned ticks, then no-ops'
+        'UB B={l}: extra check-ins every l ticks (B={1}: omniscient); UB B={l1,l2,...}: an '
+        'extra check-in after any of l1, l2, ... ticks, the one worst for the rover '
+        '(Eq. (17)); LB: tau planned ticks, then no-ops'
     )
     if model.noop is None:
         print('no dilatory lower bounds: the model has no no-op action')

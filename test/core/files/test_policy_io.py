@@ -319,10 +319,13 @@ def test_a_schedule_policy_round_trips_with_padded_plans(tmp_path, world, schedu
     ],
 )
 def test_a_schedule_policy_is_refused_for_another_schedule(tmp_path, scheduled, other, message):
+    """Only the schedule is named: the fingerprints differ by it alone, not by T, R or γ."""
     path = tmp_path / 'policy.npz'
     save_policy(path, policy_from_solution(scheduled, solution_for(scheduled)))
-    with pytest.raises(PolicyMismatchError, match=f'not solved for this problem: {message}'):
+    expected = f'not solved for this problem: {message}'
+    with pytest.raises(PolicyMismatchError, match=expected) as error:
         load_policy(path, other(scheduled))
+    assert 'fingerprint' not in str(error.value)
 
 
 def test_a_solution_for_another_schedule_is_refused(world, scheduled):
