@@ -102,6 +102,8 @@ class RoverLog:
         text = self._dropped(reception, report)
         if reception.request:  # not yet (or no longer) served: expected, the rover asks now
             return [info(f'{text}; asking for a check-in of its own', DROPPED_ASKING)]
+        if report == self.runtime.executive.anchor:  # expected: two requests, two answers
+            return [info(f'{text}: the check-in held, again', DROPPED)]
         return [warning(text, DROPPED)]
 
     def _switched(self, solved: SolvedWorld) -> str:

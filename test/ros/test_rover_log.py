@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 from common import MAPS_DIRECTORY, solved_small_map
 import numpy as np
 from psomdp_core.execution.checkin_protocol import SatelliteLink
@@ -63,11 +65,15 @@ def test_a_check_in_for_another_rover_is_a_throttled_note_and_its_own_one_the_pl
     assert log.checkin(runtime.on_checkin(report)) == [
         info(f'check-in #1 at cell ({row}, {col}) after command -1: plan E E E')
     ]
-    again = log.checkin(runtime.on_checkin(report))  # served already: a warning, not a request
-    assert [(line.severity, line.kind) for line in again] == [
+    again = log.checkin(runtime.on_checkin(report))  # two requests, two answers: a note
+    assert [(line.severity, line.kind) for line in again] == [(Severity.INFO, rover_log.DROPPED)]
+    assert again[0].text.startswith('dropped a check-in (duplicate)')
+    assert again[0].text.endswith(': the check-in held, again')
+    older = dataclasses.replace(report, index=report.index - 1)
+    stale = log.checkin(runtime.on_checkin(older))  # an older one: a warning
+    assert [(line.severity, line.kind) for line in stale] == [
         (Severity.WARNING, rover_log.DROPPED)
     ]
-    assert again[0].text.startswith('dropped a check-in (')
 
 
 def test_a_satellite_on_another_model_is_one_error_line(runtime):
