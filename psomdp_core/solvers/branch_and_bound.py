@@ -64,7 +64,7 @@ class BranchAndBoundSolver:
     (default: every core this process may use, ``forked_workers.available_cores``; a process
     running other threads cannot fork them and searches itself, with a RuntimeWarning if
     ``workers`` > 1 was asked for); ``cluster``: the address of a Dask scheduler
-    (``tcp://host:8786``, ``pip install psomdp_ros[cluster]``; ValueError for another value,
+    (``tcp://host:8786``, ``pip install '/path/to/psomdp[cluster]'``; ValueError for another value,
     ImportError without Dask) whose workers search them instead. The results are the same bit
     for bit whatever ``workers`` and ``cluster``.
     """

@@ -12,7 +12,7 @@ finds, whatever the number of workers or the engine.
   states it searches, so blocks also bound the memory). Each process holds the level blocks
   of the states it searches, so memory grows with the number of workers by at most one level
   block each.
-* A Dask cluster (``pip install psomdp_ros[cluster]``): the blocks are its tasks
+* A Dask cluster (``pip install '/path/to/psomdp[cluster]'``): the blocks are its tasks
   (:func:`cluster_search`). Nothing is shared there: the step's whole
   :class:`~psomdp_core.solvers.prefix_search.SearchTables` (the model, the completion tables
   of about 8·|S|·(1 + |A| + … + |A|^lookahead) bytes, the check-in bounds) are sent to every
