@@ -214,8 +214,8 @@ class RoverPlanner(ManagedNode):
     def _on_tick(self) -> None:
         event = self.runtime.on_tick(self._commands_heard())
         self._publish_switch(event.switch)
-        if event.request:
-            self._request_checkin()
+        if event.request is not None:
+            self._request_pub.publish(conversions.request_message(event.request))
         if event.issued is not None:
             self._publish_command(event.issued)
         self.node_log.emit(*self.rover_log.tick(event))

@@ -222,7 +222,7 @@ class SatelliteLink:
         self.rover = NO_ROVER
         self.received = 0
         self.last_applied = NO_COMMAND
-        self._applied_since_request = False
+        self._highest_handled = NO_COMMAND  # of the served rover's commands, by command()
         self.lost_commands = 0
         self.missed_passes = 0
         self.late_passes = 0
@@ -253,13 +253,16 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again. A request of the rover served goes on counting its lost commands (those
-        before ``next_sequence`` not applied) and never sets the count of applied commands
-        back once one was applied after the last request: a request that arrives after
-        commands issued later (both in a queue) is answered with a check-in after them. It
-        raises ModelMismatchError naming the differences when the rover runs another model,
+        check-in again, and so does a request of the rover served whose commands before
+        ``next_sequence`` have all been handled (the satellite is in step; the request may be
+        older than commands handled since): nothing changes. Otherwise the rover served is
+        out of step — its commands were lost, refused as too far ahead, or taken for old ones
+        after a forged request — and the answer follows command ``next_sequence`` − 1, the
+        commands between the last applied one and it counted lost (at most
+        ``MAX_COMMAND_GAP`` per request; those still on their way are dropped when they come).
+        It raises ModelMismatchError naming the differences when the rover runs another model,
         and MalformedMessageError for a negative ``next_sequence``. The answer is never missed
-        or delayed, and check-ins still held back for the previous rover are dropped.
+        or delayed, and check-ins still held back are dropped.
         """
         differences = self.identity.differences(request.identity)
         if differences:
@@ -274,14 +277,14 @@ class SatelliteLink:
             return self.checkin
         follows = request.next_sequence - 1
         if request.rover == self.rover:
-            if follows < self.last_applied and self._applied_since_request:
-                follows = self.last_applied  # a request older than commands applied
-            self.lost_commands += max(0, follows - self.last_applied)
+            if self._highest_handled >= follows:
+                return self.checkin
+            self.lost_commands += min(MAX_COMMAND_GAP, max(0, follows - self.last_applied))
         else:
             self.rover = request.rover
             self.lost_commands = 0
+            self._highest_handled = follows
         self.last_applied = follows
-        self._applied_since_request = False
         self._pending.clear()
         self.world.reanchor()
         self.checkin = self._observe(phase=0)
@@ -297,7 +300,7 @@ class SatelliteLink:
         lost = command.sequence - self.last_applied - 1
         if lost > MAX_COMMAND_GAP:
             return self._drop(TOO_FAR_AHEAD)
-        self._applied_since_request = True
+        self._highest_handled = command.sequence
         self.lost_commands += lost
         self.last_applied = command.sequence  # handled: a later copy is a duplicate
         if not 0 <= command.action < self.world.model.num_actions:

@@ -11,8 +11,9 @@ rover asks for a check-in in the new world. A check-in that arrives as the rover
 of the previous world and is dropped unread.
 
 After ``RESYNC_MISSED_PASSES`` passes in a row without a check-in, the rover asks for one at
-each further missed pass, going on with its plan meanwhile: a satellite that serves no rover or
-another one, or that lost count of the rover's commands, answers at once and serves it again.
+each further missed pass, acting meanwhile as ``on_missed_pass`` says: a satellite that serves
+no rover or another one, or that lost count of the rover's commands, answers at once and serves
+it again (one in step with the rover's commands takes the request for a repeated one).
 
 A satellite on another model is a problem (:class:`psomdp_core.execution.status.ProblemLog`):
 reported once, ERROR until a check-in is accepted.
@@ -26,6 +27,7 @@ from typing import Callable, Dict, Optional
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
+    CheckinRequest,
     MISMATCH,
     new_session,
     PREVIOUS_WORLD,
@@ -80,10 +82,14 @@ class CheckinEvent:
 
 @dataclass(frozen=True)
 class TickEvent:
-    """What a tick did: a background solve taken, a check-in to ask for, a command issued."""
+    """
+    What a tick did: a background solve taken, a check-in to ask for, a command issued.
+
+    ``request`` is the request to send (before the command, if there is one), None for none.
+    """
 
     switch: Optional[WorldSwitch] = None
-    request: bool = False
+    request: Optional[CheckinRequest] = None
     issued: Optional[TickAction] = None
 
 
@@ -171,22 +177,25 @@ class RoverRuntime:
 
         Without a check-in of its own the rover takes a finished solve first, so that it asks
         in the newest world. A tick that counts the ``RESYNC_MISSED_PASSES``-th missed pass in
-        a row (or a later one) asks as well as issues: the request names the command after
-        this tick's, so the satellite's answer follows this tick's command whichever of the two
-        it gets first (if the request comes first, the command is a duplicate there and the
-        answer's cell is where the rover still is).
+        a row (or a later one) asks as well as issues: the request names this tick's command as
+        the next, so a satellite that gets the command first takes the request for an old one
+        (:meth:`~psomdp_core.execution.checkin_protocol.SatelliteLink.request`), and one that
+        gets the request first applies the command after it.
         """
         self.ticks += 1
-        if not self.executive.started:
-            return TickEvent(switch=self._take_solved(), request=True)
+        executive = self.executive
+        if not executive.started:
+            switch = self._take_solved()
+            return TickEvent(switch=switch, request=self.executive.request())
         if not self.ready(commands_heard):
             return TickEvent()
-        issued = self.executive.next_action()
+        request = executive.request()  # before the command: it names it as the next
+        issued = executive.next_action()
         resync = (
             issued.missed_phase is not None
-            and self.executive.passes_missed_in_a_row >= RESYNC_MISSED_PASSES
+            and executive.passes_missed_in_a_row >= RESYNC_MISSED_PASSES
         )
-        return TickEvent(issued=issued, request=resync)
+        return TickEvent(issued=issued, request=request if resync else None)
 
     def expected_path(self, state: int) -> np.ndarray:
         """

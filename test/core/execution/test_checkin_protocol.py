@@ -90,8 +90,8 @@ def test_a_command_too_far_ahead_is_dropped_and_a_request_catches_up_a_long_outa
     assert link.command(Command(ROVER, 1 + MAX_COMMAND_GAP, NOOP_ACTION)).lost == MAX_COMMAND_GAP
     beyond = 2 + 3 * MAX_COMMAND_GAP  # an outage longer than the gap: the rover asks
     assert link.command(Command(ROVER, beyond, NOOP_ACTION)).dropped == TOO_FAR_AHEAD
-    answer = request(link, next_sequence=beyond)
-    assert answer.follows == beyond - 1 and link.lost_commands == beyond - 2  # all but two
+    answer = request(link, next_sequence=beyond)  # counts at most MAX_COMMAND_GAP more lost
+    assert answer.follows == beyond - 1 and link.lost_commands == 2 * MAX_COMMAND_GAP
     assert link.command(Command(ROVER, beyond, NOOP_ACTION)).step is not None
 
 
@@ -99,9 +99,13 @@ def test_a_request_of_the_rover_served_sets_no_applied_command_back(link):
     request(link)
     for number in range(5):
         link.command(Command(ROVER, number, NOOP_ACTION))
+    latest = link.checkin
     stale = request(link, next_sequence=2)  # sent before commands 2 to 4, handled after them
-    assert stale.follows == 4 and link.last_applied == 4 and link.lost_commands == 0
+    assert stale is latest and link.last_applied == 4 and link.lost_commands == 0
+    assert request(link, next_sequence=5) is latest  # in step: nothing to set right
     assert link.command(Command(ROVER, 5, NOOP_ACTION)).lost == 0
+    again = link.request(CheckinRequest(ROVER, 3, link.identity))  # queued behind a newer one
+    assert again is link.checkin and link.last_applied == 5
 
 
 def test_a_request_numbered_far_ahead_is_set_right_by_the_next_real_one(link):
@@ -109,6 +113,7 @@ def test_a_request_numbered_far_ahead_is_set_right_by_the_next_real_one(link):
     link.command(Command(ROVER, 0, NOOP_ACTION))
     request(link, next_sequence=10**15)  # forged: the real commands now look old
     assert link.command(Command(ROVER, 1, NOOP_ACTION)).dropped == DUPLICATE
+    assert link.lost_commands == MAX_COMMAND_GAP  # at most that many counted for one request
     answer = request(link, next_sequence=2)  # the rover's, after its missed passes
     assert answer.follows == 1 and link.last_applied == 1
     assert link.command(Command(ROVER, 2, NOOP_ACTION)).step is not None

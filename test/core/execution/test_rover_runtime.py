@@ -158,12 +158,14 @@ def test_after_passes_missed_in_a_row_the_rover_asks_again_at_each_and_keeps_act
         event = runtime.on_tick(commands_heard=True)
         assert event.issued is not None
         if event.issued.missed_phase is not None:
-            asked.append(event.request)
+            asked.append(event.request is not None)
     assert asked == [False] * (RESYNC_MISSED_PASSES - 1) + [True, True]
     executive = runtime.executive
-    answer = link.request(executive.request())
-    assert answer.follows == executive.next_sequence - 1  # after every command issued
+    assert event.request.next_sequence == event.issued.command.sequence  # names the tick's
+    answer = link.request(event.request)  # handled before the tick's command
+    assert answer.follows == executive.next_sequence - 2
+    assert link.command(event.issued.command).step is not None  # applied after it
     assert runtime.on_checkin(answer).reception.accepted is not None
     assert executive.passes_missed_in_a_row == 0
     for _ in range(KAPPA):
-        assert not runtime.on_tick(commands_heard=True).request
+        assert runtime.on_tick(commands_heard=True).request is None
