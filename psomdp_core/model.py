@@ -44,9 +44,10 @@ class PSOMDP:
 
     ``transitions[a]`` is the S×S CSR matrix with ``transitions[a][s, s2] = P(s2 | s, a)``
     (the paper's ``T(s2, a, s)``); ``rewards[s, a]`` is ``R(s, a)``; ``discount`` is γ of
-    Eq. (1), required (its default None only lets it follow ``kappa``). ``noop`` names an action that keeps every state in place (the paper's a_⊥,
-    Section IV-A) when there is one. Its reward is read from ``rewards`` like any other
-    action's: 0 in a non-drift PSO-MDP, but an absorbing goal may pay for waiting.
+    Eq. (1), required (its default None only lets it follow ``kappa``). ``noop`` names an
+    action that keeps every state in place (the paper's a_⊥, Section IV-A) when there is one.
+    Its reward is read from ``rewards`` like any other action's: 0 in a non-drift PSO-MDP, but
+    an absorbing goal may pay for waiting.
 
     Construction validates everything and raises ``ValueError`` naming the bad value (the
     rewards too large for their discount among them: ``max |R| / (1 − γ)`` must not exceed

@@ -50,9 +50,9 @@ class YamlLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # libyaml's pa
 
     YAML 1.1 needs a dot in a float, so PyYAML reads ``5e-2`` and ``1e-12`` as strings;
     YAML 1.2 and yaml-cpp read them as numbers, and so does this loader. A mapping that holds
-    a key twice is refused (PyYAML keeps the last silently; YAML forbids it), and so is a decimal
-    integer longer than Python reads (``sys.get_int_max_str_digits()``, 4300 digits), with its
-    line (Python's own message named neither the key nor the line).
+    a key twice is refused (PyYAML keeps the last silently; YAML forbids it), and so is an
+    integer of more decimal digits than Python reads (``sys.get_int_max_str_digits()``, 4300),
+    with its line (Python's own message named neither the key nor the line).
     """
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
@@ -73,18 +73,28 @@ class YamlLoader(getattr(yaml, 'CSafeLoader', yaml.SafeLoader)):  # libyaml's pa
         return super().construct_mapping(node, deep)
 
     def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
-        """Return the integer of ``node``; raise ConstructorError for one too long to read."""
+        """
+        Return the integer of ``node``; ConstructorError for one of more digits than Python reads.
+
+        In any base: a hexadecimal integer is read whatever its length, but has no decimal text
+        (every message that showed it would fail).
+        """
+        digits = sys.get_int_max_str_digits()
         try:
-            return super().construct_yaml_int(node)
-        except ValueError:
+            value = super().construct_yaml_int(node)
+        except ValueError as error:
+            if 'digits' not in str(error):  # not the limit: PyYAML's own error
+                raise
+            value = None
+        if value is None or (digits and abs(value) >= 10**digits):
             mark = node.start_mark
             raise yaml.constructor.ConstructorError(
                 None,
                 None,
                 f'an integer of {len(node.value)} characters at line {mark.line + 1}, column '
-                f'{mark.column + 1} is longer than the {sys.get_int_max_str_digits()} digits '
-                'Python reads',
-            ) from None
+                f'{mark.column + 1} has more than the {digits} decimal digits Python reads',
+            )
+        return value
 
 
 YamlLoader.add_constructor('tag:yaml.org,2002:int', YamlLoader.construct_yaml_int)

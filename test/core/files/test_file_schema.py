@@ -199,13 +199,19 @@ def test_an_integer_longer_than_python_reads_is_refused_with_its_line(tmp_path):
     digits = sys.get_int_max_str_digits()
     path.write_text(f'name: x\nkappa: {"9" * (digits + 1)}\n', encoding='utf-8')
     message = (
-        rf'^not valid YAML: an integer of {digits + 1} characters at line 2, column 8 is '
-        rf'longer than the {digits} digits Python reads$'
+        rf'^not valid YAML: an integer of {digits + 1} characters at line 2, column 8 has '
+        rf'more than the {digits} decimal digits Python reads$'
     )
     with pytest.raises(ValueError, match=message):
         read_yaml(path)
-    path.write_text(f'kappa: {"9" * digits}\nhex: 0x{"f" * (digits + 1)}\n', encoding='utf-8')
-    assert read_yaml(path) == {'kappa': int('9' * digits), 'hex': 16 ** (digits + 1) - 1}
+    path.write_text(f'name: x\nhex: 0x{"f" * digits}\n', encoding='utf-8')  # no decimal text
+    with pytest.raises(ValueError, match='characters at line 2, column 6 has more than'):
+        read_yaml(path)
+    path.write_text(f'kappa: {"9" * digits}\nhex: 0x{"f" * 3000}\n', encoding='utf-8')
+    assert read_yaml(path) == {'kappa': int('9' * digits), 'hex': 16**3000 - 1}
+    path.write_text('hex: 0x_\n', encoding='utf-8')  # not the limit: PyYAML's own error
+    with pytest.raises(ValueError, match='invalid literal for int'):
+        read_yaml(path)
 
 
 def test_yaml_numbers_as_map_server_reads_them(tmp_path):
