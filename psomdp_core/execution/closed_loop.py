@@ -53,10 +53,17 @@ class ClosedLoopRun:
 
     @property
     def half_width(self) -> float:
-        """Return the 95 % confidence half-width of the mean return (normal approximation)."""
+        """
+        Return the 95 % confidence half-width of the mean return (normal approximation).
+
+        The deviation is taken of the returns scaled to at most 1 in size: squared, returns
+        near the largest a model allows (``psomdp_core.model.VALUE_LIMIT``) overflowed to inf.
+        """
         if self.returns.size < 2:
             return math.inf
-        return Z_95 * float(self.returns.std(ddof=1)) / math.sqrt(self.returns.size)
+        scale = float(np.abs(self.returns).max()) or 1.0
+        deviation = scale * float((self.returns / scale).std(ddof=1))
+        return Z_95 * deviation / math.sqrt(self.returns.size)
 
 
 def run_closed_loop(

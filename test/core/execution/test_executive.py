@@ -18,7 +18,7 @@ from psomdp_core.execution.checkin_protocol import (
     OTHER_SESSION,
     PREVIOUS_WORLD,
 )
-from psomdp_core.execution.closed_loop import run_closed_loop
+from psomdp_core.execution.closed_loop import ClosedLoopRun, run_closed_loop, Z_95
 from psomdp_core.execution.executive import RoverExecutive, WAIT
 from psomdp_core.maps.gridworld import load_map, NOOP_ACTION
 from psomdp_core.solvers.composition import compose_sequences
@@ -372,3 +372,12 @@ def test_with_a_schedule_a_missed_pass_plans_its_own_gap_towards_the_next_phase(
     assert missed.missed_phase == 1
     np.testing.assert_array_equal(missed.plan, best.actions)
     assert (rover.missed_passes, rover.late_passes, rover.dilatory_ticks) == (3, 1, 0)
+
+
+@pytest.mark.parametrize('scale', [1.0, 1e300, -1e300])
+def test_the_half_width_of_returns_near_the_largest_values_is_finite(scale):
+    """Squared, returns near VALUE_LIMIT overflowed: psomdp simulate printed ci95=inf."""
+    returns = scale * np.array([0.5, 1.0, 0.75, 0.25])
+    run = ClosedLoopRun(returns, np.ones(4, dtype=bool), 0, 0, 0, 0, 0, 0)
+    expected = Z_95 * 0.3227486121839514 * abs(scale) / 2.0  # std(ddof=1) of the fractions
+    assert run.half_width == pytest.approx(expected, rel=1e-12)
