@@ -84,12 +84,19 @@ def table(header: Sequence[str], alignments: str, rows: Sequence[Sequence[str]])
 
 
 def run_kappas(records: Sequence[dict], map_name: str, discount: Optional[float] = None) -> list:
-    """Return the periods run on ``map_name`` at ``discount`` (None: the map's own γ), sorted."""
+    """
+    Return the periods run on ``map_name`` at ``discount`` (None: the map's own γ), sorted.
+
+    A pass schedule's runs (their κ the gaps, '4,8,6') are not periods: the missed-passes
+    phase runs one on rover_6x11, and sorting it among the periods ended ``make bench``.
+    """
     return sorted(
         {
             record['kappa']
             for record in records
-            if record['map_name'] == map_name and record['discount_override'] == discount
+            if record['map_name'] == map_name
+            and record['discount_override'] == discount
+            and isinstance(record['kappa'], int)
         }
     )
 

@@ -217,6 +217,17 @@ def test_the_section_holds_the_missed_pass_tables():
     assert 'Fig. 4 redrawn' not in section  # measurements of the loop are not solves
 
 
+def test_a_schedule_run_on_a_paper_map_is_not_a_row_of_the_paper_table():
+    """The missed-passes phase runs a schedule on rover_6x11: sorting it with κ raised."""
+    records = [
+        run('rover_6x11', 4, 'naive', 0.2),
+        run('rover_6x11', 4, 'bnb', 0.1, levels=[{'survivors': 3, 'max_survivors_per_state': 1}]),
+        loop_run('rover_6x11', '4,8,6', {('continue', 0.0): 99.0, ('wait', 0.0): 99.0}),
+    ]
+    section = generated_section(results_document(records), '../bench')
+    assert 'Fig. 4 redrawn' in section and '| rover_6x11 | 4,8,6 |' in section
+
+
 def test_a_target_nothing_of_which_was_measured_is_not_run_rather_than_not_met():
     targets = [
         {'target': 'a', 'met': True, 'detail': '1.0 s'},
