@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from typing import Dict, Optional, Tuple
 
-from psomdp_core.execution.checkin_protocol import CheckinReport
+from psomdp_core.execution.checkin_protocol import CheckinReport, CheckinRequest
 from psomdp_core.execution.executive import (
     AcceptedCheckin,
     CONTINUE,
@@ -215,7 +215,7 @@ class RoverPlanner(ManagedNode):
         event = self.runtime.on_tick(self._commands_heard())
         self._publish_switch(event.switch)
         if event.request is not None:
-            self._request_pub.publish(conversions.request_message(event.request))
+            self._publish_request(event.request)
         if event.issued is not None:
             self._publish_command(event.issued)
         self.node_log.emit(*self.rover_log.tick(event))
@@ -248,7 +248,9 @@ class RoverPlanner(ManagedNode):
         self._out[topics.DILATORY_TICKS].publish(dilatory_ticks)
 
     def _request_checkin(self) -> None:
-        request = self.runtime.executive.request()
+        self._publish_request(self.runtime.executive.request())
+
+    def _publish_request(self, request: CheckinRequest) -> None:
         self._request_pub.publish(conversions.request_message(request))
 
     def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
