@@ -222,7 +222,7 @@ class SatelliteLink:
         self.rover = NO_ROVER
         self.received = 0
         self.last_applied = NO_COMMAND
-        self._highest_handled = NO_COMMAND  # of the served rover's commands, by command()
+        self._highest_handled: Optional[int] = None  # of the served rover's, None: none yet
         self.lost_commands = 0
         self.missed_passes = 0
         self.late_passes = 0
@@ -253,9 +253,9 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again, and so does a request of the rover served whose commands before
-        ``next_sequence`` have all been handled (the satellite is in step; the request may be
-        older than commands handled since): nothing changes. Otherwise the rover served is
+        check-in again, and so does a request of the rover served that is in step with the
+        satellite — its commands before ``next_sequence`` are the ones handled, or the request
+        is older than commands handled since —: nothing changes. Otherwise the rover served is
         out of step — its commands were lost, refused as too far ahead, or taken for old ones
         after a forged request — and the answer follows command ``next_sequence`` − 1, the
         commands between the last applied one and it counted lost (at most
@@ -277,13 +277,15 @@ class SatelliteLink:
             return self.checkin
         follows = request.next_sequence - 1
         if request.rover == self.rover:
-            if self._highest_handled >= follows:
+            handled = self._highest_handled
+            older = handled is not None and follows <= handled  # than a command handled
+            if follows == self.last_applied or older:
                 return self.checkin
             self.lost_commands += min(MAX_COMMAND_GAP, max(0, follows - self.last_applied))
         else:
             self.rover = request.rover
             self.lost_commands = 0
-            self._highest_handled = follows
+            self._highest_handled = None
         self.last_applied = follows
         self._pending.clear()
         self.world.reanchor()

@@ -119,6 +119,14 @@ def test_a_request_numbered_far_ahead_is_set_right_by_the_next_real_one(link):
     assert link.command(Command(ROVER, 2, NOOP_ACTION)).step is not None
 
 
+def test_a_request_numbered_far_ahead_before_any_command_is_set_right_by_the_rovers_own(link):
+    """Before: the rover, not yet acting, got answers after command 10^15 - 1 for good."""
+    request(link, next_sequence=10**15)  # forged, of the rover's session
+    answer = request(link, next_sequence=0)
+    assert answer.follows == NO_COMMAND and link.last_applied == NO_COMMAND
+    assert link.command(Command(ROVER, 0, NOOP_ACTION)).step is not None
+
+
 def test_a_new_rover_session_takes_over_and_the_old_ones_commands_are_dropped(link):
     request(link)
     link.command(Command(ROVER, 0, NOOP_ACTION))
