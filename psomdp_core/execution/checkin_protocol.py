@@ -57,7 +57,8 @@ MAX_COMMAND_GAP = 1000
 command numbered further ahead is dropped (``TOO_FAR_AHEAD``): one forged command numbered 2^62
 made every real command look old, for good. A real outage longer than that is caught up by the
 rover's request after its missed passes, which sets the count right
-(:data:`psomdp_core.execution.rover_runtime.RESYNC_MISSED_PASSES`)."""
+(:data:`psomdp_core.execution.rover_runtime.RESYNC_MISSED_PASSES`). A forged command or request
+less far ahead is taken for a real one: the real commands look old for at most that many."""
 MISS_STREAM = 1  # the misses draw from seed sequence (seed, MISS_STREAM), the dynamics from seed
 
 
@@ -222,7 +223,7 @@ class SatelliteLink:
         self.rover = NO_ROVER
         self.received = 0
         self.last_applied = NO_COMMAND
-        self._highest_handled: Optional[int] = None  # of the served rover's, None: none yet
+        self._counted_by_request = False  # last_applied set by a request, no command since
         self.lost_commands = 0
         self.missed_passes = 0
         self.late_passes = 0
@@ -253,13 +254,15 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again, and so does a request of the rover served that is in step with the
-        satellite — its commands before ``next_sequence`` are the ones handled, or the request
-        is older than commands handled since —: nothing changes. Otherwise the rover served is
-        out of step — its commands were lost, refused as too far ahead, or taken for old ones
-        after a forged request — and the answer follows command ``next_sequence`` − 1, the
-        commands between the last applied one and it counted lost (at most
-        ``MAX_COMMAND_GAP`` per request; those still on their way are dropped when they come).
+        check-in again, and so does a request of the rover served that does not name a command
+        more than one past the last handled, ``last_applied`` (in step; or it overtook the
+        command before it; or it is older than commands handled since, or than another
+        request): nothing changes, and the count of handled commands never goes back — except
+        past a request more than ``MAX_COMMAND_GAP`` ahead with no command handled since, a
+        forged one. A request further ahead (the rover's commands were lost or refused as too
+        far ahead) is answered after command ``next_sequence`` − 1, the commands between
+        counted lost (at most ``MAX_COMMAND_GAP``; those still on their way are dropped when
+        they come).
         It raises ModelMismatchError naming the differences when the rover runs another model,
         and MalformedMessageError for a negative ``next_sequence``. The answer is never missed
         or delayed, and check-ins still held back are dropped.
@@ -277,16 +280,17 @@ class SatelliteLink:
             return self.checkin
         follows = request.next_sequence - 1
         if request.rover == self.rover:
-            handled = self._highest_handled
-            older = handled is not None and follows <= handled  # than a command handled
-            if follows == self.last_applied or older:
+            forged_ahead = (
+                self._counted_by_request and self.last_applied - follows > MAX_COMMAND_GAP
+            )
+            if follows <= self.last_applied + 1 and not forged_ahead:
                 return self.checkin
             self.lost_commands += min(MAX_COMMAND_GAP, max(0, follows - self.last_applied))
         else:
             self.rover = request.rover
             self.lost_commands = 0
-            self._highest_handled = None
         self.last_applied = follows
+        self._counted_by_request = True
         self._pending.clear()
         self.world.reanchor()
         self.checkin = self._observe(phase=0)
@@ -302,7 +306,7 @@ class SatelliteLink:
         lost = command.sequence - self.last_applied - 1
         if lost > MAX_COMMAND_GAP:
             return self._drop(TOO_FAR_AHEAD)
-        self._highest_handled = command.sequence
+        self._counted_by_request = False
         self.lost_commands += lost
         self.last_applied = command.sequence  # handled: a later copy is a duplicate
         if not 0 <= command.action < self.world.model.num_actions:

@@ -127,6 +127,25 @@ def test_a_request_numbered_far_ahead_before_any_command_is_set_right_by_the_rov
     assert link.command(Command(ROVER, 0, NOOP_ACTION)).step is not None
 
 
+def test_queued_requests_handled_newest_first_never_set_the_count_back(link):
+    """Before: the older request set it back, and commands under an answer were applied."""
+    request(link)
+    link.command(Command(ROVER, 0, NOOP_ACTION))
+    newer = request(link, next_sequence=18)  # the stall's requests, the newer handled first
+    assert newer.follows == 17 and link.lost_commands == 17
+    assert request(link, next_sequence=15) is newer and link.last_applied == 17
+    assert link.command(Command(ROVER, 15, NOOP_ACTION)).dropped == DUPLICATE
+
+
+def test_a_request_that_overtook_the_command_before_it_changes_nothing(link):
+    request(link)
+    link.command(Command(ROVER, 0, NOOP_ACTION))
+    latest = link.checkin
+    assert request(link, next_sequence=2) is latest  # command 1 still on its way
+    assert link.command(Command(ROVER, 1, NOOP_ACTION)).step is not None
+    assert link.lost_commands == 0 and link.last_applied == 1
+
+
 def test_a_new_rover_session_takes_over_and_the_old_ones_commands_are_dropped(link):
     request(link)
     link.command(Command(ROVER, 0, NOOP_ACTION))
