@@ -254,7 +254,7 @@ class SatelliteLink:
         Return the check-in that answers ``request``: a new one that serves its rover from now on.
 
         A repeated request (its rover already served, nothing applied since) gets the same
-        check-in again, and so does a request of the rover served that does not name a command
+        check-in again, as does any request of the rover served that does not name a command
         more than one past the last handled, ``last_applied`` (in step; or it overtook the
         command before it; or it is older than commands handled since, or than another
         request): nothing changes, and the count of handled commands never goes back — except
@@ -272,12 +272,6 @@ class SatelliteLink:
             raise ModelMismatchError(differences)
         if request.next_sequence < 0:
             raise MalformedMessageError(f'next_sequence must be >= 0, got {request.next_sequence}')
-        if (
-            request.rover == self.rover
-            and self.checkin.rover == self.rover
-            and (self.checkin.follows == request.next_sequence - 1)
-        ):
-            return self.checkin
         follows = request.next_sequence - 1
         if request.rover == self.rover:
             forged_ahead = (
