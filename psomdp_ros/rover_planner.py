@@ -141,7 +141,7 @@ class RoverPlanner(ManagedNode):
         self.entities.made(Heartbeat(self, [self._out[topics.ACTION]]).timer)
 
     def activate(self) -> None:
-        """Publish the value map, forget any earlier check-in and start ticking."""
+        """Publish the value map, ask for a check-in again and start ticking."""
         self._publish_values()
         self._publish_dilatory_ticks()
         self.runtime.executive.await_checkin()  # a plan from before a pause may be stale

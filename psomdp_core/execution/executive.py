@@ -204,7 +204,10 @@ class RoverExecutive:
         self._pass_follows = 0
         self._pass_phase = 0
         self._plan_first = 0
-        self._since_anchor: List[int] = []  # actions of commands anchor.follows + 1, …
+        # The actions of commands history_follows + 1, … (history_follows: the last accepted
+        # check-in's command, kept while the rover awaits a new one after a pause).
+        self._history_follows: Optional[int] = None
+        self._since_anchor: List[int] = []
         self._belief_plans: Dict[Tuple[int, int, bytes], np.ndarray] = {}
 
     @property
@@ -248,10 +251,12 @@ class RoverExecutive:
 
     def await_checkin(self) -> None:
         """
-        Let go of the current check-in: the rover acts again after a fresh one of its own.
+        Let go of the current check-in: the rover acts again after a new one of its own.
 
         A rover does this after a pause: its plan may be stale, so it asks (see ``request``).
-        Counters and belief stay.
+        Counters, belief and the actions sent since the last accepted check-in stay: a satellite
+        in step answers with that pass's check-in again (nothing has moved since), which the
+        rover brings up to date with them, as with any late check-in.
         """
         self.anchor = None
 
@@ -294,9 +299,9 @@ class RoverExecutive:
             return None
         if follows == self.next_sequence - 1:
             return []
-        if self.anchor is None or follows < self.anchor.follows:
+        if self._history_follows is None or follows < self._history_follows:
             return None
-        return self._since_anchor[follows - self.anchor.follows:]
+        return self._since_anchor[follows - self._history_follows:]
 
     def _accept(self, report: CheckinReport, late_actions: List[int]) -> AcceptedCheckin:
         anchor = self.anchor
@@ -310,6 +315,7 @@ class RoverExecutive:
             belief = self._step(belief, action)
         self.belief = belief
         self.anchor = report
+        self._history_follows = report.follows
         self._since_anchor = list(late_actions)
         self.checkins += 1
         self.passes_missed_in_a_row = 0

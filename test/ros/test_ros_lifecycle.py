@@ -42,7 +42,10 @@ def diagnostic_values(diagnostics, node) -> dict:
     return {value.key: value.value for value in last.values}
 
 
-def test_the_manager_brings_the_pair_up_pauses_the_rover_and_takes_both_down(loop, tmp_path):
+@pytest.mark.parametrize('ticks_before_pause', [2 * KAPPA, 2 * KAPPA + 1])
+def test_the_manager_brings_the_pair_up_pauses_the_rover_and_takes_both_down(
+    loop, tmp_path, ticks_before_pause
+):
     commands = loop.record(topics.ACTION)
     diagnostics = loop.record(topics.DIAGNOSTICS)
     rover, satellite, manager = managed_pair(loop, tmp_path)
@@ -56,7 +59,7 @@ def test_the_manager_brings_the_pair_up_pauses_the_rover_and_takes_both_down(loo
     assert commands == [] and satellite.checkins_published == 0  # configured, not active
     assert all(manager.change(name, Transition.TRANSITION_ACTIVATE) for name in NODES)
     loop.start()
-    loop.step(2 * KAPPA)  # the loop closes
+    loop.step(ticks_before_pause)  # the loop closes; paused at a pass or inside a gap
     assert loop.in_step() and rover.runtime.executive.checkins >= 2
 
     assert manager.change(ROVER, Transition.TRANSITION_DEACTIVATE)
@@ -75,9 +78,10 @@ def test_the_manager_brings_the_pair_up_pauses_the_rover_and_takes_both_down(loo
     assert manager.change(ROVER, Transition.TRANSITION_ACTIVATE)
     loop.step(KAPPA, until=lambda: True)  # within one period
     loop.spin_until(loop.in_step, 'rover and satellite in step again')
-    fresh = rover.runtime.executive.anchor
-    assert fresh.follows >= issued - 1 and rover.runtime.executive.checkins >= 3
-    assert rover.runtime.executive.dilatory_ticks == 0
+    # The satellite answers with the last pass's check-in, which the rover brings up to date
+    # with the commands it sent since (inside a gap it was dropped as invalid, again and again).
+    assert executive.anchor.follows >= issued - KAPPA and executive.checkins >= 3
+    assert executive.next_sequence > issued and executive.dilatory_ticks == 0
     loop.step(2 * KAPPA)
     assert loop.in_step()
 

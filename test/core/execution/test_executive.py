@@ -111,6 +111,22 @@ def test_a_check_in_after_an_earlier_command_propagates_the_belief_through_the_l
     np.testing.assert_allclose(rover.belief, expected[0], rtol=0, atol=1e-12)
 
 
+def test_after_a_pause_the_last_check_in_again_is_brought_up_to_date_and_the_rover_acts(small):
+    grid, solution = small
+    rover = executive(grid, solution)
+    last = report(rover, grid.start_state)
+    rover.receive(last)
+    for _ in range(2):
+        rover.next_action()
+    belief = rover.belief.copy()
+    rover.await_checkin()  # paused inside the gap: the satellite in step answers with `last`
+    assert not rover.started and rover.next_action() is None
+    accepted = rover.receive(last).accepted
+    assert accepted is not None and accepted.lateness == 2 and rover.started
+    np.testing.assert_array_equal(rover.belief, belief)
+    assert rover.next_action() is not None and rover.dropped[INVALID] == 0
+
+
 def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small):
     grid, solution = small
     rover = executive(grid, solution)
