@@ -22,6 +22,11 @@ from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
+SIGNAL_CHECK_SECONDS = 0.1
+"""The longest the spin waits in rcl before Python runs a pending signal's handler: a node with
+nothing to wait for (unconfigured, finalized: no timer) otherwise waited in rcl for good, deaf
+to SIGINT and SIGTERM."""
+
 
 def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = None) -> int:
     """
@@ -48,7 +53,10 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
     node = None
     try:
         node = node_class()
-        rclpy.spin(node)
+        executor = rclpy.get_global_executor()
+        executor.add_node(node)
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=SIGNAL_CHECK_SECONDS)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigureFailed:  # its error line is logged

@@ -110,6 +110,34 @@ def test_a_failed_configure_leaves_the_node_unconfigured_until_the_parameter_is_
     assert manager.state(ROVER) == 'inactive' and rover.runtime.grid.name == 'rover_4x7'
 
 
+@pytest.mark.parametrize('stop', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize('node', [ROVER, SATELLITE])
+def test_an_unconfigured_node_stops_at_a_signal(ros_context, ros_domain_id, node, stop):
+    """With no timer to wait for, the spin waited in rcl for good, deaf to signals."""
+    from lifecycle_msgs.srv import GetState
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    process = subprocess.Popen(
+        [sys.executable, '-m', f'psomdp_ros.{node}', '--ros-args', '-p', 'autostart:=false'],
+        env={**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)},
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    manager = rclpy.create_node('manager', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(manager)
+    try:
+        client = manager.create_client(GetState, f'/{node}/get_state')
+        assert wait_for(client, executor, process), f'exit code {process.poll()}'
+        process.send_signal(stop)
+        output, _ = process.communicate(timeout=10)
+    finally:
+        process.kill()
+        executor.shutdown()
+        manager.destroy_node()
+    assert process.returncode == 0 and 'Traceback' not in output, output
+
+
 @pytest.mark.parametrize('node', [ROVER, SATELLITE])
 def test_a_node_configured_again_after_cleanup_starts_afresh(loop, tmp_path, node):
     managed_pair(loop, tmp_path)
