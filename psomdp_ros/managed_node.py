@@ -62,6 +62,7 @@ from psomdp_ros.parameters import (
 from psomdp_ros.protocol_reader import ProtocolReader
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
+from rclpy.time_source import CLOCK_TOPIC
 
 # The shared parameters that take effect at once: set on the node as they change.
 LIVE_SETTINGS = ('peer_timeout', 'log_throttle', 'diagnostics_period')
@@ -97,6 +98,7 @@ class ManagedNode(LifecycleNode):
             self.log_throttle, self.diagnostics_period = declare_reporting(self)
             self.map_topic, self.free_thresh = declare_live_map(self)
             self.guard = MessageGuard(self.get_logger().warning)
+            self._guard_clock()
             self.node_log = NodeLog(self.get_logger(), lambda: self.log_throttle)
             self.active = self.configured = False
             self.reader = ProtocolReader(self.node_log, lambda: self.active)
@@ -118,6 +120,19 @@ class ManagedNode(LifecycleNode):
         if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
             raise ConfigureFailed(self._configure_error)
         self.trigger_activate()
+
+    def _guard_clock(self) -> None:
+        """
+        Run rclpy's own /clock callback (use_sim_time) under the guard, now and when resubscribed.
+
+        rclpy raised ValueError out of the spin for a /clock message with negative seconds, which
+        ended the node; it is refused like any message a callback cannot take, and the clock
+        keeps its last time.
+        """
+        time_source = self._time_source
+        time_source.clock_callback = self.guard.wrap(CLOCK_TOPIC, time_source.clock_callback)
+        if time_source._clock_sub is not None:  # use_sim_time given at start-up
+            time_source._clock_sub.callback = time_source.clock_callback
 
     def _refuse_unavailable_transitions(self) -> None:
         """

@@ -189,12 +189,16 @@ class LoopHarness:
 
     def advance(self) -> None:
         """Advance the simulated clock by one tick."""
-        from rosgraph_msgs.msg import Clock
-
         self.ticks += 1
         nanoseconds = round(self.ticks * self.tick_seconds * 1e9)
+        self.publish_clock(*divmod(nanoseconds, 10**9))
+
+    def publish_clock(self, seconds: int, nanoseconds: int = 0) -> None:
+        """Publish one /clock message (``advance`` publishes the tick's)."""
+        from rosgraph_msgs.msg import Clock
+
         message = Clock()
-        message.clock.sec, message.clock.nanosec = divmod(nanoseconds, 10**9)
+        message.clock.sec, message.clock.nanosec = seconds, nanoseconds
         self._clock_pub.publish(message)
 
     def expected_counts(self) -> Dict[str, int]:

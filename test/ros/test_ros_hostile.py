@@ -121,16 +121,29 @@ def test_every_subscription_of_both_nodes_runs_guarded(loop, tmp_path):
     satellite = loop.make_satellite(map_topic='map')
     for node in (rover, satellite):
         callbacks = {
-            subscription.topic_name: subscription.callback
-            for subscription in node.subscriptions
-            if subscription.topic_name != '/clock'  # rclpy's own, for use_sim_time
+            subscription.topic_name: subscription.callback for subscription in node.subscriptions
         }
-        assert '/goal_pose' in callbacks and '/map' in callbacks
+        assert {'/goal_pose', '/map', '/clock'} <= set(callbacks)  # /clock: rclpy's own
         unguarded = [
             name for name, callback in callbacks.items()
             if not isinstance(callback, GuardedCallback)
         ]
         assert unguarded == []
+
+
+def test_a_clock_message_before_the_epoch_is_refused_and_the_loop_ticks_on(loop, tmp_path):
+    """A negative /clock made rclpy's own callback raise ValueError: both nodes ended."""
+    rover = loop.make_rover(policy_file=str(tmp_path / 'p.npz'))
+    satellite = loop.make_satellite()
+    loop.start()
+    loop.step(4)
+    loop.publish_clock(-1)
+    loop.spin_until(
+        lambda: all(node.guard.refused['/clock'] == 1 for node in (rover, satellite)),
+        'the /clock message refused by both nodes',
+    )
+    loop.step(4)
+    assert loop.in_step()
 
 
 def forged_message(forgery, rover, satellite):
