@@ -23,7 +23,8 @@ node is a new session and everything addressed to its predecessor can be told ap
 * Passes can be simulated lost or slow: each pass is missed with ``miss_probability``
   (drawn from its own generator, so the dynamics draw the same numbers whatever is missed),
   and a check-in is published ``pass_delay`` applied commands after its observation. The pass
-  that starts a new episode (the rover back at the start) is never missed.
+  that starts a new episode (the rover put back at the start) is never missed nor delayed: the
+  rover could not know it had been moved.
 
 The check-in times follow Definition 1 in commands applied: the world advances one tick
 per command it receives.
@@ -316,14 +317,19 @@ class SatelliteLink:
         """
         Observe at a pass unless it is missed; hold the check-in back ``pass_delay`` ticks.
 
+        The pass that starts a new episode is published at once, and the previous episode's
+        check-ins still held back are dropped (the rover would take them for stale ones).
         Return whether the rover was observed.
         """
         may_miss = not step.new_episode and self.miss_probability > 0
         if may_miss and self._miss_rng.random() < self.miss_probability:
             self.missed_passes += 1
             return False
-        self.late_passes += self.pass_delay > 0
-        publish_at = self.world.total_ticks + self.pass_delay
+        delay = 0 if step.new_episode else self.pass_delay
+        if step.new_episode:
+            self._pending.clear()
+        self.late_passes += delay > 0
+        publish_at = self.world.total_ticks + delay
         self._pending.append((publish_at, self._observe(step.checkin_phase)))
         return True
 

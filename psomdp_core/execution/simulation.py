@@ -249,8 +249,10 @@ class SimulatedWorld:
     mod m (every κ ticks for a periodic model). An episode starts in ``start_state`` with a
     check-in and ends when the rover enters one of ``goal_states`` or after ``max_ticks``
     ticks; its return is the module's one return. The world keeps running afterwards; with
-    ``episodes`` > 1 (0: no limit) the next episode starts at the next pass, back in
-    ``start_state``. All randomness comes from ``rng``.
+    ``episodes`` > 1 (0: no limit) the next episode starts at the next pass of phase 0, back in
+    ``start_state``, like the first (a pass of another phase starts none: an episode started
+    there would be worth that phase's value, not phase 0's U*(start)). All randomness comes
+    from ``rng``.
 
     ``state`` is the true state, ``ticks_since_pass`` the ticks since the last pass,
     ``pass_phase`` its phase, ``total_ticks`` the actions applied, ``checkins_published`` the
@@ -330,8 +332,10 @@ class SimulatedWorld:
         self.ticks_since_pass = 0
         self.pass_phase = (self.pass_phase + 1) % len(self.schedule)
         self.checkins_published += 1
-        new_episode = episode.ended and (
-            self.episodes == 0 or self.finished_episodes < self.episodes
+        new_episode = (
+            episode.ended
+            and self.pass_phase == 0
+            and (self.episodes == 0 or self.finished_episodes < self.episodes)
         )
         if new_episode:
             self.state = int(self.start_state)

@@ -166,14 +166,14 @@ def test_a_rover_on_another_model_is_refused(link):
         SatelliteLink(link.world, NO_ROVER)
 
 
-def faulty_link(miss_probability=0.0, pass_delay=0, seed=0, episodes=1):
+def faulty_link(miss_probability=0.0, pass_delay=0, seed=0, episodes=1, max_ticks=100):
     grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3)
     world = SimulatedWorld(
         grid.model,
         grid.start_state,
         grid.goal_states,
         np.random.default_rng(seed),
-        max_ticks=100,
+        max_ticks=max_ticks,
         episodes=episodes,
     )
     return SatelliteLink(world, SATELLITE, miss_probability, pass_delay, miss_generator(seed))
@@ -202,6 +202,17 @@ def test_a_delayed_check_in_is_the_observation_at_the_pass_published_later():
     assert [checkins[4].index, checkins[7].index] == [2, 3]
     assert {report.phase for report in checkins.values()} == {0}
     assert link.late_passes == 2 and link.missed_passes == 0 and link.checkin is checkins[7]
+
+
+def test_the_pass_that_starts_a_new_episode_is_published_at_once():
+    """The rover is put back at the start there: held back, it planned from its old belief."""
+    link = faulty_link(pass_delay=2, episodes=2, max_ticks=2)
+    request(link)
+    outcomes = [link.command(Command(ROVER, sequence, NOOP_ACTION)) for sequence in range(8)]
+    published = {sequence: o.checkin for sequence, o in enumerate(outcomes) if o.checkin}
+    assert outcomes[2].step.new_episode and sorted(published) == [2, 7]  # the next one: delayed
+    assert published[2].follows == 2 and published[2].state == link.world.start_state
+    assert link.late_passes == 1
 
 
 def test_misses_are_drawn_per_pass_from_their_own_seeded_generator():

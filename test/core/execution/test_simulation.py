@@ -259,6 +259,17 @@ def test_world_starts_the_next_episode_at_a_check_in_and_truncates_at_max_ticks(
     assert world.finished_episodes == 2 and world.episode_index == 1
 
 
+def test_with_a_schedule_every_episode_starts_at_a_pass_of_phase_0():
+    """An episode started at another phase is worth that phase's value, not U*(start)."""
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', schedule=[2, 3])
+    world = SimulatedWorld(
+        grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), 1, episodes=3
+    )
+    steps = [world.apply(NOOP_ACTION) for _ in range(12)]
+    started = [(tick, step.checkin_phase) for tick, step in enumerate(steps, 1) if step.new_episode]
+    assert started == [(5, 0), (10, 0)]  # not at tick 2, a pass of phase 1
+
+
 def test_reanchor_restarts_the_schedule(small):
     grid, _ = small
     world = SimulatedWorld(
