@@ -25,8 +25,17 @@ def solve(
 
     ``progress`` (see :mod:`psomdp_core.progress`), if given, is called with a ProgressReport
     at the end of every policy-iteration round and, for branch and bound, after every
-    searched prefix level.
+    searched prefix level. A solver class instead of an instance, a model that is not a
+    PSOMDP or a ``progress`` that cannot be called is a TypeError naming it, before any work.
     """
+    if isinstance(solver, type) or not callable(getattr(solver, 'solve', None)):
+        raise TypeError(
+            f'solver must be a solver such as BranchAndBoundSolver() (an instance), got {solver!r}'
+        )
+    if not isinstance(model, PSOMDP):
+        raise TypeError(f'model must be a PSOMDP, got {type(model).__name__}')
+    if progress is not None and not callable(progress):
+        raise TypeError(f'progress must be a callable taking a ProgressReport, got {progress!r}')
     return solver.solve(model, progress=progress)
 
 

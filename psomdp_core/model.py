@@ -10,10 +10,11 @@ from __future__ import annotations
 from functools import cached_property
 import hashlib
 import numbers
-from typing import Optional, Sequence, Union
+from typing import Iterable, Optional, Sequence, Union
 
 import numpy as np
 from psomdp_core.validation import (
+    REAL_KINDS,
     shown,
     single_period,
     validated_discount,
@@ -79,7 +80,8 @@ class PSOMDP:
     def _validated_noop(self, noop: Optional[int]) -> Optional[int]:
         if noop is None:
             return None
-        if not isinstance(noop, numbers.Integral) or not 0 <= noop < self.num_actions:
+        integral = isinstance(noop, numbers.Integral) and not isinstance(noop, bool)
+        if not integral or not 0 <= noop < self.num_actions:
             raise ValueError(
                 f'noop must be an action index in [0, {self.num_actions}), got {shown(noop)}'
             )
@@ -196,17 +198,20 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
                 f'transitions must have shape (A, S, S), got shape {transitions.shape}'
             )
         matrices = [transitions[a] for a in range(transitions.shape[0])]
-    else:
+    elif isinstance(transitions, Sequence) and not isinstance(transitions, (str, bytes)):
         matrices = list(transitions)
+    else:
+        raise ValueError(
+            'transitions must be an (A, S, S) array or a sequence of A (S, S) matrices, got '
+            f'{type(transitions).__name__}'
+        )
     if not matrices:
         raise ValueError('transitions must contain at least one action')
     checked = []
     for action, matrix in enumerate(matrices):
-        matrix = sp.csr_matrix(matrix, dtype=np.float64)
-        if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1]:
-            raise ValueError(
-                f'transitions[{action}] must be square (S, S), got shape {matrix.shape}'
-            )
+        matrix = _probability_matrix(matrix, f'transitions[{action}]')
+        if matrix.shape[0] == 0:
+            raise ValueError(f'transitions[{action}] must have at least one state, got (0, 0)')
         if checked and matrix.shape != checked[0].shape:
             raise ValueError(
                 f'transitions[{action}] has shape {matrix.shape}, but '
@@ -233,6 +238,30 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
     return tuple(checked)
 
 
+def _probability_matrix(matrix: object, name: str) -> sp.csr_matrix:
+    """Return ``matrix`` as a square float64 CSR matrix; ValueError naming ``name`` otherwise."""
+    if not sp.issparse(matrix):
+        matrix = _real_array(matrix, name)
+    if matrix.dtype.kind not in REAL_KINDS:
+        raise ValueError(f'{name} must hold real probabilities, got a {matrix.dtype} matrix')
+    if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1]:
+        raise ValueError(f'{name} must be square (S, S), got shape {matrix.shape}')
+    return sp.csr_matrix(matrix, dtype=np.float64)
+
+
+def _real_array(values: object, name: str) -> np.ndarray:
+    """Return ``values`` as a numpy array of real numbers; ValueError naming ``name`` otherwise."""
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError) as error:  # ragged nesting
+        raise ValueError(f'{name} must be an array of real numbers: {error}') from None
+    if array.dtype.kind not in REAL_KINDS:
+        raise ValueError(
+            f'{name} must hold real numbers, got {type(values).__name__} of dtype {array.dtype}'
+        )
+    return array
+
+
 def _check_value_range(rewards: np.ndarray, discount: float) -> None:
     """Raise ValueError if the values of ``rewards`` at ``discount`` may exceed ``VALUE_LIMIT``."""
     if rewards.size:
@@ -256,7 +285,7 @@ def check_reward_range(reward: float, discount: float, name: str) -> None:
 
 
 def _validated_rewards(rewards: np.ndarray, num_states: int, num_actions: int) -> np.ndarray:
-    rewards = np.array(rewards, dtype=np.float64)
+    rewards = _real_array(rewards, 'rewards').astype(np.float64)
     if rewards.shape != (num_states, num_actions):
         raise ValueError(
             f'rewards must have shape (S, A) = ({num_states}, {num_actions}), got {rewards.shape}'
@@ -273,6 +302,8 @@ def _validated_rewards(rewards: np.ndarray, num_states: int, num_actions: int) -
 def _validated_names(names: Optional[Sequence[str]], count: int, kind: str, prefix: str) -> tuple:
     if names is None:
         return tuple(f'{prefix}{index}' for index in range(count))
+    if isinstance(names, (str, bytes)) or not isinstance(names, Iterable):
+        raise ValueError(f'{kind}_names must be a sequence of {count} names, got {shown(names)}')
     names = tuple(str(name) for name in names)
     if len(names) != count:
         raise ValueError(f'{kind}_names must have {count} entries, got {len(names)}')

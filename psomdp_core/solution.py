@@ -9,7 +9,7 @@ import numpy as np
 from psomdp_core.validation import single_period
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class KeptSequences:
     """
     The Q-values of the (state, sequence) pairs a solver kept, one row each.
@@ -24,7 +24,7 @@ class KeptSequences:
     length: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LevelStatistics:
     """
     What branch and bound did at one prefix length τ (Algorithm 1, one pass of lines 5–17).
@@ -79,7 +79,7 @@ class PhasePlans:
         return self.phase_plans[0]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Solution(PhasePlans):
     """
     Values, plans and certificates of one solve, per phase of the pass schedule.
@@ -90,7 +90,8 @@ class Solution(PhasePlans):
     for phase i; ``levels``, for branch and bound, the prefix levels of the last
     improvement step, phase after phase. ``error_bound`` certifies the numerical error: the
     exact value of the equations this solver solves lies within ``values ± error_bound``
-    in every phase and state.
+    in every phase and state. It holds arrays, so it compares and hashes by identity (as do
+    its kept sequences and levels).
     """
 
     phase_values: np.ndarray

@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import Tuple
+from typing import Iterable, Tuple
 
 import numpy as np
 from psomdp_core.solvers.sequences import LARGEST_CODE
+
+
+REAL_KINDS = 'buif'
+"""The numpy dtype kinds of real numbers (bool, int, uint, float): complex, strings, objects and
+dates are not."""
 
 
 def shown(value: object) -> str:
@@ -40,6 +45,10 @@ def validated_kappa(kappa: object) -> int:
     """Return κ as an int; raise ValueError unless it is a positive integer."""
     if isinstance(kappa, bool) or not isinstance(kappa, numbers.Integral) or kappa < 1:
         raise ValueError(f'kappa must be a positive integer, got {shown(kappa)}')
+    if kappa > LARGEST_CODE:
+        raise ValueError(
+            f'kappa must be at most 2^63 - 1 ticks (what 64-bit sequence codes hold), got {kappa}'
+        )
     return int(kappa)
 
 
@@ -147,6 +156,45 @@ def validated_indices(indices: object, count: int, what: str) -> np.ndarray:
     if outside.any():
         raise ValueError(f'{what} must lie in [0, {count}), got {int(indices[outside].flat[0])}')
     return indices.astype(np.int64)
+
+
+def validated_values(values: object, count: int, name: str) -> np.ndarray:
+    """Return ``count`` finite real values (one per state) as float64, or raise ValueError."""
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError):  # ragged nesting
+        array = np.asarray(values, dtype=object)
+    if array.dtype.kind not in REAL_KINDS or array.shape != (count,):
+        raise ValueError(
+            f'{name} must be {count} finite values (one per state), got a {array.dtype} array '
+            f'of shape {array.shape}'
+        )
+    array = array.astype(np.float64)
+    bad = np.flatnonzero(~np.isfinite(array))
+    if bad.size:
+        raise ValueError(f'{name}[{bad[0]}] is not finite: {shown(array[bad[0]])}')
+    return array
+
+
+def validated_actions(actions: object, num_actions: int, what: str) -> Tuple[int, ...]:
+    """
+    Return a sequence of action indices as ints, or raise ValueError naming ``what``.
+
+    Each must be an integer (no bools, floats or strings) in [0, ``num_actions``).
+    """
+    if isinstance(actions, (str, bytes)) or not isinstance(actions, Iterable):
+        raise ValueError(f'{what} must be a sequence of action indices, got {shown(actions)}')
+    actions = tuple(actions)
+    for action in actions:
+        if (
+            isinstance(action, bool)
+            or not isinstance(action, numbers.Integral)
+            or not 0 <= action < num_actions
+        ):
+            raise ValueError(
+                f'{what} action {shown(action)} is not an action index in [0, {num_actions})'
+            )
+    return tuple(int(action) for action in actions)
 
 
 def validated_plans(plans: object, num_states: int, kappa: int, num_actions: int) -> np.ndarray:

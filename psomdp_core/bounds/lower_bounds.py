@@ -11,7 +11,7 @@ from psomdp_core.solvers.sequence_mdp import (
     SequenceMDPSettings,
     solve_sequence_families,
 )
-from psomdp_core.validation import validated_count
+from psomdp_core.validation import validated_actions, validated_count
 
 
 def restricted_suffix_lower_bound(
@@ -26,15 +26,10 @@ def restricted_suffix_lower_bound(
     how the restricted process is solved. A suffix of κ or more actions, or with an action
     outside [0, A), raises ValueError.
     """
-    suffix = tuple(suffix)
+    suffix = validated_actions(suffix, model.num_actions, 'suffix')
     if len(suffix) >= model.kappa:
         raise ValueError(
             f'suffix must be shorter than kappa {model.kappa}, got {len(suffix)} actions'
-        )
-    bad = [action for action in suffix if not 0 <= int(action) < model.num_actions]
-    if bad:
-        raise ValueError(
-            f'suffix action {bad[0]!r} is not an action index in [0, {model.num_actions})'
         )
     family = sequence_family(model, model.kappa - len(suffix), suffix)
     return solve_sequence_families(settings, [family], f'lower bound suffix={suffix}')

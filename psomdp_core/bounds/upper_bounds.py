@@ -7,6 +7,7 @@ than every κ steps; the values bound U* from above (Theorem 4, Eq. (17) [bounds
 
 from __future__ import annotations
 
+import numbers
 from typing import Iterable, Tuple
 
 import numpy as np
@@ -26,7 +27,13 @@ from psomdp_core.solvers.sequence_mdp import (
     solve_sequence_families,
 )
 from psomdp_core.solvers.sequences import decode_sequences
-from psomdp_core.validation import validated_count, validated_tolerance
+from psomdp_core.validation import (
+    shown,
+    validated_count,
+    validated_plans,
+    validated_tolerance,
+    validated_values,
+)
 
 
 def extra_checkin_upper_bound(
@@ -67,7 +74,13 @@ def validated_checkin_times(kappa: int, checkin_times: Iterable[int]) -> Tuple[i
     the paper's own example B = {ℓ} for a divisor ℓ of κ needs (its formula writes a subset of
     B). Any other B raises ValueError.
     """
-    times = tuple(sorted({int(time) for time in checkin_times}))
+    if isinstance(checkin_times, (str, bytes)) or not isinstance(checkin_times, Iterable):
+        raise ValueError(f'B must be a set of extra check-in times, got {shown(checkin_times)}')
+    given = tuple(checkin_times)
+    for time in given:
+        if isinstance(time, bool) or not isinstance(time, numbers.Integral):
+            raise ValueError(f'extra check-in times must be integers, got {shown(time)}')
+    times = tuple(sorted({int(time) for time in given}))
     if not times:
         raise ValueError('the set B of extra check-in times must not be empty')
     if times[0] < 1 or times[-1] >= kappa:
@@ -203,6 +216,7 @@ def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) ->
     1 ≤ τ < κ.
     """
     _validated_offset(model, tau)
+    optimal_values = validated_values(optimal_values, model.num_states, 'optimal_values')
     return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
 
 
@@ -214,7 +228,7 @@ def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.
     check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')``, which
     is ≥ U*(s) (Lemma 1).
     """
-    bonus = bonus_checkin_values(model, tau, optimal.values)
+    bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).values)
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), optimal.plans[:, :tau])
     return rewards + model.discount**tau * belief_operators(model).expected(beliefs, bonus)
 
@@ -227,8 +241,42 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
     [upperbound:announced:U], the best of Eq. (8)'s Q-values):
     ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
     """
-    bonus = bonus_checkin_values(model, tau, optimal.values)
+    bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).values)
     return best_sequence_backups(model, tau, bonus)[0]
+
+
+def _validated_optimal(model: PSOMDP, optimal: Solution) -> Solution:
+    """
+    Return ``optimal`` if it solves ``model``; raise ValueError otherwise.
+
+    Its plans must be κ-sequences of the model's actions whose values on ``model`` are its
+    values, within what its error bound allows a greedy plan (``ε (1 + 2c/(1 − c))``, c = γ^κ)
+    plus their round-off: a solution of another map, κ or discount is refused (its values
+    were taken as this model's U*, giving "upper bounds" below U*).
+    """
+    if not isinstance(optimal, Solution):
+        raise ValueError(f'optimal must be a Solution of the model, got {type(optimal).__name__}')
+    states, kappa = model.num_states, model.kappa
+    shapes = [plans.shape for plans in optimal.phase_plans]
+    if shapes != [(states, kappa)]:
+        raise ValueError(
+            f'optimal must solve a model of {states} states and kappa {kappa}: its plans have '
+            f'shapes {shapes}'
+        )
+    plans = validated_plans(optimal.plans, states, kappa, model.num_actions)
+    beliefs, rewards = compose_rows(model, np.arange(states), plans)
+    contraction = model.discount**kappa
+    earned = belief_operators(model).policy_values(beliefs, rewards, contraction)
+    off = float(np.max(np.abs(earned - optimal.values)))
+    allowed = optimal.error_bound * (1.0 + 2.0 * contraction / (1.0 - contraction))
+    allowed += round_off(earned) / (1.0 - contraction)
+    if not off <= allowed:
+        raise ValueError(
+            f'optimal does not solve this model: its plans earn values up to {off:.6g} away '
+            f'from its values here (its error bound allows {allowed:.3g}); was it solved for '
+            'another map, kappa or discount?'
+        )
+    return optimal
 
 
 def _validated_offset(model: PSOMDP, tau: int) -> None:

@@ -18,12 +18,11 @@ import numpy as np
 from psomdp_core.files.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
 from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.model import PSOMDP
-from psomdp_core.validation import validated_discount, validated_period
+from psomdp_core.validation import REAL_KINDS, validated_discount, validated_period
 
 MAP_SUFFIXES = ('.yaml', '.yml')
 MODEL_SUFFIX = '.npz'
 MODEL_ARRAYS = ('T', 'R')
-MODEL_ARRAY_KINDS = 'buif'  # numpy dtype kinds of real numbers
 MODEL_SCALAR_KINDS = {
     'discount': 'fiu',
     'kappa': 'iu',
@@ -118,7 +117,7 @@ def _model_and_start(
         what='the model archive',
     )
     for key in MODEL_ARRAYS:
-        if arrays[key].dtype.kind not in MODEL_ARRAY_KINDS:
+        if arrays[key].dtype.kind not in REAL_KINDS:
             raise ValueError(
                 f'{key} must be an array of real numbers, got a {arrays[key].dtype} array of '
                 f'shape {arrays[key].shape}'

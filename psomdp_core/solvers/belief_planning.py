@@ -46,7 +46,7 @@ from psomdp_core.solvers.operators import belief_operators, Beliefs
 from psomdp_core.solvers.prefix_search import ENUMERATION_LIMIT
 from psomdp_core.solvers.sequences import check_codable, decode_sequences
 from psomdp_core.solvers.tail_bounds import tail_upper_bounds
-from psomdp_core.validation import shown, validated_count
+from psomdp_core.validation import shown, validated_count, validated_values
 import scipy.sparse as sp
 
 BELIEF_TOLERANCE = 1e-6
@@ -60,7 +60,7 @@ from a belief after one period, 2 and 3 take 6–10 ms on rover_6x11 and 4 takes
 2 takes 55–84 ms and 4 27–42 ms."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class BeliefSequence:
     """
     The best sequence for a belief.
@@ -95,12 +95,7 @@ def best_sequence_for_belief(
     length = validated_count('length', length)
     lookahead = validated_count('lookahead', lookahead)
     check_codable(model.num_actions, length)
-    terminal_values = np.asarray(terminal_values, dtype=np.float64)
-    if terminal_values.shape != (model.num_states,) or not np.all(np.isfinite(terminal_values)):
-        raise ValueError(
-            f'terminal_values must be {model.num_states} finite values (one per state), got '
-            f'shape {terminal_values.shape}'
-        )
+    terminal_values = validated_values(terminal_values, model.num_states, 'terminal_values')
     states, region = reachable_region(model, np.flatnonzero(belief), length)
     search = _BeliefSearch(region, belief[states], terminal_values[states], length, lookahead)
     return search.run()

@@ -21,6 +21,7 @@ import numpy as np
 
 from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.operators import belief_operators, Beliefs, consecutive_bounds
+from psomdp_core.validation import validated_indices
 
 
 def extend_rows(
@@ -84,8 +85,12 @@ def compose_sequences(
     Return ``T^L(·, u_i, s_i)`` as an (n, S) array and ``R^{L,γ}(s_i, u_i)`` (n,).
 
     The sequences ``u_i`` are the rows (n, L) of ``sequences``. It is :func:`compose_rows` with
-    dense belief rows whatever the model's layout, for inspection.
+    dense belief rows whatever the model's layout, for inspection; states and actions must be
+    integer indices of the model's (ValueError naming the first that is not: a negative one
+    read from the end, a float was truncated).
     """
+    start_states = validated_indices(start_states, model.num_states, 'start state')
+    sequences = validated_indices(sequences, model.num_actions, 'sequence action')
     beliefs, rewards = compose_rows(model, start_states, sequences)
     return belief_operators(model).to_array(beliefs), rewards
 

@@ -21,7 +21,7 @@ def check_codable(num_actions: int, length: int) -> None:
     if too_long or num_actions**length - 1 > LARGEST_CODE:
         raise ValueError(
             f'sequences of {length} actions over {num_actions} actions do not fit in 64-bit codes '
-            f'({num_actions}^{length} > 2^63); use a shorter kappa'
+            f'({num_actions}^{length} > 2^63); use a shorter kappa or longest gap of the schedule'
         )
 
 

@@ -110,6 +110,35 @@ def test_a_model_takes_exactly_one_good_period(arguments, message):
         PSOMDP(np.array([np.eye(2)]), np.zeros((2, 1)), discount=0.5, **arguments)
 
 
+SWAP = np.array([[[0.0, 1.0], [1.0, 0.0]]])
+
+
+@pytest.mark.parametrize(
+    'arguments, message',
+    [
+        ({'transitions': None}, 'transitions must be an .* sequence of A .* got NoneType'),
+        ({'transitions': {0: SWAP[0]}}, 'transitions must be an .* got dict'),
+        ({'transitions': SWAP + 0.5j}, r'transitions\[0\] must hold real numbers, .* complex128'),
+        ({'transitions': [[['a', 'b']]]}, r'transitions\[0\] must hold real numbers'),
+        ({'transitions': [SWAP]}, r'transitions\[0\] must be square \(S, S\), got shape'),
+        ({'transitions': [[[1.0], [0.5, 0.5]]]}, r'transitions\[0\] must be an array of real'),
+        ({'transitions': np.zeros((1, 0, 0))}, r'transitions\[0\] must have at least one state'),
+        ({'rewards': np.zeros((2, 1)) + 1j}, 'rewards must hold real numbers, .* complex128'),
+        ({'rewards': np.array([[10**400], [0]], dtype=object)}, 'rewards must hold real numbers'),
+        ({'rewards': [[0.0], [1.0, 2.0]]}, 'rewards must be an array of real numbers'),
+        ({'kappa': 2**63}, r'kappa must be at most 2\^63 - 1 ticks'),
+        ({'noop': True}, r'noop must be an action index in \[0, 1\), got True'),
+        ({'state_names': 'ab'}, "state_names must be a sequence of 2 names, got 'ab'"),
+        ({'state_names': 5}, 'state_names must be a sequence of 2 names, got 5'),
+    ],
+)
+def test_bad_model_arguments_are_refused_naming_them(arguments, message):
+    """Complex values lost their imaginary part; None, a dict or 0 states failed deep inside."""
+    given = {'transitions': SWAP, 'rewards': np.zeros((2, 1)), 'kappa': 2, **arguments}
+    with pytest.raises(ValueError, match=message):
+        PSOMDP(given.pop('transitions'), given.pop('rewards'), discount=0.5, **given)
+
+
 @pytest.mark.parametrize('discount', [0.0, 0.95, 1.0 - 1e-10])
 def test_rewards_whose_values_could_overflow_are_refused_by_index(discount):
     largest = model_module.VALUE_LIMIT * (1.0 - discount)

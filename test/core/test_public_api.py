@@ -15,6 +15,7 @@ from psomdp_core.solvers.belief_planning import (
 )
 from psomdp_core.solvers.branch_and_bound import BranchAndBoundSolver as SearchSolver
 from psomdp_core.solvers.naive import NaiveSolver as CompositeSolver
+import pytest
 
 
 def test_every_exported_name_is_the_modules_own_object():
@@ -41,3 +42,23 @@ def test_solve_runs_the_solver_and_passes_progress_on():
         solution = solve(solver, model, progress=reports.append)
         np.testing.assert_allclose(solution.values, solver.solve(model).values, atol=1e-12)
         assert any(report.stage == ROUND_END for report in reports)
+
+
+def test_solve_refuses_what_is_not_a_solver_a_model_or_a_callback_before_any_work():
+    """The class was 'missing argument model', None an AttributeError, 5 failed after a round."""
+    model = coin_flip_model(kappa=2)
+    for solver in (BranchAndBoundSolver, None):
+        with pytest.raises(TypeError, match='solver must be a solver such as'):
+            solve(solver, model)
+    with pytest.raises(TypeError, match='model must be a PSOMDP, got NoneType'):
+        solve(NaiveSolver(), None)
+    with pytest.raises(TypeError, match='progress must be a callable'):
+        solve(NaiveSolver(), model, progress=5)
+
+
+def test_results_holding_arrays_compare_and_hash_by_identity():
+    """Two solutions compared raised numpy's ambiguous truth value; hashing one raised."""
+    model = coin_flip_model(kappa=2)
+    first, second = solve(NaiveSolver(), model), solve(NaiveSolver(), model)
+    assert first == first and first != second and len({first, second}) == 2
+    assert first.kept != second.kept and hash(first.kept) != hash(second.kept)

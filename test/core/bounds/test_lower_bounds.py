@@ -100,3 +100,8 @@ def test_lower_bounds_reject_bad_arguments():
     for suffix in ([0, 0, 0], [2], [-1]):
         with pytest.raises(ValueError):
             restricted_suffix_lower_bound(model, suffix)
+    for suffix, shown in (([1.7], '1.7'), ([True], 'True')):  # [1.7] was the suffix [1]
+        with pytest.raises(ValueError, match=f'suffix action {shown} is not an action index'):
+            restricted_suffix_lower_bound(model, suffix)
+    with pytest.raises(ValueError, match="suffix must be a sequence of action indices, got '01'"):
+        restricted_suffix_lower_bound(model, '01')

@@ -22,6 +22,7 @@ import numpy as np
 from psomdp_core import NaiveSolver, solve
 from psomdp_core.bounds.upper_bounds import (
     announced_checkin_value,
+    bonus_checkin_values,
     extra_checkin_upper_bound,
     general_upper_bound,
     omniscient_upper_bound,
@@ -249,3 +250,45 @@ def test_an_extra_checkin_needs_a_period_of_two_steps_or_more():
     for value in (unannounced_checkin_value, announced_checkin_value):
         with pytest.raises(ValueError, match='an extra check-in needs kappa >= 2'):
             value(model, 1, optimal)
+
+
+def test_checkin_values_refuse_a_solution_of_another_model():
+    """A solution at another discount gave an announced value of 0 where U* is 1016."""
+    model = map_model('rover_4x7', kappa=4)
+    optimal = solve(NaiveSolver(), model)
+    announced_checkin_value(model, 2, optimal)  # its own solution: accepted
+    others = [
+        solve(NaiveSolver(), model.with_discount(0.5)),
+        solve(NaiveSolver(), map_model('rover_4x7', kappa=3)),
+    ]
+    messages = ['optimal does not solve this model: its plans earn values', 'kappa 4: its plans']
+    for other, message in zip(others, messages):
+        for value in (unannounced_checkin_value, announced_checkin_value):
+            with pytest.raises(ValueError, match=message):
+                value(model, 2, other)
+
+
+@pytest.mark.parametrize(
+    'values, message',
+    [
+        (np.zeros(3), r'optimal_values must be 24 finite values .* shape \(3,\)'),
+        (np.full(24, np.nan), r'optimal_values\[0\] is not finite: nan'),
+    ],
+)
+def test_bonus_values_refuse_values_that_are_not_one_finite_value_per_state(values, message):
+    with pytest.raises(ValueError, match=message):
+        bonus_checkin_values(map_model('rover_4x7', kappa=4), 2, values)
+
+
+@pytest.mark.parametrize(
+    'times, message',
+    [
+        ([True], 'extra check-in times must be integers, got True'),
+        ([2.0], 'extra check-in times must be integers, got 2.0'),
+        ('24', "B must be a set of extra check-in times, got '24'"),
+    ],
+)
+def test_the_general_bound_refuses_times_that_are_not_integers(times, message):
+    """[True] was B = {1}, [2.0] and '24' were taken as numbers."""
+    with pytest.raises(ValueError, match=message):
+        general_upper_bound(map_model('rover_4x7', kappa=4), times)

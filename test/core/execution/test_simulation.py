@@ -266,7 +266,7 @@ def test_with_a_schedule_every_episode_starts_at_a_pass_of_phase_0():
         grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), 1, episodes=3
     )
     steps = [world.apply(NOOP_ACTION) for _ in range(12)]
-    started = [(tick, step.checkin_phase) for tick, step in enumerate(steps, 1) if step.new_episode]
+    started = [(tick, s.checkin_phase) for tick, s in enumerate(steps, 1) if s.new_episode]
     assert started == [(5, 0), (10, 0)]  # not at tick 2, a pass of phase 1
 
 

@@ -128,7 +128,7 @@ def test_the_region_holds_exactly_the_states_reachable_in_the_steps():
         (np.r_[1.0, np.zeros(55)], 2.5, np.zeros(56), 'length must be an integer'),
         (np.r_[1.0, np.zeros(55)], 40, np.zeros(56), '64-bit codes'),
         (np.r_[1.0, np.zeros(55)], 2, np.zeros(5), 'terminal_values must be 56 finite'),
-        (np.r_[1.0, np.zeros(55)], 2, np.full(56, np.inf), 'terminal_values must be 56 finite'),
+        (np.r_[1.0, np.zeros(55)], 2, np.full(56, np.inf), r'terminal_values\[0\] is not finite'),
     ],
 )
 def test_bad_arguments_are_refused_naming_them(belief, length, values, message):

@@ -149,15 +149,31 @@ def test_compose_zero_length_is_identity():
 @pytest.mark.parametrize('layout', ['dense', 'sparse'])
 def test_compose_no_rows_gives_no_beliefs(layout):
     model = map_model('rover_4x7') if layout == 'dense' else large_sparse_model()
-    beliefs, rewards = compose_sequences(model, np.array([], dtype=np.int64), np.zeros((0, 3)))
+    nothing = np.zeros(0, dtype=int)
+    beliefs, rewards = compose_sequences(model, nothing, np.zeros((0, 3), dtype=int))
     assert beliefs.shape == (0, model.num_states)
     assert rewards.shape == (0,)
 
 
-@pytest.mark.parametrize('sequences', [np.zeros(3), np.zeros((2, 3)), np.zeros((1, 3, 1))])
-def test_compose_refuses_sequences_that_are_not_one_row_per_start_state(sequences):
+@pytest.mark.parametrize('shape', [(3,), (2, 3), (1, 3, 1)])
+def test_compose_refuses_sequences_that_are_not_one_row_per_start_state(shape):
     with pytest.raises(ValueError, match=r'sequences must be \(n, L\) for the n = 1 start'):
-        compose_sequences(map_model('rover_4x7'), np.array([0]), sequences)
+        compose_sequences(map_model('rover_4x7'), np.array([0]), np.zeros(shape, dtype=int))
+
+
+@pytest.mark.parametrize(
+    'states, sequences, message',
+    [
+        ([-1], [[1]], r'start state must lie in \[0, 24\), got -1'),
+        ([24], [[1]], r'start state must lie in \[0, 24\), got 24'),
+        ([0], [[-1]], r'sequence action must lie in \[0, 5\), got -1'),
+        ([0], [[1.9]], 'sequence action must be an integer index, got float64'),
+    ],
+)
+def test_compose_refuses_states_and_actions_that_are_not_the_models(states, sequences, message):
+    """A negative index was read from the end, a float truncated, 24 an IndexError."""
+    with pytest.raises(ValueError, match=message):
+        compose_sequences(map_model('rover_4x7'), np.array(states), np.array(sequences))
 
 
 def test_compose_discount_zero_keeps_first_reward_only():
