@@ -70,19 +70,28 @@ def validated_on_missed_pass(value: object) -> str:
     return str(value)
 
 
-def validated_grace(grace: object, schedule: Sequence[int]) -> int:
+def validated_grace(grace: object, schedule: Sequence[int], name: str = 'checkin_grace') -> int:
     """
-    Return ``checkin_grace`` as an int; raise ValueError unless it is in [0, shortest gap).
+    Return a check-in grace as an int; ValueError naming ``name`` unless in [0, shortest gap).
 
     A grace of a whole gap would wait until the next pass is due: that is ``wait``.
     """
-    grace = validated_count('checkin_grace', grace, minimum=0)
+    grace = validated_count(name, grace, minimum=0)
     if grace >= min(schedule):
         raise ValueError(
-            f'checkin_grace must be shorter than the shortest gap of the schedule '
+            f'{name} must be shorter than the shortest gap of the schedule '
             f'({min(schedule)} ticks), got {grace}'
         )
     return grace
+
+
+def check_noop(model: PSOMDP) -> None:
+    """Raise ValueError unless ``model`` has a no-op action, which the rover waits with."""
+    if model.noop is None:
+        raise ValueError(
+            'the rover needs a model with a no-op action to wait for check-ins (a model archive '
+            'names it with its key noop)'
+        )
 
 
 @dataclass(frozen=True)
@@ -156,8 +165,7 @@ class RoverExecutive:
         on_missed_pass: str = CONTINUE,
         checkin_grace: int = 0,
     ) -> None:
-        if model.noop is None:
-            raise ValueError('the rover needs a model with a no-op action to wait for check-ins')
+        check_noop(model)
         if session <= NO_ROVER:
             raise ValueError(f'session must be a positive integer, got {session!r}')
         self.model = model

@@ -15,7 +15,13 @@ from pathlib import Path
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
-from psomdp_core.files.file_schema import check_keys, npz_scalar, PathLike, read_npz_arrays
+from psomdp_core.files.file_schema import (
+    check_keys,
+    check_regular_file,
+    npz_scalar,
+    PathLike,
+    read_npz_arrays,
+)
 from psomdp_core.maps.gridworld import GridWorld, load_map, MapFileError
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import REAL_KINDS, validated_discount, validated_period
@@ -71,6 +77,11 @@ def load_problem(
     """
     path = Path(path)
     suffix = path.suffix.lower()
+    if suffix not in MAP_SUFFIXES + (MODEL_SUFFIX,) and path.exists():
+        try:
+            check_regular_file(path)  # a directory is that, whatever its name
+        except ValueError as error:
+            raise ProblemFileError(f'{path}: {error}') from None
     if suffix in MAP_SUFFIXES:
         try:
             grid = load_map(path, kappa=kappa, discount=discount, schedule=schedule)

@@ -178,9 +178,11 @@ def validated_scheduler_address(address: object, name: str = 'cluster') -> str:
             "pip install '/path/to/psomdp[cluster]'"
         ) from None
     try:
-        get_address_host_port(address, strict=False)
+        host, port = get_address_host_port(address, strict=False)
     except ValueError as error:
         raise ValueError(f'{message}: {error}') from None
+    if not host or not 0 < port < 65536:  # else a 30 s connect timeout said so
+        raise ValueError(f'{message}: the host must be named and the port lie in 1..65535')
     return address
 
 

@@ -31,7 +31,7 @@ from psomdp_core.bounds.upper_bounds import (
     unannounced_checkin_value,
 )
 from psomdp_core.execution.closed_loop import run_closed_loop
-from psomdp_core.execution.executive import CONTINUE, ON_MISSED_PASS
+from psomdp_core.execution.executive import check_noop, CONTINUE, ON_MISSED_PASS, validated_grace
 from psomdp_core.files.file_schema import check_output_not_input, check_output_target
 from psomdp_core.files.policy_io import policy_from_solution, save_policy
 from psomdp_core.files.problem import load_problem, Problem
@@ -99,6 +99,13 @@ def describe_error(error: Exception) -> str:
     return str(error) or type(error).__name__
 
 
+def output_file(text: str) -> str:
+    """Return ``--out``'s file name; an empty one is an error (it wrote nothing, silently)."""
+    if not text:
+        raise argparse.ArgumentTypeError("expected a file name, got ''")
+    return text
+
+
 def problem_file(
     parser: argparse.ArgumentParser,
     metavar: str = 'MAP_OR_MODEL',
@@ -157,7 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     problem_file(solve_command)
     solve_command.add_argument(
-        '--out', metavar='POLICY.npz', help='write the solved policy to this file'
+        '--out',
+        type=output_file,
+        metavar='POLICY.npz',
+        help='write the solved policy to this file',
     )
     solve_command.set_defaults(run=run_solve)
 
@@ -188,7 +198,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     problem_file(plot, 'MAP', 'grid map (.yaml/.yml); a model archive has no map to draw on')
     plot.add_argument(
-        '--out', metavar='PLAN.png', required=True, help='image to write (type from its suffix)'
+        '--out',
+        type=output_file,
+        metavar='PLAN.png',
+        required=True,
+        help='image to write (type from its suffix)',
     )
     plot.add_argument(
         '--phase',
@@ -366,6 +380,8 @@ def run_simulate(arguments: argparse.Namespace) -> None:
     max_ticks = validated_count('--max-ticks', arguments.max_ticks)
     seed = validated_count('--seed', arguments.seed, minimum=0)
     problem = load(arguments)
+    check_noop(problem.model)
+    grace = validated_grace(arguments.checkin_grace, problem.model.schedule, '--checkin-grace')
     solution, _ = timed_solve(arguments, problem.model)
     goals = () if problem.grid is None else problem.grid.goal_states
     run = run_closed_loop(
@@ -380,7 +396,7 @@ def run_simulate(arguments: argparse.Namespace) -> None:
         probability,
         pass_delay,
         arguments.on_missed_pass,
-        arguments.checkin_grace,
+        grace,
     )
     optimum = solution.values[problem.start_state]
     loss = f'{(optimum - run.mean) / abs(optimum) * 100.0:.2f}%' if optimum != 0 else 'n/a'

@@ -118,6 +118,8 @@ def test_invalid_workers_raise_value_error(workers):
         ('HOST', ": missing port number in address 'HOST'"),
         ('http://HOST:8786', ": unknown address scheme 'http'"),
         ('tcp://HOST:port', ''),
+        ('tcp://HOST:99999', ': the host must be named and the port lie in 1..65535'),
+        ('tcp://:8786', ': the host must be named'),
     ],
 )
 def test_invalid_cluster_addresses_raise_value_error_naming_them(address, reason):

@@ -12,6 +12,7 @@ import numpy as np
 from PIL import Image
 from psomdp_core.files.policy_io import load_policy
 from psomdp_core.maps.gridworld import load_map
+from psomdp_core.tools import cli
 from psomdp_core.tools.cli import main
 import pytest
 
@@ -164,6 +165,9 @@ def test_sweep_solves_each_kappa(capsys, kappas, expected):
             'cannot write /nonexistent/policy.npz: its directory',
         ),
         (['solve', 'README.md'], "README.md: unknown problem file type '.md'"),
+        (['solve', 'config'], 'config: not a regular file (a directory)'),
+        (['solve', ROVER, '--out', ''], "argument --out: expected a file name, got ''"),
+        (['plot', ROVER, '--out', ''], "argument --out: expected a file name, got ''"),
         (['voi', ROVER, '--kappa', '3'], 'the following arguments are required: --tau'),
         (
             ['voi', ROVER, '--kappa', '3', '--tau', '3'],
@@ -590,7 +594,7 @@ def test_simulate_of_a_start_worth_nothing_has_no_relative_loss(capsys):
         (['--pass-delay', '-1'], '--pass-delay must be an integer >= 0, got -1'),
         (['--max-ticks', '0'], '--max-ticks must be an integer >= 1, got 0'),
         (['--seed', '-1'], '--seed must be an integer >= 0, got -1'),
-        (['--checkin-grace', '4'], 'checkin_grace must be shorter than the shortest gap'),
+        (['--checkin-grace', '4'], '--checkin-grace must be shorter than the shortest gap'),
         (['--on-missed-pass', 'hope'], "argument --on-missed-pass: invalid choice: 'hope'"),
         (['--kappa', '0'], 'kappa must be a positive integer, got 0'),
     ],
@@ -600,6 +604,20 @@ def test_simulate_bad_arguments_give_one_error_line(capsys, arguments, message):
     assert status != 0 and out == ''
     assert err.count('\n') == 1 and err.startswith('psomdp: error: ')
     assert message in err
+
+
+@pytest.mark.parametrize('case', ['grace', 'no noop'])
+def test_simulate_refuses_what_it_cannot_run_before_it_solves(capsys, monkeypatch, tmp_path, case):
+    """A grace of a whole gap, or a model without a no-op, was refused after a 66 s solve."""
+    monkeypatch.setattr(cli, 'timed_solve', lambda *_: pytest.fail('solved before refusing'))
+    if case == 'grace':
+        argv, message = [ROVER, '--kappa', '4', '--checkin-grace', '4'], '--checkin-grace must be'
+    else:
+        path = tmp_path / 'model.npz'
+        np.savez(path, T=np.array([np.eye(2)]), R=np.zeros((2, 1)), kappa=2, discount=0.9)
+        argv, message = [str(path)], 'needs a model with a no-op action'
+    status, out, err = run(capsys, 'simulate', *argv)
+    assert status != 0 and out == '' and err.count('\n') == 1 and message in err
 
 
 @pytest.mark.parametrize(
