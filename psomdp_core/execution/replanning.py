@@ -22,7 +22,7 @@ from typing import Callable, Optional, Union
 
 from psomdp_core.files.policy_cache import CachedPolicy, load_or_solve
 from psomdp_core.maps.gridworld import GridWorld
-from psomdp_core.progress import ProgressCallback
+from psomdp_core.progress import ProgressCallback, ProgressReport
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]
 SOLVE_ERRORS = (Exception,)
@@ -52,6 +52,10 @@ class SolveProgress:
     seconds: float
 
 
+class _Unwanted(Exception):
+    """Ends a background solve whose result is no longer wanted (closed, or superseded)."""
+
+
 @dataclass(frozen=True)
 class _Request:
     number: int
@@ -65,6 +69,9 @@ class BackgroundSolver:
 
     ``policy_file(world)`` names the policy cache of a world (None for no cache); ``progress``
     receives the solver's progress reports (:mod:`psomdp_core.progress`), on the worker thread.
+    A solve whose result is no longer wanted — a newer request came, or the solver was
+    closed — stops at its next report (the end of a policy-iteration round or of a searched
+    prefix level) instead of running to its end.
     """
 
     def __init__(
@@ -142,7 +149,7 @@ class BackgroundSolver:
 
     def close(self) -> None:
         """
-        Stop after the running solve (if any), which is then dropped.
+        Stop: the running solve (if any) stops at its next progress report and is dropped.
 
         Later requests are ignored.
         """
@@ -167,11 +174,22 @@ class BackgroundSolver:
                     self._finished = outcome
                 self._condition.notify_all()
 
-    def _solve(self, job: _Request) -> Union[SolvedWorld, Exception]:
+    def _solve(self, job: _Request) -> Union[SolvedWorld, Exception, None]:
+        """Return ``job``'s solved world or its failure; None when it stopped unwanted."""
+
+        def progress(report: ProgressReport) -> None:
+            with self._condition:
+                if self._closed or job.number != self._requested:
+                    raise _Unwanted
+            if self._progress is not None:
+                self._progress(report)
+
         try:
             world = job.world
             path = self._policy_file(world)
-            cached = load_or_solve(world.model, path, world.cells, progress=self._progress)
+            cached = load_or_solve(world.model, path, world.cells, progress=progress)
+        except _Unwanted:
+            return None
         except SOLVE_ERRORS as error:
             return error
         return SolvedWorld(world=job.world, cached=cached, reason=job.reason)

@@ -95,6 +95,37 @@ def test_progress_reports_come_from_the_solve():
     assert reports and reports[-1].stage == 'round' and reports[-1].improving == 0
 
 
+@pytest.mark.parametrize('unwanted_by', ['close', 'a newer request'])
+def test_a_solve_no_longer_wanted_stops_at_its_next_report(unwanted_by):
+    """A node's cleanup left its solve running to its end, beside the next configure's."""
+    small = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3)
+    seen = []
+
+    def progress(report):
+        seen.append(report)
+        if len(seen) == 2:
+            solver.close() if unwanted_by == 'close' else solver.request(small, 'newer')
+
+    solver = BackgroundSolver(progress=progress)
+    try:
+        solver.request(load_map(MAPS_DIRECTORY / 'rover_6x11.yaml', kappa=12), 'slow')
+        if unwanted_by == 'close':
+            solver._thread.join(WAIT_SECONDS)
+            assert not solver._thread.is_alive() and not solver.ready
+            assert len(seen) == 2  # nothing after the report at which it was closed
+        else:
+            assert solver.wait(WAIT_SECONDS)
+            assert solver.take().reason == 'newer'
+            alone = []
+            other = BackgroundSolver(progress=alone.append)
+            other.request(small, 'alone')
+            assert other.wait(WAIT_SECONDS)
+            other.close()
+            assert len(seen) == 2 + len(alone)  # the slow solve's two, then the newer one's
+    finally:
+        solver.close()
+
+
 def test_closed_solver_ignores_requests():
     solver = BackgroundSolver()
     solver.close()
