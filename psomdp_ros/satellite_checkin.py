@@ -215,6 +215,9 @@ class SatelliteCheckin(ManagedNode):
         self.node_log.emit(*self.satellite_log.request(event, request))
         if event.report is not None:
             self._publish_checkin(event.report)
+        elif event.refusal_reported and self.runtime.link.checkin is not None:
+            # Its model is named in the check-in: the refused rover says why, not only waits.
+            self._publish_checkin(self.runtime.link.checkin)
         if event.refusal_reported or event.refusals_cleared:  # an error begins or is over
             self.diagnose()
 

@@ -89,6 +89,18 @@ def test_kappa_switches_the_satellite_at_once_and_the_rover_after_its_background
     assert loop.in_step() and not satellite.runtime.refusals
 
 
+def test_a_rover_alone_on_another_model_says_why_it_waits(loop, tmp_path):
+    """It only waited, WARN on /diagnostics, while the satellite logged the refusal."""
+    rover, satellite = small_loop(loop, tmp_path)
+    loop.step(KAPPA)
+    assert set_parameter(rover, 'kappa', KAPPA + 1).successful
+    assert rover.runtime.solver.wait(WAIT_SECONDS)
+    loop.step(KAPPA, until=lambda: True)  # it switches at its next check-in, then asks
+    loop.spin_until(lambda: rover.runtime.problems, "the rover's refusal of the satellite's model")
+    assert f'kappa {KAPPA} there, {KAPPA + 1} here' in rover.runtime.problems.summary()
+    assert satellite.runtime.refusals
+
+
 @pytest.mark.parametrize('name, value', [('kappa', KAPPA), ('map_file', SMALL_MAP)])
 def test_a_change_to_the_same_model_keeps_the_loop_in_step(loop, tmp_path, name, value):
     """The satellite starts a new episode; its check-ins number on, so the rover asks again."""
