@@ -85,9 +85,12 @@ def policy_from_solution(
             f'solution plans must have the shapes (S, g_i) = {expected} of the schedule, '
             f'got {shapes}'
         )
-    if cells is not None and np.shape(cells) != (model.num_states, 2):
+    if cells is not None and (
+        np.shape(cells) != (model.num_states, 2) or np.asarray(cells).dtype.kind not in 'iu'
+    ):
         raise ValueError(
-            f'cells must have shape (S, 2) = ({model.num_states}, 2), got {np.shape(cells)}'
+            f'cells must be integer (row, col) of shape (S, 2) = ({model.num_states}, 2), got '
+            f'{np.asarray(cells).dtype} of shape {np.shape(cells)}'
         )
     return Policy(
         phase_values=np.asarray(solution.phase_values, dtype=np.float64),

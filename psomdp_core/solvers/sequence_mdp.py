@@ -70,6 +70,8 @@ class SequenceMDPSettings:
             raise ValueError(f'algorithm must be one of {ALGORITHMS}, got {self.algorithm!r}')
         validated_tolerance(self.tolerance)
         validated_count('warm_start_sweeps', self.warm_start_sweeps, minimum=0)
+        if not isinstance(self.keep_q_values, (bool, np.bool_)):
+            raise ValueError(f'keep_q_values must be True or False, got {self.keep_q_values!r}')
 
 
 class SequenceFamily:

@@ -211,9 +211,11 @@ def test_plans_must_be_full_kappa_sequences(world):
     ):
         policy_from_solution(world.model, short)
     with pytest.raises(
-        ValueError, match=r'cells must have shape \(S, 2\) = \(24, 2\), got \(3, 2\)'
+        ValueError, match=r'cells must be integer .* = \(24, 2\), got int64 of shape \(3, 2\)'
     ):
         policy_from_solution(world.model, solution_for(world.model), cells=np.zeros((3, 2), int))
+    with pytest.raises(ValueError, match=r'got float64 of shape \(24, 2\)'):  # was truncated
+        policy_from_solution(world.model, solution_for(world.model), cells=world.cells + 0.5)
 
 
 def good_arrays(world) -> dict:

@@ -158,6 +158,7 @@ def test_map_values_are_certified_by_the_bellman_residual(algorithm, kappa):
         {'tolerance': None},
         {'algorithm': 'simplex'},
         {'algorithm': ''},
+        {'keep_q_values': 'yes'},
     ],
 )
 def test_invalid_configuration_raises_value_error(arguments):
