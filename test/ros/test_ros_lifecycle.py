@@ -115,26 +115,13 @@ def test_a_failed_configure_leaves_the_node_unconfigured_until_the_parameter_is_
 def test_an_unconfigured_node_stops_at_a_signal(ros_context, ros_domain_id, node, stop):
     """With no timer to wait for, the spin waited in rcl for good, deaf to signals."""
     from lifecycle_msgs.srv import GetState
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
-    process = subprocess.Popen(
-        [sys.executable, '-m', f'psomdp_ros.{node}', '--ros-args', '-p', 'autostart:=false'],
-        env={**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)},
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )
-    manager = rclpy.create_node('manager', context=ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(manager)
-    try:
+    with node_process(ros_context, ros_domain_id, node, ['autostart:=false']) as running:
+        process, manager, executor = running
         client = manager.create_client(GetState, f'/{node}/get_state')
         assert wait_for(client, executor, process), f'exit code {process.poll()}'
         process.send_signal(stop)
         output, _ = process.communicate(timeout=10)
-    finally:
-        process.kill()
-        executor.shutdown()
-        manager.destroy_node()
     assert process.returncode == 0 and 'Traceback' not in output, output
 
 
@@ -152,6 +139,34 @@ def test_a_node_configured_again_after_cleanup_starts_afresh(loop, tmp_path, nod
     assert manager.state(node) == 'active'
 
 
+@contextlib.contextmanager
+def node_process(ros_context, ros_domain_id, node, parameters):
+    """
+    Run ``node`` as ``ros2 run`` does, with ``-p`` ``parameters``; yield it, a client, an executor.
+
+    The client node (a lifecycle manager's stand-in) spins on ``executor``; all of it is
+    stopped on the way out.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    process = subprocess.Popen(
+        [sys.executable, '-m', f'psomdp_ros.{node}', '--ros-args',
+         *(part for parameter in parameters for part in ('-p', parameter))],
+        env={**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)},
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    manager = rclpy.create_node('manager', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(manager)
+    try:
+        yield process, manager, executor
+    finally:
+        process.kill()
+        executor.shutdown()
+        manager.destroy_node()
+
+
 def wait_for(client, executor, process) -> bool:
     """Spin until ``client``'s service is ready (a minute at most, while ``process`` runs)."""
     deadline = time.monotonic() + 60.0
@@ -167,21 +182,11 @@ def test_sigterm_during_a_managed_configure_stops_the_solve_at_once(
 ):
     """A manager's configure of kappa 22 on the default map (about 10 s of solve): SIGTERM."""
     from lifecycle_msgs.srv import ChangeState
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
 
     policy = tmp_path / 'p.npz'
     parameters = ['autostart:=false', 'kappa:=22', f'policy_file:={policy}']
-    process = subprocess.Popen(
-        [sys.executable, '-m', 'psomdp_ros.rover_planner', '--ros-args',
-         *(part for parameter in parameters for part in ('-p', parameter))],
-        env={**os.environ, 'ROS_DOMAIN_ID': str(ros_domain_id)},
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )
-    manager = rclpy.create_node('manager', context=ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    executor.add_node(manager)
-    try:
+    with node_process(ros_context, ros_domain_id, ROVER, parameters) as running:
+        process, manager, executor = running
         lines = queue.Queue()
         threading.Thread(target=lambda: lines.put(process.stdout.readline()), daemon=True).start()
         client = manager.create_client(ChangeState, f'/{ROVER}/change_state')
@@ -197,10 +202,6 @@ def test_sigterm_during_a_managed_configure_stops_the_solve_at_once(
         assert line is not None and "map 'rover_6x11'" in line, line or process.poll()
         process.send_signal(signal.SIGTERM)
         output, _ = process.communicate(timeout=30)
-    finally:
-        process.kill()
-        executor.shutdown()
-        manager.destroy_node()
     assert process.returncode == 0 and 'Traceback' not in output, line + output
     assert not policy.exists()  # stopped before the solve could finish
 
