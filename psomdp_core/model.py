@@ -10,10 +10,12 @@ from __future__ import annotations
 from functools import cached_property
 import hashlib
 import numbers
-from typing import Iterable, Optional, Sequence, Union
+from typing import Iterable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 from psomdp_core.validation import (
+    as_float,
+    is_real,
     REAL_KINDS,
     shown,
     single_period,
@@ -198,7 +200,7 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
                 f'transitions must have shape (A, S, S), got shape {transitions.shape}'
             )
         matrices = [transitions[a] for a in range(transitions.shape[0])]
-    elif isinstance(transitions, Sequence) and not isinstance(transitions, (str, bytes)):
+    elif isinstance(transitions, Iterable) and not isinstance(transitions, (str, bytes, Mapping)):
         matrices = list(transitions)
     else:
         raise ValueError(
@@ -255,6 +257,9 @@ def _real_array(values: object, name: str) -> np.ndarray:
         array = np.asarray(values)
     except (TypeError, ValueError) as error:  # ragged nesting
         raise ValueError(f'{name} must be an array of real numbers: {error}') from None
+    if array.dtype == object and all(is_real(value) for value in array.flat):
+        # Python ints beyond 64 bits, Fractions, Decimals: as floats (too large ones: ±inf).
+        return np.array([as_float(value) for value in array.flat]).reshape(array.shape)
     if array.dtype.kind not in REAL_KINDS:
         raise ValueError(
             f'{name} must hold real numbers, got {type(values).__name__} of dtype {array.dtype}'

@@ -32,13 +32,14 @@ def as_float(value: numbers.Real) -> float:
         return math.inf if value > 0 else -math.inf
 
 
+def is_real(value: object) -> bool:
+    """Return whether ``value`` is a real number, not a bool (a numpy one too)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 def is_finite_real(value: object) -> bool:
     """Return whether ``value`` is a real number (not a bool) whose float is finite."""
-    return (
-        not isinstance(value, bool)
-        and isinstance(value, numbers.Real)
-        and math.isfinite(as_float(value))
-    )
+    return is_real(value) and math.isfinite(as_float(value))
 
 
 def validated_kappa(kappa: object) -> int:
@@ -150,6 +151,8 @@ def validated_probability(name: str, value: object) -> float:
 def validated_indices(indices: object, count: int, what: str) -> np.ndarray:
     """Return ``indices`` as int64, or raise ValueError naming the first one outside [0, count)."""
     indices = np.asarray(indices)
+    if indices.size == 0 and indices.dtype.kind in REAL_KINDS:  # np.asarray([]) is float
+        return indices.astype(np.int64)
     if indices.dtype.kind not in 'iu':
         raise ValueError(f'{what} must be an integer index, got {indices.dtype} values')
     outside = (indices < 0) | (indices >= count)

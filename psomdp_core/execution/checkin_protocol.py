@@ -196,7 +196,10 @@ class SatelliteLink:
     command (applied, or dropped as invalid), ``lost_commands`` how many of its commands
     never arrived, ``dropped`` the commands not applied, by reason, and ``checkin`` the
     latest check-in published. ``missed_passes`` counts the passes it did not publish,
-    ``late_passes`` the ones published ``pass_delay`` > 0 commands after their observation.
+    ``late_passes`` the ones published ``pass_delay`` > 0 commands after their observation. A
+    check-in still held back when an episode starts or a request is answered is dropped
+    unpublished: its pass counts as missed, not late, and its number goes to the next one (no
+    rover saw it, so none counts it lost).
     ``miss_rng`` draws the misses (required when ``miss_probability`` > 0). ``first_checkin``
     is the number of its first check-in: a link that takes over from another of the same
     session (a world switch) continues its numbering, ``next_checkin``, since a rover takes a
@@ -286,7 +289,7 @@ class SatelliteLink:
             self.lost_commands = 0
         self.last_applied = follows
         self._counted_by_request = True
-        self._pending.clear()
+        self._drop_held_back()
         self.world.reanchor()
         self.checkin = self._observe(phase=0)
         return self.checkin
@@ -327,11 +330,19 @@ class SatelliteLink:
             return False
         delay = 0 if step.new_episode else self.pass_delay
         if step.new_episode:
-            self._pending.clear()
+            self._drop_held_back()
         self.late_passes += delay > 0
         publish_at = self.world.total_ticks + delay
         self._pending.append((publish_at, self._observe(step.checkin_phase)))
         return True
+
+    def _drop_held_back(self) -> None:
+        """Drop the check-ins held back, unpublished: missed passes, their numbers reused."""
+        if self._pending:
+            self.late_passes -= len(self._pending)
+            self.missed_passes += len(self._pending)
+            self.next_checkin = self._pending[0][1].index
+            self._pending.clear()
 
     def _drop(self, reason: str, lost: int = 0) -> CommandOutcome:
         self.dropped[reason] += 1

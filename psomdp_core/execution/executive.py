@@ -216,6 +216,7 @@ class RoverExecutive:
         # check-in's command, kept while the rover awaits a new one after a pause).
         self._history_follows: Optional[int] = None
         self._since_anchor: List[int] = []
+        self._let_go: Optional[CheckinReport] = None  # the check-in let go of at a pause
         self._belief_plans: Dict[Tuple[int, int, bytes], np.ndarray] = {}
 
     @property
@@ -262,10 +263,12 @@ class RoverExecutive:
         Let go of the current check-in: the rover acts again after a new one of its own.
 
         A rover does this after a pause: its plan may be stale, so it asks (see ``request``).
-        Counters, belief and the actions sent since the last accepted check-in stay: a satellite
-        in step answers with that pass's check-in again (nothing has moved since), which the
-        rover brings up to date with them, as with any late check-in.
+        Counters, belief, plan and the actions sent since the last accepted check-in stay: a
+        satellite in step answers with that check-in again (nothing has moved since), and the
+        rover takes it back and goes on with its plan where it paused, counting nothing new. A
+        newer check-in is brought up to date with those actions, as any late one is.
         """
+        self._let_go = self.anchor if self.anchor is not None else self._let_go
         self.anchor = None
 
     def drop(self, reason: str) -> None:
@@ -312,6 +315,12 @@ class RoverExecutive:
         return self._since_anchor[follows - self._history_follows:]
 
     def _accept(self, report: CheckinReport, late_actions: List[int]) -> AcceptedCheckin:
+        if report == self._let_go:  # taken back after a pause: the plan goes on where it was
+            self.anchor, self._let_go = report, None
+            plan = np.zeros(0, dtype=np.int64) if self.plan is None else self.plan
+            left = plan[self.next_sequence - self._plan_first:]
+            return AcceptedCheckin(report, lateness=len(late_actions), plan=left, late=False)
+        self._let_go = None
         anchor = self.anchor
         if anchor is not None and report.satellite == anchor.satellite:
             # At most one check-in per command applied in between can have been lost.

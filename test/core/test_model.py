@@ -124,7 +124,8 @@ SWAP = np.array([[[0.0, 1.0], [1.0, 0.0]]])
         ({'transitions': [[[1.0], [0.5, 0.5]]]}, r'transitions\[0\] must be an array of real'),
         ({'transitions': np.zeros((1, 0, 0))}, r'transitions\[0\] must have at least one state'),
         ({'rewards': np.zeros((2, 1)) + 1j}, 'rewards must hold real numbers, .* complex128'),
-        ({'rewards': np.array([[10**400], [0]], dtype=object)}, 'rewards must hold real numbers'),
+        ({'rewards': np.array([[10**400], [0]], dtype=object)}, r'rewards\[0, 0\] is not finite'),
+        ({'rewards': np.array([['a'], [0]], dtype=object)}, 'rewards must hold real numbers'),
         ({'rewards': [[0.0], [1.0, 2.0]]}, 'rewards must be an array of real numbers'),
         ({'kappa': 2**63}, r'kappa must be at most 2\^63 - 1 ticks'),
         ({'noop': True}, r'noop must be an action index in \[0, 1\), got True'),
@@ -137,6 +138,15 @@ def test_bad_model_arguments_are_refused_naming_them(arguments, message):
     given = {'transitions': SWAP, 'rewards': np.zeros((2, 1)), 'kappa': 2, **arguments}
     with pytest.raises(ValueError, match=message):
         PSOMDP(given.pop('transitions'), given.pop('rewards'), discount=0.5, **given)
+
+
+def test_iterables_of_matrices_and_real_numbers_of_any_python_type_are_taken():
+    """The validation refused what had worked: a generator of T_a, Python ints beyond 64 bits."""
+    from fractions import Fraction
+
+    rewards = np.array([[Fraction(1, 3)], [10**30]], dtype=object)
+    model = PSOMDP((matrix for matrix in SWAP), rewards, kappa=2, discount=0.5)
+    np.testing.assert_array_equal(model.rewards, [[1 / 3], [1e30]])
 
 
 @pytest.mark.parametrize('discount', [0.0, 0.95, 1.0 - 1e-10])

@@ -78,9 +78,9 @@ def test_the_manager_brings_the_pair_up_pauses_the_rover_and_takes_both_down(
     assert manager.change(ROVER, Transition.TRANSITION_ACTIVATE)
     loop.step(KAPPA, until=lambda: True)  # within one period
     loop.spin_until(loop.in_step, 'rover and satellite in step again')
-    # The satellite answers with the last pass's check-in, which the rover brings up to date
-    # with the commands it sent since (inside a gap it was dropped as invalid, again and again).
-    assert executive.anchor.follows >= issued - KAPPA and executive.checkins >= 3
+    # The satellite answers with the check-in the rover held, which it takes back and goes on
+    # with its plan (inside a gap it was dropped as invalid, again and again).
+    assert executive.anchor.follows >= issued - KAPPA and executive.checkins >= 2
     assert executive.next_sequence > issued and executive.dilatory_ticks == 0
     loop.step(2 * KAPPA)
     assert loop.in_step()

@@ -215,6 +215,17 @@ def test_the_pass_that_starts_a_new_episode_is_published_at_once():
     assert link.late_passes == 1
 
 
+def test_a_check_in_held_back_past_an_episode_start_is_a_missed_pass_and_its_number_reused():
+    """It counted late though never published, and the gap in numbers a lost check-in."""
+    link = faulty_link(pass_delay=4, episodes=2, max_ticks=4)
+    request(link)  # check-in 1
+    outcomes = [link.command(Command(ROVER, sequence, NOOP_ACTION)) for sequence in range(6)]
+    published = [(sequence, o.checkin) for sequence, o in enumerate(outcomes) if o.checkin]
+    [(sequence, checkin)] = published  # the pass after command 2 was held until tick 7
+    assert sequence == 5 and checkin.follows == 5 and checkin.index == 2
+    assert link.late_passes == 0 and link.missed_passes == 1
+
+
 def test_misses_are_drawn_per_pass_from_their_own_seeded_generator():
     counts = []
     for _ in range(2):

@@ -111,20 +111,25 @@ def test_a_check_in_after_an_earlier_command_propagates_the_belief_through_the_l
     np.testing.assert_allclose(rover.belief, expected[0], rtol=0, atol=1e-12)
 
 
-def test_after_a_pause_the_last_check_in_again_is_brought_up_to_date_and_the_rover_acts(small):
+@pytest.mark.parametrize('mode', ['continue', WAIT])
+def test_after_a_pause_the_check_in_held_is_taken_back_and_the_plan_goes_on(small, mode):
+    """It was dropped as invalid for good; in wait mode taken back, the plan restarted."""
     grid, solution = small
-    rover = executive(grid, solution)
+    rover = executive(grid, solution, on_missed_pass=mode)
     last = report(rover, grid.start_state)
     rover.receive(last)
-    for _ in range(2):
-        rover.next_action()
+    first = [rover.next_action().action for _ in range(2)]
     belief = rover.belief.copy()
     rover.await_checkin()  # paused inside the gap: the satellite in step answers with `last`
     assert not rover.started and rover.next_action() is None
     accepted = rover.receive(last).accepted
     assert accepted is not None and accepted.lateness == 2 and rover.started
     np.testing.assert_array_equal(rover.belief, belief)
-    assert rover.next_action() is not None and rover.dropped[INVALID] == 0
+    np.testing.assert_array_equal(accepted.plan, solution.plans[grid.start_state][2:])
+    rest = [rover.next_action().action for _ in range(2)]
+    assert first + rest == list(solution.plans[grid.start_state])
+    assert rover.checkins == 1 and rover.late_passes == 0 and rover.belief_plans == 0
+    assert rover.dropped[INVALID] == 0
 
 
 def test_duplicate_stale_and_impossible_check_ins_are_dropped_and_counted(small):

@@ -219,3 +219,10 @@ def test_reference_inputs_round_trip():
     np.testing.assert_array_equal(arrays[0], T)
     np.testing.assert_array_equal(arrays[1], R)
     assert arrays[2:] == (0.7, 2)
+
+
+def test_compose_takes_empty_lists():
+    """np.asarray([]) is float64: empty lists were refused as non-integer indices."""
+    model = map_model('rover_4x7')
+    assert compose_sequences(model, [0, 1], [[], []])[1].tolist() == [0.0, 0.0]
+    assert compose_sequences(model, [], np.zeros((0, 2), dtype=int))[1].shape == (0,)
