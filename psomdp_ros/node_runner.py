@@ -17,7 +17,7 @@ from typing import Callable, List, Optional
 from psomdp_ros.managed_node import ConfigureFailed
 from psomdp_ros.parameters import rcl_reason, StartupError
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -48,15 +48,29 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
         reason = f'bad command line: unknown ROS arguments {error}'
         print(f'[ERROR] [{name}]: {reason}', file=sys.stderr)
         return 1
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, signal.default_int_handler)
-    node = None
+    stopped: List[int] = []
+
+    def stop(signum: int, frame: object) -> None:
+        stopped.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    node = executor = None
     try:
-        node = node_class()
-        executor = rclpy.get_global_executor()
-        executor.add_node(node)
-        while executor.context.ok():
-            executor.spin_once(timeout_sec=SIGNAL_CHECK_SECONDS)
+        try:
+            node = node_class()
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            while executor.context.ok():
+                executor.spin_once(timeout_sec=SIGNAL_CHECK_SECONDS)
+        except Exception:
+            # The KeyboardInterrupt raised inside rclpy's C++ (converting a message being taken)
+            # comes out as another exception (pybind11's RuntimeError 'Unable to convert call
+            # argument'): after a signal, it is the signal.
+            if stopped:
+                raise KeyboardInterrupt from None
+            raise
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ConfigureFailed:  # its error line is logged
@@ -70,6 +84,10 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
         rclpy.logging.get_logger(name).error(f'cannot start: {rcl_reason(error)}')
         return 1
     finally:
+        if executor is not None:
+            # A signal between two callbacks leaves the executor's wait holding the node's
+            # handles in use: destroy_node then waited for them for good, at 100 % CPU.
+            executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
