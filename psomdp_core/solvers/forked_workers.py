@@ -20,6 +20,7 @@ import functools
 import math
 import os
 from pathlib import Path
+import signal
 import threading
 from typing import Callable, List, Optional, Sequence, Tuple, TypeVar
 
@@ -29,6 +30,9 @@ Result = TypeVar('Result')
 MIN_FORKED_STATES = 10_000
 """Models with fewer states run their per-state work without forking (:func:`worth_forking`):
 a fork costs 10–40 ms, an open-loop pass of a 100×100 grid about 30 ms."""
+
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+"""The signals that stop a solve: the parent's to handle, a worker's only as its pool ends it."""
 
 _WORK: Optional[Callable] = None
 """The work function of the map being run, for forked workers to inherit."""
@@ -155,7 +159,16 @@ def forked_map(
     _WORK = work
     try:
         context = multiprocessing.get_context('fork')
-        with context.Pool(min(workers, len(items)), _start_worker, (threadpool_limits,)) as pool:
+        # Workers are forked with SIGINT and SIGTERM blocked (and so is the pool's thread that
+        # replaces them), until each has its own handlers: a Ctrl-C to the process group while
+        # the pool started raised KeyboardInterrupt in a worker's start, and the pool waited for
+        # it for good. A signal to this process meanwhile is held, not lost.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            pool = context.Pool(min(workers, len(items)), _start_worker, (threadpool_limits,))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        with pool:
             return pool.map(_run_item, items, chunksize=1)
     finally:
         _WORK = None
@@ -163,17 +176,17 @@ def forked_map(
 
 def _start_worker(threadpool_limits: Callable) -> None:
     """
-    Start a worker: numpy's BLAS on one thread, and the signals of a worker.
+    Start a worker: the signals of a worker, and numpy's BLAS on one thread.
 
     The parent's handlers (a node turns SIGINT and SIGTERM into KeyboardInterrupt) are not
-    inherited: a worker ignores SIGINT, which the parent handles, and ends quietly on the
-    SIGTERM the parent's pool sends it when it is done or interrupted.
+    inherited: a worker ignores SIGINT, which the parent handles (one sent while it started is
+    dropped), and ends quietly on the SIGTERM the parent's pool sends it when it is done or
+    interrupted. Both were blocked until here (:func:`forked_map`).
     """
-    import signal
-
-    threadpool_limits(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    threadpool_limits(1)
 
 
 def _run_item(item):

@@ -63,6 +63,32 @@ def test_a_worker_ignores_sigint_and_ends_on_sigterm_whatever_the_parent_install
     assert handlers == [(signal.SIG_IGN, signal.SIG_DFL)] * 2
 
 
+SIGINT_WHILE_STARTING = """
+import os, signal, threadpoolctl
+from psomdp_core.solvers.forked_workers import forked_map
+limits = threadpoolctl.threadpool_limits
+
+def interrupted_start(*arguments):  # a Ctrl-C to the group reaches the worker as it starts
+    os.kill(os.getpid(), signal.SIGINT)
+    return limits(*arguments)
+
+threadpoolctl.threadpool_limits = interrupted_start
+print(forked_map(abs, [-1, -2, -3], 2), signal.pthread_sigmask(signal.SIG_BLOCK, []) == set())
+"""
+
+
+def test_a_sigint_to_a_worker_as_it_starts_is_dropped_and_the_map_completes():
+    """It raised KeyboardInterrupt in the worker's start, and the pool waited for it for good."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, '-c', SIGINT_WHILE_STARTING],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert done.returncode == 0 and done.stdout.split() == ['[1,', '2,', '3]', 'True'], done
+
+
 def test_a_worker_runs_its_own_map_in_process():
     for value, inner in zip((3, 5), forked_map(nested_map, [3, 5], 2)):
         assert [square for square, _ in inner] == [value * value, (value + 1) ** 2]
