@@ -45,6 +45,49 @@ class LevelStatistics:
     seconds: float
     gap: float
 
+    def __reduce__(self) -> tuple:
+        """
+        Pickle ``survivors_per_state`` as the states with survivors and their counts.
+
+        A search of a block of states has survivors in those states only, and its levels
+        go back from a forked worker or a cluster task pickled: whole, the counts of every
+        state were 2.2 MB of the 2.4 MB a block of a 200 × 200 map sent back at κ = 8. Where
+        at least half the states have survivors, the counts are pickled whole (smaller).
+        """
+        counts = np.asarray(self.survivors_per_state)
+        counted = np.flatnonzero(counts)
+        if 2 * counted.shape[0] < counts.size:
+            counts = (counts.shape, counts.dtype, counted, counts.ravel()[counted])
+        return _unpickled_level, (
+            self.prefix_length,
+            self.candidates,
+            self.survivors,
+            counts,
+            self.seconds,
+            self.gap,
+        )
+
+
+def _unpickled_level(
+    prefix_length: int,
+    candidates: int,
+    survivors: int,
+    counts: tuple,
+    seconds: float,
+    gap: float,
+) -> LevelStatistics:
+    """
+    Return the :class:`LevelStatistics` that ``LevelStatistics.__reduce__`` pickled.
+
+    ``counts`` is ``survivors_per_state`` itself, or (shape, dtype, the flat indices of its
+    nonzero counts, those counts).
+    """
+    if isinstance(counts, tuple):
+        shape, dtype, counted, values = counts
+        counts = np.zeros(shape, dtype=dtype)
+        counts.ravel()[counted] = values
+    return LevelStatistics(prefix_length, candidates, survivors, counts, seconds, gap)
+
 
 class PhasePlans:
     """

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import pickle
 
 import numpy as np
 from psomdp_core.solution import KeptSequences, LevelStatistics, Solution
@@ -63,3 +64,23 @@ def test_levels_are_kept_in_order():
 def test_results_are_frozen(part, field):
     with pytest.raises(dataclasses.FrozenInstanceError):
         setattr(part(), field, 0)
+
+
+@pytest.mark.parametrize('counted', [np.arange(0), np.array([3, 17]), np.arange(40)])
+def test_a_level_pickles_to_the_same_counts_and_few_bytes_where_few_states_count(counted):
+    counts = np.zeros(40, dtype=np.int64)
+    counts[counted] = np.arange(1, counted.shape[0] + 1)
+    level = LevelStatistics(3, 900, int(counts.sum()), counts, 0.25, 0.5)
+    unpickled = pickle.loads(pickle.dumps(level))
+    assert unpickled.prefix_length == 3 and unpickled.candidates == 900
+    assert unpickled.survivors == level.survivors
+    assert (unpickled.seconds, unpickled.gap) == (0.25, 0.5)
+    np.testing.assert_array_equal(unpickled.survivors_per_state, counts)
+    assert unpickled.survivors_per_state.dtype == counts.dtype
+
+
+def test_a_level_of_a_block_of_states_pickles_its_own_counts_only():
+    counts = np.zeros(34_000, dtype=np.int64)
+    counts[1000:2000] = 5  # a block's states
+    whole = len(pickle.dumps(counts))
+    assert len(pickle.dumps(LevelStatistics(6, 10, 5000, counts, 0.0, 0.0))) < whole / 10
