@@ -13,7 +13,7 @@ so the axes are metres as in RViz. Drawn with matplotlib's Agg canvas: no displa
 from __future__ import annotations
 
 from pathlib import Path
-from typing import List, Sequence
+from typing import List, Sequence, Tuple
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -26,6 +26,10 @@ from psomdp_core.tools.plan_path import most_likely_path
 FIGURE_WIDTH = 9.0  # inches
 DPI = 120
 UNKNOWN_GREY = 0.8  # how the occupancy image shows unknown pixels (1 white, 0 black)
+DRAWN_PIXELS = 1024
+"""The most pixels per side of the occupancy image as drawn (the axes are about 850 pixels
+wide): a larger image is drawn in blocks of its pixels, each the shade of its darkest pixel. A
+13000 × 13000 pixel map drawn whole took 12 GB, 75 bytes per pixel."""
 
 
 def plot_plan(
@@ -112,14 +116,18 @@ def plot_plan(
 
 
 def _draw_occupancy(axes, world: GridWorld) -> None:
-    """Draw the occupancy image in grey (free white, occupied black, unknown light grey)."""
+    """
+    Draw the occupancy image in grey (free white, occupied black, unknown light grey).
+
+    Beyond ``DRAWN_PIXELS`` pixels a side it is drawn in blocks (:func:`drawn_shade`).
+    """
     occupancy = world.occupancy
-    values = occupancy.values.astype(np.float64)
-    shade = np.where(values == UNKNOWN, UNKNOWN_GREY, 1.0 - values / 100.0)
-    height, width = values.shape
+    shade, block = drawn_shade(occupancy.values)
+    height = occupancy.values.shape[0]
     left, bottom = occupancy.origin
     size = occupancy.resolution
-    extent = (left, left + width * size, bottom, bottom + height * size)
+    top = bottom + height * size  # the blocks start at the image's top-left pixel
+    extent = (left, left + shade.shape[1] * block * size, top - shade.shape[0] * block * size, top)
     axes.imshow(
         shade,
         extent=extent,
@@ -129,6 +137,35 @@ def _draw_occupancy(axes, world: GridWorld) -> None:
         vmax=1.0,
         interpolation='nearest',
     )
+
+
+def drawn_shade(values: np.ndarray) -> Tuple[np.ndarray, int]:
+    """
+    Return the shades to draw of occupancy ``values`` (H, W) and the pixels a side of each.
+
+    Each shade is that of the darkest pixel of a block of b × b pixels from the top-left one,
+    b the least with at most ``DRAWN_PIXELS`` blocks a side: an occupied pixel stays visible
+    however large the map. The blocks past the image's edge are padded with free pixels.
+    """
+    height, width = values.shape
+    block = max(1, -(-max(height, width) // DRAWN_PIXELS))
+    if block == 1:
+        return _shade(values), 1
+    rows, cols = -(-height // block), -(-width // block)
+    shade = np.empty((rows, cols), dtype=np.float32)
+    padded = np.ones((block, cols * block), dtype=np.float32)
+    for row in range(rows):  # a strip of pixel rows at a time: a few bytes per pixel at most
+        strip = _shade(values[row * block: (row + 1) * block])
+        padded[:] = 1.0
+        padded[: strip.shape[0], :width] = strip
+        shade[row] = padded.reshape(block, cols, block).min(axis=(0, 2))
+    return shade, block
+
+
+def _shade(values: np.ndarray) -> np.ndarray:
+    """Return the grey of each occupancy value: 1 − value/100, ``UNKNOWN_GREY`` for unknown."""
+    values = np.asarray(values, dtype=np.float32)
+    return np.where(values == UNKNOWN, np.float32(UNKNOWN_GREY), 1.0 - values / 100.0)
 
 
 def _draw_first_actions(axes, world: GridWorld, plans: np.ndarray) -> None:
