@@ -18,7 +18,9 @@ map_server's ``loadMapFromFile`` (nav2_map_server/src/map_io.cpp):
 
 A pixel is *free* when its p < free_thresh (trinary, scale), or its raw value is below
 100·free_thresh (raw). A live ``nav_msgs/OccupancyGrid`` (values 0..100, −1 unknown, data row
-0 at the bottom) has its free cells below 100·free_thresh.
+0 at the bottom) has its free cells below 100·free_thresh: the file's free cells when
+map_server publishes a trinary map (or a raw one, with its free_thresh), not a scale map,
+whose published values are rescaled between the thresholds.
 
 Planning cells are blocks of k × k pixels, k = cell_size / resolution a whole number,
 starting at the image's top-left pixel; the grid has ⌈H/k⌉ × ⌈W/k⌉ cells, pixels past the
@@ -37,7 +39,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+import re
 from typing import Mapping, Optional, Sequence, Tuple
+import warnings
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -55,6 +59,10 @@ SIXTEEN_BIT_FULL_SCALE = 65535
 FLOATING_POINT_MODE = 'F'
 """Pillow's mode of 32-bit floating-point images (TIFF), refused from the header: converted as
 colour, every shade in 0..1 was black, and the whole map occupied."""
+DECIMAL_INTEGER = re.compile(r'[+-]?[0-9]+')
+DECIMAL_NUMBER = re.compile(r'[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?')
+"""The texts of numbers :func:`as_yaml_cpp_number` reads from a quoted scalar, as C++ streams
+read them (no spaces around)."""
 PIXEL_BYTES = 8
 """The bytes per pixel of reading a map: the decoded image (up to 4), its values and free
 mask (2) and a margin; a strip of rows is converted at a time (:data:`STRIP_PIXELS`)."""
@@ -218,9 +226,11 @@ def pixel_occupancy(
 
 def _grey_full_scale(image: Image.Image) -> Optional[int]:
     """Return the largest level of a grey image without alpha (255 or 65535), else None."""
+    if 'transparency' in image.info:
+        return None
     if image.mode in SIXTEEN_BIT_GREY:
         return SIXTEEN_BIT_FULL_SCALE
-    if image.mode == 'L' and 'transparency' not in image.info:
+    if image.mode == 'L':
         return 255
     return None
 
@@ -238,7 +248,17 @@ def _grey_levels(strip: Image.Image, full_scale: int) -> np.ndarray:
 
 
 def _colour_channels(strip: Image.Image) -> Tuple[np.ndarray, Optional[np.ndarray], float]:
-    """Return (red, green, blue channels, alpha or None, full scale) of a colour image's strip."""
+    """
+    Return (red, green, blue channels, alpha or None, full scale) of a colour image's strip.
+
+    A 16-bit grey image with a transparent level (a PNG's tRNS chunk) keeps its 16 bits: its
+    alpha is 0 at that level, else full (Pillow's conversion to RGBA would cut it to 8 bits).
+    """
+    if strip.mode in SIXTEEN_BIT_GREY:
+        grey = _grey_levels(strip, SIXTEEN_BIT_FULL_SCALE).astype(np.float64)
+        opaque = grey != strip.info['transparency']
+        alpha = np.where(opaque, float(SIXTEEN_BIT_FULL_SCALE), 0.0)
+        return np.repeat(grey[..., None], 3, axis=-1), alpha, float(SIXTEEN_BIT_FULL_SCALE)
     has_alpha = 'A' in strip.getbands() or 'transparency' in strip.info
     channels = np.asarray(strip.convert('RGBA' if has_alpha else 'RGB'), dtype=np.float64)
     if has_alpha:
@@ -287,26 +307,47 @@ def _map_from_document(document: object, path: Path) -> OccupancyMap:
     mode = document.get('mode', 'trinary')
     if not isinstance(mode, str) or mode.lower() not in MODES:
         raise ValueError(f'unsupported mode {mode!r} (map_server modes: {", ".join(MODES)})')
-    negate = document['negate']
-    if isinstance(negate, bool) or negate in (0, 1):
-        negate = bool(negate)
+    negate = as_yaml_cpp_number(document['negate'])
+    if isinstance(negate, (bool, int)) or negate in (0, 1):
+        negate = bool(negate)  # map_server negates for any integer but 0
     else:
-        raise ValueError(f'negate must be 0 or 1, got {negate!r}')
-    occupied_thresh, free_thresh = document['occupied_thresh'], document['free_thresh']
+        raise ValueError(f'negate must be an integer (0: no, any other: yes), got {negate!r}')
+    occupied_thresh = as_yaml_cpp_number(document['occupied_thresh'])
+    free_thresh = as_yaml_cpp_number(document['free_thresh'])
     _check_fraction(occupied_thresh, 'occupied_thresh')
     _check_fraction(free_thresh, 'free_thresh')
     if not free_thresh < occupied_thresh:
         raise ValueError(
             f'free_thresh {free_thresh!r} must be below occupied_thresh {occupied_thresh!r}'
         )
-    resolution = _validated_resolution(document['resolution'])
-    origin = _validated_origin(document['origin'])
+    resolution = _validated_resolution(as_yaml_cpp_number(document['resolution']))
+    origin = document['origin']
+    if isinstance(origin, list):
+        origin = [as_yaml_cpp_number(value) for value in origin]
+    origin = _validated_origin(origin)
     image_name = document['image']
     if not isinstance(image_name, str) or not image_name:
         raise ValueError(f'image must be a file name, got {image_name!r}')
     image_path = path.parent / image_name
     values, free = _read_image(image_path, mode.lower(), negate, occupied_thresh, free_thresh)
     return OccupancyMap(values, free, resolution, origin, sources=(path, image_path))
+
+
+def as_yaml_cpp_number(value: object) -> object:
+    """
+    Return ``value`` as a number where yaml-cpp reads it as one: a quoted number is a number.
+
+    map_server reads each key with yaml-cpp's ``as<double>()`` / ``as<int>()``, which convert
+    a scalar by its text whether it is quoted or not (``resolution: "0.05"`` is 0.05). Only
+    decimal texts are read here (an integer's stays an int); any other value is returned as
+    it is, for the checks to name.
+    """
+    if isinstance(value, str):
+        if DECIMAL_INTEGER.fullmatch(value):
+            return int(value)
+        if DECIMAL_NUMBER.fullmatch(value):
+            return float(value)
+    return value
 
 
 def _read_image(
@@ -322,7 +363,12 @@ def _read_image(
     except ValueError as error:
         raise ValueError(f'image {str(path)!r}: {error}') from None
     try:
-        with Image.open(path) as image:  # reads the header only
+        with warnings.catch_warnings():
+            # Pillow warns of images of more than Image.MAX_IMAGE_PIXELS (89 million pixels;
+            # past twice that it raises): the size is checked against the memory just below.
+            warnings.simplefilter('ignore', Image.DecompressionBombWarning)
+            image = Image.open(path)  # reads the header only
+        with image:
             if image.mode == FLOATING_POINT_MODE:
                 raise ValueError(
                     'a 32-bit floating-point image (Pillow mode F) is not read: save the map '

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+import warnings
 
 import numpy as np
 from PIL import Image
@@ -122,6 +123,31 @@ def test_sixteen_bit_grey(tmp_path):
     np.testing.assert_array_equal(load_occupancy_map(path).values[0], [OCCUPIED, FREE, UNKNOWN])
 
 
+@pytest.mark.parametrize(
+    'mode, expected',
+    [
+        # trinary: alpha 0 averaged in, (3·60000 + 0)/4/65535 = 0.687, p = 0.313: unknown
+        ('trinary', [UNKNOWN, FREE, OCCUPIED]),
+        # scale: a pixel that is not opaque is unknown
+        ('scale', [UNKNOWN, FREE, OCCUPIED]),
+    ],
+)
+def test_sixteen_bit_grey_with_a_transparent_level(tmp_path, mode, expected):
+    pixels = np.array([[60000, 60000, 100]], dtype=np.uint16)
+    Image.fromarray(pixels).save(tmp_path / 'deep.png', transparency=60000)
+    with Image.open(tmp_path / 'deep.png') as image:
+        assert image.info['transparency'] == 60000  # a PNG tRNS chunk
+    pixels[0, 1] = 59999  # opaque: p = 0.085, free
+    Image.fromarray(pixels).save(tmp_path / 'deep.png', transparency=60000)
+    path = tmp_path / 'map.yaml'
+    path.write_text(
+        f'image: deep.png\nmode: {mode}\nresolution: 0.1\norigin: [0, 0, 0]\nnegate: 0\n'
+        'occupied_thresh: 0.65\nfree_thresh: 0.25\n',
+        encoding='utf-8',
+    )
+    np.testing.assert_array_equal(load_occupancy_map(path).values[0], expected)
+
+
 def test_planning_cells_are_free_only_when_every_pixel_is(tmp_path):
     pixels = np.full((25, 15), 255, dtype=np.uint8)  # 3 x 2 blocks of 10 x 10, the last partial
     pixels[3, 4] = 150  # one unknown pixel
@@ -160,7 +186,9 @@ def test_whole_multiples_within_round_off():
         ({'mode': 'fancy'}, r"unsupported mode 'fancy' \(map_server modes: trinary, scale, raw\)"),
         ({'origin': [0.0, 0.0, 0.5]}, r'origin yaw must be 0 .*got 0.5'),
         ({'origin': [0.0, 0.0]}, r'origin must be \[x, y, yaw\]'),
-        ({'negate': 2}, r'negate must be 0 or 1, got 2'),
+        ({'negate': 0.5}, r'negate must be an integer \(0: no, any other: yes\), got 0.5'),
+        ({'negate': "'yes'"}, r"negate must be an integer .*, got 'yes'"),
+        ({'resolution': "'0.1 m'"}, r"resolution must be a positive number, got '0.1 m'"),
         ({'free_thresh': 0.7}, r'free_thresh 0.7 must be below occupied_thresh 0.65'),
         ({'occupied_thresh': 1.5}, r'occupied_thresh must be a number in \[0, 1\], got 1.5'),
         ({'resolution': -0.1}, r'resolution must be a positive number, got -0.1'),
@@ -174,6 +202,27 @@ def test_bad_map_server_files_are_refused_by_name(tmp_path, keys, message):
     with pytest.raises(ValueError, match=message) as raised:
         load_occupancy_map(path)
     assert str(path) in str(raised.value)
+
+
+def test_quoted_numbers_are_numbers_as_map_server_reads_them(tmp_path):
+    levels = grey_row([0, 255, 128, 230])
+    plain = load_occupancy_map(write_map(tmp_path, levels))
+    quoted = {
+        'resolution': '"0.1"',
+        'origin': "['0', \"-0.0\", '0e0']",
+        'occupied_thresh': "'.65'",
+        'free_thresh': "'+25E-2'",
+        'negate': "'0'",
+    }
+    same = load_occupancy_map(write_map(tmp_path, levels, **quoted))
+    np.testing.assert_array_equal(same.values, plain.values)
+    assert (same.resolution, same.origin) == (plain.resolution, plain.origin)
+
+
+@pytest.mark.parametrize('negate', [1, 2, -1, "'1'", "'7'", 'true'])
+def test_any_integer_but_0_negates_as_map_server_reads_it(tmp_path, negate):
+    occupancy = load_occupancy_map(write_map(tmp_path, grey_row([0, 255]), negate=negate))
+    np.testing.assert_array_equal(occupancy.values[0], [FREE, OCCUPIED])
 
 
 def test_missing_keys_and_unreadable_images(tmp_path):
@@ -326,3 +375,11 @@ def test_cells_past_the_edge_are_obstacles_without_a_padded_copy():
 def test_an_origin_out_of_range_is_refused(origin, message):
     with pytest.raises(ValueError, match=message):
         occupancy_grid_map([0, 0], 2, 1, 0.5, origin)
+
+
+def test_an_image_past_pillows_bomb_warning_is_read_without_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(Image, 'MAX_IMAGE_PIXELS', 100)  # warns past 100 pixels, raises past 200
+    path = write_map(tmp_path, np.full((10, 15), 255, dtype=np.uint8))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        assert load_occupancy_map(path).free.all()
