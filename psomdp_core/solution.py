@@ -9,6 +9,11 @@ import numpy as np
 from psomdp_core.validation import single_period
 
 
+LOWER_BOUND_NAME, UPPER_BOUND_NAME = 'lower bound', 'upper bound'
+BOUND_NAMES = (LOWER_BOUND_NAME, UPPER_BOUND_NAME)
+"""How the ``solver`` of a :class:`Solution` whose values bound U* begins (the bounds')."""
+
+
 @dataclass(frozen=True, eq=False)
 class KeptSequences:
     """

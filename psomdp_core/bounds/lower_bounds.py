@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Sequence
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.solution import Solution
+from psomdp_core.solution import LOWER_BOUND_NAME, Solution
 from psomdp_core.solvers.sequence_mdp import (
     sequence_family,
     SequenceMDPSettings,
@@ -32,7 +32,7 @@ def restricted_suffix_lower_bound(
             f'suffix must be shorter than kappa {model.kappa}, got {len(suffix)} actions'
         )
     family = sequence_family(model, model.kappa - len(suffix), suffix)
-    return solve_sequence_families(settings, [family], f'lower bound suffix={suffix}')
+    return solve_sequence_families(settings, [family], f'{LOWER_BOUND_NAME} suffix={suffix}')
 
 
 def dilatory_lower_bound(

@@ -13,7 +13,7 @@ from typing import Iterable, Tuple
 import numpy as np
 
 from psomdp_core.model import PSOMDP
-from psomdp_core.solution import KeptSequences, Solution
+from psomdp_core.solution import BOUND_NAMES, KeptSequences, Solution, UPPER_BOUND_NAME
 from psomdp_core.solvers.composition import (
     backup_all_sequences,
     best_sequence_backups,
@@ -54,7 +54,7 @@ def extra_checkin_upper_bound(
             f'{model.kappa}: B = {{{period}}} is not composable'
         )
     return solve_sequence_families(
-        settings, [sequence_family(model, period)], f'upper bound B={{{period}}}'
+        settings, [sequence_family(model, period)], f'{UPPER_BOUND_NAME} B={{{period}}}'
     )
 
 
@@ -151,7 +151,7 @@ def general_upper_bound(
         KeptSequences(states, codes, values, length),
         iterations=iteration,
         error_bound=contraction / (1.0 - contraction) * change + round_off(bounds[kappa]),
-        solver=f'upper bound B={set(times)}',
+        solver=f'{UPPER_BOUND_NAME} B={set(times)}',
     )
 
 
@@ -226,9 +226,10 @@ def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.
 
     The agent plays its optimal plan ``π̂(s)`` for τ steps, is surprised by the bonus
     check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')``, which
-    is ≥ U*(s) (Lemma 1).
+    is ≥ U*(s) (Lemma 1). The bonus values are those of the certified upper values
+    ``optimal.certified_upper`` (U* + its error bound): an inexact solution raises them.
     """
-    bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).values)
+    bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).certified_upper)
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), optimal.plans[:, :tau])
     return rewards + model.discount**tau * belief_operators(model).expected(beliefs, bonus)
 
@@ -239,9 +240,11 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
 
     The agent chooses its first τ actions knowing the check-in will come (Eq. (12)
     [upperbound:announced:U], the best of Eq. (8)'s Q-values):
-    ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``.
+    ``max_{a ∈ A^τ} R^τ(s, a) + γ^τ Σ T^τ(s', a, s) U_{U,[τ]}(s')``. It is computed from the
+    certified upper values ``optimal.certified_upper``, so that it is ≥ U* for an inexact
+    solution too (a value-iteration solution of error bound 880 gave values 717 below U*).
     """
-    bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).values)
+    bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).certified_upper)
     return best_sequence_backups(model, tau, bonus)[0]
 
 
@@ -249,13 +252,19 @@ def _validated_optimal(model: PSOMDP, optimal: Solution) -> Solution:
     """
     Return ``optimal`` if it solves ``model``; raise ValueError otherwise.
 
-    Its plans must be κ-sequences of the model's actions whose values on ``model`` are its
+    It must be a solver's solution, not a bound's (a lower bound's values are not U*). Its
+    plans must be κ-sequences of the model's actions whose values on ``model`` are its
     values, within what its error bound allows a greedy plan (``ε (1 + 2c/(1 − c))``, c = γ^κ)
     plus their round-off: a solution of another map, κ or discount is refused (its values
     were taken as this model's U*, giving "upper bounds" below U*).
     """
     if not isinstance(optimal, Solution):
         raise ValueError(f'optimal must be a Solution of the model, got {type(optimal).__name__}')
+    if optimal.solver.startswith(BOUND_NAMES):
+        raise ValueError(
+            f"optimal must be a solver's solution of the model, got the {optimal.solver}, "
+            'whose values bound U* (a dilatory lower bound gave "upper bounds" 952 below U*)'
+        )
     states, kappa = model.num_states, model.kappa
     shapes = [plans.shape for plans in optimal.phase_plans]
     if shapes != [(states, kappa)]:

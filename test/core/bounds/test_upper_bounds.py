@@ -20,6 +20,7 @@ from example_models import coin_flip_model, map_model, trivial_model
 from hypothesis import assume, given, strategies as st
 import numpy as np
 from psomdp_core import NaiveSolver, solve
+from psomdp_core.bounds.lower_bounds import dilatory_lower_bound
 from psomdp_core.bounds.upper_bounds import (
     announced_checkin_value,
     bonus_checkin_values,
@@ -292,3 +293,22 @@ def test_the_general_bound_refuses_times_that_are_not_integers(times, message):
     """[True] was B = {1}, [2.0] and '24' were taken as numbers."""
     with pytest.raises(ValueError, match=message):
         general_upper_bound(map_model('rover_4x7', kappa=4), times)
+
+
+def test_checkin_values_refuse_the_solution_of_a_bound():
+    """A dilatory lower bound taken for U* gave "upper bounds" 952 below U*."""
+    model = map_model('rover_4x7', kappa=6)
+    for bound in (dilatory_lower_bound(model, 1), general_upper_bound(model, [3])):
+        for value in (unannounced_checkin_value, announced_checkin_value):
+            with pytest.raises(ValueError, match="optimal must be a solver's solution .* bound"):
+                value(model, 2, bound)
+
+
+def test_checkin_values_of_an_inexact_solution_stay_above_u_star():
+    """A value-iteration solution of error bound 880 gave announced values 717 below U*."""
+    model = map_model('rover_6x11', kappa=4)
+    exact = solve(NaiveSolver(), model).values
+    rough = solve(NaiveSolver(tolerance=1000.0, algorithm='value_iteration'), model)
+    assert rough.error_bound > 100.0
+    for tau in (1, 2, 3):
+        assert np.all(announced_checkin_value(model, tau, rough) >= exact)
