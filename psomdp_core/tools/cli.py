@@ -32,6 +32,7 @@ from psomdp_core.bounds.upper_bounds import (
 )
 from psomdp_core.execution.closed_loop import run_closed_loop
 from psomdp_core.execution.executive import check_noop, CONTINUE, ON_MISSED_PASS, validated_grace
+from psomdp_core.execution.simulation import truncation_bound
 from psomdp_core.files.file_schema import check_output_not_input, check_output_target
 from psomdp_core.files.policy_io import policy_from_solution, save_policy
 from psomdp_core.files.problem import load_problem, Problem
@@ -401,11 +402,38 @@ def run_simulate(arguments: argparse.Namespace) -> None:
     optimum = solution.values[problem.start_state]
     loss = f'{(optimum - run.mean) / abs(optimum) * 100.0:.2f}%' if optimum != 0 else 'n/a'
     print(f'return={run.mean:.4f} ci95={run.half_width:.4f} loss={loss}')
+    reached = int(run.reached.sum())
     print(
-        f'U*(start)={optimum:.4f} episodes={episodes} goal_reached={int(run.reached.sum())} '
+        f'U*(start)={optimum:.4f} episodes={episodes} goal_reached={reached} '
+        f'truncated={episodes - reached} '
         f'passes_missed={run.missed_passes} passes_late={run.late_passes} '
         f'dilatory_ticks={run.dilatory_ticks} belief_plans={run.belief_plans}'
     )
+    warn_if_truncated(problem.model, episodes - reached, episodes, max_ticks, run.half_width)
+
+
+def warn_if_truncated(
+    model: PSOMDP, truncated: int, episodes: int, max_ticks: int, half_width: float
+) -> None:
+    """
+    Warn on stderr when episodes cut off at ``max_ticks`` can move the mean beyond its ci95.
+
+    A truncated episode's return lacks the rest of its infinite sum, at most
+    ``truncation_bound`` = γ^T·max|R|/(1−γ): the mean may lie that times the truncated share
+    from the value of the plans, a bias the ci95 does not hold. Warned when it exceeds a
+    tenth of the ci95 (a model without goals truncates every episode: 37 % of U* at γ = 0.999
+    and the default 1000 ticks).
+    """
+    tail = truncation_bound(model, max_ticks)
+    bias = tail * truncated / episodes
+    if truncated and bias > 0.1 * half_width:
+        print(
+            f'{PROGRAM}: warning: {truncated} of {episodes} episodes reached --max-ticks '
+            f'{max_ticks} without a goal; their returns lack their rest (each up to '
+            f'{tail:.4g}), so the mean may lie up to {bias:.4g} '
+            'from U*(start) beyond its ci95: raise --max-ticks',
+            file=sys.stderr,
+        )
 
 
 def load(arguments: argparse.Namespace) -> Problem:

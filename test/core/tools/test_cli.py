@@ -575,6 +575,19 @@ def test_simulate_prints_the_mean_return_its_half_width_and_the_loss(capsys):
     assert results['continue', '0.3']['return'] > results['wait', '0.3']['return']
 
 
+def test_simulate_warns_when_episodes_cut_off_at_max_ticks_can_bias_the_mean(capsys):
+    """rover_6x11 at κ = 6, --max-ticks 20: 41 % of the episodes cut off, 33 % below U*, silent."""
+    argv = ['simulate', ROVER, '--kappa', '4', '--episodes', '300', '--seed', '2']
+    status, out, err = run(capsys, *argv, '--max-ticks', '12')
+    details = dict(field.split('=') for field in out.splitlines()[1].split())
+    truncated = int(details['truncated'])
+    assert status == 0 and truncated == 300 - int(details['goal_reached']) > 0
+    assert err.startswith(f'psomdp: warning: {truncated} of 300 episodes reached --max-ticks 12')
+    assert 'raise --max-ticks' in err
+    status, out, err = run(capsys, *argv)
+    assert status == 0 and err == '' and ' truncated=0 ' in out
+
+
 def test_simulate_of_a_start_worth_nothing_has_no_relative_loss(capsys):
     """At γ = 0 the rover map's start is worth 0: the loss is n/a, not nan%."""
     argv = ['simulate', ROVER, '--kappa', '4', '--discount', '0', '--episodes', '1']
