@@ -51,7 +51,10 @@ class ScalingPlan:
     ``slow_discount`` for each of ``slow_kappas`` by ``slow_methods`` (branch and bound on one
     and on two worker processes; naive meets γ ≥ 0.99 in the ``slow`` phase), where every cell
     is worth driving from, and so are the larger ``slow_sizes`` (200×200 and 300×300: the
-    real-scale maps of issue #17), each run with the benchmark's --timeout.
+    real-scale maps of issue #17), each run with the benchmark's --timeout. The pair
+    ``speedup_pair`` (size, κ) of the two-worker target plays ``speedup_rounds`` alternating
+    rounds however long they take, each method's fastest kept: one round of each on this
+    shared machine gave 1.56–1.78× for the same code.
     """
 
     sizes: Tuple[int, ...]
@@ -63,6 +66,8 @@ class ScalingPlan:
     slow_kappas: Tuple[int, ...] = ()
     slow_sizes: Tuple[int, ...] = ()
     slow_methods: Tuple[str, ...] = ('bnb',)
+    speedup_pair: Optional[Tuple[int, int]] = None
+    speedup_rounds: int = 1
 
     @property
     def slow_map_sizes(self) -> Tuple[int, ...]:
@@ -149,6 +154,8 @@ FULL_PLAN = Plan(
         slow_kappas=(6, 8),
         slow_sizes=(200, 300),
         slow_methods=('bnb', 'bnb-2workers'),
+        speedup_pair=(200, 8),
+        speedup_rounds=3,
     ),
     schedule=SchedulePlan(size=50, gaps=(4, 8, 6)),
     missed=MissedPassPlan(
@@ -303,6 +310,7 @@ def run_scaling(runner: Runner, plan: Plan) -> None:
                 scaling.slow_discount,
                 scaling.slow_methods,
                 runner.args.timeout,
+                scaling.speedup_rounds if (size, kappa) == scaling.speedup_pair else None,
             )
 
 
@@ -315,11 +323,14 @@ def run_scaling_pair(
     discount: Optional[float] = None,
     candidates: Sequence[str] = METHODS,
     timeout: Optional[float] = None,
+    every_round: Optional[int] = None,
 ) -> None:
     """
     Run the ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's γ).
 
-    Each run gets ``timeout`` seconds (default: the phase's --scaling-timeout).
+    Each run gets ``timeout`` seconds (default: the phase's --scaling-timeout). With
+    ``every_round`` the methods play that many alternating rounds however long they take
+    (at most --rounds); else the phase's ``rounds`` while they are fast.
 
     A method is skipped when its failure on a map no larger at a κ no larger (at the map's γ) says
     it would fail, and, for a pair with the phase's time ``spent`` (None for a required pair), when
@@ -354,7 +365,10 @@ def run_scaling_pair(
             )
         else:
             methods.append(method)
-    if methods:
+    if methods and every_round is not None:
+        runs = [(kappa, method) for method in methods]
+        runner.run_rounds(map_name, runs, discount, timeout, every_round, every_round=True)
+    elif methods:
         runner.run_alternating(
             map_name, kappa, methods, discount, timeout=timeout, rounds=scaling.rounds
         )
