@@ -335,7 +335,11 @@ def run_solve(arguments: argparse.Namespace) -> None:
         check_output_not_input(arguments.out, problem.inputs)
     solution, seconds = timed_solve(arguments, problem.model)
     model, start = problem.model, problem.start_state
-    at_start = f'start {model.state_names[start]}' + (', phase 0' if model.num_phases > 1 else '')
+    at_start = f'start {model.state_names[start]}'
+    if problem.grid is not None:  # (row, column) of the grid; the cell's centre in metres
+        x, y = problem.grid.geometry.centres(problem.grid.cells[start])[0]
+        at_start += f' at ({x:g}, {y:g}) m'
+    at_start += ', phase 0' if model.num_phases > 1 else ''
     print(describe_problem(problem))
     print(f'{at_start}: U* = {solution.values[start]:.6f}')
     print(f'plan: {format_sequence(solution.plans[start], model.action_names)}')

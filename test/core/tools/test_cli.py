@@ -52,7 +52,7 @@ def test_console_script_solves_and_writes_the_policy(tmp_path):
     assert result.stderr == ''
     lines = result.stdout.splitlines()
     assert lines[0] == 'rover_4x7: 24 states, 5 actions, kappa 2, discount 0.95'
-    assert lines[1].startswith('start (3,0): U* = ')
+    assert lines[1].startswith('start (3,0) at (0.5, 0.5) m: U* = ')
     assert lines[2] == 'plan: E E'
     assert lines[3].startswith('solver: branch and bound, ') and 'error bound' in lines[3]
     assert lines[4] == f'policy written to {out}'
@@ -535,7 +535,7 @@ def test_solve_with_a_schedule_prints_phase_0_and_writes_every_phase(capsys, tmp
     assert (status, error) == (0, '')
     lines = output.splitlines()
     assert lines[0] == 'rover_4x7: 24 states, 5 actions, checkin_schedule [2, 3], discount 0.95'
-    assert lines[1].startswith('start (3,0), phase 0: U* = ')
+    assert lines[1].startswith('start (3,0) at (0.5, 0.5) m, phase 0: U* = ')
     assert len(lines[2].split()) == 1 + 2  # 'plan:' and the two actions of phase 0
     world = load_map(MAPS / 'rover_4x7.yaml', schedule=[2, 3])
     policy = load_policy(out, world.model)
