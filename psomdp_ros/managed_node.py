@@ -104,7 +104,7 @@ class ManagedNode(LifecycleNode):
             self.reader = ProtocolReader(self.node_log, lambda: self.active)
             self._live_map: Optional[LiveMapInput] = None
             self._peer: Optional[LeasedSubscription] = None
-            self._changes = ParameterChanges(self, lambda: self.configured)
+            self._changes = ParameterChanges(self, lambda: self.configured, self.check_map)
             self._configure_error = ''
             self._diagnostics: Optional[DiagnosticsPublisher] = None
             self.declare_own()
@@ -291,6 +291,9 @@ class ManagedNode(LifecycleNode):
     def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         """Return the node's status and its values for /diagnostics."""
         raise NotImplementedError
+
+    def check_map(self, grid: GridWorld) -> None:
+        """Raise StartupError if a parameter change's map ``grid`` does not suit the node."""
 
     def switch_map(self, grid: GridWorld, reason: str) -> None:
         """Take a new map, κ or γ (a parameter change) that loaded as ``grid``."""

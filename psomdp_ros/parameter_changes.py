@@ -33,11 +33,23 @@ class AppliedChange:
 
 
 class ParameterChanges:
-    """The parameter changes of ``node``; ``configured()`` says whether a new map loads now."""
+    """
+    The parameter changes of ``node``; ``configured()`` says whether a new map loads now.
 
-    def __init__(self, node: Node, configured: Callable[[], bool]) -> None:
+    ``check_map(grid)`` raises StartupError if the node cannot take a changed map ``grid``
+    with its other parameters (the rover's checkin_grace against a new schedule), as its
+    configure would.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        configured: Callable[[], bool],
+        check_map: Callable[[GridWorld], None],
+    ) -> None:
         self._node = node
         self._configured = configured
+        self._check_map = check_map
         self._changed_grid: Optional[GridWorld] = None
 
     def check(self, parameters: List[Parameter]) -> SetParametersResult:
@@ -47,6 +59,8 @@ class ParameterChanges:
                 checked_value(self._node, parameter)
             if self._configured():  # unconfigured, configure checks the map
                 self._changed_grid = changed_map(self._node, parameters)
+                if self._changed_grid is not None:
+                    self._check_map(self._changed_grid)
         except StartupError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)

@@ -161,6 +161,10 @@ class RoverPlanner(ManagedNode):
             self.runtime.solver.close()
         self.runtime = self._tick_timer = None
 
+    def check_map(self, grid: GridWorld) -> None:
+        """Refuse a new κ or schedule that checkin_grace does not fit, as configure does."""
+        checked_missed_pass(self.missed_pass, grid)
+
     def switch_map(self, grid: GridWorld, reason: str) -> None:
         """Solve the new map, κ or γ in the background, like a live map."""
         self.live_map.replace_targets(LiveWorld(grid, self.free_thresh))

@@ -68,6 +68,26 @@ def test_a_refused_value_says_why_and_keeps_the_old_one(loop, tmp_path, node, na
     assert target.runtime.grid.model.kappa == KAPPA and target.runtime.grid.name == 'rover_4x7'
 
 
+@pytest.mark.parametrize(
+    'name, first, value', [('kappa', 3, 2), ('checkin_schedule', [3, 4], [4, 2])]
+)
+def test_a_period_the_checkin_grace_does_not_fit_is_refused(loop, tmp_path, name, first, value):
+    """It was accepted, then the rover's next tick ended it with a traceback."""
+    policy_file = str(tmp_path / 'policy.npz')
+    loop.make_rover(map_file=SMALL_MAP, checkin_grace=2, policy_file=policy_file, **{name: first})
+    loop.make_satellite(map_file=SMALL_MAP, episodes=0, **{name: first})
+    loop.start()
+    schedule = loop.rover.runtime.grid.model.schedule
+    result = set_parameter(loop.rover, name, value)
+    assert not result.successful
+    assert 'parameter checkin_grace: checkin_grace must be shorter than the shortest gap' in (
+        result.reason
+    )
+    assert loop.rover.get_parameter_or(name).value == first
+    loop.step(2 * sum(schedule))
+    assert loop.in_step() and loop.rover.runtime.grid.model.schedule == schedule
+
+
 def test_kappa_switches_the_satellite_at_once_and_the_rover_after_its_background_solve(
     loop, tmp_path
 ):
