@@ -68,6 +68,13 @@ class Simulation:
     miss_probability: float
     pass_delay: int
 
+    @property
+    def start_cell(self) -> Optional[Tuple[int, int]]:
+        """Return the (row, col) of the true start cell, None for each map's start S."""
+        if (self.start_row, self.start_col) == (-1, -1):
+            return None
+        return (self.start_row, self.start_col)
+
     def faults(self) -> PassFaults:
         """Return the simulated pass faults: missed passes (seeded by ``seed``), late check-ins."""
         return PassFaults(self.miss_probability, self.pass_delay, miss_generator(self.seed))
@@ -159,7 +166,12 @@ class SatelliteCheckin(ManagedNode):
         world = self.simulation.world(grid)
         self.live_map = self.make_live_map(grid, self._on_target)
         faults = self.simulation.faults()
-        self.runtime = SatelliteRuntime(grid, world, self.live_map.targets, new_session(), faults)
+        self.runtime = SatelliteRuntime(
+            grid, world, self.live_map.targets, new_session(), faults, self.simulation.start_cell
+        )
+        # The latched goal flag: False at the start of the first episode; published while
+        # active, and at activation when the latched publisher has not had its value.
+        self._goal_reached, self._goal_sent = False, None
         self.satellite_log = SatelliteLog(self.runtime)
         self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self.diagnose)
         self._make_publishers()
@@ -184,9 +196,9 @@ class SatelliteCheckin(ManagedNode):
         self.subscribe(topics.CHECKIN_REQUEST, requests)
 
     def activate(self) -> None:
-        """Serve: publish the goal flag and the latest check-in (the first one at start-up)."""
-        if self.checkins_published == 0:  # the flag is latched: set once, kept through pauses
-            self._goal_pub.publish(Bool(data=False))
+        """Serve: publish the goal flag if it changed (or is new) and the latest check-in."""
+        if self._goal_sent != self._goal_reached:  # latched: kept through pauses
+            self._publish_goal(self._goal_reached)
         self._publish_checkin(self.runtime.link.checkin)
 
     def deactivate(self) -> None:
@@ -195,12 +207,16 @@ class SatelliteCheckin(ManagedNode):
     def release(self) -> None:
         self.runtime = None
 
+    def check_map(self, grid: GridWorld) -> None:
+        """Refuse a new map without a free cell at start_row, start_col, as configure does."""
+        start_state(grid, self.simulation.start_row, self.simulation.start_col)
+
     def switch_map(self, grid: GridWorld, reason: str) -> None:
         """Move onto the new map, κ or γ at once; the next check-in tells the rover."""
         self.runtime.targets = LiveWorld(grid, self.free_thresh)
         self.live_map.replace_targets(self.runtime.targets)
         switch = self.runtime.switch_to(grid)
-        self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
+        self._publish_goal(False)  # the switch starts an episode
         self.node_log.emit(*self.satellite_log.switch(switch, reason))
         self._publish_checkin(self.runtime.link.checkin)
 
@@ -211,7 +227,7 @@ class SatelliteCheckin(ManagedNode):
     def _on_request(self, request: CheckinRequest) -> None:
         event = self.runtime.on_request(request)
         if event.switch is not None:
-            self._goal_pub.publish(Bool(data=False))  # the switch starts an episode
+            self._publish_goal(False)  # the switch starts an episode
         self.node_log.emit(*self.satellite_log.request(event, request))
         if event.report is not None:
             self._publish_checkin(event.report)
@@ -238,14 +254,24 @@ class SatelliteCheckin(ManagedNode):
         if step.finished is not None:
             summary = conversions.summary_message(step.episode, world.start_state, step.finished)
             self._summary_pub.publish(summary)
-            self._goal_pub.publish(Bool(data=step.finished.reached))
+            self._publish_goal(step.finished.reached)
         if step.new_episode:
-            self._goal_pub.publish(Bool(data=False))
+            self._publish_goal(False)
 
     def _on_rover_matched(self, info) -> None:
         self.node_log.emit(*self.satellite_log.rover_publishers(info.current_count, topics.ACTION))
 
+    def _publish_goal(self, reached: bool) -> None:
+        """Set the goal flag; publish it while active (activation publishes it otherwise)."""
+        self._goal_reached = reached
+        if self.active:
+            self._goal_pub.publish(Bool(data=reached))
+            self._goal_sent = reached
+
     def _publish_checkin(self, report: CheckinReport) -> None:
+        """Publish ``report`` and its pose while active (activation publishes the latest)."""
+        if not self.active:
+            return
         grid, stamp = self.runtime.grid, self.get_clock().now().to_msg()
         self._checkin_pub.publish(conversions.checkin_message(grid, report))
         self._pose_pub.publish(conversions.pose_message(grid, report.state, self.frame_id, stamp))

@@ -28,7 +28,7 @@ from psomdp_core.execution.checkin_protocol import (
 )
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.execution.status import ProblemLog, ranked_status, Status
-from psomdp_core.maps.gridworld import GridWorld
+from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
 from psomdp_core.maps.live_world import LiveWorld, switched_world
 
 
@@ -98,6 +98,8 @@ class SatelliteRuntime:
     ``targets`` is the live world that the node's maps and goals retarget; ``pass_faults``
     are the link's ``miss_probability``, ``pass_delay`` and ``miss_rng``
     (:class:`~psomdp_core.execution.checkin_protocol.SatelliteLink`), kept across switches.
+    ``start_cell`` (row, col) is where every episode starts on every map the world moves onto,
+    a map's start S where it is None or no free cell of that map.
     """
 
     def __init__(
@@ -107,9 +109,11 @@ class SatelliteRuntime:
         targets: LiveWorld,
         session: int,
         pass_faults: PassFaults = PassFaults(),
+        start_cell: Optional[Tuple[int, int]] = None,
     ) -> None:
         self.grid = grid
         self.pass_faults = pass_faults
+        self.start_cell = start_cell
         self.link = self._link(world, session)
         self.targets = targets
         self.refusals = ProblemLog()
@@ -163,10 +167,19 @@ class SatelliteRuntime:
         every command, for good.)
         """
         cell = self.cell(self.world.state)
-        world, kept = switched_world(self.world, self.grid, target)
+        world, kept = switched_world(self.world, self.grid, target, self.start_on(target))
         self.grid = target
         self.link = self._link(world, self.link.session, self.link.next_checkin)
         return SatelliteSwitch(grid=target, cell=cell, kept=kept)
+
+    def start_on(self, target: GridWorld) -> int:
+        """Return the state where episodes start on ``target``: ``start_cell``, else its S."""
+        if self.start_cell is None:
+            return target.start_state
+        try:
+            return target.state_at(*self.start_cell)
+        except NoFreeCellError:
+            return target.start_state
 
     def _link(
         self, world: SimulatedWorld, session: int, first_checkin: int = 0

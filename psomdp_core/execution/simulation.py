@@ -256,7 +256,8 @@ class SimulatedWorld:
 
     ``state`` is the true state, ``ticks_since_pass`` the ticks since the last pass,
     ``pass_phase`` its phase, ``total_ticks`` the actions applied, ``checkins_published`` the
-    passes so far (the first one, at tick 0, included).
+    passes so far (the first one, at tick 0, included). Episodes are numbered from
+    ``first_episode`` (a world that goes on from another numbers on from its episodes).
     """
 
     model: PSOMDP
@@ -265,6 +266,7 @@ class SimulatedWorld:
     rng: np.random.Generator
     max_ticks: int
     episodes: int = 1
+    first_episode: int = 0
     state: int = field(init=False)
     ticks_since_pass: int = field(init=False, default=0)
     pass_phase: int = field(init=False, default=0)
@@ -288,7 +290,7 @@ class SimulatedWorld:
         self._is_goal[goals] = True
         self._tails = absorbing_values(self.model)
         self.state = self.start_state
-        self._episode = _Episode(index=0)
+        self._episode = _Episode(index=validated_count('first_episode', self.first_episode, 0))
 
     @property
     def schedule(self) -> tuple:

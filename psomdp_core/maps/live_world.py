@@ -201,23 +201,28 @@ class LiveInputs:
 
 
 def switched_world(
-    simulated: SimulatedWorld, current: GridWorld, target: GridWorld
+    simulated: SimulatedWorld,
+    current: GridWorld,
+    target: GridWorld,
+    start_state: Optional[int] = None,
 ) -> Tuple[SimulatedWorld, bool]:
     """
     Return the satellite's simulated world moved onto ``target``, and whether the rover stayed.
 
     The rover stays where it is (the ``target`` cell holding its cell centre in ``current``),
-    or, when that is no free cell of ``target``, starts again at ``target``'s start. The switch
-    starts a new episode there; later episodes start at ``target``'s start, with the same
-    random generator, tick limit and episode count.
+    or, when that is no free cell of ``target``, starts again at the start. The switch
+    starts a new episode there, numbered on from the current one's; later episodes start at
+    ``start_state`` (default: ``target``'s start), with the same random generator, tick limit
+    and episode count.
     """
     moved = SimulatedWorld(
         target.model,
-        target.start_state,
+        target.start_state if start_state is None else start_state,
         target.goal_states,
         simulated.rng,
         max_ticks=simulated.max_ticks,
         episodes=simulated.episodes,
+        first_episode=simulated.episode_index + 1,
     )
     try:
         moved.state = target.state_at_position(*current.position_of(simulated.state))

@@ -21,6 +21,7 @@ from common import MAPS_DIRECTORY
 from lifecycle_msgs.msg import Transition
 from psomdp_ros import topics
 import pytest
+from rclpy.parameter import Parameter
 
 SMALL_MAP = str(MAPS_DIRECTORY / 'rover_4x7.yaml')
 KAPPA = 3
@@ -245,3 +246,30 @@ def test_a_configure_that_raises_lets_go_of_what_it_made(loop, tmp_path, node, m
     monkeypatch.undo()
     assert manager.change(node, Transition.TRANSITION_CONFIGURE)
     assert manager.state(node) == 'inactive'
+
+
+def test_a_satellite_configured_again_publishes_its_latched_goal_flag(loop, tmp_path):
+    """After cleanup, configure and activate a late subscriber got no flag: it was not sent."""
+    _, satellite, manager = managed_pair(loop, tmp_path)
+    up = (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE)
+    down = (Transition.TRANSITION_DEACTIVATE, Transition.TRANSITION_CLEANUP)
+    for transition in (*up, *down, *up):
+        assert manager.change(SATELLITE, transition)
+    late = loop.listen(topics.GOAL_REACHED)
+    loop.spin_until(lambda: late, 'the latched goal flag')
+    assert [message.data for _, message in late] == [False]
+
+
+def test_an_inactive_satellite_counts_no_checkin_it_does_not_publish(loop, tmp_path):
+    """A switch while inactive counted a check-in on /diagnostics that never left the node."""
+    _, satellite, manager = managed_pair(loop, tmp_path)
+    for transition in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+        assert manager.change(SATELLITE, transition)
+    published = satellite.checkins_published
+    assert manager.change(SATELLITE, Transition.TRANSITION_DEACTIVATE)
+    for kappa in (KAPPA + 1, KAPPA):
+        [result] = satellite.set_parameters([Parameter('kappa', value=kappa)])
+        assert result.successful
+    assert satellite.checkins_published == published
+    assert manager.change(SATELLITE, Transition.TRANSITION_ACTIVATE)
+    assert satellite.checkins_published == published + 1  # the latest, at activation

@@ -85,3 +85,21 @@ def test_a_switch_onto_the_same_model_numbers_its_check_ins_on_and_serves_no_rov
     report = runtime.link.checkin
     assert report.satellite == served.satellite and report.index == served.index + 1
     assert report.rover == NO_ROVER and report.identity == served.identity
+
+
+def test_a_switch_keeps_the_start_cell_and_numbers_episodes_on(grid):
+    """After a live κ the satellite started every episode at the map's S, numbered from 0."""
+    start_cell = (0, 0)
+    start = grid.state_at(*start_cell)
+    assert start != grid.start_state
+    world = SimulatedWorld(
+        grid.model, start, grid.goal_states, np.random.default_rng(0), max_ticks=1000, episodes=0
+    )
+    runtime = SatelliteRuntime(grid, world, LiveWorld(grid), session=11, start_cell=start_cell)
+    other = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA + 1)
+    runtime.switch_to(other)
+    assert runtime.world.start_state == other.state_at(*start_cell)
+    assert runtime.world.episode_index == 1
+    unset = SatelliteRuntime(grid, world, LiveWorld(grid), session=11)
+    unset.switch_to(other)
+    assert unset.world.start_state == other.start_state
