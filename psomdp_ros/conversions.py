@@ -231,11 +231,13 @@ def diagnostics_message(node: Node, status: Status, values: Dict[str, object]) -
     """
     Return the node's status for /diagnostics (what rqt_robot_monitor shows).
 
-    It holds one DiagnosticStatus: the level and summary of ``status``, ``values`` as text.
+    It holds one DiagnosticStatus: the level and summary of ``status``, ``values`` as text,
+    named by the node's fully qualified name (two rovers in their namespaces were both
+    ``psomdp: rover_planner``, one entry to a monitor that keys them by name).
     """
     message = DiagnosticStatus(
         level=bytes([status.level]),
-        name=f'psomdp: {node.get_name()}',
+        name=f'psomdp: {node.get_fully_qualified_name()}',
         message=status.summary,
         hardware_id=node.get_fully_qualified_name(),
         values=[KeyValue(key=key, value=str(value)) for key, value in values.items()],

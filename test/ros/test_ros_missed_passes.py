@@ -83,8 +83,8 @@ def test_with_a_fifth_of_the_passes_missed_and_late_the_rover_reaches_the_goal(l
             values[status.name] = {entry.key: entry.value for entry in status.values}
     counted = {name: (got['passes missed'], got['passes late']) for name, got in values.items()}
     assert counted == {
-        'psomdp: rover_planner': (str(executive.missed_passes), str(executive.late_passes)),
-        'psomdp: satellite_checkin': (str(link.missed_passes), str(link.late_passes)),
+        'psomdp: /rover_planner': (str(executive.missed_passes), str(executive.late_passes)),
+        'psomdp: /satellite_checkin': (str(link.missed_passes), str(link.late_passes)),
     }
     print(
         f'\n{episodes} episodes, {loop.ticks} ticks: satellite missed {link.missed_passes} and '

@@ -232,7 +232,7 @@ def test_diagnostics_name_the_node_and_carry_its_values_as_text(make_node):
     [status] = array.status
     assert (status.level, status.name, status.message) == (
         DiagnosticStatus.WARN,
-        'psomdp: rover_planner',
+        'psomdp: /rover1/rover_planner',
         'waiting',
     )
     assert status.hardware_id == '/rover1/rover_planner'
