@@ -242,12 +242,22 @@ class RoverRuntime:
         )
 
     def status(self, satellite_alive: bool) -> Status:
-        """Return ERROR for a satellite on another model, WARN without check-in or peer, or OK."""
+        """
+        Return ERROR for a satellite on another model, WARN without check-in or peer, or OK.
+
+        WARN too from ``RESYNC_MISSED_PASSES`` passes missed in a row (a satellite that is up
+        but publishes nothing, e.g. paused by its lifecycle manager, was OK "in step").
+        """
+        missed = self.executive.passes_missed_in_a_row
         return ranked_status(
             self.problems,
             [
                 (not self.executive.started, 'waiting for a check-in of its own'),
                 (not satellite_alive, 'the satellite is silent'),
+                (
+                    missed >= RESYNC_MISSED_PASSES,
+                    f'{missed} passes missed in a row: planning from the belief',
+                ),
             ],
             'in step with the satellite',
         )

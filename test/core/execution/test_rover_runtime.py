@@ -153,13 +153,18 @@ def test_after_passes_missed_in_a_row_the_rover_asks_again_at_each_and_keeps_act
     grid, _ = small
     link = satellite_of(grid)
     runtime.on_checkin(link.request(runtime.executive.request()))
-    asked = []
+    asked, levels = [], []
     while len(asked) < RESYNC_MISSED_PASSES + 1:  # the satellite has stopped: no check-in
         event = runtime.on_tick(commands_heard=True)
         assert event.issued is not None
         if event.issued.missed_phase is not None:
             asked.append(event.request is not None)
+            levels.append(runtime.status(satellite_alive=True).level)
     assert asked == [False] * (RESYNC_MISSED_PASSES - 1) + [True, True]
+    # a satellite up but publishing nothing (paused) was OK "in step" for good
+    assert levels == [Level.OK] * (RESYNC_MISSED_PASSES - 1) + [Level.WARN, Level.WARN]
+    summary = runtime.status(satellite_alive=True).summary
+    assert summary == f'{RESYNC_MISSED_PASSES + 1} passes missed in a row: planning from the belief'
     executive = runtime.executive
     assert event.request.next_sequence == event.issued.command.sequence  # names the tick's
     answer = link.request(event.request)  # handled before the tick's command
