@@ -164,7 +164,9 @@ def test_after_passes_missed_in_a_row_the_rover_asks_again_at_each_and_keeps_act
     # a satellite up but publishing nothing (paused) was OK "in step" for good
     assert levels == [Level.OK] * (RESYNC_MISSED_PASSES - 1) + [Level.WARN, Level.WARN]
     summary = runtime.status(satellite_alive=True).summary
-    assert summary == f'{RESYNC_MISSED_PASSES + 1} passes missed in a row: planning from the belief'
+    assert summary == (
+        f'{RESYNC_MISSED_PASSES + 1} passes missed in a row: planning from the belief'
+    )
     executive = runtime.executive
     assert event.request.next_sequence == event.issued.command.sequence  # names the tick's
     answer = link.request(event.request)  # handled before the tick's command
