@@ -120,8 +120,9 @@ class BranchAndBoundSolver:
                 RuntimeWarning,
                 stacklevel=2,
             )
+        started = time.perf_counter()  # progress counts the first plans' seconds too
         plans = seed_plans(model, self.lookahead, margin, workers)
-        searches = PhaseSearches(plans, self.lookahead, progress, workers, self.cluster)
+        searches = PhaseSearches(plans, self.lookahead, progress, workers, self.cluster, started)
         solved = policy_iteration(
             plans,
             searches.improve,
@@ -192,7 +193,8 @@ class PhaseSearches:
     the states whose best sequence can have changed (:mod:`psomdp_core.solvers.rival_bounds`);
     the others keep their plan, their backup their value. The states are searched in blocks
     by ``workers`` processes or on the Dask ``cluster``
-    (:mod:`psomdp_core.solvers.parallel_search`).
+    (:mod:`psomdp_core.solvers.parallel_search`). The seconds of its reports count from
+    ``started`` (a ``time.perf_counter()`` reading; default: when it is made).
     """
 
     def __init__(
@@ -202,13 +204,14 @@ class PhaseSearches:
         progress: Optional[ProgressCallback],
         workers: int = 1,
         cluster: Optional[str] = None,
+        started: Optional[float] = None,
     ) -> None:
         self.plans = plans
         self.lookahead = lookahead
         self.progress = progress
         self.workers = workers
         self.cluster = cluster
-        self.started = time.perf_counter()
+        self.started = time.perf_counter() if started is None else started
         model = plans.model
         self.rivals = [RivalBounds(model, gap) for gap in model.schedule]
 

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import io
+import time
 
 from example_models import map_model, write_random_grid_map
 from psomdp_core import BranchAndBoundSolver, NaiveSolver, solve
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.progress import DelayedLog, LEVEL, per_round, ProgressReport, ROUND_END
-from psomdp_core.solvers import parallel_search, prefix_search
+from psomdp_core.solvers import branch_and_bound, parallel_search, prefix_search
 import pytest
 
 
@@ -32,6 +33,19 @@ def test_branch_and_bound_reports_every_level_and_every_round():
     assert [report.survivors for report in last_levels] == [level.survivors for level in searched]
     seconds = [report.seconds for report in reports]
     assert seconds == sorted(seconds)
+
+
+def test_branch_and_bound_counts_its_seconds_from_the_start_of_the_solve(monkeypatch):
+    """The first plans' seconds were left out: the last round said 3.1 s of a 3.97 s solve."""
+    seeded = branch_and_bound.seed_plans
+
+    def slow_seed_plans(*arguments):
+        time.sleep(0.3)
+        return seeded(*arguments)
+
+    monkeypatch.setattr(branch_and_bound, 'seed_plans', slow_seed_plans)
+    _, reports = collected(BranchAndBoundSolver(), map_model('rover_4x7', kappa=3))
+    assert reports[0].seconds >= 0.3
 
 
 @pytest.fixture(scope='module')
