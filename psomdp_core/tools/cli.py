@@ -518,6 +518,7 @@ def run_sweep(arguments: argparse.Namespace) -> None:
     base = load_problem(arguments.problem, kappa=periods[0], discount=arguments.discount)
     largest = periods[-1] if isinstance(periods, range) else max(periods)
     check_codable(base.model.num_actions, largest)
+    solver = command_solver(arguments)  # a bad --workers or --cluster before any output
     warn_if_no_goal(base)
     start = base.start_state
     print(describe_problem(base, with_kappa=False))
@@ -526,7 +527,7 @@ def run_sweep(arguments: argparse.Namespace) -> None:
     print_row(SWEEP_HEADERS, widths)
     for kappa in periods:
         model = base.model.with_kappa(kappa)
-        solution, seconds = timed_solve(arguments, model)
+        solution, seconds = timed_solve(arguments, model, solver)
         plan = format_sequence(solution.plans[start], model.action_names)
         print_row([str(kappa), f'{solution.values[start]:.6f}', f'{seconds:.3f}', plan], widths)
         sys.stdout.flush()
@@ -542,23 +543,35 @@ def warn_if_no_goal(problem: Problem) -> None:
         )
 
 
-def timed_solve(arguments: argparse.Namespace, model: PSOMDP) -> Tuple[Solution, float]:
+def command_solver(arguments: argparse.Namespace) -> Union[BranchAndBoundSolver, NaiveSolver]:
     """
-    Return the solution of ``model`` by the solver ``arguments.method`` names, and its seconds.
+    Return the solver ``arguments.method`` names.
 
     Branch and bound runs with ``arguments.workers`` processes or on the Dask scheduler
-    ``arguments.cluster`` (ValueError if either is given for another method). Progress goes to
-    stderr once the solve has run for a second, unless ``arguments.quiet``.
+    ``arguments.cluster``; ValueError if either is bad, or given for another method.
+    """
+    if arguments.method == 'bnb':
+        return BranchAndBoundSolver(workers=arguments.workers, cluster=arguments.cluster)
+    for option in ('workers', 'cluster'):
+        if getattr(arguments, option) is not None:
+            raise ValueError(f'--{option} is for --method bnb, not {arguments.method}')
+    return SOLVERS[arguments.method]()
+
+
+def timed_solve(
+    arguments: argparse.Namespace,
+    model: PSOMDP,
+    solver: Optional[Union[BranchAndBoundSolver, NaiveSolver]] = None,
+) -> Tuple[Solution, float]:
+    """
+    Return the solution of ``model`` by ``solver``, and its seconds.
+
+    ``solver`` is by default :func:`command_solver`'s. Progress goes to stderr once the solve
+    has run for a second, unless ``arguments.quiet``.
     """
     started = time.perf_counter()
     progress = None if arguments.quiet else DelayedLog(sys.stderr)
-    if arguments.method == 'bnb':
-        solver = BranchAndBoundSolver(workers=arguments.workers, cluster=arguments.cluster)
-    else:
-        for option in ('workers', 'cluster'):
-            if getattr(arguments, option) is not None:
-                raise ValueError(f'--{option} is for --method bnb, not {arguments.method}')
-        solver = SOLVERS[arguments.method]()
+    solver = command_solver(arguments) if solver is None else solver
     solution: Solution = solve(solver, model, progress=progress)
     return solution, time.perf_counter() - started
 

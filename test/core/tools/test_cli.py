@@ -261,12 +261,12 @@ def test_sweep_prints_each_row_as_it_is_solved_and_keeps_them_when_a_later_kappa
     solved = []
     real = cli.timed_solve
 
-    def solve_until_three(arguments, model):
+    def solve_until_three(arguments, model, solver=None):
         if model.kappa == 3:
             printed = capsys.readouterr().out  # what the user had seen before the failing solve
             solved.append(printed)
             raise MemoryError
-        return real(arguments, model)
+        return real(arguments, model, solver)
 
     monkeypatch.setattr(cli, 'timed_solve', solve_until_three)
     status, out, err = run(capsys, 'sweep', ROVER, '--kappa', '1..5')
@@ -282,8 +282,10 @@ def test_workers_choose_the_search_processes_and_are_checked(capsys):
         (['--workers', '0'], 'workers must be an integer >= 1, got 0'),
         (['--method', 'naive', '--workers', '2'], '--workers is for --method bnb, not naive'),
     ):
-        status, out, err = run(capsys, 'solve', ROVER, *arguments)
-        assert status != 0 and out == '' and err == f'psomdp: error: {message}\n'
+        for command in (['solve', ROVER], ['sweep', ROVER, '--kappa', '2..3']):
+            status, out, err = run(capsys, *command, *arguments)
+            # sweep printed its header first
+            assert status != 0 and out == '' and err == f'psomdp: error: {message}\n'
 
 
 def test_cluster_solves_on_a_dask_scheduler_as_on_one_process(
