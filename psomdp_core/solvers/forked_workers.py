@@ -31,8 +31,9 @@ MIN_FORKED_STATES = 10_000
 """Models with fewer states run their per-state work without forking (:func:`worth_forking`):
 a fork costs 10–40 ms, an open-loop pass of a 100×100 grid about 30 ms."""
 
-STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
 """The signals that stop a solve: the parent's to handle, a worker's only as its pool ends it."""
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>: the signal a process gets when its parent ends
 
 _WORK: Optional[Callable] = None
 """The work function of the map being run, for forked workers to inherit."""
@@ -165,7 +166,8 @@ def forked_map(
         # it for good. A signal to this process meanwhile is held, not lost.
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
-            pool = context.Pool(min(workers, len(items)), _start_worker, (threadpool_limits,))
+            starting = (threadpool_limits, os.getpid())
+            pool = context.Pool(min(workers, len(items)), _start_worker, starting)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         with pool:
@@ -174,19 +176,37 @@ def forked_map(
         _WORK = None
 
 
-def _start_worker(threadpool_limits: Callable) -> None:
+def _start_worker(threadpool_limits: Callable, parent: int) -> None:
     """
-    Start a worker: the signals of a worker, and numpy's BLAS on one thread.
+    Start a worker of process ``parent``: the signals of a worker, numpy's BLAS on one thread.
 
-    The parent's handlers (a node turns SIGINT and SIGTERM into KeyboardInterrupt) are not
-    inherited: a worker ignores SIGINT, which the parent handles (one sent while it started is
-    dropped), and ends quietly on the SIGTERM the parent's pool sends it when it is done or
-    interrupted. Both were blocked until here (:func:`forked_map`).
+    The parent's handlers (a node or the command line turns SIGINT, SIGTERM and SIGHUP into
+    exceptions) are not inherited: a worker ignores SIGINT, which the parent handles (one sent
+    while it started is dropped), and ends quietly on the SIGTERM the parent's pool sends it
+    when it is done or interrupted, or on a SIGHUP. All were blocked until here
+    (:func:`forked_map`). On Linux the kernel sends it SIGTERM when the parent ends, however
+    it ends (killed outright, the workers ran on as orphans and wrote BrokenPipeError
+    tracebacks).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    _end_with(parent)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     threadpool_limits(1)
+
+
+def _end_with(parent: int) -> None:
+    """Have this process sent SIGTERM when ``parent`` ends (Linux's PR_SET_PDEATHSIG)."""
+    import ctypes  # only where used
+
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):  # not Linux: no such call
+        return
+    prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:  # it ended before the call: the signal would never come
+        os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _run_item(item):

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 import time
 from typing import List, NoReturn, Optional, Sequence, Tuple, Union
 
@@ -55,10 +57,26 @@ PROGRAM = 'psomdp'
 SOLVERS = {'bnb': BranchAndBoundSolver, 'naive': NaiveSolver}
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
+ENDING_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+"""The signals (besides Ctrl-C's SIGINT) that end a command as Ctrl-C does, with status 128 + N:
+killed by them outright, its forked workers ran on as orphans and a half-written ``--out``
+temporary file stayed."""
 
 
 class UsageError(Exception):
     """Raised for a command line that does not parse."""
+
+
+class Terminated(BaseException):
+    """Raised in the main thread by SIGTERM or SIGHUP, like KeyboardInterrupt by SIGINT."""
+
+    def __init__(self, signal_number: int) -> None:
+        super().__init__(signal.Signals(signal_number).name)
+        self.signal_number = signal_number
+
+
+def _raise_terminated(signal_number: int, frame) -> NoReturn:
+    raise Terminated(signal_number)
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -69,7 +87,16 @@ class OneLineArgumentParser(argparse.ArgumentParser):
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Run the ``psomdp`` command line and return its exit status."""
+    """
+    Run the ``psomdp`` command line and return its exit status.
+
+    SIGTERM and SIGHUP end it as Ctrl-C does (the worker pools and a temporary ``--out`` file
+    are let go on the way), with status 128 + the signal's number.
+    """
+    handled = threading.current_thread() is threading.main_thread()  # else Python refuses
+    before = {ending: signal.getsignal(ending) for ending in ENDING_SIGNALS if handled}
+    for ending in before:
+        signal.signal(ending, _raise_terminated)
     try:
         arguments = build_parser().parse_args(argv)
         arguments.run(arguments)
@@ -90,6 +117,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except KeyboardInterrupt:
         print(f'{PROGRAM}: interrupted', file=sys.stderr)
         return EXIT_INTERRUPTED
+    except Terminated as ended:
+        print(f'{PROGRAM}: terminated ({ended})', file=sys.stderr)
+        return 128 + ended.signal_number
+    finally:
+        for ending, handler in before.items():
+            signal.signal(ending, handler)
     return 0
 
 

@@ -35,7 +35,7 @@ def square_and_process(value: int) -> tuple:
 
 
 def worker_signals(_: int) -> tuple:
-    return signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    return tuple(signal.getsignal(stop) for stop in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
 
 
 def nested_map(value: int) -> list:
@@ -54,13 +54,60 @@ def test_a_worker_ignores_sigint_and_ends_on_sigterm_whatever_the_parent_install
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, interrupt), signal.signal(signal.SIGINT, interrupt)
+    stops = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    previous = {stop: signal.signal(stop, interrupt) for stop in stops}
     try:
         handlers = forked_map(worker_signals, [0, 1], 2)
     finally:
-        signal.signal(signal.SIGTERM, previous[0])
-        signal.signal(signal.SIGINT, previous[1])
-    assert handlers == [(signal.SIG_IGN, signal.SIG_DFL)] * 2
+        for stop, handler in previous.items():
+            signal.signal(stop, handler)
+    assert handlers == [(signal.SIG_IGN, signal.SIG_DFL, signal.SIG_DFL)] * 2
+
+
+ORPHANED_WORKERS = """
+import os, sys, time
+from psomdp_core.solvers.forked_workers import forked_map
+
+def wait(item):
+    with open(os.path.join(sys.argv[1], str(os.getpid())), 'w'):
+        pass
+    time.sleep(120)
+
+forked_map(wait, [0, 1], 2)
+"""
+
+
+def test_workers_end_with_their_parent_however_it_ends(tmp_path):
+    """Killed outright, the parent left its workers running on as orphans."""
+    import subprocess
+    import sys
+    import time
+
+    parent = subprocess.Popen([sys.executable, '-c', ORPHANED_WORKERS, str(tmp_path)])
+    deadline = time.monotonic() + 60.0
+    while len(os.listdir(tmp_path)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    workers = [int(name) for name in os.listdir(tmp_path)]
+    assert len(workers) == 2
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 20.0
+    try:
+        while any(running(worker) for worker in workers) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not any(running(worker) for worker in workers)
+    finally:
+        for worker in filter(running, workers):
+            os.kill(worker, signal.SIGKILL)
+
+
+def running(process: int) -> bool:
+    """Return whether ``process`` runs (a zombie, ended but not yet reaped by init, does not)."""
+    try:
+        with open(f'/proc/{process}/stat') as stat:
+            return stat.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except FileNotFoundError:
+        return False
 
 
 SIGINT_WHILE_STARTING = """

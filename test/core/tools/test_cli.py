@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 import re
+import signal
 import subprocess
 import sys
+import time
 
 from common import MAPS_DIRECTORY
 import numpy as np
@@ -588,6 +590,29 @@ def test_simulate_warns_when_episodes_cut_off_at_max_ticks_can_bias_the_mean(cap
     assert 'raise --max-ticks' in err
     status, out, err = run(capsys, *argv)
     assert status == 0 and err == '' and ' truncated=0 ' in out
+
+
+@pytest.mark.parametrize('ending', [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_end_a_command_as_ctrl_c_does(tmp_path, ending):
+    """Killed by them outright, forked workers ran on and a temporary --out file stayed."""
+    command = subprocess.Popen(
+        [str(PSOMDP_SCRIPT), 'simulate', ROVER, '--kappa', '4', '--episodes', '1000000000'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    deadline = time.monotonic() + 60.0
+    while not catches(command.pid, ending) and time.monotonic() < deadline:
+        time.sleep(0.05)  # until its handler is in place: imports take a while
+    command.send_signal(ending)
+    out, err = command.communicate(timeout=60)
+    assert command.returncode == 128 + ending
+    assert err == f'psomdp: terminated ({signal.Signals(ending).name})\n' and out == ''
+
+
+def catches(process: int, signal_number: int) -> bool:
+    """Return whether ``process`` has a handler of its own for ``signal_number`` (Linux)."""
+    with open(f'/proc/{process}/status') as status:
+        fields = dict(line.split(':', 1) for line in status if ':' in line)
+    return bool(int(fields['SigCgt'], 16) >> (signal_number - 1) & 1)
 
 
 def test_simulate_of_a_start_worth_nothing_has_no_relative_loss(capsys):
