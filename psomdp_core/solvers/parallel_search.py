@@ -28,6 +28,7 @@ reported added up once every block is back (:data:`LevelCallback`).
 
 from __future__ import annotations
 
+from concurrent.futures import CancelledError
 import os
 from typing import Callable, List, Optional, Sequence
 
@@ -201,24 +202,38 @@ def cluster_search(
     """
     Search the blocks of ``states`` as tasks of the Dask cluster whose scheduler is ``address``.
 
-    The tables go to every worker process once (scattered through the scheduler, then copied
-    between the workers), and there is at least one block per worker thread. ``on_level`` gets
+    The tables are scattered to one worker process, from which each worker that runs a block
+    copies them once, and there is at least one block per worker thread. ``on_level`` gets
     the levels of every block added up once they are all back. The client lives for this
     search only: the solving process forks its own workers for the next tables
     (:mod:`~psomdp_core.solvers.forked_workers`), which it does not do while a client's
     thread runs; connecting costs milliseconds beside sending the tables.
-    """
-    from distributed import Client
 
-    with Client(address) as client:
-        threads = sum(client.nthreads().values())
-        shared = client.scatter(tables, broadcast=True)
-        blocks = state_blocks(states, threads)
-        futures = [
-            client.submit(search_block, shared, slack, block, pure=False) for block in blocks
-        ]
-        found = merged_results(client.gather(futures))
+    A cluster that fails on the way (the scheduler gone, the worker holding the tables lost)
+    raises ClusterError naming it. The tables are not broadcast: a worker killed while they
+    were copied to every worker left the scheduler's copying, and the solve, waiting for good.
+    """
+    from distributed import Client, KilledWorker
+
+    try:
+        with Client(address) as client:
+            threads = sum(client.nthreads().values())
+            shared = client.scatter(tables)
+            blocks = state_blocks(states, threads)
+            futures = [
+                client.submit(search_block, shared, slack, block, pure=False) for block in blocks
+            ]
+            found = merged_results(client.gather(futures))
+    except (OSError, CancelledError, KilledWorker) as error:  # OSError: Dask's CommClosedError
+        raise ClusterError(
+            f'the Dask cluster at {address} failed: '
+            f'{type(error).__name__}: {error}'
+        ) from error
     return _reported_after(found, on_level, len(blocks))
+
+
+class ClusterError(RuntimeError):
+    """Raised when the Dask cluster of a search fails under it (its scheduler or a worker)."""
 
 
 def merged_results(parts: Sequence[PrefixSearchResult]) -> PrefixSearchResult:

@@ -17,6 +17,7 @@ row as soon as its κ is solved.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
@@ -581,14 +582,32 @@ def command_solver(arguments: argparse.Namespace) -> Union[BranchAndBoundSolver,
     Return the solver ``arguments.method`` names.
 
     Branch and bound runs with ``arguments.workers`` processes or on the Dask scheduler
-    ``arguments.cluster``; ValueError if either is bad, or given for another method.
+    ``arguments.cluster`` (then Dask's own log says nothing short of CRITICAL); ValueError if
+    either is bad, or given for another method.
     """
     if arguments.method == 'bnb':
-        return BranchAndBoundSolver(workers=arguments.workers, cluster=arguments.cluster)
+        solver = BranchAndBoundSolver(workers=arguments.workers, cluster=arguments.cluster)
+        if arguments.cluster is not None:
+            quiet_dask_log()
+        return solver
     for option in ('workers', 'cluster'):
         if getattr(arguments, option) is not None:
             raise ValueError(f'--{option} is for --method bnb, not {arguments.method}')
     return SOLVERS[arguments.method]()
+
+
+def quiet_dask_log() -> None:
+    """
+    Have Dask's loggers say nothing short of CRITICAL.
+
+    Dask's client logged a cluster's failure as tracebacks, where the command says it in one
+    line (:class:`~psomdp_core.solvers.parallel_search.ClusterError`).
+    """
+    import distributed  # noqa: F401 (its logging configuration is made on import)
+
+    for name in ['distributed', *logging.root.manager.loggerDict]:
+        if name.split('.')[0] == 'distributed':
+            logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def timed_solve(

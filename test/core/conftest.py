@@ -38,12 +38,12 @@ class LocalDaskCluster:
         quiet = {'stdout': subprocess.DEVNULL, 'stderr': subprocess.DEVNULL}
         self.processes = [
             subprocess.Popen(
-                [*dask, 'scheduler', '--port', '0', '--no-dashboard',
+                [*dask, 'scheduler', '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
                  '--scheduler-file', str(scheduler_file)],
                 **quiet,
             ),
             subprocess.Popen(
-                [*dask, 'worker', '--scheduler-file', str(scheduler_file),
+                [*dask, 'worker', '--scheduler-file', str(scheduler_file), '--host', '127.0.0.1',
                  '--nworkers', str(self.WORKERS), '--nthreads', '1', '--no-dashboard',
                  '--local-directory', str(directory)],
                 **quiet,

@@ -13,7 +13,11 @@ from psomdp_core.maps.gridworld import load_map
 from psomdp_core.progress import LEVEL
 from psomdp_core.solvers import parallel_search
 from psomdp_core.solvers.forked_workers import can_fork
-from psomdp_core.solvers.parallel_search import MIN_BLOCK_STATES, MissingClusterExtraError
+from psomdp_core.solvers.parallel_search import (
+    ClusterError,
+    MIN_BLOCK_STATES,
+    MissingClusterExtraError,
+)
 from psomdp_core.solvers.prefix_search import SearchTables
 import pytest
 
@@ -103,6 +107,34 @@ def test_a_local_dask_cluster_gives_the_single_process_solution(grid_model, loca
     assert_same_solution(solve(BranchAndBoundSolver(workers=1), grid_model), on_cluster)
     levels = [report for report in reports if report.stage == LEVEL]
     assert levels and all(report.block is None for report in levels)
+
+
+def test_a_cluster_whose_scheduler_ends_under_the_search_raises_one_error(grid_model, tmp_path):
+    """The scheduler gone mid-solve ended the command with four tracebacks, and status 1."""
+    pytest.importorskip('distributed')
+    import json
+    import subprocess
+    import threading
+    import time
+
+    scheduler_file = tmp_path / 'scheduler.json'
+    scheduler = subprocess.Popen(  # no worker: the search waits until the scheduler ends
+        [sys.executable, '-m', 'dask', 'scheduler', '--host', '127.0.0.1', '--port', '0',
+         '--no-dashboard',
+         '--scheduler-file', str(scheduler_file)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60.0
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        address = json.loads(scheduler_file.read_text())['address']
+        threading.Timer(3.0, scheduler.terminate).start()
+        with pytest.raises(ClusterError, match=f'the Dask cluster at {address} failed: '):
+            solve(BranchAndBoundSolver(cluster=address), grid_model)
+    finally:
+        scheduler.kill()
+        scheduler.wait()
 
 
 @pytest.mark.parametrize('workers', [0, 1.5])
