@@ -99,7 +99,8 @@ class BranchAndBoundSolver:
         Before any work it raises MemoryRefusalError (a ValueError) if the search would not
         fit in the available memory, and ValueError if the sequences do not fit in 64-bit
         codes; it raises RuntimeError if policy iteration has not converged after
-        ``max_iterations`` rounds.
+        ``max_iterations`` rounds, and ClusterError (a RuntimeError) if its Dask cluster fails
+        under the search (:func:`~psomdp_core.solvers.parallel_search.cluster_search`).
         """
         check_codable(model.num_actions, model.max_gap)
         check_memory(
