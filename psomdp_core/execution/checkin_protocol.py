@@ -34,6 +34,7 @@ from __future__ import annotations
 
 from collections import Counter, deque
 from dataclasses import dataclass
+import hashlib
 import secrets
 from typing import Deque, List, Optional, Tuple
 
@@ -99,7 +100,8 @@ class ModelIdentity:
     What both nodes must agree on: κ, γ and the model fingerprint (T, R, γ), shortened.
 
     ``kappa`` is the length of the check-in cycle: κ, or the sum of the gaps of a schedule of
-    several (whose fingerprint covers the gaps themselves).
+    several (whose fingerprint covers the gaps themselves). The fingerprint of a world on a map
+    covers where its cells lie too (:meth:`of_world`).
     """
 
     kappa: int
@@ -107,10 +109,28 @@ class ModelIdentity:
     fingerprint: int
 
     @classmethod
-    def of(cls, model: PSOMDP) -> 'ModelIdentity':
-        """Return the identity of ``model``."""
-        fingerprint = int(model.fingerprint()[:FINGERPRINT_DIGITS], 16)
-        return cls(sum(model.schedule), model.discount, fingerprint)
+    def of(cls, model: PSOMDP, placement: bytes = b'') -> 'ModelIdentity':
+        """
+        Return the identity of ``model``, its cells placed as ``placement`` says.
+
+        ``placement`` (e.g. :meth:`~psomdp_core.maps.gridworld.GridWorld.placement`) enters
+        the fingerprint where it is given.
+        """
+        fingerprint = model.fingerprint()
+        if placement:
+            fingerprint = hashlib.sha256(fingerprint.encode() + placement).hexdigest()
+        return cls(sum(model.schedule), model.discount, int(fingerprint[:FINGERPRINT_DIGITS], 16))
+
+    @classmethod
+    def of_world(cls, world) -> 'ModelIdentity':
+        """
+        Return the identity of ``world`` (a GridWorld): its model and where its cells lie.
+
+        A map grown by a border of unknown cells, or moved, has the model of the one before,
+        but not its cells: the rover read the satellite's (row, col) in another grid, one cell
+        off, or dropped every check-in as invalid.
+        """
+        return cls.of(world.model, world.placement())
 
     def differences(self, other: 'ModelIdentity') -> List[str]:
         """Return what differs between this (here) and ``other`` (the peer), one phrase each."""
@@ -122,7 +142,7 @@ class ModelIdentity:
         if other.fingerprint != self.fingerprint:
             differences.append(
                 f'model fingerprint {other.fingerprint:013x} there, {self.fingerprint:013x} here '
-                '(another map, rewards, discount or checkin_schedule)'
+                '(another map or placement of its cells, rewards, discount or checkin_schedule)'
             )
         return differences
 
@@ -203,7 +223,9 @@ class SatelliteLink:
     ``miss_rng`` draws the misses (required when ``miss_probability`` > 0). ``first_checkin``
     is the number of its first check-in: a link that takes over from another of the same
     session (a world switch) continues its numbering, ``next_checkin``, since a rover takes a
-    check-in numbered like one it has as a copy of that one.
+    check-in numbered like one it has as a copy of that one. ``identity`` is the model it
+    answers for (default: ``ModelIdentity.of(world.model)``; a map's world names its cells'
+    placement too, :meth:`ModelIdentity.of_world`).
     """
 
     def __init__(
@@ -214,6 +236,7 @@ class SatelliteLink:
         pass_delay: int = 0,
         miss_rng: Optional[np.random.Generator] = None,
         first_checkin: int = 0,
+        identity: Optional[ModelIdentity] = None,
     ) -> None:
         if session <= NO_ROVER:
             raise ValueError(f'session must be a positive integer, got {session!r}')
@@ -223,7 +246,7 @@ class SatelliteLink:
             raise ValueError('a miss_probability above 0 needs a miss_rng to draw the misses')
         self.world = world
         self.session = session
-        self.identity = ModelIdentity.of(world.model)
+        self.identity = ModelIdentity.of(world.model) if identity is None else identity
         self.rover = NO_ROVER
         self.received = 0
         self.last_applied = NO_COMMAND

@@ -164,6 +164,7 @@ class RoverExecutive:
         session: int,
         on_missed_pass: str = CONTINUE,
         checkin_grace: int = 0,
+        identity: Optional[ModelIdentity] = None,
     ) -> None:
         check_noop(model)
         if session <= NO_ROVER:
@@ -189,7 +190,7 @@ class RoverExecutive:
             )
         self.on_missed_pass = validated_on_missed_pass(on_missed_pass)
         self.checkin_grace = validated_grace(checkin_grace, self.schedule)
-        self.identity = ModelIdentity.of(model)
+        self.identity = ModelIdentity.of(model) if identity is None else identity
         self.session = session
         self.next_sequence = 0
         self.received = 0  # check-ins handled, accepted or not

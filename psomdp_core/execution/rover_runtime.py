@@ -29,6 +29,7 @@ from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     CheckinRequest,
     MISMATCH,
+    ModelIdentity,
     new_session,
     PREVIOUS_WORLD,
 )
@@ -239,6 +240,7 @@ class RoverRuntime:
             policy.phase_values,
             self._sessions(),
             *self._missed_pass,
+            identity=ModelIdentity.of_world(self.grid),
         )
 
     def status(self, satellite_alive: bool) -> Status:

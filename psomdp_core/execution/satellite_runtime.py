@@ -153,7 +153,9 @@ class SatelliteRuntime:
     def _switch_for(self, request: CheckinRequest) -> Optional[SatelliteSwitch]:
         if request.identity == self.link.identity:
             return None
-        target = self.targets.matching(lambda model: ModelIdentity.of(model) == request.identity)
+        target = self.targets.matching(
+            lambda world: ModelIdentity.of_world(world) == request.identity
+        )
         return None if target is None else self.switch_to(target)
 
     def switch_to(self, target: GridWorld) -> SatelliteSwitch:
@@ -192,6 +194,7 @@ class SatelliteRuntime:
             faults.pass_delay,
             faults.miss_rng,
             first_checkin,
+            ModelIdentity.of_world(self.grid),
         )
 
     def status(self, rover_alive: bool) -> Status:

@@ -193,6 +193,19 @@ class GridWorld:
             raise NoFreeCellError(f'cell ({row}, {col}) of map {self.name!r} is an obstacle')
         return state
 
+    def placement(self) -> bytes:
+        """
+        Return where the states lie, as bytes: every state's (row, col) and cell centre (x, y).
+
+        Two worlds of one model whose cells lie elsewhere (a map grown by a border, or moved)
+        differ here; the nodes' model identity covers it
+        (:meth:`~psomdp_core.execution.checkin_protocol.ModelIdentity.of_world`): check-ins
+        name cells by (row, col).
+        """
+        centres = self.geometry.centres(self.cells)
+        cells = np.ascontiguousarray(self.cells, dtype=np.int64)
+        return cells.tobytes() + np.ascontiguousarray(centres, dtype=np.float64).tobytes()
+
     def position_of(self, state: int) -> Tuple[float, float]:
         """Return the map-frame (x, y) in metres of the centre of ``state``'s cell."""
         if not 0 <= state < len(self.cells):

@@ -28,7 +28,6 @@ from typing import Callable, Deque, Optional, Sequence, Tuple
 from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
 from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH, occupancy_grid_map, OccupancyMap
-from psomdp_core.model import PSOMDP
 
 RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
 MAX_PENDING_INPUTS = 16  # maps and goals waiting for the worker; one more is refused
@@ -79,15 +78,15 @@ class LiveWorld:
         self._goal = point
         return world
 
-    def matching(self, same: Callable[[PSOMDP], bool]) -> Optional[GridWorld]:
+    def matching(self, same: Callable[[GridWorld], bool]) -> Optional[GridWorld]:
         """
-        Return the most recent target world whose model satisfies ``same``, or None.
+        Return the most recent target world that satisfies ``same``, or None.
 
-        ``same`` is, e.g., a check of the model against the identity a peer announced.
+        ``same`` is, e.g., a check of the world against the identity a peer announced.
         """
         with self._lock:
             recent = list(self._recent)
-        return next((world for world in reversed(recent) if same(world.model)), None)
+        return next((world for world in reversed(recent) if same(world)), None)
 
     def _on_occupancy(self, occupancy: OccupancyMap) -> GridWorld:
         goals = None if self._goal is None else [self._goal]

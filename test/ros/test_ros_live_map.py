@@ -109,8 +109,8 @@ def test_live_map_and_goal_are_solved_while_ticking_and_the_new_goal_is_reached(
     blocked = (int(start_row), int(start_col) + 1)
     assert blocked not in {tuple(cell) for cell in rover.runtime.grid.cells}
     loop.step(until=loop.settled)
-    assert ModelIdentity.of(satellite.runtime.grid.model) == ModelIdentity.of(
-        rover.runtime.grid.model
+    assert ModelIdentity.of_world(satellite.runtime.grid) == ModelIdentity.of_world(
+        rover.runtime.grid
     )
     assert satellite.runtime.link.rover == rover.runtime.executive.session
 

@@ -145,7 +145,7 @@ def test_the_newest_change_wins_while_a_solve_is_running(loop, tmp_path):
     loop.step(KAPPA, until=lambda: True)
     loop.spin_until(loop.in_step, 'rover and satellite in step on the newest model')
     assert rover.runtime.grid.model.discount == 0.8
-    assert rover.runtime.executive.identity == ModelIdentity.of(satellite.runtime.grid.model)
+    assert rover.runtime.executive.identity == ModelIdentity.of_world(satellite.runtime.grid)
 
 
 def test_a_new_map_file_is_switched_to_on_both(loop, tmp_path):
@@ -167,4 +167,4 @@ def test_a_checkin_schedule_switches_the_satellite_at_once(make_node):
     satellite = make_node(SatelliteCheckin, map_file=SMALL_MAP)  # the map's own period
     assert set_parameter(satellite, 'checkin_schedule', [3, 4]).successful
     assert satellite.runtime.grid.model.schedule == (3, 4)
-    assert satellite.runtime.link.identity == ModelIdentity.of(satellite.runtime.grid.model)
+    assert satellite.runtime.link.identity == ModelIdentity.of_world(satellite.runtime.grid)

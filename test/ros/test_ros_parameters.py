@@ -392,6 +392,6 @@ def test_a_checkin_schedule_replaces_the_maps_period_on_both_nodes(make_node, tm
     assert periodic.runtime.link.identity.differences(satellite.runtime.link.identity) == [
         'model fingerprint '
         f'{satellite.runtime.link.identity.fingerprint:013x} there, '
-        f'{periodic.runtime.link.identity.fingerprint:013x} here (another map, rewards, discount '
-        'or checkin_schedule)'
+        f'{periodic.runtime.link.identity.fingerprint:013x} here (another map or placement of '
+        'its cells, rewards, discount or checkin_schedule)'
     ]

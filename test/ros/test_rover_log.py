@@ -6,7 +6,7 @@ import dataclasses
 
 from common import MAPS_DIRECTORY, solved_small_map
 import numpy as np
-from psomdp_core.execution.checkin_protocol import SatelliteLink
+from psomdp_core.execution.checkin_protocol import ModelIdentity, SatelliteLink
 from psomdp_core.execution.executive import CONTINUE, WAIT
 from psomdp_core.execution.replanning import BackgroundSolver
 from psomdp_core.execution.rover_runtime import RoverRuntime
@@ -47,7 +47,7 @@ def satellite_of(grid):
     world = SimulatedWorld(
         grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=1000
     )
-    return SatelliteLink(world, SATELLITE)
+    return SatelliteLink(world, SATELLITE, identity=ModelIdentity.of_world(grid))
 
 
 def test_a_check_in_for_another_rover_is_a_throttled_note_and_its_own_one_the_plan(runtime):

@@ -41,7 +41,7 @@ def runtime_of(grid, faults=PassFaults()):
 
 
 def request_in(grid, rover=ROVER):
-    return CheckinRequest(rover, 0, ModelIdentity.of(grid.model))
+    return CheckinRequest(rover, 0, ModelIdentity.of_world(grid))
 
 
 def lines_of_request(runtime, request):

@@ -42,7 +42,7 @@ def satellite_of(grid, session=50):
     world = SimulatedWorld(
         grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=1000
     )
-    return SatelliteLink(world, session)
+    return SatelliteLink(world, session, identity=ModelIdentity.of_world(grid))
 
 
 def test_the_rover_asks_until_served_and_acts_once_its_commands_are_heard(runtime, small):
@@ -93,7 +93,7 @@ def test_a_solved_world_is_switched_onto_at_the_next_check_in_with_a_new_session
     assert event.switch.solved.world is target and event.reception is None and event.request
     assert runtime.grid is target and runtime.executive.session != old_session
     assert runtime.executive.dropped == {PREVIOUS_WORLD: 1} and not runtime.executive.started
-    assert runtime.executive.identity == ModelIdentity.of(target.model)
+    assert runtime.executive.identity == ModelIdentity.of_world(target)
 
 
 def test_without_a_check_in_the_rover_switches_at_its_tick_and_asks_in_the_new_world(
@@ -105,7 +105,7 @@ def test_without_a_check_in_the_rover_switches_at_its_tick_and_asks_in_the_new_w
     assert runtime.solver.wait(WAIT_SECONDS)
     event = runtime.on_tick(commands_heard=True)
     assert event.switch.solved.world is target and event.request
-    assert runtime.executive.request().identity == ModelIdentity.of(target.model)
+    assert runtime.executive.request().identity == ModelIdentity.of_world(target)
 
 
 def test_a_failed_solve_is_said_once_and_the_current_plan_is_kept(small, tmp_path):

@@ -37,7 +37,7 @@ def runtime(grid):
 
 
 def request_in(grid, rover=ROVER, next_sequence=0):
-    return CheckinRequest(rover, next_sequence, ModelIdentity.of(grid.model))
+    return CheckinRequest(rover, next_sequence, ModelIdentity.of_world(grid))
 
 
 def test_a_request_on_this_model_is_served_and_its_commands_applied(runtime, grid):
@@ -66,7 +66,7 @@ def test_a_request_in_a_recent_target_world_moves_the_world_onto_it_first(runtim
     target = runtime.targets.receive_goal(3.5, 0.5)
     event = runtime.on_request(request_in(target))
     assert event.switch.grid is target and event.switch.kept and runtime.grid is target
-    assert event.report.identity == ModelIdentity.of(target.model)
+    assert event.report.identity == ModelIdentity.of_world(target)
     assert runtime.link.session == 11
 
 
@@ -103,3 +103,25 @@ def test_a_switch_keeps_the_start_cell_and_numbers_episodes_on(grid):
     unset = SatelliteRuntime(grid, world, LiveWorld(grid), session=11)
     unset.switch_to(other)
     assert unset.world.start_state == other.start_state
+
+
+def test_a_map_grown_by_a_border_is_another_world_to_both_nodes(grid):
+    """Its model is the old one's, its (row, col) are not: the rover read check-ins one off."""
+    layer = grid.geometry.layer(grid.cells, np.zeros(len(grid.cells), dtype=np.int8))
+    rows, cols = layer.shape
+    grown = np.full((rows + 1, cols + 1), -1, dtype=np.int8)  # a row on top, a column left
+    grown[:rows, 1:] = layer  # data row 0 at the bottom: the new row is the last
+    live = LiveWorld(grid)
+    target = live.receive_map(
+        grown.ravel().tolist(), cols + 1, rows + 1, grid.cell_size, (-grid.cell_size, 0.0, 0.0)
+    )
+    assert target.model.fingerprint() == grid.model.fingerprint()
+    assert [tuple(cell) for cell in target.cells] == [(r + 1, c + 1) for r, c in grid.cells]
+    assert ModelIdentity.of_world(target) != ModelIdentity.of_world(grid)
+    world = SimulatedWorld(
+        grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=1000
+    )
+    runtime = SatelliteRuntime(grid, world, live, session=11)
+    event = runtime.on_request(request_in(target))
+    assert event.switch is not None and runtime.grid is target and event.report is not None
+    assert runtime.link.identity == ModelIdentity.of_world(target)

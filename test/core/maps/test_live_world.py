@@ -100,16 +100,16 @@ def test_free_thresh_decides_the_free_cells(template):
         LiveWorld(template).receive_map(data, width, height, resolution, origin)
 
 
-def test_recent_targets_are_found_by_model(template):
+def test_recent_targets_are_found_by_their_world(template):
     live = LiveWorld(template)
     first = live.receive_goal(3.5, 0.5)
     fingerprint = first.model.fingerprint()
     for _ in range(RECENT_TARGETS - 1):  # the template drops out, the first target is the oldest
         live.receive_goal(1.5, 0.5)
-    assert live.matching(lambda model: model.fingerprint() == fingerprint) is first
+    assert live.matching(lambda world: world.model.fingerprint() == fingerprint) is first
     live.receive_goal(1.5, 0.5)
-    assert live.matching(lambda model: model.fingerprint() == fingerprint) is None
-    assert live.matching(lambda model: model is template.model) is None
+    assert live.matching(lambda world: world.model.fingerprint() == fingerprint) is None
+    assert live.matching(lambda world: world is template) is None
 
 
 def test_switched_world_keeps_the_rover_in_its_cell(template):
