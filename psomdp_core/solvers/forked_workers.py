@@ -183,14 +183,16 @@ def _start_worker(threadpool_limits: Callable, parent: int) -> None:
     The parent's handlers (a node or the command line turns SIGINT, SIGTERM and SIGHUP into
     exceptions) are not inherited: a worker ignores SIGINT, which the parent handles (one sent
     while it started is dropped), and ends quietly on the SIGTERM the parent's pool sends it
-    when it is done or interrupted, or on a SIGHUP. All were blocked until here
-    (:func:`forked_map`). On Linux the kernel sends it SIGTERM when the parent ends, however
-    it ends (killed outright, the workers ran on as orphans and wrote BrokenPipeError
-    tracebacks).
+    when it is done or interrupted, or on a SIGHUP unless the parent ignores it (``nohup``:
+    the workers died at a hangup and the parent waited for them for good). All were blocked
+    until here (:func:`forked_map`). On Linux the kernel sends it SIGTERM when the parent
+    ends, however it ends (killed outright, the workers ran on as orphans and wrote
+    BrokenPipeError tracebacks).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    if signal.getsignal(signal.SIGHUP) != signal.SIG_IGN:  # under nohup, ignored as the parent
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
     _end_with(parent)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     threadpool_limits(1)

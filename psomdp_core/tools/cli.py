@@ -96,8 +96,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """
     handled = threading.current_thread() is threading.main_thread()  # else Python refuses
     before = {ending: signal.getsignal(ending) for ending in ENDING_SIGNALS if handled}
-    for ending in before:
-        signal.signal(ending, _raise_terminated)
+    for ending, handler in before.items():
+        if handler != signal.SIG_IGN:  # ignored stays ignored: ``nohup psomdp …``
+            signal.signal(ending, _raise_terminated)
     try:
         arguments = build_parser().parse_args(argv)
         arguments.run(arguments)
@@ -116,15 +117,23 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         )
         return EXIT_ERROR
     except KeyboardInterrupt:
-        print(f'{PROGRAM}: interrupted', file=sys.stderr)
+        say_ended('interrupted')
         return EXIT_INTERRUPTED
     except Terminated as ended:
-        print(f'{PROGRAM}: terminated ({ended})', file=sys.stderr)
+        say_ended(f'terminated ({ended})')
         return 128 + ended.signal_number
     finally:
         for ending, handler in before.items():
             signal.signal(ending, handler)
     return 0
+
+
+def say_ended(how: str) -> None:
+    """Say on stderr how the command ended, if stderr is still there (a terminal hung up)."""
+    try:
+        print(f'{PROGRAM}: {how}', file=sys.stderr)
+    except OSError:
+        pass
 
 
 def describe_error(error: Exception) -> str:

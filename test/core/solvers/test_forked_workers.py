@@ -64,6 +64,16 @@ def test_a_worker_ignores_sigint_and_ends_on_sigterm_whatever_the_parent_install
     assert handlers == [(signal.SIG_IGN, signal.SIG_DFL, signal.SIG_DFL)] * 2
 
 
+def test_a_worker_of_a_parent_that_ignores_sighup_ignores_it_too():
+    """Under nohup a hangup killed the workers, and the parent waited for them for good."""
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        handlers = forked_map(worker_signals, [0, 1], 2)
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+    assert [hangup for _, _, hangup in handlers] == [signal.SIG_IGN] * 2
+
+
 ORPHANED_WORKERS = """
 import os, sys, time
 from psomdp_core.solvers.forked_workers import forked_map

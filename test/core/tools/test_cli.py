@@ -580,7 +580,7 @@ def test_simulate_prints_the_mean_return_its_half_width_and_the_loss(capsys):
 
 
 def test_simulate_warns_when_episodes_cut_off_at_max_ticks_can_bias_the_mean(capsys):
-    """rover_6x11 at κ = 6, --max-ticks 20: 41 % of the episodes cut off, 33 % below U*, silent."""
+    """Episodes cut off at --max-ticks lack their rest: rover_6x11, κ 6, 20 ticks: 33 % low."""
     argv = ['simulate', ROVER, '--kappa', '4', '--episodes', '300', '--seed', '2']
     status, out, err = run(capsys, *argv, '--max-ticks', '12')
     details = dict(field.split('=') for field in out.splitlines()[1].split())
@@ -594,7 +594,7 @@ def test_simulate_warns_when_episodes_cut_off_at_max_ticks_can_bias_the_mean(cap
 
 @pytest.mark.parametrize('ending', [signal.SIGTERM, signal.SIGHUP])
 def test_sigterm_and_sighup_end_a_command_as_ctrl_c_does(tmp_path, ending):
-    """Killed by them outright, forked workers ran on and a temporary --out file stayed."""
+    """They killed the command outright: no status of its own, no line (and orphaned workers)."""
     command = subprocess.Popen(
         [str(PSOMDP_SCRIPT), 'simulate', ROVER, '--kappa', '4', '--episodes', '1000000000'],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -606,6 +606,25 @@ def test_sigterm_and_sighup_end_a_command_as_ctrl_c_does(tmp_path, ending):
     out, err = command.communicate(timeout=60)
     assert command.returncode == 128 + ending
     assert err == f'psomdp: terminated ({signal.Signals(ending).name})\n' and out == ''
+
+
+def test_a_command_started_under_nohup_keeps_ignoring_sighup():
+    """The handler replaced nohup's ignored SIGHUP: a hangup ended the command with 129."""
+    command = subprocess.Popen(
+        [str(PSOMDP_SCRIPT), 'simulate', ROVER, '--kappa', '4', '--episodes', '1000000000'],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),
+    )
+    deadline = time.monotonic() + 60.0
+    while not catches(command.pid, signal.SIGTERM) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not catches(command.pid, signal.SIGHUP)
+    command.send_signal(signal.SIGHUP)
+    with pytest.raises(subprocess.TimeoutExpired):
+        command.wait(timeout=1.0)
+    command.send_signal(signal.SIGTERM)
+    command.communicate(timeout=60)
+    assert command.returncode == 128 + signal.SIGTERM
 
 
 def catches(process: int, signal_number: int) -> bool:
