@@ -323,13 +323,13 @@ def run_scaling_pair(
     discount: Optional[float] = None,
     candidates: Sequence[str] = METHODS,
     timeout: Optional[float] = None,
-    every_round: Optional[int] = None,
+    speedup_rounds: Optional[int] = None,
 ) -> None:
     """
     Run the ``candidates`` methods on one scaling map and κ (at ``discount``, or the map's γ).
 
     Each run gets ``timeout`` seconds (default: the phase's --scaling-timeout). With
-    ``every_round`` the methods play that many alternating rounds however long they take
+    ``speedup_rounds`` the methods play that many alternating rounds however long they take
     (at most --rounds); else the phase's ``rounds`` while they are fast.
 
     A method is skipped when its failure on a map no larger at a κ no larger (at the map's γ) says
@@ -365,9 +365,9 @@ def run_scaling_pair(
             )
         else:
             methods.append(method)
-    if methods and every_round is not None:
+    if methods and speedup_rounds is not None:
         runs = [(kappa, method) for method in methods]
-        runner.run_rounds(map_name, runs, discount, timeout, every_round, every_round=True)
+        runner.run_rounds(map_name, runs, discount, timeout, speedup_rounds, every_round=True)
     elif methods:
         runner.run_alternating(
             map_name, kappa, methods, discount, timeout=timeout, rounds=scaling.rounds

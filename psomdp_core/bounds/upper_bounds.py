@@ -226,8 +226,11 @@ def unannounced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.
 
     The agent plays its optimal plan ``π̂(s)`` for τ steps, is surprised by the bonus
     check-in and replans: ``R^τ(s, π̂_{0:τ}) + γ^τ Σ T^τ(s', π̂_{0:τ}, s) U_{U,[τ]}(s')``, which
-    is ≥ U*(s) (Lemma 1). The bonus values are those of the certified upper values
-    ``optimal.certified_upper`` (U* + its error bound): an inexact solution raises them.
+    is ≥ U*(s) (Lemma 1) for an optimal plan. The bonus values are those of the certified
+    upper values ``optimal.certified_upper`` (U* + its error bound), but the first τ actions
+    are the plan's own: for an inexact solution the value can lie below U* by as much as its
+    plans fall short of optimal (on rover_6x11 at κ = 6, a value iteration of error bound 794
+    gave values up to 61 below U*; the announced value stays above it).
     """
     bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).certified_upper)
     beliefs, rewards = compose_rows(model, np.arange(model.num_states), optimal.plans[:, :tau])

@@ -33,7 +33,13 @@ from psomdp_core.execution.checkin_protocol import (
     new_session,
     PREVIOUS_WORLD,
 )
-from psomdp_core.execution.executive import CONTINUE, Reception, RoverExecutive, TickAction
+from psomdp_core.execution.executive import (
+    CONTINUE,
+    Reception,
+    RoverExecutive,
+    TickAction,
+    WAIT,
+)
 from psomdp_core.execution.replanning import (
     BackgroundSolver,
     SOLVE_ERRORS,
@@ -251,6 +257,10 @@ class RoverRuntime:
         but publishes nothing, e.g. paused by its lifecycle manager, was OK "in step").
         """
         missed = self.executive.passes_missed_in_a_row
+        meanwhile = (
+            'waiting with the no-op for a check-in' if self.executive.on_missed_pass == WAIT
+            else 'planning from the belief'
+        )
         return ranked_status(
             self.problems,
             [
@@ -258,7 +268,7 @@ class RoverRuntime:
                 (not satellite_alive, 'the satellite is silent'),
                 (
                     missed >= RESYNC_MISSED_PASSES,
-                    f'{missed} passes missed in a row: planning from the belief',
+                    f'{missed} passes missed in a row: {meanwhile}',
                 ),
             ],
             'in step with the satellite',

@@ -147,6 +147,25 @@ def test_the_expected_path_follows_the_plans_from_the_check_ins_phase_on():
         solver.close()
 
 
+def test_a_rover_that_waits_at_missed_passes_says_so_in_its_status(small):
+    grid, cached = small
+    sessions = iter(range(1, 100))
+    solver = BackgroundSolver()
+    runtime = RoverRuntime(
+        grid, cached, solver, sessions=lambda: next(sessions), on_missed_pass='wait'
+    )
+    try:
+        runtime.on_checkin(satellite_of(grid).request(runtime.executive.request()))
+        while runtime.executive.passes_missed_in_a_row < RESYNC_MISSED_PASSES:
+            runtime.on_tick(commands_heard=True)
+        summary = runtime.status(satellite_alive=True).summary
+        assert summary == (
+            f'{RESYNC_MISSED_PASSES} passes missed in a row: waiting with the no-op for a check-in'
+        )
+    finally:
+        solver.close()
+
+
 def test_after_passes_missed_in_a_row_the_rover_asks_again_at_each_and_keeps_acting(
     runtime, small
 ):
