@@ -154,7 +154,6 @@ def forked_map(
     if not will_fork(workers, len(items)):
         return [work(item) for item in items]
     import multiprocessing
-    from threadpoolctl import threadpool_limits
 
     global _WORK
     _WORK = work
@@ -166,7 +165,7 @@ def forked_map(
         # it for good. A signal to this process meanwhile is held, not lost.
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
-            starting = (threadpool_limits, os.getpid())
+            starting = (blas_thread_limiter(), os.getpid())
             pool = context.Pool(min(workers, len(items)), _start_worker, starting)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
@@ -174,6 +173,25 @@ def forked_map(
             return pool.map(_run_item, items, chunksize=1)
     finally:
         _WORK = None
+
+
+def blas_thread_limiter() -> Callable[[int], object]:
+    """
+    Return threadpoolctl's ``threadpool_limits``, or a function that limits nothing.
+
+    threadpoolctl is a pip requirement, but no rosdep key installs it: on a ROS install
+    without it a forked solve ended with ModuleNotFoundError. The workers' BLAS then keeps
+    the thread count it has (``OPENBLAS_NUM_THREADS`` and the like still set it).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return _no_limits
+    return threadpool_limits
+
+
+def _no_limits(threads: int) -> None:
+    """Limit nothing (:func:`blas_thread_limiter` without threadpoolctl)."""
 
 
 def _start_worker(threadpool_limits: Callable, parent: int) -> None:

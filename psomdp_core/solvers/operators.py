@@ -19,8 +19,9 @@ operators. Both layouts are exact; they differ only in speed and memory.
 
 from __future__ import annotations
 
-from functools import cached_property
-from typing import Dict, List, Optional, Sequence, Tuple, Union
+from functools import cached_property, lru_cache
+import inspect
+from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
 import weakref
 
 import numpy as np
@@ -587,9 +588,9 @@ class SparseOperators(BeliefOperators):
                 system,
                 residual,
                 x0=start,
-                rtol=KRYLOV_TOLERANCE,
                 atol=0.0,
                 maxiter=KRYLOV_ITERATIONS,
+                **{_relative_tolerance_keyword(bicgstab): KRYLOV_TOLERANCE},
             )
             values, start = values + correction, None
             for _ in range(REFINEMENT_SWEEPS):
@@ -715,6 +716,17 @@ class SparseOperators(BeliefOperators):
         for _ in range(steps):
             reach = _pattern(reach @ self._one_step)
         return reach.nnz / starts.shape[0]
+
+
+@lru_cache(maxsize=None)
+def _relative_tolerance_keyword(krylov_solver: Callable) -> str:
+    """
+    Return the keyword of a SciPy Krylov solver's relative tolerance: ``rtol``, else ``tol``.
+
+    ``rtol`` came with SciPy 1.12; Ubuntu 24.04, the platform of ROS 2 Jazzy, ships 1.11, where
+    the solve raised TypeError (unexpected keyword argument 'rtol').
+    """
+    return 'rtol' if 'rtol' in inspect.signature(krylov_solver).parameters else 'tol'
 
 
 def consecutive_bounds(states: slice, num_states: int) -> Tuple[int, int]:

@@ -26,6 +26,7 @@ from psomdp_core.tools.plan_path import most_likely_path
 FIGURE_WIDTH = 9.0  # inches
 DPI = 120
 UNKNOWN_GREY = 0.8  # how the occupancy image shows unknown pixels (1 white, 0 black)
+LEGEND_MARGIN = 0.06  # of the figure's height kept for the legend below (matplotlib < 3.7)
 DRAWN_PIXELS = 1024
 """The most pixels per side of the occupancy image as drawn (the axes are about 850 pixels
 wide): a larger image is drawn in blocks of its pixels, each the shade of its darkest pixel. A
@@ -111,8 +112,23 @@ def plot_plan(
     else:
         period = f'phase {phase} (gap {model.schedule[phase]}) of schedule {list(model.schedule)}'
     axes.set_title(f"{world.name}: U* and each cell's first planned action, {period}")
-    figure.legend(loc='outside lower center', ncol=4, frameon=False)
+    _legend_below(figure)
     figure.savefig(out, dpi=DPI, format=plot_format(out))
+
+
+def _legend_below(figure: Figure) -> None:
+    """
+    Draw the legend below the axes, outside them.
+
+    Matplotlib 3.7 places it there in the constrained layout ('outside lower center');
+    Ubuntu 24.04's 3.6 refused the location, so there it goes into the figure's bottom
+    margin, which the layout keeps free for it.
+    """
+    try:
+        figure.legend(loc='outside lower center', ncol=4, frameon=False)
+    except ValueError:  # matplotlib < 3.7
+        figure.get_layout_engine().set(rect=(0.0, LEGEND_MARGIN, 1.0, 1.0 - LEGEND_MARGIN))
+        figure.legend(loc='lower center', ncol=4, frameon=False)
 
 
 def _draw_occupancy(axes, world: GridWorld) -> None:

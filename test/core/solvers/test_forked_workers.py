@@ -50,6 +50,16 @@ def test_results_are_those_of_the_loop_in_order_and_computed_elsewhere():
     assert {process for _, process in one_worker} == {os.getpid()}
 
 
+def test_workers_start_without_threadpoolctl(monkeypatch):
+    """No rosdep key installs it: a forked solve ended with ModuleNotFoundError."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, 'threadpoolctl', None)  # its import fails
+    results = forked_map(square_and_process, [2, 3], 2)
+    assert [square for square, _ in results] == [4, 9]
+    assert os.getpid() not in {process for _, process in results}
+
+
 def test_a_worker_ignores_sigint_and_ends_on_sigterm_whatever_the_parent_installed():
     def interrupt(signum, frame):
         raise KeyboardInterrupt

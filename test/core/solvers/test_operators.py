@@ -266,3 +266,15 @@ def test_the_expectation_under_certainty_is_the_states_row(layout):
     np.testing.assert_array_equal(expected, table[states])
     same_bits = expected.view(np.uint64) == table[states].view(np.uint64)
     assert np.all(same_bits | (expected == 0.0))
+
+
+def test_the_krylov_tolerance_keyword_follows_the_scipy_installed():
+    """Ubuntu 24.04's SciPy 1.11 has no rtol: every evaluation raised TypeError there."""
+    from scipy.sparse.linalg import bicgstab
+
+    def bicgstab_of_scipy_1_11(A, b, x0=None, tol=1e-05, maxiter=None, M=None, callback=None,
+                               atol=None):
+        """Stand in for scipy.sparse.linalg.bicgstab of SciPy 1.11: its signature."""
+
+    assert operators_module._relative_tolerance_keyword(bicgstab_of_scipy_1_11) == 'tol'
+    assert operators_module._relative_tolerance_keyword(bicgstab) == 'rtol'  # SciPy >= 1.12
