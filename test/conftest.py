@@ -1,7 +1,7 @@
 """
 Test set-up shared by both trees: ROS 2 traffic stays on loopback, CI draws fixed examples.
 
-``test/core`` needs numpy and scipy alone (``pytest test/core`` runs without ROS);
+``test/core`` needs the library's requirements, not ROS (``pytest test/core`` runs without it);
 ``test/ros`` holds the launch-free node tests and their harness (``test/ros/conftest.py``).
 """
 
