@@ -7,8 +7,8 @@ The default map is the package's installed copy (psomdp_ros's share directory, s
 
 from __future__ import annotations
 
+from importlib import metadata
 from pathlib import Path
-import sys
 from typing import Optional, Sequence
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
@@ -27,17 +27,30 @@ def package_share() -> Path:
     """
     Return psomdp_ros's share directory: where its maps, parameter files and RViz config are.
 
-    The ament index's (a colcon or ROS install), else ``<sys.prefix>/share/psomdp_ros`` (a
-    plain ``pip install .``, whose data files land there), else the source tree.
+    The ament index's (a colcon or ROS install), else the one pip installed the data files of
+    the installed distribution into (``<prefix>/share/psomdp_ros`` of a plain ``pip install .``,
+    ``--prefix`` or ``--user``: only ``sys.prefix`` was looked in, so a ``--user`` install did
+    not find its map), else the source tree (an editable install has no data files).
     """
     try:
         return Path(get_package_share_directory(PACKAGE))
     except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH unset (a plain venv)
         pass
-    installed = Path(sys.prefix) / 'share' / PACKAGE
-    if (installed / 'package.xml').is_file():
-        return installed
-    return Path(__file__).resolve().parent.parent
+    return _installed_share() or Path(__file__).resolve().parent.parent
+
+
+def _installed_share() -> Optional[Path]:
+    """Return the share directory of the installed distribution's data files, or None."""
+    try:
+        files = metadata.distribution(PACKAGE).files or ()
+    except metadata.PackageNotFoundError:
+        return None
+    for file in files:
+        if file.parts[-3:] == ('share', PACKAGE, 'package.xml'):
+            marker = Path(file.locate())
+            if marker.is_file():
+                return marker.resolve().parent
+    return None
 
 
 def default_map_path() -> Path:

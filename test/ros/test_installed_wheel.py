@@ -102,3 +102,28 @@ def test_a_wheel_install_starts_a_node_from_another_directory(tmp_path, ros_doma
         process.kill()
     assert process.returncode == 0, ''.join(lines) + output
     assert f"map 'rover_6x11' from {share / 'config' / 'maps' / 'rover_6x11.yaml'}" in lines[0]
+
+
+def test_a_prefix_install_finds_its_own_share_directory(tmp_path):
+    """`pip install --prefix` (or --user) put the maps where only sys.prefix was looked in."""
+    wheel = built_wheel(tmp_path)
+    prefix = fresh_venv(tmp_path, wheel)  # a wheel in sys.prefix too: the one not to find
+    elsewhere = tmp_path / 'elsewhere'
+    python = prefix / 'bin' / 'python'
+    install = [  # into another prefix for the fresh venv's python, uninstalling nothing
+        *(sys.executable, '-m', 'pip', '--python', str(python), 'install', '--quiet'),
+        *('--no-deps', '--no-index', '--ignore-installed', '--prefix', str(elsewhere), str(wheel)),
+    ]
+    subprocess.run(install, check=True, capture_output=True, timeout=300)
+    [site_packages] = elsewhere.glob('lib/python*/site-packages')
+    environment = {
+        name: value for name, value in os.environ.items()
+        if name not in ('AMENT_PREFIX_PATH', 'PYTHONPATH')
+    }
+    environment['PYTHONPATH'] = str(site_packages)
+    found = subprocess.run(
+        [str(python), '-c',
+         'from psomdp_ros.map_loading import default_map_path; print(default_map_path())'],
+        cwd=tmp_path, env=environment, check=True, capture_output=True, text=True,
+    ).stdout.strip()
+    assert found == str(elsewhere / 'share' / 'psomdp_ros' / 'config' / 'maps' / 'rover_6x11.yaml')
