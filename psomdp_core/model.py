@@ -241,14 +241,20 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
 
 
 def _probability_matrix(matrix: object, name: str) -> sp.csr_matrix:
-    """Return ``matrix`` as a square float64 CSR matrix; ValueError naming ``name`` otherwise."""
+    """
+    Return ``matrix`` as a square float64 CSR matrix of its own; ValueError naming ``name`` else.
+
+    A copy, always: a caller's float64 CSR matrix was taken as it was, so validation removed
+    its explicit zeros and the caller's later changes changed the model (its fingerprint, not
+    the solvers' cached operators).
+    """
     if not sp.issparse(matrix):
         matrix = _real_array(matrix, name)
     if matrix.dtype.kind not in REAL_KINDS:
         raise ValueError(f'{name} must hold real probabilities, got a {matrix.dtype} matrix')
     if matrix.ndim != 2 or matrix.shape[0] != matrix.shape[1]:
         raise ValueError(f'{name} must be square (S, S), got shape {matrix.shape}')
-    return sp.csr_matrix(matrix, dtype=np.float64)
+    return sp.csr_matrix(matrix, dtype=np.float64, copy=True)
 
 
 def _real_array(values: object, name: str) -> np.ndarray:

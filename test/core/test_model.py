@@ -27,6 +27,19 @@ def test_a_noop_stored_with_duplicate_entries_is_a_noop():
     assert two_state_model(halves).noop == 1
 
 
+def test_a_model_holds_copies_of_the_callers_sparse_matrices():
+    """It kept them: validation edited the caller's, the caller's edits changed the model."""
+    mine = sp.csr_matrix(
+        (np.array([1.0, 0.0, 1.0]), np.array([1, 0, 0]), np.array([0, 2, 3])), shape=(2, 2)
+    )  # an explicit zero in row 0
+    model = PSOMDP([mine, sp.identity(2, format='csr')], np.zeros((2, 2)), kappa=2, discount=0.9)
+    fingerprint = model.fingerprint()
+    assert mine.nnz == 3  # not edited by the validation
+    mine.data[:] = 7.0  # the caller reuses its matrix
+    assert model.fingerprint() == fingerprint
+    np.testing.assert_array_equal(model.transitions[0].toarray(), [[0.0, 1.0], [1.0, 0.0]])
+
+
 def test_a_noop_within_the_row_sum_tolerance_is_a_noop():
     leaking = np.array([[1.0 - 1e-12, 1e-12], [0.0, 1.0]])
     assert two_state_model(sp.csr_matrix(leaking)).noop == 1
