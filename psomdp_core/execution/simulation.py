@@ -167,9 +167,7 @@ def _simulate(
     states = validated_indices(start_states, model.num_states, 'start_state')
     max_ticks = validated_count('max_ticks', max_ticks, minimum=0)
     is_goal = np.zeros(model.num_states, dtype=bool)
-    is_goal[
-        validated_indices(np.asarray(goal_states, dtype=np.int64), model.num_states, 'goal state')
-    ] = True
+    is_goal[validated_indices(goal_states, model.num_states, 'goal state')] = True
     sampler = TransitionSampler(model)
     tails = absorbing_values(model)
     count = states.size
@@ -177,6 +175,7 @@ def _simulate(
     checkins = np.zeros(count, dtype=np.int64)
     returns = np.zeros(count)
     reached = is_goal[states]
+    returns[reached] = np.nan_to_num(tails[states[reached]])  # started in a goal: its rest
     checkin_states = states.copy()
     weight = 1.0
     for tick in range(max_ticks):
@@ -284,9 +283,7 @@ class SimulatedWorld:
         )
         self._sampler = TransitionSampler(self.model)
         self._is_goal = np.zeros(self.model.num_states, dtype=bool)
-        goals = validated_indices(
-            np.asarray(self.goal_states, dtype=np.int64), self.model.num_states, 'goal state'
-        )
+        goals = validated_indices(self.goal_states, self.model.num_states, 'goal state')
         self._is_goal[goals] = True
         self._tails = absorbing_values(self.model)
         self.state = self.start_state

@@ -307,3 +307,32 @@ def test_bad_world_arguments_are_rejected(small):
     world = SimulatedWorld(grid.model, 0, grid.goal_states, np.random.default_rng(0), max_ticks=5)
     with pytest.raises(ValueError, match='action'):
         world.apply(grid.model.num_actions)
+
+
+def absorbing_goal_model() -> PSOMDP:
+    """State 1 is an absorbing goal paying 2 for every action; state 0 steps into it or stays."""
+    step = np.array([[0.0, 1.0], [0.0, 1.0]])
+    rewards = np.array([[0.0, 0.0], [2.0, 2.0]])
+    return PSOMDP(np.stack([step, np.eye(2)]), rewards, kappa=1, discount=0.9)
+
+
+def test_an_episode_that_starts_in_a_goal_earns_the_goals_rest():
+    """It ended at once with return 0, where the goal is worth 2 / (1 - 0.9) = 20."""
+    model = absorbing_goal_model()
+    plans = np.zeros((2, 1), dtype=np.int64)
+    episode = run_episode(model, plans, 1, np.random.default_rng(SEED), 10, goal_states=[1])
+    assert (episode.ticks, episode.reached) == (0, True)
+    assert episode.discounted_return == pytest.approx(20.0)
+    returns = monte_carlo_returns(model, plans, 1, np.random.default_rng(SEED), 3, 10, [1])
+    np.testing.assert_allclose(returns, 20.0)
+
+
+@pytest.mark.parametrize('goals', [np.arange(2) == 1, [0.9]])
+def test_goal_states_must_be_state_indices(goals):
+    """A boolean mask was read as the states 0 and 1, a float 0.9 as state 0."""
+    model = absorbing_goal_model()
+    plans = np.zeros((2, 1), dtype=np.int64)
+    with pytest.raises(ValueError, match='goal state must be an integer index'):
+        run_episode(model, plans, 0, np.random.default_rng(SEED), 10, goal_states=goals)
+    with pytest.raises(ValueError, match='goal state must be an integer index'):
+        SimulatedWorld(model, 0, goals, np.random.default_rng(SEED), max_ticks=10)
