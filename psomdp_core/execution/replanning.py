@@ -20,6 +20,7 @@ import threading
 import time
 from typing import Callable, Optional, Union
 
+from psomdp_core.execution.checkin_protocol import ModelIdentity
 from psomdp_core.files.policy_cache import CachedPolicy, load_or_solve
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import ProgressCallback, ProgressReport
@@ -90,9 +91,22 @@ class BackgroundSolver:
         self._thread.start()
 
     def request(self, world: GridWorld, reason: str) -> None:
-        """Solve ``world`` next, superseding every earlier request not yet taken."""
+        """
+        Solve ``world`` next, superseding every earlier request not yet taken.
+
+        A world the same as the one being solved or waiting to be (the same model, its cells
+        in the same places) leaves that solve alone: a map republished every few seconds, as
+        slam_toolbox does, restarted the solve each time, and one slower than the stream never
+        finished.
+        """
+        identity = ModelIdentity.of_world(world)
         with self._condition:
             if self._closed:
+                return
+            latest = self._queued or self._running
+            if latest is not None and latest.number == self._requested and (
+                ModelIdentity.of_world(latest.world) == identity
+            ):
                 return
             self._requested += 1
             self._queued = _Request(self._requested, world, reason)

@@ -144,7 +144,14 @@ class RoverRuntime:
         self._announced = True  # the finished solve, if any, has been announced
 
     def retarget(self, world: GridWorld, reason: str) -> None:
-        """Solve ``world`` in the background (superseding any earlier one); switch when done."""
+        """
+        Solve ``world`` in the background (superseding any earlier one); switch when done.
+
+        The world the rover runs already, with nothing else pending, is no news: every
+        republished map started a solve and a new session.
+        """
+        if not self.solver.pending and ModelIdentity.of_world(world) == self.executive.identity:
+            return
         self.solver.request(world, reason)
         self._announced = False
 

@@ -55,6 +55,31 @@ def test_the_newest_request_supersedes_the_others(solver):
         assert running.reason == 'first' and running.seconds >= 0.0
 
 
+def test_the_same_world_again_leaves_its_solve_running(solver):
+    """A map republished every 0.5 s restarted its 2.6 s solve each time: none ever finished."""
+    seen = []
+
+    def progress(report):
+        seen.append(report)
+        if len(seen) == 1:  # the map comes again while it is being solved
+            republished.request(map_again(), 'again')
+
+    republished = BackgroundSolver(progress=progress)
+    try:
+        republished.request(map_again(), 'first')
+        assert republished.wait(WAIT_SECONDS)
+        solved = republished.take()
+        assert solved is not None and solved.reason == 'first'
+        assert [report.stage for report in seen].count('round') >= 1  # it ran to its end
+    finally:
+        republished.close()
+
+
+def map_again():
+    """Return the crater field as a map received again: a new world object, the same world."""
+    return load_map(MAPS_DIRECTORY / 'crater_field.yaml', kappa=4)
+
+
 def test_a_failed_solve_raises_at_take(tmp_path):
     def no_policy_file(world):  # whatever goes wrong on the worker is the solve's failure
         return (tmp_path / 'absent' / world.name).resolve(strict=True)

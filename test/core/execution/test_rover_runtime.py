@@ -147,6 +147,14 @@ def test_the_expected_path_follows_the_plans_from_the_check_ins_phase_on():
         solver.close()
 
 
+def test_the_world_the_rover_runs_is_no_news(runtime, small):
+    """Every republished map started a solve and a new session."""
+    grid, _ = small
+    session = runtime.executive.session
+    runtime.retarget(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA), 'map again')
+    assert not runtime.solver.pending and runtime.executive.session == session
+
+
 def test_a_rover_that_waits_at_missed_passes_says_so_in_its_status(small):
     grid, cached = small
     sessions = iter(range(1, 100))
