@@ -166,7 +166,14 @@ class RoverPlanner(ManagedNode):
         checked_missed_pass(self.missed_pass, grid)
 
     def switch_map(self, grid: GridWorld, reason: str) -> None:
-        """Solve the new map, κ or γ in the background, like a live map."""
+        """
+        Solve the new map, κ or γ in the background, like a live map.
+
+        The world it runs already, with no other solve pending, is no news (a parameter set
+        to its own value solved it again).
+        """
+        if self.runtime.runs(grid):
+            return
         self.live_map.replace_targets(LiveWorld(grid, self.free_thresh))
         self._on_target(grid, reason)
 

@@ -212,7 +212,14 @@ class SatelliteCheckin(ManagedNode):
         start_state(grid, self.simulation.start_row, self.simulation.start_col)
 
     def switch_map(self, grid: GridWorld, reason: str) -> None:
-        """Move onto the new map, κ or γ at once; the next check-in tells the rover."""
+        """
+        Move onto the new map, κ or γ at once; the next check-in tells the rover.
+
+        The world it runs already is no news (``ros2 param load`` of the shipped parameter
+        file, its map_file unchanged, started a new episode on the same world).
+        """
+        if self.runtime.runs(grid):
+            return
         self.runtime.targets = LiveWorld(grid, self.free_thresh)
         self.live_map.replace_targets(self.runtime.targets)
         switch = self.runtime.switch_to(grid)

@@ -150,10 +150,14 @@ class RoverRuntime:
         The world the rover runs already, with nothing else pending, is no news: every
         republished map started a solve and a new session.
         """
-        if not self.solver.pending and ModelIdentity.of_world(world) == self.executive.identity:
+        if self.runs(world):
             return
         self.solver.request(world, reason)
         self._announced = False
+
+    def runs(self, world: GridWorld) -> bool:
+        """Return whether the rover runs ``world`` already, with no other solve pending."""
+        return not self.solver.pending and ModelIdentity.of_world(world) == self.executive.identity
 
     def on_checkin(self, report: CheckinReport) -> CheckinEvent:
         """Take a finished solve, else receive ``report`` (read in the current ``grid``)."""

@@ -174,6 +174,10 @@ class SatelliteRuntime:
         self.link = self._link(world, self.link.session, self.link.next_checkin)
         return SatelliteSwitch(grid=target, cell=cell, kept=kept)
 
+    def runs(self, world: GridWorld) -> bool:
+        """Return whether the simulated world is ``world`` already (its identity, cells placed)."""
+        return ModelIdentity.of_world(world) == self.link.identity
+
     def start_on(self, target: GridWorld) -> int:
         """Return the state where episodes start on ``target``: ``start_cell``, else its S."""
         if self.start_cell is None:

@@ -122,18 +122,23 @@ def test_a_rover_alone_on_another_model_says_why_it_waits(loop, tmp_path):
 
 
 @pytest.mark.parametrize('name, value', [('kappa', KAPPA), ('map_file', SMALL_MAP)])
-def test_a_change_to_the_same_model_keeps_the_loop_in_step(loop, tmp_path, name, value):
-    """The satellite starts a new episode; its check-ins number on, so the rover asks again."""
+def test_a_change_to_the_world_a_node_runs_changes_nothing(loop, tmp_path, name, value):
+    """
+    ``ros2 param load`` of a node's own values started a new episode and a new solve.
+
+    The parameter takes its value; the satellite stays in its episode, the rover in its
+    session, and the loop in step.
+    """
     rover, satellite = small_loop(loop, tmp_path)
     loop.step(KAPPA)
-    before = satellite.runtime.link.checkin.index
-    assert set_parameter(satellite, name, value).successful
-    assert satellite.runtime.link.checkin.index > before
-    loop.step(2 * KAPPA, until=lambda: True)
-    loop.spin_until(loop.in_step, 'rover and satellite in step again')
+    link, session = satellite.runtime.link, rover.runtime.executive.session
+    for node in (satellite, rover):
+        assert set_parameter(node, name, value).successful
+    assert satellite.runtime.link is link and not rover.runtime.solver.pending
     applied = satellite.runtime.world.total_ticks
     loop.step(2 * KAPPA)
     assert loop.in_step() and satellite.runtime.world.total_ticks == applied + 2 * KAPPA
+    assert rover.runtime.executive.session == session
 
 
 def test_the_newest_change_wins_while_a_solve_is_running(loop, tmp_path):
