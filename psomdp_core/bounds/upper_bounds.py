@@ -20,6 +20,7 @@ from psomdp_core.solvers.composition import (
     compose_rows,
 )
 from psomdp_core.solvers.iteration import round_off
+from psomdp_core.solvers.memory import check_memory
 from psomdp_core.solvers.operators import belief_operators
 from psomdp_core.solvers.sequence_mdp import (
     sequence_family,
@@ -123,6 +124,8 @@ def general_upper_bound(
     tolerance = validated_tolerance(tolerance)
     kappa = model.kappa
     options = _checkin_options(kappa, times)
+    longest = max(time for choices in options.values() for time, _ in choices)
+    check_backup_memory(model, longest, f'the general upper bound B={set(times)}')
     omniscient = omniscient_upper_bound(model)
     start = omniscient.certified_upper + round_off(omniscient.certified_upper)
     bounds = {remaining: start.copy() for remaining in options}
@@ -217,6 +220,7 @@ def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) ->
     """
     _validated_offset(model, tau)
     optimal_values = validated_values(optimal_values, model.num_states, 'optimal_values')
+    check_backup_memory(model, model.kappa - tau, f'the bonus check-in values at tau={tau}')
     return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
 
 
@@ -248,7 +252,29 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
     solution too (a value-iteration solution of error bound 880 gave values 717 below U*).
     """
     bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).certified_upper)
+    check_backup_memory(model, tau, f'the announced check-in value at tau={tau}')
     return best_sequence_backups(model, tau, bonus)[0]
+
+
+BACKUP_TABLES = 3
+"""The (S, |A|^ℓ) float64 tables a backup over every ℓ-sequence holds at once at most (the
+adversarial backup of Eq. (17): one choice's backups, repeated to the longest, and the
+minimum)."""
+
+
+def check_backup_memory(model: PSOMDP, length: int, what: str) -> None:
+    """
+    Raise MemoryRefusalError before any work if backups over every ``length``-sequence won't fit.
+
+    A general upper bound for B = {20} on a 20 × 20 map built tables until numpy ran out of
+    memory, 15 GiB of a shared machine into it.
+    """
+    entries = float(model.num_states) * float(model.num_actions) ** length
+    check_memory(
+        BACKUP_TABLES * 8.0 * entries,
+        f'{what}: backups of all {model.num_actions}^{length} sequences on '
+        f'{model.num_states} states',
+    )
 
 
 def _validated_optimal(model: PSOMDP, optimal: Solution) -> Solution:

@@ -29,6 +29,7 @@ from psomdp_core.bounds.upper_bounds import (
     omniscient_upper_bound,
     unannounced_checkin_value,
 )
+from psomdp_core.solvers.memory import MemoryRefusalError
 import pytest
 import reference as ref
 from strategies import FAST, psomdps, small_psomdps, tiny_psomdps
@@ -312,3 +313,13 @@ def test_checkin_values_of_an_inexact_solution_stay_above_u_star():
     assert rough.error_bound > 100.0
     for tau in (1, 2, 3):
         assert np.all(announced_checkin_value(model, tau, rough) >= exact)
+
+
+def test_bounds_over_long_sequences_are_refused_before_any_work():
+    """B = {20} at kappa 40 built tables until numpy ran out of memory (15 GiB in)."""
+    model = map_model('rover_4x7', kappa=26)
+    refused = r'general upper bound B=\{13\}: backups of all 5\^13'
+    with pytest.raises(MemoryRefusalError, match=refused):
+        general_upper_bound(model, [13])
+    with pytest.raises(MemoryRefusalError, match=r'bonus check-in values at tau=1: .* 5\^25'):
+        bonus_checkin_values(model, 1, np.zeros(model.num_states))
