@@ -51,7 +51,7 @@ from psomdp_ros.log_lines import NodeLog
 from psomdp_ros.map_loading import declare_map_parameters
 from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.node_entities import NodeEntities
-from psomdp_ros.parameter_changes import ParameterChanges
+from psomdp_ros.parameter_changes import AppliedChange, ParameterChanges
 from psomdp_ros.parameters import (
     declare_autostart,
     declare_frame_id,
@@ -266,7 +266,19 @@ class ManagedNode(LifecycleNode):
         if 'diagnostics_period' in change.values:
             self._diagnostics.every(self.diagnostics_period, self.diagnose)
         if change.grid is not None:
-            self.switch_map(change.grid, change.reason)
+            self.switch_map(self._changed_targets(change), change.reason)
+
+    def _changed_targets(self, change: AppliedChange) -> LiveWorld:
+        """
+        Return the target worlds after a parameter change that loaded a map.
+
+        A new ``map_file`` starts over from its world; a new κ, γ or schedule keeps the live
+        map and goal received (both nodes apply them again alike): they fell back to the map
+        file's, and a latched map is not sent again.
+        """
+        if 'map_file' in change.values:
+            return LiveWorld(change.grid, self.free_thresh)
+        return self._live_map.targets.rebased(change.grid)
 
     def declare_own(self) -> None:
         """Declare the node's own parameters (after the shared ones, before the start-up)."""
@@ -295,8 +307,8 @@ class ManagedNode(LifecycleNode):
     def check_map(self, grid: GridWorld) -> None:
         """Raise StartupError if a parameter change's map ``grid`` does not suit the node."""
 
-    def switch_map(self, grid: GridWorld, reason: str) -> None:
-        """Take a new map, κ or γ (a parameter change) that loaded as ``grid``."""
+    def switch_map(self, targets: LiveWorld, reason: str) -> None:
+        """Take a new map, κ or γ (a parameter change): the target worlds ``targets``."""
         raise NotImplementedError
 
     def apply_changes(self, values: Dict[str, object]) -> None:

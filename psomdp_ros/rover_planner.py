@@ -165,17 +165,17 @@ class RoverPlanner(ManagedNode):
         """Refuse a new κ or schedule that checkin_grace does not fit, as configure does."""
         checked_missed_pass(self.missed_pass, grid)
 
-    def switch_map(self, grid: GridWorld, reason: str) -> None:
+    def switch_map(self, targets: LiveWorld, reason: str) -> None:
         """
         Solve the new map, κ or γ in the background, like a live map.
 
         The world it runs already, with no other solve pending, is no news (a parameter set
         to its own value solved it again).
         """
-        if self.runtime.runs(grid):
+        if self.runtime.runs(targets.target):
             return
-        self.live_map.replace_targets(LiveWorld(grid, self.free_thresh))
-        self._on_target(grid, reason)
+        self.live_map.replace_targets(targets)
+        self._on_target(targets.target, reason)
 
     def apply_changes(self, values: Dict[str, object]) -> None:
         """Rebuild the tick timer at once for a new tick_period."""

@@ -211,18 +211,18 @@ class SatelliteCheckin(ManagedNode):
         """Refuse a new map without a free cell at start_row, start_col, as configure does."""
         start_state(grid, self.simulation.start_row, self.simulation.start_col)
 
-    def switch_map(self, grid: GridWorld, reason: str) -> None:
+    def switch_map(self, targets: LiveWorld, reason: str) -> None:
         """
         Move onto the new map, κ or γ at once; the next check-in tells the rover.
 
         The world it runs already is no news (``ros2 param load`` of the shipped parameter
         file, its map_file unchanged, started a new episode on the same world).
         """
-        if self.runtime.runs(grid):
+        if self.runtime.runs(targets.target):
             return
-        self.runtime.targets = LiveWorld(grid, self.free_thresh)
-        self.live_map.replace_targets(self.runtime.targets)
-        switch = self.runtime.switch_to(grid)
+        self.runtime.targets = targets
+        self.live_map.replace_targets(targets)
+        switch = self.runtime.switch_to(targets.target)
         self._publish_goal(False)  # the switch starts an episode
         self.node_log.emit(*self.satellite_log.switch(switch, reason))
         self._publish_checkin(self.runtime.link.checkin)

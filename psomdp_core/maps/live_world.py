@@ -22,6 +22,7 @@ never holds up the node's ticks.
 from __future__ import annotations
 
 from collections import Counter, deque
+from contextlib import suppress
 import threading
 from typing import Callable, Deque, Optional, Sequence, Tuple
 
@@ -45,6 +46,7 @@ class LiveWorld:
         self.free_thresh = free_thresh
         self.target = template
         self._goal: Optional[Tuple[float, float]] = None  # the latest goal point received
+        self._occupancy: Optional[OccupancyMap] = None  # the latest map received
         self._recent = deque([template], maxlen=RECENT_TARGETS)
         self._lock = threading.Lock()  # matching() may run beside a worker that retargets
 
@@ -61,11 +63,13 @@ class LiveWorld:
 
         Raise UnusableTargetError when the map gives no usable world.
         """
-        return self._retarget(
-            lambda: self._on_occupancy(
-                occupancy_grid_map(data, width, height, resolution, origin, self.free_thresh)
+        try:
+            occupancy = occupancy_grid_map(
+                data, width, height, resolution, origin, self.free_thresh
             )
-        )
+        except ValueError as error:  # the grid's checks name the unusable value
+            raise UnusableTargetError(str(error)) from None
+        return self._take_map(occupancy)
 
     def receive_goal(self, x: float, y: float) -> GridWorld:
         """
@@ -78,6 +82,23 @@ class LiveWorld:
         self._goal = point
         return world
 
+    def rebased(self, template: GridWorld) -> 'LiveWorld':
+        """
+        Return the live world of ``template`` with the latest map and goal received taken again.
+
+        ``template`` is the map file's world after a change of κ, γ or the schedule: those
+        changes dropped the live map and goal for the file's, which a latched map never sent
+        again. A map or goal that gives no usable world on ``template`` is dropped.
+        """
+        live = LiveWorld(template, self.free_thresh)
+        if self._occupancy is not None:
+            with suppress(UnusableTargetError):
+                live._take_map(self._occupancy)
+        if self._goal is not None:
+            with suppress(UnusableTargetError):
+                live.receive_goal(*self._goal)
+        return live
+
     def matching(self, same: Callable[[GridWorld], bool]) -> Optional[GridWorld]:
         """
         Return the most recent target world that satisfies ``same``, or None.
@@ -87,6 +108,11 @@ class LiveWorld:
         with self._lock:
             recent = list(self._recent)
         return next((world for world in reversed(recent) if same(world)), None)
+
+    def _take_map(self, occupancy: OccupancyMap) -> GridWorld:
+        world = self._retarget(lambda: self._on_occupancy(occupancy))
+        self._occupancy = occupancy
+        return world
 
     def _on_occupancy(self, occupancy: OccupancyMap) -> GridWorld:
         goals = None if self._goal is None else [self._goal]

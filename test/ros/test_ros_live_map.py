@@ -20,6 +20,7 @@ from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.maps.occupancy import OCCUPIED
 from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import conversions, topics
+from rclpy.parameter import Parameter
 
 CRATER_MAP = str(MAPS_DIRECTORY / 'crater_field.yaml')
 LARGE_MAP = str(MAPS_DIRECTORY / 'crater_field_60x30.yaml')  # 1502 free cells
@@ -175,3 +176,34 @@ def test_published_grids_lie_over_the_occupancy_map_cells(loop, tmp_path):
         (info.origin.position.x, info.origin.position.y, 0.0),
     )
     assert world.rows == grid.rows
+
+
+def test_a_new_kappa_keeps_the_live_map_on_both_nodes(loop, tmp_path):
+    """Both nodes went back to the map file's cells; the latched map never came again."""
+    rover = loop.make_rover(
+        map_file=CRATER_MAP, kappa=4, map_topic='map', policy_file=str(tmp_path / 'policy.npz')
+    )
+    satellite = loop.make_satellite(map_file=CRATER_MAP, kappa=4, map_topic='map')
+    map_pub = loop.publisher(topics.MAP)
+    loop.start()
+    grid = rover.runtime.grid
+    values = grid.occupancy.values.copy()
+    row, col = grid.cells[grid.start_state]
+    k = grid.geometry.pixels_per_cell
+    values[row * k + k // 2, (col + 1) * k + k // 2] = OCCUPIED  # a boulder east of the start
+    map_pub.publish(map_server_message(values, grid.occupancy.resolution, grid.occupancy.origin))
+    boulder = (int(row), int(col) + 1)
+
+    def live_everywhere(kappa):
+        worlds = [node.live_map.targets.target for node in (rover, satellite)]
+        return all(
+            boulder not in {tuple(cell) for cell in world.cells} and world.model.kappa == kappa
+            for world in worlds
+        )
+
+    loop.spin_until(lambda: live_everywhere(4), 'the live map on both nodes')
+    for node in (satellite, rover):
+        [result] = node.set_parameters([Parameter('kappa', value=5)])
+        assert result.successful
+    assert live_everywhere(5)
+    assert ModelIdentity.of_world(rover.live_map.targets.target) == satellite.runtime.link.identity

@@ -196,3 +196,19 @@ def test_live_inputs_refuse_beyond_the_pending_limit(template):
     assert len(recorder.targets) in (MAX_PENDING_INPUTS, MAX_PENDING_INPUTS + 1)
     assert len(recorder.targets) + inputs.refused['goal'] == MAX_PENDING_INPUTS + 3
     assert all('wait already' in str(error) for _, error in recorder.refusals)
+
+
+def test_a_rebased_live_world_keeps_the_map_and_goal_received(template):
+    """A new κ rebuilt the worlds from the map file: the live map and goal were dropped."""
+    live = LiveWorld(template)
+    data, width, height, resolution, origin = published(template)
+    wider = np.hstack([np.array(data).reshape(height, width), np.zeros((height, 1), dtype=int)])
+    live.receive_map(wider.ravel().tolist(), width + 1, height, resolution, origin)
+    goal = live.receive_goal(7.5, 3.5)
+    every_five = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=5)  # the file, a new κ
+    rebased = live.rebased(every_five)
+    assert rebased.target.rows == goal.rows and goal_cells(rebased.target) == [(0, 7)]
+    assert rebased.target.model.kappa == 5
+    assert goal_cells(rebased.rebased(template).target) == [(0, 7)]  # and back, both kept
+    unused = LiveWorld(template).rebased(every_five)
+    assert unused.target.rows == template.rows and unused.target.model.kappa == 5
