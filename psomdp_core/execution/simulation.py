@@ -314,8 +314,7 @@ class SimulatedWorld:
         Sample the next state, account the reward, check in at the passes of the schedule, and
         return what the action led to. An action outside [0, A) raises ValueError.
         """
-        if not 0 <= action < self.model.num_actions:
-            raise ValueError(f'action must lie in [0, {self.model.num_actions}), got {action!r}')
+        action = int(validated_indices(np.array([action]), self.model.num_actions, 'action')[0])
         episode = self._episode
         finished = None
         if not episode.ended:

@@ -26,6 +26,7 @@ with one line naming the states and the memory, not after minutes of building.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+import numbers
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Tuple
 
@@ -35,7 +36,12 @@ from psomdp_core.maps.cell_geometry import CellGeometry
 from psomdp_core.maps.occupancy import load_occupancy_map, OccupancyMap
 from psomdp_core.model import check_reward_range, PSOMDP
 from psomdp_core.solvers.problem_size import check_problem_size
-from psomdp_core.validation import is_finite_real, validated_discount, validated_period
+from psomdp_core.validation import (
+    is_finite_real,
+    validated_discount,
+    validated_indices,
+    validated_period,
+)
 import scipy.sparse as sp
 
 ACTION_NAMES = ('N', 'E', 'S', 'W', 'noop')
@@ -181,8 +187,12 @@ class GridWorld:
         """
         Return the state of cell (row, col).
 
-        Raise NoFreeCellError if the cell is off the map or an obstacle.
+        Raise NoFreeCellError if the cell is off the map or an obstacle, ValueError if ``row``
+        or ``col`` is no integer.
         """
+        for name, index in (('row', row), ('col', col)):
+            if isinstance(index, bool) or not isinstance(index, numbers.Integral):
+                raise ValueError(f'{name} must be an integer, got {index!r}')
         if not (0 <= row < self.num_rows and 0 <= col < self.num_cols):
             raise NoFreeCellError(
                 f'cell ({row}, {col}) is outside the '
@@ -208,8 +218,7 @@ class GridWorld:
 
     def position_of(self, state: int) -> Tuple[float, float]:
         """Return the map-frame (x, y) in metres of the centre of ``state``'s cell."""
-        if not 0 <= state < len(self.cells):
-            raise ValueError(f'state must lie in [0, {len(self.cells)}), got {state}')
+        state = int(validated_indices(np.array([state]), len(self.cells), 'state')[0])
         x, y = self.geometry.centres(self.cells[state])[0]
         return (float(x), float(y))
 

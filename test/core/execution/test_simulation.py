@@ -336,3 +336,14 @@ def test_goal_states_must_be_state_indices(goals):
         run_episode(model, plans, 0, np.random.default_rng(SEED), 10, goal_states=goals)
     with pytest.raises(ValueError, match='goal state must be an integer index'):
         SimulatedWorld(model, 0, goals, np.random.default_rng(SEED), max_ticks=10)
+
+
+@pytest.mark.parametrize(
+    'action, message',
+    [(1.5, 'action must be an integer index, got float64'), (True, 'got bool'), (2, r'\[0, 2\)')],
+)
+def test_a_world_refuses_an_action_that_is_no_action_index(action, message):
+    """1.5 raised numpy's IndexError; True was taken as action 1."""
+    world = SimulatedWorld(absorbing_goal_model(), 0, [1], np.random.default_rng(SEED), 10)
+    with pytest.raises(ValueError, match=message):
+        world.apply(action)

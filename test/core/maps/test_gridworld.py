@@ -664,3 +664,13 @@ def test_rewards_too_large_for_the_discount_are_refused_by_key(rewards, named):
         build_grid_world(
             ['S.G'], MotionNoise(0.0, 0.0, 0.0), GridRewards(**rewards), kappa=2, discount=0.95
         )
+
+
+def test_cells_and_states_are_asked_for_by_integer_index():
+    """0.5 and 1.5 raised numpy's IndexError, naming neither."""
+    world = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml')
+    with pytest.raises(ValueError, match='row must be an integer, got 0.5'):
+        world.state_at(0.5, 0)
+    with pytest.raises(ValueError, match='state must be an integer index, got float64'):
+        world.position_of(1.5)
+    assert world.position_of(np.int64(0)) == world.position_of(0)
