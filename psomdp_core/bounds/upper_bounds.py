@@ -220,7 +220,7 @@ def bonus_checkin_values(model: PSOMDP, tau: int, optimal_values: np.ndarray) ->
     """
     _validated_offset(model, tau)
     optimal_values = validated_values(optimal_values, model.num_states, 'optimal_values')
-    check_backup_memory(model, model.kappa - tau, f'the bonus check-in values at tau={tau}')
+    check_backup_memory(model, model.kappa - tau - 1, f'the bonus check-in values at tau={tau}')
     return best_sequence_backups(model, model.kappa - tau, optimal_values)[0]
 
 
@@ -252,7 +252,7 @@ def announced_checkin_value(model: PSOMDP, tau: int, optimal: Solution) -> np.nd
     solution too (a value-iteration solution of error bound 880 gave values 717 below U*).
     """
     bonus = bonus_checkin_values(model, tau, _validated_optimal(model, optimal).certified_upper)
-    check_backup_memory(model, tau, f'the announced check-in value at tau={tau}')
+    check_backup_memory(model, tau - 1, f'the announced check-in value at tau={tau}')
     return best_sequence_backups(model, tau, bonus)[0]
 
 
@@ -265,6 +265,10 @@ minimum)."""
 def check_backup_memory(model: PSOMDP, length: int, what: str) -> None:
     """
     Raise MemoryRefusalError before any work if backups over every ``length``-sequence won't fit.
+
+    A best backup over every ℓ-sequence holds the tables of ℓ − 1 (its last action is
+    maximised in chunks: :func:`~psomdp_core.solvers.composition.best_sequence_backups`), so
+    its callers ask for ℓ − 1.
 
     A general upper bound for B = {20} on a 20 × 20 map built tables until numpy ran out of
     memory, 15 GiB of a shared machine into it.

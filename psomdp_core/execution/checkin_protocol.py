@@ -36,12 +36,15 @@ from collections import Counter, deque
 from dataclasses import dataclass
 import hashlib
 import secrets
-from typing import Deque, List, Optional, Tuple
+from typing import Deque, List, Optional, Tuple, TYPE_CHECKING
 
 import numpy as np
 from psomdp_core.execution.simulation import SimulatedWorld, WorldStep
 from psomdp_core.model import PSOMDP
 from psomdp_core.validation import validated_count, validated_probability
+
+if TYPE_CHECKING:  # a map's world; the protocol itself needs no maps
+    from psomdp_core.maps.gridworld import GridWorld
 
 NO_ROVER = 0  # the rover session of a check-in that follows no rover's commands
 NO_COMMAND = -1  # ``follows`` before any command of the rover was applied
@@ -122,7 +125,7 @@ class ModelIdentity:
         return cls(sum(model.schedule), model.discount, int(fingerprint[:FINGERPRINT_DIGITS], 16))
 
     @classmethod
-    def of_world(cls, world) -> 'ModelIdentity':
+    def of_world(cls, world: 'GridWorld') -> 'ModelIdentity':
         """
         Return the identity of ``world`` (a GridWorld): its model and where its cells lie.
 

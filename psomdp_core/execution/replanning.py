@@ -94,20 +94,22 @@ class BackgroundSolver:
         """
         Solve ``world`` next, superseding every earlier request not yet taken.
 
-        A world the same as the one being solved or waiting to be (the same model, its cells
-        in the same places) leaves that solve alone: a map republished every few seconds, as
-        slam_toolbox does, restarted the solve each time, and one slower than the stream never
-        finished.
+        A world the same as the one being solved, waiting to be or solved and not yet taken
+        (the same model, its cells in the same places) leaves that solve alone: a map
+        republished every few seconds, as slam_toolbox does, restarted the solve each time,
+        and one slower than the stream never finished.
         """
         identity = ModelIdentity.of_world(world)
         with self._condition:
             if self._closed:
                 return
             latest = self._queued or self._running
-            if latest is not None and latest.number == self._requested and (
-                ModelIdentity.of_world(latest.world) == identity
-            ):
-                return
+            if latest is not None and latest.number == self._requested:
+                if ModelIdentity.of_world(latest.world) == identity:
+                    return
+            elif isinstance(self._finished, SolvedWorld):  # solved, not taken yet
+                if ModelIdentity.of_world(self._finished.world) == identity:
+                    return
             self._requested += 1
             self._queued = _Request(self._requested, world, reason)
             self._finished = None

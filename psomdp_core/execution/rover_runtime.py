@@ -156,8 +156,10 @@ class RoverRuntime:
         self._announced = False
 
     def runs(self, world: GridWorld) -> bool:
-        """Return whether the rover runs ``world`` already, with no other solve pending."""
-        return not self.solver.pending and ModelIdentity.of_world(world) == self.executive.identity
+        """Return whether the rover runs ``world`` already, no other solve pending or waiting."""
+        if self.solver.pending or self.solver.ready:  # else the other one would be switched to
+            return False
+        return ModelIdentity.of_world(world) == self.executive.identity
 
     def on_checkin(self, report: CheckinReport) -> CheckinEvent:
         """Take a finished solve, else receive ``report`` (read in the current ``grid``)."""

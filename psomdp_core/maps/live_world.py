@@ -91,9 +91,12 @@ class LiveWorld:
         again. A map or goal that gives no usable world on ``template`` is dropped.
         """
         live = LiveWorld(template, self.free_thresh)
+        live._goal = self._goal  # the map is built around the live goal, as it was received
         if self._occupancy is not None:
             with suppress(UnusableTargetError):
                 live._take_map(self._occupancy)
+                return live
+        live._goal = None
         if self._goal is not None:
             with suppress(UnusableTargetError):
                 live.receive_goal(*self._goal)

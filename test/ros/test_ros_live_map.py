@@ -207,3 +207,7 @@ def test_a_new_kappa_keeps_the_live_map_on_both_nodes(loop, tmp_path):
         assert result.successful
     assert live_everywhere(5)
     assert ModelIdentity.of_world(rover.live_map.targets.target) == satellite.runtime.link.identity
+    for node in (satellite, rover):  # the same map file again, as ros2 param load sets it
+        [result] = node.set_parameters([Parameter('map_file', value=CRATER_MAP)])
+        assert result.successful
+    assert live_everywhere(5)

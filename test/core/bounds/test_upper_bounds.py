@@ -321,5 +321,5 @@ def test_bounds_over_long_sequences_are_refused_before_any_work():
     refused = r'general upper bound B=\{13\}: backups of all 5\^13'
     with pytest.raises(MemoryRefusalError, match=refused):
         general_upper_bound(model, [13])
-    with pytest.raises(MemoryRefusalError, match=r'bonus check-in values at tau=1: .* 5\^25'):
+    with pytest.raises(MemoryRefusalError, match=r'bonus check-in values at tau=1: .* 5\^24'):
         bonus_checkin_values(model, 1, np.zeros(model.num_states))

@@ -75,6 +75,15 @@ def test_the_same_world_again_leaves_its_solve_running(solver):
         republished.close()
 
 
+def test_the_same_world_again_leaves_its_solved_result_waiting(solver):
+    """It dropped the solved world and solved it again: taken only if a check-in came first."""
+    solver.request(map_again(), 'first')
+    assert solver.wait(WAIT_SECONDS) and solver.ready
+    solver.request(map_again(), 'again')
+    assert solver.ready and not solver.pending
+    assert solver.take().reason == 'first'
+
+
 def map_again():
     """Return the crater field as a map received again: a new world object, the same world."""
     return load_map(MAPS_DIRECTORY / 'crater_field.yaml', kappa=4)

@@ -155,6 +155,18 @@ def test_the_world_the_rover_runs_is_no_news(runtime, small):
     assert not runtime.solver.pending and runtime.executive.session == session
 
 
+def test_the_world_the_rover_runs_again_supersedes_a_solve_not_yet_taken(runtime, small):
+    """The solved older target was switched to: a parameter set and set back split the pair."""
+    grid, _ = small
+    runtime.retarget(grid.with_goal((3.5, 0.5)), 'a goal')
+    assert runtime.solver.wait(WAIT_SECONDS) and runtime.solver.ready
+    runtime.retarget(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA), 'back')
+    assert runtime.solver.wait(WAIT_SECONDS)
+    link = satellite_of(grid)
+    runtime.on_checkin(link.request(runtime.executive.request()))
+    assert ModelIdentity.of_world(runtime.grid) == ModelIdentity.of_world(grid)
+
+
 def test_a_rover_that_waits_at_missed_passes_says_so_in_its_status(small):
     grid, cached = small
     sessions = iter(range(1, 100))

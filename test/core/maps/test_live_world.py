@@ -212,3 +212,16 @@ def test_a_rebased_live_world_keeps_the_map_and_goal_received(template):
     assert goal_cells(rebased.rebased(template).target) == [(0, 7)]  # and back, both kept
     unused = LiveWorld(template).rebased(every_five)
     assert unused.target.rows == template.rows and unused.target.model.kappa == 5
+
+
+def test_a_rebased_map_is_built_around_the_live_goal(template):
+    """A map that blocks the file's goal, taken with the live goal, was dropped on a new κ."""
+    live = LiveWorld(template)
+    live.receive_goal(3.5, 0.5)
+    data, width, height, resolution, origin = published(template)
+    grid = np.array(data).reshape(height, width)
+    [goal] = goal_cells(template)
+    grid[height - 1 - goal[0], goal[1]] = 100  # data row 0 is the bottom row
+    with_goal = live.receive_map(grid.ravel().tolist(), width, height, resolution, origin)
+    rebased = live.rebased(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=5))
+    assert rebased.target.rows == with_goal.rows and goal_cells(rebased.target) == [(3, 3)]
