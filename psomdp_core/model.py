@@ -163,8 +163,15 @@ class PSOMDP:
         keep their fingerprints; they record κ beside it); a schedule of m > 1 gaps does. T
         enters as the bytes of the dense (A, S, S) array up to ``DENSE_FINGERPRINT_STATES``
         states (as policy files have always recorded it), and above as its canonical CSR
-        arrays (hashing 2.9 GB of mostly zeros took 3.6 s on a 100×100 map).
+        arrays (hashing 2.9 GB of mostly zeros took 3.6 s on a 100×100 map). It is computed
+        once per model (a model does not change; its matrices are its own copies): the nodes
+        ask for it at every request and map, 0.1 s each on a 1502-state map.
         """
+        return self._fingerprint
+
+    @cached_property
+    def _fingerprint(self) -> str:
+        """Return :meth:`fingerprint`'s hash, computed on first use."""
         digest = hashlib.sha256()
         digest.update(np.asarray([self.num_states, self.num_actions], dtype=np.int64).tobytes())
         for matrix in self.transitions:
