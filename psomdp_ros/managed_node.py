@@ -272,15 +272,11 @@ class ManagedNode(LifecycleNode):
         """
         Return the target worlds after a parameter change that loaded a map.
 
-        A map file of other cells starts over from its world; a new κ, γ or schedule, or the
-        same map file again (``ros2 param load``), keeps the live map and goal received (both
-        nodes apply them again alike): they fell back to the map file's, and a latched map is
-        not sent again.
+        A new κ, γ or schedule, or the same map file again (``ros2 param load``), keeps the
+        live map and goal received, which both nodes apply again alike; a map file of other
+        cells starts over (:meth:`~psomdp_core.maps.live_world.LiveWorld.rebased`).
         """
-        targets = self._live_map.targets
-        if change.grid.placement() != targets.template.placement():
-            return LiveWorld(change.grid, self.free_thresh)
-        return targets.rebased(change.grid)
+        return self._live_map.targets.rebased(change.grid)
 
     def declare_own(self) -> None:
         """Declare the node's own parameters (after the shared ones, before the start-up)."""

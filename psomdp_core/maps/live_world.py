@@ -86,11 +86,15 @@ class LiveWorld:
         """
         Return the live world of ``template`` with the latest map and goal received taken again.
 
-        ``template`` is the map file's world after a change of κ, γ or the schedule: those
-        changes dropped the live map and goal for the file's, which a latched map never sent
-        again. A map or goal that gives no usable world on ``template`` is dropped.
+        ``template`` is the map file's world after a change of κ, γ or the schedule, or the same
+        map file again: those changes dropped the live map and goal for the file's, which a
+        latched map never sent again. A template of other cells (another map file) starts
+        over from itself, and a map or goal that gives no usable world on ``template`` is
+        dropped.
         """
         live = LiveWorld(template, self.free_thresh)
+        if template.placement() != self.template.placement():
+            return live
         live._goal = self._goal  # the map is built around the live goal, as it was received
         if self._occupancy is not None:
             with suppress(UnusableTargetError):

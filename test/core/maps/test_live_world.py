@@ -225,3 +225,11 @@ def test_a_rebased_map_is_built_around_the_live_goal(template):
     with_goal = live.receive_map(grid.ravel().tolist(), width, height, resolution, origin)
     rebased = live.rebased(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=5))
     assert rebased.target.rows == with_goal.rows and goal_cells(rebased.target) == [(3, 3)]
+
+
+def test_a_live_world_rebased_on_other_cells_starts_over(template):
+    live = LiveWorld(template)
+    live.receive_goal(3.5, 0.5)
+    other = load_map(MAPS_DIRECTORY / 'rover_6x11.yaml')
+    rebased = live.rebased(other)
+    assert rebased.target is other and rebased.template is other
