@@ -380,7 +380,7 @@ def run_solve(arguments: argparse.Namespace) -> None:
     model, start = problem.model, problem.start_state
     at_start = f'start {model.state_names[start]}'
     if problem.grid is not None:  # (row, column) of the grid; the cell's centre in metres
-        x, y = problem.grid.geometry.centres(problem.grid.cells[start])[0]
+        x, y = problem.grid.position_of(start)
         at_start += f' at ({x:g}, {y:g}) m'
     at_start += ', phase 0' if model.num_phases > 1 else ''
     print(describe_problem(problem))
