@@ -261,8 +261,8 @@ def workers_table(records: Sequence[dict], maps: Sequence[str], discount: float)
         'B&B 1 worker s',
         'B&B 2 workers s',
         'speed-up',
-        '1 worker peak MiB',
-        '2 workers peak MiB',
+        '1 worker peak MiB (all processes)',
+        '2 workers peak MiB (all processes)',
         'error bound',
         'checked',
         'U*(start)',
@@ -451,7 +451,10 @@ def generated_section(results: dict, figures: str) -> str:
                 '',
                 f'The same maps and the real-scale ones at γ = {slow_discount:g} (at γ = 0.95 the '
                 'far side of the large maps is not worth the trip: there U*(start) = 0, the '
-                'no-op forever), branch and bound on one worker process and on two:',
+                'no-op forever), branch and bound on one worker process and on two. Its peak '
+                "memory is that of all the run's processes together (their summed proportional "
+                "set size, bench/tree_memory.py); the Targets lines give the solving process's "
+                'own peak resident set:',
                 '',
                 workers_table(records, list(scaling_maps), slow_discount),
             ]

@@ -13,7 +13,7 @@ rover_planner:
     map_topic: ""              # OccupancyGrid topic of a live map (e.g. map); "" = map_file only
     free_thresh: 0.25          # a live map's cell is free below free_thresh * 100
     tick_period: 0.5           # (live) seconds per tick; one action is published per tick
-    policy_file: ""            # policy cache (.npz); "" = $ROS_HOME/psomdp/<map>_kappa<kappa>.npz
+    policy_file: ""            # policy cache (.npz); "" = $ROS_HOME/psomdp/<map>_kappa<kappa>.npz (<map>_schedule<g0>-<g1>-….npz for a schedule)
     resolve_on_mismatch: true  # a policy_file for another map/κ/γ, or invalid: re-solve and overwrite (true) or fail (false)
     on_missed_pass: continue   # at a missed pass: plan the gap from the belief (continue) or wait with no-ops (wait)
     checkin_grace: 0           # ticks to wait (no-op) for a due check-in before the pass counts as missed

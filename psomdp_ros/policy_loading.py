@@ -45,7 +45,8 @@ def declare_policy_file(node: Node) -> Tuple[str, bool]:
         node,
         'policy_file',
         '',
-        'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz',
+        'Policy cache (.npz); empty: $ROS_HOME/psomdp/<map>_kappa<kappa>.npz '
+        '(<map>_schedule<g0>-<g1>-….npz for a pass schedule)',
     )
     resolve_on_mismatch = declare(
         node,
