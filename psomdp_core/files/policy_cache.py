@@ -42,7 +42,10 @@ def default_policy_path(home: Path, map_name: str, schedule: Sequence[int]) -> P
     """
     Return ``home``/psomdp/<name>_kappa<κ>.npz: a map's default cache file, always in that folder.
 
-    For a pass schedule of several gaps, <name>_schedule<g0>-<g1>-….npz.
+    For a pass schedule of several gaps, <name>_schedule<g0>-<g1>-….npz; where the gaps would
+    take more than :data:`MAX_NAME_CHARACTERS` characters, <name>_schedule<n>gaps-<hash>.npz,
+    the hash the first hex digits of the gaps' SHA-256 (the gaps in full made names too long
+    for the file system: 120 gaps of 1–2 ticks, 261 characters, ended a node's configure).
 
     <name> is the map's name with every run of characters other than letters, digits, ``-``
     and ``_`` made one ``_`` (no separator, no ``..``), at most
@@ -53,6 +56,9 @@ def default_policy_path(home: Path, map_name: str, schedule: Sequence[int]) -> P
     if name != map_name:
         name += '-' + hashlib.sha256(map_name.encode('utf-8')).hexdigest()[:NAME_HASH_DIGITS]
     gaps = '-'.join(str(int(gap)) for gap in schedule)
+    if len(gaps) > MAX_NAME_CHARACTERS:
+        digest = hashlib.sha256(gaps.encode('ascii')).hexdigest()[:NAME_HASH_DIGITS]
+        gaps = f'{len(schedule)}gaps-{digest}'
     period = f'kappa{gaps}' if len(schedule) == 1 else f'schedule{gaps}'
     return Path(home) / CACHE_DIRECTORY / f'{name}_{period}.npz'
 

@@ -117,3 +117,14 @@ def test_names_that_sanitise_alike_get_different_cache_files(tmp_path):
     assert slashed != default_policy_path(tmp_path, 'a_b', (3,))
     assert slashed != default_policy_path(tmp_path, 'a:b', (3,))
     assert default_policy_path(tmp_path, 'm', (4, 8, 6)).name == 'm_schedule4-8-6.npz'
+
+
+def test_a_long_schedule_gets_a_cache_file_name_the_file_system_takes(tmp_path):
+    """120 gaps in full made a 261-character name: OSError (File name too long) at configure."""
+    schedule = [1, 2] * 60
+    path = default_policy_path(tmp_path, 'x' * 300, schedule)
+    assert re.fullmatch(r'x{64}-[0-9a-f]{8}_schedule120gaps-[0-9a-f]{8}\.npz', path.name)
+    assert path != default_policy_path(tmp_path, 'x' * 300, [2, 1] * 60)
+    path.parent.mkdir()
+    assert not path.exists()  # raised OSError before
+    path.write_bytes(b'')
