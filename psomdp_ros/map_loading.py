@@ -66,8 +66,8 @@ def declare_map_parameters(node: Node) -> None:
     Declare map_file, kappa, checkin_schedule and discount; all may change at run time.
 
     kappa (a period K, the schedule [K]) or checkin_schedule (the gaps between passes) replaces
-    the map file's period, not both. While both are unset the map file's period holds, and
-    while discount is unset the map file's discount.
+    the map file's period, not both. While both are unset (an empty checkin_schedule is unset)
+    the map file's period holds, and while discount is unset the map file's discount.
     The longest gap has no ceiling but the solver's own (every sequence of it must have a
     code, ``check_codable``).
     """
@@ -90,6 +90,7 @@ def declare_map_parameters(node: Node) -> None:
         "(unset: the map's period); not with kappa",
         dynamic=True,
     )
+    node.add_pre_set_parameters_callback(empty_schedule_as_integers)
     declare(
         node,
         'discount',
@@ -99,6 +100,32 @@ def declare_map_parameters(node: Node) -> None:
         constraints='0 <= discount < 1',
         dynamic=True,
     )
+
+
+ARRAY_TYPES = (
+    Parameter.Type.BYTE_ARRAY,
+    Parameter.Type.BOOL_ARRAY,
+    Parameter.Type.INTEGER_ARRAY,
+    Parameter.Type.DOUBLE_ARRAY,
+    Parameter.Type.STRING_ARRAY,
+)
+
+
+def empty_schedule_as_integers(parameters: Sequence[Parameter]) -> list:
+    """
+    Return ``parameters`` with an empty checkin_schedule array of any type an integer one.
+
+    ``ros2 param set NODE checkin_schedule "[]"``, the way to unset a schedule, sends an empty
+    bool array (an empty YAML list has no element type), which rclpy refused as the wrong type.
+    """
+    return [
+        Parameter(parameter.name, Parameter.Type.INTEGER_ARRAY, [])
+        if parameter.name == 'checkin_schedule'
+        and parameter.type_ in ARRAY_TYPES
+        and len(parameter.value) == 0
+        else parameter
+        for parameter in parameters
+    ]
 
 
 def map_from_parameters(node: Node, changed: Sequence[Parameter] = ()) -> GridWorld:
@@ -113,6 +140,8 @@ def map_from_parameters(node: Node, changed: Sequence[Parameter] = ()) -> GridWo
     map_file, kappa, schedule, discount = (
         checked_value(node, values[name]) for name in MAP_PARAMETERS
     )
+    if schedule is not None and len(schedule) == 0:
+        schedule = None  # unset: at run time too, where it was refused (and kappa with it)
     path = Path(map_file).expanduser() if map_file else default_map_path()
     grid = _loaded_map(path)
     period = grid.model.schedule

@@ -173,3 +173,25 @@ def test_a_checkin_schedule_switches_the_satellite_at_once(make_node):
     assert set_parameter(satellite, 'checkin_schedule', [3, 4]).successful
     assert satellite.runtime.grid.model.schedule == (3, 4)
     assert satellite.runtime.link.identity == ModelIdentity.of_world(satellite.runtime.grid)
+
+
+def test_an_empty_checkin_schedule_at_run_time_is_the_maps_own_period_again(make_node):
+    """Refused before (a non-empty list was asked for): a live schedule could not be left."""
+    from psomdp_ros.satellite_checkin import SatelliteCheckin
+
+    satellite = make_node(SatelliteCheckin, map_file=SMALL_MAP)
+    own = satellite.runtime.grid.model.schedule
+    assert set_parameter(satellite, 'checkin_schedule', [3, 4]).successful
+    for empty in Parameter.Type.BOOL_ARRAY, Parameter.Type.INTEGER_ARRAY:
+        # ros2 param set NODE checkin_schedule "[]" sends an empty bool array
+        assert set_parameter(satellite, 'checkin_schedule', [3, 4]).successful
+        [result] = satellite.set_parameters([Parameter('checkin_schedule', empty, [])])
+        assert result.successful, result.reason
+        assert satellite.runtime.grid.model.schedule == own
+    assert set_parameter(satellite, 'kappa', 2).successful  # no longer both
+    assert satellite.runtime.grid.model.schedule == (2,)
+    [result] = satellite.set_parameters(
+        [Parameter('checkin_schedule', Parameter.Type.BOOL_ARRAY, [])]
+    )
+    assert result.successful  # kappa's holds
+    assert satellite.runtime.grid.model.schedule == (2,)
