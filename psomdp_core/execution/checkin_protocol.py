@@ -260,8 +260,8 @@ class SatelliteLink:
         self.dropped: Counter = Counter()
         self._miss_rng = miss_rng
         self.next_checkin = validated_count('first_checkin', first_checkin, minimum=0)
-        # Observed check-ins not yet published: (world tick to publish at, report).
-        self._pending: Deque[Tuple[int, CheckinReport]] = deque()
+        # Observed check-ins not yet published: (world tick to publish at, episode, report).
+        self._pending: Deque[Tuple[int, int, CheckinReport]] = deque()
         self.checkin = self._observe(phase=0)
 
     def _observe(self, phase: int) -> CheckinReport:
@@ -339,7 +339,7 @@ class SatelliteLink:
         missed = step.checkin_state is not None and not self._pass(step)
         checkin = None
         if self._pending and self._pending[0][0] <= self.world.total_ticks:
-            checkin = self.checkin = self._pending.popleft()[1]
+            checkin = self.checkin = self._pending.popleft()[2]
         return CommandOutcome(step=step, checkin=checkin, lost=lost, missed_pass=missed)
 
     def _pass(self, step: WorldStep) -> bool:
@@ -353,13 +353,14 @@ class SatelliteLink:
         may_miss = not step.new_episode and self.miss_probability > 0
         if may_miss and self._miss_rng.random() < self.miss_probability:
             self.missed_passes += 1
+            self.world.retract_checkin(step.episode)
             return False
         delay = 0 if step.new_episode else self.pass_delay
         if step.new_episode:
             self._drop_held_back()
         self.late_passes += delay > 0
         publish_at = self.world.total_ticks + delay
-        self._pending.append((publish_at, self._observe(step.checkin_phase)))
+        self._pending.append((publish_at, step.episode, self._observe(step.checkin_phase)))
         return True
 
     def _drop_held_back(self) -> None:
@@ -367,7 +368,9 @@ class SatelliteLink:
         if self._pending:
             self.late_passes -= len(self._pending)
             self.missed_passes += len(self._pending)
-            self.next_checkin = self._pending[0][1].index
+            self.next_checkin = self._pending[0][2].index
+            for _, episode, _ in self._pending:
+                self.world.retract_checkin(episode)
             self._pending.clear()
 
     def _drop(self, reason: str, lost: int = 0) -> CommandOutcome:

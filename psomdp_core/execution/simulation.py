@@ -245,7 +245,8 @@ class SimulatedWorld:
     The true state of the rover under the model's stochastic dynamics, with passes on schedule.
 
     A pass checks the rover in: g_i ticks after a pass of phase i comes one of phase i + 1
-    mod m (every κ ticks for a periodic model). An episode starts in ``start_state`` with a
+    mod m (every κ ticks for a periodic model); a satellite link that misses it takes the
+    episode's check-in back (:meth:`retract_checkin`). An episode starts in ``start_state`` with a
     check-in and ends when the rover enters one of ``goal_states`` or after ``max_ticks``
     ticks; its return is the module's one return. The world keeps running afterwards; with
     ``episodes`` > 1 (0: no limit) the next episode starts at the next pass of phase 0, back in
@@ -364,6 +365,16 @@ class SimulatedWorld:
         if not self._episode.ended:
             self._episode.checkins += 1
         return self.state
+
+    def retract_checkin(self, episode: int) -> None:
+        """
+        Take back a check-in counted at a pass of episode ``episode``: it never reached the rover.
+
+        A satellite link calls it for a pass it missed, or whose check-in it held back and then
+        dropped. An episode that has ended keeps its count (its result is out).
+        """
+        if self._episode.index == episode and not self._episode.ended:
+            self._episode.checkins -= 1
 
     def _account_tick(self, episode: _Episode) -> Optional[EpisodeResult]:
         episode.ticks += 1

@@ -188,6 +188,21 @@ def test_a_missed_pass_publishes_nothing_and_is_counted():
     assert link.world.checkins_published == 4  # the passes happened: the start and three
 
 
+def test_an_episode_counts_only_the_check_ins_that_reached_the_rover():
+    """Every pass counted before: `check-ins=4` in the demo's summary with every pass lost."""
+    link = faulty_link(miss_probability=1.0, max_ticks=9)
+    request(link)  # right after the start's pass: that check-in, not another
+    outcomes = [link.command(Command(ROVER, sequence, NOOP_ACTION)) for sequence in range(9)]
+    assert link.missed_passes == 3 and outcomes[-1].step.finished.checkins == 1
+    held = faulty_link(pass_delay=5, max_ticks=8)
+    request(held)
+    for sequence in range(7):  # passes after commands 2 and 5, both held back
+        assert held.command(Command(ROVER, sequence, NOOP_ACTION)).checkin is None
+    request(held, rover=ROVER + 1)  # a new rover: the held-back check-ins are dropped
+    last = held.command(Command(ROVER + 1, 7, NOOP_ACTION))
+    assert held.missed_passes == 2 and last.step.finished.checkins == 2  # the start, the request
+
+
 def test_a_delayed_check_in_is_the_observation_at_the_pass_published_later():
     link = faulty_link(pass_delay=2)
     request(link)
