@@ -421,4 +421,12 @@ class RoverExecutive:
         )
 
     def _step(self, belief: np.ndarray, action: int) -> np.ndarray:
-        return self._pushed[action] @ belief
+        """
+        Return ``belief`` one action later, renormalised to sum to 1.
+
+        A model's rows may sum to 1 within 1e-9 (a file's rounded probabilities): unnormalised,
+        the total drifted that much per tick, and after about 1000 ticks without a check-in
+        planning from the belief refused it (its sum off by more than 1e-6).
+        """
+        stepped = self._pushed[action] @ belief
+        return stepped / stepped.sum()

@@ -6,7 +6,7 @@ import math
 
 from common import MAPS_DIRECTORY, Z_99
 import numpy as np
-from psomdp_core import best_sequence_for_belief, NaiveSolver, solve
+from psomdp_core import best_sequence_for_belief, NaiveSolver, PSOMDP, solve
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     DUPLICATE,
@@ -402,3 +402,19 @@ def test_the_half_width_of_returns_near_the_largest_values_is_finite(scale):
     run = ClosedLoopRun(returns, np.ones(4, dtype=bool), 0, 0, 0, 0, 0, 0)
     expected = Z_95 * 0.3227486121839514 * abs(scale) / 2.0  # std(ddof=1) of the fractions
     assert run.half_width == pytest.approx(expected, rel=1e-12)
+
+
+def test_a_long_blackout_keeps_the_belief_a_distribution_on_a_model_of_rounded_rows():
+    """Rows summing to 1 + 9e-10 (accepted) drifted the belief: refused after ~1100 ticks."""
+    rng = np.random.default_rng(0)
+    transitions = rng.random((3, 4, 4)) ** 3
+    transitions /= transitions.sum(axis=2, keepdims=True)
+    transitions[2] = np.eye(4)
+    transitions[:2] *= 1 + 9e-10
+    model = PSOMDP(transitions, rng.normal(size=(4, 3)), kappa=4, discount=0.9, noop=2)
+    solution = solve(NaiveSolver(), model)
+    rover = RoverExecutive(model, solution.phase_plans, solution.phase_values, ROVER)
+    rover.receive(report(rover, 0))
+    for _ in range(1500):  # every pass missed: plans from the belief, gap after gap
+        rover.next_action()
+    assert rover.belief_plans > 300 and abs(rover.belief.sum() - 1.0) < 1e-12
