@@ -31,7 +31,10 @@ from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
 from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH, occupancy_grid_map, OccupancyMap
 
 RECENT_TARGETS = 8  # target worlds remembered for a peer that switches late
-MAX_PENDING_INPUTS = 16  # maps and goals waiting for the worker; one more is refused
+MAX_PENDING_INPUTS = 16
+"""The most changes of one kind (maps: each holds its grid) that wait for the worker; the goals
+may be ``GOAL_PENDING_FACTOR`` times as many (a point each)."""
+GOAL_PENDING_FACTOR = 256
 
 
 class UnusableTargetError(ValueError):
@@ -145,14 +148,23 @@ class LiveInputs:
     Maps and goals applied to a :class:`LiveWorld` in arrival order, on a worker thread.
 
     :meth:`submit` only queues a change (e.g. ``lambda live: live.receive_goal(x, y)``) and returns
-    at once. The worker runs each change: the world it returns goes to
+    at once. The worker runs the changes: the world one returns goes to
     ``on_target(world, what)``; anything it raises — a ValueError naming the bad value, or
     whatever else a hostile message makes the conversion raise — goes to
     ``on_refused(what, error)`` and changes nothing. Both run on the worker thread (a refusal
     made before a change runs, by :meth:`refuse` or a full queue, on the caller's).
-    ``refused`` counts the refusals per kind (as :meth:`submit` names it). At most
-    :data:`MAX_PENDING_INPUTS` changes wait; one more is refused at once. The worker is a
-    daemon thread.
+    ``refused`` counts the refusals per kind (as :meth:`submit` names it).
+
+    Changes of one kind waiting one after another (a *run*: maps with no goal between them)
+    are taken together, the newest first, and the first that gives a world wins: the others
+    are superseded unchecked. That is the world applying them one by one in order gives —
+    a map does not depend on the maps before it, nor a goal on the goals before it — with
+    one build instead of one per change, so a burst of goals (a GUI that repeats them) is
+    applied at once, and the two nodes, which receive the same messages, end on the same
+    target world however their workers' speeds cut the burst into runs. At most
+    :data:`MAX_PENDING_INPUTS` maps (``GOAL_PENDING_FACTOR`` times as many goals) wait: one
+    more drops the oldest of the run it joins (superseded, unchecked, as it would be), or
+    is refused if it starts a run. The worker is a daemon thread.
     """
 
     def __init__(
@@ -173,14 +185,22 @@ class LiveInputs:
 
     def submit(self, kind: str, change: Change, what: str) -> None:
         """Queue ``change`` of ``kind`` (e.g. ``'map'``), described by ``what`` in messages."""
+        limit = MAX_PENDING_INPUTS * (GOAL_PENDING_FACTOR if kind == 'goal' else 1)
         with self._condition:
             if self._closed:
                 return
-            if len(self._queue) < MAX_PENDING_INPUTS:
+            waiting = sum(1 for queued, _, _ in self._queue if queued == kind)
+            joins_run = bool(self._queue) and self._queue[-1][0] == kind
+            if waiting >= limit and joins_run:
+                run_start = len(self._queue) - 1
+                while run_start > 0 and self._queue[run_start - 1][0] == kind:
+                    run_start -= 1
+                del self._queue[run_start]  # superseded by the newer ones of its run
+            if waiting < limit or joins_run:
                 self._queue.append((kind, change, what))
                 self._condition.notify_all()
                 return
-        self.refuse(kind, what, ValueError(f'{MAX_PENDING_INPUTS} maps and goals wait already'))
+        self.refuse(kind, what, ValueError(f'{limit} {kind}s wait already'))
 
     @property
     def waiting(self) -> int:
@@ -214,14 +234,18 @@ class LiveInputs:
                 self._condition.wait_for(lambda: self._queue or self._closed)
                 if self._closed:
                     return
-                kind, change, what = self._queue.popleft()
+                run = [self._queue.popleft()]
+                while self._queue and self._queue[0][0] == run[0][0]:
+                    run.append(self._queue.popleft())
                 self._running = True
-            try:
-                world = change(self.live)
-            except Exception as error:  # a bad message never ends the worker
-                self.refuse(kind, what, error)
-            else:
-                self._on_target(world, what)
+            for kind, change, what in reversed(run):  # the newest first
+                try:
+                    world = change(self.live)
+                except Exception as error:  # a bad message never ends the worker
+                    self.refuse(kind, what, error)
+                else:
+                    self._on_target(world, what)
+                    break
             with self._condition:
                 self._running = False
                 self._condition.notify_all()

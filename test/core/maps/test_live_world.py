@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from contextlib import suppress
 import threading
+import time
 
 from common import MAPS_DIRECTORY
 import numpy as np
@@ -180,22 +182,69 @@ def test_live_inputs_apply_in_order_on_a_worker_and_refuse_whatever_a_change_rai
     assert threading.current_thread() not in recorder.threads
 
 
-def test_live_inputs_refuse_beyond_the_pending_limit(template):
-    recorder, release = Recorder(), threading.Event()
+def held_inputs(template, recorder, release):
+    """Return LiveInputs whose worker is held by a first change until ``release`` is set."""
     inputs = LiveInputs(LiveWorld(template), recorder.on_target, recorder.on_refused)
+    inputs.submit('held', lambda live: release.wait(WAIT_SECONDS) and live.target, 'held')
+    deadline = time.monotonic() + WAIT_SECONDS
+    while inputs.waiting and time.monotonic() < deadline:  # until the worker holds it
+        time.sleep(0.001)
+    return inputs
+
+
+def goal_burst():
+    """Return goals, some unusable (off the map, in the start cell), as (what, x, y)."""
+    points = [(3.5, 0.5), (5.5, 0.5), (1e308, 0.5), (2.5, 1.5), (0.5, 3.5), (9e9, 9e9)]
+    return [(f'goal {index}', x, y) for index, (x, y) in enumerate(points * 5)]
+
+
+@pytest.mark.parametrize('cut', [1, 7, 30])
+def test_a_burst_of_goals_ends_on_the_world_one_by_one_gives_however_it_is_cut(template, cut):
+    """Each node's queue refused a different part of a burst beyond 16: the two nodes split."""
+    one_by_one = LiveWorld(template)
+    for _, x, y in goal_burst():
+        with suppress(UnusableTargetError):
+            one_by_one.receive_goal(x, y)
+    recorder, release = Recorder(), threading.Event()
+    inputs = held_inputs(template, recorder, release)
     try:
-        inputs.submit('goal', lambda live: release.wait(WAIT_SECONDS) and live.target, 'held')
-        for index in range(MAX_PENDING_INPUTS + 2):
-            inputs.submit('goal', lambda live: live.receive_goal(3.5, 0.5), f'goal {index}')
-        assert inputs.pending
+        burst = goal_burst()
+        for what, x, y in burst[:cut]:  # waits behind the held change
+            inputs.submit('goal', lambda live, x=x, y=y: live.receive_goal(x, y), what)
+        release.set()
+        assert inputs.wait(WAIT_SECONDS)
+        for what, x, y in burst[cut:]:
+            inputs.submit('goal', lambda live, x=x, y=y: live.receive_goal(x, y), what)
+        assert inputs.wait(WAIT_SECONDS)
+    finally:
+        inputs.close()
+    assert inputs.live.target.model.fingerprint() == one_by_one.target.model.fingerprint()
+    assert goal_cells(inputs.live.target) == goal_cells(one_by_one.target) != goal_cells(template)
+    assert inputs.refused['goal'] >= 1  # the newest, off the map, is refused by name
+
+
+def test_beyond_the_pending_limit_the_oldest_of_a_run_is_superseded(template):
+    recorder, release = Recorder(), threading.Event()
+    inputs = held_inputs(template, recorder, release)
+    data, width, height, resolution, origin = published(template)
+    try:
+        for index in range(MAX_PENDING_INPUTS + 3):
+            inputs.submit(
+                'map', lambda live: live.receive_map(data, width, height, resolution, origin),
+                f'map {index}',
+            )
+        assert inputs.waiting == MAX_PENDING_INPUTS  # the oldest maps dropped, none refused
+        inputs.submit('goal', lambda live: live.receive_goal(3.5, 0.5), 'goal')
+        inputs.submit('map', lambda live: live.target, 'map after the goal')  # starts a run
         release.set()
         assert inputs.wait(WAIT_SECONDS)
     finally:
         inputs.close()
-    # The held one may not have started when the rest came: one or two more are refused.
-    assert len(recorder.targets) in (MAX_PENDING_INPUTS, MAX_PENDING_INPUTS + 1)
-    assert len(recorder.targets) + inputs.refused['goal'] == MAX_PENDING_INPUTS + 3
-    assert all('wait already' in str(error) for _, error in recorder.refusals)
+    newest = f'map {MAX_PENDING_INPUTS + 2}'
+    assert [what for what, _ in recorder.targets] == ['held', newest, 'goal']
+    [(what, error)] = recorder.refusals
+    assert what == 'map after the goal' and f'{MAX_PENDING_INPUTS} maps wait already' in str(error)
+    assert inputs.refused == {'map': 1}
 
 
 def test_a_rebased_live_world_keeps_the_map_and_goal_received(template):
