@@ -18,8 +18,21 @@ from psomdp_core.model import PSOMDP
 
 
 def most_likely_successors(model: PSOMDP) -> np.ndarray:
-    """Return the (A, S) array of the most likely successor of every state under every action."""
-    return np.stack([np.asarray(matrix.argmax(axis=1)).ravel() for matrix in model.transitions])
+    """
+    Return the (A, S) array of the most likely successor of every state under every action.
+
+    Ties go to the lowest state index. Vectorised over the stored entries: SciPy's sparse
+    ``argmax`` took 4 s on a 160 000-state map, at each of the rover's check-ins.
+    """
+    return np.stack([_row_argmax(matrix.tocsr()) for matrix in model.transitions])
+
+
+def _row_argmax(matrix) -> np.ndarray:
+    """Return the lowest column of each row's largest stored entry (every row stores one)."""
+    rows = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+    largest = np.maximum.reduceat(matrix.data, matrix.indptr[:-1])
+    candidates = np.where(matrix.data == largest[rows], matrix.indices, matrix.shape[1])
+    return np.minimum.reduceat(candidates, matrix.indptr[:-1])
 
 
 def most_likely_path(

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from common import MAPS_DIRECTORY
 import numpy as np
-from psomdp_core import BranchAndBoundSolver, solve
+from psomdp_core import BranchAndBoundSolver, PSOMDP, solve
 from psomdp_core.maps.gridworld import build_grid_world, GridRewards, load_map, MotionNoise
-from psomdp_core.tools.plan_path import most_likely_path, most_likely_successors
+from psomdp_core.tools.plan_path import _row_argmax, most_likely_path, most_likely_successors
 import pytest
 
 N, E, S, W, NOOP = range(5)
@@ -38,6 +38,25 @@ def test_ties_go_to_the_lowest_state():
     north = world.model.transitions[N]
     assert north[6, 1] == north[6, 6] == pytest.approx(0.4)
     assert most_likely_successors(world.model)[N, 6] == 1
+
+
+def test_successors_are_scipys_argmax_on_random_models_with_ties_and_unsorted_entries():
+    """The vectorised argmax (SciPy's took 4 s a check-in on a 160 000-state map)."""
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        count = int(rng.integers(1, 30))
+        dense = np.round(rng.random((2, count, count)), 1) * (rng.random((2, count, count)) < 0.4)
+        dense[:, np.arange(count), rng.integers(0, count, count)] += 0.5  # ties with 0.5 abound
+        dense /= dense.sum(axis=2, keepdims=True)
+        model = PSOMDP(list(dense), np.zeros((count, 2)), kappa=1, discount=0.5)
+        shuffled = model.transitions[0].copy()
+        for row in range(count):  # the same matrix with its rows' entries stored reversed
+            entries = slice(shuffled.indptr[row], shuffled.indptr[row + 1])
+            shuffled.indices[entries] = shuffled.indices[entries][::-1]
+            shuffled.data[entries] = shuffled.data[entries][::-1]
+        expected = [np.asarray(matrix.argmax(axis=1)).ravel() for matrix in model.transitions]
+        np.testing.assert_array_equal(most_likely_successors(model), expected)
+        np.testing.assert_array_equal(_row_argmax(shuffled), expected[0])
 
 
 def test_path_follows_each_checkin_plan_and_stops_at_a_repeat():
