@@ -35,6 +35,12 @@ from std_msgs.msg import (
 )
 
 PLAN_LABEL = 'step'
+QUATERNION_NORM_TOLERANCE = 1e-3
+"""How far from 1 the norm of a map origin's quaternion may be (rounded to float32 and back,
+it is within 1e-7)."""
+QUATERNION_TILT_TOLERANCE = 1e-6
+"""The largest roll or pitch part, ``hypot(x, y)`` of the normalised quaternion, of a map lying
+in its plane."""
 STATE_LABEL = 'state'
 SUMMARY_FIELDS = (
     'episode',
@@ -309,14 +315,27 @@ def occupancy_fields(message: OccupancyGrid) -> tuple:
     Return (data, width, height, resolution, (x, y, yaw)) of a map message.
 
     These are the arguments of psomdp_core.maps.live_world.LiveWorld.receive_map; yaw comes
-    from the origin's quaternion (NaN when it is not finite, which the map's checks refuse).
+    from the origin's quaternion, normalised (the map's checks refuse any but 0). ValueError
+    names an orientation that is no unit quaternion (norm off 1 by more than
+    ``QUATERNION_NORM_TOLERANCE``), or one that tilts the map out of its plane (roll or pitch):
+    (0, 0, 0.1, 0), a half turn about z, read as yaw 0 before, and (1, 0, 0, 0), a mirror.
     ``data`` is the message's own array (not copied: its size is checked before conversion).
     """
     info = message.info
     rotation = info.origin.orientation
     x, y, z, w = rotation.x, rotation.y, rotation.z, rotation.w
-    # Products, not powers: a huge component makes inf (refused as a yaw), never OverflowError.
-    finite = all(math.isfinite(value) for value in (x, y, z, w))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)) if finite else math.nan
+    norm = math.hypot(x, y, z, w)  # never OverflowError: a huge component makes inf
+    if not abs(norm - 1.0) <= QUATERNION_NORM_TOLERANCE:  # NaN too
+        raise ValueError(
+            f'the map origin orientation ({x:g}, {y:g}, {z:g}, {w:g}) is not a unit '
+            f'quaternion (norm {norm:g})'
+        )
+    x, y, z, w = (component / norm for component in (x, y, z, w))
+    if math.hypot(x, y) > QUATERNION_TILT_TOLERANCE:
+        raise ValueError(
+            f'the map origin orientation ({rotation.x:g}, {rotation.y:g}, {rotation.z:g}, '
+            f'{rotation.w:g}) tilts the map out of its plane (roll or pitch)'
+        )
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     origin = (info.origin.position.x, info.origin.position.y, yaw)
     return message.data, info.width, info.height, info.resolution, origin

@@ -14,6 +14,7 @@ import re
 from builtin_interfaces.msg import Time
 from common import REPO_ROOT
 from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.msg import OccupancyGrid
 import numpy as np
 from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
@@ -343,3 +344,30 @@ def test_a_pose_is_the_centre_of_the_states_cell_in_metres():
     assert (position.x, position.y) == (5.0, 3.0)  # cell (0, 2), 2 m cells, top of two rows
     assert message.pose.orientation.w == 1.0 and message.header.frame_id == 'map'
     assert message.header.stamp == GRID_STAMP
+
+
+@pytest.mark.parametrize(
+    'orientation, reason',
+    [
+        ((0.0, 0.0, 0.1, 0.0), 'is not a unit quaternion (norm 0.1)'),  # read as yaw 0 before
+        ((0.0, 0.0, 0.0, 0.0), 'is not a unit quaternion (norm 0)'),
+        ((1e200, 0.0, 0.0, 1.0), 'is not a unit quaternion (norm 1e+200)'),
+        ((math.nan, 0.0, 0.0, 1.0), 'is not a unit quaternion (norm nan)'),
+        ((1.0, 0.0, 0.0, 0.0), 'tilts the map out of its plane'),  # a mirror, read as yaw 0
+        ((0.0, 0.7071068, 0.0, 0.7071068), 'tilts the map out of its plane'),
+    ],
+)
+def test_a_map_origin_that_is_no_rotation_in_the_plane_is_refused_naming_it(orientation, reason):
+    message = OccupancyGrid()
+    message.info.origin.orientation.x, message.info.origin.orientation.y = orientation[:2]
+    message.info.origin.orientation.z, message.info.origin.orientation.w = orientation[2:]
+    with pytest.raises(ValueError, match=re.escape(reason)):
+        conversions.occupancy_fields(message)
+
+
+def test_a_map_origin_quaternion_is_normalised_before_its_yaw_is_read():
+    message = OccupancyGrid()
+    message.info.origin.orientation.z, message.info.origin.orientation.w = 1.0, 0.0005
+    assert conversions.occupancy_fields(message)[4][2] == pytest.approx(math.pi, abs=2e-3)
+    message.info.origin.orientation.z, message.info.origin.orientation.w = 0.0, 1.0004
+    assert conversions.occupancy_fields(message)[4][2] == 0.0
