@@ -15,9 +15,21 @@ REAL_KINDS = 'buif'
 dates are not."""
 
 
+SHOWN_CHARACTERS = 80
+"""The most characters of a value an error message shows: a hostile message's 1 MB frame id
+was written out whole in every warning (1.2 GB of logs from 14 s of goals)."""
+
+
 def shown(value: object) -> str:
-    """Return the ``repr`` of a value for an error message, showing numpy scalars as numbers."""
-    return repr(value.item() if isinstance(value, np.generic) else value)
+    """
+    Return the ``repr`` of a value for an error message, showing numpy scalars as numbers.
+
+    Beyond ``SHOWN_CHARACTERS``, its beginning and its length.
+    """
+    text = repr(value.item() if isinstance(value, np.generic) else value)
+    if len(text) <= SHOWN_CHARACTERS:
+        return text
+    return f'{text[: SHOWN_CHARACTERS - 20]}… ({len(text)} characters)'
 
 
 def as_float(value: numbers.Real) -> float:

@@ -9,7 +9,9 @@ from nav_msgs.msg import OccupancyGrid
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.maps.live_world import Change, LiveInputs, LiveWorld
 from psomdp_core.maps.occupancy import DEFAULT_FREE_THRESH
+from psomdp_core.validation import shown
 from psomdp_ros import conversions, topics
+from psomdp_ros.log_lines import NodeLog, warning
 from psomdp_ros.message_guard import MessageGuard
 from psomdp_ros.parameters import declare, rcl_reason, StartupError
 from rclpy.impl.implementation_singleton import rclpy_implementation
@@ -59,7 +61,8 @@ class LiveMapInput:
     Each usable map or goal calls ``on_target(world, what)`` with the new target world (on that
     thread); an unusable one (another frame, a goal in an obstacle or off the map, a map that
     makes the start an obstacle, a value out of range, a grid too large) is refused with one
-    warning, counted in ``refused_counts`` and changes nothing. The callbacks run under
+    warning on ``log`` (throttled per kind: a map, a goal), counted in ``refused_counts`` and
+    changes nothing. The callbacks run under
     ``guard`` (:class:`psomdp_ros.message_guard.MessageGuard`). ``subscriptions`` lists what it
     subscribed to, destroyed by :meth:`close`; :meth:`replace_targets` starts over from a new
     map file's world.
@@ -73,8 +76,9 @@ class LiveMapInput:
         frame_id: str,
         on_target: Callable[[GridWorld, str], None],
         guard: MessageGuard,
+        log: NodeLog,
     ) -> None:
-        self._node, self._frame_id = node, frame_id
+        self._node, self._frame_id, self._log = node, frame_id, log
         self.targets = targets
         self.map_topic = map_topic
         self.inputs = LiveInputs(targets, on_target, self._on_refused)
@@ -119,12 +123,14 @@ class LiveMapInput:
 
     def _submit(self, kind: str, frame_id: str, change: Change, what: str) -> None:
         if frame_id != self._frame_id:
-            error = ValueError(f'frame {frame_id!r}, expected {self._frame_id!r}')
+            error = ValueError(f'frame {shown(frame_id)}, expected {self._frame_id!r}')
             self.inputs.refuse(kind, what, error)
             return
         self.inputs.submit(kind, change, what)
 
-    def _on_refused(self, what: str, error: Exception) -> None:
+    def _on_refused(self, kind: str, what: str, error: Exception) -> None:
         named = isinstance(error, ValueError)  # the checks' errors name the bad value
         reason = str(error) if named else f'{type(error).__name__}: {error}'
-        self._node.get_logger().warning(f'refusing the {what}: {reason}')
+        # One warning per kind per log_throttle seconds: a flood of refused goals wrote one line
+        # each (the counts on /diagnostics keep every one).
+        self._log.emit(warning(f'refusing the {what}: {reason}', kind=f'{kind} refused'))

@@ -173,7 +173,9 @@ class ManagedNode(LifecycleNode):
         """Return the live map input over ``grid``'s target worlds (closed by cleanup)."""
         targets = LiveWorld(grid, self.free_thresh)
         self._live_map = self.entities.made(
-            LiveMapInput(self, targets, self.map_topic, self.frame_id, on_target, self.guard)
+            LiveMapInput(
+                self, targets, self.map_topic, self.frame_id, on_target, self.guard, self.node_log
+            )
         )
         return self._live_map
 

@@ -151,7 +151,7 @@ class LiveInputs:
     at once. The worker runs the changes: the world one returns goes to
     ``on_target(world, what)``; anything it raises — a ValueError naming the bad value, or
     whatever else a hostile message makes the conversion raise — goes to
-    ``on_refused(what, error)`` and changes nothing. Both run on the worker thread (a refusal
+    ``on_refused(kind, what, error)`` and changes nothing. Both run on the worker thread (a refusal
     made before a change runs, by :meth:`refuse` or a full queue, on the caller's).
     ``refused`` counts the refusals per kind (as :meth:`submit` names it).
 
@@ -171,7 +171,7 @@ class LiveInputs:
         self,
         live: LiveWorld,
         on_target: Callable[[GridWorld, str], None],
-        on_refused: Callable[[str, Exception], None],
+        on_refused: Callable[[str, str, Exception], None],
     ) -> None:
         self.live = live
         self.refused: Counter = Counter()
@@ -253,7 +253,7 @@ class LiveInputs:
     def refuse(self, kind: str, what: str, error: Exception) -> None:
         """Count a change of ``kind`` refused for ``error`` and report it (also one never run)."""
         self.refused[kind] += 1
-        self._on_refused(what, error)
+        self._on_refused(kind, what, error)
 
 
 def switched_world(

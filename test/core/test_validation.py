@@ -20,6 +20,8 @@ from psomdp_core.validation import (
 )
 import pytest
 
+CLIPPED = '1' + '0' * 59 + '… (401 characters)'  # a value's beginning and its length
+
 
 def test_shown_prints_numpy_scalars_as_plain_numbers():
     assert shown(np.int64(3)) == '3'
@@ -68,7 +70,7 @@ def test_discount_accepts_numbers_in_zero_to_one(discount):
         (float('nan'), 'discount must lie in [0, 1), got nan'),
         (np.float64(1.5), 'discount must lie in [0, 1), got 1.5'),
         pytest.param(
-            10**400, f'discount must lie in [0, 1), got {10**400}', id='int-too-large-for-float'
+            10**400, f'discount must lie in [0, 1), got {CLIPPED}', id='int-too-large-for-float'
         ),
         ('0.9', "discount must be a number in [0, 1), got '0.9'"),
         (False, 'discount must be a number in [0, 1), got False'),
@@ -93,7 +95,7 @@ def test_tolerance_accepts_positive_finite_numbers(tolerance):
         (-1e-9, '-1e-09'),
         (float('inf'), 'inf'),
         (float('nan'), 'nan'),
-        pytest.param(10**400, str(10**400), id='int-too-large-for-float'),
+        pytest.param(10**400, CLIPPED, id='int-too-large-for-float'),
         ('1e-9', "'1e-9'"),
         (True, 'True'),
         (None, 'None'),

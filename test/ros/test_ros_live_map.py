@@ -16,10 +16,15 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 import numpy as np
 from psomdp_core.execution.checkin_protocol import ModelIdentity, PREVIOUS_WORLD
+from psomdp_core.maps.gridworld import load_map
 from psomdp_core.maps.live_world import LiveWorld
 from psomdp_core.maps.occupancy import OCCUPIED
 from psomdp_core.tools.plan_path import most_likely_path
 from psomdp_ros import conversions, topics
+from psomdp_ros.live_map_input import LiveMapInput
+from psomdp_ros.log_lines import NodeLog
+from psomdp_ros.message_guard import MessageGuard
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 CRATER_MAP = str(MAPS_DIRECTORY / 'crater_field.yaml')
@@ -211,3 +216,37 @@ def test_a_new_kappa_keeps_the_live_map_on_both_nodes(loop, tmp_path):
         [result] = node.set_parameters([Parameter('map_file', value=CRATER_MAP)])
         assert result.successful
     assert live_everywhere(5)
+
+
+class RecordingLogger:
+    """A logger that keeps the lines it is given, whatever their level."""
+
+    def __init__(self):
+        self.lines = []
+
+    def info(self, text):
+        self.lines.append(text)
+
+    warning = error = info
+
+
+def test_a_flood_of_refused_goals_is_one_short_warning_and_every_one_counted(ros_context):
+    """300 goals with a 1 MB frame id each wrote 600 MB of log lines per node in 14 s."""
+    node = Node('flooded', context=ros_context)
+    logger = RecordingLogger()
+    grid = LiveWorld(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml'))
+    live = LiveMapInput(
+        node, grid, '', 'map', lambda world, what: None, MessageGuard(logger.warning),
+        NodeLog(logger, lambda: 60.0),
+    )
+    try:
+        for _ in range(50):
+            live._on_goal_message(goal_message(0.5, 0.5, frame_id='x' * 1_000_000))
+        assert live.inputs.wait(60.0)
+    finally:
+        live.close()
+        node.destroy_node()
+    assert live.refused_counts()['goals refused'] == 50
+    [line] = logger.lines
+    assert line.startswith("refusing the goal (0.5, 0.5) m: frame 'xxx") and len(line) < 200
+    assert '(1000002 characters)' in line

@@ -153,7 +153,7 @@ class Recorder:
         self.targets.append((what, world))
         self.threads.add(threading.current_thread())
 
-    def on_refused(self, what, error):
+    def on_refused(self, kind, what, error):
         self.refusals.append((what, error))
         self.threads.add(threading.current_thread())
 
