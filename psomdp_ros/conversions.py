@@ -9,7 +9,7 @@ raises MalformedMessageError naming what is wrong.
 from __future__ import annotations
 
 import math
-from typing import Dict, Sequence
+from typing import Dict, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -20,12 +20,16 @@ from psomdp_core.execution.checkin_protocol import (
     CheckinReport,
     CheckinRequest,
     Command,
+    LARGEST_SESSION,
     MalformedMessageError,
     ModelIdentity,
+    NO_COMMAND,
+    NO_ROVER,
 )
 from psomdp_core.execution.simulation import EpisodeResult
 from psomdp_core.execution.status import Status
 from psomdp_core.maps.gridworld import GridWorld, NoFreeCellError
+from psomdp_core.validation import shown
 from rclpy.node import Node
 from std_msgs.msg import (
     Float64MultiArray,
@@ -35,6 +39,16 @@ from std_msgs.msg import (
 )
 
 PLAN_LABEL = 'step'
+SESSION_RANGE = (NO_ROVER + 1, LARGEST_SESSION)
+CHECKIN_RANGES = {
+    'satellite': SESSION_RANGE,
+    'checkin': (0, None),
+    'rover': (NO_ROVER, LARGEST_SESSION),  # NO_ROVER: the check-in follows no rover
+    'follows': (NO_COMMAND, None),
+    'lost_commands': (0, None),
+}
+"""The ranges of a check-in's integer fields (the rest: any integer); a replay with its
+satellite session set to −1 was taken as fresh."""
 QUATERNION_NORM_TOLERANCE = 1e-3
 """How far from 1 the norm of a map origin's quaternion may be (rounded to float32 and back,
 it is within 1e-7)."""
@@ -132,10 +146,22 @@ def _record_fields(message, fields: Sequence[str]) -> Dict[str, float]:
     return values
 
 
-def _integer(value: float, name: str) -> int:
+def _integer(
+    value: float, name: str, lowest: Optional[int] = None, highest: Optional[int] = None
+) -> int:
+    """Return a field as an integer; MalformedMessageError unless one in [lowest, highest]."""
     if value != int(value):
-        raise MalformedMessageError(f'{name} must be an integer, got {value}')
-    return int(value)
+        raise MalformedMessageError(f'{name} must be an integer, got {shown(value)}')
+    integer = int(value)
+    if (lowest is not None and integer < lowest) or (highest is not None and integer > highest):
+        bounds = f'[{"" if lowest is None else lowest}, {"" if highest is None else highest}]'
+        raise MalformedMessageError(f'{name} must lie in {bounds}, got {shown(integer)}')
+    return integer
+
+
+def _session(value: float, name: str) -> int:
+    """Return a session field, 1 … LARGEST_SESSION (a forged one may be anything)."""
+    return _integer(value, name, *SESSION_RANGE)
 
 
 def command_message(command: Command) -> Int64MultiArray:
@@ -146,7 +172,11 @@ def command_message(command: Command) -> Int64MultiArray:
 def command_of(message: Int64MultiArray) -> Command:
     """Return the command a message carries; raise MalformedMessageError if it is malformed."""
     fields = _record_fields(message, COMMAND_FIELDS)
-    return Command(**{name: int(value) for name, value in fields.items()})
+    return Command(
+        rover=_session(fields['rover'], 'rover'),
+        sequence=int(fields['sequence']),
+        action=int(fields['action']),
+    )
 
 
 def _identity_values(identity: ModelIdentity) -> list:
@@ -181,7 +211,7 @@ def request_of(message: Float64MultiArray) -> CheckinRequest:
     if next_sequence < 0:
         raise MalformedMessageError(f'next_sequence must be >= 0, got {next_sequence}')
     return CheckinRequest(
-        rover=_integer(fields['rover'], 'rover'),
+        rover=_session(fields['rover'], 'rover'),
         next_sequence=next_sequence,
         identity=_identity_of(fields),
     )
@@ -216,7 +246,10 @@ def checkin_of(message: Float64MultiArray, grid: GridWorld) -> CheckinReport:
     MalformedMessageError for a malformed message.
     """
     fields = _record_fields(message, CHECKIN_FIELDS)
-    integers = {name: _integer(fields[name], name) for name in CHECKIN_FIELDS[:8]}
+    integers = {
+        name: _integer(fields[name], name, *CHECKIN_RANGES.get(name, (None, None)))
+        for name in CHECKIN_FIELDS[:8]
+    }
     try:
         state = grid.state_at(integers['row'], integers['col'])
     except NoFreeCellError:

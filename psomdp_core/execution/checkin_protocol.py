@@ -92,9 +92,12 @@ class MalformedMessageError(ValueError):
     """
 
 
+LARGEST_SESSION = 2**31 - 1  # sessions are 1 … LARGEST_SESSION (NO_ROVER, 0, is none)
+
+
 def new_session() -> int:
     """Return a random session number for a run of a node (positive, exact as a double)."""
-    return secrets.randbelow(2**31 - 1) + 1
+    return secrets.randbelow(LARGEST_SESSION) + 1
 
 
 @dataclass(frozen=True)

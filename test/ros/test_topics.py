@@ -371,3 +371,36 @@ def test_a_map_origin_quaternion_is_normalised_before_its_yaw_is_read():
     assert conversions.occupancy_fields(message)[4][2] == pytest.approx(math.pi, abs=2e-3)
     message.info.origin.orientation.z, message.info.origin.orientation.w = 0.0, 1.0004
     assert conversions.occupancy_fields(message)[4][2] == 0.0
+
+
+BIG = str(int(1e300))[:60]  # a value's first 60 digits, then its length
+
+
+@pytest.mark.parametrize(
+    'field, value, reason',
+    [
+        (0, -1.0, 'satellite must lie in [1, 2147483647], got -1'),  # a replay, taken as fresh
+        (0, 0.0, 'satellite must lie in [1, 2147483647], got 0'),
+        (1, -5.0, 'checkin must lie in [0, ], got -5'),
+        (2, 1e300, f'rover must lie in [0, 2147483647], got {BIG}… (301 characters)'),
+        (3, -2.0, 'follows must lie in [-1, ], got -2'),
+        (4, -1e15, 'lost_commands must lie in [0, ], got -1000000000000000'),
+    ],
+)
+def test_a_checkin_field_out_of_its_range_is_malformed(field, value, reason):
+    checkin = conversions.checkin_message(GRID, CheckinReport(5, 3, 11, 8, 0, IDENTITY, state=0))
+    checkin.data[field] = value
+    with pytest.raises(MalformedMessageError, match=f'^{re.escape(reason)}$'):
+        conversions.checkin_of(checkin, GRID)
+
+
+@pytest.mark.parametrize('rover', [0.0, -1.0, 1e300])
+def test_a_request_or_command_of_no_session_is_malformed(rover):
+    request = conversions.request_message(CheckinRequest(1, 2, IDENTITY))
+    request.data[0] = rover
+    with pytest.raises(MalformedMessageError, match='^rover must lie in \\[1, 2147483647\\]'):
+        conversions.request_of(request)
+    command = conversions.command_message(Command(1, 2, 3))
+    command.data[0] = int(max(min(rover, 2**62), -(2**62)))
+    with pytest.raises(MalformedMessageError, match='^rover must lie in \\[1, 2147483647\\]'):
+        conversions.command_of(command)
