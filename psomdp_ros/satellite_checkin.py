@@ -15,6 +15,7 @@ simulate lost and slow passes.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 import sys
 from typing import Dict, Optional, Tuple
@@ -46,6 +47,7 @@ from std_msgs.msg import Bool, Float64
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
 MAX_COUNT = 10**9  # largest max_ticks / episodes accepted
+OBSERVATIONS_KEPT = 64  # the recent check-ins whose observation stamps are kept
 # Published while active (/diagnostics, which says the lifecycle state, in every state).
 PUBLISHED = (
     topics.CHECKIN,
@@ -158,6 +160,8 @@ class SatelliteCheckin(ManagedNode):
     def declare_own(self) -> None:
         """Declare the simulation's parameters."""
         self.checkins_published = 0
+        # When each recent check-in was observed: its pose is stamped then, not when published.
+        self._observed_at: 'OrderedDict[CheckinReport, object]' = OrderedDict()
         self.simulation = declare_simulation(self)
 
     def configure(self) -> None:
@@ -249,6 +253,8 @@ class SatelliteCheckin(ManagedNode):
 
     def _on_command(self, command: Command) -> None:
         outcome = self.runtime.on_command(command)
+        if outcome.observed is not None:
+            self._observation_stamp(outcome.observed)
         if outcome.step is not None:
             self._publish_step(outcome)
         self.node_log.emit(*self.satellite_log.command(command, outcome))
@@ -279,10 +285,24 @@ class SatelliteCheckin(ManagedNode):
         """Publish ``report`` and its pose while active (activation publishes the latest)."""
         if not self.active:
             return
-        grid, stamp = self.runtime.grid, self.get_clock().now().to_msg()
+        grid, stamp = self.runtime.grid, self._observation_stamp(report)
         self._checkin_pub.publish(conversions.checkin_message(grid, report))
         self._pose_pub.publish(conversions.pose_message(grid, report.state, self.frame_id, stamp))
         self.checkins_published += 1
+
+    def _observation_stamp(self, report: CheckinReport):
+        """
+        Return when ``report`` was observed: now, the first time it is seen (a pass, an answer).
+
+        A check-in held back ``pass_delay`` ticks, or published again (an activation, a
+        repeated request), keeps the stamp of its observation: its pose was stamped when
+        published, ``pass_delay`` ticks late.
+        """
+        if report not in self._observed_at:
+            self._observed_at[report] = self.get_clock().now().to_msg()
+            while len(self._observed_at) > OBSERVATIONS_KEPT:
+                self._observed_at.popitem(last=False)
+        return self._observed_at[report]
 
     def diagnostics(self) -> Tuple[Status, Dict[str, object]]:
         values = {

@@ -203,7 +203,8 @@ class CommandOutcome:
 
     ``lost`` counts the commands of the rover skipped by this one (sequence gaps);
     ``checkin`` is the check-in to publish after it, if one is due; ``missed_pass`` says a
-    pass came after it and was missed (nothing observed).
+    pass came after it and was missed (nothing observed); ``observed`` is the check-in a pass
+    after it observed, published now (``checkin``) or ``pass_delay`` commands later.
     """
 
     step: Optional[WorldStep] = None
@@ -211,6 +212,7 @@ class CommandOutcome:
     dropped: Optional[str] = None
     lost: int = 0
     missed_pass: bool = False
+    observed: Optional[CheckinReport] = None
 
 
 class SatelliteLink:
@@ -340,10 +342,13 @@ class SatelliteLink:
             return self._drop(INVALID, lost)
         step = self.world.apply(command.action)
         missed = step.checkin_state is not None and not self._pass(step)
+        observed = self._pending[-1][2] if step.checkin_state is not None and not missed else None
         checkin = None
         if self._pending and self._pending[0][0] <= self.world.total_ticks:
             checkin = self.checkin = self._pending.popleft()[2]
-        return CommandOutcome(step=step, checkin=checkin, lost=lost, missed_pass=missed)
+        return CommandOutcome(
+            step=step, checkin=checkin, lost=lost, missed_pass=missed, observed=observed
+        )
 
     def _pass(self, step: WorldStep) -> bool:
         """

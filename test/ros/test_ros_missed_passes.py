@@ -118,3 +118,16 @@ def test_passes_follow_the_schedule_and_each_plan_is_its_phase(loop, tmp_path):
         list(policy.phase_plans[report.phase][report.state]) for report in own
     ]
     assert rover.runtime.executive.missed_passes == 0
+
+
+def test_a_late_check_ins_pose_is_stamped_when_it_was_observed(loop, tmp_path):
+    """It was stamped when published: ``pass_delay`` ticks late, for anyone fusing it by time."""
+    delay = 2
+    poses = loop.record(topics.CHECKIN_POSE)
+    loop.make_rover(map_file=SMALL_MAP, kappa=KAPPA, policy_file=str(tmp_path / 'policy.npz'))
+    loop.make_satellite(map_file=SMALL_MAP, kappa=KAPPA, episodes=0, pass_delay=delay)
+    loop.start()
+    loop.step(4 * KAPPA)
+    late = [(label, message.header.stamp.sec) for label, message in poses if label > delay]
+    assert len(late) >= 3
+    assert all(label - stamp == delay for label, stamp in late), late
