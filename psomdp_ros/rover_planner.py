@@ -12,6 +12,7 @@ from __future__ import annotations
 import sys
 from typing import Dict, Optional, Tuple
 
+import numpy as np
 from psomdp_core.execution.checkin_protocol import CheckinReport, CheckinRequest
 from psomdp_core.execution.executive import (
     AcceptedCheckin,
@@ -234,6 +235,7 @@ class RoverPlanner(ManagedNode):
     def _publish_command(self, issued: TickAction) -> None:
         if issued.plan is not None:  # planned from the belief at a missed pass
             self._out[topics.PLAN].publish(conversions.plan_message(issued.plan))
+            self._publish_path(issued.plan[1:])  # its first action is the one just issued
         self._out[topics.ACTION].publish(conversions.command_message(issued.command))
         self._belief.publish(self.runtime.grid, self.runtime.executive.belief)
         if issued.dilatory:
@@ -246,7 +248,11 @@ class RoverPlanner(ManagedNode):
     def _publish_accepted(self, checkin: AcceptedCheckin) -> None:
         self._out[topics.PLAN].publish(conversions.plan_message(checkin.plan))
         self._belief.publish(self.runtime.grid, self.runtime.executive.belief)
-        path = self.runtime.expected_path(checkin.report.state)
+        self._publish_path(checkin.plan)
+
+    def _publish_path(self, plan: np.ndarray) -> None:
+        """Publish the most likely path of ``plan`` from the rover's likeliest state now."""
+        path = self.runtime.expected_path(plan)
         stamp = self.get_clock().now().to_msg()
         message = conversions.path_message(self.runtime.grid, path, self.frame_id, stamp)
         self._out[topics.PATH].publish(message)

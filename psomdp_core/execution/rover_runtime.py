@@ -49,7 +49,7 @@ from psomdp_core.execution.replanning import (
 from psomdp_core.execution.status import ProblemLog, ranked_status, Status
 from psomdp_core.files.policy_cache import CachedPolicy
 from psomdp_core.maps.gridworld import GridWorld
-from psomdp_core.tools.plan_path import most_likely_path
+from psomdp_core.tools.plan_path import most_likely_run
 
 
 RESYNC_MISSED_PASSES = 4
@@ -217,15 +217,17 @@ class RoverRuntime:
         )
         return TickEvent(issued=issued, request=request if resync else None)
 
-    def expected_path(self, state: int) -> np.ndarray:
+    def expected_path(self, plan: np.ndarray) -> np.ndarray:
         """
-        Return the most likely states from a check-in in ``state``, ``state`` first.
+        Return the most likely states of ``plan`` run from now, the likeliest state now first.
 
-        The path follows one period of the current phase's plan (what ``rover/path`` shows);
-        for a pass schedule the plans of the phases that follow come after it, cyclically.
+        ``plan`` is what the rover runs until its next pass: after a check-in on time, the
+        checked-in state's plan, after a late one the rest of it, and from a missed pass the
+        gap's plan from the belief (what ``rover/path`` shows). A late check-in's path started
+        at the stale cell with the whole plan.
         """
-        phase, plans = self.executive.phase, self.executive.phase_plans
-        return most_likely_path(self.grid.model, plans[phase:] + plans[:phase], state)
+        state = int(np.argmax(self.executive.belief))
+        return most_likely_run(self.grid.model, state, plan)
 
     def solve_news(self) -> SolveNews:
         """Return what to say about the background solve now (a failed one is taken here)."""

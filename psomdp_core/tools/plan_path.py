@@ -35,6 +35,29 @@ def _row_argmax(matrix) -> np.ndarray:
     return np.minimum.reduceat(candidates, matrix.indptr[:-1])
 
 
+def most_likely_run(model: PSOMDP, state: int, actions: Sequence[int]) -> np.ndarray:
+    """
+    Return the most likely states of ``actions`` run open loop from ``state``, ``state`` first.
+
+    ValueError names a state outside the model or an action outside [0, A).
+    """
+    if not 0 <= state < model.num_states:
+        raise ValueError(f'state must lie in [0, {model.num_states}), got {state!r}')
+    actions = np.asarray(actions, dtype=np.int64)
+    if np.any((actions < 0) | (actions >= model.num_actions)):
+        raise ValueError(f'actions must lie in [0, {model.num_actions}), got {actions.tolist()}')
+    return np.array([state, *_followed(most_likely_successors(model), state, actions)])
+
+
+def _followed(successors: np.ndarray, state: int, actions: Sequence[int]) -> list:
+    """Return the most likely states after each of ``actions`` from ``state`` (not ``state``)."""
+    states = []
+    for action in actions:
+        state = int(successors[action, state])
+        states.append(state)
+    return states
+
+
 def most_likely_path(
     model: PSOMDP, plans: Union[np.ndarray, Sequence[np.ndarray]], state: int, periods: int = 1
 ) -> np.ndarray:
@@ -65,9 +88,7 @@ def most_likely_path(
     path = [int(state)]
     checked_in = {(0, int(state))}
     for period in range(periods):
-        checkin = path[-1]
-        for action in phases[period % len(phases)][checkin]:
-            path.append(int(successors[action, path[-1]]))
+        path += _followed(successors, path[-1], phases[period % len(phases)][path[-1]])
         following = ((period + 1) % len(phases), path[-1])
         if following in checked_in:
             break

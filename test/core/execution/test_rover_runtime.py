@@ -17,7 +17,7 @@ from psomdp_core.execution.simulation import SimulatedWorld
 from psomdp_core.execution.status import Level
 from psomdp_core.files.policy_cache import load_or_solve
 from psomdp_core.maps.gridworld import load_map
-from psomdp_core.tools.plan_path import most_likely_path
+from psomdp_core.tools.plan_path import most_likely_path, most_likely_run
 import pytest
 
 WAIT_SECONDS = 120.0
@@ -38,11 +38,13 @@ def runtime(small):
     solver.close()
 
 
-def satellite_of(grid, session=50):
+def satellite_of(grid, session=50, pass_delay=0):
     world = SimulatedWorld(
         grid.model, grid.start_state, grid.goal_states, np.random.default_rng(0), max_ticks=1000
     )
-    return SatelliteLink(world, session, identity=ModelIdentity.of_world(grid))
+    return SatelliteLink(
+        world, session, pass_delay=pass_delay, identity=ModelIdentity.of_world(grid)
+    )
 
 
 def test_the_rover_asks_until_served_and_acts_once_its_commands_are_heard(runtime, small):
@@ -135,14 +137,36 @@ def test_the_expected_path_follows_the_plans_from_the_check_ins_phase_on():
         link = satellite_of(grid)
         checkin = link.request(runtime.executive.request())
         for phase, plans in ((0, [first, second]), (1, [second, first])):
-            assert runtime.on_checkin(checkin).reception.accepted is not None
-            assert runtime.executive.phase == phase
+            accepted = runtime.on_checkin(checkin).reception.accepted
+            assert accepted is not None and runtime.executive.phase == phase
             expected = most_likely_path(grid.model, plans, checkin.state)
             assert len(expected) == 1 + grid.model.schedule[phase]  # one period of this gap
-            assert np.array_equal(runtime.expected_path(checkin.state), expected)
+            assert np.array_equal(runtime.expected_path(accepted.plan), expected)
             for _ in range(grid.model.schedule[phase]):
                 outcome = link.command(runtime.on_tick(commands_heard=True).issued.command)
             checkin = outcome.checkin
+    finally:
+        solver.close()
+
+
+def test_after_a_late_check_in_the_path_runs_the_rest_of_the_plan_from_the_likeliest_cell():
+    """It was drawn from the stale checked-in cell with the whole plan."""
+    grid = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=4)
+    cached = load_or_solve(grid.model, None, grid.cells)
+    solver = BackgroundSolver()
+    try:
+        runtime = RoverRuntime(grid, cached, solver)
+        link = satellite_of(grid, pass_delay=1)
+        runtime.on_checkin(link.request(runtime.executive.request()))
+        for _ in range(grid.model.kappa + 1):  # the pass after command 3 is published after 4
+            outcome = link.command(runtime.on_tick(commands_heard=True).issued.command)
+        late = outcome.checkin
+        accepted = runtime.on_checkin(late).reception.accepted
+        assert accepted is not None and accepted.lateness == 1
+        likeliest = int(np.argmax(runtime.executive.belief))
+        path = runtime.expected_path(accepted.plan)
+        assert path[0] == likeliest and len(path) == 1 + len(accepted.plan) == grid.model.kappa
+        assert np.array_equal(path, most_likely_run(grid.model, likeliest, accepted.plan))
     finally:
         solver.close()
 
