@@ -116,9 +116,14 @@ def general_upper_bound(
     gives the smallest value; options that cannot reach the next regular check-in through
     B are dropped (an empty min is +∞). Value iteration starts from the omniscient values,
     a super-solution, so every iterate is itself a valid upper bound and the iterates
-    decrease; the reported error bound is the distance to the fixed point. It raises
-    ValueError for a set B that is not composable and RuntimeError if value iteration has
-    not converged after ``max_iterations`` sweeps.
+    decrease; the reported error bound is the distance to the fixed point, its round-off
+    included (``round_off/(1 − c)``, as :func:`~psomdp_core.solvers.iteration.value_iteration`
+    counts it: without it a model of rewards near 1e12 at γ = 0.999 got a certified upper
+    bound 58 below U*). It stops once the certified error is within ``tolerance`` or a sweep
+    changes the bounds by no more than their round-off (at γ = 0.9999 the absolute tolerance
+    was never reached: RuntimeError after 100 000 sweeps). It raises ValueError for a set B
+    that is not composable and RuntimeError if value iteration has not converged after
+    ``max_iterations`` sweeps.
     """
     times = validated_checkin_times(model.kappa, checkin_times)
     tolerance = validated_tolerance(tolerance)
@@ -142,7 +147,8 @@ def general_upper_bound(
             float(np.max(bounds[remaining] - lowered[remaining])) for remaining in options
         )
         bounds = lowered
-        if contraction / (1.0 - contraction) * change <= tolerance:
+        rounding = max(round_off(values) for values in bounds.values())
+        if contraction / (1.0 - contraction) * change <= tolerance or change <= rounding:
             break
     else:
         raise RuntimeError(f'general upper bound did not converge in {max_iterations} iterations')
@@ -153,7 +159,7 @@ def general_upper_bound(
         decode_sequences(codes, length, model.num_actions),
         KeptSequences(states, codes, values, length),
         iterations=iteration,
-        error_bound=contraction / (1.0 - contraction) * change + round_off(bounds[kappa]),
+        error_bound=(contraction * change + rounding) / (1.0 - contraction),
         solver=f'{UPPER_BOUND_NAME} B={set(times)}',
     )
 

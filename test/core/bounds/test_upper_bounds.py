@@ -6,6 +6,8 @@ Orderings are checked on certified values (see bound_checks).
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 from bound_checks import (
     assert_at_least,
     assert_matches,
@@ -19,7 +21,7 @@ from bound_checks import (
 from example_models import coin_flip_model, map_model, trivial_model
 from hypothesis import assume, given, strategies as st
 import numpy as np
-from psomdp_core import NaiveSolver, solve
+from psomdp_core import NaiveSolver, PSOMDP, solve
 from psomdp_core.bounds.lower_bounds import dilatory_lower_bound
 from psomdp_core.bounds.upper_bounds import (
     announced_checkin_value,
@@ -323,3 +325,46 @@ def test_bounds_over_long_sequences_are_refused_before_any_work():
         general_upper_bound(model, [13])
     with pytest.raises(MemoryRefusalError, match=r'bonus check-in values at tau=1: .* 5\^24'):
         bonus_checkin_values(model, 1, np.zeros(model.num_states))
+
+
+def exact_plan_values(model, plans):
+    """Return the exact (rational) values of a deterministic model's plans, a lower bound on U*."""
+    states = model.num_states
+    successor = [np.asarray(matrix.argmax(axis=1)).ravel() for matrix in model.transitions]
+    discount = Fraction(model.discount)
+    system = [[Fraction(int(row == column)) for column in range(states)] for row in range(states)]
+    rewards = []
+    for state in range(states):
+        reward, at = Fraction(0), state
+        for step, action in enumerate(plans[state]):
+            reward += discount**step * Fraction(float(model.rewards[at, action]))
+            at = int(successor[action][at])
+        system[state][at] -= discount ** len(plans[state])
+        rewards.append(reward)
+    augmented = [row + [value] for row, value in zip(system, rewards)]
+    for column in range(states):  # Gauss-Jordan elimination, exact
+        pivot = next(row for row in range(column, states) if augmented[row][column] != 0)
+        augmented[column], augmented[pivot] = augmented[pivot], augmented[column]
+        for row in range(states):
+            if row != column and augmented[row][column] != 0:
+                factor = augmented[row][column] / augmented[column][column]
+                pivot_row = augmented[column]
+                augmented[row] = [a - factor * b for a, b in zip(augmented[row], pivot_row)]
+    return [augmented[row][states] / augmented[row][row] for row in range(states)]
+
+
+def test_the_general_bound_certifies_its_round_off_at_large_rewards():
+    """Rewards near 1e12 at γ = 0.999: certified_upper lay 58 below U* (round-off uncounted)."""
+    rng = np.random.default_rng(104)
+    for _ in range(4):  # the draws the audit's model came after
+        rng.integers(2, 8)
+    transitions = np.zeros((3, 6, 6))
+    for action in range(3):
+        for state in range(6):
+            transitions[action, state, rng.integers(6)] = 1.0
+    model = PSOMDP(transitions, rng.normal(size=(6, 3)) * 1e12, kappa=3, discount=0.999)
+    plans = solve(NaiveSolver(), model).plans
+    lower = exact_plan_values(model, plans)
+    for times in ([1], [1, 2]):
+        upper = general_upper_bound(model, times).certified_upper
+        assert all(Fraction(float(upper[state])) >= lower[state] for state in range(6))
