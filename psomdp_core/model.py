@@ -227,12 +227,15 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
                 f'transitions[0] has {checked[0].shape}'
             )
         data = matrix.data
+        rows = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
         if not np.all(np.isfinite(data)):
-            raise ValueError(f'transitions[{action}] has a non-finite entry')
-        if np.any(data < 0):
-            row = int(
-                np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))[np.argmax(data < 0)]
+            entry = int(np.argmin(np.isfinite(data)))
+            raise ValueError(
+                f'transitions[{action}][{rows[entry]}, {matrix.indices[entry]}] is not finite: '
+                f'{shown(data[entry])}'
             )
+        if np.any(data < 0):
+            row = int(rows[np.argmax(data < 0)])
             raise ValueError(f'transitions[{action}] has a negative probability in row {row}')
         sums = np.asarray(matrix.sum(axis=1)).ravel()
         bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOLERANCE)

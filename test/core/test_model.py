@@ -136,6 +136,10 @@ SWAP = np.array([[[0.0, 1.0], [1.0, 0.0]]])
         ({'transitions': [SWAP]}, r'transitions\[0\] must be square \(S, S\), got shape'),
         ({'transitions': [[[1.0], [0.5, 0.5]]]}, r'transitions\[0\] must be an array of real'),
         ({'transitions': np.zeros((1, 0, 0))}, r'transitions\[0\] must have at least one state'),
+        (
+            {'transitions': np.array([[[0.0, 1.0], [np.nan, 1.0]]])},
+            r'^transitions\[0\]\[1, 0\] is not finite: nan$',  # the row, column and value
+        ),
         ({'rewards': np.zeros((2, 1)) + 1j}, 'rewards must hold real numbers, .* complex128'),
         ({'rewards': np.array([[10**400], [0]], dtype=object)}, r'rewards\[0, 0\] is not finite'),
         ({'rewards': np.array([['a'], [0]], dtype=object)}, 'rewards must hold real numbers'),
