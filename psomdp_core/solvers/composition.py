@@ -162,7 +162,7 @@ def best_prepended_backups(
     :meth:`~psomdp_core.solvers.operators.BeliefOperators.successor_chunk_rows` says; every
     entry is that of the whole table, bit for bit.
     """
-    first, stop = consecutive_bounds(_rows(states), model.num_states)
+    first, stop = consecutive_bounds(states, model.num_states)
     operators = belief_operators(model)
     chunk_rows = operators.successor_chunk_rows(stop - first, backups.shape[1])
     if chunk_rows is None:
@@ -198,7 +198,7 @@ def _best_by_first_action(
 
 def _row_maxima(table: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
     """Return each row's largest entry and the column of its first occurrence."""
-    columns = np.argmax(table, axis=1)
+    columns = table.argmax(axis=1)
     return table[np.arange(columns.shape[0]), columns], columns
 
 

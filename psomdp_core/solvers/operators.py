@@ -454,8 +454,9 @@ class DenseOperators(BeliefOperators):
         length, num_actions = plans.shape[1], model.num_actions
         starts = np.arange(model.num_states)
         codes = encode_sequences(plans, num_actions)
-        tables = {0: completions[0][:, np.zeros(model.num_states, dtype=np.int64)].T}
-        for remaining in range(1, length):
+        tables = {}
+        first_built = _first_built_suffix_length(shortest, len(completions) - 1)
+        for remaining in range(first_built, length):  # as the sparse layout's, below
             if remaining < len(completions):
                 tables[remaining] = completions[remaining][:, codes % num_actions**remaining].T
                 continue
@@ -729,12 +730,14 @@ def _relative_tolerance_keyword(krylov_solver: Callable) -> str:
     return 'rtol' if 'rtol' in inspect.signature(krylov_solver).parameters else 'tol'
 
 
-def consecutive_bounds(states: slice, num_states: int) -> Tuple[int, int]:
+def consecutive_bounds(states: Optional[slice], num_states: int) -> Tuple[int, int]:
     """
     Return the first and past-the-last state of ``states``, a slice of consecutive states.
 
-    ValueError for a stepped slice.
+    None is every state. ValueError for a stepped slice.
     """
+    if states is None:
+        return 0, num_states
     if states.step not in (None, 1):
         raise ValueError(f'states must be a slice of consecutive states, got {states!r}')
     start, stop, _ = states.indices(num_states)
@@ -747,13 +750,24 @@ def _state_rows(
     """
     Return the rows of ``matrix`` (``rows_per_state`` per state) of ``states``, and their count.
 
-    A slice of every state (or None) is the whole matrix, not a copy of all its rows (a sparse
-    slice copies).
+    A slice of every state (or None) is the whole matrix. The rows of a CSR matrix are a view
+    of its entries, not a copy (scipy's slice copies them: building the check-in bounds of
+    half a 200×200 map at κ = 8 spent 0.08 s of 0.5 s there).
     """
-    start, stop = consecutive_bounds(states or slice(None), num_states)
+    start, stop = consecutive_bounds(states, num_states)
     if stop - start == num_states:
         return matrix, num_states
-    return matrix[start * rows_per_state: stop * rows_per_state], stop - start
+    first, last = start * rows_per_state, stop * rows_per_state
+    if not sp.isspmatrix_csr(matrix):
+        return matrix[first:last], stop - start
+    entries = slice(matrix.indptr[first], matrix.indptr[last])
+    pointers = matrix.indptr[first: last + 1] - entries.start
+    window = sp.csr_matrix(
+        (matrix.data[entries], matrix.indices[entries], pointers),
+        shape=(last - first, matrix.shape[1]),
+        copy=False,
+    )
+    return window, stop - start
 
 
 def _first_built_suffix_length(shortest: int, tabulated: int) -> int:
