@@ -202,14 +202,26 @@ class SatelliteRuntime:
         )
 
     def status(self, rover_alive: bool) -> Status:
-        """Return ERROR for a refused rover, WARN without a rover or while it is silent, or OK."""
+        """
+        Return ERROR for a refused rover, WARN without a rover or while it is silent, or OK.
+
+        While a rover is served and alive, the refusal of another session is a WARN: the pair
+        is in step (one forged request of another model held the satellite at ERROR until its
+        own rover asked again, which a rover in step never does).
+        """
+        served = self.link.rover
+        serving = served != NO_ROVER and rover_alive
+        errors, others = ProblemLog(), ProblemLog()
+        for refusal in self.refusals:
+            (others if serving and refusal.rover != served else errors).add(refusal)
         return ranked_status(
-            self.refusals,
+            errors,
             [
-                (self.link.rover == NO_ROVER, 'no rover has asked for a check-in'),
+                (served == NO_ROVER, 'no rover has asked for a check-in'),
                 (not rover_alive, 'the rover is silent'),
+                (bool(others), f'another rover was refused: {others.summary()}'),
             ],
-            f'serving rover session {self.link.rover}',
+            f'serving rover session {served}',
         )
 
     def diagnostic_values(self) -> Dict[str, object]:

@@ -62,6 +62,19 @@ def test_a_rover_on_another_model_is_refused_once_per_reason_until_one_is_served
     assert served.refusals_cleared and runtime.status(True).level == Level.OK
 
 
+def test_a_refused_other_session_is_a_warning_while_the_served_rover_is_in_step(runtime, grid):
+    """One forged request of another model held the satellite at ERROR until its rover asked."""
+    runtime.on_request(request_in(grid))
+    other = load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=KAPPA + 1)
+    assert runtime.on_request(request_in(other, rover=ROVER + 1)).refusal_reported
+    status = runtime.status(rover_alive=True)
+    assert status.level == Level.WARN
+    assert status.summary.startswith(f'another rover was refused: rover session {ROVER + 1}: ')
+    assert runtime.status(rover_alive=False).level == Level.ERROR  # no rover in step: an error
+    assert runtime.on_request(request_in(other)).refusal_reported  # the served one's own
+    assert runtime.status(rover_alive=True).level == Level.ERROR
+
+
 def test_a_request_in_a_recent_target_world_moves_the_world_onto_it_first(runtime, grid):
     target = runtime.targets.receive_goal(3.5, 0.5)
     event = runtime.on_request(request_in(target))
