@@ -15,13 +15,16 @@ import sys
 from typing import Callable, List, Optional
 
 from psomdp_ros.managed_node import ConfigureFailed
-from psomdp_ros.parameters import rcl_reason, StartupError
+from psomdp_ros.parameters import AUTOSTART, rcl_reason, StartupError
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 
+HELP_OPTIONS = {'-h', '--help'}
 SIGNAL_CHECK_SECONDS = 0.1
 """The longest the spin waits in rcl before Python runs a pending signal's handler: a node with
 nothing to wait for (unconfigured, finalized: no timer) otherwise waited in rcl for good, deaf
@@ -39,6 +42,10 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
     ``psomdp_ros.demo``, shows where).
     """
     faulthandler.register(signal.SIGUSR1, all_threads=True)
+    own = remove_ros_args(sys.argv if args is None else args)[1:]
+    if HELP_OPTIONS & set(own):
+        print(node_help(node_class, name))
+        return 0
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except rclpy_implementation.RCLError as error:
@@ -92,6 +99,47 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def node_help(node_class: Callable[..., Node], name: str) -> str:
+    """
+    Return the usage of node ``name`` and its parameters: defaults, ranges, descriptions.
+
+    They are read from a node made on a context of its own with ``autostart`` false (nothing
+    is loaded or solved, and no parameter service is offered; its default is shown):
+    ``--help`` started the node.
+    """
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = node_class(
+            context=context,
+            parameter_overrides=[Parameter('autostart', value=False)],
+            start_parameter_services=False,
+            enable_rosout=False,
+        )
+        try:
+            names = sorted(node.list_parameters([], 0).names)
+            described = zip(names, node.describe_parameters(names))
+            lines = [_parameter_help(node, name, descriptor) for name, descriptor in described]
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    usage = (
+        f'usage: ros2 run psomdp_ros {name} [--ros-args -p NAME:=VALUE ... '
+        '| --params-file FILE]\n\n'
+        f'parameters of {name} (default; "live": may change at run time):'
+    )
+    return '\n'.join([usage, *lines])
+
+
+def _parameter_help(node: Node, name: str, descriptor) -> str:
+    """Return one parameter's lines: name, live or not, default; its description below."""
+    value = AUTOSTART if name == 'autostart' else node.get_parameter_or(name).value
+    default = 'unset' if value is None else repr(value)
+    live = '' if descriptor.read_only else ' (live)'
+    return f'  {name}{live} = {default}\n      {descriptor.description}'
 
 
 def _init_failure(reason: str) -> str:

@@ -115,12 +115,15 @@ def _double_value(name: str, value, float_range: Optional[Sequence[float]]) -> f
     return value
 
 
+AUTOSTART = True  # autostart's default
+
+
 def declare_autostart(node: Node) -> bool:
     """Declare autostart: configure and activate at start-up; return its value."""
     return declare(
         node,
         'autostart',
-        True,
+        AUTOSTART,
         'Configure and activate at start-up (false: wait for a lifecycle manager)',
     )
 

@@ -312,6 +312,23 @@ def test_a_malformed_command_line_is_one_error_line(ros_domain_id, started, argu
     assert '[satellite_checkin]' in output and '[ERROR]' in output, output
 
 
+@pytest.mark.parametrize('name', ['rover_planner', 'satellite_checkin'])
+def test_help_lists_every_parameter_with_its_default_and_starts_nothing(
+    ros_domain_id, started, tmp_path, name
+):
+    """--help was ignored: the node started (loaded its map, solved, served)."""
+    environment = {**os.environ, 'ROS_HOME': str(tmp_path)}  # a policy cache would land here
+    process = run_node(name, ['--help'], ros_domain_id, started, environment)
+    output, _ = process.communicate(timeout=60)
+    assert process.returncode == 0 and output.startswith(f'usage: ros2 run psomdp_ros {name} ')
+    listed = dict(re.findall(r'^  (\w+)(?: \(live\))? = (.*)$', output, re.MULTILINE))
+    shipped = yaml.safe_load((REPO_ROOT / 'config' / f'{name}.yaml').read_text())
+    own = shipped[name]['ros__parameters']
+    assert set(own) | MAP_DEFAULTS <= set(listed)
+    assert listed['autostart'] == 'True' and listed['kappa'] == 'unset'
+    assert '[INFO]' not in output and not (tmp_path / 'psomdp').exists()
+
+
 def test_sigterm_during_a_long_start_up_stops_at_once_and_cleanly(
     ros_domain_id, started, tmp_path
 ):
