@@ -312,6 +312,13 @@ def _validated_optimal(model: PSOMDP, optimal: Solution) -> Solution:
             f'shapes {shapes}'
         )
     plans = validated_plans(optimal.plans, states, kappa, model.num_actions)
+    if not np.all(np.isfinite(optimal.values)):
+        state = int(np.argmin(np.isfinite(optimal.values)))
+        raise ValueError(
+            f'optimal.values[{state}] is not finite: {shown(optimal.values[state])}'
+        )
+    if not np.isfinite(optimal.error_bound):
+        raise ValueError(f'optimal.error_bound is not finite: {shown(optimal.error_bound)}')
     beliefs, rewards = compose_rows(model, np.arange(states), plans)
     contraction = model.discount**kappa
     earned = belief_operators(model).policy_values(beliefs, rewards, contraction)

@@ -6,6 +6,7 @@ Orderings are checked on certified values (see bound_checks).
 
 from __future__ import annotations
 
+import dataclasses
 from fractions import Fraction
 
 from bound_checks import (
@@ -270,6 +271,27 @@ def test_checkin_values_refuse_a_solution_of_another_model():
         for value in (unannounced_checkin_value, announced_checkin_value):
             with pytest.raises(ValueError, match=message):
                 value(model, 2, other)
+
+
+@pytest.mark.parametrize(
+    'field, bad, message',
+    [
+        ('phase_values', 'nan', r'^optimal\.values\[0\] is not finite: nan$'),
+        ('error_bound', 'nan', r'^optimal\.error_bound is not finite: nan$'),
+        ('error_bound', 'inf', r'^optimal\.error_bound is not finite: inf$'),
+    ],
+)
+def test_checkin_values_name_a_solution_that_is_not_finite(field, bad, message):
+    """They said 'its plans earn values up to nan away', or blamed optimal_values for inf."""
+    model = map_model('rover_4x7', kappa=4)
+    optimal = solve(NaiveSolver(), model)
+    if field == 'phase_values':
+        broken = dataclasses.replace(optimal, phase_values=np.full((1, 24), float(bad)))
+    else:
+        broken = dataclasses.replace(optimal, error_bound=float(bad))
+    for value in (unannounced_checkin_value, announced_checkin_value):
+        with pytest.raises(ValueError, match=message):
+            value(model, 2, broken)
 
 
 @pytest.mark.parametrize(
