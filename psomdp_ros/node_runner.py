@@ -42,8 +42,7 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
     ``psomdp_ros.demo``, shows where).
     """
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    own = remove_ros_args(sys.argv if args is None else args)[1:]
-    if HELP_OPTIONS & set(own):
+    if HELP_OPTIONS & set(_own_arguments(sys.argv if args is None else args)):
         print(node_help(node_class, name))
         return 0
     try:
@@ -99,6 +98,14 @@ def run(node_class: Callable[[], Node], name: str, args: Optional[List[str]] = N
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _own_arguments(args: List[str]) -> List[str]:
+    """Return the arguments that are not ROS's: none where those are malformed (init says so)."""
+    try:
+        return remove_ros_args(args)[1:]
+    except (rclpy_implementation.RCLError, rclpy_implementation.UnknownROSArgsError):
+        return []
 
 
 def node_help(node_class: Callable[..., Node], name: str) -> str:
