@@ -148,23 +148,18 @@ class LiveInputs:
     Maps and goals applied to a :class:`LiveWorld` in arrival order, on a worker thread.
 
     :meth:`submit` only queues a change (e.g. ``lambda live: live.receive_goal(x, y)``) and returns
-    at once. The worker runs the changes: the world one returns goes to
+    at once. The worker runs each change: the world it returns goes to
     ``on_target(world, what)``; anything it raises — a ValueError naming the bad value, or
     whatever else a hostile message makes the conversion raise — goes to
     ``on_refused(kind, what, error)`` and changes nothing. Both run on the worker thread (a refusal
     made before a change runs, by :meth:`refuse` or a full queue, on the caller's).
     ``refused`` counts the refusals per kind (as :meth:`submit` names it).
 
-    Changes of one kind waiting one after another (a *run*: maps with no goal between them)
-    are taken together, the newest first, and the first that gives a world wins: the others
-    are superseded unchecked. That is the world applying them one by one in order gives —
-    a map does not depend on the maps before it, nor a goal on the goals before it — with
-    one build instead of one per change, so a burst of goals (a GUI that repeats them) is
-    applied at once, and the two nodes, which receive the same messages, end on the same
-    target world however their workers' speeds cut the burst into runs. At most
-    :data:`MAX_PENDING_INPUTS` maps (``GOAL_PENDING_FACTOR`` times as many goals) wait: one
-    more drops the oldest of the run it joins (superseded, unchecked, as it would be), or
-    is refused if it starts a run. The worker is a daemon thread.
+    Every change is applied, one by one in order, so the two nodes, which receive the same
+    messages, go through the same target worlds. At most :data:`MAX_PENDING_INPUTS` maps
+    wait (each holds its grid), and ``GOAL_PENDING_FACTOR`` times as many goals (a point
+    each): one more is refused at once. (With 16 for both, each node's queue refused another
+    part of a 400-goal burst, and the pair split for good.) The worker is a daemon thread.
     """
 
     def __init__(
@@ -178,6 +173,7 @@ class LiveInputs:
         self._on_target, self._on_refused = on_target, on_refused
         self._condition = threading.Condition()
         self._queue: Deque[Tuple[str, Change, str]] = deque()
+        self._waiting: Counter = Counter()  # the queued changes per kind
         self._running = False
         self._closed = False
         self._thread = threading.Thread(target=self._work, name='psomdp-live-world', daemon=True)
@@ -189,14 +185,8 @@ class LiveInputs:
         with self._condition:
             if self._closed:
                 return
-            waiting = sum(1 for queued, _, _ in self._queue if queued == kind)
-            joins_run = bool(self._queue) and self._queue[-1][0] == kind
-            if waiting >= limit and joins_run:
-                run_start = len(self._queue) - 1
-                while run_start > 0 and self._queue[run_start - 1][0] == kind:
-                    run_start -= 1
-                del self._queue[run_start]  # superseded by the newer ones of its run
-            if waiting < limit or joins_run:
+            if self._waiting[kind] < limit:
+                self._waiting[kind] += 1
                 self._queue.append((kind, change, what))
                 self._condition.notify_all()
                 return
@@ -226,6 +216,7 @@ class LiveInputs:
         with self._condition:
             self._closed = True
             self._queue.clear()
+            self._waiting.clear()
             self._condition.notify_all()
 
     def _work(self) -> None:
@@ -234,18 +225,15 @@ class LiveInputs:
                 self._condition.wait_for(lambda: self._queue or self._closed)
                 if self._closed:
                     return
-                run = [self._queue.popleft()]
-                while self._queue and self._queue[0][0] == run[0][0]:
-                    run.append(self._queue.popleft())
+                kind, change, what = self._queue.popleft()
+                self._waiting[kind] -= 1
                 self._running = True
-            for kind, change, what in reversed(run):  # the newest first
-                try:
-                    world = change(self.live)
-                except Exception as error:  # a bad message never ends the worker
-                    self.refuse(kind, what, error)
-                else:
-                    self._on_target(world, what)
-                    break
+            try:
+                world = change(self.live)
+            except Exception as error:  # a bad message never ends the worker
+                self.refuse(kind, what, error)
+            else:
+                self._on_target(world, what)
             with self._condition:
                 self._running = False
                 self._condition.notify_all()

@@ -9,6 +9,7 @@ import time
 from common import MAPS_DIRECTORY
 import numpy as np
 from psomdp_core.execution.simulation import SimulatedWorld
+from psomdp_core.maps import live_world
 from psomdp_core.maps.gridworld import load_map
 from psomdp_core.maps.live_world import (
     LiveInputs,
@@ -200,7 +201,7 @@ def goal_burst():
 
 @pytest.mark.parametrize('cut', [1, 7, 30])
 def test_a_burst_of_goals_ends_on_the_world_one_by_one_gives_however_it_is_cut(template, cut):
-    """Each node's queue refused a different part of a burst beyond 16: the two nodes split."""
+    """Each node's queue refused another part of a burst beyond 16: the two nodes split."""
     one_by_one = LiveWorld(template)
     for _, x, y in goal_burst():
         with suppress(UnusableTargetError):
@@ -223,28 +224,31 @@ def test_a_burst_of_goals_ends_on_the_world_one_by_one_gives_however_it_is_cut(t
     assert inputs.refused['goal'] >= 1  # the newest, off the map, is refused by name
 
 
-def test_beyond_the_pending_limit_the_oldest_of_a_run_is_superseded(template):
+def test_beyond_the_pending_limit_one_more_is_refused_and_goals_may_be_many_more(
+    template, monkeypatch
+):
+    monkeypatch.setattr(live_world, 'GOAL_PENDING_FACTOR', 4)  # 4096 goals: 9 s of worlds
     recorder, release = Recorder(), threading.Event()
     inputs = held_inputs(template, recorder, release)
     data, width, height, resolution, origin = published(template)
     try:
-        for index in range(MAX_PENDING_INPUTS + 3):
+        for index in range(MAX_PENDING_INPUTS + 1):
             inputs.submit(
                 'map', lambda live: live.receive_map(data, width, height, resolution, origin),
                 f'map {index}',
             )
-        assert inputs.waiting == MAX_PENDING_INPUTS  # the oldest maps dropped, none refused
-        inputs.submit('goal', lambda live: live.receive_goal(3.5, 0.5), 'goal')
-        inputs.submit('map', lambda live: live.target, 'map after the goal')  # starts a run
+        goals = MAX_PENDING_INPUTS * live_world.GOAL_PENDING_FACTOR
+        for index in range(goals + 1):
+            inputs.submit('goal', lambda live: live.receive_goal(3.5, 0.5), f'goal {index}')
+        assert inputs.waiting == MAX_PENDING_INPUTS + goals
         release.set()
         assert inputs.wait(WAIT_SECONDS)
     finally:
         inputs.close()
-    newest = f'map {MAX_PENDING_INPUTS + 2}'
-    assert [what for what, _ in recorder.targets] == ['held', newest, 'goal']
-    [(what, error)] = recorder.refusals
-    assert what == 'map after the goal' and f'{MAX_PENDING_INPUTS} maps wait already' in str(error)
-    assert inputs.refused == {'map': 1}
+    refused = [what for what, _ in recorder.refusals]
+    assert refused == [f'map {MAX_PENDING_INPUTS}', f'goal {goals}']
+    assert f'{MAX_PENDING_INPUTS} maps wait already' in str(recorder.refusals[0][1])
+    assert len(recorder.targets) == 1 + MAX_PENDING_INPUTS + goals  # every other one applied
 
 
 def test_a_rebased_live_world_keeps_the_map_and_goal_received(template):
