@@ -289,6 +289,7 @@ class SimulatedWorld:
         self._tails = absorbing_values(self.model)
         self.state = self.start_state
         self._episode = _Episode(index=validated_count('first_episode', self.first_episode, 0))
+        self._pass_counted = True  # the last pass's check-in is counted (none taken back)
 
     @property
     def schedule(self) -> tuple:
@@ -336,6 +337,7 @@ class SimulatedWorld:
             and self.pass_phase == 0
             and (self.episodes == 0 or self.finished_episodes < self.episodes)
         )
+        self._pass_counted = True
         if new_episode:
             self.state = int(self.start_state)
             self._episode = _Episode(index=episode.index + 1)
@@ -354,9 +356,10 @@ class SimulatedWorld:
         Restart the schedule now, at phase 0 (an extra check-in for a rover that asks).
 
         Return the state observed. Right after a pass (no tick since) the observation is that
-        pass's, and is not counted again.
+        pass's, and is not counted again — unless its check-in was taken back
+        (:meth:`retract_checkin`: missed, or held back and dropped).
         """
-        counted = self.ticks_since_pass == 0
+        counted = self.ticks_since_pass == 0 and self._pass_counted
         self.ticks_since_pass = 0
         self.pass_phase = 0
         if counted:
@@ -375,6 +378,9 @@ class SimulatedWorld:
         """
         if self._episode.index == episode and not self._episode.ended:
             self._episode.checkins -= 1
+            # Right after a pass, what is taken back is that pass's check-in: a missed one, or
+            # one held back (every pass is then), and a request answered now counts its own.
+            self._pass_counted = self._pass_counted and self.ticks_since_pass > 0
 
     def _account_tick(self, episode: _Episode) -> Optional[EpisodeResult]:
         episode.ticks += 1

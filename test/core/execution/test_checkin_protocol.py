@@ -203,6 +203,19 @@ def test_an_episode_counts_only_the_check_ins_that_reached_the_rover():
     assert held.missed_passes == 2 and last.step.finished.checkins == 2  # the start, the request
 
 
+@pytest.mark.parametrize('faults', [{'miss_probability': 1.0}, {'pass_delay': 5}])
+def test_a_request_answered_right_after_a_pass_taken_back_counts_its_answer(faults):
+    """The answer reached the rover, yet neither it nor the pass's check-in was counted."""
+    link = faulty_link(max_ticks=6, **faults)
+    request(link)
+    for sequence in range(3):  # the pass after command 2 is missed, or held back
+        assert link.command(Command(ROVER, sequence, NOOP_ACTION)).checkin is None
+    request(link, rover=ROVER + 1, next_sequence=3)  # right after that pass: published
+    for sequence in range(3, 6):
+        last = link.command(Command(ROVER + 1, sequence, NOOP_ACTION))
+    assert last.step.finished.checkins == 2  # the start's and the answer
+
+
 def test_a_delayed_check_in_is_the_observation_at_the_pass_published_later():
     link = faulty_link(pass_delay=2)
     request(link)
