@@ -47,7 +47,7 @@ from std_msgs.msg import Bool, Float64
 NODE_NAME = 'satellite_checkin'
 MAX_INDEX = 10**6  # largest start_row / start_col accepted
 MAX_COUNT = 10**9  # largest max_ticks / episodes accepted
-OBSERVATIONS_KEPT = 64  # the recent check-ins whose observation stamps are kept
+OBSERVATIONS_KEPT = 64  # the recent check-ins whose observation stamps are kept, and the held-back
 # Published while active (/diagnostics, which says the lifecycle state, in every state).
 PUBLISHED = (
     topics.CHECKIN,
@@ -177,6 +177,7 @@ class SatelliteCheckin(ManagedNode):
         # active, and at activation when the latched publisher has not had its value.
         self._goal_reached, self._goal_sent = False, None
         self.satellite_log = SatelliteLog(self.runtime)
+        self._observation_stamp(self.runtime.link.checkin)  # observed now, published at activation
         self.rover_watch = PeerWatch(self, 'rover', topics.ACTION, self.diagnose)
         self._make_publishers()
         self._subscribe()
@@ -300,7 +301,8 @@ class SatelliteCheckin(ManagedNode):
         """
         if report not in self._observed_at:
             self._observed_at[report] = self.get_clock().now().to_msg()
-            while len(self._observed_at) > OBSERVATIONS_KEPT:
+            # Held back, up to one check-in per tick of pass_delay waits to be published.
+            while len(self._observed_at) > OBSERVATIONS_KEPT + self.simulation.pass_delay:
                 self._observed_at.popitem(last=False)
         return self._observed_at[report]
 
