@@ -90,6 +90,7 @@ def declare_map_parameters(node: Node) -> None:
         "(unset: the map's period); not with kappa",
         dynamic=True,
     )
+    # The node's only pre-set callback: rclpy joins the lists every one of them returns.
     node.add_pre_set_parameters_callback(empty_schedule_as_integers)
     declare(
         node,

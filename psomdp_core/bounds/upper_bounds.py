@@ -121,7 +121,8 @@ def general_upper_bound(
     counts it: without it a model of rewards near 1e12 at γ = 0.999 got a certified upper
     bound 58 below U*). It stops once the certified error is within ``tolerance`` or a sweep
     changes the bounds by no more than their round-off (at γ = 0.9999 the absolute tolerance
-    was never reached: RuntimeError after 100 000 sweeps). It raises ValueError for a set B
+    was never reached: RuntimeError after 100 000 sweeps); the error bound then reports what
+    the round-off allows, which may exceed ``tolerance``. It raises ValueError for a set B
     that is not composable and RuntimeError if value iteration has not converged after
     ``max_iterations`` sweeps.
     """

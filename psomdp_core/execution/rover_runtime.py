@@ -221,10 +221,11 @@ class RoverRuntime:
         """
         Return the most likely states of ``plan`` run from now, the likeliest state now first.
 
-        ``plan`` is what the rover runs until its next pass: after a check-in on time, the
-        checked-in state's plan, after a late one the rest of it, and from a missed pass the
-        gap's plan from the belief (what ``rover/path`` shows). A late check-in's path started
-        at the stale cell with the whole plan.
+        ``plan`` is what the rover runs until its next pass, as the executive chose it: after a
+        check-in, its accepted plan (on time, the checked-in state's plan; late, what it runs
+        from the belief brought up to date), and at a missed pass in ``continue`` mode the gap's
+        plan from the belief (what ``rover/path`` shows). Ties for the likeliest state go to the
+        lowest index. A late check-in's path started at the stale cell with the whole plan.
         """
         state = int(np.argmax(self.executive.belief))
         return most_likely_run(self.grid.model, state, plan)

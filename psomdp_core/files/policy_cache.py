@@ -34,6 +34,9 @@ CACHE = 'cache'
 SOLVED = 'solved'
 CACHE_DIRECTORY = 'psomdp'
 MAX_NAME_CHARACTERS = 64
+MAX_SCHEDULE_CHARACTERS = 160
+"""The most characters of a schedule's gaps in a cache file's name: with the longest map name,
+its hash and the rest, 246 of the 255 a file name may have."""
 UNSAFE_CHARACTERS = re.compile(r'[^A-Za-z0-9_-]+')
 NAME_HASH_DIGITS = 8
 
@@ -43,7 +46,7 @@ def default_policy_path(home: Path, map_name: str, schedule: Sequence[int]) -> P
     Return ``home``/psomdp/<name>_kappa<κ>.npz: a map's default cache file, always in that folder.
 
     For a pass schedule of several gaps, <name>_schedule<g0>-<g1>-….npz; where the gaps would
-    take more than :data:`MAX_NAME_CHARACTERS` characters, <name>_schedule<n>gaps-<hash>.npz,
+    take more than :data:`MAX_SCHEDULE_CHARACTERS`, <name>_schedule<n>gaps-<hash>.npz,
     the hash the first hex digits of the gaps' SHA-256 (the gaps in full made names too long
     for the file system: 120 gaps of 1–2 ticks, 261 characters, ended a node's configure).
 
@@ -56,7 +59,7 @@ def default_policy_path(home: Path, map_name: str, schedule: Sequence[int]) -> P
     if name != map_name:
         name += '-' + hashlib.sha256(map_name.encode('utf-8')).hexdigest()[:NAME_HASH_DIGITS]
     gaps = '-'.join(str(int(gap)) for gap in schedule)
-    if len(gaps) > MAX_NAME_CHARACTERS:
+    if len(gaps) > MAX_SCHEDULE_CHARACTERS:
         digest = hashlib.sha256(gaps.encode('ascii')).hexdigest()[:NAME_HASH_DIGITS]
         gaps = f'{len(schedule)}gaps-{digest}'
     period = f'kappa{gaps}' if len(schedule) == 1 else f'schedule{gaps}'

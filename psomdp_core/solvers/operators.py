@@ -529,7 +529,7 @@ class SparseOperators(BeliefOperators):
         return beliefs.toarray()
 
     def step_rewards(self, beliefs: sp.csr_matrix, actions: np.ndarray) -> np.ndarray:
-        rows = _entry_rows(beliefs)
+        rows = entry_rows(beliefs)
         weights = beliefs.data * self.model.rewards[beliefs.indices, actions[rows]]
         return np.bincount(rows, weights, minlength=beliefs.shape[0])
 
@@ -538,7 +538,7 @@ class SparseOperators(BeliefOperators):
         # action-major stack then applies each row's own action.
         num_states = self.model.num_states
         actions = np.asarray(actions, dtype=np.int64)
-        shifted_columns = beliefs.indices + num_states * actions[_entry_rows(beliefs)]
+        shifted_columns = beliefs.indices + num_states * actions[entry_rows(beliefs)]
         shifted = sp.csr_matrix(
             (beliefs.data, shifted_columns, beliefs.indptr),
             shape=(beliefs.shape[0], self.model.num_actions * num_states),
@@ -663,7 +663,7 @@ class SparseOperators(BeliefOperators):
             pattern = self.reachable(length - remaining)
             if start_states is not None:
                 pattern = pattern[start_states]
-            starts, columns = _entry_rows(pattern), pattern.indices
+            starts, columns = entry_rows(pattern), pattern.indices
             if remaining < len(completions):
                 values = completions[remaining][columns, codes[starts] % num_actions**remaining]
             else:
@@ -691,7 +691,7 @@ class SparseOperators(BeliefOperators):
     def column_dots(
         self, beliefs: sp.csr_matrix, table: np.ndarray, columns: np.ndarray
     ) -> np.ndarray:
-        rows = _entry_rows(beliefs)
+        rows = entry_rows(beliefs)
         gathered = table[beliefs.indices[:, None], columns[rows]]
         gathered *= beliefs.data[:, None]
         dots = np.empty(columns.shape)
@@ -792,7 +792,7 @@ def _pattern(matrix: sp.spmatrix) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(matrix.nnz), matrix.indices, matrix.indptr), shape=matrix.shape)
 
 
-def _entry_rows(matrix: sp.csr_matrix) -> np.ndarray:
+def entry_rows(matrix: sp.csr_matrix) -> np.ndarray:
     """Return the row of each stored entry of a CSR matrix."""
     return np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
 
@@ -805,7 +805,7 @@ def _concatenated_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
 
 def _gather(table: sp.csr_matrix, rows: np.ndarray, columns: np.ndarray) -> np.ndarray:
     """Return ``table[rows[k], columns[k]]`` of a canonical CSR matrix, 0 where none is stored."""
-    stored = _entry_rows(table).astype(np.int64) * table.shape[1] + table.indices
+    stored = entry_rows(table).astype(np.int64) * table.shape[1] + table.indices
     wanted = rows.astype(np.int64) * table.shape[1] + columns
     if stored.shape[0] == 0:
         return np.zeros(wanted.shape[0])

@@ -15,6 +15,8 @@ from typing import Sequence, Union
 
 import numpy as np
 from psomdp_core.model import PSOMDP
+from psomdp_core.solvers.operators import entry_rows
+from psomdp_core.validation import shown
 
 
 def most_likely_successors(model: PSOMDP) -> np.ndarray:
@@ -29,7 +31,7 @@ def most_likely_successors(model: PSOMDP) -> np.ndarray:
 
 def _row_argmax(matrix) -> np.ndarray:
     """Return the lowest column of each row's largest stored entry (every row stores one)."""
-    rows = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+    rows = entry_rows(matrix)
     largest = np.maximum.reduceat(matrix.data, matrix.indptr[:-1])
     candidates = np.where(matrix.data == largest[rows], matrix.indices, matrix.shape[1])
     return np.minimum.reduceat(candidates, matrix.indptr[:-1])
@@ -45,7 +47,8 @@ def most_likely_run(model: PSOMDP, state: int, actions: Sequence[int]) -> np.nda
         raise ValueError(f'state must lie in [0, {model.num_states}), got {state!r}')
     actions = np.asarray(actions, dtype=np.int64)
     if np.any((actions < 0) | (actions >= model.num_actions)):
-        raise ValueError(f'actions must lie in [0, {model.num_actions}), got {actions.tolist()}')
+        listed = shown(actions.tolist())
+        raise ValueError(f'actions must lie in [0, {model.num_actions}), got {listed}')
     return np.array([state, *_followed(most_likely_successors(model), state, actions)])
 
 
