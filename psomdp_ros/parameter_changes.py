@@ -56,6 +56,12 @@ class ParameterChanges:
         """Accept ``parameters`` if each is valid (and a changed map loads), else say why not."""
         try:
             for parameter in parameters:
+                if parameter.type_ == Parameter.Type.NOT_SET:
+                    # rclpy undeclares a dynamically typed parameter set to NOT_SET: one request
+                    # from any peer disabled discount, tick_period and the like for good.
+                    raise StartupError(
+                        f'parameter {parameter.name}: cannot be unset at run time'
+                    )
                 checked_value(self._node, parameter)
             if self._configured():  # unconfigured, configure checks the map
                 self._changed_grid = changed_map(self._node, parameters)

@@ -195,3 +195,16 @@ def test_an_empty_checkin_schedule_at_run_time_is_the_maps_own_period_again(make
     )
     assert result.successful  # kappa's holds
     assert satellite.runtime.grid.model.schedule == (2,)
+
+
+@pytest.mark.parametrize('name', ['discount', 'tick_period', 'peer_timeout', 'log_throttle'])
+def test_a_parameter_set_to_not_set_is_refused_and_kept(loop, tmp_path, name):
+    """It was undeclared by rclpy: every later change, and configure, failed until a restart."""
+    rover, satellite = small_loop(loop, tmp_path)
+    for node in (rover, satellite):
+        if not node.has_parameter(name):
+            continue
+        [result] = node.set_parameters([Parameter(name, Parameter.Type.NOT_SET)])
+        assert not result.successful and 'cannot be unset at run time' in result.reason
+        assert node.has_parameter(name)
+    assert set_parameter(rover, 'kappa', KAPPA + 1).successful  # discount still there
