@@ -252,8 +252,9 @@ class ManagedNode(LifecycleNode):
 
     def _release_all(self) -> None:
         self.active = self.configured = False
-        self.release()
+        # The entities first: the live map's worker, stopped, calls back no runtime released.
         self.entities.release_all()
+        self.release()
         self._live_map = self._peer = self._diagnostics = None
 
     def _apply_parameters(self, parameters: List[Parameter]) -> None:

@@ -212,7 +212,12 @@ class LiveInputs:
             ) and not (self._queue or self._running)
 
     def close(self) -> None:
-        """Drop the waiting changes and stop after the running one."""
+        """
+        Drop the waiting changes and stop after the running one, whose world is dropped.
+
+        Once it returns, ``on_target`` is not called again (a world built after it is not
+        handed over: a goal that raced a node's cleanup called back the runtime released).
+        """
         with self._condition:
             self._closed = True
             self._queue.clear()
@@ -233,7 +238,9 @@ class LiveInputs:
             except Exception as error:  # a bad message never ends the worker
                 self.refuse(kind, what, error)
             else:
-                self._on_target(world, what)
+                with self._condition:  # close() returns once no world is being handed over
+                    if not self._closed:
+                        self._on_target(world, what)
             with self._condition:
                 self._running = False
                 self._condition.notify_all()

@@ -286,3 +286,21 @@ def test_a_live_world_rebased_on_other_cells_starts_over(template):
     other = load_map(MAPS_DIRECTORY / 'rover_6x11.yaml')
     rebased = live.rebased(other)
     assert rebased.target is other and rebased.template is other
+
+
+def test_a_world_built_after_close_is_not_handed_over(template):
+    """A goal that raced a node's cleanup called back the runtime it had released."""
+    recorder, release, started = Recorder(), threading.Event(), threading.Event()
+    inputs = LiveInputs(LiveWorld(template), recorder.on_target, recorder.on_refused)
+
+    def slow_goal(live):
+        started.set()
+        release.wait(WAIT_SECONDS)
+        return live.receive_goal(3.5, 0.5)
+
+    inputs.submit('goal', slow_goal, 'slow goal')
+    assert started.wait(WAIT_SECONDS)
+    inputs.close()
+    release.set()
+    inputs._thread.join(WAIT_SECONDS)
+    assert not inputs._thread.is_alive() and recorder.targets == []
