@@ -24,6 +24,7 @@ from psomdp_core.execution.checkin_protocol import ModelIdentity
 from psomdp_core.files.policy_cache import CachedPolicy, load_or_solve
 from psomdp_core.maps.gridworld import GridWorld
 from psomdp_core.progress import ProgressCallback, ProgressReport
+from psomdp_core.solvers.forked_workers import blas_thread_limiter
 
 PolicyFile = Callable[[GridWorld], Optional[Path]]
 SOLVE_ERRORS = (Exception,)
@@ -203,7 +204,9 @@ class BackgroundSolver:
         try:
             world = job.world
             path = self._policy_file(world)
-            cached = load_or_solve(world.model, path, world.cells, progress=progress)
+            # One core: numpy's BLAS started a thread of its own beside this one (two cores busy).
+            with blas_thread_limiter()(1):
+                cached = load_or_solve(world.model, path, world.cells, progress=progress)
         except _Unwanted:
             return None
         except SOLVE_ERRORS as error:

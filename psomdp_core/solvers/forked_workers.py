@@ -16,6 +16,7 @@ open-loop passes of its check-in bounds (:mod:`psomdp_core.solvers.seeding`,
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
@@ -190,8 +191,9 @@ def blas_thread_limiter() -> Callable[[int], object]:
     return threadpool_limits
 
 
-def _no_limits(threads: int) -> None:
-    """Limit nothing (:func:`blas_thread_limiter` without threadpoolctl)."""
+def _no_limits(threads: int) -> contextlib.nullcontext:
+    """Limit nothing (:func:`blas_thread_limiter` without threadpoolctl); a context of nothing."""
+    return contextlib.nullcontext()
 
 
 def _start_worker(threadpool_limits: Callable, parent: int) -> None:

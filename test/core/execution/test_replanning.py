@@ -166,3 +166,20 @@ def test_closed_solver_ignores_requests():
     solver.request(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml'), 'late')
     assert not solver.pending and solver.wait(0.05)
     assert solver.take() is None
+
+
+def test_a_background_solve_holds_blas_to_one_thread():
+    """The BLAS of numpy ran a busy thread of its own beside the solver's: two cores."""
+    threadpoolctl = pytest.importorskip('threadpoolctl')
+    threads = []
+
+    def progress(report):
+        threads.extend(pool['num_threads'] for pool in threadpoolctl.threadpool_info())
+
+    solver = BackgroundSolver(progress=progress)
+    try:
+        solver.request(load_map(MAPS_DIRECTORY / 'rover_4x7.yaml', kappa=3), 'map')
+        assert solver.wait(WAIT_SECONDS) and solver.take() is not None
+    finally:
+        solver.close()
+    assert threads and set(threads) == {1}
