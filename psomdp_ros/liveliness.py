@@ -20,7 +20,11 @@ from psomdp_ros.topics import (
     subscription as subscription_to,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import QoSLivelinessChangedInfo, SubscriptionEventCallbacks
+from rclpy.event_handler import (
+    QoSLivelinessChangedInfo,
+    QoSSubscriptionMatchedInfo,
+    SubscriptionEventCallbacks,
+)
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSProfile
@@ -67,6 +71,12 @@ class PeerWatch:
 
     ``alive`` says whether a publisher is alive, ``gone_silent`` counts those whose lease ran
     out; each change is logged and ``on_change`` called.
+
+    A subscription made again in the same process (a cleanup and configure) gets no liveliness
+    event for a publisher its process already counts alive: Fast DDS keeps liveliness per
+    participant, and the node said its peer was silent for good while check-ins flowed. So a
+    publisher matched before any liveliness event counts alive (:meth:`on_matched`); its lease
+    running out later still reaches this subscription.
     """
 
     def __init__(self, node: Node, peer: str, topic: str, on_change: Callable[[], None]) -> None:
@@ -76,9 +86,18 @@ class PeerWatch:
         self._on_change = on_change
         self.alive = False
         self.gone_silent = 0
+        self._heard = False  # a liveliness event came
+
+    def on_matched(self, info: QoSSubscriptionMatchedInfo) -> None:
+        """Serve as the ``matched`` callback: a publisher matched first counts alive."""
+        if not self._heard and info.current_count > 0 and not self.alive:
+            self.alive = True
+            self._logger.info(f'a {self._peer} publishes on {self._topic}')
+            self._on_change()
 
     def on_liveliness(self, info: QoSLivelinessChangedInfo) -> None:
         """Serve as the ``liveliness`` callback of SubscriptionEventCallbacks."""
+        self._heard = True
         self.alive = info.alive_count > 0
         if info.not_alive_count_change > 0:
             self.gone_silent += info.not_alive_count_change

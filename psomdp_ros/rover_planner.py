@@ -125,8 +125,10 @@ class RoverPlanner(ManagedNode):
         self._make_publishers()
         self.live_map = self.make_live_map(grid, self._on_target)
         checkins = self.reader.reading('check-in', self._checkin_of, self._on_checkin)
-        watch = self.satellite_watch.on_liveliness
-        self.subscribe_peer(topics.CHECKIN, checkins, liveliness=watch)
+        watch = self.satellite_watch
+        self.subscribe_peer(
+            topics.CHECKIN, checkins, liveliness=watch.on_liveliness, matched=watch.on_matched
+        )
         self.entities.made(steady_timer(self, PROGRESS_SECONDS, self._on_progress_timer))
         self.get_logger().info(f'session {self.runtime.executive.session}; configured')
 

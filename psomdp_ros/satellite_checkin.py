@@ -273,6 +273,7 @@ class SatelliteCheckin(ManagedNode):
             self._publish_goal(False)
 
     def _on_rover_matched(self, info) -> None:
+        self.rover_watch.on_matched(info)
         self.node_log.emit(*self.satellite_log.rover_publishers(info.current_count, topics.ACTION))
 
     def _publish_goal(self, reached: bool) -> None:

@@ -273,3 +273,27 @@ def test_an_inactive_satellite_counts_no_checkin_it_does_not_publish(loop, tmp_p
     assert satellite.checkins_published == published
     assert manager.change(SATELLITE, Transition.TRANSITION_ACTIVATE)
     assert satellite.checkins_published == published + 1  # the latest, at activation
+
+
+@pytest.mark.parametrize('node', [ROVER, SATELLITE])
+def test_a_node_configured_again_sees_its_peer_alive_and_then_silent(loop, tmp_path, node):
+    """After cleanup and configure it said its peer was silent for good while the loop ran."""
+    rover, satellite, manager = managed_pair(loop, tmp_path)
+    for name in (ROVER, SATELLITE):
+        assert manager.change(name, Transition.TRANSITION_CONFIGURE)
+        assert manager.change(name, Transition.TRANSITION_ACTIVATE)
+    loop.step(2 * KAPPA)
+    for transition in (
+        Transition.TRANSITION_DEACTIVATE,
+        Transition.TRANSITION_CLEANUP,
+        Transition.TRANSITION_CONFIGURE,
+        Transition.TRANSITION_ACTIVATE,
+    ):
+        assert manager.change(node, transition)
+    loop.step(4 * KAPPA)
+    cycled, peer = (rover, satellite) if node == ROVER else (satellite, rover)
+    watch = cycled.satellite_watch if node == ROVER else cycled.rover_watch
+    loop.spin_until(lambda: watch.alive, 'the peer alive to the node configured again')
+    loop.silence(peer)
+    loop.spin_until(lambda: not watch.alive, 'the peer silent to it', timeout=10)
+    assert watch.gone_silent == 1
