@@ -200,6 +200,11 @@ class PSOMDP:
         )
 
 
+def _entry_row(matrix: sp.csr_matrix, entry: int) -> int:
+    """Return the row of a CSR matrix's stored entry ``entry`` (for an error message)."""
+    return int(np.searchsorted(matrix.indptr, entry, side='right') - 1)
+
+
 def _validated_transitions(transitions: TransitionInput) -> tuple:
     if isinstance(transitions, np.ndarray):
         if transitions.ndim != 3:
@@ -227,15 +232,15 @@ def _validated_transitions(transitions: TransitionInput) -> tuple:
                 f'transitions[0] has {checked[0].shape}'
             )
         data = matrix.data
-        rows = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
         if not np.all(np.isfinite(data)):
             entry = int(np.argmin(np.isfinite(data)))
+            row = _entry_row(matrix, entry)
             raise ValueError(
-                f'transitions[{action}][{rows[entry]}, {matrix.indices[entry]}] is not finite: '
+                f'transitions[{action}][{row}, {matrix.indices[entry]}] is not finite: '
                 f'{shown(data[entry])}'
             )
         if np.any(data < 0):
-            row = int(rows[np.argmax(data < 0)])
+            row = _entry_row(matrix, int(np.argmax(data < 0)))
             raise ValueError(f'transitions[{action}] has a negative probability in row {row}')
         sums = np.asarray(matrix.sum(axis=1)).ravel()
         bad = np.flatnonzero(np.abs(sums - 1.0) > ROW_SUM_TOLERANCE)
