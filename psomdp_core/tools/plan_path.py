@@ -12,11 +12,14 @@ it at each check-in (``rover/path``) and ``psomdp plot`` draws it from the start
 from __future__ import annotations
 
 from typing import Sequence, Union
+import weakref
 
 import numpy as np
 from psomdp_core.model import PSOMDP
 from psomdp_core.solvers.operators import entry_rows
 from psomdp_core.validation import shown
+
+_SUCCESSORS: 'weakref.WeakKeyDictionary[PSOMDP, np.ndarray]' = weakref.WeakKeyDictionary()
 
 
 def most_likely_successors(model: PSOMDP) -> np.ndarray:
@@ -24,9 +27,15 @@ def most_likely_successors(model: PSOMDP) -> np.ndarray:
     Return the (A, S) array of the most likely successor of every state under every action.
 
     Ties go to the lowest state index. Vectorised over the stored entries: SciPy's sparse
-    ``argmax`` took 4 s on a 160 000-state map, at each of the rover's check-ins.
+    ``argmax`` took 4 s on a 160 000-state map, at each of the rover's check-ins. Computed once
+    per model (the rover draws a path at every check-in); the array is read-only.
     """
-    return np.stack([_row_argmax(matrix.tocsr()) for matrix in model.transitions])
+    successors = _SUCCESSORS.get(model)
+    if successors is None:
+        successors = np.stack([_row_argmax(matrix.tocsr()) for matrix in model.transitions])
+        successors.flags.writeable = False
+        _SUCCESSORS[model] = successors
+    return successors
 
 
 def _row_argmax(matrix) -> np.ndarray:
